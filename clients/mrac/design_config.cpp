@@ -1,0 +1,86 @@
+#include "design_config.hpp"
+
+#include <set>
+
+#include <yaml-cpp/yaml.h>
+
+namespace nanomrac::cli {
+
+control::UncertaintyModel DesignInputs::uncertainty() const {
+  control::UncertaintyModel u;
+  u.gain_increase = gain_increase;
+  u.gain_decrease = gain_decrease;
+  if (payload_change) u.configurations = {control::table1::kWithPayload, control::table1::kWithoutPayload};
+  return u;
+}
+
+namespace {
+
+void check_keys(const YAML::Node& node, const std::string& where, const std::set<std::string>& allowed) {
+  if (!node.IsMap()) throw InputError(where + ": expected a mapping");
+  for (const auto& kv : node) {
+    const std::string key = kv.first.as<std::string>();
+    if (!allowed.count(key)) {
+      std::string list;
+      for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + a;
+      throw InputError(where + "." + key + ": unknown key (allowed: " + list + ")");
+    }
+  }
+}
+
+template <typename T>
+void read(const YAML::Node& node, const std::string& where, const char* key, T& out) {
+  if (!node[key]) return;
+  try {
+    out = node[key].as<T>();
+  } catch (const YAML::Exception&) {
+    throw InputError(where + "." + key + " = '" + node[key].as<std::string>("?") + "': expected a " +
+                     (std::is_same_v<T, bool> ? "boolean" : "number"));
+  }
+}
+
+}  // namespace
+
+void load_design_yaml(const std::string& path, DesignInputs& in) {
+  YAML::Node root;
+  try {
+    root = YAML::LoadFile(path);
+  } catch (const YAML::BadFile&) {
+    throw InputError("--config " + path + ": cannot read the file");
+  } catch (const YAML::Exception& e) {
+    throw InputError("--config " + path + ": invalid YAML: " + e.what());
+  }
+  if (root.IsNull()) return;
+  check_keys(root, path, {"plant", "design", "uncertainty"});
+  if (const auto p = root["plant"]) {
+    check_keys(p, "plant", {"b0", "a1", "a0"});
+    read(p, "plant", "b0", in.plant.b0);
+    read(p, "plant", "a1", in.plant.a1);
+    read(p, "plant", "a0", in.plant.a0);
+  }
+  if (const auto d = root["design"]) {
+    check_keys(d, "design", {"fc", "fm", "fl", "fs"});
+    read(d, "design", "fc", in.fc_hz);
+    read(d, "design", "fm", in.fm_hz);
+    read(d, "design", "fl", in.fl_hz);
+    read(d, "design", "fs", in.fs_hz);
+  }
+  if (const auto u = root["uncertainty"]) {
+    check_keys(u, "uncertainty", {"gain_increase", "gain_decrease", "payload_change"});
+    read(u, "uncertainty", "gain_increase", in.gain_increase);
+    read(u, "uncertainty", "gain_decrease", in.gain_decrease);
+    read(u, "uncertainty", "payload_change", in.payload_change);
+  }
+}
+
+void validate(const DesignInputs& in) {
+  try {
+    control::validate(in.plant);
+    control::validate(in.spec());
+    control::validate(in.uncertainty());
+  } catch (const std::invalid_argument& e) {
+    throw InputError(e.what());
+  }
+}
+
+}  // namespace nanomrac::cli

@@ -1,0 +1,49 @@
+#pragma once
+// Inputs of `mrac design`: defaults (the paper's Table I case 1 and Table II), then a
+// YAML file, then explicit flags. Frequencies in Hz here; converted to rad/s for the
+// control library.
+//
+// YAML layout (every key optional; unknown keys are errors):
+//   plant:       {b0: 1.97e6, a1: 127, a0: 18.1e6}   # um/(s^2 V), 1/s, 1/s^2
+//   design:      {fc: 1100, fm: 900, fl: 900, fs: 40000}   # Hz
+//   uncertainty: {gain_increase: 0.9, gain_decrease: 0.0, payload_change: false}
+
+#include <stdexcept>
+#include <string>
+
+#include "control/loop_analysis.hpp"
+#include "control/mrc_design.hpp"
+#include "control/plant_model.hpp"
+
+namespace nanomrac::cli {
+
+struct DesignInputs {
+  control::PlantParameters plant = control::table1::kWithPayload;
+  double fc_hz = 1100.0;
+  double fm_hz = 900.0;
+  double fl_hz = 900.0;
+  double fs_hz = 40000.0;
+  double gain_increase = 0.9;
+  double gain_decrease = 0.0;
+  bool payload_change = false;
+
+  [[nodiscard]] control::DesignSpec spec() const {
+    return control::DesignSpec::from_hz(fc_hz, fm_hz, fl_hz, fs_hz);
+  }
+  /// The weight of eq. (10) for these inputs (payload_change adds both Table I cases).
+  [[nodiscard]] control::UncertaintyModel uncertainty() const;
+};
+
+/// A bad input value: the message names it and its allowed range. Exit code 2.
+struct InputError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+/// Overlays the YAML file on `in`. Throws InputError (unreadable file, bad YAML,
+/// unknown key, non-numeric value).
+void load_design_yaml(const std::string& path, DesignInputs& in);
+
+/// Validates everything (plant, spec, uncertainty); throws InputError.
+void validate(const DesignInputs& in);
+
+}  // namespace nanomrac::cli

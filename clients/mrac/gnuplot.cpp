@@ -1,0 +1,43 @@
+#include "gnuplot.hpp"
+
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <stdexcept>
+#include <unistd.h>
+
+namespace nanomrac::cli {
+
+std::string gnuplot_quote(const std::string& path) {
+  std::string q = "'";
+  for (char c : path) {
+    if (c == '\'') q += "''";
+    else q += c;
+  }
+  return q + "'";
+}
+
+void run_gnuplot(const std::string& script) {
+  if (std::system("command -v gnuplot >/dev/null 2>&1") != 0)
+    throw std::runtime_error("gnuplot not found on PATH (Debian package gnuplot-nox); needed for --plot");
+  char name[] = "/tmp/mrac-plot-XXXXXX";
+  const int fd = mkstemp(name);
+  if (fd < 0) throw std::runtime_error("cannot create a temporary file for gnuplot");
+  close(fd);
+  {
+    std::ofstream f(name);
+    f << script;
+  }
+  const std::string cmd = std::string("gnuplot ") + name + " 2>&1";
+  FILE* p = popen(cmd.c_str(), "r");
+  std::string output;
+  if (p) {
+    char buf[512];
+    while (std::fgets(buf, sizeof buf, p)) output += buf;
+  }
+  const int rc = p ? pclose(p) : -1;
+  std::remove(name);
+  if (rc != 0) throw std::runtime_error("gnuplot failed: " + output);
+}
+
+}  // namespace nanomrac::cli

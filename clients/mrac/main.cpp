@@ -1,0 +1,25 @@
+// mrac — nanomrac's command-line tool. `mrac design --help` for the design tool.
+#include <iostream>
+
+#include <CLI/CLI.hpp>
+
+#include "design_command.hpp"
+
+int main(int argc, char** argv) {
+  CLI::App app{"mrac — adaptive control of a piezo nanopositioner (nanomrac)"};
+  app.require_subcommand(1);
+  nanomrac::cli::DesignCommand design;
+  nanomrac::cli::add_design_command(app, design);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    app.exit(e);  // prints the reason and usage
+    return 2;
+  }
+  if (design.sub->parsed()) return nanomrac::cli::run_design(design, std::cout, std::cerr);
+  return 2;
+}

@@ -1,0 +1,193 @@
+#include "control/mrc_design.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <numbers>
+#include <stdexcept>
+#include <string>
+
+#include <Eigen/SVD>
+
+#include "control/butterworth.hpp"
+
+namespace nanomrac::control {
+
+namespace {
+constexpr double kTwoPi = 2.0 * std::numbers::pi;
+
+template <std::size_t NA, std::size_t NB>
+std::array<double, NA + NB - 1> mul(const std::array<double, NA>& a, const std::array<double, NB>& b) noexcept {
+  std::array<double, NA + NB - 1> c{};
+  for (std::size_t i = 0; i < NA; ++i)
+    for (std::size_t j = 0; j < NB; ++j) c[i + j] += a[i] * b[j];
+  return c;
+}
+
+std::string fmt(double v) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.6g", v);
+  return buf;
+}
+}  // namespace
+
+DesignSpec DesignSpec::paper() { return from_hz(1100.0, 900.0, 900.0, 40000.0); }
+
+DesignSpec DesignSpec::from_hz(double fc, double fm, double fl, double fs) {
+  return DesignSpec{kTwoPi * fc, kTwoPi * fm, kTwoPi * fl, fs};
+}
+
+double DesignSpec::omega_n() const { return std::cbrt(omega_c * omega_m * omega_l); }
+
+void validate(const DesignSpec& s) {
+  if (!std::isfinite(s.fs) || !(s.fs > 0.0))
+    throw std::invalid_argument("fs = " + fmt(s.fs) + " Hz is out of range: it must be finite and > 0");
+  const double nyquist = s.fs / 2.0;
+  auto check = [&](const char* name, double w) {
+    const double f = w / kTwoPi;
+    if (!std::isfinite(f) || !(f > 0.0) || !(f < nyquist))
+      throw std::invalid_argument(std::string(name) + " = " + fmt(f) + " Hz is out of range: it must be in (0, " +
+                                  fmt(nyquist) + ") Hz, below the Nyquist frequency fs/2");
+  };
+  check("fc", s.omega_c);
+  check("fm", s.omega_m);
+  check("fl", s.omega_l);
+}
+
+bool ThetaC::finite() const noexcept {
+  for (int i = 0; i < kThetaSize; ++i)
+    if (!std::isfinite(theta1[i]) || !std::isfinite(theta2[i])) return false;
+  return std::isfinite(theta3) && std::isfinite(c0);
+}
+
+ScaledTheta to_scaled(const ThetaC& t, double omega_n) noexcept {
+  ScaledTheta s;
+  for (int k = 0; k < kThetaSize; ++k) {
+    const double w = std::pow(omega_n, k - kThetaSize);  // omega_n^(k-6)
+    s.theta1_bar[k] = t.theta1[kThetaSize - 1 - k] * w;
+    s.theta2_bar[k] = t.theta2[kThetaSize - 1 - k] * w;
+  }
+  s.theta3 = t.theta3;
+  s.c0 = t.c0;
+  return s;
+}
+
+ThetaC from_scaled(const ScaledTheta& s, double omega_n) noexcept {
+  ThetaC t;
+  for (int k = 0; k < kThetaSize; ++k) {
+    const double w = std::pow(omega_n, kThetaSize - k);
+    t.theta1[kThetaSize - 1 - k] = s.theta1_bar[k] * w;
+    t.theta2[kThetaSize - 1 - k] = s.theta2_bar[k] * w;
+  }
+  t.theta3 = s.theta3;
+  t.c0 = s.c0;
+  return t;
+}
+
+TransferFunction ReferenceModel::Wm() const { return TransferFunction(Polynomial{km_bar}, Rm_bar, omega_n); }
+
+ReferenceModel reference_model(const DesignSpec& spec) {
+  validate(spec);
+  ReferenceModel m;
+  m.omega_n = spec.omega_n();
+  m.Lambda_bar = butterworth_polynomial(kThetaSize, spec.omega_l / m.omega_n);
+  m.Rm_bar = butterworth_polynomial(kPlantOrder, spec.omega_m / m.omega_n);
+  m.km_bar = std::pow(spec.omega_m / m.omega_n, kPlantOrder);  // unity DC gain
+  return m;
+}
+
+const char* to_string(MapStatus s) noexcept {
+  switch (s) {
+    case MapStatus::kOk: return "ok";
+    case MapStatus::kNonFiniteInput: return "non-finite plant parameter";
+    case MapStatus::kZeroGain: return "zero high-frequency gain (b0 = 0)";
+    case MapStatus::kSingular: return "singular Sylvester matrix";
+    case MapStatus::kNonFiniteResult: return "non-finite theta_c";
+  }
+  return "unknown";
+}
+
+SylvesterMapper::SylvesterMapper(const DesignSpec& spec) : spec_(spec), omega_n_(0.0) {
+  const ReferenceModel m = reference_model(spec);  // validates
+  omega_n_ = m.omega_n;
+  for (int k = 0; k <= kThetaSize; ++k) lambda_bar_[k] = m.Lambda_bar.coeff(k);
+  for (int k = 0; k <= kPlantOrder; ++k) rm_bar_[k] = m.Rm_bar.coeff(k);
+  km_bar_ = m.km_bar;
+  M_.setZero();
+  p_.setZero();
+  x_.setZero();
+}
+
+MapStatus SylvesterMapper::map(const PlantParameters& p, ThetaC& out, MapInfo* info) noexcept {
+  if (!std::isfinite(p.b0) || !std::isfinite(p.a1) || !std::isfinite(p.a0)) return MapStatus::kNonFiniteInput;
+  if (p.b0 == 0.0) return MapStatus::kZeroGain;
+  const double wn = omega_n_;
+  const double wc = spec_.omega_c / wn;
+  // Rp_bar = s (s^2 + sqrt2 wc s + wc^2)^2 (s^2 + a1 s + a0), all in s_bar.
+  const std::array<double, 3> filt{wc * wc, std::numbers::sqrt2 * wc, 1.0};
+  const std::array<double, 3> stage{p.a0 / (wn * wn), p.a1 / wn, 1.0};
+  const std::array<double, 2> integ{0.0, 1.0};
+  const std::array<double, kPlantOrder + 1> rp = mul(mul(mul(integ, filt), filt), stage);
+  const double kp_bar = p.b0 * std::pow(wc, 4) / std::pow(wn, 3);  // b0 wc^4 / wn^7, wc scaled
+
+  // Columns 0..5: s^j Rp (theta1_bar_j); 6..11: unit vectors (kp theta2_bar_j);
+  // 12: Lambda (kp theta3). Rows: coefficients of s^0..s^12.
+  M_.setZero();
+  for (int j = 0; j < kThetaSize; ++j)
+    for (int i = 0; i <= kPlantOrder; ++i) M_(i + j, j) = rp[i];
+  for (int j = 0; j < kThetaSize; ++j) M_(j, kThetaSize + j) = 1.0;
+  for (int i = 0; i <= kThetaSize; ++i) M_(i, 2 * kThetaSize) = lambda_bar_[i];
+  std::array<double, kPlantOrder + 1> diff{};
+  for (int i = 0; i <= kPlantOrder; ++i) diff[i] = rp[i] - rm_bar_[i];
+  const std::array<double, kSylvesterSize + 1> rhs = mul(lambda_bar_, diff);  // degree <= 12
+  for (int i = 0; i < kSylvesterSize; ++i) p_[i] = rhs[i];
+
+  lu_.compute(M_);
+  const double rc = lu_.rcond();
+  if (!(rc > 1e-15)) return MapStatus::kSingular;
+  x_ = lu_.solve(p_);
+
+  ScaledTheta s;
+  s.theta1_bar = x_.segment<kThetaSize>(0);
+  s.theta2_bar = x_.segment<kThetaSize>(kThetaSize) / kp_bar;
+  s.theta3 = x_[2 * kThetaSize] / kp_bar;
+  s.c0 = km_bar_ / kp_bar;
+  out = from_scaled(s, wn);
+  if (info) {
+    info->rcond = rc;
+    const double pn = p_.lpNorm<Eigen::Infinity>();
+    info->residual = (M_ * x_ - p_).lpNorm<Eigen::Infinity>() / (pn > 0.0 ? pn : 1.0);
+  }
+  return out.finite() ? MapStatus::kOk : MapStatus::kNonFiniteResult;
+}
+
+MrcDesign design_mrc(const PlantParameters& p, const DesignSpec& spec) {
+  validate(p);
+  validate(spec);
+  SylvesterMapper mapper(spec);
+  MrcDesign d;
+  MapInfo info;
+  const MapStatus st = mapper.map(p, d.theta, &info);
+  if (st != MapStatus::kOk) throw std::runtime_error(std::string("theta_c mapping failed: ") + to_string(st));
+  d.omega_n = mapper.omega_n();
+  d.residual = info.residual;
+  Eigen::JacobiSVD<SylvesterMapper::Matrix> svd(mapper.matrix());
+  const auto& sv = svd.singularValues();
+  d.condition = sv[0] / sv[sv.size() - 1];
+
+  // Independent check of eq. (7) with polynomial arithmetic on the mapped-back theta.
+  const ReferenceModel m = reference_model(spec);
+  const double wn = d.omega_n;
+  const Polynomial Rp = design_plant_den_scaled(p, spec.omega_c, wn);
+  const double kp_bar = design_plant_gain(p, spec.omega_c) / std::pow(wn, 7);
+  const ScaledTheta s = to_scaled(d.theta, wn);
+  const Polynomial t1(Eigen::VectorXd(s.theta1_bar));
+  const Polynomial t2(Eigen::VectorXd(s.theta2_bar));
+  const Polynomial lhs = t1 * Rp + kp_bar * (t2 + s.theta3 * m.Lambda_bar);
+  const Polynomial rhs = m.Lambda_bar * (Rp - m.Rm_bar);
+  const Polynomial res = lhs - rhs;
+  const double scale = rhs.ascending().lpNorm<Eigen::Infinity>();
+  d.bezout_residual = (res.degree() < 0 ? 0.0 : res.ascending().lpNorm<Eigen::Infinity>()) / scale;
+  return d;
+}
+
+}  // namespace nanomrac::control

@@ -1,0 +1,81 @@
+#!/usr/bin/env bash
+# nanomrac quick start: one script, two commands (see README.md).
+#
+#   deploy/nanomrac.sh main   install what is missing, build, run the main job
+#   deploy/nanomrac.sh test   install what is missing, build, run the whole test suite
+#
+# Idempotent: packages already installed are not touched (apt-get update runs only when
+# something is missing), the build tree is configured once and rebuilt incrementally.
+# Environment: BUILD_DIR (default build), OUT_DIR (default out), JOBS (default 2).
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+BUILD_DIR="${BUILD_DIR:-$ROOT/build}"
+OUT_DIR="${OUT_DIR:-$ROOT/out}"
+JOBS="${JOBS:-2}"
+
+# Debian 12 packages: toolchain, the stack the design card names (Fast DDS + fastddsgen,
+# Eigen, spdlog, gRPC + protobuf), the CLI's libraries, test and benchmark frameworks,
+# and gnuplot for the PNG plots.
+PACKAGES=(
+  build-essential cmake ninja-build ccache pkg-config
+  libeigen3-dev libspdlog-dev libfmt-dev
+  libfastrtps-dev libfastcdr-dev fastddsgen
+  libgrpc++-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc
+  libyaml-cpp-dev nlohmann-json3-dev libcli11-dev
+  libgtest-dev libgmock-dev libbenchmark-dev
+  gnuplot-nox
+)
+
+log() { printf '[nanomrac] %s\n' "$*" >&2; }
+
+install_missing() {
+  local missing=()
+  for p in "${PACKAGES[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+  done
+  if ((${#missing[@]} == 0)); then
+    log "all ${#PACKAGES[@]} Debian packages present"
+    return
+  fi
+  log "installing: ${missing[*]}"
+  local sudo=()
+  if [[ $(id -u) -ne 0 ]]; then
+    command -v sudo >/dev/null || { log "error: not root and no sudo; install: ${missing[*]}"; exit 1; }
+    sudo=(sudo)
+  fi
+  "${sudo[@]}" env DEBIAN_FRONTEND=noninteractive apt-get update -qq
+  "${sudo[@]}" env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}"
+}
+
+build() {
+  if [[ ! -f "$BUILD_DIR/CMakeCache.txt" ]]; then
+    log "configuring $BUILD_DIR"
+    cmake -S "$ROOT" -B "$BUILD_DIR" -G Ninja -DCMAKE_BUILD_TYPE=Release
+  fi
+  log "building (-j$JOBS)"
+  cmake --build "$BUILD_DIR" -j "$JOBS"
+}
+
+main_job() {
+  mkdir -p "$OUT_DIR"
+  local mrac="$BUILD_DIR/bin/mrac"
+  log "main job: the paper's design (Table I case 1, Table II) -> $OUT_DIR"
+  "$mrac" design --bode "$OUT_DIR/design_bode.csv" --plot "$OUT_DIR/design_fig7.png"
+  "$mrac" design --json >"$OUT_DIR/design.json"
+  "$mrac" design --b0 2.33e6 --a1 131 --a0 21.9e6 --json >"$OUT_DIR/design_no_payload.json"
+  log "grid search of Section IV-A"
+  "$mrac" design --grid | tee "$OUT_DIR/design_grid.txt" | tail -n 1
+  log "outputs: $(cd "$OUT_DIR" && ls | tr '\n' ' ')"
+}
+
+test_job() {
+  log "running the test suite"
+  ctest --test-dir "$BUILD_DIR" --output-on-failure -j "$JOBS" --timeout 600
+}
+
+case "${1:-}" in
+  main) install_missing; build; main_job ;;
+  test) install_missing; build; test_job ;;
+  *) echo "usage: $0 main|test" >&2; exit 2 ;;
+esac

@@ -1,0 +1,1 @@
+# The services (loop, estimator, plant, gateway, recorder) land here, one folder each.

@@ -1,0 +1,25 @@
+include(GoogleTest)
+
+# Counts heap allocations (global operator new) so tests can assert that RT code
+# allocates nothing (Drake's LimitMalloc idea).
+add_library(nanomrac_alloc_counter STATIC support/alloc_counter.cpp)
+target_include_directories(nanomrac_alloc_counter PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+
+add_executable(nanomrac_control_tests
+  unit/control/test_polynomial.cpp
+  unit/control/test_butterworth.cpp
+  unit/control/test_bs3.cpp
+  unit/control/test_state_space.cpp
+  unit/control/test_mrc_design.cpp
+  unit/control/test_loop_analysis.cpp
+  unit/control/test_mrc_law.cpp
+  unit/control/test_grid_search.cpp
+)
+target_link_libraries(nanomrac_control_tests PRIVATE nanomrac::control nanomrac_alloc_counter GTest::gtest_main)
+gtest_discover_tests(nanomrac_control_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
+
+add_subdirectory(cli)
+
+if(NANOMRAC_BUILD_BENCHMARKS)
+  add_subdirectory(bench)
+endif()
