@@ -1,15 +1,18 @@
-// mrac — nanomrac's command-line tool. `mrac design --help` for the design tool.
+// mrac — nanomrac's command-line tool: `mrac design --help`, `mrac sim --help`.
 #include <iostream>
 
 #include <CLI/CLI.hpp>
 
 #include "design_command.hpp"
+#include "sim_command.hpp"
 
 int main(int argc, char** argv) {
   CLI::App app{"mrac — adaptive control of a piezo nanopositioner (nanomrac)"};
   app.require_subcommand(1);
   nanomrac::cli::DesignCommand design;
   nanomrac::cli::add_design_command(app, design);
+  nanomrac::cli::SimCommand sim;
+  nanomrac::cli::add_sim_command(app, sim);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -21,5 +24,6 @@ int main(int argc, char** argv) {
     return 2;
   }
   if (design.sub->parsed()) return nanomrac::cli::run_design(design, std::cout, std::cerr);
+  if (sim.sub->parsed()) return nanomrac::cli::run_sim(sim, std::cout, std::cerr);
   return 2;
 }

@@ -9,6 +9,7 @@ add_library(nanomrac_control STATIC
   loop_analysis.cpp
   grid_search.cpp
   mrc_law.cpp
+  linear_bs3.cpp
 )
 add_library(nanomrac::control ALIAS nanomrac_control)
 target_include_directories(nanomrac_control PUBLIC ${PROJECT_SOURCE_DIR}/common)

@@ -1,5 +1,6 @@
 #include "control/mrc_design.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <numbers>
@@ -158,6 +159,98 @@ MapStatus SylvesterMapper::map(const PlantParameters& p, ThetaC& out, MapInfo* i
     info->residual = (M_ * x_ - p_).lpNorm<Eigen::Infinity>() / (pn > 0.0 ? pn : 1.0);
   }
   return out.finite() ? MapStatus::kOk : MapStatus::kNonFiniteResult;
+}
+
+bool hurwitz(const double* c, int n) noexcept {
+  if (n < 1 || n > 20 || !(c[n] != 0.0)) return false;
+  // Routh array on the descending coefficients, normalised to a positive leading one;
+  // all first-column entries must be > 0. Rows are zero-padded.
+  constexpr int kW = 12;
+  double r0[kW + 1] = {}, r1[kW + 1] = {};
+  const double sign = c[n] > 0.0 ? 1.0 : -1.0;
+  for (int i = 0; i <= n; ++i) {
+    const double v = sign * c[n - i];
+    if (!std::isfinite(v) || !(v > 0.0)) return false;  // necessary: all coefficients positive
+    (i % 2 == 0 ? r0 : r1)[i / 2] = v;
+  }
+  for (int k = 2; k <= n; ++k) {
+    double next[kW + 1] = {};
+    for (int i = 0; i < kW; ++i) next[i] = r0[i + 1] - r0[0] * r1[i + 1] / r1[0];
+    if (!(next[0] > 0.0)) return false;
+    for (int i = 0; i <= kW; ++i) {
+      r0[i] = r1[i];
+      r1[i] = next[i];
+    }
+  }
+  return true;
+}
+
+const char* to_string(ThetaCheck c) noexcept {
+  switch (c) {
+    case ThetaCheck::kOk: return "ok";
+    case ThetaCheck::kNonFinite: return "non-finite theta_c or estimate";
+    case ThetaCheck::kWrongGainSign: return "b0 <= 0 (wrong sign of the high-frequency gain)";
+    case ThetaCheck::kResidual: return "theta_c does not solve eq. (7) for the estimate";
+    case ThetaCheck::kUnstable: return "nominal loop unstable";
+  }
+  return "unknown";
+}
+
+ThetaCheck check_theta_c(const PlantParameters& p, const DesignSpec& spec, double wn, const ThetaC& theta,
+                         double tolerance) noexcept {
+  if (!theta.finite() || !std::isfinite(p.b0) || !std::isfinite(p.a1) || !std::isfinite(p.a0))
+    return ThetaCheck::kNonFinite;
+  if (!(p.b0 > 0.0)) return ThetaCheck::kWrongGainSign;
+  const double wc = spec.omega_c / wn;
+  const std::array<double, 3> filt{wc * wc, std::numbers::sqrt2 * wc, 1.0};
+  const std::array<double, 3> stage{p.a0 / (wn * wn), p.a1 / wn, 1.0};
+  const std::array<double, 2> integ{0.0, 1.0};
+  const std::array<double, kPlantOrder + 1> rp = mul(mul(mul(integ, filt), filt), stage);
+  const double kp_bar = p.b0 * std::pow(wc, 4) / std::pow(wn, 3);
+  const ScaledTheta s = to_scaled(theta, wn);
+  // Lambda_bar and Rm_bar of the spec (Butterworth, unit-radius polynomials scaled).
+  std::array<double, kThetaSize + 1> lam{};
+  std::array<double, kPlantOrder + 1> rm{};
+  {
+    // Built from closed-form Butterworth roots without allocation: multiply the
+    // quadratic factors s^2 + 2 sin(phi_k) r s + r^2 (and s + r for odd order).
+    auto build = [](int n, double r, double* out) {
+      out[0] = 1.0;
+      int deg = 0;
+      auto mul_into = [&](const double* f, int df) {
+        double tmp[kPlantOrder + 2] = {};
+        for (int i = 0; i <= deg; ++i)
+          for (int j = 0; j <= df; ++j) tmp[i + j] += out[i] * f[j];
+        deg += df;
+        for (int i = 0; i <= deg; ++i) out[i] = tmp[i];
+      };
+      for (int k = 0; k < n / 2; ++k) {
+        const double phi = (2.0 * k + 1.0) * std::numbers::pi / (2.0 * n);
+        const double q[3] = {r * r, 2.0 * std::sin(phi) * r, 1.0};
+        mul_into(q, 2);
+      }
+      if (n % 2 == 1) {
+        const double l[2] = {r, 1.0};
+        mul_into(l, 1);
+      }
+    };
+    build(kThetaSize, spec.omega_l / wn, lam.data());
+    build(kPlantOrder, spec.omega_m / wn, rm.data());
+  }
+  std::array<double, kThetaSize + 1> cden{};
+  for (int k = 0; k <= kThetaSize; ++k) cden[k] = lam[k] - (k < kThetaSize ? s.theta1_bar[k] : 0.0);
+  std::array<double, kSylvesterSize + 1> charp = mul(cden, rp);
+  for (int k = 0; k <= kThetaSize; ++k)
+    charp[k] -= kp_bar * ((k < kThetaSize ? s.theta2_bar[k] : 0.0) + s.theta3 * lam[k]);
+  const std::array<double, kSylvesterSize + 1> want = mul(lam, rm);
+  double scale = 0.0, err = 0.0;
+  for (int k = 0; k <= kSylvesterSize; ++k) {
+    scale = std::max(scale, std::abs(want[k]));
+    err = std::max(err, std::abs(charp[k] - want[k]));
+  }
+  if (!hurwitz(charp.data(), kSylvesterSize)) return ThetaCheck::kUnstable;
+  if (!(err <= tolerance * scale)) return ThetaCheck::kResidual;
+  return ThetaCheck::kOk;
 }
 
 MrcDesign design_mrc(const PlantParameters& p, const DesignSpec& spec) {

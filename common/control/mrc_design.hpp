@@ -113,6 +113,22 @@ class SylvesterMapper {
   Eigen::PartialPivLU<Matrix> lu_;
 };
 
+/// Routh–Hurwitz test: true when every root of c[0] + c[1] s + ... + c[n] s^n has a
+/// negative real part (n <= 20). RT-safe (fixed arrays, no allocation).
+[[nodiscard]] bool hurwitz(const double* c, int n) noexcept;
+
+enum class ThetaCheck { kOk, kNonFinite, kWrongGainSign, kResidual, kUnstable };
+const char* to_string(ThetaCheck c) noexcept;
+
+/// The check applied to every theta_c before it may reach the law: finite, kp > 0 (the
+/// sign of the high-frequency gain is known), and the nominal loop of theta_c on the
+/// plant estimate stable, i.e. the degree-13 factor
+///   (Lambda - theta1^T alpha) Rp - kp (theta2^T alpha + theta3 Lambda)
+/// of the closed-loop characteristic polynomial Hurwitz (Routh, in s_bar) and equal to
+/// Lambda Rm within `tolerance` (relative, coefficient-wise). RT-safe.
+[[nodiscard]] ThetaCheck check_theta_c(const PlantParameters& plant, const DesignSpec& spec, double omega_n,
+                                       const ThetaC& theta, double tolerance = 1e-6) noexcept;
+
 /// A full design with diagnostics (configure time).
 struct MrcDesign {
   ThetaC theta;

@@ -1,5 +1,6 @@
 #include "control/mrc_law.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -27,7 +28,11 @@ double MrcLaw::u(const MrcState& x, double r, double y) const noexcept {
 }
 
 void MrcLaw::derivative(const MrcState& x, double r, double y, MrcState& dx) const noexcept {
-  const double uu = u(x, r, y);
+  double uu = u(x, r, y);
+  if (anti_windup_) {
+    const double ud = x[kMrcStates - 1];
+    if ((ud >= hi_ && uu > 0.0) || (ud <= lo_ && uu < 0.0)) uu = 0.0;
+  }
   const double wn = filter_.omega_n;
   // z_k' = wn z_{k+1};  z_5' = wn (v - sum lambda_k z_k)
   double acc_u = 0.0, acc_y = 0.0;
@@ -46,7 +51,9 @@ void MrcLaw::derivative(const MrcState& x, double r, double y, MrcState& dx) con
 
 double MrcLaw::step(double r, double y) noexcept {
   bs3_.step([&](double, const MrcState& x, MrcState& dx) noexcept { derivative(x, r, y, dx); }, 0.0, h_, x_);
-  return x_[kMrcStates - 1];
+  double& ud = x_[kMrcStates - 1];
+  ud = std::min(hi_, std::max(lo_, ud));
+  return ud;
 }
 
 }  // namespace nanomrac::control

@@ -18,6 +18,7 @@
 // throw or log (tested by counting allocations).
 
 #include <array>
+#include <limits>
 
 #include <Eigen/Core>
 
@@ -56,6 +57,17 @@ class MrcLaw {
   /// The law's u (V/s, the integrator input) at state x.
   [[nodiscard]] double u(const MrcState& x, double r, double y) const noexcept;
 
+  /// DAC limits on u_dac (V). With anti-windup (the paper's future work) the integrator
+  /// stops integrating, and the u filter bank sees u = 0, while u_dac sits at a limit and
+  /// u pushes outward (conditional integration: the bank sees the input the plant got).
+  /// Without it u_dac is only clamped. Default: no limits.
+  void set_output_limits(double lo, double hi, bool anti_windup) noexcept {
+    lo_ = lo;
+    hi_ = hi;
+    anti_windup_ = anti_windup;
+  }
+  [[nodiscard]] bool at_limit() const noexcept { return x_[kMrcStates - 1] <= lo_ || x_[kMrcStates - 1] >= hi_; }
+
   [[nodiscard]] double output() const noexcept { return x_[kMrcStates - 1]; }
   [[nodiscard]] const MrcState& state() const noexcept { return x_; }
   void set_state(const MrcState& x) noexcept { x_ = x; }
@@ -67,6 +79,9 @@ class MrcLaw {
   double h_;
   const ScaledTheta* theta_;
   MrcState x_ = MrcState::Zero();
+  double lo_ = -std::numeric_limits<double>::infinity();
+  double hi_ = std::numeric_limits<double>::infinity();
+  bool anti_windup_ = false;
   Bs3<MrcState> bs3_{MrcState::Zero()};
 };
 

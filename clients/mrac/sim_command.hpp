@@ -1,0 +1,42 @@
+#pragma once
+// `mrac sim`: the paper's experiments offline (Sections IV-B, V) with the same law,
+// estimator and twin objects as the services. Exit codes: 0 ok, 2 bad input (the
+// message names the value), 3 the estimator or the loop diverged (what and when), 1
+// other failures.
+
+#include <iosfwd>
+#include <string>
+
+#include <CLI/CLI.hpp>
+
+namespace nanomrac::cli {
+
+struct SimCommand {
+  std::string experiment = "payload-step";
+  std::string plant = "twin";
+  double initial_scale = 1.0;
+  std::string prefilter = "paper";
+  std::string law = "integral";
+  double duration = 0.0;  // 0: the preset's
+  unsigned long long seed = 1;
+  bool json = false;
+  std::string csv;
+  std::string plot;
+  int map_every = 40;
+  double kappa = 2.0;
+  double alpha0 = 0.001;
+  std::string gamma = "5e6,5e1,5e7";
+  bool projection = false;
+  double dead_zone = 0.0;
+  bool anti_windup = false;
+  double k2 = 0.01;
+  std::string w1 = "475:900";
+  double amplitude = 0.0;  // 0: the preset's
+  bool no_progress = false;
+  CLI::App* sub = nullptr;
+};
+
+void add_sim_command(CLI::App& app, SimCommand& cmd);
+int run_sim(SimCommand& cmd, std::ostream& out, std::ostream& err);
+
+}  // namespace nanomrac::cli

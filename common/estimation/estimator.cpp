@@ -1,0 +1,60 @@
+#include "estimation/estimator.hpp"
+
+#include <stdexcept>
+#include <string>
+
+namespace nanomrac::estimation {
+
+void validate(const EstimatorConfig& c) {
+  control::validate(c.spec);
+  validate(c.prefilter, c.spec.fs);
+  validate(c.law);
+  if (c.map_every < 1)
+    throw std::invalid_argument("map_every = " + std::to_string(c.map_every) + " is out of range: it must be >= 1");
+  if (!(c.check_tolerance > 0.0)) throw std::invalid_argument("check tolerance must be > 0");
+}
+
+Estimator::Estimator(const EstimatorConfig& c, const control::PlantParameters& theta0)
+    : cfg_((validate(c), c)),
+      reg_filter_(prefilter_tf(c.prefilter, c.spec.omega_n()), c.spec.omega_c, c.spec.fs),
+      law_(c.law, 1.0 / c.spec.fs, Eigen::Vector3d(theta0.b0, theta0.a1, theta0.a0)),
+      mapper_(c.spec),
+      omega_n_(mapper_.omega_n()) {
+  const StepResult r = try_map(theta0, good_);
+  if (!r.accepted)
+    throw std::invalid_argument(std::string("initial estimate gives no usable theta_c: ") +
+                                (r.map != control::MapStatus::kOk ? control::to_string(r.map) : control::to_string(r.check)));
+}
+
+Estimator::StepResult Estimator::try_map(const control::PlantParameters& p, control::ThetaC& out) noexcept {
+  StepResult r;
+  r.mapped = true;
+  r.map = mapper_.map(p, out);
+  if (r.map != control::MapStatus::kOk) {
+    r.check = control::ThetaCheck::kNonFinite;
+    return r;
+  }
+  r.check = control::check_theta_c(p, cfg_.spec, omega_n_, out, cfg_.check_tolerance);
+  r.accepted = r.check == control::ThetaCheck::kOk;
+  return r;
+}
+
+Estimator::StepResult Estimator::step(double u_prev, double y) noexcept {
+  reg_ = reg_filter_.step(u_prev, y);
+  law_.step(reg_.phi, reg_.z);
+  ++k_;
+  StepResult r;
+  if (k_ % static_cast<std::uint64_t>(cfg_.map_every) == 0) {
+    r = try_map(law_.plant(), candidate_);
+    if (r.accepted) {
+      good_ = candidate_;
+      ++seq_;
+    } else {
+      ++refusals_;
+      last_refusal_ = r.map != control::MapStatus::kOk ? control::ThetaCheck::kNonFinite : r.check;
+    }
+  }
+  return r;
+}
+
+}  // namespace nanomrac::estimation
