@@ -14,8 +14,17 @@ add_executable(nanomrac_control_tests
   unit/control/test_loop_analysis.cpp
   unit/control/test_mrc_law.cpp
   unit/control/test_grid_search.cpp
+  unit/control/test_linear_bs3.cpp
 )
 target_link_libraries(nanomrac_control_tests PRIVATE nanomrac::control nanomrac_alloc_counter GTest::gtest_main)
+
+add_executable(nanomrac_adaptive_tests
+  unit/estimation/test_estimator.cpp
+  unit/twin/test_twin.cpp
+  unit/sim/test_experiment.cpp
+)
+target_link_libraries(nanomrac_adaptive_tests PRIVATE nanomrac::sim nanomrac_alloc_counter GTest::gtest_main)
+gtest_discover_tests(nanomrac_adaptive_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 gtest_discover_tests(nanomrac_control_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
 add_subdirectory(cli)

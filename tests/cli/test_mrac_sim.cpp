@@ -1,0 +1,100 @@
+#include <cstdio>
+#include <fstream>
+#include <string>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+namespace {
+struct SimRun {
+  int code = -1;
+  std::string out;
+};
+SimRun run_sim(const std::string& args, bool merge_stderr = true) {
+  const std::string cmd = std::string(MRAC_BIN) + " sim --no-progress " + args + (merge_stderr ? " 2>&1" : " 2>/dev/null");
+  FILE* p = popen(cmd.c_str(), "r");
+  SimRun r;
+  char buf[4096];
+  std::size_t n;
+  while ((n = fread(buf, 1, sizeof buf, p)) > 0) r.out.append(buf, n);
+  const int st = pclose(p);
+  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  return r;
+}
+}  // namespace
+
+TEST(MracSimCli, JsonHasTheDocumentedKeys) {
+  const SimRun r = run_sim("--experiment payload-step --duration 6 --json", false);
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto j = nlohmann::json::parse(r.out);
+  for (const char* k : {"b0", "a1", "a0"}) {
+    EXPECT_TRUE(j["truth"]["before"][k].is_number()) << k;
+    EXPECT_TRUE(j["truth"]["after"][k].is_number()) << k;
+    EXPECT_TRUE(j["estimates"]["final"][k].is_number()) << k;
+    EXPECT_TRUE(j["estimates"]["mean_last_second"][k].is_number()) << k;
+    EXPECT_TRUE(j["convergence_s"].contains(k)) << k;
+    EXPECT_TRUE(j["convergence_after_change_s"].contains(k)) << k;
+  }
+  for (const char* k : {"rmse_um", "rmse_rel", "max_err_um", "max_err_rel"}) EXPECT_TRUE(j["tracking"][k].is_number()) << k;
+  EXPECT_TRUE(j["wall_s"].is_number());
+  // Twin truth: b0 above Table I (large-signal gain), a0 as Table I.
+  EXPECT_GT(j["truth"]["before"]["b0"].get<double>(), 2.33e6);
+  EXPECT_DOUBLE_EQ(j["truth"]["before"]["a0"].get<double>(), 21.9e6);
+}
+
+TEST(MracSimCli, StationaryHasNoChange) {
+  const SimRun r = run_sim("--experiment stationary-2 --duration 1.5 --plant ideal --json", false);
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_TRUE(j["truth"]["after"].is_null());
+  EXPECT_TRUE(j["convergence_after_change_s"].is_null());
+  EXPECT_DOUBLE_EQ(j["truth"]["before"]["b0"].get<double>(), 1.97e6);
+}
+
+TEST(MracSimCli, CsvAndPlots) {
+  const std::string base = testing::TempDir() + "mrac_sim_" + std::to_string(::getpid());
+  const SimRun r = run_sim("--duration 0.5 --plant ideal --csv " + base + ".csv --plot " + base);
+  ASSERT_EQ(r.code, 0) << r.out;
+  std::ifstream f(base + ".csv");
+  std::string header, line;
+  std::getline(f, header);
+  EXPECT_EQ(header, "t_s,r_um,y_m_um,y_p_um,y_meas_um,u_dac_v,b0_hat,a1_hat,a0_hat");
+  int rows = 0;
+  while (std::getline(f, line)) ++rows;
+  EXPECT_EQ(rows, 20000);  // every sample of 0.5 s at 40 kHz
+  for (const char* png : {"_estimates.png", "_response.png"}) {
+    std::ifstream p(base + png, std::ios::binary);
+    char sig[4] = {};
+    p.read(sig, 4);
+    EXPECT_EQ(std::string(sig + 1, 3), "PNG") << png;
+    std::remove((base + png).c_str());
+  }
+  std::remove((base + ".csv").c_str());
+}
+
+TEST(MracSimCli, DivergenceExitsThreeWithoutNumbers) {
+  const SimRun r = run_sim("--duration 1 --gamma 5e9,5e4,5e10 --json", false);
+  EXPECT_EQ(r.code, 3) << r.out;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_TRUE(j["diverged"].get<bool>());
+  EXPECT_FALSE(j.contains("tracking"));
+  EXPECT_FALSE(j.contains("estimates"));
+}
+
+TEST(MracSimCli, BadOptionsNameTheValue) {
+  struct Case {
+    std::string args, needle;
+  };
+  for (const Case& c : {Case{"--experiment fig12", "fig12"}, Case{"--plant real", "real"},
+                        Case{"--law kalman", "kalman"}, Case{"--prefilter fancy", "fancy"},
+                        Case{"--duration -1", "duration"}, Case{"--initial-estimate-scale 0", "initial estimate scale"},
+                        Case{"--gamma 1,2", "--gamma"}, Case{"--map-every 0", "map_every"},
+                        Case{"--kappa -2", "kappa"}, Case{"--w1 900:475", "W1"}, Case{"--dead-zone -1", "dead zone"},
+                        Case{"--seed abc", "seed"}}) {
+    const SimRun r = run_sim(c.args);
+    EXPECT_EQ(r.code, 2) << c.args << ": " << r.out;
+    EXPECT_NE(r.out.find(c.needle), std::string::npos) << c.args << ": " << r.out;
+  }
+}
