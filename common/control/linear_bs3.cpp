@@ -30,6 +30,25 @@ double weight(InputHold hold, int j, double c) {
   }
   return 0.0;
 }
+
+void generic_kernel(const double* m, const double* z, double* out, Eigen::Index n, Eigen::Index cols) {
+  for (Eigen::Index i = 0; i < n; ++i) out[i] = 0.0;
+  for (Eigen::Index j = 0; j < cols; ++j)
+    for (Eigen::Index i = 0; i < n; ++i) out[i] += m[j * n + i] * z[j];
+}
+
+template <int N, int C>
+void fixed_kernel(const double* m, const double* z, double* out, Eigen::Index, Eigen::Index) {
+  Eigen::Map<Eigen::Matrix<double, N, 1>>(out).noalias() =
+      Eigen::Map<const Eigen::Matrix<double, N, C>>(m) * Eigen::Map<const Eigen::Matrix<double, C, 1>>(z);
+}
+
+template <int N, int C>
+bool pick(Eigen::Index n, Eigen::Index cols, void (*&k)(const double*, const double*, double*, Eigen::Index, Eigen::Index)) {
+  if (n != N || cols != C) return false;
+  k = &fixed_kernel<N, C>;
+  return true;
+}
 }  // namespace
 
 LinearBs3::LinearBs3(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B, double h, InputHold hold, int substeps)
@@ -42,7 +61,6 @@ LinearBs3::LinearBs3(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B, double 
   // Column k of [Phi, Gamma] = the BS3 sample map applied to unit vector k of (x, v).
   Phi_.resize(n, n);
   Gamma_.resize(n, ncols);
-  tmp_.resize(n);
   const double hs = h / substeps;
   Bs3<Eigen::VectorXd> rk(Eigen::VectorXd::Zero(n));
   for (int col = 0; col < n + ncols; ++col) {
@@ -65,12 +83,27 @@ LinearBs3::LinearBs3(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B, double 
     if (col < n) Phi_.col(col) = x;
     else Gamma_.col(col - n) = x;
   }
+  M_.resize(n, n + ncols);
+  M_.leftCols(n) = Phi_;
+  M_.rightCols(ncols) = Gamma_;
+  z_.resize(n + ncols);
+  out_.resize(n);
+  // Sizes used by the stack: Wm (7, +1), the default pre-filter's y bank (8, +4 cubic
+  // taps), the twin (10, +2), the default u bank (12, +1).
+  const Eigen::Index c = n + ncols;
+  if (!(pick<7, 8>(n, c, kernel_) || pick<8, 12>(n, c, kernel_) || pick<10, 12>(n, c, kernel_) ||
+        pick<12, 13>(n, c, kernel_) || pick<2, 3>(n, c, kernel_) || pick<3, 4>(n, c, kernel_)))
+    kernel_ = &generic_kernel;
 }
 
 void LinearBs3::step(Eigen::Ref<Eigen::VectorXd> x, const double* v) const noexcept {
-  tmp_.noalias() = Phi_ * x;
-  tmp_.noalias() += Gamma_ * Eigen::Map<const Eigen::VectorXd>(v, Gamma_.cols());
-  x = tmp_;
+  const Eigen::Index n = x.size(), cols = M_.cols();
+  double* z = z_.data();
+  for (Eigen::Index j = 0; j < n; ++j) z[j] = x[j];
+  for (Eigen::Index j = n; j < cols; ++j) z[j] = v[j - n];
+  double* out = out_.data();
+  kernel_(M_.data(), z, out, n, cols);
+  for (Eigen::Index i = 0; i < n; ++i) x[i] = out[i];
 }
 
 }  // namespace nanomrac::control

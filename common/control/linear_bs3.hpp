@@ -44,7 +44,14 @@ class LinearBs3 {
   int taps_;
   Eigen::MatrixXd Phi_;
   Eigen::MatrixXd Gamma_;  // n x (taps * m)
-  mutable Eigen::VectorXd tmp_;
+  // [Phi | Gamma] (column-major) and a product kernel chosen at construction: fixed-size
+  // Eigen products for the sizes nanomrac uses (the general GEMV kernel has too much
+  // overhead at n ~ 10), a plain loop otherwise.
+  Eigen::MatrixXd M_;
+  mutable Eigen::VectorXd z_;    // [x; v]
+  mutable Eigen::VectorXd out_;
+  using Kernel = void (*)(const double* M, const double* z, double* out, Eigen::Index n, Eigen::Index cols);
+  Kernel kernel_ = nullptr;
 };
 
 }  // namespace nanomrac::control

@@ -19,7 +19,7 @@ struct EstimatorConfig {
   control::DesignSpec spec = control::DesignSpec::paper();
   PrefilterSpec prefilter;
   AdaptiveLawParams law;
-  int map_every = 1;             // N >= 1 samples between mappings
+  int map_every = 40;            // N >= 1 samples between mappings (the paper: 1; 40 = 1 kHz)
   double check_tolerance = 1e-6;  // relative Bezout residual accepted by the check
 };
 /// Throws std::invalid_argument naming the bad value.

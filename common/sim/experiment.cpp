@@ -51,14 +51,16 @@ control::PlantParameters effective_parameters(const twin::TwinParams& t, const c
 
 namespace {
 
-std::optional<double> settle_time(const std::vector<double>& t, const std::vector<double>& v, std::size_t from,
-                                  std::size_t to, double truth, double t0) {
+// Time (from sample `from`) after which v stays within 5 % of truth; nullopt if it is
+// outside at the end. Sample i is at time i h.
+std::optional<double> settle_time(double h, const std::vector<double>& v, std::size_t from, std::size_t to,
+                                  double truth) {
   if (to <= from) return std::nullopt;
   const double tol = 0.05 * std::abs(truth);
   if (std::abs(v[to - 1] - truth) > tol) return std::nullopt;
   std::size_t i = to;
   while (i > from && std::abs(v[i - 1] - truth) <= tol) --i;
-  return (i == from) ? 0.0 : t[i] - t0;
+  return static_cast<double>(i - from) * h;
 }
 
 }  // namespace
@@ -110,8 +112,10 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
   const std::size_t cap = static_cast<std::size_t>(n / cfg.record_every + 1);
   for (auto* v : {&tr.t, &tr.r, &tr.ym, &tr.yp, &tr.y, &tr.u, &tr.b0, &tr.a1, &tr.a0}) v->reserve(cap);
   // Full-rate estimate history for the convergence times (1/record_every would blur them).
-  std::vector<double> tb0, ta1, ta0, tt;
-  tb0.reserve(n); ta1.reserve(n); ta0.reserve(n); tt.reserve(n);
+  std::vector<double> tb0, ta1, ta0;
+  tb0.reserve(n);
+  ta1.reserve(n);
+  ta0.reserve(n);
 
   double u_prev = 0.0, sse = 0.0, ssr = 0.0, emax = 0.0, ymmax = 0.0;
   double ua_min[2] = {1e300, 1e300}, ua_max[2] = {-1e300, -1e300};
@@ -124,7 +128,7 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
     const double t = static_cast<double>(k) * h;
     const double y = plant.read_adc();
     const double r = triangle(t, e.amplitude_um, e.fr_hz);
-    const double ym = (wm.C * xm)(0);
+    const double ym = wm.C.row(0).dot(xm);
     const double u = law.step(r, y);
     plant.write_dac(u);
     wm_step.step(xm, &r);
@@ -154,7 +158,6 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
       res.diverged_at_s = t;
       break;
     }
-    tt.push_back(t);
     tb0.push_back(th.b0);
     ta1.push_back(th.a1);
     ta0.push_back(th.a0);
@@ -187,7 +190,7 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
     }
     if (progress && k % progress_every == 0) progress(static_cast<double>(k) / static_cast<double>(n));
   }
-  res.samples = tt.size();
+  res.samples = tb0.size();
   res.theta_c_updates = est.theta_c_sequence();
   res.refusals = est.refusals();
   res.last_refusal = est.refusals() ? control::to_string(est.last_refusal()) : "";
@@ -204,15 +207,15 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
   res.amplitude_after_v = ua_max[1] > ua_min[1] ? 0.5 * (ua_max[1] - ua_min[1]) : 0.0;
   res.truth_before = effective_parameters(tp, tp.before, res.amplitude_before_v);
   res.truth_after = effective_parameters(tp, tp.after, res.amplitude_after_v);
-  const std::size_t kc = std::min<std::size_t>(tt.size(), static_cast<std::size_t>(k_change));
-  res.convergence.b0 = settle_time(tt, tb0, 0, kc, res.truth_before.b0, 0.0);
-  res.convergence.a1 = settle_time(tt, ta1, 0, kc, res.truth_before.a1, 0.0);
-  res.convergence.a0 = settle_time(tt, ta0, 0, kc, res.truth_before.a0, 0.0);
+  const std::size_t m = tb0.size();
+  const std::size_t kc = std::min<std::size_t>(m, static_cast<std::size_t>(k_change));
+  res.convergence.b0 = settle_time(h, tb0, 0, kc, res.truth_before.b0);
+  res.convergence.a1 = settle_time(h, ta1, 0, kc, res.truth_before.a1);
+  res.convergence.a0 = settle_time(h, ta0, 0, kc, res.truth_before.a0);
   if (res.has_change) {
-    const double t0 = static_cast<double>(k_change) * h;
-    res.convergence_after_change.b0 = settle_time(tt, tb0, kc, tt.size(), res.truth_after.b0, t0);
-    res.convergence_after_change.a1 = settle_time(tt, ta1, kc, tt.size(), res.truth_after.a1, t0);
-    res.convergence_after_change.a0 = settle_time(tt, ta0, kc, tt.size(), res.truth_after.a0, t0);
+    res.convergence_after_change.b0 = settle_time(h, tb0, kc, m, res.truth_after.b0);
+    res.convergence_after_change.a1 = settle_time(h, ta1, kc, m, res.truth_after.a1);
+    res.convergence_after_change.a0 = settle_time(h, ta0, kc, m, res.truth_after.a0);
   }
   if (progress) progress(1.0);
   return res;

@@ -18,7 +18,7 @@ inline constexpr int kMaxPlays = 64;
 inline constexpr int kMaxCreep = 8;
 
 struct HysteresisParams {
-  int plays = 48;            // number of play operators
+  int plays = 32;            // number of play operators
   double r_max_v = 150.0;    // thresholds at (i + 1/2) r_max / plays (V, amplifier output)
   double density = 0.0184;   // weight per volt of threshold: G(A) ~ 1 + density A / 2
   int creep_terms = 3;

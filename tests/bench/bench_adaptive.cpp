@@ -1,0 +1,56 @@
+// Adaptive-loop benchmarks: estimator step (regressor filters + adaptive law, and with
+// the mapping every N samples), twin step, and the whole offline experiment.
+// Run: build/bin/bench_adaptive --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
+#include <cmath>
+
+#include <benchmark/benchmark.h>
+
+#include "estimation/estimator.hpp"
+#include "sim/experiment.hpp"
+#include "twin/twin.hpp"
+
+namespace ne = nanomrac::estimation;
+namespace nc = nanomrac::control;
+
+static void BM_EstimatorStep(benchmark::State& state) {
+  ne::EstimatorConfig cfg;
+  cfg.map_every = static_cast<int>(state.range(0));
+  cfg.law.kind = static_cast<ne::LawKind>(state.range(1));
+  ne::Estimator est(cfg, nc::table1::kWithoutPayload);
+  int k = 0;
+  for (auto _ : state) {
+    const double t = (k++ & 4095) * 2.5e-5;
+    auto r = est.step(2.0 * std::sin(314.0 * t), 0.3 * std::sin(314.0 * t - 0.1));
+    benchmark::DoNotOptimize(r);
+  }
+  state.SetLabel(std::string(ne::to_string(cfg.law.kind)) + ", map every " + std::to_string(cfg.map_every));
+}
+// Without mapping (N huge), with the default N = 40, and the paper's every-sample mapping.
+BENCHMARK(BM_EstimatorStep)->Args({1 << 30, 0})->Args({40, 0})->Args({1, 0})->Args({40, 1})->Args({40, 2});
+
+static void BM_TwinStep(benchmark::State& state) {
+  nanomrac::twin::TwinParams p;
+  if (state.range(0) == 0) p.mode = nanomrac::twin::TwinParams::Mode::kIdeal;
+  nanomrac::twin::DigitalTwin twin(p);
+  int k = 0;
+  for (auto _ : state) {
+    const double y = twin.read_adc();
+    twin.write_dac(20.0 * std::sin((k++ & 4095) * 0.01));
+    benchmark::DoNotOptimize(y);
+  }
+  state.SetLabel(state.range(0) == 0 ? "ideal" : "twin");
+}
+BENCHMARK(BM_TwinStep)->Arg(0)->Arg(1);
+
+static void BM_Experiment10s(benchmark::State& state) {
+  nanomrac::sim::SimConfig c;
+  c.experiment = nanomrac::sim::preset("payload-step");
+  if (state.range(0) == 0) c.twin.mode = nanomrac::twin::TwinParams::Mode::kIdeal;
+  c.record_every = 1 << 30;
+  for (auto _ : state) {
+    auto r = nanomrac::sim::run(c);
+    benchmark::DoNotOptimize(r);
+  }
+  state.SetLabel(state.range(0) == 0 ? "ideal plant" : "twin");
+}
+BENCHMARK(BM_Experiment10s)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->Iterations(3);
