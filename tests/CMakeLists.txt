@@ -15,6 +15,7 @@ add_executable(nanomrac_control_tests
   unit/control/test_mrc_law.cpp
   unit/control/test_grid_search.cpp
   unit/control/test_linear_bs3.cpp
+  unit/control/test_harmonic_feedforward.cpp
 )
 target_link_libraries(nanomrac_control_tests PRIVATE nanomrac::control nanomrac_alloc_counter GTest::gtest_main)
 

@@ -13,6 +13,7 @@
 
 #include "design_config.hpp"
 #include "gnuplot.hpp"
+#include "control/harmonic_feedforward.hpp"
 #include "sim/experiment.hpp"
 #include "terminal.hpp"
 
@@ -27,12 +28,12 @@ json params_json(const control::PlantParameters& p) {
 json opt(const std::optional<double>& v) { return v ? json(*v) : json(nullptr); }
 json times_json(const sim::ParamTimes& t) { return {{"b0", opt(t.b0)}, {"a1", opt(t.a1)}, {"a0", opt(t.a0)}}; }
 
-Eigen::Vector3d parse_gamma(const std::string& s) {
+Eigen::Vector3d parse_gamma(const std::string& s, const char* flag = "--gamma") {
   Eigen::Vector3d g;
   char c1 = 0, c2 = 0;
   std::istringstream is(s);
   if (!(is >> g[0] >> c1 >> g[1] >> c2 >> g[2]) || c1 != ',' || c2 != ',' || !is.eof())
-    throw InputError("--gamma = '" + s + "': expected three numbers g_b0,g_a1,g_a0, e.g. 5e6,5e1,5e7");
+    throw InputError(std::string(flag) + " = '" + s + "': expected three comma-separated numbers (b0, a1, a0 order), e.g. 5e6,5e1,5e7");
   return g;
 }
 
@@ -115,6 +116,7 @@ void add_sim_command(CLI::App& app, SimCommand& c) {
   s->add_option("--experiment", c.experiment, "payload-step | stationary-1 | stationary-2 | stationary-3")->capture_default_str();
   s->add_option("--plant", c.plant, "ideal | twin")->capture_default_str();
   s->add_option("--initial-estimate-scale", c.initial_scale, "initial theta_hat = X x the true no-payload values")->capture_default_str();
+  s->add_option("--initial-estimate", c.initial_estimate, "initial theta_hat as b0,a1,a0 (overrides the scale)");
   s->add_option("--prefilter", c.prefilter, "paper (Wp = W1 + k2 W2, eq. 11) | none (a low-pass)")->capture_default_str();
   s->add_option("--law", c.law, "integral | gradient | least-squares")->capture_default_str();
   s->add_option("--duration", c.duration, "experiment length (s); default: the preset's (10 s)");
@@ -132,6 +134,9 @@ void add_sim_command(CLI::App& app, SimCommand& c) {
   s->add_option("--k2", c.k2, "pre-filter gain k2 of W2")->capture_default_str();
   s->add_option("--w1", c.w1, "pre-filter band W1, LO:HI in Hz")->capture_default_str();
   s->add_option("--amplitude", c.amplitude, "reference amplitude (um); default: the preset's");
+  s->add_option("--harmonics", c.harmonics, "adaptive harmonic feedforward on this many odd harmonics of fr (0: off)")->capture_default_str();
+  s->add_option("--harmonic-rate", c.harmonic_rate, "its adaptation rate (1/s)")->capture_default_str();
+  s->add_option("--harmonic-first", c.harmonic_first, "lowest odd harmonic it corrects (1 includes the fundamental)")->capture_default_str();
   s->add_flag("--no-progress", c.no_progress, "no progress bar");
 }
 
@@ -147,7 +152,16 @@ int run_sim(SimCommand& c, std::ostream& out, std::ostream& err) {
       if (c.sub->count("--amplitude")) cfg.experiment.amplitude_um = c.amplitude;
       cfg.twin.seed = c.seed;
       cfg.initial_estimate_scale = c.initial_scale;
+      if (!c.initial_estimate.empty()) {
+        const Eigen::Vector3d v = parse_gamma(c.initial_estimate, "--initial-estimate");
+        cfg.initial_estimate = control::PlantParameters{v[0], v[1], v[2]};
+      }
       cfg.anti_windup = c.anti_windup;
+      cfg.harmonics = c.harmonics;
+      cfg.harmonic_rate = c.harmonic_rate;
+      cfg.harmonic_first = c.harmonic_first;
+      if (c.harmonics < 0 || c.harmonics > control::HarmonicFeedforward::kMaxHarmonics)
+        throw std::invalid_argument("--harmonics = " + std::to_string(c.harmonics) + " is out of range [0, 16]");
       auto& e = cfg.estimator;
       e.prefilter.kind = estimation::parse_prefilter_kind(c.prefilter);
       e.prefilter.k2 = c.k2;
@@ -194,7 +208,7 @@ int run_sim(SimCommand& c, std::ostream& out, std::ostream& err) {
                        {"change_time_s", r.has_change ? json(cfg.experiment.change_time_s) : json(nullptr)},
                        {"law", c.law}, {"prefilter", c.prefilter}, {"map_every", c.map_every},
                        {"initial_estimate_scale", c.initial_scale}, {"seed", c.seed}, {"projection", c.projection},
-                       {"dead_zone", c.dead_zone}, {"anti_windup", c.anti_windup}};
+                       {"dead_zone", c.dead_zone}, {"anti_windup", c.anti_windup}, {"harmonics", c.harmonics}};
     j["truth"] = {{"before", params_json(r.truth_before)}, {"after", r.has_change ? params_json(r.truth_after) : json(nullptr)},
                   {"definition", c.plant == "ideal" ? "Table I" : "Table I with b0 x the hysteresis describing gain at the measured piezo amplitude"},
                   {"piezo_amplitude_v", {{"before", r.amplitude_before_v}, {"after", r.has_change ? json(r.amplitude_after_v) : json(nullptr)}}}};

@@ -15,6 +15,7 @@ struct SimCommand {
   std::string experiment = "payload-step";
   std::string plant = "twin";
   double initial_scale = 1.0;
+  std::string initial_estimate;  // "b0,a1,a0" overrides the scale
   std::string prefilter = "paper";
   std::string law = "integral";
   double duration = 0.0;  // 0: the preset's
@@ -33,6 +34,9 @@ struct SimCommand {
   std::string w1 = "475:900";
   double amplitude = 0.0;  // 0: the preset's
   bool no_progress = false;
+  int harmonics = 0;
+  double harmonic_rate = 20.0;
+  int harmonic_first = 1;
   CLI::App* sub = nullptr;
 };
 

@@ -10,6 +10,7 @@ add_library(nanomrac_control STATIC
   grid_search.cpp
   mrc_law.cpp
   linear_bs3.cpp
+  harmonic_feedforward.cpp
 )
 add_library(nanomrac::control ALIAS nanomrac_control)
 target_include_directories(nanomrac_control PUBLIC ${PROJECT_SOURCE_DIR}/common)

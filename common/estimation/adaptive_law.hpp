@@ -39,8 +39,10 @@ struct AdaptiveLawParams {
   double ls_forgetting = 2.0;             // beta
   double ls_p_max = 1e12;                 // bound on ||P||_F for the forgetting term
   bool projection = false;
-  Eigen::Vector3d lower{1e5, -1e3, 1e6};  // b0, a1, a0 bounds when projecting
-  Eigen::Vector3d upper{1e7, 2e3, 1e8};
+  // Physical bounds when projecting: b0, a0 > 0 with a decade of margin around Table I,
+  // a1 for damping ratios of about 0.002 to 0.2 at these natural frequencies.
+  Eigen::Vector3d lower{2e5, 20.0, 2e6};
+  Eigen::Vector3d upper{2e7, 2e3, 2e8};
   double dead_zone = 0.0;                 // g0; 0 = off
 };
 /// Throws std::invalid_argument naming the bad value.

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "control/harmonic_feedforward.hpp"
 #include "control/linear_bs3.hpp"
 #include "control/mrc_law.hpp"
 #include "control/state_space.hpp"
@@ -81,7 +82,8 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
   const double h = 1.0 / spec.fs;
   const control::PlantParameters nominal = control::table1::kWithoutPayload;
   const double s0 = cfg.initial_estimate_scale;
-  const control::PlantParameters theta0{s0 * nominal.b0, s0 * nominal.a1, s0 * nominal.a0};
+  const control::PlantParameters theta0 =
+      cfg.initial_estimate ? *cfg.initial_estimate : control::PlantParameters{s0 * nominal.b0, s0 * nominal.a1, s0 * nominal.a0};
   estimation::Estimator est(cfg.estimator, theta0);
 
   const double wn = spec.omega_n();
@@ -98,6 +100,9 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
   const control::StateSpace wm = control::realize(control::reference_model(spec).Wm());
   const control::LinearBs3 wm_step(wm.A, wm.B, h);
   Eigen::VectorXd xm = Eigen::VectorXd::Zero(wm.order());
+  std::optional<control::HarmonicFeedforward> hff;
+  if (cfg.harmonics > 0)
+    hff.emplace(e.fr_hz, cfg.harmonics, cfg.harmonic_rate, control::reference_model(spec).Wm(), h, cfg.harmonic_first);
 
   const std::uint64_t n = static_cast<std::uint64_t>(std::llround(e.duration_s * spec.fs));
   const std::uint64_t k_change = std::isinf(tp.change_time_s)
@@ -129,7 +134,8 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
     const double y = plant.read_adc();
     const double r = triangle(t, e.amplitude_um, e.fr_hz);
     const double ym = wm.C.row(0).dot(xm);
-    const double u = law.step(r, y);
+    const double r_law = hff ? r + hff->step(y - ym) : r;
+    const double u = law.step(r_law, y);
     plant.write_dac(u);
     wm_step.step(xm, &r);
     (void)est.step(u_prev, y);

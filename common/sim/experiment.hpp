@@ -39,8 +39,12 @@ struct SimConfig {
   twin::TwinParams twin;  // mode, noise, hysteresis...; before/after/change set from the experiment
   estimation::EstimatorConfig estimator;
   double initial_estimate_scale = 1.0;  // theta_hat(0) = scale x the true no-payload values (Table I case 2)
+  std::optional<control::PlantParameters> initial_estimate;  // overrides the scale when set
   bool anti_windup = false;             // DAC limits +-(dac range x amp gain) with conditional integration
   int record_every = 1;                 // keep every n-th sample in the trace
+  int harmonics = 0;                    // adaptive harmonic feedforward (0: off, the paper's scheme)
+  double harmonic_rate = 20.0;          // its adaptation rate mu (1/s)
+  int harmonic_first = 1;               // lowest odd harmonic corrected (3 leaves the fundamental to the MRC)
 };
 /// Throws std::invalid_argument naming the bad value.
 void validate(const SimConfig& c);

@@ -96,3 +96,18 @@ TEST(Experiment, BadConfigurationIsNamed) {
   c.initial_estimate_scale = 0.0;
   EXPECT_THROW(ns::run(c), std::invalid_argument);
 }
+
+TEST(Experiment, HarmonicFeedforwardRemovesTheHysteresisError) {
+  ns::SimConfig c;
+  c.experiment = ns::preset("stationary-1");
+  c.experiment.duration_s = 4.0;
+  c.record_every = 1000;
+  const ns::SimResult paper = ns::run(c);
+  c.harmonics = 8;
+  const ns::SimResult afc = ns::run(c);
+  ASSERT_FALSE(paper.diverged);
+  ASSERT_FALSE(afc.diverged);
+  EXPECT_GT(paper.tracking.rmse_rel, 0.03);
+  EXPECT_LT(afc.tracking.rmse_rel, 0.5 * paper.tracking.rmse_rel);
+  EXPECT_LT(afc.tracking.rmse_rel, 0.01);
+}
