@@ -66,6 +66,12 @@ main_job() {
   "$mrac" design --b0 2.33e6 --a1 131 --a0 21.9e6 --json >"$OUT_DIR/design_no_payload.json"
   log "grid search of Section IV-A"
   "$mrac" design --grid | tee "$OUT_DIR/design_grid.txt" | tail -n 1
+  log "the payload-change experiment of Fig. 10 on the digital twin (paper's scheme)"
+  "$mrac" sim --experiment payload-step --plot "$OUT_DIR/payload_step"
+  "$mrac" sim --experiment payload-step --json --no-progress >"$OUT_DIR/payload_step.json"
+  log "the same with nanomrac's harmonic feedforward"
+  "$mrac" sim --experiment payload-step --harmonics 8 --no-progress | tail -n 2
+  "$mrac" sim --experiment payload-step --harmonics 8 --json --no-progress >"$OUT_DIR/payload_step_hff.json"
   log "outputs: $(cd "$OUT_DIR" && ls | tr '\n' ' ')"
 }
 

@@ -106,7 +106,13 @@ def section4():
                          ("least squares + projection", ["--law", "least-squares", "--projection"]),
                          ("a1 fixed (Gamma_a1 ~ 0), W1 400-900 Hz", ["--gamma", "5e6,1e-9,5e7", "--w1", "400:900"])]:
         table3_rows(label, extra, False)
+    for label, extra in [("harmonic feedforward (8 odd harmonics)", ["--harmonics", "8"]),
+                         ("harmonic feedforward + projection, W1 400-900 Hz", ["--harmonics", "8", "--projection", "--w1", "400:900"])]:
+        table3_rows(label, extra, False)
+    j = sim("--experiment", "payload-step", "--harmonics", "8")
     print()
+    print("Payload change with harmonic feedforward, `%s`: RMSE over the last second %s, max %s.\n" % (
+        j["_cmd"], pct(j["tracking"]["rmse_rel"]), pct(j["tracking"]["max_err_rel"])))
     print("Floor of the linear MRC on this twin: theta_hat frozen at the twin's effective values\n")
     print("| case | fixed theta_hat | RMSE | command |")
     print("|---|---|---|---|")
