@@ -169,10 +169,8 @@ void write_bode(const std::string& path, const Analysis& a, double f_hi) {
 }
 
 void write_plot(const std::string& png, const Analysis& a, const DesignInputs& in) {
-  char tmp[] = "/tmp/mrac-bode-XXXXXX";
-  const int fd = mkstemp(tmp);
-  if (fd < 0) throw std::runtime_error("cannot create a temporary file for the plot data");
-  close(fd);
+  const TempFile data("mrac-bode");
+  const std::string& tmp = data.path();
   write_bode(tmp, a, in.fs_hz / 2.0);
   std::ostringstream s;
   s << "set terminal pngcairo size 900,700 font 'Sans,10'\n"
@@ -188,13 +186,7 @@ void write_plot(const std::string& png, const Analysis& a, const DesignInputs& i
     << "plot " << gnuplot_quote(tmp) << " using 1:4 with lines lw 2 title 'T', '' using 1:7 with lines lw 2 title 'S', "
     << "'' using 1:10 with lines dt 2 title 'W_m'\n"
     << "unset multiplot\n";
-  try {
-    run_gnuplot(s.str());
-  } catch (...) {
-    std::remove(tmp);
-    throw;
-  }
-  std::remove(tmp);
+  run_gnuplot(s.str());
 }
 
 int run_grid(DesignCommand& cmd, std::ostream& out) {
@@ -275,7 +267,7 @@ void add_design_command(CLI::App& app, DesignCommand& cmd) {
 }
 
 int run_design(DesignCommand& cmd, std::ostream& out, std::ostream& err) {
-  try {
+  return guarded("mrac design", err, [&]() -> int {
     DesignInputs& in = cmd.in;
     if (!cmd.config.empty()) load_design_yaml(cmd.config, in);
     auto given = [&](const char* name) { return cmd.sub->count(name) > 0; };
@@ -305,13 +297,7 @@ int run_design(DesignCommand& cmd, std::ostream& out, std::ostream& err) {
     if (cmd.json) out << to_json(in, a).dump(2) << "\n";
     else print_summary(out, in, a);
     return 0;
-  } catch (const InputError& e) {
-    err << "mrac design: error: " << e.what() << "\n";
-    return 2;
-  } catch (const std::exception& e) {
-    err << "mrac design: failed: " << e.what() << "\n";
-    return 1;
-  }
+  });
 }
 
 }  // namespace nanomrac::cli

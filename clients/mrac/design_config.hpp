@@ -8,6 +8,7 @@
 //   design:      {fc: 1100, fm: 900, fl: 900, fs: 40000}   # Hz
 //   uncertainty: {gain_increase: 0.9, gain_decrease: 0.0, payload_change: false}
 
+#include <ostream>
 #include <stdexcept>
 #include <string>
 
@@ -38,6 +39,21 @@ struct DesignInputs {
 struct InputError : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
+
+/// Runs a subcommand body with the CLI's error regime: InputError -> "<name>: error: ..."
+/// and exit 2; any other exception -> "<name>: failed: ..." and exit 1.
+template <typename F>
+int guarded(const char* name, std::ostream& err, F&& body) {
+  try {
+    return body();
+  } catch (const InputError& e) {
+    err << name << ": error: " << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    err << name << ": failed: " << e.what() << "\n";
+    return 1;
+  }
+}
 
 /// Overlays the YAML file on `in`. Throws InputError (unreadable file, bad YAML,
 /// unknown key, non-numeric value).

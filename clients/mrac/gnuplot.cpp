@@ -17,18 +17,25 @@ std::string gnuplot_quote(const std::string& path) {
   return q + "'";
 }
 
+TempFile::TempFile(const char* stem) {
+  std::string name = std::string("/tmp/") + stem + "-XXXXXX";
+  const int fd = mkstemp(name.data());
+  if (fd < 0) throw std::runtime_error("cannot create a temporary file in /tmp");
+  close(fd);
+  path_ = name;
+}
+
+TempFile::~TempFile() { std::remove(path_.c_str()); }
+
 void run_gnuplot(const std::string& script) {
   if (std::system("command -v gnuplot >/dev/null 2>&1") != 0)
     throw std::runtime_error("gnuplot not found on PATH (Debian package gnuplot-nox); needed for --plot");
-  char name[] = "/tmp/mrac-plot-XXXXXX";
-  const int fd = mkstemp(name);
-  if (fd < 0) throw std::runtime_error("cannot create a temporary file for gnuplot");
-  close(fd);
+  const TempFile file("mrac-plot");
   {
-    std::ofstream f(name);
+    std::ofstream f(file.path());
     f << script;
   }
-  const std::string cmd = std::string("gnuplot ") + name + " 2>&1";
+  const std::string cmd = "gnuplot " + file.path() + " 2>&1";
   FILE* p = popen(cmd.c_str(), "r");
   std::string output;
   if (p) {
@@ -36,7 +43,6 @@ void run_gnuplot(const std::string& script) {
     while (std::fgets(buf, sizeof buf, p)) output += buf;
   }
   const int rc = p ? pclose(p) : -1;
-  std::remove(name);
   if (rc != 0) throw std::runtime_error("gnuplot failed: " + output);
 }
 

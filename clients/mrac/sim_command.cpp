@@ -56,10 +56,8 @@ void write_csv(const std::string& path, const sim::Trace& tr) {
 
 void write_plots(const std::string& prefix, const sim::SimResult& r, const sim::SimConfig& c) {
   // Estimates decimated to 2 kHz (Fig. 10); the response of the last two periods at full rate (Fig. 11).
-  char tmp[] = "/tmp/mrac-sim-XXXXXX";
-  const int fd = mkstemp(tmp);
-  if (fd < 0) throw std::runtime_error("cannot create a temporary file for the plot data");
-  close(fd);
+  const TempFile data("mrac-sim");
+  const std::string& tmp = data.path();
   const sim::Trace& tr = r.trace;
   {
     std::ofstream f(tmp);
@@ -99,13 +97,7 @@ void write_plots(const std::string& prefix, const sim::SimResult& r, const sim::
     << "set ylabel 'position (um)'\nplot " << gnuplot_quote(tmp) << " using 1:5 with lines dt 3 title 'r', '' using 1:6 with lines lw 1.5 title 'y_m', '' using 1:7 with lines lw 1.5 title 'y_p'\n"
     << "set ylabel 'e = y_p - y_m (um)'\nset xlabel 'time (s)'\nplot " << gnuplot_quote(tmp)
     << " using 1:8 with lines lw 1.5 title 'e'\nunset multiplot\n";
-  try {
-    run_gnuplot(s.str());
-  } catch (...) {
-    std::remove(tmp);
-    throw;
-  }
-  std::remove(tmp);
+  run_gnuplot(s.str());
 }
 
 }  // namespace
@@ -141,7 +133,7 @@ void add_sim_command(CLI::App& app, SimCommand& c) {
 }
 
 int run_sim(SimCommand& c, std::ostream& out, std::ostream& err) {
-  try {
+  return guarded("mrac sim", err, [&]() -> int {
     sim::SimConfig cfg;
     try {
       cfg.experiment = sim::preset(c.experiment);
@@ -247,13 +239,7 @@ int run_sim(SimCommand& c, std::ostream& out, std::ostream& err) {
           << r.saturated_samples << "\n";
     }
     return 0;
-  } catch (const InputError& e) {
-    err << "mrac sim: error: " << e.what() << "\n";
-    return 2;
-  } catch (const std::exception& e) {
-    err << "mrac sim: failed: " << e.what() << "\n";
-    return 1;
-  }
+  });
 }
 
 }  // namespace nanomrac::cli

@@ -24,6 +24,20 @@ std::array<double, NA + NB - 1> mul(const std::array<double, NA>& a, const std::
   return c;
 }
 
+// Rp(s_bar) = s (s^2 + sqrt2 wc s + wc^2)^2 (s^2 + a1 s + a0), monic, in s_bar = s / wn.
+std::array<double, kPlantOrder + 1> rp_bar(const PlantParameters& p, double omega_c, double wn) noexcept {
+  const double wc = omega_c / wn;
+  const std::array<double, 3> filt{wc * wc, std::numbers::sqrt2 * wc, 1.0};
+  const std::array<double, 3> stage{p.a0 / (wn * wn), p.a1 / wn, 1.0};
+  const std::array<double, 2> integ{0.0, 1.0};
+  return mul(mul(mul(integ, filt), filt), stage);
+}
+
+// kp / wn^7 = b0 wc^4 / wn^7.
+double kp_bar(const PlantParameters& p, double omega_c, double wn) noexcept {
+  return p.b0 * std::pow(omega_c / wn, 4) / std::pow(wn, 3);
+}
+
 std::string fmt(double v) {
   char buf[64];
   std::snprintf(buf, sizeof buf, "%.6g", v);
@@ -122,13 +136,8 @@ MapStatus SylvesterMapper::map(const PlantParameters& p, ThetaC& out, MapInfo* i
   if (!std::isfinite(p.b0) || !std::isfinite(p.a1) || !std::isfinite(p.a0)) return MapStatus::kNonFiniteInput;
   if (p.b0 == 0.0) return MapStatus::kZeroGain;
   const double wn = omega_n_;
-  const double wc = spec_.omega_c / wn;
-  // Rp_bar = s (s^2 + sqrt2 wc s + wc^2)^2 (s^2 + a1 s + a0), all in s_bar.
-  const std::array<double, 3> filt{wc * wc, std::numbers::sqrt2 * wc, 1.0};
-  const std::array<double, 3> stage{p.a0 / (wn * wn), p.a1 / wn, 1.0};
-  const std::array<double, 2> integ{0.0, 1.0};
-  const std::array<double, kPlantOrder + 1> rp = mul(mul(mul(integ, filt), filt), stage);
-  const double kp_bar = p.b0 * std::pow(wc, 4) / std::pow(wn, 3);  // b0 wc^4 / wn^7, wc scaled
+  const std::array<double, kPlantOrder + 1> rp = rp_bar(p, spec_.omega_c, wn);
+  const double kpb = kp_bar(p, spec_.omega_c, wn);
 
   // Columns 0..5: s^j Rp (theta1_bar_j); 6..11: unit vectors (kp theta2_bar_j);
   // 12: Lambda (kp theta3). Rows: coefficients of s^0..s^12.
@@ -149,9 +158,9 @@ MapStatus SylvesterMapper::map(const PlantParameters& p, ThetaC& out, MapInfo* i
 
   ScaledTheta s;
   s.theta1_bar = x_.segment<kThetaSize>(0);
-  s.theta2_bar = x_.segment<kThetaSize>(kThetaSize) / kp_bar;
-  s.theta3 = x_[2 * kThetaSize] / kp_bar;
-  s.c0 = km_bar_ / kp_bar;
+  s.theta2_bar = x_.segment<kThetaSize>(kThetaSize) / kpb;
+  s.theta3 = x_[2 * kThetaSize] / kpb;
+  s.c0 = km_bar_ / kpb;
   out = from_scaled(s, wn);
   if (info) {
     info->rcond = rc;
@@ -196,53 +205,20 @@ const char* to_string(ThetaCheck c) noexcept {
   return "unknown";
 }
 
-ThetaCheck check_theta_c(const PlantParameters& p, const DesignSpec& spec, double wn, const ThetaC& theta,
-                         double tolerance) noexcept {
+ThetaCheck SylvesterMapper::check(const PlantParameters& p, const ThetaC& theta, double tolerance) const noexcept {
   if (!theta.finite() || !std::isfinite(p.b0) || !std::isfinite(p.a1) || !std::isfinite(p.a0))
     return ThetaCheck::kNonFinite;
   if (!(p.b0 > 0.0)) return ThetaCheck::kWrongGainSign;
-  const double wc = spec.omega_c / wn;
-  const std::array<double, 3> filt{wc * wc, std::numbers::sqrt2 * wc, 1.0};
-  const std::array<double, 3> stage{p.a0 / (wn * wn), p.a1 / wn, 1.0};
-  const std::array<double, 2> integ{0.0, 1.0};
-  const std::array<double, kPlantOrder + 1> rp = mul(mul(mul(integ, filt), filt), stage);
-  const double kp_bar = p.b0 * std::pow(wc, 4) / std::pow(wn, 3);
+  const double wn = omega_n_;
+  const std::array<double, kPlantOrder + 1> rp = rp_bar(p, spec_.omega_c, wn);
+  const double kpb = kp_bar(p, spec_.omega_c, wn);
   const ScaledTheta s = to_scaled(theta, wn);
-  // Lambda_bar and Rm_bar of the spec (Butterworth, unit-radius polynomials scaled).
-  std::array<double, kThetaSize + 1> lam{};
-  std::array<double, kPlantOrder + 1> rm{};
-  {
-    // Built from closed-form Butterworth roots without allocation: multiply the
-    // quadratic factors s^2 + 2 sin(phi_k) r s + r^2 (and s + r for odd order).
-    auto build = [](int n, double r, double* out) {
-      out[0] = 1.0;
-      int deg = 0;
-      auto mul_into = [&](const double* f, int df) {
-        double tmp[kPlantOrder + 2] = {};
-        for (int i = 0; i <= deg; ++i)
-          for (int j = 0; j <= df; ++j) tmp[i + j] += out[i] * f[j];
-        deg += df;
-        for (int i = 0; i <= deg; ++i) out[i] = tmp[i];
-      };
-      for (int k = 0; k < n / 2; ++k) {
-        const double phi = (2.0 * k + 1.0) * std::numbers::pi / (2.0 * n);
-        const double q[3] = {r * r, 2.0 * std::sin(phi) * r, 1.0};
-        mul_into(q, 2);
-      }
-      if (n % 2 == 1) {
-        const double l[2] = {r, 1.0};
-        mul_into(l, 1);
-      }
-    };
-    build(kThetaSize, spec.omega_l / wn, lam.data());
-    build(kPlantOrder, spec.omega_m / wn, rm.data());
-  }
   std::array<double, kThetaSize + 1> cden{};
-  for (int k = 0; k <= kThetaSize; ++k) cden[k] = lam[k] - (k < kThetaSize ? s.theta1_bar[k] : 0.0);
+  for (int k = 0; k <= kThetaSize; ++k) cden[k] = lambda_bar_[k] - (k < kThetaSize ? s.theta1_bar[k] : 0.0);
   std::array<double, kSylvesterSize + 1> charp = mul(cden, rp);
   for (int k = 0; k <= kThetaSize; ++k)
-    charp[k] -= kp_bar * ((k < kThetaSize ? s.theta2_bar[k] : 0.0) + s.theta3 * lam[k]);
-  const std::array<double, kSylvesterSize + 1> want = mul(lam, rm);
+    charp[k] -= kpb * ((k < kThetaSize ? s.theta2_bar[k] : 0.0) + s.theta3 * lambda_bar_[k]);
+  const std::array<double, kSylvesterSize + 1> want = mul(lambda_bar_, rm_bar_);
   double scale = 0.0, err = 0.0;
   for (int k = 0; k <= kSylvesterSize; ++k) {
     scale = std::max(scale, std::abs(want[k]));

@@ -79,6 +79,13 @@ ReferenceModel reference_model(const DesignSpec& spec);
 enum class MapStatus { kOk, kNonFiniteInput, kZeroGain, kSingular, kNonFiniteResult };
 const char* to_string(MapStatus s) noexcept;
 
+/// Routh–Hurwitz test: true when every root of c[0] + c[1] s + ... + c[n] s^n has a
+/// negative real part (n <= 20). RT-safe (fixed arrays, no allocation).
+[[nodiscard]] bool hurwitz(const double* c, int n) noexcept;
+
+enum class ThetaCheck { kOk, kNonFinite, kWrongGainSign, kResidual, kUnstable };
+const char* to_string(ThetaCheck c) noexcept;
+
 /// Diagnostics of one Sylvester solve (scaled system).
 struct MapInfo {
   double residual = 0.0;  // ||M x - p||_inf / ||p||_inf
@@ -95,6 +102,14 @@ class SylvesterMapper {
   explicit SylvesterMapper(const DesignSpec& spec);  // validates spec (throws)
 
   [[nodiscard]] MapStatus map(const PlantParameters& p, ThetaC& out, MapInfo* info = nullptr) noexcept;
+
+  /// The check applied to every theta_c before it may reach the law: finite, kp > 0 (the
+  /// sign of the high-frequency gain is known), and the nominal loop of theta_c on the
+  /// plant estimate p stable, i.e. the degree-13 factor
+  ///   (Lambda - theta1^T alpha) Rp - kp (theta2^T alpha + theta3 Lambda)
+  /// of the closed-loop characteristic polynomial Hurwitz (Routh, in s_bar) and equal to
+  /// Lambda Rm within `tolerance` (relative, coefficient-wise). RT-safe.
+  [[nodiscard]] ThetaCheck check(const PlantParameters& p, const ThetaC& theta, double tolerance = 1e-6) const noexcept;
   [[nodiscard]] const DesignSpec& spec() const noexcept { return spec_; }
   [[nodiscard]] double omega_n() const noexcept { return omega_n_; }
   /// The scaled Sylvester matrix and right-hand side of the last map() call.
@@ -112,22 +127,6 @@ class SylvesterMapper {
   Vector x_;
   Eigen::PartialPivLU<Matrix> lu_;
 };
-
-/// Routh–Hurwitz test: true when every root of c[0] + c[1] s + ... + c[n] s^n has a
-/// negative real part (n <= 20). RT-safe (fixed arrays, no allocation).
-[[nodiscard]] bool hurwitz(const double* c, int n) noexcept;
-
-enum class ThetaCheck { kOk, kNonFinite, kWrongGainSign, kResidual, kUnstable };
-const char* to_string(ThetaCheck c) noexcept;
-
-/// The check applied to every theta_c before it may reach the law: finite, kp > 0 (the
-/// sign of the high-frequency gain is known), and the nominal loop of theta_c on the
-/// plant estimate stable, i.e. the degree-13 factor
-///   (Lambda - theta1^T alpha) Rp - kp (theta2^T alpha + theta3 Lambda)
-/// of the closed-loop characteristic polynomial Hurwitz (Routh, in s_bar) and equal to
-/// Lambda Rm within `tolerance` (relative, coefficient-wise). RT-safe.
-[[nodiscard]] ThetaCheck check_theta_c(const PlantParameters& plant, const DesignSpec& spec, double omega_n,
-                                       const ThetaC& theta, double tolerance = 1e-6) noexcept;
 
 /// A full design with diagnostics (configure time).
 struct MrcDesign {

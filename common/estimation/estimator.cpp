@@ -18,8 +18,7 @@ Estimator::Estimator(const EstimatorConfig& c, const control::PlantParameters& t
     : cfg_((validate(c), c)),
       reg_filter_(prefilter_tf(c.prefilter, c.spec.omega_n()), c.spec.omega_c, c.spec.fs),
       law_(c.law, 1.0 / c.spec.fs, Eigen::Vector3d(theta0.b0, theta0.a1, theta0.a0)),
-      mapper_(c.spec),
-      omega_n_(mapper_.omega_n()) {
+      mapper_(c.spec) {
   const StepResult r = try_map(theta0, good_);
   if (!r.accepted)
     throw std::invalid_argument(std::string("initial estimate gives no usable theta_c: ") +
@@ -34,7 +33,7 @@ Estimator::StepResult Estimator::try_map(const control::PlantParameters& p, cont
     r.check = control::ThetaCheck::kNonFinite;
     return r;
   }
-  r.check = control::check_theta_c(p, cfg_.spec, omega_n_, out, cfg_.check_tolerance);
+  r.check = mapper_.check(p, out, cfg_.check_tolerance);
   r.accepted = r.check == control::ThetaCheck::kOk;
   return r;
 }

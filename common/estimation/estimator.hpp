@@ -1,7 +1,7 @@
 #pragma once
 // The indirect MRAC's estimator (Fig. 8 + the mapping theta_p -> theta_c):
 // samples -> regressor filters -> adaptive law -> every N samples the Sylvester mapping,
-// checked (finite, b0 > 0, nominal loop stable and solving eq. 7: control::check_theta_c)
+// checked (finite, b0 > 0, nominal loop stable and solving eq. 7: SylvesterMapper::check)
 // before it may replace the last good theta_c. Refusals are counted; the last good
 // theta_c stays in force.
 // RT contract: step() never allocates, locks or throws (tested).
@@ -60,7 +60,6 @@ class Estimator {
   RegressorFilter reg_filter_;
   AdaptiveLaw law_;
   control::SylvesterMapper mapper_;
-  double omega_n_;
   Regression reg_;
   control::ThetaC good_;
   control::ThetaC candidate_;

@@ -94,15 +94,16 @@ TEST(ThetaCheck, AcceptsTheDesignAndRefusesBadOnes) {
   const nc::DesignSpec spec = nc::DesignSpec::paper();
   const nc::PlantParameters p = nc::table1::kWithPayload;
   const nc::MrcDesign d = nc::design_mrc(p, spec);
-  EXPECT_EQ(nc::check_theta_c(p, spec, d.omega_n, d.theta), nc::ThetaCheck::kOk);
+  const nc::SylvesterMapper mapper(spec);
+  EXPECT_EQ(mapper.check(p, d.theta), nc::ThetaCheck::kOk);
   nc::ThetaC nan = d.theta;
   nan.theta2[3] = NAN;
-  EXPECT_EQ(nc::check_theta_c(p, spec, d.omega_n, nan), nc::ThetaCheck::kNonFinite);
-  EXPECT_EQ(nc::check_theta_c({-p.b0, p.a1, p.a0}, spec, d.omega_n, d.theta), nc::ThetaCheck::kWrongGainSign);
+  EXPECT_EQ(mapper.check(p, nan), nc::ThetaCheck::kNonFinite);
+  EXPECT_EQ(mapper.check({-p.b0, p.a1, p.a0}, d.theta), nc::ThetaCheck::kWrongGainSign);
   // theta_c of one plant checked against another: no longer Lambda Rm; here unstable.
-  const nc::ThetaCheck other = nc::check_theta_c({5.0e6, 20.0, 60e6}, spec, d.omega_n, d.theta);
+  const nc::ThetaCheck other = mapper.check({5.0e6, 20.0, 60e6}, d.theta);
   EXPECT_NE(other, nc::ThetaCheck::kOk);
   nc::ThetaC off = d.theta;
   off.theta1[0] *= 1.001;
-  EXPECT_NE(nc::check_theta_c(p, spec, d.omega_n, off), nc::ThetaCheck::kOk);
+  EXPECT_NE(mapper.check(p, off), nc::ThetaCheck::kOk);
 }
