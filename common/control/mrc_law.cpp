@@ -51,9 +51,12 @@ void MrcLaw::derivative(const MrcState& x, double r, double y, MrcState& dx) con
 
 double MrcLaw::step(double r, double y) noexcept {
   bs3_.step([&](double, const MrcState& x, MrcState& dx) noexcept { derivative(x, r, y, dx); }, 0.0, h_, x_);
-  double& ud = x_[kMrcStates - 1];
-  ud = std::min(hi_, std::max(lo_, ud));
-  return ud;
+  if (anti_windup_) x_[kMrcStates - 1] = std::min(hi_, std::max(lo_, x_[kMrcStates - 1]));
+  return output();
+}
+
+double MrcLaw::output() const noexcept {
+  return std::min(hi_, std::max(lo_, x_[kMrcStates - 1]));
 }
 
 }  // namespace nanomrac::control

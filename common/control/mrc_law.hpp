@@ -57,10 +57,11 @@ class MrcLaw {
   /// The law's u (V/s, the integrator input) at state x.
   [[nodiscard]] double u(const MrcState& x, double r, double y) const noexcept;
 
-  /// DAC limits on u_dac (V). With anti-windup (the paper's future work) the integrator
-  /// stops integrating, and the u filter bank sees u = 0, while u_dac sits at a limit and
-  /// u pushes outward (conditional integration: the bank sees the input the plant got).
-  /// Without it u_dac is only clamped. Default: no limits.
+  /// DAC limits on u_dac (V): the value step() returns is always clamped to them, as the
+  /// DAC would. Without anti-windup the integrator state runs on past the limit (the
+  /// paper's law, which winds up); with anti-windup (the paper's future work) it stops at
+  /// the limit while u pushes outward, and the u filter bank then sees u = 0, the input
+  /// the plant actually got (conditional integration). Default: no limits.
   void set_output_limits(double lo, double hi, bool anti_windup) noexcept {
     lo_ = lo;
     hi_ = hi;
@@ -68,7 +69,8 @@ class MrcLaw {
   }
   [[nodiscard]] bool at_limit() const noexcept { return x_[kMrcStates - 1] <= lo_ || x_[kMrcStates - 1] >= hi_; }
 
-  [[nodiscard]] double output() const noexcept { return x_[kMrcStates - 1]; }
+  /// The DAC value (clamped integrator state).
+  [[nodiscard]] double output() const noexcept;
   [[nodiscard]] const MrcState& state() const noexcept { return x_; }
   void set_state(const MrcState& x) noexcept { x_ = x; }
   void reset() noexcept { x_.setZero(); }

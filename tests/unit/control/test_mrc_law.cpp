@@ -40,6 +40,11 @@ struct Fixture {
   nc::StateSpace wm = nc::realize(nc::reference_model(spec).Wm());
 };
 
+template <typename F>
+void rkp_step(nc::Bs3<Eigen::VectorXd>& rk, F& f, double h, Eigen::VectorXd& x) {
+  rk.step(f, 0.0, h, x);
+}
+
 }  // namespace
 
 TEST(MrcLaw, JointContinuousLoopTracksReferenceModelToRoundOff) {
@@ -137,4 +142,34 @@ TEST(MrcLaw, RejectsBadConstruction) {
   Fixture fx;
   EXPECT_THROW(nc::MrcLaw(fx.filter, 0.0, &fx.theta), std::invalid_argument);
   EXPECT_THROW(nc::MrcLaw(fx.filter, fx.h, nullptr), std::invalid_argument);
+}
+
+TEST(MrcLaw, AntiWindupRecoversFromDacSaturation) {
+  // A 20 um step needs ~190 V from a stage with b0/a0 = 0.106 um/V; the DAC stops at
+  // 100 V. After 0.2 s at the limit the reference drops to 5 um: the paper's law has
+  // wound its integrator up and stays saturated for a third of a second; with
+  // conditional integration it leaves the limit at once.
+  Fixture fx;
+  auto recovery = [&](bool anti_windup) {
+    nc::MrcLaw law(fx.filter, fx.h, &fx.theta);
+    law.set_output_limits(-100.0, 100.0, anti_windup);
+    const int np = fx.stage.order();
+    Eigen::VectorXd xp = Eigen::VectorXd::Zero(np);
+    nc::Bs3<Eigen::VectorXd> rk(xp);
+    double u_dac = 0.0;
+    auto fp = [&](double, const Eigen::VectorXd& s, Eigen::VectorXd& ds) { ds = fx.stage.A * s + fx.stage.B.col(0) * u_dac; };
+    int settled = -1;
+    for (int k = 0; k < 40000; ++k) {
+      const double r = k < 8000 ? 20.0 : 5.0;
+      const double y = (fx.stage.C * xp)(0);
+      u_dac = law.step(r, y);
+      EXPECT_LE(std::abs(u_dac), 100.0);
+      for (int j = 0; j < 4; ++j) rkp_step(rk, fp, fx.h / 4, xp);
+      if (k >= 8000 && std::abs(y - 5.0) > 0.05) settled = k - 8000;
+    }
+    return settled * fx.h;
+  };
+  const double without = recovery(false), with = recovery(true);
+  EXPECT_GT(without, 0.2);
+  EXPECT_LT(with, 0.01);
 }
