@@ -1,0 +1,72 @@
+#include "rt/rt_bootstrap.hpp"
+
+#include <cerrno>
+#include <cstring>
+#include <pthread.h>
+#include <sched.h>
+#include <stdexcept>
+#include <sys/mman.h>
+#include <sys/prctl.h>
+#include <time.h>
+
+namespace nanomrac::rt {
+
+RtReport apply(const RtOptions& o) {
+  RtReport r;
+  auto why = [](const char* what) { return std::string(what) + ": " + std::strerror(errno); };
+  if (o.lock_memory) {
+    if (mlockall(MCL_CURRENT | MCL_FUTURE) == 0) r.memory_locked = true;
+    else r.warnings.push_back(why("mlockall"));
+  }
+  if (o.cpu >= 0) {
+    cpu_set_t set;
+    CPU_ZERO(&set);
+    CPU_SET(o.cpu, &set);
+    const int rc = pthread_setaffinity_np(pthread_self(), sizeof set, &set);
+    if (rc == 0) r.affinity_set = true;
+    else r.warnings.push_back(std::string("CPU affinity ") + std::to_string(o.cpu) + ": " + std::strerror(rc));
+  }
+  if (o.priority > 0) {
+    sched_param sp{};
+    sp.sched_priority = o.priority;
+    const int rc = pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp);
+    if (rc == 0) r.fifo = true;
+    else r.warnings.push_back(std::string("SCHED_FIFO priority ") + std::to_string(o.priority) + ": " + std::strerror(rc));
+  }
+  if (prctl(PR_SET_TIMERSLACK, o.timer_slack_ns, 0, 0, 0) == 0) r.slack_set = true;
+  else r.warnings.push_back(why("PR_SET_TIMERSLACK"));
+  return r;
+}
+
+std::int64_t PeriodicClock::now_ns() noexcept {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return static_cast<std::int64_t>(ts.tv_sec) * 1000000000LL + ts.tv_nsec;
+}
+
+PeriodicClock::PeriodicClock(std::int64_t period_ns, std::int64_t spin_ns) : period_(period_ns), spin_(spin_ns) {
+  if (period_ns <= 0) throw std::invalid_argument("PeriodicClock: period must be > 0 ns");
+  if (spin_ns < 0 || spin_ns >= period_ns) throw std::invalid_argument("PeriodicClock: spin must be in [0, period)");
+}
+
+void PeriodicClock::start() noexcept { next_ = now_ns() + period_; }
+
+std::int64_t PeriodicClock::wait() noexcept {
+  const std::int64_t wake = next_ - spin_;
+  timespec ts{static_cast<time_t>(wake / 1000000000LL), static_cast<long>(wake % 1000000000LL)};
+  while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
+  }
+  std::int64_t now = now_ns();
+  while (now < next_) now = now_ns();  // spin the last spin_ ns
+  const std::int64_t late = now - next_;
+  ++ticks_;
+  next_ += period_;
+  if (now >= next_) {  // woke more than a period late: skip the missed deadlines
+    const std::int64_t missed = (now - next_) / period_ + 1;
+    overruns_ += static_cast<std::uint64_t>(missed);
+    next_ += missed * period_;
+  }
+  return late;
+}
+
+}  // namespace nanomrac::rt

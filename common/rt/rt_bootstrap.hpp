@@ -1,0 +1,58 @@
+#pragma once
+// The one place where a thread becomes real-time (ros2_control's node does the same):
+// mlockall, CPU affinity, SCHED_FIFO, timer slack, and an absolute-deadline periodic
+// clock with an optional spin before each deadline and overrun counting.
+//
+// Missed-period policy: when a tick wakes more than one period late, the missed periods
+// are skipped (the next deadline is the first one still in the future) and counted as
+// overruns; the loop never tries to catch up with a burst of ticks.
+//
+// configure time: apply() (may fail: the report says what was granted, with reasons).
+// RT-safe: PeriodicClock::wait() (clock_nanosleep + a bounded spin; no allocation).
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace nanomrac::rt {
+
+struct RtOptions {
+  bool lock_memory = true;
+  int cpu = -1;                  // pin to this CPU (-1: leave)
+  int priority = 80;             // SCHED_FIFO priority (0: leave the scheduler alone)
+  unsigned long timer_slack_ns = 1;
+  double spin_us = 0.0;          // busy-wait this long before each deadline
+};
+
+struct RtReport {
+  bool memory_locked = false;
+  bool affinity_set = false;
+  bool fifo = false;
+  bool slack_set = false;
+  std::vector<std::string> warnings;  // what was not granted, and why
+};
+
+/// Applies the options to the calling thread (and the process, for mlockall).
+RtReport apply(const RtOptions& o);
+
+class PeriodicClock {
+ public:
+  /// period_ns > 0; spin_ns >= 0.
+  PeriodicClock(std::int64_t period_ns, std::int64_t spin_ns = 0);
+
+  /// Sets the first deadline one period from now.
+  void start() noexcept;
+  /// Sleeps until the next deadline; returns how late it woke (ns, >= 0).
+  std::int64_t wait() noexcept;
+
+  [[nodiscard]] std::uint64_t ticks() const noexcept { return ticks_; }
+  [[nodiscard]] std::uint64_t overruns() const noexcept { return overruns_; }
+  [[nodiscard]] std::int64_t period_ns() const noexcept { return period_; }
+  static std::int64_t now_ns() noexcept;
+
+ private:
+  std::int64_t period_, spin_, next_ = 0;
+  std::uint64_t ticks_ = 0, overruns_ = 0;
+};
+
+}  // namespace nanomrac::rt
