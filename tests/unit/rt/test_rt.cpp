@@ -148,7 +148,7 @@ TEST(RtBootstrap, ReportsWhatWasGranted) {
       EXPECT_FALSE(r.warnings.empty());
     }
     EXPECT_TRUE(r.slack_set);
-    EXPECT_EQ(prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0), 1);
+    EXPECT_LE(prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0), 1);  // the kernel reports 0 for RT threads
   });
   t.join();
 }
