@@ -43,6 +43,7 @@ if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   add_compile_options(-Wno-maybe-uninitialized -Wno-array-bounds)
 endif()
 
+add_subdirectory(idl)
 add_subdirectory(common)
 add_subdirectory(clients)
 add_subdirectory(services)

@@ -1,0 +1,140 @@
+#pragma once
+// DDS entities as objects with a lifecycle (Fast DDS 2.9): a Participant owns the
+// DomainParticipant, its registered types and topics; Writer<T> and Reader<T> own one
+// DataWriter / DataReader created from a named QoS profile of deploy/dds/profiles.xml.
+// Constructors fail loudly (std::runtime_error naming the entity); destructors tear
+// down in order. Never used on an RT thread.
+
+#include <chrono>
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <thread>
+
+#include <fastdds/dds/domain/DomainParticipant.hpp>
+#include <fastdds/dds/publisher/DataWriter.hpp>
+#include <fastdds/dds/publisher/Publisher.hpp>
+#include <fastdds/dds/subscriber/DataReader.hpp>
+#include <fastdds/dds/subscriber/SampleInfo.hpp>
+#include <fastdds/dds/subscriber/Subscriber.hpp>
+#include <fastdds/dds/topic/Topic.hpp>
+#include <fastdds/dds/topic/TypeSupport.hpp>
+
+namespace nanomrac::dds {
+
+namespace fdds = eprosima::fastdds::dds;
+
+/// The domain id: `configured` when >= 0, else $NANOMRAC_DOMAIN, else 0. Throws
+/// std::invalid_argument unless it is in [0, 232].
+int domain_id(int configured = -1);
+
+/// Path of the QoS profiles: $NANOMRAC_DDS_PROFILES, else the repository's
+/// deploy/dds/profiles.xml (compiled-in source path).
+std::string default_profiles_path();
+
+/// Loads a profiles file once per process; throws naming the path when it fails.
+void load_profiles(const std::string& path = default_profiles_path());
+
+class Participant {
+ public:
+  Participant(int domain, const std::string& name);
+  ~Participant();
+  Participant(const Participant&) = delete;
+  Participant& operator=(const Participant&) = delete;
+
+  [[nodiscard]] fdds::DomainParticipant* get() const { return p_; }
+  [[nodiscard]] int domain() const { return domain_; }
+  /// Registers the type (once) and returns the topic of that name (created once).
+  fdds::Topic* topic(const std::string& name, fdds::TypeSupport type);
+  fdds::Publisher* publisher();
+  fdds::Subscriber* subscriber();
+
+ private:
+  int domain_;
+  fdds::DomainParticipant* p_ = nullptr;
+  fdds::Publisher* pub_ = nullptr;
+  fdds::Subscriber* sub_ = nullptr;
+  std::map<std::string, fdds::Topic*> topics_;
+};
+
+/// PubSub is the fastddsgen PubSubType of T.
+template <typename T, typename PubSub>
+class Writer {
+ public:
+  Writer(Participant& p, const std::string& topic, const std::string& profile) : p_(p) {
+    fdds::Topic* t = p.topic(topic, fdds::TypeSupport(new PubSub()));
+    w_ = p.publisher()->create_datawriter_with_profile(t, profile);
+    if (!w_) throw std::runtime_error("DDS: cannot create a writer on '" + topic + "' with QoS profile '" + profile + "'");
+  }
+  ~Writer() { p_.publisher()->delete_datawriter(w_); }
+  Writer(const Writer&) = delete;
+  Writer& operator=(const Writer&) = delete;
+
+  /// False when Fast DDS refuses the sample (the caller counts it).
+  bool write(const T& v) { return w_->write(const_cast<T*>(&v)); }
+  [[nodiscard]] int matched() const {
+    fdds::PublicationMatchedStatus s;
+    w_->get_publication_matched_status(s);
+    return s.current_count;
+  }
+  /// Waits until at least n readers matched (a writer can match before its reader).
+  bool wait_matched(int n, std::chrono::milliseconds timeout) const;
+  [[nodiscard]] fdds::DataWriter* get() const { return w_; }
+
+ private:
+  Participant& p_;
+  fdds::DataWriter* w_ = nullptr;
+};
+
+template <typename T, typename PubSub>
+class Reader {
+ public:
+  Reader(Participant& p, const std::string& topic, const std::string& profile) : p_(p) {
+    fdds::Topic* t = p.topic(topic, fdds::TypeSupport(new PubSub()));
+    r_ = p.subscriber()->create_datareader_with_profile(t, profile);
+    if (!r_) throw std::runtime_error("DDS: cannot create a reader on '" + topic + "' with QoS profile '" + profile + "'");
+  }
+  ~Reader() { p_.subscriber()->delete_datareader(r_); }
+  Reader(const Reader&) = delete;
+  Reader& operator=(const Reader&) = delete;
+
+  /// Takes the next valid sample if there is one (non-blocking).
+  bool take(T& out) {
+    fdds::SampleInfo info;
+    while (r_->take_next_sample(&out, &info) == ReturnCode_t::RETCODE_OK)
+      if (info.valid_data) return true;
+    return false;
+  }
+  /// Waits up to `timeout` for a sample and takes it.
+  bool take(T& out, std::chrono::microseconds timeout) {
+    if (take(out)) return true;
+    const auto us = timeout.count();
+    const eprosima::fastrtps::Duration_t d(static_cast<std::int32_t>(us / 1000000),
+                                            static_cast<std::uint32_t>((us % 1000000) * 1000));
+    return r_->wait_for_unread_message(d) && take(out);
+  }
+  [[nodiscard]] int matched() const {
+    fdds::SubscriptionMatchedStatus s;
+    r_->get_subscription_matched_status(s);
+    return s.current_count;
+  }
+  [[nodiscard]] fdds::DataReader* get() const { return r_; }
+
+ private:
+  Participant& p_;
+  fdds::DataReader* r_ = nullptr;
+};
+
+template <typename T, typename PubSub>
+bool Writer<T, PubSub>::wait_matched(int n, std::chrono::milliseconds timeout) const {
+  const auto end = std::chrono::steady_clock::now() + timeout;
+  while (matched() < n) {
+    if (std::chrono::steady_clock::now() > end) return false;
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  return true;
+}
+
+}  // namespace nanomrac::dds
