@@ -1,1 +1,13 @@
-# The services (loop, estimator, plant, gateway, recorder) land here, one folder each.
+# The services: one folder, one executable each. They use common/ unchanged.
+add_library(nanomrac_service_common INTERFACE)
+target_include_directories(nanomrac_service_common INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/common)
+target_link_libraries(nanomrac_service_common INTERFACE nanomrac::config nanomrac::dds spdlog::spdlog CLI11::CLI11)
+
+add_executable(mrac-plant plant/main.cpp)
+target_link_libraries(mrac-plant PRIVATE nanomrac_service_common)
+
+add_executable(mrac-estimator estimator/main.cpp)
+target_link_libraries(mrac-estimator PRIVATE nanomrac_service_common)
+
+add_executable(mrac-loop loop/main.cpp loop/daq.cpp loop/loop.cpp)
+target_link_libraries(mrac-loop PRIVATE nanomrac_service_common)

@@ -14,6 +14,7 @@
 #include "design_config.hpp"
 #include "gnuplot.hpp"
 #include "control/harmonic_feedforward.hpp"
+#include "config/service_config.hpp"
 #include "sim/experiment.hpp"
 #include "terminal.hpp"
 
@@ -130,42 +131,57 @@ void add_sim_command(CLI::App& app, SimCommand& c) {
   s->add_option("--harmonic-rate", c.harmonic_rate, "its adaptation rate (1/s)")->capture_default_str();
   s->add_option("--harmonic-first", c.harmonic_first, "lowest odd harmonic it corrects (1 includes the fundamental)")->capture_default_str();
   s->add_flag("--no-progress", c.no_progress, "no progress bar");
+  s->add_option("--config", c.config, "the services' YAML: the same experiment as a distributed run (flags override it)");
+  s->add_option("--theta-delay", c.theta_delay, "D: theta_c mapped at sample k applies from k + D (the services' valid_from)")->capture_default_str();
+  s->add_option("--change-time", c.change_time, "payload change time (s); default: the preset's");
 }
 
 int run_sim(SimCommand& c, std::ostream& out, std::ostream& err) {
   return guarded("mrac sim", err, [&]() -> int {
     sim::SimConfig cfg;
     try {
-      cfg.experiment = sim::preset(c.experiment);
-      if (c.plant == "ideal") cfg.twin.mode = twin::TwinParams::Mode::kIdeal;
-      else if (c.plant == "twin") cfg.twin.mode = twin::TwinParams::Mode::kTwin;
-      else throw std::invalid_argument("--plant = '" + c.plant + "' is unknown (allowed: ideal, twin)");
+      if (!c.config.empty()) {
+        cfg = config::load_service_config(c.config).sim;
+        if (c.sub->count("--experiment")) cfg.experiment = sim::preset(c.experiment);
+      } else {
+        cfg.experiment = sim::preset(c.experiment);
+        cfg.theta_delay = 1;
+      }
+      if (c.sub->count("--theta-delay")) cfg.theta_delay = c.theta_delay;
+      if (c.sub->count("--change-time")) cfg.experiment.change_time_s = c.change_time;
+      const bool from_file = !c.config.empty();
+      auto given = [&](const char* flag) { return !from_file || c.sub->count(flag) > 0; };
+      if (given("--plant")) {
+        if (c.plant == "ideal") cfg.twin.mode = twin::TwinParams::Mode::kIdeal;
+        else if (c.plant == "twin") cfg.twin.mode = twin::TwinParams::Mode::kTwin;
+        else throw std::invalid_argument("--plant = '" + c.plant + "' is unknown (allowed: ideal, twin)");
+      }
       if (c.sub->count("--duration")) cfg.experiment.duration_s = c.duration;
       if (c.sub->count("--amplitude")) cfg.experiment.amplitude_um = c.amplitude;
-      cfg.twin.seed = c.seed;
-      cfg.initial_estimate_scale = c.initial_scale;
+      if (given("--seed")) cfg.twin.seed = c.seed;
+      if (given("--initial-estimate-scale")) cfg.initial_estimate_scale = c.initial_scale;
       if (!c.initial_estimate.empty()) {
         const Eigen::Vector3d v = parse_gamma(c.initial_estimate, "--initial-estimate");
         cfg.initial_estimate = control::PlantParameters{v[0], v[1], v[2]};
       }
-      cfg.anti_windup = c.anti_windup;
+      if (given("--anti-windup")) cfg.anti_windup = c.anti_windup;
       cfg.harmonics = c.harmonics;
       cfg.harmonic_rate = c.harmonic_rate;
       cfg.harmonic_first = c.harmonic_first;
       if (c.harmonics < 0 || c.harmonics > control::HarmonicFeedforward::kMaxHarmonics)
         throw std::invalid_argument("--harmonics = " + std::to_string(c.harmonics) + " is out of range [0, 16]");
       auto& e = cfg.estimator;
-      e.prefilter.kind = estimation::parse_prefilter_kind(c.prefilter);
-      e.prefilter.k2 = c.k2;
+      if (given("--prefilter")) e.prefilter.kind = estimation::parse_prefilter_kind(c.prefilter);
+      if (given("--k2")) e.prefilter.k2 = c.k2;
       e.prefilter.fr_hz = cfg.experiment.fr_hz;
-      parse_band(c.w1, e.prefilter.w1_lo_hz, e.prefilter.w1_hi_hz);
-      e.law.kind = estimation::parse_law_kind(c.law);
-      e.law.kappa = c.kappa;
-      e.law.alpha0 = c.alpha0;
-      e.law.gamma = parse_gamma(c.gamma);
-      e.law.projection = c.projection;
-      e.law.dead_zone = c.dead_zone;
-      e.map_every = c.map_every;
+      if (given("--w1")) parse_band(c.w1, e.prefilter.w1_lo_hz, e.prefilter.w1_hi_hz);
+      if (given("--law")) e.law.kind = estimation::parse_law_kind(c.law);
+      if (given("--kappa")) e.law.kappa = c.kappa;
+      if (given("--alpha0")) e.law.alpha0 = c.alpha0;
+      if (given("--gamma")) e.law.gamma = parse_gamma(c.gamma);
+      if (given("--projection")) e.law.projection = c.projection;
+      if (given("--dead-zone")) e.law.dead_zone = c.dead_zone;
+      if (given("--map-every")) e.map_every = c.map_every;
       cfg.record_every = (c.csv.empty() && c.plot.empty()) ? 1000000 : 1;
       sim::validate(cfg);
       twin::validate(cfg.twin);

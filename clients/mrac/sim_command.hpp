@@ -34,6 +34,9 @@ struct SimCommand {
   std::string w1 = "475:900";
   double amplitude = 0.0;  // 0: the preset's
   bool no_progress = false;
+  std::string config;  // the services' YAML (experiment, design, estimator, twin)
+  int theta_delay = 1;
+  double change_time = 0.0;
   int harmonics = 0;
   double harmonic_rate = 20.0;
   int harmonic_first = 1;

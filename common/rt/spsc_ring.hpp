@@ -40,6 +40,18 @@ class SpscRing {
     return true;
   }
 
+  /// Consumer side: the oldest element without removing it. False when empty.
+  [[nodiscard]] const T* peek() noexcept {
+    const std::size_t tail = tail_.load(std::memory_order_relaxed);
+    if (tail == head_cache_) {
+      head_cache_ = head_.load(std::memory_order_acquire);
+      if (tail == head_cache_) return nullptr;
+    }
+    return &buf_[tail & (N - 1)];
+  }
+  /// Consumer side: removes the element peek() returned.
+  void drop() noexcept { tail_.store(tail_.load(std::memory_order_relaxed) + 1, std::memory_order_release); }
+
   /// Approximate fill (exact when called from either side with the other idle).
   [[nodiscard]] std::size_t size() const noexcept {
     return head_.load(std::memory_order_acquire) - tail_.load(std::memory_order_acquire);

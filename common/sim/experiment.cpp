@@ -1,6 +1,8 @@
 #include "sim/experiment.hpp"
 
 #include <algorithm>
+#include <deque>
+#include <utility>
 #include <cmath>
 #include <stdexcept>
 
@@ -38,6 +40,8 @@ void validate(const SimConfig& c) {
     throw std::invalid_argument("initial estimate scale = " + std::to_string(c.initial_estimate_scale) +
                                 " is out of range (0, 10]");
   if (c.record_every < 1) throw std::invalid_argument("record_every must be >= 1");
+  if (c.theta_delay < 1 || c.theta_delay > 400000)
+    throw std::invalid_argument("theta_delay = " + std::to_string(c.theta_delay) + " samples is out of range [1, 400000]");
   estimation::validate(c.estimator);
 }
 
@@ -66,8 +70,7 @@ std::optional<double> settle_time(double h, const std::vector<double>& v, std::s
 
 }  // namespace
 
-SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress) {
-  validate(cfg);
+twin::TwinParams twin_params(const SimConfig& cfg) {
   const ExperimentSpec& e = cfg.experiment;
   twin::TwinParams tp = cfg.twin;
   tp.fs_hz = cfg.estimator.spec.fs;
@@ -76,15 +79,26 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
   tp.after = control::table1::kWithPayload;
   tp.change_time_s = (!e.payload_at_start && e.change_time_s < e.duration_s) ? e.change_time_s
                                                                              : std::numeric_limits<double>::infinity();
+  return tp;
+}
+
+control::PlantParameters initial_estimate(const SimConfig& cfg) {
+  const control::PlantParameters nominal = control::table1::kWithoutPayload;
+  const double s0 = cfg.initial_estimate_scale;
+  return cfg.initial_estimate ? *cfg.initial_estimate
+                              : control::PlantParameters{s0 * nominal.b0, s0 * nominal.a1, s0 * nominal.a0};
+}
+
+SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress) {
+  validate(cfg);
+  const ExperimentSpec& e = cfg.experiment;
+  const twin::TwinParams tp = twin_params(cfg);
   twin::DigitalTwin plant(tp);
 
   const control::DesignSpec& spec = cfg.estimator.spec;
   const double h = 1.0 / spec.fs;
   const control::PlantParameters nominal = control::table1::kWithoutPayload;
-  const double s0 = cfg.initial_estimate_scale;
-  const control::PlantParameters theta0 =
-      cfg.initial_estimate ? *cfg.initial_estimate : control::PlantParameters{s0 * nominal.b0, s0 * nominal.a1, s0 * nominal.a0};
-  estimation::Estimator est(cfg.estimator, theta0);
+  estimation::Estimator est(cfg.estimator, initial_estimate(cfg));
 
   const double wn = spec.omega_n();
   control::ScaledTheta slots[2] = {control::to_scaled(est.theta_c(), wn), {}};
@@ -95,6 +109,8 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
     law.set_output_limits(-lim, lim, true);
   }
   std::uint64_t seq = est.theta_c_sequence();
+  // theta_c mapped at sample k applies from k + D, as valid_from in the services.
+  std::deque<std::pair<std::uint64_t, control::ThetaC>> pending;
 
   // Reference model, integrated like the law (BS3, r held over the sample).
   const control::StateSpace wm = control::realize(control::reference_model(spec).Wm());
@@ -134,6 +150,12 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
     const double y = plant.read_adc();
     const double r = triangle(t, e.amplitude_um, e.fr_hz);
     const double ym = wm.C.row(0).dot(xm);
+    while (!pending.empty() && pending.front().first <= k) {
+      slots[slot ^ 1] = control::to_scaled(pending.front().second, wn);
+      slot ^= 1;
+      law.set_theta(&slots[slot]);
+      pending.pop_front();
+    }
     const double r_law = hff ? r + hff->step(y - ym) : r;
     const double u = law.step(r_law, y);
     plant.write_dac(u);
@@ -141,9 +163,7 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
     (void)est.step(u_prev, y);
     if (est.theta_c_sequence() != seq) {
       seq = est.theta_c_sequence();
-      slots[slot ^ 1] = control::to_scaled(est.theta_c(), wn);
-      slot ^= 1;
-      law.set_theta(&slots[slot]);
+      pending.emplace_back(k + static_cast<std::uint64_t>(cfg.theta_delay), est.theta_c());
     }
     u_prev = u;
     if (plant.saturated()) ++res.saturated_samples;

@@ -42,6 +42,7 @@ struct SimConfig {
   std::optional<control::PlantParameters> initial_estimate;  // overrides the scale when set
   bool anti_windup = false;             // DAC limits +-(dac range x amp gain) with conditional integration
   int record_every = 1;                 // keep every n-th sample in the trace
+  int theta_delay = 1;                  // D: a theta_c mapped at sample k applies from k + D (the services' valid_from)
   int harmonics = 0;                    // adaptive harmonic feedforward (0: off, the paper's scheme)
   double harmonic_rate = 20.0;          // its adaptation rate mu (1/s)
   int harmonic_first = 1;               // lowest odd harmonic corrected (3 leaves the fundamental to the MRC)
@@ -75,6 +76,12 @@ struct SimResult {
   double diverged_at_s = 0.0;
   Trace trace;
 };
+
+/// The twin parameters an experiment runs with (stage before/after, change time, fs, fc
+/// from the config); shared with mrac-plant so that both build the same twin.
+twin::TwinParams twin_params(const SimConfig& c);
+/// theta_hat(0) of an experiment.
+control::PlantParameters initial_estimate(const SimConfig& c);
 
 /// Runs the experiment. progress(fraction) is called about 100 times when set.
 SimResult run(const SimConfig& c, const std::function<void(double)>& progress = {});

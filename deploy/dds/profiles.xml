@@ -24,6 +24,17 @@
       <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability></qos>
     </data_reader>
 
+    <!-- theta_c: every one matters in lockstep (the loop applies each at its valid_from),
+         and a late joiner gets the recent ones. -->
+    <data_writer profile_name="theta_writer">
+      <topic><historyQos><kind>KEEP_LAST</kind><depth>64</depth></historyQos></topic>
+      <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability></qos>
+    </data_writer>
+    <data_reader profile_name="theta_reader">
+      <topic><historyQos><kind>KEEP_LAST</kind><depth>64</depth></historyQos></topic>
+      <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability></qos>
+    </data_reader>
+
     <!-- Lockstep DAQ (loop <-> plant): reliable, every sample matters. -->
     <data_writer profile_name="daq_writer">
       <topic><historyQos><kind>KEEP_LAST</kind><depth>16</depth></historyQos></topic>
