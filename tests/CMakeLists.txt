@@ -37,6 +37,17 @@ add_executable(nanomrac_dds_tests integration/test_dds.cpp)
 target_link_libraries(nanomrac_dds_tests PRIVATE nanomrac::dds GTest::gtest_main)
 gtest_discover_tests(nanomrac_dds_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
 
+add_library(nanomrac_process STATIC support/process.cpp)
+target_include_directories(nanomrac_process PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+
+add_executable(nanomrac_service_tests integration/test_services.cpp)
+target_link_libraries(nanomrac_service_tests PRIVATE nanomrac::dds nanomrac::config nanomrac_process
+                      nlohmann_json::nlohmann_json GTest::gtest_main)
+target_compile_definitions(nanomrac_service_tests PRIVATE NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+                           NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(nanomrac_service_tests mrac-loop mrac-estimator mrac-plant)
+gtest_discover_tests(nanomrac_service_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
+
 add_subdirectory(cli)
 
 if(NANOMRAC_BUILD_BENCHMARKS)

@@ -187,14 +187,19 @@ void LoopRunner::theta_thread() {
     const control::PlantParameters est{m.b0_hat(), m.a1_hat(), m.a0_hat()};
     const control::ThetaCheck c = mapper_.check(est, t);
     const bool jump = last_c0 != 0.0 && std::isfinite(t.c0) && std::abs(t.c0 / last_c0 - 1.0) > 0.5;
-    p.ok = c == control::ThetaCheck::kOk && !jump;
-    if (p.ok) {
-      p.theta = control::to_scaled(t, mapper_.omega_n());
-      last_c0 = t.c0;
-    } else {
+    // A valid_from far beyond the schedule would hold every later theta_c behind it.
+    const std::uint64_t horizon = k_.load() + 100 * static_cast<std::uint64_t>(cfg_.sim.theta_delay) + 1000000;
+    const bool late = p.valid_from > horizon;
+    p.ok = c == control::ThetaCheck::kOk && !jump && !late;
+    if (!p.ok) {
+      // Refused: counted and dropped; the last good theta_c stays in force.
       refusals_.fetch_add(1);
-      spdlog::warn("mrac-loop: theta_c {} refused: {}", p.seq, jump ? "absurd jump in c0" : control::to_string(c));
+      spdlog::warn("mrac-loop: theta_c {} refused: {}", p.seq,
+                   jump ? "absurd jump in c0" : late ? "valid_from beyond the schedule" : control::to_string(c));
+      continue;
     }
+    p.theta = control::to_scaled(t, mapper_.omega_n());
+    last_c0 = t.c0;
     last_theta_ns_.store(static_cast<std::uint64_t>(rt::PeriodicClock::now_ns()));
     while (!thetas_.push(p) && !done_.load()) std::this_thread::sleep_for(std::chrono::microseconds(100));
   }
