@@ -48,6 +48,10 @@ target_compile_definitions(nanomrac_service_tests PRIVATE NANOMRAC_BIN_DIR="${CM
 add_dependencies(nanomrac_service_tests mrac-loop mrac-estimator mrac-plant)
 gtest_discover_tests(nanomrac_service_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
 
+add_executable(nanomrac_loop_rt_tests integration/test_loop_rt.cpp)
+target_link_libraries(nanomrac_loop_rt_tests PRIVATE mrac_loop_lib nanomrac_alloc_counter GTest::gtest_main)
+gtest_discover_tests(nanomrac_loop_rt_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
+
 add_subdirectory(cli)
 
 if(NANOMRAC_BUILD_BENCHMARKS)

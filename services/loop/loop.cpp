@@ -52,7 +52,11 @@ LoopRunner::LoopRunner(const config::ServiceConfig& cfg, dds::Participant& part)
     : cfg_(cfg),
       part_(part),
       mapper_(cfg.sim.estimator.spec),
-      law_(control::OutputFilter::from_spec(cfg.sim.estimator.spec), 1.0 / cfg.sim.estimator.spec.fs, &slots_[0]) {
+      law_(control::OutputFilter::from_spec(cfg.sim.estimator.spec), 1.0 / cfg.sim.estimator.spec.fs, &slots_[0]),
+      wm_(control::realize(control::reference_model(cfg.sim.estimator.spec).Wm())),
+      wm_step_(wm_.A, wm_.B, 1.0 / cfg.sim.estimator.spec.fs),
+      xm_(Eigen::VectorXd::Zero(wm_.order())),
+      h_(1.0 / cfg.sim.estimator.spec.fs) {
   control::ThetaC theta0;
   const control::PlantParameters p0 = sim::initial_estimate(cfg.sim);
   if (mapper_.map(p0, theta0) != control::MapStatus::kOk || mapper_.check(p0, theta0) != control::ThetaCheck::kOk)
@@ -74,7 +78,7 @@ bool LoopRunner::apply_due_theta(std::uint64_t k) noexcept {
   for (;;) {
     const PendingTheta* p = thetas_.peek();
     if (p) {
-      if (p->valid_from > k && lockstep) break;
+      if (p->valid_from > k) break;  // never before valid_from; late ones apply at once
       if (p->ok) {
         slots_[slot_ ^ 1] = p->theta;
         slot_ ^= 1;
@@ -101,68 +105,74 @@ bool LoopRunner::apply_due_theta(std::uint64_t k) noexcept {
   return applied;
 }
 
-void LoopRunner::rt_loop(Daq& daq) {
+bool LoopRunner::tick(Daq& daq, std::uint64_t k) noexcept {
   const auto& e = cfg_.sim.experiment;
+  const std::int64_t t0 = rt::PeriodicClock::now_ns();
+  double y = 0.0;
+  if (daq.read(y) != DaqResult::kOk) {
+    fault_code_ = msg::FAULT_DAQ_ERROR;
+    return false;
+  }
+  const bool applied = apply_due_theta(k);
+  const double r = sim::triangle(static_cast<double>(k) * h_, e.amplitude_um, e.fr_hz);
+  const double ym = wm_.C.row(0).dot(xm_);
+  const double u = law_.step(r, y);
+  const DaqResult wr = daq.write(u);
+  const std::int64_t t1 = rt::PeriodicClock::now_ns();
+  wm_step_.step(xm_, &r);
+  if (wr != DaqResult::kOk) {
+    fault_code_ = wr == DaqResult::kTimeout ? msg::FAULT_DAQ_TIMEOUT : msg::FAULT_DAQ_ERROR;
+    return false;
+  }
+  if (!std::isfinite(u) || !std::isfinite(y)) {
+    fault_code_ = msg::FAULT_DIVERGED;
+    return false;
+  }
+  const bool sat = daq.saturated();
+  if (sat) saturations_.fetch_add(1, std::memory_order_relaxed);
+  const std::uint64_t dt = static_cast<std::uint64_t>(std::max<std::int64_t>(0, t1 - t0));
+  compute_hist_[log2_bin(dt)].fetch_add(1, std::memory_order_relaxed);
+  if (dt > compute_max_ns_.load(std::memory_order_relaxed)) compute_max_ns_.store(dt, std::memory_order_relaxed);
+  const Sample s{k, r, ym, y, u,
+                 static_cast<std::uint32_t>((sat ? msg::kFlagDacSaturated : 0u) | (applied ? msg::kFlagThetaApplied : 0u)),
+                 theta_seq_.load(std::memory_order_relaxed)};
+  if (!samples_.push(s)) drops_.fetch_add(1, std::memory_order_relaxed);
+  k_.store(k + 1, std::memory_order_relaxed);
+  return true;
+}
+
+void LoopRunner::rt_loop(Daq& daq) {
   const double fs = cfg_.sim.estimator.spec.fs;
-  const double h = 1.0 / fs;
-  const std::uint64_t n = static_cast<std::uint64_t>(std::llround(e.duration_s * fs));
-  const control::StateSpace wm = control::realize(control::reference_model(cfg_.sim.estimator.spec).Wm());
-  const control::LinearBs3 wm_step(wm.A, wm.B, h);
-  Eigen::VectorXd xm = Eigen::VectorXd::Zero(wm.order());
+  const std::uint64_t n = static_cast<std::uint64_t>(std::llround(cfg_.sim.experiment.duration_s * fs));
   const bool realtime = cfg_.loop.clock == Clock::kRealtime;
   rt::PeriodicClock clock(static_cast<std::int64_t>(std::llround(1e9 / fs)),
                           static_cast<std::int64_t>(cfg_.loop.rt.spin_us * 1e3));
   if (realtime) {
     const rt::RtReport rep = rt::apply(cfg_.loop.rt);
     for (const auto& w : rep.warnings) spdlog::warn("mrac-loop: real time not fully granted: {}", w);
-    clock.start();
   }
   if (daq.start() != DaqResult::kOk) {
     fault_ = "DAQ did not start (no plant?)";
     fault_code_ = msg::FAULT_DAQ_TIMEOUT;
     return;
   }
+  if (realtime) clock.start();
   for (std::uint64_t k = 0; k < n && !services::g_stop.load(std::memory_order_relaxed); ++k) {
     if (realtime) {
       const std::int64_t late = clock.wait();
       late_hist_[late_bin(late)].fetch_add(1, std::memory_order_relaxed);
     }
-    const std::int64_t t0 = rt::PeriodicClock::now_ns();
-    double y = 0.0;
-    if (daq.read(y) != DaqResult::kOk) {
-      fault_ = "ADC read failed";
-      fault_code_ = msg::FAULT_DAQ_ERROR;
+    if (!tick(daq, k)) {
+      // Off the RT path from here on: describing the fault may allocate.
+      switch (fault_code_) {
+        case msg::FAULT_DAQ_TIMEOUT:
+          fault_ = "DAQ timeout: no ADC sample from the plant within " + std::to_string(cfg_.loop.daq_timeout_ms) + " ms";
+          break;
+        case msg::FAULT_DIVERGED: fault_ = "non-finite signal at sample " + std::to_string(k); break;
+        default: fault_ = "DAQ read or write failed at sample " + std::to_string(k);
+      }
       break;
     }
-    const bool applied = apply_due_theta(k);
-    const double r = sim::triangle(static_cast<double>(k) * h, e.amplitude_um, e.fr_hz);
-    const double ym = wm.C.row(0).dot(xm);
-    const double u = law_.step(r, y);
-    const DaqResult wr = daq.write(u);
-    const std::int64_t t1 = rt::PeriodicClock::now_ns();
-    wm_step.step(xm, &r);
-    if (wr != DaqResult::kOk) {
-      fault_ = wr == DaqResult::kTimeout ? "DAQ timeout: no ADC sample from the plant within " +
-                                               std::to_string(cfg_.loop.daq_timeout_ms) + " ms"
-                                         : "DAC write failed";
-      fault_code_ = wr == DaqResult::kTimeout ? msg::FAULT_DAQ_TIMEOUT : msg::FAULT_DAQ_ERROR;
-      break;
-    }
-    if (!std::isfinite(u) || !std::isfinite(y)) {
-      fault_ = "non-finite signal at sample " + std::to_string(k);
-      fault_code_ = msg::FAULT_DIVERGED;
-      break;
-    }
-    const bool sat = daq.saturated();
-    if (sat) saturations_.fetch_add(1, std::memory_order_relaxed);
-    const std::uint64_t dt = static_cast<std::uint64_t>(std::max<std::int64_t>(0, t1 - t0));
-    compute_hist_[log2_bin(dt)].fetch_add(1, std::memory_order_relaxed);
-    if (dt > compute_max_ns_.load(std::memory_order_relaxed)) compute_max_ns_.store(dt, std::memory_order_relaxed);
-    const Sample s{k, r, ym, y, u,
-                   static_cast<std::uint32_t>((sat ? msg::kFlagDacSaturated : 0u) | (applied ? msg::kFlagThetaApplied : 0u)),
-                   theta_seq_.load(std::memory_order_relaxed)};
-    if (!samples_.push(s)) drops_.fetch_add(1, std::memory_order_relaxed);
-    k_.store(k + 1, std::memory_order_relaxed);
   }
   if (realtime) overruns_.store(clock.overruns());
   daq.safe(cfg_.loop.safe_u);
@@ -201,7 +211,7 @@ void LoopRunner::theta_thread() {
     p.theta = control::to_scaled(t, mapper_.omega_n());
     last_c0 = t.c0;
     last_theta_ns_.store(static_cast<std::uint64_t>(rt::PeriodicClock::now_ns()));
-    while (!thetas_.push(p) && !done_.load()) std::this_thread::sleep_for(std::chrono::microseconds(100));
+    while (!offer_theta(p) && !done_.load()) std::this_thread::sleep_for(std::chrono::microseconds(100));
   }
 }
 

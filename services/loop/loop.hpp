@@ -9,7 +9,7 @@
 // (k + 1) % N == 0, so the loop knows when one is due); if none comes within
 // estimator_timeout_ms the estimator is declared lost and the loop runs on the last good
 // theta_c until one arrives again. realtime/freerun: applied at the first tick at or
-// after valid_from. Refused (non-finite, wrong sign, nominal loop unstable, or an absurd
+// after both valid_from and its arrival (a late one at once, never waited for). Refused (non-finite, wrong sign, nominal loop unstable, or an absurd
 // jump: c0 changing by more than 50 % at once): counted, never applied.
 //
 // Missed periods (realtime): skipped, not caught up; counted as overruns.
@@ -21,7 +21,9 @@
 
 #include "config/service_config.hpp"
 #include "control/mrc_design.hpp"
+#include "control/linear_bs3.hpp"
 #include "control/mrc_law.hpp"
+#include "control/state_space.hpp"
 #include "daq.hpp"
 #include "dds/dds.hpp"
 #include "rt/spsc_ring.hpp"
@@ -58,6 +60,15 @@ class LoopRunner {
   int run();
   [[nodiscard]] const Summary& summary() const { return sum_; }
 
+  /// One sample k on the RT thread: read ADC, apply a due theta_c, law, write DAC, push the
+  /// sample. False on a fault (fault_ says which). Never allocates, locks or logs (tested).
+  [[nodiscard]] bool tick(Daq& daq, std::uint64_t k) noexcept;
+  /// Non-RT side: queue an accepted theta_c for the RT thread. False when the queue is full.
+  bool offer_theta(const PendingTheta& p) noexcept { return thetas_.push(p); }
+  /// Non-RT side: the next sample the RT thread produced.
+  bool pop_sample(Sample& s) noexcept { return samples_.pop(s); }
+  [[nodiscard]] std::uint64_t theta_sequence() const noexcept { return theta_seq_.load(); }
+
  private:
   void rt_loop(Daq& daq);
   void theta_thread();
@@ -70,6 +81,10 @@ class LoopRunner {
   control::ScaledTheta slots_[2];
   int slot_ = 0;
   control::MrcLaw law_;
+  control::StateSpace wm_;
+  control::LinearBs3 wm_step_;
+  Eigen::VectorXd xm_;
+  double h_;
 
   rt::SpscRing<Sample, 1 << 16> samples_;
   rt::SpscRing<PendingTheta, 256> thetas_;
