@@ -72,6 +72,8 @@ main_job() {
   log "the same with nanomrac's harmonic feedforward"
   "$mrac" sim --experiment payload-step --harmonics 8 --no-progress | tail -n 2
   "$mrac" sim --experiment payload-step --harmonics 8 --json --no-progress >"$OUT_DIR/payload_step_hff.json"
+  log "the same experiment through the services: mrac-plant + mrac-estimator + mrac-loop (lockstep, DDS)"
+  OUT_DIR="$OUT_DIR/services" BUILD_DIR="$BUILD_DIR" "$ROOT/deploy/launch.sh" "$ROOT/deploy/configs/payload_step.yaml"
   log "outputs: $(cd "$OUT_DIR" && ls | tr '\n' ' ')"
 }
 

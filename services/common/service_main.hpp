@@ -7,6 +7,7 @@
 #include <string>
 
 #include <CLI/CLI.hpp>
+#include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
 #include "config/service_config.hpp"
@@ -15,6 +16,9 @@ namespace nanomrac::services {
 
 /// Set by SIGINT/SIGTERM.
 inline std::atomic<bool> g_stop{false};
+
+/// Logs go to stderr, so that --json output on stdout stays machine-readable.
+inline void init_logging() { spdlog::set_default_logger(spdlog::stderr_color_mt("nanomrac")); }
 
 inline void install_signal_handlers() {
   struct sigaction sa{};
@@ -30,6 +34,7 @@ struct CommonArgs {
 };
 
 inline void add_common(CLI::App& app, CommonArgs& a) {
+  init_logging();
   app.add_option("--config", a.config, "YAML configuration (see deploy/configs/; all keys optional)");
   app.add_option("--domain", a.domain, "DDS domain id (default: the config's dds.domain, $NANOMRAC_DOMAIN, 0)");
 }

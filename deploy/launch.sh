@@ -1,0 +1,65 @@
+#!/usr/bin/env bash
+# Starts the nanomrac graph as local processes on loopback with a private DDS domain
+# (mrac-plant, mrac-estimator, mrac-loop), runs the experiment of the YAML file through
+# them, prints the tracking and estimate summary next to the offline run of the same
+# file, and stops everything cleanly, also on Ctrl-C.
+#
+#   deploy/launch.sh [config.yaml]      default: deploy/configs/payload_step.yaml
+# Environment: BUILD_DIR (default build), OUT_DIR (default out/services),
+#              NANOMRAC_DOMAIN (default: a free-looking one in 100..199).
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+BIN="${BUILD_DIR:-$ROOT/build}/bin"
+OUT="${OUT_DIR:-$ROOT/out/services}"
+CONFIG="${1:-$ROOT/deploy/configs/payload_step.yaml}"
+export NANOMRAC_DOMAIN="${NANOMRAC_DOMAIN:-$((100 + ($$ % 100)))}"
+export NANOMRAC_DDS_PROFILES="${NANOMRAC_DDS_PROFILES:-$ROOT/deploy/dds/profiles.xml}"
+mkdir -p "$OUT"
+[[ -f "$CONFIG" ]] || { echo "launch: no such config: $CONFIG" >&2; exit 2; }
+for b in mrac-plant mrac-estimator mrac-loop mrac; do
+  [[ -x "$BIN/$b" ]] || { echo "launch: $BIN/$b missing: build first (deploy/nanomrac.sh main)" >&2; exit 2; }
+done
+
+pids=()
+cleanup() {
+  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
+  for p in "${pids[@]}"; do wait "$p" 2>/dev/null || true; done
+}
+trap cleanup EXIT
+trap 'echo "launch: interrupted, stopping the services" >&2; exit 130' INT TERM
+
+echo "[launch] domain $NANOMRAC_DOMAIN, config $CONFIG, logs in $OUT" >&2
+"$BIN/mrac-plant" --config "$CONFIG" >"$OUT/plant.log" 2>&1 & pids+=($!)
+"$BIN/mrac-estimator" --config "$CONFIG" >"$OUT/estimator.log" 2>&1 & pids+=($!)
+sleep 0.5
+set +e
+"$BIN/mrac-loop" --config "$CONFIG" --json >"$OUT/loop.json" 2>"$OUT/loop.log" & loop_pid=$!
+pids+=($loop_pid)
+wait "$loop_pid"
+rc=$?
+set -e
+cleanup
+pids=()
+"$BIN/mrac" sim --config "$CONFIG" --json --no-progress >"$OUT/offline.json"
+
+python3 - "$OUT" <<'PY' 2>/dev/null || { cat "$OUT/loop.json"; tail -n 2 "$OUT/estimator.log"; }
+import json, sys, re
+out = sys.argv[1]
+loop = json.load(open(out + "/loop.json"))
+off = json.load(open(out + "/offline.json"))
+est = open(out + "/estimator.log").read()
+m = re.findall(r"estimate b0 ([-0-9.e+]+), a1 ([-0-9.e+]+), a0 ([-0-9.e+]+)", est)
+t = loop["tracking"]
+print("[launch] through the services: %d samples, state %s; RMSE over the last second %.4f um (%.2f %%), max %.4f um"
+      % (loop["samples"], loop["state"], t["rmse_um"], 100 * t["rmse_rel"], t["max_err_um"]))
+if m:
+    print("[launch] estimator's final estimate: b0 %s, a1 %s, a0 %s" % m[-1])
+f = off["estimates"]["final"]
+o = off["tracking"]
+print("[launch] offline (mrac sim --config):  RMSE %.4f um (%.2f %%); estimate b0 %.6g, a1 %.6g, a0 %.6g"
+      % (o["rmse_um"], 100 * o["rmse_rel"], f["b0"], f["a1"], f["a0"]))
+print("[launch] theta_c in force %d, refused %d, estimator losses %d; compute p50/p99/max %.1f/%.1f/%.0f us"
+      % (loop["theta_c"]["sequence_in_force"], loop["theta_c"]["refusals"], loop["theta_c"]["estimator_losses"],
+         loop["compute_us"]["p50"], loop["compute_us"]["p99"], loop["compute_us"]["max"]))
+PY
+exit $rc
