@@ -13,6 +13,7 @@
 #include "dds/dds.hpp"
 #include "estimation/estimator.hpp"
 #include "idl/nanomracPubSubTypes.h"
+#include "rt/rt_bootstrap.hpp"
 #include "service_main.hpp"
 #include "sim/experiment.hpp"
 
@@ -36,6 +37,7 @@ msg::ControllerParams to_msg(std::uint64_t seq, std::uint64_t valid_from, const 
   m.b0_hat(p.b0);
   m.a1_hat(p.a1);
   m.a0_hat(p.a0);
+  m.publish_ns(static_cast<std::uint64_t>(nanomrac::rt::PeriodicClock::now_ns()));
   return m;
 }
 }  // namespace

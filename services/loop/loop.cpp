@@ -78,8 +78,15 @@ bool LoopRunner::apply_due_theta(std::uint64_t k) noexcept {
   for (;;) {
     const PendingTheta* p = thetas_.peek();
     if (p) {
-      if (p->valid_from > k) break;  // never before valid_from; late ones apply at once
+      // lockstep and freerun: never before valid_from (late ones at once); realtime: at the
+      // first tick after arrival, as the design card specifies.
+      if (p->valid_from > k && cfg_.loop.clock != Clock::kRealtime) break;
       if (p->ok) {
+        if (p->publish_ns) {
+          const std::int64_t lat = rt::PeriodicClock::now_ns() - static_cast<std::int64_t>(p->publish_ns);
+          latency_hist_[log2_bin(static_cast<std::uint64_t>(std::max<std::int64_t>(0, lat)))].fetch_add(
+              1, std::memory_order_relaxed);
+        }
         slots_[slot_ ^ 1] = p->theta;
         slot_ ^= 1;
         law_.set_theta(&slots_[slot_]);
@@ -209,6 +216,7 @@ void LoopRunner::theta_thread() {
       continue;
     }
     p.theta = control::to_scaled(t, mapper_.omega_n());
+    p.publish_ns = m.publish_ns();
     last_c0 = t.c0;
     last_theta_ns_.store(static_cast<std::uint64_t>(rt::PeriodicClock::now_ns()));
     while (!offer_theta(p) && !done_.load()) std::this_thread::sleep_for(std::chrono::microseconds(100));
@@ -311,6 +319,8 @@ int LoopRunner::run() {
   sum_.compute_p50_us = percentile_us(compute_hist_, 0.5);
   sum_.compute_p99_us = percentile_us(compute_hist_, 0.99);
   sum_.compute_max_us = static_cast<double>(compute_max_ns_.load()) * 1e-3;
+  sum_.theta_latency_p50_us = percentile_us(latency_hist_, 0.5);
+  sum_.theta_latency_p99_us = percentile_us(latency_hist_, 0.99);
   for (int i = 0; i < 8; ++i) sum_.late_hist[i] = late_hist_[i].load();
   sum_.fault = fault_;
   return fault_.empty() ? 0 : 3;

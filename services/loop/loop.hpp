@@ -8,8 +8,8 @@
 // waiting for it when it is due (the estimator maps on the absolute schedule
 // (k + 1) % N == 0, so the loop knows when one is due); if none comes within
 // estimator_timeout_ms the estimator is declared lost and the loop runs on the last good
-// theta_c until one arrives again. realtime/freerun: applied at the first tick at or
-// after both valid_from and its arrival (a late one at once, never waited for). Refused (non-finite, wrong sign, nominal loop unstable, or an absurd
+// theta_c until one arrives again. freerun: at the first tick at or after both valid_from
+// and its arrival (never waited for). realtime: at the first tick after arrival. Refused (non-finite, wrong sign, nominal loop unstable, or an absurd
 // jump: c0 changing by more than 50 % at once): counted, never applied.
 //
 // Missed periods (realtime): skipped, not caught up; counted as overruns.
@@ -41,6 +41,7 @@ struct PendingTheta {
   std::uint64_t seq = 0;
   std::uint64_t valid_from = 0;
   bool ok = false;
+  std::uint64_t publish_ns = 0;  // estimator's publication time (CLOCK_MONOTONIC)
   control::ScaledTheta theta;
 };
 
@@ -49,6 +50,7 @@ struct Summary {
   std::uint64_t estimator_losses = 0;
   double rmse_um = 0.0, rmse_rel = 0.0, max_err_um = 0.0;
   double compute_p50_us = 0.0, compute_p99_us = 0.0, compute_max_us = 0.0;
+  double theta_latency_p50_us = 0.0, theta_latency_p99_us = 0.0;  // estimator publish -> applied
   std::array<std::uint64_t, 8> late_hist{};
   std::string fault;  // empty: none
 };
@@ -95,6 +97,7 @@ class LoopRunner {
   std::array<std::atomic<std::uint64_t>, 8> late_hist_{};
   std::array<std::atomic<std::uint64_t>, 64> compute_hist_{};  // log2 bins of ns
   std::atomic<std::uint64_t> compute_max_ns_{0};
+  std::array<std::atomic<std::uint64_t>, 64> latency_hist_{};  // log2 bins of ns
   std::uint64_t next_due_seq_ = 1;
   std::uint64_t estimator_losses_ = 0;
   Summary sum_;

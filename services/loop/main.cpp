@@ -1,6 +1,8 @@
 // mrac-loop: the hard-real-time loop service. Owns the DAQ and the MRC law; takes theta_c
 // from mrac-estimator over DDS; publishes sample blocks and its status. See loop.hpp.
 #include <iostream>
+#include <sched.h>
+#include <thread>
 
 #include <nlohmann/json.hpp>
 
@@ -17,6 +19,17 @@ int main(int argc, char** argv) {
   nanomrac::config::ServiceConfig cfg;
   if (!nanomrac::services::load(args, cfg, "mrac-loop")) return 2;
   nanomrac::services::install_signal_handlers();
+  // Realtime on a chosen CPU: keep every other thread of this process (DDS's own, the
+  // publisher, the theta_c reader) off it, so the RT thread has the CPU to itself.
+  if (cfg.loop.clock == nanomrac::config::LoopSettings::Clock::kRealtime && cfg.loop.rt.cpu >= 0) {
+    cpu_set_t set;
+    CPU_ZERO(&set);
+    const int n = static_cast<int>(std::thread::hardware_concurrency());
+    for (int c = 0; c < n; ++c)
+      if (c != cfg.loop.rt.cpu) CPU_SET(c, &set);
+    if (n > 1 && sched_setaffinity(0, sizeof set, &set) != 0)
+      spdlog::warn("mrac-loop: could not keep the non-RT threads off CPU {}", cfg.loop.rt.cpu);
+  }
   try {
     nanomrac::dds::Participant part(cfg.domain, "mrac-loop");
     spdlog::info("mrac-loop: domain {}, clock {}, DAQ {}, {} s of {}", part.domain(),
@@ -34,6 +47,8 @@ int main(int argc, char** argv) {
                         {"overruns", s.overruns},
                         {"late_wakeups_hist", s.late_hist},
                         {"compute_us", {{"p50", s.compute_p50_us}, {"p99", s.compute_p99_us}, {"max", s.compute_max_us}}},
+                        {"theta_latency_us", {{"p50", s.theta_latency_p50_us}, {"p99", s.theta_latency_p99_us},
+                                              {"definition", "estimator publish -> applied in the RT loop (log2 bins)"}}},
                         {"saturations", s.saturations},
                         {"ring_drops", s.ring_drops}};
     if (json) std::cout << j.dump(2) << std::endl;

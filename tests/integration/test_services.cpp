@@ -208,3 +208,42 @@ TEST(Services, BadThetaCIsRefusedAndTheLoopIsUnaffected) {
   est->signal(SIGTERM);
   plant->signal(SIGTERM);
 }
+
+TEST(Services, SigtermStopsTheLoopCleanlyAtASafeValue) {
+  Graph g(5, "experiment: {name: stationary-1, duration: 30}\n"
+             "loop: {clock: lockstep, daq: dds, safe_u: 0}\n");
+  nd::Participant part(g.domain, "test-listener");
+  nd::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> blocks(part, "nanomrac/samples", "samples_reader");
+  auto plant = g.start("mrac-plant");
+  auto est = g.start("mrac-estimator");
+  std::this_thread::sleep_for(500ms);
+  auto loop = g.start("mrac-loop", {"--json"});
+  msg::SampleBlock b;
+  while (loop->running()) {
+    if (blocks.take(b, 20000us) && b.first_k() > 4000) break;
+  }
+  loop->signal(SIGTERM);
+  const auto rc = loop->wait(10s);
+  ASSERT_TRUE(rc.has_value()) << "the loop did not stop";
+  EXPECT_EQ(*rc, 0) << g.log("mrac-loop");
+  const auto j = summary_of(g.log("mrac-loop"));
+  EXPECT_EQ(j["state"], "stopped");
+  EXPECT_LT(j["samples"].get<std::uint64_t>(), 1200000u);
+  est->signal(SIGTERM);
+  plant->signal(SIGTERM);
+  EXPECT_EQ(est->wait(10s), 0);
+  EXPECT_EQ(plant->wait(10s), 0);
+}
+
+TEST(Services, BadConfigurationIsNamedAndExitsTwo) {
+  Graph g(6, "loop: {clock: sometimes}\n");
+  for (const char* bin : {"mrac-loop", "mrac-estimator", "mrac-plant"}) {
+    auto p = g.start(bin);
+    EXPECT_EQ(p->wait(10s), 2) << bin;
+    EXPECT_NE(g.log(bin).find("loop.clock"), std::string::npos) << g.log(bin);
+  }
+  Graph h(7, "estimator: {theta_delay: 10}\n");
+  auto p = h.start("mrac-loop");
+  EXPECT_EQ(p->wait(10s), 2);
+  EXPECT_NE(h.log("mrac-loop").find("theta_delay"), std::string::npos) << h.log("mrac-loop");
+}
