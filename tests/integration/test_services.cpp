@@ -247,3 +247,72 @@ TEST(Services, BadConfigurationIsNamedAndExitsTwo) {
   EXPECT_EQ(p->wait(10s), 2);
   EXPECT_NE(h.log("mrac-loop").find("theta_delay"), std::string::npos) << h.log("mrac-loop");
 }
+
+TEST(Services, PlantTakesAPayloadCommandAtItsSample) {
+  Graph g(8, "experiment: {name: stationary-1, duration: 1}\n"
+             "loop: {clock: lockstep, daq: dds}\n");
+  nd::Participant part(g.domain, "test-operator");
+  nd::Writer<msg::Command, msg::CommandPubSubType> cmd(part, "nanomrac/command", "state_writer");
+  nd::Reader<msg::PlantTruth, msg::PlantTruthPubSubType> truth(part, "nanomrac/plant/truth", "status_reader");
+  msg::Command c;
+  c.id(1);
+  c.kind(msg::CMD_PAYLOAD_ON);
+  c.at_k(20000);
+  ASSERT_TRUE(cmd.write(c));  // transient-local: the plant gets it when it joins
+  auto plant = g.start("mrac-plant");
+  auto est = g.start("mrac-estimator");
+  std::this_thread::sleep_for(500ms);
+  auto loop = g.start("mrac-loop", {"--json"});
+  msg::PlantTruth t;
+  bool before_ok = true, after_seen = false, after_ok = true;
+  while (loop->running()) {
+    if (!truth.take(t, 20000us)) continue;
+    if (t.k() < 20000) before_ok = before_ok && !t.payload() && t.b0() == 2.33e6;
+    if (t.k() > 20000) {
+      after_seen = true;
+      after_ok = after_ok && t.payload() && t.b0() == 1.97e6 && t.a0() == 18.1e6;
+    }
+  }
+  EXPECT_EQ(loop->wait(10s), 0) << g.log("mrac-loop");
+  EXPECT_TRUE(before_ok);
+  EXPECT_TRUE(after_seen);
+  EXPECT_TRUE(after_ok);
+  est->signal(SIGTERM);
+  plant->signal(SIGTERM);
+}
+
+TEST(Services, EstimatorCountsGapsInTheSampleIndices) {
+  Graph g(9, "experiment: {name: stationary-1, duration: 1}\n");
+  nd::Participant part(g.domain, "test-loop");
+  nd::Writer<msg::SampleBlock, msg::SampleBlockPubSubType> blocks(part, "nanomrac/samples", "samples_writer");
+  nd::Reader<msg::Estimates, msg::EstimatesPubSubType> estimates(part, "nanomrac/estimates", "samples_reader");
+  auto est = g.start("mrac-estimator");
+  ASSERT_TRUE(blocks.wait_matched(1, 10s));
+  std::this_thread::sleep_for(300ms);
+  // Blocks 0, 1, 3, 4: block 2 (samples 400..599) is missing.
+  for (std::uint64_t blk : {0u, 1u, 3u, 4u}) {
+    msg::SampleBlock b;
+    b.first_k(blk * 200);
+    b.count(200);
+    for (int i = 0; i < 200; ++i) {
+      const double t = static_cast<double>(blk * 200 + i) / 40000.0;
+      b.u()[i] = 2.0 * std::sin(2 * M_PI * 50 * t);
+      b.y()[i] = 0.25 * std::sin(2 * M_PI * 50 * t - 0.2);
+    }
+    ASSERT_TRUE(blocks.write(b));
+  }
+  msg::Estimates e;
+  std::uint64_t gaps = 0, last_k = 0;
+  const auto end = std::chrono::steady_clock::now() + 10s;
+  while (std::chrono::steady_clock::now() < end && last_k < 999) {
+    if (!estimates.take(e, 20000us)) continue;
+    gaps = e.gaps();
+    last_k = e.k();
+  }
+  EXPECT_EQ(last_k, 999u);
+  EXPECT_EQ(gaps, 1u);
+  est->signal(SIGTERM);
+  EXPECT_EQ(est->wait(10s), 0);
+  EXPECT_NE(g.log("mrac-estimator").find("gap in the samples: expected 400, got 600"), std::string::npos)
+      << g.log("mrac-estimator");
+}
