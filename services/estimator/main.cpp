@@ -59,6 +59,8 @@ int main(int argc, char** argv) {
     nd::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> blocks(part, "nanomrac/samples", "samples_reader");
     nd::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType> theta(part, "nanomrac/theta_c", "theta_writer");
     nd::Writer<msg::Estimates, msg::EstimatesPubSubType> estimates(part, "nanomrac/estimates", "samples_writer");
+    nd::Reader<msg::Configuration, msg::ConfigurationPubSubType> loop_config(part, "nanomrac/config", "state_reader");
+    const msg::Configuration mine = nanomrac::services::to_msg(cfg);
     spdlog::info("mrac-estimator: domain {}, {} law, map every {} samples, valid_from = k + {}", part.domain(),
                  nanomrac::estimation::to_string(ec.law.kind), n, d);
 
@@ -66,7 +68,17 @@ int main(int argc, char** argv) {
     std::uint64_t expected = UINT64_MAX, gaps = 0, published = 0;
     double u_prev = 0.0;
     bool first = true;
+    msg::Configuration lc;
     while (!nanomrac::services::g_stop.load()) {
+      if (loop_config.take(lc)) {
+        const std::string diff = nanomrac::services::estimator_mismatch(lc, mine);
+        if (!diff.empty()) {
+          spdlog::error("mrac-estimator: configuration differs from the running mrac-loop's ({}); "
+                        "refusing to run a different experiment",
+                        diff);
+          return 2;
+        }
+      }
       if (!blocks.take(b, 100ms)) continue;
       for (std::uint32_t i = 0; i < b.count(); ++i) {
         const std::uint64_t k = b.first_k() + i;

@@ -36,6 +36,9 @@ int main(int argc, char** argv) {
                  nanomrac::config::to_string(cfg.loop.clock),
                  cfg.loop.daq == nanomrac::config::LoopSettings::Daq::kDds ? "mrac-plant (DDS)" : "in-process twin",
                  cfg.sim.experiment.duration_s, cfg.sim.experiment.name);
+    nanomrac::dds::Writer<nanomrac::msg::Configuration, nanomrac::msg::ConfigurationPubSubType> config_out(
+        part, "nanomrac/config", "state_writer");
+    config_out.write(nanomrac::services::to_msg(cfg));
     nanomrac::loop::LoopRunner runner(cfg, part);
     const int rc = runner.run();
     const auto& s = runner.summary();

@@ -316,3 +316,19 @@ TEST(Services, EstimatorCountsGapsInTheSampleIndices) {
   EXPECT_NE(g.log("mrac-estimator").find("gap in the samples: expected 400, got 600"), std::string::npos)
       << g.log("mrac-estimator");
 }
+
+TEST(Services, EstimatorRefusesAConfigurationThatDiffersFromTheLoops) {
+  Graph g(10, "experiment: {name: stationary-1, duration: 5}\nloop: {clock: lockstep, daq: dds}\n");
+  Graph other(11, "estimator: {map_every: 20}\n");
+  // The estimator gets a different schedule but the loop's domain.
+  std::ofstream(other.config) << "estimator: {map_every: 20}\ndds: {domain: " << g.domain << "}\n";
+  auto plant = g.start("mrac-plant");
+  auto est = other.start("mrac-estimator");
+  std::this_thread::sleep_for(300ms);
+  auto loop = g.start("mrac-loop", {"--json"});
+  EXPECT_EQ(est->wait(20s), 2) << other.log("mrac-estimator");
+  EXPECT_NE(other.log("mrac-estimator").find("estimator.map_every: loop 40"), std::string::npos)
+      << other.log("mrac-estimator");
+  loop->signal(SIGTERM);
+  plant->signal(SIGTERM);
+}
