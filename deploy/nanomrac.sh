@@ -16,7 +16,8 @@ JOBS="${JOBS:-2}"
 
 # Debian 12 packages: toolchain, the stack the design card names (Fast DDS + fastddsgen,
 # Eigen, spdlog, gRPC + protobuf), the CLI's libraries, test and benchmark frameworks,
-# and gnuplot for the PNG plots.
+# gnuplot for the PNG plots, and python3 for the launcher's summary and the validation
+# runner.
 PACKAGES=(
   build-essential cmake ninja-build ccache pkg-config
   libeigen3-dev libspdlog-dev libfmt-dev
@@ -24,7 +25,7 @@ PACKAGES=(
   libgrpc++-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc
   libyaml-cpp-dev nlohmann-json3-dev libcli11-dev
   libgtest-dev libgmock-dev libbenchmark-dev
-  gnuplot-nox
+  gnuplot-nox python3
 )
 
 log() { printf '[nanomrac] %s\n' "$*" >&2; }

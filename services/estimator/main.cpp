@@ -5,6 +5,7 @@
 // A refused theta_c is replaced by the last good one under the new sequence number, so
 // the loop always gets one per slot.
 //
+// Joining a run under way (first sample k > 0), it warms up for 1 s before publishing.
 // Gap policy: a missing range of sample indices is counted and skipped; the filters
 // carry on from the next sample with the last DAC value seen (their transient decays in
 // a few ms). The estimator may lag by up to the QoS history (64 blocks = 0.32 s).
@@ -64,6 +65,11 @@ int main(int argc, char** argv) {
     spdlog::info("mrac-estimator: domain {}, {} law, map every {} samples, valid_from = k + {}", part.domain(),
                  nanomrac::estimation::to_string(ec.law.kind), n, d);
 
+    // Joining a run that is under way, the filters start from zero against signals that
+    // are not: their transient would give wild estimates. Publish nothing for this long
+    // (the loop keeps the last good theta_c meanwhile).
+    const std::uint64_t warmup = static_cast<std::uint64_t>(std::llround(1.0 * ec.spec.fs));
+    std::uint64_t quiet_until = 0;
     msg::SampleBlock b;
     std::uint64_t expected = UINT64_MAX, gaps = 0, published = 0;
     double u_prev = 0.0;
@@ -84,7 +90,10 @@ int main(int argc, char** argv) {
         const std::uint64_t k = b.first_k() + i;
         if (first) {
           first = false;
-          if (k != 0) spdlog::info("mrac-estimator: joined the run at sample {}", k);
+          if (k != 0) {
+            quiet_until = k + warmup;
+            spdlog::info("mrac-estimator: joined the run at sample {}; warming up until sample {}", k, quiet_until);
+          }
         } else if (k != expected) {
           ++gaps;
           spdlog::warn("mrac-estimator: gap in the samples: expected {}, got {} (gap {} skipped)", expected, k, gaps);
@@ -92,7 +101,7 @@ int main(int argc, char** argv) {
         expected = k + 1;
         (void)est.step(u_prev, b.y()[i]);
         u_prev = b.u()[i];
-        if ((k + 1) % n != 0) continue;
+        if ((k + 1) % n != 0 || k < quiet_until) continue;
         // A slot of the absolute schedule: publish the theta_c in force after this sample.
         const std::uint64_t seq = (k + 1) / n;
         theta.write(to_msg(seq, k + d, est.theta_c(), est.estimate()));

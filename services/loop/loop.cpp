@@ -101,8 +101,9 @@ bool LoopRunner::apply_due_theta(std::uint64_t k) noexcept {
     // Lockstep: a theta_c is due at seq N - 1 + D; wait for it (bounded).
     if (!lockstep || !estimator_alive_.load(std::memory_order_relaxed) || k < next_due_seq_ * n - 1 + d) break;
     const std::int64_t give_up = rt::PeriodicClock::now_ns() + std::int64_t{cfg_.loop.estimator_timeout_ms} * 1000000;
-    while (!thetas_.peek() && rt::PeriodicClock::now_ns() < give_up && !services::g_stop.load()) {
-    }
+    // Lockstep only (not the hard-real-time mode): yield the CPU to the estimator.
+    while (!thetas_.peek() && rt::PeriodicClock::now_ns() < give_up && !services::g_stop.load())
+      std::this_thread::sleep_for(std::chrono::microseconds(20));
     if (!thetas_.peek()) {
       estimator_alive_.store(false);
       ++estimator_losses_;
@@ -188,7 +189,7 @@ void LoopRunner::rt_loop(Daq& daq) {
 void LoopRunner::theta_thread() {
   dds::Reader<msg::ControllerParams, msg::ControllerParamsPubSubType> reader(part_, "nanomrac/theta_c", "theta_reader");
   msg::ControllerParams m;
-  double last_c0 = 0.0;
+  double last_c0 = 0.0, last_b0 = 0.0, last_a0 = 0.0;
   while (!done_.load()) {
     if (!reader.take(m, std::chrono::microseconds(50000))) continue;
     PendingTheta p;
@@ -203,7 +204,10 @@ void LoopRunner::theta_thread() {
     t.c0 = m.c0();
     const control::PlantParameters est{m.b0_hat(), m.a1_hat(), m.a0_hat()};
     const control::ThetaCheck c = mapper_.check(est, t);
-    const bool jump = last_c0 != 0.0 && std::isfinite(t.c0) && std::abs(t.c0 / last_c0 - 1.0) > 0.5;
+    // Absurd jump: c0, or the estimate's b0 or a0 (a1 is too poorly identified to judge),
+    // changing by more than half at once.
+    auto jumped = [](double now, double before) { return before != 0.0 && !(std::abs(now / before - 1.0) <= 0.5); };
+    const bool jump = jumped(t.c0, last_c0) || jumped(est.b0, last_b0) || jumped(est.a0, last_a0);
     // A valid_from far beyond the schedule would hold every later theta_c behind it.
     const std::uint64_t horizon = k_.load() + 100 * static_cast<std::uint64_t>(cfg_.sim.theta_delay) + 1000000;
     const bool late = p.valid_from > horizon;
@@ -212,12 +216,14 @@ void LoopRunner::theta_thread() {
       // Refused: counted and dropped; the last good theta_c stays in force.
       refusals_.fetch_add(1);
       spdlog::warn("mrac-loop: theta_c {} refused: {}", p.seq,
-                   jump ? "absurd jump in c0" : late ? "valid_from beyond the schedule" : control::to_string(c));
+                   jump ? "absurd jump (c0, b0 or a0 by more than 50 %)" : late ? "valid_from beyond the schedule" : control::to_string(c));
       continue;
     }
     p.theta = control::to_scaled(t, mapper_.omega_n());
     p.publish_ns = m.publish_ns();
     last_c0 = t.c0;
+    last_b0 = est.b0;
+    last_a0 = est.a0;
     last_theta_ns_.store(static_cast<std::uint64_t>(rt::PeriodicClock::now_ns()));
     while (!offer_theta(p) && !done_.load()) std::this_thread::sleep_for(std::chrono::microseconds(100));
   }

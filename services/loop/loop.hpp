@@ -10,7 +10,8 @@
 // estimator_timeout_ms the estimator is declared lost and the loop runs on the last good
 // theta_c until one arrives again. freerun: at the first tick at or after both valid_from
 // and its arrival (never waited for). realtime: at the first tick after arrival. Refused (non-finite, wrong sign, nominal loop unstable, or an absurd
-// jump: c0 changing by more than 50 % at once): counted, never applied.
+// jump: c0, or the b0 or a0 it came from, changing by more than 50 % at once): counted,
+// never applied.
 //
 // Missed periods (realtime): skipped, not caught up; counted as overruns.
 

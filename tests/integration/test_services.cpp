@@ -112,7 +112,7 @@ TEST(Services, DistributedLockstepRunReproducesTheOfflineRun) {
 }
 
 TEST(Services, EstimatorKilledTheLoopRunsOnAndResumesWithARestartedOne) {
-  Graph g(2, "experiment: {name: payload-step, duration: 3, change_time: 10}\n"
+  Graph g(2, "experiment: {name: payload-step, duration: 4, change_time: 10}\n"
              "loop: {clock: lockstep, daq: dds, estimator_timeout_ms: 300}\n");
   nd::Participant part(g.domain, "test-listener");
   nd::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> blocks(part, "nanomrac/samples", "samples_reader");
@@ -121,7 +121,7 @@ TEST(Services, EstimatorKilledTheLoopRunsOnAndResumesWithARestartedOne) {
   std::this_thread::sleep_for(500ms);
   auto loop = g.start("mrac-loop", {"--json"});
   msg::SampleBlock b;
-  std::uint64_t k = 0, seq_before = 0, seq_after = 0;
+  std::uint64_t k = 0, seq_before = 0, restart_k = 0;
   bool killed = false, restarted = false;
   std::unique_ptr<nt::Process> est2;
   const auto deadline = std::chrono::steady_clock::now() + 120s;
@@ -133,19 +133,23 @@ TEST(Services, EstimatorKilledTheLoopRunsOnAndResumesWithARestartedOne) {
       est->signal(SIGKILL);
       killed = true;
     }
-    if (killed && !restarted && k > 60000) {
+    if (killed && !restarted && k > 50000) {
       est2 = g.start("mrac-estimator");
       restarted = true;
+      restart_k = k;
     }
-    if (restarted) seq_after = b.theta_sequence();
   }
   ASSERT_EQ(loop->wait(20s), 0) << g.log("mrac-loop");
   const auto j = summary_of(g.log("mrac-loop"));
   ASSERT_FALSE(j.is_discarded()) << g.log("mrac-loop");
-  EXPECT_EQ(j["samples"].get<std::uint64_t>(), 120000u);
+  EXPECT_EQ(j["samples"].get<std::uint64_t>(), 160000u);
   EXPECT_GE(j["theta_c"]["estimator_losses"].get<int>(), 1);
   EXPECT_GT(seq_before, 0u);
-  EXPECT_GT(seq_after, seq_before) << "the restarted estimator's theta_c reached the loop";
+  // The restarted estimator joins after restart_k, warms up for 1 s (40 000 samples) and
+  // then publishes: theta_c from after its warm-up must be in force at the end.
+  ASSERT_TRUE(restarted);
+  EXPECT_GT(j["theta_c"]["sequence_in_force"].get<std::uint64_t>(), (restart_k + 40000) / 40)
+      << "the restarted estimator's theta_c did not reach the loop\n" << g.log("mrac-estimator");
   EXPECT_LT(j["tracking"]["rmse_rel"].get<double>(), 0.2);  // still tracking on the last good theta_c
 }
 
