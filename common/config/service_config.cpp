@@ -60,8 +60,11 @@ ServiceConfig load_service_config(const std::string& path) {
   if (root.IsNull()) return c;
   check_keys(root, path, {"dds", "experiment", "design", "estimator", "twin", "loop"});
   if (auto n = root["dds"]) {
-    check_keys(n, "dds", {"domain"});
+    check_keys(n, "dds", {"domain", "transport"});
     get(n, "dds", "domain", c.domain);
+    get(n, "dds", "transport", c.transport);
+    if (c.transport != "udp" && c.transport != "shm")
+      throw std::invalid_argument("dds.transport = '" + c.transport + "' is unknown (allowed: udp, shm)");
   }
   auto& s = c.sim;
   if (auto n = root["experiment"]) {

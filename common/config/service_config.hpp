@@ -4,7 +4,7 @@
 // paper's values are the defaults); unknown keys and bad values are errors that name
 // the key and the allowed range (std::invalid_argument).
 //
-//   dds:        {domain: 0}                      # or $NANOMRAC_DOMAIN
+//   dds:        {domain: 0, transport: udp}      # or $NANOMRAC_DOMAIN; transport udp | shm
 //   experiment: {name: payload-step, duration: 10, amplitude: 3, fr: 50, change_time: 5}
 //   design:     {fc: 1100, fm: 900, fl: 900, fs: 40000}
 //   estimator:  {law: integral, prefilter: paper, map_every: 40, theta_delay: 400,
@@ -36,6 +36,10 @@ struct LoopSettings {
 
 struct ServiceConfig {
   int domain = -1;  // -1: $NANOMRAC_DOMAIN or 0
+  std::string transport = "udp";  // udp (robust to killed peers) | shm (Fast DDS defaults)
+  [[nodiscard]] std::string participant_profile() const {
+    return transport == "shm" ? "nanomrac_participant_shm" : "nanomrac_participant";
+  }
   sim::SimConfig sim;
   LoopSettings loop;
   ServiceConfig();  // the paper's values; theta_delay = 400 samples (10 ms)

@@ -41,12 +41,12 @@ void load_profiles(const std::string& path) {
   loaded.insert(path);
 }
 
-Participant::Participant(int domain, const std::string& name) : domain_(domain_id(domain)) {
+Participant::Participant(int domain, const std::string& name, const std::string& profile) : domain_(domain_id(domain)) {
   load_profiles();
   fdds::DomainParticipantQos qos = fdds::PARTICIPANT_QOS_DEFAULT;
-  if (fdds::DomainParticipantFactory::get_instance()->get_participant_qos_from_profile("nanomrac_participant", qos) !=
+  if (fdds::DomainParticipantFactory::get_instance()->get_participant_qos_from_profile(profile, qos) !=
       ReturnCode_t::RETCODE_OK)
-    throw std::runtime_error("DDS: the profiles file has no participant profile 'nanomrac_participant'");
+    throw std::runtime_error("DDS: the profiles file has no participant profile '" + profile + "'");
   qos.name(name);
   p_ = fdds::DomainParticipantFactory::get_instance()->create_participant(domain_, qos);
   if (!p_) throw std::runtime_error("DDS: cannot create participant '" + name + "' on domain " + std::to_string(domain_));

@@ -39,7 +39,9 @@ void load_profiles(const std::string& path = default_profiles_path());
 
 class Participant {
  public:
-  Participant(int domain, const std::string& name);
+  /// profile: a participant profile of the profiles file ("nanomrac_participant": UDPv4
+  /// only; "nanomrac_participant_shm": Fast DDS's default transports).
+  Participant(int domain, const std::string& name, const std::string& profile = "nanomrac_participant");
   ~Participant();
   Participant(const Participant&) = delete;
   Participant& operator=(const Participant&) = delete;

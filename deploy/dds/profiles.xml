@@ -18,6 +18,11 @@
         <useBuiltinTransports>false</useBuiltinTransports>
       </rtps>
     </participant>
+    <!-- Fast DDS's default transports (shared memory + UDP): less jitter on the RT CPU and
+         faster lockstep, at the risk above. Select with dds: {transport: shm}. -->
+    <participant profile_name="nanomrac_participant_shm">
+      <rtps/>
+    </participant>
 
     <!-- Sample blocks: reliable, a deep history so the estimator and the recorder can
          lag by ~0.3 s (64 blocks x 5 ms) without losing data. -->

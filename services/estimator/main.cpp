@@ -56,7 +56,7 @@ int main(int argc, char** argv) {
     const std::uint64_t n = static_cast<std::uint64_t>(ec.map_every);
     const std::uint64_t d = static_cast<std::uint64_t>(cfg.sim.theta_delay);
     nanomrac::estimation::Estimator est(ec, nanomrac::sim::initial_estimate(cfg.sim));
-    nd::Participant part(cfg.domain, "mrac-estimator");
+    nd::Participant part(cfg.domain, "mrac-estimator", cfg.participant_profile());
     nd::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> blocks(part, "nanomrac/samples", "samples_reader");
     nd::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType> theta(part, "nanomrac/theta_c", "theta_writer");
     nd::Writer<msg::Estimates, msg::EstimatesPubSubType> estimates(part, "nanomrac/estimates", "samples_writer");

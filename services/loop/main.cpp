@@ -31,7 +31,7 @@ int main(int argc, char** argv) {
       spdlog::warn("mrac-loop: could not keep the non-RT threads off CPU {}", cfg.loop.rt.cpu);
   }
   try {
-    nanomrac::dds::Participant part(cfg.domain, "mrac-loop");
+    nanomrac::dds::Participant part(cfg.domain, "mrac-loop", cfg.participant_profile());
     spdlog::info("mrac-loop: domain {}, clock {}, DAQ {}, {} s of {}", part.domain(),
                  nanomrac::config::to_string(cfg.loop.clock),
                  cfg.loop.daq == nanomrac::config::LoopSettings::Daq::kDds ? "mrac-plant (DDS)" : "in-process twin",

@@ -25,7 +25,7 @@ int main(int argc, char** argv) {
   nanomrac::services::install_signal_handlers();
   try {
     const nanomrac::twin::TwinParams tp = nanomrac::sim::twin_params(cfg.sim);
-    nd::Participant part(cfg.domain, "mrac-plant");
+    nd::Participant part(cfg.domain, "mrac-plant", cfg.participant_profile());
     nd::Reader<msg::DaqCommand, msg::DaqCommandPubSubType> commands(part, "nanomrac/daq/command", "daq_reader");
     nd::Writer<msg::DaqSample, msg::DaqSamplePubSubType> samples(part, "nanomrac/daq/sample", "daq_writer");
     nd::Writer<msg::PlantTruth, msg::PlantTruthPubSubType> truth(part, "nanomrac/plant/truth", "status_writer");

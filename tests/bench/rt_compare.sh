@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # mrac-loop in realtime mode (40 kHz, in-process twin, mrac-estimator running) against a
 # bare timer loop with the same RT bootstrap, one after the other in one run.
-# Numbers, not a test. Usage: tests/bench/rt_compare.sh [seconds=60] [spin_us=0]
+# Numbers, not a test. Usage: [TRANSPORT=udp|shm] tests/bench/rt_compare.sh [seconds=60] [spin_us=0]
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 BIN="${BUILD_DIR:-$ROOT/build}/bin"
@@ -13,6 +13,7 @@ export NANOMRAC_DDS_PROFILES="$ROOT/deploy/dds/profiles.xml"
 cat >"$OUT/rt.yaml" <<YAML
 experiment: {name: payload-step, duration: $SECONDS_RUN, change_time: $((SECONDS_RUN / 2))}
 loop: {clock: realtime, daq: twin, rt: {priority: 80, cpu: 1, lock_memory: true, spin_us: $SPIN}}
+dds: {transport: ${TRANSPORT:-udp}}
 YAML
 echo "bare timer loop, $SECONDS_RUN s:"
 "$BIN/bare_timer" "$SECONDS_RUN" 80 1 "$SPIN"
