@@ -221,6 +221,8 @@ void LoopRunner::theta_thread() {
     }
     p.theta = control::to_scaled(t, mapper_.omega_n());
     p.publish_ns = m.publish_ns();
+    if (!estimator_alive_.exchange(true) && cfg_.loop.clock != Clock::kLockstep)
+      spdlog::info("mrac-loop: theta_c again: estimator back");
     last_c0 = t.c0;
     last_b0 = est.b0;
     last_a0 = est.a0;
@@ -270,6 +272,18 @@ void LoopRunner::publisher_thread() {
       }
     }
     const auto now = std::chrono::steady_clock::now();
+    // Outside lockstep the estimator is lost when no theta_c came for estimator_timeout_ms
+    // (in lockstep the RT thread decides, when one is due).
+    if (cfg_.loop.clock != Clock::kLockstep) {
+      const std::uint64_t last = last_theta_ns_.load();
+      const std::uint64_t nowns = static_cast<std::uint64_t>(rt::PeriodicClock::now_ns());
+      if (last > 0 && nowns - last > static_cast<std::uint64_t>(cfg_.loop.estimator_timeout_ms) * 1000000u &&
+          estimator_alive_.exchange(false)) {
+        ++estimator_losses_nonlockstep_;
+        spdlog::warn("mrac-loop: no theta_c for {} ms: estimator lost, running on the last good one",
+                     cfg_.loop.estimator_timeout_ms);
+      }
+    }
     if (now >= next_status || finished) {
       next_status = now + std::chrono::milliseconds(cfg_.loop.status_period_ms);
       msg::LoopStatus st;
@@ -321,7 +335,7 @@ int LoopRunner::run() {
   sum_.theta_applied = theta_seq_.load();
   sum_.theta_refusals = refusals_.load();
   sum_.ring_drops = drops_.load();
-  sum_.estimator_losses = estimator_losses_;
+  sum_.estimator_losses = estimator_losses_ + estimator_losses_nonlockstep_;
   sum_.compute_p50_us = percentile_us(compute_hist_, 0.5);
   sum_.compute_p99_us = percentile_us(compute_hist_, 0.99);
   sum_.compute_max_us = static_cast<double>(compute_max_ns_.load()) * 1e-3;

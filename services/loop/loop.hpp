@@ -100,7 +100,8 @@ class LoopRunner {
   std::atomic<std::uint64_t> compute_max_ns_{0};
   std::array<std::atomic<std::uint64_t>, 64> latency_hist_{};  // log2 bins of ns
   std::uint64_t next_due_seq_ = 1;
-  std::uint64_t estimator_losses_ = 0;
+  std::uint64_t estimator_losses_ = 0;               // lockstep (RT thread)
+  std::uint64_t estimator_losses_nonlockstep_ = 0;   // realtime/freerun (publisher thread)
   Summary sum_;
   std::string fault_;
   int fault_code_ = 0;
