@@ -4,6 +4,8 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include "config/yaml_keys.hpp"
+
 namespace nanomrac::cli {
 
 control::UncertaintyModel DesignInputs::uncertainty() const {
@@ -17,15 +19,7 @@ control::UncertaintyModel DesignInputs::uncertainty() const {
 namespace {
 
 void check_keys(const YAML::Node& node, const std::string& where, const std::set<std::string>& allowed) {
-  if (!node.IsMap()) throw InputError(where + ": expected a mapping");
-  for (const auto& kv : node) {
-    const std::string key = kv.first.as<std::string>();
-    if (!allowed.count(key)) {
-      std::string list;
-      for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + a;
-      throw InputError(where + "." + key + ": unknown key (allowed: " + list + ")");
-    }
-  }
+  if (const std::string m = config::unknown_key_message(node, where, allowed); !m.empty()) throw InputError(m);
 }
 
 template <typename T>

@@ -7,21 +7,15 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include "config/yaml_keys.hpp"
+
 namespace nanomrac::config {
 
 namespace {
 using Keys = std::set<std::string>;
 
 void check_keys(const YAML::Node& n, const std::string& where, const Keys& allowed) {
-  if (!n.IsMap()) throw std::invalid_argument(where + ": expected a mapping");
-  for (const auto& kv : n) {
-    const std::string k = kv.first.as<std::string>();
-    if (!allowed.count(k)) {
-      std::string list;
-      for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + a;
-      throw std::invalid_argument(where + "." + k + ": unknown key (allowed: " + list + ")");
-    }
-  }
+  if (const std::string m = unknown_key_message(n, where, allowed); !m.empty()) throw std::invalid_argument(m);
 }
 
 template <typename T>

@@ -127,7 +127,12 @@ SylvesterMapper::SylvesterMapper(const DesignSpec& spec) : spec_(spec), omega_n_
   for (int k = 0; k <= kThetaSize; ++k) lambda_bar_[k] = m.Lambda_bar.coeff(k);
   for (int k = 0; k <= kPlantOrder; ++k) rm_bar_[k] = m.Rm_bar.coeff(k);
   km_bar_ = m.km_bar;
+  lambda_rm_ = mul(lambda_bar_, rm_bar_);
+  // The columns that do not depend on the plant: unit vectors (kp theta2_bar) and Lambda
+  // (kp theta3). map() only rewrites the s^j Rp columns.
   M_.setZero();
+  for (int j = 0; j < kThetaSize; ++j) M_(j, kThetaSize + j) = 1.0;
+  for (int i = 0; i <= kThetaSize; ++i) M_(i, 2 * kThetaSize) = lambda_bar_[i];
   p_.setZero();
   x_.setZero();
 }
@@ -141,11 +146,8 @@ MapStatus SylvesterMapper::map(const PlantParameters& p, ThetaC& out, MapInfo* i
 
   // Columns 0..5: s^j Rp (theta1_bar_j); 6..11: unit vectors (kp theta2_bar_j);
   // 12: Lambda (kp theta3). Rows: coefficients of s^0..s^12.
-  M_.setZero();
   for (int j = 0; j < kThetaSize; ++j)
     for (int i = 0; i <= kPlantOrder; ++i) M_(i + j, j) = rp[i];
-  for (int j = 0; j < kThetaSize; ++j) M_(j, kThetaSize + j) = 1.0;
-  for (int i = 0; i <= kThetaSize; ++i) M_(i, 2 * kThetaSize) = lambda_bar_[i];
   std::array<double, kPlantOrder + 1> diff{};
   for (int i = 0; i <= kPlantOrder; ++i) diff[i] = rp[i] - rm_bar_[i];
   const std::array<double, kSylvesterSize + 1> rhs = mul(lambda_bar_, diff);  // degree <= 12
@@ -218,7 +220,7 @@ ThetaCheck SylvesterMapper::check(const PlantParameters& p, const ThetaC& theta,
   std::array<double, kSylvesterSize + 1> charp = mul(cden, rp);
   for (int k = 0; k <= kThetaSize; ++k)
     charp[k] -= kpb * ((k < kThetaSize ? s.theta2_bar[k] : 0.0) + s.theta3 * lambda_bar_[k]);
-  const std::array<double, kSylvesterSize + 1> want = mul(lambda_bar_, rm_bar_);
+  const std::array<double, kSylvesterSize + 1>& want = lambda_rm_;
   double scale = 0.0, err = 0.0;
   for (int k = 0; k <= kSylvesterSize; ++k) {
     scale = std::max(scale, std::abs(want[k]));

@@ -122,6 +122,7 @@ class SylvesterMapper {
   std::array<double, kThetaSize + 1> lambda_bar_{};   // ascending, monic
   std::array<double, kPlantOrder + 1> rm_bar_{};      // ascending, monic
   double km_bar_ = 0.0;
+  std::array<double, kSylvesterSize + 1> lambda_rm_{};  // Lambda_bar Rm_bar, the loop the check expects
   Matrix M_;
   Vector p_;
   Vector x_;

@@ -125,6 +125,7 @@ DigitalTwin::DigitalTwin(const TwinParams& p)
   c_wr_ = Eigen::RowVectorXd::Zero(10);
   c_wr_[0] = 1.0;
   coloured_a_ = std::exp(-kTwoPi * p.noise_corner_hz * h_);
+  coloured_gain_ = std::sqrt(1.0 - coloured_a_ * coloured_a_) * p.noise_coloured_nm;  // stationary rms = noise_coloured_nm
   change_k_ = std::isinf(p.change_time_s) ? std::numeric_limits<std::uint64_t>::max()
                                           : static_cast<std::uint64_t>(std::llround(p.change_time_s * p.fs_hz));
 }
@@ -140,7 +141,7 @@ double DigitalTwin::true_position() const noexcept { return c_ys_.dot(x_); }
 double DigitalTwin::read_adc() noexcept {
   const double y = c_wa_.dot(x_);
   if (ideal_) return y;
-  coloured_ = coloured_a_ * coloured_ + std::sqrt(1.0 - coloured_a_ * coloured_a_) * p_.noise_coloured_nm * normal_(rng_);
+  coloured_ = coloured_a_ * coloured_ + coloured_gain_ * normal_(rng_);
   const double noisy = y + 1e-3 * (p_.noise_white_nm * normal_(rng_) + coloured_);
   return quantise(noisy * p_.sensor_gain_v_per_um, p_.adc_range_v, p_.adc_bits) / p_.sensor_gain_v_per_um;
 }

@@ -99,7 +99,7 @@ class DigitalTwin {
   PiezoHysteresis hyst_;
   std::mt19937_64 rng_;
   std::normal_distribution<double> normal_{0.0, 1.0};
-  double coloured_ = 0.0, coloured_a_ = 0.0;
+  double coloured_ = 0.0, coloured_a_ = 0.0, coloured_gain_ = 0.0;
   double u_a_ = 0.0;
   bool saturated_ = false;
   bool payload_ = false;

@@ -1,6 +1,7 @@
 # Runs the real `mrac` binary and checks its output and exit codes.
 add_executable(nanomrac_cli_tests test_mrac_design.cpp test_mrac_sim.cpp)
 target_link_libraries(nanomrac_cli_tests PRIVATE nlohmann_json::nlohmann_json GTest::gtest_main)
+target_include_directories(nanomrac_cli_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 target_compile_definitions(nanomrac_cli_tests PRIVATE MRAC_BIN="$<TARGET_FILE:mrac>")
 add_dependencies(nanomrac_cli_tests mrac)
 gtest_discover_tests(nanomrac_cli_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)

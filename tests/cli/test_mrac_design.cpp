@@ -9,24 +9,14 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include "support/run_command.hpp"
+
 namespace {
 
-struct CliRun {
-  int code = -1;
-  std::string out;
-};
+using CliRun = nanomrac::testing::CommandResult;
 
 CliRun run_mrac(const std::string& args) {
-  const std::string cmd = std::string(MRAC_BIN) + " " + args + " 2>&1";
-  FILE* p = popen(cmd.c_str(), "r");
-  CliRun r;
-  if (!p) return r;
-  char buf[4096];
-  std::size_t n;
-  while ((n = fread(buf, 1, sizeof buf, p)) > 0) r.out.append(buf, n);
-  const int st = pclose(p);
-  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return r;
+  return nanomrac::testing::run_command(std::string(MRAC_BIN) + " " + args + " 2>&1");
 }
 
 std::string temp_path(const std::string& suffix) {

@@ -7,21 +7,14 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include "support/run_command.hpp"
+
 namespace {
-struct SimRun {
-  int code = -1;
-  std::string out;
-};
+using SimRun = nanomrac::testing::CommandResult;
+
 SimRun run_sim(const std::string& args, bool merge_stderr = true) {
-  const std::string cmd = std::string(MRAC_BIN) + " sim --no-progress " + args + (merge_stderr ? " 2>&1" : " 2>/dev/null");
-  FILE* p = popen(cmd.c_str(), "r");
-  SimRun r;
-  char buf[4096];
-  std::size_t n;
-  while ((n = fread(buf, 1, sizeof buf, p)) > 0) r.out.append(buf, n);
-  const int st = pclose(p);
-  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return r;
+  return nanomrac::testing::run_command(std::string(MRAC_BIN) + " sim --no-progress " + args +
+                                        (merge_stderr ? " 2>&1" : " 2>/dev/null"));
 }
 }  // namespace
 

@@ -45,6 +45,19 @@ struct Graph {
   std::string log(const char* name) const { return nt::read_file(dir + name + ".log"); }
 };
 
+// mrac-plant and mrac-estimator, then (once they are up) mrac-loop --json.
+struct Running {
+  std::unique_ptr<nt::Process> plant, est, loop;
+};
+Running start_graph(Graph& g) {
+  Running r;
+  r.plant = g.start("mrac-plant");
+  r.est = g.start("mrac-estimator");
+  std::this_thread::sleep_for(500ms);
+  r.loop = g.start("mrac-loop", {"--json"});
+  return r;
+}
+
 nlohmann::json summary_of(const std::string& log) {
   const auto start = log.find('{');
   const auto end = log.rfind('}');
@@ -61,10 +74,7 @@ TEST(Services, DistributedLockstepRunReproducesTheOfflineRun) {
   nd::Participant part(g.domain, "test-listener");
   nd::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> blocks(part, "nanomrac/samples", "samples_reader");
   nd::Reader<msg::Estimates, msg::EstimatesPubSubType> estimates(part, "nanomrac/estimates", "samples_reader");
-  auto plant = g.start("mrac-plant");
-  auto est = g.start("mrac-estimator");
-  std::this_thread::sleep_for(500ms);
-  auto loop = g.start("mrac-loop", {"--json"});
+  auto [plant, est, loop] = start_graph(g);
 
   std::map<std::uint64_t, double> y;                                  // k -> ADC sample
   std::map<std::uint64_t, std::array<double, 3>> theta;               // k -> estimate
@@ -116,10 +126,7 @@ TEST(Services, EstimatorKilledTheLoopRunsOnAndResumesWithARestartedOne) {
              "loop: {clock: lockstep, daq: dds, estimator_timeout_ms: 300}\n");
   nd::Participant part(g.domain, "test-listener");
   nd::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> blocks(part, "nanomrac/samples", "samples_reader");
-  auto plant = g.start("mrac-plant");
-  auto est = g.start("mrac-estimator");
-  std::this_thread::sleep_for(500ms);
-  auto loop = g.start("mrac-loop", {"--json"});
+  auto [plant, est, loop] = start_graph(g);
   msg::SampleBlock b;
   std::uint64_t k = 0, seq_before = 0, restart_k = 0;
   bool killed = false, restarted = false;
@@ -158,10 +165,7 @@ TEST(Services, PlantKilledTheLoopFaultsWithinTheTimeoutAndDoesNotHang) {
              "loop: {clock: lockstep, daq: dds, daq_timeout_ms: 300}\n");
   nd::Participant part(g.domain, "test-listener");
   nd::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> blocks(part, "nanomrac/samples", "samples_reader");
-  auto plant = g.start("mrac-plant");
-  auto est = g.start("mrac-estimator");
-  std::this_thread::sleep_for(500ms);
-  auto loop = g.start("mrac-loop", {"--json"});
+  auto [plant, est, loop] = start_graph(g);
   msg::SampleBlock b;
   while (loop->running()) {
     if (blocks.take(b, 20000us) && b.first_k() > 8000) break;
@@ -185,10 +189,7 @@ TEST(Services, BadThetaCIsRefusedAndTheLoopIsUnaffected) {
              "loop: {clock: lockstep, daq: dds}\n");
   nd::Participant part(g.domain, "test-attacker");
   nd::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType> bad(part, "nanomrac/theta_c", "theta_writer");
-  auto plant = g.start("mrac-plant");
-  auto est = g.start("mrac-estimator");
-  std::this_thread::sleep_for(500ms);
-  auto loop = g.start("mrac-loop", {"--json"});
+  auto [plant, est, loop] = start_graph(g);
   ASSERT_TRUE(bad.wait_matched(1, 10s));  // the loop's reader
   std::this_thread::sleep_for(300ms);
   msg::ControllerParams p;
@@ -218,10 +219,7 @@ TEST(Services, SigtermStopsTheLoopCleanlyAtASafeValue) {
              "loop: {clock: lockstep, daq: dds, safe_u: 0}\n");
   nd::Participant part(g.domain, "test-listener");
   nd::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> blocks(part, "nanomrac/samples", "samples_reader");
-  auto plant = g.start("mrac-plant");
-  auto est = g.start("mrac-estimator");
-  std::this_thread::sleep_for(500ms);
-  auto loop = g.start("mrac-loop", {"--json"});
+  auto [plant, est, loop] = start_graph(g);
   msg::SampleBlock b;
   while (loop->running()) {
     if (blocks.take(b, 20000us) && b.first_k() > 4000) break;
@@ -263,10 +261,7 @@ TEST(Services, PlantTakesAPayloadCommandAtItsSample) {
   c.kind(msg::CMD_PAYLOAD_ON);
   c.at_k(20000);
   ASSERT_TRUE(cmd.write(c));  // transient-local: the plant gets it when it joins
-  auto plant = g.start("mrac-plant");
-  auto est = g.start("mrac-estimator");
-  std::this_thread::sleep_for(500ms);
-  auto loop = g.start("mrac-loop", {"--json"});
+  auto [plant, est, loop] = start_graph(g);
   msg::PlantTruth t;
   bool before_ok = true, after_seen = false, after_ok = true;
   while (loop->running()) {

@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include "support/alloc_counter.hpp"
+#include "support/twin_gain.hpp"
 #include "twin/hysteresis.hpp"
 #include "twin/twin.hpp"
 
@@ -12,30 +13,11 @@ namespace nt = nanomrac::twin;
 namespace nc = nanomrac::control;
 
 namespace {
-// Low-frequency gain measured as the twin's calibration does (docs/validation.md): a
-// 10 Hz sine of amplitude A (V at the amplifier output) on the open-loop twin, without
-// noise, the ratio of the position's peak-to-peak to the input's over the last period,
-// relative to the small-signal b0/a0.
+// The calibration measurement of docs/validation.md (tests/support/twin_gain.hpp).
 double measured_gain(double amplitude_v, bool hysteresis = true) {
-  nt::TwinParams p;
-  p.noise_white_nm = p.noise_coloured_nm = 0.0;
-  p.adc_bits = p.dac_bits = 32;
-  p.adc_range_v = 1e3;
-  p.amp_limit_v = 1e3;
-  p.dac_range_v = 1e3;
+  nt::TwinParams p = nanomrac::testing::quiet_twin();
   if (!hysteresis) p.hysteresis.plays = p.hysteresis.creep_terms = 0;
-  nt::DigitalTwin twin(p);
-  const int fs = 40000, period = fs / 10;
-  double lo = 1e300, hi = -1e300;
-  for (int k = 0; k < 8 * period; ++k) {
-    (void)twin.read_adc();
-    twin.write_dac(amplitude_v * std::sin(2 * M_PI * 10.0 * k / fs));
-    if (k >= 7 * period) {
-      lo = std::min(lo, twin.true_position());
-      hi = std::max(hi, twin.true_position());
-    }
-  }
-  return (hi - lo) / (2.0 * amplitude_v) / p.before.dc_gain();
+  return nanomrac::testing::measured_gain(p, amplitude_v);
 }
 }  // namespace
 

@@ -1,0 +1,25 @@
+#pragma once
+// The one check of YAML mappings shared by every nanomrac configuration file: the
+// mapping must be a mapping and hold only known keys. Returns the error message ("" when
+// the node is fine); callers throw their own error type with it.
+#include <set>
+#include <string>
+
+#include <yaml-cpp/yaml.h>
+
+namespace nanomrac::config {
+
+inline std::string unknown_key_message(const YAML::Node& node, const std::string& where,
+                                       const std::set<std::string>& allowed) {
+  if (!node.IsMap()) return where + ": expected a mapping";
+  for (const auto& kv : node) {
+    const std::string key = kv.first.as<std::string>();
+    if (allowed.count(key)) continue;
+    std::string list;
+    for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + a;
+    return where + "." + key + ": unknown key (allowed: " + list + ")";
+  }
+  return {};
+}
+
+}  // namespace nanomrac::config
