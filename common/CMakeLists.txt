@@ -1,6 +1,7 @@
 add_subdirectory(control)
 add_subdirectory(estimation)
 add_subdirectory(twin)
+add_subdirectory(loop)
 add_subdirectory(sim)
 add_subdirectory(rt)
 add_subdirectory(dds)

@@ -48,9 +48,9 @@ void parse_band(const std::string& s, double& lo, double& hi) {
 void write_csv(const std::string& path, const sim::Trace& tr) {
   std::ofstream f(path);
   if (!f) throw InputError("--csv " + path + ": cannot open the file for writing");
-  f << "t_s,r_um,y_m_um,y_p_um,y_meas_um,u_dac_v,b0_hat,a1_hat,a0_hat\n" << std::setprecision(10);
+  f << "t_s,r_um,y_m_um,y_true_um,y_um,u_dac_v,b0_hat,a1_hat,a0_hat\n" << std::setprecision(10);
   for (std::size_t i = 0; i < tr.t.size(); ++i)
-    f << tr.t[i] << ',' << tr.r[i] << ',' << tr.ym[i] << ',' << tr.yp[i] << ',' << tr.y[i] << ',' << tr.u[i] << ','
+    f << tr.t[i] << ',' << tr.r[i] << ',' << tr.ym[i] << ',' << tr.y_true[i] << ',' << tr.y[i] << ',' << tr.u[i] << ','
       << tr.b0[i] << ',' << tr.a1[i] << ',' << tr.a0[i] << '\n';
   if (!f) throw std::runtime_error("--csv " + path + ": write failed");
 }
@@ -95,8 +95,8 @@ void write_plots(const std::string& prefix, const sim::SimResult& r, const sim::
     << "set output " << gnuplot_quote(prefix + "_response.png") << "\nunset xlabel\n"
     << "set multiplot layout 2,1 title 'Stationary response, last two periods'\n"
     << "set xrange [" << t_end - 2.0 / c.experiment.fr_hz << ":" << t_end << "]\n"
-    << "set ylabel 'position (um)'\nplot " << gnuplot_quote(tmp) << " using 1:5 with lines dt 3 title 'r', '' using 1:6 with lines lw 1.5 title 'y_m', '' using 1:7 with lines lw 1.5 title 'y_p'\n"
-    << "set ylabel 'e = y_p - y_m (um)'\nset xlabel 'time (s)'\nplot " << gnuplot_quote(tmp)
+    << "set ylabel 'position (um)'\nplot " << gnuplot_quote(tmp) << " using 1:5 with lines dt 3 title 'r', '' using 1:6 with lines lw 1.5 title 'y_m', '' using 1:7 with lines lw 1.5 title 'y (measured)'\n"
+    << "set ylabel 'e = y - y_m (um)'\nset xlabel 'time (s)'\nplot " << gnuplot_quote(tmp)
     << " using 1:8 with lines lw 1.5 title 'e'\nunset multiplot\n";
   run_gnuplot(s.str());
 }
@@ -115,7 +115,7 @@ void add_sim_command(CLI::App& app, SimCommand& c) {
   s->add_option("--duration", c.duration, "experiment length (s); default: the preset's (10 s)");
   s->add_option("--seed", c.seed, "twin noise seed")->capture_default_str();
   s->add_flag("--json", c.json, "print one JSON object");
-  s->add_option("--csv", c.csv, "write every sample: t, r, y_m, y_p, y_meas, u_dac, theta_hat");
+  s->add_option("--csv", c.csv, "write every sample: t, r, y_m, y_true, y (measured), u_dac, theta_hat");
   s->add_option("--plot", c.plot, "write PREFIX_estimates.png (Fig. 10) and PREFIX_response.png (Fig. 11)");
   s->add_option("--map-every", c.map_every, "samples between theta_p -> theta_c mappings (1 = every sample)")->capture_default_str();
   s->add_option("--kappa", c.kappa, "forgetting factor kappa (1/s)")->capture_default_str();
@@ -141,10 +141,11 @@ int run_sim(SimCommand& c, std::ostream& out, std::ostream& err) {
     sim::SimConfig cfg;
     try {
       if (!c.config.empty()) {
-        cfg = config::load_service_config(c.config).sim;
-        if (c.sub->count("--experiment")) cfg.experiment = sim::preset(c.experiment);
+        const config::ServiceConfig sc = config::load_service_config(c.config);
+        cfg = config::to_sim(sc, sc.run);
+        if (c.sub->count("--experiment")) cfg.experiment = loop::preset(c.experiment);
       } else {
-        cfg.experiment = sim::preset(c.experiment);
+        cfg.experiment = loop::preset(c.experiment);
         cfg.theta_delay = 1;
       }
       if (c.sub->count("--theta-delay")) cfg.theta_delay = c.theta_delay;
@@ -159,21 +160,20 @@ int run_sim(SimCommand& c, std::ostream& out, std::ostream& err) {
       if (c.sub->count("--duration")) cfg.experiment.duration_s = c.duration;
       if (c.sub->count("--amplitude")) cfg.experiment.amplitude_um = c.amplitude;
       if (given("--seed")) cfg.twin.seed = c.seed;
-      if (given("--initial-estimate-scale")) cfg.initial_estimate_scale = c.initial_scale;
+      if (given("--initial-estimate-scale")) cfg.experiment.initial_estimate_scale = c.initial_scale;
       if (!c.initial_estimate.empty()) {
         const Eigen::Vector3d v = parse_gamma(c.initial_estimate, "--initial-estimate");
-        cfg.initial_estimate = control::PlantParameters{v[0], v[1], v[2]};
+        cfg.experiment.initial_estimate = control::PlantParameters{v[0], v[1], v[2]};
       }
       if (given("--anti-windup")) cfg.anti_windup = c.anti_windup;
-      cfg.harmonics = c.harmonics;
-      cfg.harmonic_rate = c.harmonic_rate;
-      cfg.harmonic_first = c.harmonic_first;
-      if (c.harmonics < 0 || c.harmonics > control::HarmonicFeedforward::kMaxHarmonics)
+      if (given("--harmonics")) cfg.harmonics = c.harmonics;
+      if (given("--harmonic-rate")) cfg.harmonic_rate = c.harmonic_rate;
+      if (given("--harmonic-first")) cfg.harmonic_first = c.harmonic_first;
+      if (cfg.harmonics < 0 || c.harmonics > control::HarmonicFeedforward::kMaxHarmonics)
         throw std::invalid_argument("--harmonics = " + std::to_string(c.harmonics) + " is out of range [0, 16]");
       auto& e = cfg.estimator;
       if (given("--prefilter")) e.prefilter.kind = estimation::parse_prefilter_kind(c.prefilter);
       if (given("--k2")) e.prefilter.k2 = c.k2;
-      e.prefilter.fr_hz = cfg.experiment.fr_hz;
       if (given("--w1")) parse_band(c.w1, e.prefilter.w1_lo_hz, e.prefilter.w1_hi_hz);
       if (given("--law")) e.law.kind = estimation::parse_law_kind(c.law);
       if (given("--kappa")) e.law.kappa = c.kappa;
@@ -207,18 +207,27 @@ int run_sim(SimCommand& c, std::ostream& out, std::ostream& err) {
         out << json{{"diverged", true}, {"what", r.diverged_what}, {"at_s", r.diverged_at_s}}.dump(2) << "\n";
       return 3;
     }
+    const std::string plant_name = cfg.twin.mode == twin::TwinParams::Mode::kIdeal ? "ideal" : "twin";
     if (!c.csv.empty()) write_csv(c.csv, r.trace);
     if (!c.plot.empty()) write_plots(c.plot, r, cfg);
     json j;
-    j["experiment"] = {{"name", cfg.experiment.name}, {"plant", c.plant}, {"duration_s", cfg.experiment.duration_s},
-                       {"amplitude_um", cfg.experiment.amplitude_um}, {"fr_hz", cfg.experiment.fr_hz},
-                       {"payload_at_start", cfg.experiment.payload_at_start},
-                       {"change_time_s", r.has_change ? json(cfg.experiment.change_time_s) : json(nullptr)},
-                       {"law", c.law}, {"prefilter", c.prefilter}, {"map_every", c.map_every},
-                       {"initial_estimate_scale", c.initial_scale}, {"seed", c.seed}, {"projection", c.projection},
-                       {"dead_zone", c.dead_zone}, {"anti_windup", c.anti_windup}, {"harmonics", c.harmonics}};
+    // The configuration in effect (file and flags merged), not the flags' values.
+    const auto& ee = cfg.experiment;
+    const auto& est = cfg.estimator;
+    const control::PlantParameters p0 = loop::initial_estimate(ee);
+    j["experiment"] = {{"name", ee.name}, {"reference", loop::to_string(ee.reference)},
+                       {"plant", plant_name}, {"duration_s", ee.duration_s},
+                       {"amplitude_um", ee.amplitude_um}, {"fr_hz", ee.fr_hz},
+                       {"payload_at_start", ee.payload_at_start},
+                       {"change_time_s", r.has_change ? json(ee.change_time_s) : json(nullptr)},
+                       {"adapt", ee.adapt},
+                       {"law", estimation::to_string(est.law.kind)}, {"prefilter", estimation::to_string(est.prefilter.kind)},
+                       {"map_every", est.map_every}, {"theta_delay", cfg.theta_delay},
+                       {"initial_estimate", params_json(p0)}, {"seed", cfg.twin.seed},
+                       {"projection", est.law.projection}, {"dead_zone", est.law.dead_zone},
+                       {"anti_windup", cfg.anti_windup}, {"harmonics", cfg.harmonics}};
     j["truth"] = {{"before", params_json(r.truth_before)}, {"after", r.has_change ? params_json(r.truth_after) : json(nullptr)},
-                  {"definition", c.plant == "ideal" ? "Table I" : "Table I with b0 x the hysteresis describing gain at the measured piezo amplitude"},
+                  {"definition", plant_name == "ideal" ? "Table I" : "Table I with b0 x the hysteresis describing gain at the measured piezo amplitude"},
                   {"piezo_amplitude_v", {{"before", r.amplitude_before_v}, {"after", r.has_change ? json(r.amplitude_after_v) : json(nullptr)}}}};
     j["estimates"] = {{"final", params_json(r.final_estimate)}, {"mean_last_second", params_json(r.mean_last_second)}};
     j["convergence_s"] = times_json(r.convergence);
@@ -237,8 +246,8 @@ int run_sim(SimCommand& c, std::ostream& out, std::ostream& err) {
             << std::setw(9) << p.a1 << "  a0 " << std::setw(10) << p.a0 << "  b0/a0 " << p.dc_gain() << " um/V\n";
       };
       out << std::setprecision(4);
-      out << "mrac sim " << cfg.experiment.name << " (" << c.plant << ", " << c.law << " law, prefilter " << c.prefilter
-          << "), " << cfg.experiment.duration_s << " s in " << wall << " s wall\n";
+      out << "mrac sim " << cfg.experiment.name << " (" << plant_name << ", " << estimation::to_string(est.law.kind)
+          << " law, prefilter " << estimation::to_string(est.prefilter.kind) << "), " << cfg.experiment.duration_s << " s in " << wall << " s wall\n";
       line("truth (before)", r.truth_before);
       if (r.has_change) line("truth (after change)", r.truth_after);
       line("estimate, final", r.final_estimate);

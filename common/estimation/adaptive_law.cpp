@@ -105,7 +105,7 @@ const Eigen::Vector3d& AdaptiveLaw::step(const Eigen::Vector3d& phi, double z) n
   const double m = std::sqrt(1.0 + p_.alpha0 * phi.squaredNorm());
   err_ = (z - theta_.dot(phi)) / m;
   in_dead_zone_ = p_.dead_zone > 0.0 && std::abs(err_) < p_.dead_zone;
-  if (!in_dead_zone_) {
+  if (!in_dead_zone_ && !frozen_) {
     const Eigen::Vector3d phi0 = phi_prev_, dphi = phi - phi_prev_;
     const double z0 = z_prev_, dz = z - z_prev_;
     const double h = h_;

@@ -65,6 +65,10 @@ class AdaptiveLaw {
   [[nodiscard]] bool last_in_dead_zone() const noexcept { return in_dead_zone_; }
   [[nodiscard]] const AdaptiveLawParams& params() const noexcept { return p_; }
   void reset(const Eigen::Vector3d& theta0) noexcept;
+  /// Frozen: theta (and R, Q or P) held, as over a dead-zone sample; the error is still
+  /// computed. RT-safe.
+  void set_frozen(bool frozen) noexcept { frozen_ = frozen; }
+  [[nodiscard]] bool frozen() const noexcept { return frozen_; }
 
  private:
   void derivative(const State& x, const Eigen::Vector3d& phi, double z, State& dx) const noexcept;
@@ -77,6 +81,7 @@ class AdaptiveLaw {
   double z_prev_ = 0.0;
   double err_ = 0.0;
   bool in_dead_zone_ = false;
+  bool frozen_ = false;
   control::Bs3<State> bs3_{State::Zero()};
 };
 

@@ -38,6 +38,11 @@ Estimator::StepResult Estimator::try_map(const control::PlantParameters& p, cont
   return r;
 }
 
+const char* Estimator::last_refusal_reason() const noexcept {
+  return last_map_failure_ != control::MapStatus::kOk ? control::to_string(last_map_failure_)
+                                                       : control::to_string(last_refusal_);
+}
+
 Estimator::StepResult Estimator::step(double u_prev, double y) noexcept {
   reg_ = reg_filter_.step(u_prev, y);
   law_.step(reg_.phi, reg_.z);
@@ -50,6 +55,7 @@ Estimator::StepResult Estimator::step(double u_prev, double y) noexcept {
       ++seq_;
     } else {
       ++refusals_;
+      last_map_failure_ = r.map;
       last_refusal_ = r.map != control::MapStatus::kOk ? control::ThetaCheck::kNonFinite : r.check;
     }
   }

@@ -45,11 +45,20 @@ class Estimator {
   /// Increments each time a new theta_c is accepted.
   [[nodiscard]] std::uint64_t theta_c_sequence() const noexcept { return seq_; }
   [[nodiscard]] std::uint64_t refusals() const noexcept { return refusals_; }
+  /// Why the last refused mapping was refused: the mapping's status when it failed
+  /// (kSingular, kZeroGain, ...), else the check's.
+  [[nodiscard]] control::MapStatus last_map_failure() const noexcept { return last_map_failure_; }
   [[nodiscard]] control::ThetaCheck last_refusal() const noexcept { return last_refusal_; }
+  /// "singular Sylvester matrix", "nominal loop unstable", ...: the last refusal's reason.
+  [[nodiscard]] const char* last_refusal_reason() const noexcept;
   [[nodiscard]] std::uint64_t samples() const noexcept { return k_; }
   [[nodiscard]] const Regression& regression() const noexcept { return reg_; }
   [[nodiscard]] const AdaptiveLaw& law() const noexcept { return law_; }
   [[nodiscard]] const EstimatorConfig& config() const noexcept { return cfg_; }
+  /// Adaptation on (default) or frozen at the current estimate (the filters and the
+  /// mapping schedule go on, so resuming is smooth). RT-safe.
+  void set_adapting(bool on) noexcept { law_.set_frozen(!on); }
+  [[nodiscard]] bool adapting() const noexcept { return !law_.frozen(); }
 
   /// Maps and checks an arbitrary estimate as step() would (used by tests and by the
   /// services to vet a theta_c from elsewhere). Does not change the state.
@@ -65,6 +74,7 @@ class Estimator {
   control::ThetaC candidate_;
   std::uint64_t seq_ = 0, refusals_ = 0, k_ = 0;
   control::ThetaCheck last_refusal_ = control::ThetaCheck::kOk;
+  control::MapStatus last_map_failure_ = control::MapStatus::kOk;
 };
 
 }  // namespace nanomrac::estimation

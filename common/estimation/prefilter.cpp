@@ -70,4 +70,6 @@ PrefilterSpec::Kind parse_prefilter_kind(const std::string& name) {
   throw std::invalid_argument("prefilter '" + name + "' is unknown (allowed: paper, none)");
 }
 
+const char* to_string(PrefilterSpec::Kind k) noexcept { return k == PrefilterSpec::Kind::kPaper ? "paper" : "none"; }
+
 }  // namespace nanomrac::estimation

@@ -33,5 +33,6 @@ void validate(const PrefilterSpec& p, double fs_hz);
 /// Wp(s) as a transfer function (scaled at omega_n, rad/s).
 control::TransferFunction prefilter_tf(const PrefilterSpec& p, double omega_n);
 PrefilterSpec::Kind parse_prefilter_kind(const std::string& name);  // "paper" | "none"
+const char* to_string(PrefilterSpec::Kind k) noexcept;
 
 }  // namespace nanomrac::estimation

@@ -1,10 +1,10 @@
 #pragma once
-// The paper's experiments (Section V-B) run offline: MRC law + estimator + digital twin,
-// one 40 kHz sample at a time, in the order a DAQ loop runs them:
-//   y_k = ADC;  u_k = law.step(r_k, y_k) -> DAC;  estimator.step(u_{k-1}, y_k);
-//   a newly accepted theta_c is swapped into the law at the sample boundary.
-// Presets: payload-step (Fig. 10: no payload, 50 Hz triangle of 3 um, payload added at
-// 5 s, 10 s), stationary-1/2/3 (Table III: no payload 3 um; payload 3 um; payload 6 um).
+// The paper's experiments (Section V-B) run offline: the closed-loop core (common/loop,
+// the same object the loop service runs) + estimator + digital twin, one 40 kHz sample at
+// a time, in the order a DAQ loop runs them:
+//   y_k = ADC;  u_k = ClosedLoop::tick(k, y_k) -> DAC;  estimator.step(u_{k-1}, y_k);
+//   a newly accepted theta_c is offered to the core with valid_from = k + D.
+// Runs (presets and explicit references): loop/run_spec.hpp.
 // Pure: no I/O; wall time is measured by the caller-supplied clock (none here).
 
 #include <cstdint>
@@ -16,30 +16,18 @@
 
 #include "control/plant_model.hpp"
 #include "estimation/estimator.hpp"
+#include "loop/closed_loop.hpp"
+#include "loop/run_spec.hpp"
+#include "loop/tracking.hpp"
 #include "twin/twin.hpp"
 
 namespace nanomrac::sim {
 
-struct ExperimentSpec {
-  std::string name = "payload-step";
-  bool payload_at_start = false;
-  double amplitude_um = 3.0;
-  double fr_hz = 50.0;
-  double duration_s = 10.0;
-  double change_time_s = 5.0;  // inf: no change
-};
-/// payload-step | stationary-1 | stationary-2 | stationary-3; throws std::invalid_argument.
-ExperimentSpec preset(const std::string& name);
-
-/// 50 Hz-style triangle wave of amplitude a (um), zero mean, starting at 0 rising.
-double triangle(double t, double amplitude, double f) noexcept;
 
 struct SimConfig {
-  ExperimentSpec experiment;
+  loop::RunSpec experiment;  // reference, duration, payload schedule, adaptation, initial estimate
   twin::TwinParams twin;  // mode, noise, hysteresis...; before/after/change set from the experiment
   estimation::EstimatorConfig estimator;
-  double initial_estimate_scale = 1.0;  // theta_hat(0) = scale x the true no-payload values (Table I case 2)
-  std::optional<control::PlantParameters> initial_estimate;  // overrides the scale when set
   bool anti_windup = false;             // DAC limits +-(dac range x amp gain) with conditional integration
   int record_every = 1;                 // keep every n-th sample in the trace
   int theta_delay = 1;                  // D: a theta_c mapped at sample k applies from k + D (the services' valid_from)
@@ -50,13 +38,12 @@ struct SimConfig {
 /// Throws std::invalid_argument naming the bad value.
 void validate(const SimConfig& c);
 
+/// y_true: the stage's true position (before sensor and ADC); y: the measured one (ADC).
 struct Trace {
-  std::vector<double> t, r, ym, yp, y, u, b0, a1, a0;
+  std::vector<double> t, r, ym, y_true, y, u, b0, a1, a0;
 };
 
-struct Tracking {
-  double rmse_um = 0.0, rmse_rel = 0.0, max_err_um = 0.0, max_err_rel = 0.0;
-};
+using Tracking = loop::TrackingStats;
 
 struct ParamTimes {
   std::optional<double> b0, a1, a0;
@@ -68,7 +55,7 @@ struct SimResult {
   double amplitude_before_v = 0.0, amplitude_after_v = 0.0;  // piezo voltage amplitude used for the truth
   control::PlantParameters final_estimate, mean_last_second;
   ParamTimes convergence, convergence_after_change;
-  Tracking tracking;  // last second, e = y_p - y_m (y_p: the measured position)
+  Tracking tracking;  // last second, e = y - y_m (y: the measured position, the ADC sample)
   std::uint64_t samples = 0, theta_c_updates = 0, refusals = 0, saturated_samples = 0;
   std::string last_refusal;
   bool diverged = false;
@@ -80,8 +67,12 @@ struct SimResult {
 /// The twin parameters an experiment runs with (stage before/after, change time, fs, fc
 /// from the config); shared with mrac-plant so that both build the same twin.
 twin::TwinParams twin_params(const SimConfig& c);
-/// theta_hat(0) of an experiment.
-control::PlantParameters initial_estimate(const SimConfig& c);
+/// The closed-loop core's configuration for an experiment (DAC limits from the twin when
+/// anti-windup is on): shared with the loop service so that both build the same core.
+loop::CoreConfig core_config(const SimConfig& c, loop::ApplyPolicy policy = loop::ApplyPolicy::kAtValidFrom);
+/// The estimator's configuration for a run: W2 of the pre-filter on the reference's
+/// fundamental (eq. 11).
+estimation::EstimatorConfig estimator_config(const SimConfig& c);
 
 /// Runs the experiment. progress(fraction) is called about 100 times when set.
 SimResult run(const SimConfig& c, const std::function<void(double)>& progress = {});

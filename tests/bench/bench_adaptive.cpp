@@ -44,7 +44,7 @@ BENCHMARK(BM_TwinStep)->Arg(0)->Arg(1);
 
 static void BM_Experiment10s(benchmark::State& state) {
   nanomrac::sim::SimConfig c;
-  c.experiment = nanomrac::sim::preset("payload-step");
+  c.experiment = nanomrac::loop::preset("payload-step");
   if (state.range(0) == 0) c.twin.mode = nanomrac::twin::TwinParams::Mode::kIdeal;
   c.record_every = 1 << 30;
   for (auto _ : state) {

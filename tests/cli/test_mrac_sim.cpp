@@ -53,7 +53,7 @@ TEST(MracSimCli, CsvAndPlots) {
   std::ifstream f(base + ".csv");
   std::string header, line;
   std::getline(f, header);
-  EXPECT_EQ(header, "t_s,r_um,y_m_um,y_p_um,y_meas_um,u_dac_v,b0_hat,a1_hat,a0_hat");
+  EXPECT_EQ(header, "t_s,r_um,y_m_um,y_true_um,y_um,u_dac_v,b0_hat,a1_hat,a0_hat");
   int rows = 0;
   while (std::getline(f, line)) ++rows;
   EXPECT_EQ(rows, 20000);  // every sample of 0.5 s at 40 kHz

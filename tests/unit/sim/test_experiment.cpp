@@ -8,23 +8,24 @@
 namespace ns = nanomrac::sim;
 namespace nt = nanomrac::twin;
 namespace nc = nanomrac::control;
+namespace nl = nanomrac::loop;
 
 TEST(Experiment, PresetsAreTheTableThreeCases) {
-  EXPECT_FALSE(ns::preset("payload-step").payload_at_start);
-  EXPECT_DOUBLE_EQ(ns::preset("payload-step").change_time_s, 5.0);
-  EXPECT_FALSE(ns::preset("stationary-1").payload_at_start);
-  EXPECT_TRUE(ns::preset("stationary-2").payload_at_start);
-  EXPECT_DOUBLE_EQ(ns::preset("stationary-3").amplitude_um, 6.0);
-  EXPECT_THROW(ns::preset("fig12"), std::invalid_argument);
-  EXPECT_DOUBLE_EQ(ns::triangle(0.005, 3.0, 50.0), 3.0);
-  EXPECT_DOUBLE_EQ(ns::triangle(0.015, 3.0, 50.0), -3.0);
+  EXPECT_FALSE(nl::preset("payload-step").payload_at_start);
+  EXPECT_DOUBLE_EQ(nl::preset("payload-step").change_time_s, 5.0);
+  EXPECT_FALSE(nl::preset("stationary-1").payload_at_start);
+  EXPECT_TRUE(nl::preset("stationary-2").payload_at_start);
+  EXPECT_DOUBLE_EQ(nl::preset("stationary-3").amplitude_um, 6.0);
+  EXPECT_THROW(nl::preset("fig12"), std::invalid_argument);
+  EXPECT_DOUBLE_EQ(nl::triangle(0.005, 3.0, 50.0), 3.0);
+  EXPECT_DOUBLE_EQ(nl::triangle(0.015, 3.0, 50.0), -3.0);
 }
 
 TEST(Experiment, IdealPlantFromSeventyPercentConverges) {
   ns::SimConfig c;
-  c.experiment = ns::preset("payload-step");
+  c.experiment = nl::preset("payload-step");
   c.twin.mode = nt::TwinParams::Mode::kIdeal;
-  c.initial_estimate_scale = 0.7;
+  c.experiment.initial_estimate_scale = 0.7;
   c.record_every = 1000;
   const ns::SimResult r = ns::run(c);
   ASSERT_FALSE(r.diverged) << r.diverged_what;
@@ -48,7 +49,7 @@ TEST(Experiment, IdealPlantFromSeventyPercentConverges) {
 TEST(Experiment, SameSeedSameRun) {
   auto run = [](std::uint64_t seed) {
     ns::SimConfig c;
-    c.experiment = ns::preset("payload-step");
+    c.experiment = nl::preset("payload-step");
     c.experiment.duration_s = 0.3;
     c.experiment.change_time_s = 0.15;
     c.twin.seed = seed;
@@ -63,7 +64,7 @@ TEST(Experiment, SameSeedSameRun) {
 
 TEST(Experiment, DivergenceIsReportedNotNumbers) {
   ns::SimConfig c;
-  c.experiment = ns::preset("stationary-1");
+  c.experiment = nl::preset("stationary-1");
   c.experiment.duration_s = 1.0;
   c.estimator.law.gamma = {5e9, 5e4, 5e10};  // 1000x the paper's: BS3 at 40 kHz is unstable
   c.record_every = 1000;
@@ -93,13 +94,13 @@ TEST(Experiment, BadConfigurationIsNamed) {
     EXPECT_NE(std::string(e.what()).find("duration"), std::string::npos);
   }
   c = {};
-  c.initial_estimate_scale = 0.0;
+  c.experiment.initial_estimate_scale = 0.0;
   EXPECT_THROW(ns::run(c), std::invalid_argument);
 }
 
 TEST(Experiment, HarmonicFeedforwardRemovesTheHysteresisError) {
   ns::SimConfig c;
-  c.experiment = ns::preset("stationary-1");
+  c.experiment = nl::preset("stationary-1");
   c.experiment.duration_s = 4.0;
   c.record_every = 1000;
   const ns::SimResult paper = ns::run(c);

@@ -1,0 +1,76 @@
+#include "loop/run_spec.hpp"
+
+#include <cmath>
+#include <stdexcept>
+
+namespace nanomrac::loop {
+
+const char* to_string(ReferenceKind k) noexcept { return k == ReferenceKind::kSine ? "sine" : "triangle"; }
+
+ReferenceKind parse_reference_kind(const std::string& s) {
+  if (s == "triangle") return ReferenceKind::kTriangle;
+  if (s == "sine") return ReferenceKind::kSine;
+  throw std::invalid_argument("reference = '" + s + "' is unknown (allowed: triangle, sine)");
+}
+
+std::uint64_t RunSpec::samples(double fs) const noexcept {
+  return unlimited() ? 0 : static_cast<std::uint64_t>(std::llround(duration_s * fs));
+}
+
+RunSpec preset(const std::string& name) {
+  const double inf = std::numeric_limits<double>::infinity();
+  RunSpec s;
+  s.name = name;
+  if (name == "payload-step") return s;
+  s.change_time_s = inf;
+  if (name == "stationary-1") return s;
+  s.payload_at_start = true;
+  if (name == "stationary-2") return s;
+  s.amplitude_um = 6.0;
+  if (name == "stationary-3") return s;
+  throw std::invalid_argument("experiment '" + name +
+                              "' is unknown (allowed: payload-step, stationary-1, stationary-2, stationary-3)");
+}
+
+void validate(const RunSpec& s, bool allow_unlimited) {
+  const bool unlimited_ok = allow_unlimited && s.duration_s == 0.0;
+  if (!unlimited_ok && (!(s.duration_s > 0.0) || !std::isfinite(s.duration_s) || s.duration_s > 86400.0))
+    throw std::invalid_argument("experiment.duration = " + std::to_string(s.duration_s) + " s is out of range " +
+                                (allow_unlimited ? "(0, 86400], or 0 for until stopped" : "(0, 86400]"));
+  if (!(s.amplitude_um > 0.0) || !std::isfinite(s.amplitude_um) || s.amplitude_um > 100.0)
+    throw std::invalid_argument("experiment.amplitude = " + std::to_string(s.amplitude_um) +
+                                " um is out of range (0, 100]");
+  if (!(s.fr_hz > 0.0) || !std::isfinite(s.fr_hz) || s.fr_hz > 1000.0)
+    throw std::invalid_argument("experiment.fr = " + std::to_string(s.fr_hz) + " Hz is out of range (0, 1000]");
+  if (!(s.change_time_s >= 0.0))
+    throw std::invalid_argument("experiment.change_time = " + std::to_string(s.change_time_s) +
+                                " s is out of range [0, inf]");
+  if (!(s.initial_estimate_scale > 0.0) || !std::isfinite(s.initial_estimate_scale) || s.initial_estimate_scale > 10.0)
+    throw std::invalid_argument("estimator.initial_estimate_scale = " + std::to_string(s.initial_estimate_scale) +
+                                " is out of range (0, 10]");
+  if (s.initial_estimate) {
+    const auto& p = *s.initial_estimate;
+    if (!(p.b0 > 0.0) || !(p.a1 > 0.0) || !(p.a0 > 0.0) || !std::isfinite(p.b0) || !std::isfinite(p.a1) ||
+        !std::isfinite(p.a0))
+      throw std::invalid_argument("initial estimate [" + std::to_string(p.b0) + ", " + std::to_string(p.a1) + ", " +
+                                  std::to_string(p.a0) + "] must be finite and > 0");
+  }
+}
+
+control::PlantParameters initial_estimate(const RunSpec& s) {
+  const control::PlantParameters nominal = control::table1::kWithoutPayload;
+  const double k = s.initial_estimate_scale;
+  return s.initial_estimate ? *s.initial_estimate : control::PlantParameters{k * nominal.b0, k * nominal.a1, k * nominal.a0};
+}
+
+double triangle(double t, double a, double f) noexcept {
+  const double ph = t * f - std::floor(t * f);
+  return a * (ph < 0.25 ? 4.0 * ph : ph < 0.75 ? 2.0 - 4.0 * ph : 4.0 * ph - 4.0);
+}
+
+double reference(const RunSpec& s, double t) noexcept {
+  return s.reference == ReferenceKind::kSine ? s.amplitude_um * std::sin(2.0 * M_PI * s.fr_hz * t)
+                                             : triangle(t, s.amplitude_um, s.fr_hz);
+}
+
+}  // namespace nanomrac::loop

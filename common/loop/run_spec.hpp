@@ -1,0 +1,60 @@
+#pragma once
+// A run's specification: what the stage is asked to do from k = 0 until it ends. Shared
+// by the offline experiments (mrac sim), the loop service (a start-run command) and the
+// estimator and plant services, which re-initialise for every run.
+//
+// Presets (Section V-B): payload-step (Fig. 10: no payload, 50 Hz triangle of 3 um,
+// payload added at 5 s, 10 s), stationary-1/2/3 (Table III: no payload 3 um; payload
+// 3 um; payload 6 um). Units: um, Hz, s. Pure (no I/O).
+
+#include <cstdint>
+#include <limits>
+#include <optional>
+#include <string>
+
+#include "control/plant_model.hpp"
+
+namespace nanomrac::loop {
+
+enum class ReferenceKind { kTriangle, kSine };
+/// How the loop is clocked: realtime (absolute-deadline timer), lockstep (paced by the DAQ,
+/// theta_c applied exactly at valid_from), freerun (as fast as possible).
+enum class Clock { kRealtime, kLockstep, kFreerun };
+const char* to_string(ReferenceKind k) noexcept;
+/// triangle | sine; throws std::invalid_argument naming the allowed values.
+ReferenceKind parse_reference_kind(const std::string& s);
+
+struct RunSpec {
+  std::string name = "payload-step";   // the preset it came from, or "custom"
+  ReferenceKind reference = ReferenceKind::kTriangle;
+  double amplitude_um = 3.0;
+  double fr_hz = 50.0;                  // reference frequency (also W2's centre, eq. 11)
+  double duration_s = 10.0;             // 0: until stopped (services only)
+  bool payload_at_start = false;        // twin: payload on from k = 0
+  double change_time_s = 5.0;           // twin: payload added at this time (inf: never)
+  bool adapt = true;                    // false: adaptation frozen at the initial estimate
+  double initial_estimate_scale = 1.0;  // theta_hat(0) = scale x Table I without payload
+  std::optional<control::PlantParameters> initial_estimate;  // overrides the scale
+  std::optional<Clock> clock;           // services: nullopt = the loop's configured clock
+
+  [[nodiscard]] bool unlimited() const noexcept { return duration_s == 0.0; }
+  /// Samples in the run at fs (0 when unlimited).
+  [[nodiscard]] std::uint64_t samples(double fs) const noexcept;
+};
+
+/// payload-step | stationary-1 | stationary-2 | stationary-3; throws std::invalid_argument.
+RunSpec preset(const std::string& name);
+
+/// Throws std::invalid_argument naming the bad value and its range. allow_unlimited:
+/// duration 0 (until stopped) is accepted (the services; not an offline run).
+void validate(const RunSpec& s, bool allow_unlimited = false);
+
+/// theta_hat(0) of a run.
+control::PlantParameters initial_estimate(const RunSpec& s);
+
+/// Triangle wave of amplitude a (um), zero mean, starting at 0 rising.
+double triangle(double t, double amplitude, double f) noexcept;
+/// The run's reference r(t) (um). RT-safe.
+double reference(const RunSpec& s, double t) noexcept;
+
+}  // namespace nanomrac::loop
