@@ -1,15 +1,17 @@
-# The services: one folder, one executable each. They use common/ unchanged.
+# The services: one folder, one executable each — a thin process shell (main.cpp) around
+# a node object that tests can drive in-process.
 add_library(nanomrac_service_common INTERFACE)
 target_include_directories(nanomrac_service_common INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/common)
-target_link_libraries(nanomrac_service_common INTERFACE nanomrac::config nanomrac::dds spdlog::spdlog CLI11::CLI11)
+target_link_libraries(nanomrac_service_common INTERFACE nanomrac::config nanomrac::convert nanomrac::dds spdlog::spdlog
+                      CLI11::CLI11)
 
-add_executable(mrac-plant plant/main.cpp)
+add_executable(mrac-plant plant/main.cpp plant/plant_node.cpp)
 target_link_libraries(mrac-plant PRIVATE nanomrac_service_common)
 
-add_executable(mrac-estimator estimator/main.cpp)
+add_executable(mrac-estimator estimator/main.cpp estimator/estimator_node.cpp)
 target_link_libraries(mrac-estimator PRIVATE nanomrac_service_common)
 
-add_library(mrac_loop_lib STATIC loop/daq.cpp loop/loop.cpp)
+add_library(mrac_loop_lib STATIC loop/daq.cpp loop/run_engine.cpp loop/loop_node.cpp)
 target_include_directories(mrac_loop_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/loop)
 target_link_libraries(mrac_loop_lib PUBLIC nanomrac_service_common)
 add_executable(mrac-loop loop/main.cpp)

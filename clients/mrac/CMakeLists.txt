@@ -1,14 +1,15 @@
-# mrac — the command-line tool: local design (`mrac design`); offline simulation and the
-# remote-lab client join it in later issues. Same control code as the services.
+# mrac — the command-line tool: local design (`mrac design`), offline simulation (`mrac
+# sim`), and the services driven over DDS (`mrac ctl`). Same control code as the services.
 add_library(mrac_cli_lib STATIC
   design_command.cpp
   design_config.cpp
   sim_command.cpp
+  ctl_command.cpp
   gnuplot.cpp
   terminal.cpp
 )
 target_include_directories(mrac_cli_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/common)
-target_link_libraries(mrac_cli_lib PUBLIC nanomrac::control nanomrac::sim nanomrac::config nlohmann_json::nlohmann_json yaml-cpp CLI11::CLI11)
+target_link_libraries(mrac_cli_lib PUBLIC nanomrac::control nanomrac::sim nanomrac::config nanomrac::convert nanomrac::dds nlohmann_json::nlohmann_json yaml-cpp CLI11::CLI11)
 
 add_executable(mrac main.cpp)
 target_link_libraries(mrac PRIVATE mrac_cli_lib)

@@ -1,8 +1,9 @@
-// mrac — nanomrac's command-line tool: `mrac design --help`, `mrac sim --help`.
+// mrac — nanomrac's command-line tool: `mrac design --help`, `mrac sim --help`, `mrac ctl --help`.
 #include <iostream>
 
 #include <CLI/CLI.hpp>
 
+#include "ctl_command.hpp"
 #include "design_command.hpp"
 #include "sim_command.hpp"
 
@@ -13,6 +14,8 @@ int main(int argc, char** argv) {
   nanomrac::cli::add_design_command(app, design);
   nanomrac::cli::SimCommand sim;
   nanomrac::cli::add_sim_command(app, sim);
+  nanomrac::cli::CtlCommand ctl;
+  nanomrac::cli::add_ctl_command(app, ctl);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -25,5 +28,6 @@ int main(int argc, char** argv) {
   }
   if (design.sub->parsed()) return nanomrac::cli::run_design(design, std::cout, std::cerr);
   if (sim.sub->parsed()) return nanomrac::cli::run_sim(sim, std::cout, std::cerr);
+  if (ctl.sub->parsed()) return nanomrac::cli::run_ctl(ctl, std::cout, std::cerr);
   return 2;
 }

@@ -22,6 +22,8 @@
 #include <fastdds/dds/topic/Topic.hpp>
 #include <fastdds/dds/topic/TypeSupport.hpp>
 
+#include "dds/topics.hpp"
+
 namespace nanomrac::dds {
 
 namespace fdds = eprosima::fastdds::dds;
@@ -65,6 +67,7 @@ class Participant {
 template <typename T, typename PubSub>
 class Writer {
  public:
+  Writer(Participant& p, const topics::Topic& t) : Writer(p, t.name, t.writer_profile) {}
   Writer(Participant& p, const std::string& topic, const std::string& profile) : p_(p) {
     fdds::Topic* t = p.topic(topic, fdds::TypeSupport(new PubSub()));
     w_ = p.publisher()->create_datawriter_with_profile(t, profile);
@@ -74,8 +77,19 @@ class Writer {
   Writer(const Writer&) = delete;
   Writer& operator=(const Writer&) = delete;
 
-  /// False when Fast DDS refuses the sample (the caller counts it).
+  /// False when Fast DDS refuses the sample (the caller counts it); a KEEP_ALL writer
+  /// whose history is full waits up to the profile's max_blocking_time first.
   bool write(const T& v) { return w_->write(const_cast<T*>(&v)); }
+  /// Writes, retrying while the history is full (back-pressure from a lagging reader),
+  /// until `give_up()` returns true. Never on an RT thread. Returns false if it gave up.
+  template <typename GiveUp>
+  bool write_blocking(const T& v, GiveUp&& give_up, std::uint64_t* retries = nullptr) {
+    while (!w_->write(const_cast<T*>(&v))) {
+      if (retries) ++*retries;
+      if (give_up()) return false;
+    }
+    return true;
+  }
   [[nodiscard]] int matched() const {
     fdds::PublicationMatchedStatus s;
     w_->get_publication_matched_status(s);
@@ -93,6 +107,7 @@ class Writer {
 template <typename T, typename PubSub>
 class Reader {
  public:
+  Reader(Participant& p, const topics::Topic& t) : Reader(p, t.name, t.reader_profile) {}
   Reader(Participant& p, const std::string& topic, const std::string& profile) : p_(p) {
     fdds::Topic* t = p.topic(topic, fdds::TypeSupport(new PubSub()));
     r_ = p.subscriber()->create_datareader_with_profile(t, profile);

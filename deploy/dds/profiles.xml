@@ -1,5 +1,6 @@
 <?xml version="1.0" encoding="UTF-8" ?>
-<!-- nanomrac QoS profiles, selected by name in the services (common/dds). -->
+<!-- nanomrac QoS profiles, selected by name in the services (common/dds). Each choice
+     says why. Memory of the KEEP_ALL histories: docs/services.md ("Data plane"). -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
     <!-- UDPv4 only (loopback or the network), no shared-memory transport and no data
@@ -10,10 +11,21 @@
       <transport_descriptor>
         <transport_id>nanomrac_udp</transport_id>
         <type>UDPv4</type>
+        <!-- Room for a burst of sample blocks while a reader catches up. -->
+        <sendBufferSize>4194304</sendBufferSize>
+        <receiveBufferSize>4194304</receiveBufferSize>
       </transport_descriptor>
     </transport_descriptors>
+    <!-- A killed peer is noticed within the lease (4 s, announced every second), not
+         Fast DDS's default 20 s: a KEEP_ALL writer waits for a dead reader only that long. -->
     <participant profile_name="nanomrac_participant">
       <rtps>
+        <builtin>
+          <discovery_config>
+            <leaseDuration><sec>4</sec></leaseDuration>
+            <leaseAnnouncement><sec>1</sec></leaseAnnouncement>
+          </discovery_config>
+        </builtin>
         <userTransports><transport_id>nanomrac_udp</transport_id></userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
       </rtps>
@@ -21,22 +33,65 @@
     <!-- Fast DDS's default transports (shared memory + UDP): less jitter on the RT CPU and
          faster lockstep, at the risk above. Select with dds: {transport: shm}. -->
     <participant profile_name="nanomrac_participant_shm">
-      <rtps/>
+      <rtps>
+        <builtin>
+          <discovery_config>
+            <leaseDuration><sec>4</sec></leaseDuration>
+            <leaseAnnouncement><sec>1</sec></leaseAnnouncement>
+          </discovery_config>
+        </builtin>
+      </rtps>
     </participant>
 
-    <!-- Sample blocks: reliable, a deep history so the estimator and the recorder can
-         lag by ~0.3 s (64 blocks x 5 ms) without losing data. -->
-    <data_writer profile_name="samples_writer">
-      <topic><historyQos><kind>KEEP_LAST</kind><depth>64</depth></historyQos></topic>
-      <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>VOLATILE</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
+    <!-- Data: sample blocks, theta_c, estimates. Reliable and KEEP_ALL: every message
+         reaches every reader that keeps up on average, also when it lags for seconds.
+         A full history (a reader that does not ack) makes write() wait up to
+         max_blocking_time on the publishing thread (never the RT thread), which retries:
+         that is the back-pressure. The limits bound memory: 2000 blocks = 10 s of
+         samples at 40 kHz (about 15 MB of history per writer at most). Volatile: a late
+         joiner starts with the next message, and nothing of a past run is replayed. -->
+    <data_writer profile_name="data_writer">
+      <topic>
+        <historyQos><kind>KEEP_ALL</kind></historyQos>
+        <resourceLimitsQos><max_samples>2000</max_samples><max_instances>1</max_instances><max_samples_per_instance>2000</max_samples_per_instance><allocated_samples>64</allocated_samples></resourceLimitsQos>
+      </topic>
+      <qos>
+        <reliability><kind>RELIABLE</kind><max_blocking_time><sec>0</sec><nanosec>50000000</nanosec></max_blocking_time></reliability>
+        <durability><kind>VOLATILE</kind></durability>
+        <publishMode><kind>SYNCHRONOUS</kind></publishMode>
+        <data_sharing><kind>OFF</kind></data_sharing>
+      </qos>
+      <!-- Repair lost fragments fast: a heartbeat every 20 ms instead of 3 s. -->
+      <times><heartbeatPeriod><sec>0</sec><nanosec>20000000</nanosec></heartbeatPeriod><nackResponseDelay><sec>0</sec><nanosec>0</nanosec></nackResponseDelay></times>
     </data_writer>
-    <data_reader profile_name="samples_reader">
-      <topic><historyQos><kind>KEEP_LAST</kind><depth>64</depth></historyQos></topic>
+    <data_reader profile_name="data_reader">
+      <topic>
+        <historyQos><kind>KEEP_ALL</kind></historyQos>
+        <resourceLimitsQos><max_samples>4000</max_samples><max_instances>1</max_instances><max_samples_per_instance>4000</max_samples_per_instance><allocated_samples>64</allocated_samples></resourceLimitsQos>
+      </topic>
       <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>VOLATILE</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
+      <times><heartbeatResponseDelay><sec>0</sec><nanosec>0</nanosec></heartbeatResponseDelay></times>
     </data_reader>
 
-    <!-- The last theta_c, configuration and commands: a late joiner (a restarted loop,
-         the gateway) gets the last value at once. -->
+    <!-- Commands and replies: reliable, KEEP_ALL (no request is lost in a burst) and
+         VOLATILE, so a restarted service never replays an old command. A client waits for
+         its writer to match the services' readers before it sends. -->
+    <data_writer profile_name="command_writer">
+      <topic><historyQos><kind>KEEP_ALL</kind></historyQos>
+        <resourceLimitsQos><max_samples>256</max_samples><max_instances>1</max_instances><max_samples_per_instance>256</max_samples_per_instance><allocated_samples>8</allocated_samples></resourceLimitsQos></topic>
+      <qos><reliability><kind>RELIABLE</kind><max_blocking_time><sec>1</sec></max_blocking_time></reliability><durability><kind>VOLATILE</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
+      <times><heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod><nackResponseDelay><sec>0</sec><nanosec>0</nanosec></nackResponseDelay></times>
+    </data_writer>
+    <data_reader profile_name="command_reader">
+      <topic><historyQos><kind>KEEP_ALL</kind></historyQos>
+        <resourceLimitsQos><max_samples>256</max_samples><max_instances>1</max_instances><max_samples_per_instance>256</max_samples_per_instance><allocated_samples>8</allocated_samples></resourceLimitsQos></topic>
+      <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>VOLATILE</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
+      <times><heartbeatResponseDelay><sec>0</sec><nanosec>0</nanosec></heartbeatResponseDelay></times>
+    </data_reader>
+
+    <!-- State: the configuration in force, the run in progress, the loop's status: the
+         last value matters, and a late joiner (a restarted estimator, a gateway) gets it
+         at once. -->
     <data_writer profile_name="state_writer">
       <topic><historyQos><kind>KEEP_LAST</kind><depth>1</depth></historyQos></topic>
       <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
@@ -45,29 +100,29 @@
       <topic><historyQos><kind>KEEP_LAST</kind><depth>1</depth></historyQos></topic>
       <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
     </data_reader>
-
-    <!-- theta_c: every one matters in lockstep (the loop applies each at its valid_from),
-         and a late joiner gets the recent ones. -->
-    <data_writer profile_name="theta_writer">
-      <topic><historyQos><kind>KEEP_LAST</kind><depth>64</depth></historyQos></topic>
+    <!-- Run summaries: the last 16 kept, so a client that asks after the end still gets it. -->
+    <data_writer profile_name="summary_writer">
+      <topic><historyQos><kind>KEEP_LAST</kind><depth>16</depth></historyQos></topic>
       <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
     </data_writer>
-    <data_reader profile_name="theta_reader">
-      <topic><historyQos><kind>KEEP_LAST</kind><depth>64</depth></historyQos></topic>
+    <data_reader profile_name="summary_reader">
+      <topic><historyQos><kind>KEEP_LAST</kind><depth>16</depth></historyQos></topic>
       <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
     </data_reader>
 
-    <!-- Lockstep DAQ (loop <-> plant): reliable, every sample matters. -->
+    <!-- Lockstep DAQ (loop <-> plant): reliable, one sample in flight at a time. -->
     <data_writer profile_name="daq_writer">
       <topic><historyQos><kind>KEEP_LAST</kind><depth>16</depth></historyQos></topic>
       <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>VOLATILE</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
+      <times><heartbeatPeriod><sec>0</sec><nanosec>10000000</nanosec></heartbeatPeriod><nackResponseDelay><sec>0</sec><nanosec>0</nanosec></nackResponseDelay></times>
     </data_writer>
     <data_reader profile_name="daq_reader">
       <topic><historyQos><kind>KEEP_LAST</kind><depth>16</depth></historyQos></topic>
       <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>VOLATILE</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
+      <times><heartbeatResponseDelay><sec>0</sec><nanosec>0</nanosec></heartbeatResponseDelay></times>
     </data_reader>
 
-    <!-- Status and telemetry: best effort, only the newest matters. -->
+    <!-- Telemetry (plant truth, node status): best effort, only the newest matters. -->
     <data_writer profile_name="status_writer">
       <topic><historyQos><kind>KEEP_LAST</kind><depth>1</depth></historyQos></topic>
       <qos><reliability><kind>BEST_EFFORT</kind></reliability><durability><kind>VOLATILE</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>

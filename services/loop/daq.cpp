@@ -1,37 +1,77 @@
 #include "daq.hpp"
 
-#include <spdlog/spdlog.h>
+#include <thread>
 
 namespace nanomrac::loop {
 
-DdsDaq::DdsDaq(dds::Participant& p, std::chrono::milliseconds timeout)
-    : cmd_(p, "nanomrac/daq/command", "daq_writer"), smp_(p, "nanomrac/daq/sample", "daq_reader"), timeout_(timeout) {}
+DaqResult TwinDaq::start(std::uint64_t, const twin::TwinParams& p, const std::atomic<bool>&) {
+  twin_ = std::make_unique<twin::DigitalTwin>(p);
+  payload_cmd_.store(UINT64_MAX);
+  return DaqResult::kOk;
+}
 
-DaqResult DdsDaq::start() {
-  // A writer can match before its reader: wait for the plant before the first command.
-  if (!cmd_.wait_matched(1, std::chrono::milliseconds(10000))) {
-    spdlog::error("mrac-loop: no mrac-plant on this domain after 10 s");
-    return DaqResult::kTimeout;
+DaqResult TwinDaq::read(double& y) noexcept {
+  const std::uint64_t cmd = payload_cmd_.load(std::memory_order_acquire);
+  if (cmd != UINT64_MAX && twin_->sample() >= (cmd >> 1)) {
+    twin_->set_payload((cmd & 1u) != 0);
+    payload_cmd_.store(UINT64_MAX, std::memory_order_release);
   }
-  std::this_thread::sleep_for(std::chrono::milliseconds(200));  // let the plant's writer match our reader
+  y = twin_->read_adc();
+  return DaqResult::kOk;
+}
+
+DaqResult TwinDaq::write(double u) noexcept {
+  twin_->write_dac(u);
+  return DaqResult::kOk;
+}
+
+bool TwinDaq::set_payload(bool on, std::uint64_t at_k) noexcept {
+  payload_cmd_.store((at_k << 1) | (on ? 1u : 0u), std::memory_order_release);
+  return true;
+}
+
+DdsDaq::DdsDaq(dds::Participant& p, std::chrono::milliseconds timeout)
+    : cmd_(p, dds::topics::kDaqCommand), smp_(p, dds::topics::kDaqSample), timeout_(timeout) {}
+
+DaqResult DdsDaq::start(std::uint64_t run_id, const twin::TwinParams&, const std::atomic<bool>& cancel) {
+  cancel_ = &cancel;
+  run_id_ = run_id;
+  // A writer can match before its reader: wait until the plant reads our commands and
+  // its samples reach us (bounded, interruptible).
+  const auto end = std::chrono::steady_clock::now() + std::max(timeout_, std::chrono::milliseconds(5000));
+  while (cmd_.matched() < 1 || smp_.matched() < 1) {
+    if (cancel.load()) return DaqResult::kCancelled;
+    if (std::chrono::steady_clock::now() > end) return DaqResult::kTimeout;
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  out_.run_id(run_id);
   out_.k(0);
   out_.u(0.0);
   out_.start(true);
-  if (!cmd_.write(out_)) return DaqResult::kError;
   k_ = 0;
+  try {
+    if (!cmd_.write(out_)) return DaqResult::kError;
+  } catch (...) {
+    return DaqResult::kError;
+  }
   return await(0);
 }
 
 DaqResult DdsDaq::await(std::uint64_t k) noexcept {
-  const auto end = std::chrono::steady_clock::now() + timeout_;
-  while (std::chrono::steady_clock::now() < end) {
-    if (!smp_.take(in_, std::chrono::microseconds(20000))) continue;
-    if (in_.k() == k) {
-      y_ = in_.y();
-      return DaqResult::kOk;
+  try {
+    const auto end = std::chrono::steady_clock::now() + timeout_;
+    while (std::chrono::steady_clock::now() < end) {
+      if (cancel_ && cancel_->load(std::memory_order_relaxed)) return DaqResult::kCancelled;
+      if (!smp_.take(in_, std::chrono::microseconds(20000))) continue;
+      if (in_.run_id() == run_id_ && in_.k() == k) {
+        y_ = in_.y();
+        return DaqResult::kOk;
+      }
     }
+    return DaqResult::kTimeout;
+  } catch (...) {
+    return DaqResult::kError;
   }
-  return DaqResult::kTimeout;
 }
 
 DaqResult DdsDaq::read(double& y) noexcept {
@@ -43,7 +83,11 @@ DaqResult DdsDaq::write(double u) noexcept {
   out_.k(k_);
   out_.u(u);
   out_.start(false);
-  if (!cmd_.write(out_)) return DaqResult::kError;
+  try {
+    if (!cmd_.write(out_)) return DaqResult::kError;
+  } catch (...) {
+    return DaqResult::kError;
+  }
   ++k_;
   return await(k_);
 }
@@ -52,7 +96,10 @@ void DdsDaq::safe(double u) noexcept {
   out_.k(k_);
   out_.u(u);
   out_.start(false);
-  (void)cmd_.write(out_);
+  try {
+    (void)cmd_.write(out_);
+  } catch (...) {
+  }
 }
 
 }  // namespace nanomrac::loop

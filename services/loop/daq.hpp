@@ -4,9 +4,13 @@
 //  - TwinDaq: the digital twin in-process (RT-safe: no allocation, no I/O);
 //  - DdsDaq: mrac-plant over DDS in lockstep (paced by the plant; DDS calls happen here,
 //    which is why lockstep is not the hard-real-time mode).
+// The DAQ object lives as long as the configuration; start() begins a run (the twin is
+// reset for it). read/write never throw: a failure is a DaqResult.
 
+#include <atomic>
 #include <chrono>
 #include <memory>
+#include <optional>
 
 #include "dds/dds.hpp"
 #include "idl/nanomracPubSubTypes.h"
@@ -14,13 +18,16 @@
 
 namespace nanomrac::loop {
 
-enum class DaqResult { kOk, kTimeout, kError };
+enum class DaqResult { kOk, kTimeout, kError, kCancelled };
 
 class Daq {
  public:
   virtual ~Daq() = default;
-  /// Starts a run; afterwards read() returns the sample at k = 0.
-  [[nodiscard]] virtual DaqResult start() = 0;
+  /// Starts run `run_id` with a twin of these parameters (a real card ignores them);
+  /// afterwards read() returns the sample at k = 0. `cancel` makes every wait return
+  /// kCancelled at once (a stop request).
+  [[nodiscard]] virtual DaqResult start(std::uint64_t run_id, const twin::TwinParams& twin,
+                                        const std::atomic<bool>& cancel) = 0;
   /// The ADC sample at the current k (um).
   [[nodiscard]] virtual DaqResult read(double& y) noexcept = 0;
   /// The DAC value for [k, k+1) (V); advances k.
@@ -28,31 +35,29 @@ class Daq {
   /// Best effort: put the DAC at a safe value when stopping or on a fault.
   virtual void safe(double u) noexcept = 0;
   [[nodiscard]] virtual bool saturated() const noexcept { return false; }
+  /// In-process twin only: payload on/off from sample at_k (RT thread applies it).
+  virtual bool set_payload(bool /*on*/, std::uint64_t /*at_k*/) noexcept { return false; }
 };
 
 class TwinDaq final : public Daq {
  public:
-  explicit TwinDaq(const twin::TwinParams& p) : twin_(p) {}
-  DaqResult start() override { return DaqResult::kOk; }
-  DaqResult read(double& y) noexcept override {
-    y = twin_.read_adc();
-    return DaqResult::kOk;
-  }
-  DaqResult write(double u) noexcept override {
-    twin_.write_dac(u);
-    return DaqResult::kOk;
-  }
+  DaqResult start(std::uint64_t run_id, const twin::TwinParams& p, const std::atomic<bool>& cancel) override;
+  DaqResult read(double& y) noexcept override;
+  DaqResult write(double u) noexcept override;
   void safe(double) noexcept override {}
-  [[nodiscard]] bool saturated() const noexcept override { return twin_.saturated(); }
+  [[nodiscard]] bool saturated() const noexcept override { return twin_ && twin_->saturated(); }
+  bool set_payload(bool on, std::uint64_t at_k) noexcept override;
 
  private:
-  twin::DigitalTwin twin_;
+  std::unique_ptr<twin::DigitalTwin> twin_;
+  // Payload command handed to the RT thread: at_k << 1 | on, UINT64_MAX: none.
+  std::atomic<std::uint64_t> payload_cmd_{UINT64_MAX};
 };
 
 class DdsDaq final : public Daq {
  public:
   DdsDaq(dds::Participant& p, std::chrono::milliseconds timeout);
-  DaqResult start() override;
+  DaqResult start(std::uint64_t run_id, const twin::TwinParams& p, const std::atomic<bool>& cancel) override;
   DaqResult read(double& y) noexcept override;
   DaqResult write(double u) noexcept override;
   void safe(double u) noexcept override;
@@ -62,7 +67,8 @@ class DdsDaq final : public Daq {
   dds::Writer<msg::DaqCommand, msg::DaqCommandPubSubType> cmd_;
   dds::Reader<msg::DaqSample, msg::DaqSamplePubSubType> smp_;
   std::chrono::milliseconds timeout_;
-  std::uint64_t k_ = 0;
+  const std::atomic<bool>* cancel_ = nullptr;
+  std::uint64_t run_id_ = 0, k_ = 0;
   double y_ = 0.0;
   msg::DaqCommand out_;
   msg::DaqSample in_;

@@ -1,0 +1,175 @@
+#include "ctl_command.hpp"
+
+#include <chrono>
+#include <optional>
+
+#include <nlohmann/json.hpp>
+
+#include "config/service_config.hpp"
+#include "dds/command_client.hpp"
+#include "dds/convert.hpp"
+#include "design_config.hpp"
+
+namespace nanomrac::cli {
+
+namespace {
+using nlohmann::json;
+using namespace std::chrono;
+
+json reply_json(const msg::CommandReply& r) {
+  return {{"request_id", r.request_id()}, {"responder", r.responder().to_string()},
+          {"command", dds::to_string(r.kind())}, {"accepted", r.accepted()}, {"reason", r.reason().to_string()},
+          {"state", dds::to_string(r.state())}, {"run_id", r.run_id()}, {"config_id", r.config_id()}};
+}
+
+loop::RunSpec run_spec(const CtlCommand& c) {
+  loop::RunSpec s = c.config.empty() ? loop::RunSpec{} : config::load_service_config(c.config).run;
+  if (!c.experiment.empty()) s = loop::preset(c.experiment);
+  if (c.duration >= 0.0) s.duration_s = c.duration;
+  if (c.frozen) s.adapt = false;
+  if (!c.clock.empty()) s.clock = config::parse_clock(c.clock);
+  return s;
+}
+}  // namespace
+
+void add_ctl_command(CLI::App& app, CtlCommand& c) {
+  CLI::App* s = app.add_subcommand("ctl", "drive the services over DDS (commands and replies)");
+  c.sub = s;
+  s->require_subcommand(1);
+  s->add_option("--domain", c.domain, "DDS domain id (default: $NANOMRAC_DOMAIN, 0)");
+  s->add_option("--timeout", c.timeout_s, "seconds to wait for the services and each reply")->capture_default_str();
+  s->add_option("--issuer", c.issuer, "who is asking (in replies and logs)")->capture_default_str();
+  c.configure = s->add_subcommand("configure", "apply the configuration of a YAML file (state -> inactive)");
+  c.configure->add_option("--config", c.config, "YAML configuration")->required();
+  auto spec_opts = [&](CLI::App* a) {
+    a->add_option("--config", c.config, "YAML: its experiment section is the run spec");
+    a->add_option("--experiment", c.experiment, "preset: payload-step | stationary-1 | stationary-2 | stationary-3");
+    a->add_option("--duration", c.duration, "seconds (0: until stopped)");
+    a->add_option("--clock", c.clock, "realtime | lockstep | freerun (default: the configured one)");
+    a->add_flag("--frozen", c.frozen, "adaptation frozen at the initial estimate");
+  };
+  c.start = s->add_subcommand("start", "start a run (state -> active)");
+  spec_opts(c.start);
+  c.stop = s->add_subcommand("stop", "stop the run in progress (DAC to safe_u)");
+  c.abort = s->add_subcommand("abort", "DAC to safe_u now; an active run ends in fault");
+  c.clear = s->add_subcommand("clear-fault", "fault -> inactive");
+  c.payload = s->add_subcommand("payload", "the twin's payload on or off");
+  c.payload->add_option("state", c.on_off, "on | off")->required()->check(CLI::IsMember({"on", "off"}));
+  c.payload->add_option("--at", c.at_k, "sample index (0: at once)");
+  c.freeze = s->add_subcommand("freeze", "freeze the adaptation (estimator)");
+  c.resume = s->add_subcommand("resume", "resume the adaptation (estimator)");
+  c.reset = s->add_subcommand("reset-estimator", "back to the run's initial estimate (estimator)");
+  c.status = s->add_subcommand("status", "print the loop's status");
+  c.run = s->add_subcommand("run", "configure, start, wait for the run's end, print its summary");
+  spec_opts(c.run);
+  c.run->add_flag("--json", c.json, "print the summary as JSON");
+  c.run->add_option("--services", c.services, "services to wait for (default: loop, estimator, plant if daq: dds)");
+}
+
+int run_ctl(CtlCommand& c, std::ostream& out, std::ostream& err) {
+  return guarded("mrac ctl", err, [&]() -> int {
+    const milliseconds timeout(static_cast<long>(c.timeout_s * 1000));
+    dds::Participant part(c.domain, c.issuer);
+    dds::CommandClient client(part, c.issuer);
+    if (c.status->parsed()) {
+      dds::Reader<msg::LoopStatus, msg::LoopStatusPubSubType> st(part, dds::topics::kLoopStatus);
+      msg::LoopStatus s;
+      if (!st.take(s, duration_cast<microseconds>(timeout))) {
+        err << "mrac ctl: no mrac-loop status on domain " << part.domain() << " within " << c.timeout_s << " s\n";
+        return 5;
+      }
+      out << json{{"state", dds::to_string(s.state())}, {"reason", s.reason().to_string()}, {"run_id", s.run_id()},
+                  {"config_id", s.config_id()}, {"k", s.k()}, {"theta_sequence", s.theta_sequence()},
+                  {"theta_refusals", s.theta_refusals()}, {"ring_drops", s.ring_drops()},
+                  {"blocks_published", s.blocks_published()}, {"estimator_alive", s.estimator_alive()},
+                  {"rmse_um", s.rmse_um()}, {"max_err_um", s.max_err_um()}, {"overruns", s.overruns()}}
+                 .dump(2)
+          << "\n";
+      return 0;
+    }
+    std::optional<config::ServiceConfig> cfg;
+    if (!c.config.empty()) {
+      try {
+        cfg = config::load_service_config(c.config);
+        config::validate(*cfg);
+      } catch (const std::invalid_argument& e) {
+        throw InputError(e.what());
+      }
+    }
+    int want = 1;
+    if (c.run->parsed())
+      want = c.services > 0 ? c.services : (cfg && cfg->loop.daq == config::LoopSettings::Daq::kTwin ? 2 : 3);
+    if (!client.wait_for_services(want, timeout)) {
+      err << "mrac ctl: fewer than " << want << " services answer commands on domain " << part.domain() << " after "
+          << c.timeout_s << " s\n";
+      return 5;
+    }
+    auto call = [&](msg::Command cmd) -> std::optional<msg::CommandReply> {
+      const bool twin = cfg && cfg->loop.daq == config::LoopSettings::Daq::kTwin;
+      auto r = client.call(cmd, dds::responder_for(cmd.kind(), twin), timeout);
+      if (!r) err << "mrac ctl: no reply to " << dds::to_string(cmd.kind()) << " within " << c.timeout_s << " s\n";
+      return r;
+    };
+    auto report = [&](const std::optional<msg::CommandReply>& r) {
+      if (!r) return 5;
+      out << reply_json(*r).dump() << "\n";
+      return r->accepted() ? 0 : 4;
+    };
+    if (c.configure->parsed()) {
+      msg::Command m = client.make(msg::CMD_CONFIGURE);
+      m.config(dds::to_msg(*cfg));
+      return report(call(m));
+    }
+    if (c.start->parsed()) {
+      msg::Command m = client.make(msg::CMD_START_RUN);
+      try {
+        m.spec(dds::to_msg(run_spec(c)));
+      } catch (const std::invalid_argument& e) {
+        throw InputError(e.what());
+      }
+      return report(call(m));
+    }
+    if (c.payload->parsed()) {
+      msg::Command m = client.make(msg::CMD_SET_PAYLOAD);
+      m.payload(c.on_off == "on");
+      m.at_k(c.at_k);
+      return report(call(m));
+    }
+    for (auto [app, kind] : {std::pair{c.stop, msg::CMD_STOP_RUN}, {c.abort, msg::CMD_ABORT},
+                             {c.clear, msg::CMD_CLEAR_FAULT}, {c.freeze, msg::CMD_FREEZE_ADAPTATION},
+                             {c.resume, msg::CMD_RESUME_ADAPTATION}, {c.reset, msg::CMD_RESET_ESTIMATOR}})
+      if (app->parsed()) return report(call(client.make(kind)));
+    // run: configure (when a file is given), start, wait for the summary of that run.
+    dds::Reader<msg::RunSummary, msg::RunSummaryPubSubType> summaries(part, dds::topics::kRunSummary);
+    if (cfg) {
+      msg::Command m = client.make(msg::CMD_CONFIGURE);
+      m.config(dds::to_msg(*cfg));
+      const auto r = call(m);
+      if (!r || !r->accepted()) return report(r);
+    }
+    msg::Command m = client.make(msg::CMD_START_RUN);
+    try {
+      m.spec(dds::to_msg(run_spec(c)));
+    } catch (const std::invalid_argument& e) {
+      throw InputError(e.what());
+    }
+    const auto r = call(m);
+    if (!r || !r->accepted()) return report(r);
+    err << "mrac ctl: run " << r->run_id() << " started\n";
+    msg::RunSummary s;
+    for (;;) {
+      if (!summaries.take(s, microseconds(200000))) continue;
+      if (s.run_id() != r->run_id()) continue;
+      if (c.json) out << dds::to_json(s) << "\n";
+      else
+        out << "run " << s.run_id() << " " << s.end().to_string() << ": " << s.reason().to_string() << "; RMSE ("
+            << s.window().to_string() << ") " << s.rmse_um() << " um (" << 100 * s.rmse_rel() << " %), theta_c "
+            << s.theta_sequence() << " in force, " << s.theta_refusals() << " refused, " << s.ring_drops()
+            << " ring drops\n";
+      const std::string end = s.end().to_string();
+      return end == "fault" || end == "aborted" ? 3 : 0;
+    }
+  });
+}
+
+}  // namespace nanomrac::cli

@@ -1,0 +1,70 @@
+#include "dds/command_client.hpp"
+
+#include <thread>
+
+namespace nanomrac::dds {
+
+const char* responder_for(msg::CommandKind k, bool in_process_twin) noexcept {
+  switch (k) {
+    case msg::CMD_SET_PAYLOAD: return in_process_twin ? "mrac-loop" : "mrac-plant";
+    case msg::CMD_FREEZE_ADAPTATION:
+    case msg::CMD_RESUME_ADAPTATION:
+    case msg::CMD_RESET_ESTIMATOR: return "mrac-estimator";
+    default: return "mrac-loop";
+  }
+}
+
+CommandClient::CommandClient(Participant& p, std::string issuer)
+    : issuer_(std::move(issuer)),
+      cmd_(p, topics::kCommand),
+      reply_(p, topics::kCommandReply),
+      // Unique across restarts of the same issuer: start from the wall clock (ns).
+      next_id_(static_cast<std::uint64_t>(std::chrono::system_clock::now().time_since_epoch().count())) {}
+
+bool CommandClient::wait_for_services(int n, std::chrono::milliseconds timeout) {
+  const auto end = std::chrono::steady_clock::now() + timeout;
+  while (cmd_.matched() < n || reply_.matched() < n) {
+    if (std::chrono::steady_clock::now() > end) return false;
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  return true;
+}
+
+msg::Command CommandClient::make(msg::CommandKind kind) {
+  msg::Command c;
+  c.request_id(++next_id_);
+  c.issuer(issuer_);
+  c.kind(kind);
+  return c;
+}
+
+std::optional<msg::CommandReply> CommandClient::call(const msg::Command& c, const std::string& responder,
+                                                     std::chrono::milliseconds timeout) {
+  auto mine = [&](const msg::CommandReply& r) {
+    return r.request_id() == c.request_id() && r.issuer().to_string() == issuer_ &&
+           r.responder().to_string() == responder;
+  };
+  if (!cmd_.write(c)) return std::nullopt;
+  // A reply that came while we waited for another request (or after an earlier send of
+  // this one timed out: exactly-once makes it the same answer).
+  for (auto it = early_.begin(); it != early_.end(); ++it)
+    if (mine(*it)) {
+      msg::CommandReply r = *it;
+      early_.erase(it);
+      return r;
+    }
+  const auto end = std::chrono::steady_clock::now() + timeout;
+  msg::CommandReply r;
+  for (;;) {
+    const auto now = std::chrono::steady_clock::now();
+    if (now >= end) return std::nullopt;
+    if (!reply_.take(r, std::chrono::duration_cast<std::chrono::microseconds>(end - now))) continue;
+    if (mine(r)) return r;
+    if (r.issuer().to_string() == issuer_) {
+      early_.push_back(r);
+      if (early_.size() > 256) early_.pop_front();
+    }
+  }
+}
+
+}  // namespace nanomrac::dds

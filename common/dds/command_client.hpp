@@ -1,0 +1,45 @@
+#pragma once
+// The client side of the Command / CommandReply topics: what `mrac ctl`, the launcher,
+// the tests and (next) the gateway use to drive the services. A command is identified by
+// (issuer, request_id); the responder (mrac-loop, mrac-estimator or mrac-plant, by kind)
+// answers on CommandReply; a command re-sent with the same request id is answered again,
+// not executed twice. Not for RT threads.
+
+#include <chrono>
+#include <cstdint>
+#include <deque>
+#include <optional>
+#include <string>
+
+#include "dds/dds.hpp"
+#include "idl/nanomracPubSubTypes.h"
+
+namespace nanomrac::dds {
+
+/// The service that answers a command kind.
+const char* responder_for(msg::CommandKind k, bool in_process_twin = false) noexcept;
+
+class CommandClient {
+ public:
+  CommandClient(Participant& p, std::string issuer);
+
+  /// Waits until `n` services read commands and their replies reach us (a writer can
+  /// match before its reader: nothing is sent before this).
+  bool wait_for_services(int n, std::chrono::milliseconds timeout);
+
+  /// A new command of this kind with a fresh request id and our issuer.
+  msg::Command make(msg::CommandKind kind);
+  /// Sends and waits for the reply of `responder` (nullopt: none within the timeout).
+  std::optional<msg::CommandReply> call(const msg::Command& c, const std::string& responder,
+                                        std::chrono::milliseconds timeout);
+  [[nodiscard]] const std::string& issuer() const { return issuer_; }
+
+ private:
+  std::string issuer_;
+  Writer<msg::Command, msg::CommandPubSubType> cmd_;
+  Reader<msg::CommandReply, msg::CommandReplyPubSubType> reply_;
+  std::uint64_t next_id_;
+  std::deque<msg::CommandReply> early_;  // replies to other requests of ours, kept for their call
+};
+
+}  // namespace nanomrac::dds

@@ -1,0 +1,221 @@
+#include "dds/convert.hpp"
+
+#include <cmath>
+#include <stdexcept>
+
+#include <nlohmann/json.hpp>
+
+namespace nanomrac::dds {
+
+static_assert(msg::kFlagDacSaturated == loop::kFlagDacSaturated && msg::kFlagThetaApplied == loop::kFlagThetaApplied,
+              "SampleBlock flags differ between the IDL and the core");
+
+namespace {
+double hz(double omega) { return omega / (2.0 * M_PI); }
+
+estimation::LawKind law_kind(const std::string& s) {
+  try {
+    return estimation::parse_law_kind(s);
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(std::string("estimator.law: ") + e.what());
+  }
+}
+}  // namespace
+
+msg::Configuration to_msg(const config::ServiceConfig& c, std::uint64_t config_id) {
+  msg::Configuration m;
+  m.config_id(config_id);
+  const auto& spec = c.estimator.spec;
+  m.design().fc_hz(hz(spec.omega_c));
+  m.design().fm_hz(hz(spec.omega_m));
+  m.design().fl_hz(hz(spec.omega_l));
+  m.design().fs_hz(spec.fs);
+  auto& e = m.estimator();
+  const auto& ec = c.estimator;
+  e.law(estimation::to_string(ec.law.kind));
+  e.prefilter(estimation::to_string(ec.prefilter.kind));
+  e.map_every(static_cast<std::uint32_t>(ec.map_every));
+  e.theta_delay(static_cast<std::uint32_t>(c.theta_delay));
+  e.kappa(ec.law.kappa);
+  e.alpha0(ec.law.alpha0);
+  for (int i = 0; i < 3; ++i) e.gamma()[i] = ec.law.gamma[i];
+  e.projection(ec.law.projection);
+  e.dead_zone(ec.law.dead_zone);
+  e.k2(ec.prefilter.k2);
+  e.w1_lo_hz(ec.prefilter.w1_lo_hz);
+  e.w1_hi_hz(ec.prefilter.w1_hi_hz);
+  m.twin().ideal(c.twin.mode == twin::TwinParams::Mode::kIdeal);
+  m.twin().seed(c.twin.seed);
+  auto& l = m.loop();
+  l.clock(config::to_string(c.loop.clock));
+  l.daq(c.loop.daq == config::LoopSettings::Daq::kTwin ? "twin" : "dds");
+  l.daq_timeout_ms(static_cast<std::uint32_t>(c.loop.daq_timeout_ms));
+  l.estimator_timeout_ms(static_cast<std::uint32_t>(c.loop.estimator_timeout_ms));
+  l.status_period_ms(static_cast<std::uint32_t>(c.loop.status_period_ms));
+  l.safe_u(c.loop.safe_u);
+  l.anti_windup(c.loop.anti_windup);
+  l.harmonics(static_cast<std::uint32_t>(c.loop.harmonics));
+  l.harmonic_rate(c.loop.harmonic_rate);
+  l.harmonic_first(static_cast<std::uint32_t>(c.loop.harmonic_first));
+  return m;
+}
+
+config::ServiceConfig from_msg(const msg::Configuration& m, const config::ServiceConfig& base) {
+  config::ServiceConfig c = base;
+  const auto& d = m.design();
+  c.estimator.spec = control::DesignSpec::from_hz(d.fc_hz(), d.fm_hz(), d.fl_hz(), d.fs_hz());
+  const auto& e = m.estimator();
+  auto& ec = c.estimator;
+  ec.law.kind = law_kind(e.law().to_string());
+  ec.prefilter.kind = estimation::parse_prefilter_kind(e.prefilter().to_string());
+  ec.map_every = static_cast<int>(e.map_every());
+  c.theta_delay = static_cast<int>(e.theta_delay());
+  ec.law.kappa = e.kappa();
+  ec.law.alpha0 = e.alpha0();
+  ec.law.gamma = {e.gamma()[0], e.gamma()[1], e.gamma()[2]};
+  ec.law.projection = e.projection();
+  ec.law.dead_zone = e.dead_zone();
+  ec.prefilter.k2 = e.k2();
+  ec.prefilter.w1_lo_hz = e.w1_lo_hz();
+  ec.prefilter.w1_hi_hz = e.w1_hi_hz();
+  c.twin.mode = m.twin().ideal() ? twin::TwinParams::Mode::kIdeal : twin::TwinParams::Mode::kTwin;
+  c.twin.seed = m.twin().seed();
+  const auto& l = m.loop();
+  c.loop.clock = config::parse_clock(l.clock().to_string());
+  const std::string daq = l.daq().to_string();
+  if (daq == "twin") c.loop.daq = config::LoopSettings::Daq::kTwin;
+  else if (daq == "dds") c.loop.daq = config::LoopSettings::Daq::kDds;
+  else throw std::invalid_argument("loop.daq = '" + daq + "' is unknown (allowed: twin, dds)");
+  c.loop.daq_timeout_ms = static_cast<int>(l.daq_timeout_ms());
+  c.loop.estimator_timeout_ms = static_cast<int>(l.estimator_timeout_ms());
+  c.loop.status_period_ms = static_cast<int>(l.status_period_ms());
+  c.loop.safe_u = l.safe_u();
+  c.loop.anti_windup = l.anti_windup();
+  c.loop.harmonics = static_cast<int>(l.harmonics());
+  c.loop.harmonic_rate = l.harmonic_rate();
+  c.loop.harmonic_first = static_cast<int>(l.harmonic_first());
+  return c;
+}
+
+msg::RunSpec to_msg(const loop::RunSpec& s) {
+  msg::RunSpec m;
+  m.name(s.name);
+  m.reference(loop::to_string(s.reference));
+  m.amplitude_um(s.amplitude_um);
+  m.fr_hz(s.fr_hz);
+  m.duration_s(s.duration_s);
+  m.payload_at_start(s.payload_at_start);
+  m.change_time_s(s.change_time_s);
+  m.adapt(s.adapt);
+  m.initial_estimate_scale(s.initial_estimate_scale);
+  m.has_initial_estimate(s.initial_estimate.has_value());
+  if (s.initial_estimate) {
+    m.initial_b0(s.initial_estimate->b0);
+    m.initial_a1(s.initial_estimate->a1);
+    m.initial_a0(s.initial_estimate->a0);
+  }
+  m.clock(s.clock ? config::to_string(*s.clock) : "");
+  return m;
+}
+
+loop::RunSpec from_msg(const msg::RunSpec& m) {
+  loop::RunSpec s;
+  s.name = m.name().to_string();
+  s.reference = loop::parse_reference_kind(m.reference().to_string());
+  s.amplitude_um = m.amplitude_um();
+  s.fr_hz = m.fr_hz();
+  s.duration_s = m.duration_s();
+  s.payload_at_start = m.payload_at_start();
+  s.change_time_s = m.change_time_s();
+  s.adapt = m.adapt();
+  s.initial_estimate_scale = m.initial_estimate_scale();
+  if (m.has_initial_estimate()) s.initial_estimate = control::PlantParameters{m.initial_b0(), m.initial_a1(), m.initial_a0()};
+  if (!m.clock().to_string().empty()) s.clock = config::parse_clock(m.clock().to_string());
+  return s;
+}
+
+msg::ControllerParams to_msg(std::uint64_t run_id, std::uint64_t seq, std::uint64_t valid_from,
+                             const control::ThetaC& t, const control::PlantParameters& p, std::int64_t publish_ns) {
+  msg::ControllerParams m;
+  m.run_id(run_id);
+  m.sequence_number(seq);
+  m.valid_from(valid_from);
+  static_assert(std::tuple_size_v<std::decay_t<decltype(m.theta1())>> == control::kThetaSize);
+  for (int i = 0; i < control::kThetaSize; ++i) {
+    m.theta1()[i] = t.theta1[i];
+    m.theta2()[i] = t.theta2[i];
+  }
+  m.theta3(t.theta3);
+  m.c0(t.c0);
+  m.b0_hat(p.b0);
+  m.a1_hat(p.a1);
+  m.a0_hat(p.a0);
+  m.publish_ns(static_cast<std::uint64_t>(publish_ns));
+  return m;
+}
+
+loop::ThetaProposal from_msg(const msg::ControllerParams& m) {
+  loop::ThetaProposal p;
+  p.run_id = m.run_id();
+  p.seq = m.sequence_number();
+  p.valid_from = m.valid_from();
+  p.publish_ns = static_cast<std::int64_t>(m.publish_ns());
+  for (int i = 0; i < control::kThetaSize; ++i) {
+    p.theta.theta1[i] = m.theta1()[i];
+    p.theta.theta2[i] = m.theta2()[i];
+  }
+  p.theta.theta3 = m.theta3();
+  p.theta.c0 = m.c0();
+  p.estimate = {m.b0_hat(), m.a1_hat(), m.a0_hat()};
+  return p;
+}
+
+std::string to_json(const msg::RunSummary& s, int indent) {
+  using nlohmann::json;
+  std::vector<std::uint64_t> late(s.late_hist().begin(), s.late_hist().end());
+  const json j = {
+      {"run_id", s.run_id()},
+      {"end", s.end().to_string()},
+      {"reason", s.reason().to_string()},
+      {"samples", s.samples()},
+      {"tracking", {{"window", s.window().to_string()}, {"rmse_um", s.rmse_um()}, {"rmse_rel", s.rmse_rel()},
+                    {"max_err_um", s.max_err_um()}, {"max_err_rel", s.max_err_rel()}}},
+      {"theta_c", {{"sequence_in_force", s.theta_sequence()}, {"applied", s.theta_applied()},
+                   {"refusals", s.theta_refusals()}, {"estimator_losses", s.estimator_losses()}}},
+      {"data_plane", {{"ring_drops", s.ring_drops()}, {"blocks_published", s.blocks_published()}}},
+      {"overruns", s.overruns()},
+      {"late_wakeups_hist", late},
+      {"compute_us", {{"p50", s.compute_p50_us()}, {"p99", s.compute_p99_us()}, {"max", s.compute_max_us()}}},
+      {"theta_latency_us", {{"p50", s.theta_latency_p50_us()}, {"p99", s.theta_latency_p99_us()},
+                            {"definition", "estimator publish -> applied in the RT loop (log2 bins)"}}},
+      {"saturations", s.saturations()}};
+  return j.dump(indent);
+}
+
+const char* to_string(msg::NodeState s) noexcept {
+  switch (s) {
+    case msg::STATE_UNCONFIGURED: return "unconfigured";
+    case msg::STATE_INACTIVE: return "inactive";
+    case msg::STATE_ACTIVE: return "active";
+    case msg::STATE_FAULT: return "fault";
+    case msg::STATE_FINALIZED: return "finalized";
+  }
+  return "?";
+}
+
+const char* to_string(msg::CommandKind k) noexcept {
+  switch (k) {
+    case msg::CMD_CONFIGURE: return "configure";
+    case msg::CMD_START_RUN: return "start-run";
+    case msg::CMD_STOP_RUN: return "stop-run";
+    case msg::CMD_ABORT: return "abort";
+    case msg::CMD_CLEAR_FAULT: return "clear-fault";
+    case msg::CMD_SET_PAYLOAD: return "set-payload";
+    case msg::CMD_FREEZE_ADAPTATION: return "freeze-adaptation";
+    case msg::CMD_RESUME_ADAPTATION: return "resume-adaptation";
+    case msg::CMD_RESET_ESTIMATOR: return "reset-estimator";
+  }
+  return "?";
+}
+
+}  // namespace nanomrac::dds

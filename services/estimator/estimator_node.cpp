@@ -1,0 +1,221 @@
+#include "estimator_node.hpp"
+
+#include <cmath>
+#include <thread>
+
+#include <spdlog/spdlog.h>
+
+#include "dds/convert.hpp"
+#include "rt/rt_bootstrap.hpp"
+#include "sim/experiment.hpp"
+
+namespace nanomrac::services {
+
+EstimatorNode::EstimatorNode(dds::Participant& part, const std::atomic<bool>& stop)
+    : part_(part),
+      stop_(stop),
+      blocks_(part, dds::topics::kSamples),
+      theta_(part, dds::topics::kThetaC),
+      estimates_(part, dds::topics::kEstimates),
+      config_in_(part, dds::topics::kConfig),
+      run_in_(part, dds::topics::kRun),
+      commands_(part, dds::topics::kCommand),
+      replies_(part, dds::topics::kCommandReply),
+      status_(part, dds::topics::kNodeStatus) {
+  publish_status();
+}
+
+void EstimatorNode::set_state(msg::NodeState s, std::string reason) {
+  state_ = s;
+  reason_ = std::move(reason);
+  spdlog::info("mrac-estimator: {} ({})", dds::to_string(s), reason_);
+  publish_status();
+}
+
+void EstimatorNode::publish_status() {
+  msg::NodeStatus st;
+  st.node("mrac-estimator");
+  st.state(state_);
+  st.reason(reason_.substr(0, 255));
+  st.run_id(run_id_);
+  st.config_id(config_id_);
+  st.processed(processed_);
+  st.gaps(gaps_);
+  status_.write(st);
+  next_status_ = std::chrono::steady_clock::now() + std::chrono::milliseconds(200);
+}
+
+void EstimatorNode::begin_run(const msg::RunInfo& info) {
+  const config::ServiceConfig cfg = dds::from_msg(info.config());
+  const loop::RunSpec spec = dds::from_msg(info.spec());
+  const sim::SimConfig s = config::to_sim(cfg, spec);
+  ecfg_ = sim::estimator_config(s);
+  p0_ = loop::initial_estimate(spec);
+  est_ = std::make_unique<estimation::Estimator>(ecfg_, p0_);
+  adapting_ = spec.adapt;
+  est_->set_adapting(adapting_);
+  n_ = static_cast<std::uint64_t>(ecfg_.map_every);
+  d_ = static_cast<std::uint64_t>(s.theta_delay);
+  run_ = info;
+  run_id_ = info.run_id();
+  config_id_ = info.config().config_id();
+  expected_ = UINT64_MAX;
+  gaps_ = processed_ = published_ = quiet_until_ = 0;
+  u_prev_ = 0.0;
+  first_ = true;
+  set_state(msg::STATE_ACTIVE, "run " + std::to_string(run_id_) + ": " + estimation::to_string(ecfg_.law.kind) +
+                                   " law, map every " + std::to_string(n_) + ", valid_from = k + " + std::to_string(d_) +
+                                   (adapting_ ? "" : ", adaptation frozen"));
+}
+
+void EstimatorNode::take_state() {
+  msg::Configuration c;
+  while (config_in_.take(c)) {
+    config_id_ = c.config_id();
+    if (state_ == msg::STATE_UNCONFIGURED) set_state(msg::STATE_INACTIVE, "configuration " + std::to_string(config_id_) + " seen");
+  }
+  msg::RunInfo r;
+  while (run_in_.take(r)) {
+    if (r.active() && r.run_id() != run_id_ && r.run_id() != ended_run_) {
+      try {
+        begin_run(r);
+      } catch (const std::exception& e) {
+        set_state(msg::STATE_FAULT, "run " + std::to_string(r.run_id()) + " refused: " + e.what());
+      }
+    } else if (!r.active() && r.run_id() == run_id_ && state_ != msg::STATE_INACTIVE) {
+      ended_run_ = run_id_;
+      const control::PlantParameters p = est_ ? est_->estimate() : control::PlantParameters{};
+      spdlog::info("mrac-estimator: run {} ended; {} theta_c published, {} refused, {} gaps; estimate b0 {:.6g}, a1 "
+                   "{:.6g}, a0 {:.6g}",
+                   run_id_, published_, est_ ? est_->refusals() : 0, gaps_, p.b0, p.a1, p.a0);
+      est_.reset();
+      set_state(msg::STATE_INACTIVE, "run " + std::to_string(run_id_) + " ended");
+    }
+  }
+}
+
+void EstimatorNode::process(const msg::SampleBlock& b) {
+  if (b.run_id() != run_id_) {
+    // Samples of a run whose announcement has not been taken yet: look once more.
+    take_state();
+    if (b.run_id() != run_id_) {
+      ++dropped_blocks_;
+      return;
+    }
+  }
+  if (!est_ || state_ != msg::STATE_ACTIVE) return;
+  const std::uint64_t warmup = static_cast<std::uint64_t>(std::llround(1.0 * ecfg_.spec.fs));
+  for (std::uint32_t i = 0; i < b.count(); ++i) {
+    const std::uint64_t k = b.first_k() + i;
+    if (first_) {
+      first_ = false;
+      if (k != 0) {
+        // Joining a run under way: the filters start from zero against signals that are
+        // not; their transient would give wild estimates. Publish nothing for a while.
+        quiet_until_ = k + warmup;
+        spdlog::info("mrac-estimator: joined run {} at sample {}; warming up until sample {}", run_id_, k, quiet_until_);
+      }
+    } else if (k != expected_) {
+      ++gaps_;
+      spdlog::warn("mrac-estimator: gap in the samples: expected {}, got {} (gap {} skipped)", expected_, k, gaps_);
+    }
+    expected_ = k + 1;
+    ++processed_;
+    (void)est_->step(u_prev_, b.y()[i]);
+    u_prev_ = b.u()[i];
+    if ((k + 1) % n_ != 0 || k < quiet_until_) continue;
+    const control::PlantParameters p = est_->estimate();
+    if (!std::isfinite(p.b0) || !std::isfinite(p.a1) || !std::isfinite(p.a0)) {
+      set_state(msg::STATE_FAULT, "run " + std::to_string(run_id_) + ": estimate non-finite at sample " +
+                                      std::to_string(k) + "; publishing stopped until the next run");
+      est_.reset();
+      return;
+    }
+    // A slot of the absolute schedule: publish the theta_c in force after this sample.
+    const std::uint64_t seq = (k + 1) / n_;
+    auto give_up = [this] { return stop_.load(); };
+    theta_.write_blocking(dds::to_msg(run_id_, seq, k + d_, est_->theta_c(), p, rt::PeriodicClock::now_ns()), give_up);
+    msg::Estimates e;
+    e.run_id(run_id_);
+    e.k(k);
+    e.b0(p.b0);
+    e.a1(p.a1);
+    e.a0(p.a0);
+    e.normalised_error(est_->law().normalised_error());
+    e.theta_sequence(seq);
+    e.refusals(est_->refusals());
+    e.gaps(gaps_);
+    e.adapting(est_->adapting());
+    estimates_.write_blocking(e, give_up);
+    ++published_;
+  }
+}
+
+std::optional<msg::CommandReply> EstimatorNode::execute(const msg::Command& c) {
+  msg::CommandReply r;
+  r.accepted(true);
+  const bool active = state_ == msg::STATE_ACTIVE && est_;
+  std::string why;
+  switch (c.kind()) {
+    case msg::CMD_FREEZE_ADAPTATION:
+    case msg::CMD_RESUME_ADAPTATION:
+      if (!active) {
+        r.accepted(false);
+        why = std::string("refused: no run in progress (state ") + dds::to_string(state_) + ")";
+      } else {
+        adapting_ = c.kind() == msg::CMD_RESUME_ADAPTATION;
+        est_->set_adapting(adapting_);
+        why = std::string("adaptation ") + (adapting_ ? "resumed" : "frozen") + " in run " + std::to_string(run_id_);
+      }
+      break;
+    case msg::CMD_RESET_ESTIMATOR:
+      if (!active) {
+        r.accepted(false);
+        why = std::string("refused: no run in progress (state ") + dds::to_string(state_) + ")";
+      } else {
+        est_ = std::make_unique<estimation::Estimator>(ecfg_, p0_);
+        est_->set_adapting(adapting_);
+        why = "estimator reset to the run's initial estimate in run " + std::to_string(run_id_);
+      }
+      break;
+    default: return std::nullopt;
+  }
+  r.reason(why);
+  spdlog::info("mrac-estimator: {} from {}: {}", dds::to_string(c.kind()), c.issuer().to_string(), why);
+  return r;
+}
+
+void EstimatorNode::spin_once(std::chrono::milliseconds max_wait) {
+  take_state();
+  msg::Command c;
+  while (commands_.take(c)) {
+    std::optional<msg::CommandReply> r;
+    if (const msg::CommandReply* done = requests_.find(c)) r = *done;
+    else if ((r = execute(c))) {
+      r->request_id(c.request_id());
+      r->issuer(c.issuer());
+      r->responder("mrac-estimator");
+      r->kind(c.kind());
+      r->state(state_);
+      r->run_id(run_id_);
+      r->config_id(config_id_);
+      requests_.remember(c, *r);
+    }
+    if (r) replies_.write(*r);
+  }
+  msg::SampleBlock b;
+  if (blocks_.take(b, std::chrono::duration_cast<std::chrono::microseconds>(max_wait))) {
+    process(b);
+    // Drain what is there, but come back for commands and state now and then.
+    for (int i = 0; i < 64 && blocks_.take(b); ++i) process(b);
+  }
+  if (std::chrono::steady_clock::now() >= next_status_) publish_status();
+}
+
+void EstimatorNode::shutdown() {
+  spdlog::info("mrac-estimator: stopped; run {}: {} theta_c published, {} gaps, {} blocks of unknown runs dropped",
+               run_id_, published_, gaps_, dropped_blocks_);
+  set_state(msg::STATE_FINALIZED, "shut down");
+}
+
+}  // namespace nanomrac::services

@@ -1,0 +1,72 @@
+#pragma once
+// mrac-estimator as a managed node: it follows the loop's configuration (nanomrac/config)
+// and runs (nanomrac/run), both transient-local, and re-initialises for every run:
+// unconfigured (no configuration seen) -> inactive -> active (a run of the loop: samples
+// of that run -> pre-filters -> adaptive law -> theta_c every N samples) -> inactive when
+// the run ends; fault when the estimate goes non-finite (it stops publishing; the next
+// run starts afresh). Commands: freeze / resume adaptation, reset the estimator (to the
+// run's initial estimate), answered on CommandReply, exactly once.
+//
+// theta_c of the run carries its run id and valid_from = k + D, on the absolute mapping
+// schedule (k + 1) % N == 0 with sequence number (k + 1) / N, so a restarted estimator
+// publishes on the same schedule. A refused mapping is replaced by the last good theta_c
+// under the new sequence number, so the loop gets one per slot. Joining a run under way
+// (first sample k > 0), it warms up for 1 s before publishing. Gap policy: a missing range
+// of sample indices is counted and skipped; the filters carry on from the next sample.
+
+#include <atomic>
+#include <chrono>
+#include <memory>
+#include <optional>
+
+#include "config/service_config.hpp"
+#include "dds/dds.hpp"
+#include "estimation/estimator.hpp"
+#include "idl/nanomracPubSubTypes.h"
+#include "request_log.hpp"
+
+namespace nanomrac::services {
+
+class EstimatorNode {
+ public:
+  /// stop: makes every wait (back-pressure included) give up at once.
+  EstimatorNode(dds::Participant& part, const std::atomic<bool>& stop);
+  void spin_once(std::chrono::milliseconds max_wait);
+  void shutdown();
+  [[nodiscard]] msg::NodeState state() const noexcept { return state_; }
+
+ private:
+  void take_state();
+  void begin_run(const msg::RunInfo& info);
+  void process(const msg::SampleBlock& b);
+  std::optional<msg::CommandReply> execute(const msg::Command& c);
+  void set_state(msg::NodeState s, std::string reason);
+  void publish_status();
+
+  dds::Participant& part_;
+  const std::atomic<bool>& stop_;
+  dds::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> blocks_;
+  dds::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType> theta_;
+  dds::Writer<msg::Estimates, msg::EstimatesPubSubType> estimates_;
+  dds::Reader<msg::Configuration, msg::ConfigurationPubSubType> config_in_;
+  dds::Reader<msg::RunInfo, msg::RunInfoPubSubType> run_in_;
+  dds::Reader<msg::Command, msg::CommandPubSubType> commands_;
+  dds::Writer<msg::CommandReply, msg::CommandReplyPubSubType> replies_;
+  dds::Writer<msg::NodeStatus, msg::NodeStatusPubSubType> status_;
+  RequestLog requests_;
+
+  msg::NodeState state_ = msg::STATE_UNCONFIGURED;
+  std::string reason_ = "waiting for the loop's configuration";
+  std::uint64_t config_id_ = 0, run_id_ = 0, ended_run_ = 0;
+  std::optional<msg::RunInfo> run_;
+  std::unique_ptr<estimation::Estimator> est_;
+  std::uint64_t n_ = 40, d_ = 400, expected_ = UINT64_MAX, gaps_ = 0, processed_ = 0, published_ = 0;
+  std::uint64_t quiet_until_ = 0, dropped_blocks_ = 0;
+  double u_prev_ = 0.0;
+  bool first_ = true, adapting_ = true;
+  control::PlantParameters p0_;
+  estimation::EstimatorConfig ecfg_;
+  std::chrono::steady_clock::time_point next_status_{};
+};
+
+}  // namespace nanomrac::services

@@ -1,0 +1,297 @@
+#include "loop_node.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include "dds/convert.hpp"
+
+namespace nanomrac::loop {
+
+namespace {
+using Clock = config::LoopSettings::Clock;
+
+std::unique_ptr<Daq> make_daq(const config::ServiceConfig& c, dds::Participant& p) {
+  if (c.loop.daq == config::LoopSettings::Daq::kTwin) return std::make_unique<TwinDaq>();
+  return std::make_unique<DdsDaq>(p, std::chrono::milliseconds(c.loop.daq_timeout_ms));
+}
+}  // namespace
+
+LoopNode::LoopNode(const config::ServiceConfig& boot, dds::Participant& part)
+    : boot_(boot),
+      cfg_(boot),
+      part_(part),
+      commands_(part, dds::topics::kCommand),
+      replies_(part, dds::topics::kCommandReply),
+      status_(part, dds::topics::kLoopStatus),
+      config_out_(part, dds::topics::kConfig),
+      run_out_(part, dds::topics::kRun),
+      summary_out_(part, dds::topics::kRunSummary),
+      samples_(part, dds::topics::kSamples),
+      theta_(part, dds::topics::kThetaC) {
+  publish_status();
+}
+
+LoopNode::~LoopNode() {
+  if (run_) {
+    run_->abort();
+    (void)run_->finish();
+  }
+}
+
+void LoopNode::set_state(msg::NodeState s, std::string reason, msg::FaultCode fault) {
+  state_ = s;
+  reason_ = std::move(reason);
+  fault_ = fault;
+  spdlog::info("mrac-loop: {} ({})", dds::to_string(s), reason_);
+  publish_status();
+}
+
+void LoopNode::publish_status() {
+  msg::LoopStatus st;
+  st.run_id(run_id_);
+  st.state(state_);
+  st.fault(fault_);
+  st.reason(reason_.substr(0, 255));
+  st.config_id(config_id_);
+  if (run_) {
+    const RunLive l = run_->live();
+    st.k(l.k);
+    st.overruns(l.overruns);
+    for (int i = 0; i < 8; ++i) st.late_hist()[i] = l.late_hist[i];
+    st.compute_p50_us(l.compute_p50_us);
+    st.compute_p99_us(l.compute_p99_us);
+    st.compute_max_us(l.compute_max_us);
+    st.saturations(l.saturations);
+    st.theta_sequence(l.theta_sequence);
+    st.theta_refusals(l.theta_refusals);
+    st.ring_drops(l.ring_drops);
+    st.blocks_published(l.blocks_published);
+    st.estimator_alive(l.estimator_alive);
+    st.rmse_um(l.sliding.rmse_um);
+    st.max_err_um(l.sliding.max_err_um);
+  } else {
+    const RunOutcome& o = last_;
+    st.k(o.samples);
+    st.overruns(o.overruns);
+    for (int i = 0; i < 8; ++i) st.late_hist()[i] = o.late_hist[i];
+    st.compute_p50_us(o.compute_p50_us);
+    st.compute_p99_us(o.compute_p99_us);
+    st.compute_max_us(o.compute_max_us);
+    st.saturations(o.saturations);
+    st.theta_sequence(o.theta_sequence);
+    st.theta_refusals(o.theta_refusals);
+    st.ring_drops(o.ring_drops);
+    st.blocks_published(o.blocks_published);
+    st.estimator_alive(o.estimator_losses == 0);
+    st.rmse_um(o.tracking.rmse_um);
+    st.max_err_um(o.tracking.max_err_um);
+  }
+  status_.write(st);
+  next_status_ = std::chrono::steady_clock::now() + std::chrono::milliseconds(cfg_.loop.status_period_ms);
+}
+
+void LoopNode::publish_run(bool active) {
+  msg::RunInfo r;
+  r.run_id(run_id_);
+  r.active(active);
+  r.config(dds::to_msg(cfg_, config_id_));
+  r.spec(run_spec_msg_);
+  r.clock(run_clock_);
+  run_out_.write(r);
+}
+
+void LoopNode::configure(const config::ServiceConfig& cfg) {
+  cfg_ = cfg;
+  // The process's own settings stay (DDS, real-time options).
+  cfg_.dds = boot_.dds;
+  cfg_.loop.rt = boot_.loop.rt;
+  daq_ = make_daq(cfg_, part_);
+  ++config_id_;
+  config_out_.write(dds::to_msg(cfg_, config_id_));
+}
+
+std::uint64_t LoopNode::start_run(const RunSpec& spec) {
+  RunPlan plan;
+  plan.cfg = cfg_;
+  plan.spec = spec;
+  plan.clock = spec.clock.value_or(cfg_.loop.clock);
+  const auto now_us = static_cast<std::uint64_t>(
+      std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch()).count());
+  plan.run_id = std::max(run_id_ + 1, now_us);
+  auto engine = std::make_unique<RunEngine>(plan, *daq_, &samples_, &theta_);  // throws on a bad setting
+  run_id_ = plan.run_id;
+  run_spec_msg_ = dds::to_msg(spec);
+  run_clock_ = config::to_string(plan.clock);
+  // Announce the run before its first sample: the estimator and the plant set up for it.
+  publish_run(true);
+  run_ = std::move(engine);
+  run_->start();
+  return run_id_;
+}
+
+void LoopNode::end_run() {
+  last_ = run_->finish();
+  run_.reset();
+  for (const auto& w : last_.rt_warnings) spdlog::warn("mrac-loop: real time not fully granted: {}", w);
+  const RunOutcome& o = last_;
+  msg::RunSummary s;
+  s.run_id(run_id_);
+  s.end(to_string(o.end));
+  s.reason(o.reason.substr(0, 255));
+  s.samples(o.samples);
+  s.window(o.window);
+  s.rmse_um(o.tracking.rmse_um);
+  s.rmse_rel(o.tracking.rmse_rel);
+  s.max_err_um(o.tracking.max_err_um);
+  s.max_err_rel(o.tracking.max_err_rel);
+  s.theta_applied(o.theta_applied);
+  s.theta_sequence(o.theta_sequence);
+  s.theta_refusals(o.theta_refusals);
+  s.estimator_losses(o.estimator_losses);
+  s.ring_drops(o.ring_drops);
+  s.blocks_published(o.blocks_published);
+  s.overruns(o.overruns);
+  s.saturations(o.saturations);
+  s.compute_p50_us(o.compute_p50_us);
+  s.compute_p99_us(o.compute_p99_us);
+  s.compute_max_us(o.compute_max_us);
+  s.theta_latency_p50_us(o.theta_latency_p50_us);
+  s.theta_latency_p99_us(o.theta_latency_p99_us);
+  for (int i = 0; i < 8; ++i) s.late_hist()[i] = o.late_hist[i];
+  summary_out_.write(s);
+  publish_run(false);
+  spdlog::info("mrac-loop: run {} {}: {} samples, RMSE ({}) {:.4f} um ({:.2f} %), theta_c {} in force, {} refused, "
+               "{} ring drops, {} blocks",
+               run_id_, to_string(o.end), o.samples, o.window, o.tracking.rmse_um, 100.0 * o.tracking.rmse_rel,
+               o.theta_sequence, o.theta_refusals, o.ring_drops, o.blocks_published);
+  if (o.end == RunOutcome::End::kFault || o.end == RunOutcome::End::kAborted) {
+    spdlog::error("mrac-loop: run {}: {}; DAC driven to {} V", run_id_, o.reason, cfg_.loop.safe_u);
+    set_state(msg::STATE_FAULT, "run " + std::to_string(run_id_) + ": " + o.reason, o.fault);
+  } else {
+    set_state(msg::STATE_INACTIVE, "run " + std::to_string(run_id_) + " " + to_string(o.end) + ": " + o.reason);
+  }
+}
+
+std::optional<msg::CommandReply> LoopNode::execute(const msg::Command& c) {
+  msg::CommandReply r;
+  bool ok = true;
+  std::string why;
+  auto refuse = [&](std::string reason) {
+    ok = false;
+    why = std::move(reason);
+  };
+  const std::string in_state = std::string("in state ") + dds::to_string(state_);
+  switch (c.kind()) {
+    case msg::CMD_CONFIGURE:
+      if (state_ == msg::STATE_ACTIVE) refuse("configure refused: run " + std::to_string(run_id_) + " in progress (stop it first)");
+      else if (state_ == msg::STATE_FAULT) refuse("configure refused: in fault (" + reason_ + "); clear the fault first");
+      else {
+        try {
+          config::ServiceConfig cfg = dds::from_msg(c.config(), cfg_);
+          config::validate(cfg);
+          configure(cfg);
+          why = "configured (configuration " + std::to_string(config_id_) + ")";
+          set_state(msg::STATE_INACTIVE, why);
+        } catch (const std::exception& e) {
+          refuse(std::string("configuration refused: ") + e.what());
+        }
+      }
+      break;
+    case msg::CMD_START_RUN:
+      if (state_ == msg::STATE_UNCONFIGURED) refuse("start refused: not configured (send configure first)");
+      else if (state_ == msg::STATE_ACTIVE) refuse("start refused: run " + std::to_string(run_id_) + " in progress");
+      else if (state_ == msg::STATE_FAULT) refuse("start refused: in fault (" + reason_ + "); clear the fault first");
+      else {
+        try {
+          const RunSpec spec = dds::from_msg(c.spec());
+          config::validate_run(cfg_, spec);
+          start_run(spec);
+          why = "run " + std::to_string(run_id_) + " started (" + spec.name + ", " + run_clock_ + ")";
+          set_state(msg::STATE_ACTIVE, why);
+        } catch (const std::exception& e) {
+          refuse(std::string("run spec refused: ") + e.what());
+        }
+      }
+      break;
+    case msg::CMD_STOP_RUN:
+      if (state_ != msg::STATE_ACTIVE) refuse("stop refused: no run in progress (" + in_state + ")");
+      else {
+        run_->request_stop();
+        end_run();
+        why = reason_;
+      }
+      break;
+    case msg::CMD_ABORT:
+      if (state_ == msg::STATE_ACTIVE) {
+        run_->abort();
+        end_run();
+        why = reason_;
+      } else {
+        if (daq_) daq_->safe(cfg_.loop.safe_u);
+        why = "no run in progress; DAC at safe_u = " + std::to_string(cfg_.loop.safe_u) + " V";
+      }
+      break;
+    case msg::CMD_CLEAR_FAULT:
+      if (state_ != msg::STATE_FAULT) refuse("clear fault refused: not in fault (" + in_state + ")");
+      else {
+        why = "fault cleared by " + c.issuer().to_string() + " (was: " + reason_ + ")";
+        set_state(config_id_ ? msg::STATE_INACTIVE : msg::STATE_UNCONFIGURED, why);
+      }
+      break;
+    case msg::CMD_SET_PAYLOAD:
+      if (cfg_.loop.daq != config::LoopSettings::Daq::kTwin) return std::nullopt;  // mrac-plant's
+      if (state_ != msg::STATE_ACTIVE) refuse("set payload refused: no run in progress (" + in_state + ")");
+      else {
+        (void)daq_->set_payload(c.payload(), c.at_k());
+        why = std::string("payload ") + (c.payload() ? "on" : "off") + " at sample " + std::to_string(c.at_k());
+      }
+      break;
+    default: return std::nullopt;  // the estimator's
+  }
+  r.accepted(ok);
+  r.reason(why.substr(0, 255));
+  if (!ok) spdlog::warn("mrac-loop: {} from {} refused: {}", dds::to_string(c.kind()), c.issuer().to_string(), why);
+  return r;
+}
+
+std::optional<msg::CommandReply> LoopNode::handle(const msg::Command& c) {
+  if (const msg::CommandReply* done = requests_.find(c)) return *done;  // exactly once: answered again
+  std::optional<msg::CommandReply> r;
+  if (c.request_id() == 0) {
+    r.emplace();
+    r->accepted(false);
+    r->reason("request_id = 0 is out of range: it must be non-zero (and unique per issuer)");
+  } else {
+    r = execute(c);
+    if (!r) return r;
+  }
+  r->request_id(c.request_id());
+  r->issuer(c.issuer());
+  r->responder("mrac-loop");
+  r->kind(c.kind());
+  r->state(state_);
+  r->run_id(run_id_);
+  r->config_id(config_id_);
+  if (c.request_id() != 0) requests_.remember(c, *r);
+  return r;
+}
+
+void LoopNode::spin_once(std::chrono::milliseconds max_wait) {
+  msg::Command c;
+  bool first = true;
+  while (first ? commands_.take(c, std::chrono::duration_cast<std::chrono::microseconds>(max_wait)) : commands_.take(c)) {
+    first = false;
+    if (auto r = handle(c)) replies_.write(*r);
+  }
+  if (run_ && run_->finished()) end_run();
+  if (std::chrono::steady_clock::now() >= next_status_) publish_status();
+}
+
+void LoopNode::shutdown() {
+  if (run_) {
+    run_->request_stop();
+    end_run();
+  }
+  set_state(msg::STATE_FINALIZED, "shut down");
+}
+
+}  // namespace nanomrac::loop

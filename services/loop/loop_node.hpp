@@ -1,0 +1,88 @@
+#pragma once
+// mrac-loop as a managed node (ROS 2 lifecycle / ros2_control), driven by commands over
+// DDS and knowing nothing of processes or signals (main.cpp is the shell):
+//
+//   unconfigured --configure--> inactive --start run--> active --end / stop--> inactive
+//        ^   configure (again) ---^   ^                     | fault, abort
+//        |                            +----clear fault---- fault
+//   shutdown (SIGTERM) from any state: a run is stopped, DAC to safe_u, finalized.
+//
+// Commands (Command topic, volatile) are answered on CommandReply with accepted/refused,
+// the reason (wrong state; the invalid key and its allowed range), the new state and the
+// run id. Exactly once: a request id already seen from the same issuer is answered with
+// the stored reply, not executed again. The state and its reason are in LoopStatus,
+// published every status_period_ms and on every change; the configuration in force on
+// nanomrac/config and the run in progress on nanomrac/run (transient-local), each run's
+// summary on nanomrac/run/summary when it ends.
+//
+// Run ids: max(last + 1, wall clock in us): monotonic, unique in a lifetime and across a
+// restart (unless the wall clock steps back by more than the downtime).
+
+#include <chrono>
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+
+#include "config/service_config.hpp"
+#include "daq.hpp"
+#include "dds/dds.hpp"
+#include "idl/nanomracPubSubTypes.h"
+#include "request_log.hpp"
+#include "run_engine.hpp"
+
+namespace nanomrac::loop {
+
+class LoopNode {
+ public:
+  /// boot: the process's settings (DDS, rt options, the DAQ kind until configured).
+  LoopNode(const config::ServiceConfig& boot, dds::Participant& part);
+  ~LoopNode();
+
+  /// Handles the commands that arrived, ends a finished run, publishes status when due.
+  /// Waits up to `max_wait` for a command.
+  void spin_once(std::chrono::milliseconds max_wait);
+  /// Stops a run (DAC to safe_u), publishes the final status.
+  void shutdown();
+
+  /// Apply a command as if it came over DDS (tests, and the reply that goes out).
+  /// nullopt: the command is not the loop's (another service answers it).
+  std::optional<msg::CommandReply> handle(const msg::Command& c);
+  [[nodiscard]] msg::NodeState state() const noexcept { return state_; }
+  [[nodiscard]] std::uint64_t run_id() const noexcept { return run_id_; }
+
+ private:
+  std::optional<msg::CommandReply> execute(const msg::Command& c);
+  void configure(const config::ServiceConfig& cfg);
+  std::uint64_t start_run(const RunSpec& spec);
+  void end_run();
+  void set_state(msg::NodeState s, std::string reason, msg::FaultCode fault = msg::FAULT_NONE);
+  void publish_status();
+  void publish_run(bool active);
+
+  config::ServiceConfig boot_, cfg_;
+  dds::Participant& part_;
+  dds::Reader<msg::Command, msg::CommandPubSubType> commands_;
+  dds::Writer<msg::CommandReply, msg::CommandReplyPubSubType> replies_;
+  dds::Writer<msg::LoopStatus, msg::LoopStatusPubSubType> status_;
+  dds::Writer<msg::Configuration, msg::ConfigurationPubSubType> config_out_;
+  dds::Writer<msg::RunInfo, msg::RunInfoPubSubType> run_out_;
+  dds::Writer<msg::RunSummary, msg::RunSummaryPubSubType> summary_out_;
+  RunEngine::SampleWriter samples_;
+  RunEngine::ThetaReader theta_;
+  std::unique_ptr<Daq> daq_;
+  std::unique_ptr<RunEngine> run_;
+
+  msg::NodeState state_ = msg::STATE_UNCONFIGURED;
+  msg::FaultCode fault_ = msg::FAULT_NONE;
+  std::string reason_ = "waiting for a configure command";
+  std::uint64_t config_id_ = 0, run_id_ = 0;
+  msg::RunSpec run_spec_msg_;
+  std::string run_clock_;
+  RunOutcome last_;
+  std::chrono::steady_clock::time_point next_status_{};
+
+  services::RequestLog requests_;  // exactly once
+};
+
+}  // namespace nanomrac::loop

@@ -1,0 +1,365 @@
+#include "run_engine.hpp"
+
+#include <cmath>
+
+#include <spdlog/spdlog.h>
+
+#include "dds/convert.hpp"
+#include "sim/experiment.hpp"
+
+namespace nanomrac::loop {
+
+namespace {
+using Clock = config::LoopSettings::Clock;
+
+int late_bin(std::int64_t late_ns) noexcept {
+  const double us = static_cast<double>(late_ns) * 1e-3;
+  static constexpr double kEdges[7] = {1, 2, 5, 10, 25, 50, 100};
+  for (int i = 0; i < 7; ++i)
+    if (us < kEdges[i]) return i;
+  return 7;
+}
+
+int log2_bin(std::uint64_t ns) noexcept {
+  int b = 0;
+  while (ns > 1 && b < 63) {
+    ns >>= 1;
+    ++b;
+  }
+  return b;
+}
+
+double percentile_us(const std::array<std::atomic<std::uint64_t>, 64>& h, double q) {
+  std::uint64_t total = 0;
+  for (const auto& b : h) total += b.load();
+  if (total == 0) return 0.0;
+  const double want = q * static_cast<double>(total);
+  std::uint64_t acc = 0;
+  for (int i = 0; i < 64; ++i) {
+    acc += h[i].load();
+    if (static_cast<double>(acc) >= want) return std::ldexp(1.5, i) * 1e-3;  // bin centre, ns -> us
+  }
+  return 0.0;
+}
+
+ClosedLoop make_core(const RunPlan& p) {
+  const sim::SimConfig s = config::to_sim(p.cfg, p.spec);
+  return ClosedLoop(sim::core_config(s, p.clock == Clock::kRealtime ? ApplyPolicy::kOnArrival : ApplyPolicy::kAtValidFrom),
+                    initial_estimate(p.spec));
+}
+}  // namespace
+
+const char* to_string(RunOutcome::End e) noexcept {
+  switch (e) {
+    case RunOutcome::End::kCompleted: return "completed";
+    case RunOutcome::End::kStopped: return "stopped";
+    case RunOutcome::End::kFault: return "fault";
+    case RunOutcome::End::kAborted: return "aborted";
+  }
+  return "?";
+}
+
+RunEngine::RunEngine(const RunPlan& plan, Daq& daq, SampleWriter* samples, ThetaReader* theta)
+    : plan_(plan),
+      daq_(daq),
+      samples_(samples),
+      theta_(theta),
+      core_(make_core(plan)),
+      ring_(std::make_unique<rt::SpscRing<LoopSample, kRing>>()),
+      n_(plan.spec.samples(plan.cfg.estimator.spec.fs)),
+      map_every_(static_cast<std::uint64_t>(plan.cfg.estimator.map_every)),
+      delay_(static_cast<std::uint64_t>(plan.cfg.theta_delay)),
+      lockstep_(plan.clock == Clock::kLockstep),
+      metrics_(plan.spec.unlimited() ? UINT64_MAX
+                                     : n_ - std::min<std::uint64_t>(n_, static_cast<std::uint64_t>(plan.cfg.estimator.spec.fs)),
+               static_cast<std::uint64_t>(plan.cfg.estimator.spec.fs) / TrackingMetrics::kBuckets) {}
+
+RunEngine::~RunEngine() {
+  abort();
+  for (std::thread* t : {&rt_, &pub_, &th_})
+    if (t->joinable()) t->join();
+}
+
+void RunEngine::start() {
+  threads_left_.store(1 + (samples_ ? 1 : 0) + (theta_ ? 1 : 0));
+  if (theta_) th_ = std::thread([this] { theta_thread(); });
+  if (samples_) pub_ = std::thread([this] { publisher_thread(); });
+  rt_ = std::thread([this] { rt_thread(); });
+}
+
+void RunEngine::wait_for_due_theta(std::uint64_t k) noexcept {
+  // Lockstep: theta_c number q is due at valid_from = q N - 1 + D; wait for it (bounded).
+  const std::uint64_t next = core_.theta_sequence() + 1;
+  if (!lockstep_ || !estimator_alive_.load(std::memory_order_relaxed) || k < next * map_every_ - 1 + delay_ ||
+      core_.theta_pending())
+    return;
+  const std::int64_t give_up =
+      rt::PeriodicClock::now_ns() + std::int64_t{plan_.cfg.loop.estimator_timeout_ms} * 1000000;
+  // Lockstep only (not the hard-real-time mode): yield the CPU to the estimator.
+  while (!core_.theta_pending() && rt::PeriodicClock::now_ns() < give_up && !stop_.load(std::memory_order_relaxed))
+    std::this_thread::sleep_for(std::chrono::microseconds(20));
+  if (!core_.theta_pending() && !stop_.load(std::memory_order_relaxed)) {
+    estimator_alive_.store(false);
+    estimator_losses_.fetch_add(1);
+  }
+}
+
+RunEngine::Step RunEngine::tick(Daq& daq, std::uint64_t k) noexcept {
+  const std::int64_t t0 = rt::PeriodicClock::now_ns();
+  double y = 0.0;
+  if (daq.read(y) != DaqResult::kOk) return Step::kDaqError;
+  wait_for_due_theta(k);
+  LoopSample s;
+  const TickResult r = core_.tick(k, y, s);
+  const std::int64_t t1 = rt::PeriodicClock::now_ns();
+  if (r != TickResult::kOk) return Step::kDiverged;
+  const DaqResult wr = daq.write(s.u);
+  if (wr != DaqResult::kOk)
+    return wr == DaqResult::kTimeout ? Step::kDaqTimeout : wr == DaqResult::kCancelled ? Step::kCancelled : Step::kDaqError;
+  if (daq.saturated()) {
+    s.flags |= kFlagDacSaturated;
+    saturations_.fetch_add(1, std::memory_order_relaxed);
+  }
+  if (s.flags & kFlagThetaApplied) {
+    if (!estimator_alive_.load(std::memory_order_relaxed)) estimator_alive_.store(true);
+    if (s.applied_publish_ns > 0) {
+      const std::int64_t lat = t1 - s.applied_publish_ns;
+      latency_hist_[log2_bin(static_cast<std::uint64_t>(std::max<std::int64_t>(0, lat)))].fetch_add(
+          1, std::memory_order_relaxed);
+    }
+  }
+  theta_seq_.store(s.theta_seq, std::memory_order_relaxed);
+  const std::uint64_t dt = static_cast<std::uint64_t>(std::max<std::int64_t>(0, t1 - t0));
+  compute_hist_[log2_bin(dt)].fetch_add(1, std::memory_order_relaxed);
+  if (dt > compute_max_ns_.load(std::memory_order_relaxed)) compute_max_ns_.store(dt, std::memory_order_relaxed);
+  if (!ring_->push(s)) drops_.fetch_add(1, std::memory_order_relaxed);
+  k_.store(k + 1, std::memory_order_release);
+  return Step::kOk;
+}
+
+void RunEngine::rt_thread() {
+  const double fs = plan_.cfg.estimator.spec.fs;
+  const bool realtime = plan_.clock == Clock::kRealtime;
+  const auto& rt = plan_.cfg.loop.rt;
+  rt::PeriodicClock clock(static_cast<std::int64_t>(std::llround(1e9 / fs)), static_cast<std::int64_t>(rt.spin_us * 1e3));
+  // Before the loop: may allocate (the report); the node logs it after the run.
+  if (realtime) rt_warnings_ = rt::apply(rt).warnings;
+  Step end = Step::kOk;
+  if (lockstep_ && samples_ && theta_) {
+    // Lockstep runs on the estimator's theta_c: make sure it is there and reads our
+    // samples before the first one (volatile topics: a late reader misses the start).
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+    while ((samples_->matched() < 1 || theta_->matched() < 1) && std::chrono::steady_clock::now() < until &&
+           !stop_.load())
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));  // the reader's side of the match
+  }
+  const DaqResult started = daq_.start(plan_.run_id, sim::twin_params(config::to_sim(plan_.cfg, plan_.spec)), stop_);
+  if (started != DaqResult::kOk) {
+    end = started == DaqResult::kCancelled ? Step::kCancelled
+          : started == DaqResult::kTimeout ? Step::kDaqTimeout : Step::kDaqError;
+  } else {
+    if (realtime) clock.start();
+    for (std::uint64_t k = 0; (n_ == 0 || k < n_) && !stop_.load(std::memory_order_relaxed); ++k) {
+      if (realtime) {
+        const std::int64_t late = clock.wait();
+        late_hist_[late_bin(late)].fetch_add(1, std::memory_order_relaxed);
+        overruns_.store(clock.overruns(), std::memory_order_relaxed);
+      }
+      end = tick(daq_, k);
+      if (end != Step::kOk) {
+        fault_k_.store(k);
+        break;
+      }
+    }
+  }
+  daq_.safe(plan_.cfg.loop.safe_u);
+  step_result_.store(static_cast<int>(end));
+  rt_done_.store(true, std::memory_order_release);
+  if (threads_left_.fetch_sub(1) == 1) finished_.store(true);
+}
+
+void RunEngine::publisher_thread() {
+  msg::SampleBlock b;
+  b.run_id(plan_.run_id);
+  b.count(0);
+  std::uint64_t seq = 0;
+  auto give_up_since = std::chrono::steady_clock::now();
+  auto give_up = [&] {
+    // Back-pressure: keep trying while a reader lags (its lease bounds a dead one); an
+    // abort, or 10 s without progress, drops the block (counted).
+    return aborted_.load() || std::chrono::steady_clock::now() - give_up_since > std::chrono::seconds(10);
+  };
+  auto flush = [&] {
+    if (b.count() == 0) return;
+    b.block_seq(seq++);
+    give_up_since = std::chrono::steady_clock::now();
+    if (samples_->write_blocking(b, give_up)) blocks_.fetch_add(1, std::memory_order_relaxed);
+    else blocks_dropped_.fetch_add(1, std::memory_order_relaxed);
+    b.count(0);
+  };
+  auto last_snapshot = std::chrono::steady_clock::now();
+  LoopSample s;
+  for (;;) {
+    const bool done = rt_done_.load(std::memory_order_acquire);
+    bool any = false;
+    while (ring_->pop(s)) {
+      any = true;
+      if (b.count() == 0) b.first_k(s.k);
+      const std::uint32_t i = b.count();
+      b.r()[i] = s.r;
+      b.y_m()[i] = s.ym;
+      b.y()[i] = s.y;
+      b.u()[i] = s.u;
+      b.flags()[i] = s.flags;
+      b.theta_sequence(s.theta_seq);
+      b.count(i + 1);
+      {
+        std::lock_guard<std::mutex> lock(metrics_mutex_);
+        metrics_.add(s.k, s.r, s.ym, s.y);
+      }
+      if (b.count() == msg::kBlockSamples) flush();
+    }
+    const auto now = std::chrono::steady_clock::now();
+    if (now - last_snapshot > std::chrono::milliseconds(50)) {
+      std::lock_guard<std::mutex> lock(metrics_mutex_);
+      sliding_snapshot_ = metrics_.sliding();
+      last_snapshot = now;
+    }
+    if (done && !any) break;
+    if (!any) std::this_thread::sleep_for(std::chrono::microseconds(500));
+  }
+  flush();
+  // Let reliable readers fetch the last blocks before the run is declared over.
+  samples_->get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(aborted_.load() ? 0 : 5, 0));
+  {
+    std::lock_guard<std::mutex> lock(metrics_mutex_);
+    sliding_snapshot_ = metrics_.sliding();
+  }
+  if (threads_left_.fetch_sub(1) == 1) finished_.store(true);
+}
+
+void RunEngine::theta_thread() {
+  const std::uint64_t horizon = 100 * delay_ + 1000000;
+  ThetaGate gate(plan_.cfg.estimator.spec, plan_.run_id, initial_estimate(plan_.spec), horizon);
+  msg::ControllerParams m;
+  std::uint64_t losses_logged = 0;
+  const std::uint64_t timeout_ns = static_cast<std::uint64_t>(plan_.cfg.loop.estimator_timeout_ms) * 1000000u;
+  last_theta_ns_.store(static_cast<std::uint64_t>(rt::PeriodicClock::now_ns()));
+  while (!rt_done_.load()) {
+    if (theta_->take(m, std::chrono::microseconds(50000))) {
+      const ThetaProposal p = dds::from_msg(m);
+      ThetaUpdate u;
+      const ThetaVerdict v = gate.admit(p, k_.load(std::memory_order_acquire), u);
+      if (v == ThetaVerdict::kOtherRun || v == ThetaVerdict::kStale) continue;  // not this run's: ignored
+      if (v != ThetaVerdict::kAccepted) {
+        refusals_.fetch_add(1);
+        spdlog::warn("mrac-loop: run {}: theta_c {} refused: {}{}{}", plan_.run_id, p.seq, loop::to_string(v),
+                     v == ThetaVerdict::kCheckFailed ? ": " : "",
+                     v == ThetaVerdict::kCheckFailed ? control::to_string(gate.check_detail()) : "");
+        continue;
+      }
+      last_theta_ns_.store(static_cast<std::uint64_t>(rt::PeriodicClock::now_ns()));
+      if (!lockstep_ && !estimator_alive_.exchange(true)) spdlog::info("mrac-loop: theta_c again: estimator back");
+      while (!core_.offer(u) && !rt_done_.load()) std::this_thread::sleep_for(std::chrono::microseconds(100));
+    }
+    // Outside lockstep the estimator is lost when no theta_c came for estimator_timeout_ms
+    // (in lockstep the RT thread decides, when one is due).
+    if (!lockstep_) {
+      const std::uint64_t now = static_cast<std::uint64_t>(rt::PeriodicClock::now_ns());
+      if (now - last_theta_ns_.load() > timeout_ns && estimator_alive_.exchange(false)) estimator_losses_.fetch_add(1);
+    }
+    if (const std::uint64_t l = estimator_losses_.load(); l > losses_logged) {
+      losses_logged = l;
+      spdlog::warn("mrac-loop: run {}: no theta_c for {} ms: estimator lost ({} so far), running on the last good one",
+                   plan_.run_id, plan_.cfg.loop.estimator_timeout_ms, l);
+    }
+  }
+  if (threads_left_.fetch_sub(1) == 1) finished_.store(true);
+}
+
+RunLive RunEngine::live() const {
+  RunLive l;
+  l.k = k_.load();
+  l.overruns = overruns_.load();
+  l.saturations = saturations_.load();
+  l.theta_sequence = theta_seq_.load();
+  l.theta_refusals = refusals_.load();
+  l.ring_drops = drops_.load();
+  l.blocks_published = blocks_.load();
+  l.estimator_alive = estimator_alive_.load();
+  for (int i = 0; i < 8; ++i) l.late_hist[i] = late_hist_[i].load();
+  l.compute_p50_us = percentile_us(compute_hist_, 0.5);
+  l.compute_p99_us = percentile_us(compute_hist_, 0.99);
+  l.compute_max_us = static_cast<double>(compute_max_ns_.load()) * 1e-3;
+  std::lock_guard<std::mutex> lock(metrics_mutex_);
+  l.sliding = sliding_snapshot_;
+  return l;
+}
+
+RunOutcome RunEngine::finish() {
+  for (std::thread* t : {&rt_, &pub_, &th_})
+    if (t->joinable()) t->join();
+  finished_.store(true);
+  RunOutcome o;
+  const auto step = static_cast<Step>(step_result_.load());
+  const std::uint64_t k = fault_k_.load();
+  o.samples = k_.load();
+  if (aborted_.load()) {
+    o.end = RunOutcome::End::kAborted;
+    o.fault = msg::FAULT_ABORTED;
+    o.reason = "aborted at sample " + std::to_string(o.samples) + "; DAC driven to " +
+               std::to_string(plan_.cfg.loop.safe_u) + " V";
+  } else if (step == Step::kDaqTimeout) {
+    o.end = RunOutcome::End::kFault;
+    o.fault = msg::FAULT_DAQ_TIMEOUT;
+    o.reason = o.samples == 0 && k == 0 ? "DAQ did not start: no mrac-plant answered within " +
+                                              std::to_string(std::max(plan_.cfg.loop.daq_timeout_ms, 5000)) + " ms"
+                                        : "DAQ timeout: no ADC sample from the plant within " +
+                                              std::to_string(plan_.cfg.loop.daq_timeout_ms) + " ms at sample " +
+                                              std::to_string(k);
+  } else if (step == Step::kDaqError) {
+    o.end = RunOutcome::End::kFault;
+    o.fault = msg::FAULT_DAQ_ERROR;
+    o.reason = "DAQ read or write failed at sample " + std::to_string(k);
+  } else if (step == Step::kDiverged) {
+    o.end = RunOutcome::End::kFault;
+    o.fault = msg::FAULT_DIVERGED;
+    o.reason = "non-finite signal at sample " + std::to_string(k);
+  } else if (stop_.load() && (n_ == 0 || o.samples < n_)) {
+    o.end = RunOutcome::End::kStopped;
+    o.reason = "stopped at sample " + std::to_string(o.samples);
+  } else {
+    o.end = RunOutcome::End::kCompleted;
+    o.reason = "completed " + std::to_string(o.samples) + " samples";
+  }
+  o.overruns = overruns_.load();
+  o.saturations = saturations_.load();
+  o.theta_applied = core_.theta_applied();
+  o.theta_sequence = theta_seq_.load();
+  o.theta_refusals = refusals_.load();
+  o.ring_drops = drops_.load();
+  o.estimator_losses = estimator_losses_.load();
+  o.blocks_published = blocks_.load();
+  o.blocks_dropped = blocks_dropped_.load();
+  {
+    std::lock_guard<std::mutex> lock(metrics_mutex_);
+    // Drain what no publisher thread took (tests without DDS).
+    LoopSample s;
+    if (!samples_)
+      while (ring_->pop(s)) metrics_.add(s.k, s.r, s.ym, s.y);
+    const bool complete = o.end == RunOutcome::End::kCompleted && metrics_.final_window().samples > 0;
+    o.tracking = complete ? metrics_.final_window() : metrics_.whole_run();
+    o.window = complete ? "last second" : "whole run";
+  }
+  o.compute_p50_us = percentile_us(compute_hist_, 0.5);
+  o.compute_p99_us = percentile_us(compute_hist_, 0.99);
+  o.compute_max_us = static_cast<double>(compute_max_ns_.load()) * 1e-3;
+  o.theta_latency_p50_us = percentile_us(latency_hist_, 0.5);
+  o.theta_latency_p99_us = percentile_us(latency_hist_, 0.99);
+  for (int i = 0; i < 8; ++i) o.late_hist[i] = late_hist_[i].load();
+  o.rt_warnings = rt_warnings_;
+  return o;
+}
+
+}  // namespace nanomrac::loop

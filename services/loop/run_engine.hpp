@@ -1,0 +1,151 @@
+#pragma once
+// One run of mrac-loop: the closed-loop core (common/loop) driven by three threads.
+//  - RT thread: read ADC -> ClosedLoop::tick -> write DAC, every 1/fs (realtime), as the
+//    DAQ paces it (lockstep) or as fast as possible (freerun). It never allocates, locks,
+//    logs or calls DDS (except through the DDS DAQ in lockstep mode, paced by mrac-plant
+//    by design). It hands every sample to the SPSC ring; a full ring is counted as ring
+//    drops (reported, never silent), it never blocks.
+//  - publisher thread: ring -> SampleBlocks (run id, block sequence) -> DDS, with
+//    back-pressure: a reader that lags makes the KEEP_ALL writer wait here, never on the
+//    RT thread; also the tracking metrics (final window, whole run, live sliding window).
+//  - theta_c thread: DDS -> ThetaGate (this run only, increasing sequence, check, jump
+//    policy, horizon) -> the core's lock-free queue; estimator loss outside lockstep.
+//
+// theta_c: lockstep: applied exactly at valid_from, waiting for it when it is due (the
+// estimator maps on the absolute schedule (k + 1) % N == 0, so the loop knows when one is
+// due); if none comes within estimator_timeout_ms the estimator is declared lost and the
+// loop runs on the last good theta_c until one arrives again. freerun: at the first tick
+// at or after valid_from (never waited for). realtime: at the first tick after arrival.
+// Missed periods (realtime): skipped, not caught up; counted as overruns.
+//
+// The engine knows nothing of processes, signals or globals: request_stop() and abort()
+// end it, so a test can drive it in-process.
+
+#include <array>
+#include <atomic>
+#include <cstdint>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+
+#include "config/service_config.hpp"
+#include "daq.hpp"
+#include "dds/dds.hpp"
+#include "idl/nanomracPubSubTypes.h"
+#include "loop/closed_loop.hpp"
+#include "loop/theta_gate.hpp"
+#include "loop/tracking.hpp"
+#include "rt/rt_bootstrap.hpp"
+#include "rt/spsc_ring.hpp"
+
+namespace nanomrac::loop {
+
+struct RunPlan {
+  std::uint64_t run_id = 0;
+  config::ServiceConfig cfg;     // the configuration in force
+  RunSpec spec;
+  config::LoopSettings::Clock clock = config::LoopSettings::Clock::kLockstep;
+};
+
+/// How a run ended, and what it measured.
+struct RunOutcome {
+  enum class End { kCompleted, kStopped, kFault, kAborted };
+  End end = End::kCompleted;
+  msg::FaultCode fault = msg::FAULT_NONE;
+  std::string reason;
+  std::uint64_t samples = 0, overruns = 0, saturations = 0, theta_applied = 0, theta_sequence = 0;
+  std::uint64_t theta_refusals = 0, ring_drops = 0, estimator_losses = 0, blocks_published = 0, blocks_dropped = 0;
+  TrackingStats tracking;        // the final window (last second) of a completed run, else the whole run
+  std::string window;
+  double compute_p50_us = 0.0, compute_p99_us = 0.0, compute_max_us = 0.0;
+  double theta_latency_p50_us = 0.0, theta_latency_p99_us = 0.0;  // estimator publish -> applied
+  std::array<std::uint64_t, 8> late_hist{};
+  std::vector<std::string> rt_warnings;  // what real time was not granted
+};
+const char* to_string(RunOutcome::End e) noexcept;
+
+/// Counters of a run in progress, for the periodic status.
+struct RunLive {
+  std::uint64_t k = 0, overruns = 0, saturations = 0, theta_sequence = 0, theta_refusals = 0, ring_drops = 0;
+  std::uint64_t blocks_published = 0;
+  bool estimator_alive = true;
+  TrackingStats sliding;
+  std::array<std::uint64_t, 8> late_hist{};
+  double compute_p50_us = 0.0, compute_p99_us = 0.0, compute_max_us = 0.0;
+};
+
+class RunEngine {
+ public:
+  using SampleWriter = dds::Writer<msg::SampleBlock, msg::SampleBlockPubSubType>;
+  using ThetaReader = dds::Reader<msg::ControllerParams, msg::ControllerParamsPubSubType>;
+  static constexpr std::size_t kRing = std::size_t{1} << 17;  // 3.3 s at 40 kHz
+
+  /// Configure time (allocates, throws std::invalid_argument naming a bad setting).
+  /// `samples` and `theta` may be null (no DDS: a test drives tick() itself).
+  RunEngine(const RunPlan& plan, Daq& daq, SampleWriter* samples, ThetaReader* theta);
+  ~RunEngine();
+  RunEngine(const RunEngine&) = delete;
+  RunEngine& operator=(const RunEngine&) = delete;
+
+  /// Spawns the three threads.
+  void start();
+  /// Ends the run at the next sample boundary (graceful: every sample is still published).
+  void request_stop() noexcept { stop_.store(true); }
+  /// DAC to safe_u at the next sample; the run ends in fault "aborted".
+  void abort() noexcept {
+    aborted_.store(true);
+    stop_.store(true);
+  }
+  [[nodiscard]] bool finished() const noexcept { return finished_.load(); }
+  /// Joins the threads (waits for the end) and returns the outcome.
+  RunOutcome finish();
+  [[nodiscard]] RunLive live() const;
+  [[nodiscard]] const RunPlan& plan() const noexcept { return plan_; }
+
+  /// One sample k on the RT thread: read ADC, (lockstep) wait for a due theta_c, tick the
+  /// core, write DAC, push the sample. Never allocates, locks or logs (tested).
+  enum class Step { kOk, kDaqTimeout, kDaqError, kDiverged, kCancelled };
+  [[nodiscard]] Step tick(Daq& daq, std::uint64_t k) noexcept;
+  /// Non-RT side for tests: the next sample the RT thread produced.
+  bool pop_sample(LoopSample& s) noexcept { return ring_->pop(s); }
+  /// Non-RT side: a gated theta_c for the core (what the theta_c thread does).
+  bool offer_theta(const ThetaUpdate& t) noexcept { return core_.offer(t); }
+  [[nodiscard]] std::uint64_t theta_sequence() const noexcept { return core_.theta_sequence(); }
+
+ private:
+  void rt_thread();
+  void publisher_thread();
+  void theta_thread();
+  void wait_for_due_theta(std::uint64_t k) noexcept;
+
+  RunPlan plan_;
+  Daq& daq_;
+  SampleWriter* samples_;
+  ThetaReader* theta_;
+  ClosedLoop core_;
+  std::unique_ptr<rt::SpscRing<LoopSample, kRing>> ring_;
+  std::uint64_t n_;               // samples to run (0: until stopped)
+  std::uint64_t map_every_, delay_;
+  bool lockstep_;
+
+  std::thread rt_, pub_, th_;
+  std::atomic<bool> stop_{false}, aborted_{false}, rt_done_{false}, finished_{false};
+  std::atomic<int> threads_left_{0};
+  std::atomic<std::uint64_t> k_{0}, theta_seq_{0}, refusals_{0}, drops_{0}, overruns_{0}, saturations_{0};
+  std::atomic<std::uint64_t> blocks_{0}, blocks_dropped_{0}, estimator_losses_{0}, last_theta_ns_{0};
+  std::atomic<bool> estimator_alive_{true};
+  std::array<std::atomic<std::uint64_t>, 8> late_hist_{};
+  std::array<std::atomic<std::uint64_t>, 64> compute_hist_{};  // log2 bins of ns
+  std::atomic<std::uint64_t> compute_max_ns_{0};
+  std::array<std::atomic<std::uint64_t>, 64> latency_hist_{};  // log2 bins of ns
+  std::atomic<int> step_result_{0};                            // Step of the RT thread's end
+  std::atomic<std::uint64_t> fault_k_{0};
+  std::vector<std::string> rt_warnings_;                        // written by the RT thread before its loop
+
+  mutable std::mutex metrics_mutex_;  // publisher thread <-> status (never the RT thread)
+  TrackingMetrics metrics_;
+  TrackingStats sliding_snapshot_;
+};
+
+}  // namespace nanomrac::loop

@@ -1,0 +1,163 @@
+#include "plant_node.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include "config/service_config.hpp"
+#include "dds/convert.hpp"
+#include "sim/experiment.hpp"
+
+namespace nanomrac::services {
+
+PlantNode::PlantNode(dds::Participant& part)
+    : daq_in_(part, dds::topics::kDaqCommand),
+      daq_out_(part, dds::topics::kDaqSample),
+      truth_(part, dds::topics::kPlantTruth),
+      config_in_(part, dds::topics::kConfig),
+      run_in_(part, dds::topics::kRun),
+      commands_(part, dds::topics::kCommand),
+      replies_(part, dds::topics::kCommandReply),
+      status_(part, dds::topics::kNodeStatus) {
+  publish_status();
+}
+
+void PlantNode::set_state(msg::NodeState s, std::string reason) {
+  state_ = s;
+  reason_ = std::move(reason);
+  spdlog::info("mrac-plant: {} ({})", dds::to_string(s), reason_);
+  publish_status();
+}
+
+void PlantNode::publish_status() {
+  msg::NodeStatus st;
+  st.node("mrac-plant");
+  st.state(state_);
+  st.reason(reason_.substr(0, 255));
+  st.run_id(run_id_);
+  st.config_id(config_id_);
+  st.processed(served_);
+  status_.write(st);
+  next_status_ = std::chrono::steady_clock::now() + std::chrono::milliseconds(200);
+}
+
+void PlantNode::take_state() {
+  msg::Configuration c;
+  while (config_in_.take(c)) {
+    config_id_ = c.config_id();
+    if (state_ == msg::STATE_UNCONFIGURED) set_state(msg::STATE_INACTIVE, "configuration " + std::to_string(config_id_) + " seen");
+  }
+  msg::RunInfo r;
+  while (run_in_.take(r)) {
+    announced_ = r;
+    if (!r.active() && r.run_id() == run_id_ && state_ == msg::STATE_ACTIVE) {
+      spdlog::info("mrac-plant: run {} ended after {} samples", run_id_, served_);
+      twin_.reset();
+      set_state(msg::STATE_INACTIVE, "run " + std::to_string(run_id_) + " ended");
+    }
+  }
+}
+
+void PlantNode::start(const msg::DaqCommand& cmd) {
+  // The loop announces a run before its first DAQ command; the two topics are not
+  // ordered with each other, so look for the announcement a little while.
+  const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(2);
+  while (!(announced_ && announced_->run_id() == cmd.run_id()) && std::chrono::steady_clock::now() < end) {
+    msg::RunInfo r;
+    if (run_in_.take(r, std::chrono::microseconds(20000))) announced_ = r;
+  }
+  if (!(announced_ && announced_->run_id() == cmd.run_id())) {
+    spdlog::warn("mrac-plant: start for run {}, which the loop never announced: ignored", cmd.run_id());
+    return;
+  }
+  const config::ServiceConfig cfg = dds::from_msg(announced_->config());
+  const twin::TwinParams tp = sim::twin_params(config::to_sim(cfg, dds::from_msg(announced_->spec())));
+  twin_ = std::make_unique<twin::DigitalTwin>(tp);
+  run_id_ = cmd.run_id();
+  config_id_ = announced_->config().config_id();
+  served_ = 0;
+  payload_at_ = UINT64_MAX;
+  msg::DaqSample out;
+  out.run_id(run_id_);
+  out.k(0);
+  out.y(twin_->read_adc());
+  daq_out_.write(out);
+  set_state(msg::STATE_ACTIVE, "run " + std::to_string(run_id_) + ": " +
+                                   (tp.mode == twin::TwinParams::Mode::kIdeal ? "ideal" : "full") + " twin");
+}
+
+std::optional<msg::CommandReply> PlantNode::execute(const msg::Command& c) {
+  if (c.kind() != msg::CMD_SET_PAYLOAD) return std::nullopt;
+  msg::CommandReply r;
+  if (state_ != msg::STATE_ACTIVE || !twin_) {
+    r.accepted(false);
+    r.reason(std::string("set payload refused: no run in progress (state ") + dds::to_string(state_) + ")");
+  } else {
+    payload_on_ = c.payload();
+    payload_at_ = std::max(c.at_k(), twin_->sample());
+    r.accepted(true);
+    r.reason(std::string("payload ") + (payload_on_ ? "on" : "off") + " at sample " + std::to_string(payload_at_));
+  }
+  spdlog::info("mrac-plant: set payload from {}: {}", c.issuer().to_string(), r.reason().to_string());
+  return r;
+}
+
+void PlantNode::spin_once(std::chrono::milliseconds max_wait) {
+  take_state();
+  msg::Command c;
+  while (commands_.take(c)) {
+    std::optional<msg::CommandReply> r;
+    if (const msg::CommandReply* done = requests_.find(c)) r = *done;
+    else if ((r = execute(c))) {
+      r->request_id(c.request_id());
+      r->issuer(c.issuer());
+      r->responder("mrac-plant");
+      r->kind(c.kind());
+      r->state(state_);
+      r->run_id(run_id_);
+      r->config_id(config_id_);
+      requests_.remember(c, *r);
+    }
+    if (r) replies_.write(*r);
+  }
+  msg::DaqCommand cmd;
+  // Serve DAC commands for a while before looking at commands and state again.
+  const auto until = std::chrono::steady_clock::now() + max_wait;
+  while (std::chrono::steady_clock::now() < until &&
+         daq_in_.take(cmd, std::chrono::duration_cast<std::chrono::microseconds>(max_wait))) {
+    if (cmd.start()) {
+      start(cmd);
+      continue;
+    }
+    if (!twin_ || cmd.run_id() != run_id_) {
+      spdlog::warn("mrac-plant: DAC command of run {} for sample {}, no such run here: ignored", cmd.run_id(), cmd.k());
+      continue;
+    }
+    if (cmd.k() != twin_->sample()) {
+      spdlog::warn("mrac-plant: DAC command for sample {}, expected {}: ignored", cmd.k(), twin_->sample());
+      continue;
+    }
+    if (twin_->sample() == payload_at_) twin_->set_payload(payload_on_);
+    twin_->write_dac(cmd.u());
+    msg::DaqSample out;
+    out.run_id(run_id_);
+    out.k(twin_->sample());
+    out.y(twin_->read_adc());
+    daq_out_.write(out);
+    if (++served_ % 400 == 0) {
+      msg::PlantTruth t;
+      t.run_id(run_id_);
+      t.k(twin_->sample());
+      t.position(twin_->true_position());
+      t.amplifier_v(twin_->amplifier_voltage());
+      t.payload(twin_->payload());
+      t.b0(twin_->stage().b0);
+      t.a1(twin_->stage().a1);
+      t.a0(twin_->stage().a0);
+      truth_.write(t);
+    }
+  }
+  if (std::chrono::steady_clock::now() >= next_status_) publish_status();
+}
+
+void PlantNode::shutdown() { set_state(msg::STATE_FINALIZED, "shut down"); }
+
+}  // namespace nanomrac::services

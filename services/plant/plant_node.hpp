@@ -1,0 +1,57 @@
+#pragma once
+// mrac-plant as a managed node: the digital twin served over DDS in lockstep, virtual
+// time, reset for every run of the loop. It follows the loop's configuration and runs
+// (nanomrac/config, nanomrac/run: transient-local): unconfigured -> inactive -> active
+// (a DaqCommand with start for the announced run resets the twin from the run's
+// configuration and payload schedule and answers with the ADC sample at 0; each later
+// DaqCommand (k, u) of that run is answered with the ADC sample at k + 1) -> inactive
+// when the run ends. Commands: set payload on/off at a sample index (0: at once),
+// answered on CommandReply, exactly once. The true state is published on
+// nanomrac/plant/truth (every 400 samples) for validation.
+
+#include <atomic>
+#include <chrono>
+#include <memory>
+#include <optional>
+
+#include "dds/dds.hpp"
+#include "idl/nanomracPubSubTypes.h"
+#include "request_log.hpp"
+#include "twin/twin.hpp"
+
+namespace nanomrac::services {
+
+class PlantNode {
+ public:
+  explicit PlantNode(dds::Participant& part);
+  void spin_once(std::chrono::milliseconds max_wait);
+  void shutdown();
+
+ private:
+  void take_state();
+  void start(const msg::DaqCommand& cmd);
+  std::optional<msg::CommandReply> execute(const msg::Command& c);
+  void set_state(msg::NodeState s, std::string reason);
+  void publish_status();
+
+  dds::Reader<msg::DaqCommand, msg::DaqCommandPubSubType> daq_in_;
+  dds::Writer<msg::DaqSample, msg::DaqSamplePubSubType> daq_out_;
+  dds::Writer<msg::PlantTruth, msg::PlantTruthPubSubType> truth_;
+  dds::Reader<msg::Configuration, msg::ConfigurationPubSubType> config_in_;
+  dds::Reader<msg::RunInfo, msg::RunInfoPubSubType> run_in_;
+  dds::Reader<msg::Command, msg::CommandPubSubType> commands_;
+  dds::Writer<msg::CommandReply, msg::CommandReplyPubSubType> replies_;
+  dds::Writer<msg::NodeStatus, msg::NodeStatusPubSubType> status_;
+  RequestLog requests_;
+
+  msg::NodeState state_ = msg::STATE_UNCONFIGURED;
+  std::string reason_ = "waiting for the loop's configuration";
+  std::uint64_t config_id_ = 0, run_id_ = 0, served_ = 0;
+  std::optional<msg::RunInfo> announced_;  // the last run announced by the loop
+  std::unique_ptr<twin::DigitalTwin> twin_;
+  std::uint64_t payload_at_ = UINT64_MAX;
+  bool payload_on_ = true;
+  std::chrono::steady_clock::time_point next_status_{};
+};
+
+}  // namespace nanomrac::services
