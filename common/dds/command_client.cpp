@@ -44,7 +44,6 @@ std::optional<msg::CommandReply> CommandClient::call(const msg::Command& c, cons
     return r.request_id() == c.request_id() && r.issuer().to_string() == issuer_ &&
            r.responder().to_string() == responder;
   };
-  if (!cmd_.write(c)) return std::nullopt;
   // A reply that came while we waited for another request (or after an earlier send of
   // this one timed out: exactly-once makes it the same answer).
   for (auto it = early_.begin(); it != early_.end(); ++it)
@@ -53,12 +52,20 @@ std::optional<msg::CommandReply> CommandClient::call(const msg::Command& c, cons
       early_.erase(it);
       return r;
     }
+  // Re-sent with the same request id until answered: a command written before the
+  // responder's reader matched is lost (volatile), and the responder executes a request
+  // id once, so re-sending is safe.
   const auto end = std::chrono::steady_clock::now() + timeout;
   msg::CommandReply r;
-  for (;;) {
+  for (auto resend = std::chrono::steady_clock::now();;) {
     const auto now = std::chrono::steady_clock::now();
     if (now >= end) return std::nullopt;
-    if (!reply_.take(r, std::chrono::duration_cast<std::chrono::microseconds>(end - now))) continue;
+    if (now >= resend) {
+      if (!cmd_.write(c)) return std::nullopt;
+      resend = now + kResendEvery;
+    }
+    const auto wait = std::min(end, resend) - now;
+    if (!reply_.take(r, std::chrono::duration_cast<std::chrono::microseconds>(wait))) continue;
     if (mine(r)) return r;
     if (r.issuer().to_string() == issuer_) {
       early_.push_back(r);

@@ -29,9 +29,13 @@ class CommandClient {
 
   /// A new command of this kind with a fresh request id and our issuer.
   msg::Command make(msg::CommandKind kind);
-  /// Sends and waits for the reply of `responder` (nullopt: none within the timeout).
+  /// Sends and waits for the reply of `responder` (nullopt: none within the timeout),
+  /// re-sending the same request every kResendEvery until answered.
+  static constexpr std::chrono::milliseconds kResendEvery{250};
   std::optional<msg::CommandReply> call(const msg::Command& c, const std::string& responder,
                                         std::chrono::milliseconds timeout);
+  /// Sends once, no reply awaited (tests of duplicate delivery use call() twice instead).
+  bool send(const msg::Command& c) { return cmd_.write(c); }
   [[nodiscard]] const std::string& issuer() const { return issuer_; }
 
  private:

@@ -17,6 +17,7 @@
 #include <fastdds/dds/publisher/DataWriter.hpp>
 #include <fastdds/dds/publisher/Publisher.hpp>
 #include <fastdds/dds/subscriber/DataReader.hpp>
+#include <fastdds/dds/subscriber/DataReaderListener.hpp>
 #include <fastdds/dds/subscriber/SampleInfo.hpp>
 #include <fastdds/dds/subscriber/Subscriber.hpp>
 #include <fastdds/dds/topic/Topic.hpp>
@@ -107,13 +108,23 @@ class Writer {
 template <typename T, typename PubSub>
 class Reader {
  public:
-  Reader(Participant& p, const topics::Topic& t) : Reader(p, t.name, t.reader_profile) {}
-  Reader(Participant& p, const std::string& topic, const std::string& profile) : p_(p) {
+  /// listener: called on a Fast DDS thread when data arrives (on_data_available); it
+  /// must outlive the reader.
+  explicit Reader(Participant& p, const topics::Topic& t, fdds::DataReaderListener* listener = nullptr)
+      : Reader(p, t.name, t.reader_profile, listener) {}
+  Reader(Participant& p, const std::string& topic, const std::string& profile,
+         fdds::DataReaderListener* listener = nullptr)
+      : p_(p) {
     fdds::Topic* t = p.topic(topic, fdds::TypeSupport(new PubSub()));
-    r_ = p.subscriber()->create_datareader_with_profile(t, profile);
+    r_ = p.subscriber()->create_datareader_with_profile(t, profile, listener,
+                                                        listener ? fdds::StatusMask::data_available()
+                                                                 : fdds::StatusMask::none());
     if (!r_) throw std::runtime_error("DDS: cannot create a reader on '" + topic + "' with QoS profile '" + profile + "'");
   }
-  ~Reader() { p_.subscriber()->delete_datareader(r_); }
+  ~Reader() {
+    r_->set_listener(nullptr);
+    p_.subscriber()->delete_datareader(r_);
+  }
   Reader(const Reader&) = delete;
   Reader& operator=(const Reader&) = delete;
 

@@ -110,16 +110,18 @@
       <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
     </data_reader>
 
-    <!-- Lockstep DAQ (loop <-> plant): reliable, one sample in flight at a time. -->
+    <!-- Lockstep DAQ (loop <-> plant): one sample in flight at a time. Best effort: a
+         reliable writer doubles the round trip here (measured: lockstep real-time factor
+         0.16 reliable, 0.29 best effort); reliability is the application's instead: the
+         loop re-sends an unanswered command and the plant answers a repeated one again
+         (idempotent by run id and sample index, services/loop/daq.hpp). -->
     <data_writer profile_name="daq_writer">
       <topic><historyQos><kind>KEEP_LAST</kind><depth>16</depth></historyQos></topic>
-      <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>VOLATILE</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
-      <times><heartbeatPeriod><sec>0</sec><nanosec>10000000</nanosec></heartbeatPeriod><nackResponseDelay><sec>0</sec><nanosec>0</nanosec></nackResponseDelay></times>
+      <qos><reliability><kind>BEST_EFFORT</kind></reliability><durability><kind>VOLATILE</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
     </data_writer>
     <data_reader profile_name="daq_reader">
       <topic><historyQos><kind>KEEP_LAST</kind><depth>16</depth></historyQos></topic>
-      <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>VOLATILE</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
-      <times><heartbeatResponseDelay><sec>0</sec><nanosec>0</nanosec></heartbeatResponseDelay></times>
+      <qos><reliability><kind>BEST_EFFORT</kind></reliability><durability><kind>VOLATILE</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
     </data_reader>
 
     <!-- Telemetry (plant truth, node status): best effort, only the newest matters. -->

@@ -31,11 +31,22 @@ bool TwinDaq::set_payload(bool on, std::uint64_t at_k) noexcept {
 }
 
 DdsDaq::DdsDaq(dds::Participant& p, std::chrono::milliseconds timeout)
-    : cmd_(p, dds::topics::kDaqCommand), smp_(p, dds::topics::kDaqSample), timeout_(timeout) {}
+    : cmd_(p, dds::topics::kDaqCommand), smp_(p, dds::topics::kDaqSample, this), timeout_(timeout) {}
+
+DdsDaq::~DdsDaq() { smp_.get()->set_listener(nullptr); }
+
+void DdsDaq::on_data_available(eprosima::fastdds::dds::DataReader*) {
+  while (smp_.take(in_)) {
+    if (in_.run_id() != run_id_.load(std::memory_order_acquire)) continue;
+    ready_y_.store(in_.y(), std::memory_order_relaxed);
+    ready_k_.store(in_.k(), std::memory_order_release);
+  }
+}
 
 DaqResult DdsDaq::start(std::uint64_t run_id, const twin::TwinParams&, const std::atomic<bool>& cancel) {
   cancel_ = &cancel;
-  run_id_ = run_id;
+  ready_k_.store(UINT64_MAX);
+  run_id_.store(run_id);
   // A writer can match before its reader: wait until the plant reads our commands and
   // its samples reach us (bounded, interruptible).
   const auto end = std::chrono::steady_clock::now() + std::max(timeout_, std::chrono::milliseconds(5000));
@@ -59,14 +70,26 @@ DaqResult DdsDaq::start(std::uint64_t run_id, const twin::TwinParams&, const std
 
 DaqResult DdsDaq::await(std::uint64_t k) noexcept {
   try {
-    const auto end = std::chrono::steady_clock::now() + timeout_;
-    while (std::chrono::steady_clock::now() < end) {
-      if (cancel_ && cancel_->load(std::memory_order_relaxed)) return DaqResult::kCancelled;
-      if (!smp_.take(in_, std::chrono::microseconds(20000))) continue;
-      if (in_.run_id() == run_id_ && in_.k() == k) {
-        y_ = in_.y();
+    const auto start = std::chrono::steady_clock::now();
+    const auto end = start + timeout_;
+    const auto spin_end = start + std::chrono::microseconds(kSpinUs);
+    auto resend = start + std::chrono::microseconds(kResendUs);
+    for (auto now = start; now < end; now = std::chrono::steady_clock::now()) {
+      if (ready_k_.load(std::memory_order_acquire) == k) {
+        y_ = ready_y_.load(std::memory_order_relaxed);
         return DaqResult::kOk;
       }
+      if (cancel_ && cancel_->load(std::memory_order_relaxed)) return DaqResult::kCancelled;
+      if (now >= resend) {
+        // Best-effort transport: the command or its answer was lost. The plant answers a
+        // repeated command again without stepping the twin (idempotent by k).
+        (void)cmd_.write(out_);
+        ++resends_;
+        resend = now + std::chrono::microseconds(kResendUs);
+      }
+      // The plant answers within tens of microseconds: poll, yielding the CPU, then sleep.
+      if (now < spin_end) std::this_thread::yield();
+      else std::this_thread::sleep_for(std::chrono::microseconds(20));
     }
     return DaqResult::kTimeout;
   } catch (...) {

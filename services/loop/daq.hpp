@@ -3,7 +3,9 @@
 // driver implements the same interface. Backends:
 //  - TwinDaq: the digital twin in-process (RT-safe: no allocation, no I/O);
 //  - DdsDaq: mrac-plant over DDS in lockstep (paced by the plant; DDS calls happen here,
-//    which is why lockstep is not the hard-real-time mode).
+//    which is why lockstep is not the hard-real-time mode). Best-effort topics with
+//    retransmission: a command unanswered for kResendUs is sent again, and the plant
+//    answers a repeated command (same run, same k) again without stepping the twin.
 // The DAQ object lives as long as the configuration; start() begins a run (the twin is
 // reset for it). read/write never throw: a failure is a DaqResult.
 
@@ -11,6 +13,8 @@
 #include <chrono>
 #include <memory>
 #include <optional>
+
+#include <fastdds/dds/subscriber/DataReaderListener.hpp>
 
 #include "dds/dds.hpp"
 #include "idl/nanomracPubSubTypes.h"
@@ -54,24 +58,34 @@ class TwinDaq final : public Daq {
   std::atomic<std::uint64_t> payload_cmd_{UINT64_MAX};
 };
 
-class DdsDaq final : public Daq {
+class DdsDaq final : public Daq, private eprosima::fastdds::dds::DataReaderListener {
  public:
   DdsDaq(dds::Participant& p, std::chrono::milliseconds timeout);
+  ~DdsDaq() override;
   DaqResult start(std::uint64_t run_id, const twin::TwinParams& p, const std::atomic<bool>& cancel) override;
   DaqResult read(double& y) noexcept override;
   DaqResult write(double u) noexcept override;
   void safe(double u) noexcept override;
+  [[nodiscard]] std::uint64_t resends() const noexcept { return resends_; }
 
  private:
   DaqResult await(std::uint64_t k) noexcept;
+  // ADC samples are taken on the DDS receive thread as they arrive and handed over in
+  // two atomics (the awaiting thread polls them: no thread wake-up per sample).
+  void on_data_available(eprosima::fastdds::dds::DataReader* reader) override;
+  static constexpr int kSpinUs = 2000;
+  static constexpr int kResendUs = 20000;
   dds::Writer<msg::DaqCommand, msg::DaqCommandPubSubType> cmd_;
   dds::Reader<msg::DaqSample, msg::DaqSamplePubSubType> smp_;
   std::chrono::milliseconds timeout_;
   const std::atomic<bool>* cancel_ = nullptr;
-  std::uint64_t run_id_ = 0, k_ = 0;
+  std::atomic<std::uint64_t> run_id_{0};
+  std::uint64_t k_ = 0, resends_ = 0;
   double y_ = 0.0;
   msg::DaqCommand out_;
-  msg::DaqSample in_;
+  msg::DaqSample in_;                         // the receive thread's
+  std::atomic<std::uint64_t> ready_k_{UINT64_MAX};  // k of the sample in ready_y_ (UINT64_MAX: none)
+  std::atomic<double> ready_y_{0.0};
 };
 
 }  // namespace nanomrac::loop

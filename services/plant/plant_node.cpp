@@ -1,5 +1,7 @@
 #include "plant_node.hpp"
 
+#include <thread>
+
 #include <spdlog/spdlog.h>
 
 #include "config/service_config.hpp"
@@ -9,7 +11,7 @@
 namespace nanomrac::services {
 
 PlantNode::PlantNode(dds::Participant& part)
-    : daq_in_(part, dds::topics::kDaqCommand),
+    : daq_in_(part, dds::topics::kDaqCommand, this),
       daq_out_(part, dds::topics::kDaqSample),
       truth_(part, dds::topics::kPlantTruth),
       config_in_(part, dds::topics::kConfig),
@@ -19,6 +21,8 @@ PlantNode::PlantNode(dds::Participant& part)
       status_(part, dds::topics::kNodeStatus) {
   publish_status();
 }
+
+PlantNode::~PlantNode() { daq_in_.get()->set_listener(nullptr); }
 
 void PlantNode::set_state(msg::NodeState s, std::string reason) {
   state_ = s;
@@ -40,6 +44,7 @@ void PlantNode::publish_status() {
 }
 
 void PlantNode::take_state() {
+  std::lock_guard<std::mutex> lock(mutex_);
   msg::Configuration c;
   while (config_in_.take(c)) {
     config_id_ = c.config_id();
@@ -48,8 +53,14 @@ void PlantNode::take_state() {
   msg::RunInfo r;
   while (run_in_.take(r)) {
     announced_ = r;
+    if (pending_start_ && pending_start_->run_id() == r.run_id()) {
+      const msg::DaqCommand c = *pending_start_;
+      pending_start_.reset();
+      start(c);
+    }
     if (!r.active() && r.run_id() == run_id_ && state_ == msg::STATE_ACTIVE) {
-      spdlog::info("mrac-plant: run {} ended after {} samples", run_id_, served_);
+      spdlog::info("mrac-plant: run {} ended after {} samples ({} repeated commands answered again)", run_id_, served_,
+                   repeats_);
       twin_.reset();
       set_state(msg::STATE_INACTIVE, "run " + std::to_string(run_id_) + " ended");
     }
@@ -57,15 +68,10 @@ void PlantNode::take_state() {
 }
 
 void PlantNode::start(const msg::DaqCommand& cmd) {
-  // The loop announces a run before its first DAQ command; the two topics are not
-  // ordered with each other, so look for the announcement a little while.
-  const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(2);
-  while (!(announced_ && announced_->run_id() == cmd.run_id()) && std::chrono::steady_clock::now() < end) {
-    msg::RunInfo r;
-    if (run_in_.take(r, std::chrono::microseconds(20000))) announced_ = r;
-  }
+  // The loop announces a run before its first DAQ command, but the two topics are not
+  // ordered with each other: a start before its announcement waits for it.
   if (!(announced_ && announced_->run_id() == cmd.run_id())) {
-    spdlog::warn("mrac-plant: start for run {}, which the loop never announced: ignored", cmd.run_id());
+    pending_start_ = cmd;
     return;
   }
   const config::ServiceConfig cfg = dds::from_msg(announced_->config());
@@ -73,13 +79,14 @@ void PlantNode::start(const msg::DaqCommand& cmd) {
   twin_ = std::make_unique<twin::DigitalTwin>(tp);
   run_id_ = cmd.run_id();
   config_id_ = announced_->config().config_id();
-  served_ = 0;
+  served_ = repeats_ = 0;
   payload_at_ = UINT64_MAX;
   msg::DaqSample out;
   out.run_id(run_id_);
   out.k(0);
   out.y(twin_->read_adc());
   daq_out_.write(out);
+  last_out_ = out;
   set_state(msg::STATE_ACTIVE, "run " + std::to_string(run_id_) + ": " +
                                    (tp.mode == twin::TwinParams::Mode::kIdeal ? "ideal" : "full") + " twin");
 }
@@ -87,6 +94,7 @@ void PlantNode::start(const msg::DaqCommand& cmd) {
 std::optional<msg::CommandReply> PlantNode::execute(const msg::Command& c) {
   if (c.kind() != msg::CMD_SET_PAYLOAD) return std::nullopt;
   msg::CommandReply r;
+  std::lock_guard<std::mutex> lock(mutex_);
   if (state_ != msg::STATE_ACTIVE || !twin_) {
     r.accepted(false);
     r.reason(std::string("set payload refused: no run in progress (state ") + dds::to_string(state_) + ")");
@@ -98,6 +106,56 @@ std::optional<msg::CommandReply> PlantNode::execute(const msg::Command& c) {
   }
   spdlog::info("mrac-plant: set payload from {}: {}", c.issuer().to_string(), r.reason().to_string());
   return r;
+}
+
+void PlantNode::on_data_available(eprosima::fastdds::dds::DataReader*) {
+  msg::DaqCommand cmd;
+  std::lock_guard<std::mutex> lock(mutex_);
+  while (daq_in_.take(cmd)) serve(cmd);
+}
+
+void PlantNode::serve(const msg::DaqCommand& cmd) {
+  if (cmd.start()) {
+    if (twin_ && cmd.run_id() == run_id_) {
+      if (twin_->sample() == 0) daq_out_.write(last_out_);  // a repeated start: answer again
+      return;
+    }
+    start(cmd);
+    return;
+  }
+  if (!twin_ || cmd.run_id() != run_id_) {
+    spdlog::warn("mrac-plant: DAC command of run {} for sample {}, no such run here: ignored", cmd.run_id(), cmd.k());
+    return;
+  }
+  if (cmd.k() + 1 == twin_->sample()) {
+    daq_out_.write(last_out_);  // repeated (its answer was lost): the same answer again
+    ++repeats_;
+    return;
+  }
+  if (cmd.k() != twin_->sample()) {
+    spdlog::warn("mrac-plant: DAC command for sample {}, expected {}: ignored", cmd.k(), twin_->sample());
+    return;
+  }
+  if (twin_->sample() == payload_at_) twin_->set_payload(payload_on_);
+  twin_->write_dac(cmd.u());
+  msg::DaqSample out;
+  out.run_id(run_id_);
+  out.k(twin_->sample());
+  out.y(twin_->read_adc());
+  daq_out_.write(out);
+  last_out_ = out;
+  if (++served_ % 400 == 0) {
+    msg::PlantTruth t;
+    t.run_id(run_id_);
+    t.k(twin_->sample());
+    t.position(twin_->true_position());
+    t.amplifier_v(twin_->amplifier_voltage());
+    t.payload(twin_->payload());
+    t.b0(twin_->stage().b0);
+    t.a1(twin_->stage().a1);
+    t.a0(twin_->stage().a0);
+    truth_.write(t);
+  }
 }
 
 void PlantNode::spin_once(std::chrono::milliseconds max_wait) {
@@ -118,46 +176,18 @@ void PlantNode::spin_once(std::chrono::milliseconds max_wait) {
     }
     if (r) replies_.write(*r);
   }
-  msg::DaqCommand cmd;
-  // Serve DAC commands for a while before looking at commands and state again.
-  const auto until = std::chrono::steady_clock::now() + max_wait;
-  while (std::chrono::steady_clock::now() < until &&
-         daq_in_.take(cmd, std::chrono::duration_cast<std::chrono::microseconds>(max_wait))) {
-    if (cmd.start()) {
-      start(cmd);
-      continue;
-    }
-    if (!twin_ || cmd.run_id() != run_id_) {
-      spdlog::warn("mrac-plant: DAC command of run {} for sample {}, no such run here: ignored", cmd.run_id(), cmd.k());
-      continue;
-    }
-    if (cmd.k() != twin_->sample()) {
-      spdlog::warn("mrac-plant: DAC command for sample {}, expected {}: ignored", cmd.k(), twin_->sample());
-      continue;
-    }
-    if (twin_->sample() == payload_at_) twin_->set_payload(payload_on_);
-    twin_->write_dac(cmd.u());
-    msg::DaqSample out;
-    out.run_id(run_id_);
-    out.k(twin_->sample());
-    out.y(twin_->read_adc());
-    daq_out_.write(out);
-    if (++served_ % 400 == 0) {
-      msg::PlantTruth t;
-      t.run_id(run_id_);
-      t.k(twin_->sample());
-      t.position(twin_->true_position());
-      t.amplifier_v(twin_->amplifier_voltage());
-      t.payload(twin_->payload());
-      t.b0(twin_->stage().b0);
-      t.a1(twin_->stage().a1);
-      t.a0(twin_->stage().a0);
-      truth_.write(t);
-    }
+  // The DAC commands are served by on_data_available; state and commands are looked at
+  // every max_wait.
+  std::this_thread::sleep_for(max_wait);
+  if (std::chrono::steady_clock::now() >= next_status_) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    publish_status();
   }
-  if (std::chrono::steady_clock::now() >= next_status_) publish_status();
 }
 
-void PlantNode::shutdown() { set_state(msg::STATE_FINALIZED, "shut down"); }
+void PlantNode::shutdown() {
+  std::lock_guard<std::mutex> lock(mutex_);
+  set_state(msg::STATE_FINALIZED, "shut down");
+}
 
 }  // namespace nanomrac::services

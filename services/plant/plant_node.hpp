@@ -4,7 +4,8 @@
 // (nanomrac/config, nanomrac/run: transient-local): unconfigured -> inactive -> active
 // (a DaqCommand with start for the announced run resets the twin from the run's
 // configuration and payload schedule and answers with the ADC sample at 0; each later
-// DaqCommand (k, u) of that run is answered with the ADC sample at k + 1) -> inactive
+// DaqCommand (k, u) of that run is answered with the ADC sample at k + 1; a repeated one,
+// whose answer the best-effort transport lost, is answered again) -> inactive
 // when the run ends. Commands: set payload on/off at a sample index (0: at once),
 // answered on CommandReply, exactly once. The true state is published on
 // nanomrac/plant/truth (every 400 samples) for validation.
@@ -12,6 +13,7 @@
 #include <atomic>
 #include <chrono>
 #include <memory>
+#include <mutex>
 #include <optional>
 
 #include "dds/dds.hpp"
@@ -21,19 +23,26 @@
 
 namespace nanomrac::services {
 
-class PlantNode {
+class PlantNode : private eprosima::fastdds::dds::DataReaderListener {
  public:
   explicit PlantNode(dds::Participant& part);
+  ~PlantNode() override;
   void spin_once(std::chrono::milliseconds max_wait);
   void shutdown();
 
  private:
+  // DAC commands are served on the DDS receive thread as they arrive (one thread wake-up
+  // less per lockstep sample than a reading thread); state and commands on the caller's.
+  void on_data_available(eprosima::fastdds::dds::DataReader* reader) override;
+  void serve(const msg::DaqCommand& cmd);
   void take_state();
   void start(const msg::DaqCommand& cmd);
   std::optional<msg::CommandReply> execute(const msg::Command& c);
   void set_state(msg::NodeState s, std::string reason);
   void publish_status();
 
+  std::mutex mutex_;  // the twin and the run's state, between the two threads
+  std::optional<msg::DaqCommand> pending_start_;  // a start whose run was not announced yet
   dds::Reader<msg::DaqCommand, msg::DaqCommandPubSubType> daq_in_;
   dds::Writer<msg::DaqSample, msg::DaqSamplePubSubType> daq_out_;
   dds::Writer<msg::PlantTruth, msg::PlantTruthPubSubType> truth_;
@@ -46,7 +55,8 @@ class PlantNode {
 
   msg::NodeState state_ = msg::STATE_UNCONFIGURED;
   std::string reason_ = "waiting for the loop's configuration";
-  std::uint64_t config_id_ = 0, run_id_ = 0, served_ = 0;
+  std::uint64_t config_id_ = 0, run_id_ = 0, served_ = 0, repeats_ = 0;
+  msg::DaqSample last_out_;
   std::optional<msg::RunInfo> announced_;  // the last run announced by the loop
   std::unique_ptr<twin::DigitalTwin> twin_;
   std::uint64_t payload_at_ = UINT64_MAX;
