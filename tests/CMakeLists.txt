@@ -28,6 +28,10 @@ target_link_libraries(nanomrac_adaptive_tests PRIVATE nanomrac::sim nanomrac_all
 gtest_discover_tests(nanomrac_adaptive_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 gtest_discover_tests(nanomrac_control_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
+add_executable(nanomrac_loop_tests unit/loop/test_closed_loop.cpp unit/loop/test_convert.cpp)
+target_link_libraries(nanomrac_loop_tests PRIVATE nanomrac::loop nanomrac::convert nanomrac_alloc_counter GTest::gtest_main)
+gtest_discover_tests(nanomrac_loop_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
+
 add_executable(nanomrac_rt_tests unit/rt/test_rt.cpp)
 target_link_libraries(nanomrac_rt_tests PRIVATE nanomrac::rt nanomrac_alloc_counter GTest::gtest_main)
 gtest_discover_tests(nanomrac_rt_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)

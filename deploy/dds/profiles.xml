@@ -45,11 +45,17 @@
 
     <!-- Data: sample blocks, theta_c, estimates. Reliable and KEEP_ALL: every message
          reaches every reader that keeps up on average, also when it lags for seconds.
-         A full history (a reader that does not ack) makes write() wait up to
-         max_blocking_time on the publishing thread (never the RT thread), which retries:
-         that is the back-pressure. The limits bound memory: 2000 blocks = 10 s of
-         samples at 40 kHz (about 15 MB of history per writer at most). Volatile: a late
-         joiner starts with the next message, and nothing of a past run is replayed. -->
+         Writer: a reader that does not acknowledge (its process stopped or starved, its
+         network slow, or dead until its lease ends) fills the writer's history, and
+         write() then waits up to max_blocking_time on the publishing thread (never the RT
+         thread), which retries: that is the back-pressure; 2000 blocks = 10 s of samples
+         at 40 kHz, at most about 15 MB. Reader: a reader acknowledges what reaches its
+         history, taken or not, so an application that lags is absorbed here: 20000 blocks
+         = 100 s of samples (allocated as they come, at most about 145 MB). The reader's
+         limit must not be reached: Fast DDS 2.9 does not ask again for samples it
+         rejected for a full KEEP_ALL history (seen here: the writer then waits forever).
+         Volatile: a late joiner starts with the next message, nothing of a past run is
+         replayed. -->
     <data_writer profile_name="data_writer">
       <topic>
         <historyQos><kind>KEEP_ALL</kind></historyQos>
@@ -67,7 +73,7 @@
     <data_reader profile_name="data_reader">
       <topic>
         <historyQos><kind>KEEP_ALL</kind></historyQos>
-        <resourceLimitsQos><max_samples>4000</max_samples><max_instances>1</max_instances><max_samples_per_instance>4000</max_samples_per_instance><allocated_samples>64</allocated_samples></resourceLimitsQos>
+        <resourceLimitsQos><max_samples>20000</max_samples><max_instances>1</max_instances><max_samples_per_instance>20000</max_samples_per_instance><allocated_samples>64</allocated_samples></resourceLimitsQos>
       </topic>
       <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>VOLATILE</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
       <times><heartbeatResponseDelay><sec>0</sec><nanosec>0</nanosec></heartbeatResponseDelay></times>

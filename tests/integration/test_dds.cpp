@@ -18,8 +18,8 @@ int private_domain() { return 100 + static_cast<int>(::getpid() % 100); }
 
 TEST(Dds, SampleBlockRoundTripOnLoopback) {
   nd::Participant a(private_domain(), "test-writer"), b(private_domain(), "test-reader");
-  nd::Writer<msg::SampleBlock, msg::SampleBlockPubSubType> w(a, "nanomrac/samples", "samples_writer");
-  nd::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> r(b, "nanomrac/samples", "samples_reader");
+  nd::Writer<msg::SampleBlock, msg::SampleBlockPubSubType> w(a, nd::topics::kSamples);
+  nd::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> r(b, nd::topics::kSamples);
   ASSERT_TRUE(w.wait_matched(1, 5000ms));
   for (std::uint64_t blk = 0; blk < 10; ++blk) {
     msg::SampleBlock s;
@@ -36,24 +36,69 @@ TEST(Dds, SampleBlockRoundTripOnLoopback) {
   }
 }
 
-TEST(Dds, LateJoinerGetsTheLastThetaC) {
-  nd::Participant a(private_domain(), "test-estimator");
-  nd::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType> w(a, "nanomrac/theta_c", "state_writer");
+TEST(Dds, LateJoinerGetsTheLastState) {
+  nd::Participant a(private_domain(), "test-loop");
+  nd::Writer<msg::RunInfo, msg::RunInfoPubSubType> w(a, nd::topics::kRun);
   EXPECT_EQ(w.get()->get_qos().durability().kind, eprosima::fastdds::dds::TRANSIENT_LOCAL_DURABILITY_QOS);
   for (std::uint64_t s = 1; s <= 3; ++s) {
-    msg::ControllerParams p;
-    p.sequence_number(s);
-    p.c0(41133.9 * s);
+    msg::RunInfo p;
+    p.run_id(s);
     ASSERT_TRUE(w.write(p));
   }
   // The reader joins after the writes: TRANSIENT_LOCAL, depth 1 gives it the last one.
-  nd::Participant b(private_domain(), "test-loop");
-  nd::Reader<msg::ControllerParams, msg::ControllerParamsPubSubType> r(b, "nanomrac/theta_c", "state_reader");
-  msg::ControllerParams got;
+  nd::Participant b(private_domain(), "test-estimator");
+  nd::Reader<msg::RunInfo, msg::RunInfoPubSubType> r(b, nd::topics::kRun);
+  msg::RunInfo got;
   ASSERT_TRUE(r.take(got, 5s));
-  EXPECT_EQ(got.sequence_number(), 3u);
-  EXPECT_DOUBLE_EQ(got.c0(), 3 * 41133.9);
+  EXPECT_EQ(got.run_id(), 3u);
   EXPECT_FALSE(r.take(got));
+}
+
+TEST(Dds, DataTopicsAreVolatileAndCommandsAreNeverReplayed) {
+  nd::Participant a(private_domain(), "test-client");
+  nd::Writer<msg::Command, msg::CommandPubSubType> w(a, nd::topics::kCommand);
+  nd::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType> t(a, nd::topics::kThetaC);
+  EXPECT_EQ(w.get()->get_qos().durability().kind, eprosima::fastdds::dds::VOLATILE_DURABILITY_QOS);
+  EXPECT_EQ(t.get()->get_qos().history().kind, eprosima::fastdds::dds::KEEP_ALL_HISTORY_QOS);
+  msg::Command c;
+  c.request_id(1);
+  ASSERT_TRUE(w.write(c));
+  nd::Participant b(private_domain(), "test-late-loop");
+  nd::Reader<msg::Command, msg::CommandPubSubType> r(b, nd::topics::kCommand);
+  msg::Command got;
+  EXPECT_FALSE(r.take(got, 1s));  // a late joiner gets no old command
+}
+
+// KEEP_ALL: a reader that stops taking for a while (longer than the writer's history
+// holds) loses nothing: its own history absorbs the lag.
+TEST(Dds, ALaggingReaderLosesNothing) {
+  nd::Participant a(private_domain(), "test-writer"), b(private_domain(), "test-reader");
+  nd::Writer<msg::SampleBlock, msg::SampleBlockPubSubType> w(a, nd::topics::kSamples);
+  nd::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> r(b, nd::topics::kSamples);
+  ASSERT_TRUE(w.wait_matched(1, 5000ms));
+  std::this_thread::sleep_for(200ms);
+  constexpr std::uint64_t kBlocks = 6000;  // 3 x the writer's history
+  std::uint64_t refused = 0;
+  std::thread writer([&] {
+    msg::SampleBlock s;
+    s.count(msg::kBlockSamples);
+    for (std::uint64_t blk = 0; blk < kBlocks; ++blk) {
+      s.block_seq(blk);
+      s.first_k(blk * msg::kBlockSamples);
+      ASSERT_TRUE(w.write_blocking(s, [] { return false; }, &refused));
+    }
+  });
+  std::this_thread::sleep_for(1500ms);  // the reader lags
+  msg::SampleBlock got;
+  std::uint64_t next = 0;
+  while (next < kBlocks && r.take(got, 5s)) {
+    ASSERT_EQ(got.block_seq(), next);
+    ++next;
+  }
+  writer.join();
+  EXPECT_EQ(next, kBlocks);
+  std::printf("6000 blocks through a reader that lagged 1.5 s: all in order, %llu writes retried\n",
+              static_cast<unsigned long long>(refused));
 }
 
 TEST(Dds, DomainIdAndProfileErrorsAreNamed) {

@@ -1,0 +1,74 @@
+// Message <-> domain conversions are lossless: a configuration and a run spec that
+// crossed DDS run exactly the same experiment (the offline run is bit for bit the same).
+#include <cstring>
+
+#include <gtest/gtest.h>
+
+#include "config/service_config.hpp"
+#include "dds/convert.hpp"
+#include "sim/experiment.hpp"
+
+namespace nd = nanomrac::dds;
+
+TEST(Convert, ConfigurationAndRunSpecRoundTripsRunTheSameExperiment) {
+  auto cfg = nanomrac::config::parse_service_config(
+      "experiment: {name: payload-step, duration: 0.3, change_time: 0.1, reference: sine, adapt: false,\n"
+      "             initial_estimate: [2.1e6, 120, 20e6]}\n"
+      "design: {fc: 1050, fm: 880, fl: 910}\n"
+      "estimator: {law: gradient, map_every: 20, theta_delay: 600, kappa: 3, gamma: [4e6, 40, 4e7], dead_zone: 0.01}\n"
+      "twin: {mode: twin, seed: 9}\n"
+      "loop: {clock: freerun, daq: twin, anti_windup: true, harmonics: 3, safe_u: 0.5}\n",
+      "test");
+  const auto m = nd::to_msg(cfg, 5);
+  const auto back = nd::from_msg(m);
+  const auto spec = nd::from_msg(nd::to_msg(cfg.run));
+  EXPECT_EQ(m.config_id(), 5u);
+  EXPECT_EQ(back.loop.clock, nanomrac::config::LoopSettings::Clock::kFreerun);
+  EXPECT_EQ(back.loop.harmonics, 3);
+  EXPECT_EQ(back.theta_delay, 600);
+  EXPECT_FALSE(spec.adapt);
+  ASSERT_TRUE(spec.initial_estimate.has_value());
+  auto a = nanomrac::config::to_sim(cfg, cfg.run);
+  auto b = nanomrac::config::to_sim(back, spec);
+  a.record_every = b.record_every = 1;
+  const auto ra = nanomrac::sim::run(a), rb = nanomrac::sim::run(b);
+  ASSERT_FALSE(ra.diverged) << ra.diverged_what;
+  ASSERT_EQ(ra.trace.y.size(), rb.trace.y.size());
+  EXPECT_EQ(0, std::memcmp(ra.trace.y.data(), rb.trace.y.data(), ra.trace.y.size() * sizeof(double)));
+  EXPECT_EQ(0, std::memcmp(ra.trace.b0.data(), rb.trace.b0.data(), ra.trace.b0.size() * sizeof(double)));
+  // Frozen adaptation: the estimate never moves from the initial one.
+  EXPECT_EQ(ra.final_estimate.b0, 2.1e6);
+}
+
+TEST(Convert, UnknownTextValuesAreNamed) {
+  auto m = nd::to_msg(nanomrac::config::ServiceConfig{});
+  m.estimator().law("fastest");
+  try {
+    (void)nd::from_msg(m);
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("estimator.law"), std::string::npos) << e.what();
+  }
+  auto s = nd::to_msg(nanomrac::loop::RunSpec{});
+  s.clock("sometimes");
+  EXPECT_THROW((void)nd::from_msg(s), std::invalid_argument);
+}
+
+TEST(Config, TheRunIsItsOwnSectionAndBadKeysAreNamed) {
+  try {
+    (void)nanomrac::config::parse_service_config("estimator: {initial_estimate_scale: 0.7}\n", "t.yaml");
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("estimator.initial_estimate_scale: unknown key"), std::string::npos) << e.what();
+  }
+  const auto c = nanomrac::config::parse_service_config("experiment: {initial_estimate_scale: 0.7}\n", "t.yaml");
+  EXPECT_DOUBLE_EQ(c.run.initial_estimate_scale, 0.7);
+  auto bad = c;
+  bad.loop.safe_u = 11.0;
+  try {
+    nanomrac::config::validate(bad);
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("loop.safe_u = 11"), std::string::npos) << e.what();
+  }
+}
