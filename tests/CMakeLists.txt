@@ -45,7 +45,7 @@ add_library(nanomrac_process STATIC support/process.cpp)
 target_include_directories(nanomrac_process PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 
 add_executable(nanomrac_service_tests integration/test_services.cpp)
-target_link_libraries(nanomrac_service_tests PRIVATE nanomrac::dds nanomrac::config nanomrac_process
+target_link_libraries(nanomrac_service_tests PRIVATE nanomrac::dds nanomrac::convert nanomrac::config nanomrac_process
                       nlohmann_json::nlohmann_json GTest::gtest_main)
 target_compile_definitions(nanomrac_service_tests PRIVATE NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                            NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -81,6 +81,11 @@ void PlantNode::start(const msg::DaqCommand& cmd) {
   config_id_ = announced_->config().config_id();
   served_ = repeats_ = 0;
   payload_at_ = UINT64_MAX;
+  if (pending_payload_ && pending_payload_->run_id == run_id_) {
+    payload_at_ = pending_payload_->at_k;
+    payload_on_ = pending_payload_->on;
+  }
+  pending_payload_.reset();
   msg::DaqSample out;
   out.run_id(run_id_);
   out.k(0);
@@ -95,7 +100,13 @@ std::optional<msg::CommandReply> PlantNode::execute(const msg::Command& c) {
   if (c.kind() != msg::CMD_SET_PAYLOAD) return std::nullopt;
   msg::CommandReply r;
   std::lock_guard<std::mutex> lock(mutex_);
-  if (state_ != msg::STATE_ACTIVE || !twin_) {
+  if (announced_ && announced_->active() && announced_->run_id() != run_id_) {
+    // The run is announced but its first DAQ command has not come yet: apply at its start.
+    pending_payload_ = {announced_->run_id(), c.payload(), c.at_k()};
+    r.accepted(true);
+    r.reason(std::string("payload ") + (c.payload() ? "on" : "off") + " at sample " + std::to_string(c.at_k()) +
+             " of run " + std::to_string(announced_->run_id()));
+  } else if (state_ != msg::STATE_ACTIVE || !twin_) {
     r.accepted(false);
     r.reason(std::string("set payload refused: no run in progress (state ") + dds::to_string(state_) + ")");
   } else {

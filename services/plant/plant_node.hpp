@@ -60,6 +60,12 @@ class PlantNode : private eprosima::fastdds::dds::DataReaderListener {
   std::optional<msg::RunInfo> announced_;  // the last run announced by the loop
   std::unique_ptr<twin::DigitalTwin> twin_;
   std::uint64_t payload_at_ = UINT64_MAX;
+  struct PendingPayload {
+    std::uint64_t run_id;
+    bool on;
+    std::uint64_t at_k;
+  };
+  std::optional<PendingPayload> pending_payload_;
   bool payload_on_ = true;
   std::chrono::steady_clock::time_point next_status_{};
 };

@@ -1,199 +1,359 @@
-// mrac-loop, mrac-estimator and mrac-plant as separate processes on loopback, a private
-// DDS domain per test, bounded in time; the test process listens on the same topics.
+// mrac-loop, mrac-estimator and mrac-plant as long-running processes on loopback, a
+// private DDS domain per test, driven by commands; bounded in time. The test process
+// listens on the same topics (tests/support/stage.hpp).
 #include <chrono>
 #include <cmath>
 #include <csignal>
-#include <fstream>
-#include <map>
+#include <cstring>
 #include <thread>
-#include <unistd.h>
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
-#include "config/service_config.hpp"
-#include "dds/dds.hpp"
-#include "idl/nanomracPubSubTypes.h"
 #include "sim/experiment.hpp"
-#include "support/process.hpp"
+#include "support/stage.hpp"
 
 namespace msg = nanomrac::msg;
 namespace nd = nanomrac::dds;
+namespace nl = nanomrac::loop;
 namespace nt = nanomrac::testing;
+namespace ncfg = nanomrac::config;
 using namespace std::chrono_literals;
 
 namespace {
 
-struct Graph {
-  int domain;
-  std::string dir, config;
-  std::vector<std::string> env;
-
-  Graph(int offset, const std::string& yaml) : domain(150 + (static_cast<int>(::getpid()) * 7 + offset) % 80) {
-    dir = ::testing::TempDir() + "nanomrac_it_" + std::to_string(::getpid()) + "_" + std::to_string(offset) + "/";
-    std::system(("mkdir -p " + dir).c_str());
-    config = dir + "config.yaml";
-    std::ofstream(config) << yaml << "dds: {domain: " << domain << "}\n";
-    env = {"NANOMRAC_DDS_PROFILES=" NANOMRAC_SOURCE_DIR "/deploy/dds/profiles.xml"};
-  }
-  std::unique_ptr<nt::Process> start(const char* name, std::vector<std::string> extra = {}) {
-    std::vector<std::string> args{"--config", config};
-    args.insert(args.end(), extra.begin(), extra.end());
-    return std::make_unique<nt::Process>(std::string(NANOMRAC_BIN_DIR "/") + name, args, env,
-                                         dir + name + ".log");
-  }
-  std::string log(const char* name) const { return nt::read_file(dir + name + ".log"); }
-};
-
-// mrac-plant and mrac-estimator, then (once they are up) mrac-loop --json.
-struct Running {
+struct Daemons {
   std::unique_ptr<nt::Process> plant, est, loop;
 };
-Running start_graph(Graph& g) {
-  Running r;
-  r.plant = g.start("mrac-plant");
-  r.est = g.start("mrac-estimator");
-  std::this_thread::sleep_for(500ms);
-  r.loop = g.start("mrac-loop", {"--json"});
-  return r;
+Daemons start_all(nt::Stage& s, bool plant = true) {
+  Daemons d;
+  if (plant) d.plant = s.start("mrac-plant");
+  d.est = s.start("mrac-estimator");
+  d.loop = s.start("mrac-loop");
+  EXPECT_TRUE(s.client().wait_for_services(plant ? 3 : 2, 20s));
+  return d;
+}
+void stop_all(Daemons& d) {
+  for (auto* p : {&d.loop, &d.est, &d.plant})
+    if (*p) (*p)->signal(SIGTERM);
+  for (auto* p : {&d.loop, &d.est, &d.plant})
+    if (*p) EXPECT_EQ((*p)->wait(10s), 0);
 }
 
-nlohmann::json summary_of(const std::string& log) {
-  const auto start = log.find('{');
-  const auto end = log.rfind('}');
-  if (start == std::string::npos || end == std::string::npos) return {};
-  return nlohmann::json::parse(log.substr(start, end - start + 1), nullptr, false);
+ncfg::ServiceConfig lockstep_config(bool plant = true) {
+  ncfg::ServiceConfig c;
+  c.loop.clock = ncfg::LoopSettings::Clock::kLockstep;
+  c.loop.daq = plant ? ncfg::LoopSettings::Daq::kDds : ncfg::LoopSettings::Daq::kTwin;
+  return c;
+}
+
+std::string text(const msg::CommandReply& r) { return r.reason().to_string(); }
+
+// The distributed run of `run_id` equals the offline run of the same configuration:
+// every ADC sample and every published estimate, bit for bit.
+void expect_equals_offline(nt::Stage& s, std::uint64_t run_id, const ncfg::ServiceConfig& cfg,
+                           const nl::RunSpec& spec) {
+  const auto sum = s.summary(run_id, 180s);
+  ASSERT_TRUE(sum.has_value()) << "no summary for run " << run_id;
+  EXPECT_EQ(sum->end().to_string(), "completed") << sum->reason().to_string();
+  EXPECT_EQ(sum->ring_drops(), 0u);
+  auto sim = ncfg::to_sim(cfg, spec);
+  sim.record_every = 1;
+  const nanomrac::sim::SimResult off = nanomrac::sim::run(sim);
+  const std::uint64_t n = spec.samples(cfg.estimator.spec.fs);
+  ASSERT_EQ(off.trace.y.size(), n);
+  const nt::RunData d = s.data(run_id, sum->blocks_published(), 30s);
+  EXPECT_EQ(d.block_gaps, 0u);
+  ASSERT_EQ(d.y.size(), n) << "samples lost";
+  std::uint64_t differ = 0;
+  for (const auto& [k, v] : d.y) differ += std::memcmp(&v, &off.trace.y[k], sizeof v) != 0;
+  EXPECT_EQ(differ, 0u) << "ADC samples that differ from the offline run";
+  ASSERT_GE(d.theta.size(), n / cfg.estimator.map_every - 1);
+  std::uint64_t theta_differ = 0;
+  for (const auto& [k, t] : d.theta)
+    theta_differ += t[0] != off.trace.b0[k] || t[1] != off.trace.a1[k] || t[2] != off.trace.a0[k];
+  EXPECT_EQ(theta_differ, 0u) << "estimates that differ from the offline run";
+  EXPECT_EQ(sum->rmse_um(), off.tracking.rmse_um);
+  std::printf("run %llu (%s): %zu samples, %zu estimates equal to the offline run; RMSE %.4f um\n",
+              static_cast<unsigned long long>(run_id), spec.name.c_str(), d.y.size(), d.theta.size(), sum->rmse_um());
 }
 
 }  // namespace
 
-TEST(Services, DistributedLockstepRunReproducesTheOfflineRun) {
-  Graph g(1, "experiment: {name: payload-step, duration: 2, change_time: 1}\n"
-             "estimator: {map_every: 40, theta_delay: 400}\n"
-             "loop: {clock: lockstep, daq: dds}\n");
-  nd::Participant part(g.domain, "test-listener");
-  nd::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> blocks(part, "nanomrac/samples", "samples_reader");
-  nd::Reader<msg::Estimates, msg::EstimatesPubSubType> estimates(part, "nanomrac/estimates", "samples_reader");
-  auto [plant, est, loop] = start_graph(g);
+TEST(Lifecycle, EveryTransitionAndEachRefusalWithItsReason) {
+  nt::Stage s(1);
+  auto d = start_all(s, /*plant=*/false);
+  ASSERT_TRUE(s.wait_status([](const msg::LoopStatus& st) { return st.state() == msg::STATE_UNCONFIGURED; }, 10s));
+  auto r = s.simple(msg::CMD_START_RUN);
+  EXPECT_FALSE(r.accepted());
+  EXPECT_NE(text(r).find("not configured"), std::string::npos) << text(r);
+  r = s.simple(msg::CMD_STOP_RUN);
+  EXPECT_FALSE(r.accepted());
+  EXPECT_NE(text(r).find("no run in progress"), std::string::npos) << text(r);
+  r = s.simple(msg::CMD_CLEAR_FAULT);
+  EXPECT_FALSE(r.accepted());
+  EXPECT_NE(text(r).find("not in fault"), std::string::npos) << text(r);
 
-  std::map<std::uint64_t, double> y;                                  // k -> ADC sample
-  std::map<std::uint64_t, std::array<double, 3>> theta;               // k -> estimate
-  msg::SampleBlock b;
-  msg::Estimates e;
-  const auto deadline = std::chrono::steady_clock::now() + 120s;
-  while (std::chrono::steady_clock::now() < deadline) {
-    bool any = false;
-    while (blocks.take(b)) {
-      any = true;
-      for (std::uint32_t i = 0; i < b.count(); ++i) y[b.first_k() + i] = b.y()[i];
-    }
-    while (estimates.take(e)) {
-      any = true;
-      theta[e.k()] = {e.b0(), e.a1(), e.a0()};
-    }
-    if (!loop->running() && !any) break;
-    if (!any) std::this_thread::sleep_for(2ms);
-  }
-  ASSERT_EQ(loop->wait(10s), 0) << g.log("mrac-loop");
-  est->signal(SIGTERM);
-  plant->signal(SIGTERM);
-  EXPECT_EQ(est->wait(10s), 0);
-  EXPECT_EQ(plant->wait(10s), 0);
+  auto cfg = lockstep_config(false);
+  auto bad = cfg;
+  bad.estimator.map_every = 0;
+  r = s.configure(bad);
+  EXPECT_FALSE(r.accepted());
+  EXPECT_NE(text(r).find("map_every = 0"), std::string::npos) << text(r);
+  EXPECT_EQ(r.state(), msg::STATE_UNCONFIGURED);
+  r = s.configure(cfg);
+  ASSERT_TRUE(r.accepted()) << text(r);
+  EXPECT_EQ(r.state(), msg::STATE_INACTIVE);
+  EXPECT_EQ(r.config_id(), 1u);
+  r = s.configure(cfg);  // inactive -> inactive
+  EXPECT_TRUE(r.accepted());
+  EXPECT_EQ(r.config_id(), 2u);
 
-  // The offline run of the same YAML.
-  nanomrac::config::ServiceConfig cfg = nanomrac::config::load_service_config(g.config);
-  cfg.sim.record_every = 1;
-  const nanomrac::sim::SimResult off = nanomrac::sim::run(cfg.sim);
-  ASSERT_EQ(off.trace.y.size(), 80000u);
-  ASSERT_EQ(y.size(), 80000u) << "sample blocks lost";
-  double worst_y = 0.0;
-  for (const auto& [k, v] : y) worst_y = std::max(worst_y, std::abs(v - off.trace.y[k]));
-  EXPECT_LE(worst_y, 1e-9) << "max |y_distributed - y_offline| um";
-  ASSERT_GE(theta.size(), 1990u);
-  double worst_th = 0.0;
-  for (const auto& [k, t] : theta) {
-    worst_th = std::max(worst_th, std::abs(t[0] / off.trace.b0[k] - 1.0));
-    worst_th = std::max(worst_th, std::abs(t[1] / off.trace.a1[k] - 1.0));
-    worst_th = std::max(worst_th, std::abs(t[2] / off.trace.a0[k] - 1.0));
+  nl::RunSpec forever = nl::preset("stationary-1");
+  forever.duration_s = 0.0;
+  auto bad_spec = forever;
+  bad_spec.amplitude_um = -3;
+  r = s.start_run(bad_spec);
+  EXPECT_FALSE(r.accepted());
+  EXPECT_NE(text(r).find("experiment.amplitude"), std::string::npos) << text(r);
+  r = s.start_run(forever);
+  ASSERT_TRUE(r.accepted()) << text(r);
+  EXPECT_EQ(r.state(), msg::STATE_ACTIVE);
+  const std::uint64_t run1 = r.run_id();
+  r = s.configure(cfg);
+  EXPECT_FALSE(r.accepted());
+  EXPECT_NE(text(r).find("in progress"), std::string::npos) << text(r);
+  r = s.start_run(forever);
+  EXPECT_FALSE(r.accepted());
+  // A run of unlimited duration keeps a live tracking metric over the last second.
+  const auto live = s.wait_status(
+      [&](const msg::LoopStatus& st) { return st.run_id() == run1 && st.k() > 80000 && st.rmse_um() > 0.0; }, 60s);
+  ASSERT_TRUE(live.has_value()) << s.log("mrac-loop");
+  EXPECT_LT(live->rmse_um(), 0.3);
+  r = s.simple(msg::CMD_STOP_RUN);
+  ASSERT_TRUE(r.accepted()) << text(r);
+  EXPECT_EQ(r.state(), msg::STATE_INACTIVE);
+  const auto sum1 = s.summary(run1, 10s);
+  ASSERT_TRUE(sum1.has_value());
+  EXPECT_EQ(sum1->end().to_string(), "stopped");
+  EXPECT_EQ(sum1->window().to_string(), "whole run");
+
+  r = s.start_run(forever);
+  ASSERT_TRUE(r.accepted()) << text(r);
+  const std::uint64_t run2 = r.run_id();
+  EXPECT_GT(run2, run1);
+  r = s.simple(msg::CMD_ABORT);
+  EXPECT_TRUE(r.accepted());
+  EXPECT_EQ(r.state(), msg::STATE_FAULT);
+  EXPECT_NE(text(r).find("aborted"), std::string::npos) << text(r);
+  r = s.start_run(forever);
+  EXPECT_FALSE(r.accepted());
+  EXPECT_NE(text(r).find("clear the fault"), std::string::npos) << text(r);
+  r = s.configure(cfg);
+  EXPECT_FALSE(r.accepted());
+  EXPECT_NE(text(r).find("clear the fault"), std::string::npos) << text(r);
+  r = s.simple(msg::CMD_CLEAR_FAULT);
+  EXPECT_TRUE(r.accepted());
+  EXPECT_EQ(r.state(), msg::STATE_INACTIVE);
+  EXPECT_TRUE(s.wait_status([](const msg::LoopStatus& st) { return st.state() == msg::STATE_INACTIVE; }, 5s));
+  // The estimator follows: freeze and resume are its commands, refused without a run.
+  r = s.simple(msg::CMD_FREEZE_ADAPTATION);
+  EXPECT_EQ(r.responder().to_string(), "mrac-estimator");
+  EXPECT_FALSE(r.accepted());
+  stop_all(d);
+}
+
+// Two consecutive runs of one lifetime of the three daemons, each equal to its offline
+// run; then others with other settings (the least-squares law; adaptation frozen). Under CPU load:
+// two busy processes at normal priority for the whole test.
+TEST(Runs, ConsecutiveRunsEqualTheirOfflineRunsUnderLoad) {
+  nt::Stage s(2);
+  nt::CpuLoad load(2);
+  auto d = start_all(s);
+  auto cfg = lockstep_config();
+  nl::RunSpec spec = nl::preset("payload-step");
+  spec.duration_s = 1.0;
+  spec.change_time_s = 0.5;
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  for (int i = 0; i < 2; ++i) {
+    const auto r = s.start_run(spec);
+    ASSERT_TRUE(r.accepted()) << text(r);
+    expect_equals_offline(s, r.run_id(), cfg, spec);
   }
-  EXPECT_LE(worst_th, 1e-9) << "max relative theta_hat difference";
-  std::printf("distributed vs offline: max |dy| = %.3g um, max rel dtheta = %.3g over %zu samples\n", worst_y,
-              worst_th, y.size());
+  cfg.estimator.law.kind = nanomrac::estimation::LawKind::kLeastSquares;
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted()) << text(r);
+  expect_equals_offline(s, r.run_id(), cfg, spec);
+  nl::RunSpec frozen = nl::preset("stationary-2");
+  frozen.duration_s = 0.5;
+  frozen.adapt = false;
+  frozen.initial_estimate_scale = 0.9;
+  r = s.start_run(frozen);
+  ASSERT_TRUE(r.accepted()) << text(r);
+  expect_equals_offline(s, r.run_id(), cfg, frozen);
+  stop_all(d);
+}
+
+// A data plane that loses nothing: a realtime run (40 kHz timer, in-process twin) while
+// the estimator is stopped for 2 s (SIGSTOP) and this test's reader pauses for 2 s, next
+// to two busy processes: every sample reaches both, in order, no gaps, no ring drops.
+TEST(DataPlane, NothingIsLostWhenReadersLagForSecondsUnderLoad) {
+  nt::Stage s(3);
+  nt::CpuLoad load(2);
+  auto d = start_all(s, /*plant=*/false);
+  auto cfg = lockstep_config(false);
+  cfg.loop.clock = ncfg::LoopSettings::Clock::kRealtime;
+  cfg.loop.estimator_timeout_ms = 5000;
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 5.0;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted()) << text(r);
+  std::this_thread::sleep_for(1s);
+  d.est->signal(SIGSTOP);
+  s.pause_listener(true);
+  std::this_thread::sleep_for(2s);
+  d.est->signal(SIGCONT);
+  s.pause_listener(false);
+  const auto sum = s.summary(r.run_id(), 60s);
+  ASSERT_TRUE(sum.has_value());
+  EXPECT_EQ(sum->end().to_string(), "completed") << sum->reason().to_string();
+  EXPECT_EQ(sum->ring_drops(), 0u);
+  EXPECT_EQ(sum->samples(), 200000u);
+  const nt::RunData data = s.data(r.run_id(), sum->blocks_published(), 60s);
+  EXPECT_EQ(data.y.size(), 200000u) << "samples lost at this reader";
+  EXPECT_EQ(data.block_gaps, 0u);
+  EXPECT_EQ(sum->blocks_published(), 1000u);
+  // The estimator caught up on every sample: its estimates cover the run with no gap.
+  const auto caught_up = [&] { return s.data(r.run_id(), 0, 0ms).theta.size(); };
+  const auto until = std::chrono::steady_clock::now() + 30s;
+  while (caught_up() < 200000 / 40 && std::chrono::steady_clock::now() < until) std::this_thread::sleep_for(50ms);
+  const nt::RunData after = s.data(r.run_id(), 0, 0ms);
+  EXPECT_EQ(after.theta.size(), 200000u / 40) << s.log("mrac-estimator");
+  EXPECT_EQ(after.estimate_gaps, 0u);
+  std::printf("realtime run with two lagging readers: %zu samples, %llu blocks, 0 gaps expected: %llu; overruns %llu\n",
+              data.y.size(), static_cast<unsigned long long>(sum->blocks_published()),
+              static_cast<unsigned long long>(data.block_gaps), static_cast<unsigned long long>(sum->overruns()));
+  stop_all(d);
+}
+
+TEST(Commands, ADuplicateExecutesOnceAndARestartedLoopReplaysNothing) {
+  nt::Stage s(4);
+  auto d = start_all(s, /*plant=*/false);
+  msg::Command c = s.client().make(msg::CMD_CONFIGURE);
+  c.config(nd::to_msg(lockstep_config(false)));
+  const auto first = s.call(c);
+  const auto again = s.call(c);  // the same request id
+  EXPECT_TRUE(first.accepted());
+  EXPECT_EQ(first.config_id(), 1u);
+  EXPECT_EQ(again.config_id(), 1u) << "a duplicate configure was executed again";
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 0.3;
+  msg::Command start = s.client().make(msg::CMD_START_RUN);
+  start.spec(nd::to_msg(spec));
+  const auto r1 = s.call(start);
+  ASSERT_TRUE(r1.accepted());
+  ASSERT_TRUE(s.summary(r1.run_id(), 30s).has_value());
+  const auto r2 = s.call(start);  // after the run: answered again, no second run
+  EXPECT_TRUE(r2.accepted());
+  EXPECT_EQ(r2.run_id(), r1.run_id());
+  std::this_thread::sleep_for(300ms);
+  const auto st = s.status();
+  ASSERT_TRUE(st.has_value());
+  EXPECT_EQ(st->run_id(), r1.run_id());
+  EXPECT_EQ(st->state(), msg::STATE_INACTIVE);
+
+  // A restarted loop comes up unconfigured: the old commands are not replayed to it.
+  d.loop->signal(SIGTERM);
+  ASSERT_EQ(d.loop->wait(10s), 0);
+  d.loop = s.start("mrac-loop");
+  ASSERT_TRUE(s.wait_status([](const msg::LoopStatus& x) { return x.state() == msg::STATE_UNCONFIGURED; }, 20s));
+  std::this_thread::sleep_for(1s);
+  const auto later = s.status();
+  ASSERT_TRUE(later.has_value());
+  EXPECT_EQ(later->state(), msg::STATE_UNCONFIGURED);
+  EXPECT_EQ(later->config_id(), 0u);
+  EXPECT_EQ(s.log("mrac-loop").find("configured (configuration"), std::string::npos) << s.log("mrac-loop");
+  msg::Command zero = s.client().make(msg::CMD_CONFIGURE);
+  zero.request_id(0);
+  const auto rz = s.call(zero);
+  EXPECT_FALSE(rz.accepted());
+  EXPECT_NE(text(rz).find("request_id = 0"), std::string::npos);
+  stop_all(d);
+}
+
+TEST(Services, PlantKilledTheLoopFaultsWithinTheTimeoutAndClearsToInactive) {
+  nt::Stage s(5);
+  auto d = start_all(s);
+  auto cfg = lockstep_config();
+  cfg.loop.daq_timeout_ms = 300;
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 30;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted());
+  ASSERT_TRUE(s.wait_status([](const msg::LoopStatus& st) { return st.k() > 8000; }, 60s));
+  d.plant->signal(SIGKILL);
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto st = s.wait_status([](const msg::LoopStatus& x) { return x.state() == msg::STATE_FAULT; }, 10s);
+  const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  ASSERT_TRUE(st.has_value()) << s.log("mrac-loop");
+  EXPECT_LT(took, 5.0);
+  EXPECT_EQ(st->fault(), msg::FAULT_DAQ_TIMEOUT);
+  EXPECT_NE(st->reason().to_string().find("DAQ timeout"), std::string::npos) << st->reason().to_string();
+  EXPECT_NE(s.log("mrac-loop").find("DAC driven to 0"), std::string::npos);
+  const auto sum = s.summary(r.run_id(), 5s);
+  ASSERT_TRUE(sum.has_value());
+  EXPECT_EQ(sum->end().to_string(), "fault");
+  EXPECT_GT(sum->samples(), 8000u);
+  EXPECT_GT(sum->rmse_um(), 0.0);  // the metrics of the samples that ran
+  EXPECT_EQ(s.simple(msg::CMD_CLEAR_FAULT).state(), msg::STATE_INACTIVE);
+  d.plant.reset();
+  stop_all(d);
 }
 
 TEST(Services, EstimatorKilledTheLoopRunsOnAndResumesWithARestartedOne) {
-  Graph g(2, "experiment: {name: payload-step, duration: 4, change_time: 10}\n"
-             "loop: {clock: lockstep, daq: dds, estimator_timeout_ms: 300}\n");
-  nd::Participant part(g.domain, "test-listener");
-  nd::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> blocks(part, "nanomrac/samples", "samples_reader");
-  auto [plant, est, loop] = start_graph(g);
-  msg::SampleBlock b;
-  std::uint64_t k = 0, seq_before = 0, restart_k = 0;
-  bool killed = false, restarted = false;
-  std::unique_ptr<nt::Process> est2;
-  const auto deadline = std::chrono::steady_clock::now() + 120s;
-  while (loop->running() && std::chrono::steady_clock::now() < deadline) {
-    if (!blocks.take(b, 20000us)) continue;
-    k = b.first_k() + b.count();
-    if (!killed && k > 40000) {
-      seq_before = b.theta_sequence();
-      est->signal(SIGKILL);
-      killed = true;
-    }
-    if (killed && !restarted && k > 50000) {
-      est2 = g.start("mrac-estimator");
-      restarted = true;
-      restart_k = k;
-    }
-  }
-  ASSERT_EQ(loop->wait(20s), 0) << g.log("mrac-loop");
-  const auto j = summary_of(g.log("mrac-loop"));
-  ASSERT_FALSE(j.is_discarded()) << g.log("mrac-loop");
-  EXPECT_EQ(j["samples"].get<std::uint64_t>(), 160000u);
-  EXPECT_GE(j["theta_c"]["estimator_losses"].get<int>(), 1);
-  EXPECT_GT(seq_before, 0u);
+  nt::Stage s(6);
+  auto d = start_all(s);
+  auto cfg = lockstep_config();
+  cfg.loop.estimator_timeout_ms = 300;
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 4;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted());
+  ASSERT_TRUE(s.wait_status([](const msg::LoopStatus& st) { return st.k() > 40000; }, 60s));
+  d.est->signal(SIGKILL);
+  ASSERT_TRUE(s.wait_status([](const msg::LoopStatus& st) { return st.k() > 50000; }, 60s));
+  const std::uint64_t restart_k = s.status()->k();
+  d.est = s.start("mrac-estimator");
+  const auto sum = s.summary(r.run_id(), 120s);
+  ASSERT_TRUE(sum.has_value()) << s.log("mrac-loop");
+  EXPECT_EQ(sum->end().to_string(), "completed");
+  EXPECT_EQ(sum->samples(), 160000u);
+  EXPECT_GE(sum->estimator_losses(), 1u);
   // The restarted estimator joins after restart_k, warms up for 1 s (40 000 samples) and
   // then publishes: theta_c from after its warm-up must be in force at the end.
-  ASSERT_TRUE(restarted);
-  EXPECT_GT(j["theta_c"]["sequence_in_force"].get<std::uint64_t>(), (restart_k + 40000) / 40)
-      << "the restarted estimator's theta_c did not reach the loop\n" << g.log("mrac-estimator");
-  EXPECT_LT(j["tracking"]["rmse_rel"].get<double>(), 0.2);  // still tracking on the last good theta_c
-}
-
-TEST(Services, PlantKilledTheLoopFaultsWithinTheTimeoutAndDoesNotHang) {
-  Graph g(3, "experiment: {name: stationary-1, duration: 30}\n"
-             "loop: {clock: lockstep, daq: dds, daq_timeout_ms: 300}\n");
-  nd::Participant part(g.domain, "test-listener");
-  nd::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> blocks(part, "nanomrac/samples", "samples_reader");
-  auto [plant, est, loop] = start_graph(g);
-  msg::SampleBlock b;
-  while (loop->running()) {
-    if (blocks.take(b, 20000us) && b.first_k() > 8000) break;
-  }
-  plant->signal(SIGKILL);
-  const auto t0 = std::chrono::steady_clock::now();
-  const auto rc = loop->wait(10s);
-  const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  ASSERT_TRUE(rc.has_value()) << "the loop hung after the plant died";
-  EXPECT_EQ(*rc, 3) << g.log("mrac-loop");
-  EXPECT_LT(took, 5.0);
-  const auto j = summary_of(g.log("mrac-loop"));
-  EXPECT_EQ(j["state"], "fault");
-  EXPECT_NE(j["fault"].get<std::string>().find("DAQ timeout"), std::string::npos);
-  EXPECT_NE(g.log("mrac-loop").find("DAC driven to 0 V"), std::string::npos);
-  est->signal(SIGTERM);
+  EXPECT_GT(sum->theta_sequence(), (restart_k + 40000) / 40) << s.log("mrac-estimator");
+  EXPECT_LT(sum->rmse_rel(), 0.2);
+  EXPECT_NE(s.log("mrac-loop").find("estimator lost"), std::string::npos);
+  stop_all(d);
 }
 
 TEST(Services, BadThetaCIsRefusedAndTheLoopIsUnaffected) {
-  Graph g(4, "experiment: {name: stationary-1, duration: 1.5}\n"
-             "loop: {clock: lockstep, daq: dds}\n");
-  nd::Participant part(g.domain, "test-attacker");
-  nd::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType> bad(part, "nanomrac/theta_c", "theta_writer");
-  auto [plant, est, loop] = start_graph(g);
+  nt::Stage s(7);
+  nd::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType> bad(s.participant(), nd::topics::kThetaC);
+  auto d = start_all(s);
+  ASSERT_TRUE(s.configure(lockstep_config()).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 1.5;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted());
   ASSERT_TRUE(bad.wait_matched(1, 10s));  // the loop's reader
-  std::this_thread::sleep_for(300ms);
   msg::ControllerParams p;
-  p.sequence_number(7);
+  p.run_id(r.run_id());
+  p.sequence_number(1000000);  // ahead of the estimator: judged, not stale
   p.valid_from(0);
   p.theta1()[0] = NAN;  // non-finite
   p.c0(40000.0);
@@ -202,95 +362,112 @@ TEST(Services, BadThetaCIsRefusedAndTheLoopIsUnaffected) {
   p.a0_hat(21.9e6);
   ASSERT_TRUE(bad.write(p));
   msg::ControllerParams q = p;  // finite, but not a solution of eq. (7) for its estimate
-  q.sequence_number(8);
+  q.sequence_number(1000001);
   for (int i = 0; i < 6; ++i) q.theta1()[i] = q.theta2()[i] = 1.0;
   q.theta3(1.0);
   ASSERT_TRUE(bad.write(q));
-  ASSERT_EQ(loop->wait(60s), 0) << g.log("mrac-loop");
-  const auto j = summary_of(g.log("mrac-loop"));
-  EXPECT_EQ(j["theta_c"]["refusals"].get<int>(), 2) << g.log("mrac-loop");
-  EXPECT_LT(j["tracking"]["rmse_rel"].get<double>(), 0.1);
-  est->signal(SIGTERM);
-  plant->signal(SIGTERM);
+  msg::ControllerParams old = q;  // of another run: ignored, not even counted
+  old.run_id(r.run_id() - 1);
+  ASSERT_TRUE(bad.write(old));
+  const auto sum = s.summary(r.run_id(), 60s);
+  ASSERT_TRUE(sum.has_value());
+  EXPECT_EQ(sum->theta_refusals(), 2u) << s.log("mrac-loop");
+  EXPECT_EQ(sum->end().to_string(), "completed");
+  EXPECT_LT(sum->rmse_rel(), 0.1);
+  stop_all(d);
 }
 
-TEST(Services, SigtermStopsTheLoopCleanlyAtASafeValue) {
-  Graph g(5, "experiment: {name: stationary-1, duration: 30}\n"
-             "loop: {clock: lockstep, daq: dds, safe_u: 0}\n");
-  nd::Participant part(g.domain, "test-listener");
-  nd::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> blocks(part, "nanomrac/samples", "samples_reader");
-  auto [plant, est, loop] = start_graph(g);
-  msg::SampleBlock b;
-  while (loop->running()) {
-    if (blocks.take(b, 20000us) && b.first_k() > 4000) break;
-  }
-  loop->signal(SIGTERM);
-  const auto rc = loop->wait(10s);
+TEST(Services, SigtermEndsAnActiveLoopPromptlyAtASafeValue) {
+  nt::Stage s(8);
+  auto d = start_all(s);
+  ASSERT_TRUE(s.configure(lockstep_config()).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 0;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted());
+  ASSERT_TRUE(s.wait_status([](const msg::LoopStatus& st) { return st.k() > 4000; }, 60s));
+  const auto t0 = std::chrono::steady_clock::now();
+  d.loop->signal(SIGTERM);
+  const auto rc = d.loop->wait(10s);
   ASSERT_TRUE(rc.has_value()) << "the loop did not stop";
-  EXPECT_EQ(*rc, 0) << g.log("mrac-loop");
-  const auto j = summary_of(g.log("mrac-loop"));
-  EXPECT_EQ(j["state"], "stopped");
-  EXPECT_LT(j["samples"].get<std::uint64_t>(), 1200000u);
-  est->signal(SIGTERM);
-  plant->signal(SIGTERM);
-  EXPECT_EQ(est->wait(10s), 0);
-  EXPECT_EQ(plant->wait(10s), 0);
+  EXPECT_EQ(*rc, 0) << s.log("mrac-loop");
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 6.0);
+  const auto sum = s.summary(r.run_id(), 5s);
+  ASSERT_TRUE(sum.has_value());
+  EXPECT_EQ(sum->end().to_string(), "stopped");
+  EXPECT_NE(s.log("mrac-loop").find("finalized"), std::string::npos);
+  d.loop.reset();
+  stop_all(d);
 }
 
 TEST(Services, BadConfigurationIsNamedAndExitsTwo) {
-  Graph g(6, "loop: {clock: sometimes}\n");
+  nt::Stage s(9);
+  const std::string bad = s.file("bad.yaml", "loop: {clock: sometimes}\n");
   for (const char* bin : {"mrac-loop", "mrac-estimator", "mrac-plant"}) {
-    auto p = g.start(bin);
+    auto p = s.start(bin, {}, bad);
     EXPECT_EQ(p->wait(10s), 2) << bin;
-    EXPECT_NE(g.log(bin).find("loop.clock"), std::string::npos) << g.log(bin);
+    EXPECT_NE(s.log(bin).find("loop.clock"), std::string::npos) << s.log(bin);
   }
-  Graph h(7, "estimator: {theta_delay: 10}\n");
-  auto p = h.start("mrac-loop");
+  const std::string short_delay = s.file("short.yaml", "estimator: {theta_delay: 10}\n");
+  auto p = s.start("mrac-loop", {}, short_delay);
   EXPECT_EQ(p->wait(10s), 2);
-  EXPECT_NE(h.log("mrac-loop").find("theta_delay"), std::string::npos) << h.log("mrac-loop");
+  EXPECT_NE(s.log("mrac-loop").find("theta_delay"), std::string::npos) << s.log("mrac-loop");
 }
 
 TEST(Services, PlantTakesAPayloadCommandAtItsSample) {
-  Graph g(8, "experiment: {name: stationary-1, duration: 1}\n"
-             "loop: {clock: lockstep, daq: dds}\n");
-  nd::Participant part(g.domain, "test-operator");
-  nd::Writer<msg::Command, msg::CommandPubSubType> cmd(part, "nanomrac/command", "state_writer");
-  nd::Reader<msg::PlantTruth, msg::PlantTruthPubSubType> truth(part, "nanomrac/plant/truth", "status_reader");
-  msg::Command c;
-  c.id(1);
-  c.kind(msg::CMD_PAYLOAD_ON);
-  c.at_k(20000);
-  ASSERT_TRUE(cmd.write(c));  // transient-local: the plant gets it when it joins
-  auto [plant, est, loop] = start_graph(g);
+  nt::Stage s(10);
+  nd::Reader<msg::PlantTruth, msg::PlantTruthPubSubType> truth(s.participant(), nd::topics::kPlantTruth);
+  auto d = start_all(s);
+  ASSERT_TRUE(s.configure(lockstep_config()).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 0;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted());
+  ASSERT_TRUE(s.wait_status([](const msg::LoopStatus& st) { return st.k() > 400; }, 30s));
+  msg::Command c = s.client().make(msg::CMD_SET_PAYLOAD);
+  c.payload(true);
+  c.at_k(60000);
+  const auto pr = s.call(c);
+  EXPECT_EQ(pr.responder().to_string(), "mrac-plant");
+  ASSERT_TRUE(pr.accepted()) << text(pr);
   msg::PlantTruth t;
   bool before_ok = true, after_seen = false, after_ok = true;
-  while (loop->running()) {
-    if (!truth.take(t, 20000us)) continue;
-    if (t.k() < 20000) before_ok = before_ok && !t.payload() && t.b0() == 2.33e6;
-    if (t.k() > 20000) {
+  const auto until = std::chrono::steady_clock::now() + 60s;
+  while (!after_seen && std::chrono::steady_clock::now() < until) {
+    if (!truth.take(t, 20000us) || t.run_id() != r.run_id()) continue;
+    if (t.k() < 60000) before_ok = before_ok && !t.payload() && t.b0() == 2.33e6;
+    if (t.k() > 60000) {
       after_seen = true;
-      after_ok = after_ok && t.payload() && t.b0() == 1.97e6 && t.a0() == 18.1e6;
+      after_ok = t.payload() && t.b0() == 1.97e6 && t.a0() == 18.1e6;
     }
   }
-  EXPECT_EQ(loop->wait(10s), 0) << g.log("mrac-loop");
   EXPECT_TRUE(before_ok);
   EXPECT_TRUE(after_seen);
   EXPECT_TRUE(after_ok);
-  est->signal(SIGTERM);
-  plant->signal(SIGTERM);
+  ASSERT_TRUE(s.simple(msg::CMD_STOP_RUN).accepted());
+  stop_all(d);
 }
 
 TEST(Services, EstimatorCountsGapsInTheSampleIndices) {
-  Graph g(9, "experiment: {name: stationary-1, duration: 1}\n");
-  nd::Participant part(g.domain, "test-loop");
-  nd::Writer<msg::SampleBlock, msg::SampleBlockPubSubType> blocks(part, "nanomrac/samples", "samples_writer");
-  nd::Reader<msg::Estimates, msg::EstimatesPubSubType> estimates(part, "nanomrac/estimates", "samples_reader");
-  auto est = g.start("mrac-estimator");
+  nt::Stage s(11);
+  nd::Writer<msg::RunInfo, msg::RunInfoPubSubType> run(s.participant(), nd::topics::kRun);
+  nd::Writer<msg::SampleBlock, msg::SampleBlockPubSubType> blocks(s.participant(), nd::topics::kSamples);
+  nd::Reader<msg::Estimates, msg::EstimatesPubSubType> estimates(s.participant(), nd::topics::kEstimates);
+  auto est = s.start("mrac-estimator");
   ASSERT_TRUE(blocks.wait_matched(1, 10s));
+  // The test plays the loop: it announces run 77 and sends its blocks 0, 1, 3, 4: block 2
+  // (samples 400..599) is missing.
+  msg::RunInfo info;
+  info.run_id(77);
+  info.active(true);
+  info.config(nd::to_msg(ncfg::ServiceConfig{}));
+  info.spec(nd::to_msg(nl::preset("stationary-1")));
+  ASSERT_TRUE(run.write(info));
   std::this_thread::sleep_for(300ms);
-  // Blocks 0, 1, 3, 4: block 2 (samples 400..599) is missing.
   for (std::uint64_t blk : {0u, 1u, 3u, 4u}) {
     msg::SampleBlock b;
+    b.run_id(77);
+    b.block_seq(blk);
     b.first_k(blk * 200);
     b.count(200);
     for (int i = 0; i < 200; ++i) {
@@ -304,7 +481,7 @@ TEST(Services, EstimatorCountsGapsInTheSampleIndices) {
   std::uint64_t gaps = 0, last_k = 0;
   const auto end = std::chrono::steady_clock::now() + 10s;
   while (std::chrono::steady_clock::now() < end && last_k < 999) {
-    if (!estimates.take(e, 20000us)) continue;
+    if (!estimates.take(e, 20000us) || e.run_id() != 77) continue;
     gaps = e.gaps();
     last_k = e.k();
   }
@@ -312,22 +489,23 @@ TEST(Services, EstimatorCountsGapsInTheSampleIndices) {
   EXPECT_EQ(gaps, 1u);
   est->signal(SIGTERM);
   EXPECT_EQ(est->wait(10s), 0);
-  EXPECT_NE(g.log("mrac-estimator").find("gap in the samples: expected 400, got 600"), std::string::npos)
-      << g.log("mrac-estimator");
+  EXPECT_NE(s.log("mrac-estimator").find("gap in the samples: expected 400, got 600"), std::string::npos)
+      << s.log("mrac-estimator");
 }
 
-TEST(Services, EstimatorRefusesAConfigurationThatDiffersFromTheLoops) {
-  Graph g(10, "experiment: {name: stationary-1, duration: 5}\nloop: {clock: lockstep, daq: dds}\n");
-  Graph other(11, "estimator: {map_every: 20}\n");
-  // The estimator gets a different schedule but the loop's domain.
-  std::ofstream(other.config) << "estimator: {map_every: 20}\ndds: {domain: " << g.domain << "}\n";
-  auto plant = g.start("mrac-plant");
-  auto est = other.start("mrac-estimator");
-  std::this_thread::sleep_for(300ms);
-  auto loop = g.start("mrac-loop", {"--json"});
-  EXPECT_EQ(est->wait(20s), 2) << other.log("mrac-estimator");
-  EXPECT_NE(other.log("mrac-estimator").find("estimator.map_every: loop 40"), std::string::npos)
-      << other.log("mrac-estimator");
-  loop->signal(SIGTERM);
-  plant->signal(SIGTERM);
+TEST(Services, OneShotLoopRunPrintsItsSummary) {
+  nt::Stage s(12);
+  const std::string cfg = s.file("one.yaml", "experiment: {name: stationary-1, duration: 0.5}\nloop: {clock: lockstep, daq: twin}\n");
+  auto est = s.start("mrac-estimator");
+  std::this_thread::sleep_for(500ms);
+  auto loop = s.start("mrac-loop", {"--run", "--json"}, cfg);
+  ASSERT_EQ(loop->wait(60s), 0) << s.log("mrac-loop");
+  const std::string out = s.log("mrac-loop");
+  const auto j = nlohmann::json::parse(out.substr(out.find('{'), out.rfind('}') - out.find('{') + 1), nullptr, false);
+  ASSERT_FALSE(j.is_discarded()) << out;
+  EXPECT_EQ(j["end"], "completed");
+  EXPECT_EQ(j["samples"].get<std::uint64_t>(), 20000u);
+  EXPECT_GT(j["theta_c"]["sequence_in_force"].get<std::uint64_t>(), 400u);
+  est->signal(SIGTERM);
+  EXPECT_EQ(est->wait(10s), 0);
 }

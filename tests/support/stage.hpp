@@ -1,0 +1,189 @@
+#pragma once
+// A whole nanomrac stage for integration tests: mrac-plant, mrac-estimator and mrac-loop
+// as real processes on loopback with a private DDS domain, a command client, and a
+// listener thread that keeps every sample block and estimate by run id (checking the
+// block sequence), the loop's latest status and every run summary. CpuLoad starts busy
+// processes at normal priority for the life of the object (killed by pid).
+#include <chrono>
+#include <condition_variable>
+#include <cstdlib>
+#include <fstream>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+#include <unistd.h>
+#include <vector>
+
+#include "config/service_config.hpp"
+#include "dds/command_client.hpp"
+#include "dds/convert.hpp"
+#include "dds/dds.hpp"
+#include "idl/nanomracPubSubTypes.h"
+#include "support/process.hpp"
+
+namespace nanomrac::testing {
+
+struct RunData {
+  std::map<std::uint64_t, double> y;                    // k -> ADC sample
+  std::map<std::uint64_t, std::array<double, 3>> theta;  // k -> estimate
+  std::uint64_t blocks = 0, block_gaps = 0, next_block = 0, estimate_gaps = 0;
+};
+
+class CpuLoad {
+ public:
+  explicit CpuLoad(int n) {
+    for (int i = 0; i < n; ++i)
+      busy_.push_back(std::make_unique<Process>("/bin/sh", std::vector<std::string>{"-c", "while :; do :; done"},
+                                                std::vector<std::string>{}, "/dev/null"));
+  }
+
+ private:
+  std::vector<std::unique_ptr<Process>> busy_;
+};
+
+class Stage {
+ public:
+  /// offset: makes the domain and the folder unique per test.
+  explicit Stage(int offset)
+      : domain_(150 + (static_cast<int>(::getpid()) * 7 + offset) % 80),
+        dir_(::testing::TempDir() + "nanomrac_it_" + std::to_string(::getpid()) + "_" + std::to_string(offset) + "/"),
+        part_(domain_, "test-client"),
+        client_(part_, "test-" + std::to_string(offset)) {
+    std::system(("mkdir -p " + dir_).c_str());
+    boot_ = dir_ + "boot.yaml";
+    std::ofstream(boot_) << "dds: {domain: " << domain_ << "}\n";
+    env_ = {"NANOMRAC_DDS_PROFILES=" NANOMRAC_SOURCE_DIR "/deploy/dds/profiles.xml"};
+    listener_ = std::thread([this] { listen(); });
+  }
+  ~Stage() {
+    stop_ = true;
+    listener_.join();
+  }
+
+  int domain() const { return domain_; }
+  const std::string& dir() const { return dir_; }
+  dds::Participant& participant() { return part_; }
+  dds::CommandClient& client() { return client_; }
+
+  /// A service with the boot configuration (or `config`) and extra arguments.
+  std::unique_ptr<Process> start(const char* name, std::vector<std::string> extra = {}, std::string config = {}) {
+    std::vector<std::string> args{"--config", config.empty() ? boot_ : config};
+    args.insert(args.end(), extra.begin(), extra.end());
+    return std::make_unique<Process>(std::string(NANOMRAC_BIN_DIR "/") + name, args, env_, dir_ + name + ".log");
+  }
+  std::string log(const char* name) const { return read_file(dir_ + name + ".log"); }
+  /// A YAML file in the test's folder (the domain added).
+  std::string file(const std::string& name, const std::string& yaml) const {
+    std::ofstream(dir_ + name) << yaml << "dds: {domain: " << domain_ << "}\n";
+    return dir_ + name;
+  }
+
+  msg::CommandReply call(msg::Command c, std::chrono::milliseconds timeout = std::chrono::seconds(20)) {
+    auto r = client_.call(c, dds::responder_for(c.kind()), timeout);
+    if (!r) throw std::runtime_error(std::string("no reply to ") + dds::to_string(c.kind()));
+    return *r;
+  }
+  msg::CommandReply configure(const config::ServiceConfig& c) {
+    msg::Command m = client_.make(msg::CMD_CONFIGURE);
+    m.config(dds::to_msg(c));
+    return call(m);
+  }
+  msg::CommandReply start_run(const loop::RunSpec& s) {
+    msg::Command m = client_.make(msg::CMD_START_RUN);
+    m.spec(dds::to_msg(s));
+    return call(m);
+  }
+  msg::CommandReply simple(msg::CommandKind k) { return call(client_.make(k)); }
+
+  std::optional<msg::RunSummary> summary(std::uint64_t run_id, std::chrono::milliseconds timeout) {
+    std::unique_lock<std::mutex> lock(m_);
+    cv_.wait_for(lock, timeout, [&] { return summaries_.count(run_id) > 0; });
+    if (!summaries_.count(run_id)) return std::nullopt;
+    return summaries_.at(run_id);
+  }
+  /// Waits until the listener saw every sample block of the run (the summary's count).
+  RunData data(std::uint64_t run_id, std::uint64_t blocks, std::chrono::milliseconds timeout) {
+    std::unique_lock<std::mutex> lock(m_);
+    cv_.wait_for(lock, timeout, [&] { return runs_[run_id].blocks >= blocks; });
+    return runs_[run_id];
+  }
+  std::optional<msg::LoopStatus> status() {
+    std::lock_guard<std::mutex> lock(m_);
+    return status_;
+  }
+  /// Waits for a loop status that satisfies `pred`.
+  template <typename Pred>
+  std::optional<msg::LoopStatus> wait_status(Pred pred, std::chrono::milliseconds timeout) {
+    std::unique_lock<std::mutex> lock(m_);
+    cv_.wait_for(lock, timeout, [&] { return status_ && pred(*status_); });
+    if (status_ && pred(*status_)) return status_;
+    return std::nullopt;
+  }
+  /// Pause the listener's reading (a lagging reader).
+  void pause_listener(bool on) { paused_ = on; }
+
+ private:
+  void listen() {
+    dds::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> blocks(part_, dds::topics::kSamples);
+    dds::Reader<msg::Estimates, msg::EstimatesPubSubType> est(part_, dds::topics::kEstimates);
+    dds::Reader<msg::LoopStatus, msg::LoopStatusPubSubType> st(part_, dds::topics::kLoopStatus);
+    dds::Reader<msg::RunSummary, msg::RunSummaryPubSubType> sums(part_, dds::topics::kRunSummary);
+    msg::SampleBlock b;
+    msg::Estimates e;
+    msg::LoopStatus s;
+    msg::RunSummary r;
+    while (!stop_) {
+      if (paused_) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(5));
+        continue;
+      }
+      bool any = false;
+      for (int i = 0; i < 64 && blocks.take(b); ++i) {
+        any = true;
+        std::lock_guard<std::mutex> lock(m_);
+        RunData& d = runs_[b.run_id()];
+        if (b.block_seq() != d.next_block) ++d.block_gaps;
+        d.next_block = b.block_seq() + 1;
+        ++d.blocks;
+        for (std::uint32_t j = 0; j < b.count(); ++j) d.y[b.first_k() + j] = b.y()[j];
+      }
+      while (est.take(e)) {
+        any = true;
+        std::lock_guard<std::mutex> lock(m_);
+        RunData& d = runs_[e.run_id()];
+        d.theta[e.k()] = {e.b0(), e.a1(), e.a0()};
+        d.estimate_gaps = e.gaps();
+      }
+      while (st.take(s)) {
+        any = true;
+        std::lock_guard<std::mutex> lock(m_);
+        status_ = s;
+      }
+      while (sums.take(r)) {
+        any = true;
+        std::lock_guard<std::mutex> lock(m_);
+        summaries_[r.run_id()] = r;
+      }
+      if (any) cv_.notify_all();
+      else std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+  }
+
+  int domain_;
+  std::string dir_, boot_;
+  std::vector<std::string> env_;
+  dds::Participant part_;
+  dds::CommandClient client_;
+  std::thread listener_;
+  std::atomic<bool> stop_{false}, paused_{false};
+  std::mutex m_;
+  std::condition_variable cv_;
+  std::map<std::uint64_t, RunData> runs_;
+  std::map<std::uint64_t, msg::RunSummary> summaries_;
+  std::optional<msg::LoopStatus> status_;
+};
+
+}  // namespace nanomrac::testing
