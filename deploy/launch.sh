@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# Starts the nanomrac graph as local processes on loopback with a private DDS domain
+# Starts the nanomrac daemons as local processes on loopback with a private DDS domain
 # (mrac-plant, mrac-estimator, mrac-loop), runs the experiment of the YAML file through
-# them, prints the tracking and estimate summary next to the offline run of the same
-# file, and stops everything cleanly, also on Ctrl-C.
+# them (configure + start run, waiting for the run's end: `mrac ctl run`), prints the
+# tracking and estimate summary next to the offline run of the same file, and stops
+# everything cleanly, also on Ctrl-C.
 #
 #   deploy/launch.sh [config.yaml]      default: deploy/configs/payload_step.yaml
 # Environment: BUILD_DIR (default build), OUT_DIR (default out/services),
@@ -31,18 +32,22 @@ trap 'echo "launch: interrupted, stopping the services" >&2; exit 130' INT TERM
 echo "[launch] domain $NANOMRAC_DOMAIN, config $CONFIG, logs in $OUT" >&2
 "$BIN/mrac-plant" --config "$CONFIG" >"$OUT/plant.log" 2>&1 & pids+=($!)
 "$BIN/mrac-estimator" --config "$CONFIG" >"$OUT/estimator.log" 2>&1 & pids+=($!)
-sleep 0.5
+"$BIN/mrac-loop" --config "$CONFIG" >"$OUT/loop.log" 2>&1 & pids+=($!)
 set +e
-"$BIN/mrac-loop" --config "$CONFIG" --json >"$OUT/loop.json" 2>"$OUT/loop.log" & loop_pid=$!
-pids+=($loop_pid)
-wait "$loop_pid"
+"$BIN/mrac" ctl --issuer launch --timeout 30 run --config "$CONFIG" --json >"$OUT/loop.json" 2>"$OUT/ctl.log"
 rc=$?
 set -e
 cleanup
 pids=()
+if [[ $rc -ne 0 && $rc -ne 3 ]]; then
+  echo "launch: the run did not complete (mrac ctl exit $rc):" >&2
+  cat "$OUT/ctl.log" >&2
+  tail -n 5 "$OUT/loop.log" >&2
+  exit "$rc"
+fi
 "$BIN/mrac" sim --config "$CONFIG" --json --no-progress >"$OUT/offline.json"
 
-python3 - "$OUT" <<'PY' 2>/dev/null || { cat "$OUT/loop.json"; tail -n 2 "$OUT/estimator.log"; }
+/usr/bin/python3 - "$OUT" <<'PY' || { cat "$OUT/loop.json"; tail -n 2 "$OUT/estimator.log"; }
 import json, sys, re
 out = sys.argv[1]
 loop = json.load(open(out + "/loop.json"))
@@ -50,16 +55,16 @@ off = json.load(open(out + "/offline.json"))
 est = open(out + "/estimator.log").read()
 m = re.findall(r"estimate b0 ([-0-9.e+]+), a1 ([-0-9.e+]+), a0 ([-0-9.e+]+)", est)
 t = loop["tracking"]
-print("[launch] through the services: %d samples, state %s; RMSE over the last second %.4f um (%.2f %%), max %.4f um"
-      % (loop["samples"], loop["state"], t["rmse_um"], 100 * t["rmse_rel"], t["max_err_um"]))
+print("[launch] through the services: run %d, %d samples, %s; RMSE over the %s %.4f um (%.2f %%), max %.4f um"
+      % (loop["run_id"], loop["samples"], loop["end"], t["window"], t["rmse_um"], 100 * t["rmse_rel"], t["max_err_um"]))
 if m:
     print("[launch] estimator's final estimate: b0 %s, a1 %s, a0 %s" % m[-1])
 f = off["estimates"]["final"]
 o = off["tracking"]
 print("[launch] offline (mrac sim --config):  RMSE %.4f um (%.2f %%); estimate b0 %.6g, a1 %.6g, a0 %.6g"
       % (o["rmse_um"], 100 * o["rmse_rel"], f["b0"], f["a1"], f["a0"]))
-print("[launch] theta_c in force %d, refused %d, estimator losses %d; compute p50/p99/max %.1f/%.1f/%.0f us"
+print("[launch] theta_c in force %d, refused %d, estimator losses %d; ring drops %d; compute p50/p99/max %.1f/%.1f/%.0f us"
       % (loop["theta_c"]["sequence_in_force"], loop["theta_c"]["refusals"], loop["theta_c"]["estimator_losses"],
-         loop["compute_us"]["p50"], loop["compute_us"]["p99"], loop["compute_us"]["max"]))
+         loop["data_plane"]["ring_drops"], loop["compute_us"]["p50"], loop["compute_us"]["p99"], loop["compute_us"]["max"]))
 PY
 exit $rc
