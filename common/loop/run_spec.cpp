@@ -46,7 +46,7 @@ void validate(const RunSpec& s, bool allow_unlimited) {
     throw std::invalid_argument("experiment.change_time = " + std::to_string(s.change_time_s) +
                                 " s is out of range [0, inf]");
   if (!(s.initial_estimate_scale > 0.0) || !std::isfinite(s.initial_estimate_scale) || s.initial_estimate_scale > 10.0)
-    throw std::invalid_argument("estimator.initial_estimate_scale = " + std::to_string(s.initial_estimate_scale) +
+    throw std::invalid_argument("experiment.initial_estimate_scale = " + std::to_string(s.initial_estimate_scale) +
                                 " is out of range (0, 10]");
   if (s.initial_estimate) {
     const auto& p = *s.initial_estimate;

@@ -66,6 +66,12 @@ void EstimatorNode::begin_run(const msg::RunInfo& info) {
   set_state(msg::STATE_ACTIVE, "run " + std::to_string(run_id_) + ": " + estimation::to_string(ecfg_.law.kind) +
                                    " law, map every " + std::to_string(n_) + ", valid_from = k + " + std::to_string(d_) +
                                    (adapting_ ? "" : ", adaptation frozen"));
+  // Blocks of this run that came before its announcement, in order.
+  std::deque<msg::SampleBlock> early;
+  early.swap(early_);
+  for (const auto& b : early)
+    if (b.run_id() == run_id_) process(b);
+    else if (b.run_id() > run_id_) early_.push_back(b);
 }
 
 void EstimatorNode::take_state() {
@@ -83,6 +89,11 @@ void EstimatorNode::take_state() {
         set_state(msg::STATE_FAULT, "run " + std::to_string(r.run_id()) + " refused: " + e.what());
       }
     } else if (!r.active() && r.run_id() == run_id_ && state_ != msg::STATE_INACTIVE) {
+      // The loop declares a run over once its readers acknowledged every block, so what
+      // this estimator has not processed yet (it lagged) is in its reader: finish it.
+      msg::SampleBlock b;
+      if (state_ == msg::STATE_ACTIVE)
+        while (blocks_.take(b)) process(b);
       ended_run_ = run_id_;
       const control::PlantParameters p = est_ ? est_->estimate() : control::PlantParameters{};
       spdlog::info("mrac-estimator: run {} ended; {} theta_c published, {} refused, {} gaps; estimate b0 {:.6g}, a1 "
@@ -96,10 +107,12 @@ void EstimatorNode::take_state() {
 
 void EstimatorNode::process(const msg::SampleBlock& b) {
   if (b.run_id() != run_id_) {
-    // Samples of a run whose announcement has not been taken yet: look once more.
+    // Samples of a run whose announcement has not been taken yet (the two topics are not
+    // ordered with each other): keep them until it comes; older runs' are dropped.
     take_state();
     if (b.run_id() != run_id_) {
-      ++dropped_blocks_;
+      if (b.run_id() > run_id_ && early_.size() < kEarlyBlocks) early_.push_back(b);
+      else ++dropped_blocks_;
       return;
     }
   }

@@ -16,6 +16,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <deque>
 #include <memory>
 #include <optional>
 
@@ -62,6 +63,8 @@ class EstimatorNode {
   std::unique_ptr<estimation::Estimator> est_;
   std::uint64_t n_ = 40, d_ = 400, expected_ = UINT64_MAX, gaps_ = 0, processed_ = 0, published_ = 0;
   std::uint64_t quiet_until_ = 0, dropped_blocks_ = 0;
+  static constexpr std::size_t kEarlyBlocks = 2000;  // 10 s of samples
+  std::deque<msg::SampleBlock> early_;               // of a run not announced yet
   double u_prev_ = 0.0;
   bool first_ = true, adapting_ = true;
   control::PlantParameters p0_;

@@ -82,7 +82,7 @@ TEST(MracSimCli, BadOptionsNameTheValue) {
   };
   for (const Case& c : {Case{"--experiment fig12", "fig12"}, Case{"--plant real", "real"},
                         Case{"--law kalman", "kalman"}, Case{"--prefilter fancy", "fancy"},
-                        Case{"--duration -1", "duration"}, Case{"--initial-estimate-scale 0", "initial estimate scale"},
+                        Case{"--duration -1", "duration"}, Case{"--initial-estimate-scale 0", "initial_estimate_scale = 0"},
                         Case{"--gamma 1,2", "--gamma"}, Case{"--map-every 0", "map_every"},
                         Case{"--kappa -2", "kappa"}, Case{"--w1 900:475", "W1"}, Case{"--dead-zone -1", "dead zone"},
                         Case{"--seed abc", "seed"}}) {
