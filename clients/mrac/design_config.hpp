@@ -20,10 +20,10 @@ namespace nanomrac::cli {
 
 struct DesignInputs {
   control::PlantParameters plant = control::table1::kWithPayload;
-  double fc_hz = 1100.0;
-  double fm_hz = 900.0;
-  double fl_hz = 900.0;
-  double fs_hz = 40000.0;
+  double fc_hz = control::table2::kFcHz;
+  double fm_hz = control::table2::kFmHz;
+  double fl_hz = control::table2::kFlHz;
+  double fs_hz = control::kFsHz;
   double gain_increase = 0.9;
   double gain_decrease = 0.0;
   bool payload_change = false;

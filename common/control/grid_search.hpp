@@ -36,7 +36,7 @@ struct GridSpec {
   GridAxis fc{500.0, 3000.0, 100.0};
   std::vector<PlantParameters> nominals{table1::kWithPayload, table1::kWithoutPayload};
   UncertaintyModel uncertainty;
-  double fs = 40000.0;
+  double fs = kFsHz;
   int points = 800;       // sweep points per analysis
   bool tie_fm_fl = true;  // fl = fm (the fl axis is then ignored)
 };

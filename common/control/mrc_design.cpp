@@ -45,7 +45,7 @@ std::string fmt(double v) {
 }
 }  // namespace
 
-DesignSpec DesignSpec::paper() { return from_hz(1100.0, 900.0, 900.0, 40000.0); }
+DesignSpec DesignSpec::paper() { return from_hz(table2::kFcHz, table2::kFmHz, table2::kFlHz, kFsHz); }
 
 DesignSpec DesignSpec::from_hz(double fc, double fm, double fl, double fs) {
   return DesignSpec{kTwoPi * fc, kTwoPi * fm, kTwoPi * fl, fs};

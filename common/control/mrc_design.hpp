@@ -28,16 +28,24 @@ inline constexpr int kPlantOrder = 7;                   // n_p
 inline constexpr int kThetaSize = kPlantOrder - 1;      // length of alpha(s)
 inline constexpr int kSylvesterSize = 2 * kPlantOrder - 1;
 
+/// The paper's tuning (Table II) and sampling rate: the one place of these defaults.
+namespace table2 {
+inline constexpr double kFcHz = 1100.0;  // AA/reconstruction filters
+inline constexpr double kFmHz = 900.0;   // reference model
+inline constexpr double kFlHz = 900.0;   // Lambda
+}  // namespace table2
+inline constexpr double kFsHz = 40000.0;  // 40 kHz (Section V)
+
 /// Control-law tuning (Table II) and the sampling rate.
 struct DesignSpec {
   double omega_c = 0.0;  // AA/reconstruction cut-off (rad/s)
   double omega_m = 0.0;  // reference-model cut-off (rad/s)
   double omega_l = 0.0;  // Lambda root radius (rad/s)
-  double fs = 40000.0;   // sampling rate (Hz)
+  double fs = kFsHz;     // sampling rate (Hz)
 
   /// Table II: fc = 1100 Hz, fm = fl = 900 Hz; fs = 40 kHz.
   static DesignSpec paper();
-  static DesignSpec from_hz(double fc, double fm, double fl, double fs = 40000.0);
+  static DesignSpec from_hz(double fc, double fm, double fl, double fs = kFsHz);
   /// Frequency used to scale s (rad/s): geometric mean of omega_c, omega_m, omega_l.
   [[nodiscard]] double omega_n() const;
 };

@@ -23,6 +23,7 @@
 #include <Eigen/Core>
 
 #include "control/linear_bs3.hpp"
+#include "control/mrc_design.hpp"
 #include "control/plant_model.hpp"
 #include "twin/hysteresis.hpp"
 
@@ -40,8 +41,8 @@ struct TwinParams {
   control::PlantParameters before = control::table1::kWithoutPayload;
   control::PlantParameters after = control::table1::kWithPayload;
   double change_time_s = std::numeric_limits<double>::infinity();  // payload added at this time
-  double fc_hz = 1100.0;  // Wa = Wr
-  double fs_hz = 40000.0;
+  double fc_hz = control::table2::kFcHz;  // Wa = Wr (sim::twin_params sets it from the design)
+  double fs_hz = control::kFsHz;
   int substeps = 4;
   double amp_gain = 20.0;       // V/V (PDL200-like)
   double amp_limit_v = 200.0;   // +- (V)

@@ -124,6 +124,7 @@ std::uint64_t LoopNode::start_run(const RunSpec& spec) {
   // Announce the run before its first sample: the estimator and the plant set up for it.
   publish_run(true);
   run_ = std::move(engine);
+  rt_logged_ = false;
   run_->start();
   return run_id_;
 }
@@ -131,7 +132,8 @@ std::uint64_t LoopNode::start_run(const RunSpec& spec) {
 void LoopNode::end_run() {
   last_ = run_->finish();
   run_.reset();
-  for (const auto& w : last_.rt_warnings) spdlog::warn("mrac-loop: real time not fully granted: {}", w);
+  if (!rt_logged_)
+    for (const auto& w : last_.rt_warnings) spdlog::warn("mrac-loop: real time not fully granted: {}", w);
   const RunOutcome& o = last_;
   msg::RunSummary s;
   s.run_id(run_id_);
@@ -282,6 +284,11 @@ void LoopNode::spin_once(std::chrono::milliseconds max_wait) {
     first = false;
     if (auto r = handle(c)) replies_.write(*r);
   }
+  if (run_ && !rt_logged_)
+    if (const auto* w = run_->rt_warnings()) {
+      for (const auto& x : *w) spdlog::warn("mrac-loop: run {}: real time not fully granted: {}", run_id_, x);
+      rt_logged_ = true;
+    }
   if (run_ && run_->finished()) end_run();
   if (std::chrono::steady_clock::now() >= next_status_) publish_status();
 }

@@ -81,6 +81,7 @@ class LoopNode {
   std::string run_clock_;
   RunOutcome last_;
   std::chrono::steady_clock::time_point next_status_{};
+  bool rt_logged_ = false;
 
   services::RequestLog requests_;  // exactly once
 };

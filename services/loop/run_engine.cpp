@@ -144,6 +144,7 @@ void RunEngine::rt_thread() {
   rt::PeriodicClock clock(static_cast<std::int64_t>(std::llround(1e9 / fs)), static_cast<std::int64_t>(rt.spin_us * 1e3));
   // Before the loop: may allocate (the report); the node logs it after the run.
   if (realtime) rt_warnings_ = rt::apply(rt).warnings;
+  rt_ready_.store(true, std::memory_order_release);
   Step end = Step::kOk;
   if (lockstep_ && samples_ && theta_) {
     // Lockstep runs on the estimator's theta_c: make sure it is there and reads our

@@ -101,6 +101,11 @@ class RunEngine {
   /// Joins the threads (waits for the end) and returns the outcome.
   RunOutcome finish();
   [[nodiscard]] RunLive live() const;
+  /// What real time was not granted (realtime clock), once the RT thread set itself up;
+  /// nullptr before. The RT thread never logs: the node does.
+  [[nodiscard]] const std::vector<std::string>* rt_warnings() const noexcept {
+    return rt_ready_.load(std::memory_order_acquire) ? &rt_warnings_ : nullptr;
+  }
   [[nodiscard]] const RunPlan& plan() const noexcept { return plan_; }
 
   /// One sample k on the RT thread: read ADC, (lockstep) wait for a due theta_c, tick the
@@ -130,7 +135,7 @@ class RunEngine {
   bool lockstep_;
 
   std::thread rt_, pub_, th_;
-  std::atomic<bool> stop_{false}, aborted_{false}, rt_done_{false}, finished_{false};
+  std::atomic<bool> stop_{false}, aborted_{false}, rt_done_{false}, finished_{false}, rt_ready_{false};
   std::atomic<int> threads_left_{0};
   std::atomic<std::uint64_t> k_{0}, theta_seq_{0}, refusals_{0}, drops_{0}, overruns_{0}, saturations_{0};
   std::atomic<std::uint64_t> blocks_{0}, blocks_dropped_{0}, estimator_losses_{0}, last_theta_ns_{0};

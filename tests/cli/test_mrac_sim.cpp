@@ -91,3 +91,22 @@ TEST(MracSimCli, BadOptionsNameTheValue) {
     EXPECT_NE(r.out.find(c.needle), std::string::npos) << c.args << ": " << r.out;
   }
 }
+
+// --json reports the configuration in effect (the file's, with the flags over it), not
+// the flags' defaults.
+TEST(MracSimCli, JsonReportsTheEffectiveConfiguration) {
+  const std::string path = ::testing::TempDir() + "mrac_sim_effective.yaml";
+  std::ofstream(path) << "experiment: {name: stationary-1, duration: 0.2, adapt: false}\n"
+                         "estimator: {law: least-squares, map_every: 20, theta_delay: 400}\n"
+                         "twin: {mode: ideal, seed: 3}\n";
+  const SimRun r = run_sim("--config " + path + " --json", false);
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["experiment"]["law"], "least-squares");
+  EXPECT_EQ(j["experiment"]["map_every"], 20);
+  EXPECT_EQ(j["experiment"]["theta_delay"], 400);
+  EXPECT_EQ(j["experiment"]["plant"], "ideal");
+  EXPECT_EQ(j["experiment"]["seed"], 3);
+  EXPECT_EQ(j["experiment"]["adapt"], false);
+  EXPECT_EQ(j["experiment"]["name"], "stationary-1");
+}
