@@ -117,7 +117,7 @@ std::uint64_t LoopNode::start_run(const RunSpec& spec) {
   const auto now_us = static_cast<std::uint64_t>(
       std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch()).count());
   plan.run_id = std::max(run_id_ + 1, now_us);
-  auto engine = std::make_unique<RunEngine>(plan, *daq_, &samples_, &theta_);  // throws on a bad setting
+  auto engine = std::make_unique<RunEngine>(plan, *daq_, *ring_, &samples_, &theta_);  // throws on a bad setting
   run_id_ = plan.run_id;
   run_spec_msg_ = dds::to_msg(spec);
   run_clock_ = config::to_string(plan.clock);

@@ -71,6 +71,7 @@ class LoopNode {
   RunEngine::SampleWriter samples_;
   RunEngine::ThetaReader theta_;
   std::unique_ptr<Daq> daq_;
+  std::unique_ptr<RunEngine::Ring> ring_ = std::make_unique<RunEngine::Ring>();
   std::unique_ptr<RunEngine> run_;
 
   msg::NodeState state_ = msg::STATE_UNCONFIGURED;

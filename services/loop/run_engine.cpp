@@ -59,20 +59,24 @@ const char* to_string(RunOutcome::End e) noexcept {
   return "?";
 }
 
-RunEngine::RunEngine(const RunPlan& plan, Daq& daq, SampleWriter* samples, ThetaReader* theta)
+RunEngine::RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* samples, ThetaReader* theta)
     : plan_(plan),
       daq_(daq),
       samples_(samples),
       theta_(theta),
       core_(make_core(plan)),
-      ring_(std::make_unique<rt::SpscRing<LoopSample, kRing>>()),
+      ring_(ring),
       n_(plan.spec.samples(plan.cfg.estimator.spec.fs)),
       map_every_(static_cast<std::uint64_t>(plan.cfg.estimator.map_every)),
       delay_(static_cast<std::uint64_t>(plan.cfg.theta_delay)),
       lockstep_(plan.clock == Clock::kLockstep),
       metrics_(plan.spec.unlimited() ? UINT64_MAX
                                      : n_ - std::min<std::uint64_t>(n_, static_cast<std::uint64_t>(plan.cfg.estimator.spec.fs)),
-               static_cast<std::uint64_t>(plan.cfg.estimator.spec.fs) / TrackingMetrics::kBuckets) {}
+               static_cast<std::uint64_t>(plan.cfg.estimator.spec.fs) / TrackingMetrics::kBuckets) {
+  LoopSample s;
+  while (ring_.pop(s)) {
+  }
+}
 
 RunEngine::~RunEngine() {
   abort();
@@ -132,7 +136,7 @@ RunEngine::Step RunEngine::tick(Daq& daq, std::uint64_t k) noexcept {
   const std::uint64_t dt = static_cast<std::uint64_t>(std::max<std::int64_t>(0, t1 - t0));
   compute_hist_[log2_bin(dt)].fetch_add(1, std::memory_order_relaxed);
   if (dt > compute_max_ns_.load(std::memory_order_relaxed)) compute_max_ns_.store(dt, std::memory_order_relaxed);
-  if (!ring_->push(s)) drops_.fetch_add(1, std::memory_order_relaxed);
+  if (!ring_.push(s)) drops_.fetch_add(1, std::memory_order_relaxed);
   k_.store(k + 1, std::memory_order_release);
   return Step::kOk;
 }
@@ -153,7 +157,8 @@ void RunEngine::rt_thread() {
     while ((samples_->matched() < 1 || theta_->matched() < 1) && std::chrono::steady_clock::now() < until &&
            !stop_.load())
       std::this_thread::sleep_for(std::chrono::milliseconds(5));
-    std::this_thread::sleep_for(std::chrono::milliseconds(100));  // the reader's side of the match
+    // The reader's side of the match (a writer can match before its reader); a stop ends it.
+    for (int i = 0; i < 20 && !stop_.load(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
   }
   const DaqResult started = daq_.start(plan_.run_id, sim::twin_params(config::to_sim(plan_.cfg, plan_.spec)), stop_);
   if (started != DaqResult::kOk) {
@@ -204,7 +209,7 @@ void RunEngine::publisher_thread() {
   for (;;) {
     const bool done = rt_done_.load(std::memory_order_acquire);
     bool any = false;
-    while (ring_->pop(s)) {
+    while (ring_.pop(s)) {
       any = true;
       if (b.count() == 0) b.first_k(s.k);
       const std::uint32_t i = b.count();
@@ -248,7 +253,7 @@ void RunEngine::theta_thread() {
   const std::uint64_t timeout_ns = static_cast<std::uint64_t>(plan_.cfg.loop.estimator_timeout_ms) * 1000000u;
   last_theta_ns_.store(static_cast<std::uint64_t>(rt::PeriodicClock::now_ns()));
   while (!rt_done_.load()) {
-    if (theta_->take(m, std::chrono::microseconds(50000))) {
+    if (theta_->take(m, std::chrono::microseconds(5000))) {
       const ThetaProposal p = dds::from_msg(m);
       ThetaUpdate u;
       const ThetaVerdict v = gate.admit(p, k_.load(std::memory_order_acquire), u);
@@ -348,7 +353,7 @@ RunOutcome RunEngine::finish() {
     // Drain what no publisher thread took (tests without DDS).
     LoopSample s;
     if (!samples_)
-      while (ring_->pop(s)) metrics_.add(s.k, s.r, s.ym, s.y);
+      while (ring_.pop(s)) metrics_.add(s.k, s.r, s.ym, s.y);
     const bool complete = o.end == RunOutcome::End::kCompleted && metrics_.final_window().samples > 0;
     o.tracking = complete ? metrics_.final_window() : metrics_.whole_run();
     o.window = complete ? "last second" : "whole run";

@@ -79,11 +79,14 @@ class RunEngine {
  public:
   using SampleWriter = dds::Writer<msg::SampleBlock, msg::SampleBlockPubSubType>;
   using ThetaReader = dds::Reader<msg::ControllerParams, msg::ControllerParamsPubSubType>;
-  static constexpr std::size_t kRing = std::size_t{1} << 17;  // 3.3 s at 40 kHz
+  static constexpr std::size_t kRing = std::size_t{1} << 17;  // 3.3 s at 40 kHz, 8 MB
+  using Ring = rt::SpscRing<LoopSample, kRing>;
 
   /// Configure time (allocates, throws std::invalid_argument naming a bad setting).
+  /// `ring`: the sample handoff, owned by the node and reused run after run (allocating
+  /// and touching 8 MB took up to 25 ms of a start command here); drained at the start.
   /// `samples` and `theta` may be null (no DDS: a test drives tick() itself).
-  RunEngine(const RunPlan& plan, Daq& daq, SampleWriter* samples, ThetaReader* theta);
+  RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* samples, ThetaReader* theta);
   ~RunEngine();
   RunEngine(const RunEngine&) = delete;
   RunEngine& operator=(const RunEngine&) = delete;
@@ -113,7 +116,7 @@ class RunEngine {
   enum class Step { kOk, kDaqTimeout, kDaqError, kDiverged, kCancelled };
   [[nodiscard]] Step tick(Daq& daq, std::uint64_t k) noexcept;
   /// Non-RT side for tests: the next sample the RT thread produced.
-  bool pop_sample(LoopSample& s) noexcept { return ring_->pop(s); }
+  bool pop_sample(LoopSample& s) noexcept { return ring_.pop(s); }
   /// Non-RT side: a gated theta_c for the core (what the theta_c thread does).
   bool offer_theta(const ThetaUpdate& t) noexcept { return core_.offer(t); }
   [[nodiscard]] std::uint64_t theta_sequence() const noexcept { return core_.theta_sequence(); }
@@ -129,7 +132,7 @@ class RunEngine {
   SampleWriter* samples_;
   ThetaReader* theta_;
   ClosedLoop core_;
-  std::unique_ptr<rt::SpscRing<LoopSample, kRing>> ring_;
+  Ring& ring_;
   std::uint64_t n_;               // samples to run (0: until stopped)
   std::uint64_t map_every_, delay_;
   bool lockstep_;

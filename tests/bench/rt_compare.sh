@@ -20,6 +20,6 @@ echo "bare timer loop, $SECONDS_RUN s:"
 echo "mrac-loop realtime with the in-process twin and mrac-estimator, $SECONDS_RUN s:"
 taskset -c 0 "$BIN/mrac-estimator" --config "$OUT/rt.yaml" 2>"$OUT/est.log" & est=$!  # off the RT CPU
 sleep 0.5
-"$BIN/mrac-loop" --config "$OUT/rt.yaml" --json 2>"$OUT/loop.log"
+"$BIN/mrac-loop" --config "$OUT/rt.yaml" --run --json 2>"$OUT/loop.log"
 kill -TERM $est; wait $est || true
 rm -rf "$OUT"

@@ -2,6 +2,7 @@
 // handoff to the SPSC ring) with the in-process twin: no heap allocation per sample,
 // theta_c swapped at its valid_from, every sample handed over in order.
 #include <atomic>
+#include <memory>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -21,7 +22,8 @@ TEST(LoopRt, TickAllocatesNothingAndAppliesThetaAtValidFrom) {
   plan.clock = nanomrac::config::LoopSettings::Clock::kFreerun;
   plan.spec = nl::preset("stationary-1");
   nl::TwinDaq daq;
-  nl::RunEngine engine(plan, daq, nullptr, nullptr);
+  auto ring = std::make_unique<nl::RunEngine::Ring>();
+  nl::RunEngine engine(plan, daq, *ring, nullptr, nullptr);
   std::atomic<bool> cancel{false};
   ASSERT_EQ(daq.start(1, nanomrac::sim::twin_params(nanomrac::config::to_sim(plan.cfg, plan.spec)), cancel),
             nl::DaqResult::kOk);
