@@ -48,8 +48,9 @@
          Writer: a reader that does not acknowledge (its process stopped or starved, its
          network slow, or dead until its lease ends) fills the writer's history, and
          write() then waits up to max_blocking_time on the publishing thread (never the RT
-         thread), which retries: that is the back-pressure; 2000 blocks = 10 s of samples
-         at 40 kHz, at most about 15 MB. Reader: a reader acknowledges what reaches its
+         thread), which retries: that is the back-pressure; 1000 blocks = 5 s of samples
+         at 40 kHz (measured: a reader stopped 5 s grew mrac-loop from 27 to 108 MB, about
+         80 kB per unacknowledged block in Fast DDS 2.9). Reader: a reader acknowledges what reaches its
          history, taken or not, so an application that lags is absorbed here: 20000 blocks
          = 100 s of samples (allocated as they come, at most about 145 MB). The reader's
          limit must not be reached: Fast DDS 2.9 does not ask again for samples it
@@ -59,7 +60,7 @@
     <data_writer profile_name="data_writer">
       <topic>
         <historyQos><kind>KEEP_ALL</kind></historyQos>
-        <resourceLimitsQos><max_samples>2000</max_samples><max_instances>1</max_instances><max_samples_per_instance>2000</max_samples_per_instance><allocated_samples>64</allocated_samples></resourceLimitsQos>
+        <resourceLimitsQos><max_samples>1000</max_samples><max_instances>1</max_instances><max_samples_per_instance>1000</max_samples_per_instance><allocated_samples>64</allocated_samples></resourceLimitsQos>
       </topic>
       <qos>
         <reliability><kind>RELIABLE</kind><max_blocking_time><sec>0</sec><nanosec>50000000</nanosec></max_blocking_time></reliability>

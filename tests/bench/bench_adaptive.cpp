@@ -1,5 +1,6 @@
 // Adaptive-loop benchmarks: estimator step (regressor filters + adaptive law, and with
-// the mapping every N samples), twin step, and the whole offline experiment.
+// the mapping every N samples), twin step, the closed-loop core's tick, and the whole
+// offline experiment.
 // Run: build/bin/bench_adaptive --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
 #include <cmath>
 
@@ -41,6 +42,21 @@ static void BM_TwinStep(benchmark::State& state) {
   state.SetLabel(state.range(0) == 0 ? "ideal" : "twin");
 }
 BENCHMARK(BM_TwinStep)->Arg(0)->Arg(1);
+
+// The closed-loop core's sample (law + Wm + theta_c queue check), what the loop's RT
+// thread and sim::run both run.
+static void BM_ClosedLoopTick(benchmark::State& state) {
+  nanomrac::loop::CoreConfig c;
+  c.run = nanomrac::loop::preset("stationary-1");
+  nanomrac::loop::ClosedLoop core(c, nc::table1::kWithoutPayload);
+  nanomrac::loop::LoopSample s;
+  std::uint64_t k = 0;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(core.tick(k, 1e-3 * static_cast<double>(k & 1023), s));
+    ++k;
+  }
+}
+BENCHMARK(BM_ClosedLoopTick);
 
 static void BM_Experiment10s(benchmark::State& state) {
   nanomrac::sim::SimConfig c;

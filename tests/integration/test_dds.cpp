@@ -77,7 +77,7 @@ TEST(Dds, ALaggingReaderLosesNothing) {
   nd::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> r(b, nd::topics::kSamples);
   ASSERT_TRUE(w.wait_matched(1, 5000ms));
   std::this_thread::sleep_for(200ms);
-  constexpr std::uint64_t kBlocks = 6000;  // 3 x the writer's history
+  constexpr std::uint64_t kBlocks = 6000;  // 6 x the writer's history
   std::uint64_t refused = 0;
   std::thread writer([&] {
     msg::SampleBlock s;
