@@ -113,7 +113,7 @@ void load(const YAML::Node& root, const std::string& where, ServiceConfig& c) {
   }
   if (auto n = root["loop"]) {
     check_keys(n, "loop", {"clock", "daq", "daq_timeout_ms", "estimator_timeout_ms", "status_period_ms", "safe_u",
-                           "anti_windup", "harmonics", "harmonic_rate", "harmonic_first", "rt"});
+                           "anti_windup", "harmonics", "harmonic_rate", "harmonic_first", "guard", "rt"});
     std::string clock, daq;
     get(n, "loop", "clock", clock);
     if (!clock.empty()) c.loop.clock = parse_clock(clock);
@@ -129,6 +129,13 @@ void load(const YAML::Node& root, const std::string& where, ServiceConfig& c) {
     get(n, "loop", "harmonics", c.loop.harmonics);
     get(n, "loop", "harmonic_rate", c.loop.harmonic_rate);
     get(n, "loop", "harmonic_first", c.loop.harmonic_first);
+    if (auto g = n["guard"]) {
+      check_keys(g, "loop.guard", {"max_error_um", "max_error_ms", "max_position_um", "max_saturation_ms"});
+      get(g, "loop.guard", "max_error_um", c.loop.guard.max_error_um);
+      get(g, "loop.guard", "max_error_ms", c.loop.guard.max_error_ms);
+      get(g, "loop.guard", "max_position_um", c.loop.guard.max_position_um);
+      get(g, "loop.guard", "max_saturation_ms", c.loop.guard.max_saturation_ms);
+    }
     if (auto r = n["rt"]) {
       check_keys(r, "loop.rt", {"lock_memory", "cpu", "priority", "spin_us"});
       get(r, "loop.rt", "lock_memory", c.loop.rt.lock_memory);
@@ -197,6 +204,7 @@ void validate(const ServiceConfig& c) {
   if (!(c.loop.harmonic_rate > 0.0) || !std::isfinite(c.loop.harmonic_rate))
     throw std::invalid_argument("loop.harmonic_rate = " + std::to_string(c.loop.harmonic_rate) + " must be finite and > 0");
   if (c.dds.domain != -1) range("dds.domain", c.dds.domain, 0, 232);
+  loop::validate(c.loop.guard);
   if (!std::isfinite(c.loop.safe_u) || std::abs(c.loop.safe_u) > c.twin.dac_range_v)
     throw std::invalid_argument("loop.safe_u = " + std::to_string(c.loop.safe_u) + " V is out of the DAC range [-" +
                                 std::to_string(c.twin.dac_range_v) + ", " + std::to_string(c.twin.dac_range_v) + "]");
@@ -229,6 +237,7 @@ sim::SimConfig to_sim(const ServiceConfig& c, const loop::RunSpec& run) {
   s.harmonics = c.loop.harmonics;
   s.harmonic_rate = c.loop.harmonic_rate;
   s.harmonic_first = c.loop.harmonic_first;
+  s.guard = c.loop.guard;
   return s;
 }
 

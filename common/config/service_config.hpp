@@ -18,11 +18,13 @@
 //   twin:       {mode: twin, seed: 1}
 //   loop:       {clock: lockstep, daq: dds, daq_timeout_ms: 1000, estimator_timeout_ms: 3000,
 //                status_period_ms: 100, safe_u: 0, anti_windup: false, harmonics: 0,
+//                guard: {max_error_um: 2, max_error_ms: 20, max_position_um: 50, max_saturation_ms: 100},
 //                rt: {lock_memory: true, cpu: -1, priority: 80, spin_us: 0}}
 
 #include <string>
 
 #include "estimation/estimator.hpp"
+#include "loop/guard.hpp"
 #include "loop/run_spec.hpp"
 #include "rt/rt_bootstrap.hpp"
 #include "sim/experiment.hpp"
@@ -51,6 +53,7 @@ struct LoopSettings {
   int harmonics = 0;                // adaptive harmonic feedforward on this many odd harmonics (0: off)
   double harmonic_rate = 20.0;
   int harmonic_first = 1;
+  loop::GuardLimits guard;          // tracking-error, position and saturation bounds (loop/guard.hpp)
   rt::RtOptions rt;
 };
 

@@ -57,6 +57,10 @@ msg::Configuration to_msg(const config::ServiceConfig& c, std::uint64_t config_i
   l.harmonics(static_cast<std::uint32_t>(c.loop.harmonics));
   l.harmonic_rate(c.loop.harmonic_rate);
   l.harmonic_first(static_cast<std::uint32_t>(c.loop.harmonic_first));
+  l.guard_max_error_um(c.loop.guard.max_error_um);
+  l.guard_max_error_ms(c.loop.guard.max_error_ms);
+  l.guard_max_position_um(c.loop.guard.max_position_um);
+  l.guard_max_saturation_ms(c.loop.guard.max_saturation_ms);
   return m;
 }
 
@@ -94,6 +98,7 @@ config::ServiceConfig from_msg(const msg::Configuration& m, const config::Servic
   c.loop.harmonics = static_cast<int>(l.harmonics());
   c.loop.harmonic_rate = l.harmonic_rate();
   c.loop.harmonic_first = static_cast<int>(l.harmonic_first());
+  c.loop.guard = {l.guard_max_error_um(), l.guard_max_error_ms(), l.guard_max_position_um(), l.guard_max_saturation_ms()};
   return c;
 }
 

@@ -58,6 +58,18 @@ Participant::~Participant() {
   fdds::DomainParticipantFactory::get_instance()->delete_participant(p_);
 }
 
+std::string writer_id(const fdds::SampleInfo& info) {
+  static const char* hex = "0123456789abcdef";
+  std::string s;
+  for (int i = 0; i < 16; ++i) {
+    const auto b = static_cast<unsigned>(info.publication_handle.value[i]);
+    s += hex[b >> 4];
+    s += hex[b & 15];
+    if (i == 11) s += '.';
+  }
+  return s;
+}
+
 fdds::Topic* Participant::topic(const std::string& name, fdds::TypeSupport type) {
   if (auto it = topics_.find(name); it != topics_.end()) return it->second;
   if (type.register_type(p_) != ReturnCode_t::RETCODE_OK)

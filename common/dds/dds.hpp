@@ -64,6 +64,10 @@ class Participant {
   std::map<std::string, fdds::Topic*> topics_;
 };
 
+/// Who wrote a sample: its writer's GUID as text (for logs and for binding a reader to
+/// one writer).
+std::string writer_id(const fdds::SampleInfo& info);
+
 /// PubSub is the fastddsgen PubSubType of T.
 template <typename T, typename PubSub>
 class Writer {
@@ -131,17 +135,25 @@ class Reader {
   /// Takes the next valid sample if there is one (non-blocking).
   bool take(T& out) {
     fdds::SampleInfo info;
+    return take(out, info);
+  }
+  /// The same, with the sample's info (the writer's publication handle: who sent it).
+  bool take(T& out, fdds::SampleInfo& info) {
     while (r_->take_next_sample(&out, &info) == ReturnCode_t::RETCODE_OK)
       if (info.valid_data) return true;
     return false;
   }
   /// Waits up to `timeout` for a sample and takes it.
   bool take(T& out, std::chrono::microseconds timeout) {
-    if (take(out)) return true;
+    fdds::SampleInfo info;
+    return take(out, info, timeout);
+  }
+  bool take(T& out, fdds::SampleInfo& info, std::chrono::microseconds timeout) {
+    if (take(out, info)) return true;
     const auto us = timeout.count();
     const eprosima::fastrtps::Duration_t d(static_cast<std::int32_t>(us / 1000000),
                                             static_cast<std::uint32_t>((us % 1000000) * 1000));
-    return r_->wait_for_unread_message(d) && take(out);
+    return r_->wait_for_unread_message(d) && take(out, info);
   }
   [[nodiscard]] int matched() const {
     fdds::SubscriptionMatchedStatus s;

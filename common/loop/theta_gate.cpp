@@ -8,6 +8,7 @@ const char* to_string(ThetaVerdict v) noexcept {
   switch (v) {
     case ThetaVerdict::kAccepted: return "accepted";
     case ThetaVerdict::kOtherRun: return "belongs to another run";
+    case ThetaVerdict::kForeign: return "not from the estimator bound to this run";
     case ThetaVerdict::kStale: return "sequence number not increasing";
     case ThetaVerdict::kCheckFailed: return "failed the theta_c check";
     case ThetaVerdict::kJump: return "absurd jump (c0, b0 or a0 by more than the allowed fraction at once)";
@@ -23,8 +24,10 @@ ThetaGate::ThetaGate(const control::DesignSpec& spec, std::uint64_t run_id, cons
   if (mapper_.map(p0, t) == control::MapStatus::kOk) last_c0_ = t.c0;
 }
 
-ThetaVerdict ThetaGate::admit(const ThetaProposal& p, std::uint64_t k_now, ThetaUpdate& out) noexcept {
+ThetaVerdict ThetaGate::admit(const ThetaProposal& p, const std::string& writer, std::uint64_t k_now,
+                              ThetaUpdate& out) {
   if (p.run_id != run_id_) return ThetaVerdict::kOtherRun;
+  if (!bound_.empty() && writer != bound_) return ThetaVerdict::kForeign;
   if (p.seq <= last_seq_) return ThetaVerdict::kStale;
   last_check_ = mapper_.check(p.estimate, p.theta);
   if (last_check_ != control::ThetaCheck::kOk) return ThetaVerdict::kCheckFailed;
@@ -34,6 +37,7 @@ ThetaVerdict ThetaGate::admit(const ThetaProposal& p, std::uint64_t k_now, Theta
   if (jumped(p.theta.c0, last_c0_) || jumped(p.estimate.b0, last_.b0) || jumped(p.estimate.a0, last_.a0))
     return ThetaVerdict::kJump;
   if (p.valid_from > k_now + horizon_) return ThetaVerdict::kBeyondHorizon;
+  bound_ = writer;
   last_seq_ = p.seq;
   last_c0_ = p.theta.c0;
   last_ = p.estimate;

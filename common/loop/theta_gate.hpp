@@ -1,8 +1,11 @@
 #pragma once
 // The one gate every theta_c from another process passes before it may reach the law
-// (the loop service's theta_c thread; configure time and non-RT, but allocation-free):
-//  - it belongs to the run in force (a theta_c of an earlier run, e.g. a transient-local
-//    one, is ignored: not counted as a refusal);
+// (the loop service's theta_c thread; non-RT):
+//  - it belongs to the run in force (a theta_c of an earlier run is ignored: not counted
+//    as a refusal);
+//  - it comes from the estimator bound to the run: the first writer whose theta_c is
+//    accepted; another writer's (a second estimator, a stranger) is refused as foreign
+//    until the bound one is declared lost (unbind());
 //  - its sequence number increases (a replayed or reordered one is ignored);
 //  - SylvesterMapper::check: finite, kp > 0, solves eq. (7) for its estimate, nominal
 //    loop stable;
@@ -12,13 +15,14 @@
 // Accepted: the update for ClosedLoop::offer(), in the law's scaled form.
 
 #include <cstdint>
+#include <string>
 
 #include "control/mrc_design.hpp"
 #include "loop/closed_loop.hpp"
 
 namespace nanomrac::loop {
 
-enum class ThetaVerdict { kAccepted, kOtherRun, kStale, kCheckFailed, kJump, kBeyondHorizon };
+enum class ThetaVerdict { kAccepted, kOtherRun, kForeign, kStale, kCheckFailed, kJump, kBeyondHorizon };
 const char* to_string(ThetaVerdict v) noexcept;
 
 /// A theta_c as it arrives (message already converted).
@@ -36,9 +40,13 @@ class ThetaGate {
   ThetaGate(const control::DesignSpec& spec, std::uint64_t run_id, const control::PlantParameters& p0,
             std::uint64_t horizon, double max_jump = 0.5);
 
-  /// k_now: the loop's current sample. On kAccepted fills `out`; check_detail says why
-  /// a kCheckFailed was refused.
-  ThetaVerdict admit(const ThetaProposal& p, std::uint64_t k_now, ThetaUpdate& out) noexcept;
+  /// writer: who sent it (dds::writer_id); k_now: the loop's current sample. On
+  /// kAccepted fills `out`; check_detail says why a kCheckFailed was refused.
+  ThetaVerdict admit(const ThetaProposal& p, const std::string& writer, std::uint64_t k_now, ThetaUpdate& out);
+  /// The bound estimator was lost: the next accepted theta_c binds its writer (a
+  /// restarted estimator). Its sequence and jump references stay.
+  void unbind() { bound_.clear(); }
+  [[nodiscard]] const std::string& bound() const noexcept { return bound_; }
   [[nodiscard]] control::ThetaCheck check_detail() const noexcept { return last_check_; }
 
  private:
@@ -49,6 +57,7 @@ class ThetaGate {
   double last_c0_ = 0.0;
   control::PlantParameters last_;
   control::ThetaCheck last_check_ = control::ThetaCheck::kOk;
+  std::string bound_;
 };
 
 }  // namespace nanomrac::loop

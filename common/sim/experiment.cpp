@@ -126,6 +126,7 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
   const std::uint64_t progress_every = std::max<std::uint64_t>(1, n / 100);
   const double y_bound = 10.0 * e.amplitude_um + 10.0;
   loop::LoopSample s;
+  loop::TrackingGuard guard(cfg.guard, spec.fs);
 
   for (std::uint64_t k = 0; k < n; ++k) {
     const double t = static_cast<double>(k) * h;
@@ -148,6 +149,12 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
     }
     u_prev = u;
     if (plant.saturated()) ++res.saturated_samples;
+    if (const loop::GuardTrip trip = guard.check(y, s.ym, plant.saturated()); trip != loop::GuardTrip::kNone) {
+      res.diverged = true;
+      res.diverged_what = std::string("loop guard: ") + loop::to_string(trip) + " (" + std::to_string(guard.value()) + ")";
+      res.diverged_at_s = t;
+      break;
+    }
 
     const control::PlantParameters th = est.estimate();
     const double yp = plant.true_position();

@@ -17,6 +17,7 @@
 #include "control/plant_model.hpp"
 #include "estimation/estimator.hpp"
 #include "loop/closed_loop.hpp"
+#include "loop/guard.hpp"
 #include "loop/run_spec.hpp"
 #include "loop/tracking.hpp"
 #include "twin/twin.hpp"
@@ -34,6 +35,7 @@ struct SimConfig {
   int harmonics = 0;                    // adaptive harmonic feedforward (0: off, the paper's scheme)
   double harmonic_rate = 20.0;          // its adaptation rate mu (1/s)
   int harmonic_first = 1;               // lowest odd harmonic corrected (3 leaves the fundamental to the MRC)
+  loop::GuardLimits guard;              // the loop's safety guard: a trip ends the run as diverged
 };
 /// Throws std::invalid_argument naming the bad value.
 void validate(const SimConfig& c);

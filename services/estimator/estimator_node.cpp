@@ -164,7 +164,7 @@ void EstimatorNode::process(const msg::SampleBlock& b) {
   }
 }
 
-std::optional<msg::CommandReply> EstimatorNode::execute(const msg::Command& c) {
+msg::CommandReply EstimatorNode::execute(const msg::Command& c) {
   msg::CommandReply r;
   r.accepted(true);
   const bool active = state_ == msg::STATE_ACTIVE && est_;
@@ -191,7 +191,9 @@ std::optional<msg::CommandReply> EstimatorNode::execute(const msg::Command& c) {
         why = "estimator reset to the run's initial estimate in run " + std::to_string(run_id_);
       }
       break;
-    default: return std::nullopt;
+    default:
+      r.accepted(false);
+      why = "not a command of mrac-estimator";
   }
   r.reason(why);
   spdlog::info("mrac-estimator: {} from {}: {}", dds::to_string(c.kind()), c.issuer().to_string(), why);
@@ -202,18 +204,15 @@ void EstimatorNode::spin_once(std::chrono::milliseconds max_wait) {
   take_state();
   msg::Command c;
   while (commands_.take(c)) {
-    std::optional<msg::CommandReply> r;
-    if (const msg::CommandReply* done = requests_.find(c)) r = *done;
-    else if ((r = execute(c))) {
-      r->request_id(c.request_id());
-      r->issuer(c.issuer());
-      r->responder("mrac-estimator");
-      r->kind(c.kind());
-      r->state(state_);
-      r->run_id(run_id_);
-      r->config_id(config_id_);
-      requests_.remember(c, *r);
-    }
+    const bool mine = c.kind() == msg::CMD_FREEZE_ADAPTATION || c.kind() == msg::CMD_RESUME_ADAPTATION ||
+                      c.kind() == msg::CMD_RESET_ESTIMATOR;
+    const auto r = requests_.answer(
+        c, mine, "mrac-estimator", [this](const msg::Command& x) { return execute(x); },
+        [this](msg::CommandReply& x) {
+          x.state(state_);
+          x.run_id(run_id_);
+          x.config_id(config_id_);
+        });
     if (r) replies_.write(*r);
   }
   msg::SampleBlock b;

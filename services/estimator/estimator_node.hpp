@@ -40,7 +40,7 @@ class EstimatorNode {
   void take_state();
   void begin_run(const msg::RunInfo& info);
   void process(const msg::SampleBlock& b);
-  std::optional<msg::CommandReply> execute(const msg::Command& c);
+  msg::CommandReply execute(const msg::Command& c);
   void set_state(msg::NodeState s, std::string reason);
   void publish_status();
 

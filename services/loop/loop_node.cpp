@@ -173,7 +173,7 @@ void LoopNode::end_run() {
   }
 }
 
-std::optional<msg::CommandReply> LoopNode::execute(const msg::Command& c) {
+msg::CommandReply LoopNode::execute(const msg::Command& c) {
   msg::CommandReply r;
   bool ok = true;
   std::string why;
@@ -240,14 +240,13 @@ std::optional<msg::CommandReply> LoopNode::execute(const msg::Command& c) {
       }
       break;
     case msg::CMD_SET_PAYLOAD:
-      if (cfg_.loop.daq != config::LoopSettings::Daq::kTwin) return std::nullopt;  // mrac-plant's
       if (state_ != msg::STATE_ACTIVE) refuse("set payload refused: no run in progress (" + in_state + ")");
       else {
         (void)daq_->set_payload(c.payload(), c.at_k());
         why = std::string("payload ") + (c.payload() ? "on" : "off") + " at sample " + std::to_string(c.at_k());
       }
       break;
-    default: return std::nullopt;  // the estimator's
+    default: refuse("not a command of mrac-loop");
   }
   r.accepted(ok);
   r.reason(why.substr(0, 255));
@@ -255,26 +254,26 @@ std::optional<msg::CommandReply> LoopNode::execute(const msg::Command& c) {
   return r;
 }
 
-std::optional<msg::CommandReply> LoopNode::handle(const msg::Command& c) {
-  if (const msg::CommandReply* done = requests_.find(c)) return *done;  // exactly once: answered again
-  std::optional<msg::CommandReply> r;
-  if (c.request_id() == 0) {
-    r.emplace();
-    r->accepted(false);
-    r->reason("request_id = 0 is out of range: it must be non-zero (and unique per issuer)");
-  } else {
-    r = execute(c);
-    if (!r) return r;
+bool LoopNode::mine(msg::CommandKind k) const noexcept {
+  switch (k) {
+    case msg::CMD_CONFIGURE:
+    case msg::CMD_START_RUN:
+    case msg::CMD_STOP_RUN:
+    case msg::CMD_ABORT:
+    case msg::CMD_CLEAR_FAULT: return true;
+    case msg::CMD_SET_PAYLOAD: return cfg_.loop.daq == config::LoopSettings::Daq::kTwin;  // else mrac-plant's
+    default: return false;  // the estimator's
   }
-  r->request_id(c.request_id());
-  r->issuer(c.issuer());
-  r->responder("mrac-loop");
-  r->kind(c.kind());
-  r->state(state_);
-  r->run_id(run_id_);
-  r->config_id(config_id_);
-  if (c.request_id() != 0) requests_.remember(c, *r);
-  return r;
+}
+
+std::optional<msg::CommandReply> LoopNode::handle(const msg::Command& c) {
+  return requests_.answer(
+      c, mine(c.kind()), "mrac-loop", [this](const msg::Command& x) { return execute(x); },
+      [this](msg::CommandReply& r) {
+        r.state(state_);
+        r.run_id(run_id_);
+        r.config_id(config_id_);
+      });
 }
 
 void LoopNode::spin_once(std::chrono::milliseconds max_wait) {
@@ -295,7 +294,7 @@ void LoopNode::spin_once(std::chrono::milliseconds max_wait) {
 
 void LoopNode::shutdown() {
   if (run_) {
-    run_->request_stop();
+    run_->shutdown();
     end_run();
   }
   set_state(msg::STATE_FINALIZED, "shut down");

@@ -52,7 +52,8 @@ class LoopNode {
   [[nodiscard]] std::uint64_t run_id() const noexcept { return run_id_; }
 
  private:
-  std::optional<msg::CommandReply> execute(const msg::Command& c);
+  [[nodiscard]] bool mine(msg::CommandKind k) const noexcept;
+  msg::CommandReply execute(const msg::Command& c);
   void configure(const config::ServiceConfig& cfg);
   std::uint64_t start_run(const RunSpec& spec);
   void end_run();

@@ -1,6 +1,8 @@
 #include "run_engine.hpp"
 
 #include <cmath>
+#include <set>
+#include <cstdio>
 
 #include <spdlog/spdlog.h>
 
@@ -65,11 +67,13 @@ RunEngine::RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* sa
       samples_(samples),
       theta_(theta),
       core_(make_core(plan)),
+      guard_(plan.cfg.loop.guard, plan.cfg.estimator.spec.fs),
       ring_(ring),
       n_(plan.spec.samples(plan.cfg.estimator.spec.fs)),
       map_every_(static_cast<std::uint64_t>(plan.cfg.estimator.map_every)),
       delay_(static_cast<std::uint64_t>(plan.cfg.theta_delay)),
       lockstep_(plan.clock == Clock::kLockstep),
+      freerun_(plan.clock == Clock::kFreerun && samples != nullptr),
       metrics_(plan.spec.unlimited() ? UINT64_MAX
                                      : n_ - std::min<std::uint64_t>(n_, static_cast<std::uint64_t>(plan.cfg.estimator.spec.fs)),
                static_cast<std::uint64_t>(plan.cfg.estimator.spec.fs) / TrackingMetrics::kBuckets) {
@@ -120,9 +124,17 @@ RunEngine::Step RunEngine::tick(Daq& daq, std::uint64_t k) noexcept {
   const DaqResult wr = daq.write(s.u);
   if (wr != DaqResult::kOk)
     return wr == DaqResult::kTimeout ? Step::kDaqTimeout : wr == DaqResult::kCancelled ? Step::kCancelled : Step::kDaqError;
-  if (daq.saturated()) {
+  const bool saturated = daq.saturated();
+  if (saturated) {
     s.flags |= kFlagDacSaturated;
     saturations_.fetch_add(1, std::memory_order_relaxed);
+  }
+  if (const GuardTrip g = guard_.check(s.y, s.ym, saturated); g != GuardTrip::kNone) {
+    trip_ = g;
+    trip_value_ = guard_.value();
+    if (!ring_.push(s)) drops_.fetch_add(1, std::memory_order_relaxed);
+    k_.store(k + 1, std::memory_order_release);
+    return Step::kGuard;
   }
   if (s.flags & kFlagThetaApplied) {
     if (!estimator_alive_.load(std::memory_order_relaxed)) estimator_alive_.store(true);
@@ -136,7 +148,14 @@ RunEngine::Step RunEngine::tick(Daq& daq, std::uint64_t k) noexcept {
   const std::uint64_t dt = static_cast<std::uint64_t>(std::max<std::int64_t>(0, t1 - t0));
   compute_hist_[log2_bin(dt)].fetch_add(1, std::memory_order_relaxed);
   if (dt > compute_max_ns_.load(std::memory_order_relaxed)) compute_max_ns_.store(dt, std::memory_order_relaxed);
-  if (!ring_.push(s)) drops_.fetch_add(1, std::memory_order_relaxed);
+  if (!ring_.push(s)) {
+    // Freerun is not real time: it waits for the publisher (and so for the slowest
+    // reader, through the writer's back-pressure) instead of dropping. Elsewhere the RT
+    // thread never blocks: the sample is counted as a ring drop.
+    bool pushed = false;
+    while (freerun_ && !(pushed = ring_.push(s)) && !stop_.load(std::memory_order_relaxed)) std::this_thread::yield();
+    if (!pushed) drops_.fetch_add(1, std::memory_order_relaxed);
+  }
   k_.store(k + 1, std::memory_order_release);
   return Step::kOk;
 }
@@ -194,7 +213,9 @@ void RunEngine::publisher_thread() {
   auto give_up = [&] {
     // Back-pressure: keep trying while a reader lags (its lease bounds a dead one); an
     // abort, or 10 s without progress, drops the block (counted).
-    return aborted_.load() || std::chrono::steady_clock::now() - give_up_since > std::chrono::seconds(10);
+    const auto waited = std::chrono::steady_clock::now() - give_up_since;
+    return aborted_.load() || waited > std::chrono::seconds(10) ||
+           (hurry_.load() && waited > std::chrono::milliseconds(200));
   };
   auto flush = [&] {
     if (b.count() == 0) return;
@@ -237,7 +258,9 @@ void RunEngine::publisher_thread() {
   }
   flush();
   // Let reliable readers fetch the last blocks before the run is declared over.
-  samples_->get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(aborted_.load() ? 0 : 5, 0));
+  if (!aborted_.load())
+    samples_->get()->wait_for_acknowledgments(hurry_.load() ? eprosima::fastrtps::Duration_t(0, 200000000)
+                                                            : eprosima::fastrtps::Duration_t(5, 0));
   {
     std::lock_guard<std::mutex> lock(metrics_mutex_);
     sliding_snapshot_ = metrics_.sliding();
@@ -246,24 +269,41 @@ void RunEngine::publisher_thread() {
 }
 
 void RunEngine::theta_thread() {
-  const std::uint64_t horizon = 100 * delay_ + 1000000;
+  // valid_from = k_estimator + D with k_estimator <= k: one mapping slot of slack.
+  const std::uint64_t horizon = delay_ + map_every_ + 1;
   ThetaGate gate(plan_.cfg.estimator.spec, plan_.run_id, initial_estimate(plan_.spec), horizon);
   msg::ControllerParams m;
+  eprosima::fastdds::dds::SampleInfo info;
   std::uint64_t losses_logged = 0;
+  std::set<std::string> foreign_logged;
+  std::string bound_logged;
   const std::uint64_t timeout_ns = static_cast<std::uint64_t>(plan_.cfg.loop.estimator_timeout_ms) * 1000000u;
   last_theta_ns_.store(static_cast<std::uint64_t>(rt::PeriodicClock::now_ns()));
   while (!rt_done_.load()) {
-    if (theta_->take(m, std::chrono::microseconds(5000))) {
+    if (theta_->take(m, info, std::chrono::microseconds(5000))) {
       const ThetaProposal p = dds::from_msg(m);
+      const std::string writer = dds::writer_id(info);
       ThetaUpdate u;
-      const ThetaVerdict v = gate.admit(p, k_.load(std::memory_order_acquire), u);
+      const ThetaVerdict v = gate.admit(p, writer, k_.load(std::memory_order_acquire), u);
       if (v == ThetaVerdict::kOtherRun || v == ThetaVerdict::kStale) continue;  // not this run's: ignored
+      if (v == ThetaVerdict::kForeign) {
+        refusals_.fetch_add(1);
+        foreign_.fetch_add(1);
+        if (foreign_logged.insert(writer).second)
+          spdlog::warn("mrac-loop: run {}: theta_c from writer {} refused: the run is bound to the estimator {}",
+                       plan_.run_id, writer, gate.bound());
+        continue;
+      }
       if (v != ThetaVerdict::kAccepted) {
         refusals_.fetch_add(1);
         spdlog::warn("mrac-loop: run {}: theta_c {} refused: {}{}{}", plan_.run_id, p.seq, loop::to_string(v),
                      v == ThetaVerdict::kCheckFailed ? ": " : "",
                      v == ThetaVerdict::kCheckFailed ? control::to_string(gate.check_detail()) : "");
         continue;
+      }
+      if (writer != bound_logged) {
+        bound_logged = writer;
+        spdlog::info("mrac-loop: run {}: theta_c from the estimator {} (bound to the run)", plan_.run_id, writer);
       }
       last_theta_ns_.store(static_cast<std::uint64_t>(rt::PeriodicClock::now_ns()));
       if (!lockstep_ && !estimator_alive_.exchange(true)) spdlog::info("mrac-loop: theta_c again: estimator back");
@@ -277,8 +317,10 @@ void RunEngine::theta_thread() {
     }
     if (const std::uint64_t l = estimator_losses_.load(); l > losses_logged) {
       losses_logged = l;
-      spdlog::warn("mrac-loop: run {}: no theta_c for {} ms: estimator lost ({} so far), running on the last good one",
-                   plan_.run_id, plan_.cfg.loop.estimator_timeout_ms, l);
+      spdlog::warn("mrac-loop: run {}: no theta_c for {} ms: estimator {} lost ({} so far), running on the last good "
+                   "one; the next estimator to deliver one is bound",
+                   plan_.run_id, plan_.cfg.loop.estimator_timeout_ms, gate.bound(), l);
+      gate.unbind();
     }
   }
   if (threads_left_.fetch_sub(1) == 1) finished_.store(true);
@@ -328,6 +370,20 @@ RunOutcome RunEngine::finish() {
     o.end = RunOutcome::End::kFault;
     o.fault = msg::FAULT_DAQ_ERROR;
     o.reason = "DAQ read or write failed at sample " + std::to_string(k);
+  } else if (step == Step::kGuard) {
+    const GuardLimits& g = guard_.limits();
+    o.end = RunOutcome::End::kFault;
+    o.fault = msg::FAULT_GUARD;
+    char buf[256];
+    if (trip_ == GuardTrip::kTrackingError)
+      std::snprintf(buf, sizeof buf, "guard: tracking error |y - y_m| = %.3g um beyond %.3g um for more than %.3g ms",
+                    trip_value_, g.max_error_um, g.max_error_ms);
+    else if (trip_ == GuardTrip::kPosition)
+      std::snprintf(buf, sizeof buf, "guard: position |y| = %.3g um beyond %.3g um", trip_value_, g.max_position_um);
+    else
+      std::snprintf(buf, sizeof buf, "guard: DAC saturated for %.3g ms (bound %.3g ms)", trip_value_,
+                    g.max_saturation_ms);
+    o.reason = std::string(buf) + " at sample " + std::to_string(k) + " (loop.guard)";
   } else if (step == Step::kDiverged) {
     o.end = RunOutcome::End::kFault;
     o.fault = msg::FAULT_DIVERGED;
@@ -344,6 +400,7 @@ RunOutcome RunEngine::finish() {
   o.theta_applied = core_.theta_applied();
   o.theta_sequence = theta_seq_.load();
   o.theta_refusals = refusals_.load();
+  o.theta_foreign = foreign_.load();
   o.ring_drops = drops_.load();
   o.estimator_losses = estimator_losses_.load();
   o.blocks_published = blocks_.load();

@@ -4,12 +4,15 @@
 //    DAQ paces it (lockstep) or as fast as possible (freerun). It never allocates, locks,
 //    logs or calls DDS (except through the DDS DAQ in lockstep mode, paced by mrac-plant
 //    by design). It hands every sample to the SPSC ring; a full ring is counted as ring
-//    drops (reported, never silent), it never blocks.
+//    drops (reported, never silent), it never blocks — but in freerun (not real time), where
+//    it waits for room instead, so that a freerun run is paced by its slowest reader.
 //  - publisher thread: ring -> SampleBlocks (run id, block sequence) -> DDS, with
 //    back-pressure: a reader that lags makes the KEEP_ALL writer wait here, never on the
 //    RT thread; also the tracking metrics (final window, whole run, live sliding window).
-//  - theta_c thread: DDS -> ThetaGate (this run only, increasing sequence, check, jump
-//    policy, horizon) -> the core's lock-free queue; estimator loss outside lockstep.
+//  - theta_c thread: DDS -> ThetaGate (this run only, from the estimator bound to it,
+//    increasing sequence, check, jump policy, valid_from within k + D + N) -> the core's
+//    lock-free queue; estimator loss outside lockstep (a lost estimator is unbound, so a
+//    restarted one can take over).
 //
 // theta_c: lockstep: applied exactly at valid_from, waiting for it when it is due (the
 // estimator maps on the absolute schedule (k + 1) % N == 0, so the loop knows when one is
@@ -34,6 +37,7 @@
 #include "dds/dds.hpp"
 #include "idl/nanomracPubSubTypes.h"
 #include "loop/closed_loop.hpp"
+#include "loop/guard.hpp"
 #include "loop/theta_gate.hpp"
 #include "loop/tracking.hpp"
 #include "rt/rt_bootstrap.hpp"
@@ -56,6 +60,7 @@ struct RunOutcome {
   std::string reason;
   std::uint64_t samples = 0, overruns = 0, saturations = 0, theta_applied = 0, theta_sequence = 0;
   std::uint64_t theta_refusals = 0, ring_drops = 0, estimator_losses = 0, blocks_published = 0, blocks_dropped = 0;
+  std::uint64_t theta_foreign = 0;  // of the refusals: from a writer other than the bound estimator
   TrackingStats tracking;        // the final window (last second) of a completed run, else the whole run
   std::string window;
   double compute_p50_us = 0.0, compute_p99_us = 0.0, compute_max_us = 0.0;
@@ -95,6 +100,12 @@ class RunEngine {
   void start();
   /// Ends the run at the next sample boundary (graceful: every sample is still published).
   void request_stop() noexcept { stop_.store(true); }
+  /// Process shutdown: stop as request_stop(), but give lagging readers at most 200 ms
+  /// (a stop request ends the process within a second in every state).
+  void shutdown() noexcept {
+    hurry_.store(true);
+    stop_.store(true);
+  }
   /// DAC to safe_u at the next sample; the run ends in fault "aborted".
   void abort() noexcept {
     aborted_.store(true);
@@ -113,7 +124,7 @@ class RunEngine {
 
   /// One sample k on the RT thread: read ADC, (lockstep) wait for a due theta_c, tick the
   /// core, write DAC, push the sample. Never allocates, locks or logs (tested).
-  enum class Step { kOk, kDaqTimeout, kDaqError, kDiverged, kCancelled };
+  enum class Step { kOk, kDaqTimeout, kDaqError, kDiverged, kGuard, kCancelled };
   [[nodiscard]] Step tick(Daq& daq, std::uint64_t k) noexcept;
   /// Non-RT side for tests: the next sample the RT thread produced.
   bool pop_sample(LoopSample& s) noexcept { return ring_.pop(s); }
@@ -132,16 +143,19 @@ class RunEngine {
   SampleWriter* samples_;
   ThetaReader* theta_;
   ClosedLoop core_;
+  TrackingGuard guard_;
+  GuardTrip trip_ = GuardTrip::kNone;  // written by the RT thread before rt_done_
+  double trip_value_ = 0.0;
   Ring& ring_;
   std::uint64_t n_;               // samples to run (0: until stopped)
   std::uint64_t map_every_, delay_;
-  bool lockstep_;
+  bool lockstep_, freerun_;
 
   std::thread rt_, pub_, th_;
-  std::atomic<bool> stop_{false}, aborted_{false}, rt_done_{false}, finished_{false}, rt_ready_{false};
+  std::atomic<bool> stop_{false}, aborted_{false}, hurry_{false}, rt_done_{false}, finished_{false}, rt_ready_{false};
   std::atomic<int> threads_left_{0};
   std::atomic<std::uint64_t> k_{0}, theta_seq_{0}, refusals_{0}, drops_{0}, overruns_{0}, saturations_{0};
-  std::atomic<std::uint64_t> blocks_{0}, blocks_dropped_{0}, estimator_losses_{0}, last_theta_ns_{0};
+  std::atomic<std::uint64_t> blocks_{0}, blocks_dropped_{0}, estimator_losses_{0}, last_theta_ns_{0}, foreign_{0};
   std::atomic<bool> estimator_alive_{true};
   std::array<std::atomic<std::uint64_t>, 8> late_hist_{};
   std::array<std::atomic<std::uint64_t>, 64> compute_hist_{};  // log2 bins of ns

@@ -96,8 +96,7 @@ void PlantNode::start(const msg::DaqCommand& cmd) {
                                    (tp.mode == twin::TwinParams::Mode::kIdeal ? "ideal" : "full") + " twin");
 }
 
-std::optional<msg::CommandReply> PlantNode::execute(const msg::Command& c) {
-  if (c.kind() != msg::CMD_SET_PAYLOAD) return std::nullopt;
+msg::CommandReply PlantNode::execute(const msg::Command& c) {
   msg::CommandReply r;
   std::lock_guard<std::mutex> lock(mutex_);
   if (announced_ && announced_->active() && announced_->run_id() != run_id_) {
@@ -173,18 +172,13 @@ void PlantNode::spin_once(std::chrono::milliseconds max_wait) {
   take_state();
   msg::Command c;
   while (commands_.take(c)) {
-    std::optional<msg::CommandReply> r;
-    if (const msg::CommandReply* done = requests_.find(c)) r = *done;
-    else if ((r = execute(c))) {
-      r->request_id(c.request_id());
-      r->issuer(c.issuer());
-      r->responder("mrac-plant");
-      r->kind(c.kind());
-      r->state(state_);
-      r->run_id(run_id_);
-      r->config_id(config_id_);
-      requests_.remember(c, *r);
-    }
+    const auto r = requests_.answer(
+        c, c.kind() == msg::CMD_SET_PAYLOAD, "mrac-plant", [this](const msg::Command& x) { return execute(x); },
+        [this](msg::CommandReply& x) {
+          x.state(state_);
+          x.run_id(run_id_);
+          x.config_id(config_id_);
+        });
     if (r) replies_.write(*r);
   }
   // The DAC commands are served by on_data_available; state and commands are looked at

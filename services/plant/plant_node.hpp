@@ -37,7 +37,7 @@ class PlantNode : private eprosima::fastdds::dds::DataReaderListener {
   void serve(const msg::DaqCommand& cmd);
   void take_state();
   void start(const msg::DaqCommand& cmd);
-  std::optional<msg::CommandReply> execute(const msg::Command& c);
+  msg::CommandReply execute(const msg::Command& c);
   void set_state(msg::NodeState s, std::string reason);
   void publish_status();
 

@@ -93,6 +93,11 @@ TEST(Lifecycle, EveryTransitionAndEachRefusalWithItsReason) {
   r = s.simple(msg::CMD_CLEAR_FAULT);
   EXPECT_FALSE(r.accepted());
   EXPECT_NE(text(r).find("not in fault"), std::string::npos) << text(r);
+  // Freeze and resume are the estimator's commands, refused without a run.
+  r = s.simple(msg::CMD_FREEZE_ADAPTATION);
+  EXPECT_EQ(r.responder().to_string(), "mrac-estimator");
+  EXPECT_FALSE(r.accepted());
+  EXPECT_NE(text(r).find("no run in progress"), std::string::npos) << text(r);
 
   auto cfg = lockstep_config(false);
   auto bad = cfg;
@@ -130,6 +135,11 @@ TEST(Lifecycle, EveryTransitionAndEachRefusalWithItsReason) {
       [&](const msg::LoopStatus& st) { return st.run_id() == run1 && st.k() > 80000 && st.rmse_um() > 0.0; }, 60s);
   ASSERT_TRUE(live.has_value()) << s.log("mrac-loop");
   EXPECT_LT(live->rmse_um(), 0.3);
+  r = s.simple(msg::CMD_FREEZE_ADAPTATION);
+  EXPECT_TRUE(r.accepted()) << text(r);
+  EXPECT_EQ(r.run_id(), run1);
+  r = s.simple(msg::CMD_RESUME_ADAPTATION);
+  EXPECT_TRUE(r.accepted()) << text(r);
   r = s.simple(msg::CMD_STOP_RUN);
   ASSERT_TRUE(r.accepted()) << text(r);
   EXPECT_EQ(r.state(), msg::STATE_INACTIVE);
@@ -156,10 +166,6 @@ TEST(Lifecycle, EveryTransitionAndEachRefusalWithItsReason) {
   EXPECT_TRUE(r.accepted());
   EXPECT_EQ(r.state(), msg::STATE_INACTIVE);
   EXPECT_TRUE(s.wait_status([](const msg::LoopStatus& st) { return st.state() == msg::STATE_INACTIVE; }, 5s));
-  // The estimator follows: freeze and resume are its commands, refused without a run.
-  r = s.simple(msg::CMD_FREEZE_ADAPTATION);
-  EXPECT_EQ(r.responder().to_string(), "mrac-estimator");
-  EXPECT_FALSE(r.accepted());
   stop_all(d);
 }
 
@@ -337,7 +343,7 @@ TEST(Services, EstimatorKilledTheLoopRunsOnAndResumesWithARestartedOne) {
   // then publishes: theta_c from after its warm-up must be in force at the end.
   EXPECT_GT(sum->theta_sequence(), (restart_k + 40000) / 40) << s.log("mrac-estimator");
   EXPECT_LT(sum->rmse_rel(), 0.2);
-  EXPECT_NE(s.log("mrac-loop").find("estimator lost"), std::string::npos);
+  EXPECT_NE(s.log("mrac-loop").find("no theta_c for 300 ms: estimator"), std::string::npos);
   stop_all(d);
 }
 

@@ -82,22 +82,29 @@ TEST(ThetaGate, VerdictsForEachKindOfThetaC) {
   nl::ThetaUpdate u;
   nl::ThetaProposal other = p;
   other.run_id = 41;
-  EXPECT_EQ(gate.admit(other, 0, u), nl::ThetaVerdict::kOtherRun);
+  EXPECT_EQ(gate.admit(other, "A", 0, u), nl::ThetaVerdict::kOtherRun);
   nl::ThetaProposal far = p;
   far.valid_from = 5000;
-  EXPECT_EQ(gate.admit(far, 0, u), nl::ThetaVerdict::kBeyondHorizon);
+  EXPECT_EQ(gate.admit(far, "A", 0, u), nl::ThetaVerdict::kBeyondHorizon);
   nl::ThetaProposal bad = p;
   bad.theta.theta1[0] = NAN;
-  EXPECT_EQ(gate.admit(bad, 0, u), nl::ThetaVerdict::kCheckFailed);
+  EXPECT_EQ(gate.admit(bad, "A", 0, u), nl::ThetaVerdict::kCheckFailed);
   EXPECT_EQ(gate.check_detail(), nc::ThetaCheck::kNonFinite);
   nl::ThetaProposal jump = p;
   jump.estimate = {2.33e6 * 3, 131, 21.9e6};
   ASSERT_EQ(m.map(jump.estimate, jump.theta), nc::MapStatus::kOk);
-  EXPECT_EQ(gate.admit(jump, 0, u), nl::ThetaVerdict::kJump);
-  EXPECT_EQ(gate.admit(p, 0, u), nl::ThetaVerdict::kAccepted);
+  EXPECT_EQ(gate.admit(jump, "A", 0, u), nl::ThetaVerdict::kJump);
+  EXPECT_EQ(gate.admit(p, "A", 0, u), nl::ThetaVerdict::kAccepted);
+  EXPECT_EQ(gate.bound(), "A");
   EXPECT_EQ(u.seq, 1u);
   EXPECT_EQ(u.valid_from, 500u);
-  EXPECT_EQ(gate.admit(p, 0, u), nl::ThetaVerdict::kStale);  // the same sequence again
+  EXPECT_EQ(gate.admit(p, "A", 0, u), nl::ThetaVerdict::kStale);  // the same sequence again
+  nl::ThetaProposal next = p;
+  next.seq = 2;
+  EXPECT_EQ(gate.admit(next, "B", 0, u), nl::ThetaVerdict::kForeign);  // a second estimator
+  gate.unbind();                                                       // A was declared lost
+  EXPECT_EQ(gate.admit(next, "B", 0, u), nl::ThetaVerdict::kAccepted);
+  EXPECT_EQ(gate.bound(), "B");
 }
 
 TEST(TrackingMetrics, ClosedFormsAndTheSlidingWindowForgets) {
