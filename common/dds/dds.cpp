@@ -70,6 +70,18 @@ std::string writer_id(const fdds::SampleInfo& info) {
   return s;
 }
 
+std::string participant_of(const std::string& writer_id) { return writer_id.substr(0, 24); }
+
+std::string Participant::id() const {
+  static const char* hex = "0123456789abcdef";
+  std::string s;
+  for (auto b : p_->guid().guidPrefix.value) {
+    s += hex[static_cast<unsigned>(b) >> 4];
+    s += hex[static_cast<unsigned>(b) & 15];
+  }
+  return s;
+}
+
 fdds::Topic* Participant::topic(const std::string& name, fdds::TypeSupport type) {
   if (auto it = topics_.find(name); it != topics_.end()) return it->second;
   if (type.register_type(p_) != ReturnCode_t::RETCODE_OK)

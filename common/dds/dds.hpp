@@ -51,6 +51,8 @@ class Participant {
 
   [[nodiscard]] fdds::DomainParticipant* get() const { return p_; }
   [[nodiscard]] int domain() const { return domain_; }
+  /// This participant's id, as participant_of() gives it for its writers.
+  [[nodiscard]] std::string id() const;
   /// Registers the type (once) and returns the topic of that name (created once).
   fdds::Topic* topic(const std::string& name, fdds::TypeSupport type);
   fdds::Publisher* publisher();
@@ -67,6 +69,8 @@ class Participant {
 /// Who wrote a sample: its writer's GUID as text (for logs and for binding a reader to
 /// one writer).
 std::string writer_id(const fdds::SampleInfo& info);
+/// The participant part of a writer id (its first 24 hex digits); of a participant.
+std::string participant_of(const std::string& writer_id);
 
 /// PubSub is the fastddsgen PubSubType of T.
 template <typename T, typename PubSub>

@@ -1,5 +1,6 @@
 #include "estimation/estimator.hpp"
 
+#include <cmath>
 #include <stdexcept>
 #include <string>
 
@@ -12,6 +13,12 @@ void validate(const EstimatorConfig& c) {
   if (c.map_every < 1)
     throw std::invalid_argument("map_every = " + std::to_string(c.map_every) + " is out of range: it must be >= 1");
   if (!(c.check_tolerance > 0.0)) throw std::invalid_argument("check tolerance must be > 0");
+}
+
+bool out_of_bounds(const control::PlantParameters& p) noexcept {
+  const control::PlantParameters nominal = control::table1::kWithoutPayload;
+  return !std::isfinite(p.b0) || !std::isfinite(p.a1) || !std::isfinite(p.a0) || std::abs(p.b0) > 1e3 * nominal.b0 ||
+         std::abs(p.a0) > 1e3 * nominal.a0 || std::abs(p.a1) > 1e6;
 }
 
 Estimator::Estimator(const EstimatorConfig& c, const control::PlantParameters& theta0)

@@ -25,6 +25,11 @@ struct EstimatorConfig {
 /// Throws std::invalid_argument naming the bad value.
 void validate(const EstimatorConfig& c);
 
+/// An estimate that no stage can have: non-finite, or b0 or a0 beyond 1000 x Table I, or
+/// |a1| beyond 1e6 1/s (the adaptation has diverged). The offline runs and the estimator
+/// service stop on it. Pure.
+[[nodiscard]] bool out_of_bounds(const control::PlantParameters& p) noexcept;
+
 class Estimator {
  public:
   struct StepResult {

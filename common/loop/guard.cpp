@@ -40,8 +40,10 @@ GuardTrip TrackingGuard::check(double y, double ym, bool saturated) noexcept {
     return GuardTrip::kPosition;
   }
   const double e = std::abs(y - ym);
-  over_ = (g_.max_error_um > 0.0 && e > g_.max_error_um) ? over_ + 1 : 0;
-  if (over_ > error_samples_ && g_.max_error_um > 0.0) {
+  // over_ counts in quarter samples: +4 above the bound, -1 below.
+  if (g_.max_error_um > 0.0 && e > g_.max_error_um) over_ += 4;
+  else if (over_ > 0) --over_;
+  if (g_.max_error_um > 0.0 && over_ > 4 * error_samples_) {
     value_ = e;
     return GuardTrip::kTrackingError;
   }

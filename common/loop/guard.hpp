@@ -4,7 +4,10 @@
 // a default that the paper's experiments never reach (their largest |y - y_m| is 0.47 um
 // at 6 um amplitude, with the payload change included) and that a destabilised loop
 // reaches within milliseconds:
-//  - tracking error: |y - y_m| > max_error_um for longer than max_error_ms;
+//  - tracking error: |y - y_m| > max_error_um for more than max_error_ms in total, the
+//    total decaying at a quarter of real time while the error is below the bound (so an
+//    oscillation that crosses the bound trips it too, a loop that is below it at least
+//    80 % of the time does not);
 //  - position: |y| > max_position_um (at once);
 //  - saturation: the DAC saturated for longer than max_saturation_ms without a break.
 // A bound of 0 switches that check off. Units: um, ms. RT-safe: check() is O(1), no

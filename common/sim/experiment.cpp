@@ -91,7 +91,6 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
 
   const control::DesignSpec& spec = cfg.estimator.spec;
   const double h = 1.0 / spec.fs;
-  const control::PlantParameters nominal = control::table1::kWithoutPayload;
   const control::PlantParameters theta0 = loop::initial_estimate(e);
   estimation::Estimator est(estimator_config(cfg), theta0);
   est.set_adapting(e.adapt);
@@ -158,8 +157,7 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
 
     const control::PlantParameters th = est.estimate();
     const double yp = plant.true_position();
-    if (!std::isfinite(th.b0) || !std::isfinite(th.a1) || !std::isfinite(th.a0) ||
-        std::abs(th.b0) > 1e3 * nominal.b0 || std::abs(th.a0) > 1e3 * nominal.a0 || std::abs(th.a1) > 1e6) {
+    if (estimation::out_of_bounds(th)) {
       res.diverged = true;
       res.diverged_what = "estimator: theta_hat = [" + std::to_string(th.b0) + ", " + std::to_string(th.a1) + ", " +
                           std::to_string(th.a0) + "]";

@@ -60,7 +60,7 @@ void EstimatorNode::begin_run(const msg::RunInfo& info) {
   run_id_ = info.run_id();
   config_id_ = info.config().config_id();
   expected_ = UINT64_MAX;
-  gaps_ = processed_ = published_ = quiet_until_ = 0;
+  gaps_ = processed_ = published_ = quiet_until_ = restarts_ = 0;
   u_prev_ = 0.0;
   first_ = true;
   set_state(msg::STATE_ACTIVE, "run " + std::to_string(run_id_) + ": " + estimation::to_string(ecfg_.law.kind) +
@@ -138,11 +138,21 @@ void EstimatorNode::process(const msg::SampleBlock& b) {
     u_prev_ = b.u()[i];
     if ((k + 1) % n_ != 0 || k < quiet_until_) continue;
     const control::PlantParameters p = est_->estimate();
-    if (!std::isfinite(p.b0) || !std::isfinite(p.a1) || !std::isfinite(p.a0)) {
-      set_state(msg::STATE_FAULT, "run " + std::to_string(run_id_) + ": estimate non-finite at sample " +
-                                      std::to_string(k) + "; publishing stopped until the next run");
-      est_.reset();
-      return;
+    if (estimation::out_of_bounds(p)) {
+      // The adaptation diverged: publish nothing of it. Start again from the run's
+      // initial estimate, quiet for the warm-up; the loop runs on its last good theta_c
+      // meanwhile (and declares this estimator lost if it stays silent too long).
+      ++restarts_;
+      spdlog::error("mrac-estimator: run {}: estimate [{:.4g}, {:.4g}, {:.4g}] out of bounds at sample {}: "
+                    "re-initialised from the run's initial estimate (restart {}), quiet until sample {}",
+                    run_id_, p.b0, p.a1, p.a0, k, restarts_, k + warmup);
+      est_ = std::make_unique<estimation::Estimator>(ecfg_, p0_);
+      est_->set_adapting(adapting_);
+      quiet_until_ = k + warmup;
+      reason_ = "run " + std::to_string(run_id_) + ": estimate diverged at sample " + std::to_string(k) +
+                ", re-initialised " + std::to_string(restarts_) + " time(s)";
+      publish_status();
+      continue;
     }
     // A slot of the absolute schedule: publish the theta_c in force after this sample.
     const std::uint64_t seq = (k + 1) / n_;

@@ -3,9 +3,11 @@
 // and runs (nanomrac/run), both transient-local, and re-initialises for every run:
 // unconfigured (no configuration seen) -> inactive -> active (a run of the loop: samples
 // of that run -> pre-filters -> adaptive law -> theta_c every N samples) -> inactive when
-// the run ends; fault when the estimate goes non-finite (it stops publishing; the next
-// run starts afresh). Commands: freeze / resume adaptation, reset the estimator (to the
-// run's initial estimate), answered on CommandReply, exactly once.
+// the run ends. An estimate out of bounds (estimation::out_of_bounds: the adaptation
+// diverged) is never published: the estimator re-initialises from the run's initial
+// estimate and stays quiet for the warm-up (counted, logged, in its status). Commands:
+// freeze / resume adaptation, reset the estimator (to the run's initial estimate),
+// answered on CommandReply, exactly once.
 //
 // theta_c of the run carries its run id and valid_from = k + D, on the absolute mapping
 // schedule (k + 1) % N == 0 with sequence number (k + 1) / N, so a restarted estimator
@@ -62,7 +64,7 @@ class EstimatorNode {
   std::optional<msg::RunInfo> run_;
   std::unique_ptr<estimation::Estimator> est_;
   std::uint64_t n_ = 40, d_ = 400, expected_ = UINT64_MAX, gaps_ = 0, processed_ = 0, published_ = 0;
-  std::uint64_t quiet_until_ = 0, dropped_blocks_ = 0;
+  std::uint64_t quiet_until_ = 0, dropped_blocks_ = 0, restarts_ = 0;
   static constexpr std::size_t kEarlyBlocks = 2000;  // 10 s of samples
   std::deque<msg::SampleBlock> early_;               // of a run not announced yet
   double u_prev_ = 0.0;

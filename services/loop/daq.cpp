@@ -36,8 +36,17 @@ DdsDaq::DdsDaq(dds::Participant& p, std::chrono::milliseconds timeout)
 DdsDaq::~DdsDaq() { smp_.get()->set_listener(nullptr); }
 
 void DdsDaq::on_data_available(eprosima::fastdds::dds::DataReader*) {
-  while (smp_.take(in_)) {
+  eprosima::fastdds::dds::SampleInfo info;
+  while (smp_.take(in_, info)) {
     if (in_.run_id() != run_id_.load(std::memory_order_acquire)) continue;
+    // The plant that answered the run's start owns the run: samples from any other
+    // writer (a second plant, a forger) are ignored and counted.
+    const std::string writer = dds::writer_id(info);
+    if (plant_.empty() && in_.k() == 0) plant_ = writer;
+    if (writer != plant_) {
+      foreign_.fetch_add(1, std::memory_order_relaxed);
+      continue;
+    }
     ready_y_.store(in_.y(), std::memory_order_relaxed);
     ready_k_.store(in_.k(), std::memory_order_release);
   }
@@ -46,6 +55,7 @@ void DdsDaq::on_data_available(eprosima::fastdds::dds::DataReader*) {
 DaqResult DdsDaq::start(std::uint64_t run_id, const twin::TwinParams&, const std::atomic<bool>& cancel) {
   cancel_ = &cancel;
   ready_k_.store(UINT64_MAX);
+  plant_.clear();
   run_id_.store(run_id);
   // A writer can match before its reader: wait until the plant reads our commands and
   // its samples reach us (bounded, interruptible).

@@ -5,7 +5,9 @@
 //  - DdsDaq: mrac-plant over DDS in lockstep (paced by the plant; DDS calls happen here,
 //    which is why lockstep is not the hard-real-time mode). Best-effort topics with
 //    retransmission: a command unanswered for kResendUs is sent again, and the plant
-//    answers a repeated command (same run, same k) again without stepping the twin.
+//    answers a repeated command (same run, same k) again without stepping the twin. The
+//    run is bound to the plant whose answer to its start came first: ADC samples from
+//    any other writer are ignored (counted).
 // The DAQ object lives as long as the configuration; start() begins a run (the twin is
 // reset for it). read/write never throw: a failure is a DaqResult.
 
@@ -13,6 +15,7 @@
 #include <chrono>
 #include <memory>
 #include <optional>
+#include <string>
 
 #include <fastdds/dds/subscriber/DataReaderListener.hpp>
 
@@ -67,6 +70,7 @@ class DdsDaq final : public Daq, private eprosima::fastdds::dds::DataReaderListe
   DaqResult write(double u) noexcept override;
   void safe(double u) noexcept override;
   [[nodiscard]] std::uint64_t resends() const noexcept { return resends_; }
+  [[nodiscard]] std::uint64_t foreign_samples() const noexcept { return foreign_.load(); }
 
  private:
   DaqResult await(std::uint64_t k) noexcept;
@@ -86,6 +90,8 @@ class DdsDaq final : public Daq, private eprosima::fastdds::dds::DataReaderListe
   msg::DaqSample in_;                         // the receive thread's
   std::atomic<std::uint64_t> ready_k_{UINT64_MAX};  // k of the sample in ready_y_ (UINT64_MAX: none)
   std::atomic<double> ready_y_{0.0};
+  std::string plant_;                          // the run's plant (writer id); the receive thread's
+  std::atomic<std::uint64_t> foreign_{0};      // samples of the run from other writers
 };
 
 }  // namespace nanomrac::loop

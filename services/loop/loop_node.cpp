@@ -1,5 +1,7 @@
 #include "loop_node.hpp"
 
+#include <thread>
+
 #include <spdlog/spdlog.h>
 
 #include "dds/convert.hpp"
@@ -22,6 +24,7 @@ LoopNode::LoopNode(const config::ServiceConfig& boot, dds::Participant& part)
       commands_(part, dds::topics::kCommand),
       replies_(part, dds::topics::kCommandReply),
       status_(part, dds::topics::kLoopStatus),
+      others_(part, dds::topics::kLoopStatus),
       config_out_(part, dds::topics::kConfig),
       run_out_(part, dds::topics::kRun),
       summary_out_(part, dds::topics::kRunSummary),
@@ -43,6 +46,34 @@ void LoopNode::set_state(msg::NodeState s, std::string reason, msg::FaultCode fa
   fault_ = fault;
   spdlog::info("mrac-loop: {} ({})", dds::to_string(s), reason_);
   publish_status();
+}
+
+void LoopNode::watch_others() {
+  msg::LoopStatus st;
+  eprosima::fastdds::dds::SampleInfo info;
+  const std::string me = part_.id();
+  while (others_.take(st, info)) {
+    const std::string who = dds::participant_of(dds::writer_id(info));
+    if (who == me) continue;
+    if (!other_ || other_->participant != who)
+      spdlog::warn("mrac-loop: another mrac-loop on domain {} (participant {}, {}, run {}): one loop drives a stage",
+                   part_.domain(), who, dds::to_string(st.state()), st.run_id());
+    other_ = OtherLoop{who, st, std::chrono::steady_clock::now()};
+  }
+  // A loop that shut down, or has not been heard of for 3 s, is gone.
+  if (other_ && (other_->status.state() == msg::STATE_FINALIZED ||
+                 std::chrono::steady_clock::now() - other_->seen > std::chrono::seconds(3)))
+    other_.reset();
+}
+
+void LoopNode::look_for_others() {
+  // Just up, a loop may not have discovered the others yet: it listens for a while first.
+  const auto listen_until = up_since_ + std::chrono::milliseconds(1500);
+  watch_others();
+  while (!other_ && std::chrono::steady_clock::now() < listen_until) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    watch_others();
+  }
 }
 
 void LoopNode::publish_status() {
@@ -202,6 +233,10 @@ msg::CommandReply LoopNode::execute(const msg::Command& c) {
       if (state_ == msg::STATE_UNCONFIGURED) refuse("start refused: not configured (send configure first)");
       else if (state_ == msg::STATE_ACTIVE) refuse("start refused: run " + std::to_string(run_id_) + " in progress");
       else if (state_ == msg::STATE_FAULT) refuse("start refused: in fault (" + reason_ + "); clear the fault first");
+      else if (look_for_others(), other_)
+        refuse("start refused: another mrac-loop (participant " + other_->participant + ", " +
+               dds::to_string(other_->status.state()) + ", run " + std::to_string(other_->status.run_id()) +
+               ") is on this domain; one loop drives a stage");
       else {
         try {
           const RunSpec spec = dds::from_msg(c.spec());
@@ -289,7 +324,10 @@ void LoopNode::spin_once(std::chrono::milliseconds max_wait) {
       rt_logged_ = true;
     }
   if (run_ && run_->finished()) end_run();
-  if (std::chrono::steady_clock::now() >= next_status_) publish_status();
+  if (std::chrono::steady_clock::now() >= next_status_) {
+    watch_others();
+    publish_status();
+  }
 }
 
 void LoopNode::shutdown() {

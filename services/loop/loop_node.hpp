@@ -66,6 +66,18 @@ class LoopNode {
   dds::Reader<msg::Command, msg::CommandPubSubType> commands_;
   dds::Writer<msg::CommandReply, msg::CommandReplyPubSubType> replies_;
   dds::Writer<msg::LoopStatus, msg::LoopStatusPubSubType> status_;
+  // Other loops on this domain (their status): one loop drives a stage, so a start is
+  // refused while another one is seen.
+  dds::Reader<msg::LoopStatus, msg::LoopStatusPubSubType> others_;
+  struct OtherLoop {
+    std::string participant;
+    msg::LoopStatus status;
+    std::chrono::steady_clock::time_point seen;
+  };
+  std::optional<OtherLoop> other_;
+  void watch_others();
+  void look_for_others();  // at a start: watch_others(), listening 1.5 s after boot
+  std::chrono::steady_clock::time_point up_since_ = std::chrono::steady_clock::now();
   dds::Writer<msg::Configuration, msg::ConfigurationPubSubType> config_out_;
   dds::Writer<msg::RunInfo, msg::RunInfoPubSubType> run_out_;
   dds::Writer<msg::RunSummary, msg::RunSummaryPubSubType> summary_out_;

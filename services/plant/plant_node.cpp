@@ -56,11 +56,12 @@ void PlantNode::take_state() {
     if (pending_start_ && pending_start_->run_id() == r.run_id()) {
       const msg::DaqCommand c = *pending_start_;
       pending_start_.reset();
-      start(c);
+      start(c);  // owner_ was set when the start came
     }
     if (!r.active() && r.run_id() == run_id_ && state_ == msg::STATE_ACTIVE) {
-      spdlog::info("mrac-plant: run {} ended after {} samples ({} repeated commands answered again)", run_id_, served_,
-                   repeats_);
+      spdlog::info("mrac-plant: run {} ended after {} samples ({} repeated commands answered again, {} foreign "
+                   "commands ignored)",
+                   run_id_, served_, repeats_, foreign_);
       twin_.reset();
       set_state(msg::STATE_INACTIVE, "run " + std::to_string(run_id_) + " ended");
     }
@@ -79,7 +80,8 @@ void PlantNode::start(const msg::DaqCommand& cmd) {
   twin_ = std::make_unique<twin::DigitalTwin>(tp);
   run_id_ = cmd.run_id();
   config_id_ = announced_->config().config_id();
-  served_ = repeats_ = 0;
+  served_ = repeats_ = foreign_ = 0;
+  foreign_logged_.clear();
   payload_at_ = UINT64_MAX;
   if (pending_payload_ && pending_payload_->run_id == run_id_) {
     payload_at_ = pending_payload_->at_k;
@@ -120,16 +122,26 @@ msg::CommandReply PlantNode::execute(const msg::Command& c) {
 
 void PlantNode::on_data_available(eprosima::fastdds::dds::DataReader*) {
   msg::DaqCommand cmd;
+  eprosima::fastdds::dds::SampleInfo info;
   std::lock_guard<std::mutex> lock(mutex_);
-  while (daq_in_.take(cmd)) serve(cmd);
+  while (daq_in_.take(cmd, info)) serve(cmd, dds::writer_id(info));
 }
 
-void PlantNode::serve(const msg::DaqCommand& cmd) {
+void PlantNode::serve(const msg::DaqCommand& cmd, const std::string& writer) {
+  // One loop owns the plant while its run is active: commands of any other writer are
+  // ignored (counted, logged once per writer).
+  if (twin_ && state_ == msg::STATE_ACTIVE && writer != owner_) {
+    ++foreign_;
+    if (foreign_logged_.insert(writer).second)
+      spdlog::warn("mrac-plant: DAQ command from {} ignored: the plant serves run {} of {}", writer, run_id_, owner_);
+    return;
+  }
   if (cmd.start()) {
     if (twin_ && cmd.run_id() == run_id_) {
       if (twin_->sample() == 0) daq_out_.write(last_out_);  // a repeated start: answer again
       return;
     }
+    owner_ = writer;
     start(cmd);
     return;
   }

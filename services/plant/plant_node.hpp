@@ -7,13 +7,17 @@
 // DaqCommand (k, u) of that run is answered with the ADC sample at k + 1; a repeated one,
 // whose answer the best-effort transport lost, is answered again) -> inactive
 // when the run ends. Commands: set payload on/off at a sample index (0: at once),
-// answered on CommandReply, exactly once. The true state is published on
+// answered on CommandReply, exactly once. While a run is active the plant belongs to the
+// loop whose start began it: DAQ commands of any other writer are ignored (counted,
+// logged). The true state is published on
 // nanomrac/plant/truth (every 400 samples) for validation.
 
 #include <atomic>
 #include <chrono>
 #include <memory>
 #include <mutex>
+#include <set>
+#include <string>
 #include <optional>
 
 #include "dds/dds.hpp"
@@ -34,7 +38,7 @@ class PlantNode : private eprosima::fastdds::dds::DataReaderListener {
   // DAC commands are served on the DDS receive thread as they arrive (one thread wake-up
   // less per lockstep sample than a reading thread); state and commands on the caller's.
   void on_data_available(eprosima::fastdds::dds::DataReader* reader) override;
-  void serve(const msg::DaqCommand& cmd);
+  void serve(const msg::DaqCommand& cmd, const std::string& writer);
   void take_state();
   void start(const msg::DaqCommand& cmd);
   msg::CommandReply execute(const msg::Command& c);
@@ -55,7 +59,9 @@ class PlantNode : private eprosima::fastdds::dds::DataReaderListener {
 
   msg::NodeState state_ = msg::STATE_UNCONFIGURED;
   std::string reason_ = "waiting for the loop's configuration";
-  std::uint64_t config_id_ = 0, run_id_ = 0, served_ = 0, repeats_ = 0;
+  std::uint64_t config_id_ = 0, run_id_ = 0, served_ = 0, repeats_ = 0, foreign_ = 0;
+  std::string owner_;                    // the writer of the run's start: the loop that owns the plant
+  std::set<std::string> foreign_logged_;
   msg::DaqSample last_out_;
   std::optional<msg::RunInfo> announced_;  // the last run announced by the loop
   std::unique_ptr<twin::DigitalTwin> twin_;

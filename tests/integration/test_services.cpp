@@ -515,3 +515,206 @@ TEST(Services, OneShotLoopRunPrintsItsSummary) {
   est->signal(SIGTERM);
   EXPECT_EQ(est->wait(10s), 0);
 }
+
+// ---- hardening: faults, trust, commands (issue: fault semantics and theta_c trust) ----
+
+TEST(Hardening, ADestabilisedLoopFaultsOnTheGuardWithinMilliseconds) {
+  nt::Stage s(13);
+  auto d = start_all(s, /*plant=*/false);
+  ASSERT_TRUE(s.configure(lockstep_config(false)).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 2;
+  spec.adapt = false;
+  spec.initial_estimate_scale = 0.2;  // a controller for a stage 5x less sensitive: unstable here
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted()) << text(r);
+  const auto sum = s.summary(r.run_id(), 30s);
+  ASSERT_TRUE(sum.has_value());
+  EXPECT_EQ(sum->end().to_string(), "fault");
+  EXPECT_NE(sum->reason().to_string().find("guard:"), std::string::npos) << sum->reason().to_string();
+  EXPECT_LT(sum->samples(), 4000u) << "tripped only after " << sum->samples() << " samples";
+  const auto st = s.wait_status([](const msg::LoopStatus& x) { return x.state() == msg::STATE_FAULT; }, 5s);
+  ASSERT_TRUE(st.has_value());
+  EXPECT_EQ(st->fault(), msg::FAULT_GUARD);
+  std::printf("guard: %s after %llu samples\n", sum->reason().to_string().c_str(),
+              static_cast<unsigned long long>(sum->samples()));
+  stop_all(d);
+}
+
+// Two estimators at once: the loop binds the run to one and refuses the other's theta_c
+// (saying which); the run stays the offline run. A foreign stream of small, self-consistent
+// steps with the run's id is refused too.
+TEST(Hardening, ThetaCOnlyFromTheEstimatorBoundToTheRun) {
+  nt::Stage s(14);
+  nd::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType> stranger(s.participant(), nd::topics::kThetaC);
+  auto d = start_all(s, /*plant=*/false);
+  auto second = s.start("mrac-estimator");
+  ASSERT_TRUE(s.client().wait_for_services(3, 20s));
+  auto cfg = lockstep_config(false);
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 1;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted()) << text(r);
+  // The stranger walks the controller in 1 % steps, each a valid theta_c for its estimate.
+  nanomrac::control::SylvesterMapper mapper(cfg.estimator.spec);
+  for (int i = 1; i <= 50; ++i) {
+    nanomrac::control::PlantParameters p = nanomrac::control::table1::kWithoutPayload;
+    p.b0 *= 1.0 - 0.01 * i;
+    nanomrac::control::ThetaC t;
+    ASSERT_EQ(mapper.map(p, t), nanomrac::control::MapStatus::kOk);
+    ASSERT_TRUE(stranger.write(nd::to_msg(r.run_id(), 1000000 + i, 1000 + 40 * i, t, p, 0)));
+  }
+  expect_equals_offline(s, r.run_id(), cfg, spec);
+  const auto sum = s.summary(r.run_id(), 5s);
+  ASSERT_TRUE(sum.has_value());
+  EXPECT_GE(sum->theta_refusals(), 50u) << "the second estimator's and the stranger's theta_c";
+  EXPECT_NE(s.log("mrac-loop").find("the run is bound to the estimator"), std::string::npos) << s.log("mrac-loop");
+  second->signal(SIGTERM);
+  EXPECT_EQ(second->wait(10s), 0);
+  stop_all(d);
+}
+
+// The plant takes DAQ commands only from its loop, the loop ADC samples only from its
+// plant: forged ones with the run's id and plausible sample indices change nothing.
+TEST(Hardening, ForgedDaqSamplesAndCommandsChangeNothing) {
+  nt::Stage s(15);
+  nd::Writer<msg::DaqSample, msg::DaqSamplePubSubType> fake_plant(s.participant(), nd::topics::kDaqSample);
+  nd::Writer<msg::DaqCommand, msg::DaqCommandPubSubType> fake_loop(s.participant(), nd::topics::kDaqCommand);
+  auto d = start_all(s);
+  auto cfg = lockstep_config();
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 1;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted()) << text(r);
+  ASSERT_TRUE(s.wait_status([](const msg::LoopStatus& st) { return st.k() > 2000; }, 30s));
+  std::thread forger([&] {
+    for (int i = 0; i < 400; ++i) {
+      const std::uint64_t k = s.status() ? s.status()->k() : 0;
+      for (std::uint64_t j = k; j < k + 20; ++j) {
+        msg::DaqSample y;
+        y.run_id(r.run_id());
+        y.k(j);
+        y.y(5.0);
+        fake_plant.write(y);
+        msg::DaqCommand u;
+        u.run_id(r.run_id());
+        u.k(j);
+        u.u(9.0);
+        fake_loop.write(u);
+      }
+      std::this_thread::sleep_for(2ms);
+    }
+  });
+  expect_equals_offline(s, r.run_id(), cfg, spec);
+  forger.join();
+  EXPECT_NE(s.log("mrac-plant").find("ignored: the plant serves run"), std::string::npos) << s.log("mrac-plant");
+  stop_all(d);
+}
+
+TEST(Hardening, ASecondLoopRefusesToStartAndSaysWhy) {
+  nt::Stage s(16);
+  auto d = start_all(s, /*plant=*/false);
+  auto cfg = lockstep_config(false);
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 0;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted());
+  // A second loop on the same domain, configured from its file, asked to run it.
+  const std::string file = s.file("second.yaml", "experiment: {name: stationary-1, duration: 1}\nloop: {daq: twin}\n");
+  auto second = s.start("mrac-loop", {"--run"}, file);
+  const auto rc = second->wait(30s);
+  ASSERT_TRUE(rc.has_value());
+  EXPECT_EQ(*rc, 2) << s.log("mrac-loop");
+  // The log file of the second is mrac-loop.log (the first logs to its own, replaced):
+  EXPECT_NE(s.log("mrac-loop").find("another mrac-loop"), std::string::npos) << s.log("mrac-loop");
+  const auto st = s.status();
+  ASSERT_TRUE(st.has_value());
+  EXPECT_EQ(st->run_id(), r.run_id());
+  ASSERT_TRUE(s.simple(msg::CMD_STOP_RUN).accepted());
+  stop_all(d);
+}
+
+TEST(Hardening, SigtermWhileWaitingForAPlantEndsWithinASecond) {
+  nt::Stage s(17);
+  auto est = s.start("mrac-estimator");
+  auto loop = s.start("mrac-loop");
+  ASSERT_TRUE(s.client().wait_for_services(2, 20s));
+  ASSERT_TRUE(s.configure(lockstep_config(/*plant=*/true)).accepted());  // no mrac-plant runs
+  nl::RunSpec spec = nl::preset("stationary-1");
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted());
+  std::this_thread::sleep_for(300ms);  // the loop waits for a plant now
+  const auto t0 = std::chrono::steady_clock::now();
+  loop->signal(SIGTERM);
+  const auto rc = loop->wait(5s);
+  const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  ASSERT_TRUE(rc.has_value());
+  EXPECT_EQ(*rc, 0);
+  EXPECT_LT(took, 1.0) << s.log("mrac-loop");
+  est->signal(SIGTERM);
+  const auto t1 = std::chrono::steady_clock::now();
+  EXPECT_EQ(est->wait(5s), 0);
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count(), 1.0);
+}
+
+TEST(Hardening, PayloadOffBeforeARunIsRefusedAndAtZeroMeansNow) {
+  nt::Stage s(18);
+  nd::Reader<msg::PlantTruth, msg::PlantTruthPubSubType> truth(s.participant(), nd::topics::kPlantTruth);
+  auto d = start_all(s);
+  msg::Command off = s.client().make(msg::CMD_SET_PAYLOAD);
+  off.payload(false);
+  const auto r0 = s.call(off);
+  EXPECT_FALSE(r0.accepted());
+  EXPECT_NE(text(r0).find("no run in progress"), std::string::npos) << text(r0);
+  ASSERT_TRUE(s.configure(lockstep_config()).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 0;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted());
+  ASSERT_TRUE(s.wait_status([](const msg::LoopStatus& st) { return st.k() > 8000; }, 30s));
+  msg::PlantTruth t;
+  bool before = false;
+  while (truth.take(t))
+    if (t.run_id() == r.run_id()) before = before || t.payload();
+  EXPECT_FALSE(before) << "the refused 'off' turned the payload on";
+  msg::Command on = s.client().make(msg::CMD_SET_PAYLOAD);
+  on.payload(true);
+  on.at_k(0);  // now
+  const auto k_now = s.status()->k();
+  ASSERT_TRUE(s.call(on).accepted());
+  bool seen = false;
+  const auto until = std::chrono::steady_clock::now() + 30s;
+  while (!seen && std::chrono::steady_clock::now() < until)
+    if (truth.take(t, 20000us) && t.run_id() == r.run_id() && t.payload()) seen = true;
+  EXPECT_TRUE(seen) << "payload at_k = 0 was never applied";
+  EXPECT_GE(t.k(), k_now);
+  ASSERT_TRUE(s.simple(msg::CMD_STOP_RUN).accepted());
+  stop_all(d);
+}
+
+// An adaptation that diverges (the gradient law with the integral law's gains) is never
+// published: the estimator re-initialises, the loop runs on its last good theta_c.
+TEST(Hardening, ADivergingEstimatorIsNeverPublishedAndRecovers) {
+  nt::Stage s(19);
+  auto d = start_all(s, /*plant=*/false);
+  auto cfg = lockstep_config(false);
+  cfg.estimator.law.kind = nanomrac::estimation::LawKind::kGradient;
+  cfg.loop.estimator_timeout_ms = 300;
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 3;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted());
+  const auto sum = s.summary(r.run_id(), 120s);
+  ASSERT_TRUE(sum.has_value());
+  EXPECT_EQ(sum->end().to_string(), "completed") << sum->reason().to_string();
+  EXPECT_LT(sum->rmse_rel(), 0.2);
+  EXPECT_NE(s.log("mrac-estimator").find("out of bounds"), std::string::npos) << s.log("mrac-estimator");
+  const nt::RunData data = s.data(r.run_id(), 0, 0ms);
+  for (const auto& [k, th] : data.theta)
+    ASSERT_FALSE(nanomrac::estimation::out_of_bounds({th[0], th[1], th[2]})) << "published at " << k;
+  stop_all(d);
+}
