@@ -68,6 +68,15 @@ void add_ctl_command(CLI::App& app, CtlCommand& c) {
 
 int run_ctl(CtlCommand& c, std::ostream& out, std::ostream& err) {
   return guarded("mrac ctl", err, [&]() -> int {
+    if (c.domain != -1 && (c.domain < 0 || c.domain > 232))
+      throw InputError("--domain " + std::to_string(c.domain) + " is out of range [0, 232]");
+    if (!(c.timeout_s > 0.0) || c.timeout_s > 3600.0)
+      throw InputError("--timeout " + std::to_string(c.timeout_s) + " s is out of range (0, 3600]");
+    try {
+      (void)dds::domain_id(c.domain);
+    } catch (const std::invalid_argument& e) {
+      throw InputError(e.what());
+    }
     const milliseconds timeout(static_cast<long>(c.timeout_s * 1000));
     dds::Participant part(c.domain, c.issuer);
     dds::CommandClient client(part, c.issuer);

@@ -1,6 +1,7 @@
 #include "config/service_config.hpp"
 
 #include <cmath>
+#include <filesystem>
 #include <set>
 #include <stdexcept>
 #include <vector>
@@ -24,7 +25,9 @@ void get(const YAML::Node& n, const std::string& where, const char* key, T& out)
   try {
     out = n[key].as<T>();
   } catch (const YAML::Exception&) {
-    throw std::invalid_argument(where + "." + key + " = '" + YAML::Dump(n[key]) + "' has the wrong type");
+    std::string v = YAML::Dump(n[key]);
+    if (v.size() > 40) v = v.substr(0, 40) + "...";
+    throw std::invalid_argument(where + "." + key + " = '" + v + "' has the wrong type");
   }
 }
 
@@ -166,6 +169,8 @@ LoopSettings::Clock parse_clock(const std::string& s) {
 ServiceConfig load_service_config(const std::string& path) {
   ServiceConfig c;
   if (path.empty()) return c;
+  if (std::filesystem::is_directory(path))
+    throw std::invalid_argument("config " + path + ": is a directory, not a YAML file");
   YAML::Node root;
   try {
     root = YAML::LoadFile(path);
@@ -202,14 +207,16 @@ void validate(const ServiceConfig& c) {
   range("loop.harmonics", c.loop.harmonics, 0, 16);
   range("loop.harmonic_first", c.loop.harmonic_first, 1, 31);
   if (!(c.loop.harmonic_rate > 0.0) || !std::isfinite(c.loop.harmonic_rate))
-    throw std::invalid_argument("loop.harmonic_rate = " + std::to_string(c.loop.harmonic_rate) + " must be finite and > 0");
+    throw std::invalid_argument("loop.harmonic_rate = " + control::format_number(c.loop.harmonic_rate) +
+                                " must be finite and > 0");
   if (c.dds.domain != -1) range("dds.domain", c.dds.domain, 0, 232);
   loop::validate(c.loop.guard);
   if (!std::isfinite(c.loop.safe_u) || std::abs(c.loop.safe_u) > c.twin.dac_range_v)
-    throw std::invalid_argument("loop.safe_u = " + std::to_string(c.loop.safe_u) + " V is out of the DAC range [-" +
-                                std::to_string(c.twin.dac_range_v) + ", " + std::to_string(c.twin.dac_range_v) + "]");
+    throw std::invalid_argument("loop.safe_u = " + control::format_number(c.loop.safe_u) + " V is out of the DAC range [-" +
+                                control::format_number(c.twin.dac_range_v) + ", " +
+                                control::format_number(c.twin.dac_range_v) + "]");
   if (!(c.loop.rt.spin_us >= 0.0) || c.loop.rt.spin_us >= 1e6 / c.estimator.spec.fs)
-    throw std::invalid_argument("loop.rt.spin_us = " + std::to_string(c.loop.rt.spin_us) +
+    throw std::invalid_argument("loop.rt.spin_us = " + control::format_number(c.loop.rt.spin_us) +
                                 " must be in [0, one period)");
   if (c.loop.clock == LoopSettings::Clock::kLockstep && c.theta_delay < 2 * 200)
     throw std::invalid_argument("estimator.theta_delay = " + std::to_string(c.theta_delay) +

@@ -38,12 +38,14 @@ double kp_bar(const PlantParameters& p, double omega_c, double wn) noexcept {
   return p.b0 * std::pow(omega_c / wn, 4) / std::pow(wn, 3);
 }
 
-std::string fmt(double v) {
+std::string fmt(double v) { return format_number(v); }
+}  // namespace
+
+std::string format_number(double v) {
   char buf[64];
   std::snprintf(buf, sizeof buf, "%.6g", v);
   return buf;
 }
-}  // namespace
 
 DesignSpec DesignSpec::paper() { return from_hz(table2::kFcHz, table2::kFmHz, table2::kFlHz, kFsHz); }
 
@@ -54,8 +56,10 @@ DesignSpec DesignSpec::from_hz(double fc, double fm, double fl, double fs) {
 double DesignSpec::omega_n() const { return std::cbrt(omega_c * omega_m * omega_l); }
 
 void validate(const DesignSpec& s) {
-  if (!std::isfinite(s.fs) || !(s.fs > 0.0))
-    throw std::invalid_argument("fs = " + fmt(s.fs) + " Hz is out of range: it must be finite and > 0");
+  // A digital loop of this stage: 1 kHz (below that the 1 kHz-wide design makes no sense)
+  // to 1 MHz (beyond any DAQ of this class; the RT clock's period must stay >= 1 us).
+  if (!std::isfinite(s.fs) || !(s.fs >= 1e3) || !(s.fs <= 1e6))
+    throw std::invalid_argument("fs = " + fmt(s.fs) + " Hz is out of range [1000, 1e6]");
   const double nyquist = s.fs / 2.0;
   auto check = [&](const char* name, double w) {
     const double f = w / kTwoPi;

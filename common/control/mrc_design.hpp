@@ -50,6 +50,10 @@ struct DesignSpec {
   [[nodiscard]] double omega_n() const;
 };
 
+/// A number for an error message: 6 significant digits, so that an absurd value (1e308)
+/// is named, not echoed in 300 digits.
+std::string format_number(double v);
+
 /// Throws std::invalid_argument naming the bad value and its allowed range (all finite
 /// and > 0; omega_c, omega_m, omega_l below the Nyquist frequency pi fs).
 void validate(const DesignSpec& spec);

@@ -1,5 +1,6 @@
 #include "dds/dds.hpp"
 
+#include <cerrno>
 #include <cstdlib>
 #include <mutex>
 #include <set>
@@ -14,9 +15,11 @@ int domain_id(int configured) {
     const char* env = std::getenv("NANOMRAC_DOMAIN");
     if (env && *env) {
       char* end = nullptr;
+      errno = 0;
       const long v = std::strtol(env, &end, 10);
-      if (*end != '\0')
-        throw std::invalid_argument(std::string("NANOMRAC_DOMAIN = '") + env + "' is not an integer in [0, 232]");
+      if (*end != '\0' || errno != 0 || v < 0 || v > 232)
+        throw std::invalid_argument(std::string("NANOMRAC_DOMAIN = '") + std::string(env).substr(0, 40) +
+                                    "' is not an integer in [0, 232]");
       d = static_cast<int>(v);
     } else {
       d = 0;

@@ -1,5 +1,7 @@
 #include "estimation/adaptive_law.hpp"
 
+#include "control/mrc_design.hpp"
+
 #include <cmath>
 #include <stdexcept>
 
@@ -22,18 +24,22 @@ const char* to_string(LawKind k) noexcept {
 }
 
 void validate(const AdaptiveLawParams& p) {
-  auto pos = [](const std::string& name, double v) {
-    if (!std::isfinite(v) || !(v > 0.0))
-      throw std::invalid_argument(name + " = " + std::to_string(v) + " is out of range: it must be finite and > 0");
+  auto pos = [](const std::string& name, double v, double hi = 1e300) {
+    if (!std::isfinite(v) || !(v > 0.0) || !(v <= hi))
+      throw std::invalid_argument(name + " = " + control::format_number(v) + " is out of range (0, " +
+                                  (hi < 1e300 ? control::format_number(hi) : std::string("inf")) + "]");
   };
-  pos("kappa", p.kappa);
-  pos("alpha0", p.alpha0);
-  for (int i = 0; i < 3; ++i) pos("Gamma[" + std::to_string(i) + "]", p.gamma[i]);
+  // Physically meaningful ranges: a forgetting rate up to 1000 1/s (1 ms memory), the
+  // normalisation up to 1e3, gains up to 1e12 (5 orders of magnitude above the paper's).
+  pos("estimator.kappa", p.kappa, 1e3);
+  pos("estimator.alpha0", p.alpha0, 1e3);
+  for (int i = 0; i < 3; ++i) pos("estimator.gamma[" + std::to_string(i) + "]", p.gamma[i], 1e12);
   if (!std::isfinite(p.ls_forgetting) || p.ls_forgetting < 0.0)
     throw std::invalid_argument("least-squares forgetting = " + std::to_string(p.ls_forgetting) + " must be >= 0");
   pos("least-squares P bound", p.ls_p_max);
-  if (!std::isfinite(p.dead_zone) || p.dead_zone < 0.0)
-    throw std::invalid_argument("dead zone = " + std::to_string(p.dead_zone) + " must be finite and >= 0");
+  if (!std::isfinite(p.dead_zone) || p.dead_zone < 0.0 || p.dead_zone > 1e12)
+    throw std::invalid_argument("estimator.dead_zone = " + control::format_number(p.dead_zone) +
+                                " is out of range [0, 1e12]");
   if (p.projection) {
     const char* names[3] = {"b0", "a1", "a0"};
     for (int i = 0; i < 3; ++i)

@@ -1,5 +1,7 @@
 #include "loop/guard.hpp"
 
+#include "control/mrc_design.hpp"
+
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -9,8 +11,8 @@ namespace nanomrac::loop {
 void validate(const GuardLimits& g) {
   auto range = [](const char* key, double v, double hi, const char* unit) {
     if (!(v >= 0.0) || !(v <= hi))
-      throw std::invalid_argument(std::string("loop.guard.") + key + " = " + std::to_string(v) + " " + unit +
-                                  " is out of range [0, " + std::to_string(hi) + "] (0: off)");
+      throw std::invalid_argument(std::string("loop.guard.") + key + " = " + control::format_number(v) + " " + unit +
+                                  " is out of range [0, " + control::format_number(hi) + "] (0: off)");
   };
   range("max_error_um", g.max_error_um, 1000.0, "um");
   range("max_error_ms", g.max_error_ms, 60000.0, "ms");

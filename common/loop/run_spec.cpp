@@ -1,5 +1,7 @@
 #include "loop/run_spec.hpp"
 
+#include "control/mrc_design.hpp"
+
 #include <cmath>
 #include <stdexcept>
 
@@ -35,25 +37,25 @@ RunSpec preset(const std::string& name) {
 void validate(const RunSpec& s, bool allow_unlimited) {
   const bool unlimited_ok = allow_unlimited && s.duration_s == 0.0;
   if (!unlimited_ok && (!(s.duration_s > 0.0) || !std::isfinite(s.duration_s) || s.duration_s > 86400.0))
-    throw std::invalid_argument("experiment.duration = " + std::to_string(s.duration_s) + " s is out of range " +
+    throw std::invalid_argument("experiment.duration = " + control::format_number(s.duration_s) + " s is out of range " +
                                 (allow_unlimited ? "(0, 86400], or 0 for until stopped" : "(0, 86400]"));
   if (!(s.amplitude_um > 0.0) || !std::isfinite(s.amplitude_um) || s.amplitude_um > 100.0)
-    throw std::invalid_argument("experiment.amplitude = " + std::to_string(s.amplitude_um) +
+    throw std::invalid_argument("experiment.amplitude = " + control::format_number(s.amplitude_um) +
                                 " um is out of range (0, 100]");
   if (!(s.fr_hz > 0.0) || !std::isfinite(s.fr_hz) || s.fr_hz > 1000.0)
-    throw std::invalid_argument("experiment.fr = " + std::to_string(s.fr_hz) + " Hz is out of range (0, 1000]");
+    throw std::invalid_argument("experiment.fr = " + control::format_number(s.fr_hz) + " Hz is out of range (0, 1000]");
   if (!(s.change_time_s >= 0.0))
-    throw std::invalid_argument("experiment.change_time = " + std::to_string(s.change_time_s) +
+    throw std::invalid_argument("experiment.change_time = " + control::format_number(s.change_time_s) +
                                 " s is out of range [0, inf]");
   if (!(s.initial_estimate_scale > 0.0) || !std::isfinite(s.initial_estimate_scale) || s.initial_estimate_scale > 10.0)
-    throw std::invalid_argument("experiment.initial_estimate_scale = " + std::to_string(s.initial_estimate_scale) +
+    throw std::invalid_argument("experiment.initial_estimate_scale = " + control::format_number(s.initial_estimate_scale) +
                                 " is out of range (0, 10]");
   if (s.initial_estimate) {
     const auto& p = *s.initial_estimate;
     if (!(p.b0 > 0.0) || !(p.a1 > 0.0) || !(p.a0 > 0.0) || !std::isfinite(p.b0) || !std::isfinite(p.a1) ||
         !std::isfinite(p.a0))
-      throw std::invalid_argument("initial estimate [" + std::to_string(p.b0) + ", " + std::to_string(p.a1) + ", " +
-                                  std::to_string(p.a0) + "] must be finite and > 0");
+      throw std::invalid_argument("initial estimate [" + control::format_number(p.b0) + ", " + control::format_number(p.a1) + ", " +
+                                  control::format_number(p.a0) + "] must be finite and > 0");
   }
 }
 

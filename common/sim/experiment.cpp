@@ -10,6 +10,11 @@ namespace nanomrac::sim {
 
 void validate(const SimConfig& c) {
   loop::validate(c.experiment);
+  estimation::validate(c.estimator);
+  if (c.experiment.samples(c.estimator.spec.fs) < 1)
+    throw std::invalid_argument("experiment.duration = " + control::format_number(c.experiment.duration_s) +
+                                " s is shorter than one sample (1/fs = " + control::format_number(1.0 / c.estimator.spec.fs) +
+                                " s)");
   if (c.record_every < 1) throw std::invalid_argument("record_every must be >= 1");
   if (c.theta_delay < 1 || c.theta_delay > 400000)
     throw std::invalid_argument("estimator.theta_delay = " + std::to_string(c.theta_delay) +

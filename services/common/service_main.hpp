@@ -12,6 +12,7 @@
 #include <spdlog/spdlog.h>
 
 #include "config/service_config.hpp"
+#include "dds/dds.hpp"
 
 namespace nanomrac::services {
 
@@ -40,12 +41,33 @@ inline void add_common(CLI::App& app, CommonArgs& a) {
   app.add_option("--domain", a.domain, "DDS domain id (default: the config's dds.domain, $NANOMRAC_DOMAIN, 0)");
 }
 
+/// Parses the command line: -1 to go on, else the exit code (0 after --help, 2 for a bad
+/// flag, with the reason printed).
+inline int parse(CLI::App& app, int argc, char** argv) {
+  try {
+    app.parse(argc, argv);
+    return -1;
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    app.exit(e);
+    return 2;
+  }
+}
+
 /// Loads and validates; on error logs it and returns false (the caller exits with 2).
+/// The domain: --domain, else the file's dds.domain, else $NANOMRAC_DOMAIN, else 0, each
+/// checked against [0, 232].
 inline bool load(const CommonArgs& a, config::ServiceConfig& out, const char* name) {
   try {
     out = config::load_service_config(a.config);
-    if (a.domain >= 0) out.dds.domain = a.domain;
+    if (a.domain != -1) {
+      if (a.domain < 0 || a.domain > 232)
+        throw std::invalid_argument("--domain " + std::to_string(a.domain) + " is out of range [0, 232]");
+      out.dds.domain = a.domain;
+    }
     config::validate(out);
+    out.dds.domain = dds::domain_id(out.dds.domain);  // $NANOMRAC_DOMAIN checked here
     return true;
   } catch (const std::exception& e) {
     spdlog::error("{}: configuration error: {}", name, e.what());

@@ -10,7 +10,7 @@ int main(int argc, char** argv) {
   CLI::App app{"mrac-estimator — nanomrac's adaptive law and theta_p -> theta_c mapping over DDS"};
   nanomrac::services::CommonArgs args;
   nanomrac::services::add_common(app, args);
-  CLI11_PARSE(app, argc, argv);
+  if (const int rc = nanomrac::services::parse(app, argc, argv); rc >= 0) return rc;
   nanomrac::config::ServiceConfig cfg;
   if (!nanomrac::services::load(args, cfg, "mrac-estimator")) return 2;
   nanomrac::services::install_signal_handlers();

@@ -25,7 +25,7 @@ int main(int argc, char** argv) {
   app.add_flag("--configure", configure, "apply the file's configuration at start (state inactive)");
   app.add_flag("--run", run, "one shot: configure, run the file's experiment, exit when it ends");
   app.add_flag("--json", json, "with --run: print the run summary as one JSON object on stdout");
-  CLI11_PARSE(app, argc, argv);
+  if (const int rc = nanomrac::services::parse(app, argc, argv); rc >= 0) return rc;
   nanomrac::config::ServiceConfig cfg;
   if (!nanomrac::services::load(args, cfg, "mrac-loop")) return 2;
   if (run) {

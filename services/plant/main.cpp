@@ -9,7 +9,7 @@ int main(int argc, char** argv) {
   CLI::App app{"mrac-plant — the nanomrac digital twin served over DDS (lockstep, virtual time)"};
   nanomrac::services::CommonArgs args;
   nanomrac::services::add_common(app, args);
-  CLI11_PARSE(app, argc, argv);
+  if (const int rc = nanomrac::services::parse(app, argc, argv); rc >= 0) return rc;
   nanomrac::config::ServiceConfig cfg;
   if (!nanomrac::services::load(args, cfg, "mrac-plant")) return 2;
   nanomrac::services::install_signal_handlers();

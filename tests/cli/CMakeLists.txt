@@ -1,7 +1,9 @@
-# Runs the real `mrac` binary and checks its output and exit codes.
-add_executable(nanomrac_cli_tests test_mrac_design.cpp test_mrac_sim.cpp)
+# Runs the real `mrac` binary (and the services' binaries for input validation) and checks
+# their output and exit codes.
+add_executable(nanomrac_cli_tests test_mrac_design.cpp test_mrac_sim.cpp test_validation.cpp)
 target_link_libraries(nanomrac_cli_tests PRIVATE nlohmann_json::nlohmann_json GTest::gtest_main)
 target_include_directories(nanomrac_cli_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests)
-target_compile_definitions(nanomrac_cli_tests PRIVATE MRAC_BIN="$<TARGET_FILE:mrac>")
-add_dependencies(nanomrac_cli_tests mrac)
+target_compile_definitions(nanomrac_cli_tests PRIVATE MRAC_BIN="$<TARGET_FILE:mrac>"
+                           NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
+add_dependencies(nanomrac_cli_tests mrac mrac-loop mrac-estimator mrac-plant)
 gtest_discover_tests(nanomrac_cli_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)

@@ -84,7 +84,7 @@ TEST(MracSimCli, BadOptionsNameTheValue) {
                         Case{"--law kalman", "kalman"}, Case{"--prefilter fancy", "fancy"},
                         Case{"--duration -1", "duration"}, Case{"--initial-estimate-scale 0", "initial_estimate_scale = 0"},
                         Case{"--gamma 1,2", "--gamma"}, Case{"--map-every 0", "map_every"},
-                        Case{"--kappa -2", "kappa"}, Case{"--w1 900:475", "W1"}, Case{"--dead-zone -1", "dead zone"},
+                        Case{"--kappa -2", "kappa"}, Case{"--w1 900:475", "W1"}, Case{"--dead-zone -1", "dead_zone = -1"},
                         Case{"--seed abc", "seed"}}) {
     const SimRun r = run_sim(c.args);
     EXPECT_EQ(r.code, 2) << c.args << ": " << r.out;

@@ -1,0 +1,65 @@
+// Input validation over the real binaries: each row an input, the exit code expected and
+// the words the message must contain (the key and its range). The same ranges hold for
+// the CLI, the YAML of every service and (through the same validate functions) the
+// configure and start-run commands.
+#include <cstdio>
+#include <fstream>
+#include <string>
+#include <unistd.h>
+
+#include <gtest/gtest.h>
+
+#include "support/run_command.hpp"
+
+namespace {
+struct Row {
+  std::string command;  // after the binary's path
+  const char* binary;   // mrac, mrac-loop, mrac-estimator, mrac-plant
+  int code;
+  std::string words;
+};
+
+std::string yaml(const std::string& name, const std::string& text) {
+  const std::string path = ::testing::TempDir() + "nanomrac_validation_" + std::to_string(::getpid()) + "_" + name;
+  std::ofstream(path) << text;
+  return path;
+}
+}  // namespace
+
+TEST(Validation, EveryBadInputIsNamedWithItsRangeAndExitsTwo) {
+  const std::string dir = ::testing::TempDir() + "nanomrac_validation_dir_" + std::to_string(::getpid());
+  std::system(("mkdir -p " + dir).c_str());
+  const std::vector<Row> rows = {
+      {"sim --no-progress --duration 0.00001", "mrac", 2, "shorter than one sample"},
+      {"sim --no-progress --kappa 1e308", "mrac", 2, "estimator.kappa = 1e+308 is out of range (0, 1000]"},
+      {"sim --no-progress --amplitude 1e308", "mrac", 2, "experiment.amplitude = 1e+308 um is out of range (0, 100]"},
+      {"sim --no-progress --gamma 5e6,5e1,1e20", "mrac", 2, "estimator.gamma[2] = 1e+20 is out of range"},
+      {"sim --no-progress --config " + dir, "mrac", 2, "is a directory"},
+      {"sim --no-progress --config " + yaml("fs.yaml", "design: {fs: 2e9}\n"), "mrac", 2, "fs = 2e+09 Hz is out of range [1000, 1e6]"},
+      {"sim --no-progress --config " + yaml("long.yaml", "design: {fc: " + std::string(300, '9') + "x}\n"), "mrac", 2,
+       "has the wrong type"},
+      {"ctl --domain -5 status", "mrac", 2, "--domain -5 is out of range [0, 232]"},
+      {"--domain -5", "mrac-loop", 2, "--domain -5 is out of range [0, 232]"},
+      {"--bogus", "mrac-estimator", 2, "--bogus"},
+      {"--config " + dir, "mrac-plant", 2, "is a directory"},
+      {"--config " + yaml("safe.yaml", "loop: {safe_u: 1e300}\n"), "mrac-loop", 2, "loop.safe_u = 1e+300 V is out of the DAC range"},
+      {"--config " + yaml("guard.yaml", "loop: {guard: {max_error_um: -1}}\n"), "mrac-loop", 2,
+       "loop.guard.max_error_um = -1 um is out of range"},
+      {"--config " + yaml("guardkey.yaml", "loop: {guard: {max_eror_um: 1}}\n"), "mrac-loop", 2,
+       "loop.guard.max_eror_um: unknown key"},
+      {"--config " + yaml("run.yaml", "experiment: {duration: -1}\n") + " --run", "mrac-loop", 2, "experiment.duration = -1 s"},
+      {"--config " + yaml("ref.yaml", "experiment: {reference: square}\n"), "mrac-estimator", 2,
+       "reference = 'square' is unknown (allowed: triangle, sine)"},
+  };
+  for (const Row& r : rows) {
+    const std::string bin = std::string(r.binary) == "mrac" ? std::string(MRAC_BIN)
+                                                            : std::string(NANOMRAC_BIN_DIR "/") + r.binary;
+    const auto res = nanomrac::testing::run_command("NANOMRAC_DOMAIN=231 " + bin + " " + r.command + " 2>&1");
+    EXPECT_EQ(res.code, r.code) << r.binary << " " << r.command << "\n" << res.out;
+    EXPECT_NE(res.out.find(r.words), std::string::npos) << r.binary << " " << r.command << "\n" << res.out;
+    EXPECT_LT(res.out.size(), 2000u) << "an oversized value echoed: " << r.command.substr(0, 60);
+  }
+  const auto env = nanomrac::testing::run_command("NANOMRAC_DOMAIN=4294967297 " NANOMRAC_BIN_DIR "/mrac-loop 2>&1");
+  EXPECT_EQ(env.code, 2) << env.out;
+  EXPECT_NE(env.out.find("NANOMRAC_DOMAIN = '4294967297' is not an integer in [0, 232]"), std::string::npos) << env.out;
+}
