@@ -3,6 +3,7 @@
 
 #include <CLI/CLI.hpp>
 
+#include "config/cli_args.hpp"
 #include "ctl_command.hpp"
 #include "design_command.hpp"
 #include "sim_command.hpp"
@@ -16,6 +17,10 @@ int main(int argc, char** argv) {
   nanomrac::cli::add_sim_command(app, sim);
   nanomrac::cli::CtlCommand ctl;
   nanomrac::cli::add_ctl_command(app, ctl);
+  if (const std::string m = nanomrac::config::empty_value_message(argc, argv); !m.empty()) {
+    std::cerr << "mrac: error: " << m << "\n";
+    return 2;
+  }
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

@@ -1,7 +1,8 @@
 #pragma once
 // The one check of YAML mappings shared by every nanomrac configuration file: the
-// mapping must be a mapping and hold only known keys. Returns the error message ("" when
-// the node is fine); callers throw their own error type with it.
+// mapping must be a mapping and hold only known keys, each once (YAML would keep one of
+// two values silently: ambiguous input is refused, not guessed). Returns the error
+// message ("" when the node is fine); callers throw their own error type with it.
 #include <set>
 #include <string>
 
@@ -12,8 +13,10 @@ namespace nanomrac::config {
 inline std::string unknown_key_message(const YAML::Node& node, const std::string& where,
                                        const std::set<std::string>& allowed) {
   if (!node.IsMap()) return where + ": expected a mapping";
+  std::set<std::string> seen;
   for (const auto& kv : node) {
     const std::string key = kv.first.as<std::string>();
+    if (!seen.insert(key).second) return where + "." + key + ": given twice (ambiguous)";
     if (allowed.count(key)) continue;
     std::string list;
     for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + a;

@@ -27,6 +27,17 @@ void validate(const GridSpec& g) {
   check("fm", g.fm);
   if (!g.tie_fm_fl) check("fl", g.fl);
   check("fc", g.fc);
+  // Bounded work: each axis at most 10 000 points, the grid at most 100 000 triples
+  // (about a minute here; the untied default grid is 4394).
+  auto points = [](const GridAxis& a) { return std::floor((a.hi_hz - a.lo_hz) / a.step_hz) + 1.0; };
+  for (const auto& [name, a] : {std::pair<const char*, const GridAxis*>{"fm", &g.fm}, {"fl", &g.fl}, {"fc", &g.fc}})
+    if ((std::string(name) != "fl" || !g.tie_fm_fl) && points(*a) > 1e4)
+      throw std::invalid_argument(std::string("grid axis ") + name + ": " + format_number(points(*a)) +
+                                  " points is out of range [1, 10000] (a larger step)");
+  const double triples = points(g.fm) * (g.tie_fm_fl ? 1.0 : points(g.fl)) * points(g.fc);
+  if (triples > 1e5)
+    throw std::invalid_argument("grid: " + format_number(triples) +
+                                " triples is out of range [1, 100000] (larger steps or narrower axes)");
   if (g.nominals.empty()) throw std::invalid_argument("grid search needs at least one nominal configuration");
   for (const auto& p : g.nominals) validate(p);
   validate(g.uncertainty);

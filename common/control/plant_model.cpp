@@ -1,5 +1,7 @@
 #include "control/plant_model.hpp"
 
+#include <cstdio>
+
 #include <cmath>
 #include <numbers>
 #include <stdexcept>
@@ -10,14 +12,18 @@ double PlantParameters::f0_hz() const { return std::sqrt(a0) / (2.0 * std::numbe
 double PlantParameters::zeta() const { return a1 / (2.0 * std::sqrt(a0)); }
 
 void validate(const PlantParameters& p) {
-  auto check = [](const char* name, const char* unit, double v) {
-    if (!std::isfinite(v) || !(v > 0.0))
-      throw std::invalid_argument(std::string(name) + " = " + std::to_string(v) + " " + unit +
-                                  " is out of range: it must be finite and > 0");
+  // A piezo stage of this kind: Table I is b0 ~ 2e6, a1 ~ 130, a0 ~ 2e7; the bounds leave
+  // orders of magnitude (a resonance up to 50 kHz, damping up to zeta ~ 1.6 there).
+  auto check = [](const char* name, const char* unit, double v, double hi) {
+    if (!std::isfinite(v) || !(v > 0.0) || !(v <= hi)) {
+      char buf[160];
+      std::snprintf(buf, sizeof buf, "%s = %.6g %s is out of range (0, %.6g]", name, v, unit, hi);
+      throw std::invalid_argument(buf);
+    }
   };
-  check("b0", "um/(s^2 V)", p.b0);
-  check("a1", "1/s", p.a1);
-  check("a0", "1/s^2", p.a0);
+  check("b0", "um/(s^2 V)", p.b0, 1e12);
+  check("a1", "1/s", p.a1, 1e6);
+  check("a0", "1/s^2", p.a0, 1e11);
 }
 
 TransferFunction stage_tf(const PlantParameters& p, double omega_n) {

@@ -11,6 +11,7 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include "config/cli_args.hpp"
 #include "config/service_config.hpp"
 #include "dds/dds.hpp"
 
@@ -44,6 +45,10 @@ inline void add_common(CLI::App& app, CommonArgs& a) {
 /// Parses the command line: -1 to go on, else the exit code (0 after --help, 2 for a bad
 /// flag, with the reason printed).
 inline int parse(CLI::App& app, int argc, char** argv) {
+  if (const std::string m = config::empty_value_message(argc, argv); !m.empty()) {
+    spdlog::error("{}: {}", app.get_name(), m);
+    return 2;
+  }
   try {
     app.parse(argc, argv);
     return -1;

@@ -58,8 +58,9 @@ TEST(PlantModel, ValidationNamesTheParameter) {
   } catch (const std::invalid_argument& e) {
     const std::string m = e.what();
     EXPECT_NE(m.find("a1"), std::string::npos) << m;
-    EXPECT_NE(m.find("> 0"), std::string::npos) << m;
+    EXPECT_NE(m.find("out of range (0, 1e+06]"), std::string::npos) << m;
   }
+  EXPECT_THROW(nc::validate(nc::PlantParameters{1e13, 127.0, 18.1e6}), std::invalid_argument);  // no such stage
   EXPECT_THROW(nc::validate(nc::PlantParameters{NAN, 127.0, 18.1e6}), std::invalid_argument);
   EXPECT_THROW(nc::validate(nc::PlantParameters{1.97e6, 127.0, 0.0}), std::invalid_argument);
 }
