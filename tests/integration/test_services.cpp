@@ -718,3 +718,52 @@ TEST(Hardening, ADivergingEstimatorIsNeverPublishedAndRecovers) {
     ASSERT_FALSE(nanomrac::estimation::out_of_bounds({th[0], th[1], th[2]})) << "published at " << k;
   stop_all(d);
 }
+
+// Freerun is not real time: the loop waits for its slowest reader instead of dropping, so
+// the estimator sees every sample of a 10 s run and its estimates stay sane.
+TEST(Hardening, FreerunIsPacedByItsReadersAndLosesNothing) {
+  nt::Stage s(20);
+  auto d = start_all(s, /*plant=*/false);
+  auto cfg = lockstep_config(false);
+  cfg.loop.clock = ncfg::LoopSettings::Clock::kFreerun;
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("payload-step");
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted()) << text(r);
+  const auto sum = s.summary(r.run_id(), 120s);
+  ASSERT_TRUE(sum.has_value());
+  EXPECT_EQ(sum->end().to_string(), "completed") << sum->reason().to_string();
+  EXPECT_EQ(sum->ring_drops(), 0u);
+  const nt::RunData data = s.data(r.run_id(), sum->blocks_published(), 60s);
+  EXPECT_EQ(data.y.size(), 400000u);
+  EXPECT_EQ(data.block_gaps, 0u);
+  const auto until = std::chrono::steady_clock::now() + 60s;
+  while (s.data(r.run_id(), 0, 0ms).theta.size() < 10000 && std::chrono::steady_clock::now() < until)
+    std::this_thread::sleep_for(50ms);
+  const nt::RunData after = s.data(r.run_id(), 0, 0ms);
+  EXPECT_EQ(after.theta.size(), 10000u) << s.log("mrac-estimator");
+  EXPECT_EQ(after.estimate_gaps, 0u);
+  for (const auto& [k, th] : after.theta)
+    ASSERT_FALSE(nanomrac::estimation::out_of_bounds({th[0], th[1], th[2]})) << k;
+  stop_all(d);
+}
+
+// A configuration comes only as a command to the loop: a foreign Configuration message
+// changes nothing (the estimator neither exits nor follows it).
+TEST(Hardening, AForeignConfigurationMessageChangesNothing) {
+  nt::Stage s(21);
+  nd::Writer<msg::Configuration, msg::ConfigurationPubSubType> foreign(s.participant(), nd::topics::kConfig);
+  auto d = start_all(s, /*plant=*/false);
+  auto cfg = lockstep_config(false);
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 1;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted());
+  auto other = cfg;
+  other.estimator.map_every = 20;
+  ASSERT_TRUE(foreign.write(nd::to_msg(other, 99)));
+  expect_equals_offline(s, r.run_id(), cfg, spec);
+  EXPECT_TRUE(d.est->running());
+  stop_all(d);
+}
