@@ -165,7 +165,7 @@ void RunEngine::rt_thread() {
   const bool realtime = plan_.clock == Clock::kRealtime;
   const auto& rt = plan_.cfg.loop.rt;
   rt::PeriodicClock clock(static_cast<std::int64_t>(std::llround(1e9 / fs)), static_cast<std::int64_t>(rt.spin_us * 1e3));
-  // Before the loop: may allocate (the report); the node logs it after the run.
+  // Before the loop: may allocate (the report); the node logs it (the RT thread never does).
   if (realtime) rt_warnings_ = rt::apply(rt).warnings;
   rt_ready_.store(true, std::memory_order_release);
   Step end = Step::kOk;
