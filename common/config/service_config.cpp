@@ -204,11 +204,12 @@ void validate(const ServiceConfig& c) {
   range("loop.estimator_timeout_ms", c.loop.estimator_timeout_ms, 1, 600000);
   range("loop.status_period_ms", c.loop.status_period_ms, 10, 60000);
   range("loop.rt.priority", c.loop.rt.priority, 0, 99);
+  range("loop.rt.cpu", c.loop.rt.cpu, -1, 1023);
   range("loop.harmonics", c.loop.harmonics, 0, 16);
   range("loop.harmonic_first", c.loop.harmonic_first, 1, 31);
-  if (!(c.loop.harmonic_rate > 0.0) || !std::isfinite(c.loop.harmonic_rate))
+  if (!(c.loop.harmonic_rate > 0.0) || !(c.loop.harmonic_rate <= 1e4))
     throw std::invalid_argument("loop.harmonic_rate = " + control::format_number(c.loop.harmonic_rate) +
-                                " must be finite and > 0");
+                                " 1/s is out of range (0, 10000]");
   if (c.dds.domain != -1) range("dds.domain", c.dds.domain, 0, 232);
   loop::validate(c.loop.guard);
   if (!std::isfinite(c.loop.safe_u) || std::abs(c.loop.safe_u) > c.twin.dac_range_v)

@@ -6,20 +6,29 @@
 // distributed run and `mrac sim` run the same experiment. Every key is optional; unknown
 // keys and bad values are errors that name the key and the allowed range
 // (std::invalid_argument).
-//
-//   dds:        {domain: 0, transport: udp}      # or $NANOMRAC_DOMAIN; transport udp | shm
-//   experiment: {name: payload-step, reference: triangle, duration: 10, amplitude: 3, fr: 50,
-//                change_time: 5, payload_at_start: false, adapt: true,
-//                initial_estimate_scale: 1, initial_estimate: [b0, a1, a0]}   # the run
-//   design:     {fc: 1100, fm: 900, fl: 900, fs: 40000}
-//   estimator:  {law: integral, prefilter: paper, map_every: 40, theta_delay: 400,
-//                kappa: 2, alpha0: 0.001, gamma: [5e6, 5e1, 5e7], projection: false,
-//                dead_zone: 0}
-//   twin:       {mode: twin, seed: 1}
-//   loop:       {clock: lockstep, daq: dds, daq_timeout_ms: 1000, estimator_timeout_ms: 3000,
-//                status_period_ms: 100, safe_u: 0, anti_windup: false, harmonics: 0,
-//                guard: {max_error_um: 2, max_error_ms: 20, max_position_um: 50, max_saturation_ms: 100},
-//                rt: {lock_memory: true, cpu: -1, priority: 80, spin_us: 0}}
+//   key (default)                          range (checked by the validate functions)
+//   dds.domain (-1: $NANOMRAC_DOMAIN or 0)  [0, 232]; dds.transport (udp): udp | shm
+//   experiment.name (payload-step)          payload-step | stationary-1 | stationary-2 | stationary-3
+//   experiment.reference (triangle)         triangle | sine
+//   experiment.duration (10 s)              (0, 86400] s, >= one sample; 0 = until stopped (services)
+//   experiment.amplitude (3 um)             (0, 100] um;  experiment.fr (50 Hz): (0, 1000] Hz
+//   experiment.change_time (5 s)            >= 0 s (inf: never);  payload_at_start (false), adapt (true)
+//   experiment.initial_estimate_scale (1)   (0, 10];  initial_estimate [b0, a1, a0]: as design.plant
+//   design.fc, fm, fl (1100, 900, 900 Hz)   (0, fs/2);  design.fs (40000 Hz): [1000, 1e6]
+//   estimator.law (integral)                integral | gradient | least-squares;  prefilter (paper): paper | none
+//   estimator.map_every (40)                [1, 400000];  theta_delay (400): [1, 400000], >= 400 in lockstep,
+//                                           theta_delay / map_every < 1024
+//   estimator.kappa (2), alpha0 (0.001)     (0, 1000];  gamma ([5e6, 5e1, 5e7]): each (0, 1e12]
+//   estimator.projection (false), dead_zone (0): [0, 1e12]
+//   twin.mode (twin): twin | ideal;  twin.seed (1): any
+//   loop.clock (lockstep): realtime | lockstep | freerun;  loop.daq (dds): dds | twin
+//   loop.daq_timeout_ms (1000), estimator_timeout_ms (3000): [1, 600000];  status_period_ms (100): [10, 60000]
+//   loop.safe_u (0 V): within the DAC range [-10, 10] V;  anti_windup (false)
+//   loop.harmonics (0): [0, 16];  harmonic_rate (20 1/s): (0, 10000];  harmonic_first (1): [1, 31]
+//   loop.guard.max_error_um (2), max_position_um (50): [0, 1000] um;  max_error_ms (20),
+//                                           max_saturation_ms (100): [0, 60000] ms (0: off)
+//   loop.rt.lock_memory (true), cpu (-1): [-1, 1023], priority (80): [0, 99], spin_us (0): [0, 1/fs)
+// The plant parameters where they are given (b0, a1, a0): (0, 1e12], (0, 1e6], (0, 1e11].
 
 #include <string>
 

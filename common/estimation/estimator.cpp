@@ -10,8 +10,9 @@ void validate(const EstimatorConfig& c) {
   control::validate(c.spec);
   validate(c.prefilter, c.spec.fs);
   validate(c.law);
-  if (c.map_every < 1)
-    throw std::invalid_argument("map_every = " + std::to_string(c.map_every) + " is out of range: it must be >= 1");
+  if (c.map_every < 1 || c.map_every > 400000)
+    throw std::invalid_argument("estimator.map_every = " + std::to_string(c.map_every) +
+                                " is out of range [1, 400000] (samples between mappings)");
   if (!(c.check_tolerance > 0.0)) throw std::invalid_argument("check tolerance must be > 0");
 }
 

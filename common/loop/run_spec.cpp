@@ -51,11 +51,11 @@ void validate(const RunSpec& s, bool allow_unlimited) {
     throw std::invalid_argument("experiment.initial_estimate_scale = " + control::format_number(s.initial_estimate_scale) +
                                 " is out of range (0, 10]");
   if (s.initial_estimate) {
-    const auto& p = *s.initial_estimate;
-    if (!(p.b0 > 0.0) || !(p.a1 > 0.0) || !(p.a0 > 0.0) || !std::isfinite(p.b0) || !std::isfinite(p.a1) ||
-        !std::isfinite(p.a0))
-      throw std::invalid_argument("initial estimate [" + control::format_number(p.b0) + ", " + control::format_number(p.a1) + ", " +
-                                  control::format_number(p.a0) + "] must be finite and > 0");
+    try {
+      control::validate(*s.initial_estimate);
+    } catch (const std::invalid_argument& e) {
+      throw std::invalid_argument(std::string("experiment.initial_estimate: ") + e.what());
+    }
   }
 }
 

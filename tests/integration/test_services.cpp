@@ -397,7 +397,7 @@ TEST(Services, SigtermEndsAnActiveLoopPromptlyAtASafeValue) {
   const auto rc = d.loop->wait(10s);
   ASSERT_TRUE(rc.has_value()) << "the loop did not stop";
   EXPECT_EQ(*rc, 0) << s.log("mrac-loop");
-  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 6.0);
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 1.0) << "SIGTERM took that long";
   const auto sum = s.summary(r.run_id(), 5s);
   ASSERT_TRUE(sum.has_value());
   EXPECT_EQ(sum->end().to_string(), "stopped");
