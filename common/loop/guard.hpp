@@ -1,9 +1,9 @@
 #pragma once
 // The loop's safety guard: faults a run whose loop has lost the stage, so that the DAC
 // goes to safe_u instead of a diverging loop running to the end. Three bounds, each with
-// a default that the paper's experiments never reach (their largest |y - y_m| is 0.47 um
-// at 6 um amplitude, with the payload change included) and that a destabilised loop
-// reaches within milliseconds:
+// a default that the paper's experiments never reach (their largest |y - y_m| over a
+// whole run: 0.56 um at 6 um amplitude, at its start; 0.22 um in payload-step, the payload
+// change included) and that a destabilised loop reaches within milliseconds:
 //  - tracking error: |y - y_m| > max_error_um for more than max_error_ms in total, the
 //    total decaying at a quarter of real time while the error is below the bound (so an
 //    oscillation that crosses the bound trips it too, a loop that is below it at least
