@@ -12,37 +12,12 @@
 namespace nanomrac::services {
 
 EstimatorNode::EstimatorNode(dds::Participant& part, const std::atomic<bool>& stop)
-    : part_(part),
+    : FollowerNode(part, "mrac-estimator"),
       stop_(stop),
       blocks_(part, dds::topics::kSamples),
       theta_(part, dds::topics::kThetaC),
-      estimates_(part, dds::topics::kEstimates),
-      config_in_(part, dds::topics::kConfig),
-      run_in_(part, dds::topics::kRun),
-      commands_(part, dds::topics::kCommand),
-      replies_(part, dds::topics::kCommandReply),
-      status_(part, dds::topics::kNodeStatus) {
+      estimates_(part, dds::topics::kEstimates) {
   publish_status();
-}
-
-void EstimatorNode::set_state(msg::NodeState s, std::string reason) {
-  state_ = s;
-  reason_ = std::move(reason);
-  spdlog::info("mrac-estimator: {} ({})", dds::to_string(s), reason_);
-  publish_status();
-}
-
-void EstimatorNode::publish_status() {
-  msg::NodeStatus st;
-  st.node("mrac-estimator");
-  st.state(state_);
-  st.reason(reason_.substr(0, 255));
-  st.run_id(run_id_);
-  st.config_id(config_id_);
-  st.processed(processed_);
-  st.gaps(gaps_);
-  status_.write(st);
-  next_status_ = std::chrono::steady_clock::now() + std::chrono::milliseconds(200);
 }
 
 void EstimatorNode::begin_run(const msg::RunInfo& info) {
@@ -75,11 +50,7 @@ void EstimatorNode::begin_run(const msg::RunInfo& info) {
 }
 
 void EstimatorNode::take_state() {
-  msg::Configuration c;
-  while (config_in_.take(c)) {
-    config_id_ = c.config_id();
-    if (state_ == msg::STATE_UNCONFIGURED) set_state(msg::STATE_INACTIVE, "configuration " + std::to_string(config_id_) + " seen");
-  }
+  take_configurations();
   msg::RunInfo r;
   while (run_in_.take(r)) {
     if (r.active() && r.run_id() != run_id_ && r.run_id() != ended_run_) {
@@ -212,26 +183,18 @@ msg::CommandReply EstimatorNode::execute(const msg::Command& c) {
 
 void EstimatorNode::spin_once(std::chrono::milliseconds max_wait) {
   take_state();
-  msg::Command c;
-  while (commands_.take(c)) {
-    const bool mine = c.kind() == msg::CMD_FREEZE_ADAPTATION || c.kind() == msg::CMD_RESUME_ADAPTATION ||
-                      c.kind() == msg::CMD_RESET_ESTIMATOR;
-    const auto r = requests_.answer(
-        c, mine, "mrac-estimator", [this](const msg::Command& x) { return execute(x); },
-        [this](msg::CommandReply& x) {
-          x.state(state_);
-          x.run_id(run_id_);
-          x.config_id(config_id_);
-        });
-    if (r) replies_.write(*r);
-  }
+  answer_commands(
+      [](msg::CommandKind k) {
+        return k == msg::CMD_FREEZE_ADAPTATION || k == msg::CMD_RESUME_ADAPTATION || k == msg::CMD_RESET_ESTIMATOR;
+      },
+      [this](const msg::Command& x) { return execute(x); });
   msg::SampleBlock b;
   if (blocks_.take(b, std::chrono::duration_cast<std::chrono::microseconds>(max_wait))) {
     process(b);
     // Drain what is there, but come back for commands and state now and then.
     for (int i = 0; i < 64 && blocks_.take(b); ++i) process(b);
   }
-  if (std::chrono::steady_clock::now() >= next_status_) publish_status();
+  if (status_due()) publish_status();
 }
 
 void EstimatorNode::shutdown() {

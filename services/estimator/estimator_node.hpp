@@ -26,11 +26,11 @@
 #include "dds/dds.hpp"
 #include "estimation/estimator.hpp"
 #include "idl/nanomracPubSubTypes.h"
-#include "request_log.hpp"
+#include "follower_node.hpp"
 
 namespace nanomrac::services {
 
-class EstimatorNode {
+class EstimatorNode : private FollowerNode {
  public:
   /// stop: makes every wait (back-pressure included) give up at once.
   EstimatorNode(dds::Participant& part, const std::atomic<bool>& stop);
@@ -43,24 +43,14 @@ class EstimatorNode {
   void begin_run(const msg::RunInfo& info);
   void process(const msg::SampleBlock& b);
   msg::CommandReply execute(const msg::Command& c);
-  void set_state(msg::NodeState s, std::string reason);
-  void publish_status();
+  [[nodiscard]] std::uint64_t processed() const override { return processed_; }
+  [[nodiscard]] std::uint64_t gaps() const override { return gaps_; }
 
-  dds::Participant& part_;
   const std::atomic<bool>& stop_;
   dds::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> blocks_;
   dds::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType> theta_;
   dds::Writer<msg::Estimates, msg::EstimatesPubSubType> estimates_;
-  dds::Reader<msg::Configuration, msg::ConfigurationPubSubType> config_in_;
-  dds::Reader<msg::RunInfo, msg::RunInfoPubSubType> run_in_;
-  dds::Reader<msg::Command, msg::CommandPubSubType> commands_;
-  dds::Writer<msg::CommandReply, msg::CommandReplyPubSubType> replies_;
-  dds::Writer<msg::NodeStatus, msg::NodeStatusPubSubType> status_;
-  RequestLog requests_;
-
-  msg::NodeState state_ = msg::STATE_UNCONFIGURED;
-  std::string reason_ = "waiting for the loop's configuration";
-  std::uint64_t config_id_ = 0, run_id_ = 0, ended_run_ = 0;
+  std::uint64_t ended_run_ = 0;
   std::optional<msg::RunInfo> run_;
   std::unique_ptr<estimation::Estimator> est_;
   std::uint64_t n_ = 40, d_ = 400, expected_ = UINT64_MAX, gaps_ = 0, processed_ = 0, published_ = 0;
@@ -71,7 +61,6 @@ class EstimatorNode {
   bool first_ = true, adapting_ = true;
   control::PlantParameters p0_;
   estimation::EstimatorConfig ecfg_;
-  std::chrono::steady_clock::time_point next_status_{};
 };
 
 }  // namespace nanomrac::services

@@ -11,45 +11,18 @@
 namespace nanomrac::services {
 
 PlantNode::PlantNode(dds::Participant& part)
-    : daq_in_(part, dds::topics::kDaqCommand, this),
+    : FollowerNode(part, "mrac-plant"),
+      daq_in_(part, dds::topics::kDaqCommand, this),
       daq_out_(part, dds::topics::kDaqSample),
-      truth_(part, dds::topics::kPlantTruth),
-      config_in_(part, dds::topics::kConfig),
-      run_in_(part, dds::topics::kRun),
-      commands_(part, dds::topics::kCommand),
-      replies_(part, dds::topics::kCommandReply),
-      status_(part, dds::topics::kNodeStatus) {
+      truth_(part, dds::topics::kPlantTruth) {
   publish_status();
 }
 
 PlantNode::~PlantNode() { daq_in_.get()->set_listener(nullptr); }
 
-void PlantNode::set_state(msg::NodeState s, std::string reason) {
-  state_ = s;
-  reason_ = std::move(reason);
-  spdlog::info("mrac-plant: {} ({})", dds::to_string(s), reason_);
-  publish_status();
-}
-
-void PlantNode::publish_status() {
-  msg::NodeStatus st;
-  st.node("mrac-plant");
-  st.state(state_);
-  st.reason(reason_.substr(0, 255));
-  st.run_id(run_id_);
-  st.config_id(config_id_);
-  st.processed(served_);
-  status_.write(st);
-  next_status_ = std::chrono::steady_clock::now() + std::chrono::milliseconds(200);
-}
-
 void PlantNode::take_state() {
   std::lock_guard<std::mutex> lock(mutex_);
-  msg::Configuration c;
-  while (config_in_.take(c)) {
-    config_id_ = c.config_id();
-    if (state_ == msg::STATE_UNCONFIGURED) set_state(msg::STATE_INACTIVE, "configuration " + std::to_string(config_id_) + " seen");
-  }
+  take_configurations();
   msg::RunInfo r;
   while (run_in_.take(r)) {
     announced_ = r;
@@ -182,21 +155,12 @@ void PlantNode::serve(const msg::DaqCommand& cmd, const std::string& writer) {
 
 void PlantNode::spin_once(std::chrono::milliseconds max_wait) {
   take_state();
-  msg::Command c;
-  while (commands_.take(c)) {
-    const auto r = requests_.answer(
-        c, c.kind() == msg::CMD_SET_PAYLOAD, "mrac-plant", [this](const msg::Command& x) { return execute(x); },
-        [this](msg::CommandReply& x) {
-          x.state(state_);
-          x.run_id(run_id_);
-          x.config_id(config_id_);
-        });
-    if (r) replies_.write(*r);
-  }
+  answer_commands([](msg::CommandKind k) { return k == msg::CMD_SET_PAYLOAD; },
+                  [this](const msg::Command& x) { return execute(x); });
   // The DAC commands are served by on_data_available; state and commands are looked at
   // every max_wait.
   std::this_thread::sleep_for(max_wait);
-  if (std::chrono::steady_clock::now() >= next_status_) {
+  if (status_due()) {
     std::lock_guard<std::mutex> lock(mutex_);
     publish_status();
   }

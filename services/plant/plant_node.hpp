@@ -22,12 +22,12 @@
 
 #include "dds/dds.hpp"
 #include "idl/nanomracPubSubTypes.h"
-#include "request_log.hpp"
+#include "follower_node.hpp"
 #include "twin/twin.hpp"
 
 namespace nanomrac::services {
 
-class PlantNode : private eprosima::fastdds::dds::DataReaderListener {
+class PlantNode : private FollowerNode, private eprosima::fastdds::dds::DataReaderListener {
  public:
   explicit PlantNode(dds::Participant& part);
   ~PlantNode() override;
@@ -42,24 +42,14 @@ class PlantNode : private eprosima::fastdds::dds::DataReaderListener {
   void take_state();
   void start(const msg::DaqCommand& cmd);
   msg::CommandReply execute(const msg::Command& c);
-  void set_state(msg::NodeState s, std::string reason);
-  void publish_status();
+  [[nodiscard]] std::uint64_t processed() const override { return served_; }
 
   std::mutex mutex_;  // the twin and the run's state, between the two threads
   std::optional<msg::DaqCommand> pending_start_;  // a start whose run was not announced yet
   dds::Reader<msg::DaqCommand, msg::DaqCommandPubSubType> daq_in_;
   dds::Writer<msg::DaqSample, msg::DaqSamplePubSubType> daq_out_;
   dds::Writer<msg::PlantTruth, msg::PlantTruthPubSubType> truth_;
-  dds::Reader<msg::Configuration, msg::ConfigurationPubSubType> config_in_;
-  dds::Reader<msg::RunInfo, msg::RunInfoPubSubType> run_in_;
-  dds::Reader<msg::Command, msg::CommandPubSubType> commands_;
-  dds::Writer<msg::CommandReply, msg::CommandReplyPubSubType> replies_;
-  dds::Writer<msg::NodeStatus, msg::NodeStatusPubSubType> status_;
-  RequestLog requests_;
-
-  msg::NodeState state_ = msg::STATE_UNCONFIGURED;
-  std::string reason_ = "waiting for the loop's configuration";
-  std::uint64_t config_id_ = 0, run_id_ = 0, served_ = 0, repeats_ = 0, foreign_ = 0;
+  std::uint64_t served_ = 0, repeats_ = 0, foreign_ = 0;
   std::string owner_;                    // the writer of the run's start: the loop that owns the plant
   std::set<std::string> foreign_logged_;
   msg::DaqSample last_out_;
@@ -73,7 +63,6 @@ class PlantNode : private eprosima::fastdds::dds::DataReaderListener {
   };
   std::optional<PendingPayload> pending_payload_;
   bool payload_on_ = true;
-  std::chrono::steady_clock::time_point next_status_{};
 };
 
 }  // namespace nanomrac::services

@@ -66,7 +66,9 @@ TEST(LoopRt, TheInProcessTwinTakesAPayloadCommandAtItsSampleWithoutAllocating) {
   auto response = [&](bool command) {
     nl::TwinDaq daq;
     EXPECT_EQ(daq.start(1, tp, cancel), nl::DaqResult::kOk);
-    if (command) EXPECT_TRUE(daq.set_payload(true, 100));
+    if (command) {
+      EXPECT_TRUE(daq.set_payload(true, 100));
+    }
     std::vector<double> y(400);
     nanomrac::testing::ScopedAllocCount count;
     for (auto& v : y) {

@@ -37,7 +37,9 @@ void stop_all(Daemons& d) {
   for (auto* p : {&d.loop, &d.est, &d.plant})
     if (*p) (*p)->signal(SIGTERM);
   for (auto* p : {&d.loop, &d.est, &d.plant})
-    if (*p) EXPECT_EQ((*p)->wait(10s), 0);
+    if (*p) {
+      EXPECT_EQ((*p)->wait(10s), 0);
+    }
 }
 
 ncfg::ServiceConfig lockstep_config(bool plant = true) {
