@@ -44,19 +44,16 @@ std::optional<msg::CommandReply> CommandClient::call(const msg::Command& c, cons
     return r.request_id() == c.request_id() && r.issuer().to_string() == issuer_ &&
            r.responder().to_string() == responder;
   };
-  // A reply that came while we waited for another request (or after an earlier send of
-  // this one timed out: exactly-once makes it the same answer).
-  for (auto it = early_.begin(); it != early_.end(); ++it)
-    if (mine(*it)) {
-      msg::CommandReply r = *it;
-      early_.erase(it);
-      return r;
-    }
+  // Calls are sequential: what is in the reader now answers earlier sends (the re-sends of
+  // an earlier call, each answered again). Dropped, so that the reply returned is one to
+  // a send of this call.
+  msg::CommandReply r;
+  while (reply_.take(r)) {
+  }
   // Re-sent with the same request id until answered: a command written before the
   // responder's reader matched is lost (volatile), and the responder executes a request
   // id once, so re-sending is safe.
   const auto end = std::chrono::steady_clock::now() + timeout;
-  msg::CommandReply r;
   for (auto resend = std::chrono::steady_clock::now();;) {
     const auto now = std::chrono::steady_clock::now();
     if (now >= end) return std::nullopt;
@@ -65,12 +62,7 @@ std::optional<msg::CommandReply> CommandClient::call(const msg::Command& c, cons
       resend = now + kResendEvery;
     }
     const auto wait = std::min(end, resend) - now;
-    if (!reply_.take(r, std::chrono::duration_cast<std::chrono::microseconds>(wait))) continue;
-    if (mine(r)) return r;
-    if (r.issuer().to_string() == issuer_) {
-      early_.push_back(r);
-      if (early_.size() > 256) early_.pop_front();
-    }
+    if (reply_.take(r, std::chrono::duration_cast<std::chrono::microseconds>(wait)) && mine(r)) return r;
   }
 }
 

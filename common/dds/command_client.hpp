@@ -7,7 +7,6 @@
 
 #include <chrono>
 #include <cstdint>
-#include <deque>
 #include <optional>
 #include <string>
 
@@ -43,7 +42,6 @@ class CommandClient {
   Writer<msg::Command, msg::CommandPubSubType> cmd_;
   Reader<msg::CommandReply, msg::CommandReplyPubSubType> reply_;
   std::uint64_t next_id_;
-  std::deque<msg::CommandReply> early_;  // replies to other requests of ours, kept for their call
 };
 
 }  // namespace nanomrac::dds

@@ -256,6 +256,9 @@ TEST(Commands, ADuplicateExecutesOnceAndARestartedLoopReplaysNothing) {
   EXPECT_TRUE(first.accepted());
   EXPECT_EQ(first.config_id(), 1u);
   EXPECT_EQ(again.config_id(), 1u) << "a duplicate configure was executed again";
+  std::this_thread::sleep_for(300ms);
+  ASSERT_TRUE(s.status().has_value());
+  EXPECT_EQ(s.status()->config_id(), 1u);
   nl::RunSpec spec = nl::preset("stationary-1");
   spec.duration_s = 0.3;
   msg::Command start = s.client().make(msg::CMD_START_RUN);
