@@ -83,39 +83,22 @@ void LoopNode::publish_status() {
   st.fault(fault_);
   st.reason(reason_.substr(0, 255));
   st.config_id(config_id_);
-  if (run_) {
-    const RunLive l = run_->live();
-    st.k(l.k);
-    st.overruns(l.overruns);
-    for (int i = 0; i < 8; ++i) st.late_hist()[i] = l.late_hist[i];
-    st.compute_p50_us(l.compute_p50_us);
-    st.compute_p99_us(l.compute_p99_us);
-    st.compute_max_us(l.compute_max_us);
-    st.saturations(l.saturations);
-    st.theta_sequence(l.theta_sequence);
-    st.theta_refusals(l.theta_refusals);
-    st.ring_drops(l.ring_drops);
-    st.blocks_published(l.blocks_published);
-    st.estimator_alive(l.estimator_alive);
-    st.rmse_um(l.sliding.rmse_um);
-    st.max_err_um(l.sliding.max_err_um);
-  } else {
-    const RunOutcome& o = last_;
-    st.k(o.samples);
-    st.overruns(o.overruns);
-    for (int i = 0; i < 8; ++i) st.late_hist()[i] = o.late_hist[i];
-    st.compute_p50_us(o.compute_p50_us);
-    st.compute_p99_us(o.compute_p99_us);
-    st.compute_max_us(o.compute_max_us);
-    st.saturations(o.saturations);
-    st.theta_sequence(o.theta_sequence);
-    st.theta_refusals(o.theta_refusals);
-    st.ring_drops(o.ring_drops);
-    st.blocks_published(o.blocks_published);
-    st.estimator_alive(o.estimator_losses == 0);
-    st.rmse_um(o.tracking.rmse_um);
-    st.max_err_um(o.tracking.max_err_um);
-  }
+  // A run in progress: its live counters; else the last run's final ones.
+  const RunLive l = run_ ? run_->live() : last_.as_live();
+  st.k(l.k);
+  st.overruns(l.overruns);
+  for (int i = 0; i < 8; ++i) st.late_hist()[i] = l.late_hist[i];
+  st.compute_p50_us(l.compute_p50_us);
+  st.compute_p99_us(l.compute_p99_us);
+  st.compute_max_us(l.compute_max_us);
+  st.saturations(l.saturations);
+  st.theta_sequence(l.theta_sequence);
+  st.theta_refusals(l.theta_refusals);
+  st.ring_drops(l.ring_drops);
+  st.blocks_published(l.blocks_published);
+  st.estimator_alive(l.estimator_alive);
+  st.rmse_um(l.sliding.rmse_um);
+  st.max_err_um(l.sliding.max_err_um);
   status_.write(st);
   next_status_ = std::chrono::steady_clock::now() + std::chrono::milliseconds(cfg_.loop.status_period_ms);
 }

@@ -61,6 +61,24 @@ const char* to_string(RunOutcome::End e) noexcept {
   return "?";
 }
 
+RunLive RunOutcome::as_live() const {
+  RunLive l;
+  l.k = samples;
+  l.overruns = overruns;
+  l.saturations = saturations;
+  l.theta_sequence = theta_sequence;
+  l.theta_refusals = theta_refusals;
+  l.ring_drops = ring_drops;
+  l.blocks_published = blocks_published;
+  l.estimator_alive = estimator_losses == 0;
+  l.sliding = tracking;
+  l.late_hist = late_hist;
+  l.compute_p50_us = compute_p50_us;
+  l.compute_p99_us = compute_p99_us;
+  l.compute_max_us = compute_max_us;
+  return l;
+}
+
 RunEngine::RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* samples, ThetaReader* theta)
     : plan_(plan),
       daq_(daq),

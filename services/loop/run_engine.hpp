@@ -52,6 +52,16 @@ struct RunPlan {
   config::LoopSettings::Clock clock = config::LoopSettings::Clock::kLockstep;
 };
 
+/// Counters of a run in progress, for the periodic status.
+struct RunLive {
+  std::uint64_t k = 0, overruns = 0, saturations = 0, theta_sequence = 0, theta_refusals = 0, ring_drops = 0;
+  std::uint64_t blocks_published = 0;
+  bool estimator_alive = true;
+  TrackingStats sliding;
+  std::array<std::uint64_t, 8> late_hist{};
+  double compute_p50_us = 0.0, compute_p99_us = 0.0, compute_max_us = 0.0;
+};
+
 /// How a run ended, and what it measured.
 struct RunOutcome {
   enum class End { kCompleted, kStopped, kFault, kAborted };
@@ -67,18 +77,11 @@ struct RunOutcome {
   double theta_latency_p50_us = 0.0, theta_latency_p99_us = 0.0;  // estimator publish -> applied
   std::array<std::uint64_t, 8> late_hist{};
   std::vector<std::string> rt_warnings;  // what real time was not granted
+  /// The final counters in the live form (the status between runs); the tracking
+  /// figures stand in the sliding window's place.
+  [[nodiscard]] RunLive as_live() const;
 };
 const char* to_string(RunOutcome::End e) noexcept;
-
-/// Counters of a run in progress, for the periodic status.
-struct RunLive {
-  std::uint64_t k = 0, overruns = 0, saturations = 0, theta_sequence = 0, theta_refusals = 0, ring_drops = 0;
-  std::uint64_t blocks_published = 0;
-  bool estimator_alive = true;
-  TrackingStats sliding;
-  std::array<std::uint64_t, 8> late_hist{};
-  double compute_p50_us = 0.0, compute_p99_us = 0.0, compute_max_us = 0.0;
-};
 
 class RunEngine {
  public:
