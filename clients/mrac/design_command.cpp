@@ -23,7 +23,6 @@ namespace {
 constexpr double kTwoPi = 2.0 * std::numbers::pi;
 using nlohmann::json;
 
-json opt_json(const std::optional<double>& v) { return v ? json(*v) : json(nullptr); }
 
 control::GridAxis parse_axis(const std::string& flag, const std::string& text) {
   control::GridAxis a;
@@ -34,78 +33,7 @@ control::GridAxis parse_axis(const std::string& flag, const std::string& text) {
   return a;
 }
 
-struct Analysis {
-  control::MrcDesign design;
-  control::LoopReport report;
-  control::LoopReport payload_report;  // eq. (10) with the payload change in delta_m
-  control::NominalLoop loop;
-};
-
-Analysis analyse_inputs(const DesignInputs& in) {
-  const control::DesignSpec spec = in.spec();
-  control::MrcDesign design;
-  try {
-    design = control::design_mrc(in.plant, spec);
-  } catch (const std::invalid_argument& e) {
-    throw InputError(e.what());
-  } catch (const std::runtime_error& e) {
-    throw InputError(std::string(e.what()) + " for b0, a1, a0 = " + std::to_string(in.plant.b0) + ", " +
-                     std::to_string(in.plant.a1) + ", " + std::to_string(in.plant.a0));
-  }
-  control::NominalLoop loop(in.plant, spec, design.theta);
-  control::LoopReport report = control::analyse(loop, in.uncertainty());
-  DesignInputs with_payload = in;
-  with_payload.payload_change = true;
-  control::AnalysisOptions lean;
-  lean.compute_poles = false;
-  lean.compute_t = false;
-  control::LoopReport payload_report = control::analyse(loop, with_payload.uncertainty(), lean);
-  return Analysis{design, std::move(report), std::move(payload_report), std::move(loop)};
-}
-
-json to_json(const DesignInputs& in, const Analysis& a) {
-  const auto& t = a.design.theta;
-  const auto& r = a.report;
-  json poles = json::array();
-  for (const auto& p : r.closed_loop_poles) poles.push_back({p.real(), p.imag()});
-  const control::UncertaintyModel u = in.uncertainty();
-  json j;
-  j["units"] = {{"position", "um"}, {"voltage", "V"}, {"time", "s"}, {"frequency", "Hz"}, {"poles", "rad/s"}};
-  j["plant"] = {{"b0", in.plant.b0}, {"a1", in.plant.a1}, {"a0", in.plant.a0},
-                {"dc_gain_um_per_v", in.plant.dc_gain()}, {"f0_hz", in.plant.f0_hz()}, {"zeta", in.plant.zeta()},
-                {"kp", control::design_plant_gain(in.plant, in.spec().omega_c)}};
-  j["design"] = {{"fc_hz", in.fc_hz}, {"fm_hz", in.fm_hz}, {"fl_hz", in.fl_hz}, {"fs_hz", in.fs_hz}};
-  j["theta1"] = t.theta1;
-  j["theta2"] = t.theta2;
-  j["theta3"] = t.theta3;
-  j["c0"] = t.c0;
-  j["theta_order"] = "theta1, theta2: coefficients of s^5 ... s^0 (alpha(s)); u is the integrator input";
-  j["sylvester"] = {{"size", control::kSylvesterSize}, {"omega_n", a.design.omega_n},
-                    {"relative_residual", a.design.residual}, {"condition_number", a.design.condition},
-                    {"bezout_relative_residual", a.design.bezout_residual}};
-  j["sensitivity"] = {{"bandwidth_hz", opt_json(r.s_bandwidth_hz)}, {"peak", r.s_peak.value},
-                      {"peak_db", 20.0 * std::log10(r.s_peak.value)}, {"peak_hz", r.s_peak.f_hz}};
-  j["complementary"] = {{"bandwidth_hz", opt_json(r.t_bandwidth_hz)}, {"peak", r.t_peak.value},
-                        {"peak_hz", r.t_peak.f_hz},
-                        {"max_relative_deviation_from_wm", r.max_relative_deviation_from_wm},
-                        {"deviation_band_hz", {1.0, std::min(20000.0, in.fs_hz / 2.0)}}};
-  j["closed_loop_poles"] = poles;
-  j["stable"] = r.stable;
-  j["robustness"] = {
-      {"margin", r.robustness.value},
-      {"margin_hz", r.robustness.f_hz},
-      {"satisfied", r.robustness_satisfied},
-      {"weight", {{"gain_range", {1.0 - u.gain_decrease, 1.0 + u.gain_increase}},
-                  {"payload_change", in.payload_change},
-                  {"definition", "|delta_m| = max over stages and gains of |g Gm_c/Gm - 1| (docs/design.md)"}}},
-      {"with_payload_change",
-       {{"margin", a.payload_report.robustness.value},
-        {"margin_hz", a.payload_report.robustness.f_hz},
-        {"satisfied", a.payload_report.robustness_satisfied}}}};
-  return j;
-}
-
-void print_summary(std::ostream& out, const DesignInputs& in, const Analysis& a) {
+void print_summary(std::ostream& out, const DesignInputs& in, const design::DesignAnalysis& a) {
   const auto& t = a.design.theta;
   const auto& r = a.report;
   out << std::setprecision(6);
@@ -145,7 +73,7 @@ double unwrap(double prev_deg, double deg) {
   return deg;
 }
 
-void write_bode(const std::string& path, const Analysis& a, double f_hi) {
+void write_bode(const std::string& path, const design::DesignAnalysis& a, double f_hi) {
   std::ofstream f(path);
   if (!f) throw InputError("--bode " + path + ": cannot open the file for writing");
   f << "f_hz,T_mag,T_mag_db,T_phase_deg,S_mag,S_mag_db,S_phase_deg,Wm_mag,Wm_mag_db,Wm_phase_deg\n";
@@ -168,7 +96,7 @@ void write_bode(const std::string& path, const Analysis& a, double f_hi) {
   if (!f) throw std::runtime_error("--bode " + path + ": write failed");
 }
 
-void write_plot(const std::string& png, const Analysis& a, const DesignInputs& in) {
+void write_plot(const std::string& png, const design::DesignAnalysis& a, const DesignInputs& in) {
   const TempFile data("mrac-bode");
   const std::string& tmp = data.path();
   write_bode(tmp, a, in.fs_hz / 2.0);
@@ -281,10 +209,16 @@ int run_design(DesignCommand& cmd, std::ostream& out, std::ostream& err) {
     if (given("--gain-increase")) in.gain_increase = cmd.gain_increase;
     if (given("--gain-decrease")) in.gain_decrease = cmd.gain_decrease;
     if (given("--payload-uncertainty")) in.payload_change = cmd.payload_change;
-    validate(in);
+    cli::validate(in);
     if (cmd.grid) return run_grid(cmd, out);
 
-    const Analysis a = analyse_inputs(in);
+    design::DesignAnalysis a = [&] {
+      try {
+        return design::analyse(in);
+      } catch (const std::invalid_argument& e) {
+        throw InputError(e.what());
+      }
+    }();
     if (!a.report.stable) {
       std::ostringstream m;
       m << "the nominal loop of this design is unstable (allowed: all closed-loop poles with Re < 0); poles:";
@@ -294,7 +228,7 @@ int run_design(DesignCommand& cmd, std::ostream& out, std::ostream& err) {
     }
     if (!cmd.bode_csv.empty()) write_bode(cmd.bode_csv, a, in.fs_hz / 2.0);
     if (!cmd.plot_png.empty()) write_plot(cmd.plot_png, a, in);
-    if (cmd.json) out << to_json(in, a).dump(2) << "\n";
+    if (cmd.json) out << design::to_json(in, a).dump(2) << "\n";
     else print_summary(out, in, a);
     return 0;
   });

@@ -8,14 +8,6 @@
 
 namespace nanomrac::cli {
 
-control::UncertaintyModel DesignInputs::uncertainty() const {
-  control::UncertaintyModel u;
-  u.gain_increase = gain_increase;
-  u.gain_decrease = gain_decrease;
-  if (payload_change) u.configurations = {control::table1::kWithPayload, control::table1::kWithoutPayload};
-  return u;
-}
-
 namespace {
 
 void check_keys(const YAML::Node& node, const std::string& where, const std::set<std::string>& allowed) {
@@ -69,9 +61,7 @@ void load_design_yaml(const std::string& path, DesignInputs& in) {
 
 void validate(const DesignInputs& in) {
   try {
-    control::validate(in.plant);
-    control::validate(in.spec());
-    control::validate(in.uncertainty());
+    design::validate(in);
   } catch (const std::invalid_argument& e) {
     throw InputError(e.what());
   }

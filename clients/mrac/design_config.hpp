@@ -15,25 +15,12 @@
 #include "control/loop_analysis.hpp"
 #include "control/mrc_design.hpp"
 #include "control/plant_model.hpp"
+#include "design/design_report.hpp"
 
 namespace nanomrac::cli {
 
-struct DesignInputs {
-  control::PlantParameters plant = control::table1::kWithPayload;
-  double fc_hz = control::table2::kFcHz;
-  double fm_hz = control::table2::kFmHz;
-  double fl_hz = control::table2::kFlHz;
-  double fs_hz = control::kFsHz;
-  double gain_increase = 0.9;
-  double gain_decrease = 0.0;
-  bool payload_change = false;
-
-  [[nodiscard]] control::DesignSpec spec() const {
-    return control::DesignSpec::from_hz(fc_hz, fm_hz, fl_hz, fs_hz);
-  }
-  /// The weight of eq. (10) for these inputs (payload_change adds both Table I cases).
-  [[nodiscard]] control::UncertaintyModel uncertainty() const;
-};
+/// The design inputs (common/design/design_report.hpp).
+using DesignInputs = design::DesignQuery;
 
 /// A bad input value: the message names it and its allowed range. Exit code 2.
 struct InputError : std::runtime_error {
