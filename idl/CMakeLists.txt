@@ -16,3 +16,40 @@ target_include_directories(nanomrac_msgs SYSTEM PUBLIC ${CMAKE_BINARY_DIR}/gener
 target_link_libraries(nanomrac_msgs PUBLIC fastcdr fastrtps)
 # Generated code: not ours to fix warnings in.
 target_compile_options(nanomrac_msgs PRIVATE -w)
+
+# The gRPC lab API (nanomrac/lab/v1/lab.proto, proto root idl/): C++ messages and stubs
+# with protobuf_generate + grpc_cpp_plugin, Python ones with protoc + grpc_python_plugin
+# (Debian's protobuf-compiler-grpc, matching python3-grpcio and python3-protobuf), both
+# into the build tree. The health proto is the standard interface, for clients.
+set(PROTO_ROOT ${CMAKE_CURRENT_SOURCE_DIR})
+set(PROTO_GEN ${CMAKE_BINARY_DIR}/generated/proto)
+file(MAKE_DIRECTORY ${PROTO_GEN})
+set(LAB_PROTOS ${PROTO_ROOT}/nanomrac/lab/v1/lab.proto ${PROTO_ROOT}/grpc/health/v1/health.proto)
+add_library(nanomrac_lab_proto STATIC ${LAB_PROTOS})
+add_library(nanomrac::lab_proto ALIAS nanomrac_lab_proto)
+protobuf_generate(TARGET nanomrac_lab_proto LANGUAGE cpp IMPORT_DIRS ${PROTO_ROOT} PROTOC_OUT_DIR ${PROTO_GEN})
+protobuf_generate(TARGET nanomrac_lab_proto LANGUAGE grpc GENERATE_EXTENSIONS .grpc.pb.h .grpc.pb.cc
+                  PLUGIN "protoc-gen-grpc=$<TARGET_FILE:gRPC::grpc_cpp_plugin>"
+                  IMPORT_DIRS ${PROTO_ROOT} PROTOC_OUT_DIR ${PROTO_GEN})
+target_include_directories(nanomrac_lab_proto SYSTEM PUBLIC ${PROTO_GEN})
+target_link_libraries(nanomrac_lab_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
+target_compile_options(nanomrac_lab_proto PRIVATE -w)
+
+find_program(GRPC_PYTHON_PLUGIN grpc_python_plugin REQUIRED)
+set(PY_GEN ${CMAKE_BINARY_DIR}/python)
+set(PY_PROTOS ${LAB_PROTOS} ${PROTO_ROOT}/grpc/reflection/v1alpha/reflection.proto)
+set(PY_OUT)
+foreach(p ${PY_PROTOS})
+  file(RELATIVE_PATH rel ${PROTO_ROOT} ${p})
+  string(REGEX REPLACE "\\.proto$" "" stem ${rel})
+  list(APPEND PY_OUT ${PY_GEN}/${stem}_pb2.py ${PY_GEN}/${stem}_pb2_grpc.py)
+endforeach()
+add_custom_command(
+  OUTPUT ${PY_OUT}
+  COMMAND ${CMAKE_COMMAND} -E make_directory ${PY_GEN}
+  COMMAND protobuf::protoc -I ${PROTO_ROOT} --python_out=${PY_GEN} --grpc_python_out=${PY_GEN}
+          --plugin=protoc-gen-grpc_python=${GRPC_PYTHON_PLUGIN} ${PY_PROTOS}
+  DEPENDS ${PY_PROTOS}
+  COMMENT "protoc: Python stubs of the lab API"
+  VERBATIM)
+add_custom_target(nanomrac_lab_python ALL DEPENDS ${PY_OUT})

@@ -22,6 +22,7 @@ inline constexpr Topic kCommand{"nanomrac/command", "command_writer", "command_r
 inline constexpr Topic kCommandReply{"nanomrac/command/reply", "command_writer", "command_reader"};
 inline constexpr Topic kDaqCommand{"nanomrac/daq/command", "daq_writer", "daq_reader"};
 inline constexpr Topic kDaqSample{"nanomrac/daq/sample", "daq_writer", "daq_reader"};
+inline constexpr Topic kAudit{"nanomrac/audit", "audit_writer", "audit_reader"};
 inline constexpr Topic kPlantTruth{"nanomrac/plant/truth", "status_writer", "status_reader"};
 
 }  // namespace nanomrac::dds::topics

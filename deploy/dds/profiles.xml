@@ -117,6 +117,18 @@
       <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
     </data_reader>
 
+    <!-- The gateway's audit trail: reliable, nothing of it may be lost; TRANSIENT_LOCAL
+         with the last 256 entries, so a recorder started after the gateway still gets what
+         was done before it joined. -->
+    <data_writer profile_name="audit_writer">
+      <topic><historyQos><kind>KEEP_LAST</kind><depth>256</depth></historyQos></topic>
+      <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
+    </data_writer>
+    <data_reader profile_name="audit_reader">
+      <topic><historyQos><kind>KEEP_LAST</kind><depth>256</depth></historyQos></topic>
+      <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
+    </data_reader>
+
     <!-- Lockstep DAQ (loop <-> plant): one sample in flight at a time. Best effort: a
          reliable writer doubles the round trip here (measured: lockstep real-time factor
          0.16 reliable, 0.29 best effort); reliability is the application's instead: the

@@ -1,0 +1,377 @@
+#include "lab/convert.hpp"
+
+#include <climits>
+#include <cmath>
+#include <numbers>
+#include <stdexcept>
+#include <utility>
+
+#include <google/protobuf/descriptor.h>
+#include <google/protobuf/reflection.h>
+
+#include "control/mrc_design.hpp"
+
+namespace nanomrac::lab {
+
+namespace pb = google::protobuf;
+
+namespace {
+
+double hz(double omega) { return omega / (2.0 * std::numbers::pi); }
+
+std::string fmt(double v) { return control::format_number(v); }
+
+int to_int(std::uint64_t v, const std::string& path) {
+  if (v > static_cast<std::uint64_t>(INT_MAX / 2))
+    throw std::invalid_argument(path + " = " + std::to_string(v) + " is out of range (see its documented range)");
+  return static_cast<int>(v);
+}
+
+// Re-throws a domain validation error with the request's path in front.
+template <typename F>
+auto with_path(const std::string& path, F&& f) {
+  try {
+    return f();
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(path + "." + e.what());
+  }
+}
+
+void check_value(const pb::Message& m, const pb::FieldDescriptor* f, int index, const std::string& where) {
+  const pb::Reflection* r = m.GetReflection();
+  switch (f->cpp_type()) {
+    case pb::FieldDescriptor::CPPTYPE_DOUBLE: {
+      const double v = index < 0 ? r->GetDouble(m, f) : r->GetRepeatedDouble(m, f, index);
+      if (!std::isfinite(v)) throw std::invalid_argument(where + " = " + fmt(v) + " is not a finite number");
+      break;
+    }
+    case pb::FieldDescriptor::CPPTYPE_FLOAT: {
+      const float v = index < 0 ? r->GetFloat(m, f) : r->GetRepeatedFloat(m, f, index);
+      if (!std::isfinite(v)) throw std::invalid_argument(where + " = " + fmt(v) + " is not a finite number");
+      break;
+    }
+    case pb::FieldDescriptor::CPPTYPE_ENUM: {
+      const int v = index < 0 ? r->GetEnumValue(m, f) : r->GetRepeatedEnumValue(m, f, index);
+      if (!f->enum_type()->FindValueByNumber(v)) {
+        std::string allowed;
+        for (int i = 0; i < f->enum_type()->value_count(); ++i)
+          allowed += (i ? ", " : "") + f->enum_type()->value(i)->name();
+        throw std::invalid_argument(where + " = " + std::to_string(v) + " is not a known " + f->enum_type()->name() +
+                                    " (allowed: " + allowed + ")");
+      }
+      break;
+    }
+    case pb::FieldDescriptor::CPPTYPE_MESSAGE:
+      check_fields(index < 0 ? r->GetMessage(m, f) : r->GetRepeatedMessage(m, f, index), where);
+      break;
+    default:
+      break;
+  }
+}
+
+}  // namespace
+
+void check_fields(const pb::Message& m, const std::string& path) {
+  const pb::Reflection* r = m.GetReflection();
+  std::vector<const pb::FieldDescriptor*> fields;
+  r->ListFields(m, &fields);  // set fields only (defaults are valid)
+  for (const auto* f : fields) {
+    const std::string where = path.empty() ? f->name() : path + "." + f->name();
+    if (f->is_repeated()) {
+      for (int i = 0; i < r->FieldSize(m, f); ++i) check_value(m, f, i, where + "[" + std::to_string(i) + "]");
+    } else {
+      check_value(m, f, -1, where);
+    }
+  }
+  if (!r->GetUnknownFields(m).empty())
+    throw std::invalid_argument(path + ": fields unknown to nanomrac.lab.v1 (a newer client?)");
+}
+
+config::LoopSettings::Clock from_proto(v1::ClockMode c) {
+  switch (c) {
+    case v1::CLOCK_MODE_REALTIME: return config::LoopSettings::Clock::kRealtime;
+    case v1::CLOCK_MODE_FREERUN: return config::LoopSettings::Clock::kFreerun;
+    default: return config::LoopSettings::Clock::kLockstep;
+  }
+}
+
+v1::ClockMode to_proto(config::LoopSettings::Clock c) {
+  switch (c) {
+    case config::LoopSettings::Clock::kRealtime: return v1::CLOCK_MODE_REALTIME;
+    case config::LoopSettings::Clock::kLockstep: return v1::CLOCK_MODE_LOCKSTEP;
+    case config::LoopSettings::Clock::kFreerun: return v1::CLOCK_MODE_FREERUN;
+  }
+  return v1::CLOCK_MODE_UNSPECIFIED;
+}
+
+config::ServiceConfig from_proto(const v1::Configuration& m, const std::string& path, const config::ServiceConfig& base) {
+  check_fields(m, path);
+  config::ServiceConfig c = base;
+  c.estimator = estimation::EstimatorConfig{};
+  c.theta_delay = config::ServiceConfig{}.theta_delay;
+  c.twin = twin::TwinParams{};
+  {
+    const config::LoopSettings defaults;
+    const rt::RtOptions rt = c.loop.rt;
+    c.loop = defaults;
+    c.loop.rt = rt;
+  }
+  auto& e = c.estimator;
+  if (m.has_design()) {
+    const auto& d = m.design();
+    const double fc = d.has_fc() ? d.fc() : hz(e.spec.omega_c), fm = d.has_fm() ? d.fm() : hz(e.spec.omega_m);
+    const double fl = d.has_fl() ? d.fl() : hz(e.spec.omega_l), fs = d.has_fs() ? d.fs() : e.spec.fs;
+    e.spec = control::DesignSpec::from_hz(fc, fm, fl, fs);
+  }
+  if (m.has_estimator()) {
+    const auto& s = m.estimator();
+    const std::string p = path + ".estimator.";
+    switch (s.law()) {
+      case v1::LAW_GRADIENT: e.law.kind = estimation::LawKind::kGradient; break;
+      case v1::LAW_LEAST_SQUARES: e.law.kind = estimation::LawKind::kLeastSquares; break;
+      default: e.law.kind = estimation::LawKind::kIntegral; break;
+    }
+    e.prefilter.kind = s.prefilter() == v1::PREFILTER_NONE ? estimation::PrefilterSpec::Kind::kNone
+                                                           : estimation::PrefilterSpec::Kind::kPaper;
+    if (s.has_map_every()) e.map_every = to_int(s.map_every(), p + "map_every");
+    if (s.has_theta_delay()) c.theta_delay = to_int(s.theta_delay(), p + "theta_delay");
+    if (s.has_kappa()) e.law.kappa = s.kappa();
+    if (s.has_alpha0()) e.law.alpha0 = s.alpha0();
+    if (s.gamma_size() != 0) {
+      if (s.gamma_size() != 3)
+        throw std::invalid_argument(p + "gamma: " + std::to_string(s.gamma_size()) +
+                                    " values given, 3 expected [g_b0, g_a1, g_a0]");
+      e.law.gamma = {s.gamma(0), s.gamma(1), s.gamma(2)};
+    }
+    if (s.has_projection()) e.law.projection = s.projection();
+    if (s.has_dead_zone()) e.law.dead_zone = s.dead_zone();
+  }
+  if (m.has_twin()) {
+    if (m.twin().mode() == v1::TWIN_MODE_IDEAL) c.twin.mode = twin::TwinParams::Mode::kIdeal;
+    if (m.twin().has_seed()) c.twin.seed = m.twin().seed();
+  }
+  if (m.has_loop()) {
+    const auto& l = m.loop();
+    const std::string p = path + ".loop.";
+    if (l.clock() != v1::CLOCK_MODE_UNSPECIFIED) c.loop.clock = from_proto(l.clock());
+    if (l.daq() == v1::DAQ_TWIN) c.loop.daq = config::LoopSettings::Daq::kTwin;
+    if (l.has_daq_timeout_ms()) c.loop.daq_timeout_ms = to_int(l.daq_timeout_ms(), p + "daq_timeout_ms");
+    if (l.has_estimator_timeout_ms())
+      c.loop.estimator_timeout_ms = to_int(l.estimator_timeout_ms(), p + "estimator_timeout_ms");
+    if (l.has_status_period_ms()) c.loop.status_period_ms = to_int(l.status_period_ms(), p + "status_period_ms");
+    if (l.has_safe_u()) c.loop.safe_u = l.safe_u();
+    if (l.has_anti_windup()) c.loop.anti_windup = l.anti_windup();
+    if (l.has_harmonics()) c.loop.harmonics = to_int(l.harmonics(), p + "harmonics");
+    if (l.has_harmonic_rate()) c.loop.harmonic_rate = l.harmonic_rate();
+    if (l.has_harmonic_first()) c.loop.harmonic_first = to_int(l.harmonic_first(), p + "harmonic_first");
+    if (l.has_guard()) {
+      const auto& g = l.guard();
+      if (g.has_max_error_um()) c.loop.guard.max_error_um = g.max_error_um();
+      if (g.has_max_error_ms()) c.loop.guard.max_error_ms = g.max_error_ms();
+      if (g.has_max_position_um()) c.loop.guard.max_position_um = g.max_position_um();
+      if (g.has_max_saturation_ms()) c.loop.guard.max_saturation_ms = g.max_saturation_ms();
+    }
+  }
+  with_path(path, [&] {
+    config::validate(c);
+    return 0;
+  });
+  return c;
+}
+
+v1::Configuration to_proto(const config::ServiceConfig& c, std::uint64_t config_id) {
+  v1::Configuration m;
+  m.set_config_id(config_id);
+  const auto& spec = c.estimator.spec;
+  auto* d = m.mutable_design();
+  d->set_fc(hz(spec.omega_c));
+  d->set_fm(hz(spec.omega_m));
+  d->set_fl(hz(spec.omega_l));
+  d->set_fs(spec.fs);
+  auto* e = m.mutable_estimator();
+  const auto& ec = c.estimator;
+  switch (ec.law.kind) {
+    case estimation::LawKind::kGradient: e->set_law(v1::LAW_GRADIENT); break;
+    case estimation::LawKind::kLeastSquares: e->set_law(v1::LAW_LEAST_SQUARES); break;
+    default: e->set_law(v1::LAW_INTEGRAL); break;
+  }
+  e->set_prefilter(ec.prefilter.kind == estimation::PrefilterSpec::Kind::kNone ? v1::PREFILTER_NONE : v1::PREFILTER_PAPER);
+  e->set_map_every(static_cast<std::uint32_t>(ec.map_every));
+  e->set_theta_delay(static_cast<std::uint32_t>(c.theta_delay));
+  e->set_kappa(ec.law.kappa);
+  e->set_alpha0(ec.law.alpha0);
+  for (double g : ec.law.gamma) e->add_gamma(g);
+  e->set_projection(ec.law.projection);
+  e->set_dead_zone(ec.law.dead_zone);
+  auto* t = m.mutable_twin();
+  t->set_mode(c.twin.mode == twin::TwinParams::Mode::kIdeal ? v1::TWIN_MODE_IDEAL : v1::TWIN_MODE_TWIN);
+  t->set_seed(c.twin.seed);
+  auto* l = m.mutable_loop();
+  l->set_clock(to_proto(c.loop.clock));
+  l->set_daq(c.loop.daq == config::LoopSettings::Daq::kTwin ? v1::DAQ_TWIN : v1::DAQ_DDS);
+  l->set_daq_timeout_ms(static_cast<std::uint32_t>(c.loop.daq_timeout_ms));
+  l->set_estimator_timeout_ms(static_cast<std::uint32_t>(c.loop.estimator_timeout_ms));
+  l->set_status_period_ms(static_cast<std::uint32_t>(c.loop.status_period_ms));
+  l->set_safe_u(c.loop.safe_u);
+  l->set_anti_windup(c.loop.anti_windup);
+  l->set_harmonics(static_cast<std::uint32_t>(c.loop.harmonics));
+  l->set_harmonic_rate(c.loop.harmonic_rate);
+  l->set_harmonic_first(static_cast<std::uint32_t>(c.loop.harmonic_first));
+  auto* g = l->mutable_guard();
+  g->set_max_error_um(c.loop.guard.max_error_um);
+  g->set_max_error_ms(c.loop.guard.max_error_ms);
+  g->set_max_position_um(c.loop.guard.max_position_um);
+  g->set_max_saturation_ms(c.loop.guard.max_saturation_ms);
+  return m;
+}
+
+namespace {
+// loop::validate names the YAML keys (experiment.*); the request names the proto fields.
+std::string run_error(const std::string& path, const std::string& what) {
+  static const std::pair<const char*, const char*> kNames[] = {
+      {"experiment.duration", "duration_s"},
+      {"experiment.amplitude", "amplitude_um"},
+      {"experiment.fr", "fr_hz"},
+      {"experiment.change_time", "change_time_s"},
+      {"experiment.initial_estimate_scale", "initial_estimate_scale"},
+      {"experiment.initial_estimate", "initial_estimate"},
+  };
+  for (const auto& [yaml, field] : kNames) {
+    const std::string y = yaml;
+    if (what.rfind(y, 0) == 0 && (what.size() == y.size() || what[y.size()] == ' ' || what[y.size()] == ':'))
+      return path + "." + field + what.substr(y.size());
+  }
+  return path + ": " + what;
+}
+}  // namespace
+
+loop::RunSpec from_proto(const v1::RunSpec& m, const std::string& path) {
+  check_fields(m, path);
+  loop::RunSpec s;
+  try {
+    s = loop::preset(m.preset().empty() ? "payload-step" : m.preset());
+  } catch (const std::invalid_argument&) {
+    throw std::invalid_argument(path + ".preset = '" + m.preset() +
+                                "' is unknown (allowed: payload-step, stationary-1, stationary-2, stationary-3)");
+  }
+  if (m.reference() == v1::REFERENCE_TRIANGLE) s.reference = loop::ReferenceKind::kTriangle;
+  if (m.reference() == v1::REFERENCE_SINE) s.reference = loop::ReferenceKind::kSine;
+  if (m.has_amplitude_um()) s.amplitude_um = m.amplitude_um();
+  if (m.has_fr_hz()) s.fr_hz = m.fr_hz();
+  if (m.has_duration_s()) s.duration_s = m.duration_s();
+  if (m.has_payload_at_start()) s.payload_at_start = m.payload_at_start();
+  if (m.has_change_time_s() && m.no_payload_change())
+    throw std::invalid_argument(path + ".change_time_s and " + path + ".no_payload_change are both set: choose one");
+  if (m.has_change_time_s()) s.change_time_s = m.change_time_s();
+  if (m.no_payload_change()) s.change_time_s = std::numeric_limits<double>::infinity();
+  if (m.has_adapt()) s.adapt = m.adapt();
+  if (m.has_initial_estimate_scale()) s.initial_estimate_scale = m.initial_estimate_scale();
+  if (m.has_initial_estimate()) {
+    const auto& p = m.initial_estimate();
+    s.initial_estimate = control::PlantParameters{p.b0(), p.a1(), p.a0()};
+  }
+  if (m.clock() != v1::CLOCK_MODE_UNSPECIFIED) s.clock = from_proto(m.clock());
+  try {
+    loop::validate(s, /*allow_unlimited=*/true);
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(run_error(path, e.what()));
+  }
+  return s;
+}
+
+v1::RunSpec to_proto(const loop::RunSpec& s) {
+  v1::RunSpec m;
+  m.set_preset(s.name);
+  m.set_reference(s.reference == loop::ReferenceKind::kSine ? v1::REFERENCE_SINE : v1::REFERENCE_TRIANGLE);
+  m.set_amplitude_um(s.amplitude_um);
+  m.set_fr_hz(s.fr_hz);
+  m.set_duration_s(s.duration_s);
+  m.set_payload_at_start(s.payload_at_start);
+  if (std::isfinite(s.change_time_s)) m.set_change_time_s(s.change_time_s);
+  else m.set_no_payload_change(true);
+  m.set_adapt(s.adapt);
+  m.set_initial_estimate_scale(s.initial_estimate_scale);
+  if (s.initial_estimate) {
+    auto* p = m.mutable_initial_estimate();
+    p->set_b0(s.initial_estimate->b0);
+    p->set_a1(s.initial_estimate->a1);
+    p->set_a0(s.initial_estimate->a0);
+  }
+  if (s.clock) m.set_clock(to_proto(*s.clock));
+  return m;
+}
+
+v1::DesignReport to_proto(const design::DesignQuery& q, const design::DesignAnalysis& a, int bode_points,
+                          double bode_min_hz, double bode_max_hz) {
+  v1::DesignReport r;
+  r.mutable_plant()->set_b0(q.plant.b0);
+  r.mutable_plant()->set_a1(q.plant.a1);
+  r.mutable_plant()->set_a0(q.plant.a0);
+  r.mutable_design()->set_fc(q.fc_hz);
+  r.mutable_design()->set_fm(q.fm_hz);
+  r.mutable_design()->set_fl(q.fl_hz);
+  r.mutable_design()->set_fs(q.fs_hz);
+  const auto& t = a.design.theta;
+  for (double v : t.theta1) r.mutable_theta()->add_theta1(v);
+  for (double v : t.theta2) r.mutable_theta()->add_theta2(v);
+  r.mutable_theta()->set_theta3(t.theta3);
+  r.mutable_theta()->set_c0(t.c0);
+  const auto& rep = a.report;
+  if (rep.s_bandwidth_hz) r.set_s_bandwidth_hz(*rep.s_bandwidth_hz);
+  r.mutable_s_peak()->set_value(rep.s_peak.value);
+  r.mutable_s_peak()->set_f_hz(rep.s_peak.f_hz);
+  if (rep.t_bandwidth_hz) r.set_t_bandwidth_hz(*rep.t_bandwidth_hz);
+  r.mutable_t_peak()->set_value(rep.t_peak.value);
+  r.mutable_t_peak()->set_f_hz(rep.t_peak.f_hz);
+  r.set_max_relative_deviation_from_wm(rep.max_relative_deviation_from_wm);
+  r.set_stable(rep.stable);
+  for (const auto& p : rep.closed_loop_poles) {
+    r.add_closed_loop_poles_re(p.real());
+    r.add_closed_loop_poles_im(p.imag());
+  }
+  r.mutable_robustness()->set_margin(rep.robustness.value);
+  r.mutable_robustness()->set_margin_hz(rep.robustness.f_hz);
+  r.mutable_robustness()->set_satisfied(rep.robustness_satisfied);
+  r.mutable_robustness_with_payload_change()->set_margin(a.payload_report.robustness.value);
+  r.mutable_robustness_with_payload_change()->set_margin_hz(a.payload_report.robustness.f_hz);
+  r.mutable_robustness_with_payload_change()->set_satisfied(a.payload_report.robustness_satisfied);
+  r.set_sylvester_relative_residual(a.design.residual);
+  r.set_sylvester_condition_number(a.design.condition);
+  if (bode_points > 0) {
+    const double hi = bode_max_hz > 0.0 ? bode_max_hz : q.fs_hz / 2.0;
+    constexpr double kDeg = 180.0 / std::numbers::pi;
+    for (const auto& b : design::bode(a, bode_min_hz, hi, bode_points)) {
+      auto* p = r.add_bode();
+      p->set_f_hz(b.f_hz);
+      p->set_t_mag(std::abs(b.T));
+      p->set_t_phase_deg(std::arg(b.T) * kDeg);
+      p->set_s_mag(std::abs(b.S));
+      p->set_s_phase_deg(std::arg(b.S) * kDeg);
+      p->set_wm_mag(std::abs(b.Wm));
+      p->set_wm_phase_deg(std::arg(b.Wm) * kDeg);
+    }
+  }
+  return r;
+}
+
+std::uint64_t parse_run_name(const std::string& name, const std::string& field) {
+  if (name.empty() || name == "runs/current") return 0;
+  const std::string prefix = "runs/";
+  const auto bad = [&] {
+    return std::invalid_argument(field + " = '" + name + "' is not a run name (expected runs/{run_id} or runs/current)");
+  };
+  if (name.rfind(prefix, 0) != 0 || name.size() == prefix.size() || name.size() > prefix.size() + 20) throw bad();
+  std::uint64_t id = 0;
+  for (std::size_t i = prefix.size(); i < name.size(); ++i) {
+    if (name[i] < '0' || name[i] > '9') throw bad();
+    const std::uint64_t d = static_cast<std::uint64_t>(name[i] - '0');
+    if (id > (UINT64_MAX - d) / 10) throw bad();
+    id = id * 10 + d;
+  }
+  if (id == 0) throw bad();
+  return id;
+}
+
+std::string run_name(std::uint64_t run_id) { return "runs/" + std::to_string(run_id); }
+
+}  // namespace nanomrac::lab

@@ -1,0 +1,112 @@
+#pragma once
+// The gRPC side of mrac-gateway: nanomrac.lab.v1.Lab (idl/nanomrac/lab/v1/lab.proto) on
+// top of the DDS mirror (stage_link.hpp). Every call: authenticate (bearer token ->
+// identity and role), check the role, check every field of the request (finite numbers,
+// known enum values, ranges, sizes), then act. Mutations additionally: the operator lease
+// (lease.hpp), exactly once per (caller, method, request_id), one at a time, and an audit
+// entry (log + DDS topic nanomrac/audit) whatever the result. docs/gateway.md.
+
+#include <atomic>
+#include <chrono>
+#include <list>
+#include <map>
+#include <mutex>
+#include <string>
+
+#include <grpcpp/grpcpp.h>
+
+#include "auth.hpp"
+#include "config/service_config.hpp"
+#include "lease.hpp"
+#include "nanomrac/lab/v1/lab.grpc.pb.h"
+#include "stage_link.hpp"
+
+namespace nanomrac::gateway {
+
+namespace v1 = ::nanomrac::lab::v1;
+
+struct ServiceLimits {
+  std::chrono::milliseconds command_timeout{5000};  // a node's reply, unless the deadline is sooner
+  std::size_t max_yaml_bytes = 256 * 1024;
+  std::size_t idempotency_entries = 4096;
+};
+
+class LabService final : public v1::Lab::Service {
+ public:
+  LabService(StageLink& link, TokenStore tokens, ServiceLimits limits = {});
+  /// Ends every stream (shutdown).
+  void stop() { stopping_.store(true); }
+
+  grpc::Status GetStatus(grpc::ServerContext*, const v1::GetStatusRequest*, v1::StageStatus*) override;
+  grpc::Status WatchStatus(grpc::ServerContext*, const v1::WatchStatusRequest*,
+                           grpc::ServerWriter<v1::StageStatus>*) override;
+  grpc::Status GetConfig(grpc::ServerContext*, const v1::GetConfigRequest*, v1::Configuration*) override;
+  grpc::Status ValidateConfig(grpc::ServerContext*, const v1::ValidateConfigRequest*,
+                              v1::ValidateConfigResponse*) override;
+  grpc::Status ApplyConfig(grpc::ServerContext*, const v1::ApplyConfigRequest*, v1::ApplyConfigResponse*) override;
+  grpc::Status AnalyzeDesign(grpc::ServerContext*, const v1::AnalyzeDesignRequest*, v1::DesignReport*) override;
+  grpc::Status SearchDesignGrid(grpc::ServerContext*, const v1::SearchDesignGridRequest*,
+                                v1::SearchDesignGridResponse*) override;
+  grpc::Status StartRun(grpc::ServerContext*, const v1::StartRunRequest*, v1::Run*) override;
+  grpc::Status StopRun(grpc::ServerContext*, const v1::StopRunRequest*, v1::Run*) override;
+  grpc::Status Abort(grpc::ServerContext*, const v1::AbortRequest*, v1::CommandResult*) override;
+  grpc::Status ClearFault(grpc::ServerContext*, const v1::ClearFaultRequest*, v1::CommandResult*) override;
+  grpc::Status SetPayload(grpc::ServerContext*, const v1::SetPayloadRequest*, v1::CommandResult*) override;
+  grpc::Status FreezeAdaptation(grpc::ServerContext*, const v1::FreezeAdaptationRequest*,
+                                v1::CommandResult*) override;
+  grpc::Status ResumeAdaptation(grpc::ServerContext*, const v1::ResumeAdaptationRequest*,
+                                v1::CommandResult*) override;
+  grpc::Status ResetEstimator(grpc::ServerContext*, const v1::ResetEstimatorRequest*, v1::CommandResult*) override;
+  grpc::Status GetRun(grpc::ServerContext*, const v1::GetRunRequest*, v1::Run*) override;
+  grpc::Status ListRuns(grpc::ServerContext*, const v1::ListRunsRequest*, v1::ListRunsResponse*) override;
+  grpc::Status StreamSamples(grpc::ServerContext*, const v1::StreamSamplesRequest*,
+                             grpc::ServerWriter<v1::SampleBatch>*) override;
+  grpc::Status StreamEstimates(grpc::ServerContext*, const v1::StreamEstimatesRequest*,
+                               grpc::ServerWriter<v1::EstimateEvent>*) override;
+  grpc::Status AcquireLease(grpc::ServerContext*, const v1::AcquireLeaseRequest*, v1::Lease*) override;
+  grpc::Status RenewLease(grpc::ServerContext*, const v1::RenewLeaseRequest*, v1::Lease*) override;
+  grpc::Status ReleaseLease(grpc::ServerContext*, const v1::ReleaseLeaseRequest*, v1::Lease*) override;
+  grpc::Status BreakLease(grpc::ServerContext*, const v1::BreakLeaseRequest*, v1::Lease*) override;
+  grpc::Status GetLease(grpc::ServerContext*, const v1::GetLeaseRequest*, v1::Lease*) override;
+
+ private:
+  struct Caller {
+    Identity who;
+    std::string peer;
+  };
+  // What a mutation's body reports for the audit.
+  struct Outcome {
+    std::string detail;
+    std::uint64_t run_id = 0;
+    std::uint64_t config_id = 0;
+  };
+  grpc::Status authenticate(grpc::ServerContext* ctx, Role need, Caller& out) const;
+  template <typename Resp, typename Body>
+  grpc::Status mutate(grpc::ServerContext* ctx, const char* method, Role need, bool need_lease,
+                      const std::string& request_id, Resp* resp, Body&& body);
+  grpc::Status command(grpc::ServerContext* ctx, msg::Command c, bool in_process_twin, v1::CommandResult* out,
+                       Outcome& o);
+  void fill_status(v1::StageStatus* s, const std::string& who);
+  void fill_run(const RunRecord& r, v1::Run* out) const;
+  grpc::Status config_from(const v1::ConfigSource& src, const std::string& field, config::ServiceConfig& cfg,
+                           std::optional<loop::RunSpec>& experiment) const;
+  void audit(const Caller& c, const char* method, const std::string& request_id, const grpc::Status& st,
+             const Outcome& o);
+
+  StageLink& link_;
+  TokenStore tokens_;
+  ServiceLimits limits_;
+  LeaseManager lease_;
+  std::atomic<bool> stopping_{false};
+
+  std::mutex mutation_mu_;  // one mutation at a time (lease check + command + cache)
+  struct Cached {
+    grpc::StatusCode code;
+    std::string message;
+    std::string response;  // serialised
+  };
+  std::map<std::string, Cached> done_;
+  std::list<std::string> done_order_;
+};
+
+}  // namespace nanomrac::gateway

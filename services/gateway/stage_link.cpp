@@ -1,0 +1,333 @@
+#include "stage_link.hpp"
+
+#include <algorithm>
+
+namespace nanomrac::gateway {
+
+namespace fdds = eprosima::fastdds::dds;
+using Clock = std::chrono::steady_clock;
+
+// The listeners run on Fast DDS's receive threads: they take everything there is and hand
+// it over; the fan-out below never waits for a client.
+class StageLink::SampleListener final : public fdds::DataReaderListener {
+ public:
+  explicit SampleListener(StageLink& l) : l_(l) {}
+  void on_data_available(fdds::DataReader* r) override {
+    fdds::SampleInfo info;
+    while (r->take_next_sample(&b_, &info) == ReturnCode_t::RETCODE_OK)
+      if (info.valid_data) l_.on_block(b_);
+  }
+
+ private:
+  StageLink& l_;
+  msg::SampleBlock b_;
+};
+
+class StageLink::EstimateListener final : public fdds::DataReaderListener {
+ public:
+  explicit EstimateListener(StageLink& l) : l_(l) {}
+  void on_data_available(fdds::DataReader* r) override {
+    msg::Estimates e;
+    fdds::SampleInfo info;
+    while (r->take_next_sample(&e, &info) == ReturnCode_t::RETCODE_OK)
+      if (info.valid_data) l_.on_estimate(e);
+  }
+
+ private:
+  StageLink& l_;
+};
+
+class StageLink::ThetaListener final : public fdds::DataReaderListener {
+ public:
+  explicit ThetaListener(StageLink& l) : l_(l) {}
+  void on_data_available(fdds::DataReader* r) override {
+    msg::ControllerParams t;
+    fdds::SampleInfo info;
+    while (r->take_next_sample(&t, &info) == ReturnCode_t::RETCODE_OK)
+      if (info.valid_data) l_.on_theta(t);
+  }
+
+ private:
+  StageLink& l_;
+};
+
+StageLink::StageLink(dds::Participant& p, const std::string& issuer)
+    : part_(p),
+      sample_listener_(std::make_unique<SampleListener>(*this)),
+      estimate_listener_(std::make_unique<EstimateListener>(*this)),
+      theta_listener_(std::make_unique<ThetaListener>(*this)),
+      loop_status_(p, dds::topics::kLoopStatus),
+      node_status_(p, dds::topics::kNodeStatus),
+      config_(p, dds::topics::kConfig),
+      run_info_(p, dds::topics::kRun),
+      summary_(p, dds::topics::kRunSummary),
+      audit_(p, dds::topics::kAudit),
+      commands_(p, issuer) {
+  samples_ = std::make_unique<dds::Reader<msg::SampleBlock, msg::SampleBlockPubSubType>>(p, dds::topics::kSamples,
+                                                                                          sample_listener_.get());
+  estimates_ = std::make_unique<dds::Reader<msg::Estimates, msg::EstimatesPubSubType>>(p, dds::topics::kEstimates,
+                                                                                       estimate_listener_.get());
+  theta_ = std::make_unique<dds::Reader<msg::ControllerParams, msg::ControllerParamsPubSubType>>(
+      p, dds::topics::kThetaC, theta_listener_.get());
+  poller_ = std::thread([this] { poll_loop(); });
+}
+
+StageLink::~StageLink() {
+  stop_.store(true);
+  if (poller_.joinable()) poller_.join();
+  theta_.reset();
+  estimates_.reset();
+  samples_.reset();
+  std::lock_guard lk(fan_mu_);
+  for (auto& s : sample_subs_) s->finish(0);
+  for (auto& s : estimate_subs_) s->finish(0);
+}
+
+void StageLink::bump() {
+  version_.fetch_add(1);
+  changed_.notify_all();
+}
+
+void StageLink::wait_change(std::uint64_t seen, std::chrono::milliseconds timeout) const {
+  std::unique_lock lk(mu_);
+  changed_.wait_for(lk, timeout, [&] { return version_.load() != seen || stop_.load(); });
+}
+
+void StageLink::poll_loop() {
+  msg::LoopStatus ls;
+  msg::NodeStatus ns;
+  msg::Configuration cfg;
+  msg::RunInfo ri;
+  msg::RunSummary rs;
+  while (!stop_.load()) {
+    bool changed = false;
+    while (loop_status_.take(ls)) {
+      std::lock_guard lk(mu_);
+      changed |= !loop_seen_ || ls.state() != loop_.state() || ls.fault() != loop_.fault() ||
+                 ls.run_id() != loop_.run_id() || ls.config_id() != loop_.config_id() || ls.reason() != loop_.reason();
+      loop_ = ls;
+      loop_seen_ = true;
+      loop_seen_at_ = Clock::now();
+    }
+    while (node_status_.take(ns)) {
+      std::lock_guard lk(mu_);
+      nodes_[ns.node().to_string()] = NodeEntry{ns, Clock::now()};
+    }
+    while (config_.take(cfg)) {
+      std::lock_guard lk(mu_);
+      configuration_ = cfg;
+      changed = true;
+    }
+    while (run_info_.take(ri)) {
+      on_run_info(ri);
+      changed = true;
+    }
+    while (summary_.take(rs)) {
+      on_summary(rs);
+      changed = true;
+    }
+    if (changed) bump();
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+}
+
+void StageLink::on_run_info(const msg::RunInfo& r) {
+  std::lock_guard lk(mu_);
+  auto& rec = runs_[r.run_id()];
+  rec.info = r;
+  if (r.run_id() >= current_run_) {
+    current_run_ = r.run_id();
+    current_active_ = r.active() && !rec.summary;
+  }
+  while (runs_.size() > kRunsKept) runs_.erase(runs_.begin());
+}
+
+void StageLink::on_summary(const msg::RunSummary& s) {
+  {
+    std::lock_guard lk(mu_);
+    auto& rec = runs_[s.run_id()];
+    rec.summary = s;
+    if (rec.info.run_id() == 0) rec.info.run_id(s.run_id());
+    if (s.run_id() == current_run_) current_active_ = false;
+    if (s.run_id() > current_run_) {
+      current_run_ = s.run_id();
+      current_active_ = false;
+    }
+  }
+  std::lock_guard lk(fan_mu_);
+  if (s.run_id() == history_run_) {
+    history_ended_ = true;
+    history_ended_blocks_ = s.blocks_published();
+  }
+  for (auto& sub : sample_subs_)
+    if (sub->run_id() == s.run_id()) sub->finish(s.blocks_published());
+  for (auto& sub : estimate_subs_)
+    if (sub->run_id() == s.run_id()) sub->finish(0);
+}
+
+void StageLink::on_block(const msg::SampleBlock& b) {
+  auto p = std::make_shared<const msg::SampleBlock>(b);
+  std::lock_guard lk(fan_mu_);
+  if (b.run_id() > history_run_) {
+    history_run_ = b.run_id();
+    block_history_.clear();
+    estimate_history_.clear();
+    history_ended_ = false;
+  }
+  if (b.run_id() == history_run_) {
+    block_history_.push_back(p);
+    if (block_history_.size() > kHistoryBlocks) block_history_.pop_front();
+  }
+  for (auto& s : sample_subs_)
+    if (s->accepts(b.run_id())) s->push(p, b.count(), b.first_k());
+}
+
+void StageLink::on_estimate(const msg::Estimates& e) {
+  {
+    std::lock_guard lk(mu_);
+    runs_[e.run_id()].last_estimate = e;
+  }
+  auto p = std::make_shared<const EstimateItem>(EstimateItem{e});
+  std::lock_guard lk(fan_mu_);
+  if (e.run_id() == history_run_) {
+    estimate_history_.push_back(p);
+    if (estimate_history_.size() > kHistoryEstimates) estimate_history_.pop_front();
+  }
+  for (auto& s : estimate_subs_)
+    if (s->accepts(e.run_id())) s->push(p, 1, e.k());
+}
+
+void StageLink::on_theta(const msg::ControllerParams& t) {
+  auto p = std::make_shared<const EstimateItem>(EstimateItem{t});
+  std::lock_guard lk(fan_mu_);
+  if (t.run_id() == history_run_) {
+    estimate_history_.push_back(p);
+    if (estimate_history_.size() > kHistoryEstimates) estimate_history_.pop_front();
+  }
+  for (auto& s : estimate_subs_)
+    if (s->accepts(t.run_id())) s->push(p, 1, t.valid_from());
+}
+
+namespace {
+std::uint64_t samples_of(const msg::SampleBlock& b) { return b.count(); }
+std::uint64_t first_k_of(const msg::SampleBlock& b) { return b.first_k(); }
+std::uint64_t samples_of(const EstimateItem&) { return 1; }
+std::uint64_t first_k_of(const EstimateItem& e) {
+  if (const auto* x = std::get_if<msg::Estimates>(&e.v)) return x->k();
+  return std::get<msg::ControllerParams>(e.v).valid_from();
+}
+}  // namespace
+
+template <typename Sub, typename Hist>
+StageLink::Open StageLink::subscribe_impl(std::uint64_t run, std::size_t capacity, std::shared_ptr<Sub>& out,
+                                          std::vector<std::shared_ptr<Sub>>& subs, const Hist& history) {
+  std::uint64_t current;
+  bool active;
+  std::optional<RunRecord> rec;
+  {
+    std::lock_guard lk(mu_);
+    current = current_run_;
+    active = current_active_;
+    if (run != 0)
+      if (auto it = runs_.find(run); it != runs_.end()) rec = it->second;
+  }
+  std::lock_guard lk(fan_mu_);
+  std::uint64_t bind = 0;
+  if (run == 0) {
+    if (active) bind = current;
+    else if (history_run_ != 0 && history_run_ > current && !history_ended_) bind = history_run_;  // blocks before RunInfo
+  } else if (run == history_run_ || (run == current && active)) {
+    bind = run;
+  } else if (rec) {
+    return Open::kEnded;
+  } else {
+    return Open::kUnknown;
+  }
+  out = std::make_shared<Sub>(bind, std::max(current, history_run_), capacity);
+  if (bind != 0 && bind == history_run_) {
+    for (const auto& h : history) out->push(h, samples_of(*h), first_k_of(*h));
+    if (history_ended_) out->finish(history_ended_blocks_);
+  }
+  subs.push_back(out);
+  return Open::kOk;
+}
+
+StageLink::Open StageLink::subscribe(std::uint64_t run, std::size_t capacity, std::shared_ptr<SampleSubscription>& out) {
+  return subscribe_impl(run, capacity, out, sample_subs_, block_history_);
+}
+
+StageLink::Open StageLink::subscribe(std::uint64_t run, std::size_t capacity,
+                                     std::shared_ptr<EstimateSubscription>& out) {
+  return subscribe_impl(run, capacity, out, estimate_subs_, estimate_history_);
+}
+
+void StageLink::unsubscribe(const std::shared_ptr<SampleSubscription>& s) {
+  std::lock_guard lk(fan_mu_);
+  std::erase(sample_subs_, s);
+}
+
+void StageLink::unsubscribe(const std::shared_ptr<EstimateSubscription>& s) {
+  std::lock_guard lk(fan_mu_);
+  std::erase(estimate_subs_, s);
+}
+
+std::size_t StageLink::subscribers() const {
+  std::lock_guard lk(fan_mu_);
+  return sample_subs_.size() + estimate_subs_.size();
+}
+
+StageSnapshot StageLink::snapshot() const {
+  std::lock_guard lk(mu_);
+  StageSnapshot s;
+  const auto now = Clock::now();
+  s.loop_seen = loop_seen_;
+  s.loop = loop_;
+  s.loop_age_s = loop_seen_ ? std::chrono::duration<double>(now - loop_seen_at_).count() : 0.0;
+  const double period_s = configuration_ ? configuration_->loop().status_period_ms() / 1000.0 : 0.1;
+  s.loop_reachable = loop_seen_ && s.loop.state() != msg::STATE_FINALIZED && s.loop_age_s < std::max(1.0, 3 * period_s);
+  for (const auto& [name, e] : nodes_) s.nodes.push_back(e);
+  s.config = configuration_;
+  const std::uint64_t run = std::max(current_run_, loop_.run_id());
+  if (auto it = runs_.find(run); it != runs_.end()) s.run = it->second;
+  return s;
+}
+
+bool StageLink::loop_reachable() const { return snapshot().loop_reachable; }
+
+bool StageLink::node_reachable(const std::string& node, std::chrono::milliseconds within) const {
+  std::lock_guard lk(mu_);
+  auto it = nodes_.find(node);
+  return it != nodes_.end() && it->second.status.state() != msg::STATE_FINALIZED &&
+         Clock::now() - it->second.seen < within;
+}
+
+std::vector<RunRecord> StageLink::runs() const {
+  std::lock_guard lk(mu_);
+  std::vector<RunRecord> out;
+  for (auto it = runs_.rbegin(); it != runs_.rend(); ++it) out.push_back(it->second);
+  return out;
+}
+
+std::optional<RunRecord> StageLink::run(std::uint64_t id) const {
+  std::lock_guard lk(mu_);
+  if (auto it = runs_.find(id); it != runs_.end()) return it->second;
+  return std::nullopt;
+}
+
+msg::Command StageLink::make(msg::CommandKind k) {
+  std::lock_guard lk(cmd_mu_);
+  return commands_.make(k);
+}
+
+std::optional<msg::CommandReply> StageLink::call(const msg::Command& c, const std::string& responder,
+                                                 std::chrono::milliseconds timeout) {
+  std::lock_guard lk(cmd_mu_);
+  return commands_.call(c, responder, timeout);
+}
+
+void StageLink::audit(const msg::AuditEntry& e) {
+  std::lock_guard lk(audit_mu_);
+  audit_.write(e);
+}
+
+}  // namespace nanomrac::gateway

@@ -1,0 +1,247 @@
+#pragma once
+// The gateway's side of the DDS domain: a mirror of the stage (loop status, node status,
+// configuration in force, runs and their summaries, the latest estimate), the command
+// client, the audit writer, and the fan-out of samples and estimates to the live streams.
+//
+// Fan-out never blocks the DDS side: the readers' listeners copy each sample block once
+// into a shared immutable object and push a pointer into every subscriber's bounded queue;
+// a full queue drops the new item and counts it, and the next item accepted carries the
+// gap (cause slow-client). A jump in the loop's block sequence is an upstream gap. The
+// current run's last kHistoryBlocks blocks (and estimates) are kept, so a stream opened
+// after the start of a run (or just after its end) still gets it from k = 0.
+// No gRPC here (services/gateway/lab_service.hpp is the gRPC side).
+
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <cstdint>
+#include <deque>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+#include <variant>
+#include <vector>
+
+#include "dds/command_client.hpp"
+#include "dds/dds.hpp"
+#include "idl/nanomracPubSubTypes.h"
+
+namespace nanomrac::gateway {
+
+struct Gap {
+  std::uint64_t items = 0;
+  std::uint64_t samples = 0;
+  std::uint64_t from_k = 0;
+  const char* cause = "";
+  [[nodiscard]] bool any() const { return items != 0 || samples != 0; }
+};
+
+/// One item of a live stream.
+struct EstimateItem {
+  std::variant<msg::Estimates, msg::ControllerParams> v;
+};
+
+/// A bounded single-consumer queue fed by the DDS listeners (any number of producers).
+template <typename T>
+class Subscription {
+ public:
+  struct Entry {
+    std::shared_ptr<const T> item;
+    Gap gap;  // what was lost just before this item
+  };
+  Subscription(std::uint64_t run_id, std::uint64_t after_run, std::size_t capacity)
+      : run_id_(run_id), after_run_(after_run), capacity_(capacity) {}
+
+  /// Producer: never blocks beyond the queue's short critical section.
+  void push(std::shared_ptr<const T> item, std::uint64_t samples, std::uint64_t first_k) {
+    std::lock_guard lk(mu_);
+    if (q_.size() >= capacity_) {
+      if (!dropped_.any()) dropped_.from_k = first_k;
+      ++dropped_.items;
+      dropped_.samples += samples;
+      dropped_.cause = "slow-client";
+      ++dropped_total_;
+      return;
+    }
+    q_.push_back({std::move(item), dropped_});
+    dropped_ = {};
+    cv_.notify_one();
+  }
+  void finish(std::uint64_t expected_blocks) {
+    std::lock_guard lk(mu_);
+    finished_ = true;
+    expected_blocks_ = expected_blocks;
+    finish_time_ = std::chrono::steady_clock::now();
+    cv_.notify_one();
+  }
+  /// Consumer: an entry, or nullopt after `wait` (or when finished and drained).
+  std::optional<Entry> pop(std::chrono::milliseconds wait) {
+    std::unique_lock lk(mu_);
+    cv_.wait_for(lk, wait, [&] { return !q_.empty() || finished_; });
+    if (q_.empty()) return std::nullopt;
+    Entry e = std::move(q_.front());
+    q_.pop_front();
+    return e;
+  }
+  /// Finished and drained; `trailing` is the gap still pending (items dropped at the end).
+  bool done(Gap& trailing) {
+    std::lock_guard lk(mu_);
+    trailing = dropped_;
+    return finished_ && q_.empty();
+  }
+  bool finished(std::uint64_t& expected_blocks, std::chrono::steady_clock::time_point& at) {
+    std::lock_guard lk(mu_);
+    expected_blocks = expected_blocks_;
+    at = finish_time_;
+    return finished_;
+  }
+  /// Binds an unbound subscription ("the active run, else the next") to a run.
+  bool accepts(std::uint64_t run_id) {
+    std::lock_guard lk(mu_);
+    if (run_id_ == 0 && run_id > after_run_) run_id_ = run_id;
+    return run_id_ == run_id;
+  }
+  std::uint64_t run_id() {
+    std::lock_guard lk(mu_);
+    return run_id_;
+  }
+  [[nodiscard]] std::uint64_t dropped_total() const { return dropped_total_.load(); }
+
+ private:
+  std::mutex mu_;
+  std::condition_variable cv_;
+  std::deque<Entry> q_;
+  std::uint64_t run_id_;
+  std::uint64_t after_run_;
+  std::size_t capacity_;
+  Gap dropped_;
+  std::atomic<std::uint64_t> dropped_total_{0};
+  bool finished_ = false;
+  std::uint64_t expected_blocks_ = 0;
+  std::chrono::steady_clock::time_point finish_time_{};
+};
+
+using SampleSubscription = Subscription<msg::SampleBlock>;
+using EstimateSubscription = Subscription<EstimateItem>;
+
+struct RunRecord {
+  msg::RunInfo info;
+  std::optional<msg::RunSummary> summary;
+  std::optional<msg::Estimates> last_estimate;
+};
+
+struct NodeEntry {
+  msg::NodeStatus status;
+  std::chrono::steady_clock::time_point seen;
+};
+
+struct StageSnapshot {
+  bool loop_seen = false;
+  bool loop_reachable = false;
+  double loop_age_s = 0.0;
+  msg::LoopStatus loop;
+  std::vector<NodeEntry> nodes;
+  std::optional<msg::Configuration> config;
+  std::optional<RunRecord> run;  // the active or last run
+};
+
+class StageLink {
+ public:
+  static constexpr std::size_t kHistoryBlocks = 2400;      // 12 s at 40 kHz
+  static constexpr std::size_t kHistoryEstimates = 40000;  // 20 s of estimates and theta_c
+  static constexpr std::size_t kRunsKept = 256;
+
+  StageLink(dds::Participant& p, const std::string& issuer);
+  ~StageLink();
+  StageLink(const StageLink&) = delete;
+  StageLink& operator=(const StageLink&) = delete;
+
+  [[nodiscard]] StageSnapshot snapshot() const;
+  [[nodiscard]] bool loop_reachable() const;
+  /// The node's last status is younger than `within`.
+  [[nodiscard]] bool node_reachable(const std::string& node, std::chrono::milliseconds within) const;
+  /// Newest first.
+  [[nodiscard]] std::vector<RunRecord> runs() const;
+  [[nodiscard]] std::optional<RunRecord> run(std::uint64_t id) const;
+  /// Increases on every change of the loop's state, fault, run or configuration.
+  [[nodiscard]] std::uint64_t version() const { return version_.load(); }
+  /// Waits until version() != seen or the timeout.
+  void wait_change(std::uint64_t seen, std::chrono::milliseconds timeout) const;
+
+  msg::Command make(msg::CommandKind k);
+  /// Sequential (one command at a time).
+  std::optional<msg::CommandReply> call(const msg::Command& c, const std::string& responder,
+                                        std::chrono::milliseconds timeout);
+  void audit(const msg::AuditEntry& e);
+
+  enum class Open { kOk, kEnded, kUnknown };
+  /// run 0: the active run, else the next. A run that just ended is served from history.
+  Open subscribe(std::uint64_t run, std::size_t capacity, std::shared_ptr<SampleSubscription>& out);
+  Open subscribe(std::uint64_t run, std::size_t capacity, std::shared_ptr<EstimateSubscription>& out);
+  void unsubscribe(const std::shared_ptr<SampleSubscription>& s);
+  void unsubscribe(const std::shared_ptr<EstimateSubscription>& s);
+  [[nodiscard]] std::size_t subscribers() const;
+
+ private:
+  class SampleListener;
+  class EstimateListener;
+  class ThetaListener;
+  void poll_loop();
+  void on_block(const msg::SampleBlock& b);
+  void on_estimate(const msg::Estimates& e);
+  void on_theta(const msg::ControllerParams& t);
+  void on_run_info(const msg::RunInfo& r);
+  void on_summary(const msg::RunSummary& s);
+  template <typename Sub, typename Hist>
+  Open subscribe_impl(std::uint64_t run, std::size_t capacity, std::shared_ptr<Sub>& out,
+                      std::vector<std::shared_ptr<Sub>>& subs, const Hist& history);
+  void bump();
+
+  dds::Participant& part_;
+  std::unique_ptr<SampleListener> sample_listener_;
+  std::unique_ptr<EstimateListener> estimate_listener_;
+  std::unique_ptr<ThetaListener> theta_listener_;
+  dds::Reader<msg::LoopStatus, msg::LoopStatusPubSubType> loop_status_;
+  dds::Reader<msg::NodeStatus, msg::NodeStatusPubSubType> node_status_;
+  dds::Reader<msg::Configuration, msg::ConfigurationPubSubType> config_;
+  dds::Reader<msg::RunInfo, msg::RunInfoPubSubType> run_info_;
+  dds::Reader<msg::RunSummary, msg::RunSummaryPubSubType> summary_;
+  dds::Writer<msg::AuditEntry, msg::AuditEntryPubSubType> audit_;
+  std::mutex audit_mu_;
+  std::mutex cmd_mu_;
+  dds::CommandClient commands_;
+
+  mutable std::mutex mu_;  // the mirror and the registry
+  mutable std::condition_variable changed_;
+  std::atomic<std::uint64_t> version_{0};
+  bool loop_seen_ = false;
+  std::chrono::steady_clock::time_point loop_seen_at_{};
+  msg::LoopStatus loop_{};
+  std::map<std::string, NodeEntry> nodes_;
+  std::optional<msg::Configuration> configuration_;
+  std::map<std::uint64_t, RunRecord> runs_;
+  std::uint64_t current_run_ = 0;   // the run of the newest RunInfo
+  bool current_active_ = false;
+
+  mutable std::mutex fan_mu_;  // subscribers and history
+  std::vector<std::shared_ptr<SampleSubscription>> sample_subs_;
+  std::vector<std::shared_ptr<EstimateSubscription>> estimate_subs_;
+  std::uint64_t history_run_ = 0;
+  std::deque<std::shared_ptr<const msg::SampleBlock>> block_history_;
+  std::deque<std::shared_ptr<const EstimateItem>> estimate_history_;
+  std::uint64_t history_ended_blocks_ = 0;  // blocks_published of the history's run once ended
+  bool history_ended_ = false;
+
+  std::atomic<bool> stop_{false};
+  std::thread poller_;
+
+  // These readers come last: their listeners start calling as soon as they exist.
+  std::unique_ptr<dds::Reader<msg::SampleBlock, msg::SampleBlockPubSubType>> samples_;
+  std::unique_ptr<dds::Reader<msg::Estimates, msg::EstimatesPubSubType>> estimates_;
+  std::unique_ptr<dds::Reader<msg::ControllerParams, msg::ControllerParamsPubSubType>> theta_;
+};
+
+}  // namespace nanomrac::gateway
