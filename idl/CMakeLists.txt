@@ -36,20 +36,31 @@ target_link_libraries(nanomrac_lab_proto PUBLIC protobuf::libprotobuf gRPC::grpc
 target_compile_options(nanomrac_lab_proto PRIVATE -w)
 
 find_program(GRPC_PYTHON_PLUGIN grpc_python_plugin REQUIRED)
+# Python: the lab API as nanomrac.lab.v1.*; the standard protos (health, reflection) are
+# compiled from a copy under nanomrac_std/ so that their modules do not land in the
+# `grpc` package of python3-grpcio (the wire names, grpc.health.v1.Health etc., are those
+# of the proto package and stay the same).
 set(PY_GEN ${CMAKE_BINARY_DIR}/python)
-set(PY_PROTOS ${LAB_PROTOS} ${PROTO_ROOT}/grpc/reflection/v1alpha/reflection.proto)
-set(PY_OUT)
-foreach(p ${PY_PROTOS})
-  file(RELATIVE_PATH rel ${PROTO_ROOT} ${p})
-  string(REGEX REPLACE "\\.proto$" "" stem ${rel})
-  list(APPEND PY_OUT ${PY_GEN}/${stem}_pb2.py ${PY_GEN}/${stem}_pb2_grpc.py)
+set(PY_SRC ${CMAKE_BINARY_DIR}/generated/pyproto)
+set(PY_OUT ${PY_GEN}/nanomrac/lab/v1/lab_pb2.py ${PY_GEN}/nanomrac/lab/v1/lab_pb2_grpc.py)
+set(PY_INPUTS ${PROTO_ROOT}/nanomrac/lab/v1/lab.proto)
+set(PY_COPIES)
+foreach(std health/v1/health reflection/v1alpha/reflection)
+  set(copy ${PY_SRC}/nanomrac_std/${std}.proto)
+  add_custom_command(OUTPUT ${copy}
+    COMMAND ${CMAKE_COMMAND} -E copy ${PROTO_ROOT}/grpc/${std}.proto ${copy}
+    DEPENDS ${PROTO_ROOT}/grpc/${std}.proto VERBATIM)
+  list(APPEND PY_COPIES ${copy})
+  list(APPEND PY_OUT ${PY_GEN}/nanomrac_std/${std}_pb2.py ${PY_GEN}/nanomrac_std/${std}_pb2_grpc.py)
 endforeach()
 add_custom_command(
   OUTPUT ${PY_OUT}
   COMMAND ${CMAKE_COMMAND} -E make_directory ${PY_GEN}
   COMMAND protobuf::protoc -I ${PROTO_ROOT} --python_out=${PY_GEN} --grpc_python_out=${PY_GEN}
-          --plugin=protoc-gen-grpc_python=${GRPC_PYTHON_PLUGIN} ${PY_PROTOS}
-  DEPENDS ${PY_PROTOS}
+          --plugin=protoc-gen-grpc_python=${GRPC_PYTHON_PLUGIN} ${PY_INPUTS}
+  COMMAND protobuf::protoc -I ${PY_SRC} --python_out=${PY_GEN} --grpc_python_out=${PY_GEN}
+          --plugin=protoc-gen-grpc_python=${GRPC_PYTHON_PLUGIN} ${PY_COPIES}
+  DEPENDS ${PY_INPUTS} ${PY_COPIES}
   COMMENT "protoc: Python stubs of the lab API"
   VERBATIM)
 add_custom_target(nanomrac_lab_python ALL DEPENDS ${PY_OUT})

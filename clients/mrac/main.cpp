@@ -1,4 +1,4 @@
-// mrac — nanomrac's command-line tool: `mrac design --help`, `mrac sim --help`, `mrac ctl --help`.
+// mrac — nanomrac's command-line tool: `mrac design --help`, `mrac sim --help`, `mrac ctl --help`, `mrac lab --help`.
 #include <iostream>
 
 #include <CLI/CLI.hpp>
@@ -6,6 +6,7 @@
 #include "config/cli_args.hpp"
 #include "ctl_command.hpp"
 #include "design_command.hpp"
+#include "lab_command.hpp"
 #include "sim_command.hpp"
 
 int main(int argc, char** argv) {
@@ -17,6 +18,8 @@ int main(int argc, char** argv) {
   nanomrac::cli::add_sim_command(app, sim);
   nanomrac::cli::CtlCommand ctl;
   nanomrac::cli::add_ctl_command(app, ctl);
+  nanomrac::cli::LabCommand lab;
+  nanomrac::cli::add_lab_command(app, lab);
   if (const std::string m = nanomrac::config::empty_value_message(argc, argv); !m.empty()) {
     std::cerr << "mrac: error: " << m << "\n";
     return 2;
@@ -34,5 +37,6 @@ int main(int argc, char** argv) {
   if (design.sub->parsed()) return nanomrac::cli::run_design(design, std::cout, std::cerr);
   if (sim.sub->parsed()) return nanomrac::cli::run_sim(sim, std::cout, std::cerr);
   if (ctl.sub->parsed()) return nanomrac::cli::run_ctl(ctl, std::cout, std::cerr);
+  if (lab.sub->parsed()) return nanomrac::cli::run_lab(lab, std::cout, std::cerr);
   return 2;
 }

@@ -569,6 +569,13 @@ Status LabService::StartRun(grpc::ServerContext* ctx, const v1::StartRunRequest*
     *resp->mutable_spec() = lab::to_proto(spec);
     resp->set_clock(lab::to_proto(spec.clock ? *spec.clock : cfg ? cfg->loop.clock : config::LoopSettings::Clock::kLockstep));
     resp->set_config_id(result.config_id());
+    msg::RunInfo info;
+    info.run_id(result.run_id());
+    info.active(true);
+    info.spec(cmd.spec());
+    info.clock(config::to_string(spec.clock ? *spec.clock : cfg ? cfg->loop.clock : config::LoopSettings::Clock::kLockstep));
+    info.config().config_id(result.config_id());
+    link_.note_started(info);
     o.detail = "started " + resp->name() + " (" + spec.name + ")";
     return Status::OK;
   });
@@ -726,6 +733,8 @@ Status LabService::StreamSamples(grpc::ServerContext* ctx, const v1::StreamSampl
   } catch (const std::invalid_argument& e) {
     return invalid(e.what());
   }
+  if (req->run() == "runs/current")  // the active or the last run ("": the active, else the next)
+    if (const auto cur = link_.snapshot().run) run = cur->info.run_id();
   const std::uint32_t dec = req->decimate() == 0 ? 1 : req->decimate();
   if (dec > 40000) return invalid("decimate = " + std::to_string(dec) + " is out of range [1, 40000] (0: 1)");
   const std::uint32_t cap = req->max_queue() == 0 ? 4096 : req->max_queue();
@@ -851,6 +860,8 @@ Status LabService::StreamEstimates(grpc::ServerContext* ctx, const v1::StreamEst
   } catch (const std::invalid_argument& e) {
     return invalid(e.what());
   }
+  if (req->run() == "runs/current")  // the active or the last run ("": the active, else the next)
+    if (const auto cur = link_.snapshot().run) run = cur->info.run_id();
   const std::uint32_t cap = req->max_queue() == 0 ? 50000 : req->max_queue();
   if (cap > 1000000) return invalid("max_queue = " + std::to_string(cap) + " is out of range [1, 1000000] (0: 50000)");
   std::shared_ptr<EstimateSubscription> sub;

@@ -58,8 +58,10 @@ int main(int argc, char** argv) {
 
   std::shared_ptr<grpc::ServerCredentials> creds;
   gateway::TokenStore tokens;
+  std::size_t token_count = 0;
   try {
     tokens = gateway::TokenStore::load(tokens_path);
+    token_count = tokens.size();
     if (insecure) {
       if (!cert.empty() || !key.empty()) throw std::invalid_argument("--insecure and --tls-cert/--tls-key: choose one");
       if (!loopback(listen))
@@ -105,7 +107,7 @@ int main(int argc, char** argv) {
       std::rename((port_file + ".tmp").c_str(), port_file.c_str());
     }
     spdlog::info("mrac-gateway: domain {}, serving nanomrac.lab.v1 on {} (port {}, {}), {} tokens", part.domain(),
-                 listen, port, insecure ? "plaintext" : client_ca.empty() ? "TLS" : "mutual TLS", tokens_path);
+                 listen, port, insecure ? "plaintext" : client_ca.empty() ? "TLS" : "mutual TLS", token_count);
     auto* health = server->GetHealthCheckService();
     bool serving = false;
     health->SetServingStatus(false);

@@ -142,6 +142,15 @@ void StageLink::on_run_info(const msg::RunInfo& r) {
   while (runs_.size() > kRunsKept) runs_.erase(runs_.begin());
 }
 
+void StageLink::note_started(const msg::RunInfo& r) {
+  {
+    std::lock_guard lk(mu_);
+    if (runs_.count(r.run_id()) != 0) return;
+  }
+  on_run_info(r);
+  bump();
+}
+
 void StageLink::on_summary(const msg::RunSummary& s) {
   {
     std::lock_guard lk(mu_);

@@ -176,6 +176,9 @@ class StageLink {
   std::optional<msg::CommandReply> call(const msg::Command& c, const std::string& responder,
                                         std::chrono::milliseconds timeout);
   void audit(const msg::AuditEntry& e);
+  /// A run the loop has just accepted, known before its RunInfo arrives (so that a GetRun
+  /// right after StartRun finds it); ignored when the RunInfo is there already.
+  void note_started(const msg::RunInfo& r);
 
   enum class Open { kOk, kEnded, kUnknown };
   /// run 0: the active run, else the next. A run that just ended is served from history.

@@ -1,0 +1,665 @@
+#include "lab_command.hpp"
+
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <iomanip>
+#include <random>
+#include <sstream>
+#include <thread>
+
+#include <google/protobuf/util/json_util.h>
+#include <grpcpp/grpcpp.h>
+
+#include "config/service_config.hpp"
+#include "grpc/health/v1/health.grpc.pb.h"
+#include "lab/convert.hpp"
+#include "nanomrac/lab/v1/lab.grpc.pb.h"
+#include "terminal.hpp"
+
+namespace nanomrac::cli {
+
+namespace v1 = ::nanomrac::lab::v1;
+namespace hv1 = ::grpc::health::v1;
+
+namespace {
+
+struct Failure {
+  int code;
+  std::string message;
+};
+
+std::string env(const char* name) {
+  const char* v = std::getenv(name);
+  return v ? v : "";
+}
+
+std::string read_file(const std::string& what, const std::string& path) {
+  std::ifstream f(path);
+  if (!f) throw Failure{2, what + " " + path + ": cannot read the file"};
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+int exit_code(grpc::StatusCode c) {
+  switch (c) {
+    case grpc::StatusCode::INVALID_ARGUMENT:
+    case grpc::StatusCode::OUT_OF_RANGE: return 2;
+    case grpc::StatusCode::FAILED_PRECONDITION:
+    case grpc::StatusCode::PERMISSION_DENIED:
+    case grpc::StatusCode::UNAUTHENTICATED:
+    case grpc::StatusCode::NOT_FOUND: return 4;
+    case grpc::StatusCode::UNAVAILABLE:
+    case grpc::StatusCode::DEADLINE_EXCEEDED: return 5;
+    default: return 1;
+  }
+}
+
+const char* code_name(grpc::StatusCode c) {
+  switch (c) {
+    case grpc::StatusCode::INVALID_ARGUMENT: return "INVALID_ARGUMENT";
+    case grpc::StatusCode::FAILED_PRECONDITION: return "FAILED_PRECONDITION";
+    case grpc::StatusCode::PERMISSION_DENIED: return "PERMISSION_DENIED";
+    case grpc::StatusCode::UNAUTHENTICATED: return "UNAUTHENTICATED";
+    case grpc::StatusCode::NOT_FOUND: return "NOT_FOUND";
+    case grpc::StatusCode::UNAVAILABLE: return "UNAVAILABLE";
+    case grpc::StatusCode::DEADLINE_EXCEEDED: return "DEADLINE_EXCEEDED";
+    case grpc::StatusCode::CANCELLED: return "CANCELLED";
+    default: return "ERROR";
+  }
+}
+
+std::string json_of(const google::protobuf::Message& m) {
+  std::string s;
+  google::protobuf::util::JsonPrintOptions o;
+  o.add_whitespace = true;
+  o.preserve_proto_field_names = true;
+  o.always_print_primitive_fields = true;
+  (void)google::protobuf::util::MessageToJsonString(m, &s, o);
+  return s;
+}
+
+std::string request_id() {
+  std::random_device rd;
+  char b[33];
+  std::snprintf(b, sizeof b, "%08x%08x%08x%08x", rd(), rd(), rd(), rd());
+  return b;
+}
+
+const char* state_name(v1::NodeState s) {
+  switch (s) {
+    case v1::NODE_STATE_UNCONFIGURED: return "unconfigured";
+    case v1::NODE_STATE_INACTIVE: return "inactive";
+    case v1::NODE_STATE_ACTIVE: return "active";
+    case v1::NODE_STATE_FAULT: return "fault";
+    case v1::NODE_STATE_FINALIZED: return "finalized";
+    default: return "unknown";
+  }
+}
+
+const char* end_name(v1::RunEnd e) {
+  switch (e) {
+    case v1::RUN_END_COMPLETED: return "completed";
+    case v1::RUN_END_STOPPED: return "stopped";
+    case v1::RUN_END_FAULT: return "fault";
+    case v1::RUN_END_ABORTED: return "aborted";
+    default: return "running";
+  }
+}
+
+class Client {
+ public:
+  explicit Client(const LabCommand& c) : c_(c) {
+    const std::string server = !c.server.empty() ? c.server : !env("NANOMRAC_SERVER").empty() ? env("NANOMRAC_SERVER")
+                                                                                                : "127.0.0.1:50051";
+    const std::string token_file = !c.token_file.empty() ? c.token_file : env("NANOMRAC_TOKEN_FILE");
+    if (token_file.empty()) throw Failure{2, "no token: --token-file FILE or NANOMRAC_TOKEN_FILE"};
+    token_ = read_file("--token-file", token_file);
+    while (!token_.empty() && (token_.back() == '\n' || token_.back() == '\r' || token_.back() == ' ')) token_.pop_back();
+    std::shared_ptr<grpc::ChannelCredentials> creds;
+    if (c.insecure) {
+      creds = grpc::InsecureChannelCredentials();
+    } else {
+      grpc::SslCredentialsOptions o;
+      const std::string ca = !c.ca.empty() ? c.ca : env("NANOMRAC_CA");
+      if (!ca.empty()) o.pem_root_certs = read_file("--ca", ca);
+      if (!c.client_cert.empty()) o.pem_cert_chain = read_file("--client-cert", c.client_cert);
+      if (!c.client_key.empty()) o.pem_private_key = read_file("--client-key", c.client_key);
+      creds = grpc::SslCredentials(o);
+    }
+    channel_ = grpc::CreateChannel(server, creds);
+    stub_ = v1::Lab::NewStub(channel_);
+    health_ = hv1::Health::NewStub(channel_);
+    server_ = server;
+  }
+  void prepare(grpc::ClientContext& ctx, double timeout_s = -1) const {
+    ctx.AddMetadata("authorization", "Bearer " + token_);
+    const double t = timeout_s < 0 ? c_.timeout_s : timeout_s;
+    if (t > 0)
+      ctx.set_deadline(std::chrono::system_clock::now() +
+                       std::chrono::duration_cast<std::chrono::system_clock::duration>(std::chrono::duration<double>(t)));
+  }
+  template <typename Req, typename Resp, typename Fn>
+  Resp call(const char* what, Fn fn, const Req& req, double timeout_s = -1) const {
+    grpc::ClientContext ctx;
+    prepare(ctx, timeout_s);
+    Resp resp;
+    const grpc::Status st = (stub_.get()->*fn)(&ctx, req, &resp);
+    if (!st.ok())
+      throw Failure{exit_code(st.error_code()),
+                    std::string(what) + ": " + code_name(st.error_code()) + ": " + st.error_message()};
+    return resp;
+  }
+  v1::Lab::Stub& stub() { return *stub_; }
+  hv1::Health::Stub& health() { return *health_; }
+  const std::string& server() const { return server_; }
+
+ private:
+  const LabCommand& c_;
+  std::string token_, server_;
+  std::shared_ptr<grpc::Channel> channel_;
+  std::unique_ptr<v1::Lab::Stub> stub_;
+  std::unique_ptr<hv1::Health::Stub> health_;
+};
+
+v1::ConfigSource source_of(const std::string& path) {
+  v1::ConfigSource s;
+  s.set_yaml(read_file("config", path));
+  return s;
+}
+
+void print_status(std::ostream& out, const v1::StageStatus& s) {
+  out << std::setprecision(6);
+  out << "stage    " << state_name(s.state()) << (s.loop_reachable() ? "" : " (loop NOT reachable)")
+      << (s.reason().empty() ? "" : ": " + s.reason()) << "\n";
+  out << "run      " << (s.run().empty() ? "none" : s.run()) << (s.run_active() ? " (active)" : "") << ", t = "
+      << s.run_time_s() << " s, config " << s.config_id() << "\n";
+  out << "tracking rmse (last second) " << s.rmse_um() << " um, max " << s.max_err_um() << " um\n";
+  out << "estimate b0 " << s.b0() << ", a1 " << s.a1() << ", a0 " << s.a0() << "\n";
+  const auto& c = s.counters();
+  out << "counters theta_c " << c.theta_sequence() << " (refused " << c.theta_refusals() << "), overruns "
+      << c.overruns() << ", saturations " << c.saturations() << ", ring drops " << c.ring_drops() << ", blocks "
+      << c.blocks_published() << "\n";
+  for (const auto& n : s.nodes())
+    out << "node     " << n.node() << ": " << state_name(n.state()) << ", processed " << n.processed() << ", gaps "
+        << n.gaps() << " (" << std::setprecision(2) << n.age_s() << " s ago)" << std::setprecision(6) << "\n";
+  out << "lease    " << (s.lease().held() ? s.lease().holder() + " (" + std::to_string(s.lease().expires_in_s()) + " s left)"
+                                         : std::string("free"))
+      << "\n";
+}
+
+void print_run(std::ostream& out, const v1::Run& r) {
+  out << std::setprecision(6);
+  out << r.name() << ": " << (r.active() ? "active" : end_name(r.summary().end())) << ", preset " << r.spec().preset()
+      << ", duration " << r.spec().duration_s() << " s, config " << r.config_id() << "\n";
+  if (r.has_summary()) {
+    const auto& s = r.summary();
+    out << "  " << s.samples() << " samples; RMSE over the " << s.window() << " " << s.rmse_um() << " um ("
+        << 100 * s.rmse_rel() << " %), max " << s.max_err_um() << " um\n";
+    if (s.has_final_estimate())
+      out << "  final estimate b0 " << s.final_estimate().b0() << ", a1 " << s.final_estimate().a1() << ", a0 "
+          << s.final_estimate().a0() << "\n";
+    out << "  theta_c applied " << s.theta_applied() << ", refused " << s.theta_refusals() << ", estimator losses "
+        << s.estimator_losses() << ", ring drops " << s.ring_drops() << ", overruns " << s.overruns() << "\n";
+    if (!s.reason().empty()) out << "  " << s.reason() << "\n";
+  }
+}
+
+int run_exit(const v1::Run& r) {
+  return r.summary().end() == v1::RUN_END_FAULT || r.summary().end() == v1::RUN_END_ABORTED ? 3 : 0;
+}
+
+v1::Run wait_run(Client& cl, const LabCommand& c, const std::string& name, std::ostream& err) {
+  const auto t0 = std::chrono::steady_clock::now();
+  ProgressBar bar("run");
+  v1::GetRunRequest req;
+  req.set_name(name.empty() ? "runs/current" : name);
+  for (;;) {
+    const auto r = cl.call<v1::GetRunRequest, v1::Run>("GetRun", &v1::Lab::Stub::GetRun, req);
+    if (r.has_summary()) return r;
+    req.set_name(r.name());
+    const auto s = cl.call<v1::GetStatusRequest, v1::StageStatus>("GetStatus", &v1::Lab::Stub::GetStatus, {});
+    if (r.spec().duration_s() > 0)
+      bar.update(static_cast<std::size_t>(std::min(s.run_time_s(), r.spec().duration_s()) * 1000),
+                 static_cast<std::size_t>(r.spec().duration_s() * 1000));
+    if (c.wait_s > 0 && std::chrono::steady_clock::now() - t0 > std::chrono::duration<double>(c.wait_s))
+      throw Failure{5, r.name() + " did not end within " + std::to_string(c.wait_s) + " s"};
+    (void)err;
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  }
+}
+
+v1::RunSpec spec_of(const LabCommand& c, CLI::App* sub) {
+  v1::RunSpec s;
+  if (!c.file.empty()) {
+    config::ServiceConfig cfg;
+    try {
+      cfg = config::load_service_config(c.file);
+    } catch (const std::invalid_argument& e) {
+      throw Failure{2, e.what()};
+    }
+    s = lab::to_proto(cfg.run);
+  }
+  auto given = [&](const char* f) { return sub->count(f) > 0; };
+  if (given("--preset")) {
+    s = v1::RunSpec{};
+    s.set_preset(c.preset);
+  }
+  if (given("--duration")) s.set_duration_s(c.duration);
+  if (given("--change-time")) {
+    s.set_change_time_s(c.change_time);
+    s.set_no_payload_change(false);
+  }
+  if (given("--no-change")) {
+    s.clear_change_time_s();
+    s.set_no_payload_change(true);
+  }
+  if (given("--amplitude")) s.set_amplitude_um(c.amplitude);
+  if (given("--fr")) s.set_fr_hz(c.fr);
+  if (given("--frozen")) s.set_adapt(false);
+  if (given("--payload-at-start")) s.set_payload_at_start(true);
+  if (given("--clock")) {
+    if (c.clock == "realtime") s.set_clock(v1::CLOCK_MODE_REALTIME);
+    else if (c.clock == "lockstep") s.set_clock(v1::CLOCK_MODE_LOCKSTEP);
+    else if (c.clock == "freerun") s.set_clock(v1::CLOCK_MODE_FREERUN);
+    else throw Failure{2, "--clock '" + c.clock + "' is unknown (allowed: realtime, lockstep, freerun)"};
+  }
+  return s;
+}
+
+template <typename Req>
+int simple_command(Client& cl, const LabCommand& c, std::ostream& out, const char* what,
+                   grpc::Status (v1::Lab::Stub::*fn)(grpc::ClientContext*, const Req&, v1::CommandResult*), Req req) {
+  req.set_request_id(c.request_id.empty() ? request_id() : c.request_id);
+  const auto r = cl.call<Req, v1::CommandResult>(what, fn, req);
+  if (c.json) out << json_of(r) << "\n";
+  else out << what << ": accepted by " << r.responder() << " (" << state_name(r.state()) << ")"
+           << (r.reason().empty() ? "" : ": " + r.reason()) << "\n";
+  return 0;
+}
+
+int samples_csv(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err) {
+  if (c.csv.empty()) throw Failure{2, "samples: --csv FILE is required"};
+  std::ofstream f(c.csv);
+  if (!f) throw Failure{2, "--csv " + c.csv + ": cannot open the file for writing"};
+  v1::StreamSamplesRequest req;
+  req.set_run(c.run_name);
+  req.set_decimate(c.decimate);
+  grpc::ClientContext ctx;
+  cl.prepare(ctx, 0);
+  auto reader = cl.stub().StreamSamples(&ctx, req);
+  f << "k,t_s,r_um,y_m_um,y_um,u_v\n" << std::setprecision(17);
+  v1::SampleBatch b;
+  std::uint64_t n = 0, gaps = 0, lost = 0;
+  double fs = 40000.0;
+  bool ended = false;
+  while (reader->Read(&b)) {
+    if (b.has_gap()) {
+      ++gaps;
+      lost += b.gap().samples();
+      err << "samples: gap of " << b.gap().samples() << " samples from k = " << b.gap().from_k() << " ("
+          << b.gap().cause() << ")\n";
+    }
+    for (int i = 0; i < b.r_size(); ++i) {
+      const std::uint64_t k = b.first_k() + static_cast<std::uint64_t>(i) * b.stride();
+      f << k << ',' << static_cast<double>(k) / fs << ',' << b.r(i) << ',' << b.y_m(i) << ',' << b.y(i) << ',' << b.u(i)
+        << '\n';
+      ++n;
+    }
+    if (b.end_of_run()) {
+      ended = true;
+      break;
+    }
+  }
+  if (ended) ctx.TryCancel();
+  const grpc::Status st = reader->Finish();
+  if (!ended && !st.ok())
+    throw Failure{exit_code(st.error_code()),
+                  std::string("StreamSamples: ") + code_name(st.error_code()) + ": " + st.error_message()};
+  out << "samples: " << n << " written to " << c.csv << " (run " << b.run_id() << ", decimate " << c.decimate
+      << "), gaps " << gaps << " (" << lost << " samples lost)\n";
+  return 0;
+}
+
+int estimates_csv(Client& cl, const LabCommand& c, std::ostream& out) {
+  if (c.csv.empty()) throw Failure{2, "estimates: --csv FILE is required"};
+  std::ofstream f(c.csv);
+  if (!f) throw Failure{2, "--csv " + c.csv + ": cannot open the file for writing"};
+  v1::StreamEstimatesRequest req;
+  req.set_run(c.run_name);
+  grpc::ClientContext ctx;
+  cl.prepare(ctx, 0);
+  auto reader = cl.stub().StreamEstimates(&ctx, req);
+  f << "k,t_s,b0,a1,a0,normalised_error\n" << std::setprecision(17);
+  v1::EstimateEvent e;
+  std::uint64_t n = 0, gaps = 0;
+  bool ended = false;
+  while (reader->Read(&e)) {
+    if (e.has_gap()) ++gaps;
+    if (e.has_estimate()) {
+      const auto& x = e.estimate();
+      f << x.k() << ',' << static_cast<double>(x.k()) / 40000.0 << ',' << x.b0() << ',' << x.a1() << ',' << x.a0() << ','
+        << x.normalised_error() << '\n';
+      ++n;
+    }
+    if (e.end_of_run()) {
+      ended = true;
+      break;
+    }
+  }
+  if (ended) ctx.TryCancel();
+  const grpc::Status st = reader->Finish();
+  if (!ended && !st.ok())
+    throw Failure{exit_code(st.error_code()),
+                  std::string("StreamEstimates: ") + code_name(st.error_code()) + ": " + st.error_message()};
+  out << "estimates: " << n << " written to " << c.csv << ", gaps " << gaps << "\n";
+  return 0;
+}
+
+int watch(Client& cl, const LabCommand& c, std::ostream& out) {
+  v1::WatchStatusRequest req;
+  req.set_period_ms(c.period_ms);
+  grpc::ClientContext ctx;
+  cl.prepare(ctx, 0);
+  auto reader = cl.stub().WatchStatus(&ctx, req);
+  const bool tty = ::isatty(STDOUT_FILENO) != 0;
+  v1::StageStatus s;
+  unsigned n = 0;
+  while (reader->Read(&s)) {
+    std::ostringstream frame;
+    print_status(frame, s);
+    if (tty) out << "\033[H\033[J" << "mrac lab watch — " << cl.server() << " (Ctrl-C to stop)\n";
+    out << frame.str() << (tty ? "" : "--\n") << std::flush;
+    if (c.count && ++n >= c.count) {
+      ctx.TryCancel();
+      break;
+    }
+  }
+  const grpc::Status st = reader->Finish();
+  if (!st.ok() && st.error_code() != grpc::StatusCode::CANCELLED)
+    throw Failure{exit_code(st.error_code()), std::string("WatchStatus: ") + code_name(st.error_code()) + ": " +
+                                                  st.error_message()};
+  return 0;
+}
+
+int dispatch(LabCommand& c, std::ostream& out, std::ostream& err) {
+  Client cl(c);
+  auto json_or = [&](const google::protobuf::Message& m, auto&& text) {
+    if (c.json) out << json_of(m) << "\n";
+    else text();
+  };
+  if (c.health->parsed()) {
+    const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(c.wait_s);
+    for (;;) {
+      grpc::ClientContext ctx;
+      ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(2));
+      hv1::HealthCheckRequest req;
+      hv1::HealthCheckResponse resp;
+      const grpc::Status st = cl.health().Check(&ctx, req, &resp);
+      const bool serving = st.ok() && resp.status() == hv1::HealthCheckResponse::SERVING;
+      if (serving || std::chrono::steady_clock::now() >= until) {
+        out << (st.ok() ? hv1::HealthCheckResponse::ServingStatus_Name(resp.status())
+                        : std::string("UNREACHABLE: ") + st.error_message())
+            << "\n";
+        return serving ? 0 : 5;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    }
+  }
+  if (c.status->parsed()) {
+    const auto s = cl.call<v1::GetStatusRequest, v1::StageStatus>("GetStatus", &v1::Lab::Stub::GetStatus, {});
+    json_or(s, [&] { print_status(out, s); });
+    return 0;
+  }
+  if (c.watch->parsed()) return watch(cl, c, out);
+  if (c.config_get->parsed()) {
+    out << json_of(cl.call<v1::GetConfigRequest, v1::Configuration>("GetConfig", &v1::Lab::Stub::GetConfig, {})) << "\n";
+    return 0;
+  }
+  if (c.config_validate->parsed()) {
+    v1::ValidateConfigRequest req;
+    *req.mutable_source() = source_of(c.file);
+    const auto r = cl.call<v1::ValidateConfigRequest, v1::ValidateConfigResponse>(
+        "ValidateConfig", &v1::Lab::Stub::ValidateConfig, req, std::max(c.timeout_s, 60.0));
+    json_or(r, [&] {
+      const auto& d = r.design();
+      out << c.file << ": valid. Design (Table I case 1 stage): S bandwidth " << d.s_bandwidth_hz() << " Hz, ||S||inf "
+          << d.s_peak().value() << " at " << d.s_peak().f_hz() << " Hz, " << (d.stable() ? "stable" : "UNSTABLE")
+          << ", eq. (10) margin " << d.robustness().margin() << (d.robustness().satisfied() ? " (satisfied)" : " (NOT satisfied)")
+          << "\n";
+    });
+    return 0;
+  }
+  if (c.config_apply->parsed()) {
+    v1::ApplyConfigRequest req;
+    *req.mutable_source() = source_of(c.file);
+    req.set_request_id(c.request_id.empty() ? request_id() : c.request_id);
+    const auto r = cl.call<v1::ApplyConfigRequest, v1::ApplyConfigResponse>("ApplyConfig", &v1::Lab::Stub::ApplyConfig,
+                                                                           req, std::max(c.timeout_s, 60.0));
+    json_or(r, [&] { out << c.file << ": applied as configuration " << r.applied().config_id() << "\n"; });
+    return 0;
+  }
+  if (c.design->parsed()) {
+    v1::AnalyzeDesignRequest req;
+    auto given = [&](const char* f) { return c.design->count(f) > 0; };
+    if (given("--b0") || given("--a1") || given("--a0")) {
+      req.mutable_plant()->set_b0(given("--b0") ? c.b0 : 1.97e6);
+      req.mutable_plant()->set_a1(given("--a1") ? c.a1 : 127.0);
+      req.mutable_plant()->set_a0(given("--a0") ? c.a0 : 18.1e6);
+    }
+    if (given("--fc")) req.mutable_design()->set_fc(c.fc);
+    if (given("--fm")) req.mutable_design()->set_fm(c.fm);
+    if (given("--fl")) req.mutable_design()->set_fl(c.fl);
+    if (given("--fs")) req.mutable_design()->set_fs(c.fs);
+    req.set_bode_points(c.bode);
+    const auto r = cl.call<v1::AnalyzeDesignRequest, v1::DesignReport>("AnalyzeDesign", &v1::Lab::Stub::AnalyzeDesign,
+                                                                       req, std::max(c.timeout_s, 60.0));
+    json_or(r, [&] {
+      out << "S bandwidth " << r.s_bandwidth_hz() << " Hz, ||S||inf " << r.s_peak().value() << " at " << r.s_peak().f_hz()
+          << " Hz; T bandwidth " << r.t_bandwidth_hz() << " Hz; " << (r.stable() ? "stable" : "UNSTABLE")
+          << "; eq. (10) " << r.robustness().margin() << " at " << r.robustness().margin_hz() << " Hz"
+          << (r.robustness().satisfied() ? " (satisfied)" : " (NOT satisfied)") << "\n";
+    });
+    return 0;
+  }
+  if (c.run_start->parsed()) {
+    v1::StartRunRequest req;
+    *req.mutable_spec() = spec_of(c, c.run_start);
+    req.set_request_id(c.request_id.empty() ? request_id() : c.request_id);
+    const auto r = cl.call<v1::StartRunRequest, v1::Run>("StartRun", &v1::Lab::Stub::StartRun, req);
+    if (!c.wait_end) {
+      json_or(r, [&] { out << "started " << r.name() << "\n"; });
+      return 0;
+    }
+    err << "started " << r.name() << "\n";
+    const auto done = wait_run(cl, c, r.name(), err);
+    json_or(done, [&] { print_run(out, done); });
+    return run_exit(done);
+  }
+  if (c.run_stop->parsed()) {
+    v1::StopRunRequest req;
+    req.set_name(c.run_name);
+    req.set_request_id(c.request_id.empty() ? request_id() : c.request_id);
+    const auto r = cl.call<v1::StopRunRequest, v1::Run>("StopRun", &v1::Lab::Stub::StopRun, req);
+    json_or(r, [&] { print_run(out, r); });
+    return 0;
+  }
+  if (c.run_wait->parsed()) {
+    const auto r = wait_run(cl, c, c.run_name, err);
+    json_or(r, [&] { print_run(out, r); });
+    return run_exit(r);
+  }
+  if (c.run_show->parsed()) {
+    v1::GetRunRequest req;
+    req.set_name(c.run_name.empty() ? "runs/current" : c.run_name);
+    const auto r = cl.call<v1::GetRunRequest, v1::Run>("GetRun", &v1::Lab::Stub::GetRun, req);
+    json_or(r, [&] { print_run(out, r); });
+    return 0;
+  }
+  if (c.run_list->parsed()) {
+    const auto r = cl.call<v1::ListRunsRequest, v1::ListRunsResponse>("ListRuns", &v1::Lab::Stub::ListRuns, {});
+    json_or(r, [&] {
+      for (const auto& x : r.runs()) print_run(out, x);
+      if (r.runs().empty()) out << "no runs known to the gateway\n";
+    });
+    return 0;
+  }
+  if (c.samples->parsed()) return samples_csv(cl, c, out, err);
+  if (c.estimates->parsed()) return estimates_csv(cl, c, out);
+  if (c.lease_acquire->parsed() || c.lease_renew->parsed() || c.lease_release->parsed() || c.lease_break->parsed() ||
+      c.lease_show->parsed()) {
+    v1::Lease l;
+    if (c.lease_acquire->parsed()) {
+      v1::AcquireLeaseRequest req;
+      req.set_ttl_s(c.ttl);
+      l = cl.call<v1::AcquireLeaseRequest, v1::Lease>("AcquireLease", &v1::Lab::Stub::AcquireLease, req);
+    } else if (c.lease_renew->parsed()) {
+      v1::RenewLeaseRequest req;
+      req.set_lease_id(c.lease_id);
+      req.set_ttl_s(c.ttl);
+      l = cl.call<v1::RenewLeaseRequest, v1::Lease>("RenewLease", &v1::Lab::Stub::RenewLease, req);
+    } else if (c.lease_release->parsed()) {
+      v1::ReleaseLeaseRequest req;
+      req.set_lease_id(c.lease_id);
+      l = cl.call<v1::ReleaseLeaseRequest, v1::Lease>("ReleaseLease", &v1::Lab::Stub::ReleaseLease, req);
+    } else if (c.lease_break->parsed()) {
+      v1::BreakLeaseRequest req;
+      req.set_reason(c.reason);
+      l = cl.call<v1::BreakLeaseRequest, v1::Lease>("BreakLease", &v1::Lab::Stub::BreakLease, req);
+    } else {
+      l = cl.call<v1::GetLeaseRequest, v1::Lease>("GetLease", &v1::Lab::Stub::GetLease, {});
+    }
+    json_or(l, [&] {
+      if (c.lease_acquire->parsed() || c.lease_renew->parsed())
+        out << l.lease_id() << "\n";  // the handle for renew and release
+      else if (c.lease_break->parsed())
+        out << (l.held() ? "broke the lease of " + l.holder() : std::string("no lease was held")) << "\n";
+      else
+        out << (l.held() ? "held by " + l.holder() + " for " + std::to_string(l.expires_in_s()) + " s" : std::string("free"))
+            << "\n";
+    });
+    return 0;
+  }
+  if (c.abort->parsed()) return simple_command(cl, c, out, "Abort", &v1::Lab::Stub::Abort, v1::AbortRequest{});
+  if (c.clear_fault->parsed())
+    return simple_command(cl, c, out, "ClearFault", &v1::Lab::Stub::ClearFault, v1::ClearFaultRequest{});
+  if (c.payload->parsed()) {
+    if (c.on_off != "on" && c.on_off != "off") throw Failure{2, "payload '" + c.on_off + "': on or off"};
+    v1::SetPayloadRequest req;
+    req.set_payload(c.on_off == "on");
+    req.set_at_k(c.at_k);
+    return simple_command(cl, c, out, "SetPayload", &v1::Lab::Stub::SetPayload, req);
+  }
+  if (c.freeze->parsed())
+    return simple_command(cl, c, out, "FreezeAdaptation", &v1::Lab::Stub::FreezeAdaptation, v1::FreezeAdaptationRequest{});
+  if (c.resume->parsed())
+    return simple_command(cl, c, out, "ResumeAdaptation", &v1::Lab::Stub::ResumeAdaptation, v1::ResumeAdaptationRequest{});
+  if (c.reset->parsed())
+    return simple_command(cl, c, out, "ResetEstimator", &v1::Lab::Stub::ResetEstimator, v1::ResetEstimatorRequest{});
+  err << "mrac lab: a subcommand is needed (mrac lab --help)\n";
+  return 2;
+}
+
+}  // namespace
+
+void add_lab_command(CLI::App& app, LabCommand& c) {
+  CLI::App* l = app.add_subcommand("lab", "drive a stage remotely through mrac-gateway (gRPC, TLS, token)");
+  c.sub = l;
+  l->require_subcommand(1);
+  l->add_option("--server", c.server, "gateway host:port (default $NANOMRAC_SERVER, 127.0.0.1:50051)");
+  l->add_option("--token-file", c.token_file, "file with the bearer token (default $NANOMRAC_TOKEN_FILE)");
+  l->add_option("--ca", c.ca, "CA certificate of the gateway's (default $NANOMRAC_CA; else the system's)");
+  l->add_option("--client-cert", c.client_cert, "client certificate (mutual TLS)");
+  l->add_option("--client-key", c.client_key, "client key (mutual TLS)");
+  l->add_flag("--insecure", c.insecure, "plaintext (a gateway started with --insecure on loopback)");
+  l->add_option("--timeout", c.timeout_s, "seconds per call")->capture_default_str();
+  l->add_flag("--json", c.json, "print the answer as JSON (the proto's field names)");
+  l->add_option("--request-id", c.request_id, "request id of a mutation (default: a fresh one); a retry with the same id is not executed twice");
+
+  c.status = l->add_subcommand("status", "the stage's state, run, tracking, estimate, counters, nodes, lease");
+  c.health = l->add_subcommand("health", "grpc.health.v1: SERVING while the loop is reachable");
+  c.health->add_option("--wait", c.wait_s, "wait up to this many seconds for SERVING");
+  c.watch = l->add_subcommand("watch", "a live view of the status, refreshing in place");
+  c.watch->add_option("--period-ms", c.period_ms, "refresh period")->capture_default_str();
+  c.watch->add_option("--count", c.count, "stop after this many updates (0: never)");
+  c.config = l->add_subcommand("config", "the configuration in force; validate or apply a YAML file");
+  c.config->require_subcommand(1);
+  c.config_get = c.config->add_subcommand("get", "the configuration in force (JSON)");
+  c.config_validate = c.config->add_subcommand("validate", "check a YAML file and analyse its design, applying nothing");
+  c.config_validate->add_option("FILE", c.file)->required();
+  c.config_apply = c.config->add_subcommand("apply", "apply a YAML file (admin, with the lease)");
+  c.config_apply->add_option("FILE", c.file)->required();
+  c.design = l->add_subcommand("design", "the MRC design analysis on the gateway (as mrac design)");
+  for (auto [flag, v] : {std::pair{"--b0", &c.b0}, {"--a1", &c.a1}, {"--a0", &c.a0}, {"--fc", &c.fc}, {"--fm", &c.fm},
+                         {"--fl", &c.fl}, {"--fs", &c.fs}})
+    c.design->add_option(flag, *v);
+  c.design->add_option("--bode", c.bode, "Bode points to return (with --json)");
+  c.run = l->add_subcommand("run", "start, stop, wait for, show and list runs");
+  c.run->require_subcommand(1);
+  c.run_start = c.run->add_subcommand("start", "start a run (operator, with the lease)");
+  c.run_start->add_option("--config", c.file, "take the spec from this YAML's experiment section");
+  c.run_start->add_option("--preset", c.preset, "payload-step | stationary-1 | stationary-2 | stationary-3");
+  c.run_start->add_option("--duration", c.duration, "seconds (0: until stopped)");
+  c.run_start->add_option("--change-time", c.change_time, "payload change at this time (s)");
+  c.run_start->add_flag("--no-change", c.no_change, "the payload never changes");
+  c.run_start->add_option("--amplitude", c.amplitude, "reference amplitude (um)");
+  c.run_start->add_option("--fr", c.fr, "reference frequency (Hz)");
+  c.run_start->add_flag("--frozen", c.frozen, "adaptation frozen");
+  c.run_start->add_flag("--payload-at-start", c.payload_at_start, "payload on from the start");
+  c.run_start->add_option("--clock", c.clock, "realtime | lockstep | freerun (default: the configured one)");
+  c.run_start->add_flag("--wait", c.wait_end, "wait for the run's end and print its summary");
+  c.run_start->add_option("--wait-timeout", c.wait_s, "give up waiting after this many seconds (0: never)");
+  c.run_stop = c.run->add_subcommand("stop", "stop the active run");
+  c.run_stop->add_option("RUN", c.run_name, "runs/{id} (default: the active run)");
+  c.run_wait = c.run->add_subcommand("wait", "wait for a run's end, with progress; print its summary");
+  c.run_wait->add_option("RUN", c.run_name, "runs/{id} (default: the current run)");
+  c.run_wait->add_option("--wait-timeout", c.wait_s, "give up after this many seconds (0: never)");
+  c.run_show = c.run->add_subcommand("show", "a run and its summary");
+  c.run_show->add_option("RUN", c.run_name, "runs/{id} (default: the current run)");
+  c.run_list = c.run->add_subcommand("list", "the runs the gateway knows, newest first");
+  c.samples = l->add_subcommand("samples", "stream a run's samples to CSV (until its end)");
+  c.samples->add_option("RUN", c.run_name, "runs/{id} or runs/current (default: the active run, else the next)");
+  c.samples->add_option("--csv", c.csv, "output file")->required();
+  c.samples->add_option("--decimate", c.decimate, "every n-th sample")->capture_default_str()->check(CLI::Range(1, 40000));
+  c.estimates = l->add_subcommand("estimates", "stream a run's estimates to CSV (until its end)");
+  c.estimates->add_option("RUN", c.run_name, "runs/{id} or runs/current");
+  c.estimates->add_option("--csv", c.csv, "output file")->required();
+  c.lease = l->add_subcommand("lease", "the operator lease: one client controls the stage at a time");
+  c.lease->require_subcommand(1);
+  c.lease_acquire = c.lease->add_subcommand("acquire", "acquire (prints the lease id)");
+  c.lease_acquire->add_option("--ttl", c.ttl, "seconds")->capture_default_str();
+  c.lease_renew = c.lease->add_subcommand("renew", "renew");
+  c.lease_renew->add_option("LEASE_ID", c.lease_id)->required();
+  c.lease_renew->add_option("--ttl", c.ttl, "seconds")->capture_default_str();
+  c.lease_release = c.lease->add_subcommand("release", "release");
+  c.lease_release->add_option("LEASE_ID", c.lease_id)->required();
+  c.lease_break = c.lease->add_subcommand("break", "break whoever holds it (admin)");
+  c.lease_break->add_option("--reason", c.reason, "why (audited)");
+  c.lease_show = c.lease->add_subcommand("show", "who holds it");
+  c.abort = l->add_subcommand("abort", "DAC to safe_u now (any operator, no lease needed)");
+  c.clear_fault = l->add_subcommand("clear-fault", "fault -> inactive");
+  c.payload = l->add_subcommand("payload", "payload on|off on the twin");
+  c.payload->add_option("ON_OFF", c.on_off)->required();
+  c.payload->add_option("--at-k", c.at_k, "sample index (0: at once)");
+  c.freeze = l->add_subcommand("freeze", "freeze adaptation");
+  c.resume = l->add_subcommand("resume", "resume adaptation");
+  c.reset = l->add_subcommand("reset-estimator", "back to the run's initial estimate");
+}
+
+int run_lab(LabCommand& c, std::ostream& out, std::ostream& err) {
+  try {
+    return dispatch(c, out, err);
+  } catch (const Failure& f) {
+    err << "mrac lab: " << (f.code == 2 ? "error: " : "") << f.message << "\n";
+    return f.code;
+  } catch (const std::exception& e) {
+    err << "mrac lab: failed: " << e.what() << "\n";
+    return 1;
+  }
+}
+
+}  // namespace nanomrac::cli

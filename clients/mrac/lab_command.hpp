@@ -1,0 +1,40 @@
+#pragma once
+// `mrac lab`: the remote client of mrac-gateway (gRPC, TLS, bearer token): status, health,
+// watch, config get|validate|apply, design, run start|stop|wait|show|list, samples,
+// estimates, lease acquire|renew|release|break|show, and the run commands (abort,
+// clear-fault, payload, freeze, resume, reset-estimator). Without flags it reads
+// NANOMRAC_SERVER, NANOMRAC_TOKEN_FILE and NANOMRAC_CA (deploy/lab.sh writes them).
+// Exit codes as `mrac ctl`: 0 ok, 2 bad input (INVALID_ARGUMENT), 3 the run ended in
+// fault, 4 refused (FAILED_PRECONDITION, PERMISSION_DENIED, UNAUTHENTICATED), 5 no answer
+// (UNAVAILABLE, DEADLINE_EXCEEDED), 1 anything else.
+#include <ostream>
+#include <string>
+
+#include <CLI/CLI.hpp>
+
+namespace nanomrac::cli {
+
+struct LabCommand {
+  CLI::App* sub = nullptr;
+  std::string server, token_file, ca, client_cert, client_key;
+  bool insecure = false, json = false;
+  double timeout_s = 10.0;
+  // subcommands
+  CLI::App *status = nullptr, *health = nullptr, *watch = nullptr, *config = nullptr, *config_get = nullptr,
+           *config_validate = nullptr, *config_apply = nullptr, *design = nullptr, *run = nullptr, *run_start = nullptr,
+           *run_stop = nullptr, *run_wait = nullptr, *run_show = nullptr, *run_list = nullptr, *samples = nullptr,
+           *estimates = nullptr, *lease = nullptr, *lease_acquire = nullptr, *lease_renew = nullptr,
+           *lease_release = nullptr, *lease_break = nullptr, *lease_show = nullptr, *abort = nullptr,
+           *clear_fault = nullptr, *payload = nullptr, *freeze = nullptr, *resume = nullptr, *reset = nullptr;
+  std::string file, run_name, csv, preset, clock, on_off, lease_id, reason, request_id;
+  double wait_s = 0.0, duration = -1, change_time = -1, amplitude = -1, fr = -1, ttl = 30;
+  bool no_change = false, frozen = false, wait_end = false, payload_at_start = false;
+  unsigned decimate = 1, period_ms = 500, count = 0, bode = 0;
+  unsigned long long at_k = 0;
+  double b0 = 0, a1 = 0, a0 = 0, fc = 0, fm = 0, fl = 0, fs = 0;
+};
+
+void add_lab_command(CLI::App& app, LabCommand& c);
+int run_lab(LabCommand& c, std::ostream& out, std::ostream& err);
+
+}  // namespace nanomrac::cli

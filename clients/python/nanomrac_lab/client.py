@@ -1,0 +1,326 @@
+"""The Lab client (see the package docstring)."""
+import json
+import os
+import sys
+import threading
+import time
+import uuid
+
+import grpc
+
+
+def load_stubs():
+    """Imports the generated modules (lab_pb2, lab_pb2_grpc, health_pb2, health_pb2_grpc)."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    candidates = [os.environ.get("NANOMRAC_PYTHON_STUBS", ""),
+                  os.path.join(here, "..", "..", "..", "build", "python")]
+    for c in candidates:
+        if c and os.path.isdir(os.path.join(c, "nanomrac", "lab", "v1")) and c not in sys.path:
+            sys.path.insert(0, c)
+            break
+    try:
+        from nanomrac.lab.v1 import lab_pb2, lab_pb2_grpc  # noqa: E402
+        from nanomrac_std.health.v1 import health_pb2, health_pb2_grpc  # noqa: E402
+    except ImportError as e:  # pragma: no cover - a clear message instead of a traceback
+        raise ImportError("nanomrac_lab: the generated stubs are missing (build the project, or set "
+                          "NANOMRAC_PYTHON_STUBS to the build's python directory): %s" % e)
+    return lab_pb2, lab_pb2_grpc, health_pb2, health_pb2_grpc
+
+
+pb, pb_grpc, health_pb2, health_pb2_grpc = load_stubs()
+
+
+class LabError(Exception):
+    """A call refused by the gateway: .code (grpc.StatusCode) and .details (the reason)."""
+
+    def __init__(self, code, details, method=""):
+        super().__init__("%s: %s: %s" % (method, code.name, details))
+        self.code, self.details, self.method = code, details, method
+
+
+def _read(path):
+    with open(path, "rb") as f:
+        return f.read()
+
+
+def _numpy():
+    import numpy
+    return numpy
+
+
+_RUN_FIELDS = {"reference", "amplitude_um", "fr_hz", "duration_s", "payload_at_start", "change_time_s",
+               "no_payload_change", "adapt", "initial_estimate_scale", "initial_estimate", "clock"}
+
+
+class Lab:
+    """A connection to mrac-gateway.
+
+    server: host:port ($NANOMRAC_SERVER); token or token_file ($NANOMRAC_TOKEN_FILE); ca: the CA
+    certificate that signed the gateway's ($NANOMRAC_CA); client_cert/client_key for mutual TLS;
+    insecure=True for a plaintext gateway on loopback. timeout: seconds per unary call.
+    """
+
+    def __init__(self, server=None, token=None, ca=None, token_file=None, client_cert=None, client_key=None,
+                 insecure=False, timeout=10.0):
+        server = server or os.environ.get("NANOMRAC_SERVER", "127.0.0.1:50051")
+        if token is None:
+            token_file = token_file or os.environ.get("NANOMRAC_TOKEN_FILE")
+            if not token_file:
+                raise ValueError("no token: pass token= or token_file=, or set NANOMRAC_TOKEN_FILE")
+            token = _read(token_file).decode().strip()
+        self._md = (("authorization", "Bearer " + token),)
+        self.timeout = timeout
+        if insecure:
+            self._channel = grpc.insecure_channel(server)
+        else:
+            ca = ca or os.environ.get("NANOMRAC_CA")
+            creds = grpc.ssl_channel_credentials(
+                root_certificates=_read(ca) if ca else None,
+                private_key=_read(client_key) if client_key else None,
+                certificate_chain=_read(client_cert) if client_cert else None)
+            self._channel = grpc.secure_channel(server, creds)
+        self.stub = pb_grpc.LabStub(self._channel)
+        self.health_stub = health_pb2_grpc.HealthStub(self._channel)
+        self.pb = pb
+
+    def close(self):
+        self._channel.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # ---------------------------------------------------------------- plumbing
+    def _call(self, method, request, timeout=None):
+        try:
+            return getattr(self.stub, method)(request, metadata=self._md, timeout=timeout or self.timeout)
+        except grpc.RpcError as e:
+            raise LabError(e.code(), e.details(), method) from None
+
+    def _mutate(self, method, request, request_id=None):
+        request.request_id = request_id or uuid.uuid4().hex
+        return self._call(method, request)
+
+    @staticmethod
+    def _source(config):
+        """A ConfigSource from a dict, YAML text or a YAML file's path."""
+        if isinstance(config, pb.Configuration):
+            return pb.ConfigSource(config=config)
+        if isinstance(config, dict):
+            return pb.ConfigSource(yaml=json.dumps(config))  # JSON is YAML
+        if isinstance(config, str) and "\n" not in config and os.path.isfile(config):
+            return pb.ConfigSource(yaml=_read(config).decode())
+        if isinstance(config, str):
+            return pb.ConfigSource(yaml=config)
+        raise TypeError("config: a dict, YAML text, a path or a lab_pb2.Configuration")
+
+    @staticmethod
+    def _run_name(run):
+        if run is None:
+            return ""
+        if hasattr(run, "name"):
+            return run.name
+        if isinstance(run, int):
+            return "runs/%d" % run
+        return str(run)
+
+    # ---------------------------------------------------------------- status, health
+    def status(self):
+        return self._call("GetStatus", pb.GetStatusRequest())
+
+    def watch(self, period_ms=500):
+        """Yields StageStatus messages until the iterator is closed."""
+        try:
+            for s in self.stub.WatchStatus(pb.WatchStatusRequest(period_ms=period_ms), metadata=self._md):
+                yield s
+        except grpc.RpcError as e:
+            if e.code() != grpc.StatusCode.CANCELLED:
+                raise LabError(e.code(), e.details(), "WatchStatus") from None
+
+    def health(self, service=""):
+        """'SERVING' or 'NOT_SERVING' (grpc.health.v1; no token needed)."""
+        r = self.health_stub.Check(health_pb2.HealthCheckRequest(service=service), timeout=self.timeout)
+        return health_pb2.HealthCheckResponse.ServingStatus.Name(r.status)
+
+    # ---------------------------------------------------------------- configuration, design
+    def config(self):
+        return self._call("GetConfig", pb.GetConfigRequest())
+
+    def validate(self, config):
+        return self._call("ValidateConfig", pb.ValidateConfigRequest(source=self._source(config)))
+
+    def apply(self, config, request_id=None):
+        return self._mutate("ApplyConfig", pb.ApplyConfigRequest(source=self._source(config)), request_id)
+
+    def design(self, b0=None, a1=None, a0=None, fc=None, fm=None, fl=None, fs=None, bode_points=0, **kw):
+        req = pb.AnalyzeDesignRequest(bode_points=bode_points, **kw)
+        if b0 is not None or a1 is not None or a0 is not None:
+            req.plant.CopyFrom(pb.PlantParameters(b0=b0 or 1.97e6, a1=a1 or 127.0, a0=a0 or 18.1e6))
+        for k, v in (("fc", fc), ("fm", fm), ("fl", fl), ("fs", fs)):
+            if v is not None:
+                setattr(req.design, k, v)
+        return self._call("AnalyzeDesign", req, timeout=max(self.timeout, 60))
+
+    # ---------------------------------------------------------------- runs
+    def start_run(self, preset="payload-step", request_id=None, **fields):
+        """Starts a run of a preset with fields overridden (duration_s=4, change_time_s=2, ...)."""
+        unknown = set(fields) - _RUN_FIELDS
+        if unknown:
+            raise TypeError("start_run: unknown fields %s (allowed: %s)" % (sorted(unknown), sorted(_RUN_FIELDS)))
+        spec = pb.RunSpec(preset=preset)
+        for k, v in fields.items():
+            if k == "initial_estimate":
+                spec.initial_estimate.CopyFrom(pb.PlantParameters(b0=v[0], a1=v[1], a0=v[2]))
+            elif k == "clock" and isinstance(v, str):
+                spec.clock = pb.ClockMode.Value("CLOCK_MODE_" + v.upper())
+            elif k == "reference" and isinstance(v, str):
+                spec.reference = pb.Reference.Value("REFERENCE_" + v.upper())
+            else:
+                setattr(spec, k, v)
+        return self._mutate("StartRun", pb.StartRunRequest(spec=spec), request_id)
+
+    def stop_run(self, run=None, request_id=None):
+        return self._mutate("StopRun", pb.StopRunRequest(name=self._run_name(run)), request_id)
+
+    def abort(self, request_id=None):
+        return self._mutate("Abort", pb.AbortRequest(), request_id)
+
+    def clear_fault(self, request_id=None):
+        return self._mutate("ClearFault", pb.ClearFaultRequest(), request_id)
+
+    def set_payload(self, on, at_k=0, request_id=None):
+        return self._mutate("SetPayload", pb.SetPayloadRequest(payload=on, at_k=at_k), request_id)
+
+    def freeze(self, request_id=None):
+        return self._mutate("FreezeAdaptation", pb.FreezeAdaptationRequest(), request_id)
+
+    def resume(self, request_id=None):
+        return self._mutate("ResumeAdaptation", pb.ResumeAdaptationRequest(), request_id)
+
+    def reset_estimator(self, request_id=None):
+        return self._mutate("ResetEstimator", pb.ResetEstimatorRequest(), request_id)
+
+    def get_run(self, run=None):
+        return self._call("GetRun", pb.GetRunRequest(name=self._run_name(run) or "runs/current"))
+
+    def list_runs(self, page_size=100):
+        return list(self._call("ListRuns", pb.ListRunsRequest(page_size=page_size)).runs)
+
+    def wait(self, run=None, timeout=None, progress=None, poll_s=0.2):
+        """Waits until the run has its summary; progress(run_status) is called while it runs."""
+        name = self._run_name(run) or "runs/current"
+        end = None if timeout is None else time.monotonic() + timeout
+        while True:
+            r = self.get_run(name)
+            if r.HasField("summary"):
+                return r
+            if progress:
+                progress(self.status())
+            if end is not None and time.monotonic() > end:
+                raise TimeoutError("%s did not end within %s s" % (name, timeout))
+            time.sleep(poll_s)
+
+    # ---------------------------------------------------------------- live data
+    def stream_samples(self, run=None, decimate=1, max_queue=0):
+        """The raw stream: SampleBatch messages until the run ends."""
+        req = pb.StreamSamplesRequest(run=self._run_name(run), decimate=decimate, max_queue=max_queue)
+        try:
+            for b in self.stub.StreamSamples(req, metadata=self._md):
+                yield b
+        except grpc.RpcError as e:
+            raise LabError(e.code(), e.details(), "StreamSamples") from None
+
+    def samples(self, run=None, decimate=1):
+        """All samples of a run as numpy arrays k, r, y_m, y, u (um, V), plus 'gaps' (a list of
+        Gap messages) and 'summary'. Blocks until the run ends."""
+        np = _numpy()
+        ks, cols, gaps, summary = [], {c: [] for c in ("r", "y_m", "y", "u")}, [], None
+        for b in self.stream_samples(run, decimate):
+            if b.HasField("gap"):
+                gaps.append(b.gap)
+            if len(b.r):
+                ks.append(np.arange(len(b.r), dtype=np.uint64) * b.stride + b.first_k)
+                for c in cols:
+                    cols[c].append(np.asarray(getattr(b, c), dtype=float))
+            if b.end_of_run:
+                summary = b.summary
+                break
+        out = {"k": np.concatenate(ks) if ks else np.zeros(0, dtype=np.uint64)}
+        for c, v in cols.items():
+            out[c] = np.concatenate(v) if v else np.zeros(0)
+        out["gaps"], out["summary"] = gaps, summary
+        return out
+
+    def stream_estimates(self, run=None, max_queue=0):
+        req = pb.StreamEstimatesRequest(run=self._run_name(run), max_queue=max_queue)
+        try:
+            for e in self.stub.StreamEstimates(req, metadata=self._md):
+                yield e
+        except grpc.RpcError as e:
+            raise LabError(e.code(), e.details(), "StreamEstimates") from None
+
+    def estimates(self, run=None):
+        """The estimates of a run as numpy arrays k, b0, a1, a0, normalised_error, and the theta_c
+        updates as theta_valid_from, theta_sequence; 'gaps'. Blocks until the run ends."""
+        np = _numpy()
+        k, b0, a1, a0, ne, tv, ts, gaps = [], [], [], [], [], [], [], []
+        for e in self.stream_estimates(run):
+            if e.HasField("gap"):
+                gaps.append(e.gap)
+            if e.HasField("estimate"):
+                x = e.estimate
+                k.append(x.k), b0.append(x.b0), a1.append(x.a1), a0.append(x.a0), ne.append(x.normalised_error)
+            elif e.HasField("theta"):
+                tv.append(e.theta.valid_from), ts.append(e.theta.sequence)
+            if e.end_of_run:
+                break
+        return {"k": np.array(k, dtype=np.uint64), "b0": np.array(b0), "a1": np.array(a1), "a0": np.array(a0),
+                "normalised_error": np.array(ne), "theta_valid_from": np.array(tv, dtype=np.uint64),
+                "theta_sequence": np.array(ts, dtype=np.uint64), "gaps": gaps}
+
+    # ---------------------------------------------------------------- lease
+    def acquire_lease(self, ttl_s=30.0):
+        return self._call("AcquireLease", pb.AcquireLeaseRequest(ttl_s=ttl_s))
+
+    def renew_lease(self, lease_id, ttl_s=30.0):
+        return self._call("RenewLease", pb.RenewLeaseRequest(lease_id=lease_id, ttl_s=ttl_s))
+
+    def release_lease(self, lease_id):
+        return self._call("ReleaseLease", pb.ReleaseLeaseRequest(lease_id=lease_id))
+
+    def break_lease(self, reason=""):
+        return self._call("BreakLease", pb.BreakLeaseRequest(reason=reason))
+
+    def lease(self, ttl_s=30.0):
+        """Context manager: holds the operator lease, renewing it every ttl/3, released on exit."""
+        return _LeaseContext(self, ttl_s)
+
+
+class _LeaseContext:
+    def __init__(self, lab, ttl_s):
+        self.lab, self.ttl_s, self.lease = lab, ttl_s, None
+        self._stop = threading.Event()
+        self._thread = None
+
+    def __enter__(self):
+        self.lease = self.lab.acquire_lease(self.ttl_s)
+        self._thread = threading.Thread(target=self._renew, daemon=True)
+        self._thread.start()
+        return self.lease
+
+    def _renew(self):
+        while not self._stop.wait(self.ttl_s / 3.0):
+            try:
+                self.lab.renew_lease(self.lease.lease_id, self.ttl_s)
+            except LabError:
+                return
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        try:
+            self.lab.release_lease(self.lease.lease_id)
+        except LabError:
+            pass
