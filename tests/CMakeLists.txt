@@ -61,3 +61,13 @@ add_subdirectory(cli)
 if(NANOMRAC_BUILD_BENCHMARKS)
   add_subdirectory(bench)
 endif()
+
+# The gateway: real processes (plant, estimator, loop, mrac-gateway on TLS) driven by the
+# Python client and `mrac lab` (Debian's python3-grpcio; tests/gateway/stack.py).
+foreach(case EndToEnd Security BadInput Faults Streams)
+  add_test(NAME Gateway.${case}
+           COMMAND /usr/bin/python3 -m unittest -v test_gateway.${case}
+           WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/gateway)
+  set_tests_properties(Gateway.${case} PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE
+    ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY};NANOMRAC_SOURCE_DIR=${PROJECT_SOURCE_DIR};NANOMRAC_PYTHON_STUBS=${CMAKE_BINARY_DIR}/python")
+endforeach()

@@ -60,6 +60,7 @@ void add_ctl_command(CLI::App& app, CtlCommand& c) {
   c.resume = s->add_subcommand("resume", "resume the adaptation (estimator)");
   c.reset = s->add_subcommand("reset-estimator", "back to the run's initial estimate (estimator)");
   c.status = s->add_subcommand("status", "print the loop's status");
+  c.audit = s->add_subcommand("audit", "print the gateway's audit trail (the last 256 entries), one JSON object per line");
   c.run = s->add_subcommand("run", "configure, start, wait for the run's end, print its summary");
   spec_opts(c.run);
   c.run->add_flag("--json", c.json, "print the summary as JSON");
@@ -94,6 +95,23 @@ int run_ctl(CtlCommand& c, std::ostream& out, std::ostream& err) {
                   {"rmse_um", s.rmse_um()}, {"max_err_um", s.max_err_um()}, {"overruns", s.overruns()}}
                  .dump(2)
           << "\n";
+      return 0;
+    }
+    if (c.audit->parsed()) {
+      // Transient-local: what the gateway kept arrives soon after matching; read for the
+      // whole timeout (there is no end marker).
+      dds::Reader<msg::AuditEntry, msg::AuditEntryPubSubType> rd(part, dds::topics::kAudit);
+      const auto end = std::chrono::steady_clock::now() + timeout;
+      msg::AuditEntry e;
+      while (std::chrono::steady_clock::now() < end) {
+        if (!rd.take(e, microseconds(50000))) continue;
+        out << json{{"time_unix_ns", e.time_unix_ns()}, {"who", e.who().to_string()}, {"role", e.role().to_string()},
+                    {"peer", e.peer().to_string()}, {"method", e.method().to_string()},
+                    {"request_id", e.request_id().to_string()}, {"code", e.code().to_string()},
+                    {"detail", e.detail().to_string()}, {"run_id", e.run_id()}, {"config_id", e.config_id()}}
+                   .dump()
+            << "\n";
+      }
       return 0;
     }
     std::optional<config::ServiceConfig> cfg;

@@ -92,8 +92,16 @@ void load(const YAML::Node& root, const std::string& where, ServiceConfig& c) {
     std::string law, pf;
     get(n, "estimator", "law", law);
     get(n, "estimator", "prefilter", pf);
-    if (!law.empty()) e.law.kind = estimation::parse_law_kind(law);
-    if (!pf.empty()) e.prefilter.kind = estimation::parse_prefilter_kind(pf);
+    try {
+      if (!law.empty()) e.law.kind = estimation::parse_law_kind(law);
+    } catch (const std::invalid_argument& err) {
+      throw std::invalid_argument(std::string("estimator.law: ") + err.what());
+    }
+    try {
+      if (!pf.empty()) e.prefilter.kind = estimation::parse_prefilter_kind(pf);
+    } catch (const std::invalid_argument& err) {
+      throw std::invalid_argument(std::string("estimator.prefilter: ") + err.what());
+    }
     get(n, "estimator", "map_every", e.map_every);
     get(n, "estimator", "theta_delay", c.theta_delay);
     get(n, "estimator", "kappa", e.law.kappa);
@@ -196,7 +204,15 @@ ServiceConfig parse_service_config(const std::string& yaml, const std::string& w
 }
 
 void validate(const ServiceConfig& c) {
-  estimation::validate(c.estimator);
+  try {
+    estimation::validate(c.estimator);
+  } catch (const std::invalid_argument& e) {
+    // The design spec's messages name fc, fm, fl, fs: say which section they are in.
+    const std::string m = e.what();
+    if (m.size() > 3 && m[0] == 'f' && std::string("cmls").find(m[1]) != std::string::npos && m[2] == ' ')
+      throw std::invalid_argument("design." + m);
+    throw;
+  }
   twin::TwinParams t = c.twin;
   twin::validate(t);
   range("estimator.theta_delay", c.theta_delay, 1, 400000);

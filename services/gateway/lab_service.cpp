@@ -826,12 +826,14 @@ Status LabService::StreamSamples(grpc::ServerContext* ctx, const v1::StreamSampl
     if (sub->finished(expected, at)) {
       Gap trailing;
       const bool drained = sub->done(trailing);
-      const bool all = last_block && *last_block + 1 >= expected;
+      // Blocks accounted for: those received and those dropped after the last received.
+      const std::uint64_t seen = (last_block ? *last_block + 1 : 0) + trailing.items;
+      const bool all = seen >= expected;
       if (drained && (all || Clock::now() - at > std::chrono::milliseconds(1500))) {
         if (trailing.any()) put_gap(trailing);
         if (!all && expected > 0) {
           Gap tail;
-          tail.items = expected - (last_block ? *last_block + 1 : 0);
+          tail.items = expected - seen;
           tail.samples = tail.items * msg::kBlockSamples;
           tail.cause = "upstream";
           put_gap(tail);

@@ -57,11 +57,12 @@ class Lab:
 
     server: host:port ($NANOMRAC_SERVER); token or token_file ($NANOMRAC_TOKEN_FILE); ca: the CA
     certificate that signed the gateway's ($NANOMRAC_CA); client_cert/client_key for mutual TLS;
-    insecure=True for a plaintext gateway on loopback. timeout: seconds per unary call.
+    insecure=True for a plaintext gateway on loopback. timeout: seconds per unary call; options:
+    gRPC channel arguments.
     """
 
     def __init__(self, server=None, token=None, ca=None, token_file=None, client_cert=None, client_key=None,
-                 insecure=False, timeout=10.0):
+                 insecure=False, timeout=10.0, options=None):
         server = server or os.environ.get("NANOMRAC_SERVER", "127.0.0.1:50051")
         if token is None:
             token_file = token_file or os.environ.get("NANOMRAC_TOKEN_FILE")
@@ -71,14 +72,14 @@ class Lab:
         self._md = (("authorization", "Bearer " + token),)
         self.timeout = timeout
         if insecure:
-            self._channel = grpc.insecure_channel(server)
+            self._channel = grpc.insecure_channel(server, options=options)
         else:
             ca = ca or os.environ.get("NANOMRAC_CA")
             creds = grpc.ssl_channel_credentials(
                 root_certificates=_read(ca) if ca else None,
                 private_key=_read(client_key) if client_key else None,
                 certificate_chain=_read(client_cert) if client_cert else None)
-            self._channel = grpc.secure_channel(server, creds)
+            self._channel = grpc.secure_channel(server, creds, options=options)
         self.stub = pb_grpc.LabStub(self._channel)
         self.health_stub = health_pb2_grpc.HealthStub(self._channel)
         self.pb = pb

@@ -1,0 +1,155 @@
+"""A private lab stack for the gateway tests: mrac-plant, mrac-estimator, mrac-loop and
+mrac-gateway as real processes on loopback, on a DDS domain of their own, the gateway on
+TLS (a CA made with deploy/make_certs.sh) with tokens from deploy/make_tokens.sh.
+Everything it starts is stopped by pid, its folder removed."""
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = os.environ.get("NANOMRAC_SOURCE_DIR") or os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
+BIN = os.environ.get("NANOMRAC_BIN_DIR") or os.path.join(ROOT, "build", "bin")
+os.environ.setdefault("NANOMRAC_PYTHON_STUBS", os.path.join(os.path.dirname(BIN), "python"))
+sys.path.insert(0, os.path.join(ROOT, "clients", "python"))
+sys.path.insert(0, os.environ["NANOMRAC_PYTHON_STUBS"])
+
+from nanomrac_lab import Lab, LabError  # noqa: E402
+
+TOKENS = ("admin:admin", "op1:operator", "op2:operator", "viewer:viewer")
+
+# A shortened payload-change experiment (Fig. 10): 3 s, payload at 1.5 s, lockstep.
+SHORT_YAML = """experiment: {name: payload-step, duration: 3, change_time: 1.5}
+estimator: {map_every: 40, theta_delay: 400}
+twin: {mode: twin, seed: 1}
+loop: {clock: lockstep, daq: dds}
+"""
+
+
+class Stack:
+    def __init__(self, offset=0, config_yaml=SHORT_YAML):
+        self.dir = tempfile.mkdtemp(prefix="nanomrac-gw-")
+        self.domain = 20 + (os.getpid() * 7 + offset) % 70
+        self.env = dict(os.environ, NANOMRAC_DOMAIN=str(self.domain),
+                        NANOMRAC_DDS_PROFILES=os.path.join(ROOT, "deploy", "dds", "profiles.xml"))
+        self.procs = {}
+        self.config = self.path("short.yaml")
+        with open(self.config, "w") as f:
+            f.write(config_yaml)
+        subprocess.run([os.path.join(ROOT, "deploy", "make_certs.sh"), self.path("pki"), "localhost", "127.0.0.1"],
+                       check=True, stderr=subprocess.DEVNULL)
+        subprocess.run([os.path.join(ROOT, "deploy", "make_tokens.sh"), self.path("tokens")] + list(TOKENS), check=True)
+        self.port = None
+
+    def path(self, *p):
+        return os.path.join(self.dir, *p)
+
+    def token(self, name):
+        with open(self.path("tokens", name + ".token")) as f:
+            return f.read().strip()
+
+    def start(self, name, args):
+        log = open(self.path(name + ".log"), "ab")
+        self.procs[name] = subprocess.Popen([os.path.join(BIN, args[0])] + args[1:], env=self.env, stdout=log,
+                                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        return self.procs[name]
+
+    def start_services(self):
+        self.start("plant", ["mrac-plant"])
+        self.start("estimator", ["mrac-estimator"])
+        self.start_loop()
+
+    def start_loop(self):
+        self.start("loop", ["mrac-loop", "--config", self.config, "--configure"])
+
+    def start_gateway(self, extra=(), port=None):
+        port_file = self.path("port")
+        if os.path.exists(port_file):
+            os.remove(port_file)
+        listen = "127.0.0.1:%d" % (port if port is not None else (self.port or 0))
+        self.start("gateway", ["mrac-gateway", "--listen", listen, "--port-file", port_file,
+                               "--tls-cert", self.path("pki", "server.pem"), "--tls-key", self.path("pki", "server.key"),
+                               "--tokens", self.path("tokens", "tokens")] + list(extra))
+        end = time.monotonic() + 20
+        while not os.path.exists(port_file):
+            if self.procs["gateway"].poll() is not None or time.monotonic() > end:
+                raise RuntimeError("mrac-gateway did not start:\n" + self.log("gateway"))
+            time.sleep(0.05)
+        with open(port_file) as f:
+            self.port = int(f.read())
+        return self.port
+
+    @property
+    def server(self):
+        return "127.0.0.1:%d" % self.port
+
+    def lab(self, who="admin", **kw):
+        kw.setdefault("ca", self.path("pki", "ca.pem"))
+        return Lab(self.server, token=self.token(who), **kw)
+
+    def wait_healthy(self, want="SERVING", timeout=30):
+        lab = self.lab("viewer")
+        end = time.monotonic() + timeout
+        last = None
+        while time.monotonic() < end:
+            try:
+                last = lab.health()
+                if last == want:
+                    return time.monotonic()
+            except Exception as e:  # noqa: BLE001 - not up yet
+                last = repr(e)
+            time.sleep(0.05)
+        raise AssertionError("health is %s, not %s, after %s s\n%s" % (last, want, timeout, self.log("gateway")))
+
+    def kill(self, name, sig=signal.SIGKILL):
+        p = self.procs.get(name)
+        if p and p.poll() is None:
+            p.send_signal(sig)
+            if sig in (signal.SIGKILL, signal.SIGTERM):
+                p.wait(10)
+
+    def log(self, name):
+        try:
+            with open(self.path(name + ".log"), errors="replace") as f:
+                return f.read()[-3000:]
+        except OSError:
+            return ""
+
+    def mrac(self, *args, who="admin", timeout=120):
+        """Runs `mrac lab ...` against this stack; returns the CompletedProcess."""
+        cmd = [os.path.join(BIN, "mrac"), "lab", "--server", self.server, "--ca", self.path("pki", "ca.pem"),
+               "--token-file", self.path("tokens", who + ".token")] + list(args)
+        return subprocess.run(cmd, env=self.env, capture_output=True, text=True, timeout=timeout)
+
+    def close(self):
+        for name in list(self.procs):
+            self.kill(name, signal.SIGTERM) if self.procs[name].poll() is None else None
+        for p in self.procs.values():
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def offline(config_path, env):
+    """`mrac sim --config` of the same file, as JSON."""
+    import json
+    out = subprocess.run([os.path.join(BIN, "mrac"), "sim", "--config", config_path, "--json", "--no-progress"],
+                         env=env, capture_output=True, text=True, check=True, timeout=300)
+    return json.loads(out.stdout)
+
+
+class CpuLoad:
+    """Busy processes beside a test (started and ended by it)."""
+
+    def __init__(self, n=2):
+        self.procs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+
+    def close(self):
+        for p in self.procs:
+            p.kill()
+            p.wait()

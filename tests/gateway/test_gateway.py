@@ -1,0 +1,491 @@
+"""mrac-gateway end to end: real processes on loopback (tests/gateway/stack.py).
+
+Run by ctest per class (EndToEnd, Security, BadInput, Faults, Streams); each class starts
+its own stack on its own DDS domain and stops it."""
+import json
+import os
+import signal
+import subprocess
+import threading
+import time
+import unittest
+
+import grpc
+
+from stack import BIN, Stack, offline, CpuLoad, Lab, LabError  # noqa: F401
+
+pb = Lab.__init__.__globals__["pb"]
+reflection_pb2 = __import__("nanomrac_std.reflection.v1alpha.reflection_pb2", fromlist=["x"])
+reflection_pb2_grpc = __import__("nanomrac_std.reflection.v1alpha.reflection_pb2_grpc", fromlist=["x"])
+
+
+def code_of(fn):
+    try:
+        fn()
+    except LabError as e:
+        return e.code, e.details
+    except grpc.RpcError as e:
+        return e.code(), e.details()
+    return grpc.StatusCode.OK, ""
+
+
+class StackCase(unittest.TestCase):
+    offset = 0
+
+    @classmethod
+    def setUpClass(cls):
+        cls.stack = Stack(offset=cls.offset)
+        cls.stack.start_services()
+        cls.stack.start_gateway()
+        cls.stack.wait_healthy()
+        cls.admin = cls.stack.lab("admin")
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.stack.close()
+
+    def release_all(self):
+        self.admin.break_lease("test cleanup")
+
+
+class EndToEnd(StackCase):
+    offset = 1
+
+    def test_python_client_runs_the_payload_change_experiment_as_offline(self):
+        ref = offline(self.stack.config, self.stack.env)
+        lab = self.stack.lab("admin")  # configuration is the admin's
+        with lab.lease(ttl_s=20):
+            applied = lab.apply(self.stack.config)
+            self.assertTrue(applied.result.accepted)
+            self.assertGreater(applied.applied.config_id, 0)
+            # The spec of the file's experiment section, as the user's YAML says it.
+            exp = lab.validate(self.stack.config).experiment
+            self.assertEqual(exp.duration_s, 3.0)
+            got = {}
+            threads = [threading.Thread(target=lambda: got.__setitem__("s", lab.samples())),
+                       threading.Thread(target=lambda: got.__setitem__("e", lab.estimates()))]
+            for t in threads:
+                t.start()
+            time.sleep(0.3)
+            run = lab.start_run("payload-step", duration_s=3, change_time_s=1.5)
+            for t in threads:
+                t.join(120)
+            done = lab.wait(run, timeout=120)
+        s, e = got["s"], got["e"]
+        self.assertEqual(done.summary.end, pb.RUN_END_COMPLETED)
+        t = ref["tracking"]
+        self.assertEqual(done.summary.rmse_um, t["rmse_um"])
+        self.assertEqual(done.summary.max_err_um, t["max_err_um"])
+        f = ref["estimates"]["final"]
+        self.assertEqual((e["b0"][-1], e["a1"][-1], e["a0"][-1]), (f["b0"], f["a1"], f["a0"]))
+        self.assertEqual(done.summary.final_estimate.b0, f["b0"])
+        # Every sample of the run, in order, no gap.
+        self.assertEqual(len(s["k"]), 120000)
+        self.assertEqual(list(s["k"][:3]), [0, 1, 2])
+        self.assertEqual(int(s["k"][-1]), 119999)
+        self.assertEqual(s["gaps"], [])
+        self.assertEqual(e["gaps"], [])
+        # The tracking error from the streamed samples agrees with the loop's figure.
+        import numpy as np
+        last = s["k"] >= 80000
+        rmse = float(np.sqrt(np.mean((s["y"][last] - s["y_m"][last]) ** 2)))
+        self.assertAlmostEqual(rmse, t["rmse_um"], delta=0.02 * t["rmse_um"])
+
+    def test_mrac_lab_runs_the_payload_change_experiment_as_offline(self):
+        ref = offline(self.stack.config, self.stack.env)
+        st = self.stack
+        lease = st.mrac("lease", "acquire", "--ttl", "60", who="op2")
+        self.assertEqual(lease.returncode, 0, lease.stderr)
+        try:
+            r = st.mrac("config", "apply", st.config, who="admin")
+            self.assertEqual(r.returncode, 4, r.stderr)  # admin without the lease: refused
+            self.assertIn("held by 'op2'", r.stderr)
+            r = st.mrac("--json", "run", "start", "--config", st.config, "--wait", who="op2")
+            self.assertEqual(r.returncode, 0, r.stderr)
+            run = json.loads(r.stdout)
+            self.assertEqual(run["summary"]["end"], "RUN_END_COMPLETED")
+            self.assertEqual(run["summary"]["rmse_um"], ref["tracking"]["rmse_um"])
+            self.assertEqual(run["summary"]["final_estimate"]["b0"], ref["estimates"]["final"]["b0"])
+            self.assertEqual(run["summary"]["final_estimate"]["a0"], ref["estimates"]["final"]["a0"])
+            csv = st.path("samples.csv")
+            r = st.mrac("samples", "runs/current", "--csv", csv, "--decimate", "40", who="viewer")
+            self.assertEqual(r.returncode, 0, r.stderr)
+            self.assertIn("samples: 3000 written", r.stdout)
+            self.assertIn("gaps 0", r.stdout)
+            r = st.mrac("run", "list", who="viewer")
+            self.assertIn(run["name"], r.stdout)
+            r = st.mrac("watch", "--count", "2", "--period-ms", "100", who="viewer")
+            self.assertEqual(r.returncode, 0, r.stderr)
+            self.assertEqual(r.stdout.count("stage    inactive"), 2)
+        finally:
+            st.mrac("lease", "release", lease.stdout.strip(), who="op2")
+
+    def test_design_numbers_equal_mrac_design(self):
+        r = subprocess.run([os.path.join(BIN, "mrac"), "design", "--json", "--fc", "1200", "--fm", "800"],
+                           capture_output=True, text=True, check=True)
+        want = json.loads(r.stdout)
+        d = self.stack.lab("viewer").design(fc=1200, fm=800, bode_points=50)
+        self.assertEqual(d.s_bandwidth_hz, want["sensitivity"]["bandwidth_hz"])
+        self.assertEqual(d.s_peak.value, want["sensitivity"]["peak"])
+        self.assertEqual(d.s_peak.f_hz, want["sensitivity"]["peak_hz"])
+        self.assertEqual(d.t_bandwidth_hz, want["complementary"]["bandwidth_hz"])
+        self.assertEqual(d.stable, want["stable"])
+        self.assertEqual(d.robustness.margin, want["robustness"]["margin"])
+        self.assertEqual(list(d.theta.theta1), want["theta1"])
+        self.assertEqual(d.theta.c0, want["c0"])
+        self.assertEqual(len(d.bode), 50)
+        # validate: the configuration's tuning, same numbers as mrac design of it
+        v = self.stack.lab("viewer").validate({"design": {"fc": 1200, "fm": 800}})
+        self.assertEqual(v.design.s_peak.value, want["sensitivity"]["peak"])
+        self.assertEqual(v.effective.design.fc, 1200)
+
+    def test_grid_search_chooses_table_ii(self):
+        lab = self.stack.lab("viewer")
+        req = pb.SearchDesignGridRequest(fm=pb.GridAxis(lo_hz=800, hi_hz=1000, step_hz=100),
+                                         fc=pb.GridAxis(lo_hz=1000, hi_hz=1200, step_hz=100))
+        r = lab._call("SearchDesignGrid", req, timeout=120)
+        self.assertEqual(r.evaluated, 9)
+        self.assertEqual((r.choice.fm_hz, r.choice.fl_hz, r.choice.fc_hz), (900, 900, 1100))
+
+    def test_reflection_lists_and_describes_the_services(self):
+        with open(self.stack.path("pki", "ca.pem"), "rb") as f:
+            ch = grpc.secure_channel(self.stack.server, grpc.ssl_channel_credentials(f.read()))
+        stub = reflection_pb2_grpc.ServerReflectionStub(ch)
+        reqs = [reflection_pb2.ServerReflectionRequest(list_services=""),
+                reflection_pb2.ServerReflectionRequest(file_containing_symbol="nanomrac.lab.v1.Lab")]
+        resps = list(stub.ServerReflectionInfo(iter(reqs), timeout=10))
+        names = {s.name for s in resps[0].list_services_response.service}
+        self.assertIn("nanomrac.lab.v1.Lab", names)
+        self.assertIn("grpc.health.v1.Health", names)
+        from google.protobuf import descriptor_pb2
+        fd = descriptor_pb2.FileDescriptorProto.FromString(resps[1].file_descriptor_response.file_descriptor_proto[0])
+        self.assertEqual(fd.name, "nanomrac/lab/v1/lab.proto")
+        self.assertIn("StartRun", [m.name for m in fd.service[0].method])
+        ch.close()
+
+    def test_a_repeated_request_id_is_executed_once(self):
+        lab = self.stack.lab("op1")
+        with lab.lease():
+            before = len(lab.list_runs())
+            a = lab.start_run("payload-step", duration_s=0.5, request_id="same-id-1")
+            b = lab.start_run("payload-step", duration_s=0.5, request_id="same-id-1")
+            self.assertEqual(a.run_id, b.run_id)
+            lab.wait(a, timeout=60)
+            self.assertEqual(len(lab.list_runs()), before + 1)
+
+
+class Security(StackCase):
+    offset = 2
+
+    def raw(self, md, method="GetStatus", req=None):
+        stub = self.admin.stub
+        return code_of(lambda: getattr(stub, method)(req or pb.GetStatusRequest(), metadata=md, timeout=10))
+
+    def test_tokens_and_roles(self):
+        self.assertEqual(self.raw(())[0], grpc.StatusCode.UNAUTHENTICATED)
+        self.assertEqual(self.raw((("authorization", "Bearer " + "0" * 64),))[0], grpc.StatusCode.UNAUTHENTICATED)
+        self.assertEqual(self.raw((("authorization", self.stack.token("viewer")),))[0], grpc.StatusCode.UNAUTHENTICATED)
+        self.assertEqual(self.raw((("authorization", "Bearer " + self.stack.token("viewer")),))[0], grpc.StatusCode.OK)
+        viewer = self.stack.lab("viewer")
+        code, why = code_of(lambda: viewer.start_run("payload-step", duration_s=1))
+        self.assertEqual(code, grpc.StatusCode.PERMISSION_DENIED)
+        self.assertIn("viewer", why)
+        self.assertEqual(code_of(lambda: viewer.acquire_lease())[0], grpc.StatusCode.PERMISSION_DENIED)
+        op = self.stack.lab("op1")
+        self.assertEqual(code_of(lambda: op.break_lease())[0], grpc.StatusCode.PERMISSION_DENIED)
+        with op.lease():
+            code, why = code_of(lambda: op.apply(self.stack.config))
+            self.assertEqual(code, grpc.StatusCode.PERMISSION_DENIED)  # configuration is admin's
+
+    def test_lease_contention_expiry_and_break(self):
+        self.release_all()
+        op1, op2 = self.stack.lab("op1"), self.stack.lab("op2")
+        code, why = code_of(lambda: op1.start_run("payload-step", duration_s=1))
+        self.assertEqual(code, grpc.StatusCode.FAILED_PRECONDITION)
+        self.assertIn("acquire", why)
+        lease = op1.acquire_lease(ttl_s=1.5)
+        self.assertTrue(lease.held)
+        self.assertEqual(lease.holder, "op1")
+        code, why = code_of(lambda: op2.acquire_lease())
+        self.assertEqual(code, grpc.StatusCode.FAILED_PRECONDITION)
+        self.assertIn("'op1'", why)
+        code, why = code_of(lambda: op2.start_run("payload-step", duration_s=1))
+        self.assertEqual(code, grpc.StatusCode.FAILED_PRECONDITION)
+        self.assertIn("'op1'", why)
+        self.assertEqual(code_of(lambda: op2.release_lease(lease.lease_id))[0], grpc.StatusCode.FAILED_PRECONDITION)
+        self.assertEqual(op2.get_lease().lease_id if hasattr(op2, "get_lease") else "", "")
+        time.sleep(1.8)  # expiry frees it
+        l2 = op2.acquire_lease(ttl_s=60)
+        self.assertEqual(l2.holder, "op2")
+        self.assertEqual(code_of(lambda: op1.renew_lease(lease.lease_id))[0], grpc.StatusCode.FAILED_PRECONDITION)
+        broken = self.admin.break_lease("maintenance")
+        self.assertEqual(broken.holder, "op2")
+        self.assertTrue(op1.acquire_lease().held)
+        # Abort, the emergency stop, needs no lease.
+        r = op2.abort()
+        self.assertTrue(r.accepted)
+        code_of(op1.clear_fault)
+        self.release_all()
+
+    def test_tls_wrong_ca_and_plaintext_are_refused(self):
+        other = Stack(offset=40)
+        try:
+            wrong = Lab(self.stack.server, token=self.stack.token("admin"), ca=other.path("pki", "ca.pem"), timeout=5)
+            self.assertEqual(code_of(wrong.status)[0], grpc.StatusCode.UNAVAILABLE)
+        finally:
+            other.close()
+        plain = Lab(self.stack.server, token=self.stack.token("admin"), insecure=True, timeout=5)
+        self.assertEqual(code_of(plain.status)[0], grpc.StatusCode.UNAVAILABLE)
+
+    def test_plaintext_only_on_loopback(self):
+        r = subprocess.run([os.path.join(BIN, "mrac-gateway"), "--insecure", "--listen", "0.0.0.0:0", "--tokens",
+                            self.stack.path("tokens", "tokens")], capture_output=True, text=True, timeout=30,
+                           env=self.stack.env)
+        self.assertEqual(r.returncode, 2)
+        self.assertIn("loopback", r.stderr)
+        os.chmod(self.stack.path("tokens", "tokens"), 0o644)
+        try:
+            r = subprocess.run([os.path.join(BIN, "mrac-gateway"), "--insecure", "--tokens",
+                                self.stack.path("tokens", "tokens")], capture_output=True, text=True, timeout=30)
+            self.assertEqual(r.returncode, 2)
+            self.assertIn("chmod 600", r.stderr)
+        finally:
+            os.chmod(self.stack.path("tokens", "tokens"), 0o600)
+
+    def test_mutual_tls(self):
+        st = Stack(offset=41)
+        try:
+            st.start_services()
+            st.start_gateway(["--client-ca", st.path("pki", "ca.pem")])
+            with_cert = st.lab("viewer", client_cert=st.path("pki", "client.pem"), client_key=st.path("pki", "client.key"))
+            end = time.monotonic() + 20
+            while with_cert.health() != "SERVING" and time.monotonic() < end:
+                time.sleep(0.1)
+            self.assertEqual(code_of(with_cert.status)[0], grpc.StatusCode.OK)
+            without = st.lab("viewer", timeout=5)
+            self.assertEqual(code_of(without.status)[0], grpc.StatusCode.UNAVAILABLE)
+        finally:
+            st.close()
+
+    def test_every_mutation_is_audited_and_no_token_is_logged(self):
+        self.release_all()
+        op = self.stack.lab("op1")
+        code_of(lambda: op.start_run("payload-step", duration_s=1, request_id="audit-refused-1"))
+        with op.lease():
+            run = op.start_run("payload-step", duration_s=1.5, request_id="audit-start-1")
+            freeze = code_of(lambda: op.freeze(request_id="audit-freeze-1"))
+            resume = code_of(lambda: op.resume(request_id="audit-resume-1"))
+            op.wait(run, timeout=60)
+            refused = code_of(lambda: op.freeze(request_id="audit-freeze-2"))  # no run: the estimator refuses
+        code_of(lambda: self.stack.lab("viewer").abort(request_id="audit-viewer-1"))
+        code_of(lambda: Lab(self.stack.server, token="f" * 64, ca=self.stack.path("pki", "ca.pem")).abort(
+            request_id="audit-unauth-1"))
+        out = subprocess.run([os.path.join(BIN, "mrac"), "ctl", "--timeout", "2", "audit"], env=self.stack.env,
+                             capture_output=True, text=True, timeout=60).stdout
+        entries = {e["request_id"]: e for e in map(json.loads, out.splitlines())}
+        self.assertEqual(entries["audit-refused-1"]["code"], "FAILED_PRECONDITION")
+        self.assertEqual(entries["audit-refused-1"]["who"], "op1")
+        self.assertEqual(entries["audit-start-1"]["code"], "OK")
+        self.assertEqual(entries["audit-start-1"]["run_id"], run.run_id)
+        self.assertEqual(entries["audit-freeze-1"]["code"], freeze[0].name)
+        self.assertEqual(entries["audit-freeze-1"]["method"], "FreezeAdaptation")
+        self.assertEqual(entries["audit-resume-1"]["code"], resume[0].name)
+        self.assertEqual(entries["audit-freeze-2"]["code"], "FAILED_PRECONDITION")
+        self.assertEqual(refused[0], grpc.StatusCode.FAILED_PRECONDITION)
+        self.assertEqual(entries["audit-viewer-1"]["code"], "PERMISSION_DENIED")
+        self.assertEqual(entries["audit-unauth-1"]["code"], "UNAUTHENTICATED")
+        self.assertTrue(any(e["method"] == "AcquireLease" and e["who"] == "op1" for e in entries.values()) or
+                        "AcquireLease" in out)
+        log = self.stack.log("gateway")
+        self.assertIn("request_id=audit-freeze-1", log)
+        for name in ("admin", "op1", "op2", "viewer"):
+            self.assertNotIn(self.stack.token(name), log)
+            self.assertNotIn(self.stack.token(name), out)
+
+
+class BadInput(StackCase):
+    offset = 3
+
+    CONFIGS = [
+        ({"design": {"fc": 30000}}, "design.fc"),
+        ({"design": {"fs": 10}}, "fs"),
+        ({"estimator": {"kappa": 0}}, "estimator.kappa"),
+        ({"estimator": {"gamma": [1, 2]}}, "estimator.gamma"),
+        ({"estimator": {"law": "magic"}}, "estimator.law"),
+        ({"estimator": {"map_every": 0}}, "map_every"),
+        ({"estimator": {"theta_delay": 10}}, "theta_delay"),
+        ({"loop": {"safe_u": 50}}, "loop.safe_u"),
+        ({"loop": {"clock": "sometimes"}}, "loop.clock"),
+        ({"loop": {"guard": {"max_error_um": -1}}}, "max_error_um"),
+        ({"loop": {"harmonics": 99}}, "loop.harmonics"),
+        ({"loop": {"rt": {"priority": 10}}}, "loop.rt"),
+        ({"twin": {"mode": "real"}}, "twin.mode"),
+        ({"dds": {"domain": 3}}, "dds"),
+        ({"nonsense": 1}, "nonsense"),
+        ({"design": {"fc": "NaN"}}, "design.fc"),
+    ]
+    SPECS = [
+        ({"duration_s": -1}, "spec.duration_s"),
+        ({"amplitude_um": 500}, "spec.amplitude_um"),
+        ({"fr_hz": 0}, "spec.fr_hz"),
+        ({"initial_estimate_scale": 100}, "spec.initial_estimate_scale"),
+        ({"change_time_s": -2}, "spec.change_time_s"),
+        ({"amplitude_um": float("nan")}, "spec.amplitude_um"),
+        ({"fr_hz": float("inf")}, "spec.fr_hz"),
+        ({"clock": 7}, "spec.clock"),
+        ({"reference": 9}, "spec.reference"),
+        ({"initial_estimate": (-1.0, 127.0, 18.1e6)}, "spec.initial_estimate"),
+        ({"change_time_s": 1.0, "no_payload_change": True}, "no_payload_change"),
+    ]
+
+    def test_invalid_configurations_name_the_field_and_change_nothing(self):
+        before = self.admin.status()
+        with self.admin.lease():
+            for cfg, field in self.CONFIGS:
+                with self.subTest(cfg=cfg):
+                    for call in (self.admin.validate, self.admin.apply):
+                        code, why = code_of(lambda: call(cfg))
+                        self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT, why)
+                        self.assertIn(field, why)
+            msg = pb.Configuration()
+            msg.estimator.law = 42
+            code, why = code_of(lambda: self.admin.apply(msg))
+            self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT)
+            self.assertIn("estimator.law = 42", why)
+            msg = pb.Configuration()
+            msg.loop.safe_u = float("-inf")
+            code, why = code_of(lambda: self.admin.apply(msg))
+            self.assertIn("loop.safe_u", why)
+            code, why = code_of(lambda: self.admin.validate("x" * 300000))
+            self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT)
+            self.assertIn("bytes", why)
+            code, why = code_of(lambda: self.admin.validate("y" * (5 << 20)))
+            self.assertEqual(code, grpc.StatusCode.RESOURCE_EXHAUSTED)
+            code, why = code_of(lambda: self.admin.start_run("payload-step", duration_s=1, request_id="a b"))
+            self.assertIn("request_id", why)
+        after = self.admin.status()
+        self.assertEqual(after.config_id, before.config_id)
+        self.assertEqual(after.state, pb.NODE_STATE_INACTIVE)
+        self.assertEqual(after.run_id, before.run_id)
+
+    def test_invalid_run_specs_name_the_field_and_start_nothing(self):
+        before = self.admin.status()
+        with self.admin.lease():
+            for fields, field in self.SPECS:
+                with self.subTest(fields=fields):
+                    code, why = code_of(lambda: self.admin.start_run("payload-step", **fields))
+                    self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT, why)
+                    self.assertIn(field, why)
+            code, why = code_of(lambda: self.admin.start_run("fig-99", duration_s=1))
+            self.assertIn("spec.preset", why)
+            for bad in ("runs/abc", "run/1", "runs/", "runs/0"):
+                self.assertEqual(code_of(lambda: self.admin.get_run(bad))[0], grpc.StatusCode.INVALID_ARGUMENT)
+            self.assertEqual(code_of(lambda: self.admin.get_run("runs/12345"))[0], grpc.StatusCode.NOT_FOUND)
+            r = pb.StreamSamplesRequest(decimate=50000)
+            self.assertEqual(code_of(lambda: list(self.admin.stub.StreamSamples(r, metadata=self.admin._md)))[0],
+                             grpc.StatusCode.INVALID_ARGUMENT)
+            self.assertEqual(code_of(lambda: self.admin.acquire_lease(ttl_s=1e9))[0], grpc.StatusCode.FAILED_PRECONDITION)
+        after = self.admin.status()
+        self.assertEqual(after.run_id, before.run_id)
+        self.assertEqual(after.state, pb.NODE_STATE_INACTIVE)
+
+
+class Faults(StackCase):
+    offset = 4
+
+    def test_loop_killed_then_restarted(self):
+        st = self.stack
+        st.kill("loop")
+        t0 = time.monotonic()
+        t_ns = st.wait_healthy("NOT_SERVING", timeout=10)
+        self.assertLess(t_ns - t0, 3.0)
+        lab = st.lab("op1")
+        self.assertEqual(code_of(lab.config)[0], grpc.StatusCode.UNAVAILABLE)
+        with lab.lease():
+            code, why = code_of(lambda: lab.start_run("payload-step", duration_s=1))
+            self.assertEqual(code, grpc.StatusCode.UNAVAILABLE)
+            self.assertIn("mrac-loop", why)
+        self.assertFalse(lab.status().loop_reachable)
+        st.start_loop()
+        st.wait_healthy("SERVING", timeout=30)
+        self.assertEqual(code_of(lab.config)[0], grpc.StatusCode.OK)
+
+    def test_gateway_killed_mid_run_the_run_goes_on(self):
+        st = self.stack
+        lab = st.lab("op1")
+        lease = lab.acquire_lease(ttl_s=60)
+        run = lab.start_run("payload-step", duration_s=4, change_time_s=2)
+        time.sleep(1.0)
+        port = st.port
+        st.kill("gateway")
+        time.sleep(0.5)
+        st.start_gateway(port=port)
+        st.wait_healthy()
+        lab2 = st.lab("viewer")
+        cur = lab2.get_run("runs/current")
+        self.assertEqual(cur.run_id, run.run_id)
+        done = lab2.wait(run, timeout=120)
+        self.assertEqual(done.summary.end, pb.RUN_END_COMPLETED)
+        self.assertEqual(done.summary.samples, 160000)
+        self.assertEqual(done.summary.estimator_losses, 0)
+        del lease  # the new gateway has no lease: held by nobody
+        self.assertFalse(lab2.status().lease.held)
+
+    def test_deadline_is_honoured(self):
+        st = self.stack
+        lab = st.lab("op1")
+        with lab.lease():
+            st.kill("estimator", signal.SIGSTOP)
+            try:
+                fast = st.lab("op1", timeout=0.6)
+                t0 = time.monotonic()
+                code, _ = code_of(fast.freeze)
+                self.assertEqual(code, grpc.StatusCode.DEADLINE_EXCEEDED)
+                self.assertLess(time.monotonic() - t0, 2.0)
+            finally:
+                st.kill("estimator", signal.SIGCONT)
+
+
+class Streams(StackCase):
+    offset = 5
+
+    def test_a_client_that_stops_reading_does_not_disturb_the_others(self):
+        st = self.stack
+        lab = st.lab("op1")
+        # No BDP probing: the HTTP/2 window stays 64 KiB, so a client that does not read
+        # really stops the gateway's writes (otherwise gRPC buffers megabytes for it).
+        slow = st.lab("viewer", options=[("grpc.http2.bdp_probe", 0)])
+        got = {}
+        load = CpuLoad(2)
+        try:
+            slow_stream = slow.stream_samples(max_queue=20)  # opened, then not read until the run ends
+            first = []
+            t_slow = threading.Thread(target=lambda: first.append(next(slow_stream)))
+            fast = threading.Thread(target=lambda: got.__setitem__("s", st.lab("viewer").samples()))
+            fast2 = threading.Thread(target=lambda: got.__setitem__("s2", st.lab("viewer").samples(decimate=10)))
+            fast.start(), fast2.start(), t_slow.start()
+            time.sleep(0.3)
+            with lab.lease():
+                run = lab.start_run("payload-step", duration_s=3, change_time_s=1.5)
+                fast.join(120), fast2.join(120), t_slow.join(120)
+                done = lab.wait(run, timeout=120)
+        finally:
+            load.close()
+        self.assertEqual(len(got["s"]["k"]), 120000)
+        self.assertEqual(got["s"]["gaps"], [])
+        self.assertEqual(len(got["s2"]["k"]), 12000)
+        self.assertEqual(done.summary.ring_drops, 0)
+        self.assertEqual(done.summary.estimator_losses, 0)
+        # The slow client: its gap is reported, then the stream ends with the run.
+        rest = list(slow_stream)
+        gaps = [b.gap for b in first + rest if b.HasField("gap")]
+        self.assertTrue(gaps, "no gap marker for the client that stopped reading")
+        self.assertTrue(all(g.cause == "slow-client" for g in gaps), [str(g) for g in gaps])
+        received = sum(len(b.r) for b in first + rest)
+        lost = sum(g.samples for g in gaps)
+        self.assertEqual(received + lost, 120000)
+        self.assertTrue((first + rest)[-1].end_of_run)
+
+
+if __name__ == "__main__":
+    unittest.main()
