@@ -16,8 +16,9 @@ JOBS="${JOBS:-2}"
 
 # Debian 12 packages: toolchain, the stack the design card names (Fast DDS + fastddsgen,
 # Eigen, spdlog, gRPC + protobuf), the CLI's libraries, test and benchmark frameworks,
-# gnuplot for the PNG plots, and python3 for the launcher's summary and the validation
-# runner.
+# gnuplot for the PNG plots, python3 for the launcher's summary and the validation
+# runner, openssl for the gateway's certificates and token hashes, and Debian's
+# python3-grpcio/protobuf/numpy/matplotlib for the Python lab client and its tests.
 PACKAGES=(
   build-essential cmake ninja-build ccache pkg-config
   libeigen3-dev libspdlog-dev libfmt-dev
@@ -26,6 +27,7 @@ PACKAGES=(
   libyaml-cpp-dev nlohmann-json3-dev libcli11-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   gnuplot-nox python3
+  openssl libssl-dev python3-grpcio python3-protobuf python3-numpy python3-matplotlib
 )
 
 log() { printf '[nanomrac] %s\n' "$*" >&2; }

@@ -71,3 +71,7 @@ foreach(case EndToEnd Security BadInput Faults Streams)
   set_tests_properties(Gateway.${case} PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE
     ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY};NANOMRAC_SOURCE_DIR=${PROJECT_SOURCE_DIR};NANOMRAC_PYTHON_STUBS=${CMAKE_BINARY_DIR}/python")
 endforeach()
+
+add_executable(nanomrac_gateway_unit_tests unit/gateway/test_gateway_units.cpp)
+target_link_libraries(nanomrac_gateway_unit_tests PRIVATE mrac_gateway_lib GTest::gtest_main)
+gtest_discover_tests(nanomrac_gateway_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)

@@ -1,0 +1,204 @@
+// The gateway's parts without a network: token hashing and lookup, the operator lease
+// with a stepped clock, the bounded fan-out queue, and the lab API conversions.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+
+#include "auth.hpp"
+#include "lab/convert.hpp"
+#include "lease.hpp"
+#include "stage_link.hpp"
+
+namespace gw = nanomrac::gateway;
+namespace lab = nanomrac::lab;
+using std::chrono::milliseconds;
+
+TEST(Auth, Sha256OfKnownVectors) {
+  // FIPS 180-2 examples.
+  EXPECT_EQ(gw::sha256_hex("abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+  EXPECT_EQ(gw::sha256_hex(""), "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");
+}
+
+TEST(Auth, ConstantTimeEqual) {
+  EXPECT_TRUE(gw::constant_time_equal("abcd", "abcd"));
+  EXPECT_FALSE(gw::constant_time_equal("abcd", "abce"));
+  EXPECT_FALSE(gw::constant_time_equal("abcd", "abc"));
+}
+
+TEST(Auth, TokenFileLookupAndRoles) {
+  const std::string text = "# comment\nalice admin sha256:" + gw::sha256_hex("t-alice") + "\n\nbob viewer sha256:" +
+                           gw::sha256_hex("t-bob") + "  # trailing\n";
+  const auto s = gw::TokenStore::from_text(text, "tokens");
+  EXPECT_EQ(s.size(), 2u);
+  const auto a = s.find("t-alice");
+  ASSERT_TRUE(a);
+  EXPECT_EQ(a->name, "alice");
+  EXPECT_EQ(a->role, gw::Role::kAdmin);
+  EXPECT_EQ(s.find("t-bob")->role, gw::Role::kViewer);
+  EXPECT_FALSE(s.find("t-carol"));
+  EXPECT_FALSE(s.find(""));
+  EXPECT_FALSE(s.find(gw::sha256_hex("t-alice")));  // the hash itself is not a token
+}
+
+TEST(Auth, BadTokenFilesNameTheLine) {
+  const std::string h = gw::sha256_hex("x");
+  auto err = [](const std::string& text) {
+    try {
+      gw::TokenStore::from_text(text, "f");
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  EXPECT_NE(err("alice root sha256:" + h).find("f:1: role 'root' is unknown"), std::string::npos);
+  EXPECT_NE(err("alice admin " + h).find("f:1: expected"), std::string::npos);
+  EXPECT_NE(err("a admin sha256:" + h + "\na viewer sha256:" + gw::sha256_hex("y")).find("f:2: name 'a' given twice"),
+            std::string::npos);
+  EXPECT_NE(err("a admin sha256:" + h + "\nb viewer sha256:" + h).find("f:2: the same token hash"), std::string::npos);
+  EXPECT_NE(err("# nothing\n").find("no tokens"), std::string::npos);
+}
+
+TEST(Auth, BearerHeader) {
+  EXPECT_EQ(gw::bearer_token("Bearer abc"), "abc");
+  EXPECT_EQ(gw::bearer_token("bearer abc"), "");
+  EXPECT_EQ(gw::bearer_token("Bearer "), "");
+  EXPECT_EQ(gw::bearer_token("abc"), "");
+}
+
+TEST(Lease, ContentionExpiryRenewReleaseBreak) {
+  gw::LeaseManager m;
+  const auto t0 = gw::LeaseManager::Clock::now();
+  EXPECT_NE(m.check("alice", t0).find("acquire it first"), std::string::npos);
+  const auto a = m.acquire("alice", 10, t0);
+  ASSERT_TRUE(a.ok);
+  EXPECT_EQ(a.lease.lease_id.size(), 32u);
+  EXPECT_EQ(m.check("alice", t0), "");
+  const auto b = m.acquire("bob", 10, t0 + std::chrono::seconds(1));
+  EXPECT_FALSE(b.ok);
+  EXPECT_NE(b.error.find("held by 'alice' for 9.0 s more"), std::string::npos);
+  EXPECT_TRUE(b.lease.lease_id.empty());  // bob does not see alice's handle
+  EXPECT_NE(m.check("bob", t0).find("'alice'"), std::string::npos);
+  EXPECT_FALSE(m.renew("bob", a.lease.lease_id, 10, t0).ok);
+  EXPECT_TRUE(m.renew("alice", a.lease.lease_id, 10, t0 + std::chrono::seconds(9)).ok);  // now until 19 s
+  EXPECT_TRUE(m.view("x", t0 + std::chrono::seconds(18)).held);
+  EXPECT_FALSE(m.view("x", t0 + std::chrono::seconds(19)).held);  // expired: frees itself
+  EXPECT_TRUE(m.acquire("bob", 5, t0 + std::chrono::seconds(20)).ok);
+  EXPECT_FALSE(m.release("alice", a.lease.lease_id, t0 + std::chrono::seconds(20)).ok);
+  const auto broken = m.break_lease(t0 + std::chrono::seconds(21));
+  EXPECT_EQ(broken.lease.holder, "bob");
+  EXPECT_FALSE(m.view("bob", t0 + std::chrono::seconds(21)).held);
+  EXPECT_FALSE(m.acquire("alice", 0.5, t0).ok);     // ttl below 1 s
+  EXPECT_FALSE(m.acquire("alice", std::nan(""), t0).ok);
+  EXPECT_NE(m.acquire("alice", 1e6, t0).error.find("[1, 3600]"), std::string::npos);
+}
+
+TEST(Lease, AcquiringAgainExtendsTheSameLease) {
+  gw::LeaseManager m;
+  const auto t0 = gw::LeaseManager::Clock::now();
+  const auto a = m.acquire("alice", 5, t0);
+  const auto b = m.acquire("alice", 5, t0 + std::chrono::seconds(4));
+  EXPECT_EQ(a.lease.lease_id, b.lease.lease_id);
+  EXPECT_TRUE(m.view("alice", t0 + std::chrono::seconds(8)).held);
+}
+
+TEST(Subscription, BoundedQueueReportsTheGapOnTheNextItem) {
+  gw::Subscription<int> s(7, 0, 3);
+  for (int i = 0; i < 10; ++i) s.push(std::make_shared<const int>(i), 200, 200u * i);
+  EXPECT_EQ(s.dropped_total(), 7u);
+  for (int i = 0; i < 3; ++i) {
+    auto e = s.pop(milliseconds(0));
+    ASSERT_TRUE(e);
+    EXPECT_EQ(*e->item, i);
+    EXPECT_FALSE(e->gap.any());
+  }
+  s.push(std::make_shared<const int>(10), 200, 2000);
+  auto e = s.pop(milliseconds(0));
+  ASSERT_TRUE(e);
+  EXPECT_EQ(*e->item, 10);
+  EXPECT_EQ(e->gap.items, 7u);
+  EXPECT_EQ(e->gap.samples, 1400u);
+  EXPECT_EQ(e->gap.from_k, 600u);
+  EXPECT_STREQ(e->gap.cause, "slow-client");
+  EXPECT_FALSE(s.pop(milliseconds(1)));
+}
+
+TEST(Subscription, UnboundTakesTheNextRun) {
+  gw::Subscription<int> s(0, 41, 8);
+  EXPECT_FALSE(s.accepts(41));  // the run before the subscription
+  EXPECT_TRUE(s.accepts(42));
+  EXPECT_FALSE(s.accepts(43));  // bound now
+  EXPECT_EQ(s.run_id(), 42u);
+}
+
+TEST(LabConvert, ConfigurationRoundTripIsLossless) {
+  nanomrac::config::ServiceConfig c;
+  c.estimator.law.kind = nanomrac::estimation::LawKind::kGradient;
+  c.estimator.law.gamma = {1.25e6, 33.3, 7.77e7};
+  c.estimator.map_every = 20;
+  c.theta_delay = 800;
+  c.loop.clock = nanomrac::config::LoopSettings::Clock::kRealtime;
+  c.loop.guard.max_error_um = 1.5;
+  c.twin.seed = 99;
+  const auto m = lab::to_proto(c, 5);
+  const auto back = lab::from_proto(m);
+  EXPECT_EQ(lab::to_proto(back, 5).SerializeAsString(), m.SerializeAsString());
+  EXPECT_EQ(back.estimator.law.gamma[1], 33.3);
+  EXPECT_EQ(back.theta_delay, 800);
+  EXPECT_EQ(back.estimator.spec.omega_c, c.estimator.spec.omega_c);
+}
+
+TEST(LabConvert, UnsetFieldsAreThePapersDefaults) {
+  const auto c = lab::from_proto(lab::v1::Configuration{});
+  const nanomrac::config::ServiceConfig d;
+  EXPECT_EQ(lab::to_proto(c).SerializeAsString(), lab::to_proto(d).SerializeAsString());
+}
+
+TEST(LabConvert, ChecksNameTheField) {
+  lab::v1::Configuration m;
+  m.mutable_loop()->mutable_guard()->set_max_error_ms(std::numeric_limits<double>::quiet_NaN());
+  try {
+    lab::from_proto(m, "source.config");
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_STREQ(e.what(), "source.config.loop.guard.max_error_ms = nan is not a finite number");
+  }
+  m.Clear();
+  m.mutable_estimator()->add_gamma(1);
+  EXPECT_THROW(lab::from_proto(m), std::invalid_argument);
+  m.Clear();
+  m.mutable_estimator()->set_kappa(-1);
+  try {
+    lab::from_proto(m);
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("config.estimator.kappa"), std::string::npos) << e.what();
+  }
+}
+
+TEST(LabConvert, RunSpecRoundTripAndErrors) {
+  auto s = nanomrac::loop::preset("stationary-3");
+  s.duration_s = 2.5;
+  s.initial_estimate = nanomrac::control::PlantParameters{2e6, 100, 2e7};
+  const auto back = lab::from_proto(lab::to_proto(s));
+  EXPECT_EQ(back.name, "stationary-3");
+  EXPECT_EQ(back.amplitude_um, s.amplitude_um);
+  EXPECT_TRUE(std::isinf(back.change_time_s));
+  EXPECT_EQ(back.initial_estimate->a1, 100);
+  lab::v1::RunSpec m;
+  m.set_amplitude_um(500);
+  try {
+    lab::from_proto(m);
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_EQ(std::string(e.what()).rfind("spec.amplitude_um = 500", 0), 0u) << e.what();
+  }
+}
+
+TEST(LabConvert, RunNames) {
+  EXPECT_EQ(lab::parse_run_name("runs/17", "name"), 17u);
+  EXPECT_EQ(lab::parse_run_name("", "name"), 0u);
+  EXPECT_EQ(lab::parse_run_name("runs/current", "name"), 0u);
+  for (const char* bad : {"runs/", "runs/0", "runs/x1", "run/1", "runs/99999999999999999999999"})
+    EXPECT_THROW(lab::parse_run_name(bad, "name"), std::invalid_argument) << bad;
+}
