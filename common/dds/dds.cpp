@@ -86,6 +86,7 @@ std::string Participant::id() const {
 }
 
 fdds::Topic* Participant::topic(const std::string& name, fdds::TypeSupport type) {
+  std::lock_guard lk(mu_);
   if (auto it = topics_.find(name); it != topics_.end()) return it->second;
   if (type.register_type(p_) != ReturnCode_t::RETCODE_OK)
     throw std::runtime_error("DDS: cannot register type '" + type.get_type_name() + "'");
@@ -96,12 +97,14 @@ fdds::Topic* Participant::topic(const std::string& name, fdds::TypeSupport type)
 }
 
 fdds::Publisher* Participant::publisher() {
+  std::lock_guard lk(mu_);
   if (!pub_) pub_ = p_->create_publisher(fdds::PUBLISHER_QOS_DEFAULT);
   if (!pub_) throw std::runtime_error("DDS: cannot create a publisher");
   return pub_;
 }
 
 fdds::Subscriber* Participant::subscriber() {
+  std::lock_guard lk(mu_);
   if (!sub_) sub_ = p_->create_subscriber(fdds::SUBSCRIBER_QOS_DEFAULT);
   if (!sub_) throw std::runtime_error("DDS: cannot create a subscriber");
   return sub_;

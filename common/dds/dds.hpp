@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <map>
 #include <memory>
+#include <mutex>
 #include <stdexcept>
 #include <string>
 #include <thread>
@@ -64,6 +65,7 @@ class Participant {
   fdds::Publisher* pub_ = nullptr;
   fdds::Subscriber* sub_ = nullptr;
   std::map<std::string, fdds::Topic*> topics_;
+  std::mutex mu_;  // readers and writers may be made from several threads
 };
 
 /// Who wrote a sample: its writer's GUID as text (for logs and for binding a reader to

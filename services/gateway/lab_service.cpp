@@ -226,7 +226,7 @@ Status LabService::command(grpc::ServerContext* ctx, msg::Command c, bool in_pro
   if (timeout.count() <= 0) return {StatusCode::DEADLINE_EXCEEDED, "the deadline passed before the command was sent"};
   const auto reply = link_.call(c, responder, timeout);
   if (!reply) {
-    if (remaining(ctx, limits_.command_timeout).count() <= 0)
+    if (timeout < limits_.command_timeout)  // the caller's deadline bounded the wait
       return {StatusCode::DEADLINE_EXCEEDED, "no reply from " + responder + " before the deadline"};
     return unavailable("no reply from " + responder + " within " + std::to_string(timeout.count()) + " ms");
   }

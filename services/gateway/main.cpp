@@ -112,7 +112,9 @@ int main(int argc, char** argv) {
     bool serving = false;
     health->SetServingStatus(false);
     while (!services::g_stop.load()) {
-      const bool now = link.loop_reachable();
+      // Serving: the loop is reachable and the mirror has what it reports (configuration, run).
+      const auto snap = link.snapshot();
+      const bool now = snap.loop_reachable && snap.complete;
       if (now != serving) {
         health->SetServingStatus(now);
         health->SetServingStatus("nanomrac.lab.v1.Lab", now);

@@ -296,6 +296,8 @@ StageSnapshot StageLink::snapshot() const {
   s.loop_reachable = loop_seen_ && s.loop.state() != msg::STATE_FINALIZED && s.loop_age_s < std::max(1.0, 3 * period_s);
   for (const auto& [name, e] : nodes_) s.nodes.push_back(e);
   s.config = configuration_;
+  s.complete = s.loop_reachable && (loop_.config_id() == 0 || (configuration_ && configuration_->config_id() == loop_.config_id())) &&
+               (loop_.run_id() == 0 || runs_.count(loop_.run_id()) != 0);
   const std::uint64_t run = std::max(current_run_, loop_.run_id());
   if (auto it = runs_.find(run); it != runs_.end()) s.run = it->second;
   return s;

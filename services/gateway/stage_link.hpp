@@ -141,6 +141,7 @@ struct NodeEntry {
 struct StageSnapshot {
   bool loop_seen = false;
   bool loop_reachable = false;
+  bool complete = false;  // the configuration and the run the loop reports are known too
   double loop_age_s = 0.0;
   msg::LoopStatus loop;
   std::vector<NodeEntry> nodes;
