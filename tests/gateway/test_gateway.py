@@ -120,6 +120,19 @@ class EndToEnd(StackCase):
         finally:
             st.mrac("lease", "release", lease.stdout.strip(), who="op2")
 
+    def test_the_python_example_plots_fig_10(self):
+        st = self.stack
+        env = dict(st.env, NANOMRAC_SERVER=st.server, NANOMRAC_CA=st.path("pki", "ca.pem"),
+                   NANOMRAC_TOKEN_FILE=st.path("tokens", "admin.token"))
+        png = st.path("fig10.png")
+        ex = os.path.join(os.environ.get("NANOMRAC_SOURCE_DIR", "../.."), "clients", "python", "examples",
+                          "payload_step.py")
+        r = subprocess.run(["/usr/bin/python3", ex, "--config", st.config, "--duration", "1.5", "--change-time", "0.75",
+                            "--out", png], env=env, capture_output=True, text=True, timeout=300)
+        self.assertEqual(r.returncode, 0, r.stderr)
+        self.assertIn(": completed;", r.stdout)
+        self.assertGreater(os.path.getsize(png), 10000)
+
     def test_design_numbers_equal_mrac_design(self):
         r = subprocess.run([os.path.join(BIN, "mrac"), "design", "--json", "--fc", "1200", "--fm", "800"],
                            capture_output=True, text=True, check=True)
