@@ -77,6 +77,13 @@ main_job() {
   "$mrac" sim --experiment payload-step --harmonics 8 --json --no-progress >"$OUT_DIR/payload_step_hff.json"
   log "the same experiment through the services: mrac-plant + mrac-estimator + mrac-loop (lockstep, DDS)"
   OUT_DIR="$OUT_DIR/services" BUILD_DIR="$BUILD_DIR" "$ROOT/deploy/launch.sh" "$ROOT/deploy/configs/payload_step.yaml"
+  log "the same experiment remotely: deploy/lab.sh up, the Python client through mrac-gateway (TLS, token, lease), Fig. 10 from the streamed estimates"
+  LAB_DIR="$OUT_DIR/lab" NANOMRAC_LAB_PORT=0 BUILD_DIR="$BUILD_DIR" "$ROOT/deploy/lab.sh" up
+  local rc=0
+  (. "$OUT_DIR/lab/env" && /usr/bin/python3 "$ROOT/clients/python/examples/payload_step.py" \
+     --out "$OUT_DIR/lab/fig10_remote.png") || rc=$?
+  LAB_DIR="$OUT_DIR/lab" "$ROOT/deploy/lab.sh" down
+  ((rc == 0)) || { log "the remote run failed (logs in $OUT_DIR/lab/logs)"; return "$rc"; }
   log "outputs: $(cd "$OUT_DIR" && ls | tr '\n' ' ')"
 }
 

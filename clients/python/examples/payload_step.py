@@ -39,11 +39,12 @@ def main():
         t.start()
         run = lab.start_run("payload-step", duration_s=a.duration, change_time_s=a.change_time)
         print("started %s" % run.name)
-        done = lab.wait(run, progress=lambda s: print("\r  t = %5.2f s, rmse (1 s) %.4f um" % (s.run_time_s, s.rmse_um),
-                                                      end="", flush=True))
+        show = (lambda s: print("\r  t = %5.2f s, rmse (1 s) %.4f um" % (s.run_time_s, s.rmse_um), end="",
+                                flush=True)) if sys.stdout.isatty() else None
+        done = lab.wait(run, progress=show)
         t.join()
     s = done.summary
-    print("\n%s: %s; RMSE over the %s %.4f um (%.2f %%), max %.4f um" % (done.name, pb_end(lab, s.end), s.window,
+    print("%s%s: %s; RMSE over the %s %.4f um (%.2f %%), max %.4f um" % ("\n" if sys.stdout.isatty() else "", done.name, pb_end(lab, s.end), s.window,
                                                                         s.rmse_um, 100 * s.rmse_rel, s.max_err_um))
     print("final estimate b0 %.6g, a1 %.6g, a0 %.6g" % (got["b0"][-1], got["a1"][-1], got["a0"][-1]))
 
