@@ -20,6 +20,8 @@ using Clock = std::chrono::steady_clock;
 namespace {
 
 constexpr std::size_t kMaxRequestId = 128;
+constexpr int kBatchSamples = 1000;                  // samples per SampleBatch (at least)
+constexpr std::chrono::milliseconds kBatchAge{10};   // or what came within this time
 
 Status invalid(const std::string& m) { return {StatusCode::INVALID_ARGUMENT, m}; }
 Status precondition(const std::string& m) { return {StatusCode::FAILED_PRECONDITION, m}; }
@@ -778,7 +780,7 @@ Status LabService::StreamSamples(grpc::ServerContext* ctx, const v1::StreamSampl
     pending = true;
   };
   while (!ctx->IsCancelled() && !stopping_.load()) {
-    auto e = sub->pop(std::chrono::milliseconds(50));
+    auto e = sub->pop(pending ? std::chrono::milliseconds(5) : std::chrono::milliseconds(50));
     if (e) {
       const msg::SampleBlock& b = *e->item;
       Gap up;
@@ -802,7 +804,7 @@ Status LabService::StreamSamples(grpc::ServerContext* ctx, const v1::StreamSampl
       if (e->gap.any()) put_gap(e->gap);
       if (up.any()) put_gap(up);
       batch.set_run_id(b.run_id());
-      batch.set_block_seq(b.block_seq());
+      if (batch.r_size() == 0) batch.set_block_seq(b.block_seq());
       for (std::uint32_t i = 0; i < b.count(); ++i) {
         const std::uint64_t k = b.first_k() + i;
         if (k % dec != 0) continue;
@@ -814,13 +816,15 @@ Status LabService::StreamSamples(grpc::ServerContext* ctx, const v1::StreamSampl
       }
       if (!pending && batch.r_size() > 0) pending_since = Clock::now();
       if (batch.r_size() > 0) pending = true;
-      // Full rate: a batch per block; decimated: at least 200 samples or 100 ms.
-      if (pending && (batch.r_size() >= static_cast<int>(msg::kBlockSamples) ||
-                      Clock::now() - pending_since > std::chrono::milliseconds(100)))
+      // A batch holds at least kBatchSamples or what came within kBatchAge: at full rate
+      // five 5 ms blocks per message (a fifth of the writes and TLS records of one block
+      // per message), decimated ones fill up over up to 10 ms.
+      if (pending && (batch.r_size() >= kBatchSamples || Clock::now() - pending_since > kBatchAge))
         if (!flush()) break;
       continue;
     }
-    if (pending && !flush()) break;
+    if (pending && Clock::now() - pending_since > kBatchAge && !flush()) break;
+    if (pending) continue;
     std::uint64_t expected = 0;
     Clock::time_point at;
     if (sub->finished(expected, at)) {
