@@ -816,9 +816,9 @@ Status LabService::StreamSamples(grpc::ServerContext* ctx, const v1::StreamSampl
       }
       if (!pending && batch.r_size() > 0) pending_since = Clock::now();
       if (batch.r_size() > 0) pending = true;
-      // A batch holds at least kBatchSamples or what came within kBatchAge: at full rate
-      // five 5 ms blocks per message (a fifth of the writes and TLS records of one block
-      // per message), decimated ones fill up over up to 10 ms.
+      // A batch holds at least kBatchSamples or what came within kBatchAge: in real time
+      // two or three 5 ms blocks per message, up to five when blocks come faster (lockstep,
+      // a backlog) — fewer writes and TLS records than a message per block.
       if (pending && (batch.r_size() >= kBatchSamples || Clock::now() - pending_since > kBatchAge))
         if (!flush()) break;
       continue;
