@@ -282,6 +282,17 @@ int simple_command(Client& cl, const LabCommand& c, std::ostream& out, const cha
   return 0;
 }
 
+// Ends a server stream: after the end of run it is cancelled (its status then says so);
+// before, its status is the error.
+template <typename Reader>
+void finish_stream(const char* what, grpc::ClientContext& ctx, Reader& reader, bool ended) {
+  if (ended) ctx.TryCancel();
+  const grpc::Status st = reader.Finish();
+  if (!ended && !st.ok())
+    throw Failure{exit_code(st.error_code()), std::string(what) + ": " + code_name(st.error_code()) + ": " +
+                                                  st.error_message()};
+}
+
 int samples_csv(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err) {
   if (c.csv.empty()) throw Failure{2, "samples: --csv FILE is required"};
   std::ofstream f(c.csv);
@@ -315,11 +326,7 @@ int samples_csv(Client& cl, const LabCommand& c, std::ostream& out, std::ostream
       break;
     }
   }
-  if (ended) ctx.TryCancel();
-  const grpc::Status st = reader->Finish();
-  if (!ended && !st.ok())
-    throw Failure{exit_code(st.error_code()),
-                  std::string("StreamSamples: ") + code_name(st.error_code()) + ": " + st.error_message()};
+  finish_stream("StreamSamples", ctx, *reader, ended);
   out << "samples: " << n << " written to " << c.csv << " (run " << b.run_id() << ", decimate " << c.decimate
       << "), gaps " << gaps << " (" << lost << " samples lost)\n";
   return 0;
@@ -351,11 +358,7 @@ int estimates_csv(Client& cl, const LabCommand& c, std::ostream& out) {
       break;
     }
   }
-  if (ended) ctx.TryCancel();
-  const grpc::Status st = reader->Finish();
-  if (!ended && !st.ok())
-    throw Failure{exit_code(st.error_code()),
-                  std::string("StreamEstimates: ") + code_name(st.error_code()) + ": " + st.error_message()};
+  finish_stream("StreamEstimates", ctx, *reader, ended);
   out << "estimates: " << n << " written to " << c.csv << ", gaps " << gaps << "\n";
   return 0;
 }

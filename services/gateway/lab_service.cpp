@@ -616,65 +616,49 @@ Status LabService::StopRun(grpc::ServerContext* ctx, const v1::StopRunRequest* r
   });
 }
 
-Status LabService::Abort(grpc::ServerContext* ctx, const v1::AbortRequest* req, v1::CommandResult* resp) {
-  // An emergency stop: any operator, lease or not.
-  return mutate(ctx, "Abort", Role::kOperator, false, req->request_id(), resp, [&](const Caller&, Outcome& o) {
-    Status st = command(ctx, link_.make(msg::CMD_ABORT), false, resp, o);
-    resp->set_request_id(req->request_id());
+Status LabService::node_command(grpc::ServerContext* ctx, const char* method, bool need_lease, msg::Command cmd,
+                                 bool in_process_twin, const std::string& request_id, v1::CommandResult* resp) {
+  return mutate(ctx, method, Role::kOperator, need_lease, request_id, resp, [&](const Caller&, Outcome& o) {
+    Status st = command(ctx, cmd, in_process_twin, resp, o);
+    resp->set_request_id(request_id);
     return st;
   });
+}
+
+Status LabService::Abort(grpc::ServerContext* ctx, const v1::AbortRequest* req, v1::CommandResult* resp) {
+  // An emergency stop: any operator, lease or not.
+  return node_command(ctx, "Abort", false, link_.make(msg::CMD_ABORT), false, req->request_id(), resp);
 }
 
 Status LabService::ClearFault(grpc::ServerContext* ctx, const v1::ClearFaultRequest* req, v1::CommandResult* resp) {
-  return mutate(ctx, "ClearFault", Role::kOperator, true, req->request_id(), resp, [&](const Caller&, Outcome& o) {
-    Status st = command(ctx, link_.make(msg::CMD_CLEAR_FAULT), false, resp, o);
-    resp->set_request_id(req->request_id());
-    return st;
-  });
+  return node_command(ctx, "ClearFault", true, link_.make(msg::CMD_CLEAR_FAULT), false, req->request_id(), resp);
 }
 
 Status LabService::SetPayload(grpc::ServerContext* ctx, const v1::SetPayloadRequest* req, v1::CommandResult* resp) {
-  return mutate(ctx, "SetPayload", Role::kOperator, true, req->request_id(), resp, [&](const Caller&, Outcome& o) {
-    const auto cfg = in_force(link_.snapshot());
-    const bool in_process = cfg && cfg->loop.daq == config::LoopSettings::Daq::kTwin;
-    msg::Command cmd = link_.make(msg::CMD_SET_PAYLOAD);
-    cmd.payload(req->payload());
-    cmd.at_k(req->at_k());
-    Status st = command(ctx, cmd, in_process, resp, o);
-    resp->set_request_id(req->request_id());
-    return st;
-  });
+  const auto cfg = in_force(link_.snapshot());
+  msg::Command cmd = link_.make(msg::CMD_SET_PAYLOAD);
+  cmd.payload(req->payload());
+  cmd.at_k(req->at_k());
+  return node_command(ctx, "SetPayload", true, cmd, cfg && cfg->loop.daq == config::LoopSettings::Daq::kTwin,
+                      req->request_id(), resp);
 }
-
 
 Status LabService::FreezeAdaptation(grpc::ServerContext* ctx, const v1::FreezeAdaptationRequest* req,
                                     v1::CommandResult* resp) {
-  return mutate(ctx, "FreezeAdaptation", Role::kOperator, true, req->request_id(), resp,
-                [&](const Caller&, Outcome& o) {
-                  Status st = command(ctx, link_.make(msg::CMD_FREEZE_ADAPTATION), false, resp, o);
-                  resp->set_request_id(req->request_id());
-                  return st;
-                });
+  return node_command(ctx, "FreezeAdaptation", true, link_.make(msg::CMD_FREEZE_ADAPTATION), false, req->request_id(),
+                      resp);
 }
 
 Status LabService::ResumeAdaptation(grpc::ServerContext* ctx, const v1::ResumeAdaptationRequest* req,
                                     v1::CommandResult* resp) {
-  return mutate(ctx, "ResumeAdaptation", Role::kOperator, true, req->request_id(), resp,
-                [&](const Caller&, Outcome& o) {
-                  Status st = command(ctx, link_.make(msg::CMD_RESUME_ADAPTATION), false, resp, o);
-                  resp->set_request_id(req->request_id());
-                  return st;
-                });
+  return node_command(ctx, "ResumeAdaptation", true, link_.make(msg::CMD_RESUME_ADAPTATION), false, req->request_id(),
+                      resp);
 }
 
 Status LabService::ResetEstimator(grpc::ServerContext* ctx, const v1::ResetEstimatorRequest* req,
                                   v1::CommandResult* resp) {
-  return mutate(ctx, "ResetEstimator", Role::kOperator, true, req->request_id(), resp,
-                [&](const Caller&, Outcome& o) {
-                  Status st = command(ctx, link_.make(msg::CMD_RESET_ESTIMATOR), false, resp, o);
-                  resp->set_request_id(req->request_id());
-                  return st;
-                });
+  return node_command(ctx, "ResetEstimator", true, link_.make(msg::CMD_RESET_ESTIMATOR), false, req->request_id(),
+                      resp);
 }
 
 Status LabService::GetRun(grpc::ServerContext* ctx, const v1::GetRunRequest* req, v1::Run* resp) {

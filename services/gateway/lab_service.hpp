@@ -86,6 +86,9 @@ class LabService final : public v1::Lab::Service {
                       const std::string& request_id, Resp* resp, Body&& body);
   grpc::Status command(grpc::ServerContext* ctx, msg::Command c, bool in_process_twin, v1::CommandResult* out,
                        Outcome& o);
+  // A mutation that is one node command (abort, clear fault, payload, estimator commands).
+  grpc::Status node_command(grpc::ServerContext* ctx, const char* method, bool need_lease, msg::Command cmd,
+                            bool in_process_twin, const std::string& request_id, v1::CommandResult* resp);
   void fill_status(v1::StageStatus* s, const std::string& who);
   void fill_run(const RunRecord& r, v1::Run* out) const;
   grpc::Status config_from(const v1::ConfigSource& src, const std::string& field, config::ServiceConfig& cfg,

@@ -447,13 +447,18 @@ class Faults(StackCase):
     def test_deadline_is_honoured(self):
         st = self.stack
         lab = st.lab("op1")
+        # The gateway must know the estimator first (its status is best effort, every 200 ms).
+        end = time.monotonic() + 20
+        while not any(n.node == "mrac-estimator" and n.age_s < 1.0 for n in lab.status().nodes):
+            self.assertLess(time.monotonic(), end, "the gateway never saw the estimator's status")
+            time.sleep(0.05)
         with lab.lease():
             st.kill("estimator", signal.SIGSTOP)
             try:
                 fast = st.lab("op1", timeout=0.6)
                 t0 = time.monotonic()
-                code, _ = code_of(fast.freeze)
-                self.assertEqual(code, grpc.StatusCode.DEADLINE_EXCEEDED)
+                code, why = code_of(fast.freeze)
+                self.assertEqual(code, grpc.StatusCode.DEADLINE_EXCEEDED, why)
                 self.assertLess(time.monotonic() - t0, 2.0)
             finally:
                 st.kill("estimator", signal.SIGCONT)
