@@ -172,7 +172,7 @@ void LabService::audit(const Caller& c, const char* method, const std::string& r
 
 template <typename Resp, typename Body>
 Status LabService::mutate(grpc::ServerContext* ctx, const char* method, Role need, bool need_lease,
-                          const std::string& request_id, Resp* resp, Body&& body) {
+                          const std::string& request_id, Resp* resp, Body&& body, bool urgent) {
   Caller caller;
   Outcome o;
   Status st = authenticate(ctx, need, caller);
@@ -186,12 +186,14 @@ Status LabService::mutate(grpc::ServerContext* ctx, const char* method, Role nee
     audit(caller, method, request_id.substr(0, kMaxRequestId), st, o);
     return st;
   }
-  std::lock_guard lk(mutation_mu_);
+  std::lock_guard exec(urgent ? urgent_mu_ : mutation_mu_);
   const std::string key = caller.who.name + '\n' + method + '\n' + request_id;
   if (!request_id.empty()) {
+    std::unique_lock cache(cache_mu_);
     if (auto it = done_.find(key); it != done_.end()) {
       resp->ParseFromString(it->second.response);
       st = Status(it->second.code, it->second.message);
+      cache.unlock();
       o.detail = "repeated request: the first answer again (not executed twice)";
       audit(caller, method, request_id, st, o);
       return st;
@@ -207,6 +209,7 @@ Status LabService::mutate(grpc::ServerContext* ctx, const char* method, Role nee
                         st.error_code() != StatusCode::DEADLINE_EXCEEDED &&
                         !(need_lease && st.error_code() == StatusCode::FAILED_PRECONDITION && o.detail.empty());
   if (remember) {
+    std::lock_guard cache(cache_mu_);
     done_[key] = Cached{st.error_code(), st.error_message(), resp->SerializeAsString()};
     done_order_.push_back(key);
     while (done_order_.size() > limits_.idempotency_entries) {
@@ -219,14 +222,14 @@ Status LabService::mutate(grpc::ServerContext* ctx, const char* method, Role nee
 }
 
 Status LabService::command(grpc::ServerContext* ctx, msg::Command c, bool in_process_twin, v1::CommandResult* out,
-                           Outcome& o) {
+                           Outcome& o, bool urgent) {
   const std::string responder = dds::responder_for(c.kind(), in_process_twin);
   const bool reachable = responder == "mrac-loop" ? link_.loop_reachable()
                                                   : link_.node_reachable(responder, std::chrono::milliseconds(2000));
   if (!reachable) return unavailable(responder + " is not reachable (no status from it): is it running?");
   const auto timeout = remaining(ctx, limits_.command_timeout);
   if (timeout.count() <= 0) return {StatusCode::DEADLINE_EXCEEDED, "the deadline passed before the command was sent"};
-  const auto reply = link_.call(c, responder, timeout);
+  const auto reply = link_.call(c, responder, timeout, urgent);
   if (!reply) {
     if (timeout < limits_.command_timeout)  // the caller's deadline bounded the wait
       return {StatusCode::DEADLINE_EXCEEDED, "no reply from " + responder + " before the deadline"};
@@ -617,17 +620,21 @@ Status LabService::StopRun(grpc::ServerContext* ctx, const v1::StopRunRequest* r
 }
 
 Status LabService::node_command(grpc::ServerContext* ctx, const char* method, bool need_lease, msg::Command cmd,
-                                 bool in_process_twin, const std::string& request_id, v1::CommandResult* resp) {
-  return mutate(ctx, method, Role::kOperator, need_lease, request_id, resp, [&](const Caller&, Outcome& o) {
-    Status st = command(ctx, cmd, in_process_twin, resp, o);
-    resp->set_request_id(request_id);
-    return st;
-  });
+                                 bool in_process_twin, const std::string& request_id, v1::CommandResult* resp,
+                                 bool urgent) {
+  return mutate(
+      ctx, method, Role::kOperator, need_lease, request_id, resp,
+      [&](const Caller&, Outcome& o) {
+        Status st = command(ctx, cmd, in_process_twin, resp, o, urgent);
+        resp->set_request_id(request_id);
+        return st;
+      },
+      urgent);
 }
 
 Status LabService::Abort(grpc::ServerContext* ctx, const v1::AbortRequest* req, v1::CommandResult* resp) {
-  // An emergency stop: any operator, lease or not.
-  return node_command(ctx, "Abort", false, link_.make(msg::CMD_ABORT), false, req->request_id(), resp);
+  // An emergency stop: any operator, lease or not, and never behind another call.
+  return node_command(ctx, "Abort", false, link_.make(msg::CMD_ABORT, true), false, req->request_id(), resp, true);
 }
 
 Status LabService::ClearFault(grpc::ServerContext* ctx, const v1::ClearFaultRequest* req, v1::CommandResult* resp) {
@@ -745,7 +752,6 @@ Status LabService::StreamSamples(grpc::ServerContext* ctx, const v1::StreamSampl
   v1::SampleBatch batch;
   bool pending = false;
   Clock::time_point pending_since{};
-  Gap carry;  // a gap to report on the next batch sent
   auto flush = [&]() -> bool {
     if (!pending) return true;
     batch.set_seq(seq++);
@@ -760,7 +766,7 @@ Status LabService::StreamSamples(grpc::ServerContext* ctx, const v1::StreamSampl
     o->set_items(o->items() + g.items);
     o->set_samples(o->samples() + g.samples);
     if (o->from_k() == 0 || g.from_k < o->from_k()) o->set_from_k(g.from_k);
-    o->set_cause(o->cause().empty() ? g.cause : (o->cause() == g.cause ? o->cause() : "slow-client+upstream"));
+    o->set_cause(o->cause().empty() ? g.cause : (o->cause() == g.cause ? o->cause() : o->cause() + "+" + g.cause));
     pending = true;
   };
   while (!ctx->IsCancelled() && !stopping_.load()) {
@@ -776,11 +782,11 @@ Status LabService::StreamSamples(grpc::ServerContext* ctx, const v1::StreamSampl
           up.from_k = b.first_k() - up.samples;
           up.cause = "upstream";
         }
-      } else if (b.block_seq() > e->gap.items) {  // blocks before the first we got
+      } else if (b.block_seq() > e->gap.items) {  // the run began before the gateway's history of it
         up.items = b.block_seq() - e->gap.items;
         up.samples = b.first_k();
         up.from_k = 0;
-        up.cause = "upstream";
+        up.cause = "history";
       }
       last_block = b.block_seq();
       // A gap must not merge with samples before it: flush first.
@@ -788,7 +794,8 @@ Status LabService::StreamSamples(grpc::ServerContext* ctx, const v1::StreamSampl
       if (e->gap.any()) put_gap(e->gap);
       if (up.any()) put_gap(up);
       batch.set_run_id(b.run_id());
-      if (batch.r_size() == 0) batch.set_block_seq(b.block_seq());
+      const bool was_empty = batch.r_size() == 0;
+      if (was_empty) batch.set_block_seq(b.block_seq());
       for (std::uint32_t i = 0; i < b.count(); ++i) {
         const std::uint64_t k = b.first_k() + i;
         if (k % dec != 0) continue;
@@ -798,7 +805,7 @@ Status LabService::StreamSamples(grpc::ServerContext* ctx, const v1::StreamSampl
         batch.add_y(b.y()[i]);
         batch.add_u(b.u()[i]);
       }
-      if (!pending && batch.r_size() > 0) pending_since = Clock::now();
+      if (was_empty && batch.r_size() > 0) pending_since = Clock::now();
       if (batch.r_size() > 0) pending = true;
       // A batch holds at least kBatchSamples or what came within kBatchAge: in real time
       // two or three 5 ms blocks per message, up to five when blocks come faster (lockstep,

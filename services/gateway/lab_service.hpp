@@ -83,12 +83,13 @@ class LabService final : public v1::Lab::Service {
   grpc::Status authenticate(grpc::ServerContext* ctx, Role need, Caller& out) const;
   template <typename Resp, typename Body>
   grpc::Status mutate(grpc::ServerContext* ctx, const char* method, Role need, bool need_lease,
-                      const std::string& request_id, Resp* resp, Body&& body);
+                      const std::string& request_id, Resp* resp, Body&& body, bool urgent = false);
   grpc::Status command(grpc::ServerContext* ctx, msg::Command c, bool in_process_twin, v1::CommandResult* out,
-                       Outcome& o);
+                       Outcome& o, bool urgent = false);
   // A mutation that is one node command (abort, clear fault, payload, estimator commands).
   grpc::Status node_command(grpc::ServerContext* ctx, const char* method, bool need_lease, msg::Command cmd,
-                            bool in_process_twin, const std::string& request_id, v1::CommandResult* resp);
+                            bool in_process_twin, const std::string& request_id, v1::CommandResult* resp,
+                            bool urgent = false);
   void fill_status(v1::StageStatus* s, const std::string& who);
   void fill_run(const RunRecord& r, v1::Run* out) const;
   grpc::Status config_from(const v1::ConfigSource& src, const std::string& field, config::ServiceConfig& cfg,
@@ -102,7 +103,9 @@ class LabService final : public v1::Lab::Service {
   LeaseManager lease_;
   std::atomic<bool> stopping_{false};
 
-  std::mutex mutation_mu_;  // one mutation at a time (lease check + command + cache)
+  std::mutex mutation_mu_;  // one mutation at a time (lease check + command)
+  std::mutex urgent_mu_;    // ... except Abort, which never waits behind another mutation
+  std::mutex cache_mu_;     // the answers kept for repeated request ids
   struct Cached {
     grpc::StatusCode code;
     std::string message;

@@ -62,7 +62,8 @@ StageLink::StageLink(dds::Participant& p, const std::string& issuer)
       run_info_(p, dds::topics::kRun),
       summary_(p, dds::topics::kRunSummary),
       audit_(p, dds::topics::kAudit),
-      commands_(p, issuer) {
+      commands_(p, issuer),
+      urgent_(p, issuer + "/urgent") {
   samples_ = std::make_unique<dds::Reader<msg::SampleBlock, msg::SampleBlockPubSubType>>(p, dds::topics::kSamples,
                                                                                           sample_listener_.get());
   estimates_ = std::make_unique<dds::Reader<msg::Estimates, msg::EstimatesPubSubType>>(p, dds::topics::kEstimates,
@@ -325,15 +326,15 @@ std::optional<RunRecord> StageLink::run(std::uint64_t id) const {
   return std::nullopt;
 }
 
-msg::Command StageLink::make(msg::CommandKind k) {
-  std::lock_guard lk(cmd_mu_);
-  return commands_.make(k);
+msg::Command StageLink::make(msg::CommandKind k, bool urgent) {
+  std::lock_guard lk(urgent ? urgent_mu_ : cmd_mu_);
+  return (urgent ? urgent_ : commands_).make(k);
 }
 
 std::optional<msg::CommandReply> StageLink::call(const msg::Command& c, const std::string& responder,
-                                                 std::chrono::milliseconds timeout) {
-  std::lock_guard lk(cmd_mu_);
-  return commands_.call(c, responder, timeout);
+                                                 std::chrono::milliseconds timeout, bool urgent) {
+  std::lock_guard lk(urgent ? urgent_mu_ : cmd_mu_);
+  return (urgent ? urgent_ : commands_).call(c, responder, timeout);
 }
 
 void StageLink::audit(const msg::AuditEntry& e) {

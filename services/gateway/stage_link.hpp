@@ -172,10 +172,11 @@ class StageLink {
   /// Waits until version() != seen or the timeout.
   void wait_change(std::uint64_t seen, std::chrono::milliseconds timeout) const;
 
-  msg::Command make(msg::CommandKind k);
-  /// Sequential (one command at a time).
+  msg::Command make(msg::CommandKind k, bool urgent = false);
+  /// Sequential (one command at a time). `urgent` (abort): a command client of its own, so
+  /// that an emergency stop never waits behind another call's reply.
   std::optional<msg::CommandReply> call(const msg::Command& c, const std::string& responder,
-                                        std::chrono::milliseconds timeout);
+                                        std::chrono::milliseconds timeout, bool urgent = false);
   void audit(const msg::AuditEntry& e);
   /// A run the loop has just accepted, known before its RunInfo arrives (so that a GetRun
   /// right after StartRun finds it); ignored when the RunInfo is there already.
@@ -217,6 +218,8 @@ class StageLink {
   std::mutex audit_mu_;
   std::mutex cmd_mu_;
   dds::CommandClient commands_;
+  std::mutex urgent_mu_;
+  dds::CommandClient urgent_;
 
   mutable std::mutex mu_;  // the mirror and the registry
   mutable std::condition_variable changed_;

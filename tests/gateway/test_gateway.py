@@ -460,8 +460,22 @@ class Faults(StackCase):
                 code, why = code_of(fast.freeze)
                 self.assertEqual(code, grpc.StatusCode.DEADLINE_EXCEEDED, why)
                 self.assertLess(time.monotonic() - t0, 2.0)
+                # An abort does not wait behind a call that waits for a reply.
+                slow = threading.Thread(target=lambda: code_of(st.lab("op1", timeout=2).freeze))
+                slow.start()
+                time.sleep(0.3)
+                t0 = time.monotonic()
+                self.assertTrue(st.lab("op2").abort().accepted)
+                self.assertLess(time.monotonic() - t0, 1.0)
+                slow.join()
             finally:
                 st.kill("estimator", signal.SIGCONT)
+        # The estimator is back (fresh status) before the next test runs.
+        end = time.monotonic() + 20
+        time.sleep(0.5)
+        while not any(n.node == "mrac-estimator" and n.age_s < 0.5 for n in lab.status().nodes):
+            self.assertLess(time.monotonic(), end, "the estimator did not come back after SIGCONT")
+            time.sleep(0.05)
 
 
 class Streams(StackCase):
