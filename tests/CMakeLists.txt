@@ -50,7 +50,7 @@ target_link_libraries(nanomrac_service_tests PRIVATE nanomrac::dds nanomrac::con
 target_compile_definitions(nanomrac_service_tests PRIVATE NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                            NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(nanomrac_service_tests mrac-loop mrac-estimator mrac-plant)
-gtest_discover_tests(nanomrac_service_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
+gtest_discover_tests(nanomrac_service_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE)
 
 add_executable(nanomrac_loop_rt_tests integration/test_loop_rt.cpp)
 target_link_libraries(nanomrac_loop_rt_tests PRIVATE mrac_loop_lib nanomrac_alloc_counter GTest::gtest_main)

@@ -7,7 +7,6 @@
 #include <cstdio>
 #include <fstream>
 #include <iomanip>
-#include <random>
 #include <sstream>
 #include <thread>
 
@@ -59,19 +58,7 @@ int exit_code(grpc::StatusCode c) {
   }
 }
 
-const char* code_name(grpc::StatusCode c) {
-  switch (c) {
-    case grpc::StatusCode::INVALID_ARGUMENT: return "INVALID_ARGUMENT";
-    case grpc::StatusCode::FAILED_PRECONDITION: return "FAILED_PRECONDITION";
-    case grpc::StatusCode::PERMISSION_DENIED: return "PERMISSION_DENIED";
-    case grpc::StatusCode::UNAUTHENTICATED: return "UNAUTHENTICATED";
-    case grpc::StatusCode::NOT_FOUND: return "NOT_FOUND";
-    case grpc::StatusCode::UNAVAILABLE: return "UNAVAILABLE";
-    case grpc::StatusCode::DEADLINE_EXCEEDED: return "DEADLINE_EXCEEDED";
-    case grpc::StatusCode::CANCELLED: return "CANCELLED";
-    default: return "ERROR";
-  }
-}
+const char* code_name(grpc::StatusCode c) { return lab::status_code_name(static_cast<int>(c)); }
 
 std::string json_of(const google::protobuf::Message& m) {
   std::string s;
@@ -83,12 +70,7 @@ std::string json_of(const google::protobuf::Message& m) {
   return s;
 }
 
-std::string request_id() {
-  std::random_device rd;
-  char b[33];
-  std::snprintf(b, sizeof b, "%08x%08x%08x%08x", rd(), rd(), rd(), rd());
-  return b;
-}
+std::string request_id() { return lab::random_hex_id(); }
 
 const char* state_name(v1::NodeState s) {
   switch (s) {

@@ -1,6 +1,9 @@
 #include "lab/convert.hpp"
 
 #include <climits>
+#include <cstdio>
+#include <iterator>
+#include <random>
 #include <cmath>
 #include <numbers>
 #include <stdexcept>
@@ -373,5 +376,20 @@ std::uint64_t parse_run_name(const std::string& name, const std::string& field) 
 }
 
 std::string run_name(std::uint64_t run_id) { return "runs/" + std::to_string(run_id); }
+
+std::string random_hex_id() {
+  std::random_device rd;  // /dev/urandom
+  char b[33];
+  std::snprintf(b, sizeof b, "%08x%08x%08x%08x", rd(), rd(), rd(), rd());
+  return b;
+}
+
+const char* status_code_name(int code) noexcept {
+  static const char* const kNames[] = {"OK", "CANCELLED", "UNKNOWN", "INVALID_ARGUMENT", "DEADLINE_EXCEEDED",
+                                       "NOT_FOUND", "ALREADY_EXISTS", "PERMISSION_DENIED", "RESOURCE_EXHAUSTED",
+                                       "FAILED_PRECONDITION", "ABORTED", "OUT_OF_RANGE", "UNIMPLEMENTED", "INTERNAL",
+                                       "UNAVAILABLE", "DATA_LOSS", "UNAUTHENTICATED"};
+  return code >= 0 && code < static_cast<int>(std::size(kNames)) ? kNames[code] : "UNKNOWN";
+}
 
 }  // namespace nanomrac::lab

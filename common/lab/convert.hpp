@@ -46,4 +46,10 @@ v1::DesignReport to_proto(const design::DesignQuery& q, const design::DesignAnal
 std::uint64_t parse_run_name(const std::string& name, const std::string& field);
 std::string run_name(std::uint64_t run_id);
 
+/// 32 random hex digits (/dev/urandom): request ids, lease ids.
+std::string random_hex_id();
+/// The name of a gRPC status code (OK, INVALID_ARGUMENT, ...), for logs, the audit and
+/// the CLI (the value of grpc::StatusCode).
+const char* status_code_name(int code) noexcept;
+
 }  // namespace nanomrac::lab

@@ -37,24 +37,7 @@ Status check_request(const google::protobuf::Message& m) {
   }
 }
 
-const char* code_name(StatusCode c) {
-  switch (c) {
-    case StatusCode::OK: return "OK";
-    case StatusCode::CANCELLED: return "CANCELLED";
-    case StatusCode::INVALID_ARGUMENT: return "INVALID_ARGUMENT";
-    case StatusCode::DEADLINE_EXCEEDED: return "DEADLINE_EXCEEDED";
-    case StatusCode::NOT_FOUND: return "NOT_FOUND";
-    case StatusCode::ALREADY_EXISTS: return "ALREADY_EXISTS";
-    case StatusCode::PERMISSION_DENIED: return "PERMISSION_DENIED";
-    case StatusCode::UNAUTHENTICATED: return "UNAUTHENTICATED";
-    case StatusCode::RESOURCE_EXHAUSTED: return "RESOURCE_EXHAUSTED";
-    case StatusCode::FAILED_PRECONDITION: return "FAILED_PRECONDITION";
-    case StatusCode::ABORTED: return "ABORTED";
-    case StatusCode::UNAVAILABLE: return "UNAVAILABLE";
-    case StatusCode::INTERNAL: return "INTERNAL";
-    default: return "UNKNOWN";
-  }
-}
+const char* code_name(StatusCode c) { return lab::status_code_name(static_cast<int>(c)); }
 
 v1::NodeState to_proto(msg::NodeState s) { return static_cast<v1::NodeState>(static_cast<int>(s) + 1); }
 v1::Fault to_proto(msg::FaultCode f) { return static_cast<v1::Fault>(static_cast<int>(f) + 1); }

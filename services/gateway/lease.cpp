@@ -2,17 +2,12 @@
 
 #include <cmath>
 #include <cstdio>
-#include <random>
+
+#include "lab/convert.hpp"
 
 namespace nanomrac::gateway {
 
 namespace {
-std::string random_id() {
-  std::random_device rd;  // /dev/urandom
-  char b[33];
-  std::snprintf(b, sizeof b, "%08x%08x%08x%08x", rd(), rd(), rd(), rd());
-  return b;
-}
 std::string seconds(double s) {
   char b[32];
   std::snprintf(b, sizeof b, "%.1f s", s);
@@ -58,7 +53,7 @@ LeaseManager::Result LeaseManager::acquire(const std::string& who, double ttl_s,
   if (!held_) {
     held_ = true;
     holder_ = who;
-    id_ = random_id();
+    id_ = lab::random_hex_id();
     acquired_unix_ms_ = static_cast<std::uint64_t>(
         std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::system_clock::now().time_since_epoch())
             .count());

@@ -5,6 +5,8 @@
 #include <cmath>
 #include <limits>
 
+#include <grpcpp/support/status_code_enum.h>
+
 #include "auth.hpp"
 #include "lab/convert.hpp"
 #include "lease.hpp"
@@ -201,4 +203,15 @@ TEST(LabConvert, RunNames) {
   EXPECT_EQ(lab::parse_run_name("runs/current", "name"), 0u);
   for (const char* bad : {"runs/", "runs/0", "runs/x1", "run/1", "runs/99999999999999999999999"})
     EXPECT_THROW(lab::parse_run_name(bad, "name"), std::invalid_argument) << bad;
+}
+
+TEST(LabConvert, StatusCodeNamesMatchGrpc) {
+  EXPECT_STREQ(lab::status_code_name(static_cast<int>(grpc::StatusCode::OK)), "OK");
+  EXPECT_STREQ(lab::status_code_name(static_cast<int>(grpc::StatusCode::INVALID_ARGUMENT)), "INVALID_ARGUMENT");
+  EXPECT_STREQ(lab::status_code_name(static_cast<int>(grpc::StatusCode::FAILED_PRECONDITION)), "FAILED_PRECONDITION");
+  EXPECT_STREQ(lab::status_code_name(static_cast<int>(grpc::StatusCode::UNAVAILABLE)), "UNAVAILABLE");
+  EXPECT_STREQ(lab::status_code_name(static_cast<int>(grpc::StatusCode::UNAUTHENTICATED)), "UNAUTHENTICATED");
+  EXPECT_STREQ(lab::status_code_name(99), "UNKNOWN");
+  EXPECT_EQ(lab::random_hex_id().size(), 32u);
+  EXPECT_NE(lab::random_hex_id(), lab::random_hex_id());
 }
