@@ -555,6 +555,7 @@ void add_lab_command(CLI::App& app, LabCommand& c) {
   CLI::App* l = app.add_subcommand("lab", "drive a stage remotely through mrac-gateway (gRPC, TLS, token)");
   c.sub = l;
   l->require_subcommand(1);
+  l->fallthrough();  // the global flags also after the subcommand: mrac lab run show --json
   l->add_option("--server", c.server, "gateway host:port (default $NANOMRAC_SERVER, 127.0.0.1:50051)");
   l->add_option("--token-file", c.token_file, "file with the bearer token (default $NANOMRAC_TOKEN_FILE)");
   l->add_option("--ca", c.ca, "CA certificate of the gateway's (default $NANOMRAC_CA; else the system's)");
@@ -573,6 +574,7 @@ void add_lab_command(CLI::App& app, LabCommand& c) {
   c.watch->add_option("--count", c.count, "stop after this many updates (0: never)");
   c.config = l->add_subcommand("config", "the configuration in force; validate or apply a YAML file");
   c.config->require_subcommand(1);
+  c.config->fallthrough();
   c.config_get = c.config->add_subcommand("get", "the configuration in force (JSON)");
   c.config_validate = c.config->add_subcommand("validate", "check a YAML file and analyse its design, applying nothing");
   c.config_validate->add_option("FILE", c.file)->required();
@@ -585,6 +587,7 @@ void add_lab_command(CLI::App& app, LabCommand& c) {
   c.design->add_option("--bode", c.bode, "Bode points to return (with --json)");
   c.run = l->add_subcommand("run", "start, stop, wait for, show and list runs");
   c.run->require_subcommand(1);
+  c.run->fallthrough();
   c.run_start = c.run->add_subcommand("start", "start a run (operator, with the lease)");
   c.run_start->add_option("--config", c.file, "take the spec from this YAML's experiment section");
   c.run_start->add_option("--preset", c.preset, "payload-step | stationary-1 | stationary-2 | stationary-3");
@@ -615,6 +618,7 @@ void add_lab_command(CLI::App& app, LabCommand& c) {
   c.estimates->add_option("--csv", c.csv, "output file")->required();
   c.lease = l->add_subcommand("lease", "the operator lease: one client controls the stage at a time");
   c.lease->require_subcommand(1);
+  c.lease->fallthrough();
   c.lease_acquire = c.lease->add_subcommand("acquire", "acquire (prints the lease id)");
   c.lease_acquire->add_option("--ttl", c.ttl, "seconds")->capture_default_str();
   c.lease_renew = c.lease->add_subcommand("renew", "renew");

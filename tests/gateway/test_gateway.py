@@ -114,6 +114,9 @@ class EndToEnd(StackCase):
             self.assertIn("gaps 0", r.stdout)
             r = st.mrac("run", "list", who="viewer")
             self.assertIn(run["name"], r.stdout)
+            r = st.mrac("run", "show", run["name"], "--json", who="viewer")  # global flags after the subcommand
+            self.assertEqual(r.returncode, 0, r.stderr)
+            self.assertEqual(json.loads(r.stdout)["summary"]["rmse_um"], ref["tracking"]["rmse_um"])
             r = st.mrac("watch", "--count", "2", "--period-ms", "100", who="viewer")
             self.assertEqual(r.returncode, 0, r.stderr)
             self.assertEqual(r.stdout.count("stage    inactive"), 2)
