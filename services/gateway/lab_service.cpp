@@ -699,24 +699,27 @@ Status LabService::ListRuns(grpc::ServerContext* ctx, const v1::ListRunsRequest*
 
 // ---------------------------------------------------------------- live data
 
-Status LabService::StreamSamples(grpc::ServerContext* ctx, const v1::StreamSamplesRequest* req,
-                                 grpc::ServerWriter<v1::SampleBatch>* w) {
-  Caller c;
-  if (Status st = authenticate(ctx, Role::kViewer, c); !st.ok()) return st;
+namespace {
+// Ends a stream's subscription whichever way the handler returns.
+template <typename Sub>
+struct Unsubscribe {
+  StageLink& link;
+  std::shared_ptr<Sub> sub;
+  ~Unsubscribe() { link.unsubscribe(sub); }
+};
+}  // namespace
+
+template <typename Sub>
+Status LabService::open_stream(const std::string& run_field, std::size_t capacity, std::shared_ptr<Sub>& sub) {
   std::uint64_t run = 0;
   try {
-    run = lab::parse_run_name(req->run(), "run");
+    run = lab::parse_run_name(run_field, "run");
   } catch (const std::invalid_argument& e) {
     return invalid(e.what());
   }
-  if (req->run() == "runs/current")  // the active or the last run ("": the active, else the next)
+  if (run_field == "runs/current")  // the active or the last run ("": the active, else the next)
     if (const auto cur = link_.snapshot().run) run = cur->info.run_id();
-  const std::uint32_t dec = req->decimate() == 0 ? 1 : req->decimate();
-  if (dec > 40000) return invalid("decimate = " + std::to_string(dec) + " is out of range [1, 40000] (0: 1)");
-  const std::uint32_t cap = req->max_queue() == 0 ? 4096 : req->max_queue();
-  if (cap > 65536) return invalid("max_queue = " + std::to_string(cap) + " is out of range [1, 65536] (0: 4096)");
-  std::shared_ptr<SampleSubscription> sub;
-  switch (link_.subscribe(run, cap, sub)) {
+  switch (link_.subscribe(run, capacity, sub)) {
     case StageLink::Open::kEnded:
       return precondition(lab::run_name(run) + " has ended and is no longer in the gateway's history (the last " +
                           std::to_string(StageLink::kHistoryBlocks / 200) + " s of the latest run): live streams only");
@@ -724,11 +727,20 @@ Status LabService::StreamSamples(grpc::ServerContext* ctx, const v1::StreamSampl
       return {StatusCode::NOT_FOUND, lab::run_name(run) + ": no such run known to this gateway"};
     case StageLink::Open::kOk: break;
   }
-  struct Unsub {
-    StageLink& l;
-    std::shared_ptr<SampleSubscription> s;
-    ~Unsub() { l.unsubscribe(s); }
-  } unsub{link_, sub};
+  return Status::OK;
+}
+
+Status LabService::StreamSamples(grpc::ServerContext* ctx, const v1::StreamSamplesRequest* req,
+                                 grpc::ServerWriter<v1::SampleBatch>* w) {
+  Caller c;
+  if (Status st = authenticate(ctx, Role::kViewer, c); !st.ok()) return st;
+  const std::uint32_t dec = req->decimate() == 0 ? 1 : req->decimate();
+  if (dec > 40000) return invalid("decimate = " + std::to_string(dec) + " is out of range [1, 40000] (0: 1)");
+  const std::uint32_t cap = req->max_queue() == 0 ? 4096 : req->max_queue();
+  if (cap > 65536) return invalid("max_queue = " + std::to_string(cap) + " is out of range [1, 65536] (0: 4096)");
+  std::shared_ptr<SampleSubscription> sub;
+  if (Status st = open_stream(req->run(), cap, sub); !st.ok()) return st;
+  const Unsubscribe<SampleSubscription> unsub{link_, sub};
 
   std::uint64_t seq = 0;
   std::optional<std::uint64_t> last_block;
@@ -834,29 +846,11 @@ Status LabService::StreamEstimates(grpc::ServerContext* ctx, const v1::StreamEst
                                    grpc::ServerWriter<v1::EstimateEvent>* w) {
   Caller c;
   if (Status st = authenticate(ctx, Role::kViewer, c); !st.ok()) return st;
-  std::uint64_t run = 0;
-  try {
-    run = lab::parse_run_name(req->run(), "run");
-  } catch (const std::invalid_argument& e) {
-    return invalid(e.what());
-  }
-  if (req->run() == "runs/current")  // the active or the last run ("": the active, else the next)
-    if (const auto cur = link_.snapshot().run) run = cur->info.run_id();
   const std::uint32_t cap = req->max_queue() == 0 ? 50000 : req->max_queue();
   if (cap > 1000000) return invalid("max_queue = " + std::to_string(cap) + " is out of range [1, 1000000] (0: 50000)");
   std::shared_ptr<EstimateSubscription> sub;
-  switch (link_.subscribe(run, cap, sub)) {
-    case StageLink::Open::kEnded:
-      return precondition(lab::run_name(run) + " has ended and is no longer in the gateway's history: live streams only");
-    case StageLink::Open::kUnknown:
-      return {StatusCode::NOT_FOUND, lab::run_name(run) + ": no such run known to this gateway"};
-    case StageLink::Open::kOk: break;
-  }
-  struct Unsub {
-    StageLink& l;
-    std::shared_ptr<EstimateSubscription> s;
-    ~Unsub() { l.unsubscribe(s); }
-  } unsub{link_, sub};
+  if (Status st = open_stream(req->run(), cap, sub); !st.ok()) return st;
+  const Unsubscribe<EstimateSubscription> unsub{link_, sub};
   std::uint64_t seq = 0;
   while (!ctx->IsCancelled() && !stopping_.load()) {
     auto e = sub->pop(std::chrono::milliseconds(50));

@@ -90,6 +90,9 @@ class LabService final : public v1::Lab::Service {
   grpc::Status node_command(grpc::ServerContext* ctx, const char* method, bool need_lease, msg::Command cmd,
                             bool in_process_twin, const std::string& request_id, v1::CommandResult* resp,
                             bool urgent = false);
+  // A live stream's subscription: run "" (the active, else the next), runs/current or runs/{id}.
+  template <typename Sub>
+  grpc::Status open_stream(const std::string& run_field, std::size_t capacity, std::shared_ptr<Sub>& sub);
   void fill_status(v1::StageStatus* s, const std::string& who);
   void fill_run(const RunRecord& r, v1::Run* out) const;
   grpc::Status config_from(const v1::ConfigSource& src, const std::string& field, config::ServiceConfig& cfg,
