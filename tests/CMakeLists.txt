@@ -36,6 +36,9 @@ add_executable(nanomrac_rt_tests unit/rt/test_rt.cpp)
 target_link_libraries(nanomrac_rt_tests PRIVATE nanomrac::rt nanomrac_alloc_counter GTest::gtest_main)
 gtest_discover_tests(nanomrac_rt_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
+add_subdirectory(unit/mcap)
+add_subdirectory(unit/dds_json)
+
 # Integration: real Fast DDS on loopback, a private domain per test process.
 add_executable(nanomrac_dds_tests integration/test_dds.cpp)
 target_link_libraries(nanomrac_dds_tests PRIVATE nanomrac::dds GTest::gtest_main)
