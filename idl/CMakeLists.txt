@@ -64,3 +64,17 @@ add_custom_command(
   COMMENT "protoc: Python stubs of the lab API"
   VERBATIM)
 add_custom_target(nanomrac_lab_python ALL DEPENDS ${PY_OUT})
+
+# The IDL's own text (MCAP schemas of the recordings: encoding omgidl).
+set(IDL_TEXT_CPP ${GEN_DIR}/idl_text.cpp)
+add_custom_command(
+  OUTPUT ${IDL_TEXT_CPP}
+  COMMAND ${CMAKE_COMMAND} -DIN=${NANOMRAC_IDL} -DOUT=${IDL_TEXT_CPP} -P ${CMAKE_CURRENT_SOURCE_DIR}/embed_text.cmake
+  DEPENDS ${NANOMRAC_IDL} ${CMAKE_CURRENT_SOURCE_DIR}/embed_text.cmake
+  COMMENT "embedding nanomrac.idl"
+  VERBATIM)
+file(MAKE_DIRECTORY ${GEN_DIR})
+configure_file(${CMAKE_CURRENT_SOURCE_DIR}/idl_text.hpp ${GEN_DIR}/idl_text.hpp COPYONLY)
+add_library(nanomrac_idl_text STATIC ${IDL_TEXT_CPP})
+add_library(nanomrac::idl_text ALIAS nanomrac_idl_text)
+target_include_directories(nanomrac_idl_text PUBLIC ${CMAKE_BINARY_DIR}/generated)

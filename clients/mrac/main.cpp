@@ -1,4 +1,4 @@
-// mrac — nanomrac's command-line tool: `mrac design --help`, `mrac sim --help`, `mrac ctl --help`, `mrac lab --help`.
+// mrac — nanomrac's command-line tool: `mrac design --help`, `mrac sim --help`, `mrac ctl --help`, `mrac lab --help`, `mrac record --help`, `mrac report --help`, `mrac replay --help`.
 #include <iostream>
 
 #include <CLI/CLI.hpp>
@@ -7,6 +7,7 @@
 #include "ctl_command.hpp"
 #include "design_command.hpp"
 #include "lab_command.hpp"
+#include "record_command.hpp"
 #include "sim_command.hpp"
 
 int main(int argc, char** argv) {
@@ -20,6 +21,12 @@ int main(int argc, char** argv) {
   nanomrac::cli::add_ctl_command(app, ctl);
   nanomrac::cli::LabCommand lab;
   nanomrac::cli::add_lab_command(app, lab);
+  nanomrac::cli::RecordCommand record;
+  nanomrac::cli::add_record_command(app, record);
+  nanomrac::cli::ReportCommand report;
+  nanomrac::cli::add_report_command(app, report);
+  nanomrac::cli::ReplayCommand replay;
+  nanomrac::cli::add_replay_command(app, replay);
   if (const std::string m = nanomrac::config::empty_value_message(argc, argv); !m.empty()) {
     std::cerr << "mrac: error: " << m << "\n";
     return 2;
@@ -38,5 +45,8 @@ int main(int argc, char** argv) {
   if (sim.sub->parsed()) return nanomrac::cli::run_sim(sim, std::cout, std::cerr);
   if (ctl.sub->parsed()) return nanomrac::cli::run_ctl(ctl, std::cout, std::cerr);
   if (lab.sub->parsed()) return nanomrac::cli::run_lab(lab, std::cout, std::cerr);
+  if (record.sub->parsed()) return nanomrac::cli::run_record(record, std::cout, std::cerr);
+  if (report.sub->parsed()) return nanomrac::cli::run_report(report, std::cout, std::cerr);
+  if (replay.sub->parsed()) return nanomrac::cli::run_replay(replay, std::cout, std::cerr);
   return 2;
 }

@@ -9,29 +9,20 @@
 
 #include <CLI/CLI.hpp>
 
+#include "estimator_flags.hpp"
+
 namespace nanomrac::cli {
 
 struct SimCommand {
   std::string experiment = "payload-step";
   std::string plant = "twin";
-  double initial_scale = 1.0;
-  std::string initial_estimate;  // "b0,a1,a0" overrides the scale
-  std::string prefilter = "paper";
-  std::string law = "integral";
+  EstimatorFlags est;  // shared with mrac replay
   double duration = 0.0;  // 0: the preset's
   unsigned long long seed = 1;
   bool json = false;
   std::string csv;
   std::string plot;
-  int map_every = 40;
-  double kappa = 2.0;
-  double alpha0 = 0.001;
-  std::string gamma = "5e6,5e1,5e7";
-  bool projection = false;
-  double dead_zone = 0.0;
   bool anti_windup = false;
-  double k2 = 0.01;
-  std::string w1 = "475:900";
   double amplitude = 0.0;  // 0: the preset's
   bool no_progress = false;
   std::string config;  // the services' YAML (experiment, design, estimator, twin)

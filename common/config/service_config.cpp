@@ -265,4 +265,52 @@ sim::SimConfig to_sim(const ServiceConfig& c, const loop::RunSpec& run) {
   return s;
 }
 
+
+namespace {
+std::string num(double v) {
+  if (std::isinf(v)) return v > 0 ? ".inf" : "-.inf";
+  if (std::isnan(v)) return ".nan";
+  char buf[40];
+  std::snprintf(buf, sizeof buf, "%.17g", v);
+  return buf;
+}
+const char* yes(bool b) { return b ? "true" : "false"; }
+}  // namespace
+
+std::string to_yaml(const ServiceConfig& c, const loop::RunSpec& run) {
+  const auto& e = c.estimator;
+  const auto& l = c.loop;
+  std::string y = "# nanomrac configuration (every key; see deploy/configs/ for their meaning)\n";
+  y += "dds:\n  domain: " + std::to_string(c.dds.domain) + "\n  transport: " + c.dds.transport + "\n";
+  y += "experiment:  # run '" + run.name + "'\n";
+  y += std::string("  reference: ") + loop::to_string(run.reference) + "\n";
+  y += "  duration: " + num(run.duration_s) + "\n  amplitude: " + num(run.amplitude_um) + "\n  fr: " + num(run.fr_hz) +
+       "\n  change_time: " + num(run.change_time_s) + "\n  payload_at_start: " + yes(run.payload_at_start) +
+       "\n  adapt: " + yes(run.adapt) + "\n  initial_estimate_scale: " + num(run.initial_estimate_scale) + "\n";
+  if (run.initial_estimate)
+    y += "  initial_estimate: [" + num(run.initial_estimate->b0) + ", " + num(run.initial_estimate->a1) + ", " +
+         num(run.initial_estimate->a0) + "]\n";
+  y += "design:\n  fc: " + num(e.spec.omega_c / (2 * M_PI)) + "\n  fm: " + num(e.spec.omega_m / (2 * M_PI)) +
+       "\n  fl: " + num(e.spec.omega_l / (2 * M_PI)) + "\n  fs: " + num(e.spec.fs) + "\n";
+  y += std::string("estimator:\n  law: ") + estimation::to_string(e.law.kind) +
+       "\n  prefilter: " + estimation::to_string(e.prefilter.kind) + "\n  map_every: " + std::to_string(e.map_every) +
+       "\n  theta_delay: " + std::to_string(c.theta_delay) + "\n  kappa: " + num(e.law.kappa) +
+       "\n  alpha0: " + num(e.law.alpha0) + "\n  gamma: [" + num(e.law.gamma[0]) + ", " + num(e.law.gamma[1]) + ", " +
+       num(e.law.gamma[2]) + "]\n  projection: " + yes(e.law.projection) + "\n  dead_zone: " + num(e.law.dead_zone) + "\n";
+  y += std::string("twin:\n  mode: ") + (c.twin.mode == twin::TwinParams::Mode::kIdeal ? "ideal" : "twin") +
+       "\n  seed: " + std::to_string(c.twin.seed) + "\n";
+  y += std::string("loop:\n  clock: ") + to_string(l.clock) + "\n  daq: " + (l.daq == LoopSettings::Daq::kTwin ? "twin" : "dds") +
+       "\n  daq_timeout_ms: " + std::to_string(l.daq_timeout_ms) +
+       "\n  estimator_timeout_ms: " + std::to_string(l.estimator_timeout_ms) +
+       "\n  status_period_ms: " + std::to_string(l.status_period_ms) + "\n  safe_u: " + num(l.safe_u) +
+       "\n  anti_windup: " + yes(l.anti_windup) + "\n  harmonics: " + std::to_string(l.harmonics) +
+       "\n  harmonic_rate: " + num(l.harmonic_rate) + "\n  harmonic_first: " + std::to_string(l.harmonic_first) +
+       "\n  guard:\n    max_error_um: " + num(l.guard.max_error_um) + "\n    max_error_ms: " + num(l.guard.max_error_ms) +
+       "\n    max_position_um: " + num(l.guard.max_position_um) +
+       "\n    max_saturation_ms: " + num(l.guard.max_saturation_ms) + "\n  rt:\n    lock_memory: " + yes(l.rt.lock_memory) +
+       "\n    cpu: " + std::to_string(l.rt.cpu) + "\n    priority: " + std::to_string(l.rt.priority) +
+       "\n    spin_us: " + num(l.rt.spin_us) + "\n";
+  return y;
+}
+
 }  // namespace nanomrac::config

@@ -85,6 +85,11 @@ void validate_run(const ServiceConfig& c, const loop::RunSpec& run);
 const char* to_string(LoopSettings::Clock c) noexcept;
 LoopSettings::Clock parse_clock(const std::string& s);
 
+/// The configuration as YAML text that parse_service_config() reads back to the same
+/// values (every key written, doubles with 17 significant digits), the run as its
+/// experiment section: what a recording attaches as configuration.yaml.
+std::string to_yaml(const ServiceConfig& c, const loop::RunSpec& run);
+
 /// The offline twin of a run of this configuration: `mrac sim --config` and the tests
 /// that prove a distributed run equals it.
 sim::SimConfig to_sim(const ServiceConfig& c, const loop::RunSpec& run);

@@ -10,6 +10,8 @@ const char* responder_for(msg::CommandKind k, bool in_process_twin) noexcept {
     case msg::CMD_FREEZE_ADAPTATION:
     case msg::CMD_RESUME_ADAPTATION:
     case msg::CMD_RESET_ESTIMATOR: return "mrac-estimator";
+    case msg::CMD_RECORD_START:
+    case msg::CMD_RECORD_STOP: return "mrac-recorder";
     default: return "mrac-loop";
   }
 }

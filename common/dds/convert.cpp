@@ -159,6 +159,22 @@ msg::ControllerParams to_msg(std::uint64_t run_id, std::uint64_t seq, std::uint6
   return m;
 }
 
+msg::Estimates estimates_msg(std::uint64_t run_id, std::uint64_t k, const control::PlantParameters& p,
+                             const estimation::Estimator& est, std::uint64_t gaps) {
+  msg::Estimates e;
+  e.run_id(run_id);
+  e.k(k);
+  e.b0(p.b0);
+  e.a1(p.a1);
+  e.a0(p.a0);
+  e.normalised_error(est.law().normalised_error());
+  e.theta_sequence((k + 1) / static_cast<std::uint64_t>(est.config().map_every));
+  e.refusals(est.refusals());
+  e.gaps(gaps);
+  e.adapting(est.adapting());
+  return e;
+}
+
 loop::ThetaProposal from_msg(const msg::ControllerParams& m) {
   loop::ThetaProposal p;
   p.run_id = m.run_id();
@@ -219,6 +235,8 @@ const char* to_string(msg::CommandKind k) noexcept {
     case msg::CMD_FREEZE_ADAPTATION: return "freeze-adaptation";
     case msg::CMD_RESUME_ADAPTATION: return "resume-adaptation";
     case msg::CMD_RESET_ESTIMATOR: return "reset-estimator";
+    case msg::CMD_RECORD_START: return "record-start";
+    case msg::CMD_RECORD_STOP: return "record-stop";
   }
   return "?";
 }

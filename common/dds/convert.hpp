@@ -9,6 +9,7 @@
 #include <string>
 
 #include "config/service_config.hpp"
+#include "estimation/estimator.hpp"
 #include "idl/nanomrac.h"
 #include "loop/theta_gate.hpp"
 
@@ -25,6 +26,11 @@ msg::ControllerParams to_msg(std::uint64_t run_id, std::uint64_t seq, std::uint6
                              const control::ThetaC& t, const control::PlantParameters& estimate,
                              std::int64_t publish_ns);
 loop::ThetaProposal from_msg(const msg::ControllerParams& m);
+
+/// The estimate published at slot k with the estimator's health (mrac-estimator; mrac
+/// replay builds the same from a recording).
+msg::Estimates estimates_msg(std::uint64_t run_id, std::uint64_t k, const control::PlantParameters& p,
+                             const estimation::Estimator& e, std::uint64_t gaps);
 
 /// The run summary as one JSON object (mrac-loop --run --json, mrac ctl run --json).
 std::string to_json(const msg::RunSummary& s, int indent = 2);

@@ -24,5 +24,6 @@ inline constexpr Topic kDaqCommand{"nanomrac/daq/command", "daq_writer", "daq_re
 inline constexpr Topic kDaqSample{"nanomrac/daq/sample", "daq_writer", "daq_reader"};
 inline constexpr Topic kAudit{"nanomrac/audit", "audit_writer", "audit_reader"};
 inline constexpr Topic kPlantTruth{"nanomrac/plant/truth", "status_writer", "status_reader"};
+inline constexpr Topic kRecorderStatus{"nanomrac/recorder/status", "state_writer", "state_reader"};
 
 }  // namespace nanomrac::dds::topics

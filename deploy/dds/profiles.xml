@@ -152,5 +152,21 @@
       <topic><historyQos><kind>KEEP_LAST</kind><depth>1</depth></historyQos></topic>
       <qos><reliability><kind>BEST_EFFORT</kind></reliability><durability><kind>VOLATILE</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
     </data_reader>
+
+    <!-- The recorder's readers of state topics: reliable and transient-local like their
+         writers (a recorder started late still gets the configuration and the run in
+         force), with a deeper history than the writers' depth 1, so that states arriving
+         while the recorder's listener is busy are all kept, not collapsed to the newest. -->
+    <data_reader profile_name="record_state_reader">
+      <topic><historyQos><kind>KEEP_LAST</kind><depth>64</depth></historyQos></topic>
+      <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
+    </data_reader>
+    <!-- ... and of best-effort telemetry (node status, plant truth, lockstep DAQ): best
+         effort as written (a reliable reader cannot match a best-effort writer), depth 64
+         for the same reason. -->
+    <data_reader profile_name="record_status_reader">
+      <topic><historyQos><kind>KEEP_LAST</kind><depth>64</depth></historyQos></topic>
+      <qos><reliability><kind>BEST_EFFORT</kind></reliability><durability><kind>VOLATILE</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
+    </data_reader>
   </profiles>
 </dds>

@@ -25,22 +25,16 @@ void EstimatorNode::begin_run(const msg::RunInfo& info) {
   const loop::RunSpec spec = dds::from_msg(info.spec());
   const sim::SimConfig s = config::to_sim(cfg, spec);
   ecfg_ = sim::estimator_config(s);
-  p0_ = loop::initial_estimate(spec);
-  est_ = std::make_unique<estimation::Estimator>(ecfg_, p0_);
-  adapting_ = spec.adapt;
-  est_->set_adapting(adapting_);
-  n_ = static_cast<std::uint64_t>(ecfg_.map_every);
-  d_ = static_cast<std::uint64_t>(s.theta_delay);
+  est_ = std::make_unique<estimation::RunEstimator>(ecfg_, loop::initial_estimate(spec), spec.adapt,
+                                                    static_cast<std::uint64_t>(ecfg_.map_every),
+                                                    static_cast<std::uint64_t>(s.theta_delay));
   run_ = info;
   run_id_ = info.run_id();
   config_id_ = info.config().config_id();
-  expected_ = UINT64_MAX;
-  gaps_ = processed_ = published_ = quiet_until_ = restarts_ = 0;
-  u_prev_ = 0.0;
-  first_ = true;
+  published_ = 0;
   set_state(msg::STATE_ACTIVE, "run " + std::to_string(run_id_) + ": " + estimation::to_string(ecfg_.law.kind) +
-                                   " law, map every " + std::to_string(n_) + ", valid_from = k + " + std::to_string(d_) +
-                                   (adapting_ ? "" : ", adaptation frozen"));
+                                   " law, map every " + std::to_string(est_->map_every()) + ", valid_from = k + " +
+                                   std::to_string(est_->theta_delay()) + (spec.adapt ? "" : ", adaptation frozen"));
   // Blocks of this run that came before its announcement, in order.
   std::deque<msg::SampleBlock> early;
   early.swap(early_);
@@ -66,10 +60,12 @@ void EstimatorNode::take_state() {
       if (state_ == msg::STATE_ACTIVE)
         while (blocks_.take(b)) process(b);
       ended_run_ = run_id_;
-      const control::PlantParameters p = est_ ? est_->estimate() : control::PlantParameters{};
+      const control::PlantParameters p = est_ ? est_->estimator().estimate() : control::PlantParameters{};
       spdlog::info("mrac-estimator: run {} ended; {} theta_c published, {} refused, {} gaps; estimate b0 {:.6g}, a1 "
                    "{:.6g}, a0 {:.6g}",
-                   run_id_, published_, est_ ? est_->refusals() : 0, gaps_, p.b0, p.a1, p.a0);
+                   run_id_, published_, est_ ? est_->estimator().refusals() : 0, gaps(), p.b0, p.a1, p.a0);
+      ended_processed_ = processed();
+      ended_gaps_ = gaps();
       est_.reset();
       set_state(msg::STATE_INACTIVE, "run " + std::to_string(run_id_) + " ended");
     }
@@ -88,59 +84,35 @@ void EstimatorNode::process(const msg::SampleBlock& b) {
     }
   }
   if (!est_ || state_ != msg::STATE_ACTIVE) return;
-  const std::uint64_t warmup = static_cast<std::uint64_t>(std::llround(1.0 * ecfg_.spec.fs));
   for (std::uint32_t i = 0; i < b.count(); ++i) {
     const std::uint64_t k = b.first_k() + i;
-    if (first_) {
-      first_ = false;
-      if (k != 0) {
-        // Joining a run under way: the filters start from zero against signals that are
-        // not; their transient would give wild estimates. Publish nothing for a while.
-        quiet_until_ = k + warmup;
-        spdlog::info("mrac-estimator: joined run {} at sample {}; warming up until sample {}", run_id_, k, quiet_until_);
-      }
-    } else if (k != expected_) {
-      ++gaps_;
-      spdlog::warn("mrac-estimator: gap in the samples: expected {}, got {} (gap {} skipped)", expected_, k, gaps_);
-    }
-    expected_ = k + 1;
-    ++processed_;
-    (void)est_->step(u_prev_, b.y()[i]);
-    u_prev_ = b.u()[i];
-    if ((k + 1) % n_ != 0 || k < quiet_until_) continue;
-    const control::PlantParameters p = est_->estimate();
-    if (estimation::out_of_bounds(p)) {
+    const estimation::RunEstimator::Step st = est_->sample(k, b.u()[i], b.y()[i]);
+    if (st.joined)
+      spdlog::info("mrac-estimator: joined run {} at sample {}; warming up until sample {}", run_id_, k,
+                   est_->quiet_until());
+    if (st.gap)
+      spdlog::warn("mrac-estimator: gap in the samples: expected {}, got {} (gap {} skipped)", st.expected_before, k,
+                   est_->gaps());
+    if (st.restarted) {
       // The adaptation diverged: publish nothing of it. Start again from the run's
       // initial estimate, quiet for the warm-up; the loop runs on its last good theta_c
       // meanwhile (and declares this estimator lost if it stays silent too long).
-      ++restarts_;
       spdlog::error("mrac-estimator: run {}: estimate [{:.4g}, {:.4g}, {:.4g}] out of bounds at sample {}: "
                     "re-initialised from the run's initial estimate (restart {}), quiet until sample {}",
-                    run_id_, p.b0, p.a1, p.a0, k, restarts_, k + warmup);
-      est_ = std::make_unique<estimation::Estimator>(ecfg_, p0_);
-      est_->set_adapting(adapting_);
-      quiet_until_ = k + warmup;
+                    run_id_, st.p.b0, st.p.a1, st.p.a0, k, est_->restarts(), est_->quiet_until());
       reason_ = "run " + std::to_string(run_id_) + ": estimate diverged at sample " + std::to_string(k) +
-                ", re-initialised " + std::to_string(restarts_) + " time(s)";
+                ", re-initialised " + std::to_string(est_->restarts()) + " time(s)";
       publish_status();
       continue;
     }
+    if (!st.publish) continue;
     // A slot of the absolute schedule: publish the theta_c in force after this sample.
-    const std::uint64_t seq = (k + 1) / n_;
+    const estimation::Estimator& e = est_->estimator();
+    const std::uint64_t seq = est_->sequence(k);
     auto give_up = [this] { return stop_.load(); };
-    theta_.write_blocking(dds::to_msg(run_id_, seq, k + d_, est_->theta_c(), p, rt::PeriodicClock::now_ns()), give_up);
-    msg::Estimates e;
-    e.run_id(run_id_);
-    e.k(k);
-    e.b0(p.b0);
-    e.a1(p.a1);
-    e.a0(p.a0);
-    e.normalised_error(est_->law().normalised_error());
-    e.theta_sequence(seq);
-    e.refusals(est_->refusals());
-    e.gaps(gaps_);
-    e.adapting(est_->adapting());
-    estimates_.write_blocking(e, give_up);
+    theta_.write_blocking(dds::to_msg(run_id_, seq, est_->valid_from(k), e.theta_c(), st.p, rt::PeriodicClock::now_ns()),
+                          give_up);
+    estimates_.write_blocking(dds::estimates_msg(run_id_, k, st.p, e, est_->gaps()), give_up);
     ++published_;
   }
 }
@@ -157,9 +129,8 @@ msg::CommandReply EstimatorNode::execute(const msg::Command& c) {
         r.accepted(false);
         why = std::string("refused: no run in progress (state ") + dds::to_string(state_) + ")";
       } else {
-        adapting_ = c.kind() == msg::CMD_RESUME_ADAPTATION;
-        est_->set_adapting(adapting_);
-        why = std::string("adaptation ") + (adapting_ ? "resumed" : "frozen") + " in run " + std::to_string(run_id_);
+        est_->set_adapting(c.kind() == msg::CMD_RESUME_ADAPTATION);
+        why = std::string("adaptation ") + (est_->adapting() ? "resumed" : "frozen") + " in run " + std::to_string(run_id_);
       }
       break;
     case msg::CMD_RESET_ESTIMATOR:
@@ -167,8 +138,7 @@ msg::CommandReply EstimatorNode::execute(const msg::Command& c) {
         r.accepted(false);
         why = std::string("refused: no run in progress (state ") + dds::to_string(state_) + ")";
       } else {
-        est_ = std::make_unique<estimation::Estimator>(ecfg_, p0_);
-        est_->set_adapting(adapting_);
+        est_->reset();
         why = "estimator reset to the run's initial estimate in run " + std::to_string(run_id_);
       }
       break;
@@ -199,7 +169,7 @@ void EstimatorNode::spin_once(std::chrono::milliseconds max_wait) {
 
 void EstimatorNode::shutdown() {
   spdlog::info("mrac-estimator: stopped; run {}: {} theta_c published, {} gaps, {} blocks of unknown runs dropped",
-               run_id_, published_, gaps_, dropped_blocks_);
+               run_id_, published_, gaps(), dropped_blocks_);
   set_state(msg::STATE_FINALIZED, "shut down");
 }
 

@@ -24,7 +24,7 @@
 
 #include "config/service_config.hpp"
 #include "dds/dds.hpp"
-#include "estimation/estimator.hpp"
+#include "estimation/run_estimator.hpp"
 #include "idl/nanomracPubSubTypes.h"
 #include "follower_node.hpp"
 
@@ -43,8 +43,8 @@ class EstimatorNode : private FollowerNode {
   void begin_run(const msg::RunInfo& info);
   void process(const msg::SampleBlock& b);
   msg::CommandReply execute(const msg::Command& c);
-  [[nodiscard]] std::uint64_t processed() const override { return processed_; }
-  [[nodiscard]] std::uint64_t gaps() const override { return gaps_; }
+  [[nodiscard]] std::uint64_t processed() const override { return est_ ? est_->processed() : ended_processed_; }
+  [[nodiscard]] std::uint64_t gaps() const override { return est_ ? est_->gaps() : ended_gaps_; }
 
   const std::atomic<bool>& stop_;
   dds::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> blocks_;
@@ -52,14 +52,10 @@ class EstimatorNode : private FollowerNode {
   dds::Writer<msg::Estimates, msg::EstimatesPubSubType> estimates_;
   std::uint64_t ended_run_ = 0;
   std::optional<msg::RunInfo> run_;
-  std::unique_ptr<estimation::Estimator> est_;
-  std::uint64_t n_ = 40, d_ = 400, expected_ = UINT64_MAX, gaps_ = 0, processed_ = 0, published_ = 0;
-  std::uint64_t quiet_until_ = 0, dropped_blocks_ = 0, restarts_ = 0;
+  std::unique_ptr<estimation::RunEstimator> est_;  // the run's (shared with mrac replay)
+  std::uint64_t published_ = 0, dropped_blocks_ = 0, ended_processed_ = 0, ended_gaps_ = 0;
   static constexpr std::size_t kEarlyBlocks = 2000;  // 10 s of samples
   std::deque<msg::SampleBlock> early_;               // of a run not announced yet
-  double u_prev_ = 0.0;
-  bool first_ = true, adapting_ = true;
-  control::PlantParameters p0_;
   estimation::EstimatorConfig ecfg_;
 };
 

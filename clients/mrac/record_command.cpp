@@ -1,0 +1,546 @@
+#include "record_command.hpp"
+
+#include <cmath>
+#include <ctime>
+#include <fstream>
+#include <iomanip>
+#include <iostream>
+#include <map>
+#include <sstream>
+
+#include <nlohmann/json.hpp>
+
+#include "config/service_config.hpp"
+#include "design_config.hpp"
+#include "dds/convert.hpp"
+#include "dds/json.hpp"
+#include "estimation/run_estimator.hpp"
+#include "figures.hpp"
+#include "gnuplot.hpp"
+#include "loop/tracking.hpp"
+#include "mcap/mcap.hpp"
+#include "recording.hpp"
+#include "sim/experiment.hpp"
+
+namespace nanomrac::cli {
+
+namespace {
+using nlohmann::json;
+
+std::string utc(std::uint64_t ns) {
+  const std::time_t t = static_cast<std::time_t>(ns / 1000000000ull);
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char buf[40];
+  std::strftime(buf, sizeof buf, "%Y-%m-%d %H:%M:%S", &tm);
+  char ms[8];
+  std::snprintf(ms, sizeof ms, ".%03u", static_cast<unsigned>((ns / 1000000ull) % 1000));
+  return std::string(buf) + ms + " UTC";
+}
+
+std::string bytes_text(std::uint64_t b) {
+  std::ostringstream s;
+  s << std::fixed << std::setprecision(1);
+  if (b >= (1ull << 20)) s << static_cast<double>(b) / 1048576.0 << " MiB";
+  else if (b >= 1024) s << static_cast<double>(b) / 1024.0 << " KiB";
+  else s << b << " B";
+  return s.str();
+}
+
+json scan_json(const std::string& path, const mcap::Scan& s) {
+  json j;
+  j["file"] = path;
+  j["library"] = s.header.library;
+  j["profile"] = s.header.profile;
+  j["complete"] = s.has_summary;
+  j["file_size"] = s.file_size;
+  j["valid_end"] = s.valid_end;
+  j["messages"] = s.statistics.message_count;
+  j["start_ns"] = s.statistics.message_start_time;
+  j["end_ns"] = s.statistics.message_end_time;
+  j["duration_s"] = s.statistics.message_count
+                        ? 1e-9 * static_cast<double>(s.statistics.message_end_time - s.statistics.message_start_time)
+                        : 0.0;
+  std::uint64_t comp = 0, unc = 0;
+  std::map<std::string, std::uint64_t> by;
+  for (const auto& c : s.chunks) {
+    comp += c.compressed_size;
+    unc += c.uncompressed_size;
+    ++by[c.compression.empty() ? "none" : c.compression];
+  }
+  j["chunks"] = {{"count", s.chunks.size()}, {"compressed_bytes", comp}, {"uncompressed_bytes", unc},
+                 {"ratio", comp ? static_cast<double>(unc) / static_cast<double>(comp) : 0.0}, {"compression", by}};
+  json ch = json::array();
+  for (const auto& [id, c] : s.channels) {
+    const auto it = s.statistics.channel_message_counts.find(id);
+    const auto sc = s.schemas.find(c.schema_id);
+    ch.push_back({{"id", id}, {"topic", c.topic}, {"messages", it == s.statistics.channel_message_counts.end() ? 0 : it->second},
+                  {"schema", sc == s.schemas.end() ? "" : sc->second.name},
+                  {"schema_encoding", sc == s.schemas.end() ? "" : sc->second.encoding},
+                  {"message_encoding", c.message_encoding}, {"metadata", c.metadata}});
+  }
+  j["channels"] = ch;
+  json md = json::array();
+  for (const auto& m : s.metadata) md.push_back({{"name", m.name}, {"entries", m.entries}});
+  j["metadata"] = md;
+  json at = json::array();
+  for (const auto& a : s.attachments)
+    at.push_back({{"name", a.name}, {"media_type", a.media_type}, {"bytes", a.data.size()}});
+  j["attachments"] = at;
+  j["problems"] = s.problems;
+  return j;
+}
+
+void print_info(std::ostream& out, const json& j) {
+  out << "file:        " << j["file"].get<std::string>() << " (" << bytes_text(j["file_size"]) << ")\n";
+  out << "library:     " << j["library"].get<std::string>() << "\n";
+  if (j["complete"].get<bool>()) {
+    out << "summary:     yes (closed cleanly)\n";
+  } else {
+    out << "summary:     none — the file was not closed (recorder killed, disk full?); readable up to byte "
+        << j["valid_end"].get<std::uint64_t>() << " (its last complete record); `mrac record recover` adds one\n";
+  }
+  out << "messages:    " << j["messages"].get<std::uint64_t>() << "\n";
+  const auto& c = j["chunks"];
+  out << "chunks:      " << c["count"].get<std::size_t>() << " (";
+  bool first = true;
+  for (const auto& [k, v] : c["compression"].items()) {
+    out << (first ? "" : ", ") << k << ": " << v.get<std::uint64_t>();
+    first = false;
+  }
+  out << "), " << bytes_text(c["uncompressed_bytes"]) << " -> " << bytes_text(c["compressed_bytes"]) << std::fixed
+      << std::setprecision(2) << " (ratio " << c["ratio"].get<double>() << ")\n";
+  if (j["messages"].get<std::uint64_t>() > 0) {
+    out << "start:       " << utc(j["start_ns"]) << "\nend:         " << utc(j["end_ns"]) << "\n";
+    out << "duration:    " << std::setprecision(3) << j["duration_s"].get<double>() << " s\n";
+  }
+  out << "channels:\n";
+  const double dur = j["duration_s"].get<double>();
+  for (const auto& ch : j["channels"]) {
+    const auto n = ch["messages"].get<std::uint64_t>();
+    out << "  (" << std::setw(2) << ch["id"].get<int>() << ") " << std::left << std::setw(28)
+        << ch["topic"].get<std::string>() << std::right << std::setw(9) << n << " msgs";
+    if (dur > 0) out << " (" << std::setw(8) << std::setprecision(2) << static_cast<double>(n) / dur << " Hz)";
+    out << "  : " << ch["schema"].get<std::string>() << " [" << ch["schema_encoding"].get<std::string>() << "/"
+        << ch["message_encoding"].get<std::string>() << "]\n";
+  }
+  if (!j["metadata"].empty()) {
+    out << "metadata:\n";
+    for (const auto& m : j["metadata"]) {
+      out << "  " << m["name"].get<std::string>() << ":";
+      for (const auto& [k, v] : m["entries"].items()) out << " " << k << "=" << v.get<std::string>();
+      out << "\n";
+    }
+  }
+  if (!j["attachments"].empty()) {
+    out << "attachments:\n";
+    for (const auto& a : j["attachments"])
+      out << "  " << a["name"].get<std::string>() << " (" << a["media_type"].get<std::string>() << ", "
+          << a["bytes"].get<std::size_t>() << " bytes)\n";
+  }
+  for (const auto& p : j["problems"]) out << "problem:     " << p.get<std::string>() << "\n";
+}
+
+int record_info(RecordCommand& c, std::ostream& out) {
+  mcap::Reader rd(c.file);
+  const json j = scan_json(c.file, rd.scan());
+  if (c.json) out << j.dump(2) << "\n";
+  else print_info(out, j);
+  return 0;
+}
+
+int record_export(RecordCommand& c, std::ostream& out_default) {
+  if (c.csv == c.json) throw InputError("record export: give exactly one of --csv, --json");
+  mcap::Reader rd(c.file);
+  const mcap::Scan& s = rd.scan();
+  std::uint16_t channel = 0;
+  std::string type, topics;
+  for (const auto& [id, ch] : s.channels) {
+    topics += (topics.empty() ? "" : ", ") + ch.topic;
+    if (ch.topic == c.topic) {
+      channel = id;
+      const auto sc = s.schemas.find(ch.schema_id);
+      type = sc == s.schemas.end() ? "" : sc->second.name;
+    }
+  }
+  if (!channel) throw InputError("--topic " + c.topic + " is not in " + c.file + " (topics: " + topics + ")");
+  std::ofstream file;
+  if (!c.output.empty()) {
+    file.open(c.output);
+    if (!file) throw InputError("-o " + c.output + ": cannot open the file for writing");
+  }
+  std::ostream& out = c.output.empty() ? out_default : file;
+  if (c.csv) {
+    const auto cols = dds::csv_columns(type);
+    for (std::size_t i = 0; i < cols.size(); ++i) out << (i ? "," : "") << cols[i];
+    out << "\n";
+  }
+  std::uint64_t n = 0;
+  rd.for_each_message([&](const mcap::MessageView& m) {
+    if (m.channel_id != channel) return true;
+    if (c.csv) {
+      dds::csv_rows(type, m.data, m.size, m.log_time, m.publish_time, out);
+    } else {
+      json j{{"topic", c.topic}, {"sequence", m.sequence}, {"log_time_ns", m.log_time},
+             {"publish_time_ns", m.publish_time}, {"message", dds::decode_json(type, m.data, m.size)}};
+      out << j.dump() << "\n";
+    }
+    ++n;
+    return true;
+  });
+  if (!out) throw std::runtime_error("export: write failed");
+  if (!c.output.empty()) std::cerr << "mrac record export: " << n << " messages of " << c.topic << " -> " << c.output << "\n";
+  return 0;
+}
+
+int record_recover(RecordCommand& c, std::ostream& out) {
+  mcap::WriterOptions o;
+  o.compression = mcap::parse_compression(c.compression);
+  const std::string dest = c.output.empty() ? c.file : c.output;
+  const mcap::Scan in = mcap::recover(c.file, dest, o);
+  mcap::Reader back(dest);
+  out << "mrac record recover: " << c.file << (in.has_summary ? " (already complete)" : " (no summary)") << ": "
+      << back.scan().statistics.message_count << " messages in " << back.scan().chunks.size() << " chunks written to "
+      << dest << " with a summary";
+  if (!in.problems.empty()) out << "; dropped: " << in.problems.front();
+  out << "\n";
+  return 0;
+}
+
+/// The run's spec, configuration and sample rate from its announcement.
+struct RunSettings {
+  config::ServiceConfig cfg;
+  loop::RunSpec spec;
+  sim::SimConfig sim;
+  double fs = 40000.0;
+};
+RunSettings settings_of(const RecordedRun& rec, const std::string& file) {
+  if (!rec.info)
+    throw InputError(file + ": run " + std::to_string(rec.run_id) +
+                     " has no announcement (nanomrac/run) in the recording: its settings are unknown");
+  RunSettings s;
+  s.cfg = dds::from_msg(rec.info->config());
+  s.spec = dds::from_msg(rec.info->spec());
+  s.sim = config::to_sim(s.cfg, s.spec);
+  s.fs = s.sim.estimator.spec.fs;
+  return s;
+}
+
+}  // namespace
+
+void add_record_command(CLI::App& app, RecordCommand& c) {
+  c.sub = app.add_subcommand("record", "read recordings of mrac-recorder (MCAP)");
+  c.sub->require_subcommand(1);
+  c.info = c.sub->add_subcommand("info", "channels, message counts, time range, compression (like mcap info)");
+  c.info->add_option("file", c.file, "the .mcap file")->required();
+  c.info->add_flag("--json", c.json, "one JSON object");
+  c.exp = c.sub->add_subcommand("export", "one topic's messages decoded (CSV, or JSON lines)");
+  c.exp->add_option("file", c.file, "the .mcap file")->required();
+  c.exp->add_option("--topic", c.topic, "e.g. nanomrac/samples, nanomrac/estimates")->required();
+  c.exp->add_flag("--csv", c.csv, "CSV (samples: one row per sample)");
+  c.exp->add_flag("--json", c.json, "one JSON object per message and line");
+  c.exp->add_option("-o,--output", c.output, "the output file (default: stdout)");
+  c.recover = c.sub->add_subcommand("recover", "rewrite a file that was not closed (killed recorder) with a summary");
+  c.recover->add_option("file", c.file, "the .mcap file")->required();
+  c.recover->add_option("-o,--output", c.output, "the output file (default: the file itself, replaced)");
+  c.recover->add_option("--compression", c.compression, "zstd | lz4 | none")->capture_default_str();
+}
+
+int run_record(RecordCommand& c, std::ostream& out, std::ostream& err) {
+  return guarded("mrac record", err, [&]() -> int {
+    try {
+      if (c.info->parsed()) return record_info(c, out);
+      if (c.exp->parsed()) return record_export(c, out);
+      if (c.recover->parsed()) return record_recover(c, out);
+    } catch (const std::invalid_argument& e) {
+      throw InputError(e.what());
+    }
+    return 2;
+  });
+}
+
+void add_report_command(CLI::App& app, ReportCommand& c) {
+  c.sub = app.add_subcommand("report", "the figures (Fig. 10, 11) and the tracking table of a recorded run");
+  c.sub->add_option("file", c.file, "the .mcap file")->required();
+  c.sub->add_option("--run", c.run, "the run id (default: the run with the most samples)");
+  c.sub->add_option("--plot", c.plot, "write PREFIX_estimates.png (Fig. 10) and PREFIX_response.png (Fig. 11)");
+  c.sub->add_flag("--json", c.json, "one JSON object");
+}
+
+int run_report(ReportCommand& c, std::ostream& out, std::ostream& err) {
+  return guarded("mrac report", err, [&]() -> int {
+    RecordedRun rec;
+    RunSettings st;
+    try {
+      rec = load_run(c.file, c.run);
+      st = settings_of(rec, c.file);
+    } catch (const std::invalid_argument& e) {
+      throw InputError(e.what());
+    }
+    const std::size_t n = rec.y.size();
+    const auto fs_k = static_cast<std::uint64_t>(std::llround(st.fs));
+    const std::uint64_t k_end = rec.first_k + n;
+    const double tc = st.spec.change_time_s;
+    const bool change = std::isfinite(tc) && tc * st.fs < static_cast<double>(k_end);
+    const std::uint64_t k_change = change ? static_cast<std::uint64_t>(std::llround(tc * st.fs)) : k_end;
+    loop::TrackingMetrics last(k_end > fs_k ? k_end - fs_k : 0);
+    loop::TrackingMetrics before(k_change > fs_k ? k_change - fs_k : 0);
+    sim::Trace tr;
+    control::PlantParameters p = loop::initial_estimate(st.spec);
+    std::size_t ei = 0;
+    control::PlantParameters mean{0, 0, 0};
+    std::uint64_t nmean = 0;
+    for (std::size_t i = 0; i < n; ++i) {
+      const std::uint64_t k = rec.first_k + i;
+      while (ei < rec.estimates.size() && rec.estimates[ei].k() <= k) {
+        p = {rec.estimates[ei].b0(), rec.estimates[ei].a1(), rec.estimates[ei].a0()};
+        ++ei;
+      }
+      last.add(k, rec.r[i], rec.ym[i], rec.y[i]);
+      if (k < k_change) before.add(k, rec.r[i], rec.ym[i], rec.y[i]);
+      if (k + fs_k >= k_end) {
+        mean.b0 += p.b0, mean.a1 += p.a1, mean.a0 += p.a0;
+        ++nmean;
+      }
+      tr.t.push_back(static_cast<double>(k) / st.fs);
+      tr.r.push_back(rec.r[i]);
+      tr.ym.push_back(rec.ym[i]);
+      tr.y.push_back(rec.y[i]);
+      tr.b0.push_back(p.b0);
+      tr.a1.push_back(p.a1);
+      tr.a0.push_back(p.a0);
+    }
+    if (nmean) mean = {mean.b0 / nmean, mean.a1 / nmean, mean.a0 / nmean};
+    // Truth: the twin's own values where the plant recorded them, else Table I.
+    const twin::TwinParams tp = sim::twin_params(st.sim);
+    control::PlantParameters truth_before = tp.before, truth_after = tp.after;
+    bool measured_truth = false;
+    for (const auto& t : rec.truth) {
+      const control::PlantParameters v{t.b0(), t.a1(), t.a0()};
+      if (t.k() < k_change) truth_before = v;
+      else truth_after = v;
+      measured_truth = true;
+    }
+    if (!c.plot.empty())
+      write_figures(c.plot, tr, {st.spec.name, st.spec.amplitude_um, st.spec.fr_hz, change, tc, truth_before, truth_after});
+    auto stats = [](const loop::TrackingStats& s) {
+      return json{{"samples", s.samples}, {"rmse_um", s.rmse_um}, {"rmse_rel", s.rmse_rel}, {"max_err_um", s.max_err_um},
+                  {"max_err_rel", s.max_err_rel}};
+    };
+    auto pj = [](const control::PlantParameters& q) { return json{{"b0", q.b0}, {"a1", q.a1}, {"a0", q.a0}}; };
+    json j{{"file", c.file},
+           {"run_id", rec.run_id},
+           {"experiment", st.spec.name},
+           {"clock", rec.info->clock().to_string()},
+           {"samples", n},
+           {"first_k", rec.first_k},
+           {"sample_gaps", rec.sample_gaps},
+           {"duration_s", static_cast<double>(n) / st.fs},
+           {"tracking_last_second", stats(last.final_window())},
+           {"tracking_before_change", change ? stats(before.final_window()) : json(nullptr)},
+           {"estimate_final", pj(p)},
+           {"estimate_mean_last_second", pj(mean)},
+           {"truth_before", pj(truth_before)},
+           {"truth_after", change ? pj(truth_after) : json(nullptr)},
+           {"truth_source", measured_truth ? "nanomrac/plant/truth" : "Table I"},
+           {"estimates", rec.estimates.size()},
+           {"theta_c", rec.theta.size()}};
+    if (rec.summary)
+      j["summary"] = {{"end", rec.summary->end().to_string()}, {"window", rec.summary->window().to_string()},
+                      {"rmse_um", rec.summary->rmse_um()}, {"rmse_rel", rec.summary->rmse_rel()},
+                      {"max_err_um", rec.summary->max_err_um()}, {"blocks_published", rec.summary->blocks_published()},
+                      {"blocks_recorded", rec.blocks}};
+    if (c.json) {
+      out << j.dump(2) << "\n";
+      return 0;
+    }
+    out << std::setprecision(4);
+    out << "mrac report " << c.file << ": run " << rec.run_id << " (" << st.spec.name << ", " << rec.info->clock().to_string()
+        << "), " << n << " samples = " << static_cast<double>(n) / st.fs << " s"
+        << (rec.sample_gaps ? " (stopped at a gap in the samples)" : "") << "\n";
+    out << "  tracking, e = y - y_m          RMSE (um)   RMSE (%)   max (um)   max (%)\n";
+    auto row = [&](const char* name, const loop::TrackingStats& s) {
+      out << "  " << std::left << std::setw(30) << name << std::right << std::setw(10) << s.rmse_um << std::setw(11)
+          << 100 * s.rmse_rel << std::setw(11) << s.max_err_um << std::setw(10) << 100 * s.max_err_rel << "\n";
+    };
+    if (change) row("before the change (1 s)", before.final_window());
+    row(change ? "after the change (last 1 s)" : "last 1 s", last.final_window());
+    if (rec.summary)
+      out << "  the loop's summary (" << rec.summary->window().to_string() << "): RMSE " << rec.summary->rmse_um()
+          << " um, max " << rec.summary->max_err_um() << " um, end " << rec.summary->end().to_string() << "; blocks "
+          << rec.blocks << " recorded of " << rec.summary->blocks_published() << " published\n";
+    auto line = [&](const char* name, const control::PlantParameters& q) {
+      out << "  " << std::left << std::setw(22) << name << std::right << "b0 " << std::setw(10) << q.b0 << "  a1 "
+          << std::setw(9) << q.a1 << "  a0 " << std::setw(10) << q.a0 << "\n";
+    };
+    line("estimate, final", p);
+    line("estimate, last 1 s", mean);
+    line(measured_truth ? "truth (twin), before" : "truth (Table I)", truth_before);
+    if (change) line(measured_truth ? "truth (twin), after" : "truth after (Table I)", truth_after);
+    if (!c.plot.empty()) out << "  figures: " << c.plot << "_estimates.png, " << c.plot << "_response.png\n";
+    return 0;
+  });
+}
+
+void add_replay_command(CLI::App& app, ReplayCommand& c) {
+  c.sub = app.add_subcommand("replay", "feed a recorded run's r, u, y to an estimator with other settings (what-if)");
+  c.sub->add_option("file", c.file, "the .mcap file")->required();
+  c.sub->add_option("--run", c.run, "the run id (default: the run with the most samples)");
+  add_estimator_flags(c.sub, c.est);
+  c.sub->add_option("--theta-delay", c.theta_delay, "D of valid_from = k + D (default: the recorded)");
+  c.sub->add_option("--every", c.every_s, "print a row every this many seconds")->capture_default_str();
+  c.sub->add_option("--csv", c.csv, "write every slot: k, recorded and replayed b0, a1, a0");
+  c.sub->add_option("--plot", c.plot, "write PREFIX_replay.png: recorded and replayed estimates");
+  c.sub->add_flag("--json", c.json, "one JSON object");
+  c.sub->add_flag("--expect-identical", c.expect_identical,
+                  "exit 3 unless every recorded estimate and theta_c is reproduced bit for bit");
+}
+
+int run_replay(ReplayCommand& c, std::ostream& out, std::ostream& err) {
+  return guarded("mrac replay", err, [&]() -> int {
+    RecordedRun rec;
+    RunSettings st;
+    estimation::EstimatorConfig ecfg;
+    control::PlantParameters p0;
+    std::uint64_t d = 0;
+    try {
+      rec = load_run(c.file, c.run);
+      st = settings_of(rec, c.file);
+      ecfg = sim::estimator_config(st.sim);
+      apply_estimator_flags(c.sub, c.est, false, ecfg, st.spec);
+      estimation::validate(ecfg);
+      p0 = loop::initial_estimate(st.spec);
+      d = static_cast<std::uint64_t>(c.sub->count("--theta-delay") ? c.theta_delay : st.sim.theta_delay);
+      if (c.every_s <= 0) throw std::invalid_argument("--every " + std::to_string(c.every_s) + " must be > 0");
+    } catch (const std::invalid_argument& e) {
+      throw InputError(e.what());
+    }
+    if (!rec.estimator_commands.empty())
+      err << "mrac replay: warning: the recording holds " << rec.estimator_commands.size()
+          << " freeze/resume/reset command(s); the replay does not apply them (the sample they took effect at is not "
+             "recorded), so its estimates differ from the recorded ones after the first\n";
+    estimation::RunEstimator re(ecfg, p0, st.spec.adapt, static_cast<std::uint64_t>(ecfg.map_every), d);
+    std::map<std::uint64_t, const msg::Estimates*> rec_est;
+    for (const auto& e : rec.estimates) rec_est[e.k()] = &e;
+    std::map<std::uint64_t, const msg::ControllerParams*> rec_theta;
+    for (const auto& t : rec.theta) rec_theta[t.sequence_number()] = &t;
+    struct Slot {
+      std::uint64_t k;
+      control::PlantParameters p;
+      const msg::Estimates* rec;
+    };
+    std::vector<Slot> slots;
+    std::uint64_t matched = 0, identical = 0, theta_matched = 0, theta_identical = 0;
+    double max_rel[3] = {0, 0, 0};
+    for (std::size_t i = 0; i < rec.y.size(); ++i) {
+      const std::uint64_t k = rec.first_k + i;
+      const auto s = re.sample(k, rec.u[i], rec.y[i]);
+      if (!s.publish) continue;
+      const auto it = rec_est.find(k);
+      const msg::Estimates* r = it == rec_est.end() ? nullptr : it->second;
+      slots.push_back({k, s.p, r});
+      if (r) {
+        ++matched;
+        const double rv[3] = {r->b0(), r->a1(), r->a0()}, pv[3] = {s.p.b0, s.p.a1, s.p.a0};
+        bool same = true;
+        for (int q = 0; q < 3; ++q) {
+          same = same && std::memcmp(&rv[q], &pv[q], sizeof(double)) == 0;
+          if (rv[q] != 0) max_rel[q] = std::max(max_rel[q], std::abs(pv[q] - rv[q]) / std::abs(rv[q]));
+        }
+        identical += same;
+      }
+      if (const auto t = rec_theta.find(re.sequence(k)); t != rec_theta.end()) {
+        ++theta_matched;
+        const control::ThetaC& th = re.estimator().theta_c();
+        bool same = t->second->valid_from() == re.valid_from(k) && t->second->theta3() == th.theta3 &&
+                    t->second->c0() == th.c0;
+        for (int q = 0; q < control::kThetaSize; ++q)
+          same = same && t->second->theta1()[q] == th.theta1[q] && t->second->theta2()[q] == th.theta2[q];
+        theta_identical += same;
+      }
+    }
+    const bool all_identical = matched == rec.estimates.size() && identical == matched &&
+                               theta_matched == rec.theta.size() && theta_identical == theta_matched;
+    if (!c.csv.empty()) {
+      std::ofstream f(c.csv);
+      if (!f) throw InputError("--csv " + c.csv + ": cannot open the file for writing");
+      f << "k,t_s,recorded_b0,recorded_a1,recorded_a0,replay_b0,replay_a1,replay_a0\n" << std::setprecision(17);
+      for (const auto& s : slots) {
+        f << s.k << ',' << static_cast<double>(s.k) / st.fs << ',';
+        if (s.rec) f << s.rec->b0() << ',' << s.rec->a1() << ',' << s.rec->a0() << ',';
+        else f << ",,,";
+        f << s.p.b0 << ',' << s.p.a1 << ',' << s.p.a0 << '\n';
+      }
+    }
+    if (!c.plot.empty()) {
+      const TempFile data("mrac-replay");
+      {
+        std::ofstream f(data.path());
+        f << std::setprecision(10);
+        const std::size_t every = std::max<std::size_t>(1, slots.size() / 20000);
+        for (std::size_t i = 0; i < slots.size(); i += every) {
+          const auto& s = slots[i];
+          f << static_cast<double>(s.k) / st.fs << ' ' << (s.rec ? s.rec->b0() : NAN) << ' ' << (s.rec ? s.rec->a1() : NAN)
+            << ' ' << (s.rec ? s.rec->a0() : NAN) << ' ' << s.p.b0 << ' ' << s.p.a1 << ' ' << s.p.a0 << '\n';
+        }
+      }
+      std::ostringstream g;
+      const std::string q = gnuplot_quote(data.path());
+      g << "set terminal pngcairo size 900,800 font 'Sans,10'\nset grid\nset output " << gnuplot_quote(c.plot + "_replay.png")
+        << "\nset multiplot layout 3,1 title 'Replay of run " << rec.run_id << ": recorded (solid) and replayed with "
+        << estimation::to_string(ecfg.law.kind) << " law (dashed)'\n";
+      const char* names[3] = {"b_0 (um/s^2V)", "a_1 (1/s)", "a_0 (1/s^2)"};
+      for (int i = 0; i < 3; ++i)
+        g << (i == 2 ? "set xlabel 'time (s)'\n" : "") << "set ylabel '" << names[i] << "'\nplot " << q << " using 1:"
+          << 2 + i << " with lines lw 1.5 title 'recorded', " << q << " using 1:" << 5 + i
+          << " with lines dt 2 lw 1.5 title 'replay'\n";
+      g << "unset multiplot\n";
+      run_gnuplot(g.str());
+    }
+    const control::PlantParameters fin = re.estimator().estimate();
+    json j{{"file", c.file},
+           {"run_id", rec.run_id},
+           {"law", estimation::to_string(ecfg.law.kind)},
+           {"prefilter", estimation::to_string(ecfg.prefilter.kind)},
+           {"gamma", {ecfg.law.gamma[0], ecfg.law.gamma[1], ecfg.law.gamma[2]}},
+           {"samples", rec.y.size()},
+           {"slots", slots.size()},
+           {"recorded_estimates", rec.estimates.size()},
+           {"matched", matched},
+           {"identical", identical},
+           {"theta_c_recorded", rec.theta.size()},
+           {"theta_c_identical", theta_identical},
+           {"all_identical", all_identical},
+           {"max_rel_diff", {{"b0", max_rel[0]}, {"a1", max_rel[1]}, {"a0", max_rel[2]}}},
+           {"final_replay", {{"b0", fin.b0}, {"a1", fin.a1}, {"a0", fin.a0}}},
+           {"restarts", re.restarts()}};
+    if (!rec.estimates.empty())
+      j["final_recorded"] = {{"b0", rec.estimates.back().b0()}, {"a1", rec.estimates.back().a1()}, {"a0", rec.estimates.back().a0()}};
+    if (c.json) {
+      out << j.dump(2) << "\n";
+    } else {
+      out << "mrac replay " << c.file << ": run " << rec.run_id << ", " << rec.y.size() << " samples into the "
+          << estimation::to_string(ecfg.law.kind) << " law (prefilter " << estimation::to_string(ecfg.prefilter.kind)
+          << ", Gamma " << ecfg.law.gamma[0] << "," << ecfg.law.gamma[1] << "," << ecfg.law.gamma[2] << ")\n";
+      out << "       t (s)    recorded b0         a1         a0      replay b0         a1         a0\n";
+      const auto every = static_cast<std::uint64_t>(std::max(1.0, std::llround(c.every_s * st.fs) * 1.0));
+      std::uint64_t next = 0;
+      out << std::setprecision(6);
+      for (const auto& s : slots) {
+        if (s.k + 1 < next && &s != &slots.back()) continue;
+        next = s.k + 1 + every;
+        out << std::setw(12) << static_cast<double>(s.k) / st.fs;
+        if (s.rec) out << std::setw(15) << s.rec->b0() << std::setw(11) << s.rec->a1() << std::setw(11) << s.rec->a0();
+        else out << std::setw(37) << "-";
+        out << std::setw(15) << s.p.b0 << std::setw(11) << s.p.a1 << std::setw(11) << s.p.a0 << "\n";
+      }
+      out << "  estimates: " << identical << " of " << rec.estimates.size() << " recorded reproduced bit for bit ("
+          << matched << " at the same k); theta_c: " << theta_identical << " of " << rec.theta.size()
+          << "; max relative difference b0 " << max_rel[0] << ", a1 " << max_rel[1] << ", a0 " << max_rel[2] << "\n";
+      out << "  " << (all_identical ? "identical to the recording" : "differs from the recording") << "\n";
+    }
+    return c.expect_identical && !all_identical ? 3 : 0;
+  });
+}
+
+}  // namespace nanomrac::cli

@@ -1,0 +1,106 @@
+#include "recording.hpp"
+
+#include <algorithm>
+#include <map>
+#include <stdexcept>
+
+#include "dds/json.hpp"
+#include "dds/topics.hpp"
+
+namespace nanomrac::cli {
+
+namespace {
+// run id -> samples seen, for choosing the file's run.
+std::uint64_t busiest_run(const mcap::Reader& rd, std::uint16_t samples_ch) {
+  std::map<std::uint64_t, std::uint64_t> n;
+  rd.for_each_message([&](const mcap::MessageView& m) {
+    msg::SampleBlock b;
+    if (m.channel_id == samples_ch && dds::decode(m.data, m.size, b)) n[b.run_id()] += b.count();
+    return true;
+  });
+  std::uint64_t best = 0, most = 0;
+  for (auto [id, c] : n)
+    if (c > most) best = id, most = c;
+  return best;
+}
+}  // namespace
+
+RecordedRun load_run(const std::string& path, std::uint64_t run_id) {
+  mcap::Reader rd(path);
+  RecordedRun out;
+  out.scan = rd.scan();
+  std::map<std::string, std::uint16_t> ch;
+  for (const auto& [id, c] : out.scan.channels) ch[c.topic] = id;
+  auto id_of = [&](const dds::topics::Topic& t) {
+    auto it = ch.find(t.name);
+    return it == ch.end() ? std::uint16_t(0) : it->second;
+  };
+  const std::uint16_t c_samples = id_of(dds::topics::kSamples), c_est = id_of(dds::topics::kEstimates),
+                      c_theta = id_of(dds::topics::kThetaC), c_truth = id_of(dds::topics::kPlantTruth),
+                      c_run = id_of(dds::topics::kRun), c_sum = id_of(dds::topics::kRunSummary),
+                      c_cmd = id_of(dds::topics::kCommand);
+  if (c_samples == 0) throw std::invalid_argument(path + ": no channel " + dds::topics::kSamples.name);
+  out.run_id = run_id ? run_id : busiest_run(rd, c_samples);
+  std::map<std::uint64_t, msg::SampleBlock> blocks;  // by first_k: in order, duplicates once
+  bool active_seen = false;
+  rd.for_each_message([&](const mcap::MessageView& m) {
+    if (m.channel_id == c_samples) {
+      msg::SampleBlock b;
+      if (dds::decode(m.data, m.size, b) && b.run_id() == out.run_id && blocks.emplace(b.first_k(), b).second)
+        ++out.blocks;
+    } else if (m.channel_id == c_est) {
+      msg::Estimates e;
+      if (dds::decode(m.data, m.size, e) && e.run_id() == out.run_id) out.estimates.push_back(e);
+    } else if (m.channel_id == c_theta) {
+      msg::ControllerParams t;
+      if (dds::decode(m.data, m.size, t) && t.run_id() == out.run_id) out.theta.push_back(t);
+    } else if (m.channel_id == c_truth) {
+      msg::PlantTruth t;
+      if (dds::decode(m.data, m.size, t) && t.run_id() == out.run_id) out.truth.push_back(t);
+    } else if (m.channel_id == c_run) {
+      msg::RunInfo r;
+      // The announcement (active) carries what the run ran with; an inactive one only
+      // fills in when the file missed it.
+      if (dds::decode(m.data, m.size, r) && r.run_id() == out.run_id && (r.active() || !active_seen)) {
+        out.info = r;
+        active_seen = active_seen || r.active();
+      }
+    } else if (m.channel_id == c_sum) {
+      msg::RunSummary s;
+      if (dds::decode(m.data, m.size, s) && s.run_id() == out.run_id) out.summary = s;
+    } else if (m.channel_id == c_cmd) {
+      msg::Command c;
+      if (dds::decode(m.data, m.size, c) &&
+          (c.kind() == msg::CMD_FREEZE_ADAPTATION || c.kind() == msg::CMD_RESUME_ADAPTATION ||
+           c.kind() == msg::CMD_RESET_ESTIMATOR) &&
+          m.log_time >= out.scan.statistics.message_start_time)
+        out.estimator_commands.push_back(c);
+    }
+    return true;
+  });
+  if (blocks.empty())
+    throw std::invalid_argument(path + ": no samples of run " + std::to_string(out.run_id) + " in the recording");
+  out.first_k = blocks.begin()->first;
+  std::uint64_t next = out.first_k;
+  for (const auto& [k0, b] : blocks) {
+    if (k0 + b.count() <= next) continue;  // already covered
+    if (k0 > next) {
+      // A gap: the estimator saw one too; keep the indices exact by stopping here.
+      ++out.sample_gaps;
+      break;
+    }
+    for (std::uint32_t i = static_cast<std::uint32_t>(next - k0); i < b.count(); ++i) {
+      out.r.push_back(b.r()[i]);
+      out.ym.push_back(b.y_m()[i]);
+      out.y.push_back(b.y()[i]);
+      out.u.push_back(b.u()[i]);
+    }
+    next = k0 + b.count();
+  }
+  std::sort(out.estimates.begin(), out.estimates.end(), [](const auto& a, const auto& b) { return a.k() < b.k(); });
+  std::sort(out.theta.begin(), out.theta.end(),
+            [](const auto& a, const auto& b) { return a.sequence_number() < b.sequence_number(); });
+  return out;
+}
+
+}  // namespace nanomrac::cli

@@ -1,0 +1,35 @@
+#pragma once
+// A recorded run read back from an MCAP file of mrac-recorder (docs/recording.md): the
+// run's announcement (configuration and spec), its samples in k order, the estimates and
+// theta_c the estimator published, the plant's truth, the estimator commands and the
+// summary — decoded with the generated types. For `mrac report` and `mrac replay`.
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "idl/nanomrac.h"
+#include "mcap/mcap.hpp"
+
+namespace nanomrac::cli {
+
+struct RecordedRun {
+  std::uint64_t run_id = 0;
+  std::optional<msg::RunInfo> info;        // the announcement (active) of the run
+  std::optional<msg::RunSummary> summary;
+  // Samples of the run, one per k from first_k on (duplicates dropped, gaps counted).
+  std::uint64_t first_k = 0;
+  std::vector<double> r, ym, y, u;
+  std::uint64_t blocks = 0, sample_gaps = 0;
+  std::vector<msg::Estimates> estimates;   // in k order
+  std::vector<msg::ControllerParams> theta;
+  std::vector<msg::PlantTruth> truth;
+  std::vector<msg::Command> estimator_commands;  // freeze / resume / reset during the run
+  mcap::Scan scan;
+};
+
+/// Reads the run `run_id` of `path` (0: the run with the most samples). Throws
+/// std::invalid_argument naming the file when it holds no samples of that run.
+RecordedRun load_run(const std::string& path, std::uint64_t run_id = 0);
+
+}  // namespace nanomrac::cli
