@@ -1,13 +1,15 @@
 #!/usr/bin/env bash
 # Starts the nanomrac daemons as local processes on loopback with a private DDS domain
-# (mrac-plant, mrac-estimator, mrac-loop), runs the experiment of the YAML file through
+# (mrac-plant, mrac-estimator, mrac-loop, mrac-recorder), runs the experiment of the YAML file through
 # them (configure + start run, waiting for the run's end: `mrac ctl run`), prints the
-# tracking and estimate summary next to the offline run of the same file, and stops
-# everything cleanly, also on Ctrl-C.
+# tracking and estimate summary next to the offline run of the same file, makes the
+# report (Fig. 10 / 11, tracking table) from the run's recording, and stops everything
+# cleanly, also on Ctrl-C.
 #
 #   deploy/launch.sh [config.yaml]      default: deploy/configs/payload_step.yaml
 # Environment: BUILD_DIR (default build), OUT_DIR (default out/services),
-#              NANOMRAC_DOMAIN (default: a free-looking one in 100..199).
+#              NANOMRAC_DOMAIN (default: a free-looking one in 100..199),
+#              RECORD_DIR (default OUT_DIR/recordings; RECORD=0: no recorder).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 BIN="${BUILD_DIR:-$ROOT/build}/bin"
@@ -17,7 +19,8 @@ export NANOMRAC_DOMAIN="${NANOMRAC_DOMAIN:-$((100 + ($$ % 100)))}"
 export NANOMRAC_DDS_PROFILES="${NANOMRAC_DDS_PROFILES:-$ROOT/deploy/dds/profiles.xml}"
 mkdir -p "$OUT"
 [[ -f "$CONFIG" ]] || { echo "launch: no such config: $CONFIG" >&2; exit 2; }
-for b in mrac-plant mrac-estimator mrac-loop mrac; do
+RECORD_DIR="${RECORD_DIR:-$OUT/recordings}"
+for b in mrac-plant mrac-estimator mrac-loop mrac-recorder mrac; do
   [[ -x "$BIN/$b" ]] || { echo "launch: $BIN/$b missing: build first (deploy/nanomrac.sh main)" >&2; exit 2; }
 done
 
@@ -32,6 +35,9 @@ trap 'echo "launch: interrupted, stopping the services" >&2; exit 130' INT TERM
 echo "[launch] domain $NANOMRAC_DOMAIN, config $CONFIG, logs in $OUT" >&2
 "$BIN/mrac-plant" --config "$CONFIG" >"$OUT/plant.log" 2>&1 & pids+=($!)
 "$BIN/mrac-estimator" --config "$CONFIG" >"$OUT/estimator.log" 2>&1 & pids+=($!)
+if [[ "${RECORD:-1}" != 0 ]]; then
+  "$BIN/mrac-recorder" --config "$CONFIG" --dir "$RECORD_DIR" >"$OUT/recorder.log" 2>&1 & pids+=($!)
+fi
 "$BIN/mrac-loop" --config "$CONFIG" >"$OUT/loop.log" 2>&1 & pids+=($!)
 set +e
 "$BIN/mrac" ctl --issuer launch --timeout 30 run --config "$CONFIG" --json >"$OUT/loop.json" 2>"$OUT/ctl.log"
@@ -67,4 +73,16 @@ print("[launch] theta_c in force %d, refused %d, estimator losses %d; ring drops
       % (loop["theta_c"]["sequence_in_force"], loop["theta_c"]["refusals"], loop["theta_c"]["estimator_losses"],
          loop["data_plane"]["ring_drops"], loop["compute_us"]["p50"], loop["compute_us"]["p99"], loop["compute_us"]["max"]))
 PY
+if [[ "${RECORD:-1}" != 0 ]]; then
+  # The run's file: named by its run id; the newest of that id.
+  run_id=$(/usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["run_id"])' "$OUT/loop.json")
+  rec=$(ls -t "$RECORD_DIR"/run-$(printf '%06d' "$run_id")-*.mcap 2>/dev/null | head -n 1 || true)
+  if [[ -n "$rec" ]]; then
+    echo "[launch] recording: $rec"
+    "$BIN/mrac" report "$rec" --plot "$OUT/recorded" | sed 's/^/[launch] /'
+  else
+    echo "launch: no recording of run $run_id in $RECORD_DIR (see $OUT/recorder.log)" >&2
+    rc=1
+  fi
+fi
 exit $rc

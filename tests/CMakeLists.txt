@@ -47,6 +47,14 @@ gtest_discover_tests(nanomrac_dds_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 
 add_library(nanomrac_process STATIC support/process.cpp)
 target_include_directories(nanomrac_process PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 
+add_executable(nanomrac_recorder_tests integration/test_recorder.cpp)
+target_link_libraries(nanomrac_recorder_tests PRIVATE mrac_cli_lib nanomrac::dds nanomrac::convert nanomrac::config
+                      nanomrac::mcap nanomrac::dds_json nanomrac_process nlohmann_json::nlohmann_json GTest::gtest_main)
+target_compile_definitions(nanomrac_recorder_tests PRIVATE NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+                           NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(nanomrac_recorder_tests mrac-loop mrac-estimator mrac-plant mrac-recorder mrac)
+gtest_discover_tests(nanomrac_recorder_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE)
+
 add_executable(nanomrac_service_tests integration/test_services.cpp)
 target_link_libraries(nanomrac_service_tests PRIVATE nanomrac::dds nanomrac::convert nanomrac::config nanomrac_process
                       nlohmann_json::nlohmann_json GTest::gtest_main)

@@ -522,7 +522,7 @@ int run_replay(ReplayCommand& c, std::ostream& out, std::ostream& err) {
       out << "mrac replay " << c.file << ": run " << rec.run_id << ", " << rec.y.size() << " samples into the "
           << estimation::to_string(ecfg.law.kind) << " law (prefilter " << estimation::to_string(ecfg.prefilter.kind)
           << ", Gamma " << ecfg.law.gamma[0] << "," << ecfg.law.gamma[1] << "," << ecfg.law.gamma[2] << ")\n";
-      out << "       t (s)    recorded b0         a1         a0      replay b0         a1         a0\n";
+      out << "       t (s)    recorded b0          a1            a0      replay b0          a1            a0\n";
       const auto every = static_cast<std::uint64_t>(std::max(1.0, std::llround(c.every_s * st.fs) * 1.0));
       std::uint64_t next = 0;
       out << std::setprecision(6);
@@ -530,9 +530,9 @@ int run_replay(ReplayCommand& c, std::ostream& out, std::ostream& err) {
         if (s.k + 1 < next && &s != &slots.back()) continue;
         next = s.k + 1 + every;
         out << std::setw(12) << static_cast<double>(s.k) / st.fs;
-        if (s.rec) out << std::setw(15) << s.rec->b0() << std::setw(11) << s.rec->a1() << std::setw(11) << s.rec->a0();
-        else out << std::setw(37) << "-";
-        out << std::setw(15) << s.p.b0 << std::setw(11) << s.p.a1 << std::setw(11) << s.p.a0 << "\n";
+        if (s.rec) out << std::setw(15) << s.rec->b0() << std::setw(12) << s.rec->a1() << std::setw(14) << s.rec->a0();
+        else out << std::setw(41) << "-";
+        out << std::setw(15) << s.p.b0 << std::setw(12) << s.p.a1 << std::setw(14) << s.p.a0 << "\n";
       }
       out << "  estimates: " << identical << " of " << rec.estimates.size() << " recorded reproduced bit for bit ("
           << matched << " at the same k); theta_c: " << theta_identical << " of " << rec.theta.size()

@@ -367,9 +367,12 @@ void Recorder::handle(Item& it) {
 
 void Recorder::route(const Item& it, std::uint64_t run_id) {
   for (auto& s : sinks_) {
-    if (!s->w || s->failed) continue;
+    if (!s->w) continue;
     if (run_id != 0 && !s->manual && s->run_id != run_id) continue;
-    write(*s, it);
+    // A file stopped on an error stays listed until its run ends: what it would have
+    // taken is counted as lost.
+    if (s->failed) ++write_lost_;
+    else write(*s, it);
   }
 }
 
@@ -394,6 +397,14 @@ void Recorder::write(Sink& s, const Item& it) {
 void Recorder::fail(Sink& s, const std::string& what) {
   s.failed = true;
   s.w->abandon();
+  // The messages that were only in memory (the chunk being written) are lost too.
+  try {
+    const std::uint64_t kept = mcap::Reader(s.path).scan().statistics.message_count;
+    if (s.messages > kept) write_lost_ += s.messages - kept;
+  } catch (const std::exception&) {
+    write_lost_ += s.messages;
+  }
+  if (!s.close_at && s.manual) s.close_at = std::chrono::steady_clock::now();
   error_ = what;
   state_ = msg::STATE_FAULT;
   reason_ = "stopped " + s.path + " on an I/O error (readable up to its last complete chunk): " + what;
@@ -604,7 +615,10 @@ void Recorder::finish_due_sinks() {
     if (s->w && !s->failed && s->close_at && now >= *s->close_at) close(*s, s->manual ? "stopped" : "run over");
   const std::size_t before = sinks_.size();
   sinks_.erase(std::remove_if(sinks_.begin(), sinks_.end(),
-                              [](const auto& s) { return !s->w || s->failed || !s->w->is_open(); }),
+                              [&](const auto& s) {
+                                if (s->failed) return s->close_at && now >= *s->close_at;
+                                return !s->w || !s->w->is_open();
+                              }),
                sinks_.end());
   if (sinks_.size() != before) {
     if (sinks_.empty() && state_ == msg::STATE_ACTIVE) {

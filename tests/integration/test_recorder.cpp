@@ -1,0 +1,357 @@
+// mrac-recorder as a real process beside mrac-plant, mrac-estimator and mrac-loop on
+// loopback (private DDS domain per test): what it records equals what the loop and the
+// estimator published — and the offline run — bit for bit, under CPU load; a recorder
+// killed with SIGKILL leaves a readable prefix that `mrac record recover` makes whole; a
+// full disk (a file size limit) stops only the file; `mrac replay` with the recorded
+// settings reproduces the recorded estimates exactly.
+#include <sys/stat.h>
+
+#include <chrono>
+#include <csignal>
+#include <cstring>
+#include <filesystem>
+#include <thread>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "dds/json.hpp"
+#include "mcap/mcap.hpp"
+#include "recording.hpp"
+#include "sim/experiment.hpp"
+#include "support/run_command.hpp"
+#include "support/stage.hpp"
+
+namespace msg = nanomrac::msg;
+namespace nl = nanomrac::loop;
+namespace nt = nanomrac::testing;
+namespace ncfg = nanomrac::config;
+namespace mcap = nanomrac::mcap;
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+
+namespace {
+
+struct Stack {
+  std::unique_ptr<nt::Process> plant, est, loop, rec;
+};
+
+Stack start_stack(nt::Stage& s, const std::string& rec_dir, std::vector<std::string> rec_args = {},
+                  std::vector<std::string> prefix = {}) {
+  Stack k;
+  k.plant = s.start("mrac-plant");
+  k.est = s.start("mrac-estimator");
+  k.loop = s.start("mrac-loop");
+  std::vector<std::string> args{"--dir", rec_dir};
+  args.insert(args.end(), rec_args.begin(), rec_args.end());
+  if (prefix.empty()) {
+    k.rec = s.start("mrac-recorder", args);
+  } else {
+    // e.g. prlimit --fsize=N -- mrac-recorder ...
+    std::vector<std::string> a = prefix;
+    a.push_back(NANOMRAC_BIN_DIR "/mrac-recorder");
+    a.push_back("--config");
+    a.push_back(s.dir() + "boot.yaml");
+    a.insert(a.end(), args.begin(), args.end());
+    const std::string exe = a.front();
+    a.erase(a.begin());
+    k.rec = std::make_unique<nt::Process>(exe, a,
+                                          std::vector<std::string>{"NANOMRAC_DDS_PROFILES=" NANOMRAC_SOURCE_DIR
+                                                                   "/deploy/dds/profiles.xml"},
+                                          s.dir() + "mrac-recorder.log");
+  }
+  // loop, estimator, plant and recorder all read commands.
+  EXPECT_TRUE(s.client().wait_for_services(4, 30s)) << s.log("mrac-recorder");
+  return k;
+}
+
+void stop_stack(Stack& k) {
+  for (auto* p : {&k.loop, &k.est, &k.plant, &k.rec})
+    if (*p && (*p)->running()) (*p)->signal(SIGTERM);
+  for (auto* p : {&k.loop, &k.est, &k.plant, &k.rec})
+    if (*p) (void)(*p)->wait(15s);
+}
+
+ncfg::ServiceConfig lockstep() {
+  ncfg::ServiceConfig c;
+  c.loop.clock = ncfg::LoopSettings::Clock::kLockstep;
+  c.loop.daq = ncfg::LoopSettings::Daq::kDds;
+  return c;
+}
+
+/// The newest recording of a run in `dir`; waits until it is complete (the recorder closes
+/// a run's file 2 s after its summary) when `complete`.
+std::string run_file(const std::string& dir, std::uint64_t run_id, bool complete, std::chrono::seconds timeout) {
+  char stem[32];
+  std::snprintf(stem, sizeof stem, "run-%06llu-", static_cast<unsigned long long>(run_id));
+  const auto end = std::chrono::steady_clock::now() + timeout;
+  for (;;) {
+    std::string found;
+    std::error_code ec;
+    for (const auto& e : fs::directory_iterator(dir, ec))
+      if (e.path().filename().string().rfind(stem, 0) == 0) found = e.path().string();
+    if (!found.empty()) {
+      if (!complete) return found;
+      try {
+        if (mcap::Reader(found).scan().has_summary) return found;
+      } catch (const std::exception&) {
+      }
+    }
+    if (std::chrono::steady_clock::now() > end) return found;
+    std::this_thread::sleep_for(100ms);
+  }
+}
+
+/// The recorder's newest status as seen on nanomrac/recorder/status.
+std::optional<msg::RecorderStatus> recorder_status(nt::Stage& s, std::chrono::milliseconds wait,
+                                                   const std::function<bool(const msg::RecorderStatus&)>& pred) {
+  nanomrac::dds::Reader<msg::RecorderStatus, msg::RecorderStatusPubSubType> r(s.participant(),
+                                                                              nanomrac::dds::topics::kRecorderStatus);
+  std::optional<msg::RecorderStatus> last;
+  const auto end = std::chrono::steady_clock::now() + wait;
+  msg::RecorderStatus st;
+  while (std::chrono::steady_clock::now() < end) {
+    while (r.take(st)) last = st;
+    if (last && pred(*last)) return last;
+    std::this_thread::sleep_for(50ms);
+  }
+  return last;
+}
+
+std::uint64_t channel_count(const mcap::Scan& sc, const char* topic) {
+  for (const auto& [id, c] : sc.channels)
+    if (c.topic == topic) {
+      auto it = sc.statistics.channel_message_counts.find(id);
+      return it == sc.statistics.channel_message_counts.end() ? 0 : it->second;
+    }
+  return 0;
+}
+
+}  // namespace
+
+// The acceptance test of the recorder: a lockstep run next to two busy processes (started
+// and ended by this test) is recorded completely — as many sample blocks as the loop says
+// it published, every estimate and theta_c the estimator published, no sequence gap — and
+// the decoded samples and estimates equal the offline run bit for bit.
+TEST(Recorder, LockstepRunUnderLoadIsRecordedCompletelyAndEqualsTheOfflineRun) {
+  nt::Stage s(41);
+  const std::string dir = s.dir() + "rec";
+  Stack k = start_stack(s, dir);
+  const auto cfg = lockstep();
+  nl::RunSpec spec = nl::preset("payload-step");
+  spec.duration_s = 1.0;
+  spec.change_time_s = 0.5;
+  std::optional<msg::RunSummary> sum;
+  std::uint64_t run_id = 0;
+  {
+    nt::CpuLoad load(2);
+    ASSERT_TRUE(s.configure(cfg).accepted());
+    const auto r = s.start_run(spec);
+    ASSERT_TRUE(r.accepted()) << r.reason().to_string();
+    run_id = r.run_id();
+    sum = s.summary(run_id, 240s);
+  }
+  ASSERT_TRUE(sum.has_value());
+  ASSERT_EQ(sum->end().to_string(), "completed") << sum->reason().to_string();
+  const std::string file = run_file(dir, run_id, true, 30s);
+  ASSERT_FALSE(file.empty()) << "no recording of run " << run_id << "\n" << s.log("mrac-recorder");
+  const auto rec = nanomrac::cli::load_run(file, run_id);
+  EXPECT_TRUE(rec.scan.has_summary) << s.log("mrac-recorder");
+  EXPECT_TRUE(rec.scan.problems.empty());
+  EXPECT_EQ(rec.blocks, sum->blocks_published()) << "sample blocks recorded vs published by the loop";
+  EXPECT_EQ(channel_count(rec.scan, "nanomrac/samples"), sum->blocks_published()) << "duplicates or losses";
+  EXPECT_EQ(rec.sample_gaps, 0u);
+  const std::uint64_t n = spec.samples(cfg.estimator.spec.fs);
+  ASSERT_EQ(rec.y.size(), n);
+  ASSERT_TRUE(rec.info.has_value());
+  EXPECT_EQ(rec.info->run_id(), run_id);
+
+  auto sim = ncfg::to_sim(cfg, spec);
+  sim.record_every = 1;
+  const auto off = nanomrac::sim::run(sim);
+  std::uint64_t differ = 0;
+  for (std::uint64_t i = 0; i < n; ++i) differ += std::memcmp(&rec.y[i], &off.trace.y[i], sizeof(double)) != 0;
+  EXPECT_EQ(differ, 0u) << "recorded ADC samples that differ from the offline run";
+  const std::uint64_t slots = n / static_cast<std::uint64_t>(cfg.estimator.map_every);
+  EXPECT_EQ(rec.estimates.size(), slots) << "estimates recorded vs published";
+  EXPECT_EQ(rec.theta.size(), slots) << "theta_c recorded vs published";
+  std::uint64_t est_differ = 0;
+  for (const auto& e : rec.estimates)
+    est_differ += e.b0() != off.trace.b0[e.k()] || e.a1() != off.trace.a1[e.k()] || e.a0() != off.trace.a0[e.k()];
+  EXPECT_EQ(est_differ, 0u) << "recorded estimates that differ from the offline run";
+  // Every message of the file in sequence on its channel: the recorder lost nothing it received.
+  mcap::Reader rd(file);
+  std::map<std::uint16_t, std::uint32_t> last;
+  std::uint64_t seq_gaps = 0;
+  const std::uint16_t samples_ch = 1;
+  rd.for_each_message([&](const mcap::MessageView& m) {
+    if (m.channel_id == samples_ch && last.count(m.channel_id) && m.sequence != last[m.channel_id] + 1) ++seq_gaps;
+    last[m.channel_id] = m.sequence;
+    return true;
+  });
+  EXPECT_EQ(seq_gaps, 0u);
+  // The file says what it holds: metadata, the configuration attachment.
+  bool has_run = false, has_summary = false;
+  for (const auto& m : rec.scan.metadata) {
+    has_run = has_run || (m.name == "run" && m.entries.at("run_id") == std::to_string(run_id));
+    has_summary = has_summary || (m.name == "summary" && m.entries.at("blocks_published") ==
+                                                             std::to_string(sum->blocks_published()));
+  }
+  EXPECT_TRUE(has_run);
+  EXPECT_TRUE(has_summary);
+  ASSERT_EQ(rec.scan.attachments.size(), 1u);
+  const auto back = ncfg::parse_service_config(rec.scan.attachments[0].data, "configuration.yaml");
+  EXPECT_EQ(back.estimator.law.gamma, cfg.estimator.law.gamma);
+  EXPECT_EQ(back.loop.clock, cfg.loop.clock);
+  const auto st = recorder_status(s, 3s, [](const msg::RecorderStatus& x) { return x.files_closed() >= 1; });
+  ASSERT_TRUE(st.has_value());
+  EXPECT_EQ(st->lost(), 0u);
+  EXPECT_GE(st->files_closed(), 1u);
+
+  // What-if replay with the recorded settings reproduces the recorded estimates exactly;
+  // another law does not.
+  const auto same = nt::run_command(NANOMRAC_BIN_DIR "/mrac replay " + file + " --json --expect-identical");
+  EXPECT_EQ(same.code, 0) << same.out;
+  const auto j = nlohmann::json::parse(same.out);
+  EXPECT_TRUE(j["all_identical"].get<bool>());
+  EXPECT_EQ(j["identical"].get<std::uint64_t>(), slots);
+  EXPECT_EQ(j["theta_c_identical"].get<std::uint64_t>(), slots);
+  const auto other = nt::run_command(NANOMRAC_BIN_DIR "/mrac replay " + file + " --json --law gradient --gamma 5e5,5,5e6");
+  EXPECT_EQ(other.code, 0) << other.out;
+  EXPECT_FALSE(nlohmann::json::parse(other.out)["all_identical"].get<bool>());
+  // The report of the recording gives the loop's own tracking numbers.
+  const auto rep = nt::run_command(NANOMRAC_BIN_DIR "/mrac report " + file + " --json --plot " + s.dir() + "fig");
+  ASSERT_EQ(rep.code, 0) << rep.out;
+  const auto rj = nlohmann::json::parse(rep.out);
+  EXPECT_EQ(rj["tracking_last_second"]["rmse_um"].get<double>(), sum->rmse_um());
+  EXPECT_TRUE(fs::exists(s.dir() + "fig_estimates.png"));
+  EXPECT_TRUE(fs::exists(s.dir() + "fig_response.png"));
+  stop_stack(k);
+}
+
+// SIGKILL mid-run: the file is readable up to its last complete chunk (flushed every
+// 200 ms here), its samples are the run's first ones, exactly; `record recover` gives a
+// complete file with the same messages. The loop never notices.
+TEST(Recorder, KilledMidRunLeavesAReadablePrefixThatRecoverMakesWhole) {
+  nt::Stage s(42);
+  const std::string dir = s.dir() + "rec";
+  Stack k = start_stack(s, dir, {"--flush-ms", "200"});
+  const auto cfg = lockstep();
+  nl::RunSpec spec = nl::preset("payload-step");
+  spec.duration_s = 2.0;
+  spec.change_time_s = 1.0;
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted());
+  ASSERT_TRUE(s.wait_status([&](const msg::LoopStatus& st) { return st.run_id() == r.run_id() && st.k() > 30000; }, 120s));
+  std::this_thread::sleep_for(500ms);  // at least one flush interval after that
+  k.rec->signal(SIGKILL);
+  EXPECT_EQ(k.rec->wait(5s), 128 + SIGKILL);
+  const auto sum = s.summary(r.run_id(), 180s);
+  ASSERT_TRUE(sum.has_value());
+  EXPECT_EQ(sum->end().to_string(), "completed") << "the loop must not notice the recorder's death";
+  const std::string file = run_file(dir, r.run_id(), false, 5s);
+  ASSERT_FALSE(file.empty());
+  const auto info = nt::run_command(NANOMRAC_BIN_DIR "/mrac record info --json " + file);
+  ASSERT_EQ(info.code, 0) << info.out;
+  const auto ij = nlohmann::json::parse(info.out);
+  EXPECT_FALSE(ij["complete"].get<bool>());
+  const auto prefix = nanomrac::cli::load_run(file, r.run_id());
+  EXPECT_GE(prefix.y.size(), 20000u) << "less than what was flushed before the kill";
+  EXPECT_LT(prefix.y.size(), spec.samples(cfg.estimator.spec.fs));
+  EXPECT_EQ(prefix.first_k, 0u);
+  auto sim = ncfg::to_sim(cfg, spec);
+  sim.record_every = 1;
+  const auto off = nanomrac::sim::run(sim);
+  std::uint64_t differ = 0;
+  for (std::size_t i = 0; i < prefix.y.size(); ++i) differ += std::memcmp(&prefix.y[i], &off.trace.y[i], sizeof(double)) != 0;
+  EXPECT_EQ(differ, 0u);
+  const std::string out = s.dir() + "recovered.mcap";
+  const auto rc = nt::run_command(NANOMRAC_BIN_DIR "/mrac record recover " + file + " -o " + out);
+  ASSERT_EQ(rc.code, 0) << rc.out;
+  mcap::Reader whole(out);
+  EXPECT_TRUE(whole.scan().has_summary);
+  EXPECT_TRUE(whole.scan().problems.empty());
+  EXPECT_EQ(whole.scan().statistics.message_count, mcap::Reader(file).scan().statistics.message_count);
+  EXPECT_EQ(nanomrac::cli::load_run(out, r.run_id()).y, prefix.y);
+  k.rec.reset();
+  stop_stack(k);
+}
+
+// A full disk (here: a file size limit, RLIMIT_FSIZE, as `ulimit -f` sets it): the recorder
+// reports the error on its status, stops that file at its last complete record (readable),
+// and lives on; the loop's run completes with nothing lost at its other readers.
+TEST(Recorder, DiskFullStopsOnlyThatFileAndTheLoopRunsOn) {
+  nt::Stage s(43);
+  const std::string dir = s.dir() + "rec";
+  Stack k = start_stack(s, dir, {"--flush-ms", "100"}, {"/usr/bin/prlimit", "--fsize=400000", "--"});
+  const auto cfg = lockstep();
+  nl::RunSpec spec = nl::preset("payload-step");
+  spec.duration_s = 1.5;
+  spec.change_time_s = 0.75;
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted());
+  const auto sum = s.summary(r.run_id(), 180s);
+  ASSERT_TRUE(sum.has_value());
+  EXPECT_EQ(sum->end().to_string(), "completed");
+  EXPECT_EQ(sum->ring_drops(), 0u);
+  const auto d = s.data(r.run_id(), sum->blocks_published(), 30s);
+  EXPECT_EQ(d.y.size(), spec.samples(cfg.estimator.spec.fs)) << "the test's own reader lost samples";
+  const auto st = recorder_status(s, 10s, [](const msg::RecorderStatus& x) { return x.state() == msg::STATE_FAULT; });
+  ASSERT_TRUE(st.has_value());
+  EXPECT_EQ(st->state(), msg::STATE_FAULT) << st->reason().to_string();
+  EXPECT_NE(st->error().to_string().find("File too large"), std::string::npos) << st->error().to_string();
+  EXPECT_GT(st->lost(), 0u) << "messages not written must be counted";
+  EXPECT_TRUE(k.rec->running()) << "the recorder must survive a full disk";
+  const std::string file = run_file(dir, r.run_id(), false, 5s);
+  ASSERT_FALSE(file.empty());
+  EXPECT_LE(fs::file_size(file), 400000u);
+  mcap::Reader rd(file);
+  EXPECT_FALSE(rd.scan().has_summary);
+  EXPECT_GT(rd.scan().statistics.message_count, 0u);
+  EXPECT_EQ(rd.scan().valid_end, fs::file_size(file)) << "abandoned at the end of its last complete record";
+  stop_stack(k);
+  EXPECT_FALSE(k.rec->running());
+
+  // An unwritable directory is refused at start, naming it.
+  const auto bad = nt::run_command(NANOMRAC_BIN_DIR "/mrac-recorder --domain " + std::to_string(s.domain()) +
+                                   " --dir /proc/nanomrac-recordings 2>&1");
+  EXPECT_EQ(bad.code, 1);
+  EXPECT_NE(bad.out.find("/proc/nanomrac-recordings"), std::string::npos) << bad.out;
+}
+
+// Manual recordings by command (as the gateway sends them): start, refuse a second with
+// the same label, stop; the file holds the commands and states between.
+TEST(Recorder, ManualRecordingByCommand) {
+  nt::Stage s(44);
+  const std::string dir = s.dir() + "rec";
+  Stack k = start_stack(s, dir, {"--no-per-run"});
+  msg::Command c = s.client().make(msg::CMD_RECORD_START);
+  c.label("session-1");
+  auto rep = s.call(c);
+  ASSERT_TRUE(rep.accepted()) << rep.reason().to_string();
+  EXPECT_EQ(rep.responder().to_string(), "mrac-recorder");
+  EXPECT_NE(rep.reason().to_string().find("session-1-"), std::string::npos);
+  msg::Command again = s.client().make(msg::CMD_RECORD_START);
+  again.label("session-1");
+  rep = s.call(again);
+  EXPECT_FALSE(rep.accepted());
+  EXPECT_NE(rep.reason().to_string().find("already recording"), std::string::npos) << rep.reason().to_string();
+  ASSERT_TRUE(s.configure(lockstep()).accepted());
+  std::this_thread::sleep_for(1s);  // the configuration the loop publishes reaches the recorder
+  msg::Command stop = s.client().make(msg::CMD_RECORD_STOP);
+  stop.label("session-1");
+  rep = s.call(stop);
+  ASSERT_TRUE(rep.accepted()) << rep.reason().to_string();
+  rep = s.call(s.client().make(msg::CMD_RECORD_STOP));
+  EXPECT_FALSE(rep.accepted()) << "nothing left to stop";
+  std::string file;
+  for (const auto& e : fs::directory_iterator(dir)) file = e.path().string();
+  ASSERT_NE(file.find("session-1-"), std::string::npos);
+  mcap::Reader rd(file);
+  EXPECT_TRUE(rd.scan().has_summary);
+  EXPECT_GE(channel_count(rd.scan(), "nanomrac/command"), 2u);
+  EXPECT_GE(channel_count(rd.scan(), "nanomrac/config"), 1u);
+  stop_stack(k);
+}
