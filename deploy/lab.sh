@@ -1,13 +1,15 @@
 #!/usr/bin/env bash
-# The local lab stack for remote clients: mrac-plant, mrac-estimator, mrac-loop and
-# mrac-gateway as daemons on a private DDS domain, the gateway on TLS with fresh tokens.
+# The local lab stack for remote clients: mrac-plant, mrac-estimator, mrac-loop,
+# mrac-recorder and mrac-gateway as daemons on a private DDS domain, the gateway on TLS
+# with fresh tokens and the recorder's directory (LAB_DIR/recordings) to list and serve.
 #
 #   deploy/lab.sh up     start, wait until the gateway is healthy, write out/lab/env
 #   deploy/lab.sh down   stop everything `up` started (by pid)
 #   deploy/lab.sh status
 #
 # out/lab/env sets NANOMRAC_SERVER, NANOMRAC_CA, NANOMRAC_TOKEN_FILE (admin),
-# NANOMRAC_OPERATOR_TOKEN_FILE, NANOMRAC_VIEWER_TOKEN_FILE, NANOMRAC_DOMAIN and PYTHONPATH
+# NANOMRAC_OPERATOR_TOKEN_FILE, NANOMRAC_VIEWER_TOKEN_FILE, NANOMRAC_DOMAIN,
+# NANOMRAC_RECORDINGS (the recordings' directory) and PYTHONPATH
 # (the Python client and its stubs): `. out/lab/env; build/bin/mrac lab status`.
 # Environment: BUILD_DIR (build), LAB_DIR (out/lab), NANOMRAC_LAB_PORT (50051; 0: any free
 # port), NANOMRAC_DOMAIN (default: one in 150..229), LAB_CONFIG (deploy/configs/payload_step.yaml).
@@ -39,7 +41,7 @@ down() {
 }
 
 up() {
-  for b in mrac-plant mrac-estimator mrac-loop mrac-gateway mrac; do
+  for b in mrac-plant mrac-estimator mrac-loop mrac-recorder mrac-gateway mrac; do
     [[ -x $BIN/$b ]] || { log "$BIN/$b missing: build first (deploy/nanomrac.sh main)"; exit 2; }
   done
   if [[ -f $LAB/pids ]]; then log "already up (deploy/lab.sh down first)"; exit 1; fi
@@ -54,8 +56,11 @@ up() {
   setsid "$BIN/mrac-plant" >"$LAB/logs/plant.log" 2>&1 </dev/null & echo $! >>"$LAB/pids"
   setsid "$BIN/mrac-estimator" >"$LAB/logs/estimator.log" 2>&1 </dev/null & echo $! >>"$LAB/pids"
   setsid "$BIN/mrac-loop" --config "$CONFIG" --configure >"$LAB/logs/loop.log" 2>&1 </dev/null & echo $! >>"$LAB/pids"
+  setsid "$BIN/mrac-recorder" --dir "$LAB/recordings" >"$LAB/logs/recorder.log" 2>&1 </dev/null & echo $! >>"$LAB/pids"
+  # The gateway starts last (tests/bench/gateway_bench.sh takes the last pid).
   setsid "$BIN/mrac-gateway" --listen "127.0.0.1:$PORT" --port-file "$LAB/port" --tls-cert "$LAB/pki/server.pem" \
-    --tls-key "$LAB/pki/server.key" --tokens "$LAB/tokens/tokens" >"$LAB/logs/gateway.log" 2>&1 </dev/null &
+    --tls-key "$LAB/pki/server.key" --tokens "$LAB/tokens/tokens" --recordings "$LAB/recordings" \
+    >"$LAB/logs/gateway.log" 2>&1 </dev/null &
   echo $! >>"$LAB/pids"
   for _ in $(seq 100); do [[ -f $LAB/port ]] && break; sleep 0.1; done
   [[ -f $LAB/port ]] || { log "the gateway did not start:"; tail -n 5 "$LAB/logs/gateway.log" >&2; false; }
@@ -66,6 +71,7 @@ export NANOMRAC_TOKEN_FILE=$LAB/tokens/admin.token
 export NANOMRAC_OPERATOR_TOKEN_FILE=$LAB/tokens/operator.token
 export NANOMRAC_VIEWER_TOKEN_FILE=$LAB/tokens/viewer.token
 export NANOMRAC_DOMAIN=$NANOMRAC_DOMAIN
+export NANOMRAC_RECORDINGS=$LAB/recordings
 export PYTHONPATH=$ROOT/clients/python:$PYGEN\${PYTHONPATH:+:\$PYTHONPATH}
 ENV
   # shellcheck disable=SC1091

@@ -18,7 +18,8 @@ JOBS="${JOBS:-2}"
 # Eigen, spdlog, gRPC + protobuf), the CLI's libraries, test and benchmark frameworks,
 # gnuplot for the PNG plots, python3 for the launcher's summary and the validation
 # runner, openssl for the gateway's certificates and token hashes, and Debian's
-# python3-grpcio/protobuf/numpy/matplotlib for the Python lab client and its tests.
+# python3-grpcio/protobuf/numpy/matplotlib for the Python lab client and its tests, and
+# libzstd/liblz4 for the recordings' chunk compression (MCAP).
 PACKAGES=(
   build-essential cmake ninja-build ccache pkg-config
   libeigen3-dev libspdlog-dev libfmt-dev
@@ -28,6 +29,7 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   gnuplot-nox python3
   openssl libssl-dev python3-grpcio python3-protobuf python3-numpy python3-matplotlib
+  libzstd-dev liblz4-dev
 )
 
 log() { printf '[nanomrac] %s\n' "$*" >&2; }
@@ -75,7 +77,7 @@ main_job() {
   log "the same with nanomrac's harmonic feedforward"
   "$mrac" sim --experiment payload-step --harmonics 8 --no-progress | tail -n 2
   "$mrac" sim --experiment payload-step --harmonics 8 --json --no-progress >"$OUT_DIR/payload_step_hff.json"
-  log "the same experiment through the services: mrac-plant + mrac-estimator + mrac-loop (lockstep, DDS)"
+  log "the same experiment through the services: mrac-plant + mrac-estimator + mrac-loop (lockstep, DDS), recorded by mrac-recorder (MCAP), reported from the recording"
   OUT_DIR="$OUT_DIR/services" BUILD_DIR="$BUILD_DIR" "$ROOT/deploy/launch.sh" "$ROOT/deploy/configs/payload_step.yaml"
   log "the same experiment remotely: deploy/lab.sh up, the Python client through mrac-gateway (TLS, token, lease), Fig. 10 from the streamed estimates"
   LAB_DIR="$OUT_DIR/lab" NANOMRAC_LAB_PORT=0 BUILD_DIR="$BUILD_DIR" "$ROOT/deploy/lab.sh" up

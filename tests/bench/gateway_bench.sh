@@ -16,7 +16,7 @@ trap 'LAB_DIR=$LAB "$ROOT/deploy/lab.sh" down; rm -rf "$LAB"' EXIT
 LAB_DIR="$LAB" NANOMRAC_LAB_PORT=0 LAB_CONFIG="$LAB/realtime.yaml" "$ROOT/deploy/lab.sh" up
 # shellcheck disable=SC1091
 . "$LAB/env"
-GATEWAY_PID="$(sed -n 4p "$LAB/pids")"
+GATEWAY_PID="$(tail -n 1 "$LAB/pids")"  # the gateway starts last
 export GATEWAY_PID NANOMRAC_TOKEN_FILE="$NANOMRAC_OPERATOR_TOKEN_FILE"
 "$BIN/bench_gateway" unary 5000
 for n in 1 4 8; do "$BIN/bench_gateway" streams "$n" "$SECONDS_PER"; done

@@ -72,3 +72,40 @@ TEST(Config, TheRunIsItsOwnSectionAndBadKeysAreNamed) {
     EXPECT_NE(std::string(e.what()).find("loop.safe_u = 11"), std::string::npos) << e.what();
   }
 }
+
+// to_yaml (the configuration a recording attaches) reads back to the same values: every
+// key, the doubles to the last bit, and the same offline run.
+TEST(Config, ToYamlReadsBackToTheSameConfiguration) {
+  auto cfg = nanomrac::config::parse_service_config(
+      "experiment: {name: payload-step, duration: 0.2, change_time: 0.1, reference: sine, adapt: false,\n"
+      "             initial_estimate: [2.1e6, 120.3, 20.7e6], initial_estimate_scale: 0.9}\n"
+      "design: {fc: 1050.5, fm: 880.25, fl: 910.125, fs: 40000}\n"
+      "estimator: {law: least-squares, prefilter: none, map_every: 20, theta_delay: 600, kappa: 3.3, alpha0: 0.002,\n"
+      "            gamma: [4.1e6, 40.7, 4.3e7], projection: true, dead_zone: 0.01}\n"
+      "twin: {mode: ideal, seed: 9}\n"
+      "loop: {clock: realtime, daq: twin, anti_windup: true, harmonics: 3, harmonic_rate: 12.5, harmonic_first: 3,\n"
+      "       safe_u: 0.5, daq_timeout_ms: 1234, estimator_timeout_ms: 2345, status_period_ms: 150,\n"
+      "       guard: {max_error_um: 1.5, max_error_ms: 25, max_position_um: 40, max_saturation_ms: 90},\n"
+      "       rt: {lock_memory: false, cpu: 1, priority: 70, spin_us: 2.5}}\n"
+      "dds: {domain: 17, transport: shm}\n",
+      "test");
+  cfg.run.change_time_s = 1.0 / 3.0;  // not a short decimal
+  const std::string y = nanomrac::config::to_yaml(cfg, cfg.run);
+  const auto back = nanomrac::config::parse_service_config(y, "to_yaml");
+  EXPECT_EQ(nanomrac::config::to_yaml(back, back.run), y) << y;
+  EXPECT_EQ(back.run.change_time_s, 1.0 / 3.0);
+  EXPECT_EQ(back.estimator.law.gamma, cfg.estimator.law.gamma);
+  EXPECT_EQ(back.estimator.spec.omega_c, cfg.estimator.spec.omega_c);
+  EXPECT_EQ(back.loop.rt.spin_us, 2.5);
+  EXPECT_EQ(back.loop.guard.max_saturation_ms, 90);
+  EXPECT_EQ(back.dds.transport, "shm");
+  ASSERT_TRUE(back.run.initial_estimate.has_value());
+  EXPECT_EQ(back.run.initial_estimate->a1, 120.3);
+  const auto a = nanomrac::sim::run(nanomrac::config::to_sim(cfg, cfg.run));
+  const auto b = nanomrac::sim::run(nanomrac::config::to_sim(back, back.run));
+  EXPECT_EQ(a.tracking.rmse_um, b.tracking.rmse_um);
+  EXPECT_EQ(a.final_estimate.b0, b.final_estimate.b0);
+  // A run that never changes payload: inf is written as YAML's .inf and read back.
+  cfg.run.change_time_s = std::numeric_limits<double>::infinity();
+  EXPECT_TRUE(std::isinf(nanomrac::config::parse_service_config(nanomrac::config::to_yaml(cfg, cfg.run), "inf").run.change_time_s));
+}
