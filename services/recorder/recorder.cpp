@@ -296,7 +296,9 @@ void Recorder::spin_once(std::chrono::milliseconds max_wait) {
       queued_bytes_ = 0;
     }
     if (!batch.empty() || std::chrono::steady_clock::now() >= until) break;
-    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    // Polled, not signalled: a wake-up per message would cost more than the latency
+    // (the file is flushed every flush interval anyway).
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
   for (Item& it : batch) handle(it);
   const auto now = std::chrono::steady_clock::now();
