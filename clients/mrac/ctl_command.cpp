@@ -61,6 +61,12 @@ void add_ctl_command(CLI::App& app, CtlCommand& c) {
   c.reset = s->add_subcommand("reset-estimator", "back to the run's initial estimate (estimator)");
   c.status = s->add_subcommand("status", "print the loop's status");
   c.audit = s->add_subcommand("audit", "print the gateway's audit trail (the last 256 entries), one JSON object per line");
+  CLI::App* rec = s->add_subcommand("record", "mrac-recorder's manual recordings (every topic, across runs)");
+  rec->require_subcommand(1);
+  c.record_start = rec->add_subcommand("start", "start a manual recording");
+  c.record_start->add_option("--label", c.label, "its name: [A-Za-z0-9_-], the file is LABEL-<UTC>.mcap (default: manual)");
+  c.record_stop = rec->add_subcommand("stop", "stop manual recordings");
+  c.record_stop->add_option("--label", c.label, "that one (default: every manual recording)");
   c.run = s->add_subcommand("run", "configure, start, wait for the run's end, print its summary");
   spec_opts(c.run);
   c.run->add_flag("--json", c.json, "print the summary as JSON");
@@ -160,6 +166,13 @@ int run_ctl(CtlCommand& c, std::ostream& out, std::ostream& err) {
       msg::Command m = client.make(msg::CMD_SET_PAYLOAD);
       m.payload(c.on_off == "on");
       m.at_k(c.at_k);
+      return report(call(m));
+    }
+    if (c.record_start->parsed() || c.record_stop->parsed()) {
+      msg::Command m = client.make(c.record_start->parsed() ? msg::CMD_RECORD_START : msg::CMD_RECORD_STOP);
+      if (c.label.size() > 48 || c.label.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-") != std::string::npos)
+        throw InputError("--label '" + c.label + "': at most 48 of [A-Za-z0-9_-]");
+      m.label(c.label);
       return report(call(m));
     }
     for (auto [app, kind] : {std::pair{c.stop, msg::CMD_STOP_RUN}, {c.abort, msg::CMD_ABORT},

@@ -1,7 +1,8 @@
 #pragma once
 // `mrac ctl`: drive the services over DDS on this host or network (commands and replies
 // of loop_node.hpp): configure, start, stop, abort, clear-fault, payload, freeze, resume,
-// reset-estimator, status, audit (the gateway's audit trail), and `run` (configure + start + wait for the summary).
+// reset-estimator, status, audit (the gateway's audit trail), record start|stop (mrac-recorder's
+// manual recordings), and `run` (configure + start + wait for the summary).
 // Exit codes: 0 accepted, 2 bad input, 3 the run ended in fault, 4 refused, 5 no reply.
 #include <ostream>
 #include <string>
@@ -14,9 +15,10 @@ struct CtlCommand {
   CLI::App* sub = nullptr;
   CLI::App *configure = nullptr, *start = nullptr, *stop = nullptr, *abort = nullptr, *clear = nullptr;
   CLI::App *payload = nullptr, *freeze = nullptr, *resume = nullptr, *reset = nullptr, *status = nullptr, *run = nullptr, *audit = nullptr;
+  CLI::App *record_start = nullptr, *record_stop = nullptr;
   int domain = -1;
   double timeout_s = 10.0;
-  std::string config, experiment, clock, on_off, issuer = "mrac-ctl";
+  std::string config, experiment, clock, on_off, issuer = "mrac-ctl", label;
   double duration = -1.0;
   bool frozen = false, json = false;
   unsigned long long at_k = 0;
