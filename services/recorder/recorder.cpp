@@ -604,11 +604,15 @@ void Recorder::roll(Sink& s) {
   const std::string label = s.label;
   const int part = s.part + 1;
   const bool annotated = s.run_annotated;
+  const auto close_at = s.close_at;  // a run that ended goes on ending in the next part
   const std::uint64_t closed_before = last_closed_run_;
   close(s, "rotation");
   last_closed_run_ = closed_before;  // the run goes on in the next part
   s.w.reset();
-  if (Sink* n = open(manual, run, label, part); n && annotated) annotate_run(*n);
+  if (Sink* n = open(manual, run, label, part)) {
+    n->close_at = close_at;
+    if (annotated) annotate_run(*n);
+  }
 }
 
 void Recorder::finish_due_sinks() {
@@ -654,6 +658,7 @@ void Recorder::command(const msg::Command& c) {
               close(*s, "stopped by command");
               closed += (closed.empty() ? "" : ", ") + s->path + " (" + std::to_string(s->messages) + " messages)";
             }
+          finish_due_sinks();  // the reply's state says whether anything is still recording
           rep.accepted(!closed.empty());
           rep.reason(closed.empty() ? "refused: no manual recording" + (label.empty() ? "" : " '" + label + "'") +
                                           " in progress"

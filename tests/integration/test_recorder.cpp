@@ -10,6 +10,7 @@
 #include <csignal>
 #include <cstring>
 #include <filesystem>
+#include <set>
 #include <thread>
 
 #include <gtest/gtest.h>
@@ -353,5 +354,58 @@ TEST(Recorder, ManualRecordingByCommand) {
   EXPECT_TRUE(rd.scan().has_summary);
   EXPECT_GE(channel_count(rd.scan(), "nanomrac/command"), 2u);
   EXPECT_GE(channel_count(rd.scan(), "nanomrac/config"), 1u);
+  stop_stack(k);
+}
+
+// Rotation by duration continues the run in parts (every part complete, together every
+// sample block once); a total size limit (policy stop) refuses new recordings and says so.
+TEST(Recorder, RotationInPartsAndTheTotalSizeLimit) {
+  nt::Stage s(45);
+  const std::string dir = s.dir() + "rec";
+  Stack k = start_stack(s, dir, {"--max-file-s", "0.5"});
+  const auto cfg = lockstep();
+  nl::RunSpec spec = nl::preset("payload-step");
+  spec.duration_s = 1.0;
+  spec.change_time_s = 0.5;
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted());
+  const auto sum = s.summary(r.run_id(), 180s);
+  ASSERT_TRUE(sum.has_value());
+  std::this_thread::sleep_for(3s);  // the last part closes after the linger
+  std::vector<std::string> parts;
+  for (const auto& e : fs::directory_iterator(dir)) parts.push_back(e.path().string());
+  std::sort(parts.begin(), parts.end());
+  ASSERT_GE(parts.size(), 2u) << "a lockstep second takes longer than 0.5 s of wall time";
+  std::set<std::uint64_t> firsts;
+  std::uint64_t blocks = 0;
+  for (const auto& p : parts) {
+    mcap::Reader rd(p);
+    EXPECT_TRUE(rd.scan().has_summary) << p;
+    rd.for_each_message([&](const mcap::MessageView& m) {
+      msg::SampleBlock b;
+      if (m.channel_id == 1 && nanomrac::dds::decode(m.data, m.size, b) && b.run_id() == r.run_id()) {
+        ++blocks;
+        firsts.insert(b.first_k());
+      }
+      return true;
+    });
+  }
+  EXPECT_EQ(blocks, sum->blocks_published()) << "every block in exactly one part";
+  EXPECT_EQ(firsts.size(), sum->blocks_published());
+  EXPECT_NE(parts.back().find("-part"), std::string::npos);
+  // A second recorder with a 1 MiB total limit on that directory (it holds more): no new file.
+  k.rec->signal(SIGTERM);
+  ASSERT_EQ(k.rec->wait(15s), 0);
+  k.rec = s.start("mrac-recorder", {"--dir", dir, "--max-total-mb", "1"});
+  std::this_thread::sleep_for(2s);
+  const auto r2 = s.start_run(spec);
+  ASSERT_TRUE(r2.accepted());
+  ASSERT_TRUE(s.summary(r2.run_id(), 180s).has_value());
+  const auto st = recorder_status(s, 10s, [](const msg::RecorderStatus& x) { return x.state() == msg::STATE_FAULT; });
+  ASSERT_TRUE(st.has_value());
+  EXPECT_EQ(st->state(), msg::STATE_FAULT);
+  EXPECT_NE(st->error().to_string().find("total size limit"), std::string::npos) << st->error().to_string();
+  EXPECT_TRUE(run_file(dir, r2.run_id(), false, 1s).empty()) << "nothing recorded beyond the limit";
   stop_stack(k);
 }
