@@ -77,6 +77,11 @@ ncfg::ServiceConfig lockstep() {
   ncfg::ServiceConfig c;
   c.loop.clock = ncfg::LoopSettings::Clock::kLockstep;
   c.loop.daq = ncfg::LoopSettings::Daq::kDds;
+  // Virtual time: on a machine this loaded (the tests' busy processes, other tests) a
+  // process can stall for over a second; these tests are about the recorder, not the
+  // loop's DAQ timeout (tested in test_services.cpp).
+  c.loop.daq_timeout_ms = 10000;
+  c.loop.estimator_timeout_ms = 15000;
   return c;
 }
 
@@ -372,6 +377,7 @@ TEST(Recorder, RotationInPartsAndTheTotalSizeLimit) {
   ASSERT_TRUE(r.accepted());
   const auto sum = s.summary(r.run_id(), 180s);
   ASSERT_TRUE(sum.has_value());
+  ASSERT_EQ(sum->end().to_string(), "completed") << sum->reason().to_string();
   std::this_thread::sleep_for(3s);  // the last part closes after the linger
   std::vector<std::string> parts;
   for (const auto& e : fs::directory_iterator(dir)) parts.push_back(e.path().string());
@@ -400,7 +406,7 @@ TEST(Recorder, RotationInPartsAndTheTotalSizeLimit) {
   k.rec = s.start("mrac-recorder", {"--dir", dir, "--max-total-mb", "1"});
   std::this_thread::sleep_for(2s);
   const auto r2 = s.start_run(spec);
-  ASSERT_TRUE(r2.accepted());
+  ASSERT_TRUE(r2.accepted()) << r2.reason().to_string();
   ASSERT_TRUE(s.summary(r2.run_id(), 180s).has_value());
   const auto st = recorder_status(s, 10s, [](const msg::RecorderStatus& x) { return x.state() == msg::STATE_FAULT; });
   ASSERT_TRUE(st.has_value());

@@ -179,6 +179,9 @@ TEST(Runs, ConsecutiveRunsEqualTheirOfflineRunsUnderLoad) {
   nt::CpuLoad load(2);
   auto d = start_all(s);
   auto cfg = lockstep_config();
+  // Virtual time: next to the busy processes (and other tests) the plant can stall for
+  // more than the default second; the DAQ timeout itself is tested below.
+  cfg.loop.daq_timeout_ms = 10000;
   nl::RunSpec spec = nl::preset("payload-step");
   spec.duration_s = 1.0;
   spec.change_time_s = 0.5;
