@@ -73,9 +73,10 @@ if(NANOMRAC_BUILD_BENCHMARKS)
   add_subdirectory(bench)
 endif()
 
-# The gateway: real processes (plant, estimator, loop, mrac-gateway on TLS) driven by the
-# Python client and `mrac lab` (Debian's python3-grpcio; tests/gateway/stack.py).
-foreach(case EndToEnd Security BadInput Faults Streams)
+# The gateway: real processes (plant, estimator, loop, recorder, mrac-gateway on TLS) driven by the
+# Python client and `mrac lab` (Debian's python3-grpcio; tests/gateway/stack.py); the
+# recorder's files through the gateway in Recordings.
+foreach(case EndToEnd Security BadInput Faults Streams Recordings)
   add_test(NAME Gateway.${case}
            COMMAND /usr/bin/python3 -m unittest -v test_gateway.${case}
            WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/gateway)

@@ -2,9 +2,12 @@
 
 #include <unistd.h>
 
+#include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <iomanip>
 #include <sstream>
@@ -371,6 +374,86 @@ int watch(Client& cl, const LabCommand& c, std::ostream& out) {
   return 0;
 }
 
+void print_recording(std::ostream& out, const v1::Recording& r) {
+  out << std::setprecision(6);
+  out << r.name() << ": " << r.size_bytes() << " bytes, "
+      << (r.recording() ? "recording" : r.complete() ? "complete" : "incomplete") << ", " << r.mode();
+  if (r.run_id() != 0) out << " runs/" << r.run_id();
+  if (!r.label().empty()) out << " '" << r.label() << "'";
+  out << ", " << r.message_count() << " messages";
+  if (!r.end().empty()) out << ", " << r.end();
+  if (!std::isnan(r.rmse_um())) out << ", rmse " << r.rmse_um() << " um";
+  if (!r.problem().empty()) out << " (" << r.problem() << ")";
+  out << "\n";
+}
+
+void print_recorder(std::ostream& out, const v1::RecorderStatus& s) {
+  out << "recorder " << state_name(s.state()) << (s.reason().empty() ? "" : ": " + s.reason()) << "\n";
+  out << "file     " << (s.file().empty() ? "none" : s.file()) << (s.run_id() ? " (runs/" + std::to_string(s.run_id()) + ")" : "")
+      << ", " << s.open_files() << " open, " << s.files_closed() << " closed\n";
+  out << "messages received " << s.received() << ", written " << s.written() << ", lost " << s.lost() << "; "
+      << s.bytes() << " bytes\n";
+  if (!s.error().empty()) out << "error    " << s.error() << "\n";
+  out << "status   " << std::setprecision(2) << s.age_s() << " s old, directory " << s.directory() << std::setprecision(6)
+      << "\n";
+}
+
+// Downloads a recording into `path` through a temporary file beside it, renamed once every
+// byte the gateway announced has arrived (a failed download leaves nothing at `path`).
+int download(Client& cl, const LabCommand& c, std::ostream& out) {
+  v1::DownloadRecordingRequest req;
+  req.set_name(c.recording.rfind("recordings/", 0) == 0 ? c.recording : "recordings/" + c.recording);
+  const std::string path = !c.output.empty() ? c.output : req.name().substr(std::string("recordings/").size());
+  const std::string tmp = path + ".part-" + std::to_string(::getpid());
+  struct Remove {
+    std::string p;
+    bool keep = false;
+    ~Remove() {
+      if (!keep) std::remove(p.c_str());
+    }
+  } cleanup{tmp};
+  std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
+  if (!f) throw Failure{2, "-o " + path + ": cannot write " + tmp};
+  grpc::ClientContext ctx;
+  cl.prepare(ctx, 0);
+  auto reader = cl.stub().DownloadRecording(&ctx, req);
+  v1::RecordingChunk ch;
+  std::uint64_t got = 0, total = 0;
+  bool last = false, first = true;
+  while (!last && reader->Read(&ch)) {
+    if (first) total = ch.total_size();
+    first = false;
+    if (ch.offset() != got || ch.total_size() != total) {
+      ctx.TryCancel();
+      (void)reader->Finish();
+      throw Failure{1, "DownloadRecording: chunk at offset " + std::to_string(ch.offset()) + " where " +
+                           std::to_string(got) + " was expected"};
+    }
+    f.write(ch.data().data(), static_cast<std::streamsize>(ch.data().size()));
+    got += ch.data().size();
+    last = ch.last();
+  }
+  if (last) ctx.TryCancel();
+  const grpc::Status st = reader->Finish();
+  if (!last && !st.ok())
+    throw Failure{exit_code(st.error_code()),
+                  std::string("DownloadRecording: ") + code_name(st.error_code()) + ": " + st.error_message()};
+  f.flush();
+  f.close();
+  if (!f) throw Failure{1, tmp + ": write failed (disk full?)"};
+  std::error_code ec;
+  const auto size = std::filesystem::file_size(tmp, ec);
+  if (!last || got != total || ec || size != total)
+    throw Failure{1, "DownloadRecording: " + std::to_string(ec ? got : size) + " bytes of " + std::to_string(total) +
+                         " received: " + path + " not written"};
+  if (std::rename(tmp.c_str(), path.c_str()) != 0)
+    throw Failure{1, "-o " + path + ": cannot rename " + tmp + ": " + std::strerror(errno)};
+  cleanup.keep = true;
+  if (c.json) out << "{\"name\": \"" << req.name() << "\", \"path\": \"" << path << "\", \"bytes\": " << total << "}\n";
+  else out << req.name() << ": " << total << " bytes written to " << path << "\n";
+  return 0;
+}
+
 int dispatch(LabCommand& c, std::ostream& out, std::ostream& err) {
   Client cl(c);
   auto json_or = [&](const google::protobuf::Message& m, auto&& text) {
@@ -545,6 +628,48 @@ int dispatch(LabCommand& c, std::ostream& out, std::ostream& err) {
     return simple_command(cl, c, out, "ResumeAdaptation", &v1::Lab::Stub::ResumeAdaptation, v1::ResumeAdaptationRequest{});
   if (c.reset->parsed())
     return simple_command(cl, c, out, "ResetEstimator", &v1::Lab::Stub::ResetEstimator, v1::ResetEstimatorRequest{});
+  if (c.record_start->parsed()) {
+    v1::StartRecordingRequest req;
+    req.set_label(c.label);
+    req.set_request_id(c.request_id.empty() ? request_id() : c.request_id);
+    const auto r = cl.call<v1::StartRecordingRequest, v1::Recording>("StartRecording", &v1::Lab::Stub::StartRecording, req);
+    json_or(r, [&] { out << "recording " << r.name() << "\n"; });
+    return 0;
+  }
+  if (c.record_stop->parsed()) {
+    v1::StopRecordingRequest req;
+    req.set_label(c.label);
+    req.set_request_id(c.request_id.empty() ? request_id() : c.request_id);
+    const auto r = cl.call<v1::StopRecordingRequest, v1::StopRecordingResponse>("StopRecording",
+                                                                              &v1::Lab::Stub::StopRecording, req);
+    json_or(r, [&] { out << r.reason() << "\n"; });
+    return 0;
+  }
+  if (c.record_list->parsed()) {
+    v1::ListRecordingsRequest req;
+    v1::ListRecordingsResponse all;
+    do {  // every page
+      req.set_page_size(1000);
+      auto r = cl.call<v1::ListRecordingsRequest, v1::ListRecordingsResponse>("ListRecordings",
+                                                                            &v1::Lab::Stub::ListRecordings, req,
+                                                                            std::max(c.timeout_s, 60.0));
+      for (auto& x : *r.mutable_recordings()) *all.add_recordings() = std::move(x);
+      all.set_total(r.total());
+      req.set_page_token(r.next_page_token());
+    } while (!req.page_token().empty());
+    json_or(all, [&] {
+      for (const auto& x : all.recordings()) print_recording(out, x);
+      if (all.recordings().empty()) out << "no recordings\n";
+    });
+    return 0;
+  }
+  if (c.record_status->parsed()) {
+    const auto r = cl.call<v1::GetRecorderStatusRequest, v1::RecorderStatus>("GetRecorderStatus",
+                                                                           &v1::Lab::Stub::GetRecorderStatus, {});
+    json_or(r, [&] { print_recorder(out, r); });
+    return 0;
+  }
+  if (c.record_download->parsed()) return download(cl, c, out);
   err << "mrac lab: a subcommand is needed (mrac lab --help)\n";
   return 2;
 }
@@ -637,6 +762,18 @@ void add_lab_command(CLI::App& app, LabCommand& c) {
   c.freeze = l->add_subcommand("freeze", "freeze adaptation");
   c.resume = l->add_subcommand("resume", "resume adaptation");
   c.reset = l->add_subcommand("reset-estimator", "back to the run's initial estimate");
+  c.record = l->add_subcommand("record", "mrac-recorder's MCAP files: manual recordings, list, status, download");
+  c.record->require_subcommand(1);
+  c.record->fallthrough();
+  c.record_start = c.record->add_subcommand("start", "start a manual recording (operator, with the lease)");
+  c.record_start->add_option("--label", c.label, "its name: A-Z a-z 0-9 _ -, at most 48 (default: manual)");
+  c.record_stop = c.record->add_subcommand("stop", "stop a manual recording (operator, with the lease)");
+  c.record_stop->add_option("--label", c.label, "that label's (default: every manual recording)");
+  c.record_list = c.record->add_subcommand("list", "the recordings in the gateway's --recordings directory, newest first");
+  c.record_status = c.record->add_subcommand("status", "what mrac-recorder is writing");
+  c.record_download = c.record->add_subcommand("download", "download a recording (complete: verified size, atomic)");
+  c.record_download->add_option("NAME", c.recording, "recordings/{file} (or the file name)")->required();
+  c.record_download->add_option("-o,--output", c.output, "output file (default: the file name, here)");
 }
 
 int run_lab(LabCommand& c, std::ostream& out, std::ostream& err) {

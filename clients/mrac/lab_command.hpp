@@ -1,8 +1,9 @@
 #pragma once
 // `mrac lab`: the remote client of mrac-gateway (gRPC, TLS, bearer token): status, health,
 // watch, config get|validate|apply, design, run start|stop|wait|show|list, samples,
-// estimates, lease acquire|renew|release|break|show, and the run commands (abort,
-// clear-fault, payload, freeze, resume, reset-estimator). Without flags it reads
+// estimates, lease acquire|renew|release|break|show, the run commands (abort,
+// clear-fault, payload, freeze, resume, reset-estimator) and record start|stop|list|status|
+// download (mrac-recorder's files through the gateway). Without flags it reads
 // NANOMRAC_SERVER, NANOMRAC_TOKEN_FILE and NANOMRAC_CA (deploy/lab.sh writes them).
 // Exit codes as `mrac ctl`: 0 ok, 2 bad input (INVALID_ARGUMENT), 3 the run ended in
 // fault, 4 refused (FAILED_PRECONDITION, PERMISSION_DENIED, UNAUTHENTICATED), 5 no answer
@@ -25,8 +26,10 @@ struct LabCommand {
            *run_stop = nullptr, *run_wait = nullptr, *run_show = nullptr, *run_list = nullptr, *samples = nullptr,
            *estimates = nullptr, *lease = nullptr, *lease_acquire = nullptr, *lease_renew = nullptr,
            *lease_release = nullptr, *lease_break = nullptr, *lease_show = nullptr, *abort = nullptr,
-           *clear_fault = nullptr, *payload = nullptr, *freeze = nullptr, *resume = nullptr, *reset = nullptr;
-  std::string file, run_name, csv, preset, clock, on_off, lease_id, reason, request_id;
+           *clear_fault = nullptr, *payload = nullptr, *freeze = nullptr, *resume = nullptr, *reset = nullptr,
+           *record = nullptr, *record_start = nullptr, *record_stop = nullptr, *record_list = nullptr,
+           *record_status = nullptr, *record_download = nullptr;
+  std::string file, run_name, csv, preset, clock, on_off, lease_id, reason, request_id, label, recording, output;
   double wait_s = 0.0, duration = -1, change_time = -1, amplitude = -1, fr = -1, ttl = 30;
   bool no_change = false, frozen = false, wait_end = false, payload_at_start = false;
   unsigned decimate = 1, period_ms = 500, count = 0, bode = 0;

@@ -4,7 +4,6 @@
 
 #include <fcntl.h>
 #include <lz4frame.h>
-#include <sys/mman.h>
 #include <sys/stat.h>
 #include <unistd.h>
 #include <zstd.h>
@@ -970,8 +969,6 @@ struct Reader::Impl {
   std::string path;
   const u8* data = nullptr;
   std::size_t size = 0;
-  void* map = nullptr;
-  std::size_t map_len = 0;
   std::vector<u8> owned;
 
   Scan scan;
@@ -981,9 +978,7 @@ struct Reader::Impl {
   Impl() = default;
   Impl(const Impl&) = delete;
   Impl& operator=(const Impl&) = delete;
-  ~Impl() {
-    if (map != nullptr) ::munmap(map, map_len);
-  }
+  ~Impl() = default;
 
   void open(const std::string& p) {
     path = p;
@@ -995,21 +990,13 @@ struct Reader::Impl {
       ::close(fd);
       throw Error(p + ": " + errno_text(e));
     }
-    if (S_ISREG(st.st_mode) && st.st_size >= 4096) {
-      void* m = ::mmap(nullptr, static_cast<std::size_t>(st.st_size), PROT_READ, MAP_PRIVATE, fd, 0);
-      if (m != MAP_FAILED) {
-        map = m;
-        map_len = static_cast<std::size_t>(st.st_size);
-        ::madvise(m, map_len, MADV_SEQUENTIAL);
-        data = static_cast<const u8*>(m);
-        size = map_len;
-        ::close(fd);
-        return;
-      }
-    }
-    u8 buf[65536];
+    // Read, not mapped: a file another process truncates while it is read (the recorder
+    // abandoning a file on a full disk) would raise SIGBUS in a mapping; a copy cannot.
+    if (S_ISREG(st.st_mode) && st.st_size > 0) owned.reserve(static_cast<std::size_t>(st.st_size));
+    std::vector<u8> chunk(1 << 20);
+    u8* buf = chunk.data();
     for (;;) {
-      const ssize_t r = ::read(fd, buf, sizeof buf);
+      const ssize_t r = ::read(fd, buf, chunk.size());
       if (r < 0) {
         if (errno == EINTR) continue;
         const int e = errno;

@@ -234,7 +234,8 @@ struct Scan {
 
 class Reader {
  public:
-  /// Maps the file and scans it; throws Error only when the file cannot be opened or does
+  /// Reads the file (a copy: safe against a writer truncating it meanwhile) and scans it;
+  /// throws Error only when the file cannot be opened or does
   /// not start with the MCAP magic and a Header record.
   explicit Reader(const std::string& path);
   ~Reader();

@@ -4,7 +4,8 @@
 // identity and role), check the role, check every field of the request (finite numbers,
 // known enum values, ranges, sizes), then act. Mutations additionally: the operator lease
 // (lease.hpp), exactly once per (caller, method, request_id), one at a time, and an audit
-// entry (log + DDS topic nanomrac/audit) whatever the result. docs/gateway.md.
+// entry (log + DDS topic nanomrac/audit) whatever the result. Recordings: mrac-recorder's
+// files in the directory the gateway shares with it (recordings.hpp). docs/gateway.md.
 
 #include <atomic>
 #include <chrono>
@@ -19,6 +20,7 @@
 #include "config/service_config.hpp"
 #include "lease.hpp"
 #include "nanomrac/lab/v1/lab.grpc.pb.h"
+#include "recordings.hpp"
 #include "stage_link.hpp"
 
 namespace nanomrac::gateway {
@@ -29,11 +31,14 @@ struct ServiceLimits {
   std::chrono::milliseconds command_timeout{5000};  // a node's reply, unless the deadline is sooner
   std::size_t max_yaml_bytes = 256 * 1024;
   std::size_t idempotency_entries = 4096;
+  std::size_t download_chunk_bytes = 1 << 20;      // DownloadRecording
 };
 
 class LabService final : public v1::Lab::Service {
  public:
-  LabService(StageLink& link, TokenStore tokens, ServiceLimits limits = {});
+  /// recordings_dir: the recorder's directory (--recordings; "" = none: the recording
+  /// queries are then FAILED_PRECONDITION, Start/StopRecording still work).
+  LabService(StageLink& link, TokenStore tokens, ServiceLimits limits = {}, std::string recordings_dir = "");
   /// Ends every stream (shutdown).
   void stop() { stopping_.store(true); }
 
@@ -63,6 +68,16 @@ class LabService final : public v1::Lab::Service {
                              grpc::ServerWriter<v1::SampleBatch>*) override;
   grpc::Status StreamEstimates(grpc::ServerContext*, const v1::StreamEstimatesRequest*,
                                grpc::ServerWriter<v1::EstimateEvent>*) override;
+  grpc::Status StartRecording(grpc::ServerContext*, const v1::StartRecordingRequest*, v1::Recording*) override;
+  grpc::Status StopRecording(grpc::ServerContext*, const v1::StopRecordingRequest*,
+                             v1::StopRecordingResponse*) override;
+  grpc::Status ListRecordings(grpc::ServerContext*, const v1::ListRecordingsRequest*,
+                              v1::ListRecordingsResponse*) override;
+  grpc::Status GetRecording(grpc::ServerContext*, const v1::GetRecordingRequest*, v1::Recording*) override;
+  grpc::Status DownloadRecording(grpc::ServerContext*, const v1::DownloadRecordingRequest*,
+                                 grpc::ServerWriter<v1::RecordingChunk>*) override;
+  grpc::Status GetRecorderStatus(grpc::ServerContext*, const v1::GetRecorderStatusRequest*,
+                                 v1::RecorderStatus*) override;
   grpc::Status AcquireLease(grpc::ServerContext*, const v1::AcquireLeaseRequest*, v1::Lease*) override;
   grpc::Status RenewLease(grpc::ServerContext*, const v1::RenewLeaseRequest*, v1::Lease*) override;
   grpc::Status ReleaseLease(grpc::ServerContext*, const v1::ReleaseLeaseRequest*, v1::Lease*) override;
@@ -95,6 +110,13 @@ class LabService final : public v1::Lab::Service {
   grpc::Status open_stream(const std::string& run_field, std::size_t capacity, std::shared_ptr<Sub>& sub);
   void fill_status(v1::StageStatus* s, const std::string& who);
   void fill_run(const RunRecord& r, v1::Run* out) const;
+  // A recorder command (CMD_RECORD_START / _STOP): its reply, or the status to answer.
+  grpc::Status recorder_command(grpc::ServerContext* ctx, msg::Command c, msg::CommandReply& reply, Outcome& o);
+  // `current`: the file the recorder says it is writing ("" none).
+  void fill_recording(const RecordingInfo& r, const std::string& current, v1::Recording* out) const;
+  [[nodiscard]] std::string current_recording() const;
+  // The file a recording name stands for, in the recordings directory.
+  grpc::Status find_recording(const std::string& name, RecordingFile& out) const;
   grpc::Status config_from(const v1::ConfigSource& src, const std::string& field, config::ServiceConfig& cfg,
                            std::optional<loop::RunSpec>& experiment) const;
   void audit(const Caller& c, const char* method, const std::string& request_id, const grpc::Status& st,
@@ -104,6 +126,7 @@ class LabService final : public v1::Lab::Service {
   TokenStore tokens_;
   ServiceLimits limits_;
   LeaseManager lease_;
+  RecordingStore recordings_;
   std::atomic<bool> stopping_{false};
 
   std::mutex mutation_mu_;  // one mutation at a time (lease check + command)

@@ -1,9 +1,11 @@
 // mrac-gateway: the gRPC lab API (nanomrac.lab.v1) for remote lab clients, on top of the
 // DDS services (lab_service.hpp, stage_link.hpp). TLS by default (server certificate and
 // key from files; --client-ca for mutual TLS); plaintext only with --insecure on a
-// loopback address. Bearer tokens with roles from a hashed token file (auth.hpp). Serves
+// loopback address. Bearer tokens with roles from a hashed token file (auth.hpp).
+// --recordings: the directory mrac-recorder writes (shared), for the recording calls. Serves
 // grpc.health.v1 (SERVING only while the loop is reachable) and server reflection.
 // docs/gateway.md.
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <thread>
@@ -39,7 +41,7 @@ int main(int argc, char** argv) {
   CLI::App app{"mrac-gateway — the gRPC lab API of a nanomrac stage (configuration, design, runs, live data)"};
   services::CommonArgs args;
   services::add_common(app, args);
-  std::string listen = "127.0.0.1:50051", cert, key, client_ca, tokens_path, port_file;
+  std::string listen = "127.0.0.1:50051", cert, key, client_ca, tokens_path, port_file, recordings;
   bool insecure = false;
   int max_message = 4 * 1024 * 1024;
   app.add_option("--listen", listen, "address:port to serve on (port 0: any free one)")->capture_default_str();
@@ -52,6 +54,8 @@ int main(int argc, char** argv) {
   app.add_option("--max-message-bytes", max_message, "largest request accepted")->capture_default_str()
       ->check(CLI::Range(1024, 64 * 1024 * 1024));
   app.add_option("--port-file", port_file, "write the port bound to this file once serving");
+  app.add_option("--recordings", recordings,
+                 "mrac-recorder's directory (shared with it): ListRecordings, GetRecording, DownloadRecording");
   if (const int rc = services::parse(app, argc, argv); rc >= 0) return rc;
   config::ServiceConfig cfg;
   if (!services::load(args, cfg, "mrac-gateway")) return 2;
@@ -87,7 +91,11 @@ int main(int argc, char** argv) {
   try {
     nanomrac::dds::Participant part(cfg.dds.domain, "mrac-gateway", cfg.dds.participant_profile());
     gateway::StageLink link(part, "mrac-gateway/" + std::to_string(::getpid()));
-    gateway::LabService service(link, std::move(tokens));
+    if (!recordings.empty() && !std::filesystem::is_directory(recordings))
+      spdlog::warn("mrac-gateway: --recordings {} is not a directory (yet): no recordings listed until the recorder "
+                   "creates it",
+                   recordings);
+    gateway::LabService service(link, std::move(tokens), {}, recordings);
 
     grpc::EnableDefaultHealthCheckService(true);
     grpc::reflection::InitProtoReflectionServerBuilderPlugin();

@@ -61,6 +61,7 @@ StageLink::StageLink(dds::Participant& p, const std::string& issuer)
       config_(p, dds::topics::kConfig),
       run_info_(p, dds::topics::kRun),
       summary_(p, dds::topics::kRunSummary),
+      recorder_status_(p, dds::topics::kRecorderStatus),
       audit_(p, dds::topics::kAudit),
       commands_(p, issuer),
       urgent_(p, issuer + "/urgent") {
@@ -100,6 +101,7 @@ void StageLink::poll_loop() {
   msg::Configuration cfg;
   msg::RunInfo ri;
   msg::RunSummary rs;
+  msg::RecorderStatus rec;
   while (!stop_.load()) {
     bool changed = false;
     while (loop_status_.take(ls)) {
@@ -126,6 +128,10 @@ void StageLink::poll_loop() {
     while (summary_.take(rs)) {
       on_summary(rs);
       changed = true;
+    }
+    while (recorder_status_.take(rec)) {
+      std::lock_guard lk(mu_);
+      recorder_ = RecorderEntry{rec, Clock::now()};
     }
     if (changed) bump();
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
@@ -324,6 +330,11 @@ std::optional<RunRecord> StageLink::run(std::uint64_t id) const {
   std::lock_guard lk(mu_);
   if (auto it = runs_.find(id); it != runs_.end()) return it->second;
   return std::nullopt;
+}
+
+std::optional<RecorderEntry> StageLink::recorder() const {
+  std::lock_guard lk(mu_);
+  return recorder_;
 }
 
 msg::Command StageLink::make(msg::CommandKind k, bool urgent) {

@@ -1,7 +1,8 @@
 #pragma once
 // The gateway's side of the DDS domain: a mirror of the stage (loop status, node status,
-// configuration in force, runs and their summaries, the latest estimate), the command
-// client, the audit writer, and the fan-out of samples and estimates to the live streams.
+// configuration in force, runs and their summaries, the latest estimate, the recorder's
+// status), the command client, the audit writer, and the fan-out of samples and estimates
+// to the live streams.
 //
 // Fan-out never blocks the DDS side: the readers' listeners copy each sample block once
 // into a shared immutable object and push a pointer into every subscriber's bounded queue;
@@ -138,6 +139,11 @@ struct NodeEntry {
   std::chrono::steady_clock::time_point seen;
 };
 
+struct RecorderEntry {
+  msg::RecorderStatus status;
+  std::chrono::steady_clock::time_point seen;
+};
+
 struct StageSnapshot {
   bool loop_seen = false;
   bool loop_reachable = false;
@@ -167,6 +173,8 @@ class StageLink {
   /// Newest first.
   [[nodiscard]] std::vector<RunRecord> runs() const;
   [[nodiscard]] std::optional<RunRecord> run(std::uint64_t id) const;
+  /// mrac-recorder's latest status (nanomrac/recorder/status); nullopt: none seen.
+  [[nodiscard]] std::optional<RecorderEntry> recorder() const;
   /// Increases on every change of the loop's state, fault, run or configuration.
   [[nodiscard]] std::uint64_t version() const { return version_.load(); }
   /// Waits until version() != seen or the timeout.
@@ -214,6 +222,7 @@ class StageLink {
   dds::Reader<msg::Configuration, msg::ConfigurationPubSubType> config_;
   dds::Reader<msg::RunInfo, msg::RunInfoPubSubType> run_info_;
   dds::Reader<msg::RunSummary, msg::RunSummaryPubSubType> summary_;
+  dds::Reader<msg::RecorderStatus, msg::RecorderStatusPubSubType> recorder_status_;
   dds::Writer<msg::AuditEntry, msg::AuditEntryPubSubType> audit_;
   std::mutex audit_mu_;
   std::mutex cmd_mu_;
@@ -232,6 +241,7 @@ class StageLink {
   std::map<std::uint64_t, RunRecord> runs_;
   std::uint64_t current_run_ = 0;   // the run of the newest RunInfo
   bool current_active_ = false;
+  std::optional<RecorderEntry> recorder_;
 
   mutable std::mutex fan_mu_;  // subscribers and history
   std::vector<std::shared_ptr<SampleSubscription>> sample_subs_;

@@ -1,7 +1,8 @@
-"""A private lab stack for the gateway tests: mrac-plant, mrac-estimator, mrac-loop and
-mrac-gateway as real processes on loopback, on a DDS domain of their own, the gateway on
-TLS (a CA made with deploy/make_certs.sh) with tokens from deploy/make_tokens.sh.
-Everything it starts is stopped by pid, its folder removed."""
+"""A private lab stack for the gateway tests: mrac-plant, mrac-estimator, mrac-loop,
+mrac-recorder and mrac-gateway as real processes on loopback, on a DDS domain of their
+own, the gateway on TLS (a CA made with deploy/make_certs.sh) with tokens from
+deploy/make_tokens.sh, reading the recorder's directory (--recordings). Everything it
+starts is stopped by pid, its folder removed."""
 import os
 import shutil
 import signal
@@ -42,6 +43,7 @@ class Stack:
                        check=True, stderr=subprocess.DEVNULL)
         subprocess.run([os.path.join(ROOT, "deploy", "make_tokens.sh"), self.path("tokens")] + list(TOKENS), check=True)
         self.port = None
+        self.recordings = self.path("recordings")  # the recorder writes it, the gateway reads it
 
     def path(self, *p):
         return os.path.join(self.dir, *p)
@@ -56,10 +58,16 @@ class Stack:
                                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
         return self.procs[name]
 
-    def start_services(self):
+    def start_services(self, recorder=True):
         self.start("plant", ["mrac-plant"])
         self.start("estimator", ["mrac-estimator"])
+        if recorder:
+            self.start_recorder()
         self.start_loop()
+
+    def start_recorder(self):
+        # --no-sync: no fdatasync per chunk on the test machine's disk (the files are the same).
+        self.start("recorder", ["mrac-recorder", "--dir", self.recordings, "--no-sync"])
 
     def start_loop(self):
         self.start("loop", ["mrac-loop", "--config", self.config, "--configure"])
@@ -71,7 +79,8 @@ class Stack:
         listen = "127.0.0.1:%d" % (port if port is not None else (self.port or 0))
         self.start("gateway", ["mrac-gateway", "--listen", listen, "--port-file", port_file,
                                "--tls-cert", self.path("pki", "server.pem"), "--tls-key", self.path("pki", "server.key"),
-                               "--tokens", self.path("tokens", "tokens")] + list(extra))
+                               "--tokens", self.path("tokens", "tokens"), "--recordings", self.recordings]
+                   + list(extra))
         end = time.monotonic() + 20
         while not os.path.exists(port_file):
             if self.procs["gateway"].poll() is not None or time.monotonic() > end:

@@ -1,7 +1,8 @@
 """mrac-gateway end to end: real processes on loopback (tests/gateway/stack.py).
 
-Run by ctest per class (EndToEnd, Security, BadInput, Faults, Streams); each class starts
-its own stack on its own DDS domain and stops it."""
+Run by ctest per class (EndToEnd, Security, BadInput, Faults, Streams, Recordings); each
+class starts its own stack on its own DDS domain and stops it."""
+import hashlib
 import json
 import os
 import signal
@@ -31,11 +32,12 @@ def code_of(fn):
 
 class StackCase(unittest.TestCase):
     offset = 0
+    recorder = True  # the stack records (mrac-recorder): what a lab runs
 
     @classmethod
     def setUpClass(cls):
         cls.stack = Stack(offset=cls.offset)
-        cls.stack.start_services()
+        cls.stack.start_services(recorder=cls.recorder)
         cls.stack.start_gateway()
         cls.stack.wait_healthy()
         cls.admin = cls.stack.lab("admin")
@@ -482,6 +484,9 @@ class Faults(StackCase):
 
 
 class Streams(StackCase):
+    # Measures stream loss next to two busy processes on two cores; a recorder's CPU on top
+    # made the fast client's share unpredictable here (its own tests: test_recorder.cpp).
+    recorder = False
     offset = 5
 
     def test_a_client_that_stops_reading_does_not_disturb_the_others(self):
@@ -520,6 +525,247 @@ class Streams(StackCase):
         lost = sum(g.samples for g in gaps)
         self.assertEqual(received + lost, 120000)
         self.assertTrue((first + rest)[-1].end_of_run)
+
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def sha256_of(path):
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
+
+
+class Recordings(StackCase):
+    """mrac-recorder's files through the gateway: a run's recording listed, described and
+    downloaded byte for byte (also resumed); manual recordings with the roles and the lease
+    of the other mutations; names that would leave the directory refused."""
+    offset = 6
+
+    def wait_for(self, pred, timeout, what):
+        end = time.monotonic() + timeout
+        while True:
+            v = pred()
+            if v:
+                return v
+            if time.monotonic() > end:
+                self.fail("%s (after %s s)\n%s" % (what, timeout, self.stack.log("recorder")))
+            time.sleep(0.1)
+
+    def test_a_run_is_recorded_listed_and_downloaded(self):
+        st = self.stack
+        op = st.lab("op1")
+        with op.lease():
+            run = op.start_run("payload-step", duration_s=1.5, change_time_s=0.75)
+            done = op.wait(run, timeout=60)
+        self.assertEqual(done.summary.end, pb.RUN_END_COMPLETED)
+        viewer = st.lab("viewer")
+
+        def closed():
+            return next((r for r in viewer.recordings() if r.run_id == run.run_id and r.complete), None)
+        rec = self.wait_for(closed, 20, "the run's recording was never listed complete")
+        self.assertEqual(rec.mode, "run")
+        self.assertTrue(rec.name.startswith("recordings/run-%06d-" % run.run_id), rec.name)
+        self.assertEqual(rec.name, "recordings/" + rec.file_name)
+        self.assertNotIn("/", rec.file_name)
+        self.assertFalse(rec.recording)
+        self.assertEqual(rec.end, "completed")
+        self.assertEqual(rec.rmse_um, done.summary.rmse_um)
+        self.assertGreater(rec.message_count, 300)  # 1.5 s of 5 ms sample blocks, at least
+        self.assertGreater(rec.end_unix_ns, rec.start_unix_ns)
+        self.assertEqual(rec.problem, "")
+        on_disk = os.path.join(st.recordings, rec.file_name)
+        self.assertEqual(rec.size_bytes, os.path.getsize(on_disk))
+        self.assertEqual(viewer.get_recording(rec.name), rec)
+        self.assertEqual(viewer.get_recording(rec.file_name).name, rec.name)  # the client adds recordings/
+
+        out = st.path("download.mcap")
+        self.assertEqual(viewer.download_recording(rec, out), rec.size_bytes)
+        self.assertEqual(sha256_of(out), sha256_of(on_disk))
+        with open(out, "rb") as f:
+            data = f.read()
+        self.assertTrue(data.startswith(MCAP_MAGIC))
+        self.assertTrue(data.endswith(MCAP_MAGIC))
+        # Resumed from an offset: the rest, exactly.
+        half = len(data) // 2 + 7
+        chunks = list(viewer.stream_recording(rec.name, offset=half))
+        self.assertEqual(chunks[0].offset, half)
+        self.assertTrue(chunks[-1].last)
+        self.assertTrue(all(c.total_size == len(data) for c in chunks))
+        self.assertTrue(all(len(c.data) <= 1 << 20 for c in chunks))
+        self.assertEqual(data[:half] + b"".join(c.data for c in chunks), data)
+        part = st.path("resumed.mcap")
+        with open(part + ".part", "wb") as f:
+            f.write(data[:half])
+        self.assertEqual(viewer.download_recording(rec, part, resume=True), len(data) - half)
+        self.assertEqual(sha256_of(part), sha256_of(on_disk))
+        end = list(viewer.stream_recording(rec.name, offset=len(data)))
+        self.assertEqual([(c.data, c.last) for c in end], [(b"", True)])
+        code, why = code_of(lambda: list(viewer.stream_recording(rec.name, offset=len(data) + 1)))
+        self.assertEqual(code, grpc.StatusCode.OUT_OF_RANGE, why)
+
+        # mrac lab record list | download | status
+        r = st.mrac("record", "list", "--json", who="viewer")
+        self.assertEqual(r.returncode, 0, r.stderr)
+        listed = {x["name"]: x for x in json.loads(r.stdout)["recordings"]}
+        self.assertIn(rec.name, listed)
+        self.assertEqual(int(listed[rec.name]["run_id"]), run.run_id)
+        self.assertTrue(listed[rec.name]["complete"])
+        r = st.mrac("record", "list", who="viewer")
+        self.assertIn(rec.name + ": %d bytes, complete, run" % rec.size_bytes, r.stdout)
+        cli = st.path("cli.mcap")
+        r = st.mrac("record", "download", rec.name, "-o", cli, who="viewer")
+        self.assertEqual(r.returncode, 0, r.stderr)
+        self.assertEqual(sha256_of(cli), sha256_of(on_disk))
+        self.assertEqual([f for f in os.listdir(st.dir) if ".part" in f], [])
+        r = st.mrac("record", "download", "recordings/nope.mcap", "-o", st.path("nope.mcap"), who="viewer")
+        self.assertEqual(r.returncode, 4, r.stderr)
+        self.assertIn("NOT_FOUND", r.stderr)
+        self.assertFalse(os.path.exists(st.path("nope.mcap")))
+        r = st.mrac("record", "status", "--json", who="viewer")
+        self.assertEqual(r.returncode, 0, r.stderr)
+        self.assertEqual(json.loads(r.stdout)["state"], "NODE_STATE_INACTIVE")
+
+    def test_manual_recordings_take_the_roles_and_the_lease(self):
+        st = self.stack
+        self.release_all()
+        viewer, op1, op2 = st.lab("viewer"), st.lab("op1"), st.lab("op2")
+        code, why = code_of(lambda: viewer.start_recording("bench"))
+        self.assertEqual(code, grpc.StatusCode.PERMISSION_DENIED, why)
+        code, why = code_of(lambda: op2.start_recording("bench"))
+        self.assertEqual(code, grpc.StatusCode.FAILED_PRECONDITION, why)
+        self.assertIn("acquire", why)
+        with op1.lease():
+            code, why = code_of(lambda: op2.start_recording("bench"))
+            self.assertEqual(code, grpc.StatusCode.FAILED_PRECONDITION, why)
+            self.assertIn("'op1'", why)
+            for bad in ("a b", "../x", "x" * 49, "caf\u00e9"):
+                code, why = code_of(lambda: op1.start_recording(bad))
+                self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT, why)
+                self.assertIn("label", why)
+            rec = op1.start_recording("bench", request_id="rec-start-1")
+            self.assertTrue(rec.name.startswith("recordings/bench-") and rec.name.endswith(".mcap"), rec.name)
+            self.assertTrue(rec.recording)
+            self.assertEqual((rec.mode, rec.label, rec.run_id), ("manual", "bench", 0))
+            self.assertEqual(op1.start_recording("bench", request_id="rec-start-1").name, rec.name)  # once
+            code, why = code_of(lambda: op1.start_recording("bench"))
+            self.assertEqual(code, grpc.StatusCode.FAILED_PRECONDITION, why)
+            self.assertIn("already recording", why)
+            self.assertNotIn(st.dir, why)  # file names, never the server's paths
+            self.wait_for(lambda: viewer.recorder_status().file == rec.name, 5, "the recorder's status never named it")
+            s = viewer.recorder_status()
+            self.assertEqual(s.state, pb.NODE_STATE_ACTIVE)
+            self.assertGreaterEqual(s.open_files, 1)
+            self.assertLess(s.age_s, 3)
+            listed = [r for r in viewer.recordings() if r.name == rec.name]
+            self.assertEqual(len(listed), 1)
+            self.assertTrue(listed[0].recording)
+            self.assertFalse(listed[0].complete)
+            code, why = code_of(lambda: viewer.stop_recording("bench"))
+            self.assertEqual(code, grpc.StatusCode.PERMISSION_DENIED, why)
+            code, why = code_of(lambda: op2.stop_recording("bench"))
+            self.assertEqual(code, grpc.StatusCode.FAILED_PRECONDITION, why)
+            time.sleep(0.6)  # a status or two in the file
+            stopped = op1.stop_recording("bench")
+            self.assertEqual(list(stopped.names), [rec.name])
+            self.assertIn(rec.file_name, stopped.reason)
+            self.assertNotIn(st.dir, stopped.reason)
+            code, why = code_of(lambda: op1.stop_recording("bench"))
+            self.assertEqual(code, grpc.StatusCode.FAILED_PRECONDITION, why)
+            self.assertIn("no manual recording", why)
+            # mrac lab: the same through the CLI (its own lease holder: op1 here)
+            r = st.mrac("record", "start", "--label", "cli_1", who="op2")
+            self.assertEqual(r.returncode, 4, r.stderr)
+        got = self.wait_for(lambda: (lambda r: r if r.complete else None)(viewer.get_recording(rec.name)), 10,
+                            "the manual recording was never complete")
+        self.assertEqual((got.mode, got.label, got.run_id), ("manual", "bench", 0))
+        self.assertFalse(got.recording)
+        self.assertGreater(got.message_count, 0)
+        self.assertTrue(got.rmse_um != got.rmse_um)  # NaN: no run summary in a manual recording
+        self.assertIn(rec.name, [r.name for r in viewer.recordings() if r.mode == "manual"])
+        lease = st.mrac("lease", "acquire", who="op2")
+        try:
+            r = st.mrac("--json", "record", "start", "--label", "cli_1", who="op2")
+            self.assertEqual(r.returncode, 0, r.stderr)
+            cli = json.loads(r.stdout)
+            self.assertTrue(cli["name"].startswith("recordings/cli_1-"), cli)
+            r = st.mrac("record", "stop", who="op2")
+            self.assertEqual(r.returncode, 0, r.stderr)
+            self.assertIn("closed", r.stdout)
+        finally:
+            st.mrac("lease", "release", lease.stdout.strip(), who="op2")
+        log = st.log("gateway")
+        self.assertIn("method=StartRecording request_id=rec-start-1 result=OK", log)
+        self.assertIn("method=StopRecording", log)
+
+    def test_names_never_leave_the_directory(self):
+        viewer = self.stack.lab("viewer")
+        with open(self.stack.path("secret.mcap"), "wb") as f:  # beside the directory: never reachable
+            f.write(MCAP_MAGIC)
+        for bad in ("recordings/../secret.mcap", "recordings/../x.mcap", "recordings/a/b.mcap", "recordings/x.txt",
+                    "recordings/..mcap", "recordings/.mcap", "recordings/", "runs/1", "/etc/passwd.mcap",
+                    "recordings/%2e%2e/secret.mcap", "recordings/x.mcap\x00.txt"):
+            with self.subTest(name=bad):
+                req = pb.GetRecordingRequest(name=bad)
+                code, why = code_of(lambda: viewer.stub.GetRecording(req, metadata=viewer._md, timeout=10))
+                self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT, why)
+                self.assertIn("name", why)
+                dl = pb.DownloadRecordingRequest(name=bad)
+                code, _ = code_of(lambda: list(viewer.stub.DownloadRecording(dl, metadata=viewer._md, timeout=10)))
+                self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT)
+        os.symlink(self.stack.path("secret.mcap"), os.path.join(self.stack.recordings, "link.mcap"))
+        for name in ("recordings/nope.mcap", "recordings/link.mcap"):
+            code, why = code_of(lambda: viewer.get_recording(name))
+            self.assertEqual(code, grpc.StatusCode.NOT_FOUND, why)
+            self.assertIn(name, why)
+            code, why = code_of(lambda: list(viewer.stream_recording(name)))
+            self.assertEqual(code, grpc.StatusCode.NOT_FOUND, why)
+        self.assertNotIn("recordings/link.mcap", [r.name for r in viewer.recordings()])
+        for req in (pb.ListRecordingsRequest(page_size=1001), pb.ListRecordingsRequest(page_token="x"),
+                    pb.ListRecordingsRequest(page_token="-1")):
+            self.assertEqual(code_of(lambda: viewer._call("ListRecordings", req))[0], grpc.StatusCode.INVALID_ARGUMENT)
+        # Pages: offsets as tokens, every file once.
+        with open(os.path.join(self.stack.recordings, "extra-1.mcap"), "wb") as f:
+            f.write(MCAP_MAGIC)
+        with open(os.path.join(self.stack.recordings, "extra-2.mcap"), "wb") as f:
+            f.write(b"not mcap")
+        first = viewer._call("ListRecordings", pb.ListRecordingsRequest(page_size=1))
+        self.assertEqual(len(first.recordings), 1)
+        self.assertEqual(first.next_page_token, "1")
+        names, token = [], ""
+        while True:
+            page = viewer._call("ListRecordings", pb.ListRecordingsRequest(page_size=1, page_token=token))
+            names += [r.name for r in page.recordings]
+            token = page.next_page_token
+            if not token:
+                break
+        self.assertEqual(sorted(names), sorted(r.name for r in viewer.recordings()))
+        self.assertEqual(len(names), first.total)
+        bad = viewer.get_recording("recordings/extra-2.mcap")
+        self.assertFalse(bad.complete)
+        self.assertIn("not an MCAP file", bad.problem)
+        self.assertNotIn(self.stack.dir, bad.problem)
+        for f in ("extra-1.mcap", "extra-2.mcap", "link.mcap"):
+            os.remove(os.path.join(self.stack.recordings, f))
+
+    def test_without_a_recorder(self):
+        st = self.stack
+        op = st.lab("op1")
+        st.kill("recorder", signal.SIGTERM)
+        try:
+            with op.lease():
+                t0 = time.monotonic()
+                code, why = code_of(lambda: op.start_recording("nobody"))
+                self.assertEqual(code, grpc.StatusCode.UNAVAILABLE, why)
+                self.assertIn("no mrac-recorder answered", why)
+                self.assertLess(time.monotonic() - t0, 8)
+            # The last status it published stays mirrored (finalized, if that one arrived), ageing.
+            last = st.lab("viewer").recorder_status()
+            self.assertIn(last.state, (pb.NODE_STATE_FINALIZED, pb.NODE_STATE_INACTIVE))
+            self.assertGreater(last.age_s, 1.0)
+        finally:
+            st.start_recorder()
+        self.wait_for(lambda: st.lab("viewer").recorder_status().state == pb.NODE_STATE_INACTIVE, 20,
+                      "the restarted recorder's status never arrived")
 
 
 if __name__ == "__main__":

@@ -8,6 +8,8 @@
         est = lab.estimates(run)       # numpy arrays, streamed until the run ends
         done = lab.wait(run)
     print(done.summary.rmse_um, est["b0"][-1])
+    rec = lab.recordings()[0]          # mrac-recorder's files (the gateway's --recordings)
+    lab.download_recording(rec, rec.file_name)
 
 Debian's python3-grpcio, python3-protobuf and python3-numpy; the message classes are
 generated at build time (build/python, or $NANOMRAC_PYTHON_STUBS). docs/gateway.md.

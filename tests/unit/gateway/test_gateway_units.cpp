@@ -1,15 +1,23 @@
 // The gateway's parts without a network: token hashing and lookup, the operator lease
-// with a stepped clock, the bounded fan-out queue, and the lab API conversions.
+// with a stepped clock, the bounded fan-out queue, the lab API conversions, and the
+// recordings directory (names, labels, the MCAP description and its cache).
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
 #include <cmath>
+#include <filesystem>
+#include <fstream>
 #include <limits>
+#include <thread>
 
 #include <grpcpp/support/status_code_enum.h>
 
 #include "auth.hpp"
 #include "lab/convert.hpp"
 #include "lease.hpp"
+#include "mcap/mcap.hpp"
+#include "recordings.hpp"
 #include "stage_link.hpp"
 
 namespace gw = nanomrac::gateway;
@@ -214,4 +222,131 @@ TEST(LabConvert, StatusCodeNamesMatchGrpc) {
   EXPECT_STREQ(lab::status_code_name(99), "UNKNOWN");
   EXPECT_EQ(lab::random_hex_id().size(), 32u);
   EXPECT_NE(lab::random_hex_id(), lab::random_hex_id());
+}
+
+TEST(Recordings, NamesAreFilesOfTheDirectoryOnly) {
+  EXPECT_EQ(gw::parse_recording_name("recordings/run-000001-20250101T000000Z.mcap", "name"),
+            "run-000001-20250101T000000Z.mcap");
+  EXPECT_EQ(gw::recording_name("a.mcap"), "recordings/a.mcap");
+  for (const char* bad : {"recordings/../x.mcap", "recordings/a/b.mcap", "recordings/..mcap", "recordings/x..mcap",
+                          "recordings/.mcap", "recordings/.hidden.mcap", "recordings/x.txt", "recordings/x.mcap.tmp",
+                          "recordings/", "x.mcap", "/etc/passwd", "recordings//x.mcap", "recordings/a\\b.mcap",
+                          "runs/1", ""}) {
+    try {
+      gw::parse_recording_name(bad, "name");
+      ADD_FAILURE() << "accepted " << bad;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_EQ(std::string(e.what()).rfind("name", 0), 0u) << e.what();
+    }
+  }
+  EXPECT_THROW(gw::parse_recording_name(std::string("recordings/a\0b.mcap", 19), "name"), std::invalid_argument);
+  EXPECT_THROW(gw::parse_recording_name("recordings/" + std::string(300, 'a') + ".mcap", "name"), std::invalid_argument);
+}
+
+TEST(Recordings, Labels) {
+  EXPECT_EQ(gw::check_recording_label("", "label", "manual"), "manual");
+  EXPECT_EQ(gw::check_recording_label("", "label", ""), "");
+  EXPECT_EQ(gw::check_recording_label("bench_A-2", "label", "manual"), "bench_A-2");
+  EXPECT_EQ(gw::check_recording_label(std::string(48, 'x'), "label", "manual"), std::string(48, 'x'));
+  for (const std::string& bad : {std::string(49, 'x'), std::string("a b"), std::string("../x"), std::string("x/y"),
+                                std::string("\xc3\xa9t\xc3\xa9"), std::string("a.b")}) {
+    try {
+      gw::check_recording_label(bad, "label", "manual");
+      ADD_FAILURE() << "accepted " << bad;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_EQ(std::string(e.what()).rfind("label = ", 0), 0u) << e.what();
+    }
+  }
+}
+
+TEST(Recordings, RepliesLoseTheirDirectories) {
+  EXPECT_EQ(gw::strip_directories("recording into /var/rec/bench-20250101T000000Z.mcap"),
+            "recording into bench-20250101T000000Z.mcap");
+  const std::string closed = "closed /d/a-1.mcap (12 messages), /d/b.mcap (3 messages)";
+  EXPECT_EQ(gw::strip_directories(closed), "closed a-1.mcap (12 messages), b.mcap (3 messages)");
+  EXPECT_EQ(gw::mcap_file_names(closed), (std::vector<std::string>{"a-1.mcap", "b.mcap"}));
+  EXPECT_EQ(gw::strip_directories("refused: already recording 'x' into rel/dir/x-1.mcap"),
+            "refused: already recording 'x' into x-1.mcap");
+  EXPECT_EQ(gw::strip_directories("no file here"), "no file here");
+  EXPECT_TRUE(gw::mcap_file_names("nothing .mcapx").empty());
+}
+
+TEST(Recordings, ListDescribeAndCache) {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / ("nanomrac-gw-rec-" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  gw::RecordingStore none("");
+  EXPECT_FALSE(none.configured());
+  gw::RecordingStore store(dir.string());
+  EXPECT_TRUE(store.list().empty());  // not there yet: nothing recorded
+  fs::create_directories(dir);
+  {
+    nanomrac::mcap::WriterOptions o;
+    o.sync = false;
+    nanomrac::mcap::Writer w((dir / "run-000007-20250101T000000Z.mcap").string(), o);
+    w.add_schema({1, "S", "omgidl", "struct S {};"});
+    w.add_channel({1, 1, "nanomrac/samples", "cdr", {}});
+    w.write_metadata({"recording", {{"mode", "run"}, {"label", ""}, {"run_id", "7"}, {"started_utc", "2025-01-01T00:00:00Z"}}});
+    const std::uint8_t b[3] = {1, 2, 3};
+    w.write(nanomrac::mcap::MessageView{1, 1, 1000, 1000, b, 3});
+    w.write(nanomrac::mcap::MessageView{1, 2, 5000, 5000, b, 3});
+    w.write_metadata({"summary", {{"end", "completed"}, {"rmse_um", "0.125"}}});
+    w.close();
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  std::unique_ptr<nanomrac::mcap::Writer> open;
+  {
+    nanomrac::mcap::WriterOptions o;
+    o.sync = false;
+    open = std::make_unique<nanomrac::mcap::Writer>((dir / "bench-20250101T000001Z.mcap").string(), o);
+    open->write_metadata({"recording", {{"mode", "manual"}, {"label", "bench"}, {"run_id", "0"}}});
+    open->flush();
+  }
+  std::ofstream(dir / "notes.txt") << "x";
+  std::ofstream(dir / ".partial.mcap") << "x";
+  std::ofstream(dir / "junk.mcap") << "not an mcap file";
+  fs::create_symlink("/etc/hostname", dir / "link.mcap");
+  fs::create_directory(dir / "sub.mcap");
+
+  const auto files = store.list();
+  ASSERT_EQ(files.size(), 3u);  // the two recordings and junk.mcap; no text, hidden file, link or directory
+  EXPECT_EQ(files[0].file_name, "junk.mcap");  // newest first
+  EXPECT_EQ(files[2].file_name, "run-000007-20250101T000000Z.mcap");
+  const auto run = store.describe(files[2]);
+  EXPECT_TRUE(run.complete);
+  EXPECT_EQ(run.run_id, 7u);
+  EXPECT_EQ(run.mode, "run");
+  EXPECT_EQ(run.end, "completed");
+  EXPECT_EQ(run.rmse_um, 0.125);
+  EXPECT_EQ(run.message_count, 2u);
+  EXPECT_EQ(run.start_ns, 1000);
+  EXPECT_EQ(run.end_ns, 5000);
+  EXPECT_EQ(run.started_utc, "2025-01-01T00:00:00Z");
+  EXPECT_TRUE(run.problem.empty()) << run.problem;
+  const auto manual = store.describe(files[1]);
+  EXPECT_FALSE(manual.complete);
+  EXPECT_EQ(manual.mode, "manual");
+  EXPECT_EQ(manual.label, "bench");
+  EXPECT_EQ(manual.run_id, 0u);
+  EXPECT_TRUE(std::isnan(manual.rmse_um));
+  const auto junk = store.describe(files[0]);
+  EXPECT_FALSE(junk.complete);
+  EXPECT_NE(junk.problem.find("not an MCAP file"), std::string::npos) << junk.problem;
+  EXPECT_EQ(junk.problem.find(dir.string()), std::string::npos) << "a server path in " << junk.problem;
+  EXPECT_EQ(store.cached(), 3u);
+
+  // Cached by (name, size, mtime): the same answer without reading, a new one after a change.
+  const auto again = store.describe(files[2]);
+  EXPECT_EQ(again.message_count, 2u);
+  open->close();
+  const auto closed = store.stat("bench-20250101T000001Z.mcap");
+  ASSERT_TRUE(closed);
+  EXPECT_NE(closed->size, files[1].size);
+  EXPECT_TRUE(store.describe(*closed).complete);
+  EXPECT_FALSE(store.stat("link.mcap"));
+  EXPECT_FALSE(store.stat("missing.mcap"));
+  fs::remove(dir / "junk.mcap");
+  EXPECT_EQ(store.list().size(), 2u);
+  EXPECT_EQ(store.cached(), 2u);  // forgotten with its file
+  fs::remove_all(dir);
 }
