@@ -84,6 +84,14 @@ main_job() {
   local rc=0
   (. "$OUT_DIR/lab/env" && /usr/bin/python3 "$ROOT/clients/python/examples/payload_step.py" \
      --out "$OUT_DIR/lab/fig10_remote.png") || rc=$?
+  if ((rc == 0)); then
+    log "the lab's recordings, listed and fetched through the gateway (mrac lab record list / download)"
+    (. "$OUT_DIR/lab/env" && sleep 3 && "$BUILD_DIR/bin/mrac" lab record list &&
+       name=$("$BUILD_DIR/bin/mrac" lab record list --json | /usr/bin/python3 -c \
+         'import json,sys; r=[x for x in json.load(sys.stdin)["recordings"] if x.get("complete")]; print(r[0]["name"] if r else "")') &&
+       [[ -n $name ]] && "$BUILD_DIR/bin/mrac" lab record download "$name" -o "$OUT_DIR/lab/remote_run.mcap" &&
+       "$BUILD_DIR/bin/mrac" report "$OUT_DIR/lab/remote_run.mcap" --plot "$OUT_DIR/lab/remote_run") || rc=$?
+  fi
   LAB_DIR="$OUT_DIR/lab" "$ROOT/deploy/lab.sh" down
   ((rc == 0)) || { log "the remote run failed (logs in $OUT_DIR/lab/logs)"; return "$rc"; }
   log "outputs: $(cd "$OUT_DIR" && ls | tr '\n' ' ')"
