@@ -967,7 +967,8 @@ void LabService::fill_recording(const RecordingInfo& r, const std::string& curre
   out->set_complete(r.complete);
   const bool recent = unix_ns_now() - r.file.mtime_ns <
                       std::chrono::duration_cast<std::chrono::nanoseconds>(kWrittenRecently).count();
-  out->set_recording((!current.empty() && current == r.file.file_name) || (!r.complete && recent));
+  // A file with its summary is closed, whatever an older recorder status still says.
+  out->set_recording(!r.complete && ((!current.empty() && current == r.file.file_name) || recent));
   out->set_run_id(r.run_id);
   out->set_mode(r.mode);
   out->set_label(r.label);
