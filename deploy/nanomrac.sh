@@ -19,7 +19,9 @@ JOBS="${JOBS:-2}"
 # gnuplot for the PNG plots, python3 for the launcher's summary and the validation
 # runner, openssl for the gateway's certificates and token hashes, and Debian's
 # python3-grpcio/protobuf/numpy/matplotlib for the Python lab client and its tests, and
-# libzstd/liblz4 for the recordings' chunk compression (MCAP).
+# libzstd/liblz4 for the recordings' chunk compression (MCAP), and fastdds-tools (the
+# discovery server) with iproute2 and nftables for the multi-host test across network
+# namespaces.
 PACKAGES=(
   build-essential cmake ninja-build ccache pkg-config
   libeigen3-dev libspdlog-dev libfmt-dev
@@ -30,6 +32,7 @@ PACKAGES=(
   gnuplot-nox python3
   openssl libssl-dev python3-grpcio python3-protobuf python3-numpy python3-matplotlib
   libzstd-dev liblz4-dev
+  fastdds-tools iproute2 nftables
 )
 
 log() { printf '[nanomrac] %s\n' "$*" >&2; }

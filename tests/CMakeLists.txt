@@ -87,3 +87,8 @@ endforeach()
 add_executable(nanomrac_gateway_unit_tests unit/gateway/test_gateway_units.cpp)
 target_link_libraries(nanomrac_gateway_unit_tests PRIVATE mrac_gateway_lib GTest::gtest_main)
 gtest_discover_tests(nanomrac_gateway_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
+
+# Deployment: multi-host DDS across network namespaces through a discovery server (root).
+add_test(NAME Deploy.MultiHost COMMAND ${PROJECT_SOURCE_DIR}/tests/deploy/multihost.sh)
+set_tests_properties(Deploy.MultiHost PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+                     RUN_SERIAL TRUE TIMEOUT 600 SKIP_RETURN_CODE 77)

@@ -32,7 +32,8 @@ json times_json(const sim::ParamTimes& t) { return {{"b0", opt(t.b0)}, {"a1", op
 void write_csv(const std::string& path, const sim::Trace& tr) {
   std::ofstream f(path);
   if (!f) throw InputError("--csv " + path + ": cannot open the file for writing");
-  f << "t_s,r_um,y_m_um,y_true_um,y_um,u_dac_v,b0_hat,a1_hat,a0_hat\n" << std::setprecision(10);
+  // 17 significant digits: the values read back exactly (comparable bit for bit).
+  f << "t_s,r_um,y_m_um,y_true_um,y_um,u_dac_v,b0_hat,a1_hat,a0_hat\n" << std::setprecision(17);
   for (std::size_t i = 0; i < tr.t.size(); ++i)
     f << tr.t[i] << ',' << tr.r[i] << ',' << tr.ym[i] << ',' << tr.y_true[i] << ',' << tr.y[i] << ',' << tr.u[i] << ','
       << tr.b0[i] << ',' << tr.a1[i] << ',' << tr.a0[i] << '\n';

@@ -48,9 +48,10 @@ void load(const YAML::Node& root, const std::string& where, ServiceConfig& c) {
   if (root.IsNull()) return;
   check_keys(root, where, {"dds", "experiment", "design", "estimator", "twin", "loop"});
   if (auto n = root["dds"]) {
-    check_keys(n, "dds", {"domain", "transport"});
+    check_keys(n, "dds", {"domain", "transport", "discovery_servers"});
     get(n, "dds", "domain", c.dds.domain);
     get(n, "dds", "transport", c.dds.transport);
+    get(n, "dds", "discovery_servers", c.dds.discovery_servers);
     if (c.dds.transport != "udp" && c.dds.transport != "shm")
       throw std::invalid_argument("dds.transport = '" + c.dds.transport + "' is unknown (allowed: udp, shm)");
   }
@@ -281,7 +282,8 @@ std::string to_yaml(const ServiceConfig& c, const loop::RunSpec& run) {
   const auto& e = c.estimator;
   const auto& l = c.loop;
   std::string y = "# nanomrac configuration (every key; see deploy/configs/ for their meaning)\n";
-  y += "dds:\n  domain: " + std::to_string(c.dds.domain) + "\n  transport: " + c.dds.transport + "\n";
+  y += "dds:\n  domain: " + std::to_string(c.dds.domain) + "\n  transport: " + c.dds.transport +
+       "\n  discovery_servers: \"" + c.dds.discovery_servers + "\"\n";
   y += "experiment:  # run '" + run.name + "'\n";
   y += std::string("  reference: ") + loop::to_string(run.reference) + "\n";
   y += "  duration: " + num(run.duration_s) + "\n  amplitude: " + num(run.amplitude_um) + "\n  fr: " + num(run.fr_hz) +

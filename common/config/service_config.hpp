@@ -44,6 +44,9 @@ namespace nanomrac::config {
 struct DdsSettings {
   int domain = -1;                // -1: $NANOMRAC_DOMAIN or 0
   std::string transport = "udp";  // udp (robust to killed peers) | shm (Fast DDS defaults)
+  // "" (multicast discovery, or $NANOMRAC_DISCOVERY_SERVERS) | "[ID@]IP:PORT[,...]": a
+  // client of these Fast DDS discovery servers (checked by dds::parse_discovery_servers).
+  std::string discovery_servers;
   [[nodiscard]] std::string participant_profile() const {
     return transport == "shm" ? "nanomrac_participant_shm" : "nanomrac_participant";
   }

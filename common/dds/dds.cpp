@@ -3,9 +3,14 @@
 #include <cerrno>
 #include <cstdlib>
 #include <mutex>
+#include <optional>
 #include <set>
 
+#include <arpa/inet.h>
+
 #include <fastdds/dds/domain/DomainParticipantFactory.hpp>
+#include <fastdds/rtps/attributes/ServerAttributes.h>
+#include <fastrtps/utils/IPLocator.h>
 
 namespace nanomrac::dds {
 
@@ -44,6 +49,65 @@ void load_profiles(const std::string& path) {
   loaded.insert(path);
 }
 
+std::vector<DiscoveryServer> parse_discovery_servers(const std::string& s) {
+  std::vector<DiscoveryServer> out;
+  std::size_t from = 0;
+  while (from <= s.size()) {
+    const std::size_t comma = s.find(',', from);
+    const std::string e = s.substr(from, comma == std::string::npos ? std::string::npos : comma - from);
+    from = comma == std::string::npos ? s.size() + 1 : comma + 1;
+    if (e.empty()) continue;
+    const std::string why = "discovery server '" + e + "': expected [ID@]IPv4:PORT, e.g. 198.18.0.2:11811";
+    DiscoveryServer d;
+    std::string rest = e;
+    if (const auto at = rest.find('@'); at != std::string::npos) {
+      char* end = nullptr;
+      const long id = std::strtol(rest.c_str(), &end, 10);
+      if (end != rest.c_str() + at || id < 0 || id > 255) throw std::invalid_argument(why + " (ID in [0, 255])");
+      d.id = static_cast<int>(id);
+      rest = rest.substr(at + 1);
+    }
+    const auto colon = rest.rfind(':');
+    if (colon == std::string::npos) throw std::invalid_argument(why);
+    d.ip = rest.substr(0, colon);
+    in_addr a{};
+    if (inet_pton(AF_INET, d.ip.c_str(), &a) != 1) throw std::invalid_argument(why + " (not an IPv4 address)");
+    char* end = nullptr;
+    const long port = std::strtol(rest.c_str() + colon + 1, &end, 10);
+    if (*end != '\0' || colon + 1 == rest.size() || port < 1 || port > 65535)
+      throw std::invalid_argument(why + " (PORT in [1, 65535])");
+    d.port = static_cast<int>(port);
+    out.push_back(d);
+  }
+  return out;
+}
+
+namespace {
+std::mutex g_discovery_mu;
+std::optional<std::vector<DiscoveryServer>> g_discovery;  // set_discovery_servers(), else the environment
+}  // namespace
+
+void set_discovery_servers(const std::string& s) {
+  auto v = parse_discovery_servers(s);
+  std::lock_guard lock(g_discovery_mu);
+  if (v.empty()) g_discovery.reset();
+  else g_discovery = std::move(v);
+}
+
+std::vector<DiscoveryServer> discovery_servers() {
+  {
+    std::lock_guard lock(g_discovery_mu);
+    if (g_discovery) return *g_discovery;
+  }
+  const char* env = std::getenv("NANOMRAC_DISCOVERY_SERVERS");
+  if (!env || !*env) return {};
+  try {
+    return parse_discovery_servers(env);
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(std::string("NANOMRAC_DISCOVERY_SERVERS: ") + e.what());
+  }
+}
+
 Participant::Participant(int domain, const std::string& name, const std::string& profile) : domain_(domain_id(domain)) {
   load_profiles();
   fdds::DomainParticipantQos qos = fdds::PARTICIPANT_QOS_DEFAULT;
@@ -51,6 +115,24 @@ Participant::Participant(int domain, const std::string& name, const std::string&
       ReturnCode_t::RETCODE_OK)
     throw std::runtime_error("DDS: the profiles file has no participant profile '" + profile + "'");
   qos.name(name);
+  if (const auto servers = discovery_servers(); !servers.empty()) {
+    // A client of the discovery servers: participants find each other through them, over
+    // unicast; data still flows peer to peer.
+    namespace rtps = eprosima::fastrtps::rtps;
+    auto& dc = qos.wire_protocol().builtin.discovery_config;
+    dc.discoveryProtocol = rtps::DiscoveryProtocol_t::CLIENT;
+    dc.m_DiscoveryServers.clear();
+    for (const auto& s : servers) {
+      rtps::RemoteServerAttributes r;
+      if (!rtps::get_server_client_default_guidPrefix(s.id, r.guidPrefix))
+        throw std::invalid_argument("discovery server id " + std::to_string(s.id) + " has no default GUID prefix");
+      rtps::Locator_t loc;
+      rtps::IPLocator::setIPv4(loc, s.ip);
+      loc.port = static_cast<std::uint32_t>(s.port);
+      r.metatrafficUnicastLocatorList.push_back(loc);
+      dc.m_DiscoveryServers.push_back(r);
+    }
+  }
   p_ = fdds::DomainParticipantFactory::get_instance()->create_participant(domain_, qos);
   if (!p_) throw std::runtime_error("DDS: cannot create participant '" + name + "' on domain " + std::to_string(domain_));
 }

@@ -13,6 +13,7 @@
 #include <stdexcept>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include <fastdds/dds/domain/DomainParticipant.hpp>
 #include <fastdds/dds/publisher/DataWriter.hpp>
@@ -40,6 +41,23 @@ std::string default_profiles_path();
 
 /// Loads a profiles file once per process; throws naming the path when it fails.
 void load_profiles(const std::string& path = default_profiles_path());
+
+/// Discovery: multicast (Fast DDS's simple discovery, the default on one host) or, when
+/// servers are given, as a client of Fast DDS discovery servers over unicast — for hosts
+/// on networks that drop multicast (docs/deploy.md). A server is "[ID@]IPv4:PORT"; ID
+/// (0 by default) is the `fastdds discovery -i ID` of the server, which fixes its GUID
+/// prefix. The process setting: `dds.discovery_servers` of the YAML, else
+/// $NANOMRAC_DISCOVERY_SERVERS (comma-separated), else none.
+struct DiscoveryServer {
+  int id = 0;
+  std::string ip;
+  int port = 11811;
+};
+/// Parses "[ID@]IP:PORT[,...]"; throws std::invalid_argument naming the bad entry.
+std::vector<DiscoveryServer> parse_discovery_servers(const std::string& s);
+/// The servers every Participant made from now on uses ("" = $NANOMRAC_DISCOVERY_SERVERS).
+void set_discovery_servers(const std::string& s);
+[[nodiscard]] std::vector<DiscoveryServer> discovery_servers();
 
 class Participant {
  public:

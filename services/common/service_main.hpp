@@ -73,6 +73,12 @@ inline bool load(const CommonArgs& a, config::ServiceConfig& out, const char* na
     }
     config::validate(out);
     out.dds.domain = dds::domain_id(out.dds.domain);  // $NANOMRAC_DOMAIN checked here
+    try {
+      if (!out.dds.discovery_servers.empty()) dds::set_discovery_servers(out.dds.discovery_servers);
+      (void)dds::discovery_servers();  // $NANOMRAC_DISCOVERY_SERVERS checked here
+    } catch (const std::invalid_argument& e) {
+      throw std::invalid_argument(std::string("dds.discovery_servers: ") + e.what());
+    }
     return true;
   } catch (const std::exception& e) {
     spdlog::error("{}: configuration error: {}", name, e.what());

@@ -119,3 +119,25 @@ TEST(Dds, DomainIdAndProfileErrorsAreNamed) {
   EXPECT_THROW((nd::Writer<msg::Estimates, msg::EstimatesPubSubType>(a, "nanomrac/estimates", "no_such_profile")),
                std::runtime_error);
 }
+
+// Discovery servers: the accepted forms and each refusal naming the entry.
+TEST(Discovery, ServersParseAndBadOnesAreNamed) {
+  namespace nd = nanomrac::dds;
+  const auto v = nd::parse_discovery_servers("198.18.0.2:11811,1@198.18.0.3:11900");
+  ASSERT_EQ(v.size(), 2u);
+  EXPECT_EQ(v[0].id, 0);
+  EXPECT_EQ(v[0].ip, "198.18.0.2");
+  EXPECT_EQ(v[0].port, 11811);
+  EXPECT_EQ(v[1].id, 1);
+  EXPECT_EQ(v[1].port, 11900);
+  EXPECT_TRUE(nd::parse_discovery_servers("").empty());
+  for (const char* bad : {"198.18.0.2", "198.18.0.2:0", "198.18.0.2:70000", "host:11811", "300@198.18.0.2:1",
+                          "x@198.18.0.2:1", "198.18.0.2:12a"}) {
+    try {
+      (void)nd::parse_discovery_servers(bad);
+      ADD_FAILURE() << "accepted " << bad;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find(bad), std::string::npos) << e.what();
+    }
+  }
+}

@@ -1,0 +1,159 @@
+#!/usr/bin/env bash
+# Multi-host DDS without multicast (docs/deploy.md), for real: three network namespaces
+# joined by veth pairs through a bridge in a fourth that drops every multicast packet
+# (nftables in the bridge's namespace: a network that drops multicast), the
+# plant in one, loop + estimator (and the Fast DDS discovery server) in another, the
+# recorder and the client in the third, found through the discovery server
+# (dds.discovery_servers / $NANOMRAC_DISCOVERY_SERVERS). Checks:
+#  1. without the server nobody finds anybody (multicast discovery cannot cross);
+#  2. a lockstep run through it equals the offline run bit for bit (every recorded ADC
+#     sample, the tracking, the estimates), recorded completely;
+#  3. the discovery server killed and restarted mid-run: the run goes on to the same
+#     result (established peers keep talking), and a participant started after the
+#     restart finds the loop (the server runs with -b, a backup file from which a
+#     restarted server restores what it knew: without it, a server back within the
+#     clients' lease is not told their endpoints again).
+# Needs root (namespaces); addresses in 198.18.0.0/15 only. Everything it makes —
+# processes (by pid), namespaces (and with them the veths and the bridge), files — is
+# removed on exit. Exit 0 pass, 1 fail, 77 skip (not root).
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
+BIN="${NANOMRAC_BIN_DIR:-$ROOT/build/bin}"
+[[ $(id -u) -eq 0 ]] || { echo "SKIP: network namespaces need root"; exit 77; }
+if ! command -v fast-discovery-server >/dev/null || ! command -v nft >/dev/null; then
+  echo "installing fastdds-tools (the discovery server) and nftables"
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends fastdds-tools nftables >/dev/null
+fi
+TAG="nm$(( $$ % 100000 ))"
+NET="198.18.$(( 100 + $$ % 100 ))"
+SW="${TAG}s"; P="${TAG}p"; C="${TAG}c"; G="${TAG}g"
+W="$(mktemp -d /tmp/nanomrac-multihost.XXXXXX)"
+pids=()
+fail() { echo "FAIL: $*"; for f in "$W"/*.log; do echo "--- $f"; tail -n 5 "$f"; done; exit 1; }
+cleanup() {
+  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
+  sleep 0.5
+  for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null || true; done
+  # Whatever still runs inside a namespace (a child of a child) goes with it.
+  for n in "$P" "$C" "$G" "$SW"; do
+    for p in $(ip netns pids "$n" 2>/dev/null); do kill -KILL "$p" 2>/dev/null || true; done
+    ip netns del "$n" 2>/dev/null || true
+  done
+  rm -rf "$W"
+}
+trap cleanup EXIT
+
+# The network: a bridge in $SW, one veth pair per host namespace. A kernel or sandbox
+# that refuses namespaces, veths, bridges or nftables is a skip that says why, not a pass.
+skip() { echo "SKIP: $*"; exit 77; }
+ip netns add "$SW" 2>"$W/netns.err" || skip "cannot create a network namespace here: $(cat "$W/netns.err")"
+ip -n "$SW" link set lo up
+ip -n "$SW" link add br0 type bridge 2>"$W/br.err" || skip "cannot create a bridge: $(cat "$W/br.err")"
+ip -n "$SW" link set br0 up
+i=0
+for n in "$P" "$C" "$G"; do
+  i=$((i + 1))
+  ip netns add "$n"
+  ip link add "v$n" type veth peer name "b$n" 2>"$W/veth.err" || skip "cannot create a veth pair: $(cat "$W/veth.err")"
+  ip link set "v$n" netns "$n"
+  ip link set "b$n" netns "$SW"
+  ip -n "$SW" link set "b$n" master br0 up
+  ip -n "$n" addr add "$NET.$i/24" dev "v$n"
+  ip -n "$n" link set "v$n" up
+  ip -n "$n" link set lo up
+done
+ip -n "$G" route get "$NET.1" >/dev/null || fail "no unicast route between the namespaces"
+# The switch drops multicast (Fast DDS sends it out of each interface, route or not).
+ip netns exec "$SW" nft -f - 2>"$W/nft.err" <<NFT || skip "nftables cannot filter the bridge here: $(cat "$W/nft.err")"
+table bridge nanomrac {
+  chain forward {
+    type filter hook forward priority 0; policy accept;
+    ip daddr 224.0.0.0/4 counter drop
+  }
+}
+NFT
+
+export NANOMRAC_DOMAIN=$(( 100 + $$ % 100 ))
+export NANOMRAC_DDS_PROFILES="$ROOT/deploy/dds/profiles.xml"
+cat >"$W/run.yaml" <<YAML
+experiment: {name: payload-step, duration: 1.0, change_time: 0.5}
+loop: {clock: lockstep, daq: dds, daq_timeout_ms: 10000, estimator_timeout_ms: 15000}
+YAML
+in_ns() { local n=$1; shift; ip netns exec "$n" "$@"; }
+start() {  # start NS NAME CMD...: a daemon in a namespace (cwd $W), its log in $W/NAME.log
+  local n=$1 name=$2; shift 2
+  (cd "$W" && exec ip netns exec "$n" "$@" >"$W/$name.log" 2>&1 </dev/null) & pids+=($!)
+  eval "pid_$name=$!"
+}
+
+echo "1. multicast discovery cannot cross the namespaces"
+start "$C" loop0 "$BIN/mrac-loop" --config "$W/run.yaml"
+set +e
+in_ns "$G" "$BIN/mrac" ctl --timeout 4 status >/dev/null 2>"$W/status0.log"
+rc=$?
+set -e
+[[ $rc -eq 5 ]] || fail "a client in another namespace found the loop without a discovery server (exit $rc)"
+kill -TERM "$pid_loop0"; wait "$pid_loop0" 2>/dev/null || true
+
+echo "2. through the discovery server: a lockstep run equals the offline run"
+export NANOMRAC_DISCOVERY_SERVERS="$NET.2:11811"
+start "$C" discovery fast-discovery-server -i 0 -l "$NET.2" -p 11811 -b
+sleep 1
+start "$P" plant "$BIN/mrac-plant"
+start "$C" estimator "$BIN/mrac-estimator"
+start "$C" loop "$BIN/mrac-loop" --config "$W/run.yaml"
+start "$G" recorder "$BIN/mrac-recorder" --dir "$W/rec" --no-sync
+in_ns "$G" "$BIN/mrac" ctl --timeout 120 --issuer multihost run --config "$W/run.yaml" --json >"$W/run1.json" 2>"$W/ctl1.log" ||
+  fail "the run through the discovery server did not complete"
+"$BIN/mrac" sim --config "$W/run.yaml" --json --no-progress --csv "$W/offline.csv" >"$W/offline.json"
+sleep 3  # the recorder closes the run's file 2 s after its summary
+run1=$(/usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["run_id"])' "$W/run1.json")
+rec1=$(ls "$W"/rec/run-$(printf '%06d' "$run1")-*.mcap)
+"$BIN/mrac" record export "$rec1" --topic nanomrac/samples --csv -o "$W/rec1.csv" 2>/dev/null
+"$BIN/mrac" replay "$rec1" --expect-identical --json >"$W/replay1.json" || fail "replay of the recording is not identical"
+/usr/bin/python3 - "$W" <<'PY' || fail "the distributed run differs from the offline run"
+import csv, json, sys
+w = sys.argv[1]
+run, off = json.load(open(w + "/run1.json")), json.load(open(w + "/offline.json"))
+assert run["end"] == "completed", run["end"]
+assert run["tracking"]["rmse_um"] == off["tracking"]["rmse_um"], (run["tracking"], off["tracking"])
+assert run["data_plane"]["ring_drops"] == 0
+y_off = [float(r["y_um"]) for r in csv.DictReader(open(w + "/offline.csv"))]
+y_rec = {int(r["k"]): float(r["y"]) for r in csv.DictReader(open(w + "/rec1.csv")) if int(r["run_id"]) == run["run_id"]}
+assert len(y_rec) == len(y_off) == run["samples"], (len(y_rec), len(y_off), run["samples"])
+bad = sum(1 for k, v in enumerate(y_off) if y_rec[k] != v)
+assert bad == 0, "%d ADC samples differ" % bad
+rep = json.load(open(w + "/replay1.json"))
+fin = off["estimates"]["final"]
+assert rep["final_recorded"] == {"b0": fin["b0"], "a1": fin["a1"], "a0": fin["a0"]}, (rep["final_recorded"], fin)
+print("   run %d: %d samples equal to the offline run bit for bit, RMSE %.17g um, %d estimates replayed identically"
+      % (run["run_id"], len(y_rec), run["tracking"]["rmse_um"], rep["identical"]))
+PY
+
+echo "3. the discovery server killed and restarted during a run"
+sed -i 's/duration: 1.0/duration: 3.0/' "$W/run.yaml"
+"$BIN/mrac" sim --config "$W/run.yaml" --json --no-progress >"$W/offline2.json"
+in_ns "$G" "$BIN/mrac" ctl --timeout 180 --issuer multihost run --config "$W/run.yaml" --json >"$W/run2.json" 2>"$W/ctl2.log" &
+run_pid=$!; pids+=($run_pid)
+for _ in $(seq 100); do grep -q "started" "$W/ctl2.log" 2>/dev/null && break; sleep 0.1; done
+sleep 1
+kill -KILL "$pid_discovery"; wait "$pid_discovery" 2>/dev/null || true
+[[ -z $(ip netns pids "$C" | xargs -r ps -o comm= -p | grep -x fast-discovery-) ]] || fail "the discovery server survived SIGKILL"
+sleep 2
+start "$C" discovery fast-discovery-server -i 0 -l "$NET.2" -p 11811 -b
+sleep 1
+kill -0 "$pid_discovery" 2>/dev/null || fail "the discovery server did not restart"
+wait "$run_pid" || fail "the run did not survive the discovery server's restart"
+/usr/bin/python3 - "$W" <<'PY' || fail "the run across the restart differs from the offline run"
+import json, sys
+w = sys.argv[1]
+run, off = json.load(open(w + "/run2.json")), json.load(open(w + "/offline2.json"))
+assert run["end"] == "completed", run["end"]
+assert run["tracking"]["rmse_um"] == off["tracking"]["rmse_um"], (run["tracking"], off["tracking"])
+print("   run %d across the restart: completed, RMSE %.17g um = offline" % (run["run_id"], run["tracking"]["rmse_um"]))
+PY
+sleep 2
+in_ns "$G" "$BIN/mrac" ctl --timeout 20 status >"$W/status2.json" 2>"$W/status2.log" ||
+  fail "a participant started after the restart did not find the loop"
+echo "   a new participant found the loop through the restarted server"
+echo "PASS"
