@@ -92,3 +92,6 @@ gtest_discover_tests(nanomrac_gateway_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES
 add_test(NAME Deploy.MultiHost COMMAND ${PROJECT_SOURCE_DIR}/tests/deploy/multihost.sh)
 set_tests_properties(Deploy.MultiHost PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                      RUN_SERIAL TRUE TIMEOUT 600 SKIP_RETURN_CODE 77)
+add_test(NAME Deploy.NetworkFaults COMMAND ${PROJECT_SOURCE_DIR}/tests/deploy/netfaults.sh)
+set_tests_properties(Deploy.NetworkFaults PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+                     RUN_SERIAL TRUE TIMEOUT 900 SKIP_RETURN_CODE 77)

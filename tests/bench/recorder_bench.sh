@@ -36,7 +36,7 @@ for c in zstd lz4 none; do
   s=$(date +%s.%N)
   "$BIN/mrac" record recover "$file" -o "$W/re-$c.mcap" --compression "$c" >/dev/null
   e=$(date +%s.%N)
-  echo "$c $(echo "$e - $s" | bc -l) $(stat -c %s "$W/re-$c.mcap")" >>"$W/recompress.txt"
+  echo "$c $(awk -v a="$s" -v b="$e" 'BEGIN { print b - a }') $(stat -c %s "$W/re-$c.mcap")" >>"$W/recompress.txt"
 done
 /usr/bin/python3 - "$W" "$SECS" "$t0" "$t1" "$w0" "$w1" "$hz" <<'PY'
 import json, re, sys

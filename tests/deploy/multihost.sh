@@ -19,72 +19,13 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 BIN="${NANOMRAC_BIN_DIR:-$ROOT/build/bin}"
-[[ $(id -u) -eq 0 ]] || { echo "SKIP: network namespaces need root"; exit 77; }
-if ! command -v fast-discovery-server >/dev/null || ! command -v nft >/dev/null; then
-  echo "installing fastdds-tools (the discovery server) and nftables"
-  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends fastdds-tools nftables >/dev/null
-fi
-TAG="nm$(( $$ % 100000 ))"
-NET="198.18.$(( 100 + $$ % 100 ))"
-SW="${TAG}s"; P="${TAG}p"; C="${TAG}c"; G="${TAG}g"
-W="$(mktemp -d /tmp/nanomrac-multihost.XXXXXX)"
-pids=()
-fail() { echo "FAIL: $*"; for f in "$W"/*.log; do echo "--- $f"; tail -n 5 "$f"; done; exit 1; }
-cleanup() {
-  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
-  sleep 0.5
-  for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null || true; done
-  # Whatever still runs inside a namespace (a child of a child) goes with it.
-  for n in "$P" "$C" "$G" "$SW"; do
-    for p in $(ip netns pids "$n" 2>/dev/null); do kill -KILL "$p" 2>/dev/null || true; done
-    ip netns del "$n" 2>/dev/null || true
-  done
-  rm -rf "$W"
-}
-trap cleanup EXIT
-
-# The network: a bridge in $SW, one veth pair per host namespace. A kernel or sandbox
-# that refuses namespaces, veths, bridges or nftables is a skip that says why, not a pass.
-skip() { echo "SKIP: $*"; exit 77; }
-ip netns add "$SW" 2>"$W/netns.err" || skip "cannot create a network namespace here: $(cat "$W/netns.err")"
-ip -n "$SW" link set lo up
-ip -n "$SW" link add br0 type bridge 2>"$W/br.err" || skip "cannot create a bridge: $(cat "$W/br.err")"
-ip -n "$SW" link set br0 up
-i=0
-for n in "$P" "$C" "$G"; do
-  i=$((i + 1))
-  ip netns add "$n"
-  ip link add "v$n" type veth peer name "b$n" 2>"$W/veth.err" || skip "cannot create a veth pair: $(cat "$W/veth.err")"
-  ip link set "v$n" netns "$n"
-  ip link set "b$n" netns "$SW"
-  ip -n "$SW" link set "b$n" master br0 up
-  ip -n "$n" addr add "$NET.$i/24" dev "v$n"
-  ip -n "$n" link set "v$n" up
-  ip -n "$n" link set lo up
-done
-ip -n "$G" route get "$NET.1" >/dev/null || fail "no unicast route between the namespaces"
-# The switch drops multicast (Fast DDS sends it out of each interface, route or not).
-ip netns exec "$SW" nft -f - 2>"$W/nft.err" <<NFT || skip "nftables cannot filter the bridge here: $(cat "$W/nft.err")"
-table bridge nanomrac {
-  chain forward {
-    type filter hook forward priority 0; policy accept;
-    ip daddr 224.0.0.0/4 counter drop
-  }
-}
-NFT
-
-export NANOMRAC_DOMAIN=$(( 100 + $$ % 100 ))
-export NANOMRAC_DDS_PROFILES="$ROOT/deploy/dds/profiles.xml"
+NETNS_TEST=multihost
+# shellcheck source=tests/deploy/netns_lib.sh
+. "$ROOT/tests/deploy/netns_lib.sh"
 cat >"$W/run.yaml" <<YAML
 experiment: {name: payload-step, duration: 1.0, change_time: 0.5}
 loop: {clock: lockstep, daq: dds, daq_timeout_ms: 10000, estimator_timeout_ms: 15000}
 YAML
-in_ns() { local n=$1; shift; ip netns exec "$n" "$@"; }
-start() {  # start NS NAME CMD...: a daemon in a namespace (cwd $W), its log in $W/NAME.log
-  local n=$1 name=$2; shift 2
-  (cd "$W" && exec ip netns exec "$n" "$@" >"$W/$name.log" 2>&1 </dev/null) & pids+=($!)
-  eval "pid_$name=$!"
-}
 
 echo "1. multicast discovery cannot cross the namespaces"
 start "$C" loop0 "$BIN/mrac-loop" --config "$W/run.yaml"
@@ -138,7 +79,9 @@ run_pid=$!; pids+=($run_pid)
 for _ in $(seq 100); do grep -q "started" "$W/ctl2.log" 2>/dev/null && break; sleep 0.1; done
 sleep 1
 kill -KILL "$pid_discovery"; wait "$pid_discovery" 2>/dev/null || true
-[[ -z $(ip netns pids "$C" | xargs -r ps -o comm= -p | grep -x fast-discovery-) ]] || fail "the discovery server survived SIGKILL"
+for p in $(ip netns pids "$C"); do
+  [[ $(cat "/proc/$p/comm" 2>/dev/null) != fast-discovery* ]] || fail "the discovery server survived SIGKILL"
+done
 sleep 2
 start "$C" discovery fast-discovery-server -i 0 -l "$NET.2" -p 11811 -b
 sleep 1

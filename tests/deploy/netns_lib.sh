@@ -1,0 +1,72 @@
+# Sourced by the tests of tests/deploy/: three "hosts" as network namespaces ($P the
+# plant's, $C the loop's, $G the gateway's and recorder's) on 198.18.N.1-3/24, joined by
+# veth pairs through a bridge in a fourth ($SW) whose nftables table `bridge nanomrac`
+# drops every multicast packet (a network without multicast: Fast DDS sends multicast out
+# of each interface, route or not, so it is dropped on the wire). Defines fail, skip,
+# in_ns, start (a daemon in a namespace, by pid), cleanup on exit (processes by pid, then
+# whatever still runs in a namespace, the namespaces — and with them the veths and the
+# bridge —, the folder $W). Needs root; exit 77 (skip) when the kernel or sandbox refuses
+# namespaces, veths, bridges or nftables.
+[[ $(id -u) -eq 0 ]] || { echo "SKIP: network namespaces need root"; exit 77; }
+if ! command -v fast-discovery-server >/dev/null || ! command -v nft >/dev/null; then
+  echo "installing fastdds-tools (the discovery server) and nftables"
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends fastdds-tools nftables >/dev/null
+fi
+TAG="nm$(( $$ % 100000 ))"
+NET="198.18.$(( 100 + $$ % 100 ))"
+SW="${TAG}s"; P="${TAG}p"; C="${TAG}c"; G="${TAG}g"
+W="$(mktemp -d "/tmp/nanomrac-${NETNS_TEST:-netns}.XXXXXX")"
+pids=()
+fail() { echo "FAIL: $*"; for f in "$W"/*.log; do echo "--- $f"; tail -n 5 "$f"; done; exit 1; }
+cleanup() {
+  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
+  sleep 0.5
+  for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null || true; done
+  # Whatever still runs inside a namespace (a child of a child) goes with it.
+  for n in "$P" "$C" "$G" "$SW"; do
+    for p in $(ip netns pids "$n" 2>/dev/null); do kill -KILL "$p" 2>/dev/null || true; done
+    ip netns del "$n" 2>/dev/null || true
+  done
+  rm -rf "$W"
+}
+trap cleanup EXIT
+
+# The network: a bridge in $SW, one veth pair per host namespace. A kernel or sandbox
+# that refuses namespaces, veths, bridges or nftables is a skip that says why, not a pass.
+skip() { echo "SKIP: $*"; exit 77; }
+ip netns add "$SW" 2>"$W/netns.err" || skip "cannot create a network namespace here: $(cat "$W/netns.err")"
+ip -n "$SW" link set lo up
+ip -n "$SW" link add br0 type bridge 2>"$W/br.err" || skip "cannot create a bridge: $(cat "$W/br.err")"
+ip -n "$SW" link set br0 up
+i=0
+for n in "$P" "$C" "$G"; do
+  i=$((i + 1))
+  ip netns add "$n"
+  ip link add "v$n" type veth peer name "b$n" 2>"$W/veth.err" || skip "cannot create a veth pair: $(cat "$W/veth.err")"
+  ip link set "v$n" netns "$n"
+  ip link set "b$n" netns "$SW"
+  ip -n "$SW" link set "b$n" master br0 up
+  ip -n "$n" addr add "$NET.$i/24" dev "v$n"
+  ip -n "$n" link set "v$n" up
+  ip -n "$n" link set lo up
+done
+ip -n "$G" route get "$NET.1" >/dev/null || fail "no unicast route between the namespaces"
+# The switch drops multicast (Fast DDS sends it out of each interface, route or not).
+ip netns exec "$SW" nft -f - 2>"$W/nft.err" <<NFT || skip "nftables cannot filter the bridge here: $(cat "$W/nft.err")"
+table bridge nanomrac {
+  chain forward {
+    type filter hook forward priority 0; policy accept;
+    ip daddr 224.0.0.0/4 counter drop
+  }
+}
+NFT
+
+export NANOMRAC_DOMAIN=$(( 100 + $$ % 100 ))
+export NANOMRAC_DDS_PROFILES="$ROOT/deploy/dds/profiles.xml"
+in_ns() { local n=$1; shift; ip netns exec "$n" "$@"; }
+start() {  # start NS NAME CMD...: a daemon in a namespace (cwd $W), its log in $W/NAME.log
+  local n=$1 name=$2; shift 2
+  (cd "$W" && exec ip netns exec "$n" "$@" >"$W/$name.log" 2>&1 </dev/null) & pids+=($!)
+  eval "pid_$name=$!"
+}
+
