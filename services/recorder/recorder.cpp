@@ -61,32 +61,6 @@ const TopicDef kTopics[] = {
     {&dds::topics::kRecorderStatus, "record_state_reader", Kind::kState, false},
 };
 
-template <typename PubSub>
-std::uint32_t max_size() {
-  PubSub p;
-  return p.m_typeSize;
-}
-
-std::uint32_t max_size_of(const std::string& type) {
-  using namespace msg;
-  if (type == "nanomrac::msg::SampleBlock") return max_size<SampleBlockPubSubType>();
-  if (type == "nanomrac::msg::ControllerParams") return max_size<ControllerParamsPubSubType>();
-  if (type == "nanomrac::msg::Estimates") return max_size<EstimatesPubSubType>();
-  if (type == "nanomrac::msg::LoopStatus") return max_size<LoopStatusPubSubType>();
-  if (type == "nanomrac::msg::NodeStatus") return max_size<NodeStatusPubSubType>();
-  if (type == "nanomrac::msg::Configuration") return max_size<ConfigurationPubSubType>();
-  if (type == "nanomrac::msg::RunInfo") return max_size<RunInfoPubSubType>();
-  if (type == "nanomrac::msg::RunSummary") return max_size<RunSummaryPubSubType>();
-  if (type == "nanomrac::msg::Command") return max_size<CommandPubSubType>();
-  if (type == "nanomrac::msg::CommandReply") return max_size<CommandReplyPubSubType>();
-  if (type == "nanomrac::msg::DaqCommand") return max_size<DaqCommandPubSubType>();
-  if (type == "nanomrac::msg::DaqSample") return max_size<DaqSamplePubSubType>();
-  if (type == "nanomrac::msg::AuditEntry") return max_size<AuditEntryPubSubType>();
-  if (type == "nanomrac::msg::PlantTruth") return max_size<PlantTruthPubSubType>();
-  if (type == "nanomrac::msg::RecorderStatus") return max_size<RecorderStatusPubSubType>();
-  throw std::logic_error("recorder: no type support for " + type);
-}
-
 std::uint64_t to_ns(const eprosima::fastrtps::rtps::Time_t& t) {
   return static_cast<std::uint64_t>(t.seconds()) * 1000000000ull + t.nanosec();
 }
@@ -239,7 +213,7 @@ Recorder::Recorder(dds::Participant& part, RecorderOptions options) : part_(part
   // Readers last: a listener may fire at once.
   for (auto& t : topics_) {
     if (t->def.daq && !opt_.include_daq) continue;
-    t->topic = part_.topic(t->def.topic->name, fdds::TypeSupport(new RawType(t->type, max_size_of(t->type))));
+    t->topic = part_.topic(t->def.topic->name, fdds::TypeSupport(new RawType(t->type, dds::max_wire_size(t->type))));
     t->listener = std::make_unique<Topic::Listener>(*this, t->channel);
     t->reader = part_.subscriber()->create_datareader_with_profile(t->topic, t->def.reader_profile, t->listener.get(),
                                                                     fdds::StatusMask::data_available());
