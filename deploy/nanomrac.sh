@@ -3,6 +3,9 @@
 #
 #   deploy/nanomrac.sh main   install what is missing, build, run the main job
 #   deploy/nanomrac.sh test   install what is missing, build, run the whole test suite
+#   deploy/nanomrac.sh build  install what is missing, build (deploy/docker/Dockerfile uses it)
+#   deploy/nanomrac.sh compose  install, build, the stack in Docker: up, the experiment
+#                             through the gateway, the result, down (deploy/compose.sh demo)
 #
 # Idempotent: packages already installed are not touched (apt-get update runs only when
 # something is missing), the build tree is configured once and rebuilt incrementally.
@@ -34,16 +37,20 @@ PACKAGES=(
   libzstd-dev liblz4-dev
   fastdds-tools iproute2 nftables
 )
+# The container deployment (deploy/compose.sh, the compose test): Debian's Docker engine,
+# docker-compose 1.29 and debootstrap for the local base image (no Docker Hub needed).
+DEPLOY_PACKAGES=(docker.io docker-compose debootstrap)
 
 log() { printf '[nanomrac] %s\n' "$*" >&2; }
 
 install_missing() {
-  local missing=()
-  for p in "${PACKAGES[@]}"; do
+  local missing=() want=("${PACKAGES[@]}")
+  ((${NO_DEPLOY_PACKAGES:-0})) || want+=("${DEPLOY_PACKAGES[@]}")
+  for p in "${want[@]}"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
   done
   if ((${#missing[@]} == 0)); then
-    log "all ${#PACKAGES[@]} Debian packages present"
+    log "all ${#want[@]} Debian packages present"
     return
   fi
   log "installing: ${missing[*]}"
@@ -108,5 +115,7 @@ test_job() {
 case "${1:-}" in
   main) install_missing; build; main_job ;;
   test) install_missing; build; test_job ;;
-  *) echo "usage: $0 main|test" >&2; exit 2 ;;
+  build) install_missing; build ;;
+  compose) install_missing; build; BUILD_DIR="$BUILD_DIR" "$ROOT/deploy/compose.sh" demo ;;
+  *) echo "usage: $0 main|test|build|compose" >&2; exit 2 ;;
 esac

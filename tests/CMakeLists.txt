@@ -36,6 +36,10 @@ add_executable(nanomrac_rt_tests unit/rt/test_rt.cpp)
 target_link_libraries(nanomrac_rt_tests PRIVATE nanomrac::rt nanomrac_alloc_counter GTest::gtest_main)
 gtest_discover_tests(nanomrac_rt_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
+add_executable(nanomrac_health_tests unit/health/test_health.cpp)
+target_link_libraries(nanomrac_health_tests PRIVATE nanomrac::health GTest::gtest_main)
+gtest_discover_tests(nanomrac_health_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 60)
+
 add_subdirectory(unit/mcap)
 add_subdirectory(unit/dds_json)
 

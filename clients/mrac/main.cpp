@@ -1,4 +1,4 @@
-// mrac — nanomrac's command-line tool: `mrac design --help`, `mrac sim --help`, `mrac ctl --help`, `mrac lab --help`, `mrac record --help`, `mrac report --help`, `mrac replay --help`.
+// mrac — nanomrac's command-line tool: `mrac design --help`, `mrac sim --help`, `mrac ctl --help`, `mrac lab --help`, `mrac record --help`, `mrac report --help`, `mrac replay --help`, `mrac health --help`.
 #include <iostream>
 
 #include <CLI/CLI.hpp>
@@ -6,6 +6,7 @@
 #include "config/cli_args.hpp"
 #include "ctl_command.hpp"
 #include "design_command.hpp"
+#include "health_command.hpp"
 #include "lab_command.hpp"
 #include "record_command.hpp"
 #include "sim_command.hpp"
@@ -25,6 +26,8 @@ int main(int argc, char** argv) {
   nanomrac::cli::add_record_command(app, record);
   nanomrac::cli::ReportCommand report;
   nanomrac::cli::add_report_command(app, report);
+  nanomrac::cli::HealthCommand health;
+  nanomrac::cli::add_health_command(app, health);
   nanomrac::cli::ReplayCommand replay;
   nanomrac::cli::add_replay_command(app, replay);
   if (const std::string m = nanomrac::config::empty_value_message(argc, argv); !m.empty()) {
@@ -47,6 +50,7 @@ int main(int argc, char** argv) {
   if (lab.sub->parsed()) return nanomrac::cli::run_lab(lab, std::cout, std::cerr);
   if (record.sub->parsed()) return nanomrac::cli::run_record(record, std::cout, std::cerr);
   if (report.sub->parsed()) return nanomrac::cli::run_report(report, std::cout, std::cerr);
+  if (health.sub->parsed()) return nanomrac::cli::run_health(health, std::cout, std::cerr);
   if (replay.sub->parsed()) return nanomrac::cli::run_replay(replay, std::cout, std::cerr);
   return 2;
 }

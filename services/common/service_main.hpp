@@ -5,6 +5,7 @@
 
 #include <atomic>
 #include <csignal>
+#include <cstdlib>
 #include <string>
 
 #include <CLI/CLI.hpp>
@@ -13,7 +14,9 @@
 
 #include "config/cli_args.hpp"
 #include "config/service_config.hpp"
+#include "dds/convert.hpp"
 #include "dds/dds.hpp"
+#include "health/health_file.hpp"
 
 namespace nanomrac::services {
 
@@ -34,6 +37,7 @@ inline void install_signal_handlers() {
 struct CommonArgs {
   std::string config;
   int domain = -1;
+  std::string health_file;  // --health-file, else $NANOMRAC_HEALTH_FILE, else none
 };
 
 inline void add_common(CLI::App& app, CommonArgs& a) {
@@ -41,6 +45,27 @@ inline void add_common(CLI::App& app, CommonArgs& a) {
   app.add_option("--config", a.config, "YAML configuration (see deploy/configs/; all keys optional)");
   app.add_option("--domain", a.domain, "DDS domain id (default: the config's dds.domain, $NANOMRAC_DOMAIN, 0)");
 }
+
+/// --health-file, for the services with a lifecycle state (not the gateway: gRPC health).
+inline void add_health(CLI::App& app, CommonArgs& a) {
+  if (const char* h = std::getenv("NANOMRAC_HEALTH_FILE")) a.health_file = h;
+  app.add_option("--health-file", a.health_file,
+                 "rewrite this file with the lifecycle state every second, for healthchecks (`mrac health FILE`; "
+                 "default $NANOMRAC_HEALTH_FILE, none)");
+}
+
+/// The health file of --health-file (common/health/health_file.hpp), fed from the main loop.
+class Health {
+ public:
+  Health(const CommonArgs& a, const char* service) : w_(a.health_file, service) {}
+  ~Health() { w_.remove(); }
+  Health(const Health&) = delete;
+  Health& operator=(const Health&) = delete;
+  void update(msg::NodeState s, const std::string& reason) { w_.update(dds::to_string(s), reason); }
+
+ private:
+  health::Writer w_;
+};
 
 /// Parses the command line: -1 to go on, else the exit code (0 after --help, 2 for a bad
 /// flag, with the reason printed).

@@ -37,6 +37,7 @@ class EstimatorNode : private FollowerNode {
   void spin_once(std::chrono::milliseconds max_wait);
   void shutdown();
   [[nodiscard]] msg::NodeState state() const noexcept { return state_; }
+  [[nodiscard]] const std::string& reason() const noexcept { return reason_; }
 
  private:
   void take_state();

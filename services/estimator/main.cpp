@@ -10,6 +10,7 @@ int main(int argc, char** argv) {
   CLI::App app{"mrac-estimator — nanomrac's adaptive law and theta_p -> theta_c mapping over DDS"};
   nanomrac::services::CommonArgs args;
   nanomrac::services::add_common(app, args);
+  nanomrac::services::add_health(app, args);
   if (const int rc = nanomrac::services::parse(app, argc, argv); rc >= 0) return rc;
   nanomrac::config::ServiceConfig cfg;
   if (!nanomrac::services::load(args, cfg, "mrac-estimator")) return 2;
@@ -18,7 +19,11 @@ int main(int argc, char** argv) {
     nanomrac::dds::Participant part(cfg.dds.domain, "mrac-estimator", cfg.dds.participant_profile());
     nanomrac::services::EstimatorNode node(part, nanomrac::services::g_stop);
     spdlog::info("mrac-estimator: domain {}, up", part.domain());
-    while (!nanomrac::services::g_stop.load()) node.spin_once(std::chrono::milliseconds(50));
+    nanomrac::services::Health health(args, "mrac-estimator");
+    while (!nanomrac::services::g_stop.load()) {
+      node.spin_once(std::chrono::milliseconds(50));
+      health.update(node.state(), node.reason());
+    }
     node.shutdown();
     return 0;
   } catch (const std::exception& e) {

@@ -49,6 +49,7 @@ class LoopNode {
   /// nullopt: the command is not the loop's (another service answers it).
   std::optional<msg::CommandReply> handle(const msg::Command& c);
   [[nodiscard]] msg::NodeState state() const noexcept { return state_; }
+  [[nodiscard]] const std::string& reason() const noexcept { return reason_; }
   [[nodiscard]] std::uint64_t run_id() const noexcept { return run_id_; }
 
  private:

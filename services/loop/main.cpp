@@ -21,6 +21,7 @@ int main(int argc, char** argv) {
   CLI::App app{"mrac-loop — nanomrac's real-time MRC loop (DAQ: twin in-process or mrac-plant over DDS)"};
   nanomrac::services::CommonArgs args;
   nanomrac::services::add_common(app, args);
+  nanomrac::services::add_health(app, args);
   bool configure = false, run = false, json = false;
   app.add_flag("--configure", configure, "apply the file's configuration at start (state inactive)");
   app.add_flag("--run", run, "one shot: configure, run the file's experiment, exit when it ends");
@@ -81,8 +82,10 @@ int main(int argc, char** argv) {
     }
     msg::RunSummary s;
     bool have = false;
+    nanomrac::services::Health health(args, "mrac-loop");
     while (!nanomrac::services::g_stop.load()) {
       node.spin_once(std::chrono::milliseconds(20));
+      health.update(node.state(), node.reason());
       if (run && node.state() != msg::STATE_ACTIVE) break;
     }
     node.shutdown();

@@ -9,6 +9,7 @@ int main(int argc, char** argv) {
   CLI::App app{"mrac-plant — the nanomrac digital twin served over DDS (lockstep, virtual time)"};
   nanomrac::services::CommonArgs args;
   nanomrac::services::add_common(app, args);
+  nanomrac::services::add_health(app, args);
   if (const int rc = nanomrac::services::parse(app, argc, argv); rc >= 0) return rc;
   nanomrac::config::ServiceConfig cfg;
   if (!nanomrac::services::load(args, cfg, "mrac-plant")) return 2;
@@ -17,7 +18,11 @@ int main(int argc, char** argv) {
     nanomrac::dds::Participant part(cfg.dds.domain, "mrac-plant", cfg.dds.participant_profile());
     nanomrac::services::PlantNode node(part);
     spdlog::info("mrac-plant: domain {}, up", part.domain());
-    while (!nanomrac::services::g_stop.load()) node.spin_once(std::chrono::milliseconds(50));
+    nanomrac::services::Health health(args, "mrac-plant");
+    while (!nanomrac::services::g_stop.load()) {
+      node.spin_once(std::chrono::milliseconds(50));
+      health.update(node.state(), node.reason());
+    }
     node.shutdown();
     return 0;
   } catch (const std::exception& e) {

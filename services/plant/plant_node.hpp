@@ -33,6 +33,8 @@ class PlantNode : private FollowerNode, private eprosima::fastdds::dds::DataRead
   ~PlantNode() override;
   void spin_once(std::chrono::milliseconds max_wait);
   void shutdown();
+  [[nodiscard]] msg::NodeState state() const noexcept { return state_; }
+  [[nodiscard]] const std::string& reason() const noexcept { return reason_; }
 
  private:
   // DAC commands are served on the DDS receive thread as they arrive (one thread wake-up

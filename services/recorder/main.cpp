@@ -11,6 +11,7 @@ int main(int argc, char** argv) {
   CLI::App app{"mrac-recorder — records the nanomrac DDS topics to MCAP (docs/recording.md)"};
   nanomrac::services::CommonArgs args;
   nanomrac::services::add_common(app, args);
+  nanomrac::services::add_health(app, args);
   nanomrac::services::RecorderOptions o;
   std::string compression = "zstd", policy = "stop";
   std::size_t chunk_kib = o.writer.chunk_size / 1024;
@@ -61,7 +62,11 @@ int main(int argc, char** argv) {
     nanomrac::dds::Participant part(cfg.dds.domain, "mrac-recorder", cfg.dds.participant_profile());
     nanomrac::services::Recorder rec(part, o);
     spdlog::info("mrac-recorder: domain {}, up", part.domain());
-    while (!nanomrac::services::g_stop.load()) rec.spin_once(std::chrono::milliseconds(50));
+    nanomrac::services::Health health(args, "mrac-recorder");
+    while (!nanomrac::services::g_stop.load()) {
+      rec.spin_once(std::chrono::milliseconds(50));
+      health.update(rec.state(), rec.reason());
+    }
     rec.shutdown();
     return 0;
   } catch (const std::exception& e) {

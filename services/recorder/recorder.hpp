@@ -85,6 +85,8 @@ class Recorder {
   void spin_once(std::chrono::milliseconds max_wait);
   /// Writes what is queued, closes every file with its summary.
   void shutdown();
+  [[nodiscard]] msg::NodeState state() const noexcept { return state_; }
+  [[nodiscard]] const std::string& reason() const noexcept { return error_.empty() ? reason_ : error_; }
 
   /// What the status says (for tests driving a recorder in-process).
   [[nodiscard]] msg::RecorderStatus status() const;

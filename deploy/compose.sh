@@ -1,0 +1,226 @@
+#!/usr/bin/env bash
+# The nanomrac stack in Docker (deploy/docker-compose.yml): image, certificates, tokens,
+# and a dockerd with addresses in 198.18.0.0/15 if none runs.
+#
+#   deploy/compose.sh up      build the image if needed, start the stack, wait until every
+#                             service is healthy, write NANOMRAC_COMPOSE_DIR/env (for mrac lab)
+#   deploy/compose.sh demo    up, the payload-change experiment through the gateway with
+#                             `mrac lab` on this host next to `mrac sim --config`, the run's
+#                             recording from the volume, down
+#   deploy/compose.sh down    stop and remove the stack (and the dockerd `up` started);
+#                             --volumes also removes the recordings' volume
+#   deploy/compose.sh status  the services' state and health
+#   deploy/compose.sh image   build the runtime image only; prints its name
+#
+# Environment: BUILD_DIR (build), NANOMRAC_COMPOSE_DIR (out/compose: pki, tokens, env),
+# COMPOSE_PROJECT_NAME (nanomrac), NANOMRAC_GATEWAY_PORT (50051), NANOMRAC_SUBNET
+# (198.19.200.0/24) and NANOMRAC_DISCOVERY_IP (.10 of it), NANOMRAC_DEMO_CONFIG
+# (deploy/configs/payload_step.yaml), DOCKER (Debian's /usr/bin/docker if present).
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+BUILD="${BUILD_DIR:-$ROOT/build}"
+BIN="$BUILD/bin"
+STATE="${NANOMRAC_COMPOSE_DIR:-$ROOT/out/compose}"
+export COMPOSE_PROJECT_NAME="${COMPOSE_PROJECT_NAME:-nanomrac}"
+export NANOMRAC_GATEWAY_PORT="${NANOMRAC_GATEWAY_PORT:-50051}"
+export NANOMRAC_SUBNET="${NANOMRAC_SUBNET:-198.19.200.0/24}"
+export NANOMRAC_DISCOVERY_IP="${NANOMRAC_DISCOVERY_IP:-${NANOMRAC_SUBNET%.*}.10}"
+export NANOMRAC_SECRETS="$STATE"
+if [[ -z ${DOCKER:-} ]]; then
+  if [[ -x /usr/bin/docker ]]; then DOCKER=/usr/bin/docker; else DOCKER=docker; fi
+fi
+export DOCKER
+COMPOSE=(docker-compose -f "$ROOT/deploy/docker-compose.yml")
+# dockerd, when this script starts one: its bridge and address pools in the benchmark
+# range (never docker's private-range defaults), no iptables rules of its own (the stack
+# needs no NAT: it talks to nothing outside, and the gateway is published by docker-proxy),
+# and an RT budget for the loop's cgroup (RT group scheduling).
+DOCKERD_ARGS=(--bip 198.19.0.1/24 --default-address-pool "base=198.19.64.0/18,size=24"
+  --iptables=false --ip-masq=false --cpu-rt-runtime 500000)
+LOOP_RT_RUNTIME_US=400000
+
+log() { printf '[compose] %s\n' "$*" >&2; }
+die() { log "error: $*"; exit 1; }
+
+need() {
+  for b in "$@"; do command -v "$b" >/dev/null || die "$b is missing (deploy/nanomrac.sh compose installs docker.io, docker-compose, debootstrap)"; done
+}
+
+ensure_dockerd() {
+  mkdir -p "$STATE"
+  if "$DOCKER" info >/dev/null 2>&1; then
+    [[ -f $STATE/dockerd.pid ]] || log "using the running dockerd"
+    return 0
+  fi
+  [[ $(id -u) -eq 0 ]] || die "no dockerd runs and starting one needs root"
+  need dockerd
+  local had_bridge=0
+  ip link show docker0 >/dev/null 2>&1 && had_bridge=1
+  log "starting dockerd (bridge 198.19.0.1/24, pools 198.19.64.0/18, no iptables, RT budget 0.5 s/s); log $STATE/dockerd.log"
+  setsid dockerd "${DOCKERD_ARGS[@]}" --pidfile "$STATE/dockerd.pid" >"$STATE/dockerd.log" 2>&1 </dev/null &
+  echo "$had_bridge" >"$STATE/dockerd.had_bridge"
+  for _ in $(seq 150); do
+    "$DOCKER" info >/dev/null 2>&1 && { echo "$LOOP_RT_RUNTIME_US" >"$STATE/dockerd.rt"; return 0; }
+    kill -0 "$(cat "$STATE/dockerd.pid" 2>/dev/null || echo 0)" 2>/dev/null || [[ ! -f $STATE/dockerd.pid ]] || break
+    sleep 0.2
+  done
+  log "dockerd did not start; the end of its log:"
+  tail -n 8 "$STATE/dockerd.log" >&2
+  stop_dockerd
+  return 1
+}
+
+stop_dockerd() {
+  [[ -f $STATE/dockerd.pid ]] || return 0
+  local pid
+  pid=$(cat "$STATE/dockerd.pid")
+  kill -TERM "$pid" 2>/dev/null || true
+  for _ in $(seq 100); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
+  kill -KILL "$pid" 2>/dev/null || true
+  [[ $(cat "$STATE/dockerd.had_bridge" 2>/dev/null || echo 1) == 0 ]] && ip link del docker0 2>/dev/null || true
+  rm -f "$STATE/dockerd.pid" "$STATE/dockerd.had_bridge" "$STATE/dockerd.rt"
+  log "stopped the dockerd this script started"
+}
+
+# The runtime image: the local base (debootstrap) + stage.sh's files; tagged by content.
+image() {
+  for b in mrac mrac-loop mrac-estimator mrac-plant mrac-recorder mrac-gateway; do
+    [[ -x $BIN/$b ]] || die "$BIN/$b missing: build first (deploy/nanomrac.sh build)"
+  done
+  local base stage tag
+  base=$(DOCKER="$DOCKER" "$ROOT/deploy/docker/make_base_image.sh")
+  stage="$STATE/stage"
+  "$ROOT/deploy/docker/stage.sh" "$BUILD" "$stage"
+  tag=$( (echo "$base"; cd "$stage" && find . -type f -print0 | sort -z | xargs -0 sha256sum) | sha256sum | cut -c1-12)
+  local img="nanomrac/runtime:$tag"
+  if ! "$DOCKER" image inspect "$img" >/dev/null 2>&1; then
+    log "building $img on $base"
+    "$DOCKER" build -q --build-arg "BASE=$base" -t "$img" "$stage" >/dev/null 2>"$STATE/build.log" ||
+      { tail -n 20 "$STATE/build.log" >&2; die "docker build failed"; }
+  fi
+  rm -rf "$stage"
+  echo "$img"
+}
+
+secrets() {
+  "$ROOT/deploy/make_certs.sh" "$STATE/pki" localhost 127.0.0.1 2>/dev/null
+  rm -rf "$STATE/tokens"  # fresh tokens for every stack
+  "$ROOT/deploy/make_tokens.sh" "$STATE/tokens" admin:admin operator:operator viewer:viewer
+}
+
+containers() { "${COMPOSE[@]}" ps -q 2>/dev/null; }
+
+# Waits until every service's container is healthy; prints the seconds it took.
+wait_healthy() {
+  local t0=$SECONDS limit=${1:-180} n want=6
+  while :; do
+    local ids states
+    ids=$(containers)
+    n=$(echo "$ids" | grep -c . || true)
+    states=$([[ -n $ids ]] && "$DOCKER" inspect -f '{{.Name}} {{.State.Status}} {{if .State.Health}}{{.State.Health.Status}}{{end}}' $ids)
+    if ((n == want)) && ! echo "$states" | grep -qv ' running healthy$'; then
+      echo $((SECONDS - t0))
+      return 0
+    fi
+    if ((SECONDS - t0 > limit)); then
+      log "not healthy within $limit s:"
+      echo "$states" >&2
+      "${COMPOSE[@]}" logs --tail 5 >&2 || true
+      return 1
+    fi
+    sleep 0.5
+  done
+}
+
+write_env() {
+  cat >"$STATE/env" <<ENV
+export NANOMRAC_SERVER=127.0.0.1:$NANOMRAC_GATEWAY_PORT
+export NANOMRAC_CA=$STATE/pki/ca.pem
+export NANOMRAC_TOKEN_FILE=$STATE/tokens/admin.token
+export NANOMRAC_OPERATOR_TOKEN_FILE=$STATE/tokens/operator.token
+export NANOMRAC_VIEWER_TOKEN_FILE=$STATE/tokens/viewer.token
+export COMPOSE_PROJECT_NAME=$COMPOSE_PROJECT_NAME
+export PYTHONPATH=$ROOT/clients/python:$BUILD/python\${PYTHONPATH:+:\$PYTHONPATH}
+ENV
+}
+
+up() {
+  need docker-compose debootstrap
+  ensure_dockerd
+  local t0=$SECONDS
+  NANOMRAC_IMAGE=$(image)
+  export NANOMRAC_IMAGE
+  echo "$NANOMRAC_IMAGE" >"$STATE/image"
+  local t_image=$((SECONDS - t0))
+  # The loop's RT budget only where this script's dockerd grants one to containers.
+  export NANOMRAC_LOOP_RT_RUNTIME_US="${NANOMRAC_LOOP_RT_RUNTIME_US:-$(cat "$STATE/dockerd.rt" 2>/dev/null || echo 0)}"
+  secrets
+  log "image $NANOMRAC_IMAGE ($t_image s); project $COMPOSE_PROJECT_NAME, subnet $NANOMRAC_SUBNET, gateway on 127.0.0.1:$NANOMRAC_GATEWAY_PORT"
+  # up -d itself waits for the healthchecks that depends_on names (discovery, plant, loop).
+  local t_up=$SECONDS
+  "${COMPOSE[@]}" up -d --no-build --remove-orphans >"$STATE/up.log" 2>&1 || { cat "$STATE/up.log" >&2; die "docker-compose up failed"; }
+  wait_healthy 180 >/dev/null || die "the stack did not become healthy (docker-compose logs for more)"
+  echo $((SECONDS - t_up)) >"$STATE/up_seconds"
+  write_env
+  log "up: 6 services healthy $((SECONDS - t_up)) s after docker-compose up; . $STATE/env && $BIN/mrac lab status"
+}
+
+down() {
+  local vol=()
+  [[ ${1:-} == --volumes ]] && vol=(--volumes)
+  if "$DOCKER" info >/dev/null 2>&1; then
+    NANOMRAC_IMAGE=$(cat "$STATE/image" 2>/dev/null || echo nanomrac/runtime:latest) \
+      "${COMPOSE[@]}" down --remove-orphans "${vol[@]}" >"$STATE/down.log" 2>&1 || { cat "$STATE/down.log" >&2; }
+  fi
+  stop_dockerd
+  rm -f "$STATE/env"
+  log "down${vol:+ (volumes removed)}"
+}
+
+status() {
+  NANOMRAC_IMAGE=$(cat "$STATE/image" 2>/dev/null || echo nanomrac/runtime:latest) "${COMPOSE[@]}" ps
+}
+
+demo() {
+  local cfg="${NANOMRAC_DEMO_CONFIG:-$ROOT/deploy/configs/payload_step.yaml}"
+  up
+  local rc=0
+  (
+    set -e
+    # shellcheck disable=SC1091
+    . "$STATE/env"
+    m="$BIN/mrac"
+    lease=$("$m" lab --json lease acquire --ttl 600 | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["lease_id"])')
+    trap '"$m" lab lease release "$lease" >/dev/null 2>&1 || true' EXIT
+    "$m" lab config apply "$cfg" >/dev/null
+    log "the payload-change experiment through the gateway ($(basename "$cfg"), lockstep): mrac lab run start --wait"
+    "$m" lab --json run start --config "$cfg" --wait >"$STATE/run.json"
+    "$m" lab run show runs/current
+    "$m" sim --config "$cfg" --json --no-progress >"$STATE/sim.json"
+    /usr/bin/python3 - "$STATE/run.json" "$STATE/sim.json" <<'PY'
+import json, sys
+run, sim = (json.load(open(p)) for p in sys.argv[1:3])
+s, t, f = run["summary"], sim["tracking"], sim["estimates"]["final"]
+print("through the stack: RMSE (last second) %.6g um, max %.6g um, final b0 %.8g a1 %.8g a0 %.8g"
+      % (s["rmse_um"], s["max_err_um"], s["final_estimate"]["b0"], s["final_estimate"]["a1"], s["final_estimate"]["a0"]))
+print("mrac sim --config:  RMSE (last second) %.6g um, max %.6g um, final b0 %.8g a1 %.8g a0 %.8g"
+      % (t["rmse_um"], t["max_err_um"], f["b0"], f["a1"], f["a0"]))
+same = s["rmse_um"] == t["rmse_um"] and s["final_estimate"]["b0"] == f["b0"] and s["final_estimate"]["a0"] == f["a0"]
+print("identical (bit for bit)" if same else "DIFFERENT")
+sys.exit(0 if same else 1)
+PY
+    sleep 2
+    "$m" lab record list
+  ) || rc=$?
+  down --volumes
+  return "$rc"
+}
+
+case "${1:-}" in
+  up) up ;;
+  down) shift; down "$@" ;;
+  status) status ;;
+  demo) demo ;;
+  image) need debootstrap; ensure_dockerd; image ;;
+  *) echo "usage: deploy/compose.sh up|demo|down [--volumes]|status|image" >&2; exit 2 ;;
+esac
