@@ -7,8 +7,8 @@
 #   deploy/compose.sh demo    up, the payload-change experiment through the gateway with
 #                             `mrac lab` on this host next to `mrac sim --config`, the run's
 #                             recording from the volume, down
-#   deploy/compose.sh down    stop and remove the stack (and the dockerd `up` started);
-#                             --volumes also removes the recordings' volume
+#   deploy/compose.sh down    stop and remove the stack (and the dockerd `up` started, unless
+#                             NANOMRAC_KEEP_DOCKERD=1); --volumes also removes the recordings' volume
 #   deploy/compose.sh status  the services' state and health
 #   deploy/compose.sh image   build the runtime image only; prints its name
 #
@@ -36,8 +36,8 @@ COMPOSE=(docker-compose -f "$ROOT/deploy/docker-compose.yml")
 # needs no NAT: it talks to nothing outside, and the gateway is published by docker-proxy),
 # and an RT budget for the loop's cgroup (RT group scheduling).
 DOCKERD_ARGS=(--bip 198.19.0.1/24 --default-address-pool "base=198.19.64.0/18,size=24"
-  --iptables=false --ip-masq=false --cpu-rt-runtime 500000)
-LOOP_RT_RUNTIME_US=400000
+  --iptables=false --ip-masq=false --cpu-rt-runtime 900000)
+LOOP_RT_RUNTIME_US=850000
 
 log() { printf '[compose] %s\n' "$*" >&2; }
 die() { log "error: $*"; exit 1; }
@@ -52,11 +52,11 @@ ensure_dockerd() {
     [[ -f $STATE/dockerd.pid ]] || log "using the running dockerd"
     return 0
   fi
-  [[ $(id -u) -eq 0 ]] || die "no dockerd runs and starting one needs root"
-  need dockerd
+  [[ $(id -u) -eq 0 ]] || { log "no dockerd runs and starting one needs root"; return 1; }
+  command -v dockerd >/dev/null || { log "no dockerd runs and none is installed (apt-get install docker.io)"; return 1; }
   local had_bridge=0
   ip link show docker0 >/dev/null 2>&1 && had_bridge=1
-  log "starting dockerd (bridge 198.19.0.1/24, pools 198.19.64.0/18, no iptables, RT budget 0.5 s/s); log $STATE/dockerd.log"
+  log "starting dockerd (bridge 198.19.0.1/24, pools 198.19.64.0/18, no iptables, RT budget 0.9 s/s); log $STATE/dockerd.log"
   setsid dockerd "${DOCKERD_ARGS[@]}" --pidfile "$STATE/dockerd.pid" >"$STATE/dockerd.log" 2>&1 </dev/null &
   echo "$had_bridge" >"$STATE/dockerd.had_bridge"
   for _ in $(seq 150); do
@@ -97,6 +97,11 @@ image() {
     log "building $img on $base"
     "$DOCKER" build -q --build-arg "BASE=$base" -t "$img" "$stage" >/dev/null 2>"$STATE/build.log" ||
       { tail -n 20 "$STATE/build.log" >&2; die "docker build failed"; }
+    # Older builds' images are not needed any more (one in use by a container stays).
+    local old
+    for old in $("$DOCKER" images --format '{{.Repository}}:{{.Tag}}' nanomrac/runtime); do
+      [[ $old == "$img" ]] || "$DOCKER" rmi "$old" >/dev/null 2>&1 || true
+    done
   fi
   rm -rf "$stage"
   echo "$img"
@@ -160,9 +165,23 @@ up() {
   local t_up=$SECONDS
   "${COMPOSE[@]}" up -d --no-build --remove-orphans >"$STATE/up.log" 2>&1 || { cat "$STATE/up.log" >&2; die "docker-compose up failed"; }
   wait_healthy 180 >/dev/null || die "the stack did not become healthy (docker-compose logs for more)"
-  echo $((SECONDS - t_up)) >"$STATE/up_seconds"
   write_env
-  log "up: 6 services healthy $((SECONDS - t_up)) s after docker-compose up; . $STATE/env && $BIN/mrac lab status"
+  # Ready for a run: the gateway sees the estimator's and the plant's status through the
+  # loop's domain (discovery through the server has reached every pair that matters).
+  local ready=0
+  for _ in $(seq 120); do
+    if (. "$STATE/env" && "$BIN/mrac" lab --json status 2>/dev/null) | /usr/bin/python3 -c '
+import json, sys
+n = {x["node"]: x.get("age_s", 1e9) for x in json.load(sys.stdin).get("nodes", [])}
+sys.exit(0 if all(n.get(k, 1e9) < 2 for k in ("mrac-estimator", "mrac-plant")) else 1)' 2>/dev/null; then
+      ready=1
+      break
+    fi
+    sleep 0.5
+  done
+  ((ready)) || die "the gateway never saw mrac-estimator and mrac-plant (docker-compose logs for more)"
+  echo $((SECONDS - t_up)) >"$STATE/up_seconds"
+  log "up: 6 services healthy and the stage ready $((SECONDS - t_up)) s after docker-compose up; . $STATE/env && $BIN/mrac lab status"
 }
 
 down() {
@@ -172,7 +191,7 @@ down() {
     NANOMRAC_IMAGE=$(cat "$STATE/image" 2>/dev/null || echo nanomrac/runtime:latest) \
       "${COMPOSE[@]}" down --remove-orphans "${vol[@]}" >"$STATE/down.log" 2>&1 || { cat "$STATE/down.log" >&2; }
   fi
-  stop_dockerd
+  ((${NANOMRAC_KEEP_DOCKERD:-0})) || stop_dockerd
   rm -f "$STATE/env"
   log "down${vol:+ (volumes removed)}"
 }
@@ -222,5 +241,7 @@ case "${1:-}" in
   status) status ;;
   demo) demo ;;
   image) need debootstrap; ensure_dockerd; image ;;
-  *) echo "usage: deploy/compose.sh up|demo|down [--volumes]|status|image" >&2; exit 2 ;;
+  dockerd) ensure_dockerd || exit 3 ;;  # (tests) a dockerd, or exit 3 when none can start
+  stop-dockerd) stop_dockerd ;;         # (tests) the dockerd this script started, if any
+  *) echo "usage: deploy/compose.sh up|demo|down [--volumes]|status|image|dockerd" >&2; exit 2 ;;
 esac

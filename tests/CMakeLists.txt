@@ -99,3 +99,8 @@ set_tests_properties(Deploy.MultiHost PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=$
 add_test(NAME Deploy.NetworkFaults COMMAND ${PROJECT_SOURCE_DIR}/tests/deploy/netfaults.sh)
 set_tests_properties(Deploy.NetworkFaults PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                      RUN_SERIAL TRUE TIMEOUT 900 SKIP_RETURN_CODE 77)
+# Deployment in Docker: the compose stack built, brought up, driven through the gateway
+# and torn down (root; installs docker.io/docker-compose/debootstrap if missing).
+add_test(NAME Deploy.Compose COMMAND ${PROJECT_SOURCE_DIR}/tests/deploy/compose.sh)
+set_tests_properties(Deploy.Compose PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+                     RUN_SERIAL TRUE TIMEOUT 1200 SKIP_RETURN_CODE 77)

@@ -1,5 +1,7 @@
 #include "daq.hpp"
 
+#include <algorithm>
+
 #include <thread>
 
 namespace nanomrac::loop {
@@ -58,8 +60,11 @@ DaqResult DdsDaq::start(std::uint64_t run_id, const twin::TwinParams&, const std
   plant_.clear();
   run_id_.store(run_id);
   // A writer can match before its reader: wait until the plant reads our commands and
-  // its samples reach us (bounded, interruptible).
-  const auto end = std::chrono::steady_clock::now() + std::max(timeout_, std::chrono::milliseconds(5000));
+  // its samples reach us (bounded, interruptible). The start's answer gets the same
+  // bound: the plant answers once it has the run's announcement, which comes on other
+  // topics whose matching (through a discovery server, on a loaded host) may lag.
+  const auto start_timeout = std::max(timeout_, std::chrono::milliseconds(5000));
+  const auto end = std::chrono::steady_clock::now() + start_timeout;
   while (cmd_.matched() < 1 || smp_.matched() < 1) {
     if (cancel.load()) return DaqResult::kCancelled;
     if (std::chrono::steady_clock::now() > end) return DaqResult::kTimeout;
@@ -75,13 +80,14 @@ DaqResult DdsDaq::start(std::uint64_t run_id, const twin::TwinParams&, const std
   } catch (...) {
     return DaqResult::kError;
   }
-  return await(0);
+  const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(end - std::chrono::steady_clock::now());
+  return await(0, std::max(left, timeout_));
 }
 
-DaqResult DdsDaq::await(std::uint64_t k) noexcept {
+DaqResult DdsDaq::await(std::uint64_t k, std::chrono::milliseconds timeout) noexcept {
   try {
     const auto start = std::chrono::steady_clock::now();
-    const auto end = start + timeout_;
+    const auto end = start + timeout;
     const auto spin_end = start + std::chrono::microseconds(kSpinUs);
     auto resend = start + std::chrono::microseconds(kResendUs);
     for (auto now = start; now < end; now = std::chrono::steady_clock::now()) {
@@ -122,7 +128,7 @@ DaqResult DdsDaq::write(double u) noexcept {
     return DaqResult::kError;
   }
   ++k_;
-  return await(k_);
+  return await(k_, timeout_);
 }
 
 void DdsDaq::safe(double u) noexcept {

@@ -73,7 +73,7 @@ class DdsDaq final : public Daq, private eprosima::fastdds::dds::DataReaderListe
   [[nodiscard]] std::uint64_t foreign_samples() const noexcept { return foreign_.load(); }
 
  private:
-  DaqResult await(std::uint64_t k) noexcept;
+  DaqResult await(std::uint64_t k, std::chrono::milliseconds timeout) noexcept;
   // ADC samples are taken on the DDS receive thread as they arrive and handed over in
   // two atomics (the awaiting thread polls them: no thread wake-up per sample).
   void on_data_available(eprosima::fastdds::dds::DataReader* reader) override;

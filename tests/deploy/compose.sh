@@ -1,0 +1,88 @@
+#!/usr/bin/env bash
+# Deploy.Compose: the stack of deploy/docker-compose.yml for real. Installs docker.io,
+# docker-compose and debootstrap if missing, starts a dockerd (bridge and pools in
+# 198.18.0.0/15, no iptables rules) if none runs, builds the runtime image on the local
+# debootstrap base, brings the six services up healthy on a subnet of its own, and runs
+# tests/deploy/compose_client.py on the host against the gateway's 127.0.0.1 port:
+# a shortened payload-change run equal to `mrac sim --config`, its recording in the
+# volume, the estimator container killed mid-run and restarted while the loop runs on.
+# Tears everything down: containers, network, volumes, the image it built, the dockerd it
+# started (by pid) and its bridge. The local base image stays cached for the next run
+# (deploy/docker/make_base_image.sh; docker rmi nanomrac/bookworm-runtime:... removes it).
+# Skips (77) only when no dockerd can run here, saying why.
+set -uo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
+BIN="${NANOMRAC_BIN_DIR:-$ROOT/build/bin}"
+log() { printf '[compose-test] %s\n' "$*" >&2; }
+[[ $(id -u) -eq 0 ]] || { log "SKIP: needs root (dockerd, volumes)"; exit 77; }
+
+missing=()
+for p in docker.io docker-compose debootstrap; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if ((${#missing[@]})); then
+  log "installing ${missing[*]}"
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null 2>&1 ||
+    { DEBIAN_FRONTEND=noninteractive apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+      --no-install-recommends "${missing[@]}" >/dev/null; } || { log "FAIL: cannot install ${missing[*]}"; exit 1; }
+fi
+
+T0=$SECONDS
+export NANOMRAC_COMPOSE_DIR
+NANOMRAC_COMPOSE_DIR=$(mktemp -d /tmp/nanomrac-compose.XXXXXX)
+export COMPOSE_PROJECT_NAME="nmtest$$"
+export NANOMRAC_SUBNET="198.19.201.0/24"
+export BUILD_DIR
+BUILD_DIR="$(dirname "$BIN")"
+export NANOMRAC_BIN_DIR="$BIN"
+NANOMRAC_GATEWAY_PORT=$(/usr/bin/python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+export NANOMRAC_GATEWAY_PORT
+[[ -x /usr/bin/docker ]] && export DOCKER=/usr/bin/docker || export DOCKER=docker
+C="$ROOT/deploy/compose.sh"
+image_before=""
+
+cleanup() {
+  local rc=$?
+  trap - EXIT INT TERM
+  NANOMRAC_KEEP_DOCKERD=1 "$C" down --volumes >/dev/null 2>&1 || true
+  if "$DOCKER" info >/dev/null 2>&1; then
+    # What `down` could not remove: say so, then remove it.
+    left=$("$DOCKER" ps -aq --filter "label=com.docker.compose.project=$COMPOSE_PROJECT_NAME")
+    [[ -n $left ]] && { log "removing leftover containers"; "$DOCKER" rm -f $left >/dev/null 2>&1; }
+    for v in $("$DOCKER" volume ls -q --filter "label=com.docker.compose.project=$COMPOSE_PROJECT_NAME"); do
+      log "removing leftover volume $v"; "$DOCKER" volume rm -f "$v" >/dev/null 2>&1
+    done
+    for n in $("$DOCKER" network ls -q --filter "label=com.docker.compose.project=$COMPOSE_PROJECT_NAME"); do
+      log "removing leftover network $n"; "$DOCKER" network rm "$n" >/dev/null 2>&1
+    done
+    [[ -n ${IMAGE:-} && -z $image_before ]] && "$DOCKER" rmi "$IMAGE" >/dev/null 2>&1
+  fi
+  "$C" stop-dockerd >/dev/null 2>&1 || true  # the dockerd it started (by pid) and its bridge
+  rm -rf "$NANOMRAC_COMPOSE_DIR"
+  log "cleaned up (total $((SECONDS - T0)) s)"
+  exit "$rc"
+}
+trap cleanup EXIT
+trap 'exit 1' INT TERM
+
+"$C" dockerd
+case $? in
+  0) ;;
+  3) log "SKIP: no dockerd can run here (see above)"; trap - EXIT; rm -rf "$NANOMRAC_COMPOSE_DIR"; exit 77 ;;
+  *) log "FAIL: deploy/compose.sh dockerd"; exit 1 ;;
+esac
+# The image this test builds is removed at the end unless it was there before.
+t=$SECONDS
+before=$("$DOCKER" images --format '{{.Repository}}:{{.Tag}}' nanomrac/runtime)
+IMAGE=$("$C" image) || { log "FAIL: the runtime image"; exit 1; }
+grep -qx "$IMAGE" <<<"$before" && image_before=1
+log "image $IMAGE in $((SECONDS - t)) s, $("$DOCKER" image inspect -f '{{.Size}}' "$IMAGE" | awk '{printf "%.0f MB", $1 / 1e6}')"
+"$C" up || { log "FAIL: the stack did not come up"; exit 1; }
+log "stack healthy $(cat "$NANOMRAC_COMPOSE_DIR/up_seconds") s after docker-compose up"
+# shellcheck disable=SC1091
+. "$NANOMRAC_COMPOSE_DIR/env"
+export NANOMRAC_LOOP_RT_RUNTIME_US
+NANOMRAC_LOOP_RT_RUNTIME_US=$(cat "$NANOMRAC_COMPOSE_DIR/dockerd.rt" 2>/dev/null || echo 0)
+/usr/bin/python3 "$ROOT/tests/deploy/compose_client.py" || { log "FAIL: the client's checks (above)";
+  "$DOCKER" ps -a --filter "label=com.docker.compose.project=$COMPOSE_PROJECT_NAME" --format '{{.Names}} {{.Status}}' >&2; exit 1; }
+log "PASS"

@@ -1,0 +1,189 @@
+#!/usr/bin/python3
+"""Deploy.Compose, the part on the host: drives the stack of deploy/docker-compose.yml
+through its gateway (127.0.0.1, TLS, tokens) with the Python client, the way a remote lab
+client does, and checks what the containers did.
+
+1. A shortened payload-change run (3 s, payload at 1.5 s, lockstep through the plant
+   container) equals `mrac sim --config` of the same file: RMSE, max error and the final
+   estimate, bit for bit.
+2. The run's recording is in the recorder's volume (read on the host from the volume's
+   mount point), complete, and `mrac report` of it gives the loop's RMSE; the gateway
+   lists the same file.
+3. A realtime run (in-process twin of the loop container): the estimator container's
+   process is killed (SIGKILL, as a crash); the loop runs on (its run time keeps going),
+   declares the estimator lost, docker restarts the container, and the restarted
+   estimator is bound to the run and its theta_c take effect; the run completes.
+4. The loop's log says what real time it was granted in the container.
+
+Prints one line per measurement; exit 0 when all hold (unittest's verdict)."""
+import json
+import os
+import subprocess
+import sys
+import time
+import unittest
+
+STATE = os.environ["NANOMRAC_COMPOSE_DIR"]
+PROJECT = os.environ["COMPOSE_PROJECT_NAME"]
+BIN = os.environ["NANOMRAC_BIN_DIR"]
+DOCKER = os.environ.get("DOCKER", "docker")
+RT_BUDGET = int(os.environ.get("NANOMRAC_LOOP_RT_RUNTIME_US", "0"))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "clients", "python"))
+sys.path.insert(0, os.path.join(os.path.dirname(BIN), "python"))
+os.environ.setdefault("NANOMRAC_PYTHON_STUBS", os.path.join(os.path.dirname(BIN), "python"))
+from nanomrac_lab import Lab  # noqa: E402
+
+SHORT = """experiment: {name: payload-step, duration: 3, change_time: 1.5}
+estimator: {map_every: 40, theta_delay: 400}
+twin: {mode: twin, seed: 1}
+loop: {clock: lockstep, daq: dds}
+"""
+# Realtime with the loop's in-process twin; the estimator is declared lost after 1 s
+# without theta_c (the default is 3 s), so the restarted one takes over within the run.
+REALTIME = """experiment: {name: payload-step, duration: 8, change_time: 4}
+estimator: {map_every: 40, theta_delay: 400}
+twin: {mode: twin, seed: 1}
+loop: {clock: realtime, daq: twin, estimator_timeout_ms: 1000}
+"""
+
+
+def say(*a):
+    print("[compose-test]", *a, flush=True)
+
+
+def sh(*cmd, check=True, timeout=120):
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    if check and r.returncode != 0:
+        raise AssertionError("%s: exit %d: %s" % (" ".join(cmd), r.returncode, r.stderr.strip()[-800:]))
+    return r.stdout
+
+
+def container(service):
+    return "%s_%s_1" % (PROJECT, service)
+
+
+def inspect(service, fmt):
+    return sh(DOCKER, "inspect", "-f", fmt, container(service)).strip()
+
+
+def write(name, text):
+    p = os.path.join(STATE, name)
+    with open(p, "w") as f:
+        f.write(text)
+    return p
+
+
+class Compose(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.lab = Lab(token_file=os.path.join(STATE, "tokens", "admin.token"))
+
+    def test_1_payload_change_run_equals_mrac_sim_and_is_recorded(self):
+        lab = self.lab
+        cfg = write("short.yaml", SHORT)
+        ref = json.loads(sh(os.path.join(BIN, "mrac"), "sim", "--config", cfg, "--json", "--no-progress", timeout=300))
+        t0 = time.monotonic()
+        with lab.lease(ttl_s=60):
+            self.assertTrue(lab.apply(cfg).result.accepted)
+            run = lab.start_run("payload-step", duration_s=3, change_time_s=1.5)
+            done = lab.wait(run, timeout=300)
+        wall = time.monotonic() - t0
+        s, t, f = done.summary, ref["tracking"], ref["estimates"]["final"]
+        say("lockstep 3 s run through the containers: %.1f s wall (real-time factor %.2f); RMSE %.17g um, "
+            "mrac sim %.17g um" % (wall, 3.0 / wall, s.rmse_um, t["rmse_um"]))
+        self.assertEqual(s.end, lab.pb.RUN_END_COMPLETED, s.reason)
+        self.assertEqual(s.rmse_um, t["rmse_um"])
+        self.assertEqual(s.max_err_um, t["max_err_um"])
+        self.assertEqual((s.final_estimate.b0, s.final_estimate.a1, s.final_estimate.a0), (f["b0"], f["a1"], f["a0"]))
+        self.assertEqual(s.samples, 120000)
+
+        # The recording, in the volume (on the host, where docker keeps it) and listed by the gateway.
+        run_id = done.name.split("/")[-1]
+        mount = sh(DOCKER, "volume", "inspect", "-f", "{{.Mountpoint}}", PROJECT + "_recordings").strip()
+        listed, path = None, None
+        end = time.monotonic() + 30
+        while time.monotonic() < end:
+            listed = [r for r in lab.recordings() if ("run-%s-" % run_id) in r.name and r.complete]
+            if listed:
+                path = os.path.join(mount, listed[0].name.split("/", 1)[1])
+                break
+            time.sleep(0.5)
+        self.assertTrue(listed, "the gateway does not list a complete recording of run %s" % run_id)
+        self.assertTrue(os.path.isfile(path), path)
+        info = json.loads(sh(os.path.join(BIN, "mrac"), "record", "info", path, "--json"))
+        rep = json.loads(sh(os.path.join(BIN, "mrac"), "report", path, "--json"))
+        say("recording in volume %s_recordings: %s, %d bytes, %d messages" %
+            (PROJECT, os.path.basename(path), os.path.getsize(path), info.get("messages", -1)))
+        self.assertEqual(rep["summary"]["rmse_um"], s.rmse_um)
+        blocks = [c for c in info["channels"] if c["topic"] == "nanomrac/samples"]
+        self.assertEqual(blocks[0]["messages"], 600)  # 120 000 samples, 200 per block: all of them
+
+    def test_2_a_killed_estimator_is_restarted_and_takes_over_while_the_loop_runs_on(self):
+        lab = self.lab
+        cfg = write("realtime.yaml", REALTIME)
+        restarts0 = int(inspect("estimator", "{{.RestartCount}}"))
+        trace = []  # (wall s, run time s, estimator alive, theta sequence)
+        killed_at = None
+        with lab.lease(ttl_s=60):
+            self.assertTrue(lab.apply(cfg).result.accepted)
+            run = lab.start_run("payload-step", duration_s=8, change_time_s=4, clock="realtime")
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < 60:
+                st = lab.status()
+                now = time.monotonic() - t0
+                if st.run != run.name:
+                    time.sleep(0.05)
+                    continue  # the status still shows the previous run
+                trace.append((now, st.run_time_s, st.estimator_alive, st.counters.theta_sequence))
+                if killed_at is None and st.run_active and st.run_time_s >= 1.0 and st.estimator_alive:
+                    pid = inspect("estimator", "{{.State.Pid}}")
+                    os.kill(int(pid), 9)  # a crash: docker's restart policy applies
+                    killed_at = now
+                    say("killed the estimator (host pid %s) at run time %.2f s" % (pid, st.run_time_s))
+                if st.run == run.name and not st.run_active:
+                    break
+                time.sleep(0.1)
+            done = lab.wait(run, timeout=60)
+        s = done.summary
+        self.assertIsNotNone(killed_at, "the run never had a live estimator to kill")
+        after = [x for x in trace if x[0] > killed_at]
+        first_lost = next((i for i, x in enumerate(after) if not x[2]), None)
+        self.assertIsNotNone(first_lost, "the loop never reported the estimator lost")
+        first_back = next((i for i in range(first_lost, len(after)) if after[i][2]), None)
+        self.assertIsNotNone(first_back, "the restarted estimator never delivered theta_c")
+        lost, back = after[first_lost:first_back], after[first_back:]
+        # The loop ran on while no estimator was there: its run time kept growing.
+        say("estimator lost from run time %.2f s to %.2f s (wall %.1f s after the kill), back at %.2f s; "
+            "theta sequence %d when lost, %d at the end" % (lost[0][1], lost[-1][1], lost[0][0] - killed_at,
+                                                           back[0][1], lost[0][3], back[-1][3]))
+        self.assertGreater(lost[-1][1], lost[0][1])
+        self.assertGreater(back[-1][3], back[0][3])  # the new estimator's theta_c keep coming
+        self.assertEqual(s.end, lab.pb.RUN_END_COMPLETED, s.reason)
+        self.assertGreaterEqual(s.estimator_losses, 1)
+        self.assertEqual(s.samples, 320000)
+        restarts = int(inspect("estimator", "{{.RestartCount}}"))
+        self.assertGreater(restarts, restarts0)
+        out = subprocess.run([DOCKER, "logs", container("loop")], capture_output=True, text=True, timeout=60)
+        log = out.stdout + out.stderr
+        bound = sorted({line.split("estimator ")[1].split(" ")[0] for line in log.splitlines()
+                        if "run %s: theta_c from the estimator" % s_run(done) in line and "bound" in line})
+        say("estimator restarts %d; estimators bound to the run: %s; summary: theta_c applied %d, losses %d, "
+            "overruns %d" % (restarts - restarts0, ", ".join(bound), s.theta_applied, s.estimator_losses, s.overruns))
+        self.assertGreaterEqual(len(bound), 2, log[-2000:])
+        # Real time in the container: granted where dockerd gives the loop's cgroup an RT
+        # budget; otherwise refused, and the loop says so and runs on (as it just did).
+        refused = [line for line in log.splitlines() if "run %s: real time not fully granted" % s_run(done) in line]
+        say("real time in the loop's container (RT budget %d us/s): %s" %
+            (RT_BUDGET, "; ".join(x.split("granted: ", 1)[1] for x in refused) if refused else "SCHED_FIFO and mlockall granted"))
+        if RT_BUDGET > 0:
+            self.assertEqual(refused, [])
+        else:
+            self.assertTrue(any("FIFO" in x or "fifo" in x or "sched" in x.lower() for x in refused), log[-2000:])
+
+
+def s_run(done):
+    return done.name.split("/")[-1]
+
+
+if __name__ == "__main__":
+    unittest.main(verbosity=2)
