@@ -8,7 +8,12 @@
 #     holds every block the loop published; replay is identical);
 #  2. the plant's link cut for 2 s mid-run: within the loop's DAQ timeout (10 s here) the
 #     run waits and recovers, still bit for bit; with a 1 s timeout it faults cleanly
-#     ("DAQ timeout"), the fault clears, the next run completes. Nothing hangs.
+#     ("DAQ timeout"), the fault clears, the next run completes. Nothing hangs;
+#  3. realtime mode (the loop's in-process twin) with the estimator on the recorder's host,
+#     so samples and theta_c cross the lossy bridge: without loss and with 5 % loss, the
+#     run completes and reports what the loss did — every published block is either in
+#     the recording or counted as a gap there, the loop's ring drops, theta_c applied and
+#     their latency (publish -> applied) — and the loss shows as latency, not as silence.
 # Exit 0 pass, 1 fail, 77 skip (not root / no namespaces).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
@@ -30,19 +35,6 @@ experiment: {name: payload-step, duration: $2, change_time: $(awk -v d="$2" 'BEG
 loop: {clock: lockstep, daq: dds, daq_timeout_ms: $3, estimator_timeout_ms: 15000}
 YAML
 }
-loss() {  # loss PERCENT (0: none): every forwarded unicast packet dropped with that chance
-  ip netns exec "$SW" nft delete table bridge nmloss 2>/dev/null || true
-  [[ $1 -eq 0 ]] && return 0
-  ip netns exec "$SW" nft -f - <<NFT
-table bridge nmloss {
-  chain forward {
-    type filter hook forward priority 10; policy accept;
-    ip daddr $NET.0/24 numgen random mod 100 < $1 counter drop
-  }
-}
-NFT
-}
-dropped() { ip netns exec "$SW" nft list table bridge nmloss | sed -n 's/.*packets \([0-9]*\).*/\1/p'; }
 ctl() { in_ns "$G" "$BIN/mrac" ctl --issuer netfaults --timeout 180 "$@"; }
 # equal NAME RUNJSON OFFLINEJSON: the run completed with the offline tracking, and its
 # recording holds every block and replays identically.
@@ -75,12 +67,12 @@ run_case() {  # run_case NAME: configure + run NAME.yaml, offline run of it
 for pct in 1 5; do
   echo "1. $pct % random loss on every link"
   yaml "loss$pct" 0.25 10000
-  loss "$pct"
+  netns_loss "$pct"
   t0=$(date +%s.%N)
   run_case "loss$pct"
   t1=$(date +%s.%N)
-  n=$(dropped)
-  loss 0
+  n=$(netns_dropped)
+  netns_loss 0
   equal "loss$pct"
   echo "   $pct %: $n packets dropped; the run (10 000 samples) equals the offline run, recorded completely; $(awk -v a="$t0" -v b="$t1" 'BEGIN { printf "%.1f", b - a }') s"
   [[ ${n:-0} -gt 0 ]] || fail "the loss rule dropped nothing: the test proves nothing"
@@ -127,4 +119,44 @@ yaml after 0.25 10000
 run_case after
 equal after
 echo "   after clear-fault the next run completes, equal to the offline run"
+
+echo "3. realtime mode, the estimator across the lossy bridge"
+kill -TERM "$pid_estimator"
+wait "$pid_estimator" 2>/dev/null || true
+start "$G" estimator2 "$BIN/mrac-estimator"
+sleep 2
+cat >"$W/rt.yaml" <<YAML
+experiment: {name: payload-step, duration: 2, change_time: 1}
+loop: {clock: realtime, daq: twin, estimator_timeout_ms: 3000}
+YAML
+for pct in 0 5; do
+  netns_loss "$pct"
+  ctl run --config "$W/rt.yaml" --json >"$W/rt$pct.json" 2>"$W/rt$pct.ctl.log" || true
+  n=$( ((pct)) && netns_dropped || echo 0)
+  netns_loss 0
+  sleep 3  # the recorder closes the run's file 2 s after its summary
+  id=$(/usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["run_id"])' "$W/rt$pct.json") ||
+    fail "realtime run at $pct % loss: no summary ($(tail -n 2 "$W/rt$pct.ctl.log"))"
+  file=$(ls "$W"/rec/run-$(printf '%06d' "$id")-*.mcap) || fail "realtime run at $pct % loss: no recording"
+  "$BIN/mrac" report "$file" --json >"$W/rt$pct.report.json"
+  /usr/bin/python3 - "$W/rt$pct.json" "$W/rt$pct.report.json" "$pct" "${n:-0}" <<'PY' || fail "realtime at $pct % loss"
+import json, sys
+run, rep, pct, dropped = json.load(open(sys.argv[1])), json.load(open(sys.argv[2])), sys.argv[3], int(sys.argv[4])
+assert run["end"] == "completed", (run["end"], run.get("reason"))
+assert run["samples"] == 80000, run["samples"]
+dp, tc, lat = run["data_plane"], run["theta_c"], run["theta_latency_us"]
+published = dp["blocks_published"]
+recorded = rep["summary"]["blocks_recorded"]
+# Nothing silent: a block the loop published is in the recording or counted as a gap there;
+# a block the ring could not take is counted by the loop.
+assert recorded == published or rep["sample_gaps"] > 0, (recorded, rep["sample_gaps"], published)
+assert published * 200 + dp["ring_drops"] >= 80000, (published, dp["ring_drops"])
+assert tc["applied"] > 0, tc
+print("   %s %% loss (%d packets dropped): blocks published %d, recorded %d, gaps %d, ring drops %d; "
+      "theta_c applied %d, refused %d, estimator losses %d; latency p50 %.0f us, p99 %.0f us; overruns %d"
+      % (pct, dropped, published, recorded, rep["sample_gaps"], dp["ring_drops"], tc["applied"], tc["refusals"],
+         tc["estimator_losses"], lat["p50"], lat["p99"], run["overruns"]))
+PY
+  ((pct == 0)) || [[ ${n:-0} -gt 0 ]] || fail "the loss rule dropped nothing in the realtime run"
+done
 echo "PASS"

@@ -3,7 +3,7 @@
 # veth pairs through a bridge in a fourth ($SW) whose nftables table `bridge nanomrac`
 # drops every multicast packet (a network without multicast: Fast DDS sends multicast out
 # of each interface, route or not, so it is dropped on the wire). Defines fail, skip,
-# in_ns, start (a daemon in a namespace, by pid), cleanup on exit (processes by pid, then
+# in_ns, start (a daemon in a namespace, by pid), netns_loss/netns_dropped, cleanup on exit (processes by pid, then
 # whatever still runs in a namespace, the namespaces — and with them the veths and the
 # bridge —, the folder $W). Needs root; exit 77 (skip) when the kernel or sandbox refuses
 # namespaces, veths, bridges or nftables.
@@ -70,3 +70,18 @@ start() {  # start NS NAME CMD...: a daemon in a namespace (cwd $W), its log in 
   eval "pid_$name=$!"
 }
 
+# netns_loss PERCENT (0: none): every forwarded unicast packet between the hosts dropped
+# with that chance (nftables numgen in the bridge's namespace; the kernel has no netem).
+netns_loss() {
+  ip netns exec "$SW" nft delete table bridge nmloss 2>/dev/null || true
+  [[ $1 -eq 0 ]] && return 0
+  ip netns exec "$SW" nft -f - <<NFT
+table bridge nmloss {
+  chain forward {
+    type filter hook forward priority 10; policy accept;
+    ip daddr $NET.0/24 numgen random mod 100 < $1 counter drop
+  }
+}
+NFT
+}
+netns_dropped() { ip netns exec "$SW" nft list table bridge nmloss | sed -n 's/.*packets \([0-9]*\).*/\1/p'; }
