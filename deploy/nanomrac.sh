@@ -9,7 +9,8 @@
 #
 # Idempotent: packages already installed are not touched (apt-get update runs only when
 # something is missing), the build tree is configured once and rebuilt incrementally.
-# Environment: BUILD_DIR (default build), OUT_DIR (default out), JOBS (default 2).
+# Environment: BUILD_DIR (default build), OUT_DIR (default out), JOBS (default 2),
+# NANOMRAC_TARGETS (build only these CMake targets, space-separated).
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -68,8 +69,11 @@ build() {
     log "configuring $BUILD_DIR"
     cmake -S "$ROOT" -B "$BUILD_DIR" -G Ninja -DCMAKE_BUILD_TYPE=Release
   fi
-  log "building (-j$JOBS)"
-  cmake --build "$BUILD_DIR" -j "$JOBS"
+  local targets=()
+  # NANOMRAC_TARGETS: only these (deploy/docker/Dockerfile builds the six programs).
+  [[ -n ${NANOMRAC_TARGETS:-} ]] && read -r -a targets <<<"--target $NANOMRAC_TARGETS"
+  log "building (-j$JOBS)${NANOMRAC_TARGETS:+: $NANOMRAC_TARGETS}"
+  cmake --build "$BUILD_DIR" -j "$JOBS" "${targets[@]}"
 }
 
 main_job() {

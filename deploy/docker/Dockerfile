@@ -8,7 +8,9 @@
 ARG BASE=debian:bookworm
 FROM ${BASE} AS build
 COPY . /src
-RUN BUILD_DIR=/build NO_DEPLOY_PACKAGES=1 /src/deploy/nanomrac.sh build && /src/deploy/docker/stage.sh /build /stage
+RUN BUILD_DIR=/build NO_DEPLOY_PACKAGES=1 \
+      NANOMRAC_TARGETS="mrac mrac-loop mrac-estimator mrac-plant mrac-recorder mrac-gateway" \
+      /src/deploy/nanomrac.sh build && /src/deploy/docker/stage.sh /build /stage
 
 FROM ${BASE}
 COPY deploy/docker/runtime-packages.txt /tmp/runtime-packages.txt

@@ -1,7 +1,6 @@
 #include "daq.hpp"
 
 #include <algorithm>
-
 #include <thread>
 
 namespace nanomrac::loop {

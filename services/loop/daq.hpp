@@ -71,6 +71,8 @@ class DdsDaq final : public Daq, private eprosima::fastdds::dds::DataReaderListe
   void safe(double u) noexcept override;
   [[nodiscard]] std::uint64_t resends() const noexcept { return resends_; }
   [[nodiscard]] std::uint64_t foreign_samples() const noexcept { return foreign_.load(); }
+  /// A new configuration's DAQ timeout (between runs only: the RT thread reads it).
+  void set_timeout(std::chrono::milliseconds t) noexcept { timeout_ = t; }
 
  private:
   DaqResult await(std::uint64_t k, std::chrono::milliseconds timeout) noexcept;

@@ -118,7 +118,14 @@ void LoopNode::configure(const config::ServiceConfig& cfg) {
   // The process's own settings stay (DDS, real-time options).
   cfg_.dds = boot_.dds;
   cfg_.loop.rt = boot_.loop.rt;
-  daq_ = make_daq(cfg_, part_);
+  // The DDS DAQ's endpoints outlive a reconfiguration: new ones would have to be
+  // discovered again by the plant before the next start (through a discovery server on a
+  // loaded host that took longer than the start's 5 s, seen in Deploy.Compose).
+  auto* dds_daq = dynamic_cast<DdsDaq*>(daq_.get());
+  if (dds_daq && cfg_.loop.daq == config::LoopSettings::Daq::kDds)
+    dds_daq->set_timeout(std::chrono::milliseconds(cfg_.loop.daq_timeout_ms));
+  else
+    daq_ = make_daq(cfg_, part_);
   ++config_id_;
   config_out_.write(dds::to_msg(cfg_, config_id_));
 }

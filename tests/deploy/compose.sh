@@ -83,6 +83,10 @@ log "stack healthy $(cat "$NANOMRAC_COMPOSE_DIR/up_seconds") s after docker-comp
 . "$NANOMRAC_COMPOSE_DIR/env"
 export NANOMRAC_LOOP_RT_RUNTIME_US
 NANOMRAC_LOOP_RT_RUNTIME_US=$(cat "$NANOMRAC_COMPOSE_DIR/dockerd.rt" 2>/dev/null || echo 0)
-/usr/bin/python3 "$ROOT/tests/deploy/compose_client.py" || { log "FAIL: the client's checks (above)";
-  "$DOCKER" ps -a --filter "label=com.docker.compose.project=$COMPOSE_PROJECT_NAME" --format '{{.Names}} {{.Status}}' >&2; exit 1; }
+/usr/bin/python3 "$ROOT/tests/deploy/compose_client.py" || {
+  log "FAIL: the client's checks (above); the containers and the end of their logs:"
+  "$DOCKER" ps -a --filter "label=com.docker.compose.project=$COMPOSE_PROJECT_NAME" --format '{{.Names}} {{.Status}}' >&2
+  NANOMRAC_IMAGE=$IMAGE docker-compose -f "$ROOT/deploy/docker-compose.yml" logs --no-color --tail 12 >&2 2>&1
+  exit 1
+}
 log "PASS"

@@ -156,7 +156,7 @@ class Compose(unittest.TestCase):
         say("estimator lost from run time %.2f s to %.2f s (wall %.1f s after the kill), back at %.2f s; "
             "theta sequence %d when lost, %d at the end" % (lost[0][1], lost[-1][1], lost[0][0] - killed_at,
                                                            back[0][1], lost[0][3], back[-1][3]))
-        self.assertGreater(lost[-1][1], lost[0][1])
+        self.assertGreater(back[0][1], lost[0][1])
         self.assertGreater(back[-1][3], back[0][3])  # the new estimator's theta_c keep coming
         self.assertEqual(s.end, lab.pb.RUN_END_COMPLETED, s.reason)
         self.assertGreaterEqual(s.estimator_losses, 1)
