@@ -254,23 +254,28 @@ void LabService::fill_status(v1::StageStatus* s, const std::string& who) {
   s->set_run_id(run);
   s->set_run_active(snap.run && snap.run->info.active() && !snap.run->summary);
   s->set_config_id(l.config_id());
-  const double fs = snap.config ? snap.config->design().fs_hz() : control::kFsHz;
-  s->set_run_time_s(fs > 0 ? static_cast<double>(l.k()) / fs : 0.0);
-  auto* c = s->mutable_counters();
-  c->set_k(l.k());
-  c->set_overruns(l.overruns());
-  for (auto v : l.late_hist()) c->add_late_histogram(v);
-  c->set_compute_p50_us(l.compute_p50_us());
-  c->set_compute_p99_us(l.compute_p99_us());
-  c->set_compute_max_us(l.compute_max_us());
-  c->set_saturations(l.saturations());
-  c->set_theta_sequence(l.theta_sequence());
-  c->set_theta_refusals(l.theta_refusals());
-  c->set_ring_drops(l.ring_drops());
-  c->set_blocks_published(l.blocks_published());
-  s->set_estimator_alive(l.estimator_alive());
-  s->set_rmse_um(l.rmse_um());
-  s->set_max_err_um(l.max_err_um());
+  // The loop's counters are of the run its status names: right after a start the newest
+  // status may still be of the previous run, whose time and counters are not this run's
+  // (they stay zero until the loop's first status of the new run).
+  if (l.run_id() == run) {
+    const double fs = snap.config ? snap.config->design().fs_hz() : control::kFsHz;
+    s->set_run_time_s(fs > 0 ? static_cast<double>(l.k()) / fs : 0.0);
+    auto* c = s->mutable_counters();
+    c->set_k(l.k());
+    c->set_overruns(l.overruns());
+    for (auto v : l.late_hist()) c->add_late_histogram(v);
+    c->set_compute_p50_us(l.compute_p50_us());
+    c->set_compute_p99_us(l.compute_p99_us());
+    c->set_compute_max_us(l.compute_max_us());
+    c->set_saturations(l.saturations());
+    c->set_theta_sequence(l.theta_sequence());
+    c->set_theta_refusals(l.theta_refusals());
+    c->set_ring_drops(l.ring_drops());
+    c->set_blocks_published(l.blocks_published());
+    s->set_estimator_alive(l.estimator_alive());
+    s->set_rmse_um(l.rmse_um());
+    s->set_max_err_um(l.max_err_um());
+  }
   const auto now = Clock::now();
   for (const auto& n : snap.nodes) {
     auto* o = s->add_nodes();

@@ -146,6 +146,9 @@ class Compose(unittest.TestCase):
             done = lab.wait(run, timeout=60)
         s = done.summary
         self.assertIsNotNone(killed_at, "the run never had a live estimator to kill")
+        # The status's run time is this run's from its start (never the previous run's).
+        times = [x[1] for x in trace]
+        self.assertEqual(times, sorted(times), "the status's run time went backwards: %s" % times[:20])
         after = [x for x in trace if x[0] > killed_at]
         first_lost = next((i for i, x in enumerate(after) if not x[2]), None)
         self.assertIsNotNone(first_lost, "the loop never reported the estimator lost")
