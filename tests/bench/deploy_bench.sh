@@ -16,13 +16,7 @@ COMPOSE=0
 NETNS_TEST=deploybench
 # shellcheck source=tests/deploy/netns_lib.sh
 . "$ROOT/tests/deploy/netns_lib.sh"
-export NANOMRAC_DISCOVERY_SERVERS="$NET.2:11811"
-start "$C" discovery fast-discovery-server -i 0 -l "$NET.2" -p 11811 -b
-sleep 1
-start "$P" plant "$BIN/mrac-plant"
-start "$C" estimator "$BIN/mrac-estimator"
-start "$C" loop "$BIN/mrac-loop"
-start "$G" recorder "$BIN/mrac-recorder" --dir "$W/rec" --no-sync
+netns_stack
 cat >"$W/run.yaml" <<YAML
 experiment: {name: payload-step, duration: $SECS, change_time: $(awk -v d="$SECS" 'BEGIN { print d / 2 }')}
 loop: {clock: lockstep, daq: dds, daq_timeout_ms: 10000, estimator_timeout_ms: 15000}

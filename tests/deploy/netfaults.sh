@@ -22,13 +22,7 @@ NETNS_TEST=netfaults
 # shellcheck source=tests/deploy/netns_lib.sh
 . "$ROOT/tests/deploy/netns_lib.sh"
 
-export NANOMRAC_DISCOVERY_SERVERS="$NET.2:11811"
-start "$C" discovery fast-discovery-server -i 0 -l "$NET.2" -p 11811 -b
-sleep 1
-start "$P" plant "$BIN/mrac-plant"
-start "$C" estimator "$BIN/mrac-estimator"
-start "$C" loop "$BIN/mrac-loop"
-start "$G" recorder "$BIN/mrac-recorder" --dir "$W/rec" --no-sync
+netns_stack
 yaml() {  # yaml NAME DURATION DAQ_TIMEOUT_MS
   cat >"$W/$1.yaml" <<YAML
 experiment: {name: payload-step, duration: $2, change_time: $(awk -v d="$2" 'BEGIN { print d / 2 }')}

@@ -3,9 +3,9 @@
 # veth pairs through a bridge in a fourth ($SW) whose nftables table `bridge nanomrac`
 # drops every multicast packet (a network without multicast: Fast DDS sends multicast out
 # of each interface, route or not, so it is dropped on the wire). Defines fail, skip,
-# in_ns, start (a daemon in a namespace, by pid), netns_loss/netns_dropped, cleanup on exit (processes by pid, then
-# whatever still runs in a namespace, the namespaces — and with them the veths and the
-# bridge —, the folder $W). Needs root; exit 77 (skip) when the kernel or sandbox refuses
+# in_ns, start (a daemon in a namespace, by pid), netns_stack, netns_loss/netns_dropped,
+# cleanup on exit (processes by pid, then whatever still runs in a namespace, the
+# namespaces — and with them the veths and the bridge —, the folder $W). Needs root; exit 77 (skip) when the kernel or sandbox refuses
 # namespaces, veths, bridges or nftables.
 [[ $(id -u) -eq 0 ]] || { echo "SKIP: network namespaces need root"; exit 77; }
 if ! command -v fast-discovery-server >/dev/null || ! command -v nft >/dev/null; then
@@ -85,3 +85,14 @@ table bridge nmloss {
 NFT
 }
 netns_dropped() { ip netns exec "$SW" nft list table bridge nmloss | sed -n 's/.*packets \([0-9]*\).*/\1/p'; }
+# netns_stack: the services through a discovery server on $C — mrac-plant on $P, the
+# discovery server, mrac-estimator and mrac-loop on $C, mrac-recorder (into $W/rec) on $G.
+netns_stack() {
+  export NANOMRAC_DISCOVERY_SERVERS="$NET.2:11811"
+  start "$C" discovery fast-discovery-server -i 0 -l "$NET.2" -p 11811 -b
+  sleep 1
+  start "$P" plant "$BIN/mrac-plant"
+  start "$C" estimator "$BIN/mrac-estimator"
+  start "$C" loop "$BIN/mrac-loop"
+  start "$G" recorder "$BIN/mrac-recorder" --dir "$W/rec" --no-sync
+}
