@@ -39,8 +39,9 @@ twin: {mode: twin, seed: 1}
 loop: {clock: lockstep, daq: dds}
 """
 # Realtime with the loop's in-process twin; the estimator is declared lost after 1 s
-# without theta_c (the default is 3 s), so the restarted one takes over within the run.
-REALTIME = """experiment: {name: payload-step, duration: 8, change_time: 4}
+# without theta_c (the default is 3 s), so the restarted one takes over within the run
+# (about 3 s of run time after the kill here, 4.4 s next to two busy loops: 12 s leave room).
+REALTIME = """experiment: {name: payload-step, duration: 12, change_time: 6}
 estimator: {map_every: 40, theta_delay: 400}
 twin: {mode: twin, seed: 1}
 loop: {clock: realtime, daq: twin, estimator_timeout_ms: 1000}
@@ -126,7 +127,7 @@ class Compose(unittest.TestCase):
         killed_at = None
         with lab.lease(ttl_s=60):
             self.assertTrue(lab.apply(cfg).result.accepted)
-            run = lab.start_run("payload-step", duration_s=8, change_time_s=4, clock="realtime")
+            run = lab.start_run("payload-step", duration_s=12, change_time_s=6, clock="realtime")
             t0 = time.monotonic()
             while time.monotonic() - t0 < 60:
                 st = lab.status()
@@ -163,7 +164,7 @@ class Compose(unittest.TestCase):
         self.assertGreater(back[-1][3], back[0][3])  # the new estimator's theta_c keep coming
         self.assertEqual(s.end, lab.pb.RUN_END_COMPLETED, s.reason)
         self.assertGreaterEqual(s.estimator_losses, 1)
-        self.assertEqual(s.samples, 320000)
+        self.assertEqual(s.samples, 480000)
         restarts = int(inspect("estimator", "{{.RestartCount}}"))
         self.assertGreater(restarts, restarts0)
         out = subprocess.run([DOCKER, "logs", container("loop")], capture_output=True, text=True, timeout=60)
