@@ -44,6 +44,16 @@ add_subdirectory(unit/mcap)
 add_subdirectory(unit/dds_json)
 
 # Integration: real Fast DDS on loopback, a private domain per test process.
+add_executable(nanomrac_security_tests integration/test_security.cpp)
+target_link_libraries(nanomrac_security_tests PRIVATE nanomrac::dds GTest::gtest_main)
+target_compile_definitions(nanomrac_security_tests PRIVATE NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+gtest_discover_tests(nanomrac_security_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120
+                     ENVIRONMENT "NANOMRAC_DDS_PROFILES=${PROJECT_SOURCE_DIR}/deploy/dds/profiles.xml")
+# DDS Security across the real services (tests/deploy/security.sh).
+add_test(NAME Security.ClosedDomain COMMAND ${PROJECT_SOURCE_DIR}/tests/deploy/security.sh)
+set_tests_properties(Security.ClosedDomain PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+                     TIMEOUT 600)
+
 add_executable(nanomrac_dds_tests integration/test_dds.cpp)
 target_link_libraries(nanomrac_dds_tests PRIVATE nanomrac::dds GTest::gtest_main)
 gtest_discover_tests(nanomrac_dds_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)

@@ -48,10 +48,19 @@ void load(const YAML::Node& root, const std::string& where, ServiceConfig& c) {
   if (root.IsNull()) return;
   check_keys(root, where, {"dds", "experiment", "design", "estimator", "twin", "loop"});
   if (auto n = root["dds"]) {
-    check_keys(n, "dds", {"domain", "transport", "discovery_servers"});
+    check_keys(n, "dds", {"domain", "transport", "discovery_servers", "security"});
     get(n, "dds", "domain", c.dds.domain);
     get(n, "dds", "transport", c.dds.transport);
     get(n, "dds", "discovery_servers", c.dds.discovery_servers);
+    if (auto sec = n["security"]) {
+      if (!sec.IsMap()) throw std::invalid_argument("dds.security: expected {dir: DIR, identity: NAME}");
+      check_keys(sec, "dds.security", {"dir", "identity"});
+      get(sec, "dds.security", "dir", c.dds.security_dir);
+      get(sec, "dds.security", "identity", c.dds.security_identity);
+      if (c.dds.security_dir.empty() != c.dds.security_identity.empty())
+        throw std::invalid_argument("dds.security: give both dir and identity (dir '" + c.dds.security_dir +
+                                    "', identity '" + c.dds.security_identity + "')");
+    }
     if (c.dds.transport != "udp" && c.dds.transport != "shm")
       throw std::invalid_argument("dds.transport = '" + c.dds.transport + "' is unknown (allowed: udp, shm)");
   }
@@ -284,6 +293,8 @@ std::string to_yaml(const ServiceConfig& c, const loop::RunSpec& run) {
   std::string y = "# nanomrac configuration (every key; see deploy/configs/ for their meaning)\n";
   y += "dds:\n  domain: " + std::to_string(c.dds.domain) + "\n  transport: " + c.dds.transport +
        "\n  discovery_servers: \"" + c.dds.discovery_servers + "\"\n";
+  if (!c.dds.security_dir.empty())
+    y += "  security: {dir: \"" + c.dds.security_dir + "\", identity: \"" + c.dds.security_identity + "\"}\n";
   y += "experiment:  # run '" + run.name + "'\n";
   y += std::string("  reference: ") + loop::to_string(run.reference) + "\n";
   y += "  duration: " + num(run.duration_s) + "\n  amplitude: " + num(run.amplitude_um) + "\n  fr: " + num(run.fr_hz) +

@@ -47,6 +47,9 @@ struct DdsSettings {
   // "" (multicast discovery, or $NANOMRAC_DISCOVERY_SERVERS) | "[ID@]IP:PORT[,...]": a
   // client of these Fast DDS discovery servers (checked by dds::parse_discovery_servers).
   std::string discovery_servers;
+  // DDS Security (docs/security.md): a deploy/make_dds_pki.sh directory and the identity
+  // in it this process uses; both empty: off (or $NANOMRAC_DDS_SECURITY = "DIR:IDENTITY").
+  std::string security_dir, security_identity;
   [[nodiscard]] std::string participant_profile() const {
     return transport == "shm" ? "nanomrac_participant_shm" : "nanomrac_participant";
   }

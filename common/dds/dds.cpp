@@ -12,6 +12,8 @@
 #include <fastdds/rtps/attributes/ServerAttributes.h>
 #include <fastrtps/utils/IPLocator.h>
 
+#include "dds/security.hpp"
+
 namespace nanomrac::dds {
 
 int domain_id(int configured) {
@@ -133,8 +135,18 @@ Participant::Participant(int domain, const std::string& name, const std::string&
       dc.m_DiscoveryServers.push_back(r);
     }
   }
+  const SecurityFiles sec = security();
+  if (sec.enabled()) {
+    check_security(sec);  // a bad file is named here, not as Fast DDS's "cannot create"
+    for (const auto& [k, v] : security_properties(sec)) qos.properties().properties().emplace_back(k, v);
+  }
   p_ = fdds::DomainParticipantFactory::get_instance()->create_participant(domain_, qos);
-  if (!p_) throw std::runtime_error("DDS: cannot create participant '" + name + "' on domain " + std::to_string(domain_));
+  if (!p_)
+    throw std::runtime_error("DDS: cannot create participant '" + name + "' on domain " + std::to_string(domain_) +
+                             (sec.enabled() ? " with DDS Security (" + sec.certificate +
+                                                  "): its permissions do not allow this domain, or the plugins refused "
+                                                  "the files (Fast DDS's log above says which)"
+                                            : std::string()));
 }
 
 Participant::~Participant() {

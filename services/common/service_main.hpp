@@ -16,6 +16,7 @@
 #include "config/service_config.hpp"
 #include "dds/convert.hpp"
 #include "dds/dds.hpp"
+#include "dds/security.hpp"
 #include "health/health_file.hpp"
 
 namespace nanomrac::services {
@@ -104,6 +105,11 @@ inline bool load(const CommonArgs& a, config::ServiceConfig& out, const char* na
     } catch (const std::invalid_argument& e) {
       throw std::invalid_argument(std::string("dds.discovery_servers: ") + e.what());
     }
+    if (!out.dds.security_dir.empty())
+      dds::set_security(dds::security_from_dir(out.dds.security_dir, out.dds.security_identity));
+    // Every file checked now ($NANOMRAC_DDS_SECURITY too): a missing, expired, foreign or
+    // tampered one is a configuration error that names it, before any participant.
+    if (const auto sec = dds::security(); sec.enabled()) dds::check_security(sec);
     return true;
   } catch (const std::exception& e) {
     spdlog::error("{}: configuration error: {}", name, e.what());

@@ -87,7 +87,7 @@ TEST(Config, ToYamlReadsBackToTheSameConfiguration) {
       "       safe_u: 0.5, daq_timeout_ms: 1234, estimator_timeout_ms: 2345, status_period_ms: 150,\n"
       "       guard: {max_error_um: 1.5, max_error_ms: 25, max_position_um: 40, max_saturation_ms: 90},\n"
       "       rt: {lock_memory: false, cpu: 1, priority: 70, spin_us: 2.5}}\n"
-      "dds: {domain: 17, transport: shm}\n",
+      "dds: {domain: 17, transport: shm, security: {dir: /etc/nanomrac/dds-pki, identity: loop}}\n",
       "test");
   cfg.run.change_time_s = 1.0 / 3.0;  // not a short decimal
   const std::string y = nanomrac::config::to_yaml(cfg, cfg.run);
@@ -99,6 +99,8 @@ TEST(Config, ToYamlReadsBackToTheSameConfiguration) {
   EXPECT_EQ(back.loop.rt.spin_us, 2.5);
   EXPECT_EQ(back.loop.guard.max_saturation_ms, 90);
   EXPECT_EQ(back.dds.transport, "shm");
+  EXPECT_EQ(back.dds.security_dir, "/etc/nanomrac/dds-pki");
+  EXPECT_EQ(back.dds.security_identity, "loop");
   ASSERT_TRUE(back.run.initial_estimate.has_value());
   EXPECT_EQ(back.run.initial_estimate->a1, 120.3);
   const auto a = nanomrac::sim::run(nanomrac::config::to_sim(cfg, cfg.run));
@@ -108,4 +110,18 @@ TEST(Config, ToYamlReadsBackToTheSameConfiguration) {
   // A run that never changes payload: inf is written as YAML's .inf and read back.
   cfg.run.change_time_s = std::numeric_limits<double>::infinity();
   EXPECT_TRUE(std::isinf(nanomrac::config::parse_service_config(nanomrac::config::to_yaml(cfg, cfg.run), "inf").run.change_time_s));
+}
+
+TEST(Config, DdsSecurityNeedsADirectoryAndAnIdentity) {
+  const auto err = [](const char* y) {
+    try {
+      (void)nanomrac::config::parse_service_config(y, "test");
+      return std::string("accepted");
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+  };
+  EXPECT_NE(err("dds: {security: {dir: /x}}").find("give both dir and identity"), std::string::npos);
+  EXPECT_NE(err("dds: {security: {dir: /x, identity: loop, cert: y}}").find("dds.security"), std::string::npos);
+  EXPECT_NE(err("dds: {security: /x}").find("expected {dir: DIR, identity: NAME}"), std::string::npos);
 }

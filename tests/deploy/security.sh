@@ -1,0 +1,138 @@
+#!/usr/bin/env bash
+# Security.ClosedDomain: DDS Security on the services (deploy/make_dds_pki.sh's PKI,
+# ENCRYPT governance), on loopback, a DDS domain of its own:
+#  1. a secured lockstep run (plant, estimator, loop, and `mrac ctl` as the launcher, each
+#     with its own identity) equals `mrac sim --config` of the same file, bit for bit;
+#  2. a participant without a certificate, and one with a certificate of another CA, see
+#     no loop and cannot start a run (the loop's run count and state unchanged); a
+#     recorder without a certificate records nothing of a secured run;
+#  3. a valid identity without a service's permissions (the recorder's, running
+#     mrac-estimator) is refused at its first writer (θc itself: test_security.cpp);
+#  4. an expired certificate, a certificate of a foreign CA, a tampered permissions
+#     document and a missing file are configuration errors at start (exit 2) that name the
+#     file and why.
+# Exit 0 pass, 1 fail.
+set -uo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
+BIN="${NANOMRAC_BIN_DIR:-$ROOT/build/bin}"
+W="$(mktemp -d /tmp/nanomrac-security.XXXXXX)"
+export NANOMRAC_DOMAIN=$((20 + $$ % 60))
+export NANOMRAC_DDS_PROFILES="$ROOT/deploy/dds/profiles.xml"
+unset NANOMRAC_DISCOVERY_SERVERS NANOMRAC_DDS_SECURITY
+pids=()
+cleanup() {
+  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
+  sleep 0.5
+  for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null || true; done
+  rm -rf "$W"
+}
+trap cleanup EXIT
+fail() { echo "FAIL: $*"; for f in "$W"/*.log; do echo "--- $f"; tail -n 4 "$f" | cut -c1-300; done; exit 1; }
+as() {  # as IDENTITY CMD...: with that identity of the PKI in $W/pki ("": none)
+  local id=$1; shift
+  if [[ -n $id ]]; then NANOMRAC_DDS_SECURITY="$W/pki:$id" "$@"; else "$@"; fi
+}
+start() {  # start NAME IDENTITY CMD...
+  local name=$1 id=$2; shift 2
+  (cd "$W" && as "$id" "$@" >"$W/$name.log" 2>&1 </dev/null) & pids+=($!)
+}
+
+"$ROOT/deploy/make_dds_pki.sh" "$W/pki" 2>/dev/null || fail "make_dds_pki.sh"
+"$ROOT/deploy/make_dds_pki.sh" "$W/other" 2>/dev/null || fail "make_dds_pki.sh (the foreign PKI)"
+cat >"$W/run.yaml" <<YAML
+experiment: {name: payload-step, duration: 0.5, change_time: 0.25}
+loop: {clock: lockstep, daq: dds, daq_timeout_ms: 10000}
+YAML
+
+echo "1. a secured lockstep run"
+start plant plant "$BIN/mrac-plant"
+start estimator estimator "$BIN/mrac-estimator"
+start loop loop "$BIN/mrac-loop"
+"$BIN/mrac" sim --config "$W/run.yaml" --json --no-progress >"$W/offline.json" || fail "mrac sim"
+as launcher "$BIN/mrac" ctl --issuer security-test --timeout 120 run --config "$W/run.yaml" --json >"$W/run.json" 2>"$W/ctl.log" ||
+  fail "the secured run did not complete: $(tail -n 2 "$W/ctl.log")"
+/usr/bin/python3 - "$W/run.json" "$W/offline.json" <<'PY' || fail "the secured run differs from the offline run"
+import json, sys
+run, off = json.load(open(sys.argv[1])), json.load(open(sys.argv[2]))
+assert run["end"] == "completed", run
+assert run["samples"] == 20000, run["samples"]
+assert run["tracking"]["rmse_um"] == off["tracking"]["rmse_um"], (run["tracking"], off["tracking"])
+assert run["tracking"]["max_err_um"] == off["tracking"]["max_err_um"]
+print("   completed, RMSE %.17g um = mrac sim; %d theta_c applied" % (run["tracking"]["rmse_um"], run["theta_c"]["applied"]))
+PY
+grep -q "bound to the run" "$W/loop.log" || fail "the secured loop never bound the estimator"
+
+echo "2. strangers see nothing and change nothing"
+before=$(as launcher "$BIN/mrac" ctl --issuer security-test --timeout 10 status 2>"$W/st.log") || fail "the launcher sees no loop"
+start snoop "" "$BIN/mrac-recorder" --dir "$W/snooped" --no-sync
+sleep 1
+out=$("$BIN/mrac" ctl --issuer stranger --timeout 3 status 2>&1) && fail "a participant without a certificate saw the loop: $out"
+echo "   without a certificate: $out"
+NANOMRAC_DDS_SECURITY="$W/other:launcher" "$BIN/mrac" ctl --issuer foreigner --timeout 3 status >"$W/foreign.out" 2>&1 &&
+  fail "a participant of another CA saw the loop: $(cat "$W/foreign.out")"
+echo "   with another CA's certificate: $(tail -n 1 "$W/foreign.out")"
+"$BIN/mrac" ctl --issuer stranger --timeout 3 run --config "$W/run.yaml" >"$W/stranger.out" 2>&1 &&
+  fail "a participant without a certificate started a run"
+as launcher "$BIN/mrac" ctl --issuer security-test --timeout 120 run --config "$W/run.yaml" --json >"$W/run2.json" 2>"$W/ctl2.log" ||
+  fail "the second secured run did not complete"
+sleep 3
+after=$(as launcher "$BIN/mrac" ctl --issuer security-test --timeout 10 status 2>>"$W/st.log") || fail "the launcher lost the loop"
+/usr/bin/python3 - "$before" "$after" "$W/run2.json" <<'PY' || fail "the strangers changed something"
+import json, sys
+b, a, run2 = json.loads(sys.argv[1]), json.loads(sys.argv[2]), json.load(open(sys.argv[3]))
+assert b["state"] == a["state"] == "inactive", (b, a)
+assert a["run_id"] == run2["run_id"], (a, run2["run_id"])  # the only run since: the launcher's
+print("   the loop: %s before and after; the only run since is the launcher's (%d)" % (a["state"], a["run_id"]))
+PY
+n=$(find "$W/snooped" -name '*.mcap' 2>/dev/null | wc -l)
+((n == 0)) || fail "a recorder without a certificate recorded $n files of secured runs"
+echo "   a recorder without a certificate recorded nothing of the secured run"
+
+echo "3. a valid identity without the permissions of a service"
+as recorder timeout 20 "$BIN/mrac-estimator" >"$W/wrongid.log" 2>&1
+rc=$?
+grep -q "cannot create a writer on 'nanomrac/" "$W/wrongid.log" && ((rc == 1)) ||
+  fail "mrac-estimator with the recorder's identity: exit $rc, $(tail -n 1 "$W/wrongid.log")"
+echo "   mrac-estimator as the recorder: refused, $(grep -o "cannot create a writer on '[^']*'" "$W/wrongid.log" | head -1)"
+echo "   (theta_c itself: Security.TheRecordersIdentityReadsThetaCButCannotPublishIt)"
+
+echo "4. bad files are refused at start, by name"
+refused() {  # refused WHAT EXPECTED-TEXT: mrac-loop with $W/bad:loop exits 2 naming it
+  NANOMRAC_DDS_SECURITY="$W/bad:loop" timeout 20 "$BIN/mrac-loop" >"$W/bad.log" 2>&1
+  local rc=$?
+  ((rc == 2)) && grep -q "$2" "$W/bad.log" || fail "$1: exit $rc, $(tail -n 1 "$W/bad.log")"
+  echo "   $1: $(grep -o "dds.security: .*" "$W/bad.log" | head -1)"
+}
+fresh() { rm -rf "$W/bad"; cp -a "$W/pki" "$W/bad"; }
+# An expired certificate, issued by the identity CA (openssl ca with past dates).
+fresh
+mkdir -p "$W/ca"
+: >"$W/ca/index.txt"
+echo 1000 >"$W/ca/serial"
+cat >"$W/ca/ca.cnf" <<CNF
+[ca]
+default_ca = ca
+[ca]
+database = $W/ca/index.txt
+new_certs_dir = $W/ca
+serial = $W/ca/serial
+default_md = sha256
+policy = any
+[any]
+commonName = supplied
+CNF
+openssl req -new -key "$W/bad/loop/key.pem" -subj "/O=nanomrac/CN=loop" -out "$W/ca/loop.csr" 2>/dev/null
+openssl ca -batch -config "$W/ca/ca.cnf" -cert "$W/pki/identity_ca.pem" -keyfile "$W/pki/private/identity_ca.key" \
+  -startdate 20200101000000Z -enddate 20210101000000Z -in "$W/ca/loop.csr" -out "$W/bad/loop/cert.pem" -notext 2>"$W/ca.log" ||
+  fail "openssl ca: $(tail -n 2 "$W/ca.log")"
+refused "expired certificate" "has expired"
+fresh
+cp "$W/other/loop/cert.pem" "$W/other/loop/key.pem" "$W/bad/loop/"
+refused "another CA's certificate" "is not issued by the identity CA"
+fresh
+sed -i 's|nanomrac/theta_c|nanomrac/estimates|' "$W/bad/loop/permissions.p7s"
+refused "tampered permissions" "changed after signing"
+fresh
+rm "$W/bad/governance.p7s"
+refused "missing governance" "governance '.*' is missing"
+echo "PASS"

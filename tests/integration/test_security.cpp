@@ -1,0 +1,89 @@
+// DDS Security's access control on one identity's participant (common/dds/security.hpp,
+// deploy/make_dds_pki.sh): each identity may create exactly the writers and readers its
+// permissions document grants. The PKI is made by the script into a temporary directory
+// (NANOMRAC_SOURCE_DIR), once per test process.
+#include <unistd.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <string>
+
+#include <gtest/gtest.h>
+
+#include "dds/dds.hpp"
+#include "dds/security.hpp"
+#include "dds/topics.hpp"
+#include "idl/nanomracPubSubTypes.h"
+
+namespace d = nanomrac::dds;
+namespace msg = nanomrac::msg;
+
+namespace {
+std::string pki() {
+  static const std::string dir = [] {
+    const std::string p = (std::filesystem::temp_directory_path() / ("nanomrac-pki-" + std::to_string(::getpid()))).string();
+    const std::string cmd = std::string(NANOMRAC_SOURCE_DIR) + "/deploy/make_dds_pki.sh " + p + " 2>/dev/null";
+    if (std::system(cmd.c_str()) != 0) throw std::runtime_error("make_dds_pki.sh failed: " + cmd);
+    return p;
+  }();
+  return dir;
+}
+int domain() { return 100 + ::getpid() % 100; }
+
+struct Cleanup : ::testing::Environment {
+  void TearDown() override { std::filesystem::remove_all(pki()); }
+};
+const auto* env = ::testing::AddGlobalTestEnvironment(new Cleanup);
+}  // namespace
+
+TEST(Security, TheRecordersIdentityReadsThetaCButCannotPublishIt) {
+  d::set_security(d::security_from_dir(pki(), "recorder"));
+  d::Participant part(domain(), "security-test-recorder");
+  EXPECT_NO_THROW((d::Reader<msg::ControllerParams, msg::ControllerParamsPubSubType>(part, d::topics::kThetaC)));
+  try {
+    d::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType> w(part, d::topics::kThetaC);
+    FAIL() << "the recorder's identity created a theta_c writer";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("cannot create a writer on 'nanomrac/theta_c'"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW((d::Writer<msg::Command, msg::CommandPubSubType>(part, d::topics::kCommand)), std::runtime_error);
+  EXPECT_NO_THROW((d::Writer<msg::RecorderStatus, msg::RecorderStatusPubSubType>(part, d::topics::kRecorderStatus)));
+}
+
+TEST(Security, OnlyTheEstimatorPublishesThetaCAndOnlyTheLoopSamples) {
+  d::set_security(d::security_from_dir(pki(), "estimator"));
+  d::Participant part(domain(), "security-test-estimator");
+  EXPECT_NO_THROW((d::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType>(part, d::topics::kThetaC)));
+  EXPECT_THROW((d::Writer<msg::SampleBlock, msg::SampleBlockPubSubType>(part, d::topics::kSamples)), std::runtime_error);
+  EXPECT_THROW((d::Writer<msg::DaqSample, msg::DaqSamplePubSubType>(part, d::topics::kDaqSample)), std::runtime_error);
+  EXPECT_THROW((d::Reader<msg::DaqCommand, msg::DaqCommandPubSubType>(part, d::topics::kDaqCommand)), std::runtime_error);
+}
+
+TEST(Security, TheGatewayCommandsButMovesNoStageDirectly) {
+  d::set_security(d::security_from_dir(pki(), "gateway"));
+  d::Participant part(domain(), "security-test-gateway");
+  EXPECT_NO_THROW((d::Writer<msg::Command, msg::CommandPubSubType>(part, d::topics::kCommand)));
+  EXPECT_THROW((d::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType>(part, d::topics::kThetaC)), std::runtime_error);
+  EXPECT_THROW((d::Writer<msg::DaqCommand, msg::DaqCommandPubSubType>(part, d::topics::kDaqCommand)), std::runtime_error);
+  EXPECT_THROW((d::Writer<msg::Configuration, msg::ConfigurationPubSubType>(part, d::topics::kConfig)), std::runtime_error);
+}
+
+TEST(Security, ChecksNameTheBadFile) {
+  auto f = d::security_from_dir(pki(), "loop");
+  EXPECT_NO_THROW(d::check_security(f));
+  f.private_key = d::security_from_dir(pki(), "plant").private_key;
+  try {
+    d::check_security(f);
+    FAIL() << "another identity's key was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("does not belong to certificate"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW((void)d::parse_security("no-colon"), std::invalid_argument);
+  f = d::security_from_dir(pki(), "nobody");
+  try {
+    d::check_security(f);
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("nobody/cert.pem' is missing"), std::string::npos) << e.what();
+  }
+}
