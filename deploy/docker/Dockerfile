@@ -16,7 +16,7 @@ FROM ${BASE}
 COPY deploy/docker/runtime-packages.txt /tmp/runtime-packages.txt
 RUN apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends \
       $(grep -v -E '^\s*(#|$)' /tmp/runtime-packages.txt) && \
-    rm -rf /var/lib/apt/lists/* /tmp/runtime-packages.txt /usr/share/doc/* /usr/share/man/*
+    rm -rf /var/lib/apt/lists/* /var/cache/apt/* /tmp/runtime-packages.txt /usr/share/doc/* /usr/share/man/*
 COPY --from=build /stage/rootfs/ /
 ENV NANOMRAC_DDS_PROFILES=/opt/nanomrac/dds/profiles.xml \
     NANOMRAC_HEALTH_FILE=/run/nanomrac/health
