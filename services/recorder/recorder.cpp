@@ -72,13 +72,16 @@ std::uint64_t wall_ns() {
 
 /// The run id every data message carries first (CDR: after the 4-byte encapsulation, an
 /// 8-byte unsigned at offset 0 of the body), in the encapsulation's byte order.
-std::uint64_t leading_run_id(const std::vector<std::uint8_t>& b) {
-  if (b.size() < 12) return 0;
+std::uint64_t body_u64(const std::vector<std::uint8_t>& b, std::size_t at) {
+  if (b.size() < 4 + at + 8) return 0;
   std::uint64_t v = 0;
   const bool little = b[1] == 1;
-  for (int i = 0; i < 8; ++i) v |= static_cast<std::uint64_t>(b[4 + (little ? i : 7 - i)]) << (8 * i);
+  for (std::size_t i = 0; i < 8; ++i) v |= static_cast<std::uint64_t>(b[4 + at + (little ? i : 7 - i)]) << (8 * i);
   return v;
 }
+std::uint64_t leading_run_id(const std::vector<std::uint8_t>& b) { return body_u64(b, 0); }
+/// A SampleBlock's block_seq (the 8-byte unsigned after run_id).
+std::uint64_t block_seq(const std::vector<std::uint8_t>& b) { return body_u64(b, 8); }
 
 std::string utc_stamp(std::uint64_t ns, bool compact) {
   const std::time_t t = static_cast<std::time_t>(ns / 1000000000ull);
@@ -137,6 +140,9 @@ struct Recorder::Topic {
   fdds::DataReader* reader = nullptr;
 };
 
+// How long past the linger a run's file waits for sample blocks still being repaired.
+constexpr std::chrono::seconds kBacklogWait{10};
+
 struct Recorder::Sink {
   std::unique_ptr<mcap::Writer> w;
   std::string path;
@@ -147,6 +153,12 @@ struct Recorder::Sink {
   std::uint64_t messages = 0;
   std::chrono::steady_clock::time_point opened;
   std::optional<std::chrono::steady_clock::time_point> close_at;
+  // A run's file waits past close_at for the sample blocks its summary says were
+  // published (a reliable reader may still be repairing losses), up to give_up_at.
+  // The count expected is from the first block this file saw (a recorder started during a
+  // run never gets the earlier ones).
+  std::uint64_t blocks = 0, blocks_expected = 0, first_block = UINT64_MAX;
+  std::optional<std::chrono::steady_clock::time_point> give_up_at;
   bool run_annotated = false;
   bool failed = false;
 };
@@ -205,6 +217,7 @@ Recorder::Recorder(dds::Participant& part, RecorderOptions options) : part_(part
     if (d.topic == &dds::topics::kCommandReply) ch_reply_ = index;
     if (d.topic == &dds::topics::kRun) ch_run_ = index;
     if (d.topic == &dds::topics::kRunSummary) ch_summary_ = index;
+    if (d.topic == &dds::topics::kSamples) ch_samples_ = index;
     if (d.topic == &dds::topics::kRecorderStatus) ch_status_ = index;
     topics_.push_back(std::move(t));
   }
@@ -322,7 +335,11 @@ void Recorder::handle(Item& it) {
     if (dds::decode(it.bytes.data(), it.bytes.size(), sum)) {
       last_summary_ = sum;
       for (auto& s : sinks_)
-        if (!s->manual && s->run_id == sum.run_id()) s->close_at = std::chrono::steady_clock::now() + opt_.linger;
+        if (!s->manual && s->run_id == sum.run_id()) {
+          s->close_at = std::chrono::steady_clock::now() + opt_.linger;
+          s->give_up_at = *s->close_at + kBacklogWait;
+          s->blocks_expected = sum.blocks_published();
+        }
     }
   } else if (it.channel == ch_command_) {
     msg::Command c;
@@ -347,8 +364,15 @@ void Recorder::route(const Item& it, std::uint64_t run_id) {
     if (run_id != 0 && !s->manual && s->run_id != run_id) continue;
     // A file stopped on an error stays listed until its run ends: what it would have
     // taken is counted as lost.
-    if (s->failed) ++write_lost_;
-    else write(*s, it);
+    if (s->failed) {
+      ++write_lost_;
+    } else {
+      if (it.channel == ch_samples_) {  // counted first: a rotation in write() carries the count on
+        ++s->blocks;
+        s->first_block = std::min(s->first_block, block_seq(it.bytes));
+      }
+      write(*s, it);
+    }
   }
 }
 
@@ -583,8 +607,14 @@ void Recorder::roll(Sink& s) {
   close(s, "rotation");
   last_closed_run_ = closed_before;  // the run goes on in the next part
   s.w.reset();
+  const std::uint64_t blocks = s.blocks, expected = s.blocks_expected, first_block = s.first_block;
+  const auto give_up_at = s.give_up_at;
   if (Sink* n = open(manual, run, label, part)) {
     n->close_at = close_at;
+    n->blocks = blocks;  // counted over the run's parts
+    n->blocks_expected = expected;
+    n->first_block = first_block;
+    n->give_up_at = give_up_at;
     if (annotated) annotate_run(*n);
   }
 }
@@ -592,7 +622,16 @@ void Recorder::roll(Sink& s) {
 void Recorder::finish_due_sinks() {
   const auto now = std::chrono::steady_clock::now();
   for (auto& s : sinks_)
-    if (s->w && !s->failed && s->close_at && now >= *s->close_at) close(*s, s->manual ? "stopped" : "run over");
+    if (s->w && !s->failed && s->close_at && now >= *s->close_at) {
+      const std::uint64_t first = s->first_block == UINT64_MAX ? 0 : s->first_block;
+      const std::uint64_t want = s->blocks_expected > first ? s->blocks_expected - first : 0;
+      if (!s->manual && s->blocks < want && s->give_up_at && now < *s->give_up_at) continue;
+      if (!s->manual && s->blocks < want)
+        spdlog::warn("mrac-recorder: {}: {} of the run's {} sample blocks arrived within {} s of its summary; closing",
+                     s->path, s->blocks, want,
+                     std::chrono::duration_cast<std::chrono::seconds>(opt_.linger + kBacklogWait).count());
+      close(*s, s->manual ? "stopped" : "run over");
+    }
   const std::size_t before = sinks_.size();
   sinks_.erase(std::remove_if(sinks_.begin(), sinks_.end(),
                               [&](const auto& s) {

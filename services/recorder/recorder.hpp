@@ -114,7 +114,7 @@ class Recorder {
   dds::Participant& part_;
   RecorderOptions opt_;
   std::vector<std::unique_ptr<Topic>> topics_;
-  std::uint16_t ch_command_ = 0, ch_reply_ = 0, ch_run_ = 0, ch_summary_ = 0, ch_status_ = 0;
+  std::uint16_t ch_command_ = 0, ch_reply_ = 0, ch_run_ = 0, ch_summary_ = 0, ch_status_ = 0, ch_samples_ = 0;
   eprosima::fastdds::dds::DataWriter* reply_writer_ = nullptr;
   eprosima::fastdds::dds::DataWriter* status_writer_ = nullptr;
 

@@ -16,7 +16,9 @@ set -uo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 BIN="${NANOMRAC_BIN_DIR:-$ROOT/build/bin}"
 W="$(mktemp -d /tmp/nanomrac-security.XXXXXX)"
-export NANOMRAC_DOMAIN=$((20 + $$ % 60))
+# Domains 90-99: no other test uses them (gateway 20-89, DDS 100-199, stages 150-229,
+# Security.* 1-19) — its strangers are unsecured and would talk to another test's stack.
+export NANOMRAC_DOMAIN=$((90 + $$ % 10))
 export NANOMRAC_DDS_PROFILES="$ROOT/deploy/dds/profiles.xml"
 unset NANOMRAC_DISCOVERY_SERVERS NANOMRAC_DDS_SECURITY
 pids=()

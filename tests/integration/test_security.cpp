@@ -28,7 +28,7 @@ std::string pki() {
   }();
   return dir;
 }
-int domain() { return 100 + ::getpid() % 100; }
+int domain() { return 1 + ::getpid() % 19; }  // 1-19: no other test uses them (see tests/deploy/security.sh)
 
 struct Cleanup : ::testing::Environment {
   void TearDown() override { std::filesystem::remove_all(pki()); }
