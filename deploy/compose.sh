@@ -12,9 +12,12 @@
 #   deploy/compose.sh status  the services' state and health
 #   deploy/compose.sh image   build the runtime image only; prints its name
 #
-# Environment: BUILD_DIR (build), NANOMRAC_COMPOSE_DIR (out/compose: pki, tokens, env),
+# Environment: BUILD_DIR (build), NANOMRAC_COMPOSE_DIR (out/compose: pki, tokens, dds-pki
+# (DDS Security, on in this deployment), dds (each container's part of it), env),
 # COMPOSE_PROJECT_NAME (nanomrac), NANOMRAC_GATEWAY_PORT (50051), NANOMRAC_SUBNET
-# (198.19.200.0/24) and NANOMRAC_DISCOVERY_IP (.10 of it), NANOMRAC_DEMO_CONFIG
+# (198.19.200.0/24), NANOMRAC_COMPOSE_DISCOVERY (multicast: DDS Security on, the default;
+# server: a discovery server at NANOMRAC_DISCOVERY_IP, .10 of the subnet, and no DDS
+# Security — Fast DDS 2.9 cannot authenticate through one), NANOMRAC_DEMO_CONFIG
 # (deploy/configs/payload_step.yaml), DOCKER (Debian's /usr/bin/docker if present).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -31,6 +34,15 @@ if [[ -z ${DOCKER:-} ]]; then
 fi
 export DOCKER
 COMPOSE=(docker-compose -f "$ROOT/deploy/docker-compose.yml")
+# NANOMRAC_COMPOSE_DISCOVERY=server: discovery through a Fast DDS discovery server
+# (docker-compose.discovery-server.yml), without DDS Security; default multicast, secured.
+# `up` keeps the choice in STATE/discovery for status and down.
+DISCOVERY="${NANOMRAC_COMPOSE_DISCOVERY:-$(cat "$STATE/discovery" 2>/dev/null || echo multicast)}"
+case "$DISCOVERY" in
+  multicast) SERVICES=5 ;;
+  server) COMPOSE+=(-f "$ROOT/deploy/docker-compose.discovery-server.yml"); SERVICES=6 ;;
+  *) echo "compose.sh: NANOMRAC_COMPOSE_DISCOVERY '$DISCOVERY' (allowed: multicast, server)" >&2; exit 2 ;;
+esac
 # dockerd, when this script starts one: its bridge and address pools in the benchmark
 # range (never docker's private-range defaults), no iptables rules of its own (the stack
 # needs no NAT: it talks to nothing outside, and the gateway is published by docker-proxy),
@@ -107,17 +119,31 @@ image() {
   echo "$img"
 }
 
+# The services that are DDS participants, each with its own identity of the DDS PKI.
+DDS_IDENTITIES=(plant estimator loop recorder gateway)
+
 secrets() {
   "$ROOT/deploy/make_certs.sh" "$STATE/pki" localhost 127.0.0.1 2>/dev/null
   rm -rf "$STATE/tokens"  # fresh tokens for every stack
   "$ROOT/deploy/make_tokens.sh" "$STATE/tokens" admin:admin operator:operator viewer:viewer
+  # DDS Security (docs/security.md): the deployment's PKI stays on this host (the CA keys in
+  # dds-pki/private); each container mounts dds/<service>: the three public files and its
+  # own identity, nothing else.
+  "$ROOT/deploy/make_dds_pki.sh" "$STATE/dds-pki" --domain 0 2>/dev/null
+  rm -rf "$STATE/dds"
+  local s
+  for s in "${DDS_IDENTITIES[@]}"; do
+    mkdir -p "$STATE/dds/$s"
+    cp "$STATE/dds-pki"/{identity_ca.pem,permissions_ca.pem,governance.p7s} "$STATE/dds/$s/"
+    cp -a "$STATE/dds-pki/$s" "$STATE/dds/$s/"
+  done
 }
 
 containers() { "${COMPOSE[@]}" ps -q 2>/dev/null; }
 
 # Waits until every service's container is healthy; prints the seconds it took.
 wait_healthy() {
-  local t0=$SECONDS limit=${1:-180} n want=6
+  local t0=$SECONDS limit=${1:-180} n want=$SERVICES
   while :; do
     local ids states
     ids=$(containers)
@@ -160,8 +186,14 @@ up() {
   # The loop's RT budget only where this script's dockerd grants one to containers.
   export NANOMRAC_LOOP_RT_RUNTIME_US="${NANOMRAC_LOOP_RT_RUNTIME_US:-$(cat "$STATE/dockerd.rt" 2>/dev/null || echo 0)}"
   secrets
+  echo "$DISCOVERY" >"$STATE/discovery"
   log "image $NANOMRAC_IMAGE ($t_image s); project $COMPOSE_PROJECT_NAME, subnet $NANOMRAC_SUBNET, gateway on 127.0.0.1:$NANOMRAC_GATEWAY_PORT"
-  # up -d itself waits for the healthchecks that depends_on names (discovery, plant, loop).
+  if [[ $DISCOVERY == server ]]; then
+    log "DDS: discovery through the discovery server at $NANOMRAC_DISCOVERY_IP, without DDS Security (Fast DDS 2.9 cannot authenticate through one)"
+  else
+    log "DDS: closed domain (DDS Security, PKI in $STATE/dds-pki), multicast discovery on the stack's network"
+  fi
+  # up -d itself waits for the healthchecks that depends_on names (plant, loop; discovery).
   local t_up=$SECONDS
   "${COMPOSE[@]}" up -d --no-build --remove-orphans >"$STATE/up.log" 2>&1 || { cat "$STATE/up.log" >&2; die "docker-compose up failed"; }
   wait_healthy 180 >/dev/null || die "the stack did not become healthy (docker-compose logs for more)"
@@ -181,7 +213,7 @@ sys.exit(0 if all(n.get(k, 1e9) < 2 for k in ("mrac-estimator", "mrac-plant")) e
   done
   ((ready)) || die "the gateway never saw mrac-estimator and mrac-plant (docker-compose logs for more)"
   echo $((SECONDS - t_up)) >"$STATE/up_seconds"
-  log "up: 6 services healthy and the stage ready $((SECONDS - t_up)) s after docker-compose up; . $STATE/env && $BIN/mrac lab status"
+  log "up: $SERVICES services healthy and the stage ready $((SECONDS - t_up)) s after docker-compose up; . $STATE/env && $BIN/mrac lab status"
 }
 
 down() {
@@ -192,7 +224,7 @@ down() {
       "${COMPOSE[@]}" down --remove-orphans "${vol[@]}" >"$STATE/down.log" 2>&1 || { cat "$STATE/down.log" >&2; }
   fi
   ((${NANOMRAC_KEEP_DOCKERD:-0})) || stop_dockerd
-  rm -f "$STATE/env"
+  rm -f "$STATE/env" "$STATE/discovery"
   log "down${vol:+ (volumes removed)}"
 }
 

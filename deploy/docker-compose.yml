@@ -1,22 +1,33 @@
 # The whole nanomrac stack on one Docker host: the digital twin (mrac-plant), the loop, the
-# estimator, the recorder (recordings on a volume), the gateway (TLS, tokens, published on
-# 127.0.0.1 only) and a Fast DDS discovery server, on one network with an explicit subnet.
-# deploy/compose.sh up|demo|down drives it (image, certificates, tokens, dockerd); to use
-# docker-compose directly, set the variables below (defaults in brackets) — see docs/deploy.md.
+# estimator, the recorder (recordings on a volume) and the gateway (TLS, tokens, published
+# on 127.0.0.1 only), on one network with an explicit subnet, in a closed DDS domain.
+# deploy/compose.sh up|demo|down drives it (image, certificates, tokens, DDS PKI, dockerd);
+# to use docker-compose directly, set the variables below (defaults in brackets) — see
+# docs/deploy.md.
 #
 #   NANOMRAC_IMAGE           the runtime image (deploy/docker/) [nanomrac/runtime:latest]
-#   NANOMRAC_SECRETS         directory with pki/ (make_certs.sh) and tokens/ (make_tokens.sh) [../out/compose]
+#   NANOMRAC_SECRETS         directory with pki/ (make_certs.sh), tokens/ (make_tokens.sh) and
+#                            dds/<service>/ (make_dds_pki.sh: the public files, that service's
+#                            identity and the discovery server's certificate) [../out/compose]
 #   NANOMRAC_GATEWAY_PORT    the gateway's port on the host's 127.0.0.1 [50051]
 #   NANOMRAC_SUBNET          the stack's network; docker's own pools are not used [198.19.200.0/24]
-#   NANOMRAC_DISCOVERY_IP    the discovery server's fixed address, in that subnet [198.19.200.10]
 #   NANOMRAC_LOOP_CONFIG     the loop's configuration at start (in the image) [payload_step.yaml]
 #   NANOMRAC_LOOP_RT_RUNTIME_US  SCHED_FIFO budget of the loop's cgroup, µs per second; needs a
 #                            dockerd started with --cpu-rt-runtime (0: none, the loop runs
 #                            without SCHED_FIFO and says so in its log) [0]
 #
-# DDS: every participant is a client of the discovery server (unicast, no multicast
-# needed), on UDPv4 only (deploy/dds/profiles.xml: no shared memory across containers).
+# DDS: UDPv4 only (deploy/dds/profiles.xml: no shared memory across containers). DDS
+# Security is on (docs/security.md): each service authenticates with its own identity and
+# may use only the topics its permissions grant; traffic is encrypted; a participant
+# without the deployment's certificates sees nothing. Discovery is Fast DDS's simple
+# discovery, by multicast on the stack's own bridge network. For discovery through a Fast
+# DDS discovery server instead (networks that drop multicast), add
+# docker-compose.discovery-server.yml — without DDS Security: Fast DDS 2.9 cannot
+# authenticate through a discovery server (docs/security.md).
 version: "2.4"
+
+x-env: &env
+  NANOMRAC_DOMAIN: "0"
 
 x-service: &service
   image: ${NANOMRAC_IMAGE:-nanomrac/runtime:latest}
@@ -27,9 +38,7 @@ x-service: &service
   cap_drop: [ALL]
   security_opt: ["no-new-privileges:true"]
   stop_grace_period: 5s
-  environment:
-    NANOMRAC_DOMAIN: "0"
-    NANOMRAC_DISCOVERY_SERVERS: "${NANOMRAC_DISCOVERY_IP:-198.19.200.10}:11811"
+  environment: *env
   healthcheck:                    # fresh (< 5 s) and not in fault: `mrac health`
     test: ["CMD", "mrac", "health", "/run/nanomrac/health"]
     interval: 2s
@@ -37,42 +46,31 @@ x-service: &service
     retries: 3
     start_period: 20s
   networks: [stack]
-  depends_on:
-    discovery: {condition: service_healthy}
 
 services:
-  discovery:
-    <<: *service
-    # Fast DDS's discovery server (fastdds-tools); -b keeps its state on the volume, so a
-    # restarted server knows the participants that were already there.
-    command: ["fast-discovery-server", "-i", "0", "-l", "${NANOMRAC_DISCOVERY_IP:-198.19.200.10}", "-p", "11811", "-b"]
-    working_dir: /var/lib/nanomrac/discovery
-    volumes: ["discovery:/var/lib/nanomrac/discovery"]
-    networks:
-      stack: {ipv4_address: "${NANOMRAC_DISCOVERY_IP:-198.19.200.10}"}
-    healthcheck:                  # listening on UDP 11811 (0x2E23)
-      test: ["CMD-SHELL", "grep -q ':2E23 ' /proc/net/udp"]
-      interval: 2s
-      timeout: 3s
-      retries: 3
-    depends_on: []
-
   plant:
     <<: *service
     command: ["mrac-plant"]
+    environment: {<<: *env, NANOMRAC_DDS_SECURITY: "/etc/nanomrac/dds-pki:plant"}
+    volumes: ["${NANOMRAC_SECRETS:-../out/compose}/dds/plant:/etc/nanomrac/dds-pki:ro"]
 
   estimator:
     <<: *service
     command: ["mrac-estimator"]
+    environment: {<<: *env, NANOMRAC_DDS_SECURITY: "/etc/nanomrac/dds-pki:estimator"}
+    volumes: ["${NANOMRAC_SECRETS:-../out/compose}/dds/estimator:/etc/nanomrac/dds-pki:ro"]
 
   recorder:
     <<: *service
     command: ["mrac-recorder", "--dir", "/var/lib/nanomrac/recordings"]
-    volumes: ["recordings:/var/lib/nanomrac/recordings"]
+    environment: {<<: *env, NANOMRAC_DDS_SECURITY: "/etc/nanomrac/dds-pki:recorder"}
+    volumes: ["recordings:/var/lib/nanomrac/recordings", "${NANOMRAC_SECRETS:-../out/compose}/dds/recorder:/etc/nanomrac/dds-pki:ro"]
 
   loop:
     <<: *service
     command: ["mrac-loop", "--config", "/opt/nanomrac/configs/${NANOMRAC_LOOP_CONFIG:-payload_step.yaml}", "--configure"]
+    environment: {<<: *env, NANOMRAC_DDS_SECURITY: "/etc/nanomrac/dds-pki:loop"}
+    volumes: ["${NANOMRAC_SECRETS:-../out/compose}/dds/loop:/etc/nanomrac/dds-pki:ro"]
     # What a real-time service needs: SCHED_FIFO (SYS_NICE and, under RT group scheduling,
     # an RT budget for its cgroup) and locked memory (IPC_LOCK). With these capabilities
     # the rtprio and memlock limits do not apply (raising them in a container needs
@@ -82,7 +80,6 @@ services:
     cap_add: [SYS_NICE, IPC_LOCK]
     cpu_rt_runtime: ${NANOMRAC_LOOP_RT_RUNTIME_US:-0}us
     depends_on:
-      discovery: {condition: service_healthy}
       plant: {condition: service_healthy}
 
   gateway:
@@ -91,8 +88,10 @@ services:
               "--tls-key", "/etc/nanomrac/pki/server.key", "--tokens", "/etc/nanomrac/tokens/tokens",
               "--recordings", "/var/lib/nanomrac/recordings"]
     ports: ["127.0.0.1:${NANOMRAC_GATEWAY_PORT:-50051}:50051"]
+    environment: {<<: *env, NANOMRAC_DDS_SECURITY: "/etc/nanomrac/dds-pki:gateway"}
     volumes:
       - "recordings:/var/lib/nanomrac/recordings:ro"
+      - "${NANOMRAC_SECRETS:-../out/compose}/dds/gateway:/etc/nanomrac/dds-pki:ro"
       - "${NANOMRAC_SECRETS:-../out/compose}/pki:/etc/nanomrac/pki:ro"
       - "${NANOMRAC_SECRETS:-../out/compose}/tokens:/etc/nanomrac/tokens:ro"
     healthcheck:                  # grpc.health.v1 SERVING: the loop is reachable through DDS
@@ -103,7 +102,6 @@ services:
       retries: 3
       start_period: 20s
     depends_on:
-      discovery: {condition: service_healthy}
       loop: {condition: service_healthy}
 
 networks:
@@ -114,4 +112,3 @@ networks:
 
 volumes:
   recordings:
-  discovery:

@@ -12,7 +12,10 @@
 # NANOMRAC_RECORDINGS (the recordings' directory) and PYTHONPATH
 # (the Python client and its stubs): `. out/lab/env; build/bin/mrac lab status`.
 # Environment: BUILD_DIR (build), LAB_DIR (out/lab), NANOMRAC_LAB_PORT (50051; 0: any free
-# port), NANOMRAC_DOMAIN (default: one in 150..229), LAB_CONFIG (deploy/configs/payload_step.yaml).
+# port), NANOMRAC_DOMAIN (default: one in 150..229), LAB_CONFIG (deploy/configs/payload_step.yaml),
+# DDS_SECURITY=1: a closed DDS domain (docs/security.md): the PKI in LAB_DIR/dds-pki, each
+# service with its own identity, and out/lab/env sets NANOMRAC_DDS_SECURITY to the
+# launcher's identity for `mrac ctl`.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 BIN="${BUILD_DIR:-$ROOT/build}/bin"
@@ -23,6 +26,8 @@ PORT="${NANOMRAC_LAB_PORT:-50051}"
 export NANOMRAC_DDS_PROFILES="${NANOMRAC_DDS_PROFILES:-$ROOT/deploy/dds/profiles.xml}"
 
 log() { printf '[lab] %s\n' "$*" >&2; }
+# sec IDENTITY: the value of NANOMRAC_DDS_SECURITY for it ("" when DDS_SECURITY is not 1: off).
+sec() { [[ ${DDS_SECURITY:-0} == 1 ]] && echo "$LAB/dds-pki:$1" || true; }
 
 down() {
   [[ -f $LAB/pids ]] || { log "nothing to stop ($LAB/pids missing)"; return 0; }
@@ -51,14 +56,15 @@ up() {
   rm -rf "$LAB/tokens"  # fresh tokens every time
   "$ROOT/deploy/make_tokens.sh" "$LAB/tokens" admin:admin operator:operator viewer:viewer
   rm -f "$LAB/port"
+  if [[ ${DDS_SECURITY:-0} == 1 ]]; then "$ROOT/deploy/make_dds_pki.sh" "$LAB/dds-pki" 2>/dev/null; fi
   trap 'down' ERR
   : >"$LAB/pids"
-  setsid "$BIN/mrac-plant" >"$LAB/logs/plant.log" 2>&1 </dev/null & echo $! >>"$LAB/pids"
-  setsid "$BIN/mrac-estimator" >"$LAB/logs/estimator.log" 2>&1 </dev/null & echo $! >>"$LAB/pids"
-  setsid "$BIN/mrac-loop" --config "$CONFIG" --configure >"$LAB/logs/loop.log" 2>&1 </dev/null & echo $! >>"$LAB/pids"
-  setsid "$BIN/mrac-recorder" --dir "$LAB/recordings" >"$LAB/logs/recorder.log" 2>&1 </dev/null & echo $! >>"$LAB/pids"
+  NANOMRAC_DDS_SECURITY=$(sec plant) setsid "$BIN/mrac-plant" >"$LAB/logs/plant.log" 2>&1 </dev/null & echo $! >>"$LAB/pids"
+  NANOMRAC_DDS_SECURITY=$(sec estimator) setsid "$BIN/mrac-estimator" >"$LAB/logs/estimator.log" 2>&1 </dev/null & echo $! >>"$LAB/pids"
+  NANOMRAC_DDS_SECURITY=$(sec loop) setsid "$BIN/mrac-loop" --config "$CONFIG" --configure >"$LAB/logs/loop.log" 2>&1 </dev/null & echo $! >>"$LAB/pids"
+  NANOMRAC_DDS_SECURITY=$(sec recorder) setsid "$BIN/mrac-recorder" --dir "$LAB/recordings" >"$LAB/logs/recorder.log" 2>&1 </dev/null & echo $! >>"$LAB/pids"
   # The gateway starts last (tests/bench/gateway_bench.sh takes the last pid).
-  setsid "$BIN/mrac-gateway" --listen "127.0.0.1:$PORT" --port-file "$LAB/port" --tls-cert "$LAB/pki/server.pem" \
+  NANOMRAC_DDS_SECURITY=$(sec gateway) setsid "$BIN/mrac-gateway" --listen "127.0.0.1:$PORT" --port-file "$LAB/port" --tls-cert "$LAB/pki/server.pem" \
     --tls-key "$LAB/pki/server.key" --tokens "$LAB/tokens/tokens" --recordings "$LAB/recordings" \
     >"$LAB/logs/gateway.log" 2>&1 </dev/null &
   echo $! >>"$LAB/pids"
@@ -72,6 +78,7 @@ export NANOMRAC_OPERATOR_TOKEN_FILE=$LAB/tokens/operator.token
 export NANOMRAC_VIEWER_TOKEN_FILE=$LAB/tokens/viewer.token
 export NANOMRAC_DOMAIN=$NANOMRAC_DOMAIN
 export NANOMRAC_RECORDINGS=$LAB/recordings
+export NANOMRAC_DDS_SECURITY=$(sec launcher)
 export PYTHONPATH=$ROOT/clients/python:$PYGEN\${PYTHONPATH:+:\$PYTHONPATH}
 ENV
   # shellcheck disable=SC1091
@@ -81,7 +88,7 @@ ENV
     false
   }
   trap - ERR
-  log "up: domain $NANOMRAC_DOMAIN, gateway on 127.0.0.1:$(cat "$LAB/port") (TLS), logs in $LAB/logs"
+  log "up: domain $NANOMRAC_DOMAIN$([[ ${DDS_SECURITY:-0} == 1 ]] && echo " (DDS Security, $LAB/dds-pki)"), gateway on 127.0.0.1:$(cat "$LAB/port") (TLS), logs in $LAB/logs"
   log "next: . $LAB/env && $BIN/mrac lab status"
 }
 

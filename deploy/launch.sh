@@ -9,7 +9,9 @@
 #   deploy/launch.sh [config.yaml]      default: deploy/configs/payload_step.yaml
 # Environment: BUILD_DIR (default build), OUT_DIR (default out/services),
 #              NANOMRAC_DOMAIN (default: a free-looking one in 100..199),
-#              RECORD_DIR (default OUT_DIR/recordings; RECORD=0: no recorder).
+#              RECORD_DIR (default OUT_DIR/recordings; RECORD=0: no recorder),
+#              DDS_SECURITY=1: a closed DDS domain (docs/security.md), the PKI in
+#              OUT_DIR/dds-pki, each service and `mrac ctl` (the launcher) with its identity.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 BIN="${BUILD_DIR:-$ROOT/build}/bin"
@@ -24,6 +26,10 @@ for b in mrac-plant mrac-estimator mrac-loop mrac-recorder mrac; do
   [[ -x "$BIN/$b" ]] || { echo "launch: $BIN/$b missing: build first (deploy/nanomrac.sh main)" >&2; exit 2; }
 done
 
+# sec IDENTITY: the value of NANOMRAC_DDS_SECURITY for it ("" when DDS_SECURITY is not 1: off).
+sec() { [[ ${DDS_SECURITY:-0} == 1 ]] && echo "$OUT/dds-pki:$1" || true; }
+if [[ ${DDS_SECURITY:-0} == 1 ]]; then "$ROOT/deploy/make_dds_pki.sh" "$OUT/dds-pki" 2>/dev/null; fi
+
 pids=()
 cleanup() {
   for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
@@ -32,15 +38,15 @@ cleanup() {
 trap cleanup EXIT
 trap 'echo "launch: interrupted, stopping the services" >&2; exit 130' INT TERM
 
-echo "[launch] domain $NANOMRAC_DOMAIN, config $CONFIG, logs in $OUT" >&2
-"$BIN/mrac-plant" --config "$CONFIG" >"$OUT/plant.log" 2>&1 & pids+=($!)
-"$BIN/mrac-estimator" --config "$CONFIG" >"$OUT/estimator.log" 2>&1 & pids+=($!)
+echo "[launch] domain $NANOMRAC_DOMAIN$([[ ${DDS_SECURITY:-0} == 1 ]] && echo " (DDS Security)"), config $CONFIG, logs in $OUT" >&2
+NANOMRAC_DDS_SECURITY=$(sec plant) "$BIN/mrac-plant" --config "$CONFIG" >"$OUT/plant.log" 2>&1 & pids+=($!)
+NANOMRAC_DDS_SECURITY=$(sec estimator) "$BIN/mrac-estimator" --config "$CONFIG" >"$OUT/estimator.log" 2>&1 & pids+=($!)
 if [[ "${RECORD:-1}" != 0 ]]; then
-  "$BIN/mrac-recorder" --config "$CONFIG" --dir "$RECORD_DIR" >"$OUT/recorder.log" 2>&1 & pids+=($!)
+  NANOMRAC_DDS_SECURITY=$(sec recorder) "$BIN/mrac-recorder" --config "$CONFIG" --dir "$RECORD_DIR" >"$OUT/recorder.log" 2>&1 & pids+=($!)
 fi
-"$BIN/mrac-loop" --config "$CONFIG" >"$OUT/loop.log" 2>&1 & pids+=($!)
+NANOMRAC_DDS_SECURITY=$(sec loop) "$BIN/mrac-loop" --config "$CONFIG" >"$OUT/loop.log" 2>&1 & pids+=($!)
 set +e
-"$BIN/mrac" ctl --issuer launch --timeout 30 run --config "$CONFIG" --json >"$OUT/loop.json" 2>"$OUT/ctl.log"
+NANOMRAC_DDS_SECURITY=$(sec launcher) "$BIN/mrac" ctl --issuer launch --timeout 30 run --config "$CONFIG" --json >"$OUT/loop.json" 2>"$OUT/ctl.log"
 rc=$?
 set -e
 cleanup

@@ -63,6 +63,9 @@ void load(const YAML::Node& root, const std::string& where, ServiceConfig& c) {
     }
     if (c.dds.transport != "udp" && c.dds.transport != "shm")
       throw std::invalid_argument("dds.transport = '" + c.dds.transport + "' is unknown (allowed: udp, shm)");
+    if (!c.dds.security_dir.empty() && !c.dds.discovery_servers.empty())
+      throw std::invalid_argument("dds.security with dds.discovery_servers '" + c.dds.discovery_servers +
+                                  "': Fast DDS 2.9 cannot authenticate through a discovery server (docs/security.md)");
   }
   if (auto n = root["experiment"]) {
     check_keys(n, "experiment", {"name", "reference", "duration", "amplitude", "fr", "change_time", "payload_at_start",

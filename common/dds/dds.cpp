@@ -117,7 +117,17 @@ Participant::Participant(int domain, const std::string& name, const std::string&
       ReturnCode_t::RETCODE_OK)
     throw std::runtime_error("DDS: the profiles file has no participant profile '" + profile + "'");
   qos.name(name);
+  const SecurityFiles sec = security();
   if (const auto servers = discovery_servers(); !servers.empty()) {
+    // Secured participants cannot discover each other through a server in Fast DDS 2.9:
+    // the server never marks the secure discovery endpoints available (secure discovery
+    // through a server came with Fast DDS 2.10), and they would silently find no one.
+    if (sec.enabled())
+      throw std::invalid_argument(
+          "dds: DDS Security (" + sec.certificate + ") and discovery servers (" + servers.front().ip + ":" +
+          std::to_string(servers.front().port) +
+          ") together: Fast DDS 2.9 cannot authenticate through a discovery server; use multicast discovery "
+          "(no dds.discovery_servers / NANOMRAC_DISCOVERY_SERVERS) with security, or no security (docs/security.md)");
     // A client of the discovery servers: participants find each other through them, over
     // unicast; data still flows peer to peer.
     namespace rtps = eprosima::fastrtps::rtps;
@@ -135,7 +145,6 @@ Participant::Participant(int domain, const std::string& name, const std::string&
       dc.m_DiscoveryServers.push_back(r);
     }
   }
-  const SecurityFiles sec = security();
   if (sec.enabled()) {
     check_security(sec);  // a bad file is named here, not as Fast DDS's "cannot create"
     for (const auto& [k, v] : security_properties(sec)) qos.properties().properties().emplace_back(k, v);

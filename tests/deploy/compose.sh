@@ -6,6 +6,10 @@
 # tests/deploy/compose_client.py on the host against the gateway's 127.0.0.1 port:
 # a shortened payload-change run equal to `mrac sim --config`, its recording in the
 # volume, the estimator container killed mid-run and restarted while the loop runs on.
+# DDS Security is on in the stack: from the host, a participant without its certificates
+# sees no loop, one with the PKI's test identity does. Then the variant with a discovery
+# server (docker-compose.discovery-server.yml) comes up and runs a short lockstep run equal
+# to `mrac sim`.
 # Tears everything down: containers, network, volumes, the image it built, the dockerd it
 # started (by pid) and its bridge. The local base image stays cached for the next run
 # (deploy/docker/make_base_image.sh; docker rmi nanomrac/bookworm-runtime:... removes it).
@@ -79,6 +83,16 @@ grep -qx "$IMAGE" <<<"$before" && image_before=1
 log "image $IMAGE in $((SECONDS - t)) s, $("$DOCKER" image inspect -f '{{.Size}}' "$IMAGE" | awk '{printf "%.0f MB", $1 / 1e6}')"
 "$C" up || { log "FAIL: the stack did not come up"; exit 1; }
 log "stack healthy $(cat "$NANOMRAC_COMPOSE_DIR/up_seconds") s after docker-compose up"
+# DDS Security is on: from this host (multicast reaches the stack's bridge), a participant
+# without the deployment's certificates sees no loop; with the PKI's test identity it does.
+unset NANOMRAC_DISCOVERY_SERVERS NANOMRAC_DDS_SECURITY
+out=$(NANOMRAC_DOMAIN=0 "$BIN/mrac" ctl --issuer compose-test --timeout 4 status 2>&1) &&
+  { log "FAIL: a participant without a certificate saw the loop: $out"; exit 1; }
+log "without a certificate: $out"
+out=$(NANOMRAC_DOMAIN=0 NANOMRAC_DDS_SECURITY="$NANOMRAC_COMPOSE_DIR/dds-pki:test" \
+  "$BIN/mrac" ctl --issuer compose-test --timeout 20 status 2>"$NANOMRAC_COMPOSE_DIR/ctl.err") ||
+  { log "FAIL: the PKI's test identity does not see the loop: $(tail -n 3 "$NANOMRAC_COMPOSE_DIR/ctl.err")"; exit 1; }
+log "with the deployment's test identity: the loop is $(/usr/bin/python3 -c 'import json,sys; print(json.loads(sys.argv[1])["state"])' "$out")"
 # shellcheck disable=SC1091
 . "$NANOMRAC_COMPOSE_DIR/env"
 export NANOMRAC_LOOP_RT_RUNTIME_US
@@ -89,4 +103,34 @@ NANOMRAC_LOOP_RT_RUNTIME_US=$(cat "$NANOMRAC_COMPOSE_DIR/dockerd.rt" 2>/dev/null
   NANOMRAC_IMAGE=$IMAGE docker-compose -f "$ROOT/deploy/docker-compose.yml" logs --no-color --tail 12 >&2 2>&1
   exit 1
 }
+
+# The other variant: discovery through the stack's Fast DDS discovery server (no multicast
+# needed; without DDS Security, docker-compose.discovery-server.yml says why): up healthy,
+# a short lockstep run through the gateway equal to `mrac sim --config`.
+NANOMRAC_KEEP_DOCKERD=1 "$C" down --volumes >/dev/null 2>&1 || { log "FAIL: down"; exit 1; }
+NANOMRAC_COMPOSE_DISCOVERY=server "$C" up || { log "FAIL: the stack with the discovery server did not come up"; exit 1; }
+log "with the discovery server: 6 services healthy $(cat "$NANOMRAC_COMPOSE_DIR/up_seconds") s after docker-compose up"
+cat >"$NANOMRAC_COMPOSE_DIR/ds.yaml" <<YAML
+experiment: {name: payload-step, duration: 1, change_time: 0.5}
+loop: {clock: lockstep, daq: dds}
+YAML
+# shellcheck disable=SC1091
+. "$NANOMRAC_COMPOSE_DIR/env"
+ds_run() {
+  local lease
+  lease=$("$BIN/mrac" lab --json lease acquire --ttl 300 | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["lease_id"])') &&
+    "$BIN/mrac" lab config apply "$NANOMRAC_COMPOSE_DIR/ds.yaml" >/dev/null &&
+    "$BIN/mrac" lab --json run start --config "$NANOMRAC_COMPOSE_DIR/ds.yaml" --wait >"$NANOMRAC_COMPOSE_DIR/ds-run.json" &&
+    "$BIN/mrac" lab lease release "$lease" >/dev/null
+}
+ds_run 2>"$NANOMRAC_COMPOSE_DIR/ds-run.log" ||
+  { log "FAIL: the run through the discovery-server stack: $(tail -n 2 "$NANOMRAC_COMPOSE_DIR/ds-run.log")"; exit 1; }
+"$BIN/mrac" sim --config "$NANOMRAC_COMPOSE_DIR/ds.yaml" --json --no-progress >"$NANOMRAC_COMPOSE_DIR/ds-sim.json" || { log "FAIL: mrac sim"; exit 1; }
+/usr/bin/python3 - "$NANOMRAC_COMPOSE_DIR/ds-run.json" "$NANOMRAC_COMPOSE_DIR/ds-sim.json" <<'PY' || { log "FAIL: the discovery-server stack's run differs from mrac sim"; exit 1; }
+import json, sys
+run, sim = (json.load(open(p)) for p in sys.argv[1:3])
+s, t = run["summary"], sim["tracking"]
+assert s["rmse_um"] == t["rmse_um"] and s["max_err_um"] == t["max_err_um"], (s, t)
+print("[compose-test] with the discovery server: 1 s lockstep run, RMSE %.17g um = mrac sim" % s["rmse_um"])
+PY
 log "PASS"

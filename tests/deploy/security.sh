@@ -3,9 +3,11 @@
 # ENCRYPT governance), on loopback, a DDS domain of its own:
 #  1. a secured lockstep run (plant, estimator, loop, and `mrac ctl` as the launcher, each
 #     with its own identity) equals `mrac sim --config` of the same file, bit for bit;
-#  2. a participant without a certificate, and one with a certificate of another CA, see
-#     no loop and cannot start a run (the loop's run count and state unchanged); a
-#     recorder without a certificate records nothing of a secured run;
+#  2. a participant without a certificate, one with a certificate of another CA, and one
+#     with a valid certificate but permissions signed by another permissions CA (its own
+#     Fast DDS lets it create a command writer: the remote side of access control) see no
+#     loop and cannot start a run (the loop's run count and state unchanged); a recorder
+#     without a certificate records nothing of a secured run;
 #  3. a valid identity without a service's permissions (the recorder's, running
 #     mrac-estimator) is refused at its first writer (θc itself: test_security.cpp);
 #  4. an expired certificate, a certificate of a foreign CA, a tampered permissions
@@ -75,6 +77,30 @@ NANOMRAC_DDS_SECURITY="$W/other:launcher" "$BIN/mrac" ctl --issuer foreigner --t
 echo "   with another CA's certificate: $(tail -n 1 "$W/foreign.out")"
 "$BIN/mrac" ctl --issuer stranger --timeout 3 run --config "$W/run.yaml" >"$W/stranger.out" 2>&1 &&
   fail "a participant without a certificate started a run"
+# The remote side of access control: the recorder's own, valid certificate, with a
+# permissions document it signed itself (another permissions CA) granting it commands. Its
+# own Fast DDS accepts that document, so it creates the command writer; only the secured
+# services' check of the document it sends in the handshake (against the deployment's
+# permissions CA) keeps it out.
+mkdir -p "$W/forged/recorder"
+cp "$W/pki/identity_ca.pem" "$W/other/permissions_ca.pem" "$W/forged/"
+cp "$W/pki/recorder/cert.pem" "$W/pki/recorder/key.pem" "$W/forged/recorder/"
+forge() { openssl smime -sign -in "$1" -text -out "$2" -signer "$W/other/permissions_ca.pem" -inkey "$W/other/private/permissions_ca.key"; }
+forge "$W/pki/governance.xml" "$W/forged/governance.p7s"
+sed 's|CN=launcher,O=nanomrac|CN=recorder,O=nanomrac|; s|nanomrac_launcher|nanomrac_recorder|' \
+  "$W/pki/launcher/permissions.xml" >"$W/forged/recorder/permissions.xml"
+grep -q "<subject_name>CN=recorder,O=nanomrac</subject_name>" "$W/forged/recorder/permissions.xml" || fail "forging the permissions"
+forge "$W/forged/recorder/permissions.xml" "$W/forged/recorder/permissions.p7s"
+NANOMRAC_DDS_SECURITY="$W/forged:recorder" "$BIN/mrac" ctl --issuer forger --timeout 3 status >"$W/forged.out" 2>&1
+rc=$?
+((rc == 5)) && grep -q "no mrac-loop status" "$W/forged.out" ||
+  fail "the recorder with self-signed permissions: exit $rc (5: no loop seen), $(tail -n 1 "$W/forged.out")"
+NANOMRAC_DDS_SECURITY="$W/forged:recorder" "$BIN/mrac" ctl --issuer forger --timeout 3 run --config "$W/run.yaml" \
+  >"$W/forged-run.out" 2>&1
+rc=$?
+((rc == 5)) && grep -q "fewer than 3 services answer" "$W/forged-run.out" ||
+  fail "the recorder with self-signed permissions starting a run: exit $rc, $(tail -n 1 "$W/forged-run.out")"
+echo "   the recorder's certificate with permissions of another CA: its writers are created, no service matches them"
 as launcher "$BIN/mrac" ctl --issuer security-test --timeout 120 run --config "$W/run.yaml" --json >"$W/run2.json" 2>"$W/ctl2.log" ||
   fail "the second secured run did not complete"
 sleep 3

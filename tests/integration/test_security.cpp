@@ -87,3 +87,19 @@ TEST(Security, ChecksNameTheBadFile) {
     EXPECT_NE(std::string(e.what()).find("nobody/cert.pem' is missing"), std::string::npos) << e.what();
   }
 }
+
+// Fast DDS 2.9 cannot authenticate through a discovery server (secured clients find no
+// one: seen here with fast-discovery-server under its own identity), so the pair is
+// refused at the first participant, by name, not left to fail silently.
+TEST(Security, NotThroughADiscoveryServer) {
+  d::set_security(d::security_from_dir(pki(), "loop"));
+  d::set_discovery_servers("127.0.0.1:11811");
+  try {
+    d::Participant part(domain(), "security-test-ds");
+    ADD_FAILURE() << "a secured participant was made as a client of a discovery server";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("cannot authenticate through a discovery server"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("127.0.0.1:11811"), std::string::npos) << e.what();
+  }
+  d::set_discovery_servers("");
+}

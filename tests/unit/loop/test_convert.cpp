@@ -124,4 +124,9 @@ TEST(Config, DdsSecurityNeedsADirectoryAndAnIdentity) {
   EXPECT_NE(err("dds: {security: {dir: /x}}").find("give both dir and identity"), std::string::npos);
   EXPECT_NE(err("dds: {security: {dir: /x, identity: loop, cert: y}}").find("dds.security"), std::string::npos);
   EXPECT_NE(err("dds: {security: /x}").find("expected {dir: DIR, identity: NAME}"), std::string::npos);
+  // Not through a discovery server (Fast DDS 2.9: common/dds/dds.cpp refuses the pair from
+  // the environment too).
+  EXPECT_NE(err("dds: {security: {dir: /x, identity: loop}, discovery_servers: \"127.0.0.1:11811\"}")
+                .find("cannot authenticate through a discovery server"),
+            std::string::npos);
 }
