@@ -44,27 +44,24 @@ YAML
 wall() {  # wall OUT.json CONFIG: seconds of `mrac ctl run`
   local t0 t1
   t0=$(date +%s.%N)
-  sec launcher "$BIN/mrac" ctl --issuer bench --timeout 600 run --config "$2" --json >"$1" 2>"$W/ctl.log" ||
+  NANOMRAC_DDS_SECURITY=$(sec launcher) "$BIN/mrac" ctl --issuer bench --timeout 600 run --config "$2" --json >"$1" 2>"$W/ctl.log" ||
     { echo "the run of $2 failed: $(tail -n 2 "$W/ctl.log")" >&2; exit 1; }
   t1=$(date +%s.%N)
   awk -v a="$t0" -v b="$t1" 'BEGIN { printf "%.3f", b - a }'
 }
+sec() { [[ $mode == off ]] || echo "$W/pki-$mode:$1"; }  # NANOMRAC_DDS_SECURITY of an identity ("": off)
 median() { printf '%s\n' "$@" | sort -n | awk '{a[NR] = $1} END {print a[int((NR + 1) / 2)]}'; }
 printf '%-8s | %-34s | %-22s | %s\n' mode "lockstep real-time factor (runs)" "θc latency p50 / p99" "freerun samples/s"
 domain=229  # 230, 231, 232: no test uses them (tests: 1-229), so it may run beside the suite
 for mode in off sign encrypt; do
   domain=$((domain + 1))
   export NANOMRAC_DOMAIN=$domain
-  if [[ $mode == off ]]; then
-    sec() { "${@:2}"; }
-  else
-    "$ROOT/deploy/make_dds_pki.sh" "$W/pki-$mode" --protection "$mode" 2>/dev/null
-    eval "sec() { NANOMRAC_DDS_SECURITY=\"$W/pki-$mode:\$1\" \"\${@:2}\"; }"
-  fi
-  (sec plant "$BIN/mrac-plant" >"$W/$mode-plant.log" 2>&1) & pids+=($!)
-  (sec estimator taskset -c 0 "$BIN/mrac-estimator" >"$W/$mode-estimator.log" 2>&1) & pids+=($!)
-  (sec recorder "$BIN/mrac-recorder" --dir "$W/rec-$mode" >"$W/$mode-recorder.log" 2>&1) & pids+=($!)
-  (sec loop "$BIN/mrac-loop" >"$W/$mode-loop.log" 2>&1) & pids+=($!)
+  [[ $mode == off ]] || "$ROOT/deploy/make_dds_pki.sh" "$W/pki-$mode" --protection "$mode" 2>/dev/null
+  # (simple commands in the background: $! is the program itself, which stop() ends)
+  NANOMRAC_DDS_SECURITY=$(sec plant) "$BIN/mrac-plant" >"$W/$mode-plant.log" 2>&1 & pids+=($!)
+  NANOMRAC_DDS_SECURITY=$(sec estimator) taskset -c 0 "$BIN/mrac-estimator" >"$W/$mode-estimator.log" 2>&1 & pids+=($!)
+  NANOMRAC_DDS_SECURITY=$(sec recorder) "$BIN/mrac-recorder" --dir "$W/rec-$mode" >"$W/$mode-recorder.log" 2>&1 & pids+=($!)
+  NANOMRAC_DDS_SECURITY=$(sec loop) "$BIN/mrac-loop" >"$W/$mode-loop.log" 2>&1 & pids+=($!)
   sleep 2
   factors=()
   for _ in $(seq "$RUNS"); do

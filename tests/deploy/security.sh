@@ -2,7 +2,8 @@
 # Security.ClosedDomain: DDS Security on the services (deploy/make_dds_pki.sh's PKI,
 # ENCRYPT governance), on loopback, a DDS domain of its own:
 #  1. a secured lockstep run (plant, estimator, loop, and `mrac ctl` as the launcher, each
-#     with its own identity) equals `mrac sim --config` of the same file, bit for bit;
+#     with its own identity) equals `mrac sim --config` of the same file, bit for bit, with
+#     the default (encrypt) governance and with --protection sign;
 #  2. a participant without a certificate, one with a certificate of another CA, and one
 #     with a valid certificate but permissions signed by another permissions CA (its own
 #     Fast DDS lets it create a command writer: the remote side of access control) see no
@@ -36,9 +37,9 @@ as() {  # as IDENTITY CMD...: with that identity of the PKI in $W/pki ("": none)
   local id=$1; shift
   if [[ -n $id ]]; then NANOMRAC_DDS_SECURITY="$W/pki:$id" "$@"; else "$@"; fi
 }
-start() {  # start NAME IDENTITY CMD...
+start() {  # start NAME IDENTITY CMD...: the program's own pid in pids (exec), so cleanup stops it
   local name=$1 id=$2; shift 2
-  (cd "$W" && as "$id" "$@" >"$W/$name.log" 2>&1 </dev/null) & pids+=($!)
+  (cd "$W" && NANOMRAC_DDS_SECURITY=${id:+$W/pki:$id} exec "$@" >"$W/$name.log" 2>&1 </dev/null) & pids+=($!)
 }
 
 "$ROOT/deploy/make_dds_pki.sh" "$W/pki" 2>/dev/null || fail "make_dds_pki.sh"
@@ -65,6 +66,26 @@ assert run["tracking"]["max_err_um"] == off["tracking"]["max_err_um"]
 print("   completed, RMSE %.17g um = mrac sim; %d theta_c applied" % (run["tracking"]["rmse_um"], run["theta_c"]["applied"]))
 PY
 grep -q "bound to the run" "$W/loop.log" || fail "the secured loop never bound the estimator"
+# The same with --protection sign (submessages signed, not encrypted), on a second domain.
+"$ROOT/deploy/make_dds_pki.sh" "$W/pki-sign" --protection sign 2>/dev/null || fail "make_dds_pki.sh --protection sign"
+grep -q "<metadata_protection_kind>SIGN<" "$W/pki-sign/governance.xml" || fail "the sign governance"
+(
+  export NANOMRAC_DOMAIN=$((90 + (NANOMRAC_DOMAIN - 90 + 5) % 10))
+  sp=()
+  trap 'kill -TERM "${sp[@]}" 2>/dev/null; wait' EXIT
+  for svc in plant estimator loop; do
+    NANOMRAC_DDS_SECURITY="$W/pki-sign:$svc" "$BIN/mrac-$svc" >"$W/sign-$svc.log" 2>&1 </dev/null & sp+=($!)
+  done
+  NANOMRAC_DDS_SECURITY="$W/pki-sign:launcher" "$BIN/mrac" ctl --issuer security-test --timeout 120 run --config "$W/run.yaml" \
+    --json >"$W/run-sign.json" 2>"$W/ctl-sign.log"
+) || fail "the sign-mode run did not complete: $(tail -n 2 "$W/ctl-sign.log")"
+/usr/bin/python3 - "$W/run-sign.json" "$W/offline.json" <<'PY' || fail "the sign-mode run differs from the offline run"
+import json, sys
+run, off = json.load(open(sys.argv[1])), json.load(open(sys.argv[2]))
+assert run["end"] == "completed" and run["samples"] == 20000, run
+assert run["tracking"]["rmse_um"] == off["tracking"]["rmse_um"], (run["tracking"], off["tracking"])
+print("   with --protection sign: completed, RMSE = mrac sim")
+PY
 
 echo "2. strangers see nothing and change nothing"
 before=$(as launcher "$BIN/mrac" ctl --issuer security-test --timeout 10 status 2>"$W/st.log") || fail "the launcher sees no loop"
