@@ -17,8 +17,8 @@
 #
 # Governance: unauthenticated participants are refused, join access control on, discovery
 # and liveliness encrypted, every nanomrac topic protected with --protection (default
-# encrypt: submessage and payload AES-GCM; sign: submessage GMAC, readable on the wire but
-# not forgeable) — docs/security.md.
+# encrypt: each submessage AES-GCM; sign: each submessage GMAC, readable on the wire but not
+# forgeable) — docs/security.md.
 # Permissions = least privilege from the data flow (docs/services.md): the table below.
 set -euo pipefail
 dir=""
@@ -35,10 +35,12 @@ while (($#)); do
   esac
 done
 [[ -n $dir ]] || { echo "usage: make_dds_pki.sh DIR [--domain N] [--protection encrypt|sign] [--days D]" >&2; exit 2; }
-# sign: the submessage (metadata) is signed, which covers the payload in it; the payload
-# itself is not protected separately: Fast DDS 2.9's data_protection_kind SIGN fails every
-# payload at the reader ("Error decoding encoded payload", seen here), so NONE.
-case "$protection" in encrypt) kind=ENCRYPT; data_kind=ENCRYPT ;; sign) kind=SIGN; data_kind=NONE ;;
+# The submessage (metadata protection) is encrypted or signed, which covers the payload in
+# it; the payload is not protected a second time (data protection NONE): that protects
+# payloads end to end through relays, which this system has none of, cost 45 % more per
+# lockstep run here with encrypt, and Fast DDS 2.9's data protection SIGN fails every
+# payload at the reader ("Error decoding encoded payload", seen here).
+case "$protection" in encrypt) kind=ENCRYPT ;; sign) kind=SIGN ;;
   *) echo "make_dds_pki.sh: --protection '$protection' (allowed: encrypt, sign)" >&2; exit 2 ;; esac
 [[ $domain == "*" || ($domain =~ ^[0-9]+$ && $domain -le 232) ]] ||
   { echo "make_dds_pki.sh: --domain '$domain' is out of range [0, 232]" >&2; exit 2; }
@@ -111,7 +113,7 @@ $(for expr in 'nanomrac/*' 'nanomrac/*/*'; do cat <<RULE
           <enable_read_access_control>true</enable_read_access_control>
           <enable_write_access_control>true</enable_write_access_control>
           <metadata_protection_kind>$kind</metadata_protection_kind>
-          <data_protection_kind>$data_kind</data_protection_kind>
+          <data_protection_kind>NONE</data_protection_kind>
         </topic_rule>
 RULE
 done)

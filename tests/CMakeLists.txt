@@ -36,8 +36,9 @@ add_executable(nanomrac_rt_tests unit/rt/test_rt.cpp)
 target_link_libraries(nanomrac_rt_tests PRIVATE nanomrac::rt nanomrac_alloc_counter GTest::gtest_main)
 gtest_discover_tests(nanomrac_rt_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
-add_executable(nanomrac_health_tests unit/health/test_health.cpp)
+add_executable(nanomrac_health_tests unit/health/test_health.cpp unit/health/test_stop_deadline.cpp)
 target_link_libraries(nanomrac_health_tests PRIVATE nanomrac::health GTest::gtest_main)
+target_include_directories(nanomrac_health_tests PRIVATE ${PROJECT_SOURCE_DIR}/services/common)
 gtest_discover_tests(nanomrac_health_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 60)
 
 add_subdirectory(unit/mcap)

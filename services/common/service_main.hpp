@@ -1,6 +1,6 @@
 #pragma once
 // What every nanomrac service does the same way: --help, --config FILE, --domain N,
-// SIGINT/SIGTERM to a flag, configuration errors with the key and exit code 2. The
+// SIGINT/SIGTERM to a flag (with a stop deadline: stop_signal.hpp), configuration errors with the key and exit code 2. The
 // services' work lives in classes that know nothing of this (loop_node, ...).
 
 #include <atomic>
@@ -18,22 +18,12 @@
 #include "dds/dds.hpp"
 #include "dds/security.hpp"
 #include "health/health_file.hpp"
+#include "stop_signal.hpp"  // g_stop, install_signal_handlers: SIGINT/SIGTERM with a deadline
 
 namespace nanomrac::services {
 
-/// Set by SIGINT/SIGTERM.
-inline std::atomic<bool> g_stop{false};
-
 /// Logs go to stderr, so that --json output on stdout stays machine-readable.
 inline void init_logging() { spdlog::set_default_logger(spdlog::stderr_color_mt("nanomrac")); }
-
-inline void install_signal_handlers() {
-  struct sigaction sa{};
-  sa.sa_handler = [](int) { g_stop.store(true); };
-  sigemptyset(&sa.sa_mask);
-  sigaction(SIGINT, &sa, nullptr);
-  sigaction(SIGTERM, &sa, nullptr);
-}
 
 struct CommonArgs {
   std::string config;
