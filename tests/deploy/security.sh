@@ -3,7 +3,9 @@
 # ENCRYPT governance), on loopback, a DDS domain of its own:
 #  1. a secured lockstep run (plant, estimator, loop, and `mrac ctl` as the launcher, each
 #     with its own identity) equals `mrac sim --config` of the same file, bit for bit, with
-#     the default (encrypt) governance and with --protection sign;
+#     the default (encrypt) governance and with --protection sign; on the wire (a capture
+#     of loopback, as root) the experiment's name is never in clear with encrypt, and is
+#     with sign (the capture's control);
 #  2. a participant without a certificate, one with a certificate of another CA, and one
 #     with a valid certificate but permissions signed by another permissions CA (its own
 #     Fast DDS lets it create a command writer: the remote side of access control) see no
@@ -50,6 +52,18 @@ loop: {clock: lockstep, daq: dds, daq_timeout_ms: 10000}
 YAML
 
 echo "1. a secured lockstep run"
+# On the wire (as root: a capture of loopback): the experiment's name, in the run's
+# configuration and announcement, must not be readable with encrypt and must be with sign
+# (signed, not encrypted: the control that the capture sees the run's data at all).
+SIGN_DOMAIN=$((90 + (NANOMRAC_DOMAIN - 90 + 5) % 10))
+cap=""
+if [[ $(id -u) -eq 0 ]]; then
+  /usr/bin/python3 "$ROOT/tests/deploy/wire_capture.py" "$W/wire.json" payload-step "$NANOMRAC_DOMAIN" "$SIGN_DOMAIN" \
+    2>"$W/wire.log" & cap=$!
+  pids+=("$cap")
+  for _ in $(seq 50); do [[ -f $W/wire.json.ready ]] && break; sleep 0.1; done
+  [[ -f $W/wire.json.ready ]] || fail "the loopback capture did not start: $(tail -n 2 "$W/wire.log")"
+fi
 start plant plant "$BIN/mrac-plant"
 start estimator estimator "$BIN/mrac-estimator"
 start loop loop "$BIN/mrac-loop"
@@ -70,7 +84,7 @@ grep -q "bound to the run" "$W/loop.log" || fail "the secured loop never bound t
 "$ROOT/deploy/make_dds_pki.sh" "$W/pki-sign" --protection sign 2>/dev/null || fail "make_dds_pki.sh --protection sign"
 grep -q "<metadata_protection_kind>SIGN<" "$W/pki-sign/governance.xml" || fail "the sign governance"
 (
-  export NANOMRAC_DOMAIN=$((90 + (NANOMRAC_DOMAIN - 90 + 5) % 10))
+  export NANOMRAC_DOMAIN=$SIGN_DOMAIN
   sp=()
   trap 'kill -TERM "${sp[@]}" 2>/dev/null; wait' EXIT
   for svc in plant estimator loop; do
@@ -86,6 +100,22 @@ assert run["end"] == "completed" and run["samples"] == 20000, run
 assert run["tracking"]["rmse_um"] == off["tracking"]["rmse_um"], (run["tracking"], off["tracking"])
 print("   with --protection sign: completed, RMSE = mrac sim")
 PY
+if [[ -n $cap ]]; then
+  kill -TERM "$cap"
+  wait "$cap" 2>/dev/null
+  /usr/bin/python3 - "$W/wire.json" "$NANOMRAC_DOMAIN" "$SIGN_DOMAIN" <<'PY' || fail "on the wire (above)"
+import json, sys
+c = json.load(open(sys.argv[1]))
+enc, sig = c[sys.argv[2]], c[sys.argv[3]]
+print("   on the wire: encrypt %d packets, %d with 'payload-step' in clear; sign %d packets, %d with it"
+      % (enc["packets"], enc["with_marker"], sig["packets"], sig["with_marker"]))
+assert enc["packets"] > 10000 and sig["packets"] > 10000, "the capture missed the runs"
+assert enc["with_marker"] == 0, "the encrypted run is readable on the wire"
+assert sig["with_marker"] > 0, "the signed run's data never passed in clear: the capture sees nothing of it"
+PY
+else
+  echo "   (on the wire: not checked, needs root for the capture)"
+fi
 
 echo "2. strangers see nothing and change nothing"
 before=$(as launcher "$BIN/mrac" ctl --issuer security-test --timeout 10 status 2>"$W/st.log") || fail "the launcher sees no loop"
