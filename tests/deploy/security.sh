@@ -90,6 +90,8 @@ grep -q "<metadata_protection_kind>SIGN<" "$W/pki-sign/governance.xml" || fail "
   for svc in plant estimator loop; do
     NANOMRAC_DDS_SECURITY="$W/pki-sign:$svc" "$BIN/mrac-$svc" >"$W/sign-$svc.log" 2>&1 </dev/null & sp+=($!)
   done
+  # Ready first (as step 1's services are by the time of their run): the loop's status seen.
+  NANOMRAC_DDS_SECURITY="$W/pki-sign:launcher" "$BIN/mrac" ctl --issuer security-test --timeout 30 status >/dev/null 2>&1 &&
   NANOMRAC_DDS_SECURITY="$W/pki-sign:launcher" "$BIN/mrac" ctl --issuer security-test --timeout 120 run --config "$W/run.yaml" \
     --json >"$W/run-sign.json" 2>"$W/ctl-sign.log"
 ) || fail "the sign-mode run did not complete: $(tail -n 2 "$W/ctl-sign.log")"
