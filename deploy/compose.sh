@@ -198,25 +198,41 @@ up() {
   "${COMPOSE[@]}" up -d --no-build --remove-orphans >"$STATE/up.log" 2>&1 || { cat "$STATE/up.log" >&2; die "docker-compose up failed"; }
   wait_healthy 180 >/dev/null || die "the stack did not become healthy (docker-compose logs for more)"
   write_env
-  # Ready for a run: the gateway sees the estimator's and the plant's status through the
-  # loop's domain (discovery through the server has reached every pair that matters).
-  local ready=0
-  for _ in $(seq 120); do
-    if (. "$STATE/env" && "$BIN/mrac" lab --json status 2>/dev/null) | /usr/bin/python3 -c '
+  # Ready for a run: the gateway sees the estimator's and the plant's status (discovery and,
+  # secured, the handshakes have reached every pair that matters). Not seen after 40 s: the
+  # missing ones are restarted once (a new participant, new handshakes) — seen once, under
+  # two busy loops, a secured stack whose gateway never saw them (Fast DDS 2.9); after 90 s
+  # it is an error that shows what the gateway sees and the services' logs.
+  local missing="" t_ready=$SECONDS restarted=0
+  while :; do
+    missing=$( (. "$STATE/env" && "$BIN/mrac" lab --json status 2>/dev/null) | /usr/bin/python3 -c '
 import json, sys
-n = {x["node"]: x.get("age_s", 1e9) for x in json.load(sys.stdin).get("nodes", [])}
-sys.exit(0 if all(n.get(k, 1e9) < 2 for k in ("mrac-estimator", "mrac-plant")) else 1)' 2>/dev/null; then
-      ready=1
-      break
+try:
+    n = {x["node"]: x.get("age_s", 1e9) for x in json.load(sys.stdin).get("nodes", [])}
+except ValueError:
+    n = {}
+print(" ".join(k[5:] for k in ("mrac-estimator", "mrac-plant") if n.get(k, 1e9) >= 2))' 2>/dev/null || echo "estimator plant")
+    [[ -z $missing ]] && break
+    if ((SECONDS - t_ready > 40 && !restarted)); then
+      log "the gateway does not see: $missing after 40 s; restarting it (them) once"
+      # shellcheck disable=SC2086
+      "${COMPOSE[@]}" restart $missing >>"$STATE/up.log" 2>&1 || true
+      restarted=1
+    fi
+    if ((SECONDS - t_ready > 90)); then
+      log "what the gateway sees:"
+      (. "$STATE/env" && "$BIN/mrac" lab status) >&2 || true
+      "${COMPOSE[@]}" logs --no-color --tail 15 >&2 2>&1 || true
+      die "the gateway never saw: $missing"
     fi
     sleep 0.5
   done
-  ((ready)) || die "the gateway never saw mrac-estimator and mrac-plant (docker-compose logs for more)"
   echo $((SECONDS - t_up)) >"$STATE/up_seconds"
   log "up: $SERVICES services healthy and the stage ready $((SECONDS - t_up)) s after docker-compose up; . $STATE/env && $BIN/mrac lab status"
 }
 
 down() {
+  mkdir -p "$STATE"
   local vol=()
   [[ ${1:-} == --volumes ]] && vol=(--volumes)
   if "$DOCKER" info >/dev/null 2>&1; then
