@@ -1,7 +1,8 @@
 #pragma once
 // What every nanomrac service does the same way: --help, --config FILE, --domain N,
-// SIGINT/SIGTERM to a flag (with a stop deadline: stop_signal.hpp), configuration errors with the key and exit code 2. The
-// services' work lives in classes that know nothing of this (loop_node, ...).
+// SIGINT/SIGTERM to a flag (with a stop deadline: stop_signal.hpp), configuration errors
+// with the key and exit code 2. The services' work lives in classes that know nothing of
+// this (loop_node, ...).
 
 #include <atomic>
 #include <csignal>
