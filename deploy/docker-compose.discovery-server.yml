@@ -16,6 +16,7 @@ x-client: &client
   environment:
     NANOMRAC_DISCOVERY_SERVERS: "${NANOMRAC_DISCOVERY_IP:-198.19.200.10}:11811"
     NANOMRAC_DDS_SECURITY: ""     # off (above)
+    NANOMRAC_DDS_OPEN: network    # an open domain is loopback-only unless asked: here, the stack's bridge
   depends_on:
     discovery: {condition: service_healthy}
 

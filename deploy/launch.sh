@@ -10,8 +10,9 @@
 # Environment: BUILD_DIR (default build), OUT_DIR (default out/services),
 #              NANOMRAC_DOMAIN (default: a free-looking one in 100..199),
 #              RECORD_DIR (default OUT_DIR/recordings; RECORD=0: no recorder),
-#              DDS_SECURITY=1: a closed DDS domain (docs/security.md), the PKI in
-#              OUT_DIR/dds-pki, each service and `mrac ctl` (the launcher) with its identity.
+#              the DDS domain is closed (docs/security.md): DDS Security with the PKI in
+#              OUT_DIR/dds-pki (made on first use, kept), each service and `mrac ctl` (the
+#              launcher) with its identity; DDS_SECURITY=0: an open domain, loopback only.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 BIN="${BUILD_DIR:-$ROOT/build}/bin"
@@ -26,9 +27,17 @@ for b in mrac-plant mrac-estimator mrac-loop mrac-recorder mrac; do
   [[ -x "$BIN/$b" ]] || { echo "launch: $BIN/$b missing: build first (deploy/nanomrac.sh main)" >&2; exit 2; }
 done
 
-# sec IDENTITY: the value of NANOMRAC_DDS_SECURITY for it ("" when DDS_SECURITY is not 1: off).
-sec() { [[ ${DDS_SECURITY:-0} == 1 ]] && echo "$OUT/dds-pki:$1" || true; }
-if [[ ${DDS_SECURITY:-0} == 1 ]]; then "$ROOT/deploy/make_dds_pki.sh" "$OUT/dds-pki" 2>/dev/null; fi
+SECURE=1
+case "${DDS_SECURITY:-1}" in 1) ;; 0) SECURE=0 ;;
+  *) echo "launch: DDS_SECURITY='${DDS_SECURITY}' (allowed: 1 closed domain, the default; 0 open, loopback only)" >&2; exit 2 ;; esac
+# sec IDENTITY: the value of NANOMRAC_DDS_SECURITY for it ("" for the open domain).
+sec() { ((SECURE)) && echo "$OUT/dds-pki:$1" || true; }
+if ((SECURE)); then
+  "$ROOT/deploy/make_dds_pki.sh" "$OUT/dds-pki" 2>/dev/null
+else
+  echo "[launch] WARNING: DDS_SECURITY=0: the DDS domain $NANOMRAC_DOMAIN is OPEN: any process on this host can read" \
+    "every topic and command the services; bound to loopback (127.0.0.1) only (docs/security.md)" >&2
+fi
 
 pids=()
 cleanup() {
@@ -38,7 +47,7 @@ cleanup() {
 trap cleanup EXIT
 trap 'echo "launch: interrupted, stopping the services" >&2; exit 130' INT TERM
 
-echo "[launch] domain $NANOMRAC_DOMAIN$([[ ${DDS_SECURITY:-0} == 1 ]] && echo " (DDS Security)"), config $CONFIG, logs in $OUT" >&2
+echo "[launch] domain $NANOMRAC_DOMAIN$( ((SECURE)) && echo " (DDS Security)" || echo " (OPEN, loopback only)"), config $CONFIG, logs in $OUT" >&2
 NANOMRAC_DDS_SECURITY=$(sec plant) "$BIN/mrac-plant" --config "$CONFIG" >"$OUT/plant.log" 2>&1 & pids+=($!)
 NANOMRAC_DDS_SECURITY=$(sec estimator) "$BIN/mrac-estimator" --config "$CONFIG" >"$OUT/estimator.log" 2>&1 & pids+=($!)
 if [[ "${RECORD:-1}" != 0 ]]; then

@@ -13,7 +13,7 @@
 #   DIR/governance.xml, DIR/governance.p7s            the domain's rules, and signed
 #   DIR/<name>/cert.pem, key.pem                      each identity
 #   DIR/<name>/permissions.xml, permissions.p7s       what it may publish and subscribe
-# for <name> in loop estimator plant gateway recorder launcher test.
+# for <name> in loop estimator plant gateway recorder launcher shell test.
 #
 # Governance: unauthenticated participants are refused, join access control on, discovery
 # and liveliness encrypted, every nanomrac topic protected with --protection (default
@@ -65,9 +65,13 @@ PUB[gateway]="command audit"
 SUB[gateway]="$ALL"
 PUB[launcher]="command"
 SUB[launcher]="$ALL"
+# A lab shell (deploy/lab.sh's env): reads the stage's state, sends nothing (commands go
+# through the gateway, which checks tokens, roles and the lease).
+PUB[shell]=""
+SUB[shell]="loop/status node/status config run run/summary recorder/status"
 PUB[test]="command"
 SUB[test]="$ALL"
-NAMES=(loop estimator plant gateway recorder launcher test)
+NAMES=(loop estimator plant gateway recorder launcher shell test)
 
 mkdir -p "$dir/private"
 chmod 700 "$dir/private"
@@ -157,11 +161,14 @@ for n in "${NAMES[@]}"; do
       <validity><not_before>$nb</not_before><not_after>$na</not_after></validity>
       <allow_rule>
         <domains>$domains</domains>
+$([[ -z ${PUB[$n]} ]] || cat <<PUBLISH
         <publish>
           <topics>
 $(topics "${PUB[$n]}")
           </topics>
         </publish>
+PUBLISH
+)
         <subscribe>
           <topics>
 $(topics "${SUB[$n]}")

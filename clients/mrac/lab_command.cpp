@@ -92,6 +92,7 @@ const char* end_name(v1::RunEnd e) {
     case v1::RUN_END_STOPPED: return "stopped";
     case v1::RUN_END_FAULT: return "fault";
     case v1::RUN_END_ABORTED: return "aborted";
+    case v1::RUN_END_LOST: return "lost";
     default: return "running";
   }
 }
@@ -195,7 +196,10 @@ void print_run(std::ostream& out, const v1::Run& r) {
 }
 
 int run_exit(const v1::Run& r) {
-  return r.summary().end() == v1::RUN_END_FAULT || r.summary().end() == v1::RUN_END_ABORTED ? 3 : 0;
+  return r.summary().end() == v1::RUN_END_FAULT || r.summary().end() == v1::RUN_END_ABORTED ||
+                 r.summary().end() == v1::RUN_END_LOST
+             ? 3
+             : 0;
 }
 
 v1::Run wait_run(Client& cl, const LabCommand& c, const std::string& name, std::ostream& err) {

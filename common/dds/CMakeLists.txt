@@ -1,7 +1,7 @@
 # nanomrac::dds — Fast DDS entities with a lifecycle and named QoS profiles, the command
 # client, and the message <-> domain conversions. Services and clients only: the math
 # libraries never see these headers.
-add_library(nanomrac_dds STATIC dds.cpp command_client.cpp security.cpp)
+add_library(nanomrac_dds STATIC dds.cpp command_client.cpp security.cpp identity.cpp)
 add_library(nanomrac::dds ALIAS nanomrac_dds)
 target_include_directories(nanomrac_dds PUBLIC ${PROJECT_SOURCE_DIR}/common)
 target_compile_definitions(nanomrac_dds PRIVATE NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

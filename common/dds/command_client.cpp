@@ -19,9 +19,7 @@ const char* responder_for(msg::CommandKind k, bool in_process_twin) noexcept {
 CommandClient::CommandClient(Participant& p, std::string issuer)
     : issuer_(std::move(issuer)),
       cmd_(p, topics::kCommand),
-      reply_(p, topics::kCommandReply),
-      // Unique across restarts of the same issuer: start from the wall clock (ns).
-      next_id_(static_cast<std::uint64_t>(std::chrono::system_clock::now().time_since_epoch().count())) {}
+      reply_(p, topics::kCommandReply) {}
 
 bool CommandClient::wait_for_services(int n, std::chrono::milliseconds timeout) {
   const auto end = std::chrono::steady_clock::now() + timeout;
@@ -34,7 +32,11 @@ bool CommandClient::wait_for_services(int n, std::chrono::milliseconds timeout) 
 
 msg::Command CommandClient::make(msg::CommandKind kind) {
   msg::Command c;
-  c.request_id(++next_id_);
+  // Unpredictable (the kernel's CSPRNG through std::random_device), so that no one who saw
+  // earlier requests can guess the next; unique with overwhelming probability.
+  std::uint64_t id = 0;
+  while (id == 0) id = (static_cast<std::uint64_t>(random_()) << 32) | random_();
+  c.request_id(id);
   c.issuer(issuer_);
   c.kind(kind);
   return c;

@@ -1,13 +1,15 @@
 #pragma once
 // The client side of the Command / CommandReply topics: what `mrac ctl`, the launcher,
 // the tests and (next) the gateway use to drive the services. A command is identified by
-// (issuer, request_id); the responder (mrac-loop, mrac-estimator or mrac-plant, by kind)
+// (sender, request_id) — the sender as DDS authenticates it (dds/identity.hpp), the
+// request id random; the responder (mrac-loop, mrac-estimator or mrac-plant, by kind)
 // answers on CommandReply; a command re-sent with the same request id is answered again,
 // not executed twice. Not for RT threads.
 
 #include <chrono>
 #include <cstdint>
 #include <optional>
+#include <random>
 #include <string>
 
 #include "dds/dds.hpp"
@@ -26,7 +28,7 @@ class CommandClient {
   /// match before its reader: nothing is sent before this).
   bool wait_for_services(int n, std::chrono::milliseconds timeout);
 
-  /// A new command of this kind with a fresh request id and our issuer.
+  /// A new command of this kind with a fresh, random request id and our issuer.
   msg::Command make(msg::CommandKind kind);
   /// Sends and waits for the reply of `responder` (nullopt: none within the timeout),
   /// re-sending the same request every kResendEvery until answered.
@@ -41,7 +43,7 @@ class CommandClient {
   std::string issuer_;
   Writer<msg::Command, msg::CommandPubSubType> cmd_;
   Reader<msg::CommandReply, msg::CommandReplyPubSubType> reply_;
-  std::uint64_t next_id_;
+  std::random_device random_;  // /dev/urandom (getrandom) on Linux
 };
 
 }  // namespace nanomrac::dds

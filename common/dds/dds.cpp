@@ -1,6 +1,7 @@
 #include "dds/dds.hpp"
 
 #include <cerrno>
+#include <cstdio>
 #include <cstdlib>
 #include <mutex>
 #include <optional>
@@ -110,15 +111,53 @@ std::vector<DiscoveryServer> discovery_servers() {
   }
 }
 
+OpenScope open_scope() {
+  const char* env = std::getenv("NANOMRAC_DDS_OPEN");
+  const std::string v = env ? env : "";
+  if (v.empty() || v == "loopback") return OpenScope::kLoopback;
+  if (v == "network") return OpenScope::kNetwork;
+  throw std::invalid_argument("NANOMRAC_DDS_OPEN = '" + v.substr(0, 40) + "' is unknown (allowed: loopback, network)");
+}
+
+namespace {
+// Once per process: what an open domain leaves open, said where the service's log starts.
+void warn_open(int domain, OpenScope scope) {
+  static std::once_flag once;
+  std::call_once(once, [&] {
+    // On stderr, not spdlog's stdout: the CLI's stdout is JSON or CSV.
+    std::fprintf(
+        stderr,
+        "[nanomrac] warning: DDS domain %d is OPEN (no DDS Security): every topic (samples, estimates, commands, "
+        "replies, status, audit) can be read, and every command sent, by any process %s; bound to %s. For a closed "
+        "domain set NANOMRAC_DDS_SECURITY / dds.security (deploy/lab.sh and deploy/launch.sh do by default; "
+        "docs/security.md)\n",
+        domain, scope == OpenScope::kLoopback ? "on this host" : "that reaches this host's network",
+        scope == OpenScope::kLoopback ? "loopback (127.0.0.1)" : "EVERY network interface (NANOMRAC_DDS_OPEN=network)");
+  });
+}
+}  // namespace
+
 Participant::Participant(int domain, const std::string& name, const std::string& profile) : domain_(domain_id(domain)) {
   load_profiles();
-  fdds::DomainParticipantQos qos = fdds::PARTICIPANT_QOS_DEFAULT;
-  if (fdds::DomainParticipantFactory::get_instance()->get_participant_qos_from_profile(profile, qos) !=
-      ReturnCode_t::RETCODE_OK)
-    throw std::runtime_error("DDS: the profiles file has no participant profile '" + profile + "'");
-  qos.name(name);
   const SecurityFiles sec = security();
-  if (const auto servers = discovery_servers(); !servers.empty()) {
+  const auto servers = discovery_servers();
+  std::string chosen = profile;
+  if (!sec.enabled()) {
+    const OpenScope scope = open_scope();
+    if (scope == OpenScope::kLoopback && !servers.empty())
+      throw std::invalid_argument("dds: discovery servers (" + servers.front().ip + ":" +
+                                  std::to_string(servers.front().port) +
+                                  ") on an open domain: an open domain is bound to loopback unless "
+                                  "NANOMRAC_DDS_OPEN=network says otherwise (docs/security.md)");
+    if (scope == OpenScope::kLoopback) chosen = profile + "_loopback";
+    warn_open(domain_, scope);
+  }
+  fdds::DomainParticipantQos qos = fdds::PARTICIPANT_QOS_DEFAULT;
+  if (fdds::DomainParticipantFactory::get_instance()->get_participant_qos_from_profile(chosen, qos) !=
+      ReturnCode_t::RETCODE_OK)
+    throw std::runtime_error("DDS: the profiles file has no participant profile '" + chosen + "'");
+  qos.name(name);
+  if (!servers.empty()) {
     // Secured participants cannot discover each other through a server in Fast DDS 2.9:
     // the server never marks the secure discovery endpoints available (secure discovery
     // through a server came with Fast DDS 2.10), and they would silently find no one.
@@ -177,6 +216,18 @@ std::string writer_id(const fdds::SampleInfo& info) {
 }
 
 std::string participant_of(const std::string& writer_id) { return writer_id.substr(0, 24); }
+
+Sender sender_of(const fdds::SampleInfo& info) {
+  GuidPrefix g{};
+  for (std::size_t i = 0; i < g.size(); ++i) g[i] = static_cast<std::uint8_t>(info.publication_handle.value[i]);
+  return sender_of(g);
+}
+
+const char* publishers_of(const std::string& topic) noexcept {
+  for (const auto& t : topics::kAll)
+    if (topic == t.name) return t.publishers;
+  return "";
+}
 
 std::string Participant::id() const {
   static const char* hex = "0123456789abcdef";

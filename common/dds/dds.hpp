@@ -5,6 +5,7 @@
 // Constructors fail loudly (std::runtime_error naming the entity); destructors tear
 // down in order. Never used on an RT thread.
 
+#include <atomic>
 #include <chrono>
 #include <cstdint>
 #include <map>
@@ -25,6 +26,8 @@
 #include <fastdds/dds/topic/Topic.hpp>
 #include <fastdds/dds/topic/TypeSupport.hpp>
 
+#include "dds/identity.hpp"
+#include "dds/security.hpp"
 #include "dds/topics.hpp"
 
 namespace nanomrac::dds {
@@ -59,10 +62,16 @@ std::vector<DiscoveryServer> parse_discovery_servers(const std::string& s);
 void set_discovery_servers(const std::string& s);
 [[nodiscard]] std::vector<DiscoveryServer> discovery_servers();
 
+/// Where an open domain (no DDS Security) listens: loopback unless $NANOMRAC_DDS_OPEN is
+/// "network" (multi-host labs without security; docs/security.md). Throws naming a bad value.
+enum class OpenScope { kLoopback, kNetwork };
+[[nodiscard]] OpenScope open_scope();
+
 class Participant {
  public:
   /// profile: a participant profile of the profiles file ("nanomrac_participant": UDPv4
-  /// only; "nanomrac_participant_shm": Fast DDS's default transports).
+  /// only; "nanomrac_participant_shm": Fast DDS's default transports); without DDS
+  /// Security its "_loopback" variant unless open_scope() is kNetwork.
   Participant(int domain, const std::string& name, const std::string& profile = "nanomrac_participant");
   ~Participant();
   Participant(const Participant&) = delete;
@@ -91,6 +100,10 @@ class Participant {
 std::string writer_id(const fdds::SampleInfo& info);
 /// The participant part of a writer id (its first 24 hex digits); of a participant.
 std::string participant_of(const std::string& writer_id);
+/// Who wrote a sample (dds/identity.hpp).
+Sender sender_of(const fdds::SampleInfo& info);
+/// The publishers of the topic of that name in topics::kAll ("" for no such topic).
+const char* publishers_of(const std::string& topic) noexcept;
 
 /// PubSub is the fastddsgen PubSubType of T.
 template <typename T, typename PubSub>
@@ -142,7 +155,7 @@ class Reader {
       : Reader(p, t.name, t.reader_profile, listener) {}
   Reader(Participant& p, const std::string& topic, const std::string& profile,
          fdds::DataReaderListener* listener = nullptr)
-      : p_(p) {
+      : p_(p), topic_(topic), publishers_(publishers_of(topic)), secured_(security().enabled()) {
     fdds::Topic* t = p.topic(topic, fdds::TypeSupport(new PubSub()));
     r_ = p.subscriber()->create_datareader_with_profile(t, profile, listener,
                                                         listener ? fdds::StatusMask::data_available()
@@ -162,11 +175,15 @@ class Reader {
     return take(out, info);
   }
   /// The same, with the sample's info (the writer's publication handle: who sent it).
+  /// Samples of writers that may not publish the topic, or that claim another sender,
+  /// are dropped here and counted (dds/identity.hpp).
   bool take(T& out, fdds::SampleInfo& info) {
     while (r_->take_next_sample(&out, &info) == ReturnCode_t::RETCODE_OK)
-      if (info.valid_data) return true;
+      if (info.valid_data && admit(out, info)) return true;
     return false;
   }
+  /// The samples this reader refused.
+  [[nodiscard]] std::uint64_t refused() const noexcept { return refused_; }
   /// Waits up to `timeout` for a sample and takes it.
   bool take(T& out, std::chrono::microseconds timeout) {
     fdds::SampleInfo info;
@@ -187,8 +204,24 @@ class Reader {
   [[nodiscard]] fdds::DataReader* get() const { return r_; }
 
  private:
+  bool admit(const T& v, const fdds::SampleInfo& info) {
+    if (!secured_) return true;  // nothing is authenticated: the open domain is loopback only
+    const Sender s = sender_of(info);
+    const char* why = nullptr;
+    if (!listed(publishers_, s.identity)) why = "not a publisher of this topic";
+    else if (!claims_consistent(v, s.identity)) why = "the message names another sender";
+    if (!why) return true;
+    ++refused_;
+    note_refused(topic_, s, why);
+    return false;
+  }
+
   Participant& p_;
   fdds::DataReader* r_ = nullptr;
+  std::string topic_;
+  const char* publishers_;
+  bool secured_;
+  std::atomic<std::uint64_t> refused_{0};
 };
 
 template <typename T, typename PubSub>

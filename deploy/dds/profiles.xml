@@ -15,6 +15,20 @@
         <sendBufferSize>4194304</sendBufferSize>
         <receiveBufferSize>4194304</receiveBufferSize>
       </transport_descriptor>
+      <!-- The open domain (no DDS Security) is bound to loopback unless the network is asked
+           for (NANOMRAC_DDS_OPEN=network): unicast sockets on 127.0.0.1 only, multicast
+           discovery joined on lo only (docs/security.md, "What listens where"). -->
+      <transport_descriptor>
+        <transport_id>nanomrac_udp_loopback</transport_id>
+        <type>UDPv4</type>
+        <sendBufferSize>4194304</sendBufferSize>
+        <receiveBufferSize>4194304</receiveBufferSize>
+        <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+      </transport_descriptor>
+      <transport_descriptor>
+        <transport_id>nanomrac_shm</transport_id>
+        <type>SHM</type>
+      </transport_descriptor>
     </transport_descriptors>
     <!-- A killed peer is noticed within the lease (4 s, announced every second), not
          Fast DDS's default 20 s: a KEEP_ALL writer waits for a dead reader only that long. -->
@@ -27,6 +41,31 @@
           </discovery_config>
         </builtin>
         <userTransports><transport_id>nanomrac_udp</transport_id></userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+      </rtps>
+    </participant>
+    <!-- The same, bound to loopback: the open domain's (see nanomrac_udp_loopback). -->
+    <participant profile_name="nanomrac_participant_loopback">
+      <rtps>
+        <builtin>
+          <discovery_config>
+            <leaseDuration><sec>4</sec></leaseDuration>
+            <leaseAnnouncement><sec>1</sec></leaseAnnouncement>
+          </discovery_config>
+        </builtin>
+        <userTransports><transport_id>nanomrac_udp_loopback</transport_id></userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+      </rtps>
+    </participant>
+    <participant profile_name="nanomrac_participant_shm_loopback">
+      <rtps>
+        <builtin>
+          <discovery_config>
+            <leaseDuration><sec>4</sec></leaseDuration>
+            <leaseAnnouncement><sec>1</sec></leaseAnnouncement>
+          </discovery_config>
+        </builtin>
+        <userTransports><transport_id>nanomrac_shm</transport_id><transport_id>nanomrac_udp_loopback</transport_id></userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
       </rtps>
     </participant>

@@ -64,8 +64,10 @@ class FollowerNode {
   template <typename Mine, typename Execute>
   void answer_commands(Mine&& mine, Execute&& execute) {
     msg::Command c;
-    while (commands_.take(c)) {
-      const auto r = requests_.answer(c, mine(c.kind()), name_, execute, [this](msg::CommandReply& x) {
+    eprosima::fastdds::dds::SampleInfo info;
+    while (commands_.take(c, info)) {
+      const auto r = requests_.answer(c, dds::sender_of(info).key(), mine(c.kind()), name_, execute,
+                                      [this](msg::CommandReply& x) {
         x.state(state_);
         x.run_id(run_id_);
         x.config_id(config_id_);

@@ -115,4 +115,48 @@ std::string_view bearer_token(std::string_view h) noexcept {
   return h.substr(kPrefix.size());
 }
 
+std::string peer_host(std::string_view peer) {
+  const auto colon = peer.rfind(':');
+  const auto first = peer.find(':');
+  if (colon == std::string_view::npos || colon == first) return std::string(peer);  // no port
+  return std::string(peer.substr(0, colon));
+}
+
+void AuthGuard::prune(Clock::time_point now) {
+  for (auto it = hosts_.begin(); it != hosts_.end();)
+    if (now - it->second.last > p_.window && now >= it->second.locked_until) it = hosts_.erase(it);
+    else ++it;
+  while (hosts_.size() > p_.max_hosts) {
+    auto oldest = hosts_.begin();
+    for (auto it = hosts_.begin(); it != hosts_.end(); ++it)
+      if (it->second.last < oldest->second.last) oldest = it;
+    hosts_.erase(oldest);
+  }
+}
+
+double AuthGuard::locked_for(const std::string& host, Clock::time_point now) {
+  std::lock_guard lk(mu_);
+  const auto it = hosts_.find(host);
+  if (it == hosts_.end() || now >= it->second.locked_until) return 0.0;
+  return std::chrono::duration<double>(it->second.locked_until - now).count();
+}
+
+AuthGuard::Failure AuthGuard::fail(const std::string& host, Clock::time_point now) {
+  std::lock_guard lk(mu_);
+  Host& h = hosts_[host];
+  h.last = now;
+  while (!h.failures.empty() && now - h.failures.front() > p_.window) h.failures.pop_front();
+  h.failures.push_back(now);
+  Failure f;
+  f.count = static_cast<int>(h.failures.size());
+  f.first = f.count == 1;
+  if (f.count >= p_.max_failures && now >= h.locked_until) {
+    h.locked_until = now + p_.lockout;
+    h.failures.clear();
+    f.locked = true;
+  }
+  if (hosts_.size() > p_.max_hosts) prune(now);
+  return f;
+}
+
 }  // namespace nanomrac::gateway

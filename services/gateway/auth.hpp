@@ -10,6 +10,10 @@
 // early exit), so the time of a refusal says nothing about how close a guess was.
 // deploy/lab.sh makes tokens (openssl rand) and writes only their hashes here.
 
+#include <chrono>
+#include <deque>
+#include <map>
+#include <mutex>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -53,5 +57,48 @@ class TokenStore {
 
 /// "Bearer <token>" -> token (empty when the header is not a bearer token).
 std::string_view bearer_token(std::string_view authorization) noexcept;
+
+/// The client's host of a gRPC peer string ("ipv4:127.0.0.1:5000" -> "ipv4:127.0.0.1",
+/// "ipv6:[::1]:5000" -> "ipv6:[::1]"): what failed authentications are counted by.
+std::string peer_host(std::string_view peer);
+
+/// Failed authentications, rate-limited per client host with a lockout: after
+/// `max_failures` failures within `window`, every authentication from that host is refused
+/// for `lockout` — a valid token too, so that guessing cannot go on, and a lab's own
+/// clients on that host wait out the lockout (docs/gateway.md). Bounded memory: hosts
+/// whose last failure is older than the window are forgotten, and at most `max_hosts`
+/// are tracked (the oldest forgotten first). Thread-safe.
+struct AuthPolicy {
+  int max_failures = 20;
+  std::chrono::seconds window{60};
+  std::chrono::seconds lockout{60};
+  std::size_t max_hosts = 4096;
+};
+class AuthGuard {
+ public:
+  using Clock = std::chrono::steady_clock;
+  using Policy = AuthPolicy;
+  explicit AuthGuard(Policy p = {}) : p_(p) {}
+  /// Seconds this host is still locked out for (0: not locked out).
+  [[nodiscard]] double locked_for(const std::string& host, Clock::time_point now = Clock::now());
+  struct Failure {
+    int count = 0;          // failures of this host within the window, this one included
+    bool first = false;     // the first of the window: worth an entry in the DDS audit
+    bool locked = false;    // this failure started a lockout
+  };
+  Failure fail(const std::string& host, Clock::time_point now = Clock::now());
+  [[nodiscard]] const Policy& policy() const noexcept { return p_; }
+
+ private:
+  struct Host {
+    std::deque<Clock::time_point> failures;
+    Clock::time_point locked_until{};
+    Clock::time_point last{};
+  };
+  void prune(Clock::time_point now);
+  Policy p_;
+  std::mutex mu_;
+  std::map<std::string, Host> hosts_;
+};
 
 }  // namespace nanomrac::gateway

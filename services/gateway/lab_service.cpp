@@ -52,6 +52,7 @@ v1::RunEnd run_end(const std::string& e) {
   if (e == "stopped") return v1::RUN_END_STOPPED;
   if (e == "fault") return v1::RUN_END_FAULT;
   if (e == "aborted") return v1::RUN_END_ABORTED;
+  if (e == "lost") return v1::RUN_END_LOST;
   return v1::RUN_END_UNSPECIFIED;
 }
 
@@ -117,8 +118,34 @@ LabService::LabService(StageLink& link, TokenStore tokens, ServiceLimits limits,
 
 // ---------------------------------------------------------------- common
 
-Status LabService::authenticate(grpc::ServerContext* ctx, Role need, Caller& out) const {
+Status LabService::authenticate(grpc::ServerContext* ctx, Role need, Caller& out, const char* method) const {
+  Status st = check_token(ctx, need, out);
+  if (st.ok()) return st;
+  // Every refused call is audited (the log line always; the DDS audit topic, whose history
+  // keeps the last 256 entries, only for the first failure of a client host in the window
+  // and for a lockout, so that unauthenticated calls cannot flush it).
+  const bool unauthenticated = st.error_code() == StatusCode::UNAUTHENTICATED;
+  bool to_dds = !unauthenticated;
+  if (unauthenticated && !out.locked_out) {
+    const AuthGuard::Failure f = guard_.fail(peer_host(out.peer));
+    to_dds = f.first || f.locked;
+    if (f.locked)
+      st = Status(StatusCode::UNAUTHENTICATED,
+                  st.error_message() + "; " + std::to_string(f.count) + " failed authentications from " +
+                      peer_host(out.peer) + " within " + std::to_string(guard_.policy().window.count()) +
+                      " s: locked out for " + std::to_string(guard_.policy().lockout.count()) + " s");
+  }
+  audit(out, method, "", st, Outcome{}, to_dds);
+  return st;
+}
+
+Status LabService::check_token(grpc::ServerContext* ctx, Role need, Caller& out) const {
   out.peer = ctx->peer().substr(0, 64);
+  if (const double s = guard_.locked_for(peer_host(out.peer)); s > 0) {
+    out.locked_out = true;
+    return {StatusCode::UNAUTHENTICATED, "locked out for " + std::to_string(static_cast<int>(s) + 1) +
+                                             " s more: too many failed authentications from " + peer_host(out.peer)};
+  }
   const auto& md = ctx->client_metadata();
   const auto it = md.find("authorization");
   if (it == md.end())
@@ -137,7 +164,7 @@ Status LabService::authenticate(grpc::ServerContext* ctx, Role need, Caller& out
 }
 
 void LabService::audit(const Caller& c, const char* method, const std::string& request_id, const Status& st,
-                       const Outcome& o) {
+                       const Outcome& o, bool to_dds) const {
   const std::string who = c.who.name.empty() ? "(unauthenticated)" : c.who.name;
   const std::string detail = st.ok() ? o.detail : st.error_message();
   spdlog::info("audit: who={} role={} peer={} method={} request_id={} result={} {}", who,
@@ -156,7 +183,7 @@ void LabService::audit(const Caller& c, const char* method, const std::string& r
   e.detail(detail.substr(0, 256));
   e.run_id(o.run_id);
   e.config_id(o.config_id);
-  link_.audit(e);
+  if (to_dds) link_.audit(e);
 }
 
 template <typename Resp, typename Body>
@@ -164,11 +191,8 @@ Status LabService::mutate(grpc::ServerContext* ctx, const char* method, Role nee
                           const std::string& request_id, Resp* resp, Body&& body, bool urgent) {
   Caller caller;
   Outcome o;
-  Status st = authenticate(ctx, need, caller);
-  if (!st.ok()) {
-    audit(caller, method, request_id.substr(0, kMaxRequestId), st, o);
-    return st;
-  }
+  Status st = authenticate(ctx, need, caller, method);
+  if (!st.ok()) return st;  // audited there
   if (request_id.size() > kMaxRequestId ||
       std::any_of(request_id.begin(), request_id.end(), [](unsigned char ch) { return ch < 0x21 || ch > 0x7e; })) {
     st = invalid("request_id: at most 128 printable ASCII characters without spaces");
@@ -216,14 +240,14 @@ Status LabService::command(grpc::ServerContext* ctx, msg::Command c, bool in_pro
   const bool reachable = responder == "mrac-loop" ? link_.loop_reachable()
                                                   : link_.node_reachable(responder, std::chrono::milliseconds(2000));
   if (!reachable) return unavailable(responder + " is not reachable (no status from it): is it running?");
-  const auto timeout = remaining(ctx, limits_.command_timeout);
-  if (timeout.count() <= 0) return {StatusCode::DEADLINE_EXCEEDED, "the deadline passed before the command was sent"};
+  if (remaining(ctx, limits_.command_timeout).count() <= 0)
+    return {StatusCode::DEADLINE_EXCEEDED, "the deadline passed before the command was sent"};
+  // Once sent, the reply is awaited in full even past the caller's deadline: the command
+  // may have been executed, and its result is what a retry with the same request id must
+  // get (mutate() keeps it), not a second execution or a guess.
+  const auto timeout = limits_.command_timeout;
   const auto reply = link_.call(c, responder, timeout, urgent);
-  if (!reply) {
-    if (timeout < limits_.command_timeout)  // the caller's deadline bounded the wait
-      return {StatusCode::DEADLINE_EXCEEDED, "no reply from " + responder + " before the deadline"};
-    return unavailable("no reply from " + responder + " within " + std::to_string(timeout.count()) + " ms");
-  }
+  if (!reply) return unavailable("no reply from " + responder + " within " + std::to_string(timeout.count()) + " ms");
   out->set_accepted(reply->accepted());
   out->set_responder(reply->responder().to_string());
   out->set_reason(reply->reason().to_string());
@@ -1186,6 +1210,7 @@ Status LabService::GetRecorderStatus(grpc::ServerContext* ctx, const v1::GetReco
 Status LabService::AcquireLease(grpc::ServerContext* ctx, const v1::AcquireLeaseRequest* req, v1::Lease* resp) {
   return mutate(ctx, "AcquireLease", Role::kOperator, false, "", resp, [&](const Caller& c, Outcome& o) {
     if (Status st = check_request(*req); !st.ok()) return st;
+    if (auto e = LeaseManager::ttl_error(req->ttl_s()); !e.empty()) return invalid(e);
     const auto r = lease_.acquire(c.who.name, req->ttl_s());
     fill_lease(r.lease, resp);
     if (!r.ok) return precondition(r.error);
@@ -1197,6 +1222,7 @@ Status LabService::AcquireLease(grpc::ServerContext* ctx, const v1::AcquireLease
 Status LabService::RenewLease(grpc::ServerContext* ctx, const v1::RenewLeaseRequest* req, v1::Lease* resp) {
   return mutate(ctx, "RenewLease", Role::kOperator, false, "", resp, [&](const Caller& c, Outcome& o) {
     if (Status st = check_request(*req); !st.ok()) return st;
+    if (auto e = LeaseManager::ttl_error(req->ttl_s()); !e.empty()) return invalid(e);
     const auto r = lease_.renew(c.who.name, req->lease_id(), req->ttl_s());
     fill_lease(r.lease, resp);
     if (!r.ok) return precondition(r.error);

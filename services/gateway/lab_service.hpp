@@ -88,6 +88,7 @@ class LabService final : public v1::Lab::Service {
   struct Caller {
     Identity who;
     std::string peer;
+    bool locked_out = false;  // refused before its token was looked at (AuthGuard)
   };
   // What a mutation's body reports for the audit.
   struct Outcome {
@@ -95,7 +96,10 @@ class LabService final : public v1::Lab::Service {
     std::uint64_t run_id = 0;
     std::uint64_t config_id = 0;
   };
-  grpc::Status authenticate(grpc::ServerContext* ctx, Role need, Caller& out) const;
+  /// The caller's identity and role; a refusal is audited (method: the call's name) and,
+  /// when unauthenticated, counted against the client's host (AuthGuard: lockout).
+  grpc::Status authenticate(grpc::ServerContext* ctx, Role need, Caller& out, const char* method = "read") const;
+  grpc::Status check_token(grpc::ServerContext* ctx, Role need, Caller& out) const;
   template <typename Resp, typename Body>
   grpc::Status mutate(grpc::ServerContext* ctx, const char* method, Role need, bool need_lease,
                       const std::string& request_id, Resp* resp, Body&& body, bool urgent = false);
@@ -119,11 +123,13 @@ class LabService final : public v1::Lab::Service {
   grpc::Status find_recording(const std::string& name, RecordingFile& out) const;
   grpc::Status config_from(const v1::ConfigSource& src, const std::string& field, config::ServiceConfig& cfg,
                            std::optional<loop::RunSpec>& experiment) const;
+  /// to_dds: also on the DDS audit topic (always in the log).
   void audit(const Caller& c, const char* method, const std::string& request_id, const grpc::Status& st,
-             const Outcome& o);
+             const Outcome& o, bool to_dds = true) const;
 
   StageLink& link_;
   TokenStore tokens_;
+  mutable AuthGuard guard_;
   ServiceLimits limits_;
   LeaseManager lease_;
   RecordingStore recordings_;

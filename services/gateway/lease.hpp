@@ -41,11 +41,12 @@ class LeaseManager {
   /// "no client holds the operator lease: acquire it first").
   std::string check(const std::string& who, Clock::time_point now = Clock::now());
   View view(const std::string& who, Clock::time_point now = Clock::now());
+  /// Empty when ttl_s is valid (0: the default), else the error naming it and its range.
+  static std::string ttl_error(double ttl_s);
 
  private:
   void expire(Clock::time_point now);
   View view_locked(const std::string& who, Clock::time_point now) const;
-  static std::string ttl_error(double ttl_s);
 
   std::mutex mu_;
   bool held_ = false;

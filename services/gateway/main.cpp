@@ -5,6 +5,9 @@
 // --recordings: the directory mrac-recorder writes (shared), for the recording calls. Serves
 // grpc.health.v1 (SERVING only while the loop is reachable) and server reflection.
 // docs/gateway.md.
+#include <arpa/inet.h>
+#include <netinet/in.h>
+
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -29,9 +32,20 @@ std::string read_file(const std::string& flag, const std::string& path) {
   return ss.str();
 }
 
+// An address in 127.0.0.0/8 or ::1, parsed (not a prefix: "127.example.invalid" is not one).
 bool loopback(const std::string& addr) {
-  const std::string host = addr.substr(0, addr.rfind(':'));
-  return host.rfind("127.", 0) == 0 || host == "localhost" || host == "[::1]" || host == "ipv4:127.0.0.1";
+  const auto colon = addr.rfind(':');
+  if (colon == std::string::npos) return false;
+  std::string host = addr.substr(0, colon);
+  if (host.rfind("ipv4:", 0) == 0) host = host.substr(5);
+  if (host == "localhost") return true;
+  in_addr a4{};
+  if (inet_pton(AF_INET, host.c_str(), &a4) == 1) return (ntohl(a4.s_addr) >> 24) == 127;
+  if (host.size() > 2 && host.front() == '[' && host.back() == ']') {
+    in6_addr a6{};
+    return inet_pton(AF_INET6, host.substr(1, host.size() - 2).c_str(), &a6) == 1 && IN6_IS_ADDR_LOOPBACK(&a6);
+  }
+  return false;
 }
 
 }  // namespace

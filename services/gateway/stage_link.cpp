@@ -1,6 +1,10 @@
 #include "stage_link.hpp"
 
+#include "dds/convert.hpp"
+
 #include <algorithm>
+
+#include <spdlog/spdlog.h>
 
 namespace nanomrac::gateway {
 
@@ -104,13 +108,37 @@ void StageLink::poll_loop() {
   msg::RecorderStatus rec;
   while (!stop_.load()) {
     bool changed = false;
-    while (loop_status_.take(ls)) {
-      std::lock_guard lk(mu_);
-      changed |= !loop_seen_ || ls.state() != loop_.state() || ls.fault() != loop_.fault() ||
-                 ls.run_id() != loop_.run_id() || ls.config_id() != loop_.config_id() || ls.reason() != loop_.reason();
-      loop_ = ls;
-      loop_seen_ = true;
-      loop_seen_at_ = Clock::now();
+    eprosima::fastdds::dds::SampleInfo info;
+    while (loop_status_.take(ls, info)) {
+      const std::string writer = dds::sender_of(info).participant;
+      std::optional<std::string> lost;
+      {
+        std::lock_guard lk(mu_);
+        changed |= !loop_seen_ || ls.state() != loop_.state() || ls.fault() != loop_.fault() ||
+                   ls.run_id() != loop_.run_id() || ls.config_id() != loop_.config_id() || ls.reason() != loop_.reason();
+        // Another loop process reports, and not on the active run: the one that ran it is gone.
+        if (current_active_ && !loop_writer_.empty() && writer != loop_writer_ && ls.run_id() != current_run_)
+          lost = "its loop was replaced: another mrac-loop process (participant " + writer + ") reports " +
+                 dds::to_string(ls.state()) + " on run " + std::to_string(ls.run_id());
+        loop_ = ls;
+        loop_writer_ = writer;
+        loop_seen_ = true;
+        loop_seen_at_ = Clock::now();
+      }
+      if (lost) lose_current(*lost);
+    }
+    {
+      // The loop stopped reporting during a run: the run is lost, not "active" for ever.
+      std::optional<std::string> lost;
+      {
+        std::lock_guard lk(mu_);
+        const double age = std::chrono::duration<double>(Clock::now() - loop_seen_at_).count();
+        const double period_s = configuration_ ? configuration_->loop().status_period_ms() / 1000.0 : 0.1;
+        if (current_active_ && loop_seen_ && age > std::max(kLoopLostS, 10 * period_s))
+          lost = "its loop stopped reporting " + std::to_string(static_cast<int>(age)) +
+                 " s ago (process killed or cut off from the gateway)";
+      }
+      if (lost) lose_current(*lost);
     }
     while (node_status_.take(ns)) {
       std::lock_guard lk(mu_);
@@ -136,6 +164,20 @@ void StageLink::poll_loop() {
     if (changed) bump();
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
+}
+
+void StageLink::lose_current(const std::string& why) {
+  msg::RunSummary s;
+  {
+    std::lock_guard lk(mu_);
+    if (!current_active_) return;
+    s.run_id(current_run_);
+  }
+  s.end("lost");
+  s.reason(("run lost: " + why).substr(0, 255));
+  spdlog::warn("mrac-gateway: run {} {}", s.run_id(), s.reason().to_string());
+  on_summary(s);
+  bump();
 }
 
 void StageLink::on_run_info(const msg::RunInfo& r) {

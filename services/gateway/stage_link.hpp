@@ -160,6 +160,8 @@ class StageLink {
   static constexpr std::size_t kHistoryBlocks = 2400;      // 12 s at 40 kHz
   static constexpr std::size_t kHistoryEstimates = 40000;  // 20 s of estimates and theta_c
   static constexpr std::size_t kRunsKept = 256;
+  /// A run is lost when its loop sends no status for this long (or 10 status periods).
+  static constexpr double kLoopLostS = 6.0;
 
   StageLink(dds::Participant& p, const std::string& issuer);
   ~StageLink();
@@ -208,6 +210,8 @@ class StageLink {
   void on_theta(const msg::ControllerParams& t);
   void on_run_info(const msg::RunInfo& r);
   void on_summary(const msg::RunSummary& s);
+  /// Ends the active run as "lost" (a summary made here: the loop will never send one).
+  void lose_current(const std::string& why);
   template <typename Sub, typename Hist>
   Open subscribe_impl(std::uint64_t run, std::size_t capacity, std::shared_ptr<Sub>& out,
                       std::vector<std::shared_ptr<Sub>>& subs, const Hist& history);
@@ -234,6 +238,7 @@ class StageLink {
   mutable std::condition_variable changed_;
   std::atomic<std::uint64_t> version_{0};
   bool loop_seen_ = false;
+  std::string loop_writer_;  // the participant of the loop whose status came last
   std::chrono::steady_clock::time_point loop_seen_at_{};
   msg::LoopStatus loop_{};
   std::map<std::string, NodeEntry> nodes_;

@@ -291,9 +291,9 @@ bool LoopNode::mine(msg::CommandKind k) const noexcept {
   }
 }
 
-std::optional<msg::CommandReply> LoopNode::handle(const msg::Command& c) {
+std::optional<msg::CommandReply> LoopNode::handle(const msg::Command& c, const std::string& sender) {
   return requests_.answer(
-      c, mine(c.kind()), "mrac-loop", [this](const msg::Command& x) { return execute(x); },
+      c, sender, mine(c.kind()), "mrac-loop", [this](const msg::Command& x) { return execute(x); },
       [this](msg::CommandReply& r) {
         r.state(state_);
         r.run_id(run_id_);
@@ -303,10 +303,12 @@ std::optional<msg::CommandReply> LoopNode::handle(const msg::Command& c) {
 
 void LoopNode::spin_once(std::chrono::milliseconds max_wait) {
   msg::Command c;
+  eprosima::fastdds::dds::SampleInfo info;
   bool first = true;
-  while (first ? commands_.take(c, std::chrono::duration_cast<std::chrono::microseconds>(max_wait)) : commands_.take(c)) {
+  while (first ? commands_.take(c, info, std::chrono::duration_cast<std::chrono::microseconds>(max_wait))
+               : commands_.take(c, info)) {
     first = false;
-    if (auto r = handle(c)) replies_.write(*r);
+    if (auto r = handle(c, dds::sender_of(info).key())) replies_.write(*r);
   }
   if (run_ && !rt_logged_)
     if (const auto* w = run_->rt_warnings()) {

@@ -47,7 +47,8 @@ class LoopNode {
 
   /// Apply a command as if it came over DDS (tests, and the reply that goes out).
   /// nullopt: the command is not the loop's (another service answers it).
-  std::optional<msg::CommandReply> handle(const msg::Command& c);
+  /// sender: who sent it (dds::Sender::key), what exactly-once is keyed by.
+  std::optional<msg::CommandReply> handle(const msg::Command& c, const std::string& sender);
   [[nodiscard]] msg::NodeState state() const noexcept { return state_; }
   [[nodiscard]] const std::string& reason() const noexcept { return reason_; }
   [[nodiscard]] std::uint64_t run_id() const noexcept { return run_id_; }

@@ -61,7 +61,7 @@ int main(int argc, char** argv) {
       c.kind(kind);
       if (kind == msg::CMD_CONFIGURE) c.config(nanomrac::dds::to_msg(cfg));
       if (kind == msg::CMD_START_RUN) c.spec(nanomrac::dds::to_msg(cfg.run));
-      return *node.handle(c);
+      return *node.handle(c, "local");
     };
     if (configure || run) {
       const msg::CommandReply r = local(msg::CMD_CONFIGURE);

@@ -103,6 +103,18 @@ void PlantNode::on_data_available(eprosima::fastdds::dds::DataReader*) {
 void PlantNode::serve(const msg::DaqCommand& cmd, const std::string& writer) {
   // One loop owns the plant while its run is active: commands of any other writer are
   // ignored (counted, logged once per writer).
+  // A start of the run the loop announced last, newer than ours, from another writer: the
+  // loop that owned our run is gone (killed and restarted: its run never ended) and the
+  // loop's announcement (nanomrac/run, only the loop's identity may publish it) says who
+  // owns the plant now.
+  if (twin_ && state_ == msg::STATE_ACTIVE && writer != owner_ && cmd.start() && cmd.run_id() > run_id_ &&
+      announced_ && announced_->active() && announced_->run_id() == cmd.run_id()) {
+    spdlog::warn("mrac-plant: run {} left unfinished after {} samples: the loop announced run {} (its loop {} is gone)",
+                 run_id_, served_, cmd.run_id(), owner_);
+    twin_.reset();
+    set_state(msg::STATE_INACTIVE, "run " + std::to_string(run_id_) + " left: the loop started run " +
+                                       std::to_string(cmd.run_id()));
+  }
   if (twin_ && state_ == msg::STATE_ACTIVE && writer != owner_) {
     ++foreign_;
     if (foreign_logged_.insert(writer).second)
@@ -155,6 +167,19 @@ void PlantNode::serve(const msg::DaqCommand& cmd, const std::string& writer) {
 
 void PlantNode::spin_once(std::chrono::milliseconds max_wait) {
   take_state();
+  {
+    // The loop that owns the run is gone (its participant's lease ended, or it left
+    // without ending the run): leave the run, so that the next loop finds a free plant.
+    // (matched() is asked before taking mutex_: Fast DDS holds the reader's lock while it
+    // calls on_data_available, which takes mutex_.)
+    const bool no_loop = daq_in_.matched() == 0;
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (no_loop && state_ == msg::STATE_ACTIVE && twin_) {
+      spdlog::warn("mrac-plant: run {} left after {} samples: its loop {} is gone", run_id_, served_, owner_);
+      twin_.reset();
+      set_state(msg::STATE_INACTIVE, "run " + std::to_string(run_id_) + " left: its loop is gone");
+    }
+  }
   answer_commands([](msg::CommandKind k) { return k == msg::CMD_SET_PAYLOAD; },
                   [this](const msg::Command& x) { return execute(x); });
   // The DAC commands are served by on_data_available; state and commands are looked at

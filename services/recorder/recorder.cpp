@@ -115,13 +115,21 @@ std::string fmt_double(double v) {
 struct Recorder::Topic {
   class Listener : public fdds::DataReaderListener {
    public:
-    Listener(Recorder& r, std::uint16_t ch) : r_(r), ch_(ch) {}
+    Listener(Recorder& r, std::uint16_t ch, const dds::topics::Topic& t)
+        : r_(r), ch_(ch), topic_(t), secured_(dds::security().enabled()) {}
     void on_data_available(fdds::DataReader* reader) override {
       RawSample s;
       fdds::SampleInfo info;
       while (reader->take_next_sample(&s, &info) == ReturnCode_t::RETCODE_OK) {
         if (!info.valid_data) continue;
-        r_.on_sample(ch_, std::move(s), to_ns(info.reception_timestamp), to_ns(info.source_timestamp));
+        // Only what the topic's publishers wrote is recorded (dds/identity.hpp).
+        const dds::Sender who = dds::sender_of(info);
+        if (secured_ && !dds::listed(topic_.publishers, who.identity)) {
+          dds::note_refused(topic_.name, who, "not a publisher of this topic");
+          continue;
+        }
+        r_.on_sample(ch_, std::move(s), to_ns(info.reception_timestamp), to_ns(info.source_timestamp),
+                     &topic_ == &dds::topics::kCommand ? who.key() : std::string());
         s.bytes.clear();
       }
     }
@@ -129,6 +137,8 @@ struct Recorder::Topic {
    private:
     Recorder& r_;
     std::uint16_t ch_;
+    const dds::topics::Topic& topic_;
+    bool secured_;
   };
 
   TopicDef def;
@@ -227,7 +237,7 @@ Recorder::Recorder(dds::Participant& part, RecorderOptions options) : part_(part
   for (auto& t : topics_) {
     if (t->def.daq && !opt_.include_daq) continue;
     t->topic = part_.topic(t->def.topic->name, fdds::TypeSupport(new RawType(t->type, dds::max_wire_size(t->type))));
-    t->listener = std::make_unique<Topic::Listener>(*this, t->channel);
+    t->listener = std::make_unique<Topic::Listener>(*this, t->channel, *t->def.topic);
     t->reader = part_.subscriber()->create_datareader_with_profile(t->topic, t->def.reader_profile, t->listener.get(),
                                                                     fdds::StatusMask::data_available());
     if (!t->reader)
@@ -261,7 +271,8 @@ Recorder::~Recorder() {
     if (s->w) s->w->abandon();
 }
 
-void Recorder::on_sample(std::uint16_t channel, RawSample&& s, std::uint64_t log_ns, std::uint64_t pub_ns) {
+void Recorder::on_sample(std::uint16_t channel, RawSample&& s, std::uint64_t log_ns, std::uint64_t pub_ns,
+                         std::string sender) {
   std::lock_guard lock(mu_);
   ++received_;
   const std::uint32_t seq = ++sequence_[channel];
@@ -270,7 +281,7 @@ void Recorder::on_sample(std::uint16_t channel, RawSample&& s, std::uint64_t log
     return;
   }
   queued_bytes_ += s.bytes.size();
-  queue_.push_back(Item{channel, seq, log_ns, pub_ns, std::move(s.bytes)});
+  queue_.push_back(Item{channel, seq, log_ns, pub_ns, std::move(s.bytes), std::move(sender)});
 }
 
 void Recorder::spin_once(std::chrono::milliseconds max_wait) {
@@ -345,7 +356,7 @@ void Recorder::handle(Item& it) {
     msg::Command c;
     if (dds::decode(it.bytes.data(), it.bytes.size(), c) &&
         (c.kind() == msg::CMD_RECORD_START || c.kind() == msg::CMD_RECORD_STOP))
-      command(c);
+      command(c, it.sender);
   }
   // What a new file starts with.
   if (t.def.kind == Kind::kState || t.def.kind == Kind::kStatus) {
@@ -648,9 +659,9 @@ void Recorder::finish_due_sinks() {
   }
 }
 
-void Recorder::command(const msg::Command& c) {
+void Recorder::command(const msg::Command& c, const std::string& sender) {
   const auto r = requests_.answer(
-      c, true, "mrac-recorder",
+      c, sender, true, "mrac-recorder",
       [this](const msg::Command& x) {
         msg::CommandReply rep;
         const std::string label = x.label().to_string();

@@ -69,6 +69,7 @@ struct RecordedItem {
   std::uint32_t sequence = 0;
   std::uint64_t log_ns = 0, publish_ns = 0;
   std::vector<std::uint8_t> bytes;
+  std::string sender;  // commands: who sent it (dds::Sender::key), what requests are keyed by
 };
 
 class Recorder {
@@ -96,7 +97,7 @@ class Recorder {
   using Item = RecordedItem;
 
  private:
-  void on_sample(std::uint16_t channel, RawSample&& s, std::uint64_t log_ns, std::uint64_t pub_ns);
+  void on_sample(std::uint16_t channel, RawSample&& s, std::uint64_t log_ns, std::uint64_t pub_ns, std::string sender);
   void handle(Item& it);
   void route(const Item& it, std::uint64_t run_id);
   void write(Sink& s, const Item& it);
@@ -106,7 +107,7 @@ class Recorder {
   void roll(Sink& s);
   void annotate_run(Sink& s);
   void finish_due_sinks();
-  void command(const msg::Command& c);
+  void command(const msg::Command& c, const std::string& sender);
   void publish_status();
   void write_raw(std::uint16_t channel, const std::vector<std::uint8_t>& bytes);
   [[nodiscard]] bool total_limit_reached();

@@ -63,6 +63,9 @@ NFT
 
 export NANOMRAC_DOMAIN=$(( 100 + $$ % 100 ))
 export NANOMRAC_DDS_PROFILES="$ROOT/deploy/dds/profiles.xml"
+# Hosts in namespaces without DDS Security: an open domain must be asked for on the network
+# (it is bound to loopback otherwise; docs/security.md).
+export NANOMRAC_DDS_OPEN=network
 in_ns() { local n=$1; shift; ip netns exec "$n" "$@"; }
 start() {  # start NS NAME CMD...: a daemon in a namespace (cwd $W), its log in $W/NAME.log
   local n=$1 name=$2; shift 2
