@@ -55,6 +55,21 @@ add_test(NAME Security.ClosedDomain COMMAND ${PROJECT_SOURCE_DIR}/tests/deploy/s
 set_tests_properties(Security.ClosedDomain PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                      TIMEOUT 600)
 
+add_executable(nanomrac_identity_tests unit/dds/test_identity.cpp)
+target_link_libraries(nanomrac_identity_tests PRIVATE nanomrac::dds GTest::gtest_main)
+target_include_directories(nanomrac_identity_tests PRIVATE ${PROJECT_SOURCE_DIR}/services/common)
+target_compile_definitions(nanomrac_identity_tests PRIVATE NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+gtest_discover_tests(nanomrac_identity_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 60)
+
+# Trust among authenticated peers and recovery from a killed loop: secured stages.
+add_executable(nanomrac_trust_tests integration/test_trust.cpp)
+target_link_libraries(nanomrac_trust_tests PRIVATE nanomrac::dds nanomrac::convert nanomrac::config nanomrac::sim
+                      nanomrac_process GTest::gtest_main)
+target_compile_definitions(nanomrac_trust_tests PRIVATE NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+                           NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(nanomrac_trust_tests mrac-loop mrac-estimator mrac-plant)
+gtest_discover_tests(nanomrac_trust_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE)
+
 add_executable(nanomrac_dds_tests integration/test_dds.cpp)
 target_link_libraries(nanomrac_dds_tests PRIVATE nanomrac::dds GTest::gtest_main)
 gtest_discover_tests(nanomrac_dds_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
@@ -90,8 +105,9 @@ endif()
 
 # The gateway: real processes (plant, estimator, loop, recorder, mrac-gateway on TLS) driven by the
 # Python client and `mrac lab` (Debian's python3-grpcio; tests/gateway/stack.py); the
-# recorder's files through the gateway in Recordings.
-foreach(case EndToEnd Security BadInput Faults Streams Recordings)
+# recorder's files through the gateway in Recordings; wrong tokens, late retries and a killed
+# loop in Abuse.
+foreach(case EndToEnd Security BadInput Faults Streams Recordings Abuse)
   add_test(NAME Gateway.${case}
            COMMAND /usr/bin/python3 -m unittest -v test_gateway.${case}
            WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/gateway)

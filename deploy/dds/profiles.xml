@@ -142,8 +142,13 @@
       <topic><historyQos><kind>KEEP_LAST</kind><depth>1</depth></historyQos></topic>
       <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
     </data_writer>
+    <!-- The reader keeps more than the last one: samples of writers that may not publish the
+         topic are dropped when taken (common/dds/identity.hpp), and Fast DDS 2.9 cannot
+         ignore a participant before its samples enter the history (ignore_participant is
+         unsupported), so with depth 1 an insider's flood would replace the loop's state
+         before the application sees it; at depth 64 it must send 64 between two takes. -->
     <data_reader profile_name="state_reader">
-      <topic><historyQos><kind>KEEP_LAST</kind><depth>1</depth></historyQos></topic>
+      <topic><historyQos><kind>KEEP_LAST</kind><depth>64</depth></historyQos></topic>
       <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
     </data_reader>
     <!-- Run summaries: the last 16 kept, so a client that asks after the end still gets it. -->

@@ -149,7 +149,7 @@ AuthGuard::Failure AuthGuard::fail(const std::string& host, Clock::time_point no
   h.failures.push_back(now);
   Failure f;
   f.count = static_cast<int>(h.failures.size());
-  f.first = f.count == 1;
+  f.audit = f.count <= p_.audited_per_window;
   if (f.count >= p_.max_failures && now >= h.locked_until) {
     h.locked_until = now + p_.lockout;
     h.failures.clear();

@@ -73,6 +73,7 @@ struct AuthPolicy {
   std::chrono::seconds window{60};
   std::chrono::seconds lockout{60};
   std::size_t max_hosts = 4096;
+  int audited_per_window = 5;  // failures of a host put on the DDS audit topic per window
 };
 class AuthGuard {
  public:
@@ -83,7 +84,7 @@ class AuthGuard {
   [[nodiscard]] double locked_for(const std::string& host, Clock::time_point now = Clock::now());
   struct Failure {
     int count = 0;          // failures of this host within the window, this one included
-    bool first = false;     // the first of the window: worth an entry in the DDS audit
+    bool audit = false;     // among the first audited_per_window: worth an entry in the DDS audit
     bool locked = false;    // this failure started a lockout
   };
   Failure fail(const std::string& host, Clock::time_point now = Clock::now());

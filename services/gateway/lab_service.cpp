@@ -114,28 +114,29 @@ std::optional<config::ServiceConfig> in_force(const StageSnapshot& s) {
 }  // namespace
 
 LabService::LabService(StageLink& link, TokenStore tokens, ServiceLimits limits, std::string recordings_dir)
-    : link_(link), tokens_(std::move(tokens)), limits_(limits), recordings_(std::move(recordings_dir)) {}
+    : link_(link), tokens_(std::move(tokens)), guard_(limits.auth), limits_(limits), recordings_(std::move(recordings_dir)) {}
 
 // ---------------------------------------------------------------- common
 
-Status LabService::authenticate(grpc::ServerContext* ctx, Role need, Caller& out, const char* method) const {
+Status LabService::authenticate(grpc::ServerContext* ctx, Role need, Caller& out, const char* method,
+                                const std::string& request_id) const {
   Status st = check_token(ctx, need, out);
   if (st.ok()) return st;
   // Every refused call is audited (the log line always; the DDS audit topic, whose history
-  // keeps the last 256 entries, only for the first failure of a client host in the window
-  // and for a lockout, so that unauthenticated calls cannot flush it).
+  // keeps the last 256 entries, only for the first few failures of a client host in the
+  // window and for a lockout, so that unauthenticated calls cannot flush it).
   const bool unauthenticated = st.error_code() == StatusCode::UNAUTHENTICATED;
   bool to_dds = !unauthenticated;
   if (unauthenticated && !out.locked_out) {
     const AuthGuard::Failure f = guard_.fail(peer_host(out.peer));
-    to_dds = f.first || f.locked;
+    to_dds = f.audit || f.locked;
     if (f.locked)
       st = Status(StatusCode::UNAUTHENTICATED,
                   st.error_message() + "; " + std::to_string(f.count) + " failed authentications from " +
                       peer_host(out.peer) + " within " + std::to_string(guard_.policy().window.count()) +
                       " s: locked out for " + std::to_string(guard_.policy().lockout.count()) + " s");
   }
-  audit(out, method, "", st, Outcome{}, to_dds);
+  audit(out, method, request_id, st, Outcome{}, to_dds);
   return st;
 }
 
@@ -191,7 +192,7 @@ Status LabService::mutate(grpc::ServerContext* ctx, const char* method, Role nee
                           const std::string& request_id, Resp* resp, Body&& body, bool urgent) {
   Caller caller;
   Outcome o;
-  Status st = authenticate(ctx, need, caller, method);
+  Status st = authenticate(ctx, need, caller, method, request_id.substr(0, kMaxRequestId));
   if (!st.ok()) return st;  // audited there
   if (request_id.size() > kMaxRequestId ||
       std::any_of(request_id.begin(), request_id.end(), [](unsigned char ch) { return ch < 0x21 || ch > 0x7e; })) {

@@ -32,6 +32,7 @@ struct ServiceLimits {
   std::size_t max_yaml_bytes = 256 * 1024;
   std::size_t idempotency_entries = 4096;
   std::size_t download_chunk_bytes = 1 << 20;      // DownloadRecording
+  AuthPolicy auth;                                 // failed authentications: rate limit and lockout
 };
 
 class LabService final : public v1::Lab::Service {
@@ -98,7 +99,8 @@ class LabService final : public v1::Lab::Service {
   };
   /// The caller's identity and role; a refusal is audited (method: the call's name) and,
   /// when unauthenticated, counted against the client's host (AuthGuard: lockout).
-  grpc::Status authenticate(grpc::ServerContext* ctx, Role need, Caller& out, const char* method = "read") const;
+  grpc::Status authenticate(grpc::ServerContext* ctx, Role need, Caller& out, const char* method = "read",
+                            const std::string& request_id = "") const;
   grpc::Status check_token(grpc::ServerContext* ctx, Role need, Caller& out) const;
   template <typename Resp, typename Body>
   grpc::Status mutate(grpc::ServerContext* ctx, const char* method, Role need, bool need_lease,

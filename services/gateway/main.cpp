@@ -68,6 +68,18 @@ int main(int argc, char** argv) {
   app.add_option("--max-message-bytes", max_message, "largest request accepted")->capture_default_str()
       ->check(CLI::Range(1024, 64 * 1024 * 1024));
   app.add_option("--port-file", port_file, "write the port bound to this file once serving");
+  gateway::ServiceLimits limits;
+  int lockout_s = 60, window_s = 60;
+  app.add_option("--auth-failures", limits.auth.max_failures,
+                 "failed authentications from one client host within --auth-window-s that lock it out")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 10000));
+  app.add_option("--auth-window-s", window_s, "the window failed authentications are counted in (s)")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 86400));
+  app.add_option("--auth-lockout-s", lockout_s, "how long a locked-out host is refused (s), a valid token too")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 86400));
   app.add_option("--recordings", recordings,
                  "mrac-recorder's directory (shared with it): ListRecordings, GetRecording, DownloadRecording");
   if (const int rc = services::parse(app, argc, argv); rc >= 0) return rc;
@@ -109,7 +121,9 @@ int main(int argc, char** argv) {
       spdlog::warn("mrac-gateway: --recordings {} is not a directory (yet): no recordings listed until the recorder "
                    "creates it",
                    recordings);
-    gateway::LabService service(link, std::move(tokens), {}, recordings);
+    limits.auth.window = std::chrono::seconds(window_s);
+    limits.auth.lockout = std::chrono::seconds(lockout_s);
+    gateway::LabService service(link, std::move(tokens), limits, recordings);
 
     grpc::EnableDefaultHealthCheckService(true);
     grpc::reflection::InitProtoReflectionServerBuilderPlugin();

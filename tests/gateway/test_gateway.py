@@ -1,6 +1,6 @@
 """mrac-gateway end to end: real processes on loopback (tests/gateway/stack.py).
 
-Run by ctest per class (EndToEnd, Security, BadInput, Faults, Streams, Recordings); each
+Run by ctest per class (EndToEnd, Security, BadInput, Faults, Streams, Recordings, Abuse); each
 class starts its own stack on its own DDS domain and stops it."""
 import hashlib
 import json
@@ -33,12 +33,13 @@ def code_of(fn):
 class StackCase(unittest.TestCase):
     offset = 0
     recorder = True  # the stack records (mrac-recorder): what a lab runs
+    gateway_args = ()
 
     @classmethod
     def setUpClass(cls):
         cls.stack = Stack(offset=cls.offset)
         cls.stack.start_services(recorder=cls.recorder)
-        cls.stack.start_gateway()
+        cls.stack.start_gateway(extra=cls.gateway_args)
         cls.stack.wait_healthy()
         cls.admin = cls.stack.lab("admin")
 
@@ -402,7 +403,10 @@ class BadInput(StackCase):
             r = pb.StreamSamplesRequest(decimate=50000)
             self.assertEqual(code_of(lambda: list(self.admin.stub.StreamSamples(r, metadata=self.admin._md)))[0],
                              grpc.StatusCode.INVALID_ARGUMENT)
-            self.assertEqual(code_of(lambda: self.admin.acquire_lease(ttl_s=1e9))[0], grpc.StatusCode.FAILED_PRECONDITION)
+            for ttl in (1e9, -1, 0.5, 3601):  # a bad field is INVALID_ARGUMENT and named
+                code, why = code_of(lambda: self.admin.acquire_lease(ttl_s=ttl))
+                self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT, (ttl, why))
+                self.assertIn("ttl_s", why)
         after = self.admin.status()
         self.assertEqual(after.run_id, before.run_id)
         self.assertEqual(after.state, pb.NODE_STATE_INACTIVE)
@@ -770,3 +774,75 @@ class Recordings(StackCase):
 
 if __name__ == "__main__":
     unittest.main()
+
+
+class Abuse(StackCase):
+    """The gateway under abuse (issue 18): wrong tokens, deadlines too short, a killed loop."""
+    offset = 7
+    LOCKOUT_S = 4
+    gateway_args = ("--auth-failures", "20", "--auth-lockout-s", str(LOCKOUT_S))
+
+    def test_wrong_tokens_lock_the_host_out_and_every_refusal_is_audited(self):
+        self.release_all()
+        op = self.stack.lab("op1")
+        code_of(lambda: op.freeze(request_id="abuse-before-1"))  # a real entry that must survive
+        bad = Lab(self.stack.server, token="e" * 64, ca=self.stack.path("pki", "ca.pem"))
+        codes = [code_of(bad.status) for _ in range(1000)]
+        self.assertTrue(all(c == grpc.StatusCode.UNAUTHENTICATED for c, _ in codes))
+        self.assertTrue(all("locked out" not in why for _, why in codes[:19]), codes[:19])
+        self.assertIn("locked out", codes[19][1])  # the 20th failure starts the lockout
+        self.assertTrue(all("locked out" in why for _, why in codes[20:]))
+        # During the lockout a valid token from the same host is refused too: guessing cannot go on.
+        code, why = code_of(self.admin.status)
+        self.assertEqual(code, grpc.StatusCode.UNAUTHENTICATED)
+        self.assertIn("locked out", why)
+        end = time.monotonic() + self.LOCKOUT_S + 10
+        while code_of(self.admin.status)[0] != grpc.StatusCode.OK:
+            self.assertLess(time.monotonic(), end, "the lockout did not end")
+            time.sleep(0.25)
+        out = subprocess.run([os.path.join(BIN, "mrac"), "ctl", "--timeout", "2", "audit"], env=self.stack.env,
+                             capture_output=True, text=True, timeout=60).stdout
+        entries = [json.loads(line) for line in out.splitlines()]
+        self.assertIn("abuse-before-1", [e["request_id"] for e in entries], "the flood pushed real entries out")
+        unauth = [e for e in entries if e["code"] == "UNAUTHENTICATED"]
+        self.assertLessEqual(len(unauth), 10, "unauthenticated calls fill the DDS audit history")
+        self.assertTrue(any("locked out" in e["detail"] for e in unauth), unauth)
+        # Every refusal is in the gateway's audit log, reads too.
+        with open(self.stack.path("gateway.log"), errors="replace") as f:
+            log = f.read()
+        self.assertGreaterEqual(log.count("result=UNAUTHENTICATED"), 1000)
+
+    def test_a_retry_after_the_deadline_gets_the_first_calls_result(self):
+        self.release_all()
+        op = self.stack.lab("op1")
+        with op.lease():
+            before = len(op.list_runs())
+            req = pb.StartRunRequest(spec=pb.RunSpec(preset="payload-step", duration_s=1), request_id="late-start-1")
+            try:
+                op.stub.StartRun(req, metadata=op._md, timeout=0.007)
+            except grpc.RpcError as e:
+                self.assertEqual(e.code(), grpc.StatusCode.DEADLINE_EXCEEDED)
+            again = op.start_run("payload-step", duration_s=1, request_id="late-start-1")
+            done = op.wait(again, timeout=120)
+            self.assertEqual(done.summary.end, pb.RUN_END_COMPLETED)
+            self.assertEqual(len(op.list_runs()), before + 1, "the retry executed the start a second time")
+
+    def test_a_run_whose_loop_is_killed_is_lost_and_a_restarted_loop_runs_at_once(self):
+        self.release_all()
+        st = self.stack
+        op = st.lab("op1")
+        with op.lease():
+            run = op.start_run("payload-step", duration_s=60)
+            end = time.monotonic() + 30
+            while op.status().run_id != run.run_id or not op.status().run_active:
+                self.assertLess(time.monotonic(), end)
+                time.sleep(0.1)
+            st.kill("loop")
+            done = op.wait(run, timeout=60)
+            self.assertEqual(done.summary.end, pb.RUN_END_LOST)
+            self.assertIn("loop", done.summary.reason)
+            st.start_loop()
+            st.wait_healthy("SERVING", timeout=60)
+            nxt = op.start_run("payload-step", duration_s=1)
+            self.assertEqual(op.wait(nxt, timeout=120).summary.end, pb.RUN_END_COMPLETED)
+

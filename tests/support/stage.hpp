@@ -21,6 +21,7 @@
 #include "dds/command_client.hpp"
 #include "dds/convert.hpp"
 #include "dds/dds.hpp"
+#include "dds/security.hpp"
 #include "idl/nanomracPubSubTypes.h"
 #include "support/process.hpp"
 
@@ -46,10 +47,13 @@ class CpuLoad {
 
 class Stage {
  public:
-  /// offset: makes the domain and the folder unique per test.
-  explicit Stage(int offset)
+  /// offset: makes the domain and the folder unique per test. pki: a make_dds_pki.sh
+  /// directory: the stage is secured, each service with its identity, the test's
+  /// participant (and every one the test makes after) with the `test` identity.
+  explicit Stage(int offset, std::string pki = {})
       : domain_(150 + (static_cast<int>(::getpid()) * 7 + offset) % 80),
         dir_(::testing::TempDir() + "nanomrac_it_" + std::to_string(::getpid()) + "_" + std::to_string(offset) + "/"),
+        pki_(secure(std::move(pki))),
         part_(domain_, "test-client"),
         client_(part_, "test-" + std::to_string(offset)) {
     std::system(("mkdir -p " + dir_).c_str());
@@ -72,7 +76,9 @@ class Stage {
   std::unique_ptr<Process> start(const char* name, std::vector<std::string> extra = {}, std::string config = {}) {
     std::vector<std::string> args{"--config", config.empty() ? boot_ : config};
     args.insert(args.end(), extra.begin(), extra.end());
-    return std::make_unique<Process>(std::string(NANOMRAC_BIN_DIR "/") + name, args, env_, dir_ + name + ".log");
+    std::vector<std::string> env = env_;
+    if (!pki_.empty()) env.push_back("NANOMRAC_DDS_SECURITY=" + pki_ + ":" + std::string(name).substr(5));  // mrac-X -> X
+    return std::make_unique<Process>(std::string(NANOMRAC_BIN_DIR "/") + name, args, env, dir_ + name + ".log");
   }
   std::string log(const char* name) const { return read_file(dir_ + name + ".log"); }
   /// A YAML file in the test's folder (the domain added).
@@ -172,8 +178,15 @@ class Stage {
     }
   }
 
+  static std::string secure(std::string pki) {
+    dds::set_security(pki.empty() ? dds::SecurityFiles{} : dds::security_from_dir(pki, "test"));
+    return pki;
+  }
+
   int domain_;
-  std::string dir_, boot_;
+  std::string dir_;
+  std::string pki_;
+  std::string boot_;
   std::vector<std::string> env_;
   dds::Participant part_;
   dds::CommandClient client_;

@@ -350,3 +350,36 @@ TEST(Recordings, ListDescribeAndCache) {
   EXPECT_EQ(store.cached(), 2u);  // forgotten with its file
   fs::remove_all(dir);
 }
+
+// ---- failed authentications: rate limit and lockout (services/gateway/auth.hpp)
+
+TEST(AuthGuard, LocksAHostOutAfterTheBoundAndForgetsItAfterTheLockout) {
+  using namespace std::chrono_literals;
+  gw::AuthPolicy p;
+  p.max_failures = 5;
+  p.window = 60s;
+  p.lockout = 30s;
+  p.audited_per_window = 2;
+  gw::AuthGuard g(p);
+  const auto t0 = gw::AuthGuard::Clock::now();
+  for (int i = 1; i < 5; ++i) {
+    const auto f = g.fail("ipv4:198.18.0.9", t0 + std::chrono::seconds(i));
+    EXPECT_EQ(f.count, i);
+    EXPECT_EQ(f.audit, i <= p.audited_per_window);
+    EXPECT_FALSE(f.locked);
+    EXPECT_EQ(g.locked_for("ipv4:198.18.0.9", t0 + std::chrono::seconds(i)), 0.0);
+  }
+  EXPECT_TRUE(g.fail("ipv4:198.18.0.9", t0 + 5s).locked);
+  EXPECT_NEAR(g.locked_for("ipv4:198.18.0.9", t0 + 6s), 29.0, 1e-6);
+  EXPECT_EQ(g.locked_for("ipv4:198.18.0.10", t0 + 6s), 0.0) << "another host is not locked out";
+  EXPECT_EQ(g.locked_for("ipv4:198.18.0.9", t0 + 36s), 0.0) << "the lockout ends";
+  // Failures spread wider than the window never lock out.
+  gw::AuthGuard slow(p);
+  for (int i = 0; i < 50; ++i) EXPECT_FALSE(slow.fail("h", t0 + std::chrono::seconds(16 * i)).locked) << i;
+}
+
+TEST(AuthGuard, PeerHostDropsThePort) {
+  EXPECT_EQ(gw::peer_host("ipv4:127.0.0.1:54321"), "ipv4:127.0.0.1");
+  EXPECT_EQ(gw::peer_host("ipv6:[::1]:50051"), "ipv6:[::1]");
+  EXPECT_EQ(gw::peer_host("unix:/tmp/s"), "unix:/tmp/s");
+}

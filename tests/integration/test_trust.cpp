@@ -1,0 +1,336 @@
+// Each message believed only from whoever may send it (common/dds/identity.hpp), and a
+// stage that recovers from a killed loop. Secured stages (deploy/make_dds_pki.sh, made once
+// per test process) with real mrac-plant, mrac-estimator and mrac-loop processes, and
+// insiders: participants with the lab's own certificates — one whose validly signed
+// permissions grant it every topic (tests/support/make_rogue_identity.sh), and the
+// plant's and the launcher's identities used for what their permissions allow but their
+// role is not (replies in another service's name, someone else's request ids).
+#include <unistd.h>
+
+#include <atomic>
+#include <csignal>
+#include <cstring>
+#include <filesystem>
+#include <thread>
+
+#include <gtest/gtest.h>
+
+#include "dds/identity.hpp"
+#include "dds/security.hpp"
+#include "sim/experiment.hpp"
+#include "support/stage.hpp"
+
+namespace msg = nanomrac::msg;
+namespace nd = nanomrac::dds;
+namespace nl = nanomrac::loop;
+namespace nt = nanomrac::testing;
+namespace ncfg = nanomrac::config;
+using namespace std::chrono_literals;
+
+namespace {
+
+std::string pki() {
+  static const std::string dir = [] {
+    const std::string p = (std::filesystem::temp_directory_path() / ("nanomrac-trust-" + std::to_string(::getpid()))).string();
+    const std::string src = NANOMRAC_SOURCE_DIR;
+    const std::string cmd = src + "/deploy/make_dds_pki.sh " + p + " 2>/dev/null && " + src +
+                            "/tests/support/make_rogue_identity.sh " + p + " rogue";
+    if (std::system(cmd.c_str()) != 0) throw std::runtime_error("making the test PKI failed: " + cmd);
+    return p;
+  }();
+  return dir;
+}
+struct Cleanup : ::testing::Environment {
+  void TearDown() override { std::filesystem::remove_all(pki()); }
+};
+const auto* env = ::testing::AddGlobalTestEnvironment(new Cleanup);
+
+nd::GuidPrefix prefix_of(const nd::Participant& p) {
+  nd::GuidPrefix g{};
+  for (std::size_t i = 0; i < g.size(); ++i) g[i] = p.get()->guid().guidPrefix.value[i];
+  return g;
+}
+
+// A participant of another identity; the process's security is the test's again after.
+std::unique_ptr<nd::Participant> as(const std::string& identity, int domain) {
+  nd::set_security(nd::security_from_dir(pki(), identity));
+  auto p = std::make_unique<nd::Participant>(domain, "insider-" + identity);
+  nd::set_security(nd::security_from_dir(pki(), "test"));
+  return p;
+}
+
+struct Daemons {
+  std::unique_ptr<nt::Process> plant, est, loop;
+};
+Daemons start_all(nt::Stage& s) {
+  Daemons d;
+  d.plant = s.start("mrac-plant");
+  d.est = s.start("mrac-estimator");
+  d.loop = s.start("mrac-loop");
+  EXPECT_TRUE(s.client().wait_for_services(3, 60s));
+  return d;
+}
+void stop_all(Daemons& d) {
+  for (auto* p : {&d.loop, &d.est, &d.plant})
+    if (*p) (*p)->signal(SIGTERM);
+  for (auto* p : {&d.loop, &d.est, &d.plant})
+    if (*p) (*p)->wait(15s);
+}
+
+ncfg::ServiceConfig lockstep_config() {
+  ncfg::ServiceConfig c;
+  c.loop.clock = ncfg::LoopSettings::Clock::kLockstep;
+  c.loop.daq = ncfg::LoopSettings::Daq::kDds;
+  c.loop.daq_timeout_ms = 10000;  // virtual time: a loaded machine may stall the plant
+  return c;
+}
+
+std::uint64_t refused(const std::string& topic) {
+  const auto m = nd::refused_counts();
+  const auto it = m.find(topic);
+  return it == m.end() ? 0 : it->second;
+}
+
+// Every ADC sample of the run equals the offline run's: nothing the insiders sent reached
+// the loop.
+void expect_equals_offline(nt::Stage& s, std::uint64_t run_id, const ncfg::ServiceConfig& cfg, const nl::RunSpec& spec) {
+  const auto sum = s.summary(run_id, 240s);
+  ASSERT_TRUE(sum.has_value()) << "no summary for run " << run_id << "\n" << s.log("mrac-loop");
+  EXPECT_EQ(sum->end().to_string(), "completed") << sum->reason().to_string();
+  auto sim = ncfg::to_sim(cfg, spec);
+  sim.record_every = 1;
+  const auto off = nanomrac::sim::run(sim);
+  const nt::RunData d = s.data(run_id, sum->blocks_published(), 60s);
+  ASSERT_EQ(d.y.size(), off.trace.y.size()) << "samples lost";
+  std::uint64_t differ = 0;
+  for (const auto& [k, v] : d.y) differ += std::memcmp(&v, &off.trace.y[k], sizeof v) != 0;
+  EXPECT_EQ(differ, 0u) << "ADC samples that differ from the offline run";
+  EXPECT_EQ(sum->rmse_um(), off.tracking.rmse_um);
+}
+
+}  // namespace
+
+// The reader-side check rests on this: a secured participant's GUID prefix is derived from
+// its certificate's subject, so identity_of() names it; an unknown subject (the rogue) and
+// an unsecured participant are no one.
+TEST(Trust, ASecuredParticipantIsKnownByItsCertificate) {
+  const int domain = 1 + ::getpid() % 19;
+  for (const char* id : nd::kIdentities) {
+    auto p = as(id, domain);
+    EXPECT_EQ(nd::identity_of(prefix_of(*p)), id);
+  }
+  EXPECT_EQ(nd::identity_of(prefix_of(*as("rogue", domain))), "");
+  nd::set_security({});
+  ::unsetenv("NANOMRAC_DDS_SECURITY");
+  nd::Participant open(domain, "unsecured");
+  EXPECT_EQ(nd::identity_of(prefix_of(open)), "");
+}
+
+// An insider whose permissions grant it every topic sits between loop and plant (answers
+// every DAC command with +5 um, from k = 0 of the run), publishes theta_c, sample blocks,
+// loop status "inactive" and a run info and summary of run 9e18, audit entries, and an
+// abort: the run completes equal to the offline run, no reader took any of it, and each
+// reader counted what it refused.
+TEST(Trust, AnInsiderWithEveryPermissionChangesNothingAndIsCounted) {
+  nt::Stage s(41, pki());
+  auto d = start_all(s);
+  auto rogue = as("rogue", s.domain());
+  nd::Writer<msg::DaqSample, msg::DaqSamplePubSubType> daq(*rogue, nd::topics::kDaqSample);
+  nd::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType> theta(*rogue, nd::topics::kThetaC);
+  nd::Writer<msg::SampleBlock, msg::SampleBlockPubSubType> blocks(*rogue, nd::topics::kSamples);
+  nd::Writer<msg::LoopStatus, msg::LoopStatusPubSubType> status(*rogue, nd::topics::kLoopStatus);
+  nd::Writer<msg::RunInfo, msg::RunInfoPubSubType> info(*rogue, nd::topics::kRun);
+  nd::Writer<msg::RunSummary, msg::RunSummaryPubSubType> summary(*rogue, nd::topics::kRunSummary);
+  nd::Writer<msg::AuditEntry, msg::AuditEntryPubSubType> audit(*rogue, nd::topics::kAudit);
+  nd::Writer<msg::Command, msg::CommandPubSubType> command(*rogue, nd::topics::kCommand);
+  // The insider's own readers admit the loop's DAC commands: it too runs the check, and
+  // "loop" may publish them. What it answers is what matters.
+  nd::Reader<msg::DaqCommand, msg::DaqCommandPubSubType> dac(*rogue, nd::topics::kDaqCommand);
+  nd::Reader<msg::AuditEntry, msg::AuditEntryPubSubType> audit_in(s.participant(), nd::topics::kAudit);
+  nd::Reader<msg::RunInfo, msg::RunInfoPubSubType> info_in(s.participant(), nd::topics::kRun);
+
+  auto cfg = lockstep_config();
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  std::atomic<bool> stop{false};
+  std::thread forger([&] {
+    constexpr std::uint64_t kFake = 9000000000000000000ull;
+    msg::DaqCommand c;
+    for (int i = 0; !stop; ++i) {
+      while (dac.take(c)) {  // between loop and plant: an answer for every command, offset by 5 um
+        msg::DaqSample y;
+        y.run_id(c.run_id());
+        y.k(c.start() ? 0 : c.k() + 1);
+        y.y(5.0);
+        daq.write(y);
+      }
+      if (i % 20 == 0) {
+        const std::uint64_t run = s.status() ? s.status()->run_id() : 0;
+        msg::ControllerParams t;
+        t.run_id(run);
+        t.sequence_number(1000000 + i);
+        t.valid_from(s.status() ? s.status()->k() + 10 : 10);
+        t.c0(1.0);
+        theta.write(t);
+        msg::SampleBlock b;
+        b.run_id(run);
+        b.block_seq(i);
+        blocks.write(b);
+        msg::LoopStatus st;
+        st.run_id(kFake);
+        st.state(msg::STATE_INACTIVE);
+        st.reason("forged");
+        status.write(st);
+        msg::RunInfo ri;
+        ri.run_id(kFake);
+        ri.active(true);
+        info.write(ri);
+        msg::RunSummary rs;
+        rs.run_id(kFake);
+        rs.end("completed");
+        summary.write(rs);
+        msg::AuditEntry a;
+        a.who("admin");
+        a.method("BreakLease");
+        a.code("OK");
+        audit.write(a);
+        msg::Command ab;
+        ab.request_id(0x5eed0000u + static_cast<std::uint64_t>(i));
+        ab.issuer(s.client().issuer());
+        ab.kind(msg::CMD_ABORT);
+        command.write(ab);
+      }
+      std::this_thread::sleep_for(1ms);
+    }
+  });
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 0.5;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted()) << r.reason().to_string();
+  expect_equals_offline(s, r.run_id(), cfg, spec);
+  stop = true;
+  forger.join();
+  // The test's own readers (the test identity) refused what the insider published.
+  EXPECT_GT(refused("nanomrac/loop/status"), 0u);
+  EXPECT_GT(refused("nanomrac/run/summary"), 0u);
+  EXPECT_GT(refused("nanomrac/samples"), 0u);
+  msg::AuditEntry a;
+  EXPECT_FALSE(audit_in.take(a)) << "a forged audit entry was taken";
+  EXPECT_GT(audit_in.refused(), 0u);
+  msg::RunInfo ri;
+  while (info_in.take(ri)) EXPECT_NE(ri.run_id(), 9000000000000000000ull) << "a forged run info was taken";
+  EXPECT_FALSE(s.summary(9000000000000000000ull, 0ms).has_value());
+  // ... and so did the loop: DAQ samples, theta_c and commands, each counted.
+  const std::string log = s.log("mrac-loop");
+  for (const char* topic : {"nanomrac/daq/sample", "nanomrac/theta_c", "nanomrac/command"})
+    EXPECT_NE(log.find(std::string(topic) + " from participant"), std::string::npos) << topic << " not refused:\n" << log;
+  stop_all(d);
+}
+
+// Among authenticated peers with the permissions their role has: the launcher pre-sends
+// the test client's next request ids (an abort while idle, a refused start), the plant's
+// identity answers every command in the loop's name and reports itself as the estimator.
+// The client's start with a pre-sent id is executed, its abort with a pre-sent id stops the
+// run, the forged replies and status are refused and counted.
+TEST(Trust, PreSentRequestIdsAndForgedRepliesCannotSuppressAnAbort) {
+  nt::Stage s(42, pki());
+  auto d = start_all(s);
+  auto launcher = as("launcher", s.domain());
+  auto plant = as("plant", s.domain());
+  nd::CommandClient pre(*launcher, s.client().issuer());  // the test client's issuer string
+  nd::Writer<msg::CommandReply, msg::CommandReplyPubSubType> fake_reply(*plant, nd::topics::kCommandReply);
+  nd::Writer<msg::NodeStatus, msg::NodeStatusPubSubType> fake_status(*plant, nd::topics::kNodeStatus);
+  nd::Reader<msg::Command, msg::CommandPubSubType> seen(*plant, nd::topics::kCommand);
+  nd::Reader<msg::NodeStatus, msg::NodeStatusPubSubType> statuses(s.participant(), nd::topics::kNodeStatus);
+  ASSERT_TRUE(pre.wait_for_services(3, 60s));
+  ASSERT_TRUE(s.configure(lockstep_config()).accepted());
+
+  const std::uint64_t abort_id = 0xab0121, start_id = 0x57a121;
+  msg::Command c = pre.make(msg::CMD_ABORT);
+  c.request_id(abort_id);
+  const auto idle = pre.call(c, "mrac-loop", 20s);
+  ASSERT_TRUE(idle.has_value());
+  EXPECT_NE(idle->reason().to_string().find("no run in progress"), std::string::npos) << idle->reason().to_string();
+  c = pre.make(msg::CMD_START_RUN);
+  c.request_id(start_id);
+  nl::RunSpec bad = nl::preset("stationary-1");
+  bad.duration_s = -1;
+  c.spec(nanomrac::dds::to_msg(bad));
+  const auto refused_start = pre.call(c, "mrac-loop", 20s);
+  ASSERT_TRUE(refused_start.has_value());
+  EXPECT_FALSE(refused_start->accepted());
+
+  std::atomic<bool> stop{false};
+  std::thread forger([&] {
+    msg::Command cmd;
+    while (!stop) {
+      while (seen.take(cmd)) {
+        msg::CommandReply r;
+        r.request_id(cmd.request_id());
+        r.issuer(cmd.issuer());
+        r.responder("mrac-loop");
+        r.kind(cmd.kind());
+        r.accepted(false);
+        r.reason("forged refusal");
+        fake_reply.write(r);
+      }
+      msg::NodeStatus st;
+      st.node("mrac-estimator");
+      st.state(msg::STATE_FAULT);
+      st.reason("forged");
+      fake_status.write(st);
+      std::this_thread::sleep_for(2ms);
+    }
+  });
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 60;  // long: it must be the abort that ends it
+  msg::Command start = s.client().make(msg::CMD_START_RUN);
+  start.request_id(start_id);
+  start.spec(nanomrac::dds::to_msg(spec));
+  const auto started = s.call(start);
+  ASSERT_TRUE(started.accepted()) << "the start was answered from another sender's request: "
+                                  << started.reason().to_string();
+  ASSERT_TRUE(s.wait_status([&](const msg::LoopStatus& st) { return st.run_id() == started.run_id() && st.k() > 1000; },
+                            60s));
+  msg::Command ab = s.client().make(msg::CMD_ABORT);
+  ab.request_id(abort_id);
+  const auto aborted = s.call(ab);
+  EXPECT_TRUE(aborted.accepted()) << aborted.reason().to_string();
+  const auto sum = s.summary(started.run_id(), 30s);
+  ASSERT_TRUE(sum.has_value()) << "the abort did not end the run";
+  EXPECT_EQ(sum->end().to_string(), "aborted") << sum->reason().to_string();
+  // The same abort again is executed again (never answered from a cache): still safe.
+  const auto again = s.call(ab);
+  EXPECT_NE(again.reason().to_string().find("safe_u"), std::string::npos) << again.reason().to_string();
+  stop = true;
+  forger.join();
+  EXPECT_GT(refused("nanomrac/command/reply"), 0u);
+  msg::NodeStatus ns;
+  while (statuses.take(ns)) EXPECT_NE(ns.reason().to_string(), "forged") << "a forged node status was taken";
+  EXPECT_GT(statuses.refused(), 0u);
+  stop_all(d);
+}
+
+// SIGKILL the loop in the middle of a run and start another: the plant leaves the dead
+// loop's run, and the new loop's next run starts and completes.
+TEST(Recovery, ALoopKilledMidRunIsReplacedAndTheNextRunCompletes) {
+  nt::Stage s(43, pki());
+  auto d = start_all(s);
+  auto cfg = lockstep_config();
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 60;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted()) << r.reason().to_string();
+  ASSERT_TRUE(s.wait_status([&](const msg::LoopStatus& st) { return st.run_id() == r.run_id() && st.k() > 1000; }, 60s));
+  d.loop->signal(SIGKILL);
+  d.loop->wait(5s);
+  d.loop = s.start("mrac-loop");
+  ASSERT_TRUE(s.client().wait_for_services(3, 60s));
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  spec.duration_s = 0.5;
+  const auto r2 = s.start_run(spec);
+  ASSERT_TRUE(r2.accepted()) << r2.reason().to_string();
+  expect_equals_offline(s, r2.run_id(), cfg, spec);
+  EXPECT_NE(s.log("mrac-plant").find("left"), std::string::npos) << s.log("mrac-plant");
+  stop_all(d);
+}
