@@ -70,6 +70,12 @@ target_compile_definitions(nanomrac_trust_tests PRIVATE NANOMRAC_BIN_DIR="${CMAK
 add_dependencies(nanomrac_trust_tests mrac-loop mrac-estimator mrac-plant)
 gtest_discover_tests(nanomrac_trust_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE)
 
+# deploy/lab.sh closed by default: strangers, the shell's identity, one stack per LAB_DIR, the
+# open variant on loopback (tests/deploy/lab_closed.sh).
+add_test(NAME Lab.ClosedByDefault COMMAND ${PROJECT_SOURCE_DIR}/tests/deploy/lab_closed.sh)
+set_tests_properties(Lab.ClosedByDefault PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+                     TIMEOUT 600 RUN_SERIAL TRUE)
+
 add_executable(nanomrac_dds_tests integration/test_dds.cpp)
 target_link_libraries(nanomrac_dds_tests PRIVATE nanomrac::dds GTest::gtest_main)
 gtest_discover_tests(nanomrac_dds_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)

@@ -86,7 +86,6 @@ int run_ctl(CtlCommand& c, std::ostream& out, std::ostream& err) {
     }
     const milliseconds timeout(static_cast<long>(c.timeout_s * 1000));
     dds::Participant part(c.domain, c.issuer);
-    dds::CommandClient client(part, c.issuer);
     if (c.status->parsed()) {
       dds::Reader<msg::LoopStatus, msg::LoopStatusPubSubType> st(part, dds::topics::kLoopStatus);
       msg::LoopStatus s;
@@ -120,6 +119,9 @@ int run_ctl(CtlCommand& c, std::ostream& out, std::ostream& err) {
       }
       return 0;
     }
+    // Made only to send: reading the status needs no permission to command (the lab
+    // shell's identity has none).
+    dds::CommandClient client(part, c.issuer);
     std::optional<config::ServiceConfig> cfg;
     if (!c.config.empty()) {
       try {
