@@ -105,8 +105,8 @@ for l in lines:
     addr, port = local.rsplit(":", 1)
     if addr in ("127.0.0.1",):
         continue
-    if addr in ("0.0.0.0", "*") and int(port) in multicast:
-        continue  # multicast reception, joined on lo only (interfaceWhiteList)
+    if addr in ("0.0.0.0", "*", "239.255.0.1") and int(port) in multicast:
+        continue  # multicast reception (bound to the RTPS group), joined on lo only (interfaceWhiteList)
     bad.append(l)
 open(sys.argv[1].replace("ss.txt", "bad.txt"), "w").write("\n".join(bad))
 print("open stack: %d UDP sockets, %d beyond loopback" % (seen, len(bad)))
