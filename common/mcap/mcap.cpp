@@ -817,7 +817,8 @@ Writer::Writer(const std::string& path, WriterOptions options) : impl_(std::make
   Impl& w = *impl_;
   w.path = path;
   w.opt = std::move(options);
-  w.fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  // 0640: recordings are the lab's data, not every local user's (a lab group may read them).
+  w.fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0640);
   if (w.fd < 0) throw Error(path + ": " + errno_text(errno));
   w.chunk.reserve(std::min<std::size_t>(w.opt.chunk_size, std::size_t{64} << 20) + 4096);
   std::string head(kMagic);

@@ -1190,9 +1190,18 @@ Status LabService::GetRecorderStatus(grpc::ServerContext* ctx, const v1::GetReco
   if (!r)
     return unavailable("no status from mrac-recorder (nanomrac/recorder/status) seen: is it running, on this DDS domain?");
   const msg::RecorderStatus& s = r->status;
-  resp->set_state(to_proto(s.state()));
-  resp->set_reason(strip_directories(s.reason().to_string()));
-  resp->set_directory(s.directory().to_string());
+  const double age = std::chrono::duration<double>(Clock::now() - r->seen).count();
+  if (Clock::now() - r->seen > kRecorderFresh) {
+    // It publishes every 500 ms: silent this long, it is gone (killed, cut off), whatever it last said.
+    resp->set_state(v1::NODE_STATE_UNSPECIFIED);
+    resp->set_reason("no status from mrac-recorder for " + std::to_string(static_cast<int>(age)) +
+                     " s: killed or cut off (its last: " + dds::to_string(s.state()) + ", " +
+                     strip_directories(s.reason().to_string()) + ")");
+  } else {
+    resp->set_state(to_proto(s.state()));
+    resp->set_reason(strip_directories(s.reason().to_string()));
+  }
+  resp->set_directory(base_name(s.directory().to_string()));  // not the server's path
   if (!s.file().to_string().empty()) resp->set_file(recording_name(base_name(s.file().to_string())));
   resp->set_run_id(s.run_id());
   resp->set_open_files(s.open_files());

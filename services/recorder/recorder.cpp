@@ -161,6 +161,7 @@ struct Recorder::Sink {
   std::string label;
   int part = 1;
   std::uint64_t messages = 0;
+  std::uint64_t counted = 0;  // of them, messages counted as written on this file (not context copies)
   std::chrono::steady_clock::time_point opened;
   std::optional<std::chrono::steady_clock::time_point> close_at;
   // A run's file waits past close_at for the sample blocks its summary says were
@@ -204,7 +205,11 @@ Recorder::Recorder(dds::Participant& part, RecorderOptions options) : part_(part
   validate(opt_);
   if (opt_.host.empty()) opt_.host = hostname();
   std::error_code ec;
+  const bool existed = fs::exists(opt_.directory, ec);
   fs::create_directories(opt_.directory, ec);
+  // A directory made here is the lab's: not for every local user (the files are 0640).
+  if (!existed && !ec)
+    fs::permissions(opt_.directory, fs::perms::owner_all | fs::perms::group_read | fs::perms::group_exec, ec);
   if (ec || !fs::is_directory(opt_.directory))
     throw std::runtime_error("recordings directory '" + opt_.directory + "': " +
                              (ec ? ec.message() : std::string("not a directory")));
@@ -320,7 +325,7 @@ void Recorder::handle(Item& it) {
     if (opt_.per_run && run_id != 0 && run_id > last_closed_run_ && run_id != current_run_ && run_id > current_run_) {
       // The run's first data before its announcement: its file starts now.
       current_run_ = run_id;
-      open(false, run_id, "", 1);
+      unopened_run_ = open(false, run_id, "", 1) ? 0 : run_id;
     }
   } else if (it.channel == ch_run_) {
     msg::RunInfo r;
@@ -331,7 +336,7 @@ void Recorder::handle(Item& it) {
         for (auto& s : sinks_)
           if (!s->manual && !s->close_at) s->close_at = std::chrono::steady_clock::now() + opt_.linger;
         current_run_ = r.run_id();
-        open(false, current_run_, "", 1);
+        unopened_run_ = open(false, current_run_, "", 1) ? 0 : current_run_;
       }
       for (auto& s : sinks_)
         if (!s->manual && s->run_id == r.run_id()) {
@@ -345,6 +350,7 @@ void Recorder::handle(Item& it) {
     msg::RunSummary sum;
     if (dds::decode(it.bytes.data(), it.bytes.size(), sum)) {
       last_summary_ = sum;
+      if (sum.run_id() == unopened_run_) unopened_run_ = 0;  // what it missed ends with it
       for (auto& s : sinks_)
         if (!s->manual && s->run_id == sum.run_id()) {
           s->close_at = std::chrono::steady_clock::now() + opt_.linger;
@@ -370,32 +376,44 @@ void Recorder::handle(Item& it) {
 }
 
 void Recorder::route(const Item& it, std::uint64_t run_id) {
+  ++handled_;
+  bool wanted = false;
+  Sink* wrote = nullptr;
   for (auto& s : sinks_) {
     if (!s->w) continue;
     if (run_id != 0 && !s->manual && s->run_id != run_id) continue;
     // A file stopped on an error stays listed until its run ends: what it would have
-    // taken is counted as lost.
-    if (s->failed) {
-      ++write_lost_;
-    } else {
-      if (it.channel == ch_samples_) {  // counted first: a rotation in write() carries the count on
-        ++s->blocks;
-        s->first_block = std::min(s->first_block, block_seq(it.bytes));
-      }
-      write(*s, it);
+    // taken is lost.
+    wanted = true;
+    if (s->failed) continue;
+    if (it.channel == ch_samples_) {  // counted first: a rotation in write() carries the count on
+      ++s->blocks;
+      s->first_block = std::min(s->first_block, block_seq(it.bytes));
     }
+    Sink* target = s.get();
+    if (write(*s, it) && !wrote) wrote = target;
+  }
+  // A run whose file could not be opened (a full disk) wanted its own messages and the
+  // context ones while it runs.
+  if (!wanted && unopened_run_ != 0 && (run_id == unopened_run_ || (run_id == 0 && current_run_ == unopened_run_)))
+    wanted = true;
+  if (!wanted) ++idle_;
+  else if (!wrote) ++write_lost_;
+  else {
+    ++written_;
+    // The sink may have been rolled (a new part) inside write(): attribute to what is there.
+    for (auto& s : sinks_)
+      if (s.get() == wrote) ++s->counted;
   }
 }
 
-void Recorder::write(Sink& s, const Item& it) {
+bool Recorder::write(Sink& s, const Item& it) {
   try {
     s.w->write(mcap::MessageView{it.channel, it.sequence, it.log_ns, it.publish_ns, it.bytes.data(), it.bytes.size()});
     ++s.messages;
-    ++written_;
   } catch (const std::exception& e) {
-    ++write_lost_;
     fail(s, e.what());
-    return;
+    return false;
   }
   if ((opt_.max_file_bytes && s.w->bytes_written() >= opt_.max_file_bytes) ||
       (opt_.max_file_s > 0 &&
@@ -403,18 +421,24 @@ void Recorder::write(Sink& s, const Item& it) {
     roll(s);
   else if (total_limit_reached())
     close(s, "the total size limit was reached");
+  return true;
 }
 
 void Recorder::fail(Sink& s, const std::string& what) {
   s.failed = true;
   s.w->abandon();
   // The messages that were only in memory (the chunk being written) are lost too.
+  // (Counted as written when handed to the file: they move to lost.)
+  std::uint64_t gone = s.messages;
   try {
     const std::uint64_t kept = mcap::Reader(s.path).scan().statistics.message_count;
-    if (s.messages > kept) write_lost_ += s.messages - kept;
+    gone = s.messages > kept ? s.messages - kept : 0;
   } catch (const std::exception&) {
-    write_lost_ += s.messages;
   }
+  const std::uint64_t moved = std::min(gone, s.counted);
+  written_ -= moved;
+  write_lost_ += moved;
+  s.counted -= moved;
   if (!s.close_at && s.manual) s.close_at = std::chrono::steady_clock::now();
   error_ = what;
   state_ = msg::STATE_FAULT;
@@ -717,8 +741,10 @@ msg::RecorderStatus Recorder::status() const {
   st.open_files(open_files);
   st.files_closed(files_closed_);
   {
+    // Received for a file: every message but those no file wanted (the recorder idle), and
+    // those still queued; written + lost = received.
     std::lock_guard lock(mu_);
-    st.received(received_);
+    st.received(dropped_ + handled_ - idle_);
     st.lost(dropped_ + write_lost_);
   }
   st.written(written_);

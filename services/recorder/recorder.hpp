@@ -100,7 +100,7 @@ class Recorder {
   void on_sample(std::uint16_t channel, RawSample&& s, std::uint64_t log_ns, std::uint64_t pub_ns, std::string sender);
   void handle(Item& it);
   void route(const Item& it, std::uint64_t run_id);
-  void write(Sink& s, const Item& it);
+  bool write(Sink& s, const Item& it);  // false: not written (the file failed)
   void fail(Sink& s, const std::string& what);
   Sink* open(bool manual, std::uint64_t run_id, const std::string& label, int part);
   void close(Sink& s, const char* why);
@@ -131,7 +131,12 @@ class Recorder {
   std::optional<msg::RunInfo> run_info_;             // the newest announcement
   std::optional<msg::RunSummary> last_summary_;
   std::uint64_t current_run_ = 0, last_closed_run_ = 0;
+  // Every message handled is counted once: idle_ (no file wanted it), written_ (in at least
+  // one file), write_lost_ (a file wanted it and has not got it: an I/O error, a file that
+  // could not be opened, a chunk lost with its file). received = written + lost.
+  std::uint64_t handled_ = 0, idle_ = 0;
   std::uint64_t written_ = 0, write_lost_ = 0, bytes_closed_ = 0, files_closed_ = 0;
+  std::uint64_t unopened_run_ = 0;  // a run whose file could not be opened: its messages are lost
   std::uint64_t existing_bytes_ = 0;
   std::string error_, reason_ = "waiting for a run";
   msg::NodeState state_ = msg::STATE_INACTIVE;

@@ -327,6 +327,48 @@ TEST(Recorder, DiskFullStopsOnlyThatFileAndTheLoopRunsOn) {
   EXPECT_NE(bad.out.find("/proc/nanomrac-recordings"), std::string::npos) << bad.out;
 }
 
+// A disk that is really full (a 256 KiB tmpfs, mounted by this test as root): the first
+// run's file stops at the full disk, the next run's file cannot even be opened; the
+// recorder's counts add up all along (received = written + lost: nothing it took is
+// neither), the files it made are not world-readable, and each run still completes.
+TEST(Recorder, AFullDiskCountsAddUpAndTheNextRunCompletes) {
+  nt::Stage s(47);
+  const std::string dir = s.dir() + "tiny";
+  fs::create_directories(dir);
+  if (std::system(("mount -t tmpfs -o size=256k nanomrac-test " + dir + " 2>/dev/null").c_str()) != 0)
+    GTEST_SKIP() << "cannot mount a tmpfs here (needs root / CAP_SYS_ADMIN): the full disk is not tested";
+  struct Unmount {
+    std::string d;
+    ~Unmount() { (void)std::system(("umount -l " + d).c_str()); }
+  } unmount{dir};
+  Stack k = start_stack(s, dir, {"--flush-ms", "100", "--no-sync"});
+  const auto cfg = lockstep();
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 1.0;
+  for (int i = 0; i < 2; ++i) {
+    const auto r = s.start_run(spec);
+    ASSERT_TRUE(r.accepted()) << r.reason().to_string();
+    const auto sum = s.summary(r.run_id(), 180s);
+    ASSERT_TRUE(sum.has_value());
+    EXPECT_EQ(sum->end().to_string(), "completed") << "run " << i;
+  }
+  // Once the last run's messages are handled (its summary counted), the counts are final.
+  const auto st = recorder_status(s, 20s, [](const msg::RecorderStatus& x) {
+    return x.state() == msg::STATE_FAULT && x.received() > 0 && x.received() == x.written() + x.lost();
+  });
+  ASSERT_TRUE(st.has_value());
+  EXPECT_EQ(st->received(), st->written() + st->lost())
+      << "received " << st->received() << ", written " << st->written() << ", lost " << st->lost();
+  EXPECT_GT(st->lost(), 1000u) << "the second run's messages (no file) are lost, not forgotten";
+  EXPECT_GT(st->written(), 0u);
+  EXPECT_NE(st->error().to_string().find("No space left"), std::string::npos) << st->error().to_string();
+  for (const auto& e : fs::directory_iterator(dir))
+    EXPECT_EQ(fs::status(e.path()).permissions() & fs::perms::others_read, fs::perms::none) << e.path();
+  EXPECT_TRUE(k.rec->running()) << "the recorder must survive a full disk";
+  stop_stack(k);
+}
+
 // Manual recordings by command (as the gateway sends them): start, refuse a second with
 // the same label, stop; the file holds the commands and states between.
 TEST(Recorder, ManualRecordingByCommand) {
