@@ -114,7 +114,15 @@ std::optional<config::ServiceConfig> in_force(const StageSnapshot& s) {
 }  // namespace
 
 LabService::LabService(StageLink& link, TokenStore tokens, ServiceLimits limits, std::string recordings_dir)
-    : link_(link), tokens_(std::move(tokens)), guard_(limits.auth), limits_(limits), recordings_(std::move(recordings_dir)) {}
+    : link_(link),
+      tokens_(std::move(tokens)),
+      guard_(limits.auth),
+      limits_(limits),
+      recordings_(std::move(recordings_dir)),
+      heavy_(limits.design_workers, limits.design_waiting) {
+  spdlog::info("mrac-gateway: design queries on {} thread(s) at {}, at most {} waiting", heavy_.workers(),
+               heavy_.priority(), heavy_.max_waiting());
+}
 
 // ---------------------------------------------------------------- common
 
@@ -484,12 +492,27 @@ Status LabService::AnalyzeDesign(grpc::ServerContext* ctx, const v1::AnalyzeDesi
                    ": need 0 < min < max <= 1e7 Hz");
   try {
     design::validate(q);
+  } catch (const std::invalid_argument& e) {
+    return invalid(e.what());
+  }
+  auto done = heavy_.submit([&] {
     const auto a = design::analyse(q);
     *resp = lab::to_proto(q, a, static_cast<int>(req->bode_points()), lo, hi);
+  });
+  if (!done) return busy();
+  try {
+    done->get();
   } catch (const std::invalid_argument& e) {
     return invalid(e.what());
   }
   return Status::OK;
+}
+
+Status LabService::busy() const {
+  return {StatusCode::RESOURCE_EXHAUSTED,
+          "design queries: " + std::to_string(heavy_.workers()) + " running and " +
+              std::to_string(heavy_.max_waiting()) +
+              " waiting already (the most admitted: they run below the loop's priority); retry later"};
 }
 
 namespace {
@@ -521,10 +544,15 @@ Status LabService::SearchDesignGrid(grpc::ServerContext* ctx, const v1::SearchDe
   if (n > 20000)
     return invalid("the grid has " + std::to_string(n) + " triples; at most 20000 per call (use coarser steps)");
   control::GridResult r;
-  try {
+  // On the heavy-work thread (lowest CPU priority, bounded queue), never on this one.
+  auto done = heavy_.submit([&] {
     r = control::grid_search(g, [&](std::size_t, std::size_t) {
       if (ctx->IsCancelled() || stopping_.load()) throw Cancelled{};
     });
+  });
+  if (!done) return busy();
+  try {
+    done->get();
   } catch (const Cancelled&) {
     return {StatusCode::CANCELLED, "cancelled or past its deadline"};
   }

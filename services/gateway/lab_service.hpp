@@ -17,6 +17,7 @@
 #include <grpcpp/grpcpp.h>
 
 #include "auth.hpp"
+#include "heavy_work.hpp"
 #include "config/service_config.hpp"
 #include "lease.hpp"
 #include "nanomrac/lab/v1/lab.grpc.pb.h"
@@ -33,6 +34,8 @@ struct ServiceLimits {
   std::size_t idempotency_entries = 4096;
   std::size_t download_chunk_bytes = 1 << 20;      // DownloadRecording
   AuthPolicy auth;                                 // failed authentications: rate limit and lockout
+  std::size_t design_workers = 1;                  // design queries at once (heavy_work.hpp: SCHED_IDLE)
+  std::size_t design_waiting = 3;                  // queued behind them; more: RESOURCE_EXHAUSTED
 };
 
 class LabService final : public v1::Lab::Service {
@@ -136,6 +139,8 @@ class LabService final : public v1::Lab::Service {
   LeaseManager lease_;
   RecordingStore recordings_;
   std::atomic<bool> stopping_{false};
+  HeavyWork heavy_;  // design queries (declared after what they read)
+  grpc::Status busy() const;
 
   std::mutex mutation_mu_;  // one mutation at a time (lease check + command)
   std::mutex urgent_mu_;    // ... except Abort, which never waits behind another mutation

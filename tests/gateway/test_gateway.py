@@ -846,3 +846,26 @@ class Abuse(StackCase):
             nxt = op.start_run("payload-step", duration_s=1)
             self.assertEqual(op.wait(nxt, timeout=120).summary.end, pb.RUN_END_COMPLETED)
 
+    def test_design_queries_are_admitted_with_bounded_concurrency(self):
+        # 13 x 26 x 13 = 4394 triples: seconds each, on the gateway's one SCHED_IDLE worker.
+        req = pb.SearchDesignGridRequest(fl=pb.GridAxis(lo_hz=300, hi_hz=1500, step_hz=100))
+        viewer = self.stack.lab("viewer")
+        results = [None] * 8
+
+        def one(i):
+            results[i] = code_of(lambda: viewer.stub.SearchDesignGrid(req, metadata=viewer._md, timeout=300))
+
+        threads = [threading.Thread(target=one, args=(i,)) for i in range(8)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        ok = [r for r in results if r[0] == grpc.StatusCode.OK]
+        busy = [r for r in results if r[0] == grpc.StatusCode.RESOURCE_EXHAUSTED]
+        self.assertEqual(len(ok) + len(busy), 8, results)
+        self.assertLessEqual(len(ok), 4, "more design queries admitted than 1 running + 3 waiting")
+        self.assertGreaterEqual(len(ok), 1)
+        self.assertTrue(all("design queries" in why for _, why in busy), busy)
+        self.assertIn("design queries on 1 thread(s) at SCHED_IDLE", self.stack.log("gateway") + open(
+            self.stack.path("gateway.log"), errors="replace").read())
+

@@ -1,0 +1,80 @@
+#include "heavy_work.hpp"
+
+#include <pthread.h>
+#include <sched.h>
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+
+namespace nanomrac::gateway {
+
+namespace {
+// The calling thread to SCHED_IDLE (any user may lower its own priority), else nice 19.
+std::string lower_priority() {
+  sched_param p{};
+  p.sched_priority = 0;
+  if (pthread_setschedparam(pthread_self(), SCHED_IDLE, &p) == 0) return "SCHED_IDLE";
+  const int e = errno;
+  if (setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), 19) == 0) return "nice 19";
+  return std::string("not lowered (") + std::strerror(e) + ")";
+}
+}  // namespace
+
+HeavyWork::HeavyWork(std::size_t workers, std::size_t max_waiting) : max_waiting_(max_waiting) {
+  std::mutex m;
+  std::condition_variable ready;
+  std::size_t started = 0;
+  for (std::size_t i = 0; i < workers; ++i)
+    threads_.emplace_back([&, i] {
+      const std::string how = lower_priority();
+      {
+        std::lock_guard lk(m);
+        if (i == 0) priority_ = how;
+        ++started;
+      }
+      ready.notify_all();
+      run();
+    });
+  std::unique_lock lk(m);
+  ready.wait(lk, [&] { return started == workers; });
+}
+
+HeavyWork::~HeavyWork() {
+  {
+    std::lock_guard lk(mu_);
+    stop_ = true;
+  }
+  cv_.notify_all();
+  for (auto& t : threads_) t.join();
+}
+
+std::optional<std::future<void>> HeavyWork::submit(std::function<void()> job) {
+  std::packaged_task<void()> task(std::move(job));
+  auto f = task.get_future();
+  {
+    std::lock_guard lk(mu_);
+    if (queue_.size() >= max_waiting_) return std::nullopt;
+    queue_.push_back(std::move(task));
+  }
+  cv_.notify_one();
+  return f;
+}
+
+void HeavyWork::run() {
+  for (;;) {
+    std::packaged_task<void()> task;
+    {
+      std::unique_lock lk(mu_);
+      cv_.wait(lk, [&] { return stop_ || !queue_.empty(); });
+      if (queue_.empty()) return;  // stopping, nothing left
+      task = std::move(queue_.front());
+      queue_.pop_front();
+    }
+    task();
+  }
+}
+
+}  // namespace nanomrac::gateway
