@@ -162,6 +162,7 @@ void print_status(std::ostream& out, const v1::StageStatus& s) {
   out << std::setprecision(6);
   out << "stage    " << state_name(s.state()) << (s.loop_reachable() ? "" : " (loop NOT reachable)")
       << (s.reason().empty() ? "" : ": " + s.reason()) << "\n";
+  for (const auto& u : s.unsafe()) out << "UNSAFE   " << u << "\n";
   out << "run      " << (s.run().empty() ? "none" : s.run()) << (s.run_active() ? " (active)" : "") << ", t = "
       << s.run_time_s() << " s, config " << s.config_id() << "\n";
   out << "tracking rmse (last second) " << s.rmse_um() << " um, max " << s.max_err_um() << " um\n";

@@ -3,6 +3,7 @@
 #include <cmath>
 #include <filesystem>
 #include <set>
+#include <sstream>
 #include <stdexcept>
 #include <vector>
 
@@ -214,6 +215,33 @@ ServiceConfig parse_service_config(const std::string& yaml, const std::string& w
   }
   load(root, where, c);
   return c;
+}
+
+std::vector<std::string> unsafe_settings(const ServiceConfig& c) {
+  std::vector<std::string> out;
+  const auto num = [](double v) {
+    std::ostringstream o;
+    o << v;
+    return o.str();
+  };
+  const auto off = [&](const char* key, double v, const char* what) {
+    if (v == 0.0) out.push_back(std::string(key) + " = 0: the " + what + " guard is off");
+  };
+  off("loop.guard.max_error_um", c.loop.guard.max_error_um, "tracking-error");
+  off("loop.guard.max_error_ms", c.loop.guard.max_error_ms, "tracking-error");
+  off("loop.guard.max_position_um", c.loop.guard.max_position_um, "position");
+  off("loop.guard.max_saturation_ms", c.loop.guard.max_saturation_ms, "saturation");
+  const auto slow = [&](const char* key, double ms, const char* who) {
+    if (ms > kSafeTimeoutMs)
+      out.push_back(std::string(key) + " = " + num(ms) + " ms: a lost " + who + " is noticed only after " +
+                    num(ms / 1000.0) + " s (safe: <= " + num(kSafeTimeoutMs) + " ms)");
+  };
+  slow("loop.daq_timeout_ms", c.loop.daq_timeout_ms, "plant or DAQ");
+  slow("loop.estimator_timeout_ms", c.loop.estimator_timeout_ms, "estimator");
+  if (std::abs(c.loop.safe_u) > kSafeUMaxV)
+    out.push_back("loop.safe_u = " + num(c.loop.safe_u) + " V: the stage is driven there on every stop and fault " +
+                  "(safe: |safe_u| <= " + num(kSafeUMaxV) + " V)");
+  return out;
 }
 
 void validate(const ServiceConfig& c) {

@@ -31,6 +31,7 @@
 // The plant parameters where they are given (b0, a1, a0): (0, 1e12], (0, 1e6], (0, 1e11].
 
 #include <string>
+#include <vector>
 
 #include "estimation/estimator.hpp"
 #include "loop/guard.hpp"
@@ -87,6 +88,14 @@ ServiceConfig load_service_config(const std::string& path);
 ServiceConfig parse_service_config(const std::string& yaml, const std::string& where);
 /// Everything but the run (which is validated when it starts).
 void validate(const ServiceConfig& c);
+/// What a valid configuration leaves unsafe, one line each naming the key and its value: a
+/// guard bound at 0 (that guard off), a DAQ or estimator timeout above kSafeTimeoutMs (a
+/// lost plant or estimator noticed that late), |safe_u| above kSafeUMaxV (the stage pushed
+/// off its rest position whenever it is stopped or faulted). The gateway applies such a
+/// configuration only for an admin, audits the list and shows it in every status.
+inline constexpr double kSafeTimeoutMs = 10000.0;
+inline constexpr double kSafeUMaxV = 1.0;
+[[nodiscard]] std::vector<std::string> unsafe_settings(const ServiceConfig& c);
 void validate_run(const ServiceConfig& c, const loop::RunSpec& run);
 const char* to_string(LoopSettings::Clock c) noexcept;
 LoopSettings::Clock parse_clock(const std::string& s);

@@ -287,6 +287,8 @@ void LabService::fill_status(v1::StageStatus* s, const std::string& who) {
   s->set_run_id(run);
   s->set_run_active(snap.run && snap.run->info.active() && !snap.run->summary);
   s->set_config_id(l.config_id());
+  if (const auto cfg = in_force(snap))
+    for (const auto& u : config::unsafe_settings(*cfg)) s->add_unsafe(u);
   // The loop's counters are of the run its status names: right after a start the newest
   // status may still be of the previous run, whose time and counters are not this run's
   // (they stay zero until the loop's first status of the new run).
@@ -461,6 +463,10 @@ Status LabService::ApplyConfig(grpc::ServerContext* ctx, const v1::ApplyConfigRe
     msg::Command cmd = link_.make(msg::CMD_CONFIGURE);
     cmd.config(dds::to_msg(cfg));
     Status st = command(ctx, cmd, false, resp->mutable_result(), o);
+    // An admin's call (this method's role): what it leaves unsafe is in the audit entry.
+    std::string unsafe;
+    for (const auto& u : config::unsafe_settings(cfg)) unsafe += (unsafe.empty() ? "" : "; ") + u;
+    if (!unsafe.empty()) o.detail = "UNSAFE: " + unsafe + (o.detail.empty() ? "" : " | " + o.detail);
     resp->mutable_result()->set_request_id(req->request_id());
     if (st.ok()) *resp->mutable_applied() = lab::to_proto(cfg, resp->result().config_id());
     return st;

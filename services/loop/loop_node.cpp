@@ -115,6 +115,7 @@ void LoopNode::publish_run(bool active) {
 
 void LoopNode::configure(const config::ServiceConfig& cfg) {
   cfg_ = cfg;
+  for (const auto& u : config::unsafe_settings(cfg_)) spdlog::warn("mrac-loop: UNSAFE configuration: {}", u);
   // The process's own settings stay (DDS, real-time options).
   cfg_.dds = boot_.dds;
   cfg_.loop.rt = boot_.loop.rt;

@@ -869,3 +869,29 @@ class Abuse(StackCase):
         self.assertIn("design queries on 1 thread(s) at SCHED_IDLE", self.stack.log("gateway") + open(
             self.stack.path("gateway.log"), errors="replace").read())
 
+    def test_an_unsafe_configuration_is_the_admins_audited_and_shown_in_status(self):
+        self.release_all()
+        unsafe = open(self.stack.config).read() + "loop: {clock: lockstep, daq: dds, safe_u: 5, guard: {max_error_um: 0}}\n"
+        unsafe = unsafe.replace("loop: {clock: lockstep, daq: dds}\n", "")
+        op = self.stack.lab("op1")
+        self.assertEqual(code_of(lambda: op.apply(unsafe))[0], grpc.StatusCode.PERMISSION_DENIED)
+        with self.admin.lease():
+            applied = self.admin.apply(unsafe, request_id="unsafe-config-1")
+            end = time.monotonic() + 20  # the configuration in force reaches the gateway on DDS
+            while self.admin.status().config_id != applied.result.config_id and time.monotonic() < end:
+                time.sleep(0.1)
+            shown = list(self.admin.status().unsafe)
+            self.assertTrue(any("loop.safe_u = 5" in u for u in shown), shown)
+            self.assertTrue(any("loop.guard.max_error_um = 0" in u for u in shown), shown)
+            text = self.stack.mrac("status").stdout
+            self.assertIn("UNSAFE", text)
+            again = self.admin.apply(self.stack.config)  # the stack's own again
+            while self.admin.status().config_id != again.result.config_id and time.monotonic() < end + 20:
+                time.sleep(0.1)
+            self.assertEqual(list(self.admin.status().unsafe), [])
+        out = subprocess.run([os.path.join(BIN, "mrac"), "ctl", "--timeout", "2", "audit"], env=self.stack.env,
+                             capture_output=True, text=True, timeout=60).stdout
+        entries = {e["request_id"]: e for e in map(json.loads, out.splitlines())}
+        self.assertIn("UNSAFE", entries["unsafe-config-1"]["detail"])
+        self.assertIn("loop.safe_u", entries["unsafe-config-1"]["detail"])
+
