@@ -895,3 +895,27 @@ class Abuse(StackCase):
         self.assertIn("UNSAFE", entries["unsafe-config-1"]["detail"])
         self.assertIn("loop.safe_u", entries["unsafe-config-1"]["detail"])
 
+    def test_insecure_is_refused_unless_the_address_is_a_loopback_one(self):
+        for listen in ("127.example.invalid:0", "0.0.0.0:0", "198.18.0.1:0", "localhost.example:0"):
+            p = subprocess.run([os.path.join(BIN, "mrac-gateway"), "--insecure", "--listen", listen, "--tokens",
+                                self.stack.path("tokens", "tokens")], env=self.stack.env, capture_output=True,
+                               text=True, timeout=60)
+            self.assertEqual(p.returncode, 2, (listen, p.stdout, p.stderr))
+            self.assertIn("loopback", p.stdout + p.stderr, listen)
+
+    def test_zz_a_killed_recorder_is_reported_gone_not_active(self):
+        st = self.stack
+        lab = st.lab("viewer")
+        self.assertNotIn("/", lab.stub.GetRecorderStatus(pb.GetRecorderStatusRequest(), metadata=lab._md,
+                                                            timeout=10).directory, "a server path is shown")
+        st.kill("recorder")
+        end = time.monotonic() + 30
+        while True:
+            r = lab.stub.GetRecorderStatus(pb.GetRecorderStatusRequest(), metadata=lab._md, timeout=10)
+            if r.state == pb.NODE_STATE_UNSPECIFIED:
+                break
+            self.assertLess(time.monotonic(), end, "the killed recorder is still reported %s" % r.state)
+            time.sleep(0.2)
+        self.assertIn("killed or cut off", r.reason)
+        st.start_recorder()
+
