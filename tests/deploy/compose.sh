@@ -86,7 +86,9 @@ log "stack healthy $(cat "$NANOMRAC_COMPOSE_DIR/up_seconds") s after docker-comp
 # DDS Security is on: from this host (multicast reaches the stack's bridge), a participant
 # without the deployment's certificates sees no loop; with the PKI's test identity it does.
 unset NANOMRAC_DISCOVERY_SERVERS NANOMRAC_DDS_SECURITY
-out=$(NANOMRAC_DOMAIN=0 "$BIN/mrac" ctl --issuer compose-test --timeout 4 status 2>&1) &&
+# (NANOMRAC_DDS_OPEN=network: an unsecured participant is loopback-only otherwise, and would
+# see nothing on the stack's bridge whatever the stack's security.)
+out=$(NANOMRAC_DOMAIN=0 NANOMRAC_DDS_OPEN=network "$BIN/mrac" ctl --issuer compose-test --timeout 4 status 2>&1) &&
   { log "FAIL: a participant without a certificate saw the loop: $out"; exit 1; }
 log "without a certificate: $out"
 out=$(NANOMRAC_DOMAIN=0 NANOMRAC_DDS_SECURITY="$NANOMRAC_COMPOSE_DIR/dds-pki:test" \
