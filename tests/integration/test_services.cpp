@@ -22,25 +22,9 @@ using namespace std::chrono_literals;
 
 namespace {
 
-struct Daemons {
-  std::unique_ptr<nt::Process> plant, est, loop;
-};
-Daemons start_all(nt::Stage& s, bool plant = true) {
-  Daemons d;
-  if (plant) d.plant = s.start("mrac-plant");
-  d.est = s.start("mrac-estimator");
-  d.loop = s.start("mrac-loop");
-  EXPECT_TRUE(s.client().wait_for_services(plant ? 3 : 2, 20s));
-  return d;
-}
-void stop_all(Daemons& d) {
-  for (auto* p : {&d.loop, &d.est, &d.plant})
-    if (*p) (*p)->signal(SIGTERM);
-  for (auto* p : {&d.loop, &d.est, &d.plant})
-    if (*p) {
-      EXPECT_EQ((*p)->wait(10s), 0);
-    }
-}
+using Daemons = nt::Daemons;
+Daemons start_all(nt::Stage& s, bool plant = true) { return Daemons::start(s, plant, 20s); }
+void stop_all(Daemons& d) { d.stop(); }
 
 ncfg::ServiceConfig lockstep_config(bool plant = true) {
   ncfg::ServiceConfig c;

@@ -59,23 +59,9 @@ std::unique_ptr<nd::Participant> as(const std::string& identity, int domain) {
   return p;
 }
 
-struct Daemons {
-  std::unique_ptr<nt::Process> plant, est, loop;
-};
-Daemons start_all(nt::Stage& s) {
-  Daemons d;
-  d.plant = s.start("mrac-plant");
-  d.est = s.start("mrac-estimator");
-  d.loop = s.start("mrac-loop");
-  EXPECT_TRUE(s.client().wait_for_services(3, 60s));
-  return d;
-}
-void stop_all(Daemons& d) {
-  for (auto* p : {&d.loop, &d.est, &d.plant})
-    if (*p) (*p)->signal(SIGTERM);
-  for (auto* p : {&d.loop, &d.est, &d.plant})
-    if (*p) (*p)->wait(15s);
-}
+using Daemons = nt::Daemons;
+Daemons start_all(nt::Stage& s) { return Daemons::start(s); }
+void stop_all(Daemons& d) { d.stop(false); }
 
 ncfg::ServiceConfig lockstep_config() {
   ncfg::ServiceConfig c;
@@ -151,6 +137,15 @@ TEST(Trust, AnInsiderWithEveryPermissionChangesNothingAndIsCounted) {
 
   auto cfg = lockstep_config();
   ASSERT_TRUE(s.configure(cfg).accepted());
+  // Each forger reaches its readers before the runs (secured discovery takes seconds on a
+  // loaded machine; the loop's DAQ reader exists once it is configured, its theta_c reader
+  // only during a run: below).
+  ASSERT_TRUE(daq.wait_matched(1, 60s));
+  ASSERT_TRUE(blocks.wait_matched(1, 60s));
+  ASSERT_TRUE(status.wait_matched(1, 60s));
+  ASSERT_TRUE(summary.wait_matched(1, 60s));
+  ASSERT_TRUE(audit.wait_matched(1, 60s));
+  ASSERT_TRUE(command.wait_matched(3, 60s));  // loop, estimator, plant
   std::atomic<bool> stop{false};
   std::thread forger([&] {
     constexpr std::uint64_t kFake = 9000000000000000000ull;
@@ -202,7 +197,19 @@ TEST(Trust, AnInsiderWithEveryPermissionChangesNothingAndIsCounted) {
       std::this_thread::sleep_for(1ms);
     }
   });
+  // A run until stopped, long enough for the loop's theta_c reader to meet the forger and
+  // refuse it; then a run of fixed length under the same attack, compared with offline.
   nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 0;
+  const auto r0 = s.start_run(spec);
+  ASSERT_TRUE(r0.accepted()) << r0.reason().to_string();
+  for (auto end = std::chrono::steady_clock::now() + 90s;
+       s.log("mrac-loop").find("nanomrac/theta_c from participant") == std::string::npos;) {
+    ASSERT_LT(std::chrono::steady_clock::now(), end) << "the forged theta_c never reached the loop\n"
+                                                     << s.log("mrac-loop");
+    std::this_thread::sleep_for(50ms);
+  }
+  ASSERT_TRUE(s.simple(msg::CMD_STOP_RUN).accepted());
   spec.duration_s = 0.5;
   const auto r = s.start_run(spec);
   ASSERT_TRUE(r.accepted()) << r.reason().to_string();
@@ -242,6 +249,16 @@ TEST(Trust, PreSentRequestIdsAndForgedRepliesCannotSuppressAnAbort) {
   nd::Reader<msg::Command, msg::CommandPubSubType> seen(*plant, nd::topics::kCommand);
   nd::Reader<msg::NodeStatus, msg::NodeStatusPubSubType> statuses(s.participant(), nd::topics::kNodeStatus);
   ASSERT_TRUE(pre.wait_for_services(3, 60s));
+  // The forgers reach their readers before anything is asserted about them (secured
+  // discovery takes seconds on a loaded machine): a reply reader of this process (the test
+  // client's or the launcher's: both refuse and count), the test's status reader, the two
+  // command writers.
+  ASSERT_TRUE(fake_reply.wait_matched(1, 60s));
+  ASSERT_TRUE(fake_status.wait_matched(1, 60s));
+  for (auto end = std::chrono::steady_clock::now() + 60s; seen.matched() < 2;) {
+    ASSERT_LT(std::chrono::steady_clock::now(), end) << "the plant's identity does not see the commands";
+    std::this_thread::sleep_for(10ms);
+  }
   ASSERT_TRUE(s.configure(lockstep_config()).accepted());
 
   const std::uint64_t abort_id = 0xab0121, start_id = 0x57a121;

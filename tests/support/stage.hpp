@@ -5,6 +5,8 @@
 // block sequence), the loop's latest status and every run summary. CpuLoad starts busy
 // processes at normal priority for the life of the object (killed by pid).
 #include <chrono>
+#include <csignal>
+#include <cstdio>
 #include <condition_variable>
 #include <cstdlib>
 #include <fstream>
@@ -16,6 +18,8 @@
 #include <thread>
 #include <unistd.h>
 #include <vector>
+
+#include <gtest/gtest.h>
 
 #include "config/service_config.hpp"
 #include "dds/command_client.hpp"
@@ -68,6 +72,7 @@ class Stage {
   }
 
   int domain() const { return domain_; }
+  bool secured() const { return !pki_.empty(); }
   const std::string& dir() const { return dir_; }
   dds::Participant& participant() { return part_; }
   dds::CommandClient& client() { return client_; }
@@ -197,6 +202,45 @@ class Stage {
   std::map<std::uint64_t, RunData> runs_;
   std::map<std::uint64_t, msg::RunSummary> summaries_;
   std::optional<msg::LoopStatus> status_;
+};
+
+/// mrac-plant (unless `plant` is false), mrac-estimator and mrac-loop of a stage, started
+/// and awaited (their command readers matched); stop() ends them with SIGTERM and, with
+/// check_exit, checks each exits 0 within the stop deadline (secured stages do not: Fast DDS
+/// 2.9 with security can deadlock a stop when peers leave together, which the services end
+/// with exit code 3 — docs/security.md).
+struct Daemons {
+  std::unique_ptr<Process> plant, est, loop;
+  static Daemons start(Stage& s, bool plant = true, std::chrono::seconds wait = std::chrono::seconds(60)) {
+    Daemons d;
+    const int n = plant ? 3 : 2;
+    // A secured stage whose services do not all answer within half the wait is started
+    // again, once: with DDS Security, Fast DDS 2.9 rarely leaves a pair of participants that
+    // never start talking (docs/security.md; deploy/compose.sh up does the same).
+    for (int attempt = 0; attempt < (s.secured() ? 2 : 1); ++attempt) {
+      d = Daemons{};
+      if (plant) d.plant = s.start("mrac-plant");
+      d.est = s.start("mrac-estimator");
+      d.loop = s.start("mrac-loop");
+      if (s.client().wait_for_services(n, s.secured() && attempt == 0 ? wait / 2 : wait)) return d;
+      if (s.secured() && attempt == 0) {
+        std::fprintf(stderr, "[test] the secured services did not all answer within %lld s: starting them again\n",
+                     static_cast<long long>((wait / 2).count()));
+        d.stop(false);
+      }
+    }
+    ADD_FAILURE() << "fewer than " << n << " services answer commands after " << wait.count() << " s";
+    return d;
+  }
+  void stop(bool check_exit = true) {
+    for (auto* p : {&loop, &est, &plant})
+      if (*p) (*p)->signal(SIGTERM);
+    for (auto* p : {&loop, &est, &plant})
+      if (*p) {
+        const auto rc = (*p)->wait(std::chrono::seconds(15));
+        if (check_exit) EXPECT_EQ(rc, 0);
+      }
+  }
 };
 
 }  // namespace nanomrac::testing
