@@ -62,7 +62,11 @@ void print_summary(std::ostream& out, const DesignInputs& in, const design::Desi
   out << "  eq. (10)   ||F Wm delta_m||inf = " << r.robustness.value << " at " << r.robustness.f_hz << " Hz: "
       << (r.robustness_satisfied ? "satisfied" : "NOT satisfied") << " (gain range [" << 1.0 - in.gain_decrease
       << ", " << 1.0 + in.gain_increase << "]" << (in.payload_change ? ", payload change" : "") << ")\n";
-  out << "             with the payload change in delta_m: " << a.payload_report.robustness.value << " at "
+  out << "             with "
+      << (control::is_table1_case(in.plant) ? "the payload change (the other Table I case)"
+                                           : "the Table I payload change scaled to this stage (b0, a1, a0 x and / "
+                                             "2.33/1.97, 131/127, 21.9/18.1)")
+      << " in delta_m: " << a.payload_report.robustness.value << " at "
       << a.payload_report.robustness.f_hz << " Hz ("
       << (a.payload_report.robustness_satisfied ? "satisfied" : "not satisfied: the case for adaptation") << ")\n";
 }
@@ -126,7 +130,15 @@ int run_grid(DesignCommand& cmd, std::ostream& out) {
     g.fl = parse_axis("--grid-fl", cmd.grid_fl);
     g.tie_fm_fl = false;
   }
+  // The paper's search (Section IV-A) is over both Table I cases, the two configurations
+  // the adaptive loop re-maps between; for any other stage only that stage is known.
+  const bool table1 = control::is_table1_case(cmd.in.plant);
+  if (!table1) g.nominals = {cmd.in.plant};
   g.uncertainty = cmd.in.uncertainty();
+  std::ostringstream stage;
+  stage << std::setprecision(6) << "the given stage (b0 = " << cmd.in.plant.b0 << ", a1 = " << cmd.in.plant.a1
+        << ", a0 = " << cmd.in.plant.a0 << ")";
+  const std::string nominals = table1 ? "both Table I cases" : stage.str();
   try {
     control::validate(g);
   } catch (const std::invalid_argument& e) {
@@ -138,7 +150,10 @@ int run_grid(DesignCommand& cmd, std::ostream& out) {
   j["evaluated"] = r.evaluated;
   j["feasible"] = r.feasible;
   j["tied_fm_fl"] = g.tie_fm_fl;
-  j["criterion"] = std::string("feasible: eq. (10) and stability for both Table I cases; per (fm, fl") +
+  json nom = json::array();
+  for (const auto& p : g.nominals) nom.push_back({{"b0", p.b0}, {"a1", p.a1}, {"a0", p.a0}});
+  j["nominals"] = nom;
+  j["criterion"] = "feasible: eq. (10) and stability for " + nominals + "; per (fm, fl" +
                    (g.tie_fm_fl ? " = fm" : "") +
                    ") the fc of lowest worst-case ||S||inf; choice: highest worst-case S bandwidth";
   json pairs = json::array();
@@ -155,16 +170,17 @@ int run_grid(DesignCommand& cmd, std::ostream& out) {
   if (cmd.json) {
     out << j.dump(2) << "\n";
   } else {
-    out << "Grid search (Section IV-A): " << r.evaluated << " triples, " << r.feasible << " feasible for both Table I cases\n";
+    out << "Grid search (Section IV-A): " << r.evaluated << " triples, " << r.feasible << " feasible for " << nominals
+        << "\n";
     out << "  criterion: " << j["criterion"].get<std::string>() << "\n";
     for (const auto& c : r.per_pair)
       out << "  fm " << c.fm_hz << "  fl " << c.fl_hz << "  fc " << c.fc_hz << "  margin " << c.margin << "  ||S||inf "
           << c.s_peak << "  S bandwidth " << c.s_bandwidth_hz << " Hz\n";
     if (r.best)
       out << "choice: fm = " << r.best->fm_hz << " Hz, fl = " << r.best->fl_hz << " Hz, fc = " << r.best->fc_hz
-          << " Hz (paper, Table II: 900, 900, 1100)\n";
+          << " Hz" << (table1 ? " (paper, Table II: 900, 900, 1100)" : "") << "\n";
     else
-      out << "choice: none — no triple satisfies eq. (10) for both configurations\n";
+      out << "choice: none — no triple satisfies eq. (10) for " << nominals << "\n";
   }
   return 0;
 }
@@ -183,12 +199,15 @@ void add_design_command(CLI::App& app, DesignCommand& cmd) {
   d->add_option("--fs", cmd.fs, "sampling rate (Hz); default 40000");
   d->add_option("--gain-increase", cmd.gain_increase, "actuator-gain increase covered by delta_m; default 0.9 (Fig. 4)");
   d->add_option("--gain-decrease", cmd.gain_decrease, "actuator-gain decrease covered by delta_m; default 0");
-  d->add_flag("--payload-uncertainty", cmd.payload_change, "also cover the Table I payload change in delta_m");
+  d->add_flag("--payload-uncertainty", cmd.payload_change,
+              "also cover the payload change in delta_m (a Table I stage: the other case; any other: the Table I "
+              "change scaled to it)");
   d->add_option("--config", cmd.config, "YAML file with plant/design/uncertainty sections (flags override it)");
   d->add_flag("--json", cmd.json, "print one JSON object");
   d->add_option("--bode", cmd.bode_csv, "write T, S, Wm frequency responses to this CSV file");
   d->add_option("--plot", cmd.plot_png, "write a Fig. 7 style plot of T and S to this PNG file (gnuplot)");
-  d->add_flag("--grid", cmd.grid, "run the Section IV-A grid search and print its choice");
+  d->add_flag("--grid", cmd.grid,
+              "run the Section IV-A grid search and print its choice (for both Table I cases, or the stage given)");
   d->add_option("--grid-fm", cmd.grid_fm, "grid axis for fm, LO:HI:STEP in Hz")->capture_default_str();
   d->add_option("--grid-fl", cmd.grid_fl, "grid axis for fl (default: fl = fm)");
   d->add_option("--grid-fc", cmd.grid_fc, "grid axis for fc, LO:HI:STEP in Hz")->capture_default_str();

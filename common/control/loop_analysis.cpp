@@ -106,6 +106,16 @@ bool NominalLoop::stable() const {
   return true;
 }
 
+bool is_table1_case(const PlantParameters& p) { return p == table1::kWithPayload || p == table1::kWithoutPayload; }
+
+std::vector<PlantParameters> payload_change_of(const PlantParameters& p) {
+  if (p == table1::kWithPayload) return {table1::kWithoutPayload};
+  if (p == table1::kWithoutPayload) return {table1::kWithPayload};
+  constexpr PlantParameters on = table1::kWithPayload, off = table1::kWithoutPayload;
+  const double rb0 = off.b0 / on.b0, ra1 = off.a1 / on.a1, ra0 = off.a0 / on.a0;
+  return {{p.b0 * rb0, p.a1 * ra1, p.a0 * ra0}, {p.b0 / rb0, p.a1 / ra1, p.a0 / ra0}};
+}
+
 double UncertaintyModel::weight(double f_hz, const PlantParameters& nominal) const {
   const Complex s = jw(f_hz);
   const Complex gn = nominal.b0 / (s * s + nominal.a1 * s + nominal.a0);
@@ -114,7 +124,10 @@ double UncertaintyModel::weight(double f_hz, const PlantParameters& nominal) con
     for (double g : {1.0 - gain_decrease, 1.0 + gain_increase}) w = std::max(w, std::abs(g * ratio - 1.0));
   };
   cover(Complex(1.0));
-  for (const PlantParameters& c : configurations) cover((c.b0 / (s * s + c.a1 * s + c.a0)) / gn);
+  auto cover_stage = [&](const PlantParameters& c) { cover((c.b0 / (s * s + c.a1 * s + c.a0)) / gn); };
+  for (const PlantParameters& c : configurations) cover_stage(c);
+  if (payload_change)
+    for (const PlantParameters& c : payload_change_of(nominal)) cover_stage(c);
   return w;
 }
 

@@ -11,8 +11,8 @@
 // tolerate:
 //   |delta_m(jw)| = max over stages c and gains g in {1 - g_dec, 1 + g_inc} of
 //                   |g Gm_c(jw) / Gm_nominal(jw) - 1|
-// The stages c are the nominal itself plus any extra configurations (option: the other
-// Table I case, i.e. the payload change). The default gain range [1, 1.9] is Fig. 4: the
+// The stages c are the nominal itself plus any extra configurations and, as an option,
+// the payload change of that nominal (payload_change_of). The default gain range [1, 1.9] is Fig. 4: the
 // Table I parameters are small-signal fits, and the gain grows by over 90 % at large
 // amplitude. |g r - 1| is convex in g, so the two end points bound the interval, and
 // eq. (10) only needs |delta_m| on the jw axis, so this envelope is the tightest weight
@@ -65,10 +65,24 @@ class NominalLoop {
   Polynomial f_num_;  // theta2^T alpha + theta3 Lambda
 };
 
+/// True for the two stages of Table I.
+bool is_table1_case(const PlantParameters& p);
+
+/// The stages the Table I payload change (the 15.7 g payload put on or taken off) makes
+/// of a stage. For a Table I case: the other case (both configurations were identified).
+/// For any other stage: that stage with the same relative change of b0, a1 and a0 as
+/// between the two cases (b0 x 2.33/1.97, a1 x 131/127, a0 x 21.9/18.1: the payload's
+/// mass relative to the stage's), applied both ways — multiplied (payload taken off) and
+/// divided (put on) — since whether that stage carries the payload is not known.
+/// See docs/design.md.
+std::vector<PlantParameters> payload_change_of(const PlantParameters& nominal);
+
 struct UncertaintyModel {
-  /// Stages besides the nominal that delta_m must cover (empty: the nominal only; add the
-  /// other Table I case to make a fixed design robust to the payload change).
+  /// Stages besides the nominal that delta_m must cover (empty: the nominal only).
   std::vector<PlantParameters> configurations;
+  /// Also cover payload_change_of(nominal), relative to whichever nominal is weighed: a
+  /// fixed design robust to the payload change.
+  bool payload_change = false;
   /// Actuator-gain range relative to the nominal (small-signal) gain: [1 - dec, 1 + inc].
   double gain_decrease = 0.0;
   double gain_increase = 0.9;

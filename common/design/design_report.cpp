@@ -18,7 +18,7 @@ control::UncertaintyModel DesignQuery::uncertainty() const {
   control::UncertaintyModel u;
   u.gain_increase = gain_increase;
   u.gain_decrease = gain_decrease;
-  if (payload_change) u.configurations = {control::table1::kWithPayload, control::table1::kWithoutPayload};
+  u.payload_change = payload_change;
   return u;
 }
 
@@ -56,6 +56,8 @@ json to_json(const DesignQuery& in, const DesignAnalysis& a) {
   json poles = json::array();
   for (const auto& p : r.closed_loop_poles) poles.push_back({p.real(), p.imag()});
   const control::UncertaintyModel u = in.uncertainty();
+  json payload = json::array();
+  for (const auto& p : control::payload_change_of(in.plant)) payload.push_back({{"b0", p.b0}, {"a1", p.a1}, {"a0", p.a0}});
   json j;
   j["units"] = {{"position", "um"}, {"voltage", "V"}, {"time", "s"}, {"frequency", "Hz"}, {"poles", "rad/s"}};
   j["plant"] = {{"b0", in.plant.b0}, {"a1", in.plant.a1}, {"a0", in.plant.a0},
@@ -88,7 +90,12 @@ json to_json(const DesignQuery& in, const DesignAnalysis& a) {
       {"with_payload_change",
        {{"margin", a.payload_report.robustness.value},
         {"margin_hz", a.payload_report.robustness.f_hz},
-        {"satisfied", a.payload_report.robustness_satisfied}}}};
+        {"satisfied", a.payload_report.robustness_satisfied},
+        {"stages", payload},
+        {"definition", control::is_table1_case(in.plant)
+                           ? "the other Table I case"
+                           : "the Table I payload change scaled to this stage: b0, a1, a0 x and / the ratios of "
+                             "Table I case 2 to case 1 (docs/design.md)"}}}};
   return j;
 }
 

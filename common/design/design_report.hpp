@@ -5,7 +5,8 @@
 //   theta_c from the Sylvester/Bezout mapping (13x13, eqs. (6)-(7));
 //   S = 1 / (1 + C F Gp) and T = C Gp / (1 + C F Gp): -3 dB bandwidths, ||S||inf and where;
 //   the closed-loop poles (stability) and the robustness test (10), ||F Wm delta_m||inf < 1,
-//   also with the Table I payload change in delta_m.
+//   also with the payload change in delta_m (control::payload_change_of: for a stage that
+//   is not a Table I case, the Table I change scaled to it).
 // Frequencies in Hz here (rad/s in common/control). Configure time; allocates.
 
 #include <complex>
@@ -27,7 +28,7 @@ struct DesignQuery {
   double fs_hz = control::kFsHz;
   double gain_increase = 0.9;   // actuator-gain range covered by delta_m: [1 - dec, 1 + inc]
   double gain_decrease = 0.0;
-  bool payload_change = false;  // delta_m also covers the other Table I case
+  bool payload_change = false;  // delta_m also covers control::payload_change_of(plant)
 
   [[nodiscard]] control::DesignSpec spec() const {
     return control::DesignSpec::from_hz(fc_hz, fm_hz, fl_hz, fs_hz);

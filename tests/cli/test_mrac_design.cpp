@@ -1,4 +1,7 @@
+#include <algorithm>
+#include <array>
 #include <cmath>
+#include <complex>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
@@ -135,4 +138,92 @@ TEST(MracDesignCli, HelpAndUsage) {
   EXPECT_EQ(run_mrac("design --help").code, 0);
   EXPECT_EQ(run_mrac("").code, 2);
   EXPECT_EQ(run_mrac("design --no-such-flag").code, 2);
+}
+
+namespace {
+// The stages the Table I payload change (case 1 -> case 2) makes of a stage that is not a
+// Table I case: the same relative change of b0, a1, a0, either way.
+std::vector<std::array<double, 3>> scaled_payload_change(double b0, double a1, double a0) {
+  const double rb = 2.33e6 / 1.97e6, ra1 = 131.0 / 127.0, ra0 = 21.9e6 / 18.1e6;
+  return {{b0 * rb, a1 * ra1, a0 * ra0}, {b0 / rb, a1 / ra1, a0 / ra0}};
+}
+}  // namespace
+
+// The payload change in delta_m is relative to the stage designed for: for a stage that
+// is not a Table I case, the Table I change scaled to it (docs/design.md). The margin is
+// recomputed here from the design's own Bode data: |F Wm| = |(1 - S) Wm / T| (F T = 1 - S)
+// times |delta_m| = max over the stage, the two scaled stages and g in {1, 1.9} of
+// |g Gm_c / Gm - 1|.
+TEST(MracDesignCli, PayloadChangeIsScaledToTheGivenStage) {
+  const double b0 = 1.2e6, a1 = 300, a0 = 9e6;
+  const std::string plant = " --b0 1.2e6 --a1 300 --a0 9e6";
+  const std::string csv = temp_path("_payload.csv");
+  const CliRun r = run_mrac("design --json --bode " + csv + plant);
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto w = nlohmann::json::parse(r.out)["robustness"]["with_payload_change"];
+  const auto want = scaled_payload_change(b0, a1, a0);
+  ASSERT_EQ(w["stages"].size(), want.size()) << w.dump();
+  for (std::size_t i = 0; i < want.size(); ++i) {
+    EXPECT_NEAR(w["stages"][i]["b0"].get<double>(), want[i][0], 1e-9 * want[i][0]);
+    EXPECT_NEAR(w["stages"][i]["a1"].get<double>(), want[i][1], 1e-9 * want[i][1]);
+    EXPECT_NEAR(w["stages"][i]["a0"].get<double>(), want[i][2], 1e-9 * want[i][2]);
+  }
+  using C = std::complex<double>;
+  auto gm = [](double b, double c1, double c0, double f) {
+    const C s(0.0, 2 * M_PI * f);
+    return b / (s * s + c1 * s + c0);
+  };
+  std::ifstream f(csv);
+  std::string line;
+  std::getline(f, line);
+  double margin = 0.0;
+  while (std::getline(f, line)) {
+    std::stringstream ss(line);
+    std::string cell;
+    std::vector<double> v;
+    while (std::getline(ss, cell, ',')) v.push_back(std::stod(cell));
+    ASSERT_EQ(v.size(), 10u);
+    const C S = std::polar(v[4], v[6] * M_PI / 180.0);
+    const double fwm = std::abs(1.0 - S) * v[7] / v[1];
+    double delta = 0.0;
+    for (const auto& c : want)
+      for (double g : {1.0, 1.9}) delta = std::max(delta, std::abs(g * gm(c[0], c[1], c[2], v[0]) / gm(b0, a1, a0, v[0]) - 1.0));
+    delta = std::max(delta, 0.9);  // the stage itself at g = 1.9
+    margin = std::max(margin, fwm * delta);
+  }
+  std::remove(csv.c_str());
+  EXPECT_NEAR(w["margin"].get<double>(), margin, 0.02 * margin);
+  const CliRun text = run_mrac("design" + plant);
+  EXPECT_NE(text.out.find("Table I payload change scaled to this stage"), std::string::npos) << text.out;
+  // A Table I case: the other case, as in the paper.
+  const auto t = nlohmann::json::parse(run_mrac("design --json").out)["robustness"]["with_payload_change"];
+  ASSERT_EQ(t["stages"].size(), 1u) << t.dump();
+  EXPECT_DOUBLE_EQ(t["stages"][0]["b0"].get<double>(), 2.33e6);
+  EXPECT_DOUBLE_EQ(t["stages"][0]["a0"].get<double>(), 21.9e6);
+}
+
+// With plant flags the grid search designs for that stage: every triple it keeps has the
+// eq. (10) margin of `mrac design` for that stage and triple.
+TEST(MracDesignCli, GridSearchUsesTheGivenStage) {
+  const std::string plant = " --b0 1.2e6 --a1 300 --a0 9e6";
+  const CliRun r = run_mrac("design --grid --json --grid-fm 500:900:200 --grid-fc 700:1500:400" + plant);
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto j = nlohmann::json::parse(r.out);
+  ASSERT_EQ(j["nominals"].size(), 1u) << j.dump();
+  EXPECT_DOUBLE_EQ(j["nominals"][0]["b0"].get<double>(), 1.2e6);
+  EXPECT_DOUBLE_EQ(j["nominals"][0]["a1"].get<double>(), 300.0);
+  EXPECT_DOUBLE_EQ(j["nominals"][0]["a0"].get<double>(), 9e6);
+  ASSERT_FALSE(j["feasible_per_pair"].empty()) << j.dump();
+  for (const auto& c : j["feasible_per_pair"]) {
+    std::ostringstream args;
+    args << "design --json" << plant << " --fm " << c["fm_hz"].get<double>() << " --fl " << c["fl_hz"].get<double>()
+         << " --fc " << c["fc_hz"].get<double>();
+    const auto d = nlohmann::json::parse(run_mrac(args.str()).out);
+    EXPECT_NEAR(c["margin"].get<double>(), d["robustness"]["margin"].get<double>(),
+                1e-3 * d["robustness"]["margin"].get<double>())
+        << args.str();
+  }
+  const CliRun text = run_mrac("design --grid --grid-fm 500:900:200 --grid-fc 700:1500:400" + plant);
+  EXPECT_NE(text.out.find("for the given stage"), std::string::npos) << text.out;
+  EXPECT_EQ(text.out.find("Table II"), std::string::npos) << text.out;
 }
