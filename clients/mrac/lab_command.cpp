@@ -158,6 +158,8 @@ v1::ConfigSource source_of(const std::string& path) {
   return s;
 }
 
+}  // namespace
+
 void print_status(std::ostream& out, const v1::StageStatus& s) {
   out << std::setprecision(6);
   out << "stage    " << state_name(s.state()) << (s.loop_reachable() ? "" : " (loop NOT reachable)")
@@ -165,7 +167,9 @@ void print_status(std::ostream& out, const v1::StageStatus& s) {
   out << "run      " << (s.run().empty() ? "none" : s.run()) << (s.run_active() ? " (active)" : "") << ", t = "
       << s.run_time_s() << " s, config " << s.config_id() << "\n";
   out << "tracking rmse (last second) " << s.rmse_um() << " um, max " << s.max_err_um() << " um\n";
-  out << "estimate b0 " << s.b0() << ", a1 " << s.a1() << ", a0 " << s.a0() << "\n";
+  // 0, 0, 0 until the run's first estimate (lab.proto).
+  if (s.b0() == 0.0 && s.a1() == 0.0 && s.a0() == 0.0) out << "estimate none yet\n";
+  else out << "estimate b0 " << s.b0() << ", a1 " << s.a1() << ", a0 " << s.a0() << "\n";
   const auto& c = s.counters();
   out << "counters theta_c " << c.theta_sequence() << " (refused " << c.theta_refusals() << "), overruns "
       << c.overruns() << ", saturations " << c.saturations() << ", ring drops " << c.ring_drops() << ", blocks "
@@ -177,6 +181,21 @@ void print_status(std::ostream& out, const v1::StageStatus& s) {
                                          : std::string("free"))
       << "\n";
 }
+
+void print_validation(std::ostream& out, const std::string& file, const v1::ValidateConfigResponse& r) {
+  const auto& d = r.design();
+  out << file << ": valid. Design (Table I case 1 stage): S bandwidth " << d.s_bandwidth_hz() << " Hz, ||S||inf "
+      << d.s_peak().value() << " at " << d.s_peak().f_hz() << " Hz, " << (d.stable() ? "stable" : "UNSTABLE")
+      << ", eq. (10) margin " << d.robustness().margin()
+      << (d.robustness().satisfied() ? " (satisfied)" : " (NOT satisfied: not robust to the uncertainty it must cover)")
+      << "\n";
+}
+
+int validation_exit_code(const v1::ValidateConfigResponse& r) {
+  return r.design().robustness().satisfied() ? 0 : kExitNotRobust;
+}
+
+namespace {
 
 void print_run(std::ostream& out, const v1::Run& r) {
   out << std::setprecision(6);
@@ -497,14 +516,8 @@ int dispatch(LabCommand& c, std::ostream& out, std::ostream& err) {
     *req.mutable_source() = source_of(c.file);
     const auto r = cl.call<v1::ValidateConfigRequest, v1::ValidateConfigResponse>(
         "ValidateConfig", &v1::Lab::Stub::ValidateConfig, req, std::max(c.timeout_s, 60.0));
-    json_or(r, [&] {
-      const auto& d = r.design();
-      out << c.file << ": valid. Design (Table I case 1 stage): S bandwidth " << d.s_bandwidth_hz() << " Hz, ||S||inf "
-          << d.s_peak().value() << " at " << d.s_peak().f_hz() << " Hz, " << (d.stable() ? "stable" : "UNSTABLE")
-          << ", eq. (10) margin " << d.robustness().margin() << (d.robustness().satisfied() ? " (satisfied)" : " (NOT satisfied)")
-          << "\n";
-    });
-    return 0;
+    json_or(r, [&] { print_validation(out, c.file, r); });
+    return validation_exit_code(r);
   }
   if (c.config_apply->parsed()) {
     v1::ApplyConfigRequest req;
@@ -705,7 +718,8 @@ void add_lab_command(CLI::App& app, LabCommand& c) {
   c.config->require_subcommand(1);
   c.config->fallthrough();
   c.config_get = c.config->add_subcommand("get", "the configuration in force (JSON)");
-  c.config_validate = c.config->add_subcommand("validate", "check a YAML file and analyse its design, applying nothing");
+  c.config_validate = c.config->add_subcommand(
+      "validate", "check a YAML file and analyse its design, applying nothing; exit 6 if the design fails eq. (10)");
   c.config_validate->add_option("FILE", c.file)->required();
   c.config_apply = c.config->add_subcommand("apply", "apply a YAML file (admin, with the lease)");
   c.config_apply->add_option("FILE", c.file)->required();

@@ -7,13 +7,23 @@
 // NANOMRAC_SERVER, NANOMRAC_TOKEN_FILE and NANOMRAC_CA (deploy/lab.sh writes them).
 // Exit codes as `mrac ctl`: 0 ok, 2 bad input (INVALID_ARGUMENT), 3 the run ended in
 // fault, 4 refused (FAILED_PRECONDITION, PERMISSION_DENIED, UNAUTHENTICATED), 5 no answer
-// (UNAVAILABLE, DEADLINE_EXCEEDED), 1 anything else.
+// (UNAVAILABLE, DEADLINE_EXCEEDED), 1 anything else; and 6 (`config validate`): the file is
+// valid but its design fails the robustness test eq. (10) — not 2, the file is not wrong
+// (apply accepts it), and not 3, nothing ran.
 #include <ostream>
 #include <string>
 
 #include <CLI/CLI.hpp>
 
+namespace nanomrac::lab::v1 {
+class StageStatus;
+class ValidateConfigResponse;
+}  // namespace nanomrac::lab::v1
+
 namespace nanomrac::cli {
+
+/// `mrac lab config validate`: the file is valid, its design fails eq. (10).
+inline constexpr int kExitNotRobust = 6;
 
 struct LabCommand {
   CLI::App* sub = nullptr;
@@ -39,5 +49,14 @@ struct LabCommand {
 
 void add_lab_command(CLI::App& app, LabCommand& c);
 int run_lab(LabCommand& c, std::ostream& out, std::ostream& err);
+
+// The text views and exit decisions of run_lab (exposed for tests).
+
+/// `mrac lab status` (and each frame of `watch`).
+void print_status(std::ostream& out, const lab::v1::StageStatus& s);
+/// `mrac lab config validate FILE`: the gateway's answer for a valid file.
+void print_validation(std::ostream& out, const std::string& file, const lab::v1::ValidateConfigResponse& r);
+/// Its exit code: 0, or kExitNotRobust when the design does not satisfy eq. (10).
+int validation_exit_code(const lab::v1::ValidateConfigResponse& r);
 
 }  // namespace nanomrac::cli
