@@ -328,6 +328,12 @@ int run_report(ReportCommand& c, std::ostream& out, std::ostream& err) {
                   {"max_err_rel", s.max_err_rel}};
     };
     auto pj = [](const control::PlantParameters& q) { return json{{"b0", q.b0}, {"a1", q.a1}, {"a0", q.a0}}; };
+    // Not mrac sim's truth: that one is the twin's effective b0 (with the hysteresis gain at
+    // the run's amplitude), what the estimates converge to.
+    const std::string truth_definition =
+        std::string(measured_truth ? "the twin stage's Table I nominal values as mrac-plant recorded them (nanomrac/plant/truth)"
+                                   : "Table I's nominal values for the run's payload schedule (no nanomrac/plant/truth recorded)") +
+        ", without the hysteresis gain that mrac sim's effective truth includes";
     json j{{"file", c.file},
            {"run_id", rec.run_id},
            {"experiment", st.spec.name},
@@ -343,6 +349,7 @@ int run_report(ReportCommand& c, std::ostream& out, std::ostream& err) {
            {"truth_before", pj(truth_before)},
            {"truth_after", change ? pj(truth_after) : json(nullptr)},
            {"truth_source", measured_truth ? "nanomrac/plant/truth" : "Table I"},
+           {"truth_definition", truth_definition},
            {"estimates", rec.estimates.size()},
            {"theta_c", rec.theta.size()}};
     if (rec.summary)
@@ -375,8 +382,9 @@ int run_report(ReportCommand& c, std::ostream& out, std::ostream& err) {
     };
     line("estimate, final", p);
     line("estimate, last 1 s", mean);
-    line(measured_truth ? "truth (twin), before" : "truth (Table I)", truth_before);
-    if (change) line(measured_truth ? "truth (twin), after" : "truth after (Table I)", truth_after);
+    out << "  truth: " << truth_definition << "\n";
+    line("Table I truth, before", truth_before);
+    if (change) line("Table I truth, after", truth_after);
     if (!c.plot.empty()) out << "  figures: " << c.plot << "_estimates.png, " << c.plot << "_response.png\n";
     return 0;
   });

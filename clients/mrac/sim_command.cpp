@@ -141,8 +141,15 @@ int run_sim(SimCommand& c, std::ostream& out, std::ostream& err) {
                        {"initial_estimate", params_json(p0)}, {"seed", cfg.twin.seed},
                        {"projection", est.law.projection}, {"dead_zone", est.law.dead_zone},
                        {"anti_windup", cfg.anti_windup}, {"harmonics", cfg.harmonics}};
+    // What the estimates converge to. Not what `mrac report` shows as truth: mrac-plant
+    // records the twin's stage, Table I's nominal (small-signal) values.
+    const bool ideal = plant_name == "ideal";
+    const std::string effective =
+        "the twin's effective parameters: Table I with b0 x the hysteresis describing gain at the run's piezo amplitude";
+    const std::string definition = ideal ? "Table I's nominal values (the ideal twin has no hysteresis)"
+                                         : effective + ", not Table I's nominal values";
     j["truth"] = {{"before", params_json(r.truth_before)}, {"after", r.has_change ? params_json(r.truth_after) : json(nullptr)},
-                  {"definition", plant_name == "ideal" ? "Table I" : "Table I with b0 x the hysteresis describing gain at the measured piezo amplitude"},
+                  {"definition", definition},
                   {"piezo_amplitude_v", {{"before", r.amplitude_before_v}, {"after", r.has_change ? json(r.amplitude_after_v) : json(nullptr)}}}};
     j["estimates"] = {{"final", params_json(r.final_estimate)}, {"mean_last_second", params_json(r.mean_last_second)}};
     j["convergence_s"] = times_json(r.convergence);
@@ -157,14 +164,21 @@ int run_sim(SimCommand& c, std::ostream& out, std::ostream& err) {
       out << j.dump(2) << "\n";
     } else {
       auto line = [&](const char* name, const control::PlantParameters& p) {
-        out << "  " << std::left << std::setw(22) << name << std::right << "b0 " << std::setw(10) << p.b0 << "  a1 "
+        out << "  " << std::left << std::setw(24) << name << std::right << "b0 " << std::setw(10) << p.b0 << "  a1 "
             << std::setw(9) << p.a1 << "  a0 " << std::setw(10) << p.a0 << "  b0/a0 " << p.dc_gain() << " um/V\n";
       };
       out << std::setprecision(4);
       out << "mrac sim " << cfg.experiment.name << " (" << plant_name << ", " << estimation::to_string(est.law.kind)
           << " law, prefilter " << estimation::to_string(est.prefilter.kind) << "), " << cfg.experiment.duration_s << " s in " << wall << " s wall\n";
-      line("truth (before)", r.truth_before);
-      if (r.has_change) line("truth (after change)", r.truth_after);
+      if (ideal) {
+        out << "  truth: " << definition << "\n";
+      } else {
+        out << "  truth: " << effective << " (" << r.amplitude_before_v << " V";
+        if (r.has_change) out << " before, " << r.amplitude_after_v << " V after the change";
+        out << "), not Table I's nominal values\n";
+      }
+      line(ideal ? "Table I truth, before" : "effective truth, before", r.truth_before);
+      if (r.has_change) line(ideal ? "Table I truth, after" : "effective truth, after", r.truth_after);
       line("estimate, final", r.final_estimate);
       line("estimate, last 1 s", r.mean_last_second);
       auto t = [](const std::optional<double>& v) { return v ? std::to_string(*v) + " s" : std::string("never"); };

@@ -110,3 +110,18 @@ TEST(MracSimCli, JsonReportsTheEffectiveConfiguration) {
   EXPECT_EQ(j["experiment"]["adapt"], false);
   EXPECT_EQ(j["experiment"]["name"], "stationary-1");
 }
+
+// The truth mrac sim prints is the twin's effective one (b0 with the hysteresis gain at
+// the run's amplitude), and it says so, so that it is not taken for Table I's nominal
+// values that `mrac report` shows (test_mrac_units.cpp).
+TEST(MracSimCli, TruthIsLabelledAsTheTwinsEffectiveParameters) {
+  const SimRun r = run_sim("--duration 1 --change-time 0.5", false);
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("effective truth, before"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("effective truth, after"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("hysteresis describing gain"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("not Table I's nominal"), std::string::npos) << r.out;
+  const SimRun ideal = run_sim("--duration 0.5 --plant ideal", false);
+  ASSERT_EQ(ideal.code, 0) << ideal.out;
+  EXPECT_NE(ideal.out.find("Table I truth, before"), std::string::npos) << ideal.out;
+}

@@ -1,12 +1,21 @@
 // The parts of `mrac` whose input needs a running stack, tested without one: the text
-// views and exit codes of `mrac lab` on messages built here.
+// views and exit codes of `mrac lab` on messages built here, and `mrac report` (the real
+// binary) on a recording written here as mrac-recorder writes one.
 #include <sstream>
 #include <string>
+#include <unistd.h>
 
 #include <gtest/gtest.h>
 
+#include "config/service_config.hpp"
+#include "dds/convert.hpp"
+#include "dds/json.hpp"
+#include "dds/topics.hpp"
 #include "lab_command.hpp"
+#include "loop/run_spec.hpp"
+#include "mcap/mcap.hpp"
 #include "nanomrac/lab/v1/lab.pb.h"
+#include "support/run_command.hpp"
 
 namespace v1 = nanomrac::lab::v1;
 
@@ -46,4 +55,70 @@ TEST(MracLabUnits, StatusWithoutAnEstimateSaysSo) {
   std::ostringstream some;
   nanomrac::cli::print_status(some, s);
   EXPECT_NE(some.str().find("estimate b0 2.1e+06, a1 120, a0 2e+07"), std::string::npos) << some.str();
+}
+
+// `mrac report` labels its truth as what mrac-plant recorded — Table I's nominal values of
+// the twin's stage — and not as mrac sim's effective truth.
+TEST(MracReportCli, TruthIsLabelledAsTheRecordedTableIValues) {
+  namespace dds = nanomrac::dds;
+  namespace msg = nanomrac::msg;
+  namespace topics = nanomrac::dds::topics;
+  const std::string path = ::testing::TempDir() + "mrac_report_" + std::to_string(::getpid()) + ".mcap";
+  nanomrac::loop::RunSpec spec = nanomrac::loop::preset("payload-step");
+  spec.duration_s = 0.01;  // 400 samples, the change at sample 200
+  spec.change_time_s = 0.005;
+  {
+    nanomrac::mcap::Writer w(path);
+    std::uint16_t id = 0;
+    auto channel = [&](const topics::Topic& t, const char* type) {
+      ++id;
+      w.add_schema({id, type, "omgidl", ""});
+      w.add_channel({id, id, t.name, "cdr", {}});
+      return id;
+    };
+    const auto c_run = channel(topics::kRun, "nanomrac::msg::RunInfo");
+    const auto c_samples = channel(topics::kSamples, "nanomrac::msg::SampleBlock");
+    const auto c_truth = channel(topics::kPlantTruth, "nanomrac::msg::PlantTruth");
+    std::uint32_t seq = 0;
+    auto put = [&](std::uint16_t ch, std::vector<std::uint8_t> data) {
+      nanomrac::mcap::Message m;
+      m.channel_id = ch;
+      m.sequence = ++seq;
+      m.log_time = m.publish_time = seq;
+      m.data = std::move(data);
+      w.write(m);
+    };
+    msg::RunInfo info;
+    info.run_id(7);
+    info.active(true);
+    info.config(dds::to_msg(nanomrac::config::ServiceConfig{}));
+    info.spec(dds::to_msg(spec));
+    info.clock("lockstep");
+    put(c_run, dds::encode(info));
+    for (std::uint64_t b = 0; b < 2; ++b) {
+      msg::SampleBlock s;
+      s.run_id(7);
+      s.block_seq(b);
+      s.first_k(200 * b);
+      s.count(200);
+      put(c_samples, dds::encode(s));
+      msg::PlantTruth t;
+      t.run_id(7);
+      t.k(200 * b + 100);
+      const auto& stage = b == 0 ? nanomrac::control::table1::kWithoutPayload : nanomrac::control::table1::kWithPayload;
+      t.b0(stage.b0);
+      t.a1(stage.a1);
+      t.a0(stage.a0);
+      put(c_truth, dds::encode(t));
+    }
+    w.close();
+  }
+  const auto r = nanomrac::testing::run_command(std::string(MRAC_BIN) + " report " + path + " 2>&1");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("Table I truth, before"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("Table I truth, after"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("without the hysteresis gain"), std::string::npos) << r.out;
+  const auto j = nanomrac::testing::run_command(std::string(MRAC_BIN) + " report " + path + " --json 2>&1");
+  EXPECT_NE(j.out.find("\"truth_definition\""), std::string::npos) << j.out;
+  std::remove(path.c_str());
 }
