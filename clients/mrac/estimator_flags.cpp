@@ -24,19 +24,25 @@ void parse_band(const std::string& s, double& lo, double& hi) {
 }
 }  // namespace
 
-void add_estimator_flags(CLI::App* s, EstimatorFlags& c) {
-  s->add_option("--initial-estimate-scale", c.initial_scale, "initial theta_hat = X x the true no-payload values")->capture_default_str();
+void add_estimator_flags(CLI::App* s, EstimatorFlags& c, FlagDefaults defaults) {
+  const bool shown = defaults == FlagDefaults::kShown;
+  auto opt = [&](const char* flag, auto& value, const std::string& help) {
+    CLI::Option* o = s->add_option(flag, value, shown ? help : help + " (default: the recorded value)");
+    if (shown) o->capture_default_str();
+  };
+  opt("--initial-estimate-scale", c.initial_scale, "initial theta_hat = X x the true no-payload values");
   s->add_option("--initial-estimate", c.initial_estimate, "initial theta_hat as b0,a1,a0 (overrides the scale)");
-  s->add_option("--prefilter", c.prefilter, "paper (Wp = W1 + k2 W2, eq. 11) | none (a low-pass)")->capture_default_str();
-  s->add_option("--law", c.law, "integral | gradient | least-squares")->capture_default_str();
-  s->add_option("--map-every", c.map_every, "samples between theta_p -> theta_c mappings (1 = every sample)")->capture_default_str();
-  s->add_option("--kappa", c.kappa, "forgetting factor kappa (1/s)")->capture_default_str();
-  s->add_option("--alpha0", c.alpha0, "normalisation constant alpha0")->capture_default_str();
-  s->add_option("--gamma", c.gamma, "adaptive gains g_b0,g_a1,g_a0 (diagonal of Gamma)")->capture_default_str();
-  s->add_flag("--projection", c.projection, "project the estimates onto physical bounds");
-  s->add_option("--dead-zone", c.dead_zone, "adaptation dead zone on |eps| m (0: off)")->capture_default_str();
-  s->add_option("--k2", c.k2, "pre-filter gain k2 of W2")->capture_default_str();
-  s->add_option("--w1", c.w1, "pre-filter band W1, LO:HI in Hz")->capture_default_str();
+  opt("--prefilter", c.prefilter, "paper (Wp = W1 + k2 W2, eq. 11) | none (a low-pass)");
+  opt("--law", c.law, "integral | gradient | least-squares");
+  opt("--map-every", c.map_every, "samples between theta_p -> theta_c mappings (1 = every sample)");
+  opt("--kappa", c.kappa, "forgetting factor kappa (1/s)");
+  opt("--alpha0", c.alpha0, "normalisation constant alpha0");
+  opt("--gamma", c.gamma, "adaptive gains g_b0,g_a1,g_a0 (diagonal of Gamma)");
+  s->add_flag("--projection", c.projection,
+              std::string("project the estimates onto physical bounds") + (shown ? "" : " (default: the recorded value)"));
+  opt("--dead-zone", c.dead_zone, "adaptation dead zone on |eps| m (0: off)");
+  opt("--k2", c.k2, "pre-filter gain k2 of W2");
+  opt("--w1", c.w1, "pre-filter band W1, LO:HI in Hz");
 }
 
 void apply_estimator_flags(const CLI::App* sub, const EstimatorFlags& c, bool all, estimation::EstimatorConfig& e,

@@ -25,7 +25,11 @@ struct EstimatorFlags {
   std::string initial_estimate;  // "b0,a1,a0" overrides the scale
 };
 
-void add_estimator_flags(CLI::App* sub, EstimatorFlags& f);
+/// Whose defaults the flags have: mrac sim's own (shown in --help), or, for mrac replay,
+/// the recorded run's settings (the help says so and shows no value).
+enum class FlagDefaults { kShown, kRecorded };
+
+void add_estimator_flags(CLI::App* sub, EstimatorFlags& f, FlagDefaults defaults = FlagDefaults::kShown);
 
 /// Overlays the flags on `e` and the run's initial estimate: every flag when `all`, else
 /// only those given on the command line. Throws std::invalid_argument naming the flag.

@@ -394,8 +394,8 @@ void add_replay_command(CLI::App& app, ReplayCommand& c) {
   c.sub = app.add_subcommand("replay", "feed a recorded run's r, u, y to an estimator with other settings (what-if)");
   c.sub->add_option("file", c.file, "the .mcap file")->required();
   c.sub->add_option("--run", c.run, "the run id (default: the run with the most samples)");
-  add_estimator_flags(c.sub, c.est);
-  c.sub->add_option("--theta-delay", c.theta_delay, "D of valid_from = k + D (default: the recorded)");
+  add_estimator_flags(c.sub, c.est, FlagDefaults::kRecorded);
+  c.sub->add_option("--theta-delay", c.theta_delay, "D of valid_from = k + D (default: the recorded value)");
   c.sub->add_option("--every", c.every_s, "print a row every this many seconds")->capture_default_str();
   c.sub->add_option("--csv", c.csv, "write every slot: k, recorded and replayed b0, a1, a0");
   c.sub->add_option("--plot", c.plot, "write PREFIX_replay.png: recorded and replayed estimates");

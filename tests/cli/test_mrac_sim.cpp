@@ -1,5 +1,7 @@
 #include <cstdio>
 #include <fstream>
+#include <map>
+#include <regex>
 #include <string>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -124,4 +126,38 @@ TEST(MracSimCli, TruthIsLabelledAsTheTwinsEffectiveParameters) {
   const SimRun ideal = run_sim("--duration 0.5 --plant ideal", false);
   ASSERT_EQ(ideal.code, 0) << ideal.out;
   EXPECT_NE(ideal.out.find("Table I truth, before"), std::string::npos) << ideal.out;
+}
+
+// replay takes every estimator setting from the recording unless a flag is given, so its
+// help must not show mrac sim's defaults (CLI11 prints them as "--kappa FLOAT=2").
+TEST(MracReplayCli, HelpShowsNoDefaultsForTheRecordedSettings) {
+  // Each option's entry: its line and the description lines under it.
+  auto entries = [](const std::string& help) {
+    std::map<std::string, std::string> e;
+    std::istringstream lines(help);
+    std::string line, current;
+    while (std::getline(lines, line)) {
+      const auto first = line.find_first_not_of(' ');
+      if (first == std::string::npos) continue;
+      if (line.compare(first, 2, "--") == 0) current = line.substr(first, line.find_first_of(" =", first) - first);
+      if (!current.empty()) e[current] += line + "\n";
+    }
+    return e;
+  };
+  const SimRun r = nanomrac::testing::run_command(std::string(MRAC_BIN) + " replay --help 2>&1");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto replay = entries(r.out);
+  const SimRun s = nanomrac::testing::run_command(std::string(MRAC_BIN) + " sim --help 2>&1");
+  const auto sim = entries(s.out);
+  for (const char* flag : {"--initial-estimate-scale", "--prefilter", "--law", "--map-every", "--kappa", "--alpha0",
+                           "--gamma", "--projection", "--dead-zone", "--k2", "--w1", "--theta-delay"}) {
+    ASSERT_TRUE(replay.count(flag)) << flag << "\n" << r.out;
+    const std::string& e = replay.at(flag);
+    EXPECT_NE(e.find("default: the recorded value"), std::string::npos) << e;
+    EXPECT_FALSE(std::regex_search(e, std::regex(std::string("^ *") + flag + " [A-Z]+="))) << "a default shown: " << e;
+  }
+  // mrac sim keeps showing its own.
+  ASSERT_TRUE(sim.count("--kappa")) << s.out;
+  EXPECT_NE(sim.at("--kappa").find("--kappa FLOAT=2"), std::string::npos) << sim.at("--kappa");
+  EXPECT_NE(sim.at("--law").find("--law TEXT=integral"), std::string::npos) << sim.at("--law");
 }
