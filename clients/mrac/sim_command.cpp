@@ -1,6 +1,9 @@
 #include "sim_command.hpp"
 
+#include <cerrno>
 #include <chrono>
+#include <cstdlib>
+#include <limits>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -29,6 +32,18 @@ json params_json(const control::PlantParameters& p) {
 json opt(const std::optional<double>& v) { return v ? json(*v) : json(nullptr); }
 json times_json(const sim::ParamTimes& t) { return {{"b0", opt(t.b0)}, {"a1", opt(t.a1)}, {"a0", opt(t.a0)}}; }
 
+// The twin's seed: any std::uint64_t. Digits only, so that "-1" is refused rather than
+// wrapped to 2^64 - 1.
+std::uint64_t parse_seed(const std::string& s) {
+  const std::string range = " is not an integer in [0, " + std::to_string(std::numeric_limits<std::uint64_t>::max()) + "]";
+  if (s.empty() || s.size() > 20 || s.find_first_not_of("0123456789") != std::string::npos)
+    throw std::invalid_argument("--seed = '" + s.substr(0, 40) + "'" + range);
+  errno = 0;
+  const unsigned long long v = std::strtoull(s.c_str(), nullptr, 10);
+  if (errno == ERANGE) throw std::invalid_argument("--seed = '" + s + "'" + range);
+  return v;
+}
+
 void write_csv(const std::string& path, const sim::Trace& tr) {
   std::ofstream f(path);
   if (!f) throw InputError("--csv " + path + ": cannot open the file for writing");
@@ -48,7 +63,7 @@ void add_sim_command(CLI::App& app, SimCommand& c) {
   s->add_option("--experiment", c.experiment, "payload-step | stationary-1 | stationary-2 | stationary-3")->capture_default_str();
   s->add_option("--plant", c.plant, "ideal | twin")->capture_default_str();
   s->add_option("--duration", c.duration, "experiment length (s); default: the preset's (10 s)");
-  s->add_option("--seed", c.seed, "twin noise seed")->capture_default_str();
+  s->add_option("--seed", c.seed, "twin noise seed, an integer in [0, 2^64 - 1]")->capture_default_str();
   s->add_flag("--json", c.json, "print one JSON object");
   s->add_option("--csv", c.csv, "write every sample: t, r, y_m, y_true, y (measured), u_dac, theta_hat");
   s->add_option("--plot", c.plot, "write PREFIX_estimates.png (Fig. 10) and PREFIX_response.png (Fig. 11)");
@@ -87,7 +102,7 @@ int run_sim(SimCommand& c, std::ostream& out, std::ostream& err) {
       }
       if (c.sub->count("--duration")) cfg.experiment.duration_s = c.duration;
       if (c.sub->count("--amplitude")) cfg.experiment.amplitude_um = c.amplitude;
-      if (given("--seed")) cfg.twin.seed = c.seed;
+      if (given("--seed")) cfg.twin.seed = parse_seed(c.seed);
       if (given("--anti-windup")) cfg.anti_windup = c.anti_windup;
       if (given("--harmonics")) cfg.harmonics = c.harmonics;
       if (given("--harmonic-rate")) cfg.harmonic_rate = c.harmonic_rate;

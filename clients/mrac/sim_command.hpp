@@ -18,7 +18,7 @@ struct SimCommand {
   std::string plant = "twin";
   EstimatorFlags est;  // shared with mrac replay
   double duration = 0.0;  // 0: the preset's
-  unsigned long long seed = 1;
+  std::string seed = "1";  // parsed by run_sim: [0, 2^64 - 1], refusing a sign (strtoull would wrap -1)
   bool json = false;
   std::string csv;
   std::string plot;

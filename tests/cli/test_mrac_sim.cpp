@@ -128,6 +128,18 @@ TEST(MracSimCli, TruthIsLabelledAsTheTwinsEffectiveParameters) {
   EXPECT_NE(ideal.out.find("Table I truth, before"), std::string::npos) << ideal.out;
 }
 
+TEST(MracSimCli, NegativeSeedIsRefusedWithItsRange) {
+  for (const char* seed : {"-1", "-7", "18446744073709551616"}) {
+    const SimRun r = run_sim(std::string("--duration 0.1 --seed ") + seed);
+    EXPECT_EQ(r.code, 2) << seed << ": " << r.out;
+    EXPECT_NE(r.out.find(std::string("--seed = '") + seed + "'"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("[0, 18446744073709551615]"), std::string::npos) << r.out;
+  }
+  const SimRun big = run_sim("--duration 0.1 --plant ideal --seed 18446744073709551615 --json", false);
+  ASSERT_EQ(big.code, 0) << big.out;
+  EXPECT_EQ(nlohmann::json::parse(big.out)["experiment"]["seed"].get<unsigned long long>(), 18446744073709551615ull);
+}
+
 // replay takes every estimator setting from the recording unless a flag is given, so its
 // help must not show mrac sim's defaults (CLI11 prints them as "--kappa FLOAT=2").
 TEST(MracReplayCli, HelpShowsNoDefaultsForTheRecordedSettings) {
