@@ -112,6 +112,7 @@ int run_sim(SimCommand& c, std::ostream& out, std::ostream& err) {
       apply_estimator_flags(c.sub, c.est, !from_file, cfg.estimator, cfg.experiment);
       cfg.record_every = (c.csv.empty() && c.plot.empty()) ? 1000000 : 1;
       sim::validate(cfg);
+      if (c.sub->count("--change-time")) loop::validate_change_time(cfg.experiment);
       twin::validate(cfg.twin);
     } catch (const std::invalid_argument& ex) {
       throw InputError(ex.what());

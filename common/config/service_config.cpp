@@ -1,6 +1,7 @@
 #include "config/service_config.hpp"
 
 #include <cmath>
+#include <limits>
 #include <filesystem>
 #include <set>
 #include <stdexcept>
@@ -86,6 +87,7 @@ void load(const YAML::Node& root, const std::string& where, ServiceConfig& c) {
       const auto v = triple(n, "experiment", "initial_estimate", "[b0, a1, a0]");
       c.run.initial_estimate = control::PlantParameters{v[0], v[1], v[2]};
     }
+    if (n["change_time"]) loop::validate_change_time(c.run);
   }
   auto& e = c.estimator;
   if (auto n = root["design"]) {
@@ -298,10 +300,14 @@ std::string to_yaml(const ServiceConfig& c, const loop::RunSpec& run) {
        "\n  discovery_servers: \"" + c.dds.discovery_servers + "\"\n";
   if (!c.dds.security_dir.empty())
     y += "  security: {dir: \"" + c.dds.security_dir + "\", identity: \"" + c.dds.security_identity + "\"}\n";
+  // A change time at or after the end of a limited run never happens (sim::twin_params):
+  // written as never, since parse_service_config refuses it as asked for (validate_change_time).
+  const bool change_in_run = run.unlimited() || !(run.change_time_s >= run.duration_s);
   y += "experiment:  # run '" + run.name + "'\n";
   y += std::string("  reference: ") + loop::to_string(run.reference) + "\n";
   y += "  duration: " + num(run.duration_s) + "\n  amplitude: " + num(run.amplitude_um) + "\n  fr: " + num(run.fr_hz) +
-       "\n  change_time: " + num(run.change_time_s) + "\n  payload_at_start: " + yes(run.payload_at_start) +
+       "\n  change_time: " + num(change_in_run ? run.change_time_s : std::numeric_limits<double>::infinity()) +
+       "\n  payload_at_start: " + yes(run.payload_at_start) +
        "\n  adapt: " + yes(run.adapt) + "\n  initial_estimate_scale: " + num(run.initial_estimate_scale) + "\n";
   if (run.initial_estimate)
     y += "  initial_estimate: [" + num(run.initial_estimate->b0) + ", " + num(run.initial_estimate->a1) + ", " +

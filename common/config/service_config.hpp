@@ -12,7 +12,7 @@
 //   experiment.reference (triangle)         triangle | sine
 //   experiment.duration (10 s)              (0, 86400] s, >= one sample; 0 = until stopped (services)
 //   experiment.amplitude (3 um)             (0, 100] um;  experiment.fr (50 Hz): (0, 1000] Hz
-//   experiment.change_time (5 s)            >= 0 s (inf: never);  payload_at_start (false), adapt (true)
+//   experiment.change_time (5 s)            [0, duration) s when given (inf: never);  payload_at_start (false), adapt (true)
 //   experiment.initial_estimate_scale (1)   (0, 10];  initial_estimate [b0, a1, a0]: as design.plant
 //   design.fc, fm, fl (1100, 900, 900 Hz)   (0, fs/2);  design.fs (40000 Hz): [1000, 1e6]
 //   estimator.law (integral)                integral | gradient | least-squares;  prefilter (paper): paper | none
@@ -93,7 +93,8 @@ LoopSettings::Clock parse_clock(const std::string& s);
 
 /// The configuration as YAML text that parse_service_config() reads back to the same
 /// values (every key written, doubles with 17 significant digits), the run as its
-/// experiment section: what a recording attaches as configuration.yaml.
+/// experiment section: what a recording attaches as configuration.yaml. A change time at
+/// or after the end of the run, which never happens, is written as .inf (never).
 std::string to_yaml(const ServiceConfig& c, const loop::RunSpec& run);
 
 /// The offline twin of a run of this configuration: `mrac sim --config` and the tests

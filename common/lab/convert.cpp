@@ -276,6 +276,7 @@ loop::RunSpec from_proto(const v1::RunSpec& m, const std::string& path) {
   if (m.clock() != v1::CLOCK_MODE_UNSPECIFIED) s.clock = from_proto(m.clock());
   try {
     loop::validate(s, /*allow_unlimited=*/true);
+    if (m.has_change_time_s()) loop::validate_change_time(s);
   } catch (const std::invalid_argument& e) {
     throw std::invalid_argument(run_error(path, e.what()));
   }

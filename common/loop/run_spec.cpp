@@ -59,6 +59,16 @@ void validate(const RunSpec& s, bool allow_unlimited) {
   }
 }
 
+void validate_change_time(const RunSpec& s) {
+  // A bad duration is validate()'s to report.
+  if (s.unlimited() || !(s.duration_s > 0.0) || !std::isfinite(s.duration_s)) return;
+  if (std::isfinite(s.change_time_s) && s.change_time_s >= s.duration_s)
+    throw std::invalid_argument("experiment.change_time = " + control::format_number(s.change_time_s) +
+                                " s is out of range [0, " + control::format_number(s.duration_s) +
+                                "): at or after the end of the run (experiment.duration = " +
+                                control::format_number(s.duration_s) + " s), so the payload would never change");
+}
+
 control::PlantParameters initial_estimate(const RunSpec& s) {
   const control::PlantParameters nominal = control::table1::kWithoutPayload;
   const double k = s.initial_estimate_scale;

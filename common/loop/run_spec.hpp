@@ -49,6 +49,13 @@ RunSpec preset(const std::string& name);
 /// duration 0 (until stopped) is accepted (the services; not an offline run).
 void validate(const RunSpec& s, bool allow_unlimited = false);
 
+/// A payload change asked for explicitly (mrac sim --change-time, the YAML's
+/// experiment.change_time, a start-run request's change_time_s) must happen during the
+/// run: change_time in [0, duration) for a run of limited duration (any time for one
+/// until stopped). A preset's own change time in a shorter run is not checked: that run
+/// simply has no change. Throws std::invalid_argument naming both values.
+void validate_change_time(const RunSpec& s);
+
 /// theta_hat(0) of a run.
 control::PlantParameters initial_estimate(const RunSpec& s);
 

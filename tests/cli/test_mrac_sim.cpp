@@ -2,6 +2,7 @@
 #include <fstream>
 #include <map>
 #include <regex>
+#include <sstream>
 #include <string>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -138,6 +139,23 @@ TEST(MracSimCli, NegativeSeedIsRefusedWithItsRange) {
   const SimRun big = run_sim("--duration 0.1 --plant ideal --seed 18446744073709551615 --json", false);
   ASSERT_EQ(big.code, 0) << big.out;
   EXPECT_EQ(nlohmann::json::parse(big.out)["experiment"]["seed"].get<unsigned long long>(), 18446744073709551615ull);
+}
+
+// A payload change asked for at or after the run's end would silently never happen.
+TEST(MracSimCli, ChangeTimeAtOrBeyondTheRunIsRefused) {
+  for (const char* t : {"20", "10"}) {
+    const SimRun r = run_sim(std::string("--duration 10 --change-time ") + t);
+    EXPECT_EQ(r.code, 2) << t << ": " << r.out;
+    EXPECT_NE(r.out.find(std::string("change_time = ") + t + " s is out of range [0, 10)"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("experiment.duration = 10 s"), std::string::npos) << r.out;
+  }
+  // The preset's change at 5 s in a shorter run was not asked for: the run has no change.
+  const SimRun shorter = run_sim("--duration 0.2 --plant ideal --json", false);
+  ASSERT_EQ(shorter.code, 0) << shorter.out;
+  EXPECT_TRUE(nlohmann::json::parse(shorter.out)["experiment"]["change_time_s"].is_null());
+  const SimRun inside = run_sim("--duration 0.2 --change-time 0.1 --plant ideal --json", false);
+  ASSERT_EQ(inside.code, 0) << inside.out;
+  EXPECT_DOUBLE_EQ(nlohmann::json::parse(inside.out)["experiment"]["change_time_s"].get<double>(), 0.1);
 }
 
 // replay takes every estimator setting from the recording unless a flag is given, so its

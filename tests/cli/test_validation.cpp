@@ -56,6 +56,12 @@ TEST(Validation, EveryBadInputIsNamedWithItsRangeAndExitsTwo) {
       {"--config " + yaml("run.yaml", "experiment: {duration: -1}\n") + " --run", "mrac-loop", 2, "experiment.duration = -1 s"},
       {"--config " + yaml("ref.yaml", "experiment: {reference: square}\n"), "mrac-estimator", 2,
        "reference = 'square' is unknown (allowed: triangle, sine)"},
+      // A payload change asked for at or after the run's end: refused by the services' YAML
+      // as by mrac sim (one check, loop::validate_change_time).
+      {"--config " + yaml("late.yaml", "experiment: {duration: 10, change_time: 20}\n") + " --run", "mrac-loop", 2,
+       "experiment.change_time = 20 s is out of range [0, 10): at or after the end of the run (experiment.duration = 10 s)"},
+      {"sim --no-progress --config " + yaml("late.yaml", "experiment: {duration: 10, change_time: 20}\n"), "mrac", 2,
+       "experiment.change_time = 20 s is out of range [0, 10): at or after the end of the run (experiment.duration = 10 s)"},
   };
   for (const Row& r : rows) {
     const std::string bin = std::string(r.binary) == "mrac" ? std::string(MRAC_BIN)

@@ -89,11 +89,11 @@ TEST(Config, ToYamlReadsBackToTheSameConfiguration) {
       "       rt: {lock_memory: false, cpu: 1, priority: 70, spin_us: 2.5}}\n"
       "dds: {domain: 17, transport: shm, security: {dir: /etc/nanomrac/dds-pki, identity: loop}}\n",
       "test");
-  cfg.run.change_time_s = 1.0 / 3.0;  // not a short decimal
+  cfg.run.change_time_s = 1.0 / 30.0;  // not a short decimal, inside the 0.2 s run
   const std::string y = nanomrac::config::to_yaml(cfg, cfg.run);
   const auto back = nanomrac::config::parse_service_config(y, "to_yaml");
   EXPECT_EQ(nanomrac::config::to_yaml(back, back.run), y) << y;
-  EXPECT_EQ(back.run.change_time_s, 1.0 / 3.0);
+  EXPECT_EQ(back.run.change_time_s, 1.0 / 30.0);
   EXPECT_EQ(back.estimator.law.gamma, cfg.estimator.law.gamma);
   EXPECT_EQ(back.estimator.spec.omega_c, cfg.estimator.spec.omega_c);
   EXPECT_EQ(back.loop.rt.spin_us, 2.5);
@@ -110,6 +110,10 @@ TEST(Config, ToYamlReadsBackToTheSameConfiguration) {
   // A run that never changes payload: inf is written as YAML's .inf and read back.
   cfg.run.change_time_s = std::numeric_limits<double>::infinity();
   EXPECT_TRUE(std::isinf(nanomrac::config::parse_service_config(nanomrac::config::to_yaml(cfg, cfg.run), "inf").run.change_time_s));
+  // Nor does one at or after its end (a preset's 5 s in a shorter run): written as never,
+  // so that the file reads back (a change_time given in [duration, inf) is refused).
+  cfg.run.change_time_s = 5.0;
+  EXPECT_TRUE(std::isinf(nanomrac::config::parse_service_config(nanomrac::config::to_yaml(cfg, cfg.run), "late").run.change_time_s));
 }
 
 TEST(Config, DdsSecurityNeedsADirectoryAndAnIdentity) {
