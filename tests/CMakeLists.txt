@@ -121,6 +121,12 @@ foreach(case EndToEnd Security BadInput Faults Streams Recordings Abuse)
     ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY};NANOMRAC_SOURCE_DIR=${PROJECT_SOURCE_DIR};NANOMRAC_PYTHON_STUBS=${CMAKE_BINARY_DIR}/python")
 endforeach()
 
+# The Python client's own logic against a fake gateway (no stack): cheap, every run.
+add_test(NAME PythonClient.Units COMMAND /usr/bin/python3 -m unittest -v test_client_units
+         WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/gateway)
+set_tests_properties(PythonClient.Units PROPERTIES TIMEOUT 60
+  ENVIRONMENT "NANOMRAC_SOURCE_DIR=${PROJECT_SOURCE_DIR};NANOMRAC_PYTHON_STUBS=${CMAKE_BINARY_DIR}/python")
+
 add_executable(nanomrac_gateway_unit_tests unit/gateway/test_gateway_units.cpp)
 target_link_libraries(nanomrac_gateway_unit_tests PRIVATE mrac_gateway_lib GTest::gtest_main)
 gtest_discover_tests(nanomrac_gateway_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)

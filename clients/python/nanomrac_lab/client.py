@@ -362,19 +362,30 @@ class Lab:
     def break_lease(self, reason=""):
         return self._call("BreakLease", pb.BreakLeaseRequest(reason=reason))
 
+    def get_lease(self):
+        """Who holds the operator lease (its lease_id only when it is this identity)."""
+        return self._call("GetLease", pb.GetLeaseRequest())
+
     def lease(self, ttl_s=30.0):
-        """Context manager: holds the operator lease, renewing it every ttl/3, released on exit."""
+        """Context manager: holds the operator lease, renewing it every ttl/3 while inside.
+        On exit it releases the lease only if it acquired it: one this identity already held
+        (e.g. from `mrac lab lease acquire` with the same token) is kept."""
         return _LeaseContext(self, ttl_s)
 
 
 class _LeaseContext:
     def __init__(self, lab, ttl_s):
         self.lab, self.ttl_s, self.lease = lab, ttl_s, None
+        self.acquired = False  # True: this context acquired the lease and releases it on exit
         self._stop = threading.Event()
         self._thread = None
 
     def __enter__(self):
+        # The gateway shows a lease's id only to its holder, and acquiring a lease one holds
+        # extends it (the same id): held before with the id acquire returns = not ours to release.
+        before = self.lab.get_lease()
         self.lease = self.lab.acquire_lease(self.ttl_s)
+        self.acquired = not (before.held and before.lease_id and before.lease_id == self.lease.lease_id)
         self._thread = threading.Thread(target=self._renew, daemon=True)
         self._thread.start()
         return self.lease
@@ -389,6 +400,8 @@ class _LeaseContext:
     def __exit__(self, *exc):
         self._stop.set()
         self._thread.join()
+        if not self.acquired:
+            return
         try:
             self.lab.release_lease(self.lease.lease_id)
         except LabError:
