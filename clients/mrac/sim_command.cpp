@@ -1,6 +1,9 @@
 #include "sim_command.hpp"
 
+#include <cerrno>
 #include <chrono>
+#include <cstdlib>
+#include <limits>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -29,6 +32,18 @@ json params_json(const control::PlantParameters& p) {
 json opt(const std::optional<double>& v) { return v ? json(*v) : json(nullptr); }
 json times_json(const sim::ParamTimes& t) { return {{"b0", opt(t.b0)}, {"a1", opt(t.a1)}, {"a0", opt(t.a0)}}; }
 
+// The twin's seed: any std::uint64_t. Digits only, so that "-1" is refused rather than
+// wrapped to 2^64 - 1.
+std::uint64_t parse_seed(const std::string& s) {
+  const std::string range = " is not an integer in [0, " + std::to_string(std::numeric_limits<std::uint64_t>::max()) + "]";
+  if (s.empty() || s.size() > 20 || s.find_first_not_of("0123456789") != std::string::npos)
+    throw std::invalid_argument("--seed = '" + s.substr(0, 40) + "'" + range);
+  errno = 0;
+  const unsigned long long v = std::strtoull(s.c_str(), nullptr, 10);
+  if (errno == ERANGE) throw std::invalid_argument("--seed = '" + s + "'" + range);
+  return v;
+}
+
 void write_csv(const std::string& path, const sim::Trace& tr) {
   std::ofstream f(path);
   if (!f) throw InputError("--csv " + path + ": cannot open the file for writing");
@@ -48,7 +63,7 @@ void add_sim_command(CLI::App& app, SimCommand& c) {
   s->add_option("--experiment", c.experiment, "payload-step | stationary-1 | stationary-2 | stationary-3")->capture_default_str();
   s->add_option("--plant", c.plant, "ideal | twin")->capture_default_str();
   s->add_option("--duration", c.duration, "experiment length (s); default: the preset's (10 s)");
-  s->add_option("--seed", c.seed, "twin noise seed")->capture_default_str();
+  s->add_option("--seed", c.seed, "twin noise seed, an integer in [0, 2^64 - 1]")->capture_default_str();
   s->add_flag("--json", c.json, "print one JSON object");
   s->add_option("--csv", c.csv, "write every sample: t, r, y_m, y_true, y (measured), u_dac, theta_hat");
   s->add_option("--plot", c.plot, "write PREFIX_estimates.png (Fig. 10) and PREFIX_response.png (Fig. 11)");
@@ -87,7 +102,7 @@ int run_sim(SimCommand& c, std::ostream& out, std::ostream& err) {
       }
       if (c.sub->count("--duration")) cfg.experiment.duration_s = c.duration;
       if (c.sub->count("--amplitude")) cfg.experiment.amplitude_um = c.amplitude;
-      if (given("--seed")) cfg.twin.seed = c.seed;
+      if (given("--seed")) cfg.twin.seed = parse_seed(c.seed);
       if (given("--anti-windup")) cfg.anti_windup = c.anti_windup;
       if (given("--harmonics")) cfg.harmonics = c.harmonics;
       if (given("--harmonic-rate")) cfg.harmonic_rate = c.harmonic_rate;
@@ -97,6 +112,7 @@ int run_sim(SimCommand& c, std::ostream& out, std::ostream& err) {
       apply_estimator_flags(c.sub, c.est, !from_file, cfg.estimator, cfg.experiment);
       cfg.record_every = (c.csv.empty() && c.plot.empty()) ? 1000000 : 1;
       sim::validate(cfg);
+      if (c.sub->count("--change-time")) loop::validate_change_time(cfg.experiment);
       twin::validate(cfg.twin);
     } catch (const std::invalid_argument& ex) {
       throw InputError(ex.what());
@@ -141,8 +157,15 @@ int run_sim(SimCommand& c, std::ostream& out, std::ostream& err) {
                        {"initial_estimate", params_json(p0)}, {"seed", cfg.twin.seed},
                        {"projection", est.law.projection}, {"dead_zone", est.law.dead_zone},
                        {"anti_windup", cfg.anti_windup}, {"harmonics", cfg.harmonics}};
+    // What the estimates converge to. Not what `mrac report` shows as truth: mrac-plant
+    // records the twin's stage, Table I's nominal (small-signal) values.
+    const bool ideal = plant_name == "ideal";
+    const std::string effective =
+        "the twin's effective parameters: Table I with b0 x the hysteresis describing gain at the run's piezo amplitude";
+    const std::string definition = ideal ? "Table I's nominal values (the ideal twin has no hysteresis)"
+                                         : effective + ", not Table I's nominal values";
     j["truth"] = {{"before", params_json(r.truth_before)}, {"after", r.has_change ? params_json(r.truth_after) : json(nullptr)},
-                  {"definition", plant_name == "ideal" ? "Table I" : "Table I with b0 x the hysteresis describing gain at the measured piezo amplitude"},
+                  {"definition", definition},
                   {"piezo_amplitude_v", {{"before", r.amplitude_before_v}, {"after", r.has_change ? json(r.amplitude_after_v) : json(nullptr)}}}};
     j["estimates"] = {{"final", params_json(r.final_estimate)}, {"mean_last_second", params_json(r.mean_last_second)}};
     j["convergence_s"] = times_json(r.convergence);
@@ -157,14 +180,21 @@ int run_sim(SimCommand& c, std::ostream& out, std::ostream& err) {
       out << j.dump(2) << "\n";
     } else {
       auto line = [&](const char* name, const control::PlantParameters& p) {
-        out << "  " << std::left << std::setw(22) << name << std::right << "b0 " << std::setw(10) << p.b0 << "  a1 "
+        out << "  " << std::left << std::setw(24) << name << std::right << "b0 " << std::setw(10) << p.b0 << "  a1 "
             << std::setw(9) << p.a1 << "  a0 " << std::setw(10) << p.a0 << "  b0/a0 " << p.dc_gain() << " um/V\n";
       };
       out << std::setprecision(4);
       out << "mrac sim " << cfg.experiment.name << " (" << plant_name << ", " << estimation::to_string(est.law.kind)
           << " law, prefilter " << estimation::to_string(est.prefilter.kind) << "), " << cfg.experiment.duration_s << " s in " << wall << " s wall\n";
-      line("truth (before)", r.truth_before);
-      if (r.has_change) line("truth (after change)", r.truth_after);
+      if (ideal) {
+        out << "  truth: " << definition << "\n";
+      } else {
+        out << "  truth: " << effective << " (" << r.amplitude_before_v << " V";
+        if (r.has_change) out << " before, " << r.amplitude_after_v << " V after the change";
+        out << "), not Table I's nominal values\n";
+      }
+      line(ideal ? "Table I truth, before" : "effective truth, before", r.truth_before);
+      if (r.has_change) line(ideal ? "Table I truth, after" : "effective truth, after", r.truth_after);
       line("estimate, final", r.final_estimate);
       line("estimate, last 1 s", r.mean_last_second);
       auto t = [](const std::optional<double>& v) { return v ? std::to_string(*v) + " s" : std::string("never"); };

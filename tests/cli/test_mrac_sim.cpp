@@ -1,5 +1,8 @@
 #include <cstdio>
 #include <fstream>
+#include <map>
+#include <regex>
+#include <sstream>
 #include <string>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -109,4 +112,82 @@ TEST(MracSimCli, JsonReportsTheEffectiveConfiguration) {
   EXPECT_EQ(j["experiment"]["seed"], 3);
   EXPECT_EQ(j["experiment"]["adapt"], false);
   EXPECT_EQ(j["experiment"]["name"], "stationary-1");
+}
+
+// The truth mrac sim prints is the twin's effective one (b0 with the hysteresis gain at
+// the run's amplitude), and it says so, so that it is not taken for Table I's nominal
+// values that `mrac report` shows (test_mrac_units.cpp).
+TEST(MracSimCli, TruthIsLabelledAsTheTwinsEffectiveParameters) {
+  const SimRun r = run_sim("--duration 1 --change-time 0.5", false);
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("effective truth, before"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("effective truth, after"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("hysteresis describing gain"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("not Table I's nominal"), std::string::npos) << r.out;
+  const SimRun ideal = run_sim("--duration 0.5 --plant ideal", false);
+  ASSERT_EQ(ideal.code, 0) << ideal.out;
+  EXPECT_NE(ideal.out.find("Table I truth, before"), std::string::npos) << ideal.out;
+}
+
+TEST(MracSimCli, NegativeSeedIsRefusedWithItsRange) {
+  for (const char* seed : {"-1", "-7", "18446744073709551616"}) {
+    const SimRun r = run_sim(std::string("--duration 0.1 --seed ") + seed);
+    EXPECT_EQ(r.code, 2) << seed << ": " << r.out;
+    EXPECT_NE(r.out.find(std::string("--seed = '") + seed + "'"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("[0, 18446744073709551615]"), std::string::npos) << r.out;
+  }
+  const SimRun big = run_sim("--duration 0.1 --plant ideal --seed 18446744073709551615 --json", false);
+  ASSERT_EQ(big.code, 0) << big.out;
+  EXPECT_EQ(nlohmann::json::parse(big.out)["experiment"]["seed"].get<unsigned long long>(), 18446744073709551615ull);
+}
+
+// A payload change asked for at or after the run's end would silently never happen.
+TEST(MracSimCli, ChangeTimeAtOrBeyondTheRunIsRefused) {
+  for (const char* t : {"20", "10"}) {
+    const SimRun r = run_sim(std::string("--duration 10 --change-time ") + t);
+    EXPECT_EQ(r.code, 2) << t << ": " << r.out;
+    EXPECT_NE(r.out.find(std::string("change_time = ") + t + " s is out of range [0, 10)"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("experiment.duration = 10 s"), std::string::npos) << r.out;
+  }
+  // The preset's change at 5 s in a shorter run was not asked for: the run has no change.
+  const SimRun shorter = run_sim("--duration 0.2 --plant ideal --json", false);
+  ASSERT_EQ(shorter.code, 0) << shorter.out;
+  EXPECT_TRUE(nlohmann::json::parse(shorter.out)["experiment"]["change_time_s"].is_null());
+  const SimRun inside = run_sim("--duration 0.2 --change-time 0.1 --plant ideal --json", false);
+  ASSERT_EQ(inside.code, 0) << inside.out;
+  EXPECT_DOUBLE_EQ(nlohmann::json::parse(inside.out)["experiment"]["change_time_s"].get<double>(), 0.1);
+}
+
+// replay takes every estimator setting from the recording unless a flag is given, so its
+// help must not show mrac sim's defaults (CLI11 prints them as "--kappa FLOAT=2").
+TEST(MracReplayCli, HelpShowsNoDefaultsForTheRecordedSettings) {
+  // Each option's entry: its line and the description lines under it.
+  auto entries = [](const std::string& help) {
+    std::map<std::string, std::string> e;
+    std::istringstream lines(help);
+    std::string line, current;
+    while (std::getline(lines, line)) {
+      const auto first = line.find_first_not_of(' ');
+      if (first == std::string::npos) continue;
+      if (line.compare(first, 2, "--") == 0) current = line.substr(first, line.find_first_of(" =", first) - first);
+      if (!current.empty()) e[current] += line + "\n";
+    }
+    return e;
+  };
+  const SimRun r = nanomrac::testing::run_command(std::string(MRAC_BIN) + " replay --help 2>&1");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto replay = entries(r.out);
+  const SimRun s = nanomrac::testing::run_command(std::string(MRAC_BIN) + " sim --help 2>&1");
+  const auto sim = entries(s.out);
+  for (const char* flag : {"--initial-estimate-scale", "--prefilter", "--law", "--map-every", "--kappa", "--alpha0",
+                           "--gamma", "--projection", "--dead-zone", "--k2", "--w1", "--theta-delay"}) {
+    ASSERT_TRUE(replay.count(flag)) << flag << "\n" << r.out;
+    const std::string& e = replay.at(flag);
+    EXPECT_NE(e.find("default: the recorded value"), std::string::npos) << e;
+    EXPECT_FALSE(std::regex_search(e, std::regex(std::string("^ *") + flag + " [A-Z]+="))) << "a default shown: " << e;
+  }
+  // mrac sim keeps showing its own.
+  ASSERT_TRUE(sim.count("--kappa")) << s.out;
+  EXPECT_NE(sim.at("--kappa").find("--kappa FLOAT=2"), std::string::npos) << sim.at("--kappa");
+  EXPECT_NE(sim.at("--law").find("--law TEXT=integral"), std::string::npos) << sim.at("--law");
 }
