@@ -1,6 +1,7 @@
 #include "record_command.hpp"
 
 #include <cmath>
+#include <algorithm>
 #include <ctime>
 #include <fstream>
 #include <iomanip>
@@ -47,6 +48,22 @@ std::string bytes_text(std::uint64_t b) {
   return s.str();
 }
 
+// When the recorder opened the file (its "recording" metadata's started_utc, to the second;
+// 0: not a recorder's file). A file starts with context — the newest state of each topic
+// and the last commands, with their own older times — so the recording's own span starts
+// here, not at its oldest message.
+std::uint64_t recording_started_ns(const mcap::Scan& s) {
+  for (const auto& m : s.metadata) {
+    if (m.name != "recording") continue;
+    const auto it = m.entries.find("started_utc");
+    if (it == m.entries.end()) return 0;
+    std::tm tm{};
+    if (!strptime(it->second.c_str(), "%Y-%m-%dT%H:%M:%SZ", &tm)) return 0;
+    return static_cast<std::uint64_t>(timegm(&tm)) * 1000000000ull;
+  }
+  return 0;
+}
+
 json scan_json(const std::string& path, const mcap::Scan& s) {
   json j;
   j["file"] = path;
@@ -56,11 +73,14 @@ json scan_json(const std::string& path, const mcap::Scan& s) {
   j["file_size"] = s.file_size;
   j["valid_end"] = s.valid_end;
   j["messages"] = s.statistics.message_count;
-  j["start_ns"] = s.statistics.message_start_time;
+  // The span recorded (from the file's start, the context before it excluded) and, apart,
+  // where the oldest message (context) lies.
+  const std::uint64_t opened = recording_started_ns(s);
+  const std::uint64_t start = std::max(s.statistics.message_start_time, std::min(opened, s.statistics.message_end_time));
+  j["start_ns"] = start;
   j["end_ns"] = s.statistics.message_end_time;
-  j["duration_s"] = s.statistics.message_count
-                        ? 1e-9 * static_cast<double>(s.statistics.message_end_time - s.statistics.message_start_time)
-                        : 0.0;
+  j["oldest_ns"] = s.statistics.message_start_time;
+  j["duration_s"] = s.statistics.message_count ? 1e-9 * static_cast<double>(s.statistics.message_end_time - start) : 0.0;
   std::uint64_t comp = 0, unc = 0;
   std::map<std::string, std::uint64_t> by;
   for (const auto& c : s.chunks) {
@@ -112,7 +132,14 @@ void print_info(std::ostream& out, const json& j) {
       << std::setprecision(2) << " (ratio " << c["ratio"].get<double>() << ")\n";
   if (j["messages"].get<std::uint64_t>() > 0) {
     out << "start:       " << utc(j["start_ns"]) << "\nend:         " << utc(j["end_ns"]) << "\n";
-    out << "duration:    " << std::setprecision(3) << j["duration_s"].get<double>() << " s\n";
+    out << "duration:    " << std::setprecision(3) << j["duration_s"].get<double>()
+        << " s recorded (rates below over it)";
+    if (j["oldest_ns"].get<std::uint64_t>() < j["start_ns"].get<std::uint64_t>())
+      out << "; the file's context (the newest state of each topic, the last commands) reaches back "
+          << std::setprecision(1)
+          << 1e-9 * static_cast<double>(j["start_ns"].get<std::uint64_t>() - j["oldest_ns"].get<std::uint64_t>())
+          << " s before its start";
+    out << "\n";
   }
   out << "channels:\n";
   const double dur = j["duration_s"].get<double>();

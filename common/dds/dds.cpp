@@ -140,6 +140,7 @@ void warn_open(int domain, OpenScope scope) {
 Participant::Participant(int domain, const std::string& name, const std::string& profile) : domain_(domain_id(domain)) {
   load_profiles();
   const SecurityFiles sec = security();
+  secured_ = sec.enabled();
   const auto servers = discovery_servers();
   std::string chosen = profile;
   if (!sec.enabled()) {

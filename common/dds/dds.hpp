@@ -79,6 +79,8 @@ class Participant {
 
   [[nodiscard]] fdds::DomainParticipant* get() const { return p_; }
   [[nodiscard]] int domain() const { return domain_; }
+  /// Made with DDS Security: its readers check every sample's writer (dds/identity.hpp).
+  [[nodiscard]] bool secured() const { return secured_; }
   /// This participant's id, as participant_of() gives it for its writers.
   [[nodiscard]] std::string id() const;
   /// Registers the type (once) and returns the topic of that name (created once).
@@ -88,6 +90,7 @@ class Participant {
 
  private:
   int domain_;
+  bool secured_ = false;
   fdds::DomainParticipant* p_ = nullptr;
   fdds::Publisher* pub_ = nullptr;
   fdds::Subscriber* sub_ = nullptr;
@@ -155,7 +158,7 @@ class Reader {
       : Reader(p, t.name, t.reader_profile, listener) {}
   Reader(Participant& p, const std::string& topic, const std::string& profile,
          fdds::DataReaderListener* listener = nullptr)
-      : p_(p), topic_(topic), publishers_(publishers_of(topic)), secured_(security().enabled()) {
+      : p_(p), topic_(topic), publishers_(publishers_of(topic)), secured_(p.secured()) {
     fdds::Topic* t = p.topic(topic, fdds::TypeSupport(new PubSub()));
     r_ = p.subscriber()->create_datareader_with_profile(t, profile, listener,
                                                         listener ? fdds::StatusMask::data_available()

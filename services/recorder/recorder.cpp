@@ -116,7 +116,7 @@ struct Recorder::Topic {
   class Listener : public fdds::DataReaderListener {
    public:
     Listener(Recorder& r, std::uint16_t ch, const dds::topics::Topic& t)
-        : r_(r), ch_(ch), topic_(t), secured_(dds::security().enabled()) {}
+        : r_(r), ch_(ch), topic_(t), secured_(r.part_.secured()) {}
     void on_data_available(fdds::DataReader* reader) override {
       RawSample s;
       fdds::SampleInfo info;

@@ -369,6 +369,39 @@ TEST(Recorder, AFullDiskCountsAddUpAndTheNextRunCompletes) {
   stop_stack(k);
 }
 
+// `mrac record info` of a run's file: its duration and rates are the recording's own span,
+// not the span back to its context (the newest state of each topic and the last commands,
+// from before the file started: here the configuration and the first run's summary).
+TEST(Recorder, InfoSpansTheRecordingNotItsContext) {
+  nt::Stage s(48);
+  const std::string dir = s.dir() + "rec";
+  Stack k = start_stack(s, dir, {"--no-sync"});
+  const auto cfg = lockstep();
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 0.3;
+  auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted());
+  ASSERT_TRUE(s.summary(r.run_id(), 120s).has_value());
+  ASSERT_FALSE(run_file(dir, r.run_id(), true, 30s).empty());
+  const auto t0 = std::chrono::steady_clock::now();
+  r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted());
+  ASSERT_TRUE(s.summary(r.run_id(), 120s).has_value());
+  const std::string file = run_file(dir, r.run_id(), true, 30s);
+  ASSERT_FALSE(file.empty());
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const auto info = nt::run_command(NANOMRAC_BIN_DIR "/mrac record info --json " + file);
+  ASSERT_EQ(info.code, 0) << info.out;
+  const auto j = nlohmann::json::parse(info.out);
+  // The file opened after t0; its start is stamped to the second.
+  EXPECT_LE(j["duration_s"].get<double>(), wall + 1.0) << info.out;
+  EXPECT_LT(j["oldest_ns"].get<std::uint64_t>(), j["start_ns"].get<std::uint64_t>()) << "no context before the start";
+  const auto text = nt::run_command(NANOMRAC_BIN_DIR "/mrac record info " + file);
+  EXPECT_NE(text.out.find("context"), std::string::npos) << text.out;
+  stop_stack(k);
+}
+
 // Manual recordings by command (as the gateway sends them): start, refuse a second with
 // the same label, stop; the file holds the commands and states between.
 TEST(Recorder, ManualRecordingByCommand) {
