@@ -16,7 +16,13 @@ namespace nanomrac::testing {
 
 Process::Process(const std::string& exe, const std::vector<std::string>& args, const std::vector<std::string>& env,
                  const std::string& log_path) {
-  std::vector<std::string> argv_s{exe};
+  // Through setpriv --pdeathsig (util-linux; it execs the program, same pid): the child is
+  // killed when this test process dies, even by a crash that runs no destructor — a failed
+  // test never leaves services running beside the next ones.
+  static const bool setpriv = ::access("/usr/bin/setpriv", X_OK) == 0;
+  std::vector<std::string> argv_s;
+  if (setpriv) argv_s = {"/usr/bin/setpriv", "--pdeathsig", "KILL", "--"};
+  argv_s.push_back(exe);
   argv_s.insert(argv_s.end(), args.begin(), args.end());
   std::vector<char*> argv;
   for (auto& a : argv_s) argv.push_back(a.data());
@@ -31,7 +37,7 @@ Process::Process(const std::string& exe, const std::vector<std::string>& args, c
   posix_spawn_file_actions_init(&fa);
   posix_spawn_file_actions_addopen(&fa, STDOUT_FILENO, log_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
   posix_spawn_file_actions_adddup2(&fa, STDOUT_FILENO, STDERR_FILENO);
-  const int rc = posix_spawn(&pid_, exe.c_str(), &fa, nullptr, argv.data(), envp.data());
+  const int rc = posix_spawn(&pid_, argv_s.front().c_str(), &fa, nullptr, argv.data(), envp.data());
   posix_spawn_file_actions_destroy(&fa);
   if (rc != 0) throw std::runtime_error("cannot start " + exe);
 }
