@@ -9,7 +9,9 @@
 // when the run ends. Commands: set payload on/off at a sample index (0: at once),
 // answered on CommandReply, exactly once. While a run is active the plant belongs to the
 // loop whose start began it: DAQ commands of any other writer are ignored (counted,
-// logged). The true state is published on
+// logged) — unless that loop is gone: no DAQ writer matched any more, or the loop announced
+// a newer run whose start comes from another writer (a restarted loop); the plant then
+// leaves the dead loop's run. The true state is published on
 // nanomrac/plant/truth (every 400 samples) for validation.
 
 #include <atomic>
