@@ -1225,8 +1225,9 @@ Status LabService::GetRecorderStatus(grpc::ServerContext* ctx, const v1::GetReco
     return unavailable("no status from mrac-recorder (nanomrac/recorder/status) seen: is it running, on this DDS domain?");
   const msg::RecorderStatus& s = r->status;
   const double age = std::chrono::duration<double>(Clock::now() - r->seen).count();
-  if (Clock::now() - r->seen > kRecorderFresh) {
-    // It publishes every 500 ms: silent this long, it is gone (killed, cut off), whatever it last said.
+  if (Clock::now() - r->seen > kRecorderFresh && s.state() != msg::STATE_FINALIZED) {
+    // It publishes every 500 ms: silent this long, it is gone (killed, cut off), whatever it last
+    // said. A recorder that said goodbye (finalized) stopped cleanly and is reported as such.
     resp->set_state(v1::NODE_STATE_UNSPECIFIED);
     resp->set_reason("no status from mrac-recorder for " + std::to_string(static_cast<int>(age)) +
                      " s: killed or cut off (its last: " + dds::to_string(s.state()) + ", " +

@@ -771,6 +771,9 @@ void Recorder::shutdown() {
   state_ = msg::STATE_FINALIZED;
   reason_ = "shut down";
   publish_status();
+  // The goodbye is what tells the gateway this recorder stopped rather than died: give it up to
+  // a second to be acknowledged before the participant (and its unsent samples) goes.
+  if (status_writer_) status_writer_->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(1, 0));
   spdlog::info("mrac-recorder: stopped; {} file(s), {} messages written, {} lost", files_closed_, written_,
                status().lost());
 }

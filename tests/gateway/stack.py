@@ -53,9 +53,9 @@ class Stack:
             return f.read().strip()
 
     def start(self, name, args):
-        log = open(self.path(name + ".log"), "ab")
-        self.procs[name] = subprocess.Popen([os.path.join(BIN, args[0])] + args[1:], env=self.env, stdout=log,
-                                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        with open(self.path(name + ".log"), "ab") as log:  # the child keeps its own descriptor
+            self.procs[name] = subprocess.Popen([os.path.join(BIN, args[0])] + args[1:], env=self.env, stdout=log,
+                                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
         return self.procs[name]
 
     def start_services(self, recorder=True):

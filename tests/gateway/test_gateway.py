@@ -762,10 +762,16 @@ class Recordings(StackCase):
                 self.assertEqual(code, grpc.StatusCode.UNAVAILABLE, why)
                 self.assertIn("no mrac-recorder answered", why)
                 self.assertLess(time.monotonic() - t0, 8)
-            # The last status it published stays mirrored (finalized, if that one arrived), ageing.
+            # A recorder that said goodbye stays mirrored as finalized, ageing; one whose goodbye
+            # was lost is reported as gone (never as a live "inactive" recorder).
+            gone = (pb.NODE_STATE_FINALIZED, pb.NODE_STATE_UNSPECIFIED)
+            self.wait_for(lambda: st.lab("viewer").recorder_status().state in gone, 10,
+                          "a stopped recorder still reported as running")
             last = st.lab("viewer").recorder_status()
-            self.assertIn(last.state, (pb.NODE_STATE_FINALIZED, pb.NODE_STATE_INACTIVE))
             self.assertGreater(last.age_s, 1.0)
+            if last.state == pb.NODE_STATE_UNSPECIFIED:
+                self.assertGreater(last.age_s, 3.0, last.reason)
+                self.assertIn("killed or cut off", last.reason)
         finally:
             st.start_recorder()
         self.wait_for(lambda: st.lab("viewer").recorder_status().state == pb.NODE_STATE_INACTIVE, 20,
