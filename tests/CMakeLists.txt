@@ -46,7 +46,7 @@ add_subdirectory(unit/dds_json)
 
 # Integration: real Fast DDS on loopback, a private domain per test process.
 add_executable(nanomrac_security_tests integration/test_security.cpp)
-target_link_libraries(nanomrac_security_tests PRIVATE nanomrac::dds GTest::gtest_main)
+target_link_libraries(nanomrac_security_tests PRIVATE nanomrac::dds nanomrac_process GTest::gtest_main)  # the suite PKI
 target_compile_definitions(nanomrac_security_tests PRIVATE NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 gtest_discover_tests(nanomrac_security_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120
                      ENVIRONMENT "NANOMRAC_DDS_PROFILES=${PROJECT_SOURCE_DIR}/deploy/dds/profiles.xml")
@@ -83,6 +83,22 @@ gtest_discover_tests(nanomrac_dds_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 
 add_library(nanomrac_process STATIC support/process.cpp)
 target_include_directories(nanomrac_process PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 
+# The suite's PKI (deploy/make_dds_pki.sh, plus a `rogue` identity of the same CA with every
+# permission), made at build time, once, in the build tree: the integration stages are secured
+# by default with it (tests/support/stage.hpp), as the README's stack is (issue 18). Made again
+# only when either script changes.
+set(NANOMRAC_TEST_PKI ${CMAKE_BINARY_DIR}/test-pki)
+add_custom_command(
+  OUTPUT ${NANOMRAC_TEST_PKI}/rogue/cert.pem
+  COMMAND rm -rf ${NANOMRAC_TEST_PKI}
+  COMMAND ${PROJECT_SOURCE_DIR}/deploy/make_dds_pki.sh ${NANOMRAC_TEST_PKI} > /dev/null
+  COMMAND ${PROJECT_SOURCE_DIR}/tests/support/make_rogue_identity.sh ${NANOMRAC_TEST_PKI} rogue > /dev/null
+  DEPENDS ${PROJECT_SOURCE_DIR}/deploy/make_dds_pki.sh ${PROJECT_SOURCE_DIR}/tests/support/make_rogue_identity.sh
+  COMMENT "the test suite's DDS PKI")
+add_custom_target(nanomrac_test_pki ALL DEPENDS ${NANOMRAC_TEST_PKI}/rogue/cert.pem)
+target_compile_definitions(nanomrac_process PUBLIC NANOMRAC_TEST_PKI="${NANOMRAC_TEST_PKI}")
+add_dependencies(nanomrac_process nanomrac_test_pki)
+
 add_executable(nanomrac_recorder_tests integration/test_recorder.cpp)
 target_link_libraries(nanomrac_recorder_tests PRIVATE mrac_cli_lib nanomrac::dds nanomrac::convert nanomrac::config
                       nanomrac::mcap nanomrac::dds_json nanomrac_process nlohmann_json::nlohmann_json GTest::gtest_main)
@@ -118,7 +134,7 @@ foreach(case EndToEnd Security BadInput Faults Streams Recordings Abuse)
            COMMAND /usr/bin/python3 -m unittest -v test_gateway.${case}
            WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/gateway)
   set_tests_properties(Gateway.${case} PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE
-    ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY};NANOMRAC_SOURCE_DIR=${PROJECT_SOURCE_DIR};NANOMRAC_PYTHON_STUBS=${CMAKE_BINARY_DIR}/python")
+    ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY};NANOMRAC_SOURCE_DIR=${PROJECT_SOURCE_DIR};NANOMRAC_PYTHON_STUBS=${CMAKE_BINARY_DIR}/python;NANOMRAC_TEST_PKI=${NANOMRAC_TEST_PKI}")
 endforeach()
 
 # The Python client's own logic against a fake gateway (no stack): cheap, every run.

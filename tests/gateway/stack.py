@@ -1,6 +1,6 @@
 """A private lab stack for the gateway tests: mrac-plant, mrac-estimator, mrac-loop,
 mrac-recorder and mrac-gateway as real processes on loopback, on a DDS domain of their
-own, the gateway on TLS (a CA made with deploy/make_certs.sh) with tokens from
+own (secured with the suite's DDS PKI), the gateway on TLS (a CA made with deploy/make_certs.sh) with tokens from
 deploy/make_tokens.sh, reading the recorder's directory (--recordings). Everything it
 starts is stopped by pid, its folder removed."""
 import os
@@ -13,6 +13,9 @@ import time
 
 ROOT = os.environ.get("NANOMRAC_SOURCE_DIR") or os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 BIN = os.environ.get("NANOMRAC_BIN_DIR") or os.path.join(ROOT, "build", "bin")
+# The suite's DDS PKI (made at build time, tests/CMakeLists.txt): the stack's DDS domain is
+# secured with it, each service with its own identity, as the README's stack is.
+PKI = os.environ.get("NANOMRAC_TEST_PKI") or os.path.join(os.path.dirname(BIN), "test-pki")
 os.environ.setdefault("NANOMRAC_PYTHON_STUBS", os.path.join(os.path.dirname(BIN), "python"))
 sys.path.insert(0, os.path.join(ROOT, "clients", "python"))
 sys.path.insert(0, os.environ["NANOMRAC_PYTHON_STUBS"])
@@ -33,8 +36,12 @@ class Stack:
     def __init__(self, offset=0, config_yaml=SHORT_YAML):
         self.dir = tempfile.mkdtemp(prefix="nanomrac-gw-")
         self.domain = 20 + (os.getpid() * 7 + offset) % 70
+        if not os.path.isfile(os.path.join(PKI, "test", "cert.pem")):
+            raise RuntimeError("no DDS PKI for the test stack at %s (the build makes it)" % PKI)
+        # self.env is the tests' own (mrac ctl: the `test` identity, reads all, commands only).
         self.env = dict(os.environ, NANOMRAC_DOMAIN=str(self.domain),
-                        NANOMRAC_DDS_PROFILES=os.path.join(ROOT, "deploy", "dds", "profiles.xml"))
+                        NANOMRAC_DDS_PROFILES=os.path.join(ROOT, "deploy", "dds", "profiles.xml"),
+                        NANOMRAC_DDS_SECURITY=PKI + ":test")
         self.procs = {}
         self.config = self.path("short.yaml")
         with open(self.config, "w") as f:
@@ -54,7 +61,8 @@ class Stack:
 
     def start(self, name, args):
         with open(self.path(name + ".log"), "ab") as log:  # the child keeps its own descriptor
-            self.procs[name] = subprocess.Popen([os.path.join(BIN, args[0])] + args[1:], env=self.env, stdout=log,
+            env = dict(self.env, NANOMRAC_DDS_SECURITY=PKI + ":" + args[0][len("mrac-"):])
+            self.procs[name] = subprocess.Popen([os.path.join(BIN, args[0])] + args[1:], env=env, stdout=log,
                                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
         return self.procs[name]
 
@@ -97,6 +105,24 @@ class Stack:
     def lab(self, who="admin", **kw):
         kw.setdefault("ca", self.path("pki", "ca.pem"))
         return Lab(self.server, token=self.token(who), **kw)
+
+    def wait_recorder(self, timeout=30):
+        """Until the gateway mirrors a live recorder's status (a secured recorder's first
+        status arrives once its DDS handshakes are done, seconds after it started)."""
+        lab = self.lab("viewer")
+        end = time.monotonic() + timeout
+        last = None
+        while time.monotonic() < end:
+            try:
+                st = lab.recorder_status()
+                if st.state == Lab.__init__.__globals__["pb"].NODE_STATE_INACTIVE:
+                    return
+                last = st
+            except Exception as e:  # noqa: BLE001 - not seen yet
+                last = repr(e)
+            time.sleep(0.05)
+        raise RuntimeError("the gateway saw no live mrac-recorder within %s s (last: %s):\n%s"
+                           % (timeout, last, self.log("recorder")))
 
     def wait_healthy(self, want="SERVING", timeout=30):
         lab = self.lab("viewer")

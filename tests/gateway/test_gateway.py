@@ -41,6 +41,8 @@ class StackCase(unittest.TestCase):
         cls.stack.start_services(recorder=cls.recorder)
         cls.stack.start_gateway(extra=cls.gateway_args)
         cls.stack.wait_healthy()
+        if cls.recorder:
+            cls.stack.wait_recorder()
         cls.admin = cls.stack.lab("admin")
 
     @classmethod

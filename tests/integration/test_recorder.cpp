@@ -56,10 +56,7 @@ Stack start_stack(nt::Stage& s, const std::string& rec_dir, std::vector<std::str
     a.insert(a.end(), args.begin(), args.end());
     const std::string exe = a.front();
     a.erase(a.begin());
-    k.rec = std::make_unique<nt::Process>(exe, a,
-                                          std::vector<std::string>{"NANOMRAC_DDS_PROFILES=" NANOMRAC_SOURCE_DIR
-                                                                   "/deploy/dds/profiles.xml"},
-                                          s.dir() + "mrac-recorder.log");
+    k.rec = std::make_unique<nt::Process>(exe, a, s.env("mrac-recorder"), s.dir() + "mrac-recorder.log");
   }
   // loop, estimator, plant and recorder all read commands.
   EXPECT_TRUE(s.client().wait_for_services(4, 30s)) << s.log("mrac-recorder");

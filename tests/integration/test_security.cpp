@@ -19,21 +19,9 @@ namespace d = nanomrac::dds;
 namespace msg = nanomrac::msg;
 
 namespace {
-std::string pki() {
-  static const std::string dir = [] {
-    const std::string p = (std::filesystem::temp_directory_path() / ("nanomrac-pki-" + std::to_string(::getpid()))).string();
-    const std::string cmd = std::string(NANOMRAC_SOURCE_DIR) + "/deploy/make_dds_pki.sh " + p + " 2>/dev/null";
-    if (std::system(cmd.c_str()) != 0) throw std::runtime_error("make_dds_pki.sh failed: " + cmd);
-    return p;
-  }();
-  return dir;
-}
+// The suite's PKI, made at build time (tests/CMakeLists.txt; deploy/make_dds_pki.sh).
+std::string pki() { return NANOMRAC_TEST_PKI; }
 int domain() { return 1 + ::getpid() % 19; }  // 1-19: no other test uses them (see tests/deploy/security.sh)
-
-struct Cleanup : ::testing::Environment {
-  void TearDown() override { std::filesystem::remove_all(pki()); }
-};
-const auto* env = ::testing::AddGlobalTestEnvironment(new Cleanup);
 }  // namespace
 
 TEST(Security, TheRecordersIdentityReadsThetaCButCannotPublishIt) {

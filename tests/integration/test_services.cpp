@@ -1,6 +1,8 @@
 // mrac-loop, mrac-estimator and mrac-plant as long-running processes on loopback, a
 // private DDS domain per test, driven by commands; bounded in time. The test process
-// listens on the same topics (tests/support/stage.hpp).
+// listens on the same topics (tests/support/stage.hpp). Secured as the README's stack is
+// (the suite's PKI), except the tests that write as a forger or as the plant from the test's
+// own participant: those run on an open domain bound to loopback.
 #include <chrono>
 #include <cmath>
 #include <csignal>
@@ -340,7 +342,7 @@ TEST(Services, EstimatorKilledTheLoopRunsOnAndResumesWithARestartedOne) {
 }
 
 TEST(Services, BadThetaCIsRefusedAndTheLoopIsUnaffected) {
-  nt::Stage s(7);
+  nt::Stage s(7, nt::Stage::kOpen);  // the test writes as a forger / the plant: open domain
   nd::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType> bad(s.participant(), nd::topics::kThetaC);
   auto d = start_all(s);
   ASSERT_TRUE(s.configure(lockstep_config()).accepted());
@@ -447,7 +449,7 @@ TEST(Services, PlantTakesAPayloadCommandAtItsSample) {
 }
 
 TEST(Services, EstimatorCountsGapsInTheSampleIndices) {
-  nt::Stage s(11);
+  nt::Stage s(11, nt::Stage::kOpen);  // the test writes as a forger / the plant: open domain
   nd::Writer<msg::RunInfo, msg::RunInfoPubSubType> run(s.participant(), nd::topics::kRun);
   nd::Writer<msg::SampleBlock, msg::SampleBlockPubSubType> blocks(s.participant(), nd::topics::kSamples);
   nd::Reader<msg::Estimates, msg::EstimatesPubSubType> estimates(s.participant(), nd::topics::kEstimates);
@@ -537,7 +539,7 @@ TEST(Hardening, ADestabilisedLoopFaultsOnTheGuardWithinMilliseconds) {
 // (saying which); the run stays the offline run. A foreign stream of small, self-consistent
 // steps with the run's id is refused too.
 TEST(Hardening, ThetaCOnlyFromTheEstimatorBoundToTheRun) {
-  nt::Stage s(14);
+  nt::Stage s(14, nt::Stage::kOpen);  // the test writes as a forger / the plant: open domain
   nd::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType> stranger(s.participant(), nd::topics::kThetaC);
   auto d = start_all(s, /*plant=*/false);
   auto second = s.start("mrac-estimator");
@@ -570,7 +572,7 @@ TEST(Hardening, ThetaCOnlyFromTheEstimatorBoundToTheRun) {
 // The plant takes DAQ commands only from its loop, the loop ADC samples only from its
 // plant: forged ones with the run's id and plausible sample indices change nothing.
 TEST(Hardening, ForgedDaqSamplesAndCommandsChangeNothing) {
-  nt::Stage s(15);
+  nt::Stage s(15, nt::Stage::kOpen);  // the test writes as a forger / the plant: open domain
   nd::Writer<msg::DaqSample, msg::DaqSamplePubSubType> fake_plant(s.participant(), nd::topics::kDaqSample);
   nd::Writer<msg::DaqCommand, msg::DaqCommandPubSubType> fake_loop(s.participant(), nd::topics::kDaqCommand);
   auto d = start_all(s);
@@ -743,7 +745,7 @@ TEST(Hardening, FreerunIsPacedByItsReadersAndLosesNothing) {
 // A configuration comes only as a command to the loop: a foreign Configuration message
 // changes nothing (the estimator neither exits nor follows it).
 TEST(Hardening, AForeignConfigurationMessageChangesNothing) {
-  nt::Stage s(21);
+  nt::Stage s(21, nt::Stage::kOpen);  // the test writes as a forger / the plant: open domain
   nd::Writer<msg::Configuration, msg::ConfigurationPubSubType> foreign(s.participant(), nd::topics::kConfig);
   auto d = start_all(s, /*plant=*/false);
   auto cfg = lockstep_config(false);

@@ -29,21 +29,8 @@ using namespace std::chrono_literals;
 
 namespace {
 
-std::string pki() {
-  static const std::string dir = [] {
-    const std::string p = (std::filesystem::temp_directory_path() / ("nanomrac-trust-" + std::to_string(::getpid()))).string();
-    const std::string src = NANOMRAC_SOURCE_DIR;
-    const std::string cmd = src + "/deploy/make_dds_pki.sh " + p + " 2>/dev/null && " + src +
-                            "/tests/support/make_rogue_identity.sh " + p + " rogue";
-    if (std::system(cmd.c_str()) != 0) throw std::runtime_error("making the test PKI failed: " + cmd);
-    return p;
-  }();
-  return dir;
-}
-struct Cleanup : ::testing::Environment {
-  void TearDown() override { std::filesystem::remove_all(pki()); }
-};
-const auto* env = ::testing::AddGlobalTestEnvironment(new Cleanup);
+// The suite's PKI, made at build time (tests/CMakeLists.txt; deploy/make_dds_pki.sh).
+std::string pki() { return NANOMRAC_TEST_PKI; }
 
 nd::GuidPrefix prefix_of(const nd::Participant& p) {
   nd::GuidPrefix g{};
@@ -118,7 +105,7 @@ TEST(Trust, ASecuredParticipantIsKnownByItsCertificate) {
 // abort: the run completes equal to the offline run, no reader took any of it, and each
 // reader counted what it refused.
 TEST(Trust, AnInsiderWithEveryPermissionChangesNothingAndIsCounted) {
-  nt::Stage s(41, pki());
+  nt::Stage s(41);
   auto d = start_all(s);
   auto rogue = as("rogue", s.domain());
   nd::Writer<msg::DaqSample, msg::DaqSamplePubSubType> daq(*rogue, nd::topics::kDaqSample);
@@ -239,7 +226,7 @@ TEST(Trust, AnInsiderWithEveryPermissionChangesNothingAndIsCounted) {
 // The client's start with a pre-sent id is executed, its abort with a pre-sent id stops the
 // run, the forged replies and status are refused and counted.
 TEST(Trust, PreSentRequestIdsAndForgedRepliesCannotSuppressAnAbort) {
-  nt::Stage s(42, pki());
+  nt::Stage s(42);
   auto d = start_all(s);
   auto launcher = as("launcher", s.domain());
   auto plant = as("plant", s.domain());
@@ -330,7 +317,7 @@ TEST(Trust, PreSentRequestIdsAndForgedRepliesCannotSuppressAnAbort) {
 // SIGKILL the loop in the middle of a run and start another: the plant leaves the dead
 // loop's run, and the new loop's next run starts and completes.
 TEST(Recovery, ALoopKilledMidRunIsReplacedAndTheNextRunCompletes) {
-  nt::Stage s(43, pki());
+  nt::Stage s(43);
   auto d = start_all(s);
   auto cfg = lockstep_config();
   ASSERT_TRUE(s.configure(cfg).accepted());

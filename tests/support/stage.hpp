@@ -52,9 +52,13 @@ class CpuLoad {
 class Stage {
  public:
   /// offset: makes the domain and the folder unique per test. pki: a make_dds_pki.sh
-  /// directory: the stage is secured, each service with its identity, the test's
-  /// participant (and every one the test makes after) with the `test` identity.
-  explicit Stage(int offset, std::string pki = {})
+  /// directory (default: the suite's, made at build time): the stage is secured, each service
+  /// with its identity, the test's participant (and every one the test makes after) with the
+  /// `test` identity — as the README's stack is. kOpen: an open domain on loopback, for the
+  /// tests that play a forger or the plant from the test's own participant (on a secured
+  /// domain access control refuses those writers; Security.* and Trust.* test that).
+  static constexpr const char* kOpen = "";
+  explicit Stage(int offset, std::string pki = NANOMRAC_TEST_PKI)
       : domain_(150 + (static_cast<int>(::getpid()) * 7 + offset) % 80),
         dir_(::testing::TempDir() + "nanomrac_it_" + std::to_string(::getpid()) + "_" + std::to_string(offset) + "/"),
         pki_(secure(std::move(pki))),
@@ -81,9 +85,13 @@ class Stage {
   std::unique_ptr<Process> start(const char* name, std::vector<std::string> extra = {}, std::string config = {}) {
     std::vector<std::string> args{"--config", config.empty() ? boot_ : config};
     args.insert(args.end(), extra.begin(), extra.end());
-    std::vector<std::string> env = env_;
-    if (!pki_.empty()) env.push_back("NANOMRAC_DDS_SECURITY=" + pki_ + ":" + std::string(name).substr(5));  // mrac-X -> X
-    return std::make_unique<Process>(std::string(NANOMRAC_BIN_DIR "/") + name, args, env, dir_ + name + ".log");
+    return std::make_unique<Process>(std::string(NANOMRAC_BIN_DIR "/") + name, args, env(name), dir_ + name + ".log");
+  }
+  /// The environment of service `name` (mrac-X): the DDS profiles, and its identity when secured.
+  std::vector<std::string> env(const std::string& name) const {
+    std::vector<std::string> e = env_;
+    if (!pki_.empty()) e.push_back("NANOMRAC_DDS_SECURITY=" + pki_ + ":" + name.substr(5));  // mrac-X -> X
+    return e;
   }
   std::string log(const char* name) const { return read_file(dir_ + name + ".log"); }
   /// A YAML file in the test's folder (the domain added).
