@@ -1,5 +1,7 @@
 # mrac — the command-line tool: local design (`mrac design`), offline simulation (`mrac
-# sim`), and the services driven over DDS (`mrac ctl`). Same control code as the services.
+# sim`), the services driven over DDS (`mrac ctl`), the lab through the gateway (`mrac lab`),
+# recordings (`mrac record`, `mrac report`, `mrac replay`) and `mrac health`. Same control
+# code as the services.
 add_library(mrac_cli_lib STATIC
   design_command.cpp
   design_config.cpp

@@ -18,6 +18,7 @@
 
 #include "config/service_config.hpp"
 #include "grpc/health/v1/health.grpc.pb.h"
+#include "control/plant_model.hpp"
 #include "lab/convert.hpp"
 #include "nanomrac/lab/v1/lab.grpc.pb.h"
 #include "terminal.hpp"
@@ -302,6 +303,16 @@ void finish_stream(const char* what, grpc::ClientContext& ctx, Reader& reader, b
                                                   st.error_message()};
 }
 
+// The sampling rate of run `run_id` as the gateway reports it (its configuration's design.fs):
+// the CSVs' t = k / fs, whatever rate the lab runs at.
+double run_fs(Client& cl, std::uint64_t run_id) {
+  v1::GetRunRequest req;
+  req.set_name(lab::run_name(run_id));
+  const auto r = cl.call<v1::GetRunRequest, v1::Run>("GetRun", &v1::Lab::Stub::GetRun, req);
+  if (!(r.fs() > 0)) throw Failure{5, r.name() + ": the gateway did not report the run's sampling rate (Run.fs)"};
+  return r.fs();
+}
+
 int samples_csv(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err) {
   if (c.csv.empty()) throw Failure{2, "samples: --csv FILE is required"};
   std::ofstream f(c.csv);
@@ -315,9 +326,10 @@ int samples_csv(Client& cl, const LabCommand& c, std::ostream& out, std::ostream
   f << "k,t_s,r_um,y_m_um,y_um,u_v\n" << std::setprecision(17);
   v1::SampleBatch b;
   std::uint64_t n = 0, gaps = 0, lost = 0;
-  double fs = 40000.0;
+  double fs = 0;  // the run's, from its first batch
   bool ended = false;
   while (reader->Read(&b)) {
+    if (fs == 0 && b.run_id() != 0) fs = run_fs(cl, b.run_id());
     if (b.has_gap()) {
       ++gaps;
       lost += b.gap().samples();
@@ -353,12 +365,14 @@ int estimates_csv(Client& cl, const LabCommand& c, std::ostream& out) {
   f << "k,t_s,b0,a1,a0,normalised_error\n" << std::setprecision(17);
   v1::EstimateEvent e;
   std::uint64_t n = 0, gaps = 0;
+  double fs = 0;  // the run's, from its first event
   bool ended = false;
   while (reader->Read(&e)) {
+    if (fs == 0 && e.run_id() != 0) fs = run_fs(cl, e.run_id());
     if (e.has_gap()) ++gaps;
     if (e.has_estimate()) {
       const auto& x = e.estimate();
-      f << x.k() << ',' << static_cast<double>(x.k()) / 40000.0 << ',' << x.b0() << ',' << x.a1() << ',' << x.a0() << ','
+      f << x.k() << ',' << static_cast<double>(x.k()) / fs << ',' << x.b0() << ',' << x.a1() << ',' << x.a0() << ','
         << x.normalised_error() << '\n';
       ++n;
     }
@@ -533,9 +547,11 @@ int dispatch(LabCommand& c, std::ostream& out, std::ostream& err) {
     v1::AnalyzeDesignRequest req;
     auto given = [&](const char* f) { return c.design->count(f) > 0; };
     if (given("--b0") || given("--a1") || given("--a0")) {
-      req.mutable_plant()->set_b0(given("--b0") ? c.b0 : 1.97e6);
-      req.mutable_plant()->set_a1(given("--a1") ? c.a1 : 127.0);
-      req.mutable_plant()->set_a0(given("--a0") ? c.a0 : 18.1e6);
+      // A flag not given keeps the design's default plant (Table I, with payload).
+      constexpr auto& d = control::table1::kWithPayload;
+      req.mutable_plant()->set_b0(given("--b0") ? c.b0 : d.b0);
+      req.mutable_plant()->set_a1(given("--a1") ? c.a1 : d.a1);
+      req.mutable_plant()->set_a0(given("--a0") ? c.a0 : d.a0);
     }
     if (given("--fc")) req.mutable_design()->set_fc(c.fc);
     if (given("--fm")) req.mutable_design()->set_fm(c.fm);

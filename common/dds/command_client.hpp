@@ -1,6 +1,6 @@
 #pragma once
 // The client side of the Command / CommandReply topics: what `mrac ctl`, the launcher,
-// the tests and (next) the gateway use to drive the services. A command is identified by
+// the tests and the gateway use to drive the services. A command is identified by
 // (sender, request_id) — the sender as DDS authenticates it (dds/identity.hpp), the
 // request id random; the responder (mrac-loop, mrac-estimator or mrac-plant, by kind)
 // answers on CommandReply; a command re-sent with the same request id is answered again,

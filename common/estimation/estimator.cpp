@@ -10,9 +10,9 @@ void validate(const EstimatorConfig& c) {
   control::validate(c.spec);
   validate(c.prefilter, c.spec.fs);
   validate(c.law);
-  if (c.map_every < 1 || c.map_every > 400000)
-    throw std::invalid_argument("estimator.map_every = " + std::to_string(c.map_every) +
-                                " is out of range [1, 400000] (samples between mappings)");
+  if (c.map_every < 1 || c.map_every > kMaxMapEvery)
+    throw std::invalid_argument("estimator.map_every = " + std::to_string(c.map_every) + " is out of range [1, " +
+                                std::to_string(kMaxMapEvery) + "] (samples between mappings)");
   if (!(c.check_tolerance > 0.0)) throw std::invalid_argument("check tolerance must be > 0");
 }
 

@@ -15,11 +15,14 @@
 
 namespace nanomrac::estimation {
 
+/// The longest interval between mappings (samples): 10 s at 40 kHz.
+inline constexpr int kMaxMapEvery = 400000;
+
 struct EstimatorConfig {
   control::DesignSpec spec = control::DesignSpec::paper();
   PrefilterSpec prefilter;
   AdaptiveLawParams law;
-  int map_every = 40;            // N >= 1 samples between mappings (the paper: 1; 40 = 1 kHz)
+  int map_every = 40;            // N in [1, kMaxMapEvery] samples between mappings (the paper: 1; 40 = 1 kHz)
   double check_tolerance = 1e-6;  // relative Bezout residual accepted by the check
 };
 /// Throws std::invalid_argument naming the bad value.

@@ -15,7 +15,8 @@ RunEstimator::RunEstimator(const EstimatorConfig& cfg, const control::PlantParam
       d_(theta_delay),
       warmup_(static_cast<std::uint64_t>(std::llround(1.0 * cfg.spec.fs))),
       adapting_(adapt) {
-  if (n_ == 0) throw std::invalid_argument("estimator.map_every = 0 is out of range [1, 400000]");
+  if (n_ == 0)
+    throw std::invalid_argument("estimator.map_every = 0 is out of range [1, " + std::to_string(kMaxMapEvery) + "]");
   est_->set_adapting(adapting_);
 }
 

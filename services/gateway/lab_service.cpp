@@ -589,6 +589,7 @@ void LabService::fill_run(const RunRecord& r, v1::Run* out) const {
   out->set_run_id(id);
   out->set_active(r.info.active() && !r.summary);
   out->set_config_id(r.info.config().config_id());
+  out->set_fs(r.info.config().design().fs_hz());
   try {
     if (!r.info.spec().reference().to_string().empty()) *out->mutable_spec() = lab::to_proto(dds::from_msg(r.info.spec()));
     if (!r.info.clock().to_string().empty()) out->set_clock(lab::to_proto(config::parse_clock(r.info.clock().to_string())));

@@ -26,8 +26,9 @@ static void BM_EstimatorStep(benchmark::State& state) {
   }
   state.SetLabel(std::string(ne::to_string(cfg.law.kind)) + ", map every " + std::to_string(cfg.map_every));
 }
-// Without mapping (N huge), with the default N = 40, and the paper's every-sample mapping.
-BENCHMARK(BM_EstimatorStep)->Args({1 << 30, 0})->Args({40, 0})->Args({1, 0})->Args({40, 1})->Args({40, 2});
+// Almost without mapping (the longest N the estimator takes), with the default N = 40, and the
+// paper's every-sample mapping.
+BENCHMARK(BM_EstimatorStep)->Args({ne::kMaxMapEvery, 0})->Args({40, 0})->Args({1, 0})->Args({40, 1})->Args({40, 2});
 
 static void BM_TwinStep(benchmark::State& state) {
   nanomrac::twin::TwinParams p;

@@ -117,6 +117,8 @@ class EndToEnd(StackCase):
             self.assertEqual(r.returncode, 0, r.stderr)
             self.assertIn("samples: 3000 written", r.stdout)
             self.assertIn("gaps 0", r.stdout)
+            self.assertEqual(run["fs"], 40000)
+            self.assert_times(csv, run["fs"])
             r = st.mrac("run", "list", who="viewer")
             self.assertIn(run["name"], r.stdout)
             r = st.mrac("run", "show", run["name"], "--json", who="viewer")  # global flags after the subcommand
@@ -127,6 +129,42 @@ class EndToEnd(StackCase):
             self.assertEqual(r.stdout.count("stage    inactive"), 2)
         finally:
             st.mrac("lease", "release", lease.stdout.strip(), who="op2")
+
+    def assert_times(self, csv, fs):
+        with open(csv) as f:
+            rows = [line.split(",") for line in f.read().split("\n")[1:] if line]
+        self.assertGreater(len(rows), 10)
+        for row in rows[:: max(1, len(rows) // 50)]:
+            self.assertEqual(float(row[1]), int(row[0]) / fs, row)
+
+    def test_csv_times_are_the_runs_own_rate(self):
+        # A run at fs = 20 kHz: the CSV's t = k / fs is the run's rate, not 40 kHz.
+        st = self.stack
+        cfg = st.path("fs20k.yaml")
+        with open(cfg, "w") as f:
+            f.write("experiment: {name: payload-step, duration: 0.5, change_time: 0.25}\n"
+                    "design: {fs: 20000}\nestimator: {map_every: 20, theta_delay: 400}\n"
+                    "twin: {mode: twin, seed: 1}\nloop: {clock: lockstep, daq: dds}\n")
+        lease = st.mrac("lease", "acquire", "--ttl", "60", who="admin")
+        self.assertEqual(lease.returncode, 0, lease.stderr)
+        try:
+            r = st.mrac("config", "apply", cfg, who="admin")
+            self.assertEqual(r.returncode, 0, r.stderr)
+            r = st.mrac("--json", "run", "start", "--config", cfg, "--wait", who="admin")
+            self.assertEqual(r.returncode, 0, r.stderr)
+            run = json.loads(r.stdout)
+            self.assertEqual(run["fs"], 20000)
+            csv = st.path("samples20k.csv")
+            r = st.mrac("samples", run["name"], "--csv", csv, "--decimate", "20", who="viewer")
+            self.assertEqual(r.returncode, 0, r.stderr)
+            self.assert_times(csv, 20000)
+            r = st.mrac("estimates", run["name"], "--csv", st.path("est20k.csv"), who="viewer")
+            self.assertEqual(r.returncode, 0, r.stderr)
+            self.assert_times(st.path("est20k.csv"), 20000)
+            r = st.mrac("config", "apply", st.config, who="admin")  # the class's configuration again
+            self.assertEqual(r.returncode, 0, r.stderr)
+        finally:
+            st.mrac("lease", "release", lease.stdout.strip(), who="admin")
 
     def test_the_python_example_plots_fig_10(self):
         st = self.stack

@@ -51,8 +51,7 @@ def main():
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fs = 40000.0
-    tt = got["k"] / fs
+    tt = got["k"] / done.fs  # the run's own sampling rate (its configuration's design.fs)
     fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     for i, (name, unit) in enumerate((("b0", "um/(s^2 V)"), ("a1", "1/s"), ("a0", "1/s^2"))):
         ax[i].plot(tt, got[name], lw=1.2, label="estimate")
