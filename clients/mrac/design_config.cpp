@@ -4,6 +4,7 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include "config/yaml_file.hpp"
 #include "config/yaml_keys.hpp"
 
 namespace nanomrac::cli {
@@ -20,7 +21,9 @@ void read(const YAML::Node& node, const std::string& where, const char* key, T& 
   try {
     out = node[key].as<T>();
   } catch (const YAML::Exception&) {
-    throw InputError(where + "." + key + " = '" + node[key].as<std::string>("?") + "': expected a " +
+    std::string v = YAML::Dump(node[key]);
+    if (v.size() > 40) v = v.substr(0, 40) + "...";
+    throw InputError(where + "." + key + " = '" + v + "': expected a " +
                      (std::is_same_v<T, bool> ? "boolean" : "number"));
   }
 }
@@ -30,11 +33,9 @@ void read(const YAML::Node& node, const std::string& where, const char* key, T& 
 void load_design_yaml(const std::string& path, DesignInputs& in) {
   YAML::Node root;
   try {
-    root = YAML::LoadFile(path);
-  } catch (const YAML::BadFile&) {
-    throw InputError("--config " + path + ": cannot read the file");
-  } catch (const YAML::Exception& e) {
-    throw InputError("--config " + path + ": invalid YAML: " + e.what());
+    root = config::load_yaml_file(path);  // the services' reader: one document, plain keys
+  } catch (const std::invalid_argument& e) {
+    throw InputError(std::string("--config ") + e.what());
   }
   if (root.IsNull()) return;
   check_keys(root, path, {"plant", "design", "uncertainty"});

@@ -41,6 +41,8 @@ std::string env(const char* name) {
 }
 
 std::string read_file(const std::string& what, const std::string& path) {
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) throw Failure{2, what + " " + path + ": is a directory, not a file"};
   std::ifstream f(path);
   if (!f) throw Failure{2, what + " " + path + ": cannot read the file"};
   std::stringstream ss;

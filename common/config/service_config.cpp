@@ -10,6 +10,7 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include "config/yaml_file.hpp"
 #include "config/yaml_keys.hpp"
 
 namespace nanomrac::config {
@@ -193,29 +194,13 @@ LoopSettings::Clock parse_clock(const std::string& s) {
 ServiceConfig load_service_config(const std::string& path) {
   ServiceConfig c;
   if (path.empty()) return c;
-  if (std::filesystem::is_directory(path))
-    throw std::invalid_argument("config " + path + ": is a directory, not a YAML file");
-  YAML::Node root;
-  try {
-    root = YAML::LoadFile(path);
-  } catch (const YAML::BadFile&) {
-    throw std::invalid_argument("config " + path + ": cannot read the file");
-  } catch (const YAML::Exception& e) {
-    throw std::invalid_argument("config " + path + ": invalid YAML: " + e.what());
-  }
-  load(root, path, c);
+  load(load_yaml_file(path), path, c);
   return c;
 }
 
 ServiceConfig parse_service_config(const std::string& yaml, const std::string& where) {
   ServiceConfig c;
-  YAML::Node root;
-  try {
-    root = YAML::Load(yaml);
-  } catch (const YAML::Exception& e) {
-    throw std::invalid_argument(where + ": invalid YAML: " + e.what());
-  }
-  load(root, where, c);
+  load(parse_yaml(yaml, where), where, c);
   return c;
 }
 

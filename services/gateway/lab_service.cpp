@@ -13,6 +13,7 @@
 #include <spdlog/spdlog.h>
 #include <yaml-cpp/yaml.h>
 
+#include "config/yaml_file.hpp"
 #include "control/grid_search.hpp"
 #include "dds/convert.hpp"
 #include "lab/convert.hpp"
@@ -377,7 +378,7 @@ Status LabService::config_from(const v1::ConfigSource& src, const std::string& f
         return invalid(field + ".yaml: " + std::to_string(text.size()) + " bytes is more than the limit of " +
                        std::to_string(limits_.max_yaml_bytes));
       cfg = config::parse_service_config(text, field + ".yaml");
-      YAML::Node root = YAML::Load(text);
+      const YAML::Node root = config::parse_yaml(text, field + ".yaml");  // parsed fine just above
       if (root.IsMap() && root["dds"])
         return invalid(field + ".yaml: the dds section cannot be set through the gateway (it is each process's own)");
       if (root.IsMap() && root["loop"] && root["loop"]["rt"])

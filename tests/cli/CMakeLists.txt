@@ -4,8 +4,9 @@ add_executable(nanomrac_cli_tests test_mrac_design.cpp test_mrac_sim.cpp test_va
 target_link_libraries(nanomrac_cli_tests PRIVATE nlohmann_json::nlohmann_json GTest::gtest_main)
 target_include_directories(nanomrac_cli_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 target_compile_definitions(nanomrac_cli_tests PRIVATE MRAC_BIN="$<TARGET_FILE:mrac>"
-                           NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
-add_dependencies(nanomrac_cli_tests mrac mrac-loop mrac-estimator mrac-plant)
+                           NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+                           NANOMRAC_BAD_YAML="${PROJECT_SOURCE_DIR}/tests/support/bad_yaml.json")
+add_dependencies(nanomrac_cli_tests mrac mrac-loop mrac-estimator mrac-plant mrac-recorder mrac-gateway)
 gtest_discover_tests(nanomrac_cli_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
 # The parts of mrac that need a stack, tested on messages and files built in the test

@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 
 #include "support/run_command.hpp"
 
@@ -74,4 +75,39 @@ TEST(Validation, EveryBadInputIsNamedWithItsRangeAndExitsTwo) {
   const auto env = nanomrac::testing::run_command("NANOMRAC_DOMAIN=4294967297 " NANOMRAC_BIN_DIR "/mrac-loop 2>&1");
   EXPECT_EQ(env.code, 2) << env.out;
   EXPECT_NE(env.out.find("NANOMRAC_DOMAIN = '4294967297' is not an integer in [0, 232]"), std::string::npos) << env.out;
+}
+
+// One table of ambiguous or bad YAML (tests/support/bad_yaml.json, which the gateway's test
+// reads too): every reader of a configuration refuses each case the same way, exit 2 with
+// the same words — one reader (common/config/yaml_file.hpp) behind all of them.
+TEST(Validation, TheSameBadYamlIsRefusedTheSameWayByEveryProgram) {
+  std::ifstream in(NANOMRAC_BAD_YAML);
+  ASSERT_TRUE(in) << NANOMRAC_BAD_YAML;
+  const auto table = nlohmann::json::parse(in);
+  ASSERT_GE(table["cases"].size(), 6u);
+  const std::string dir = ::testing::TempDir() + "nanomrac_badyaml_dir_" + std::to_string(::getpid());
+  std::system(("mkdir -p " + dir).c_str());
+  const std::vector<std::pair<std::string, std::string>> programs = {
+      {MRAC_BIN, "design --config"},
+      {MRAC_BIN, "sim --no-progress --duration 0.01 --config"},
+      {NANOMRAC_BIN_DIR "/mrac-loop", "--config"},
+      {NANOMRAC_BIN_DIR "/mrac-estimator", "--config"},
+      {NANOMRAC_BIN_DIR "/mrac-plant", "--config"},
+      {NANOMRAC_BIN_DIR "/mrac-recorder", "--config"},
+      {NANOMRAC_BIN_DIR "/mrac-gateway", "--tokens /dev/null --config"},  // the configuration is read first
+  };
+  int checked = 0;
+  for (const auto& c : table["cases"]) {
+    const std::string name = c["name"];
+    const std::string path = c["yaml"].is_null() ? dir : yaml("bad_" + name + ".yaml", c["yaml"].get<std::string>());
+    for (const auto& [bin, args] : programs) {
+      const auto res = nanomrac::testing::run_command("NANOMRAC_DOMAIN=231 timeout 20 " + bin + " " + args + " " + path +
+                                                      " 2>&1 </dev/null");
+      const std::string what = name + ": " + bin.substr(bin.rfind('/') + 1) + " " + args + "\n" + res.out;
+      EXPECT_EQ(res.code, 2) << what;
+      EXPECT_NE(res.out.find(c["words"].get<std::string>()), std::string::npos) << what;
+      ++checked;
+    }
+  }
+  EXPECT_EQ(checked, static_cast<int>(table["cases"].size() * programs.size()));
 }

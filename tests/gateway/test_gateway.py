@@ -427,6 +427,31 @@ class BadInput(StackCase):
         self.assertEqual(after.state, pb.NODE_STATE_INACTIVE)
         self.assertEqual(after.run_id, before.run_id)
 
+    def test_the_same_bad_yaml_is_refused_as_by_every_program(self):
+        # tests/support/bad_yaml.json, the table tests/cli/test_validation.cpp runs through mrac
+        # design, mrac sim and each service: the gateway refuses each case with INVALID_ARGUMENT
+        # and the same words; `mrac lab config validate` exits 2 (a directory: refused by the
+        # client, which reads the file).
+        with open(os.path.join(os.path.dirname(__file__), "..", "support", "bad_yaml.json")) as f:
+            cases = json.load(f)["cases"]
+        self.assertGreaterEqual(len(cases), 6)
+        for case in cases:
+            with self.subTest(case=case["name"]):
+                if case["yaml"] is None:
+                    r = self.stack.mrac("config", "validate", self.stack.dir, who="viewer")
+                    self.assertEqual(r.returncode, 2, r.stderr)
+                    self.assertIn(case["words"], r.stderr)
+                    continue
+                code, why = code_of(lambda: self.admin.validate(case["yaml"]))
+                self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT, why)
+                self.assertIn(case["words"], why)
+                path = self.stack.path("bad-%s.yaml" % case["name"])
+                with open(path, "w") as f:
+                    f.write(case["yaml"])
+                r = self.stack.mrac("config", "validate", path, who="viewer")
+                self.assertEqual(r.returncode, 2, r.stderr)
+                self.assertIn(case["words"], r.stderr)
+
     def test_invalid_run_specs_name_the_field_and_start_nothing(self):
         before = self.admin.status()
         with self.admin.lease():
