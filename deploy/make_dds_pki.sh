@@ -13,13 +13,14 @@
 #   DIR/governance.xml, DIR/governance.p7s            the domain's rules, and signed
 #   DIR/<name>/cert.pem, key.pem                      each identity
 #   DIR/<name>/permissions.xml, permissions.p7s       what it may publish and subscribe
-# for <name> in loop estimator plant gateway recorder launcher shell test.
+# for each identity of common/dds/topics.def (loop estimator plant gateway recorder launcher
+# shell test).
 #
 # Governance: unauthenticated participants are refused, join access control on, discovery
 # and liveliness encrypted, every nanomrac topic protected with --protection (default
 # encrypt: each submessage AES-GCM; sign: each submessage GMAC, readable on the wire but not
 # forgeable) — docs/security.md.
-# Permissions = least privilege from the data flow (docs/services.md): the table below.
+# Permissions = least privilege from the data flow (docs/services.md): the topic registry.
 set -euo pipefail
 dir=""
 domain="*"
@@ -48,30 +49,33 @@ case "$protection" in encrypt) kind=ENCRYPT ;; sign) kind=SIGN ;;
   { echo "make_dds_pki.sh: --days '$days' is out of range [1, 3650]" >&2; exit 2; }
 command -v openssl >/dev/null || { echo "make_dds_pki.sh: openssl is missing (apt-get install openssl)" >&2; exit 1; }
 
-# Who may publish (p) and subscribe (s) what. Topics are nanomrac/<name> (common/dds/topics.hpp).
+# Who may publish and subscribe what: derived from the topic registry,
+# common/dds/topics.def (each identity's certificate; each topic's publishers and
+# subscribers; the identities that read every topic). Topics are nanomrac/<name>.
 # (Fast DDS matches topic expressions with fnmatch and FNM_PATHNAME: '*' stops at '/'.)
-ALL="samples theta_c estimates loop/status node/status config run run/summary command command/reply daq/command
-  daq/sample audit plant/truth recorder/status"
-declare -A PUB SUB
-PUB[loop]="samples loop/status config run run/summary daq/command command/reply"
-SUB[loop]="theta_c command daq/sample loop/status run/summary"
-PUB[estimator]="theta_c estimates node/status command/reply"
-SUB[estimator]="samples config run command"
-PUB[plant]="daq/sample plant/truth node/status command/reply"
-SUB[plant]="daq/command config run command"
-PUB[recorder]="recorder/status command/reply"
-SUB[recorder]="$ALL"
-PUB[gateway]="command audit"
-SUB[gateway]="$ALL"
-PUB[launcher]="command"
-SUB[launcher]="$ALL"
-# A lab shell (deploy/lab.sh's env): reads the stage's state, sends nothing (commands go
-# through the gateway, which checks tokens, roles and the lease).
-PUB[shell]=""
-SUB[shell]="loop/status node/status config run run/summary recorder/status"
-PUB[test]="command"
-SUB[test]="$ALL"
-NAMES=(loop estimator plant gateway recorder launcher shell test)
+registry="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)/common/dds/topics.def"
+[[ -r $registry ]] || { echo "make_dds_pki.sh: the topic registry $registry is missing" >&2; exit 1; }
+declare -A PUB SUB READS_ALL
+NAMES=()
+ALL=""
+re_identity='^NANOMRAC_IDENTITY\(([a-z]+), (true|false)\)$'
+re_topic='^NANOMRAC_TOPIC\(k[A-Za-z]+, "([a-z/_]+)", [A-Za-z]+, [a-z]+, [a-z]+, "([a-z ]*)", "([a-z ]*)", [a-z_]+\)$'
+while IFS= read -r line; do
+  if [[ $line =~ $re_identity ]]; then
+    NAMES+=("${BASH_REMATCH[1]}")
+    READS_ALL[${BASH_REMATCH[1]}]=${BASH_REMATCH[2]}
+    PUB[${BASH_REMATCH[1]}]="" SUB[${BASH_REMATCH[1]}]=""
+  elif [[ $line =~ $re_topic ]]; then
+    t=${BASH_REMATCH[1]}
+    ALL+=" $t"
+    for n in ${BASH_REMATCH[2]}; do PUB[$n]+=" $t"; done
+    for n in ${BASH_REMATCH[3]}; do SUB[$n]+=" $t"; done
+  elif [[ $line == NANOMRAC_* ]]; then
+    echo "make_dds_pki.sh: $registry: cannot read the line '$line'" >&2; exit 1
+  fi
+done <"$registry"
+((${#NAMES[@]} > 0)) && [[ -n $ALL ]] || { echo "make_dds_pki.sh: no identities or topics in $registry" >&2; exit 1; }
+for n in "${NAMES[@]}"; do [[ ${READS_ALL[$n]} == true ]] && SUB[$n]=$ALL; done
 
 mkdir -p "$dir/private"
 chmod 700 "$dir/private"

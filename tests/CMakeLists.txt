@@ -56,7 +56,7 @@ set_tests_properties(Security.ClosedDomain PROPERTIES ENVIRONMENT "NANOMRAC_BIN_
                      TIMEOUT 600)
 
 add_executable(nanomrac_identity_tests unit/dds/test_identity.cpp)
-target_link_libraries(nanomrac_identity_tests PRIVATE nanomrac::dds GTest::gtest_main)
+target_link_libraries(nanomrac_identity_tests PRIVATE nanomrac::dds nanomrac_process GTest::gtest_main)  # the suite PKI
 target_include_directories(nanomrac_identity_tests PRIVATE ${PROJECT_SOURCE_DIR}/services/common)
 target_compile_definitions(nanomrac_identity_tests PRIVATE NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 gtest_discover_tests(nanomrac_identity_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 60)
@@ -94,6 +94,7 @@ add_custom_command(
   COMMAND ${PROJECT_SOURCE_DIR}/deploy/make_dds_pki.sh ${NANOMRAC_TEST_PKI} > /dev/null
   COMMAND ${PROJECT_SOURCE_DIR}/tests/support/make_rogue_identity.sh ${NANOMRAC_TEST_PKI} rogue > /dev/null
   DEPENDS ${PROJECT_SOURCE_DIR}/deploy/make_dds_pki.sh ${PROJECT_SOURCE_DIR}/tests/support/make_rogue_identity.sh
+          ${PROJECT_SOURCE_DIR}/common/dds/topics.def
   COMMENT "the test suite's DDS PKI")
 add_custom_target(nanomrac_test_pki ALL DEPENDS ${NANOMRAC_TEST_PKI}/rogue/cert.pem)
 target_compile_definitions(nanomrac_process PUBLIC NANOMRAC_TEST_PKI="${NANOMRAC_TEST_PKI}")

@@ -26,9 +26,14 @@
 
 namespace nanomrac::dds {
 
-/// nanomrac's identities (deploy/make_dds_pki.sh makes one certificate each).
-inline constexpr std::array<const char*, 8> kIdentities{"loop",     "estimator", "plant", "gateway",
-                                                        "recorder", "launcher",  "shell", "test"};
+/// nanomrac's identities (common/dds/topics.def; deploy/make_dds_pki.sh makes one certificate each).
+inline constexpr const char* kIdentities[] = {
+#define NANOMRAC_IDENTITY(name, reads_all) #name,
+#define NANOMRAC_TOPIC(...)
+#include "dds/topics.def"
+#undef NANOMRAC_TOPIC
+#undef NANOMRAC_IDENTITY
+};
 
 using GuidPrefix = std::array<std::uint8_t, 12>;
 

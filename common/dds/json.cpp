@@ -529,23 +529,13 @@ NANOMRAC_IDL_STRUCTS(NANOMRAC_PUBLIC)
 #undef NANOMRAC_PUBLIC
 
 const std::vector<std::pair<std::string, std::string>>& topic_types() {
-  namespace t = topics;
+  // Each topic of the registry (common/dds/topics.def) with its IDL type's name.
   static const std::vector<std::pair<std::string, std::string>> table{
-      {t::kSamples.name, idl_type_name<msg::SampleBlock>()},
-      {t::kThetaC.name, idl_type_name<msg::ControllerParams>()},
-      {t::kEstimates.name, idl_type_name<msg::Estimates>()},
-      {t::kLoopStatus.name, idl_type_name<msg::LoopStatus>()},
-      {t::kNodeStatus.name, idl_type_name<msg::NodeStatus>()},
-      {t::kConfig.name, idl_type_name<msg::Configuration>()},
-      {t::kRun.name, idl_type_name<msg::RunInfo>()},
-      {t::kRunSummary.name, idl_type_name<msg::RunSummary>()},
-      {t::kCommand.name, idl_type_name<msg::Command>()},
-      {t::kCommandReply.name, idl_type_name<msg::CommandReply>()},
-      {t::kDaqCommand.name, idl_type_name<msg::DaqCommand>()},
-      {t::kDaqSample.name, idl_type_name<msg::DaqSample>()},
-      {t::kAudit.name, idl_type_name<msg::AuditEntry>()},
-      {t::kPlantTruth.name, idl_type_name<msg::PlantTruth>()},
-      {t::kRecorderStatus.name, idl_type_name<msg::RecorderStatus>()},
+#define NANOMRAC_IDENTITY(...)
+#define NANOMRAC_TOPIC(id, short_name, type, ...) {topics::id.name, idl_type_name<msg::type>()},
+#include "dds/topics.def"
+#undef NANOMRAC_TOPIC
+#undef NANOMRAC_IDENTITY
   };
   return table;
 }

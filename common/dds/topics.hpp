@@ -1,39 +1,51 @@
 #pragma once
-// Topic names, the QoS profile each side uses (deploy/dds/profiles.xml) and the identities
-// that may publish each (deploy/make_dds_pki.sh grants the same; tests check the two
-// agree): one table, so that every service, client and test reads and writes the same
-// topic the same way, and every reader takes a topic only from its publishers
+// The topic registry: each topic's name, IDL type, QoS profiles (deploy/dds/profiles.xml),
+// kind, publishers and subscribers, and the identities — all from common/dds/topics.def, the
+// one declaration that the permissions documents (deploy/make_dds_pki.sh), the recorder's
+// channels and the JSON codec derive from too. Every service, client and test reads and
+// writes a topic the same way, and every reader takes a topic only from its publishers
 // (dds/identity.hpp).
 
 namespace nanomrac::dds::topics {
 
+enum class Kind { kData, kState, kStatus, kControl, kDaq };
+
 struct Topic {
-  const char* name;
+  const char* name;             // nanomrac/...
   const char* writer_profile;
   const char* reader_profile;
-  const char* publishers;  // space-separated identities (dds::kIdentities)
+  const char* publishers;       // space-separated identities (dds::kIdentities)
+  const char* subscribers;      // besides the identities that read every topic
+  const char* type;             // the IDL struct (msg::<type>)
+  Kind kind;
+  const char* recorder_profile; // the recorder's reader profile for it
 };
 
-inline constexpr Topic kSamples{"nanomrac/samples", "data_writer", "data_reader", "loop"};
-inline constexpr Topic kThetaC{"nanomrac/theta_c", "data_writer", "data_reader", "estimator"};
-inline constexpr Topic kEstimates{"nanomrac/estimates", "data_writer", "data_reader", "estimator"};
-inline constexpr Topic kLoopStatus{"nanomrac/loop/status", "state_writer", "state_reader", "loop"};
-inline constexpr Topic kNodeStatus{"nanomrac/node/status", "status_writer", "status_reader", "estimator plant"};
-inline constexpr Topic kConfig{"nanomrac/config", "state_writer", "state_reader", "loop"};
-inline constexpr Topic kRun{"nanomrac/run", "state_writer", "state_reader", "loop"};
-inline constexpr Topic kRunSummary{"nanomrac/run/summary", "summary_writer", "summary_reader", "loop"};
-inline constexpr Topic kCommand{"nanomrac/command", "command_writer", "command_reader", "gateway launcher test"};
-inline constexpr Topic kCommandReply{"nanomrac/command/reply", "command_writer", "command_reader",
-                                     "loop estimator plant recorder"};
-inline constexpr Topic kDaqCommand{"nanomrac/daq/command", "daq_writer", "daq_reader", "loop"};
-inline constexpr Topic kDaqSample{"nanomrac/daq/sample", "daq_writer", "daq_reader", "plant"};
-inline constexpr Topic kAudit{"nanomrac/audit", "audit_writer", "audit_reader", "gateway"};
-inline constexpr Topic kPlantTruth{"nanomrac/plant/truth", "status_writer", "status_reader", "plant"};
-inline constexpr Topic kRecorderStatus{"nanomrac/recorder/status", "state_writer", "state_reader", "recorder"};
+namespace detail {
+constexpr bool same(const char* a, const char* b) { return *a == *b && (*a == '\0' || same(a + 1, b + 1)); }
+constexpr Kind kind_of(const char* k) {
+  return same(k, "data")     ? Kind::kData
+         : same(k, "state")  ? Kind::kState
+         : same(k, "status") ? Kind::kStatus
+         : same(k, "daq")    ? Kind::kDaq
+         : same(k, "control") ? Kind::kControl
+                              : throw "topics.def: unknown kind";
+}
+}  // namespace detail
 
-/// Every topic, for tables derived from this one (the recorder, the permissions' test).
-inline constexpr Topic kAll[] = {kSamples, kThetaC,  kEstimates,  kLoopStatus, kNodeStatus,
-                                 kConfig,  kRun,     kRunSummary, kCommand,    kCommandReply,
-                                 kDaqCommand, kDaqSample, kAudit, kPlantTruth, kRecorderStatus};
+#define NANOMRAC_IDENTITY(name, reads_all)
+#define NANOMRAC_TOPIC(id, name, type, qos, kind, pubs, subs, rec)                                            \
+  inline constexpr Topic id{"nanomrac/" name, #qos "_writer", #qos "_reader", pubs, subs, #type,            \
+                            detail::kind_of(#kind), #rec};
+#include "dds/topics.def"
+#undef NANOMRAC_TOPIC
+
+/// Every topic, in the registry's order (for the tables derived from it).
+#define NANOMRAC_TOPIC(id, ...) id,
+inline constexpr Topic kAll[] = {
+#include "dds/topics.def"
+};
+#undef NANOMRAC_TOPIC
+#undef NANOMRAC_IDENTITY
 
 }  // namespace nanomrac::dds::topics

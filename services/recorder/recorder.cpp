@@ -39,26 +39,28 @@ struct TopicDef {
   bool daq;
 };
 
-// Every nanomrac topic, in topics.hpp order. Reliable topics are read reliably with the
-// writers' own history kinds (KEEP_ALL data and commands); state topics with a deeper
-// history than their writers' (a burst of states is not collapsed while the recorder is
-// busy); best-effort telemetry best effort.
+// The registry's kinds as the recorder files them: the DAQ's own link is per-sample data,
+// recorded only with --include-daq.
+constexpr TopicDef def_of(const dds::topics::Topic& t) {
+  using K = dds::topics::Kind;
+  const Kind k = t.kind == K::kState    ? Kind::kState
+                 : t.kind == K::kStatus  ? Kind::kStatus
+                 : t.kind == K::kControl ? Kind::kControl
+                                         : Kind::kData;
+  return {&t, t.recorder_profile, k, t.kind == K::kDaq};
+}
+
+// Every nanomrac topic, in the registry's order (common/dds/topics.def, which names the
+// recorder's reader profile of each). Reliable topics are read reliably with the writers' own
+// history kinds (KEEP_ALL data and commands); state topics with a deeper history than their
+// writers' (a burst of states is not collapsed while the recorder is busy); best-effort
+// telemetry best effort.
 const TopicDef kTopics[] = {
-    {&dds::topics::kSamples, "data_reader", Kind::kData, false},
-    {&dds::topics::kThetaC, "data_reader", Kind::kData, false},
-    {&dds::topics::kEstimates, "data_reader", Kind::kData, false},
-    {&dds::topics::kLoopStatus, "record_state_reader", Kind::kState, false},
-    {&dds::topics::kNodeStatus, "record_status_reader", Kind::kStatus, false},
-    {&dds::topics::kConfig, "record_state_reader", Kind::kState, false},
-    {&dds::topics::kRun, "record_state_reader", Kind::kState, false},
-    {&dds::topics::kRunSummary, "summary_reader", Kind::kControl, false},
-    {&dds::topics::kCommand, "command_reader", Kind::kControl, false},
-    {&dds::topics::kCommandReply, "command_reader", Kind::kControl, false},
-    {&dds::topics::kDaqCommand, "record_status_reader", Kind::kData, true},
-    {&dds::topics::kDaqSample, "record_status_reader", Kind::kData, true},
-    {&dds::topics::kAudit, "audit_reader", Kind::kControl, false},
-    {&dds::topics::kPlantTruth, "record_status_reader", Kind::kData, false},
-    {&dds::topics::kRecorderStatus, "record_state_reader", Kind::kState, false},
+#define NANOMRAC_IDENTITY(...)
+#define NANOMRAC_TOPIC(id, ...) def_of(dds::topics::id),
+#include "dds/topics.def"
+#undef NANOMRAC_TOPIC
+#undef NANOMRAC_IDENTITY
 };
 
 std::uint64_t to_ns(const eprosima::fastrtps::rtps::Time_t& t) {

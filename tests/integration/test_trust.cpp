@@ -285,6 +285,18 @@ TEST(Trust, PreSentRequestIdsAndForgedRepliesCannotSuppressAnAbort) {
       std::this_thread::sleep_for(2ms);
     }
   });
+  // Every status this reader takes is a real one; the forged ones are refused and counted.
+  auto drain = [&] {
+    msg::NodeStatus ns;
+    while (statuses.take(ns)) EXPECT_NE(ns.reason().to_string(), "forged") << "a forged node status was taken";
+  };
+  // The forger is heard before the abort is tried (on a loaded machine its first samples
+  // arrive seconds after the match).
+  for (auto end = std::chrono::steady_clock::now() + 60s; statuses.refused() == 0;) {
+    drain();
+    ASSERT_LT(std::chrono::steady_clock::now(), end) << "no forged status reached the test's reader";
+    std::this_thread::sleep_for(10ms);
+  }
   nl::RunSpec spec = nl::preset("stationary-1");
   spec.duration_s = 60;  // long: it must be the abort that ends it
   msg::Command start = s.client().make(msg::CMD_START_RUN);
@@ -308,8 +320,7 @@ TEST(Trust, PreSentRequestIdsAndForgedRepliesCannotSuppressAnAbort) {
   stop = true;
   forger.join();
   EXPECT_GT(refused("nanomrac/command/reply"), 0u);
-  msg::NodeStatus ns;
-  while (statuses.take(ns)) EXPECT_NE(ns.reason().to_string(), "forged") << "a forged node status was taken";
+  drain();
   EXPECT_GT(statuses.refused(), 0u);
   stop_all(d);
 }

@@ -1,4 +1,4 @@
-// Who may publish what (common/dds/topics.hpp, identity.hpp) against the permissions that
+// Who may publish and read what (common/dds/topics.def) against the permissions that
 // deploy/make_dds_pki.sh grants, and the exactly-once cache keyed by the sender
 // (services/common/request_log.hpp).
 #include <fstream>
@@ -24,33 +24,51 @@ std::set<std::string> words(const std::string& s) {
   for (std::string w; in >> w;) out.insert(w);
   return out;
 }
-// PUB[name]="a b c" of the script: name -> topics.
-std::map<std::string, std::set<std::string>> script_publishers() {
-  std::ifstream in(NANOMRAC_SOURCE_DIR "/deploy/make_dds_pki.sh");
+// The topics (nanomrac/ stripped) of one section (publish | subscribe) of a permissions
+// document that deploy/make_dds_pki.sh wrote (the suite's PKI, made at build time).
+std::set<std::string> granted(const std::string& identity, const std::string& section) {
+  std::ifstream in(std::string(NANOMRAC_TEST_PKI) + "/" + identity + "/permissions.xml");
   std::stringstream ss;
   ss << in.rdbuf();
   const std::string text = ss.str();
-  std::map<std::string, std::set<std::string>> out;
-  const std::regex re(R"re(PUB\[([a-z]+)\]="([^"]*)")re");
-  for (auto it = std::sregex_iterator(text.begin(), text.end(), re); it != std::sregex_iterator(); ++it)
-    out[(*it)[1]] = words((*it)[2]);
+  std::set<std::string> out;
+  const auto from = text.find("<" + section + ">");
+  if (from == std::string::npos) return out;
+  const auto to = text.find("</" + section + ">", from);
+  const std::string part = text.substr(from, to - from);
+  const std::regex re(R"re(<topic>nanomrac/([^<]+)</topic>)re");
+  for (auto it = std::sregex_iterator(part.begin(), part.end(), re); it != std::sregex_iterator(); ++it)
+    out.insert((*it)[1]);
   return out;
 }
 }  // namespace
 
-TEST(Identity, TheTopicTableAndThePermissionsGrantTheSamePublishers) {
-  const auto script = script_publishers();
-  ASSERT_FALSE(script.empty()) << "no PUB[...] table in deploy/make_dds_pki.sh";
-  std::map<std::string, std::set<std::string>> table;  // identity -> topics, from topics.hpp
-  for (const auto& t : nd::topics::kAll)
-    for (const auto& id : words(t.publishers)) table[id].insert(std::string(t.name).substr(9));  // "nanomrac/"
-  for (const char* id : nd::kIdentities) {
-    const auto s = script.count(id) ? script.at(id) : std::set<std::string>{};
-    const auto c = table.count(id) ? table.at(id) : std::set<std::string>{};
-    EXPECT_EQ(s, c) << "identity '" << id << "': make_dds_pki.sh and topics.hpp disagree";
+// The permissions documents grant exactly what the registry (common/dds/topics.def) says:
+// each identity publishes its topics and subscribes to its topics (every topic when it reads
+// all) — the script's parse of the registry checked against the compiler's.
+TEST(Identity, ThePermissionsGrantExactlyWhatTheTopicRegistrySays) {
+  std::map<std::string, bool> reads_all;
+#define NANOMRAC_IDENTITY(name, all) reads_all[#name] = all;
+#define NANOMRAC_TOPIC(...)
+#include "dds/topics.def"
+#undef NANOMRAC_TOPIC
+#undef NANOMRAC_IDENTITY
+  ASSERT_EQ(reads_all.size(), std::size(nd::kIdentities));
+  std::map<std::string, std::set<std::string>> pub, sub;  // identity -> topics, from the registry
+  for (const auto& t : nd::topics::kAll) {
+    const std::string name = std::string(t.name).substr(9);  // "nanomrac/"
+    for (const auto& id : words(t.publishers)) pub[id].insert(name);
+    for (const auto& id : words(t.subscribers)) sub[id].insert(name);
+    for (const auto& [id, all] : reads_all)
+      if (all) sub[id].insert(name);
   }
-  for (const auto& [id, topics] : script)
-    EXPECT_TRUE(words("loop estimator plant gateway recorder launcher shell test").count(id)) << id;
+  for (const char* id : nd::kIdentities) {
+    EXPECT_EQ(granted(id, "publish"), pub[id]) << "identity '" << id << "': what it may publish";
+    EXPECT_EQ(granted(id, "subscribe"), sub[id]) << "identity '" << id << "': what it may read";
+    EXPECT_FALSE(granted(id, "subscribe").empty()) << id;
+  }
+  EXPECT_TRUE(granted("shell", "publish").empty()) << "the lab shell sends nothing";
+  EXPECT_EQ(sub["shell"].count("command"), 0u);
 }
 
 TEST(Identity, PrefixesAreDistinctAndAdjustedAndNameTheirIdentity) {

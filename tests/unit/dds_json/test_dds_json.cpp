@@ -300,18 +300,26 @@ TEST(DdsJson, TypeOfTopic) {
   }
 }
 
-TEST(DdsJson, TopicTypesCoverEveryTopicOfTopicsHppInOrder) {
-  const std::string text = read_text(NANOMRAC_SOURCE_DIR "/common/dds/topics.hpp");
-  const std::regex re(R"re(inline\s+constexpr\s+Topic\s+\w+\s*\{\s*"([^"]+)")re");
-  std::vector<std::string> want, got;
-  for (std::sregex_iterator it(text.begin(), text.end(), re), end; it != end; ++it) want.push_back((*it)[1]);
+TEST(DdsJson, TopicTypesCoverEveryTopicOfTheRegistryInOrder) {
+  // The registry's text (common/dds/topics.def), read independently of the macros.
+  const std::string text = read_text(NANOMRAC_SOURCE_DIR "/common/dds/topics.def");
+  const std::regex re(R"re(\nNANOMRAC_TOPIC\(\w+, "([^"]+)", (\w+),)re");
+  std::vector<std::string> want, got, want_types;
+  for (std::sregex_iterator it(text.begin(), text.end(), re), end; it != end; ++it) {
+    want.push_back("nanomrac/" + std::string((*it)[1]));
+    want_types.push_back((*it)[2]);
+  }
   for (const auto& [topic, type] : nd::topic_types()) {
     got.push_back(topic);
     EXPECT_NE(std::find(nd::type_names().begin(), nd::type_names().end(), type), nd::type_names().end()) << type;
     EXPECT_EQ(nd::type_of_topic(topic), type);
   }
   EXPECT_GE(want.size(), 14u);
-  EXPECT_EQ(got, want);
+  ASSERT_EQ(got, want);
+  for (std::size_t i = 0; i < want.size(); ++i) {
+    const std::string type = nd::topic_types()[i].second;
+    EXPECT_EQ(type.substr(type.rfind(':') + 1), want_types[i]) << want[i];
+  }
 }
 
 TEST(DdsJson, TypeNamesAreEveryStructOfTheIdlInOrder) {
