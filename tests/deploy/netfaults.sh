@@ -45,7 +45,8 @@ PY
   id=$(/usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["run_id"])' "$W/$name.json")
   file=$(ls "$W"/rec/run-$(printf '%06d' "$id")-*.mcap) || fail "$name: no recording"
   "$BIN/mrac" report "$file" --json >"$W/$name.report.json"
-  "$BIN/mrac" replay "$file" --expect-identical --json >"$W/$name.replay.json" || fail "$name: replay not identical"
+  "$BIN/mrac" replay "$file" --expect-identical --json >"$W/$name.replay.json" 2>"$W/$name.replay.err" ||
+    fail "$name: replay not identical: $(head -c 3000 "$W/$name.replay.json") $(head -c 2000 "$W/$name.replay.err"); $("$BIN/mrac" record info "$file" 2>&1 | head -40)"
   /usr/bin/python3 - "$W/$name.report.json" <<'PY' || fail "$name: the recording lost sample blocks"
 import json, sys
 r = json.load(open(sys.argv[1]))
