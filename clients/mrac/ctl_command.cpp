@@ -87,7 +87,7 @@ int run_ctl(CtlCommand& c, std::ostream& out, std::ostream& err) {
     const milliseconds timeout(static_cast<long>(c.timeout_s * 1000));
     dds::Participant part(c.domain, c.issuer);
     if (c.status->parsed()) {
-      dds::Reader<msg::LoopStatus, msg::LoopStatusPubSubType> st(part, dds::topics::kLoopStatus);
+      dds::Reader<msg::LoopStatus> st(part, dds::topics::kLoopStatus);
       msg::LoopStatus s;
       if (!st.take(s, duration_cast<microseconds>(timeout))) {
         err << "mrac ctl: no mrac-loop status on domain " << part.domain() << " within " << c.timeout_s << " s\n";
@@ -105,7 +105,7 @@ int run_ctl(CtlCommand& c, std::ostream& out, std::ostream& err) {
     if (c.audit->parsed()) {
       // Transient-local: what the gateway kept arrives soon after matching; read for the
       // whole timeout (there is no end marker).
-      dds::Reader<msg::AuditEntry, msg::AuditEntryPubSubType> rd(part, dds::topics::kAudit);
+      dds::Reader<msg::AuditEntry> rd(part, dds::topics::kAudit);
       const auto end = std::chrono::steady_clock::now() + timeout;
       msg::AuditEntry e;
       while (std::chrono::steady_clock::now() < end) {
@@ -182,7 +182,7 @@ int run_ctl(CtlCommand& c, std::ostream& out, std::ostream& err) {
                              {c.resume, msg::CMD_RESUME_ADAPTATION}, {c.reset, msg::CMD_RESET_ESTIMATOR}})
       if (app->parsed()) return report(call(client.make(kind)));
     // run: configure (when a file is given), start, wait for the summary of that run.
-    dds::Reader<msg::RunSummary, msg::RunSummaryPubSubType> summaries(part, dds::topics::kRunSummary);
+    dds::Reader<msg::RunSummary> summaries(part, dds::topics::kRunSummary);
     if (cfg) {
       msg::Command m = client.make(msg::CMD_CONFIGURE);
       m.config(dds::to_msg(*cfg));

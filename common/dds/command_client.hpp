@@ -41,8 +41,8 @@ class CommandClient {
 
  private:
   std::string issuer_;
-  Writer<msg::Command, msg::CommandPubSubType> cmd_;
-  Reader<msg::CommandReply, msg::CommandReplyPubSubType> reply_;
+  Writer<msg::Command> cmd_;
+  Reader<msg::CommandReply> reply_;
   std::random_device random_;  // /dev/urandom (getrandom) on Linux
 };
 

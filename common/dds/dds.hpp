@@ -27,6 +27,7 @@
 #include <fastdds/dds/topic/TypeSupport.hpp>
 
 #include "dds/identity.hpp"
+#include "dds/idl_types.hpp"
 #include "dds/security.hpp"
 #include "dds/topics.hpp"
 
@@ -108,11 +109,19 @@ Sender sender_of(const fdds::SampleInfo& info);
 /// The publishers of the topic of that name in topics::kAll ("" for no such topic).
 const char* publishers_of(const std::string& topic) noexcept;
 
-/// PubSub is the fastddsgen PubSubType of T.
-template <typename T, typename PubSub>
+/// The registry's type of topic `t` is T (a mismatch is a programming error: thrown at once).
+template <typename T>
+void check_type(const topics::Topic& t) {
+  if (std::string(t.type) != PubSubOf<T>::name)
+    throw std::logic_error(std::string("DDS: topic '") + t.name + "' carries " + t.type + ", not " + PubSubOf<T>::name +
+                           " (common/dds/topics.def)");
+}
+
+/// T: an IDL struct (its fastddsgen PubSubType from dds/idl_types.hpp).
+template <typename T, typename PubSub = typename PubSubOf<T>::type>
 class Writer {
  public:
-  Writer(Participant& p, const topics::Topic& t) : Writer(p, t.name, t.writer_profile) {}
+  Writer(Participant& p, const topics::Topic& t) : Writer(p, t.name, t.writer_profile) { check_type<T>(t); }
   Writer(Participant& p, const std::string& topic, const std::string& profile) : p_(p) {
     fdds::Topic* t = p.topic(topic, fdds::TypeSupport(new PubSub()));
     w_ = p.publisher()->create_datawriter_with_profile(t, profile);
@@ -149,13 +158,15 @@ class Writer {
   fdds::DataWriter* w_ = nullptr;
 };
 
-template <typename T, typename PubSub>
+template <typename T, typename PubSub = typename PubSubOf<T>::type>
 class Reader {
  public:
   /// listener: called on a Fast DDS thread when data arrives (on_data_available); it
   /// must outlive the reader.
   explicit Reader(Participant& p, const topics::Topic& t, fdds::DataReaderListener* listener = nullptr)
-      : Reader(p, t.name, t.reader_profile, listener) {}
+      : Reader(p, t.name, t.reader_profile, listener) {
+    check_type<T>(t);
+  }
   Reader(Participant& p, const std::string& topic, const std::string& profile,
          fdds::DataReaderListener* listener = nullptr)
       : p_(p), topic_(topic), publishers_(publishers_of(topic)), secured_(p.secured()) {

@@ -1,7 +1,7 @@
 // Wire bytes <-> generated types, JSON and CSV for every struct of idl/nanomrac.idl (see
-// json.hpp). Three lists, each in one place: the structs (NANOMRAC_IDL_STRUCTS: type ->
-// PubSubType), the topics (topic_types) and each struct's fields (fields(): the JSON
-// object, and flattened, the CSV columns and values).
+// json.hpp). From the lists kept elsewhere, each in one place: the structs
+// (NANOMRAC_IDL_STRUCTS, dds/idl_types.hpp) and the topics (dds/topics.def); and here each
+// struct's fields (fields(): the JSON object, and flattened, the CSV columns and values).
 #include "dds/json.hpp"
 
 #include <algorithm>
@@ -19,27 +19,16 @@
 #include <fastrtps/rtps/common/SerializedPayload.h>
 
 #include "dds/topics.hpp"
-#include "idl/nanomracPubSubTypes.h"
+#include "dds/idl_types.hpp"
 
 namespace nanomrac::dds {
 namespace {
 
-// ---- the one table of types: every struct of the IDL, in IDL order ----
-// (X(T): msg::T, generated with msg::TPubSubType.)
-#define NANOMRAC_IDL_STRUCTS(X)                                                                                   \
-  X(SampleBlock) X(ControllerParams) X(Estimates) X(LoopStatus) X(NodeStatus) X(DaqCommand) X(DaqSample)        \
-  X(PlantTruth) X(DesignSettings) X(EstimatorSettings) X(TwinSettings) X(LoopSettings) X(Configuration)         \
-  X(RunSpec) X(RunInfo) X(RunSummary) X(Command) X(CommandReply) X(AuditEntry) X(RecorderStatus)
-
+// ---- the one table of types: every struct of the IDL, in IDL order (dds/idl_types.hpp) ----
 template <typename T>
-struct Traits;
-#define NANOMRAC_TRAITS(T)          \
-  template <>                       \
-  struct Traits<msg::T> {           \
-    using PubSub = msg::T##PubSubType; \
-  };
-NANOMRAC_IDL_STRUCTS(NANOMRAC_TRAITS)
-#undef NANOMRAC_TRAITS
+struct Traits {
+  using PubSub = typename PubSubOf<T>::type;
+};
 
 /// The generated PubSubType of T. serialize/deserialize/getSerializedSizeProvider touch
 /// no member of it, so one instance serves every thread.

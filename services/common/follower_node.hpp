@@ -77,11 +77,11 @@ class FollowerNode {
   }
 
   const char* name_;
-  dds::Reader<msg::Configuration, msg::ConfigurationPubSubType> config_in_;
-  dds::Reader<msg::RunInfo, msg::RunInfoPubSubType> run_in_;
-  dds::Reader<msg::Command, msg::CommandPubSubType> commands_;
-  dds::Writer<msg::CommandReply, msg::CommandReplyPubSubType> replies_;
-  dds::Writer<msg::NodeStatus, msg::NodeStatusPubSubType> status_;
+  dds::Reader<msg::Configuration> config_in_;
+  dds::Reader<msg::RunInfo> run_in_;
+  dds::Reader<msg::Command> commands_;
+  dds::Writer<msg::CommandReply> replies_;
+  dds::Writer<msg::NodeStatus> status_;
   RequestLog requests_;
   msg::NodeState state_ = msg::STATE_UNCONFIGURED;
   std::string reason_ = "waiting for the loop's configuration";

@@ -48,9 +48,9 @@ class EstimatorNode : private FollowerNode {
   [[nodiscard]] std::uint64_t gaps() const override { return est_ ? est_->gaps() : ended_gaps_; }
 
   const std::atomic<bool>& stop_;
-  dds::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> blocks_;
-  dds::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType> theta_;
-  dds::Writer<msg::Estimates, msg::EstimatesPubSubType> estimates_;
+  dds::Reader<msg::SampleBlock> blocks_;
+  dds::Writer<msg::ControllerParams> theta_;
+  dds::Writer<msg::Estimates> estimates_;
   std::uint64_t ended_run_ = 0;
   std::optional<msg::RunInfo> run_;
   std::unique_ptr<estimation::RunEstimator> est_;  // the run's (shared with mrac replay)

@@ -69,11 +69,11 @@ StageLink::StageLink(dds::Participant& p, const std::string& issuer)
       audit_(p, dds::topics::kAudit),
       commands_(p, issuer),
       urgent_(p, issuer + "/urgent") {
-  samples_ = std::make_unique<dds::Reader<msg::SampleBlock, msg::SampleBlockPubSubType>>(p, dds::topics::kSamples,
+  samples_ = std::make_unique<dds::Reader<msg::SampleBlock>>(p, dds::topics::kSamples,
                                                                                           sample_listener_.get());
-  estimates_ = std::make_unique<dds::Reader<msg::Estimates, msg::EstimatesPubSubType>>(p, dds::topics::kEstimates,
+  estimates_ = std::make_unique<dds::Reader<msg::Estimates>>(p, dds::topics::kEstimates,
                                                                                        estimate_listener_.get());
-  theta_ = std::make_unique<dds::Reader<msg::ControllerParams, msg::ControllerParamsPubSubType>>(
+  theta_ = std::make_unique<dds::Reader<msg::ControllerParams>>(
       p, dds::topics::kThetaC, theta_listener_.get());
   poller_ = std::thread([this] { poll_loop(); });
 }

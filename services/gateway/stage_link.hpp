@@ -221,13 +221,13 @@ class StageLink {
   std::unique_ptr<SampleListener> sample_listener_;
   std::unique_ptr<EstimateListener> estimate_listener_;
   std::unique_ptr<ThetaListener> theta_listener_;
-  dds::Reader<msg::LoopStatus, msg::LoopStatusPubSubType> loop_status_;
-  dds::Reader<msg::NodeStatus, msg::NodeStatusPubSubType> node_status_;
-  dds::Reader<msg::Configuration, msg::ConfigurationPubSubType> config_;
-  dds::Reader<msg::RunInfo, msg::RunInfoPubSubType> run_info_;
-  dds::Reader<msg::RunSummary, msg::RunSummaryPubSubType> summary_;
-  dds::Reader<msg::RecorderStatus, msg::RecorderStatusPubSubType> recorder_status_;
-  dds::Writer<msg::AuditEntry, msg::AuditEntryPubSubType> audit_;
+  dds::Reader<msg::LoopStatus> loop_status_;
+  dds::Reader<msg::NodeStatus> node_status_;
+  dds::Reader<msg::Configuration> config_;
+  dds::Reader<msg::RunInfo> run_info_;
+  dds::Reader<msg::RunSummary> summary_;
+  dds::Reader<msg::RecorderStatus> recorder_status_;
+  dds::Writer<msg::AuditEntry> audit_;
   std::mutex audit_mu_;
   std::mutex cmd_mu_;
   dds::CommandClient commands_;
@@ -261,9 +261,9 @@ class StageLink {
   std::thread poller_;
 
   // These readers come last: their listeners start calling as soon as they exist.
-  std::unique_ptr<dds::Reader<msg::SampleBlock, msg::SampleBlockPubSubType>> samples_;
-  std::unique_ptr<dds::Reader<msg::Estimates, msg::EstimatesPubSubType>> estimates_;
-  std::unique_ptr<dds::Reader<msg::ControllerParams, msg::ControllerParamsPubSubType>> theta_;
+  std::unique_ptr<dds::Reader<msg::SampleBlock>> samples_;
+  std::unique_ptr<dds::Reader<msg::Estimates>> estimates_;
+  std::unique_ptr<dds::Reader<msg::ControllerParams>> theta_;
 };
 
 }  // namespace nanomrac::gateway

@@ -81,8 +81,8 @@ class DdsDaq final : public Daq, private eprosima::fastdds::dds::DataReaderListe
   void on_data_available(eprosima::fastdds::dds::DataReader* reader) override;
   static constexpr int kSpinUs = 2000;
   static constexpr int kResendUs = 20000;
-  dds::Writer<msg::DaqCommand, msg::DaqCommandPubSubType> cmd_;
-  dds::Reader<msg::DaqSample, msg::DaqSamplePubSubType> smp_;
+  dds::Writer<msg::DaqCommand> cmd_;
+  dds::Reader<msg::DaqSample> smp_;
   std::chrono::milliseconds timeout_;
   const std::atomic<bool>* cancel_ = nullptr;
   std::atomic<std::uint64_t> run_id_{0};

@@ -65,12 +65,12 @@ class LoopNode {
 
   config::ServiceConfig boot_, cfg_;
   dds::Participant& part_;
-  dds::Reader<msg::Command, msg::CommandPubSubType> commands_;
-  dds::Writer<msg::CommandReply, msg::CommandReplyPubSubType> replies_;
-  dds::Writer<msg::LoopStatus, msg::LoopStatusPubSubType> status_;
+  dds::Reader<msg::Command> commands_;
+  dds::Writer<msg::CommandReply> replies_;
+  dds::Writer<msg::LoopStatus> status_;
   // Other loops on this domain (their status): one loop drives a stage, so a start is
   // refused while another one is seen.
-  dds::Reader<msg::LoopStatus, msg::LoopStatusPubSubType> others_;
+  dds::Reader<msg::LoopStatus> others_;
   struct OtherLoop {
     std::string participant;
     msg::LoopStatus status;
@@ -80,9 +80,9 @@ class LoopNode {
   void watch_others();
   void look_for_others();  // at a start: watch_others(), listening 1.5 s after boot
   std::chrono::steady_clock::time_point up_since_ = std::chrono::steady_clock::now();
-  dds::Writer<msg::Configuration, msg::ConfigurationPubSubType> config_out_;
-  dds::Writer<msg::RunInfo, msg::RunInfoPubSubType> run_out_;
-  dds::Writer<msg::RunSummary, msg::RunSummaryPubSubType> summary_out_;
+  dds::Writer<msg::Configuration> config_out_;
+  dds::Writer<msg::RunInfo> run_out_;
+  dds::Writer<msg::RunSummary> summary_out_;
   RunEngine::SampleWriter samples_;
   RunEngine::ThetaReader theta_;
   std::unique_ptr<Daq> daq_;

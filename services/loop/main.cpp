@@ -70,7 +70,7 @@ int main(int argc, char** argv) {
         return 2;
       }
     }
-    nanomrac::dds::Reader<msg::RunSummary, msg::RunSummaryPubSubType> summaries(part, nanomrac::dds::topics::kRunSummary);
+    nanomrac::dds::Reader<msg::RunSummary> summaries(part, nanomrac::dds::topics::kRunSummary);
     std::uint64_t one_shot = 0;
     if (run) {
       const msg::CommandReply r = local(msg::CMD_START_RUN);

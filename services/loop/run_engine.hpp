@@ -85,8 +85,8 @@ const char* to_string(RunOutcome::End e) noexcept;
 
 class RunEngine {
  public:
-  using SampleWriter = dds::Writer<msg::SampleBlock, msg::SampleBlockPubSubType>;
-  using ThetaReader = dds::Reader<msg::ControllerParams, msg::ControllerParamsPubSubType>;
+  using SampleWriter = dds::Writer<msg::SampleBlock>;
+  using ThetaReader = dds::Reader<msg::ControllerParams>;
   static constexpr std::size_t kRing = std::size_t{1} << 17;  // 3.3 s at 40 kHz, 8 MB
   using Ring = rt::SpscRing<LoopSample, kRing>;
 

@@ -50,9 +50,9 @@ class PlantNode : private FollowerNode, private eprosima::fastdds::dds::DataRead
 
   std::mutex mutex_;  // the twin and the run's state, between the two threads
   std::optional<msg::DaqCommand> pending_start_;  // a start whose run was not announced yet
-  dds::Reader<msg::DaqCommand, msg::DaqCommandPubSubType> daq_in_;
-  dds::Writer<msg::DaqSample, msg::DaqSamplePubSubType> daq_out_;
-  dds::Writer<msg::PlantTruth, msg::PlantTruthPubSubType> truth_;
+  dds::Reader<msg::DaqCommand> daq_in_;
+  dds::Writer<msg::DaqSample> daq_out_;
+  dds::Writer<msg::PlantTruth> truth_;
   std::uint64_t served_ = 0, repeats_ = 0, foreign_ = 0;
   std::string owner_;                    // the writer of the run's start: the loop that owns the plant
   std::set<std::string> foreign_logged_;

@@ -18,8 +18,8 @@ int private_domain() { return 100 + static_cast<int>(::getpid() % 100); }
 
 TEST(Dds, SampleBlockRoundTripOnLoopback) {
   nd::Participant a(private_domain(), "test-writer"), b(private_domain(), "test-reader");
-  nd::Writer<msg::SampleBlock, msg::SampleBlockPubSubType> w(a, nd::topics::kSamples);
-  nd::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> r(b, nd::topics::kSamples);
+  nd::Writer<msg::SampleBlock> w(a, nd::topics::kSamples);
+  nd::Reader<msg::SampleBlock> r(b, nd::topics::kSamples);
   ASSERT_TRUE(w.wait_matched(1, 5000ms));
   for (std::uint64_t blk = 0; blk < 10; ++blk) {
     msg::SampleBlock s;
@@ -38,7 +38,7 @@ TEST(Dds, SampleBlockRoundTripOnLoopback) {
 
 TEST(Dds, LateJoinerGetsTheLastState) {
   nd::Participant a(private_domain(), "test-loop");
-  nd::Writer<msg::RunInfo, msg::RunInfoPubSubType> w(a, nd::topics::kRun);
+  nd::Writer<msg::RunInfo> w(a, nd::topics::kRun);
   EXPECT_EQ(w.get()->get_qos().durability().kind, eprosima::fastdds::dds::TRANSIENT_LOCAL_DURABILITY_QOS);
   for (std::uint64_t s = 1; s <= 3; ++s) {
     msg::RunInfo p;
@@ -47,7 +47,7 @@ TEST(Dds, LateJoinerGetsTheLastState) {
   }
   // The reader joins after the writes: TRANSIENT_LOCAL, depth 1 gives it the last one.
   nd::Participant b(private_domain(), "test-estimator");
-  nd::Reader<msg::RunInfo, msg::RunInfoPubSubType> r(b, nd::topics::kRun);
+  nd::Reader<msg::RunInfo> r(b, nd::topics::kRun);
   msg::RunInfo got;
   ASSERT_TRUE(r.take(got, 5s));
   EXPECT_EQ(got.run_id(), 3u);
@@ -56,15 +56,15 @@ TEST(Dds, LateJoinerGetsTheLastState) {
 
 TEST(Dds, DataTopicsAreVolatileAndCommandsAreNeverReplayed) {
   nd::Participant a(private_domain(), "test-client");
-  nd::Writer<msg::Command, msg::CommandPubSubType> w(a, nd::topics::kCommand);
-  nd::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType> t(a, nd::topics::kThetaC);
+  nd::Writer<msg::Command> w(a, nd::topics::kCommand);
+  nd::Writer<msg::ControllerParams> t(a, nd::topics::kThetaC);
   EXPECT_EQ(w.get()->get_qos().durability().kind, eprosima::fastdds::dds::VOLATILE_DURABILITY_QOS);
   EXPECT_EQ(t.get()->get_qos().history().kind, eprosima::fastdds::dds::KEEP_ALL_HISTORY_QOS);
   msg::Command c;
   c.request_id(1);
   ASSERT_TRUE(w.write(c));
   nd::Participant b(private_domain(), "test-late-loop");
-  nd::Reader<msg::Command, msg::CommandPubSubType> r(b, nd::topics::kCommand);
+  nd::Reader<msg::Command> r(b, nd::topics::kCommand);
   msg::Command got;
   EXPECT_FALSE(r.take(got, 1s));  // a late joiner gets no old command
 }
@@ -73,8 +73,8 @@ TEST(Dds, DataTopicsAreVolatileAndCommandsAreNeverReplayed) {
 // holds) loses nothing: its own history absorbs the lag.
 TEST(Dds, ALaggingReaderLosesNothing) {
   nd::Participant a(private_domain(), "test-writer"), b(private_domain(), "test-reader");
-  nd::Writer<msg::SampleBlock, msg::SampleBlockPubSubType> w(a, nd::topics::kSamples);
-  nd::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> r(b, nd::topics::kSamples);
+  nd::Writer<msg::SampleBlock> w(a, nd::topics::kSamples);
+  nd::Reader<msg::SampleBlock> r(b, nd::topics::kSamples);
   ASSERT_TRUE(w.wait_matched(1, 5000ms));
   std::this_thread::sleep_for(200ms);
   constexpr std::uint64_t kBlocks = 6000;  // 6 x the writer's history
@@ -116,7 +116,7 @@ TEST(Dds, DomainIdAndProfileErrorsAreNamed) {
     EXPECT_NE(std::string(e.what()).find("/nonexistent/profiles.xml"), std::string::npos);
   }
   nd::Participant a(private_domain(), "test-bad-profile");
-  EXPECT_THROW((nd::Writer<msg::Estimates, msg::EstimatesPubSubType>(a, "nanomrac/estimates", "no_such_profile")),
+  EXPECT_THROW((nd::Writer<msg::Estimates>(a, "nanomrac/estimates", "no_such_profile")),
                std::runtime_error);
 }
 
@@ -140,4 +140,20 @@ TEST(Discovery, ServersParseAndBadOnesAreNamed) {
       EXPECT_NE(std::string(e.what()).find(bad), std::string::npos) << e.what();
     }
   }
+}
+
+// A writer or reader of the wrong type for a registry topic is refused at once, naming both
+// types (common/dds/topics.def says what each topic carries).
+TEST(Dds, AWriterOrReaderOfTheWrongTypeIsRefusedNamingBoth) {
+  nd::Participant p(private_domain(), "test-types");
+  try {
+    nd::Writer<msg::Estimates> w(p, nd::topics::kSamples);
+    FAIL() << "no throw";
+  } catch (const std::logic_error& e) {
+    EXPECT_NE(std::string(e.what()).find("'nanomrac/samples' carries SampleBlock, not Estimates"), std::string::npos)
+        << e.what();
+  }
+  EXPECT_THROW((nd::Reader<msg::Command>(p, nd::topics::kCommandReply)), std::logic_error);
+  nd::Writer<msg::SampleBlock> ok(p, nd::topics::kSamples);
+  EXPECT_EQ(ok.matched(), 0);
 }

@@ -108,7 +108,7 @@ std::string run_file(const std::string& dir, std::uint64_t run_id, bool complete
 /// The recorder's newest status as seen on nanomrac/recorder/status.
 std::optional<msg::RecorderStatus> recorder_status(nt::Stage& s, std::chrono::milliseconds wait,
                                                    const std::function<bool(const msg::RecorderStatus&)>& pred) {
-  nanomrac::dds::Reader<msg::RecorderStatus, msg::RecorderStatusPubSubType> r(s.participant(),
+  nanomrac::dds::Reader<msg::RecorderStatus> r(s.participant(),
                                                                               nanomrac::dds::topics::kRecorderStatus);
   std::optional<msg::RecorderStatus> last;
   const auto end = std::chrono::steady_clock::now() + wait;

@@ -27,33 +27,33 @@ int domain() { return 1 + ::getpid() % 19; }  // 1-19: no other test uses them (
 TEST(Security, TheRecordersIdentityReadsThetaCButCannotPublishIt) {
   d::set_security(d::security_from_dir(pki(), "recorder"));
   d::Participant part(domain(), "security-test-recorder");
-  EXPECT_NO_THROW((d::Reader<msg::ControllerParams, msg::ControllerParamsPubSubType>(part, d::topics::kThetaC)));
+  EXPECT_NO_THROW((d::Reader<msg::ControllerParams>(part, d::topics::kThetaC)));
   try {
-    d::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType> w(part, d::topics::kThetaC);
+    d::Writer<msg::ControllerParams> w(part, d::topics::kThetaC);
     FAIL() << "the recorder's identity created a theta_c writer";
   } catch (const std::runtime_error& e) {
     EXPECT_NE(std::string(e.what()).find("cannot create a writer on 'nanomrac/theta_c'"), std::string::npos) << e.what();
   }
-  EXPECT_THROW((d::Writer<msg::Command, msg::CommandPubSubType>(part, d::topics::kCommand)), std::runtime_error);
-  EXPECT_NO_THROW((d::Writer<msg::RecorderStatus, msg::RecorderStatusPubSubType>(part, d::topics::kRecorderStatus)));
+  EXPECT_THROW((d::Writer<msg::Command>(part, d::topics::kCommand)), std::runtime_error);
+  EXPECT_NO_THROW((d::Writer<msg::RecorderStatus>(part, d::topics::kRecorderStatus)));
 }
 
 TEST(Security, OnlyTheEstimatorPublishesThetaCAndOnlyTheLoopSamples) {
   d::set_security(d::security_from_dir(pki(), "estimator"));
   d::Participant part(domain(), "security-test-estimator");
-  EXPECT_NO_THROW((d::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType>(part, d::topics::kThetaC)));
-  EXPECT_THROW((d::Writer<msg::SampleBlock, msg::SampleBlockPubSubType>(part, d::topics::kSamples)), std::runtime_error);
-  EXPECT_THROW((d::Writer<msg::DaqSample, msg::DaqSamplePubSubType>(part, d::topics::kDaqSample)), std::runtime_error);
-  EXPECT_THROW((d::Reader<msg::DaqCommand, msg::DaqCommandPubSubType>(part, d::topics::kDaqCommand)), std::runtime_error);
+  EXPECT_NO_THROW((d::Writer<msg::ControllerParams>(part, d::topics::kThetaC)));
+  EXPECT_THROW((d::Writer<msg::SampleBlock>(part, d::topics::kSamples)), std::runtime_error);
+  EXPECT_THROW((d::Writer<msg::DaqSample>(part, d::topics::kDaqSample)), std::runtime_error);
+  EXPECT_THROW((d::Reader<msg::DaqCommand>(part, d::topics::kDaqCommand)), std::runtime_error);
 }
 
 TEST(Security, TheGatewayCommandsButMovesNoStageDirectly) {
   d::set_security(d::security_from_dir(pki(), "gateway"));
   d::Participant part(domain(), "security-test-gateway");
-  EXPECT_NO_THROW((d::Writer<msg::Command, msg::CommandPubSubType>(part, d::topics::kCommand)));
-  EXPECT_THROW((d::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType>(part, d::topics::kThetaC)), std::runtime_error);
-  EXPECT_THROW((d::Writer<msg::DaqCommand, msg::DaqCommandPubSubType>(part, d::topics::kDaqCommand)), std::runtime_error);
-  EXPECT_THROW((d::Writer<msg::Configuration, msg::ConfigurationPubSubType>(part, d::topics::kConfig)), std::runtime_error);
+  EXPECT_NO_THROW((d::Writer<msg::Command>(part, d::topics::kCommand)));
+  EXPECT_THROW((d::Writer<msg::ControllerParams>(part, d::topics::kThetaC)), std::runtime_error);
+  EXPECT_THROW((d::Writer<msg::DaqCommand>(part, d::topics::kDaqCommand)), std::runtime_error);
+  EXPECT_THROW((d::Writer<msg::Configuration>(part, d::topics::kConfig)), std::runtime_error);
 }
 
 TEST(Security, ChecksNameTheBadFile) {

@@ -343,7 +343,7 @@ TEST(Services, EstimatorKilledTheLoopRunsOnAndResumesWithARestartedOne) {
 
 TEST(Services, BadThetaCIsRefusedAndTheLoopIsUnaffected) {
   nt::Stage s(7, nt::Stage::kOpen);  // the test writes as a forger / the plant: open domain
-  nd::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType> bad(s.participant(), nd::topics::kThetaC);
+  nd::Writer<msg::ControllerParams> bad(s.participant(), nd::topics::kThetaC);
   auto d = start_all(s);
   ASSERT_TRUE(s.configure(lockstep_config()).accepted());
   nl::RunSpec spec = nl::preset("stationary-1");
@@ -416,7 +416,7 @@ TEST(Services, BadConfigurationIsNamedAndExitsTwo) {
 
 TEST(Services, PlantTakesAPayloadCommandAtItsSample) {
   nt::Stage s(10);
-  nd::Reader<msg::PlantTruth, msg::PlantTruthPubSubType> truth(s.participant(), nd::topics::kPlantTruth);
+  nd::Reader<msg::PlantTruth> truth(s.participant(), nd::topics::kPlantTruth);
   auto d = start_all(s);
   ASSERT_TRUE(s.configure(lockstep_config()).accepted());
   nl::RunSpec spec = nl::preset("stationary-1");
@@ -450,9 +450,9 @@ TEST(Services, PlantTakesAPayloadCommandAtItsSample) {
 
 TEST(Services, EstimatorCountsGapsInTheSampleIndices) {
   nt::Stage s(11, nt::Stage::kOpen);  // the test writes as a forger / the plant: open domain
-  nd::Writer<msg::RunInfo, msg::RunInfoPubSubType> run(s.participant(), nd::topics::kRun);
-  nd::Writer<msg::SampleBlock, msg::SampleBlockPubSubType> blocks(s.participant(), nd::topics::kSamples);
-  nd::Reader<msg::Estimates, msg::EstimatesPubSubType> estimates(s.participant(), nd::topics::kEstimates);
+  nd::Writer<msg::RunInfo> run(s.participant(), nd::topics::kRun);
+  nd::Writer<msg::SampleBlock> blocks(s.participant(), nd::topics::kSamples);
+  nd::Reader<msg::Estimates> estimates(s.participant(), nd::topics::kEstimates);
   auto est = s.start("mrac-estimator");
   ASSERT_TRUE(blocks.wait_matched(1, 10s));
   // The test plays the loop: it announces run 77 and sends its blocks 0, 1, 3, 4: block 2
@@ -540,7 +540,7 @@ TEST(Hardening, ADestabilisedLoopFaultsOnTheGuardWithinMilliseconds) {
 // steps with the run's id is refused too.
 TEST(Hardening, ThetaCOnlyFromTheEstimatorBoundToTheRun) {
   nt::Stage s(14, nt::Stage::kOpen);  // the test writes as a forger / the plant: open domain
-  nd::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType> stranger(s.participant(), nd::topics::kThetaC);
+  nd::Writer<msg::ControllerParams> stranger(s.participant(), nd::topics::kThetaC);
   auto d = start_all(s, /*plant=*/false);
   auto second = s.start("mrac-estimator");
   ASSERT_TRUE(s.client().wait_for_services(3, 20s));
@@ -573,8 +573,8 @@ TEST(Hardening, ThetaCOnlyFromTheEstimatorBoundToTheRun) {
 // plant: forged ones with the run's id and plausible sample indices change nothing.
 TEST(Hardening, ForgedDaqSamplesAndCommandsChangeNothing) {
   nt::Stage s(15, nt::Stage::kOpen);  // the test writes as a forger / the plant: open domain
-  nd::Writer<msg::DaqSample, msg::DaqSamplePubSubType> fake_plant(s.participant(), nd::topics::kDaqSample);
-  nd::Writer<msg::DaqCommand, msg::DaqCommandPubSubType> fake_loop(s.participant(), nd::topics::kDaqCommand);
+  nd::Writer<msg::DaqSample> fake_plant(s.participant(), nd::topics::kDaqSample);
+  nd::Writer<msg::DaqCommand> fake_loop(s.participant(), nd::topics::kDaqCommand);
   auto d = start_all(s);
   auto cfg = lockstep_config();
   ASSERT_TRUE(s.configure(cfg).accepted());
@@ -656,7 +656,7 @@ TEST(Hardening, SigtermWhileWaitingForAPlantEndsWithinASecond) {
 
 TEST(Hardening, PayloadOffBeforeARunIsRefusedAndAtZeroMeansNow) {
   nt::Stage s(18);
-  nd::Reader<msg::PlantTruth, msg::PlantTruthPubSubType> truth(s.participant(), nd::topics::kPlantTruth);
+  nd::Reader<msg::PlantTruth> truth(s.participant(), nd::topics::kPlantTruth);
   auto d = start_all(s);
   msg::Command off = s.client().make(msg::CMD_SET_PAYLOAD);
   off.payload(false);
@@ -746,7 +746,7 @@ TEST(Hardening, FreerunIsPacedByItsReadersAndLosesNothing) {
 // changes nothing (the estimator neither exits nor follows it).
 TEST(Hardening, AForeignConfigurationMessageChangesNothing) {
   nt::Stage s(21, nt::Stage::kOpen);  // the test writes as a forger / the plant: open domain
-  nd::Writer<msg::Configuration, msg::ConfigurationPubSubType> foreign(s.participant(), nd::topics::kConfig);
+  nd::Writer<msg::Configuration> foreign(s.participant(), nd::topics::kConfig);
   auto d = start_all(s, /*plant=*/false);
   auto cfg = lockstep_config(false);
   ASSERT_TRUE(s.configure(cfg).accepted());

@@ -108,19 +108,19 @@ TEST(Trust, AnInsiderWithEveryPermissionChangesNothingAndIsCounted) {
   nt::Stage s(41);
   auto d = start_all(s);
   auto rogue = as("rogue", s.domain());
-  nd::Writer<msg::DaqSample, msg::DaqSamplePubSubType> daq(*rogue, nd::topics::kDaqSample);
-  nd::Writer<msg::ControllerParams, msg::ControllerParamsPubSubType> theta(*rogue, nd::topics::kThetaC);
-  nd::Writer<msg::SampleBlock, msg::SampleBlockPubSubType> blocks(*rogue, nd::topics::kSamples);
-  nd::Writer<msg::LoopStatus, msg::LoopStatusPubSubType> status(*rogue, nd::topics::kLoopStatus);
-  nd::Writer<msg::RunInfo, msg::RunInfoPubSubType> info(*rogue, nd::topics::kRun);
-  nd::Writer<msg::RunSummary, msg::RunSummaryPubSubType> summary(*rogue, nd::topics::kRunSummary);
-  nd::Writer<msg::AuditEntry, msg::AuditEntryPubSubType> audit(*rogue, nd::topics::kAudit);
-  nd::Writer<msg::Command, msg::CommandPubSubType> command(*rogue, nd::topics::kCommand);
+  nd::Writer<msg::DaqSample> daq(*rogue, nd::topics::kDaqSample);
+  nd::Writer<msg::ControllerParams> theta(*rogue, nd::topics::kThetaC);
+  nd::Writer<msg::SampleBlock> blocks(*rogue, nd::topics::kSamples);
+  nd::Writer<msg::LoopStatus> status(*rogue, nd::topics::kLoopStatus);
+  nd::Writer<msg::RunInfo> info(*rogue, nd::topics::kRun);
+  nd::Writer<msg::RunSummary> summary(*rogue, nd::topics::kRunSummary);
+  nd::Writer<msg::AuditEntry> audit(*rogue, nd::topics::kAudit);
+  nd::Writer<msg::Command> command(*rogue, nd::topics::kCommand);
   // The insider's own readers admit the loop's DAC commands: it too runs the check, and
   // "loop" may publish them. What it answers is what matters.
-  nd::Reader<msg::DaqCommand, msg::DaqCommandPubSubType> dac(*rogue, nd::topics::kDaqCommand);
-  nd::Reader<msg::AuditEntry, msg::AuditEntryPubSubType> audit_in(s.participant(), nd::topics::kAudit);
-  nd::Reader<msg::RunInfo, msg::RunInfoPubSubType> info_in(s.participant(), nd::topics::kRun);
+  nd::Reader<msg::DaqCommand> dac(*rogue, nd::topics::kDaqCommand);
+  nd::Reader<msg::AuditEntry> audit_in(s.participant(), nd::topics::kAudit);
+  nd::Reader<msg::RunInfo> info_in(s.participant(), nd::topics::kRun);
 
   auto cfg = lockstep_config();
   ASSERT_TRUE(s.configure(cfg).accepted());
@@ -231,10 +231,10 @@ TEST(Trust, PreSentRequestIdsAndForgedRepliesCannotSuppressAnAbort) {
   auto launcher = as("launcher", s.domain());
   auto plant = as("plant", s.domain());
   nd::CommandClient pre(*launcher, s.client().issuer());  // the test client's issuer string
-  nd::Writer<msg::CommandReply, msg::CommandReplyPubSubType> fake_reply(*plant, nd::topics::kCommandReply);
-  nd::Writer<msg::NodeStatus, msg::NodeStatusPubSubType> fake_status(*plant, nd::topics::kNodeStatus);
-  nd::Reader<msg::Command, msg::CommandPubSubType> seen(*plant, nd::topics::kCommand);
-  nd::Reader<msg::NodeStatus, msg::NodeStatusPubSubType> statuses(s.participant(), nd::topics::kNodeStatus);
+  nd::Writer<msg::CommandReply> fake_reply(*plant, nd::topics::kCommandReply);
+  nd::Writer<msg::NodeStatus> fake_status(*plant, nd::topics::kNodeStatus);
+  nd::Reader<msg::Command> seen(*plant, nd::topics::kCommand);
+  nd::Reader<msg::NodeStatus> statuses(s.participant(), nd::topics::kNodeStatus);
   ASSERT_TRUE(pre.wait_for_services(3, 60s));
   // The forgers reach their readers before anything is asserted about them (secured
   // discovery takes seconds on a loaded machine): a reply reader of this process (the test

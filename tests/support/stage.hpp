@@ -146,10 +146,10 @@ class Stage {
 
  private:
   void listen() {
-    dds::Reader<msg::SampleBlock, msg::SampleBlockPubSubType> blocks(part_, dds::topics::kSamples);
-    dds::Reader<msg::Estimates, msg::EstimatesPubSubType> est(part_, dds::topics::kEstimates);
-    dds::Reader<msg::LoopStatus, msg::LoopStatusPubSubType> st(part_, dds::topics::kLoopStatus);
-    dds::Reader<msg::RunSummary, msg::RunSummaryPubSubType> sums(part_, dds::topics::kRunSummary);
+    dds::Reader<msg::SampleBlock> blocks(part_, dds::topics::kSamples);
+    dds::Reader<msg::Estimates> est(part_, dds::topics::kEstimates);
+    dds::Reader<msg::LoopStatus> st(part_, dds::topics::kLoopStatus);
+    dds::Reader<msg::RunSummary> sums(part_, dds::topics::kRunSummary);
     msg::SampleBlock b;
     msg::Estimates e;
     msg::LoopStatus s;
