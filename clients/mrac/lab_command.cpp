@@ -21,147 +21,15 @@
 #include "control/plant_model.hpp"
 #include "lab/convert.hpp"
 #include "nanomrac/lab/v1/lab.grpc.pb.h"
+#include "lab_client.hpp"
 #include "terminal.hpp"
 
 namespace nanomrac::cli {
 
 namespace v1 = ::nanomrac::lab::v1;
 namespace hv1 = ::grpc::health::v1;
+using namespace labcli;  // NOLINT: mrac lab's own helpers
 
-namespace {
-
-struct Failure {
-  int code;
-  std::string message;
-};
-
-std::string env(const char* name) {
-  const char* v = std::getenv(name);
-  return v ? v : "";
-}
-
-std::string read_file(const std::string& what, const std::string& path) {
-  std::error_code ec;
-  if (std::filesystem::is_directory(path, ec)) throw Failure{2, what + " " + path + ": is a directory, not a file"};
-  std::ifstream f(path);
-  if (!f) throw Failure{2, what + " " + path + ": cannot read the file"};
-  std::stringstream ss;
-  ss << f.rdbuf();
-  return ss.str();
-}
-
-int exit_code(grpc::StatusCode c) {
-  switch (c) {
-    case grpc::StatusCode::INVALID_ARGUMENT:
-    case grpc::StatusCode::OUT_OF_RANGE: return 2;
-    case grpc::StatusCode::FAILED_PRECONDITION:
-    case grpc::StatusCode::PERMISSION_DENIED:
-    case grpc::StatusCode::UNAUTHENTICATED:
-    case grpc::StatusCode::NOT_FOUND: return 4;
-    case grpc::StatusCode::UNAVAILABLE:
-    case grpc::StatusCode::DEADLINE_EXCEEDED: return 5;
-    default: return 1;
-  }
-}
-
-const char* code_name(grpc::StatusCode c) { return lab::status_code_name(static_cast<int>(c)); }
-
-std::string json_of(const google::protobuf::Message& m) {
-  std::string s;
-  google::protobuf::util::JsonPrintOptions o;
-  o.add_whitespace = true;
-  o.preserve_proto_field_names = true;
-  o.always_print_primitive_fields = true;
-  (void)google::protobuf::util::MessageToJsonString(m, &s, o);
-  return s;
-}
-
-std::string request_id() { return lab::random_hex_id(); }
-
-const char* state_name(v1::NodeState s) {
-  switch (s) {
-    case v1::NODE_STATE_UNCONFIGURED: return "unconfigured";
-    case v1::NODE_STATE_INACTIVE: return "inactive";
-    case v1::NODE_STATE_ACTIVE: return "active";
-    case v1::NODE_STATE_FAULT: return "fault";
-    case v1::NODE_STATE_FINALIZED: return "finalized";
-    default: return "unknown";
-  }
-}
-
-const char* end_name(v1::RunEnd e) {
-  switch (e) {
-    case v1::RUN_END_COMPLETED: return "completed";
-    case v1::RUN_END_STOPPED: return "stopped";
-    case v1::RUN_END_FAULT: return "fault";
-    case v1::RUN_END_ABORTED: return "aborted";
-    case v1::RUN_END_LOST: return "lost";
-    default: return "running";
-  }
-}
-
-class Client {
- public:
-  explicit Client(const LabCommand& c) : c_(c) {
-    const std::string server = !c.server.empty() ? c.server : !env("NANOMRAC_SERVER").empty() ? env("NANOMRAC_SERVER")
-                                                                                                : "127.0.0.1:50051";
-    const std::string token_file = !c.token_file.empty() ? c.token_file : env("NANOMRAC_TOKEN_FILE");
-    if (token_file.empty()) throw Failure{2, "no token: --token-file FILE or NANOMRAC_TOKEN_FILE"};
-    token_ = read_file("--token-file", token_file);
-    while (!token_.empty() && (token_.back() == '\n' || token_.back() == '\r' || token_.back() == ' ')) token_.pop_back();
-    std::shared_ptr<grpc::ChannelCredentials> creds;
-    if (c.insecure) {
-      creds = grpc::InsecureChannelCredentials();
-    } else {
-      grpc::SslCredentialsOptions o;
-      const std::string ca = !c.ca.empty() ? c.ca : env("NANOMRAC_CA");
-      if (!ca.empty()) o.pem_root_certs = read_file("--ca", ca);
-      if (!c.client_cert.empty()) o.pem_cert_chain = read_file("--client-cert", c.client_cert);
-      if (!c.client_key.empty()) o.pem_private_key = read_file("--client-key", c.client_key);
-      creds = grpc::SslCredentials(o);
-    }
-    channel_ = grpc::CreateChannel(server, creds);
-    stub_ = v1::Lab::NewStub(channel_);
-    health_ = hv1::Health::NewStub(channel_);
-    server_ = server;
-  }
-  void prepare(grpc::ClientContext& ctx, double timeout_s = -1) const {
-    ctx.AddMetadata("authorization", "Bearer " + token_);
-    const double t = timeout_s < 0 ? c_.timeout_s : timeout_s;
-    if (t > 0)
-      ctx.set_deadline(std::chrono::system_clock::now() +
-                       std::chrono::duration_cast<std::chrono::system_clock::duration>(std::chrono::duration<double>(t)));
-  }
-  template <typename Req, typename Resp, typename Fn>
-  Resp call(const char* what, Fn fn, const Req& req, double timeout_s = -1) const {
-    grpc::ClientContext ctx;
-    prepare(ctx, timeout_s);
-    Resp resp;
-    const grpc::Status st = (stub_.get()->*fn)(&ctx, req, &resp);
-    if (!st.ok())
-      throw Failure{exit_code(st.error_code()),
-                    std::string(what) + ": " + code_name(st.error_code()) + ": " + st.error_message()};
-    return resp;
-  }
-  v1::Lab::Stub& stub() { return *stub_; }
-  hv1::Health::Stub& health() { return *health_; }
-  const std::string& server() const { return server_; }
-
- private:
-  const LabCommand& c_;
-  std::string token_, server_;
-  std::shared_ptr<grpc::Channel> channel_;
-  std::unique_ptr<v1::Lab::Stub> stub_;
-  std::unique_ptr<hv1::Health::Stub> health_;
-};
-
-v1::ConfigSource source_of(const std::string& path) {
-  v1::ConfigSource s;
-  s.set_yaml(read_file("config", path));
-  return s;
-}
-
-}  // namespace
 
 void print_status(std::ostream& out, const v1::StageStatus& s) {
   out << std::setprecision(6);
@@ -294,126 +162,6 @@ int simple_command(Client& cl, const LabCommand& c, std::ostream& out, const cha
   return 0;
 }
 
-// Ends a server stream: after the end of run it is cancelled (its status then says so);
-// before, its status is the error.
-template <typename Reader>
-void finish_stream(const char* what, grpc::ClientContext& ctx, Reader& reader, bool ended) {
-  if (ended) ctx.TryCancel();
-  const grpc::Status st = reader.Finish();
-  if (!ended && !st.ok())
-    throw Failure{exit_code(st.error_code()), std::string(what) + ": " + code_name(st.error_code()) + ": " +
-                                                  st.error_message()};
-}
-
-// The sampling rate of run `run_id` as the gateway reports it (its configuration's design.fs):
-// the CSVs' t = k / fs, whatever rate the lab runs at.
-double run_fs(Client& cl, std::uint64_t run_id) {
-  v1::GetRunRequest req;
-  req.set_name(lab::run_name(run_id));
-  const auto r = cl.call<v1::GetRunRequest, v1::Run>("GetRun", &v1::Lab::Stub::GetRun, req);
-  if (!(r.fs() > 0)) throw Failure{5, r.name() + ": the gateway did not report the run's sampling rate (Run.fs)"};
-  return r.fs();
-}
-
-int samples_csv(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err) {
-  if (c.csv.empty()) throw Failure{2, "samples: --csv FILE is required"};
-  std::ofstream f(c.csv);
-  if (!f) throw Failure{2, "--csv " + c.csv + ": cannot open the file for writing"};
-  v1::StreamSamplesRequest req;
-  req.set_run(c.run_name);
-  req.set_decimate(c.decimate);
-  grpc::ClientContext ctx;
-  cl.prepare(ctx, 0);
-  auto reader = cl.stub().StreamSamples(&ctx, req);
-  f << "k,t_s,r_um,y_m_um,y_um,u_v\n" << std::setprecision(17);
-  v1::SampleBatch b;
-  std::uint64_t n = 0, gaps = 0, lost = 0;
-  double fs = 0;  // the run's, from its first batch
-  bool ended = false;
-  while (reader->Read(&b)) {
-    if (fs == 0 && b.run_id() != 0) fs = run_fs(cl, b.run_id());
-    if (b.has_gap()) {
-      ++gaps;
-      lost += b.gap().samples();
-      err << "samples: gap of " << b.gap().samples() << " samples from k = " << b.gap().from_k() << " ("
-          << b.gap().cause() << ")\n";
-    }
-    for (int i = 0; i < b.r_size(); ++i) {
-      const std::uint64_t k = b.first_k() + static_cast<std::uint64_t>(i) * b.stride();
-      f << k << ',' << static_cast<double>(k) / fs << ',' << b.r(i) << ',' << b.y_m(i) << ',' << b.y(i) << ',' << b.u(i)
-        << '\n';
-      ++n;
-    }
-    if (b.end_of_run()) {
-      ended = true;
-      break;
-    }
-  }
-  finish_stream("StreamSamples", ctx, *reader, ended);
-  out << "samples: " << n << " written to " << c.csv << " (run " << b.run_id() << ", decimate " << c.decimate
-      << "), gaps " << gaps << " (" << lost << " samples lost)\n";
-  return 0;
-}
-
-int estimates_csv(Client& cl, const LabCommand& c, std::ostream& out) {
-  if (c.csv.empty()) throw Failure{2, "estimates: --csv FILE is required"};
-  std::ofstream f(c.csv);
-  if (!f) throw Failure{2, "--csv " + c.csv + ": cannot open the file for writing"};
-  v1::StreamEstimatesRequest req;
-  req.set_run(c.run_name);
-  grpc::ClientContext ctx;
-  cl.prepare(ctx, 0);
-  auto reader = cl.stub().StreamEstimates(&ctx, req);
-  f << "k,t_s,b0,a1,a0,normalised_error\n" << std::setprecision(17);
-  v1::EstimateEvent e;
-  std::uint64_t n = 0, gaps = 0;
-  double fs = 0;  // the run's, from its first event
-  bool ended = false;
-  while (reader->Read(&e)) {
-    if (fs == 0 && e.run_id() != 0) fs = run_fs(cl, e.run_id());
-    if (e.has_gap()) ++gaps;
-    if (e.has_estimate()) {
-      const auto& x = e.estimate();
-      f << x.k() << ',' << static_cast<double>(x.k()) / fs << ',' << x.b0() << ',' << x.a1() << ',' << x.a0() << ','
-        << x.normalised_error() << '\n';
-      ++n;
-    }
-    if (e.end_of_run()) {
-      ended = true;
-      break;
-    }
-  }
-  finish_stream("StreamEstimates", ctx, *reader, ended);
-  out << "estimates: " << n << " written to " << c.csv << ", gaps " << gaps << "\n";
-  return 0;
-}
-
-int watch(Client& cl, const LabCommand& c, std::ostream& out) {
-  v1::WatchStatusRequest req;
-  req.set_period_ms(c.period_ms);
-  grpc::ClientContext ctx;
-  cl.prepare(ctx, 0);
-  auto reader = cl.stub().WatchStatus(&ctx, req);
-  const bool tty = ::isatty(STDOUT_FILENO) != 0;
-  v1::StageStatus s;
-  unsigned n = 0;
-  while (reader->Read(&s)) {
-    std::ostringstream frame;
-    print_status(frame, s);
-    if (tty) out << "\033[H\033[J" << "mrac lab watch — " << cl.server() << " (Ctrl-C to stop)\n";
-    out << frame.str() << (tty ? "" : "--\n") << std::flush;
-    if (c.count && ++n >= c.count) {
-      ctx.TryCancel();
-      break;
-    }
-  }
-  const grpc::Status st = reader->Finish();
-  if (!st.ok() && st.error_code() != grpc::StatusCode::CANCELLED)
-    throw Failure{exit_code(st.error_code()), std::string("WatchStatus: ") + code_name(st.error_code()) + ": " +
-                                                  st.error_message()};
-  return 0;
-}
-
 void print_recording(std::ostream& out, const v1::Recording& r) {
   out << std::setprecision(6);
   out << r.name() << ": " << r.size_bytes() << " bytes, "
@@ -438,274 +186,330 @@ void print_recorder(std::ostream& out, const v1::RecorderStatus& s) {
       << "\n";
 }
 
-// Downloads a recording into `path` through a temporary file beside it, renamed once every
-// byte the gateway announced has arrived (a failed download leaves nothing at `path`).
-int download(Client& cl, const LabCommand& c, std::ostream& out) {
-  v1::DownloadRecordingRequest req;
-  req.set_name(c.recording.rfind("recordings/", 0) == 0 ? c.recording : "recordings/" + c.recording);
-  const std::string path = !c.output.empty() ? c.output : req.name().substr(std::string("recordings/").size());
-  const std::string tmp = path + ".part-" + std::to_string(::getpid());
-  struct Remove {
-    std::string p;
-    bool keep = false;
-    ~Remove() {
-      if (!keep) std::remove(p.c_str());
-    }
-  } cleanup{tmp};
-  std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
-  if (!f) throw Failure{2, "-o " + path + ": cannot write " + tmp};
-  grpc::ClientContext ctx;
-  cl.prepare(ctx, 0);
-  auto reader = cl.stub().DownloadRecording(&ctx, req);
-  v1::RecordingChunk ch;
-  std::uint64_t got = 0, total = 0;
-  bool last = false, first = true;
-  while (!last && reader->Read(&ch)) {
-    if (first) total = ch.total_size();
-    first = false;
-    if (ch.offset() != got || ch.total_size() != total) {
-      ctx.TryCancel();
-      (void)reader->Finish();
-      throw Failure{1, "DownloadRecording: chunk at offset " + std::to_string(ch.offset()) + " where " +
-                           std::to_string(got) + " was expected"};
-    }
-    f.write(ch.data().data(), static_cast<std::streamsize>(ch.data().size()));
-    got += ch.data().size();
-    last = ch.last();
+// One subcommand's context: the client, the parsed command, the streams; json_or prints the
+// message as JSON with --json, else the text view.
+struct Ctx {
+  Client& cl;
+  LabCommand& c;
+  std::ostream& out;
+  std::ostream& err;
+  std::tuple<Client&, LabCommand&, std::ostream&, std::ostream&> parts() { return {cl, c, out, err}; }
+  template <typename Text>
+  void json_or(const google::protobuf::Message& m, Text&& text) {
+    if (c.json) out << json_of(m) << "\n";
+    else text();
   }
-  if (last) ctx.TryCancel();
-  const grpc::Status st = reader->Finish();
-  if (!last && !st.ok())
-    throw Failure{exit_code(st.error_code()),
-                  std::string("DownloadRecording: ") + code_name(st.error_code()) + ": " + st.error_message()};
-  f.flush();
-  f.close();
-  if (!f) throw Failure{1, tmp + ": write failed (disk full?)"};
-  std::error_code ec;
-  const auto size = std::filesystem::file_size(tmp, ec);
-  if (!last || got != total || ec || size != total)
-    throw Failure{1, "DownloadRecording: " + std::to_string(ec ? got : size) + " bytes of " + std::to_string(total) +
-                         " received: " + path + " not written"};
-  if (std::rename(tmp.c_str(), path.c_str()) != 0)
-    throw Failure{1, "-o " + path + ": cannot rename " + tmp + ": " + std::strerror(errno)};
-  cleanup.keep = true;
-  if (c.json) out << "{\"name\": \"" << req.name() << "\", \"path\": \"" << path << "\", \"bytes\": " << total << "}\n";
-  else out << req.name() << ": " << total << " bytes written to " << path << "\n";
+};
+
+int cmd_health(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(c.wait_s);
+  for (;;) {
+    grpc::ClientContext ctx;
+    ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(2));
+    hv1::HealthCheckRequest req;
+    hv1::HealthCheckResponse resp;
+    const grpc::Status st = cl.health().Check(&ctx, req, &resp);
+    const bool serving = st.ok() && resp.status() == hv1::HealthCheckResponse::SERVING;
+    if (serving || std::chrono::steady_clock::now() >= until) {
+      out << (st.ok() ? hv1::HealthCheckResponse::ServingStatus_Name(resp.status())
+                      : std::string("UNREACHABLE: ") + st.error_message())
+          << "\n";
+      return serving ? 0 : 5;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  }
+}
+
+int cmd_status(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  const auto s = cl.call<v1::GetStatusRequest, v1::StageStatus>("GetStatus", &v1::Lab::Stub::GetStatus, {});
+  x.json_or(s, [&] { print_status(out, s); });
   return 0;
 }
 
+int cmd_watch(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  return watch(cl, c, out);
+}
+
+int cmd_config_get(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  out << json_of(cl.call<v1::GetConfigRequest, v1::Configuration>("GetConfig", &v1::Lab::Stub::GetConfig, {})) << "\n";
+  return 0;
+}
+
+int cmd_config_validate(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  v1::ValidateConfigRequest req;
+  *req.mutable_source() = source_of(c.file);
+  const auto r = cl.call<v1::ValidateConfigRequest, v1::ValidateConfigResponse>(
+      "ValidateConfig", &v1::Lab::Stub::ValidateConfig, req, std::max(c.timeout_s, 60.0));
+  x.json_or(r, [&] { print_validation(out, c.file, r); });
+  return validation_exit_code(r);
+}
+
+int cmd_config_apply(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  v1::ApplyConfigRequest req;
+  *req.mutable_source() = source_of(c.file);
+  req.set_request_id(c.request_id.empty() ? request_id() : c.request_id);
+  const auto r = cl.call<v1::ApplyConfigRequest, v1::ApplyConfigResponse>("ApplyConfig", &v1::Lab::Stub::ApplyConfig,
+                                                                         req, std::max(c.timeout_s, 60.0));
+  x.json_or(r, [&] { out << c.file << ": applied as configuration " << r.applied().config_id() << "\n"; });
+  return 0;
+}
+
+int cmd_design(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  v1::AnalyzeDesignRequest req;
+  auto given = [&](const char* f) { return c.design->count(f) > 0; };
+  if (given("--b0") || given("--a1") || given("--a0")) {
+    // A flag not given keeps the design's default plant (Table I, with payload).
+    constexpr auto& d = control::table1::kWithPayload;
+    req.mutable_plant()->set_b0(given("--b0") ? c.b0 : d.b0);
+    req.mutable_plant()->set_a1(given("--a1") ? c.a1 : d.a1);
+    req.mutable_plant()->set_a0(given("--a0") ? c.a0 : d.a0);
+  }
+  if (given("--fc")) req.mutable_design()->set_fc(c.fc);
+  if (given("--fm")) req.mutable_design()->set_fm(c.fm);
+  if (given("--fl")) req.mutable_design()->set_fl(c.fl);
+  if (given("--fs")) req.mutable_design()->set_fs(c.fs);
+  req.set_bode_points(c.bode);
+  const auto r = cl.call<v1::AnalyzeDesignRequest, v1::DesignReport>("AnalyzeDesign", &v1::Lab::Stub::AnalyzeDesign,
+                                                                     req, std::max(c.timeout_s, 60.0));
+  x.json_or(r, [&] {
+    out << "S bandwidth " << r.s_bandwidth_hz() << " Hz, ||S||inf " << r.s_peak().value() << " at " << r.s_peak().f_hz()
+        << " Hz; T bandwidth " << r.t_bandwidth_hz() << " Hz; " << (r.stable() ? "stable" : "UNSTABLE")
+        << "; eq. (10) " << r.robustness().margin() << " at " << r.robustness().margin_hz() << " Hz"
+        << (r.robustness().satisfied() ? " (satisfied)" : " (NOT satisfied)") << "\n";
+  });
+  return 0;
+}
+
+int cmd_run_start(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  v1::StartRunRequest req;
+  *req.mutable_spec() = spec_of(c, c.run_start);
+  req.set_request_id(c.request_id.empty() ? request_id() : c.request_id);
+  const auto r = cl.call<v1::StartRunRequest, v1::Run>("StartRun", &v1::Lab::Stub::StartRun, req);
+  if (!c.wait_end) {
+    x.json_or(r, [&] { out << "started " << r.name() << "\n"; });
+    return 0;
+  }
+  err << "started " << r.name() << "\n";
+  const auto done = wait_run(cl, c, r.name(), err);
+  x.json_or(done, [&] { print_run(out, done); });
+  return run_exit(done);
+}
+
+int cmd_run_stop(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  v1::StopRunRequest req;
+  req.set_name(c.run_name);
+  req.set_request_id(c.request_id.empty() ? request_id() : c.request_id);
+  const auto r = cl.call<v1::StopRunRequest, v1::Run>("StopRun", &v1::Lab::Stub::StopRun, req);
+  x.json_or(r, [&] { print_run(out, r); });
+  return 0;
+}
+
+int cmd_run_wait(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  const auto r = wait_run(cl, c, c.run_name, err);
+  x.json_or(r, [&] { print_run(out, r); });
+  return run_exit(r);
+}
+
+int cmd_run_show(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  v1::GetRunRequest req;
+  req.set_name(c.run_name.empty() ? "runs/current" : c.run_name);
+  const auto r = cl.call<v1::GetRunRequest, v1::Run>("GetRun", &v1::Lab::Stub::GetRun, req);
+  x.json_or(r, [&] { print_run(out, r); });
+  return 0;
+}
+
+int cmd_run_list(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  const auto r = cl.call<v1::ListRunsRequest, v1::ListRunsResponse>("ListRuns", &v1::Lab::Stub::ListRuns, {});
+  x.json_or(r, [&] {
+    for (const auto& x : r.runs()) print_run(out, x);
+    if (r.runs().empty()) out << "no runs known to the gateway\n";
+  });
+  return 0;
+}
+
+int cmd_samples(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  return samples_csv(cl, c, out, err);
+}
+
+int cmd_estimates(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  return estimates_csv(cl, c, out);
+}
+
+int cmd_lease(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  v1::Lease l;
+  if (c.lease_acquire->parsed()) {
+    v1::AcquireLeaseRequest req;
+    req.set_ttl_s(c.ttl);
+    l = cl.call<v1::AcquireLeaseRequest, v1::Lease>("AcquireLease", &v1::Lab::Stub::AcquireLease, req);
+  } else if (c.lease_renew->parsed()) {
+    v1::RenewLeaseRequest req;
+    req.set_lease_id(c.lease_id);
+    req.set_ttl_s(c.ttl);
+    l = cl.call<v1::RenewLeaseRequest, v1::Lease>("RenewLease", &v1::Lab::Stub::RenewLease, req);
+  } else if (c.lease_release->parsed()) {
+    v1::ReleaseLeaseRequest req;
+    req.set_lease_id(c.lease_id);
+    l = cl.call<v1::ReleaseLeaseRequest, v1::Lease>("ReleaseLease", &v1::Lab::Stub::ReleaseLease, req);
+  } else if (c.lease_break->parsed()) {
+    v1::BreakLeaseRequest req;
+    req.set_reason(c.reason);
+    l = cl.call<v1::BreakLeaseRequest, v1::Lease>("BreakLease", &v1::Lab::Stub::BreakLease, req);
+  } else {
+    l = cl.call<v1::GetLeaseRequest, v1::Lease>("GetLease", &v1::Lab::Stub::GetLease, {});
+  }
+  x.json_or(l, [&] {
+    if (c.lease_acquire->parsed() || c.lease_renew->parsed())
+      out << l.lease_id() << "\n";  // the handle for renew and release
+    else if (c.lease_break->parsed())
+      out << (l.held() ? "broke the lease of " + l.holder() : std::string("no lease was held")) << "\n";
+    else
+      out << (l.held() ? "held by " + l.holder() + " for " + std::to_string(l.expires_in_s()) + " s" : std::string("free"))
+          << "\n";
+  });
+  return 0;
+}
+
+int cmd_abort(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  return simple_command(cl, c, out, "Abort", &v1::Lab::Stub::Abort, v1::AbortRequest{});
+}
+
+int cmd_clear_fault(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  return simple_command(cl, c, out, "ClearFault", &v1::Lab::Stub::ClearFault, v1::ClearFaultRequest{});
+}
+
+int cmd_payload(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  if (c.on_off != "on" && c.on_off != "off") throw Failure{2, "payload '" + c.on_off + "': on or off"};
+  v1::SetPayloadRequest req;
+  req.set_payload(c.on_off == "on");
+  req.set_at_k(c.at_k);
+  return simple_command(cl, c, out, "SetPayload", &v1::Lab::Stub::SetPayload, req);
+}
+
+int cmd_freeze(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  return simple_command(cl, c, out, "FreezeAdaptation", &v1::Lab::Stub::FreezeAdaptation, v1::FreezeAdaptationRequest{});
+}
+
+int cmd_resume(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  return simple_command(cl, c, out, "ResumeAdaptation", &v1::Lab::Stub::ResumeAdaptation, v1::ResumeAdaptationRequest{});
+}
+
+int cmd_reset(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  return simple_command(cl, c, out, "ResetEstimator", &v1::Lab::Stub::ResetEstimator, v1::ResetEstimatorRequest{});
+}
+
+int cmd_record_start(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  v1::StartRecordingRequest req;
+  req.set_label(c.label);
+  req.set_request_id(c.request_id.empty() ? request_id() : c.request_id);
+  const auto r = cl.call<v1::StartRecordingRequest, v1::Recording>("StartRecording", &v1::Lab::Stub::StartRecording, req);
+  x.json_or(r, [&] { out << "recording " << r.name() << "\n"; });
+  return 0;
+}
+
+int cmd_record_stop(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  v1::StopRecordingRequest req;
+  req.set_label(c.label);
+  req.set_request_id(c.request_id.empty() ? request_id() : c.request_id);
+  const auto r = cl.call<v1::StopRecordingRequest, v1::StopRecordingResponse>("StopRecording",
+                                                                            &v1::Lab::Stub::StopRecording, req);
+  x.json_or(r, [&] { out << r.reason() << "\n"; });
+  return 0;
+}
+
+int cmd_record_list(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  v1::ListRecordingsRequest req;
+  v1::ListRecordingsResponse all;
+  do {  // every page
+    req.set_page_size(1000);
+    auto r = cl.call<v1::ListRecordingsRequest, v1::ListRecordingsResponse>("ListRecordings",
+                                                                          &v1::Lab::Stub::ListRecordings, req,
+                                                                          std::max(c.timeout_s, 60.0));
+    for (auto& x : *r.mutable_recordings()) *all.add_recordings() = std::move(x);
+    all.set_total(r.total());
+    req.set_page_token(r.next_page_token());
+  } while (!req.page_token().empty());
+  x.json_or(all, [&] {
+    for (const auto& x : all.recordings()) print_recording(out, x);
+    if (all.recordings().empty()) out << "no recordings\n";
+  });
+  return 0;
+}
+
+int cmd_record_status(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  const auto r = cl.call<v1::GetRecorderStatusRequest, v1::RecorderStatus>("GetRecorderStatus",
+                                                                         &v1::Lab::Stub::GetRecorderStatus, {});
+  x.json_or(r, [&] { print_recorder(out, r); });
+  return 0;
+}
+
+int cmd_record_download(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  return download(cl, c, out);
+}
+
+// The subcommands: each parsed one runs its handler.
 int dispatch(LabCommand& c, std::ostream& out, std::ostream& err) {
   Client cl(c);
-  auto json_or = [&](const google::protobuf::Message& m, auto&& text) {
-    if (c.json) out << json_of(m) << "\n";
-    else text();
+  Ctx x{cl, c, out, err};
+  const std::pair<CLI::App*, int (*)(Ctx&)> table[] = {
+      {c.health, cmd_health},
+      {c.status, cmd_status},
+      {c.watch, cmd_watch},
+      {c.config_get, cmd_config_get},
+      {c.config_validate, cmd_config_validate},
+      {c.config_apply, cmd_config_apply},
+      {c.design, cmd_design},
+      {c.run_start, cmd_run_start},
+      {c.run_stop, cmd_run_stop},
+      {c.run_wait, cmd_run_wait},
+      {c.run_show, cmd_run_show},
+      {c.run_list, cmd_run_list},
+      {c.samples, cmd_samples},
+      {c.estimates, cmd_estimates},
+      {c.lease_acquire, cmd_lease},
+      {c.lease_renew, cmd_lease},
+      {c.lease_release, cmd_lease},
+      {c.lease_break, cmd_lease},
+      {c.lease_show, cmd_lease},
+      {c.abort, cmd_abort},
+      {c.clear_fault, cmd_clear_fault},
+      {c.payload, cmd_payload},
+      {c.freeze, cmd_freeze},
+      {c.resume, cmd_resume},
+      {c.reset, cmd_reset},
+      {c.record_start, cmd_record_start},
+      {c.record_stop, cmd_record_stop},
+      {c.record_list, cmd_record_list},
+      {c.record_status, cmd_record_status},
+      {c.record_download, cmd_record_download},
   };
-  if (c.health->parsed()) {
-    const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(c.wait_s);
-    for (;;) {
-      grpc::ClientContext ctx;
-      ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(2));
-      hv1::HealthCheckRequest req;
-      hv1::HealthCheckResponse resp;
-      const grpc::Status st = cl.health().Check(&ctx, req, &resp);
-      const bool serving = st.ok() && resp.status() == hv1::HealthCheckResponse::SERVING;
-      if (serving || std::chrono::steady_clock::now() >= until) {
-        out << (st.ok() ? hv1::HealthCheckResponse::ServingStatus_Name(resp.status())
-                        : std::string("UNREACHABLE: ") + st.error_message())
-            << "\n";
-        return serving ? 0 : 5;
-      }
-      std::this_thread::sleep_for(std::chrono::milliseconds(200));
-    }
-  }
-  if (c.status->parsed()) {
-    const auto s = cl.call<v1::GetStatusRequest, v1::StageStatus>("GetStatus", &v1::Lab::Stub::GetStatus, {});
-    json_or(s, [&] { print_status(out, s); });
-    return 0;
-  }
-  if (c.watch->parsed()) return watch(cl, c, out);
-  if (c.config_get->parsed()) {
-    out << json_of(cl.call<v1::GetConfigRequest, v1::Configuration>("GetConfig", &v1::Lab::Stub::GetConfig, {})) << "\n";
-    return 0;
-  }
-  if (c.config_validate->parsed()) {
-    v1::ValidateConfigRequest req;
-    *req.mutable_source() = source_of(c.file);
-    const auto r = cl.call<v1::ValidateConfigRequest, v1::ValidateConfigResponse>(
-        "ValidateConfig", &v1::Lab::Stub::ValidateConfig, req, std::max(c.timeout_s, 60.0));
-    json_or(r, [&] { print_validation(out, c.file, r); });
-    return validation_exit_code(r);
-  }
-  if (c.config_apply->parsed()) {
-    v1::ApplyConfigRequest req;
-    *req.mutable_source() = source_of(c.file);
-    req.set_request_id(c.request_id.empty() ? request_id() : c.request_id);
-    const auto r = cl.call<v1::ApplyConfigRequest, v1::ApplyConfigResponse>("ApplyConfig", &v1::Lab::Stub::ApplyConfig,
-                                                                           req, std::max(c.timeout_s, 60.0));
-    json_or(r, [&] { out << c.file << ": applied as configuration " << r.applied().config_id() << "\n"; });
-    return 0;
-  }
-  if (c.design->parsed()) {
-    v1::AnalyzeDesignRequest req;
-    auto given = [&](const char* f) { return c.design->count(f) > 0; };
-    if (given("--b0") || given("--a1") || given("--a0")) {
-      // A flag not given keeps the design's default plant (Table I, with payload).
-      constexpr auto& d = control::table1::kWithPayload;
-      req.mutable_plant()->set_b0(given("--b0") ? c.b0 : d.b0);
-      req.mutable_plant()->set_a1(given("--a1") ? c.a1 : d.a1);
-      req.mutable_plant()->set_a0(given("--a0") ? c.a0 : d.a0);
-    }
-    if (given("--fc")) req.mutable_design()->set_fc(c.fc);
-    if (given("--fm")) req.mutable_design()->set_fm(c.fm);
-    if (given("--fl")) req.mutable_design()->set_fl(c.fl);
-    if (given("--fs")) req.mutable_design()->set_fs(c.fs);
-    req.set_bode_points(c.bode);
-    const auto r = cl.call<v1::AnalyzeDesignRequest, v1::DesignReport>("AnalyzeDesign", &v1::Lab::Stub::AnalyzeDesign,
-                                                                       req, std::max(c.timeout_s, 60.0));
-    json_or(r, [&] {
-      out << "S bandwidth " << r.s_bandwidth_hz() << " Hz, ||S||inf " << r.s_peak().value() << " at " << r.s_peak().f_hz()
-          << " Hz; T bandwidth " << r.t_bandwidth_hz() << " Hz; " << (r.stable() ? "stable" : "UNSTABLE")
-          << "; eq. (10) " << r.robustness().margin() << " at " << r.robustness().margin_hz() << " Hz"
-          << (r.robustness().satisfied() ? " (satisfied)" : " (NOT satisfied)") << "\n";
-    });
-    return 0;
-  }
-  if (c.run_start->parsed()) {
-    v1::StartRunRequest req;
-    *req.mutable_spec() = spec_of(c, c.run_start);
-    req.set_request_id(c.request_id.empty() ? request_id() : c.request_id);
-    const auto r = cl.call<v1::StartRunRequest, v1::Run>("StartRun", &v1::Lab::Stub::StartRun, req);
-    if (!c.wait_end) {
-      json_or(r, [&] { out << "started " << r.name() << "\n"; });
-      return 0;
-    }
-    err << "started " << r.name() << "\n";
-    const auto done = wait_run(cl, c, r.name(), err);
-    json_or(done, [&] { print_run(out, done); });
-    return run_exit(done);
-  }
-  if (c.run_stop->parsed()) {
-    v1::StopRunRequest req;
-    req.set_name(c.run_name);
-    req.set_request_id(c.request_id.empty() ? request_id() : c.request_id);
-    const auto r = cl.call<v1::StopRunRequest, v1::Run>("StopRun", &v1::Lab::Stub::StopRun, req);
-    json_or(r, [&] { print_run(out, r); });
-    return 0;
-  }
-  if (c.run_wait->parsed()) {
-    const auto r = wait_run(cl, c, c.run_name, err);
-    json_or(r, [&] { print_run(out, r); });
-    return run_exit(r);
-  }
-  if (c.run_show->parsed()) {
-    v1::GetRunRequest req;
-    req.set_name(c.run_name.empty() ? "runs/current" : c.run_name);
-    const auto r = cl.call<v1::GetRunRequest, v1::Run>("GetRun", &v1::Lab::Stub::GetRun, req);
-    json_or(r, [&] { print_run(out, r); });
-    return 0;
-  }
-  if (c.run_list->parsed()) {
-    const auto r = cl.call<v1::ListRunsRequest, v1::ListRunsResponse>("ListRuns", &v1::Lab::Stub::ListRuns, {});
-    json_or(r, [&] {
-      for (const auto& x : r.runs()) print_run(out, x);
-      if (r.runs().empty()) out << "no runs known to the gateway\n";
-    });
-    return 0;
-  }
-  if (c.samples->parsed()) return samples_csv(cl, c, out, err);
-  if (c.estimates->parsed()) return estimates_csv(cl, c, out);
-  if (c.lease_acquire->parsed() || c.lease_renew->parsed() || c.lease_release->parsed() || c.lease_break->parsed() ||
-      c.lease_show->parsed()) {
-    v1::Lease l;
-    if (c.lease_acquire->parsed()) {
-      v1::AcquireLeaseRequest req;
-      req.set_ttl_s(c.ttl);
-      l = cl.call<v1::AcquireLeaseRequest, v1::Lease>("AcquireLease", &v1::Lab::Stub::AcquireLease, req);
-    } else if (c.lease_renew->parsed()) {
-      v1::RenewLeaseRequest req;
-      req.set_lease_id(c.lease_id);
-      req.set_ttl_s(c.ttl);
-      l = cl.call<v1::RenewLeaseRequest, v1::Lease>("RenewLease", &v1::Lab::Stub::RenewLease, req);
-    } else if (c.lease_release->parsed()) {
-      v1::ReleaseLeaseRequest req;
-      req.set_lease_id(c.lease_id);
-      l = cl.call<v1::ReleaseLeaseRequest, v1::Lease>("ReleaseLease", &v1::Lab::Stub::ReleaseLease, req);
-    } else if (c.lease_break->parsed()) {
-      v1::BreakLeaseRequest req;
-      req.set_reason(c.reason);
-      l = cl.call<v1::BreakLeaseRequest, v1::Lease>("BreakLease", &v1::Lab::Stub::BreakLease, req);
-    } else {
-      l = cl.call<v1::GetLeaseRequest, v1::Lease>("GetLease", &v1::Lab::Stub::GetLease, {});
-    }
-    json_or(l, [&] {
-      if (c.lease_acquire->parsed() || c.lease_renew->parsed())
-        out << l.lease_id() << "\n";  // the handle for renew and release
-      else if (c.lease_break->parsed())
-        out << (l.held() ? "broke the lease of " + l.holder() : std::string("no lease was held")) << "\n";
-      else
-        out << (l.held() ? "held by " + l.holder() + " for " + std::to_string(l.expires_in_s()) + " s" : std::string("free"))
-            << "\n";
-    });
-    return 0;
-  }
-  if (c.abort->parsed()) return simple_command(cl, c, out, "Abort", &v1::Lab::Stub::Abort, v1::AbortRequest{});
-  if (c.clear_fault->parsed())
-    return simple_command(cl, c, out, "ClearFault", &v1::Lab::Stub::ClearFault, v1::ClearFaultRequest{});
-  if (c.payload->parsed()) {
-    if (c.on_off != "on" && c.on_off != "off") throw Failure{2, "payload '" + c.on_off + "': on or off"};
-    v1::SetPayloadRequest req;
-    req.set_payload(c.on_off == "on");
-    req.set_at_k(c.at_k);
-    return simple_command(cl, c, out, "SetPayload", &v1::Lab::Stub::SetPayload, req);
-  }
-  if (c.freeze->parsed())
-    return simple_command(cl, c, out, "FreezeAdaptation", &v1::Lab::Stub::FreezeAdaptation, v1::FreezeAdaptationRequest{});
-  if (c.resume->parsed())
-    return simple_command(cl, c, out, "ResumeAdaptation", &v1::Lab::Stub::ResumeAdaptation, v1::ResumeAdaptationRequest{});
-  if (c.reset->parsed())
-    return simple_command(cl, c, out, "ResetEstimator", &v1::Lab::Stub::ResetEstimator, v1::ResetEstimatorRequest{});
-  if (c.record_start->parsed()) {
-    v1::StartRecordingRequest req;
-    req.set_label(c.label);
-    req.set_request_id(c.request_id.empty() ? request_id() : c.request_id);
-    const auto r = cl.call<v1::StartRecordingRequest, v1::Recording>("StartRecording", &v1::Lab::Stub::StartRecording, req);
-    json_or(r, [&] { out << "recording " << r.name() << "\n"; });
-    return 0;
-  }
-  if (c.record_stop->parsed()) {
-    v1::StopRecordingRequest req;
-    req.set_label(c.label);
-    req.set_request_id(c.request_id.empty() ? request_id() : c.request_id);
-    const auto r = cl.call<v1::StopRecordingRequest, v1::StopRecordingResponse>("StopRecording",
-                                                                              &v1::Lab::Stub::StopRecording, req);
-    json_or(r, [&] { out << r.reason() << "\n"; });
-    return 0;
-  }
-  if (c.record_list->parsed()) {
-    v1::ListRecordingsRequest req;
-    v1::ListRecordingsResponse all;
-    do {  // every page
-      req.set_page_size(1000);
-      auto r = cl.call<v1::ListRecordingsRequest, v1::ListRecordingsResponse>("ListRecordings",
-                                                                            &v1::Lab::Stub::ListRecordings, req,
-                                                                            std::max(c.timeout_s, 60.0));
-      for (auto& x : *r.mutable_recordings()) *all.add_recordings() = std::move(x);
-      all.set_total(r.total());
-      req.set_page_token(r.next_page_token());
-    } while (!req.page_token().empty());
-    json_or(all, [&] {
-      for (const auto& x : all.recordings()) print_recording(out, x);
-      if (all.recordings().empty()) out << "no recordings\n";
-    });
-    return 0;
-  }
-  if (c.record_status->parsed()) {
-    const auto r = cl.call<v1::GetRecorderStatusRequest, v1::RecorderStatus>("GetRecorderStatus",
-                                                                           &v1::Lab::Stub::GetRecorderStatus, {});
-    json_or(r, [&] { print_recorder(out, r); });
-    return 0;
-  }
-  if (c.record_download->parsed()) return download(cl, c, out);
+  for (const auto& [sub, run] : table)
+    if (sub->parsed()) return run(x);
   err << "mrac lab: a subcommand is needed (mrac lab --help)\n";
   return 2;
 }

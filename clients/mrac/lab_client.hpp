@@ -1,0 +1,167 @@
+#pragma once
+// What `mrac lab`'s files share (lab_command.cpp: the views and the dispatch table;
+// lab_streams.cpp: the streams, watch and download): the gateway client (TLS, bearer token,
+// deadlines), the exit-code mapping and small helpers. Internal to mrac.
+#include <chrono>
+#include <cerrno>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <ostream>
+#include <sstream>
+#include <string>
+
+#include <google/protobuf/util/json_util.h>
+#include <grpcpp/grpcpp.h>
+
+#include "grpc/health/v1/health.grpc.pb.h"
+#include "lab/convert.hpp"
+#include "lab_command.hpp"
+#include "nanomrac/lab/v1/lab.grpc.pb.h"
+
+namespace nanomrac::cli::labcli {
+
+namespace v1 = ::nanomrac::lab::v1;
+namespace hv1 = ::grpc::health::v1;
+
+struct Failure {
+  int code;
+  std::string message;
+};
+
+inline std::string env(const char* name) {
+  const char* v = std::getenv(name);
+  return v ? v : "";
+}
+
+inline std::string read_file(const std::string& what, const std::string& path) {
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) throw Failure{2, what + " " + path + ": is a directory, not a file"};
+  std::ifstream f(path);
+  if (!f) throw Failure{2, what + " " + path + ": cannot read the file"};
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+inline int exit_code(grpc::StatusCode c) {
+  switch (c) {
+    case grpc::StatusCode::INVALID_ARGUMENT:
+    case grpc::StatusCode::OUT_OF_RANGE: return 2;
+    case grpc::StatusCode::FAILED_PRECONDITION:
+    case grpc::StatusCode::PERMISSION_DENIED:
+    case grpc::StatusCode::UNAUTHENTICATED:
+    case grpc::StatusCode::NOT_FOUND: return 4;
+    case grpc::StatusCode::UNAVAILABLE:
+    case grpc::StatusCode::DEADLINE_EXCEEDED: return 5;
+    default: return 1;
+  }
+}
+
+inline const char* code_name(grpc::StatusCode c) { return lab::status_code_name(static_cast<int>(c)); }
+
+inline std::string json_of(const google::protobuf::Message& m) {
+  std::string s;
+  google::protobuf::util::JsonPrintOptions o;
+  o.add_whitespace = true;
+  o.preserve_proto_field_names = true;
+  o.always_print_primitive_fields = true;
+  (void)google::protobuf::util::MessageToJsonString(m, &s, o);
+  return s;
+}
+
+inline std::string request_id() { return lab::random_hex_id(); }
+
+inline const char* state_name(v1::NodeState s) {
+  switch (s) {
+    case v1::NODE_STATE_UNCONFIGURED: return "unconfigured";
+    case v1::NODE_STATE_INACTIVE: return "inactive";
+    case v1::NODE_STATE_ACTIVE: return "active";
+    case v1::NODE_STATE_FAULT: return "fault";
+    case v1::NODE_STATE_FINALIZED: return "finalized";
+    default: return "unknown";
+  }
+}
+
+inline const char* end_name(v1::RunEnd e) {
+  switch (e) {
+    case v1::RUN_END_COMPLETED: return "completed";
+    case v1::RUN_END_STOPPED: return "stopped";
+    case v1::RUN_END_FAULT: return "fault";
+    case v1::RUN_END_ABORTED: return "aborted";
+    case v1::RUN_END_LOST: return "lost";
+    default: return "running";
+  }
+}
+
+class Client {
+ public:
+  explicit Client(const LabCommand& c) : c_(c) {
+    const std::string server = !c.server.empty() ? c.server : !env("NANOMRAC_SERVER").empty() ? env("NANOMRAC_SERVER")
+                                                                                                : "127.0.0.1:50051";
+    const std::string token_file = !c.token_file.empty() ? c.token_file : env("NANOMRAC_TOKEN_FILE");
+    if (token_file.empty()) throw Failure{2, "no token: --token-file FILE or NANOMRAC_TOKEN_FILE"};
+    token_ = read_file("--token-file", token_file);
+    while (!token_.empty() && (token_.back() == '\n' || token_.back() == '\r' || token_.back() == ' ')) token_.pop_back();
+    std::shared_ptr<grpc::ChannelCredentials> creds;
+    if (c.insecure) {
+      creds = grpc::InsecureChannelCredentials();
+    } else {
+      grpc::SslCredentialsOptions o;
+      const std::string ca = !c.ca.empty() ? c.ca : env("NANOMRAC_CA");
+      if (!ca.empty()) o.pem_root_certs = read_file("--ca", ca);
+      if (!c.client_cert.empty()) o.pem_cert_chain = read_file("--client-cert", c.client_cert);
+      if (!c.client_key.empty()) o.pem_private_key = read_file("--client-key", c.client_key);
+      creds = grpc::SslCredentials(o);
+    }
+    channel_ = grpc::CreateChannel(server, creds);
+    stub_ = v1::Lab::NewStub(channel_);
+    health_ = hv1::Health::NewStub(channel_);
+    server_ = server;
+  }
+  void prepare(grpc::ClientContext& ctx, double timeout_s = -1) const {
+    ctx.AddMetadata("authorization", "Bearer " + token_);
+    const double t = timeout_s < 0 ? c_.timeout_s : timeout_s;
+    if (t > 0)
+      ctx.set_deadline(std::chrono::system_clock::now() +
+                       std::chrono::duration_cast<std::chrono::system_clock::duration>(std::chrono::duration<double>(t)));
+  }
+  template <typename Req, typename Resp, typename Fn>
+  Resp call(const char* what, Fn fn, const Req& req, double timeout_s = -1) const {
+    grpc::ClientContext ctx;
+    prepare(ctx, timeout_s);
+    Resp resp;
+    const grpc::Status st = (stub_.get()->*fn)(&ctx, req, &resp);
+    if (!st.ok())
+      throw Failure{exit_code(st.error_code()),
+                    std::string(what) + ": " + code_name(st.error_code()) + ": " + st.error_message()};
+    return resp;
+  }
+  v1::Lab::Stub& stub() { return *stub_; }
+  hv1::Health::Stub& health() { return *health_; }
+  const std::string& server() const { return server_; }
+
+ private:
+  const LabCommand& c_;
+  std::string token_, server_;
+  std::shared_ptr<grpc::Channel> channel_;
+  std::unique_ptr<v1::Lab::Stub> stub_;
+  std::unique_ptr<hv1::Health::Stub> health_;
+};
+
+inline v1::ConfigSource source_of(const std::string& path) {
+  v1::ConfigSource s;
+  s.set_yaml(read_file("config", path));
+  return s;
+}
+
+// lab_streams.cpp
+double run_fs(Client& cl, std::uint64_t run_id);
+int samples_csv(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err);
+int estimates_csv(Client& cl, const LabCommand& c, std::ostream& out);
+int watch(Client& cl, const LabCommand& c, std::ostream& out);
+int download(Client& cl, const LabCommand& c, std::ostream& out);
+
+}  // namespace nanomrac::cli::labcli
