@@ -36,12 +36,16 @@ class Stack:
     def __init__(self, offset=0, config_yaml=SHORT_YAML):
         self.dir = tempfile.mkdtemp(prefix="nanomrac-gw-")
         self.domain = 20 + (os.getpid() * 7 + offset) % 70
-        if not os.path.isfile(os.path.join(PKI, "test", "cert.pem")):
+        # NANOMRAC_TEST_DDS_OPEN=1: an open domain (to measure what security costs the suite,
+        # docs/benchmarks.md; never what CI runs).
+        self.secured = os.environ.get("NANOMRAC_TEST_DDS_OPEN") != "1"
+        if self.secured and not os.path.isfile(os.path.join(PKI, "test", "cert.pem")):
             raise RuntimeError("no DDS PKI for the test stack at %s (the build makes it)" % PKI)
         # self.env is the tests' own (mrac ctl: the `test` identity, reads all, commands only).
         self.env = dict(os.environ, NANOMRAC_DOMAIN=str(self.domain),
-                        NANOMRAC_DDS_PROFILES=os.path.join(ROOT, "deploy", "dds", "profiles.xml"),
-                        NANOMRAC_DDS_SECURITY=PKI + ":test")
+                        NANOMRAC_DDS_PROFILES=os.path.join(ROOT, "deploy", "dds", "profiles.xml"))
+        if self.secured:
+            self.env["NANOMRAC_DDS_SECURITY"] = PKI + ":test"
         self.procs = {}
         self.config = self.path("short.yaml")
         with open(self.config, "w") as f:
@@ -61,7 +65,7 @@ class Stack:
 
     def start(self, name, args):
         with open(self.path(name + ".log"), "ab") as log:  # the child keeps its own descriptor
-            env = dict(self.env, NANOMRAC_DDS_SECURITY=PKI + ":" + args[0][len("mrac-"):])
+            env = dict(self.env, NANOMRAC_DDS_SECURITY=PKI + ":" + args[0][len("mrac-"):]) if self.secured else self.env
             self.procs[name] = subprocess.Popen([os.path.join(BIN, args[0])] + args[1:], env=env, stdout=log,
                                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
         return self.procs[name]

@@ -8,6 +8,7 @@
 
 #include <chrono>
 #include <csignal>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <set>
@@ -37,8 +38,10 @@ struct Stack {
   std::unique_ptr<nt::Process> plant, est, loop, rec;
 };
 
-Stack start_stack(nt::Stage& s, const std::string& rec_dir, std::vector<std::string> rec_args = {},
-                  std::vector<std::string> prefix = {}) {
+void stop_stack(Stack& k);
+
+Stack launch_stack(nt::Stage& s, const std::string& rec_dir, const std::vector<std::string>& rec_args,
+                   const std::vector<std::string>& prefix) {
   Stack k;
   k.plant = s.start("mrac-plant");
   k.est = s.start("mrac-estimator");
@@ -58,9 +61,24 @@ Stack start_stack(nt::Stage& s, const std::string& rec_dir, std::vector<std::str
     a.erase(a.begin());
     k.rec = std::make_unique<nt::Process>(exe, a, s.env("mrac-recorder"), s.dir() + "mrac-recorder.log");
   }
-  // loop, estimator, plant and recorder all read commands.
-  EXPECT_TRUE(s.client().wait_for_services(4, 30s)) << s.log("mrac-recorder");
   return k;
+}
+
+// Started and awaited: loop, estimator, plant and recorder all read commands. A secured
+// stage whose services do not all answer within 30 s is started again, once (as
+// nt::Daemons::start: Fast DDS 2.9 with security rarely leaves a pair that never talks).
+Stack start_stack(nt::Stage& s, const std::string& rec_dir, std::vector<std::string> rec_args = {},
+                  std::vector<std::string> prefix = {}) {
+  for (int attempt = 0;; ++attempt) {
+    Stack k = launch_stack(s, rec_dir, rec_args, prefix);
+    if (s.client().wait_for_services(4, attempt == 0 ? 30s : 60s)) return k;
+    if (!s.secured() || attempt == 1) {
+      ADD_FAILURE() << "fewer than 4 services answer commands\n" << s.log("mrac-recorder");
+      return k;
+    }
+    std::fprintf(stderr, "[test] the secured services did not all answer within 30 s: starting them again\n");
+    stop_stack(k);
+  }
 }
 
 void stop_stack(Stack& k) {
@@ -350,9 +368,12 @@ TEST(Recorder, AFullDiskCountsAddUpAndTheNextRunCompletes) {
     ASSERT_TRUE(sum.has_value());
     EXPECT_EQ(sum->end().to_string(), "completed") << "run " << i;
   }
-  // Once the last run's messages are handled (its summary counted), the counts are final.
-  const auto st = recorder_status(s, 20s, [](const msg::RecorderStatus& x) {
-    return x.state() == msg::STATE_FAULT && x.received() > 0 && x.received() == x.written() + x.lost();
+  // The counts add up whenever the recorder is between messages; the second run's messages
+  // (more than 1000 of them, with no file to go to) arrive as lost, not forgotten — on a
+  // loaded or secured stage seconds after its summary.
+  const auto st = recorder_status(s, 60s, [](const msg::RecorderStatus& x) {
+    return x.state() == msg::STATE_FAULT && x.received() > 0 && x.received() == x.written() + x.lost() &&
+           x.lost() > 1000;
   });
   ASSERT_TRUE(st.has_value());
   EXPECT_EQ(st->received(), st->written() + st->lost())

@@ -105,7 +105,7 @@ TEST(Trust, ASecuredParticipantIsKnownByItsCertificate) {
 // abort: the run completes equal to the offline run, no reader took any of it, and each
 // reader counted what it refused.
 TEST(Trust, AnInsiderWithEveryPermissionChangesNothingAndIsCounted) {
-  nt::Stage s(41);
+  nt::Stage s(41, pki());  // secured whatever the suite runs
   auto d = start_all(s);
   auto rogue = as("rogue", s.domain());
   nd::Writer<msg::DaqSample> daq(*rogue, nd::topics::kDaqSample);
@@ -226,7 +226,7 @@ TEST(Trust, AnInsiderWithEveryPermissionChangesNothingAndIsCounted) {
 // The client's start with a pre-sent id is executed, its abort with a pre-sent id stops the
 // run, the forged replies and status are refused and counted.
 TEST(Trust, PreSentRequestIdsAndForgedRepliesCannotSuppressAnAbort) {
-  nt::Stage s(42);
+  nt::Stage s(42, pki());  // secured whatever the suite runs
   auto d = start_all(s);
   auto launcher = as("launcher", s.domain());
   auto plant = as("plant", s.domain());
@@ -328,7 +328,7 @@ TEST(Trust, PreSentRequestIdsAndForgedRepliesCannotSuppressAnAbort) {
 // SIGKILL the loop in the middle of a run and start another: the plant leaves the dead
 // loop's run, and the new loop's next run starts and completes.
 TEST(Recovery, ALoopKilledMidRunIsReplacedAndTheNextRunCompletes) {
-  nt::Stage s(43);
+  nt::Stage s(43, pki());  // secured whatever the suite runs
   auto d = start_all(s);
   auto cfg = lockstep_config();
   ASSERT_TRUE(s.configure(cfg).accepted());

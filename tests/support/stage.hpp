@@ -57,8 +57,14 @@ class Stage {
   /// `test` identity — as the README's stack is. kOpen: an open domain on loopback, for the
   /// tests that play a forger or the plant from the test's own participant (on a secured
   /// domain access control refuses those writers; Security.* and Trust.* test that).
+  /// NANOMRAC_TEST_DDS_OPEN=1 makes the default open too (to measure what security costs the
+  /// suite, docs/benchmarks.md; never what CI runs).
   static constexpr const char* kOpen = "";
-  explicit Stage(int offset, std::string pki = NANOMRAC_TEST_PKI)
+  static std::string default_pki() {
+    const char* open = std::getenv("NANOMRAC_TEST_DDS_OPEN");
+    return open && std::string(open) == "1" ? std::string() : std::string(NANOMRAC_TEST_PKI);
+  }
+  explicit Stage(int offset, std::string pki = default_pki())
       : domain_(150 + (static_cast<int>(::getpid()) * 7 + offset) % 80),
         dir_(::testing::TempDir() + "nanomrac_it_" + std::to_string(::getpid()) + "_" + std::to_string(offset) + "/"),
         pki_(secure(std::move(pki))),
