@@ -128,6 +128,27 @@ class Stack:
         raise RuntimeError("the gateway saw no live mrac-recorder within %s s (last: %s):\n%s"
                            % (timeout, last, self.log("recorder")))
 
+    def up(self, recorder=True, gateway_args=()):
+        """The services and the gateway, started and awaited (the loop reachable, the
+        recorder's status seen). A secured stack that is not up within 30 s is started
+        again, once: Fast DDS 2.9 with security rarely leaves a pair of participants that
+        never start talking (docs/security.md; tests/support/stage.hpp does the same)."""
+        for attempt in range(2 if self.secured else 1):
+            self.start_services(recorder=recorder)
+            self.start_gateway(extra=gateway_args)
+            try:
+                self.wait_healthy(timeout=30 if attempt == 0 and self.secured else 60)
+                if recorder:
+                    self.wait_recorder(timeout=30 if attempt == 0 and self.secured else 60)
+                return
+            except (AssertionError, RuntimeError):
+                if attempt == 1 or not self.secured:
+                    raise
+                sys.stderr.write("[test] the secured stack was not up within 30 s: starting it again\n")
+                for name in list(self.procs):
+                    self.kill(name, signal.SIGKILL)
+                self.procs = {}
+
     def wait_healthy(self, want="SERVING", timeout=30):
         lab = self.lab("viewer")
         end = time.monotonic() + timeout

@@ -38,11 +38,11 @@ class StackCase(unittest.TestCase):
     @classmethod
     def setUpClass(cls):
         cls.stack = Stack(offset=cls.offset)
-        cls.stack.start_services(recorder=cls.recorder)
-        cls.stack.start_gateway(extra=cls.gateway_args)
-        cls.stack.wait_healthy()
-        if cls.recorder:
-            cls.stack.wait_recorder()
+        try:
+            cls.stack.up(recorder=cls.recorder, gateway_args=cls.gateway_args)
+        except BaseException:
+            cls.stack.close()
+            raise
         cls.admin = cls.stack.lab("admin")
 
     @classmethod
