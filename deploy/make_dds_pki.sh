@@ -68,6 +68,9 @@ while IFS= read -r line; do
   elif [[ $line =~ $re_topic ]]; then
     t=${BASH_REMATCH[1]}
     ALL+=" $t"
+    for n in ${BASH_REMATCH[2]} ${BASH_REMATCH[3]}; do
+      [[ -v "READS_ALL[$n]" ]] || { echo "make_dds_pki.sh: $registry: topic $t names '$n', not an identity" >&2; exit 1; }
+    done
     for n in ${BASH_REMATCH[2]}; do PUB[$n]+=" $t"; done
     for n in ${BASH_REMATCH[3]}; do SUB[$n]+=" $t"; done
   elif [[ $line == NANOMRAC_* ]]; then
@@ -75,7 +78,9 @@ while IFS= read -r line; do
   fi
 done <"$registry"
 ((${#NAMES[@]} > 0)) && [[ -n $ALL ]] || { echo "make_dds_pki.sh: no identities or topics in $registry" >&2; exit 1; }
-for n in "${NAMES[@]}"; do [[ ${READS_ALL[$n]} == true ]] && SUB[$n]=$ALL; done
+for n in "${NAMES[@]}"; do
+  if [[ ${READS_ALL[$n]} == true ]]; then SUB[$n]=$ALL; fi
+done
 
 mkdir -p "$dir/private"
 chmod 700 "$dir/private"
