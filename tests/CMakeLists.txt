@@ -134,7 +134,7 @@ foreach(case EndToEnd Security BadInput Faults Streams Recordings Abuse)
   add_test(NAME Gateway.${case}
            COMMAND /usr/bin/python3 -m unittest -v test_gateway.${case}
            WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/gateway)
-  set_tests_properties(Gateway.${case} PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE
+  set_tests_properties(Gateway.${case} PROPERTIES TIMEOUT 1200 RUN_SERIAL TRUE
     ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY};NANOMRAC_SOURCE_DIR=${PROJECT_SOURCE_DIR};NANOMRAC_PYTHON_STUBS=${CMAKE_BINARY_DIR}/python;NANOMRAC_TEST_PKI=${NANOMRAC_TEST_PKI}")
 endforeach()
 

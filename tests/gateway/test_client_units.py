@@ -80,3 +80,39 @@ class LeaseContext(unittest.TestCase):
 
 if __name__ == "__main__":
     unittest.main()
+
+
+class FakeRun:
+    """GetRun / GetStatus of one run whose time advances as `times` says (None: it ended)."""
+
+    def __init__(self, times):
+        self.times, self.i = list(times), 0
+
+    def _run_name(self, run):
+        return run
+
+    def get_run(self, name):
+        r = pb.Run(name=name)
+        if self.times[min(self.i, len(self.times) - 1)] is None:
+            r.summary.end = pb.RUN_END_COMPLETED
+        return r
+
+    def status(self):
+        t = self.times[min(self.i, len(self.times) - 1)]
+        self.i += 1
+        return pb.StageStatus(run_id=7, run_time_s=t or 0.0)
+
+
+class WaitByProgress(unittest.TestCase):
+    def test_a_slow_run_that_advances_is_waited_for(self):
+        # 40 polls of 10 ms, each a little further: longer than stall_s in all, never stalled.
+        run = FakeRun([0.001 * i for i in range(40)] + [None])
+        done = Lab.wait(run, "runs/7", poll_s=0.01, stall_s=0.1)
+        self.assertTrue(done.HasField("summary"))
+
+    def test_a_run_that_stops_advancing_times_out_saying_so(self):
+        run = FakeRun([0.0, 0.5] + [0.5] * 1000)
+        with self.assertRaises(TimeoutError) as e:
+            Lab.wait(run, "runs/7", poll_s=0.01, stall_s=0.1)
+        self.assertIn("no progress for 0.1 s", str(e.exception))
+        self.assertIn("run time 0.500 s", str(e.exception))

@@ -73,9 +73,11 @@ class EndToEnd(StackCase):
                 t.start()
             time.sleep(0.3)
             run = lab.start_run("payload-step", duration_s=3, change_time_s=1.5)
+            # Bounded by progress (a loaded machine runs lockstep slowly), then the streams,
+            # which end with the run.
+            done = lab.wait(run, stall_s=60)
             for t in threads:
-                t.join(120)
-            done = lab.wait(run, timeout=120)
+                t.join(60)
         s, e = got["s"], got["e"]
         self.assertEqual(done.summary.end, pb.RUN_END_COMPLETED)
         t = ref["tracking"]
@@ -229,7 +231,7 @@ class EndToEnd(StackCase):
             a = lab.start_run("payload-step", duration_s=0.5, request_id="same-id-1")
             b = lab.start_run("payload-step", duration_s=0.5, request_id="same-id-1")
             self.assertEqual(a.run_id, b.run_id)
-            lab.wait(a, timeout=60)
+            lab.wait(a, stall_s=60)
             self.assertEqual(len(lab.list_runs()), before + 1)
 
 
@@ -576,8 +578,10 @@ class Streams(StackCase):
             time.sleep(0.3)
             with lab.lease():
                 run = lab.start_run("payload-step", duration_s=3, change_time_s=1.5)
-                fast.join(120), fast2.join(120), t_slow.join(120)
-                done = lab.wait(run, timeout=120)
+                # Bounded by progress (a loaded machine runs lockstep slowly), then the
+                # streams, which end with the run.
+                done = lab.wait(run, stall_s=60)
+                fast.join(60), fast2.join(60), t_slow.join(60)
         finally:
             load.close()
         self.assertEqual(len(got["s"]["k"]), 120000)

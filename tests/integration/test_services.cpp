@@ -423,26 +423,37 @@ TEST(Services, PlantTakesAPayloadCommandAtItsSample) {
   spec.duration_s = 0;
   const auto r = s.start_run(spec);
   ASSERT_TRUE(r.accepted());
-  ASSERT_TRUE(s.wait_status([](const msg::LoopStatus& st) { return st.k() > 400; }, 30s));
+  const auto now = s.wait_status([](const msg::LoopStatus& st) { return st.k() > 400; }, 60s);
+  ASSERT_TRUE(now.has_value());
+  // The change 0.2 s of run time ahead of where the loop is: far enough that the command
+  // arrives first, near enough that a loaded machine's slow lockstep reaches it.
+  const std::uint64_t at_k = now->k() + 8000;
   msg::Command c = s.client().make(msg::CMD_SET_PAYLOAD);
   c.payload(true);
-  c.at_k(60000);
+  c.at_k(at_k);
   const auto pr = s.call(c);
   EXPECT_EQ(pr.responder().to_string(), "mrac-plant");
   ASSERT_TRUE(pr.accepted()) << text(pr);
   msg::PlantTruth t;
   bool before_ok = true, after_seen = false, after_ok = true;
-  const auto until = std::chrono::steady_clock::now() + 60s;
+  // Bounded by progress, not by the clock: the run must keep moving (30 s without a newer
+  // sample of the plant's truth is a failure), however slowly a loaded machine runs it.
+  std::uint64_t last_k = 0;
+  auto until = std::chrono::steady_clock::now() + 30s;
   while (!after_seen && std::chrono::steady_clock::now() < until) {
     if (!truth.take(t, 20000us) || t.run_id() != r.run_id()) continue;
-    if (t.k() < 60000) before_ok = before_ok && !t.payload() && t.b0() == 2.33e6;
-    if (t.k() > 60000) {
+    if (t.k() > last_k) {
+      last_k = t.k();
+      until = std::chrono::steady_clock::now() + 30s;
+    }
+    if (t.k() < at_k) before_ok = before_ok && !t.payload() && t.b0() == 2.33e6;
+    if (t.k() > at_k) {
       after_seen = true;
       after_ok = t.payload() && t.b0() == 1.97e6 && t.a0() == 18.1e6;
     }
   }
   EXPECT_TRUE(before_ok);
-  EXPECT_TRUE(after_seen);
+  EXPECT_TRUE(after_seen) << "the plant's truth reached k = " << last_k << " of " << at_k;
   EXPECT_TRUE(after_ok);
   ASSERT_TRUE(s.simple(msg::CMD_STOP_RUN).accepted());
   stop_all(d);

@@ -209,16 +209,27 @@ class Lab:
     def list_runs(self, page_size=100):
         return list(self._call("ListRuns", pb.ListRunsRequest(page_size=page_size)).runs)
 
-    def wait(self, run=None, timeout=None, progress=None, poll_s=0.2):
-        """Waits until the run has its summary; progress(run_status) is called while it runs."""
+    def wait(self, run=None, timeout=None, progress=None, poll_s=0.2, stall_s=None):
+        """Waits until the run has its summary; progress(run_status) is called while it runs.
+        timeout: seconds of wall time in all; stall_s: seconds without the run's time advancing
+        (a stuck run, however slowly a busy machine runs a healthy one). TimeoutError for
+        either."""
         name = self._run_name(run) or "runs/current"
         end = None if timeout is None else time.monotonic() + timeout
+        last, stalled_at = None, None if stall_s is None else time.monotonic() + stall_s
         while True:
             r = self.get_run(name)
             if r.HasField("summary"):
                 return r
+            st = self.status() if (progress or stall_s is not None) else None
             if progress:
-                progress(self.status())
+                progress(st)
+            if stall_s is not None:
+                now = (st.run_id, st.run_time_s)
+                if now != last:
+                    last, stalled_at = now, time.monotonic() + stall_s
+                elif time.monotonic() > stalled_at:
+                    raise TimeoutError("%s made no progress for %s s (run time %.3f s)" % (name, stall_s, st.run_time_s))
             if end is not None and time.monotonic() > end:
                 raise TimeoutError("%s did not end within %s s" % (name, timeout))
             time.sleep(poll_s)
