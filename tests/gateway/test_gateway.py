@@ -935,11 +935,14 @@ class Abuse(StackCase):
             t.start()
         for t in threads:
             t.join()
-        ok = [r for r in results if r[0] == grpc.StatusCode.OK]
+        # Admitted: answered, or (on a machine with no idle CPU: the worker is SCHED_IDLE and
+        # never takes the CPU from anything else) still waiting at the deadline. That the
+        # worker answers is Gateway.EndToEnd's test_grid_search_chooses_table_ii.
+        admitted = [r for r in results if r[0] in (grpc.StatusCode.OK, grpc.StatusCode.DEADLINE_EXCEEDED)]
         busy = [r for r in results if r[0] == grpc.StatusCode.RESOURCE_EXHAUSTED]
-        self.assertEqual(len(ok) + len(busy), 8, results)
-        self.assertLessEqual(len(ok), 4, "more design queries admitted than 1 running + 3 waiting")
-        self.assertGreaterEqual(len(ok), 1)
+        self.assertEqual(len(admitted) + len(busy), 8, results)
+        self.assertLessEqual(len(admitted), 4, "more design queries admitted than 1 running + 3 waiting")
+        self.assertGreaterEqual(len(busy), 4, results)
         self.assertTrue(all("design queries" in why for _, why in busy), busy)
         self.assertIn("design queries on 1 thread(s) at SCHED_IDLE", self.stack.log("gateway") + open(
             self.stack.path("gateway.log"), errors="replace").read())
