@@ -110,24 +110,6 @@ class Stack:
         kw.setdefault("ca", self.path("pki", "ca.pem"))
         return Lab(self.server, token=self.token(who), **kw)
 
-    def wait_recorder(self, timeout=30):
-        """Until the gateway mirrors a live recorder's status (a secured recorder's first
-        status arrives once its DDS handshakes are done, seconds after it started)."""
-        lab = self.lab("viewer")
-        end = time.monotonic() + timeout
-        last = None
-        while time.monotonic() < end:
-            try:
-                st = lab.recorder_status()
-                if st.state == Lab.__init__.__globals__["pb"].NODE_STATE_INACTIVE:
-                    return
-                last = st
-            except Exception as e:  # noqa: BLE001 - not seen yet
-                last = repr(e)
-            time.sleep(0.05)
-        raise RuntimeError("the gateway saw no live mrac-recorder within %s s (last: %s):\n%s"
-                           % (timeout, last, self.log("recorder")))
-
     def up(self, recorder=True, gateway_args=()):
         """The services and the gateway, started and awaited (the loop reachable, the
         recorder's status seen). A secured stack that is not up within 30 s is started
@@ -149,19 +131,45 @@ class Stack:
                     self.kill(name, signal.SIGKILL)
                 self.procs = {}
 
-    def wait_healthy(self, want="SERVING", timeout=30):
-        lab = self.lab("viewer")
+    @staticmethod
+    def _until(probe, timeout):
+        """Polls probe() -> (done, last) until done or the deadline; returns (done, last)."""
         end = time.monotonic() + timeout
         last = None
         while time.monotonic() < end:
             try:
-                last = lab.health()
-                if last == want:
-                    return time.monotonic()
+                done, last = probe()
+                if done:
+                    return True, last
             except Exception as e:  # noqa: BLE001 - not up yet
                 last = repr(e)
             time.sleep(0.05)
-        raise AssertionError("health is %s, not %s, after %s s\n%s" % (last, want, timeout, self.log("gateway")))
+        return False, last
+
+    def wait_recorder(self, timeout=30):
+        """Until the gateway mirrors a live recorder's status (a secured recorder's first
+        status arrives once its DDS handshakes are done, seconds after it started)."""
+        lab = self.lab("viewer")
+        inactive = Lab.__init__.__globals__["pb"].NODE_STATE_INACTIVE
+
+        def probe():
+            st = lab.recorder_status()
+            return st.state == inactive, st
+        done, last = self._until(probe, timeout)
+        if not done:
+            raise RuntimeError("the gateway saw no live mrac-recorder within %s s (last: %s):\n%s"
+                               % (timeout, last, self.log("recorder")))
+
+    def wait_healthy(self, want="SERVING", timeout=30):
+        lab = self.lab("viewer")
+
+        def probe():
+            h = lab.health()
+            return h == want, h
+        done, last = self._until(probe, timeout)
+        if not done:
+            raise AssertionError("health is %s, not %s, after %s s\n%s" % (last, want, timeout, self.log("gateway")))
+        return time.monotonic()
 
     def kill(self, name, sig=signal.SIGKILL):
         p = self.procs.get(name)

@@ -336,7 +336,7 @@ class Security(StackCase):
             run = op.start_run("payload-step", duration_s=1.5, request_id="audit-start-1")
             freeze = code_of(lambda: op.freeze(request_id="audit-freeze-1"))
             resume = code_of(lambda: op.resume(request_id="audit-resume-1"))
-            op.wait(run, timeout=60)
+            op.wait(run, stall_s=60)
             refused = code_of(lambda: op.freeze(request_id="audit-freeze-2"))  # no run: the estimator refuses
         code_of(lambda: self.stack.lab("viewer").abort(request_id="audit-viewer-1"))
         code_of(lambda: Lab(self.stack.server, token="f" * 64, ca=self.stack.path("pki", "ca.pem")).abort(
@@ -513,7 +513,7 @@ class Faults(StackCase):
         lab2 = st.lab("viewer")
         cur = lab2.get_run("runs/current")
         self.assertEqual(cur.run_id, run.run_id)
-        done = lab2.wait(run, timeout=120)
+        done = lab2.wait(run, stall_s=60)
         self.assertEqual(done.summary.end, pb.RUN_END_COMPLETED)
         self.assertEqual(done.summary.samples, 160000)
         self.assertEqual(done.summary.estimator_losses, 0)
@@ -629,7 +629,7 @@ class Recordings(StackCase):
         op = st.lab("op1")
         with op.lease():
             run = op.start_run("payload-step", duration_s=1.5, change_time_s=0.75)
-            done = op.wait(run, timeout=60)
+            done = op.wait(run, stall_s=60)
         self.assertEqual(done.summary.end, pb.RUN_END_COMPLETED)
         viewer = st.lab("viewer")
 
@@ -898,7 +898,7 @@ class Abuse(StackCase):
             except grpc.RpcError as e:
                 self.assertEqual(e.code(), grpc.StatusCode.DEADLINE_EXCEEDED)
             again = op.start_run("payload-step", duration_s=1, request_id="late-start-1")
-            done = op.wait(again, timeout=120)
+            done = op.wait(again, stall_s=60)
             self.assertEqual(done.summary.end, pb.RUN_END_COMPLETED)
             self.assertEqual(len(op.list_runs()), before + 1, "the retry executed the start a second time")
 
@@ -913,13 +913,13 @@ class Abuse(StackCase):
                 self.assertLess(time.monotonic(), end)
                 time.sleep(0.1)
             st.kill("loop")
-            done = op.wait(run, timeout=60)
+            done = op.wait(run, stall_s=60)
             self.assertEqual(done.summary.end, pb.RUN_END_LOST)
             self.assertIn("loop", done.summary.reason)
             st.start_loop()
             st.wait_healthy("SERVING", timeout=60)
             nxt = op.start_run("payload-step", duration_s=1)
-            self.assertEqual(op.wait(nxt, timeout=120).summary.end, pb.RUN_END_COMPLETED)
+            self.assertEqual(op.wait(nxt, stall_s=60).summary.end, pb.RUN_END_COMPLETED)
 
     def test_design_queries_are_admitted_with_bounded_concurrency(self):
         # 13 x 26 x 13 = 4394 triples: seconds each, on the gateway's one SCHED_IDLE worker.

@@ -293,9 +293,9 @@ TEST(Trust, PreSentRequestIdsAndForgedRepliesCannotSuppressAnAbort) {
   // The forger is heard before the abort is tried (on a loaded machine its first samples
   // arrive seconds after the match).
   for (auto end = std::chrono::steady_clock::now() + 60s; statuses.refused() == 0;) {
-    drain();
     ASSERT_LT(std::chrono::steady_clock::now(), end) << "no forged status reached the test's reader";
-    std::this_thread::sleep_for(10ms);
+    msg::NodeStatus ns;  // waits for the next sample: a forged one is refused inside take()
+    if (statuses.take(ns, 100ms)) EXPECT_NE(ns.reason().to_string(), "forged") << "a forged node status was taken";
   }
   nl::RunSpec spec = nl::preset("stationary-1");
   spec.duration_s = 60;  // long: it must be the abort that ends it
