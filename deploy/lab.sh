@@ -4,7 +4,7 @@
 # with fresh tokens and the recorder's directory (LAB_DIR/recordings) to list and serve.
 #
 #   deploy/lab.sh up     start, wait until the gateway is healthy, write out/lab/env
-#   deploy/lab.sh down   stop everything `up` started (by pid)
+#   deploy/lab.sh down   stop everything `up` started (mrac stack down: nothing is left)
 #   deploy/lab.sh status
 #
 # out/lab/env sets NANOMRAC_SERVER, NANOMRAC_CA, NANOMRAC_TOKEN_FILE (admin),
@@ -12,7 +12,7 @@
 # NANOMRAC_RECORDINGS (the recordings' directory) and PYTHONPATH
 # (the Python client and its stubs): `. out/lab/env; build/bin/mrac lab status`.
 # Environment: BUILD_DIR (build), LAB_DIR (out/lab), NANOMRAC_LAB_PORT (50051; 0: any free
-# port), NANOMRAC_DOMAIN (default: one in 150..229), LAB_CONFIG (deploy/configs/payload_step.yaml).
+# port), NANOMRAC_DOMAIN (default: one leased from the machine's registry, held by the stack's keeper), LAB_CONFIG (deploy/configs/payload_step.yaml).
 # The DDS domain is closed (docs/security.md): DDS Security with the PKI in LAB_DIR/dds-pki,
 # made on first use and kept (its CA keys readable by root only), each service with its own
 # identity, and out/lab/env sets NANOMRAC_DDS_SECURITY to the `shell` identity (reads the
@@ -41,36 +41,24 @@ lock() {
   exec 9>"$LAB/lock"
   flock -n 9 || { log "LAB_DIR $LAB is in use: another deploy/lab.sh is starting or stopping it"; exit 1; }
 }
-alive() {  # the pids of LAB/pids still running
-  [[ -f $LAB/pids ]] || return 0
-  local p
-  while read -r p; do [[ -n $p ]] && kill -0 "$p" 2>/dev/null && echo "$p"; done <"$LAB/pids"
-  return 0
-}
+# The processes are one stack (mrac stack: a keeper holds the domain lease, starts, reaps
+# and stops the services, and checks that none is left).
+up_already() { [[ -f $LAB/keeper.pid ]] && kill -0 "$(cat "$LAB/keeper.pid")" 2>/dev/null; }
 
 down() {
-  [[ -f $LAB/pids ]] || { rm -f "$LAB/env"; log "nothing to stop ($LAB/pids missing)"; return 0; }
-  local pids
-  mapfile -t pids <"$LAB/pids"
-  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
-  for _ in $(seq 50); do
-    local alive=0
-    for p in "${pids[@]}"; do kill -0 "$p" 2>/dev/null && alive=1; done
-    ((alive)) || break
-    sleep 0.1
-  done
-  for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null || true; done
-  rm -f "$LAB/pids" "$LAB/env"
-  log "stopped ${#pids[@]} processes"
+  if ! up_already; then rm -f "$LAB/env" "$LAB/pids"; log "nothing to stop (no stack in $LAB)"; return 0; fi
+  local n
+  n=$(wc -l <"$LAB/pids")
+  "$BIN/mrac" stack down --dir "$LAB" 2>"$LAB/logs/down.log" || { log "down: $(cat "$LAB/logs/down.log")"; return 1; }
+  rm -f "$LAB/env"
+  log "stopped $n processes"
 }
 
 up() {
   for b in mrac-plant mrac-estimator mrac-loop mrac-recorder mrac-gateway mrac; do
     [[ -x $BIN/$b ]] || { log "$BIN/$b missing: build first (deploy/nanomrac.sh main)"; exit 2; }
   done
-  if [[ -n $(alive) ]]; then log "already up in $LAB: pids $(alive | tr '\n' ' ')(deploy/lab.sh down first)"; exit 1; fi
-  rm -f "$LAB/pids"  # a stack that died on its own
-  export NANOMRAC_DOMAIN="${NANOMRAC_DOMAIN:-$((150 + ($$ % 80)))}"
+  if up_already; then log "already up in $LAB: keeper pid $(cat "$LAB/keeper.pid") (deploy/lab.sh down first)"; exit 1; fi
   mkdir -p "$LAB/logs"
   "$ROOT/deploy/make_certs.sh" "$LAB/pki" localhost 127.0.0.1 2>/dev/null
   rm -rf "$LAB/tokens"  # fresh tokens every time
@@ -79,23 +67,18 @@ up() {
   if ((SECURE)); then
     "$ROOT/deploy/make_dds_pki.sh" "$LAB/dds-pki" 2>/dev/null
   else
-    log "WARNING: DDS_SECURITY=0: the DDS domain $NANOMRAC_DOMAIN is OPEN: any process on this host can read every" \
+    log "WARNING: DDS_SECURITY=0: the DDS domain is OPEN: any process on this host can read every" \
       "sample, estimate, command and reply and send the services any command, past the gateway's tokens and" \
       "lease; bound to loopback (127.0.0.1) only (docs/security.md)"
   fi
+  # The gateway starts last (tests/bench/gateway_bench.sh takes the last pid of LAB/pids).
+  "$BIN/mrac" stack up --dir "$LAB" --services plant,estimator,loop,recorder,gateway --config "$CONFIG" --configure \
+    --listen "127.0.0.1:$PORT" --tls-cert "$LAB/pki/server.pem" --tls-key "$LAB/pki/server.key" \
+    --tokens "$LAB/tokens/tokens" --recordings "$LAB/recordings" ${NANOMRAC_DOMAIN:+--domain "$NANOMRAC_DOMAIN"} \
+    $( ((SECURE)) && echo "--dds-pki $LAB/dds-pki") --timeout 60 9>&- 2>"$LAB/logs/up.log" ||
+    { log "the stack did not come up:"; cat "$LAB/logs/up.log" >&2; exit 1; }
   trap 'down' ERR
-  : >"$LAB/pids"
-  NANOMRAC_DDS_SECURITY=$(sec plant) setsid "$BIN/mrac-plant" >"$LAB/logs/plant.log" 2>&1 </dev/null 9>&- & echo $! >>"$LAB/pids"
-  NANOMRAC_DDS_SECURITY=$(sec estimator) setsid "$BIN/mrac-estimator" >"$LAB/logs/estimator.log" 2>&1 </dev/null 9>&- & echo $! >>"$LAB/pids"
-  NANOMRAC_DDS_SECURITY=$(sec loop) setsid "$BIN/mrac-loop" --config "$CONFIG" --configure >"$LAB/logs/loop.log" 2>&1 </dev/null 9>&- & echo $! >>"$LAB/pids"
-  NANOMRAC_DDS_SECURITY=$(sec recorder) setsid "$BIN/mrac-recorder" --dir "$LAB/recordings" >"$LAB/logs/recorder.log" 2>&1 </dev/null 9>&- & echo $! >>"$LAB/pids"
-  # The gateway starts last (tests/bench/gateway_bench.sh takes the last pid).
-  NANOMRAC_DDS_SECURITY=$(sec gateway) setsid "$BIN/mrac-gateway" --listen "127.0.0.1:$PORT" --port-file "$LAB/port" --tls-cert "$LAB/pki/server.pem" \
-    --tls-key "$LAB/pki/server.key" --tokens "$LAB/tokens/tokens" --recordings "$LAB/recordings" \
-    >"$LAB/logs/gateway.log" 2>&1 </dev/null 9>&- &
-  echo $! >>"$LAB/pids"
-  for _ in $(seq 100); do [[ -f $LAB/port ]] && break; sleep 0.1; done
-  [[ -f $LAB/port ]] || { log "the gateway did not start:"; tail -n 5 "$LAB/logs/gateway.log" >&2; false; }
+  NANOMRAC_DOMAIN=$(sed -n 's/^domain=//p' "$LAB/stack")
   cat >"$LAB/env" <<ENV
 export NANOMRAC_SERVER=127.0.0.1:$(cat "$LAB/port")
 export NANOMRAC_CA=$LAB/pki/ca.pem
@@ -121,6 +104,6 @@ ENV
 case "${1:-}" in
   up) lock; up ;;
   down) lock; down ;;
-  status) [[ -f $LAB/pids ]] && { . "$LAB/env"; "$BIN/mrac" lab status; } || log "down" ;;
+  status) up_already && { . "$LAB/env"; "$BIN/mrac" lab status; } || log "down" ;;
   *) echo "usage: deploy/lab.sh up|down|status" >&2; exit 2 ;;
 esac

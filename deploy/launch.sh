@@ -8,7 +8,8 @@
 #
 #   deploy/launch.sh [config.yaml]      default: deploy/configs/payload_step.yaml
 # Environment: BUILD_DIR (default build), OUT_DIR (default out/services),
-#              NANOMRAC_DOMAIN (default: a free-looking one in 100..199),
+#              NANOMRAC_DOMAIN (default: one leased from the machine's registry; `mrac stack`
+#              holds it), the services' logs in OUT_DIR/stack/logs,
 #              RECORD_DIR (default OUT_DIR/recordings; RECORD=0: no recorder),
 #              the DDS domain is closed (docs/security.md): DDS Security with the PKI in
 #              OUT_DIR/dds-pki (made on first use, kept), each service and `mrac ctl` (the
@@ -18,7 +19,6 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 BIN="${BUILD_DIR:-$ROOT/build}/bin"
 OUT="${OUT_DIR:-$ROOT/out/services}"
 CONFIG="${1:-$ROOT/deploy/configs/payload_step.yaml}"
-export NANOMRAC_DOMAIN="${NANOMRAC_DOMAIN:-$((100 + ($$ % 100)))}"
 export NANOMRAC_DDS_PROFILES="${NANOMRAC_DDS_PROFILES:-$ROOT/deploy/dds/profiles.xml}"
 mkdir -p "$OUT"
 [[ -f "$CONFIG" ]] || { echo "launch: no such config: $CONFIG" >&2; exit 2; }
@@ -35,45 +35,43 @@ sec() { ((SECURE)) && echo "$OUT/dds-pki:$1" || true; }
 if ((SECURE)); then
   "$ROOT/deploy/make_dds_pki.sh" "$OUT/dds-pki" 2>/dev/null
 else
-  echo "[launch] WARNING: DDS_SECURITY=0: the DDS domain $NANOMRAC_DOMAIN is OPEN: any process on this host can read" \
+  echo "[launch] WARNING: DDS_SECURITY=0: the DDS domain is OPEN: any process on this host can read" \
     "every topic and command the services; bound to loopback (127.0.0.1) only (docs/security.md)" >&2
 fi
 
-pids=()
-cleanup() {
-  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
-  for p in "${pids[@]}"; do wait "$p" 2>/dev/null || true; done
-}
-trap cleanup EXIT
+# The services as one stack (mrac stack: a keeper holds the domain, starts, reaps and stops
+# them, and checks that nothing is left): up, the run, down — also on Ctrl-C.
+STACK="$OUT/stack"
+services=plant,estimator$([[ "${RECORD:-1}" != 0 ]] && echo ",recorder"),loop
+down() { [[ -f $STACK/keeper.pid ]] && "$BIN/mrac" stack down --dir "$STACK" 2>>"$OUT/ctl.log" || true; }
+trap down EXIT
 trap 'echo "launch: interrupted, stopping the services" >&2; exit 130' INT TERM
-
-echo "[launch] domain $NANOMRAC_DOMAIN$( ((SECURE)) && echo " (DDS Security)" || echo " (OPEN, loopback only)"), config $CONFIG, logs in $OUT" >&2
-NANOMRAC_DDS_SECURITY=$(sec plant) "$BIN/mrac-plant" --config "$CONFIG" >"$OUT/plant.log" 2>&1 & pids+=($!)
-NANOMRAC_DDS_SECURITY=$(sec estimator) "$BIN/mrac-estimator" --config "$CONFIG" >"$OUT/estimator.log" 2>&1 & pids+=($!)
-if [[ "${RECORD:-1}" != 0 ]]; then
-  NANOMRAC_DDS_SECURITY=$(sec recorder) "$BIN/mrac-recorder" --config "$CONFIG" --dir "$RECORD_DIR" >"$OUT/recorder.log" 2>&1 & pids+=($!)
-fi
-NANOMRAC_DDS_SECURITY=$(sec loop) "$BIN/mrac-loop" --config "$CONFIG" >"$OUT/loop.log" 2>&1 & pids+=($!)
+: >"$OUT/ctl.log"
+"$BIN/mrac" stack up --dir "$STACK" --services "$services" --config "$CONFIG" --recordings "$RECORD_DIR" \
+  ${NANOMRAC_DOMAIN:+--domain "$NANOMRAC_DOMAIN"} $( ((SECURE)) && echo "--dds-pki $OUT/dds-pki") --timeout 120 \
+  2>>"$OUT/ctl.log" || { echo "launch: the services did not come up:" >&2; cat "$OUT/ctl.log" >&2; exit 5; }
+domain=$(sed -n 's/^export NANOMRAC_DOMAIN=//p' "$STACK/env")
+echo "[launch] domain $domain$( ((SECURE)) && echo " (DDS Security)" || echo " (OPEN, loopback only)"), config $CONFIG, logs in $STACK/logs" >&2
 set +e
-NANOMRAC_DDS_SECURITY=$(sec launcher) "$BIN/mrac" ctl --issuer launch --timeout 30 run --config "$CONFIG" --json >"$OUT/loop.json" 2>"$OUT/ctl.log"
+NANOMRAC_DOMAIN=$domain NANOMRAC_DDS_SECURITY=$(sec launcher) "$BIN/mrac" ctl --issuer launch --timeout 30 run --config "$CONFIG" \
+  --json >"$OUT/loop.json" 2>>"$OUT/ctl.log"
 rc=$?
 set -e
-cleanup
-pids=()
+down
 if [[ $rc -ne 0 && $rc -ne 3 ]]; then
   echo "launch: the run did not complete (mrac ctl exit $rc):" >&2
   cat "$OUT/ctl.log" >&2
-  tail -n 5 "$OUT/loop.log" >&2
+  tail -n 5 "$STACK/logs/loop.log" >&2
   exit "$rc"
 fi
 "$BIN/mrac" sim --config "$CONFIG" --json --no-progress >"$OUT/offline.json"
 
-/usr/bin/python3 - "$OUT" <<'PY' || { cat "$OUT/loop.json"; tail -n 2 "$OUT/estimator.log"; }
+/usr/bin/python3 - "$OUT" <<'PY' || { cat "$OUT/loop.json"; tail -n 2 "$STACK/logs/estimator.log"; }
 import json, sys, re
 out = sys.argv[1]
 loop = json.load(open(out + "/loop.json"))
 off = json.load(open(out + "/offline.json"))
-est = open(out + "/estimator.log").read()
+est = open(out + "/stack/logs/estimator.log").read()
 m = re.findall(r"estimate b0 ([-0-9.e+]+), a1 ([-0-9.e+]+), a0 ([-0-9.e+]+)", est)
 t = loop["tracking"]
 print("[launch] through the services: run %d, %d samples, %s; RMSE over the %s %.4f um (%.2f %%), max %.4f um"
@@ -96,7 +94,7 @@ if [[ "${RECORD:-1}" != 0 ]]; then
     echo "[launch] recording: $rec"
     "$BIN/mrac" report "$rec" --plot "$OUT/recorded" | sed 's/^/[launch] /'
   else
-    echo "launch: no recording of run $run_id in $RECORD_DIR (see $OUT/recorder.log)" >&2
+    echo "launch: no recording of run $run_id in $RECORD_DIR (see $STACK/logs/recorder.log)" >&2
     rc=1
   fi
 fi

@@ -10,7 +10,16 @@ add_custom_command(
   DEPENDS ${NANOMRAC_IDL}
   COMMENT "fastddsgen nanomrac.idl"
   VERBATIM)
-add_library(nanomrac_msgs STATIC ${GEN_SOURCES})
+# The structs and their members as preprocessor lists (idl_fields.py): what the JSON codec
+# and the PubSubType table expand, so that no list of IDL members is written by hand.
+set(IDL_FIELDS ${GEN_DIR}/nanomrac_fields.h)
+add_custom_command(
+  OUTPUT ${IDL_FIELDS}
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/idl_fields.py ${NANOMRAC_IDL} ${IDL_FIELDS}
+  DEPENDS ${NANOMRAC_IDL} ${CMAKE_CURRENT_SOURCE_DIR}/idl_fields.py
+  COMMENT "idl_fields.py nanomrac.idl"
+  VERBATIM)
+add_library(nanomrac_msgs STATIC ${GEN_SOURCES} ${IDL_FIELDS})
 add_library(nanomrac::msgs ALIAS nanomrac_msgs)
 target_include_directories(nanomrac_msgs SYSTEM PUBLIC ${CMAKE_BINARY_DIR}/generated)
 target_link_libraries(nanomrac_msgs PUBLIC fastcdr fastrtps)

@@ -1,5 +1,15 @@
 include(GoogleTest)
 
+# Every test that starts processes runs through support/checked_run.py: a temporary folder
+# of its own, and after it no process it started may still run; those that run alone
+# (RUN_SERIAL) are also checked for network namespaces, containers, a dockerd and files in
+# /tmp they left (--exclusive).
+set(NANOMRAC_CHECKED /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/support/checked_run.py)
+set(NANOMRAC_CHECKED_ALONE ${NANOMRAC_CHECKED} --exclusive)
+function(nanomrac_checked target)
+  set_target_properties(${target} PROPERTIES CROSSCOMPILING_EMULATOR "${ARGN}")
+endfunction()
+
 # Counts heap allocations (global operator new) so tests can assert that RT code
 # allocates nothing (Drake's LimitMalloc idea).
 add_library(nanomrac_alloc_counter STATIC support/alloc_counter.cpp)
@@ -41,6 +51,12 @@ target_link_libraries(nanomrac_health_tests PRIVATE nanomrac::health GTest::gtes
 target_include_directories(nanomrac_health_tests PRIVATE ${PROJECT_SOURCE_DIR}/services/common)
 gtest_discover_tests(nanomrac_health_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 60)
 
+add_executable(nanomrac_stack_tests unit/stack/test_registry.cpp)
+target_link_libraries(nanomrac_stack_tests PRIVATE nanomrac::stack GTest::gtest_main)
+target_compile_definitions(nanomrac_stack_tests PRIVATE NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
+add_dependencies(nanomrac_stack_tests mrac)
+gtest_discover_tests(nanomrac_stack_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 60)
+
 add_subdirectory(unit/mcap)
 add_subdirectory(unit/dds_json)
 
@@ -48,17 +64,24 @@ add_subdirectory(unit/dds_json)
 add_executable(nanomrac_security_tests integration/test_security.cpp)
 target_link_libraries(nanomrac_security_tests PRIVATE nanomrac::dds nanomrac_process GTest::gtest_main)  # the suite PKI
 target_compile_definitions(nanomrac_security_tests PRIVATE NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+nanomrac_checked(nanomrac_security_tests ${NANOMRAC_CHECKED})
 gtest_discover_tests(nanomrac_security_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120
                      ENVIRONMENT "NANOMRAC_DDS_PROFILES=${PROJECT_SOURCE_DIR}/deploy/dds/profiles.xml")
 # DDS Security across the real services (tests/deploy/security.sh).
-add_test(NAME Security.ClosedDomain COMMAND ${PROJECT_SOURCE_DIR}/tests/deploy/security.sh)
+add_test(NAME Security.ClosedDomain COMMAND ${NANOMRAC_CHECKED_ALONE} ${PROJECT_SOURCE_DIR}/tests/deploy/security.sh)
 set_tests_properties(Security.ClosedDomain PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
-                     TIMEOUT 600)
+                     TIMEOUT 600 RUN_SERIAL TRUE)
+# Its step 1 with a capture of loopback: encrypted on the wire (root; skipped, and reported
+# so, where no capture can start).
+add_test(NAME Security.EncryptedOnTheWire COMMAND ${NANOMRAC_CHECKED_ALONE} ${PROJECT_SOURCE_DIR}/tests/deploy/security.sh wire)
+set_tests_properties(Security.EncryptedOnTheWire PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+                     TIMEOUT 600 RUN_SERIAL TRUE SKIP_RETURN_CODE 77)
 
 add_executable(nanomrac_identity_tests unit/dds/test_identity.cpp)
 target_link_libraries(nanomrac_identity_tests PRIVATE nanomrac::dds nanomrac_process GTest::gtest_main)  # the suite PKI
 target_include_directories(nanomrac_identity_tests PRIVATE ${PROJECT_SOURCE_DIR}/services/common)
 target_compile_definitions(nanomrac_identity_tests PRIVATE NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+nanomrac_checked(nanomrac_identity_tests ${NANOMRAC_CHECKED})
 gtest_discover_tests(nanomrac_identity_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 60)
 
 # Trust among authenticated peers and recovery from a killed loop: secured stages.
@@ -67,21 +90,28 @@ target_link_libraries(nanomrac_trust_tests PRIVATE nanomrac::dds nanomrac::conve
                       nanomrac_process GTest::gtest_main)
 target_compile_definitions(nanomrac_trust_tests PRIVATE NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                            NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-add_dependencies(nanomrac_trust_tests mrac-loop mrac-estimator mrac-plant)
+# The discovery storm of Recovery.TheServicesSurviveADiscoveryStorm (and tests/bench/discovery_storm.sh).
+add_executable(discovery_churn support/discovery_churn.cpp)
+target_link_libraries(discovery_churn PRIVATE fastrtps)
+add_dependencies(nanomrac_trust_tests mrac-loop mrac-estimator mrac-plant discovery_churn)
+nanomrac_checked(nanomrac_trust_tests ${NANOMRAC_CHECKED_ALONE})
 gtest_discover_tests(nanomrac_trust_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE)
 
 # deploy/lab.sh closed by default: strangers, the shell's identity, one stack per LAB_DIR, the
 # open variant on loopback (tests/deploy/lab_closed.sh).
-add_test(NAME Lab.ClosedByDefault COMMAND ${PROJECT_SOURCE_DIR}/tests/deploy/lab_closed.sh)
+add_test(NAME Lab.ClosedByDefault COMMAND ${NANOMRAC_CHECKED_ALONE} ${PROJECT_SOURCE_DIR}/tests/deploy/lab_closed.sh)
 set_tests_properties(Lab.ClosedByDefault PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                      TIMEOUT 600 RUN_SERIAL TRUE)
 
 add_executable(nanomrac_dds_tests integration/test_dds.cpp)
-target_link_libraries(nanomrac_dds_tests PRIVATE nanomrac::dds GTest::gtest_main)
+target_link_libraries(nanomrac_dds_tests PRIVATE nanomrac::dds nanomrac_process GTest::gtest_main)
+nanomrac_checked(nanomrac_dds_tests ${NANOMRAC_CHECKED_ALONE})
 gtest_discover_tests(nanomrac_dds_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
 
 add_library(nanomrac_process STATIC support/process.cpp)
 target_include_directories(nanomrac_process PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+# support/domain.hpp: the tests' DDS domains come from the machine's registry.
+target_link_libraries(nanomrac_process PUBLIC nanomrac::stack)
 
 # The suite's PKI (deploy/make_dds_pki.sh, plus a `rogue` identity of the same CA with every
 # permission), made at build time, once, in the build tree: the integration stages are secured
@@ -106,14 +136,16 @@ target_link_libraries(nanomrac_recorder_tests PRIVATE mrac_cli_lib nanomrac::dds
 target_compile_definitions(nanomrac_recorder_tests PRIVATE NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                            NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(nanomrac_recorder_tests mrac-loop mrac-estimator mrac-plant mrac-recorder mrac)
+nanomrac_checked(nanomrac_recorder_tests ${NANOMRAC_CHECKED_ALONE})
 gtest_discover_tests(nanomrac_recorder_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE)
 
-add_executable(nanomrac_service_tests integration/test_services.cpp)
+add_executable(nanomrac_service_tests integration/test_services.cpp integration/test_readiness.cpp)
 target_link_libraries(nanomrac_service_tests PRIVATE nanomrac::dds nanomrac::convert nanomrac::config nanomrac_process
                       nlohmann_json::nlohmann_json GTest::gtest_main)
 target_compile_definitions(nanomrac_service_tests PRIVATE NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                            NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(nanomrac_service_tests mrac-loop mrac-estimator mrac-plant)
+nanomrac_checked(nanomrac_service_tests ${NANOMRAC_CHECKED_ALONE})
 gtest_discover_tests(nanomrac_service_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE)
 
 add_executable(nanomrac_loop_rt_tests integration/test_loop_rt.cpp)
@@ -132,7 +164,7 @@ endif()
 # loop in Abuse.
 foreach(case EndToEnd Security BadInput Faults Streams Recordings Abuse)
   add_test(NAME Gateway.${case}
-           COMMAND /usr/bin/python3 -m unittest -v test_gateway.${case}
+           COMMAND ${NANOMRAC_CHECKED_ALONE} /usr/bin/python3 -m unittest -v test_gateway.${case}
            WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/gateway)
   set_tests_properties(Gateway.${case} PROPERTIES TIMEOUT 1200 RUN_SERIAL TRUE
     ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY};NANOMRAC_SOURCE_DIR=${PROJECT_SOURCE_DIR};NANOMRAC_PYTHON_STUBS=${CMAKE_BINARY_DIR}/python;NANOMRAC_TEST_PKI=${NANOMRAC_TEST_PKI}")
@@ -146,17 +178,18 @@ set_tests_properties(PythonClient.Units PROPERTIES TIMEOUT 60
 
 add_executable(nanomrac_gateway_unit_tests unit/gateway/test_gateway_units.cpp)
 target_link_libraries(nanomrac_gateway_unit_tests PRIVATE mrac_gateway_lib GTest::gtest_main)
+target_include_directories(nanomrac_gateway_unit_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 gtest_discover_tests(nanomrac_gateway_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
 # Deployment: multi-host DDS across network namespaces through a discovery server (root).
-add_test(NAME Deploy.MultiHost COMMAND ${PROJECT_SOURCE_DIR}/tests/deploy/multihost.sh)
+add_test(NAME Deploy.MultiHost COMMAND ${NANOMRAC_CHECKED_ALONE} ${PROJECT_SOURCE_DIR}/tests/deploy/multihost.sh)
 set_tests_properties(Deploy.MultiHost PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                      RUN_SERIAL TRUE TIMEOUT 600 SKIP_RETURN_CODE 77)
-add_test(NAME Deploy.NetworkFaults COMMAND ${PROJECT_SOURCE_DIR}/tests/deploy/netfaults.sh)
+add_test(NAME Deploy.NetworkFaults COMMAND ${NANOMRAC_CHECKED_ALONE} ${PROJECT_SOURCE_DIR}/tests/deploy/netfaults.sh)
 set_tests_properties(Deploy.NetworkFaults PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                      RUN_SERIAL TRUE TIMEOUT 900 SKIP_RETURN_CODE 77)
 # Deployment in Docker: the compose stack built, brought up, driven through the gateway
 # and torn down (root; installs docker.io/docker-compose/debootstrap if missing).
-add_test(NAME Deploy.Compose COMMAND ${PROJECT_SOURCE_DIR}/tests/deploy/compose.sh)
+add_test(NAME Deploy.Compose COMMAND ${NANOMRAC_CHECKED_ALONE} ${PROJECT_SOURCE_DIR}/tests/deploy/compose.sh)
 set_tests_properties(Deploy.Compose PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                      RUN_SERIAL TRUE TIMEOUT 1200 SKIP_RETURN_CODE 77)

@@ -1,6 +1,7 @@
 #include "ctl_command.hpp"
 
 #include <chrono>
+#include <functional>
 #include <optional>
 
 #include <nlohmann/json.hpp>
@@ -9,6 +10,7 @@
 #include "dds/command_client.hpp"
 #include "dds/convert.hpp"
 #include "design_config.hpp"
+#include "readiness.hpp"
 
 namespace nanomrac::cli {
 
@@ -71,7 +73,96 @@ void add_ctl_command(CLI::App& app, CtlCommand& c) {
   spec_opts(c.run);
   c.run->add_flag("--json", c.json, "print the summary as JSON");
   c.run->add_option("--services", c.services, "services to wait for (default: loop, estimator, plant if daq: dds)");
+  c.wait = s->add_subcommand("wait", "wait until the services answer commands and the loop has a mrac-plant on its "
+                                     "DAQ topics and an estimator on its samples and theta_c (what a run needs); exit 5 "
+                                     "at the timeout, saying what was seen");
+  c.wait->add_option("--services", c.services,
+                     "services to wait for (default: 3, one fewer for each of --no-plant, --no-estimator)");
+  c.wait->add_flag("--no-plant", c.no_plant, "no mrac-plant (the loop's in-process twin, daq: twin)");
+  c.wait->add_flag("--no-estimator", c.no_estimator, "no estimator (a run on its initial theta_c)");
+  c.wait->add_flag("--recorder", c.recorder,
+                   "a mrac-recorder too (one more service): it reads the loop's and the estimator's writers");
 }
+
+namespace {
+
+/// `mrac ctl status`: the loop's status as JSON (5: none within the timeout).
+int print_status(CtlCommand& c, dds::Participant& part, milliseconds timeout, std::ostream& out, std::ostream& err) {
+  dds::Reader<msg::LoopStatus> st(part, dds::topics::kLoopStatus);
+  msg::LoopStatus s;
+  if (!st.take(s, duration_cast<microseconds>(timeout))) {
+    err << "mrac ctl: no mrac-loop status on domain " << part.domain() << " within " << c.timeout_s << " s\n";
+    return 5;
+  }
+  out << json{{"state", dds::to_string(s.state())}, {"reason", s.reason().to_string()}, {"run_id", s.run_id()},
+              {"config_id", s.config_id()}, {"k", s.k()}, {"theta_sequence", s.theta_sequence()},
+              {"theta_refusals", s.theta_refusals()}, {"ring_drops", s.ring_drops()},
+              {"blocks_published", s.blocks_published()}, {"estimator_alive", s.estimator_alive()},
+              {"plant_matched", s.plant_matched()}, {"estimator_matched", s.estimator_matched()},
+              {"rmse_um", s.rmse_um()}, {"max_err_um", s.max_err_um()}, {"overruns", s.overruns()}}
+             .dump(2)
+      << "\n";
+  return 0;
+}
+
+/// `mrac ctl audit`: the gateway's audit trail, one JSON object per line.
+int print_audit(dds::Participant& part, milliseconds timeout, std::ostream& out) {
+  // Transient-local: what the gateway kept arrives soon after matching; read for the
+  // whole timeout (there is no end marker).
+  dds::Reader<msg::AuditEntry> rd(part, dds::topics::kAudit);
+  const auto end = std::chrono::steady_clock::now() + timeout;
+  msg::AuditEntry e;
+  while (std::chrono::steady_clock::now() < end) {
+    if (!rd.take(e, microseconds(50000))) continue;
+    out << json{{"time_unix_ns", e.time_unix_ns()}, {"who", e.who().to_string()}, {"role", e.role().to_string()},
+                {"peer", e.peer().to_string()}, {"method", e.method().to_string()},
+                {"request_id", e.request_id().to_string()}, {"code", e.code().to_string()},
+                {"detail", e.detail().to_string()}, {"run_id", e.run_id()}, {"config_id", e.config_id()}}
+               .dump()
+        << "\n";
+  }
+  return 0;
+}
+
+using Call = std::function<std::optional<msg::CommandReply>(msg::Command)>;
+using Report = std::function<int(const std::optional<msg::CommandReply>&)>;
+
+/// `mrac ctl run`: configure (when a file is given), start, wait for the summary of that run.
+int run_and_wait(CtlCommand& c, dds::Participant& part, dds::CommandClient& client,
+                 const std::optional<config::ServiceConfig>& cfg, const Call& call, const Report& report,
+                 std::ostream& out, std::ostream& err) {
+  dds::Reader<msg::RunSummary> summaries(part, dds::topics::kRunSummary);
+  if (cfg) {
+    msg::Command m = client.make(msg::CMD_CONFIGURE);
+    m.config(dds::to_msg(*cfg));
+    const auto r = call(m);
+    if (!r || !r->accepted()) return report(r);
+  }
+  msg::Command m = client.make(msg::CMD_START_RUN);
+  try {
+    m.spec(dds::to_msg(run_spec(c)));
+  } catch (const std::invalid_argument& e) {
+    throw InputError(e.what());
+  }
+  const auto r = call(m);
+  if (!r || !r->accepted()) return report(r);
+  err << "mrac ctl: run " << r->run_id() << " started\n";
+  msg::RunSummary s;
+  for (;;) {
+    if (!summaries.take(s, microseconds(200000))) continue;
+    if (s.run_id() != r->run_id()) continue;
+    if (c.json) out << dds::to_json(s) << "\n";
+    else
+      out << "run " << s.run_id() << " " << s.end().to_string() << ": " << s.reason().to_string() << "; RMSE ("
+          << s.window().to_string() << ") " << s.rmse_um() << " um (" << 100 * s.rmse_rel() << " %), theta_c "
+          << s.theta_sequence() << " in force, " << s.theta_refusals() << " refused, " << s.ring_drops()
+          << " ring drops\n";
+    const std::string end = s.end().to_string();
+    return end == "fault" || end == "aborted" ? 3 : 0;
+  }
+}
+
+}  // namespace
 
 int run_ctl(CtlCommand& c, std::ostream& out, std::ostream& err) {
   return guarded("mrac ctl", err, [&]() -> int {
@@ -86,39 +177,8 @@ int run_ctl(CtlCommand& c, std::ostream& out, std::ostream& err) {
     }
     const milliseconds timeout(static_cast<long>(c.timeout_s * 1000));
     dds::Participant part(c.domain, c.issuer);
-    if (c.status->parsed()) {
-      dds::Reader<msg::LoopStatus> st(part, dds::topics::kLoopStatus);
-      msg::LoopStatus s;
-      if (!st.take(s, duration_cast<microseconds>(timeout))) {
-        err << "mrac ctl: no mrac-loop status on domain " << part.domain() << " within " << c.timeout_s << " s\n";
-        return 5;
-      }
-      out << json{{"state", dds::to_string(s.state())}, {"reason", s.reason().to_string()}, {"run_id", s.run_id()},
-                  {"config_id", s.config_id()}, {"k", s.k()}, {"theta_sequence", s.theta_sequence()},
-                  {"theta_refusals", s.theta_refusals()}, {"ring_drops", s.ring_drops()},
-                  {"blocks_published", s.blocks_published()}, {"estimator_alive", s.estimator_alive()},
-                  {"rmse_um", s.rmse_um()}, {"max_err_um", s.max_err_um()}, {"overruns", s.overruns()}}
-                 .dump(2)
-          << "\n";
-      return 0;
-    }
-    if (c.audit->parsed()) {
-      // Transient-local: what the gateway kept arrives soon after matching; read for the
-      // whole timeout (there is no end marker).
-      dds::Reader<msg::AuditEntry> rd(part, dds::topics::kAudit);
-      const auto end = std::chrono::steady_clock::now() + timeout;
-      msg::AuditEntry e;
-      while (std::chrono::steady_clock::now() < end) {
-        if (!rd.take(e, microseconds(50000))) continue;
-        out << json{{"time_unix_ns", e.time_unix_ns()}, {"who", e.who().to_string()}, {"role", e.role().to_string()},
-                    {"peer", e.peer().to_string()}, {"method", e.method().to_string()},
-                    {"request_id", e.request_id().to_string()}, {"code", e.code().to_string()},
-                    {"detail", e.detail().to_string()}, {"run_id", e.run_id()}, {"config_id", e.config_id()}}
-                   .dump()
-            << "\n";
-      }
-      return 0;
-    }
+    if (c.status->parsed()) return print_status(c, part, timeout, out, err);
+    if (c.audit->parsed()) return print_audit(part, timeout, out);
     // Made only to send: reading the status needs no permission to command (the lab
     // shell's identity has none).
     dds::CommandClient client(part, c.issuer);
@@ -131,16 +191,26 @@ int run_ctl(CtlCommand& c, std::ostream& out, std::ostream& err) {
         throw InputError(e.what());
       }
     }
+    const bool twin = cfg && cfg->loop.daq == config::LoopSettings::Daq::kTwin;
     int want = 1;
-    if (c.run->parsed())
-      want = c.services > 0 ? c.services : (cfg && cfg->loop.daq == config::LoopSettings::Daq::kTwin ? 2 : 3);
-    if (!client.wait_for_services(want, timeout)) {
-      err << "mrac ctl: fewer than " << want << " services answer commands on domain " << part.domain() << " after "
-          << c.timeout_s << " s\n";
-      return 5;
+    if (c.run->parsed()) want = c.services > 0 ? c.services : (twin ? 2 : 3);
+    if (c.wait->parsed())
+      want = c.services > 0 ? c.services : 3 - (c.no_plant ? 1 : 0) - (c.no_estimator ? 1 : 0) + (c.recorder ? 1 : 0);
+    // A run needs the loop to have the plant on its DAQ topics (`daq: dds`) and the
+    // estimator on its samples and theta_c too (readiness.hpp).
+    LoopNeeds needs;
+    needs.plant = c.wait->parsed() ? !c.no_plant : (c.run->parsed() && !twin && want >= 3);
+    needs.estimator = c.wait->parsed() ? !c.no_estimator : (c.run->parsed() && want >= (twin ? 2 : 3));
+    needs.recorder = c.wait->parsed() && c.recorder;
+    if (const int rc = wait_ready("mrac ctl", part, client, want, needs, timeout, err)) return rc;
+    if (c.wait->parsed()) {
+      err << "mrac ctl: " << want << " services answer commands" << (needs.plant ? "; the loop has its mrac-plant" : "")
+          << (needs.estimator ? "; the loop has its estimator" : "")
+          << (needs.recorder ? "; the recorder reads the loop" : "") << (needs.recorder && needs.estimator ? " and the estimator" : "")
+          << "\n";
+      return 0;
     }
     auto call = [&](msg::Command cmd) -> std::optional<msg::CommandReply> {
-      const bool twin = cfg && cfg->loop.daq == config::LoopSettings::Daq::kTwin;
       auto r = client.call(cmd, dds::responder_for(cmd.kind(), twin), timeout);
       if (!r) err << "mrac ctl: no reply to " << dds::to_string(cmd.kind()) << " within " << c.timeout_s << " s\n";
       return r;
@@ -181,36 +251,7 @@ int run_ctl(CtlCommand& c, std::ostream& out, std::ostream& err) {
                              {c.clear, msg::CMD_CLEAR_FAULT}, {c.freeze, msg::CMD_FREEZE_ADAPTATION},
                              {c.resume, msg::CMD_RESUME_ADAPTATION}, {c.reset, msg::CMD_RESET_ESTIMATOR}})
       if (app->parsed()) return report(call(client.make(kind)));
-    // run: configure (when a file is given), start, wait for the summary of that run.
-    dds::Reader<msg::RunSummary> summaries(part, dds::topics::kRunSummary);
-    if (cfg) {
-      msg::Command m = client.make(msg::CMD_CONFIGURE);
-      m.config(dds::to_msg(*cfg));
-      const auto r = call(m);
-      if (!r || !r->accepted()) return report(r);
-    }
-    msg::Command m = client.make(msg::CMD_START_RUN);
-    try {
-      m.spec(dds::to_msg(run_spec(c)));
-    } catch (const std::invalid_argument& e) {
-      throw InputError(e.what());
-    }
-    const auto r = call(m);
-    if (!r || !r->accepted()) return report(r);
-    err << "mrac ctl: run " << r->run_id() << " started\n";
-    msg::RunSummary s;
-    for (;;) {
-      if (!summaries.take(s, microseconds(200000))) continue;
-      if (s.run_id() != r->run_id()) continue;
-      if (c.json) out << dds::to_json(s) << "\n";
-      else
-        out << "run " << s.run_id() << " " << s.end().to_string() << ": " << s.reason().to_string() << "; RMSE ("
-            << s.window().to_string() << ") " << s.rmse_um() << " um (" << 100 * s.rmse_rel() << " %), theta_c "
-            << s.theta_sequence() << " in force, " << s.theta_refusals() << " refused, " << s.ring_drops()
-            << " ring drops\n";
-      const std::string end = s.end().to_string();
-      return end == "fault" || end == "aborted" ? 3 : 0;
-    }
+    return run_and_wait(c, part, client, cfg, call, report, out, err);
   });
 }
 

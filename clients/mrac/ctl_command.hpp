@@ -15,14 +15,15 @@ struct CtlCommand {
   CLI::App* sub = nullptr;
   CLI::App *configure = nullptr, *start = nullptr, *stop = nullptr, *abort = nullptr, *clear = nullptr;
   CLI::App *payload = nullptr, *freeze = nullptr, *resume = nullptr, *reset = nullptr, *status = nullptr, *run = nullptr, *audit = nullptr;
+  CLI::App* wait = nullptr;
   CLI::App *record_start = nullptr, *record_stop = nullptr;
   int domain = -1;
   double timeout_s = 10.0;
   std::string config, experiment, clock, on_off, issuer = "mrac-ctl", label;
   double duration = -1.0;
-  bool frozen = false, json = false;
+  bool frozen = false, json = false, no_plant = false, no_estimator = false, recorder = false;
   unsigned long long at_k = 0;
-  int services = 0;  // run: services to wait for (0: loop, estimator and the plant if the DAQ is dds)
+  int services = 0;  // run, wait: services to wait for (0: loop, estimator and the plant if the DAQ is dds)
 };
 
 void add_ctl_command(CLI::App& app, CtlCommand& c);

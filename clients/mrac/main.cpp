@@ -1,4 +1,4 @@
-// mrac — nanomrac's command-line tool: `mrac design --help`, `mrac sim --help`, `mrac ctl --help`, `mrac lab --help`, `mrac record --help`, `mrac report --help`, `mrac replay --help`, `mrac health --help`.
+// mrac — nanomrac's command-line tool: `mrac design --help`, `mrac sim --help`, `mrac ctl --help`, `mrac lab --help`, `mrac record --help`, `mrac report --help`, `mrac replay --help`, `mrac health --help`, `mrac stack --help`.
 #include <iostream>
 
 #include <CLI/CLI.hpp>
@@ -10,6 +10,7 @@
 #include "lab_command.hpp"
 #include "record_command.hpp"
 #include "sim_command.hpp"
+#include "stack_command.hpp"
 
 int main(int argc, char** argv) {
   CLI::App app{"mrac — adaptive control of a piezo nanopositioner (nanomrac)"};
@@ -30,6 +31,8 @@ int main(int argc, char** argv) {
   nanomrac::cli::add_health_command(app, health);
   nanomrac::cli::ReplayCommand replay;
   nanomrac::cli::add_replay_command(app, replay);
+  nanomrac::cli::StackCommand stack;
+  nanomrac::cli::add_stack_command(app, stack);
   if (const std::string m = nanomrac::config::empty_value_message(argc, argv); !m.empty()) {
     std::cerr << "mrac: error: " << m << "\n";
     return 2;
@@ -52,5 +55,6 @@ int main(int argc, char** argv) {
   if (report.sub->parsed()) return nanomrac::cli::run_report(report, std::cout, std::cerr);
   if (health.sub->parsed()) return nanomrac::cli::run_health(health, std::cout, std::cerr);
   if (replay.sub->parsed()) return nanomrac::cli::run_replay(replay, std::cout, std::cerr);
+  if (stack.sub->parsed()) return nanomrac::cli::run_stack(stack, std::cin, std::cout, std::cerr);
   return 2;
 }

@@ -15,6 +15,7 @@
 #include "design_config.hpp"
 #include "dds/convert.hpp"
 #include "dds/json.hpp"
+#include "estimation/replay.hpp"
 #include "estimation/run_estimator.hpp"
 #include "figures.hpp"
 #include "gnuplot.hpp"
@@ -294,6 +295,144 @@ void add_report_command(CLI::App& app, ReportCommand& c) {
   c.sub->add_flag("--json", c.json, "one JSON object");
 }
 
+namespace {
+
+/// What `mrac report` computes from a recorded run: the tracking (last second, and the
+/// second before the payload change), the estimates (final, mean of the last second), the
+/// truth they are compared with, and the trace of the figures.
+struct Report {
+  std::size_t n = 0;
+  bool change = false;
+  double tc = 0;
+  loop::TrackingStats last, before;
+  control::PlantParameters final_estimate, mean;
+  control::PlantParameters truth_before, truth_after;
+  bool measured_truth = false;
+  std::string truth_definition;
+  sim::Trace trace;
+};
+
+Report report_of(const RecordedRun& rec, const RunSettings& st) {
+  Report rp;
+  const std::size_t n = rp.n = rec.y.size();
+  const auto fs_k = static_cast<std::uint64_t>(std::llround(st.fs));
+  const std::uint64_t k_end = rec.first_k + n;
+  const double tc = rp.tc = st.spec.change_time_s;
+  const bool change = rp.change = std::isfinite(tc) && tc * st.fs < static_cast<double>(k_end);
+  const std::uint64_t k_change = change ? static_cast<std::uint64_t>(std::llround(tc * st.fs)) : k_end;
+  loop::TrackingMetrics last(k_end > fs_k ? k_end - fs_k : 0);
+  loop::TrackingMetrics before(k_change > fs_k ? k_change - fs_k : 0);
+  sim::Trace& tr = rp.trace;
+  control::PlantParameters p = loop::initial_estimate(st.spec);
+  std::size_t ei = 0;
+  control::PlantParameters mean{0, 0, 0};
+  std::uint64_t nmean = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::uint64_t k = rec.first_k + i;
+    while (ei < rec.estimates.size() && rec.estimates[ei].k() <= k) {
+      p = {rec.estimates[ei].b0(), rec.estimates[ei].a1(), rec.estimates[ei].a0()};
+      ++ei;
+    }
+    last.add(k, rec.r[i], rec.ym[i], rec.y[i]);
+    if (k < k_change) before.add(k, rec.r[i], rec.ym[i], rec.y[i]);
+    if (k + fs_k >= k_end) {
+      mean.b0 += p.b0, mean.a1 += p.a1, mean.a0 += p.a0;
+      ++nmean;
+    }
+    tr.t.push_back(static_cast<double>(k) / st.fs);
+    tr.r.push_back(rec.r[i]);
+    tr.ym.push_back(rec.ym[i]);
+    tr.y.push_back(rec.y[i]);
+    tr.b0.push_back(p.b0);
+    tr.a1.push_back(p.a1);
+    tr.a0.push_back(p.a0);
+  }
+  if (nmean) mean = {mean.b0 / nmean, mean.a1 / nmean, mean.a0 / nmean};
+  rp.last = last.final_window();
+  rp.before = before.final_window();
+  rp.final_estimate = p;
+  rp.mean = mean;
+  // Truth: the twin's own values where the plant recorded them, else Table I.
+  const twin::TwinParams tp = sim::twin_params(st.sim);
+  rp.truth_before = tp.before, rp.truth_after = tp.after;
+  for (const auto& t : rec.truth) {
+    const control::PlantParameters v{t.b0(), t.a1(), t.a0()};
+    if (t.k() < k_change) rp.truth_before = v;
+    else rp.truth_after = v;
+    rp.measured_truth = true;
+  }
+  // Not mrac sim's truth: that one is the twin's effective b0 (with the hysteresis gain at
+  // the run's amplitude), what the estimates converge to.
+  rp.truth_definition =
+      std::string(rp.measured_truth ? "the twin stage's Table I nominal values as mrac-plant recorded them (nanomrac/plant/truth)"
+                                    : "Table I's nominal values for the run's payload schedule (no nanomrac/plant/truth recorded)") +
+      ", without the hysteresis gain that mrac sim's effective truth includes";
+  return rp;
+}
+
+json report_json(const ReportCommand& c, const RecordedRun& rec, const RunSettings& st, const Report& rp) {
+  auto stats = [](const loop::TrackingStats& s) {
+    return json{{"samples", s.samples}, {"rmse_um", s.rmse_um}, {"rmse_rel", s.rmse_rel}, {"max_err_um", s.max_err_um},
+                {"max_err_rel", s.max_err_rel}};
+  };
+  auto pj = [](const control::PlantParameters& q) { return json{{"b0", q.b0}, {"a1", q.a1}, {"a0", q.a0}}; };
+  json j{{"file", c.file},
+         {"run_id", rec.run_id},
+         {"experiment", st.spec.name},
+         {"clock", rec.info->clock().to_string()},
+         {"samples", rp.n},
+         {"first_k", rec.first_k},
+         {"sample_gaps", rec.sample_gaps},
+         {"duration_s", static_cast<double>(rp.n) / st.fs},
+         {"tracking_last_second", stats(rp.last)},
+         {"tracking_before_change", rp.change ? stats(rp.before) : json(nullptr)},
+         {"estimate_final", pj(rp.final_estimate)},
+         {"estimate_mean_last_second", pj(rp.mean)},
+         {"truth_before", pj(rp.truth_before)},
+         {"truth_after", rp.change ? pj(rp.truth_after) : json(nullptr)},
+         {"truth_source", rp.measured_truth ? "nanomrac/plant/truth" : "Table I"},
+         {"truth_definition", rp.truth_definition},
+         {"estimates", rec.estimates.size()},
+         {"theta_c", rec.theta.size()}};
+  if (rec.summary)
+    j["summary"] = {{"end", rec.summary->end().to_string()}, {"window", rec.summary->window().to_string()},
+                    {"rmse_um", rec.summary->rmse_um()}, {"rmse_rel", rec.summary->rmse_rel()},
+                    {"max_err_um", rec.summary->max_err_um()}, {"blocks_published", rec.summary->blocks_published()},
+                    {"blocks_recorded", rec.blocks}};
+  return j;
+}
+
+void print_report(const ReportCommand& c, const RecordedRun& rec, const RunSettings& st, const Report& rp,
+                  std::ostream& out) {
+  out << std::setprecision(4);
+  out << "mrac report " << c.file << ": run " << rec.run_id << " (" << st.spec.name << ", " << rec.info->clock().to_string()
+      << "), " << rp.n << " samples = " << static_cast<double>(rp.n) / st.fs << " s"
+      << (rec.sample_gaps ? " (stopped at a gap in the samples)" : "") << "\n";
+  out << "  tracking, e = y - y_m          RMSE (um)   RMSE (%)   max (um)   max (%)\n";
+  auto row = [&](const char* name, const loop::TrackingStats& s) {
+    out << "  " << std::left << std::setw(30) << name << std::right << std::setw(10) << s.rmse_um << std::setw(11)
+        << 100 * s.rmse_rel << std::setw(11) << s.max_err_um << std::setw(10) << 100 * s.max_err_rel << "\n";
+  };
+  if (rp.change) row("before the change (1 s)", rp.before);
+  row(rp.change ? "after the change (last 1 s)" : "last 1 s", rp.last);
+  if (rec.summary)
+    out << "  the loop's summary (" << rec.summary->window().to_string() << "): RMSE " << rec.summary->rmse_um()
+        << " um, max " << rec.summary->max_err_um() << " um, end " << rec.summary->end().to_string() << "; blocks "
+        << rec.blocks << " recorded of " << rec.summary->blocks_published() << " published\n";
+  auto line = [&](const char* name, const control::PlantParameters& q) {
+    out << "  " << std::left << std::setw(22) << name << std::right << "b0 " << std::setw(10) << q.b0 << "  a1 "
+        << std::setw(9) << q.a1 << "  a0 " << std::setw(10) << q.a0 << "\n";
+  };
+  line("estimate, final", rp.final_estimate);
+  line("estimate, last 1 s", rp.mean);
+  out << "  truth: " << rp.truth_definition << "\n";
+  line("Table I truth, before", rp.truth_before);
+  if (rp.change) line("Table I truth, after", rp.truth_after);
+  if (!c.plot.empty()) out << "  figures: " << c.plot << "_estimates.png, " << c.plot << "_response.png\n";
+}
+
+}  // namespace
+
 int run_report(ReportCommand& c, std::ostream& out, std::ostream& err) {
   return guarded("mrac report", err, [&]() -> int {
     RecordedRun rec;
@@ -304,115 +443,12 @@ int run_report(ReportCommand& c, std::ostream& out, std::ostream& err) {
     } catch (const std::invalid_argument& e) {
       throw InputError(e.what());
     }
-    const std::size_t n = rec.y.size();
-    const auto fs_k = static_cast<std::uint64_t>(std::llround(st.fs));
-    const std::uint64_t k_end = rec.first_k + n;
-    const double tc = st.spec.change_time_s;
-    const bool change = std::isfinite(tc) && tc * st.fs < static_cast<double>(k_end);
-    const std::uint64_t k_change = change ? static_cast<std::uint64_t>(std::llround(tc * st.fs)) : k_end;
-    loop::TrackingMetrics last(k_end > fs_k ? k_end - fs_k : 0);
-    loop::TrackingMetrics before(k_change > fs_k ? k_change - fs_k : 0);
-    sim::Trace tr;
-    control::PlantParameters p = loop::initial_estimate(st.spec);
-    std::size_t ei = 0;
-    control::PlantParameters mean{0, 0, 0};
-    std::uint64_t nmean = 0;
-    for (std::size_t i = 0; i < n; ++i) {
-      const std::uint64_t k = rec.first_k + i;
-      while (ei < rec.estimates.size() && rec.estimates[ei].k() <= k) {
-        p = {rec.estimates[ei].b0(), rec.estimates[ei].a1(), rec.estimates[ei].a0()};
-        ++ei;
-      }
-      last.add(k, rec.r[i], rec.ym[i], rec.y[i]);
-      if (k < k_change) before.add(k, rec.r[i], rec.ym[i], rec.y[i]);
-      if (k + fs_k >= k_end) {
-        mean.b0 += p.b0, mean.a1 += p.a1, mean.a0 += p.a0;
-        ++nmean;
-      }
-      tr.t.push_back(static_cast<double>(k) / st.fs);
-      tr.r.push_back(rec.r[i]);
-      tr.ym.push_back(rec.ym[i]);
-      tr.y.push_back(rec.y[i]);
-      tr.b0.push_back(p.b0);
-      tr.a1.push_back(p.a1);
-      tr.a0.push_back(p.a0);
-    }
-    if (nmean) mean = {mean.b0 / nmean, mean.a1 / nmean, mean.a0 / nmean};
-    // Truth: the twin's own values where the plant recorded them, else Table I.
-    const twin::TwinParams tp = sim::twin_params(st.sim);
-    control::PlantParameters truth_before = tp.before, truth_after = tp.after;
-    bool measured_truth = false;
-    for (const auto& t : rec.truth) {
-      const control::PlantParameters v{t.b0(), t.a1(), t.a0()};
-      if (t.k() < k_change) truth_before = v;
-      else truth_after = v;
-      measured_truth = true;
-    }
+    const Report rp = report_of(rec, st);
     if (!c.plot.empty())
-      write_figures(c.plot, tr, {st.spec.name, st.spec.amplitude_um, st.spec.fr_hz, change, tc, truth_before, truth_after});
-    auto stats = [](const loop::TrackingStats& s) {
-      return json{{"samples", s.samples}, {"rmse_um", s.rmse_um}, {"rmse_rel", s.rmse_rel}, {"max_err_um", s.max_err_um},
-                  {"max_err_rel", s.max_err_rel}};
-    };
-    auto pj = [](const control::PlantParameters& q) { return json{{"b0", q.b0}, {"a1", q.a1}, {"a0", q.a0}}; };
-    // Not mrac sim's truth: that one is the twin's effective b0 (with the hysteresis gain at
-    // the run's amplitude), what the estimates converge to.
-    const std::string truth_definition =
-        std::string(measured_truth ? "the twin stage's Table I nominal values as mrac-plant recorded them (nanomrac/plant/truth)"
-                                   : "Table I's nominal values for the run's payload schedule (no nanomrac/plant/truth recorded)") +
-        ", without the hysteresis gain that mrac sim's effective truth includes";
-    json j{{"file", c.file},
-           {"run_id", rec.run_id},
-           {"experiment", st.spec.name},
-           {"clock", rec.info->clock().to_string()},
-           {"samples", n},
-           {"first_k", rec.first_k},
-           {"sample_gaps", rec.sample_gaps},
-           {"duration_s", static_cast<double>(n) / st.fs},
-           {"tracking_last_second", stats(last.final_window())},
-           {"tracking_before_change", change ? stats(before.final_window()) : json(nullptr)},
-           {"estimate_final", pj(p)},
-           {"estimate_mean_last_second", pj(mean)},
-           {"truth_before", pj(truth_before)},
-           {"truth_after", change ? pj(truth_after) : json(nullptr)},
-           {"truth_source", measured_truth ? "nanomrac/plant/truth" : "Table I"},
-           {"truth_definition", truth_definition},
-           {"estimates", rec.estimates.size()},
-           {"theta_c", rec.theta.size()}};
-    if (rec.summary)
-      j["summary"] = {{"end", rec.summary->end().to_string()}, {"window", rec.summary->window().to_string()},
-                      {"rmse_um", rec.summary->rmse_um()}, {"rmse_rel", rec.summary->rmse_rel()},
-                      {"max_err_um", rec.summary->max_err_um()}, {"blocks_published", rec.summary->blocks_published()},
-                      {"blocks_recorded", rec.blocks}};
-    if (c.json) {
-      out << j.dump(2) << "\n";
-      return 0;
-    }
-    out << std::setprecision(4);
-    out << "mrac report " << c.file << ": run " << rec.run_id << " (" << st.spec.name << ", " << rec.info->clock().to_string()
-        << "), " << n << " samples = " << static_cast<double>(n) / st.fs << " s"
-        << (rec.sample_gaps ? " (stopped at a gap in the samples)" : "") << "\n";
-    out << "  tracking, e = y - y_m          RMSE (um)   RMSE (%)   max (um)   max (%)\n";
-    auto row = [&](const char* name, const loop::TrackingStats& s) {
-      out << "  " << std::left << std::setw(30) << name << std::right << std::setw(10) << s.rmse_um << std::setw(11)
-          << 100 * s.rmse_rel << std::setw(11) << s.max_err_um << std::setw(10) << 100 * s.max_err_rel << "\n";
-    };
-    if (change) row("before the change (1 s)", before.final_window());
-    row(change ? "after the change (last 1 s)" : "last 1 s", last.final_window());
-    if (rec.summary)
-      out << "  the loop's summary (" << rec.summary->window().to_string() << "): RMSE " << rec.summary->rmse_um()
-          << " um, max " << rec.summary->max_err_um() << " um, end " << rec.summary->end().to_string() << "; blocks "
-          << rec.blocks << " recorded of " << rec.summary->blocks_published() << " published\n";
-    auto line = [&](const char* name, const control::PlantParameters& q) {
-      out << "  " << std::left << std::setw(22) << name << std::right << "b0 " << std::setw(10) << q.b0 << "  a1 "
-          << std::setw(9) << q.a1 << "  a0 " << std::setw(10) << q.a0 << "\n";
-    };
-    line("estimate, final", p);
-    line("estimate, last 1 s", mean);
-    out << "  truth: " << truth_definition << "\n";
-    line("Table I truth, before", truth_before);
-    if (change) line("Table I truth, after", truth_after);
-    if (!c.plot.empty()) out << "  figures: " << c.plot << "_estimates.png, " << c.plot << "_response.png\n";
+      write_figures(c.plot, rp.trace,
+                    {st.spec.name, st.spec.amplitude_um, st.spec.fr_hz, rp.change, rp.tc, rp.truth_before, rp.truth_after});
+    if (c.json) out << report_json(c, rec, st, rp).dump(2) << "\n";
+    else print_report(c, rec, st, rp, out);
     return 0;
   });
 }
@@ -430,6 +466,115 @@ void add_replay_command(CLI::App& app, ReplayCommand& c) {
   c.sub->add_flag("--expect-identical", c.expect_identical,
                   "exit 3 unless every recorded estimate and theta_c is reproduced bit for bit");
 }
+
+namespace {
+
+estimation::ReplayInput replay_input(const RecordedRun& rec) {
+  estimation::ReplayInput in;
+  in.first_k = rec.first_k;
+  in.u = &rec.u;
+  in.y = &rec.y;
+  for (const auto& e : rec.estimates) in.estimates.push_back({e.k(), {e.b0(), e.a1(), e.a0()}});
+  for (const auto& t : rec.theta) {
+    estimation::RecordedTheta r{t.sequence_number(), t.valid_from(), {}};
+    for (int q = 0; q < control::kThetaSize; ++q) r.theta.theta1[q] = t.theta1()[q], r.theta.theta2[q] = t.theta2()[q];
+    r.theta.theta3 = t.theta3();
+    r.theta.c0 = t.c0();
+    in.theta.push_back(r);
+  }
+  return in;
+}
+
+void write_replay_csv(const std::string& path, const estimation::ReplayResult& res, double fs) {
+  std::ofstream f(path);
+  if (!f) throw InputError("--csv " + path + ": cannot open the file for writing");
+  f << "k,t_s,recorded_b0,recorded_a1,recorded_a0,replay_b0,replay_a1,replay_a0\n" << std::setprecision(17);
+  for (const auto& s : res.slots) {
+    f << s.k << ',' << static_cast<double>(s.k) / fs << ',';
+    if (s.recorded) f << s.recorded->p.b0 << ',' << s.recorded->p.a1 << ',' << s.recorded->p.a0 << ',';
+    else f << ",,,";
+    f << s.replayed.b0 << ',' << s.replayed.a1 << ',' << s.replayed.a0 << '\n';
+  }
+}
+
+void write_replay_plot(const std::string& prefix, const estimation::ReplayResult& res, double fs, std::uint64_t run_id,
+                       estimation::LawKind law) {
+  const TempFile data("mrac-replay");
+  {
+    std::ofstream f(data.path());
+    f << std::setprecision(10);
+    const std::size_t every = std::max<std::size_t>(1, res.slots.size() / 20000);
+    for (std::size_t i = 0; i < res.slots.size(); i += every) {
+      const auto& s = res.slots[i];
+      const control::PlantParameters r = s.recorded ? s.recorded->p : control::PlantParameters{NAN, NAN, NAN};
+      f << static_cast<double>(s.k) / fs << ' ' << r.b0 << ' ' << r.a1 << ' ' << r.a0 << ' ' << s.replayed.b0 << ' '
+        << s.replayed.a1 << ' ' << s.replayed.a0 << '\n';
+    }
+  }
+  std::ostringstream g;
+  const std::string q = gnuplot_quote(data.path());
+  g << "set terminal pngcairo size 900,800 font 'Sans,10'\nset grid\nset output " << gnuplot_quote(prefix + "_replay.png")
+    << "\nset multiplot layout 3,1 title 'Replay of run " << run_id << ": recorded (solid) and replayed with "
+    << estimation::to_string(law) << " law (dashed)'\n";
+  const char* names[3] = {"b_0 (um/s^2V)", "a_1 (1/s)", "a_0 (1/s^2)"};
+  for (int i = 0; i < 3; ++i)
+    g << (i == 2 ? "set xlabel 'time (s)'\n" : "") << "set ylabel '" << names[i] << "'\nplot " << q << " using 1:"
+      << 2 + i << " with lines lw 1.5 title 'recorded', " << q << " using 1:" << 5 + i
+      << " with lines dt 2 lw 1.5 title 'replay'\n";
+  g << "unset multiplot\n";
+  run_gnuplot(g.str());
+}
+
+json replay_json(const ReplayCommand& c, const RecordedRun& rec, const estimation::EstimatorConfig& ecfg,
+                 const estimation::ReplayResult& res) {
+  const control::PlantParameters& fin = res.final_estimate;
+  json j{{"file", c.file},
+         {"run_id", rec.run_id},
+         {"law", estimation::to_string(ecfg.law.kind)},
+         {"prefilter", estimation::to_string(ecfg.prefilter.kind)},
+         {"gamma", {ecfg.law.gamma[0], ecfg.law.gamma[1], ecfg.law.gamma[2]}},
+         {"samples", rec.y.size()},
+         {"slots", res.slots.size()},
+         {"recorded_estimates", rec.estimates.size()},
+         {"matched", res.matched},
+         {"identical", res.identical},
+         {"theta_c_recorded", rec.theta.size()},
+         {"theta_c_identical", res.theta_identical},
+         {"all_identical", res.all_identical},
+         {"max_rel_diff", {{"b0", res.max_rel[0]}, {"a1", res.max_rel[1]}, {"a0", res.max_rel[2]}}},
+         {"final_replay", {{"b0", fin.b0}, {"a1", fin.a1}, {"a0", fin.a0}}},
+         {"restarts", res.restarts}};
+  if (!rec.estimates.empty())
+    j["final_recorded"] = {{"b0", rec.estimates.back().b0()}, {"a1", rec.estimates.back().a1()}, {"a0", rec.estimates.back().a0()}};
+  return j;
+}
+
+void print_replay(const ReplayCommand& c, const RecordedRun& rec, const estimation::EstimatorConfig& ecfg,
+                  const estimation::ReplayResult& res, double fs, std::ostream& out) {
+  out << "mrac replay " << c.file << ": run " << rec.run_id << ", " << rec.y.size() << " samples into the "
+      << estimation::to_string(ecfg.law.kind) << " law (prefilter " << estimation::to_string(ecfg.prefilter.kind)
+      << ", Gamma " << ecfg.law.gamma[0] << "," << ecfg.law.gamma[1] << "," << ecfg.law.gamma[2] << ")\n";
+  out << "       t (s)    recorded b0          a1            a0      replay b0          a1            a0\n";
+  const auto every = static_cast<std::uint64_t>(std::max(1.0, std::llround(c.every_s * fs) * 1.0));
+  std::uint64_t next = 0;
+  out << std::setprecision(6);
+  for (const auto& s : res.slots) {
+    if (s.k + 1 < next && &s != &res.slots.back()) continue;
+    next = s.k + 1 + every;
+    out << std::setw(12) << static_cast<double>(s.k) / fs;
+    if (s.recorded)
+      out << std::setw(15) << s.recorded->p.b0 << std::setw(12) << s.recorded->p.a1 << std::setw(14) << s.recorded->p.a0;
+    else out << std::setw(41) << "-";
+    out << std::setw(15) << s.replayed.b0 << std::setw(12) << s.replayed.a1 << std::setw(14) << s.replayed.a0 << "\n";
+  }
+  out << "  estimates: " << res.identical << " of " << rec.estimates.size() << " recorded reproduced bit for bit ("
+      << res.matched << " at the same k); theta_c: " << res.theta_identical << " of " << rec.theta.size()
+      << "; max relative difference b0 " << res.max_rel[0] << ", a1 " << res.max_rel[1] << ", a0 " << res.max_rel[2]
+      << "\n";
+  out << "  " << (res.all_identical ? "identical to the recording" : "differs from the recording") << "\n";
+}
+
+}  // namespace
 
 int run_replay(ReplayCommand& c, std::ostream& out, std::ostream& err) {
   return guarded("mrac replay", err, [&]() -> int {
@@ -454,127 +599,14 @@ int run_replay(ReplayCommand& c, std::ostream& out, std::ostream& err) {
       err << "mrac replay: warning: the recording holds " << rec.estimator_commands.size()
           << " freeze/resume/reset command(s); the replay does not apply them (the sample they took effect at is not "
              "recorded), so its estimates differ from the recorded ones after the first\n";
-    estimation::RunEstimator re(ecfg, p0, st.spec.adapt, static_cast<std::uint64_t>(ecfg.map_every), d);
-    std::map<std::uint64_t, const msg::Estimates*> rec_est;
-    for (const auto& e : rec.estimates) rec_est[e.k()] = &e;
-    std::map<std::uint64_t, const msg::ControllerParams*> rec_theta;
-    for (const auto& t : rec.theta) rec_theta[t.sequence_number()] = &t;
-    struct Slot {
-      std::uint64_t k;
-      control::PlantParameters p;
-      const msg::Estimates* rec;
-    };
-    std::vector<Slot> slots;
-    std::uint64_t matched = 0, identical = 0, theta_matched = 0, theta_identical = 0;
-    double max_rel[3] = {0, 0, 0};
-    for (std::size_t i = 0; i < rec.y.size(); ++i) {
-      const std::uint64_t k = rec.first_k + i;
-      const auto s = re.sample(k, rec.u[i], rec.y[i]);
-      if (!s.publish) continue;
-      const auto it = rec_est.find(k);
-      const msg::Estimates* r = it == rec_est.end() ? nullptr : it->second;
-      slots.push_back({k, s.p, r});
-      if (r) {
-        ++matched;
-        const double rv[3] = {r->b0(), r->a1(), r->a0()}, pv[3] = {s.p.b0, s.p.a1, s.p.a0};
-        bool same = true;
-        for (int q = 0; q < 3; ++q) {
-          same = same && std::memcmp(&rv[q], &pv[q], sizeof(double)) == 0;
-          if (rv[q] != 0) max_rel[q] = std::max(max_rel[q], std::abs(pv[q] - rv[q]) / std::abs(rv[q]));
-        }
-        identical += same;
-      }
-      if (const auto t = rec_theta.find(re.sequence(k)); t != rec_theta.end()) {
-        ++theta_matched;
-        const control::ThetaC& th = re.estimator().theta_c();
-        bool same = t->second->valid_from() == re.valid_from(k) && t->second->theta3() == th.theta3 &&
-                    t->second->c0() == th.c0;
-        for (int q = 0; q < control::kThetaSize; ++q)
-          same = same && t->second->theta1()[q] == th.theta1[q] && t->second->theta2()[q] == th.theta2[q];
-        theta_identical += same;
-      }
-    }
-    const bool all_identical = matched == rec.estimates.size() && identical == matched &&
-                               theta_matched == rec.theta.size() && theta_identical == theta_matched;
-    if (!c.csv.empty()) {
-      std::ofstream f(c.csv);
-      if (!f) throw InputError("--csv " + c.csv + ": cannot open the file for writing");
-      f << "k,t_s,recorded_b0,recorded_a1,recorded_a0,replay_b0,replay_a1,replay_a0\n" << std::setprecision(17);
-      for (const auto& s : slots) {
-        f << s.k << ',' << static_cast<double>(s.k) / st.fs << ',';
-        if (s.rec) f << s.rec->b0() << ',' << s.rec->a1() << ',' << s.rec->a0() << ',';
-        else f << ",,,";
-        f << s.p.b0 << ',' << s.p.a1 << ',' << s.p.a0 << '\n';
-      }
-    }
-    if (!c.plot.empty()) {
-      const TempFile data("mrac-replay");
-      {
-        std::ofstream f(data.path());
-        f << std::setprecision(10);
-        const std::size_t every = std::max<std::size_t>(1, slots.size() / 20000);
-        for (std::size_t i = 0; i < slots.size(); i += every) {
-          const auto& s = slots[i];
-          f << static_cast<double>(s.k) / st.fs << ' ' << (s.rec ? s.rec->b0() : NAN) << ' ' << (s.rec ? s.rec->a1() : NAN)
-            << ' ' << (s.rec ? s.rec->a0() : NAN) << ' ' << s.p.b0 << ' ' << s.p.a1 << ' ' << s.p.a0 << '\n';
-        }
-      }
-      std::ostringstream g;
-      const std::string q = gnuplot_quote(data.path());
-      g << "set terminal pngcairo size 900,800 font 'Sans,10'\nset grid\nset output " << gnuplot_quote(c.plot + "_replay.png")
-        << "\nset multiplot layout 3,1 title 'Replay of run " << rec.run_id << ": recorded (solid) and replayed with "
-        << estimation::to_string(ecfg.law.kind) << " law (dashed)'\n";
-      const char* names[3] = {"b_0 (um/s^2V)", "a_1 (1/s)", "a_0 (1/s^2)"};
-      for (int i = 0; i < 3; ++i)
-        g << (i == 2 ? "set xlabel 'time (s)'\n" : "") << "set ylabel '" << names[i] << "'\nplot " << q << " using 1:"
-          << 2 + i << " with lines lw 1.5 title 'recorded', " << q << " using 1:" << 5 + i
-          << " with lines dt 2 lw 1.5 title 'replay'\n";
-      g << "unset multiplot\n";
-      run_gnuplot(g.str());
-    }
-    const control::PlantParameters fin = re.estimator().estimate();
-    json j{{"file", c.file},
-           {"run_id", rec.run_id},
-           {"law", estimation::to_string(ecfg.law.kind)},
-           {"prefilter", estimation::to_string(ecfg.prefilter.kind)},
-           {"gamma", {ecfg.law.gamma[0], ecfg.law.gamma[1], ecfg.law.gamma[2]}},
-           {"samples", rec.y.size()},
-           {"slots", slots.size()},
-           {"recorded_estimates", rec.estimates.size()},
-           {"matched", matched},
-           {"identical", identical},
-           {"theta_c_recorded", rec.theta.size()},
-           {"theta_c_identical", theta_identical},
-           {"all_identical", all_identical},
-           {"max_rel_diff", {{"b0", max_rel[0]}, {"a1", max_rel[1]}, {"a0", max_rel[2]}}},
-           {"final_replay", {{"b0", fin.b0}, {"a1", fin.a1}, {"a0", fin.a0}}},
-           {"restarts", re.restarts()}};
-    if (!rec.estimates.empty())
-      j["final_recorded"] = {{"b0", rec.estimates.back().b0()}, {"a1", rec.estimates.back().a1()}, {"a0", rec.estimates.back().a0()}};
-    if (c.json) {
-      out << j.dump(2) << "\n";
-    } else {
-      out << "mrac replay " << c.file << ": run " << rec.run_id << ", " << rec.y.size() << " samples into the "
-          << estimation::to_string(ecfg.law.kind) << " law (prefilter " << estimation::to_string(ecfg.prefilter.kind)
-          << ", Gamma " << ecfg.law.gamma[0] << "," << ecfg.law.gamma[1] << "," << ecfg.law.gamma[2] << ")\n";
-      out << "       t (s)    recorded b0          a1            a0      replay b0          a1            a0\n";
-      const auto every = static_cast<std::uint64_t>(std::max(1.0, std::llround(c.every_s * st.fs) * 1.0));
-      std::uint64_t next = 0;
-      out << std::setprecision(6);
-      for (const auto& s : slots) {
-        if (s.k + 1 < next && &s != &slots.back()) continue;
-        next = s.k + 1 + every;
-        out << std::setw(12) << static_cast<double>(s.k) / st.fs;
-        if (s.rec) out << std::setw(15) << s.rec->b0() << std::setw(12) << s.rec->a1() << std::setw(14) << s.rec->a0();
-        else out << std::setw(41) << "-";
-        out << std::setw(15) << s.p.b0 << std::setw(12) << s.p.a1 << std::setw(14) << s.p.a0 << "\n";
-      }
-      out << "  estimates: " << identical << " of " << rec.estimates.size() << " recorded reproduced bit for bit ("
-          << matched << " at the same k); theta_c: " << theta_identical << " of " << rec.theta.size()
-          << "; max relative difference b0 " << max_rel[0] << ", a1 " << max_rel[1] << ", a0 " << max_rel[2] << "\n";
-      out << "  " << (all_identical ? "identical to the recording" : "differs from the recording") << "\n";
-    }
-    return c.expect_identical && !all_identical ? 3 : 0;
+    const estimation::ReplayInput in = replay_input(rec);
+    const estimation::ReplayResult res =
+        estimation::replay(in, ecfg, p0, st.spec.adapt, static_cast<std::uint64_t>(ecfg.map_every), d);
+    if (!c.csv.empty()) write_replay_csv(c.csv, res, st.fs);
+    if (!c.plot.empty()) write_replay_plot(c.plot, res, st.fs, rec.run_id, ecfg.law.kind);
+    if (c.json) out << replay_json(c, rec, ecfg, res).dump(2) << "\n";
+    else print_replay(c, rec, ecfg, res, st.fs, out);
+    return c.expect_identical && !res.all_identical ? 3 : 0;
   });
 }
 

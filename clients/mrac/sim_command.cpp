@@ -79,44 +79,145 @@ void add_sim_command(CLI::App& app, SimCommand& c) {
   s->add_option("--change-time", c.change_time, "payload change time (s); default: the preset's");
 }
 
+namespace {
+
+/// The experiment `mrac sim` runs: the preset or the --config file, overlaid with the flags
+/// (InputError naming the bad one).
+sim::SimConfig sim_config_of(SimCommand& c) {
+  sim::SimConfig cfg;
+  try {
+    if (!c.config.empty()) {
+      const config::ServiceConfig sc = config::load_service_config(c.config);
+      cfg = config::to_sim(sc, sc.run);
+      if (c.sub->count("--experiment")) cfg.experiment = loop::preset(c.experiment);
+    } else {
+      cfg.experiment = loop::preset(c.experiment);
+      cfg.theta_delay = 1;
+    }
+    if (c.sub->count("--theta-delay")) cfg.theta_delay = c.theta_delay;
+    if (c.sub->count("--change-time")) cfg.experiment.change_time_s = c.change_time;
+    const bool from_file = !c.config.empty();
+    auto given = [&](const char* flag) { return !from_file || c.sub->count(flag) > 0; };
+    if (given("--plant")) {
+      if (c.plant == "ideal") cfg.twin.mode = twin::TwinParams::Mode::kIdeal;
+      else if (c.plant == "twin") cfg.twin.mode = twin::TwinParams::Mode::kTwin;
+      else throw std::invalid_argument("--plant = '" + c.plant + "' is unknown (allowed: ideal, twin)");
+    }
+    if (c.sub->count("--duration")) cfg.experiment.duration_s = c.duration;
+    if (c.sub->count("--amplitude")) cfg.experiment.amplitude_um = c.amplitude;
+    if (given("--seed")) cfg.twin.seed = parse_seed(c.seed);
+    if (given("--anti-windup")) cfg.anti_windup = c.anti_windup;
+    if (given("--harmonics")) cfg.harmonics = c.harmonics;
+    if (given("--harmonic-rate")) cfg.harmonic_rate = c.harmonic_rate;
+    if (given("--harmonic-first")) cfg.harmonic_first = c.harmonic_first;
+    if (cfg.harmonics < 0 || c.harmonics > control::HarmonicFeedforward::kMaxHarmonics)
+      throw std::invalid_argument("--harmonics = " + std::to_string(c.harmonics) + " is out of range [0, 16]");
+    apply_estimator_flags(c.sub, c.est, !from_file, cfg.estimator, cfg.experiment);
+    cfg.record_every = (c.csv.empty() && c.plot.empty()) ? 1000000 : 1;
+    sim::validate(cfg);
+    if (c.sub->count("--change-time")) loop::validate_change_time(cfg.experiment);
+    twin::validate(cfg.twin);
+  } catch (const std::invalid_argument& ex) {
+    throw InputError(ex.what());
+  }
+  return cfg;
+}
+
+// What the estimates converge to. Not what `mrac report` shows as truth: mrac-plant records
+// the twin's stage, Table I's nominal (small-signal) values.
+struct Truth {
+  bool ideal;
+  std::string plant, effective, definition;
+};
+Truth truth_of(const sim::SimConfig& cfg) {
+  Truth t;
+  t.ideal = cfg.twin.mode == twin::TwinParams::Mode::kIdeal;
+  t.plant = t.ideal ? "ideal" : "twin";
+  t.effective =
+      "the twin's effective parameters: Table I with b0 x the hysteresis describing gain at the run's piezo amplitude";
+  t.definition = t.ideal ? "Table I's nominal values (the ideal twin has no hysteresis)"
+                         : t.effective + ", not Table I's nominal values";
+  return t;
+}
+
+/// The run's result as `mrac sim --json` prints it.
+json sim_json(const sim::SimConfig& cfg, const sim::SimResult& r, double wall) {
+  const Truth truth = truth_of(cfg);
+  json j;
+  // The configuration in effect (file and flags merged), not the flags' values.
+  const auto& ee = cfg.experiment;
+  const auto& est = cfg.estimator;
+  const control::PlantParameters p0 = loop::initial_estimate(ee);
+  j["experiment"] = {{"name", ee.name}, {"reference", loop::to_string(ee.reference)},
+                     {"plant", truth.plant}, {"duration_s", ee.duration_s},
+                     {"amplitude_um", ee.amplitude_um}, {"fr_hz", ee.fr_hz},
+                     {"payload_at_start", ee.payload_at_start},
+                     {"change_time_s", r.has_change ? json(ee.change_time_s) : json(nullptr)},
+                     {"adapt", ee.adapt},
+                     {"law", estimation::to_string(est.law.kind)}, {"prefilter", estimation::to_string(est.prefilter.kind)},
+                     {"map_every", est.map_every}, {"theta_delay", cfg.theta_delay},
+                     {"initial_estimate", params_json(p0)}, {"seed", cfg.twin.seed},
+                     {"projection", est.law.projection}, {"dead_zone", est.law.dead_zone},
+                     {"anti_windup", cfg.anti_windup}, {"harmonics", cfg.harmonics}};
+  j["truth"] = {{"before", params_json(r.truth_before)}, {"after", r.has_change ? params_json(r.truth_after) : json(nullptr)},
+                {"definition", truth.definition},
+                {"piezo_amplitude_v", {{"before", r.amplitude_before_v}, {"after", r.has_change ? json(r.amplitude_after_v) : json(nullptr)}}}};
+  j["estimates"] = {{"final", params_json(r.final_estimate)}, {"mean_last_second", params_json(r.mean_last_second)}};
+  j["convergence_s"] = times_json(r.convergence);
+  j["convergence_after_change_s"] = r.has_change ? times_json(r.convergence_after_change) : json(nullptr);
+  j["tracking"] = {{"window", "last second"}, {"rmse_um", r.tracking.rmse_um}, {"rmse_rel", r.tracking.rmse_rel},
+                   {"max_err_um", r.tracking.max_err_um}, {"max_err_rel", r.tracking.max_err_rel}};
+  j["theta_c"] = {{"updates", r.theta_c_updates}, {"refusals", r.refusals}, {"last_refusal", r.last_refusal}};
+  j["saturated_samples"] = r.saturated_samples;
+  j["samples"] = r.samples;
+  j["wall_s"] = wall;
+  return j;
+}
+
+/// The run's result as text.
+void print_sim(std::ostream& out, const sim::SimConfig& cfg, const sim::SimResult& r, double wall) {
+  const Truth truth = truth_of(cfg);
+  const auto& est = cfg.estimator;
+  auto line = [&](const char* name, const control::PlantParameters& p) {
+    out << "  " << std::left << std::setw(24) << name << std::right << "b0 " << std::setw(10) << p.b0 << "  a1 "
+        << std::setw(9) << p.a1 << "  a0 " << std::setw(10) << p.a0 << "  b0/a0 " << p.dc_gain() << " um/V\n";
+  };
+  out << std::setprecision(4);
+  out << "mrac sim " << cfg.experiment.name << " (" << truth.plant << ", " << estimation::to_string(est.law.kind)
+      << " law, prefilter " << estimation::to_string(est.prefilter.kind) << "), " << cfg.experiment.duration_s << " s in " << wall << " s wall\n";
+  if (truth.ideal) {
+    out << "  truth: " << truth.definition << "\n";
+  } else {
+    out << "  truth: " << truth.effective << " (" << r.amplitude_before_v << " V";
+    if (r.has_change) out << " before, " << r.amplitude_after_v << " V after the change";
+    out << "), not Table I's nominal values\n";
+  }
+  // A change the experiment names (its preset's or the file's) that the run's duration cuts
+  // off is said, not dropped in silence (an explicit --change-time there is refused above).
+  if (!r.has_change && std::isfinite(cfg.experiment.change_time_s))
+    out << "  payload change: none (the experiment's at " << cfg.experiment.change_time_s
+        << " s is at or after the run's end, " << cfg.experiment.duration_s << " s)\n";
+  line(truth.ideal ? "Table I truth, before" : "effective truth, before", r.truth_before);
+  if (r.has_change) line(truth.ideal ? "Table I truth, after" : "effective truth, after", r.truth_after);
+  line("estimate, final", r.final_estimate);
+  line("estimate, last 1 s", r.mean_last_second);
+  auto t = [](const std::optional<double>& v) { return v ? std::to_string(*v) + " s" : std::string("never"); };
+  out << "  within 5 % after     b0 " << t(r.convergence.b0) << ", a1 " << t(r.convergence.a1) << ", a0 "
+      << t(r.convergence.a0) << "\n";
+  if (r.has_change)
+    out << "  ... after the change b0 " << t(r.convergence_after_change.b0) << ", a1 "
+        << t(r.convergence_after_change.a1) << ", a0 " << t(r.convergence_after_change.a0) << "\n";
+  out << "  tracking (last 1 s)  RMSE " << r.tracking.rmse_um << " um (" << 100 * r.tracking.rmse_rel
+      << " %), max " << r.tracking.max_err_um << " um (" << 100 * r.tracking.max_err_rel << " %)\n";
+  out << "  theta_c updates " << r.theta_c_updates << ", refusals " << r.refusals << ", saturated samples "
+      << r.saturated_samples << "\n";
+}
+
+}  // namespace
+
 int run_sim(SimCommand& c, std::ostream& out, std::ostream& err) {
   return guarded("mrac sim", err, [&]() -> int {
-    sim::SimConfig cfg;
-    try {
-      if (!c.config.empty()) {
-        const config::ServiceConfig sc = config::load_service_config(c.config);
-        cfg = config::to_sim(sc, sc.run);
-        if (c.sub->count("--experiment")) cfg.experiment = loop::preset(c.experiment);
-      } else {
-        cfg.experiment = loop::preset(c.experiment);
-        cfg.theta_delay = 1;
-      }
-      if (c.sub->count("--theta-delay")) cfg.theta_delay = c.theta_delay;
-      if (c.sub->count("--change-time")) cfg.experiment.change_time_s = c.change_time;
-      const bool from_file = !c.config.empty();
-      auto given = [&](const char* flag) { return !from_file || c.sub->count(flag) > 0; };
-      if (given("--plant")) {
-        if (c.plant == "ideal") cfg.twin.mode = twin::TwinParams::Mode::kIdeal;
-        else if (c.plant == "twin") cfg.twin.mode = twin::TwinParams::Mode::kTwin;
-        else throw std::invalid_argument("--plant = '" + c.plant + "' is unknown (allowed: ideal, twin)");
-      }
-      if (c.sub->count("--duration")) cfg.experiment.duration_s = c.duration;
-      if (c.sub->count("--amplitude")) cfg.experiment.amplitude_um = c.amplitude;
-      if (given("--seed")) cfg.twin.seed = parse_seed(c.seed);
-      if (given("--anti-windup")) cfg.anti_windup = c.anti_windup;
-      if (given("--harmonics")) cfg.harmonics = c.harmonics;
-      if (given("--harmonic-rate")) cfg.harmonic_rate = c.harmonic_rate;
-      if (given("--harmonic-first")) cfg.harmonic_first = c.harmonic_first;
-      if (cfg.harmonics < 0 || c.harmonics > control::HarmonicFeedforward::kMaxHarmonics)
-        throw std::invalid_argument("--harmonics = " + std::to_string(c.harmonics) + " is out of range [0, 16]");
-      apply_estimator_flags(c.sub, c.est, !from_file, cfg.estimator, cfg.experiment);
-      cfg.record_every = (c.csv.empty() && c.plot.empty()) ? 1000000 : 1;
-      sim::validate(cfg);
-      if (c.sub->count("--change-time")) loop::validate_change_time(cfg.experiment);
-      twin::validate(cfg.twin);
-    } catch (const std::invalid_argument& ex) {
-      throw InputError(ex.what());
-    }
+    const sim::SimConfig cfg = sim_config_of(c);
     std::unique_ptr<ProgressBar> bar;
     if (!c.no_progress) bar = std::make_unique<ProgressBar>("mrac sim " + c.experiment);
     const auto t0 = std::chrono::steady_clock::now();
@@ -136,78 +237,14 @@ int run_sim(SimCommand& c, std::ostream& out, std::ostream& err) {
         out << json{{"diverged", true}, {"what", r.diverged_what}, {"at_s", r.diverged_at_s}}.dump(2) << "\n";
       return 3;
     }
-    const std::string plant_name = cfg.twin.mode == twin::TwinParams::Mode::kIdeal ? "ideal" : "twin";
     if (!c.csv.empty()) write_csv(c.csv, r.trace);
     if (!c.plot.empty())
       write_figures(c.plot, r.trace, {cfg.experiment.name, cfg.experiment.amplitude_um, cfg.experiment.fr_hz,
                                       r.has_change, cfg.experiment.change_time_s, r.truth_before, r.truth_after});
-    json j;
-    // The configuration in effect (file and flags merged), not the flags' values.
-    const auto& ee = cfg.experiment;
-    const auto& est = cfg.estimator;
-    const control::PlantParameters p0 = loop::initial_estimate(ee);
-    j["experiment"] = {{"name", ee.name}, {"reference", loop::to_string(ee.reference)},
-                       {"plant", plant_name}, {"duration_s", ee.duration_s},
-                       {"amplitude_um", ee.amplitude_um}, {"fr_hz", ee.fr_hz},
-                       {"payload_at_start", ee.payload_at_start},
-                       {"change_time_s", r.has_change ? json(ee.change_time_s) : json(nullptr)},
-                       {"adapt", ee.adapt},
-                       {"law", estimation::to_string(est.law.kind)}, {"prefilter", estimation::to_string(est.prefilter.kind)},
-                       {"map_every", est.map_every}, {"theta_delay", cfg.theta_delay},
-                       {"initial_estimate", params_json(p0)}, {"seed", cfg.twin.seed},
-                       {"projection", est.law.projection}, {"dead_zone", est.law.dead_zone},
-                       {"anti_windup", cfg.anti_windup}, {"harmonics", cfg.harmonics}};
-    // What the estimates converge to. Not what `mrac report` shows as truth: mrac-plant
-    // records the twin's stage, Table I's nominal (small-signal) values.
-    const bool ideal = plant_name == "ideal";
-    const std::string effective =
-        "the twin's effective parameters: Table I with b0 x the hysteresis describing gain at the run's piezo amplitude";
-    const std::string definition = ideal ? "Table I's nominal values (the ideal twin has no hysteresis)"
-                                         : effective + ", not Table I's nominal values";
-    j["truth"] = {{"before", params_json(r.truth_before)}, {"after", r.has_change ? params_json(r.truth_after) : json(nullptr)},
-                  {"definition", definition},
-                  {"piezo_amplitude_v", {{"before", r.amplitude_before_v}, {"after", r.has_change ? json(r.amplitude_after_v) : json(nullptr)}}}};
-    j["estimates"] = {{"final", params_json(r.final_estimate)}, {"mean_last_second", params_json(r.mean_last_second)}};
-    j["convergence_s"] = times_json(r.convergence);
-    j["convergence_after_change_s"] = r.has_change ? times_json(r.convergence_after_change) : json(nullptr);
-    j["tracking"] = {{"window", "last second"}, {"rmse_um", r.tracking.rmse_um}, {"rmse_rel", r.tracking.rmse_rel},
-                     {"max_err_um", r.tracking.max_err_um}, {"max_err_rel", r.tracking.max_err_rel}};
-    j["theta_c"] = {{"updates", r.theta_c_updates}, {"refusals", r.refusals}, {"last_refusal", r.last_refusal}};
-    j["saturated_samples"] = r.saturated_samples;
-    j["samples"] = r.samples;
-    j["wall_s"] = wall;
-    if (c.json) {
-      out << j.dump(2) << "\n";
-    } else {
-      auto line = [&](const char* name, const control::PlantParameters& p) {
-        out << "  " << std::left << std::setw(24) << name << std::right << "b0 " << std::setw(10) << p.b0 << "  a1 "
-            << std::setw(9) << p.a1 << "  a0 " << std::setw(10) << p.a0 << "  b0/a0 " << p.dc_gain() << " um/V\n";
-      };
-      out << std::setprecision(4);
-      out << "mrac sim " << cfg.experiment.name << " (" << plant_name << ", " << estimation::to_string(est.law.kind)
-          << " law, prefilter " << estimation::to_string(est.prefilter.kind) << "), " << cfg.experiment.duration_s << " s in " << wall << " s wall\n";
-      if (ideal) {
-        out << "  truth: " << definition << "\n";
-      } else {
-        out << "  truth: " << effective << " (" << r.amplitude_before_v << " V";
-        if (r.has_change) out << " before, " << r.amplitude_after_v << " V after the change";
-        out << "), not Table I's nominal values\n";
-      }
-      line(ideal ? "Table I truth, before" : "effective truth, before", r.truth_before);
-      if (r.has_change) line(ideal ? "Table I truth, after" : "effective truth, after", r.truth_after);
-      line("estimate, final", r.final_estimate);
-      line("estimate, last 1 s", r.mean_last_second);
-      auto t = [](const std::optional<double>& v) { return v ? std::to_string(*v) + " s" : std::string("never"); };
-      out << "  within 5 % after     b0 " << t(r.convergence.b0) << ", a1 " << t(r.convergence.a1) << ", a0 "
-          << t(r.convergence.a0) << "\n";
-      if (r.has_change)
-        out << "  ... after the change b0 " << t(r.convergence_after_change.b0) << ", a1 "
-            << t(r.convergence_after_change.a1) << ", a0 " << t(r.convergence_after_change.a0) << "\n";
-      out << "  tracking (last 1 s)  RMSE " << r.tracking.rmse_um << " um (" << 100 * r.tracking.rmse_rel
-          << " %), max " << r.tracking.max_err_um << " um (" << 100 * r.tracking.max_err_rel << " %)\n";
-      out << "  theta_c updates " << r.theta_c_updates << ", refusals " << r.refusals << ", saturated samples "
-          << r.saturated_samples << "\n";
-    }
+    if (c.json)
+      out << sim_json(cfg, r, wall).dump(2) << "\n";
+    else
+      print_sim(out, cfg, r, wall);
     return 0;
   });
 }

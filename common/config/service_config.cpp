@@ -10,6 +10,7 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include "config/fields.hpp"
 #include "config/yaml_file.hpp"
 #include "config/yaml_keys.hpp"
 
@@ -47,131 +48,168 @@ void range(const char* name, int v, int lo, int hi) {
                                 std::to_string(lo) + ", " + std::to_string(hi) + "]");
 }
 
+/// The keys fields.def declares in a mapping ("loop": its fields and nested mappings;
+/// "loop.guard": the nested mapping's fields).
+Keys table_keys(const std::string& where) {
+  Keys k;
+#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) \
+  if (where == #sec) k.insert(#key);
+#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc) \
+  if (where == #sec) k.insert(#sub);                                  \
+  if (where == #sec "." #sub) k.insert(#key);
+#include "config/fields.def"
+#undef NANOMRAC_FIELD
+#undef NANOMRAC_FIELD_IN
+  return k;
+}
+
+/// A mapping's keys: the table's and those the section maps by hand.
+void check_section(const YAML::Node& n, const std::string& where, Keys by_hand) {
+  const Keys t = table_keys(where);
+  by_hand.insert(t.begin(), t.end());
+  check_keys(n, where, by_hand);
+}
+
+/// The fields.def fields of one section, its nested mappings' included (each checked for
+/// unknown keys).
+void read_fields(const YAML::Node& n, const std::string& where, ServiceConfig& c) {
+  Keys checked;  // each nested mapping's keys are checked once
+#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) \
+  if (where == #sec) get(n, where, #key, c.member);
+#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc)                                     \
+  if (where == #sec && n[#sub]) {                                                                       \
+    const YAML::Node m = n[#sub];                                                                       \
+    if (checked.insert(#sub).second) check_keys(m, where + "." #sub, table_keys(where + "." #sub));     \
+    get(m, where + "." #sub, #key, c.member);                                                           \
+  }
+#include "config/fields.def"
+#undef NANOMRAC_FIELD
+#undef NANOMRAC_FIELD_IN
+}
+
+/// dds: domain, transport, discovery servers, security.
+void load_dds(const YAML::Node& n, ServiceConfig& c) {
+  check_keys(n, "dds", {"domain", "transport", "discovery_servers", "security"});
+  get(n, "dds", "domain", c.dds.domain);
+  get(n, "dds", "transport", c.dds.transport);
+  get(n, "dds", "discovery_servers", c.dds.discovery_servers);
+  if (auto sec = n["security"]) {
+    if (!sec.IsMap()) throw std::invalid_argument("dds.security: expected {dir: DIR, identity: NAME}");
+    check_keys(sec, "dds.security", {"dir", "identity"});
+    get(sec, "dds.security", "dir", c.dds.security_dir);
+    get(sec, "dds.security", "identity", c.dds.security_identity);
+    if (c.dds.security_dir.empty() != c.dds.security_identity.empty())
+      throw std::invalid_argument("dds.security: give both dir and identity (dir '" + c.dds.security_dir +
+                                  "', identity '" + c.dds.security_identity + "')");
+  }
+  if (c.dds.transport != "udp" && c.dds.transport != "shm")
+    throw std::invalid_argument("dds.transport = '" + c.dds.transport + "' is unknown (allowed: udp, shm)");
+  if (!c.dds.security_dir.empty() && !c.dds.discovery_servers.empty())
+    throw std::invalid_argument("dds.security with dds.discovery_servers '" + c.dds.discovery_servers +
+                                "': Fast DDS 2.9 cannot authenticate through a discovery server (docs/security.md)");
+}
+
+/// experiment: the run a one-shot start uses (a preset, then its keys).
+void load_experiment(const YAML::Node& n, ServiceConfig& c) {
+  check_keys(n, "experiment", {"name", "reference", "duration", "amplitude", "fr", "change_time", "payload_at_start",
+                               "adapt", "initial_estimate_scale", "initial_estimate"});
+  std::string name, ref;
+  get(n, "experiment", "name", name);
+  if (!name.empty()) c.run = loop::preset(name);
+  get(n, "experiment", "reference", ref);
+  if (!ref.empty()) c.run.reference = loop::parse_reference_kind(ref);
+  get(n, "experiment", "duration", c.run.duration_s);
+  get(n, "experiment", "amplitude", c.run.amplitude_um);
+  get(n, "experiment", "fr", c.run.fr_hz);
+  get(n, "experiment", "change_time", c.run.change_time_s);
+  get(n, "experiment", "payload_at_start", c.run.payload_at_start);
+  get(n, "experiment", "adapt", c.run.adapt);
+  get(n, "experiment", "initial_estimate_scale", c.run.initial_estimate_scale);
+  if (n["initial_estimate"]) {
+    const auto v = triple(n, "experiment", "initial_estimate", "[b0, a1, a0]");
+    c.run.initial_estimate = control::PlantParameters{v[0], v[1], v[2]};
+  }
+  if (n["change_time"]) loop::validate_change_time(c.run);
+}
+
+/// design: the bandwidths of Section IV-A in Hz, and fs.
+void load_design(const YAML::Node& n, ServiceConfig& c) {
+  auto& e = c.estimator;
+  check_keys(n, "design", {"fc", "fm", "fl", "fs"});
+  // Unset keys keep the values in force (the paper's by default).
+  double fc = e.spec.omega_c / (2 * M_PI), fm = e.spec.omega_m / (2 * M_PI), fl = e.spec.omega_l / (2 * M_PI);
+  double fs = e.spec.fs;
+  get(n, "design", "fc", fc);
+  get(n, "design", "fm", fm);
+  get(n, "design", "fl", fl);
+  get(n, "design", "fs", fs);
+  e.spec = control::DesignSpec::from_hz(fc, fm, fl, fs);
+}
+
+/// estimator: law, pre-filter, mapping schedule and gains.
+void load_estimator(const YAML::Node& n, ServiceConfig& c) {
+  auto& e = c.estimator;
+  check_section(n, "estimator", {"law", "prefilter", "gamma"});
+  std::string law, pf;
+  get(n, "estimator", "law", law);
+  get(n, "estimator", "prefilter", pf);
+  try {
+    if (!law.empty()) e.law.kind = estimation::parse_law_kind(law);
+  } catch (const std::invalid_argument& err) {
+    throw std::invalid_argument(std::string("estimator.law: ") + err.what());
+  }
+  try {
+    if (!pf.empty()) e.prefilter.kind = estimation::parse_prefilter_kind(pf);
+  } catch (const std::invalid_argument& err) {
+    throw std::invalid_argument(std::string("estimator.prefilter: ") + err.what());
+  }
+  read_fields(n, "estimator", c);
+  if (n["gamma"]) {
+    const auto g = triple(n, "estimator", "gamma", "[g_b0, g_a1, g_a0]");
+    e.law.gamma = {g[0], g[1], g[2]};
+  }
+}
+
+/// twin: the digital twin's mode and noise seed.
+void load_twin(const YAML::Node& n, ServiceConfig& c) {
+  check_section(n, "twin", {"mode"});
+  std::string mode;
+  get(n, "twin", "mode", mode);
+  if (mode == "ideal") c.twin.mode = twin::TwinParams::Mode::kIdeal;
+  else if (mode == "twin") c.twin.mode = twin::TwinParams::Mode::kTwin;
+  else if (!mode.empty()) throw std::invalid_argument("twin.mode = '" + mode + "' is unknown (allowed: ideal, twin)");
+  read_fields(n, "twin", c);
+}
+
+/// loop: clock, DAQ, timeouts, safe output, feedforward, guard, RT options.
+void load_loop(const YAML::Node& n, ServiceConfig& c) {
+  check_section(n, "loop", {"clock", "daq", "rt"});
+  std::string clock, daq;
+  get(n, "loop", "clock", clock);
+  if (!clock.empty()) c.loop.clock = parse_clock(clock);
+  get(n, "loop", "daq", daq);
+  if (daq == "twin") c.loop.daq = LoopSettings::Daq::kTwin;
+  else if (daq == "dds") c.loop.daq = LoopSettings::Daq::kDds;
+  else if (!daq.empty()) throw std::invalid_argument("loop.daq = '" + daq + "' is unknown (allowed: twin, dds)");
+  read_fields(n, "loop", c);
+  if (auto r = n["rt"]) {
+    check_keys(r, "loop.rt", {"lock_memory", "cpu", "priority", "spin_us"});
+    get(r, "loop.rt", "lock_memory", c.loop.rt.lock_memory);
+    get(r, "loop.rt", "cpu", c.loop.rt.cpu);
+    get(r, "loop.rt", "priority", c.loop.rt.priority);
+    get(r, "loop.rt", "spin_us", c.loop.rt.spin_us);
+  }
+}
+
 void load(const YAML::Node& root, const std::string& where, ServiceConfig& c) {
   if (root.IsNull()) return;
   check_keys(root, where, {"dds", "experiment", "design", "estimator", "twin", "loop"});
-  if (auto n = root["dds"]) {
-    check_keys(n, "dds", {"domain", "transport", "discovery_servers", "security"});
-    get(n, "dds", "domain", c.dds.domain);
-    get(n, "dds", "transport", c.dds.transport);
-    get(n, "dds", "discovery_servers", c.dds.discovery_servers);
-    if (auto sec = n["security"]) {
-      if (!sec.IsMap()) throw std::invalid_argument("dds.security: expected {dir: DIR, identity: NAME}");
-      check_keys(sec, "dds.security", {"dir", "identity"});
-      get(sec, "dds.security", "dir", c.dds.security_dir);
-      get(sec, "dds.security", "identity", c.dds.security_identity);
-      if (c.dds.security_dir.empty() != c.dds.security_identity.empty())
-        throw std::invalid_argument("dds.security: give both dir and identity (dir '" + c.dds.security_dir +
-                                    "', identity '" + c.dds.security_identity + "')");
-    }
-    if (c.dds.transport != "udp" && c.dds.transport != "shm")
-      throw std::invalid_argument("dds.transport = '" + c.dds.transport + "' is unknown (allowed: udp, shm)");
-    if (!c.dds.security_dir.empty() && !c.dds.discovery_servers.empty())
-      throw std::invalid_argument("dds.security with dds.discovery_servers '" + c.dds.discovery_servers +
-                                  "': Fast DDS 2.9 cannot authenticate through a discovery server (docs/security.md)");
-  }
-  if (auto n = root["experiment"]) {
-    check_keys(n, "experiment", {"name", "reference", "duration", "amplitude", "fr", "change_time", "payload_at_start",
-                                 "adapt", "initial_estimate_scale", "initial_estimate"});
-    std::string name, ref;
-    get(n, "experiment", "name", name);
-    if (!name.empty()) c.run = loop::preset(name);
-    get(n, "experiment", "reference", ref);
-    if (!ref.empty()) c.run.reference = loop::parse_reference_kind(ref);
-    get(n, "experiment", "duration", c.run.duration_s);
-    get(n, "experiment", "amplitude", c.run.amplitude_um);
-    get(n, "experiment", "fr", c.run.fr_hz);
-    get(n, "experiment", "change_time", c.run.change_time_s);
-    get(n, "experiment", "payload_at_start", c.run.payload_at_start);
-    get(n, "experiment", "adapt", c.run.adapt);
-    get(n, "experiment", "initial_estimate_scale", c.run.initial_estimate_scale);
-    if (n["initial_estimate"]) {
-      const auto v = triple(n, "experiment", "initial_estimate", "[b0, a1, a0]");
-      c.run.initial_estimate = control::PlantParameters{v[0], v[1], v[2]};
-    }
-    if (n["change_time"]) loop::validate_change_time(c.run);
-  }
-  auto& e = c.estimator;
-  if (auto n = root["design"]) {
-    check_keys(n, "design", {"fc", "fm", "fl", "fs"});
-    // Unset keys keep the values in force (the paper's by default).
-    double fc = e.spec.omega_c / (2 * M_PI), fm = e.spec.omega_m / (2 * M_PI), fl = e.spec.omega_l / (2 * M_PI);
-    double fs = e.spec.fs;
-    get(n, "design", "fc", fc);
-    get(n, "design", "fm", fm);
-    get(n, "design", "fl", fl);
-    get(n, "design", "fs", fs);
-    e.spec = control::DesignSpec::from_hz(fc, fm, fl, fs);
-  }
-  if (auto n = root["estimator"]) {
-    check_keys(n, "estimator", {"law", "prefilter", "map_every", "theta_delay", "kappa", "alpha0", "gamma",
-                                "projection", "dead_zone"});
-    std::string law, pf;
-    get(n, "estimator", "law", law);
-    get(n, "estimator", "prefilter", pf);
-    try {
-      if (!law.empty()) e.law.kind = estimation::parse_law_kind(law);
-    } catch (const std::invalid_argument& err) {
-      throw std::invalid_argument(std::string("estimator.law: ") + err.what());
-    }
-    try {
-      if (!pf.empty()) e.prefilter.kind = estimation::parse_prefilter_kind(pf);
-    } catch (const std::invalid_argument& err) {
-      throw std::invalid_argument(std::string("estimator.prefilter: ") + err.what());
-    }
-    get(n, "estimator", "map_every", e.map_every);
-    get(n, "estimator", "theta_delay", c.theta_delay);
-    get(n, "estimator", "kappa", e.law.kappa);
-    get(n, "estimator", "alpha0", e.law.alpha0);
-    if (n["gamma"]) {
-      const auto g = triple(n, "estimator", "gamma", "[g_b0, g_a1, g_a0]");
-      e.law.gamma = {g[0], g[1], g[2]};
-    }
-    get(n, "estimator", "projection", e.law.projection);
-    get(n, "estimator", "dead_zone", e.law.dead_zone);
-  }
-  if (auto n = root["twin"]) {
-    check_keys(n, "twin", {"mode", "seed"});
-    std::string mode;
-    get(n, "twin", "mode", mode);
-    if (mode == "ideal") c.twin.mode = twin::TwinParams::Mode::kIdeal;
-    else if (mode == "twin") c.twin.mode = twin::TwinParams::Mode::kTwin;
-    else if (!mode.empty()) throw std::invalid_argument("twin.mode = '" + mode + "' is unknown (allowed: ideal, twin)");
-    get(n, "twin", "seed", c.twin.seed);
-  }
-  if (auto n = root["loop"]) {
-    check_keys(n, "loop", {"clock", "daq", "daq_timeout_ms", "estimator_timeout_ms", "status_period_ms", "safe_u",
-                           "anti_windup", "harmonics", "harmonic_rate", "harmonic_first", "guard", "rt"});
-    std::string clock, daq;
-    get(n, "loop", "clock", clock);
-    if (!clock.empty()) c.loop.clock = parse_clock(clock);
-    get(n, "loop", "daq", daq);
-    if (daq == "twin") c.loop.daq = LoopSettings::Daq::kTwin;
-    else if (daq == "dds") c.loop.daq = LoopSettings::Daq::kDds;
-    else if (!daq.empty()) throw std::invalid_argument("loop.daq = '" + daq + "' is unknown (allowed: twin, dds)");
-    get(n, "loop", "daq_timeout_ms", c.loop.daq_timeout_ms);
-    get(n, "loop", "estimator_timeout_ms", c.loop.estimator_timeout_ms);
-    get(n, "loop", "status_period_ms", c.loop.status_period_ms);
-    get(n, "loop", "safe_u", c.loop.safe_u);
-    get(n, "loop", "anti_windup", c.loop.anti_windup);
-    get(n, "loop", "harmonics", c.loop.harmonics);
-    get(n, "loop", "harmonic_rate", c.loop.harmonic_rate);
-    get(n, "loop", "harmonic_first", c.loop.harmonic_first);
-    if (auto g = n["guard"]) {
-      check_keys(g, "loop.guard", {"max_error_um", "max_error_ms", "max_position_um", "max_saturation_ms"});
-      get(g, "loop.guard", "max_error_um", c.loop.guard.max_error_um);
-      get(g, "loop.guard", "max_error_ms", c.loop.guard.max_error_ms);
-      get(g, "loop.guard", "max_position_um", c.loop.guard.max_position_um);
-      get(g, "loop.guard", "max_saturation_ms", c.loop.guard.max_saturation_ms);
-    }
-    if (auto r = n["rt"]) {
-      check_keys(r, "loop.rt", {"lock_memory", "cpu", "priority", "spin_us"});
-      get(r, "loop.rt", "lock_memory", c.loop.rt.lock_memory);
-      get(r, "loop.rt", "cpu", c.loop.rt.cpu);
-      get(r, "loop.rt", "priority", c.loop.rt.priority);
-      get(r, "loop.rt", "spin_us", c.loop.rt.spin_us);
-    }
-  }
+  if (auto n = root["dds"]) load_dds(n, c);
+  if (auto n = root["experiment"]) load_experiment(n, c);
+  if (auto n = root["design"]) load_design(n, c);
+  if (auto n = root["estimator"]) load_estimator(n, c);
+  if (auto n = root["twin"]) load_twin(n, c);
+  if (auto n = root["loop"]) load_loop(n, c);
 }
 }  // namespace
 
@@ -243,17 +281,19 @@ void validate(const ServiceConfig& c) {
   }
   twin::TwinParams t = c.twin;
   twin::validate(t);
-  range("estimator.theta_delay", c.theta_delay, 1, 400000);
-  range("loop.daq_timeout_ms", c.loop.daq_timeout_ms, 1, 600000);
-  range("loop.estimator_timeout_ms", c.loop.estimator_timeout_ms, 1, 600000);
-  range("loop.status_period_ms", c.loop.status_period_ms, 10, 60000);
+  // The fixed ranges of fields.def.
+#define NANOMRAC_FIELD(sec, key, member, unit, range, doc)                                                      \
+  if (const std::string m = range_error({#sec "." #key, unit, range, doc}, static_cast<double>(c.member)); !m.empty()) \
+    throw std::invalid_argument(m);
+#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc)                                       \
+  if (const std::string m = range_error({#sec "." #sub "." #key, unit, range, doc}, static_cast<double>(c.member)); \
+      !m.empty())                                                                                            \
+    throw std::invalid_argument(m);
+#include "config/fields.def"
+#undef NANOMRAC_FIELD
+#undef NANOMRAC_FIELD_IN
   range("loop.rt.priority", c.loop.rt.priority, 0, 99);
   range("loop.rt.cpu", c.loop.rt.cpu, -1, 1023);
-  range("loop.harmonics", c.loop.harmonics, 0, 16);
-  range("loop.harmonic_first", c.loop.harmonic_first, 1, 31);
-  if (!(c.loop.harmonic_rate > 0.0) || !(c.loop.harmonic_rate <= 1e4))
-    throw std::invalid_argument("loop.harmonic_rate = " + control::format_number(c.loop.harmonic_rate) +
-                                " 1/s is out of range (0, 10000]");
   if (c.dds.domain != -1) range("dds.domain", c.dds.domain, 0, 232);
   loop::validate(c.loop.guard);
   if (!std::isfinite(c.loop.safe_u) || std::abs(c.loop.safe_u) > c.twin.dac_range_v)
@@ -303,6 +343,30 @@ std::string num(double v) {
   return buf;
 }
 const char* yes(bool b) { return b ? "true" : "false"; }
+std::string value(double v) { return num(v); }
+std::string value(bool v) { return yes(v); }
+std::string value(int v) { return std::to_string(v); }
+std::string value(std::uint64_t v) { return std::to_string(v); }
+
+/// The fields.def fields of a section as YAML (its nested mappings after its own keys).
+void write_fields(std::string& y, const std::string& section, const ServiceConfig& c) {
+#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) \
+  if (section == #sec) y += "  " #key ": " + value(c.member) + "\n";
+#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc)
+#include "config/fields.def"
+#undef NANOMRAC_FIELD
+#undef NANOMRAC_FIELD_IN
+  std::string open;
+#define NANOMRAC_FIELD(sec, key, member, unit, range, doc)
+#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc)  \
+  if (section == #sec) {                                             \
+    if (open != #sub) y += "  " #sub ":\n", open = #sub;             \
+    y += "    " #key ": " + value(c.member) + "\n";                  \
+  }
+#include "config/fields.def"
+#undef NANOMRAC_FIELD
+#undef NANOMRAC_FIELD_IN
+}
 }  // namespace
 
 std::string to_yaml(const ServiceConfig& c, const loop::RunSpec& run) {
@@ -328,23 +392,16 @@ std::string to_yaml(const ServiceConfig& c, const loop::RunSpec& run) {
   y += "design:\n  fc: " + num(e.spec.omega_c / (2 * M_PI)) + "\n  fm: " + num(e.spec.omega_m / (2 * M_PI)) +
        "\n  fl: " + num(e.spec.omega_l / (2 * M_PI)) + "\n  fs: " + num(e.spec.fs) + "\n";
   y += std::string("estimator:\n  law: ") + estimation::to_string(e.law.kind) +
-       "\n  prefilter: " + estimation::to_string(e.prefilter.kind) + "\n  map_every: " + std::to_string(e.map_every) +
-       "\n  theta_delay: " + std::to_string(c.theta_delay) + "\n  kappa: " + num(e.law.kappa) +
-       "\n  alpha0: " + num(e.law.alpha0) + "\n  gamma: [" + num(e.law.gamma[0]) + ", " + num(e.law.gamma[1]) + ", " +
-       num(e.law.gamma[2]) + "]\n  projection: " + yes(e.law.projection) + "\n  dead_zone: " + num(e.law.dead_zone) + "\n";
-  y += std::string("twin:\n  mode: ") + (c.twin.mode == twin::TwinParams::Mode::kIdeal ? "ideal" : "twin") +
-       "\n  seed: " + std::to_string(c.twin.seed) + "\n";
+       "\n  prefilter: " + estimation::to_string(e.prefilter.kind) + "\n  gamma: [" + num(e.law.gamma[0]) + ", " +
+       num(e.law.gamma[1]) + ", " + num(e.law.gamma[2]) + "]\n";
+  write_fields(y, "estimator", c);
+  y += std::string("twin:\n  mode: ") + (c.twin.mode == twin::TwinParams::Mode::kIdeal ? "ideal" : "twin") + "\n";
+  write_fields(y, "twin", c);
   y += std::string("loop:\n  clock: ") + to_string(l.clock) + "\n  daq: " + (l.daq == LoopSettings::Daq::kTwin ? "twin" : "dds") +
-       "\n  daq_timeout_ms: " + std::to_string(l.daq_timeout_ms) +
-       "\n  estimator_timeout_ms: " + std::to_string(l.estimator_timeout_ms) +
-       "\n  status_period_ms: " + std::to_string(l.status_period_ms) + "\n  safe_u: " + num(l.safe_u) +
-       "\n  anti_windup: " + yes(l.anti_windup) + "\n  harmonics: " + std::to_string(l.harmonics) +
-       "\n  harmonic_rate: " + num(l.harmonic_rate) + "\n  harmonic_first: " + std::to_string(l.harmonic_first) +
-       "\n  guard:\n    max_error_um: " + num(l.guard.max_error_um) + "\n    max_error_ms: " + num(l.guard.max_error_ms) +
-       "\n    max_position_um: " + num(l.guard.max_position_um) +
-       "\n    max_saturation_ms: " + num(l.guard.max_saturation_ms) + "\n  rt:\n    lock_memory: " + yes(l.rt.lock_memory) +
-       "\n    cpu: " + std::to_string(l.rt.cpu) + "\n    priority: " + std::to_string(l.rt.priority) +
-       "\n    spin_us: " + num(l.rt.spin_us) + "\n";
+       "\n";
+  write_fields(y, "loop", c);
+  y += std::string("  rt:\n    lock_memory: ") + yes(l.rt.lock_memory) + "\n    cpu: " + std::to_string(l.rt.cpu) +
+       "\n    priority: " + std::to_string(l.rt.priority) + "\n    spin_us: " + num(l.rt.spin_us) + "\n";
   return y;
 }
 

@@ -16,17 +16,11 @@
 //   experiment.initial_estimate_scale (1)   (0, 10];  initial_estimate [b0, a1, a0]: as design.plant
 //   design.fc, fm, fl (1100, 900, 900 Hz)   (0, fs/2);  design.fs (40000 Hz): [1000, 1e6]
 //   estimator.law (integral)                integral | gradient | least-squares;  prefilter (paper): paper | none
-//   estimator.map_every (40)                [1, 400000];  theta_delay (400): [1, 400000], >= 400 in lockstep,
-//                                           theta_delay / map_every < 1024
-//   estimator.kappa (2), alpha0 (0.001)     (0, 1000];  gamma ([5e6, 5e1, 5e7]): each (0, 1e12]
-//   estimator.projection (false), dead_zone (0): [0, 1e12]
-//   twin.mode (twin): twin | ideal;  twin.seed (1): any
+//   estimator.gamma ([5e6, 5e1, 5e7])       each (0, 1e12];  theta_delay / map_every < 1024
+//   twin.mode (twin): twin | ideal
 //   loop.clock (lockstep): realtime | lockstep | freerun;  loop.daq (dds): dds | twin
-//   loop.daq_timeout_ms (1000), estimator_timeout_ms (3000): [1, 600000];  status_period_ms (100): [10, 60000]
-//   loop.safe_u (0 V): within the DAC range [-10, 10] V;  anti_windup (false)
-//   loop.harmonics (0): [0, 16];  harmonic_rate (20 1/s): (0, 10000];  harmonic_first (1): [1, 31]
-//   loop.guard.max_error_um (2), max_position_um (50): [0, 1000] um;  max_error_ms (20),
-//                                           max_saturation_ms (100): [0, 60000] ms (0: off)
+//   the other estimator.*, twin.* and loop.* keys (loop.guard.* too): one line each, with
+//   unit, range and doc, in common/config/fields.def (their defaults are the members' below)
 //   loop.rt.lock_memory (true), cpu (-1): [-1, 1023], priority (80): [0, 99], spin_us (0): [0, 1/fs)
 // The plant parameters where they are given (b0, a1, a0): (0, 1e12], (0, 1e6], (0, 1e11].
 

@@ -5,6 +5,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "config/fields.hpp"
+
 namespace nanomrac::dds {
 
 static_assert(msg::kFlagDacSaturated == loop::kFlagDacSaturated && msg::kFlagThetaApplied == loop::kFlagThetaApplied,
@@ -34,33 +36,19 @@ msg::Configuration to_msg(const config::ServiceConfig& c, std::uint64_t config_i
   const auto& ec = c.estimator;
   e.law(estimation::to_string(ec.law.kind));
   e.prefilter(estimation::to_string(ec.prefilter.kind));
-  e.map_every(static_cast<std::uint32_t>(ec.map_every));
-  e.theta_delay(static_cast<std::uint32_t>(c.theta_delay));
-  e.kappa(ec.law.kappa);
-  e.alpha0(ec.law.alpha0);
   for (int i = 0; i < 3; ++i) e.gamma()[i] = ec.law.gamma[i];
-  e.projection(ec.law.projection);
-  e.dead_zone(ec.law.dead_zone);
   e.k2(ec.prefilter.k2);
   e.w1_lo_hz(ec.prefilter.w1_lo_hz);
   e.w1_hi_hz(ec.prefilter.w1_hi_hz);
   m.twin().ideal(c.twin.mode == twin::TwinParams::Mode::kIdeal);
-  m.twin().seed(c.twin.seed);
   auto& l = m.loop();
   l.clock(config::to_string(c.loop.clock));
   l.daq(c.loop.daq == config::LoopSettings::Daq::kTwin ? "twin" : "dds");
-  l.daq_timeout_ms(static_cast<std::uint32_t>(c.loop.daq_timeout_ms));
-  l.estimator_timeout_ms(static_cast<std::uint32_t>(c.loop.estimator_timeout_ms));
-  l.status_period_ms(static_cast<std::uint32_t>(c.loop.status_period_ms));
-  l.safe_u(c.loop.safe_u);
-  l.anti_windup(c.loop.anti_windup);
-  l.harmonics(static_cast<std::uint32_t>(c.loop.harmonics));
-  l.harmonic_rate(c.loop.harmonic_rate);
-  l.harmonic_first(static_cast<std::uint32_t>(c.loop.harmonic_first));
-  l.guard_max_error_um(c.loop.guard.max_error_um);
-  l.guard_max_error_ms(c.loop.guard.max_error_ms);
-  l.guard_max_position_um(c.loop.guard.max_position_um);
-  l.guard_max_saturation_ms(c.loop.guard.max_saturation_ms);
+#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) m.sec().key(config::to_wire(c.member));
+#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc) m.sec().sub().key(config::to_wire(c.member));
+#include "config/fields.def"
+#undef NANOMRAC_FIELD
+#undef NANOMRAC_FIELD_IN
   return m;
 }
 
@@ -72,33 +60,22 @@ config::ServiceConfig from_msg(const msg::Configuration& m, const config::Servic
   auto& ec = c.estimator;
   ec.law.kind = law_kind(e.law().to_string());
   ec.prefilter.kind = estimation::parse_prefilter_kind(e.prefilter().to_string());
-  ec.map_every = static_cast<int>(e.map_every());
-  c.theta_delay = static_cast<int>(e.theta_delay());
-  ec.law.kappa = e.kappa();
-  ec.law.alpha0 = e.alpha0();
   ec.law.gamma = {e.gamma()[0], e.gamma()[1], e.gamma()[2]};
-  ec.law.projection = e.projection();
-  ec.law.dead_zone = e.dead_zone();
   ec.prefilter.k2 = e.k2();
   ec.prefilter.w1_lo_hz = e.w1_lo_hz();
   ec.prefilter.w1_hi_hz = e.w1_hi_hz();
   c.twin.mode = m.twin().ideal() ? twin::TwinParams::Mode::kIdeal : twin::TwinParams::Mode::kTwin;
-  c.twin.seed = m.twin().seed();
   const auto& l = m.loop();
   c.loop.clock = config::parse_clock(l.clock().to_string());
   const std::string daq = l.daq().to_string();
   if (daq == "twin") c.loop.daq = config::LoopSettings::Daq::kTwin;
   else if (daq == "dds") c.loop.daq = config::LoopSettings::Daq::kDds;
   else throw std::invalid_argument("loop.daq = '" + daq + "' is unknown (allowed: twin, dds)");
-  c.loop.daq_timeout_ms = static_cast<int>(l.daq_timeout_ms());
-  c.loop.estimator_timeout_ms = static_cast<int>(l.estimator_timeout_ms());
-  c.loop.status_period_ms = static_cast<int>(l.status_period_ms());
-  c.loop.safe_u = l.safe_u();
-  c.loop.anti_windup = l.anti_windup();
-  c.loop.harmonics = static_cast<int>(l.harmonics());
-  c.loop.harmonic_rate = l.harmonic_rate();
-  c.loop.harmonic_first = static_cast<int>(l.harmonic_first());
-  c.loop.guard = {l.guard_max_error_um(), l.guard_max_error_ms(), l.guard_max_position_um(), l.guard_max_saturation_ms()};
+#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) config::from_wire(c.member, m.sec().key());
+#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc) config::from_wire(c.member, m.sec().sub().key());
+#include "config/fields.def"
+#undef NANOMRAC_FIELD
+#undef NANOMRAC_FIELD_IN
   return c;
 }
 

@@ -218,6 +218,32 @@ std::string writer_id(const fdds::SampleInfo& info) {
 
 std::string participant_of(const std::string& writer_id) { return writer_id.substr(0, 24); }
 
+void MatchedPeers::note(const fdds::InstanceHandle_t& h, int change) {
+  static const char* hex = "0123456789abcdef";
+  std::string id;
+  for (int i = 0; i < 12; ++i) {
+    id += hex[static_cast<unsigned>(h.value[i]) >> 4];
+    id += hex[static_cast<unsigned>(h.value[i]) & 15];
+  }
+  std::lock_guard lk(mu_);
+  if ((count_[id] += change) <= 0) count_.erase(id);
+}
+
+std::vector<std::string> MatchedPeers::participants() const {
+  std::lock_guard lk(mu_);
+  std::vector<std::string> v;
+  for (const auto& [id, n] : count_) v.push_back(id);
+  return v;
+}
+
+bool MatchedPeers::common(const MatchedPeers& a, const MatchedPeers& b) {
+  const auto pa = a.participants();
+  for (const auto& id : b.participants())
+    for (const auto& x : pa)
+      if (x == id) return true;
+  return false;
+}
+
 Sender sender_of(const fdds::SampleInfo& info) {
   GuidPrefix g{};
   for (std::size_t i = 0; i < g.size(); ++i) g[i] = static_cast<std::uint8_t>(info.publication_handle.value[i]);

@@ -18,6 +18,7 @@
 
 #include <fastdds/dds/domain/DomainParticipant.hpp>
 #include <fastdds/dds/publisher/DataWriter.hpp>
+#include <fastdds/dds/publisher/DataWriterListener.hpp>
 #include <fastdds/dds/publisher/Publisher.hpp>
 #include <fastdds/dds/subscriber/DataReader.hpp>
 #include <fastdds/dds/subscriber/DataReaderListener.hpp>
@@ -117,17 +118,49 @@ void check_type(const topics::Topic& t) {
                            " (common/dds/topics.def)");
 }
 
+/// The remote participants an endpoint is matched with, from its match events (Fast DDS 2.9
+/// answers get_matched_subscriptions / get_matched_publications with RETCODE_UNSUPPORTED).
+/// Given to a Writer or Reader at its creation (so that no match is missed); read from any
+/// thread. `common(a, b)`: a participant matched on both — e.g. the one that reads the
+/// loop's samples and writes its theta_c, an estimator (counts alone cannot say it: a
+/// recorder reads the samples too).
+class MatchedPeers : public fdds::DataWriterListener, public fdds::DataReaderListener {
+ public:
+  void on_publication_matched(fdds::DataWriter*, const fdds::PublicationMatchedStatus& s) override {
+    note(s.last_subscription_handle, s.current_count_change);
+  }
+  void on_subscription_matched(fdds::DataReader*, const fdds::SubscriptionMatchedStatus& s) override {
+    note(s.last_publication_handle, s.current_count_change);
+  }
+  /// Participant ids (Participant::id()) with at least one matched endpoint.
+  [[nodiscard]] std::vector<std::string> participants() const;
+  [[nodiscard]] static bool common(const MatchedPeers& a, const MatchedPeers& b);
+
+ private:
+  void note(const fdds::InstanceHandle_t& h, int change);
+  mutable std::mutex mu_;
+  std::map<std::string, int> count_;
+};
+
 /// T: an IDL struct (its fastddsgen PubSubType from dds/idl_types.hpp).
 template <typename T, typename PubSub = typename PubSubOf<T>::type>
 class Writer {
  public:
-  Writer(Participant& p, const topics::Topic& t) : Writer(p, t.name, t.writer_profile) { check_type<T>(t); }
-  Writer(Participant& p, const std::string& topic, const std::string& profile) : p_(p) {
+  /// peers (optional): told of every match of this writer; must outlive it.
+  explicit Writer(Participant& p, const topics::Topic& t, MatchedPeers* peers = nullptr)
+      : Writer(p, t.name, t.writer_profile, peers) {
+    check_type<T>(t);
+  }
+  Writer(Participant& p, const std::string& topic, const std::string& profile, MatchedPeers* peers = nullptr) : p_(p) {
     fdds::Topic* t = p.topic(topic, fdds::TypeSupport(new PubSub()));
-    w_ = p.publisher()->create_datawriter_with_profile(t, profile);
+    w_ = p.publisher()->create_datawriter_with_profile(
+        t, profile, peers, peers ? fdds::StatusMask::publication_matched() : fdds::StatusMask::none());
     if (!w_) throw std::runtime_error("DDS: cannot create a writer on '" + topic + "' with QoS profile '" + profile + "'");
   }
-  ~Writer() { p_.publisher()->delete_datawriter(w_); }
+  ~Writer() {
+    w_->set_listener(nullptr);
+    p_.publisher()->delete_datawriter(w_);
+  }
   Writer(const Writer&) = delete;
   Writer& operator=(const Writer&) = delete;
 
@@ -167,13 +200,20 @@ class Reader {
       : Reader(p, t.name, t.reader_profile, listener) {
     check_type<T>(t);
   }
+  /// peers: told of every match of this reader; must outlive it.
+  Reader(Participant& p, const topics::Topic& t, MatchedPeers& peers)
+      : Reader(p, t.name, t.reader_profile, &peers, fdds::StatusMask::subscription_matched()) {
+    check_type<T>(t);
+  }
   Reader(Participant& p, const std::string& topic, const std::string& profile,
          fdds::DataReaderListener* listener = nullptr)
+      : Reader(p, topic, profile, listener,
+               listener ? fdds::StatusMask::data_available() : fdds::StatusMask::none()) {}
+  Reader(Participant& p, const std::string& topic, const std::string& profile, fdds::DataReaderListener* listener,
+         fdds::StatusMask mask)
       : p_(p), topic_(topic), publishers_(publishers_of(topic)), secured_(p.secured()) {
     fdds::Topic* t = p.topic(topic, fdds::TypeSupport(new PubSub()));
-    r_ = p.subscriber()->create_datareader_with_profile(t, profile, listener,
-                                                        listener ? fdds::StatusMask::data_available()
-                                                                 : fdds::StatusMask::none());
+    r_ = p.subscriber()->create_datareader_with_profile(t, profile, listener, mask);
     if (!r_) throw std::runtime_error("DDS: cannot create a reader on '" + topic + "' with QoS profile '" + profile + "'");
   }
   ~Reader() {

@@ -2,14 +2,13 @@
 // The IDL's structs (idl/nanomrac.idl), listed once, and the fastddsgen PubSubType of each
 // (PubSubOf<msg::T>::type = msg::TPubSubType): Writer<T> and Reader<T> (dds/dds.hpp) and the
 // JSON codec (dds/json.cpp) take the type from here, so that no call site spells the pair.
-// The list is checked against the IDL's text (DdsJson tests).
+// The lists are generated from the IDL (and checked against its text by the DdsJson tests).
 #include "idl/nanomracPubSubTypes.h"
 
-// X(T) for each struct of the IDL, in IDL order.
-#define NANOMRAC_IDL_STRUCTS(X)                                                                            \
-  X(SampleBlock) X(ControllerParams) X(Estimates) X(LoopStatus) X(NodeStatus) X(DaqCommand) X(DaqSample) \
-  X(PlantTruth) X(DesignSettings) X(EstimatorSettings) X(TwinSettings) X(LoopSettings) X(Configuration)  \
-  X(RunSpec) X(RunInfo) X(RunSummary) X(Command) X(CommandReply) X(AuditEntry) X(RecorderStatus)
+// NANOMRAC_IDL_STRUCTS(X): X(T) for each struct of the IDL, in IDL order, and
+// NANOMRAC_IDL_FIELDS_T(F): F(member) for each member of T, generated from the IDL at build
+// time (idl/idl_fields.py).
+#include "idl/nanomrac_fields.h"
 
 namespace nanomrac::dds {
 

@@ -85,127 +85,22 @@ const char* enum_name(msg::CommandKind v) noexcept {
 }
 #undef NANOMRAC_ENUMERATOR
 
-// ---- each struct's fields, once, in IDL order: v("name", m.name()) ----
+// ---- each struct's fields, in IDL order (generated from the IDL): v("name", m.name()) ----
 #define NANOMRAC_FIELDS_DECL(T) \
   template <class V>            \
   void fields(const msg::T& m, V& v);
 NANOMRAC_IDL_STRUCTS(NANOMRAC_FIELDS_DECL)
 #undef NANOMRAC_FIELDS_DECL
 
-#define F(name) v(#name, m.name())
-
-template <class V>
-void fields(const msg::SampleBlock& m, V& v) {
-  F(run_id); F(block_seq); F(first_k); F(count); F(theta_sequence); F(r); F(y_m); F(y); F(u); F(flags);
-}
-
-template <class V>
-void fields(const msg::ControllerParams& m, V& v) {
-  F(run_id); F(sequence_number); F(valid_from); F(theta1); F(theta2); F(theta3); F(c0); F(b0_hat); F(a1_hat);
-  F(a0_hat); F(publish_ns);
-}
-
-template <class V>
-void fields(const msg::Estimates& m, V& v) {
-  F(run_id); F(k); F(b0); F(a1); F(a0); F(normalised_error); F(theta_sequence); F(refusals); F(gaps); F(adapting);
-}
-
-template <class V>
-void fields(const msg::LoopStatus& m, V& v) {
-  F(run_id); F(state); F(fault); F(reason); F(config_id); F(k); F(overruns); F(late_hist); F(compute_p50_us);
-  F(compute_p99_us); F(compute_max_us); F(saturations); F(theta_sequence); F(theta_refusals); F(ring_drops);
-  F(blocks_published); F(estimator_alive); F(rmse_um); F(max_err_um);
-}
-
-template <class V>
-void fields(const msg::NodeStatus& m, V& v) {
-  F(node); F(state); F(reason); F(run_id); F(config_id); F(processed); F(gaps);
-}
-
-template <class V>
-void fields(const msg::DaqCommand& m, V& v) {
-  F(run_id); F(k); F(u); F(start);
-}
-
-template <class V>
-void fields(const msg::DaqSample& m, V& v) {
-  F(run_id); F(k); F(y);
-}
-
-template <class V>
-void fields(const msg::PlantTruth& m, V& v) {
-  F(run_id); F(k); F(position); F(amplifier_v); F(payload); F(b0); F(a1); F(a0);
-}
-
-template <class V>
-void fields(const msg::DesignSettings& m, V& v) {
-  F(fc_hz); F(fm_hz); F(fl_hz); F(fs_hz);
-}
-
-template <class V>
-void fields(const msg::EstimatorSettings& m, V& v) {
-  F(law); F(prefilter); F(map_every); F(theta_delay); F(kappa); F(alpha0); F(gamma); F(projection); F(dead_zone);
-  F(k2); F(w1_lo_hz); F(w1_hi_hz);
-}
-
-template <class V>
-void fields(const msg::TwinSettings& m, V& v) {
-  F(ideal); F(seed);
-}
-
-template <class V>
-void fields(const msg::LoopSettings& m, V& v) {
-  F(clock); F(daq); F(daq_timeout_ms); F(estimator_timeout_ms); F(status_period_ms); F(safe_u); F(anti_windup);
-  F(harmonics); F(harmonic_rate); F(harmonic_first); F(guard_max_error_um); F(guard_max_error_ms);
-  F(guard_max_position_um); F(guard_max_saturation_ms);
-}
-
-template <class V>
-void fields(const msg::Configuration& m, V& v) {
-  F(config_id); F(design); F(estimator); F(twin); F(loop);
-}
-
-template <class V>
-void fields(const msg::RunSpec& m, V& v) {
-  F(name); F(reference); F(amplitude_um); F(fr_hz); F(duration_s); F(payload_at_start); F(change_time_s); F(adapt);
-  F(initial_estimate_scale); F(has_initial_estimate); F(initial_b0); F(initial_a1); F(initial_a0); F(clock);
-}
-
-template <class V>
-void fields(const msg::RunInfo& m, V& v) {
-  F(run_id); F(active); F(config); F(spec); F(clock);
-}
-
-template <class V>
-void fields(const msg::RunSummary& m, V& v) {
-  F(run_id); F(end); F(reason); F(samples); F(window); F(rmse_um); F(rmse_rel); F(max_err_um); F(max_err_rel);
-  F(theta_applied); F(theta_sequence); F(theta_refusals); F(estimator_losses); F(ring_drops); F(blocks_published);
-  F(overruns); F(saturations); F(compute_p50_us); F(compute_p99_us); F(compute_max_us); F(theta_latency_p50_us);
-  F(theta_latency_p99_us); F(late_hist);
-}
-
-template <class V>
-void fields(const msg::Command& m, V& v) {
-  F(request_id); F(issuer); F(kind); F(config); F(spec); F(payload); F(at_k); F(label);
-}
-
-template <class V>
-void fields(const msg::CommandReply& m, V& v) {
-  F(request_id); F(issuer); F(responder); F(kind); F(accepted); F(reason); F(state); F(run_id); F(config_id);
-}
-
-template <class V>
-void fields(const msg::AuditEntry& m, V& v) {
-  F(time_unix_ns); F(who); F(role); F(peer); F(method); F(request_id); F(code); F(detail); F(run_id); F(config_id);
-}
-
-template <class V>
-void fields(const msg::RecorderStatus& m, V& v) {
-  F(state); F(reason); F(directory); F(file); F(run_id); F(open_files); F(files_closed); F(received); F(written);
-  F(lost); F(bytes); F(error);
-}
-
-#undef F
+#define NANOMRAC_FIELD_VISIT(name) v(#name, m.name());
+#define NANOMRAC_FIELDS_DEF(T)                \
+  template <class V>                          \
+  void fields(const msg::T& m, V& v) {        \
+    NANOMRAC_IDL_FIELDS_##T(NANOMRAC_FIELD_VISIT) \
+  }
+NANOMRAC_IDL_STRUCTS(NANOMRAC_FIELDS_DEF)
+#undef NANOMRAC_FIELDS_DEF
+#undef NANOMRAC_FIELD_VISIT
 
 // ---- field kinds ----
 template <typename T>

@@ -112,6 +112,7 @@ nlohmann::json to_json(const msg::PlantTruth& m);
 nlohmann::json to_json(const msg::DesignSettings& m);
 nlohmann::json to_json(const msg::EstimatorSettings& m);
 nlohmann::json to_json(const msg::TwinSettings& m);
+nlohmann::json to_json(const msg::GuardSettings& m);
 nlohmann::json to_json(const msg::LoopSettings& m);
 nlohmann::json to_json(const msg::Configuration& m);
 nlohmann::json to_json(const msg::RunSpec& m);

@@ -12,6 +12,7 @@
 #include <google/protobuf/descriptor.h>
 #include <google/protobuf/reflection.h>
 
+#include "config/fields.hpp"
 #include "control/mrc_design.hpp"
 
 namespace nanomrac::lab {
@@ -29,6 +30,12 @@ int to_int(std::uint64_t v, const std::string& path) {
     throw std::invalid_argument(path + " = " + std::to_string(v) + " is out of range (see its documented range)");
   return static_cast<int>(v);
 }
+
+// A proto value into its domain field (fields.def): integers range-checked into an int.
+void assign(int& out, std::uint64_t v, const std::string& path) { out = to_int(v, path); }
+void assign(double& out, double v, const std::string&) { out = v; }
+void assign(bool& out, bool v, const std::string&) { out = v; }
+void assign(std::uint64_t& out, std::uint64_t v, const std::string&) { out = v; }
 
 // Re-throws a domain validation error with the request's path in front.
 template <typename F>
@@ -136,45 +143,28 @@ config::ServiceConfig from_proto(const v1::Configuration& m, const std::string& 
     }
     e.prefilter.kind = s.prefilter() == v1::PREFILTER_NONE ? estimation::PrefilterSpec::Kind::kNone
                                                            : estimation::PrefilterSpec::Kind::kPaper;
-    if (s.has_map_every()) e.map_every = to_int(s.map_every(), p + "map_every");
-    if (s.has_theta_delay()) c.theta_delay = to_int(s.theta_delay(), p + "theta_delay");
-    if (s.has_kappa()) e.law.kappa = s.kappa();
-    if (s.has_alpha0()) e.law.alpha0 = s.alpha0();
     if (s.gamma_size() != 0) {
       if (s.gamma_size() != 3)
         throw std::invalid_argument(p + "gamma: " + std::to_string(s.gamma_size()) +
                                     " values given, 3 expected [g_b0, g_a1, g_a0]");
       e.law.gamma = {s.gamma(0), s.gamma(1), s.gamma(2)};
     }
-    if (s.has_projection()) e.law.projection = s.projection();
-    if (s.has_dead_zone()) e.law.dead_zone = s.dead_zone();
   }
   if (m.has_twin()) {
     if (m.twin().mode() == v1::TWIN_MODE_IDEAL) c.twin.mode = twin::TwinParams::Mode::kIdeal;
-    if (m.twin().has_seed()) c.twin.seed = m.twin().seed();
   }
   if (m.has_loop()) {
     const auto& l = m.loop();
-    const std::string p = path + ".loop.";
     if (l.clock() != v1::CLOCK_MODE_UNSPECIFIED) c.loop.clock = from_proto(l.clock());
     if (l.daq() == v1::DAQ_TWIN) c.loop.daq = config::LoopSettings::Daq::kTwin;
-    if (l.has_daq_timeout_ms()) c.loop.daq_timeout_ms = to_int(l.daq_timeout_ms(), p + "daq_timeout_ms");
-    if (l.has_estimator_timeout_ms())
-      c.loop.estimator_timeout_ms = to_int(l.estimator_timeout_ms(), p + "estimator_timeout_ms");
-    if (l.has_status_period_ms()) c.loop.status_period_ms = to_int(l.status_period_ms(), p + "status_period_ms");
-    if (l.has_safe_u()) c.loop.safe_u = l.safe_u();
-    if (l.has_anti_windup()) c.loop.anti_windup = l.anti_windup();
-    if (l.has_harmonics()) c.loop.harmonics = to_int(l.harmonics(), p + "harmonics");
-    if (l.has_harmonic_rate()) c.loop.harmonic_rate = l.harmonic_rate();
-    if (l.has_harmonic_first()) c.loop.harmonic_first = to_int(l.harmonic_first(), p + "harmonic_first");
-    if (l.has_guard()) {
-      const auto& g = l.guard();
-      if (g.has_max_error_um()) c.loop.guard.max_error_um = g.max_error_um();
-      if (g.has_max_error_ms()) c.loop.guard.max_error_ms = g.max_error_ms();
-      if (g.has_max_position_um()) c.loop.guard.max_position_um = g.max_position_um();
-      if (g.has_max_saturation_ms()) c.loop.guard.max_saturation_ms = g.max_saturation_ms();
-    }
   }
+#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) \
+  if (m.sec().has_##key()) assign(c.member, m.sec().key(), path + "." #sec "." #key);
+#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc) \
+  if (m.sec().sub().has_##key()) assign(c.member, m.sec().sub().key(), path + "." #sec "." #sub "." #key);
+#include "config/fields.def"
+#undef NANOMRAC_FIELD
+#undef NANOMRAC_FIELD_IN
   with_path(path, [&] {
     config::validate(c);
     return 0;
@@ -199,32 +189,18 @@ v1::Configuration to_proto(const config::ServiceConfig& c, std::uint64_t config_
     default: e->set_law(v1::LAW_INTEGRAL); break;
   }
   e->set_prefilter(ec.prefilter.kind == estimation::PrefilterSpec::Kind::kNone ? v1::PREFILTER_NONE : v1::PREFILTER_PAPER);
-  e->set_map_every(static_cast<std::uint32_t>(ec.map_every));
-  e->set_theta_delay(static_cast<std::uint32_t>(c.theta_delay));
-  e->set_kappa(ec.law.kappa);
-  e->set_alpha0(ec.law.alpha0);
   for (double g : ec.law.gamma) e->add_gamma(g);
-  e->set_projection(ec.law.projection);
-  e->set_dead_zone(ec.law.dead_zone);
   auto* t = m.mutable_twin();
   t->set_mode(c.twin.mode == twin::TwinParams::Mode::kIdeal ? v1::TWIN_MODE_IDEAL : v1::TWIN_MODE_TWIN);
-  t->set_seed(c.twin.seed);
   auto* l = m.mutable_loop();
   l->set_clock(to_proto(c.loop.clock));
   l->set_daq(c.loop.daq == config::LoopSettings::Daq::kTwin ? v1::DAQ_TWIN : v1::DAQ_DDS);
-  l->set_daq_timeout_ms(static_cast<std::uint32_t>(c.loop.daq_timeout_ms));
-  l->set_estimator_timeout_ms(static_cast<std::uint32_t>(c.loop.estimator_timeout_ms));
-  l->set_status_period_ms(static_cast<std::uint32_t>(c.loop.status_period_ms));
-  l->set_safe_u(c.loop.safe_u);
-  l->set_anti_windup(c.loop.anti_windup);
-  l->set_harmonics(static_cast<std::uint32_t>(c.loop.harmonics));
-  l->set_harmonic_rate(c.loop.harmonic_rate);
-  l->set_harmonic_first(static_cast<std::uint32_t>(c.loop.harmonic_first));
-  auto* g = l->mutable_guard();
-  g->set_max_error_um(c.loop.guard.max_error_um);
-  g->set_max_error_ms(c.loop.guard.max_error_ms);
-  g->set_max_position_um(c.loop.guard.max_position_um);
-  g->set_max_saturation_ms(c.loop.guard.max_saturation_ms);
+#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) m.mutable_##sec()->set_##key(config::to_wire(c.member));
+#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc) \
+  m.mutable_##sec()->mutable_##sub()->set_##key(config::to_wire(c.member));
+#include "config/fields.def"
+#undef NANOMRAC_FIELD
+#undef NANOMRAC_FIELD_IN
   return m;
 }
 

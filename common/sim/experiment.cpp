@@ -88,6 +88,61 @@ estimation::EstimatorConfig estimator_config(const SimConfig& cfg) {
   return e;
 }
 
+namespace {
+
+/// What a run keeps besides the decimated trace: the full-rate estimate history (for the
+/// convergence times: 1/record_every would blur them), the amplifier voltage's range in
+/// the windows the truth is evaluated at, and the mean estimate of the last second.
+struct RunStatistics {
+  std::vector<double> b0, a1, a0;
+  double ua_min[2] = {1e300, 1e300}, ua_max[2] = {-1e300, -1e300};
+  double mb0 = 0, ma1 = 0, ma0 = 0;
+  std::uint64_t nlast = 0;
+
+  explicit RunStatistics(std::uint64_t n) {
+    b0.reserve(n);
+    a1.reserve(n);
+    a0.reserve(n);
+  }
+  /// seg: 0 before the payload change, 1 after; in_window: k is in that segment's window.
+  void add(const control::PlantParameters& th, int seg, bool in_window, double ua, bool last_second) {
+    b0.push_back(th.b0);
+    a1.push_back(th.a1);
+    a0.push_back(th.a0);
+    if (in_window) {
+      ua_min[seg] = std::min(ua_min[seg], ua);
+      ua_max[seg] = std::max(ua_max[seg], ua);
+    }
+    if (last_second) {
+      mb0 += th.b0;
+      ma1 += th.a1;
+      ma0 += th.a0;
+      ++nlast;
+    }
+  }
+  /// The truth (Table I, or the twin's effective values at the measured amplitude) and the
+  /// convergence times against it.
+  void finish(SimResult& res, const twin::TwinParams& tp, double h, std::uint64_t k_change) const {
+    if (nlast > 0) res.mean_last_second = {mb0 / nlast, ma1 / nlast, ma0 / nlast};
+    res.amplitude_before_v = ua_max[0] > ua_min[0] ? 0.5 * (ua_max[0] - ua_min[0]) : 0.0;
+    res.amplitude_after_v = ua_max[1] > ua_min[1] ? 0.5 * (ua_max[1] - ua_min[1]) : 0.0;
+    res.truth_before = effective_parameters(tp, tp.before, res.amplitude_before_v);
+    res.truth_after = effective_parameters(tp, tp.after, res.amplitude_after_v);
+    const std::size_t m = b0.size();
+    const std::size_t kc = std::min<std::size_t>(m, static_cast<std::size_t>(k_change));
+    res.convergence.b0 = settle_time(h, b0, 0, kc, res.truth_before.b0);
+    res.convergence.a1 = settle_time(h, a1, 0, kc, res.truth_before.a1);
+    res.convergence.a0 = settle_time(h, a0, 0, kc, res.truth_before.a0);
+    if (res.has_change) {
+      res.convergence_after_change.b0 = settle_time(h, b0, kc, m, res.truth_after.b0);
+      res.convergence_after_change.a1 = settle_time(h, a1, kc, m, res.truth_after.a1);
+      res.convergence_after_change.a0 = settle_time(h, a0, kc, m, res.truth_after.a0);
+    }
+  }
+};
+
+}  // namespace
+
 SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress) {
   validate(cfg);
   const loop::RunSpec& e = cfg.experiment;
@@ -117,16 +172,9 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
   Trace& tr = res.trace;
   const std::size_t cap = static_cast<std::size_t>(n / cfg.record_every + 1);
   for (auto* v : {&tr.t, &tr.r, &tr.ym, &tr.y_true, &tr.y, &tr.u, &tr.b0, &tr.a1, &tr.a0}) v->reserve(cap);
-  // Full-rate estimate history for the convergence times (1/record_every would blur them).
-  std::vector<double> tb0, ta1, ta0;
-  tb0.reserve(n);
-  ta1.reserve(n);
-  ta0.reserve(n);
+  RunStatistics stats(n);
 
   double u_prev = 0.0;
-  double ua_min[2] = {1e300, 1e300}, ua_max[2] = {-1e300, -1e300};
-  double mb0 = 0, ma1 = 0, ma0 = 0;
-  std::uint64_t nlast = 0;
   const std::uint64_t progress_every = std::max<std::uint64_t>(1, n / 100);
   const double y_bound = 10.0 * e.amplitude_um + 10.0;
   loop::LoopSample s;
@@ -176,20 +224,9 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
       break;
     }
     metrics.add(k, s.r, s.ym, y);
-    tb0.push_back(th.b0);
-    ta1.push_back(th.a1);
-    ta0.push_back(th.a0);
     const int seg = (res.has_change && k >= k_change) ? 1 : 0;
-    if ((seg == 0 && k >= before_window && k < k_change) || (seg == 1 && k >= last_second)) {
-      ua_min[seg] = std::min(ua_min[seg], plant.amplifier_voltage());
-      ua_max[seg] = std::max(ua_max[seg], plant.amplifier_voltage());
-    }
-    if (k >= last_second) {
-      mb0 += th.b0;
-      ma1 += th.a1;
-      ma0 += th.a0;
-      ++nlast;
-    }
+    stats.add(th, seg, (seg == 0 && k >= before_window && k < k_change) || (seg == 1 && k >= last_second),
+              plant.amplifier_voltage(), k >= last_second);
     if (k % static_cast<std::uint64_t>(cfg.record_every) == 0) {
       tr.t.push_back(t);
       tr.r.push_back(s.r);
@@ -203,29 +240,14 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
     }
     if (progress && k % progress_every == 0) progress(static_cast<double>(k) / static_cast<double>(n));
   }
-  res.samples = tb0.size();
+  res.samples = stats.b0.size();
   res.theta_c_updates = est.theta_c_sequence();
   res.refusals = est.refusals();
   res.last_refusal = est.refusals() ? est.last_refusal_reason() : "";
   res.final_estimate = est.estimate();
-  if (nlast > 0) res.mean_last_second = {mb0 / nlast, ma1 / nlast, ma0 / nlast};
   // The last second of a complete run; the samples that ran when it diverged.
   res.tracking = res.diverged ? metrics.whole_run() : metrics.final_window();
-  // Truth: Table I (ideal) or the twin's effective values at the measured amplitude.
-  res.amplitude_before_v = ua_max[0] > ua_min[0] ? 0.5 * (ua_max[0] - ua_min[0]) : 0.0;
-  res.amplitude_after_v = ua_max[1] > ua_min[1] ? 0.5 * (ua_max[1] - ua_min[1]) : 0.0;
-  res.truth_before = effective_parameters(tp, tp.before, res.amplitude_before_v);
-  res.truth_after = effective_parameters(tp, tp.after, res.amplitude_after_v);
-  const std::size_t m = tb0.size();
-  const std::size_t kc = std::min<std::size_t>(m, static_cast<std::size_t>(k_change));
-  res.convergence.b0 = settle_time(h, tb0, 0, kc, res.truth_before.b0);
-  res.convergence.a1 = settle_time(h, ta1, 0, kc, res.truth_before.a1);
-  res.convergence.a0 = settle_time(h, ta0, 0, kc, res.truth_before.a0);
-  if (res.has_change) {
-    res.convergence_after_change.b0 = settle_time(h, tb0, kc, m, res.truth_after.b0);
-    res.convergence_after_change.a1 = settle_time(h, ta1, kc, m, res.truth_after.a1);
-    res.convergence_after_change.a0 = settle_time(h, ta0, kc, m, res.truth_after.a0);
-  }
+  stats.finish(res, tp, h, k_change);
   if (progress) progress(1.0);
   return res;
 }

@@ -141,6 +141,11 @@
     <data_writer profile_name="state_writer">
       <topic><historyQos><kind>KEEP_LAST</kind><depth>1</depth></historyQos></topic>
       <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
+      <!-- Repair a lost one within 50 ms, not at the default 3 s heartbeat: a state or summary
+           is one message with nothing after it to reveal its loss, and at 5 % loss the
+           estimator across the link missed a 2 s run's announcement whole (Deploy.NetworkFaults).
+           Heartbeats are sent only while a reader has not acknowledged (no cost when idle). -->
+      <times><heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod><nackResponseDelay><sec>0</sec><nanosec>0</nanosec></nackResponseDelay></times>
     </data_writer>
     <!-- The reader keeps more than the last one: samples of writers that may not publish the
          topic are dropped when taken (common/dds/identity.hpp), and Fast DDS 2.9 cannot
@@ -150,15 +155,19 @@
     <data_reader profile_name="state_reader">
       <topic><historyQos><kind>KEEP_LAST</kind><depth>64</depth></historyQos></topic>
       <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
+      <times><heartbeatResponseDelay><sec>0</sec><nanosec>0</nanosec></heartbeatResponseDelay></times>
     </data_reader>
     <!-- Run summaries: the last 16 kept, so a client that asks after the end still gets it. -->
     <data_writer profile_name="summary_writer">
       <topic><historyQos><kind>KEEP_LAST</kind><depth>16</depth></historyQos></topic>
       <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
+      <!-- As state_writer: a lost one repaired within 50 ms. -->
+      <times><heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod><nackResponseDelay><sec>0</sec><nanosec>0</nanosec></nackResponseDelay></times>
     </data_writer>
     <data_reader profile_name="summary_reader">
       <topic><historyQos><kind>KEEP_LAST</kind><depth>16</depth></historyQos></topic>
       <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
+      <times><heartbeatResponseDelay><sec>0</sec><nanosec>0</nanosec></heartbeatResponseDelay></times>
     </data_reader>
 
     <!-- The gateway's audit trail: reliable, nothing of it may be lost; TRANSIENT_LOCAL
@@ -167,10 +176,13 @@
     <data_writer profile_name="audit_writer">
       <topic><historyQos><kind>KEEP_LAST</kind><depth>256</depth></historyQos></topic>
       <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
+      <!-- As state_writer: a lost one repaired within 50 ms. -->
+      <times><heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod><nackResponseDelay><sec>0</sec><nanosec>0</nanosec></nackResponseDelay></times>
     </data_writer>
     <data_reader profile_name="audit_reader">
       <topic><historyQos><kind>KEEP_LAST</kind><depth>256</depth></historyQos></topic>
       <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
+      <times><heartbeatResponseDelay><sec>0</sec><nanosec>0</nanosec></heartbeatResponseDelay></times>
     </data_reader>
 
     <!-- Lockstep DAQ (loop <-> plant): one sample in flight at a time. Best effort: a

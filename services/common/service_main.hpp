@@ -19,6 +19,7 @@
 #include "dds/dds.hpp"
 #include "dds/security.hpp"
 #include "health/health_file.hpp"
+#include "supervise.hpp"    // supervise: the crash supervisor
 #include "stop_signal.hpp"  // g_stop, install_signal_handlers: SIGINT/SIGTERM with a deadline
 
 namespace nanomrac::services {
@@ -30,12 +31,16 @@ struct CommonArgs {
   std::string config;
   int domain = -1;
   std::string health_file;  // --health-file, else $NANOMRAC_HEALTH_FILE, else none
+  bool no_supervise = false;
 };
 
 inline void add_common(CLI::App& app, CommonArgs& a) {
   init_logging();
   app.add_option("--config", a.config, "YAML configuration (see deploy/configs/; all keys optional)");
   app.add_option("--domain", a.domain, "DDS domain id (default: the config's dds.domain, $NANOMRAC_DOMAIN, 0)");
+  app.add_flag("--no-supervise", a.no_supervise,
+               "run without the crash supervisor that restarts the service when it dies of a signal (default: "
+               "supervised unless $NANOMRAC_SUPERVISE is 0; services/common/supervise.hpp)");
 }
 
 /// --health-file, for the services with a lifecycle state (not the gateway: gRPC health).

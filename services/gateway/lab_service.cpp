@@ -170,6 +170,8 @@ void LabService::fill_status(v1::StageStatus* s, const std::string& who) {
     c->set_ring_drops(l.ring_drops());
     c->set_blocks_published(l.blocks_published());
     s->set_estimator_alive(l.estimator_alive());
+    s->set_plant_matched(l.plant_matched());
+    s->set_estimator_matched(l.estimator_matched());
     s->set_rmse_um(l.rmse_um());
     s->set_max_err_um(l.max_err_um());
   }

@@ -48,6 +48,27 @@ bool loopback(const std::string& addr) {
   return false;
 }
 
+/// TLS (mutual with a client CA) or, only on a loopback address, plaintext. Throws
+/// std::invalid_argument naming the flag that is wrong.
+std::shared_ptr<grpc::ServerCredentials> credentials(bool insecure, const std::string& listen, const std::string& cert,
+                                                     const std::string& key, const std::string& client_ca) {
+  if (insecure) {
+    if (!cert.empty() || !key.empty()) throw std::invalid_argument("--insecure and --tls-cert/--tls-key: choose one");
+    if (!loopback(listen))
+      throw std::invalid_argument("--insecure with --listen " + listen +
+                                  ": plaintext is allowed only on a loopback address (127.0.0.0/8, ::1); use TLS");
+    return grpc::InsecureServerCredentials();
+  }
+  if (cert.empty() || key.empty())
+    throw std::invalid_argument("TLS needs --tls-cert and --tls-key (deploy/make_certs.sh makes a local CA and "
+                                "certificates); --insecure for plaintext on loopback");
+  grpc::SslServerCredentialsOptions o(client_ca.empty() ? GRPC_SSL_DONT_REQUEST_CLIENT_CERTIFICATE
+                                                        : GRPC_SSL_REQUEST_AND_REQUIRE_CLIENT_CERTIFICATE_AND_VERIFY);
+  o.pem_key_cert_pairs.push_back({read_file("--tls-key", key), read_file("--tls-cert", cert)});
+  if (!client_ca.empty()) o.pem_root_certs = read_file("--client-ca", client_ca);
+  return grpc::SslServerCredentials(o);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -83,6 +104,7 @@ int main(int argc, char** argv) {
   app.add_option("--recordings", recordings,
                  "mrac-recorder's directory (shared with it): ListRecordings, GetRecording, DownloadRecording");
   if (const int rc = services::parse(app, argc, argv); rc >= 0) return rc;
+  services::supervise("mrac-gateway", services::supervision_wanted(args.no_supervise));
   config::ServiceConfig cfg;
   if (!services::load(args, cfg, "mrac-gateway")) return 2;
 
@@ -92,23 +114,7 @@ int main(int argc, char** argv) {
   try {
     tokens = gateway::TokenStore::load(tokens_path);
     token_count = tokens.size();
-    if (insecure) {
-      if (!cert.empty() || !key.empty()) throw std::invalid_argument("--insecure and --tls-cert/--tls-key: choose one");
-      if (!loopback(listen))
-        throw std::invalid_argument("--insecure with --listen " + listen +
-                                    ": plaintext is allowed only on a loopback address (127.0.0.0/8, ::1); use TLS");
-      creds = grpc::InsecureServerCredentials();
-    } else {
-      if (cert.empty() || key.empty())
-        throw std::invalid_argument("TLS needs --tls-cert and --tls-key (deploy/make_certs.sh makes a local CA and "
-                                    "certificates); --insecure for plaintext on loopback");
-      grpc::SslServerCredentialsOptions o(client_ca.empty()
-                                              ? GRPC_SSL_DONT_REQUEST_CLIENT_CERTIFICATE
-                                              : GRPC_SSL_REQUEST_AND_REQUIRE_CLIENT_CERTIFICATE_AND_VERIFY);
-      o.pem_key_cert_pairs.push_back({read_file("--tls-key", key), read_file("--tls-cert", cert)});
-      if (!client_ca.empty()) o.pem_root_certs = read_file("--client-ca", client_ca);
-      creds = grpc::SslServerCredentials(o);
-    }
+    creds = credentials(insecure, listen, cert, key, client_ca);
   } catch (const std::invalid_argument& e) {
     spdlog::error("mrac-gateway: {}", e.what());
     return 2;

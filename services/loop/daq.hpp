@@ -71,6 +71,9 @@ class DdsDaq final : public Daq, private eprosima::fastdds::dds::DataReaderListe
   void safe(double u) noexcept override;
   [[nodiscard]] std::uint64_t resends() const noexcept { return resends_; }
   [[nodiscard]] std::uint64_t foreign_samples() const noexcept { return foreign_.load(); }
+  /// A mrac-plant reads our DAQ commands and its samples reach us: a run can start (a
+  /// writer can match before its reader, so both directions count).
+  [[nodiscard]] bool matched() const { return cmd_.matched() >= 1 && smp_.matched() >= 1; }
   /// A new configuration's DAQ timeout (between runs only: the RT thread reads it).
   void set_timeout(std::chrono::milliseconds t) noexcept { timeout_ = t; }
 

@@ -10,11 +10,6 @@ namespace nanomrac::loop {
 
 namespace {
 using Clock = config::LoopSettings::Clock;
-
-std::unique_ptr<Daq> make_daq(const config::ServiceConfig& c, dds::Participant& p) {
-  if (c.loop.daq == config::LoopSettings::Daq::kTwin) return std::make_unique<TwinDaq>();
-  return std::make_unique<DdsDaq>(p, std::chrono::milliseconds(c.loop.daq_timeout_ms));
-}
 }  // namespace
 
 LoopNode::LoopNode(const config::ServiceConfig& boot, dds::Participant& part)
@@ -28,8 +23,14 @@ LoopNode::LoopNode(const config::ServiceConfig& boot, dds::Participant& part)
       config_out_(part, dds::topics::kConfig),
       run_out_(part, dds::topics::kRun),
       summary_out_(part, dds::topics::kRunSummary),
-      samples_(part, dds::topics::kSamples),
-      theta_(part, dds::topics::kThetaC) {
+      samples_(part, dds::topics::kSamples, &sample_readers_),
+      theta_(part, dds::topics::kThetaC, theta_writers_),
+      // The DDS DAQ's endpoints exist from the start and outlive every configuration, so that
+      // the plant discovers them with the rest of this participant: endpoints made at the
+      // first `configure` had to be discovered before that run's start (5 s), which a secured
+      // stage on a loaded host missed (CI: "no mrac-plant answered within 5000 ms"), and
+      // LoopStatus.plant_matched can tell a launcher when a `daq: dds` run can start.
+      dds_daq_(std::make_unique<DdsDaq>(part, std::chrono::milliseconds(boot.loop.daq_timeout_ms))) {
   publish_status();
 }
 
@@ -99,6 +100,8 @@ void LoopNode::publish_status() {
   st.estimator_alive(l.estimator_alive);
   st.rmse_um(l.sliding.rmse_um);
   st.max_err_um(l.sliding.max_err_um);
+  st.plant_matched(dds_daq_ && dds_daq_->matched());
+  st.estimator_matched(estimator_matched());
   status_.write(st);
   next_status_ = std::chrono::steady_clock::now() + std::chrono::milliseconds(cfg_.loop.status_period_ms);
 }
@@ -119,14 +122,14 @@ void LoopNode::configure(const config::ServiceConfig& cfg) {
   // The process's own settings stay (DDS, real-time options).
   cfg_.dds = boot_.dds;
   cfg_.loop.rt = boot_.loop.rt;
-  // The DDS DAQ's endpoints outlive a reconfiguration: new ones would have to be
-  // discovered again by the plant before the next start (through a discovery server on a
-  // loaded host that took longer than the start's 5 s, seen in Deploy.Compose).
-  auto* dds_daq = dynamic_cast<DdsDaq*>(daq_.get());
-  if (dds_daq && cfg_.loop.daq == config::LoopSettings::Daq::kDds)
-    dds_daq->set_timeout(std::chrono::milliseconds(cfg_.loop.daq_timeout_ms));
-  else
-    daq_ = make_daq(cfg_, part_);
+  // The DDS DAQ is the node's (see the constructor); an in-process twin is per configuration.
+  if (cfg_.loop.daq == config::LoopSettings::Daq::kDds) {
+    dds_daq_->set_timeout(std::chrono::milliseconds(cfg_.loop.daq_timeout_ms));
+    daq_ = dds_daq_.get();
+  } else {
+    twin_daq_ = std::make_unique<TwinDaq>();
+    daq_ = twin_daq_.get();
+  }
   ++config_id_;
   config_out_.write(dds::to_msg(cfg_, config_id_));
 }
@@ -139,7 +142,8 @@ std::uint64_t LoopNode::start_run(const RunSpec& spec) {
   const auto now_us = static_cast<std::uint64_t>(
       std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch()).count());
   plan.run_id = std::max(run_id_ + 1, now_us);
-  auto engine = std::make_unique<RunEngine>(plan, *daq_, *ring_, &samples_, &theta_);  // throws on a bad setting
+  auto engine = std::make_unique<RunEngine>(plan, *daq_, *ring_, &samples_, &theta_,
+                                            [this] { return estimator_matched(); });  // throws on a bad setting
   run_id_ = plan.run_id;
   run_spec_msg_ = dds::to_msg(spec);
   run_clock_ = config::to_string(plan.clock);
@@ -329,6 +333,12 @@ void LoopNode::shutdown() {
     end_run();
   }
   set_state(msg::STATE_FINALIZED, "shut down");
+  // What a stopping loop said last (the run's summary and its end) reaches the readers
+  // before the participant goes with its history: a loaded host's SIGTERM-ed loop exited
+  // before its summary was delivered (Services.SigtermEndsAnActiveLoopPromptlyAtASafeValue).
+  // Bounded (0.5 s): a reader that died unannounced cannot hold the stop.
+  const eprosima::fastrtps::Duration_t bound(0, 500000000);
+  for (auto* w : {summary_out_.get(), run_out_.get()}) (void)w->wait_for_acknowledgments(bound);
 }
 
 }  // namespace nanomrac::loop

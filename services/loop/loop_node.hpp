@@ -83,9 +83,15 @@ class LoopNode {
   dds::Writer<msg::Configuration> config_out_;
   dds::Writer<msg::RunInfo> run_out_;
   dds::Writer<msg::RunSummary> summary_out_;
+  // Who reads the samples and who writes theta_c: a participant on both is an estimator
+  // of this loop (LoopStatus.estimator_matched; a lockstep run waits for it).
+  dds::MatchedPeers sample_readers_, theta_writers_;
   RunEngine::SampleWriter samples_;
   RunEngine::ThetaReader theta_;
-  std::unique_ptr<Daq> daq_;
+  [[nodiscard]] bool estimator_matched() const { return dds::MatchedPeers::common(sample_readers_, theta_writers_); }
+  std::unique_ptr<DdsDaq> dds_daq_;    // for the node's life (the constructor says why)
+  std::unique_ptr<TwinDaq> twin_daq_;  // the configuration's in-process twin (daq: twin)
+  Daq* daq_ = nullptr;                 // the configuration's: one of the two
   std::unique_ptr<RunEngine::Ring> ring_ = std::make_unique<RunEngine::Ring>();
   std::unique_ptr<RunEngine> run_;
 

@@ -27,6 +27,8 @@ int main(int argc, char** argv) {
   app.add_flag("--run", run, "one shot: configure, run the file's experiment, exit when it ends");
   app.add_flag("--json", json, "with --run: print the run summary as one JSON object on stdout");
   if (const int rc = nanomrac::services::parse(app, argc, argv); rc >= 0) return rc;
+  // A one shot is not restarted: its run would be lost anyway, and its exit code is the answer.
+  nanomrac::services::supervise("mrac-loop", !run && nanomrac::services::supervision_wanted(args.no_supervise));
   nanomrac::config::ServiceConfig cfg;
   if (!nanomrac::services::load(args, cfg, "mrac-loop")) return 2;
   if (run) {

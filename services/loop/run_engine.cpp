@@ -1,5 +1,6 @@
 #include "run_engine.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <set>
 #include <cstdio>
@@ -79,11 +80,13 @@ RunLive RunOutcome::as_live() const {
   return l;
 }
 
-RunEngine::RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* samples, ThetaReader* theta)
+RunEngine::RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* samples, ThetaReader* theta,
+                     std::function<bool()> estimator_matched)
     : plan_(plan),
       daq_(daq),
       samples_(samples),
       theta_(theta),
+      estimator_matched_(std::move(estimator_matched)),
       core_(make_core(plan)),
       guard_(plan.cfg.loop.guard, plan.cfg.estimator.spec.fs),
       ring_(ring),
@@ -189,10 +192,15 @@ void RunEngine::rt_thread() {
   Step end = Step::kOk;
   if (lockstep_ && samples_ && theta_) {
     // Lockstep runs on the estimator's theta_c: make sure it is there and reads our
-    // samples before the first one (volatile topics: a late reader misses the start).
-    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(5);
-    while ((samples_->matched() < 1 || theta_->matched() < 1) && std::chrono::steady_clock::now() < until &&
-           !stop_.load())
+    // samples before the first one (volatile topics: a late reader misses the start), for
+    // up to the estimator's timeout (at least 5 s); after it the run starts and the first
+    // theta_c due declares the estimator lost (the summary says so).
+    const auto until = std::chrono::steady_clock::now() +
+                       std::chrono::milliseconds(std::max(5000, plan_.cfg.loop.estimator_timeout_ms));
+    auto there = [&] {
+      return estimator_matched_ ? estimator_matched_() : samples_->matched() >= 1 && theta_->matched() >= 1;
+    };
+    while (!there() && std::chrono::steady_clock::now() < until && !stop_.load())
       std::this_thread::sleep_for(std::chrono::milliseconds(5));
     // The reader's side of the match (a writer can match before its reader); a stop ends it.
     for (int i = 0; i < 20 && !stop_.load(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
@@ -413,6 +421,10 @@ RunOutcome RunEngine::finish() {
     o.end = RunOutcome::End::kCompleted;
     o.reason = "completed " + std::to_string(o.samples) + " samples";
   }
+  // A run that lost its estimator ran on its last good theta_c: never left unsaid.
+  if (const std::uint64_t l = estimator_losses_.load(); l > 0)
+    o.reason += "; estimator lost " + std::to_string(l) + (l == 1 ? " time" : " times") + ", " +
+                std::to_string(core_.theta_applied()) + " theta_c applied";
   o.overruns = overruns_.load();
   o.saturations = saturations_.load();
   o.theta_applied = core_.theta_applied();

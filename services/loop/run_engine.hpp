@@ -27,6 +27,7 @@
 #include <array>
 #include <atomic>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -94,7 +95,11 @@ class RunEngine {
   /// `ring`: the sample handoff, owned by the node and reused run after run (allocating
   /// and touching 8 MB took up to 25 ms of a start command here); drained at the start.
   /// `samples` and `theta` may be null (no DDS: a test drives tick() itself).
-  RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* samples, ThetaReader* theta);
+  /// `estimator_matched` (optional): whether an estimator reads `samples` and writes to
+  /// `theta` (the node's LoopStatus.estimator_matched); a lockstep run waits for it before
+  /// its first sample, else for one reader and one writer.
+  RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* samples, ThetaReader* theta,
+            std::function<bool()> estimator_matched = {});
   ~RunEngine();
   RunEngine(const RunEngine&) = delete;
   RunEngine& operator=(const RunEngine&) = delete;
@@ -145,6 +150,7 @@ class RunEngine {
   Daq& daq_;
   SampleWriter* samples_;
   ThetaReader* theta_;
+  std::function<bool()> estimator_matched_;
   ClosedLoop core_;
   TrackingGuard guard_;
   GuardTrip trip_ = GuardTrip::kNone;  // written by the RT thread before rt_done_

@@ -11,6 +11,7 @@ int main(int argc, char** argv) {
   nanomrac::services::add_common(app, args);
   nanomrac::services::add_health(app, args);
   if (const int rc = nanomrac::services::parse(app, argc, argv); rc >= 0) return rc;
+  nanomrac::services::supervise("mrac-plant", nanomrac::services::supervision_wanted(args.no_supervise));
   nanomrac::config::ServiceConfig cfg;
   if (!nanomrac::services::load(args, cfg, "mrac-plant")) return 2;
   nanomrac::services::install_signal_handlers();

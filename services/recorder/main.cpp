@@ -33,6 +33,7 @@ int main(int argc, char** argv) {
   app.add_option("--total-policy", policy, "at the total limit: stop | delete-oldest")->capture_default_str();
   app.add_option("--linger-ms", linger_ms, "a run's file stays open this long after its summary")->capture_default_str();
   if (const int rc = nanomrac::services::parse(app, argc, argv); rc >= 0) return rc;
+  nanomrac::services::supervise("mrac-recorder", nanomrac::services::supervision_wanted(args.no_supervise));
   nanomrac::config::ServiceConfig cfg;
   if (!nanomrac::services::load(args, cfg, "mrac-recorder")) return 2;
   try {

@@ -135,6 +135,9 @@ struct Recorder::Topic {
         s.bytes.clear();
       }
     }
+    void on_subscription_matched(fdds::DataReader* reader, const fdds::SubscriptionMatchedStatus& st) override {
+      r_.sources_.on_subscription_matched(reader, st);
+    }
 
    private:
     Recorder& r_;
@@ -245,8 +248,9 @@ Recorder::Recorder(dds::Participant& part, RecorderOptions options) : part_(part
     if (t->def.daq && !opt_.include_daq) continue;
     t->topic = part_.topic(t->def.topic->name, fdds::TypeSupport(new RawType(t->type, dds::max_wire_size(t->type))));
     t->listener = std::make_unique<Topic::Listener>(*this, t->channel, *t->def.topic);
-    t->reader = part_.subscriber()->create_datareader_with_profile(t->topic, t->def.reader_profile, t->listener.get(),
-                                                                    fdds::StatusMask::data_available());
+    t->reader = part_.subscriber()->create_datareader_with_profile(
+        t->topic, t->def.reader_profile, t->listener.get(),
+        fdds::StatusMask::data_available() << fdds::StatusMask::subscription_matched());
     if (!t->reader)
       throw std::runtime_error(std::string("DDS: cannot create the recorder's reader on '") + t->def.topic->name +
                                "' with QoS profile '" + t->def.reader_profile + "'");
@@ -752,6 +756,12 @@ msg::RecorderStatus Recorder::status() const {
   st.written(written_);
   st.bytes(bytes);
   st.error(error_.substr(0, 255));
+  std::string sources;
+  for (const auto& p : sources_.participants()) {
+    if (sources.size() + p.size() + 1 > 511) break;
+    sources += (sources.empty() ? "" : " ") + p;
+  }
+  st.sources(sources);
   return st;
 }
 

@@ -114,6 +114,9 @@ class Recorder {
 
   dds::Participant& part_;
   RecorderOptions opt_;
+  // The participants whose writers the recorder's readers matched (RecorderStatus.sources):
+  // a launcher waits until the loop and the estimator are among them.
+  dds::MatchedPeers sources_;
   std::vector<std::unique_ptr<Topic>> topics_;
   std::uint16_t ch_command_ = 0, ch_reply_ = 0, ch_run_ = 0, ch_summary_ = 0, ch_status_ = 0, ch_samples_ = 0;
   eprosima::fastdds::dds::DataWriter* reply_writer_ = nullptr;

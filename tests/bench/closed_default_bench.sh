@@ -9,7 +9,7 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 ROUNDS="${1:-2}"
-W="$(mktemp -d /tmp/nanomrac-closedbench.XXXXXX)"
+W="$(mktemp -d "${TMPDIR:-/tmp}/nanomrac-closedbench.XXXXXX")"
 trap 'rm -rf "$W"' EXIT
 declare -A wall run
 for i in $(seq "$ROUNDS"); do

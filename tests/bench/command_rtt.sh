@@ -4,7 +4,9 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 BIN="${BUILD_DIR:-$ROOT/build}/bin"
-export NANOMRAC_DOMAIN="${NANOMRAC_DOMAIN:-$((100 + ($$ % 100)))}"
+# shellcheck source=deploy/stack_lease.sh
+. "$ROOT/deploy/stack_lease.sh"
+if [[ -z ${NANOMRAC_DOMAIN:-} ]]; then lease_domain NANOMRAC_DOMAIN || exit 1; fi
 export NANOMRAC_DDS_PROFILES="$ROOT/deploy/dds/profiles.xml"
 OUT="$(mktemp -d)"
 "$BIN/mrac-estimator" 2>"$OUT/est.log" & est=$!

@@ -7,7 +7,7 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 BIN="${BUILD_DIR:-$ROOT/build}/bin"
 SECONDS_PER="${1:-60}"
-LAB="$(mktemp -d /tmp/nanomrac-gwbench.XXXXXX)"
+LAB="$(mktemp -d "${TMPDIR:-/tmp}/nanomrac-gwbench.XXXXXX")"
 cat >"$LAB/realtime.yaml" <<YAML
 experiment: {name: stationary-1}
 loop: {clock: realtime, daq: twin}
@@ -16,7 +16,8 @@ trap 'LAB_DIR=$LAB "$ROOT/deploy/lab.sh" down; rm -rf "$LAB"' EXIT
 LAB_DIR="$LAB" NANOMRAC_LAB_PORT=0 LAB_CONFIG="$LAB/realtime.yaml" "$ROOT/deploy/lab.sh" up
 # shellcheck disable=SC1091
 . "$LAB/env"
-GATEWAY_PID="$(tail -n 1 "$LAB/pids")"  # the gateway starts last
+# The gateway starts last; its daemon is a crash supervisor, the service (whose CPU counts) its child.
+GATEWAY_PID="$(pgrep -P "$(tail -n 1 "$LAB/pids")")"
 export GATEWAY_PID NANOMRAC_TOKEN_FILE="$NANOMRAC_OPERATOR_TOKEN_FILE"
 "$BIN/bench_gateway" unary 5000
 for n in 1 4 8; do "$BIN/bench_gateway" streams "$n" "$SECONDS_PER"; done

@@ -9,8 +9,10 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 BIN="${BUILD_DIR:-$ROOT/build}/bin"
 SECS="${1:-60}"
-W="$(mktemp -d /tmp/nanomrac-recbench.XXXXXX)"
-export NANOMRAC_DOMAIN="${NANOMRAC_DOMAIN:-$((100 + ($$ % 100)))}"
+W="$(mktemp -d "${TMPDIR:-/tmp}/nanomrac-recbench.XXXXXX")"
+# shellcheck source=deploy/stack_lease.sh
+. "$ROOT/deploy/stack_lease.sh"
+if [[ -z ${NANOMRAC_DOMAIN:-} ]]; then lease_domain NANOMRAC_DOMAIN || exit 1; fi
 export NANOMRAC_DDS_PROFILES="$ROOT/deploy/dds/profiles.xml"
 cat >"$W/realtime.yaml" <<YAML
 experiment: {name: stationary-1, duration: $SECS}
@@ -20,7 +22,7 @@ pids=()
 cleanup() { for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done; wait 2>/dev/null || true; rm -rf "$W"; }
 trap cleanup EXIT
 "$BIN/mrac-estimator" --config "$W/realtime.yaml" >"$W/estimator.log" 2>&1 & pids+=($!)
-"$BIN/mrac-recorder" --config "$W/realtime.yaml" --dir "$W/rec" >"$W/recorder.log" 2>&1 & rec=$!; pids+=($rec)
+"$BIN/mrac-recorder" --no-supervise --config "$W/realtime.yaml" --dir "$W/rec" >"$W/recorder.log" 2>&1 & rec=$!; pids+=($rec)
 "$BIN/mrac-loop" --config "$W/realtime.yaml" >"$W/loop.log" 2>&1 & pids+=($!)
 sleep 3
 ticks() { awk '{print $14 + $15}' "/proc/$1/stat"; }

@@ -8,7 +8,9 @@ BIN="${BUILD_DIR:-$ROOT/build}/bin"
 SECONDS_RUN="${1:-60}"
 SPIN="${2:-0}"
 OUT="$(mktemp -d)"
-export NANOMRAC_DOMAIN="${NANOMRAC_DOMAIN:-$((100 + ($$ % 100)))}"
+# shellcheck source=deploy/stack_lease.sh
+. "$ROOT/deploy/stack_lease.sh"
+if [[ -z ${NANOMRAC_DOMAIN:-} ]]; then lease_domain NANOMRAC_DOMAIN || exit 1; fi
 export NANOMRAC_DDS_PROFILES="$ROOT/deploy/dds/profiles.xml"
 cat >"$OUT/rt.yaml" <<YAML
 experiment: {name: payload-step, duration: $SECONDS_RUN, change_time: $((SECONDS_RUN / 2))}

@@ -18,7 +18,7 @@ BIN="${NANOMRAC_BIN_DIR:-${BUILD_DIR:-$ROOT/build}/bin}"
 SECS="${1:-1}"
 RUNS="${2:-3}"
 RT_SECS="${3:-4}"
-W="$(mktemp -d /tmp/nanomrac-secbench.XXXXXX)"
+W="$(mktemp -d "${TMPDIR:-/tmp}/nanomrac-secbench.XXXXXX")"
 export NANOMRAC_DDS_PROFILES="$ROOT/deploy/dds/profiles.xml"
 unset NANOMRAC_DISCOVERY_SERVERS NANOMRAC_DDS_SECURITY
 pids=()

@@ -5,8 +5,10 @@ target_link_libraries(nanomrac_cli_tests PRIVATE nlohmann_json::nlohmann_json GT
 target_include_directories(nanomrac_cli_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 target_compile_definitions(nanomrac_cli_tests PRIVATE MRAC_BIN="$<TARGET_FILE:mrac>"
                            NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
-                           NANOMRAC_BAD_YAML="${PROJECT_SOURCE_DIR}/tests/support/bad_yaml.json")
+                           NANOMRAC_BAD_YAML="${PROJECT_SOURCE_DIR}/tests/support/bad_yaml.json"
+                           NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(nanomrac_cli_tests mrac mrac-loop mrac-estimator mrac-plant mrac-recorder mrac-gateway)
+nanomrac_checked(nanomrac_cli_tests ${NANOMRAC_CHECKED})
 gtest_discover_tests(nanomrac_cli_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
 # The parts of mrac that need a stack, tested on messages and files built in the test
@@ -16,4 +18,5 @@ target_link_libraries(nanomrac_cli_unit_tests PRIVATE mrac_cli_lib GTest::gtest_
 target_include_directories(nanomrac_cli_unit_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 target_compile_definitions(nanomrac_cli_unit_tests PRIVATE MRAC_BIN="$<TARGET_FILE:mrac>")
 add_dependencies(nanomrac_cli_unit_tests mrac)
+nanomrac_checked(nanomrac_cli_unit_tests ${NANOMRAC_CHECKED})
 gtest_discover_tests(nanomrac_cli_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)

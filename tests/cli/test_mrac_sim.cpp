@@ -153,6 +153,15 @@ TEST(MracSimCli, ChangeTimeAtOrBeyondTheRunIsRefused) {
   const SimRun shorter = run_sim("--duration 0.2 --plant ideal --json", false);
   ASSERT_EQ(shorter.code, 0) << shorter.out;
   EXPECT_TRUE(nlohmann::json::parse(shorter.out)["experiment"]["change_time_s"].is_null());
+  // ... and the text says so, for a preset and for a configuration file alike.
+  for (const std::string args : {"--duration 0.2 --plant ideal",
+                                 "--config " NANOMRAC_SOURCE_DIR "/deploy/configs/payload_step.yaml --duration 0.2"}) {
+    const SimRun text = run_sim(args, false);
+    ASSERT_EQ(text.code, 0) << text.out;
+    EXPECT_NE(text.out.find("payload change: none (the experiment's at 5 s is at or after the run's end, 0.2 s)"),
+              std::string::npos)
+        << args << ": " << text.out;
+  }
   const SimRun inside = run_sim("--duration 0.2 --change-time 0.1 --plant ideal --json", false);
   ASSERT_EQ(inside.code, 0) << inside.out;
   EXPECT_DOUBLE_EQ(nlohmann::json::parse(inside.out)["experiment"]["change_time_s"].get<double>(), 0.1);

@@ -24,12 +24,8 @@ missing=()
 for p in docker.io docker-compose debootstrap; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
-if ((${#missing[@]})); then
-  log "installing ${missing[*]}"
-  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null 2>&1 ||
-    { DEBIAN_FRONTEND=noninteractive apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
-      --no-install-recommends "${missing[@]}" >/dev/null; } || { log "FAIL: cannot install ${missing[*]}"; exit 1; }
-fi
+# Installing is the README commands' job (deploy/nanomrac.sh test installs these), never a test's.
+((${#missing[@]} == 0)) || { log "SKIP: not installed: ${missing[*]} (deploy/nanomrac.sh test installs them)"; exit 77; }
 
 T0=$SECONDS
 export NANOMRAC_COMPOSE_DIR

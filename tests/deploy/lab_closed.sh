@@ -14,9 +14,11 @@
 set -uo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 BIN="${NANOMRAC_BIN_DIR:-$ROOT/build/bin}"
-W="$(mktemp -d /tmp/nanomrac-labclosed.XXXXXX)"
-# Domains 80-89 (the gateway tests use 20-89 by pid: offset so as not to meet them).
-export NANOMRAC_DOMAIN=$((80 + $$ % 10))
+W="$(mktemp -d "${TMPDIR:-/tmp}/nanomrac-labclosed.XXXXXX")"
+# A domain of the machine's registry (deploy/stack_lease.sh), held while this script runs.
+# shellcheck source=deploy/stack_lease.sh
+. "$ROOT/deploy/stack_lease.sh"
+lease_domain NANOMRAC_DOMAIN || exit 1
 unset NANOMRAC_DDS_SECURITY NANOMRAC_DISCOVERY_SERVERS DDS_SECURITY NANOMRAC_DDS_OPEN
 export BUILD_DIR="$(dirname "$BIN")" NANOMRAC_LAB_PORT=0
 LAB1="$W/lab1" LAB2="$W/lab2"
@@ -87,7 +89,9 @@ echo "4. DDS_SECURITY=0: open, said so, and on loopback only"
 LAB_DIR="$LAB2" DDS_SECURITY=0 "$ROOT/deploy/lab.sh" up 2>"$W/up2.log" || fail "the open lab did not come up"
 grep -q "OPEN" "$W/up2.log" || fail "no warning that the domain is open: $(cat "$W/up2.log")"
 grep -q "is OPEN" "$LAB2/logs/loop.log" || fail "the loop's log does not say its domain is open"
-pids2=$(tr '\n' ',' <"$LAB2/pids" | sed 's/,$//')
+# The stack's pids are the daemons (each its own crash supervisor) and the services they run
+# (their children: they own the sockets).
+pids2=$(for p in $(cat "$LAB2/pids"); do echo "$p"; pgrep -P "$p"; done | tr '\n' ',' | sed 's/,$//')
 ss -H -lunp >"$W/ss.txt"
 /usr/bin/python3 - "$W/ss.txt" "$pids2" "$NANOMRAC_DOMAIN" <<'PY' || fail "a socket of the open stack listens beyond loopback: $(cat "$W/bad.txt" 2>/dev/null)"
 import re, sys

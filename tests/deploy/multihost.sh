@@ -8,11 +8,13 @@
 #  1. without the server nobody finds anybody (multicast discovery cannot cross);
 #  2. a lockstep run through it equals the offline run bit for bit (every recorded ADC
 #     sample, the tracking, the estimates), recorded completely;
-#  3. the discovery server killed and restarted mid-run: the run goes on to the same
-#     result (established peers keep talking), and a participant started after the
-#     restart finds the loop (the server runs with -b, a backup file from which a
-#     restarted server restores what it knew: without it, a server back within the
-#     clients' lease is not told their endpoints again).
+#  3. one of the two discovery servers (-i 0 beside the loop, -i 1 beside the recorder,
+#     both listed by every participant) killed and restarted mid-run: the run goes on to
+#     the same result (established peers keep talking), and a participant started after
+#     the restart finds the loop. Two, as docs/deploy.md advises: with a single server,
+#     Fast DDS 2.9 does not always relay the endpoints of the participants it restored from
+#     its backup file (-b) to one that joins after its restart (upstream issues #2534,
+#     #5872; here 2 of 5 tries found nobody within 20 s, 2026-12-18).
 # Needs root (namespaces); addresses in 198.18.0.0/15 only. Everything it makes —
 # processes (by pid), namespaces (and with them the veths and the bridge), files — is
 # removed on exit. Exit 0 pass, 1 fail, 77 skip (not root).
@@ -37,9 +39,11 @@ set -e
 kill -TERM "$pid_loop0"; wait "$pid_loop0" 2>/dev/null || true
 
 echo "2. through the discovery server: a lockstep run equals the offline run"
-export NANOMRAC_DISCOVERY_SERVERS="$NET.2:11811"
+export NANOMRAC_DISCOVERY_SERVERS="0@$NET.2:11811,1@$NET.3:11811"
 start "$C" discovery fast-discovery-server -i 0 -l "$NET.2" -p 11811 -b
-sleep 1
+start "$G" discovery1 fast-discovery-server -i 1 -l "$NET.3" -p 11811 -b
+wait_bound "$C" 11811
+wait_bound "$G" 11811
 start "$P" plant "$BIN/mrac-plant"
 start "$C" estimator "$BIN/mrac-estimator"
 start "$C" loop "$BIN/mrac-loop" --config "$W/run.yaml"
@@ -47,8 +51,8 @@ start "$G" recorder "$BIN/mrac-recorder" --dir "$W/rec" --no-sync
 in_ns "$G" "$BIN/mrac" ctl --timeout 120 --issuer multihost run --config "$W/run.yaml" --json >"$W/run1.json" 2>"$W/ctl1.log" ||
   fail "the run through the discovery server did not complete"
 "$BIN/mrac" sim --config "$W/run.yaml" --json --no-progress --csv "$W/offline.csv" >"$W/offline.json"
-sleep 3  # the recorder closes the run's file 2 s after its summary
 run1=$(/usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["run_id"])' "$W/run1.json")
+wait_closed "$run1"
 rec1=$(ls "$W"/rec/run-$(printf '%06d' "$run1")-*.mcap)
 "$BIN/mrac" record export "$rec1" --topic nanomrac/samples --csv -o "$W/rec1.csv" 2>/dev/null
 "$BIN/mrac" replay "$rec1" --expect-identical --json >"$W/replay1.json" || fail "replay of the recording is not identical"
@@ -71,20 +75,19 @@ print("   run %d: %d samples equal to the offline run bit for bit, RMSE %.17g um
       % (run["run_id"], len(y_rec), run["tracking"]["rmse_um"], rep["identical"]))
 PY
 
-echo "3. the discovery server killed and restarted during a run"
+echo "3. a discovery server killed and restarted during a run (the other one stays)"
 sed -i 's/duration: 1.0/duration: 3.0/' "$W/run.yaml"
 "$BIN/mrac" sim --config "$W/run.yaml" --json --no-progress >"$W/offline2.json"
 in_ns "$G" "$BIN/mrac" ctl --timeout 180 --issuer multihost run --config "$W/run.yaml" --json >"$W/run2.json" 2>"$W/ctl2.log" &
 run_pid=$!; pids+=($run_pid)
-for _ in $(seq 100); do grep -q "started" "$W/ctl2.log" 2>/dev/null && break; sleep 0.1; done
-sleep 1
+wait_k 40000  # 1 s into the run (its own clock), server 0 is killed, and restarted 2 s later
 kill -KILL "$pid_discovery"; wait "$pid_discovery" 2>/dev/null || true
 for p in $(ip netns pids "$C"); do
-  [[ $(cat "/proc/$p/comm" 2>/dev/null) != fast-discovery* ]] || fail "the discovery server survived SIGKILL"
+  [[ $(cat "/proc/$p/comm" 2>/dev/null) != fast-discovery* ]] || fail "discovery server 0 survived SIGKILL"
 done
-sleep 2
+sleep 2  # the experiment: server 0 stays dead for 2 s
 start "$C" discovery fast-discovery-server -i 0 -l "$NET.2" -p 11811 -b
-sleep 1
+wait_bound "$C" 11811
 kill -0 "$pid_discovery" 2>/dev/null || fail "the discovery server did not restart"
 wait "$run_pid" || fail "the run did not survive the discovery server's restart"
 /usr/bin/python3 - "$W" <<'PY' || fail "the run across the restart differs from the offline run"
@@ -95,8 +98,7 @@ assert run["end"] == "completed", run["end"]
 assert run["tracking"]["rmse_um"] == off["tracking"]["rmse_um"], (run["tracking"], off["tracking"])
 print("   run %d across the restart: completed, RMSE %.17g um = offline" % (run["run_id"], run["tracking"]["rmse_um"]))
 PY
-sleep 2
 in_ns "$G" "$BIN/mrac" ctl --timeout 20 status >"$W/status2.json" 2>"$W/status2.log" ||
   fail "a participant started after the restart did not find the loop"
-echo "   a new participant found the loop through the restarted server"
+echo "   a new participant found the loop through the discovery servers"
 echo "PASS"

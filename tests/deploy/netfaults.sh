@@ -40,9 +40,9 @@ run, off = json.load(open(sys.argv[1])), json.load(open(sys.argv[2]))
 assert run["end"] == "completed", (run["end"], run.get("reason"))
 assert run["tracking"]["rmse_um"] == off["tracking"]["rmse_um"], (run["tracking"], off["tracking"])
 PY
-  sleep 3  # the recorder closes the run's file 2 s after its summary
   local id file
   id=$(/usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["run_id"])' "$W/$name.json")
+  wait_closed "$id"
   file=$(ls "$W"/rec/run-$(printf '%06d' "$id")-*.mcap) || fail "$name: no recording"
   "$BIN/mrac" report "$file" --json >"$W/$name.report.json"
   "$BIN/mrac" replay "$file" --expect-identical --json >"$W/$name.replay.json" 2>"$W/$name.replay.err" ||
@@ -78,10 +78,9 @@ yaml cut 1.0 10000
 "$BIN/mrac" sim --config "$W/cut.yaml" --json --no-progress >"$W/cut.offline.json"
 ctl run --config "$W/cut.yaml" --json >"$W/cut.json" 2>"$W/cut.ctl.log" &
 run_pid=$!; pids+=($run_pid)
-for _ in $(seq 100); do grep -q "started" "$W/cut.ctl.log" 2>/dev/null && break; sleep 0.1; done
-sleep 1
+wait_k 10000  # a quarter into the run, the plant's link is cut for 2 s
 ip -n "$SW" link set "b$P" down
-sleep 2
+sleep 2  # the experiment: the cut lasts 2 s
 ip -n "$SW" link set "b$P" up
 wait "$run_pid" || true
 equal cut
@@ -90,8 +89,7 @@ echo "   with a 10 s DAQ timeout: the run waited and completed, equal to the off
 yaml cutfault 3.0 1000
 ctl run --config "$W/cutfault.yaml" --json >"$W/cutfault.json" 2>"$W/cutfault.ctl.log" &
 run_pid=$!; pids+=($run_pid)
-for _ in $(seq 100); do grep -q "started" "$W/cutfault.ctl.log" 2>/dev/null && break; sleep 0.1; done
-sleep 1
+wait_k 10000  # mid-run, the cut
 ip -n "$SW" link set "b$P" down
 t0=$(date +%s.%N)
 set +e
@@ -108,7 +106,6 @@ assert r["end"] == "fault" and "DAQ timeout" in r["reason"], (r["end"], r["reaso
 print("   with a 1 s DAQ timeout: fault '%s'" % r["reason"])
 PY
 echo "   ... the run ended $(awk -v a="$t0" -v b="$t1" 'BEGIN { printf "%.2f", b - a }') s after the cut"
-sleep 5  # the plant's link is back; its lease renewed
 ctl clear-fault >/dev/null || fail "the fault did not clear"
 yaml after 0.25 10000
 run_case after
@@ -119,7 +116,7 @@ echo "3. realtime mode, the estimator across the lossy bridge"
 kill -TERM "$pid_estimator"
 wait "$pid_estimator" 2>/dev/null || true
 start "$G" estimator2 "$BIN/mrac-estimator"
-sleep 2
+ctl wait --services 3 2>/dev/null || fail "the restarted estimator does not answer commands"
 cat >"$W/rt.yaml" <<YAML
 experiment: {name: payload-step, duration: 2, change_time: 1}
 loop: {clock: realtime, daq: twin, estimator_timeout_ms: 3000}
@@ -129,9 +126,9 @@ for pct in 0 5; do
   ctl run --config "$W/rt.yaml" --json >"$W/rt$pct.json" 2>"$W/rt$pct.ctl.log" || true
   n=$( ((pct)) && netns_dropped || echo 0)
   netns_loss 0
-  sleep 3  # the recorder closes the run's file 2 s after its summary
   id=$(/usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["run_id"])' "$W/rt$pct.json") ||
     fail "realtime run at $pct % loss: no summary ($(tail -n 2 "$W/rt$pct.ctl.log"))"
+  wait_closed "$id"
   file=$(ls "$W"/rec/run-$(printf '%06d' "$id")-*.mcap) || fail "realtime run at $pct % loss: no recording"
   "$BIN/mrac" report "$file" --json >"$W/rt$pct.report.json"
   /usr/bin/python3 - "$W/rt$pct.json" "$W/rt$pct.report.json" "$pct" "${n:-0}" <<'PY' || fail "realtime at $pct % loss"

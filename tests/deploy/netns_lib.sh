@@ -5,19 +5,20 @@
 # of each interface, route or not, so it is dropped on the wire). Defines fail, skip,
 # in_ns, start (a daemon in a namespace, by pid), netns_stack, netns_loss/netns_dropped,
 # cleanup on exit (processes by pid, then whatever still runs in a namespace, the
-# namespaces — and with them the veths and the bridge —, the folder $W). Needs root; exit 77 (skip) when the kernel or sandbox refuses
+# namespaces — and with them the veths and the bridge —, the folder $W; NANOMRAC_KEEP_FAILED=DIR
+# keeps a copy of $W there when a check fails). Needs root; exit 77 (skip) when the kernel or sandbox refuses
 # namespaces, veths, bridges or nftables.
 [[ $(id -u) -eq 0 ]] || { echo "SKIP: network namespaces need root"; exit 77; }
-if ! command -v fast-discovery-server >/dev/null || ! command -v nft >/dev/null; then
-  echo "installing fastdds-tools (the discovery server) and nftables"
-  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends fastdds-tools nftables >/dev/null
-fi
+# Installing is the README commands' job (deploy/nanomrac.sh test installs both), never a test's.
+for b in fast-discovery-server nft; do
+  command -v "$b" >/dev/null || { echo "SKIP: $b is not installed (fastdds-tools, nftables: deploy/nanomrac.sh test installs them)"; exit 77; }
+done
 TAG="nm$(( $$ % 100000 ))"
 NET="198.18.$(( 100 + $$ % 100 ))"
 SW="${TAG}s"; P="${TAG}p"; C="${TAG}c"; G="${TAG}g"
-W="$(mktemp -d "/tmp/nanomrac-${NETNS_TEST:-netns}.XXXXXX")"
+W="$(mktemp -d "${TMPDIR:-/tmp}/nanomrac-${NETNS_TEST:-netns}.XXXXXX")"
 pids=()
-fail() { echo "FAIL: $*"; for f in "$W"/*.log; do echo "--- $f"; tail -n 5 "$f"; done; exit 1; }
+fail() { echo "FAIL: $*"; [[ -n ${NANOMRAC_KEEP_FAILED:-} ]] && cp -r "$W" "$NANOMRAC_KEEP_FAILED"; for f in "$W"/*.log; do echo "--- $f"; tail -n 5 "$f"; done; exit 1; }
 cleanup() {
   for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
   sleep 0.5
@@ -61,7 +62,9 @@ table bridge nanomrac {
 }
 NFT
 
-export NANOMRAC_DOMAIN=$(( 100 + $$ % 100 ))
+# shellcheck source=deploy/stack_lease.sh
+. "$ROOT/deploy/stack_lease.sh"
+lease_domain NANOMRAC_DOMAIN || fail "no DDS domain"
 export NANOMRAC_DDS_PROFILES="$ROOT/deploy/dds/profiles.xml"
 # Hosts in namespaces without DDS Security: an open domain must be asked for on the network
 # (it is bound to loopback otherwise; docs/security.md).
@@ -73,6 +76,32 @@ start() {  # start NS NAME CMD...: a daemon in a namespace (cwd $W), its log in 
   eval "pid_$name=$!"
 }
 
+# wait_closed RUN_ID: until the recorder's log says it closed the run's file (it closes it
+# 2 s after the run's summary: the linger), 60 s the bound — an event, not a pause.
+wait_closed() {
+  local pat="closed $W/rec/run-$(printf '%06d' "$1")-"
+  for _ in $(seq 600); do grep -qF "$pat" "$W/recorder.log" 2>/dev/null && return 0; sleep 0.1; done
+  fail "the recorder did not close run $1's file within 60 s"
+}
+# wait_k K: until the loop's status (read from the recorder's host) says a run is active and
+# past sample K — mid-run, by the run's own clock, not the wall's; 120 s the bound.
+wait_k() {
+  local end=$((SECONDS + 120))
+  while ((SECONDS < end)); do
+    in_ns "$G" "$BIN/mrac" ctl --timeout 5 status 2>/dev/null | /usr/bin/python3 -c '
+import json, sys
+s = json.load(sys.stdin)
+sys.exit(0 if s["state"] == "active" and s["k"] >= int(sys.argv[1]) else 1)' "$1" && return 0
+    sleep 0.1
+  done
+  fail "no active run past sample $1 within 120 s"
+}
+# wait_bound NS PORT: until a UDP socket is bound to PORT in namespace NS (a discovery
+# server up: it binds 0.0.0.0:PORT), 10 s the bound.
+wait_bound() {
+  for _ in $(seq 100); do in_ns "$1" ss -Hlun "sport = :$2" | grep -q . && return 0; sleep 0.1; done
+  fail "nothing bound UDP port $2 in $1 within 10 s"
+}
 # netns_loss PERCENT (0: none): every forwarded unicast packet between the hosts dropped
 # with that chance (nftables numgen in the bridge's namespace; the kernel has no netem).
 netns_loss() {
@@ -93,7 +122,7 @@ netns_dropped() { ip netns exec "$SW" nft list table bridge nmloss | sed -n 's/.
 netns_stack() {
   export NANOMRAC_DISCOVERY_SERVERS="$NET.2:11811"
   start "$C" discovery fast-discovery-server -i 0 -l "$NET.2" -p 11811 -b
-  sleep 1
+  wait_bound "$C" 11811  # the server up before its clients start
   start "$P" plant "$BIN/mrac-plant"
   start "$C" estimator "$BIN/mrac-estimator"
   start "$C" loop "$BIN/mrac-loop"

@@ -16,14 +16,23 @@
 #  4. an expired certificate, a certificate of a foreign CA, a tampered permissions
 #     document and a missing file are configuration errors at start (exit 2) that name the
 #     file and why.
-# Exit 0 pass, 1 fail.
+# `security.sh wire` (Security.EncryptedOnTheWire) is step 1 alone with the capture, and
+# only that: as root, a capture of loopback sees the experiment's name never in clear with
+# encrypt and in clear with sign (the capture's control). Exit 77 (a skip, which ctest
+# reports as one) when the capture cannot run here — not root, or no AF_PACKET.
+# Exit 0 pass, 1 fail, 77 skip (wire mode only).
 set -uo pipefail
+MODE=${1:-all}
+[[ $MODE == all || $MODE == wire ]] || { echo "usage: security.sh [wire]" >&2; exit 2; }
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 BIN="${NANOMRAC_BIN_DIR:-$ROOT/build/bin}"
-W="$(mktemp -d /tmp/nanomrac-security.XXXXXX)"
-# Domains 90-99: no other test uses them (gateway 20-89, DDS 100-199, stages 150-229,
-# Security.* 1-19) — its strangers are unsecured and would talk to another test's stack.
-export NANOMRAC_DOMAIN=$((90 + $$ % 10))
+W="$(mktemp -d "${TMPDIR:-/tmp}/nanomrac-security.XXXXXX")"
+# Two domains of the machine's registry (deploy/stack_lease.sh): its strangers are
+# unsecured, and on a domain another stack used they would talk to that stack.
+# shellcheck source=deploy/stack_lease.sh
+. "$ROOT/deploy/stack_lease.sh"
+lease_domain NANOMRAC_DOMAIN || exit 1
+lease_domain SIGN_DOMAIN || exit 1
 export NANOMRAC_DDS_PROFILES="$ROOT/deploy/dds/profiles.xml"
 unset NANOMRAC_DISCOVERY_SERVERS NANOMRAC_DDS_SECURITY
 pids=()
@@ -55,24 +64,27 @@ echo "1. a secured lockstep run"
 # On the wire (as root: a capture of loopback): the experiment's name, in the run's
 # configuration and announcement, must not be readable with encrypt and must be with sign
 # (signed, not encrypted: the control that the capture sees the run's data at all).
-SIGN_DOMAIN=$((90 + (NANOMRAC_DOMAIN - 90 + 5) % 10))
 cap=""
-if [[ $(id -u) -eq 0 ]]; then
+if [[ $MODE == wire ]]; then
+  [[ $(id -u) -eq 0 ]] || { echo "SKIP: the loopback capture needs root"; exit 77; }
   /usr/bin/python3 "$ROOT/tests/deploy/wire_capture.py" "$W/wire.json" payload-step "$NANOMRAC_DOMAIN" "$SIGN_DOMAIN" \
     2>"$W/wire.log" & cap=$!
   pids+=("$cap")
-  for _ in $(seq 50); do [[ -f $W/wire.json.ready ]] && break; kill -0 "$cap" 2>/dev/null || break; sleep 0.1; done
-  if [[ ! -f $W/wire.json.ready ]]; then  # no AF_PACKET here (a sandbox without CAP_NET_RAW): said, not hidden
-    echo "   (on the wire: NOT CHECKED, the loopback capture could not start: $(tail -n 1 "$W/wire.log"))"
-    kill "$cap" 2>/dev/null
-    cap=""
-    nocap=1
-  fi
+  # Until the capture says it is ready (its socket bound) or has died: an event, the 20 s a bound.
+  for _ in $(seq 200); do [[ -f $W/wire.json.ready ]] && break; kill -0 "$cap" 2>/dev/null || break; sleep 0.1; done
+  # No AF_PACKET here (a sandbox without CAP_NET_RAW): a skip that says why, never a pass.
+  [[ -f $W/wire.json.ready ]] || { echo "SKIP: the loopback capture could not start: $(tail -n 1 "$W/wire.log")"; exit 77; }
 fi
 start plant plant "$BIN/mrac-plant"
 start estimator estimator "$BIN/mrac-estimator"
 start loop loop "$BIN/mrac-loop"
 "$BIN/mrac" sim --config "$W/run.yaml" --json --no-progress >"$W/offline.json" || fail "mrac sim"
+# Up first, by the services' word (mrac ctl wait). With DDS Security, Fast DDS 2.9 rarely
+# leaves a pair of participants that never start talking (docs/security.md): a second wait is
+# a new participant (its own handshakes) before the stack is judged not up.
+as launcher "$BIN/mrac" ctl --issuer security-test --timeout 60 wait 2>"$W/wait.log" ||
+  as launcher "$BIN/mrac" ctl --issuer security-test --timeout 60 wait 2>>"$W/wait.log" ||
+  fail "the secured services are not up: $(cat "$W/wait.log")"
 as launcher "$BIN/mrac" ctl --issuer security-test --timeout 120 run --config "$W/run.yaml" --json >"$W/run.json" 2>"$W/ctl.log" ||
   fail "the secured run did not complete: $(tail -n 2 "$W/ctl.log")"
 /usr/bin/python3 - "$W/run.json" "$W/offline.json" <<'PY' || fail "the secured run differs from the offline run"
@@ -95,8 +107,10 @@ grep -q "<metadata_protection_kind>SIGN<" "$W/pki-sign/governance.xml" || fail "
   for svc in plant estimator loop; do
     NANOMRAC_DDS_SECURITY="$W/pki-sign:$svc" "$BIN/mrac-$svc" >"$W/sign-$svc.log" 2>&1 </dev/null & sp+=($!)
   done
-  # Ready first (as step 1's services are by the time of their run): the loop's status seen.
-  NANOMRAC_DDS_SECURITY="$W/pki-sign:launcher" "$BIN/mrac" ctl --issuer security-test --timeout 30 status >/dev/null 2>&1 &&
+  # Up first, by the services' word, as in step 1 (mrac ctl wait, a second one a new
+  # participant): a loaded run once saw no loop status within 30 s of `ctl status` here.
+  sw() { NANOMRAC_DDS_SECURITY="$W/pki-sign:launcher" "$BIN/mrac" ctl --issuer security-test --timeout 60 wait 2>>"$W/wait-sign.log"; }
+  { sw || sw; } || { echo "not up: $(cat "$W/wait-sign.log")" >"$W/ctl-sign.log"; exit 1; }
   NANOMRAC_DDS_SECURITY="$W/pki-sign:launcher" "$BIN/mrac" ctl --issuer security-test --timeout 120 run --config "$W/run.yaml" \
     --json >"$W/run-sign.json" 2>"$W/ctl-sign.log"
 ) || fail "the sign-mode run did not complete: $(tail -n 2 "$W/ctl-sign.log")"
@@ -120,8 +134,8 @@ assert enc["packets"] > 10000 and sig["packets"] > 10000, "the capture missed th
 assert enc["with_marker"] == 0, "the encrypted run is readable on the wire"
 assert sig["with_marker"] > 0, "the signed run's data never passed in clear: the capture sees nothing of it"
 PY
-elif [[ -z ${nocap:-} ]]; then
-  echo "   (on the wire: NOT CHECKED, the capture needs root)"
+  echo "PASS (on the wire)"
+  exit 0
 fi
 
 echo "2. strangers see nothing and change nothing"

@@ -39,9 +39,12 @@ while not stop:
     if len(ip) < 28 or ip[0] >> 4 != 4 or ip[9] != 17:
         continue
     ihl = (ip[0] & 0x0F) * 4
-    sport, dport = int.from_bytes(ip[ihl:ihl + 2], "big"), int.from_bytes(ip[ihl + 2:ihl + 4], "big")
+    dport = int.from_bytes(ip[ihl + 2:ihl + 4], "big")
+    # By destination only: every RTPS packet goes to a port of its domain, while its source
+    # port is the kernel's ephemeral choice (32768-60999), which for a domain above 101 lies
+    # in another domain's range (the sign domain's packets were counted as encrypt's).
     for d, (lo, hi) in ranges.items():
-        if lo <= dport <= hi or lo <= sport <= hi:
+        if lo <= dport <= hi:
             count[d]["packets"] += 1
             if marker in ip[ihl + 8:]:
                 count[d]["with_marker"] += 1

@@ -1,8 +1,9 @@
 """A private lab stack for the gateway tests: mrac-plant, mrac-estimator, mrac-loop,
 mrac-recorder and mrac-gateway as real processes on loopback, on a DDS domain of their
 own (secured with the suite's DDS PKI), the gateway on TLS (a CA made with deploy/make_certs.sh) with tokens from
-deploy/make_tokens.sh, reading the recorder's directory (--recordings). Everything it
-starts is stopped by pid, its folder removed."""
+deploy/make_tokens.sh, reading the recorder's directory (--recordings). The stack is
+`mrac stack`'s (up, start, kill, down: the launcher deploy/lab.sh and deploy/launch.sh use
+too); close() takes it down, checks nothing is left and removes its folder."""
 import os
 import shutil
 import signal
@@ -32,10 +33,29 @@ loop: {clock: lockstep, daq: dds}
 """
 
 
+def lease_domain():
+    """A DDS domain id from the machine's registry (`mrac stack domain`,
+    common/stack/registry.hpp): no other stack running at once is on it. Returns (id, the
+    helper holding it); the lease ends when the helper's stdin closes (close_lease, or this
+    process's end, however it ends)."""
+    p = subprocess.Popen([os.path.join(BIN, "mrac"), "stack", "domain"], stdin=subprocess.PIPE,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = p.stdout.readline().strip()
+    if not line.isdigit():
+        p.kill()
+        raise RuntimeError("no DDS domain lease: %s" % (line or p.stderr.read().strip()))
+    return int(line), p
+
+
+def close_lease(p):
+    p.stdin.close()
+    p.wait(10)
+
+
 class Stack:
-    def __init__(self, offset=0, config_yaml=SHORT_YAML):
+    def __init__(self, config_yaml=SHORT_YAML):
         self.dir = tempfile.mkdtemp(prefix="nanomrac-gw-")
-        self.domain = 20 + (os.getpid() * 7 + offset) % 70
+        self.domain, self._lease = lease_domain()
         # NANOMRAC_TEST_DDS_OPEN=1: an open domain (to measure what security costs the suite,
         # docs/benchmarks.md; never what CI runs).
         self.secured = os.environ.get("NANOMRAC_TEST_DDS_OPEN") != "1"
@@ -46,7 +66,8 @@ class Stack:
                         NANOMRAC_DDS_PROFILES=os.path.join(ROOT, "deploy", "dds", "profiles.xml"))
         if self.secured:
             self.env["NANOMRAC_DDS_SECURITY"] = PKI + ":test"
-        self.procs = {}
+        self.stack_dir = self.path("stack")  # mrac stack's: logs/, pids, port
+        self.services = []
         self.config = self.path("short.yaml")
         with open(self.config, "w") as f:
             f.write(config_yaml)
@@ -63,44 +84,69 @@ class Stack:
         with open(self.path("tokens", name + ".token")) as f:
             return f.read().strip()
 
-    def start(self, name, args):
-        with open(self.path(name + ".log"), "ab") as log:  # the child keeps its own descriptor
-            env = dict(self.env, NANOMRAC_DDS_SECURITY=PKI + ":" + args[0][len("mrac-"):]) if self.secured else self.env
-            self.procs[name] = subprocess.Popen([os.path.join(BIN, args[0])] + args[1:], env=env, stdout=log,
-                                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
-        return self.procs[name]
+    def _stack(self, *args, timeout=180):
+        """`mrac stack ARGS` on this stack's folder (the launcher every stack uses:
+        clients/mrac/stack_command.hpp); the CompletedProcess."""
+        cmd = [os.path.join(BIN, "mrac"), "stack"] + list(args[:1]) + ["--dir", self.stack_dir] + list(args[1:])
+        return subprocess.run(cmd, env=self.env, capture_output=True, text=True, timeout=timeout)
 
-    def start_services(self, recorder=True):
-        self.start("plant", ["mrac-plant"])
-        self.start("estimator", ["mrac-estimator"])
+    def start_stack(self, recorder=True, gateway_args=()):
+        """The services and the gateway, started by `mrac stack up` and awaited by the
+        services' own word (they answer commands, the loop has its plant and its estimator,
+        the gateway wrote its port file; a secured stack not up within half the timeout is
+        started again, once, by mrac stack itself)."""
+        self.services = ["plant", "estimator"] + (["recorder"] if recorder else []) + ["loop", "gateway"]
+        args = ["up", "--services", ",".join(self.services), "--config", self.config, "--configure",
+                "--domain", str(self.domain), "--listen", "127.0.0.1:0",
+                "--tls-cert", self.path("pki", "server.pem"), "--tls-key", self.path("pki", "server.key"),
+                "--tokens", self.path("tokens", "tokens"), "--recordings", self.recordings,
+                # Secured: started again after 30 s if not up, then 60 s more.
+                "--timeout", "60"]
+        if self.secured:
+            args += ["--dds-pki", PKI]
         if recorder:
-            self.start_recorder()
-        self.start_loop()
+            # --no-sync: no fdatasync per chunk on the test machine's disk (the files are the same).
+            args += ["--arg", "recorder:--no-sync"]
+        for a in gateway_args:
+            args += ["--arg", "gateway:" + a]
+        r = self._stack(*args)
+        if r.returncode != 0:
+            raise RuntimeError("mrac stack up failed (exit %d):\n%s" % (r.returncode, r.stderr[-4000:]))
+        if "starting it again" in r.stderr:  # said, not hidden: what was not up the first time
+            sys.stderr.write("[test] " + r.stderr[-2000:])
+        self._read_port()
 
-    def start_recorder(self):
-        # --no-sync: no fdatasync per chunk on the test machine's disk (the files are the same).
-        self.start("recorder", ["mrac-recorder", "--dir", self.recordings, "--no-sync"])
-
-    def start_loop(self):
-        self.start("loop", ["mrac-loop", "--config", self.config, "--configure"])
-
-    def start_gateway(self, extra=(), port=None):
-        port_file = self.path("port")
-        if os.path.exists(port_file):
-            os.remove(port_file)
-        listen = "127.0.0.1:%d" % (port if port is not None else (self.port or 0))
-        self.start("gateway", ["mrac-gateway", "--listen", listen, "--port-file", port_file,
-                               "--tls-cert", self.path("pki", "server.pem"), "--tls-key", self.path("pki", "server.key"),
-                               "--tokens", self.path("tokens", "tokens"), "--recordings", self.recordings]
-                   + list(extra))
-        end = time.monotonic() + 20
+    def _read_port(self, timeout=60):
+        port_file = os.path.join(self.stack_dir, "port")
+        end = time.monotonic() + timeout
         while not os.path.exists(port_file):
-            if self.procs["gateway"].poll() is not None or time.monotonic() > end:
-                raise RuntimeError("mrac-gateway did not start:\n" + self.log("gateway"))
+            if time.monotonic() > end:
+                raise RuntimeError("mrac-gateway wrote no port file within %s s:\n%s" % (timeout, self.log("gateway", tail=3000)))
             time.sleep(0.05)
         with open(port_file) as f:
             self.port = int(f.read())
         return self.port
+
+    def start(self, name, args=(), listen=None):
+        """Starts service NAME of the stack again (it must have ended: kill() it first)."""
+        cmd = ["start", name] + (["--listen", listen] if listen else [])
+        for a in args:
+            cmd += ["--arg", name + ":" + a]
+        r = self._stack(*cmd)
+        if r.returncode != 0:
+            raise RuntimeError("mrac stack start %s failed (exit %d): %s" % (name, r.returncode, r.stderr.strip()))
+        return int(r.stdout.strip())
+
+    def start_recorder(self):
+        return self.start("recorder", ["--no-sync"])
+
+    def start_loop(self):
+        return self.start("loop")
+
+    def start_gateway(self, extra=(), port=None):
+        """The gateway again; on `port` (default: the one it had), with `extra` arguments."""
+        self.start("gateway", extra, listen="127.0.0.1:%d" % (port if port is not None else (self.port or 0)))
+        return self._read_port()
 
     @property
     def server(self):
@@ -110,14 +156,17 @@ class Stack:
         kw.setdefault("ca", self.path("pki", "ca.pem"))
         return Lab(self.server, token=self.token(who), **kw)
 
-    def up(self, recorder=True, gateway_args=()):
-        """The services and the gateway, started and awaited (the loop reachable, the
-        recorder's status seen). A secured stack that is not up within 30 s is started
-        again, once: Fast DDS 2.9 with security rarely leaves a pair of participants that
-        never start talking (docs/security.md; tests/support/stage.hpp does the same)."""
+    def up(self, recorder=True, gateway_args=(), healthy=True):
+        """The stack (start_stack), and the gateway serving with the recorder's status seen
+        (healthy=False: not awaited through the gateway, for a test whose gateway refuses
+        this Lab's calls). The gateway is one more DDS participant that discovers the loop on
+        its own: a secured stack whose gateway does not serve within 30 s is started again,
+        once (Fast DDS 2.9 with security rarely leaves a pair of participants that never
+        start talking, docs/security.md)."""
         for attempt in range(2 if self.secured else 1):
-            self.start_services(recorder=recorder)
-            self.start_gateway(extra=gateway_args)
+            self.start_stack(recorder=recorder, gateway_args=gateway_args)
+            if not healthy:
+                return
             try:
                 self.wait_healthy(timeout=30 if attempt == 0 and self.secured else 60)
                 if recorder:
@@ -126,10 +175,8 @@ class Stack:
             except (AssertionError, RuntimeError):
                 if attempt == 1 or not self.secured:
                     raise
-                sys.stderr.write("[test] the secured stack was not up within 30 s: starting it again\n")
-                for name in list(self.procs):
-                    self.kill(name, signal.SIGKILL)
-                self.procs = {}
+                sys.stderr.write("[test] the secured gateway did not serve within 30 s: starting the stack again\n")
+                self._stack("down", timeout=120)
 
     @staticmethod
     def _until(probe, timeout):
@@ -158,7 +205,7 @@ class Stack:
         done, last = self._until(probe, timeout)
         if not done:
             raise RuntimeError("the gateway saw no live mrac-recorder within %s s (last: %s):\n%s"
-                               % (timeout, last, self.log("recorder")))
+                               % (timeout, last, self.log("recorder", tail=3000)))
 
     def wait_healthy(self, want="SERVING", timeout=30):
         lab = self.lab("viewer")
@@ -168,39 +215,48 @@ class Stack:
             return h == want, h
         done, last = self._until(probe, timeout)
         if not done:
-            raise AssertionError("health is %s, not %s, after %s s\n%s" % (last, want, timeout, self.log("gateway")))
+            raise AssertionError("health is %s, not %s, after %s s\n%s" % (last, want, timeout, self.log("gateway", tail=3000)))
         return time.monotonic()
 
-    def kill(self, name, sig=signal.SIGKILL):
-        p = self.procs.get(name)
-        if p and p.poll() is None:
-            p.send_signal(sig)
-            if sig in (signal.SIGKILL, signal.SIGTERM):
-                p.wait(10)
+    SIGNALS = {signal.SIGKILL: "KILL", signal.SIGTERM: "TERM", signal.SIGINT: "INT", signal.SIGSTOP: "STOP",
+               signal.SIGCONT: "CONT", signal.SIGTSTP: "TSTP"}
 
-    def log(self, name):
+    def kill(self, name, sig=signal.SIGKILL):
+        """Signals service NAME (mrac stack kill); KILL, TERM and INT return once it is gone
+        (reaped by the stack's keeper)."""
+        r = self._stack("kill", name, "--signal", self.SIGNALS[sig], "--timeout", "30")
+        if r.returncode != 0:
+            raise RuntimeError("mrac stack kill %s failed (exit %d): %s" % (name, r.returncode, r.stderr.strip()))
+
+    def log(self, name, tail=None):
+        """The whole log of a service (checks search all of it: on a loaded machine a slow run
+        fills the end with lease renewals); tail=N: its last N characters, for messages."""
         try:
-            with open(self.path(name + ".log"), errors="replace") as f:
-                return f.read()[-3000:]
+            with open(os.path.join(self.stack_dir, "logs", name + ".log"), errors="replace") as f:
+                text = f.read()
         except OSError:
             return ""
+        return text[-tail:] if tail else text
 
-    def mrac(self, *args, who="admin", timeout=120):
-        """Runs `mrac lab ...` against this stack; returns the CompletedProcess."""
+    def mrac(self, *args, who="admin", timeout=900):
+        """Runs `mrac lab ...` against this stack; returns the CompletedProcess. The timeout
+        is the outer bound of a hung call, not of a run: a 3 s lockstep run (`run start
+        --wait`) took over 120 s on two cores beside two busy loops and two compilers."""
         cmd = [os.path.join(BIN, "mrac"), "lab", "--server", self.server, "--ca", self.path("pki", "ca.pem"),
                "--token-file", self.path("tokens", who + ".token")] + list(args)
         return subprocess.run(cmd, env=self.env, capture_output=True, text=True, timeout=timeout)
 
     def close(self):
-        for name in list(self.procs):
-            self.kill(name, signal.SIGTERM) if self.procs[name].poll() is None else None
-        for p in self.procs.values():
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
-        shutil.rmtree(self.dir, ignore_errors=True)
+        """Stops the stack (mrac stack down: every service, nothing left) and removes its folder."""
+        if os.path.exists(os.path.join(self.stack_dir, "keeper.pid")):
+            r = self._stack("down", timeout=120)
+            if r.returncode != 0:
+                sys.stderr.write("[test] mrac stack down: exit %d\n%s\n" % (r.returncode, r.stderr))
+        if os.environ.get("NANOMRAC_TEST_KEEP"):
+            sys.stderr.write("[test] kept %s\n" % self.dir)
+        else:
+            shutil.rmtree(self.dir, ignore_errors=True)
+        close_lease(self._lease)
 
 
 def offline(config_path, env):

@@ -31,13 +31,12 @@ def code_of(fn):
 
 
 class StackCase(unittest.TestCase):
-    offset = 0
     recorder = True  # the stack records (mrac-recorder): what a lab runs
     gateway_args = ()
 
     @classmethod
     def setUpClass(cls):
-        cls.stack = Stack(offset=cls.offset)
+        cls.stack = Stack()
         try:
             cls.stack.up(recorder=cls.recorder, gateway_args=cls.gateway_args)
         except BaseException:
@@ -54,7 +53,6 @@ class StackCase(unittest.TestCase):
 
 
 class EndToEnd(StackCase):
-    offset = 1
 
     def test_python_client_runs_the_payload_change_experiment_as_offline(self):
         ref = offline(self.stack.config, self.stack.env)
@@ -236,7 +234,6 @@ class EndToEnd(StackCase):
 
 
 class Security(StackCase):
-    offset = 2
 
     def raw(self, md, method="GetStatus", req=None):
         stub = self.admin.stub
@@ -274,8 +271,14 @@ class Security(StackCase):
         self.assertEqual(code, grpc.StatusCode.FAILED_PRECONDITION)
         self.assertIn("'op1'", why)
         self.assertEqual(code_of(lambda: op2.release_lease(lease.lease_id))[0], grpc.StatusCode.FAILED_PRECONDITION)
-        self.assertEqual(op2.get_lease().lease_id if hasattr(op2, "get_lease") else "", "")
-        time.sleep(1.8)  # expiry frees it
+        seen = op2.status().lease  # still op1's, and its handle is only op1's to see
+        self.assertTrue(seen.held)
+        self.assertEqual(seen.holder, "op1")
+        self.assertEqual(seen.lease_id, "")
+        self.assertNotEqual(op1.status().lease.lease_id, "")
+        # Its expiry frees it (1.5 s): the status says so, within a deadline.
+        freed, last = Stack._until(lambda: (not op2.status().lease.held, op2.status().lease), 30)
+        self.assertTrue(freed, "the 1.5 s lease is still held: %s" % last)
         l2 = op2.acquire_lease(ttl_s=60)
         self.assertEqual(l2.holder, "op2")
         self.assertEqual(code_of(lambda: op1.renew_lease(lease.lease_id))[0], grpc.StatusCode.FAILED_PRECONDITION)
@@ -289,7 +292,7 @@ class Security(StackCase):
         self.release_all()
 
     def test_tls_wrong_ca_and_plaintext_are_refused(self):
-        other = Stack(offset=40)
+        other = Stack()
         try:
             wrong = Lab(self.stack.server, token=self.stack.token("admin"), ca=other.path("pki", "ca.pem"), timeout=5)
             self.assertEqual(code_of(wrong.status)[0], grpc.StatusCode.UNAVAILABLE)
@@ -314,10 +317,9 @@ class Security(StackCase):
             os.chmod(self.stack.path("tokens", "tokens"), 0o600)
 
     def test_mutual_tls(self):
-        st = Stack(offset=41)
+        st = Stack()
         try:
-            st.start_services()
-            st.start_gateway(["--client-ca", st.path("pki", "ca.pem")])
+            st.up(gateway_args=["--client-ca", st.path("pki", "ca.pem")], healthy=False)
             with_cert = st.lab("viewer", client_cert=st.path("pki", "client.pem"), client_key=st.path("pki", "client.key"))
             end = time.monotonic() + 20
             while with_cert.health() != "SERVING" and time.monotonic() < end:
@@ -365,7 +367,6 @@ class Security(StackCase):
 
 
 class BadInput(StackCase):
-    offset = 3
 
     CONFIGS = [
         ({"design": {"fc": 30000}}, "design.fc"),
@@ -480,7 +481,6 @@ class BadInput(StackCase):
 
 
 class Faults(StackCase):
-    offset = 4
 
     def test_loop_killed_then_restarted(self):
         st = self.stack
@@ -504,10 +504,14 @@ class Faults(StackCase):
         lab = st.lab("op1")
         lease = lab.acquire_lease(ttl_s=60)
         run = lab.start_run("payload-step", duration_s=4, change_time_s=2)
-        time.sleep(1.0)
+        # Mid-run: the loop has taken samples of this run (its status, through the gateway).
+        def moving():
+            s = lab.status()
+            return s.run_id == run.run_id and s.run_active and s.counters.k > 0, s.counters.k
+        going, k = Stack._until(moving, 60)
+        self.assertTrue(going, "the run did not get going (k = %s)" % k)
         port = st.port
-        st.kill("gateway")
-        time.sleep(0.5)
+        st.kill("gateway")  # SIGKILL, and reaped
         st.start_gateway(port=port)
         st.wait_healthy()
         lab2 = st.lab("viewer")
@@ -529,7 +533,7 @@ class Faults(StackCase):
             self.assertLess(time.monotonic(), end, "the gateway never saw the estimator's status")
             time.sleep(0.05)
         with lab.lease():
-            st.kill("estimator", signal.SIGSTOP)
+            st.kill("estimator", signal.SIGTSTP)  # the supervisor stops the service (SIGSTOP), then itself
             try:
                 fast = st.lab("op1", timeout=0.6)
                 t0 = time.monotonic()
@@ -539,7 +543,7 @@ class Faults(StackCase):
                 # An abort does not wait behind a call that waits for a reply.
                 slow = threading.Thread(target=lambda: code_of(st.lab("op1", timeout=2).freeze))
                 slow.start()
-                time.sleep(0.3)
+                time.sleep(0.3)  # the experiment: the slow call in flight when the abort is sent
                 t0 = time.monotonic()
                 self.assertTrue(st.lab("op2").abort().accepted)
                 self.assertLess(time.monotonic() - t0, 1.0)
@@ -548,7 +552,6 @@ class Faults(StackCase):
                 st.kill("estimator", signal.SIGCONT)
         # The estimator is back (fresh status) before the next test runs.
         end = time.monotonic() + 20
-        time.sleep(0.5)
         while not any(n.node == "mrac-estimator" and n.age_s < 0.5 for n in lab.status().nodes):
             self.assertLess(time.monotonic(), end, "the estimator did not come back after SIGCONT")
             time.sleep(0.05)
@@ -558,7 +561,6 @@ class Streams(StackCase):
     # Measures stream loss next to two busy processes on two cores; a recorder's CPU on top
     # made the fast client's share unpredictable here (its own tests: test_recorder.cpp).
     recorder = False
-    offset = 5
 
     def test_a_client_that_stops_reading_does_not_disturb_the_others(self):
         st = self.stack
@@ -612,7 +614,6 @@ class Recordings(StackCase):
     """mrac-recorder's files through the gateway: a run's recording listed, described and
     downloaded byte for byte (also resumed); manual recordings with the roles and the lease
     of the other mutations; names that would leave the directory refused."""
-    offset = 6
 
     def wait_for(self, pred, timeout, what):
         end = time.monotonic() + timeout
@@ -621,7 +622,7 @@ class Recordings(StackCase):
             if v:
                 return v
             if time.monotonic() > end:
-                self.fail("%s (after %s s)\n%s" % (what, timeout, self.stack.log("recorder")))
+                self.fail("%s (after %s s)\n%s" % (what, timeout, self.stack.log("recorder", tail=3000)))
             time.sleep(0.1)
 
     def test_a_run_is_recorded_listed_and_downloaded(self):
@@ -853,7 +854,6 @@ if __name__ == "__main__":
 
 class Abuse(StackCase):
     """The gateway under abuse (issue 18): wrong tokens, deadlines too short, a killed loop."""
-    offset = 7
     LOCKOUT_S = 4
     gateway_args = ("--auth-failures", "20", "--auth-lockout-s", str(LOCKOUT_S))
 
@@ -883,7 +883,7 @@ class Abuse(StackCase):
         self.assertLessEqual(len(unauth), 10, "unauthenticated calls fill the DDS audit history")
         self.assertTrue(any("locked out" in e["detail"] for e in unauth), unauth)
         # Every refusal is in the gateway's audit log, reads too.
-        with open(self.stack.path("gateway.log"), errors="replace") as f:
+        with open(os.path.join(self.stack.stack_dir, "logs", "gateway.log"), errors="replace") as f:
             log = f.read()
         self.assertGreaterEqual(log.count("result=UNAUTHENTICATED"), 1000)
 
@@ -944,8 +944,7 @@ class Abuse(StackCase):
         self.assertLessEqual(len(admitted), 4, "more design queries admitted than 1 running + 3 waiting")
         self.assertGreaterEqual(len(busy), 4, results)
         self.assertTrue(all("design queries" in why for _, why in busy), busy)
-        self.assertIn("design queries on 1 thread(s) at SCHED_IDLE", self.stack.log("gateway") + open(
-            self.stack.path("gateway.log"), errors="replace").read())
+        self.assertIn("design queries on 1 thread(s) at SCHED_IDLE", self.stack.log("gateway"))
 
     def test_an_unsafe_configuration_is_the_admins_audited_and_shown_in_status(self):
         self.release_all()

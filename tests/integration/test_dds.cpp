@@ -7,13 +7,14 @@
 
 #include "dds/dds.hpp"
 #include "idl/nanomracPubSubTypes.h"
+#include "support/domain.hpp"
 
 namespace nd = nanomrac::dds;
 namespace msg = nanomrac::msg;
 using namespace std::chrono_literals;
 
 namespace {
-int private_domain() { return 100 + static_cast<int>(::getpid() % 100); }
+int private_domain() { return nanomrac::testing::leased_domain(); }  // the machine's registry
 }  // namespace
 
 TEST(Dds, SampleBlockRoundTripOnLoopback) {
@@ -34,6 +35,39 @@ TEST(Dds, SampleBlockRoundTripOnLoopback) {
     EXPECT_EQ(got.first_k(), blk * msg::kBlockSamples);  // reliable, in order, nothing lost
     EXPECT_EQ(got.y()[199], static_cast<double>(blk * 1000 + 199));
   }
+}
+
+// MatchedPeers (how the loop knows it has an estimator, LoopStatus.estimator_matched): a
+// reader of the samples in one participant and a writer of theta_c in another make both
+// counts 1 and still no estimator; a participant with both is one; once it left, none.
+TEST(Dds, MatchedPeersNameTheParticipantOnBothEndpointsNotJustCounts) {
+  const int d = private_domain();
+  nd::Participant loop(d, "test-loop");
+  nd::MatchedPeers readers, writers;
+  nd::Writer<msg::SampleBlock> samples(loop, nd::topics::kSamples, &readers);
+  nd::Reader<msg::ControllerParams> theta(loop, nd::topics::kThetaC, writers);
+  auto until = [](auto pred) {
+    const auto end = std::chrono::steady_clock::now() + 30s;
+    while (!pred() && std::chrono::steady_clock::now() < end) std::this_thread::sleep_for(5ms);
+    return pred();
+  };
+  nd::Participant a(d, "test-recorder"), b(d, "test-other");
+  nd::Reader<msg::SampleBlock> a_reads(a, nd::topics::kSamples);
+  nd::Writer<msg::ControllerParams> b_writes(b, nd::topics::kThetaC);
+  ASSERT_TRUE(until([&] { return samples.matched() == 1 && theta.matched() == 1; }));
+  ASSERT_TRUE(until([&] { return readers.participants().size() == 1 && writers.participants().size() == 1; }));
+  EXPECT_EQ(readers.participants()[0], a.id());
+  EXPECT_EQ(writers.participants()[0], b.id());
+  EXPECT_FALSE(nd::MatchedPeers::common(readers, writers)) << "a reader here and a writer there are no estimator";
+  {
+    nd::Participant e(d, "test-estimator");
+    nd::Reader<msg::SampleBlock> e_reads(e, nd::topics::kSamples);
+    nd::Writer<msg::ControllerParams> e_writes(e, nd::topics::kThetaC);
+    EXPECT_TRUE(until([&] { return nd::MatchedPeers::common(readers, writers); }));
+  }
+  EXPECT_TRUE(until([&] { return !nd::MatchedPeers::common(readers, writers); })) << "the estimator left";
+  EXPECT_EQ(samples.matched(), 1);
+  EXPECT_EQ(theta.matched(), 1);
 }
 
 TEST(Dds, LateJoinerGetsTheLastState) {

@@ -64,19 +64,32 @@ Stack launch_stack(nt::Stage& s, const std::string& rec_dir, const std::vector<s
   return k;
 }
 
-// Started and awaited: loop, estimator, plant and recorder all read commands. A secured
-// stage whose services do not all answer within 30 s is started again, once (as
-// nt::Daemons::start: Fast DDS 2.9 with security rarely leaves a pair that never talks).
+// Started and awaited (mrac ctl wait --recorder). A secured stage that is not up within
+// 30 s is started again, at most twice (as nt::Daemons::start: Fast DDS 2.9 with security rarely
+// leaves a pair of participants that never talks — CI saw the recorder and the estimator
+// so, for a whole run).
 Stack start_stack(nt::Stage& s, const std::string& rec_dir, std::vector<std::string> rec_args = {},
                   std::vector<std::string> prefix = {}) {
   for (int attempt = 0;; ++attempt) {
     Stack k = launch_stack(s, rec_dir, rec_args, prefix);
-    if (s.client().wait_for_services(4, attempt == 0 ? 30s : 60s)) return k;
-    if (!s.secured() || attempt == 1) {
-      ADD_FAILURE() << "fewer than 4 services answer commands\n" << s.log("mrac-recorder");
+    // Up, by `mrac ctl wait --recorder` (clients/mrac/readiness.hpp, what every launcher
+    // waits with): the four answer commands, the loop has its plant and its estimator, and
+    // the recorder reads the loop's and the estimator's writers (each pair of participants
+    // discovers the other on its own).
+    const std::string log = s.dir() + "wait" + std::to_string(attempt) + ".log";
+    nt::Process wait(NANOMRAC_BIN_DIR "/mrac",
+                     {"ctl", "--domain", std::to_string(s.domain()), "--timeout", attempt < 2 ? "30" : "60", "wait",
+                      "--recorder"},
+                     s.env("mrac-test"), log);
+    // And this test's own participant reaches the four (another pair of participants).
+    if (wait.wait(120s) == 0 && s.client().wait_for_services(4, attempt < 2 ? 30s : 60s)) return k;
+    if (!s.secured() || attempt == 2) {
+      ADD_FAILURE() << "the stage is not up: " << nt::read_file(log) << s.log("mrac-loop") << s.log("mrac-estimator")
+                    << s.log("mrac-recorder");
       return k;
     }
-    std::fprintf(stderr, "[test] the secured services did not all answer within 30 s: starting them again\n");
+    std::fprintf(stderr, "[test] the secured stage is not up within 30 s (%s): starting it again\n",
+                 nt::read_file(log).c_str());
     stop_stack(k);
   }
 }
@@ -192,7 +205,9 @@ TEST(Recorder, LockstepRunUnderLoadIsRecordedCompletelyAndEqualsTheOfflineRun) {
   const auto off = nanomrac::sim::run(sim);
   std::uint64_t differ = 0;
   for (std::uint64_t i = 0; i < n; ++i) differ += std::memcmp(&rec.y[i], &off.trace.y[i], sizeof(double)) != 0;
-  EXPECT_EQ(differ, 0u) << "recorded ADC samples that differ from the offline run";
+  EXPECT_EQ(differ, 0u) << "recorded ADC samples that differ from the offline run; the run's summary: "
+                        << sum->reason().to_string() << "\n"
+                        << s.log("mrac-loop") << s.log("mrac-estimator");
   const std::uint64_t slots = n / static_cast<std::uint64_t>(cfg.estimator.map_every);
   EXPECT_EQ(rec.estimates.size(), slots) << "estimates recorded vs published";
   EXPECT_EQ(rec.theta.size(), slots) << "theta_c recorded vs published";
@@ -471,7 +486,12 @@ TEST(Recorder, RotationInPartsAndTheTotalSizeLimit) {
   const auto sum = s.summary(r.run_id(), 180s);
   ASSERT_TRUE(sum.has_value());
   ASSERT_EQ(sum->end().to_string(), "completed") << sum->reason().to_string();
-  std::this_thread::sleep_for(3s);  // the last part closes after the linger
+  // The last part closes after the linger (2 s): the recorder's status says when.
+  const auto closed = recorder_status(s, 60s, [](const msg::RecorderStatus& x) {
+    return x.open_files() == 0 && x.files_closed() >= 2;
+  });
+  ASSERT_TRUE(closed && closed->open_files() == 0 && closed->files_closed() >= 2)
+      << "the run's parts did not close within 60 s: " << (closed ? closed->reason().to_string() : "no recorder status");
   std::vector<std::string> parts;
   for (const auto& e : fs::directory_iterator(dir)) parts.push_back(e.path().string());
   std::sort(parts.begin(), parts.end());
@@ -497,7 +517,9 @@ TEST(Recorder, RotationInPartsAndTheTotalSizeLimit) {
   k.rec->signal(SIGTERM);
   ASSERT_EQ(k.rec->wait(15s), 0);
   k.rec = s.start("mrac-recorder", {"--dir", dir, "--max-total-mb", "1"});
-  std::this_thread::sleep_for(2s);
+  // Up: the new recorder's status (the old one's last said finalized).
+  const auto up = recorder_status(s, 60s, [](const msg::RecorderStatus& x) { return x.state() == msg::STATE_INACTIVE; });
+  ASSERT_TRUE(up && up->state() == msg::STATE_INACTIVE) << "the second recorder did not come up";
   const auto r2 = s.start_run(spec);
   ASSERT_TRUE(r2.accepted()) << r2.reason().to_string();
   ASSERT_TRUE(s.summary(r2.run_id(), 180s).has_value());

@@ -14,6 +14,7 @@
 #include "dds/security.hpp"
 #include "dds/topics.hpp"
 #include "idl/nanomracPubSubTypes.h"
+#include "support/domain.hpp"
 
 namespace d = nanomrac::dds;
 namespace msg = nanomrac::msg;
@@ -21,7 +22,7 @@ namespace msg = nanomrac::msg;
 namespace {
 // The suite's PKI, made at build time (tests/CMakeLists.txt; deploy/make_dds_pki.sh).
 std::string pki() { return NANOMRAC_TEST_PKI; }
-int domain() { return 1 + ::getpid() % 19; }  // 1-19: no other test uses them (see tests/deploy/security.sh)
+int domain() { return nanomrac::testing::leased_domain(); }  // the machine's registry
 }  // namespace
 
 TEST(Security, TheRecordersIdentityReadsThetaCButCannotPublishIt) {

@@ -208,7 +208,7 @@ TEST(DataPlane, NothingIsLostWhenReadersLagForSecondsUnderLoad) {
   const auto r = s.start_run(spec);
   ASSERT_TRUE(r.accepted()) << text(r);
   std::this_thread::sleep_for(1s);
-  d.est->signal(SIGSTOP);
+  d.est->signal(SIGTSTP);  // its crash supervisor stops the service (SIGSTOP), then itself
   s.pause_listener(true);
   std::this_thread::sleep_for(2s);
   d.est->signal(SIGCONT);
@@ -245,9 +245,9 @@ TEST(Commands, ADuplicateExecutesOnceAndARestartedLoopReplaysNothing) {
   EXPECT_TRUE(first.accepted());
   EXPECT_EQ(first.config_id(), 1u);
   EXPECT_EQ(again.config_id(), 1u) << "a duplicate configure was executed again";
-  std::this_thread::sleep_for(300ms);
-  ASSERT_TRUE(s.status().has_value());
-  EXPECT_EQ(s.status()->config_id(), 1u);
+  const auto after = s.next_status(2, 10s);  // published after both were handled
+  ASSERT_TRUE(after.has_value());
+  EXPECT_EQ(after->config_id(), 1u);
   nl::RunSpec spec = nl::preset("stationary-1");
   spec.duration_s = 0.3;
   msg::Command start = s.client().make(msg::CMD_START_RUN);
@@ -258,8 +258,7 @@ TEST(Commands, ADuplicateExecutesOnceAndARestartedLoopReplaysNothing) {
   const auto r2 = s.call(start);  // after the run: answered again, no second run
   EXPECT_TRUE(r2.accepted());
   EXPECT_EQ(r2.run_id(), r1.run_id());
-  std::this_thread::sleep_for(300ms);
-  const auto st = s.status();
+  const auto st = s.next_status(2, 10s);  // published after the repeated start was handled
   ASSERT_TRUE(st.has_value());
   EXPECT_EQ(st->run_id(), r1.run_id());
   EXPECT_EQ(st->state(), msg::STATE_INACTIVE);
@@ -269,8 +268,7 @@ TEST(Commands, ADuplicateExecutesOnceAndARestartedLoopReplaysNothing) {
   ASSERT_EQ(d.loop->wait(10s), 0);
   d.loop = s.start("mrac-loop");
   ASSERT_TRUE(s.wait_status([](const msg::LoopStatus& x) { return x.state() == msg::STATE_UNCONFIGURED; }, 20s));
-  std::this_thread::sleep_for(1s);
-  const auto later = s.status();
+  const auto later = s.next_status(10, 20s);  // ten status periods later: still nothing configured it
   ASSERT_TRUE(later.has_value());
   EXPECT_EQ(later->state(), msg::STATE_UNCONFIGURED);
   EXPECT_EQ(later->config_id(), 0u);
@@ -635,23 +633,27 @@ TEST(Hardening, ASecondLoopRefusesToStartAndSaysWhy) {
   EXPECT_EQ(*rc, 2) << s.log("mrac-loop");
   // The log file of the second is mrac-loop.log (the first logs to its own, replaced):
   EXPECT_NE(s.log("mrac-loop").find("another mrac-loop"), std::string::npos) << s.log("mrac-loop");
-  const auto st = s.status();
-  ASSERT_TRUE(st.has_value());
-  EXPECT_EQ(st->run_id(), r.run_id());
+  // The first loop still runs its run (the latest status may be the second's, published
+  // before it exited: wait for the first's).
+  EXPECT_TRUE(s.wait_status([&](const msg::LoopStatus& x) { return x.run_id() == r.run_id() && x.state() == msg::STATE_ACTIVE; }, 20s))
+      << "the first loop's run did not go on";
   ASSERT_TRUE(s.simple(msg::CMD_STOP_RUN).accepted());
   stop_all(d);
 }
 
 TEST(Hardening, SigtermWhileWaitingForAPlantEndsWithinASecond) {
   nt::Stage s(17);
-  auto est = s.start("mrac-estimator");
-  auto loop = s.start("mrac-loop");
-  ASSERT_TRUE(s.client().wait_for_services(2, 20s));
+  // Started and awaited as every stage is (on a secured stage, restarted once if a pair of
+  // participants never starts talking: a bare 20 s wait failed so in a fresh-clone run).
+  auto d = start_all(s, /*plant=*/false);
+  auto& est = d.est;
+  auto& loop = d.loop;
   ASSERT_TRUE(s.configure(lockstep_config(/*plant=*/true)).accepted());  // no mrac-plant runs
   nl::RunSpec spec = nl::preset("stationary-1");
   const auto r = s.start_run(spec);
   ASSERT_TRUE(r.accepted());
-  std::this_thread::sleep_for(300ms);  // the loop waits for a plant now
+  // The loop is in the run, waiting for a plant (its status says active).
+  ASSERT_TRUE(s.wait_status([&](const msg::LoopStatus& x) { return x.run_id() == r.run_id() && x.state() == msg::STATE_ACTIVE; }, 20s));
   const auto t0 = std::chrono::steady_clock::now();
   loop->signal(SIGTERM);
   const auto rc = loop->wait(5s);

@@ -87,7 +87,7 @@ void expect_equals_offline(nt::Stage& s, std::uint64_t run_id, const ncfg::Servi
 // its certificate's subject, so identity_of() names it; an unknown subject (the rogue) and
 // an unsecured participant are no one.
 TEST(Trust, ASecuredParticipantIsKnownByItsCertificate) {
-  const int domain = 1 + ::getpid() % 19;
+  const int domain = nanomrac::testing::leased_domain(-1);  // a key no Stage uses
   for (const char* id : nd::kIdentities) {
     auto p = as(id, domain);
     EXPECT_EQ(nd::identity_of(prefix_of(*p)), id);
@@ -295,7 +295,9 @@ TEST(Trust, PreSentRequestIdsAndForgedRepliesCannotSuppressAnAbort) {
   for (auto end = std::chrono::steady_clock::now() + 60s; statuses.refused() == 0;) {
     ASSERT_LT(std::chrono::steady_clock::now(), end) << "no forged status reached the test's reader";
     msg::NodeStatus ns;  // waits for the next sample: a forged one is refused inside take()
-    if (statuses.take(ns, 100ms)) EXPECT_NE(ns.reason().to_string(), "forged") << "a forged node status was taken";
+    if (statuses.take(ns, 100ms)) {
+      EXPECT_NE(ns.reason().to_string(), "forged") << "a forged node status was taken";
+    }
   }
   nl::RunSpec spec = nl::preset("stationary-1");
   spec.duration_s = 60;  // long: it must be the abort that ends it
@@ -340,6 +342,12 @@ TEST(Recovery, ALoopKilledMidRunIsReplacedAndTheNextRunCompletes) {
   d.loop->signal(SIGKILL);
   d.loop->wait(5s);
   d.loop = s.start("mrac-loop");
+  // The killed loop's endpoints stay matched until its lease ends (4 s), so the service
+  // count alone can be the dead loop's: wait for the new loop's own first status (k = 0,
+  // not active) before commanding it (a loaded machine takes seconds for a secured join).
+  ASSERT_TRUE(s.wait_status([](const msg::LoopStatus& st) { return st.k() == 0 && st.state() != msg::STATE_ACTIVE; },
+                            60s))
+      << s.log("mrac-loop");
   ASSERT_TRUE(s.client().wait_for_services(3, 60s));
   ASSERT_TRUE(s.configure(cfg).accepted());
   spec.duration_s = 0.5;
@@ -348,4 +356,116 @@ TEST(Recovery, ALoopKilledMidRunIsReplacedAndTheNextRunCompletes) {
   expect_equals_offline(s, r2.run_id(), cfg, spec);
   EXPECT_NE(s.log("mrac-plant").find("left"), std::string::npos) << s.log("mrac-plant");
   stop_all(d);
+}
+
+namespace {
+
+// The pid of the service a supervised daemon runs (services/common/supervise.hpp), 0 if none.
+int service_pid(const nt::Process& daemon) {
+  const std::string p = std::to_string(daemon.pid());
+  std::ifstream f("/proc/" + p + "/task/" + p + "/children");
+  int c = 0;
+  return (f >> c) ? c : 0;
+}
+
+bool alive(int pid) { return pid > 0 && ::kill(pid, 0) == 0; }
+
+std::size_t count(const std::string& text, const std::string& what) {
+  std::size_t n = 0;
+  for (std::size_t at = text.find(what); at != std::string::npos; at = text.find(what, at + what.size())) ++n;
+  return n;
+}
+
+}  // namespace
+
+// A service that dies of a signal (the abort Fast DDS 2.9's discovery assertion makes) is
+// restarted by its daemon's supervisor and works again; a SIGKILL of the daemon takes the
+// service with it; a stop ends both with the service's exit code.
+TEST(Recovery, AServiceThatAbortsIsRestartedByItsSupervisor) {
+  nt::Stage s(44, pki());
+  auto d = start_all(s);
+  const int est = service_pid(*d.est);
+  ASSERT_GT(est, 0) << "mrac-estimator runs no supervised service";
+  ASSERT_EQ(::kill(est, SIGABRT), 0);
+  const auto end = std::chrono::steady_clock::now() + 60s;
+  while (service_pid(*d.est) == est || service_pid(*d.est) == 0) {
+    ASSERT_LT(std::chrono::steady_clock::now(), end) << s.log("mrac-estimator");
+    std::this_thread::sleep_for(20ms);
+  }
+  EXPECT_TRUE(d.est->running());
+  EXPECT_NE(s.log("mrac-estimator").find("died of signal 6"), std::string::npos) << s.log("mrac-estimator");
+  ASSERT_TRUE(s.client().wait_for_services(3, 60s));
+  auto cfg = lockstep_config();
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 0.3;
+  // The loop does not wait for an estimator at a run's start: a run started while the new
+  // estimator's reader of the samples is still being matched runs without it for a while
+  // (seen: it joined at sample 400 of the first run, 2 s after it was up). The run after it is
+  // the restarted estimator's whole.
+  const auto first = s.start_run(spec);
+  ASSERT_TRUE(first.accepted()) << first.reason().to_string();
+  ASSERT_TRUE(s.summary(first.run_id(), 240s).has_value()) << s.log("mrac-loop");
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted()) << r.reason().to_string();
+  expect_equals_offline(s, r.run_id(), cfg, spec);  // the restarted estimator adapts as before
+  const int loop = service_pid(*d.loop);
+  ASSERT_GT(loop, 0);
+  d.loop->signal(SIGKILL);
+  EXPECT_EQ(d.loop->wait(10s), 128 + SIGKILL);
+  const auto gone = std::chrono::steady_clock::now() + 10s;
+  while (alive(loop) && std::chrono::steady_clock::now() < gone) std::this_thread::sleep_for(10ms);
+  EXPECT_FALSE(alive(loop)) << "the loop's service outlived its SIGKILLed daemon";
+  d.loop.reset();
+  d.stop(true);  // SIGTERM: the plant's and the estimator's daemons exit 0, as their services do
+}
+
+// The storm that aborted mrac-loop (issue 18): participants that come and go announcing a 5 ms
+// lease, some killed (tests/support/discovery_churn.cpp), beside a secured stack for 30 s. Every
+// daemon is still up after it, whatever Fast DDS aborted meanwhile, and the next run completes
+// and equals the offline one. The stack is started before this test has a participant of its
+// own: the storm can abort any Fast DDS 2.9 participant, this test's too.
+TEST(Recovery, TheServicesSurviveADiscoveryStorm) {
+  constexpr int kOffset = 45;
+  const std::string dir = nt::Stage::dir_for(kOffset);
+  std::system(("mkdir -p " + dir).c_str());
+  const std::string boot = dir + "boot.yaml";
+  std::ofstream(boot) << "dds: {domain: " << nt::Stage::domain_for(kOffset) << "}\n";
+  const std::string profiles = "NANOMRAC_DDS_PROFILES=" NANOMRAC_SOURCE_DIR "/deploy/dds/profiles.xml";
+  std::vector<std::unique_ptr<nt::Process>> daemons;
+  for (const char* name : {"mrac-plant", "mrac-estimator", "mrac-loop"})
+    daemons.push_back(std::make_unique<nt::Process>(
+        std::string(NANOMRAC_BIN_DIR "/") + name, std::vector<std::string>{"--config", boot},
+        std::vector<std::string>{profiles, "NANOMRAC_DDS_SECURITY=" + pki() + ":" + std::string(name).substr(5)},
+        dir + name + ".log"));
+  nt::Process storm(NANOMRAC_BIN_DIR "/discovery_churn",
+                    {std::to_string(nt::Stage::domain_for(kOffset)), "30", "6", "5"}, {profiles}, dir + "storm.log");
+  const auto rc = storm.wait(300s);
+  ASSERT_TRUE(rc.has_value()) << "the storm did not end";
+  for (const auto& d : daemons) EXPECT_TRUE(d->running());
+  auto stage = std::make_unique<nt::Stage>(kOffset, pki());
+  std::size_t restarts = 0;
+  for (const char* name : {"mrac-plant", "mrac-estimator", "mrac-loop"}) restarts += count(stage->log(name), "restarting it");
+  std::fprintf(stderr, "[test] Fast DDS aborted the storm's own workers %zu times and the services %zu times\n",
+               count(nt::read_file(dir + "storm.log"), "Assertion"), restarts);
+  // With DDS Security, Fast DDS 2.9 rarely leaves a pair of participants that never start
+  // talking (docs/security.md; stage.hpp's Daemons restart a stage for it): the test's own
+  // participant is made anew once before the services are judged unreachable.
+  if (!stage->client().wait_for_services(3, 60s)) {
+    std::fprintf(stderr, "[test] fewer than 3 services answer the test's participant after 60 s: a new one\n");
+    stage.reset();
+    stage = std::make_unique<nt::Stage>(kOffset, pki());
+  }
+  nt::Stage& s = *stage;
+  for (const auto& d : daemons) EXPECT_TRUE(d->running()) << "a daemon died after the storm";
+  ASSERT_TRUE(s.client().wait_for_services(3, 60s)) << s.log("mrac-loop");
+  auto cfg = lockstep_config();
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 0.3;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted()) << r.reason().to_string();
+  expect_equals_offline(s, r.run_id(), cfg, spec);
+  for (auto& d : daemons) d->signal(SIGTERM);
+  for (auto& d : daemons) EXPECT_EQ(d->wait(15s), 0);
 }

@@ -27,6 +27,7 @@
 #include "dds/dds.hpp"
 #include "dds/security.hpp"
 #include "idl/nanomracPubSubTypes.h"
+#include "support/domain.hpp"
 #include "support/process.hpp"
 
 namespace nanomrac::testing {
@@ -64,9 +65,15 @@ class Stage {
     const char* open = std::getenv("NANOMRAC_TEST_DDS_OPEN");
     return open && std::string(open) == "1" ? std::string() : std::string(NANOMRAC_TEST_PKI);
   }
+  /// The domain and the folder of the stage with this offset (a test that must start its
+  /// services before it has a participant of its own makes its Stage after them).
+  static int domain_for(int offset) { return leased_domain(offset); }  // the machine's registry
+  static std::string dir_for(int offset) {
+    return ::testing::TempDir() + "nanomrac_it_" + std::to_string(::getpid()) + "_" + std::to_string(offset) + "/";
+  }
   explicit Stage(int offset, std::string pki = default_pki())
-      : domain_(150 + (static_cast<int>(::getpid()) * 7 + offset) % 80),
-        dir_(::testing::TempDir() + "nanomrac_it_" + std::to_string(::getpid()) + "_" + std::to_string(offset) + "/"),
+      : domain_(domain_for(offset)),
+        dir_(dir_for(offset)),
         pki_(secure(std::move(pki))),
         part_(domain_, "test-client"),
         client_(part_, "test-" + std::to_string(offset)) {
@@ -147,6 +154,15 @@ class Stage {
     if (status_ && pred(*status_)) return status_;
     return std::nullopt;
   }
+  /// The n-th loop status received after this call (the loop publishes one every
+  /// loop.status_period_ms): a state the loop reports after what the test did before the
+  /// call, for n >= 2 (one may have been on its way). nullopt at the deadline.
+  std::optional<msg::LoopStatus> next_status(int n, std::chrono::milliseconds timeout) {
+    std::unique_lock<std::mutex> lock(m_);
+    const std::uint64_t want = statuses_ + static_cast<std::uint64_t>(n);
+    if (!cv_.wait_for(lock, timeout, [&] { return statuses_ >= want; })) return std::nullopt;
+    return status_;
+  }
   /// Pause the listener's reading (a lagging reader).
   void pause_listener(bool on) { paused_ = on; }
 
@@ -186,6 +202,7 @@ class Stage {
         any = true;
         std::lock_guard<std::mutex> lock(m_);
         status_ = s;
+        ++statuses_;
       }
       while (sums.take(r)) {
         any = true;
@@ -216,10 +233,12 @@ class Stage {
   std::map<std::uint64_t, RunData> runs_;
   std::map<std::uint64_t, msg::RunSummary> summaries_;
   std::optional<msg::LoopStatus> status_;
+  std::uint64_t statuses_ = 0;  // loop statuses received
 };
 
 /// mrac-plant (unless `plant` is false), mrac-estimator and mrac-loop of a stage, started
-/// and awaited (their command readers matched); stop() ends them with SIGTERM and, with
+/// and awaited (their command readers matched; with a plant, the loop's status saying it has
+/// the plant on its DAQ topics); stop() ends them with SIGTERM and, with
 /// check_exit, checks each exits 0 within the stop deadline (secured stages do not: Fast DDS
 /// 2.9 with security can deadlock a stop when peers leave together, which the services end
 /// with exit code 3 — docs/security.md).
@@ -229,21 +248,41 @@ struct Daemons {
     Daemons d;
     const int n = plant ? 3 : 2;
     // A secured stage whose services do not all answer within half the wait is started
-    // again, once: with DDS Security, Fast DDS 2.9 rarely leaves a pair of participants that
+    // again, at most twice: with DDS Security, Fast DDS 2.9 rarely leaves a pair of participants that
     // never start talking (docs/security.md; deploy/compose.sh up does the same).
-    for (int attempt = 0; attempt < (s.secured() ? 2 : 1); ++attempt) {
+    // (A fresh loaded run here saw a loop and a plant not paired twice in a row: at most
+    // three starts.)
+    for (int attempt = 0; attempt < (s.secured() ? 3 : 1); ++attempt) {
       d = Daemons{};
       if (plant) d.plant = s.start("mrac-plant");
       d.est = s.start("mrac-estimator");
       d.loop = s.start("mrac-loop");
-      if (s.client().wait_for_services(n, s.secured() && attempt == 0 ? wait / 2 : wait)) return d;
-      if (s.secured() && attempt == 0) {
+      // Up: every service answers commands, the loop has the estimator on its samples and
+      // theta_c and, with a plant, the plant on its DAQ topics (each pair of participants
+      // discovers the other on its own: the first says nothing of the loop and the plant or
+      // the estimator; a run started before would wait for them).
+      const auto deadline = std::chrono::steady_clock::now() + (s.secured() && attempt < 2 ? wait / 2 : wait);
+      const auto left = [&] {
+        return std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+      };
+      if (s.client().wait_for_services(n, left()) &&
+          s.wait_status([plant](const msg::LoopStatus& st) { return (!plant || st.plant_matched()) && st.estimator_matched(); },
+                        left()))
+        return d;
+      if (s.secured() && attempt < 2) {
         std::fprintf(stderr, "[test] the secured services did not all answer within %lld s: starting them again\n",
                      static_cast<long long>((wait / 2).count()));
         d.stop(false);
       }
     }
-    ADD_FAILURE() << "fewer than " << n << " services answer commands after " << wait.count() << " s";
+    const auto st = s.status();
+    ADD_FAILURE() << "the stage is not up after " << wait.count() << " s: " << n
+                  << " services should answer commands, the loop have its estimator"
+                  << (plant ? " and the plant on its DAQ topics" : "") << "; the loop's last status: "
+                  << (st ? std::string(dds::to_string(st->state())) +
+                               (st->plant_matched() ? ", plant matched" : ", no plant matched") +
+                               (st->estimator_matched() ? ", estimator matched" : ", no estimator matched")
+                         : std::string("none"));
     return d;
   }
   void stop(bool check_exit = true) {
@@ -252,7 +291,9 @@ struct Daemons {
     for (auto* p : {&loop, &est, &plant})
       if (*p) {
         const auto rc = (*p)->wait(std::chrono::seconds(15));
-        if (check_exit) EXPECT_EQ(rc, 0);
+        if (check_exit) {
+          EXPECT_EQ(rc, 0);
+        }
       }
   }
 };

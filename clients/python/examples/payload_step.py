@@ -6,7 +6,9 @@
 
 Applies the configuration (admin token; --no-apply to keep the one in force), holds the
 operator lease, starts the run, streams the estimates while it runs, and plots b0, a1, a0
-against time with the Table I values of the stage without and with the payload.
+against time with the Table I values of the stage without and with the payload. Exit 0 when
+the run completed; 3 when it ended otherwise (fault, stopped, lost: its reason on stderr, the
+figure still written).
 """
 import argparse
 import os
@@ -46,6 +48,9 @@ def main():
     s = done.summary
     print("%s%s: %s; RMSE over the %s %.4f um (%.2f %%), max %.4f um" % ("\n" if sys.stdout.isatty() else "", done.name, pb_end(lab, s.end), s.window,
                                                                         s.rmse_um, 100 * s.rmse_rel, s.max_err_um))
+    completed = s.end == lab.pb.RUN_END_COMPLETED
+    if not completed:
+        print("the run did not complete: %s (the figure shows what it had)" % s.reason, file=sys.stderr)
     print("final estimate b0 %.6g, a1 %.6g, a0 %.6g" % (got["b0"][-1], got["a1"][-1], got["a0"][-1]))
 
     import matplotlib
@@ -66,6 +71,7 @@ def main():
     fig.tight_layout()
     fig.savefig(a.out, dpi=110)
     print("wrote %s" % a.out)
+    return 0 if completed else 3  # a run that did not complete is not the experiment
 
 
 def pb_end(lab, e):
@@ -73,4 +79,4 @@ def pb_end(lab, e):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

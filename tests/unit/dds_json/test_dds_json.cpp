@@ -34,7 +34,7 @@ namespace {
 
 using AllTypes = std::tuple<msg::SampleBlock, msg::ControllerParams, msg::Estimates, msg::LoopStatus, msg::NodeStatus,
                             msg::DaqCommand, msg::DaqSample, msg::PlantTruth, msg::DesignSettings,
-                            msg::EstimatorSettings, msg::TwinSettings, msg::LoopSettings, msg::Configuration,
+                            msg::EstimatorSettings, msg::TwinSettings, msg::GuardSettings, msg::LoopSettings, msg::Configuration,
                             msg::RunSpec, msg::RunInfo, msg::RunSummary, msg::Command, msg::CommandReply,
                             msg::AuditEntry, msg::RecorderStatus>;
 
@@ -254,10 +254,10 @@ msg::Configuration distinctive_config() {
   l.harmonics(3);
   l.harmonic_rate(0.125);
   l.harmonic_first(2);
-  l.guard_max_error_um(7.5);
-  l.guard_max_error_ms(12);
-  l.guard_max_position_um(80);
-  l.guard_max_saturation_ms(30);
+  l.guard().max_error_um(7.5);
+  l.guard().max_error_ms(12);
+  l.guard().max_position_um(80);
+  l.guard().max_saturation_ms(30);
   return c;
 }
 
@@ -347,7 +347,7 @@ TEST(DdsJson, CsvColumnsAreTheIdlFieldsFlattened) {
     EXPECT_EQ(nd::csv_columns("nanomrac::msg::" + s), want) << s;
   }
   const auto cfg = nd::csv_columns("nanomrac::msg::Configuration");
-  for (const char* c : {"config_id", "design.fc_hz", "estimator.gamma[2]", "twin.seed", "loop.guard_max_saturation_ms"}) {
+  for (const char* c : {"config_id", "design.fc_hz", "estimator.gamma[2]", "twin.seed", "loop.guard.max_saturation_ms"}) {
     EXPECT_NE(std::find(cfg.begin(), cfg.end(), c), cfg.end()) << c;
   }
   const auto run = nd::csv_columns("nanomrac::msg::RunInfo");
@@ -579,7 +579,7 @@ TEST(DdsJson, ConfigurationJson) {
   EXPECT_EQ(j["twin"]["seed"], 0xFFFFFFFFFFFFFFF0ull);
   EXPECT_EQ(j["loop"]["clock"], "lockstep");
   EXPECT_EQ(j["loop"]["safe_u"], -0.5);
-  EXPECT_EQ(j["loop"]["guard_max_saturation_ms"], 30.0);
+  EXPECT_EQ(j["loop"]["guard"]["max_saturation_ms"], 30.0);
   const auto rec = csv_record(distinctive_config());
   EXPECT_EQ(rec.at("config_id"), "41");
   EXPECT_EQ(parse_double(rec.at("design.fc_hz")), 1050.5);

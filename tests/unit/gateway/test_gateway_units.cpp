@@ -19,6 +19,7 @@
 #include "mcap/mcap.hpp"
 #include "recordings.hpp"
 #include "stage_link.hpp"
+#include "support/field_table.hpp"
 
 namespace gw = nanomrac::gateway;
 namespace lab = nanomrac::lab;
@@ -156,6 +157,24 @@ TEST(LabConvert, ConfigurationRoundTripIsLossless) {
   EXPECT_EQ(back.estimator.law.gamma[1], 33.3);
   EXPECT_EQ(back.theta_delay, 800);
   EXPECT_EQ(back.estimator.spec.omega_c, c.estimator.spec.omega_c);
+}
+
+// Every field of common/config/fields.def, moved off its default (ints + 1, doubles + 0.5,
+// booleans flipped), crosses the proto both ways with its value.
+TEST(LabConvert, EveryFieldOfTheTableTravelsThroughTheProto) {
+  nanomrac::config::ServiceConfig c;
+  const nanomrac::config::ServiceConfig defaults;
+  nanomrac::test::bump_every_field(c);
+  const auto back = lab::from_proto(lab::to_proto(c, 5));
+#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) \
+  EXPECT_NE(c.member, defaults.member) << #sec "." #key;    \
+  EXPECT_EQ(back.member, c.member) << #sec "." #key;
+#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc) \
+  EXPECT_NE(c.member, defaults.member) << #sec "." #sub "." #key;   \
+  EXPECT_EQ(back.member, c.member) << #sec "." #sub "." #key;
+#include "config/fields.def"
+#undef NANOMRAC_FIELD
+#undef NANOMRAC_FIELD_IN
 }
 
 TEST(LabConvert, UnsetFieldsAreThePapersDefaults) {

@@ -24,23 +24,32 @@ struct Child {
   std::string err;
 };
 
-// Runs body() in a child with the handlers installed and stderr to a pipe; the parent sends
-// `signals` SIGTERMs (0.2 s apart) and waits for the child's end.
+// Runs body() in a child with the handlers installed and stderr to a pipe; once the child
+// says they are installed, the parent sends `signals` SIGTERMs (0.2 s apart: the experiment's
+// spacing, a second signal after the first) and waits for the child's end.
 template <class F>
 Child run(F body, int signals) {
-  int fd[2];
-  if (::pipe(fd) != 0) throw std::runtime_error("pipe");
+  int fd[2], ready[2];
+  if (::pipe(fd) != 0 || ::pipe(ready) != 0) throw std::runtime_error("pipe");
   const auto t0 = std::chrono::steady_clock::now();
   const pid_t pid = ::fork();
   if (pid == 0) {
     ::dup2(fd[1], STDERR_FILENO);
     ::close(fd[0]);
+    ::close(ready[0]);
     s::install_signal_handlers();
+    (void)!::write(ready[1], "r", 1);  // the handlers are in place
+    ::close(ready[1]);
     body();
     ::_exit(0);
   }
   ::close(fd[1]);
-  std::this_thread::sleep_for(std::chrono::milliseconds(200));  // the handlers are in place
+  ::close(ready[1]);
+  // The first signal only once the child says its handlers are in place (a pause was not
+  // enough on a loaded machine: the default action killed the child).
+  char r = 0;
+  if (::read(ready[0], &r, 1) != 1) throw std::runtime_error("the child ended before installing its handlers");
+  ::close(ready[0]);
   for (int i = 0; i < signals; ++i) {
     ::kill(pid, SIGTERM);
     std::this_thread::sleep_for(std::chrono::milliseconds(200));

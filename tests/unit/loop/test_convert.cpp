@@ -4,9 +4,11 @@
 
 #include <gtest/gtest.h>
 
+#include "config/fields.hpp"
 #include "config/service_config.hpp"
 #include "dds/convert.hpp"
 #include "sim/experiment.hpp"
+#include "support/field_table.hpp"
 
 namespace nd = nanomrac::dds;
 
@@ -133,4 +135,47 @@ TEST(Config, DdsSecurityNeedsADirectoryAndAnIdentity) {
   EXPECT_NE(err("dds: {security: {dir: /x, identity: loop}, discovery_servers: \"127.0.0.1:11811\"}")
                 .find("cannot authenticate through a discovery server"),
             std::string::npos);
+}
+
+// Every field of common/config/fields.def, each moved off its default (ints + 1, doubles
+// + 0.5, booleans flipped: all inside their ranges), crosses the YAML writer and loader and
+// the DDS message with its value: a layer that drops or swaps a field fails here by name.
+TEST(Config, EveryFieldOfTheTableTravelsThroughYamlAndDds) {
+  nanomrac::config::ServiceConfig c;
+  const nanomrac::config::ServiceConfig defaults;
+  EXPECT_EQ(nanomrac::test::bump_every_field(c), nanomrac::config::fields().size());
+  nanomrac::config::validate(c);  // the moved values are valid ones
+  const std::string y = nanomrac::config::to_yaml(c, c.run);
+  const auto from_yaml = nanomrac::config::parse_service_config(y, "to_yaml");
+  const auto from_dds = nd::from_msg(nd::to_msg(c, 1), defaults);
+#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) \
+  EXPECT_NE(c.member, defaults.member) << #sec "." #key;    \
+  EXPECT_EQ(from_yaml.member, c.member) << #sec "." #key << "\n" << y; \
+  EXPECT_EQ(from_dds.member, c.member) << #sec "." #key;
+#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc) \
+  EXPECT_NE(c.member, defaults.member) << #sec "." #sub "." #key;   \
+  EXPECT_EQ(from_yaml.member, c.member) << #sec "." #sub "." #key; \
+  EXPECT_EQ(from_dds.member, c.member) << #sec "." #sub "." #key;
+#include "config/fields.def"
+#undef NANOMRAC_FIELD
+#undef NANOMRAC_FIELD_IN
+}
+
+// The table's ranges are what config::validate refuses, with the key, value, unit and range.
+TEST(Config, TheTablesRangesAreCheckedWithTheirMessage) {
+  const auto err = [](const char* y) {
+    try {
+      nanomrac::config::validate(nanomrac::config::parse_service_config(y, "test"));
+      return std::string("accepted");
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+  };
+  EXPECT_EQ(err("loop: {harmonics: 17}"), "loop.harmonics = 17 is out of range [0, 16]");
+  EXPECT_EQ(err("loop: {harmonic_rate: 0}"), "loop.harmonic_rate = 0 1/s is out of range (0, 10000]");
+  EXPECT_EQ(err("loop: {status_period_ms: 5}"), "loop.status_period_ms = 5 ms is out of range [10, 60000]");
+  EXPECT_EQ(err("estimator: {theta_delay: 0}"), "estimator.theta_delay = 0 samples is out of range [1, 400000]");
+  EXPECT_EQ(err("loop: {harmonic_rate: .nan}"), "loop.harmonic_rate = nan 1/s is out of range (0, 10000]");
+  EXPECT_EQ(err("loop: {harmonics: 16, harmonic_rate: 10000, status_period_ms: 10}"), "accepted");
+  EXPECT_EQ(err("loop: {guard: {max_errr_um: 1}}").rfind("loop.guard.max_errr_um: unknown key", 0), 0u);
 }

@@ -112,18 +112,25 @@ TEST(RtPrimitives, AllocateNothing) {
 
 TEST(PeriodicClock, KeepsAbsoluteDeadlinesAndCountsOverruns) {
   nr::PeriodicClock clock(1'000'000);  // 1 ms
-  clock.start();
   const std::int64_t t0 = nr::PeriodicClock::now_ns();
-  for (int i = 0; i < 20; ++i) (void)clock.wait();
+  clock.start();
+  std::int64_t late = 0;
+  for (int i = 0; i < 20; ++i) late = clock.wait();
   const std::int64_t elapsed = nr::PeriodicClock::now_ns() - t0;
   EXPECT_GE(elapsed, 19'000'000);  // absolute deadlines: no drift below the period sum
-  EXPECT_LT(elapsed, 40'000'000);
+  // And none above it: the last wait ended at its deadline, start + (20 + skipped) periods,
+  // plus the lateness it reported — whatever the machine's load made of the other 19 (a
+  // clock that slept relative periods would add each one's lateness). The 0.5 ms are the
+  // instructions around start() and after the last wait, not the load (19 relative sleeps
+  // would add at least 19 x 50 us of timer slack).
+  EXPECT_LT(elapsed - late, (20 + static_cast<std::int64_t>(clock.overruns())) * 1'000'000 + 500'000)
+      << "elapsed " << elapsed << " ns, last lateness " << late << " ns, " << clock.overruns() << " periods skipped";
   // Stall for 5.5 periods: the next wait reports the lateness and skips the missed ticks.
   const std::int64_t stall_end = nr::PeriodicClock::now_ns() + 5'500'000;
   while (nr::PeriodicClock::now_ns() < stall_end) {
   }
   const std::uint64_t before = clock.overruns();
-  const std::int64_t late = clock.wait();
+  late = clock.wait();
   EXPECT_GT(late, 4'000'000);
   EXPECT_GE(clock.overruns() - before, 4u);
   EXPECT_THROW(nr::PeriodicClock(0), std::invalid_argument);

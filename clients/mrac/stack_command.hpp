@@ -1,0 +1,49 @@
+#pragma once
+// mrac stack — the stacks of this machine: start, await, inspect and stop a set of
+// services as one (stack_launcher.hpp: a keeper process per stack), and the machine's DDS
+// domain leases (common/stack/registry.hpp).
+//   mrac stack up --dir D [--services plant,estimator,loop] [--config F [--configure]] [--dds-pki P]
+//                 [--domain N] [--listen A --tls-cert F --tls-key F --tokens F] [--recordings R]
+//                 [--arg NAME:ARG]... [--timeout S]
+//                                   start them, wait until up (readiness.hpp; the gateway's
+//                                   port file), exit 0; 5: not up in time (stopped again,
+//                                   saying what was seen), 2: bad input
+//   mrac stack wait --dir D [--timeout S]   until the stack of D is up (0) or not (5)
+//   mrac stack status --dir D       JSON: domain, keeper, each service's pid and whether it
+//                                   runs; exit 0 all run, 1 not
+//   mrac stack start NAME --dir D [--arg NAME:ARG]... [--listen A]
+//                                   start service NAME of the stack again (it must not run;
+//                                   the keeper starts it, its log appended): prints its pid
+//   mrac stack kill NAME --dir D [--signal S]
+//                                   signal one service (TERM by default; KILL, INT, STOP,
+//                                   CONT, TSTP); TERM, INT, KILL wait until it is gone
+//   mrac stack down --dir D         stop every service (SIGTERM, SIGKILL after 15 s) and
+//                                   check none is left: exit 0, 1 if one is
+//   mrac stack domain [--first A --last B]
+//                                   lease a free DDS domain id, print it on a line of its
+//                                   own and hold it until stdin closes (or it is killed):
+//                                   how a program in Python or shell holds one (exit 3:
+//                                   none free)
+//   mrac stack held DOMAIN          exit 0 if a stack holds DOMAIN now, 1 if not
+#include <iosfwd>
+#include <string>
+
+#include <CLI/CLI.hpp>
+
+#include "stack_launcher.hpp"
+
+namespace nanomrac::cli {
+
+struct StackCommand {
+  CLI::App* sub = nullptr;
+  CLI::App *up = nullptr, *down = nullptr, *status = nullptr, *wait = nullptr, *domain = nullptr, *held = nullptr,
+           *start = nullptr, *kill = nullptr;
+  StackSpec spec;
+  std::string services = "plant,estimator,loop", identity = "launcher", name, signal = "TERM";
+  double timeout_s = 60.0;
+  int first = 1, last = 232, which = -1;
+};
+void add_stack_command(CLI::App& app, StackCommand& c);
+int run_stack(StackCommand& c, std::istream& in, std::ostream& out, std::ostream& err);
+
+}  // namespace nanomrac::cli

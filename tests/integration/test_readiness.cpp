@@ -1,0 +1,185 @@
+// When a stack is up: what the services themselves say about it, which launchers and the
+// tests' stacks wait on (events with deadlines, never a pause); `mrac stack` over it.
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <cstdlib>
+#include <memory>
+#include <optional>
+#include <thread>
+#include <tuple>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+#include <sys/wait.h>
+
+#include "stack/registry.hpp"
+#include "support/stage.hpp"
+
+namespace nt = nanomrac::testing;
+namespace msg = nanomrac::msg;
+using namespace std::chrono_literals;
+
+namespace {
+// `mrac ctl wait` (5 s) on the stage's domain with `extra` arguments: its exit code and output.
+std::pair<std::optional<int>, std::string> ctl_wait_on(nt::Stage& s, const char* log, std::vector<std::string> extra) {
+  std::vector<std::string> args{"ctl", "--domain", std::to_string(s.domain()), "--timeout", "5", "wait"};
+  args.insert(args.end(), extra.begin(), extra.end());
+  nt::Process p(NANOMRAC_BIN_DIR "/mrac", args, s.env("mrac-test"), s.dir() + log);
+  const auto rc = p.wait(120s);  // before the log is read (arguments have no order)
+  return {rc, nt::read_file(s.dir() + log)};
+}
+}  // namespace
+
+// LoopStatus.plant_matched: false while no mrac-plant runs (and `mrac ctl wait` says so and
+// exits 5), true once one is on the loop's DAQ topics (and `mrac ctl wait` returns 0),
+// false again after it left.
+TEST(Readiness, TheLoopSaysWhenItHasItsPlant) {
+  nt::Stage s(22);
+  auto d = nt::Daemons::start(s, /*plant=*/false, 20s);
+  const auto before = s.next_status(3, 20s);
+  ASSERT_TRUE(before.has_value());
+  EXPECT_FALSE(before->plant_matched());
+  auto ctl_wait = [&](const char* log) { return ctl_wait_on(s, log, {}); };
+  const auto [rc, out] = ctl_wait("wait1.log");
+  EXPECT_EQ(rc, 5) << out;
+  EXPECT_NE(out.find("fewer than 3 services"), std::string::npos) << out;
+  d.plant = s.start("mrac-plant");
+  EXPECT_TRUE(s.wait_status([](const msg::LoopStatus& x) { return x.plant_matched(); }, 60s))
+      << "the loop never reported its plant";
+  const auto [rc2, out2] = ctl_wait("wait2.log");
+  EXPECT_EQ(rc2, 0) << out2;
+  EXPECT_NE(out2.find("the loop has its mrac-plant"), std::string::npos) << out2;
+  d.plant->signal(SIGTERM);
+  (void)d.plant->wait(15s);
+  d.plant.reset();
+  EXPECT_TRUE(s.wait_status([](const msg::LoopStatus& x) { return !x.plant_matched(); }, 60s))
+      << "the loop still reports a plant that left";
+  d.stop();
+}
+
+
+// LoopStatus.estimator_matched: false while no estimator runs (`mrac ctl wait --no-plant`
+// says so and exits 5), true once one reads the loop's samples and writes its theta_c
+// (`mrac ctl wait` returns 0), false again after it left.
+TEST(Readiness, TheLoopSaysWhenItHasItsEstimator) {
+  nt::Stage s(24);
+  auto plant = s.start("mrac-plant");
+  auto loop = s.start("mrac-loop");
+  ASSERT_TRUE(s.client().wait_for_services(2, 60s));
+  ASSERT_TRUE(s.wait_status([](const msg::LoopStatus& x) { return x.plant_matched(); }, 60s));
+  const auto before = s.next_status(3, 20s);
+  ASSERT_TRUE(before.has_value());
+  EXPECT_FALSE(before->estimator_matched());
+  auto ctl_wait = [&](const char* log) { return ctl_wait_on(s, log, {"--services", "2"}); };
+  const auto [rc, out] = ctl_wait("ewait1.log");
+  EXPECT_EQ(rc, 5) << out;
+  EXPECT_NE(out.find("no estimator reading its samples and writing its theta_c"), std::string::npos) << out;
+  EXPECT_EQ(out.find("no mrac-plant"), std::string::npos) << "the plant is there: " << out;
+  auto est = s.start("mrac-estimator");
+  EXPECT_TRUE(s.wait_status([](const msg::LoopStatus& x) { return x.estimator_matched(); }, 60s))
+      << "the loop never reported its estimator";
+  const auto [rc2, out2] = ctl_wait("ewait2.log");
+  EXPECT_EQ(rc2, 0) << out2;
+  EXPECT_NE(out2.find("the loop has its estimator"), std::string::npos) << out2;
+  est->signal(SIGTERM);
+  (void)est->wait(15s);
+  EXPECT_TRUE(s.wait_status([](const msg::LoopStatus& x) { return !x.estimator_matched(); }, 60s))
+      << "the loop still reports an estimator that left";
+  for (auto* p : {&loop, &plant}) (*p)->signal(SIGTERM);
+  for (auto* p : {&loop, &plant}) (void)(*p)->wait(15s);
+}
+
+
+namespace {
+// Runs a shell command; its exit code and its output (stdout and stderr).
+std::pair<int, std::string> sh(const std::string& cmd) {
+  std::string out;
+  FILE* p = ::popen((cmd + " 2>&1").c_str(), "r");
+  char buf[4096];
+  for (std::size_t n; (n = std::fread(buf, 1, sizeof buf, p)) > 0;) out.append(buf, n);
+  const int st = ::pclose(p);
+  return {WIFEXITED(st) ? WEXITSTATUS(st) : -1, out};
+}
+const std::string kMrac = NANOMRAC_BIN_DIR "/mrac";
+}  // namespace
+
+// `mrac stack`: up (secured, a leased domain) waits until the services say they are up;
+// status names each service and whether it runs; a killed service shows; down stops the
+// rest, leaves no process and frees the domain.
+TEST(Stack, UpStatusDownLeaveNothingBehind) {
+  const std::string dir = ::testing::TempDir() + "stack_" + std::to_string(::getpid());
+  const std::string env = "NANOMRAC_DDS_PROFILES=" NANOMRAC_SOURCE_DIR "/deploy/dds/profiles.xml ";
+  const auto [rc, out] = sh(env + kMrac + " stack up --dir " + dir + " --dds-pki " NANOMRAC_TEST_PKI " --timeout 120");
+  ASSERT_EQ(rc, 0) << out;
+  EXPECT_NE(out.find("(DDS Security)"), std::string::npos) << out;
+  const auto [src, status] = sh(kMrac + " stack status --dir " + dir);
+  EXPECT_EQ(src, 0) << status;
+  const auto j = nlohmann::json::parse(status);
+  ASSERT_EQ(j["services"].size(), 3u) << status;
+  const int domain = j["domain"];
+  EXPECT_TRUE(nanomrac::stack::DomainLease::held(domain)) << "the keeper holds the stack's domain";
+  std::vector<int> pids;
+  for (const auto& s : j["services"]) {
+    EXPECT_TRUE(s["runs"].get<bool>()) << s.dump();
+    pids.push_back(s["pid"]);
+  }
+  ::kill(pids[1], SIGKILL);  // the estimator: the keeper reaps it, status says so
+  bool shown = false;
+  for (int i = 0; i < 100 && !shown; ++i) {
+    const auto [rc2, st2] = sh(kMrac + " stack status --dir " + dir);
+    shown = rc2 == 1 && st2.find("\"runs\": false") != std::string::npos;
+    if (!shown) std::this_thread::sleep_for(50ms);  // polling the event, 5 s the bound
+  }
+  EXPECT_TRUE(shown) << "a killed service is not shown as stopped";
+  // Started again by the keeper (its log appended), once: a second start is refused while it
+  // runs; `mrac stack kill` ends it and returns once it is gone.
+  const auto [s1, pid1] = sh(kMrac + " stack start estimator --dir " + dir);
+  ASSERT_EQ(s1, 0) << pid1;
+  const int again = std::stoi(pid1);
+  EXPECT_NE(again, pids[1]);
+  EXPECT_EQ(::kill(again, 0), 0) << "the estimator started again does not run";
+  const auto [s2, twice] = sh(kMrac + " stack start estimator --dir " + dir);
+  EXPECT_EQ(s2, 2) << twice;
+  EXPECT_NE(twice.find("runs (pid " + std::to_string(again) + ")"), std::string::npos) << twice;
+  const auto [s3, bad] = sh(kMrac + " stack start gateway --dir " + dir);
+  EXPECT_EQ(s3, 2) << bad;
+  EXPECT_NE(bad.find("not a service of this stack"), std::string::npos) << bad;
+  EXPECT_EQ(sh(kMrac + " stack status --dir " + dir).first, 0) << "every service runs again";
+  const auto [k1, killed] = sh(kMrac + " stack kill estimator --dir " + dir + " --signal TERM");
+  EXPECT_EQ(k1, 0) << killed;
+  EXPECT_NE(::kill(again, 0), 0) << "mrac stack kill returned before the estimator was gone";
+  pids.push_back(again);
+  EXPECT_NE(nanomrac::testing::read_file(dir + "/logs/estimator.log").find("started again by mrac stack start"),
+            std::string::npos);
+  const auto [drc, down] = sh(kMrac + " stack down --dir " + dir);
+  EXPECT_EQ(drc, 0) << down;
+  EXPECT_NE(down.find("left=\n"), std::string::npos) << down;
+  for (int pid : pids) EXPECT_NE(::kill(pid, 0), 0) << "pid " << pid << " still runs";
+  EXPECT_FALSE(nanomrac::stack::DomainLease::held(domain)) << "the domain was not freed";
+  EXPECT_NE(sh(kMrac + " stack down --dir " + dir).first, 0) << "a second down finds nothing to stop";
+}
+
+// What does not come up is named: a bad service name (exit 2), and a service that exits at
+// once on a bad configuration (exit 5, its name and its own message; nothing left running).
+TEST(Stack, WhatDoesNotComeUpIsNamed) {
+  const std::string dir = ::testing::TempDir() + "stack_bad_" + std::to_string(::getpid());
+  auto [rc, out] = sh(kMrac + " stack up --dir " + dir + " --services plant,telescope");
+  EXPECT_EQ(rc, 2) << out;
+  EXPECT_NE(out.find("telescope"), std::string::npos) << out;
+  std::tie(rc, out) = sh(kMrac + " stack up --dir " + dir + " --services plant --arg recorder:--no-sync");
+  EXPECT_EQ(rc, 2) << out;
+  EXPECT_NE(out.find("'recorder' is not one of --services"), std::string::npos) << out;
+  std::tie(rc, out) = sh(kMrac + " stack kill loop --dir " + dir + " --signal HUP");
+  EXPECT_NE(rc, 0) << out;
+  EXPECT_NE(out.find("HUP"), std::string::npos) << out;
+  std::system(("mkdir -p " + dir + " && printf 'loop: {clock: sometimes}\\n' > " + dir + "/bad.yaml").c_str());
+  std::tie(rc, out) = sh(kMrac + " stack up --dir " + dir + " --config " + dir + "/bad.yaml --timeout 60");
+  EXPECT_EQ(rc, 5) << out;
+  EXPECT_NE(out.find("ended before the stack was up"), std::string::npos) << out;
+  EXPECT_NE(out.find("loop.clock"), std::string::npos) << out;
+  EXPECT_NE(sh(kMrac + " stack status --dir " + dir).first, 0) << "stopped again";
+}
