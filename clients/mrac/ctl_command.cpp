@@ -3,6 +3,7 @@
 #include <chrono>
 #include <functional>
 #include <optional>
+#include <thread>
 
 #include <nlohmann/json.hpp>
 
@@ -62,7 +63,9 @@ void add_ctl_command(CLI::App& app, CtlCommand& c) {
   c.resume = s->add_subcommand("resume", "resume the adaptation (estimator)");
   c.reset = s->add_subcommand("reset-estimator", "back to the run's initial estimate (estimator)");
   c.status = s->add_subcommand("status", "print the loop's status");
-  c.audit = s->add_subcommand("audit", "print the gateway's audit trail (the last 256 entries), one JSON object per line");
+  c.audit = s->add_subcommand("audit",
+                              "print the gateway's audit trail (the last 256 entries), one JSON object per line: "
+                              "what arrives within --timeout after the gateway's writer matched");
   CLI::App* rec = s->add_subcommand("record", "mrac-recorder's manual recordings (every topic, across runs)");
   rec->require_subcommand(1);
   c.record_start = rec->add_subcommand("start", "start a manual recording");
@@ -106,13 +109,25 @@ int print_status(CtlCommand& c, dds::Participant& part, milliseconds timeout, st
 }
 
 /// `mrac ctl audit`: the gateway's audit trail, one JSON object per line.
-int print_audit(dds::Participant& part, milliseconds timeout, std::ostream& out) {
+int print_audit(dds::Participant& part, milliseconds timeout, std::ostream& err, std::ostream& out) {
   // Transient-local: what the gateway kept arrives soon after matching; read for the
-  // whole timeout (there is no end marker).
+  // timeout after the gateway's writer matched (there is no end marker). Matching a secured
+  // writer takes its own handshake first, which on a loaded machine took longer than a short
+  // timeout: the window does not start before it (at most 60 s more).
   dds::Reader<msg::AuditEntry> rd(part, dds::topics::kAudit);
-  const auto end = std::chrono::steady_clock::now() + timeout;
+  using Clock = std::chrono::steady_clock;
+  const auto match_by = Clock::now() + timeout + std::chrono::seconds(60);
+  while (rd.matched() == 0) {
+    if (Clock::now() > match_by) {
+      err << "mrac ctl: no audit writer (mrac-gateway) on domain " << part.domain() << " within "
+          << std::chrono::duration_cast<std::chrono::seconds>(timeout).count() + 60 << " s\n";
+      return 5;
+    }
+    std::this_thread::sleep_for(milliseconds(20));
+  }
+  const auto end = Clock::now() + timeout;
   msg::AuditEntry e;
-  while (std::chrono::steady_clock::now() < end) {
+  while (Clock::now() < end) {
     if (!rd.take(e, microseconds(50000))) continue;
     out << json{{"time_unix_ns", e.time_unix_ns()}, {"who", e.who().to_string()}, {"role", e.role().to_string()},
                 {"peer", e.peer().to_string()}, {"method", e.method().to_string()},
@@ -178,7 +193,7 @@ int run_ctl(CtlCommand& c, std::ostream& out, std::ostream& err) {
     const milliseconds timeout(static_cast<long>(c.timeout_s * 1000));
     dds::Participant part(c.domain, c.issuer);
     if (c.status->parsed()) return print_status(c, part, timeout, out, err);
-    if (c.audit->parsed()) return print_audit(part, timeout, out);
+    if (c.audit->parsed()) return print_audit(part, timeout, err, out);
     // Made only to send: reading the status needs no permission to command (the lab
     // shell's identity has none).
     dds::CommandClient client(part, c.issuer);

@@ -24,9 +24,14 @@ namespace msg = nanomrac::msg;
 using namespace std::chrono_literals;
 
 namespace {
-// `mrac ctl wait` (5 s) on the stage's domain with `extra` arguments: its exit code and output.
-std::pair<std::optional<int>, std::string> ctl_wait_on(nt::Stage& s, const char* log, std::vector<std::string> extra) {
-  std::vector<std::string> args{"ctl", "--domain", std::to_string(s.domain()), "--timeout", "5", "wait"};
+// `mrac ctl wait` on the stage's domain with `extra` arguments, for at most `timeout_s`: its
+// exit code and output. A wait that must fail is given 5 s; one that must succeed is given
+// 60 s: its new participant authenticates with each service first (DDS Security), which took
+// more than 5 s on a loaded CI machine.
+std::pair<std::optional<int>, std::string> ctl_wait_on(nt::Stage& s, const char* log, int timeout_s,
+                                                       std::vector<std::string> extra) {
+  std::vector<std::string> args{"ctl", "--domain", std::to_string(s.domain()), "--timeout", std::to_string(timeout_s),
+                                "wait"};
   args.insert(args.end(), extra.begin(), extra.end());
   nt::Process p(NANOMRAC_BIN_DIR "/mrac", args, s.env("mrac-test"), s.dir() + log);
   const auto rc = p.wait(120s);  // before the log is read (arguments have no order)
@@ -43,14 +48,14 @@ TEST(Readiness, TheLoopSaysWhenItHasItsPlant) {
   const auto before = s.next_status(3, 20s);
   ASSERT_TRUE(before.has_value());
   EXPECT_FALSE(before->plant_matched());
-  auto ctl_wait = [&](const char* log) { return ctl_wait_on(s, log, {}); };
-  const auto [rc, out] = ctl_wait("wait1.log");
+  auto ctl_wait = [&](const char* log, int timeout_s) { return ctl_wait_on(s, log, timeout_s, {}); };
+  const auto [rc, out] = ctl_wait("wait1.log", 5);
   EXPECT_EQ(rc, 5) << out;
   EXPECT_NE(out.find("fewer than 3 services"), std::string::npos) << out;
   d.plant = s.start("mrac-plant");
   EXPECT_TRUE(s.wait_status([](const msg::LoopStatus& x) { return x.plant_matched(); }, 60s))
       << "the loop never reported its plant";
-  const auto [rc2, out2] = ctl_wait("wait2.log");
+  const auto [rc2, out2] = ctl_wait("wait2.log", 60);
   EXPECT_EQ(rc2, 0) << out2;
   EXPECT_NE(out2.find("the loop has its mrac-plant"), std::string::npos) << out2;
   d.plant->signal(SIGTERM);
@@ -74,15 +79,15 @@ TEST(Readiness, TheLoopSaysWhenItHasItsEstimator) {
   const auto before = s.next_status(3, 20s);
   ASSERT_TRUE(before.has_value());
   EXPECT_FALSE(before->estimator_matched());
-  auto ctl_wait = [&](const char* log) { return ctl_wait_on(s, log, {"--services", "2"}); };
-  const auto [rc, out] = ctl_wait("ewait1.log");
+  auto ctl_wait = [&](const char* log, int timeout_s) { return ctl_wait_on(s, log, timeout_s, {"--services", "2"}); };
+  const auto [rc, out] = ctl_wait("ewait1.log", 15);
   EXPECT_EQ(rc, 5) << out;
   EXPECT_NE(out.find("no estimator reading its samples and writing its theta_c"), std::string::npos) << out;
   EXPECT_EQ(out.find("no mrac-plant"), std::string::npos) << "the plant is there: " << out;
   auto est = s.start("mrac-estimator");
   EXPECT_TRUE(s.wait_status([](const msg::LoopStatus& x) { return x.estimator_matched(); }, 60s))
       << "the loop never reported its estimator";
-  const auto [rc2, out2] = ctl_wait("ewait2.log");
+  const auto [rc2, out2] = ctl_wait("ewait2.log", 60);
   EXPECT_EQ(rc2, 0) << out2;
   EXPECT_NE(out2.find("the loop has its estimator"), std::string::npos) << out2;
   est->signal(SIGTERM);
