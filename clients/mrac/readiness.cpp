@@ -22,7 +22,11 @@ bool among(const std::string& list, const std::string& id) {
 }  // namespace
 
 int wait_ready(const char* who, dds::Participant& part, dds::CommandClient& client, int services, LoopNeeds needs,
-               std::chrono::milliseconds timeout, std::ostream& err, const std::function<std::string()>& still_ok) {
+               std::chrono::milliseconds timeout, std::ostream& err, const std::function<std::string()>& still_ok,
+               Unmet* unmet) {
+  Unmet none;
+  Unmet& u = unmet ? *unmet : none;
+  u = Unmet{};
   using Clock = std::chrono::steady_clock;
   const auto end = Clock::now() + timeout;
   const double secs = static_cast<double>(timeout.count()) / 1000.0;
@@ -43,6 +47,7 @@ int wait_ready(const char* who, dds::Participant& part, dds::CommandClient& clie
       return 5;
     }
     if (Clock::now() > end) {
+      u.services = true;
       err << who << ": fewer than " << services << " services answer commands on domain " << part.domain() << " after "
           << secs << " s\n";
       return 5;
@@ -76,11 +81,13 @@ int wait_ready(const char* who, dds::Participant& part, dds::CommandClient& clie
     if ((!needs.plant || s.plant_matched()) && (!needs.estimator || s.estimator_matched()) && recorder_ok()) return 0;
   }
   std::string missing;
-  if (needs.plant && !(last && last->plant_matched()))
-    missing = "the loop has no mrac-plant on its DAQ topics (DaqCommand, DaqSample)";
-  if (needs.estimator && !(last && last->estimator_matched()))
+  u.loop.plant = needs.plant && !(last && last->plant_matched());
+  u.loop.estimator = needs.estimator && !(last && last->estimator_matched());
+  u.loop.recorder = !recorder_ok();
+  if (u.loop.plant) missing = "the loop has no mrac-plant on its DAQ topics (DaqCommand, DaqSample)";
+  if (u.loop.estimator)
     missing += std::string(missing.empty() ? "" : "; ") + "the loop has no estimator reading its samples and writing its theta_c";
-  if (!recorder_ok())
+  if (u.loop.recorder)
     missing += std::string(missing.empty() ? "" : "; ") + "the recorder does not read " +
                (!rec ? std::string("anything (no recorder status arrived)")
                      : !among(rec->sources().to_string(), loop_id) ? std::string("the loop's writers")

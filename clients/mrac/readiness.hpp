@@ -21,11 +21,17 @@ namespace nanomrac::cli {
 /// what it saw.
 /// `still_ok` (if given) is asked while waiting: a non-empty answer (a service died) ends
 /// the wait at once with 5 and that answer.
+/// `unmet` (if given) says, after a 5, which of them was not met: `services` (fewer
+/// answered), or the loop's needs not met (a launcher restarts only that side: mrac stack up).
 struct LoopNeeds {
   bool plant = false, estimator = false, recorder = false;
 };
+struct Unmet {
+  bool services = false;
+  LoopNeeds loop;
+};
 int wait_ready(const char* who, dds::Participant& part, dds::CommandClient& client, int services, LoopNeeds needs,
                std::chrono::milliseconds timeout, std::ostream& err,
-               const std::function<std::string()>& still_ok = {});
+               const std::function<std::string()>& still_ok = {}, Unmet* unmet = nullptr);
 
 }  // namespace nanomrac::cli

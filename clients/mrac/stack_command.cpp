@@ -81,8 +81,10 @@ std::string tail_of(const std::string& path, std::size_t n) {
 }
 
 /// Until the stack of `dir` is up (readiness.hpp; the gateway's port file): 0, or 5 having
-/// said what it saw (a service that ended, with the end of its log).
-int wait_stack(const std::string& dir, const std::string& identity, double timeout_s, std::ostream& err) {
+/// said what it saw (a service that ended, with the end of its log); `unmet` (if given): what
+/// was not up (readiness.hpp).
+int wait_stack(const std::string& dir, const std::string& identity, double timeout_s, std::ostream& err,
+               Unmet* unmet = nullptr) {
   if (!keeper_of(dir)) {
     err << "mrac stack: no stack is up in " << dir << "\n";
     return 5;
@@ -118,7 +120,7 @@ int wait_stack(const std::string& dir, const std::string& identity, double timeo
   needs.estimator = estimator && loop;
   needs.recorder = recorder && loop;
   if (const int rc = wait_ready("mrac stack", part, client, answering, needs,
-                                std::chrono::milliseconds(static_cast<long>(timeout_s * 1000)), err, dead))
+                                std::chrono::milliseconds(static_cast<long>(timeout_s * 1000)), err, dead, unmet))
     return rc;
   while (gateway && !fs::exists(dir + "/port")) {
     if (const std::string why = dead(); !why.empty()) {
@@ -212,15 +214,28 @@ int run_stack(StackCommand& c, std::istream& in, std::ostream& out, std::ostream
     // (docs/security.md; the tests' stages and deploy/compose.sh do the same).
     // (A loaded machine here once left a loop and a plant unpaired twice in a row: at most
     // three starts, the last with the whole timeout.)
+    // When every service answers and one pair only is missing (the loop and its plant, the
+    // loop and its estimator, the recorder and the writers it must read), only that side
+    // (the plant, the estimator, the recorder) is started again: a new participant, new
+    // handshakes, seconds instead of a whole stack.
     const bool secured = !c.spec.pki.empty();
     launch_stack(c.spec);
-    int rc = wait_stack(c.spec.dir, c.identity, secured ? c.timeout_s / 2 : c.timeout_s, err);
+    Unmet unmet;
+    int rc = wait_stack(c.spec.dir, c.identity, secured ? c.timeout_s / 2 : c.timeout_s, err, &unmet);
     for (int again = 1; rc != 0 && secured && again <= 2; ++again) {
-      err << "mrac stack: the secured stack is not up within " << c.timeout_s / 2 << " s: starting it again (" << again
-          << " of 2)\n";
-      (void)stop_stack(c.spec.dir, 60.0);
-      launch_stack(c.spec);
-      rc = wait_stack(c.spec.dir, c.identity, again == 2 ? c.timeout_s : c.timeout_s / 2, err);
+      const char* side = nullptr;
+      if (!unmet.services && unmet.loop.plant + unmet.loop.estimator + unmet.loop.recorder == 1)
+        side = unmet.loop.plant ? "plant" : unmet.loop.estimator ? "estimator" : "recorder";
+      err << "mrac stack: the secured stack is not up within " << c.timeout_s / 2 << " s: starting "
+          << (side ? std::string("mrac-") + side : std::string("it")) << " again (" << again << " of 2)\n";
+      if (side) {
+        (void)signal_service(c.spec.dir, side, SIGTERM, 30.0);
+        (void)start_service(c.spec.dir, side, {}, std::string(), 30.0);
+      } else {
+        (void)stop_stack(c.spec.dir, 60.0);
+        launch_stack(c.spec);
+      }
+      rc = wait_stack(c.spec.dir, c.identity, again == 2 ? c.timeout_s : c.timeout_s / 2, err, &unmet);
     }
     if (rc != 0) {
       err << "mrac stack: not up: stopping it again\n";

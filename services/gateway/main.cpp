@@ -153,6 +153,9 @@ int main(int argc, char** argv) {
     auto* health = server->GetHealthCheckService();
     bool serving = false;
     health->SetServingStatus(false);
+    // While not serving, why is said every 10 s (a secured pair that never authenticates
+    // shows here as "no status from mrac-loop", docs/security.md).
+    auto said_why = std::chrono::steady_clock::now();
     while (!services::g_stop.load()) {
       // Serving: the loop is reachable and the mirror has what it reports (configuration, run).
       const auto snap = link.snapshot();
@@ -160,9 +163,13 @@ int main(int argc, char** argv) {
       if (now != serving) {
         health->SetServingStatus(now);
         health->SetServingStatus("nanomrac.lab.v1.Lab", now);
-        spdlog::info("mrac-gateway: the loop is {}: health {}", now ? "reachable" : "not reachable",
-                     now ? "SERVING" : "NOT_SERVING");
+        spdlog::info("mrac-gateway: the loop is {}: health {}{}", now ? "reachable" : "not reachable",
+                     now ? "SERVING" : "NOT_SERVING", now ? "" : ": " + snap.not_serving);
         serving = now;
+        said_why = std::chrono::steady_clock::now();
+      } else if (!now && std::chrono::steady_clock::now() - said_why > std::chrono::seconds(10)) {
+        spdlog::info("mrac-gateway: health NOT_SERVING: {}", snap.not_serving);
+        said_why = std::chrono::steady_clock::now();
       }
       std::this_thread::sleep_for(std::chrono::milliseconds(100));
     }

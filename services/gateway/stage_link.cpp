@@ -347,6 +347,18 @@ StageSnapshot StageLink::snapshot() const {
   s.config = configuration_;
   s.complete = s.loop_reachable && (loop_.config_id() == 0 || (configuration_ && configuration_->config_id() == loop_.config_id())) &&
                (loop_.run_id() == 0 || runs_.count(loop_.run_id()) != 0);
+  if (!loop_seen_)
+    s.not_serving =
+        "no status from mrac-loop has arrived (not running, or its participant has not authenticated with this one)";
+  else if (s.loop.state() == msg::STATE_FINALIZED)
+    s.not_serving = "mrac-loop said goodbye (finalized)";
+  else if (!s.loop_reachable)
+    s.not_serving = fmt::format("mrac-loop's last status is {:.1f} s old", s.loop_age_s);
+  else if (loop_.config_id() != 0 && !(configuration_ && configuration_->config_id() == loop_.config_id()))
+    s.not_serving = "the loop's configuration " + std::to_string(loop_.config_id()) + " has not arrived (have " +
+                    (configuration_ ? std::to_string(configuration_->config_id()) : std::string("none")) + ")";
+  else if (!s.complete)
+    s.not_serving = "the information of the loop's run " + std::to_string(loop_.run_id()) + " has not arrived";
   const std::uint64_t run = std::max(current_run_, loop_.run_id());
   if (auto it = runs_.find(run); it != runs_.end()) s.run = it->second;
   return s;

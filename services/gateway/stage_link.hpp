@@ -148,6 +148,7 @@ struct StageSnapshot {
   bool loop_seen = false;
   bool loop_reachable = false;
   bool complete = false;  // the configuration and the run the loop reports are known too
+  std::string not_serving;  // why not loop_reachable && complete, in words ("" when serving)
   double loop_age_s = 0.0;
   msg::LoopStatus loop;
   std::vector<NodeEntry> nodes;

@@ -112,7 +112,7 @@ class Stack:
         r = self._stack(*args)
         if r.returncode != 0:
             raise RuntimeError("mrac stack up failed (exit %d):\n%s" % (r.returncode, r.stderr[-4000:]))
-        if "starting it again" in r.stderr:  # said, not hidden: what was not up the first time
+        if "not up within" in r.stderr:  # said, not hidden: what was not up the first time
             sys.stderr.write("[test] " + r.stderr[-2000:])
         self._read_port()
 
@@ -160,23 +160,33 @@ class Stack:
         """The stack (start_stack), and the gateway serving with the recorder's status seen
         (healthy=False: not awaited through the gateway, for a test whose gateway refuses
         this Lab's calls). The gateway is one more DDS participant that discovers the loop on
-        its own: a secured stack whose gateway does not serve within 30 s is started again,
-        once (Fast DDS 2.9 with security rarely leaves a pair of participants that never
-        start talking, docs/security.md)."""
+        its own: Fast DDS 2.9 with security now and then leaves a pair of participants that
+        never start talking (docs/security.md; CI saw a gateway not serve after 30 s, then
+        after 60 s with the whole stack started again). A secured gateway that does not serve
+        within 30 s is started again alone (a new participant, new handshakes: seconds, not a
+        new stack), twice; then the whole stack once more."""
         for attempt in range(2 if self.secured else 1):
             self.start_stack(recorder=recorder, gateway_args=gateway_args)
             if not healthy:
                 return
-            try:
-                self.wait_healthy(timeout=30 if attempt == 0 and self.secured else 60)
-                if recorder:
-                    self.wait_recorder(timeout=30 if attempt == 0 and self.secured else 60)
-                return
-            except (AssertionError, RuntimeError):
-                if attempt == 1 or not self.secured:
-                    raise
-                sys.stderr.write("[test] the secured gateway did not serve within 30 s: starting the stack again\n")
-                self._stack("down", timeout=120)
+            gateway_starts = 3 if self.secured else 1
+            for g in range(gateway_starts):
+                try:
+                    self.wait_healthy(timeout=30 if self.secured and g + 1 < gateway_starts else 60)
+                    if recorder:
+                        self.wait_recorder(timeout=30 if self.secured and g + 1 < gateway_starts else 60)
+                    return
+                except (AssertionError, RuntimeError) as e:
+                    if g + 1 == gateway_starts:
+                        if attempt == 1 or not self.secured:
+                            raise
+                        sys.stderr.write("[test] %s\n[test] starting the whole stack again\n" % str(e)[:600])
+                        self._stack("down", timeout=120)
+                        break
+                    sys.stderr.write("[test] %s\n[test] starting the gateway again (%d of %d)\n"
+                                     % (str(e)[:600], g + 1, gateway_starts - 1))
+                    self.kill("gateway")
+                    self.start_gateway(port=0)
 
     @staticmethod
     def _until(probe, timeout):
