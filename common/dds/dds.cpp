@@ -10,6 +10,8 @@
 #include <arpa/inet.h>
 
 #include <fastdds/dds/domain/DomainParticipantFactory.hpp>
+#include <fastdds/dds/domain/DomainParticipantListener.hpp>
+#include <fastdds/dds/log/Log.hpp>
 #include <fastdds/rtps/attributes/ServerAttributes.h>
 #include <fastrtps/utils/IPLocator.h>
 
@@ -137,7 +139,62 @@ void warn_open(int domain, OpenScope scope) {
 }
 }  // namespace
 
+// What Fast DDS decides about other participants and says nowhere (its Info log is compiled
+// out of Debian's build): a peer dropped because its lease ended while it still runs (a
+// starved process), or refused by authentication. Said on stderr, one line each: with DDS
+// Security in Fast DDS 2.9 a pair that was dropped and then rediscovered can stay
+// unauthenticated for good (its stale handshake reply is refused on every resend), which is
+// what "a secured pair that never talks" looks like from outside (docs/security.md).
+class ParticipantWatch final : public fdds::DomainParticipantListener {
+ public:
+  explicit ParticipantWatch(std::string name) : name_(std::move(name)) {}
+  void on_participant_discovery(fdds::DomainParticipant*,
+                                eprosima::fastrtps::rtps::ParticipantDiscoveryInfo&& info) override {
+    using S = eprosima::fastrtps::rtps::ParticipantDiscoveryInfo;
+    if (info.status != S::DROPPED_PARTICIPANT) return;
+    std::fprintf(stderr,
+                 "[nanomrac] dds: %s: participant '%s' (%s) dropped: no announcement from it within its lease\n",
+                 name_.c_str(), info.info.m_participantName.c_str(), prefix_of(info.info.m_guid.guidPrefix).c_str());
+  }
+  void onParticipantAuthentication(fdds::DomainParticipant*,
+                                   eprosima::fastrtps::rtps::ParticipantAuthenticationInfo&& info) override {
+    using A = eprosima::fastrtps::rtps::ParticipantAuthenticationInfo;
+    if (info.status != A::UNAUTHORIZED_PARTICIPANT) return;
+    std::fprintf(stderr, "[nanomrac] dds: %s: participant %s failed authentication (refused)\n", name_.c_str(),
+                 prefix_of(info.guid.guidPrefix).c_str());
+  }
+
+ private:
+  static std::string prefix_of(const eprosima::fastrtps::rtps::GuidPrefix_t& g) {
+    static const char* hex = "0123456789abcdef";
+    std::string id;
+    for (auto b : g.value) {
+      id += hex[static_cast<unsigned>(b) >> 4];
+      id += hex[static_cast<unsigned>(b) & 15];
+    }
+    return id;
+  }
+  std::string name_;
+};
+
+namespace {
+// NANOMRAC_DDS_LOG=warning: Fast DDS's own warnings too (its default is errors only; its
+// Info level is compiled out of Debian's build), for diagnosing discovery and security.
+void set_library_log() {
+  static std::once_flag once;
+  std::call_once(once, [] {
+    const char* env = std::getenv("NANOMRAC_DDS_LOG");
+    const std::string v = env ? env : "";
+    if (v.empty() || v == "error") return;
+    if (v != "warning")
+      throw std::invalid_argument("NANOMRAC_DDS_LOG = '" + v.substr(0, 40) + "' is unknown (allowed: error, warning)");
+    eprosima::fastdds::dds::Log::SetVerbosity(eprosima::fastdds::dds::Log::Kind::Warning);
+  });
+}
+}  // namespace
+
 Participant::Participant(int domain, const std::string& name, const std::string& profile) : domain_(domain_id(domain)) {
+  set_library_log();
   load_profiles();
   const SecurityFiles sec = security();
   secured_ = sec.enabled();
@@ -189,7 +246,11 @@ Participant::Participant(int domain, const std::string& name, const std::string&
     check_security(sec);  // a bad file is named here, not as Fast DDS's "cannot create"
     for (const auto& [k, v] : security_properties(sec)) qos.properties().properties().emplace_back(k, v);
   }
-  p_ = fdds::DomainParticipantFactory::get_instance()->create_participant(domain_, qos);
+  watch_ = std::make_unique<ParticipantWatch>(name);
+  // StatusMask::none(): the discovery and authentication callbacks only; no entity status
+  // bubbles up to this listener.
+  p_ = fdds::DomainParticipantFactory::get_instance()->create_participant(domain_, qos, watch_.get(),
+                                                                          fdds::StatusMask::none());
   if (!p_)
     throw std::runtime_error("DDS: cannot create participant '" + name + "' on domain " + std::to_string(domain_) +
                              (sec.enabled() ? " with DDS Security (" + sec.certificate +

@@ -98,6 +98,7 @@ class Participant {
   fdds::Subscriber* sub_ = nullptr;
   std::map<std::string, fdds::Topic*> topics_;
   std::mutex mu_;  // readers and writers may be made from several threads
+  std::unique_ptr<class ParticipantWatch> watch_;  // outlives p_ (deleted first)
 };
 
 /// Who wrote a sample: its writer's GUID as text (for logs and for binding a reader to
