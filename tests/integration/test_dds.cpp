@@ -110,7 +110,10 @@ TEST(Dds, ALaggingReaderLosesNothing) {
   nd::Writer<msg::SampleBlock> w(a, nd::topics::kSamples);
   nd::Reader<msg::SampleBlock> r(b, nd::topics::kSamples);
   ASSERT_TRUE(w.wait_matched(1, 5000ms));
-  std::this_thread::sleep_for(200ms);
+  // Both ends matched (each side learns of the other on its own), not a pause.
+  const auto by = std::chrono::steady_clock::now() + 5s;
+  while (r.matched() < 1 && std::chrono::steady_clock::now() < by) std::this_thread::sleep_for(5ms);
+  ASSERT_EQ(r.matched(), 1);
   constexpr std::uint64_t kBlocks = 6000;  // 6 x the writer's history
   std::uint64_t refused = 0;
   std::thread writer([&] {

@@ -472,7 +472,17 @@ TEST(Services, EstimatorCountsGapsInTheSampleIndices) {
   info.config(nd::to_msg(ncfg::ServiceConfig{}));
   info.spec(nd::to_msg(nl::preset("stationary-1")));
   ASSERT_TRUE(run.write(info));
-  std::this_thread::sleep_for(300ms);
+  // The blocks only once the estimator follows run 77 (its own status says so): the run and
+  // the blocks are two topics, in no order between them.
+  {
+    nd::Reader<msg::NodeStatus> nodes(s.participant(), nd::topics::kNodeStatus);
+    msg::NodeStatus n;
+    bool follows = false;
+    const auto by = std::chrono::steady_clock::now() + 30s;
+    while (!follows && std::chrono::steady_clock::now() < by)
+      follows = nodes.take(n, 20000us) && n.node().to_string() == "mrac-estimator" && n.run_id() == 77;
+    ASSERT_TRUE(follows) << "the estimator never reported run 77: " << s.log("mrac-estimator");
+  }
   for (std::uint64_t blk : {0u, 1u, 3u, 4u}) {
     msg::SampleBlock b;
     b.run_id(77);
@@ -505,8 +515,9 @@ TEST(Services, EstimatorCountsGapsInTheSampleIndices) {
 TEST(Services, OneShotLoopRunPrintsItsSummary) {
   nt::Stage s(12);
   const std::string cfg = s.file("one.yaml", "experiment: {name: stationary-1, duration: 0.5}\nloop: {clock: lockstep, daq: twin}\n");
+  // No pause between them: a lockstep run waits for its estimator before its first sample
+  // (LoopStatus.estimator_matched, up to loop.estimator_timeout_ms).
   auto est = s.start("mrac-estimator");
-  std::this_thread::sleep_for(500ms);
   auto loop = s.start("mrac-loop", {"--run", "--json"}, cfg);
   ASSERT_EQ(loop->wait(60s), 0) << s.log("mrac-loop");
   const std::string out = s.log("mrac-loop");
