@@ -93,7 +93,10 @@ target_compile_definitions(nanomrac_trust_tests PRIVATE NANOMRAC_BIN_DIR="${CMAK
 # The discovery storm of Recovery.TheServicesSurviveADiscoveryStorm (and tests/bench/discovery_storm.sh).
 add_executable(discovery_churn support/discovery_churn.cpp)
 target_link_libraries(discovery_churn PRIVATE fastrtps)
-add_dependencies(nanomrac_trust_tests mrac-loop mrac-estimator mrac-plant discovery_churn)
+# A secured peer that never authenticates (Recovery.AFollowerRenewsItsParticipant...).
+add_executable(silent_peer support/silent_peer.cpp)
+target_link_libraries(silent_peer PRIVATE nanomrac::dds)
+add_dependencies(nanomrac_trust_tests mrac-loop mrac-estimator mrac-plant discovery_churn silent_peer)
 nanomrac_checked(nanomrac_trust_tests ${NANOMRAC_CHECKED_ALONE})
 gtest_discover_tests(nanomrac_trust_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE)
 

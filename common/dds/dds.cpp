@@ -141,30 +141,90 @@ void warn_open(int domain, OpenScope scope) {
 
 // What Fast DDS decides about other participants and says nowhere (its Info log is compiled
 // out of Debian's build): a peer dropped because its lease ended while it still runs (a
-// starved process), or refused by authentication. Said on stderr, one line each: with DDS
-// Security in Fast DDS 2.9 a pair that was dropped and then rediscovered can stay
-// unauthenticated for good (its stale handshake reply is refused on every resend), which is
-// what "a secured pair that never talks" looks like from outside (docs/security.md).
+// starved process), refused by authentication, or discovered and never authenticated. Said
+// on stderr, one line each. With DDS Security in Fast DDS 2.9 a pair of participants can stay
+// unauthenticated for good (e.g. one that was dropped and rediscovered: its stale handshake
+// reply is refused on every resend), which is "a secured pair that never talks" from outside
+// (docs/security.md); unauthenticated() names such peers so that a service can renew its
+// participant (services/common/service_main.hpp).
+namespace {
+// NANOMRAC_DDS_LOG=warning: every discovery and authentication event is said too.
+bool trace_peers() {
+  static const bool on = [] {
+    const char* e = std::getenv("NANOMRAC_DDS_LOG");
+    return e != nullptr && std::string(e) == "warning";
+  }();
+  return on;
+}
+}  // namespace
+
 class ParticipantWatch final : public fdds::DomainParticipantListener {
  public:
-  explicit ParticipantWatch(std::string name) : name_(std::move(name)) {}
+  using Clock = std::chrono::steady_clock;
+  ParticipantWatch(std::string name, bool secured) : name_(std::move(name)), secured_(secured) {}
   void on_participant_discovery(fdds::DomainParticipant*,
                                 eprosima::fastrtps::rtps::ParticipantDiscoveryInfo&& info) override {
     using S = eprosima::fastrtps::rtps::ParticipantDiscoveryInfo;
-    if (info.status != S::DROPPED_PARTICIPANT) return;
-    std::fprintf(stderr,
-                 "[nanomrac] dds: %s: participant '%s' (%s) dropped: no announcement from it within its lease\n",
-                 name_.c_str(), info.info.m_participantName.c_str(), prefix_of(info.info.m_guid.guidPrefix).c_str());
+    const std::string id = prefix_of(info.info.m_guid.guidPrefix);
+    if (trace_peers())
+      std::fprintf(stderr, "[nanomrac] dds: %s: discovery %d '%s' %s\n", name_.c_str(), static_cast<int>(info.status),
+                   info.info.m_participantName.c_str(), id.c_str());
+    std::lock_guard lk(mu_);
+    if (info.status == S::DISCOVERED_PARTICIPANT) {
+      Peer& p = peers_[id];
+      p.name = info.info.m_participantName.to_string();
+      if (p.discovered == Clock::time_point{}) p.discovered = Clock::now();
+      return;
+    }
+    if (info.status != S::REMOVED_PARTICIPANT && info.status != S::DROPPED_PARTICIPANT) return;
+    peers_.erase(id);
+    if (info.status == S::DROPPED_PARTICIPANT)
+      std::fprintf(stderr,
+                   "[nanomrac] dds: %s: participant '%s' (%s) dropped: no announcement from it within its lease\n",
+                   name_.c_str(), info.info.m_participantName.c_str(), id.c_str());
   }
   void onParticipantAuthentication(fdds::DomainParticipant*,
                                    eprosima::fastrtps::rtps::ParticipantAuthenticationInfo&& info) override {
     using A = eprosima::fastrtps::rtps::ParticipantAuthenticationInfo;
-    if (info.status != A::UNAUTHORIZED_PARTICIPANT) return;
+    const std::string id = prefix_of(info.guid.guidPrefix);
+    if (trace_peers())
+      std::fprintf(stderr, "[nanomrac] dds: %s: authentication %d %s\n", name_.c_str(), static_cast<int>(info.status),
+                   id.c_str());
+    std::lock_guard lk(mu_);
+    if (info.status == A::AUTHORIZED_PARTICIPANT) {
+      peers_[id].authorized = true;
+      return;
+    }
+    peers_[id].refused = true;  // not "never authenticated": refused (a stranger, a bad certificate)
     std::fprintf(stderr, "[nanomrac] dds: %s: participant %s failed authentication (refused)\n", name_.c_str(),
-                 prefix_of(info.guid.guidPrefix).c_str());
+                 id.c_str());
+  }
+  /// "NAME (GUID prefix)" of each peer discovered longer than `older_than` ago and not
+  /// authenticated (secured participants only); each is said once on stderr.
+  std::vector<std::pair<std::string, std::string>> unauthenticated(std::chrono::milliseconds older_than) {
+    std::vector<std::pair<std::string, std::string>> out;
+    if (!secured_) return out;
+    const auto now = Clock::now();
+    std::lock_guard lk(mu_);
+    for (auto& [id, p] : peers_) {
+      if (p.authorized || p.refused || p.discovered == Clock::time_point{} || now - p.discovered < older_than)
+        continue;
+      out.emplace_back(p.name, id);
+      if (!p.said)
+        std::fprintf(stderr, "[nanomrac] dds: %s: participant '%s' (%s) discovered %.0f s ago and not authenticated\n",
+                     name_.c_str(), p.name.c_str(), id.c_str(),
+                     std::chrono::duration<double>(now - p.discovered).count());
+      p.said = true;
+    }
+    return out;
   }
 
  private:
+  struct Peer {
+    std::string name;
+    Clock::time_point discovered{};
+    bool authorized = false, refused = false, said = false;
+  };
   static std::string prefix_of(const eprosima::fastrtps::rtps::GuidPrefix_t& g) {
     static const char* hex = "0123456789abcdef";
     std::string id;
@@ -175,11 +235,19 @@ class ParticipantWatch final : public fdds::DomainParticipantListener {
     return id;
   }
   std::string name_;
+  bool secured_;
+  std::mutex mu_;
+  std::map<std::string, Peer> peers_;  // by GUID prefix
 };
+
+std::vector<std::pair<std::string, std::string>> Participant::unauthenticated(std::chrono::milliseconds older_than) {
+  return watch_ ? watch_->unauthenticated(older_than) : std::vector<std::pair<std::string, std::string>>{};
+}
 
 namespace {
 // NANOMRAC_DDS_LOG=warning: Fast DDS's own warnings too (its default is errors only; its
-// Info level is compiled out of Debian's build), for diagnosing discovery and security.
+// Info level is compiled out of Debian's build) and each participant's discovery and
+// authentication events (ParticipantWatch), for diagnosing discovery and security.
 void set_library_log() {
   static std::once_flag once;
   std::call_once(once, [] {
@@ -246,7 +314,7 @@ Participant::Participant(int domain, const std::string& name, const std::string&
     check_security(sec);  // a bad file is named here, not as Fast DDS's "cannot create"
     for (const auto& [k, v] : security_properties(sec)) qos.properties().properties().emplace_back(k, v);
   }
-  watch_ = std::make_unique<ParticipantWatch>(name);
+  watch_ = std::make_unique<ParticipantWatch>(name, secured_);
   // StatusMask::none(): the discovery and authentication callbacks only; no entity status
   // bubbles up to this listener.
   p_ = fdds::DomainParticipantFactory::get_instance()->create_participant(domain_, qos, watch_.get(),

@@ -14,6 +14,7 @@
 #include <stdexcept>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 #include <fastdds/dds/domain/DomainParticipant.hpp>
@@ -89,6 +90,10 @@ class Participant {
   fdds::Topic* topic(const std::string& name, fdds::TypeSupport type);
   fdds::Publisher* publisher();
   fdds::Subscriber* subscriber();
+  /// Secured: the peers (name, GUID prefix) discovered longer than `older_than` ago and still
+  /// not authenticated (Fast DDS 2.9 can leave a pair so for good: docs/security.md); each is
+  /// said once on stderr. Open: none.
+  std::vector<std::pair<std::string, std::string>> unauthenticated(std::chrono::milliseconds older_than);
 
  private:
   int domain_;

@@ -5,9 +5,12 @@
 // this (loop_node, ...).
 
 #include <atomic>
+#include <chrono>
 #include <csignal>
 #include <cstdlib>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include <CLI/CLI.hpp>
 #include <spdlog/sinks/stdout_color_sinks.h>
@@ -62,6 +65,53 @@ class Health {
 
  private:
   health::Writer w_;
+};
+
+/// A follower's way out of a secured pair that never talks (Fast DDS 2.9 can leave two
+/// participants discovered and never authenticated, for good: docs/security.md). When a peer
+/// this service needs (by participant name, e.g. "mrac-loop") was discovered kRenewAfter ago
+/// and is still not authenticated (nor refused: a refused peer is not counted), and the service
+/// is supervised and not in a run, due() says so once: the service then ends with kExitRenew
+/// and its supervisor starts it again, with a new participant and new handshakes, at most
+/// kMaxRenewals times in 10 minutes. Only followers renew (estimator, plant, recorder), never
+/// the loop: of a pair, one side only.
+class Renewal {
+ public:
+  static constexpr std::chrono::seconds kRenewAfter{20};
+  static constexpr int kMaxRenewals = 3;  // within 10 minutes (the supervisor counts them)
+  Renewal(dds::Participant& p, const char* service, std::vector<std::string> needs)
+      : p_(p), service_(service), needs_(std::move(needs)) {}
+  [[nodiscard]] bool due(msg::NodeState state) {
+    const auto now = std::chrono::steady_clock::now();
+    if (now < next_) return false;
+    next_ = now + std::chrono::seconds(1);
+    if (!supervised() || state == msg::STATE_ACTIVE || gave_up_) return false;
+    for (const auto& [name, id] : p_.unauthenticated(kRenewAfter))
+      for (const auto& n : needs_)
+        if (name == n) {
+          const char* e = std::getenv("NANOMRAC_RENEWALS");
+          if (e && std::atoi(e) >= kMaxRenewals) {
+            spdlog::error("{}: {} ({}) has not authenticated with this participant, which was renewed {} times in "
+                          "the last 10 min: not again (a participant that never authenticates may be a stranger's)",
+                          service_, name, id, kMaxRenewals);
+            gave_up_ = true;
+            return false;
+          }
+          spdlog::warn("{}: {} ({}) was discovered {} s ago or more and has not authenticated with this participant "
+                       "(Fast DDS 2.9's secured pair that never talks): ending with code {} for the supervisor to "
+                       "start this service again with a new participant",
+                       service_, name, id, kRenewAfter.count(), kExitRenew);
+          return true;
+        }
+    return false;
+  }
+
+ private:
+  dds::Participant& p_;
+  const char* service_;
+  std::vector<std::string> needs_;
+  std::chrono::steady_clock::time_point next_{};
+  bool gave_up_ = false;
 };
 
 /// Parses the command line: -1 to go on, else the exit code (0 after --help, 2 for a bad

@@ -45,8 +45,12 @@ namespace nanomrac::services {
 
 inline constexpr int kMaxRestarts = 20;  // a crash loop (200 ms apart) gives up in 4 s
 inline constexpr std::chrono::seconds kRestartWindow{60};
+/// The exit code by which a supervised service asks to be started again with a new DDS
+/// participant (service_main.hpp: Renewal, a secured pair that never authenticated).
+inline constexpr int kExitRenew = 75;
 
 namespace detail {
+inline bool g_supervised = false;                  // in the supervised child
 inline volatile std::sig_atomic_t g_child = 0;     // the service's pid, for the handler
 inline volatile std::sig_atomic_t g_stopping = 0;  // a stop signal was passed on
 inline void pass_on(int sig) {
@@ -62,6 +66,9 @@ inline void pass_on(int sig) {
 }
 inline constexpr int kPassedOn[] = {SIGINT, SIGTERM, SIGHUP, SIGQUIT, SIGUSR1, SIGUSR2, SIGTSTP, SIGCONT};
 }  // namespace detail
+
+/// Whether this process is a supervised service (supervise() returned in the child).
+inline bool supervised() { return detail::g_supervised; }
 
 /// Whether to supervise: not with --no-supervise, nor with NANOMRAC_SUPERVISE=0.
 inline bool supervision_wanted(bool no_supervise) {
@@ -81,8 +88,13 @@ inline void supervise(const char* name, bool wanted) {
   sa.sa_handler = detail::pass_on;
   sigemptyset(&sa.sa_mask);
   for (int sig : detail::kPassedOn) sigaction(sig, &sa, nullptr);
-  std::deque<std::chrono::steady_clock::time_point> restarts;
+  std::deque<std::chrono::steady_clock::time_point> restarts, renewals;
   for (;;) {
+    // The child is told how often it was renewed lately (Renewal: at most 3 in 10 min, so
+    // that a peer that never authenticates — a stranger too — cannot restart it forever).
+    while (!renewals.empty() && std::chrono::steady_clock::now() - renewals.front() > std::chrono::minutes(10))
+      renewals.pop_front();
+    ::setenv("NANOMRAC_RENEWALS", std::to_string(renewals.size()).c_str(), 1);
     const pid_t c = ::fork();
     if (c < 0) {
       spdlog::warn("{}: cannot fork its supervised process ({}): running unsupervised", name, std::strerror(errno));
@@ -94,6 +106,7 @@ inline void supervise(const char* name, bool wanted) {
       if (::getppid() != supervisor) ::_exit(1);  // the supervisor died before the prctl
       ::setpgid(0, 0);
       for (int sig : detail::kPassedOn) signal(sig, SIG_DFL);
+      detail::g_supervised = true;
       return;
     }
     ::setpgid(c, c);  // also here: whichever of the two runs first
@@ -103,11 +116,27 @@ inline void supervise(const char* name, bool wanted) {
     while (::waitpid(c, &status, 0) < 0 && errno == EINTR) {
     }
     detail::g_child = 0;
-    if (WIFEXITED(status)) std::exit(WEXITSTATUS(status));
-    const int sig = WTERMSIG(status);
+    const bool renew = WIFEXITED(status) && WEXITSTATUS(status) == kExitRenew && !detail::g_stopping;
+    if (WIFEXITED(status) && !renew) std::exit(WEXITSTATUS(status));
+    const int sig = renew ? 0 : WTERMSIG(status);
     if (detail::g_stopping) std::exit(128 + sig);
     const auto now = std::chrono::steady_clock::now();
     while (!restarts.empty() && now - restarts.front() > kRestartWindow) restarts.pop_front();
+    if (renew) {
+      // Asked for (a peer it needs never authenticated with its participant): started again
+      // at once, counted with the crashes so that a renewal loop ends too.
+      if (static_cast<int>(restarts.size()) >= kMaxRestarts) {
+        spdlog::error("{}: the service (pid {}) asked to be renewed for the {}th time within {} s: not restarted",
+                      name, c, kMaxRestarts + 1, kRestartWindow.count());
+        std::exit(kExitRenew);
+      }
+      restarts.push_back(now);
+      renewals.push_back(now);
+      spdlog::warn("{}: the service (pid {}) asked for a new DDS participant: starting it again (restart {} of at "
+                   "most {} within {} s)",
+                   name, c, restarts.size(), kMaxRestarts, kRestartWindow.count());
+      continue;
+    }
     if (static_cast<int>(restarts.size()) >= kMaxRestarts) {
       spdlog::error("{}: the service (pid {}) died of signal {} ({}), its {}th death within {} s: not restarted", name,
                     c, sig, ::strsignal(sig), kMaxRestarts + 1, kRestartWindow.count());

@@ -21,9 +21,14 @@ int main(int argc, char** argv) {
     nanomrac::services::EstimatorNode node(part, nanomrac::services::g_stop);
     spdlog::info("mrac-estimator: domain {}, up", part.domain());
     nanomrac::services::Health health(args, "mrac-estimator");
+    nanomrac::services::Renewal renewal(part, "mrac-estimator", {"mrac-loop"});
     while (!nanomrac::services::g_stop.load()) {
       node.spin_once(std::chrono::milliseconds(50));
       health.update(node.state(), node.reason());
+      if (renewal.due(node.state())) {
+        node.shutdown();
+        return nanomrac::services::kExitRenew;
+      }
     }
     node.shutdown();
     return 0;

@@ -20,9 +20,14 @@ int main(int argc, char** argv) {
     nanomrac::services::PlantNode node(part);
     spdlog::info("mrac-plant: domain {}, up", part.domain());
     nanomrac::services::Health health(args, "mrac-plant");
+    nanomrac::services::Renewal renewal(part, "mrac-plant", {"mrac-loop"});
     while (!nanomrac::services::g_stop.load()) {
       node.spin_once(std::chrono::milliseconds(50));
       health.update(node.state(), node.reason());
+      if (renewal.due(node.state())) {
+        node.shutdown();
+        return nanomrac::services::kExitRenew;
+      }
     }
     node.shutdown();
     return 0;

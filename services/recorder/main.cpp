@@ -64,9 +64,14 @@ int main(int argc, char** argv) {
     nanomrac::services::Recorder rec(part, o);
     spdlog::info("mrac-recorder: domain {}, up", part.domain());
     nanomrac::services::Health health(args, "mrac-recorder");
+    nanomrac::services::Renewal renewal(part, "mrac-recorder", {"mrac-loop", "mrac-estimator"});
     while (!nanomrac::services::g_stop.load()) {
       rec.spin_once(std::chrono::milliseconds(50));
       health.update(rec.state(), rec.reason());
+      if (renewal.due(rec.state())) {
+        rec.shutdown();
+        return nanomrac::services::kExitRenew;
+      }
     }
     rec.shutdown();
     return 0;

@@ -420,6 +420,43 @@ TEST(Recovery, AServiceThatAbortsIsRestartedByItsSupervisor) {
   d.stop(true);  // SIGTERM: the plant's and the estimator's daemons exit 0, as their services do
 }
 
+// Fast DDS 2.9 can leave a secured pair discovered and never authenticated, for good (CI saw
+// it about once a run: docs/security.md). A follower whose loop is such a peer for 20 s while
+// it is idle ends with kExitRenew, and its supervisor starts it again with a new participant
+// (services/common/service_main.hpp: Renewal). Made on purpose here: a peer named mrac-loop,
+// with the loop's certificate, that stops itself in the middle of its handshake with the
+// estimator (tests/support/silent_peer.cpp) and announces a 10 min lease.
+TEST(Recovery, AFollowerRenewsItsParticipantWhenItsLoopNeverAuthenticates) {
+  nt::Stage s(46, pki());
+  auto est = s.start("mrac-estimator");
+  ASSERT_TRUE(s.client().wait_for_services(1, 60s)) << s.log("mrac-estimator");
+  const int before = service_pid(*est);
+  ASSERT_GT(before, 0) << "mrac-estimator runs no supervised service";
+  nt::Process silent(NANOMRAC_BIN_DIR "/silent_peer", {std::to_string(s.domain()), "mrac-loop", "mrac-estimator"},
+                     s.env("mrac-loop"), s.dir() + "silent_peer.log");
+  const auto end = std::chrono::steady_clock::now() + 120s;
+  while (service_pid(*est) == before || service_pid(*est) == 0) {
+    ASSERT_LT(std::chrono::steady_clock::now(), end)
+        << "the estimator was not renewed:\n" << s.log("mrac-estimator") << s.log("silent_peer");
+    ASSERT_TRUE(est->running()) << s.log("mrac-estimator");
+    std::this_thread::sleep_for(100ms);
+  }
+  const std::string log = s.log("mrac-estimator");
+  EXPECT_NE(s.log("silent_peer").find("silent_peer: discovered mrac-estimator"), std::string::npos)
+      << s.log("silent_peer");
+  EXPECT_NE(log.find("participant 'mrac-loop'"), std::string::npos) << log;
+  EXPECT_NE(log.find("has not authenticated with this participant"), std::string::npos) << log;
+  EXPECT_NE(log.find("asked for a new DDS participant: starting it again"), std::string::npos) << log;
+  // The renewed service works: it answers commands (its new participant authenticated with
+  // this test's), and it is not renewed again (the stopped peer no longer announces itself).
+  ASSERT_TRUE(s.client().wait_for_services(1, 60s)) << s.log("mrac-estimator");
+  silent.signal(SIGKILL);
+  (void)silent.wait(10s);
+  est->signal(SIGTERM);
+  EXPECT_EQ(est->wait(15s), 0) << s.log("mrac-estimator");
+  EXPECT_EQ(count(s.log("mrac-estimator"), "asked for a new DDS participant"), 1u) << s.log("mrac-estimator");
+}
+
 // The storm that aborted mrac-loop (issue 18): participants that come and go announcing a 5 ms
 // lease, some killed (tests/support/discovery_churn.cpp), beside a secured stack for 30 s. Every
 // daemon is still up after it, whatever Fast DDS aborted meanwhile, and the next run completes
