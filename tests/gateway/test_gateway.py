@@ -69,7 +69,8 @@ class EndToEnd(StackCase):
                        threading.Thread(target=lambda: got.__setitem__("e", lab.estimates()))]
             for t in threads:
                 t.start()
-            time.sleep(0.3)
+            # No pause: a stream of "the active run, else the next" that reaches the gateway
+            # after the run began gets it from the start out of the gateway's history (12 s).
             run = lab.start_run("payload-step", duration_s=3, change_time_s=1.5)
             # Bounded by progress (a loaded machine runs lockstep slowly), then the streams,
             # which end with the run.
@@ -577,7 +578,8 @@ class Streams(StackCase):
             fast = threading.Thread(target=lambda: got.__setitem__("s", st.lab("viewer").samples()))
             fast2 = threading.Thread(target=lambda: got.__setitem__("s2", st.lab("viewer").samples(decimate=10)))
             fast.start(), fast2.start(), t_slow.start()
-            time.sleep(0.3)
+            # No pause: a stream that reaches the gateway after the run began gets it from the
+            # start out of the gateway's history (12 s), and the slow one still stops reading.
             with lab.lease():
                 run = lab.start_run("payload-step", duration_s=3, change_time_s=1.5)
                 # Bounded by progress (a loaded machine runs lockstep slowly), then the
@@ -738,7 +740,9 @@ class Recordings(StackCase):
             self.assertEqual(code, grpc.StatusCode.PERMISSION_DENIED, why)
             code, why = code_of(lambda: op2.stop_recording("bench"))
             self.assertEqual(code, grpc.StatusCode.FAILED_PRECONDITION, why)
-            time.sleep(0.6)  # a status or two in the file
+            # Messages in the file (the recorder counts what it wrote; no other file is open).
+            self.wait_for(lambda: viewer.recorder_status().written > s.written, 10,
+                          "the manual recording got no message")
             stopped = op1.stop_recording("bench")
             self.assertEqual(list(stopped.names), [rec.name])
             self.assertIn(rec.file_name, stopped.reason)
