@@ -178,10 +178,10 @@ class ParticipantWatch final : public fdds::DomainParticipantListener {
     }
     if (info.status != S::REMOVED_PARTICIPANT && info.status != S::DROPPED_PARTICIPANT) return;
     peers_.erase(id);
-    if (info.status == S::DROPPED_PARTICIPANT)
+    if (info.status == S::DROPPED_PARTICIPANT && dropped_.say())
       std::fprintf(stderr,
-                   "[nanomrac] dds: %s: participant '%s' (%s) dropped: no announcement from it within its lease\n",
-                   name_.c_str(), info.info.m_participantName.c_str(), id.c_str());
+                   "[nanomrac] dds: %s: participant '%s' (%s) dropped: no announcement from it within its lease%s\n",
+                   name_.c_str(), info.info.m_participantName.c_str(), id.c_str(), dropped_.more().c_str());
   }
   void onParticipantAuthentication(fdds::DomainParticipant*,
                                    eprosima::fastrtps::rtps::ParticipantAuthenticationInfo&& info) override {
@@ -196,8 +196,9 @@ class ParticipantWatch final : public fdds::DomainParticipantListener {
       return;
     }
     peers_[id].refused = true;  // not "never authenticated": refused (a stranger, a bad certificate)
-    std::fprintf(stderr, "[nanomrac] dds: %s: participant %s failed authentication (refused)\n", name_.c_str(),
-                 id.c_str());
+    if (refused_.say())
+      std::fprintf(stderr, "[nanomrac] dds: %s: participant %s failed authentication (refused)%s\n", name_.c_str(),
+                   id.c_str(), refused_.more().c_str());
   }
   /// "NAME (GUID prefix)" of each peer discovered longer than `older_than` ago and not
   /// authenticated (secured participants only); each is said once on stderr.
@@ -234,10 +235,29 @@ class ParticipantWatch final : public fdds::DomainParticipantListener {
     }
     return id;
   }
+  // A storm of strangers (tests/support/discovery_churn.cpp) must not fill the log: the
+  // first 5 of a kind are said, then one line per 10 s with how many were not.
+  struct Limiter {
+    std::uint64_t total = 0, said_at_total = 0;
+    Clock::time_point said{};
+    bool say() {
+      ++total;
+      const auto now = Clock::now();
+      if (total > 5 && now - said < std::chrono::seconds(10)) return false;
+      said = now;
+      return true;
+    }
+    std::string more() {
+      const std::uint64_t skipped = total - said_at_total - 1;
+      said_at_total = total;
+      return skipped == 0 ? std::string() : " (and " + std::to_string(skipped) + " more not said since the last)";
+    }
+  };
   std::string name_;
   bool secured_;
-  std::mutex mu_;
+  std::mutex mu_;  // guards peers_ and the limiters
   std::map<std::string, Peer> peers_;  // by GUID prefix
+  Limiter dropped_, refused_;
 };
 
 std::vector<std::pair<std::string, std::string>> Participant::unauthenticated(std::chrono::milliseconds older_than) {
