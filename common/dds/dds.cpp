@@ -19,6 +19,20 @@
 
 namespace nanomrac::dds {
 
+namespace {
+// The n bytes at p as lower-case hex: GUID prefixes and writer ids, as logs and ids show them.
+std::string hex_of(const unsigned char* p, std::size_t n) {
+  static const char* hex = "0123456789abcdef";
+  std::string s;
+  s.reserve(2 * n);
+  for (std::size_t i = 0; i < n; ++i) {
+    s += hex[p[i] >> 4];
+    s += hex[p[i] & 15];
+  }
+  return s;
+}
+}  // namespace
+
 int domain_id(int configured) {
   int d = configured;
   if (d < 0) {
@@ -148,14 +162,9 @@ void warn_open(int domain, OpenScope scope) {
 // (docs/security.md); unauthenticated() names such peers so that a service can renew its
 // participant (services/common/service_main.hpp).
 namespace {
-// NANOMRAC_DDS_LOG=warning: every discovery and authentication event is said too.
-bool trace_peers() {
-  static const bool on = [] {
-    const char* e = std::getenv("NANOMRAC_DDS_LOG");
-    return e != nullptr && std::string(e) == "warning";
-  }();
-  return on;
-}
+// NANOMRAC_DDS_LOG=warning (set_library_log): every discovery and authentication event is said too.
+std::atomic<bool> g_trace_peers{false};
+bool trace_peers() { return g_trace_peers.load(std::memory_order_relaxed); }
 }  // namespace
 
 class ParticipantWatch final : public fdds::DomainParticipantListener {
@@ -227,13 +236,7 @@ class ParticipantWatch final : public fdds::DomainParticipantListener {
     bool authorized = false, refused = false, said = false;
   };
   static std::string prefix_of(const eprosima::fastrtps::rtps::GuidPrefix_t& g) {
-    static const char* hex = "0123456789abcdef";
-    std::string id;
-    for (auto b : g.value) {
-      id += hex[static_cast<unsigned>(b) >> 4];
-      id += hex[static_cast<unsigned>(b) & 15];
-    }
-    return id;
+    return hex_of(g.value, sizeof g.value);
   }
   // A storm of strangers (tests/support/discovery_churn.cpp) must not fill the log: the
   // first 5 of a kind are said, then one line per 10 s with how many were not.
@@ -277,6 +280,7 @@ void set_library_log() {
     if (v != "warning")
       throw std::invalid_argument("NANOMRAC_DDS_LOG = '" + v.substr(0, 40) + "' is unknown (allowed: error, warning)");
     eprosima::fastdds::dds::Log::SetVerbosity(eprosima::fastdds::dds::Log::Kind::Warning);
+    g_trace_peers = true;
   });
 }
 }  // namespace
@@ -354,26 +358,14 @@ Participant::~Participant() {
 }
 
 std::string writer_id(const fdds::SampleInfo& info) {
-  static const char* hex = "0123456789abcdef";
-  std::string s;
-  for (int i = 0; i < 16; ++i) {
-    const auto b = static_cast<unsigned>(info.publication_handle.value[i]);
-    s += hex[b >> 4];
-    s += hex[b & 15];
-    if (i == 11) s += '.';
-  }
-  return s;
+  const unsigned char* v = info.publication_handle.value;
+  return hex_of(v, 12) + '.' + hex_of(v + 12, 4);
 }
 
 std::string participant_of(const std::string& writer_id) { return writer_id.substr(0, 24); }
 
 void MatchedPeers::note(const fdds::InstanceHandle_t& h, int change) {
-  static const char* hex = "0123456789abcdef";
-  std::string id;
-  for (int i = 0; i < 12; ++i) {
-    id += hex[static_cast<unsigned>(h.value[i]) >> 4];
-    id += hex[static_cast<unsigned>(h.value[i]) & 15];
-  }
+  const std::string id = hex_of(h.value, 12);  // the participant's part of the endpoint's GUID
   std::lock_guard lk(mu_);
   if ((count_[id] += change) <= 0) count_.erase(id);
 }
@@ -406,13 +398,8 @@ const char* publishers_of(const std::string& topic) noexcept {
 }
 
 std::string Participant::id() const {
-  static const char* hex = "0123456789abcdef";
-  std::string s;
-  for (auto b : p_->guid().guidPrefix.value) {
-    s += hex[static_cast<unsigned>(b) >> 4];
-    s += hex[static_cast<unsigned>(b) & 15];
-  }
-  return s;
+  const auto& v = p_->guid().guidPrefix.value;
+  return hex_of(v, sizeof v);
 }
 
 fdds::Topic* Participant::topic(const std::string& name, fdds::TypeSupport type) {

@@ -114,6 +114,23 @@ class Renewal {
   bool gave_up_ = false;
 };
 
+/// A follower daemon's main loop (estimator, plant, recorder): spins the node until a stop,
+/// feeding the health file, and shuts it down; kExitRenew when `renewal` says so (after the
+/// node's shutdown), else 0.
+template <typename Node>
+int spin_until_stop(Node& node, Health& health, Renewal& renewal) {
+  while (!g_stop.load()) {
+    node.spin_once(std::chrono::milliseconds(50));
+    health.update(node.state(), node.reason());
+    if (renewal.due(node.state())) {
+      node.shutdown();
+      return kExitRenew;
+    }
+  }
+  node.shutdown();
+  return 0;
+}
+
 /// Parses the command line: -1 to go on, else the exit code (0 after --help, 2 for a bad
 /// flag, with the reason printed).
 inline int parse(CLI::App& app, int argc, char** argv) {

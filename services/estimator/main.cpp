@@ -22,16 +22,7 @@ int main(int argc, char** argv) {
     spdlog::info("mrac-estimator: domain {}, up", part.domain());
     nanomrac::services::Health health(args, "mrac-estimator");
     nanomrac::services::Renewal renewal(part, "mrac-estimator", {"mrac-loop"});
-    while (!nanomrac::services::g_stop.load()) {
-      node.spin_once(std::chrono::milliseconds(50));
-      health.update(node.state(), node.reason());
-      if (renewal.due(node.state())) {
-        node.shutdown();
-        return nanomrac::services::kExitRenew;
-      }
-    }
-    node.shutdown();
-    return 0;
+    return nanomrac::services::spin_until_stop(node, health, renewal);
   } catch (const std::exception& e) {
     spdlog::error("mrac-estimator: {}", e.what());
     return 1;

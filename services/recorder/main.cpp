@@ -65,16 +65,7 @@ int main(int argc, char** argv) {
     spdlog::info("mrac-recorder: domain {}, up", part.domain());
     nanomrac::services::Health health(args, "mrac-recorder");
     nanomrac::services::Renewal renewal(part, "mrac-recorder", {"mrac-loop", "mrac-estimator"});
-    while (!nanomrac::services::g_stop.load()) {
-      rec.spin_once(std::chrono::milliseconds(50));
-      health.update(rec.state(), rec.reason());
-      if (renewal.due(rec.state())) {
-        rec.shutdown();
-        return nanomrac::services::kExitRenew;
-      }
-    }
-    rec.shutdown();
-    return 0;
+    return nanomrac::services::spin_until_stop(rec, health, renewal);
   } catch (const std::exception& e) {
     spdlog::error("mrac-recorder: {}", e.what());
     return 1;
