@@ -96,7 +96,7 @@ target_link_libraries(discovery_churn PRIVATE fastrtps)
 # A secured peer that never authenticates (Recovery.AFollowerRenewsItsParticipant...).
 add_executable(silent_peer support/silent_peer.cpp)
 target_link_libraries(silent_peer PRIVATE nanomrac::dds)
-add_dependencies(nanomrac_trust_tests mrac-loop mrac-estimator mrac-plant discovery_churn silent_peer)
+add_dependencies(nanomrac_trust_tests mrac-loop mrac-estimator mrac-plant discovery_churn silent_peer mrac)
 nanomrac_checked(nanomrac_trust_tests ${NANOMRAC_CHECKED_ALONE})
 gtest_discover_tests(nanomrac_trust_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE)
 

@@ -1,7 +1,9 @@
 #include "ctl_command.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <functional>
+#include <memory>
 #include <optional>
 #include <thread>
 
@@ -63,6 +65,9 @@ void add_ctl_command(CLI::App& app, CtlCommand& c) {
   c.resume = s->add_subcommand("resume", "resume the adaptation (estimator)");
   c.reset = s->add_subcommand("reset-estimator", "back to the run's initial estimate (estimator)");
   c.status = s->add_subcommand("status", "print the loop's status");
+  c.status->add_flag("--follow", c.follow,
+                     "print every status as it comes, one JSON object per line, until interrupted (exit 5 when "
+                     "none comes for --timeout)");
   c.audit = s->add_subcommand("audit",
                               "print the gateway's audit trail (the last 256 entries), one JSON object per line: "
                               "what arrives within --timeout after the gateway's writer matched");
@@ -89,23 +94,33 @@ void add_ctl_command(CLI::App& app, CtlCommand& c) {
 
 namespace {
 
-/// `mrac ctl status`: the loop's status as JSON (5: none within the timeout).
-int print_status(CtlCommand& c, dds::Participant& part, milliseconds timeout, std::ostream& out, std::ostream& err) {
+/// `mrac ctl status`: the loop's status as JSON (5: none within the timeout); with --follow,
+/// each status as it comes, one compact JSON object per line, until none comes for the
+/// timeout (5) or the output is closed. `printed`: whether anything was printed.
+int print_status(CtlCommand& c, dds::Participant& part, milliseconds timeout, std::ostream& out, std::ostream& err,
+                 bool& printed) {
   dds::Reader<msg::LoopStatus> st(part, dds::topics::kLoopStatus);
   msg::LoopStatus s;
-  if (!st.take(s, duration_cast<microseconds>(timeout))) {
-    err << "mrac ctl: no mrac-loop status on domain " << part.domain() << " within " << c.timeout_s << " s\n";
-    return 5;
+  for (;;) {
+    if (!st.take(s, duration_cast<microseconds>(timeout))) {
+      err << "mrac ctl: no mrac-loop status on domain " << part.domain() << " within " << c.timeout_s << " s"
+          << (printed ? " (after the last one)" : "") << "\n";
+      return 5;
+    }
+    const json j{{"state", dds::to_string(s.state())}, {"reason", s.reason().to_string()}, {"run_id", s.run_id()},
+                 {"config_id", s.config_id()}, {"k", s.k()}, {"theta_sequence", s.theta_sequence()},
+                 {"theta_refusals", s.theta_refusals()}, {"ring_drops", s.ring_drops()},
+                 {"blocks_published", s.blocks_published()}, {"estimator_alive", s.estimator_alive()},
+                 {"plant_matched", s.plant_matched()}, {"estimator_matched", s.estimator_matched()},
+                 {"rmse_um", s.rmse_um()}, {"max_err_um", s.max_err_um()}, {"overruns", s.overruns()}};
+    printed = true;
+    if (!c.follow) {
+      out << j.dump(2) << "\n";
+      return 0;
+    }
+    out << j.dump() << std::endl;  // flushed: a reader of the pipe acts on each line
+    if (!out) return 0;           // the reader went away
   }
-  out << json{{"state", dds::to_string(s.state())}, {"reason", s.reason().to_string()}, {"run_id", s.run_id()},
-              {"config_id", s.config_id()}, {"k", s.k()}, {"theta_sequence", s.theta_sequence()},
-              {"theta_refusals", s.theta_refusals()}, {"ring_drops", s.ring_drops()},
-              {"blocks_published", s.blocks_published()}, {"estimator_alive", s.estimator_alive()},
-              {"plant_matched", s.plant_matched()}, {"estimator_matched", s.estimator_matched()},
-              {"rmse_um", s.rmse_um()}, {"max_err_um", s.max_err_um()}, {"overruns", s.overruns()}}
-             .dump(2)
-      << "\n";
-  return 0;
 }
 
 /// `mrac ctl audit`: the gateway's audit trail, one JSON object per line.
@@ -137,6 +152,22 @@ int print_audit(dds::Participant& part, milliseconds timeout, std::ostream& err,
         << "\n";
   }
   return 0;
+}
+
+/// With DDS Security, Fast DDS 2.9 can leave a pair of participants that never complete
+/// their handshake (docs/security.md); the services renew theirs (service_main.hpp), a
+/// client waits. After a wait that timed out: true (and said on `err`) when a service
+/// (mrac-*) was discovered longer than half the wait ago and is still not authenticated,
+/// so that a new participant, with a new handshake, may succeed where this one cannot.
+bool renew_after_stuck_peer(dds::Participant& part, milliseconds waited, std::ostream& err) {
+  for (const auto& [name, id] : part.unauthenticated(std::max(waited / 2, milliseconds(1000))))
+    if (name.rfind("mrac-", 0) == 0) {
+      err << "mrac ctl: " << name << " (" << id
+          << ") was discovered and never authenticated with this participant (a stuck DDS Security handshake): "
+             "trying once more with a new participant\n";
+      return true;
+    }
+  return false;
 }
 
 using Call = std::function<std::optional<msg::CommandReply>(msg::Command)>;
@@ -191,12 +222,6 @@ int run_ctl(CtlCommand& c, std::ostream& out, std::ostream& err) {
       throw InputError(e.what());
     }
     const milliseconds timeout(static_cast<long>(c.timeout_s * 1000));
-    dds::Participant part(c.domain, c.issuer);
-    if (c.status->parsed()) return print_status(c, part, timeout, out, err);
-    if (c.audit->parsed()) return print_audit(part, timeout, err, out);
-    // Made only to send: reading the status needs no permission to command (the lab
-    // shell's identity has none).
-    dds::CommandClient client(part, c.issuer);
     std::optional<config::ServiceConfig> cfg;
     if (!c.config.empty()) {
       try {
@@ -217,7 +242,31 @@ int run_ctl(CtlCommand& c, std::ostream& out, std::ostream& err) {
     needs.plant = c.wait->parsed() ? !c.no_plant : (c.run->parsed() && !twin && want >= 3);
     needs.estimator = c.wait->parsed() ? !c.no_estimator : (c.run->parsed() && want >= (twin ? 2 : 3));
     needs.recorder = c.wait->parsed() && c.recorder;
-    if (const int rc = wait_ready("mrac ctl", part, client, want, needs, timeout, err)) return rc;
+    // The waiting phase (status, audit, the services answering) is tried once more with a new
+    // participant when it timed out next to a service stuck before authentication
+    // (renew_after_stuck_peer); nothing was sent yet, so trying again changes nothing.
+    std::unique_ptr<dds::Participant> owned;
+    std::unique_ptr<dds::CommandClient> owned_client;
+    for (int attempt = 0;; ++attempt) {
+      owned_client.reset();
+      owned.reset();
+      owned = std::make_unique<dds::Participant>(c.domain, c.issuer);
+      int rc = 0;
+      bool printed = false;
+      if (c.status->parsed()) rc = print_status(c, *owned, timeout, out, err, printed);
+      else if (c.audit->parsed()) rc = print_audit(*owned, timeout, err, out);
+      else {
+        // Made only to send: reading the status needs no permission to command (the lab
+        // shell's identity has none).
+        owned_client = std::make_unique<dds::CommandClient>(*owned, c.issuer);
+        rc = wait_ready("mrac ctl", *owned, *owned_client, want, needs, timeout, err);
+      }
+      if (rc == 5 && !printed && attempt == 0 && renew_after_stuck_peer(*owned, timeout, err)) continue;
+      if (rc != 0 || c.status->parsed() || c.audit->parsed()) return rc;
+      break;
+    }
+    dds::Participant& part = *owned;
+    dds::CommandClient& client = *owned_client;
     if (c.wait->parsed()) {
       err << "mrac ctl: " << want << " services answer commands" << (needs.plant ? "; the loop has its mrac-plant" : "")
           << (needs.estimator ? "; the loop has its estimator" : "")

@@ -22,6 +22,7 @@ struct CtlCommand {
   std::string config, experiment, clock, on_off, issuer = "mrac-ctl", label;
   double duration = -1.0;
   bool frozen = false, json = false, no_plant = false, no_estimator = false, recorder = false;
+  bool follow = false;  // status: every status as it comes, one JSON object per line
   unsigned long long at_k = 0;
   int services = 0;  // run, wait: services to wait for (0: loop, estimator and the plant if the DAQ is dds)
 };

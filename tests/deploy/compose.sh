@@ -87,9 +87,11 @@ unset NANOMRAC_DISCOVERY_SERVERS NANOMRAC_DDS_SECURITY
 out=$(NANOMRAC_DOMAIN=0 NANOMRAC_DDS_OPEN=network "$BIN/mrac" ctl --issuer compose-test --timeout 4 status 2>&1) &&
   { log "FAIL: a participant without a certificate saw the loop: $out"; exit 1; }
 log "without a certificate: $out"
-out=$(NANOMRAC_DOMAIN=0 NANOMRAC_DDS_SECURITY="$NANOMRAC_COMPOSE_DIR/dds-pki:test" \
+# (NANOMRAC_DDS_LOG=warning: each discovery and authentication event is in ctl.err, said if
+# it fails; a wait beside a stuck handshake is tried once more by mrac ctl itself.)
+out=$(NANOMRAC_DOMAIN=0 NANOMRAC_DDS_SECURITY="$NANOMRAC_COMPOSE_DIR/dds-pki:test" NANOMRAC_DDS_LOG=warning \
   "$BIN/mrac" ctl --issuer compose-test --timeout 20 status 2>"$NANOMRAC_COMPOSE_DIR/ctl.err") ||
-  { log "FAIL: the PKI's test identity does not see the loop: $(tail -n 3 "$NANOMRAC_COMPOSE_DIR/ctl.err")"; exit 1; }
+  { log "FAIL: the PKI's test identity does not see the loop: $(tail -n 30 "$NANOMRAC_COMPOSE_DIR/ctl.err")"; exit 1; }
 log "with the deployment's test identity: the loop is $(/usr/bin/python3 -c 'import json,sys; print(json.loads(sys.argv[1])["state"])' "$out")"
 # shellcheck disable=SC1091
 . "$NANOMRAC_COMPOSE_DIR/env"

@@ -235,7 +235,10 @@ TEST(Trust, PreSentRequestIdsAndForgedRepliesCannotSuppressAnAbort) {
   nd::Writer<msg::NodeStatus> fake_status(*plant, nd::topics::kNodeStatus);
   nd::Reader<msg::Command> seen(*plant, nd::topics::kCommand);
   nd::Reader<msg::NodeStatus> statuses(s.participant(), nd::topics::kNodeStatus);
-  ASSERT_TRUE(pre.wait_for_services(3, 60s));
+  // Four: the three services and the plant identity's own command reader / reply writer
+  // above, which count too (with three, CI once started before the loop had matched the
+  // launcher, and the first call timed out).
+  ASSERT_TRUE(pre.wait_for_services(4, 60s));
   // The forgers reach their readers before anything is asserted about them (secured
   // discovery takes seconds on a loaded machine): a reply reader of this process (the test
   // client's or the launcher's: both refuse and count), the test's status reader, the two
@@ -455,6 +458,42 @@ TEST(Recovery, AFollowerRenewsItsParticipantWhenItsLoopNeverAuthenticates) {
   est->signal(SIGTERM);
   EXPECT_EQ(est->wait(15s), 0) << s.log("mrac-estimator");
   EXPECT_EQ(count(s.log("mrac-estimator"), "asked for a new DDS participant"), 1u) << s.log("mrac-estimator");
+}
+
+// A client waits instead of renewing: `mrac ctl` whose wait timed out next to a service that
+// was discovered and never authenticated (the stuck pair of docs/security.md, made by
+// silent_peer as a loop that stops itself when it discovers this client) tries once more with
+// a new participant, says why, and then gives up with exit 5: once, not in a loop.
+TEST(Recovery, ACtlWaitBesideAStuckLoopTriesOnceMoreWithANewParticipant) {
+  nt::Stage s(47, pki());
+  // The client first (NANOMRAC_DDS_LOG=warning: it says each discovery), then the stuck loop
+  // once the client's participant is up (it discovered the test's own): the loop's first
+  // announcements reach the client, which discovers it; the loop stops when it discovers the
+  // client, in the middle of their handshake.
+  auto env = s.env("mrac-test");
+  env.push_back("NANOMRAC_DDS_LOG=warning");
+  const auto t0 = std::chrono::steady_clock::now();
+  nt::Process ctl(NANOMRAC_BIN_DIR "/mrac",
+                  {"ctl", "--domain", std::to_string(s.domain()), "--issuer", "ctl-renewal", "--timeout", "6", "status"},
+                  env, s.dir() + "ctl.log");
+  for (auto end = t0 + 60s; s.log("ctl").find("ctl-renewal: discovery") == std::string::npos;) {
+    ASSERT_LT(std::chrono::steady_clock::now(), end) << "the client discovered nothing:\n" << s.log("ctl");
+    std::this_thread::sleep_for(20ms);
+  }
+  nt::Process silent(NANOMRAC_BIN_DIR "/silent_peer", {std::to_string(s.domain()), "mrac-loop", "ctl-renewal"},
+                     s.env("mrac-loop"), s.dir() + "silent_peer.log");
+  const auto rc = ctl.wait(120s);
+  const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const std::string log = s.log("ctl");
+  ASSERT_TRUE(rc.has_value()) << log;
+  EXPECT_EQ(*rc, 5) << log;
+  EXPECT_NE(s.log("silent_peer").find("silent_peer: discovered ctl-renewal"), std::string::npos) << s.log("silent_peer");
+  EXPECT_NE(log.find("mrac-loop ("), std::string::npos) << log;
+  EXPECT_EQ(count(log, "never authenticated with this participant"), 1u) << log;
+  EXPECT_EQ(count(log, "no mrac-loop status on domain"), 2u) << "one wait, then one more:\n" << log;
+  EXPECT_GE(took, 12.0) << log;
+  silent.signal(SIGKILL);
+  (void)silent.wait(10s);
 }
 
 // The storm that aborted mrac-loop (issue 18): participants that come and go announcing a 5 ms
