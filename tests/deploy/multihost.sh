@@ -76,7 +76,7 @@ print("   run %d: %d samples equal to the offline run bit for bit, RMSE %.17g um
 PY
 
 echo "3. a discovery server killed and restarted during a run (the other one stays)"
-sed -i 's/duration: 1.0/duration: 3.0/' "$W/run.yaml"
+sed -i 's/duration: 1.0/duration: 10.0/' "$W/run.yaml"  # long enough to span the restart on an idle machine
 "$BIN/mrac" sim --config "$W/run.yaml" --json --no-progress >"$W/offline2.json"
 in_ns "$G" "$BIN/mrac" ctl --timeout 180 --issuer multihost run --config "$W/run.yaml" --json >"$W/run2.json" 2>"$W/ctl2.log" &
 run_pid=$!; pids+=($run_pid)
@@ -89,6 +89,7 @@ sleep 2  # the experiment: server 0 stays dead for 2 s
 start "$C" discovery fast-discovery-server -i 0 -l "$NET.2" -p 11811 -b
 wait_bound "$C" 11811
 kill -0 "$pid_discovery" 2>/dev/null || fail "the discovery server did not restart"
+kill -0 "$run_pid" 2>/dev/null || fail "the run was over before server 0 was back: the restart was not during the run"
 wait "$run_pid" || fail "the run did not survive the discovery server's restart"
 /usr/bin/python3 - "$W" <<'PY' || fail "the run across the restart differs from the offline run"
 import json, sys

@@ -23,6 +23,12 @@ NETNS_TEST=netfaults
 . "$ROOT/tests/deploy/netns_lib.sh"
 
 netns_stack
+# Up by the services' word before the first run: the loop has its plant and estimator, and the
+# recorder reads the loop's and the estimator's writers (samples are volatile: a recorder
+# matched after a run's start never gets its first blocks, and replay then differs; a fresh
+# loaded run saw the recorder match 0.6 s into the first run).
+in_ns "$G" "$BIN/mrac" ctl --issuer netfaults --timeout 180 wait --recorder 2>"$W/wait.log" ||
+  fail "the stack is not up: $(tail -n 3 "$W/wait.log")"
 yaml() {  # yaml NAME DURATION DAQ_TIMEOUT_MS
   cat >"$W/$1.yaml" <<YAML
 experiment: {name: payload-step, duration: $2, change_time: $(awk -v d="$2" 'BEGIN { print d / 2 }')}
@@ -74,13 +80,14 @@ for pct in 1 5; do
 done
 
 echo "2. the plant's link cut for 2 s"
-yaml cut 1.0 10000
+yaml cut 2.0 10000
 "$BIN/mrac" sim --config "$W/cut.yaml" --json --no-progress >"$W/cut.offline.json"
 ctl run --config "$W/cut.yaml" --json >"$W/cut.json" 2>"$W/cut.ctl.log" &
 run_pid=$!; pids+=($run_pid)
-wait_k 10000  # a quarter into the run, the plant's link is cut for 2 s
+wait_k 10000  # early in the run (k 10 000 of 80 000), the plant's link is cut for 2 s
 ip -n "$SW" link set "b$P" down
 sleep 2  # the experiment: the cut lasts 2 s
+kill -0 "$run_pid" 2>/dev/null || fail "the run ended before the link came back: the cut did not interrupt it"
 ip -n "$SW" link set "b$P" up
 wait "$run_pid" || true
 equal cut
@@ -116,7 +123,8 @@ echo "3. realtime mode, the estimator across the lossy bridge"
 kill -TERM "$pid_estimator"
 wait "$pid_estimator" 2>/dev/null || true
 start "$G" estimator2 "$BIN/mrac-estimator"
-ctl wait --services 3 2>/dev/null || fail "the restarted estimator does not answer commands"
+# (--recorder: and the recorder reads the new estimator's writers, for the gap accounting below.)
+ctl wait --recorder 2>"$W/wait2.log" || fail "the restarted estimator does not answer commands: $(tail -n 3 "$W/wait2.log")"
 cat >"$W/rt.yaml" <<YAML
 experiment: {name: payload-step, duration: 2, change_time: 1}
 loop: {clock: realtime, daq: twin, estimator_timeout_ms: 3000}

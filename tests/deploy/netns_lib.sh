@@ -84,17 +84,21 @@ wait_closed() {
   fail "the recorder did not close run $1's file within 60 s"
 }
 # wait_k K: until the loop's status (read from the recorder's host) says a run is active and
-# past sample K — mid-run, by the run's own clock, not the wall's; 120 s the bound.
+# past sample K — mid-run, by the run's own clock, not the wall's; 120 s the bound. One
+# follower of the status (mrac ctl status --follow: every status, about every 100 ms), not a
+# new participant per look: an idle machine runs a lockstep second in under a second.
 wait_k() {
-  local end=$((SECONDS + 120))
-  while ((SECONDS < end)); do
-    in_ns "$G" "$BIN/mrac" ctl --timeout 5 status 2>/dev/null | /usr/bin/python3 -c '
+  local ok=0
+  # (The follower ends on SIGPIPE once the reader has what it waited for: its status is not
+  # the answer.)
+  { timeout 120 ip netns exec "$G" "$BIN/mrac" ctl --timeout 120 status --follow 2>/dev/null || true; } | /usr/bin/python3 -c '
 import json, sys
-s = json.load(sys.stdin)
-sys.exit(0 if s["state"] == "active" and s["k"] >= int(sys.argv[1]) else 1)' "$1" && return 0
-    sleep 0.1
-  done
-  fail "no active run past sample $1 within 120 s"
+for line in sys.stdin:
+    s = json.loads(line)
+    if s["state"] == "active" and s["k"] >= int(sys.argv[1]):
+        sys.exit(0)
+sys.exit(1)' "$1" && ok=1
+  ((ok)) || fail "no active run past sample $1 within 120 s"
 }
 # wait_bound NS PORT: until a UDP socket is bound to PORT in namespace NS (a discovery
 # server up: it binds 0.0.0.0:PORT), 10 s the bound.
