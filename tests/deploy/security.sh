@@ -141,7 +141,9 @@ fi
 echo "2. strangers see nothing and change nothing"
 before=$(as launcher "$BIN/mrac" ctl --issuer security-test --timeout 10 status 2>"$W/st.log") || fail "the launcher sees no loop"
 start snoop "" "$BIN/mrac-recorder" --dir "$W/snooped" --no-sync
-sleep 1
+snoop_pid=${pids[-1]}
+for _ in $(seq 300); do grep -q "mrac-recorder: domain .*, up" "$W/snoop.log" 2>/dev/null && break; sleep 0.1; done
+grep -q "mrac-recorder: domain .*, up" "$W/snoop.log" || fail "the recorder without a certificate is not up within 30 s"
 out=$("$BIN/mrac" ctl --issuer stranger --timeout 3 status 2>&1) && fail "a participant without a certificate saw the loop: $out"
 echo "   without a certificate: $out"
 NANOMRAC_DDS_SECURITY="$W/other:launcher" "$BIN/mrac" ctl --issuer foreigner --timeout 3 status >"$W/foreign.out" 2>&1 &&
@@ -175,7 +177,6 @@ rc=$?
 echo "   the recorder's certificate with permissions of another CA: its writers are created, no service matches them"
 as launcher "$BIN/mrac" ctl --issuer security-test --timeout 120 run --config "$W/run.yaml" --json >"$W/run2.json" 2>"$W/ctl2.log" ||
   fail "the second secured run did not complete"
-sleep 3
 after=$(as launcher "$BIN/mrac" ctl --issuer security-test --timeout 10 status 2>>"$W/st.log") || fail "the launcher lost the loop"
 /usr/bin/python3 - "$before" "$after" "$W/run2.json" <<'PY' || fail "the strangers changed something"
 import json, sys
@@ -184,6 +185,12 @@ assert b["state"] == a["state"] == "inactive", (b, a)
 assert a["run_id"] == run2["run_id"], (a, run2["run_id"])  # the only run since: the launcher's
 print("   the loop: %s before and after; the only run since is the launcher's (%d)" % (a["state"], a["run_id"]))
 PY
+# The snooping recorder stopped after the run, by its own account: it opened no file (it
+# opens a run's file at the run's first message it gets).
+kill -TERM "$snoop_pid"
+wait "$snoop_pid" 2>/dev/null || true
+grep -q "mrac-recorder: stopped; 0 file(s)" "$W/snoop.log" ||
+  fail "the recorder without a certificate did not stop saying it wrote no file: $(tail -n 2 "$W/snoop.log")"
 n=$(find "$W/snooped" -name '*.mcap' 2>/dev/null | wc -l)
 ((n == 0)) || fail "a recorder without a certificate recorded $n files of secured runs"
 echo "   a recorder without a certificate recorded nothing of the secured run"

@@ -161,6 +161,20 @@ std::uint64_t channel_count(const mcap::Scan& sc, const char* topic) {
   return 0;
 }
 
+// Until `holds()` is true of a file the recorder is writing (readable up to its last
+// complete chunk; a read that meets the chunk being written throws and is tried again).
+template <typename Pred>
+bool until_in_file(Pred holds, std::chrono::seconds timeout) {
+  for (const auto end = std::chrono::steady_clock::now() + timeout; std::chrono::steady_clock::now() < end;) {
+    try {
+      if (holds()) return true;
+    } catch (const std::exception&) {
+    }
+    std::this_thread::sleep_for(50ms);
+  }
+  return false;
+}
+
 }  // namespace
 
 // The acceptance test of the recorder: a lockstep run next to two busy processes (started
@@ -279,15 +293,16 @@ TEST(Recorder, KilledMidRunLeavesAReadablePrefixThatRecoverMakesWhole) {
   ASSERT_TRUE(s.configure(cfg).accepted());
   const auto r = s.start_run(spec);
   ASSERT_TRUE(r.accepted());
-  ASSERT_TRUE(s.wait_status([&](const msg::LoopStatus& st) { return st.run_id() == r.run_id() && st.k() > 30000; }, 120s));
-  std::this_thread::sleep_for(500ms);  // at least one flush interval after that
+  // Killed once the file on disk holds 20 000 samples of the run (flushed every 200 ms).
+  const std::string file = run_file(dir, r.run_id(), false, 120s);
+  ASSERT_FALSE(file.empty());
+  ASSERT_TRUE(until_in_file([&] { return nanomrac::cli::load_run(file, r.run_id()).y.size() >= 20000; }, 120s))
+      << "the recorder's file never held 20 000 samples";
   k.rec->signal(SIGKILL);
   EXPECT_EQ(k.rec->wait(5s), 128 + SIGKILL);
   const auto sum = s.summary(r.run_id(), 180s);
   ASSERT_TRUE(sum.has_value());
   EXPECT_EQ(sum->end().to_string(), "completed") << "the loop must not notice the recorder's death";
-  const std::string file = run_file(dir, r.run_id(), false, 5s);
-  ASSERT_FALSE(file.empty());
   const auto info = nt::run_command(NANOMRAC_BIN_DIR "/mrac record info --json " + file);
   ASSERT_EQ(info.code, 0) << info.out;
   const auto ij = nlohmann::json::parse(info.out);
@@ -453,7 +468,12 @@ TEST(Recorder, ManualRecordingByCommand) {
   EXPECT_FALSE(rep.accepted());
   EXPECT_NE(rep.reason().to_string().find("already recording"), std::string::npos) << rep.reason().to_string();
   ASSERT_TRUE(s.configure(lockstep()).accepted());
-  std::this_thread::sleep_for(1s);  // the configuration the loop publishes reaches the recorder
+  // The configuration the loop publishes is in the file before the recording is stopped.
+  std::string open_file;
+  for (const auto& e : fs::directory_iterator(dir)) open_file = e.path().string();
+  ASSERT_NE(open_file.find("session-1-"), std::string::npos) << open_file;
+  ASSERT_TRUE(until_in_file([&] { return channel_count(mcap::Reader(open_file).scan(), "nanomrac/config") >= 1; }, 60s))
+      << "the loop's configuration never reached the recording";
   msg::Command stop = s.client().make(msg::CMD_RECORD_STOP);
   stop.label("session-1");
   rep = s.call(stop);

@@ -207,10 +207,11 @@ TEST(DataPlane, NothingIsLostWhenReadersLagForSecondsUnderLoad) {
   spec.duration_s = 5.0;
   const auto r = s.start_run(spec);
   ASSERT_TRUE(r.accepted()) << text(r);
-  std::this_thread::sleep_for(1s);
+  // A second into the run by its own clock (40 000 samples at 40 kHz), not the wall's.
+  ASSERT_TRUE(s.wait_status([&](const msg::LoopStatus& st) { return st.run_id() == r.run_id() && st.k() >= 40000; }, 60s));
   d.est->signal(SIGTSTP);  // its crash supervisor stops the service (SIGSTOP), then itself
   s.pause_listener(true);
-  std::this_thread::sleep_for(2s);
+  std::this_thread::sleep_for(2s);  // the experiment: the estimator and this reader stopped for 2 s
   d.est->signal(SIGCONT);
   s.pause_listener(false);
   const auto sum = s.summary(r.run_id(), 60s);
