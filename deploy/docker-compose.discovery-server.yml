@@ -31,8 +31,10 @@ services:
     security_opt: ["no-new-privileges:true"]
     stop_grace_period: 5s
     # Fast DDS's discovery server (fastdds-tools); -b keeps its state on the volume, so a
-    # restarted server knows the participants that were already there.
-    command: ["fast-discovery-server", "-i", "0", "-l", "${NANOMRAC_DISCOVERY_IP:-198.19.200.10}", "-p", "11811", "-b"]
+    # restarted server knows the participants that were already there; UDP only, the
+    # services' lease (profiles.xml, nanomrac_discovery_server).
+    command: ["fast-discovery-server", "-i", "0", "-l", "${NANOMRAC_DISCOVERY_IP:-198.19.200.10}", "-p", "11811", "-b",
+              "-x", "nanomrac_discovery_server@/opt/nanomrac/dds/profiles.xml"]
     working_dir: /var/lib/nanomrac/discovery
     volumes: ["discovery:/var/lib/nanomrac/discovery"]
     networks:

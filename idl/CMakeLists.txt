@@ -5,8 +5,10 @@ set(GEN_SOURCES ${GEN_DIR}/nanomrac.cxx ${GEN_DIR}/nanomracPubSubTypes.cxx)
 set(GEN_HEADERS ${GEN_DIR}/nanomrac.h ${GEN_DIR}/nanomracPubSubTypes.h)
 add_custom_command(
   OUTPUT ${GEN_SOURCES} ${GEN_HEADERS}
-  COMMAND ${CMAKE_COMMAND} -E make_directory ${GEN_DIR}
-  COMMAND ${FASTDDSGEN} -replace -d ${GEN_DIR} ${NANOMRAC_IDL}
+  COMMAND ${CMAKE_COMMAND} -E make_directory ${GEN_DIR} ${GEN_DIR}/tmp
+  # -t: its preprocessed copy in the build tree, not /tmp/nanomrac.idl.cc (left there, and
+  # shared by every build on the machine).
+  COMMAND ${FASTDDSGEN} -replace -t ${GEN_DIR}/tmp -d ${GEN_DIR} ${NANOMRAC_IDL}
   DEPENDS ${NANOMRAC_IDL}
   COMMENT "fastddsgen nanomrac.idl"
   VERBATIM)

@@ -69,6 +69,24 @@
         <useBuiltinTransports>false</useBuiltinTransports>
       </rtps>
     </participant>
+    <!-- Fast DDS's discovery server (fast-discovery-server -x
+         nanomrac_discovery_server@profiles.xml; its -i, -l and -p still apply): a backup
+         server on UDPv4 only, with the services' lease. Its default transports include shared
+         memory, whose segments in /dev/shm a killed server leaves behind (the multi-host
+         test kills one). -->
+    <participant profile_name="nanomrac_discovery_server">
+      <rtps>
+        <builtin>
+          <discovery_config>
+            <discoveryProtocol>BACKUP</discoveryProtocol>
+            <leaseDuration><sec>4</sec></leaseDuration>
+            <leaseAnnouncement><sec>1</sec></leaseAnnouncement>
+          </discovery_config>
+        </builtin>
+        <userTransports><transport_id>nanomrac_udp</transport_id></userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+      </rtps>
+    </participant>
     <!-- Fast DDS's default transports (shared memory + UDP): less jitter on the RT CPU and
          faster lockstep, at the risk above. Select with dds: {transport: shm}. -->
     <participant profile_name="nanomrac_participant_shm">

@@ -40,8 +40,8 @@ kill -TERM "$pid_loop0"; wait "$pid_loop0" 2>/dev/null || true
 
 echo "2. through the discovery server: a lockstep run equals the offline run"
 export NANOMRAC_DISCOVERY_SERVERS="0@$NET.2:11811,1@$NET.3:11811"
-start "$C" discovery fast-discovery-server -i 0 -l "$NET.2" -p 11811 -b
-start "$G" discovery1 fast-discovery-server -i 1 -l "$NET.3" -p 11811 -b
+start "$C" discovery fast-discovery-server -i 0 -l "$NET.2" -p 11811 -b -x "$DS_PROFILE"
+start "$G" discovery1 fast-discovery-server -i 1 -l "$NET.3" -p 11811 -b -x "$DS_PROFILE"
 wait_bound "$C" 11811
 wait_bound "$G" 11811
 start "$P" plant "$BIN/mrac-plant"
@@ -86,7 +86,7 @@ for p in $(ip netns pids "$C"); do
   [[ $(cat "/proc/$p/comm" 2>/dev/null) != fast-discovery* ]] || fail "discovery server 0 survived SIGKILL"
 done
 sleep 2  # the experiment: server 0 stays dead for 2 s
-start "$C" discovery fast-discovery-server -i 0 -l "$NET.2" -p 11811 -b
+start "$C" discovery fast-discovery-server -i 0 -l "$NET.2" -p 11811 -b -x "$DS_PROFILE"
 wait_bound "$C" 11811
 kill -0 "$pid_discovery" 2>/dev/null || fail "the discovery server did not restart"
 kill -0 "$run_pid" 2>/dev/null || fail "the run was over before server 0 was back: the restart was not during the run"

@@ -66,6 +66,8 @@ NFT
 . "$ROOT/deploy/stack_lease.sh"
 lease_domain NANOMRAC_DOMAIN || fail "no DDS domain"
 export NANOMRAC_DDS_PROFILES="$ROOT/deploy/dds/profiles.xml"
+# The discovery servers: UDP only (no /dev/shm segments left by a killed one), the services' lease.
+DS_PROFILE="nanomrac_discovery_server@$NANOMRAC_DDS_PROFILES"
 # Hosts in namespaces without DDS Security: an open domain must be asked for on the network
 # (it is bound to loopback otherwise; docs/security.md).
 export NANOMRAC_DDS_OPEN=network
@@ -125,7 +127,7 @@ netns_dropped() { ip netns exec "$SW" nft list table bridge nmloss | sed -n 's/.
 # discovery server, mrac-estimator and mrac-loop on $C, mrac-recorder (into $W/rec) on $G.
 netns_stack() {
   export NANOMRAC_DISCOVERY_SERVERS="$NET.2:11811"
-  start "$C" discovery fast-discovery-server -i 0 -l "$NET.2" -p 11811 -b
+  start "$C" discovery fast-discovery-server -i 0 -l "$NET.2" -p 11811 -b -x "$DS_PROFILE"
   wait_bound "$C" 11811  # the server up before its clients start
   start "$P" plant "$BIN/mrac-plant"
   start "$C" estimator "$BIN/mrac-estimator"

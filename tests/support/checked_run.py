@@ -74,6 +74,13 @@ def tmp_entries(mine):
             and os.path.realpath(os.path.join("/tmp", e)) not in keep}
 
 
+def shm_segments():
+    try:
+        return {e for e in os.listdir("/dev/shm") if "fastrtps_" in e or "fastdds_" in e}
+    except OSError:
+        return set()
+
+
 def main(argv):
     exclusive = argv[:1] == ["--exclusive"]
     cmd = argv[1:] if exclusive else argv
@@ -82,7 +89,7 @@ def main(argv):
         return 2
     folder = tempfile.mkdtemp(prefix="nanomrac-test.")
     tag = os.path.basename(folder)
-    before = (netns(), containers(), dockerd(), tmp_entries(folder)) if exclusive else None
+    before = (netns(), containers(), dockerd(), tmp_entries(folder), shm_segments()) if exclusive else None
     env = dict(os.environ, TMPDIR=folder, TEST_TMPDIR=folder, NANOMRAC_TEST_TAG=tag)
     proc = subprocess.Popen(cmd, env=env)
     try:
@@ -103,7 +110,7 @@ def main(argv):
         except OSError:
             pass
     if exclusive:
-        ns0, c0, d0, t0 = before
+        ns0, c0, d0, t0, s0 = before
         for n in sorted(netns() - ns0):  # named, not deleted: it may not be this test's
             problems.append("network namespace %s left" % n)
         for c in sorted(containers() - c0):
@@ -112,6 +119,8 @@ def main(argv):
             problems.append("a dockerd runs that did not before")
         for e in sorted(tmp_entries(folder) - t0):
             problems.append("/tmp/%s left outside the test's folder" % e)
+        for e in sorted(shm_segments() - s0):
+            problems.append("/dev/shm/%s left (a Fast DDS shared-memory segment)" % e)
     if problems:
         print("[checked_run] the test left behind:\n  " + "\n  ".join(problems), file=sys.stderr)
     if rc == 0 and problems:
