@@ -21,7 +21,7 @@ target_link_libraries(mrac-loop PRIVATE mrac_loop_lib)
 find_package(OpenSSL REQUIRED)
 add_library(mrac_gateway_lib STATIC gateway/auth.cpp gateway/lease.cpp gateway/stage_link.cpp gateway/lab_service.cpp gateway/lab_service_config.cpp gateway/lab_service_runs.cpp
             gateway/lab_service_recordings.cpp
-            gateway/recordings.cpp gateway/heavy_work.cpp)
+            gateway/recordings.cpp gateway/heavy_work.cpp gateway/stream_pump.cpp)
 target_include_directories(mrac_gateway_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/gateway)
 target_link_libraries(mrac_gateway_lib PUBLIC nanomrac_service_common nanomrac::lab nanomrac::mcap OpenSSL::Crypto)
 add_executable(mrac-gateway gateway/main.cpp)

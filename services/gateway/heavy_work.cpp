@@ -23,23 +23,9 @@ std::string lower_priority() {
 }
 }  // namespace
 
-HeavyWork::HeavyWork(std::size_t workers, std::size_t max_waiting) : max_waiting_(max_waiting) {
-  std::mutex m;
-  std::condition_variable ready;
-  std::size_t started = 0;
-  for (std::size_t i = 0; i < workers; ++i)
-    threads_.emplace_back([&, i] {
-      const std::string how = lower_priority();
-      {
-        std::lock_guard lk(m);
-        if (i == 0) priority_ = how;
-        ++started;
-      }
-      ready.notify_all();
-      run();
-    });
-  std::unique_lock lk(m);
-  ready.wait(lk, [&] { return started == workers; });
+HeavyWork::HeavyWork(std::size_t workers, std::size_t max_waiting) : workers_(workers), max_waiting_(max_waiting) {
+  // What the workers will get, found now on a short-lived thread (said in the gateway's log).
+  std::thread([this] { priority_ = lower_priority(); }).join();
 }
 
 HeavyWork::~HeavyWork() {
@@ -58,6 +44,12 @@ std::optional<std::future<void>> HeavyWork::submit(std::function<void()> job) {
     std::lock_guard lk(mu_);
     if (queue_.size() >= max_waiting_) return std::nullopt;
     queue_.push_back(std::move(task));
+    if (threads_.empty())
+      for (std::size_t i = 0; i < workers_; ++i)
+        threads_.emplace_back([this] {
+          (void)lower_priority();
+          run();
+        });
   }
   cv_.notify_one();
   return f;

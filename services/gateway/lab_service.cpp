@@ -31,11 +31,13 @@ LabService::LabService(StageLink& link, TokenStore tokens, ServiceLimits limits,
       heavy_(limits.design_workers, limits.design_waiting) {
   spdlog::info("mrac-gateway: design queries on {} thread(s) at {}, at most {} waiting", heavy_.workers(),
                heavy_.priority(), heavy_.max_waiting());
+  // A link without a poller of its own is polled here, on the streams' thread.
+  if (!link_.own_poller()) pump_.every(StageLink::kPollEvery, [this] { link_.poll_once(); });
 }
 
 // ---------------------------------------------------------------- common
 
-Status LabService::authenticate(grpc::ServerContext* ctx, Role need, Caller& out, const char* method,
+Status LabService::authenticate(grpc::ServerContextBase* ctx, Role need, Caller& out, const char* method,
                                 const std::string& request_id) const {
   Status st = check_token(ctx, need, out);
   if (st.ok()) return st;
@@ -57,7 +59,7 @@ Status LabService::authenticate(grpc::ServerContext* ctx, Role need, Caller& out
   return st;
 }
 
-Status LabService::check_token(grpc::ServerContext* ctx, Role need, Caller& out) const {
+Status LabService::check_token(grpc::ServerContextBase* ctx, Role need, Caller& out) const {
   out.peer = ctx->peer().substr(0, 64);
   if (const double s = guard_.locked_for(peer_host(out.peer)); s > 0) {
     out.locked_out = true;
@@ -203,27 +205,41 @@ Status LabService::GetStatus(grpc::ServerContext* ctx, const v1::GetStatusReques
   return Status::OK;
 }
 
-Status LabService::WatchStatus(grpc::ServerContext* ctx, const v1::WatchStatusRequest* req,
-                               grpc::ServerWriter<v1::StageStatus>* w) {
+grpc::ServerWriteReactor<v1::StageStatus>* LabService::WatchStatus(grpc::CallbackServerContext* ctx,
+                                                                   const v1::WatchStatusRequest* req) {
+  using Refused = RefusedWriter<v1::StageStatus>;
   Caller c;
-  if (Status st = authenticate(ctx, Role::kViewer, c); !st.ok()) return st;
+  if (Status st = authenticate(ctx, Role::kViewer, c); !st.ok()) return new Refused(st);
   const std::uint32_t period = req->period_ms() == 0 ? 500 : req->period_ms();
   if (period < 50 || period > 60000)
-    return invalid("period_ms = " + std::to_string(req->period_ms()) + " is out of range [50, 60000] (0: 500)");
-  while (!ctx->IsCancelled() && !stopping_.load()) {
-    const std::uint64_t seen = link_.version();
-    v1::StageStatus s;
-    fill_status(&s, c.who.name);
-    if (!w->Write(s)) break;
-    // At the period, or at once when the state changes (in slices, to notice a cancel).
-    const auto until = Clock::now() + std::chrono::milliseconds(period);
-    while (Clock::now() < until && link_.version() == seen && !ctx->IsCancelled() && !stopping_.load())
-      link_.wait_change(seen, std::min<std::chrono::milliseconds>(
-                                  std::chrono::milliseconds(100),
-                                  std::chrono::duration_cast<std::chrono::milliseconds>(until - Clock::now()) +
-                                      std::chrono::milliseconds(1)));
-  }
-  return Status::OK;
+    return new Refused(
+        invalid("period_ms = " + std::to_string(req->period_ms()) + " is out of range [50, 60000] (0: 500)"));
+  // A status at once, then at the period or as soon as the state changes (the pump asks
+  // every few ms; a changed link version is a change).
+  struct Watch {
+    std::uint64_t seen = 0;
+    std::chrono::steady_clock::time_point next{};
+    bool first = true;
+  };
+  auto watch = std::make_shared<Watch>();
+  auto w = std::make_unique<PumpedWriter<v1::StageStatus>>(
+      [this, watch, who = c.who.name, every = std::chrono::milliseconds(period)](v1::StageStatus& out, Status& end) {
+        if (stopping_.load()) {
+          end = Status::OK;  // as before: a watch ends cleanly at shutdown
+          return Step::kEnd;
+        }
+        const auto now = std::chrono::steady_clock::now();
+        const std::uint64_t v = link_.version();
+        if (!watch->first && v == watch->seen && now < watch->next) return Step::kNone;
+        watch->first = false;
+        watch->seen = v;
+        watch->next = now + every;
+        fill_status(&out, who);
+        return Step::kWrite;
+      });
+  auto* r = w.get();
+  pump_.add(std::move(w));
+  return r;
 }
 
 

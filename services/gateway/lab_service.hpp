@@ -23,6 +23,7 @@
 #include "nanomrac/lab/v1/lab.grpc.pb.h"
 #include "recordings.hpp"
 #include "stage_link.hpp"
+#include "stream_pump.hpp"
 
 namespace nanomrac::gateway {
 
@@ -38,7 +39,12 @@ struct ServiceLimits {
   std::size_t design_waiting = 3;                  // queued behind them; more: RESOURCE_EXHAUSTED
 };
 
-class LabService final : public v1::Lab::Service {
+// The three long-lived streams on gRPC's callback API (stream_pump.hpp: no thread each), the
+// rest synchronous.
+using LabBase = v1::Lab::WithCallbackMethod_WatchStatus<
+    v1::Lab::WithCallbackMethod_StreamSamples<v1::Lab::WithCallbackMethod_StreamEstimates<v1::Lab::Service>>>;
+
+class LabService final : public LabBase {
  public:
   /// recordings_dir: the recorder's directory (--recordings; "" = none: the recording
   /// queries are then FAILED_PRECONDITION, Start/StopRecording still work).
@@ -47,8 +53,8 @@ class LabService final : public v1::Lab::Service {
   void stop() { stopping_.store(true); }
 
   grpc::Status GetStatus(grpc::ServerContext*, const v1::GetStatusRequest*, v1::StageStatus*) override;
-  grpc::Status WatchStatus(grpc::ServerContext*, const v1::WatchStatusRequest*,
-                           grpc::ServerWriter<v1::StageStatus>*) override;
+  grpc::ServerWriteReactor<v1::StageStatus>* WatchStatus(grpc::CallbackServerContext*,
+                                                         const v1::WatchStatusRequest*) override;
   grpc::Status GetConfig(grpc::ServerContext*, const v1::GetConfigRequest*, v1::Configuration*) override;
   grpc::Status ValidateConfig(grpc::ServerContext*, const v1::ValidateConfigRequest*,
                               v1::ValidateConfigResponse*) override;
@@ -68,10 +74,10 @@ class LabService final : public v1::Lab::Service {
   grpc::Status ResetEstimator(grpc::ServerContext*, const v1::ResetEstimatorRequest*, v1::CommandResult*) override;
   grpc::Status GetRun(grpc::ServerContext*, const v1::GetRunRequest*, v1::Run*) override;
   grpc::Status ListRuns(grpc::ServerContext*, const v1::ListRunsRequest*, v1::ListRunsResponse*) override;
-  grpc::Status StreamSamples(grpc::ServerContext*, const v1::StreamSamplesRequest*,
-                             grpc::ServerWriter<v1::SampleBatch>*) override;
-  grpc::Status StreamEstimates(grpc::ServerContext*, const v1::StreamEstimatesRequest*,
-                               grpc::ServerWriter<v1::EstimateEvent>*) override;
+  grpc::ServerWriteReactor<v1::SampleBatch>* StreamSamples(grpc::CallbackServerContext*,
+                                                           const v1::StreamSamplesRequest*) override;
+  grpc::ServerWriteReactor<v1::EstimateEvent>* StreamEstimates(grpc::CallbackServerContext*,
+                                                               const v1::StreamEstimatesRequest*) override;
   grpc::Status StartRecording(grpc::ServerContext*, const v1::StartRecordingRequest*, v1::Recording*) override;
   grpc::Status StopRecording(grpc::ServerContext*, const v1::StopRecordingRequest*,
                              v1::StopRecordingResponse*) override;
@@ -102,9 +108,9 @@ class LabService final : public v1::Lab::Service {
   };
   /// The caller's identity and role; a refusal is audited (method: the call's name) and,
   /// when unauthenticated, counted against the client's host (AuthGuard: lockout).
-  grpc::Status authenticate(grpc::ServerContext* ctx, Role need, Caller& out, const char* method = "read",
+  grpc::Status authenticate(grpc::ServerContextBase* ctx, Role need, Caller& out, const char* method = "read",
                             const std::string& request_id = "") const;
-  grpc::Status check_token(grpc::ServerContext* ctx, Role need, Caller& out) const;
+  grpc::Status check_token(grpc::ServerContextBase* ctx, Role need, Caller& out) const;
   template <typename Resp, typename Body>
   grpc::Status mutate(grpc::ServerContext* ctx, const char* method, Role need, bool need_lease,
                       const std::string& request_id, Resp* resp, Body&& body, bool urgent = false);
@@ -152,6 +158,7 @@ class LabService final : public v1::Lab::Service {
   };
   std::map<std::string, Cached> done_;
   std::list<std::string> done_order_;
+  StreamPump pump_;  // last: its streams use the members above, and it goes first
 };
 
 }  // namespace nanomrac::gateway

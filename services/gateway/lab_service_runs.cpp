@@ -211,16 +211,6 @@ Status LabService::ListRuns(grpc::ServerContext* ctx, const v1::ListRunsRequest*
 
 // ---------------------------------------------------------------- live data
 
-namespace {
-// Ends a stream's subscription whichever way the handler returns.
-template <typename Sub>
-struct Unsubscribe {
-  StageLink& link;
-  std::shared_ptr<Sub> sub;
-  ~Unsubscribe() { link.unsubscribe(sub); }
-};
-}  // namespace
-
 template <typename Sub>
 Status LabService::open_stream(const std::string& run_field, std::size_t capacity, std::shared_ptr<Sub>& sub) {
   std::uint64_t run = 0;
@@ -242,133 +232,156 @@ Status LabService::open_stream(const std::string& run_field, std::size_t capacit
   return Status::OK;
 }
 
-Status LabService::StreamSamples(grpc::ServerContext* ctx, const v1::StreamSamplesRequest* req,
-                                 grpc::ServerWriter<v1::SampleBatch>* w) {
-  Caller c;
-  if (Status st = authenticate(ctx, Role::kViewer, c); !st.ok()) return st;
-  const std::uint32_t dec = req->decimate() == 0 ? 1 : req->decimate();
-  if (dec > 40000) return invalid("decimate = " + std::to_string(dec) + " is out of range [1, 40000] (0: 1)");
-  const std::uint32_t cap = req->max_queue() == 0 ? 4096 : req->max_queue();
-  if (cap > 65536) return invalid("max_queue = " + std::to_string(cap) + " is out of range [1, 65536] (0: 4096)");
-  std::shared_ptr<SampleSubscription> sub;
-  if (Status st = open_stream(req->run(), cap, sub); !st.ok()) return st;
-  const Unsubscribe<SampleSubscription> unsub{link_, sub};
+namespace {
+// A live sample stream between two messages: the pump asks for the next one (stream_pump.hpp);
+// what is ready is batched, nothing waits. Ends its subscription when the stream is gone.
+class SampleStream {
+ public:
+  SampleStream(StageLink& link, std::shared_ptr<SampleSubscription> sub, std::uint32_t dec,
+               const std::atomic<bool>& stopping)
+      : link_(link), sub_(std::move(sub)), dec_(dec), stopping_(stopping) {}
+  ~SampleStream() { link_.unsubscribe(sub_); }
+  SampleStream(const SampleStream&) = delete;
+  SampleStream& operator=(const SampleStream&) = delete;
 
-  std::uint64_t seq = 0;
-  std::optional<std::uint64_t> last_block;
-  v1::SampleBatch batch;
-  bool pending = false;
-  Clock::time_point pending_since{};
-  auto flush = [&]() -> bool {
-    if (!pending) return true;
-    batch.set_seq(seq++);
-    batch.set_stride(dec);
-    pending = false;
-    const bool ok = w->Write(batch);
-    batch.Clear();
-    return ok;
-  };
-  auto put_gap = [&](const Gap& g) {
-    auto* o = batch.mutable_gap();
+  Step next(v1::SampleBatch& out, Status& end) {
+    if (stopping_.load()) {
+      end = unavailable("the gateway is shutting down");
+      return Step::kEnd;
+    }
+    for (;;) {
+      std::optional<SampleSubscription::Entry> e = std::move(held_);
+      held_.reset();
+      if (!e) e = sub_->pop(std::chrono::milliseconds(0));
+      if (e) {
+        const msg::SampleBlock& b = *e->item;
+        const Gap up = upstream(b, e->gap);
+        // A gap must not merge with samples before it: those go first, this entry next time.
+        if ((e->gap.any() || up.any()) && pending_) {
+          held_ = std::move(e);
+          return flush(out);
+        }
+        last_block_ = b.block_seq();
+        if (e->gap.any()) put_gap(e->gap);
+        if (up.any()) put_gap(up);
+        batch_.set_run_id(b.run_id());
+        const bool was_empty = batch_.r_size() == 0;
+        if (was_empty) batch_.set_block_seq(b.block_seq());
+        for (std::uint32_t i = 0; i < b.count(); ++i) {
+          const std::uint64_t k = b.first_k() + i;
+          if (k % dec_ != 0) continue;
+          if (batch_.r_size() == 0) batch_.set_first_k(k);
+          batch_.add_r(b.r()[i]);
+          batch_.add_y_m(b.y_m()[i]);
+          batch_.add_y(b.y()[i]);
+          batch_.add_u(b.u()[i]);
+        }
+        if (was_empty && batch_.r_size() > 0) pending_since_ = Clock::now();
+        if (batch_.r_size() > 0) pending_ = true;
+        // A batch holds at least kBatchSamples or what came within kBatchAge: in real time
+        // two or three 5 ms blocks per message, up to five when blocks come faster (lockstep,
+        // a backlog) — fewer writes and TLS records than a message per block.
+        if (pending_ && (batch_.r_size() >= kBatchSamples || Clock::now() - pending_since_ > kBatchAge))
+          return flush(out);
+        continue;
+      }
+      if (pending_) return Clock::now() - pending_since_ > kBatchAge ? flush(out) : Step::kNone;
+      return at_end(out) ? Step::kLast : Step::kNone;
+    }
+  }
+
+ private:
+  // Blocks lost upstream (the loop or DDS), or before the gateway's history of the run.
+  Gap upstream(const msg::SampleBlock& b, const Gap& dropped) const {
+    Gap up;
+    if (last_block_) {
+      const std::uint64_t expected = *last_block_ + 1 + dropped.items;
+      if (b.block_seq() > expected) {
+        up.items = b.block_seq() - expected;
+        up.samples = up.items * msg::kBlockSamples;
+        up.from_k = b.first_k() - up.samples;
+        up.cause = "upstream";
+      }
+    } else if (b.block_seq() > dropped.items) {  // the run began before the gateway's history of it
+      up.items = b.block_seq() - dropped.items;
+      up.samples = b.first_k();
+      up.from_k = 0;
+      up.cause = "history";
+    }
+    return up;
+  }
+  void put_gap(const Gap& g) {
+    auto* o = batch_.mutable_gap();
     o->set_items(o->items() + g.items);
     o->set_samples(o->samples() + g.samples);
     if (o->from_k() == 0 || g.from_k < o->from_k()) o->set_from_k(g.from_k);
     o->set_cause(o->cause().empty() ? g.cause : (o->cause() == g.cause ? o->cause() : o->cause() + "+" + g.cause));
-    pending = true;
-  };
-  while (!ctx->IsCancelled() && !stopping_.load()) {
-    auto e = sub->pop(pending ? std::chrono::milliseconds(5) : std::chrono::milliseconds(50));
-    if (e) {
-      const msg::SampleBlock& b = *e->item;
-      Gap up;
-      if (last_block) {
-        const std::uint64_t expected = *last_block + 1 + e->gap.items;
-        if (b.block_seq() > expected) {
-          up.items = b.block_seq() - expected;
-          up.samples = up.items * msg::kBlockSamples;
-          up.from_k = b.first_k() - up.samples;
-          up.cause = "upstream";
-        }
-      } else if (b.block_seq() > e->gap.items) {  // the run began before the gateway's history of it
-        up.items = b.block_seq() - e->gap.items;
-        up.samples = b.first_k();
-        up.from_k = 0;
-        up.cause = "history";
-      }
-      last_block = b.block_seq();
-      // A gap must not merge with samples before it: flush first.
-      if ((e->gap.any() || up.any()) && pending && !flush()) break;
-      if (e->gap.any()) put_gap(e->gap);
-      if (up.any()) put_gap(up);
-      batch.set_run_id(b.run_id());
-      const bool was_empty = batch.r_size() == 0;
-      if (was_empty) batch.set_block_seq(b.block_seq());
-      for (std::uint32_t i = 0; i < b.count(); ++i) {
-        const std::uint64_t k = b.first_k() + i;
-        if (k % dec != 0) continue;
-        if (batch.r_size() == 0) batch.set_first_k(k);
-        batch.add_r(b.r()[i]);
-        batch.add_y_m(b.y_m()[i]);
-        batch.add_y(b.y()[i]);
-        batch.add_u(b.u()[i]);
-      }
-      if (was_empty && batch.r_size() > 0) pending_since = Clock::now();
-      if (batch.r_size() > 0) pending = true;
-      // A batch holds at least kBatchSamples or what came within kBatchAge: in real time
-      // two or three 5 ms blocks per message, up to five when blocks come faster (lockstep,
-      // a backlog) — fewer writes and TLS records than a message per block.
-      if (pending && (batch.r_size() >= kBatchSamples || Clock::now() - pending_since > kBatchAge))
-        if (!flush()) break;
-      continue;
-    }
-    if (pending && Clock::now() - pending_since > kBatchAge && !flush()) break;
-    if (pending) continue;
+    pending_ = true;
+  }
+  Step flush(v1::SampleBatch& out) {
+    batch_.set_seq(seq_++);
+    batch_.set_stride(dec_);
+    pending_ = false;
+    out.Swap(&batch_);
+    batch_.Clear();
+    return Step::kWrite;
+  }
+  // The run ended and everything of it was sent (or 1.5 s passed): the last message, with
+  // what is missing and the summary, into `out`.
+  bool at_end(v1::SampleBatch& out) {
     std::uint64_t expected = 0;
     Clock::time_point at;
-    if (sub->finished(expected, at)) {
-      Gap trailing;
-      const bool drained = sub->done(trailing);
-      // Blocks accounted for: those received and those dropped after the last received.
-      const std::uint64_t seen = (last_block ? *last_block + 1 : 0) + trailing.items;
-      const bool all = seen >= expected;
-      if (drained && (all || Clock::now() - at > std::chrono::milliseconds(1500))) {
-        if (trailing.any()) put_gap(trailing);
-        if (!all && expected > 0) {
-          Gap tail;
-          tail.items = expected - seen;
-          tail.samples = tail.items * msg::kBlockSamples;
-          tail.cause = "upstream";
-          put_gap(tail);
-        }
-        batch.set_run_id(sub->run_id());
-        batch.set_end_of_run(true);
-        if (auto rec = link_.run(sub->run_id()); rec && rec->summary)
-          fill_summary(*rec->summary, rec->last_estimate, batch.mutable_summary());
-        pending = true;
-        flush();
-        return Status::OK;
-      }
+    if (!sub_->finished(expected, at)) return false;
+    Gap trailing;
+    const bool drained = sub_->done(trailing);
+    // Blocks accounted for: those received and those dropped after the last received.
+    const std::uint64_t seen = (last_block_ ? *last_block_ + 1 : 0) + trailing.items;
+    const bool all = seen >= expected;
+    if (!drained || (!all && Clock::now() - at <= std::chrono::milliseconds(1500))) return false;
+    if (trailing.any()) put_gap(trailing);
+    if (!all && expected > 0) {
+      Gap tail;
+      tail.items = expected - seen;
+      tail.samples = tail.items * msg::kBlockSamples;
+      tail.cause = "upstream";
+      put_gap(tail);
     }
+    batch_.set_run_id(sub_->run_id());
+    batch_.set_end_of_run(true);
+    if (auto rec = link_.run(sub_->run_id()); rec && rec->summary)
+      fill_summary(*rec->summary, rec->last_estimate, batch_.mutable_summary());
+    flush(out);
+    return true;
   }
-  if (stopping_.load()) return unavailable("the gateway is shutting down");
-  return Status::OK;
-}
 
-Status LabService::StreamEstimates(grpc::ServerContext* ctx, const v1::StreamEstimatesRequest* req,
-                                   grpc::ServerWriter<v1::EstimateEvent>* w) {
-  Caller c;
-  if (Status st = authenticate(ctx, Role::kViewer, c); !st.ok()) return st;
-  const std::uint32_t cap = req->max_queue() == 0 ? 50000 : req->max_queue();
-  if (cap > 1000000) return invalid("max_queue = " + std::to_string(cap) + " is out of range [1, 1000000] (0: 50000)");
-  std::shared_ptr<EstimateSubscription> sub;
-  if (Status st = open_stream(req->run(), cap, sub); !st.ok()) return st;
-  const Unsubscribe<EstimateSubscription> unsub{link_, sub};
-  std::uint64_t seq = 0;
-  while (!ctx->IsCancelled() && !stopping_.load()) {
-    auto e = sub->pop(std::chrono::milliseconds(50));
-    if (e) {
-      v1::EstimateEvent ev;
-      ev.set_seq(seq++);
+  StageLink& link_;
+  std::shared_ptr<SampleSubscription> sub_;
+  std::uint32_t dec_;
+  const std::atomic<bool>& stopping_;
+  std::uint64_t seq_ = 0;
+  std::optional<std::uint64_t> last_block_;
+  std::optional<SampleSubscription::Entry> held_;  // popped, to go after the batch before it
+  v1::SampleBatch batch_;
+  bool pending_ = false;
+  Clock::time_point pending_since_{};
+};
+
+// A live stream of estimates and theta_c: one message per item.
+class EstimateStream {
+ public:
+  EstimateStream(StageLink& link, std::shared_ptr<EstimateSubscription> sub, const std::atomic<bool>& stopping)
+      : link_(link), sub_(std::move(sub)), stopping_(stopping) {}
+  ~EstimateStream() { link_.unsubscribe(sub_); }
+  EstimateStream(const EstimateStream&) = delete;
+  EstimateStream& operator=(const EstimateStream&) = delete;
+
+  Step next(v1::EstimateEvent& ev, Status& end) {
+    if (stopping_.load()) {
+      end = unavailable("the gateway is shutting down");
+      return Step::kEnd;
+    }
+    if (auto e = sub_->pop(std::chrono::milliseconds(0))) {
+      ev.set_seq(seq_++);
       if (e->gap.any()) {
         ev.mutable_gap()->set_items(e->gap.items);
         ev.mutable_gap()->set_samples(e->gap.samples);
@@ -400,27 +413,67 @@ Status LabService::StreamEstimates(grpc::ServerContext* ctx, const v1::StreamEst
         o->mutable_mapped_from()->set_a1(t.a1_hat());
         o->mutable_mapped_from()->set_a0(t.a0_hat());
       }
-      if (!w->Write(ev)) break;
-      continue;
+      return Step::kWrite;
     }
     std::uint64_t expected = 0;
     Clock::time_point at;
     Gap trailing;
-    if (sub->finished(expected, at) && sub->done(trailing) && Clock::now() - at > std::chrono::milliseconds(500)) {
-      v1::EstimateEvent ev;
-      ev.set_seq(seq++);
-      ev.set_run_id(sub->run_id());
-      ev.set_end_of_run(true);
-      if (trailing.any()) {
-        ev.mutable_gap()->set_items(trailing.items);
-        ev.mutable_gap()->set_cause(trailing.cause);
-      }
-      w->Write(ev);
-      return Status::OK;
+    if (!sub_->finished(expected, at) || !sub_->done(trailing) || Clock::now() - at <= std::chrono::milliseconds(500))
+      return Step::kNone;
+    ev.set_seq(seq_++);
+    ev.set_run_id(sub_->run_id());
+    ev.set_end_of_run(true);
+    if (trailing.any()) {
+      ev.mutable_gap()->set_items(trailing.items);
+      ev.mutable_gap()->set_cause(trailing.cause);
     }
+    return Step::kLast;
   }
-  if (stopping_.load()) return unavailable("the gateway is shutting down");
-  return Status::OK;
+
+ private:
+  StageLink& link_;
+  std::shared_ptr<EstimateSubscription> sub_;
+  const std::atomic<bool>& stopping_;
+  std::uint64_t seq_ = 0;
+};
+}  // namespace
+
+grpc::ServerWriteReactor<v1::SampleBatch>* LabService::StreamSamples(grpc::CallbackServerContext* ctx,
+                                                                     const v1::StreamSamplesRequest* req) {
+  using Refused = RefusedWriter<v1::SampleBatch>;
+  Caller c;
+  if (Status st = authenticate(ctx, Role::kViewer, c); !st.ok()) return new Refused(st);
+  const std::uint32_t dec = req->decimate() == 0 ? 1 : req->decimate();
+  if (dec > 40000) return new Refused(invalid("decimate = " + std::to_string(dec) + " is out of range [1, 40000] (0: 1)"));
+  const std::uint32_t cap = req->max_queue() == 0 ? 4096 : req->max_queue();
+  if (cap > 65536)
+    return new Refused(invalid("max_queue = " + std::to_string(cap) + " is out of range [1, 65536] (0: 4096)"));
+  std::shared_ptr<SampleSubscription> sub;
+  if (Status st = open_stream(req->run(), cap, sub); !st.ok()) return new Refused(st);
+  auto stream = std::make_shared<SampleStream>(link_, std::move(sub), dec, stopping_);
+  auto w = std::make_unique<PumpedWriter<v1::SampleBatch>>(
+      [stream](v1::SampleBatch& out, Status& end) { return stream->next(out, end); });
+  auto* r = w.get();
+  pump_.add(std::move(w));
+  return r;
+}
+
+grpc::ServerWriteReactor<v1::EstimateEvent>* LabService::StreamEstimates(grpc::CallbackServerContext* ctx,
+                                                                         const v1::StreamEstimatesRequest* req) {
+  using Refused = RefusedWriter<v1::EstimateEvent>;
+  Caller c;
+  if (Status st = authenticate(ctx, Role::kViewer, c); !st.ok()) return new Refused(st);
+  const std::uint32_t cap = req->max_queue() == 0 ? 50000 : req->max_queue();
+  if (cap > 1000000)
+    return new Refused(invalid("max_queue = " + std::to_string(cap) + " is out of range [1, 1000000] (0: 50000)"));
+  std::shared_ptr<EstimateSubscription> sub;
+  if (Status st = open_stream(req->run(), cap, sub); !st.ok()) return new Refused(st);
+  auto stream = std::make_shared<EstimateStream>(link_, std::move(sub), stopping_);
+  auto w = std::make_unique<PumpedWriter<v1::EstimateEvent>>(
+      [stream](v1::EstimateEvent& out, Status& end) { return stream->next(out, end); });
+  auto* r = w.get();
+  pump_.add(std::move(w));
+  return r;
 }
 
 }  // namespace nanomrac::gateway

@@ -122,7 +122,8 @@ int main(int argc, char** argv) {
   services::install_signal_handlers();
   try {
     nanomrac::dds::Participant part(cfg.dds.domain, "mrac-gateway", cfg.dds.participant_profile());
-    gateway::StageLink link(part, "mrac-gateway/" + std::to_string(::getpid()));
+    // Polled by the service's stream pump (one thread for the streams and the status poll).
+    gateway::StageLink link(part, "mrac-gateway/" + std::to_string(::getpid()), /*own_poller=*/false);
     if (!recordings.empty() && !std::filesystem::is_directory(recordings))
       spdlog::warn("mrac-gateway: --recordings {} is not a directory (yet): no recordings listed until the recorder "
                    "creates it",

@@ -55,7 +55,7 @@ class StageLink::ThetaListener final : public fdds::DataReaderListener {
   StageLink& l_;
 };
 
-StageLink::StageLink(dds::Participant& p, const std::string& issuer)
+StageLink::StageLink(dds::Participant& p, const std::string& issuer, bool own_poller)
     : part_(p),
       sample_listener_(std::make_unique<SampleListener>(*this)),
       estimate_listener_(std::make_unique<EstimateListener>(*this)),
@@ -75,7 +75,13 @@ StageLink::StageLink(dds::Participant& p, const std::string& issuer)
                                                                                        estimate_listener_.get());
   theta_ = std::make_unique<dds::Reader<msg::ControllerParams>>(
       p, dds::topics::kThetaC, theta_listener_.get());
-  poller_ = std::thread([this] { poll_loop(); });
+  if (own_poller)
+    poller_ = std::thread([this] {
+      while (!stop_.load()) {
+        poll_once();
+        std::this_thread::sleep_for(kPollEvery);
+      }
+    });
 }
 
 StageLink::~StageLink() {
@@ -99,14 +105,14 @@ void StageLink::wait_change(std::uint64_t seen, std::chrono::milliseconds timeou
   changed_.wait_for(lk, timeout, [&] { return version_.load() != seen || stop_.load(); });
 }
 
-void StageLink::poll_loop() {
+void StageLink::poll_once() {
   msg::LoopStatus ls;
   msg::NodeStatus ns;
   msg::Configuration cfg;
   msg::RunInfo ri;
   msg::RunSummary rs;
   msg::RecorderStatus rec;
-  while (!stop_.load()) {
+  {
     bool changed = false;
     eprosima::fastdds::dds::SampleInfo info;
     while (loop_status_.take(ls, info)) {
@@ -162,7 +168,6 @@ void StageLink::poll_loop() {
       recorder_ = RecorderEntry{rec, Clock::now()};
     }
     if (changed) bump();
-    std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
 }
 

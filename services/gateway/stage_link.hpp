@@ -164,8 +164,14 @@ class StageLink {
   /// A run is lost when its loop sends no status for this long (or 10 status periods).
   static constexpr double kLoopLostS = 6.0;
 
-  StageLink(dds::Participant& p, const std::string& issuer);
+  /// own_poller: a thread of its own polls the status topics every kPollEvery; false: the
+  /// owner calls poll_once() that often (the gateway: on its stream pump, one thread fewer).
+  StageLink(dds::Participant& p, const std::string& issuer, bool own_poller = true);
   ~StageLink();
+  static constexpr std::chrono::milliseconds kPollEvery{10};
+  /// One pass over the status topics (loop, nodes, configuration, runs, recorder).
+  void poll_once();
+  [[nodiscard]] bool own_poller() const { return poller_.joinable(); }
   StageLink(const StageLink&) = delete;
   StageLink& operator=(const StageLink&) = delete;
 
@@ -205,7 +211,6 @@ class StageLink {
   class SampleListener;
   class EstimateListener;
   class ThetaListener;
-  void poll_loop();
   void on_block(const msg::SampleBlock& b);
   void on_estimate(const msg::Estimates& e);
   void on_theta(const msg::ControllerParams& t);

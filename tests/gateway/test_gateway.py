@@ -7,6 +7,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import threading
 import time
 import unittest
@@ -602,6 +603,76 @@ class Streams(StackCase):
         lost = sum(g.samples for g in gaps)
         self.assertEqual(received + lost, 120000)
         self.assertTrue((first + rest)[-1].end_of_run)
+
+
+    def gateway_pid(self):
+        """The serving gateway process (the supervised child, not its supervisor)."""
+        marker = self.stack.path("tokens")
+        found = {}
+        for pid in os.listdir("/proc"):
+            try:
+                with open("/proc/%s/cmdline" % pid, "rb") as f:
+                    cmd = f.read().split(b"\0")
+                with open("/proc/%s/stat" % pid) as f:
+                    ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            if cmd and cmd[0].endswith(b"mrac-gateway") and any(marker.encode() in a for a in cmd):
+                found[int(pid)] = ppid
+        children = [p for p, pp in found.items() if pp in found]
+        self.assertTrue(found, "no mrac-gateway process of this stack")
+        return (children or list(found))[0]
+
+    def test_64_streams_hold_no_thread_each(self):
+        # gRPC's callback API (services/gateway/stream_pump.hpp): a live stream is a reactor
+        # the gateway's one stream pump feeds, not a thread held for the whole stream.
+        st = self.stack
+        pid = self.gateway_pid()
+        threads = lambda: len(os.listdir("/proc/%d/task" % pid))  # noqa: E731
+        idle = threads()
+        viewer = st.lab("viewer")  # one channel: 64 calls on it, as a dashboard would
+        firsts, results, errors = [], {}, []
+        lock = threading.Lock()
+
+        def consume(i):
+            try:
+                n, last = 0, None
+                for b in viewer.stream_samples(decimate=400):
+                    if n == 0 and len(b.r):
+                        with lock:
+                            firsts.append(i)
+                    n += len(b.r)
+                    last = b
+                results[i] = (n, last is not None and last.end_of_run)
+            except Exception as e:  # noqa: BLE001: said below
+                errors.append(repr(e))
+
+        readers = [threading.Thread(target=consume, args=(i,)) for i in range(64)]
+        for t in readers:
+            t.start()
+        lab = st.lab("op1")
+        with lab.lease():
+            run = lab.start_run("payload-step", duration_s=2, change_time_s=1)
+            # While the run goes on, every stream has had samples: all 64 are open at once.
+            # The most threads seen while they stream is what is judged.
+            during = idle
+            end = time.monotonic() + 120
+            while len(firsts) < 64 and time.monotonic() < end and not errors:
+                during = max(during, threads())
+                time.sleep(0.05)
+            during = max(during, threads())
+            lab.wait(run, stall_s=60)
+        for t in readers:
+            t.join(60)
+        self.assertEqual(errors, [])
+        self.assertEqual(len(firsts), 64, "streams with samples while the run went on")
+        sys.stderr.write("[test] mrac-gateway threads: %d idle, %d with 64 live sample streams\n" % (idle, during))
+        self.assertLess(during, 20, "threads with 64 streams (idle: %d)" % idle)
+        self.assertLessEqual(during, idle + 3, "the streams added threads")
+        # Each stream has the whole run (80 000 samples at 1 in 400) and its end.
+        self.assertEqual(sorted(results), list(range(64)))
+        for i, (n, ended) in results.items():
+            self.assertEqual((n, ended), (200, True), "stream %d" % i)
 
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
