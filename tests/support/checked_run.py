@@ -7,6 +7,8 @@ through it: tests/CMakeLists.txt).
 - The test gets a temporary folder of its own (TMPDIR and TEST_TMPDIR, which gtest's
   TempDir(), Python's tempfile and mktemp honour), removed when the test passes, kept and
   named when it fails.
+- The test runs in a session of its own (autogroup scheduling: busy processes of other
+  sessions share the CPU with it, as with a deployed stack) and dies with this wrapper.
 - Every process the test starts inherits NANOMRAC_TEST_TAG; after the test, none may still
   run (15 s of grace for stops in progress): one that does is a leak — listed, killed, and
   the test fails.
@@ -74,6 +76,12 @@ def tmp_entries(mine):
             and os.path.realpath(os.path.join("/tmp", e)) not in keep}
 
 
+def die_with_parent():
+    """In the child before exec: SIGKILL when this wrapper dies (prctl PR_SET_PDEATHSIG)."""
+    import ctypes
+    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0)  # 1: PR_SET_PDEATHSIG
+
+
 def shm_segments():
     try:
         return {e for e in os.listdir("/dev/shm") if "fastrtps_" in e or "fastdds_" in e}
@@ -91,7 +99,11 @@ def main(argv):
     tag = os.path.basename(folder)
     before = (netns(), containers(), dockerd(), tmp_entries(folder), shm_segments()) if exclusive else None
     env = dict(os.environ, TMPDIR=folder, TEST_TMPDIR=folder, NANOMRAC_TEST_TAG=tag)
-    proc = subprocess.Popen(cmd, env=env)
+    # A session of its own (as the services it starts get, and as `mrac stack` gives a
+    # stack): with the kernel's autogroup scheduling, CPU is shared between sessions first,
+    # so busy processes elsewhere on the machine slow the test as much as they slow a
+    # deployed stack, not as if they ran inside it. Killed with this wrapper.
+    proc = subprocess.Popen(cmd, env=env, start_new_session=True, preexec_fn=die_with_parent)
     try:
         rc = proc.wait()
     except KeyboardInterrupt:

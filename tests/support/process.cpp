@@ -37,7 +37,15 @@ Process::Process(const std::string& exe, const std::vector<std::string>& args, c
   posix_spawn_file_actions_init(&fa);
   posix_spawn_file_actions_addopen(&fa, STDOUT_FILENO, log_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
   posix_spawn_file_actions_adddup2(&fa, STDOUT_FILENO, STDERR_FILENO);
-  const int rc = posix_spawn(&pid_, argv_s.front().c_str(), &fa, nullptr, argv.data(), envp.data());
+  // A session of its own, as `mrac stack` gives the services it starts (its keeper calls
+  // setsid): with the kernel's autogroup scheduling, CPU is shared between sessions first,
+  // so a service competes with other sessions' busy processes as a deployed one does, not
+  // inside this test's session.
+  posix_spawnattr_t attr;
+  posix_spawnattr_init(&attr);
+  posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSID);
+  const int rc = posix_spawn(&pid_, argv_s.front().c_str(), &fa, &attr, argv.data(), envp.data());
+  posix_spawnattr_destroy(&attr);
   posix_spawn_file_actions_destroy(&fa);
   if (rc != 0) throw std::runtime_error("cannot start " + exe);
 }
