@@ -60,7 +60,10 @@ gtest_discover_tests(nanomrac_stack_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOU
 add_subdirectory(unit/mcap)
 add_subdirectory(unit/dds_json)
 
-# Integration: real Fast DDS on loopback, a private domain per test process.
+# Integration: real Fast DDS on loopback, a private domain per test process (leased from
+# the machine's registry) and a folder of its own: they run beside each other (ctest -j).
+# What needs the machine to itself (network namespaces, Docker, a capture of loopback, the
+# lab's fixed paths) runs alone (RUN_SERIAL, --exclusive).
 add_executable(nanomrac_security_tests integration/test_security.cpp)
 target_link_libraries(nanomrac_security_tests PRIVATE nanomrac::dds nanomrac_process GTest::gtest_main)  # the suite PKI
 target_compile_definitions(nanomrac_security_tests PRIVATE NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
@@ -97,8 +100,8 @@ target_link_libraries(discovery_churn PRIVATE fastrtps)
 add_executable(silent_peer support/silent_peer.cpp)
 target_link_libraries(silent_peer PRIVATE nanomrac::dds)
 add_dependencies(nanomrac_trust_tests mrac-loop mrac-estimator mrac-plant discovery_churn silent_peer mrac)
-nanomrac_checked(nanomrac_trust_tests ${NANOMRAC_CHECKED_ALONE})
-gtest_discover_tests(nanomrac_trust_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE)
+nanomrac_checked(nanomrac_trust_tests ${NANOMRAC_CHECKED})
+gtest_discover_tests(nanomrac_trust_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 
 # deploy/lab.sh closed by default: strangers, the shell's identity, one stack per LAB_DIR, the
 # open variant on loopback (tests/deploy/lab_closed.sh).
@@ -108,8 +111,8 @@ set_tests_properties(Lab.ClosedByDefault PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DI
 
 add_executable(nanomrac_dds_tests integration/test_dds.cpp)
 target_link_libraries(nanomrac_dds_tests PRIVATE nanomrac::dds nanomrac_process GTest::gtest_main)
-nanomrac_checked(nanomrac_dds_tests ${NANOMRAC_CHECKED_ALONE})
-gtest_discover_tests(nanomrac_dds_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
+nanomrac_checked(nanomrac_dds_tests ${NANOMRAC_CHECKED})
+gtest_discover_tests(nanomrac_dds_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
 add_library(nanomrac_process STATIC support/process.cpp)
 target_include_directories(nanomrac_process PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
@@ -139,8 +142,8 @@ target_link_libraries(nanomrac_recorder_tests PRIVATE mrac_cli_lib nanomrac::dds
 target_compile_definitions(nanomrac_recorder_tests PRIVATE NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                            NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(nanomrac_recorder_tests mrac-loop mrac-estimator mrac-plant mrac-recorder mrac)
-nanomrac_checked(nanomrac_recorder_tests ${NANOMRAC_CHECKED_ALONE})
-gtest_discover_tests(nanomrac_recorder_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE)
+nanomrac_checked(nanomrac_recorder_tests ${NANOMRAC_CHECKED})
+gtest_discover_tests(nanomrac_recorder_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 
 add_executable(nanomrac_service_tests integration/test_services.cpp integration/test_readiness.cpp)
 target_link_libraries(nanomrac_service_tests PRIVATE nanomrac::dds nanomrac::convert nanomrac::config nanomrac_process
@@ -148,8 +151,8 @@ target_link_libraries(nanomrac_service_tests PRIVATE nanomrac::dds nanomrac::con
 target_compile_definitions(nanomrac_service_tests PRIVATE NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                            NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(nanomrac_service_tests mrac-loop mrac-estimator mrac-plant)
-nanomrac_checked(nanomrac_service_tests ${NANOMRAC_CHECKED_ALONE})
-gtest_discover_tests(nanomrac_service_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE)
+nanomrac_checked(nanomrac_service_tests ${NANOMRAC_CHECKED})
+gtest_discover_tests(nanomrac_service_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 
 add_executable(nanomrac_loop_rt_tests integration/test_loop_rt.cpp)
 target_link_libraries(nanomrac_loop_rt_tests PRIVATE mrac_loop_lib nanomrac_alloc_counter GTest::gtest_main)
@@ -165,11 +168,20 @@ endif()
 # Python client and `mrac lab` (Debian's python3-grpcio; tests/gateway/stack.py); the
 # recorder's files through the gateway in Recordings; wrong tokens, late retries and a killed
 # loop in Abuse.
+# Streams (it measures loss and threads) and Abuse (bounded concurrency at SCHED_IDLE) run
+# alone; the others beside other tests (each stack has its own leased domain and port 0).
 foreach(case EndToEnd Security BadInput Faults Streams Recordings Abuse)
+  if(case STREQUAL "Streams" OR case STREQUAL "Abuse")
+    set(checked ${NANOMRAC_CHECKED_ALONE})
+    set(serial TRUE)
+  else()
+    set(checked ${NANOMRAC_CHECKED})
+    set(serial FALSE)
+  endif()
   add_test(NAME Gateway.${case}
-           COMMAND ${NANOMRAC_CHECKED_ALONE} /usr/bin/python3 -m unittest -v test_gateway.${case}
+           COMMAND ${checked} /usr/bin/python3 -m unittest -v test_gateway.${case}
            WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/gateway)
-  set_tests_properties(Gateway.${case} PROPERTIES TIMEOUT 1200 RUN_SERIAL TRUE
+  set_tests_properties(Gateway.${case} PROPERTIES TIMEOUT 1200 RUN_SERIAL ${serial}
     ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY};NANOMRAC_SOURCE_DIR=${PROJECT_SOURCE_DIR};NANOMRAC_PYTHON_STUBS=${CMAKE_BINARY_DIR}/python;NANOMRAC_TEST_PKI=${NANOMRAC_TEST_PKI}")
 endforeach()
 
