@@ -71,9 +71,11 @@ nanomrac_checked(nanomrac_security_tests ${NANOMRAC_CHECKED})
 gtest_discover_tests(nanomrac_security_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120
                      ENVIRONMENT "NANOMRAC_DDS_PROFILES=${PROJECT_SOURCE_DIR}/deploy/dds/profiles.xml")
 # DDS Security across the real services (tests/deploy/security.sh).
-add_test(NAME Security.ClosedDomain COMMAND ${NANOMRAC_CHECKED_ALONE} ${PROJECT_SOURCE_DIR}/tests/deploy/security.sh)
+# (Leased domains and its own folder: beside other tests; its step 1 with the capture, below,
+# runs alone.)
+add_test(NAME Security.ClosedDomain COMMAND ${NANOMRAC_CHECKED} ${PROJECT_SOURCE_DIR}/tests/deploy/security.sh)
 set_tests_properties(Security.ClosedDomain PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
-                     TIMEOUT 600 RUN_SERIAL TRUE)
+                     TIMEOUT 600)
 # Its step 1 with a capture of loopback: encrypted on the wire (root; skipped, and reported
 # so, where no capture can start).
 add_test(NAME Security.EncryptedOnTheWire COMMAND ${NANOMRAC_CHECKED_ALONE} ${PROJECT_SOURCE_DIR}/tests/deploy/security.sh wire)
