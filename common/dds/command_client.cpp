@@ -17,7 +17,7 @@ const char* responder_for(msg::CommandKind k, bool in_process_twin) noexcept {
 }
 
 CommandClient::CommandClient(Participant& p, std::string issuer)
-    : issuer_(std::move(issuer)),
+    : issuer_(issuer.substr(0, 64 - 25) + "@" + p.id()),
       cmd_(p, topics::kCommand),
       reply_(p, topics::kCommandReply) {}
 

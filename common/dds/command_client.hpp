@@ -2,7 +2,9 @@
 // The client side of the Command / CommandReply topics: what `mrac ctl`, the launcher,
 // the tests and the gateway use to drive the services. A command is identified by
 // (sender, request_id) — the sender as DDS authenticates it (dds/identity.hpp), the
-// request id random; the responder (mrac-loop, mrac-estimator or mrac-plant, by kind)
+// request id random; its issuer is "NAME@<this participant's GUID prefix>" (NAME cut to 39
+// characters), which secured services refuse from any other participant, so that a reply
+// this client takes (matched by request id, issuer and responder) answers its own command; the responder (mrac-loop, mrac-estimator or mrac-plant, by kind)
 // answers on CommandReply; a command re-sent with the same request id is answered again,
 // not executed twice. Not for RT threads.
 

@@ -270,6 +270,7 @@ class Reader {
     const char* why = nullptr;
     if (!listed(publishers_, s.identity)) why = "not a publisher of this topic";
     else if (!claims_consistent(v, s.identity)) why = "the message names another sender";
+    else if (!issuer_consistent(v, s)) why = "its issuer names another participant";
     if (!why) return true;
     ++refused_;
     note_refused(topic_, s, why);

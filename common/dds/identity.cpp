@@ -99,6 +99,21 @@ bool claims_consistent(const msg::NodeStatus& s, std::string_view identity) noex
   return s.node().to_string() == "mrac-" + std::string(identity);
 }
 
+std::string_view issuer_participant(std::string_view issuer) noexcept {
+  const std::size_t at = issuer.rfind('@');
+  if (at == std::string_view::npos || issuer.size() - at - 1 != 24) return {};
+  const std::string_view p = issuer.substr(at + 1);
+  for (char ch : p)
+    if (!((ch >= '0' && ch <= '9') || (ch >= 'a' && ch <= 'f'))) return {};
+  return p;
+}
+
+bool issuer_consistent(const msg::Command& c, const Sender& s) noexcept {
+  const std::string issuer = c.issuer().to_string();
+  const std::string_view p = issuer_participant(issuer);
+  return p.empty() || p == s.participant;
+}
+
 void note_refused(const std::string& topic, const Sender& s, const char* why) {
   std::uint64_t n = 0;
   bool first = false;

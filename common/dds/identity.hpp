@@ -66,6 +66,17 @@ template <typename T>
 [[nodiscard]] bool claims_consistent(const msg::CommandReply& r, std::string_view identity) noexcept;
 [[nodiscard]] bool claims_consistent(const msg::NodeStatus& s, std::string_view identity) noexcept;
 
+/// A command's issuer as CommandClient sends it, "NAME@<participant GUID prefix, 24 hex>":
+/// the participant part, or "" when the issuer names none. A secured reader takes a command
+/// only when that participant is its writer's (issuer_consistent), so that no one can send
+/// commands under another client's issuer and have that client take the replies for its own.
+[[nodiscard]] std::string_view issuer_participant(std::string_view issuer) noexcept;
+template <typename T>
+[[nodiscard]] bool issuer_consistent(const T&, const Sender&) noexcept {
+  return true;
+}
+[[nodiscard]] bool issuer_consistent(const msg::Command& c, const Sender& s) noexcept;
+
 /// Counts and logs (first per writer and topic, then every 1000th) a sample a reader refused.
 void note_refused(const std::string& topic, const Sender& s, const char* why);
 /// The samples refused so far in this process, by topic.

@@ -130,8 +130,9 @@ struct Recorder::Topic {
           dds::note_refused(topic_.name, who, "not a publisher of this topic");
           continue;
         }
+        const bool command = &topic_ == &dds::topics::kCommand;
         r_.on_sample(ch_, std::move(s), to_ns(info.reception_timestamp), to_ns(info.source_timestamp),
-                     &topic_ == &dds::topics::kCommand ? who.key() : std::string());
+                     command ? who.key() : std::string(), command && secured_ ? who.participant : std::string());
         s.bytes.clear();
       }
     }
@@ -283,7 +284,7 @@ Recorder::~Recorder() {
 }
 
 void Recorder::on_sample(std::uint16_t channel, RawSample&& s, std::uint64_t log_ns, std::uint64_t pub_ns,
-                         std::string sender) {
+                         std::string sender, std::string participant) {
   std::lock_guard lock(mu_);
   ++received_;
   const std::uint32_t seq = ++sequence_[channel];
@@ -292,7 +293,7 @@ void Recorder::on_sample(std::uint16_t channel, RawSample&& s, std::uint64_t log
     return;
   }
   queued_bytes_ += s.bytes.size();
-  queue_.push_back(Item{channel, seq, log_ns, pub_ns, std::move(s.bytes), std::move(sender)});
+  queue_.push_back(Item{channel, seq, log_ns, pub_ns, std::move(s.bytes), std::move(sender), std::move(participant)});
 }
 
 void Recorder::spin_once(std::chrono::milliseconds max_wait) {
@@ -367,8 +368,12 @@ void Recorder::handle(Item& it) {
   } else if (it.channel == ch_command_) {
     msg::Command c;
     if (dds::decode(it.bytes.data(), it.bytes.size(), c) &&
-        (c.kind() == msg::CMD_RECORD_START || c.kind() == msg::CMD_RECORD_STOP))
-      command(c, it.sender);
+        (c.kind() == msg::CMD_RECORD_START || c.kind() == msg::CMD_RECORD_STOP)) {
+      // (Recorded either way; answered only when its issuer is its writer's: dds/identity.hpp.)
+      if (!it.participant.empty() && !dds::issuer_consistent(c, dds::Sender{it.participant, ""}))
+        dds::note_refused(dds::topics::kCommand.name, dds::Sender{it.participant, ""}, "its issuer names another participant");
+      else command(c, it.sender);
+    }
   }
   // What a new file starts with.
   if (t.def.kind == Kind::kState || t.def.kind == Kind::kStatus) {

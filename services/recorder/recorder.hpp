@@ -70,6 +70,7 @@ struct RecordedItem {
   std::uint64_t log_ns = 0, publish_ns = 0;
   std::vector<std::uint8_t> bytes;
   std::string sender;  // commands: who sent it (dds::Sender::key), what requests are keyed by
+  std::string participant;  // commands: its writer's participant (dds::Sender::participant)
 };
 
 class Recorder {
@@ -97,7 +98,8 @@ class Recorder {
   using Item = RecordedItem;
 
  private:
-  void on_sample(std::uint16_t channel, RawSample&& s, std::uint64_t log_ns, std::uint64_t pub_ns, std::string sender);
+  void on_sample(std::uint16_t channel, RawSample&& s, std::uint64_t log_ns, std::uint64_t pub_ns, std::string sender,
+                 std::string participant = {});
   void handle(Item& it);
   void route(const Item& it, std::uint64_t run_id);
   bool write(Sink& s, const Item& it);  // false: not written (the file failed)

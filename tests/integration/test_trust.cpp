@@ -221,10 +221,11 @@ TEST(Trust, AnInsiderWithEveryPermissionChangesNothingAndIsCounted) {
 }
 
 // Among authenticated peers with the permissions their role has: the launcher pre-sends
-// the test client's next request ids (an abort while idle, a refused start), the plant's
-// identity answers every command in the loop's name and reports itself as the estimator.
-// The client's start with a pre-sent id is executed, its abort with a pre-sent id stops the
-// run, the forged replies and status are refused and counted.
+// the test client's next request ids under its issuer (an abort while idle, a refused
+// start), the plant's identity answers every command in the loop's name and reports itself
+// as the estimator. The pre-sent commands are refused unanswered, the client's start with a
+// pre-sent id is executed and answered to it, its abort with a pre-sent id stops the run,
+// the forged replies and status are refused and counted.
 TEST(Trust, PreSentRequestIdsAndForgedRepliesCannotSuppressAnAbort) {
   nt::Stage s(42, pki());  // secured whatever the suite runs
   auto d = start_all(s);
@@ -251,20 +252,36 @@ TEST(Trust, PreSentRequestIdsAndForgedRepliesCannotSuppressAnAbort) {
   }
   ASSERT_TRUE(s.configure(lockstep_config()).accepted());
 
+  // The launcher pre-sends the test client's next request ids under the client's issuer
+  // ("test-42@<the client's participant>"): the loop refuses both (the issuer names another
+  // participant), executes neither and answers neither, so no reply to them can be taken by
+  // the client for its own. (Before the issuer named its participant, the answer to one of
+  // the launcher's re-sends reached the client's start in a parallel loaded run: the client
+  // read "refused" for a start the loop had executed.)
   const std::uint64_t abort_id = 0xab0121, start_id = 0x57a121;
+  nd::Reader<msg::CommandReply> launcher_replies(*launcher, nd::topics::kCommandReply);
   msg::Command c = pre.make(msg::CMD_ABORT);
   c.request_id(abort_id);
-  const auto idle = pre.call(c, "mrac-loop", 20s);
-  ASSERT_TRUE(idle.has_value());
-  EXPECT_NE(idle->reason().to_string().find("no run in progress"), std::string::npos) << idle->reason().to_string();
+  c.issuer(s.client().issuer());
+  ASSERT_TRUE(pre.send(c));
   c = pre.make(msg::CMD_START_RUN);
   c.request_id(start_id);
+  c.issuer(s.client().issuer());
   nl::RunSpec bad = nl::preset("stationary-1");
   bad.duration_s = -1;
   c.spec(nanomrac::dds::to_msg(bad));
-  const auto refused_start = pre.call(c, "mrac-loop", 20s);
-  ASSERT_TRUE(refused_start.has_value());
-  EXPECT_FALSE(refused_start->accepted());
+  ASSERT_TRUE(pre.send(c));
+  // The launcher's own command, after them on the same writer (delivered in order): once it
+  // is answered, the loop has taken the two before it.
+  c = pre.make(msg::CMD_START_RUN);
+  c.spec(nanomrac::dds::to_msg(bad));
+  const auto own = pre.call(c, "mrac-loop", 60s);
+  ASSERT_TRUE(own.has_value()) << s.log("mrac-loop");
+  EXPECT_FALSE(own->accepted());
+  EXPECT_NE(s.log("mrac-loop").find("its issuer names another participant"), std::string::npos) << s.log("mrac-loop");
+  for (msg::CommandReply r; launcher_replies.take(r);)
+    EXPECT_TRUE(r.request_id() != abort_id && r.request_id() != start_id)
+        << "a pre-sent command was answered: " << r.reason().to_string();
 
   std::atomic<bool> stop{false};
   std::thread forger([&] {

@@ -103,6 +103,22 @@ TEST(Identity, ClaimsMustBeTheWritersOwn) {
   EXPECT_FALSE(nd::listed("estimator plant", ""));
 }
 
+// A command's issuer "NAME@<participant>" (CommandClient) is taken only from that participant.
+TEST(Identity, ACommandsIssuerNamesItsWritersParticipant) {
+  const std::string me = "0123456789abcdef01234567", other = "0123456789abcdef01234568";
+  EXPECT_EQ(nd::issuer_participant("test-42@" + me), me);
+  EXPECT_EQ(nd::issuer_participant("a@b@" + me), me);  // the last '@'
+  EXPECT_EQ(nd::issuer_participant("mrac-ctl"), "");
+  EXPECT_EQ(nd::issuer_participant("x@0123"), "");                        // not 24 digits
+  EXPECT_EQ(nd::issuer_participant("x@0123456789ABCDEF01234567"), "");  // not lower-case hex
+  msg::Command c;
+  c.issuer("test-42@" + me);
+  EXPECT_TRUE(nd::issuer_consistent(c, nd::Sender{me, "test"}));
+  EXPECT_FALSE(nd::issuer_consistent(c, nd::Sender{other, "launcher"}));
+  c.issuer("a hand-made command");  // names no participant: as before
+  EXPECT_TRUE(nd::issuer_consistent(c, nd::Sender{other, "launcher"}));
+}
+
 TEST(RequestLog, KeyedByTheSenderAndAnAbortIsAlwaysExecuted) {
   nanomrac::services::RequestLog log;
   int executed = 0;
