@@ -79,7 +79,8 @@ LAB_DIR="$W/race" "$ROOT/deploy/lab.sh" up >"$W/race_a.log" 2>&1 & a=$!
 LAB_DIR="$W/race" "$ROOT/deploy/lab.sh" up >"$W/race_b.log" 2>&1 & b=$!
 wait $a; ra=$?
 wait $b; rb=$?
-(( (ra == 0) + (rb == 0) == 1 )) || fail "two ups at once: exits $ra and $rb (want exactly one 0)"
+(( (ra == 0) + (rb == 0) == 1 )) ||
+  fail "two ups at once: exits $ra and $rb (want exactly one 0); first: $(tail -n 4 "$W/race_a.log"); second: $(tail -n 4 "$W/race_b.log")"
 pids=$(cat "$W/race/pids")
 LAB_DIR="$W/race" "$ROOT/deploy/lab.sh" down 2>/dev/null
 for p in $pids; do kill -0 "$p" 2>/dev/null && fail "down left pid $p running"; done

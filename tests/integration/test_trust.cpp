@@ -229,17 +229,28 @@ TEST(Trust, AnInsiderWithEveryPermissionChangesNothingAndIsCounted) {
 TEST(Trust, PreSentRequestIdsAndForgedRepliesCannotSuppressAnAbort) {
   nt::Stage s(42, pki());  // secured whatever the suite runs
   auto d = start_all(s);
-  auto launcher = as("launcher", s.domain());
   auto plant = as("plant", s.domain());
-  nd::CommandClient pre(*launcher, s.client().issuer());  // the test client's issuer string
   nd::Writer<msg::CommandReply> fake_reply(*plant, nd::topics::kCommandReply);
   nd::Writer<msg::NodeStatus> fake_status(*plant, nd::topics::kNodeStatus);
   nd::Reader<msg::Command> seen(*plant, nd::topics::kCommand);
   nd::Reader<msg::NodeStatus> statuses(s.participant(), nd::topics::kNodeStatus);
   // Four: the three services and the plant identity's own command reader / reply writer
   // above, which count too (with three, CI once started before the loop had matched the
-  // launcher, and the first call timed out).
-  ASSERT_TRUE(pre.wait_for_services(4, 60s));
+  // launcher, and the first call timed out). With DDS Security, Fast DDS 2.9 rarely leaves a
+  // pair of participants that never start talking (docs/security.md; a loaded parallel run
+  // saw the launcher miss one for 60 s): its participant is made anew once before the
+  // services are judged unreachable.
+  std::unique_ptr<nd::Participant> launcher;
+  std::unique_ptr<nd::CommandClient> pre_owned;
+  for (int attempt = 0;; ++attempt) {
+    pre_owned.reset();
+    launcher = as("launcher", s.domain());
+    pre_owned = std::make_unique<nd::CommandClient>(*launcher, s.client().issuer());
+    if (pre_owned->wait_for_services(4, 60s)) break;
+    ASSERT_LT(attempt, 1) << "the launcher's participant does not see the services' command readers and reply writers";
+    std::fprintf(stderr, "[test] the launcher sees fewer than 4 command readers and reply writers after 60 s: a new participant\n");
+  }
+  nd::CommandClient& pre = *pre_owned;
   // The forgers reach their readers before anything is asserted about them (secured
   // discovery takes seconds on a loaded machine): a reply reader of this process (the test
   // client's or the launcher's: both refuse and count), the test's status reader, the two
