@@ -61,9 +61,11 @@ add_subdirectory(unit/mcap)
 add_subdirectory(unit/dds_json)
 
 # Integration: real Fast DDS on loopback, a private domain per test process (leased from
-# the machine's registry) and a folder of its own: they run beside each other (ctest -j).
-# What needs the machine to itself (network namespaces, Docker, a capture of loopback, the
-# lab's fixed paths) runs alone (RUN_SERIAL, --exclusive).
+# the machine's registry) and a folder of its own. Still one at a time (RUN_SERIAL): run
+# beside each other (ctest -j2) next to two busy loops they took 649–715 s instead of 773 s,
+# but three of four such runs failed on races the parallel load exposed (a one-shot loop
+# that starts before it has discovered the loop already running; a secured pair stuck for
+# 60 s; two concurrent lab ups both failing): docs/benchmarks.md, to be fixed first.
 add_executable(nanomrac_security_tests integration/test_security.cpp)
 target_link_libraries(nanomrac_security_tests PRIVATE nanomrac::dds nanomrac_process GTest::gtest_main)  # the suite PKI
 target_compile_definitions(nanomrac_security_tests PRIVATE NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
@@ -71,11 +73,9 @@ nanomrac_checked(nanomrac_security_tests ${NANOMRAC_CHECKED})
 gtest_discover_tests(nanomrac_security_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120
                      ENVIRONMENT "NANOMRAC_DDS_PROFILES=${PROJECT_SOURCE_DIR}/deploy/dds/profiles.xml")
 # DDS Security across the real services (tests/deploy/security.sh).
-# (Leased domains and its own folder: beside other tests; its step 1 with the capture, below,
-# runs alone.)
-add_test(NAME Security.ClosedDomain COMMAND ${NANOMRAC_CHECKED} ${PROJECT_SOURCE_DIR}/tests/deploy/security.sh)
+add_test(NAME Security.ClosedDomain COMMAND ${NANOMRAC_CHECKED_ALONE} ${PROJECT_SOURCE_DIR}/tests/deploy/security.sh)
 set_tests_properties(Security.ClosedDomain PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
-                     TIMEOUT 600)
+                     TIMEOUT 600 RUN_SERIAL TRUE)
 # Its step 1 with a capture of loopback: encrypted on the wire (root; skipped, and reported
 # so, where no capture can start).
 add_test(NAME Security.EncryptedOnTheWire COMMAND ${NANOMRAC_CHECKED_ALONE} ${PROJECT_SOURCE_DIR}/tests/deploy/security.sh wire)
@@ -102,8 +102,8 @@ target_link_libraries(discovery_churn PRIVATE fastrtps)
 add_executable(silent_peer support/silent_peer.cpp)
 target_link_libraries(silent_peer PRIVATE nanomrac::dds)
 add_dependencies(nanomrac_trust_tests mrac-loop mrac-estimator mrac-plant discovery_churn silent_peer mrac)
-nanomrac_checked(nanomrac_trust_tests ${NANOMRAC_CHECKED})
-gtest_discover_tests(nanomrac_trust_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+nanomrac_checked(nanomrac_trust_tests ${NANOMRAC_CHECKED_ALONE})
+gtest_discover_tests(nanomrac_trust_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE)
 
 # deploy/lab.sh closed by default: strangers, the shell's identity, one stack per LAB_DIR, the
 # open variant on loopback (tests/deploy/lab_closed.sh).
@@ -113,8 +113,8 @@ set_tests_properties(Lab.ClosedByDefault PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DI
 
 add_executable(nanomrac_dds_tests integration/test_dds.cpp)
 target_link_libraries(nanomrac_dds_tests PRIVATE nanomrac::dds nanomrac_process GTest::gtest_main)
-nanomrac_checked(nanomrac_dds_tests ${NANOMRAC_CHECKED})
-gtest_discover_tests(nanomrac_dds_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
+nanomrac_checked(nanomrac_dds_tests ${NANOMRAC_CHECKED_ALONE})
+gtest_discover_tests(nanomrac_dds_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
 
 add_library(nanomrac_process STATIC support/process.cpp)
 target_include_directories(nanomrac_process PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
@@ -144,8 +144,8 @@ target_link_libraries(nanomrac_recorder_tests PRIVATE mrac_cli_lib nanomrac::dds
 target_compile_definitions(nanomrac_recorder_tests PRIVATE NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                            NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(nanomrac_recorder_tests mrac-loop mrac-estimator mrac-plant mrac-recorder mrac)
-nanomrac_checked(nanomrac_recorder_tests ${NANOMRAC_CHECKED})
-gtest_discover_tests(nanomrac_recorder_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+nanomrac_checked(nanomrac_recorder_tests ${NANOMRAC_CHECKED_ALONE})
+gtest_discover_tests(nanomrac_recorder_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE)
 
 add_executable(nanomrac_service_tests integration/test_services.cpp integration/test_readiness.cpp)
 target_link_libraries(nanomrac_service_tests PRIVATE nanomrac::dds nanomrac::convert nanomrac::config nanomrac_process
@@ -153,8 +153,8 @@ target_link_libraries(nanomrac_service_tests PRIVATE nanomrac::dds nanomrac::con
 target_compile_definitions(nanomrac_service_tests PRIVATE NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                            NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(nanomrac_service_tests mrac-loop mrac-estimator mrac-plant)
-nanomrac_checked(nanomrac_service_tests ${NANOMRAC_CHECKED})
-gtest_discover_tests(nanomrac_service_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+nanomrac_checked(nanomrac_service_tests ${NANOMRAC_CHECKED_ALONE})
+gtest_discover_tests(nanomrac_service_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE)
 
 add_executable(nanomrac_loop_rt_tests integration/test_loop_rt.cpp)
 target_link_libraries(nanomrac_loop_rt_tests PRIVATE mrac_loop_lib nanomrac_alloc_counter GTest::gtest_main)
@@ -170,20 +170,11 @@ endif()
 # Python client and `mrac lab` (Debian's python3-grpcio; tests/gateway/stack.py); the
 # recorder's files through the gateway in Recordings; wrong tokens, late retries and a killed
 # loop in Abuse.
-# Streams (it measures loss and threads) and Abuse (bounded concurrency at SCHED_IDLE) run
-# alone; the others beside other tests (each stack has its own leased domain and port 0).
 foreach(case EndToEnd Security BadInput Faults Streams Recordings Abuse)
-  if(case STREQUAL "Streams" OR case STREQUAL "Abuse")
-    set(checked ${NANOMRAC_CHECKED_ALONE})
-    set(serial TRUE)
-  else()
-    set(checked ${NANOMRAC_CHECKED})
-    set(serial FALSE)
-  endif()
   add_test(NAME Gateway.${case}
-           COMMAND ${checked} /usr/bin/python3 -m unittest -v test_gateway.${case}
+           COMMAND ${NANOMRAC_CHECKED_ALONE} /usr/bin/python3 -m unittest -v test_gateway.${case}
            WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/gateway)
-  set_tests_properties(Gateway.${case} PROPERTIES TIMEOUT 1200 RUN_SERIAL ${serial}
+  set_tests_properties(Gateway.${case} PROPERTIES TIMEOUT 1200 RUN_SERIAL TRUE
     ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY};NANOMRAC_SOURCE_DIR=${PROJECT_SOURCE_DIR};NANOMRAC_PYTHON_STUBS=${CMAKE_BINARY_DIR}/python;NANOMRAC_TEST_PKI=${NANOMRAC_TEST_PKI}")
 endforeach()
 
