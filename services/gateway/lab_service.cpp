@@ -222,7 +222,7 @@ grpc::ServerWriteReactor<v1::StageStatus>* LabService::WatchStatus(grpc::Callbac
     bool first = true;
   };
   auto watch = std::make_shared<Watch>();
-  auto w = std::make_unique<PumpedWriter<v1::StageStatus>>(
+  return pumped<v1::StageStatus>(
       [this, watch, who = c.who.name, every = std::chrono::milliseconds(period)](v1::StageStatus& out, Status& end) {
         if (stopping_.load()) {
           end = Status::OK;  // as before: a watch ends cleanly at shutdown
@@ -237,9 +237,6 @@ grpc::ServerWriteReactor<v1::StageStatus>* LabService::WatchStatus(grpc::Callbac
         fill_status(&out, who);
         return Step::kWrite;
       });
-  auto* r = w.get();
-  pump_.add(std::move(w));
-  return r;
 }
 
 

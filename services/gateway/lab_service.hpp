@@ -123,6 +123,14 @@ class LabService final : public LabBase {
   // A live stream's subscription: run "" (the active, else the next), runs/current or runs/{id}.
   template <typename Sub>
   grpc::Status open_stream(const std::string& run_field, std::size_t capacity, std::shared_ptr<Sub>& sub);
+  // A stream fed by `produce` on the stream pump (stream_pump.hpp): the reactor to return.
+  template <typename Msg, typename Producer>
+  grpc::ServerWriteReactor<Msg>* pumped(Producer produce) {
+    auto w = std::make_unique<PumpedWriter<Msg>>(std::move(produce));
+    auto* r = w.get();
+    pump_.add(std::move(w));
+    return r;
+  }
   void fill_status(v1::StageStatus* s, const std::string& who);
   void fill_run(const RunRecord& r, v1::Run* out) const;
   // A recorder command (CMD_RECORD_START / _STOP): its reply, or the status to answer.

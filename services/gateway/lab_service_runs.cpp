@@ -451,11 +451,8 @@ grpc::ServerWriteReactor<v1::SampleBatch>* LabService::StreamSamples(grpc::Callb
   std::shared_ptr<SampleSubscription> sub;
   if (Status st = open_stream(req->run(), cap, sub); !st.ok()) return new Refused(st);
   auto stream = std::make_shared<SampleStream>(link_, std::move(sub), dec, stopping_);
-  auto w = std::make_unique<PumpedWriter<v1::SampleBatch>>(
+  return pumped<v1::SampleBatch>(
       [stream](v1::SampleBatch& out, Status& end) { return stream->next(out, end); });
-  auto* r = w.get();
-  pump_.add(std::move(w));
-  return r;
 }
 
 grpc::ServerWriteReactor<v1::EstimateEvent>* LabService::StreamEstimates(grpc::CallbackServerContext* ctx,
@@ -469,11 +466,8 @@ grpc::ServerWriteReactor<v1::EstimateEvent>* LabService::StreamEstimates(grpc::C
   std::shared_ptr<EstimateSubscription> sub;
   if (Status st = open_stream(req->run(), cap, sub); !st.ok()) return new Refused(st);
   auto stream = std::make_shared<EstimateStream>(link_, std::move(sub), stopping_);
-  auto w = std::make_unique<PumpedWriter<v1::EstimateEvent>>(
+  return pumped<v1::EstimateEvent>(
       [stream](v1::EstimateEvent& out, Status& end) { return stream->next(out, end); });
-  auto* r = w.get();
-  pump_.add(std::move(w));
-  return r;
 }
 
 }  // namespace nanomrac::gateway
