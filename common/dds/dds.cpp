@@ -228,6 +228,16 @@ class ParticipantWatch final : public fdds::DomainParticipantListener {
     }
     return out;
   }
+  std::vector<Participant::Peer> peers() {
+    std::vector<Participant::Peer> out;
+    const auto now = Clock::now();
+    std::lock_guard lk(mu_);
+    for (const auto& [id, p] : peers_)
+      if (p.discovered != Clock::time_point{})
+        out.push_back({p.name, id, !secured_ || p.authorized, p.refused,
+                       std::chrono::duration_cast<std::chrono::milliseconds>(now - p.discovered)});
+    return out;
+  }
 
  private:
   struct Peer {
@@ -266,6 +276,8 @@ class ParticipantWatch final : public fdds::DomainParticipantListener {
 std::vector<std::pair<std::string, std::string>> Participant::unauthenticated(std::chrono::milliseconds older_than) {
   return watch_ ? watch_->unauthenticated(older_than) : std::vector<std::pair<std::string, std::string>>{};
 }
+
+std::vector<Participant::Peer> Participant::peers() { return watch_ ? watch_->peers() : std::vector<Peer>{}; }
 
 namespace {
 // NANOMRAC_DDS_LOG=warning: Fast DDS's own warnings too (its default is errors only; its

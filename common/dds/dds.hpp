@@ -94,6 +94,14 @@ class Participant {
   /// not authenticated (Fast DDS 2.9 can leave a pair so for good: docs/security.md); each is
   /// said once on stderr. Open: none.
   std::vector<std::pair<std::string, std::string>> unauthenticated(std::chrono::milliseconds older_than);
+  /// A remote participant discovered and not (yet) removed or dropped.
+  struct Peer {
+    std::string name, id;             // its participant name; GUID prefix as id() gives it
+    bool authenticated = false;       // open domain: always; secured: its handshake completed
+    bool refused = false;             // secured: its authentication failed (a stranger)
+    std::chrono::milliseconds age{};  // since it was discovered
+  };
+  [[nodiscard]] std::vector<Peer> peers();
 
  private:
   int domain_;

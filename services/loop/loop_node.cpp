@@ -67,13 +67,40 @@ void LoopNode::watch_others() {
     other_.reset();
 }
 
-void LoopNode::look_for_others() {
-  // Just up, a loop may not have discovered the others yet: it listens for a while first.
-  const auto listen_until = up_since_ + std::chrono::milliseconds(1500);
-  watch_others();
-  while (!other_ && std::chrono::steady_clock::now() < listen_until) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+std::string LoopNode::look_for_others() {
+  // Just up, a loop may not have discovered the others yet: it listens 1.5 s after boot.
+  // Then, while a participant named mrac-loop is discovered and not heard from (a loaded
+  // host, a secured handshake under way), it waits for that peer's status — for at most
+  // kUnheard after the peer's discovery: longer than the lease (deploy/dds/profiles.xml,
+  // 4 s), so a loop that died is dropped by then and does not hold a start back.
+  using namespace std::chrono;
+  constexpr milliseconds kUnheard(6000);
+  const auto listen_until = up_since_ + milliseconds(1500);
+  const std::string me = part_.id();
+  for (;;) {
     watch_others();
+    if (other_)
+      return "another mrac-loop (participant " + other_->participant + ", " + dds::to_string(other_->status.state()) +
+             ", run " + std::to_string(other_->status.run_id()) + ") is on this domain; one loop drives a stage";
+    const bool listening = steady_clock::now() < listen_until;
+    bool pending = false;
+    for (const auto& p : part_.peers()) {
+      if (p.name != "mrac-loop" || p.id == me || p.refused) continue;
+      if (p.age < kUnheard) {
+        pending = true;
+      } else if (!p.authenticated) {
+        // Discovered, alive beyond its lease, and never authenticated: it may be a loop
+        // that this one cannot hear (docs/security.md, a stuck handshake). Not a start.
+        return "a participant named mrac-loop (" + p.id + ") has been on this domain for " +
+               std::to_string(p.age.count() / 1000) +
+               " s and never authenticated with this loop (a stuck DDS Security handshake?): it may be another "
+               "loop; one loop drives a stage";
+      }
+      // Authenticated and alive, and no status of it accepted in kUnheard: not a loop by its
+      // identity (a loop's status is believed only from the loop's identity). Not waited for.
+    }
+    if (!listening && !pending) return {};
+    std::this_thread::sleep_for(milliseconds(20));
   }
 }
 
@@ -228,10 +255,8 @@ msg::CommandReply LoopNode::execute(const msg::Command& c) {
       if (state_ == msg::STATE_UNCONFIGURED) refuse("start refused: not configured (send configure first)");
       else if (state_ == msg::STATE_ACTIVE) refuse("start refused: run " + std::to_string(run_id_) + " in progress");
       else if (state_ == msg::STATE_FAULT) refuse("start refused: in fault (" + reason_ + "); clear the fault first");
-      else if (look_for_others(), other_)
-        refuse("start refused: another mrac-loop (participant " + other_->participant + ", " +
-               dds::to_string(other_->status.state()) + ", run " + std::to_string(other_->status.run_id()) +
-               ") is on this domain; one loop drives a stage");
+      else if (const std::string other = look_for_others(); !other.empty())
+        refuse("start refused: " + other);
       else {
         try {
           const RunSpec spec = dds::from_msg(c.spec());

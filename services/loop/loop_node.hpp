@@ -78,7 +78,8 @@ class LoopNode {
   };
   std::optional<OtherLoop> other_;
   void watch_others();
-  void look_for_others();  // at a start: watch_others(), listening 1.5 s after boot
+  // At a start: why it must not start (another loop is, or may be, on this domain), else "".
+  std::string look_for_others();
   std::chrono::steady_clock::time_point up_since_ = std::chrono::steady_clock::now();
   dds::Writer<msg::Configuration> config_out_;
   dds::Writer<msg::RunInfo> run_out_;

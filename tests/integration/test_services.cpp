@@ -3,6 +3,8 @@
 // listens on the same topics (tests/support/stage.hpp). Secured as the README's stack is
 // (the suite's PKI), except the tests that write as a forger or as the plant from the test's
 // own participant: those run on an open domain bound to loopback.
+#include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <csignal>
@@ -650,6 +652,47 @@ TEST(Hardening, ASecondLoopRefusesToStartAndSaysWhy) {
   EXPECT_TRUE(s.wait_status([&](const msg::LoopStatus& x) { return x.run_id() == r.run_id() && x.state() == msg::STATE_ACTIVE; }, 20s))
       << "the first loop's run did not go on";
   ASSERT_TRUE(s.simple(msg::CMD_STOP_RUN).accepted());
+  stop_all(d);
+}
+
+// A loop discovered but not heard from yet (a loaded host, a handshake under way) holds a
+// start back until it is heard: the start is refused, not begun before its status arrives
+// (a one-shot `mrac-loop --run` began so beside a running loop in a loaded fresh-clone run).
+TEST(Hardening, ALoopDiscoveredButNotYetHeardHoldsAStartBack) {
+  nt::Stage s(25, nt::Stage::kOpen);  // the test plays the other loop: open domain
+  auto d = start_all(s, /*plant=*/false);
+  ASSERT_TRUE(s.configure(lockstep_config(false)).accepted());
+  // After the loop's own 1.5 s of listening (from its boot; 2 s here: the scenario's wait),
+  // another "mrac-loop" joins, silent for its first second.
+  std::this_thread::sleep_for(2s);
+  nd::Participant other(s.domain(), "mrac-loop");
+  nd::MatchedPeers matched;
+  nd::Writer<msg::LoopStatus> other_status(other, nd::topics::kLoopStatus, &matched);
+  const std::string me = s.participant().id();
+  for (const auto end = std::chrono::steady_clock::now() + 20s;; std::this_thread::sleep_for(20ms)) {
+    const auto ids = matched.participants();
+    if (std::any_of(ids.begin(), ids.end(), [&](const std::string& id) { return id != me; })) break;
+    ASSERT_LT(std::chrono::steady_clock::now(), end) << "the loop did not discover the other participant";
+  }
+  std::atomic<bool> stop{false};
+  std::thread speaks([&] {
+    std::this_thread::sleep_for(1s);  // the scenario: heard only a second after discovery
+    msg::LoopStatus st;
+    st.state(msg::STATE_ACTIVE);
+    st.run_id(77);
+    while (!stop) {
+      other_status.write(st);
+      std::this_thread::sleep_for(200ms);
+    }
+  });
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 0;
+  const auto r = s.start_run(spec);
+  stop = true;
+  speaks.join();
+  EXPECT_FALSE(r.accepted()) << "a run started beside a loop that was discovered and not yet heard from";
+  EXPECT_NE(text(r).find("another mrac-loop (participant " + other.id()), std::string::npos) << text(r);
+  if (r.accepted()) (void)s.simple(msg::CMD_STOP_RUN);
   stop_all(d);
 }
 
