@@ -107,32 +107,68 @@ TEST(Trust, ASecuredParticipantIsKnownByItsCertificate) {
 TEST(Trust, AnInsiderWithEveryPermissionChangesNothingAndIsCounted) {
   nt::Stage s(41, pki());  // secured whatever the suite runs
   auto d = start_all(s);
-  auto rogue = as("rogue", s.domain());
-  nd::Writer<msg::DaqSample> daq(*rogue, nd::topics::kDaqSample);
-  nd::Writer<msg::ControllerParams> theta(*rogue, nd::topics::kThetaC);
-  nd::Writer<msg::SampleBlock> blocks(*rogue, nd::topics::kSamples);
-  nd::Writer<msg::LoopStatus> status(*rogue, nd::topics::kLoopStatus);
-  nd::Writer<msg::RunInfo> info(*rogue, nd::topics::kRun);
-  nd::Writer<msg::RunSummary> summary(*rogue, nd::topics::kRunSummary);
-  nd::Writer<msg::AuditEntry> audit(*rogue, nd::topics::kAudit);
-  nd::Writer<msg::Command> command(*rogue, nd::topics::kCommand);
-  // The insider's own readers admit the loop's DAC commands: it too runs the check, and
-  // "loop" may publish them. What it answers is what matters.
-  nd::Reader<msg::DaqCommand> dac(*rogue, nd::topics::kDaqCommand);
+  // The insider: the "rogue" identity (every permission) and a writer on each topic. The
+  // insider's own readers admit the loop's DAC commands: it too runs the check, and "loop"
+  // may publish them. What it answers is what matters.
+  struct Insider {
+    explicit Insider(int domain)
+        : p(as("rogue", domain)),
+          daq(*p, nd::topics::kDaqSample),
+          theta(*p, nd::topics::kThetaC),
+          blocks(*p, nd::topics::kSamples),
+          status(*p, nd::topics::kLoopStatus),
+          info(*p, nd::topics::kRun),
+          summary(*p, nd::topics::kRunSummary),
+          audit(*p, nd::topics::kAudit),
+          command(*p, nd::topics::kCommand),
+          dac(*p, nd::topics::kDaqCommand) {}
+    // Each forger reaches its readers before the runs (secured discovery takes seconds on a
+    // loaded machine; the loop's DAQ reader exists once it is configured, its theta_c reader
+    // only during a run).
+    bool matched(std::chrono::seconds within) {
+      const auto end = std::chrono::steady_clock::now() + within;
+      const auto left = [&] {
+        return std::chrono::duration_cast<std::chrono::milliseconds>(end - std::chrono::steady_clock::now());
+      };
+      return daq.wait_matched(1, left()) && blocks.wait_matched(1, left()) && status.wait_matched(1, left()) &&
+             summary.wait_matched(1, left()) && audit.wait_matched(1, left()) &&
+             command.wait_matched(3, left());  // loop, estimator, plant
+    }
+    std::unique_ptr<nd::Participant> p;
+    nd::Writer<msg::DaqSample> daq;
+    nd::Writer<msg::ControllerParams> theta;
+    nd::Writer<msg::SampleBlock> blocks;
+    nd::Writer<msg::LoopStatus> status;
+    nd::Writer<msg::RunInfo> info;
+    nd::Writer<msg::RunSummary> summary;
+    nd::Writer<msg::AuditEntry> audit;
+    nd::Writer<msg::Command> command;
+    nd::Reader<msg::DaqCommand> dac;
+  };
   nd::Reader<msg::AuditEntry> audit_in(s.participant(), nd::topics::kAudit);
   nd::Reader<msg::RunInfo> info_in(s.participant(), nd::topics::kRun);
-
   auto cfg = lockstep_config();
   ASSERT_TRUE(s.configure(cfg).accepted());
-  // Each forger reaches its readers before the runs (secured discovery takes seconds on a
-  // loaded machine; the loop's DAQ reader exists once it is configured, its theta_c reader
-  // only during a run: below).
-  ASSERT_TRUE(daq.wait_matched(1, 60s));
-  ASSERT_TRUE(blocks.wait_matched(1, 60s));
-  ASSERT_TRUE(status.wait_matched(1, 60s));
-  ASSERT_TRUE(summary.wait_matched(1, 60s));
-  ASSERT_TRUE(audit.wait_matched(1, 60s));
-  ASSERT_TRUE(command.wait_matched(3, 60s));  // loop, estimator, plant
+  // With DDS Security, Fast DDS 2.9 rarely leaves a pair of participants that never start
+  // talking (docs/security.md; seen here: the insider's command writer matched two of the
+  // three services in 60 s): the insider is made anew once before it is judged unmatched.
+  std::unique_ptr<Insider> insider;
+  for (int attempt = 0;; ++attempt) {
+    insider.reset();
+    insider = std::make_unique<Insider>(s.domain());
+    if (insider->matched(40s)) break;
+    ASSERT_LT(attempt, 1) << "the insider's writers do not reach their readers";
+    std::fprintf(stderr, "[test] the insider's writers have not all matched after 40 s: a new participant\n");
+  }
+  auto& daq = insider->daq;
+  auto& blocks = insider->blocks;
+  auto& theta = insider->theta;
+  auto& status = insider->status;
+  auto& info = insider->info;
+  auto& summary = insider->summary;
+  auto& audit = insider->audit;
+  auto& command = insider->command;
+  auto& dac = insider->dac;
   std::atomic<bool> stop{false};
   std::thread forger([&] {
     constexpr std::uint64_t kFake = 9000000000000000000ull;
