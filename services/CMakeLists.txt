@@ -28,7 +28,7 @@ add_executable(mrac-gateway gateway/main.cpp)
 target_link_libraries(mrac-gateway PRIVATE mrac_gateway_lib gRPC::grpc++_reflection)
 
 # mrac-recorder: every topic into MCAP (common/mcap), the wire bytes as they came.
-add_library(mrac_recorder_lib STATIC recorder/raw_type.cpp recorder/recorder.cpp)
+add_library(mrac_recorder_lib STATIC recorder/raw_type.cpp recorder/intake.cpp recorder/recording_file.cpp recorder/recorder.cpp)
 target_include_directories(mrac_recorder_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/recorder)
 target_link_libraries(mrac_recorder_lib PUBLIC nanomrac_service_common nanomrac::mcap nanomrac::dds_json nanomrac::idl_text)
 target_compile_definitions(mrac_recorder_lib PRIVATE NANOMRAC_VERSION="${PROJECT_VERSION}")

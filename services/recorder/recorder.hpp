@@ -17,6 +17,11 @@
 // closes. Rotation by size or duration continues a file as "-partNN"; a total size limit
 // stops recording (policy stop) or deletes the oldest closed recordings (delete-oldest).
 //
+// Split as rosbag2 splits its recorder and storage: the intake (intake.hpp: DDS readers into
+// a bounded queue), the storage (recording_file.hpp: one MCAP file) and, here, the policy —
+// which file a message goes to, when a file opens, rotates and closes, the total size — and
+// the node: commands and status.
+//
 // Threads: Fast DDS's listener threads copy each sample into a bounded queue (never
 // waiting on the disk); spin_once() on the caller's thread writes, flushes at the
 // writer's bounded interval, answers commands and publishes RecorderStatus. An I/O error
@@ -36,8 +41,9 @@
 
 #include "dds/dds.hpp"
 #include "idl/nanomracPubSubTypes.h"
+#include "intake.hpp"
 #include "mcap/mcap.hpp"
-#include "raw_type.hpp"
+#include "recording_file.hpp"
 #include "request_log.hpp"
 
 namespace nanomrac::services {
@@ -62,17 +68,6 @@ void validate(const RecorderOptions& o);
 const char* to_string(RecorderOptions::TotalPolicy p) noexcept;
 RecorderOptions::TotalPolicy parse_total_policy(const std::string& s);
 
-/// One message as taken from DDS: its channel (= topic index), the recorder's sequence
-/// on that channel, reception and source times (ns since the epoch), the wire bytes.
-struct RecordedItem {
-  std::uint16_t channel = 0;
-  std::uint32_t sequence = 0;
-  std::uint64_t log_ns = 0, publish_ns = 0;
-  std::vector<std::uint8_t> bytes;
-  std::string sender;  // commands: who sent it (dds::Sender::key), what requests are keyed by
-  std::string participant;  // commands: its writer's participant (dds::Sender::participant)
-};
-
 class Recorder {
  public:
   /// Creates the directory if needed (throws naming it when it cannot) and one reader per
@@ -93,13 +88,10 @@ class Recorder {
   /// What the status says (for tests driving a recorder in-process).
   [[nodiscard]] msg::RecorderStatus status() const;
 
-  struct Topic;
   struct Sink;
   using Item = RecordedItem;
 
  private:
-  void on_sample(std::uint16_t channel, RawSample&& s, std::uint64_t log_ns, std::uint64_t pub_ns, std::string sender,
-                 std::string participant = {});
   void handle(Item& it);
   void route(const Item& it, std::uint64_t run_id);
   bool write(Sink& s, const Item& it);  // false: not written (the file failed)
@@ -111,24 +103,11 @@ class Recorder {
   void finish_due_sinks();
   void command(const msg::Command& c, const std::string& sender);
   void publish_status();
-  void write_raw(std::uint16_t channel, const std::vector<std::uint8_t>& bytes);
   [[nodiscard]] bool total_limit_reached();
 
-  dds::Participant& part_;
   RecorderOptions opt_;
-  // The participants whose writers the recorder's readers matched (RecorderStatus.sources):
-  // a launcher waits until the loop and the estimator are among them.
-  dds::MatchedPeers sources_;
-  std::vector<std::unique_ptr<Topic>> topics_;
-  std::uint16_t ch_command_ = 0, ch_reply_ = 0, ch_run_ = 0, ch_summary_ = 0, ch_status_ = 0, ch_samples_ = 0;
-  eprosima::fastdds::dds::DataWriter* reply_writer_ = nullptr;
-  eprosima::fastdds::dds::DataWriter* status_writer_ = nullptr;
-
-  mutable std::mutex mu_;          // the queue and the counters the listeners touch
-  std::deque<Item> queue_;         // guarded by mu_
-  std::size_t queued_bytes_ = 0;   // guarded by mu_
-  std::uint64_t received_ = 0, dropped_ = 0;  // guarded by mu_
-  std::vector<std::uint32_t> sequence_;       // per channel, guarded by mu_
+  Intake intake_;
+  std::uint16_t ch_command_ = 0, ch_run_ = 0, ch_summary_ = 0, ch_samples_ = 0;
 
   std::vector<std::unique_ptr<Sink>> sinks_;
   std::vector<std::optional<Item>> latest_state_;     // per channel: the newest message of a state topic
