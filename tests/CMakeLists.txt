@@ -83,7 +83,7 @@ set_tests_properties(Security.EncryptedOnTheWire PROPERTIES ENVIRONMENT "NANOMRA
                      TIMEOUT 600 RUN_SERIAL TRUE SKIP_RETURN_CODE 77)
 
 add_executable(nanomrac_identity_tests unit/dds/test_identity.cpp)
-target_link_libraries(nanomrac_identity_tests PRIVATE nanomrac::dds nanomrac_process GTest::gtest_main)  # the suite PKI
+target_link_libraries(nanomrac_identity_tests PRIVATE nanomrac_service_common nanomrac_process GTest::gtest_main)  # the suite PKI; services/common (managed_node.hpp, request_log.hpp)
 target_include_directories(nanomrac_identity_tests PRIVATE ${PROJECT_SOURCE_DIR}/services/common)
 target_compile_definitions(nanomrac_identity_tests PRIVATE NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 nanomrac_checked(nanomrac_identity_tests ${NANOMRAC_CHECKED})

@@ -1,8 +1,8 @@
 #pragma once
-// What mrac-estimator and mrac-plant share as nodes that follow the loop: their
-// lifecycle state and its reason, the configuration and run they follow (nanomrac/config,
-// nanomrac/run: transient-local), NodeStatus (every 200 ms and on every change), and the
-// command path (Command -> RequestLog::answer -> CommandReply, exactly once).
+// What mrac-estimator and mrac-plant share as managed nodes (managed_node.hpp) that follow
+// the loop: the configuration and run they follow (nanomrac/config, nanomrac/run:
+// transient-local), NodeStatus (every 200 ms and on every change), and the command path
+// (Command -> ManagedNode::answer -> CommandReply, exactly once).
 #include <chrono>
 #include <cstdint>
 #include <string>
@@ -12,32 +12,26 @@
 #include "dds/convert.hpp"
 #include "dds/dds.hpp"
 #include "idl/nanomracPubSubTypes.h"
-#include "request_log.hpp"
+#include "managed_node.hpp"
 
 namespace nanomrac::services {
 
-class FollowerNode {
+class FollowerNode : public ManagedNode {
  protected:
   FollowerNode(dds::Participant& part, const char* name)
-      : name_(name),
+      : ManagedNode(name, msg::STATE_UNCONFIGURED, "waiting for the loop's configuration", std::chrono::milliseconds(200)),
         config_in_(part, dds::topics::kConfig),
         run_in_(part, dds::topics::kRun),
         commands_(part, dds::topics::kCommand),
         replies_(part, dds::topics::kCommandReply),
         status_(part, dds::topics::kNodeStatus) {}
-  virtual ~FollowerNode() = default;
+  ~FollowerNode() override = default;
 
   /// The counters this node reports: samples or DAC commands this run, and gaps.
   [[nodiscard]] virtual std::uint64_t processed() const = 0;
   [[nodiscard]] virtual std::uint64_t gaps() const { return 0; }
 
-  void set_state(msg::NodeState s, std::string reason) {
-    state_ = s;
-    reason_ = std::move(reason);
-    spdlog::info("{}: {} ({})", name_, dds::to_string(s), reason_);
-    publish_status();
-  }
-  void publish_status() {
+  void publish_status() override {
     msg::NodeStatus st;
     st.node(name_);
     st.state(state_);
@@ -47,9 +41,8 @@ class FollowerNode {
     st.processed(processed());
     st.gaps(gaps());
     status_.write(st);
-    next_status_ = std::chrono::steady_clock::now() + std::chrono::milliseconds(200);
+    status_sent();
   }
-  [[nodiscard]] bool status_due() const { return std::chrono::steady_clock::now() >= next_status_; }
   /// The loop's configurations seen: unconfigured -> inactive at the first.
   void take_configurations() {
     msg::Configuration c;
@@ -65,28 +58,15 @@ class FollowerNode {
   void answer_commands(Mine&& mine, Execute&& execute) {
     msg::Command c;
     eprosima::fastdds::dds::SampleInfo info;
-    while (commands_.take(c, info)) {
-      const auto r = requests_.answer(c, dds::sender_of(info).key(), mine(c.kind()), name_, execute,
-                                      [this](msg::CommandReply& x) {
-        x.state(state_);
-        x.run_id(run_id_);
-        x.config_id(config_id_);
-      });
-      if (r) replies_.write(*r);
-    }
+    while (commands_.take(c, info))
+      if (const auto r = answer(c, dds::sender_of(info).key(), mine(c.kind()), execute)) replies_.write(*r);
   }
 
-  const char* name_;
   dds::Reader<msg::Configuration> config_in_;
   dds::Reader<msg::RunInfo> run_in_;
   dds::Reader<msg::Command> commands_;
   dds::Writer<msg::CommandReply> replies_;
   dds::Writer<msg::NodeStatus> status_;
-  RequestLog requests_;
-  msg::NodeState state_ = msg::STATE_UNCONFIGURED;
-  std::string reason_ = "waiting for the loop's configuration";
-  std::uint64_t config_id_ = 0, run_id_ = 0;
-  std::chrono::steady_clock::time_point next_status_{};
 };
 
 }  // namespace nanomrac::services

@@ -13,7 +13,9 @@ using Clock = config::LoopSettings::Clock;
 }  // namespace
 
 LoopNode::LoopNode(const config::ServiceConfig& boot, dds::Participant& part)
-    : boot_(boot),
+    : ManagedNode("mrac-loop", msg::STATE_UNCONFIGURED, "waiting for a configure command",
+                  std::chrono::milliseconds(boot.loop.status_period_ms)),
+      boot_(boot),
       cfg_(boot),
       part_(part),
       commands_(part, dds::topics::kCommand),
@@ -42,11 +44,8 @@ LoopNode::~LoopNode() {
 }
 
 void LoopNode::set_state(msg::NodeState s, std::string reason, msg::FaultCode fault) {
-  state_ = s;
-  reason_ = std::move(reason);
   fault_ = fault;
-  spdlog::info("mrac-loop: {} ({})", dds::to_string(s), reason_);
-  publish_status();
+  ManagedNode::set_state(s, std::move(reason));
 }
 
 void LoopNode::watch_others() {
@@ -130,7 +129,7 @@ void LoopNode::publish_status() {
   st.plant_matched(dds_daq_ && dds_daq_->matched());
   st.estimator_matched(estimator_matched());
   status_.write(st);
-  next_status_ = std::chrono::steady_clock::now() + std::chrono::milliseconds(cfg_.loop.status_period_ms);
+  status_sent();
 }
 
 void LoopNode::publish_run(bool active) {
@@ -145,6 +144,7 @@ void LoopNode::publish_run(bool active) {
 
 void LoopNode::configure(const config::ServiceConfig& cfg) {
   cfg_ = cfg;
+  set_status_period(std::chrono::milliseconds(cfg_.loop.status_period_ms));
   for (const auto& u : config::unsafe_settings(cfg_)) spdlog::warn("mrac-loop: UNSAFE configuration: {}", u);
   // The process's own settings stay (DDS, real-time options).
   cfg_.dds = boot_.dds;
@@ -322,13 +322,7 @@ bool LoopNode::mine(msg::CommandKind k) const noexcept {
 }
 
 std::optional<msg::CommandReply> LoopNode::handle(const msg::Command& c, const std::string& sender) {
-  return requests_.answer(
-      c, sender, mine(c.kind()), "mrac-loop", [this](const msg::Command& x) { return execute(x); },
-      [this](msg::CommandReply& r) {
-        r.state(state_);
-        r.run_id(run_id_);
-        r.config_id(config_id_);
-      });
+  return answer(c, sender, mine(c.kind()), [this](const msg::Command& x) { return execute(x); });
 }
 
 void LoopNode::spin_once(std::chrono::milliseconds max_wait) {
@@ -346,7 +340,7 @@ void LoopNode::spin_once(std::chrono::milliseconds max_wait) {
       rt_logged_ = true;
     }
   if (run_ && run_->finished()) end_run();
-  if (std::chrono::steady_clock::now() >= next_status_) {
+  if (status_due()) {
     watch_others();
     publish_status();
   }

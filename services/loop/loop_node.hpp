@@ -1,6 +1,7 @@
 #pragma once
-// mrac-loop as a managed node (ROS 2 lifecycle / ros2_control), driven by commands over
-// DDS and knowing nothing of processes or signals (main.cpp is the shell):
+// mrac-loop as a managed node (services/common/managed_node.hpp: ROS 2 lifecycle /
+// ros2_control), driven by commands over DDS and knowing nothing of processes or signals
+// (main.cpp is the shell):
 //
 //   unconfigured --configure--> inactive --start run--> active --end / stop--> inactive
 //        ^   configure (again) ---^   ^                     | fault, abort
@@ -28,16 +29,16 @@
 #include "daq.hpp"
 #include "dds/dds.hpp"
 #include "idl/nanomracPubSubTypes.h"
-#include "request_log.hpp"
+#include "managed_node.hpp"
 #include "run_engine.hpp"
 
 namespace nanomrac::loop {
 
-class LoopNode {
+class LoopNode : public services::ManagedNode {
  public:
   /// boot: the process's settings (DDS, rt options, the DAQ kind until configured).
   LoopNode(const config::ServiceConfig& boot, dds::Participant& part);
-  ~LoopNode();
+  ~LoopNode() override;
 
   /// Handles the commands that arrived, ends a finished run, publishes status when due.
   /// Waits up to `max_wait` for a command.
@@ -49,9 +50,6 @@ class LoopNode {
   /// nullopt: the command is not the loop's (another service answers it).
   /// sender: who sent it (dds::Sender::key), what exactly-once is keyed by.
   std::optional<msg::CommandReply> handle(const msg::Command& c, const std::string& sender);
-  [[nodiscard]] msg::NodeState state() const noexcept { return state_; }
-  [[nodiscard]] const std::string& reason() const noexcept { return reason_; }
-  [[nodiscard]] std::uint64_t run_id() const noexcept { return run_id_; }
 
  private:
   [[nodiscard]] bool mine(msg::CommandKind k) const noexcept;
@@ -60,7 +58,7 @@ class LoopNode {
   std::uint64_t start_run(const RunSpec& spec);
   void end_run();
   void set_state(msg::NodeState s, std::string reason, msg::FaultCode fault = msg::FAULT_NONE);
-  void publish_status();
+  void publish_status() override;
   void publish_run(bool active);
 
   config::ServiceConfig boot_, cfg_;
@@ -96,17 +94,11 @@ class LoopNode {
   std::unique_ptr<RunEngine::Ring> ring_ = std::make_unique<RunEngine::Ring>();
   std::unique_ptr<RunEngine> run_;
 
-  msg::NodeState state_ = msg::STATE_UNCONFIGURED;
   msg::FaultCode fault_ = msg::FAULT_NONE;
-  std::string reason_ = "waiting for a configure command";
-  std::uint64_t config_id_ = 0, run_id_ = 0;
   msg::RunSpec run_spec_msg_;
   std::string run_clock_;
   RunOutcome last_;
-  std::chrono::steady_clock::time_point next_status_{};
   bool rt_logged_ = false;
-
-  services::RequestLog requests_;  // exactly once
 };
 
 }  // namespace nanomrac::loop

@@ -110,7 +110,9 @@ RecorderOptions::TotalPolicy parse_total_policy(const std::string& s) {
 }
 
 Recorder::Recorder(dds::Participant& part, RecorderOptions options)
-    : opt_(prepared(std::move(options))), intake_(part, opt_.include_daq, opt_.queue_bytes) {
+    : ManagedNode("mrac-recorder", msg::STATE_INACTIVE, "waiting for a run", std::chrono::milliseconds(500)),
+      opt_(prepared(std::move(options))),
+      intake_(part, opt_.include_daq, opt_.queue_bytes) {
   std::error_code ec;
   for (const auto& e : fs::directory_iterator(opt_.directory, ec))
     if (e.is_regular_file() && e.path().extension() == ".mcap") existing_bytes_ += e.file_size();
@@ -145,7 +147,7 @@ void Recorder::spin_once(std::chrono::milliseconds max_wait) {
       }
     }
   finish_due_sinks();
-  if (now >= next_status_) publish_status();
+  if (status_due()) publish_status();
 }
 
 void Recorder::handle(Item& it) {
@@ -153,21 +155,21 @@ void Recorder::handle(Item& it) {
   std::uint64_t run_id = 0;
   if (t.kind == RecordKind::kData) {
     run_id = leading_run_id(it.bytes);
-    if (opt_.per_run && run_id != 0 && run_id > last_closed_run_ && run_id != current_run_ && run_id > current_run_) {
+    if (opt_.per_run && run_id != 0 && run_id > last_closed_run_ && run_id != run_id_ && run_id > run_id_) {
       // The run's first data before its announcement: its file starts now.
-      current_run_ = run_id;
+      run_id_ = run_id;
       unopened_run_ = open(false, run_id, "", 1) ? 0 : run_id;
     }
   } else if (it.channel == ch_run_) {
     msg::RunInfo r;
     if (dds::decode(it.bytes.data(), it.bytes.size(), r)) {
       run_info_ = r;
-      if (r.active() && opt_.per_run && r.run_id() != current_run_) {
+      if (r.active() && opt_.per_run && r.run_id() != run_id_) {
         // A new run (or, for a recorder started during one, the run under way).
         for (auto& s : sinks_)
           if (!s->manual && !s->close_at) s->close_at = std::chrono::steady_clock::now() + opt_.linger;
-        current_run_ = r.run_id();
-        unopened_run_ = open(false, current_run_, "", 1) ? 0 : current_run_;
+        run_id_ = r.run_id();
+        unopened_run_ = open(false, run_id_, "", 1) ? 0 : run_id_;
       }
       for (auto& s : sinks_)
         if (!s->manual && s->run_id == r.run_id()) {
@@ -230,7 +232,7 @@ void Recorder::route(const Item& it, std::uint64_t run_id) {
   }
   // A run whose file could not be opened (a full disk) wanted its own messages and the
   // context ones while it runs.
-  if (!wanted && unopened_run_ != 0 && (run_id == unopened_run_ || (run_id == 0 && current_run_ == unopened_run_)))
+  if (!wanted && unopened_run_ != 0 && (run_id == unopened_run_ || (run_id == 0 && run_id_ == unopened_run_)))
     wanted = true;
   if (!wanted) ++idle_;
   else if (!wrote) ++write_lost_;
@@ -269,12 +271,11 @@ void Recorder::fail(Sink& s, const std::string& what) {
   write_lost_ += moved;
   s.counted -= moved;
   if (!s.close_at && s.manual) s.close_at = std::chrono::steady_clock::now();
-  error_ = what;
-  state_ = msg::STATE_FAULT;
-  reason_ = "stopped " + s.w->path() + " on an I/O error (readable up to its last complete chunk): " + what;
-  spdlog::error("mrac-recorder: {}", reason_);
   bytes_closed_ += s.w->bytes_written();
-  publish_status();
+  error_ = what;
+  const std::string why = "stopped " + s.w->path() + " on an I/O error (readable up to its last complete chunk): " + what;
+  spdlog::error("mrac-recorder: {}", why);
+  set_state(msg::STATE_FAULT, why);
 }
 
 bool Recorder::total_limit_reached() {
@@ -310,11 +311,10 @@ bool Recorder::total_limit_reached() {
     return total >= opt_.max_total_bytes;
   }
   if (state_ != msg::STATE_FAULT) {
-    state_ = msg::STATE_FAULT;
     error_ = "total size limit " + std::to_string(opt_.max_total_bytes) + " bytes reached (" + std::to_string(total) +
              " bytes of .mcap files in " + opt_.directory + "): recording stopped";
-    reason_ = error_;
     spdlog::error("mrac-recorder: {}", error_);
+    set_state(msg::STATE_FAULT, error_);
   }
   return true;
 }
@@ -348,20 +348,16 @@ Recorder::Sink* Recorder::open(bool manual, std::uint64_t run_id, const std::str
     s->w = std::make_unique<RecordingFile>(path, opt_.writer, intake_.topics(), h, context);
   } catch (const std::exception& e) {
     error_ = e.what();
-    state_ = msg::STATE_FAULT;
-    reason_ = "cannot record " + path + ": " + error_;
-    spdlog::error("mrac-recorder: {}", reason_);
-    publish_status();
+    spdlog::error("mrac-recorder: cannot record {}: {}", path, error_);
+    set_state(msg::STATE_FAULT, "cannot record " + path + ": " + error_);
     return nullptr;
   }
   spdlog::info("mrac-recorder: recording {} into {}", manual ? "'" + label + "'" : "run " + std::to_string(run_id), path);
   sinks_.push_back(std::move(s));
   Sink* p = sinks_.back().get();
   if (!manual) annotate_run(*p);
-  state_ = msg::STATE_ACTIVE;
   error_.clear();
-  reason_ = "recording " + path;
-  publish_status();
+  set_state(msg::STATE_ACTIVE, "recording " + path);
   return p;
 }
 
@@ -435,18 +431,16 @@ void Recorder::finish_due_sinks() {
                               }),
                sinks_.end());
   if (sinks_.size() != before) {
-    if (sinks_.empty() && state_ == msg::STATE_ACTIVE) {
-      state_ = msg::STATE_INACTIVE;
-      reason_ = "idle: " + std::to_string(files_closed_) + " file(s) recorded";
-    }
-    publish_status();
+    if (sinks_.empty() && state_ == msg::STATE_ACTIVE)
+      set_state(msg::STATE_INACTIVE, "idle: " + std::to_string(files_closed_) + " file(s) recorded");
+    else
+      publish_status();
   }
 }
 
 void Recorder::command(const msg::Command& c, const std::string& sender) {
-  const auto r = requests_.answer(
-      c, sender, true, "mrac-recorder",
-      [this](const msg::Command& x) {
+  const auto r = answer(
+      c, sender, true, [this](const msg::Command& x) {
         msg::CommandReply rep;
         const std::string label = x.label().to_string();
         if (x.kind() == msg::CMD_RECORD_START) {
@@ -475,10 +469,6 @@ void Recorder::command(const msg::Command& c, const std::string& sender) {
         spdlog::info("mrac-recorder: {} from {}: {}", dds::to_string(x.kind()), x.issuer().to_string(),
                      rep.reason().to_string());
         return rep;
-      },
-      [this](msg::CommandReply& x) {
-        x.state(state_);
-        x.run_id(current_run_);
       });
   if (r) intake_.publish_reply(dds::encode(*r));
   finish_due_sinks();
@@ -519,16 +509,14 @@ msg::RecorderStatus Recorder::status() const {
 
 void Recorder::publish_status() {
   intake_.publish_status(dds::encode(status()));
-  next_status_ = std::chrono::steady_clock::now() + std::chrono::milliseconds(500);
+  status_sent();
 }
 
 void Recorder::shutdown() {
   spin_once(std::chrono::milliseconds(0));
   for (auto& s : sinks_) close(*s, "shutdown");
   finish_due_sinks();
-  state_ = msg::STATE_FINALIZED;
-  reason_ = "shut down";
-  publish_status();
+  set_state(msg::STATE_FINALIZED, "shut down");
   // The goodbye is what tells the gateway this recorder stopped rather than died: give it up to
   // a second to be acknowledged before the participant (and its unsent samples) goes.
   intake_.wait_status_acknowledged(std::chrono::seconds(1));

@@ -44,7 +44,7 @@
 #include "intake.hpp"
 #include "mcap/mcap.hpp"
 #include "recording_file.hpp"
-#include "request_log.hpp"
+#include "managed_node.hpp"
 
 namespace nanomrac::services {
 
@@ -68,21 +68,19 @@ void validate(const RecorderOptions& o);
 const char* to_string(RecorderOptions::TotalPolicy p) noexcept;
 RecorderOptions::TotalPolicy parse_total_policy(const std::string& s);
 
-class Recorder {
+class Recorder : public ManagedNode {
  public:
   /// Creates the directory if needed (throws naming it when it cannot) and one reader per
   /// topic with the QoS each needs (reliable topics reliably; deploy/dds/profiles.xml).
   Recorder(dds::Participant& part, RecorderOptions options);
-  ~Recorder();
-  Recorder(const Recorder&) = delete;
-  Recorder& operator=(const Recorder&) = delete;
+  ~Recorder() override;
 
   /// Writes what arrived (waiting up to max_wait for it), closes and rotates files,
   /// answers commands, publishes the status when due.
   void spin_once(std::chrono::milliseconds max_wait);
   /// Writes what is queued, closes every file with its summary.
   void shutdown();
-  [[nodiscard]] msg::NodeState state() const noexcept { return state_; }
+  /// The error in force, else the state's reason.
   [[nodiscard]] const std::string& reason() const noexcept { return error_.empty() ? reason_ : error_; }
 
   /// What the status says (for tests driving a recorder in-process).
@@ -102,7 +100,7 @@ class Recorder {
   void annotate_run(Sink& s);
   void finish_due_sinks();
   void command(const msg::Command& c, const std::string& sender);
-  void publish_status();
+  void publish_status() override;
   [[nodiscard]] bool total_limit_reached();
 
   RecorderOptions opt_;
@@ -114,7 +112,7 @@ class Recorder {
   std::deque<Item> control_ring_;                    // the last commands, replies, audit entries
   std::optional<msg::RunInfo> run_info_;             // the newest announcement
   std::optional<msg::RunSummary> last_summary_;
-  std::uint64_t current_run_ = 0, last_closed_run_ = 0;
+  std::uint64_t last_closed_run_ = 0;  // (run_id_: the newest run seen)
   // Every message handled is counted once: idle_ (no file wanted it), written_ (in at least
   // one file), write_lost_ (a file wanted it and has not got it: an I/O error, a file that
   // could not be opened, a chunk lost with its file). received = written + lost.
@@ -122,10 +120,7 @@ class Recorder {
   std::uint64_t written_ = 0, write_lost_ = 0, bytes_closed_ = 0, files_closed_ = 0;
   std::uint64_t unopened_run_ = 0;  // a run whose file could not be opened: its messages are lost
   std::uint64_t existing_bytes_ = 0;
-  std::string error_, reason_ = "waiting for a run";
-  msg::NodeState state_ = msg::STATE_INACTIVE;
-  RequestLog requests_;
-  std::chrono::steady_clock::time_point next_status_{};
+  std::string error_;
 };
 
 }  // namespace nanomrac::services

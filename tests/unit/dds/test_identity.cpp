@@ -12,6 +12,7 @@
 
 #include "dds/identity.hpp"
 #include "dds/topics.hpp"
+#include "managed_node.hpp"
 #include "request_log.hpp"
 
 namespace nd = nanomrac::dds;
@@ -150,4 +151,72 @@ TEST(RequestLog, KeyedByTheSenderAndAnAbortIsAlwaysExecuted) {
   c.kind(msg::CMD_STOP_RUN);
   EXPECT_FALSE(log.answer(c, "gateway-identity", true, "mrac-loop", exec, stamp)->accepted());
   EXPECT_FALSE(log.answer(c, "x", false, "mrac-loop", exec, stamp).has_value());
+}
+
+namespace {
+// A managed node that counts what it publishes (managed_node.hpp).
+struct ProbeNode : nanomrac::services::ManagedNode {
+  ProbeNode() : ManagedNode("probe", msg::STATE_UNCONFIGURED, "new", std::chrono::hours(1)) {}
+  int published = 0;
+  void publish_status() override {
+    ++published;
+    status_sent();
+  }
+  using ManagedNode::answer;
+  using ManagedNode::set_state;
+  using ManagedNode::set_status_period;
+  using ManagedNode::status_due;
+  using ManagedNode::config_id_;
+  using ManagedNode::run_id_;
+};
+}  // namespace
+
+TEST(ManagedNode, EachChangeIsPublishedAndNothingLeavesFinalized) {
+  ProbeNode n;
+  EXPECT_EQ(n.state(), msg::STATE_UNCONFIGURED);
+  n.set_state(msg::STATE_INACTIVE, "configured");
+  n.set_state(msg::STATE_ACTIVE, "run 1");
+  EXPECT_EQ(n.published, 2) << "a change of state was not published at once";
+  EXPECT_EQ(n.state(), msg::STATE_ACTIVE);
+  EXPECT_EQ(n.reason(), "run 1");
+  EXPECT_FALSE(n.status_due()) << "just published, with a period of an hour";
+  n.set_status_period(std::chrono::milliseconds(0));
+  n.publish_status();
+  EXPECT_TRUE(n.status_due());
+  n.set_state(msg::STATE_FINALIZED, "shut down");
+  const int before = n.published;
+  n.set_state(msg::STATE_INACTIVE, "a late callback");
+  EXPECT_EQ(n.state(), msg::STATE_FINALIZED) << "a finalized node changed state";
+  EXPECT_EQ(n.reason(), "shut down");
+  EXPECT_EQ(n.published, before);
+  EXPECT_FALSE(nanomrac::services::ManagedNode::allowed(msg::STATE_FINALIZED, msg::STATE_ACTIVE));
+  EXPECT_TRUE(nanomrac::services::ManagedNode::allowed(msg::STATE_FAULT, msg::STATE_INACTIVE));
+}
+
+TEST(ManagedNode, RepliesCarryTheNodesStateRunAndConfigurationAndAreGivenOnce) {
+  ProbeNode n;
+  n.set_state(msg::STATE_INACTIVE, "configured");
+  n.run_id_ = 41;
+  n.config_id_ = 3;
+  int executed = 0;
+  auto exec = [&](const msg::Command&) {
+    ++executed;
+    msg::CommandReply r;
+    r.accepted(true);
+    r.reason("ok");
+    return r;
+  };
+  msg::Command c;
+  c.request_id(5);
+  c.issuer("gateway");
+  c.kind(msg::CMD_STOP_RUN);
+  const auto r = n.answer(c, "gateway-key", true, exec);
+  ASSERT_TRUE(r.has_value());
+  EXPECT_EQ(r->state(), msg::STATE_INACTIVE);
+  EXPECT_EQ(r->run_id(), 41u);
+  EXPECT_EQ(r->config_id(), 3u);
+  EXPECT_EQ(r->responder().to_string(), "probe");
+  (void)n.answer(c, "gateway-key", true, exec);
+  EXPECT_EQ(executed, 1) << "a repeated request was executed again";
+  EXPECT_FALSE(n.answer(c, "gateway-key", false, exec).has_value()) << "answered a command that is not its own";
 }
