@@ -1,13 +1,17 @@
 #pragma once
 // What every nanomrac service does the same way: --help, --config FILE, --domain N,
 // SIGINT/SIGTERM to a flag (with a stop deadline: stop_signal.hpp), configuration errors
-// with the key and exit code 2. The services' work lives in classes that know nothing of
-// this (loop_node, ...).
+// with the key and exit code 2; and daemon_main(), the one main of the daemons (estimator,
+// plant, recorder; mrac-loop's main adds its one-shot mode and CPU placement to the same
+// pieces). The services' work lives in managed nodes that know nothing of this
+// (managed_node.hpp).
 
 #include <atomic>
 #include <chrono>
 #include <csignal>
 #include <cstdlib>
+#include <functional>
+#include <memory>
 #include <string>
 #include <utility>
 #include <vector>
@@ -177,6 +181,53 @@ inline bool load(const CommonArgs& a, config::ServiceConfig& out, const char* na
   } catch (const std::exception& e) {
     spdlog::error("{}: configuration error: {}", name, e.what());
     return false;
+  }
+}
+
+/// A daemon: its name (also its participant's), --help's line, the participants a renewal
+/// waits for (Renewal), its own flags and their check after the configuration is loaded
+/// (throws std::invalid_argument naming the flag: exit 2).
+struct Daemon {
+  const char* name;
+  const char* description;
+  std::vector<std::string> needs;
+  std::function<void(CLI::App&)> add_options = {};
+  std::function<void(const config::ServiceConfig&)> check = {};
+};
+
+/// The one main of the daemons: flags (common, health, the daemon's), the crash
+/// supervisor, the configuration, the daemon's check, signals, the participant, the node
+/// (make(participant, configuration) -> unique_ptr), the health file, the renewal, and the
+/// spin until a stop. Exit codes: 0, 1 (a runtime error, logged), 2 (a bad flag or
+/// configuration, named), kExitRenew.
+template <typename Make>
+int daemon_main(int argc, char** argv, const Daemon& d, Make&& make) {
+  CLI::App app{d.description};
+  CommonArgs args;
+  add_common(app, args);
+  add_health(app, args);
+  if (d.add_options) d.add_options(app);
+  if (const int rc = parse(app, argc, argv); rc >= 0) return rc;
+  supervise(d.name, supervision_wanted(args.no_supervise));
+  config::ServiceConfig cfg;
+  if (!load(args, cfg, d.name)) return 2;
+  if (d.check) try {
+      d.check(cfg);
+    } catch (const std::exception& e) {
+      spdlog::error("{}: {}", d.name, e.what());
+      return 2;
+    }
+  install_signal_handlers();
+  try {
+    dds::Participant part(cfg.dds.domain, d.name, cfg.dds.participant_profile());
+    auto node = make(part, cfg);
+    spdlog::info("{}: domain {}, up", d.name, part.domain());
+    Health health(args, d.name);
+    Renewal renewal(part, d.name, d.needs);
+    return spin_until_stop(*node, health, renewal);
+  } catch (const std::exception& e) {
+    spdlog::error("{}: {}", d.name, e.what());
+    return 1;
   }
 }
 
