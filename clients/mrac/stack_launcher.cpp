@@ -116,53 +116,53 @@ void write_file(const std::string& path, const std::string& text) {
   fs::rename(tmp, path);  // whole or not at all, for a reader polling it
 }
 
-// The keeper: starts the services, reaps them, stops them on SIGTERM/SIGINT. Never returns.
-[[noreturn]] void keep(const StackSpec& s, int ready_fd) {
-  ::setsid();
-  // Nothing of the caller's: a caller reading our stdout to its end must not wait for us.
-  const int null = ::open("/dev/null", O_RDWR);
-  for (int fd : {STDIN_FILENO, STDOUT_FILENO, STDERR_FILENO}) ::dup2(null, fd);
-  if (null > STDERR_FILENO) ::close(null);
-  sigset_t set;
-  sigemptyset(&set);
-  for (int sig : {SIGTERM, SIGINT, SIGHUP, SIGCHLD, SIGUSR1}) sigaddset(&set, sig);
-  ::sigprocmask(SIG_BLOCK, &set, nullptr);  // taken by sigtimedwait below
-  std::ofstream klog(s.dir + "/logs/keeper.log");  // each `up` starts fresh logs
-  auto say = [&](const std::string& m) { klog << m << std::endl; };
+// The keeper's state: the stack, its services (name, pid) in start order, those still
+// running, the domain (leased when the stack names none) and the keeper's log.
+struct Keeper {
+  explicit Keeper(const StackSpec& spec) : s(spec), log(spec.dir + "/logs/keeper.log"), domain(spec.domain) {}
+  const StackSpec& s;
+  std::ofstream log;  // each `up` starts fresh logs
   std::vector<std::pair<std::string, int>> procs;
-  std::optional<stack::DomainLease> lease;
-  int domain = s.domain;
-  try {
-    if (domain < 0) {
-      lease.emplace(stack::DomainLease::acquire());
-      domain = lease->domain();
-    }
-    std::string names, pids;
-    for (const auto& n : s.services) {
-      procs.emplace_back(n, spawn(service_args(s, n), service_env(s, n, domain), s.dir + "/logs/" + n + ".log"));
-      names += (names.empty() ? "" : ",") + n;
-      pids += std::to_string(procs.back().second) + "\n";
-      say("started mrac-" + n + " (pid " + std::to_string(procs.back().second) + ")");
-    }
-    write_file(s.dir + "/stack", "domain=" + std::to_string(domain) + "\npki=" + s.pki + "\nservices=" + names + "\n");
-    write_file(s.dir + "/pids", pids);
-    std::string env = "export NANOMRAC_DOMAIN=" + std::to_string(domain) + "\n";
-    if (!s.pki.empty()) env += "export NANOMRAC_DDS_SECURITY=" + s.pki + ":shell\n";
-    if (const char* p = std::getenv("NANOMRAC_DDS_PROFILES")) env += std::string("export NANOMRAC_DDS_PROFILES=") + p + "\n";
-    write_file(s.dir + "/env", env);
-    write_file(s.dir + "/keeper.pid", std::to_string(::getpid()) + "\n");
-    (void)!::write(ready_fd, "ok\n", 3);
-  } catch (const std::exception& e) {
-    const std::string m = std::string("error: ") + e.what() + "\n";
-    (void)!::write(ready_fd, m.data(), m.size());
-    for (auto& [n, pid] : procs) ::kill(pid, SIGKILL);
-    for (auto& [n, pid] : procs) ::waitpid(pid, nullptr, 0);
-    ::_exit(1);
-  }
-  ::close(ready_fd);
   std::map<int, std::string> running;
-  for (auto& [n, pid] : procs) running[pid] = n;
-  auto reap = [&] {
+  std::optional<stack::DomainLease> lease;
+  int domain;
+
+  void say(const std::string& m) { log << m << std::endl; }
+  // Starts every service and writes the stack's files; says "ok" or the error on ready_fd
+  // (then kills what it started and exits 1).
+  void start_all(int ready_fd) {
+    try {
+      if (domain < 0) {
+        lease.emplace(stack::DomainLease::acquire());
+        domain = lease->domain();
+      }
+      std::string names, pids;
+      for (const auto& n : s.services) {
+        procs.emplace_back(n, spawn(service_args(s, n), service_env(s, n, domain), s.dir + "/logs/" + n + ".log"));
+        names += (names.empty() ? "" : ",") + n;
+        pids += std::to_string(procs.back().second) + "\n";
+        say("started mrac-" + n + " (pid " + std::to_string(procs.back().second) + ")");
+      }
+      write_file(s.dir + "/stack", "domain=" + std::to_string(domain) + "\npki=" + s.pki + "\nservices=" + names + "\n");
+      write_file(s.dir + "/pids", pids);
+      std::string env = "export NANOMRAC_DOMAIN=" + std::to_string(domain) + "\n";
+      if (!s.pki.empty()) env += "export NANOMRAC_DDS_SECURITY=" + s.pki + ":shell\n";
+      if (const char* p = std::getenv("NANOMRAC_DDS_PROFILES")) env += std::string("export NANOMRAC_DDS_PROFILES=") + p + "\n";
+      write_file(s.dir + "/env", env);
+      write_file(s.dir + "/keeper.pid", std::to_string(::getpid()) + "\n");
+      (void)!::write(ready_fd, "ok\n", 3);
+    } catch (const std::exception& e) {
+      const std::string m = std::string("error: ") + e.what() + "\n";
+      (void)!::write(ready_fd, m.data(), m.size());
+      for (auto& [n, pid] : procs) ::kill(pid, SIGKILL);
+      for (auto& [n, pid] : procs) ::waitpid(pid, nullptr, 0);
+      ::_exit(1);
+    }
+    ::close(ready_fd);
+    for (auto& [n, pid] : procs) running[pid] = n;
+  }
+
+  void reap() {
     int st = 0;
     for (pid_t p; (p = ::waitpid(-1, &st, WNOHANG)) > 0;) {
       const auto it = running.find(p);
@@ -171,11 +171,12 @@ void write_file(const std::string& path, const std::string& text) {
           (WIFEXITED(st) ? "exit " + std::to_string(WEXITSTATUS(st)) : "signal " + std::to_string(WTERMSIG(st))));
       running.erase(it);
     }
-  };
+  }
+
   // `mrac stack start NAME`: `request` holds "start NAME", then "listen ADDR" and "arg X"
   // lines (any arg replaces the stack's own for NAME); the answer in `reply`: "ok PID" or
   // "error WHY".
-  auto serve = [&] {
+  void serve() {
     std::istringstream in(read_all(s.dir + "/request"));
     std::string verb, name, line;
     in >> verb >> name;
@@ -201,10 +202,10 @@ void write_file(const std::string& path, const std::string& text) {
     } else {
       try {
         if (name == "gateway") fs::remove(s.dir + "/port");
-        const std::string log = s.dir + "/logs/" + name + ".log";
-        std::ofstream(log, std::ios::app) << "\n--- started again by mrac stack start ---\n";
+        const std::string log_file = s.dir + "/logs/" + name + ".log";
+        std::ofstream(log_file, std::ios::app) << "\n--- started again by mrac stack start ---\n";
         // One log per service, across its starts: the new process appends to it.
-        at->second = spawn(service_args(t, name), service_env(s, name, domain), log, /*append=*/true);
+        at->second = spawn(service_args(t, name), service_env(s, name, domain), log_file, /*append=*/true);
         running[at->second] = name;
         std::string pids;
         for (const auto& [n, pid] : procs) pids += std::to_string(pid) + "\n";
@@ -216,39 +217,58 @@ void write_file(const std::string& path, const std::string& text) {
       }
     }
     write_file(s.dir + "/reply", answer + "\n");
-  };
+  }
+
+  // Stop: the services in reverse start order get SIGTERM; what is left after the stop
+  // deadline (15 s) gets SIGKILL; every pid must then be gone.
+  [[noreturn]] void stop_all() {
+    say("stopping " + std::to_string(running.size()) + " services");
+    for (auto it = procs.rbegin(); it != procs.rend(); ++it)
+      if (running.count(it->second)) ::kill(it->second, SIGTERM);
+    const auto deadline = Clock::now() + std::chrono::seconds(15);
+    while (!running.empty() && Clock::now() < deadline) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+      reap();
+    }
+    std::string killed;
+    for (auto& [pid, n] : running) {
+      ::kill(pid, SIGKILL);
+      killed += (killed.empty() ? "" : ",") + n;
+    }
+    for (auto& [pid, n] : running) ::waitpid(pid, nullptr, 0);
+    std::string left;
+    for (auto& [n, pid] : procs)
+      if (process_alive(pid)) left += (left.empty() ? "" : ",") + n;
+    write_file(s.dir + "/down", "stopped=" + std::to_string(procs.size()) + "\nkilled=" + killed + "\nleft=" + left + "\n");
+    say("down: " + std::to_string(procs.size()) + " stopped" + (killed.empty() ? "" : ", killed after the deadline: " + killed) +
+        (left.empty() ? ", none left" : ", STILL RUNNING: " + left));
+    std::error_code ec;
+    for (const char* f : {"/keeper.pid", "/pids", "/env", "/stack"}) fs::remove(s.dir + f, ec);
+    ::_exit(left.empty() ? 0 : 1);
+  }
+};
+
+// The keeper: starts the services, reaps them, stops them on SIGTERM/SIGINT. Never returns.
+[[noreturn]] void keep(const StackSpec& s, int ready_fd) {
+  ::setsid();
+  // Nothing of the caller's: a caller reading our stdout to its end must not wait for us.
+  const int null = ::open("/dev/null", O_RDWR);
+  for (int fd : {STDIN_FILENO, STDOUT_FILENO, STDERR_FILENO}) ::dup2(null, fd);
+  if (null > STDERR_FILENO) ::close(null);
+  sigset_t set;
+  sigemptyset(&set);
+  for (int sig : {SIGTERM, SIGINT, SIGHUP, SIGCHLD, SIGUSR1}) sigaddset(&set, sig);
+  ::sigprocmask(SIG_BLOCK, &set, nullptr);  // taken by sigtimedwait below
+  Keeper k(s);
+  k.start_all(ready_fd);
   for (;;) {  // until asked to stop (the services may end on their own: said in keeper.log)
     const timespec tick{1, 0};
     const int sig = ::sigtimedwait(&set, nullptr, &tick);
-    reap();
-    if (sig == SIGUSR1) serve();
+    k.reap();
+    if (sig == SIGUSR1) k.serve();
     if (sig == SIGTERM || sig == SIGINT || sig == SIGHUP) break;
   }
-  // Stop: the services in reverse start order get SIGTERM; what is left after the stop
-  // deadline (15 s) gets SIGKILL; every pid must then be gone.
-  say("stopping " + std::to_string(running.size()) + " services");
-  for (auto it = procs.rbegin(); it != procs.rend(); ++it)
-    if (running.count(it->second)) ::kill(it->second, SIGTERM);
-  const auto deadline = Clock::now() + std::chrono::seconds(15);
-  while (!running.empty() && Clock::now() < deadline) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    reap();
-  }
-  std::string killed;
-  for (auto& [pid, n] : running) {
-    ::kill(pid, SIGKILL);
-    killed += (killed.empty() ? "" : ",") + n;
-  }
-  for (auto& [pid, n] : running) ::waitpid(pid, nullptr, 0);
-  std::string left;
-  for (auto& [n, pid] : procs)
-    if (process_alive(pid)) left += (left.empty() ? "" : ",") + n;
-  write_file(s.dir + "/down", "stopped=" + std::to_string(procs.size()) + "\nkilled=" + killed + "\nleft=" + left + "\n");
-  say("down: " + std::to_string(procs.size()) + " stopped" + (killed.empty() ? "" : ", killed after the deadline: " + killed) +
-      (left.empty() ? ", none left" : ", STILL RUNNING: " + left));
-  std::error_code ec;
-  for (const char* f : {"/keeper.pid", "/pids", "/env", "/stack"}) fs::remove(s.dir + f, ec);
-  ::_exit(left.empty() ? 0 : 1);
+  k.stop_all();
 }
 
 }  // namespace
