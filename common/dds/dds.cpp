@@ -12,6 +12,7 @@
 #include <fastdds/dds/domain/DomainParticipantFactory.hpp>
 #include <fastdds/dds/domain/DomainParticipantListener.hpp>
 #include <fastdds/dds/log/Log.hpp>
+#include <fastdds/dds/log/StdoutErrConsumer.hpp>
 #include <fastdds/rtps/attributes/ServerAttributes.h>
 #include <fastrtps/utils/IPLocator.h>
 
@@ -286,6 +287,13 @@ namespace {
 void set_library_log() {
   static std::once_flag once;
   std::call_once(once, [] {
+    // Fast DDS's messages on stderr, as every log of ours (its default consumer writes the
+    // less severe ones on stdout, into a client's --json output: `mrac ctl status` with
+    // NANOMRAC_DDS_LOG=warning printed its warnings before the JSON).
+    auto consumer = std::make_unique<eprosima::fastdds::dds::StdoutErrConsumer>();
+    consumer->stderr_threshold(eprosima::fastdds::dds::Log::Kind::Info);
+    eprosima::fastdds::dds::Log::ClearConsumers();
+    eprosima::fastdds::dds::Log::RegisterConsumer(std::move(consumer));
     const char* env = std::getenv("NANOMRAC_DDS_LOG");
     const std::string v = env ? env : "";
     if (v.empty() || v == "error") return;

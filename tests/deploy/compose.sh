@@ -92,7 +92,10 @@ log "without a certificate: $out"
 out=$(NANOMRAC_DOMAIN=0 NANOMRAC_DDS_SECURITY="$NANOMRAC_COMPOSE_DIR/dds-pki:test" NANOMRAC_DDS_LOG=warning \
   "$BIN/mrac" ctl --issuer compose-test --timeout 20 status 2>"$NANOMRAC_COMPOSE_DIR/ctl.err") ||
   { log "FAIL: the PKI's test identity does not see the loop: $(tail -n 30 "$NANOMRAC_COMPOSE_DIR/ctl.err")"; exit 1; }
-log "with the deployment's test identity: the loop is $(/usr/bin/python3 -c 'import json,sys; print(json.loads(sys.argv[1])["state"])' "$out")"
+# (stdout is the status's JSON alone: Fast DDS's own messages go to stderr.)
+state=$(/usr/bin/python3 -c 'import json,sys; print(json.loads(sys.argv[1])["state"])' "$out") ||
+  { log "FAIL: mrac ctl status printed no status JSON: '$out'"; exit 1; }
+log "with the deployment's test identity: the loop is $state"
 # shellcheck disable=SC1091
 . "$NANOMRAC_COMPOSE_DIR/env"
 export NANOMRAC_LOOP_RT_RUNTIME_US

@@ -87,7 +87,9 @@ class Compose(unittest.TestCase):
         with lab.lease(ttl_s=60):
             self.assertTrue(lab.apply(cfg).result.accepted)
             run = lab.start_run("payload-step", duration_s=3, change_time_s=1.5)
-            done = lab.wait(run, timeout=300)
+            # However slowly a loaded host runs it (0.02 of real time seen here, i.e. 150 s),
+            # but not stuck: no progress for 60 s ends the wait, naming the run time reached.
+            done = lab.wait(run, timeout=600, stall_s=60)
         wall = time.monotonic() - t0
         s, t, f = done.summary, ref["tracking"], ref["estimates"]["final"]
         say("lockstep 3 s run through the containers: %.1f s wall (real-time factor %.2f); RMSE %.17g um, "
@@ -101,15 +103,20 @@ class Compose(unittest.TestCase):
         # The recording, in the volume (on the host, where docker keeps it) and listed by the gateway.
         run_id = done.name.split("/")[-1]
         mount = sh(DOCKER, "volume", "inspect", "-f", "{{.Mountpoint}}", PROJECT + "_recordings").strip()
+        # The recorder closes a run's file `linger` (2 s) after the summary reaches it, or up to
+        # 10 s later while sample blocks are still repaired; behind a loaded host's secured
+        # containers that took up to 30 s here (the time is said).
         listed, path = None, None
-        end = time.monotonic() + 30
+        t_end = time.monotonic()
+        end = t_end + 90
         while time.monotonic() < end:
             listed = [r for r in lab.recordings() if ("run-%s-" % run_id) in r.name and r.complete]
             if listed:
                 path = os.path.join(mount, listed[0].name.split("/", 1)[1])
                 break
             time.sleep(0.5)
-        self.assertTrue(listed, "the gateway does not list a complete recording of run %s" % run_id)
+        self.assertTrue(listed, "the gateway does not list a complete recording of run %s 90 s after its end" % run_id)
+        say("the run's recording listed complete %.1f s after the run's end" % (time.monotonic() - t_end))
         self.assertTrue(os.path.isfile(path), path)
         info = json.loads(sh(os.path.join(BIN, "mrac"), "record", "info", path, "--json"))
         rep = json.loads(sh(os.path.join(BIN, "mrac"), "report", path, "--json"))
