@@ -99,6 +99,7 @@ std::string LoopNode::look_for_others() {
       // identity (a loop's status is believed only from the loop's identity). Not waited for.
     }
     if (!listening && !pending) return {};
+    if (status_due()) publish_status();  // a wait of seconds: the status goes on meanwhile
     std::this_thread::sleep_for(milliseconds(20));
   }
 }
