@@ -666,14 +666,9 @@ TEST(Hardening, ALoopDiscoveredButNotYetHeardHoldsAStartBack) {
   // another "mrac-loop" joins, silent for its first second.
   std::this_thread::sleep_for(2s);
   nd::Participant other(s.domain(), "mrac-loop");
-  nd::MatchedPeers matched;
-  nd::Writer<msg::LoopStatus> other_status(other, nd::topics::kLoopStatus, &matched);
-  const std::string me = s.participant().id();
-  for (const auto end = std::chrono::steady_clock::now() + 20s;; std::this_thread::sleep_for(20ms)) {
-    const auto ids = matched.participants();
-    if (std::any_of(ids.begin(), ids.end(), [&](const std::string& id) { return id != me; })) break;
-    ASSERT_LT(std::chrono::steady_clock::now(), end) << "the loop did not discover the other participant";
-  }
+  nd::Writer<msg::LoopStatus> other_status(other, nd::topics::kLoopStatus);
+  // Two readers of LoopStatus: the test's and the loop's (the estimator reads none).
+  ASSERT_TRUE(other_status.wait_matched(2, 20s)) << "the loop did not discover the other participant";
   std::atomic<bool> stop{false};
   std::thread speaks([&] {
     std::this_thread::sleep_for(1s);  // the scenario: heard only a second after discovery
