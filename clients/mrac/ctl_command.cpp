@@ -199,11 +199,11 @@ int run_and_wait(CtlCommand& c, dds::Participant& part, dds::CommandClient& clie
     if (s.run_id() != r->run_id()) continue;
     if (c.json) out << dds::to_json(s) << "\n";
     else
-      out << "run " << s.run_id() << " " << s.end().to_string() << ": " << s.reason().to_string() << "; RMSE ("
+      out << "run " << s.run_id() << " " << dds::to_string(s.end()) << ": " << s.reason().to_string() << "; RMSE ("
           << s.window().to_string() << ") " << s.rmse_um() << " um (" << 100 * s.rmse_rel() << " %), theta_c "
           << s.theta_sequence() << " in force, " << s.theta_refusals() << " refused, " << s.ring_drops()
           << " ring drops\n";
-    const std::string end = s.end().to_string();
+    const std::string end = dds::to_string(s.end());
     return end == "fault" || end == "aborted" ? 3 : 0;
   }
 }

@@ -395,7 +395,7 @@ json report_json(const ReportCommand& c, const RecordedRun& rec, const RunSettin
          {"estimates", rec.estimates.size()},
          {"theta_c", rec.theta.size()}};
   if (rec.summary)
-    j["summary"] = {{"end", rec.summary->end().to_string()}, {"window", rec.summary->window().to_string()},
+    j["summary"] = {{"end", dds::to_string(rec.summary->end())}, {"window", rec.summary->window().to_string()},
                     {"rmse_um", rec.summary->rmse_um()}, {"rmse_rel", rec.summary->rmse_rel()},
                     {"max_err_um", rec.summary->max_err_um()}, {"blocks_published", rec.summary->blocks_published()},
                     {"blocks_recorded", rec.blocks}};
@@ -417,7 +417,7 @@ void print_report(const ReportCommand& c, const RecordedRun& rec, const RunSetti
   row(rp.change ? "after the change (last 1 s)" : "last 1 s", rp.last);
   if (rec.summary)
     out << "  the loop's summary (" << rec.summary->window().to_string() << "): RMSE " << rec.summary->rmse_um()
-        << " um, max " << rec.summary->max_err_um() << " um, end " << rec.summary->end().to_string() << "; blocks "
+        << " um, max " << rec.summary->max_err_um() << " um, end " << dds::to_string(rec.summary->end()) << "; blocks "
         << rec.blocks << " recorded of " << rec.summary->blocks_published() << " published\n";
   auto line = [&](const char* name, const control::PlantParameters& q) {
     out << "  " << std::left << std::setw(22) << name << std::right << "b0 " << std::setw(10) << q.b0 << "  a1 "

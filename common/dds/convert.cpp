@@ -173,7 +173,7 @@ std::string to_json(const msg::RunSummary& s, int indent) {
   std::vector<std::uint64_t> late(s.late_hist().begin(), s.late_hist().end());
   const json j = {
       {"run_id", s.run_id()},
-      {"end", s.end().to_string()},
+      {"end", to_string(s.end())},
       {"reason", s.reason().to_string()},
       {"samples", s.samples()},
       {"tracking", {{"window", s.window().to_string()}, {"rmse_um", s.rmse_um()}, {"rmse_rel", s.rmse_rel()},
@@ -197,6 +197,18 @@ const char* to_string(msg::NodeState s) noexcept {
     case msg::STATE_ACTIVE: return "active";
     case msg::STATE_FAULT: return "fault";
     case msg::STATE_FINALIZED: return "finalized";
+  }
+  return "?";
+}
+
+const char* to_string(msg::RunEnd e) noexcept {
+  switch (e) {
+    case msg::RUN_END_UNSPECIFIED: return "";
+    case msg::RUN_END_COMPLETED: return "completed";
+    case msg::RUN_END_STOPPED: return "stopped";
+    case msg::RUN_END_FAULT: return "fault";
+    case msg::RUN_END_ABORTED: return "aborted";
+    case msg::RUN_END_LOST: return "lost";
   }
   return "?";
 }

@@ -37,5 +37,7 @@ std::string to_json(const msg::RunSummary& s, int indent = 2);
 
 const char* to_string(msg::NodeState s) noexcept;
 const char* to_string(msg::CommandKind k) noexcept;
+/// "completed" | "stopped" | "fault" | "aborted" | "lost" ("" not ended): the text of a run's end.
+const char* to_string(msg::RunEnd e) noexcept;
 
 }  // namespace nanomrac::dds

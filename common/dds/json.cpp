@@ -67,6 +67,18 @@ const char* enum_name(msg::FaultCode v) noexcept {
   return nullptr;
 }
 
+const char* enum_name(msg::RunEnd v) noexcept {
+  switch (v) {
+    NANOMRAC_ENUMERATOR(RUN_END_UNSPECIFIED)
+    NANOMRAC_ENUMERATOR(RUN_END_COMPLETED)
+    NANOMRAC_ENUMERATOR(RUN_END_STOPPED)
+    NANOMRAC_ENUMERATOR(RUN_END_FAULT)
+    NANOMRAC_ENUMERATOR(RUN_END_ABORTED)
+    NANOMRAC_ENUMERATOR(RUN_END_LOST)
+  }
+  return nullptr;
+}
+
 const char* enum_name(msg::CommandKind v) noexcept {
   switch (v) {
     NANOMRAC_ENUMERATOR(CMD_CONFIGURE)

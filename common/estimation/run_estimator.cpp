@@ -1,6 +1,7 @@
 #include "estimation/run_estimator.hpp"
 
 #include <cmath>
+#include <cstdio>
 #include <stdexcept>
 #include <string>
 
@@ -61,6 +62,13 @@ void RunEstimator::set_adapting(bool on) {
 void RunEstimator::reset() {
   est_ = std::make_unique<Estimator>(cfg_, p0_);
   est_->set_adapting(adapting_);
+}
+
+std::string describe_restart(const RunEstimator::Step& s, std::uint64_t k) {
+  char buf[160];
+  std::snprintf(buf, sizeof buf, "estimate [%.4g, %.4g, %.4g] out of bounds at sample %llu", s.p.b0, s.p.a1, s.p.a0,
+                static_cast<unsigned long long>(k));
+  return std::string(buf) + ": re-initialised from the run's initial estimate";
 }
 
 }  // namespace nanomrac::estimation

@@ -13,6 +13,7 @@
 // estimator is soft real time).
 #include <cstdint>
 #include <memory>
+#include <string>
 
 #include "estimation/estimator.hpp"
 
@@ -61,5 +62,10 @@ class RunEstimator {
   double u_prev_ = 0.0;
   bool first_ = true, adapting_;
 };
+
+/// The one text of a restart (the estimator service's status and log, `mrac sim`):
+/// "estimate [b0, a1, a0] out of bounds at sample k: re-initialised from the run's
+/// initial estimate".
+std::string describe_restart(const RunEstimator::Step& s, std::uint64_t k);
 
 }  // namespace nanomrac::estimation

@@ -5,6 +5,11 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "estimation/run_estimator.hpp"
+#include "loop/daq.hpp"
+#include "loop/run_core.hpp"
+#include "loop/theta_gate.hpp"
+
 
 namespace nanomrac::sim {
 
@@ -38,6 +43,8 @@ control::PlantParameters effective_parameters(const twin::TwinParams& t, const c
 }
 
 namespace {
+
+constexpr std::uint64_t kRunId = 1;  // the offline run's id (the gate's and the DAQ's)
 
 // Time (from sample `from`) after which v stays within 5 % of truth; nullopt if it is
 // outside at the end. Sample i is at time i h.
@@ -147,16 +154,22 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
   validate(cfg);
   const loop::RunSpec& e = cfg.experiment;
   const twin::TwinParams tp = twin_params(cfg);
-  twin::DigitalTwin plant(tp);
+  // The run's driver is the loop service's (loop/run_core.hpp) over the in-process twin,
+  // and its estimator the estimator service's (RunEstimator), its theta_c passing the
+  // loop's gate: one set of rules offline and through the services.
+  loop::TwinDaq daq;
+  const std::atomic<bool> never{false};
+  (void)daq.start(kRunId, tp, never);
+  const twin::DigitalTwin& plant = *daq.twin();
 
   const control::DesignSpec& spec = cfg.estimator.spec;
   const double h = 1.0 / spec.fs;
   const control::PlantParameters theta0 = loop::initial_estimate(e);
-  estimation::Estimator est(estimator_config(cfg), theta0);
-  est.set_adapting(e.adapt);
-  loop::ClosedLoop core(core_config(cfg), theta0);
-  const double wn = core.omega_n();
-  std::uint64_t seq = est.theta_c_sequence();
+  const auto map_every = static_cast<std::uint64_t>(cfg.estimator.map_every);
+  const auto delay = static_cast<std::uint64_t>(cfg.theta_delay);
+  estimation::RunEstimator est(estimator_config(cfg), theta0, e.adapt, map_every, delay);
+  loop::RunCore run(core_config(cfg), theta0, cfg.guard, spec.fs);
+  loop::ThetaGate gate(spec, kRunId, theta0, delay + map_every + 1);
 
   const std::uint64_t n = e.samples(spec.fs);
   const std::uint64_t k_change = std::isinf(tp.change_time_s)
@@ -173,57 +186,43 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
   const std::size_t cap = static_cast<std::size_t>(n / cfg.record_every + 1);
   for (auto* v : {&tr.t, &tr.r, &tr.ym, &tr.y_true, &tr.y, &tr.u, &tr.b0, &tr.a1, &tr.a0}) v->reserve(cap);
   RunStatistics stats(n);
+  std::uint64_t gate_refusals = 0;
+  std::string gate_refusal;
 
-  double u_prev = 0.0;
   const std::uint64_t progress_every = std::max<std::uint64_t>(1, n / 100);
-  const double y_bound = 10.0 * e.amplitude_um + 10.0;
   loop::LoopSample s;
-  loop::TrackingGuard guard(cfg.guard, spec.fs);
-
   for (std::uint64_t k = 0; k < n; ++k) {
     const double t = static_cast<double>(k) * h;
-    const double y = plant.read_adc();
-    const loop::TickResult tick = core.tick(k, y, s);
-    if (tick != loop::TickResult::kOk) {
+    const loop::RunCore::Step step = run.tick(daq, k, s);
+    if (step != loop::RunCore::Step::kOk && step != loop::RunCore::Step::kGuard) {
       res.diverged = true;
-      res.diverged_what = std::string("loop: ") + loop::to_string(tick);
+      res.diverged_what = "loop: " + run.describe(step, k);
       res.diverged_at_s = t;
       break;
     }
-    const double u = s.u;
-    plant.write_dac(u);
-    (void)est.step(u_prev, y);
-    if (est.theta_c_sequence() != seq) {
-      seq = est.theta_c_sequence();
+    const estimation::RunEstimator::Step st = est.sample(k, s.u, s.y);
+    if (st.restarted && !res.diverged) {
+      // The estimator restarts and the run goes on (as in the services); offline, the run
+      // is reported diverged from here.
+      res.diverged = true;
+      res.diverged_what = "estimator: " + estimation::describe_restart(st, k);
+      res.diverged_at_s = t;
+    }
+    if (st.publish) {
       // theta_c mapped at sample k applies from k + D, as valid_from in the services.
-      if (!core.offer({seq, k + static_cast<std::uint64_t>(cfg.theta_delay), 0, control::to_scaled(est.theta_c(), wn)}))
+      const loop::ThetaProposal p{kRunId, est.sequence(k), est.valid_from(k), 0, est.estimator().theta_c(), st.p};
+      loop::ThetaUpdate u;
+      if (const loop::ThetaVerdict v = gate.admit(p, "sim", k + 1, u); v != loop::ThetaVerdict::kAccepted) {
+        ++gate_refusals;
+        gate_refusal = loop::to_string(v);
+      } else if (!run.offer(u)) {
         throw std::logic_error("theta_c queue full (validate() bounds theta_delay / map_every)");
+      }
     }
-    u_prev = u;
     if (plant.saturated()) ++res.saturated_samples;
-    if (const loop::GuardTrip trip = guard.check(y, s.ym, plant.saturated()); trip != loop::GuardTrip::kNone) {
-      res.diverged = true;
-      res.diverged_what = std::string("loop guard: ") + loop::to_string(trip) + " (" + std::to_string(guard.value()) + ")";
-      res.diverged_at_s = t;
-      break;
-    }
 
-    const control::PlantParameters th = est.estimate();
-    const double yp = plant.true_position();
-    if (estimation::out_of_bounds(th)) {
-      res.diverged = true;
-      res.diverged_what = "estimator: theta_hat = [" + std::to_string(th.b0) + ", " + std::to_string(th.a1) + ", " +
-                          std::to_string(th.a0) + "]";
-      res.diverged_at_s = t;
-      break;
-    }
-    if (!std::isfinite(yp) || std::abs(yp) > y_bound) {
-      res.diverged = true;
-      res.diverged_what = "loop: stage position " + std::to_string(yp) + " um (bound " + std::to_string(y_bound) + " um)";
-      res.diverged_at_s = t;
-      break;
-    }
-    metrics.add(k, s.r, s.ym, y);
+    const control::PlantParameters th = est.estimator().estimate();
+    metrics.add(k, s.r, s.ym, s.y);
     const int seg = (res.has_change && k >= k_change) ? 1 : 0;
     stats.add(th, seg, (seg == 0 && k >= before_window && k < k_change) || (seg == 1 && k >= last_second),
               plant.amplifier_voltage(), k >= last_second);
@@ -231,20 +230,30 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
       tr.t.push_back(t);
       tr.r.push_back(s.r);
       tr.ym.push_back(s.ym);
-      tr.y_true.push_back(yp);
-      tr.y.push_back(y);
-      tr.u.push_back(u);
+      tr.y_true.push_back(plant.true_position());
+      tr.y.push_back(s.y);
+      tr.u.push_back(s.u);
       tr.b0.push_back(th.b0);
       tr.a1.push_back(th.a1);
       tr.a0.push_back(th.a0);
     }
+    if (step == loop::RunCore::Step::kGuard) {
+      // A fault ends the run (DAC to safe_u in the services): reported, whatever the estimator did.
+      res.diverged = true;
+      res.diverged_what = "loop: " + run.describe(step, k);
+      res.diverged_at_s = t;
+      break;
+    }
     if (progress && k % progress_every == 0) progress(static_cast<double>(k) / static_cast<double>(n));
   }
+  if (est.restarts() > 1 && res.diverged_what.rfind("estimator: ", 0) == 0)
+    res.diverged_what += " (" + std::to_string(est.restarts()) + " restarts in the run)";
   res.samples = stats.b0.size();
-  res.theta_c_updates = est.theta_c_sequence();
-  res.refusals = est.refusals();
-  res.last_refusal = est.refusals() ? est.last_refusal_reason() : "";
-  res.final_estimate = est.estimate();
+  res.theta_c_updates = run.core().theta_applied();
+  res.refusals = est.estimator().refusals() + gate_refusals;
+  res.last_refusal = gate_refusals ? "loop: " + gate_refusal
+                                   : est.estimator().refusals() ? est.estimator().last_refusal_reason() : "";
+  res.final_estimate = est.estimator().estimate();
   // The last second of a complete run; the samples that ran when it diverged.
   res.tracking = res.diverged ? metrics.whole_run() : metrics.final_window();
   stats.finish(res, tp, h, k_change);

@@ -1,9 +1,13 @@
 #pragma once
-// The paper's experiments (Section V-B) run offline: the closed-loop core (common/loop,
-// the same object the loop service runs) + estimator + digital twin, one 40 kHz sample at
-// a time, in the order a DAQ loop runs them:
-//   y_k = ADC;  u_k = ClosedLoop::tick(k, y_k) -> DAC;  estimator.step(u_{k-1}, y_k);
-//   a newly accepted theta_c is offered to the core with valid_from = k + D.
+// The paper's experiments (Section V-B) run offline with the services' own driver: the
+// loop's run core (loop/run_core.hpp, what mrac-loop's RT thread runs) over the
+// in-process twin DAQ, the estimator service's RunEstimator, and the loop's ThetaGate
+// between them, one 40 kHz sample at a time, in the order a DAQ loop runs them:
+//   y_k = ADC;  u_k = ClosedLoop::tick(k, y_k) -> DAC;  guard;  RunEstimator::sample(k, u_k, y_k)
+//   (Estimator::step(u_{k-1}, y_k));  at a slot, theta_c (valid_from = k + D) through the gate.
+// Divergence, the services' one policy (docs/services.md): a guard trip or a non-finite
+// signal ends the run; an estimate out of bounds restarts the estimator and the run goes
+// on. Offline, either makes the result `diverged` (what and when: the first of them).
 // Runs (presets and explicit references): loop/run_spec.hpp.
 // Pure: no I/O; wall time is measured by the caller-supplied clock (none here).
 
@@ -35,7 +39,7 @@ struct SimConfig {
   int harmonics = 0;                    // adaptive harmonic feedforward (0: off, the paper's scheme)
   double harmonic_rate = 20.0;          // its adaptation rate mu (1/s)
   int harmonic_first = 1;               // lowest odd harmonic corrected (3 leaves the fundamental to the MRC)
-  loop::GuardLimits guard;              // the loop's safety guard: a trip ends the run as diverged
+  loop::GuardLimits guard;              // the loop's safety guard: a trip ends the run (diverged)
 };
 /// Throws std::invalid_argument naming the bad value.
 void validate(const SimConfig& c);

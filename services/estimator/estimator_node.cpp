@@ -97,9 +97,8 @@ void EstimatorNode::process(const msg::SampleBlock& b) {
       // The adaptation diverged: publish nothing of it. Start again from the run's
       // initial estimate, quiet for the warm-up; the loop runs on its last good theta_c
       // meanwhile (and declares this estimator lost if it stays silent too long).
-      spdlog::error("mrac-estimator: run {}: estimate [{:.4g}, {:.4g}, {:.4g}] out of bounds at sample {}: "
-                    "re-initialised from the run's initial estimate (restart {}), quiet until sample {}",
-                    run_id_, st.p.b0, st.p.a1, st.p.a0, k, est_->restarts(), est_->quiet_until());
+      spdlog::error("mrac-estimator: run {}: {} (restart {}), quiet until sample {}", run_id_,
+                    estimation::describe_restart(st, k), est_->restarts(), est_->quiet_until());
       reason_ = "run " + std::to_string(run_id_) + ": estimate diverged at sample " + std::to_string(k) +
                 ", re-initialised " + std::to_string(est_->restarts()) + " time(s)";
       publish_status();

@@ -38,12 +38,15 @@ inline const char* code_name(StatusCode c) { return lab::status_code_name(static
 
 inline v1::NodeState to_proto(msg::NodeState s) { return static_cast<v1::NodeState>(static_cast<int>(s) + 1); }
 inline v1::Fault to_proto(msg::FaultCode f) { return static_cast<v1::Fault>(static_cast<int>(f) + 1); }
-inline v1::RunEnd run_end(const std::string& e) {
-  if (e == "completed") return v1::RUN_END_COMPLETED;
-  if (e == "stopped") return v1::RUN_END_STOPPED;
-  if (e == "fault") return v1::RUN_END_FAULT;
-  if (e == "aborted") return v1::RUN_END_ABORTED;
-  if (e == "lost") return v1::RUN_END_LOST;
+inline v1::RunEnd to_proto(msg::RunEnd e) {
+  switch (e) {
+    case msg::RUN_END_UNSPECIFIED: return v1::RUN_END_UNSPECIFIED;
+    case msg::RUN_END_COMPLETED: return v1::RUN_END_COMPLETED;
+    case msg::RUN_END_STOPPED: return v1::RUN_END_STOPPED;
+    case msg::RUN_END_FAULT: return v1::RUN_END_FAULT;
+    case msg::RUN_END_ABORTED: return v1::RUN_END_ABORTED;
+    case msg::RUN_END_LOST: return v1::RUN_END_LOST;
+  }
   return v1::RUN_END_UNSPECIFIED;
 }
 
@@ -64,7 +67,7 @@ inline void fill_lease(const LeaseManager::View& v, v1::Lease* out) {
 }
 
 inline void fill_summary(const msg::RunSummary& s, const std::optional<msg::Estimates>& est, v1::RunSummary* o) {
-  o->set_end(run_end(s.end().to_string()));
+  o->set_end(to_proto(s.end()));
   o->set_reason(s.reason().to_string());
   o->set_samples(s.samples());
   o->set_window(s.window().to_string());

@@ -178,7 +178,7 @@ void StageLink::lose_current(const std::string& why) {
     if (!current_active_) return;
     s.run_id(current_run_);
   }
-  s.end("lost");
+  s.end(msg::RUN_END_LOST);
   s.reason(("run lost: " + why).substr(0, 255));
   spdlog::warn("mrac-gateway: run {} {}", s.run_id(), s.reason().to_string());
   on_summary(s);

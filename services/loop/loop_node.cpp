@@ -191,7 +191,7 @@ void LoopNode::end_run() {
   const RunOutcome& o = last_;
   msg::RunSummary s;
   s.run_id(run_id_);
-  s.end(to_string(o.end));
+  s.end(o.end);
   s.reason(o.reason.substr(0, 255));
   s.samples(o.samples);
   s.window(o.window);
@@ -217,13 +217,13 @@ void LoopNode::end_run() {
   publish_run(false);
   spdlog::info("mrac-loop: run {} {}: {} samples, RMSE ({}) {:.4f} um ({:.2f} %), theta_c {} in force, {} refused, "
                "{} ring drops, {} blocks",
-               run_id_, to_string(o.end), o.samples, o.window, o.tracking.rmse_um, 100.0 * o.tracking.rmse_rel,
+               run_id_, dds::to_string(o.end), o.samples, o.window, o.tracking.rmse_um, 100.0 * o.tracking.rmse_rel,
                o.theta_sequence, o.theta_refusals, o.ring_drops, o.blocks_published);
-  if (o.end == RunOutcome::End::kFault || o.end == RunOutcome::End::kAborted) {
+  if (o.end == msg::RUN_END_FAULT || o.end == msg::RUN_END_ABORTED) {
     spdlog::error("mrac-loop: run {}: {}; DAC driven to {} V", run_id_, o.reason, cfg_.loop.safe_u);
     set_state(msg::STATE_FAULT, "run " + std::to_string(run_id_) + ": " + o.reason, o.fault);
   } else {
-    set_state(msg::STATE_INACTIVE, "run " + std::to_string(run_id_) + " " + to_string(o.end) + ": " + o.reason);
+    set_state(msg::STATE_INACTIVE, "run " + std::to_string(run_id_) + " " + dds::to_string(o.end) + ": " + o.reason);
   }
 }
 

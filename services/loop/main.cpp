@@ -97,7 +97,7 @@ int main(int argc, char** argv) {
         while (summaries.take(s, std::chrono::microseconds(100000)))
           if (s.run_id() == one_shot) have = true;
       if (json && have) std::cout << nanomrac::dds::to_json(s) << std::endl;
-      return have && (s.end().to_string() == "fault" || s.end().to_string() == "aborted") ? 3 : 0;
+      return have && (s.end() == msg::RUN_END_FAULT || s.end() == msg::RUN_END_ABORTED) ? 3 : 0;
     }
     return 0;
   } catch (const std::exception& e) {

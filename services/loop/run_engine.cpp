@@ -23,44 +23,11 @@ int late_bin(std::int64_t late_ns) noexcept {
   return 7;
 }
 
-int log2_bin(std::uint64_t ns) noexcept {
-  int b = 0;
-  while (ns > 1 && b < 63) {
-    ns >>= 1;
-    ++b;
-  }
-  return b;
-}
-
-double percentile_us(const std::array<std::atomic<std::uint64_t>, 64>& h, double q) {
-  std::uint64_t total = 0;
-  for (const auto& b : h) total += b.load();
-  if (total == 0) return 0.0;
-  const double want = q * static_cast<double>(total);
-  std::uint64_t acc = 0;
-  for (int i = 0; i < 64; ++i) {
-    acc += h[i].load();
-    if (static_cast<double>(acc) >= want) return std::ldexp(1.5, i) * 1e-3;  // bin centre, ns -> us
-  }
-  return 0.0;
-}
-
-ClosedLoop make_core(const RunPlan& p) {
-  const sim::SimConfig s = config::to_sim(p.cfg, p.spec);
-  return ClosedLoop(sim::core_config(s, p.clock == Clock::kRealtime ? ApplyPolicy::kOnArrival : ApplyPolicy::kAtValidFrom),
-                    initial_estimate(p.spec));
+CoreConfig core_config(const RunPlan& p) {
+  return sim::core_config(config::to_sim(p.cfg, p.spec),
+                          p.clock == Clock::kRealtime ? ApplyPolicy::kOnArrival : ApplyPolicy::kAtValidFrom);
 }
 }  // namespace
-
-const char* to_string(RunOutcome::End e) noexcept {
-  switch (e) {
-    case RunOutcome::End::kCompleted: return "completed";
-    case RunOutcome::End::kStopped: return "stopped";
-    case RunOutcome::End::kFault: return "fault";
-    case RunOutcome::End::kAborted: return "aborted";
-  }
-  return "?";
-}
 
 RunLive RunOutcome::as_live() const {
   RunLive l;
@@ -87,8 +54,7 @@ RunEngine::RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* sa
       samples_(samples),
       theta_(theta),
       estimator_matched_(std::move(estimator_matched)),
-      core_(make_core(plan)),
-      guard_(plan.cfg.loop.guard, plan.cfg.estimator.spec.fs),
+      run_(core_config(plan), initial_estimate(plan.spec), plan.cfg.loop.guard, plan.cfg.estimator.spec.fs),
       ring_(ring),
       n_(plan.spec.samples(plan.cfg.estimator.spec.fs)),
       map_every_(static_cast<std::uint64_t>(plan.cfg.estimator.map_every)),
@@ -118,67 +84,41 @@ void RunEngine::start() {
 
 void RunEngine::wait_for_due_theta(std::uint64_t k) noexcept {
   // Lockstep: theta_c number q is due at valid_from = q N - 1 + D; wait for it (bounded).
-  const std::uint64_t next = core_.theta_sequence() + 1;
+  const std::uint64_t next = run_.core().theta_sequence() + 1;
   if (!lockstep_ || !estimator_alive_.load(std::memory_order_relaxed) || k < next * map_every_ - 1 + delay_ ||
-      core_.theta_pending())
+      run_.core().theta_pending())
     return;
   const std::int64_t give_up =
       rt::PeriodicClock::now_ns() + std::int64_t{plan_.cfg.loop.estimator_timeout_ms} * 1000000;
   // Lockstep only (not the hard-real-time mode): yield the CPU to the estimator.
-  while (!core_.theta_pending() && rt::PeriodicClock::now_ns() < give_up && !stop_.load(std::memory_order_relaxed))
+  while (!run_.core().theta_pending() && rt::PeriodicClock::now_ns() < give_up && !stop_.load(std::memory_order_relaxed))
     std::this_thread::sleep_for(std::chrono::microseconds(20));
-  if (!core_.theta_pending() && !stop_.load(std::memory_order_relaxed)) {
+  if (!run_.core().theta_pending() && !stop_.load(std::memory_order_relaxed)) {
     estimator_alive_.store(false);
     estimator_losses_.fetch_add(1);
   }
 }
 
 RunEngine::Step RunEngine::tick(Daq& daq, std::uint64_t k) noexcept {
-  const std::int64_t t0 = rt::PeriodicClock::now_ns();
-  double y = 0.0;
-  if (daq.read(y) != DaqResult::kOk) return Step::kDaqError;
-  wait_for_due_theta(k);
   LoopSample s;
-  const TickResult r = core_.tick(k, y, s);
-  const std::int64_t t1 = rt::PeriodicClock::now_ns();
-  if (r != TickResult::kOk) return Step::kDiverged;
-  const DaqResult wr = daq.write(s.u);
-  if (wr != DaqResult::kOk)
-    return wr == DaqResult::kTimeout ? Step::kDaqTimeout : wr == DaqResult::kCancelled ? Step::kCancelled : Step::kDaqError;
-  const bool saturated = daq.saturated();
-  if (saturated) {
-    s.flags |= kFlagDacSaturated;
-    saturations_.fetch_add(1, std::memory_order_relaxed);
+  const Step r = run_.tick(daq, k, s, [this, k] { wait_for_due_theta(k); });
+  if (r != Step::kOk && r != Step::kGuard) return r;
+  if (r == Step::kOk) {
+    if ((s.flags & kFlagThetaApplied) && !estimator_alive_.load(std::memory_order_relaxed)) estimator_alive_.store(true);
+    theta_seq_.store(s.theta_seq, std::memory_order_relaxed);
   }
-  if (const GuardTrip g = guard_.check(s.y, s.ym, saturated); g != GuardTrip::kNone) {
-    trip_ = g;
-    trip_value_ = guard_.value();
-    if (!ring_.push(s)) drops_.fetch_add(1, std::memory_order_relaxed);
-    k_.store(k + 1, std::memory_order_release);
-    return Step::kGuard;
-  }
-  if (s.flags & kFlagThetaApplied) {
-    if (!estimator_alive_.load(std::memory_order_relaxed)) estimator_alive_.store(true);
-    if (s.applied_publish_ns > 0) {
-      const std::int64_t lat = t1 - s.applied_publish_ns;
-      latency_hist_[log2_bin(static_cast<std::uint64_t>(std::max<std::int64_t>(0, lat)))].fetch_add(
-          1, std::memory_order_relaxed);
-    }
-  }
-  theta_seq_.store(s.theta_seq, std::memory_order_relaxed);
-  const std::uint64_t dt = static_cast<std::uint64_t>(std::max<std::int64_t>(0, t1 - t0));
-  compute_hist_[log2_bin(dt)].fetch_add(1, std::memory_order_relaxed);
-  if (dt > compute_max_ns_.load(std::memory_order_relaxed)) compute_max_ns_.store(dt, std::memory_order_relaxed);
+  // The sample that tripped the guard is one of the run's too.
   if (!ring_.push(s)) {
     // Freerun is not real time: it waits for the publisher (and so for the slowest
     // reader, through the writer's back-pressure) instead of dropping. Elsewhere the RT
     // thread never blocks: the sample is counted as a ring drop.
     bool pushed = false;
-    while (freerun_ && !(pushed = ring_.push(s)) && !stop_.load(std::memory_order_relaxed)) std::this_thread::yield();
+    while (r == Step::kOk && freerun_ && !(pushed = ring_.push(s)) && !stop_.load(std::memory_order_relaxed))
+      std::this_thread::yield();
     if (!pushed) drops_.fetch_add(1, std::memory_order_relaxed);
   }
   k_.store(k + 1, std::memory_order_release);
-  return Step::kOk;
+  return r;
 }
 
 void RunEngine::rt_thread() {
@@ -333,7 +273,7 @@ void RunEngine::theta_thread() {
       }
       last_theta_ns_.store(static_cast<std::uint64_t>(rt::PeriodicClock::now_ns()));
       if (!lockstep_ && !estimator_alive_.exchange(true)) spdlog::info("mrac-loop: theta_c again: estimator back");
-      while (!core_.offer(u) && !rt_done_.load()) std::this_thread::sleep_for(std::chrono::microseconds(100));
+      while (!run_.offer(u) && !rt_done_.load()) std::this_thread::sleep_for(std::chrono::microseconds(100));
     }
     // Outside lockstep the estimator is lost when no theta_c came for estimator_timeout_ms
     // (in lockstep the RT thread decides, when one is due).
@@ -356,16 +296,16 @@ RunLive RunEngine::live() const {
   RunLive l;
   l.k = k_.load();
   l.overruns = overruns_.load();
-  l.saturations = saturations_.load();
+  l.saturations = run_.saturations();
   l.theta_sequence = theta_seq_.load();
   l.theta_refusals = refusals_.load();
   l.ring_drops = drops_.load();
   l.blocks_published = blocks_.load();
   l.estimator_alive = estimator_alive_.load();
   for (int i = 0; i < 8; ++i) l.late_hist[i] = late_hist_[i].load();
-  l.compute_p50_us = percentile_us(compute_hist_, 0.5);
-  l.compute_p99_us = percentile_us(compute_hist_, 0.99);
-  l.compute_max_us = static_cast<double>(compute_max_ns_.load()) * 1e-3;
+  l.compute_p50_us = run_.compute_percentile_us(0.5);
+  l.compute_p99_us = run_.compute_percentile_us(0.99);
+  l.compute_max_us = run_.compute_max_us();
   std::lock_guard<std::mutex> lock(metrics_mutex_);
   l.sliding = sliding_snapshot_;
   return l;
@@ -380,12 +320,12 @@ RunOutcome RunEngine::finish() {
   const std::uint64_t k = fault_k_.load();
   o.samples = k_.load();
   if (aborted_.load()) {
-    o.end = RunOutcome::End::kAborted;
+    o.end = msg::RUN_END_ABORTED;
     o.fault = msg::FAULT_ABORTED;
     o.reason = "aborted at sample " + std::to_string(o.samples) + "; DAC driven to " +
                std::to_string(plan_.cfg.loop.safe_u) + " V";
   } else if (step == Step::kDaqTimeout) {
-    o.end = RunOutcome::End::kFault;
+    o.end = msg::RUN_END_FAULT;
     o.fault = msg::FAULT_DAQ_TIMEOUT;
     o.reason = o.samples == 0 && k == 0 ? "DAQ did not start: no mrac-plant answered within " +
                                               std::to_string(std::max(plan_.cfg.loop.daq_timeout_ms, 5000)) + " ms"
@@ -393,41 +333,27 @@ RunOutcome RunEngine::finish() {
                                               std::to_string(plan_.cfg.loop.daq_timeout_ms) + " ms at sample " +
                                               std::to_string(k);
   } else if (step == Step::kDaqError) {
-    o.end = RunOutcome::End::kFault;
+    o.end = msg::RUN_END_FAULT;
     o.fault = msg::FAULT_DAQ_ERROR;
     o.reason = "DAQ read or write failed at sample " + std::to_string(k);
-  } else if (step == Step::kGuard) {
-    const GuardLimits& g = guard_.limits();
-    o.end = RunOutcome::End::kFault;
-    o.fault = msg::FAULT_GUARD;
-    char buf[256];
-    if (trip_ == GuardTrip::kTrackingError)
-      std::snprintf(buf, sizeof buf, "guard: tracking error |y - y_m| = %.3g um beyond %.3g um for more than %.3g ms",
-                    trip_value_, g.max_error_um, g.max_error_ms);
-    else if (trip_ == GuardTrip::kPosition)
-      std::snprintf(buf, sizeof buf, "guard: position |y| = %.3g um beyond %.3g um", trip_value_, g.max_position_um);
-    else
-      std::snprintf(buf, sizeof buf, "guard: DAC saturated for %.3g ms (bound %.3g ms)", trip_value_,
-                    g.max_saturation_ms);
-    o.reason = std::string(buf) + " at sample " + std::to_string(k) + " (loop.guard)";
-  } else if (step == Step::kDiverged) {
-    o.end = RunOutcome::End::kFault;
-    o.fault = msg::FAULT_DIVERGED;
-    o.reason = "non-finite signal at sample " + std::to_string(k);
+  } else if (step == Step::kGuard || step == Step::kDiverged) {
+    o.end = msg::RUN_END_FAULT;
+    o.fault = step == Step::kGuard ? msg::FAULT_GUARD : msg::FAULT_DIVERGED;
+    o.reason = run_.describe(step, k);
   } else if (stop_.load() && (n_ == 0 || o.samples < n_)) {
-    o.end = RunOutcome::End::kStopped;
+    o.end = msg::RUN_END_STOPPED;
     o.reason = "stopped at sample " + std::to_string(o.samples);
   } else {
-    o.end = RunOutcome::End::kCompleted;
+    o.end = msg::RUN_END_COMPLETED;
     o.reason = "completed " + std::to_string(o.samples) + " samples";
   }
   // A run that lost its estimator ran on its last good theta_c: never left unsaid.
   if (const std::uint64_t l = estimator_losses_.load(); l > 0)
     o.reason += "; estimator lost " + std::to_string(l) + (l == 1 ? " time" : " times") + ", " +
-                std::to_string(core_.theta_applied()) + " theta_c applied";
+                std::to_string(run_.core().theta_applied()) + " theta_c applied";
   o.overruns = overruns_.load();
-  o.saturations = saturations_.load();
-  o.theta_applied = core_.theta_applied();
+  o.saturations = run_.saturations();
+  o.theta_applied = run_.core().theta_applied();
   o.theta_sequence = theta_seq_.load();
   o.theta_refusals = refusals_.load();
   o.theta_foreign = foreign_.load();
@@ -441,15 +367,15 @@ RunOutcome RunEngine::finish() {
     LoopSample s;
     if (!samples_)
       while (ring_.pop(s)) metrics_.add(s.k, s.r, s.ym, s.y);
-    const bool complete = o.end == RunOutcome::End::kCompleted && metrics_.final_window().samples > 0;
+    const bool complete = o.end == msg::RUN_END_COMPLETED && metrics_.final_window().samples > 0;
     o.tracking = complete ? metrics_.final_window() : metrics_.whole_run();
     o.window = complete ? "last second" : "whole run";
   }
-  o.compute_p50_us = percentile_us(compute_hist_, 0.5);
-  o.compute_p99_us = percentile_us(compute_hist_, 0.99);
-  o.compute_max_us = static_cast<double>(compute_max_ns_.load()) * 1e-3;
-  o.theta_latency_p50_us = percentile_us(latency_hist_, 0.5);
-  o.theta_latency_p99_us = percentile_us(latency_hist_, 0.99);
+  o.compute_p50_us = run_.compute_percentile_us(0.5);
+  o.compute_p99_us = run_.compute_percentile_us(0.99);
+  o.compute_max_us = run_.compute_max_us();
+  o.theta_latency_p50_us = run_.theta_latency_percentile_us(0.5);
+  o.theta_latency_p99_us = run_.theta_latency_percentile_us(0.99);
   for (int i = 0; i < 8; ++i) o.late_hist[i] = late_hist_[i].load();
   o.rt_warnings = rt_warnings_;
   return o;

@@ -1,6 +1,7 @@
 #pragma once
-// One run of mrac-loop: the closed-loop core (common/loop) driven by three threads.
-//  - RT thread: read ADC -> ClosedLoop::tick -> write DAC, every 1/fs (realtime), as the
+// One run of mrac-loop: the run core (common/loop/run_core.hpp, the one sample step that
+// the offline experiments run too) driven by three threads.
+//  - RT thread: RunCore::tick (read ADC -> ClosedLoop::tick -> write DAC -> guard), every 1/fs (realtime), as the
 //    DAQ paces it (lockstep) or as fast as possible (freerun). It never allocates, locks,
 //    logs or calls DDS (except through the DDS DAQ in lockstep mode, paced by mrac-plant
 //    by design). It hands every sample to the SPSC ring; a full ring is counted as ring
@@ -37,8 +38,7 @@
 #include "daq.hpp"
 #include "dds/dds.hpp"
 #include "idl/nanomracPubSubTypes.h"
-#include "loop/closed_loop.hpp"
-#include "loop/guard.hpp"
+#include "loop/run_core.hpp"
 #include "loop/theta_gate.hpp"
 #include "loop/tracking.hpp"
 #include "rt/rt_bootstrap.hpp"
@@ -65,8 +65,7 @@ struct RunLive {
 
 /// How a run ended, and what it measured.
 struct RunOutcome {
-  enum class End { kCompleted, kStopped, kFault, kAborted };
-  End end = End::kCompleted;
+  msg::RunEnd end = msg::RUN_END_COMPLETED;  // the wire's enum (dds::to_string: its text)
   msg::FaultCode fault = msg::FAULT_NONE;
   std::string reason;
   std::uint64_t samples = 0, overruns = 0, saturations = 0, theta_applied = 0, theta_sequence = 0;
@@ -82,7 +81,6 @@ struct RunOutcome {
   /// figures stand in the sliding window's place.
   [[nodiscard]] RunLive as_live() const;
 };
-const char* to_string(RunOutcome::End e) noexcept;
 
 class RunEngine {
  public:
@@ -132,13 +130,13 @@ class RunEngine {
 
   /// One sample k on the RT thread: read ADC, (lockstep) wait for a due theta_c, tick the
   /// core, write DAC, push the sample. Never allocates, locks or logs (tested).
-  enum class Step { kOk, kDaqTimeout, kDaqError, kDiverged, kGuard, kCancelled };
+  using Step = RunCore::Step;
   [[nodiscard]] Step tick(Daq& daq, std::uint64_t k) noexcept;
   /// Non-RT side for tests: the next sample the RT thread produced.
   bool pop_sample(LoopSample& s) noexcept { return ring_.pop(s); }
   /// Non-RT side: a gated theta_c for the core (what the theta_c thread does).
-  bool offer_theta(const ThetaUpdate& t) noexcept { return core_.offer(t); }
-  [[nodiscard]] std::uint64_t theta_sequence() const noexcept { return core_.theta_sequence(); }
+  bool offer_theta(const ThetaUpdate& t) noexcept { return run_.offer(t); }
+  [[nodiscard]] std::uint64_t theta_sequence() const noexcept { return run_.core().theta_sequence(); }
 
  private:
   void rt_thread();
@@ -151,10 +149,7 @@ class RunEngine {
   SampleWriter* samples_;
   ThetaReader* theta_;
   std::function<bool()> estimator_matched_;
-  ClosedLoop core_;
-  TrackingGuard guard_;
-  GuardTrip trip_ = GuardTrip::kNone;  // written by the RT thread before rt_done_
-  double trip_value_ = 0.0;
+  RunCore run_;
   Ring& ring_;
   std::uint64_t n_;               // samples to run (0: until stopped)
   std::uint64_t map_every_, delay_;
@@ -163,13 +158,10 @@ class RunEngine {
   std::thread rt_, pub_, th_;
   std::atomic<bool> stop_{false}, aborted_{false}, hurry_{false}, rt_done_{false}, finished_{false}, rt_ready_{false};
   std::atomic<int> threads_left_{0};
-  std::atomic<std::uint64_t> k_{0}, theta_seq_{0}, refusals_{0}, drops_{0}, overruns_{0}, saturations_{0};
+  std::atomic<std::uint64_t> k_{0}, theta_seq_{0}, refusals_{0}, drops_{0}, overruns_{0};
   std::atomic<std::uint64_t> blocks_{0}, blocks_dropped_{0}, estimator_losses_{0}, last_theta_ns_{0}, foreign_{0};
   std::atomic<bool> estimator_alive_{true};
   std::array<std::atomic<std::uint64_t>, 8> late_hist_{};
-  std::array<std::atomic<std::uint64_t>, 64> compute_hist_{};  // log2 bins of ns
-  std::atomic<std::uint64_t> compute_max_ns_{0};
-  std::array<std::atomic<std::uint64_t>, 64> latency_hist_{};  // log2 bins of ns
   std::atomic<int> step_result_{0};                            // Step of the RT thread's end
   std::atomic<std::uint64_t> fault_k_{0};
   std::vector<std::string> rt_warnings_;                        // written by the RT thread before its loop

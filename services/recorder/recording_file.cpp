@@ -127,7 +127,7 @@ void RecordingFile::write_run(const msg::RunInfo& r) {
 void RecordingFile::write_summary(const msg::RunSummary& m) {
   w_->write_metadata({"summary",
                       {{"run_id", std::to_string(m.run_id())},
-                       {"end", m.end().to_string()},
+                       {"end", dds::to_string(m.end())},
                        {"reason", m.reason().to_string()},
                        {"samples", std::to_string(m.samples())},
                        {"window", m.window().to_string()},

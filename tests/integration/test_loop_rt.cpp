@@ -2,6 +2,7 @@
 // handoff to the SPSC ring) with the in-process twin: no heap allocation per sample,
 // theta_c swapped at its valid_from, every sample handed over in order.
 #include <atomic>
+#include <cstdio>
 #include <memory>
 #include <vector>
 
@@ -81,4 +82,55 @@ TEST(LoopRt, TheInProcessTwinTakesAPayloadCommandAtItsSampleWithoutAllocating) {
   const auto a = response(false), b = response(true);
   for (int k = 0; k <= 100; ++k) EXPECT_EQ(a[k], b[k]) << k;  // the same up to the command's sample
   EXPECT_NE(a[399], b[399]);                                   // the payload changed the stage after it
+}
+
+// One run driver: the loop service's engine (its RT thread over the in-process twin) and
+// the offline run (sim::run) of one configuration are the same driver, so a loop that
+// loses the stage ends at the same sample, with the same reason and the same tracking
+// figures, in both (docs/services.md, "One run driver, one divergence policy").
+TEST(OneDriver, AGuardTripOfflineIsTheLoopServicesTripAtTheSameSampleWithTheSameReason) {
+  nl::RunPlan plan;
+  plan.run_id = 1;
+  plan.cfg.loop.daq = nanomrac::config::LoopSettings::Daq::kTwin;
+  plan.clock = nanomrac::config::LoopSettings::Clock::kFreerun;
+  plan.spec = nl::preset("stationary-1");
+  plan.spec.duration_s = 2;
+  plan.spec.adapt = false;
+  plan.spec.initial_estimate_scale = 0.2;  // a controller for a stage 5x less sensitive: unstable
+  nl::TwinDaq daq;
+  auto ring = std::make_unique<nl::RunEngine::Ring>();
+  nl::RunEngine engine(plan, daq, *ring, nullptr, nullptr);
+  engine.start();
+  const nl::RunOutcome o = engine.finish();
+  ASSERT_EQ(o.end, nanomrac::msg::RUN_END_FAULT) << o.reason;
+  ASSERT_NE(o.reason.find("guard:"), std::string::npos) << o.reason;
+
+  const nanomrac::sim::SimResult r = nanomrac::sim::run(nanomrac::config::to_sim(plan.cfg, plan.spec));
+  ASSERT_TRUE(r.diverged);
+  EXPECT_EQ(r.diverged_what, "loop: " + o.reason);
+  EXPECT_EQ(r.samples, o.samples);
+  EXPECT_LT(r.samples, 80000u) << "the offline run went on past the trip";
+  EXPECT_EQ(r.tracking.rmse_um, o.tracking.rmse_um);
+  EXPECT_EQ(r.tracking.max_err_um, o.tracking.max_err_um);
+  std::printf("both: %s after %llu samples\n", o.reason.c_str(), static_cast<unsigned long long>(o.samples));
+}
+
+// The estimator's divergence offline follows the services' policy: the estimate out of
+// bounds is not applied, the estimator restarts and the run goes on to its end on the last
+// good theta_c; the experiment is reported diverged from the first restart.
+TEST(OneDriver, ADivergingEstimatorOfflineRestartsAndTheRunGoesOnAsInTheServices) {
+  nanomrac::config::ServiceConfig cfg;
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 1.5;
+  nanomrac::sim::SimConfig c = nanomrac::config::to_sim(cfg, spec);
+  c.estimator.law.gamma = {5e9, 5e4, 5e10};  // 1000x the paper's: BS3 at 40 kHz is unstable
+  const nanomrac::sim::SimResult r = nanomrac::sim::run(c);
+  ASSERT_TRUE(r.diverged);
+  EXPECT_EQ(r.diverged_what.rfind("estimator: estimate [", 0), 0u) << r.diverged_what;
+  EXPECT_NE(r.diverged_what.find("re-initialised from the run's initial estimate"), std::string::npos);
+  EXPECT_LT(r.diverged_at_s, 0.1);
+  EXPECT_EQ(r.samples, 60000u) << "the run ends at its end, not at the estimator's divergence";
+  EXPECT_LT(r.tracking.max_err_um, 2.0) << "the loop kept the stage (no guard trip, bounded error)";
+  std::printf("%s at %.4f s; %llu theta_c applied, last second max |e| %.3g um\n", r.diverged_what.c_str(),
+              r.diverged_at_s, static_cast<unsigned long long>(r.theta_c_updates), r.tracking.max_err_um);
 }

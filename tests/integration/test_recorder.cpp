@@ -200,7 +200,7 @@ TEST(Recorder, LockstepRunUnderLoadIsRecordedCompletelyAndEqualsTheOfflineRun) {
     sum = s.summary(run_id, 240s);
   }
   ASSERT_TRUE(sum.has_value());
-  ASSERT_EQ(sum->end().to_string(), "completed") << sum->reason().to_string();
+  ASSERT_EQ(nanomrac::dds::to_string(sum->end()), "completed") << sum->reason().to_string();
   const std::string file = run_file(dir, run_id, true, 30s);
   ASSERT_FALSE(file.empty()) << "no recording of run " << run_id << "\n" << s.log("mrac-recorder");
   const auto rec = nanomrac::cli::load_run(file, run_id);
@@ -302,7 +302,7 @@ TEST(Recorder, KilledMidRunLeavesAReadablePrefixThatRecoverMakesWhole) {
   EXPECT_EQ(k.rec->wait(5s), 128 + SIGKILL);
   const auto sum = s.summary(r.run_id(), 180s);
   ASSERT_TRUE(sum.has_value());
-  EXPECT_EQ(sum->end().to_string(), "completed") << "the loop must not notice the recorder's death";
+  EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "completed") << "the loop must not notice the recorder's death";
   const auto info = nt::run_command(NANOMRAC_BIN_DIR "/mrac record info --json " + file);
   ASSERT_EQ(info.code, 0) << info.out;
   const auto ij = nlohmann::json::parse(info.out);
@@ -345,7 +345,7 @@ TEST(Recorder, DiskFullStopsOnlyThatFileAndTheLoopRunsOn) {
   ASSERT_TRUE(r.accepted());
   const auto sum = s.summary(r.run_id(), 180s);
   ASSERT_TRUE(sum.has_value());
-  EXPECT_EQ(sum->end().to_string(), "completed");
+  EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "completed");
   EXPECT_EQ(sum->ring_drops(), 0u);
   const auto d = s.data(r.run_id(), sum->blocks_published(), 30s);
   EXPECT_EQ(d.y.size(), spec.samples(cfg.estimator.spec.fs)) << "the test's own reader lost samples";
@@ -396,7 +396,7 @@ TEST(Recorder, AFullDiskCountsAddUpAndTheNextRunCompletes) {
     ASSERT_TRUE(r.accepted()) << r.reason().to_string();
     const auto sum = s.summary(r.run_id(), 180s);
     ASSERT_TRUE(sum.has_value());
-    EXPECT_EQ(sum->end().to_string(), "completed") << "run " << i;
+    EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "completed") << "run " << i;
   }
   // The counts add up whenever the recorder is between messages; the second run's messages
   // (more than 1000 of them, with no file to go to) arrive as lost, not forgotten — on a
@@ -505,7 +505,7 @@ TEST(Recorder, RotationInPartsAndTheTotalSizeLimit) {
   ASSERT_TRUE(r.accepted());
   const auto sum = s.summary(r.run_id(), 180s);
   ASSERT_TRUE(sum.has_value());
-  ASSERT_EQ(sum->end().to_string(), "completed") << sum->reason().to_string();
+  ASSERT_EQ(nanomrac::dds::to_string(sum->end()), "completed") << sum->reason().to_string();
   // The last part closes after the linger (2 s): the recorder's status says when.
   const auto closed = recorder_status(s, 60s, [](const msg::RecorderStatus& x) {
     return x.open_files() == 0 && x.files_closed() >= 2;

@@ -45,7 +45,7 @@ void expect_equals_offline(nt::Stage& s, std::uint64_t run_id, const ncfg::Servi
                            const nl::RunSpec& spec) {
   const auto sum = s.summary(run_id, 180s);
   ASSERT_TRUE(sum.has_value()) << "no summary for run " << run_id;
-  EXPECT_EQ(sum->end().to_string(), "completed") << sum->reason().to_string();
+  EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "completed") << sum->reason().to_string();
   EXPECT_EQ(sum->ring_drops(), 0u);
   auto sim = ncfg::to_sim(cfg, spec);
   sim.record_every = 1;
@@ -135,7 +135,7 @@ TEST(Lifecycle, EveryTransitionAndEachRefusalWithItsReason) {
   EXPECT_EQ(r.state(), msg::STATE_INACTIVE);
   const auto sum1 = s.summary(run1, 10s);
   ASSERT_TRUE(sum1.has_value());
-  EXPECT_EQ(sum1->end().to_string(), "stopped");
+  EXPECT_EQ(nanomrac::dds::to_string(sum1->end()), "stopped");
   EXPECT_EQ(sum1->window().to_string(), "whole run");
 
   r = s.start_run(forever);
@@ -218,7 +218,7 @@ TEST(DataPlane, NothingIsLostWhenReadersLagForSecondsUnderLoad) {
   s.pause_listener(false);
   const auto sum = s.summary(r.run_id(), 60s);
   ASSERT_TRUE(sum.has_value());
-  EXPECT_EQ(sum->end().to_string(), "completed") << sum->reason().to_string();
+  EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "completed") << sum->reason().to_string();
   EXPECT_EQ(sum->ring_drops(), 0u);
   EXPECT_EQ(sum->samples(), 200000u);
   const nt::RunData data = s.data(r.run_id(), sum->blocks_published(), 60s);
@@ -306,7 +306,7 @@ TEST(Services, PlantKilledTheLoopFaultsWithinTheTimeoutAndClearsToInactive) {
   EXPECT_NE(s.log("mrac-loop").find("DAC driven to 0"), std::string::npos);
   const auto sum = s.summary(r.run_id(), 5s);
   ASSERT_TRUE(sum.has_value());
-  EXPECT_EQ(sum->end().to_string(), "fault");
+  EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "fault");
   EXPECT_GT(sum->samples(), 8000u);
   EXPECT_GT(sum->rmse_um(), 0.0);  // the metrics of the samples that ran
   EXPECT_EQ(s.simple(msg::CMD_CLEAR_FAULT).state(), msg::STATE_INACTIVE);
@@ -331,7 +331,7 @@ TEST(Services, EstimatorKilledTheLoopRunsOnAndResumesWithARestartedOne) {
   d.est = s.start("mrac-estimator");
   const auto sum = s.summary(r.run_id(), 120s);
   ASSERT_TRUE(sum.has_value()) << s.log("mrac-loop");
-  EXPECT_EQ(sum->end().to_string(), "completed");
+  EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "completed");
   EXPECT_EQ(sum->samples(), 160000u);
   EXPECT_GE(sum->estimator_losses(), 1u);
   // The restarted estimator joins after restart_k, warms up for 1 s (40 000 samples) and
@@ -373,7 +373,7 @@ TEST(Services, BadThetaCIsRefusedAndTheLoopIsUnaffected) {
   const auto sum = s.summary(r.run_id(), 60s);
   ASSERT_TRUE(sum.has_value());
   EXPECT_EQ(sum->theta_refusals(), 2u) << s.log("mrac-loop");
-  EXPECT_EQ(sum->end().to_string(), "completed");
+  EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "completed");
   EXPECT_LT(sum->rmse_rel(), 0.1);
   stop_all(d);
 }
@@ -395,7 +395,7 @@ TEST(Services, SigtermEndsAnActiveLoopPromptlyAtASafeValue) {
   EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 1.0) << "SIGTERM took that long";
   const auto sum = s.summary(r.run_id(), 5s);
   ASSERT_TRUE(sum.has_value());
-  EXPECT_EQ(sum->end().to_string(), "stopped");
+  EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "stopped");
   EXPECT_NE(s.log("mrac-loop").find("finalized"), std::string::npos);
   d.loop.reset();
   stop_all(d);
@@ -547,7 +547,7 @@ TEST(Hardening, ADestabilisedLoopFaultsOnTheGuardWithinMilliseconds) {
   ASSERT_TRUE(r.accepted()) << text(r);
   const auto sum = s.summary(r.run_id(), 30s);
   ASSERT_TRUE(sum.has_value());
-  EXPECT_EQ(sum->end().to_string(), "fault");
+  EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "fault");
   EXPECT_NE(sum->reason().to_string().find("guard:"), std::string::npos) << sum->reason().to_string();
   EXPECT_LT(sum->samples(), 4000u) << "tripped only after " << sum->samples() << " samples";
   const auto st = s.wait_status([](const msg::LoopStatus& x) { return x.state() == msg::STATE_FAULT; }, 5s);
@@ -767,7 +767,7 @@ TEST(Hardening, ADivergingEstimatorIsNeverPublishedAndRecovers) {
   ASSERT_TRUE(r.accepted());
   const auto sum = s.summary(r.run_id(), 120s);
   ASSERT_TRUE(sum.has_value());
-  EXPECT_EQ(sum->end().to_string(), "completed") << sum->reason().to_string();
+  EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "completed") << sum->reason().to_string();
   EXPECT_LT(sum->rmse_rel(), 0.2);
   EXPECT_NE(s.log("mrac-estimator").find("out of bounds"), std::string::npos) << s.log("mrac-estimator");
   const nt::RunData data = s.data(r.run_id(), 0, 0ms);
@@ -789,7 +789,7 @@ TEST(Hardening, FreerunIsPacedByItsReadersAndLosesNothing) {
   ASSERT_TRUE(r.accepted()) << text(r);
   const auto sum = s.summary(r.run_id(), 120s);
   ASSERT_TRUE(sum.has_value());
-  EXPECT_EQ(sum->end().to_string(), "completed") << sum->reason().to_string();
+  EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "completed") << sum->reason().to_string();
   EXPECT_EQ(sum->ring_drops(), 0u);
   const nt::RunData data = s.data(r.run_id(), sum->blocks_published(), 60s);
   EXPECT_EQ(data.y.size(), 400000u);

@@ -69,7 +69,7 @@ std::uint64_t refused(const std::string& topic) {
 void expect_equals_offline(nt::Stage& s, std::uint64_t run_id, const ncfg::ServiceConfig& cfg, const nl::RunSpec& spec) {
   const auto sum = s.summary(run_id, 240s);
   ASSERT_TRUE(sum.has_value()) << "no summary for run " << run_id << "\n" << s.log("mrac-loop");
-  EXPECT_EQ(sum->end().to_string(), "completed") << sum->reason().to_string();
+  EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "completed") << sum->reason().to_string();
   auto sim = ncfg::to_sim(cfg, spec);
   sim.record_every = 1;
   const auto off = nanomrac::sim::run(sim);
@@ -204,7 +204,7 @@ TEST(Trust, AnInsiderWithEveryPermissionChangesNothingAndIsCounted) {
         info.write(ri);
         msg::RunSummary rs;
         rs.run_id(kFake);
-        rs.end("completed");
+        rs.end(msg::RUN_END_COMPLETED);
         summary.write(rs);
         msg::AuditEntry a;
         a.who("admin");
@@ -382,7 +382,7 @@ TEST(Trust, PreSentRequestIdsAndForgedRepliesCannotSuppressAnAbort) {
   EXPECT_TRUE(aborted.accepted()) << aborted.reason().to_string();
   const auto sum = s.summary(started.run_id(), 30s);
   ASSERT_TRUE(sum.has_value()) << "the abort did not end the run";
-  EXPECT_EQ(sum->end().to_string(), "aborted") << sum->reason().to_string();
+  EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "aborted") << sum->reason().to_string();
   // The same abort again is executed again (never answered from a cache): still safe.
   const auto again = s.call(ab);
   EXPECT_NE(again.reason().to_string().find("safe_u"), std::string::npos) << again.reason().to_string();

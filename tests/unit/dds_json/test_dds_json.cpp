@@ -616,7 +616,7 @@ TEST(DdsJson, RunInfoJson) {
 TEST(DdsJson, RunSummaryJson) {
   msg::RunSummary s;
   s.run_id(8);
-  s.end() = "fault";
+  s.end(msg::RUN_END_FAULT);
   s.reason() = "guard tripped";
   s.samples(12000);
   s.window() = "after 0.1 s";
@@ -640,7 +640,7 @@ TEST(DdsJson, RunSummaryJson) {
   s.late_hist() = {1, 2, 3, 4, 5, 6, 7, 8};
   const json j = nd::to_json(s);
   EXPECT_EQ(j, wire_json(s));
-  EXPECT_EQ(j["end"], "fault");
+  EXPECT_EQ(j["end"], "RUN_END_FAULT");  // an enum on the wire, named as in the IDL (and lab.proto)
   EXPECT_EQ(j["window"], "after 0.1 s");
   EXPECT_EQ(j["samples"], 12000u);
   EXPECT_EQ(j["estimator_losses"], 2u);

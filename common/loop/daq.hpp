@@ -1,0 +1,57 @@
+#pragma once
+// The loop's DAQ: read the ADC at sample k, write the DAC for [k, k+1). A real card's
+// driver implements the same interface. Backends:
+//  - TwinDaq (here): the digital twin in-process (RT-safe: no allocation, no I/O); the
+//    offline experiments (sim::run) and mrac-loop with `loop.daq: twin` run it;
+//  - DdsDaq (services/loop/daq.hpp): mrac-plant over DDS in lockstep.
+// The DAQ object lives as long as the configuration; start() begins a run (the twin is
+// reset for it). read/write never throw: a failure is a DaqResult.
+
+#include <atomic>
+#include <cstdint>
+#include <memory>
+
+#include "twin/twin.hpp"
+
+namespace nanomrac::loop {
+
+enum class DaqResult { kOk, kTimeout, kError, kCancelled };
+
+class Daq {
+ public:
+  virtual ~Daq() = default;
+  /// Starts run `run_id` with a twin of these parameters (a real card ignores them);
+  /// afterwards read() returns the sample at k = 0. `cancel` makes every wait return
+  /// kCancelled at once (a stop request).
+  [[nodiscard]] virtual DaqResult start(std::uint64_t run_id, const twin::TwinParams& twin,
+                                        const std::atomic<bool>& cancel) = 0;
+  /// The ADC sample at the current k (um).
+  [[nodiscard]] virtual DaqResult read(double& y) noexcept = 0;
+  /// The DAC value for [k, k+1) (V); advances k.
+  [[nodiscard]] virtual DaqResult write(double u) noexcept = 0;
+  /// Best effort: put the DAC at a safe value when stopping or on a fault.
+  virtual void safe(double u) noexcept = 0;
+  [[nodiscard]] virtual bool saturated() const noexcept { return false; }
+  /// In-process twin only: payload on/off from sample at_k (RT thread applies it).
+  virtual bool set_payload(bool /*on*/, std::uint64_t /*at_k*/) noexcept { return false; }
+};
+
+class TwinDaq final : public Daq {
+ public:
+  DaqResult start(std::uint64_t run_id, const twin::TwinParams& p, const std::atomic<bool>& cancel) override;
+  DaqResult read(double& y) noexcept override;
+  DaqResult write(double u) noexcept override;
+  void safe(double) noexcept override {}
+  [[nodiscard]] bool saturated() const noexcept override { return twin_ && twin_->saturated(); }
+  bool set_payload(bool on, std::uint64_t at_k) noexcept override;
+  /// The twin of the run in progress (null before start): what an offline run reads
+  /// besides the ADC (the true position, the amplifier's voltage).
+  [[nodiscard]] const twin::DigitalTwin* twin() const noexcept { return twin_.get(); }
+
+ private:
+  std::unique_ptr<twin::DigitalTwin> twin_;
+  // Payload command handed to the RT thread: at_k << 1 | on, UINT64_MAX: none.
+  std::atomic<std::uint64_t> payload_cmd_{UINT64_MAX};
+};
+
+}  // namespace nanomrac::loop
