@@ -2,7 +2,7 @@
 # a node object that tests can drive in-process.
 add_library(nanomrac_service_common INTERFACE)
 target_include_directories(nanomrac_service_common INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/common)
-target_link_libraries(nanomrac_service_common INTERFACE nanomrac::config nanomrac::convert nanomrac::dds nanomrac::health spdlog::spdlog
+target_link_libraries(nanomrac_service_common INTERFACE nanomrac::config nanomrac::sim nanomrac::convert nanomrac::dds nanomrac::health spdlog::spdlog
                       CLI11::CLI11)
 
 add_executable(mrac-plant plant/main.cpp plant/plant_node.cpp)

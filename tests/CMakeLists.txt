@@ -39,7 +39,7 @@ gtest_discover_tests(nanomrac_adaptive_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIM
 gtest_discover_tests(nanomrac_control_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
 add_executable(nanomrac_loop_tests unit/loop/test_closed_loop.cpp unit/loop/test_convert.cpp)
-target_link_libraries(nanomrac_loop_tests PRIVATE nanomrac::loop nanomrac::convert nanomrac_alloc_counter GTest::gtest_main)
+target_link_libraries(nanomrac_loop_tests PRIVATE nanomrac::loop nanomrac::sim nanomrac::convert nanomrac_alloc_counter GTest::gtest_main)
 gtest_discover_tests(nanomrac_loop_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
 add_executable(nanomrac_rt_tests unit/rt/test_rt.cpp)
@@ -139,7 +139,7 @@ target_compile_definitions(nanomrac_process PUBLIC NANOMRAC_TEST_PKI="${NANOMRAC
 add_dependencies(nanomrac_process nanomrac_test_pki)
 
 add_executable(nanomrac_recorder_tests integration/test_recorder.cpp)
-target_link_libraries(nanomrac_recorder_tests PRIVATE mrac_cli_lib nanomrac::dds nanomrac::convert nanomrac::config
+target_link_libraries(nanomrac_recorder_tests PRIVATE mrac_cli_lib nanomrac::dds nanomrac::convert nanomrac::config nanomrac::sim
                       nanomrac::mcap nanomrac::dds_json nanomrac_process nlohmann_json::nlohmann_json GTest::gtest_main)
 target_compile_definitions(nanomrac_recorder_tests PRIVATE NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                            NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
@@ -148,7 +148,7 @@ nanomrac_checked(nanomrac_recorder_tests ${NANOMRAC_CHECKED_ALONE})
 gtest_discover_tests(nanomrac_recorder_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE)
 
 add_executable(nanomrac_service_tests integration/test_services.cpp integration/test_readiness.cpp)
-target_link_libraries(nanomrac_service_tests PRIVATE nanomrac::dds nanomrac::convert nanomrac::config nanomrac_process
+target_link_libraries(nanomrac_service_tests PRIVATE nanomrac::dds nanomrac::convert nanomrac::config nanomrac::sim nanomrac_process
                       nlohmann_json::nlohmann_json GTest::gtest_main)
 target_compile_definitions(nanomrac_service_tests PRIVATE NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                            NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -249,7 +249,7 @@ RunSettings settings_of(const RecordedRun& rec, const std::string& file) {
   RunSettings s;
   s.cfg = dds::from_msg(rec.info->config());
   s.spec = dds::from_msg(rec.info->spec());
-  s.sim = config::to_sim(s.cfg, s.spec);
+  s.sim = sim::from_config(s.cfg, s.spec);
   s.fs = s.sim.estimator.spec.fs;
   return s;
 }

@@ -88,7 +88,7 @@ sim::SimConfig sim_config_of(SimCommand& c) {
   try {
     if (!c.config.empty()) {
       const config::ServiceConfig sc = config::load_service_config(c.config);
-      cfg = config::to_sim(sc, sc.run);
+      cfg = sim::from_config(sc, sc.run);
       if (c.sub->count("--experiment")) cfg.experiment = loop::preset(c.experiment);
     } else {
       cfg.experiment = loop::preset(c.experiment);

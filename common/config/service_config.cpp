@@ -13,6 +13,7 @@
 #include "config/fields.hpp"
 #include "config/yaml_file.hpp"
 #include "config/yaml_keys.hpp"
+#include "loop/closed_loop.hpp"
 
 namespace nanomrac::config {
 
@@ -307,9 +308,8 @@ void validate(const ServiceConfig& c) {
     throw std::invalid_argument("estimator.theta_delay = " + std::to_string(c.theta_delay) +
                                 " samples is too short for lockstep: at least two sample blocks (400) so that the "
                                 "block with the mapped sample reaches the estimator before valid_from");
-  sim::SimConfig s = to_sim(c, loop::preset("stationary-1"));
-  s.experiment.duration_s = 1.0;
-  sim::validate(s);
+  estimation::validate(c.estimator);
+  loop::validate_theta_schedule(c.theta_delay, c.estimator.map_every);
 }
 
 void validate_run(const ServiceConfig& c, const loop::RunSpec& run) {
@@ -319,19 +319,6 @@ void validate_run(const ServiceConfig& c, const loop::RunSpec& run) {
                                 std::to_string(c.theta_delay) + ")");
 }
 
-sim::SimConfig to_sim(const ServiceConfig& c, const loop::RunSpec& run) {
-  sim::SimConfig s;
-  s.experiment = run;
-  s.twin = c.twin;
-  s.estimator = c.estimator;
-  s.anti_windup = c.loop.anti_windup;
-  s.theta_delay = c.theta_delay;
-  s.harmonics = c.loop.harmonics;
-  s.harmonic_rate = c.loop.harmonic_rate;
-  s.harmonic_first = c.loop.harmonic_first;
-  s.guard = c.loop.guard;
-  return s;
-}
 
 
 namespace {
@@ -377,7 +364,7 @@ std::string to_yaml(const ServiceConfig& c, const loop::RunSpec& run) {
        "\n  discovery_servers: \"" + c.dds.discovery_servers + "\"\n";
   if (!c.dds.security_dir.empty())
     y += "  security: {dir: \"" + c.dds.security_dir + "\", identity: \"" + c.dds.security_identity + "\"}\n";
-  // A change time at or after the end of a limited run never happens (sim::twin_params):
+  // A change time at or after the end of a limited run never happens (sim::twin_params, the same rule):
   // written as never, since parse_service_config refuses it as asked for (validate_change_time).
   const bool change_in_run = run.unlimited() || !(run.change_time_s >= run.duration_s);
   y += "experiment:  # run '" + run.name + "'\n";

@@ -31,7 +31,6 @@
 #include "loop/guard.hpp"
 #include "loop/run_spec.hpp"
 #include "rt/rt_bootstrap.hpp"
-#include "sim/experiment.hpp"
 #include "twin/twin.hpp"
 
 namespace nanomrac::config {
@@ -99,9 +98,5 @@ LoopSettings::Clock parse_clock(const std::string& s);
 /// experiment section: what a recording attaches as configuration.yaml. A change time at
 /// or after the end of the run, which never happens, is written as .inf (never).
 std::string to_yaml(const ServiceConfig& c, const loop::RunSpec& run);
-
-/// The offline twin of a run of this configuration: `mrac sim --config` and the tests
-/// that prove a distributed run equals it.
-sim::SimConfig to_sim(const ServiceConfig& c, const loop::RunSpec& run);
 
 }  // namespace nanomrac::config

@@ -1,5 +1,6 @@
 #include "loop/closed_loop.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -83,6 +84,14 @@ TickResult ClosedLoop::tick(std::uint64_t k, double y, LoopSample& out) noexcept
   out.u = law_.step(r_law, y);
   wm_step_.step(xm_, &r);
   return std::isfinite(out.u) ? TickResult::kOk : TickResult::kNonFiniteOutput;
+}
+
+void validate_theta_schedule(int theta_delay, int map_every) {
+  const long in_flight = theta_delay / std::max(1, map_every) + 1;
+  if (in_flight > static_cast<long>(ClosedLoop::kThetaQueue))
+    throw std::invalid_argument("estimator.theta_delay / map_every = " + std::to_string(in_flight - 1) +
+                                " theta_c in flight exceeds " + std::to_string(ClosedLoop::kThetaQueue - 1) +
+                                ": shorten theta_delay or map less often");
 }
 
 }  // namespace nanomrac::loop

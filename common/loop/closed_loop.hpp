@@ -117,4 +117,9 @@ class ClosedLoop {
   rt::SpscRing<ThetaUpdate, kThetaQueue>& thetas_;
 };
 
+/// D (theta_delay) and N (map_every) such that the theta_c in flight between their
+/// mapping and their valid_from fit the core's queue (D / N + 1 <= kThetaQueue - 1).
+/// Throws std::invalid_argument naming both keys.
+void validate_theta_schedule(int theta_delay, int map_every);
+
 }  // namespace nanomrac::loop

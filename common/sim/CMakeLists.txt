@@ -2,4 +2,4 @@
 # objects as the services. Pure (no I/O).
 add_library(nanomrac_sim STATIC experiment.cpp)
 add_library(nanomrac::sim ALIAS nanomrac_sim)
-target_link_libraries(nanomrac_sim PUBLIC nanomrac::loop nanomrac::control nanomrac::estimation nanomrac::twin)
+target_link_libraries(nanomrac_sim PUBLIC nanomrac::config nanomrac::loop nanomrac::control nanomrac::estimation nanomrac::twin)

@@ -24,12 +24,7 @@ void validate(const SimConfig& c) {
   if (c.theta_delay < 1 || c.theta_delay > 400000)
     throw std::invalid_argument("estimator.theta_delay = " + std::to_string(c.theta_delay) +
                                 " samples is out of range [1, 400000]");
-  // theta_c in flight between mapping and valid_from must fit the core's queue.
-  const long in_flight = c.theta_delay / std::max(1, c.estimator.map_every) + 1;
-  if (in_flight > static_cast<long>(loop::ClosedLoop::kThetaQueue))
-    throw std::invalid_argument("estimator.theta_delay / map_every = " + std::to_string(in_flight - 1) +
-                                " theta_c in flight exceeds " + std::to_string(loop::ClosedLoop::kThetaQueue - 1) +
-                                ": shorten theta_delay or map less often");
+  loop::validate_theta_schedule(c.theta_delay, c.estimator.map_every);
   estimation::validate(c.estimator);
 }
 
@@ -59,6 +54,20 @@ std::optional<double> settle_time(double h, const std::vector<double>& v, std::s
 }
 
 }  // namespace
+
+SimConfig from_config(const config::ServiceConfig& c, const loop::RunSpec& run) {
+  SimConfig s;
+  s.experiment = run;
+  s.twin = c.twin;
+  s.estimator = c.estimator;
+  s.anti_windup = c.loop.anti_windup;
+  s.theta_delay = c.theta_delay;
+  s.harmonics = c.loop.harmonics;
+  s.harmonic_rate = c.loop.harmonic_rate;
+  s.harmonic_first = c.loop.harmonic_first;
+  s.guard = c.loop.guard;
+  return s;
+}
 
 twin::TwinParams twin_params(const SimConfig& cfg) {
   const loop::RunSpec& e = cfg.experiment;

@@ -18,6 +18,7 @@
 #include <string>
 #include <vector>
 
+#include "config/service_config.hpp"
 #include "control/plant_model.hpp"
 #include "estimation/estimator.hpp"
 #include "loop/closed_loop.hpp"
@@ -79,6 +80,11 @@ loop::CoreConfig core_config(const SimConfig& c, loop::ApplyPolicy policy = loop
 /// The estimator's configuration for a run: W2 of the pre-filter on the reference's
 /// fundamental (eq. 11).
 estimation::EstimatorConfig estimator_config(const SimConfig& c);
+
+/// The offline twin of a run of this configuration: `mrac sim --config`, the services
+/// (the twin, the core and the estimator they build) and the tests that prove a
+/// distributed run equals it.
+SimConfig from_config(const config::ServiceConfig& c, const loop::RunSpec& run);
 
 /// Runs the experiment. progress(fraction) is called about 100 times when set.
 SimResult run(const SimConfig& c, const std::function<void(double)>& progress = {});

@@ -23,7 +23,7 @@ EstimatorNode::EstimatorNode(dds::Participant& part, const std::atomic<bool>& st
 void EstimatorNode::begin_run(const msg::RunInfo& info) {
   const config::ServiceConfig cfg = dds::from_msg(info.config());
   const loop::RunSpec spec = dds::from_msg(info.spec());
-  const sim::SimConfig s = config::to_sim(cfg, spec);
+  const sim::SimConfig s = sim::from_config(cfg, spec);
   ecfg_ = sim::estimator_config(s);
   est_ = std::make_unique<estimation::RunEstimator>(ecfg_, loop::initial_estimate(spec), spec.adapt,
                                                     static_cast<std::uint64_t>(ecfg_.map_every),

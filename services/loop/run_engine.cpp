@@ -24,7 +24,7 @@ int late_bin(std::int64_t late_ns) noexcept {
 }
 
 CoreConfig core_config(const RunPlan& p) {
-  return sim::core_config(config::to_sim(p.cfg, p.spec),
+  return sim::core_config(sim::from_config(p.cfg, p.spec),
                           p.clock == Clock::kRealtime ? ApplyPolicy::kOnArrival : ApplyPolicy::kAtValidFrom);
 }
 }  // namespace
@@ -145,7 +145,7 @@ void RunEngine::rt_thread() {
     // The reader's side of the match (a writer can match before its reader); a stop ends it.
     for (int i = 0; i < 20 && !stop_.load(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
   }
-  const DaqResult started = daq_.start(plan_.run_id, sim::twin_params(config::to_sim(plan_.cfg, plan_.spec)), stop_);
+  const DaqResult started = daq_.start(plan_.run_id, sim::twin_params(sim::from_config(plan_.cfg, plan_.spec)), stop_);
   if (started != DaqResult::kOk) {
     end = started == DaqResult::kCancelled ? Step::kCancelled
           : started == DaqResult::kTimeout ? Step::kDaqTimeout : Step::kDaqError;

@@ -49,7 +49,7 @@ void PlantNode::start(const msg::DaqCommand& cmd) {
     return;
   }
   const config::ServiceConfig cfg = dds::from_msg(announced_->config());
-  const twin::TwinParams tp = sim::twin_params(config::to_sim(cfg, dds::from_msg(announced_->spec())));
+  const twin::TwinParams tp = sim::twin_params(sim::from_config(cfg, dds::from_msg(announced_->spec())));
   twin_ = std::make_unique<twin::DigitalTwin>(tp);
   run_id_ = cmd.run_id();
   config_id_ = announced_->config().config_id();

@@ -26,7 +26,7 @@ TEST(LoopRt, TickAllocatesNothingAndAppliesThetaAtValidFrom) {
   auto ring = std::make_unique<nl::RunEngine::Ring>();
   nl::RunEngine engine(plan, daq, *ring, nullptr, nullptr);
   std::atomic<bool> cancel{false};
-  ASSERT_EQ(daq.start(1, nanomrac::sim::twin_params(nanomrac::config::to_sim(plan.cfg, plan.spec)), cancel),
+  ASSERT_EQ(daq.start(1, nanomrac::sim::twin_params(nanomrac::sim::from_config(plan.cfg, plan.spec)), cancel),
             nl::DaqResult::kOk);
   for (std::uint64_t k = 0; k < 100; ++k) ASSERT_EQ(engine.tick(daq, k), nl::RunEngine::Step::kOk);
 
@@ -105,7 +105,7 @@ TEST(OneDriver, AGuardTripOfflineIsTheLoopServicesTripAtTheSameSampleWithTheSame
   ASSERT_EQ(o.end, nanomrac::msg::RUN_END_FAULT) << o.reason;
   ASSERT_NE(o.reason.find("guard:"), std::string::npos) << o.reason;
 
-  const nanomrac::sim::SimResult r = nanomrac::sim::run(nanomrac::config::to_sim(plan.cfg, plan.spec));
+  const nanomrac::sim::SimResult r = nanomrac::sim::run(nanomrac::sim::from_config(plan.cfg, plan.spec));
   ASSERT_TRUE(r.diverged);
   EXPECT_EQ(r.diverged_what, "loop: " + o.reason);
   EXPECT_EQ(r.samples, o.samples);
@@ -122,7 +122,7 @@ TEST(OneDriver, ADivergingEstimatorOfflineRestartsAndTheRunGoesOnAsInTheServices
   nanomrac::config::ServiceConfig cfg;
   nl::RunSpec spec = nl::preset("stationary-1");
   spec.duration_s = 1.5;
-  nanomrac::sim::SimConfig c = nanomrac::config::to_sim(cfg, spec);
+  nanomrac::sim::SimConfig c = nanomrac::sim::from_config(cfg, spec);
   c.estimator.law.gamma = {5e9, 5e4, 5e10};  // 1000x the paper's: BS3 at 40 kHz is unstable
   const nanomrac::sim::SimResult r = nanomrac::sim::run(c);
   ASSERT_TRUE(r.diverged);

@@ -214,7 +214,7 @@ TEST(Recorder, LockstepRunUnderLoadIsRecordedCompletelyAndEqualsTheOfflineRun) {
   ASSERT_TRUE(rec.info.has_value());
   EXPECT_EQ(rec.info->run_id(), run_id);
 
-  auto sim = ncfg::to_sim(cfg, spec);
+  auto sim = nanomrac::sim::from_config(cfg, spec);
   sim.record_every = 1;
   const auto off = nanomrac::sim::run(sim);
   std::uint64_t differ = 0;
@@ -311,7 +311,7 @@ TEST(Recorder, KilledMidRunLeavesAReadablePrefixThatRecoverMakesWhole) {
   EXPECT_GE(prefix.y.size(), 20000u) << "less than what was flushed before the kill";
   EXPECT_LT(prefix.y.size(), spec.samples(cfg.estimator.spec.fs));
   EXPECT_EQ(prefix.first_k, 0u);
-  auto sim = ncfg::to_sim(cfg, spec);
+  auto sim = nanomrac::sim::from_config(cfg, spec);
   sim.record_every = 1;
   const auto off = nanomrac::sim::run(sim);
   std::uint64_t differ = 0;

@@ -47,7 +47,7 @@ void expect_equals_offline(nt::Stage& s, std::uint64_t run_id, const ncfg::Servi
   ASSERT_TRUE(sum.has_value()) << "no summary for run " << run_id;
   EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "completed") << sum->reason().to_string();
   EXPECT_EQ(sum->ring_drops(), 0u);
-  auto sim = ncfg::to_sim(cfg, spec);
+  auto sim = nanomrac::sim::from_config(cfg, spec);
   sim.record_every = 1;
   const nanomrac::sim::SimResult off = nanomrac::sim::run(sim);
   const std::uint64_t n = spec.samples(cfg.estimator.spec.fs);

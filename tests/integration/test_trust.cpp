@@ -70,7 +70,7 @@ void expect_equals_offline(nt::Stage& s, std::uint64_t run_id, const ncfg::Servi
   const auto sum = s.summary(run_id, 240s);
   ASSERT_TRUE(sum.has_value()) << "no summary for run " << run_id << "\n" << s.log("mrac-loop");
   EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "completed") << sum->reason().to_string();
-  auto sim = ncfg::to_sim(cfg, spec);
+  auto sim = nanomrac::sim::from_config(cfg, spec);
   sim.record_every = 1;
   const auto off = nanomrac::sim::run(sim);
   const nt::RunData d = s.data(run_id, sum->blocks_published(), 60s);

@@ -30,8 +30,8 @@ TEST(Convert, ConfigurationAndRunSpecRoundTripsRunTheSameExperiment) {
   EXPECT_EQ(back.theta_delay, 600);
   EXPECT_FALSE(spec.adapt);
   ASSERT_TRUE(spec.initial_estimate.has_value());
-  auto a = nanomrac::config::to_sim(cfg, cfg.run);
-  auto b = nanomrac::config::to_sim(back, spec);
+  auto a = nanomrac::sim::from_config(cfg, cfg.run);
+  auto b = nanomrac::sim::from_config(back, spec);
   a.record_every = b.record_every = 1;
   const auto ra = nanomrac::sim::run(a), rb = nanomrac::sim::run(b);
   ASSERT_FALSE(ra.diverged) << ra.diverged_what;
@@ -105,8 +105,8 @@ TEST(Config, ToYamlReadsBackToTheSameConfiguration) {
   EXPECT_EQ(back.dds.security_identity, "loop");
   ASSERT_TRUE(back.run.initial_estimate.has_value());
   EXPECT_EQ(back.run.initial_estimate->a1, 120.3);
-  const auto a = nanomrac::sim::run(nanomrac::config::to_sim(cfg, cfg.run));
-  const auto b = nanomrac::sim::run(nanomrac::config::to_sim(back, back.run));
+  const auto a = nanomrac::sim::run(nanomrac::sim::from_config(cfg, cfg.run));
+  const auto b = nanomrac::sim::run(nanomrac::sim::from_config(back, back.run));
   EXPECT_EQ(a.tracking.rmse_um, b.tracking.rmse_um);
   EXPECT_EQ(a.final_estimate.b0, b.final_estimate.b0);
   // A run that never changes payload: inf is written as YAML's .inf and read back.
