@@ -1,9 +1,11 @@
 #!/usr/bin/env python3
 """The structs of idl/nanomrac.idl and their members, in order, as C preprocessor lists:
 NANOMRAC_IDL_STRUCTS(X) = X(SampleBlock) X(ControllerParams) ... and, for each struct T,
-NANOMRAC_IDL_FIELDS_T(F) = F(run_id) F(block_seq) ... — what the JSON and CSV codec
+NANOMRAC_IDL_FIELDS_T(F) = F(run_id) F(block_seq) ...; and its enums:
+NANOMRAC_IDL_ENUMS(X) = X(NodeState) ... and, for each enum E,
+NANOMRAC_IDL_ENUMERATORS_E(F) = F(STATE_UNCONFIGURED) ... — what the JSON and CSV codec
 (common/dds/json.cpp) and the PubSubType table (common/dds/idl_types.hpp) expand, so that no
-list of IDL members is written by hand. Run at build time (idl/CMakeLists.txt):
+list of IDL members or enumerators is written by hand. Run at build time (idl/CMakeLists.txt):
     idl_fields.py IDL OUT
 Reads the subset of IDL the file uses (modules, consts, enums, structs of
 `type name;` / `type name[N];` members); a member it cannot read is an error naming it. The
@@ -13,8 +15,23 @@ import re
 import sys
 
 
+def strip(text):
+    return re.sub(r"/\*.*?\*/", "", re.sub(r"//[^\n]*", "", text), flags=re.S)
+
+
+def enums(text):
+    out = []
+    for m in re.finditer(r"\benum\s+(\w+)\s*\{(.*?)\}\s*;", strip(text), re.S):
+        names = [" ".join(e.split()) for e in m.group(2).split(",") if e.strip()]
+        for n in names:
+            if not re.fullmatch(r"\w+", n):
+                sys.exit("idl_fields.py: cannot read the enumerator '%s' of enum %s" % (n, m.group(1)))
+        out.append((m.group(1), names))
+    return out
+
+
 def structs(text):
-    text = re.sub(r"/\*.*?\*/", "", re.sub(r"//[^\n]*", "", text), flags=re.S)
+    text = strip(text)
     out = []
     for m in re.finditer(r"\bstruct\s+(\w+)\s*\{(.*?)\}\s*;", text, re.S):
         members = []
@@ -41,6 +58,10 @@ def main():
              "#define NANOMRAC_IDL_STRUCTS(X) " + " ".join("X(%s)" % s for s, _ in found)]
     for s, members in found:
         lines.append("#define NANOMRAC_IDL_FIELDS_%s(F) %s" % (s, " ".join("F(%s)" % f for f in members)))
+    found_enums = enums(src.read_text())
+    lines.append("#define NANOMRAC_IDL_ENUMS(X) " + " ".join("X(%s)" % e for e, _ in found_enums))
+    for e, names in found_enums:
+        lines.append("#define NANOMRAC_IDL_ENUMERATORS_%s(F) %s" % (e, " ".join("F(%s)" % n for n in names)))
     text = "\n".join(lines) + "\n"
     if not dst.exists() or dst.read_text() != text:
         dst.parent.mkdir(parents=True, exist_ok=True)

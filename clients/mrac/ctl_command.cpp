@@ -144,7 +144,7 @@ int print_audit(dds::Participant& part, milliseconds timeout, std::ostream& err,
   msg::AuditEntry e;
   while (Clock::now() < end) {
     if (!rd.take(e, microseconds(50000))) continue;
-    out << json{{"time_unix_ns", e.time_unix_ns()}, {"who", e.who().to_string()}, {"role", e.role().to_string()},
+    out << json{{"time_unix_ns", e.time_unix_ns()}, {"who", e.who().to_string()}, {"role", dds::to_string(e.role())},
                 {"peer", e.peer().to_string()}, {"method", e.method().to_string()},
                 {"request_id", e.request_id().to_string()}, {"code", e.code().to_string()},
                 {"detail", e.detail().to_string()}, {"run_id", e.run_id()}, {"config_id", e.config_id()}}

@@ -379,7 +379,7 @@ json report_json(const ReportCommand& c, const RecordedRun& rec, const RunSettin
   json j{{"file", c.file},
          {"run_id", rec.run_id},
          {"experiment", st.spec.name},
-         {"clock", rec.info->clock().to_string()},
+         {"clock", dds::to_string(rec.info->clock())},
          {"samples", rp.n},
          {"first_k", rec.first_k},
          {"sample_gaps", rec.sample_gaps},
@@ -405,7 +405,7 @@ json report_json(const ReportCommand& c, const RecordedRun& rec, const RunSettin
 void print_report(const ReportCommand& c, const RecordedRun& rec, const RunSettings& st, const Report& rp,
                   std::ostream& out) {
   out << std::setprecision(4);
-  out << "mrac report " << c.file << ": run " << rec.run_id << " (" << st.spec.name << ", " << rec.info->clock().to_string()
+  out << "mrac report " << c.file << ": run " << rec.run_id << " (" << st.spec.name << ", " << dds::to_string(rec.info->clock())
       << "), " << rp.n << " samples = " << static_cast<double>(rp.n) / st.fs << " s"
       << (rec.sample_gaps ? " (stopped at a gap in the samples)" : "") << "\n";
   out << "  tracking, e = y - y_m          RMSE (um)   RMSE (%)   max (um)   max (%)\n";

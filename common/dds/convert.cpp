@@ -15,14 +15,109 @@ static_assert(msg::kFlagDacSaturated == loop::kFlagDacSaturated && msg::kFlagThe
 namespace {
 double hz(double omega) { return omega / (2.0 * M_PI); }
 
-estimation::LawKind law_kind(const std::string& s) {
-  try {
-    return estimation::parse_law_kind(s);
-  } catch (const std::invalid_argument& e) {
-    throw std::invalid_argument(std::string("estimator.law: ") + e.what());
+[[noreturn]] void unknown(const char* key, int v, const char* allowed) {
+  throw std::invalid_argument(std::string(key) + " = " + std::to_string(v) + " on the wire is not one of " + allowed);
+}
+
+msg::Law to_msg(estimation::LawKind k) noexcept {
+  switch (k) {
+    case estimation::LawKind::kIntegral: return msg::LAW_INTEGRAL;
+    case estimation::LawKind::kGradient: return msg::LAW_GRADIENT;
+    case estimation::LawKind::kLeastSquares: return msg::LAW_LEAST_SQUARES;
   }
+  return msg::LAW_UNSPECIFIED;
+}
+estimation::LawKind from_msg(msg::Law k) {
+  switch (k) {
+    case msg::LAW_INTEGRAL: return estimation::LawKind::kIntegral;
+    case msg::LAW_GRADIENT: return estimation::LawKind::kGradient;
+    case msg::LAW_LEAST_SQUARES: return estimation::LawKind::kLeastSquares;
+    case msg::LAW_UNSPECIFIED: break;
+  }
+  unknown("estimator.law", static_cast<int>(k), "LAW_INTEGRAL (1), LAW_GRADIENT (2), LAW_LEAST_SQUARES (3)");
+}
+
+msg::Prefilter to_msg(estimation::PrefilterSpec::Kind k) noexcept {
+  return k == estimation::PrefilterSpec::Kind::kNone ? msg::PREFILTER_NONE : msg::PREFILTER_PAPER;
+}
+estimation::PrefilterSpec::Kind from_msg(msg::Prefilter k) {
+  switch (k) {
+    case msg::PREFILTER_PAPER: return estimation::PrefilterSpec::Kind::kPaper;
+    case msg::PREFILTER_NONE: return estimation::PrefilterSpec::Kind::kNone;
+    case msg::PREFILTER_UNSPECIFIED: break;
+  }
+  unknown("estimator.prefilter", static_cast<int>(k), "PREFILTER_PAPER (1), PREFILTER_NONE (2)");
+}
+
+config::LoopSettings::Daq from_msg(msg::Daq d) {
+  switch (d) {
+    case msg::DAQ_DDS: return config::LoopSettings::Daq::kDds;
+    case msg::DAQ_TWIN: return config::LoopSettings::Daq::kTwin;
+    case msg::DAQ_UNSPECIFIED: break;
+  }
+  unknown("loop.daq", static_cast<int>(d), "DAQ_DDS (1), DAQ_TWIN (2)");
+}
+
+msg::Reference to_msg(loop::ReferenceKind r) noexcept {
+  return r == loop::ReferenceKind::kSine ? msg::REFERENCE_SINE : msg::REFERENCE_TRIANGLE;
+}
+loop::ReferenceKind from_msg(msg::Reference r) {
+  switch (r) {
+    case msg::REFERENCE_TRIANGLE: return loop::ReferenceKind::kTriangle;
+    case msg::REFERENCE_SINE: return loop::ReferenceKind::kSine;
+    case msg::REFERENCE_UNSPECIFIED: break;
+  }
+  unknown("experiment.reference", static_cast<int>(r), "REFERENCE_TRIANGLE (1), REFERENCE_SINE (2)");
 }
 }  // namespace
+
+msg::ClockMode to_msg(config::LoopSettings::Clock c) noexcept {
+  switch (c) {
+    case config::LoopSettings::Clock::kRealtime: return msg::CLOCK_MODE_REALTIME;
+    case config::LoopSettings::Clock::kLockstep: return msg::CLOCK_MODE_LOCKSTEP;
+    case config::LoopSettings::Clock::kFreerun: return msg::CLOCK_MODE_FREERUN;
+  }
+  return msg::CLOCK_MODE_UNSPECIFIED;
+}
+
+config::LoopSettings::Clock from_msg(msg::ClockMode c, const char* key) {
+  switch (c) {
+    case msg::CLOCK_MODE_REALTIME: return config::LoopSettings::Clock::kRealtime;
+    case msg::CLOCK_MODE_LOCKSTEP: return config::LoopSettings::Clock::kLockstep;
+    case msg::CLOCK_MODE_FREERUN: return config::LoopSettings::Clock::kFreerun;
+    case msg::CLOCK_MODE_UNSPECIFIED: break;
+  }
+  unknown(key, static_cast<int>(c), "CLOCK_MODE_REALTIME (1), CLOCK_MODE_LOCKSTEP (2), CLOCK_MODE_FREERUN (3)");
+}
+
+const char* to_string(msg::Reference r) noexcept {
+  switch (r) {
+    case msg::REFERENCE_UNSPECIFIED: return "";
+    case msg::REFERENCE_TRIANGLE: return "triangle";
+    case msg::REFERENCE_SINE: return "sine";
+  }
+  return "?";
+}
+
+const char* to_string(msg::Role r) noexcept {
+  switch (r) {
+    case msg::ROLE_NONE: return "-";
+    case msg::ROLE_VIEWER: return "viewer";
+    case msg::ROLE_OPERATOR: return "operator";
+    case msg::ROLE_ADMIN: return "admin";
+  }
+  return "?";
+}
+
+const char* to_string(msg::ClockMode c) noexcept {
+  switch (c) {
+    case msg::CLOCK_MODE_UNSPECIFIED: return "";
+    case msg::CLOCK_MODE_REALTIME: return "realtime";
+    case msg::CLOCK_MODE_LOCKSTEP: return "lockstep";
+    case msg::CLOCK_MODE_FREERUN: return "freerun";
+  }
+  return "?";
+}
 
 msg::Configuration to_msg(const config::ServiceConfig& c, std::uint64_t config_id) {
   msg::Configuration m;
@@ -34,16 +129,16 @@ msg::Configuration to_msg(const config::ServiceConfig& c, std::uint64_t config_i
   m.design().fs_hz(spec.fs);
   auto& e = m.estimator();
   const auto& ec = c.estimator;
-  e.law(estimation::to_string(ec.law.kind));
-  e.prefilter(estimation::to_string(ec.prefilter.kind));
+  e.law(to_msg(ec.law.kind));
+  e.prefilter(to_msg(ec.prefilter.kind));
   for (int i = 0; i < 3; ++i) e.gamma()[i] = ec.law.gamma[i];
   e.k2(ec.prefilter.k2);
   e.w1_lo_hz(ec.prefilter.w1_lo_hz);
   e.w1_hi_hz(ec.prefilter.w1_hi_hz);
   m.twin().ideal(c.twin.mode == twin::TwinParams::Mode::kIdeal);
   auto& l = m.loop();
-  l.clock(config::to_string(c.loop.clock));
-  l.daq(c.loop.daq == config::LoopSettings::Daq::kTwin ? "twin" : "dds");
+  l.clock(to_msg(c.loop.clock));
+  l.daq(c.loop.daq == config::LoopSettings::Daq::kTwin ? msg::DAQ_TWIN : msg::DAQ_DDS);
 #define NANOMRAC_FIELD(sec, key, member, unit, range, doc) m.sec().key(config::to_wire(c.member));
 #define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc) m.sec().sub().key(config::to_wire(c.member));
 #include "config/fields.def"
@@ -58,19 +153,16 @@ config::ServiceConfig from_msg(const msg::Configuration& m, const config::Servic
   c.estimator.spec = control::DesignSpec::from_hz(d.fc_hz(), d.fm_hz(), d.fl_hz(), d.fs_hz());
   const auto& e = m.estimator();
   auto& ec = c.estimator;
-  ec.law.kind = law_kind(e.law().to_string());
-  ec.prefilter.kind = estimation::parse_prefilter_kind(e.prefilter().to_string());
+  ec.law.kind = from_msg(e.law());
+  ec.prefilter.kind = from_msg(e.prefilter());
   ec.law.gamma = {e.gamma()[0], e.gamma()[1], e.gamma()[2]};
   ec.prefilter.k2 = e.k2();
   ec.prefilter.w1_lo_hz = e.w1_lo_hz();
   ec.prefilter.w1_hi_hz = e.w1_hi_hz();
   c.twin.mode = m.twin().ideal() ? twin::TwinParams::Mode::kIdeal : twin::TwinParams::Mode::kTwin;
   const auto& l = m.loop();
-  c.loop.clock = config::parse_clock(l.clock().to_string());
-  const std::string daq = l.daq().to_string();
-  if (daq == "twin") c.loop.daq = config::LoopSettings::Daq::kTwin;
-  else if (daq == "dds") c.loop.daq = config::LoopSettings::Daq::kDds;
-  else throw std::invalid_argument("loop.daq = '" + daq + "' is unknown (allowed: twin, dds)");
+  c.loop.clock = from_msg(l.clock(), "loop.clock");
+  c.loop.daq = from_msg(l.daq());
 #define NANOMRAC_FIELD(sec, key, member, unit, range, doc) config::from_wire(c.member, m.sec().key());
 #define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc) config::from_wire(c.member, m.sec().sub().key());
 #include "config/fields.def"
@@ -82,7 +174,7 @@ config::ServiceConfig from_msg(const msg::Configuration& m, const config::Servic
 msg::RunSpec to_msg(const loop::RunSpec& s) {
   msg::RunSpec m;
   m.name(s.name);
-  m.reference(loop::to_string(s.reference));
+  m.reference(to_msg(s.reference));
   m.amplitude_um(s.amplitude_um);
   m.fr_hz(s.fr_hz);
   m.duration_s(s.duration_s);
@@ -96,14 +188,14 @@ msg::RunSpec to_msg(const loop::RunSpec& s) {
     m.initial_a1(s.initial_estimate->a1);
     m.initial_a0(s.initial_estimate->a0);
   }
-  m.clock(s.clock ? config::to_string(*s.clock) : "");
+  m.clock(s.clock ? to_msg(*s.clock) : msg::CLOCK_MODE_UNSPECIFIED);
   return m;
 }
 
 loop::RunSpec from_msg(const msg::RunSpec& m) {
   loop::RunSpec s;
   s.name = m.name().to_string();
-  s.reference = loop::parse_reference_kind(m.reference().to_string());
+  s.reference = from_msg(m.reference());
   s.amplitude_um = m.amplitude_um();
   s.fr_hz = m.fr_hz();
   s.duration_s = m.duration_s();
@@ -112,7 +204,7 @@ loop::RunSpec from_msg(const msg::RunSpec& m) {
   s.adapt = m.adapt();
   s.initial_estimate_scale = m.initial_estimate_scale();
   if (m.has_initial_estimate()) s.initial_estimate = control::PlantParameters{m.initial_b0(), m.initial_a1(), m.initial_a0()};
-  if (!m.clock().to_string().empty()) s.clock = config::parse_clock(m.clock().to_string());
+  if (m.clock() != msg::CLOCK_MODE_UNSPECIFIED) s.clock = from_msg(m.clock(), "clock");
   return s;
 }
 

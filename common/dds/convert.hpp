@@ -2,7 +2,8 @@
 // The one place where DDS messages (idl/nanomrac.idl) and domain objects meet. Lossless
 // for every number (doubles copied), so that a configuration or a run spec that crossed
 // DDS gives the same run as the original (tested by round trips). from_msg() throws
-// std::invalid_argument naming the field when a text field holds an unknown value;
+// std::invalid_argument naming the field when an enum holds an unknown (or, where the
+// domain has no default, an unspecified) value;
 // ranges are checked by config::validate / validate_run as for YAML.
 
 #include <cstdint>
@@ -39,5 +40,15 @@ const char* to_string(msg::NodeState s) noexcept;
 const char* to_string(msg::CommandKind k) noexcept;
 /// "completed" | "stopped" | "fault" | "aborted" | "lost" ("" not ended): the text of a run's end.
 const char* to_string(msg::RunEnd e) noexcept;
+
+/// The clock's wire enum (CLOCK_MODE_UNSPECIFIED: none, a run's "the configured clock").
+msg::ClockMode to_msg(config::LoopSettings::Clock c) noexcept;
+/// Throws std::invalid_argument naming `key` for CLOCK_MODE_UNSPECIFIED or an unknown value.
+config::LoopSettings::Clock from_msg(msg::ClockMode c, const char* key);
+/// The text of a wire clock ("lockstep", ...; "" unspecified): logs, recordings' metadata.
+const char* to_string(msg::ClockMode c) noexcept;
+/// "triangle" | "sine" ("" unspecified); "viewer" | "operator" | "admin" ("-" none).
+const char* to_string(msg::Reference r) noexcept;
+const char* to_string(msg::Role r) noexcept;
 
 }  // namespace nanomrac::dds

@@ -38,63 +38,17 @@ typename Traits<T>::PubSub& pubsub() {
   return p;
 }
 
-// ---- enums: their IDL names (-Wswitch reports an enumerator added to the IDL) ----
+// ---- enums: their IDL names (the enumerator lists generated from the IDL) ----
 #define NANOMRAC_ENUMERATOR(e) \
   case msg::e:                 \
     return #e;
-
-const char* enum_name(msg::NodeState v) noexcept {
-  switch (v) {
-    NANOMRAC_ENUMERATOR(STATE_UNCONFIGURED)
-    NANOMRAC_ENUMERATOR(STATE_INACTIVE)
-    NANOMRAC_ENUMERATOR(STATE_ACTIVE)
-    NANOMRAC_ENUMERATOR(STATE_FAULT)
-    NANOMRAC_ENUMERATOR(STATE_FINALIZED)
+#define NANOMRAC_ENUM_NAME(E)                          \
+  const char* enum_name(msg::E v) noexcept {           \
+    switch (v) { NANOMRAC_IDL_ENUMERATORS_##E(NANOMRAC_ENUMERATOR) } \
+    return nullptr;                                    \
   }
-  return nullptr;
-}
-
-const char* enum_name(msg::FaultCode v) noexcept {
-  switch (v) {
-    NANOMRAC_ENUMERATOR(FAULT_NONE)
-    NANOMRAC_ENUMERATOR(FAULT_DAQ_TIMEOUT)
-    NANOMRAC_ENUMERATOR(FAULT_DAQ_ERROR)
-    NANOMRAC_ENUMERATOR(FAULT_DIVERGED)
-    NANOMRAC_ENUMERATOR(FAULT_ABORTED)
-    NANOMRAC_ENUMERATOR(FAULT_INTERNAL)
-    NANOMRAC_ENUMERATOR(FAULT_GUARD)
-  }
-  return nullptr;
-}
-
-const char* enum_name(msg::RunEnd v) noexcept {
-  switch (v) {
-    NANOMRAC_ENUMERATOR(RUN_END_UNSPECIFIED)
-    NANOMRAC_ENUMERATOR(RUN_END_COMPLETED)
-    NANOMRAC_ENUMERATOR(RUN_END_STOPPED)
-    NANOMRAC_ENUMERATOR(RUN_END_FAULT)
-    NANOMRAC_ENUMERATOR(RUN_END_ABORTED)
-    NANOMRAC_ENUMERATOR(RUN_END_LOST)
-  }
-  return nullptr;
-}
-
-const char* enum_name(msg::CommandKind v) noexcept {
-  switch (v) {
-    NANOMRAC_ENUMERATOR(CMD_CONFIGURE)
-    NANOMRAC_ENUMERATOR(CMD_START_RUN)
-    NANOMRAC_ENUMERATOR(CMD_STOP_RUN)
-    NANOMRAC_ENUMERATOR(CMD_ABORT)
-    NANOMRAC_ENUMERATOR(CMD_CLEAR_FAULT)
-    NANOMRAC_ENUMERATOR(CMD_SET_PAYLOAD)
-    NANOMRAC_ENUMERATOR(CMD_FREEZE_ADAPTATION)
-    NANOMRAC_ENUMERATOR(CMD_RESUME_ADAPTATION)
-    NANOMRAC_ENUMERATOR(CMD_RESET_ESTIMATOR)
-    NANOMRAC_ENUMERATOR(CMD_RECORD_START)
-    NANOMRAC_ENUMERATOR(CMD_RECORD_STOP)
-  }
-  return nullptr;
-}
+NANOMRAC_IDL_ENUMS(NANOMRAC_ENUM_NAME)
+#undef NANOMRAC_ENUM_NAME
 #undef NANOMRAC_ENUMERATOR
 
 // ---- each struct's fields, in IDL order (generated from the IDL): v("name", m.name()) ----

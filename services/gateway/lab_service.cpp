@@ -22,6 +22,17 @@ using grpc::StatusCode;
 using Clock = std::chrono::steady_clock;
 using namespace internal;  // NOLINT: the gateway's own helpers
 
+namespace {
+msg::Role to_msg(Role r) noexcept {
+  switch (r) {
+    case Role::kViewer: return msg::ROLE_VIEWER;
+    case Role::kOperator: return msg::ROLE_OPERATOR;
+    case Role::kAdmin: return msg::ROLE_ADMIN;
+  }
+  return msg::ROLE_NONE;
+}
+}  // namespace
+
 LabService::LabService(StageLink& link, TokenStore tokens, ServiceLimits limits, std::string recordings_dir)
     : link_(link),
       tokens_(std::move(tokens)),
@@ -95,7 +106,7 @@ void LabService::audit(const Caller& c, const char* method, const std::string& r
                                                 std::chrono::system_clock::now().time_since_epoch())
                                                 .count()));
   e.who(who.substr(0, 64));
-  e.role(c.who.name.empty() ? "-" : to_string(c.who.role));
+  e.role(c.who.name.empty() ? msg::ROLE_NONE : to_msg(c.who.role));
   e.peer(c.peer.substr(0, 64));
   e.method(std::string(method).substr(0, 32));
   e.request_id(request_id.substr(0, 128));

@@ -32,8 +32,8 @@ void LabService::fill_run(const RunRecord& r, v1::Run* out) const {
   out->set_config_id(r.info.config().config_id());
   out->set_fs(r.info.config().design().fs_hz());
   try {
-    if (!r.info.spec().reference().to_string().empty()) *out->mutable_spec() = lab::to_proto(dds::from_msg(r.info.spec()));
-    if (!r.info.clock().to_string().empty()) out->set_clock(lab::to_proto(config::parse_clock(r.info.clock().to_string())));
+    if (r.info.spec().reference() != msg::REFERENCE_UNSPECIFIED) *out->mutable_spec() = lab::to_proto(dds::from_msg(r.info.spec()));
+    if (r.info.clock() != msg::CLOCK_MODE_UNSPECIFIED) out->set_clock(lab::to_proto(dds::from_msg(r.info.clock(), "clock")));
   } catch (const std::exception&) {
   }
   if (r.summary) fill_summary(*r.summary, r.last_estimate, out->mutable_summary());
@@ -73,7 +73,7 @@ Status LabService::StartRun(grpc::ServerContext* ctx, const v1::StartRunRequest*
     info.run_id(result.run_id());
     info.active(true);
     info.spec(cmd.spec());
-    info.clock(config::to_string(spec.clock ? *spec.clock : cfg ? cfg->loop.clock : config::LoopSettings::Clock::kLockstep));
+    info.clock(dds::to_msg(spec.clock ? *spec.clock : cfg ? cfg->loop.clock : config::LoopSettings::Clock::kLockstep));
     info.config().config_id(result.config_id());
     link_.note_started(info);
     o.detail = "started " + resp->name() + " (" + spec.name + ")";

@@ -139,7 +139,7 @@ void LoopNode::publish_run(bool active) {
   r.active(active);
   r.config(dds::to_msg(cfg_, config_id_));
   r.spec(run_spec_msg_);
-  r.clock(run_clock_);
+  r.clock(dds::to_msg(run_clock_));
   run_out_.write(r);
 }
 
@@ -174,7 +174,7 @@ std::uint64_t LoopNode::start_run(const RunSpec& spec) {
                                             [this] { return estimator_matched(); });  // throws on a bad setting
   run_id_ = plan.run_id;
   run_spec_msg_ = dds::to_msg(spec);
-  run_clock_ = config::to_string(plan.clock);
+  run_clock_ = plan.clock;
   // Announce the run before its first sample: the estimator and the plant set up for it.
   publish_run(true);
   run_ = std::move(engine);
@@ -263,7 +263,7 @@ msg::CommandReply LoopNode::execute(const msg::Command& c) {
           const RunSpec spec = dds::from_msg(c.spec());
           config::validate_run(cfg_, spec);
           start_run(spec);
-          why = "run " + std::to_string(run_id_) + " started (" + spec.name + ", " + run_clock_ + ")";
+          why = "run " + std::to_string(run_id_) + " started (" + spec.name + ", " + config::to_string(run_clock_) + ")";
           set_state(msg::STATE_ACTIVE, why);
         } catch (const std::exception& e) {
           refuse(std::string("run spec refused: ") + e.what());

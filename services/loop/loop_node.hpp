@@ -96,7 +96,7 @@ class LoopNode : public services::ManagedNode {
 
   msg::FaultCode fault_ = msg::FAULT_NONE;
   msg::RunSpec run_spec_msg_;
-  std::string run_clock_;
+  config::LoopSettings::Clock run_clock_ = config::LoopSettings::Clock::kLockstep;
   RunOutcome last_;
   bool rt_logged_ = false;
 };

@@ -103,10 +103,10 @@ void RecordingFile::write_run(const msg::RunInfo& r) {
   const msg::RunSpec& sp = r.spec();
   w_->write_metadata({"run",
                       {{"run_id", std::to_string(r.run_id())},
-                       {"clock", r.clock().to_string()},
+                       {"clock", dds::to_string(r.clock())},
                        {"config_id", std::to_string(r.config().config_id())},
                        {"spec.name", sp.name().to_string()},
-                       {"spec.reference", sp.reference().to_string()},
+                       {"spec.reference", dds::to_string(sp.reference())},
                        {"spec.amplitude_um", fmt_double(sp.amplitude_um())},
                        {"spec.fr_hz", fmt_double(sp.fr_hz())},
                        {"spec.duration_s", fmt_double(sp.duration_s())},

@@ -93,7 +93,7 @@ TEST(MracReportCli, TruthIsLabelledAsTheRecordedTableIValues) {
     info.active(true);
     info.config(dds::to_msg(nanomrac::config::ServiceConfig{}));
     info.spec(dds::to_msg(spec));
-    info.clock("lockstep");
+    info.clock(nanomrac::msg::CLOCK_MODE_LOCKSTEP);
     put(c_run, dds::encode(info));
     for (std::uint64_t b = 0; b < 2; ++b) {
       msg::SampleBlock s;

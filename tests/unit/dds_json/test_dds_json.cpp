@@ -229,8 +229,8 @@ msg::Configuration distinctive_config() {
   c.design().fl_hz(910.125);
   c.design().fs_hz(40000);
   auto& e = c.estimator();
-  e.law() = "least-squares";
-  e.prefilter() = "none";
+  e.law(msg::LAW_LEAST_SQUARES);
+  e.prefilter(msg::PREFILTER_NONE);
   e.map_every(20);
   e.theta_delay(600);
   e.kappa(3.5);
@@ -244,8 +244,8 @@ msg::Configuration distinctive_config() {
   c.twin().ideal(true);
   c.twin().seed(0xFFFFFFFFFFFFFFF0ull);
   auto& l = c.loop();
-  l.clock() = "lockstep";
-  l.daq() = "twin";
+  l.clock(msg::CLOCK_MODE_LOCKSTEP);
+  l.daq(msg::DAQ_TWIN);
   l.daq_timeout_ms(250);
   l.estimator_timeout_ms(750);
   l.status_period_ms(100);
@@ -264,7 +264,7 @@ msg::Configuration distinctive_config() {
 msg::RunSpec distinctive_spec() {
   msg::RunSpec s;
   s.name() = "payload-step";
-  s.reference() = "sine";
+  s.reference(msg::REFERENCE_SINE);
   s.amplitude_um(12.5);
   s.fr_hz(25);
   s.duration_s(0.3);
@@ -276,7 +276,7 @@ msg::RunSpec distinctive_spec() {
   s.initial_b0(2.1e6);
   s.initial_a1(120);
   s.initial_a0(20e6);
-  s.clock() = "freerun";
+  s.clock(msg::CLOCK_MODE_FREERUN);
   return s;
 }
 
@@ -572,12 +572,12 @@ TEST(DdsJson, ConfigurationJson) {
   EXPECT_EQ(j["config_id"], 41u);
   EXPECT_EQ(j["design"]["fc_hz"], 1050.5);
   EXPECT_EQ(j["design"]["fs_hz"], 40000.0);
-  EXPECT_EQ(j["estimator"]["law"], "least-squares");
+  EXPECT_EQ(j["estimator"]["law"], "LAW_LEAST_SQUARES");
   EXPECT_EQ(j["estimator"]["gamma"][2], 5e7);
   EXPECT_EQ(j["estimator"]["theta_delay"], 600u);
   EXPECT_EQ(j["estimator"]["projection"], true);
   EXPECT_EQ(j["twin"]["seed"], 0xFFFFFFFFFFFFFFF0ull);
-  EXPECT_EQ(j["loop"]["clock"], "lockstep");
+  EXPECT_EQ(j["loop"]["clock"], "CLOCK_MODE_LOCKSTEP");
   EXPECT_EQ(j["loop"]["safe_u"], -0.5);
   EXPECT_EQ(j["loop"]["guard"]["max_saturation_ms"], 30.0);
   const auto rec = csv_record(distinctive_config());
@@ -585,7 +585,7 @@ TEST(DdsJson, ConfigurationJson) {
   EXPECT_EQ(parse_double(rec.at("design.fc_hz")), 1050.5);
   EXPECT_EQ(parse_double(rec.at("estimator.gamma[2]")), 5e7);
   EXPECT_EQ(rec.at("twin.seed"), "18446744073709551600");
-  EXPECT_EQ(rec.at("loop.daq"), "twin");
+  EXPECT_EQ(rec.at("loop.daq"), "DAQ_TWIN");
 }
 
 TEST(DdsJson, RunInfoJson) {
@@ -594,7 +594,7 @@ TEST(DdsJson, RunInfoJson) {
   r.active(true);
   r.config(distinctive_config());
   r.spec(distinctive_spec());
-  r.clock() = "lockstep";
+  r.clock(msg::CLOCK_MODE_LOCKSTEP);
   const auto bytes = nd::encode(r);
   const json j = nd::decode_json("nanomrac::msg::RunInfo", bytes.data(), bytes.size());
   EXPECT_EQ(j["run_id"], 12u);
@@ -606,11 +606,11 @@ TEST(DdsJson, RunInfoJson) {
   EXPECT_EQ(j["spec"]["initial_a0"], 20e6);
   EXPECT_EQ(j["spec"]["has_initial_estimate"], true);
   EXPECT_TRUE(std::isinf(j["spec"]["change_time_s"].get<double>()));
-  EXPECT_EQ(j["clock"], "lockstep");
+  EXPECT_EQ(j["clock"], "CLOCK_MODE_LOCKSTEP");
   const auto rec = csv_record(r);
   EXPECT_EQ(parse_double(rec.at("config.estimator.gamma[2]")), 5e7);
   EXPECT_EQ(rec.at("spec.change_time_s"), "inf");
-  EXPECT_EQ(rec.at("spec.reference"), "sine");
+  EXPECT_EQ(rec.at("spec.reference"), "REFERENCE_SINE");
 }
 
 TEST(DdsJson, RunSummaryJson) {
@@ -694,7 +694,7 @@ TEST(DdsJson, AuditEntryJsonAndCsvQuoting) {
   msg::AuditEntry a;
   a.time_unix_ns(1700000000123456789ull);
   a.who() = "alice";
-  a.role() = "operator";
+  a.role(msg::ROLE_OPERATOR);
   a.peer() = "ipv4:127.0.0.1:5555";
   a.method() = "StartRun";
   a.request_id() = "req-1";
@@ -711,7 +711,7 @@ TEST(DdsJson, AuditEntryJsonAndCsvQuoting) {
   std::ostringstream out;
   nd::csv_rows("nanomrac::msg::AuditEntry", bytes.data(), bytes.size(), 1, 2, out);
   EXPECT_EQ(out.str(),
-            "1,2,1700000000123456789,alice,operator,ipv4:127.0.0.1:5555,StartRun,req-1,FAILED_PRECONDITION,"
+            "1,2,1700000000123456789,alice,ROLE_OPERATOR,ipv4:127.0.0.1:5555,StartRun,req-1,FAILED_PRECONDITION,"
             "\"run 3, \"\"sine\"\"\nsecond line\",3,1\n");
   EXPECT_EQ(csv_record(a).at("detail"), "run 3, \"sine\"\nsecond line");
 }

@@ -42,9 +42,9 @@ TEST(Convert, ConfigurationAndRunSpecRoundTripsRunTheSameExperiment) {
   EXPECT_EQ(ra.final_estimate.b0, 2.1e6);
 }
 
-TEST(Convert, UnknownTextValuesAreNamed) {
+TEST(Convert, UnknownEnumValuesAreNamed) {
   auto m = nd::to_msg(nanomrac::config::ServiceConfig{});
-  m.estimator().law("fastest");
+  m.estimator().law(static_cast<nanomrac::msg::Law>(7));  // no such enumerator
   try {
     (void)nd::from_msg(m);
     FAIL();
@@ -52,7 +52,7 @@ TEST(Convert, UnknownTextValuesAreNamed) {
     EXPECT_NE(std::string(e.what()).find("estimator.law"), std::string::npos) << e.what();
   }
   auto s = nd::to_msg(nanomrac::loop::RunSpec{});
-  s.clock("sometimes");
+  s.clock(static_cast<nanomrac::msg::ClockMode>(9));
   EXPECT_THROW((void)nd::from_msg(s), std::invalid_argument);
 }
 
