@@ -15,6 +15,7 @@ add_library(mrac_cli_lib STATIC
   recording.cpp
   record_command.cpp
   health_command.cpp
+  config_command.cpp
   stack_command.cpp
   stack_launcher.cpp
   readiness.cpp

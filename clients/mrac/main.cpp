@@ -1,9 +1,10 @@
-// mrac — nanomrac's command-line tool: `mrac design --help`, `mrac sim --help`, `mrac ctl --help`, `mrac lab --help`, `mrac record --help`, `mrac report --help`, `mrac replay --help`, `mrac health --help`, `mrac stack --help`.
+// mrac — nanomrac's command-line tool: `mrac design --help`, `mrac sim --help`, `mrac ctl --help`, `mrac lab --help`, `mrac record --help`, `mrac report --help`, `mrac replay --help`, `mrac health --help`, `mrac stack --help`, `mrac config keys`.
 #include <iostream>
 
 #include <CLI/CLI.hpp>
 
 #include "config/cli_args.hpp"
+#include "config_command.hpp"
 #include "ctl_command.hpp"
 #include "design_command.hpp"
 #include "health_command.hpp"
@@ -33,6 +34,8 @@ int main(int argc, char** argv) {
   nanomrac::cli::add_replay_command(app, replay);
   nanomrac::cli::StackCommand stack;
   nanomrac::cli::add_stack_command(app, stack);
+  nanomrac::cli::ConfigCommand config;
+  nanomrac::cli::add_config_command(app, config);
   if (const std::string m = nanomrac::config::empty_value_message(argc, argv); !m.empty()) {
     std::cerr << "mrac: error: " << m << "\n";
     return 2;
@@ -55,6 +58,7 @@ int main(int argc, char** argv) {
   if (report.sub->parsed()) return nanomrac::cli::run_report(report, std::cout, std::cerr);
   if (health.sub->parsed()) return nanomrac::cli::run_health(health, std::cout, std::cerr);
   if (replay.sub->parsed()) return nanomrac::cli::run_replay(replay, std::cout, std::cerr);
+  if (config.sub->parsed()) return nanomrac::cli::run_config(config, std::cout, std::cerr);
   if (stack.sub->parsed()) return nanomrac::cli::run_stack(stack, std::cin, std::cout, std::cerr);
   return 2;
 }

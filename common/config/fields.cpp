@@ -2,14 +2,24 @@
 
 #include <cmath>
 
+#include "config/service_config.hpp"
 #include "control/mrc_design.hpp"
 
 namespace nanomrac::config {
 
+namespace {
+std::string text(double v) { return control::format_number(v); }
+std::string text(bool v) { return v ? "true" : "false"; }
+std::string text(int v) { return std::to_string(v); }
+std::string text(std::uint64_t v) { return std::to_string(v); }
+}  // namespace
+
 const std::vector<FieldInfo>& fields() {
+  static const ServiceConfig kDefault{};
   static const std::vector<FieldInfo> kFields = {
-#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) {#sec "." #key, unit, range, doc},
-#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc) {#sec "." #sub "." #key, unit, range, doc},
+#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) {#sec "." #key, unit, range, doc, text(kDefault.member)},
+#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc) \
+  {#sec "." #sub "." #key, unit, range, doc, text(kDefault.member)},
 #include "config/fields.def"
 #undef NANOMRAC_FIELD
 #undef NANOMRAC_FIELD_IN

@@ -1,6 +1,7 @@
 #pragma once
-// The configuration's field table (fields.def) as data: what `mrac config keys` lists and
-// what config::validate checks the ranges of. The mappings expand fields.def directly.
+// The configuration's field table (fields.def) as data: what `mrac config keys` lists (and
+// docs/configuration.md shows, checked equal by a test) and what config::validate checks
+// the ranges of. The mappings expand fields.def directly.
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -22,6 +23,7 @@ struct FieldInfo {
   const char* unit;
   FieldRange range;
   const char* doc;
+  std::string default_value;  // the value of a default ServiceConfig, as YAML writes it
 };
 
 /// Every field of fields.def, in its order.

@@ -284,10 +284,10 @@ void validate(const ServiceConfig& c) {
   twin::validate(t);
   // The fixed ranges of fields.def.
 #define NANOMRAC_FIELD(sec, key, member, unit, range, doc)                                                      \
-  if (const std::string m = range_error({#sec "." #key, unit, range, doc}, static_cast<double>(c.member)); !m.empty()) \
+  if (const std::string m = range_error({#sec "." #key, unit, range, doc, {}}, static_cast<double>(c.member)); !m.empty()) \
     throw std::invalid_argument(m);
 #define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc)                                       \
-  if (const std::string m = range_error({#sec "." #sub "." #key, unit, range, doc}, static_cast<double>(c.member)); \
+  if (const std::string m = range_error({#sec "." #sub "." #key, unit, range, doc, {}}, static_cast<double>(c.member)); \
       !m.empty())                                                                                            \
     throw std::invalid_argument(m);
 #include "config/fields.def"

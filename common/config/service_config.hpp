@@ -62,6 +62,7 @@ struct LoopSettings {
   int harmonics = 0;                // adaptive harmonic feedforward on this many odd harmonics (0: off)
   double harmonic_rate = 20.0;
   int harmonic_first = 1;
+  double max_theta_jump = 0.5;      // the theta_c gate's largest relative change at once (loop/theta_gate.hpp)
   loop::GuardLimits guard;          // tracking-error, position and saturation bounds (loop/guard.hpp)
   rt::RtOptions rt;
 };

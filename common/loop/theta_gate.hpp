@@ -10,7 +10,7 @@
 //  - SylvesterMapper::check: finite, kp > 0, solves eq. (7) for its estimate, nominal
 //    loop stable;
 //  - no absurd jump: c0, or the b0 or a0 it was mapped from (a1 is too poorly identified
-//    to judge), changing by more than max_jump (relative) at once;
+//    to judge), changing by more than max_jump (relative, loop.max_theta_jump) at once;
 //  - valid_from not beyond k + horizon (it would hold every later theta_c behind it).
 // Accepted: the update for ClosedLoop::offer(), in the law's scaled form.
 

@@ -65,6 +65,7 @@ SimConfig from_config(const config::ServiceConfig& c, const loop::RunSpec& run) 
   s.harmonics = c.loop.harmonics;
   s.harmonic_rate = c.loop.harmonic_rate;
   s.harmonic_first = c.loop.harmonic_first;
+  s.max_theta_jump = c.loop.max_theta_jump;
   s.guard = c.loop.guard;
   return s;
 }
@@ -178,7 +179,7 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
   const auto delay = static_cast<std::uint64_t>(cfg.theta_delay);
   estimation::RunEstimator est(estimator_config(cfg), theta0, e.adapt, map_every, delay);
   loop::RunCore run(core_config(cfg), theta0, cfg.guard, spec.fs);
-  loop::ThetaGate gate(spec, kRunId, theta0, delay + map_every + 1);
+  loop::ThetaGate gate(spec, kRunId, theta0, delay + map_every + 1, cfg.max_theta_jump);
 
   const std::uint64_t n = e.samples(spec.fs);
   const std::uint64_t k_change = std::isinf(tp.change_time_s)

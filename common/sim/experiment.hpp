@@ -40,6 +40,7 @@ struct SimConfig {
   int harmonics = 0;                    // adaptive harmonic feedforward (0: off, the paper's scheme)
   double harmonic_rate = 20.0;          // its adaptation rate mu (1/s)
   int harmonic_first = 1;               // lowest odd harmonic corrected (3 leaves the fundamental to the MRC)
+  double max_theta_jump = 0.5;          // the loop's theta_c gate (loop.max_theta_jump)
   loop::GuardLimits guard;              // the loop's safety guard: a trip ends the run (diverged)
 };
 /// Throws std::invalid_argument naming the bad value.

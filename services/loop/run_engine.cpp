@@ -237,7 +237,8 @@ void RunEngine::publisher_thread() {
 void RunEngine::theta_thread() {
   // valid_from = k_estimator + D with k_estimator <= k: one mapping slot of slack.
   const std::uint64_t horizon = delay_ + map_every_ + 1;
-  ThetaGate gate(plan_.cfg.estimator.spec, plan_.run_id, initial_estimate(plan_.spec), horizon);
+  ThetaGate gate(plan_.cfg.estimator.spec, plan_.run_id, initial_estimate(plan_.spec), horizon,
+                 plan_.cfg.loop.max_theta_jump);
   msg::ControllerParams m;
   eprosima::fastdds::dds::SampleInfo info;
   std::uint64_t losses_logged = 0;

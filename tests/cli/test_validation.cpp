@@ -4,6 +4,7 @@
 // configure and start-run commands.
 #include <cstdio>
 #include <fstream>
+#include <sstream>
 #include <string>
 #include <unistd.h>
 
@@ -110,4 +111,22 @@ TEST(Validation, TheSameBadYamlIsRefusedTheSameWayByEveryProgram) {
     }
   }
   EXPECT_EQ(checked, static_cast<int>(table["cases"].size() * programs.size()));
+}
+
+// The key table of the docs is the field table (fields.def), not a copy kept by hand.
+TEST(ConfigKeys, TheDocsTableIsTheFieldTable) {
+  const auto r = nanomrac::testing::run_command(std::string(MRAC_BIN) + " config keys --markdown 2>&1");
+  ASSERT_EQ(r.code, 0) << r.out;
+  std::ifstream f(std::string(NANOMRAC_SOURCE_DIR) + "/docs/configuration.md");
+  ASSERT_TRUE(f) << "docs/configuration.md";
+  std::stringstream ss;
+  ss << f.rdbuf();
+  const std::string doc = ss.str();
+  const std::string begin = "<!-- mrac config keys --markdown -->\n", end = "<!-- end of mrac config keys -->";
+  const auto a = doc.find(begin), b = doc.find(end);
+  ASSERT_NE(a, std::string::npos);
+  ASSERT_NE(b, std::string::npos);
+  EXPECT_EQ(doc.substr(a + begin.size(), b - a - begin.size()), r.out)
+      << "regenerate the table: mrac config keys --markdown";
+  EXPECT_NE(r.out.find("| `loop.max_theta_jump` |  | 0.5 | (0, 10] |"), std::string::npos) << r.out;
 }

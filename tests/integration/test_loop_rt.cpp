@@ -134,3 +134,30 @@ TEST(OneDriver, ADivergingEstimatorOfflineRestartsAndTheRunGoesOnAsInTheServices
   std::printf("%s at %.4f s; %llu theta_c applied, last second max |e| %.3g um\n", r.diverged_what.c_str(),
               r.diverged_at_s, static_cast<unsigned long long>(r.theta_c_updates), r.tracking.max_err_um);
 }
+
+// A key added through the field table (loop.max_theta_jump) reaches the loop's theta_c
+// gate from the YAML, offline as in the loop service: a bound no estimate can meet refuses
+// every theta_c as a jump; out of range, the YAML is refused naming the key.
+TEST(OneDriver, TheThetaJumpBoundFromTheYamlIsTheGatesOfflineAsInTheLoop) {
+  auto run_with = [](const std::string& yaml) {
+    const nanomrac::config::ServiceConfig cfg = nanomrac::config::parse_service_config(yaml, "test");
+    nanomrac::config::validate(cfg);  // what every loader of a configuration does
+    nl::RunSpec spec = nl::preset("stationary-1");
+    spec.duration_s = 0.5;
+    return nanomrac::sim::run(nanomrac::sim::from_config(cfg, spec));
+  };
+  const auto dflt = run_with("loop: {}\n");
+  EXPECT_EQ(dflt.refusals, 0u) << dflt.last_refusal;
+  EXPECT_GT(dflt.theta_c_updates, 400u);
+  const auto tight = run_with("loop: {max_theta_jump: 1e-12}\n");
+  EXPECT_GT(tight.refusals, 400u);
+  EXPECT_EQ(tight.theta_c_updates, 0u);
+  EXPECT_NE(tight.last_refusal.find("absurd jump"), std::string::npos) << tight.last_refusal;
+  try {
+    (void)run_with("loop: {max_theta_jump: 20}\n");
+    FAIL() << "max_theta_jump = 20 accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("loop.max_theta_jump = 20 is out of range (0, 10]"), std::string::npos)
+        << e.what();
+  }
+}
