@@ -17,8 +17,9 @@ int log2_bin(std::uint64_t ns) noexcept {
 }
 }  // namespace
 
-RunCore::RunCore(const CoreConfig& core, const control::PlantParameters& theta0, const GuardLimits& guard, double fs)
-    : core_(core, theta0), guard_(guard, fs) {}
+RunCore::RunCore(const CoreConfig& core, const control::PlantParameters& theta0, const GuardLimits& guard, double fs,
+                 bool timed)
+    : core_(core, theta0), guard_(guard, fs), timed_(timed) {}
 
 RunCore::Step RunCore::after_write(bool saturated, LoopSample& s, std::int64_t t0, std::int64_t t1) noexcept {
   if (saturated) {
@@ -30,6 +31,7 @@ RunCore::Step RunCore::after_write(bool saturated, LoopSample& s, std::int64_t t
     trip_value_ = guard_.value();
     return Step::kGuard;
   }
+  if (!timed_) return Step::kOk;
   if ((s.flags & kFlagThetaApplied) && s.applied_publish_ns > 0) {
     const std::int64_t lat = t1 - s.applied_publish_ns;
     latency_hist_[log2_bin(static_cast<std::uint64_t>(std::max<std::int64_t>(0, lat)))].fetch_add(

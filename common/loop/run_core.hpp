@@ -27,19 +27,23 @@ class RunCore {
   enum class Step { kOk, kDaqTimeout, kDaqError, kDiverged, kGuard, kCancelled };
 
   /// Configure time (allocates; throws std::invalid_argument naming a bad setting).
-  RunCore(const CoreConfig& core, const control::PlantParameters& theta0, const GuardLimits& guard, double fs);
+  /// `timed`: measure the compute time and the theta_c latency (two clock reads per
+  /// sample: the services' figures; an offline run has no wall clock to report).
+  RunCore(const CoreConfig& core, const control::PlantParameters& theta0, const GuardLimits& guard, double fs,
+          bool timed = true);
 
   /// Sample k: read the ADC, call before_tick() (lockstep: wait for a due theta_c), tick
   /// the core, write the DAC, flag saturation, check the guard. `s` is the sample (also on
   /// kGuard: the sample that tripped it is a sample of the run). Never allocates.
-  template <class BeforeTick>
-  [[nodiscard]] Step tick(Daq& daq, std::uint64_t k, LoopSample& s, BeforeTick&& before_tick) noexcept {
-    const std::int64_t t0 = rt::PeriodicClock::now_ns();
+  /// D: Daq or a final backend (TwinDaq: its calls are then not virtual).
+  template <class D, class BeforeTick>
+  [[nodiscard]] Step tick(D& daq, std::uint64_t k, LoopSample& s, BeforeTick&& before_tick) noexcept {
+    const std::int64_t t0 = timed_ ? rt::PeriodicClock::now_ns() : 0;
     double y = 0.0;
     if (daq.read(y) != DaqResult::kOk) return Step::kDaqError;
     before_tick();
     const TickResult r = core_.tick(k, y, s);
-    const std::int64_t t1 = rt::PeriodicClock::now_ns();
+    const std::int64_t t1 = timed_ ? rt::PeriodicClock::now_ns() : 0;
     if (r != TickResult::kOk) {
       tick_result_ = r;
       return Step::kDiverged;
@@ -49,7 +53,8 @@ class RunCore {
       return wr == DaqResult::kTimeout ? Step::kDaqTimeout : wr == DaqResult::kCancelled ? Step::kCancelled : Step::kDaqError;
     return after_write(daq.saturated(), s, t0, t1);
   }
-  [[nodiscard]] Step tick(Daq& daq, std::uint64_t k, LoopSample& s) noexcept {
+  template <class D>
+  [[nodiscard]] Step tick(D& daq, std::uint64_t k, LoopSample& s) noexcept {
     return tick(daq, k, s, [] {});
   }
 
@@ -83,6 +88,7 @@ class RunCore {
   GuardTrip trip_ = GuardTrip::kNone;  // written by the ticking thread before the run's end
   double trip_value_ = 0.0;
   TickResult tick_result_ = TickResult::kOk;
+  bool timed_;
   std::atomic<std::uint64_t> saturations_{0};
   Histogram compute_hist_{}, latency_hist_{};
   std::atomic<std::uint64_t> compute_max_ns_{0};

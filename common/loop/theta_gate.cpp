@@ -25,11 +25,11 @@ ThetaGate::ThetaGate(const control::DesignSpec& spec, std::uint64_t run_id, cons
 }
 
 ThetaVerdict ThetaGate::admit(const ThetaProposal& p, const std::string& writer, std::uint64_t k_now,
-                              ThetaUpdate& out) {
+                              ThetaUpdate& out, bool checked_here) {
   if (p.run_id != run_id_) return ThetaVerdict::kOtherRun;
   if (!bound_.empty() && writer != bound_) return ThetaVerdict::kForeign;
   if (p.seq <= last_seq_) return ThetaVerdict::kStale;
-  last_check_ = mapper_.check(p.estimate, p.theta);
+  last_check_ = checked_here ? control::ThetaCheck::kOk : mapper_.check(p.estimate, p.theta, kCheckTolerance);
   if (last_check_ != control::ThetaCheck::kOk) return ThetaVerdict::kCheckFailed;
   auto jumped = [this](double now, double before) {
     return before != 0.0 && !(std::abs(now / before - 1.0) <= max_jump_);

@@ -42,7 +42,14 @@ class ThetaGate {
 
   /// writer: who sent it (dds::writer_id); k_now: the loop's current sample. On
   /// kAccepted fills `out`; check_detail says why a kCheckFailed was refused.
-  ThetaVerdict admit(const ThetaProposal& p, const std::string& writer, std::uint64_t k_now, ThetaUpdate& out);
+  /// checked_here: the theta_c was mapped from p.estimate and passed SylvesterMapper::check
+  /// with this spec and a tolerance no looser than the gate's, in this process (an offline
+  /// run's own estimator at this slot): that check is not repeated (its verdict is kOk by
+  /// construction); every other rule is applied.
+  ThetaVerdict admit(const ThetaProposal& p, const std::string& writer, std::uint64_t k_now, ThetaUpdate& out,
+                     bool checked_here = false);
+  /// The relative Bezout residual the gate's check accepts.
+  static constexpr double kCheckTolerance = 1e-6;
   /// The bound estimator was lost: the next accepted theta_c binds its writer (a
   /// restarted estimator). Its sequence and jump references stay.
   void unbind() { bound_.clear(); }

@@ -178,7 +178,7 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
   const auto map_every = static_cast<std::uint64_t>(cfg.estimator.map_every);
   const auto delay = static_cast<std::uint64_t>(cfg.theta_delay);
   estimation::RunEstimator est(estimator_config(cfg), theta0, e.adapt, map_every, delay);
-  loop::RunCore run(core_config(cfg), theta0, cfg.guard, spec.fs);
+  loop::RunCore run(core_config(cfg), theta0, cfg.guard, spec.fs, /*timed=*/false);
   loop::ThetaGate gate(spec, kRunId, theta0, delay + map_every + 1, cfg.max_theta_jump);
 
   const std::uint64_t n = e.samples(spec.fs);
@@ -198,6 +198,9 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
   RunStatistics stats(n);
   std::uint64_t gate_refusals = 0;
   std::string gate_refusal;
+  static const std::string kWriter = "sim";
+  const bool est_checks_as_gate = cfg.estimator.check_tolerance <= loop::ThetaGate::kCheckTolerance;
+  std::uint64_t mapped_before = est.estimator().theta_c_sequence();
 
   const std::uint64_t progress_every = std::max<std::uint64_t>(1, n / 100);
   loop::LoopSample s;
@@ -218,17 +221,21 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
       res.diverged_what = "estimator: " + estimation::describe_restart(st, k);
       res.diverged_at_s = t;
     }
+    const std::uint64_t mapped = est.estimator().theta_c_sequence();
     if (st.publish) {
-      // theta_c mapped at sample k applies from k + D, as valid_from in the services.
+      // theta_c mapped at sample k applies from k + D, as valid_from in the services. The
+      // estimator's own check at this slot (a new theta_c in its sequence) is the gate's.
+      const bool checked_here = mapped != mapped_before && est_checks_as_gate;
       const loop::ThetaProposal p{kRunId, est.sequence(k), est.valid_from(k), 0, est.estimator().theta_c(), st.p};
       loop::ThetaUpdate u;
-      if (const loop::ThetaVerdict v = gate.admit(p, "sim", k + 1, u); v != loop::ThetaVerdict::kAccepted) {
+      if (const loop::ThetaVerdict v = gate.admit(p, kWriter, k + 1, u, checked_here); v != loop::ThetaVerdict::kAccepted) {
         ++gate_refusals;
         gate_refusal = loop::to_string(v);
       } else if (!run.offer(u)) {
         throw std::logic_error("theta_c queue full (validate() bounds theta_delay / map_every)");
       }
     }
+    mapped_before = mapped;
     if (plant.saturated()) ++res.saturated_samples;
 
     const control::PlantParameters th = est.estimator().estimate();
