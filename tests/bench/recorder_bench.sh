@@ -19,7 +19,13 @@ experiment: {name: stationary-1, duration: $SECS}
 loop: {clock: realtime, daq: twin}
 YAML
 pids=()
-cleanup() { for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done; wait 2>/dev/null || true; rm -rf "$W"; }
+# Waits for its own children only: a bare `wait` also waits for the domain lease's helper,
+# which ends only with this shell (the bench hung there after printing its figures).
+cleanup() {
+  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
+  wait "${pids[@]}" 2>/dev/null || true
+  rm -rf "$W"
+}
 trap cleanup EXIT
 "$BIN/mrac-estimator" --config "$W/realtime.yaml" >"$W/estimator.log" 2>&1 & pids+=($!)
 "$BIN/mrac-recorder" --no-supervise --config "$W/realtime.yaml" --dir "$W/rec" >"$W/recorder.log" 2>&1 & rec=$!; pids+=($rec)
