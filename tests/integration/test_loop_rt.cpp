@@ -16,12 +16,20 @@
 namespace nc = nanomrac::control;
 namespace nl = nanomrac::loop;
 
-TEST(LoopRt, TickAllocatesNothingAndAppliesThetaAtValidFrom) {
+namespace {
+/// Run 1 of stationary-1 on the loop's in-process twin, freerun (no DDS, no pacing).
+nl::RunPlan twin_freerun_plan() {
   nl::RunPlan plan;
   plan.run_id = 1;
   plan.cfg.loop.daq = nanomrac::config::LoopSettings::Daq::kTwin;
   plan.clock = nanomrac::config::LoopSettings::Clock::kFreerun;
   plan.spec = nl::preset("stationary-1");
+  return plan;
+}
+}  // namespace
+
+TEST(LoopRt, TickAllocatesNothingAndAppliesThetaAtValidFrom) {
+  nl::RunPlan plan = twin_freerun_plan();
   nl::TwinDaq daq;
   auto ring = std::make_unique<nl::RunEngine::Ring>();
   nl::RunEngine engine(plan, daq, *ring, nullptr, nullptr);
@@ -89,11 +97,7 @@ TEST(LoopRt, TheInProcessTwinTakesAPayloadCommandAtItsSampleWithoutAllocating) {
 // loses the stage ends at the same sample, with the same reason and the same tracking
 // figures, in both (docs/services.md, "One run driver, one divergence policy").
 TEST(OneDriver, AGuardTripOfflineIsTheLoopServicesTripAtTheSameSampleWithTheSameReason) {
-  nl::RunPlan plan;
-  plan.run_id = 1;
-  plan.cfg.loop.daq = nanomrac::config::LoopSettings::Daq::kTwin;
-  plan.clock = nanomrac::config::LoopSettings::Clock::kFreerun;
-  plan.spec = nl::preset("stationary-1");
+  nl::RunPlan plan = twin_freerun_plan();
   plan.spec.duration_s = 2;
   plan.spec.adapt = false;
   plan.spec.initial_estimate_scale = 0.2;  // a controller for a stage 5x less sensitive: unstable
