@@ -2,8 +2,8 @@
 // What every nanomrac service does the same way: --help, --config FILE, --domain N,
 // SIGINT/SIGTERM to a flag (with a stop deadline: stop_signal.hpp), configuration errors
 // with the key and exit code 2; and daemon_main(), the one main of the daemons (estimator,
-// plant, recorder; mrac-loop's main adds its one-shot mode and CPU placement to the same
-// pieces). The services' work lives in managed nodes that know nothing of this
+// plant, recorder, gateway; mrac-loop's main adds its one-shot mode and CPU placement to the
+// same pieces). The services' work lives in managed nodes that know nothing of this
 // (managed_node.hpp).
 
 #include <atomic>
@@ -118,7 +118,7 @@ class Renewal {
   bool gave_up_ = false;
 };
 
-/// A follower daemon's main loop (estimator, plant, recorder): spins the node until a stop,
+/// A daemon's main loop (estimator, plant, recorder, gateway): spins the node until a stop,
 /// feeding the health file, and shuts it down; kExitRenew when `renewal` says so (after the
 /// node's shutdown), else 0.
 template <typename Node>
@@ -193,6 +193,7 @@ struct Daemon {
   std::vector<std::string> needs;
   std::function<void(CLI::App&)> add_options = {};
   std::function<void(const config::ServiceConfig&)> check = {};
+  bool health_file = true;  // --health-file (false: the gateway, whose health is gRPC's)
 };
 
 /// The one main of the daemons: flags (common, health, the daemon's), the crash
@@ -205,7 +206,7 @@ int daemon_main(int argc, char** argv, const Daemon& d, Make&& make) {
   CLI::App app{d.description};
   CommonArgs args;
   add_common(app, args);
-  add_health(app, args);
+  if (d.health_file) add_health(app, args);
   if (d.add_options) d.add_options(app);
   if (const int rc = parse(app, argc, argv); rc >= 0) return rc;
   supervise(d.name, supervision_wanted(args.no_supervise));

@@ -4,7 +4,8 @@
 // loopback address. Bearer tokens with roles from a hashed token file (auth.hpp).
 // --recordings: the directory mrac-recorder writes (shared), for the recording calls. Serves
 // grpc.health.v1 (SERVING only while the loop is reachable) and server reflection.
-// docs/gateway.md.
+// A daemon as the others are (services/common/service_main.hpp: daemon_main), its node the
+// gRPC server over the stage's mirror. docs/gateway.md.
 #include <arpa/inet.h>
 #include <netinet/in.h>
 
@@ -69,119 +70,140 @@ std::shared_ptr<grpc::ServerCredentials> credentials(bool insecure, const std::s
   return grpc::SslServerCredentials(o);
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
-  using namespace nanomrac;
-  CLI::App app{"mrac-gateway — the gRPC lab API of a nanomrac stage (configuration, design, runs, live data)"};
-  services::CommonArgs args;
-  services::add_common(app, args);
+/// The gateway's flags, and what check() made of them before the participant exists (a
+/// bad token file or TLS setting exits 2 naming the flag, as a bad key does).
+struct Options {
   std::string listen = "127.0.0.1:50051", cert, key, client_ca, tokens_path, port_file, recordings;
   bool insecure = false;
   int max_message = 4 * 1024 * 1024;
-  app.add_option("--listen", listen, "address:port to serve on (port 0: any free one)")->capture_default_str();
-  app.add_option("--tls-cert", cert, "server certificate chain (PEM)");
-  app.add_option("--tls-key", key, "server private key (PEM)");
-  app.add_option("--client-ca", client_ca, "CA (PEM) for client certificates: mutual TLS, a client certificate is required");
-  app.add_flag("--insecure", insecure, "plaintext (refused unless --listen is a loopback address)");
-  app.add_option("--tokens", tokens_path, "token file: lines '<name> <viewer|operator|admin> sha256:<hex>' (mode 600)")
-      ->required();
-  app.add_option("--max-message-bytes", max_message, "largest request accepted")->capture_default_str()
-      ->check(CLI::Range(1024, 64 * 1024 * 1024));
-  app.add_option("--port-file", port_file, "write the port bound to this file once serving");
-  gateway::ServiceLimits limits;
   int lockout_s = 60, window_s = 60;
-  app.add_option("--auth-failures", limits.auth.max_failures,
-                 "failed authentications from one client host within --auth-window-s that lock it out")
-      ->capture_default_str()
-      ->check(CLI::Range(1, 10000));
-  app.add_option("--auth-window-s", window_s, "the window failed authentications are counted in (s)")
-      ->capture_default_str()
-      ->check(CLI::Range(1, 86400));
-  app.add_option("--auth-lockout-s", lockout_s, "how long a locked-out host is refused (s), a valid token too")
-      ->capture_default_str()
-      ->check(CLI::Range(1, 86400));
-  app.add_option("--recordings", recordings,
-                 "mrac-recorder's directory (shared with it): ListRecordings, GetRecording, DownloadRecording");
-  if (const int rc = services::parse(app, argc, argv); rc >= 0) return rc;
-  services::supervise("mrac-gateway", services::supervision_wanted(args.no_supervise));
-  config::ServiceConfig cfg;
-  if (!services::load(args, cfg, "mrac-gateway")) return 2;
-
+  nanomrac::gateway::ServiceLimits limits;
   std::shared_ptr<grpc::ServerCredentials> creds;
-  gateway::TokenStore tokens;
+  nanomrac::gateway::TokenStore tokens;
   std::size_t token_count = 0;
-  try {
-    tokens = gateway::TokenStore::load(tokens_path);
+
+  void add(CLI::App& app) {
+    app.add_option("--listen", listen, "address:port to serve on (port 0: any free one)")->capture_default_str();
+    app.add_option("--tls-cert", cert, "server certificate chain (PEM)");
+    app.add_option("--tls-key", key, "server private key (PEM)");
+    app.add_option("--client-ca", client_ca,
+                   "CA (PEM) for client certificates: mutual TLS, a client certificate is required");
+    app.add_flag("--insecure", insecure, "plaintext (refused unless --listen is a loopback address)");
+    app.add_option("--tokens", tokens_path, "token file: lines '<name> <viewer|operator|admin> sha256:<hex>' (mode 600)")
+        ->required();
+    app.add_option("--max-message-bytes", max_message, "largest request accepted")->capture_default_str()
+        ->check(CLI::Range(1024, 64 * 1024 * 1024));
+    app.add_option("--port-file", port_file, "write the port bound to this file once serving");
+    app.add_option("--auth-failures", limits.auth.max_failures,
+                   "failed authentications from one client host within --auth-window-s that lock it out")
+        ->capture_default_str()
+        ->check(CLI::Range(1, 10000));
+    app.add_option("--auth-window-s", window_s, "the window failed authentications are counted in (s)")
+        ->capture_default_str()
+        ->check(CLI::Range(1, 86400));
+    app.add_option("--auth-lockout-s", lockout_s, "how long a locked-out host is refused (s), a valid token too")
+        ->capture_default_str()
+        ->check(CLI::Range(1, 86400));
+    app.add_option("--recordings", recordings,
+                   "mrac-recorder's directory (shared with it): ListRecordings, GetRecording, DownloadRecording");
+  }
+  void check() {
+    tokens = nanomrac::gateway::TokenStore::load(tokens_path);
     token_count = tokens.size();
     creds = credentials(insecure, listen, cert, key, client_ca);
-  } catch (const std::invalid_argument& e) {
-    spdlog::error("mrac-gateway: {}", e.what());
-    return 2;
-  }
-  services::install_signal_handlers();
-  try {
-    nanomrac::dds::Participant part(cfg.dds.domain, "mrac-gateway", cfg.dds.participant_profile());
-    // Polled by the service's stream pump (one thread for the streams and the status poll).
-    gateway::StageLink link(part, "mrac-gateway/" + std::to_string(::getpid()), /*own_poller=*/false);
-    if (!recordings.empty() && !std::filesystem::is_directory(recordings))
-      spdlog::warn("mrac-gateway: --recordings {} is not a directory (yet): no recordings listed until the recorder "
-                   "creates it",
-                   recordings);
     limits.auth.window = std::chrono::seconds(window_s);
     limits.auth.lockout = std::chrono::seconds(lockout_s);
-    gateway::LabService service(link, std::move(tokens), limits, recordings);
+  }
+};
 
+/// The gateway as a daemon's node: the gRPC server over the stage's mirror (StageLink),
+/// its health SERVING only while the loop is reachable and the mirror complete. State:
+/// active while serving, inactive (with why) otherwise.
+class GatewayNode {
+ public:
+  GatewayNode(nanomrac::dds::Participant& part, Options& o)
+      // Polled by the service's stream pump (one thread for the streams and the status poll).
+      : link_(part, "mrac-gateway/" + std::to_string(::getpid()), /*own_poller=*/false),
+        service_(link_, std::move(o.tokens), o.limits, o.recordings) {
+    if (!o.recordings.empty() && !std::filesystem::is_directory(o.recordings))
+      spdlog::warn("mrac-gateway: --recordings {} is not a directory (yet): no recordings listed until the recorder "
+                   "creates it",
+                   o.recordings);
     grpc::EnableDefaultHealthCheckService(true);
     grpc::reflection::InitProtoReflectionServerBuilderPlugin();
     grpc::ServerBuilder b;
     int port = 0;
-    b.AddListeningPort(listen, creds, &port);
-    b.RegisterService(&service);
-    b.SetMaxReceiveMessageSize(max_message);
+    b.AddListeningPort(o.listen, o.creds, &port);
+    b.RegisterService(&service_);
+    b.SetMaxReceiveMessageSize(o.max_message);
     b.SetMaxSendMessageSize(16 * 1024 * 1024);
-    std::unique_ptr<grpc::Server> server = b.BuildAndStart();
-    if (!server || port == 0) {
-      spdlog::error("mrac-gateway: cannot serve on {} (address in use or invalid?)", listen);
-      return 1;
-    }
-    if (!port_file.empty()) {
-      std::ofstream(port_file + ".tmp") << port << "\n";
-      std::rename((port_file + ".tmp").c_str(), port_file.c_str());
+    server_ = b.BuildAndStart();
+    if (!server_ || port == 0) throw std::runtime_error("cannot serve on " + o.listen + " (address in use or invalid?)");
+    if (!o.port_file.empty()) {
+      std::ofstream(o.port_file + ".tmp") << port << "\n";
+      std::rename((o.port_file + ".tmp").c_str(), o.port_file.c_str());
     }
     spdlog::info("mrac-gateway: domain {}, serving nanomrac.lab.v1 on {} (port {}, {}), {} tokens", part.domain(),
-                 listen, port, insecure ? "plaintext" : client_ca.empty() ? "TLS" : "mutual TLS", token_count);
-    auto* health = server->GetHealthCheckService();
-    bool serving = false;
-    health->SetServingStatus(false);
-    // While not serving, why is said every 10 s (a secured pair that never authenticates
-    // shows here as "no status from mrac-loop", docs/security.md).
-    auto said_why = std::chrono::steady_clock::now();
-    while (!services::g_stop.load()) {
-      // Serving: the loop is reachable and the mirror has what it reports (configuration, run).
-      const auto snap = link.snapshot();
-      const bool now = snap.loop_reachable && snap.complete;
-      if (now != serving) {
-        health->SetServingStatus(now);
-        health->SetServingStatus("nanomrac.lab.v1.Lab", now);
-        spdlog::info("mrac-gateway: the loop is {}: health {}{}", now ? "reachable" : "not reachable",
-                     now ? "SERVING" : "NOT_SERVING", now ? "" : ": " + snap.not_serving);
-        serving = now;
-        said_why = std::chrono::steady_clock::now();
-      } else if (!now && std::chrono::steady_clock::now() - said_why > std::chrono::seconds(10)) {
-        spdlog::info("mrac-gateway: health NOT_SERVING: {}", snap.not_serving);
-        said_why = std::chrono::steady_clock::now();
-      }
-      std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    }
-    spdlog::info("mrac-gateway: shutting down");
-    service.stop();
-    health->Shutdown();
-    server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(2));
-    server->Wait();
-    return 0;
-  } catch (const std::exception& e) {
-    spdlog::error("mrac-gateway: {}", e.what());
-    return 1;
+                 o.listen, port, o.insecure ? "plaintext" : o.client_ca.empty() ? "TLS" : "mutual TLS", o.token_count);
+    health_ = server_->GetHealthCheckService();
+    health_->SetServingStatus(false);
+    said_why_ = std::chrono::steady_clock::now();
   }
+
+  void spin_once(std::chrono::milliseconds max_wait) {
+    // Serving: the loop is reachable and the mirror has what it reports (configuration, run).
+    const auto snap = link_.snapshot();
+    const bool now = snap.loop_reachable && snap.complete;
+    reason_ = now ? "serving" : snap.not_serving;
+    if (now != serving_) {
+      health_->SetServingStatus(now);
+      health_->SetServingStatus("nanomrac.lab.v1.Lab", now);
+      spdlog::info("mrac-gateway: the loop is {}: health {}{}", now ? "reachable" : "not reachable",
+                   now ? "SERVING" : "NOT_SERVING", now ? "" : ": " + snap.not_serving);
+      serving_ = now;
+      said_why_ = std::chrono::steady_clock::now();
+    } else if (!now && std::chrono::steady_clock::now() - said_why_ > std::chrono::seconds(10)) {
+      // While not serving, why is said every 10 s (a secured pair that never authenticates
+      // shows here as "no status from mrac-loop", docs/security.md).
+      spdlog::info("mrac-gateway: health NOT_SERVING: {}", snap.not_serving);
+      said_why_ = std::chrono::steady_clock::now();
+    }
+    std::this_thread::sleep_for(max_wait);
+  }
+  [[nodiscard]] nanomrac::msg::NodeState state() const {
+    return serving_ ? nanomrac::msg::STATE_ACTIVE : nanomrac::msg::STATE_INACTIVE;
+  }
+  [[nodiscard]] const std::string& reason() const { return reason_; }
+  void shutdown() {
+    spdlog::info("mrac-gateway: shutting down");
+    service_.stop();
+    health_->Shutdown();
+    server_->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(2));
+    server_->Wait();
+  }
+
+ private:
+  nanomrac::gateway::StageLink link_;
+  nanomrac::gateway::LabService service_;
+  std::unique_ptr<grpc::Server> server_;
+  grpc::HealthCheckServiceInterface* health_ = nullptr;
+  bool serving_ = false;
+  std::string reason_ = "starting";
+  std::chrono::steady_clock::time_point said_why_;
+};
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  using namespace nanomrac;
+  Options o;
+  services::Daemon d{"mrac-gateway",
+                     "mrac-gateway — the gRPC lab API of a nanomrac stage (configuration, design, runs, live data)",
+                     /*needs=*/{},  // no renewal: a restart would drop every client's stream (and move port 0)
+                     [&](CLI::App& app) { o.add(app); },
+                     [&](const config::ServiceConfig&) { o.check(); }};
+  d.health_file = false;  // gRPC health (grpc.health.v1) is the gateway's
+  return services::daemon_main(argc, argv, d, [&](nanomrac::dds::Participant& part, const config::ServiceConfig&) {
+    return std::make_unique<GatewayNode>(part, o);
+  });
 }
