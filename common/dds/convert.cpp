@@ -90,13 +90,12 @@ config::LoopSettings::Clock from_msg(msg::ClockMode c, const char* key) {
   unknown(key, static_cast<int>(c), "CLOCK_MODE_REALTIME (1), CLOCK_MODE_LOCKSTEP (2), CLOCK_MODE_FREERUN (3)");
 }
 
+// The texts of the wire's reference and clock are the domain's (loop::to_string,
+// config::to_string), through the one mapping above.
 const char* to_string(msg::Reference r) noexcept {
-  switch (r) {
-    case msg::REFERENCE_UNSPECIFIED: return "";
-    case msg::REFERENCE_TRIANGLE: return "triangle";
-    case msg::REFERENCE_SINE: return "sine";
-  }
-  return "?";
+  if (r == msg::REFERENCE_UNSPECIFIED) return "";
+  if (r != msg::REFERENCE_TRIANGLE && r != msg::REFERENCE_SINE) return "?";
+  return loop::to_string(from_msg(r));
 }
 
 const char* to_string(msg::Role r) noexcept {
@@ -110,13 +109,9 @@ const char* to_string(msg::Role r) noexcept {
 }
 
 const char* to_string(msg::ClockMode c) noexcept {
-  switch (c) {
-    case msg::CLOCK_MODE_UNSPECIFIED: return "";
-    case msg::CLOCK_MODE_REALTIME: return "realtime";
-    case msg::CLOCK_MODE_LOCKSTEP: return "lockstep";
-    case msg::CLOCK_MODE_FREERUN: return "freerun";
-  }
-  return "?";
+  if (c == msg::CLOCK_MODE_UNSPECIFIED) return "";
+  if (c != msg::CLOCK_MODE_REALTIME && c != msg::CLOCK_MODE_LOCKSTEP && c != msg::CLOCK_MODE_FREERUN) return "?";
+  return config::to_string(from_msg(c, "clock"));
 }
 
 msg::Configuration to_msg(const config::ServiceConfig& c, std::uint64_t config_id) {

@@ -38,7 +38,7 @@ RunEstimator::Step RunEstimator::sample(std::uint64_t k, double u, double y) {
   }
   expected_ = k + 1;
   ++processed_;
-  (void)est_->step(u_prev_, y);
+  s.mapped = est_->step(u_prev_, y).accepted;
   u_prev_ = u;
   if ((k + 1) % n_ != 0 || k < quiet_until_) return s;
   s.p = est_->estimate();

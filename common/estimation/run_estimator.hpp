@@ -26,6 +26,8 @@ class RunEstimator {
     bool gap = false;        // k was not expected_before
     bool restarted = false;  // out of bounds at this slot: re-initialised, nothing to publish
     bool publish = false;    // a slot: publish theta_c() and estimate() with sequence (k + 1) / N
+    bool mapped = false;     // the estimator mapped theta_c() from p at this sample and it passed
+                             // SylvesterMapper::check (EstimatorConfig::check_tolerance)
     std::uint64_t expected_before = 0;
     control::PlantParameters p;  // the estimate at a slot (published or out of bounds)
   };

@@ -200,7 +200,6 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
   std::string gate_refusal;
   static const std::string kWriter = "sim";
   const bool est_checks_as_gate = cfg.estimator.check_tolerance <= loop::ThetaGate::kCheckTolerance;
-  std::uint64_t mapped_before = est.estimator().theta_c_sequence();
 
   const std::uint64_t progress_every = std::max<std::uint64_t>(1, n / 100);
   loop::LoopSample s;
@@ -221,11 +220,10 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
       res.diverged_what = "estimator: " + estimation::describe_restart(st, k);
       res.diverged_at_s = t;
     }
-    const std::uint64_t mapped = est.estimator().theta_c_sequence();
     if (st.publish) {
       // theta_c mapped at sample k applies from k + D, as valid_from in the services. The
-      // estimator's own check at this slot (a new theta_c in its sequence) is the gate's.
-      const bool checked_here = mapped != mapped_before && est_checks_as_gate;
+      // estimator's own check at this slot is the gate's.
+      const bool checked_here = st.mapped && est_checks_as_gate;
       const loop::ThetaProposal p{kRunId, est.sequence(k), est.valid_from(k), 0, est.estimator().theta_c(), st.p};
       loop::ThetaUpdate u;
       if (const loop::ThetaVerdict v = gate.admit(p, kWriter, k + 1, u, checked_here); v != loop::ThetaVerdict::kAccepted) {
@@ -235,7 +233,6 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
         throw std::logic_error("theta_c queue full (validate() bounds theta_delay / map_every)");
       }
     }
-    mapped_before = mapped;
     if (plant.saturated()) ++res.saturated_samples;
 
     const control::PlantParameters th = est.estimator().estimate();
