@@ -1,28 +1,50 @@
 #include "config/fields.hpp"
 
+#include <array>
 #include <cmath>
 
+#include "config/field_codec.hpp"
 #include "config/service_config.hpp"
 #include "control/mrc_design.hpp"
 
 namespace nanomrac::config {
 
 namespace {
-std::string text(double v) { return control::format_number(v); }
-std::string text(bool v) { return v ? "true" : "false"; }
-std::string text(int v) { return std::to_string(v); }
-std::string text(std::uint64_t v) { return std::to_string(v); }
+std::string text_of(double v) { return control::format_number(v); }
+std::string text_of(bool v) { return v ? "true" : "false"; }
+std::string text_of(int v) { return std::to_string(v); }
+std::string text_of(std::uint64_t v) { return std::to_string(v); }
+std::string text_of(const std::string& v) { return v.empty() ? "\"\"" : v; }
+std::string text_of(const Triple& v) {
+  return "[" + text_of(v[0]) + ", " + text_of(v[1]) + ", " + text_of(v[2]) + "]";
+}
+template <ConfigEnum E>
+std::string text_of(E e) {
+  return text(e);
+}
+
+template <class V>
+FieldInfo info(std::string key, const char* unit, FieldRange range, const char* doc, const V& def, bool local) {
+  std::string range_text;
+  if constexpr (ConfigEnum<V>) {
+    for (V e : Enumerators<V>::kAll) range_text += (range_text.empty() ? "" : " | ") + std::string(text(e));
+  } else {
+    range_text = describe(range);
+  }
+  return {std::move(key), unit, range, doc, text_of(def), std::move(range_text), local};
+}
 }  // namespace
 
 const std::vector<FieldInfo>& fields() {
-  static const ServiceConfig kDefault{};
+  static const ServiceConfig c{};
   static const std::vector<FieldInfo> kFields = {
-#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) {#sec "." #key, unit, range, doc, text(kDefault.member)},
-#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc) \
-  {#sec "." #sub "." #key, unit, range, doc, text(kDefault.member)},
+#define NANOMRAC_FIELD(sec, key, ref, unit, range, doc) info(#sec "." #key, unit, range, doc, field_value(ref), false),
+#define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc) \
+  info(#sec "." #sub "." #key, unit, range, doc, field_value(ref), false),
+#define NANOMRAC_LOCAL(sec, key, ref, unit, range, doc) info(#sec "." #key, unit, range, doc, field_value(ref), true),
+#define NANOMRAC_LOCAL_IN(sec, sub, key, ref, unit, range, doc) \
+  info(#sec "." #sub "." #key, unit, range, doc, field_value(ref), true),
 #include "config/fields.def"
-#undef NANOMRAC_FIELD
-#undef NANOMRAC_FIELD_IN
   };
   return kFields;
 }
@@ -34,7 +56,7 @@ std::string describe(const FieldRange& r) {
 
 std::string range_error(const FieldInfo& f, double v) {
   const FieldRange& r = f.range;
-  if (r.checked_by) return {};
+  if (r.checked_by || r.one_of) return {};
   const bool ok = (r.lo_open ? v > r.lo : v >= r.lo) && v <= r.hi;  // false for NaN
   if (ok) return {};
   return f.key + " = " + control::format_number(v) + (*f.unit ? std::string(" ") + f.unit : std::string()) +

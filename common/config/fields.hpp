@@ -12,11 +12,13 @@ struct FieldRange {
   double lo = 0, hi = 0;
   bool lo_open = false;
   const char* checked_by = nullptr;  // non-null: not a fixed range, checked where this says
+  bool one_of = false;               // an enum: one of its enumerators (config/enums.hpp)
 };
 
-#define NANOMRAC_CLOSED(lo, hi) ::nanomrac::config::FieldRange{lo, hi, false, nullptr}
-#define NANOMRAC_ABOVE(lo, hi) ::nanomrac::config::FieldRange{lo, hi, true, nullptr}
-#define NANOMRAC_CHECKED_BY(what) ::nanomrac::config::FieldRange{0, 0, false, what}
+#define NANOMRAC_CLOSED(lo, hi) (::nanomrac::config::FieldRange{lo, hi, false, nullptr})
+#define NANOMRAC_ABOVE(lo, hi) (::nanomrac::config::FieldRange{lo, hi, true, nullptr})
+#define NANOMRAC_CHECKED_BY(what) (::nanomrac::config::FieldRange{0, 0, false, what})
+#define NANOMRAC_ONE_OF (::nanomrac::config::FieldRange{0, 0, false, nullptr, true})
 
 struct FieldInfo {
   std::string key;  // section.key or section.sub.key
@@ -24,27 +26,19 @@ struct FieldInfo {
   FieldRange range;
   const char* doc;
   std::string default_value;  // the value of a default ServiceConfig, as YAML writes it
+  std::string range_text;     // describe(range), or an enum's enumerators ("a | b")
+  bool local = false;         // this process's own (NANOMRAC_LOCAL): not on any wire
 };
 
 /// Every field of fields.def, in its order.
 const std::vector<FieldInfo>& fields();
 
-/// "[lo, hi]" or "(lo, hi]" (the numbers as format_number writes them), or checked_by.
+/// "[lo, hi]" or "(lo, hi]" (the numbers as format_number writes them), or checked_by
+/// (an enum's range is its FieldInfo's range_text).
 std::string describe(const FieldRange& r);
 
 /// "key = v unit is out of range [lo, hi]" when v is outside a fixed range (or not a
 /// number), else "".
 std::string range_error(const FieldInfo& f, double v);
-
-// The wire's integer types for the domain's int fields (counts and milliseconds are
-// unsigned on the wire, ints in the domain); everything else as it is.
-inline std::uint32_t to_wire(int v) { return static_cast<std::uint32_t>(v); }
-inline double to_wire(double v) { return v; }
-inline bool to_wire(bool v) { return v; }
-inline std::uint64_t to_wire(std::uint64_t v) { return v; }
-inline void from_wire(int& m, std::uint32_t v) { m = static_cast<int>(v); }  // beyond INT_MAX: negative, refused by validate
-inline void from_wire(double& m, double v) { m = v; }
-inline void from_wire(bool& m, bool v) { m = v; }
-inline void from_wire(std::uint64_t& m, std::uint64_t v) { m = v; }
 
 }  // namespace nanomrac::config

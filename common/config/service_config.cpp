@@ -1,5 +1,6 @@
 #include "config/service_config.hpp"
 
+#include <array>
 #include <cmath>
 #include <limits>
 #include <filesystem>
@@ -10,6 +11,7 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include "config/field_codec.hpp"
 #include "config/fields.hpp"
 #include "config/yaml_file.hpp"
 #include "config/yaml_keys.hpp"
@@ -39,74 +41,69 @@ void get(const YAML::Node& n, const std::string& where, const char* key, T& out)
 std::vector<double> triple(const YAML::Node& n, const std::string& where, const char* key, const char* what) {
   std::vector<double> v;
   get(n, where, key, v);
-  if (v.size() != 3) throw std::invalid_argument(where + "." + key + ": expected 3 numbers " + what);
+  if (v.size() != 3)
+    throw std::invalid_argument(where + "." + key + ": expected 3 numbers" + (*what ? std::string(" ") + what : ""));
   return v;
 }
 
-void range(const char* name, int v, int lo, int hi) {
-  if (v < lo || v > hi)
-    throw std::invalid_argument(std::string(name) + " = " + std::to_string(v) + " is out of range [" +
-                                std::to_string(lo) + ", " + std::to_string(hi) + "]");
+/// A key's value into its field, whatever the field's type (config/field_codec.hpp): an
+/// enum from its text, an array from three numbers, anything else as YAML converts it.
+template <class Ref>
+void read_key(const YAML::Node& n, const std::string& where, const char* key, Ref&& ref) {
+  if (!n[key]) return;
+  using V = std::remove_cvref_t<decltype(field_value(ref))>;
+  if constexpr (ConfigEnum<V>) {
+    std::string s;
+    get(n, where, key, s);
+    set_field(ref, parse_text<V>(where + "." + key, s));
+  } else if constexpr (std::is_same_v<V, Triple>) {
+    const auto v = triple(n, where, key, "");
+    set_field(ref, Triple(v[0], v[1], v[2]));
+  } else {
+    V v{};
+    get(n, where, key, v);
+    set_field(ref, v);
+  }
 }
 
-/// The keys fields.def declares in a mapping ("loop": its fields and nested mappings;
-/// "loop.guard": the nested mapping's fields).
+/// The keys fields.def declares in a mapping ("loop": its keys and nested mappings;
+/// "loop.guard": the nested mapping's keys).
 Keys table_keys(const std::string& where) {
   Keys k;
-#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) \
+#define NANOMRAC_FIELD(sec, key, ref, unit, range, doc) \
   if (where == #sec) k.insert(#key);
-#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc) \
-  if (where == #sec) k.insert(#sub);                                  \
+#define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc) \
+  if (where == #sec) k.insert(#sub);                               \
   if (where == #sec "." #sub) k.insert(#key);
 #include "config/fields.def"
-#undef NANOMRAC_FIELD
-#undef NANOMRAC_FIELD_IN
   return k;
 }
 
-/// A mapping's keys: the table's and those the section maps by hand.
-void check_section(const YAML::Node& n, const std::string& where, Keys by_hand) {
-  const Keys t = table_keys(where);
-  by_hand.insert(t.begin(), t.end());
-  check_keys(n, where, by_hand);
-}
-
-/// The fields.def fields of one section, its nested mappings' included (each checked for
-/// unknown keys).
-void read_fields(const YAML::Node& n, const std::string& where, ServiceConfig& c) {
-  Keys checked;  // each nested mapping's keys are checked once
-#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) \
-  if (where == #sec) get(n, where, #key, c.member);
-#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc)                                     \
-  if (where == #sec && n[#sub]) {                                                                       \
-    const YAML::Node m = n[#sub];                                                                       \
-    if (checked.insert(#sub).second) check_keys(m, where + "." #sub, table_keys(where + "." #sub));     \
-    get(m, where + "." #sub, #key, c.member);                                                           \
+/// The keys of one section, its nested mappings' included (each checked for unknown keys
+/// once).
+void read_section(const YAML::Node& n, const std::string& where, ServiceConfig& c) {
+  check_keys(n, where, table_keys(where));
+  Keys checked;
+#define NANOMRAC_FIELD(sec, key, ref, unit, range, doc) \
+  if (where == #sec) read_key(n, where, #key, ref);
+#define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc)                                    \
+  if (where == #sec && n[#sub]) {                                                                   \
+    const YAML::Node m = n[#sub];                                                                   \
+    if (checked.insert(#sub).second) check_keys(m, where + "." #sub, table_keys(where + "." #sub)); \
+    read_key(m, where + "." #sub, #key, ref);                                                       \
   }
 #include "config/fields.def"
-#undef NANOMRAC_FIELD
-#undef NANOMRAC_FIELD_IN
 }
 
-/// dds: domain, transport, discovery servers, security.
-void load_dds(const YAML::Node& n, ServiceConfig& c) {
-  check_keys(n, "dds", {"domain", "transport", "discovery_servers", "security"});
-  get(n, "dds", "domain", c.dds.domain);
-  get(n, "dds", "transport", c.dds.transport);
-  get(n, "dds", "discovery_servers", c.dds.discovery_servers);
-  if (auto sec = n["security"]) {
-    if (!sec.IsMap()) throw std::invalid_argument("dds.security: expected {dir: DIR, identity: NAME}");
-    check_keys(sec, "dds.security", {"dir", "identity"});
-    get(sec, "dds.security", "dir", c.dds.security_dir);
-    get(sec, "dds.security", "identity", c.dds.security_identity);
-    if (c.dds.security_dir.empty() != c.dds.security_identity.empty())
-      throw std::invalid_argument("dds.security: give both dir and identity (dir '" + c.dds.security_dir +
-                                  "', identity '" + c.dds.security_identity + "')");
-  }
-  if (c.dds.transport != "udp" && c.dds.transport != "shm")
-    throw std::invalid_argument("dds.transport = '" + c.dds.transport + "' is unknown (allowed: udp, shm)");
-  if (!c.dds.security_dir.empty() && !c.dds.discovery_servers.empty())
-    throw std::invalid_argument("dds.security with dds.discovery_servers '" + c.dds.discovery_servers +
+/// What the dds keys mean together.
+void check_dds(const DdsSettings& d) {
+  if (d.security_dir.empty() != d.security_identity.empty())
+    throw std::invalid_argument("dds.security: give both dir and identity (dir '" + d.security_dir + "', identity '" +
+                                d.security_identity + "')");
+  if (d.transport != "udp" && d.transport != "shm")
+    throw std::invalid_argument("dds.transport = '" + d.transport + "' is unknown (allowed: udp, shm)");
+  if (!d.security_dir.empty() && !d.discovery_servers.empty())
+    throw std::invalid_argument("dds.security with dds.discovery_servers '" + d.discovery_servers +
                                 "': Fast DDS 2.9 cannot authenticate through a discovery server (docs/security.md)");
 }
 
@@ -133,84 +130,13 @@ void load_experiment(const YAML::Node& n, ServiceConfig& c) {
   if (n["change_time"]) loop::validate_change_time(c.run);
 }
 
-/// design: the bandwidths of Section IV-A in Hz, and fs.
-void load_design(const YAML::Node& n, ServiceConfig& c) {
-  auto& e = c.estimator;
-  check_keys(n, "design", {"fc", "fm", "fl", "fs"});
-  // Unset keys keep the values in force (the paper's by default).
-  double fc = e.spec.omega_c / (2 * M_PI), fm = e.spec.omega_m / (2 * M_PI), fl = e.spec.omega_l / (2 * M_PI);
-  double fs = e.spec.fs;
-  get(n, "design", "fc", fc);
-  get(n, "design", "fm", fm);
-  get(n, "design", "fl", fl);
-  get(n, "design", "fs", fs);
-  e.spec = control::DesignSpec::from_hz(fc, fm, fl, fs);
-}
-
-/// estimator: law, pre-filter, mapping schedule and gains.
-void load_estimator(const YAML::Node& n, ServiceConfig& c) {
-  auto& e = c.estimator;
-  check_section(n, "estimator", {"law", "prefilter", "gamma"});
-  std::string law, pf;
-  get(n, "estimator", "law", law);
-  get(n, "estimator", "prefilter", pf);
-  try {
-    if (!law.empty()) e.law.kind = estimation::parse_law_kind(law);
-  } catch (const std::invalid_argument& err) {
-    throw std::invalid_argument(std::string("estimator.law: ") + err.what());
-  }
-  try {
-    if (!pf.empty()) e.prefilter.kind = estimation::parse_prefilter_kind(pf);
-  } catch (const std::invalid_argument& err) {
-    throw std::invalid_argument(std::string("estimator.prefilter: ") + err.what());
-  }
-  read_fields(n, "estimator", c);
-  if (n["gamma"]) {
-    const auto g = triple(n, "estimator", "gamma", "[g_b0, g_a1, g_a0]");
-    e.law.gamma = {g[0], g[1], g[2]};
-  }
-}
-
-/// twin: the digital twin's mode and noise seed.
-void load_twin(const YAML::Node& n, ServiceConfig& c) {
-  check_section(n, "twin", {"mode"});
-  std::string mode;
-  get(n, "twin", "mode", mode);
-  if (mode == "ideal") c.twin.mode = twin::TwinParams::Mode::kIdeal;
-  else if (mode == "twin") c.twin.mode = twin::TwinParams::Mode::kTwin;
-  else if (!mode.empty()) throw std::invalid_argument("twin.mode = '" + mode + "' is unknown (allowed: ideal, twin)");
-  read_fields(n, "twin", c);
-}
-
-/// loop: clock, DAQ, timeouts, safe output, feedforward, guard, RT options.
-void load_loop(const YAML::Node& n, ServiceConfig& c) {
-  check_section(n, "loop", {"clock", "daq", "rt"});
-  std::string clock, daq;
-  get(n, "loop", "clock", clock);
-  if (!clock.empty()) c.loop.clock = parse_clock(clock);
-  get(n, "loop", "daq", daq);
-  if (daq == "twin") c.loop.daq = LoopSettings::Daq::kTwin;
-  else if (daq == "dds") c.loop.daq = LoopSettings::Daq::kDds;
-  else if (!daq.empty()) throw std::invalid_argument("loop.daq = '" + daq + "' is unknown (allowed: twin, dds)");
-  read_fields(n, "loop", c);
-  if (auto r = n["rt"]) {
-    check_keys(r, "loop.rt", {"lock_memory", "cpu", "priority", "spin_us"});
-    get(r, "loop.rt", "lock_memory", c.loop.rt.lock_memory);
-    get(r, "loop.rt", "cpu", c.loop.rt.cpu);
-    get(r, "loop.rt", "priority", c.loop.rt.priority);
-    get(r, "loop.rt", "spin_us", c.loop.rt.spin_us);
-  }
-}
-
 void load(const YAML::Node& root, const std::string& where, ServiceConfig& c) {
   if (root.IsNull()) return;
   check_keys(root, where, {"dds", "experiment", "design", "estimator", "twin", "loop"});
-  if (auto n = root["dds"]) load_dds(n, c);
+  for (const char* section : {"dds", "design", "estimator", "twin", "loop"})
+    if (auto n = root[section]) read_section(n, section, c);
   if (auto n = root["experiment"]) load_experiment(n, c);
-  if (auto n = root["design"]) load_design(n, c);
-  if (auto n = root["estimator"]) load_estimator(n, c);
-  if (auto n = root["twin"]) load_twin(n, c);
-  if (auto n = root["loop"]) load_loop(n, c);
+  check_dds(c.dds);
 }
 }  // namespace
 
@@ -223,12 +149,9 @@ const char* to_string(LoopSettings::Clock c) noexcept {
   return "?";
 }
 
-LoopSettings::Clock parse_clock(const std::string& s) {
-  if (s == "realtime") return LoopSettings::Clock::kRealtime;
-  if (s == "lockstep") return LoopSettings::Clock::kLockstep;
-  if (s == "freerun") return LoopSettings::Clock::kFreerun;
-  throw std::invalid_argument("loop.clock = '" + s + "' is unknown (allowed: realtime, lockstep, freerun)");
-}
+const char* to_string(LoopSettings::Daq d) noexcept { return d == LoopSettings::Daq::kTwin ? "twin" : "dds"; }
+
+LoopSettings::Clock parse_clock(const std::string& s) { return parse_text<LoopSettings::Clock>("loop.clock", s); }
 
 ServiceConfig load_service_config(const std::string& path) {
   ServiceConfig c;
@@ -283,19 +206,17 @@ void validate(const ServiceConfig& c) {
   twin::TwinParams t = c.twin;
   twin::validate(t);
   // The fixed ranges of fields.def.
-#define NANOMRAC_FIELD(sec, key, member, unit, range, doc)                                                      \
-  if (const std::string m = range_error({#sec "." #key, unit, range, doc, {}}, static_cast<double>(c.member)); !m.empty()) \
-    throw std::invalid_argument(m);
-#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc)                                       \
-  if (const std::string m = range_error({#sec "." #sub "." #key, unit, range, doc, {}}, static_cast<double>(c.member)); \
-      !m.empty())                                                                                            \
-    throw std::invalid_argument(m);
+  const auto check = [](std::string key, const char* unit, const FieldRange& range, const auto& v) {
+    if constexpr (std::is_arithmetic_v<std::remove_cvref_t<decltype(v)>>)
+      if (const std::string m = range_error({std::move(key), unit, range, "", {}, {}, false}, static_cast<double>(v));
+          !m.empty())
+        throw std::invalid_argument(m);
+  };
+#define NANOMRAC_FIELD(sec, key, ref, unit, range, doc) check(#sec "." #key, unit, range, field_value(ref));
+#define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc) check(#sec "." #sub "." #key, unit, range, field_value(ref));
 #include "config/fields.def"
-#undef NANOMRAC_FIELD
-#undef NANOMRAC_FIELD_IN
-  range("loop.rt.priority", c.loop.rt.priority, 0, 99);
-  range("loop.rt.cpu", c.loop.rt.cpu, -1, 1023);
-  if (c.dds.domain != -1) range("dds.domain", c.dds.domain, 0, 232);
+  if (c.dds.domain != -1 && (c.dds.domain < 0 || c.dds.domain > 232))
+    throw std::invalid_argument("dds.domain = " + std::to_string(c.dds.domain) + " is out of range [0, 232] (or -1)");
   loop::validate(c.loop.guard);
   if (!std::isfinite(c.loop.safe_u) || std::abs(c.loop.safe_u) > c.twin.dac_range_v)
     throw std::invalid_argument("loop.safe_u = " + control::format_number(c.loop.safe_u) + " V is out of the DAC range [-" +
@@ -334,36 +255,38 @@ std::string value(double v) { return num(v); }
 std::string value(bool v) { return yes(v); }
 std::string value(int v) { return std::to_string(v); }
 std::string value(std::uint64_t v) { return std::to_string(v); }
+std::string value(const Triple& v) { return "[" + num(v[0]) + ", " + num(v[1]) + ", " + num(v[2]) + "]"; }
+std::string value(const std::string& v) {
+  std::string q = "\"";
+  for (char ch : v) q += (ch == '"' || ch == '\\') ? std::string("\\") + ch : std::string(1, ch);
+  return q + "\"";
+}
+template <ConfigEnum E>
+std::string value(E e) {
+  return text(e);
+}
 
-/// The fields.def fields of a section as YAML (its nested mappings after its own keys).
-void write_fields(std::string& y, const std::string& section, const ServiceConfig& c) {
-#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) \
-  if (section == #sec) y += "  " #key ": " + value(c.member) + "\n";
-#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc)
+/// The keys of a section as YAML (its nested mappings after its own keys).
+void write_section(std::string& y, const std::string& section, const ServiceConfig& c) {
+  y += section + ":\n";
+#define NANOMRAC_FIELD(sec, key, ref, unit, range, doc) \
+  if (section == #sec) y += "  " #key ": " + value(field_value(ref)) + "\n";
+#define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc)
 #include "config/fields.def"
-#undef NANOMRAC_FIELD
-#undef NANOMRAC_FIELD_IN
   std::string open;
-#define NANOMRAC_FIELD(sec, key, member, unit, range, doc)
-#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc)  \
+#define NANOMRAC_FIELD(sec, key, ref, unit, range, doc)
+#define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc)      \
   if (section == #sec) {                                             \
     if (open != #sub) y += "  " #sub ":\n", open = #sub;             \
-    y += "    " #key ": " + value(c.member) + "\n";                  \
+    y += "    " #key ": " + value(field_value(ref)) + "\n";          \
   }
 #include "config/fields.def"
-#undef NANOMRAC_FIELD
-#undef NANOMRAC_FIELD_IN
 }
 }  // namespace
 
 std::string to_yaml(const ServiceConfig& c, const loop::RunSpec& run) {
-  const auto& e = c.estimator;
-  const auto& l = c.loop;
-  std::string y = "# nanomrac configuration (every key; see deploy/configs/ for their meaning)\n";
-  y += "dds:\n  domain: " + std::to_string(c.dds.domain) + "\n  transport: " + c.dds.transport +
-       "\n  discovery_servers: \"" + c.dds.discovery_servers + "\"\n";
-  if (!c.dds.security_dir.empty())
-    y += "  security: {dir: \"" + c.dds.security_dir + "\", identity: \"" + c.dds.security_identity + "\"}\n";
+  std::string y = "# nanomrac configuration (every key: `mrac config keys` says what each means)\n";
+  write_section(y, "dds", c);
   // A change time at or after the end of a limited run never happens (sim::twin_params, the same rule):
   // written as never, since parse_service_config refuses it as asked for (validate_change_time).
   const bool change_in_run = run.unlimited() || !(run.change_time_s >= run.duration_s);
@@ -376,19 +299,7 @@ std::string to_yaml(const ServiceConfig& c, const loop::RunSpec& run) {
   if (run.initial_estimate)
     y += "  initial_estimate: [" + num(run.initial_estimate->b0) + ", " + num(run.initial_estimate->a1) + ", " +
          num(run.initial_estimate->a0) + "]\n";
-  y += "design:\n  fc: " + num(e.spec.omega_c / (2 * M_PI)) + "\n  fm: " + num(e.spec.omega_m / (2 * M_PI)) +
-       "\n  fl: " + num(e.spec.omega_l / (2 * M_PI)) + "\n  fs: " + num(e.spec.fs) + "\n";
-  y += std::string("estimator:\n  law: ") + estimation::to_string(e.law.kind) +
-       "\n  prefilter: " + estimation::to_string(e.prefilter.kind) + "\n  gamma: [" + num(e.law.gamma[0]) + ", " +
-       num(e.law.gamma[1]) + ", " + num(e.law.gamma[2]) + "]\n";
-  write_fields(y, "estimator", c);
-  y += std::string("twin:\n  mode: ") + (c.twin.mode == twin::TwinParams::Mode::kIdeal ? "ideal" : "twin") + "\n";
-  write_fields(y, "twin", c);
-  y += std::string("loop:\n  clock: ") + to_string(l.clock) + "\n  daq: " + (l.daq == LoopSettings::Daq::kTwin ? "twin" : "dds") +
-       "\n";
-  write_fields(y, "loop", c);
-  y += std::string("  rt:\n    lock_memory: ") + yes(l.rt.lock_memory) + "\n    cpu: " + std::to_string(l.rt.cpu) +
-       "\n    priority: " + std::to_string(l.rt.priority) + "\n    spin_us: " + num(l.rt.spin_us) + "\n";
+  for (const char* section : {"design", "estimator", "twin", "loop"}) write_section(y, section, c);
   return y;
 }
 

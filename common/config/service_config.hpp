@@ -5,23 +5,15 @@
 // (common/dds/convert.hpp). mrac-loop, mrac-estimator and mrac-plant share it, so that a
 // distributed run and `mrac sim` run the same experiment. Every key is optional; unknown
 // keys and bad values are errors that name the key and the allowed range
-// (std::invalid_argument).
-//   key (default)                          range (checked by the validate functions)
-//   dds.domain (-1: $NANOMRAC_DOMAIN or 0)  [0, 232]; dds.transport (udp): udp | shm
+// (std::invalid_argument). The keys of dds, design, estimator, twin and loop, with unit,
+// range and doc: common/config/fields.def (`mrac config keys`, docs/configuration.md).
+// The experiment section is the run (loop::RunSpec):
 //   experiment.name (payload-step)          payload-step | stationary-1 | stationary-2 | stationary-3
 //   experiment.reference (triangle)         triangle | sine
 //   experiment.duration (10 s)              (0, 86400] s, >= one sample; 0 = until stopped (services)
 //   experiment.amplitude (3 um)             (0, 100] um;  experiment.fr (50 Hz): (0, 1000] Hz
 //   experiment.change_time (5 s)            [0, duration) s when given (inf: never);  payload_at_start (false), adapt (true)
 //   experiment.initial_estimate_scale (1)   (0, 10];  initial_estimate [b0, a1, a0]: as design.plant
-//   design.fc, fm, fl (1100, 900, 900 Hz)   (0, fs/2);  design.fs (40000 Hz): [1000, 1e6]
-//   estimator.law (integral)                integral | gradient | least-squares;  prefilter (paper): paper | none
-//   estimator.gamma ([5e6, 5e1, 5e7])       each (0, 1e12];  theta_delay / map_every < 1024
-//   twin.mode (twin): twin | ideal
-//   loop.clock (lockstep): realtime | lockstep | freerun;  loop.daq (dds): dds | twin
-//   the other estimator.*, twin.* and loop.* keys (loop.guard.* too): one line each, with
-//   unit, range and doc, in common/config/fields.def (their defaults are the members' below)
-//   loop.rt.lock_memory (true), cpu (-1): [-1, 1023], priority (80): [0, 99], spin_us (0): [0, 1/fs)
 // The plant parameters where they are given (b0, a1, a0): (0, 1e12], (0, 1e6], (0, 1e11].
 
 #include <string>
@@ -93,6 +85,7 @@ inline constexpr double kSafeUMaxV = 1.0;
 void validate_run(const ServiceConfig& c, const loop::RunSpec& run);
 const char* to_string(LoopSettings::Clock c) noexcept;
 LoopSettings::Clock parse_clock(const std::string& s);
+const char* to_string(LoopSettings::Daq d) noexcept;
 
 /// The configuration as YAML text that parse_service_config() reads back to the same
 /// values (every key written, doubles with 17 significant digits), the run as its

@@ -12,7 +12,11 @@ namespace nanomrac::config {
 
 inline std::string unknown_key_message(const YAML::Node& node, const std::string& where,
                                        const std::set<std::string>& allowed) {
-  if (!node.IsMap()) return where + ": expected a mapping";
+  if (!node.IsMap()) {
+    std::string keys;
+    for (const auto& a : allowed) keys += (keys.empty() ? "" : ", ") + a + ": ...";
+    return where + ": expected a mapping {" + keys + "}";
+  }
   std::set<std::string> seen;
   for (const auto& kv : node) {
     const std::string key = kv.first.as<std::string>();

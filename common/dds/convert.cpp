@@ -5,7 +5,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "config/fields.hpp"
+#include "config/field_codec.hpp"
 
 namespace nanomrac::dds {
 
@@ -13,81 +13,22 @@ static_assert(msg::kFlagDacSaturated == loop::kFlagDacSaturated && msg::kFlagThe
               "SampleBlock flags differ between the IDL and the core");
 
 namespace {
-double hz(double omega) { return omega / (2.0 * M_PI); }
-
-[[noreturn]] void unknown(const char* key, int v, const char* allowed) {
-  throw std::invalid_argument(std::string(key) + " = " + std::to_string(v) + " on the wire is not one of " + allowed);
+// A configuration enum and its wire enum (their numbers: config/enums.hpp).
+template <class W, config::ConfigEnum E>
+W wire(E e) noexcept {
+  return static_cast<W>(config::wire_number(e));
 }
-
-msg::Law to_msg(estimation::LawKind k) noexcept {
-  switch (k) {
-    case estimation::LawKind::kIntegral: return msg::LAW_INTEGRAL;
-    case estimation::LawKind::kGradient: return msg::LAW_GRADIENT;
-    case estimation::LawKind::kLeastSquares: return msg::LAW_LEAST_SQUARES;
-  }
-  return msg::LAW_UNSPECIFIED;
-}
-estimation::LawKind from_msg(msg::Law k) {
-  switch (k) {
-    case msg::LAW_INTEGRAL: return estimation::LawKind::kIntegral;
-    case msg::LAW_GRADIENT: return estimation::LawKind::kGradient;
-    case msg::LAW_LEAST_SQUARES: return estimation::LawKind::kLeastSquares;
-    case msg::LAW_UNSPECIFIED: break;
-  }
-  unknown("estimator.law", static_cast<int>(k), "LAW_INTEGRAL (1), LAW_GRADIENT (2), LAW_LEAST_SQUARES (3)");
-}
-
-msg::Prefilter to_msg(estimation::PrefilterSpec::Kind k) noexcept {
-  return k == estimation::PrefilterSpec::Kind::kNone ? msg::PREFILTER_NONE : msg::PREFILTER_PAPER;
-}
-estimation::PrefilterSpec::Kind from_msg(msg::Prefilter k) {
-  switch (k) {
-    case msg::PREFILTER_PAPER: return estimation::PrefilterSpec::Kind::kPaper;
-    case msg::PREFILTER_NONE: return estimation::PrefilterSpec::Kind::kNone;
-    case msg::PREFILTER_UNSPECIFIED: break;
-  }
-  unknown("estimator.prefilter", static_cast<int>(k), "PREFILTER_PAPER (1), PREFILTER_NONE (2)");
-}
-
-config::LoopSettings::Daq from_msg(msg::Daq d) {
-  switch (d) {
-    case msg::DAQ_DDS: return config::LoopSettings::Daq::kDds;
-    case msg::DAQ_TWIN: return config::LoopSettings::Daq::kTwin;
-    case msg::DAQ_UNSPECIFIED: break;
-  }
-  unknown("loop.daq", static_cast<int>(d), "DAQ_DDS (1), DAQ_TWIN (2)");
-}
-
-msg::Reference to_msg(loop::ReferenceKind r) noexcept {
-  return r == loop::ReferenceKind::kSine ? msg::REFERENCE_SINE : msg::REFERENCE_TRIANGLE;
-}
-loop::ReferenceKind from_msg(msg::Reference r) {
-  switch (r) {
-    case msg::REFERENCE_TRIANGLE: return loop::ReferenceKind::kTriangle;
-    case msg::REFERENCE_SINE: return loop::ReferenceKind::kSine;
-    case msg::REFERENCE_UNSPECIFIED: break;
-  }
-  unknown("experiment.reference", static_cast<int>(r), "REFERENCE_TRIANGLE (1), REFERENCE_SINE (2)");
+template <config::ConfigEnum E, class W>
+E domain(W w, const char* key, E unspecified) {
+  return config::from_wire_number<E>(key, static_cast<int>(w)).value_or(unspecified);
 }
 }  // namespace
 
-msg::ClockMode to_msg(config::LoopSettings::Clock c) noexcept {
-  switch (c) {
-    case config::LoopSettings::Clock::kRealtime: return msg::CLOCK_MODE_REALTIME;
-    case config::LoopSettings::Clock::kLockstep: return msg::CLOCK_MODE_LOCKSTEP;
-    case config::LoopSettings::Clock::kFreerun: return msg::CLOCK_MODE_FREERUN;
-  }
-  return msg::CLOCK_MODE_UNSPECIFIED;
-}
+msg::ClockMode to_msg(config::LoopSettings::Clock c) noexcept { return wire<msg::ClockMode>(c); }
 
 config::LoopSettings::Clock from_msg(msg::ClockMode c, const char* key) {
-  switch (c) {
-    case msg::CLOCK_MODE_REALTIME: return config::LoopSettings::Clock::kRealtime;
-    case msg::CLOCK_MODE_LOCKSTEP: return config::LoopSettings::Clock::kLockstep;
-    case msg::CLOCK_MODE_FREERUN: return config::LoopSettings::Clock::kFreerun;
-    case msg::CLOCK_MODE_UNSPECIFIED: break;
-  }
-  unknown(key, static_cast<int>(c), "CLOCK_MODE_REALTIME (1), CLOCK_MODE_LOCKSTEP (2), CLOCK_MODE_FREERUN (3)");
+  if (const auto clock = config::from_wire_number<config::LoopSettings::Clock>(key, static_cast<int>(c))) return *clock;
+  throw std::invalid_argument(std::string(key) + " = 0 (CLOCK_MODE_UNSPECIFIED) on the wire: a clock is required here");
 }
 
 // The texts of the wire's reference and clock are the domain's (loop::to_string,
@@ -95,7 +36,7 @@ config::LoopSettings::Clock from_msg(msg::ClockMode c, const char* key) {
 const char* to_string(msg::Reference r) noexcept {
   if (r == msg::REFERENCE_UNSPECIFIED) return "";
   if (r != msg::REFERENCE_TRIANGLE && r != msg::REFERENCE_SINE) return "?";
-  return loop::to_string(from_msg(r));
+  return loop::to_string(domain(r, "reference", loop::ReferenceKind::kTriangle));
 }
 
 const char* to_string(msg::Role r) noexcept {
@@ -114,62 +55,36 @@ const char* to_string(msg::ClockMode c) noexcept {
   return config::to_string(from_msg(c, "clock"));
 }
 
+// Every key of fields.def but the local ones, each into its member of the same name.
 msg::Configuration to_msg(const config::ServiceConfig& c, std::uint64_t config_id) {
   msg::Configuration m;
   m.config_id(config_id);
-  const auto& spec = c.estimator.spec;
-  m.design().fc_hz(hz(spec.omega_c));
-  m.design().fm_hz(hz(spec.omega_m));
-  m.design().fl_hz(hz(spec.omega_l));
-  m.design().fs_hz(spec.fs);
-  auto& e = m.estimator();
-  const auto& ec = c.estimator;
-  e.law(to_msg(ec.law.kind));
-  e.prefilter(to_msg(ec.prefilter.kind));
-  for (int i = 0; i < 3; ++i) e.gamma()[i] = ec.law.gamma[i];
-  e.k2(ec.prefilter.k2);
-  e.w1_lo_hz(ec.prefilter.w1_lo_hz);
-  e.w1_hi_hz(ec.prefilter.w1_hi_hz);
-  m.twin().ideal(c.twin.mode == twin::TwinParams::Mode::kIdeal);
-  auto& l = m.loop();
-  l.clock(to_msg(c.loop.clock));
-  l.daq(c.loop.daq == config::LoopSettings::Daq::kTwin ? msg::DAQ_TWIN : msg::DAQ_DDS);
-#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) m.sec().key(config::to_wire(c.member));
-#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc) m.sec().sub().key(config::to_wire(c.member));
+#define NANOMRAC_FIELD(sec, key, ref, unit, range, doc) \
+  m.sec().key(config::to_wire<std::remove_cvref_t<decltype(m.sec().key())>>(config::field_value(ref)));
+#define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc) \
+  m.sec().sub().key(config::to_wire<std::remove_cvref_t<decltype(m.sec().sub().key())>>(config::field_value(ref)));
+#define NANOMRAC_LOCAL(sec, key, ref, unit, range, doc)
+#define NANOMRAC_LOCAL_IN(sec, sub, key, ref, unit, range, doc)
 #include "config/fields.def"
-#undef NANOMRAC_FIELD
-#undef NANOMRAC_FIELD_IN
   return m;
 }
 
+// The local keys stay base's; an UNSPECIFIED enum keeps base's value.
 config::ServiceConfig from_msg(const msg::Configuration& m, const config::ServiceConfig& base) {
   config::ServiceConfig c = base;
-  const auto& d = m.design();
-  c.estimator.spec = control::DesignSpec::from_hz(d.fc_hz(), d.fm_hz(), d.fl_hz(), d.fs_hz());
-  const auto& e = m.estimator();
-  auto& ec = c.estimator;
-  ec.law.kind = from_msg(e.law());
-  ec.prefilter.kind = from_msg(e.prefilter());
-  ec.law.gamma = {e.gamma()[0], e.gamma()[1], e.gamma()[2]};
-  ec.prefilter.k2 = e.k2();
-  ec.prefilter.w1_lo_hz = e.w1_lo_hz();
-  ec.prefilter.w1_hi_hz = e.w1_hi_hz();
-  c.twin.mode = m.twin().ideal() ? twin::TwinParams::Mode::kIdeal : twin::TwinParams::Mode::kTwin;
-  const auto& l = m.loop();
-  c.loop.clock = from_msg(l.clock(), "loop.clock");
-  c.loop.daq = from_msg(l.daq());
-#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) config::from_wire(c.member, m.sec().key());
-#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc) config::from_wire(c.member, m.sec().sub().key());
+#define NANOMRAC_FIELD(sec, key, ref, unit, range, doc) config::from_wire(ref, m.sec().key(), #sec "." #key);
+#define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc) \
+  config::from_wire(ref, m.sec().sub().key(), #sec "." #sub "." #key);
+#define NANOMRAC_LOCAL(sec, key, ref, unit, range, doc)
+#define NANOMRAC_LOCAL_IN(sec, sub, key, ref, unit, range, doc)
 #include "config/fields.def"
-#undef NANOMRAC_FIELD
-#undef NANOMRAC_FIELD_IN
   return c;
 }
 
 msg::RunSpec to_msg(const loop::RunSpec& s) {
   msg::RunSpec m;
   m.name(s.name);
-  m.reference(to_msg(s.reference));
+  m.reference(wire<msg::Reference>(s.reference));
   m.amplitude_um(s.amplitude_um);
   m.fr_hz(s.fr_hz);
   m.duration_s(s.duration_s);
@@ -190,7 +105,7 @@ msg::RunSpec to_msg(const loop::RunSpec& s) {
 loop::RunSpec from_msg(const msg::RunSpec& m) {
   loop::RunSpec s;
   s.name = m.name().to_string();
-  s.reference = from_msg(m.reference());
+  s.reference = domain(m.reference(), "experiment.reference", s.reference);
   s.amplitude_um = m.amplitude_um();
   s.fr_hz = m.fr_hz();
   s.duration_s = m.duration_s();

@@ -37,10 +37,10 @@ void validate(const PrefilterSpec& p, double fs_hz) {
     order("prefilter low-pass order", p.lowpass_order, 2);
     return;
   }
-  below_nyq("W1 lower edge", p.w1_lo_hz);
-  below_nyq("W1 upper edge", p.w1_hi_hz);
+  below_nyq("w1_lo_hz", p.w1_lo_hz);
+  below_nyq("w1_hi_hz", p.w1_hi_hz);
   if (!(p.w1_hi_hz > p.w1_lo_hz))
-    throw std::invalid_argument("W1 upper edge " + num(p.w1_hi_hz) + " Hz must be above its lower edge " +
+    throw std::invalid_argument("w1_hi_hz = " + num(p.w1_hi_hz) + " Hz (W1's upper edge) must be above w1_lo_hz = " +
                                 num(p.w1_lo_hz) + " Hz");
   order("W1 order", p.w1_order, 2);
   positive("reference fundamental fr", p.fr_hz, " Hz");

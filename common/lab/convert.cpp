@@ -12,7 +12,7 @@
 #include <google/protobuf/descriptor.h>
 #include <google/protobuf/reflection.h>
 
-#include "config/fields.hpp"
+#include "config/field_codec.hpp"
 #include "control/mrc_design.hpp"
 
 namespace nanomrac::lab {
@@ -21,21 +21,7 @@ namespace pb = google::protobuf;
 
 namespace {
 
-double hz(double omega) { return omega / (2.0 * std::numbers::pi); }
-
 std::string fmt(double v) { return control::format_number(v); }
-
-int to_int(std::uint64_t v, const std::string& path) {
-  if (v > static_cast<std::uint64_t>(INT_MAX / 2))
-    throw std::invalid_argument(path + " = " + std::to_string(v) + " is out of range (see its documented range)");
-  return static_cast<int>(v);
-}
-
-// A proto value into its domain field (fields.def): integers range-checked into an int.
-void assign(int& out, std::uint64_t v, const std::string& path) { out = to_int(v, path); }
-void assign(double& out, double v, const std::string&) { out = v; }
-void assign(bool& out, bool v, const std::string&) { out = v; }
-void assign(std::uint64_t& out, std::uint64_t v, const std::string&) { out = v; }
 
 // Re-throws a domain validation error with the request's path in front.
 template <typename F>
@@ -98,73 +84,65 @@ void check_fields(const pb::Message& m, const std::string& path) {
 }
 
 config::LoopSettings::Clock from_proto(v1::ClockMode c) {
-  switch (c) {
-    case v1::CLOCK_MODE_REALTIME: return config::LoopSettings::Clock::kRealtime;
-    case v1::CLOCK_MODE_FREERUN: return config::LoopSettings::Clock::kFreerun;
-    default: return config::LoopSettings::Clock::kLockstep;
-  }
+  return config::from_wire_number<config::LoopSettings::Clock>("clock", c).value_or(config::LoopSettings::Clock::kLockstep);
 }
 
-v1::ClockMode to_proto(config::LoopSettings::Clock c) {
-  switch (c) {
-    case config::LoopSettings::Clock::kRealtime: return v1::CLOCK_MODE_REALTIME;
-    case config::LoopSettings::Clock::kLockstep: return v1::CLOCK_MODE_LOCKSTEP;
-    case config::LoopSettings::Clock::kFreerun: return v1::CLOCK_MODE_FREERUN;
-  }
-  return v1::CLOCK_MODE_UNSPECIFIED;
+v1::ClockMode to_proto(config::LoopSettings::Clock c) { return static_cast<v1::ClockMode>(config::wire_number(c)); }
+
+namespace {
+// A repeated field of three numbers into a Triple field (empty: left as it is).
+void read_triple(config::Triple& out, const pb::RepeatedField<double>& v, const std::string& path) {
+  if (v.empty()) return;
+  if (v.size() != 3)
+    throw std::invalid_argument(path + ": " + std::to_string(v.size()) + " values given, 3 expected");
+  out = config::Triple(v[0], v[1], v[2]);
 }
 
+// A proto settings message's field into its key: an optional one when present, a repeated
+// one when not empty, an enum unless UNSPECIFIED (config/field_codec.hpp).
+template <class Ref, class Msg, class Get>
+void read_proto(Ref&& ref, const Msg& s, Get get, bool present, const std::string& path) {
+  if (!present) return;
+  using V = std::remove_cvref_t<decltype(config::field_value(ref))>;
+  if constexpr (std::is_same_v<V, config::Triple>) read_triple(ref, get(s), path);
+  else config::from_wire(ref, get(s), path);
+}
+// A key's value into a proto settings message: a Triple as three repeated values.
+template <class Msg, class V, class Add, class Set>
+void write_proto(Msg* x, const V& v, Add add, Set set) {
+  if constexpr (std::is_same_v<V, config::Triple>) {
+    for (int i = 0; i < 3; ++i) add(x, v[i]);
+  } else {
+    set(x, v);
+  }
+}
+}  // namespace
+
+// The proto's presence decides: an unset field is the key's default (not base's), so that a
+// request says the whole configuration; the local keys (this process's DDS and RT thread) and
+// the run stay base's.
 config::ServiceConfig from_proto(const v1::Configuration& m, const std::string& path, const config::ServiceConfig& base) {
   check_fields(m, path);
-  config::ServiceConfig c = base;
-  c.estimator = estimation::EstimatorConfig{};
-  c.theta_delay = config::ServiceConfig{}.theta_delay;
-  c.twin = twin::TwinParams{};
-  {
-    const config::LoopSettings defaults;
-    const rt::RtOptions rt = c.loop.rt;
-    c.loop = defaults;
-    c.loop.rt = rt;
+  config::ServiceConfig c{};
+  c.run = base.run;
+#define NANOMRAC_PRESENT(s, key) \
+  [](const auto& x) { if constexpr (requires { x.has_##key(); }) return x.has_##key(); \
+                      else if constexpr (requires { x.key##_size(); }) return x.key##_size() != 0; \
+                      else return static_cast<int>(x.key()) != 0; }(s)
+#define NANOMRAC_FIELD(sec, key, ref, unit, range, doc) \
+  read_proto(ref, m.sec(), [](const auto& x) -> decltype(auto) { return x.key(); }, NANOMRAC_PRESENT(m.sec(), key), \
+             path + "." #sec "." #key);
+#define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc)                                                    \
+  read_proto(ref, m.sec().sub(), [](const auto& x) -> decltype(auto) { return x.key(); },                          \
+             NANOMRAC_PRESENT(m.sec().sub(), key), path + "." #sec "." #sub "." #key);
+#define NANOMRAC_LOCAL(sec, key, ref, unit, range, doc) \
+  {                                                      \
+    const auto& from = [&](const config::ServiceConfig& c) -> const auto& { return ref; }(base); \
+    config::set_field(ref, from);                                                              \
   }
-  auto& e = c.estimator;
-  if (m.has_design()) {
-    const auto& d = m.design();
-    const double fc = d.has_fc() ? d.fc() : hz(e.spec.omega_c), fm = d.has_fm() ? d.fm() : hz(e.spec.omega_m);
-    const double fl = d.has_fl() ? d.fl() : hz(e.spec.omega_l), fs = d.has_fs() ? d.fs() : e.spec.fs;
-    e.spec = control::DesignSpec::from_hz(fc, fm, fl, fs);
-  }
-  if (m.has_estimator()) {
-    const auto& s = m.estimator();
-    const std::string p = path + ".estimator.";
-    switch (s.law()) {
-      case v1::LAW_GRADIENT: e.law.kind = estimation::LawKind::kGradient; break;
-      case v1::LAW_LEAST_SQUARES: e.law.kind = estimation::LawKind::kLeastSquares; break;
-      default: e.law.kind = estimation::LawKind::kIntegral; break;
-    }
-    e.prefilter.kind = s.prefilter() == v1::PREFILTER_NONE ? estimation::PrefilterSpec::Kind::kNone
-                                                           : estimation::PrefilterSpec::Kind::kPaper;
-    if (s.gamma_size() != 0) {
-      if (s.gamma_size() != 3)
-        throw std::invalid_argument(p + "gamma: " + std::to_string(s.gamma_size()) +
-                                    " values given, 3 expected [g_b0, g_a1, g_a0]");
-      e.law.gamma = {s.gamma(0), s.gamma(1), s.gamma(2)};
-    }
-  }
-  if (m.has_twin()) {
-    if (m.twin().mode() == v1::TWIN_MODE_IDEAL) c.twin.mode = twin::TwinParams::Mode::kIdeal;
-  }
-  if (m.has_loop()) {
-    const auto& l = m.loop();
-    if (l.clock() != v1::CLOCK_MODE_UNSPECIFIED) c.loop.clock = from_proto(l.clock());
-    if (l.daq() == v1::DAQ_TWIN) c.loop.daq = config::LoopSettings::Daq::kTwin;
-  }
-#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) \
-  if (m.sec().has_##key()) assign(c.member, m.sec().key(), path + "." #sec "." #key);
-#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc) \
-  if (m.sec().sub().has_##key()) assign(c.member, m.sec().sub().key(), path + "." #sec "." #sub "." #key);
+#define NANOMRAC_LOCAL_IN(sec, sub, key, ref, unit, range, doc) NANOMRAC_LOCAL(sec, key, ref, unit, range, doc)
 #include "config/fields.def"
-#undef NANOMRAC_FIELD
-#undef NANOMRAC_FIELD_IN
+#undef NANOMRAC_PRESENT
   with_path(path, [&] {
     config::validate(c);
     return 0;
@@ -175,32 +153,16 @@ config::ServiceConfig from_proto(const v1::Configuration& m, const std::string& 
 v1::Configuration to_proto(const config::ServiceConfig& c, std::uint64_t config_id) {
   v1::Configuration m;
   m.set_config_id(config_id);
-  const auto& spec = c.estimator.spec;
-  auto* d = m.mutable_design();
-  d->set_fc(hz(spec.omega_c));
-  d->set_fm(hz(spec.omega_m));
-  d->set_fl(hz(spec.omega_l));
-  d->set_fs(spec.fs);
-  auto* e = m.mutable_estimator();
-  const auto& ec = c.estimator;
-  switch (ec.law.kind) {
-    case estimation::LawKind::kGradient: e->set_law(v1::LAW_GRADIENT); break;
-    case estimation::LawKind::kLeastSquares: e->set_law(v1::LAW_LEAST_SQUARES); break;
-    default: e->set_law(v1::LAW_INTEGRAL); break;
-  }
-  e->set_prefilter(ec.prefilter.kind == estimation::PrefilterSpec::Kind::kNone ? v1::PREFILTER_NONE : v1::PREFILTER_PAPER);
-  for (double g : ec.law.gamma) e->add_gamma(g);
-  auto* t = m.mutable_twin();
-  t->set_mode(c.twin.mode == twin::TwinParams::Mode::kIdeal ? v1::TWIN_MODE_IDEAL : v1::TWIN_MODE_TWIN);
-  auto* l = m.mutable_loop();
-  l->set_clock(to_proto(c.loop.clock));
-  l->set_daq(c.loop.daq == config::LoopSettings::Daq::kTwin ? v1::DAQ_TWIN : v1::DAQ_DDS);
-#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) m.mutable_##sec()->set_##key(config::to_wire(c.member));
-#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc) \
-  m.mutable_##sec()->mutable_##sub()->set_##key(config::to_wire(c.member));
+#define NANOMRAC_PUT(s, key, ref)                                                                              \
+  write_proto(                                                                                                 \
+      s, config::field_value(ref), [](auto* x, double g) { x->add_##key(g); },                                 \
+      [](auto* x, const auto& v) { x->set_##key(config::to_wire<std::remove_cvref_t<decltype(x->key())>>(v)); })
+#define NANOMRAC_FIELD(sec, key, ref, unit, range, doc) NANOMRAC_PUT(m.mutable_##sec(), key, ref);
+#define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc) NANOMRAC_PUT(m.mutable_##sec()->mutable_##sub(), key, ref);
+#define NANOMRAC_LOCAL(sec, key, ref, unit, range, doc)
+#define NANOMRAC_LOCAL_IN(sec, sub, key, ref, unit, range, doc)
 #include "config/fields.def"
-#undef NANOMRAC_FIELD
-#undef NANOMRAC_FIELD_IN
+#undef NANOMRAC_PUT
   return m;
 }
 

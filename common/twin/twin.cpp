@@ -70,6 +70,8 @@ Linear build(const TwinParams& p, const control::PlantParameters& st, bool ideal
 }
 }  // namespace
 
+const char* to_string(TwinParams::Mode m) noexcept { return m == TwinParams::Mode::kIdeal ? "ideal" : "twin"; }
+
 void validate(const TwinParams& p) {
   control::validate(p.before);
   control::validate(p.after);

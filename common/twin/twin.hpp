@@ -61,6 +61,8 @@ struct TwinParams {
 };
 /// Throws std::invalid_argument naming the bad value.
 void validate(const TwinParams& p);
+/// "twin" | "ideal" (the configuration's twin.mode).
+const char* to_string(TwinParams::Mode m) noexcept;
 
 class DigitalTwin {
  public:

@@ -168,7 +168,7 @@ void LabService::fill_status(v1::StageStatus* s, const std::string& who) {
   // status may still be of the previous run, whose time and counters are not this run's
   // (they stay zero until the loop's first status of the new run).
   if (l.run_id() == run) {
-    const double fs = snap.config ? snap.config->design().fs_hz() : control::kFsHz;
+    const double fs = snap.config ? snap.config->design().fs() : control::kFsHz;
     s->set_run_time_s(fs > 0 ? static_cast<double>(l.k()) / fs : 0.0);
     auto* c = s->mutable_counters();
     c->set_k(l.k());

@@ -30,7 +30,7 @@ void LabService::fill_run(const RunRecord& r, v1::Run* out) const {
   out->set_run_id(id);
   out->set_active(r.info.active() && !r.summary);
   out->set_config_id(r.info.config().config_id());
-  out->set_fs(r.info.config().design().fs_hz());
+  out->set_fs(r.info.config().design().fs());
   try {
     if (r.info.spec().reference() != msg::REFERENCE_UNSPECIFIED) *out->mutable_spec() = lab::to_proto(dds::from_msg(r.info.spec()));
     if (r.info.clock() != msg::CLOCK_MODE_UNSPECIFIED) out->set_clock(lab::to_proto(dds::from_msg(r.info.clock(), "clock")));

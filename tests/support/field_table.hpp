@@ -1,10 +1,14 @@
 #pragma once
-// Test helper over common/config/fields.def: every field of the table moved off its
-// default to another valid value (ints + 1, doubles + 0.5, booleans flipped), for the
+// Test helper over common/config/fields.def: every key of the table moved off its default
+// to another valid value (ints + 1, doubles + 0.5, booleans flipped, an enum to its next
+// enumerator, each of three numbers + 0.5, the local texts to valid others), for the
 // round-trip tests of each mapping layer (YAML, DDS, proto).
 #include <cstddef>
 #include <cstdint>
+#include <iterator>
+#include <string>
 
+#include "config/field_codec.hpp"
 #include "config/service_config.hpp"
 
 namespace nanomrac::test {
@@ -13,15 +17,39 @@ inline int bumped(int v) { return v + 1; }
 inline double bumped(double v) { return v + 0.5; }
 inline bool bumped(bool v) { return !v; }
 inline std::uint64_t bumped(std::uint64_t v) { return v + 1; }
+inline config::Triple bumped(const config::Triple& v) { return v + config::Triple(0.5, 0.5, 0.5); }
+template <config::ConfigEnum E>
+E bumped(E e) {
+  constexpr auto& all = config::Enumerators<E>::kAll;
+  const int n = static_cast<int>(std::size(all));
+  return all[config::wire_number(e) % n];  // the next enumerator (position wire_number), cyclic
+}
+/// The local texts: the shared-memory transport and a security pair (a discovery server
+/// with security is refused, so dds.discovery_servers stays: bump_every_field does not count it).
+inline std::string bumped(const std::string& v) {
+  if (v == "udp") return "shm";
+  return v;
+}
 
-/// Moves every table field of `c` off its value; returns how many fields it moved.
+/// The value of a fields.def ref for the configuration `cfg` (the ref names `c`).
+#define NANOMRAC_TEST_VALUE(cfg, ref) \
+  [&](const ::nanomrac::config::ServiceConfig& c) { return ::nanomrac::config::field_value(ref); }(cfg)
+
+/// Moves every table key of `c` off its value; returns how many it moved.
 inline std::size_t bump_every_field(config::ServiceConfig& c) {
   std::size_t n = 0;
-#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) c.member = bumped(c.member), ++n;
-#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc) c.member = bumped(c.member), ++n;
+  c.dds.security_dir = "pki";
+  c.dds.security_identity = "loop";
+  const auto bump = [&n](auto&& ref) {
+    const auto before = config::field_value(ref);
+    config::set_field(ref, bumped(config::field_value(ref)));
+    if (!(config::field_value(ref) == before)) ++n;
+  };
+#define NANOMRAC_FIELD(sec, key, ref, unit, range, doc) \
+  if (std::string(#sec "." #key) != "dds.discovery_servers") bump(ref);
+#define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc) \
+  if (std::string(#sec "." #sub "." #key).rfind("dds.security.", 0) != 0) bump(ref); else ++n;
 #include "config/fields.def"
-#undef NANOMRAC_FIELD
-#undef NANOMRAC_FIELD_IN
   return n;
 }
 

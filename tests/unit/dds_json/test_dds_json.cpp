@@ -224,10 +224,10 @@ double parse_double(const std::string& s) {
 msg::Configuration distinctive_config() {
   msg::Configuration c;
   c.config_id(41);
-  c.design().fc_hz(1050.5);
-  c.design().fm_hz(880.25);
-  c.design().fl_hz(910.125);
-  c.design().fs_hz(40000);
+  c.design().fc(1050.5);
+  c.design().fm(880.25);
+  c.design().fl(910.125);
+  c.design().fs(40000);
   auto& e = c.estimator();
   e.law(msg::LAW_LEAST_SQUARES);
   e.prefilter(msg::PREFILTER_NONE);
@@ -241,7 +241,7 @@ msg::Configuration distinctive_config() {
   e.k2(1e-9);
   e.w1_lo_hz(10);
   e.w1_hi_hz(2000);
-  c.twin().ideal(true);
+  c.twin().mode(nanomrac::msg::TWIN_MODE_IDEAL);
   c.twin().seed(0xFFFFFFFFFFFFFFF0ull);
   auto& l = c.loop();
   l.clock(msg::CLOCK_MODE_LOCKSTEP);
@@ -347,11 +347,11 @@ TEST(DdsJson, CsvColumnsAreTheIdlFieldsFlattened) {
     EXPECT_EQ(nd::csv_columns("nanomrac::msg::" + s), want) << s;
   }
   const auto cfg = nd::csv_columns("nanomrac::msg::Configuration");
-  for (const char* c : {"config_id", "design.fc_hz", "estimator.gamma[2]", "twin.seed", "loop.guard.max_saturation_ms"}) {
+  for (const char* c : {"config_id", "design.fc", "estimator.gamma[2]", "twin.seed", "loop.guard.max_saturation_ms"}) {
     EXPECT_NE(std::find(cfg.begin(), cfg.end(), c), cfg.end()) << c;
   }
   const auto run = nd::csv_columns("nanomrac::msg::RunInfo");
-  for (const char* c : {"run_id", "config.estimator.gamma[2]", "config.design.fc_hz", "spec.initial_a0", "clock"}) {
+  for (const char* c : {"run_id", "config.estimator.gamma[2]", "config.design.fc", "spec.initial_a0", "clock"}) {
     EXPECT_NE(std::find(run.begin(), run.end(), c), run.end()) << c;
   }
   EXPECT_EQ(nd::csv_columns("nanomrac::msg::SampleBlock"),
@@ -570,19 +570,20 @@ TEST(DdsJson, PlantTruthJson) {
 TEST(DdsJson, ConfigurationJson) {
   const json j = wire_json(distinctive_config());
   EXPECT_EQ(j["config_id"], 41u);
-  EXPECT_EQ(j["design"]["fc_hz"], 1050.5);
-  EXPECT_EQ(j["design"]["fs_hz"], 40000.0);
+  EXPECT_EQ(j["design"]["fc"], 1050.5);
+  EXPECT_EQ(j["design"]["fs"], 40000.0);
   EXPECT_EQ(j["estimator"]["law"], "LAW_LEAST_SQUARES");
   EXPECT_EQ(j["estimator"]["gamma"][2], 5e7);
   EXPECT_EQ(j["estimator"]["theta_delay"], 600u);
   EXPECT_EQ(j["estimator"]["projection"], true);
   EXPECT_EQ(j["twin"]["seed"], 0xFFFFFFFFFFFFFFF0ull);
+  EXPECT_EQ(j["twin"]["mode"], "TWIN_MODE_IDEAL");
   EXPECT_EQ(j["loop"]["clock"], "CLOCK_MODE_LOCKSTEP");
   EXPECT_EQ(j["loop"]["safe_u"], -0.5);
   EXPECT_EQ(j["loop"]["guard"]["max_saturation_ms"], 30.0);
   const auto rec = csv_record(distinctive_config());
   EXPECT_EQ(rec.at("config_id"), "41");
-  EXPECT_EQ(parse_double(rec.at("design.fc_hz")), 1050.5);
+  EXPECT_EQ(parse_double(rec.at("design.fc")), 1050.5);
   EXPECT_EQ(parse_double(rec.at("estimator.gamma[2]")), 5e7);
   EXPECT_EQ(rec.at("twin.seed"), "18446744073709551600");
   EXPECT_EQ(rec.at("loop.daq"), "DAQ_TWIN");
@@ -601,7 +602,7 @@ TEST(DdsJson, RunInfoJson) {
   EXPECT_EQ(j["active"], true);
   EXPECT_EQ(j["config"]["estimator"]["gamma"][2], 5e7);
   EXPECT_EQ(j["config"]["estimator"]["gamma"][1], 40.5);
-  EXPECT_EQ(j["config"]["design"]["fm_hz"], 880.25);
+  EXPECT_EQ(j["config"]["design"]["fm"], 880.25);
   EXPECT_EQ(j["spec"]["name"], "payload-step");
   EXPECT_EQ(j["spec"]["initial_a0"], 20e6);
   EXPECT_EQ(j["spec"]["has_initial_estimate"], true);

@@ -51,7 +51,7 @@ TEST(Prefilter, BadValuesAreNamed) {
     ne::validate(p, 40000.0);
     FAIL();
   } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find("W1 upper edge 400"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("w1_hi_hz = 400"), std::string::npos) << e.what();
   }
   p = {};
   p.fr_hz = 5.0;

@@ -20,6 +20,7 @@
 #include "recordings.hpp"
 #include "stage_link.hpp"
 #include "support/field_table.hpp"
+#include "idl/nanomrac_fields.h"
 
 namespace gw = nanomrac::gateway;
 namespace lab = nanomrac::lab;
@@ -166,16 +167,57 @@ TEST(LabConvert, EveryFieldOfTheTableTravelsThroughTheProto) {
   const nanomrac::config::ServiceConfig defaults;
   nanomrac::test::bump_every_field(c);
   const auto back = lab::from_proto(lab::to_proto(c, 5));
-#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) \
-  EXPECT_NE(c.member, defaults.member) << #sec "." #key;    \
-  EXPECT_EQ(back.member, c.member) << #sec "." #key;
-#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc) \
-  EXPECT_NE(c.member, defaults.member) << #sec "." #sub "." #key;   \
-  EXPECT_EQ(back.member, c.member) << #sec "." #sub "." #key;
+  // A wire key comes back from the proto; a local one is the base's (here the defaults).
+#define NANOMRAC_CHECK(name, ref, wire)                                                        \
+  {                                                                                            \
+    const auto v = NANOMRAC_TEST_VALUE(c, ref);                                                \
+    EXPECT_FALSE(v == NANOMRAC_TEST_VALUE(defaults, ref)) << name;                             \
+    EXPECT_TRUE(NANOMRAC_TEST_VALUE(back, ref) == (wire ? v : NANOMRAC_TEST_VALUE(defaults, ref))) << name; \
+  }
+#define NANOMRAC_FIELD(sec, key, ref, unit, range, doc) NANOMRAC_CHECK(#sec "." #key, ref, true)
+#define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc) NANOMRAC_CHECK(#sec "." #sub "." #key, ref, true)
+#define NANOMRAC_LOCAL(sec, key, ref, unit, range, doc) \
+  if (std::string(#key) != "discovery_servers") NANOMRAC_CHECK(#sec "." #key, ref, false)
+#define NANOMRAC_LOCAL_IN(sec, sub, key, ref, unit, range, doc) NANOMRAC_CHECK(#sec "." #sub "." #key, ref, false)
 #include "config/fields.def"
-#undef NANOMRAC_FIELD
-#undef NANOMRAC_FIELD_IN
+#undef NANOMRAC_CHECK
 }
+
+// The configuration's enums cross both wires as numbers (config/enums.hpp: position + 1):
+// the IDL's and lab.proto's enumerators at those numbers must be PREFIX_ + the YAML text in
+// capitals ("least-squares" -> LAW_LEAST_SQUARES), and neither wire may have more.
+namespace {
+template <class E>
+void expect_wire_names(const char* prefix, std::vector<std::string> idl, const google::protobuf::EnumDescriptor* proto) {
+  constexpr auto& all = nanomrac::config::Enumerators<E>::kAll;
+  ASSERT_EQ(idl.size(), std::size(all) + 1) << prefix << ": the IDL's enumerators";
+  ASSERT_EQ(proto->value_count(), static_cast<int>(std::size(all)) + 1) << prefix << ": lab.proto's enumerators";
+  EXPECT_EQ(idl[0], std::string(prefix) + "UNSPECIFIED");
+  for (E e : all) {
+    std::string want = prefix;
+    for (const char* p = nanomrac::config::text(e); *p; ++p) want += *p == '-' ? '_' : static_cast<char>(std::toupper(*p));
+    const int n = nanomrac::config::wire_number(e);
+    EXPECT_EQ(idl[static_cast<std::size_t>(n)], want) << "IDL number " << n;
+    ASSERT_NE(proto->FindValueByNumber(n), nullptr) << want;
+    EXPECT_EQ(proto->FindValueByNumber(n)->name(), want) << "lab.proto number " << n;
+  }
+}
+#define NANOMRAC_NAME(e) #e,
+#define NANOMRAC_IDL_NAMES(E) std::vector<std::string>{NANOMRAC_IDL_ENUMERATORS_##E(NANOMRAC_NAME)}
+}  // namespace
+
+TEST(Enums, WireNamesAreTheDomainTexts) {
+  namespace v1 = lab::v1;
+  expect_wire_names<nanomrac::estimation::LawKind>("LAW_", NANOMRAC_IDL_NAMES(Law), v1::Law_descriptor());
+  expect_wire_names<nanomrac::estimation::PrefilterSpec::Kind>("PREFILTER_", NANOMRAC_IDL_NAMES(Prefilter),
+                                                               v1::Prefilter_descriptor());
+  expect_wire_names<nanomrac::twin::TwinParams::Mode>("TWIN_MODE_", NANOMRAC_IDL_NAMES(TwinMode), v1::TwinMode_descriptor());
+  expect_wire_names<nanomrac::loop::Clock>("CLOCK_MODE_", NANOMRAC_IDL_NAMES(ClockMode), v1::ClockMode_descriptor());
+  expect_wire_names<nanomrac::config::LoopSettings::Daq>("DAQ_", NANOMRAC_IDL_NAMES(Daq), v1::Daq_descriptor());
+  expect_wire_names<nanomrac::loop::ReferenceKind>("REFERENCE_", NANOMRAC_IDL_NAMES(Reference), v1::Reference_descriptor());
+}
+#undef NANOMRAC_IDL_NAMES
+#undef NANOMRAC_NAME
 
 TEST(LabConvert, UnsetFieldsAreThePapersDefaults) {
   const auto c = lab::from_proto(lab::v1::Configuration{});

@@ -129,7 +129,7 @@ TEST(Config, DdsSecurityNeedsADirectoryAndAnIdentity) {
   };
   EXPECT_NE(err("dds: {security: {dir: /x}}").find("give both dir and identity"), std::string::npos);
   EXPECT_NE(err("dds: {security: {dir: /x, identity: loop, cert: y}}").find("dds.security"), std::string::npos);
-  EXPECT_NE(err("dds: {security: /x}").find("expected {dir: DIR, identity: NAME}"), std::string::npos);
+  EXPECT_NE(err("dds: {security: /x}").find("dds.security: expected a mapping {dir: ..., identity: ...}"), std::string::npos);
   // Not through a discovery server (Fast DDS 2.9: common/dds/dds.cpp refuses the pair from
   // the environment too).
   EXPECT_NE(err("dds: {security: {dir: /x, identity: loop}, discovery_servers: \"127.0.0.1:11811\"}")
@@ -143,22 +143,28 @@ TEST(Config, DdsSecurityNeedsADirectoryAndAnIdentity) {
 TEST(Config, EveryFieldOfTheTableTravelsThroughYamlAndDds) {
   nanomrac::config::ServiceConfig c;
   const nanomrac::config::ServiceConfig defaults;
-  EXPECT_EQ(nanomrac::test::bump_every_field(c), nanomrac::config::fields().size());
+  EXPECT_EQ(nanomrac::test::bump_every_field(c), nanomrac::config::fields().size() - 1);  // all but dds.discovery_servers
   nanomrac::config::validate(c);  // the moved values are valid ones
   const std::string y = nanomrac::config::to_yaml(c, c.run);
   const auto from_yaml = nanomrac::config::parse_service_config(y, "to_yaml");
   const auto from_dds = nd::from_msg(nd::to_msg(c, 1), defaults);
-#define NANOMRAC_FIELD(sec, key, member, unit, range, doc) \
-  EXPECT_NE(c.member, defaults.member) << #sec "." #key;    \
-  EXPECT_EQ(from_yaml.member, c.member) << #sec "." #key << "\n" << y; \
-  EXPECT_EQ(from_dds.member, c.member) << #sec "." #key;
-#define NANOMRAC_FIELD_IN(sec, sub, key, member, unit, range, doc) \
-  EXPECT_NE(c.member, defaults.member) << #sec "." #sub "." #key;   \
-  EXPECT_EQ(from_yaml.member, c.member) << #sec "." #sub "." #key; \
-  EXPECT_EQ(from_dds.member, c.member) << #sec "." #sub "." #key;
+  // Every key moves, comes back from the YAML; a wire key comes back from DDS, a local one
+  // stays the base's there.
+#define NANOMRAC_CHECK(name, ref, wire)                                                              \
+  {                                                                                                  \
+    const auto v = NANOMRAC_TEST_VALUE(c, ref);                                                      \
+    EXPECT_FALSE(v == NANOMRAC_TEST_VALUE(defaults, ref)) << name;                                   \
+    EXPECT_TRUE(NANOMRAC_TEST_VALUE(from_yaml, ref) == v) << name << "\n" << y;                      \
+    if (wire) EXPECT_TRUE(NANOMRAC_TEST_VALUE(from_dds, ref) == v) << name;                          \
+    else EXPECT_TRUE(NANOMRAC_TEST_VALUE(from_dds, ref) == NANOMRAC_TEST_VALUE(defaults, ref)) << name; \
+  }
+#define NANOMRAC_FIELD(sec, key, ref, unit, range, doc) NANOMRAC_CHECK(#sec "." #key, ref, true)
+#define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc) NANOMRAC_CHECK(#sec "." #sub "." #key, ref, true)
+#define NANOMRAC_LOCAL(sec, key, ref, unit, range, doc) \
+  if (std::string(#key) != "discovery_servers") NANOMRAC_CHECK(#sec "." #key, ref, false)
+#define NANOMRAC_LOCAL_IN(sec, sub, key, ref, unit, range, doc) NANOMRAC_CHECK(#sec "." #sub "." #key, ref, false)
 #include "config/fields.def"
-#undef NANOMRAC_FIELD
-#undef NANOMRAC_FIELD_IN
+#undef NANOMRAC_CHECK
 }
 
 // The table's ranges are what config::validate refuses, with the key, value, unit and range.
