@@ -20,6 +20,7 @@
 
 #include "dds/dds.hpp"
 #include "lab_service.hpp"
+#include "managed_node.hpp"
 #include "service_main.hpp"
 
 namespace {
@@ -119,11 +120,16 @@ struct Options {
 /// The gateway as a daemon's node: the gRPC server over the stage's mirror (StageLink),
 /// its health SERVING only while the loop is reachable and the mirror complete. State:
 /// active while serving, inactive (with why) otherwise.
-class GatewayNode {
+// A managed node as the others are (services/common/managed_node.hpp): inactive while it
+// cannot serve (the reason why), active while it serves, finalized when it shuts down; its
+// NodeStatus ("mrac-gateway") on nanomrac/node/status on every change and every second.
+class GatewayNode : public nanomrac::services::ManagedNode {
  public:
   GatewayNode(nanomrac::dds::Participant& part, Options& o)
-      // Polled by the service's stream pump (one thread for the streams and the status poll).
-      : link_(part, "mrac-gateway/" + std::to_string(::getpid()), /*own_poller=*/false),
+      : ManagedNode("mrac-gateway", nanomrac::msg::STATE_INACTIVE, "starting", std::chrono::seconds(1)),
+        status_(part, nanomrac::dds::topics::kNodeStatus),
+        // Polled by the service's stream pump (one thread for the streams and the status poll).
+        link_(part, "mrac-gateway/" + std::to_string(::getpid()), /*own_poller=*/false),
         service_(link_, std::move(o.tokens), o.limits, o.recordings) {
     if (!o.recordings.empty() && !std::filesystem::is_directory(o.recordings))
       spdlog::warn("mrac-gateway: --recordings {} is not a directory (yet): no recordings listed until the recorder "
@@ -154,28 +160,27 @@ class GatewayNode {
     // Serving: the loop is reachable and the mirror has what it reports (configuration, run).
     const auto snap = link_.snapshot();
     const bool now = snap.loop_reachable && snap.complete;
-    reason_ = now ? "serving" : snap.not_serving;
-    if (now != serving_) {
-      health_->SetServingStatus(now);
-      health_->SetServingStatus("nanomrac.lab.v1.Lab", now);
-      spdlog::info("mrac-gateway: the loop is {}: health {}{}", now ? "reachable" : "not reachable",
-                   now ? "SERVING" : "NOT_SERVING", now ? "" : ": " + snap.not_serving);
+    if (now != serving_ || (!now && snap.not_serving != reason_)) {
+      if (now != serving_) {
+        health_->SetServingStatus(now);
+        health_->SetServingStatus("nanomrac.lab.v1.Lab", now);
+        spdlog::info("mrac-gateway: the loop is {}: health {}", now ? "reachable" : "not reachable",
+                     now ? "SERVING" : "NOT_SERVING");
+      }
       serving_ = now;
       said_why_ = std::chrono::steady_clock::now();
+      set_state(now ? nanomrac::msg::STATE_ACTIVE : nanomrac::msg::STATE_INACTIVE, now ? "serving" : snap.not_serving);
     } else if (!now && std::chrono::steady_clock::now() - said_why_ > std::chrono::seconds(10)) {
       // While not serving, why is said every 10 s (a secured pair that never authenticates
       // shows here as "no status from mrac-loop", docs/security.md).
       spdlog::info("mrac-gateway: health NOT_SERVING: {}", snap.not_serving);
       said_why_ = std::chrono::steady_clock::now();
     }
+    if (status_due()) publish_status();
     std::this_thread::sleep_for(max_wait);
   }
-  [[nodiscard]] nanomrac::msg::NodeState state() const {
-    return serving_ ? nanomrac::msg::STATE_ACTIVE : nanomrac::msg::STATE_INACTIVE;
-  }
-  [[nodiscard]] const std::string& reason() const { return reason_; }
   void shutdown() {
-    spdlog::info("mrac-gateway: shutting down");
+    set_state(nanomrac::msg::STATE_FINALIZED, "shutting down");
     service_.stop();
     health_->Shutdown();
     server_->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(2));
@@ -183,12 +188,24 @@ class GatewayNode {
   }
 
  private:
+  void publish_status() override {
+    nanomrac::msg::NodeStatus st;
+    st.node(name_);
+    st.state(state_);
+    st.reason(reason_.substr(0, 255));
+    const auto snap = link_.snapshot();
+    st.run_id(snap.loop.run_id());
+    st.config_id(snap.loop.config_id());
+    status_.write(st);
+    status_sent();
+  }
+
+  nanomrac::dds::Writer<nanomrac::msg::NodeStatus> status_;
   nanomrac::gateway::StageLink link_;
   nanomrac::gateway::LabService service_;
   std::unique_ptr<grpc::Server> server_;
   grpc::HealthCheckServiceInterface* health_ = nullptr;
   bool serving_ = false;
-  std::string reason_ = "starting";
   std::chrono::steady_clock::time_point said_why_;
 };
 
