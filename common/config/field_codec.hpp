@@ -13,6 +13,7 @@
 #include <climits>
 #include <cstdint>
 #include <numbers>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <type_traits>
@@ -20,11 +21,23 @@
 #include <Eigen/Core>
 
 #include "config/enums.hpp"
+#include "control/plant_model.hpp"
 
 namespace nanomrac::config {
 
 /// The three-number fields (the gains [g_b0, g_a1, g_a0]).
 using Triple = Eigen::Vector3d;
+
+/// A run's optional keys: an enum (0 on the wire: not given) or plant parameters (all 0 on
+/// the DDS wire: not given).
+template <class T>
+struct IsOptional : std::false_type {
+  using Value = T;
+};
+template <class T>
+struct IsOptional<std::optional<T>> : std::true_type {
+  using Value = T;
+};
 
 /// An angular frequency member (rad/s) seen in Hz.
 struct HzOf {
@@ -52,9 +65,21 @@ inline void set_field(HzOf f, double v) { f.omega = 2.0 * std::numbers::pi * v; 
 /// A field's value (field_value) on a wire of type W.
 template <class W, class V>
 W to_wire(const V& v) {
-  if constexpr (ConfigEnum<V>) return static_cast<W>(wire_number(v));
-  else if constexpr (std::is_same_v<V, Triple>) return W{v[0], v[1], v[2]};
-  else return static_cast<W>(v);
+  if constexpr (ConfigEnum<V>) {
+    return static_cast<W>(wire_number(v));
+  } else if constexpr (std::is_same_v<V, Triple>) {
+    return W{v[0], v[1], v[2]};
+  } else if constexpr (std::is_same_v<V, std::optional<control::PlantParameters>>) {
+    W w{};
+    if (v) w.b0(v->b0), w.a1(v->a1), w.a0(v->a0);
+    return w;
+  } else if constexpr (IsOptional<V>::value) {
+    return v ? to_wire<W>(*v) : W{};
+  } else if constexpr (std::is_same_v<V, std::string>) {
+    return W(v);
+  } else {
+    return static_cast<W>(v);
+  }
 }
 
 /// A wire's value into a field: integers range-checked into an int, 0 of an enum
@@ -71,6 +96,15 @@ void from_wire(Ref&& ref, const W& w, const std::string& key) {
     set_field(ref, static_cast<int>(w));
   } else if constexpr (std::is_same_v<V, Triple>) {
     set_field(ref, Triple(w[0], w[1], w[2]));
+  } else if constexpr (std::is_same_v<V, std::optional<control::PlantParameters>>) {
+    if (w.b0() == 0.0 && w.a1() == 0.0 && w.a0() == 0.0) set_field(ref, V{});
+    else set_field(ref, V{control::PlantParameters{w.b0(), w.a1(), w.a0()}});
+  } else if constexpr (IsOptional<V>::value) {
+    using E = typename IsOptional<V>::Value;
+    set_field(ref, V{from_wire_number<E>(key, static_cast<int>(w))});
+  } else if constexpr (std::is_same_v<V, std::string>) {
+    if constexpr (requires { w.to_string(); }) set_field(ref, std::string(w.to_string()));
+    else set_field(ref, std::string(w));
   } else {
     set_field(ref, static_cast<V>(w));
   }

@@ -2,6 +2,8 @@
 
 #include <array>
 #include <cmath>
+#include <optional>
+#include <type_traits>
 
 #include "config/field_codec.hpp"
 #include "config/service_config.hpp"
@@ -22,12 +24,20 @@ template <ConfigEnum E>
 std::string text_of(E e) {
   return text(e);
 }
+std::string text_of(const std::optional<control::PlantParameters>& p) {
+  return p ? "[" + text_of(p->b0) + ", " + text_of(p->a1) + ", " + text_of(p->a0) + "]" : "(from the scale)";
+}
+template <ConfigEnum E>
+std::string text_of(const std::optional<E>& e) {
+  return e ? text(*e) : "(loop.clock)";
+}
 
 template <class V>
 FieldInfo info(std::string key, const char* unit, FieldRange range, const char* doc, const V& def, bool local) {
   std::string range_text;
-  if constexpr (ConfigEnum<V>) {
-    for (V e : Enumerators<V>::kAll) range_text += (range_text.empty() ? "" : " | ") + std::string(text(e));
+  using E = typename IsOptional<V>::Value;  // optional<E>: E
+  if constexpr (ConfigEnum<E>) {
+    for (E e : Enumerators<E>::kAll) range_text += (range_text.empty() ? "" : " | ") + std::string(text(e));
   } else {
     range_text = describe(range);
   }
@@ -37,6 +47,7 @@ FieldInfo info(std::string key, const char* unit, FieldRange range, const char* 
 
 const std::vector<FieldInfo>& fields() {
   static const ServiceConfig c{};
+  static const loop::RunSpec s{};
   static const std::vector<FieldInfo> kFields = {
 #define NANOMRAC_FIELD(sec, key, ref, unit, range, doc) info(#sec "." #key, unit, range, doc, field_value(ref), false),
 #define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc) \
@@ -45,6 +56,8 @@ const std::vector<FieldInfo>& fields() {
 #define NANOMRAC_LOCAL_IN(sec, sub, key, ref, unit, range, doc) \
   info(#sec "." #sub "." #key, unit, range, doc, field_value(ref), true),
 #include "config/fields.def"
+#define NANOMRAC_RUN(key, ref, unit, range, doc) info("experiment." #key, unit, range, doc, field_value(ref), false),
+#include "config/run_fields.def"
   };
   return kFields;
 }

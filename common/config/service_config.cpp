@@ -3,6 +3,7 @@
 #include <array>
 #include <cmath>
 #include <limits>
+#include <optional>
 #include <filesystem>
 #include <set>
 #include <sstream>
@@ -59,6 +60,13 @@ void read_key(const YAML::Node& n, const std::string& where, const char* key, Re
   } else if constexpr (std::is_same_v<V, Triple>) {
     const auto v = triple(n, where, key, "");
     set_field(ref, Triple(v[0], v[1], v[2]));
+  } else if constexpr (std::is_same_v<V, std::optional<control::PlantParameters>>) {
+    const auto v = triple(n, where, key, "[b0, a1, a0]");
+    set_field(ref, V{control::PlantParameters{v[0], v[1], v[2]}});
+  } else if constexpr (IsOptional<V>::value) {
+    std::string t;
+    get(n, where, key, t);
+    set_field(ref, V{parse_text<typename IsOptional<V>::Value>(where + "." + key, t)});
   } else {
     V v{};
     get(n, where, key, v);
@@ -107,27 +115,44 @@ void check_dds(const DdsSettings& d) {
                                 "': Fast DDS 2.9 cannot authenticate through a discovery server (docs/security.md)");
 }
 
-/// experiment: the run a one-shot start uses (a preset, then its keys).
-void load_experiment(const YAML::Node& n, ServiceConfig& c) {
-  check_keys(n, "experiment", {"name", "reference", "duration", "amplitude", "fr", "change_time", "payload_at_start",
-                               "adapt", "initial_estimate_scale", "initial_estimate"});
-  std::string name, ref;
-  get(n, "experiment", "name", name);
-  if (!name.empty()) c.run = loop::preset(name);
-  get(n, "experiment", "reference", ref);
-  if (!ref.empty()) c.run.reference = loop::parse_reference_kind(ref);
-  get(n, "experiment", "duration", c.run.duration_s);
-  get(n, "experiment", "amplitude", c.run.amplitude_um);
-  get(n, "experiment", "fr", c.run.fr_hz);
-  get(n, "experiment", "change_time", c.run.change_time_s);
-  get(n, "experiment", "payload_at_start", c.run.payload_at_start);
-  get(n, "experiment", "adapt", c.run.adapt);
-  get(n, "experiment", "initial_estimate_scale", c.run.initial_estimate_scale);
-  if (n["initial_estimate"]) {
-    const auto v = triple(n, "experiment", "initial_estimate", "[b0, a1, a0]");
-    c.run.initial_estimate = control::PlantParameters{v[0], v[1], v[2]};
+/// The run's preset by name, the error naming `key`.
+loop::RunSpec preset_named(const std::string& key, const std::string& name) {
+  try {
+    return loop::preset(name);
+  } catch (const std::invalid_argument&) {
+    throw std::invalid_argument(key + " = '" + name +
+                                "' is unknown (allowed: payload-step, stationary-1, stationary-2, stationary-3)");
   }
-  if (n["change_time"]) loop::validate_change_time(c.run);
+}
+
+/// experiment: the run a one-shot start uses (run_fields.def): the preset, then its keys.
+void load_experiment(const YAML::Node& given, ServiceConfig& c) {
+  Keys allowed;
+#define NANOMRAC_RUN(key, ref, unit, range, doc) allowed.insert(#key);
+#define NANOMRAC_RUN_OLD_NAME(old, key) allowed.insert(#old);
+#include "config/run_fields.def"
+  check_keys(given, "experiment", allowed);
+  YAML::Node n = YAML::Clone(given);  // the old names as the new
+#define NANOMRAC_RUN(key, ref, unit, range, doc)
+#define NANOMRAC_RUN_OLD_NAME(old, key)                                                                   \
+  if (n[#old]) {                                                                                          \
+    if (n[#key])                                                                                          \
+      throw std::invalid_argument("experiment." #old " and experiment." #key " are one key (" #old        \
+                                  " its old name): give it once, as " #key);                              \
+    n[#key] = n[#old];                                                                                    \
+    n.remove(#old);                                                                                       \
+  }
+#include "config/run_fields.def"
+  loop::RunSpec& s = c.run;
+  if (n["preset"]) {
+    std::string name;
+    get(n, "experiment", "preset", name);
+    s = preset_named("experiment.preset", name);
+  }
+#define NANOMRAC_RUN(key, ref, unit, range, doc) \
+  if (std::string(#key) != "preset") read_key(n, "experiment", #key, ref);
+#include "config/run_fields.def"
+  if (n["change_time_s"]) loop::validate_change_time(s);
 }
 
 void load(const YAML::Node& root, const std::string& where, ServiceConfig& c) {
@@ -265,12 +290,21 @@ template <ConfigEnum E>
 std::string value(E e) {
   return text(e);
 }
+std::string value(const control::PlantParameters& p) {
+  return "[" + num(p.b0) + ", " + num(p.a1) + ", " + num(p.a0) + "]";
+}
+/// "key: value\n" (nothing for an optional key not given).
+template <class V>
+std::string line(const char* indent, const char* key, const V& v) {
+  if constexpr (IsOptional<V>::value) return v ? line(indent, key, *v) : std::string();
+  else return indent + std::string(key) + ": " + value(v) + "\n";
+}
 
 /// The keys of a section as YAML (its nested mappings after its own keys).
 void write_section(std::string& y, const std::string& section, const ServiceConfig& c) {
   y += section + ":\n";
 #define NANOMRAC_FIELD(sec, key, ref, unit, range, doc) \
-  if (section == #sec) y += "  " #key ": " + value(field_value(ref)) + "\n";
+  if (section == #sec) y += line("  ", #key, field_value(ref));
 #define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc)
 #include "config/fields.def"
   std::string open;
@@ -278,27 +312,39 @@ void write_section(std::string& y, const std::string& section, const ServiceConf
 #define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc)      \
   if (section == #sec) {                                             \
     if (open != #sub) y += "  " #sub ":\n", open = #sub;             \
-    y += "    " #key ": " + value(field_value(ref)) + "\n";          \
+    y += line("    ", #key, field_value(ref));                       \
   }
 #include "config/fields.def"
 }
 }  // namespace
+
+std::vector<std::pair<std::string, std::string>> run_texts(const loop::RunSpec& s) {
+  std::vector<std::pair<std::string, std::string>> out;
+  const auto add = [&out](const char* key, const auto& v) {
+    using V = std::remove_cvref_t<decltype(v)>;
+    if constexpr (std::is_same_v<V, std::string>) out.emplace_back(key, v);
+    else if constexpr (IsOptional<V>::value) {
+      if (v) out.emplace_back(key, value(*v));
+    } else out.emplace_back(key, value(v));
+  };
+#define NANOMRAC_RUN(key, ref, unit, range, doc) add(#key, field_value(ref));
+#include "config/run_fields.def"
+  return out;
+}
 
 std::string to_yaml(const ServiceConfig& c, const loop::RunSpec& run) {
   std::string y = "# nanomrac configuration (every key: `mrac config keys` says what each means)\n";
   write_section(y, "dds", c);
   // A change time at or after the end of a limited run never happens (sim::twin_params, the same rule):
   // written as never, since parse_service_config refuses it as asked for (validate_change_time).
-  const bool change_in_run = run.unlimited() || !(run.change_time_s >= run.duration_s);
-  y += "experiment:  # run '" + run.name + "'\n";
-  y += std::string("  reference: ") + loop::to_string(run.reference) + "\n";
-  y += "  duration: " + num(run.duration_s) + "\n  amplitude: " + num(run.amplitude_um) + "\n  fr: " + num(run.fr_hz) +
-       "\n  change_time: " + num(change_in_run ? run.change_time_s : std::numeric_limits<double>::infinity()) +
-       "\n  payload_at_start: " + yes(run.payload_at_start) +
-       "\n  adapt: " + yes(run.adapt) + "\n  initial_estimate_scale: " + num(run.initial_estimate_scale) + "\n";
-  if (run.initial_estimate)
-    y += "  initial_estimate: [" + num(run.initial_estimate->b0) + ", " + num(run.initial_estimate->a1) + ", " +
-         num(run.initial_estimate->a0) + "]\n";
+  loop::RunSpec s = run;
+  if (!s.unlimited() && s.change_time_s >= s.duration_s) s.change_time_s = std::numeric_limits<double>::infinity();
+  // The preset is not written: every key is, so the run reads back the same from any preset
+  // (and a custom run has no preset to name).
+  y += "experiment:  # run '" + s.name + "'\n";
+#define NANOMRAC_RUN(key, ref, unit, range, doc) \
+  if (std::string(#key) != "preset") y += line("  ", #key, field_value(ref));
+#include "config/run_fields.def"
   for (const char* section : {"design", "estimator", "twin", "loop"}) write_section(y, section, c);
   return y;
 }

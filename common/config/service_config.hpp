@@ -17,6 +17,7 @@
 // The plant parameters where they are given (b0, a1, a0): (0, 1e12], (0, 1e6], (0, 1e11].
 
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "estimation/estimator.hpp"
@@ -92,5 +93,9 @@ const char* to_string(LoopSettings::Daq d) noexcept;
 /// experiment section: what a recording attaches as configuration.yaml. A change time at
 /// or after the end of the run, which never happens, is written as .inf (never).
 std::string to_yaml(const ServiceConfig& c, const loop::RunSpec& run);
+
+/// Each run key (common/config/run_fields.def) with its value as the YAML writes it (the
+/// preset as its name; an optional key not given left out): a recording's run metadata.
+std::vector<std::pair<std::string, std::string>> run_texts(const loop::RunSpec& s);
 
 }  // namespace nanomrac::config

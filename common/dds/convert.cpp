@@ -81,40 +81,19 @@ config::ServiceConfig from_msg(const msg::Configuration& m, const config::Servic
   return c;
 }
 
+// A whole run, each key of run_fields.def into its member of the same name.
 msg::RunSpec to_msg(const loop::RunSpec& s) {
   msg::RunSpec m;
-  m.name(s.name);
-  m.reference(wire<msg::Reference>(s.reference));
-  m.amplitude_um(s.amplitude_um);
-  m.fr_hz(s.fr_hz);
-  m.duration_s(s.duration_s);
-  m.payload_at_start(s.payload_at_start);
-  m.change_time_s(s.change_time_s);
-  m.adapt(s.adapt);
-  m.initial_estimate_scale(s.initial_estimate_scale);
-  m.has_initial_estimate(s.initial_estimate.has_value());
-  if (s.initial_estimate) {
-    m.initial_b0(s.initial_estimate->b0);
-    m.initial_a1(s.initial_estimate->a1);
-    m.initial_a0(s.initial_estimate->a0);
-  }
-  m.clock(s.clock ? to_msg(*s.clock) : msg::CLOCK_MODE_UNSPECIFIED);
+#define NANOMRAC_RUN(key, ref, unit, range, doc) \
+  m.key(config::to_wire<std::remove_cvref_t<decltype(m.key())>>(config::field_value(ref)));
+#include "config/run_fields.def"
   return m;
 }
 
 loop::RunSpec from_msg(const msg::RunSpec& m) {
   loop::RunSpec s;
-  s.name = m.name().to_string();
-  s.reference = domain(m.reference(), "experiment.reference", s.reference);
-  s.amplitude_um = m.amplitude_um();
-  s.fr_hz = m.fr_hz();
-  s.duration_s = m.duration_s();
-  s.payload_at_start = m.payload_at_start();
-  s.change_time_s = m.change_time_s();
-  s.adapt = m.adapt();
-  s.initial_estimate_scale = m.initial_estimate_scale();
-  if (m.has_initial_estimate()) s.initial_estimate = control::PlantParameters{m.initial_b0(), m.initial_a1(), m.initial_a0()};
-  if (m.clock() != msg::CLOCK_MODE_UNSPECIFIED) s.clock = from_msg(m.clock(), "clock");
+#define NANOMRAC_RUN(key, ref, unit, range, doc) config::from_wire(ref, m.key(), "experiment." #key);
+#include "config/run_fields.def"
   return s;
 }
 

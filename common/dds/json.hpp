@@ -48,6 +48,7 @@
 #include <nlohmann/json.hpp>
 
 #include "idl/nanomrac.h"
+#include "idl/nanomrac_fields.h"
 
 namespace nanomrac::dds {
 
@@ -101,27 +102,10 @@ nlohmann::json decode_json(const std::string& type_name, const std::uint8_t* dat
 // in this namespace too; with both headers included, a one-argument call on a RunSummary
 // is ambiguous (name the overload, or pass the indent for the string one).
 
-nlohmann::json to_json(const msg::SampleBlock& m);
-nlohmann::json to_json(const msg::ControllerParams& m);
-nlohmann::json to_json(const msg::Estimates& m);
-nlohmann::json to_json(const msg::LoopStatus& m);
-nlohmann::json to_json(const msg::NodeStatus& m);
-nlohmann::json to_json(const msg::DaqCommand& m);
-nlohmann::json to_json(const msg::DaqSample& m);
-nlohmann::json to_json(const msg::PlantTruth& m);
-nlohmann::json to_json(const msg::DesignSettings& m);
-nlohmann::json to_json(const msg::EstimatorSettings& m);
-nlohmann::json to_json(const msg::TwinSettings& m);
-nlohmann::json to_json(const msg::GuardSettings& m);
-nlohmann::json to_json(const msg::LoopSettings& m);
-nlohmann::json to_json(const msg::Configuration& m);
-nlohmann::json to_json(const msg::RunSpec& m);
-nlohmann::json to_json(const msg::RunInfo& m);
-nlohmann::json to_json(const msg::RunSummary& m);
-nlohmann::json to_json(const msg::Command& m);
-nlohmann::json to_json(const msg::CommandReply& m);
-nlohmann::json to_json(const msg::AuditEntry& m);
-nlohmann::json to_json(const msg::RecorderStatus& m);
+// to_json(const msg::T&) for every struct T of the IDL (the list generated from it).
+#define NANOMRAC_TO_JSON_DECL(T) nlohmann::json to_json(const msg::T& m);
+NANOMRAC_IDL_STRUCTS(NANOMRAC_TO_JSON_DECL)
+#undef NANOMRAC_TO_JSON_DECL
 
 // ---- CSV (see the top of this file) ----
 

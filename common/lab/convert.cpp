@@ -104,14 +104,28 @@ template <class Ref, class Msg, class Get>
 void read_proto(Ref&& ref, const Msg& s, Get get, bool present, const std::string& path) {
   if (!present) return;
   using V = std::remove_cvref_t<decltype(config::field_value(ref))>;
-  if constexpr (std::is_same_v<V, config::Triple>) read_triple(ref, get(s), path);
-  else config::from_wire(ref, get(s), path);
+  if constexpr (std::is_same_v<V, config::Triple>) {
+    read_triple(ref, get(s), path);
+  } else if constexpr (std::is_same_v<V, std::optional<control::PlantParameters>>) {
+    const auto& p = get(s);  // present: given, even as zeros (which loop::validate refuses)
+    config::set_field(ref, V{control::PlantParameters{p.b0(), p.a1(), p.a0()}});
+  } else {
+    config::from_wire(ref, get(s), path);
+  }
 }
 // A key's value into a proto settings message: a Triple as three repeated values.
-template <class Msg, class V, class Add, class Set>
-void write_proto(Msg* x, const V& v, Add add, Set set) {
+template <class Msg, class V, class Add, class Set, class Mutable>
+void write_proto(Msg* x, const V& v, Add add, Set set, Mutable mut) {
   if constexpr (std::is_same_v<V, config::Triple>) {
     for (int i = 0; i < 3; ++i) add(x, v[i]);
+  } else if constexpr (std::is_same_v<V, std::optional<control::PlantParameters>>) {
+    if (!v) return;  // not given: not set
+    auto* p = mut(x);
+    p->set_b0(v->b0);
+    p->set_a1(v->a1);
+    p->set_a0(v->a0);
+  } else if constexpr (config::IsOptional<V>::value) {
+    if (v) set(x, *v);  // not given: UNSPECIFIED
   } else {
     set(x, v);
   }
@@ -128,6 +142,7 @@ config::ServiceConfig from_proto(const v1::Configuration& m, const std::string& 
 #define NANOMRAC_PRESENT(s, key) \
   [](const auto& x) { if constexpr (requires { x.has_##key(); }) return x.has_##key(); \
                       else if constexpr (requires { x.key##_size(); }) return x.key##_size() != 0; \
+                      else if constexpr (requires { x.key().empty(); }) return !x.key().empty(); \
                       else return static_cast<int>(x.key()) != 0; }(s)
 #define NANOMRAC_FIELD(sec, key, ref, unit, range, doc) \
   read_proto(ref, m.sec(), [](const auto& x) -> decltype(auto) { return x.key(); }, NANOMRAC_PRESENT(m.sec(), key), \
@@ -142,7 +157,6 @@ config::ServiceConfig from_proto(const v1::Configuration& m, const std::string& 
   }
 #define NANOMRAC_LOCAL_IN(sec, sub, key, ref, unit, range, doc) NANOMRAC_LOCAL(sec, key, ref, unit, range, doc)
 #include "config/fields.def"
-#undef NANOMRAC_PRESENT
   with_path(path, [&] {
     config::validate(c);
     return 0;
@@ -156,36 +170,18 @@ v1::Configuration to_proto(const config::ServiceConfig& c, std::uint64_t config_
 #define NANOMRAC_PUT(s, key, ref)                                                                              \
   write_proto(                                                                                                 \
       s, config::field_value(ref), [](auto* x, double g) { x->add_##key(g); },                                 \
-      [](auto* x, const auto& v) { x->set_##key(config::to_wire<std::remove_cvref_t<decltype(x->key())>>(v)); })
+      [](auto* x, const auto& v) { x->set_##key(config::to_wire<std::remove_cvref_t<decltype(x->key())>>(v)); }, \
+      [](auto* x) { return x->mutable_##key(); })
 #define NANOMRAC_FIELD(sec, key, ref, unit, range, doc) NANOMRAC_PUT(m.mutable_##sec(), key, ref);
 #define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc) NANOMRAC_PUT(m.mutable_##sec()->mutable_##sub(), key, ref);
 #define NANOMRAC_LOCAL(sec, key, ref, unit, range, doc)
 #define NANOMRAC_LOCAL_IN(sec, sub, key, ref, unit, range, doc)
 #include "config/fields.def"
-#undef NANOMRAC_PUT
   return m;
 }
 
-namespace {
-// loop::validate names the YAML keys (experiment.*); the request names the proto fields.
-std::string run_error(const std::string& path, const std::string& what) {
-  static const std::pair<const char*, const char*> kNames[] = {
-      {"experiment.duration", "duration_s"},
-      {"experiment.amplitude", "amplitude_um"},
-      {"experiment.fr", "fr_hz"},
-      {"experiment.change_time", "change_time_s"},
-      {"experiment.initial_estimate_scale", "initial_estimate_scale"},
-      {"experiment.initial_estimate", "initial_estimate"},
-  };
-  for (const auto& [yaml, field] : kNames) {
-    const std::string y = yaml;
-    if (what.rfind(y, 0) == 0 && (what.size() == y.size() || what[y.size()] == ' ' || what[y.size()] == ':'))
-      return path + "." + field + what.substr(y.size());
-  }
-  return path + ": " + what;
-}
-}  // namespace
-
+// A run: the preset (default payload-step), then the keys of run_fields.def that are set
+// (the same names as the YAML's experiment keys), then no_payload_change.
 loop::RunSpec from_proto(const v1::RunSpec& m, const std::string& path) {
   check_fields(m, path);
   loop::RunSpec s;
@@ -195,53 +191,38 @@ loop::RunSpec from_proto(const v1::RunSpec& m, const std::string& path) {
     throw std::invalid_argument(path + ".preset = '" + m.preset() +
                                 "' is unknown (allowed: payload-step, stationary-1, stationary-2, stationary-3)");
   }
-  if (m.reference() == v1::REFERENCE_TRIANGLE) s.reference = loop::ReferenceKind::kTriangle;
-  if (m.reference() == v1::REFERENCE_SINE) s.reference = loop::ReferenceKind::kSine;
-  if (m.has_amplitude_um()) s.amplitude_um = m.amplitude_um();
-  if (m.has_fr_hz()) s.fr_hz = m.fr_hz();
-  if (m.has_duration_s()) s.duration_s = m.duration_s();
-  if (m.has_payload_at_start()) s.payload_at_start = m.payload_at_start();
   if (m.has_change_time_s() && m.no_payload_change())
     throw std::invalid_argument(path + ".change_time_s and " + path + ".no_payload_change are both set: choose one");
-  if (m.has_change_time_s()) s.change_time_s = m.change_time_s();
+#define NANOMRAC_RUN(key, ref, unit, range, doc)                                                        \
+  if (std::string(#key) != "preset")                                                                    \
+    read_proto(ref, m, [](const auto& x) -> decltype(auto) { return x.key(); }, NANOMRAC_PRESENT(m, key), \
+               path + "." #key);
+#include "config/run_fields.def"
   if (m.no_payload_change()) s.change_time_s = std::numeric_limits<double>::infinity();
-  if (m.has_adapt()) s.adapt = m.adapt();
-  if (m.has_initial_estimate_scale()) s.initial_estimate_scale = m.initial_estimate_scale();
-  if (m.has_initial_estimate()) {
-    const auto& p = m.initial_estimate();
-    s.initial_estimate = control::PlantParameters{p.b0(), p.a1(), p.a0()};
-  }
-  if (m.clock() != v1::CLOCK_MODE_UNSPECIFIED) s.clock = from_proto(m.clock());
   try {
     loop::validate(s, /*allow_unlimited=*/true);
     if (m.has_change_time_s()) loop::validate_change_time(s);
   } catch (const std::invalid_argument& e) {
-    throw std::invalid_argument(run_error(path, e.what()));
+    // loop::validate names the YAML's keys (experiment.KEY), which are the proto's.
+    const std::string what = e.what(), yaml = "experiment.";
+    throw std::invalid_argument(what.rfind(yaml, 0) == 0 ? path + "." + what.substr(yaml.size()) : path + ": " + what);
   }
   return s;
 }
 
 v1::RunSpec to_proto(const loop::RunSpec& s) {
   v1::RunSpec m;
-  m.set_preset(s.name);
-  m.set_reference(s.reference == loop::ReferenceKind::kSine ? v1::REFERENCE_SINE : v1::REFERENCE_TRIANGLE);
-  m.set_amplitude_um(s.amplitude_um);
-  m.set_fr_hz(s.fr_hz);
-  m.set_duration_s(s.duration_s);
-  m.set_payload_at_start(s.payload_at_start);
-  if (std::isfinite(s.change_time_s)) m.set_change_time_s(s.change_time_s);
-  else m.set_no_payload_change(true);
-  m.set_adapt(s.adapt);
-  m.set_initial_estimate_scale(s.initial_estimate_scale);
-  if (s.initial_estimate) {
-    auto* p = m.mutable_initial_estimate();
-    p->set_b0(s.initial_estimate->b0);
-    p->set_a1(s.initial_estimate->a1);
-    p->set_a0(s.initial_estimate->a0);
+#define NANOMRAC_RUN(key, ref, unit, range, doc) NANOMRAC_PUT(&m, key, ref);
+#include "config/run_fields.def"
+  if (!std::isfinite(s.change_time_s)) {  // never: said by the flag (a client's JSON has no infinity)
+    m.clear_change_time_s();
+    m.set_no_payload_change(true);
   }
-  if (s.clock) m.set_clock(to_proto(*s.clock));
   return m;
 }
+
+#undef NANOMRAC_PUT
+#undef NANOMRAC_PRESENT
 
 v1::DesignReport to_proto(const design::DesignQuery& q, const design::DesignAnalysis& a, int bode_points,
                           double bode_min_hz, double bode_max_hz) {

@@ -37,15 +37,15 @@ RunSpec preset(const std::string& name) {
 void validate(const RunSpec& s, bool allow_unlimited) {
   const bool unlimited_ok = allow_unlimited && s.duration_s == 0.0;
   if (!unlimited_ok && (!(s.duration_s > 0.0) || !std::isfinite(s.duration_s) || s.duration_s > 86400.0))
-    throw std::invalid_argument("experiment.duration = " + control::format_number(s.duration_s) + " s is out of range " +
+    throw std::invalid_argument("experiment.duration_s = " + control::format_number(s.duration_s) + " s is out of range " +
                                 (allow_unlimited ? "(0, 86400], or 0 for until stopped" : "(0, 86400]"));
   if (!(s.amplitude_um > 0.0) || !std::isfinite(s.amplitude_um) || s.amplitude_um > 100.0)
-    throw std::invalid_argument("experiment.amplitude = " + control::format_number(s.amplitude_um) +
+    throw std::invalid_argument("experiment.amplitude_um = " + control::format_number(s.amplitude_um) +
                                 " um is out of range (0, 100]");
   if (!(s.fr_hz > 0.0) || !std::isfinite(s.fr_hz) || s.fr_hz > 1000.0)
-    throw std::invalid_argument("experiment.fr = " + control::format_number(s.fr_hz) + " Hz is out of range (0, 1000]");
+    throw std::invalid_argument("experiment.fr_hz = " + control::format_number(s.fr_hz) + " Hz is out of range (0, 1000]");
   if (!(s.change_time_s >= 0.0))
-    throw std::invalid_argument("experiment.change_time = " + control::format_number(s.change_time_s) +
+    throw std::invalid_argument("experiment.change_time_s = " + control::format_number(s.change_time_s) +
                                 " s is out of range [0, inf]");
   if (!(s.initial_estimate_scale > 0.0) || !std::isfinite(s.initial_estimate_scale) || s.initial_estimate_scale > 10.0)
     throw std::invalid_argument("experiment.initial_estimate_scale = " + control::format_number(s.initial_estimate_scale) +
@@ -63,9 +63,9 @@ void validate_change_time(const RunSpec& s) {
   // A bad duration is validate()'s to report.
   if (s.unlimited() || !(s.duration_s > 0.0) || !std::isfinite(s.duration_s)) return;
   if (std::isfinite(s.change_time_s) && s.change_time_s >= s.duration_s)
-    throw std::invalid_argument("experiment.change_time = " + control::format_number(s.change_time_s) +
+    throw std::invalid_argument("experiment.change_time_s = " + control::format_number(s.change_time_s) +
                                 " s is out of range [0, " + control::format_number(s.duration_s) +
-                                "): at or after the end of the run (experiment.duration = " +
+                                "): at or after the end of the run (experiment.duration_s = " +
                                 control::format_number(s.duration_s) + " s), so the payload would never change");
 }
 

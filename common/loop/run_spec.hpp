@@ -50,7 +50,7 @@ RunSpec preset(const std::string& name);
 void validate(const RunSpec& s, bool allow_unlimited = false);
 
 /// A payload change asked for explicitly (mrac sim --change-time, the YAML's
-/// experiment.change_time, a start-run request's change_time_s) must happen during the
+/// experiment.change_time_s, a start-run request's change_time_s) must happen during the
 /// run: change_time in [0, duration) for a run of limited duration (any time for one
 /// until stopped). A preset's own change time in a shorter run is not checked: that run
 /// simply has no change. Throws std::invalid_argument naming both values.

@@ -101,19 +101,16 @@ void RecordingFile::write(const RecordedItem& it) {
 
 void RecordingFile::write_run(const msg::RunInfo& r) {
   const msg::RunSpec& sp = r.spec();
-  w_->write_metadata({"run",
-                      {{"run_id", std::to_string(r.run_id())},
-                       {"clock", dds::to_string(r.clock())},
-                       {"config_id", std::to_string(r.config().config_id())},
-                       {"spec.name", sp.name().to_string()},
-                       {"spec.reference", dds::to_string(sp.reference())},
-                       {"spec.amplitude_um", fmt_double(sp.amplitude_um())},
-                       {"spec.fr_hz", fmt_double(sp.fr_hz())},
-                       {"spec.duration_s", fmt_double(sp.duration_s())},
-                       {"spec.payload_at_start", sp.payload_at_start() ? "true" : "false"},
-                       {"spec.change_time_s", fmt_double(sp.change_time_s())},
-                       {"spec.adapt", sp.adapt() ? "true" : "false"},
-                       {"spec.initial_estimate_scale", fmt_double(sp.initial_estimate_scale())}}});
+  mcap::Metadata run{"run",
+                     {{"run_id", std::to_string(r.run_id())},
+                      {"clock", dds::to_string(r.clock())},
+                      {"config_id", std::to_string(r.config().config_id())}}};
+  try {
+    for (auto& [key, text] : config::run_texts(dds::from_msg(sp))) run.entries.emplace("spec." + key, text);
+  } catch (const std::exception& e) {
+    run.entries.emplace("spec", std::string("(not convertible: ") + e.what() + ")");
+  }
+  w_->write_metadata(run);
   std::string yaml;
   try {
     yaml = config::to_yaml(dds::from_msg(r.config()), dds::from_msg(sp));

@@ -146,8 +146,8 @@ TEST(MracSimCli, ChangeTimeAtOrBeyondTheRunIsRefused) {
   for (const char* t : {"20", "10"}) {
     const SimRun r = run_sim(std::string("--duration 10 --change-time ") + t);
     EXPECT_EQ(r.code, 2) << t << ": " << r.out;
-    EXPECT_NE(r.out.find(std::string("change_time = ") + t + " s is out of range [0, 10)"), std::string::npos) << r.out;
-    EXPECT_NE(r.out.find("experiment.duration = 10 s"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find(std::string("change_time_s = ") + t + " s is out of range [0, 10)"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("experiment.duration_s = 10 s"), std::string::npos) << r.out;
   }
   // The preset's change at 5 s in a shorter run was not asked for: the run has no change.
   const SimRun shorter = run_sim("--duration 0.2 --plant ideal --json", false);

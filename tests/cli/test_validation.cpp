@@ -34,7 +34,7 @@ TEST(Validation, EveryBadInputIsNamedWithItsRangeAndExitsTwo) {
   const std::vector<Row> rows = {
       {"sim --no-progress --duration 0.00001", "mrac", 2, "shorter than one sample"},
       {"sim --no-progress --kappa 1e308", "mrac", 2, "estimator.kappa = 1e+308 is out of range (0, 1000]"},
-      {"sim --no-progress --amplitude 1e308", "mrac", 2, "experiment.amplitude = 1e+308 um is out of range (0, 100]"},
+      {"sim --no-progress --amplitude 1e308", "mrac", 2, "experiment.amplitude_um = 1e+308 um is out of range (0, 100]"},
       {"sim --no-progress --gamma 5e6,5e1,1e20", "mrac", 2, "estimator.gamma[2] = 1e+20 is out of range"},
       {"sim --no-progress --config " + dir, "mrac", 2, "is a directory"},
       {"sim --no-progress --config " + yaml("fs.yaml", "design: {fs: 2e9}\n"), "mrac", 2, "fs = 2e+09 Hz is out of range [1000, 1e6]"},
@@ -55,15 +55,15 @@ TEST(Validation, EveryBadInputIsNamedWithItsRangeAndExitsTwo) {
        "loop.guard.max_error_um = -1 um is out of range"},
       {"--config " + yaml("guardkey.yaml", "loop: {guard: {max_eror_um: 1}}\n"), "mrac-loop", 2,
        "loop.guard.max_eror_um: unknown key"},
-      {"--config " + yaml("run.yaml", "experiment: {duration: -1}\n") + " --run", "mrac-loop", 2, "experiment.duration = -1 s"},
+      {"--config " + yaml("run.yaml", "experiment: {duration: -1}\n") + " --run", "mrac-loop", 2, "experiment.duration_s = -1 s"},
       {"--config " + yaml("ref.yaml", "experiment: {reference: square}\n"), "mrac-estimator", 2,
        "reference = 'square' is unknown (allowed: triangle, sine)"},
       // A payload change asked for at or after the run's end: refused by the services' YAML
       // as by mrac sim (one check, loop::validate_change_time).
       {"--config " + yaml("late.yaml", "experiment: {duration: 10, change_time: 20}\n") + " --run", "mrac-loop", 2,
-       "experiment.change_time = 20 s is out of range [0, 10): at or after the end of the run (experiment.duration = 10 s)"},
+       "experiment.change_time_s = 20 s is out of range [0, 10): at or after the end of the run (experiment.duration_s = 10 s)"},
       {"sim --no-progress --config " + yaml("late.yaml", "experiment: {duration: 10, change_time: 20}\n"), "mrac", 2,
-       "experiment.change_time = 20 s is out of range [0, 10): at or after the end of the run (experiment.duration = 10 s)"},
+       "experiment.change_time_s = 20 s is out of range [0, 10): at or after the end of the run (experiment.duration_s = 10 s)"},
   };
   for (const Row& r : rows) {
     const std::string bin = std::string(r.binary) == "mrac" ? std::string(MRAC_BIN)

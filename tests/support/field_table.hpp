@@ -10,6 +10,7 @@
 
 #include "config/field_codec.hpp"
 #include "config/service_config.hpp"
+#include "loop/run_spec.hpp"
 
 namespace nanomrac::test {
 
@@ -24,10 +25,18 @@ E bumped(E e) {
   const int n = static_cast<int>(std::size(all));
   return all[config::wire_number(e) % n];  // the next enumerator (position wire_number), cyclic
 }
+inline std::optional<control::PlantParameters> bumped(const std::optional<control::PlantParameters>& p) {
+  return p ? control::PlantParameters{p->b0 * 1.5, p->a1 * 1.5, p->a0 * 1.5} : control::table1::kWithPayload;
+}
+template <config::ConfigEnum E>
+std::optional<E> bumped(const std::optional<E>& e) {
+  return e ? bumped(*e) : config::Enumerators<E>::kAll[0];
+}
 /// The local texts: the shared-memory transport and a security pair (a discovery server
 /// with security is refused, so dds.discovery_servers stays: bump_every_field does not count it).
 inline std::string bumped(const std::string& v) {
   if (v == "udp") return "shm";
+  if (v == "payload-step") return "stationary-1";  // a run's preset (its name on the DDS wire)
   return v;
 }
 
@@ -50,6 +59,25 @@ inline std::size_t bump_every_field(config::ServiceConfig& c) {
 #define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc) \
   if (std::string(#sec "." #sub "." #key).rfind("dds.security.", 0) != 0) bump(ref); else ++n;
 #include "config/fields.def"
+  return n;
+}
+
+/// The value of a run_fields.def ref for the run `run` (the ref names `s`).
+#define NANOMRAC_TEST_RUN_VALUE(run, ref) \
+  [&](const ::nanomrac::loop::RunSpec& s) { return ::nanomrac::config::field_value(ref); }(run)
+
+/// Moves every run key of `s` off its value (the preset too unless keep_preset); returns how
+/// many it moved.
+inline std::size_t bump_every_run_key(loop::RunSpec& s, bool keep_preset) {
+  std::size_t n = 0;
+  const auto bump = [&n](auto&& ref) {
+    const auto before = config::field_value(ref);
+    config::set_field(ref, bumped(config::field_value(ref)));
+    if (!(config::field_value(ref) == before)) ++n;
+  };
+#define NANOMRAC_RUN(key, ref, unit, range, doc) \
+  if (!keep_preset || std::string(#key) != "preset") bump(ref);
+#include "config/run_fields.def"
   return n;
 }
 

@@ -34,7 +34,7 @@ namespace {
 
 using AllTypes = std::tuple<msg::SampleBlock, msg::ControllerParams, msg::Estimates, msg::LoopStatus, msg::NodeStatus,
                             msg::DaqCommand, msg::DaqSample, msg::PlantTruth, msg::DesignSettings,
-                            msg::EstimatorSettings, msg::TwinSettings, msg::GuardSettings, msg::LoopSettings, msg::Configuration,
+                            msg::EstimatorSettings, msg::TwinSettings, msg::GuardSettings, msg::LoopSettings, msg::Configuration, msg::PlantParameters,
                             msg::RunSpec, msg::RunInfo, msg::RunSummary, msg::Command, msg::CommandReply,
                             msg::AuditEntry, msg::RecorderStatus>;
 
@@ -263,7 +263,7 @@ msg::Configuration distinctive_config() {
 
 msg::RunSpec distinctive_spec() {
   msg::RunSpec s;
-  s.name() = "payload-step";
+  s.preset() = "payload-step";
   s.reference(msg::REFERENCE_SINE);
   s.amplitude_um(12.5);
   s.fr_hz(25);
@@ -272,10 +272,9 @@ msg::RunSpec distinctive_spec() {
   s.change_time_s(std::numeric_limits<double>::infinity());
   s.adapt(false);
   s.initial_estimate_scale(0.8);
-  s.has_initial_estimate(true);
-  s.initial_b0(2.1e6);
-  s.initial_a1(120);
-  s.initial_a0(20e6);
+  s.initial_estimate().b0(2.1e6);
+  s.initial_estimate().a1(120);
+  s.initial_estimate().a0(20e6);
   s.clock(msg::CLOCK_MODE_FREERUN);
   return s;
 }
@@ -351,7 +350,7 @@ TEST(DdsJson, CsvColumnsAreTheIdlFieldsFlattened) {
     EXPECT_NE(std::find(cfg.begin(), cfg.end(), c), cfg.end()) << c;
   }
   const auto run = nd::csv_columns("nanomrac::msg::RunInfo");
-  for (const char* c : {"run_id", "config.estimator.gamma[2]", "config.design.fc", "spec.initial_a0", "clock"}) {
+  for (const char* c : {"run_id", "config.estimator.gamma[2]", "config.design.fc", "spec.initial_estimate.a0", "clock"}) {
     EXPECT_NE(std::find(run.begin(), run.end(), c), run.end()) << c;
   }
   EXPECT_EQ(nd::csv_columns("nanomrac::msg::SampleBlock"),
@@ -603,9 +602,8 @@ TEST(DdsJson, RunInfoJson) {
   EXPECT_EQ(j["config"]["estimator"]["gamma"][2], 5e7);
   EXPECT_EQ(j["config"]["estimator"]["gamma"][1], 40.5);
   EXPECT_EQ(j["config"]["design"]["fm"], 880.25);
-  EXPECT_EQ(j["spec"]["name"], "payload-step");
-  EXPECT_EQ(j["spec"]["initial_a0"], 20e6);
-  EXPECT_EQ(j["spec"]["has_initial_estimate"], true);
+  EXPECT_EQ(j["spec"]["preset"], "payload-step");
+  EXPECT_EQ(j["spec"]["initial_estimate"]["a0"], 20e6);
   EXPECT_TRUE(std::isinf(j["spec"]["change_time_s"].get<double>()));
   EXPECT_EQ(j["clock"], "CLOCK_MODE_LOCKSTEP");
   const auto rec = csv_record(r);

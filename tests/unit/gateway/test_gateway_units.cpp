@@ -219,6 +219,21 @@ TEST(Enums, WireNamesAreTheDomainTexts) {
 #undef NANOMRAC_IDL_NAMES
 #undef NANOMRAC_NAME
 
+// Every run key but the preset (a proto run starts from it) comes back from the proto.
+TEST(LabConvert, EveryRunKeyTravelsThroughTheProto) {
+  const nanomrac::loop::RunSpec defaults;
+  nanomrac::loop::RunSpec run;
+  nanomrac::test::bump_every_run_key(run, /*keep_preset=*/true);
+  const auto back = lab::from_proto(lab::to_proto(run), "spec");
+#define NANOMRAC_RUN(key, ref, unit, range, doc)                                                  \
+  if (std::string(#key) != "preset") {                                                            \
+    const auto v = NANOMRAC_TEST_RUN_VALUE(run, ref);                                             \
+    EXPECT_FALSE(v == NANOMRAC_TEST_RUN_VALUE(defaults, ref)) << #key;                            \
+    EXPECT_TRUE(NANOMRAC_TEST_RUN_VALUE(back, ref) == v) << #key;                                 \
+  }
+#include "config/run_fields.def"
+}
+
 TEST(LabConvert, UnsetFieldsAreThePapersDefaults) {
   const auto c = lab::from_proto(lab::v1::Configuration{});
   const nanomrac::config::ServiceConfig d;

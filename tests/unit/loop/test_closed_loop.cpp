@@ -140,7 +140,7 @@ TEST(RunSpec, PresetsReferencesAndRanges) {
     nl::validate(s, true);
     FAIL();
   } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find("experiment.amplitude = -1"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("experiment.amplitude_um = -1"), std::string::npos) << e.what();
   }
   EXPECT_THROW(nl::parse_reference_kind("square"), std::invalid_argument);
 }

@@ -143,7 +143,11 @@ TEST(Config, DdsSecurityNeedsADirectoryAndAnIdentity) {
 TEST(Config, EveryFieldOfTheTableTravelsThroughYamlAndDds) {
   nanomrac::config::ServiceConfig c;
   const nanomrac::config::ServiceConfig defaults;
-  EXPECT_EQ(nanomrac::test::bump_every_field(c), nanomrac::config::fields().size() - 1);  // all but dds.discovery_servers
+  std::size_t keys = 0;
+#define NANOMRAC_FIELD(sec, key, ref, unit, range, doc) ++keys;
+#define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc) ++keys;
+#include "config/fields.def"
+  EXPECT_EQ(nanomrac::test::bump_every_field(c), keys - 1);  // all but dds.discovery_servers
   nanomrac::config::validate(c);  // the moved values are valid ones
   const std::string y = nanomrac::config::to_yaml(c, c.run);
   const auto from_yaml = nanomrac::config::parse_service_config(y, "to_yaml");
@@ -165,6 +169,48 @@ TEST(Config, EveryFieldOfTheTableTravelsThroughYamlAndDds) {
 #define NANOMRAC_LOCAL_IN(sec, sub, key, ref, unit, range, doc) NANOMRAC_CHECK(#sec "." #sub "." #key, ref, false)
 #include "config/fields.def"
 #undef NANOMRAC_CHECK
+}
+
+// Every run key moves and comes back from the YAML (all but the preset, which the YAML does
+// not write: every key is written) and from DDS (a whole run, its name too).
+TEST(Config, EveryRunKeyTravelsThroughYamlAndDds) {
+  const nanomrac::loop::RunSpec defaults;
+  nanomrac::loop::RunSpec run;
+  std::size_t keys = 0;
+#define NANOMRAC_RUN(key, ref, unit, range, doc) ++keys;
+#include "config/run_fields.def"
+  EXPECT_EQ(nanomrac::test::bump_every_run_key(run, false), keys);
+  nanomrac::loop::validate(run);
+  const nanomrac::config::ServiceConfig c;
+  const std::string y = nanomrac::config::to_yaml(c, run);
+  const auto from_yaml = nanomrac::config::parse_service_config(y, "to_yaml").run;
+  const auto from_dds = nd::from_msg(nd::to_msg(run));
+#define NANOMRAC_RUN(key, ref, unit, range, doc)                                                     \
+  {                                                                                                  \
+    const auto v = NANOMRAC_TEST_RUN_VALUE(run, ref);                                                \
+    EXPECT_FALSE(v == NANOMRAC_TEST_RUN_VALUE(defaults, ref)) << #key;                               \
+    if (std::string(#key) != "preset") EXPECT_TRUE(NANOMRAC_TEST_RUN_VALUE(from_yaml, ref) == v) << #key << "\n" << y; \
+    EXPECT_TRUE(NANOMRAC_TEST_RUN_VALUE(from_dds, ref) == v) << #key;                                \
+  }
+#include "config/run_fields.def"
+}
+
+// The run's keys before they carried their unit still load (a recording's configuration.yaml
+// of before), as the new; both names of one key at once are refused, naming both.
+TEST(Config, TheRunsOldKeyNamesStillLoadAndBothAtOnceAreRefused) {
+  const auto a = nanomrac::config::parse_service_config(
+      "experiment: {name: stationary-2, duration: 2, amplitude: 4, fr: 25, change_time: 1}\n", "old.yaml");
+  const auto b = nanomrac::config::parse_service_config(
+      "experiment: {preset: stationary-2, duration_s: 2, amplitude_um: 4, fr_hz: 25, change_time_s: 1}\n", "new.yaml");
+  EXPECT_EQ(nd::to_msg(a.run), nd::to_msg(b.run));
+  EXPECT_EQ(a.run.name, "stationary-2");
+  EXPECT_DOUBLE_EQ(a.run.fr_hz, 25.0);
+  try {
+    (void)nanomrac::config::parse_service_config("experiment: {duration: 2, duration_s: 3}\n", "both.yaml");
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("experiment.duration and experiment.duration_s"), std::string::npos) << e.what();
+  }
 }
 
 // The table's ranges are what config::validate refuses, with the key, value, unit and range.
