@@ -12,7 +12,8 @@
 #   DIR/private/identity_ca.key, permissions_ca.key   the CAs' keys (keep offline in a lab)
 #   DIR/governance.xml, DIR/governance.p7s            the domain's rules, and signed
 #   DIR/<name>/cert.pem, key.pem                      each identity
-#   DIR/<name>/permissions.xml, permissions.p7s       what it may publish and subscribe
+#   DIR/<name>/permissions.xml, permissions.p7s       what it may publish and subscribe (made again when
+#   DIR/<name>/permissions.rule                        topics.def changes it: the rule they were made from)
 # for each identity of common/dds/topics.def (loop estimator plant gateway recorder launcher
 # shell test).
 #
@@ -155,7 +156,11 @@ for n in "${NAMES[@]}"; do
     rm -f "$n/cert.csr" "$ext"
     chmod 644 "$n/cert.pem"
   fi
-  if [[ ! -f $n/permissions.p7s ]]; then
+  # The permissions follow topics.def: made again (and signed) when the identity's rule changed
+  # since they were made (a kept lab PKI after a topic gained a publisher), else kept.
+  rule="domains=$domain publish=${PUB[$n]} subscribe=${SUB[$n]}"
+  if [[ ! -f $n/permissions.p7s || "$(cat "$n/permissions.rule" 2>/dev/null)" != "$rule" ]]; then
+    [[ -f $n/permissions.p7s ]] && echo "make_dds_pki.sh: $dir/$n: permissions made again from topics.def" >&2
     subject=$(openssl x509 -in "$n/cert.pem" -noout -subject -nameopt RFC2253 | sed 's/^subject=//')
     nb=$(date -u +%Y-%m-%dT%H:%M:%S)
     na=$(date -u -d "+$days days" +%Y-%m-%dT%H:%M:%S)
@@ -191,6 +196,8 @@ $(topics "${SUB[$n]}")
 XML
     chmod 644 "$n/permissions.xml"
     sign "$n/permissions.xml" "$n/permissions.p7s"
+    printf '%s\n' "$rule" >"$n/permissions.rule"
+    chmod 644 "$n/permissions.rule"
   fi
 done
 echo "make_dds_pki.sh: $dir: identity and permissions CAs, governance ($kind), ${#NAMES[@]} identities" >&2

@@ -160,13 +160,11 @@ class GatewayNode : public nanomrac::services::ManagedNode {
     // Serving: the loop is reachable and the mirror has what it reports (configuration, run).
     const auto snap = link_.snapshot();
     const bool now = snap.loop_reachable && snap.complete;
-    if (now != serving_ || (!now && snap.not_serving != reason_)) {
-      if (now != serving_) {
-        health_->SetServingStatus(now);
-        health_->SetServingStatus("nanomrac.lab.v1.Lab", now);
-        spdlog::info("mrac-gateway: the loop is {}: health {}", now ? "reachable" : "not reachable",
-                     now ? "SERVING" : "NOT_SERVING");
-      }
+    if (now != serving_) {
+      health_->SetServingStatus(now);
+      health_->SetServingStatus("nanomrac.lab.v1.Lab", now);
+      spdlog::info("mrac-gateway: the loop is {}: health {}", now ? "reachable" : "not reachable",
+                   now ? "SERVING" : "NOT_SERVING");
       serving_ = now;
       said_why_ = std::chrono::steady_clock::now();
       set_state(now ? nanomrac::msg::STATE_ACTIVE : nanomrac::msg::STATE_INACTIVE, now ? "serving" : snap.not_serving);
@@ -176,6 +174,7 @@ class GatewayNode : public nanomrac::services::ManagedNode {
       spdlog::info("mrac-gateway: health NOT_SERVING: {}", snap.not_serving);
       said_why_ = std::chrono::steady_clock::now();
     }
+    if (!now) reason_ = snap.not_serving;  // the why kept current, published at the status period
     if (status_due()) publish_status();
     std::this_thread::sleep_for(max_wait);
   }

@@ -497,9 +497,23 @@ class Faults(StackCase):
             self.assertEqual(code, grpc.StatusCode.UNAVAILABLE)
             self.assertIn("mrac-loop", why)
         self.assertFalse(lab.status().loop_reachable)
+        # The gateway is a managed node as the services are: its own status says it is
+        # inactive, and why, while it cannot serve, and active again once it serves.
+        def gateway_node(state, deadline_s):
+            seen = []
+            end = time.monotonic() + deadline_s
+            while time.monotonic() < end:
+                seen = [n for n in lab.status().nodes if n.node == "mrac-gateway"]
+                if seen and seen[0].state == state:
+                    return seen[0]
+                time.sleep(0.05)  # polling the event, deadline_s the bound
+            self.fail("no mrac-gateway node in state %d within %.0f s; saw %s" % (state, deadline_s, seen))
+        down = gateway_node(pb.NODE_STATE_INACTIVE, 10)
+        self.assertIn("mrac-loop", down.reason)
         st.start_loop()
         st.wait_healthy("SERVING", timeout=30)
         self.assertEqual(code_of(lab.config)[0], grpc.StatusCode.OK)
+        self.assertEqual(gateway_node(pb.NODE_STATE_ACTIVE, 10).reason, "serving")
 
     def test_gateway_killed_mid_run_the_run_goes_on(self):
         st = self.stack
