@@ -23,7 +23,7 @@ add_library(mrac_cli_lib STATIC
   terminal.cpp
 )
 target_include_directories(mrac_cli_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/common)
-target_link_libraries(mrac_cli_lib PUBLIC nanomrac::control nanomrac::design nanomrac::sim nanomrac::config nanomrac::convert nanomrac::dds nanomrac::lab nanomrac::mcap nanomrac::dds_json nanomrac::health nanomrac::stack nlohmann_json::nlohmann_json yaml-cpp CLI11::CLI11)
+target_link_libraries(mrac_cli_lib PUBLIC nanomrac::control nanomrac::design nanomrac::sim nanomrac::config nanomrac::convert nanomrac::dds nanomrac::lab nanomrac::mcap nanomrac::dds_json nanomrac::idl_text nanomrac::health nanomrac::stack nlohmann_json::nlohmann_json yaml-cpp CLI11::CLI11)
 
 add_executable(mrac main.cpp)
 target_link_libraries(mrac PRIVATE mrac_cli_lib)

@@ -177,10 +177,11 @@ int record_info(RecordCommand& c, std::ostream& out) {
   return 0;
 }
 
-int record_export(RecordCommand& c, std::ostream& out_default) {
+int record_export(RecordCommand& c, std::ostream& out_default, std::ostream& err) {
   if (c.csv == c.json) throw InputError("record export: give exactly one of --csv, --json");
   mcap::Reader rd(c.file);
   const mcap::Scan& s = rd.scan();
+  if (const std::string o = other_idl(s, c.file); !o.empty()) err << "mrac record export: warning: " << o << "\n";
   std::uint16_t channel = 0;
   std::string type, topics;
   for (const auto& [id, ch] : s.channels) {
@@ -278,7 +279,7 @@ int run_record(RecordCommand& c, std::ostream& out, std::ostream& err) {
   return guarded("mrac record", err, [&]() -> int {
     try {
       if (c.info->parsed()) return record_info(c, out);
-      if (c.exp->parsed()) return record_export(c, out);
+      if (c.exp->parsed()) return record_export(c, out, err);
       if (c.recover->parsed()) return record_recover(c, out);
     } catch (const std::invalid_argument& e) {
       throw InputError(e.what());
@@ -443,6 +444,7 @@ int run_report(ReportCommand& c, std::ostream& out, std::ostream& err) {
     } catch (const std::invalid_argument& e) {
       throw InputError(e.what());
     }
+    if (!rec.other_idl.empty()) err << "mrac report: warning: " << rec.other_idl << "\n";
     const Report rp = report_of(rec, st);
     if (!c.plot.empty())
       write_figures(c.plot, rp.trace,
@@ -585,6 +587,7 @@ int run_replay(ReplayCommand& c, std::ostream& out, std::ostream& err) {
     std::uint64_t d = 0;
     try {
       rec = load_run(c.file, c.run);
+      if (!rec.other_idl.empty()) err << "mrac replay: warning: " << rec.other_idl << "\n";
       st = settings_of(rec, c.file);
       ecfg = sim::estimator_config(st.sim);
       apply_estimator_flags(c.sub, c.est, false, ecfg, st.spec);

@@ -6,6 +6,7 @@
 
 #include "dds/json.hpp"
 #include "dds/topics.hpp"
+#include "idl/idl_text.hpp"
 
 namespace nanomrac::cli {
 
@@ -25,10 +26,21 @@ std::uint64_t busiest_run(const mcap::Reader& rd, std::uint16_t samples_ch) {
 }
 }  // namespace
 
+std::string other_idl(const mcap::Scan& s, const std::string& path) {
+  std::string types;
+  for (const auto& [id, sc] : s.schemas)
+    if (sc.encoding == "omgidl" && sc.data != msg::idl_text()) types += (types.empty() ? "" : ", ") + sc.name;
+  if (types.empty()) return {};
+  return path + " was recorded with another idl/nanomrac.idl than this build's (" + types +
+         "): its messages may decode differently here; the nanomrac that made it, or a reader of the file's own "
+         "omgidl schema (Foxglove), decodes them as they were";
+}
+
 RecordedRun load_run(const std::string& path, std::uint64_t run_id) {
   mcap::Reader rd(path);
   RecordedRun out;
   out.scan = rd.scan();
+  out.other_idl = other_idl(out.scan, path);
   std::map<std::string, std::uint16_t> ch;
   for (const auto& [id, c] : out.scan.channels) ch[c.topic] = id;
   auto id_of = [&](const dds::topics::Topic& t) {

@@ -13,8 +13,15 @@
 
 namespace nanomrac::cli {
 
+/// "" when every schema of the file is this build's idl/nanomrac.idl, else what differs: a
+/// recording of another version, whose messages this build's types may decode differently
+/// (its own schema is in the file: the nanomrac that made it, or a reader of the omgidl
+/// schema such as Foxglove, decodes it as it was).
+std::string other_idl(const mcap::Scan& s, const std::string& path);
+
 struct RecordedRun {
   std::uint64_t run_id = 0;
+  std::string other_idl;                   // other_idl() of the file
   std::optional<msg::RunInfo> info;        // the announcement (active) of the run
   std::optional<msg::RunSummary> summary;
   // Samples of the run, one per k from first_k on (duplicates dropped, gaps counted).

@@ -118,6 +118,11 @@ TEST(MracReportCli, TruthIsLabelledAsTheRecordedTableIValues) {
   EXPECT_NE(r.out.find("Table I truth, before"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("Table I truth, after"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("without the hysteresis gain"), std::string::npos) << r.out;
+  // Its schemas are empty, not this build's IDL: the report says that it may decode them
+  // differently, naming the types.
+  EXPECT_NE(r.out.find("was recorded with another idl/nanomrac.idl than this build's (nanomrac::msg::RunInfo"),
+            std::string::npos)
+      << r.out;
   const auto j = nanomrac::testing::run_command(std::string(MRAC_BIN) + " report " + path + " --json 2>&1");
   EXPECT_NE(j.out.find("\"truth_definition\""), std::string::npos) << j.out;
   std::remove(path.c_str());

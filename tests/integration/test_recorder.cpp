@@ -276,6 +276,10 @@ TEST(Recorder, LockstepRunUnderLoadIsRecordedCompletelyAndEqualsTheOfflineRun) {
   EXPECT_EQ(rj["tracking_last_second"]["rmse_um"].get<double>(), sum->rmse_um());
   EXPECT_TRUE(fs::exists(s.dir() + "fig_estimates.png"));
   EXPECT_TRUE(fs::exists(s.dir() + "fig_response.png"));
+  // The recorder's schemas are this build's IDL: no word of another one.
+  const auto plain = nt::run_command(NANOMRAC_BIN_DIR "/mrac report " + file + " 2>&1");
+  ASSERT_EQ(plain.code, 0) << plain.out;
+  EXPECT_EQ(plain.out.find("another idl"), std::string::npos) << plain.out;
   stop_stack(k);
 }
 
