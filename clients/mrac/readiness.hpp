@@ -27,6 +27,7 @@ struct LoopNeeds {
   bool plant = false, estimator = false, recorder = false;
 };
 struct Unmet {
+  bool gateway = false;  // mrac stack: everything else up, the gateway not serving (its own status)
   bool services = false;
   LoopNeeds loop;
 };

@@ -15,6 +15,7 @@
 #include <unistd.h>
 
 #include "dds/command_client.hpp"
+#include "dds/convert.hpp"
 #include "dds/dds.hpp"
 #include "dds/security.hpp"
 #include "readiness.hpp"
@@ -133,6 +134,29 @@ int wait_stack(const std::string& dir, const std::string& identity, double timeo
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
+  // The gateway with the loop: up when it serves, by its own status (a managed node: active
+  // once it has the loop's status, configuration and run). Its pair with the loop
+  // authenticates on its own too (the services answering says nothing of it).
+  if (gateway && loop) {
+    dds::Reader<msg::NodeStatus> nodes(part, dds::topics::kNodeStatus);
+    std::string last = "no status from mrac-gateway";
+    msg::NodeStatus n;
+    for (;;) {
+      if (nodes.take(n, std::chrono::microseconds(50000)) && n.node().to_string() == "mrac-gateway") {
+        if (n.state() == msg::STATE_ACTIVE) break;
+        last = std::string(dds::to_string(n.state())) + " (" + n.reason().to_string() + ")";
+      }
+      if (const std::string why = dead(); !why.empty()) {
+        err << "mrac stack: " << why << "\n";
+        return 5;
+      }
+      if (Clock::now() > end) {
+        err << "mrac stack: mrac-gateway does not serve within " << timeout_s << " s: " << last << "\n";
+        if (unmet) unmet->gateway = true;
+        return 5;
+      }
+    }
+  }
   return 0;
 }
 
@@ -215,9 +239,9 @@ int run_stack(StackCommand& c, std::istream& in, std::ostream& out, std::ostream
     // (A loaded machine here once left a loop and a plant unpaired twice in a row: at most
     // three starts, the last with the whole timeout.)
     // When every service answers and one pair only is missing (the loop and its plant, the
-    // loop and its estimator, the recorder and the writers it must read), only that side
-    // (the plant, the estimator, the recorder) is started again: a new participant, new
-    // handshakes, seconds instead of a whole stack.
+    // loop and its estimator, the recorder and the writers it must read, the gateway and the
+    // loop), only that side (the plant, the estimator, the recorder, the gateway) is started
+    // again: a new participant, new handshakes, seconds instead of a whole stack.
     const bool secured = !c.spec.pki.empty();
     launch_stack(c.spec);
     Unmet unmet;
@@ -226,6 +250,8 @@ int run_stack(StackCommand& c, std::istream& in, std::ostream& out, std::ostream
       const char* side = nullptr;
       if (!unmet.services && unmet.loop.plant + unmet.loop.estimator + unmet.loop.recorder == 1)
         side = unmet.loop.plant ? "plant" : unmet.loop.estimator ? "estimator" : "recorder";
+      else if (unmet.gateway)
+        side = "gateway";
       err << "mrac stack: the secured stack is not up within " << c.timeout_s / 2 << " s: starting "
           << (side ? std::string("mrac-") + side : std::string("it")) << " again (" << again << " of 2)\n";
       if (side) {

@@ -174,12 +174,7 @@ TEST(LabConvert, EveryFieldOfTheTableTravelsThroughTheProto) {
     EXPECT_FALSE(v == NANOMRAC_TEST_VALUE(defaults, ref)) << name;                             \
     EXPECT_TRUE(NANOMRAC_TEST_VALUE(back, ref) == (wire ? v : NANOMRAC_TEST_VALUE(defaults, ref))) << name; \
   }
-#define NANOMRAC_FIELD(sec, key, ref, unit, range, doc) NANOMRAC_CHECK(#sec "." #key, ref, true)
-#define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc) NANOMRAC_CHECK(#sec "." #sub "." #key, ref, true)
-#define NANOMRAC_LOCAL(sec, key, ref, unit, range, doc) \
-  if (std::string(#key) != "discovery_servers") NANOMRAC_CHECK(#sec "." #key, ref, false)
-#define NANOMRAC_LOCAL_IN(sec, sub, key, ref, unit, range, doc) NANOMRAC_CHECK(#sec "." #sub "." #key, ref, false)
-#include "config/fields.def"
+#include "support/every_key.def"
 #undef NANOMRAC_CHECK
 }
 

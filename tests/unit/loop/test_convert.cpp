@@ -162,12 +162,7 @@ TEST(Config, EveryFieldOfTheTableTravelsThroughYamlAndDds) {
     if (wire) EXPECT_TRUE(NANOMRAC_TEST_VALUE(from_dds, ref) == v) << name;                          \
     else EXPECT_TRUE(NANOMRAC_TEST_VALUE(from_dds, ref) == NANOMRAC_TEST_VALUE(defaults, ref)) << name; \
   }
-#define NANOMRAC_FIELD(sec, key, ref, unit, range, doc) NANOMRAC_CHECK(#sec "." #key, ref, true)
-#define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc) NANOMRAC_CHECK(#sec "." #sub "." #key, ref, true)
-#define NANOMRAC_LOCAL(sec, key, ref, unit, range, doc) \
-  if (std::string(#key) != "discovery_servers") NANOMRAC_CHECK(#sec "." #key, ref, false)
-#define NANOMRAC_LOCAL_IN(sec, sub, key, ref, unit, range, doc) NANOMRAC_CHECK(#sec "." #sub "." #key, ref, false)
-#include "config/fields.def"
+#include "support/every_key.def"
 #undef NANOMRAC_CHECK
 }
 
