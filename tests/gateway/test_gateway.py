@@ -500,13 +500,16 @@ class Faults(StackCase):
         # The gateway is a managed node as the services are: its own status says it is
         # inactive, and why, while it cannot serve, and active again once it serves.
         def gateway_node(state, deadline_s):
+            # The status stream (WatchStatus), with deadline_s as its gRPC deadline.
             seen = []
-            end = time.monotonic() + deadline_s
-            while time.monotonic() < end:
-                seen = [n for n in lab.status().nodes if n.node == "mrac-gateway"]
-                if seen and seen[0].state == state:
-                    return seen[0]
-                time.sleep(0.05)  # polling the event, deadline_s the bound
+            try:
+                for s in lab.stub.WatchStatus(pb.WatchStatusRequest(period_ms=100), metadata=lab._md, timeout=deadline_s):
+                    seen = [n for n in s.nodes if n.node == "mrac-gateway"]
+                    if seen and seen[0].state == state:
+                        return seen[0]
+            except grpc.RpcError as e:
+                if e.code() != grpc.StatusCode.DEADLINE_EXCEEDED:
+                    raise
             self.fail("no mrac-gateway node in state %d within %.0f s; saw %s" % (state, deadline_s, seen))
         down = gateway_node(pb.NODE_STATE_INACTIVE, 10)
         self.assertIn("mrac-loop", down.reason)
