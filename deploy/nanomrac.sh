@@ -9,7 +9,9 @@
 #
 # Idempotent: packages already installed are not touched (apt-get update runs only when
 # something is missing), the build tree is configured once and rebuilt incrementally.
-# Environment: BUILD_DIR (default build), OUT_DIR (default out), JOBS (default 2),
+# Environment: BUILD_DIR (default build), OUT_DIR (default out), JOBS (build jobs, default 2),
+# TEST_JOBS (tests run at once, default 4: most of an integration test's time is waiting on
+# its services, each test has its own DDS domains and ports; tests/CMakeLists.txt),
 # NANOMRAC_TARGETS (build only these CMake targets, space-separated).
 set -euo pipefail
 
@@ -17,6 +19,7 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 BUILD_DIR="${BUILD_DIR:-$ROOT/build}"
 OUT_DIR="${OUT_DIR:-$ROOT/out}"
 JOBS="${JOBS:-2}"
+TEST_JOBS="${TEST_JOBS:-4}"
 
 # Debian 12 packages: toolchain, the stack the design card names (Fast DDS + fastddsgen,
 # Eigen, spdlog, gRPC + protobuf), the CLI's libraries, test and benchmark frameworks,
@@ -112,8 +115,8 @@ main_job() {
 }
 
 test_job() {
-  log "running the test suite"
-  ctest --test-dir "$BUILD_DIR" --output-on-failure -j "$JOBS" --timeout 600
+  log "running the test suite (-j$TEST_JOBS)"
+  ctest --test-dir "$BUILD_DIR" --output-on-failure -j "$TEST_JOBS" --timeout 600
 }
 
 case "${1:-}" in

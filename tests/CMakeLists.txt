@@ -1,11 +1,26 @@
 include(GoogleTest)
 
+# The suite runs in parallel (deploy/nanomrac.sh test: ctest -j): every stack a test starts
+# is on DDS domains leased from the machine's registry (common/stack/registry.hpp), its
+# gateway on a port of the kernel's choice, its files in its own folder; only what really
+# takes the whole machine holds a resource lock (`netns`: the namespace tests, `docker`: the
+# compose test).
+#
 # Every test that starts processes runs through support/checked_run.py: a temporary folder
-# of its own, and after it no process it started may still run; those that run alone
-# (RUN_SERIAL) are also checked for network namespaces, containers, a dockerd and files in
-# /tmp they left (--exclusive).
+# of its own; after it no process it started may still run and no *mrac* entry it made in
+# /tmp may remain; those holding `netns` / `docker` are also checked for namespaces /
+# containers and a dockerd (--netns, --docker). The fixture `machine` (Suite.Snapshot before
+# the first such test, Suite.LeftNothing after the last) checks the whole machine — namespaces,
+# containers, dockerd, /tmp, Fast DDS shared memory — whatever ran in between.
 set(NANOMRAC_CHECKED /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/support/checked_run.py)
-set(NANOMRAC_CHECKED_ALONE ${NANOMRAC_CHECKED} --exclusive)
+set(NANOMRAC_MACHINE_SNAPSHOT ${CMAKE_CURRENT_BINARY_DIR}/machine_before_suite.json)
+add_test(NAME Suite.Snapshot COMMAND ${NANOMRAC_CHECKED} --snapshot ${NANOMRAC_MACHINE_SNAPSHOT})
+add_test(NAME Suite.LeftNothing COMMAND ${NANOMRAC_CHECKED} --compare ${NANOMRAC_MACHINE_SNAPSHOT})
+set_tests_properties(Suite.Snapshot PROPERTIES FIXTURES_SETUP machine TIMEOUT 120)
+set_tests_properties(Suite.LeftNothing PROPERTIES FIXTURES_CLEANUP machine TIMEOUT 120)
+# Test properties of every checked test: in the fixture; COST (ctest starts the costliest first,
+# also on a fresh clone that has no timings of its own yet) where given.
+set(NANOMRAC_CHECKED_PROPERTIES FIXTURES_REQUIRED machine)
 function(nanomrac_checked target)
   set_target_properties(${target} PROPERTIES CROSSCOMPILING_EMULATOR "${ARGN}")
 endfunction()
@@ -61,33 +76,29 @@ add_subdirectory(unit/mcap)
 add_subdirectory(unit/dds_json)
 
 # Integration: real Fast DDS on loopback, a private domain per test process (leased from
-# the machine's registry) and a folder of its own. Still one at a time (RUN_SERIAL): run
-# beside each other (ctest -j2) next to two busy loops they took 649–715 s instead of 773 s,
-# but three of four such runs failed on races the parallel load exposed (a one-shot loop
-# that starts before it has discovered the loop already running; a secured pair stuck for
-# 60 s; two concurrent lab ups both failing): docs/benchmarks.md, to be fixed first.
+# the machine's registry) and a folder of its own, beside each other.
 add_executable(nanomrac_security_tests integration/test_security.cpp)
 target_link_libraries(nanomrac_security_tests PRIVATE nanomrac::dds nanomrac_process GTest::gtest_main)  # the suite PKI
 target_compile_definitions(nanomrac_security_tests PRIVATE NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 nanomrac_checked(nanomrac_security_tests ${NANOMRAC_CHECKED})
-gtest_discover_tests(nanomrac_security_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120
+gtest_discover_tests(nanomrac_security_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 ${NANOMRAC_CHECKED_PROPERTIES}
                      ENVIRONMENT "NANOMRAC_DDS_PROFILES=${PROJECT_SOURCE_DIR}/deploy/dds/profiles.xml")
 # DDS Security across the real services (tests/deploy/security.sh).
-add_test(NAME Security.ClosedDomain COMMAND ${NANOMRAC_CHECKED_ALONE} ${PROJECT_SOURCE_DIR}/tests/deploy/security.sh)
-set_tests_properties(Security.ClosedDomain PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
-                     TIMEOUT 600 RUN_SERIAL TRUE)
+add_test(NAME Security.ClosedDomain COMMAND ${NANOMRAC_CHECKED} ${PROJECT_SOURCE_DIR}/tests/deploy/security.sh)
+set_tests_properties(Security.ClosedDomain PROPERTIES ${NANOMRAC_CHECKED_PROPERTIES} COST 100 ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+                     TIMEOUT 600)
 # Its step 1 with a capture of loopback: encrypted on the wire (root; skipped, and reported
 # so, where no capture can start).
-add_test(NAME Security.EncryptedOnTheWire COMMAND ${NANOMRAC_CHECKED_ALONE} ${PROJECT_SOURCE_DIR}/tests/deploy/security.sh wire)
-set_tests_properties(Security.EncryptedOnTheWire PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
-                     TIMEOUT 600 RUN_SERIAL TRUE SKIP_RETURN_CODE 77)
+add_test(NAME Security.EncryptedOnTheWire COMMAND ${NANOMRAC_CHECKED} ${PROJECT_SOURCE_DIR}/tests/deploy/security.sh wire)
+set_tests_properties(Security.EncryptedOnTheWire PROPERTIES ${NANOMRAC_CHECKED_PROPERTIES} COST 30 ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+                     TIMEOUT 600 SKIP_RETURN_CODE 77)
 
 add_executable(nanomrac_identity_tests unit/dds/test_identity.cpp)
 target_link_libraries(nanomrac_identity_tests PRIVATE nanomrac_service_common nanomrac_process GTest::gtest_main)  # the suite PKI; services/common (managed_node.hpp, request_log.hpp)
 target_include_directories(nanomrac_identity_tests PRIVATE ${PROJECT_SOURCE_DIR}/services/common)
 target_compile_definitions(nanomrac_identity_tests PRIVATE NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 nanomrac_checked(nanomrac_identity_tests ${NANOMRAC_CHECKED})
-gtest_discover_tests(nanomrac_identity_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 60)
+gtest_discover_tests(nanomrac_identity_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 60 ${NANOMRAC_CHECKED_PROPERTIES})
 
 # Trust among authenticated peers and recovery from a killed loop: secured stages.
 add_executable(nanomrac_trust_tests integration/test_trust.cpp)
@@ -102,19 +113,19 @@ target_link_libraries(discovery_churn PRIVATE fastrtps)
 add_executable(silent_peer support/silent_peer.cpp)
 target_link_libraries(silent_peer PRIVATE nanomrac::dds)
 add_dependencies(nanomrac_trust_tests mrac-loop mrac-estimator mrac-plant discovery_churn silent_peer mrac)
-nanomrac_checked(nanomrac_trust_tests ${NANOMRAC_CHECKED_ALONE})
-gtest_discover_tests(nanomrac_trust_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE)
+nanomrac_checked(nanomrac_trust_tests ${NANOMRAC_CHECKED})
+gtest_discover_tests(nanomrac_trust_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 ${NANOMRAC_CHECKED_PROPERTIES} COST 40)
 
 # deploy/lab.sh closed by default: strangers, the shell's identity, one stack per LAB_DIR, the
 # open variant on loopback (tests/deploy/lab_closed.sh).
-add_test(NAME Lab.ClosedByDefault COMMAND ${NANOMRAC_CHECKED_ALONE} ${PROJECT_SOURCE_DIR}/tests/deploy/lab_closed.sh)
-set_tests_properties(Lab.ClosedByDefault PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
-                     TIMEOUT 600 RUN_SERIAL TRUE)
+add_test(NAME Lab.ClosedByDefault COMMAND ${NANOMRAC_CHECKED} ${PROJECT_SOURCE_DIR}/tests/deploy/lab_closed.sh)
+set_tests_properties(Lab.ClosedByDefault PROPERTIES ${NANOMRAC_CHECKED_PROPERTIES} COST 100 ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+                     TIMEOUT 600)
 
 add_executable(nanomrac_dds_tests integration/test_dds.cpp)
 target_link_libraries(nanomrac_dds_tests PRIVATE nanomrac::dds nanomrac_process GTest::gtest_main)
-nanomrac_checked(nanomrac_dds_tests ${NANOMRAC_CHECKED_ALONE})
-gtest_discover_tests(nanomrac_dds_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
+nanomrac_checked(nanomrac_dds_tests ${NANOMRAC_CHECKED})
+gtest_discover_tests(nanomrac_dds_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 ${NANOMRAC_CHECKED_PROPERTIES})
 
 add_library(nanomrac_process STATIC support/process.cpp)
 target_include_directories(nanomrac_process PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
@@ -144,8 +155,8 @@ target_link_libraries(nanomrac_recorder_tests PRIVATE mrac_cli_lib nanomrac::dds
 target_compile_definitions(nanomrac_recorder_tests PRIVATE NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                            NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(nanomrac_recorder_tests mrac-loop mrac-estimator mrac-plant mrac-recorder mrac)
-nanomrac_checked(nanomrac_recorder_tests ${NANOMRAC_CHECKED_ALONE})
-gtest_discover_tests(nanomrac_recorder_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE)
+nanomrac_checked(nanomrac_recorder_tests ${NANOMRAC_CHECKED})
+gtest_discover_tests(nanomrac_recorder_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 ${NANOMRAC_CHECKED_PROPERTIES} COST 60)
 
 add_executable(nanomrac_service_tests integration/test_services.cpp integration/test_readiness.cpp)
 target_link_libraries(nanomrac_service_tests PRIVATE nanomrac::dds nanomrac::convert nanomrac::config nanomrac::sim nanomrac_process
@@ -153,8 +164,8 @@ target_link_libraries(nanomrac_service_tests PRIVATE nanomrac::dds nanomrac::con
 target_compile_definitions(nanomrac_service_tests PRIVATE NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                            NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(nanomrac_service_tests mrac-loop mrac-estimator mrac-plant)
-nanomrac_checked(nanomrac_service_tests ${NANOMRAC_CHECKED_ALONE})
-gtest_discover_tests(nanomrac_service_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE)
+nanomrac_checked(nanomrac_service_tests ${NANOMRAC_CHECKED})
+gtest_discover_tests(nanomrac_service_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 ${NANOMRAC_CHECKED_PROPERTIES} COST 40)
 
 add_executable(nanomrac_loop_rt_tests integration/test_loop_rt.cpp)
 target_link_libraries(nanomrac_loop_rt_tests PRIVATE mrac_loop_lib nanomrac_alloc_counter GTest::gtest_main)
@@ -172,9 +183,9 @@ endif()
 # loop in Abuse.
 foreach(case EndToEnd Security BadInput Faults Streams Recordings Abuse)
   add_test(NAME Gateway.${case}
-           COMMAND ${NANOMRAC_CHECKED_ALONE} /usr/bin/python3 -m unittest -v test_gateway.${case}
+           COMMAND ${NANOMRAC_CHECKED} /usr/bin/python3 -m unittest -v test_gateway.${case}
            WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/gateway)
-  set_tests_properties(Gateway.${case} PROPERTIES TIMEOUT 1200 RUN_SERIAL TRUE
+  set_tests_properties(Gateway.${case} PROPERTIES ${NANOMRAC_CHECKED_PROPERTIES} COST 100 TIMEOUT 1200
     ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY};NANOMRAC_SOURCE_DIR=${PROJECT_SOURCE_DIR};NANOMRAC_PYTHON_STUBS=${CMAKE_BINARY_DIR}/python;NANOMRAC_TEST_PKI=${NANOMRAC_TEST_PKI}")
 endforeach()
 
@@ -190,14 +201,14 @@ target_include_directories(nanomrac_gateway_unit_tests PRIVATE ${CMAKE_CURRENT_S
 gtest_discover_tests(nanomrac_gateway_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
 # Deployment: multi-host DDS across network namespaces through a discovery server (root).
-add_test(NAME Deploy.MultiHost COMMAND ${NANOMRAC_CHECKED_ALONE} ${PROJECT_SOURCE_DIR}/tests/deploy/multihost.sh)
-set_tests_properties(Deploy.MultiHost PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
-                     RUN_SERIAL TRUE TIMEOUT 600 SKIP_RETURN_CODE 77)
-add_test(NAME Deploy.NetworkFaults COMMAND ${NANOMRAC_CHECKED_ALONE} ${PROJECT_SOURCE_DIR}/tests/deploy/netfaults.sh)
-set_tests_properties(Deploy.NetworkFaults PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
-                     RUN_SERIAL TRUE TIMEOUT 900 SKIP_RETURN_CODE 77)
+add_test(NAME Deploy.MultiHost COMMAND ${NANOMRAC_CHECKED} --netns ${PROJECT_SOURCE_DIR}/tests/deploy/multihost.sh)
+set_tests_properties(Deploy.MultiHost PROPERTIES ${NANOMRAC_CHECKED_PROPERTIES} RESOURCE_LOCK netns COST 60 ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+                     TIMEOUT 600 SKIP_RETURN_CODE 77)
+add_test(NAME Deploy.NetworkFaults COMMAND ${NANOMRAC_CHECKED} --netns ${PROJECT_SOURCE_DIR}/tests/deploy/netfaults.sh)
+set_tests_properties(Deploy.NetworkFaults PROPERTIES ${NANOMRAC_CHECKED_PROPERTIES} RESOURCE_LOCK netns COST 90 ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+                     TIMEOUT 900 SKIP_RETURN_CODE 77)
 # Deployment in Docker: the compose stack built, brought up, driven through the gateway
-# and torn down (root; installs docker.io/docker-compose/debootstrap if missing).
-add_test(NAME Deploy.Compose COMMAND ${NANOMRAC_CHECKED_ALONE} ${PROJECT_SOURCE_DIR}/tests/deploy/compose.sh)
-set_tests_properties(Deploy.Compose PROPERTIES ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
-                     RUN_SERIAL TRUE TIMEOUT 1200 SKIP_RETURN_CODE 77)
+# and torn down (root; skipped, saying so, where Docker is not installed: the README's commands install it).
+add_test(NAME Deploy.Compose COMMAND ${NANOMRAC_CHECKED} --docker ${PROJECT_SOURCE_DIR}/tests/deploy/compose.sh)
+set_tests_properties(Deploy.Compose PROPERTIES ${NANOMRAC_CHECKED_PROPERTIES} RESOURCE_LOCK docker COST 150 ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+                     TIMEOUT 1200 SKIP_RETURN_CODE 77)

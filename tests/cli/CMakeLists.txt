@@ -9,7 +9,7 @@ target_compile_definitions(nanomrac_cli_tests PRIVATE MRAC_BIN="$<TARGET_FILE:mr
                            NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(nanomrac_cli_tests mrac mrac-loop mrac-estimator mrac-plant mrac-recorder mrac-gateway)
 nanomrac_checked(nanomrac_cli_tests ${NANOMRAC_CHECKED})
-gtest_discover_tests(nanomrac_cli_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
+gtest_discover_tests(nanomrac_cli_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 ${NANOMRAC_CHECKED_PROPERTIES})
 
 # The parts of mrac that need a stack, tested on messages and files built in the test
 # (mrac lab's views and exit codes, mrac report on a recording written here).
@@ -19,4 +19,4 @@ target_include_directories(nanomrac_cli_unit_tests PRIVATE ${PROJECT_SOURCE_DIR}
 target_compile_definitions(nanomrac_cli_unit_tests PRIVATE MRAC_BIN="$<TARGET_FILE:mrac>")
 add_dependencies(nanomrac_cli_unit_tests mrac)
 nanomrac_checked(nanomrac_cli_unit_tests ${NANOMRAC_CHECKED})
-gtest_discover_tests(nanomrac_cli_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
+gtest_discover_tests(nanomrac_cli_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 ${NANOMRAC_CHECKED_PROPERTIES})

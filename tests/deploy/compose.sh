@@ -29,7 +29,7 @@ done
 
 T0=$SECONDS
 export NANOMRAC_COMPOSE_DIR
-NANOMRAC_COMPOSE_DIR=$(mktemp -d /tmp/nanomrac-compose.XXXXXX)
+NANOMRAC_COMPOSE_DIR=$(mktemp -d "${TMPDIR:-/tmp}/nanomrac-compose.XXXXXX")
 export COMPOSE_PROJECT_NAME="nmtest$$"
 export NANOMRAC_SUBNET="198.19.201.0/24"
 export BUILD_DIR

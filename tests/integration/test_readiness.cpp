@@ -72,10 +72,7 @@ TEST(Readiness, TheLoopSaysWhenItHasItsPlant) {
 // (`mrac ctl wait` returns 0), false again after it left.
 TEST(Readiness, TheLoopSaysWhenItHasItsEstimator) {
   nt::Stage s(24);
-  auto plant = s.start("mrac-plant");
-  auto loop = s.start("mrac-loop");
-  ASSERT_TRUE(s.client().wait_for_services(2, 60s));
-  ASSERT_TRUE(s.wait_status([](const msg::LoopStatus& x) { return x.plant_matched(); }, 60s));
+  auto d = nt::Daemons::start(s, /*plant=*/true, 60s, /*estimator=*/false);
   const auto before = s.next_status(3, 20s);
   ASSERT_TRUE(before.has_value());
   EXPECT_FALSE(before->estimator_matched());
@@ -84,20 +81,17 @@ TEST(Readiness, TheLoopSaysWhenItHasItsEstimator) {
   EXPECT_EQ(rc, 5) << out;
   EXPECT_NE(out.find("no estimator reading its samples and writing its theta_c"), std::string::npos) << out;
   EXPECT_EQ(out.find("no mrac-plant"), std::string::npos) << "the plant is there: " << out;
-  auto est = s.start("mrac-estimator");
-  EXPECT_TRUE(s.wait_status([](const msg::LoopStatus& x) { return x.estimator_matched(); }, 60s))
-      << "the loop never reported its estimator";
+  d.start_estimator(s);  // the loop's status says it has it (else a failure that says what it saw)
   const auto [rc2, out2] = ctl_wait("ewait2.log", 60);
   EXPECT_EQ(rc2, 0) << out2;
   EXPECT_NE(out2.find("the loop has its estimator"), std::string::npos) << out2;
-  est->signal(SIGTERM);
-  (void)est->wait(15s);
+  d.est->signal(SIGTERM);
+  (void)d.est->wait(15s);
+  d.est.reset();
   EXPECT_TRUE(s.wait_status([](const msg::LoopStatus& x) { return !x.estimator_matched(); }, 60s))
       << "the loop still reports an estimator that left";
-  for (auto* p : {&loop, &plant}) (*p)->signal(SIGTERM);
-  for (auto* p : {&loop, &plant}) (void)(*p)->wait(15s);
+  d.stop(false);
 }
-
 
 namespace {
 // Runs a shell command; its exit code and its output (stdout and stderr).

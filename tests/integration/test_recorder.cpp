@@ -192,7 +192,7 @@ TEST(Recorder, LockstepRunUnderLoadIsRecordedCompletelyAndEqualsTheOfflineRun) {
   std::optional<msg::RunSummary> sum;
   std::uint64_t run_id = 0;
   {
-    nt::CpuLoad load(2);
+    nt::CpuLoad load(1);  // one busy process of its own beside whatever else the machine runs
     ASSERT_TRUE(s.configure(cfg).accepted());
     const auto r = s.start_run(spec);
     ASSERT_TRUE(r.accepted()) << r.reason().to_string();

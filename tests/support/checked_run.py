@@ -1,8 +1,11 @@
 #!/usr/bin/python3
 """Runs one test and checks that it left nothing behind (ctest runs every integration test
-through it: tests/CMakeLists.txt).
+through it: tests/CMakeLists.txt). The suite runs in parallel (ctest -j), so each check is
+of what the test can be held to alone:
 
-    checked_run.py [--exclusive] CMD ARGS...
+    checked_run.py [--netns] [--docker] CMD ARGS...
+    checked_run.py --snapshot FILE      (the fixture Suite.Snapshot: the machine before)
+    checked_run.py --compare FILE       (the fixture Suite.LeftNothing: the machine after)
 
 - The test gets a temporary folder of its own (TMPDIR and TEST_TMPDIR, which gtest's
   TempDir(), Python's tempfile and mktemp honour), removed when the test passes, kept and
@@ -12,10 +15,16 @@ through it: tests/CMakeLists.txt).
 - Every process the test starts inherits NANOMRAC_TEST_TAG; after the test, none may still
   run (15 s of grace for stops in progress): one that does is a leak — listed, killed, and
   the test fails.
-- With --exclusive (tests that run alone, RUN_SERIAL: nothing else of the suite runs
-  beside them), also: no network namespace, Docker container or dockerd that was not there
-  before, and no new entry named *nanomrac* or *mrac* in /tmp outside the test's folder
-  (the machine's DDS domain locks, /tmp/nanomrac-locks, are shared by design).
+- No new entry named *nanomrac* or *mrac* in /tmp outside the tests' folders may remain
+  (the machine's DDS domain locks, /tmp/nanomrac-locks, are shared by design). In a
+  parallel run such an entry may be a neighbour's: it is named, and it is a leak either way.
+- --netns / --docker (tests that hold the suite's `netns` / `docker` resource lock, so no
+  other test makes those meanwhile): no network namespace / no Docker container or dockerd
+  that was not there before.
+- The suite's fixture compares the whole machine after every test with before it: network
+  namespaces, containers, a dockerd, /tmp entries and Fast DDS shared-memory segments.
+- Every test prints its wall time and the CPU time of it and of the processes it waited
+  for (`[checked_run] wall 12.3 s, cpu 4.5 s`), from which the suite's budget is read.
 
 Exit: the test's own code (77 stays a skip), or 1 when it passed but leaked."""
 import os
@@ -69,7 +78,7 @@ def dockerd():
 
 
 def tmp_entries(mine):
-    keep = {os.path.realpath(mine), os.path.realpath(LOCKS)}
+    keep = {os.path.realpath(LOCKS)} | ({os.path.realpath(mine)} if mine else set())
     # Another test's folder (a second ctest on the machine) is its own wrapper's to remove.
     return {e for e in os.listdir("/tmp")
             if ("nanomrac" in e or "mrac" in e) and not e.startswith("nanomrac-test.")
@@ -89,50 +98,105 @@ def shm_segments():
         return set()
 
 
+ALL = {"netns", "docker", "tmp", "shm"}
+
+
+def machine(folder=None, kinds=ALL):
+    """What a test could leave on the machine, of the kinds named, as lists of names (JSON)."""
+    m = {"netns": [], "containers": [], "dockerd": False, "tmp": [], "shm": []}
+    if "netns" in kinds:
+        m["netns"] = sorted(netns())
+    if "docker" in kinds:
+        m["containers"], m["dockerd"] = sorted(containers()), dockerd()
+    if "tmp" in kinds:
+        m["tmp"] = sorted(tmp_entries(folder))
+    if "shm" in kinds:
+        m["shm"] = sorted(shm_segments())
+    return m
+
+
+def left(before, after, kinds):
+    """The problems: what is in `after` and not in `before`, for the kinds named."""
+    out = []
+    if "netns" in kinds:  # named, not deleted: it may not be this test's
+        out += ["network namespace %s left" % n for n in sorted(set(after["netns"]) - set(before["netns"]))]
+    if "docker" in kinds:
+        out += ["Docker container %s left" % c[:12] for c in sorted(set(after["containers"]) - set(before["containers"]))]
+        if after["dockerd"] and not before["dockerd"]:
+            out.append("a dockerd runs that did not before")
+    if "tmp" in kinds:
+        out += ["/tmp/%s left outside the tests' folders" % e for e in sorted(set(after["tmp"]) - set(before["tmp"]))]
+    if "shm" in kinds:
+        out += ["/dev/shm/%s left (a Fast DDS shared-memory segment)" % e
+                for e in sorted(set(after["shm"]) - set(before["shm"]))]
+    return out
+
+
+def suite(mode, path):
+    """The suite's fixture: --snapshot writes the machine's state, --compare checks against it."""
+    import json
+    if mode == "--snapshot":
+        with open(path, "w") as f:
+            json.dump(machine(), f)
+        print("[checked_run] the machine before the suite: %s" % path)
+        return 0
+    try:
+        with open(path) as f:
+            before = json.load(f)
+    except OSError as e:
+        print("[checked_run] no snapshot of the machine before the suite (%s): run Suite.Snapshot" % e, file=sys.stderr)
+        return 1
+    problems = left(before, machine(), ALL)
+    if problems:
+        print("[checked_run] the suite left behind:\n  " + "\n  ".join(problems), file=sys.stderr)
+        return 1
+    print("[checked_run] the suite left no network namespace, container, dockerd, /tmp entry or shared-memory segment")
+    return 0
+
+
 def main(argv):
-    exclusive = argv[:1] == ["--exclusive"]
-    cmd = argv[1:] if exclusive else argv
-    if not cmd:
+    if argv[:1] in (["--snapshot"], ["--compare"]) and len(argv) == 2:
+        return suite(argv[0], argv[1])
+    kinds = {"tmp"}
+    while argv and argv[0] in ("--netns", "--docker"):
+        kinds.add(argv.pop(0)[2:])
+    cmd = argv
+    if not cmd or cmd[0].startswith("--"):
         print(__doc__, file=sys.stderr)
         return 2
     folder = tempfile.mkdtemp(prefix="nanomrac-test.")
     tag = os.path.basename(folder)
-    before = (netns(), containers(), dockerd(), tmp_entries(folder), shm_segments()) if exclusive else None
+    before = machine(folder, kinds)
     env = dict(os.environ, TMPDIR=folder, TEST_TMPDIR=folder, NANOMRAC_TEST_TAG=tag)
     # A session of its own (as the services it starts get, and as `mrac stack` gives a
     # stack): with the kernel's autogroup scheduling, CPU is shared between sessions first,
     # so busy processes elsewhere on the machine slow the test as much as they slow a
     # deployed stack, not as if they ran inside it. Killed with this wrapper.
+    start = time.monotonic()
     proc = subprocess.Popen(cmd, env=env, start_new_session=True, preexec_fn=die_with_parent)
     try:
-        rc = proc.wait()
+        _, status, usage = os.wait4(proc.pid, 0)
     except KeyboardInterrupt:
         proc.send_signal(signal.SIGINT)
-        rc = proc.wait()
+        _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = rc = os.waitstatus_to_exitcode(status)
+    # What the test cost: its wall time and the CPU of it and of the processes it waited for
+    # (the suite's budget is read from these lines: docs/benchmarks.md).
+    print("[checked_run] wall %.1f s, cpu %.1f s" % (time.monotonic() - start, usage.ru_utime + usage.ru_stime),
+          file=sys.stderr)
     problems = []
     end = time.monotonic() + 15
-    left = tagged(tag)
-    while left and time.monotonic() < end:
-        time.sleep(0.2)
-        left = tagged(tag)
-    for pid, line in sorted(left.items()):
+    still = tagged(tag)
+    while still and time.monotonic() < end:
+        time.sleep(0.2)  # a poll: the processes' stops in progress, 15 s the bound
+        still = tagged(tag)
+    for pid, line in sorted(still.items()):
         problems.append("process %d still runs: %s" % (pid, line))
         try:
             os.kill(pid, signal.SIGKILL)
         except OSError:
             pass
-    if exclusive:
-        ns0, c0, d0, t0, s0 = before
-        for n in sorted(netns() - ns0):  # named, not deleted: it may not be this test's
-            problems.append("network namespace %s left" % n)
-        for c in sorted(containers() - c0):
-            problems.append("Docker container %s left" % c[:12])
-        if dockerd() and not d0:
-            problems.append("a dockerd runs that did not before")
-        for e in sorted(tmp_entries(folder) - t0):
-            problems.append("/tmp/%s left outside the test's folder" % e)
-        for e in sorted(shm_segments() - s0):
-            problems.append("/dev/shm/%s left (a Fast DDS shared-memory segment)" % e)
+    problems += left(before, machine(folder, kinds), kinds)
     if problems:
         print("[checked_run] the test left behind:\n  " + "\n  ".join(problems), file=sys.stderr)
     if rc == 0 and problems:

@@ -236,54 +236,64 @@ class Stage {
   std::uint64_t statuses_ = 0;  // loop statuses received
 };
 
-/// mrac-plant (unless `plant` is false), mrac-estimator and mrac-loop of a stage, started
-/// and awaited (their command readers matched; with a plant, the loop's status saying it has
-/// the plant on its DAQ topics); stop() ends them with SIGTERM and, with
-/// check_exit, checks each exits 0 within the stop deadline (secured stages do not: Fast DDS
-/// 2.9 with security can deadlock a stop when peers leave together, which the services end
-/// with exit code 3 — docs/security.md).
+/// mrac-plant (unless `plant` is false), mrac-estimator (unless `estimator` is false) and
+/// mrac-loop of a stage, started and awaited (their command readers matched; the loop's status
+/// saying it has the estimator on its samples and theta_c and, with a plant, the plant on its
+/// DAQ topics); stop() ends them with SIGTERM and, with check_exit, checks each exits 0 within
+/// the stop deadline (secured stages do not: Fast DDS 2.9 with security can deadlock a stop
+/// when peers leave together, which the services end with exit code 3 — docs/security.md).
 struct Daemons {
   std::unique_ptr<Process> plant, est, loop;
-  static Daemons start(Stage& s, bool plant = true, std::chrono::seconds wait = std::chrono::seconds(60)) {
+  static Daemons start(Stage& s, bool plant = true, std::chrono::seconds wait = std::chrono::seconds(60),
+                       bool estimator = true) {
     Daemons d;
-    const int n = plant ? 3 : 2;
+    const int n = 1 + (plant ? 1 : 0) + (estimator ? 1 : 0);
+    const auto up = [plant, estimator](const msg::LoopStatus& st) {
+      return (!plant || st.plant_matched()) && (!estimator || st.estimator_matched());
+    };
     // A secured stage whose services do not all answer within half the wait is started
-    // again, at most twice: with DDS Security, Fast DDS 2.9 rarely leaves a pair of participants that
-    // never start talking (docs/security.md; deploy/compose.sh up does the same).
-    // (A fresh loaded run here saw a loop and a plant not paired twice in a row: at most
-    // three starts.)
+    // again, at most twice: with DDS Security, Fast DDS 2.9 rarely leaves a pair of participants
+    // that never start talking (docs/security.md; deploy/compose.sh up does the same) — two
+    // services, or a service and this test's participant (a new participant of the service
+    // means new handshakes with both). (A fresh loaded run here saw a loop and a plant not
+    // paired twice in a row: at most three starts.)
     for (int attempt = 0; attempt < (s.secured() ? 3 : 1); ++attempt) {
       d = Daemons{};
       if (plant) d.plant = s.start("mrac-plant");
-      d.est = s.start("mrac-estimator");
+      if (estimator) d.est = s.start("mrac-estimator");
       d.loop = s.start("mrac-loop");
       // Up: every service answers commands, the loop has the estimator on its samples and
       // theta_c and, with a plant, the plant on its DAQ topics (each pair of participants
       // discovers the other on its own: the first says nothing of the loop and the plant or
       // the estimator; a run started before would wait for them).
       const auto deadline = std::chrono::steady_clock::now() + (s.secured() && attempt < 2 ? wait / 2 : wait);
-      const auto left = [&] {
-        return std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
-      };
-      if (s.client().wait_for_services(n, left()) &&
-          s.wait_status([plant](const msg::LoopStatus& st) { return (!plant || st.plant_matched()) && st.estimator_matched(); },
-                        left()))
-        return d;
+      if (s.client().wait_for_services(n, left(deadline)) && s.wait_status(up, left(deadline))) return d;
       if (s.secured() && attempt < 2) {
         std::fprintf(stderr, "[test] the secured services did not all answer within %lld s: starting them again\n",
                      static_cast<long long>((wait / 2).count()));
         d.stop(false);
       }
     }
-    const auto st = s.status();
     ADD_FAILURE() << "the stage is not up after " << wait.count() << " s: " << n
-                  << " services should answer commands, the loop have its estimator"
-                  << (plant ? " and the plant on its DAQ topics" : "") << "; the loop's last status: "
-                  << (st ? std::string(dds::to_string(st->state())) +
-                               (st->plant_matched() ? ", plant matched" : ", no plant matched") +
-                               (st->estimator_matched() ? ", estimator matched" : ", no estimator matched")
-                         : std::string("none"));
+                  << " services should answer commands" << (estimator ? ", the loop have its estimator" : "")
+                  << (plant ? " and the plant on its DAQ topics" : "") << "; the loop's last status: " << seen(s);
     return d;
+  }
+  /// The estimator started (again, after one stopped) beside a running loop and awaited: the
+  /// loop's status says it has it. Secured: started again at most twice, as in start().
+  void start_estimator(Stage& s, std::chrono::seconds wait = std::chrono::seconds(60)) {
+    for (int attempt = 0; attempt < (s.secured() ? 3 : 1); ++attempt) {
+      est = s.start("mrac-estimator");
+      const auto deadline = std::chrono::steady_clock::now() + (s.secured() && attempt < 2 ? wait / 2 : wait);
+      if (s.wait_status([](const msg::LoopStatus& st) { return st.estimator_matched(); }, left(deadline))) return;
+      if (s.secured() && attempt < 2) {
+        std::fprintf(stderr, "[test] the loop has not its secured estimator within %lld s: starting it again\n",
+                     static_cast<long long>((wait / 2).count()));
+        est->signal(SIGTERM);
+        (void)est->wait(std::chrono::seconds(15));
+      }
+    }
+    ADD_FAILURE() << "the loop has no estimator " << wait.count() << " s after it was started; its last status: " << seen(s);
   }
   void stop(bool check_exit = true) {
     for (auto* p : {&loop, &est, &plant})
@@ -295,6 +305,17 @@ struct Daemons {
           EXPECT_EQ(rc, 0);
         }
       }
+  }
+
+ private:
+  static std::chrono::milliseconds left(std::chrono::steady_clock::time_point deadline) {
+    return std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+  }
+  static std::string seen(Stage& s) {
+    const auto st = s.status();
+    if (!st) return "none";
+    return std::string(dds::to_string(st->state())) + (st->plant_matched() ? ", plant matched" : ", no plant matched") +
+           (st->estimator_matched() ? ", estimator matched" : ", no estimator matched");
   }
 };
 
