@@ -103,10 +103,17 @@ main_job() {
      --out "$OUT_DIR/lab/fig10_remote.png") || rc=$?
   if ((rc == 0)); then
     log "the lab's recordings, listed and fetched through the gateway (mrac lab record list / download)"
-    (. "$OUT_DIR/lab/env" && sleep 3 && "$BUILD_DIR/bin/mrac" lab record list &&
-       name=$("$BUILD_DIR/bin/mrac" lab record list --json | /usr/bin/python3 -c \
-         'import json,sys; r=[x for x in json.load(sys.stdin)["recordings"] if x.get("complete")]; print(r[0]["name"] if r else "")') &&
-       [[ -n $name ]] && "$BUILD_DIR/bin/mrac" lab record download "$name" -o "$OUT_DIR/lab/remote_run.mcap" &&
+    # The run's recording (the newest) is complete once the recorder has closed it (its
+    # linger: 2 s after the run's end): until the gateway's listing says so, 60 s the bound.
+    complete() {
+      "$BUILD_DIR/bin/mrac" lab record list --json | /usr/bin/python3 -c \
+        'import json,sys; r=json.load(sys.stdin)["recordings"]; print(r[0]["name"] if r and r[0].get("complete") else "")'
+    }
+    (. "$OUT_DIR/lab/env" && name="" &&
+       for _ in $(seq 120); do name=$(complete) && [[ -n $name ]] && break; sleep 0.5; done &&
+       { [[ -n $name ]] || { log "no complete recording listed within 60 s of the run's end"; false; }; } &&
+       "$BUILD_DIR/bin/mrac" lab record list &&
+       "$BUILD_DIR/bin/mrac" lab record download "$name" -o "$OUT_DIR/lab/remote_run.mcap" &&
        "$BUILD_DIR/bin/mrac" report "$OUT_DIR/lab/remote_run.mcap" --plot "$OUT_DIR/lab/remote_run") || rc=$?
   fi
   LAB_DIR="$OUT_DIR/lab" "$ROOT/deploy/lab.sh" down

@@ -3,12 +3,12 @@ include(GoogleTest)
 # The suite runs in parallel (deploy/nanomrac.sh test: ctest -j): every stack a test starts
 # is on DDS domains leased from the machine's registry (common/stack/registry.hpp), its
 # gateway on a port of the kernel's choice, its files in its own folder; only what really
-# takes the whole machine holds a resource lock (`netns`: the namespace tests, `docker`: the
-# compose test).
+# takes the whole machine is kept apart: the namespace tests hold a resource lock (`netns`),
+# the compose test runs alone (RUN_SERIAL, below).
 #
 # Every test that starts processes runs through support/checked_run.py: a temporary folder
 # of its own; after it no process it started may still run and no *mrac* entry it made in
-# /tmp may remain; those holding `netns` / `docker` are also checked for namespaces /
+# /tmp may remain; the namespace tests and the compose test are also checked for namespaces /
 # containers and a dockerd (--netns, --docker). The fixture `machine` (Suite.Snapshot before
 # the first such test, Suite.LeftNothing after the last) checks the whole machine — namespaces,
 # containers, dockerd, /tmp, Fast DDS shared memory — whatever ran in between.
@@ -209,6 +209,9 @@ set_tests_properties(Deploy.NetworkFaults PROPERTIES ${NANOMRAC_CHECKED_PROPERTI
                      TIMEOUT 900 SKIP_RETURN_CODE 77)
 # Deployment in Docker: the compose stack built, brought up, driven through the gateway
 # and torn down (root; skipped, saying so, where Docker is not installed: the README's commands install it).
+# Alone (RUN_SERIAL): it takes the machine — a dockerd, six containers, and a realtime loop
+# with SCHED_FIFO and a 0.9 s/s RT budget in its container (beside the parallel suite its
+# commands went unanswered for 5 s and a lockstep second took 34 s).
 add_test(NAME Deploy.Compose COMMAND ${NANOMRAC_CHECKED} --docker ${PROJECT_SOURCE_DIR}/tests/deploy/compose.sh)
-set_tests_properties(Deploy.Compose PROPERTIES ${NANOMRAC_CHECKED_PROPERTIES} RESOURCE_LOCK docker COST 150 ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+set_tests_properties(Deploy.Compose PROPERTIES ${NANOMRAC_CHECKED_PROPERTIES} RUN_SERIAL TRUE COST 150 ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                      TIMEOUT 1200 SKIP_RETURN_CODE 77)

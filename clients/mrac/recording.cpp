@@ -109,6 +109,10 @@ RecordedRun load_run(const std::string& path, std::uint64_t run_id) {
     }
     next = k0 + b.count();
   }
+  // The samples end before the run's did (its summary's count): the last blocks never reached
+  // the recorder (it closes a run's file when they have not arrived 12 s after the summary) —
+  // a gap too, never a silently shorter run.
+  if (out.sample_gaps == 0 && out.summary && next < out.summary->samples()) ++out.sample_gaps;
   std::sort(out.estimates.begin(), out.estimates.end(), [](const auto& a, const auto& b) { return a.k() < b.k(); });
   std::sort(out.theta.begin(), out.theta.end(),
             [](const auto& a, const auto& b) { return a.sequence_number() < b.sequence_number(); });

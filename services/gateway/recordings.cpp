@@ -194,6 +194,12 @@ RecordingInfo RecordingStore::describe(const RecordingFile& f) {
   } catch (const std::exception& e) {
     r.problem = strip_directories(e.what());
   }
+  // A file the recorder closed between the listing's stat and this read is complete now, with
+  // its summary: its size and time are those of now (final: a closed recording is not written
+  // again), not the listing's (a loaded run listed a complete recording with the size it had
+  // before its summary was written).
+  if (r.complete)
+    if (auto now = stat_file(dir_, f.file_name)) r.file = std::move(*now);
   std::lock_guard lk(mu_);
   if (cache_.size() >= kCacheEntries && cache_.count(f.file_name) == 0) cache_.erase(cache_.begin());
   cache_[f.file_name] = r;

@@ -127,3 +127,72 @@ TEST(MracReportCli, TruthIsLabelledAsTheRecordedTableIValues) {
   EXPECT_NE(j.out.find("\"truth_definition\""), std::string::npos) << j.out;
   std::remove(path.c_str());
 }
+
+namespace {
+// A recording of run 7 as mrac-recorder writes one: its announcement, `blocks` sample blocks
+// of 200 samples from k = 0, and (when summary_samples > 0) its summary saying how many
+// samples the run had.
+void write_run(const std::string& path, std::uint64_t blocks, std::uint64_t summary_samples) {
+  namespace dds = nanomrac::dds;
+  namespace msg = nanomrac::msg;
+  namespace topics = nanomrac::dds::topics;
+  nanomrac::loop::RunSpec spec = nanomrac::loop::preset("stationary-1");
+  spec.duration_s = 0.015;
+  nanomrac::mcap::Writer w(path);
+  std::uint16_t id = 0;
+  auto channel = [&](const topics::Topic& t, const char* type) {
+    ++id;
+    w.add_schema({id, type, "omgidl", ""});
+    w.add_channel({id, id, t.name, "cdr", {}});
+    return id;
+  };
+  const auto c_run = channel(topics::kRun, "nanomrac::msg::RunInfo");
+  const auto c_samples = channel(topics::kSamples, "nanomrac::msg::SampleBlock");
+  const auto c_sum = channel(topics::kRunSummary, "nanomrac::msg::RunSummary");
+  std::uint32_t seq = 0;
+  auto put = [&](std::uint16_t ch, std::vector<std::uint8_t> data) {
+    nanomrac::mcap::Message m;
+    m.channel_id = ch;
+    m.sequence = ++seq;
+    m.log_time = m.publish_time = seq;
+    m.data = std::move(data);
+    w.write(m);
+  };
+  msg::RunInfo info;
+  info.run_id(7);
+  info.active(true);
+  info.config(dds::to_msg(nanomrac::config::ServiceConfig{}));
+  info.spec(dds::to_msg(spec));
+  info.clock(nanomrac::msg::CLOCK_MODE_LOCKSTEP);
+  put(c_run, dds::encode(info));
+  for (std::uint64_t b = 0; b < blocks; ++b) {
+    msg::SampleBlock s;
+    s.run_id(7);
+    s.block_seq(b);
+    s.first_k(200 * b);
+    s.count(200);
+    put(c_samples, dds::encode(s));
+  }
+  if (summary_samples > 0) {
+    msg::RunSummary sum;
+    sum.run_id(7);
+    sum.samples(summary_samples);
+    sum.blocks_published((summary_samples + 199) / 200);
+    put(c_sum, dds::encode(sum));
+  }
+  w.close();
+}
+}  // namespace
+
+// The samples of a recording end before its run did (the last blocks never reached the
+// recorder): the report counts a gap, never a silently shorter run; a whole run has none.
+TEST(MracReportCli, AMissingTailOfTheSamplesIsAGap) {
+  const std::string path = ::testing::TempDir() + "mrac_tail_" + std::to_string(::getpid()) + ".mcap";
+  write_run(path, 2, 600);  // 400 of the run's 600 samples recorded
+  auto r = nanomrac::testing::run_command(std::string(MRAC_BIN) + " report " + path + " --json 2>/dev/null");
+  EXPECT_NE(r.out.find("\"sample_gaps\": 1"), std::string::npos) << r.out;
+  write_run(path, 3, 600);  // all of them
+  r = nanomrac::testing::run_command(std::string(MRAC_BIN) + " report " + path + " --json 2>/dev/null");
+  EXPECT_NE(r.out.find("\"sample_gaps\": 0"), std::string::npos) << r.out;
+  std::remove(path.c_str());
+}

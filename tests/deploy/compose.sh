@@ -115,7 +115,7 @@ NANOMRAC_COMPOSE_DISCOVERY=server "$C" up || { log "FAIL: the stack with the dis
 log "with the discovery server: 6 services healthy $(cat "$NANOMRAC_COMPOSE_DIR/up_seconds") s after docker-compose up"
 cat >"$NANOMRAC_COMPOSE_DIR/ds.yaml" <<YAML
 experiment: {name: payload-step, duration: 1, change_time: 0.5}
-loop: {clock: lockstep, daq: dds}
+loop: {clock: lockstep, daq: dds, daq_timeout_ms: 10000}
 YAML
 # shellcheck disable=SC1091
 . "$NANOMRAC_COMPOSE_DIR/env"

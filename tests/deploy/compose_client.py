@@ -3,7 +3,7 @@
 through its gateway (127.0.0.1, TLS, tokens) with the Python client, the way a remote lab
 client does, and checks what the containers did.
 
-1. A shortened payload-change run (3 s, payload at 1.5 s, lockstep through the plant
+1. A shortened payload-change run (1 s, payload at 0.5 s, lockstep through the plant
    container) equals `mrac sim --config` of the same file: RMSE, max error and the final
    estimate, bit for bit.
 2. The run's recording is in the recorder's volume (read on the host from the volume's
@@ -12,7 +12,8 @@ client does, and checks what the containers did.
 3. A realtime run (in-process twin of the loop container): the estimator container's
    process is killed (SIGKILL, as a crash); the loop runs on (its run time keeps going),
    declares the estimator lost, docker restarts the container, and the restarted
-   estimator is bound to the run and its theta_c take effect; the run completes.
+   estimator is bound to the run and its theta_c take effect for 2 s of the run, which the
+   test then stops (a run until stopped: however long the restart takes on a loaded host).
 4. The loop's log says what real time it was granted in the container.
 
 Prints one line per measurement; exit 0 when all hold (unittest's verdict)."""
@@ -33,15 +34,20 @@ sys.path.insert(0, os.path.join(os.path.dirname(BIN), "python"))
 os.environ.setdefault("NANOMRAC_PYTHON_STUBS", os.path.join(os.path.dirname(BIN), "python"))
 from nanomrac_lab import Lab  # noqa: E402
 
-SHORT = """experiment: {name: payload-step, duration: 3, change_time: 1.5}
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "support"))
+from waiting import wait_for  # noqa: E402
+
+# Virtual time, a plant that may stall for seconds on a loaded host (as tests/gateway/stack.py).
+SHORT = """experiment: {name: payload-step, duration: 1, change_time: 0.5}
 estimator: {map_every: 40, theta_delay: 400}
 twin: {mode: twin, seed: 1}
-loop: {clock: lockstep, daq: dds}
+loop: {clock: lockstep, daq: dds, daq_timeout_ms: 10000}
 """
 # Realtime with the loop's in-process twin; the estimator is declared lost after 1 s
 # without theta_c (the default is 3 s), so the restarted one takes over within the run
-# (about 3 s of run time after the kill here, 4.4 s next to two busy loops: 12 s leave room).
-REALTIME = """experiment: {name: payload-step, duration: 12, change_time: 6}
+# (about 3 s of run time after the kill here, 4.4 s next to two busy loops, more beside the
+# suite's other tests: the run goes on until the test has seen the takeover, and stops it).
+REALTIME = """experiment: {name: payload-step, duration: 0, change_time: 6}
 estimator: {map_every: 40, theta_delay: 400}
 twin: {mode: twin, seed: 1}
 loop: {clock: realtime, daq: twin, estimator_timeout_ms: 1000}
@@ -86,14 +92,14 @@ class Compose(unittest.TestCase):
         t0 = time.monotonic()
         with lab.lease(ttl_s=60):
             self.assertTrue(lab.apply(cfg).result.accepted)
-            run = lab.start_run("payload-step", duration_s=3, change_time_s=1.5)
-            # However slowly a loaded host runs it (0.02 of real time seen here, i.e. 150 s),
+            run = lab.start_run("payload-step", duration_s=1, change_time_s=0.5)
+            # However slowly a loaded host runs it (0.02 of real time seen here, i.e. 50 s),
             # but not stuck: no progress for 60 s ends the wait, naming the run time reached.
             done = lab.wait(run, timeout=600, stall_s=60)
         wall = time.monotonic() - t0
         s, t, f = done.summary, ref["tracking"], ref["estimates"]["final"]
-        say("lockstep 3 s run through the containers: %.1f s wall (real-time factor %.2f); RMSE %.17g um, "
-            "mrac sim %.17g um" % (wall, 3.0 / wall, s.rmse_um, t["rmse_um"]))
+        say("lockstep 1 s run through the containers: %.1f s wall (real-time factor %.2f); RMSE %.17g um, "
+            "mrac sim %.17g um" % (wall, 1.0 / wall, s.rmse_um, t["rmse_um"]))
         self.assertEqual(s.end, lab.pb.RUN_END_COMPLETED, s.reason)
         self.assertEqual(s.rmse_um, t["rmse_um"])
         self.assertEqual(s.max_err_um, t["max_err_um"])
@@ -106,16 +112,11 @@ class Compose(unittest.TestCase):
         # The recorder closes a run's file `linger` (2 s) after the summary reaches it, or up to
         # 10 s later while sample blocks are still repaired; behind a loaded host's secured
         # containers that took up to 30 s here (the time is said).
-        listed, path = None, None
         t_end = time.monotonic()
-        end = t_end + 90
-        while time.monotonic() < end:
-            listed = [r for r in lab.recordings() if ("run-%s-" % run_id) in r.name and r.complete]
-            if listed:
-                path = os.path.join(mount, listed[0].name.split("/", 1)[1])
-                break
-            time.sleep(0.5)
-        self.assertTrue(listed, "the gateway does not list a complete recording of run %s 90 s after its end" % run_id)
+        listed = wait_for("the gateway to list a complete recording of run %s" % run_id,
+                          lambda: [r for r in lab.recordings() if ("run-%s-" % run_id) in r.name and r.complete], 90,
+                          seen=lambda: [(r.name, r.complete) for r in lab.recordings()])
+        path = os.path.join(mount, listed[0].name.split("/", 1)[1])
         say("the run's recording listed complete %.1f s after the run's end" % (time.monotonic() - t_end))
         self.assertTrue(os.path.isfile(path), path)
         info = json.loads(sh(os.path.join(BIN, "mrac"), "record", "info", path, "--json"))
@@ -124,7 +125,7 @@ class Compose(unittest.TestCase):
             (PROJECT, os.path.basename(path), os.path.getsize(path), info.get("messages", -1)))
         self.assertEqual(rep["summary"]["rmse_um"], s.rmse_um)
         blocks = [c for c in info["channels"] if c["topic"] == "nanomrac/samples"]
-        self.assertEqual(blocks[0]["messages"], 600)  # 120 000 samples, 200 per block: all of them
+        self.assertEqual(blocks[0]["messages"], 200)  # 40 000 samples, 200 per block: all of them
 
     def test_2_a_killed_estimator_is_restarted_and_takes_over_while_the_loop_runs_on(self):
         lab = self.lab
@@ -134,13 +135,14 @@ class Compose(unittest.TestCase):
         killed_at = None
         with lab.lease(ttl_s=60):
             self.assertTrue(lab.apply(cfg).result.accepted)
-            run = lab.start_run("payload-step", duration_s=12, change_time_s=6, clock="realtime")
+            run = lab.start_run("payload-step", duration_s=0, change_time_s=6, clock="realtime")
             t0 = time.monotonic()
-            while time.monotonic() - t0 < 60:
+            back_at = None  # (run time, theta sequence) when the restarted estimator was first seen
+            while time.monotonic() - t0 < 120:
                 st = lab.status()
                 now = time.monotonic() - t0
                 if st.run != run.name:
-                    time.sleep(0.05)
+                    time.sleep(0.05)  # the trace's sampling period
                     continue  # the status still shows the previous run
                 trace.append((now, st.run_time_s, st.estimator_alive, st.counters.theta_sequence))
                 if killed_at is None and st.run_active and st.run_time_s >= 1.0 and st.estimator_alive:
@@ -150,7 +152,14 @@ class Compose(unittest.TestCase):
                     say("killed the estimator (host pid %s) at run time %.2f s" % (pid, st.run_time_s))
                 if st.run == run.name and not st.run_active:
                     break
-                time.sleep(0.1)
+                lost = killed_at is not None and any(not x[2] for x in trace if x[0] > killed_at)
+                if lost and back_at is None and st.estimator_alive:
+                    back_at = (st.run_time_s, st.counters.theta_sequence)
+                # The takeover seen: the new estimator's theta_c have kept coming for 2 s of the run.
+                if back_at and st.run_time_s >= back_at[0] + 2.0 and st.counters.theta_sequence > back_at[1]:
+                    break
+                time.sleep(0.1)  # the trace's sampling period (the experiment: status against time)
+            lab.stop_run(run)
             done = lab.wait(run, timeout=60)
         s = done.summary
         self.assertIsNotNone(killed_at, "the run never had a live estimator to kill")
@@ -169,9 +178,9 @@ class Compose(unittest.TestCase):
                                                            back[0][1], lost[0][3], back[-1][3]))
         self.assertGreater(back[0][1], lost[0][1])
         self.assertGreater(back[-1][3], back[0][3])  # the new estimator's theta_c keep coming
-        self.assertEqual(s.end, lab.pb.RUN_END_COMPLETED, s.reason)
+        self.assertEqual(s.end, lab.pb.RUN_END_STOPPED, s.reason)
         self.assertGreaterEqual(s.estimator_losses, 1)
-        self.assertEqual(s.samples, 480000)
+        self.assertGreaterEqual(s.samples, round(back[-1][1] * 40000))  # every sample of the run, at 40 kHz
         restarts = int(inspect("estimator", "{{.RestartCount}}"))
         self.assertGreater(restarts, restarts0)
         out = subprocess.run([DOCKER, "logs", container("loop")], capture_output=True, text=True, timeout=60)

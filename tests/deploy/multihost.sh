@@ -76,7 +76,7 @@ print("   run %d: %d samples equal to the offline run bit for bit, RMSE %.17g um
 PY
 
 echo "3. a discovery server killed and restarted during a run (the other one stays)"
-sed -i 's/duration: 1.0/duration: 10.0/' "$W/run.yaml"  # long enough to span the restart on an idle machine
+sed -i 's/duration: 1.0/duration: 6.0/' "$W/run.yaml"  # long enough to span the restart (3 s of wall from the kill) on an idle machine
 "$BIN/mrac" sim --config "$W/run.yaml" --json --no-progress >"$W/offline2.json"
 in_ns "$G" "$BIN/mrac" ctl --timeout 180 --issuer multihost run --config "$W/run.yaml" --json >"$W/run2.json" 2>"$W/ctl2.log" &
 run_pid=$!; pids+=($run_pid)

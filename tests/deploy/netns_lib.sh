@@ -17,12 +17,12 @@ TAG="nm$(( $$ % 100000 ))"
 NET="198.18.$(( 100 + $$ % 100 ))"
 SW="${TAG}s"; P="${TAG}p"; C="${TAG}c"; G="${TAG}g"
 W="$(mktemp -d "${TMPDIR:-/tmp}/nanomrac-${NETNS_TEST:-netns}.XXXXXX")"
+# shellcheck source=tests/support/wait.sh
+. "$ROOT/tests/support/wait.sh"
 pids=()
 fail() { echo "FAIL: $*"; [[ -n ${NANOMRAC_KEEP_FAILED:-} ]] && cp -r "$W" "$NANOMRAC_KEEP_FAILED"; for f in "$W"/*.log; do echo "--- $f"; tail -n 5 "$f"; done; exit 1; }
 cleanup() {
-  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
-  sleep 0.5
-  for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null || true; done
+  stop_pids "${pids[@]}"
   # Whatever still runs inside a namespace (a child of a child) goes with it.
   for n in "$P" "$C" "$G" "$SW"; do
     for p in $(ip netns pids "$n" 2>/dev/null); do kill -KILL "$p" 2>/dev/null || true; done
@@ -82,8 +82,8 @@ start() {  # start NS NAME CMD...: a daemon in a namespace (cwd $W), its log in 
 # 2 s after the run's summary: the linger), 60 s the bound — an event, not a pause.
 wait_closed() {
   local pat="closed $W/rec/run-$(printf '%06d' "$1")-"
-  for _ in $(seq 600); do grep -qF "$pat" "$W/recorder.log" 2>/dev/null && return 0; sleep 0.1; done
-  fail "the recorder did not close run $1's file within 60 s"
+  wait_until "the recorder to close run $1's file" 60 grep -qF "$pat" "$W/recorder.log" ||
+    fail "the recorder did not close run $1's file within 60 s"
 }
 # wait_k K: until the loop's status (read from the recorder's host) says a run is active and
 # past sample K — mid-run, by the run's own clock, not the wall's; 120 s the bound. One
@@ -105,8 +105,8 @@ sys.exit(1)' "$1" && ok=1
 # wait_bound NS PORT: until a UDP socket is bound to PORT in namespace NS (a discovery
 # server up: it binds 0.0.0.0:PORT), 10 s the bound.
 wait_bound() {
-  for _ in $(seq 100); do in_ns "$1" ss -Hlun "sport = :$2" | grep -q . && return 0; sleep 0.1; done
-  fail "nothing bound UDP port $2 in $1 within 10 s"
+  _bound() { in_ns "$1" ss -Hlun "sport = :$2" | grep -q .; }
+  wait_until "UDP port $2 bound in $1" 10 _bound "$1" "$2" || fail "nothing bound UDP port $2 in $1 within 10 s"
 }
 # netns_loss PERCENT (0: none): every forwarded unicast packet between the hosts dropped
 # with that chance (nftables numgen in the bridge's namespace; the kernel has no netem).

@@ -31,15 +31,15 @@ W="$(mktemp -d "${TMPDIR:-/tmp}/nanomrac-security.XXXXXX")"
 # unsecured, and on a domain another stack used they would talk to that stack.
 # shellcheck source=deploy/stack_lease.sh
 . "$ROOT/deploy/stack_lease.sh"
+# shellcheck source=tests/support/wait.sh
+. "$ROOT/tests/support/wait.sh"
 lease_domain NANOMRAC_DOMAIN || exit 1
 lease_domain SIGN_DOMAIN || exit 1
 export NANOMRAC_DDS_PROFILES="$ROOT/deploy/dds/profiles.xml"
 unset NANOMRAC_DISCOVERY_SERVERS NANOMRAC_DDS_SECURITY
 pids=()
 cleanup() {
-  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
-  sleep 0.5
-  for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null || true; done
+  stop_pids "${pids[@]}"
   rm -rf "$W"
 }
 trap cleanup EXIT
@@ -71,7 +71,8 @@ if [[ $MODE == wire ]]; then
     2>"$W/wire.log" & cap=$!
   pids+=("$cap")
   # Until the capture says it is ready (its socket bound) or has died: an event, the 20 s a bound.
-  for _ in $(seq 200); do [[ -f $W/wire.json.ready ]] && break; kill -0 "$cap" 2>/dev/null || break; sleep 0.1; done
+  _ready_or_dead() { [[ -f $W/wire.json.ready ]] || ! kill -0 "$cap" 2>/dev/null; }
+  wait_until "the capture ready or ended" 20 _ready_or_dead || true  # judged just below, by the file
   # No AF_PACKET here (a sandbox without CAP_NET_RAW): a skip that says why, never a pass.
   [[ -f $W/wire.json.ready ]] || { echo "SKIP: the loopback capture could not start: $(tail -n 1 "$W/wire.log")"; exit 77; }
 fi
@@ -142,8 +143,8 @@ echo "2. strangers see nothing and change nothing"
 before=$(as launcher "$BIN/mrac" ctl --issuer security-test --timeout 10 status 2>"$W/st.log") || fail "the launcher sees no loop"
 start snoop "" "$BIN/mrac-recorder" --dir "$W/snooped" --no-sync
 snoop_pid=${pids[-1]}
-for _ in $(seq 300); do grep -q "mrac-recorder: domain .*, up" "$W/snoop.log" 2>/dev/null && break; sleep 0.1; done
-grep -q "mrac-recorder: domain .*, up" "$W/snoop.log" || fail "the recorder without a certificate is not up within 30 s"
+wait_until "the recorder without a certificate up" 30 grep -q "mrac-recorder: domain .*, up" "$W/snoop.log" ||
+  fail "the recorder without a certificate is not up within 30 s"
 out=$("$BIN/mrac" ctl --issuer stranger --timeout 3 status 2>&1) && fail "a participant without a certificate saw the loop: $out"
 echo "   without a certificate: $out"
 NANOMRAC_DDS_SECURITY="$W/other:launcher" "$BIN/mrac" ctl --issuer foreigner --timeout 3 status >"$W/foreign.out" 2>&1 &&

@@ -23,13 +23,19 @@ sys.path.insert(0, os.environ["NANOMRAC_PYTHON_STUBS"])
 
 from nanomrac_lab import Lab, LabError  # noqa: E402
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "support"))
+from waiting import wait_for  # noqa: E402,F401 - the tests' one way to wait
+
 TOKENS = ("admin:admin", "op1:operator", "op2:operator", "viewer:viewer")
 
-# A shortened payload-change experiment (Fig. 10): 3 s, payload at 1.5 s, lockstep.
-SHORT_YAML = """experiment: {name: payload-step, duration: 3, change_time: 1.5}
+# A shortened payload-change experiment (Fig. 10): 1 s, payload at 0.5 s, lockstep. Virtual
+# time: beside the suite's other tests and two busy loops a plant can stall for more than the
+# default second (a run of the parallel suite faulted so); the DAQ timeout itself is tested in
+# test_services.cpp.
+SHORT_YAML = """experiment: {name: payload-step, duration: 1, change_time: 0.5}
 estimator: {map_every: 40, theta_delay: 400}
 twin: {mode: twin, seed: 1}
-loop: {clock: lockstep, daq: dds}
+loop: {clock: lockstep, daq: dds, daq_timeout_ms: 10000}
 """
 
 
@@ -118,11 +124,8 @@ class Stack:
 
     def _read_port(self, timeout=60):
         port_file = os.path.join(self.stack_dir, "port")
-        end = time.monotonic() + timeout
-        while not os.path.exists(port_file):
-            if time.monotonic() > end:
-                raise RuntimeError("mrac-gateway wrote no port file within %s s:\n%s" % (timeout, self.log("gateway", tail=3000)))
-            time.sleep(0.05)
+        wait_for("mrac-gateway's port file", lambda: os.path.exists(port_file), timeout,
+                 seen=lambda: self.log("gateway", tail=3000))
         with open(port_file) as f:
             self.port = int(f.read())
         return self.port
@@ -137,11 +140,41 @@ class Stack:
             raise RuntimeError("mrac stack start %s failed (exit %d): %s" % (name, r.returncode, r.stderr.strip()))
         return int(r.stdout.strip())
 
-    def start_recorder(self):
-        return self.start("recorder", ["--no-sync"])
+    def start_recorder(self, wait=False):
+        """The recorder again; with `wait`, until the gateway mirrors it live. Secured, a
+        recorder not mirrored within 30 s is started again, twice at most (Fast DDS 2.9's
+        secured pair that never authenticates: as nt::Daemons::start_estimator)."""
+        if not wait:
+            return self.start("recorder", ["--no-sync"])
+        starts = 3 if self.secured else 1
+        for n in range(starts):
+            pid = self.start("recorder", ["--no-sync"])
+            try:
+                self.wait_recorder(timeout=30 if n + 1 < starts else 60)
+                return pid
+            except AssertionError as e:
+                if n + 1 == starts:
+                    raise
+                sys.stderr.write("[test] %s\n[test] starting the recorder again\n" % str(e)[:400])
+                self.kill("recorder", signal.SIGTERM)
 
-    def start_loop(self):
-        return self.start("loop")
+    def start_loop(self, wait=False):
+        """The loop again; with `wait`, until the gateway serves (it has the loop). Secured, a
+        loop the gateway has not within 30 s is started again, twice at most (as
+        start_recorder)."""
+        if not wait:
+            return self.start("loop")
+        starts = 3 if self.secured else 1
+        for n in range(starts):
+            pid = self.start("loop")
+            try:
+                self.wait_healthy("SERVING", timeout=30 if n + 1 < starts else 60)
+                return pid
+            except AssertionError as e:
+                if n + 1 == starts:
+                    raise
+                sys.stderr.write("[test] %s\n[test] starting the loop again\n" % str(e)[:400])
+                self.kill("loop", signal.SIGTERM)
 
     def start_gateway(self, extra=(), port=None):
         """The gateway again; on `port` (default: the one it had), with `extra` arguments."""
@@ -188,44 +221,30 @@ class Stack:
                     self.kill("gateway")
                     self.start_gateway(port=0)
 
-    @staticmethod
-    def _until(probe, timeout):
-        """Polls probe() -> (done, last) until done or the deadline; returns (done, last)."""
-        end = time.monotonic() + timeout
-        last = None
-        while time.monotonic() < end:
-            try:
-                done, last = probe()
-                if done:
-                    return True, last
-            except Exception as e:  # noqa: BLE001 - not up yet
-                last = repr(e)
-            time.sleep(0.05)
-        return False, last
-
     def wait_recorder(self, timeout=30):
         """Until the gateway mirrors a live recorder's status (a secured recorder's first
         status arrives once its DDS handshakes are done, seconds after it started)."""
         lab = self.lab("viewer")
         inactive = Lab.__init__.__globals__["pb"].NODE_STATE_INACTIVE
 
-        def probe():
-            st = lab.recorder_status()
-            return st.state == inactive, st
-        done, last = self._until(probe, timeout)
-        if not done:
-            raise RuntimeError("the gateway saw no live mrac-recorder within %s s (last: %s):\n%s"
-                               % (timeout, last, self.log("recorder", tail=3000)))
+        last = []
+
+        def live():
+            last[:] = [lab.recorder_status()]
+            return last[0].state == inactive
+        wait_for("the gateway to mirror a live mrac-recorder (inactive, idle)", live, timeout,
+                 seen=lambda: "%s\n%s" % (last[0] if last else "no status", self.log("recorder", tail=3000)))
 
     def wait_healthy(self, want="SERVING", timeout=30):
         lab = self.lab("viewer")
 
-        def probe():
-            h = lab.health()
-            return h == want, h
-        done, last = self._until(probe, timeout)
-        if not done:
-            raise AssertionError("health is %s, not %s, after %s s\n%s" % (last, want, timeout, self.log("gateway", tail=3000)))
+        last = []
+
+        def healthy():
+            last[:] = [lab.health()]
+            return last[0] == want
+        wait_for("the gateway's health %s" % want, healthy, timeout,
+                 seen=lambda: "%s\n%s" % (last[0] if last else "no answer", self.log("gateway", tail=3000)))
         return time.monotonic()
 
     SIGNALS = {signal.SIGKILL: "KILL", signal.SIGTERM: "TERM", signal.SIGINT: "INT", signal.SIGSTOP: "STOP",

@@ -3,7 +3,6 @@ calls (ctest PythonClient.Units; the generated stubs from NANOMRAC_PYTHON_STUBS)
 import os
 import sys
 import threading
-import time
 import unittest
 
 import grpc
@@ -14,6 +13,8 @@ if os.environ.get("NANOMRAC_PYTHON_STUBS"):
     sys.path.insert(0, os.environ["NANOMRAC_PYTHON_STUBS"])
 
 from nanomrac_lab import Lab, LabError  # noqa: E402
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "support"))
+from waiting import wait_for  # noqa: E402
 
 pb = Lab.__init__.__globals__["pb"]
 
@@ -70,9 +71,7 @@ class LeaseContext(unittest.TestCase):
         gw = FakeGateway(held_id="from-the-cli")  # e.g. `mrac lab lease acquire` with the same token
         with Lab.lease(gw, ttl_s=0.06) as lease:
             self.assertEqual(lease.lease_id, "from-the-cli")
-            deadline = time.monotonic() + 5.0
-            while not gw.renewed and time.monotonic() < deadline:
-                time.sleep(0.01)
+            wait_for("the lease renewed inside the with block", lambda: gw.renewed, 5.0)
         self.assertIn("from-the-cli", gw.renewed)
         self.assertEqual(gw.released, [])
         self.assertEqual(gw.held_id, "from-the-cli")

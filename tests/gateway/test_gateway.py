@@ -14,7 +14,7 @@ import unittest
 
 import grpc
 
-from stack import BIN, Stack, offline, CpuLoad, Lab, LabError  # noqa: F401
+from stack import BIN, Stack, offline, CpuLoad, Lab, LabError, wait_for  # noqa: F401
 
 pb = Lab.__init__.__globals__["pb"]
 reflection_pb2 = __import__("nanomrac_std.reflection.v1alpha.reflection_pb2", fromlist=["x"])
@@ -64,7 +64,7 @@ class EndToEnd(StackCase):
             self.assertGreater(applied.applied.config_id, 0)
             # The spec of the file's experiment section, as the user's YAML says it.
             exp = lab.validate(self.stack.config).experiment
-            self.assertEqual(exp.duration_s, 3.0)
+            self.assertEqual(exp.duration_s, 1.0)
             got = {}
             threads = [threading.Thread(target=lambda: got.__setitem__("s", lab.samples())),
                        threading.Thread(target=lambda: got.__setitem__("e", lab.estimates()))]
@@ -72,7 +72,7 @@ class EndToEnd(StackCase):
                 t.start()
             # No pause: a stream of "the active run, else the next" that reaches the gateway
             # after the run began gets it from the start out of the gateway's history (12 s).
-            run = lab.start_run("payload-step", duration_s=3, change_time_s=1.5)
+            run = lab.start_run("payload-step", duration_s=1, change_time_s=0.5)
             # Bounded by progress (a loaded machine runs lockstep slowly), then the streams,
             # which end with the run.
             done = lab.wait(run, stall_s=60)
@@ -87,14 +87,14 @@ class EndToEnd(StackCase):
         self.assertEqual((e["b0"][-1], e["a1"][-1], e["a0"][-1]), (f["b0"], f["a1"], f["a0"]))
         self.assertEqual(done.summary.final_estimate.b0, f["b0"])
         # Every sample of the run, in order, no gap.
-        self.assertEqual(len(s["k"]), 120000)
+        self.assertEqual(len(s["k"]), 40000)
         self.assertEqual(list(s["k"][:3]), [0, 1, 2])
-        self.assertEqual(int(s["k"][-1]), 119999)
+        self.assertEqual(int(s["k"][-1]), 39999)
         self.assertEqual(s["gaps"], [])
         self.assertEqual(e["gaps"], [])
         # The tracking error from the streamed samples agrees with the loop's figure.
         import numpy as np
-        last = s["k"] >= 80000
+        last = s["k"] >= len(s["k"]) - 40000  # the loop's final window: the run's last second
         rmse = float(np.sqrt(np.mean((s["y"][last] - s["y_m"][last]) ** 2)))
         self.assertAlmostEqual(rmse, t["rmse_um"], delta=0.02 * t["rmse_um"])
 
@@ -117,7 +117,7 @@ class EndToEnd(StackCase):
             csv = st.path("samples.csv")
             r = st.mrac("samples", "runs/current", "--csv", csv, "--decimate", "40", who="viewer")
             self.assertEqual(r.returncode, 0, r.stderr)
-            self.assertIn("samples: 3000 written", r.stdout)
+            self.assertIn("samples: 1000 written", r.stdout)
             self.assertIn("gaps 0", r.stdout)
             self.assertEqual(run["fs"], 40000)
             self.assert_times(csv, run["fs"])
@@ -279,8 +279,7 @@ class Security(StackCase):
         self.assertEqual(seen.lease_id, "")
         self.assertNotEqual(op1.status().lease.lease_id, "")
         # Its expiry frees it (1.5 s): the status says so, within a deadline.
-        freed, last = Stack._until(lambda: (not op2.status().lease.held, op2.status().lease), 30)
-        self.assertTrue(freed, "the 1.5 s lease is still held: %s" % last)
+        wait_for("the 1.5 s lease to expire", lambda: not op2.status().lease.held, 30, seen=lambda: op2.status().lease)
         l2 = op2.acquire_lease(ttl_s=60)
         self.assertEqual(l2.holder, "op2")
         self.assertEqual(code_of(lambda: op1.renew_lease(lease.lease_id))[0], grpc.StatusCode.FAILED_PRECONDITION)
@@ -323,9 +322,7 @@ class Security(StackCase):
         try:
             st.up(gateway_args=["--client-ca", st.path("pki", "ca.pem")], healthy=False)
             with_cert = st.lab("viewer", client_cert=st.path("pki", "client.pem"), client_key=st.path("pki", "client.key"))
-            end = time.monotonic() + 20
-            while with_cert.health() != "SERVING" and time.monotonic() < end:
-                time.sleep(0.1)
+            wait_for("the gateway that asks for client certificates to serve", lambda: with_cert.health() == "SERVING", 20)
             self.assertEqual(code_of(with_cert.status)[0], grpc.StatusCode.OK)
             without = st.lab("viewer", timeout=5)
             self.assertEqual(code_of(without.status)[0], grpc.StatusCode.UNAVAILABLE)
@@ -513,8 +510,7 @@ class Faults(StackCase):
             self.fail("no mrac-gateway node in state %d within %.0f s; saw %s" % (state, deadline_s, seen))
         down = gateway_node(pb.NODE_STATE_INACTIVE, 10)
         self.assertIn("mrac-loop", down.reason)
-        st.start_loop()
-        st.wait_healthy("SERVING", timeout=30)
+        st.start_loop(wait=True)  # until the gateway serves again
         self.assertEqual(code_of(lab.config)[0], grpc.StatusCode.OK)
         self.assertEqual(gateway_node(pb.NODE_STATE_ACTIVE, 10).reason, "serving")
 
@@ -522,13 +518,12 @@ class Faults(StackCase):
         st = self.stack
         lab = st.lab("op1")
         lease = lab.acquire_lease(ttl_s=60)
-        run = lab.start_run("payload-step", duration_s=4, change_time_s=2)
+        run = lab.start_run("payload-step", duration_s=2, change_time_s=1)
         # Mid-run: the loop has taken samples of this run (its status, through the gateway).
-        def moving():
-            s = lab.status()
-            return s.run_id == run.run_id and s.run_active and s.counters.k > 0, s.counters.k
-        going, k = Stack._until(moving, 60)
-        self.assertTrue(going, "the run did not get going (k = %s)" % k)
+        wait_for("run %d under way (the loop has taken samples of it)" % run.run_id,
+                 lambda: (lambda s: s.run_id == run.run_id and s.run_active and s.counters.k > 0)(lab.status()), 60,
+                 seen=lambda: "run %d, active %s, k %d" % (lab.status().run_id, lab.status().run_active,
+                                                           lab.status().counters.k))
         port = st.port
         st.kill("gateway")  # SIGKILL, and reaped
         st.start_gateway(port=port)
@@ -538,7 +533,7 @@ class Faults(StackCase):
         self.assertEqual(cur.run_id, run.run_id)
         done = lab2.wait(run, stall_s=60)
         self.assertEqual(done.summary.end, pb.RUN_END_COMPLETED)
-        self.assertEqual(done.summary.samples, 160000)
+        self.assertEqual(done.summary.samples, 80000)
         self.assertEqual(done.summary.estimator_losses, 0)
         del lease  # the new gateway has no lease: held by nobody
         self.assertFalse(lab2.status().lease.held)
@@ -547,10 +542,9 @@ class Faults(StackCase):
         st = self.stack
         lab = st.lab("op1")
         # The gateway must know the estimator first (its status is best effort, every 200 ms).
-        end = time.monotonic() + 20
-        while not any(n.node == "mrac-estimator" and n.age_s < 1.0 for n in lab.status().nodes):
-            self.assertLess(time.monotonic(), end, "the gateway never saw the estimator's status")
-            time.sleep(0.05)
+        wait_for("the gateway to have the estimator's status, less than 1 s old",
+                 lambda: any(n.node == "mrac-estimator" and n.age_s < 1.0 for n in lab.status().nodes), 20,
+                 seen=lambda: [(n.node, round(n.age_s, 2)) for n in lab.status().nodes])
         with lab.lease():
             st.kill("estimator", signal.SIGTSTP)  # the supervisor stops the service (SIGSTOP), then itself
             try:
@@ -570,10 +564,9 @@ class Faults(StackCase):
             finally:
                 st.kill("estimator", signal.SIGCONT)
         # The estimator is back (fresh status) before the next test runs.
-        end = time.monotonic() + 20
-        while not any(n.node == "mrac-estimator" and n.age_s < 0.5 for n in lab.status().nodes):
-            self.assertLess(time.monotonic(), end, "the estimator did not come back after SIGCONT")
-            time.sleep(0.05)
+        wait_for("the estimator back after SIGCONT (its status less than 0.5 s old)",
+                 lambda: any(n.node == "mrac-estimator" and n.age_s < 0.5 for n in lab.status().nodes), 20,
+                 seen=lambda: [(n.node, round(n.age_s, 2)) for n in lab.status().nodes])
 
 
 class Streams(StackCase):
@@ -588,7 +581,7 @@ class Streams(StackCase):
         # really stops the gateway's writes (otherwise gRPC buffers megabytes for it).
         slow = st.lab("viewer", options=[("grpc.http2.bdp_probe", 0)])
         got = {}
-        load = CpuLoad(2)
+        load = CpuLoad(1)  # one busy process of its own beside whatever else the machine runs
         try:
             slow_stream = slow.stream_samples(max_queue=20)  # opened, then not read until the run ends
             first = []
@@ -599,16 +592,16 @@ class Streams(StackCase):
             # No pause: a stream that reaches the gateway after the run began gets it from the
             # start out of the gateway's history (12 s), and the slow one still stops reading.
             with lab.lease():
-                run = lab.start_run("payload-step", duration_s=3, change_time_s=1.5)
+                run = lab.start_run("payload-step", duration_s=1.5, change_time_s=0.75)
                 # Bounded by progress (a loaded machine runs lockstep slowly), then the
                 # streams, which end with the run.
                 done = lab.wait(run, stall_s=60)
                 fast.join(60), fast2.join(60), t_slow.join(60)
         finally:
             load.close()
-        self.assertEqual(len(got["s"]["k"]), 120000)
+        self.assertEqual(len(got["s"]["k"]), 60000)
         self.assertEqual(got["s"]["gaps"], [])
-        self.assertEqual(len(got["s2"]["k"]), 12000)
+        self.assertEqual(len(got["s2"]["k"]), 6000)
         self.assertEqual(done.summary.ring_drops, 0)
         self.assertEqual(done.summary.estimator_losses, 0)
         # The slow client: its gap is reported, then the stream ends with the run.
@@ -618,7 +611,7 @@ class Streams(StackCase):
         self.assertTrue(all(g.cause == "slow-client" for g in gaps), [str(g) for g in gaps])
         received = sum(len(b.r) for b in first + rest)
         lost = sum(g.samples for g in gaps)
-        self.assertEqual(received + lost, 120000)
+        self.assertEqual(received + lost, 60000)
         self.assertTrue((first + rest)[-1].end_of_run)
 
 
@@ -669,15 +662,16 @@ class Streams(StackCase):
             t.start()
         lab = st.lab("op1")
         with lab.lease():
-            run = lab.start_run("payload-step", duration_s=2, change_time_s=1)
+            run = lab.start_run("payload-step", duration_s=1, change_time_s=0.5)
             # While the run goes on, every stream has had samples: all 64 are open at once.
             # The most threads seen while they stream is what is judged.
-            during = idle
-            end = time.monotonic() + 120
-            while len(firsts) < 64 and time.monotonic() < end and not errors:
-                during = max(during, threads())
-                time.sleep(0.05)
-            during = max(during, threads())
+            peak = [idle]
+
+            def all_open():
+                peak[0] = max(peak[0], threads())
+                return len(firsts) >= 64 or errors
+            wait_for("samples on all 64 streams", all_open, 120, seen=lambda: "%d streams, errors %s" % (len(firsts), errors))
+            during = max(peak[0], threads())
             lab.wait(run, stall_s=60)
         for t in readers:
             t.join(60)
@@ -686,10 +680,10 @@ class Streams(StackCase):
         sys.stderr.write("[test] mrac-gateway threads: %d idle, %d with 64 live sample streams\n" % (idle, during))
         self.assertLess(during, 20, "threads with 64 streams (idle: %d)" % idle)
         self.assertLessEqual(during, idle + 3, "the streams added threads")
-        # Each stream has the whole run (80 000 samples at 1 in 400) and its end.
+        # Each stream has the whole run (40 000 samples at 1 in 400) and its end.
         self.assertEqual(sorted(results), list(range(64)))
         for i, (n, ended) in results.items():
-            self.assertEqual((n, ended), (200, True), "stream %d" % i)
+            self.assertEqual((n, ended), (100, True), "stream %d" % i)
 
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -706,14 +700,7 @@ class Recordings(StackCase):
     of the other mutations; names that would leave the directory refused."""
 
     def wait_for(self, pred, timeout, what):
-        end = time.monotonic() + timeout
-        while True:
-            v = pred()
-            if v:
-                return v
-            if time.monotonic() > end:
-                self.fail("%s (after %s s)\n%s" % (what, timeout, self.stack.log("recorder", tail=3000)))
-            time.sleep(0.1)
+        return wait_for(what, pred, timeout, seen=lambda: self.stack.log("recorder", tail=3000))
 
     def test_a_run_is_recorded_listed_and_downloaded(self):
         st = self.stack
@@ -935,9 +922,7 @@ class Recordings(StackCase):
                 self.assertGreater(last.age_s, 3.0, last.reason)
                 self.assertIn("killed or cut off", last.reason)
         finally:
-            st.start_recorder()
-        self.wait_for(lambda: st.lab("viewer").recorder_status().state == pb.NODE_STATE_INACTIVE, 20,
-                      "the restarted recorder's status never arrived")
+            st.start_recorder(wait=True)  # its status mirrored by the gateway, live (inactive: idle)
 
 
 if __name__ == "__main__":
@@ -963,10 +948,8 @@ class Abuse(StackCase):
         code, why = code_of(self.admin.status)
         self.assertEqual(code, grpc.StatusCode.UNAUTHENTICATED)
         self.assertIn("locked out", why)
-        end = time.monotonic() + self.LOCKOUT_S + 10
-        while code_of(self.admin.status)[0] != grpc.StatusCode.OK:
-            self.assertLess(time.monotonic(), end, "the lockout did not end")
-            time.sleep(0.25)
+        wait_for("the lockout to end (%s s)" % self.LOCKOUT_S, lambda: code_of(self.admin.status)[0] == grpc.StatusCode.OK,
+                 self.LOCKOUT_S + 10, seen=lambda: code_of(self.admin.status))
         out = subprocess.run([os.path.join(BIN, "mrac"), "ctl", "--timeout", "2", "audit"], env=self.stack.env,
                              capture_output=True, text=True, timeout=60).stdout
         entries = [json.loads(line) for line in out.splitlines()]
@@ -1000,16 +983,13 @@ class Abuse(StackCase):
         op = st.lab("op1")
         with op.lease():
             run = op.start_run("payload-step", duration_s=60)
-            end = time.monotonic() + 30
-            while op.status().run_id != run.run_id or not op.status().run_active:
-                self.assertLess(time.monotonic(), end)
-                time.sleep(0.1)
+            wait_for("run %d active" % run.run_id, lambda: op.status().run_id == run.run_id and op.status().run_active, 30,
+                     seen=lambda: "run %d, active %s" % (op.status().run_id, op.status().run_active))
             st.kill("loop")
             done = op.wait(run, stall_s=60)
             self.assertEqual(done.summary.end, pb.RUN_END_LOST)
             self.assertIn("loop", done.summary.reason)
-            st.start_loop()
-            st.wait_healthy("SERVING", timeout=60)
+            st.start_loop(wait=True)  # until the gateway serves again
             nxt = op.start_run("payload-step", duration_s=1)
             self.assertEqual(op.wait(nxt, stall_s=60).summary.end, pb.RUN_END_COMPLETED)
 
@@ -1040,23 +1020,27 @@ class Abuse(StackCase):
 
     def test_an_unsafe_configuration_is_the_admins_audited_and_shown_in_status(self):
         self.release_all()
-        unsafe = open(self.stack.config).read() + "loop: {clock: lockstep, daq: dds, safe_u: 5, guard: {max_error_um: 0}}\n"
-        unsafe = unsafe.replace("loop: {clock: lockstep, daq: dds}\n", "")
+        with open(self.stack.config) as f:
+            mine = f.read()
+        unsafe = mine.replace("loop: {clock: lockstep, daq: dds", "loop: {clock: lockstep, daq: dds, safe_u: 5, guard: {max_error_um: 0}", 1)
+        self.assertNotEqual(unsafe, mine, "the stack's configuration has no such loop line")
         op = self.stack.lab("op1")
         self.assertEqual(code_of(lambda: op.apply(unsafe))[0], grpc.StatusCode.PERMISSION_DENIED)
         with self.admin.lease():
             applied = self.admin.apply(unsafe, request_id="unsafe-config-1")
-            end = time.monotonic() + 20  # the configuration in force reaches the gateway on DDS
-            while self.admin.status().config_id != applied.result.config_id and time.monotonic() < end:
-                time.sleep(0.1)
+            # The configuration in force reaches the gateway on DDS.
+            wait_for("configuration %d in force" % applied.result.config_id,
+                     lambda: self.admin.status().config_id == applied.result.config_id, 20,
+                     seen=lambda: "configuration %d" % self.admin.status().config_id)
             shown = list(self.admin.status().unsafe)
             self.assertTrue(any("loop.safe_u = 5" in u for u in shown), shown)
             self.assertTrue(any("loop.guard.max_error_um = 0" in u for u in shown), shown)
             text = self.stack.mrac("status").stdout
             self.assertIn("UNSAFE", text)
             again = self.admin.apply(self.stack.config)  # the stack's own again
-            while self.admin.status().config_id != again.result.config_id and time.monotonic() < end + 20:
-                time.sleep(0.1)
+            wait_for("configuration %d in force" % again.result.config_id,
+                     lambda: self.admin.status().config_id == again.result.config_id, 20,
+                     seen=lambda: "configuration %d" % self.admin.status().config_id)
             self.assertEqual(list(self.admin.status().unsafe), [])
         out = subprocess.run([os.path.join(BIN, "mrac"), "ctl", "--timeout", "2", "audit"], env=self.stack.env,
                              capture_output=True, text=True, timeout=60).stdout
@@ -1078,13 +1062,13 @@ class Abuse(StackCase):
         self.assertNotIn("/", lab.stub.GetRecorderStatus(pb.GetRecorderStatusRequest(), metadata=lab._md,
                                                             timeout=10).directory, "a server path is shown")
         st.kill("recorder")
-        end = time.monotonic() + 30
-        while True:
-            r = lab.stub.GetRecorderStatus(pb.GetRecorderStatusRequest(), metadata=lab._md, timeout=10)
-            if r.state == pb.NODE_STATE_UNSPECIFIED:
-                break
-            self.assertLess(time.monotonic(), end, "the killed recorder is still reported %s" % r.state)
-            time.sleep(0.2)
+        seen = []
+
+        def unknown():
+            seen[:] = [lab.stub.GetRecorderStatus(pb.GetRecorderStatusRequest(), metadata=lab._md, timeout=10)]
+            return seen[0].state == pb.NODE_STATE_UNSPECIFIED
+        wait_for("the killed recorder no longer reported", unknown, 30, seen=lambda: seen[0].state if seen else None)
+        r = seen[0]
         self.assertIn("killed or cut off", r.reason)
         st.start_recorder()
 

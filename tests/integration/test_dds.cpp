@@ -8,9 +8,11 @@
 #include "dds/dds.hpp"
 #include "idl/nanomracPubSubTypes.h"
 #include "support/domain.hpp"
+#include "support/wait.hpp"
 
 namespace nd = nanomrac::dds;
 namespace msg = nanomrac::msg;
+namespace nt = nanomrac::testing;
 using namespace std::chrono_literals;
 
 namespace {
@@ -46,16 +48,19 @@ TEST(Dds, MatchedPeersNameTheParticipantOnBothEndpointsNotJustCounts) {
   nd::MatchedPeers readers, writers;
   nd::Writer<msg::SampleBlock> samples(loop, nd::topics::kSamples, &readers);
   nd::Reader<msg::ControllerParams> theta(loop, nd::topics::kThetaC, writers);
-  auto until = [](auto pred) {
-    const auto end = std::chrono::steady_clock::now() + 30s;
-    while (!pred() && std::chrono::steady_clock::now() < end) std::this_thread::sleep_for(5ms);
-    return pred();
-  };
   nd::Participant a(d, "test-recorder"), b(d, "test-other");
   nd::Reader<msg::SampleBlock> a_reads(a, nd::topics::kSamples);
   nd::Writer<msg::ControllerParams> b_writes(b, nd::topics::kThetaC);
-  ASSERT_TRUE(until([&] { return samples.matched() == 1 && theta.matched() == 1; }));
-  ASSERT_TRUE(until([&] { return readers.participants().size() == 1 && writers.participants().size() == 1; }));
+  const auto counts = [&] {
+    return "samples matched " + std::to_string(samples.matched()) + ", theta_c matched " + std::to_string(theta.matched()) +
+           ", reading participants " + std::to_string(readers.participants().size()) + ", writing participants " +
+           std::to_string(writers.participants().size());
+  };
+  ASSERT_TRUE(nt::eventually("one reader of the samples and one writer of theta_c", 30s,
+                             [&] { return samples.matched() == 1 && theta.matched() == 1; }, counts));
+  ASSERT_TRUE(nt::eventually("their participants known", 30s,
+                             [&] { return readers.participants().size() == 1 && writers.participants().size() == 1; },
+                             counts));
   EXPECT_EQ(readers.participants()[0], a.id());
   EXPECT_EQ(writers.participants()[0], b.id());
   EXPECT_FALSE(nd::MatchedPeers::common(readers, writers)) << "a reader here and a writer there are no estimator";
@@ -63,9 +68,11 @@ TEST(Dds, MatchedPeersNameTheParticipantOnBothEndpointsNotJustCounts) {
     nd::Participant e(d, "test-estimator");
     nd::Reader<msg::SampleBlock> e_reads(e, nd::topics::kSamples);
     nd::Writer<msg::ControllerParams> e_writes(e, nd::topics::kThetaC);
-    EXPECT_TRUE(until([&] { return nd::MatchedPeers::common(readers, writers); }));
+    EXPECT_TRUE(nt::eventually("a participant both reading the samples and writing theta_c", 30s,
+                               [&] { return nd::MatchedPeers::common(readers, writers); }, counts));
   }
-  EXPECT_TRUE(until([&] { return !nd::MatchedPeers::common(readers, writers); })) << "the estimator left";
+  EXPECT_TRUE(nt::eventually("no such participant once the estimator left", 30s,
+                             [&] { return !nd::MatchedPeers::common(readers, writers); }, counts));
   EXPECT_EQ(samples.matched(), 1);
   EXPECT_EQ(theta.matched(), 1);
 }
@@ -111,8 +118,8 @@ TEST(Dds, ALaggingReaderLosesNothing) {
   nd::Reader<msg::SampleBlock> r(b, nd::topics::kSamples);
   ASSERT_TRUE(w.wait_matched(1, 5000ms));
   // Both ends matched (each side learns of the other on its own), not a pause.
-  const auto by = std::chrono::steady_clock::now() + 5s;
-  while (r.matched() < 1 && std::chrono::steady_clock::now() < by) std::this_thread::sleep_for(5ms);
+  ASSERT_TRUE(nt::eventually("the reader matched to the writer", 5s, [&] { return r.matched() >= 1; },
+                             [&] { return "matched " + std::to_string(r.matched()); }));
   ASSERT_EQ(r.matched(), 1);
   constexpr std::uint64_t kBlocks = 6000;  // 6 x the writer's history
   std::uint64_t refused = 0;
@@ -125,7 +132,7 @@ TEST(Dds, ALaggingReaderLosesNothing) {
       ASSERT_TRUE(w.write_blocking(s, [] { return false; }, &refused));
     }
   });
-  std::this_thread::sleep_for(1500ms);  // the reader lags
+  std::this_thread::sleep_for(1500ms);  // the experiment: the reader lags 1.5 s, not taking, while the writer writes
   msg::SampleBlock got;
   std::uint64_t next = 0;
   while (next < kBlocks && r.take(got, 5s)) {

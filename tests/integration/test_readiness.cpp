@@ -127,13 +127,15 @@ TEST(Stack, UpStatusDownLeaveNothingBehind) {
     pids.push_back(s["pid"]);
   }
   ::kill(pids[1], SIGKILL);  // the estimator: the keeper reaps it, status says so
-  bool shown = false;
-  for (int i = 0; i < 100 && !shown; ++i) {
-    const auto [rc2, st2] = sh(kMrac + " stack status --dir " + dir);
-    shown = rc2 == 1 && st2.find("\"runs\": false") != std::string::npos;
-    if (!shown) std::this_thread::sleep_for(50ms);  // polling the event, 5 s the bound
-  }
-  EXPECT_TRUE(shown) << "a killed service is not shown as stopped";
+  std::string last;
+  EXPECT_TRUE(nanomrac::testing::eventually(
+      "`mrac stack status` to show the killed estimator stopped (exit 1, \"runs\": false)", 10s,
+      [&] {
+        const auto [rc2, st2] = sh(kMrac + " stack status --dir " + dir);
+        last = "exit " + std::to_string(rc2) + ": " + st2;
+        return rc2 == 1 && st2.find("\"runs\": false") != std::string::npos;
+      },
+      [&] { return last; }));
   // Started again by the keeper (its log appended), once: a second start is refused while it
   // runs; `mrac stack kill` ends it and returns once it is gone.
   const auto [s1, pid1] = sh(kMrac + " stack start estimator --dir " + dir);

@@ -118,22 +118,22 @@ ncfg::ServiceConfig lockstep() {
 std::string run_file(const std::string& dir, std::uint64_t run_id, bool complete, std::chrono::seconds timeout) {
   char stem[32];
   std::snprintf(stem, sizeof stem, "run-%06llu-", static_cast<unsigned long long>(run_id));
-  const auto end = std::chrono::steady_clock::now() + timeout;
-  for (;;) {
-    std::string found;
+  std::string found;
+  // A file the recorder finishes is polled (nothing signals it): nt::eventually's poll.
+  (void)nt::eventually("the run's file", timeout, [&] {
     std::error_code ec;
+    found.clear();
     for (const auto& e : fs::directory_iterator(dir, ec))
       if (e.path().filename().string().rfind(stem, 0) == 0) found = e.path().string();
-    if (!found.empty()) {
-      if (!complete) return found;
-      try {
-        if (mcap::Reader(found).scan().has_summary) return found;
-      } catch (const std::exception&) {
-      }
+    if (found.empty()) return false;
+    if (!complete) return true;
+    try {
+      return mcap::Reader(found).scan().has_summary;
+    } catch (const std::exception&) {
+      return false;
     }
-    if (std::chrono::steady_clock::now() > end) return found;
-    std::this_thread::sleep_for(100ms);
-  }
+  });
+  return found;
 }
 
 /// The recorder's newest status as seen on nanomrac/recorder/status.
@@ -144,10 +144,11 @@ std::optional<msg::RecorderStatus> recorder_status(nt::Stage& s, std::chrono::mi
   std::optional<msg::RecorderStatus> last;
   const auto end = std::chrono::steady_clock::now() + wait;
   msg::RecorderStatus st;
-  while (std::chrono::steady_clock::now() < end) {
-    while (r.take(st)) last = st;
-    if (last && pred(*last)) return last;
-    std::this_thread::sleep_for(50ms);
+  // Each status as it arrives (a take that waits for data), until one satisfies pred.
+  for (auto now = std::chrono::steady_clock::now(); now < end; now = std::chrono::steady_clock::now()) {
+    if (!r.take(st, std::chrono::duration_cast<std::chrono::microseconds>(end - now))) break;
+    last = st;
+    if (pred(*last)) return last;
   }
   return last;
 }
@@ -164,15 +165,14 @@ std::uint64_t channel_count(const mcap::Scan& sc, const char* topic) {
 // Until `holds()` is true of a file the recorder is writing (readable up to its last
 // complete chunk; a read that meets the chunk being written throws and is tried again).
 template <typename Pred>
-bool until_in_file(Pred holds, std::chrono::seconds timeout) {
-  for (const auto end = std::chrono::steady_clock::now() + timeout; std::chrono::steady_clock::now() < end;) {
+::testing::AssertionResult until_in_file(Pred holds, std::chrono::seconds timeout) {
+  return nt::eventually("the file to hold it", timeout, [&] {
     try {
-      if (holds()) return true;
+      return holds();
     } catch (const std::exception&) {
+      return false;
     }
-    std::this_thread::sleep_for(50ms);
-  }
-  return false;
+  });
 }
 
 }  // namespace

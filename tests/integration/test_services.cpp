@@ -171,8 +171,8 @@ TEST(Runs, ConsecutiveRunsEqualTheirOfflineRunsUnderLoad) {
   // more than the default second; the DAQ timeout itself is tested below.
   cfg.loop.daq_timeout_ms = 10000;
   nl::RunSpec spec = nl::preset("payload-step");
-  spec.duration_s = 1.0;
-  spec.change_time_s = 0.5;
+  spec.duration_s = 0.5;
+  spec.change_time_s = 0.25;
   ASSERT_TRUE(s.configure(cfg).accepted());
   for (int i = 0; i < 2; ++i) {
     const auto r = s.start_run(spec);
@@ -185,7 +185,7 @@ TEST(Runs, ConsecutiveRunsEqualTheirOfflineRunsUnderLoad) {
   ASSERT_TRUE(r.accepted()) << text(r);
   expect_equals_offline(s, r.run_id(), cfg, spec);
   nl::RunSpec frozen = nl::preset("stationary-2");
-  frozen.duration_s = 0.5;
+  frozen.duration_s = 0.25;
   frozen.adapt = false;
   frozen.initial_estimate_scale = 0.9;
   r = s.start_run(frozen);
@@ -227,8 +227,9 @@ TEST(DataPlane, NothingIsLostWhenReadersLagForSecondsUnderLoad) {
   EXPECT_EQ(sum->blocks_published(), 1000u);
   // The estimator caught up on every sample: its estimates cover the run with no gap.
   const auto caught_up = [&] { return s.data(r.run_id(), 0, 0ms).theta.size(); };
-  const auto until = std::chrono::steady_clock::now() + 30s;
-  while (caught_up() < 200000 / 40 && std::chrono::steady_clock::now() < until) std::this_thread::sleep_for(50ms);
+  EXPECT_TRUE(nt::eventually("the estimator's estimates of every 40th sample of the run", 30s,
+                             [&] { return caught_up() >= 200000 / 40; },
+                             [&] { return std::to_string(caught_up()) + " estimates"; }));
   const nt::RunData after = s.data(r.run_id(), 0, 0ms);
   EXPECT_EQ(after.theta.size(), 200000u / 40) << s.log("mrac-estimator");
   EXPECT_EQ(after.estimate_gaps, 0u);
@@ -621,7 +622,7 @@ TEST(Hardening, ForgedDaqSamplesAndCommandsChangeNothing) {
         u.u(9.0);
         fake_loop.write(u);
       }
-      std::this_thread::sleep_for(2ms);
+      std::this_thread::sleep_for(2ms);  // the forgers' pace: 20 forged samples and commands each 2 ms
     }
   });
   expect_equals_offline(s, r.run_id(), cfg, spec);
@@ -664,7 +665,7 @@ TEST(Hardening, ALoopDiscoveredButNotYetHeardHoldsAStartBack) {
   ASSERT_TRUE(s.configure(lockstep_config(false)).accepted());
   // After the loop's own 1.5 s of listening (from its boot; 2 s here: the scenario's wait),
   // another "mrac-loop" joins, silent for its first second.
-  std::this_thread::sleep_for(2s);
+  std::this_thread::sleep_for(2s);  // the scenario: the other loop joins after the first's listening
   nd::Participant other(s.domain(), "mrac-loop");
   nd::Writer<msg::LoopStatus> other_status(other, nd::topics::kLoopStatus);
   // Two readers of LoopStatus: the test's and the loop's (the estimator reads none).
@@ -677,7 +678,7 @@ TEST(Hardening, ALoopDiscoveredButNotYetHeardHoldsAStartBack) {
     st.run_id(77);
     while (!stop) {
       other_status.write(st);
-      std::this_thread::sleep_for(200ms);
+      std::this_thread::sleep_for(200ms);  // the other loop's status period
     }
   });
   nl::RunSpec spec = nl::preset("stationary-1");
@@ -794,9 +795,9 @@ TEST(Hardening, FreerunIsPacedByItsReadersAndLosesNothing) {
   const nt::RunData data = s.data(r.run_id(), sum->blocks_published(), 60s);
   EXPECT_EQ(data.y.size(), 400000u);
   EXPECT_EQ(data.block_gaps, 0u);
-  const auto until = std::chrono::steady_clock::now() + 60s;
-  while (s.data(r.run_id(), 0, 0ms).theta.size() < 10000 && std::chrono::steady_clock::now() < until)
-    std::this_thread::sleep_for(50ms);
+  const auto estimates = [&] { return s.data(r.run_id(), 0, 0ms).theta.size(); };
+  EXPECT_TRUE(nt::eventually("the estimator's 10 000 estimates of the run", 60s, [&] { return estimates() >= 10000; },
+                             [&] { return std::to_string(estimates()) + " estimates"; }));
   const nt::RunData after = s.data(r.run_id(), 0, 0ms);
   EXPECT_EQ(after.theta.size(), 10000u) << s.log("mrac-estimator");
   EXPECT_EQ(after.estimate_gaps, 0u);

@@ -217,7 +217,7 @@ TEST(Trust, AnInsiderWithEveryPermissionChangesNothingAndIsCounted) {
         ab.kind(msg::CMD_ABORT);
         command.write(ab);
       }
-      std::this_thread::sleep_for(1ms);
+      std::this_thread::sleep_for(1ms);  // the forger's pace
     }
   });
   // A run until stopped, long enough for the loop's theta_c reader to meet the forger and
@@ -226,12 +226,9 @@ TEST(Trust, AnInsiderWithEveryPermissionChangesNothingAndIsCounted) {
   spec.duration_s = 0;
   const auto r0 = s.start_run(spec);
   ASSERT_TRUE(r0.accepted()) << r0.reason().to_string();
-  for (auto end = std::chrono::steady_clock::now() + 90s;
-       s.log("mrac-loop").find("nanomrac/theta_c from participant") == std::string::npos;) {
-    ASSERT_LT(std::chrono::steady_clock::now(), end) << "the forged theta_c never reached the loop\n"
-                                                     << s.log("mrac-loop");
-    std::this_thread::sleep_for(50ms);
-  }
+  ASSERT_TRUE(nt::eventually("the loop's log to say it refused theta_c from the forger", 90s,
+                             [&] { return s.log("mrac-loop").find("nanomrac/theta_c from participant") != std::string::npos; },
+                             [&] { return s.log("mrac-loop"); }));
   ASSERT_TRUE(s.simple(msg::CMD_STOP_RUN).accepted());
   spec.duration_s = 0.5;
   const auto r = s.start_run(spec);
@@ -293,10 +290,8 @@ TEST(Trust, PreSentRequestIdsAndForgedRepliesCannotSuppressAnAbort) {
   // command writers.
   ASSERT_TRUE(fake_reply.wait_matched(1, 60s));
   ASSERT_TRUE(fake_status.wait_matched(1, 60s));
-  for (auto end = std::chrono::steady_clock::now() + 60s; seen.matched() < 2;) {
-    ASSERT_LT(std::chrono::steady_clock::now(), end) << "the plant's identity does not see the commands";
-    std::this_thread::sleep_for(10ms);
-  }
+  ASSERT_TRUE(nt::eventually("the plant's identity to see both command writers", 60s, [&] { return seen.matched() >= 2; },
+                             [&] { return "matched " + std::to_string(seen.matched()); }));
   ASSERT_TRUE(s.configure(lockstep_config()).accepted());
 
   // The launcher pre-sends the test client's next request ids under the client's issuer
@@ -349,7 +344,7 @@ TEST(Trust, PreSentRequestIdsAndForgedRepliesCannotSuppressAnAbort) {
       st.state(msg::STATE_FAULT);
       st.reason("forged");
       fake_status.write(st);
-      std::this_thread::sleep_for(2ms);
+      std::this_thread::sleep_for(2ms);  // the forgers' pace
     }
   });
   // Every status this reader takes is a real one; the forged ones are refused and counted.
@@ -454,11 +449,9 @@ TEST(Recovery, AServiceThatAbortsIsRestartedByItsSupervisor) {
   const int est = service_pid(*d.est);
   ASSERT_GT(est, 0) << "mrac-estimator runs no supervised service";
   ASSERT_EQ(::kill(est, SIGABRT), 0);
-  const auto end = std::chrono::steady_clock::now() + 60s;
-  while (service_pid(*d.est) == est || service_pid(*d.est) == 0) {
-    ASSERT_LT(std::chrono::steady_clock::now(), end) << s.log("mrac-estimator");
-    std::this_thread::sleep_for(20ms);
-  }
+  ASSERT_TRUE(nt::eventually("the supervisor to run a new estimator service", 60s,
+                             [&] { return service_pid(*d.est) != est && service_pid(*d.est) != 0; },
+                             [&] { return "service pid " + std::to_string(service_pid(*d.est)) + "\n" + s.log("mrac-estimator"); }));
   EXPECT_TRUE(d.est->running());
   EXPECT_NE(s.log("mrac-estimator").find("died of signal 6"), std::string::npos) << s.log("mrac-estimator");
   ASSERT_TRUE(s.client().wait_for_services(3, 60s));
@@ -480,9 +473,8 @@ TEST(Recovery, AServiceThatAbortsIsRestartedByItsSupervisor) {
   ASSERT_GT(loop, 0);
   d.loop->signal(SIGKILL);
   EXPECT_EQ(d.loop->wait(10s), 128 + SIGKILL);
-  const auto gone = std::chrono::steady_clock::now() + 10s;
-  while (alive(loop) && std::chrono::steady_clock::now() < gone) std::this_thread::sleep_for(10ms);
-  EXPECT_FALSE(alive(loop)) << "the loop's service outlived its SIGKILLed daemon";
+  EXPECT_TRUE(nt::eventually("the loop's service to end with its SIGKILLed daemon", 10s, [&] { return !alive(loop); },
+                             [&] { return "pid " + std::to_string(loop) + " alive"; }));
   d.loop.reset();
   d.stop(true);  // SIGTERM: the plant's and the estimator's daemons exit 0, as their services do
 }
@@ -501,13 +493,10 @@ TEST(Recovery, AFollowerRenewsItsParticipantWhenItsLoopNeverAuthenticates) {
   ASSERT_GT(before, 0) << "mrac-estimator runs no supervised service";
   nt::Process silent(NANOMRAC_BIN_DIR "/silent_peer", {std::to_string(s.domain()), "mrac-loop", "mrac-estimator"},
                      s.env("mrac-loop"), s.dir() + "silent_peer.log");
-  const auto end = std::chrono::steady_clock::now() + 120s;
-  while (service_pid(*est) == before || service_pid(*est) == 0) {
-    ASSERT_LT(std::chrono::steady_clock::now(), end)
-        << "the estimator was not renewed:\n" << s.log("mrac-estimator") << s.log("silent_peer");
-    ASSERT_TRUE(est->running()) << s.log("mrac-estimator");
-    std::this_thread::sleep_for(100ms);
-  }
+  ASSERT_TRUE(nt::eventually("the estimator renewed (a new service pid) while its daemon runs", 120s,
+                             [&] { return !est->running() || (service_pid(*est) != before && service_pid(*est) != 0); },
+                             [&] { return s.log("mrac-estimator") + s.log("silent_peer"); }));
+  ASSERT_TRUE(est->running()) << s.log("mrac-estimator");
   const std::string log = s.log("mrac-estimator");
   EXPECT_NE(s.log("silent_peer").find("silent_peer: discovered mrac-estimator"), std::string::npos)
       << s.log("silent_peer");
@@ -540,10 +529,9 @@ TEST(Recovery, ACtlWaitBesideAStuckLoopTriesOnceMoreWithANewParticipant) {
   nt::Process ctl(NANOMRAC_BIN_DIR "/mrac",
                   {"ctl", "--domain", std::to_string(s.domain()), "--issuer", "ctl-renewal", "--timeout", "6", "status"},
                   env, s.dir() + "ctl.log");
-  for (auto end = t0 + 60s; s.log("ctl").find("ctl-renewal: discovery") == std::string::npos;) {
-    ASSERT_LT(std::chrono::steady_clock::now(), end) << "the client discovered nothing:\n" << s.log("ctl");
-    std::this_thread::sleep_for(20ms);
-  }
+  ASSERT_TRUE(nt::eventually("the client's first discovery", 60s,
+                             [&] { return s.log("ctl").find("ctl-renewal: discovery") != std::string::npos; },
+                             [&] { return s.log("ctl"); }));
   nt::Process silent(NANOMRAC_BIN_DIR "/silent_peer", {std::to_string(s.domain()), "mrac-loop", "ctl-renewal"},
                      s.env("mrac-loop"), s.dir() + "silent_peer.log");
   const auto rc = ctl.wait(120s);

@@ -56,7 +56,7 @@ void churn(int domain, int lease_ms, bool killed, std::chrono::steady_clock::tim
       const pid_t c = fork();
       if (c == 0) {
         fdds::DomainParticipantFactory::get_instance()->create_participant(domain, churn_qos(lease_ms));
-        std::this_thread::sleep_for(std::chrono::milliseconds(life_ms(rng)));
+        std::this_thread::sleep_for(std::chrono::milliseconds(life_ms(rng)));  // the experiment: a participant's life
         raise(SIGKILL);
       }
       if (c > 0) waitpid(c, nullptr, 0);
@@ -64,7 +64,7 @@ void churn(int domain, int lease_ms, bool killed, std::chrono::steady_clock::tim
     }
     auto* f = fdds::DomainParticipantFactory::get_instance();
     auto* p = f->create_participant(domain, churn_qos(lease_ms));
-    std::this_thread::sleep_for(std::chrono::milliseconds(life_ms(rng)));
+    std::this_thread::sleep_for(std::chrono::milliseconds(life_ms(rng)));  // the experiment: a participant's life
     if (p != nullptr) f->delete_participant(p);
   }
 }

@@ -29,6 +29,7 @@
 #include "idl/nanomracPubSubTypes.h"
 #include "support/domain.hpp"
 #include "support/process.hpp"
+#include "support/wait.hpp"
 
 namespace nanomrac::testing {
 
@@ -178,7 +179,7 @@ class Stage {
     msg::RunSummary r;
     while (!stop_) {
       if (paused_) {
-        std::this_thread::sleep_for(std::chrono::milliseconds(5));
+        std::this_thread::sleep_for(std::chrono::milliseconds(5));  // the lagging reader: not taking
         continue;
       }
       bool any = false;
@@ -210,7 +211,7 @@ class Stage {
         summaries_[r.run_id()] = r;
       }
       if (any) cv_.notify_all();
-      else std::this_thread::sleep_for(std::chrono::milliseconds(1));
+      else std::this_thread::sleep_for(std::chrono::milliseconds(1));  // the reader's idle turn (take polls)
     }
   }
 

@@ -364,7 +364,6 @@ TEST(Recordings, ListDescribeAndCache) {
     w.write_metadata({"summary", {{"end", "completed"}, {"rmse_um", "0.125"}}});
     w.close();
   }
-  std::this_thread::sleep_for(std::chrono::milliseconds(20));
   std::unique_ptr<nanomrac::mcap::Writer> open;
   {
     nanomrac::mcap::WriterOptions o;
@@ -378,6 +377,12 @@ TEST(Recordings, ListDescribeAndCache) {
   std::ofstream(dir / "junk.mcap") << "not an mcap file";
   fs::create_symlink("/etc/hostname", dir / "link.mcap");
   fs::create_directory(dir / "sub.mcap");
+  // Newest first is by modification time: set apart here (a pause between the writes would
+  // rest on the file system's time resolution).
+  const auto t0 = fs::file_time_type::clock::now();
+  fs::last_write_time(dir / "run-000007-20250101T000000Z.mcap", t0 - std::chrono::seconds(2));
+  fs::last_write_time(dir / "bench-20250101T000001Z.mcap", t0 - std::chrono::seconds(1));
+  fs::last_write_time(dir / "junk.mcap", t0);
 
   const auto files = store.list();
   ASSERT_EQ(files.size(), 3u);  // the two recordings and junk.mcap; no text, hidden file, link or directory

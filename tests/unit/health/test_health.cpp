@@ -58,7 +58,7 @@ TEST(Health, WriterRewritesOnChangeAndWhenDueAndRemovesAtExit) {
     EXPECT_EQ(first->pid, ::getpid());
     EXPECT_FALSE(std::filesystem::exists(p + ".tmp"));
     // Not due, unchanged: the file keeps its time stamp.
-    std::this_thread::sleep_for(20ms);
+    std::this_thread::sleep_for(20ms);  // the experiment: time passes, within the 200 ms period
     w.update("inactive", "configuration 1 seen", 200ms);
     EXPECT_EQ(h::parse(slurp(p).substr(0, slurp(p).find('\n')))->unix_ms, first->unix_ms);
     // A change is written at once.
@@ -66,7 +66,7 @@ TEST(Health, WriterRewritesOnChangeAndWhenDueAndRemovesAtExit) {
     EXPECT_EQ(h::parse(slurp(p).substr(0, slurp(p).find('\n')))->state, "active");
     // Unchanged but due: rewritten with a newer time.
     const auto before = h::parse(slurp(p).substr(0, slurp(p).find('\n')))->unix_ms;
-    std::this_thread::sleep_for(250ms);
+    std::this_thread::sleep_for(250ms);  // the experiment: the 200 ms period passes
     w.update("active", "run 3", 200ms);
     EXPECT_GT(h::parse(slurp(p).substr(0, slurp(p).find('\n')))->unix_ms, before);
     w.remove();

@@ -52,7 +52,7 @@ Child run(F body, int signals) {
   ::close(ready[0]);
   for (int i = 0; i < signals; ++i) {
     ::kill(pid, SIGTERM);
-    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));  // the experiment: the signals 200 ms apart
   }
   Child c;
   ::waitpid(pid, &c.status, 0);
@@ -68,8 +68,8 @@ TEST(StopDeadline, AStopStuckPastTheDeadlineExitsWithCode3AndSaysSo) {
   // The stop flag is seen, but "shutting down" never ends (as a deadlock inside Fast DDS).
   const Child c = run(
       [] {
-        while (!s::g_stop.load()) std::this_thread::sleep_for(std::chrono::milliseconds(10));
-        for (;;) std::this_thread::sleep_for(std::chrono::seconds(1));
+        while (!s::g_stop.load()) std::this_thread::sleep_for(std::chrono::milliseconds(10));  // the child's idle
+        for (;;) std::this_thread::sleep_for(std::chrono::seconds(1));  // the experiment: a stop that never ends
       },
       1);
   ASSERT_TRUE(WIFEXITED(c.status)) << c.status;
@@ -80,7 +80,7 @@ TEST(StopDeadline, AStopStuckPastTheDeadlineExitsWithCode3AndSaysSo) {
 }
 
 TEST(StopDeadline, ASecondSignalExitsAtOnce) {
-  const Child c = run([] { for (;;) std::this_thread::sleep_for(std::chrono::seconds(1)); }, 2);
+  const Child c = run([] { for (;;) std::this_thread::sleep_for(std::chrono::seconds(1)); }, 2);  // never stops
   ASSERT_TRUE(WIFEXITED(c.status)) << c.status;
   EXPECT_EQ(WEXITSTATUS(c.status), s::kExitStopStuck);
   EXPECT_LT(c.seconds, 3.0);
@@ -90,8 +90,8 @@ TEST(StopDeadline, ASecondSignalExitsAtOnce) {
 TEST(StopDeadline, ACleanStopIsUntouched) {
   const Child c = run(
       [] {
-        while (!s::g_stop.load()) std::this_thread::sleep_for(std::chrono::milliseconds(10));
-        std::this_thread::sleep_for(std::chrono::milliseconds(300));  // a normal shutdown's work
+        while (!s::g_stop.load()) std::this_thread::sleep_for(std::chrono::milliseconds(10));  // the child's idle
+        std::this_thread::sleep_for(std::chrono::milliseconds(300));  // the experiment: a normal shutdown's work
       },
       1);
   ASSERT_TRUE(WIFEXITED(c.status)) << c.status;
