@@ -1,7 +1,9 @@
 #include "gnuplot.hpp"
 
 #include <cstdio>
+#include <cerrno>
 #include <cstdlib>
+#include <cstring>
 #include <fstream>
 #include <stdexcept>
 #include <unistd.h>
@@ -18,9 +20,12 @@ std::string gnuplot_quote(const std::string& path) {
 }
 
 TempFile::TempFile(const char* stem) {
-  std::string name = std::string("/tmp/") + stem + "-XXXXXX";
+  // In $TMPDIR when set (as mktemp(1) does), else /tmp.
+  const char* env = std::getenv("TMPDIR");
+  const std::string dir = env && *env ? env : "/tmp";
+  std::string name = dir + "/" + stem + "-XXXXXX";
   const int fd = mkstemp(name.data());
-  if (fd < 0) throw std::runtime_error("cannot create a temporary file in /tmp");
+  if (fd < 0) throw std::runtime_error("cannot create a temporary file in " + dir + ": " + std::strerror(errno));
   close(fd);
   path_ = name;
 }

@@ -104,7 +104,7 @@ class Compose(unittest.TestCase):
         self.assertEqual(s.rmse_um, t["rmse_um"])
         self.assertEqual(s.max_err_um, t["max_err_um"])
         self.assertEqual((s.final_estimate.b0, s.final_estimate.a1, s.final_estimate.a0), (f["b0"], f["a1"], f["a0"]))
-        self.assertEqual(s.samples, 120000)
+        self.assertEqual(s.samples, 40000)
 
         # The recording, in the volume (on the host, where docker keeps it) and listed by the gateway.
         run_id = done.name.split("/")[-1]

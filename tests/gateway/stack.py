@@ -208,6 +208,11 @@ class Stack:
                     self.wait_healthy(timeout=30 if self.secured and g + 1 < gateway_starts else 60)
                     if recorder:
                         self.wait_recorder(timeout=30 if self.secured and g + 1 < gateway_starts else 60)
+                    # The gateway hears the estimator and the plant (their node status): a pair
+                    # that never authenticated (the gateway and the estimator, in a loaded
+                    # parallel run) left every estimates stream empty.
+                    self.wait_nodes(("mrac-estimator", "mrac-plant"),
+                                    timeout=30 if self.secured and g + 1 < gateway_starts else 60)
                     return
                 except (AssertionError, RuntimeError) as e:
                     if g + 1 == gateway_starts:
@@ -234,6 +239,13 @@ class Stack:
             return last[0].state == inactive
         wait_for("the gateway to mirror a live mrac-recorder (inactive, idle)", live, timeout,
                  seen=lambda: "%s\n%s" % (last[0] if last else "no status", self.log("recorder", tail=3000)))
+
+    def wait_nodes(self, names, timeout=30):
+        """Until the gateway mirrors a fresh status (less than 2 s old) of each node named."""
+        lab = self.lab("viewer")
+        wait_for("the gateway to hear %s" % ", ".join(names),
+                 lambda: set(names) <= {n.node for n in lab.status().nodes if n.age_s < 2.0}, timeout,
+                 seen=lambda: [(n.node, round(n.age_s, 1)) for n in lab.status().nodes])
 
     def wait_healthy(self, want="SERVING", timeout=30):
         lab = self.lab("viewer")

@@ -518,9 +518,11 @@ TEST(Services, EstimatorCountsGapsInTheSampleIndices) {
 
 TEST(Services, OneShotLoopRunPrintsItsSummary) {
   nt::Stage s(12);
-  const std::string cfg = s.file("one.yaml", "experiment: {name: stationary-1, duration: 0.5}\nloop: {clock: lockstep, daq: twin}\n");
   // No pause between them: a lockstep run waits for its estimator before its first sample
-  // (LoopStatus.estimator_matched, up to loop.estimator_timeout_ms).
+  // (LoopStatus.estimator_matched, up to loop.estimator_timeout_ms: 30 s here, as a secured
+  // pair's handshakes beside the parallel suite took longer than the default 3 s).
+  const std::string cfg = s.file(
+      "one.yaml", "experiment: {name: stationary-1, duration: 0.5}\nloop: {clock: lockstep, daq: twin, estimator_timeout_ms: 30000}\n");
   auto est = s.start("mrac-estimator");
   auto loop = s.start("mrac-loop", {"--run", "--json"}, cfg);
   ASSERT_EQ(loop->wait(60s), 0) << s.log("mrac-loop");

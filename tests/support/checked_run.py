@@ -196,7 +196,14 @@ def main(argv):
             os.kill(pid, signal.SIGKILL)
         except OSError:
             pass
-    problems += left(before, machine(folder, kinds), kinds)
+    after = machine(folder, kinds)
+    # An entry in /tmp that goes within 2 s was a neighbour's temporary file (the suite runs in
+    # parallel), not a leak: only what stays is reported.
+    end = time.monotonic() + 2
+    while set(after["tmp"]) - set(before["tmp"]) and time.monotonic() < end:
+        time.sleep(0.1)  # a poll: a neighbour's file being removed, 2 s the bound
+        after["tmp"] = sorted(tmp_entries(folder))
+    problems += left(before, after, kinds)
     if problems:
         print("[checked_run] the test left behind:\n  " + "\n  ".join(problems), file=sys.stderr)
     if rc == 0 and problems:
