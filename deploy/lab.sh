@@ -32,8 +32,6 @@ log() { printf '[lab] %s\n' "$*" >&2; }
 SECURE=1
 case "${DDS_SECURITY:-1}" in 1) ;; 0) SECURE=0 ;;
   *) log "DDS_SECURITY='${DDS_SECURITY}' (allowed: 1 closed domain, the default; 0 open, loopback only)"; exit 2 ;; esac
-# sec IDENTITY: the value of NANOMRAC_DDS_SECURITY for it ("" for the open domain).
-sec() { ((SECURE)) && echo "$LAB/dds-pki:$1" || true; }
 # The LAB_DIR's lock, held while up or down runs: a second `up` on the same LAB_DIR waits
 # for none and refuses, naming who holds it.
 lock() {
@@ -79,15 +77,15 @@ up() {
     { log "the stack did not come up:"; cat "$LAB/logs/up.log" >&2; exit 1; }
   trap 'down' ERR
   NANOMRAC_DOMAIN=$(sed -n 's/^domain=//p' "$LAB/stack")
-  cat >"$LAB/env" <<ENV
+  # The stack's env (mrac stack wrote the domain, the DDS profiles and the shell's identity),
+  # and the gateway's.
+  cat >>"$LAB/env" <<ENV
 export NANOMRAC_SERVER=127.0.0.1:$(cat "$LAB/port")
 export NANOMRAC_CA=$LAB/pki/ca.pem
 export NANOMRAC_TOKEN_FILE=$LAB/tokens/admin.token
 export NANOMRAC_OPERATOR_TOKEN_FILE=$LAB/tokens/operator.token
 export NANOMRAC_VIEWER_TOKEN_FILE=$LAB/tokens/viewer.token
-export NANOMRAC_DOMAIN=$NANOMRAC_DOMAIN
 export NANOMRAC_RECORDINGS=$LAB/recordings
-export NANOMRAC_DDS_SECURITY=$(sec shell)
 export PYTHONPATH=$ROOT/clients/python:$PYGEN\${PYTHONPATH:+:\$PYTHONPATH}
 ENV
   # shellcheck disable=SC1091

@@ -30,8 +30,6 @@ done
 SECURE=1
 case "${DDS_SECURITY:-1}" in 1) ;; 0) SECURE=0 ;;
   *) echo "launch: DDS_SECURITY='${DDS_SECURITY}' (allowed: 1 closed domain, the default; 0 open, loopback only)" >&2; exit 2 ;; esac
-# sec IDENTITY: the value of NANOMRAC_DDS_SECURITY for it ("" for the open domain).
-sec() { ((SECURE)) && echo "$OUT/dds-pki:$1" || true; }
 if ((SECURE)); then
   "$ROOT/deploy/make_dds_pki.sh" "$OUT/dds-pki" 2>/dev/null
 else
@@ -53,7 +51,8 @@ trap 'echo "launch: interrupted, stopping the services" >&2; exit 130' INT TERM
 domain=$(sed -n 's/^export NANOMRAC_DOMAIN=//p' "$STACK/env")
 echo "[launch] domain $domain$( ((SECURE)) && echo " (DDS Security)" || echo " (OPEN, loopback only)"), config $CONFIG, logs in $STACK/logs" >&2
 set +e
-NANOMRAC_DOMAIN=$domain NANOMRAC_DDS_SECURITY=$(sec launcher) "$BIN/mrac" ctl --issuer launch --timeout 30 run --config "$CONFIG" \
+# The run through the launcher's identity (the stack's env has the shell's).
+NANOMRAC_DOMAIN=$domain NANOMRAC_DDS_SECURITY=$( ((SECURE)) && echo "$OUT/dds-pki:launcher") "$BIN/mrac" ctl --issuer launch --timeout 30 run --config "$CONFIG" \
   --json >"$OUT/loop.json" 2>>"$OUT/ctl.log"
 rc=$?
 set -e

@@ -3,8 +3,8 @@ include(GoogleTest)
 # The suite runs in parallel (deploy/nanomrac.sh test: ctest -j): every stack a test starts
 # is on DDS domains leased from the machine's registry (common/stack/registry.hpp), its
 # gateway on a port of the kernel's choice, its files in its own folder; only what really
-# takes the whole machine is kept apart: the namespace tests hold a resource lock (`netns`),
-# the compose test runs alone (RUN_SERIAL, below).
+# takes the whole machine is kept apart: the compose test runs alone (RUN_SERIAL, below); the
+# namespace tests name their namespaces after the test and take their subnet from their domain.
 #
 # Every test that starts processes runs through support/checked_run.py: a temporary folder
 # of its own; after it no process it started may still run and no *mrac* entry it made in
@@ -202,10 +202,10 @@ gtest_discover_tests(nanomrac_gateway_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES
 
 # Deployment: multi-host DDS across network namespaces through a discovery server (root).
 add_test(NAME Deploy.MultiHost COMMAND ${NANOMRAC_CHECKED} --netns ${PROJECT_SOURCE_DIR}/tests/deploy/multihost.sh)
-set_tests_properties(Deploy.MultiHost PROPERTIES ${NANOMRAC_CHECKED_PROPERTIES} RESOURCE_LOCK netns COST 60 ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+set_tests_properties(Deploy.MultiHost PROPERTIES ${NANOMRAC_CHECKED_PROPERTIES} COST 60 ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                      TIMEOUT 600 SKIP_RETURN_CODE 77)
 add_test(NAME Deploy.NetworkFaults COMMAND ${NANOMRAC_CHECKED} --netns ${PROJECT_SOURCE_DIR}/tests/deploy/netfaults.sh)
-set_tests_properties(Deploy.NetworkFaults PROPERTIES ${NANOMRAC_CHECKED_PROPERTIES} RESOURCE_LOCK netns COST 90 ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+set_tests_properties(Deploy.NetworkFaults PROPERTIES ${NANOMRAC_CHECKED_PROPERTIES} COST 90 ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                      TIMEOUT 900 SKIP_RETURN_CODE 77)
 # Deployment in Docker: the compose stack built, brought up, driven through the gateway
 # and torn down (root; skipped, saying so, where Docker is not installed: the README's commands install it).

@@ -146,7 +146,9 @@ struct Keeper {
       write_file(s.dir + "/stack", "domain=" + std::to_string(domain) + "\npki=" + s.pki + "\nservices=" + names + "\n");
       write_file(s.dir + "/pids", pids);
       std::string env = "export NANOMRAC_DOMAIN=" + std::to_string(domain) + "\n";
-      if (!s.pki.empty()) env += "export NANOMRAC_DDS_SECURITY=" + s.pki + ":shell\n";
+      // The shell's identity, or none for an open stack (empty: a value left in the user's
+      // shell from a closed stack would otherwise stay).
+      env += "export NANOMRAC_DDS_SECURITY=" + (s.pki.empty() ? std::string() : s.pki + ":shell") + "\n";
       if (const char* p = std::getenv("NANOMRAC_DDS_PROFILES")) env += std::string("export NANOMRAC_DDS_PROFILES=") + p + "\n";
       write_file(s.dir + "/env", env);
       write_file(s.dir + "/keeper.pid", std::to_string(::getpid()) + "\n");

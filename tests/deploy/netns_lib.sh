@@ -13,8 +13,11 @@
 for b in fast-discovery-server nft; do
   command -v "$b" >/dev/null || { echo "SKIP: $b is not installed (fastdds-tools, nftables: deploy/nanomrac.sh test installs them)"; exit 77; }
 done
-TAG="nm$(( $$ % 100000 ))"
-NET="198.18.$(( 100 + $$ % 100 ))"
+# Names and addresses of this test alone, so that the namespace tests run beside each other:
+# the namespaces carry the test's tag (tests/support/checked_run.py checks those it made), the
+# hosts' subnet is the number of the test's leased DDS domain (below).
+TAG="nm${NANOMRAC_TEST_TAG#nanomrac-test.}"
+[[ -n ${NANOMRAC_TEST_TAG:-} ]] || TAG="nm$$"
 SW="${TAG}s"; P="${TAG}p"; C="${TAG}c"; G="${TAG}g"
 W="$(mktemp -d "${TMPDIR:-/tmp}/nanomrac-${NETNS_TEST:-netns}.XXXXXX")"
 # shellcheck source=tests/support/wait.sh
@@ -31,6 +34,11 @@ cleanup() {
   rm -rf "$W"
 }
 trap cleanup EXIT
+
+# shellcheck source=deploy/stack_lease.sh
+. "$ROOT/deploy/stack_lease.sh"
+lease_domain NANOMRAC_DOMAIN || fail "no DDS domain"
+NET="198.18.$NANOMRAC_DOMAIN"  # domains 1..232: one /24 of 198.18.0.0/16 each
 
 # The network: a bridge in $SW, one veth pair per host namespace. A kernel or sandbox
 # that refuses namespaces, veths, bridges or nftables is a skip that says why, not a pass.
@@ -62,9 +70,6 @@ table bridge nanomrac {
 }
 NFT
 
-# shellcheck source=deploy/stack_lease.sh
-. "$ROOT/deploy/stack_lease.sh"
-lease_domain NANOMRAC_DOMAIN || fail "no DDS domain"
 export NANOMRAC_DDS_PROFILES="$ROOT/deploy/dds/profiles.xml"
 # The discovery servers: UDP only (no /dev/shm segments left by a killed one), the services' lease.
 DS_PROFILE="nanomrac_discovery_server@$NANOMRAC_DDS_PROFILES"

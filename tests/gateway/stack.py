@@ -28,14 +28,15 @@ from waiting import wait_for  # noqa: E402,F401 - the tests' one way to wait
 
 TOKENS = ("admin:admin", "op1:operator", "op2:operator", "viewer:viewer")
 
-# A shortened payload-change experiment (Fig. 10): 1 s, payload at 0.5 s, lockstep. Virtual
-# time: beside the suite's other tests and two busy loops a plant can stall for more than the
-# default second (a run of the parallel suite faulted so); the DAQ timeout itself is tested in
-# test_services.cpp.
+# A shortened payload-change experiment (Fig. 10): 1 s, payload at 0.5 s, lockstep, on the
+# loop's own twin (daq: twin). These tests are the gateway's: the DAQ over DDS (a round trip
+# per sample, 40 000 a second) is the services' tests' subject (test_services.cpp,
+# test_recorder.cpp, tests/deploy/*), and here it made the runs most of the suite's CPU time.
+# The estimator is still a service on DDS (theta_c in lockstep, every 40 samples).
 SHORT_YAML = """experiment: {name: payload-step, duration: 1, change_time: 0.5}
 estimator: {map_every: 40, theta_delay: 400}
 twin: {mode: twin, seed: 1}
-loop: {clock: lockstep, daq: dds, daq_timeout_ms: 10000}
+loop: {clock: lockstep, daq: twin}
 """
 
 

@@ -146,7 +146,7 @@ class EndToEnd(StackCase):
         with open(cfg, "w") as f:
             f.write("experiment: {name: payload-step, duration: 0.5, change_time: 0.25}\n"
                     "design: {fs: 20000}\nestimator: {map_every: 20, theta_delay: 400}\n"
-                    "twin: {mode: twin, seed: 1}\nloop: {clock: lockstep, daq: dds}\n")
+                    "twin: {mode: twin, seed: 1}\nloop: {clock: lockstep, daq: twin}\n")
         lease = st.mrac("lease", "acquire", "--ttl", "60", who="admin")
         self.assertEqual(lease.returncode, 0, lease.stderr)
         try:
@@ -1000,7 +1000,9 @@ class Abuse(StackCase):
         results = [None] * 8
 
         def one(i):
-            results[i] = code_of(lambda: viewer.stub.SearchDesignGrid(req, metadata=viewer._md, timeout=300))
+            # 20 s: what is judged is admission (answered or waiting at the deadline, against
+            # refused at once), not the answer (300 s made this the suite's longest wait under load).
+            results[i] = code_of(lambda: viewer.stub.SearchDesignGrid(req, metadata=viewer._md, timeout=20))
 
         threads = [threading.Thread(target=one, args=(i,)) for i in range(8)]
         for t in threads:
@@ -1022,7 +1024,7 @@ class Abuse(StackCase):
         self.release_all()
         with open(self.stack.config) as f:
             mine = f.read()
-        unsafe = mine.replace("loop: {clock: lockstep, daq: dds", "loop: {clock: lockstep, daq: dds, safe_u: 5, guard: {max_error_um: 0}", 1)
+        unsafe = mine.replace("loop: {clock: lockstep, daq: twin", "loop: {clock: lockstep, daq: twin, safe_u: 5, guard: {max_error_um: 0}", 1)
         self.assertNotEqual(unsafe, mine, "the stack's configuration has no such loop line")
         op = self.stack.lab("op1")
         self.assertEqual(code_of(lambda: op.apply(unsafe))[0], grpc.StatusCode.PERMISSION_DENIED)

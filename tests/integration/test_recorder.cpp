@@ -101,10 +101,14 @@ void stop_stack(Stack& k) {
     if (*p) (void)(*p)->wait(15s);
 }
 
-ncfg::ServiceConfig lockstep() {
+// A lockstep run; its DAQ the plant service over DDS (daq_dds: the first test's, the whole
+// data plane recorded) or the loop's own twin (the other tests: the recorder's files,
+// parts, disk and commands are their subject, and a DDS round trip per sample made their
+// runs most of their time).
+ncfg::ServiceConfig lockstep(bool daq_dds = false) {
   ncfg::ServiceConfig c;
   c.loop.clock = ncfg::LoopSettings::Clock::kLockstep;
-  c.loop.daq = ncfg::LoopSettings::Daq::kDds;
+  c.loop.daq = daq_dds ? ncfg::LoopSettings::Daq::kDds : ncfg::LoopSettings::Daq::kTwin;
   // Virtual time: on a machine this loaded (the tests' busy processes, other tests) a
   // process can stall for over a second; these tests are about the recorder, not the
   // loop's DAQ timeout (tested in test_services.cpp).
@@ -185,7 +189,7 @@ TEST(Recorder, LockstepRunUnderLoadIsRecordedCompletelyAndEqualsTheOfflineRun) {
   nt::Stage s(41);
   const std::string dir = s.dir() + "rec";
   Stack k = start_stack(s, dir);
-  const auto cfg = lockstep();
+  const auto cfg = lockstep(/*daq_dds=*/true);
   nl::RunSpec spec = nl::preset("payload-step");
   spec.duration_s = 1.0;
   spec.change_time_s = 0.5;

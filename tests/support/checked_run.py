@@ -18,8 +18,8 @@ of what the test can be held to alone:
 - No new entry named *nanomrac* or *mrac* in /tmp outside the tests' folders may remain
   (the machine's DDS domain locks, /tmp/nanomrac-locks, are shared by design). In a
   parallel run such an entry may be a neighbour's: it is named, and it is a leak either way.
-- --netns / --docker (tests that hold the suite's `netns` / `docker` resource lock, so no
-  other test makes those meanwhile): no network namespace / no Docker container or dockerd
+- --netns (the namespace tests, which name their namespaces nm<the tag's suffix>...): none
+  of those left. --docker (the compose test, which runs alone): no Docker container or dockerd
   that was not there before.
 - The suite's fixture compares the whole machine after every test with before it: network
   namespaces, containers, a dockerd, /tmp entries and Fast DDS shared-memory segments.
@@ -115,11 +115,14 @@ def machine(folder=None, kinds=ALL):
     return m
 
 
-def left(before, after, kinds):
-    """The problems: what is in `after` and not in `before`, for the kinds named."""
+def left(before, after, kinds, tag=None):
+    """The problems: what is in `after` and not in `before`, for the kinds named (namespaces:
+    with `tag`, only those named for it, nm<tag's suffix>...: tests/deploy/netns_lib.sh)."""
     out = []
     if "netns" in kinds:  # named, not deleted: it may not be this test's
-        out += ["network namespace %s left" % n for n in sorted(set(after["netns"]) - set(before["netns"]))]
+        mine = "nm" + tag.split(".", 1)[-1] if tag else ""
+        out += ["network namespace %s left" % n for n in sorted(set(after["netns"]) - set(before["netns"]))
+                if n.startswith(mine)]
     if "docker" in kinds:
         out += ["Docker container %s left" % c[:12] for c in sorted(set(after["containers"]) - set(before["containers"]))]
         if after["dockerd"] and not before["dockerd"]:
@@ -203,7 +206,7 @@ def main(argv):
     while set(after["tmp"]) - set(before["tmp"]) and time.monotonic() < end:
         time.sleep(0.1)  # a poll: a neighbour's file being removed, 2 s the bound
         after["tmp"] = sorted(tmp_entries(folder))
-    problems += left(before, after, kinds)
+    problems += left(before, after, kinds, tag)
     if problems:
         print("[checked_run] the test left behind:\n  " + "\n  ".join(problems), file=sys.stderr)
     if rc == 0 and problems:
