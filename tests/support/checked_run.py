@@ -17,12 +17,14 @@ of what the test can be held to alone:
   the test fails.
 - No new entry named *nanomrac* or *mrac* in /tmp outside the tests' folders may remain
   (the machine's DDS domain locks, /tmp/nanomrac-locks, are shared by design). In a
-  parallel run such an entry may be a neighbour's: it is named, and it is a leak either way.
+  parallel run an entry that goes within 2 s was a neighbour's temporary file; one that stays
+  is named (it may be a neighbour's: a leak either way).
 - --netns (the namespace tests, which name their namespaces nm<the tag's suffix>...): none
   of those left. --docker (the compose test, which runs alone): no Docker container or dockerd
   that was not there before.
 - The suite's fixture compares the whole machine after every test with before it: network
-  namespaces, containers, a dockerd, /tmp entries and Fast DDS shared-memory segments.
+  namespaces, containers, a dockerd, /tmp entries and Fast DDS shared-memory segments; and
+  kills any test's process still running (after: a leak; before: an interrupted suite's).
 - Every test prints its wall time and the CPU time of it and of the processes it waited
   for (`[checked_run] wall 12.3 s, cpu 4.5 s`), from which the suite's budget is read.
 
@@ -38,16 +40,38 @@ import time
 LOCKS = os.environ.get("NANOMRAC_LOCK_DIR") or "/tmp/nanomrac-locks"
 
 
+WRAPPER_PID = ".checked_run.pid"  # in the test's folder: this wrapper's pid, while it runs
+
+
+def orphans():
+    """Pids (and command lines) of processes of a test whose wrapper no longer runs (its
+    folder's WRAPPER_PID names no live process): a suite interrupted, a wrapper killed. Those
+    of another suite running on the machine at the same time are not orphans."""
+    out = {}
+    for pid, line in tagged(None).items():
+        try:
+            with open("/proc/%d/environ" % pid, "rb") as f:
+                tag = next(e for e in f.read().split(b"\0") if e.startswith(b"NANOMRAC_TEST_TAG=")).decode()[18:]
+            with open(os.path.join(tempfile.gettempdir(), tag, WRAPPER_PID)) as f:
+                os.kill(int(f.read()), 0)
+            continue  # its wrapper runs: not ours to judge
+        except (OSError, ValueError, StopIteration):
+            out[pid] = line
+    return out
+
+
 def tagged(tag):
-    """Pids (and command lines) of live processes whose environment carries the tag."""
+    """Pids (and command lines) of live processes whose environment carries the tag (any
+    test's tag for tag=None)."""
     found = {}
-    needle = ("NANOMRAC_TEST_TAG=" + tag).encode()
+    needle = ("NANOMRAC_TEST_TAG=" + (tag or "nanomrac-test.")).encode()
     for pid in os.listdir("/proc"):
         if not pid.isdigit() or int(pid) == os.getpid():
             continue
         try:
             with open("/proc/%s/environ" % pid, "rb") as f:
-                if needle not in f.read().split(b"\0"):
+                env = f.read().split(b"\0")
+                if not any(e == needle if tag else e.startswith(needle) for e in env):
                     continue
             with open("/proc/%s/stat" % pid) as f:
                 if f.read().rsplit(")", 1)[1].split()[0] == "Z":
@@ -138,7 +162,19 @@ def left(before, after, kinds, tag=None):
 def suite(mode, path):
     """The suite's fixture: --snapshot writes the machine's state, --compare checks against it."""
     import json
+    # A test's process that outlived its test (and its wrapper: a suite interrupted, a wrapper
+    # killed by ctest's timeout) is killed and named: before the suite (what an earlier,
+    # interrupted suite left) and after it (a leak of this one).
+    left_over = orphans()
+    for pid in left_over:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
+    said = ["process %d of a test still runs (killed): %s" % (pid, line) for pid, line in sorted(left_over.items())]
     if mode == "--snapshot":
+        if said:
+            print("[checked_run] left by an earlier, interrupted run:\n  " + "\n  ".join(said), file=sys.stderr)
         with open(path, "w") as f:
             json.dump(machine(), f)
         print("[checked_run] the machine before the suite: %s" % path)
@@ -149,11 +185,12 @@ def suite(mode, path):
     except OSError as e:
         print("[checked_run] no snapshot of the machine before the suite (%s): run Suite.Snapshot" % e, file=sys.stderr)
         return 1
-    problems = left(before, machine(), ALL)
+    problems = said + left(before, machine(), ALL)
     if problems:
         print("[checked_run] the suite left behind:\n  " + "\n  ".join(problems), file=sys.stderr)
         return 1
-    print("[checked_run] the suite left no network namespace, container, dockerd, /tmp entry or shared-memory segment")
+    print("[checked_run] the suite left no test's process, network namespace, container, dockerd, /tmp entry or "
+          "shared-memory segment")
     return 0
 
 
@@ -169,6 +206,8 @@ def main(argv):
         return 2
     folder = tempfile.mkdtemp(prefix="nanomrac-test.")
     tag = os.path.basename(folder)
+    with open(os.path.join(folder, WRAPPER_PID), "w") as f:
+        f.write(str(os.getpid()))
     before = machine(folder, kinds)
     env = dict(os.environ, TMPDIR=folder, TEST_TMPDIR=folder, NANOMRAC_TEST_TAG=tag)
     # A session of its own (as the services it starts get, and as `mrac stack` gives a
