@@ -34,6 +34,9 @@ ncfg::ServiceConfig lockstep_config(bool plant = true) {
   ncfg::ServiceConfig c;
   c.loop.clock = ncfg::LoopSettings::Clock::kLockstep;
   c.loop.daq = plant ? ncfg::LoopSettings::Daq::kDds : ncfg::LoopSettings::Daq::kTwin;
+  // Virtual time: beside the parallel suite and busy processes an estimator can stall past
+  // the default 3 s; the tests of an estimator's loss set their own (300 ms).
+  c.loop.estimator_timeout_ms = 15000;
   return c;
 }
 
