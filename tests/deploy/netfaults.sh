@@ -80,7 +80,10 @@ for pct in 1 5; do
 done
 
 echo "2. the plant's link cut for 2 s"
-yaml cut 2.0 10000
+# A DAQ timeout well past the cut: the run waits for the link. (10 s was not enough beside the
+# parallel suite and two busy loops: the lockstep exchange resumed more than 8 s after the link
+# came back, the peers' leases ended during the cut and discovery took that long again.)
+yaml cut 2.0 30000
 "$BIN/mrac" sim --config "$W/cut.yaml" --json --no-progress >"$W/cut.offline.json"
 ctl run --config "$W/cut.yaml" --json >"$W/cut.json" 2>"$W/cut.ctl.log" &
 run_pid=$!; pids+=($run_pid)
@@ -91,7 +94,7 @@ kill -0 "$run_pid" 2>/dev/null || fail "the run ended before the link came back:
 ip -n "$SW" link set "b$P" up
 wait "$run_pid" || true
 equal cut
-echo "   with a 10 s DAQ timeout: the run waited and completed, equal to the offline run"
+echo "   with a 30 s DAQ timeout: the run waited and completed, equal to the offline run"
 
 yaml cutfault 3.0 1000
 ctl run --config "$W/cutfault.yaml" --json >"$W/cutfault.json" 2>"$W/cutfault.ctl.log" &

@@ -33,12 +33,13 @@ TOKENS = ("admin:admin", "op1:operator", "op2:operator", "viewer:viewer")
 # per sample, 40 000 a second) is the services' tests' subject (test_services.cpp,
 # test_recorder.cpp, tests/deploy/*), and here it made the runs most of the suite's CPU time.
 # The estimator is still a service on DDS (theta_c in lockstep, every 40 samples); virtual
-# time, so it is declared lost only after 15 s without theta_c (beside the parallel suite and
-# two busy loops an estimator stalled past the default 3 s and a run counted a loss).
+# time, so it is declared lost only after 10 s without theta_c, the longest a safe
+# configuration allows (beside the parallel suite and two busy loops an estimator stalled past
+# the default 3 s and a run counted a loss).
 SHORT_YAML = """experiment: {name: payload-step, duration: 1, change_time: 0.5}
 estimator: {map_every: 40, theta_delay: 400}
 twin: {mode: twin, seed: 1}
-loop: {clock: lockstep, daq: twin, estimator_timeout_ms: 15000}
+loop: {clock: lockstep, daq: twin, estimator_timeout_ms: 10000}
 """
 
 

@@ -146,7 +146,7 @@ class EndToEnd(StackCase):
         with open(cfg, "w") as f:
             f.write("experiment: {name: payload-step, duration: 0.5, change_time: 0.25}\n"
                     "design: {fs: 20000}\nestimator: {map_every: 20, theta_delay: 400}\n"
-                    "twin: {mode: twin, seed: 1}\nloop: {clock: lockstep, daq: twin, estimator_timeout_ms: 15000}\n")
+                    "twin: {mode: twin, seed: 1}\nloop: {clock: lockstep, daq: twin, estimator_timeout_ms: 10000}\n")
         lease = st.mrac("lease", "acquire", "--ttl", "60", who="admin")
         self.assertEqual(lease.returncode, 0, lease.stderr)
         try:

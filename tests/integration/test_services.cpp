@@ -35,8 +35,9 @@ ncfg::ServiceConfig lockstep_config(bool plant = true) {
   c.loop.clock = ncfg::LoopSettings::Clock::kLockstep;
   c.loop.daq = plant ? ncfg::LoopSettings::Daq::kDds : ncfg::LoopSettings::Daq::kTwin;
   // Virtual time: beside the parallel suite and busy processes an estimator can stall past
-  // the default 3 s; the tests of an estimator's loss set their own (300 ms).
-  c.loop.estimator_timeout_ms = 15000;
+  // the default 3 s (10 s: the longest a safe configuration allows); the tests of an
+  // estimator's loss set their own (300 ms).
+  c.loop.estimator_timeout_ms = 10000;
   return c;
 }
 

@@ -55,7 +55,7 @@ ncfg::ServiceConfig lockstep_config() {
   c.loop.clock = ncfg::LoopSettings::Clock::kLockstep;
   c.loop.daq = ncfg::LoopSettings::Daq::kDds;
   c.loop.daq_timeout_ms = 10000;        // virtual time: a loaded machine may stall the plant,
-  c.loop.estimator_timeout_ms = 15000;  // and the estimator
+  c.loop.estimator_timeout_ms = 10000;  // and the estimator
   return c;
 }
 
