@@ -144,41 +144,33 @@ class Stack:
             raise RuntimeError("mrac stack start %s failed (exit %d): %s" % (name, r.returncode, r.stderr.strip()))
         return int(r.stdout.strip())
 
-    def start_recorder(self, wait=False):
-        """The recorder again; with `wait`, until the gateway mirrors it live. Secured, a
-        recorder not mirrored within 30 s is started again, twice at most (Fast DDS 2.9's
+    def _start_until(self, name, args, ready):
+        """Starts service NAME again and waits for ready(timeout) (raising AssertionError when
+        not). Secured, one not ready within 30 s is started again, twice at most (Fast DDS 2.9's
         secured pair that never authenticates: as nt::Daemons::start_estimator)."""
+        starts = 3 if self.secured else 1
+        for n in range(starts):
+            pid = self.start(name, args)
+            try:
+                ready(30 if n + 1 < starts else 60)
+                return pid
+            except AssertionError as e:
+                if n + 1 == starts:
+                    raise
+                sys.stderr.write("[test] %s\n[test] starting the %s again\n" % (str(e)[:400], name))
+                self.kill(name, signal.SIGTERM)
+
+    def start_recorder(self, wait=False):
+        """The recorder again; with `wait`, until the gateway mirrors it live (_start_until)."""
         if not wait:
             return self.start("recorder", ["--no-sync"])
-        starts = 3 if self.secured else 1
-        for n in range(starts):
-            pid = self.start("recorder", ["--no-sync"])
-            try:
-                self.wait_recorder(timeout=30 if n + 1 < starts else 60)
-                return pid
-            except AssertionError as e:
-                if n + 1 == starts:
-                    raise
-                sys.stderr.write("[test] %s\n[test] starting the recorder again\n" % str(e)[:400])
-                self.kill("recorder", signal.SIGTERM)
+        return self._start_until("recorder", ["--no-sync"], lambda t: self.wait_recorder(timeout=t))
 
     def start_loop(self, wait=False):
-        """The loop again; with `wait`, until the gateway serves (it has the loop). Secured, a
-        loop the gateway has not within 30 s is started again, twice at most (as
-        start_recorder)."""
+        """The loop again; with `wait`, until the gateway serves (it has the loop: _start_until)."""
         if not wait:
             return self.start("loop")
-        starts = 3 if self.secured else 1
-        for n in range(starts):
-            pid = self.start("loop")
-            try:
-                self.wait_healthy("SERVING", timeout=30 if n + 1 < starts else 60)
-                return pid
-            except AssertionError as e:
-                if n + 1 == starts:
-                    raise
-                sys.stderr.write("[test] %s\n[test] starting the loop again\n" % str(e)[:400])
-                self.kill("loop", signal.SIGTERM)
+        return self._start_until("loop", [], lambda t: self.wait_healthy("SERVING", timeout=t))
 
     def start_gateway(self, extra=(), port=None):
         """The gateway again; on `port` (default: the one it had), with `extra` arguments."""
