@@ -163,7 +163,7 @@ target_link_libraries(nanomrac_service_tests PRIVATE nanomrac::dds nanomrac::con
                       nlohmann_json::nlohmann_json GTest::gtest_main)
 target_compile_definitions(nanomrac_service_tests PRIVATE NANOMRAC_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                            NANOMRAC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-add_dependencies(nanomrac_service_tests mrac-loop mrac-estimator mrac-plant)
+add_dependencies(nanomrac_service_tests mrac-loop mrac-estimator mrac-plant mrac)
 nanomrac_checked(nanomrac_service_tests ${NANOMRAC_CHECKED})
 gtest_discover_tests(nanomrac_service_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 ${NANOMRAC_CHECKED_PROPERTIES} COST 40)
 

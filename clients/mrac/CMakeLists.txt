@@ -17,7 +17,6 @@ add_library(mrac_cli_lib STATIC
   health_command.cpp
   config_command.cpp
   stack_command.cpp
-  stack_launcher.cpp
   readiness.cpp
   gnuplot.cpp
   terminal.cpp

@@ -25,6 +25,15 @@ namespace nanomrac::cli {
 
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
+using stack::exit_code;
+using stack::keeper_of;
+using stack::launch_stack;
+using stack::process_alive;
+using stack::signal_service;
+using stack::stack_pids;
+using stack::stack_value;
+using stack::start_service;
+using stack::stop_stack;
 
 void add_stack_command(CLI::App& app, StackCommand& c) {
   c.sub = app.add_subcommand("stack", "the stacks of this machine: up, wait, status, down; DDS domain leases");
@@ -43,6 +52,9 @@ void add_stack_command(CLI::App& app, StackCommand& c) {
   c.up->add_option("--tokens", c.spec.tokens, "the gateway's token file (deploy/make_tokens.sh)");
   c.up->add_option("--recordings", c.spec.recordings, "the recorder's directory (default: DIR/recordings)");
   c.up->add_option("--arg", c.spec.args, "NAME:ARG: one more argument of service NAME (repeat it)");
+  c.up->add_option("--netns", c.spec.netns, "NAME:NS: service NAME runs in network namespace NS (ip netns exec)");
+  c.up->add_option("--wrap", c.spec.wrap, "NAME:CMD: service NAME runs under CMD (e.g. 'recorder:prlimit --fsize=9000 --')");
+  c.up->add_flag("--no-wait", c.no_wait, "return once the services are started (wait with mrac stack wait)");
   c.up->add_option("--identity", c.identity, "this command's DDS identity in the PKI")->capture_default_str();
   c.up->add_option("--timeout", c.timeout_s, "seconds to wait until up")->capture_default_str();
   c.start = c.sub->add_subcommand("start", "start one service of the stack of DIR again (it must not run); prints its pid");
@@ -50,6 +62,8 @@ void add_stack_command(CLI::App& app, StackCommand& c) {
   dir(c.start);
   c.start->add_option("--arg", c.spec.args, "NAME:ARG: instead of the stack's own arguments of NAME (repeat it)");
   c.start->add_option("--listen", c.spec.listen, "the gateway's address (default: the stack's)");
+  c.start->add_option("--config", c.spec.config, "its boot configuration (default: the stack's)");
+  c.start->add_option("--netns", c.start_netns, "its network namespace (default: the stack's for it)");
   c.start->add_option("--timeout", c.timeout_s, "seconds to wait for the keeper")->capture_default_str();
   c.kill = c.sub->add_subcommand("kill", "signal one service of the stack of DIR (TERM, INT, KILL: until it is gone)");
   c.kill->add_option("NAME", c.name, "plant, estimator, recorder, loop or gateway")->required();
@@ -171,7 +185,9 @@ int print_stack_status(const std::string& dir, std::ostream& out) {
     for (const auto& [n, pid] : stack_pids(dir)) {
       const bool runs = process_alive(pid);
       all &= runs;
-      j["services"].push_back({{"name", n}, {"pid", pid}, {"runs", runs}});
+      nlohmann::json sj{{"name", n}, {"pid", pid}, {"runs", runs}};
+      if (const int code = exit_code(dir, pid); code >= 0) sj["exit"] = code;
+      j["services"].push_back(sj);
     }
   }
   out << j.dump(2) << "\n";
@@ -211,7 +227,8 @@ int run_stack(StackCommand& c, std::istream& in, std::ostream& out, std::ostream
     if (c.wait->parsed()) return wait_stack(c.spec.dir, c.identity, c.timeout_s, err);
     if (c.start->parsed()) {
       const bool listen_given = c.start->count("--listen") > 0;
-      out << start_service(c.spec.dir, c.name, c.spec.args, listen_given ? c.spec.listen : std::string(), c.timeout_s)
+      out << start_service(c.spec.dir, c.name, c.spec.args, listen_given ? c.spec.listen : std::string(), c.timeout_s,
+                           c.spec.config, c.start_netns)
           << "\n";
       return 0;
     }
@@ -244,6 +261,11 @@ int run_stack(StackCommand& c, std::istream& in, std::ostream& out, std::ostream
     // again: a new participant, new handshakes, seconds instead of a whole stack.
     const bool secured = !c.spec.pki.empty();
     launch_stack(c.spec);
+    if (c.no_wait) {
+      err << "mrac stack: started in " << c.spec.dir << ": domain " << stack_value(c.spec.dir, "domain") << ", "
+          << c.services << " (not awaited: mrac stack wait --dir " << c.spec.dir << ")\n";
+      return 0;
+    }
     Unmet unmet;
     int rc = wait_stack(c.spec.dir, c.identity, secured ? c.timeout_s / 2 : c.timeout_s, err, &unmet);
     for (int again = 1; rc != 0 && secured && again <= 2; ++again) {

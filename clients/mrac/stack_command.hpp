@@ -4,16 +4,18 @@
 // domain leases (common/stack/registry.hpp).
 //   mrac stack up --dir D [--services plant,estimator,loop] [--config F [--configure]] [--dds-pki P]
 //                 [--domain N] [--listen A --tls-cert F --tls-key F --tokens F] [--recordings R]
-//                 [--arg NAME:ARG]... [--timeout S]
+//                 [--arg NAME:ARG]... [--netns NAME:NS]... [--wrap NAME:CMD]... [--timeout S]
+//                 [--no-wait]
 //                                   start them, wait until up (readiness.hpp; the gateway's
 //                                   port file), exit 0; 5: not up in time (stopped again,
 //                                   saying what was seen), 2: bad input
 //   mrac stack wait --dir D [--timeout S]   until the stack of D is up (0) or not (5)
-//   mrac stack status --dir D       JSON: domain, keeper, each service's pid and whether it
-//                                   runs; exit 0 all run, 1 not
-//   mrac stack start NAME --dir D [--arg NAME:ARG]... [--listen A]
+//   mrac stack status --dir D       JSON: domain, keeper, each service's pid, whether it
+//                                   runs and, if it ended, its exit code; exit 0 all run, 1 not
+//   mrac stack start NAME --dir D [--arg NAME:ARG]... [--config F] [--netns NS] [--listen A]
 //                                   start service NAME of the stack again (it must not run;
-//                                   the keeper starts it, its log appended): prints its pid
+//                                   the keeper starts it, its log appended), or one more
+//                                   service: prints its pid
 //   mrac stack kill NAME --dir D [--signal S]
 //                                   signal one service (TERM by default; KILL, INT, STOP,
 //                                   CONT, TSTP); TERM, INT, KILL wait until it is gone
@@ -30,7 +32,7 @@
 
 #include <CLI/CLI.hpp>
 
-#include "stack_launcher.hpp"
+#include "stack/launcher.hpp"
 
 namespace nanomrac::cli {
 
@@ -38,9 +40,10 @@ struct StackCommand {
   CLI::App* sub = nullptr;
   CLI::App *up = nullptr, *down = nullptr, *status = nullptr, *wait = nullptr, *domain = nullptr, *held = nullptr,
            *start = nullptr, *kill = nullptr;
-  StackSpec spec;
-  std::string services = "plant,estimator,loop", identity = "launcher", name, signal = "TERM";
+  stack::StackSpec spec;
+  std::string services = "plant,estimator,loop", identity = "launcher", name, signal = "TERM", start_netns;
   double timeout_s = 60.0;
+  bool no_wait = false;  // up: return once the keeper started them (the caller waits its own way)
   int first = 1, last = 232, which = -1;
 };
 void add_stack_command(CLI::App& app, StackCommand& c);

@@ -30,13 +30,13 @@ loop: {clock: lockstep, daq: dds, daq_timeout_ms: 10000, estimator_timeout_ms: 1
 YAML
 
 echo "1. multicast discovery cannot cross the namespaces"
-start "$C" loop0 "$BIN/mrac-loop" --config "$W/run.yaml"
+stack_up stack0 --services loop --netns "loop:$C" --arg loop:--config --arg "loop:$W/run.yaml"
 set +e
 in_ns "$G" "$BIN/mrac" ctl --timeout 4 status >/dev/null 2>"$W/status0.log"
 rc=$?
 set -e
 [[ $rc -eq 5 ]] || fail "a client in another namespace found the loop without a discovery server (exit $rc)"
-kill -TERM "$pid_loop0"; wait "$pid_loop0" 2>/dev/null || true
+"$BIN/mrac" stack down --dir "$W/stack0" 2>"$W/down0.log" || fail "the first loop's stack did not stop cleanly: $(cat "$W/down0.log")"
 
 echo "2. through the discovery server: a lockstep run equals the offline run"
 export NANOMRAC_DISCOVERY_SERVERS="0@$NET.2:11811,1@$NET.3:11811"
@@ -44,10 +44,8 @@ start "$C" discovery fast-discovery-server -i 0 -l "$NET.2" -p 11811 -b -x "$DS_
 start "$G" discovery1 fast-discovery-server -i 1 -l "$NET.3" -p 11811 -b -x "$DS_PROFILE"
 wait_bound "$C" 11811
 wait_bound "$G" 11811
-start "$P" plant "$BIN/mrac-plant"
-start "$C" estimator "$BIN/mrac-estimator"
-start "$C" loop "$BIN/mrac-loop" --config "$W/run.yaml"
-start "$G" recorder "$BIN/mrac-recorder" --dir "$W/rec" --no-sync
+stack_up stack --services plant,estimator,loop,recorder --netns "plant:$P" --netns "estimator:$C" --netns "loop:$C" \
+  --netns "recorder:$G" --recordings "$W/rec" --arg recorder:--no-sync --arg loop:--config --arg "loop:$W/run.yaml"
 in_ns "$G" "$BIN/mrac" ctl --timeout 120 --issuer multihost run --config "$W/run.yaml" --json >"$W/run1.json" 2>"$W/ctl1.log" ||
   fail "the run through the discovery server did not complete"
 "$BIN/mrac" sim --config "$W/run.yaml" --json --no-progress --csv "$W/offline.csv" >"$W/offline.json"

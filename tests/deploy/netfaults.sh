@@ -133,9 +133,8 @@ equal after
 echo "   after clear-fault the next run completes, equal to the offline run"
 
 echo "3. realtime mode, the estimator across the lossy bridge"
-kill -TERM "$pid_estimator"
-wait "$pid_estimator" 2>/dev/null || true
-start "$G" estimator2 "$BIN/mrac-estimator"
+"$BIN/mrac" stack kill estimator --dir "$W/stack" >/dev/null || fail "the estimator did not stop"
+"$BIN/mrac" stack start estimator --dir "$W/stack" --netns "$G" >/dev/null || fail "the estimator did not start on $G"
 # (--recorder: and the recorder reads the new estimator's writers, for the gap accounting below.)
 ctl wait --recorder 2>"$W/wait2.log" || fail "the restarted estimator does not answer commands: $(tail -n 3 "$W/wait2.log")"
 cat >"$W/rt.yaml" <<YAML

@@ -3,8 +3,9 @@
 # veth pairs through a bridge in a fourth ($SW) whose nftables table `bridge nanomrac`
 # drops every multicast packet (a network without multicast: Fast DDS sends multicast out
 # of each interface, route or not, so it is dropped on the wire). Defines fail, skip,
-# in_ns, start (a daemon in a namespace, by pid), netns_stack, netns_loss/netns_dropped,
-# cleanup on exit (processes by pid, then whatever still runs in a namespace, the
+# in_ns, stack_up (services as a stack of `mrac stack`, each in its host's namespace), start
+# (another daemon in a namespace, by pid), netns_stack, netns_loss/netns_dropped,
+# cleanup on exit (the stacks, processes by pid, then whatever still runs in a namespace, the
 # namespaces — and with them the veths and the bridge —, the folder $W; NANOMRAC_KEEP_FAILED=DIR
 # keeps a copy of $W there when a check fails). Needs root; exit 77 (skip) when the kernel or sandbox refuses
 # namespaces, veths, bridges or nftables.
@@ -23,8 +24,16 @@ W="$(mktemp -d "${TMPDIR:-/tmp}/nanomrac-${NETNS_TEST:-netns}.XXXXXX")"
 # shellcheck source=tests/support/wait.sh
 . "$ROOT/tests/support/wait.sh"
 pids=()
-fail() { echo "FAIL: $*"; [[ -n ${NANOMRAC_KEEP_FAILED:-} ]] && cp -r "$W" "$NANOMRAC_KEEP_FAILED"; for f in "$W"/*.log; do echo "--- $f"; tail -n 5 "$f"; done; exit 1; }
+fail() {
+  echo "FAIL: $*"
+  [[ -n ${NANOMRAC_KEEP_FAILED:-} ]] && cp -r "$W" "$NANOMRAC_KEEP_FAILED"
+  for f in "$W"/*.log "$W"/*/logs/*.log; do [[ -f $f ]] && { echo "--- $f"; tail -n 5 "$f"; }; done
+  exit 1
+}
 cleanup() {
+  # The stacks (mrac stack: their keepers stop their services and check that none is left),
+  # then the other daemons by pid.
+  for k in "$W"/*/keeper.pid; do [[ -f $k ]] && "$BIN/mrac" stack down --dir "$(dirname "$k")" 2>/dev/null; done
   stop_pids "${pids[@]}"
   # Whatever still runs inside a namespace (a child of a child) goes with it.
   for n in "$P" "$C" "$G" "$SW"; do
@@ -77,7 +86,15 @@ DS_PROFILE="nanomrac_discovery_server@$NANOMRAC_DDS_PROFILES"
 # (it is bound to loopback otherwise; docs/security.md).
 export NANOMRAC_DDS_OPEN=network
 in_ns() { local n=$1; shift; ip netns exec "$n" "$@"; }
-start() {  # start NS NAME CMD...: a daemon in a namespace (cwd $W), its log in $W/NAME.log
+# The services run as stacks of the project's launcher (mrac stack, its --netns for the host
+# each service is on): stack_up DIR ARGS... starts one in $W/DIR (its logs in $W/DIR/logs),
+# on this test's domain, without waiting (the tests wait with `mrac ctl wait` from a host).
+stack_up() {
+  local d=$1; shift
+  "$BIN/mrac" stack up --no-wait --dir "$W/$d" --domain "$NANOMRAC_DOMAIN" "$@" 2>"$W/$d.up.log" ||
+    fail "mrac stack up $*: $(cat "$W/$d.up.log")"
+}
+start() {  # start NS NAME CMD...: a daemon that is no service (a discovery server) in a namespace (cwd $W), its log in $W/NAME.log
   local n=$1 name=$2; shift 2
   (cd "$W" && exec ip netns exec "$n" "$@" >"$W/$name.log" 2>&1 </dev/null) & pids+=($!)
   eval "pid_$name=$!"
@@ -87,7 +104,7 @@ start() {  # start NS NAME CMD...: a daemon in a namespace (cwd $W), its log in 
 # 2 s after the run's summary: the linger), 60 s the bound — an event, not a pause.
 wait_closed() {
   local pat="closed $W/rec/run-$(printf '%06d' "$1")-"
-  wait_until "the recorder to close run $1's file" 60 grep -qF "$pat" "$W/recorder.log" ||
+  wait_until "the recorder to close run $1's file" 60 grep -qF "$pat" "$W/stack/logs/recorder.log" ||
     fail "the recorder did not close run $1's file within 60 s"
 }
 # wait_k K: until the loop's status (read from the recorder's host) says a run is active and
@@ -128,14 +145,13 @@ table bridge nmloss {
 NFT
 }
 netns_dropped() { ip netns exec "$SW" nft list table bridge nmloss | sed -n 's/.*packets \([0-9]*\).*/\1/p'; }
-# netns_stack: the services through a discovery server on $C — mrac-plant on $P, the
-# discovery server, mrac-estimator and mrac-loop on $C, mrac-recorder (into $W/rec) on $G.
+# netns_stack [ARGS...]: the services through a discovery server on $C — mrac-plant on $P, the
+# discovery server, mrac-estimator and mrac-loop on $C, mrac-recorder (into $W/rec) on $G — one
+# stack in $W/stack (mrac stack ARGS: e.g. --arg loop:--config --arg loop:FILE).
 netns_stack() {
   export NANOMRAC_DISCOVERY_SERVERS="$NET.2:11811"
   start "$C" discovery fast-discovery-server -i 0 -l "$NET.2" -p 11811 -b -x "$DS_PROFILE"
   wait_bound "$C" 11811  # the server up before its clients start
-  start "$P" plant "$BIN/mrac-plant"
-  start "$C" estimator "$BIN/mrac-estimator"
-  start "$C" loop "$BIN/mrac-loop"
-  start "$G" recorder "$BIN/mrac-recorder" --dir "$W/rec" --no-sync
+  stack_up stack --services plant,estimator,loop,recorder --netns "plant:$P" --netns "estimator:$C" \
+    --netns "loop:$C" --netns "recorder:$G" --recordings "$W/rec" --arg recorder:--no-sync "$@"
 }

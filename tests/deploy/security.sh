@@ -39,16 +39,18 @@ export NANOMRAC_DDS_PROFILES="$ROOT/deploy/dds/profiles.xml"
 unset NANOMRAC_DISCOVERY_SERVERS NANOMRAC_DDS_SECURITY
 pids=()
 cleanup() {
+  # The stacks (mrac stack: their keepers stop their services, nothing left), then the rest by pid.
+  for k in "$W"/*/keeper.pid; do [[ -f $k ]] && "$BIN/mrac" stack down --dir "$(dirname "$k")" 2>/dev/null; done
   stop_pids "${pids[@]}"
   rm -rf "$W"
 }
 trap cleanup EXIT
-fail() { echo "FAIL: $*"; for f in "$W"/*.log; do echo "--- $f"; tail -n 4 "$f" | cut -c1-300; done; exit 1; }
+fail() { echo "FAIL: $*"; for f in "$W"/*.log "$W"/*/logs/*.log; do [[ -f $f ]] && { echo "--- $f"; tail -n 4 "$f" | cut -c1-300; }; done; exit 1; }
 as() {  # as IDENTITY CMD...: with that identity of the PKI in $W/pki ("": none)
   local id=$1; shift
   if [[ -n $id ]]; then NANOMRAC_DDS_SECURITY="$W/pki:$id" "$@"; else "$@"; fi
 }
-start() {  # start NAME IDENTITY CMD...: the program's own pid in pids (exec), so cleanup stops it
+start() {  # start NAME IDENTITY CMD...: a program that is not the stack's (a stranger), its own pid in pids (exec), so cleanup stops it
   local name=$1 id=$2; shift 2
   (cd "$W" && NANOMRAC_DDS_SECURITY=${id:+$W/pki:$id} exec "$@" >"$W/$name.log" 2>&1 </dev/null) & pids+=($!)
 }
@@ -76,16 +78,12 @@ if [[ $MODE == wire ]]; then
   # No AF_PACKET here (a sandbox without CAP_NET_RAW): a skip that says why, never a pass.
   [[ -f $W/wire.json.ready ]] || { echo "SKIP: the loopback capture could not start: $(tail -n 1 "$W/wire.log")"; exit 77; }
 fi
-start plant plant "$BIN/mrac-plant"
-start estimator estimator "$BIN/mrac-estimator"
-start loop loop "$BIN/mrac-loop"
+# The stack, each service with its identity of $W/pki, up by the services' word (mrac stack
+# up: with DDS Security, Fast DDS 2.9 rarely leaves a pair of participants that never start
+# talking, docs/security.md; the launcher starts the side that is missing again).
+"$BIN/mrac" stack up --dir "$W/stack" --domain "$NANOMRAC_DOMAIN" --dds-pki "$W/pki" --timeout 120 2>"$W/up.log" ||
+  fail "the secured services are not up: $(cat "$W/up.log")"
 "$BIN/mrac" sim --config "$W/run.yaml" --json --no-progress >"$W/offline.json" || fail "mrac sim"
-# Up first, by the services' word (mrac ctl wait). With DDS Security, Fast DDS 2.9 rarely
-# leaves a pair of participants that never start talking (docs/security.md): a second wait is
-# a new participant (its own handshakes) before the stack is judged not up.
-as launcher "$BIN/mrac" ctl --issuer security-test --timeout 60 wait 2>"$W/wait.log" ||
-  as launcher "$BIN/mrac" ctl --issuer security-test --timeout 60 wait 2>>"$W/wait.log" ||
-  fail "the secured services are not up: $(cat "$W/wait.log")"
 as launcher "$BIN/mrac" ctl --issuer security-test --timeout 120 run --config "$W/run.yaml" --json >"$W/run.json" 2>"$W/ctl.log" ||
   fail "the secured run did not complete: $(tail -n 2 "$W/ctl.log")"
 /usr/bin/python3 - "$W/run.json" "$W/offline.json" <<'PY' || fail "the secured run differs from the offline run"
@@ -97,24 +95,16 @@ assert run["tracking"]["rmse_um"] == off["tracking"]["rmse_um"], (run["tracking"
 assert run["tracking"]["max_err_um"] == off["tracking"]["max_err_um"]
 print("   completed, RMSE %.17g um = mrac sim; %d theta_c applied" % (run["tracking"]["rmse_um"], run["theta_c"]["applied"]))
 PY
-grep -q "bound to the run" "$W/loop.log" || fail "the secured loop never bound the estimator"
+grep -q "bound to the run" "$W/stack/logs/loop.log" || fail "the secured loop never bound the estimator"
 # The same with --protection sign (submessages signed, not encrypted), on a second domain.
 "$ROOT/deploy/make_dds_pki.sh" "$W/pki-sign" --protection sign 2>/dev/null || fail "make_dds_pki.sh --protection sign"
 grep -q "<metadata_protection_kind>SIGN<" "$W/pki-sign/governance.xml" || fail "the sign governance"
-(
-  export NANOMRAC_DOMAIN=$SIGN_DOMAIN
-  sp=()
-  trap 'kill -TERM "${sp[@]}" 2>/dev/null; wait' EXIT
-  for svc in plant estimator loop; do
-    NANOMRAC_DDS_SECURITY="$W/pki-sign:$svc" "$BIN/mrac-$svc" >"$W/sign-$svc.log" 2>&1 </dev/null & sp+=($!)
-  done
-  # Up first, by the services' word, as in step 1 (mrac ctl wait, a second one a new
-  # participant): a loaded run once saw no loop status within 30 s of `ctl status` here.
-  sw() { NANOMRAC_DDS_SECURITY="$W/pki-sign:launcher" "$BIN/mrac" ctl --issuer security-test --timeout 60 wait 2>>"$W/wait-sign.log"; }
-  { sw || sw; } || { echo "not up: $(cat "$W/wait-sign.log")" >"$W/ctl-sign.log"; exit 1; }
-  NANOMRAC_DDS_SECURITY="$W/pki-sign:launcher" "$BIN/mrac" ctl --issuer security-test --timeout 120 run --config "$W/run.yaml" \
-    --json >"$W/run-sign.json" 2>"$W/ctl-sign.log"
-) || fail "the sign-mode run did not complete: $(tail -n 2 "$W/ctl-sign.log")"
+"$BIN/mrac" stack up --dir "$W/sign" --domain "$SIGN_DOMAIN" --dds-pki "$W/pki-sign" --timeout 120 2>"$W/up-sign.log" ||
+  fail "the sign-mode services are not up: $(cat "$W/up-sign.log")"
+NANOMRAC_DOMAIN=$SIGN_DOMAIN NANOMRAC_DDS_SECURITY="$W/pki-sign:launcher" "$BIN/mrac" ctl --issuer security-test --timeout 120 \
+  run --config "$W/run.yaml" --json >"$W/run-sign.json" 2>"$W/ctl-sign.log" ||
+  fail "the sign-mode run did not complete: $(tail -n 2 "$W/ctl-sign.log")"
+"$BIN/mrac" stack down --dir "$W/sign" 2>"$W/down-sign.log" || fail "the sign-mode stack did not stop cleanly: $(cat "$W/down-sign.log")"
 /usr/bin/python3 - "$W/run-sign.json" "$W/offline.json" <<'PY' || fail "the sign-mode run differs from the offline run"
 import json, sys
 run, off = json.load(open(sys.argv[1])), json.load(open(sys.argv[2]))

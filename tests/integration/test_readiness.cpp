@@ -52,7 +52,7 @@ TEST(Readiness, TheLoopSaysWhenItHasItsPlant) {
   const auto [rc, out] = ctl_wait("wait1.log", 5);
   EXPECT_EQ(rc, 5) << out;
   EXPECT_NE(out.find("fewer than 3 services"), std::string::npos) << out;
-  d.plant = s.start("mrac-plant");
+  d.restart("plant");
   EXPECT_TRUE(s.wait_status([](const msg::LoopStatus& x) { return x.plant_matched(); }, 60s))
       << "the loop never reported its plant";
   const auto [rc2, out2] = ctl_wait("wait2.log", 60);
@@ -136,6 +136,8 @@ TEST(Stack, UpStatusDownLeaveNothingBehind) {
         return rc2 == 1 && st2.find("\"runs\": false") != std::string::npos;
       },
       [&] { return last; }));
+  // Its exit code is the keeper's: 128 + SIGKILL.
+  EXPECT_NE(last.find("\"exit\": 137"), std::string::npos) << last;
   // Started again by the keeper (its log appended), once: a second start is refused while it
   // runs; `mrac stack kill` ends it and returns once it is gone.
   const auto [s1, pid1] = sh(kMrac + " stack start estimator --dir " + dir);
@@ -148,11 +150,22 @@ TEST(Stack, UpStatusDownLeaveNothingBehind) {
   EXPECT_NE(twice.find("runs (pid " + std::to_string(again) + ")"), std::string::npos) << twice;
   const auto [s3, bad] = sh(kMrac + " stack start gateway --dir " + dir);
   EXPECT_EQ(s3, 2) << bad;
-  EXPECT_NE(bad.find("not a service of this stack"), std::string::npos) << bad;
-  EXPECT_EQ(sh(kMrac + " stack status --dir " + dir).first, 0) << "every service runs again";
+  EXPECT_NE(bad.find("no --tls-cert, --tls-key and --tokens"), std::string::npos) << bad;
+  const auto [s4, unknown] = sh(kMrac + " stack start telescope --dir " + dir);
+  EXPECT_EQ(s4, 2) << unknown;
+  EXPECT_NE(unknown.find("unknown service 'telescope'"), std::string::npos) << unknown;
+  // One more service: the recorder joins the stack (and is stopped with it).
+  const auto [s5, rec] = sh(kMrac + " stack start recorder --dir " + dir);
+  ASSERT_EQ(s5, 0) << rec;
+  const int recorder = std::stoi(rec);
+  pids.push_back(recorder);
+  const auto [s6, four] = sh(kMrac + " stack status --dir " + dir);
+  EXPECT_EQ(s6, 0) << "every service runs again: " << four;
+  EXPECT_EQ(nlohmann::json::parse(four)["services"].size(), 4u) << four;
   const auto [k1, killed] = sh(kMrac + " stack kill estimator --dir " + dir + " --signal TERM");
   EXPECT_EQ(k1, 0) << killed;
   EXPECT_NE(::kill(again, 0), 0) << "mrac stack kill returned before the estimator was gone";
+  EXPECT_EQ(nanomrac::stack::exit_code(dir, again), 0) << "a stopped estimator exits 0";
   pids.push_back(again);
   EXPECT_NE(nanomrac::testing::read_file(dir + "/logs/estimator.log").find("started again by mrac stack start"),
             std::string::npos);
@@ -160,6 +173,7 @@ TEST(Stack, UpStatusDownLeaveNothingBehind) {
   EXPECT_EQ(drc, 0) << down;
   EXPECT_NE(down.find("left=\n"), std::string::npos) << down;
   for (int pid : pids) EXPECT_NE(::kill(pid, 0), 0) << "pid " << pid << " still runs";
+  EXPECT_EQ(nanomrac::stack::exit_code(dir, recorder), 0) << "the added recorder, stopped with the stack, exits 0";
   EXPECT_FALSE(nanomrac::stack::DomainLease::held(domain)) << "the domain was not freed";
   EXPECT_NE(sh(kMrac + " stack down --dir " + dir).first, 0) << "a second down finds nothing to stop";
 }
@@ -174,6 +188,12 @@ TEST(Stack, WhatDoesNotComeUpIsNamed) {
   std::tie(rc, out) = sh(kMrac + " stack up --dir " + dir + " --services plant --arg recorder:--no-sync");
   EXPECT_EQ(rc, 2) << out;
   EXPECT_NE(out.find("'recorder' is not one of --services"), std::string::npos) << out;
+  std::tie(rc, out) = sh(kMrac + " stack up --dir " + dir + " --services plant --netns plant:nm-no-such-namespace");
+  EXPECT_EQ(rc, 2) << out;
+  EXPECT_NE(out.find("no network namespace 'nm-no-such-namespace'"), std::string::npos) << out;
+  std::tie(rc, out) = sh(kMrac + " stack up --dir " + dir + " --services plant --wrap plant:");
+  EXPECT_EQ(rc, 2) << out;
+  EXPECT_NE(out.find("NAME:COMMAND"), std::string::npos) << out;
   std::tie(rc, out) = sh(kMrac + " stack kill loop --dir " + dir + " --signal HUP");
   EXPECT_NE(rc, 0) << out;
   EXPECT_NE(out.find("HUP"), std::string::npos) << out;

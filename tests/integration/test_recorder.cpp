@@ -34,44 +34,24 @@ using namespace std::chrono_literals;
 
 namespace {
 
-struct Stack {
-  std::unique_ptr<nt::Process> plant, est, loop, rec;
-};
-
-void stop_stack(Stack& k);
-
-Stack launch_stack(nt::Stage& s, const std::string& rec_dir, const std::vector<std::string>& rec_args,
-                   const std::vector<std::string>& prefix) {
-  Stack k;
-  k.plant = s.start("mrac-plant");
-  k.est = s.start("mrac-estimator");
-  k.loop = s.start("mrac-loop");
-  std::vector<std::string> args{"--dir", rec_dir};
-  args.insert(args.end(), rec_args.begin(), rec_args.end());
-  if (prefix.empty()) {
-    k.rec = s.start("mrac-recorder", args);
-  } else {
-    // e.g. prlimit --fsize=N -- mrac-recorder ...
-    std::vector<std::string> a = prefix;
-    a.push_back(NANOMRAC_BIN_DIR "/mrac-recorder");
-    a.push_back("--config");
-    a.push_back(s.dir() + "boot.yaml");
-    a.insert(a.end(), args.begin(), args.end());
-    const std::string exe = a.front();
-    a.erase(a.begin());
-    k.rec = std::make_unique<nt::Process>(exe, a, s.env("mrac-recorder"), s.dir() + "mrac-recorder.log");
-  }
-  return k;
-}
+// The plant, the estimator, the loop and the recorder (into rec_dir, with rec_args; under
+// `wrap`, e.g. "prlimit --fsize=N --") as one stack of the launcher (nt::Daemons).
+using Stack = nt::Daemons;
 
 // Started and awaited (mrac ctl wait --recorder). A secured stage that is not up within
 // 30 s is started again, at most twice (as nt::Daemons::start: Fast DDS 2.9 with security rarely
 // leaves a pair of participants that never talks — CI saw the recorder and the estimator
 // so, for a whole run).
-Stack start_stack(nt::Stage& s, const std::string& rec_dir, std::vector<std::string> rec_args = {},
-                  std::vector<std::string> prefix = {}) {
+Stack start_stack(nt::Stage& s, const std::string& rec_dir, const std::vector<std::string>& rec_args = {},
+                  const std::string& wrap = {}) {
+  Stack::Options o;
+  o.services = {"plant", "estimator", "loop", "recorder"};
+  o.recordings = rec_dir;
+  for (const auto& a : rec_args) o.args.push_back("recorder:" + a);
+  if (!wrap.empty()) o.wrap.push_back("recorder:" + wrap);
   for (int attempt = 0;; ++attempt) {
-    Stack k = launch_stack(s, rec_dir, rec_args, prefix);
+    Stack k = Stack::launch(s, o);
+    if (!k.rec) return k;  // the launch failed, and said why
     // Up, by `mrac ctl wait --recorder` (clients/mrac/readiness.hpp, what every launcher
     // waits with): the four answer commands, the loop has its plant and its estimator, and
     // the recorder reads the loop's and the estimator's writers (each pair of participants
@@ -90,16 +70,12 @@ Stack start_stack(nt::Stage& s, const std::string& rec_dir, std::vector<std::str
     }
     std::fprintf(stderr, "[test] the secured stage is not up within 30 s (%s): starting it again\n",
                  nt::read_file(log).c_str());
-    stop_stack(k);
+    k.stop(false);
   }
 }
 
-void stop_stack(Stack& k) {
-  for (auto* p : {&k.loop, &k.est, &k.plant, &k.rec})
-    if (*p && (*p)->running()) (*p)->signal(SIGTERM);
-  for (auto* p : {&k.loop, &k.est, &k.plant, &k.rec})
-    if (*p) (void)(*p)->wait(15s);
-}
+// Stopped: mrac stack down (each service SIGTERM; the exit codes are not this file's subject).
+void stop_stack(Stack& k) { k.stop(false); }
 
 // A lockstep run; its DAQ the plant service over DDS (daq_dds: the first test's, the whole
 // data plane recorded) or the loop's own twin (the other tests: the recorder's files,
@@ -343,7 +319,7 @@ TEST(Recorder, KilledMidRunLeavesAReadablePrefixThatRecoverMakesWhole) {
 TEST(Recorder, DiskFullStopsOnlyThatFileAndTheLoopRunsOn) {
   nt::Stage s(43);
   const std::string dir = s.dir() + "rec";
-  Stack k = start_stack(s, dir, {"--flush-ms", "100"}, {"/usr/bin/prlimit", "--fsize=400000", "--"});
+  Stack k = start_stack(s, dir, {"--flush-ms", "100"}, "/usr/bin/prlimit --fsize=400000 --");
   const auto cfg = lockstep();
   nl::RunSpec spec = nl::preset("payload-step");
   spec.duration_s = 1.5;
@@ -544,7 +520,7 @@ TEST(Recorder, RotationInPartsAndTheTotalSizeLimit) {
   // A second recorder with a 1 MiB total limit on that directory (it holds more): no new file.
   k.rec->signal(SIGTERM);
   ASSERT_EQ(k.rec->wait(15s), 0);
-  k.rec = s.start("mrac-recorder", {"--dir", dir, "--max-total-mb", "1"});
+  k.restart("recorder", {"--max-total-mb", "1"});  // into the stack's recordings, `dir`
   // Up: the new recorder's status (the old one's last said finalized).
   const auto up = recorder_status(s, 60s, [](const msg::RecorderStatus& x) { return x.state() == msg::STATE_INACTIVE; });
   ASSERT_TRUE(up && up->state() == msg::STATE_INACTIVE) << "the second recorder did not come up";

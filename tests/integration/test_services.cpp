@@ -274,7 +274,7 @@ TEST(Commands, ADuplicateExecutesOnceAndARestartedLoopReplaysNothing) {
   // A restarted loop comes up unconfigured: the old commands are not replayed to it.
   d.loop->signal(SIGTERM);
   ASSERT_EQ(d.loop->wait(10s), 0);
-  d.loop = s.start("mrac-loop");
+  d.restart("loop");
   ASSERT_TRUE(s.wait_status([](const msg::LoopStatus& x) { return x.state() == msg::STATE_UNCONFIGURED; }, 20s));
   const auto later = s.next_status(10, 20s);  // ten status periods later: still nothing configured it
   ASSERT_TRUE(later.has_value());
@@ -333,7 +333,7 @@ TEST(Services, EstimatorKilledTheLoopRunsOnAndResumesWithARestartedOne) {
   d.est->signal(SIGKILL);
   ASSERT_TRUE(s.wait_status([](const msg::LoopStatus& st) { return st.k() > 50000; }, 60s));
   const std::uint64_t restart_k = s.status()->k();
-  d.est = s.start("mrac-estimator");
+  d.restart("estimator");
   const auto sum = s.summary(r.run_id(), 120s);
   ASSERT_TRUE(sum.has_value()) << s.log("mrac-loop");
   EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "completed");
@@ -470,7 +470,9 @@ TEST(Services, EstimatorCountsGapsInTheSampleIndices) {
   nd::Writer<msg::RunInfo> run(s.participant(), nd::topics::kRun);
   nd::Writer<msg::SampleBlock> blocks(s.participant(), nd::topics::kSamples);
   nd::Reader<msg::Estimates> estimates(s.participant(), nd::topics::kEstimates);
-  auto est = s.start("mrac-estimator");
+  auto d = nt::Daemons::launch(s, {{"estimator"}});
+  auto& est = d.est;
+  ASSERT_TRUE(est);
   ASSERT_TRUE(blocks.wait_matched(1, 10s));
   // The test plays the loop: it announces run 77 and sends its blocks 0, 1, 3, 4: block 2
   // (samples 400..599) is missing.
@@ -527,8 +529,10 @@ TEST(Services, OneShotLoopRunPrintsItsSummary) {
   // pair's handshakes beside the parallel suite took longer than the default 3 s).
   const std::string cfg = s.file(
       "one.yaml", "experiment: {name: stationary-1, duration: 0.5}\nloop: {clock: lockstep, daq: twin, estimator_timeout_ms: 30000}\n");
-  auto est = s.start("mrac-estimator");
-  auto loop = s.start("mrac-loop", {"--run", "--json"}, cfg);
+  auto d = nt::Daemons::launch(s, {{"estimator"}});
+  auto& est = d.est;
+  ASSERT_TRUE(est);
+  auto loop = s.start("mrac-loop", {"--run", "--json"}, cfg);  // a command, run to its end
   ASSERT_EQ(loop->wait(60s), 0) << s.log("mrac-loop");
   const std::string out = s.log("mrac-loop");
   const auto j = nlohmann::json::parse(out.substr(out.find('{'), out.rfind('}') - out.find('{') + 1), nullptr, false);
@@ -572,7 +576,7 @@ TEST(Hardening, ThetaCOnlyFromTheEstimatorBoundToTheRun) {
   nt::Stage s(14, nt::Stage::kOpen);  // the test writes as a forger / the plant: open domain
   nd::Writer<msg::ControllerParams> stranger(s.participant(), nd::topics::kThetaC);
   auto d = start_all(s, /*plant=*/false);
-  auto second = s.start("mrac-estimator");
+  auto second = s.start("mrac-estimator");  // the intruder, beside the stack's own
   ASSERT_TRUE(s.client().wait_for_services(3, 20s));
   auto cfg = lockstep_config(false);
   ASSERT_TRUE(s.configure(cfg).accepted());
@@ -652,7 +656,7 @@ TEST(Hardening, ASecondLoopRefusesToStartAndSaysWhy) {
   const auto rc = second->wait(30s);
   ASSERT_TRUE(rc.has_value());
   EXPECT_EQ(*rc, 2) << s.log("mrac-loop");
-  // The log file of the second is mrac-loop.log (the first logs to its own, replaced):
+  // The second's log is mrac-loop.log (the first's is the stack's, stack/logs/loop.log):
   EXPECT_NE(s.log("mrac-loop").find("another mrac-loop"), std::string::npos) << s.log("mrac-loop");
   // The first loop still runs its run (the latest status may be the second's, published
   // before it exited: wait for the first's).

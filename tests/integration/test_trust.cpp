@@ -404,7 +404,7 @@ TEST(Recovery, ALoopKilledMidRunIsReplacedAndTheNextRunCompletes) {
   ASSERT_TRUE(s.wait_status([&](const msg::LoopStatus& st) { return st.run_id() == r.run_id() && st.k() > 1000; }, 60s));
   d.loop->signal(SIGKILL);
   d.loop->wait(5s);
-  d.loop = s.start("mrac-loop");
+  d.restart("loop");
   // The killed loop's endpoints stay matched until its lease ends (4 s), so the service
   // count alone can be the dead loop's: wait for the new loop's own first status (k = 0,
   // not active) before commanding it (a loaded machine takes seconds for a secured join).
@@ -424,7 +424,7 @@ TEST(Recovery, ALoopKilledMidRunIsReplacedAndTheNextRunCompletes) {
 namespace {
 
 // The pid of the service a supervised daemon runs (services/common/supervise.hpp), 0 if none.
-int service_pid(const nt::Process& daemon) {
+int service_pid(const nt::Service& daemon) {
   const std::string p = std::to_string(daemon.pid());
   std::ifstream f("/proc/" + p + "/task/" + p + "/children");
   int c = 0;
@@ -488,7 +488,9 @@ TEST(Recovery, AServiceThatAbortsIsRestartedByItsSupervisor) {
 // estimator (tests/support/silent_peer.cpp) and announces a 10 min lease.
 TEST(Recovery, AFollowerRenewsItsParticipantWhenItsLoopNeverAuthenticates) {
   nt::Stage s(46, pki());
-  auto est = s.start("mrac-estimator");
+  auto d = nt::Daemons::launch(s, {{"estimator"}});
+  ASSERT_TRUE(d.est);
+  auto& est = d.est;
   ASSERT_TRUE(s.client().wait_for_services(1, 60s)) << s.log("mrac-estimator");
   const int before = service_pid(*est);
   ASSERT_GT(before, 0) << "mrac-estimator runs no supervised service";
@@ -561,12 +563,9 @@ TEST(Recovery, TheServicesSurviveADiscoveryStorm) {
   const std::string boot = dir + "boot.yaml";
   std::ofstream(boot) << "dds: {domain: " << nt::Stage::domain_for(kOffset) << "}\n";
   const std::string profiles = "NANOMRAC_DDS_PROFILES=" NANOMRAC_SOURCE_DIR "/deploy/dds/profiles.xml";
-  std::vector<std::unique_ptr<nt::Process>> daemons;
-  for (const char* name : {"mrac-plant", "mrac-estimator", "mrac-loop"})
-    daemons.push_back(std::make_unique<nt::Process>(
-        std::string(NANOMRAC_BIN_DIR "/") + name, std::vector<std::string>{"--config", boot},
-        std::vector<std::string>{profiles, "NANOMRAC_DDS_SECURITY=" + pki() + ":" + std::string(name).substr(5)},
-        dir + name + ".log"));
+  auto stack = nt::Daemons::launch_in(dir, nt::Stage::domain_for(kOffset), pki(), {profiles}, {});
+  ASSERT_TRUE(stack.loop) << nt::read_file(dir + "stack-up.log");
+  const std::vector<nt::Service*> daemons{stack.plant.get(), stack.est.get(), stack.loop.get()};
   nt::Process storm(NANOMRAC_BIN_DIR "/discovery_churn",
                     {std::to_string(nt::Stage::domain_for(kOffset)), "30", "6", "5"}, {profiles}, dir + "storm.log");
   const auto rc = storm.wait(300s);
@@ -595,6 +594,5 @@ TEST(Recovery, TheServicesSurviveADiscoveryStorm) {
   const auto r = s.start_run(spec);
   ASSERT_TRUE(r.accepted()) << r.reason().to_string();
   expect_equals_offline(s, r.run_id(), cfg, spec);
-  for (auto& d : daemons) d->signal(SIGTERM);
-  for (auto& d : daemons) EXPECT_EQ(d->wait(15s), 0);
+  stack.stop();  // each exits 0
 }

@@ -1,7 +1,7 @@
 #pragma once
 // A whole nanomrac stage for integration tests: mrac-plant, mrac-estimator and mrac-loop
-// as real processes on loopback with a private DDS domain, a command client, and a
-// listener thread that keeps every sample block and estimate by run id (checking the
+// as real processes on loopback with a private DDS domain (Daemons: a stack of the
+// project's launcher, `mrac stack`), a command client, and a listener thread that keeps every sample block and estimate by run id (checking the
 // block sequence), the loop's latest status and every run summary. CpuLoad starts busy
 // processes at normal priority for the life of the object (killed by pid).
 #include <chrono>
@@ -17,6 +17,7 @@
 #include <string>
 #include <thread>
 #include <unistd.h>
+#include <utility>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -27,6 +28,7 @@
 #include "dds/dds.hpp"
 #include "dds/security.hpp"
 #include "idl/nanomracPubSubTypes.h"
+#include "stack/launcher.hpp"
 #include "support/domain.hpp"
 #include "support/process.hpp"
 #include "support/wait.hpp"
@@ -91,6 +93,7 @@ class Stage {
 
   int domain() const { return domain_; }
   bool secured() const { return !pki_.empty(); }
+  const std::string& pki() const { return pki_; }
   const std::string& dir() const { return dir_; }
   dds::Participant& participant() { return part_; }
   dds::CommandClient& client() { return client_; }
@@ -107,7 +110,13 @@ class Stage {
     if (!pki_.empty()) e.push_back("NANOMRAC_DDS_SECURITY=" + pki_ + ":" + name.substr(5));  // mrac-X -> X
     return e;
   }
-  std::string log(const char* name) const { return read_file(dir_ + name + ".log"); }
+  /// The log of program `name`: of the stage's stack for a service mrac-X (Daemons:
+  /// stack/logs/X.log), and of what the test started itself (Stage::start, NAME.log).
+  std::string log(const char* name) const {
+    const std::string n(name);
+    const std::string stacked = n.rfind("mrac-", 0) == 0 ? read_file(dir_ + "stack/logs/" + n.substr(5) + ".log") : "";
+    return stacked + read_file(dir_ + n + ".log");
+  }
   /// A YAML file in the test's folder (the domain added).
   std::string file(const std::string& name, const std::string& yaml) const {
     std::ofstream(dir_ + name) << yaml << "dds: {domain: " << domain_ << "}\n";
@@ -237,32 +246,114 @@ class Stage {
   std::uint64_t statuses_ = 0;  // loop statuses received
 };
 
-/// mrac-plant (unless `plant` is false), mrac-estimator (unless `estimator` is false) and
-/// mrac-loop of a stage, started and awaited (their command readers matched; the loop's status
-/// saying it has the estimator on its samples and theta_c and, with a plant, the plant on its
-/// DAQ topics); stop() ends them with SIGTERM and, with check_exit, checks each exits 0 within
-/// the stop deadline (secured stages do not: Fast DDS 2.9 with security can deadlock a stop
-/// when peers leave together, which the services end with exit code 3 — docs/security.md).
+/// One service of a stack the launcher started (common/stack/launcher.hpp): signalled by its
+/// pid, its exit code the keeper's (it reaps it).
+class Service {
+ public:
+  Service(std::string dir, std::string name, int pid) : dir_(std::move(dir)), name_(std::move(name)), pid_(pid) {}
+  int pid() const { return pid_; }
+  const std::string& name() const { return name_; }
+  void signal(int sig) const { ::kill(pid_, sig); }
+  /// Its exit code (128 + the signal that ended it) once the keeper reaped it; nullopt at the
+  /// deadline (as Process::wait).
+  std::optional<int> wait(std::chrono::milliseconds timeout) const {
+    int code = -1;
+    const bool ended = eventually("mrac-" + name_ + " (pid " + std::to_string(pid_) + ") to end", timeout, [&] {
+      code = stack::exit_code(dir_, pid_);
+      return code >= 0;
+    });
+    return ended ? std::optional<int>(code) : std::nullopt;
+  }
+  bool running() const { return stack::exit_code(dir_, pid_) < 0 && stack::process_alive(pid_); }
+
+ private:
+  std::string dir_, name_;
+  int pid_;
+};
+
+/// A stage's services as one stack, started by the project's one launcher (`mrac stack up`,
+/// its keeper in `dir`: common/stack/launcher.hpp), on the stage's domain, with its boot
+/// configuration, DDS profiles and (secured) each service's identity. start() also awaits
+/// them: their command readers matched; the loop's status saying it has the estimator on its
+/// samples and theta_c and, with a plant, the plant on its DAQ topics. stop() is `mrac stack
+/// down` (SIGTERM in reverse start order, SIGKILL after 15 s, nothing left) and, with
+/// check_exit, checks each service exited 0 (secured stages do not: Fast DDS 2.9 with security
+/// can deadlock a stop when peers leave together, which the services end with exit code 3 —
+/// docs/security.md). The destructor stops what a failed test left running.
 struct Daemons {
-  std::unique_ptr<Process> plant, est, loop;
+  struct Options {
+    std::vector<std::string> services{"plant", "estimator", "loop"};  // start order
+    std::vector<std::string> args;  // "NAME:ARG": one more argument of a service (mrac stack up --arg)
+    std::vector<std::string> wrap;  // "NAME:CMD ...": a service under a wrapper (--wrap)
+    std::string recordings;         // the recorder's directory (--recordings; "" the stack's folder's)
+  };
+  std::string dir;  // the stack's folder ("" none)
+  std::unique_ptr<Service> plant, est, loop, rec;
+
+  Daemons() = default;
+  Daemons(Daemons&& o) noexcept { *this = std::move(o); }
+  Daemons& operator=(Daemons&& o) noexcept {
+    if (this != &o) {
+      halt();
+      dir = std::exchange(o.dir, std::string());
+      plant = std::move(o.plant), est = std::move(o.est), loop = std::move(o.loop), rec = std::move(o.rec);
+    }
+    return *this;
+  }
+  ~Daemons() { halt(); }
+
+  /// The services of `o` of the stage `s`, started (`mrac stack up --no-wait`), not awaited.
+  static Daemons launch(Stage& s, const Options& o) {
+    return launch_in(s.dir(), s.domain(), s.pki(), s.env("mrac-test"), o);
+  }
+  /// As launch(), for a stage whose Stage (its participant) is made after: its folder
+  /// (Stage::dir_for, holding boot.yaml), domain, PKI ("" open) and the services' environment.
+  static Daemons launch_in(const std::string& stage_dir, int domain, const std::string& pki,
+                           const std::vector<std::string>& env, const Options& o) {
+    Daemons d;
+    std::string names;
+    for (const auto& n : o.services) names += (names.empty() ? "" : ",") + n;
+    std::vector<std::string> a{"stack", "up", "--no-wait", "--dir", stage_dir + "stack", "--domain", std::to_string(domain),
+                               "--config", stage_dir + "boot.yaml", "--services", names};
+    if (!pki.empty()) a.insert(a.end(), {"--dds-pki", pki});
+    for (const auto& x : o.args) a.insert(a.end(), {"--arg", x});
+    for (const auto& x : o.wrap) a.insert(a.end(), {"--wrap", x});
+    if (!o.recordings.empty()) a.insert(a.end(), {"--recordings", o.recordings});
+    Process up(NANOMRAC_BIN_DIR "/mrac", a, env, stage_dir + "stack-up.log");
+    const auto rc = up.wait(std::chrono::seconds(60));
+    if (rc != 0) {
+      ADD_FAILURE() << "mrac stack up: " << (rc ? "exit " + std::to_string(*rc) : std::string("no end in 60 s")) << ": "
+                    << read_file(stage_dir + "stack-up.log");
+      return d;
+    }
+    d.dir = stage_dir + "stack";
+    for (const auto& [n, pid] : stack::stack_pids(d.dir)) d.handle(n) = std::make_unique<Service>(d.dir, n, pid);
+    return d;
+  }
+
+  /// mrac-plant (unless `plant` is false), mrac-estimator (unless `estimator` is false) and
+  /// mrac-loop, started and awaited (above).
   static Daemons start(Stage& s, bool plant = true, std::chrono::seconds wait = std::chrono::seconds(60),
                        bool estimator = true) {
+    Options o;
+    o.services.clear();
+    if (plant) o.services.push_back("plant");
+    if (estimator) o.services.push_back("estimator");
+    o.services.push_back("loop");
     Daemons d;
-    const int n = 1 + (plant ? 1 : 0) + (estimator ? 1 : 0);
+    const int n = static_cast<int>(o.services.size());
     const auto up = [plant, estimator](const msg::LoopStatus& st) {
       return (!plant || st.plant_matched()) && (!estimator || st.estimator_matched());
     };
     // A secured stage whose services do not all answer within half the wait is started
     // again, at most twice: with DDS Security, Fast DDS 2.9 rarely leaves a pair of participants
-    // that never start talking (docs/security.md; deploy/compose.sh up does the same) — two
+    // that never start talking (docs/security.md; mrac stack up does the same) — two
     // services, or a service and this test's participant (a new participant of the service
     // means new handshakes with both). (A fresh loaded run here saw a loop and a plant not
     // paired twice in a row: at most three starts.)
     for (int attempt = 0; attempt < (s.secured() ? 3 : 1); ++attempt) {
-      d = Daemons{};
-      if (plant) d.plant = s.start("mrac-plant");
-      if (estimator) d.est = s.start("mrac-estimator");
-      d.loop = s.start("mrac-loop");
+      d = launch(s, o);
+      if (d.dir.empty() || !d.loop) return d;
       // Up: every service answers commands, the loop has the estimator on its samples and
       // theta_c and, with a plant, the plant on its DAQ topics (each pair of participants
       // discovers the other on its own: the first says nothing of the loop and the plant or
@@ -280,11 +371,25 @@ struct Daemons {
                   << (plant ? " and the plant on its DAQ topics" : "") << "; the loop's last status: " << seen(s);
     return d;
   }
-  /// The estimator started (again, after one stopped) beside a running loop and awaited: the
+
+  /// Service `name` (plant, estimator, recorder, loop) started by the stack's keeper: again
+  /// (after it ended), or one more service of the stack; `args` ("NAME:ARG") instead of the
+  /// stack's own, `config` instead of the boot configuration. Its handle replaces the old.
+  Service& restart(const std::string& name, const std::vector<std::string>& args = {}, const std::string& config = {}) {
+    // One that ended is the keeper's to reap before it starts another (milliseconds).
+    if (auto& h = handle(name); h && !stack::process_alive(h->pid())) (void)h->wait(std::chrono::seconds(10));
+    std::vector<std::string> a;
+    for (const auto& x : args) a.push_back(name + ":" + x);
+    const int pid = stack::start_service(dir, name, a, std::string(), 30.0, config);
+    handle(name) = std::make_unique<Service>(dir, name, pid);
+    return *handle(name);
+  }
+
+  /// The estimator started again (after one stopped) beside a running loop and awaited: the
   /// loop's status says it has it. Secured: started again at most twice, as in start().
   void start_estimator(Stage& s, std::chrono::seconds wait = std::chrono::seconds(60)) {
     for (int attempt = 0; attempt < (s.secured() ? 3 : 1); ++attempt) {
-      est = s.start("mrac-estimator");
+      restart("estimator");
       const auto deadline = std::chrono::steady_clock::now() + (s.secured() && attempt < 2 ? wait / 2 : wait);
       if (s.wait_status([](const msg::LoopStatus& st) { return st.estimator_matched(); }, left(deadline))) return;
       if (s.secured() && attempt < 2) {
@@ -296,19 +401,40 @@ struct Daemons {
     }
     ADD_FAILURE() << "the loop has no estimator " << wait.count() << " s after it was started; its last status: " << seen(s);
   }
+
+  /// mrac stack down; with check_exit, each service that ran until then exited 0.
   void stop(bool check_exit = true) {
-    for (auto* p : {&loop, &est, &plant})
-      if (*p) (*p)->signal(SIGTERM);
-    for (auto* p : {&loop, &est, &plant})
-      if (*p) {
-        const auto rc = (*p)->wait(std::chrono::seconds(15));
-        if (check_exit) {
-          EXPECT_EQ(rc, 0);
-        }
-      }
+    if (dir.empty()) return;
+    std::vector<Service*> ran;
+    for (auto* p : {&loop, &est, &plant, &rec})
+      if (*p && (*p)->running()) ran.push_back(p->get());
+    std::string report;
+    try {
+      report = stack::stop_stack(dir, 60.0);
+    } catch (const std::runtime_error& e) {
+      ADD_FAILURE() << "mrac stack down: " << e.what();
+    }
+    if (check_exit) {
+      EXPECT_NE(report.find("left=\n"), std::string::npos) << report;
+      EXPECT_NE(report.find("killed=\n"), std::string::npos) << "killed after the stop deadline: " << report;
+      for (auto* p : ran) EXPECT_EQ(stack::exit_code(dir, p->pid()), 0) << "mrac-" << p->name();
+    }
+    dir.clear();
   }
 
  private:
+  std::unique_ptr<Service>& handle(const std::string& name) {
+    return name == "plant" ? plant : name == "estimator" ? est : name == "loop" ? loop : rec;
+  }
+  void halt() {
+    if (!dir.empty() && stack::keeper_of(dir)) {
+      try {
+        (void)stack::stop_stack(dir, 60.0);
+      } catch (const std::runtime_error&) {
+      }
+    }
+    dir.clear();
+  }
   static std::chrono::milliseconds left(std::chrono::steady_clock::time_point deadline) {
     return std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
   }

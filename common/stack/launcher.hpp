@@ -1,8 +1,16 @@
 #pragma once
-// The stack launcher behind `mrac stack up|down|status` (stack_command.hpp): a keeper
-// process, in a session of its own, that holds the stack's DDS domain lease
-// (common/stack/registry.hpp), starts the services, reaps them, and on SIGTERM stops them
-// all (SIGTERM, then SIGKILL after the stop deadline) and checks that none is left.
+// The stack launcher: a keeper process, in a session of its own, that holds the stack's DDS
+// domain lease (registry.hpp), starts the services, reaps them (each one's exit code kept),
+// and on SIGTERM stops them all (SIGTERM, then SIGKILL after the stop deadline) and checks
+// that none is left. The one way the project starts a set of services: `mrac stack`
+// (clients/mrac/stack_command.hpp, which adds the readiness wait over DDS), and through it
+// deploy/lab.sh, deploy/launch.sh, tests/gateway/stack.py and the namespace tests; the C++
+// tests' fixture (tests/support/stage.hpp) runs `mrac stack up` and uses the rest of this
+// API in-process.
+//
+// A service runs on the host, or in a network namespace (`netns`: `ip netns exec NS`), or
+// under a wrapper (`wrap`: e.g. `prlimit --fsize=N --`): both exec the service in place, so
+// the pid the keeper holds is the service's.
 //
 // The stack's folder (--dir) holds what the keeper writes, for the launcher and the shell:
 //   keeper.pid   the keeper's pid (there while it runs)
@@ -10,14 +18,17 @@
 //   pids         the services' pids, one per line, in start order (the gateway last)
 //   env          `export NANOMRAC_DOMAIN=...` (and the DDS profiles and the shell identity)
 //   logs/NAME.log  each service's output; keeper.log the keeper's own (exits, stops)
+//   exits        one line per service that ended: NAME PID CODE (its exit code, 128 + the
+//                signal that ended it), in the order they ended
 //   down         after a stop: what was stopped, killed, and left (nothing, or a failure)
-//   request, reply  `mrac stack start NAME` asks the keeper (SIGUSR1) to start a service of
-//                the stack that is not running (request.lock: one request at a time)
+//   request, reply  `mrac stack start NAME` asks the keeper (SIGUSR1) to start a service
+//                that is not running — one of the stack's again, or one more
+//                (request.lock: one request at a time)
 // No Fast DDS here: the readiness wait (DDS) is stack_command.cpp's.
 #include <string>
 #include <vector>
 
-namespace nanomrac::cli {
+namespace nanomrac::stack {
 
 struct StackSpec {
   std::string dir;
@@ -29,6 +40,8 @@ struct StackSpec {
   std::string listen = "127.0.0.1:0", tls_cert, tls_key, tokens, recordings;  // gateway, recorder
   std::string bin_dir;     // where the mrac-* programs are (default: beside this mrac)
   std::vector<std::string> args;  // "NAME:ARG": one more argument of service NAME (--arg)
+  std::vector<std::string> netns;  // "NAME:NS": service NAME runs in network namespace NS (--netns)
+  std::vector<std::string> wrap;   // "NAME:CMD ARG...": service NAME runs under CMD (--wrap)
 };
 
 /// The services a stack can have (they start in the order --services gives them).
@@ -57,16 +70,23 @@ std::string stack_value(const std::string& dir, const std::string& key);
 /// (name, pid) of `dir`/pids, in start order.
 std::vector<std::pair<std::string, int>> stack_pids(const std::string& dir);
 
-/// Has the keeper of `dir` start service `name` again (one of the stack's, not running),
-/// with `args` ("NAME:ARG" as StackSpec::args; empty: the stack's own) and, for the
-/// gateway, `listen` ("" the stack's); returns its pid. Throws std::invalid_argument (a
+/// The exit code the keeper of `dir` saw for `pid` (CODE of `dir`/exits: the exit status, or
+/// 128 + the signal), or -1 if it has not seen it end.
+int exit_code(const std::string& dir, int pid);
+
+/// Has the keeper of `dir` start service `name` (one of the stack's that is not running, or
+/// one of kStackServices the stack does not have yet) with `args` ("NAME:ARG" as
+/// StackSpec::args; empty: the stack's own), `config` ("" the stack's), in network namespace
+/// `netns` ("" the stack's for it) and, for the gateway, `listen` ("" the stack's); returns
+/// its pid. Throws std::invalid_argument (a
 /// bad name, a service that runs) or std::runtime_error (no keeper, no answer in
 /// timeout_s), naming the reason.
 int start_service(const std::string& dir, const std::string& name, const std::vector<std::string>& args,
-                  const std::string& listen, double timeout_s);
+                  const std::string& listen, double timeout_s, const std::string& config = "",
+                  const std::string& netns = "");
 
 /// Sends `sig` to service `name` of the stack of `dir`; for SIGTERM, SIGINT and SIGKILL
 /// waits (timeout_s) until the keeper reaped it. Returns its pid. Throws as start_service.
 int signal_service(const std::string& dir, const std::string& name, int sig, double timeout_s);
 
-}  // namespace nanomrac::cli
+}  // namespace nanomrac::stack

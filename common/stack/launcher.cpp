@@ -1,4 +1,4 @@
-#include "stack_launcher.hpp"
+#include "stack/launcher.hpp"
 
 #include <algorithm>
 #include <cerrno>
@@ -24,7 +24,7 @@
 
 extern char** environ;
 
-namespace nanomrac::cli {
+namespace nanomrac::stack {
 
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
@@ -39,9 +39,21 @@ std::string read_all(const std::string& path) {
 }
 
 
-// The arguments of service `name` in stack `s`.
+// The value of `name`'s "NAME:VALUE" entry in `list` ("" none; check_spec allows one).
+std::string value_of(const std::vector<std::string>& list, const std::string& name) {
+  for (const auto& x : list)
+    if (x.rfind(name + ":", 0) == 0) return x.substr(name.size() + 1);
+  return "";
+}
+
+// The arguments of service `name` in stack `s`: its namespace's or wrapper's command first
+// (both exec the service in place), then the service and its own arguments.
 std::vector<std::string> service_args(const StackSpec& s, const std::string& name) {
-  std::vector<std::string> a{s.bin_dir + "/mrac-" + name};
+  std::vector<std::string> a;
+  if (const std::string ns = value_of(s.netns, name); !ns.empty()) a = {"ip", "netns", "exec", ns};
+  std::istringstream wrap(value_of(s.wrap, name));
+  for (std::string w; wrap >> w;) a.push_back(w);
+  a.push_back(s.bin_dir + "/mrac-" + name);
   const auto extra = [&] {
     for (const auto& x : s.args)
       if (x.rfind(name + ":", 0) == 0) a.push_back(x.substr(name.size() + 1));
@@ -103,7 +115,7 @@ int spawn(const std::vector<std::string>& args, const std::vector<std::string>& 
                                    0644);
   posix_spawn_file_actions_adddup2(&fa, STDOUT_FILENO, STDERR_FILENO);
   pid_t pid = 0;
-  const int rc = posix_spawn(&pid, argv[0], &fa, &at, argv.data(), envp.data());
+  const int rc = posix_spawnp(&pid, argv[0], &fa, &at, argv.data(), envp.data());  // `ip`, a wrapper: by PATH
   posix_spawn_file_actions_destroy(&fa);
   posix_spawnattr_destroy(&at);
   if (rc != 0) throw std::runtime_error("cannot start " + args[0] + ": " + std::strerror(rc));
@@ -124,6 +136,7 @@ struct Keeper {
   std::ofstream log;  // each `up` starts fresh logs
   std::vector<std::pair<std::string, int>> procs;
   std::map<int, std::string> running;
+  std::string exits;  // `exits`' lines
   std::optional<stack::DomainLease> lease;
   int domain;
 
@@ -171,13 +184,17 @@ struct Keeper {
       if (it == running.end()) continue;
       say("mrac-" + it->second + " (pid " + std::to_string(p) + ") ended: " +
           (WIFEXITED(st) ? "exit " + std::to_string(WEXITSTATUS(st)) : "signal " + std::to_string(WTERMSIG(st))));
+      const int code = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+      exits += it->second + " " + std::to_string(p) + " " + std::to_string(code) + "\n";
+      write_file(s.dir + "/exits", exits);
       running.erase(it);
     }
   }
 
-  // `mrac stack start NAME`: `request` holds "start NAME", then "listen ADDR" and "arg X"
-  // lines (any arg replaces the stack's own for NAME); the answer in `reply`: "ok PID" or
-  // "error WHY".
+  // `mrac stack start NAME`: `request` holds "start NAME", then "listen ADDR", "config FILE",
+  // "netns NS" and "arg X" lines (any arg replaces the stack's own for NAME); the answer in `reply`:
+  // "ok PID" or "error WHY". A service the stack does not have yet is added to it (last in
+  // the start order: stopped first).
   void serve() {
     std::istringstream in(read_all(s.dir + "/request"));
     std::string verb, name, line;
@@ -187,6 +204,12 @@ struct Keeper {
     std::getline(in, line);
     while (std::getline(in, line)) {
       if (line.rfind("listen ", 0) == 0) t.listen = line.substr(7);
+      if (line.rfind("config ", 0) == 0) t.config = line.substr(7);
+      if (line.rfind("netns ", 0) == 0) {
+        t.netns.erase(std::remove_if(t.netns.begin(), t.netns.end(), [&](const std::string& x) { return x.rfind(name + ":", 0) == 0; }),
+                      t.netns.end());
+        t.netns.push_back(name + ":" + line.substr(6));
+      }
       if (line.rfind("arg ", 0) == 0) {
         if (!own_args) t.args.clear();
         own_args = true;
@@ -194,25 +217,40 @@ struct Keeper {
       }
     }
     std::string answer;
-    const auto at = std::find_if(procs.begin(), procs.end(), [&](const auto& p) { return p.first == name; });
+    auto at = std::find_if(procs.begin(), procs.end(), [&](const auto& p) { return p.first == name; });
+    const bool known = std::find(kStackServices.begin(), kStackServices.end(), name) != kStackServices.end();
     if (verb != "start") {
       answer = "error: unknown request '" + verb + "'";
-    } else if (at == procs.end()) {
-      answer = "error: '" + name + "' is not a service of this stack (" + stack_value(s.dir, "services") + ")";
-    } else if (running.count(at->second)) {
+    } else if (!known) {
+      answer = "error: unknown service '" + name + "' (plant, estimator, recorder, loop, gateway)";
+    } else if (at == procs.end() && name == "gateway" && (s.tls_cert.empty() || s.tls_key.empty() || s.tokens.empty())) {
+      answer = "error: this stack has no gateway, and no --tls-cert, --tls-key and --tokens to start one with";
+    } else if (at != procs.end() && running.count(at->second)) {
       answer = "error: mrac-" + name + " runs (pid " + std::to_string(at->second) + "): stop it first";
     } else {
       try {
         if (name == "gateway") fs::remove(s.dir + "/port");
+        const bool again = at != procs.end();
         const std::string log_file = s.dir + "/logs/" + name + ".log";
-        std::ofstream(log_file, std::ios::app) << "\n--- started again by mrac stack start ---\n";
+        if (again) std::ofstream(log_file, std::ios::app) << "\n--- started again by mrac stack start ---\n";
         // One log per service, across its starts: the new process appends to it.
-        at->second = spawn(service_args(t, name), service_env(s, name, domain), log_file, /*append=*/true);
-        running[at->second] = name;
-        std::string pids;
-        for (const auto& [n, pid] : procs) pids += std::to_string(pid) + "\n";
+        const int pid = spawn(service_args(t, name), service_env(s, name, domain), log_file, /*append=*/true);
+        if (!again) {
+          procs.emplace_back(name, pid);
+          at = procs.end() - 1;
+        }
+        at->second = pid;
+        running[pid] = name;
+        std::string names, pids;
+        for (const auto& [n, p] : procs) {
+          names += (names.empty() ? "" : ",") + n;
+          pids += std::to_string(p) + "\n";
+        }
         write_file(s.dir + "/pids", pids);
-        say("started mrac-" + name + " again (pid " + std::to_string(at->second) + ")");
+        if (!again)
+          write_file(s.dir + "/stack", "domain=" + std::to_string(domain) + "\npki=" + s.pki + "\nservices=" + names + "\n");
+        say("started mrac-" + name + (again ? " again" : ", one more service of the stack,") + " (pid " +
+            std::to_string(pid) + ")");
         answer = "ok " + std::to_string(at->second);
       } catch (const std::exception& e) {
         answer = std::string("error: ") + e.what();
@@ -311,6 +349,24 @@ void check_spec(const StackSpec& s) {
   if (!s.pki.empty() && !fs::is_directory(s.pki)) throw std::invalid_argument("--dds-pki '" + s.pki + "' is not a directory");
   if (!s.config.empty() && !fs::is_regular_file(s.config)) throw std::invalid_argument("--config '" + s.config + "': no such file");
   if (s.configure && s.config.empty()) throw std::invalid_argument("--configure needs --config");
+  // --netns NAME:NS and --wrap NAME:CMD: once per service of the stack, NS a namespace of
+  // `ip netns` (a missing one would be a service that exits at once).
+  for (const auto* list : {&s.netns, &s.wrap}) {
+    const std::string flag = list == &s.netns ? "--netns" : "--wrap";
+    for (const auto& a : *list) {
+      const auto colon = a.find(':');
+      const std::string n = a.substr(0, colon);
+      if (colon == std::string::npos || colon + 1 == a.size())
+        throw std::invalid_argument(flag + " '" + a + "': NAME:" + (list == &s.netns ? "NAMESPACE" : "COMMAND"));
+      if (std::find(kStackServices.begin(), kStackServices.end(), n) == kStackServices.end())
+        throw std::invalid_argument(flag + " '" + a + "': unknown service '" + n + "' (plant, estimator, recorder, loop, gateway)");
+      if (std::count_if(list->begin(), list->end(), [&](const std::string& x) { return x.rfind(n + ":", 0) == 0; }) > 1)
+        throw std::invalid_argument(flag + " '" + a + "': a second " + flag + " for " + n);
+      if (list == &s.netns && !fs::exists("/run/netns/" + a.substr(colon + 1)))
+        throw std::invalid_argument("--netns '" + a + "': no network namespace '" + a.substr(colon + 1) +
+                                    "' (ip netns list)");
+    }
+  }
 }
 
 int keeper_of(const std::string& dir) {
@@ -328,6 +384,7 @@ void launch_stack(const StackSpec& s) {
   std::error_code ec;
   fs::remove(s.dir + "/down", ec);
   fs::remove(s.dir + "/port", ec);
+  fs::remove(s.dir + "/exits", ec);
   int fds[2];  // close-on-exec: the services must not hold the keeper's answer open
   if (::pipe2(fds, O_CLOEXEC) != 0) throw std::runtime_error(std::string("pipe: ") + std::strerror(errno));
   std::fflush(nullptr);
@@ -370,14 +427,32 @@ std::string stack_value(const std::string& dir, const std::string& key) {
   return "";
 }
 
+int exit_code(const std::string& dir, int pid) {
+  std::istringstream in(read_all(dir + "/exits"));
+  std::string n;
+  int p = 0, code = -1;
+  while (in >> n >> p >> code)
+    if (p == pid) return code;
+  return -1;
+}
+
 int start_service(const std::string& dir, const std::string& name, const std::vector<std::string>& args,
-                  const std::string& listen, double timeout_s) {
+                  const std::string& listen, double timeout_s, const std::string& config, const std::string& netns) {
   if (std::find(kStackServices.begin(), kStackServices.end(), name) == kStackServices.end())
     throw std::invalid_argument("unknown service '" + name + "' (plant, estimator, recorder, loop, gateway)");
   const int k = keeper_of(dir);
   if (!k) throw std::runtime_error("no stack is up in " + dir + " (no live keeper.pid)");
   std::string req = "start " + name + "\n";
   if (!listen.empty()) req += "listen " + listen + "\n";
+  if (!config.empty()) {
+    if (!fs::is_regular_file(config)) throw std::invalid_argument("--config '" + config + "': no such file");
+    req += "config " + fs::absolute(config).lexically_normal().string() + "\n";
+  }
+  if (!netns.empty()) {
+    if (!fs::exists("/run/netns/" + netns))
+      throw std::invalid_argument("--netns '" + netns + "': no network namespace '" + netns + "' (ip netns list)");
+    req += "netns " + netns + "\n";
+  }
   for (const auto& a : args) {
     if (a.rfind(name + ":", 0) != 0)
       throw std::invalid_argument("--arg '" + a + "' is not of " + name + " (NAME:ARG)");
@@ -443,4 +518,4 @@ std::vector<std::pair<std::string, int>> stack_pids(const std::string& dir) {
   return out;
 }
 
-}  // namespace nanomrac::cli
+}  // namespace nanomrac::stack
