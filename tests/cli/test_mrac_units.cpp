@@ -1,6 +1,7 @@
 // The parts of `mrac` whose input needs a running stack, tested without one: the text
 // views and exit codes of `mrac lab` on messages built here, and `mrac report` (the real
 // binary) on a recording written here as mrac-recorder writes one.
+#include <map>
 #include <sstream>
 #include <string>
 #include <unistd.h>
@@ -57,51 +58,87 @@ TEST(MracLabUnits, StatusWithoutAnEstimateSaysSo) {
   EXPECT_NE(some.str().find("estimate b0 2.1e+06, a1 120, a0 2e+07"), std::string::npos) << some.str();
 }
 
-// `mrac report` labels its truth as what mrac-plant recorded — Table I's nominal values of
-// the twin's stage — and not as mrac sim's effective truth.
-TEST(MracReportCli, TruthIsLabelledAsTheRecordedTableIValues) {
-  namespace dds = nanomrac::dds;
-  namespace msg = nanomrac::msg;
-  namespace topics = nanomrac::dds::topics;
-  const std::string path = ::testing::TempDir() + "mrac_report_" + std::to_string(::getpid()) + ".mcap";
-  nanomrac::loop::RunSpec spec = nanomrac::loop::preset("payload-step");
-  spec.duration_s = 0.01;  // 400 samples, the change at sample 200
-  spec.change_time_s = 0.005;
-  {
-    nanomrac::mcap::Writer w(path);
-    std::uint16_t id = 0;
-    auto channel = [&](const topics::Topic& t, const char* type) {
-      ++id;
-      w.add_schema({id, type, "omgidl", ""});
-      w.add_channel({id, id, t.name, "cdr", {}});
-      return id;
-    };
-    const auto c_run = channel(topics::kRun, "nanomrac::msg::RunInfo");
-    const auto c_samples = channel(topics::kSamples, "nanomrac::msg::SampleBlock");
-    const auto c_truth = channel(topics::kPlantTruth, "nanomrac::msg::PlantTruth");
-    std::uint32_t seq = 0;
-    auto put = [&](std::uint16_t ch, std::vector<std::uint8_t> data) {
-      nanomrac::mcap::Message m;
-      m.channel_id = ch;
-      m.sequence = ++seq;
-      m.log_time = m.publish_time = seq;
-      m.data = std::move(data);
-      w.write(m);
-    };
+namespace {
+namespace dds = nanomrac::dds;
+namespace msg = nanomrac::msg;
+namespace topics = nanomrac::dds::topics;
+
+// A recording of run 7 as mrac-recorder writes one, for `mrac report`'s tests: a channel per
+// topic, made with its first message (its schema empty: not this build's IDL), messages in
+// the order written.
+class RunRecording {
+ public:
+  RunRecording(const std::string& path, const nanomrac::loop::RunSpec& spec) : w_(path) {
     msg::RunInfo info;
     info.run_id(7);
     info.active(true);
     info.config(dds::to_msg(nanomrac::config::ServiceConfig{}));
     info.spec(dds::to_msg(spec));
     info.clock(nanomrac::msg::CLOCK_MODE_LOCKSTEP);
-    put(c_run, dds::encode(info));
+    put(topics::kRun, "nanomrac::msg::RunInfo", info);
+  }
+  template <typename M>
+  void put(const topics::Topic& t, const char* type, const M& m) {
+    auto it = channels_.find(t.name);
+    if (it == channels_.end()) {
+      const auto id = static_cast<std::uint16_t>(channels_.size() + 1);
+      w_.add_schema({id, type, "omgidl", ""});
+      w_.add_channel({id, id, t.name, "cdr", {}});
+      it = channels_.emplace(t.name, id).first;
+    }
+    nanomrac::mcap::Message x;
+    x.channel_id = it->second;
+    x.sequence = ++seq_;
+    x.log_time = x.publish_time = seq_;
+    x.data = dds::encode(m);
+    w_.write(x);
+  }
+  /// Sample block b: samples 200 b .. 200 b + 199.
+  void block(std::uint64_t b) {
+    msg::SampleBlock s;
+    s.run_id(7);
+    s.block_seq(b);
+    s.first_k(200 * b);
+    s.count(200);
+    put(topics::kSamples, "nanomrac::msg::SampleBlock", s);
+  }
+  void close() { w_.close(); }
+
+ private:
+  nanomrac::mcap::Writer w_;
+  std::map<std::string, std::uint16_t> channels_;
+  std::uint32_t seq_ = 0;
+};
+
+// A run's recording: `blocks` sample blocks from k = 0 and (when summary_samples > 0) its
+// summary saying how many samples the run had.
+void write_run(const std::string& path, std::uint64_t blocks, std::uint64_t summary_samples) {
+  nanomrac::loop::RunSpec spec = nanomrac::loop::preset("stationary-1");
+  spec.duration_s = 0.015;
+  RunRecording w(path, spec);
+  for (std::uint64_t b = 0; b < blocks; ++b) w.block(b);
+  if (summary_samples > 0) {
+    msg::RunSummary sum;
+    sum.run_id(7);
+    sum.samples(summary_samples);
+    sum.blocks_published((summary_samples + 199) / 200);
+    w.put(topics::kRunSummary, "nanomrac::msg::RunSummary", sum);
+  }
+  w.close();
+}
+}  // namespace
+
+// `mrac report` labels its truth as what mrac-plant recorded — Table I's nominal values of
+// the twin's stage — and not as mrac sim's effective truth.
+TEST(MracReportCli, TruthIsLabelledAsTheRecordedTableIValues) {
+  const std::string path = ::testing::TempDir() + "mrac_report_" + std::to_string(::getpid()) + ".mcap";
+  nanomrac::loop::RunSpec spec = nanomrac::loop::preset("payload-step");
+  spec.duration_s = 0.01;  // 400 samples, the change at sample 200
+  spec.change_time_s = 0.005;
+  {
+    RunRecording w(path, spec);
     for (std::uint64_t b = 0; b < 2; ++b) {
-      msg::SampleBlock s;
-      s.run_id(7);
-      s.block_seq(b);
-      s.first_k(200 * b);
-      s.count(200);
-      put(c_samples, dds::encode(s));
+      w.block(b);
       msg::PlantTruth t;
       t.run_id(7);
       t.k(200 * b + 100);
@@ -109,7 +146,7 @@ TEST(MracReportCli, TruthIsLabelledAsTheRecordedTableIValues) {
       t.b0(stage.b0);
       t.a1(stage.a1);
       t.a0(stage.a0);
-      put(c_truth, dds::encode(t));
+      w.put(topics::kPlantTruth, "nanomrac::msg::PlantTruth", t);
     }
     w.close();
   }
@@ -127,62 +164,6 @@ TEST(MracReportCli, TruthIsLabelledAsTheRecordedTableIValues) {
   EXPECT_NE(j.out.find("\"truth_definition\""), std::string::npos) << j.out;
   std::remove(path.c_str());
 }
-
-namespace {
-// A recording of run 7 as mrac-recorder writes one: its announcement, `blocks` sample blocks
-// of 200 samples from k = 0, and (when summary_samples > 0) its summary saying how many
-// samples the run had.
-void write_run(const std::string& path, std::uint64_t blocks, std::uint64_t summary_samples) {
-  namespace dds = nanomrac::dds;
-  namespace msg = nanomrac::msg;
-  namespace topics = nanomrac::dds::topics;
-  nanomrac::loop::RunSpec spec = nanomrac::loop::preset("stationary-1");
-  spec.duration_s = 0.015;
-  nanomrac::mcap::Writer w(path);
-  std::uint16_t id = 0;
-  auto channel = [&](const topics::Topic& t, const char* type) {
-    ++id;
-    w.add_schema({id, type, "omgidl", ""});
-    w.add_channel({id, id, t.name, "cdr", {}});
-    return id;
-  };
-  const auto c_run = channel(topics::kRun, "nanomrac::msg::RunInfo");
-  const auto c_samples = channel(topics::kSamples, "nanomrac::msg::SampleBlock");
-  const auto c_sum = channel(topics::kRunSummary, "nanomrac::msg::RunSummary");
-  std::uint32_t seq = 0;
-  auto put = [&](std::uint16_t ch, std::vector<std::uint8_t> data) {
-    nanomrac::mcap::Message m;
-    m.channel_id = ch;
-    m.sequence = ++seq;
-    m.log_time = m.publish_time = seq;
-    m.data = std::move(data);
-    w.write(m);
-  };
-  msg::RunInfo info;
-  info.run_id(7);
-  info.active(true);
-  info.config(dds::to_msg(nanomrac::config::ServiceConfig{}));
-  info.spec(dds::to_msg(spec));
-  info.clock(nanomrac::msg::CLOCK_MODE_LOCKSTEP);
-  put(c_run, dds::encode(info));
-  for (std::uint64_t b = 0; b < blocks; ++b) {
-    msg::SampleBlock s;
-    s.run_id(7);
-    s.block_seq(b);
-    s.first_k(200 * b);
-    s.count(200);
-    put(c_samples, dds::encode(s));
-  }
-  if (summary_samples > 0) {
-    msg::RunSummary sum;
-    sum.run_id(7);
-    sum.samples(summary_samples);
-    sum.blocks_published((summary_samples + 199) / 200);
-    put(c_sum, dds::encode(sum));
-  }
-  w.close();
-}
-}  // namespace
 
 // The samples of a recording end before its run did (the last blocks never reached the
 // recorder): the report counts a gap, never a silently shorter run; a whole run has none.
