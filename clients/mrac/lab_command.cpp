@@ -31,6 +31,14 @@ namespace hv1 = ::grpc::health::v1;
 using namespace labcli;  // NOLINT: mrac lab's own helpers
 
 
+std::string missed_warning(double fraction, const std::string& what) {
+  if (!(fraction > kWarnMissedFraction)) return "";
+  char pct[32];
+  std::snprintf(pct, sizeof pct, "%.1f %%", 100.0 * fraction);
+  return what + " missed " + pct + " of its periods (realtime): it ran another controller than the one designed for "
+         "its sampling period";
+}
+
 void print_status(std::ostream& out, const v1::StageStatus& s) {
   out << std::setprecision(6);
   out << "stage    " << state_name(s.state()) << (s.loop_reachable() ? "" : " (loop NOT reachable)")
@@ -44,8 +52,9 @@ void print_status(std::ostream& out, const v1::StageStatus& s) {
   else out << "estimate b0 " << s.b0() << ", a1 " << s.a1() << ", a0 " << s.a0() << "\n";
   const auto& c = s.counters();
   out << "counters theta_c " << c.theta_sequence() << " (refused " << c.theta_refusals() << "), overruns "
-      << c.overruns() << ", saturations " << c.saturations() << ", ring drops " << c.ring_drops() << ", blocks "
-      << c.blocks_published() << "\n";
+      << c.overruns() << " (" << 100.0 * c.missed_fraction() << " % of the periods), saturations " << c.saturations()
+      << ", ring drops " << c.ring_drops() << ", blocks " << c.blocks_published() << "\n";
+  if (const std::string w = missed_warning(c.missed_fraction(), "the run"); !w.empty()) out << "WARNING  " << w << "\n";
   for (const auto& n : s.nodes())
     out << "node     " << n.node() << ": " << state_name(n.state()) << ", processed " << n.processed() << ", gaps "
         << n.gaps() << " (" << std::setprecision(2) << n.age_s() << " s ago)" << std::setprecision(6) << "\n";
@@ -81,8 +90,10 @@ void print_run(std::ostream& out, const v1::Run& r) {
       out << "  final estimate b0 " << s.final_estimate().b0() << ", a1 " << s.final_estimate().a1() << ", a0 "
           << s.final_estimate().a0() << "\n";
     out << "  theta_c applied " << s.theta_applied() << ", refused " << s.theta_refusals() << ", estimator losses "
-        << s.estimator_losses() << ", ring drops " << s.ring_drops() << ", overruns " << s.overruns() << "\n";
+        << s.estimator_losses() << ", ring drops " << s.ring_drops() << ", overruns " << s.overruns() << " ("
+        << 100.0 * s.missed_fraction() << " % of the periods)\n";
     if (!s.reason().empty()) out << "  " << s.reason() << "\n";
+    if (const std::string w = missed_warning(s.missed_fraction(), r.name()); !w.empty()) out << "  WARNING: " << w << "\n";
   }
 }
 

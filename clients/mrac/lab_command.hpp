@@ -54,6 +54,11 @@ int run_lab(LabCommand& c, std::ostream& out, std::ostream& err);
 
 /// `mrac lab status` (and each frame of `watch`).
 void print_status(std::ostream& out, const lab::v1::StageStatus& s);
+/// A realtime run that missed more than this fraction of its periods is warned of (the loop
+/// faults it above its own loop.rt.max_missed_fraction).
+inline constexpr double kWarnMissedFraction = 0.01;
+/// "WHAT missed N % of its periods (realtime): ..." above kWarnMissedFraction, else "".
+std::string missed_warning(double fraction, const std::string& what);
 /// `mrac lab config validate FILE`: the gateway's answer for a valid file.
 void print_validation(std::ostream& out, const std::string& file, const lab::v1::ValidateConfigResponse& r);
 /// Its exit code: 0, or kExitNotRobust when the design does not satisfy eq. (10).

@@ -256,10 +256,26 @@ void validate(const ServiceConfig& c) {
                                 "block with the mapped sample reaches the estimator before valid_from");
   estimation::validate(c.estimator);
   loop::validate_theta_schedule(c.theta_delay, c.estimator.map_every);
+  check_realtime_daq(c, c.loop.clock, "loop.clock");
+}
+
+void check_realtime_daq(const ServiceConfig& c, loop::Clock clock, const std::string& what) {
+  if (clock != LoopSettings::Clock::kRealtime || c.loop.daq != LoopSettings::Daq::kDds) return;
+  const double period_us = 1e6 / c.estimator.spec.fs;
+  if (period_us >= kDdsDaqRealtimeMinPeriodUs) return;
+  throw std::invalid_argument(
+      what + " = realtime with loop.daq = dds: every sample is a DDS round trip to mrac-plant (about 50 us on "
+      "average on an idle 2-core host, with a tail of milliseconds: docs/benchmarks.md), which a realtime period of " +
+      control::format_number(period_us) + " us (design.fs = " + control::format_number(c.estimator.spec.fs) +
+      " Hz) cannot wait for: a realtime loop over the DDS DAQ needs a period of at least " +
+      control::format_number(kDdsDaqRealtimeMinPeriodUs) +
+      " us. Use loop.daq = twin (the loop's own twin, or a converter in the loop's process) or clock = lockstep "
+      "(paced by the plant service)");
 }
 
 void validate_run(const ServiceConfig& c, const loop::RunSpec& run) {
   loop::validate(run, true);
+  check_realtime_daq(c, run.clock.value_or(c.loop.clock), "the run's clock");
   if (run.clock == LoopSettings::Clock::kLockstep && c.theta_delay < 2 * 200)
     throw std::invalid_argument("clock = lockstep needs estimator.theta_delay >= 400 (configured: " +
                                 std::to_string(c.theta_delay) + ")");

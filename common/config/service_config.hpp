@@ -83,7 +83,15 @@ void validate(const ServiceConfig& c);
 inline constexpr double kSafeTimeoutMs = 10000.0;
 inline constexpr double kSafeUMaxV = 1.0;
 [[nodiscard]] std::vector<std::string> unsafe_settings(const ServiceConfig& c);
+/// A run's checks beyond its spec's own: lockstep's theta_delay, and check_realtime_daq.
 void validate_run(const ServiceConfig& c, const loop::RunSpec& run);
+/// A realtime loop waits for its DAQ every period: over the DDS DAQ (a round trip to
+/// mrac-plant per sample) that needs a period of at least kDdsDaqRealtimeMinPeriodUs — about
+/// 20 times the mean round trip measured on an idle 2-core host (docs/benchmarks.md), for
+/// its tail. Throws std::invalid_argument naming `what` (the key that chose the clock), the
+/// period and what to use instead.
+inline constexpr double kDdsDaqRealtimeMinPeriodUs = 1000.0;
+void check_realtime_daq(const ServiceConfig& c, loop::Clock clock, const std::string& what);
 const char* to_string(LoopSettings::Clock c) noexcept;
 LoopSettings::Clock parse_clock(const std::string& s);
 const char* to_string(LoopSettings::Daq d) noexcept;

@@ -24,7 +24,9 @@ namespace nanomrac::loop {
 
 class RunCore {
  public:
-  enum class Step { kOk, kDaqTimeout, kDaqError, kDiverged, kGuard, kCancelled };
+  // kMissed: the realtime loop missed more periods than it may (rt/missed_guard.hpp; the
+  // services' RT thread decides it, the core never returns it).
+  enum class Step { kOk, kDaqTimeout, kDaqError, kDiverged, kGuard, kCancelled, kMissed };
 
   /// Configure time (allocates; throws std::invalid_argument naming a bad setting).
   /// `timed`: measure the compute time and the theta_c latency (two clock reads per

@@ -22,6 +22,7 @@ struct RtOptions {
   int priority = 80;             // SCHED_FIFO priority (0: leave the scheduler alone)
   unsigned long timer_slack_ns = 1;
   double spin_us = 0.0;          // busy-wait this long before each deadline
+  double max_missed_fraction = 0.5;  // of the last second's periods, missed: more faults the run (missed_guard.hpp)
 };
 
 struct RtReport {

@@ -173,6 +173,7 @@ void LabService::fill_status(v1::StageStatus* s, const std::string& who) {
     auto* c = s->mutable_counters();
     c->set_k(l.k());
     c->set_overruns(l.overruns());
+    c->set_missed_fraction(missed_fraction(l.k(), l.overruns()));
     for (auto v : l.late_hist()) c->add_late_histogram(v);
     c->set_compute_p50_us(l.compute_p50_us());
     c->set_compute_p99_us(l.compute_p99_us());

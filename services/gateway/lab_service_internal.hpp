@@ -38,6 +38,10 @@ inline const char* code_name(StatusCode c) { return lab::status_code_name(static
 
 inline v1::NodeState to_proto(msg::NodeState s) { return static_cast<v1::NodeState>(static_cast<int>(s) + 1); }
 inline v1::Fault to_proto(msg::FaultCode f) { return static_cast<v1::Fault>(static_cast<int>(f) + 1); }
+/// Of the periods that elapsed — `ticked` run, `missed` skipped — the fraction missed.
+inline double missed_fraction(std::uint64_t ticked, std::uint64_t missed) {
+  return ticked + missed == 0 ? 0.0 : static_cast<double>(missed) / static_cast<double>(ticked + missed);
+}
 inline v1::RunEnd to_proto(msg::RunEnd e) {
   switch (e) {
     case msg::RUN_END_UNSPECIFIED: return v1::RUN_END_UNSPECIFIED;
@@ -82,6 +86,7 @@ inline void fill_summary(const msg::RunSummary& s, const std::optional<msg::Esti
   o->set_ring_drops(s.ring_drops());
   o->set_blocks_published(s.blocks_published());
   o->set_overruns(s.overruns());
+  o->set_missed_fraction(missed_fraction(s.samples(), s.overruns()));
   o->set_saturations(s.saturations());
   o->set_compute_p50_us(s.compute_p50_us());
   o->set_compute_p99_us(s.compute_p99_us());

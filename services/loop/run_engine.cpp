@@ -7,6 +7,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "control/mrc_design.hpp"
 #include "dds/convert.hpp"
 #include "sim/experiment.hpp"
 
@@ -151,6 +152,7 @@ void RunEngine::rt_thread() {
           : started == DaqResult::kTimeout ? Step::kDaqTimeout : Step::kDaqError;
   } else {
     if (realtime) clock.start();
+    rt::MissedGuard missed(fs, rt.max_missed_fraction);
     for (std::uint64_t k = 0; (n_ == 0 || k < n_) && !stop_.load(std::memory_order_relaxed); ++k) {
       if (realtime) {
         const std::int64_t late = clock.wait();
@@ -158,6 +160,12 @@ void RunEngine::rt_thread() {
         overruns_.store(clock.overruns(), std::memory_order_relaxed);
       }
       end = tick(daq_, k);
+      // A realtime loop that skips more periods than it may runs another controller than
+      // the one designed for Ts: a fault, with the fraction (rt/missed_guard.hpp).
+      if (end == Step::kOk && realtime && missed.over(k + 1, clock.overruns())) {
+        missed_fraction_.store(missed.fraction(), std::memory_order_relaxed);
+        end = Step::kMissed;
+      }
       if (end != Step::kOk) {
         fault_k_.store(k);
         break;
@@ -337,6 +345,16 @@ RunOutcome RunEngine::finish() {
     o.end = msg::RUN_END_FAULT;
     o.fault = msg::FAULT_DAQ_ERROR;
     o.reason = "DAQ read or write failed at sample " + std::to_string(k);
+  } else if (step == Step::kMissed) {
+    o.end = msg::RUN_END_FAULT;
+    o.fault = msg::FAULT_MISSED_PERIODS;
+    char frac[64];
+    std::snprintf(frac, sizeof frac, "%.1f %%", 100.0 * missed_fraction_.load());
+    o.reason = "missed periods: the realtime loop missed " + std::string(frac) + " of its periods over the last second " +
+               "at sample " + std::to_string(k) + " (loop.rt.max_missed_fraction = " +
+               control::format_number(plan_.cfg.loop.rt.max_missed_fraction) + "; " + std::to_string(overruns_.load()) +
+               " missed so far): its DAQ or this host cannot keep the period of " +
+               control::format_number(1e6 / plan_.cfg.estimator.spec.fs) + " us";
   } else if (step == Step::kGuard || step == Step::kDiverged) {
     o.end = msg::RUN_END_FAULT;
     o.fault = step == Step::kGuard ? msg::FAULT_GUARD : msg::FAULT_DIVERGED;

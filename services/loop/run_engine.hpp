@@ -20,7 +20,8 @@
 // due); if none comes within estimator_timeout_ms the estimator is declared lost and the
 // loop runs on the last good theta_c until one arrives again. freerun: at the first tick
 // at or after valid_from (never waited for). realtime: at the first tick after arrival.
-// Missed periods (realtime): skipped, not caught up; counted as overruns.
+// Missed periods (realtime): skipped, not caught up; counted as overruns; more than
+// loop.rt.max_missed_fraction of the last second's periods is a fault (rt/missed_guard.hpp).
 //
 // The engine knows nothing of processes, signals or globals: request_stop() and abort()
 // end it, so a test can drive it in-process.
@@ -41,6 +42,7 @@
 #include "loop/run_core.hpp"
 #include "loop/theta_gate.hpp"
 #include "loop/tracking.hpp"
+#include "rt/missed_guard.hpp"
 #include "rt/rt_bootstrap.hpp"
 #include "rt/spsc_ring.hpp"
 
@@ -162,6 +164,7 @@ class RunEngine {
   std::atomic<std::uint64_t> blocks_{0}, blocks_dropped_{0}, estimator_losses_{0}, last_theta_ns_{0}, foreign_{0};
   std::atomic<bool> estimator_alive_{true};
   std::array<std::atomic<std::uint64_t>, 8> late_hist_{};
+  std::atomic<double> missed_fraction_{0.0};  // the window's, when the missed guard tripped
   std::atomic<int> step_result_{0};                            // Step of the RT thread's end
   std::atomic<std::uint64_t> fault_k_{0};
   std::vector<std::string> rt_warnings_;                        // written by the RT thread before its loop

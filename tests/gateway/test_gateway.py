@@ -377,6 +377,7 @@ class BadInput(StackCase):
         ({"estimator": {"theta_delay": 10}}, "theta_delay"),
         ({"loop": {"safe_u": 50}}, "loop.safe_u"),
         ({"loop": {"clock": "sometimes"}}, "loop.clock"),
+        ({"loop": {"clock": "realtime", "daq": "dds"}}, "loop.clock = realtime with loop.daq = dds"),
         ({"loop": {"guard": {"max_error_um": -1}}}, "max_error_um"),
         ({"loop": {"harmonics": 99}}, "loop.harmonics"),
         ({"loop": {"rt": {"priority": 10}}}, "loop.rt"),
@@ -428,6 +429,30 @@ class BadInput(StackCase):
         self.assertEqual(after.config_id, before.config_id)
         self.assertEqual(after.state, pb.NODE_STATE_INACTIVE)
         self.assertEqual(after.run_id, before.run_id)
+
+    def test_a_realtime_run_over_the_dds_daq_is_refused_with_the_reason(self):
+        # `mrac lab run start --clock realtime` on a lab whose loop takes its samples from
+        # mrac-plant over DDS (daq: dds, the lab's default): a realtime loop cannot wait for a
+        # round trip every 25 us, and the start is refused saying so (once it ran 3 s in 36 s
+        # and ended "completed" with 1.3 million overruns).
+        st = self.stack
+        first = self.admin.status().config_id
+        with self.admin.lease():
+            self.admin.apply({"loop": {"clock": "lockstep", "daq": "dds", "estimator_timeout_ms": 10000}})
+            try:
+                before = self.admin.status()
+                r = st.mrac("run", "start", "--preset", "payload-step", "--duration", "1", "--clock", "realtime", who="admin")
+                self.assertEqual(r.returncode, 2, r.stdout + r.stderr)
+                self.assertIn("the run's clock = realtime with loop.daq = dds", r.stderr)
+                self.assertIn("a realtime period of 25 us", r.stderr)
+                after = self.admin.status()
+                self.assertEqual(after.run_id, before.run_id, "a run started")
+            finally:
+                self.admin.apply(st.config)
+        # The stack's own configuration back in force (the loop's status says so) before the
+        # next test compares configurations.
+        wait_for("the stack's configuration in force again", lambda: self.admin.status().config_id >= first + 2, 30,
+                 seen=lambda: self.admin.status().config_id)
 
     def test_the_same_bad_yaml_is_refused_as_by_every_program(self):
         # tests/support/bad_yaml.json, the table tests/cli/test_validation.cpp runs through mrac

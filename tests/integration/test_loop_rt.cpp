@@ -2,6 +2,7 @@
 // handoff to the SPSC ring) with the in-process twin: no heap allocation per sample,
 // theta_c swapped at its valid_from, every sample handed over in order.
 #include <atomic>
+#include <chrono>
 #include <cstdio>
 #include <memory>
 #include <vector>
@@ -164,4 +165,60 @@ TEST(OneDriver, TheThetaJumpBoundFromTheYamlIsTheGatesOfflineAsInTheLoop) {
     EXPECT_NE(std::string(e.what()).find("loop.max_theta_jump = 20 is out of range (0, 10]"), std::string::npos)
         << e.what();
   }
+}
+
+namespace {
+// A DAQ that cannot keep the period: the twin behind a conversion that takes 60 us (more than
+// two 25 us periods at 40 kHz), as a DAQ over a network would.
+class SlowDaq final : public nl::Daq {
+ public:
+  nl::DaqResult start(std::uint64_t run_id, const nanomrac::twin::TwinParams& p, const std::atomic<bool>& cancel) override {
+    return twin_.start(run_id, p, cancel);
+  }
+  nl::DaqResult read(double& y) noexcept override {
+    const auto until = std::chrono::steady_clock::now() + std::chrono::microseconds(60);
+    while (std::chrono::steady_clock::now() < until) {
+    }
+    return twin_.read(y);
+  }
+  nl::DaqResult write(double u) noexcept override { return twin_.write(u); }
+  void safe(double u) noexcept override { twin_.safe(u); }
+
+ private:
+  nl::TwinDaq twin_;
+};
+
+// A realtime run on it (the RT thread at normal priority: a test shares the machine).
+nl::RunOutcome realtime_on_slow_daq(double max_missed_fraction) {
+  nl::RunPlan plan = twin_freerun_plan();
+  plan.clock = nanomrac::config::LoopSettings::Clock::kRealtime;
+  plan.spec.duration_s = 0.5;
+  plan.cfg.loop.rt.priority = 0;
+  plan.cfg.loop.rt.lock_memory = false;
+  plan.cfg.loop.rt.max_missed_fraction = max_missed_fraction;
+  SlowDaq daq;
+  auto ring = std::make_unique<nl::RunEngine::Ring>();
+  nl::RunEngine engine(plan, daq, *ring, nullptr, nullptr);
+  engine.start();
+  return engine.finish();
+}
+}  // namespace
+
+// A realtime loop whose DAQ cannot answer within a period does not end "completed" with
+// millions of overruns: past loop.rt.max_missed_fraction of the last second's periods it
+// faults, saying the fraction, the bound and the period; with the bound at 1 (never) the
+// same run completes and its overruns say what it missed.
+TEST(LoopRt, ARealtimeLoopThatMissesItsPeriodsFaultsWithTheReason) {
+  const auto o = realtime_on_slow_daq(0.3);
+  EXPECT_EQ(o.end, nanomrac::msg::RUN_END_FAULT) << o.reason;
+  EXPECT_EQ(o.fault, nanomrac::msg::FAULT_MISSED_PERIODS) << o.reason;
+  EXPECT_NE(o.reason.find("missed periods: the realtime loop missed"), std::string::npos) << o.reason;
+  EXPECT_NE(o.reason.find("loop.rt.max_missed_fraction = 0.3"), std::string::npos) << o.reason;
+  EXPECT_NE(o.reason.find("the period of 25 us"), std::string::npos) << o.reason;
+  EXPECT_LT(o.samples, 20000u) << "it ran to its end";
+  EXPECT_GT(o.overruns, o.samples / 2) << "each 60 us read spans more than two periods";
+  const auto never = realtime_on_slow_daq(1.0);
+  EXPECT_EQ(never.end, nanomrac::msg::RUN_END_COMPLETED) << never.reason;
+  EXPECT_EQ(never.samples, 20000u);
+  EXPECT_GT(never.overruns, never.samples) << "it missed more periods than it ran";
 }

@@ -280,7 +280,11 @@ TEST(Commands, ADuplicateExecutesOnceAndARestartedLoopReplaysNothing) {
   ASSERT_TRUE(later.has_value());
   EXPECT_EQ(later->state(), msg::STATE_UNCONFIGURED);
   EXPECT_EQ(later->config_id(), 0u);
-  EXPECT_EQ(s.log("mrac-loop").find("configured (configuration"), std::string::npos) << s.log("mrac-loop");
+  // (The stack's log of the loop holds both loops: the new one's starts at the keeper's mark.)
+  const std::string log = s.log("mrac-loop");
+  const std::string restarted = log.substr(std::min(log.size(), log.rfind("--- started again by mrac stack start")));
+  EXPECT_NE(restarted.find("up (daemon)"), std::string::npos) << log;
+  EXPECT_EQ(restarted.find("configured (configuration"), std::string::npos) << log;
   msg::Command zero = s.client().make(msg::CMD_CONFIGURE);
   zero.request_id(0);
   const auto rz = s.call(zero);

@@ -5,6 +5,7 @@ import sys
 import threading
 import time
 import uuid
+import warnings
 
 import grpc
 
@@ -36,6 +37,22 @@ class LabError(Exception):
     def __init__(self, code, details, method=""):
         super().__init__("%s: %s: %s" % (method, code.name, details))
         self.code, self.details, self.method = code, details, method
+
+
+# A realtime run that missed more than this fraction of its periods is warned of (the loop
+# faults it above its own loop.rt.max_missed_fraction).
+WARN_MISSED_FRACTION = 0.01
+
+
+class MissedPeriodsWarning(UserWarning):
+    """A realtime run missed periods: it ran another controller than the one designed for Ts."""
+
+
+def warn_missed(fraction, what):
+    """Warns (MissedPeriodsWarning) when `what` missed more than WARN_MISSED_FRACTION of its periods."""
+    if fraction > WARN_MISSED_FRACTION:
+        warnings.warn("%s missed %.1f %% of its periods (realtime): it ran another controller than the one designed "
+                      "for its sampling period" % (what, 100.0 * fraction), MissedPeriodsWarning, stacklevel=3)
 
 
 def _read(path):
@@ -220,6 +237,7 @@ class Lab:
         while True:
             r = self.get_run(name)
             if r.HasField("summary"):
+                warn_missed(r.summary.missed_fraction, r.name)
                 return r
             st = self.status() if (progress or stall_s is not None) else None
             if progress:

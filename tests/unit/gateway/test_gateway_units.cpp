@@ -150,6 +150,7 @@ TEST(LabConvert, ConfigurationRoundTripIsLossless) {
   c.estimator.map_every = 20;
   c.theta_delay = 800;
   c.loop.clock = nanomrac::config::LoopSettings::Clock::kRealtime;
+  c.loop.daq = nanomrac::config::LoopSettings::Daq::kTwin;  // realtime over DDS is refused
   c.loop.guard.max_error_um = 1.5;
   c.twin.seed = 99;
   const auto m = lab::to_proto(c, 5);

@@ -1,6 +1,7 @@
 // Message <-> domain conversions are lossless: a configuration and a run spec that
 // crossed DDS run exactly the same experiment (the offline run is bit for bit the same).
 #include <cstring>
+#include <functional>
 
 #include <gtest/gtest.h>
 
@@ -225,4 +226,37 @@ TEST(Config, TheTablesRangesAreCheckedWithTheirMessage) {
   EXPECT_EQ(err("loop: {harmonic_rate: .nan}"), "loop.harmonic_rate = nan 1/s is out of range (0, 10000]");
   EXPECT_EQ(err("loop: {harmonics: 16, harmonic_rate: 10000, status_period_ms: 10}"), "accepted");
   EXPECT_EQ(err("loop: {guard: {max_errr_um: 1}}").rfind("loop.guard.max_errr_um: unknown key", 0), 0u);
+  EXPECT_EQ(err("loop: {rt: {max_missed_fraction: 1.5}}"), "loop.rt.max_missed_fraction = 1.5 is out of range [0, 1]");
+}
+
+// A realtime loop waits for its DAQ every period: over the DDS DAQ (a round trip to
+// mrac-plant per sample) a 25 us period cannot be kept, and the configuration — or a run
+// that asks for the realtime clock — is refused naming the keys, the period and what to use.
+TEST(Config, ARealtimeLoopOverTheDdsDaqIsRefusedWithTheReason) {
+  namespace ncfg = nanomrac::config;
+  const auto err = [](const std::function<void()>& f) {
+    try {
+      f();
+      return std::string("accepted");
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+  };
+  const auto rt_dds = ncfg::parse_service_config("loop: {clock: realtime, daq: dds}", "test");
+  const std::string m = err([&] { ncfg::validate(rt_dds); });
+  EXPECT_EQ(m.rfind("loop.clock = realtime with loop.daq = dds", 0), 0u) << m;
+  EXPECT_NE(m.find("a realtime period of 25 us (design.fs = 40000 Hz)"), std::string::npos) << m;
+  EXPECT_NE(m.find("a period of at least 1000 us"), std::string::npos) << m;
+  EXPECT_NE(m.find("loop.daq = twin"), std::string::npos) << m;
+  EXPECT_EQ(err([] { ncfg::validate(ncfg::parse_service_config("loop: {clock: realtime, daq: twin}", "test")); }),
+            "accepted");
+  // A lockstep configuration over DDS is fine; a run of it with the realtime clock is not.
+  const auto lockstep_dds = ncfg::parse_service_config("loop: {clock: lockstep, daq: dds}", "test");
+  EXPECT_EQ(err([&] { ncfg::validate(lockstep_dds); }), "accepted");
+  nanomrac::loop::RunSpec run = nanomrac::loop::preset("payload-step");
+  run.clock = nanomrac::loop::Clock::kRealtime;
+  const std::string r = err([&] { ncfg::validate_run(lockstep_dds, run); });
+  EXPECT_EQ(r.rfind("the run's clock = realtime with loop.daq = dds", 0), 0u) << r;
+  run.clock = nanomrac::loop::Clock::kLockstep;
+  EXPECT_EQ(err([&] { ncfg::validate_run(lockstep_dds, run); }), "accepted");
 }

@@ -8,6 +8,7 @@
 #include <sched.h>
 #include <sys/prctl.h>
 
+#include "rt/missed_guard.hpp"
 #include "rt/rt_bootstrap.hpp"
 #include "rt/spsc_ring.hpp"
 #include "rt/triple_buffer.hpp"
@@ -99,6 +100,7 @@ TEST(TripleBuffer, UpdateWithoutNewValueKeepsFront) {
 TEST(RtPrimitives, AllocateNothing) {
   nr::SpscRing<double, 64> ring;
   nr::TripleBuffer<double> tb;
+  nr::MissedGuard guard(40000.0, 0.5);
   nanomrac::testing::ScopedAllocCount count;
   double v = 0.0;
   for (int i = 0; i < 10000; ++i) {
@@ -106,8 +108,47 @@ TEST(RtPrimitives, AllocateNothing) {
     (void)ring.pop(v);
     tb.write(i);
     (void)tb.update();
+    (void)guard.over(static_cast<std::uint64_t>(i) + 1, static_cast<std::uint64_t>(i) / 3);
   }
   EXPECT_EQ(count.count(), 0u);
+}
+
+// The missed fraction over the window, f = missed / (ticked + missed), in closed form: a loop
+// that misses one period in every four (f = 1/4) stays under a bound of 0.3 and trips one of
+// 0.2 at its first checkpoint (fs/10 ticks); after a bad second, a good one clears the
+// window (the judgement is of the last second, not the whole run); 1 never trips.
+TEST(MissedGuard, JudgesTheMissedFractionOfTheLastSecond) {
+  constexpr double fs = 40000.0;
+  auto run = [](nr::MissedGuard& g, std::uint64_t from, std::uint64_t ticks, std::uint64_t missed_per_3, std::uint64_t missed0,
+                std::uint64_t* first_trip) {
+    std::uint64_t missed = missed0;
+    for (std::uint64_t t = from + 1; t <= from + ticks; ++t) {
+      if (t % 3 == 0) missed += missed_per_3;
+      if (g.over(t, missed) && *first_trip == 0) *first_trip = t;
+    }
+    return missed;
+  };
+  nr::MissedGuard loose(fs, 0.3), tight(fs, 0.2), never(fs, 1.0);
+  std::uint64_t trip_loose = 0, trip_tight = 0, trip_never = 0;
+  (void)run(loose, 0, 40000, 1, 0, &trip_loose);  // 1 missed per 3 ticked: f = 1/4
+  (void)run(tight, 0, 40000, 1, 0, &trip_tight);
+  (void)run(never, 0, 40000, 1, 0, &trip_never);
+  EXPECT_EQ(trip_loose, 0u);
+  EXPECT_EQ(trip_tight, 4000u) << "the first checkpoint, a tenth of a second in";
+  EXPECT_EQ(trip_never, 0u);
+  EXPECT_NEAR(tight.fraction(), 0.25, 1e-3);
+  EXPECT_EQ(tight.step(), 4000u);
+  // A bad second (f = 1/4), then a second without a miss: the window forgets the bad one.
+  nr::MissedGuard g(fs, 0.2);
+  std::uint64_t trip = 0;
+  const std::uint64_t missed = run(g, 0, 40000, 1, 0, &trip);
+  EXPECT_TRUE(trip > 0);
+  trip = 0;
+  std::uint64_t late_trip = 0;
+  for (std::uint64_t t = 40001; t <= 80000; ++t)
+    if (g.over(t, missed)) late_trip = t;
+  EXPECT_LT(late_trip, 80000u) << "still judged bad a whole good second later";
+  EXPECT_EQ(g.fraction(), 0.0);
 }
 
 TEST(PeriodicClock, KeepsAbsoluteDeadlinesAndCountsOverruns) {
