@@ -12,7 +12,8 @@
 # NANOMRAC_RECORDINGS (the recordings' directory) and PYTHONPATH
 # (the Python client and its stubs): `. out/lab/env; build/bin/mrac lab status`.
 # Environment: BUILD_DIR (build), LAB_DIR (out/lab), NANOMRAC_LAB_PORT (50051; 0: any free
-# port), NANOMRAC_DOMAIN (default: one leased from the machine's registry, held by the stack's keeper), LAB_CONFIG (deploy/configs/payload_step.yaml).
+# port), NANOMRAC_DOMAIN (default: one leased from the machine's registry, held by the stack's keeper), LAB_CONFIG (deploy/configs/payload_step.yaml),
+# LAB_RT_CPU (unset: none; N: the loop's RT thread alone on CPU N, the rest of the stack on the others).
 # The DDS domain is closed (docs/security.md): DDS Security with the PKI in LAB_DIR/dds-pki,
 # made on first use and kept (its CA keys readable by root only), each service with its own
 # identity, and out/lab/env sets NANOMRAC_DDS_SECURITY to the `shell` identity (reads the
@@ -73,7 +74,7 @@ up() {
   "$BIN/mrac" stack up --dir "$LAB" --services plant,estimator,loop,recorder,gateway --config "$CONFIG" --configure \
     --listen "127.0.0.1:$PORT" --tls-cert "$LAB/pki/server.pem" --tls-key "$LAB/pki/server.key" \
     --tokens "$LAB/tokens/tokens" --recordings "$LAB/recordings" ${NANOMRAC_DOMAIN:+--domain "$NANOMRAC_DOMAIN"} \
-    $( ((SECURE)) && echo "--dds-pki $LAB/dds-pki") --timeout 60 9>&- 2>"$LAB/logs/up.log" ||
+    $( ((SECURE)) && echo "--dds-pki $LAB/dds-pki") ${LAB_RT_CPU:+--rt-cpu "$LAB_RT_CPU"} --timeout 60 9>&- 2>"$LAB/logs/up.log" ||
     { log "the stack did not come up:"; cat "$LAB/logs/up.log" >&2; exit 1; }
   trap 'down' ERR
   NANOMRAC_DOMAIN=$(sed -n 's/^domain=//p' "$LAB/stack")

@@ -13,7 +13,8 @@
 #              RECORD_DIR (default OUT_DIR/recordings; RECORD=0: no recorder),
 #              the DDS domain is closed (docs/security.md): DDS Security with the PKI in
 #              OUT_DIR/dds-pki (made on first use, kept), each service and `mrac ctl` (the
-#              launcher) with its identity; DDS_SECURITY=0: an open domain, loopback only.
+#              launcher) with its identity; DDS_SECURITY=0: an open domain, loopback only;
+#              RT_CPU (unset: none; N: the loop's RT thread alone on CPU N, the rest on the others).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 BIN="${BUILD_DIR:-$ROOT/build}/bin"
@@ -46,7 +47,8 @@ trap down EXIT
 trap 'echo "launch: interrupted, stopping the services" >&2; exit 130' INT TERM
 : >"$OUT/ctl.log"
 "$BIN/mrac" stack up --dir "$STACK" --services "$services" --config "$CONFIG" --recordings "$RECORD_DIR" \
-  ${NANOMRAC_DOMAIN:+--domain "$NANOMRAC_DOMAIN"} $( ((SECURE)) && echo "--dds-pki $OUT/dds-pki") --timeout 120 \
+  ${NANOMRAC_DOMAIN:+--domain "$NANOMRAC_DOMAIN"} $( ((SECURE)) && echo "--dds-pki $OUT/dds-pki") \
+  ${RT_CPU:+--rt-cpu "$RT_CPU"} --timeout 120 \
   2>>"$OUT/ctl.log" || { echo "launch: the services did not come up:" >&2; cat "$OUT/ctl.log" >&2; exit 5; }
 domain=$(sed -n 's/^export NANOMRAC_DOMAIN=//p' "$STACK/env")
 echo "[launch] domain $domain$( ((SECURE)) && echo " (DDS Security)" || echo " (OPEN, loopback only)"), config $CONFIG, logs in $STACK/logs" >&2

@@ -54,6 +54,7 @@ void add_stack_command(CLI::App& app, StackCommand& c) {
   c.up->add_option("--arg", c.spec.args, "NAME:ARG: one more argument of service NAME (repeat it)");
   c.up->add_option("--netns", c.spec.netns, "NAME:NS: service NAME runs in network namespace NS (ip netns exec)");
   c.up->add_option("--wrap", c.spec.wrap, "NAME:CMD: service NAME runs under CMD (e.g. 'recorder:prlimit --fsize=9000 --')");
+  c.up->add_option("--rt-cpu", c.spec.rt_cpu, "the loop's RT thread alone on this CPU, every other thread of the stack on the others");
   c.up->add_flag("--no-wait", c.no_wait, "return once the services are started (wait with mrac stack wait)");
   c.up->add_option("--identity", c.identity, "this command's DDS identity in the PKI")->capture_default_str();
   c.up->add_option("--timeout", c.timeout_s, "seconds to wait until up")->capture_default_str();

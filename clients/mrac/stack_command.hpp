@@ -5,7 +5,7 @@
 //   mrac stack up --dir D [--services plant,estimator,loop] [--config F [--configure]] [--dds-pki P]
 //                 [--domain N] [--listen A --tls-cert F --tls-key F --tokens F] [--recordings R]
 //                 [--arg NAME:ARG]... [--netns NAME:NS]... [--wrap NAME:CMD]... [--timeout S]
-//                 [--no-wait]
+//                 [--rt-cpu N] [--no-wait]
 //                                   start them, wait until up (readiness.hpp; the gateway's
 //                                   port file), exit 0; 5: not up in time (stopped again,
 //                                   saying what was seen), 2: bad input

@@ -15,6 +15,7 @@
 #include <thread>
 
 #include <fcntl.h>
+#include <sched.h>
 #include <spawn.h>
 #include <sys/file.h>
 #include <sys/wait.h>
@@ -51,9 +52,16 @@ std::string value_of(const std::vector<std::string>& list, const std::string& na
 std::vector<std::string> service_args(const StackSpec& s, const std::string& name) {
   std::vector<std::string> a;
   if (const std::string ns = value_of(s.netns, name); !ns.empty()) a = {"ip", "netns", "exec", ns};
+  if (s.rt_cpu >= 0) {
+    std::string others;
+    for (int c : allowed_cpus())
+      if (c != s.rt_cpu) others += (others.empty() ? "" : ",") + std::to_string(c);
+    a.insert(a.end(), {"taskset", "-c", others});
+  }
   std::istringstream wrap(value_of(s.wrap, name));
   for (std::string w; wrap >> w;) a.push_back(w);
   a.push_back(s.bin_dir + "/mrac-" + name);
+  if (name == "loop" && s.rt_cpu >= 0) a.insert(a.end(), {"--rt-cpu", std::to_string(s.rt_cpu)});
   const auto extra = [&] {
     for (const auto& x : s.args)
       if (x.rfind(name + ":", 0) == 0) a.push_back(x.substr(name.size() + 1));
@@ -313,6 +321,16 @@ struct Keeper {
 
 }  // namespace
 
+std::vector<int> allowed_cpus() {
+  cpu_set_t set;
+  CPU_ZERO(&set);
+  std::vector<int> out;
+  if (::sched_getaffinity(0, sizeof set, &set) != 0) return out;
+  for (int c = 0; c < CPU_SETSIZE; ++c)
+    if (CPU_ISSET(c, &set)) out.push_back(c);
+  return out;
+}
+
 bool process_alive(int pid) {
   if (pid <= 0 || (::kill(pid, 0) != 0 && errno != EPERM)) return false;
   // A zombie has ended: the keeper's parent is init, which may reap it late (it answered
@@ -349,6 +367,17 @@ void check_spec(const StackSpec& s) {
   if (!s.pki.empty() && !fs::is_directory(s.pki)) throw std::invalid_argument("--dds-pki '" + s.pki + "' is not a directory");
   if (!s.config.empty() && !fs::is_regular_file(s.config)) throw std::invalid_argument("--config '" + s.config + "': no such file");
   if (s.configure && s.config.empty()) throw std::invalid_argument("--configure needs --config");
+  if (s.rt_cpu != -1) {
+    const auto cpus = allowed_cpus();
+    std::string list;
+    for (int c : cpus) list += (list.empty() ? "" : ",") + std::to_string(c);
+    if (std::find(cpus.begin(), cpus.end(), s.rt_cpu) == cpus.end())
+      throw std::invalid_argument("--rt-cpu " + std::to_string(s.rt_cpu) + " is not one of this process's CPUs (" + list + ")");
+    if (cpus.size() < 2)
+      throw std::invalid_argument("--rt-cpu " + std::to_string(s.rt_cpu) + ": a CPU of its own for the loop needs another for the rest, and this process may run on " + list + " only");
+    if (std::find(s.services.begin(), s.services.end(), "loop") == s.services.end())
+      throw std::invalid_argument("--rt-cpu " + std::to_string(s.rt_cpu) + ": the stack has no loop");
+  }
   // --netns NAME:NS and --wrap NAME:CMD: once per service of the stack, NS a namespace of
   // `ip netns` (a missing one would be a service that exits at once).
   for (const auto* list : {&s.netns, &s.wrap}) {

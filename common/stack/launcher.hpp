@@ -10,7 +10,9 @@
 //
 // A service runs on the host, or in a network namespace (`netns`: `ip netns exec NS`), or
 // under a wrapper (`wrap`: e.g. `prlimit --fsize=N --`): both exec the service in place, so
-// the pid the keeper holds is the service's.
+// the pid the keeper holds is the service's. With `rt_cpu`, every service runs under
+// `taskset -c` of the other allowed CPUs (exec in place too) and the loop gets `--rt-cpu`: its
+// RT thread alone on that CPU (mrac-loop keeps its own other threads off it).
 //
 // The stack's folder (--dir) holds what the keeper writes, for the launcher and the shell:
 //   keeper.pid   the keeper's pid (there while it runs)
@@ -42,7 +44,11 @@ struct StackSpec {
   std::vector<std::string> args;  // "NAME:ARG": one more argument of service NAME (--arg)
   std::vector<std::string> netns;  // "NAME:NS": service NAME runs in network namespace NS (--netns)
   std::vector<std::string> wrap;   // "NAME:CMD ARG...": service NAME runs under CMD (--wrap)
+  int rt_cpu = -1;  // >= 0: the loop's RT thread on this CPU, every other thread of the stack off it (--rt-cpu)
 };
+
+/// The CPUs this process may run on (sched_getaffinity), ascending.
+std::vector<int> allowed_cpus();
 
 /// The services a stack can have (they start in the order --services gives them).
 inline const std::vector<std::string> kStackServices{"plant", "estimator", "recorder", "loop", "gateway"};

@@ -131,7 +131,13 @@ Status LabService::ApplyConfig(grpc::ServerContext* ctx, const v1::ApplyConfigRe
     for (const auto& u : config::unsafe_settings(cfg)) unsafe += (unsafe.empty() ? "" : "; ") + u;
     if (!unsafe.empty()) o.detail = "UNSAFE: " + unsafe + (o.detail.empty() ? "" : " | " + o.detail);
     resp->mutable_result()->set_request_id(req->request_id());
-    if (st.ok()) *resp->mutable_applied() = lab::to_proto(cfg, resp->result().config_id());
+    if (st.ok()) {
+      *resp->mutable_applied() = lab::to_proto(cfg, resp->result().config_id());
+      // A run started right after this call is checked against this configuration, not the
+      // one before it (the loop's message of it may still be on its way: a realtime start
+      // was once refused for the previous configuration's DAQ).
+      if (resp->result().accepted()) link_.note_configured(dds::to_msg(cfg, resp->result().config_id()));
+    }
     return st;
   });
 }

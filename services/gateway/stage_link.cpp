@@ -196,6 +196,15 @@ void StageLink::on_run_info(const msg::RunInfo& r) {
   while (runs_.size() > kRunsKept) runs_.erase(runs_.begin());
 }
 
+void StageLink::note_configured(const msg::Configuration& c) {
+  {
+    std::lock_guard lk(mu_);
+    if (configuration_ && configuration_->config_id() >= c.config_id()) return;
+    configuration_ = c;
+  }
+  bump();
+}
+
 void StageLink::note_started(const msg::RunInfo& r) {
   {
     std::lock_guard lk(mu_);

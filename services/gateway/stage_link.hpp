@@ -198,6 +198,10 @@ class StageLink {
   /// A run the loop has just accepted, known before its RunInfo arrives (so that a GetRun
   /// right after StartRun finds it); ignored when the RunInfo is there already.
   void note_started(const msg::RunInfo& r);
+  /// The configuration the loop accepted through this gateway (ApplyConfig's reply), in force
+  /// from now on for the checks that read it (a run's start) — before the loop's own message
+  /// of it arrives on the configuration topic (which stays the source: it replaces this).
+  void note_configured(const msg::Configuration& c);
 
   enum class Open { kOk, kEnded, kUnknown };
   /// run 0: the active run, else the next. A run that just ended is served from history.

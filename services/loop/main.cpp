@@ -6,6 +6,7 @@
 //   mrac-loop --config FILE --configure             daemon, configured from the file
 //   mrac-loop --config FILE --run [--json]          one shot: configure, run the file's
 //                                                   experiment, print its summary, exit
+//   [--rt-cpu N]                                    the RT thread's CPU (loop.rt.cpu)
 // Exit codes: 0 ok, 1 internal error, 2 configuration error, 3 the run ended in fault.
 #include <iostream>
 #include <sched.h>
@@ -26,11 +27,15 @@ int main(int argc, char** argv) {
   app.add_flag("--configure", configure, "apply the file's configuration at start (state inactive)");
   app.add_flag("--run", run, "one shot: configure, run the file's experiment, exit when it ends");
   app.add_flag("--json", json, "with --run: print the run summary as one JSON object on stdout");
+  int rt_cpu = -2;  // -2: not given
+  app.add_option("--rt-cpu", rt_cpu, "the RT thread's CPU, instead of the file's loop.rt.cpu (-1: leave)")
+      ->check(CLI::Range(-1, 1023));
   if (const int rc = nanomrac::services::parse(app, argc, argv); rc >= 0) return rc;
   // A one shot is not restarted: its run would be lost anyway, and its exit code is the answer.
   nanomrac::services::supervise("mrac-loop", !run && nanomrac::services::supervision_wanted(args.no_supervise));
   nanomrac::config::ServiceConfig cfg;
   if (!nanomrac::services::load(args, cfg, "mrac-loop")) return 2;
+  if (rt_cpu != -2) cfg.loop.rt.cpu = rt_cpu;  // (a launcher's choice: mrac stack up --rt-cpu)
   if (run) {
     try {
       nanomrac::config::validate_run(cfg, cfg.run);

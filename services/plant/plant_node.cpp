@@ -31,7 +31,8 @@ void PlantNode::take_state() {
       pending_start_.reset();
       start(c);  // owner_ was set when the start came
     }
-    if (!r.active() && r.run_id() == run_id_ && state_ == msg::STATE_ACTIVE) {
+    if (!r.active() && r.run_id() == run_id_ && twin_ && (state_ == msg::STATE_ACTIVE || orphaned_)) {
+      orphaned_ = false;
       spdlog::info("mrac-plant: run {} ended after {} samples ({} repeated commands answered again, {} foreign "
                    "commands ignored)",
                    run_id_, served_, repeats_, foreign_);
@@ -51,6 +52,7 @@ void PlantNode::start(const msg::DaqCommand& cmd) {
   const config::ServiceConfig cfg = dds::from_msg(announced_->config());
   const twin::TwinParams tp = sim::twin_params(sim::from_config(cfg, dds::from_msg(announced_->spec())));
   twin_ = std::make_unique<twin::DigitalTwin>(tp);
+  orphaned_ = false;
   run_id_ = cmd.run_id();
   config_id_ = announced_->config().config_id();
   served_ = repeats_ = foreign_ = 0;
@@ -107,6 +109,22 @@ void PlantNode::serve(const msg::DaqCommand& cmd, const std::string& writer) {
   // loop that owned our run is gone (killed and restarted: its run never ended) and the
   // loop's announcement (nanomrac/run, only the loop's identity may publish it) says who
   // owns the plant now.
+  // A run whose loop went out of reach: its loop back (its own command of the run: resume at
+  // the sample it asks for), or another run's start (the run is left).
+  if (twin_ && orphaned_) {
+    if (writer == owner_ && cmd.run_id() == run_id_ && !cmd.start()) {
+      orphaned_ = false;
+      spdlog::info("mrac-plant: run {}: its loop {} is back: resuming at sample {}", run_id_, owner_, twin_->sample());
+      set_state(msg::STATE_ACTIVE, "run " + std::to_string(run_id_) + " resumed: its loop is back");
+    } else if (cmd.start() && cmd.run_id() != run_id_) {
+      spdlog::warn("mrac-plant: run {} left unfinished after {} samples: run {} started (its loop {} was gone)", run_id_,
+                   served_, cmd.run_id(), owner_);
+      twin_.reset();
+      orphaned_ = false;
+      set_state(msg::STATE_INACTIVE, "run " + std::to_string(run_id_) + " left: run " + std::to_string(cmd.run_id()) +
+                                         " started");
+    }
+  }
   if (twin_ && state_ == msg::STATE_ACTIVE && writer != owner_ && cmd.start() && cmd.run_id() > run_id_ &&
       announced_ && announced_->active() && announced_->run_id() == cmd.run_id()) {
     spdlog::warn("mrac-plant: run {} left unfinished after {} samples: the loop announced run {} (its loop {} is gone)",
@@ -115,7 +133,7 @@ void PlantNode::serve(const msg::DaqCommand& cmd, const std::string& writer) {
     set_state(msg::STATE_INACTIVE, "run " + std::to_string(run_id_) + " left: the loop started run " +
                                        std::to_string(cmd.run_id()));
   }
-  if (twin_ && state_ == msg::STATE_ACTIVE && writer != owner_) {
+  if (twin_ && (state_ == msg::STATE_ACTIVE || orphaned_) && writer != owner_) {
     ++foreign_;
     if (foreign_logged_.insert(writer).second)
       spdlog::warn("mrac-plant: DAQ command from {} ignored: the plant serves run {} of {}", writer, run_id_, owner_);
@@ -168,16 +186,21 @@ void PlantNode::serve(const msg::DaqCommand& cmd, const std::string& writer) {
 void PlantNode::spin_once(std::chrono::milliseconds max_wait) {
   take_state();
   {
-    // The loop that owns the run is gone (its participant's lease ended, or it left
-    // without ending the run): leave the run, so that the next loop finds a free plant.
-    // (matched() is asked before taking mutex_: Fast DDS holds the reader's lock while it
-    // calls on_data_available, which takes mutex_.)
+    // The loop that owns the run is out of reach (its participant's lease ended: killed, or
+    // a link cut longer than the lease): the plant is free for the next loop's run, and keeps
+    // this one's twin, so that the run resumes where it was if its loop comes back — a loop
+    // waiting for a sample resends its command every 20 ms (services/loop/daq.cpp); without
+    // this, a cut past the lease left the loop waiting for ever for a plant that had dropped
+    // its run. (matched() is asked before taking mutex_: Fast DDS holds the reader's lock
+    // while it calls on_data_available, which takes mutex_.)
     const bool no_loop = daq_in_.matched() == 0;
     std::lock_guard<std::mutex> lock(mutex_);
     if (no_loop && state_ == msg::STATE_ACTIVE && twin_) {
-      spdlog::warn("mrac-plant: run {} left after {} samples: its loop {} is gone", run_id_, served_, owner_);
-      twin_.reset();
-      set_state(msg::STATE_INACTIVE, "run " + std::to_string(run_id_) + " left: its loop is gone");
+      spdlog::warn("mrac-plant: run {}: its loop {} is gone after {} samples: the run is kept, to resume at sample {} if "
+                   "its loop comes back",
+                   run_id_, owner_, served_, twin_->sample());
+      orphaned_ = true;
+      set_state(msg::STATE_INACTIVE, "run " + std::to_string(run_id_) + ": its loop is gone (kept, to resume if it comes back)");
     }
   }
   answer_commands([](msg::CommandKind k) { return k == msg::CMD_SET_PAYLOAD; },

@@ -59,6 +59,11 @@ class PlantNode : private FollowerNode, private eprosima::fastdds::dds::DataRead
   msg::DaqSample last_out_;
   std::optional<msg::RunInfo> announced_;  // the last run announced by the loop
   std::unique_ptr<twin::DigitalTwin> twin_;
+  // The run's loop went out of reach (no reader of our DAQ commands: its lease ended, a link
+  // cut longer than it): the run and its twin are kept — the loop resends the command it
+  // waits for when it is back, and the run resumes at that sample — until another run starts
+  // or the loop announces the run's end.
+  bool orphaned_ = false;
   std::uint64_t payload_at_ = UINT64_MAX;
   struct PendingPayload {
     std::uint64_t run_id;

@@ -13,3 +13,6 @@ add_executable(bench_commands bench_commands.cpp)
 target_link_libraries(bench_commands PRIVATE nanomrac::dds nanomrac::convert)
 add_executable(bench_gateway bench_gateway.cpp)
 target_link_libraries(bench_gateway PRIVATE nanomrac::lab_proto)
+# The DAQ's floor (tests/bench/daq_floor.sh): a ping-pong of the DAQ's messages on its topics.
+add_executable(bench_daq_floor bench_daq_floor.cpp)
+target_link_libraries(bench_daq_floor PRIVATE nanomrac::dds)

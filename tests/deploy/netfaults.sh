@@ -23,11 +23,10 @@ NETNS_TEST=netfaults
 . "$ROOT/tests/deploy/netns_lib.sh"
 
 # The peers' lease here is 10 s (the profiles' 4 s, announced every second, otherwise): the 2 s
-# cut below is shorter than it, so what is tested is the reliable repair of the lockstep
-# exchange across the cut. With the 4 s lease a loaded host let the plant's lease of the
-# discovery server end during the cut, and the run then never resumed (no ADC sample for 30 s):
-# a peer dropped mid-exchange loses the volatile command in flight, which the loop does not
-# send again after rediscovery — a known limitation of the lockstep DAQ over DDS (docs/services.md).
+# cut of step 2 is shorter than it, so what it tests is the reliable repair of the lockstep
+# exchange across the cut. A cut past the lease is a known limitation through a discovery
+# server (docs/services.md): with the 4 s lease a loaded host let the plant's lease of the
+# discovery server end during the cut, and the exchange never resumed after the link was back.
 sed 's|<leaseDuration><sec>4</sec></leaseDuration>|<leaseDuration><sec>10</sec></leaseDuration>|' \
   "$NANOMRAC_DDS_PROFILES" >"$W/profiles.xml"
 grep -q "<leaseDuration><sec>10</sec>" "$W/profiles.xml" || fail "no 4 s lease to lengthen in $NANOMRAC_DDS_PROFILES"

@@ -4,11 +4,15 @@
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
+#include <fstream>
 #include <memory>
 #include <optional>
+#include <set>
+#include <sstream>
+#include <string>
 #include <thread>
 #include <tuple>
-#include <string>
 #include <utility>
 #include <vector>
 
@@ -176,6 +180,77 @@ TEST(Stack, UpStatusDownLeaveNothingBehind) {
   EXPECT_EQ(nanomrac::stack::exit_code(dir, recorder), 0) << "the added recorder, stopped with the stack, exits 0";
   EXPECT_FALSE(nanomrac::stack::DomainLease::held(domain)) << "the domain was not freed";
   EXPECT_NE(sh(kMrac + " stack down --dir " + dir).first, 0) << "a second down finds nothing to stop";
+}
+
+namespace {
+// The CPUs of a /proc status line's list ("0-2,5").
+std::set<int> cpu_list(const std::string& text) {
+  std::set<int> out;
+  std::istringstream in(text);
+  for (std::string part; std::getline(in, part, ',');) {
+    const auto dash = part.find('-');
+    const int a = std::stoi(part), b = dash == std::string::npos ? a : std::stoi(part.substr(dash + 1));
+    for (int c = a; c <= b; ++c) out.insert(c);
+  }
+  return out;
+}
+// The CPUs thread `tid` of process `pid` may run on.
+std::set<int> allowed(int pid, int tid) {
+  std::ifstream f("/proc/" + std::to_string(pid) + "/task/" + std::to_string(tid) + "/status");
+  for (std::string line; std::getline(f, line);)
+    if (line.rfind("Cpus_allowed_list:", 0) == 0) return cpu_list(line.substr(line.find_first_not_of(" \t", 18)));
+  return {};
+}
+std::vector<int> threads_of(int pid) {
+  std::vector<int> out;
+  std::error_code ec;
+  for (const auto& e : std::filesystem::directory_iterator("/proc/" + std::to_string(pid) + "/task", ec))
+    out.push_back(std::stoi(e.path().filename().string()));
+  return out;
+}
+}  // namespace
+
+// `mrac stack up --rt-cpu N`: the loop's RT thread alone on CPU N while it runs a realtime
+// run, and every other thread of the stack — the loop's own others, the estimator's — on the
+// other CPUs; a CPU the launcher may not use is refused, named.
+TEST(Stack, TheLoopHasItsCpuAndTheRestTheOthers) {
+  const auto cpus = nanomrac::stack::allowed_cpus();
+  if (cpus.size() < 2) GTEST_SKIP() << "one CPU (" << cpus.size() << "): nothing to isolate";
+  const int rt = cpus.back();
+  std::set<int> others(cpus.begin(), cpus.end());
+  others.erase(rt);
+  const std::string dir = ::testing::TempDir() + "stack_cpu_" + std::to_string(::getpid());
+  std::system(("mkdir -p " + dir).c_str());
+  std::ofstream(dir + "/rt.yaml") << "experiment: {name: stationary-1, duration: 3}\n"
+                                     "loop: {clock: realtime, daq: twin, rt: {lock_memory: false}}\n";
+  auto [rc, out] = sh(kMrac + " stack up --dir " + dir + " --services estimator,loop --rt-cpu 9999 --no-wait");
+  EXPECT_EQ(rc, 2) << out;
+  EXPECT_NE(out.find("--rt-cpu 9999 is not one of this process's CPUs"), std::string::npos) << out;
+  const std::string env = "NANOMRAC_DDS_PROFILES=" NANOMRAC_SOURCE_DIR "/deploy/dds/profiles.xml ";
+  std::tie(rc, out) = sh(env + kMrac + " stack up --dir " + dir + " --services estimator,loop --config " + dir +
+                         "/rt.yaml --rt-cpu " + std::to_string(rt) + " --arg loop:--run --no-wait");
+  ASSERT_EQ(rc, 0) << out;
+  int estimator = 0, loop = 0;
+  for (const auto& [n, pid] : nanomrac::stack::stack_pids(dir)) (n == "loop" ? loop : estimator) = pid;
+  ASSERT_GT(loop, 0);
+  // The loop's RT thread, once its run started (the one-shot run of rt.yaml: 3 s).
+  int rt_thread = 0;
+  EXPECT_TRUE(nanomrac::testing::eventually(
+      "a thread of mrac-loop on CPU " + std::to_string(rt) + " alone", 60s,
+      [&] {
+        for (int tid : threads_of(loop))
+          if (allowed(loop, tid) == std::set<int>{rt}) rt_thread = tid;
+        return rt_thread != 0;
+      },
+      [&] { return nanomrac::testing::read_file(dir + "/logs/loop.log"); }));
+  for (int tid : threads_of(loop)) {
+    if (tid != rt_thread) {
+      EXPECT_EQ(allowed(loop, tid), others) << "mrac-loop's thread " << tid;
+    }
+  }
+  for (int tid : threads_of(estimator)) EXPECT_EQ(allowed(estimator, tid), others) << "mrac-estimator's thread " << tid;
+  const auto [drc, down] = sh(kMrac + " stack down --dir " + dir);
+  EXPECT_EQ(drc, 0) << down;
 }
 
 // What does not come up is named: a bad service name (exit 2), and a service that exits at

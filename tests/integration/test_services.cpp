@@ -323,6 +323,35 @@ TEST(Services, PlantKilledTheLoopFaultsWithinTheTimeoutAndClearsToInactive) {
   stop_all(d);
 }
 
+// A plant whose loop went out of reach for longer than the lease (here the loop stopped for
+// 6 s: its participant's 4 s lease ends at the plant) keeps the run instead of dropping it:
+// when the loop is back, its repeated command resumes the run at the sample it waits for,
+// and the run completes. (Before, the plant left the run, answered "no such run here", and
+// the loop waited until its DAQ timeout.)
+TEST(Services, APlantThatLostItsLoopResumesTheRunWhenTheLoopIsBack) {
+  nt::Stage s(26, nt::Stage::kOpen);  // open: a secured pair re-authenticates after a lease ends (seconds more)
+  auto d = start_all(s);
+  auto cfg = lockstep_config();
+  cfg.loop.daq_timeout_ms = 60000;  // wall time: the loop's wait for the sample spans its stop
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 1;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted()) << text(r);
+  ASSERT_TRUE(s.wait_status([&](const msg::LoopStatus& st) { return st.run_id() == r.run_id() && st.k() > 8000; }, 60s));
+  d.loop->signal(SIGTSTP);  // its crash supervisor stops the service (SIGSTOP), then itself
+  ASSERT_TRUE(nt::eventually("the plant to lose its loop (its lease ended)", 60s,
+                             [&] { return s.log("mrac-plant").find("is gone after") != std::string::npos; },
+                             [&] { return s.log("mrac-plant"); }));
+  d.loop->signal(SIGCONT);
+  const auto sum = s.summary(r.run_id(), 180s);
+  ASSERT_TRUE(sum.has_value()) << s.log("mrac-loop") << s.log("mrac-plant");
+  EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "completed") << sum->reason().to_string() << s.log("mrac-plant");
+  EXPECT_EQ(sum->samples(), 40000u);
+  EXPECT_NE(s.log("mrac-plant").find("is back: resuming at sample"), std::string::npos) << s.log("mrac-plant");
+  stop_all(d);
+}
+
 TEST(Services, EstimatorKilledTheLoopRunsOnAndResumesWithARestartedOne) {
   nt::Stage s(6);
   auto d = start_all(s);
@@ -474,7 +503,7 @@ TEST(Services, EstimatorCountsGapsInTheSampleIndices) {
   nd::Writer<msg::RunInfo> run(s.participant(), nd::topics::kRun);
   nd::Writer<msg::SampleBlock> blocks(s.participant(), nd::topics::kSamples);
   nd::Reader<msg::Estimates> estimates(s.participant(), nd::topics::kEstimates);
-  auto d = nt::Daemons::launch(s, {{"estimator"}});
+  auto d = nt::Daemons::launch(s, std::vector<std::string>{"estimator"});
   auto& est = d.est;
   ASSERT_TRUE(est);
   ASSERT_TRUE(blocks.wait_matched(1, 10s));
@@ -533,7 +562,7 @@ TEST(Services, OneShotLoopRunPrintsItsSummary) {
   // pair's handshakes beside the parallel suite took longer than the default 3 s).
   const std::string cfg = s.file(
       "one.yaml", "experiment: {name: stationary-1, duration: 0.5}\nloop: {clock: lockstep, daq: twin, estimator_timeout_ms: 30000}\n");
-  auto d = nt::Daemons::launch(s, {{"estimator"}});
+  auto d = nt::Daemons::launch(s, std::vector<std::string>{"estimator"});
   auto& est = d.est;
   ASSERT_TRUE(est);
   auto loop = s.start("mrac-loop", {"--run", "--json"}, cfg);  // a command, run to its end

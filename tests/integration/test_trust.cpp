@@ -488,7 +488,7 @@ TEST(Recovery, AServiceThatAbortsIsRestartedByItsSupervisor) {
 // estimator (tests/support/silent_peer.cpp) and announces a 10 min lease.
 TEST(Recovery, AFollowerRenewsItsParticipantWhenItsLoopNeverAuthenticates) {
   nt::Stage s(46, pki());
-  auto d = nt::Daemons::launch(s, {{"estimator"}});
+  auto d = nt::Daemons::launch(s, std::vector<std::string>{"estimator"});
   ASSERT_TRUE(d.est);
   auto& est = d.est;
   ASSERT_TRUE(s.client().wait_for_services(1, 60s)) << s.log("mrac-estimator");

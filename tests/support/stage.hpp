@@ -302,7 +302,13 @@ struct Daemons {
   }
   ~Daemons() { halt(); }
 
-  /// The services of `o` of the stage `s`, started (`mrac stack up --no-wait`), not awaited.
+  /// `services` of the stage `s` (start order), started (`mrac stack up --no-wait`), not awaited.
+  static Daemons launch(Stage& s, std::vector<std::string> services) {
+    Options o;
+    o.services = std::move(services);
+    return launch(s, o);
+  }
+  /// The services of `o` of the stage `s`, started, not awaited.
   static Daemons launch(Stage& s, const Options& o) {
     return launch_in(s.dir(), s.domain(), s.pki(), s.env("mrac-test"), o);
   }
