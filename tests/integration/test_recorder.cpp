@@ -370,7 +370,10 @@ TEST(Recorder, AFullDiskCountsAddUpAndTheNextRunCompletes) {
     std::string d;
     ~Unmount() { (void)std::system(("umount -l " + d).c_str()); }
   } unmount{dir};
-  Stack k = start_stack(s, dir, {"--flush-ms", "100", "--no-sync"});
+  // Chunks of 16 KiB, written as each fills: the first ones reach the disk before it is full
+  // whatever the machine's pace (with 1 MiB chunks written every 100 ms, a loaded run once
+  // had more than the disk's 256 KiB in its first write, and nothing was written at all).
+  Stack k = start_stack(s, dir, {"--flush-ms", "100", "--chunk-kib", "16", "--no-sync"});
   const auto cfg = lockstep();
   ASSERT_TRUE(s.configure(cfg).accepted());
   nl::RunSpec spec = nl::preset("stationary-1");
