@@ -19,3 +19,11 @@ lease_domain() {
   printf -v "$var" '%s' "$id"
   export "${var?}"
 }
+
+# stacks_down DIR: stops every stack of `mrac stack` whose folder is directly in DIR (each
+# keeper stops its services and checks that none is left); a cleanup's step, so quiet.
+stacks_down() {
+  local k
+  for k in "$1"/*/keeper.pid; do [[ -f $k ]] && "$BIN/mrac" stack down --dir "$(dirname "$k")" 2>/dev/null; done
+  return 0
+}

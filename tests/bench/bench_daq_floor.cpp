@@ -24,6 +24,8 @@
 #include <thread>
 #include <vector>
 
+#include <pthread.h>
+
 #include "dds/dds.hpp"
 #include "dds/topics.hpp"
 #include "idl/nanomracPubSubTypes.h"
@@ -34,8 +36,6 @@ namespace fdds = eprosima::fastdds::dds;
 using Clock = std::chrono::steady_clock;
 
 namespace {
-
-std::atomic<bool> g_stop{false};
 
 // pong: each command answered from the receive thread, as mrac-plant serves its DAQ.
 class Pong : public fdds::DataReaderListener {
@@ -67,7 +67,9 @@ class Ping : public fdds::DataReaderListener {
     msg::DaqSample s;
     while (in_.take(s)) ready_.store(s.k(), std::memory_order_release);
   }
-  bool ready() const { return out_.matched() >= 1 && in_.matched() >= 1; }
+  // The pong reads our commands (the writer's wait); its answers reach us is the first
+  // round trip's to find (a writer can match before its reader: warm-up, below).
+  bool wait_ready(std::chrono::milliseconds timeout) const { return out_.wait_matched(1, timeout); }
   // One round trip of k; false after 5 s without the answer.
   bool round_trip(std::uint64_t k) {
     msg::DaqCommand c;
@@ -76,9 +78,17 @@ class Ping : public fdds::DataReaderListener {
     c.u(0.5);
     c.start(false);
     if (!out_.write(c)) return false;
+    // As the loop's DAQ: the command sent again after 20 ms without its answer (best effort,
+    // and the pong's writer may match our reader after our writer matched its reader).
     const auto end = Clock::now() + std::chrono::seconds(5);
+    auto resend = Clock::now() + std::chrono::milliseconds(20);
     while (ready_.load(std::memory_order_acquire) != k) {
-      if (Clock::now() > end) return false;
+      const auto now = Clock::now();
+      if (now > end) return false;
+      if (now >= resend) {
+        (void)out_.write(c);
+        resend = now + std::chrono::milliseconds(20);
+      }
       std::this_thread::yield();
     }
     return true;
@@ -100,24 +110,26 @@ int main(int argc, char** argv) {
   const std::string mode = argv[1];
   const int domain = std::atoi(argv[2]);
   const std::string profile = argv[3];
-  std::signal(SIGTERM, [](int) { g_stop = true; });
-  std::signal(SIGINT, [](int) { g_stop = true; });
+  // The pong ends on SIGTERM or SIGINT, taken by sigwait (blocked before Fast DDS's threads
+  // start, so that none of them takes it).
+  sigset_t stop;
+  sigemptyset(&stop);
+  sigaddset(&stop, SIGTERM);
+  sigaddset(&stop, SIGINT);
+  pthread_sigmask(SIG_BLOCK, &stop, nullptr);
   try {
     nd::Participant part(domain, mode == "pong" ? "mrac-plant" : "mrac-loop", profile);
     if (mode == "pong") {
       Pong pong(part);
-      while (!g_stop) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+      int sig = 0;
+      sigwait(&stop, &sig);
       return 0;
     }
     const long n = std::atol(argv[4]);
     Ping ping(part);
-    const auto until = Clock::now() + std::chrono::seconds(60);
-    while (!ping.ready()) {
-      if (Clock::now() > until) {
-        std::fprintf(stderr, "bench_daq_floor: no pong matched within 60 s\n");
-        return 3;
-      }
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    if (!ping.wait_ready(std::chrono::seconds(60))) {
+      std::fprintf(stderr, "bench_daq_floor: no pong matched within 60 s\n");
+      return 3;
     }
     std::uint64_t k = 0;
     // Warm-up, and the first answers' matching (a writer can match before its reader).

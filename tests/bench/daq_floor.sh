@@ -22,7 +22,7 @@ lease_domain D || exit 1
 W="$(mktemp -d "${TMPDIR:-/tmp}/nanomrac-daqfloor.XXXXXX")"
 pong=""
 cleanup() {
-  [[ -f $W/stack/keeper.pid ]] && "$BIN/mrac" stack down --dir "$W/stack" 2>/dev/null
+  stacks_down "$W"
   [[ -n $pong ]] && kill -TERM "$pong" 2>/dev/null && wait "$pong" 2>/dev/null
   rm -rf "$W"
 }

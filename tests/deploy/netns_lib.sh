@@ -33,7 +33,7 @@ fail() {
 cleanup() {
   # The stacks (mrac stack: their keepers stop their services and check that none is left),
   # then the other daemons by pid.
-  for k in "$W"/*/keeper.pid; do [[ -f $k ]] && "$BIN/mrac" stack down --dir "$(dirname "$k")" 2>/dev/null; done
+  stacks_down "$W"
   stop_pids "${pids[@]}"
   # Whatever still runs inside a namespace (a child of a child) goes with it.
   for n in "$P" "$C" "$G" "$SW"; do

@@ -40,7 +40,7 @@ unset NANOMRAC_DISCOVERY_SERVERS NANOMRAC_DDS_SECURITY
 pids=()
 cleanup() {
   # The stacks (mrac stack: their keepers stop their services, nothing left), then the rest by pid.
-  for k in "$W"/*/keeper.pid; do [[ -f $k ]] && "$BIN/mrac" stack down --dir "$(dirname "$k")" 2>/dev/null; done
+  stacks_down "$W"
   stop_pids "${pids[@]}"
   rm -rf "$W"
 }
