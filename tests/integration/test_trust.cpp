@@ -65,6 +65,23 @@ std::uint64_t refused(const std::string& topic) {
   return it == m.end() ? 0 : it->second;
 }
 
+// With DDS Security, Fast DDS 2.9 rarely leaves a pair of participants that never start
+// talking (docs/security.md; seen here: an insider's command writer matched two of the three
+// services in 60 s, the launcher missed one for 60 s, the plant identity's status writer
+// never met the test's reader in CI): what a test makes with a participant of its own is
+// made anew once, with a new participant, before it is judged unmatched. `make` builds it,
+// `ready(t, within)` says whether it reached its peers.
+template <class T, class Make, class Ready>
+std::unique_ptr<T> made_anew_once(const char* what, std::chrono::seconds within, Make make, Ready ready) {
+  for (int attempt = 0;; ++attempt) {
+    std::unique_ptr<T> t = make();
+    if (ready(*t, within)) return t;
+    if (attempt == 1) return nullptr;
+    std::fprintf(stderr, "[test] %s: not matched after %llds, a new participant\n", what,
+                 static_cast<long long>(within.count()));
+  }
+}
+
 // Every ADC sample of the run equals the offline run's: nothing the insiders sent reached
 // the loop.
 void expect_equals_offline(nt::Stage& s, std::uint64_t run_id, const ncfg::ServiceConfig& cfg, const nl::RunSpec& spec) {
@@ -150,17 +167,10 @@ TEST(Trust, AnInsiderWithEveryPermissionChangesNothingAndIsCounted) {
   nd::Reader<msg::RunInfo> info_in(s.participant(), nd::topics::kRun);
   auto cfg = lockstep_config();
   ASSERT_TRUE(s.configure(cfg).accepted());
-  // With DDS Security, Fast DDS 2.9 rarely leaves a pair of participants that never start
-  // talking (docs/security.md; seen here: the insider's command writer matched two of the
-  // three services in 60 s): the insider is made anew once before it is judged unmatched.
-  std::unique_ptr<Insider> insider;
-  for (int attempt = 0;; ++attempt) {
-    insider.reset();
-    insider = std::make_unique<Insider>(s.domain());
-    if (insider->matched(40s)) break;
-    ASSERT_LT(attempt, 1) << "the insider's writers do not reach their readers";
-    std::fprintf(stderr, "[test] the insider's writers have not all matched after 40 s: a new participant\n");
-  }
+  const auto insider = made_anew_once<Insider>(
+      "the insider's writers", 40s, [&] { return std::make_unique<Insider>(s.domain()); },
+      [](Insider& i, std::chrono::seconds within) { return i.matched(within); });
+  ASSERT_TRUE(insider) << "the insider's writers do not reach their readers";
   auto& daq = insider->daq;
   auto& blocks = insider->blocks;
   auto& theta = insider->theta;
@@ -263,34 +273,54 @@ TEST(Trust, AnInsiderWithEveryPermissionChangesNothingAndIsCounted) {
 TEST(Trust, PreSentRequestIdsAndForgedRepliesCannotSuppressAnAbort) {
   nt::Stage s(42, pki());  // secured whatever the suite runs
   auto d = start_all(s);
-  auto plant = as("plant", s.domain());
-  nd::Writer<msg::CommandReply> fake_reply(*plant, nd::topics::kCommandReply);
-  nd::Writer<msg::NodeStatus> fake_status(*plant, nd::topics::kNodeStatus);
-  nd::Reader<msg::Command> seen(*plant, nd::topics::kCommand);
   nd::Reader<msg::NodeStatus> statuses(s.participant(), nd::topics::kNodeStatus);
-  // Four: the three services and the plant identity's own command reader / reply writer
-  // above, which count too (with three, CI once started before the loop had matched the
-  // launcher, and the first call timed out). With DDS Security, Fast DDS 2.9 rarely leaves a
-  // pair of participants that never start talking (docs/security.md; a loaded parallel run
-  // saw the launcher miss one for 60 s): its participant is made anew once before the
-  // services are judged unreachable.
-  std::unique_ptr<nd::Participant> launcher;
-  std::unique_ptr<nd::CommandClient> pre_owned;
-  for (int attempt = 0;; ++attempt) {
-    pre_owned.reset();
-    launcher = as("launcher", s.domain());
-    pre_owned = std::make_unique<nd::CommandClient>(*launcher, s.client().issuer());
-    if (pre_owned->wait_for_services(4, 60s)) break;
-    ASSERT_LT(attempt, 1) << "the launcher's participant does not see the services' command readers and reply writers";
-    std::fprintf(stderr, "[test] the launcher sees fewer than 4 command readers and reply writers after 60 s: a new participant\n");
-  }
-  nd::CommandClient& pre = *pre_owned;
-  // The forgers reach their readers before anything is asserted about them (secured
-  // discovery takes seconds on a loaded machine): a reply reader of this process (the test
-  // client's or the launcher's: both refuse and count), the test's status reader, the two
-  // command writers.
-  ASSERT_TRUE(fake_reply.wait_matched(1, 60s));
-  ASSERT_TRUE(fake_status.wait_matched(1, 60s));
+  // The plant's identity: replies in the loop's name, status in the estimator's, and a
+  // command reader to answer what it sees. Its forgers reach their readers before anything
+  // is asserted about them (secured discovery takes seconds on a loaded machine): a reply
+  // reader of this process (the test client's; the launcher's too, once it exists: both
+  // refuse and count), the test's status reader, the test client's command writer (and the
+  // launcher's, below).
+  struct PlantForger {
+    explicit PlantForger(int domain)
+        : p(as("plant", domain)),
+          fake_reply(*p, nd::topics::kCommandReply),
+          fake_status(*p, nd::topics::kNodeStatus),
+          seen(*p, nd::topics::kCommand) {}
+    bool matched(std::chrono::seconds within) {
+      const auto end = std::chrono::steady_clock::now() + within;
+      const auto left = [&] {
+        return std::chrono::duration_cast<std::chrono::milliseconds>(end - std::chrono::steady_clock::now());
+      };
+      if (!fake_reply.wait_matched(1, left()) || !fake_status.wait_matched(1, left())) return false;
+      while (seen.matched() < 1 && std::chrono::steady_clock::now() < end) std::this_thread::sleep_for(2ms);
+      return seen.matched() >= 1;
+    }
+    std::unique_ptr<nd::Participant> p;
+    nd::Writer<msg::CommandReply> fake_reply;
+    nd::Writer<msg::NodeStatus> fake_status;
+    nd::Reader<msg::Command> seen;
+  };
+  // The launcher's command client sees four: the three services and the plant identity's
+  // command reader / reply writer, which count too (with three, CI once started before the
+  // loop had matched the launcher, and the first call timed out).
+  struct Launcher {
+    Launcher(int domain, const std::string& issuer) : p(as("launcher", domain)), client(*p, issuer) {}
+    std::unique_ptr<nd::Participant> p;
+    nd::CommandClient client;
+  };
+  const auto forger_ids = made_anew_once<PlantForger>(
+      "the plant identity's forgers", 40s, [&] { return std::make_unique<PlantForger>(s.domain()); },
+      [](PlantForger& f, std::chrono::seconds within) { return f.matched(within); });
+  ASSERT_TRUE(forger_ids) << "the plant identity's forgers do not reach their readers";
+  const auto launcher = made_anew_once<Launcher>(
+      "the launcher's command client", 60s,
+      [&] { return std::make_unique<Launcher>(s.domain(), s.client().issuer()); },
+      [](Launcher& l, std::chrono::seconds within) { return l.client.wait_for_services(4, within); });
+  ASSERT_TRUE(launcher) << "the launcher's participant does not see the services' command readers and reply writers";
+  auto& fake_reply = forger_ids->fake_reply;
+  auto& fake_status = forger_ids->fake_status;
+  auto& seen = forger_ids->seen;
+  nd::CommandClient& pre = launcher->client;
   ASSERT_TRUE(nt::eventually("the plant's identity to see both command writers", 60s, [&] { return seen.matched() >= 2; },
                              [&] { return "matched " + std::to_string(seen.matched()); }));
   ASSERT_TRUE(s.configure(lockstep_config()).accepted());
@@ -302,7 +332,7 @@ TEST(Trust, PreSentRequestIdsAndForgedRepliesCannotSuppressAnAbort) {
   // the launcher's re-sends reached the client's start in a parallel loaded run: the client
   // read "refused" for a start the loop had executed.)
   const std::uint64_t abort_id = 0xab0121, start_id = 0x57a121;
-  nd::Reader<msg::CommandReply> launcher_replies(*launcher, nd::topics::kCommandReply);
+  nd::Reader<msg::CommandReply> launcher_replies(*launcher->p, nd::topics::kCommandReply);
   msg::Command c = pre.make(msg::CMD_ABORT);
   c.request_id(abort_id);
   c.issuer(s.client().issuer());
