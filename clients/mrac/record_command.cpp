@@ -265,7 +265,7 @@ void add_record_command(CLI::App& app, RecordCommand& c) {
   c.info->add_flag("--json", c.json, "one JSON object");
   c.exp = c.sub->add_subcommand("export", "one topic's messages decoded (CSV, or JSON lines)");
   c.exp->add_option("file", c.file, "the .mcap file")->required();
-  c.exp->add_option("--topic", c.topic, "e.g. nanomrac/samples, nanomrac/estimates")->required();
+  c.exp->add_option("--topic", c.topic, "e.g. nanomrac/samples, nanomrac/theta_c")->required();
   c.exp->add_flag("--csv", c.csv, "CSV (samples: one row per sample)");
   c.exp->add_flag("--json", c.json, "one JSON object per message and line");
   c.exp->add_option("-o,--output", c.output, "the output file (default: stdout)");
@@ -330,8 +330,8 @@ Report report_of(const RecordedRun& rec, const RunSettings& st) {
   std::uint64_t nmean = 0;
   for (std::size_t i = 0; i < n; ++i) {
     const std::uint64_t k = rec.first_k + i;
-    while (ei < rec.estimates.size() && rec.estimates[ei].k() <= k) {
-      p = {rec.estimates[ei].b0(), rec.estimates[ei].a1(), rec.estimates[ei].a0()};
+    while (ei < rec.slots.size() && rec.slots[ei].k() <= k) {
+      p = {rec.slots[ei].b0(), rec.slots[ei].a1(), rec.slots[ei].a0()};
       ++ei;
     }
     last.add(k, rec.r[i], rec.ym[i], rec.y[i]);
@@ -393,8 +393,8 @@ json report_json(const ReportCommand& c, const RecordedRun& rec, const RunSettin
          {"truth_after", rp.change ? pj(rp.truth_after) : json(nullptr)},
          {"truth_source", rp.measured_truth ? "nanomrac/plant/truth" : "Table I"},
          {"truth_definition", rp.truth_definition},
-         {"estimates", rec.estimates.size()},
-         {"theta_c", rec.theta.size()}};
+         {"estimates", rec.slots.size()},
+         {"theta_c", rec.slots.size()}};
   if (rec.summary)
     j["summary"] = {{"end", dds::to_string(rec.summary->end())}, {"window", rec.summary->window().to_string()},
                     {"rmse_um", rec.summary->rmse_um()}, {"rmse_rel", rec.summary->rmse_rel()},
@@ -476,8 +476,8 @@ estimation::ReplayInput replay_input(const RecordedRun& rec) {
   in.first_k = rec.first_k;
   in.u = &rec.u;
   in.y = &rec.y;
-  for (const auto& e : rec.estimates) in.estimates.push_back({e.k(), {e.b0(), e.a1(), e.a0()}});
-  for (const auto& t : rec.theta) {
+  for (const auto& e : rec.slots) in.estimates.push_back({e.k(), {e.b0(), e.a1(), e.a0()}});
+  for (const auto& t : rec.slots) {
     estimation::RecordedTheta r{t.sequence_number(), t.valid_from(), {}};
     for (int q = 0; q < control::kThetaSize; ++q) r.theta.theta1[q] = t.theta1()[q], r.theta.theta2[q] = t.theta2()[q];
     r.theta.theta3 = t.theta3();
@@ -537,17 +537,17 @@ json replay_json(const ReplayCommand& c, const RecordedRun& rec, const estimatio
          {"gamma", {ecfg.law.gamma[0], ecfg.law.gamma[1], ecfg.law.gamma[2]}},
          {"samples", rec.y.size()},
          {"slots", res.slots.size()},
-         {"recorded_estimates", rec.estimates.size()},
+         {"recorded_estimates", rec.slots.size()},
          {"matched", res.matched},
          {"identical", res.identical},
-         {"theta_c_recorded", rec.theta.size()},
+         {"theta_c_recorded", rec.slots.size()},
          {"theta_c_identical", res.theta_identical},
          {"all_identical", res.all_identical},
          {"max_rel_diff", {{"b0", res.max_rel[0]}, {"a1", res.max_rel[1]}, {"a0", res.max_rel[2]}}},
          {"final_replay", {{"b0", fin.b0}, {"a1", fin.a1}, {"a0", fin.a0}}},
          {"restarts", res.restarts}};
-  if (!rec.estimates.empty())
-    j["final_recorded"] = {{"b0", rec.estimates.back().b0()}, {"a1", rec.estimates.back().a1()}, {"a0", rec.estimates.back().a0()}};
+  if (!rec.slots.empty())
+    j["final_recorded"] = {{"b0", rec.slots.back().b0()}, {"a1", rec.slots.back().a1()}, {"a0", rec.slots.back().a0()}};
   return j;
 }
 
@@ -569,8 +569,8 @@ void print_replay(const ReplayCommand& c, const RecordedRun& rec, const estimati
     else out << std::setw(41) << "-";
     out << std::setw(15) << s.replayed.b0 << std::setw(12) << s.replayed.a1 << std::setw(14) << s.replayed.a0 << "\n";
   }
-  out << "  estimates: " << res.identical << " of " << rec.estimates.size() << " recorded reproduced bit for bit ("
-      << res.matched << " at the same k); theta_c: " << res.theta_identical << " of " << rec.theta.size()
+  out << "  estimates: " << res.identical << " of " << rec.slots.size() << " recorded reproduced bit for bit ("
+      << res.matched << " at the same k); theta_c: " << res.theta_identical << " of " << rec.slots.size()
       << "; max relative difference b0 " << res.max_rel[0] << ", a1 " << res.max_rel[1] << ", a0 " << res.max_rel[2]
       << "\n";
   out << "  " << (res.all_identical ? "identical to the recording" : "differs from the recording") << "\n";

@@ -4,6 +4,7 @@
 #include <map>
 #include <stdexcept>
 
+#include "dds/convert.hpp"
 #include "dds/json.hpp"
 #include "dds/topics.hpp"
 #include "idl/idl_text.hpp"
@@ -47,8 +48,7 @@ RecordedRun load_run(const std::string& path, std::uint64_t run_id) {
     auto it = ch.find(t.name);
     return it == ch.end() ? std::uint16_t(0) : it->second;
   };
-  const std::uint16_t c_samples = id_of(dds::topics::kSamples), c_est = id_of(dds::topics::kEstimates),
-                      c_theta = id_of(dds::topics::kThetaC), c_truth = id_of(dds::topics::kPlantTruth),
+  const std::uint16_t c_samples = id_of(dds::topics::kSamples), c_theta = id_of(dds::topics::kThetaC), c_truth = id_of(dds::topics::kPlantTruth),
                       c_run = id_of(dds::topics::kRun), c_sum = id_of(dds::topics::kRunSummary),
                       c_cmd = id_of(dds::topics::kCommand);
   if (c_samples == 0) throw std::invalid_argument(path + ": no channel " + dds::topics::kSamples.name);
@@ -60,12 +60,10 @@ RecordedRun load_run(const std::string& path, std::uint64_t run_id) {
       msg::SampleBlock b;
       if (dds::decode(m.data, m.size, b) && b.run_id() == out.run_id && blocks.emplace(b.first_k(), b).second)
         ++out.blocks;
-    } else if (m.channel_id == c_est) {
-      msg::Estimates e;
-      if (dds::decode(m.data, m.size, e) && e.run_id() == out.run_id) out.estimates.push_back(e);
     } else if (m.channel_id == c_theta) {
       msg::ControllerParams t;
-      if (dds::decode(m.data, m.size, t) && t.run_id() == out.run_id) out.theta.push_back(t);
+      if (dds::decode(m.data, m.size, t) && t.run_id() == out.run_id)
+        for (std::size_t i = 0; i < dds::slot_count(t); ++i) out.slots.push_back(t.slots()[i]);
     } else if (m.channel_id == c_truth) {
       msg::PlantTruth t;
       if (dds::decode(m.data, m.size, t) && t.run_id() == out.run_id) out.truth.push_back(t);
@@ -113,9 +111,12 @@ RecordedRun load_run(const std::string& path, std::uint64_t run_id) {
   // the recorder (it closes a run's file when they have not arrived 12 s after the summary) —
   // a gap too, never a silently shorter run.
   if (out.sample_gaps == 0 && out.summary && next < out.summary->samples()) ++out.sample_gaps;
-  std::sort(out.estimates.begin(), out.estimates.end(), [](const auto& a, const auto& b) { return a.k() < b.k(); });
-  std::sort(out.theta.begin(), out.theta.end(),
-            [](const auto& a, const auto& b) { return a.sequence_number() < b.sequence_number(); });
+  // A message recorded twice (the recorder's context and the live one) gives its slots once.
+  std::stable_sort(out.slots.begin(), out.slots.end(),
+                   [](const auto& a, const auto& b) { return a.sequence_number() < b.sequence_number(); });
+  out.slots.erase(std::unique(out.slots.begin(), out.slots.end(),
+                              [](const auto& a, const auto& b) { return a.sequence_number() == b.sequence_number(); }),
+                  out.slots.end());
   return out;
 }
 

@@ -1,7 +1,7 @@
 #pragma once
 // A recorded run read back from an MCAP file of mrac-recorder (docs/recording.md): the
-// run's announcement (configuration and spec), its samples in k order, the estimates and
-// theta_c the estimator published, the plant's truth, the estimator commands and the
+// run's announcement (configuration and spec), its samples in k order, the estimator's
+// slots (estimates and the theta_c mapped from them), the plant's truth, the estimator commands and the
 // summary — decoded with the generated types. For `mrac report` and `mrac replay`.
 #include <cstdint>
 #include <optional>
@@ -28,8 +28,9 @@ struct RecordedRun {
   std::uint64_t first_k = 0;
   std::vector<double> r, ym, y, u;
   std::uint64_t blocks = 0, sample_gaps = 0;
-  std::vector<msg::Estimates> estimates;   // in k order
-  std::vector<msg::ControllerParams> theta;
+  // The estimator's mapping slots (nanomrac/theta_c): the estimate at each slot's k and
+  // the theta_c mapped from it, in sequence (and so k) order, each once.
+  std::vector<msg::ThetaSlot> slots;
   std::vector<msg::PlantTruth> truth;
   std::vector<msg::Command> estimator_commands;  // freeze / resume / reset during the run
   mcap::Scan scan;

@@ -1,5 +1,6 @@
 #include "dds/convert.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 
@@ -97,55 +98,61 @@ loop::RunSpec from_msg(const msg::RunSpec& m) {
   return s;
 }
 
-msg::ControllerParams to_msg(std::uint64_t run_id, std::uint64_t seq, std::uint64_t valid_from,
-                             const control::ThetaC& t, const control::PlantParameters& p, std::int64_t publish_ns) {
+msg::ThetaSlot to_slot(std::uint64_t seq, std::uint64_t valid_from, std::uint64_t k, const control::ThetaC& t,
+                       const control::PlantParameters& p, double normalised_error) {
+  msg::ThetaSlot s;
+  s.sequence_number(seq);
+  s.valid_from(valid_from);
+  s.k(k);
+  static_assert(std::tuple_size_v<std::decay_t<decltype(s.theta1())>> == control::kThetaSize);
+  for (int i = 0; i < control::kThetaSize; ++i) {
+    s.theta1()[i] = t.theta1[i];
+    s.theta2()[i] = t.theta2[i];
+  }
+  s.theta3(t.theta3);
+  s.c0(t.c0);
+  s.b0(p.b0);
+  s.a1(p.a1);
+  s.a0(p.a0);
+  s.normalised_error(normalised_error);
+  return s;
+}
+
+bool add_slot(msg::ControllerParams& m, const msg::ThetaSlot& s) {
+  static_assert(std::tuple_size_v<std::decay_t<decltype(m.slots())>> == msg::kThetaSlots);
+  if (m.count() >= msg::kThetaSlots) return false;
+  m.slots()[m.count()] = s;
+  m.count(m.count() + 1);
+  return true;
+}
+
+msg::ControllerParams to_msg(std::uint64_t run_id, const msg::ThetaSlot& s, std::int64_t publish_ns) {
   msg::ControllerParams m;
   m.run_id(run_id);
-  m.sequence_number(seq);
-  m.valid_from(valid_from);
-  static_assert(std::tuple_size_v<std::decay_t<decltype(m.theta1())>> == control::kThetaSize);
-  for (int i = 0; i < control::kThetaSize; ++i) {
-    m.theta1()[i] = t.theta1[i];
-    m.theta2()[i] = t.theta2[i];
-  }
-  m.theta3(t.theta3);
-  m.c0(t.c0);
-  m.b0_hat(p.b0);
-  m.a1_hat(p.a1);
-  m.a0_hat(p.a0);
+  add_slot(m, s);
+  m.adapting(true);
   m.publish_ns(static_cast<std::uint64_t>(publish_ns));
   return m;
 }
 
-msg::Estimates estimates_msg(std::uint64_t run_id, std::uint64_t k, const control::PlantParameters& p,
-                             const estimation::Estimator& est, std::uint64_t gaps) {
-  msg::Estimates e;
-  e.run_id(run_id);
-  e.k(k);
-  e.b0(p.b0);
-  e.a1(p.a1);
-  e.a0(p.a0);
-  e.normalised_error(est.law().normalised_error());
-  e.theta_sequence((k + 1) / static_cast<std::uint64_t>(est.config().map_every));
-  e.refusals(est.refusals());
-  e.gaps(gaps);
-  e.adapting(est.adapting());
-  return e;
+std::size_t slot_count(const msg::ControllerParams& m) noexcept {
+  return std::min<std::size_t>(m.count(), msg::kThetaSlots);
 }
 
-loop::ThetaProposal from_msg(const msg::ControllerParams& m) {
+loop::ThetaProposal from_msg(const msg::ControllerParams& m, std::size_t i) {
+  const msg::ThetaSlot& s = m.slots()[i];
   loop::ThetaProposal p;
   p.run_id = m.run_id();
-  p.seq = m.sequence_number();
-  p.valid_from = m.valid_from();
+  p.seq = s.sequence_number();
+  p.valid_from = s.valid_from();
   p.publish_ns = static_cast<std::int64_t>(m.publish_ns());
-  for (int i = 0; i < control::kThetaSize; ++i) {
-    p.theta.theta1[i] = m.theta1()[i];
-    p.theta.theta2[i] = m.theta2()[i];
+  for (int q = 0; q < control::kThetaSize; ++q) {
+    p.theta.theta1[q] = s.theta1()[q];
+    p.theta.theta2[q] = s.theta2()[q];
   }
-  p.theta.theta3 = m.theta3();
-  p.theta.c0 = m.c0();
-  p.estimate = {m.b0_hat(), m.a1_hat(), m.a0_hat()};
+  p.theta.theta3 = s.theta3();
+  p.theta.c0 = s.c0();
+  p.estimate = {s.b0(), s.a1(), s.a0()};
   return p;
 }
 

@@ -23,15 +23,20 @@ config::ServiceConfig from_msg(const msg::Configuration& m, const config::Servic
 msg::RunSpec to_msg(const loop::RunSpec& s);
 loop::RunSpec from_msg(const msg::RunSpec& m);
 
-msg::ControllerParams to_msg(std::uint64_t run_id, std::uint64_t seq, std::uint64_t valid_from,
-                             const control::ThetaC& t, const control::PlantParameters& estimate,
-                             std::int64_t publish_ns);
-loop::ThetaProposal from_msg(const msg::ControllerParams& m);
-
-/// The estimate published at slot k with the estimator's health (mrac-estimator; mrac
-/// replay builds the same from a recording).
-msg::Estimates estimates_msg(std::uint64_t run_id, std::uint64_t k, const control::PlantParameters& p,
-                             const estimation::Estimator& e, std::uint64_t gaps);
+/// One mapping slot: the estimate at sample k (with the law's normalised error) and the
+/// theta_c mapped from it, applying from valid_from (mrac-estimator).
+msg::ThetaSlot to_slot(std::uint64_t seq, std::uint64_t valid_from, std::uint64_t k, const control::ThetaC& t,
+                       const control::PlantParameters& estimate, double normalised_error);
+/// Appends a slot to `m` (false, unchanged, when it holds kThetaSlots already).
+bool add_slot(msg::ControllerParams& m, const msg::ThetaSlot& s);
+/// A message of the one slot `s` (tools and tests that send a single theta_c).
+msg::ControllerParams to_msg(std::uint64_t run_id, const msg::ThetaSlot& s, std::int64_t publish_ns = 0);
+/// Slot i of `m` (i < m.count()) as the loop's proposal, with the message's run id and
+/// publication time.
+loop::ThetaProposal from_msg(const msg::ControllerParams& m, std::size_t i);
+/// The valid slots of `m` (count clamped to kThetaSlots: a count beyond it is a sender's
+/// error, the excess ignored).
+[[nodiscard]] std::size_t slot_count(const msg::ControllerParams& m) noexcept;
 
 /// The run summary as one JSON object (mrac-loop --run --json, mrac ctl run --json).
 std::string to_json(const msg::RunSummary& s, int indent = 2);

@@ -13,6 +13,7 @@
 #include <map>
 #include <ostream>
 #include <stdexcept>
+#include <string_view>
 #include <type_traits>
 
 #include <fastcdr/exceptions/Exception.h>
@@ -234,10 +235,33 @@ void flatten(std::string& name, const T& x, Leaf& leaf) {
 const std::vector<std::string> kSampleColumns{"log_time_ns", "publish_time_ns", "run_id", "block_seq", "k", "r",
                                               "y_m",         "y",               "u",      "flags",     "theta_sequence"};
 
+/// ControllerParams in CSV: one row per valid slot, the slot's fields (unprefixed) in place
+/// of `slots`, `count` left out (visit(name, value) for each cell of row i, in IDL order).
+template <typename Leaf>
+void slot_row(const msg::ControllerParams& m, std::size_t i, Leaf& leaf) {
+  std::string name;
+  auto v = [&](const char* field, const auto& sub) {
+    using F = std::decay_t<decltype(sub)>;
+    if constexpr (std::is_same_v<F, std::decay_t<decltype(m.slots())>>) {
+      flatten(name, sub[i], leaf);
+    } else if (std::string_view(field) != "count") {
+      name = field;
+      flatten(name, sub, leaf);
+      name.clear();
+    }
+  };
+  fields(m, v);
+}
+
 template <typename T>
 std::vector<std::string> columns_of() {
   if constexpr (std::is_same_v<T, msg::SampleBlock>) {
     return kSampleColumns;
+  } else if constexpr (std::is_same_v<T, msg::ControllerParams>) {
+    std::vector<std::string> cols{"log_time_ns", "publish_time_ns"};
+    auto leaf = [&cols](const std::string& n, const auto&) { cols.push_back(n); };
+    slot_row(msg::ControllerParams{}, 0, leaf);
+    return cols;
   } else {
     std::vector<std::string> cols{"log_time_ns", "publish_time_ns"};
     std::string name;
@@ -288,6 +312,16 @@ void rows_of(const std::uint8_t* data, std::size_t size, std::uint64_t log_ns, s
       put_uint(s, m.flags()[i]);
       s += ',';
       put_uint(s, m.theta_sequence());
+      s += '\n';
+    }
+  } else if constexpr (std::is_same_v<T, msg::ControllerParams>) {
+    auto leaf = [&s](const std::string&, const auto& x) {
+      s += ',';
+      put_cell(s, x);
+    };
+    for (std::size_t i = 0; i < std::min<std::size_t>(m.count(), m.slots().size()); ++i) {
+      start_row();
+      slot_row(m, i, leaf);
       s += '\n';
     }
   } else {

@@ -27,6 +27,9 @@
 //  - SampleBlock: one row per valid sample i < count (count clamped to the 200 elements):
 //    log_time_ns,publish_time_ns,run_id,block_seq,k,r,y_m,y,u,flags,theta_sequence with
 //    k = first_k + i.
+//  - ControllerParams: one row per valid slot i < count (clamped to kThetaSlots):
+//    log_time_ns,publish_time_ns,run_id, the slot's fields (sequence_number, valid_from, k,
+//    theta1[0] ... a0, normalised_error), then refusals,gaps,adapting,publish_ns.
 //  - every other type: one row per message; the columns are its JSON object flattened in
 //    IDL field order, nested struct fields as dotted names (config.design.fc_hz), array
 //    elements as name[i] (theta1[0] ... theta1[5]).
@@ -113,8 +116,8 @@ NANOMRAC_IDL_STRUCTS(NANOMRAC_TO_JSON_DECL)
 /// std::invalid_argument for an unknown type name, as decode_json.
 std::vector<std::string> csv_columns(const std::string& type_name);
 
-/// Decodes one message and writes its CSV rows (SampleBlock: one per valid sample; other
-/// types: one) to `out`, matching csv_columns(type_name). Throws like decode_json;
+/// Decodes one message and writes its CSV rows (SampleBlock: one per valid sample;
+/// ControllerParams: one per valid slot; other types: one) to `out`, matching csv_columns(type_name). Throws like decode_json;
 /// nothing is written when it throws.
 void csv_rows(const std::string& type_name, const std::uint8_t* data, std::size_t size, std::uint64_t log_time_ns,
               std::uint64_t publish_time_ns, std::ostream& out);

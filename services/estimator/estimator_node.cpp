@@ -15,8 +15,7 @@ EstimatorNode::EstimatorNode(dds::Participant& part, const std::atomic<bool>& st
     : FollowerNode(part, "mrac-estimator"),
       stop_(stop),
       blocks_(part, dds::topics::kSamples),
-      theta_(part, dds::topics::kThetaC),
-      estimates_(part, dds::topics::kEstimates) {
+      theta_(part, dds::topics::kThetaC) {
   publish_status();
 }
 
@@ -105,15 +104,27 @@ void EstimatorNode::process(const msg::SampleBlock& b) {
       continue;
     }
     if (!st.publish) continue;
-    // A slot of the absolute schedule: publish the theta_c in force after this sample.
+    // A slot of the absolute schedule: the theta_c in force after this sample, sent with
+    // the block's other slots.
     const estimation::Estimator& e = est_->estimator();
-    const std::uint64_t seq = est_->sequence(k);
-    auto give_up = [this] { return stop_.load(); };
-    theta_.write_blocking(dds::to_msg(run_id_, seq, est_->valid_from(k), e.theta_c(), st.p, rt::PeriodicClock::now_ns()),
-                          give_up);
-    estimates_.write_blocking(dds::estimates_msg(run_id_, k, st.p, e, est_->gaps()), give_up);
+    if (pending_.count() == msg::kThetaSlots) flush_slots();
+    dds::add_slot(pending_, dds::to_slot(est_->sequence(k), est_->valid_from(k), k, e.theta_c(), st.p,
+                                         e.law().normalised_error()));
     ++published_;
   }
+  flush_slots();
+}
+
+void EstimatorNode::flush_slots() {
+  if (pending_.count() == 0) return;
+  const estimation::Estimator& e = est_->estimator();
+  pending_.run_id(run_id_);
+  pending_.refusals(e.refusals());
+  pending_.gaps(est_->gaps());
+  pending_.adapting(e.adapting());
+  pending_.publish_ns(static_cast<std::uint64_t>(rt::PeriodicClock::now_ns()));
+  theta_.write_blocking(pending_, [this] { return stop_.load(); });
+  pending_ = msg::ControllerParams{};  // unused slots are zeros on the wire and in recordings
 }
 
 msg::CommandReply EstimatorNode::execute(const msg::Command& c) {

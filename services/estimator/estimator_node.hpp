@@ -11,7 +11,9 @@
 //
 // theta_c of the run carries its run id and valid_from = k + D, on the absolute mapping
 // schedule (k + 1) % N == 0 with sequence number (k + 1) / N, so a restarted estimator
-// publishes on the same schedule. A refused mapping is replaced by the last good theta_c
+// publishes on the same schedule. The slots of one sample block go out together, with the
+// estimate each was mapped from, once the block is processed (up to kThetaSlots per
+// message). A refused mapping is replaced by the last good theta_c
 // under the new sequence number, so the loop gets one per slot. Joining a run under way
 // (first sample k > 0), it warms up for 1 s before publishing. Gap policy: a missing range
 // of sample indices is counted and skipped; the filters carry on from the next sample.
@@ -49,8 +51,11 @@ class EstimatorNode : private FollowerNode {
 
   const std::atomic<bool>& stop_;
   dds::Reader<msg::SampleBlock> blocks_;
+  /// Sends the slots of `pending_` (if any) and empties it.
+  void flush_slots();
+
   dds::Writer<msg::ControllerParams> theta_;
-  dds::Writer<msg::Estimates> estimates_;
+  msg::ControllerParams pending_;  // the slots of the block being processed
   std::uint64_t ended_run_ = 0;
   std::optional<msg::RunInfo> run_;
   std::unique_ptr<estimation::RunEstimator> est_;  // the run's (shared with mrac replay)

@@ -70,7 +70,7 @@ inline void fill_lease(const LeaseManager::View& v, v1::Lease* out) {
   out->set_acquired_unix_ms(v.acquired_unix_ms);
 }
 
-inline void fill_summary(const msg::RunSummary& s, const std::optional<msg::Estimates>& est, v1::RunSummary* o) {
+inline void fill_summary(const msg::RunSummary& s, const std::optional<msg::ThetaSlot>& est, v1::RunSummary* o) {
   o->set_end(to_proto(s.end()));
   o->set_reason(s.reason().to_string());
   o->set_samples(s.samples());

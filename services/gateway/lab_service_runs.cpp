@@ -388,30 +388,30 @@ class EstimateStream {
         ev.mutable_gap()->set_from_k(e->gap.from_k);
         ev.mutable_gap()->set_cause(e->gap.cause);
       }
-      if (const auto* x = std::get_if<msg::Estimates>(&e->item->v)) {
-        ev.set_run_id(x->run_id());
+      const EstimateItem& it = *e->item;
+      const msg::ThetaSlot& x = it.s();
+      ev.set_run_id(it.m->run_id());
+      if (!it.theta) {
         auto* o = ev.mutable_estimate();
-        o->set_k(x->k());
-        o->set_b0(x->b0());
-        o->set_a1(x->a1());
-        o->set_a0(x->a0());
-        o->set_normalised_error(x->normalised_error());
-        o->set_theta_sequence(x->theta_sequence());
-        o->set_refusals(x->refusals());
-        o->set_adapting(x->adapting());
+        o->set_k(x.k());
+        o->set_b0(x.b0());
+        o->set_a1(x.a1());
+        o->set_a0(x.a0());
+        o->set_normalised_error(x.normalised_error());
+        o->set_theta_sequence(x.sequence_number());
+        o->set_refusals(it.m->refusals());
+        o->set_adapting(it.m->adapting());
       } else {
-        const auto& t = std::get<msg::ControllerParams>(e->item->v);
-        ev.set_run_id(t.run_id());
         auto* o = ev.mutable_theta();
-        o->set_sequence(t.sequence_number());
-        o->set_valid_from(t.valid_from());
-        for (double v : t.theta1()) o->mutable_theta()->add_theta1(v);
-        for (double v : t.theta2()) o->mutable_theta()->add_theta2(v);
-        o->mutable_theta()->set_theta3(t.theta3());
-        o->mutable_theta()->set_c0(t.c0());
-        o->mutable_mapped_from()->set_b0(t.b0_hat());
-        o->mutable_mapped_from()->set_a1(t.a1_hat());
-        o->mutable_mapped_from()->set_a0(t.a0_hat());
+        o->set_sequence(x.sequence_number());
+        o->set_valid_from(x.valid_from());
+        for (double v : x.theta1()) o->mutable_theta()->add_theta1(v);
+        for (double v : x.theta2()) o->mutable_theta()->add_theta2(v);
+        o->mutable_theta()->set_theta3(x.theta3());
+        o->mutable_theta()->set_c0(x.c0());
+        o->mutable_mapped_from()->set_b0(x.b0());
+        o->mutable_mapped_from()->set_a1(x.a1());
+        o->mutable_mapped_from()->set_a0(x.a0());
       }
       return Step::kWrite;
     }

@@ -27,20 +27,6 @@ class StageLink::SampleListener final : public fdds::DataReaderListener {
   msg::SampleBlock b_;
 };
 
-class StageLink::EstimateListener final : public fdds::DataReaderListener {
- public:
-  explicit EstimateListener(StageLink& l) : l_(l) {}
-  void on_data_available(fdds::DataReader* r) override {
-    msg::Estimates e;
-    fdds::SampleInfo info;
-    while (r->take_next_sample(&e, &info) == ReturnCode_t::RETCODE_OK)
-      if (info.valid_data) l_.on_estimate(e);
-  }
-
- private:
-  StageLink& l_;
-};
-
 class StageLink::ThetaListener final : public fdds::DataReaderListener {
  public:
   explicit ThetaListener(StageLink& l) : l_(l) {}
@@ -58,7 +44,6 @@ class StageLink::ThetaListener final : public fdds::DataReaderListener {
 StageLink::StageLink(dds::Participant& p, const std::string& issuer, bool own_poller)
     : part_(p),
       sample_listener_(std::make_unique<SampleListener>(*this)),
-      estimate_listener_(std::make_unique<EstimateListener>(*this)),
       theta_listener_(std::make_unique<ThetaListener>(*this)),
       loop_status_(p, dds::topics::kLoopStatus),
       node_status_(p, dds::topics::kNodeStatus),
@@ -71,8 +56,6 @@ StageLink::StageLink(dds::Participant& p, const std::string& issuer, bool own_po
       urgent_(p, issuer + "/urgent") {
   samples_ = std::make_unique<dds::Reader<msg::SampleBlock>>(p, dds::topics::kSamples,
                                                                                           sample_listener_.get());
-  estimates_ = std::make_unique<dds::Reader<msg::Estimates>>(p, dds::topics::kEstimates,
-                                                                                       estimate_listener_.get());
   theta_ = std::make_unique<dds::Reader<msg::ControllerParams>>(
       p, dds::topics::kThetaC, theta_listener_.get());
   if (own_poller)
@@ -88,7 +71,6 @@ StageLink::~StageLink() {
   stop_.store(true);
   if (poller_.joinable()) poller_.join();
   theta_.reset();
-  estimates_.reset();
   samples_.reset();
   std::lock_guard lk(fan_mu_);
   for (auto& s : sample_subs_) s->finish(0);
@@ -254,40 +236,37 @@ void StageLink::on_block(const msg::SampleBlock& b) {
     if (s->accepts(b.run_id())) s->push(p, b.count(), b.first_k());
 }
 
-void StageLink::on_estimate(const msg::Estimates& e) {
+void StageLink::on_theta(const msg::ControllerParams& t) {
+  const std::size_t n = dds::slot_count(t);
+  if (n == 0) return;
   {
     std::lock_guard lk(mu_);
-    runs_[e.run_id()].last_estimate = e;
+    runs_[t.run_id()].last_estimate = t.slots()[n - 1];
   }
-  auto p = std::make_shared<const EstimateItem>(EstimateItem{e});
+  // Each slot is two items of the stream, as the clients see them: the estimate at k and
+  // the theta_c mapped from it.
+  auto m = std::make_shared<const msg::ControllerParams>(t);
+  std::vector<std::shared_ptr<const EstimateItem>> items;
+  items.reserve(2 * n);
+  for (std::uint32_t i = 0; i < n; ++i) {
+    items.push_back(std::make_shared<const EstimateItem>(EstimateItem{m, i, false}));
+    items.push_back(std::make_shared<const EstimateItem>(EstimateItem{m, i, true}));
+  }
   std::lock_guard lk(fan_mu_);
-  if (e.run_id() == history_run_) {
-    estimate_history_.push_back(p);
-    if (estimate_history_.size() > kHistoryEstimates) estimate_history_.pop_front();
-  }
+  if (t.run_id() == history_run_)
+    for (const auto& p : items) {
+      estimate_history_.push_back(p);
+      if (estimate_history_.size() > kHistoryEstimates) estimate_history_.pop_front();
+    }
   for (auto& s : estimate_subs_)
-    if (s->accepts(e.run_id())) s->push(p, 1, e.k());
-}
-
-void StageLink::on_theta(const msg::ControllerParams& t) {
-  auto p = std::make_shared<const EstimateItem>(EstimateItem{t});
-  std::lock_guard lk(fan_mu_);
-  if (t.run_id() == history_run_) {
-    estimate_history_.push_back(p);
-    if (estimate_history_.size() > kHistoryEstimates) estimate_history_.pop_front();
-  }
-  for (auto& s : estimate_subs_)
-    if (s->accepts(t.run_id())) s->push(p, 1, t.valid_from());
+    if (s->accepts(t.run_id()))
+      for (const auto& p : items) s->push(p, 1, first_k_of(*p));
 }
 
 namespace {
 std::uint64_t samples_of(const msg::SampleBlock& b) { return b.count(); }
 std::uint64_t first_k_of(const msg::SampleBlock& b) { return b.first_k(); }
 std::uint64_t samples_of(const EstimateItem&) { return 1; }
-std::uint64_t first_k_of(const EstimateItem& e) {
-  if (const auto* x = std::get_if<msg::Estimates>(&e.v)) return x->k();
-  return std::get<msg::ControllerParams>(e.v).valid_from();
-}
 }  // namespace
 
 template <typename Sub, typename Hist>

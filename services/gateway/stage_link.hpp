@@ -40,10 +40,16 @@ struct Gap {
   [[nodiscard]] bool any() const { return items != 0 || samples != 0; }
 };
 
-/// One item of a live stream.
+/// One item of a live estimate stream: slot `slot` of a theta_c message, as the estimate
+/// at its k (theta == false) or as the theta_c mapped from it, from valid_from.
 struct EstimateItem {
-  std::variant<msg::Estimates, msg::ControllerParams> v;
+  std::shared_ptr<const msg::ControllerParams> m;
+  std::uint32_t slot = 0;
+  bool theta = false;
+  [[nodiscard]] const msg::ThetaSlot& s() const { return m->slots()[slot]; }
 };
+/// The sample index an item stands at (the stream's gap accounting).
+inline std::uint64_t first_k_of(const EstimateItem& e) { return e.theta ? e.s().valid_from() : e.s().k(); }
 
 /// A bounded single-consumer queue fed by the DDS listeners (any number of producers).
 template <typename T>
@@ -131,7 +137,7 @@ using EstimateSubscription = Subscription<EstimateItem>;
 struct RunRecord {
   msg::RunInfo info;
   std::optional<msg::RunSummary> summary;
-  std::optional<msg::Estimates> last_estimate;
+  std::optional<msg::ThetaSlot> last_estimate;  // the newest slot: b0, a1, a0
 };
 
 struct NodeEntry {
@@ -213,10 +219,8 @@ class StageLink {
 
  private:
   class SampleListener;
-  class EstimateListener;
   class ThetaListener;
   void on_block(const msg::SampleBlock& b);
-  void on_estimate(const msg::Estimates& e);
   void on_theta(const msg::ControllerParams& t);
   void on_run_info(const msg::RunInfo& r);
   void on_summary(const msg::RunSummary& s);
@@ -229,7 +233,6 @@ class StageLink {
 
   dds::Participant& part_;
   std::unique_ptr<SampleListener> sample_listener_;
-  std::unique_ptr<EstimateListener> estimate_listener_;
   std::unique_ptr<ThetaListener> theta_listener_;
   dds::Reader<msg::LoopStatus> loop_status_;
   dds::Reader<msg::NodeStatus> node_status_;
@@ -272,7 +275,6 @@ class StageLink {
 
   // These readers come last: their listeners start calling as soon as they exist.
   std::unique_ptr<dds::Reader<msg::SampleBlock>> samples_;
-  std::unique_ptr<dds::Reader<msg::Estimates>> estimates_;
   std::unique_ptr<dds::Reader<msg::ControllerParams>> theta_;
 };
 

@@ -56,8 +56,8 @@ ch = {c["topic"]: c["messages"] for c in info["channels"]}
 pub = loop["data_plane"]["blocks_published"]
 print(f"run: {loop['samples']} samples ({secs:.0f} s at 40 kHz, realtime), loop published {pub} sample blocks; "
       f"overruns {loop.get('overruns', loop.get('timing', {}).get('overruns', '?'))}")
-print(f"recorded: samples {ch.get('nanomrac/samples')} blocks (published {pub}), theta_c {ch.get('nanomrac/theta_c')}, "
-      f"estimates {ch.get('nanomrac/estimates')}, all topics {info['messages']} messages; recorder lost "
+print(f"recorded: samples {ch.get('nanomrac/samples')} blocks (published {pub}), theta_c {ch.get('nanomrac/theta_c')} "
+      f"(estimates: {ch.get('nanomrac/estimates', 'with theta_c')}), all topics {info['messages']} messages; recorder lost "
       f"{m[-1][1] if m else '?'} (written {m[-1][0] if m else '?'})")
 cpu = (t1 - t0) / hz / (w1 - w0)
 print(f"recorder CPU over the run: {100 * cpu:.1f} % of a core ({(t1 - t0) / hz:.2f} s in {w1 - w0:.1f} s)")

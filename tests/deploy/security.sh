@@ -228,7 +228,7 @@ fresh
 cp "$W/other/loop/cert.pem" "$W/other/loop/key.pem" "$W/bad/loop/"
 refused "another CA's certificate" "is not issued by the identity CA"
 fresh
-sed -i 's|nanomrac/theta_c|nanomrac/estimates|' "$W/bad/loop/permissions.p7s"
+sed -i 's|nanomrac/theta_c|nanomrac/theta_x|' "$W/bad/loop/permissions.p7s"
 refused "tampered permissions" "changed after signing"
 fresh
 rm "$W/bad/governance.p7s"

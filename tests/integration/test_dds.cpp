@@ -160,7 +160,7 @@ TEST(Dds, DomainIdAndProfileErrorsAreNamed) {
     EXPECT_NE(std::string(e.what()).find("/nonexistent/profiles.xml"), std::string::npos);
   }
   nd::Participant a(private_domain(), "test-bad-profile");
-  EXPECT_THROW((nd::Writer<msg::Estimates>(a, "nanomrac/estimates", "no_such_profile")),
+  EXPECT_THROW((nd::Writer<msg::ControllerParams>(a, "nanomrac/theta_c", "no_such_profile")),
                std::runtime_error);
 }
 
@@ -191,10 +191,11 @@ TEST(Discovery, ServersParseAndBadOnesAreNamed) {
 TEST(Dds, AWriterOrReaderOfTheWrongTypeIsRefusedNamingBoth) {
   nd::Participant p(private_domain(), "test-types");
   try {
-    nd::Writer<msg::Estimates> w(p, nd::topics::kSamples);
+    nd::Writer<msg::ControllerParams> w(p, nd::topics::kSamples);
     FAIL() << "no throw";
   } catch (const std::logic_error& e) {
-    EXPECT_NE(std::string(e.what()).find("'nanomrac/samples' carries SampleBlock, not Estimates"), std::string::npos)
+    EXPECT_NE(std::string(e.what()).find("'nanomrac/samples' carries SampleBlock, not ControllerParams"),
+              std::string::npos)
         << e.what();
   }
   EXPECT_THROW((nd::Reader<msg::Command>(p, nd::topics::kCommandReply)), std::logic_error);

@@ -203,10 +203,9 @@ TEST(Recorder, LockstepRunUnderLoadIsRecordedCompletelyAndEqualsTheOfflineRun) {
                         << sum->reason().to_string() << "\n"
                         << s.log("mrac-loop") << s.log("mrac-estimator");
   const std::uint64_t slots = n / static_cast<std::uint64_t>(cfg.estimator.map_every);
-  EXPECT_EQ(rec.estimates.size(), slots) << "estimates recorded vs published";
-  EXPECT_EQ(rec.theta.size(), slots) << "theta_c recorded vs published";
+  EXPECT_EQ(rec.slots.size(), slots) << "mapping slots (estimates and theta_c) recorded vs published";
   std::uint64_t est_differ = 0;
-  for (const auto& e : rec.estimates)
+  for (const auto& e : rec.slots)
     est_differ += e.b0() != off.trace.b0[e.k()] || e.a1() != off.trace.a1[e.k()] || e.a0() != off.trace.a0[e.k()];
   EXPECT_EQ(est_differ, 0u) << "recorded estimates that differ from the offline run";
   // Every message of the file in sequence on its channel: the recorder lost nothing it received.
@@ -386,16 +385,18 @@ TEST(Recorder, AFullDiskCountsAddUpAndTheNextRunCompletes) {
     EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "completed") << "run " << i;
   }
   // The counts add up whenever the recorder is between messages; the second run's messages
-  // (more than 1000 of them, with no file to go to) arrive as lost, not forgotten — on a
-  // loaded or secured stage seconds after its summary.
-  const auto st = recorder_status(s, 60s, [](const msg::RecorderStatus& x) {
+  // (its sample blocks and as many theta_c messages, one per block at N = 40, with no file to
+  // go to) arrive as lost, not forgotten — on a loaded or secured stage seconds after its
+  // summary.
+  const std::uint64_t second_run = 2 * static_cast<std::uint64_t>(spec.duration_s * 40000 / msg::kBlockSamples);
+  const auto st = recorder_status(s, 60s, [&](const msg::RecorderStatus& x) {
     return x.state() == msg::STATE_FAULT && x.received() > 0 && x.received() == x.written() + x.lost() &&
-           x.lost() > 1000;
+           x.lost() >= second_run;
   });
   ASSERT_TRUE(st.has_value());
   EXPECT_EQ(st->received(), st->written() + st->lost())
       << "received " << st->received() << ", written " << st->written() << ", lost " << st->lost();
-  EXPECT_GT(st->lost(), 1000u) << "the second run's messages (no file) are lost, not forgotten";
+  EXPECT_GE(st->lost(), second_run) << "the second run's messages (no file) are lost, not forgotten";
   EXPECT_GT(st->written(), 0u);
   EXPECT_NE(st->error().to_string().find("No space left"), std::string::npos) << st->error().to_string();
   for (const auto& e : fs::directory_iterator(dir))

@@ -390,27 +390,26 @@ TEST(Services, BadThetaCIsRefusedAndTheLoopIsUnaffected) {
   const auto r = s.start_run(spec);
   ASSERT_TRUE(r.accepted());
   ASSERT_TRUE(bad.wait_matched(1, 10s));  // the loop's reader
-  msg::ControllerParams p;
-  p.run_id(r.run_id());
-  p.sequence_number(1000000);  // ahead of the estimator: judged, not stale
-  p.valid_from(0);
-  p.theta1()[0] = NAN;  // non-finite
-  p.c0(40000.0);
-  p.b0_hat(2.33e6);
-  p.a1_hat(131);
-  p.a0_hat(21.9e6);
+  // Slots of messages of their own (each judged on its own), then two in one message.
+  nanomrac::control::ThetaC nan_theta;
+  nan_theta.theta1[0] = NAN;  // non-finite
+  nan_theta.c0 = 40000.0;
+  const nanomrac::control::PlantParameters est{2.33e6, 131, 21.9e6};
+  msg::ControllerParams p = nd::to_msg(r.run_id(), nd::to_slot(1000000, 0, 0, nan_theta, est, 0.0));  // ahead: judged
   ASSERT_TRUE(bad.write(p));
-  msg::ControllerParams q = p;  // finite, but not a solution of eq. (7) for its estimate
-  q.sequence_number(1000001);
-  for (int i = 0; i < 6; ++i) q.theta1()[i] = q.theta2()[i] = 1.0;
-  q.theta3(1.0);
+  nanomrac::control::ThetaC ones;  // finite, but not a solution of eq. (7) for its estimate
+  for (int i = 0; i < 6; ++i) ones.theta1[i] = ones.theta2[i] = 1.0;
+  ones.theta3 = 1.0;
+  ones.c0 = 40000.0;
+  msg::ControllerParams q = nd::to_msg(r.run_id(), nd::to_slot(1000001, 0, 0, ones, est, 0.0));
+  ASSERT_TRUE(nd::add_slot(q, nd::to_slot(1000002, 0, 0, nan_theta, est, 0.0)));
   ASSERT_TRUE(bad.write(q));
   msg::ControllerParams old = q;  // of another run: ignored, not even counted
   old.run_id(r.run_id() - 1);
   ASSERT_TRUE(bad.write(old));
   const auto sum = s.summary(r.run_id(), 60s);
   ASSERT_TRUE(sum.has_value());
-  EXPECT_EQ(sum->theta_refusals(), 2u) << s.log("mrac-loop");
+  EXPECT_EQ(sum->theta_refusals(), 3u) << s.log("mrac-loop");  // each slot of a message judged
   EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "completed");
   EXPECT_LT(sum->rmse_rel(), 0.1);
   stop_all(d);
@@ -502,7 +501,7 @@ TEST(Services, EstimatorCountsGapsInTheSampleIndices) {
   nt::Stage s(11, nt::Stage::kOpen);  // the test writes as a forger / the plant: open domain
   nd::Writer<msg::RunInfo> run(s.participant(), nd::topics::kRun);
   nd::Writer<msg::SampleBlock> blocks(s.participant(), nd::topics::kSamples);
-  nd::Reader<msg::Estimates> estimates(s.participant(), nd::topics::kEstimates);
+  nd::Reader<msg::ControllerParams> estimates(s.participant(), nd::topics::kThetaC);
   auto d = nt::Daemons::launch(s, std::vector<std::string>{"estimator"});
   auto& est = d.est;
   ASSERT_TRUE(est);
@@ -539,13 +538,13 @@ TEST(Services, EstimatorCountsGapsInTheSampleIndices) {
     }
     ASSERT_TRUE(blocks.write(b));
   }
-  msg::Estimates e;
+  msg::ControllerParams e;
   std::uint64_t gaps = 0, last_k = 0;
   const auto end = std::chrono::steady_clock::now() + 10s;
   while (std::chrono::steady_clock::now() < end && last_k < 999) {
-    if (!estimates.take(e, 20000us) || e.run_id() != 77) continue;
+    if (!estimates.take(e, 20000us) || e.run_id() != 77 || nd::slot_count(e) == 0) continue;
     gaps = e.gaps();
-    last_k = e.k();
+    last_k = e.slots()[nd::slot_count(e) - 1].k();
   }
   EXPECT_EQ(last_k, 999u);
   EXPECT_EQ(gaps, 1u);
@@ -624,7 +623,7 @@ TEST(Hardening, ThetaCOnlyFromTheEstimatorBoundToTheRun) {
     p.b0 *= 1.0 - 0.01 * i;
     nanomrac::control::ThetaC t;
     ASSERT_EQ(mapper.map(p, t), nanomrac::control::MapStatus::kOk);
-    ASSERT_TRUE(stranger.write(nd::to_msg(r.run_id(), 1000000 + i, 1000 + 40 * i, t, p, 0)));
+    ASSERT_TRUE(stranger.write(nd::to_msg(r.run_id(), nd::to_slot(1000000 + i, 1000 + 40 * i, 1000 + 40 * i, t, p, 0.0))));
   }
   expect_equals_offline(s, r.run_id(), cfg, spec);
   const auto sum = s.summary(r.run_id(), 5s);

@@ -194,12 +194,10 @@ TEST(Trust, AnInsiderWithEveryPermissionChangesNothingAndIsCounted) {
       }
       if (i % 20 == 0) {
         const std::uint64_t run = s.status() ? s.status()->run_id() : 0;
-        msg::ControllerParams t;
-        t.run_id(run);
-        t.sequence_number(1000000 + i);
-        t.valid_from(s.status() ? s.status()->k() + 10 : 10);
-        t.c0(1.0);
-        theta.write(t);
+        nanomrac::control::ThetaC forged;
+        forged.c0 = 1.0;
+        const std::uint64_t from = s.status() ? s.status()->k() + 10 : 10;
+        theta.write(nd::to_msg(run, nd::to_slot(1000000 + i, from, from, forged, {}, 0.0)));
         msg::SampleBlock b;
         b.run_id(run);
         b.block_seq(i);

@@ -179,11 +179,12 @@ class Stage {
  private:
   void listen() {
     dds::Reader<msg::SampleBlock> blocks(part_, dds::topics::kSamples);
-    dds::Reader<msg::Estimates> est(part_, dds::topics::kEstimates);
+    dds::Reader<msg::ControllerParams> est(part_, dds::topics::kThetaC);
     dds::Reader<msg::LoopStatus> st(part_, dds::topics::kLoopStatus);
     dds::Reader<msg::RunSummary> sums(part_, dds::topics::kRunSummary);
     msg::SampleBlock b;
-    msg::Estimates e;
+    msg::ControllerParams e;
+    eprosima::fastdds::dds::SampleInfo info;
     msg::LoopStatus s;
     msg::RunSummary r;
     while (!stop_) {
@@ -201,11 +202,17 @@ class Stage {
         ++d.blocks;
         for (std::uint32_t j = 0; j < b.count(); ++j) d.y[b.first_k() + j] = b.y()[j];
       }
-      while (est.take(e)) {
+      while (est.take(e, info)) {
         any = true;
+        // What the test itself sends on the topic (a forger of this participant) is not the
+        // estimator's.
+        if (dds::participant_of(dds::writer_id(info)) == part_.id()) continue;
         std::lock_guard<std::mutex> lock(m_);
         RunData& d = runs_[e.run_id()];
-        d.theta[e.k()] = {e.b0(), e.a1(), e.a0()};
+        for (std::size_t i = 0; i < dds::slot_count(e); ++i) {
+          const msg::ThetaSlot& x = e.slots()[i];
+          d.theta[x.k()] = {x.b0(), x.a1(), x.a0()};
+        }
         d.estimate_gaps = e.gaps();
       }
       while (st.take(s)) {

@@ -32,7 +32,7 @@ using nlohmann::json;
 
 namespace {
 
-using AllTypes = std::tuple<msg::SampleBlock, msg::ControllerParams, msg::Estimates, msg::LoopStatus, msg::NodeStatus,
+using AllTypes = std::tuple<msg::SampleBlock, msg::ThetaSlot, msg::ControllerParams, msg::LoopStatus, msg::NodeStatus,
                             msg::DaqCommand, msg::DaqSample, msg::PlantTruth, msg::DesignSettings,
                             msg::EstimatorSettings, msg::TwinSettings, msg::GuardSettings, msg::LoopSettings, msg::Configuration, msg::PlantParameters,
                             msg::RunSpec, msg::RunInfo, msg::RunSummary, msg::Command, msg::CommandReply,
@@ -343,6 +343,14 @@ TEST(DdsJson, CsvColumnsAreTheIdlFieldsFlattened) {
     if (s == "SampleBlock") continue;
     std::vector<std::string> want{"log_time_ns", "publish_time_ns"};
     idl_columns(s, "", want);
+    if (s == "ControllerParams") {
+      // One row per slot: slot 0's columns unprefixed in place of the slots, no count.
+      std::vector<std::string> per_slot;
+      for (const auto& c : want)
+        if (c.rfind("slots[0].", 0) == 0) per_slot.push_back(c.substr(9));
+        else if (c != "count" && c.rfind("slots[", 0) != 0) per_slot.push_back(c);
+      want = per_slot;
+    }
     EXPECT_EQ(nd::csv_columns("nanomrac::msg::" + s), want) << s;
   }
   const auto cfg = nd::csv_columns("nanomrac::msg::Configuration");
@@ -418,51 +426,66 @@ TEST(DdsJson, SampleBlockJson) {
 TEST(DdsJson, ControllerParamsJson) {
   msg::ControllerParams p;
   p.run_id(3);
-  p.sequence_number(17);
-  p.valid_from(4000);
-  p.theta1() = {1, 2, 3, 4, 5, 6.5};
-  p.theta2() = {-1, -2, -3, -4, -5, -6.5};
-  p.theta3(0.75);
-  p.c0(1.5);
-  p.b0_hat(2.1e6);
-  p.a1_hat(120);
-  p.a0_hat(2e7);
+  p.count(2);
+  msg::ThetaSlot& s = p.slots()[1];
+  s.sequence_number(17);
+  s.valid_from(4000);
+  s.k(679);
+  s.theta1() = {1, 2, 3, 4, 5, 6.5};
+  s.theta2() = {-1, -2, -3, -4, -5, -6.5};
+  s.theta3(0.75);
+  s.c0(1.5);
+  s.b0(2.1e6);
+  s.a1(120);
+  s.a0(2e7);
+  s.normalised_error(0.003);
+  p.refusals(2);
+  p.gaps(1);
+  p.adapting(true);
   p.publish_ns(1234567890123ull);
   const json j = wire_json(p);
-  EXPECT_EQ(j["sequence_number"], 17u);
-  EXPECT_EQ(j["valid_from"], 4000u);
-  EXPECT_EQ(j["theta1"][5], 6.5);
-  EXPECT_EQ(j["theta2"][0], -1.0);
-  EXPECT_EQ(j["theta3"], 0.75);
-  EXPECT_EQ(j["c0"], 1.5);
-  EXPECT_EQ(j["b0_hat"], 2.1e6);
-  EXPECT_EQ(j["a0_hat"], 2e7);
-  EXPECT_EQ(j["publish_ns"], 1234567890123ull);
-  const auto rec = csv_record(p);
-  EXPECT_EQ(rec.at("theta1[5]"), "6.5");
-  EXPECT_EQ(rec.at("theta2[0]"), "-1");
-}
-
-TEST(DdsJson, EstimatesJson) {
-  msg::Estimates e;
-  e.run_id(5);
-  e.k(40000);
-  e.b0(2.2e6);
-  e.a1(110);
-  e.a0(1.9e7);
-  e.normalised_error(0.003);
-  e.theta_sequence(12);
-  e.refusals(2);
-  e.gaps(1);
-  e.adapting(true);
-  const json j = wire_json(e);
-  EXPECT_EQ(j["k"], 40000u);
-  EXPECT_EQ(j["b0"], 2.2e6);
-  EXPECT_EQ(j["normalised_error"], 0.003);
+  EXPECT_EQ(j["count"], 2u);
+  ASSERT_EQ(j["slots"].size(), msg::kThetaSlots);
+  const json& x = j["slots"][1];
+  EXPECT_EQ(x["sequence_number"], 17u);
+  EXPECT_EQ(x["valid_from"], 4000u);
+  EXPECT_EQ(x["k"], 679u);
+  EXPECT_EQ(x["theta1"][5], 6.5);
+  EXPECT_EQ(x["theta2"][0], -1.0);
+  EXPECT_EQ(x["theta3"], 0.75);
+  EXPECT_EQ(x["c0"], 1.5);
+  EXPECT_EQ(x["b0"], 2.1e6);
+  EXPECT_EQ(x["a0"], 2e7);
+  EXPECT_EQ(x["normalised_error"], 0.003);
   EXPECT_EQ(j["refusals"], 2u);
   EXPECT_EQ(j["gaps"], 1u);
   EXPECT_EQ(j["adapting"], true);
-  EXPECT_EQ(csv_record(e).at("adapting"), "true");
+  EXPECT_EQ(j["publish_ns"], 1234567890123ull);
+  // CSV: one row per valid slot (count), the slot's fields unprefixed, the message's around.
+  p.slots()[2].k(99);  // past count: not exported
+  const auto bytes = nd::encode(p);
+  std::ostringstream out;
+  nd::csv_rows("nanomrac::msg::ControllerParams", bytes.data(), bytes.size(), 11, 22, out);
+  const auto rows = parse_csv(out.str());
+  const auto cols = nd::csv_columns("nanomrac::msg::ControllerParams");
+  ASSERT_EQ(rows.size(), 2u);
+  ASSERT_EQ(cols.size(), 2u + 1u + (3u + 6u + 6u + 6u) + 4u);
+  ASSERT_EQ(rows[0].size(), cols.size());
+  ASSERT_EQ(rows[1].size(), cols.size());
+  std::map<std::string, std::string> row1;
+  for (std::size_t i = 0; i < cols.size(); ++i) row1[cols[i]] = rows[1][i];
+  EXPECT_EQ(cols[2], "run_id");
+  EXPECT_EQ(cols[3], "sequence_number");
+  EXPECT_EQ(cols.back(), "publish_ns");
+  EXPECT_EQ(row1.at("log_time_ns"), "11");
+  EXPECT_EQ(row1.at("run_id"), "3");
+  EXPECT_EQ(row1.at("k"), "679");
+  EXPECT_EQ(row1.at("theta1[5]"), "6.5");
+  EXPECT_EQ(row1.at("theta2[0]"), "-1");
+  EXPECT_EQ(row1.at("normalised_error"), "0.003");
+  EXPECT_EQ(row1.at("adapting"), "true");
+  EXPECT_EQ(rows[0][cols.size() - 4], "2");  // refusals, on every row
+  EXPECT_EQ(rows[0][5], "0");                // slot 0's k
 }
 
 TEST(DdsJson, LoopStatusJsonAndNonFiniteDoubles) {
