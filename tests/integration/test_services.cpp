@@ -380,6 +380,50 @@ TEST(Services, EstimatorKilledTheLoopRunsOnAndResumesWithARestartedOne) {
   stop_all(d);
 }
 
+// With N = 10 a block of 200 samples has 20 mapping slots, more than a message holds (8):
+// the estimator sends them in three messages (8, 8, 4), in order; the loop applies every
+// slot at its valid_from and the run equals the offline run.
+TEST(Services, ABlockWithMoreSlotsThanAMessageHoldsGoesOutInSeveral) {
+  nt::Stage s(27, nt::Stage::kOpen);
+  nd::Reader<msg::ControllerParams> theta(s.participant(), nd::topics::kThetaC);
+  auto d = start_all(s, /*plant=*/false);
+  auto cfg = lockstep_config(false);
+  cfg.estimator.map_every = 10;
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 0.3;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted()) << text(r);
+  expect_equals_offline(s, r.run_id(), cfg, spec);
+  const std::uint64_t n = spec.samples(cfg.estimator.spec.fs), blocks = n / msg::kBlockSamples;
+  std::uint64_t messages = 0, slots = 0, out_of_order = 0, last_seq = 0;
+  std::map<std::uint32_t, std::uint64_t> sizes;
+  msg::ControllerParams m;
+  const auto counted = [&] {
+    while (theta.take(m))
+      if (m.run_id() == r.run_id()) {
+        ++messages;
+        ++sizes[m.count()];
+        for (std::size_t i = 0; i < nd::slot_count(m); ++i, ++slots) {
+          out_of_order += m.slots()[i].sequence_number() != last_seq + 1;
+          last_seq = m.slots()[i].sequence_number();
+        }
+      }
+    return slots >= n / 10;
+  };
+  ASSERT_TRUE(nt::eventually("every slot of the run at the test's reader", 30s, counted,
+                             [&] { return std::to_string(slots) + " slots in " + std::to_string(messages); }));
+  EXPECT_EQ(slots, n / 10);
+  EXPECT_EQ(out_of_order, 0u) << "slots out of sequence";
+  EXPECT_EQ(messages, 3 * blocks);
+  EXPECT_EQ(sizes[8], 2 * blocks);
+  EXPECT_EQ(sizes[4], blocks);
+  const auto sum = s.summary(r.run_id(), 5s);
+  ASSERT_TRUE(sum.has_value());
+  EXPECT_EQ(sum->theta_refusals(), 0u);
+  stop_all(d);
+}
+
 TEST(Services, BadThetaCIsRefusedAndTheLoopIsUnaffected) {
   nt::Stage s(7, nt::Stage::kOpen);  // the test writes as a forger / the plant: open domain
   nd::Writer<msg::ControllerParams> bad(s.participant(), nd::topics::kThetaC);
