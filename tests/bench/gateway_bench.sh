@@ -3,14 +3,26 @@
 # in-process twin in real time (no mrac-plant in the loop), then measures unary latency,
 # full-rate streams to 1, 4 and 8 clients, and StartRun -> first sample.
 #   tests/bench/gateway_bench.sh [SECONDS]     (default 60 per stream configuration)
+# RT_CPU=N (issue 21, isolation on one machine): the loop's RT thread SCHED_FIFO 80 with
+# locked memory alone on CPU N and the rest of the stack on the others (LAB_RT_CPU), and a
+# bare timer loop with the same bootstrap on CPU N for SECONDS first, in the same run: the
+# reference for the loop's late periods with the gateway and its clients. CLIENTS="1 4 8"
+# (default) the stream configurations.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 BIN="${BUILD_DIR:-$ROOT/build}/bin"
 SECONDS_PER="${1:-60}"
 LAB="$(mktemp -d "${TMPDIR:-/tmp}/nanomrac-gwbench.XXXXXX")"
+RT=""
+if [[ -n ${RT_CPU:-} ]]; then
+  RT=", rt: {priority: 80, lock_memory: true}"
+  export LAB_RT_CPU="$RT_CPU"
+  echo "bare timer loop, SCHED_FIFO 80 on CPU $RT_CPU, $SECONDS_PER s (nothing else of nanomrac running):"
+  "$BIN/bare_timer" "$SECONDS_PER" 80 "$RT_CPU" 0
+fi
 cat >"$LAB/realtime.yaml" <<YAML
 experiment: {name: stationary-1}
-loop: {clock: realtime, daq: twin}
+loop: {clock: realtime, daq: twin$RT}
 YAML
 trap 'LAB_DIR=$LAB "$ROOT/deploy/lab.sh" down; rm -rf "$LAB"' EXIT
 LAB_DIR="$LAB" NANOMRAC_LAB_PORT=0 LAB_CONFIG="$LAB/realtime.yaml" "$ROOT/deploy/lab.sh" up
@@ -20,5 +32,5 @@ LAB_DIR="$LAB" NANOMRAC_LAB_PORT=0 LAB_CONFIG="$LAB/realtime.yaml" "$ROOT/deploy
 GATEWAY_PID="$(pgrep -P "$(tail -n 1 "$LAB/pids")")"
 export GATEWAY_PID NANOMRAC_TOKEN_FILE="$NANOMRAC_OPERATOR_TOKEN_FILE"
 "$BIN/bench_gateway" unary 5000
-for n in 1 4 8; do "$BIN/bench_gateway" streams "$n" "$SECONDS_PER"; done
+for n in ${CLIENTS:-1 4 8}; do "$BIN/bench_gateway" streams "$n" "$SECONDS_PER"; done
 "$BIN/bench_gateway" first-sample 20
