@@ -144,7 +144,7 @@ void warn_open(int domain, OpenScope scope) {
     // On stderr, not spdlog's stdout: the CLI's stdout is JSON or CSV.
     std::fprintf(
         stderr,
-        "[nanomrac] warning: DDS domain %d is OPEN (no DDS Security): every topic (samples, estimates, commands, "
+        "[nanomrac] warning: DDS domain %d is OPEN (no DDS Security): every topic (samples, theta_c, commands, "
         "replies, status, audit) can be read, and every command sent, by any process %s; bound to %s. For a closed "
         "domain set NANOMRAC_DDS_SECURITY / dds.security (deploy/lab.sh and deploy/launch.sh do by default; "
         "docs/security.md)\n",
