@@ -254,35 +254,35 @@ void RunEngine::theta_thread() {
   std::string bound_logged;
   const std::uint64_t timeout_ns = static_cast<std::uint64_t>(plan_.cfg.loop.estimator_timeout_ms) * 1000000u;
   last_theta_ns_.store(static_cast<std::uint64_t>(rt::PeriodicClock::now_ns()));
+  // Each slot of the message in order (the slots of one block, in sequence order).
+  const auto admit = [&](const ThetaProposal& p, const std::string& writer) {
+    ThetaUpdate u;
+    const ThetaVerdict v = gate.admit(p, writer, k_.load(std::memory_order_acquire), u);
+    if (v == ThetaVerdict::kOtherRun || v == ThetaVerdict::kStale) return;  // not this run's: ignored
+    if (v == ThetaVerdict::kForeign) {
+      refusals_.fetch_add(1);
+      foreign_.fetch_add(1);
+      if (foreign_logged.insert(writer).second)
+        spdlog::warn("mrac-loop: run {}: theta_c from writer {} refused: the run is bound to the estimator {}",
+                     plan_.run_id, writer, gate.bound());
+      return;
+    }
+    if (v != ThetaVerdict::kAccepted) {
+      refusals_.fetch_add(1);
+      spdlog::warn("mrac-loop: run {}: theta_c {} refused: {}{}{}", plan_.run_id, p.seq, loop::to_string(v),
+                   v == ThetaVerdict::kCheckFailed ? ": " : "",
+                   v == ThetaVerdict::kCheckFailed ? control::to_string(gate.check_detail()) : "");
+      return;
+    }
+    if (writer != bound_logged) {
+      bound_logged = writer;
+      spdlog::info("mrac-loop: run {}: theta_c from the estimator {} (bound to the run)", plan_.run_id, writer);
+    }
+    last_theta_ns_.store(static_cast<std::uint64_t>(rt::PeriodicClock::now_ns()));
+    if (!lockstep_ && !estimator_alive_.exchange(true)) spdlog::info("mrac-loop: theta_c again: estimator back");
+    while (!run_.offer(u) && !rt_done_.load()) std::this_thread::sleep_for(std::chrono::microseconds(100));
+  };
   while (!rt_done_.load()) {
-    // Each slot of the message in order (the slots of one block, in sequence order).
-    const auto admit = [&](const ThetaProposal& p, const std::string& writer) {
-      ThetaUpdate u;
-      const ThetaVerdict v = gate.admit(p, writer, k_.load(std::memory_order_acquire), u);
-      if (v == ThetaVerdict::kOtherRun || v == ThetaVerdict::kStale) return;  // not this run's: ignored
-      if (v == ThetaVerdict::kForeign) {
-        refusals_.fetch_add(1);
-        foreign_.fetch_add(1);
-        if (foreign_logged.insert(writer).second)
-          spdlog::warn("mrac-loop: run {}: theta_c from writer {} refused: the run is bound to the estimator {}",
-                       plan_.run_id, writer, gate.bound());
-        return;
-      }
-      if (v != ThetaVerdict::kAccepted) {
-        refusals_.fetch_add(1);
-        spdlog::warn("mrac-loop: run {}: theta_c {} refused: {}{}{}", plan_.run_id, p.seq, loop::to_string(v),
-                     v == ThetaVerdict::kCheckFailed ? ": " : "",
-                     v == ThetaVerdict::kCheckFailed ? control::to_string(gate.check_detail()) : "");
-        return;
-      }
-      if (writer != bound_logged) {
-        bound_logged = writer;
-        spdlog::info("mrac-loop: run {}: theta_c from the estimator {} (bound to the run)", plan_.run_id, writer);
-      }
-      last_theta_ns_.store(static_cast<std::uint64_t>(rt::PeriodicClock::now_ns()));
-      if (!lockstep_ && !estimator_alive_.exchange(true)) spdlog::info("mrac-loop: theta_c again: estimator back");
-      while (!run_.offer(u) && !rt_done_.load()) std::this_thread::sleep_for(std::chrono::microseconds(100));
-    };
     if (theta_->take(m, info, std::chrono::microseconds(5000))) {
       const std::string writer = dds::writer_id(info);
       for (std::size_t i = 0; i < dds::slot_count(m); ++i) admit(dds::from_msg(m, i), writer);
