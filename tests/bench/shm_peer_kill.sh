@@ -19,6 +19,8 @@ W="$(mktemp -d "${TMPDIR:-/tmp}/nanomrac-shmkill.XXXXXX")"
 cleanup() {
   stacks_down "$W"
   rm -rf "$W"
+  # What the SIGKILLed processes left in /dev/shm (segments and ports no process holds).
+  if command -v fastdds >/dev/null; then fastdds shm clean >/dev/null 2>&1 || true; fi
 }
 trap cleanup EXIT
 printf '%-9s %-10s %6s  %-28s %-14s %s\n' transport victim trial "survivors running" "aborts (logs)" "the loop's state"
