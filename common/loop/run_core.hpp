@@ -4,7 +4,8 @@
 // in-process twin) run this same object, so that a run offline and a run through the
 // services are one driver and one set of rules (docs/services.md, "One run driver"):
 //   y_k = ADC;  [lockstep: wait for a due theta_c];  u_k = ClosedLoop::tick(k, y_k);
-//   DAC = u_k;  the saturation flag;  the safety guard (guard.hpp) on y_k, y_m,k.
+//   DAC = u_k;  the sample's u = what the DAC holds (Daq::held: the estimator's input);
+//   the saturation flag;  the safety guard (guard.hpp) on y_k, y_m,k.
 // Divergence, one policy: a non-finite signal or a guard trip ends the run in fault
 // (DAC to safe_u); an estimate out of bounds restarts the estimator
 // (estimation/run_estimator.hpp) and the loop runs on its last good theta_c.
@@ -53,6 +54,7 @@ class RunCore {
     const DaqResult wr = daq.write(s.u);
     if (wr != DaqResult::kOk)
       return wr == DaqResult::kTimeout ? Step::kDaqTimeout : wr == DaqResult::kCancelled ? Step::kCancelled : Step::kDaqError;
+    s.u = daq.held(s.u);  // the sample is what the DAC holds (Daq::held)
     return after_write(daq.saturated(), s, t0, t1);
   }
   template <class D>

@@ -138,6 +138,11 @@ double DigitalTwin::quantise(double v, double range, int bits) noexcept {
   return std::round(c / lsb) * lsb;
 }
 
+double dac_held(const TwinParams& p, double u) noexcept {
+  if (p.mode == TwinParams::Mode::kIdeal) return u;
+  return DigitalTwin::quantise(u / p.amp_gain, p.dac_range_v, p.dac_bits) * p.amp_gain;
+}
+
 double DigitalTwin::true_position() const noexcept { return c_ys_.dot(x_); }
 
 double DigitalTwin::read_adc() noexcept {
@@ -157,8 +162,7 @@ void DigitalTwin::write_dac(double u) noexcept {
     v[0] = u;
     v[1] = 0.0;
   } else {
-    const double dac = quantise(u / p_.amp_gain, p_.dac_range_v, p_.dac_bits);
-    double amp = dac * p_.amp_gain;
+    double amp = dac_held(p_, u);
     saturated_ = std::abs(u / p_.amp_gain) >= p_.dac_range_v || std::abs(amp) >= p_.amp_limit_v;
     amp = std::min(p_.amp_limit_v, std::max(-p_.amp_limit_v, amp));
     u_a_ = c_wr_.dot(x_);

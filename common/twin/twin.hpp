@@ -61,6 +61,12 @@ struct TwinParams {
 };
 /// Throws std::invalid_argument naming the bad value.
 void validate(const TwinParams& p);
+/// What the twin's DAC holds for a written u (V at the amplifier-output scale, as u): u /
+/// amp_gain quantised to dac_bits over +-dac_range_v (round to nearest, clamped), times
+/// amp_gain — a whole number of DAC codes, exactly (the LSB times amp_gain is a dyadic
+/// fraction for the default calibration). `ideal`: u itself (no DAC). The amplifier's own
+/// limit comes after it. RT-safe.
+double dac_held(const TwinParams& p, double u) noexcept;
 /// "twin" | "ideal" (the configuration's twin.mode).
 const char* to_string(TwinParams::Mode m) noexcept;
 

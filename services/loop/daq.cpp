@@ -27,7 +27,8 @@ void DdsDaq::on_data_available(eprosima::fastdds::dds::DataReader*) {
   }
 }
 
-DaqResult DdsDaq::start(std::uint64_t run_id, const twin::TwinParams&, const std::atomic<bool>& cancel) {
+DaqResult DdsDaq::start(std::uint64_t run_id, const twin::TwinParams& p, const std::atomic<bool>& cancel) {
+  twin_ = p;
   cancel_ = &cancel;
   ready_k_.store(UINT64_MAX);
   plant_.clear();

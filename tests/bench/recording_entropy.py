@@ -95,7 +95,7 @@ def main():
     u_counts = np.round(np.clip(cols["u"] / 20.0, -10.0, 10.0 - lsb) / lsb)
     zu = zstd_size(u_counts.astype("<i2").tobytes(), work)
     print(f"  y as ADC counts (int16; y on the ADC grid exactly: {exact}): {zy / n:.2f} bytes per sample")
-    print(f"  u as DAC counts (int16; what the DAC holds, not the law's u): {zu / n:.2f} bytes per sample")
+    print(f"  u as DAC counts (int16): {zu / n:.2f} bytes per sample")
     zr, zym, zyd, zud = (zstd_size(cols[c].astype("<f8").tobytes(), work) for c in ("r", "y_m", "y", "u"))
     print(f"  the block's fields as doubles: {total / n:.2f} bytes per sample; with y and u as counts: "
           f"{(total - zyd - zud + zy + zu) / n:.2f}")
