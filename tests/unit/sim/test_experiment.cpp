@@ -112,3 +112,23 @@ TEST(Experiment, HarmonicFeedforwardRemovesTheHysteresisError) {
   EXPECT_LT(afc.tracking.rmse_rel, 0.5 * paper.tracking.rmse_rel);
   EXPECT_LT(afc.tracking.rmse_rel, 0.01);
 }
+
+// A run's samples carry what the DAC holds (loop::Daq::held), not the law's unquantised
+// output: every u of a twin run is a whole number of DAC codes (20 V / 2^16 at the DAC,
+// times the amplifier's gain 20), and they are not all zero.
+TEST(Experiment, TheSamplesUIsWhatTheDacHolds) {
+  ns::SimConfig c;
+  c.experiment = nl::preset("stationary-1");
+  c.experiment.duration_s = 0.05;
+  c.record_every = 1;
+  const ns::SimResult r = ns::run(c);
+  ASSERT_FALSE(r.trace.u.empty());
+  const double step = 20.0 / 65536.0 * 20.0;
+  std::size_t off_grid = 0, nonzero = 0;
+  for (const double u : r.trace.u) {
+    off_grid += u / step != std::round(u / step);
+    nonzero += u != 0.0;
+  }
+  EXPECT_EQ(off_grid, 0u);
+  EXPECT_GT(nonzero, r.trace.u.size() / 2);
+}

@@ -86,6 +86,25 @@ TEST(Twin, QuantiserIsSixteenBitsOnTenVolts) {
   EXPECT_DOUBLE_EQ(nt::DigitalTwin::quantise(-50.0, 10.0, 16), -10.0);
 }
 
+// What the DAC holds for a written u (amplifier-output scale): a whole number of codes of
+// 20 V / 2^16 at the DAC times the amplifier's gain, the nearest one, clamped to the range;
+// exact in binary (the code times 25/4096); the ideal twin has no DAC.
+TEST(Twin, TheDacHoldsTheNearestCodeWithinItsRange) {
+  nt::TwinParams p;  // 16 bits over +-10 V, gain 20
+  const double step = 20.0 / 65536.0 * 20.0;
+  EXPECT_EQ(step, 25.0 / 4096.0);
+  for (const double u : {0.0, 1e-4, 0.5 * step - 1e-9, 0.5 * step + 1e-9, 3.7, -12.345678, 199.99, -150.0}) {
+    const double h = nt::dac_held(p, u);
+    const double codes = h / step;
+    EXPECT_EQ(codes, std::round(codes)) << u;
+    EXPECT_LE(std::abs(h - u), 0.5 * step + 1e-12) << u;
+  }
+  EXPECT_EQ(nt::dac_held(p, 1000.0), (32768.0 - 1.0) * step);  // clamped at +10 V - 1 LSB
+  EXPECT_EQ(nt::dac_held(p, -1000.0), -200.0);                  // and at -10 V
+  p.mode = nt::TwinParams::Mode::kIdeal;
+  EXPECT_EQ(nt::dac_held(p, 3.14159), 3.14159);
+}
+
 TEST(Twin, SameSeedSameRunBitForBit) {
   auto run = [](std::uint64_t seed) {
     nt::TwinParams p;
