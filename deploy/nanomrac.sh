@@ -41,6 +41,11 @@ PACKAGES=(
   libzstd-dev liblz4-dev
   fastdds-tools iproute2 nftables
 )
+# The test suite's own (`test` only, not the images' builds): Node.js and npm (Debian's,
+# unless an npm is there already: a Node.js distribution's own) for the pinned JavaScript
+# packages of the tests (tests/support/mcap_reader: a standard MCAP reader).
+TEST_PACKAGES=(nodejs)
+command -v npm >/dev/null || TEST_PACKAGES+=(npm)
 # The container deployment (deploy/compose.sh, the compose test): Debian's Docker engine,
 # docker-compose 1.29 and debootstrap for the local base image (no Docker Hub needed).
 DEPLOY_PACKAGES=(docker.io docker-compose debootstrap)
@@ -50,6 +55,7 @@ log() { printf '[nanomrac] %s\n' "$*" >&2; }
 install_missing() {
   local missing=() want=("${PACKAGES[@]}")
   ((${NO_DEPLOY_PACKAGES:-0})) || want+=("${DEPLOY_PACKAGES[@]}")
+  [[ ${1:-} == test ]] && want+=("${TEST_PACKAGES[@]}")
   for p in "${want[@]}"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
   done
@@ -77,6 +83,26 @@ build() {
   [[ -n ${NANOMRAC_TARGETS:-} ]] && read -r -a targets <<<"--target $NANOMRAC_TARGETS"
   log "building (-j$JOBS)${NANOMRAC_TARGETS:+: $NANOMRAC_TARGETS}"
   cmake --build "$BUILD_DIR" -j "$JOBS" "${targets[@]}"
+}
+
+# The pinned JavaScript packages the suite needs (package-lock.json: exact versions and
+# hashes), installed with `npm ci` into $BUILD_DIR/npm/NAME — never inside a test, and again
+# only when the lock file changed (a second run is offline and fast).
+npm_packages() {
+  local name src dst
+  for src in "$ROOT"/tests/support/*/package-lock.json; do
+    [[ -f $src ]] || continue
+    name="$(basename "$(dirname "$src")")"
+    dst="$BUILD_DIR/npm/$name"
+    if [[ -f $dst/node_modules/.package-lock.json ]] && cmp -s "$src" "$dst/package-lock.json"; then
+      log "npm packages of $name present"
+      continue
+    fi
+    log "npm ci: $name ($(dirname "$src"))"
+    mkdir -p "$dst"
+    cp "$(dirname "$src")/package.json" "$src" "$dst/"
+    (cd "$dst" && npm ci --ignore-scripts --no-audit --no-fund --loglevel=error)
+  done
 }
 
 main_job() {
@@ -128,7 +154,7 @@ test_job() {
 
 case "${1:-}" in
   main) install_missing; build; main_job ;;
-  test) install_missing; build; test_job ;;
+  test) install_missing test; build; npm_packages; test_job ;;
   build) install_missing; build ;;
   compose) install_missing; build; BUILD_DIR="$BUILD_DIR" "$ROOT/deploy/compose.sh" demo ;;
   *) echo "usage: $0 main|test|build|compose" >&2; exit 2 ;;

@@ -122,6 +122,14 @@ add_test(NAME Lab.ClosedByDefault COMMAND ${NANOMRAC_CHECKED} ${PROJECT_SOURCE_D
 set_tests_properties(Lab.ClosedByDefault PROPERTIES ${NANOMRAC_CHECKED_PROPERTIES} COST 100 ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                      TIMEOUT 600)
 
+# A recording read by a standard MCAP reader (Foxglove's @mcap/core, the file's own omgidl
+# schemas; tests/deploy/mcap_reader.sh), pinned npm packages in the build tree (installed by
+# deploy/nanomrac.sh test).
+add_test(NAME Recording.AStandardMcapReaderReadsTheRun COMMAND ${NANOMRAC_CHECKED} ${PROJECT_SOURCE_DIR}/tests/deploy/mcap_reader.sh)
+set_tests_properties(Recording.AStandardMcapReaderReadsTheRun PROPERTIES ${NANOMRAC_CHECKED_PROPERTIES} COST 20
+                     ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY};NANOMRAC_NPM_DIR=${CMAKE_BINARY_DIR}/npm"
+                     TIMEOUT 300)
+
 add_executable(nanomrac_dds_tests integration/test_dds.cpp)
 target_link_libraries(nanomrac_dds_tests PRIVATE nanomrac::dds nanomrac_process GTest::gtest_main)
 nanomrac_checked(nanomrac_dds_tests ${NANOMRAC_CHECKED})
