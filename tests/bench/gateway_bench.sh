@@ -7,7 +7,8 @@
 # locked memory alone on CPU N and the rest of the stack on the others (LAB_RT_CPU), and a
 # bare timer loop with the same bootstrap on CPU N for SECONDS first, in the same run: the
 # reference for the loop's late periods with the gateway and its clients. CLIENTS="1 4 8"
-# (default) the stream configurations.
+# (default) the stream configurations. SPIN_US=S (with RT_CPU): both loops wake S µs early and
+# spin to the period's start (loop.rt.spin_us).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 BIN="${BUILD_DIR:-$ROOT/build}/bin"
@@ -15,10 +16,10 @@ SECONDS_PER="${1:-60}"
 LAB="$(mktemp -d "${TMPDIR:-/tmp}/nanomrac-gwbench.XXXXXX")"
 RT=""
 if [[ -n ${RT_CPU:-} ]]; then
-  RT=", rt: {priority: 80, lock_memory: true}"
+  RT=", rt: {priority: 80, lock_memory: true, spin_us: ${SPIN_US:-0}}"
   export LAB_RT_CPU="$RT_CPU"
   echo "bare timer loop, SCHED_FIFO 80 on CPU $RT_CPU, $SECONDS_PER s (nothing else of nanomrac running):"
-  "$BIN/bare_timer" "$SECONDS_PER" 80 "$RT_CPU" 0
+  "$BIN/bare_timer" "$SECONDS_PER" 80 "$RT_CPU" "${SPIN_US:-0}"
 fi
 cat >"$LAB/realtime.yaml" <<YAML
 experiment: {name: stationary-1}
