@@ -29,11 +29,11 @@ class Daq {
   [[nodiscard]] virtual DaqResult read(double& y) noexcept = 0;
   /// The DAC value for [k, k+1) (V); advances k.
   [[nodiscard]] virtual DaqResult write(double u) noexcept = 0;
-  /// What the DAC holds for a written u (V, as u): its resolution and range applied. The
-  /// samples record it and the estimator adapts on it — the plant's input, as a DAQ
-  /// delivers it (issue 21: on the converter's grid, so that it compresses), not the law's
-  /// unquantised output. Default: u (a DAC of infinite resolution).
-  [[nodiscard]] virtual double held(double u) const noexcept { return u; }
+  /// What the DAC holds since the last write (V, as the written u): its resolution and
+  /// range applied. The samples record it and the estimator adapts on it — the plant's
+  /// input, as a DAQ delivers it (issue 21: on the converter's grid, so that it
+  /// compresses), not the law's unquantised output.
+  [[nodiscard]] virtual double held() const noexcept = 0;
   /// Best effort: put the DAC at a safe value when stopping or on a fault.
   virtual void safe(double u) noexcept = 0;
   [[nodiscard]] virtual bool saturated() const noexcept { return false; }
@@ -47,7 +47,7 @@ class TwinDaq final : public Daq {
   DaqResult read(double& y) noexcept override;
   DaqResult write(double u) noexcept override;
   void safe(double) noexcept override {}
-  [[nodiscard]] double held(double u) const noexcept override { return twin_ ? twin::dac_held(twin_->params(), u) : u; }
+  [[nodiscard]] double held() const noexcept override { return twin_ ? twin_->dac_value() : 0.0; }
   [[nodiscard]] bool saturated() const noexcept override { return twin_ && twin_->saturated(); }
   bool set_payload(bool on, std::uint64_t at_k) noexcept override;
   /// The twin of the run in progress (null before start): what an offline run reads

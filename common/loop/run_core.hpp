@@ -54,7 +54,7 @@ class RunCore {
     const DaqResult wr = daq.write(s.u);
     if (wr != DaqResult::kOk)
       return wr == DaqResult::kTimeout ? Step::kDaqTimeout : wr == DaqResult::kCancelled ? Step::kCancelled : Step::kDaqError;
-    s.u = daq.held(s.u);  // the sample is what the DAC holds (Daq::held)
+    s.u = daq.held();  // the sample is what the DAC holds (Daq::held)
     return after_write(daq.saturated(), s, t0, t1);
   }
   template <class D>

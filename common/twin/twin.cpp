@@ -156,13 +156,14 @@ double DigitalTwin::read_adc() noexcept {
 void DigitalTwin::write_dac(double u) noexcept {
   if (k_ == change_k_) payload_ = true;
   double v[2];
+  dac_value_ = dac_held(p_, u);
   if (ideal_) {
     saturated_ = false;
     u_a_ = c_wr_.dot(x_);
     v[0] = u;
     v[1] = 0.0;
   } else {
-    double amp = dac_held(p_, u);
+    double amp = dac_value_;
     saturated_ = std::abs(u / p_.amp_gain) >= p_.dac_range_v || std::abs(amp) >= p_.amp_limit_v;
     amp = std::min(p_.amp_limit_v, std::max(-p_.amp_limit_v, amp));
     u_a_ = c_wr_.dot(x_);

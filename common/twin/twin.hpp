@@ -86,6 +86,8 @@ class DigitalTwin {
   [[nodiscard]] double true_position() const noexcept;
   /// Amplifier output at the start of the last period (V) and whether it saturated.
   [[nodiscard]] double amplifier_voltage() const noexcept { return u_a_; }
+  /// What the DAC holds since the last write_dac (dac_held of its u; 0 before the first).
+  [[nodiscard]] double dac_value() const noexcept { return dac_value_; }
   [[nodiscard]] bool saturated() const noexcept { return saturated_; }
   [[nodiscard]] bool payload() const noexcept { return payload_; }
   /// Switches the stage configuration now (payload-change command), keeping position
@@ -110,6 +112,7 @@ class DigitalTwin {
   std::normal_distribution<double> normal_{0.0, 1.0};
   double coloured_ = 0.0, coloured_a_ = 0.0, coloured_gain_ = 0.0;
   double u_a_ = 0.0;
+  double dac_value_ = 0.0;
   bool saturated_ = false;
   bool payload_ = false;
   std::uint64_t k_ = 0;

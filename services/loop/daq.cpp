@@ -93,6 +93,7 @@ DaqResult DdsDaq::read(double& y) noexcept {
 }
 
 DaqResult DdsDaq::write(double u) noexcept {
+  held_ = twin::dac_held(twin_, u);
   out_.k(k_);
   out_.u(u);
   out_.start(false);

@@ -31,8 +31,9 @@ class DdsDaq final : public Daq, private eprosima::fastdds::dds::DataReaderListe
   DaqResult read(double& y) noexcept override;
   DaqResult write(double u) noexcept override;
   void safe(double u) noexcept override;
-  /// The run's twin (mrac-plant) holds what its DAC model holds: the same quantiser.
-  [[nodiscard]] double held(double u) const noexcept override { return twin::dac_held(twin_, u); }
+  /// The run's twin (mrac-plant) holds what its DAC model holds: the same quantiser, applied
+  /// in write().
+  [[nodiscard]] double held() const noexcept override { return held_; }
   [[nodiscard]] std::uint64_t resends() const noexcept { return resends_; }
   [[nodiscard]] std::uint64_t foreign_samples() const noexcept { return foreign_.load(); }
   /// A mrac-plant reads our DAQ commands and its samples reach us: a run can start (a
@@ -52,6 +53,7 @@ class DdsDaq final : public Daq, private eprosima::fastdds::dds::DataReaderListe
   dds::Reader<msg::DaqSample> smp_;
   std::chrono::milliseconds timeout_;
   twin::TwinParams twin_;  // the run's, from start()
+  double held_ = 0.0;      // twin::dac_held of the last write
   const std::atomic<bool>* cancel_ = nullptr;
   std::atomic<std::uint64_t> run_id_{0};
   std::uint64_t k_ = 0, resends_ = 0;

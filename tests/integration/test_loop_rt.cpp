@@ -182,6 +182,7 @@ class SlowDaq final : public nl::Daq {
     return twin_.read(y);
   }
   nl::DaqResult write(double u) noexcept override { return twin_.write(u); }
+  [[nodiscard]] double held() const noexcept override { return twin_.held(); }
   void safe(double u) noexcept override { twin_.safe(u); }
 
  private:

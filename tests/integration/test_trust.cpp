@@ -7,6 +7,7 @@
 // role is not (replies in another service's name, someone else's request ids).
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <csignal>
 #include <cstring>
@@ -64,6 +65,19 @@ std::uint64_t refused(const std::string& topic) {
   const auto it = m.find(topic);
   return it == m.end() ? 0 : it->second;
 }
+
+// What is left of `within` from now on, for a series of waits under one deadline.
+class Deadline {
+ public:
+  explicit Deadline(std::chrono::milliseconds within) : end_(std::chrono::steady_clock::now() + within) {}
+  std::chrono::milliseconds operator()() const {
+    return std::max(std::chrono::milliseconds(0), std::chrono::duration_cast<std::chrono::milliseconds>(
+                                                      end_ - std::chrono::steady_clock::now()));
+  }
+
+ private:
+  std::chrono::steady_clock::time_point end_;
+};
 
 // With DDS Security, Fast DDS 2.9 rarely leaves a pair of participants that never start
 // talking (docs/security.md; seen here: an insider's command writer matched two of the three
@@ -144,10 +158,7 @@ TEST(Trust, AnInsiderWithEveryPermissionChangesNothingAndIsCounted) {
     // loaded machine; the loop's DAQ reader exists once it is configured, its theta_c reader
     // only during a run).
     bool matched(std::chrono::seconds within) {
-      const auto end = std::chrono::steady_clock::now() + within;
-      const auto left = [&] {
-        return std::chrono::duration_cast<std::chrono::milliseconds>(end - std::chrono::steady_clock::now());
-      };
+      const Deadline left(within);
       return daq.wait_matched(1, left()) && blocks.wait_matched(1, left()) && status.wait_matched(1, left()) &&
              summary.wait_matched(1, left()) && audit.wait_matched(1, left()) &&
              command.wait_matched(3, left());  // loop, estimator, plant
@@ -285,13 +296,9 @@ TEST(Trust, PreSentRequestIdsAndForgedRepliesCannotSuppressAnAbort) {
           fake_status(*p, nd::topics::kNodeStatus),
           seen(*p, nd::topics::kCommand) {}
     bool matched(std::chrono::seconds within) {
-      const auto end = std::chrono::steady_clock::now() + within;
-      const auto left = [&] {
-        return std::chrono::duration_cast<std::chrono::milliseconds>(end - std::chrono::steady_clock::now());
-      };
-      if (!fake_reply.wait_matched(1, left()) || !fake_status.wait_matched(1, left())) return false;
-      while (seen.matched() < 1 && std::chrono::steady_clock::now() < end) std::this_thread::sleep_for(2ms);
-      return seen.matched() >= 1;
+      const Deadline left(within);
+      return fake_reply.wait_matched(1, left()) && fake_status.wait_matched(1, left()) &&
+             nt::eventually("the plant identity's command reader to match", left(), [&] { return seen.matched() >= 1; });
     }
     std::unique_ptr<nd::Participant> p;
     nd::Writer<msg::CommandReply> fake_reply;
