@@ -9,7 +9,7 @@
 #                             recording from the volume, down
 #   deploy/compose.sh down    stop and remove the stack (and the dockerd `up` started, unless
 #                             NANOMRAC_KEEP_DOCKERD=1); --volumes also removes the recordings' volume
-#   deploy/compose.sh status  the services' state and health
+#   deploy/compose.sh status  the services' state and health (mrac stack status, JSON)
 #   deploy/compose.sh image   build the runtime image only; prints its name
 #
 # Environment: BUILD_DIR (build), NANOMRAC_COMPOSE_DIR (out/compose: pki, tokens, dds-pki
@@ -33,14 +33,18 @@ if [[ -z ${DOCKER:-} ]]; then
   if [[ -x /usr/bin/docker ]]; then DOCKER=/usr/bin/docker; else DOCKER=docker; fi
 fi
 export DOCKER
-COMPOSE=(docker-compose -f "$ROOT/deploy/docker-compose.yml")
+FILES=(--compose "$ROOT/deploy/docker-compose.yml")  # mrac stack up's
+COMPOSE=(docker-compose -f "$ROOT/deploy/docker-compose.yml")     # (its logs, when something failed)
 # NANOMRAC_COMPOSE_DISCOVERY=server: discovery through a Fast DDS discovery server
 # (docker-compose.discovery-server.yml), without DDS Security; default multicast, secured.
 # `up` keeps the choice in STATE/discovery for status and down.
 DISCOVERY="${NANOMRAC_COMPOSE_DISCOVERY:-$(cat "$STATE/discovery" 2>/dev/null || echo multicast)}"
 case "$DISCOVERY" in
   multicast) SERVICES=5 ;;
-  server) COMPOSE+=(-f "$ROOT/deploy/docker-compose.discovery-server.yml"); SERVICES=6 ;;
+  server)
+    COMPOSE+=(-f "$ROOT/deploy/docker-compose.discovery-server.yml")
+    FILES+=(--compose "$ROOT/deploy/docker-compose.discovery-server.yml")
+    SERVICES=6 ;;
   *) echo "compose.sh: NANOMRAC_COMPOSE_DISCOVERY '$DISCOVERY' (allowed: multicast, server)" >&2; exit 2 ;;
 esac
 # dockerd, when this script starts one: its bridge and address pools in the benchmark
@@ -139,30 +143,6 @@ secrets() {
   done
 }
 
-containers() { "${COMPOSE[@]}" ps -q 2>/dev/null; }
-
-# Waits until every service's container is healthy; prints the seconds it took.
-wait_healthy() {
-  local t0=$SECONDS limit=${1:-180} n want=$SERVICES
-  while :; do
-    local ids states
-    ids=$(containers)
-    n=$(echo "$ids" | grep -c . || true)
-    states=$([[ -n $ids ]] && "$DOCKER" inspect -f '{{.Name}} {{.State.Status}} {{if .State.Health}}{{.State.Health.Status}}{{end}}' $ids)
-    if ((n == want)) && ! echo "$states" | grep -qv ' running healthy$'; then
-      echo $((SECONDS - t0))
-      return 0
-    fi
-    if ((SECONDS - t0 > limit)); then
-      log "not healthy within $limit s:"
-      echo "$states" >&2
-      "${COMPOSE[@]}" logs --tail 5 >&2 || true
-      return 1
-    fi
-    sleep 0.5
-  done
-}
-
 write_env() {
   cat >"$STATE/env" <<ENV
 export NANOMRAC_SERVER=127.0.0.1:$NANOMRAC_GATEWAY_PORT
@@ -193,10 +173,12 @@ up() {
   else
     log "DDS: closed domain (DDS Security, PKI in $STATE/dds-pki), multicast discovery on the stack's network"
   fi
-  # up -d itself waits for the healthchecks that depends_on names (plant, loop; discovery).
+  # The one launcher (mrac stack, stack/compose.hpp): docker-compose up -d (which itself
+  # waits for the health checks depends_on names: plant, loop; discovery), then until every
+  # container is healthy by its own health check; not in 180 s: what it saw, and down again.
   local t_up=$SECONDS
-  "${COMPOSE[@]}" up -d --no-build --remove-orphans >"$STATE/up.log" 2>&1 || { cat "$STATE/up.log" >&2; die "docker-compose up failed"; }
-  wait_healthy 180 >/dev/null || die "the stack did not become healthy (docker-compose logs for more)"
+  "$BIN/mrac" stack up --dir "$STATE/stack" "${FILES[@]}" --project "$COMPOSE_PROJECT_NAME" --timeout 180 ||
+    die "the stack did not become healthy (above; docker-compose's output in $STATE/stack/logs/up.log)"
   write_env
   # Ready for a run: the gateway sees the estimator's and the plant's status (discovery and,
   # secured, the handshakes have reached every pair that matters). Not seen after 40 s: the
@@ -215,8 +197,8 @@ print(" ".join(k[5:] for k in ("mrac-estimator", "mrac-plant") if n.get(k, 1e9) 
     [[ -z $missing ]] && break
     if ((SECONDS - t_ready > 40 && !restarted)); then
       log "the gateway does not see: $missing after 40 s; restarting it (them) once"
-      # shellcheck disable=SC2086
-      "${COMPOSE[@]}" restart $missing >>"$STATE/up.log" 2>&1 || true
+      # (a TERM to its process: it ends, and Docker's restart policy starts it again)
+      for m in $missing; do "$BIN/mrac" stack kill "$m" --dir "$STATE/stack" >/dev/null || true; done
       restarted=1
     fi
     if ((SECONDS - t_ready > 90)); then
@@ -235,18 +217,15 @@ down() {
   mkdir -p "$STATE"
   local vol=()
   [[ ${1:-} == --volumes ]] && vol=(--volumes)
-  if "$DOCKER" info >/dev/null 2>&1; then
-    NANOMRAC_IMAGE=$(cat "$STATE/image" 2>/dev/null || echo nanomrac/runtime:latest) \
-      "${COMPOSE[@]}" down --remove-orphans "${vol[@]}" >"$STATE/down.log" 2>&1 || { cat "$STATE/down.log" >&2; }
+  if [[ -f $STATE/stack/stack ]] && "$DOCKER" info >/dev/null 2>&1; then
+    "$BIN/mrac" stack down --dir "$STATE/stack" "${vol[@]}" 2>"$STATE/down.log" || { cat "$STATE/down.log" >&2; }
   fi
   ((${NANOMRAC_KEEP_DOCKERD:-0})) || stop_dockerd
   rm -f "$STATE/env" "$STATE/discovery"
   log "down${vol:+ (volumes removed)}"
 }
 
-status() {
-  NANOMRAC_IMAGE=$(cat "$STATE/image" 2>/dev/null || echo nanomrac/runtime:latest) "${COMPOSE[@]}" ps
-}
+status() { "$BIN/mrac" stack status --dir "$STATE/stack"; }
 
 demo() {
   local cfg="${NANOMRAC_DEMO_CONFIG:-$ROOT/deploy/configs/payload_step.yaml}"

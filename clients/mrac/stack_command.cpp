@@ -55,6 +55,8 @@ void add_stack_command(CLI::App& app, StackCommand& c) {
   c.up->add_option("--netns", c.spec.netns, "NAME:NS: service NAME runs in network namespace NS (ip netns exec)");
   c.up->add_option("--wrap", c.spec.wrap, "NAME:CMD: service NAME runs under CMD (e.g. 'recorder:prlimit --fsize=9000 --')");
   c.up->add_option("--rt-cpu", c.spec.rt_cpu, "the loop's RT thread alone on this CPU, every other thread of the stack on the others");
+  c.up->add_option("--compose", c.compose_files, "FILE: a stack of this compose file's services in Docker (repeat it for overrides)");
+  c.up->add_option("--project", c.project, "the compose stack's project name (default: COMPOSE_PROJECT_NAME, else nanomrac)");
   c.up->add_flag("--no-wait", c.no_wait, "return once the services are started (wait with mrac stack wait)");
   c.up->add_option("--identity", c.identity, "this command's DDS identity in the PKI")->capture_default_str();
   c.up->add_option("--timeout", c.timeout_s, "seconds to wait until up")->capture_default_str();
@@ -79,6 +81,7 @@ void add_stack_command(CLI::App& app, StackCommand& c) {
   dir(c.status);
   c.down = c.sub->add_subcommand("down", "stop the stack of DIR and check that nothing is left");
   dir(c.down);
+  c.down->add_flag("--volumes", c.volumes, "a compose stack: remove its volumes too (its recordings)");
   c.domain = c.sub->add_subcommand("domain", "lease a free DDS domain id: print it, hold it until stdin closes");
   c.domain->add_option("--first", c.first, "lowest id to lease")->capture_default_str();
   c.domain->add_option("--last", c.last, "highest id to lease")->capture_default_str();
@@ -195,6 +198,53 @@ int print_stack_status(const std::string& dir, std::ostream& out) {
   return all ? 0 : 1;
 }
 
+int print_compose_status(const std::string& dir, std::ostream& out) {
+  nlohmann::json j{{"dir", dir}, {"placement", "compose"}, {"project", stack_value(dir, "project")}};
+  j["services"] = nlohmann::json::array();
+  bool all = true, any = false;
+  for (const auto& s : stack::compose_services(dir)) {
+    nlohmann::json sj{{"name", s.name}, {"container", s.container}, {"pid", s.pid}, {"runs", s.pid > 0},
+                      {"state", s.state}, {"health", s.health}, {"restarts", s.restarts}};
+    if (s.exit_code >= 0) sj["exit"] = s.exit_code;
+    all &= s.pid > 0;
+    any |= !s.container.empty();
+    j["services"].push_back(sj);
+  }
+  j["up"] = any;
+  out << j.dump(2) << "\n";
+  return all ? 0 : 1;
+}
+
+int signal_of(const std::string& name) {
+  static const std::pair<const char*, int> kSignals[] = {{"TERM", SIGTERM}, {"INT", SIGINT},   {"KILL", SIGKILL},
+                                                         {"STOP", SIGSTOP}, {"CONT", SIGCONT}, {"TSTP", SIGTSTP}};
+  for (const auto& [n, v] : kSignals)
+    if (name == n) return v;
+  throw std::invalid_argument("--signal '" + name + "': one of TERM, INT, KILL, STOP, CONT, TSTP");
+}
+
+// up --compose: Docker keeps the stack; up means every container healthy (stack/compose.hpp).
+int compose_up(StackCommand& c, std::ostream& err) {
+  for (const char* o : {"--services", "--config", "--configure", "--dds-pki", "--domain", "--listen", "--tls-cert", "--tls-key",
+                        "--tokens", "--recordings", "--arg", "--netns", "--wrap", "--rt-cpu"})
+    if (c.up->count(o))
+      throw std::invalid_argument(std::string(o) + " with --compose: the compose file says what its services run with");
+  stack::ComposeSpec s{fs::absolute(c.spec.dir).lexically_normal().string(), c.compose_files, c.project};
+  stack::compose_up(s);
+  if (c.no_wait) {
+    err << "mrac stack: compose stack started in " << s.dir << " (project " << stack_value(s.dir, "project")
+        << "; not awaited: mrac stack wait --dir " << s.dir << ")\n";
+    return 0;
+  }
+  if (const std::string seen = stack::compose_wait(s.dir, c.timeout_s); !seen.empty()) {
+    err << "mrac stack: " << seen << "\nmrac stack: not up: stopping it again\n" << stack::compose_down(s.dir, false);
+    return 5;
+  }
+  err << "mrac stack: up in " << s.dir << ": compose project " << stack_value(s.dir, "project") << ", "
+      << stack_value(s.dir, "services") << " healthy\n";
+  return 0;
+}
+
 int hold_domain(StackCommand& c, std::istream& in, std::ostream& out) {
   const stack::DomainLease lease = stack::DomainLease::acquire(c.first, c.last);
   out << lease.domain() << std::endl;
@@ -219,6 +269,35 @@ int run_stack(StackCommand& c, std::istream& in, std::ostream& out, std::ostream
     if (c.domain->parsed()) return hold_domain(c, in, out);
     if (!(c.timeout_s > 0.0) || c.timeout_s > 3600.0)
       throw std::invalid_argument("--timeout " + std::to_string(c.timeout_s) + " s is out of range (0, 3600]");
+    if (c.up->parsed() && !c.compose_files.empty()) return compose_up(c, err);
+    if (stack::is_compose(c.spec.dir)) {  // a compose stack: Docker is its keeper
+      const std::string& d = c.spec.dir;
+      if (c.status->parsed()) return print_compose_status(d, out);
+      if (c.wait->parsed()) {
+        const std::string seen = stack::compose_wait(d, c.timeout_s);
+        if (!seen.empty()) err << "mrac stack: " << seen << "\n";
+        return seen.empty() ? 0 : 5;
+      }
+      if (c.start->parsed()) {
+        if (c.start->count("--arg") || c.start->count("--listen") || c.start->count("--config") || c.start->count("--netns"))
+          throw std::invalid_argument("mrac stack start in a compose stack takes no --arg, --listen, --config or --netns: the compose file says them");
+        out << stack::compose_start(d, c.name, c.timeout_s) << "\n";
+        return 0;
+      }
+      if (c.kill->parsed()) {
+        out << stack::compose_signal(d, c.name, signal_of(c.signal), c.timeout_s) << "\n";
+        return 0;
+      }
+      if (c.down->parsed()) {
+        const std::string report = stack::compose_down(d, c.volumes);
+        err << "mrac stack: down (" << d << "):\n" << report;
+        return report.find("left=\n") != std::string::npos ? 0 : 1;
+      }
+      if (c.up->parsed())
+        throw std::invalid_argument("a compose stack is up in " + d + ": mrac stack down --dir " + d + " first");
+    }
+    if (c.down->parsed() && c.volumes)
+      throw std::invalid_argument("--volumes: only for a compose stack (" + c.spec.dir + " holds none)");
     if (c.status->parsed()) return print_stack_status(c.spec.dir, out);
     if (c.down->parsed()) {
       const std::string report = stop_stack(c.spec.dir, 60.0);
@@ -234,13 +313,7 @@ int run_stack(StackCommand& c, std::istream& in, std::ostream& out, std::ostream
       return 0;
     }
     if (c.kill->parsed()) {
-      static const std::pair<const char*, int> kSignals[] = {{"TERM", SIGTERM}, {"INT", SIGINT},   {"KILL", SIGKILL},
-                                                             {"STOP", SIGSTOP}, {"CONT", SIGCONT}, {"TSTP", SIGTSTP}};
-      int sig = 0;
-      for (const auto& [n, v] : kSignals)
-        if (c.signal == n) sig = v;
-      if (!sig) throw std::invalid_argument("--signal '" + c.signal + "': one of TERM, INT, KILL, STOP, CONT, TSTP");
-      out << signal_service(c.spec.dir, c.name, sig, c.timeout_s) << "\n";
+      out << signal_service(c.spec.dir, c.name, signal_of(c.signal), c.timeout_s) << "\n";
       return 0;
     }
     // up

@@ -6,7 +6,7 @@
 // (clients/mrac/stack_command.hpp, which adds the readiness wait over DDS), and through it
 // deploy/lab.sh, deploy/launch.sh, tests/gateway/stack.py and the namespace tests; the C++
 // tests' fixture (tests/support/stage.hpp) runs `mrac stack up` and uses the rest of this
-// API in-process.
+// API in-process. A stack in Docker has the same commands, Docker its keeper (compose.hpp).
 //
 // A service runs on the host, or in a network namespace (`netns`: `ip netns exec NS`), or
 // under a wrapper (`wrap`: e.g. `prlimit --fsize=N --`): both exec the service in place, so

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Deploy.Compose: the stack of deploy/docker-compose.yml for real. Installs docker.io,
-# docker-compose and debootstrap if missing, starts a dockerd (bridge and pools in
-# 198.18.0.0/15, no iptables rules) if none runs, builds the runtime image on the local
+# Deploy.Compose: the stack of deploy/docker-compose.yml for real, through the one launcher
+# (deploy/compose.sh up: mrac stack up --compose; its status, kill and down). Needs docker.io,
+# docker-compose and debootstrap (the README's test command installs them); starts a dockerd
+# (bridge and pools in 198.18.0.0/15, no iptables rules) if none runs, builds the runtime image on the local
 # debootstrap base, brings the six services up healthy on a subnet of its own, and runs
 # tests/deploy/compose_client.py on the host against the gateway's 127.0.0.1 port:
 # a shortened payload-change run equal to `mrac sim --config`, its recording in the
@@ -111,6 +112,14 @@ NANOMRAC_LOOP_RT_RUNTIME_US=$(cat "$NANOMRAC_COMPOSE_DIR/dockerd.rt" 2>/dev/null
 # needed; without DDS Security, docker-compose.discovery-server.yml says why): up healthy,
 # a short lockstep run through the gateway equal to `mrac sim --config`.
 NANOMRAC_KEEP_DOCKERD=1 "$C" down --volumes >/dev/null 2>&1 || { log "FAIL: down"; exit 1; }
+# mrac stack down's own check: nothing of the project left (containers, volumes).
+grep -qx 'left=' "$NANOMRAC_COMPOSE_DIR/stack/down" ||
+  { log "FAIL: mrac stack down left: $(cat "$NANOMRAC_COMPOSE_DIR/stack/down" 2>&1)"; exit 1; }
+n=$("$DOCKER" ps -aq --filter "label=com.docker.compose.project=$COMPOSE_PROJECT_NAME" | wc -l)
+((n == 0)) || { log "FAIL: $n containers of the project after mrac stack down said none"; exit 1; }
+"$BIN/mrac" stack status --dir "$NANOMRAC_COMPOSE_DIR/stack" >/dev/null 2>&1 &&
+  { log "FAIL: mrac stack status says the stack runs after down"; exit 1; }
+log "down: $(tr '\n' ' ' <"$NANOMRAC_COMPOSE_DIR/stack/down")"
 NANOMRAC_COMPOSE_DISCOVERY=server "$C" up || { log "FAIL: the stack with the discovery server did not come up"; exit 1; }
 log "with the discovery server: 6 services healthy $(cat "$NANOMRAC_COMPOSE_DIR/up_seconds") s after docker-compose up"
 cat >"$NANOMRAC_COMPOSE_DIR/ds.yaml" <<YAML

@@ -65,12 +65,20 @@ def sh(*cmd, check=True, timeout=120):
     return r.stdout
 
 
-def container(service):
-    return "%s_%s_1" % (PROJECT, service)
+STACK = os.path.join(STATE, "stack")  # the compose stack's folder for `mrac stack` (deploy/compose.sh up)
 
 
-def inspect(service, fmt):
-    return sh(DOCKER, "inspect", "-f", fmt, container(service)).strip()
+def stack(*args):
+    """`mrac stack ARGS --dir STACK`: the one launcher's view of the compose stack."""
+    return sh(os.path.join(BIN, "mrac"), "stack", *args, "--dir", STACK)
+
+
+def service(name):
+    """Service NAME of the compose stack as `mrac stack status` reports it (container, host
+    pid, state, health, restarts)."""
+    st = json.loads(subprocess.run([os.path.join(BIN, "mrac"), "stack", "status", "--dir", STACK],
+                                   capture_output=True, text=True, timeout=60).stdout)
+    return next(x for x in st["services"] if x["name"] == name)
 
 
 def write(name, text):
@@ -130,7 +138,7 @@ class Compose(unittest.TestCase):
     def test_2_a_killed_estimator_is_restarted_and_takes_over_while_the_loop_runs_on(self):
         lab = self.lab
         cfg = write("realtime.yaml", REALTIME)
-        restarts0 = int(inspect("estimator", "{{.RestartCount}}"))
+        restarts0 = service("estimator")["restarts"]
         trace = []  # (wall s, run time s, estimator alive, theta sequence)
         killed_at = None
         with lab.lease(ttl_s=60):
@@ -146,8 +154,8 @@ class Compose(unittest.TestCase):
                     continue  # the status still shows the previous run
                 trace.append((now, st.run_time_s, st.estimator_alive, st.counters.theta_sequence))
                 if killed_at is None and st.run_active and st.run_time_s >= 1.0 and st.estimator_alive:
-                    pid = inspect("estimator", "{{.State.Pid}}")
-                    os.kill(int(pid), 9)  # a crash: docker's restart policy applies
+                    # A crash: SIGKILL to its process (until it is gone); docker's restart policy applies.
+                    pid = stack("kill", "estimator", "--signal", "KILL").strip()
                     killed_at = now
                     say("killed the estimator (host pid %s) at run time %.2f s" % (pid, st.run_time_s))
                 if st.run == run.name and not st.run_active:
@@ -181,9 +189,9 @@ class Compose(unittest.TestCase):
         self.assertEqual(s.end, lab.pb.RUN_END_STOPPED, s.reason)
         self.assertGreaterEqual(s.estimator_losses, 1)
         self.assertGreaterEqual(s.samples, round(back[-1][1] * 40000))  # every sample of the run, at 40 kHz
-        restarts = int(inspect("estimator", "{{.RestartCount}}"))
+        restarts = service("estimator")["restarts"]
         self.assertGreater(restarts, restarts0)
-        out = subprocess.run([DOCKER, "logs", container("loop")], capture_output=True, text=True, timeout=60)
+        out = subprocess.run([DOCKER, "logs", service("loop")["container"]], capture_output=True, text=True, timeout=60)
         log = out.stdout + out.stderr
         bound = sorted({line.split("estimator ")[1].split(" ")[0] for line in log.splitlines()
                         if "run %s: theta_c from the estimator" % s_run(done) in line and "bound" in line})

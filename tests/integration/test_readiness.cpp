@@ -269,6 +269,19 @@ TEST(Stack, WhatDoesNotComeUpIsNamed) {
   std::tie(rc, out) = sh(kMrac + " stack up --dir " + dir + " --services plant --wrap plant:");
   EXPECT_EQ(rc, 2) << out;
   EXPECT_NE(out.find("NAME:COMMAND"), std::string::npos) << out;
+  // A compose stack: its files must exist, and what the compose file says is not given here.
+  std::tie(rc, out) = sh(kMrac + " stack up --dir " + dir + " --compose " + dir + "/no-such-compose.yml");
+  EXPECT_EQ(rc, 2) << out;
+  EXPECT_NE(out.find("no-such-compose.yml': no such file"), std::string::npos) << out;
+  std::tie(rc, out) = sh(kMrac + " stack up --dir " + dir + " --compose " NANOMRAC_SOURCE_DIR "/deploy/docker-compose.yml --services plant");
+  EXPECT_EQ(rc, 2) << out;
+  EXPECT_NE(out.find("--services with --compose"), std::string::npos) << out;
+  std::tie(rc, out) = sh(kMrac + " stack up --dir " + dir + " --compose " NANOMRAC_SOURCE_DIR "/deploy/docker-compose.yml --project Lab.1");
+  EXPECT_EQ(rc, 2) << out;
+  EXPECT_NE(out.find("--project 'Lab.1'"), std::string::npos) << out;
+  std::tie(rc, out) = sh(kMrac + " stack down --dir " + dir + " --volumes");
+  EXPECT_EQ(rc, 2) << out;
+  EXPECT_NE(out.find("--volumes: only for a compose stack"), std::string::npos) << out;
   std::tie(rc, out) = sh(kMrac + " stack kill loop --dir " + dir + " --signal HUP");
   EXPECT_NE(rc, 0) << out;
   EXPECT_NE(out.find("HUP"), std::string::npos) << out;
