@@ -287,11 +287,27 @@ double Trajectory::fast_at(std::uint32_t i) const noexcept {
   return r.fast_centre_um + x;
 }
 
-double Trajectory::pixel_x_um(int p) const noexcept {
+double Trajectory::linear_start_um() const noexcept {
   if (!s_.raster) return 0.0;
-  const RasterSpec& r = *s_.raster;
-  const double w = v_ * (line_ / 2 * h_ - tau_) / r.pixels;
-  return r.fast_centre_um - r.fast_range_um / 2.0 + v_ * tau_ / 4.0 + (p + 0.5) * w;
+  return s_.raster->fast_centre_um - s_.raster->fast_range_um / 2.0 + v_ * tau_ / 4.0;
+}
+
+double Trajectory::pixel_um() const noexcept {
+  if (!s_.raster) return 0.0;
+  return v_ * (line_ / 2 * h_ - tau_) / s_.raster->pixels;
+}
+
+double Trajectory::pixel_x_um(int p) const noexcept { return linear_start_um() + (p + 0.5) * pixel_um(); }
+
+bool Trajectory::linear(std::uint64_t k) const noexcept {
+  if (!s_.raster || k < lead_) return false;
+  const std::uint64_t j = k - lead_;
+  const std::uint64_t total = static_cast<std::uint64_t>(s_.raster->frames) * static_cast<std::uint64_t>(s_.raster->lines);
+  if (total > 0 && j / line_ >= total) return false;
+  std::uint32_t i = static_cast<std::uint32_t>(j % line_);
+  if (i > line_ / 2) i = line_ - i;
+  const double t = i * h_, H = (line_ / 2) * h_;
+  return t >= tau_ / 2.0 && t <= H - tau_ / 2.0;
 }
 
 double Trajectory::row_y_um(int n) const noexcept {

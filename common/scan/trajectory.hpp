@@ -180,6 +180,13 @@ class Trajectory {
   [[nodiscard]] double fast_velocity_um_s() const noexcept { return v_; }
   [[nodiscard]] double usable_fraction() const noexcept { return usable_; }
   [[nodiscard]] const std::vector<std::uint32_t>& pixel_samples() const noexcept { return pixel_sample_; }
+  /// Raster: whether sample k lies in the linear part of a line of the scan (not the lead-in,
+  /// not a turnaround, not after the last frame).
+  [[nodiscard]] bool linear(std::uint64_t k) const noexcept;
+  /// Raster: the linear part's extent on the fast axis (its start, the left edge of pixel 0)
+  /// and a pixel's width (um).
+  [[nodiscard]] double linear_start_um() const noexcept;
+  [[nodiscard]] double pixel_um() const noexcept;
   /// Raster: the commanded fast position of pixel p's centre and the slow position of row n.
   [[nodiscard]] double pixel_x_um(int p) const noexcept;
   [[nodiscard]] double row_y_um(int n) const noexcept;
