@@ -42,16 +42,34 @@ void EstimatorNode::begin_run(const msg::RunInfo& info) {
     else if (b.run_id() > run_id_) early_.push_back(b);
 }
 
+void EstimatorNode::try_begin(const msg::RunInfo& r) {
+  // Active for a run only once this estimator's samples reader has the loop's writer (its
+  // own side of the match): from then on every block of the run reaches it, so "active for
+  // run N" in its status is what a lockstep loop may start on (run_engine.cpp). Before it, a
+  // block would be lost to a volatile reader and the run joined late (not the offline run).
+  if (blocks_.matched() < 1) {
+    if (!waiting_ || waiting_->run_id() != r.run_id())
+      spdlog::info("mrac-estimator: run {} announced; waiting for its samples (no writer matched yet)", r.run_id());
+    waiting_ = r;
+    return;
+  }
+  waiting_.reset();
+  try {
+    begin_run(r);
+  } catch (const std::exception& e) {
+    set_state(msg::STATE_FAULT, "run " + std::to_string(r.run_id()) + " refused: " + e.what());
+  }
+}
+
 void EstimatorNode::take_state() {
   take_configurations();
+  if (waiting_) try_begin(*waiting_);
   msg::RunInfo r;
   while (run_in_.take(r)) {
     if (r.active() && r.run_id() != run_id_ && r.run_id() != ended_run_) {
-      try {
-        begin_run(r);
-      } catch (const std::exception& e) {
-        set_state(msg::STATE_FAULT, "run " + std::to_string(r.run_id()) + " refused: " + e.what());
-      }
+      try_begin(r);
+    } else if (!r.active() && waiting_ && waiting_->run_id() == r.run_id()) {
+      waiting_.reset();  // it ended before its samples ever came
     } else if (!r.active() && r.run_id() == run_id_ && state_ != msg::STATE_INACTIVE) {
       // The loop declares a run over once its readers acknowledged every block, so what
       // this estimator has not processed yet (it lagged) is in its reader: finish it.

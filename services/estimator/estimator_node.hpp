@@ -58,6 +58,8 @@ class EstimatorNode : private FollowerNode {
   msg::ControllerParams pending_;  // the slots of the block being processed
   std::uint64_t ended_run_ = 0;
   std::optional<msg::RunInfo> run_;
+  std::optional<msg::RunInfo> waiting_;  // announced, not begun: no samples writer matched yet
+  void try_begin(const msg::RunInfo& r);
   std::unique_ptr<estimation::RunEstimator> est_;  // the run's (shared with mrac replay)
   std::uint64_t published_ = 0, dropped_blocks_ = 0, ended_processed_ = 0, ended_gaps_ = 0;
   static constexpr std::size_t kEarlyBlocks = 2000;  // 10 s of samples

@@ -1,5 +1,6 @@
 #include "loop_node.hpp"
 
+#include <algorithm>
 #include <thread>
 
 #include <spdlog/spdlog.h>
@@ -27,6 +28,7 @@ LoopNode::LoopNode(const config::ServiceConfig& boot, dds::Participant& part)
       summary_out_(part, dds::topics::kRunSummary),
       samples_(part, dds::topics::kSamples, &sample_readers_),
       theta_(part, dds::topics::kThetaC, theta_writers_),
+      node_status_(part, dds::topics::kNodeStatus),
       // The DDS DAQ's endpoints exist from the start and outlive every configuration, so that
       // the plant discovers them with the rest of this participant: endpoints made at the
       // first `configure` had to be discovered before that run's start (5 s), which a secured
@@ -162,6 +164,20 @@ void LoopNode::configure(const config::ServiceConfig& cfg) {
   config_out_.write(dds::to_msg(cfg_, config_id_));
 }
 
+bool LoopNode::estimator_ready(std::uint64_t run) {
+  msg::NodeStatus st;
+  eprosima::fastdds::dds::SampleInfo info;
+  while (node_status_.take(st, info))
+    if (st.node().to_string() == "mrac-estimator")
+      estimators_[dds::participant_of(dds::writer_id(info))] = {st.state(), st.run_id()};
+  const auto readers = sample_readers_.participants(), writers = theta_writers_.participants();
+  for (const auto& [id, s] : estimators_)
+    if (s.first == msg::STATE_ACTIVE && s.second == run && std::find(readers.begin(), readers.end(), id) != readers.end() &&
+        std::find(writers.begin(), writers.end(), id) != writers.end())
+      return true;
+  return false;
+}
+
 std::uint64_t LoopNode::start_run(const RunSpec& spec) {
   RunPlan plan;
   plan.cfg = cfg_;
@@ -171,7 +187,7 @@ std::uint64_t LoopNode::start_run(const RunSpec& spec) {
       std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch()).count());
   plan.run_id = std::max(run_id_ + 1, now_us);
   auto engine = std::make_unique<RunEngine>(plan, *daq_, *ring_, &samples_, &theta_,
-                                            [this] { return estimator_matched(); });  // throws on a bad setting
+                                            [this, id = plan.run_id] { return estimator_ready(id); });  // throws on a bad setting
   run_id_ = plan.run_id;
   run_spec_msg_ = dds::to_msg(spec);
   run_clock_ = plan.clock;

@@ -20,6 +20,7 @@
 // restart (unless the wall clock steps back by more than the downtime).
 
 #include <chrono>
+#include <map>
 #include <cstdint>
 #include <memory>
 #include <optional>
@@ -88,6 +89,16 @@ class LoopNode : public services::ManagedNode {
   RunEngine::SampleWriter samples_;
   RunEngine::ThetaReader theta_;
   [[nodiscard]] bool estimator_matched() const { return dds::MatchedPeers::common(sample_readers_, theta_writers_); }
+  // What a lockstep run starts on (run_engine.cpp): an estimator that reads our samples and
+  // writes theta_c (writer-side matches, above) and says, in its NodeStatus, that it is active
+  // for `run` — which it says only once its samples reader has our writer (its side of the
+  // match: estimator_node.cpp). A participant that died (its matches last until its lease
+  // ends) or an estimator whose reader matches later never says so: the first blocks would
+  // be lost to it and the run would not be the offline run. Called from the run's thread
+  // before its first sample only.
+  [[nodiscard]] bool estimator_ready(std::uint64_t run);
+  dds::Reader<msg::NodeStatus> node_status_;
+  std::map<std::string, std::pair<msg::NodeState, std::uint64_t>> estimators_;  // participant -> state, run
   std::unique_ptr<DdsDaq> dds_daq_;    // for the node's life (the constructor says why)
   std::unique_ptr<TwinDaq> twin_daq_;  // the configuration's in-process twin (daq: twin)
   Daq* daq_ = nullptr;                 // the configuration's: one of the two

@@ -135,7 +135,10 @@ void RunEngine::rt_thread() {
     // Lockstep runs on the estimator's theta_c: make sure it is there and reads our
     // samples before the first one (volatile topics: a late reader misses the start), for
     // up to the estimator's timeout (at least 5 s); after it the run starts and the first
-    // theta_c due declares the estimator lost (the summary says so).
+    // theta_c due declares the estimator lost (the summary says so). The node's predicate
+    // (LoopNode::estimator_ready) waits for an estimator that says it is active for this run
+    // with its samples reader matched on its own side; without one, both writer-side counts
+    // and a pause for the reader's side of the match.
     const auto until = std::chrono::steady_clock::now() +
                        std::chrono::milliseconds(std::max(5000, plan_.cfg.loop.estimator_timeout_ms));
     auto there = [&] {
@@ -143,8 +146,8 @@ void RunEngine::rt_thread() {
     };
     while (!there() && std::chrono::steady_clock::now() < until && !stop_.load())
       std::this_thread::sleep_for(std::chrono::milliseconds(5));
-    // The reader's side of the match (a writer can match before its reader); a stop ends it.
-    for (int i = 0; i < 20 && !stop_.load(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    if (!estimator_matched_)
+      for (int i = 0; i < 20 && !stop_.load(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
   }
   const DaqResult started = daq_.start(plan_.run_id, sim::twin_params(sim::from_config(plan_.cfg, plan_.spec)), stop_);
   if (started != DaqResult::kOk) {

@@ -95,9 +95,9 @@ class RunEngine {
   /// `ring`: the sample handoff, owned by the node and reused run after run (allocating
   /// and touching 8 MB took up to 25 ms of a start command here); drained at the start.
   /// `samples` and `theta` may be null (no DDS: a test drives tick() itself).
-  /// `estimator_matched` (optional): whether an estimator reads `samples` and writes to
-  /// `theta` (the node's LoopStatus.estimator_matched); a lockstep run waits for it before
-  /// its first sample, else for one reader and one writer.
+  /// `estimator_matched` (optional): whether an estimator is ready for this run — it reads
+  /// `samples` and writes to `theta`, and is active for the run (LoopNode::estimator_ready);
+  /// a lockstep run waits for it before its first sample, else for one reader and one writer.
   RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* samples, ThetaReader* theta,
             std::function<bool()> estimator_matched = {});
   ~RunEngine();

@@ -380,6 +380,29 @@ TEST(Services, EstimatorKilledTheLoopRunsOnAndResumesWithARestartedOne) {
   stop_all(d);
 }
 
+// A lockstep run starts on the estimator that is there, not on one that died: the killed
+// estimator's participant stays matched to the loop until its lease ends (4 s), and a new one
+// whose samples reader matches after the run's first block would join the run late (not the
+// offline run: the storm test saw it under load). The loop waits for an estimator that says
+// it is active for this run, which it says once its own reader has the loop's samples.
+TEST(Services, ALockstepRunStartsOnTheLiveEstimatorNotOnOneThatJustDied) {
+  nt::Stage s(28, nt::Stage::kOpen);
+  auto d = start_all(s, /*plant=*/false);
+  auto cfg = lockstep_config(false);
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  ASSERT_TRUE(s.wait_status([](const msg::LoopStatus& st) { return st.estimator_matched(); }, 60s));
+  d.est->signal(SIGKILL);  // no goodbye: the loop still counts its participant until the lease ends
+  ASSERT_TRUE(d.est->wait(10s).has_value()) << "the killed estimator did not end";
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.duration_s = 0.3;
+  const auto r = s.start_run(spec);  // the dead estimator still matched, its successor not yet there
+  ASSERT_TRUE(r.accepted()) << text(r);
+  d.restart("estimator");
+  expect_equals_offline(s, r.run_id(), cfg, spec);
+  EXPECT_EQ(s.log("mrac-estimator").find("joined run"), std::string::npos) << s.log("mrac-estimator");
+  stop_all(d);
+}
+
 // With N = 10 a block of 200 samples has 20 mapping slots, more than a message holds (8):
 // the estimator sends them in three messages (8, 8, 4), in order; the loop applies every
 // slot at its valid_from and the run equals the offline run.

@@ -107,9 +107,16 @@ void expect_equals_offline(nt::Stage& s, std::uint64_t run_id, const ncfg::Servi
   const auto off = nanomrac::sim::run(sim);
   const nt::RunData d = s.data(run_id, sum->blocks_published(), 60s);
   ASSERT_EQ(d.y.size(), off.trace.y.size()) << "samples lost";
-  std::uint64_t differ = 0;
-  for (const auto& [k, v] : d.y) differ += std::memcmp(&v, &off.trace.y[k], sizeof v) != 0;
-  EXPECT_EQ(differ, 0u) << "ADC samples that differ from the offline run";
+  std::uint64_t differ = 0, first = UINT64_MAX;
+  for (const auto& [k, v] : d.y)
+    if (std::memcmp(&v, &off.trace.y[k], sizeof v) != 0) ++differ, first = std::min<std::uint64_t>(first, k);
+  // What to look at when it differs: where it began, what the loop counted, and what the loop
+  // and the estimator said (the end of their logs).
+  const auto tail = [](const std::string& t) { return t.size() > 3000 ? t.substr(t.size() - 3000) : t; };
+  EXPECT_EQ(differ, 0u) << "ADC samples that differ from the offline run, the first at k = " << first
+                        << "; theta_c applied " << sum->theta_applied() << ", refused " << sum->theta_refusals()
+                        << ", estimator losses " << sum->estimator_losses() << "\n--- mrac-loop:\n"
+                        << tail(s.log("mrac-loop")) << "\n--- mrac-estimator:\n" << tail(s.log("mrac-estimator"));
   EXPECT_EQ(sum->rmse_um(), off.tracking.rmse_um);
 }
 
