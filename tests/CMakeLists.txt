@@ -57,8 +57,8 @@ add_executable(nanomrac_loop_tests unit/loop/test_closed_loop.cpp unit/loop/test
 target_link_libraries(nanomrac_loop_tests PRIVATE nanomrac::loop nanomrac::sim nanomrac::convert nanomrac_alloc_counter GTest::gtest_main)
 gtest_discover_tests(nanomrac_loop_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
-add_executable(nanomrac_scan_tests unit/scan/test_trajectory.cpp unit/scan/test_image.cpp)
-target_link_libraries(nanomrac_scan_tests PRIVATE nanomrac::scan nanomrac_alloc_counter GTest::gtest_main)
+add_executable(nanomrac_scan_tests unit/scan/test_trajectory.cpp unit/scan/test_image.cpp unit/scan/test_analysis.cpp)
+target_link_libraries(nanomrac_scan_tests PRIVATE nanomrac::scan nanomrac::twin nanomrac_alloc_counter GTest::gtest_main)
 gtest_discover_tests(nanomrac_scan_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
 add_executable(nanomrac_rt_tests unit/rt/test_rt.cpp)

@@ -1,0 +1,65 @@
+#include "scan/analysis.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+namespace nanomrac::scan {
+
+PitchResult grating_pitch(const Image& im, double x0, double w) {
+  PitchResult out;
+  double weighted = 0.0;
+  std::vector<double> x, d, sorted, edges;
+  for (int r = 0; r < im.lines; ++r) {
+    x.clear();
+    d.clear();
+    for (int p = 0; p < im.pixels; ++p)
+      if (std::isfinite(im.at(r, p))) {
+        x.push_back(x0 + (p + 0.5) * w);
+        d.push_back(im.at(r, p));
+      }
+    const std::size_t n = x.size();
+    if (n < 8) continue;
+    // The row's plane.
+    double sx = 0, sy = 0, sxx = 0, sxy = 0;
+    for (std::size_t i = 0; i < n; ++i) sx += x[i], sy += d[i], sxx += x[i] * x[i], sxy += x[i] * d[i];
+    const double det = n * sxx - sx * sx;
+    const double b = det > 0 ? (n * sxy - sx * sy) / det : 0.0, a = (sy - b * sx) / n;
+    for (std::size_t i = 0; i < n; ++i) d[i] -= a + b * x[i];
+    sorted = d;
+    std::sort(sorted.begin(), sorted.end());
+    const double lo = sorted[n / 4], hi = sorted[3 * n / 4], mid = 0.5 * (lo + hi), band = 0.25 * (hi - lo);
+    if (!(hi > lo)) continue;
+    edges.clear();
+    bool high = d[0] > mid;
+    for (std::size_t i = 1; i < n; ++i) {
+      if (!high && d[i] >= mid + band) {
+        std::size_t q = i;
+        while (q > 0 && d[q - 1] >= mid) --q;  // the latest crossing of the mid-level
+        if (q > 0) edges.push_back(x[q - 1] + (mid - d[q - 1]) / (d[q] - d[q - 1]) * (x[q] - x[q - 1]));
+        high = true;
+      } else if (high && d[i] <= mid - band) {
+        high = false;
+      }
+    }
+    if (edges.size() < 3) continue;
+    std::vector<double> gaps;
+    for (std::size_t j = 1; j < edges.size(); ++j) gaps.push_back(edges[j] - edges[j - 1]);
+    std::nth_element(gaps.begin(), gaps.begin() + gaps.size() / 2, gaps.end());
+    const double spacing = gaps[gaps.size() / 2];
+    double si = 0, se = 0, sii = 0, sie = 0;
+    for (const double e : edges) {
+      const double idx = std::round((e - edges[0]) / spacing);
+      si += idx, se += e, sii += idx * idx, sie += idx * e;
+    }
+    const double m = static_cast<double>(edges.size()), dd = m * sii - si * si;
+    if (!(dd > 0)) continue;
+    weighted += m * (m * sie - si * se) / dd;
+    out.edges += static_cast<int>(edges.size());
+    ++out.rows;
+  }
+  out.pitch_um = out.edges ? weighted / out.edges : std::nan("");
+  return out;
+}
+
+}  // namespace nanomrac::scan

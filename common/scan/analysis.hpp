@@ -1,0 +1,25 @@
+#pragma once
+// What an image says about the sample: the pitch of a calibration grating (lines across the
+// fast axis), the standard check of a scanner's lateral calibration.
+//
+// Per row: the row's plane removed (a least-squares line of height against x), the mid-level
+// between its lower and upper quartiles as the threshold, and each rising edge located where
+// the profile crosses it (linear interpolation between the two pixels), counted only after the
+// profile has gone below mid - d and then above mid + d, d a quarter of the quartiles' distance
+// (noise at the threshold makes no edge of its own). The edges' positions against their period
+// index (from the median spacing: a missed edge does not shift the count) give the row's pitch
+// as a least-squares slope; the image's pitch is the mean over rows with at least three edges,
+// weighted by their edges. NaN when no row has three.
+#include "scan/image.hpp"
+
+namespace nanomrac::scan {
+
+struct PitchResult {
+  double pitch_um = 0.0;   // NaN: not measurable
+  int rows = 0, edges = 0; // rows and edges it rests on
+};
+
+/// The grating pitch of `im` (pixel p of a row at x0_um + (p + 1/2) pixel_um).
+PitchResult grating_pitch(const Image& im, double x0_um, double pixel_um);
+
+}  // namespace nanomrac::scan
