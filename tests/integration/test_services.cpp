@@ -44,9 +44,11 @@ ncfg::ServiceConfig lockstep_config(bool plant = true) {
 std::string text(const msg::CommandReply& r) { return r.reason().to_string(); }
 
 // The distributed run of `run_id` equals the offline run of the same configuration:
-// every ADC sample and every published estimate, bit for bit.
+// every ADC sample and (with `estimates`) every published estimate, bit for bit. Without it
+// the estimates are not counted at the test's own reader: one of an estimator started just
+// before the run may not have met it yet (what such a test judges is the loop's samples).
 void expect_equals_offline(nt::Stage& s, std::uint64_t run_id, const ncfg::ServiceConfig& cfg,
-                           const nl::RunSpec& spec) {
+                           const nl::RunSpec& spec, bool estimates = true) {
   const auto sum = s.summary(run_id, 180s);
   ASSERT_TRUE(sum.has_value()) << "no summary for run " << run_id;
   EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "completed") << sum->reason().to_string();
@@ -62,7 +64,7 @@ void expect_equals_offline(nt::Stage& s, std::uint64_t run_id, const ncfg::Servi
   std::uint64_t differ = 0;
   for (const auto& [k, v] : d.y) differ += std::memcmp(&v, &off.trace.y[k], sizeof v) != 0;
   EXPECT_EQ(differ, 0u) << "ADC samples that differ from the offline run";
-  ASSERT_GE(d.theta.size(), n / cfg.estimator.map_every - 1);
+  if (estimates) ASSERT_GE(d.theta.size(), n / cfg.estimator.map_every - 1);
   std::uint64_t theta_differ = 0;
   for (const auto& [k, t] : d.theta)
     theta_differ += t[0] != off.trace.b0[k] || t[1] != off.trace.a1[k] || t[2] != off.trace.a0[k];
@@ -398,7 +400,7 @@ TEST(Services, ALockstepRunStartsOnTheLiveEstimatorNotOnOneThatJustDied) {
   const auto r = s.start_run(spec);  // the dead estimator still matched, its successor not yet there
   ASSERT_TRUE(r.accepted()) << text(r);
   d.restart("estimator");
-  expect_equals_offline(s, r.run_id(), cfg, spec);
+  expect_equals_offline(s, r.run_id(), cfg, spec, /*estimates=*/false);
   EXPECT_EQ(s.log("mrac-estimator").find("joined run"), std::string::npos) << s.log("mrac-estimator");
   stop_all(d);
 }
