@@ -19,7 +19,8 @@ void finite_positive(const std::string& name, double v) {
 }
 
 // States: Wr [v, v'/wc] (2), stage [y, y'/wref] (2), mode2 (2), mode3 (2), Wa (2).
-// Inputs: u (amplifier output, held), d_h (held).
+// Inputs: u (amplifier output, held), d_h (held), and for a coupled twin the other axes'
+// displacement (held) into Wa.
 struct Linear {
   Eigen::MatrixXd A, B;
 };
@@ -28,7 +29,7 @@ Linear build(const TwinParams& p, const control::PlantParameters& st, bool ideal
   const double wc = kTwoPi * p.fc_hz;
   Linear L;
   L.A = Eigen::MatrixXd::Zero(10, 10);
-  L.B = Eigen::MatrixXd::Zero(10, 2);
+  L.B = Eigen::MatrixXd::Zero(10, p.coupled ? 3 : 2);
   // Wr: v'' = wc^2 (u - v) - sqrt2 wc v', states [v, v'/wc]
   L.A(0, 1) = wc;
   L.A(1, 0) = -wc;
@@ -62,6 +63,7 @@ Linear build(const TwinParams& p, const control::PlantParameters& st, bool ideal
   L.A(9, 8) = -wc;
   L.A(9, 9) = -std::sqrt(2.0) * wc;
   L.A(9, 2) += wc;
+  if (p.coupled) L.B(9, 2) = wc;  // the coupled displacement, seen by the sensor with y_s
   if (!ideal) {
     L.A(9, 4) += wc;
     L.A(9, 6) += wc;
@@ -155,7 +157,8 @@ double DigitalTwin::read_adc() noexcept {
 
 void DigitalTwin::write_dac(double u) noexcept {
   if (k_ == change_k_) payload_ = true;
-  double v[2];
+  double v[3];
+  v[2] = coupling_;  // read only by a coupled twin's third input
   dac_value_ = dac_held(p_, u);
   if (ideal_) {
     saturated_ = false;

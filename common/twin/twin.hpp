@@ -6,7 +6,8 @@
 //   +-range, 16-bit, zero-order hold -> x G_amp, clamped to the amplifier limits ->
 //   Wr -> u_a -> stage: Gm (Table I, switchable at a time: payload change keeping
 //   position and velocity) + 2nd and 3rd vibration modes, driven by u_a + d_h
-//   (hysteresis and creep, eq. 1) -> y_s (um) -> Wa -> + sensor noise (white and
+//   (hysteresis and creep, eq. 1) -> y_s (um) [+ the other axes' coupled displacement,
+//   `coupled` twins of a stage of several axes: stage.hpp] -> Wa -> + sensor noise (white and
 //   coloured) -> ADC: x sensor gain, clamped, 16-bit -> y (um)
 //
 // The linear part (Wr, stage, modes, Wa; 10 states) is integrated with BS3 over 4
@@ -58,6 +59,10 @@ struct TwinParams {
   double noise_coloured_nm = 1.0;  // rms, first-order coloured
   double noise_corner_hz = 20.0;
   std::uint64_t seed = 1;
+  // An axis of a stage of several (stage.hpp): the twin takes a displacement input, the other
+  // axes' motion coupled into this one (um, held over the sample: set_coupling_um), added to
+  // its stage output before the sensor. Off: the twin of one axis, as before (bit for bit).
+  bool coupled = false;
 };
 /// Throws std::invalid_argument naming the bad value.
 void validate(const TwinParams& p);
@@ -90,6 +95,10 @@ class DigitalTwin {
   [[nodiscard]] double dac_value() const noexcept { return dac_value_; }
   [[nodiscard]] bool saturated() const noexcept { return saturated_; }
   [[nodiscard]] bool payload() const noexcept { return payload_; }
+  /// The coupled displacement (um) for the next sample (`coupled` twins; ignored otherwise):
+  /// what the other axes move this one by, seen by its sensor and at its probe.
+  void set_coupling_um(double d) noexcept { coupling_ = d; }
+  [[nodiscard]] double coupling_um() const noexcept { return coupling_; }
   /// Switches the stage configuration now (payload-change command), keeping position
   /// and velocity.
   void set_payload(bool on) noexcept { payload_ = on; }
@@ -113,6 +122,7 @@ class DigitalTwin {
   double coloured_ = 0.0, coloured_a_ = 0.0, coloured_gain_ = 0.0;
   double u_a_ = 0.0;
   double dac_value_ = 0.0;
+  double coupling_ = 0.0;
   bool saturated_ = false;
   bool payload_ = false;
   std::uint64_t k_ = 0;
