@@ -47,7 +47,9 @@ target_link_libraries(nanomrac_control_tests PRIVATE nanomrac::control nanomrac_
 add_executable(nanomrac_adaptive_tests
   unit/estimation/test_estimator.cpp
   unit/twin/test_twin.cpp
+  unit/twin/test_stage.cpp
   unit/sim/test_experiment.cpp
+  unit/sim/test_scan.cpp
 )
 target_link_libraries(nanomrac_adaptive_tests PRIVATE nanomrac::sim nanomrac_alloc_counter GTest::gtest_main)
 gtest_discover_tests(nanomrac_adaptive_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)

@@ -17,6 +17,7 @@ add_library(mrac_cli_lib STATIC
   health_command.cpp
   config_command.cpp
   stack_command.cpp
+  scan_command.cpp
   readiness.cpp
   gnuplot.cpp
   terminal.cpp

@@ -10,6 +10,7 @@
 #include "health_command.hpp"
 #include "lab_command.hpp"
 #include "record_command.hpp"
+#include "scan_command.hpp"
 #include "sim_command.hpp"
 #include "stack_command.hpp"
 
@@ -20,6 +21,8 @@ int main(int argc, char** argv) {
   nanomrac::cli::add_design_command(app, design);
   nanomrac::cli::SimCommand sim;
   nanomrac::cli::add_sim_command(app, sim);
+  nanomrac::cli::ScanCommand scan;
+  nanomrac::cli::add_scan_command(app, scan);
   nanomrac::cli::CtlCommand ctl;
   nanomrac::cli::add_ctl_command(app, ctl);
   nanomrac::cli::LabCommand lab;
@@ -52,6 +55,7 @@ int main(int argc, char** argv) {
   }
   if (design.sub->parsed()) return nanomrac::cli::run_design(design, std::cout, std::cerr);
   if (sim.sub->parsed()) return nanomrac::cli::run_sim(sim, std::cout, std::cerr);
+  if (scan.sub->parsed()) return nanomrac::cli::run_scan(scan, std::cout, std::cerr);
   if (ctl.sub->parsed()) return nanomrac::cli::run_ctl(ctl, std::cout, std::cerr);
   if (lab.sub->parsed()) return nanomrac::cli::run_lab(lab, std::cout, std::cerr);
   if (record.sub->parsed()) return nanomrac::cli::run_record(record, std::cout, std::cerr);

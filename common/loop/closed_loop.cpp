@@ -73,7 +73,7 @@ TickResult ClosedLoop::tick(std::uint64_t k, double y, LoopSample& out) noexcept
     thetas_.drop();
   }
   out.theta_seq = seq_;
-  const double r = reference(cfg_.run, static_cast<double>(k) * h_);
+  const double r = cfg_.trajectory ? cfg_.trajectory->reference(k, cfg_.axis) : reference(cfg_.run, static_cast<double>(k) * h_);
   out.r = r;
   out.ym = cm_.dot(xm_);
   if (!std::isfinite(y)) {

@@ -8,7 +8,8 @@
 //   1. theta_c updates whose valid_from <= k (policy kAtValidFrom: lockstep, freerun,
 //      offline) or that have arrived (kOnArrival: realtime) are swapped into the law, in
 //      order, at the sample boundary (one pointer swap between two parameter slots);
-//   2. r_k = reference(t) (+ the harmonic feedforward's correction when enabled);
+//   2. r_k = reference(t), or a scan trajectory's axis at k (+ the harmonic feedforward's
+//      correction when enabled);
 //      y_m,k = C x_m (the reference model Wm, integrated like the law, r held);
 //   3. u_k = MrcLaw::step(r_k, y_k): the law of eq. (6) with its integrator, clamped to
 //      the DAC limits, with conditional integration when anti-windup is on;
@@ -36,6 +37,7 @@
 #include "control/state_space.hpp"
 #include "loop/run_spec.hpp"
 #include "rt/spsc_ring.hpp"
+#include "scan/trajectory.hpp"
 
 namespace nanomrac::loop {
 
@@ -48,6 +50,10 @@ enum class ApplyPolicy { kAtValidFrom, kOnArrival };
 struct CoreConfig {
   control::DesignSpec spec = control::DesignSpec::paper();
   RunSpec run;
+  /// A scan (scan/trajectory.hpp): r_k is axis `axis` of this trajectory instead of the run's
+  /// reference (RunSpec); nullptr: the run's. Not owned: it outlives the core.
+  const scan::Trajectory* trajectory = nullptr;
+  int axis = 0;
   /// DAC limits on u_dac (V, symmetric); nullopt: none. With anti_windup the integrator
   /// stops at them (conditional integration), else it winds up as in the paper's law.
   std::optional<double> output_limit_v;

@@ -170,6 +170,13 @@ class Trajectory {
   /// The reference and events of sample k. RT-safe: no allocation, lock or throw.
   void at(std::uint64_t k, Point& p, Events& e) const noexcept;
 
+  /// Axis a's reference at sample k (at()'s, without the events). RT-safe.
+  [[nodiscard]] double reference(std::uint64_t k, int a) const noexcept {
+    Point p;
+    Events e;
+    at(k, p, e);
+    return p.r[a];
+  }
   /// Samples of the common lead-in: every waveform starts at this sample.
   [[nodiscard]] std::uint64_t lead_in() const noexcept { return lead_; }
   /// Samples until every waveform has ended (lead-in included); 0 for a continuous one.

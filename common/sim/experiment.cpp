@@ -9,6 +9,7 @@
 #include "loop/daq.hpp"
 #include "loop/run_core.hpp"
 #include "loop/theta_gate.hpp"
+#include "sim/axis_run.hpp"
 
 
 namespace nanomrac::sim {
@@ -174,12 +175,9 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
 
   const control::DesignSpec& spec = cfg.estimator.spec;
   const double h = 1.0 / spec.fs;
-  const control::PlantParameters theta0 = loop::initial_estimate(e);
-  const auto map_every = static_cast<std::uint64_t>(cfg.estimator.map_every);
-  const auto delay = static_cast<std::uint64_t>(cfg.theta_delay);
-  estimation::RunEstimator est(estimator_config(cfg), theta0, e.adapt, map_every, delay);
-  loop::RunCore run(core_config(cfg), theta0, cfg.guard, spec.fs, /*timed=*/false);
-  loop::ThetaGate gate(spec, kRunId, theta0, delay + map_every + 1, cfg.max_theta_jump);
+  AxisRun axis(cfg, core_config(cfg), kRunId);
+  estimation::RunEstimator& est = axis.est;
+  loop::RunCore& run = axis.core;
 
   const std::uint64_t n = e.samples(spec.fs);
   const std::uint64_t k_change = std::isinf(tp.change_time_s)
@@ -196,42 +194,24 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
   const std::size_t cap = static_cast<std::size_t>(n / cfg.record_every + 1);
   for (auto* v : {&tr.t, &tr.r, &tr.ym, &tr.y_true, &tr.y, &tr.u, &tr.b0, &tr.a1, &tr.a0}) v->reserve(cap);
   RunStatistics stats(n);
-  std::uint64_t gate_refusals = 0;
-  std::string gate_refusal;
-  static const std::string kWriter = "sim";
-  const bool est_checks_as_gate = cfg.estimator.check_tolerance <= loop::ThetaGate::kCheckTolerance;
-
   const std::uint64_t progress_every = std::max<std::uint64_t>(1, n / 100);
   loop::LoopSample s;
   for (std::uint64_t k = 0; k < n; ++k) {
     const double t = static_cast<double>(k) * h;
-    const loop::RunCore::Step step = run.tick(daq, k, s);
-    if (step != loop::RunCore::Step::kOk && step != loop::RunCore::Step::kGuard) {
+    const AxisRun::Out o = axis.step(daq, k, s);
+    const loop::RunCore::Step step = o.step;
+    if (!o.sampled) {
       res.diverged = true;
       res.diverged_what = "loop: " + run.describe(step, k);
       res.diverged_at_s = t;
       break;
     }
-    const estimation::RunEstimator::Step st = est.sample(k, s.u, s.y);
-    if (st.restarted && !res.diverged) {
+    if (o.st.restarted && !res.diverged) {
       // The estimator restarts and the run goes on (as in the services); offline, the run
       // is reported diverged from here.
       res.diverged = true;
-      res.diverged_what = "estimator: " + estimation::describe_restart(st, k);
+      res.diverged_what = "estimator: " + estimation::describe_restart(o.st, k);
       res.diverged_at_s = t;
-    }
-    if (st.publish) {
-      // theta_c mapped at sample k applies from k + D, as valid_from in the services. The
-      // estimator's own check at this slot is the gate's.
-      const bool checked_here = st.mapped && est_checks_as_gate;
-      const loop::ThetaProposal p{kRunId, est.sequence(k), est.valid_from(k), 0, est.estimator().theta_c(), st.p};
-      loop::ThetaUpdate u;
-      if (const loop::ThetaVerdict v = gate.admit(p, kWriter, k + 1, u, checked_here); v != loop::ThetaVerdict::kAccepted) {
-        ++gate_refusals;
-        gate_refusal = loop::to_string(v);
-      } else if (!run.offer(u)) {
-        throw std::logic_error("theta_c queue full (validate() bounds theta_delay / map_every)");
-      }
     }
     if (plant.saturated()) ++res.saturated_samples;
 
@@ -264,8 +244,8 @@ SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress)
     res.diverged_what += " (" + std::to_string(est.restarts()) + " restarts in the run)";
   res.samples = stats.b0.size();
   res.theta_c_updates = run.core().theta_applied();
-  res.refusals = est.estimator().refusals() + gate_refusals;
-  res.last_refusal = gate_refusals ? "loop: " + gate_refusal
+  res.refusals = est.estimator().refusals() + axis.gate_refusals;
+  res.last_refusal = axis.gate_refusals ? "loop: " + axis.gate_refusal
                                    : est.estimator().refusals() ? est.estimator().last_refusal_reason() : "";
   res.final_estimate = est.estimator().estimate();
   // The last second of a complete run; the samples that ran when it diverged.

@@ -1,0 +1,180 @@
+#include "scan_command.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <memory>
+#include <ostream>
+
+#include <nlohmann/json.hpp>
+
+#include "config/service_config.hpp"
+#include "design_config.hpp"
+#include "gnuplot.hpp"
+#include "scan/analysis.hpp"
+#include "sim/scan.hpp"
+#include "terminal.hpp"
+
+namespace nanomrac::cli {
+
+using json = nlohmann::json;
+
+void add_scan_command(CLI::App& app, ScanCommand& c) {
+  auto* s = app.add_subcommand("scan", "a raster scan offline on the twin of a two-axis stage: images and their figures of merit");
+  c.sub = s;
+  s->add_option("--config", c.config, "the services' YAML: axis x's design, estimator and twin (default: the paper's)");
+  s->add_option("--line-rate", c.line_rate, "fast-axis lines per second (Hz; fs / rate an even number of samples)")->capture_default_str();
+  s->add_option("--range", c.range, "fast-axis range, peak to peak (um)")->capture_default_str();
+  s->add_option("--slow-range", c.slow_range, "slow-axis range (um)")->capture_default_str();
+  s->add_option("--lines", c.lines, "lines per frame")->capture_default_str();
+  s->add_option("--pixels", c.pixels, "pixels per line")->capture_default_str();
+  s->add_option("--frames", c.frames, "frames (up, down, ...)")->capture_default_str();
+  s->add_option("--turnaround", c.turnaround, "fraction of each half-line spent turning, [0, 0.5]")->capture_default_str();
+  s->add_option("--slow", c.slow, "staircase | ramp")->capture_default_str();
+  s->add_option("--harmonics", c.harmonics, "the fast axis's harmonic feedforward: odd harmonics (0: off)")->capture_default_str();
+  s->add_option("--harmonic-rate", c.harmonic_rate, "its adaptation rate (1/s)")->capture_default_str();
+  s->add_option("--pitch", c.pitch, "the grating's pitch (um)")->capture_default_str();
+  s->add_option("--step", c.step_nm, "the grating's step height (nm)")->capture_default_str();
+  s->add_flag("--no-coupling", c.no_coupling, "the axes uncoupled");
+  s->add_option("--png", c.png, "PREFIX: each frame's images, PREFIX-frameN-{trace,retrace}-{cmd,meas}.png");
+  s->add_flag("--json", c.json, "the figures as JSON");
+  s->add_flag("--no-progress", c.no_progress, "no progress bar");
+}
+
+namespace {
+
+json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
+
+void write_png(const std::string& file, const scan::Image& im, const scan::Trajectory& t, const std::string& title) {
+  TempFile data("scan");
+  {
+    std::ofstream f(data.path());
+    f.precision(9);
+    for (int r = 0; r < im.lines; ++r) {
+      for (int p = 0; p < im.pixels; ++p) {
+        const double v = im.at(r, p);
+        f << (p ? " " : "");
+        if (std::isfinite(v))
+          f << 1e3 * v;
+        else
+          f << "NaN";
+      }
+      f << "\n";
+    }
+  }
+  const double x0 = t.linear_start_um(), w = t.pixel_um();
+  const double y0 = t.row_y_um(0), dy = im.lines > 1 ? t.row_y_um(1) - t.row_y_um(0) : 1.0;
+  run_gnuplot("set terminal pngcairo size 900,820\nset output " + gnuplot_quote(file) + "\nset title '" + title +
+              "'\nset xlabel 'x (um)'\nset ylabel 'y (um)'\nset cblabel 'height (nm)'\nset size ratio -1\nset palette grey\n"
+              "plot " + gnuplot_quote(data.path()) + " matrix using (" + std::to_string(x0) + " + ($1 + 0.5) * " +
+              std::to_string(w) + "):(" + std::to_string(y0) + " + $2 * " + std::to_string(dy) +
+              "):3 with image notitle\n");
+}
+
+}  // namespace
+
+int run_scan(ScanCommand& c, std::ostream& out, std::ostream& err) {
+  return guarded("mrac scan", err, [&]() -> int {
+    sim::SimConfig x;
+    if (!c.config.empty()) {
+      try {
+        const config::ServiceConfig sc = config::load_service_config(c.config);
+        x = sim::from_config(sc, sc.run);
+      } catch (const std::invalid_argument& e) {
+        throw InputError(e.what());
+      }
+    }
+    scan::RasterSpec r;
+    r.line_rate_hz = c.line_rate;
+    r.fast_range_um = c.range;
+    r.slow_range_um = c.slow_range;
+    r.lines = c.lines;
+    r.pixels = c.pixels;
+    r.frames = c.frames;
+    r.turnaround = c.turnaround;
+    sim::ScanConfig cfg;
+    try {
+      r.slow = scan::parse_slow_mode(c.slow);
+      cfg = sim::two_axis_scan(x, r);
+      if (c.no_coupling) cfg.stage.coupling = {};
+      cfg.stage.surface->pitch_um = c.pitch;
+      cfg.stage.surface->step_um = 1e-3 * c.step_nm;
+      twin::validate(*cfg.stage.surface);
+      cfg.axes[0].harmonics = c.harmonics;
+      cfg.axes[0].harmonic_rate = c.harmonic_rate;
+      sim::validate(cfg);
+    } catch (const std::invalid_argument& e) {
+      throw InputError(e.what());
+    }
+    std::unique_ptr<scan::Trajectory> traj;
+    try {
+      traj = std::make_unique<scan::Trajectory>(cfg.trajectory);
+    } catch (const std::invalid_argument& e) {
+      throw InputError(e.what());
+    }
+    const std::size_t total = static_cast<std::size_t>(c.frames) * static_cast<std::size_t>(c.lines);
+    std::unique_ptr<ProgressBar> bar;
+    if (!c.no_progress) bar = std::make_unique<ProgressBar>("mrac scan");
+    std::size_t done = 0;
+    const auto t0 = std::chrono::steady_clock::now();
+    sim::ScanResult res;
+    try {
+      res = sim::scan(cfg, [&](const scan::LineMetrics&) {
+        if (bar) bar->update(++done, total);
+      });
+    } catch (const std::invalid_argument& e) {
+      throw InputError(e.what());
+    }
+    const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    bar.reset();
+    const double scan_s = static_cast<double>(traj->length()) / cfg.trajectory.fs;
+    json j{{"scan",
+            {{"line_rate_hz", c.line_rate}, {"range_um", c.range}, {"slow_range_um", c.slow_range}, {"lines", c.lines},
+             {"pixels", c.pixels}, {"frames", c.frames}, {"turnaround", c.turnaround}, {"slow", c.slow},
+             {"harmonics", c.harmonics}, {"samples", res.samples}, {"scan_s", scan_s}, {"wall_s", wall},
+             {"usable_fraction", traj->usable_fraction()}, {"grating_pitch_um", c.pitch}}}};
+    j["frames"] = json::array();
+    for (const scan::Frame& f : res.frames) {
+      const scan::PitchResult p = scan::grating_pitch(f.trace_meas, traj->linear_start_um(), traj->pixel_um());
+      j["frames"].push_back({{"frame", f.m.frame}, {"rms_err_um", num(f.m.rms_err_um)}, {"rms_err_pct", num(f.m.rms_err_pct)},
+                             {"max_err_um", num(f.m.max_err_um)}, {"max_err_pct", num(f.m.max_err_pct)},
+                             {"mismatch_px", num(f.m.mismatch_px)}, {"settle_mean_ms", num(1e3 * f.m.settle_mean_s)},
+                             {"settle_max_ms", num(1e3 * f.m.settle_max_s)}, {"unsettled", f.m.unsettled},
+                             {"usable_fraction", f.m.usable_fraction}, {"pitch_um", num(p.pitch_um)},
+                             {"pitch_error_pct", num(100.0 * (p.pitch_um - c.pitch) / c.pitch)}});
+      if (!c.png.empty()) {
+        const std::string stem = c.png + "-frame" + std::to_string(f.m.frame);
+        write_png(stem + "-trace-cmd.png", f.trace_cmd, *traj, "trace, by commanded position");
+        write_png(stem + "-retrace-cmd.png", f.retrace_cmd, *traj, "retrace, by commanded position");
+        write_png(stem + "-trace-meas.png", f.trace_meas, *traj, "trace, by measured position");
+        write_png(stem + "-retrace-meas.png", f.retrace_meas, *traj, "retrace, by measured position");
+      }
+    }
+    j["axes"] = json::array();
+    for (std::size_t a = 0; a < res.axes.size(); ++a) {
+      const sim::AxisSummary& s = res.axes[a];
+      j["axes"].push_back({{"axis", a == 0 ? "x" : "y"}, {"rmse_um", s.tracking.rmse_um}, {"max_err_um", s.tracking.max_err_um},
+                           {"theta_applied", s.theta_applied}, {"refusals", s.refusals},
+                           {"final_estimate", {{"b0", s.final_estimate.b0}, {"a1", s.final_estimate.a1}, {"a0", s.final_estimate.a0}}}});
+    }
+    if (res.diverged) {
+      j["fault"] = {{"what", res.diverged_what}, {"at_s", res.diverged_at_s}};
+      err << "mrac scan: fault: " << res.diverged_what << " at t = " << res.diverged_at_s << " s\n";
+    }
+    if (c.json) {
+      out << j.dump(2) << "\n";
+    } else {
+      out << "scan " << c.lines << " x " << c.pixels << " at " << c.line_rate << " Hz over " << c.range << " x "
+          << c.slow_range << " um: " << res.samples << " samples, " << scan_s << " s of scan in " << wall << " s\n";
+      for (const auto& f : j["frames"])
+        out << "  frame " << f["frame"] << ": fast-axis RMS error " << f["rms_err_um"] << " um (" << f["rms_err_pct"]
+            << " % of the range), max " << f["max_err_um"] << " um; trace/retrace mismatch " << f["mismatch_px"]
+            << " px; slow settling " << f["settle_mean_ms"] << " ms (max " << f["settle_max_ms"] << ", "
+            << f["unsettled"] << " unsettled); pitch " << f["pitch_um"] << " um (" << f["pitch_error_pct"]
+            << " %); usable " << f["usable_fraction"] << "\n";
+    }
+    return res.diverged ? 3 : 0;
+  });
+}
+
+}  // namespace nanomrac::cli

@@ -1,0 +1,171 @@
+#include "sim/scan.hpp"
+
+#include <cmath>
+#include <limits>
+#include <memory>
+#include <stdexcept>
+
+#include "loop/daq.hpp"
+#include "sim/axis_run.hpp"
+
+namespace nanomrac::sim {
+
+namespace {
+
+constexpr std::uint64_t kScanRunId = 1;
+
+const char* axis_name(int a) { return a == 0 ? "x" : a == 1 ? "y" : "z"; }
+
+// One axis's channel of the stage's converter card, as a DAQ for that axis's run core: the
+// first axis's read samples every channel at one instant (the ADCs, the height channel and the
+// coupled motion for the sample); each axis's write drives its own DAC and advances its axis.
+class StageChannel {
+ public:
+  StageChannel(twin::StageTwin& st, int axis, double* adc, double* height)
+      : st_(st), axis_(axis), adc_(adc), height_(height) {}
+  loop::DaqResult read(double& y) noexcept {
+    if (axis_ == 0) {
+      st_.read_adc(adc_);
+      *height_ = st_.read_height();
+    }
+    y = adc_[axis_];
+    return loop::DaqResult::kOk;
+  }
+  loop::DaqResult write(double u) noexcept {
+    st_.write_axis(axis_, u);
+    return loop::DaqResult::kOk;
+  }
+  [[nodiscard]] double held() const noexcept { return st_.axis(axis_).dac_value(); }
+  [[nodiscard]] bool saturated() const noexcept { return st_.axis(axis_).saturated(); }
+
+ private:
+  twin::StageTwin& st_;
+  int axis_;
+  double* adc_;
+  double* height_;
+};
+
+}  // namespace
+
+void validate(const ScanConfig& c) {
+  const int n = static_cast<int>(c.axes.size());
+  if (n < 1 || n > scan::kMaxAxes)
+    throw std::invalid_argument("scan: " + std::to_string(n) + " axes, out of range [1, " + std::to_string(scan::kMaxAxes) + "]");
+  if (c.trajectory.axes != n)
+    throw std::invalid_argument("scan: the trajectory has " + std::to_string(c.trajectory.axes) + " axes, the stage " +
+                                std::to_string(n));
+  if (!c.trajectory.raster) throw std::invalid_argument("scan: the trajectory has no raster");
+  if (c.trajectory.raster->frames < 1)
+    throw std::invalid_argument("scan: raster.frames = " + std::to_string(c.trajectory.raster->frames) +
+                                ": an offline scan needs a number of frames (0, continuous, has no end)");
+  for (int a = 0; a < n; ++a)
+    if (c.axes[a].estimator.spec.fs != c.trajectory.fs)
+      throw std::invalid_argument(std::string("scan: axis ") + axis_name(a) + " runs at fs = " +
+                                  std::to_string(c.axes[a].estimator.spec.fs) + " Hz, the trajectory at " +
+                                  std::to_string(c.trajectory.fs) + " Hz");
+}
+
+ScanConfig two_axis_scan(const SimConfig& x, const scan::RasterSpec& r) {
+  ScanConfig c;
+  c.stage = twin::two_axis_stage();
+  c.axes = {x, x};
+  SimConfig& y = c.axes[1];
+  y.twin.before = c.stage.axis[1].before;
+  y.twin.after = c.stage.axis[1].after;
+  y.twin.seed = c.stage.axis[1].seed;
+  y.experiment.initial_estimate = c.stage.axis[1].before;  // its design on its own model
+  for (SimConfig& a : c.axes) {
+    a.experiment.payload_at_start = false;
+    a.experiment.change_time_s = std::numeric_limits<double>::infinity();
+    a.experiment.fr_hz = r.line_rate_hz;  // the pre-filter's W2 and the feedforward on the line rate
+  }
+  c.trajectory.fs = x.estimator.spec.fs;
+  c.trajectory.axes = 2;
+  c.trajectory.raster = r;
+  for (int a = 0; a < 2; ++a)
+    c.trajectory.travel[a] = scan::Travel{-c.axes[a].guard.max_position_um, c.axes[a].guard.max_position_um};
+  return c;
+}
+
+ScanResult scan(const ScanConfig& cfg, const std::function<void(const scan::LineMetrics&)>& on_line,
+                const std::function<void(std::uint64_t, const loop::LoopSample*)>& on_sample) {
+  validate(cfg);
+  const scan::Trajectory traj(cfg.trajectory);
+  const int n_axes = static_cast<int>(cfg.axes.size());
+  const std::uint64_t n = traj.length();
+  const double h = 1.0 / cfg.trajectory.fs;
+  // Each axis's run: its twin (twin_params of its own run), its core on its trajectory axis.
+  twin::StageParams sp = cfg.stage;
+  sp.axes = n_axes;
+  std::vector<SimConfig> runs = cfg.axes;
+  std::vector<std::unique_ptr<AxisRun>> axes;
+  for (int a = 0; a < n_axes; ++a) {
+    runs[a].experiment.duration_s = static_cast<double>(n) * h;
+    validate(runs[a]);
+    sp.axis[a] = twin_params(runs[a]);
+    // A stage's axes have dynamics of their own (the run's twin; Table I is axis x's), and a
+    // scan changes no payload.
+    sp.axis[a].before = runs[a].twin.before;
+    sp.axis[a].after = runs[a].twin.after;
+    sp.axis[a].change_time_s = std::numeric_limits<double>::infinity();
+    loop::CoreConfig core = core_config(runs[a]);
+    core.trajectory = &traj;
+    core.axis = a;
+    axes.push_back(std::make_unique<AxisRun>(runs[a], core, kScanRunId));
+  }
+  twin::StageTwin stage(sp);
+  double adc[scan::kMaxAxes] = {}, height = 0.0;
+  std::vector<StageChannel> channels;
+  channels.reserve(n_axes);
+  for (int a = 0; a < n_axes; ++a) channels.emplace_back(stage, a, adc, &height);
+  scan::ScanImager imager(traj);
+  const int fast = cfg.trajectory.raster->fast_axis, slow = cfg.trajectory.raster->slow_axis;
+  std::vector<loop::TrackingMetrics> metrics(n_axes);
+  ScanResult res;
+  loop::LoopSample s[scan::kMaxAxes];
+  for (std::uint64_t k = 0; k < n; ++k) {
+    bool stop = false;
+    for (int a = 0; a < n_axes && !stop; ++a) {
+      const AxisRun::Out o = axes[a]->step(channels[a], k, s[a]);
+      if (!o.sampled || o.step == loop::RunCore::Step::kGuard) {
+        // One axis's fault ends the scan for every axis (the services: every DAC safe).
+        res.diverged = true;
+        res.diverged_what = std::string("axis ") + axis_name(a) + ": loop: " + axes[a]->core.describe(o.step, k);
+        res.diverged_at_s = static_cast<double>(k) * h;
+        stop = true;
+      } else if (o.st.restarted && !res.diverged) {
+        res.diverged = true;
+        res.diverged_what = std::string("axis ") + axis_name(a) + ": estimator: " + estimation::describe_restart(o.st, k);
+        res.diverged_at_s = static_cast<double>(k) * h;
+      }
+    }
+    if (stop) break;
+    for (int a = 0; a < n_axes; ++a) metrics[a].add(k, s[a].r, s[a].ym, s[a].y);
+    if (on_sample) on_sample(k, s);
+    scan::ScanSample ss;
+    ss.k = k;
+    ss.r_fast = s[fast].r;
+    ss.y_fast = s[fast].y;
+    ss.ym_fast = s[fast].ym;
+    ss.r_slow = s[slow].r;
+    ss.y_slow = s[slow].y;
+    ss.height = height;
+    if (imager.add(ss)) {
+      res.lines.push_back(imager.line().m);
+      if (on_line) on_line(imager.line().m);
+      if (imager.frame_complete()) res.frames.push_back(imager.frame());
+    }
+    res.samples = k + 1;
+  }
+  for (int a = 0; a < n_axes; ++a) {
+    AxisSummary sum;
+    sum.tracking = metrics[a].whole_run();
+    sum.final_estimate = axes[a]->est.estimator().estimate();
+    sum.theta_applied = axes[a]->core.core().theta_applied();
+    sum.refusals = axes[a]->est.estimator().refusals() + axes[a]->gate_refusals;
+    res.axes.push_back(sum);
+  }
+  return res;
+}
+
+}  // namespace nanomrac::sim

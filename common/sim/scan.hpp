@@ -1,0 +1,59 @@
+#pragma once
+// An offline raster scan on the twin of a stage of several axes (issue 22): every axis runs
+// sim::run's per-sample rules (axis_run.hpp: the loop's run core, the estimator service's
+// RunEstimator, the loop's theta_c gate), all in one tick on one sample clock, as one RT loop
+// owns a multi-channel DAQ:
+//   the stage sampled at one instant (every ADC channel and the height channel);
+//   each axis: u_k = its core's law on its ADC sample and its trajectory reference; its DAC;
+//   each axis's estimator and theta_c; a fatal step or a guard trip on any axis ends the scan
+//   for every axis (the services: every DAC to its safe output), naming the axis.
+// The images and their figures of merit are scan/image.hpp's, from the fast and slow axes'
+// samples and the height channel. Pure: no I/O.
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "loop/tracking.hpp"
+#include "scan/image.hpp"
+#include "scan/trajectory.hpp"
+#include "sim/experiment.hpp"
+#include "twin/stage.hpp"
+
+namespace nanomrac::sim {
+
+struct ScanConfig {
+  std::vector<SimConfig> axes;      // each axis's run: design, estimator, theta schedule, guard, its twin
+  twin::StageParams stage;          // coupling and surface (each axis's twin comes from axes[a])
+  scan::TrajectorySpec trajectory;  // a raster (frames > 0) on two of the axes
+};
+/// Throws std::invalid_argument naming the bad value.
+void validate(const ScanConfig& c);
+
+/// The documented two-axis scan (docs/scanning.md): x the run of `x` (the paper's stage), y
+/// the slower axis of twin::two_axis_stage() with its design on its own model (its Table I
+/// as the initial estimate), the stage's coupling and grating, and raster `r` on axes 0, 1.
+ScanConfig two_axis_scan(const SimConfig& x, const scan::RasterSpec& r);
+
+struct AxisSummary {
+  loop::TrackingStats tracking;  // the whole scan, e = y - y_m
+  control::PlantParameters final_estimate;
+  std::uint64_t theta_applied = 0, refusals = 0;
+};
+
+struct ScanResult {
+  std::vector<scan::Frame> frames;
+  std::vector<scan::LineMetrics> lines;
+  std::vector<AxisSummary> axes;
+  std::uint64_t samples = 0;
+  bool diverged = false;
+  std::string diverged_what;
+  double diverged_at_s = 0.0;
+};
+
+/// Runs the scan; on_line (optional) is told of every completed line, on_sample (optional) of
+/// every sample (k and each axis's loop sample, axes in order).
+ScanResult scan(const ScanConfig& c, const std::function<void(const scan::LineMetrics&)>& on_line = {},
+                const std::function<void(std::uint64_t, const loop::LoopSample*)>& on_sample = {});
+
+}  // namespace nanomrac::sim

@@ -1,0 +1,88 @@
+// An offline raster scan on the twin of a two-axis stage (common/sim/scan.hpp): every axis
+// starts on the same sample and the slow axis steps on each line's first sample (in the loop's
+// own references); the grating's pitch is in the image; one axis's fault stops every axis and
+// names it.
+#include "sim/scan.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "scan/analysis.hpp"
+
+namespace nanomrac::sim {
+namespace {
+
+scan::RasterSpec raster(int lines, int pixels) {
+  scan::RasterSpec r;
+  r.lines = lines;
+  r.pixels = pixels;
+  r.turnaround = 0.1;
+  r.frames = 1;
+  return r;
+}
+
+TEST(Scan, EveryAxisStartsOnTheSameSampleAndTheSlowAxisStepsOnLineStarts) {
+  const ScanConfig c = two_axis_scan(SimConfig{}, raster(6, 64));
+  const scan::Trajectory t(c.trajectory);
+  const std::uint64_t k0 = t.lead_in(), L = t.samples_per_line();
+  std::vector<double> rx, ry;
+  const ScanResult res = scan(c, {}, [&](std::uint64_t, const loop::LoopSample* s) {
+    rx.push_back(s[0].r);
+    ry.push_back(s[1].r);
+  });
+  ASSERT_FALSE(res.diverged) << res.diverged_what;
+  ASSERT_EQ(rx.size(), t.length());
+  // Both axes leave the lead-in on sample k0: x at its left turning point, y on row 0.
+  EXPECT_EQ(rx[k0], -3.0);
+  EXPECT_DOUBLE_EQ(ry[k0], t.row_y_um(0));
+  EXPECT_NE(rx[k0 - 1], -3.0);
+  std::vector<std::uint64_t> steps;
+  for (std::uint64_t k = k0 + 1; k < ry.size(); ++k)
+    if (ry[k] != ry[k - 1]) steps.push_back(k);
+  std::vector<std::uint64_t> want;
+  for (std::uint64_t n = 1; n < 6; ++n) want.push_back(k0 + n * L);
+  EXPECT_EQ(steps, want) << "the slow axis steps on each line's first sample and nowhere else";
+  ASSERT_EQ(res.frames.size(), 1u);
+  EXPECT_EQ(res.lines.size(), 6u);
+  EXPECT_GT(res.axes[0].theta_applied, 0u);
+  EXPECT_GT(res.axes[1].theta_applied, 0u);
+}
+
+// 48 lines of 256 pixels at 50 Hz over 6 um on the 1 um grating: the pitch measured from the
+// image placed at the measured positions within 1 % of the grating's; the figures of merit said.
+TEST(Scan, TheGratingsPitchIsInTheImage) {
+  const ScanConfig c = two_axis_scan(SimConfig{}, raster(48, 256));
+  const ScanResult res = scan(c);
+  ASSERT_FALSE(res.diverged) << res.diverged_what;
+  ASSERT_EQ(res.frames.size(), 1u);
+  const scan::Trajectory t(c.trajectory);
+  const scan::Frame& f = res.frames[0];
+  const scan::PitchResult trace = scan::grating_pitch(f.trace_meas, t.linear_start_um(), t.pixel_um());
+  const scan::PitchResult cmd = scan::grating_pitch(f.trace_cmd, t.linear_start_um(), t.pixel_um());
+  std::printf("[test] 2-axis scan 48 x 256 at 50 Hz, 6 um: pitch %.4f um (measured positions), %.4f um (commanded); "
+              "fast-axis RMS error %.4f um (%.2f %% of the range), max %.4f um; trace/retrace mismatch %.2f px; "
+              "slow settling mean %.3f ms, max %.3f ms, %u unsettled; usable %.3f\n",
+              trace.pitch_um, cmd.pitch_um, f.m.rms_err_um, f.m.rms_err_pct, f.m.max_err_um, f.m.mismatch_px,
+              1e3 * f.m.settle_mean_s, 1e3 * f.m.settle_max_s, f.m.unsettled, f.m.usable_fraction);
+  EXPECT_NEAR(trace.pitch_um, 1.0, 0.01);
+  EXPECT_GE(trace.rows, 40);
+  EXPECT_LT(f.m.rms_err_pct, 5.0);
+}
+
+TEST(Scan, AFaultOnOneAxisStopsEveryAxisAndNamesIt) {
+  ScanConfig c = two_axis_scan(SimConfig{}, raster(8, 64));
+  c.axes[1].guard.max_position_um = 2.0;  // the slow axis's rows reach 2.6 um
+  const ScanResult res = scan(c);
+  ASSERT_TRUE(res.diverged);
+  EXPECT_EQ(res.diverged_what.rfind("axis y: loop: guard: position", 0), 0u) << res.diverged_what;
+  EXPECT_LT(res.samples, scan::Trajectory(c.trajectory).length());
+  ScanConfig endless = two_axis_scan(SimConfig{}, raster(8, 64));
+  endless.trajectory.raster->frames = 0;
+  EXPECT_THROW(scan(endless), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace nanomrac::sim
