@@ -47,15 +47,29 @@ PitchResult grating_pitch(const Image& im, double x0, double w) {
     for (std::size_t j = 1; j < edges.size(); ++j) gaps.push_back(edges[j] - edges[j - 1]);
     std::nth_element(gaps.begin(), gaps.begin() + gaps.size() / 2, gaps.end());
     const double spacing = gaps[gaps.size() / 2];
-    double si = 0, se = 0, sii = 0, sie = 0;
-    for (const double e : edges) {
-      const double idx = std::round((e - edges[0]) / spacing);
-      si += idx, se += e, sii += idx * idx, sie += idx * e;
-    }
-    const double m = static_cast<double>(edges.size()), dd = m * sii - si * si;
-    if (!(dd > 0)) continue;
-    weighted += m * (m * sie - si * se) / dd;
-    out.edges += static_cast<int>(edges.size());
+    // Each edge's period index on the median spacing; a least-squares line through them; then
+    // once more without the edges more than an eighth of a period off it (an image's border,
+    // where a turnaround distorts it, can show a sliver of a line: an edge of no period).
+    std::vector<std::pair<double, double>> pts;  // (index, position)
+    for (const double e : edges) pts.emplace_back(std::round((e - edges[0]) / spacing), e);
+    double slope = 0.0, icpt = 0.0;
+    auto fit = [&] {
+      double si = 0, se = 0, sii = 0, sie = 0;
+      for (const auto& [i, e] : pts) si += i, se += e, sii += i * i, sie += i * e;
+      const double m = static_cast<double>(pts.size()), dd = m * sii - si * si;
+      if (!(dd > 0)) return false;
+      slope = (m * sie - si * se) / dd;
+      icpt = (se - slope * si) / m;
+      return true;
+    };
+    if (!fit()) continue;
+    pts.erase(std::remove_if(pts.begin(), pts.end(),
+                             [&](const auto& q) { return std::abs(q.second - (icpt + slope * q.first)) > spacing / 8.0; }),
+              pts.end());
+    if (pts.size() < 3 || !fit()) continue;
+    const double m = static_cast<double>(pts.size());
+    weighted += m * slope;
+    out.edges += static_cast<int>(pts.size());
     ++out.rows;
   }
   out.pitch_um = out.edges ? weighted / out.edges : std::nan("");

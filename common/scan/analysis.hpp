@@ -8,8 +8,10 @@
 // profile has gone below mid - d and then above mid + d, d a quarter of the quartiles' distance
 // (noise at the threshold makes no edge of its own). The edges' positions against their period
 // index (from the median spacing: a missed edge does not shift the count) give the row's pitch
-// as a least-squares slope; the image's pitch is the mean over rows with at least three edges,
-// weighted by their edges. NaN when no row has three.
+// as a least-squares slope, fitted again without the edges more than an eighth of a period off
+// the first line (a sliver of a line at an image's border, where a turnaround distorts it); the
+// image's pitch is the mean over rows with at least three edges, weighted by their edges. NaN
+// when no row has three.
 #include "scan/image.hpp"
 
 namespace nanomrac::scan {

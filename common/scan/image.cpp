@@ -99,6 +99,7 @@ ScanImager::ScanImager(const Trajectory& t, double settle_band_um) : t_(t) {
 
 double ScanImager::Bin::value() const noexcept {
   if (n == 0.0) return kNaN;
+  if (lo > 0.0 || hi < 0.0) return sz / n;  // the centre outside the samples' span: no extrapolation
   const double det = n * sdd - sd * sd;
   // (The spread of the offsets against their size: one offset, or rounding's, is a mean.)
   if (!(det > 1e-12 * n * n * (sdd / n + 1e-30))) return sz / n;

@@ -13,7 +13,8 @@
 // least-squares line through the heights against the samples' offsets from the centre, read at
 // the centre (with a few samples per pixel, a plain mean would move each pixel to where its
 // samples happen to fall, by up to half a sample's travel, and differently on trace and
-// retrace); the mean when the samples sit at one offset.
+// retrace); the mean when the samples sit at one offset or all on one side of the centre (a
+// line through them would be extrapolated: a few samples close together made wild pixels).
 //
 // Per line, over the linear part of trace and retrace: the fast axis's tracking error
 // e = y - y_m (the MRC's, as loop/tracking.hpp) as RMS and max |e|, in um and in % of the fast
@@ -30,6 +31,7 @@
 // frame); and the usable fraction of the fast range (the linear part's share, by design).
 // Not on the RT path: add() works on the samples the loop hands on (it does not allocate
 // after construction, but it is meant for the publisher's or an offline thread).
+#include <algorithm>
 #include <cstdint>
 #include <limits>
 #include <vector>
@@ -123,8 +125,10 @@ class ScanImager {
   // A pixel's samples: a least-squares line through their heights against their offset dx
   // from the pixel's centre, read at dx = 0 (the mean when they all sit at one offset).
   struct Bin {
-    double n = 0.0, sd = 0.0, sdd = 0.0, sz = 0.0, szd = 0.0;
+    double n = 0.0, sd = 0.0, sdd = 0.0, sz = 0.0, szd = 0.0, lo = 0.0, hi = 0.0;
     void add(double dx, double z) noexcept {
+      lo = n == 0.0 ? dx : std::min(lo, dx);
+      hi = n == 0.0 ? dx : std::max(hi, dx);
       n += 1.0, sd += dx, sdd += dx * dx, sz += z, szd += z * dx;
     }
     [[nodiscard]] double value() const noexcept;
