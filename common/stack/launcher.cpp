@@ -21,6 +21,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include "stack/files.hpp"
 #include "stack/registry.hpp"
 
 extern char** environ;
@@ -32,12 +33,6 @@ using Clock = std::chrono::steady_clock;
 
 namespace {
 
-std::string read_all(const std::string& path) {
-  std::ifstream f(path);
-  std::stringstream ss;
-  ss << f.rdbuf();
-  return ss.str();
-}
 
 
 // The value of `name`'s "NAME:VALUE" entry in `list` ("" none; check_spec allows one).
@@ -130,11 +125,6 @@ int spawn(const std::vector<std::string>& args, const std::vector<std::string>& 
   return pid;
 }
 
-void write_file(const std::string& path, const std::string& text) {
-  const std::string tmp = path + ".tmp";
-  std::ofstream(tmp) << text;
-  fs::rename(tmp, path);  // whole or not at all, for a reader polling it
-}
 
 // The keeper's state: the stack, its services (name, pid) in start order, those still
 // running, the domain (leased when the stack names none) and the keeper's log.

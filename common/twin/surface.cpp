@@ -1,21 +1,16 @@
 #include "twin/surface.hpp"
 
 #include <cmath>
-#include <sstream>
 #include <stdexcept>
 
+#include "control/mrc_design.hpp"
 #include "twin/twin.hpp"
 
 namespace nanomrac::twin {
 
 namespace {
 
-std::string num(double x) {
-  std::ostringstream o;
-  o.precision(6);
-  o << x;
-  return o.str();
-}
+std::string num(double x) { return control::format_number(x); }
 
 }  // namespace
 
