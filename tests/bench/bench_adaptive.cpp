@@ -8,6 +8,7 @@
 
 #include "estimation/estimator.hpp"
 #include "sim/experiment.hpp"
+#include "sim/scan.hpp"
 #include "twin/twin.hpp"
 
 namespace ne = nanomrac::estimation;
@@ -71,3 +72,37 @@ static void BM_Experiment10s(benchmark::State& state) {
   state.SetLabel(state.range(0) == 0 ? "ideal plant" : "twin");
 }
 BENCHMARK(BM_Experiment10s)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->Iterations(3);
+
+// Samples per second of the offline drivers with 1, 2 and 3 axes, the same per-sample rules
+// (sim/axis_run.hpp) for each axis: one axis is sim::run's payload-less stationary run; two is
+// sim::scan's raster on the two-axis twin; three adds a z axis holding its position. The
+// issue's bound is the 3-axis tick within 3x the 1-axis one: compare the per-sample times.
+static void BM_SamplesPerAxes(benchmark::State& state) {
+  const int axes = static_cast<int>(state.range(0));
+  nanomrac::scan::RasterSpec r;
+  r.lines = 16;
+  r.pixels = 128;
+  r.turnaround = 0.1;
+  std::uint64_t samples = 0;
+  if (axes == 1) {
+    nanomrac::sim::SimConfig c;
+    c.experiment = nanomrac::loop::preset("stationary-1");
+    c.experiment.duration_s = 16 * 800 / 40000.0;
+    c.record_every = 1000;
+    for (auto _ : state) samples += nanomrac::sim::run(c).samples;
+  } else {
+    nanomrac::sim::ScanConfig c = nanomrac::sim::two_axis_scan(nanomrac::sim::SimConfig{}, r);
+    if (axes == 3) {
+      c.axes.push_back(c.axes[0]);
+      c.trajectory.axes = 3;
+      c.trajectory.travel[2] = c.trajectory.travel[0];
+      c.trajectory.waves[2].kind = nanomrac::scan::WaveKind::kHold;
+      c.stage.axis[2] = nanomrac::twin::TwinParams{};
+    }
+    for (auto _ : state) samples += nanomrac::sim::scan(c).samples;
+  }
+  state.counters["ns_per_sample"] =
+      benchmark::Counter(static_cast<double>(samples), benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+  state.SetLabel(std::to_string(axes) + (axes == 1 ? " axis (sim::run)" : " axes (sim::scan)"));
+}
+BENCHMARK(BM_SamplesPerAxes)->Arg(1)->Arg(2)->Arg(3)->Unit(benchmark::kMillisecond)->Iterations(5);
