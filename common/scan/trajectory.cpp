@@ -340,6 +340,38 @@ double Trajectory::wave_at(int a, std::uint64_t j) const noexcept {
   return 0.0;
 }
 
+Trajectory::RasterAt Trajectory::raster_at(std::uint64_t j) const noexcept {
+  const RasterSpec& r = *s_.raster;
+  RasterAt o;
+  const std::uint64_t lines = static_cast<std::uint64_t>(r.lines);
+  const std::uint64_t total = static_cast<std::uint64_t>(r.frames) * lines;  // 0: continuous
+  o.n = j / line_;
+  o.i = static_cast<std::uint32_t>(j % line_);
+  o.ended = total > 0 && o.n >= total;
+  double frac = static_cast<double>(o.i) / line_;  // the ramp's progress through the line
+  if (o.ended) {  // hold where the last line ended: the left turning point, the last row's end
+    o.n = total - 1;
+    o.i = 0;
+    frac = 1.0;
+  }
+  o.frame = o.n / lines;
+  const std::uint64_t in_frame = o.n % lines;
+  const bool up = o.frame % 2 == 0;
+  o.row = up ? in_frame : lines - 1 - in_frame;
+  o.y = row_y_um(static_cast<int>(o.row));
+  if (r.slow == SlowMode::kRamp) o.y += (up ? 1.0 : -1.0) * (r.slow_range_um / r.lines) * (frac - 0.5);
+  o.x = fast_at(o.i);
+  return o;
+}
+
+double Trajectory::reference(std::uint64_t k, int a) const noexcept {
+  if (k < lead_) return approach_[a].at(static_cast<double>(k) * h_);
+  const std::uint64_t j = k - lead_;
+  if (!s_.raster || (a != s_.raster->fast_axis && a != s_.raster->slow_axis)) return wave_at(a, j);
+  const RasterAt o = raster_at(j);
+  return a == s_.raster->fast_axis ? o.x : o.y;
+}
+
 void Trajectory::at(std::uint64_t k, Point& p, Events& e) const noexcept {
   e = Events{};
   if (k < lead_) {
@@ -353,32 +385,16 @@ void Trajectory::at(std::uint64_t k, Point& p, Events& e) const noexcept {
   for (int a = 0; a < s_.axes; ++a)
     if (!s_.raster || (a != s_.raster->fast_axis && a != s_.raster->slow_axis)) p.r[a] = wave_at(a, j);
   if (!s_.raster) return;
-  const RasterSpec& r = *s_.raster;
-  const std::uint64_t lines = static_cast<std::uint64_t>(r.lines);
-  const std::uint64_t total = static_cast<std::uint64_t>(r.frames) * lines;  // 0: continuous
-  std::uint64_t n = j / line_;
-  std::uint32_t i = static_cast<std::uint32_t>(j % line_);
-  const bool ended = total > 0 && n >= total;
-  double frac = static_cast<double>(i) / line_;  // the ramp's progress through the line
-  if (ended) {  // hold where the last line ended: the left turning point, the last row's end
-    n = total - 1;
-    i = 0;
-    frac = 1.0;
-  }
-  const std::uint64_t frame = n / lines, in_frame = n % lines;
-  const bool up = frame % 2 == 0;
-  const std::uint64_t row = up ? in_frame : lines - 1 - in_frame;
-  double y = row_y_um(static_cast<int>(row));
-  if (r.slow == SlowMode::kRamp) y += (up ? 1.0 : -1.0) * (r.slow_range_um / r.lines) * (frac - 0.5);
-  p.r[r.fast_axis] = fast_at(i);
-  p.r[r.slow_axis] = y;
-  e.line = static_cast<std::uint32_t>(n);
-  e.frame = static_cast<std::uint32_t>(frame);
-  e.row = static_cast<std::uint32_t>(row);
-  if (ended) return;
-  e.line_start = i == 0;
-  e.retrace = i >= line_ / 2;
-  e.pixel = pixel_at_[e.retrace ? line_ - i : i];
+  const RasterAt o = raster_at(j);
+  p.r[s_.raster->fast_axis] = o.x;
+  p.r[s_.raster->slow_axis] = o.y;
+  e.line = static_cast<std::uint32_t>(o.n);
+  e.frame = static_cast<std::uint32_t>(o.frame);
+  e.row = static_cast<std::uint32_t>(o.row);
+  if (o.ended) return;
+  e.line_start = o.i == 0;
+  e.retrace = o.i >= line_ / 2;
+  e.pixel = pixel_at_[e.retrace ? line_ - o.i : o.i];
 }
 
 }  // namespace nanomrac::scan

@@ -170,13 +170,8 @@ class Trajectory {
   /// The reference and events of sample k. RT-safe: no allocation, lock or throw.
   void at(std::uint64_t k, Point& p, Events& e) const noexcept;
 
-  /// Axis a's reference at sample k (at()'s, without the events). RT-safe.
-  [[nodiscard]] double reference(std::uint64_t k, int a) const noexcept {
-    Point p;
-    Events e;
-    at(k, p, e);
-    return p.r[a];
-  }
+  /// Axis a's reference at sample k: at()'s value, computed for that axis alone. RT-safe.
+  [[nodiscard]] double reference(std::uint64_t k, int a) const noexcept;
   /// Samples of the common lead-in: every waveform starts at this sample.
   [[nodiscard]] std::uint64_t lead_in() const noexcept { return lead_; }
   /// Samples until every waveform has ended (lead-in included); 0 for a continuous one.
@@ -201,6 +196,13 @@ class Trajectory {
 
  private:
   [[nodiscard]] double fast_at(std::uint32_t i) const noexcept;  // within a line, i in [0, L)
+  struct RasterAt {  // the raster at sample j after the lead-in
+    std::uint64_t n = 0, frame = 0, row = 0;
+    std::uint32_t i = 0;
+    bool ended = false;
+    double x = 0.0, y = 0.0;
+  };
+  [[nodiscard]] RasterAt raster_at(std::uint64_t j) const noexcept;
   [[nodiscard]] double wave_at(int axis, std::uint64_t j) const noexcept;  // j: samples since lead_in
   [[nodiscard]] double first_point(int axis) const;
 

@@ -417,7 +417,10 @@ TEST(Trajectory, AtNeverAllocatesAndEachSampleStandsAlone) {
   EXPECT_EQ(allocs, 0u);
   for (std::uint64_t k = n; k-- > 0;) {
     t.at(k, p, e);
-    for (int a = 0; a < 3; ++a) ASSERT_EQ(p.r[a], fwd[k].r[a]) << "sample " << k << " axis " << a;
+    for (int a = 0; a < 3; ++a) {
+      ASSERT_EQ(p.r[a], fwd[k].r[a]) << "sample " << k << " axis " << a;
+      ASSERT_EQ(t.reference(k, a), fwd[k].r[a]) << "one axis alone, sample " << k << " axis " << a;
+    }
   }
 }
 
