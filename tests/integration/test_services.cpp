@@ -64,7 +64,9 @@ void expect_equals_offline(nt::Stage& s, std::uint64_t run_id, const ncfg::Servi
   std::uint64_t differ = 0;
   for (const auto& [k, v] : d.y) differ += std::memcmp(&v, &off.trace.y[k], sizeof v) != 0;
   EXPECT_EQ(differ, 0u) << "ADC samples that differ from the offline run";
-  if (estimates) ASSERT_GE(d.theta.size(), n / cfg.estimator.map_every - 1);
+  if (estimates) {
+    ASSERT_GE(d.theta.size(), n / cfg.estimator.map_every - 1);
+  }
   std::uint64_t theta_differ = 0;
   for (const auto& [k, t] : d.theta)
     theta_differ += t[0] != off.trace.b0[k] || t[1] != off.trace.a1[k] || t[2] != off.trace.a0[k];
