@@ -16,10 +16,10 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include "stack/environment.hpp"
 #include "stack/files.hpp"
 #include "stack/launcher.hpp"
 
-extern char** environ;
 
 namespace nanomrac::stack {
 
@@ -52,19 +52,8 @@ struct Result {
 // Runs `args` (by PATH) with this process's environment, `saved` ("K=V") replacing what it
 // has under the same names; its output captured.
 Result run(const std::vector<std::string>& args, const std::vector<std::string>& saved = {}) {
-  std::vector<std::string> env_s;
-  for (char** e = environ; *e; ++e) {
-    const bool replaced = std::any_of(saved.begin(), saved.end(), [&](const std::string& x) {
-      return std::strncmp(*e, x.c_str(), x.find('=') + 1) == 0;
-    });
-    if (!replaced) env_s.emplace_back(*e);
-  }
-  env_s.insert(env_s.end(), saved.begin(), saved.end());
-  std::vector<char*> argv, envp;
-  for (const auto& x : args) argv.push_back(const_cast<char*>(x.c_str()));
-  argv.push_back(nullptr);
-  for (auto& x : env_s) envp.push_back(x.data());
-  envp.push_back(nullptr);
+  std::vector<std::string> argv_s = args, env_s = environment_with(saved);
+  std::vector<char*> argv = c_strings(argv_s), envp = c_strings(env_s);
   int fds[2];
   if (::pipe2(fds, O_CLOEXEC) != 0) throw std::runtime_error(std::string("pipe: ") + std::strerror(errno));
   posix_spawn_file_actions_t fa;
@@ -99,14 +88,12 @@ std::string docker() {
   return d && *d ? d : "docker";
 }
 
-std::string value(const std::string& dir, const std::string& key) { return stack_value(dir, key); }
-
 std::vector<std::string> saved_env(const std::string& dir) { return split(read_all(dir + "/compose.env"), '\n'); }
 
 // docker-compose -p PROJECT -f FILE... ARGS, with the variables of `up`.
 Result compose(const std::string& dir, const std::vector<std::string>& args) {
-  std::vector<std::string> a{"docker-compose", "-p", value(dir, "project")};
-  for (const auto& f : split(value(dir, "files"), ':')) a.insert(a.end(), {"-f", f});
+  std::vector<std::string> a{"docker-compose", "-p", stack_value(dir, "project")};
+  for (const auto& f : split(stack_value(dir, "files"), ':')) a.insert(a.end(), {"-f", f});
   a.insert(a.end(), args.begin(), args.end());
   Result r = run(a, saved_env(dir));
   std::ofstream(dir + "/logs/up.log", std::ios::app) << "$ docker-compose " << [&] {
@@ -128,12 +115,12 @@ ComposeService& service(std::vector<ComposeService>& all, const std::string& dir
   for (auto& s : all)
     if (s.name == name) return s;
   throw std::invalid_argument("the compose stack of " + dir + " has no service '" + name + "' (it has " +
-                              value(dir, "services") + ")");
+                              stack_value(dir, "services") + ")");
 }
 
 }  // namespace
 
-bool is_compose(const std::string& dir) { return value(dir, "placement") == "compose"; }
+bool is_compose(const std::string& dir) { return stack_value(dir, "placement") == "compose"; }
 
 void compose_up(const ComposeSpec& spec) {
   if (spec.dir.empty()) throw std::invalid_argument("--dir is required (the stack's folder)");
@@ -182,8 +169,8 @@ std::vector<ComposeService> compose_services(const std::string& dir) {
     s.name = n;
     return s;
   };
-  for (const auto& n : split(value(dir, "services"), ',')) all.push_back(named(n));
-  const auto ids = containers(value(dir, "project"));
+  for (const auto& n : split(stack_value(dir, "services"), ',')) all.push_back(named(n));
+  const auto ids = containers(stack_value(dir, "project"));
   if (ids.empty()) return all;
   std::vector<std::string> a{docker(), "inspect", "-f",
                              "{{index .Config.Labels \"com.docker.compose.service\"}}|{{.Name}}|{{.State.Pid}}|{{.State.Status}}|"
@@ -270,7 +257,7 @@ int compose_start(const std::string& dir, const std::string& name, double timeou
 
 std::string compose_down(const std::string& dir, bool volumes) {
   if (!is_compose(dir)) throw std::runtime_error("no compose stack in " + dir);
-  const std::string project = value(dir, "project");
+  const std::string project = stack_value(dir, "project");
   const std::size_t before = containers(project).size();
   std::vector<std::string> args{"down", "--remove-orphans"};
   if (volumes) args.push_back("--volumes");

@@ -21,10 +21,10 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include "stack/environment.hpp"
 #include "stack/files.hpp"
 #include "stack/registry.hpp"
 
-extern char** environ;
 
 namespace nanomrac::stack {
 
@@ -84,22 +84,9 @@ std::vector<std::string> service_env(const StackSpec& s, const std::string& name
 // posix_spawn with the keeper's environment plus `extra`, output to `log`; the pid.
 int spawn(const std::vector<std::string>& args, const std::vector<std::string>& extra, const std::string& log,
           bool append = false) {
-  // `extra` replaces what the keeper inherited under the same names (a shell that sourced a
-  // lab's env has NANOMRAC_DDS_SECURITY=...:shell: getenv would give a service the first).
-  std::vector<std::string> env_s;
-  auto overridden = [&](const char* e) {
-    for (const auto& x : extra)
-      if (std::strncmp(e, x.c_str(), x.find('=') + 1) == 0) return true;
-    return false;
-  };
-  for (char** e = environ; *e; ++e)
-    if (!overridden(*e)) env_s.emplace_back(*e);
-  env_s.insert(env_s.end(), extra.begin(), extra.end());
-  std::vector<char*> argv, envp;
-  for (const auto& x : args) argv.push_back(const_cast<char*>(x.c_str()));
-  argv.push_back(nullptr);
-  for (auto& x : env_s) envp.push_back(x.data());
-  envp.push_back(nullptr);
+  // `extra` replaces what the keeper inherited under the same names (environment.hpp).
+  std::vector<std::string> argv_s = args, env_s = environment_with(extra);
+  std::vector<char*> argv = c_strings(argv_s), envp = c_strings(env_s);
   // The keeper blocks the signals it waits for: a service starts with none blocked and the
   // default actions.
   posix_spawnattr_t at;
