@@ -36,6 +36,8 @@ void add_scan_command(CLI::App& app, ScanCommand& c) {
   s->add_option("--pitch", c.pitch, "the grating's pitch (um)")->capture_default_str();
   s->add_option("--step", c.step_nm, "the grating's step height (nm)")->capture_default_str();
   s->add_flag("--no-coupling", c.no_coupling, "the axes uncoupled");
+  s->add_flag("--no-delay-compensation", c.no_delay_compensation,
+              "image every sample at its own r and y (without the design's command and sensor delays)");
   s->add_option("--png", c.png, "PREFIX: each frame's images, PREFIX-frameN-{trace,retrace}-{cmd,meas}.png");
   s->add_flag("--json", c.json, "the figures as JSON");
   s->add_flag("--no-progress", c.no_progress, "no progress bar");
@@ -102,6 +104,7 @@ int run_scan(ScanCommand& c, std::ostream& out, std::ostream& err) {
       twin::validate(*cfg.stage.surface);
       cfg.axes[0].harmonics = c.harmonics;
       cfg.axes[0].harmonic_rate = c.harmonic_rate;
+      cfg.delay_compensation = !c.no_delay_compensation;
       sim::validate(cfg);
     } catch (const std::invalid_argument& e) {
       throw InputError(e.what());
@@ -131,14 +134,16 @@ int run_scan(ScanCommand& c, std::ostream& out, std::ostream& err) {
     json j{{"scan",
             {{"line_rate_hz", c.line_rate}, {"range_um", c.range}, {"slow_range_um", c.slow_range}, {"lines", c.lines},
              {"pixels", c.pixels}, {"frames", c.frames}, {"turnaround", c.turnaround}, {"slow", c.slow},
-             {"harmonics", c.harmonics}, {"samples", res.samples}, {"scan_s", scan_s}, {"wall_s", wall},
+             {"harmonics", c.harmonics}, {"delay_compensation", cfg.delay_compensation}, {"samples", res.samples},
+             {"trajectory_samples", traj->length()}, {"imager_lag", res.samples - traj->length()}, {"scan_s", scan_s}, {"wall_s", wall},
              {"usable_fraction", traj->usable_fraction()}, {"grating_pitch_um", c.pitch}}}};
     j["frames"] = json::array();
     for (const scan::Frame& f : res.frames) {
       const scan::PitchResult p = scan::grating_pitch(f.trace_meas, traj->linear_start_um(), traj->pixel_um());
       j["frames"].push_back({{"frame", f.m.frame}, {"rms_err_um", num(f.m.rms_err_um)}, {"rms_err_pct", num(f.m.rms_err_pct)},
                              {"max_err_um", num(f.m.max_err_um)}, {"max_err_pct", num(f.m.max_err_pct)},
-                             {"mismatch_px", num(f.m.mismatch_px)}, {"settle_mean_ms", num(1e3 * f.m.settle_mean_s)},
+                             {"mismatch_px", num(f.m.mismatch_px)}, {"mismatch_measured_px", num(f.m.mismatch_measured_px)},
+                             {"settle_mean_ms", num(1e3 * f.m.settle_mean_s)},
                              {"settle_max_ms", num(1e3 * f.m.settle_max_s)}, {"unsettled", f.m.unsettled},
                              {"usable_fraction", f.m.usable_fraction}, {"pitch_um", num(p.pitch_um)},
                              {"pitch_error_pct", num(100.0 * (p.pitch_um - c.pitch) / c.pitch)}});
@@ -169,7 +174,7 @@ int run_scan(ScanCommand& c, std::ostream& out, std::ostream& err) {
       for (const auto& f : j["frames"])
         out << "  frame " << f["frame"] << ": fast-axis RMS error " << f["rms_err_um"] << " um (" << f["rms_err_pct"]
             << " % of the range), max " << f["max_err_um"] << " um; trace/retrace mismatch " << f["mismatch_px"]
-            << " px; slow settling " << f["settle_mean_ms"] << " ms (max " << f["settle_max_ms"] << ", "
+            << " px (measured positions " << f["mismatch_measured_px"] << " px); slow settling " << f["settle_mean_ms"] << " ms (max " << f["settle_max_ms"] << ", "
             << f["unsettled"] << " unsettled); pitch " << f["pitch_um"] << " um (" << f["pitch_error_pct"]
             << " %); usable " << f["usable_fraction"] << "\n";
     }

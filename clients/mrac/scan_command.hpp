@@ -21,7 +21,7 @@ struct ScanCommand {
   int harmonics = 0;
   double harmonic_rate = 20.0;
   double pitch = 1.0, step_nm = 20.0;
-  bool no_coupling = false, json = false, no_progress = false;
+  bool no_coupling = false, no_delay_compensation = false, json = false, no_progress = false;
   std::string png;  // PREFIX: PREFIX-frameN-{trace,retrace}-{cmd,meas}.png
   CLI::App* sub = nullptr;
 };

@@ -28,6 +28,12 @@ Complex TransferFunction::at_hz(double f_hz) const {
   return (*this)(Complex(0.0, 2.0 * std::numbers::pi * f_hz));
 }
 
+double TransferFunction::dc_group_delay() const {
+  if (num_.coeff(0) == 0.0 || den_.coeff(0) == 0.0)
+    throw std::invalid_argument("dc_group_delay: H(0) is 0 or infinite (a zero or pole at s = 0)");
+  return (den_.coeff(1) / den_.coeff(0) - num_.coeff(1) / num_.coeff(0)) / omega_n_;
+}
+
 TransferFunction TransferFunction::rescaled(double omega_new) const {
   const double k = omega_new / omega_n_;
   return TransferFunction(num_.scaled(k), den_.scaled(k), omega_new);

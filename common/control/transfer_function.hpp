@@ -29,6 +29,9 @@ class TransferFunction {
   /// H(j 2 pi f).
   [[nodiscard]] Complex at_hz(double f_hz) const;
   [[nodiscard]] double dc_gain() const { return num_.coeff(0) / den_.coeff(0); }
+  /// Group delay at DC (s): -d arg H(jw)/dw at w = 0 = (d1/d0 - n1/n0) / omega_n, the lag of
+  /// the output behind a ramp input in steady state. Throws if H(0) is 0 or infinite.
+  [[nodiscard]] double dc_group_delay() const;
   /// Same H expressed in s / omega_new.
   [[nodiscard]] TransferFunction rescaled(double omega_new) const;
   /// Raw polynomials in s (may be badly scaled; for display and tests).

@@ -9,6 +9,7 @@ namespace nanomrac::scan {
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+constexpr double kPeakShare = 0.8;  // mismatch_px: a correlation peak this close to the best is as good
 
 Image empty_image(int pixels, int lines) {
   Image im;
@@ -63,7 +64,14 @@ double mismatch_px(const Image& a, const Image& b) {
   }
   const auto best = std::max_element(c.begin(), c.end());
   if (!(*best > 0.0)) return kNaN;
-  const int i = static_cast<int>(best - c.begin());
+  // A periodic sample (a grating) correlates as well one period further: its lag is known
+  // only modulo the period. Taken: the local maximum nearest lag 0 among those within
+  // kPeakShare of the best (the usual case: trace and retrace less than half a period apart).
+  int i = static_cast<int>(best - c.begin());
+  for (int q = 0; q < static_cast<int>(c.size()); ++q) {
+    const bool local = (q == 0 || c[q] >= c[q - 1]) && (q + 1 == static_cast<int>(c.size()) || c[q] >= c[q + 1]);
+    if (local && c[q] >= kPeakShare * *best && std::abs(q - max_lag) < std::abs(i - max_lag)) i = q;
+  }
   double frac = 0.0;
   if (i > 0 && i < static_cast<int>(c.size()) - 1) {
     const double d = c[i - 1] - 2.0 * c[i] + c[i + 1];
@@ -72,8 +80,27 @@ double mismatch_px(const Image& a, const Image& b) {
   return (i - max_lag) + frac;
 }
 
-ScanImager::ScanImager(const Trajectory& t, double settle_band_um) : t_(t) {
+void validate(const ImagerTiming& t) {
+  for (const auto& [name, v] : {std::pair{"command_delay", t.command_delay}, std::pair{"sensor_delay", t.sensor_delay}})
+    if (!std::isfinite(v) || std::abs(v) > kMaxDelay)
+      throw std::invalid_argument(std::string("scan imager: ") + name + " = " + std::to_string(v) +
+                                  " samples, out of range [-" + std::to_string(static_cast<int>(kMaxDelay)) + ", " +
+                                  std::to_string(static_cast<int>(kMaxDelay)) + "]");
+}
+
+ScanImager::ScanImager(const Trajectory& t, double settle_band_um, const ImagerTiming& timing) : t_(t), timing_(timing) {
   if (!t.spec().raster) throw std::invalid_argument("scan images need a raster trajectory");
+  validate(timing);
+  if (timing.command_delay != 0.0 || timing.sensor_delay != 0.0) {
+    // Ahead of sample j: command_delay, sensor_delay and their sum; behind it: a negative one.
+    const double ahead = std::max({0.0, timing.command_delay, timing.sensor_delay, timing.command_delay + timing.sensor_delay});
+    const double behind = -std::min({0.0, timing.command_delay, timing.sensor_delay, timing.command_delay + timing.sensor_delay});
+    lag_ = static_cast<std::uint64_t>(std::ceil(ahead)) + 1;
+    std::size_t m = 1;
+    while (m < lag_ + static_cast<std::size_t>(std::ceil(behind)) + 3) m <<= 1;
+    ring_.assign(m, ScanSample{});
+    have_.assign(m, 0);
+  }
   const RasterSpec& r = *t.spec().raster;
   P_ = r.pixels;
   N_ = r.lines;
@@ -135,8 +162,36 @@ void ScanImager::start_line(std::uint64_t n) {
   any_out_ = false;
 }
 
+double ScanImager::at(double t, double ScanSample::*field) const noexcept {
+  const double fl = std::floor(t);
+  if (fl < 0.0) return kNaN;
+  const auto i = static_cast<std::uint64_t>(fl);
+  const double f = t - fl;
+  const std::size_t mask = ring_.size() - 1;
+  auto get = [&](std::uint64_t k) {
+    const std::size_t q = k & mask;
+    return have_[q] && ring_[q].k == k ? ring_[q].*field : kNaN;
+  };
+  const double a = get(i);
+  return f == 0.0 ? a : a + f * (get(i + 1) - a);
+}
+
 bool ScanImager::add(const ScanSample& s) {
   frame_complete_ = false;
+  if (lag_ == 0) return process(s, s.height, s.y_fast, s.y_fast, s.y_slow);
+  const std::size_t q = s.k & (ring_.size() - 1);
+  ring_[q] = s;
+  have_[q] = 1;
+  if (s.k < lag_) return false;
+  const std::uint64_t j = s.k - lag_;
+  const ScanSample& v = ring_[j & (ring_.size() - 1)];
+  if (!have_[j & (ring_.size() - 1)] || v.k != j) return false;  // a missing sample
+  const double jd = static_cast<double>(j), dc = timing_.command_delay, ds = timing_.sensor_delay;
+  return process(v, at(jd + dc, &ScanSample::height), at(jd + ds, &ScanSample::y_fast), at(jd + dc + ds, &ScanSample::y_fast),
+                 at(jd + dc + ds, &ScanSample::y_slow));
+}
+
+bool ScanImager::process(const ScanSample& s, double h_cmd, double y_meas, double x_probe, double y_probe) {
   if (s.k < t_.lead_in()) return false;
   const std::uint64_t j = s.k - t_.lead_in(), n = j / L_;
   const RasterSpec& r = *t_.spec().raster;
@@ -150,13 +205,14 @@ bool ScanImager::add(const ScanSample& s) {
   const std::uint64_t i = j % L_;
   const int d = i >= L_ / 2 ? 1 : 0;
   if (t_.linear(s.k)) {
-    if (const int pc = bin(s.r_fast); pc >= 0) {
-      bc_[d][pc].add(s.r_fast - t_.pixel_x_um(pc), s.height);
-      sx_[d][pc] += s.y_fast;
-      sy_[d][pc] += s.y_slow;
+    // (A NaN from a missing sample bins nowhere: bin() refuses it.)
+    if (const int pc = bin(s.r_fast); pc >= 0 && std::isfinite(h_cmd) && std::isfinite(x_probe) && std::isfinite(y_probe)) {
+      bc_[d][pc].add(s.r_fast - t_.pixel_x_um(pc), h_cmd);
+      sx_[d][pc] += x_probe;
+      sy_[d][pc] += y_probe;
     }
-    if (const int pm = bin(s.y_fast); pm >= 0) {
-      bm_[d][pm].add(s.y_fast - t_.pixel_x_um(pm), s.height);
+    if (const int pm = bin(y_meas); pm >= 0) {
+      bm_[d][pm].add(y_meas - t_.pixel_x_um(pm), s.height);
     }
     const double e = s.y_fast - s.ym_fast;
     e2_ += e * e;
@@ -243,6 +299,7 @@ void ScanImager::finish_frame() {
   f.settle_mean_s = settled ? settle_sum / settled : kNaN;
   f.settle_max_s = settled ? settle_max : kNaN;
   f.mismatch_px = mismatch_px(frame_open_.trace_cmd, frame_open_.retrace_cmd);
+  f.mismatch_measured_px = mismatch_px(frame_open_.trace_meas, frame_open_.retrace_meas);
   f.usable_fraction = t_.usable_fraction();
   frame_done_ = frame_open_;
   frame_complete_ = true;

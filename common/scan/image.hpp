@@ -9,7 +9,24 @@
 //    fast and slow positions (where the probe really was for that pixel);
 //  - by the measured fast position y: p = floor((y - x0) / w) — the probe's height placed where
 //    it was (pixels the probe never reached stay empty: NaN).
-// Trace and retrace apart. A pixel's value is its samples' height at its centre: a
+// Trace and retrace apart.
+//
+// Timing (ImagerTiming): the height channel reads the sample where the probe truly is, and
+// neither position is that. The true position lags the command r by the closed loop's delay
+// (for an MRC that tracks y_m = Wm r: Wm's group delay less the sensor's) and the measured y
+// lags the true position by the sensor's (its AA filter Wa). A scan controller delays its
+// pixel clock by the first and reads its position sensor ahead by the second, so the imager
+// pairs, for sample j:
+//   commanded image: r(j) with the height of sample j + command_delay;
+//   measured image:  y(j + sensor_delay) with the height of sample j;
+//   a commanded pixel's measured x, y: at j + command_delay + sensor_delay;
+// (fractional delays by linear interpolation between samples), and works lag() samples behind
+// the newest sample so that those are in. On a ramp a linear system's output lags its input
+// by exactly its group delay at DC, tau = (d1/d0 - n1/n0) (tf.dc_group_delay()): the delays of
+// the design give trace and retrace that coincide when y = y_m on the linear part. Zero
+// delays (the default): every sample's own r, y and height, lag() = 0.
+//
+// A pixel's value is its samples' height at its centre: a
 // least-squares line through the heights against the samples' offsets from the centre, read at
 // the centre (with a few samples per pixel, a plain mean would move each pixel to where its
 // samples happen to fall, by up to half a sample's travel, and differently on trace and
@@ -24,11 +41,13 @@
 // end; NaN for a line without a step, and counted as unsettled if it never gets there).
 // Per frame: the same over its lines (RMS over every linear sample), and the trace/retrace
 // mismatch: the lag (in pixels, sub-pixel by a parabola through the peak) that maximises the
-// normalised cross-correlation of the commanded-position trace and retrace images
+// normalised cross-correlation of the commanded-position trace and retrace images (and,
+// as mismatch_measured_px, of the measured-position ones)
 //   c(l) = Pearson's r of the pairs (T[p], R[p + l]) over all rows,  |l| <= P/4
 // each row centred on its mean over the pixels both images have
 // (positive: the retrace image lies to the right of the trace image; NaN for a featureless
-// frame); and the usable fraction of the fast range (the linear part's share, by design).
+// frame; for a periodic sample, whose peaks repeat every period, the peak nearest 0 of those
+// within 80 % of the best: the mismatch modulo the period, the one below half a period); and the usable fraction of the fast range (the linear part's share, by design).
 // Not on the RT path: add() works on the samples the loop hands on (it does not allocate
 // after construction, but it is meant for the publisher's or an offline thread).
 #include <algorithm>
@@ -41,6 +60,15 @@
 namespace nanomrac::scan {
 
 constexpr int kSettleWindow = 10;
+
+/// Delays in samples (see above): the true position behind r, and y behind the true position.
+struct ImagerTiming {
+  double command_delay = 0.0;
+  double sensor_delay = 0.0;
+};
+/// Throws std::invalid_argument naming a delay that is not finite, or beyond +-kMaxDelay.
+void validate(const ImagerTiming& t);
+constexpr double kMaxDelay = 4096.0;
 
 /// What the loop measured at sample k, for the imager.
 struct ScanSample {
@@ -79,7 +107,8 @@ struct FrameMetrics {
   double rms_err_um = 0.0, max_err_um = 0.0, rms_err_pct = 0.0, max_err_pct = 0.0;
   double settle_mean_s = std::numeric_limits<double>::quiet_NaN(), settle_max_s = std::numeric_limits<double>::quiet_NaN();
   std::uint32_t unsettled = 0;
-  double mismatch_px = std::numeric_limits<double>::quiet_NaN();
+  double mismatch_px = std::numeric_limits<double>::quiet_NaN();           // commanded images
+  double mismatch_measured_px = std::numeric_limits<double>::quiet_NaN();  // measured images
   double usable_fraction = 0.0;
 };
 
@@ -97,9 +126,14 @@ class ScanImager {
  public:
   /// `t` must hold a raster (throws std::invalid_argument); settle_band_um <= 0: 10 % of the
   /// row pitch. Keeps a reference to `t`.
-  explicit ScanImager(const Trajectory& t, double settle_band_um = 0.0);
+  explicit ScanImager(const Trajectory& t, double settle_band_um = 0.0, const ImagerTiming& timing = {});
 
-  /// Feeds sample s (in order). Returns true when s completed a line (line() holds it); then
+  /// How many samples the imager works behind the newest one (0 without delays): a line is
+  /// complete lag() samples after its last sample, so a scan runs lag() samples past the
+  /// trajectory's end (the stage holds there).
+  [[nodiscard]] std::uint64_t lag() const noexcept { return lag_; }
+
+  /// Feeds sample s (in order; a missing sample leaves the pixels that needed it out). Returns true when s completed a line (line() holds it); then
   /// frame_complete() says whether it also completed a frame (frame() holds it). A sample of
   /// a later line while a line is open finishes that one as it is (its missing samples empty).
   bool add(const ScanSample& s);
@@ -109,11 +143,19 @@ class ScanImager {
 
  private:
   [[nodiscard]] int bin(double x) const noexcept;  // pixel of fast position x, or -1
+  bool process(const ScanSample& s, double h_cmd, double y_meas, double x_probe, double y_probe);
+  // The value of `field` of the kept samples at time t (in samples), interpolated; NaN if a
+  // sample it needs is not kept.
+  [[nodiscard]] double at(double t, double ScanSample::*field) const noexcept;
   void start_line(std::uint64_t n);
   void finish_line();
   void finish_frame();
 
   const Trajectory& t_;
+  ImagerTiming timing_;
+  std::uint64_t lag_ = 0;
+  std::vector<ScanSample> ring_;  // the last ring_.size() samples by k % size (a power of two)
+  std::vector<char> have_;
   int P_, N_;
   std::uint64_t L_;
   double x0_, w_, range_, band_, h_;

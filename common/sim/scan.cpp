@@ -65,6 +65,14 @@ void validate(const ScanConfig& c) {
                                   std::to_string(c.trajectory.fs) + " Hz");
 }
 
+scan::ImagerTiming imager_timing(const control::DesignSpec& spec) {
+  const double wm = control::reference_model(spec).Wm().dc_group_delay();
+  const double wa = control::filter_tf(spec.omega_c, spec.omega_n()).dc_group_delay();
+  // The loop integrates Wm with r held over each sample (loop/closed_loop.hpp): behind a ramp
+  // the held r is r half a sample earlier, so y_m lags r by Wm's delay and h/2.
+  return scan::ImagerTiming{(wm - wa) * spec.fs + 0.5, wa * spec.fs};
+}
+
 ScanConfig two_axis_scan(const SimConfig& x, const scan::RasterSpec& r) {
   ScanConfig c;
   c.stage = twin::two_axis_stage();
@@ -118,12 +126,14 @@ ScanResult scan(const ScanConfig& cfg, const std::function<void(const scan::Line
   std::vector<StageChannel> channels;
   channels.reserve(n_axes);
   for (int a = 0; a < n_axes; ++a) channels.emplace_back(stage, a, adc, &height);
-  scan::ScanImager imager(traj);
   const int fast = cfg.trajectory.raster->fast_axis, slow = cfg.trajectory.raster->slow_axis;
+  scan::ScanImager imager(traj, 0.0, cfg.delay_compensation ? imager_timing(cfg.axes[fast].estimator.spec) : scan::ImagerTiming{});
+  // The imager works lag() samples behind: the stage holds at the trajectory's end for them.
+  const std::uint64_t total = n + imager.lag();
   std::vector<loop::TrackingMetrics> metrics(n_axes);
   ScanResult res;
   loop::LoopSample s[scan::kMaxAxes];
-  for (std::uint64_t k = 0; k < n; ++k) {
+  for (std::uint64_t k = 0; k < total; ++k) {
     bool stop = false;
     for (int a = 0; a < n_axes && !stop; ++a) {
       const AxisRun::Out o = axes[a]->step(channels[a], k, s[a]);

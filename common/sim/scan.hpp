@@ -26,7 +26,15 @@ struct ScanConfig {
   std::vector<SimConfig> axes;      // each axis's run: design, estimator, theta schedule, guard, its twin
   twin::StageParams stage;          // coupling and surface (each axis's twin comes from axes[a])
   scan::TrajectorySpec trajectory;  // a raster (frames > 0) on two of the axes
+  /// The imager told the fast axis's designed delays (imager_timing); false: every sample's
+  /// own positions (what an uncompensated pixel clock gives).
+  bool delay_compensation = true;
 };
+/// The imager's timing for a fast axis run with this design (scan/image.hpp): the true
+/// position behind r by Wm's DC group delay and half a sample (the loop holds r over each
+/// sample as it integrates Wm) less Wa's (y = y_m on the linear part), the sensor behind the
+/// true position by Wa's; in samples at the design's fs (the paper's: 24.1 and 8.2).
+scan::ImagerTiming imager_timing(const control::DesignSpec& spec);
 /// Throws std::invalid_argument naming the bad value.
 void validate(const ScanConfig& c);
 

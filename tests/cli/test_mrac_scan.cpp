@@ -25,10 +25,15 @@ TEST(MracScanCli, AFrameAsJsonWithItsFiguresAndImages) {
   const auto j = nlohmann::json::parse(r.out);
   ASSERT_EQ(j["frames"].size(), 1u);
   const auto& f = j["frames"][0];
-  for (const char* k : {"rms_err_um", "rms_err_pct", "max_err_um", "mismatch_px", "settle_mean_ms", "pitch_um", "usable_fraction"})
+  for (const char* k : {"rms_err_um", "rms_err_pct", "max_err_um", "mismatch_px", "mismatch_measured_px", "settle_mean_ms",
+                        "pitch_um", "usable_fraction"})
     EXPECT_TRUE(f[k].is_number()) << k;
   EXPECT_NEAR(f["pitch_um"].get<double>(), 1.0, 0.02);
-  EXPECT_EQ(j["scan"]["samples"].get<double>(), j["scan"]["scan_s"].get<double>() * 40000.0);  // every sample of the frame
+  // Every sample of the frame, and the imager's lag held past its end.
+  EXPECT_EQ(j["scan"]["trajectory_samples"].get<double>(), j["scan"]["scan_s"].get<double>() * 40000.0);
+  EXPECT_EQ(j["scan"]["samples"].get<double>(), j["scan"]["trajectory_samples"].get<double>() + j["scan"]["imager_lag"].get<double>());
+  // The paper's design: Wm 31.8 samples + 0.5 - Wa 8.2 = 24.1, and 8.2: ceil(24.1 + 8.2) + 1.
+  EXPECT_EQ(j["scan"]["imager_lag"].get<int>(), 34);
   EXPECT_LT(j["scan"]["wall_s"].get<double>(), j["scan"]["scan_s"].get<double>());
   ASSERT_EQ(j["axes"].size(), 2u);
   EXPECT_GT(j["axes"][1]["theta_applied"].get<int>(), 0);

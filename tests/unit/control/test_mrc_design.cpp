@@ -156,3 +156,25 @@ TEST(MrcDesign, ScaledThetaRoundTrip) {
     EXPECT_NEAR(back.theta2[k], d.theta.theta2[k], 1e-14 * std::abs(d.theta.theta2[k]));
   }
 }
+
+// The DC group delay (the lag behind a ramp) against closed forms: a first-order lag's time
+// constant; a lead-lag (s + z)/(s + p): 1/p - 1/z; the Butterworth filters of the design,
+// whose denominators' s coefficient is 1/sin(pi/2n) in s/wc (sqrt(2) for n = 2); and the
+// design's Wm, the 7th-order Butterworth at 900 Hz (0.795 ms), and Wa at 1100 Hz (0.205 ms).
+TEST(TransferFunction, DcGroupDelayIsTheLagBehindARamp) {
+  const double tau = 3e-3;
+  EXPECT_NEAR(nc::TransferFunction::from_raw({1.0}, {1.0, tau}, 100.0).dc_group_delay(), tau, 1e-15);
+  const double z = 2000.0, p = 300.0;
+  EXPECT_NEAR(nc::TransferFunction::from_raw({z, 1.0}, {p, 1.0}, 500.0).dc_group_delay(), 1.0 / p - 1.0 / z, 1e-15);
+  for (int n : {1, 2, 3, 7}) {
+    const double wc = kTwoPi * 900.0;
+    EXPECT_NEAR(nc::butterworth_lowpass(n, wc).dc_group_delay(), 1.0 / std::sin(std::numbers::pi / (2 * n)) / wc, 1e-12)
+        << "order " << n;
+  }
+  const nc::DesignSpec spec = nc::DesignSpec::paper();
+  const double wm = nc::reference_model(spec).Wm().dc_group_delay();
+  EXPECT_NEAR(wm, 1.0 / std::sin(std::numbers::pi / 14.0) / (kTwoPi * 900.0), 1e-12);
+  EXPECT_NEAR(wm, 0.795e-3, 0.001e-3);
+  EXPECT_NEAR(nc::filter_tf(spec.omega_c, spec.omega_n()).dc_group_delay(), std::sqrt(2.0) / (kTwoPi * 1100.0), 1e-12);
+  EXPECT_THROW((void)nc::TransferFunction::from_raw({1.0}, {0.0, 1.0}, 1.0).dc_group_delay(), std::invalid_argument);
+}

@@ -105,6 +105,75 @@ TEST(ScanImage, ADelayShiftsTraceAndRetraceApartByTwiceTheLag) {
   EXPECT_NEAR(frames[0].m.max_err_um, t.fast_velocity_um_s() * d / kFs, 1e-9);
 }
 
+// The probe truly at x = r delayed by dc samples, its sensor reading y = x delayed by ds more,
+// the height read at x (fractional delays: the trajectory interpolated between samples, exact
+// on the linear part). Without timing the commanded images lie 2 v dc h / w apart and the
+// measured ones 2 v ds h / w the other way; with the imager told both delays, both pairs
+// coincide, and every line still completes (lag() samples after its end).
+TEST(ScanImage, TheCommandAndSensorDelaysOnceToldLeaveTraceAndRetraceTogether) {
+  const Trajectory t = raster(4, 128, 1);
+  const double dc = 23.6, ds = 8.2;
+  auto r_at = [&](double kk) {
+    Point p, q;
+    Events e;
+    const double fl = std::floor(std::max(0.0, kk)), f = std::max(0.0, kk) - fl;
+    t.at(static_cast<std::uint64_t>(fl), p, e);
+    t.at(static_cast<std::uint64_t>(fl) + 1, q, e);
+    return p.r[0] + f * (q.r[0] - p.r[0]);
+  };
+  std::vector<double> trace_x;  // the last line's measured x of its commanded pixels
+  auto run = [&](const ImagerTiming& timing, std::uint64_t* lag) {
+    ScanImager im(t, 0.0, timing);
+    *lag = im.lag();
+    std::vector<Frame> frames;
+    Point p;
+    Events e;
+    for (std::uint64_t k = 0; k < t.length() + im.lag(); ++k) {
+      t.at(k, p, e);
+      const double kk = static_cast<double>(k);
+      ScanSample s;
+      s.k = k;
+      s.r_fast = p.r[0];
+      s.ym_fast = p.r[0];
+      s.y_fast = r_at(kk - dc - ds);
+      s.r_slow = s.y_slow = p.r[1];
+      s.height = bumps(r_at(kk - dc));
+      if (im.add(s)) {
+        trace_x = im.line().trace_x;
+        if (im.frame_complete()) frames.push_back(im.frame());
+      }
+    }
+    return frames;
+  };
+  const double px = t.fast_velocity_um_s() / kFs / t.pixel_um();  // pixels per sample of delay
+  std::uint64_t lag = 0;
+  const auto raw = run({}, &lag);
+  EXPECT_EQ(lag, 0u);
+  ASSERT_EQ(raw.size(), 1u);
+  EXPECT_NEAR(raw[0].m.mismatch_px, -2.0 * dc * px, 0.15);
+  EXPECT_NEAR(raw[0].m.mismatch_measured_px, 2.0 * ds * px, 0.15);
+  EXPECT_GT(2.0 * ds * px, 3.0);  // shifts worth measuring
+  ASSERT_EQ(trace_x.size(), 128u);
+  EXPECT_GT(std::abs(trace_x[64] - t.pixel_x_um(64)), 2.0 * t.pixel_um());  // untold: the sensor's lagging reading
+  const auto told = run({dc, ds}, &lag);
+  EXPECT_EQ(lag, static_cast<std::uint64_t>(std::ceil(dc + ds)) + 1);
+  ASSERT_EQ(told.size(), 1u);
+  EXPECT_EQ(told[0].lines.size(), 4u);
+  EXPECT_NEAR(told[0].m.mismatch_px, 0.0, 0.05);
+  EXPECT_NEAR(told[0].m.mismatch_measured_px, 0.0, 0.05);
+  // A commanded pixel's measured position is where the probe was for it: within the pixel.
+  ASSERT_EQ(trace_x.size(), 128u);
+  for (int p = 0; p < 128; ++p) EXPECT_NEAR(trace_x[p], t.pixel_x_um(p), 0.5 * t.pixel_um()) << "pixel " << p;
+  // A timing beyond its bounds is refused, naming it.
+  try {
+    ScanImager bad(t, 0.0, {std::nan(""), 0.0});
+    ADD_FAILURE() << "a NaN delay was taken";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("command_delay"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(ScanImager(t, 0.0, {0.0, 1e6}), std::invalid_argument);
+}
+
 TEST(ScanImage, AKnownErrorGivesItsRmsAndMaxInUmAndPercentOfTheRange) {
   const Trajectory t = raster(4, 64, 1);
   // +-0.01 um alternating: RMS 0.01, max 0.01 (and 0.03 outside the linear part, not counted).
@@ -160,6 +229,26 @@ TEST(ScanImage, TheSlowStepSettlesAtItsExponentialTime) {
   (void)scan(t, 0, kNoErr, stuck, &bad);
   EXPECT_FALSE(bad[1].settled);
   EXPECT_TRUE(std::isnan(bad[1].settle_s));
+}
+
+// A grating correlates as well at one period more or less: the mismatch is the lag nearest 0
+// (here 3 px, not 3 - 20 or 3 + 20), sub-pixel as for any image.
+TEST(ScanImage, APeriodicSampleGivesTheMismatchBelowHalfItsPeriod) {
+  for (const double shift : {3.0, -4.5, 8.25}) {
+    Image a, b;
+    a.pixels = b.pixels = 128;
+    a.lines = b.lines = 4;
+    a.v.resize(512);
+    b.v.resize(512);
+    for (int r = 0; r < 4; ++r)
+      for (int p = 0; p < 128; ++p) {
+        // A smooth, rounded grating of period 20 px (and a tilt the rows' centring keeps).
+        const auto g = [&](double x) { return std::tanh(3.0 * std::sin(2.0 * M_PI * x / 20.0)) + 0.002 * x; };
+        a.at(r, p) = g(p);
+        b.at(r, p) = g(p - shift);
+      }
+    EXPECT_NEAR(mismatch_px(a, b), shift, 0.15) << "shift " << shift;
+  }
 }
 
 TEST(ScanImage, AFeaturelessFrameHasNoMismatchAndANonRasterIsRefused) {

@@ -34,7 +34,9 @@ TEST(Scan, EveryAxisStartsOnTheSameSampleAndTheSlowAxisStepsOnLineStarts) {
     ry.push_back(s[1].r);
   });
   ASSERT_FALSE(res.diverged) << res.diverged_what;
-  ASSERT_EQ(rx.size(), t.length());
+  // The stage holds past the trajectory's end while the imager's last line completes.
+  ASSERT_GE(rx.size(), t.length());
+  EXPECT_EQ(rx.size(), res.samples);
   // Both axes leave the lead-in on sample k0: x at its left turning point, y on row 0.
   EXPECT_EQ(rx[k0], -3.0);
   EXPECT_DOUBLE_EQ(ry[k0], t.row_y_um(0));
@@ -70,6 +72,37 @@ TEST(Scan, TheGratingsPitchIsInTheImage) {
   EXPECT_NEAR(trace.pitch_um, 1.0, 0.01);
   EXPECT_GE(trace.rows, 40);
   EXPECT_LT(f.m.rms_err_pct, 5.0);
+}
+
+// The frame: 256 x 256 at 50 Hz over 6 um with the harmonic feedforward (8 odd
+// harmonics). The fast axis tracks within 0.3 % of the range; the pitch is within 1 %; trace
+// and retrace coincide within 0.5 px in the images by commanded and by measured position,
+// because the imager is told the design's delays (imager_timing: Wm's and the hold's, the
+// sensor's) — without them the same scan's images lie ~11 px apart (modulo the grating's
+// 45 px period).
+TEST(Scan, WithTheFeedforwardAndTheDesignsDelaysTraceAndRetraceCoincide) {
+  ScanConfig c = two_axis_scan(SimConfig{}, raster(256, 256));
+  c.axes[0].harmonics = 8;
+  const scan::Trajectory t(c.trajectory);
+  const ScanResult res = scan(c);
+  ASSERT_FALSE(res.diverged) << res.diverged_what;
+  ASSERT_EQ(res.frames.size(), 1u);
+  const scan::Frame& f = res.frames[0];
+  const scan::PitchResult pitch = scan::grating_pitch(f.trace_meas, t.linear_start_um(), t.pixel_um());
+  std::printf("[test] 256 x 256 at 50 Hz + feedforward: RMS error %.3f %% of the range, pitch %.4f um, mismatch %.3f px "
+              "(commanded), %.3f px (measured)\n",
+              f.m.rms_err_pct, pitch.pitch_um, f.m.mismatch_px, f.m.mismatch_measured_px);
+  EXPECT_LE(f.m.rms_err_pct, 0.3);
+  EXPECT_NEAR(pitch.pitch_um, 1.0, 0.01);
+  EXPECT_LE(std::abs(f.m.mismatch_px), 0.5);
+  EXPECT_LE(std::abs(f.m.mismatch_measured_px), 0.5);
+  c.delay_compensation = false;
+  const ScanResult raw = scan(c);
+  ASSERT_EQ(raw.frames.size(), 1u);
+  std::printf("[test] the same without the delays: mismatch %.3f px (commanded), %.3f px (measured)\n",
+              raw.frames[0].m.mismatch_px, raw.frames[0].m.mismatch_measured_px);
+  EXPECT_GT(std::abs(raw.frames[0].m.mismatch_px), 5.0);
+  EXPECT_GT(std::abs(raw.frames[0].m.mismatch_measured_px), 5.0);
 }
 
 TEST(Scan, AFaultOnOneAxisStopsEveryAxisAndNamesIt) {
