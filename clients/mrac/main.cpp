@@ -23,6 +23,8 @@ int main(int argc, char** argv) {
   nanomrac::cli::add_sim_command(app, sim);
   nanomrac::cli::ScanCommand scan;
   nanomrac::cli::add_scan_command(app, scan);
+  nanomrac::cli::MoveCommand move;
+  nanomrac::cli::add_move_command(app, move);
   nanomrac::cli::CtlCommand ctl;
   nanomrac::cli::add_ctl_command(app, ctl);
   nanomrac::cli::LabCommand lab;
@@ -56,6 +58,7 @@ int main(int argc, char** argv) {
   if (design.sub->parsed()) return nanomrac::cli::run_design(design, std::cout, std::cerr);
   if (sim.sub->parsed()) return nanomrac::cli::run_sim(sim, std::cout, std::cerr);
   if (scan.sub->parsed()) return nanomrac::cli::run_scan(scan, std::cout, std::cerr);
+  if (move.sub->parsed()) return nanomrac::cli::run_move(move, std::cout, std::cerr);
   if (ctl.sub->parsed()) return nanomrac::cli::run_ctl(ctl, std::cout, std::cerr);
   if (lab.sub->parsed()) return nanomrac::cli::run_lab(lab, std::cout, std::cerr);
   if (record.sub->parsed()) return nanomrac::cli::run_record(record, std::cout, std::cerr);

@@ -1,6 +1,7 @@
 #include "scan_command.hpp"
 
 #include <chrono>
+#include <cstdio>
 #include <cmath>
 #include <fstream>
 #include <memory>
@@ -41,6 +42,21 @@ void add_scan_command(CLI::App& app, ScanCommand& c) {
   s->add_option("--png", c.png, "PREFIX: each frame's images, PREFIX-frameN-{trace,retrace}-{cmd,meas}.png");
   s->add_flag("--json", c.json, "the figures as JSON");
   s->add_flag("--no-progress", c.no_progress, "no progress bar");
+}
+
+void add_move_command(CLI::App& app, MoveCommand& c) {
+  auto* s = app.add_subcommand("move", "a point-to-point move of one axis offline on the two-axis twin, and its settling time");
+  c.sub = s;
+  s->add_option("--config", c.config, "the services' YAML: axis x's design, estimator and twin (default: the paper's)");
+  s->add_option("--distance", c.distance, "the move (um, from 0)")->capture_default_str();
+  s->add_option("--axis", c.axis, "x | y")->capture_default_str();
+  s->add_option("--velocity", c.velocity, "the profile's |velocity| bound (um/s)")->capture_default_str();
+  s->add_option("--acceleration", c.acceleration, "its |acceleration| bound (um/s^2)")->capture_default_str();
+  s->add_option("--jerk", c.jerk, "its |jerk| bound (um/s^3)")->capture_default_str();
+  s->add_flag("--step", c.step, "a step instead: r at the target from the first sample");
+  s->add_option("--band", c.band_pct, "the settling band (% of the distance)")->capture_default_str();
+  s->add_option("--hold", c.hold_ms, "time held after the profile's end (ms)")->capture_default_str();
+  s->add_flag("--json", c.json, "the figures as JSON");
 }
 
 namespace {
@@ -177,6 +193,83 @@ int run_scan(ScanCommand& c, std::ostream& out, std::ostream& err) {
             << " px (measured positions " << f["mismatch_measured_px"] << " px); slow settling " << f["settle_mean_ms"] << " ms (max " << f["settle_max_ms"] << ", "
             << f["unsettled"] << " unsettled); pitch " << f["pitch_um"] << " um (" << f["pitch_error_pct"]
             << " %); usable " << f["usable_fraction"] << "\n";
+    }
+    return res.diverged ? 3 : 0;
+  });
+}
+
+int run_move(MoveCommand& c, std::ostream& out, std::ostream& err) {
+  return guarded("mrac move", err, [&]() -> int {
+    sim::SimConfig x;
+    if (!c.config.empty()) {
+      try {
+        const config::ServiceConfig sc = config::load_service_config(c.config);
+        x = sim::from_config(sc, sc.run);
+      } catch (const std::invalid_argument& e) {
+        throw InputError(e.what());
+      }
+    }
+    if (c.axis != "x" && c.axis != "y") throw InputError("--axis = '" + c.axis + "': one of x, y");
+    if (!(std::isfinite(c.distance) && c.distance != 0.0)) throw InputError("--distance = " + std::to_string(c.distance) + ": a move needs a distance (um, not 0)");
+    if (!(c.band_pct > 0.0 && c.band_pct <= 50.0)) throw InputError("--band = " + std::to_string(c.band_pct) + " %: out of range (0, 50]");
+    if (!(c.hold_ms >= 1.0 && c.hold_ms <= 10000.0)) throw InputError("--hold = " + std::to_string(c.hold_ms) + " ms: out of range [1, 10000]");
+    const int ax = c.axis == "x" ? 0 : 1;
+    sim::ScanConfig cfg;
+    scan::Move profile;
+    try {
+      const scan::MoveLimits lim = c.step ? sim::kStepLimits : scan::MoveLimits{c.velocity, c.acceleration, c.jerk};
+      cfg = sim::axis_move(x, ax, c.distance, lim, 1e-3 * c.hold_ms);
+      profile = scan::Move(0.0, c.distance, lim);
+    } catch (const std::invalid_argument& e) {
+      throw InputError(e.what());
+    }
+    const scan::Trajectory traj(cfg.trajectory);
+    std::vector<double> r, ym, y, other;
+    sim::ScanResult res;
+    try {
+      res = sim::scan(cfg, {}, [&](std::uint64_t, const loop::LoopSample* s) {
+        r.push_back(s[ax].r);
+        ym.push_back(s[ax].ym);
+        y.push_back(s[ax].y);
+        other.push_back(s[1 - ax].y);
+      });
+    } catch (const std::invalid_argument& e) {
+      throw InputError(e.what());
+    }
+    const double fs = cfg.trajectory.fs, band = 1e-2 * c.band_pct * std::abs(c.distance);
+    const std::size_t k0 = traj.lead_in();
+    double overshoot = 0.0, coupled = 0.0;
+    for (std::size_t k = k0; k < y.size(); ++k) {
+      overshoot = std::max(overshoot, (y[k] - c.distance) * (c.distance > 0 ? 1.0 : -1.0));
+      coupled = std::max(coupled, std::abs(other[k]));
+    }
+    json j{{"move",
+            {{"axis", c.axis}, {"distance_um", c.distance}, {"step", c.step}, {"band_pct", c.band_pct},
+             {"profile_s", c.step ? 0.0 : profile.duration()}, {"samples", res.samples}}},
+           {"settle_ms",
+            {{"reference", num(1e3 * scan::settle_time_s(r, k0, c.distance, band, fs))},
+             {"reference_model", num(1e3 * scan::settle_time_s(ym, k0, c.distance, band, fs))},
+             {"stage", num(1e3 * scan::settle_time_s(y, k0, c.distance, band, fs))}}},
+           {"overshoot_um", std::max(0.0, overshoot)},
+           {"other_axis_max_um", coupled}};
+    if (res.diverged) {
+      j["fault"] = {{"what", res.diverged_what}, {"at_s", res.diverged_at_s}};
+      err << "mrac move: fault: " << res.diverged_what << " at t = " << res.diverged_at_s << " s\n";
+    }
+    if (c.json) {
+      out << j.dump(2) << "\n";
+    } else {
+      const auto& st = j["settle_ms"];
+      auto f = [](const json& v) {
+        if (!v.is_number()) return std::string("never (within the hold)");
+        char b[32];
+        std::snprintf(b, sizeof b, "%.3g", v.get<double>());
+        return std::string(b);
+      };
+      out << "move of axis " << c.axis << " by " << c.distance << " um (" << (c.step ? "a step" : "jerk-limited") << "): settles to +-"
+          << c.band_pct << " % in " << f(st["stage"]) << " ms (the reference model in " << f(st["reference_model"])
+          << " ms, the profile in " << f(st["reference"]) << " ms); overshoot " << f(1e3 * j["overshoot_um"].get<double>())
+          << " nm; the other axis moved up to " << f(1e3 * j["other_axis_max_um"].get<double>()) << " nm\n";
     }
     return res.diverged ? 3 : 0;
   });

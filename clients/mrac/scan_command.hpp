@@ -29,4 +29,22 @@ struct ScanCommand {
 void add_scan_command(CLI::App& app, ScanCommand& c);
 int run_scan(ScanCommand& c, std::ostream& out, std::ostream& err);
 
+// `mrac move`: a point-to-point move of one axis of the same two-axis stage (the other holds),
+// jerk-limited (scan::Move) or a step, and its settling: the time from the move's start until
+// the measured position stays within +-band % of the distance around the target, beside the
+// reference model's own (y_m = Wm r, in the same run) and the profile's (r).
+struct MoveCommand {
+  std::string config;
+  double distance = 1.0;  // um, from 0
+  std::string axis = "x";
+  double velocity = 1000.0, acceleration = 1.0e6, jerk = 1.0e9;  // the profile's bounds
+  bool step = false;      // r jumps to the target on the first sample
+  double band_pct = 1.0, hold_ms = 30.0;
+  bool json = false;
+  CLI::App* sub = nullptr;
+};
+
+void add_move_command(CLI::App& app, MoveCommand& c);
+int run_move(MoveCommand& c, std::ostream& out, std::ostream& err);
+
 }  // namespace nanomrac::cli

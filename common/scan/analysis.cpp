@@ -76,4 +76,14 @@ PitchResult grating_pitch(const Image& im, double x0, double w) {
   return out;
 }
 
+double settle_time_s(const std::vector<double>& x, std::size_t from, double target, double band, double fs) {
+  if (from >= x.size()) return std::numeric_limits<double>::quiet_NaN();
+  std::size_t last_out = from;
+  bool out = false;
+  for (std::size_t k = from; k < x.size(); ++k)
+    if (!(std::abs(x[k] - target) <= band)) last_out = k, out = true;
+  if (out && last_out + 1 == x.size()) return std::numeric_limits<double>::quiet_NaN();
+  return out ? static_cast<double>(last_out + 1 - from) / fs : 0.0;
+}
+
 }  // namespace nanomrac::scan

@@ -24,4 +24,10 @@ struct PitchResult {
 /// The grating pitch of `im` (pixel p of a row at x0_um + (p + 1/2) pixel_um).
 PitchResult grating_pitch(const Image& im, double x0_um, double pixel_um);
 
+/// Settling time (s) of signal x (one value per sample at fs) to `target` within +-band, from
+/// sample `from` on: the time from `from` to the first sample after which every sample stays
+/// within the band (0 if all do); NaN if the last sample is outside it (never settled) or
+/// `from` is beyond the signal.
+double settle_time_s(const std::vector<double>& x, std::size_t from, double target, double band, double fs);
+
 }  // namespace nanomrac::scan

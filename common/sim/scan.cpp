@@ -3,6 +3,7 @@
 #include <cmath>
 #include <limits>
 #include <memory>
+#include <optional>
 #include <stdexcept>
 
 #include "loop/daq.hpp"
@@ -54,10 +55,14 @@ void validate(const ScanConfig& c) {
   if (c.trajectory.axes != n)
     throw std::invalid_argument("scan: the trajectory has " + std::to_string(c.trajectory.axes) + " axes, the stage " +
                                 std::to_string(n));
-  if (!c.trajectory.raster) throw std::invalid_argument("scan: the trajectory has no raster");
-  if (c.trajectory.raster->frames < 1)
+  if (!c.trajectory.raster) {
+    if (scan::Trajectory(c.trajectory).length() == 0)
+      throw std::invalid_argument("scan: the trajectory is continuous (a sine or table of 0 cycles/repeats): an offline run needs an end");
+  } else if (c.trajectory.raster->frames < 1)
     throw std::invalid_argument("scan: raster.frames = " + std::to_string(c.trajectory.raster->frames) +
                                 ": an offline scan needs a number of frames (0, continuous, has no end)");
+  if (!(c.hold_after_s >= 0.0 && c.hold_after_s <= 60.0))
+    throw std::invalid_argument("scan: hold_after_s = " + std::to_string(c.hold_after_s) + " s, out of range [0, 60]");
   for (int a = 0; a < n; ++a)
     if (c.axes[a].estimator.spec.fs != c.trajectory.fs)
       throw std::invalid_argument(std::string("scan: axis ") + axis_name(a) + " runs at fs = " +
@@ -95,6 +100,19 @@ ScanConfig two_axis_scan(const SimConfig& x, const scan::RasterSpec& r) {
   return c;
 }
 
+ScanConfig axis_move(const SimConfig& x, int axis, double distance, const scan::MoveLimits& limits, double hold_s) {
+  if (axis < 0 || axis > 1) throw std::invalid_argument("move: axis " + std::to_string(axis) + ", out of range [0, 1] (x, y)");
+  ScanConfig c = two_axis_scan(x, scan::RasterSpec{});
+  c.trajectory.raster.reset();
+  scan::AxisWave& w = c.trajectory.waves[axis];
+  w.kind = scan::WaveKind::kMove;
+  w.hold_um = distance;
+  w.limits = limits;
+  c.hold_after_s = hold_s;
+  validate(c);
+  return c;
+}
+
 ScanResult scan(const ScanConfig& cfg, const std::function<void(const scan::LineMetrics&)>& on_line,
                 const std::function<void(std::uint64_t, const loop::LoopSample*)>& on_sample) {
   validate(cfg);
@@ -126,10 +144,14 @@ ScanResult scan(const ScanConfig& cfg, const std::function<void(const scan::Line
   std::vector<StageChannel> channels;
   channels.reserve(n_axes);
   for (int a = 0; a < n_axes; ++a) channels.emplace_back(stage, a, adc, &height);
-  const int fast = cfg.trajectory.raster->fast_axis, slow = cfg.trajectory.raster->slow_axis;
-  scan::ScanImager imager(traj, 0.0, cfg.delay_compensation ? imager_timing(cfg.axes[fast].estimator.spec) : scan::ImagerTiming{});
+  // Images of a raster only (a move, sine or table is a run of its samples).
+  const bool raster = cfg.trajectory.raster.has_value();
+  const int fast = raster ? cfg.trajectory.raster->fast_axis : 0, slow = raster ? cfg.trajectory.raster->slow_axis : 0;
+  std::optional<scan::ScanImager> imager;
+  if (raster)
+    imager.emplace(traj, 0.0, cfg.delay_compensation ? imager_timing(cfg.axes[fast].estimator.spec) : scan::ImagerTiming{});
   // The imager works lag() samples behind: the stage holds at the trajectory's end for them.
-  const std::uint64_t total = n + imager.lag();
+  const std::uint64_t total = n + (imager ? imager->lag() : 0) + static_cast<std::uint64_t>(std::llround(cfg.hold_after_s * cfg.trajectory.fs));
   std::vector<loop::TrackingMetrics> metrics(n_axes);
   ScanResult res;
   loop::LoopSample s[scan::kMaxAxes];
@@ -152,6 +174,8 @@ ScanResult scan(const ScanConfig& cfg, const std::function<void(const scan::Line
     if (stop) break;
     for (int a = 0; a < n_axes; ++a) metrics[a].add(k, s[a].r, s[a].ym, s[a].y);
     if (on_sample) on_sample(k, s);
+    res.samples = k + 1;
+    if (!imager) continue;
     scan::ScanSample ss;
     ss.k = k;
     ss.r_fast = s[fast].r;
@@ -160,12 +184,11 @@ ScanResult scan(const ScanConfig& cfg, const std::function<void(const scan::Line
     ss.r_slow = s[slow].r;
     ss.y_slow = s[slow].y;
     ss.height = height;
-    if (imager.add(ss)) {
-      res.lines.push_back(imager.line().m);
-      if (on_line) on_line(imager.line().m);
-      if (imager.frame_complete()) res.frames.push_back(imager.frame());
+    if (imager->add(ss)) {
+      res.lines.push_back(imager->line().m);
+      if (on_line) on_line(imager->line().m);
+      if (imager->frame_complete()) res.frames.push_back(imager->frame());
     }
-    res.samples = k + 1;
   }
   for (int a = 0; a < n_axes; ++a) {
     AxisSummary sum;

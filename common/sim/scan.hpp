@@ -25,10 +25,13 @@ namespace nanomrac::sim {
 struct ScanConfig {
   std::vector<SimConfig> axes;      // each axis's run: design, estimator, theta schedule, guard, its twin
   twin::StageParams stage;          // coupling and surface (each axis's twin comes from axes[a])
-  scan::TrajectorySpec trajectory;  // a raster (frames > 0) on two of the axes
+  scan::TrajectorySpec trajectory;  // a raster (frames > 0) on two of the axes, or waveforms that end (a move)
   /// The imager told the fast axis's designed delays (imager_timing); false: every sample's
   /// own positions (what an uncompensated pixel clock gives).
   bool delay_compensation = true;
+  /// Time the stage is run past the trajectory's end, holding its last point (s; a move's
+  /// settling is seen there).
+  double hold_after_s = 0.0;
 };
 /// The imager's timing for a fast axis run with this design (scan/image.hpp): the true
 /// position behind r by Wm's DC group delay and half a sample (the loop holds r over each
@@ -42,6 +45,12 @@ void validate(const ScanConfig& c);
 /// the slower axis of twin::two_axis_stage() with its design on its own model (its Table I
 /// as the initial estimate), the stage's coupling and grating, and raster `r` on axes 0, 1.
 ScanConfig two_axis_scan(const SimConfig& x, const scan::RasterSpec& r);
+
+/// A point-to-point move of `axis` of the same two-axis stage (two_axis_scan's axes, coupling
+/// and surface), from 0 by `distance` um under `limits` (scan::Move; kStepLimits: a step, the
+/// profile over within a sample), the other axis holding at 0, then `hold_s` held.
+ScanConfig axis_move(const SimConfig& x, int axis, double distance, const scan::MoveLimits& limits, double hold_s);
+inline constexpr scan::MoveLimits kStepLimits{1e12, 1e18, 1e24};
 
 struct AxisSummary {
   loop::TrackingStats tracking;  // the whole scan, e = y - y_m

@@ -67,4 +67,27 @@ TEST(MracScanCli, WhatCannotBeScannedIsNamed) {
   EXPECT_NE(r.out.find("raster.slow = 'zigzag' is unknown"), std::string::npos) << r.out;
 }
 
+// `mrac move`: a step's settling as JSON (the stage's, the reference model's, the profile's),
+// the text line, and bad moves named.
+TEST(MracMoveCli, AStepsSettlingAsJsonAndBadMovesNamed) {
+  auto r = nanomrac::testing::run_command(std::string(MRAC_BIN) + " move --step --json 2>/dev/null");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto j = nlohmann::json::parse(r.out);
+  const auto& st = j["settle_ms"];
+  ASSERT_TRUE(st["stage"].is_number() && st["reference_model"].is_number()) << r.out;
+  EXPECT_GT(st["stage"].get<double>(), 1.0);
+  EXPECT_LT(st["stage"].get<double>(), 2.0 * st["reference_model"].get<double>());
+  EXPECT_EQ(j["move"]["axis"], "x");
+  r = nanomrac::testing::run_command(std::string(MRAC_BIN) + " move --axis y --distance 0.5 2>&1");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("move of axis y by 0.5 um (jerk-limited): settles to +-1 % in "), std::string::npos) << r.out;
+  for (const auto& [args, want] : {std::pair{"--axis z", "--axis = 'z': one of x, y"}, std::pair{"--distance 0", "--distance = 0"},
+                                   std::pair{"--distance 80", "beyond axis x's travel [-50, 50] um"},
+                                   std::pair{"--jerk -1", "limits.j_um_s3 = -1 must be > 0"}, std::pair{"--band 0", "--band = 0"}}) {
+    r = nanomrac::testing::run_command(std::string(MRAC_BIN) + " move " + args + " 2>&1");
+    EXPECT_EQ(r.code, 2) << args << ": " << r.out;
+    EXPECT_NE(r.out.find(want), std::string::npos) << args << ": " << r.out;
+  }
+}
+
 }  // namespace

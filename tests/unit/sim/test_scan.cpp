@@ -10,6 +10,7 @@
 
 #include <gtest/gtest.h>
 
+#include "control/mrc_design.hpp"
 #include "scan/analysis.hpp"
 
 namespace nanomrac::sim {
@@ -103,6 +104,78 @@ TEST(Scan, WithTheFeedforwardAndTheDesignsDelaysTraceAndRetraceCoincide) {
               raw.frames[0].m.mismatch_px, raw.frames[0].m.mismatch_measured_px);
   EXPECT_GT(std::abs(raw.frames[0].m.mismatch_px), 5.0);
   EXPECT_GT(std::abs(raw.frames[0].m.mismatch_measured_px), 5.0);
+}
+
+// Wm's unit-step response at times t (s), by RK4 on its companion form in s/omega_n with 40
+// steps per sample: an independent check of the loop's own y_m.
+std::vector<double> wm_step(const control::TransferFunction& wm, double h, std::size_t n) {
+  const int N = wm.den().degree();
+  const double lead = wm.den().coeff(N), g = wm.num().coeff(0) / lead, dt = wm.omega_n() * h / 40.0;
+  std::vector<double> d(N);
+  for (int i = 0; i < N; ++i) d[i] = wm.den().coeff(i) / lead;
+  auto f = [&](const std::vector<double>& x) {
+    std::vector<double> dx(N);
+    for (int i = 0; i + 1 < N; ++i) dx[i] = x[i + 1];
+    double acc = g;
+    for (int i = 0; i < N; ++i) acc -= d[i] * x[i];
+    dx[N - 1] = acc;
+    return dx;
+  };
+  std::vector<double> x(N, 0.0), out;
+  for (std::size_t k = 0; k < n; ++k) {
+    out.push_back(x[0]);
+    for (int q = 0; q < 40; ++q) {
+      auto add = [&](const std::vector<double>& a, const std::vector<double>& b, double c) {
+        std::vector<double> r(N);
+        for (int i = 0; i < N; ++i) r[i] = a[i] + c * b[i];
+        return r;
+      };
+      const auto k1 = f(x), k2 = f(add(x, k1, dt / 2)), k3 = f(add(x, k2, dt / 2)), k4 = f(add(x, k3, dt));
+      for (int i = 0; i < N; ++i) x[i] += dt / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
+    }
+  }
+  return out;
+}
+
+// A 1 um step of axis x: the loop's reference model y_m settles to +-1 % as Wm's own step
+// response does (simulated independently here: one sample later, as r steps on the move's
+// second sample), and the stage follows it; a jerk-limited move settles after its profile.
+// The figures (docs/scanning.md): the stage's settling beside the reference model's.
+TEST(Scan, AStepSettlesAsTheReferenceModelAndTheStageFollows) {
+  const double h = 1.0 / 40000.0;
+  for (const bool step : {true, false}) {
+    const scan::MoveLimits lim = step ? kStepLimits : scan::MoveLimits{};
+    const ScanConfig c = axis_move(SimConfig{}, 0, 1.0, lim, 0.03);
+    const scan::Trajectory t(c.trajectory);
+    std::vector<double> r, ym, y;
+    const ScanResult res = scan(c, {}, [&](std::uint64_t, const loop::LoopSample* s) {
+      r.push_back(s[0].r);
+      ym.push_back(s[0].ym);
+      y.push_back(s[0].y);
+    });
+    ASSERT_FALSE(res.diverged) << res.diverged_what;
+    EXPECT_TRUE(res.frames.empty());
+    const std::size_t k0 = t.lead_in();
+    const double t_r = scan::settle_time_s(r, k0, 1.0, 0.01, 40000.0);
+    const double t_m = scan::settle_time_s(ym, k0, 1.0, 0.01, 40000.0);
+    const double t_y = scan::settle_time_s(y, k0, 1.0, 0.01, 40000.0);
+    std::printf("[test] 1 um %s of x: settles to +-1 %% in %.3f ms (reference model %.3f ms, profile %.3f ms)\n",
+                step ? "step" : "jerk-limited move", 1e3 * t_y, 1e3 * t_m, 1e3 * t_r);
+    ASSERT_TRUE(std::isfinite(t_y) && std::isfinite(t_m));
+    if (step) {
+      EXPECT_DOUBLE_EQ(r[k0], 0.0);
+      EXPECT_DOUBLE_EQ(r[k0 + 1], 1.0);
+      const std::vector<double> s = wm_step(control::reference_model(c.axes[0].estimator.spec).Wm(), h, 400);
+      const double t_wm = scan::settle_time_s(s, 0, 1.0, 0.01, 40000.0);
+      EXPECT_NEAR(t_m, h + t_wm, 1.01 * h) << "Wm alone: " << t_wm;
+      for (std::size_t n = 0; n < 200; ++n) EXPECT_NEAR(ym[k0 + 1 + n], s[n], 2e-3) << "sample " << n;
+    } else {
+      EXPECT_GT(t_r, 1e-3);  // a profile of its own
+      EXPECT_GE(t_m, t_r);
+    }
+    // The stage settles within twice the reference model's time.
+    EXPECT_LT(t_y, 2.0 * t_m);
+  }
 }
 
 TEST(Scan, AFaultOnOneAxisStopsEveryAxisAndNamesIt) {
