@@ -1,11 +1,16 @@
 #include "sim/scan.hpp"
 
 #include <cmath>
+#include <numbers>
 #include <limits>
 #include <memory>
 #include <optional>
 #include <stdexcept>
 
+#include <Eigen/QR>
+
+#include "control/linear_bs3.hpp"
+#include "control/state_space.hpp"
 #include "loop/daq.hpp"
 #include "sim/axis_run.hpp"
 
@@ -68,6 +73,20 @@ void validate(const ScanConfig& c) {
       throw std::invalid_argument(std::string("scan: axis ") + axis_name(a) + " runs at fs = " +
                                   std::to_string(c.axes[a].estimator.spec.fs) + " Hz, the trajectory at " +
                                   std::to_string(c.trajectory.fs) + " Hz");
+  if (c.trajectory.raster) {
+    // A line rate the loop cannot follow: its reference model alone draws the raster further
+    // off than the bound (the MRC follows y_m, not r).
+    const scan::RasterSpec& r = *c.trajectory.raster;
+    const control::DesignSpec& spec = c.axes[r.fast_axis].estimator.spec;
+    const double e = reference_model_error_pct(scan::Trajectory(c.trajectory), r.fast_axis, spec);
+    if (e > kMaxReferenceModelErrorPct)
+      throw std::invalid_argument(
+          "raster.line_rate_hz = " + control::format_number(r.line_rate_hz) + ": the loop cannot follow it: its reference model (Wm, " +
+          control::format_number(spec.omega_m / (2.0 * std::numbers::pi)) + " Hz) alone draws the fast axis's linear part " +
+          control::format_number(std::round(e * 100.0) / 100.0) + " % of the range (RMS) off the raster, beyond " +
+          control::format_number(kMaxReferenceModelErrorPct) + " %: lower the line rate, widen the turnaround (raster.turnaround = " +
+          control::format_number(r.turnaround) + ") or raise the reference model's bandwidth (design.fm)");
+  }
 }
 
 scan::ImagerTiming imager_timing(const control::DesignSpec& spec) {
@@ -76,6 +95,37 @@ scan::ImagerTiming imager_timing(const control::DesignSpec& spec) {
   // The loop integrates Wm with r held over each sample (loop/closed_loop.hpp): behind a ramp
   // the held r is r half a sample earlier, so y_m lags r by Wm's delay and h/2.
   return scan::ImagerTiming{(wm - wa) * spec.fs + 0.5, wa * spec.fs};
+}
+
+double reference_model_error_pct(const scan::Trajectory& t, int fast_axis, const control::DesignSpec& spec) {
+  const control::StateSpace wm = control::realize(control::reference_model(spec).Wm());
+  const control::LinearBs3 step(wm.A, wm.B, 1.0 / spec.fs);
+  const Eigen::RowVectorXd c = wm.C.row(0);
+  const double d = imager_timing(spec).command_delay + imager_timing(spec).sensor_delay;  // y_m behind r
+  const std::uint64_t L = t.samples_per_line(), k0 = t.lead_in() + 2 * L;
+  const std::uint64_t end = k0 + L + static_cast<std::uint64_t>(std::ceil(d)) + 2;
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(wm.order());
+  // From rest where the trajectory starts (the DC state of r(0): Wm's gain is 1).
+  const double r0 = t.reference(0, fast_axis);
+  x = -wm.A.colPivHouseholderQr().solve(wm.B.col(0) * r0);
+  std::vector<double> ym(end);
+  for (std::uint64_t k = 0; k < end; ++k) {
+    ym[k] = c.dot(x);
+    const double r = t.reference(k, fast_axis);
+    step.step(x, &r);
+  }
+  double e2 = 0.0;
+  std::uint64_t n = 0;
+  for (std::uint64_t k = k0; k < k0 + L; ++k) {
+    if (!t.linear(k)) continue;
+    const double kk = static_cast<double>(k) + d, fl = std::floor(kk);
+    const auto i = static_cast<std::uint64_t>(fl);
+    const double y = ym[i] + (kk - fl) * (ym[i + 1] - ym[i]);
+    const double e = y - t.reference(k, fast_axis);
+    e2 += e * e;
+    ++n;
+  }
+  return n ? 100.0 * std::sqrt(e2 / static_cast<double>(n)) / t.spec().raster->fast_range_um : 0.0;
 }
 
 ScanConfig two_axis_scan(const SimConfig& x, const scan::RasterSpec& r) {

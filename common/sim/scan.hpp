@@ -52,6 +52,17 @@ ScanConfig two_axis_scan(const SimConfig& x, const scan::RasterSpec& r);
 ScanConfig axis_move(const SimConfig& x, int axis, double distance, const scan::MoveLimits& limits, double hold_s);
 inline constexpr scan::MoveLimits kStepLimits{1e12, 1e18, 1e24};
 
+/// How far the loop's own reference model draws a raster's fast axis from the raster: y_m =
+/// Wm r integrated as the loop does it (loop/closed_loop.hpp: BS3, r held over each sample)
+/// from the trajectory's start, against r on the linear part of the third line (steady state;
+/// y_m read imager_timing's delay later, as the images pair them): the RMS in % of the fast
+/// range. The MRC makes y follow y_m, so this is a floor on the image's distortion that no
+/// adaptation or feedforward removes (0.036 % at 50 Hz, 0.32 % at 100 Hz, 1.21 % at 200 Hz
+/// for the paper's design and a turnaround of 0.1).
+double reference_model_error_pct(const scan::Trajectory& t, int fast_axis, const control::DesignSpec& spec);
+/// The bound validate() holds a raster's line rate to: the fast-axis error, 1 %.
+inline constexpr double kMaxReferenceModelErrorPct = 1.0;
+
 struct AxisSummary {
   loop::TrackingStats tracking;  // the whole scan, e = y - y_m
   control::PlantParameters final_estimate;

@@ -3,11 +3,14 @@
 // offline experiment.
 // Run: build/bin/bench_adaptive --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
 #include <cmath>
+#include <memory>
+#include <vector>
 
 #include <benchmark/benchmark.h>
 
 #include "estimation/estimator.hpp"
 #include "sim/experiment.hpp"
+#include "loop/run_core.hpp"
 #include "sim/scan.hpp"
 #include "twin/twin.hpp"
 
@@ -106,3 +109,83 @@ static void BM_SamplesPerAxes(benchmark::State& state) {
   state.SetLabel(std::to_string(axes) + (axes == 1 ? " axis (sim::run)" : " axes (sim::scan)"));
 }
 BENCHMARK(BM_SamplesPerAxes)->Arg(1)->Arg(2)->Arg(3)->Unit(benchmark::kMillisecond)->Iterations(5);
+
+// The loop's own tick for 1, 2 and 3 axes, what mrac-loop's RT thread computes per sample: each
+// axis's run core (ADC read, reference from the trajectory, reference model, MRC law, DAC
+// write, guard) on a converter card whose ADC channels replay what the stage measured in a
+// closed-loop scan of the same trajectory (sim::scan, recorded first): no plant simulated, no
+// estimator (the estimator service's), the law fed real measurements. Axes 0 and 1 run a
+// 50 Hz raster, axis 2 (a copy of axis x) holds. Every core has axis x's design (the cost of a
+// tick does not depend on its numbers; open loop, as here, the y design's controller is itself
+// unstable and overflows within 2 s). Compare the per-tick times.
+namespace {
+struct CardChannel {  // a card's channel as the core's DAQ: register reads and writes
+  const std::vector<double>* adc = nullptr;
+  std::uint64_t k = 0;
+  double u = 0.0;
+  nanomrac::loop::DaqResult read(double& v) noexcept {
+    v = (*adc)[k];
+    return nanomrac::loop::DaqResult::kOk;
+  }
+  nanomrac::loop::DaqResult write(double w) noexcept {
+    u = w;
+    ++k;
+    return nanomrac::loop::DaqResult::kOk;
+  }
+  [[nodiscard]] double held() const noexcept { return u; }
+  [[nodiscard]] bool saturated() const noexcept { return false; }
+};
+constexpr std::uint64_t kTicks = 200000;  // 5 s at 40 kHz, per repetition
+nanomrac::sim::ScanConfig three_axis_raster() {
+  nanomrac::scan::RasterSpec r;
+  r.lines = 256;
+  r.turnaround = 0.1;
+  nanomrac::sim::ScanConfig c = nanomrac::sim::two_axis_scan(nanomrac::sim::SimConfig{}, r);
+  c.axes.push_back(c.axes[0]);
+  c.trajectory.axes = 3;
+  c.trajectory.travel[2] = c.trajectory.travel[0];
+  c.trajectory.waves[2].kind = nanomrac::scan::WaveKind::kHold;
+  c.stage.axis[2] = nanomrac::twin::TwinParams{};
+  return c;
+}
+}  // namespace
+
+static void BM_LoopTickPerAxes(benchmark::State& state) {
+  const int axes = static_cast<int>(state.range(0));
+  const nanomrac::sim::ScanConfig c = three_axis_raster();
+  static const std::vector<std::vector<double>> adc = [&] {  // each axis's measured y, once
+    std::vector<std::vector<double>> y(3);
+    nanomrac::sim::scan(c, {}, [&](std::uint64_t, const nanomrac::loop::LoopSample* s) {
+      for (int a = 0; a < 3; ++a) y[a].push_back(s[a].y);
+    });
+    return y;
+  }();
+  if (adc[0].size() < kTicks) {
+    state.SkipWithError("the recorded scan is shorter than the ticks");
+    return;
+  }
+  const nanomrac::scan::Trajectory traj(c.trajectory);
+  std::vector<std::unique_ptr<nanomrac::loop::RunCore>> cores;
+  std::vector<CardChannel> ch(3);
+  nanomrac::loop::LoopSample s[3];
+  for (int a = 0; a < axes; ++a) {
+    nanomrac::loop::CoreConfig cc = nanomrac::sim::core_config(c.axes[0]);
+    cc.trajectory = &traj;
+    cc.axis = a;
+    cores.push_back(std::make_unique<nanomrac::loop::RunCore>(cc, nanomrac::loop::initial_estimate(c.axes[0].experiment),
+                                                              c.axes[0].guard, 40000.0, /*timed=*/false));
+    ch[a].adc = &adc[a];
+  }
+  std::uint64_t k = 0;
+  for (auto _ : state) {
+    for (int a = 0; a < axes; ++a)
+      if (const auto st = cores[a]->tick(ch[a], k, s[a]); st != nanomrac::loop::RunCore::Step::kOk && st != nanomrac::loop::RunCore::Step::kGuard) {
+        state.SkipWithError(("axis " + std::to_string(a) + ": " + cores[a]->describe(st, k)).c_str());
+        break;
+      }
+    ++k;
+  }
+  benchmark::DoNotOptimize(s);
+  state.SetLabel(std::to_string(axes) + (axes == 1 ? " axis" : " axes"));
+}
+BENCHMARK(BM_LoopTickPerAxes)->Arg(1)->Arg(2)->Arg(3)->Iterations(kTicks);

@@ -56,6 +56,9 @@ TEST(MracScanCli, WhatCannotBeScannedIsNamed) {
   r = mrac_scan("--line-rate 200 --pixels 256");
   EXPECT_EQ(r.code, 2) << r.out;
   EXPECT_NE(r.out.find("each pixel needs a sample of its own"), std::string::npos) << r.out;
+  r = mrac_scan("--line-rate 200 --pixels 64");
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("raster.line_rate_hz = 200: the loop cannot follow it"), std::string::npos) << r.out;
   r = mrac_scan("--range 140");
   EXPECT_EQ(r.code, 2) << r.out;
   EXPECT_NE(r.out.find("beyond axis x's travel"), std::string::npos) << r.out;

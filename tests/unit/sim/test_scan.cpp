@@ -178,6 +178,42 @@ TEST(Scan, AStepSettlesAsTheReferenceModelAndTheStageFollows) {
   }
 }
 
+// A line rate the loop cannot follow is refused at configure time: the reference model alone
+// (which the MRC makes y follow) draws the raster's linear part further off than 1 % of the
+// range. Its figure falls with the line rate and with a wider turnaround; on a pure ramp (no
+// turnaround transient left in the linear part: a long line) it vanishes, the delay being
+// exactly the imager's.
+TEST(Scan, ALineRateTheLoopCannotFollowIsRefusedWithTheReason) {
+  const control::DesignSpec spec = SimConfig{}.estimator.spec;
+  auto err = [&](double rate, double phi) {
+    scan::RasterSpec r = raster(4, 32);
+    r.line_rate_hz = rate;
+    r.turnaround = phi;
+    ScanConfig c = two_axis_scan(SimConfig{}, r);
+    return reference_model_error_pct(scan::Trajectory(c.trajectory), 0, spec);
+  };
+  const double e5 = err(5, 0.1), e50 = err(50, 0.1), e100 = err(100, 0.1), e200 = err(200, 0.1), e200w = err(200, 0.3);
+  std::printf("[test] the reference model's own RMS error over the linear part: 5 Hz %.4f %%, 50 Hz %.3f %%, 100 Hz %.3f %%, "
+              "200 Hz %.3f %% (turnaround 0.3: %.3f %%)\n", e5, e50, e100, e200, e200w);
+  EXPECT_LT(e5, 1e-3);
+  EXPECT_LT(e50, e100);
+  EXPECT_LT(e100, kMaxReferenceModelErrorPct);
+  EXPECT_GT(e200, kMaxReferenceModelErrorPct);
+  EXPECT_LT(e200w, e200);
+  scan::RasterSpec r = raster(4, 32);
+  r.line_rate_hz = 200;
+  try {
+    validate(two_axis_scan(SimConfig{}, r));
+    ADD_FAILURE() << "200 Hz taken";
+  } catch (const std::invalid_argument& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("raster.line_rate_hz = 200: the loop cannot follow it"), std::string::npos) << m;
+    EXPECT_NE(m.find("beyond 1 %"), std::string::npos) << m;
+  }
+  r.turnaround = 0.3;
+  EXPECT_NO_THROW(validate(two_axis_scan(SimConfig{}, r)));
+}
+
 TEST(Scan, AFaultOnOneAxisStopsEveryAxisAndNamesIt) {
   ScanConfig c = two_axis_scan(SimConfig{}, raster(8, 64));
   c.axes[1].guard.max_position_um = 2.0;  // the slow axis's rows reach 2.6 um
