@@ -102,9 +102,11 @@ int run_scan(ScanCommand& c, std::ostream& out, std::ostream& err) {
         throw InputError(e.what());
       }
     }
-    scan::RasterSpec r;
-    r.line_rate_hz = c.line_rate;
-    r.fast_range_um = c.range;
+    // The run a raster is (loop::RunSpec), scanned as mrac-loop scans it (sim::scan_config).
+    loop::RunSpec& r = x.experiment;
+    r.reference = loop::ReferenceKind::kRaster;
+    r.fr_hz = c.line_rate;
+    r.amplitude_um = 0.5 * c.range;
     r.slow_range_um = c.slow_range;
     r.lines = c.lines;
     r.pixels = c.pixels;
@@ -113,7 +115,7 @@ int run_scan(ScanCommand& c, std::ostream& out, std::ostream& err) {
     sim::ScanConfig cfg;
     try {
       r.slow = scan::parse_slow_mode(c.slow);
-      cfg = sim::two_axis_scan(x, r);
+      cfg = sim::scan_config(x);
       if (c.no_coupling) cfg.stage.coupling = {};
       cfg.stage.surface->pitch_um = c.pitch;
       cfg.stage.surface->step_um = 1e-3 * c.step_nm;

@@ -46,7 +46,12 @@ struct Enumerators<LoopSettings::Daq> {
 template <>
 struct Enumerators<loop::ReferenceKind> {
   using E = loop::ReferenceKind;
-  static constexpr E kAll[] = {E::kTriangle, E::kSine};
+  static constexpr E kAll[] = {E::kTriangle, E::kSine, E::kRaster};
+};
+template <>
+struct Enumerators<scan::SlowMode> {
+  using E = scan::SlowMode;
+  static constexpr E kAll[] = {E::kStaircase, E::kRamp};
 };
 
 template <class E>

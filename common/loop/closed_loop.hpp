@@ -78,6 +78,8 @@ struct LoopSample {
   std::uint32_t flags = 0;
   std::uint64_t theta_seq = 0;                 // theta_c in force at k
   std::int64_t applied_publish_ns = 0;         // of the theta_c applied at k (flag set)
+  std::uint32_t axis = 0;                      // the stage's axis (a scan's; 0: a run of one axis)
+  double height = 0.0;                         // a scan's height channel at k (on axis 0's sample)
 };
 
 enum class TickResult { kOk, kNonFiniteInput, kNonFiniteOutput };

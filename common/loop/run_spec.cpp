@@ -7,16 +7,19 @@
 
 namespace nanomrac::loop {
 
-const char* to_string(ReferenceKind k) noexcept { return k == ReferenceKind::kSine ? "sine" : "triangle"; }
+const char* to_string(ReferenceKind k) noexcept {
+  return k == ReferenceKind::kSine ? "sine" : k == ReferenceKind::kRaster ? "raster" : "triangle";
+}
 
 ReferenceKind parse_reference_kind(const std::string& s) {
   if (s == "triangle") return ReferenceKind::kTriangle;
   if (s == "sine") return ReferenceKind::kSine;
-  throw std::invalid_argument("reference = '" + s + "' is unknown (allowed: triangle, sine)");
+  if (s == "raster") return ReferenceKind::kRaster;
+  throw std::invalid_argument("reference = '" + s + "' is unknown (allowed: triangle, sine, raster)");
 }
 
 std::uint64_t RunSpec::samples(double fs) const noexcept {
-  return unlimited() ? 0 : static_cast<std::uint64_t>(std::llround(duration_s * fs));
+  return unlimited() || raster() ? 0 : static_cast<std::uint64_t>(std::llround(duration_s * fs));
 }
 
 RunSpec preset(const std::string& name) {
@@ -35,7 +38,21 @@ RunSpec preset(const std::string& name) {
 }
 
 void validate(const RunSpec& s, bool allow_unlimited) {
-  const bool unlimited_ok = allow_unlimited && s.duration_s == 0.0;
+  if (s.raster()) {
+    // The raster's own checks (its line rate against fs, its travel) are the trajectory's and
+    // sim::validate's; these are the keys' ranges.
+    auto in = [](const char* key, double v, double lo, double hi, const char* unit = "") {
+      if (!(v >= lo && v <= hi))
+        throw std::invalid_argument(std::string("experiment.") + key + " = " + control::format_number(v) + unit +
+                                    " is out of range [" + control::format_number(lo) + ", " + control::format_number(hi) + "]");
+    };
+    in("lines", s.lines, 1, 4096);
+    in("pixels", s.pixels, 2, kMaxLinePixels);
+    in("frames", s.frames, allow_unlimited ? 0 : 1, 1000);
+    in("turnaround", s.turnaround, 0.0, 0.5);
+    in("slow_range_um", s.slow_range_um, 0.0, 200.0, " um");
+  }
+  const bool unlimited_ok = s.raster() || (allow_unlimited && s.duration_s == 0.0);
   if (!unlimited_ok && (!(s.duration_s > 0.0) || !std::isfinite(s.duration_s) || s.duration_s > 86400.0))
     throw std::invalid_argument("experiment.duration_s = " + control::format_number(s.duration_s) + " s is out of range " +
                                 (allow_unlimited ? "(0, 86400], or 0 for until stopped" : "(0, 86400]"));
@@ -81,6 +98,7 @@ double triangle(double t, double a, double f) noexcept {
 }
 
 double reference(const RunSpec& s, double t) noexcept {
+  // (A raster's references are its trajectory's: loop::CoreConfig::trajectory.)
   return s.reference == ReferenceKind::kSine ? s.amplitude_um * std::sin(2.0 * M_PI * s.fr_hz * t)
                                              : triangle(t, s.amplitude_um, s.fr_hz);
 }

@@ -13,15 +13,16 @@
 #include <string>
 
 #include "control/plant_model.hpp"
+#include "scan/trajectory.hpp"
 
 namespace nanomrac::loop {
 
-enum class ReferenceKind { kTriangle, kSine };
+enum class ReferenceKind { kTriangle, kSine, kRaster };
 /// How the loop is clocked: realtime (absolute-deadline timer), lockstep (paced by the DAQ,
 /// theta_c applied exactly at valid_from), freerun (as fast as possible).
 enum class Clock { kRealtime, kLockstep, kFreerun };
 const char* to_string(ReferenceKind k) noexcept;
-/// triangle | sine; throws std::invalid_argument naming the allowed values.
+/// triangle | sine | raster; throws std::invalid_argument naming the allowed values.
 ReferenceKind parse_reference_kind(const std::string& s);
 
 struct RunSpec {
@@ -36,14 +37,26 @@ struct RunSpec {
   double initial_estimate_scale = 1.0;  // theta_hat(0) = scale x Table I without payload
   std::optional<control::PlantParameters> initial_estimate;  // overrides the scale
   std::optional<Clock> clock;           // services: nullopt = the loop's configured clock
+  // A raster scan of the two-axis stage (reference raster; docs/scanning.md): fr_hz is its line
+  // rate and 2 amplitude_um its fast range; its length is the scan's (duration_s unused).
+  int lines = 256;                      // rows per frame
+  int pixels = 256;                     // pixels per trace (<= kMaxLinePixels through the services)
+  int frames = 1;                       // 0: continuous (services only)
+  double turnaround = 0.1;              // fraction of each half-line spent turning
+  double slow_range_um = 6.0;
+  scan::SlowMode slow = scan::SlowMode::kStaircase;
 
-  [[nodiscard]] bool unlimited() const noexcept { return duration_s == 0.0; }
-  /// Samples in the run at fs (0 when unlimited).
+  [[nodiscard]] bool raster() const noexcept { return reference == ReferenceKind::kRaster; }
+  [[nodiscard]] bool unlimited() const noexcept { return raster() ? frames == 0 : duration_s == 0.0; }
+  /// Samples in the run at fs (0 when unlimited; a raster's are its scan's: sim::scan_config).
   [[nodiscard]] std::uint64_t samples(double fs) const noexcept;
 };
 
 /// payload-step | stationary-1 | stationary-2 | stationary-3; throws std::invalid_argument.
 RunSpec preset(const std::string& name);
+
+/// Pixels per line a raster through the services may have (the ScanLine message's rows).
+inline constexpr int kMaxLinePixels = 1024;
 
 /// Throws std::invalid_argument naming the bad value and its range. allow_unlimited:
 /// duration 0 (until stopped) is accepted (the services; not an offline run).

@@ -11,7 +11,7 @@
 
 #include "control/linear_bs3.hpp"
 #include "control/state_space.hpp"
-#include "loop/daq.hpp"
+#include "loop/stage_daq.hpp"
 #include "sim/axis_run.hpp"
 
 namespace nanomrac::sim {
@@ -21,35 +21,6 @@ namespace {
 constexpr std::uint64_t kScanRunId = 1;
 
 const char* axis_name(int a) { return a == 0 ? "x" : a == 1 ? "y" : "z"; }
-
-// One axis's channel of the stage's converter card, as a DAQ for that axis's run core: the
-// first axis's read samples every channel at one instant (the ADCs, the height channel and the
-// coupled motion for the sample); each axis's write drives its own DAC and advances its axis.
-class StageChannel {
- public:
-  StageChannel(twin::StageTwin& st, int axis, double* adc, double* height)
-      : st_(st), axis_(axis), adc_(adc), height_(height) {}
-  loop::DaqResult read(double& y) noexcept {
-    if (axis_ == 0) {
-      st_.read_adc(adc_);
-      *height_ = st_.read_height();
-    }
-    y = adc_[axis_];
-    return loop::DaqResult::kOk;
-  }
-  loop::DaqResult write(double u) noexcept {
-    st_.write_axis(axis_, u);
-    return loop::DaqResult::kOk;
-  }
-  [[nodiscard]] double held() const noexcept { return st_.axis(axis_).dac_value(); }
-  [[nodiscard]] bool saturated() const noexcept { return st_.axis(axis_).saturated(); }
-
- private:
-  twin::StageTwin& st_;
-  int axis_;
-  double* adc_;
-  double* height_;
-};
 
 }  // namespace
 
@@ -128,6 +99,22 @@ double reference_model_error_pct(const scan::Trajectory& t, int fast_axis, const
   return n ? 100.0 * std::sqrt(e2 / static_cast<double>(n)) / t.spec().raster->fast_range_um : 0.0;
 }
 
+ScanConfig scan_config(const SimConfig& x) {
+  const loop::RunSpec& s = x.experiment;
+  if (!s.raster())
+    throw std::invalid_argument(std::string("experiment.reference = ") + loop::to_string(s.reference) + ": not a raster scan");
+  scan::RasterSpec r;
+  r.line_rate_hz = s.fr_hz;
+  r.fast_range_um = 2.0 * s.amplitude_um;
+  r.slow_range_um = s.slow_range_um;
+  r.lines = s.lines;
+  r.pixels = s.pixels;
+  r.frames = s.frames;
+  r.turnaround = s.turnaround;
+  r.slow = s.slow;
+  return two_axis_scan(x, r);
+}
+
 ScanConfig two_axis_scan(const SimConfig& x, const scan::RasterSpec& r) {
   ScanConfig c;
   c.stage = twin::two_axis_stage();
@@ -137,6 +124,7 @@ ScanConfig two_axis_scan(const SimConfig& x, const scan::RasterSpec& r) {
   y.twin.after = c.stage.axis[1].after;
   y.twin.seed = c.stage.axis[1].seed;
   y.experiment.initial_estimate = c.stage.axis[1].before;  // its design on its own model
+  y.harmonics = 0;  // the harmonic feedforward is the fast axis's (periodic at the line rate)
   for (SimConfig& a : c.axes) {
     a.experiment.payload_at_start = false;
     a.experiment.change_time_s = std::numeric_limits<double>::infinity();
@@ -163,52 +151,63 @@ ScanConfig axis_move(const SimConfig& x, int axis, double distance, const scan::
   return c;
 }
 
-ScanResult scan(const ScanConfig& cfg, const std::function<void(const scan::LineMetrics&)>& on_line,
-                const std::function<void(std::uint64_t, const loop::LoopSample*)>& on_sample) {
+ScanPlan plan_scan(const ScanConfig& cfg, const scan::Trajectory& traj, loop::ApplyPolicy policy) {
   validate(cfg);
-  const scan::Trajectory traj(cfg.trajectory);
+  ScanPlan p;
   const int n_axes = static_cast<int>(cfg.axes.size());
   const std::uint64_t n = traj.length();
   const double h = 1.0 / cfg.trajectory.fs;
   // Each axis's run: its twin (twin_params of its own run), its core on its trajectory axis.
-  twin::StageParams sp = cfg.stage;
-  sp.axes = n_axes;
-  std::vector<SimConfig> runs = cfg.axes;
-  std::vector<std::unique_ptr<AxisRun>> axes;
+  p.stage = cfg.stage;
+  p.stage.axes = n_axes;
+  p.runs = cfg.axes;
   for (int a = 0; a < n_axes; ++a) {
-    runs[a].experiment.duration_s = static_cast<double>(n) * h;
-    validate(runs[a]);
-    sp.axis[a] = twin_params(runs[a]);
+    p.runs[a].experiment.duration_s = static_cast<double>(n) * h;
+    validate(p.runs[a]);
+    p.stage.axis[a] = twin_params(p.runs[a]);
     // A stage's axes have dynamics of their own (the run's twin; Table I is axis x's), and a
     // scan changes no payload.
-    sp.axis[a].before = runs[a].twin.before;
-    sp.axis[a].after = runs[a].twin.after;
-    sp.axis[a].change_time_s = std::numeric_limits<double>::infinity();
-    loop::CoreConfig core = core_config(runs[a]);
+    p.stage.axis[a].before = p.runs[a].twin.before;
+    p.stage.axis[a].after = p.runs[a].twin.after;
+    p.stage.axis[a].change_time_s = std::numeric_limits<double>::infinity();
+    loop::CoreConfig core = core_config(p.runs[a], policy);
     core.trajectory = &traj;
     core.axis = a;
-    axes.push_back(std::make_unique<AxisRun>(runs[a], core, kScanRunId));
+    p.cores.push_back(core);
   }
-  twin::StageTwin stage(sp);
-  double adc[scan::kMaxAxes] = {}, height = 0.0;
-  std::vector<StageChannel> channels;
-  channels.reserve(n_axes);
-  for (int a = 0; a < n_axes; ++a) channels.emplace_back(stage, a, adc, &height);
+  std::uint64_t lag = 0;
+  if (cfg.trajectory.raster) {
+    if (cfg.delay_compensation) p.timing = imager_timing(cfg.axes[cfg.trajectory.raster->fast_axis].estimator.spec);
+    lag = scan::ScanImager(traj, 0.0, p.timing).lag();
+  }
+  // The imager works lag() samples behind: the stage holds at the trajectory's end for them.
+  p.samples = n + lag + static_cast<std::uint64_t>(std::llround(cfg.hold_after_s * cfg.trajectory.fs));
+  return p;
+}
+
+ScanResult scan(const ScanConfig& cfg, const std::function<void(const scan::LineMetrics&)>& on_line,
+                const std::function<void(std::uint64_t, const loop::LoopSample*)>& on_sample) {
+  validate(cfg);
+  const scan::Trajectory traj(cfg.trajectory);
+  const ScanPlan plan = plan_scan(cfg, traj);
+  const int n_axes = static_cast<int>(cfg.axes.size());
+  const double h = 1.0 / cfg.trajectory.fs;
+  std::vector<std::unique_ptr<AxisRun>> axes;
+  for (int a = 0; a < n_axes; ++a) axes.push_back(std::make_unique<AxisRun>(plan.runs[a], plan.cores[a], kScanRunId));
+  loop::StageDaq stage(plan.stage);
   // Images of a raster only (a move, sine or table is a run of its samples).
   const bool raster = cfg.trajectory.raster.has_value();
   const int fast = raster ? cfg.trajectory.raster->fast_axis : 0, slow = raster ? cfg.trajectory.raster->slow_axis : 0;
   std::optional<scan::ScanImager> imager;
-  if (raster)
-    imager.emplace(traj, 0.0, cfg.delay_compensation ? imager_timing(cfg.axes[fast].estimator.spec) : scan::ImagerTiming{});
-  // The imager works lag() samples behind: the stage holds at the trajectory's end for them.
-  const std::uint64_t total = n + (imager ? imager->lag() : 0) + static_cast<std::uint64_t>(std::llround(cfg.hold_after_s * cfg.trajectory.fs));
+  if (raster) imager.emplace(traj, 0.0, plan.timing);
+  const std::uint64_t total = plan.samples;
   std::vector<loop::TrackingMetrics> metrics(n_axes);
   ScanResult res;
   loop::LoopSample s[scan::kMaxAxes];
   for (std::uint64_t k = 0; k < total; ++k) {
     bool stop = false;
     for (int a = 0; a < n_axes && !stop; ++a) {
-      const AxisRun::Out o = axes[a]->step(channels[a], k, s[a]);
+      const AxisRun::Out o = axes[a]->step(stage.channel(a), k, s[a]);
       if (!o.sampled || o.step == loop::RunCore::Step::kGuard) {
         // One axis's fault ends the scan for every axis (the services: every DAC safe).
         res.diverged = true;
@@ -233,7 +232,7 @@ ScanResult scan(const ScanConfig& cfg, const std::function<void(const scan::Line
     ss.ym_fast = s[fast].ym;
     ss.r_slow = s[slow].r;
     ss.y_slow = s[slow].y;
-    ss.height = height;
+    ss.height = stage.height();
     if (imager->add(ss)) {
       res.lines.push_back(imager->line().m);
       if (on_line) on_line(imager->line().m);

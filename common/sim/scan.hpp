@@ -41,9 +41,16 @@ scan::ImagerTiming imager_timing(const control::DesignSpec& spec);
 /// Throws std::invalid_argument naming the bad value.
 void validate(const ScanConfig& c);
 
+/// The scan of a run whose experiment is a raster (loop::RunSpec: reference raster, its line
+/// rate fr_hz, fast range 2 amplitude_um, lines, pixels, frames, turnaround, slow range and
+/// mode): two_axis_scan of `x` and that raster — what `mrac scan` and mrac-loop both run.
+/// Throws std::invalid_argument for a run that is not a raster.
+ScanConfig scan_config(const SimConfig& x);
+
 /// The documented two-axis scan (docs/scanning.md): x the run of `x` (the paper's stage), y
 /// the slower axis of twin::two_axis_stage() with its design on its own model (its Table I
-/// as the initial estimate), the stage's coupling and grating, and raster `r` on axes 0, 1.
+/// as the initial estimate, no harmonic feedforward), the stage's coupling and grating, and
+/// raster `r` on axes 0, 1.
 ScanConfig two_axis_scan(const SimConfig& x, const scan::RasterSpec& r);
 
 /// A point-to-point move of `axis` of the same two-axis stage (two_axis_scan's axes, coupling
@@ -62,6 +69,21 @@ inline constexpr scan::MoveLimits kStepLimits{1e12, 1e18, 1e24};
 double reference_model_error_pct(const scan::Trajectory& t, int fast_axis, const control::DesignSpec& spec);
 /// The bound validate() holds a raster's line rate to: the fast-axis error, 1 %.
 inline constexpr double kMaxReferenceModelErrorPct = 1.0;
+
+/// What a scan runs, derived once for sim::scan and for mrac-loop's raster runs: each axis's run
+/// (its experiment lasting the trajectory, validated), its core's configuration (on its
+/// trajectory axis, `t`, which must outlive the cores), the stage's twin (each axis's twin from
+/// its run: its own dynamics, no payload change), the imager's timing, and how many samples
+/// the scan has (the trajectory, the imager's lag and the hold after it).
+struct ScanPlan {
+  std::vector<SimConfig> runs;
+  std::vector<loop::CoreConfig> cores;
+  twin::StageParams stage;
+  scan::ImagerTiming timing;
+  std::uint64_t samples = 0;
+};
+/// Validates `c` (throws std::invalid_argument naming the value); `t` is Trajectory(c.trajectory).
+ScanPlan plan_scan(const ScanConfig& c, const scan::Trajectory& t, loop::ApplyPolicy policy = loop::ApplyPolicy::kAtValidFrom);
 
 struct AxisSummary {
   loop::TrackingStats tracking;  // the whole scan, e = y - y_m

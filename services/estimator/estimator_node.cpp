@@ -8,6 +8,7 @@
 #include "dds/convert.hpp"
 #include "rt/rt_bootstrap.hpp"
 #include "sim/experiment.hpp"
+#include "sim/scan.hpp"
 
 namespace nanomrac::services {
 
@@ -24,16 +25,38 @@ void EstimatorNode::begin_run(const msg::RunInfo& info) {
   const loop::RunSpec spec = dds::from_msg(info.spec());
   const sim::SimConfig s = sim::from_config(cfg, spec);
   ecfg_ = sim::estimator_config(s);
-  est_ = std::make_unique<estimation::RunEstimator>(ecfg_, loop::initial_estimate(spec), spec.adapt,
-                                                    static_cast<std::uint64_t>(ecfg_.map_every),
-                                                    static_cast<std::uint64_t>(s.theta_delay));
+  more_.clear();
+  if (spec.raster()) {
+    // Each axis's run as the offline scan derives it (sim::plan_scan): its estimator as
+    // sim::AxisRun makes it.
+    const sim::ScanConfig sc = sim::scan_config(s);
+    const scan::Trajectory t(sc.trajectory);
+    const sim::ScanPlan plan = sim::plan_scan(sc, t);
+    for (std::size_t a = 0; a < plan.runs.size(); ++a) {
+      const sim::SimConfig& r = plan.runs[a];
+      auto e = std::make_unique<estimation::RunEstimator>(sim::estimator_config(r), loop::initial_estimate(r.experiment),
+                                                          r.experiment.adapt, static_cast<std::uint64_t>(r.estimator.map_every),
+                                                          static_cast<std::uint64_t>(r.theta_delay));
+      if (a == 0) {
+        ecfg_ = sim::estimator_config(r);
+        est_ = std::move(e);
+      } else {
+        more_.push_back(std::move(e));
+      }
+    }
+  } else {
+    est_ = std::make_unique<estimation::RunEstimator>(ecfg_, loop::initial_estimate(spec), spec.adapt,
+                                                      static_cast<std::uint64_t>(ecfg_.map_every),
+                                                      static_cast<std::uint64_t>(s.theta_delay));
+  }
   run_ = info;
   run_id_ = info.run_id();
   config_id_ = info.config().config_id();
   published_ = 0;
   set_state(msg::STATE_ACTIVE, "run " + std::to_string(run_id_) + ": " + estimation::to_string(ecfg_.law.kind) +
                                    " law, map every " + std::to_string(est_->map_every()) + ", valid_from = k + " +
-                                   std::to_string(est_->theta_delay()) + (spec.adapt ? "" : ", adaptation frozen"));
+                                   std::to_string(est_->theta_delay()) + (spec.adapt ? "" : ", adaptation frozen") +
+                                   (more_.empty() ? "" : ", " + std::to_string(1 + more_.size()) + " axes"));
   // Blocks of this run that came before its announcement, in order.
   std::deque<msg::SampleBlock> early;
   early.swap(early_);
@@ -84,6 +107,7 @@ void EstimatorNode::take_state() {
       ended_processed_ = processed();
       ended_gaps_ = gaps();
       est_.reset();
+      more_.clear();
       set_state(msg::STATE_INACTIVE, "run " + std::to_string(run_id_) + " ended");
     }
   }
@@ -101,44 +125,51 @@ void EstimatorNode::process(const msg::SampleBlock& b) {
     }
   }
   if (!est_ || state_ != msg::STATE_ACTIVE) return;
+  estimation::RunEstimator* const est = estimator_of(b.axis());
+  if (!est) {
+    ++dropped_blocks_;  // an axis this run does not have
+    return;
+  }
+  const std::string axis = more_.empty() ? "" : std::string(" axis ") + (b.axis() == 0 ? "x" : b.axis() == 1 ? "y" : "z");
   for (std::uint32_t i = 0; i < b.count(); ++i) {
     const std::uint64_t k = b.first_k() + i;
-    const estimation::RunEstimator::Step st = est_->sample(k, b.u()[i], b.y()[i]);
+    const estimation::RunEstimator::Step st = est->sample(k, b.u()[i], b.y()[i]);
     if (st.joined)
-      spdlog::info("mrac-estimator: joined run {} at sample {}; warming up until sample {}", run_id_, k,
-                   est_->quiet_until());
+      spdlog::info("mrac-estimator: joined run {}{} at sample {}; warming up until sample {}", run_id_, axis, k,
+                   est->quiet_until());
     if (st.gap)
       spdlog::warn("mrac-estimator: gap in the samples: expected {}, got {} (gap {} skipped)", st.expected_before, k,
-                   est_->gaps());
+                   est->gaps());
     if (st.restarted) {
       // The adaptation diverged: publish nothing of it. Start again from the run's
       // initial estimate, quiet for the warm-up; the loop runs on its last good theta_c
       // meanwhile (and declares this estimator lost if it stays silent too long).
-      spdlog::error("mrac-estimator: run {}: {} (restart {}), quiet until sample {}", run_id_,
-                    estimation::describe_restart(st, k), est_->restarts(), est_->quiet_until());
-      reason_ = "run " + std::to_string(run_id_) + ": estimate diverged at sample " + std::to_string(k) +
-                ", re-initialised " + std::to_string(est_->restarts()) + " time(s)";
+      spdlog::error("mrac-estimator: run {}{}: {} (restart {}), quiet until sample {}", run_id_, axis,
+                    estimation::describe_restart(st, k), est->restarts(), est->quiet_until());
+      reason_ = "run " + std::to_string(run_id_) + axis + ": estimate diverged at sample " + std::to_string(k) +
+                ", re-initialised " + std::to_string(est->restarts()) + " time(s)";
       publish_status();
       continue;
     }
     if (!st.publish) continue;
     // A slot of the absolute schedule: the theta_c in force after this sample, sent with
     // the block's other slots.
-    const estimation::Estimator& e = est_->estimator();
-    if (pending_.count() == msg::kThetaSlots) flush_slots();
-    dds::add_slot(pending_, dds::to_slot(est_->sequence(k), est_->valid_from(k), k, e.theta_c(), st.p,
+    const estimation::Estimator& e = est->estimator();
+    if (pending_.count() == msg::kThetaSlots) flush_slots(*est, b.axis());
+    dds::add_slot(pending_, dds::to_slot(est->sequence(k), est->valid_from(k), k, e.theta_c(), st.p,
                                          e.law().normalised_error()));
     ++published_;
   }
-  flush_slots();
+  flush_slots(*est, b.axis());
 }
 
-void EstimatorNode::flush_slots() {
+void EstimatorNode::flush_slots(const estimation::RunEstimator& est, std::uint32_t axis) {
   if (pending_.count() == 0) return;
-  const estimation::Estimator& e = est_->estimator();
+  const estimation::Estimator& e = est.estimator();
   pending_.run_id(run_id_);
+  pending_.axis(axis);
   pending_.refusals(e.refusals());
-  pending_.gaps(est_->gaps());
+  pending_.gaps(est.gaps());
   pending_.adapting(e.adapting());
   pending_.publish_ns(static_cast<std::uint64_t>(rt::PeriodicClock::now_ns()));
   theta_.write_blocking(pending_, [this] { return stop_.load(); });
@@ -158,6 +189,7 @@ msg::CommandReply EstimatorNode::execute(const msg::Command& c) {
         why = std::string("refused: no run in progress (state ") + dds::to_string(state_) + ")";
       } else {
         est_->set_adapting(c.kind() == msg::CMD_RESUME_ADAPTATION);
+        for (auto& m : more_) m->set_adapting(c.kind() == msg::CMD_RESUME_ADAPTATION);
         why = std::string("adaptation ") + (est_->adapting() ? "resumed" : "frozen") + " in run " + std::to_string(run_id_);
       }
       break;
@@ -167,6 +199,7 @@ msg::CommandReply EstimatorNode::execute(const msg::Command& c) {
         why = std::string("refused: no run in progress (state ") + dds::to_string(state_) + ")";
       } else {
         est_->reset();
+        for (auto& m : more_) m->reset();
         why = "estimator reset to the run's initial estimate in run " + std::to_string(run_id_);
       }
       break;

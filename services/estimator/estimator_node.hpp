@@ -17,12 +17,16 @@
 // under the new sequence number, so the loop gets one per slot. Joining a run under way
 // (first sample k > 0), it warms up for 1 s before publishing. Gap policy: a missing range
 // of sample indices is counted and skipped; the filters carry on from the next sample.
+// A raster run (docs/scanning.md) has an estimator per axis, each on the samples of its axis
+// (SampleBlock.axis) with its axis's design and initial estimate (sim::plan_scan, as the
+// offline scan), publishing theta_c for that axis (ControllerParams.axis).
 
 #include <atomic>
 #include <chrono>
 #include <deque>
 #include <memory>
 #include <optional>
+#include <vector>
 
 #include "config/service_config.hpp"
 #include "dds/dds.hpp"
@@ -46,13 +50,18 @@ class EstimatorNode : private FollowerNode {
   void begin_run(const msg::RunInfo& info);
   void process(const msg::SampleBlock& b);
   msg::CommandReply execute(const msg::Command& c);
+  // Of axis x (a raster's estimators each have their own; NodeStatus reports axis x's).
   [[nodiscard]] std::uint64_t processed() const override { return est_ ? est_->processed() : ended_processed_; }
   [[nodiscard]] std::uint64_t gaps() const override { return est_ ? est_->gaps() : ended_gaps_; }
+  /// The estimator of a block's axis (null: an axis this run does not have).
+  [[nodiscard]] estimation::RunEstimator* estimator_of(std::uint32_t axis) noexcept {
+    return axis == 0 ? est_.get() : axis <= more_.size() ? more_[axis - 1].get() : nullptr;
+  }
 
   const std::atomic<bool>& stop_;
   dds::Reader<msg::SampleBlock> blocks_;
-  /// Sends the slots of `pending_` (if any) and empties it.
-  void flush_slots();
+  /// Sends the slots of `pending_` (if any), estimated by `est` of `axis`, and empties it.
+  void flush_slots(const estimation::RunEstimator& est, std::uint32_t axis);
 
   dds::Writer<msg::ControllerParams> theta_;
   msg::ControllerParams pending_;  // the slots of the block being processed
@@ -60,7 +69,8 @@ class EstimatorNode : private FollowerNode {
   std::optional<msg::RunInfo> run_;
   std::optional<msg::RunInfo> waiting_;  // announced, not begun: no samples writer matched yet
   void try_begin(const msg::RunInfo& r);
-  std::unique_ptr<estimation::RunEstimator> est_;  // the run's (shared with mrac replay)
+  std::unique_ptr<estimation::RunEstimator> est_;  // the run's (shared with mrac replay); a raster's axis x
+  std::vector<std::unique_ptr<estimation::RunEstimator>> more_;  // a raster's other axes (y)
   std::uint64_t published_ = 0, dropped_blocks_ = 0, ended_processed_ = 0, ended_gaps_ = 0;
   static constexpr std::size_t kEarlyBlocks = 2000;  // 10 s of samples
   std::deque<msg::SampleBlock> early_;               // of a run not announced yet

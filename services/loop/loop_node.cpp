@@ -27,6 +27,7 @@ LoopNode::LoopNode(const config::ServiceConfig& boot, dds::Participant& part)
       run_out_(part, dds::topics::kRun),
       summary_out_(part, dds::topics::kRunSummary),
       samples_(part, dds::topics::kSamples, &sample_readers_),
+      lines_(part, dds::topics::kScanLine),
       theta_(part, dds::topics::kThetaC, theta_writers_),
       node_status_(part, dds::topics::kNodeStatus),
       // The DDS DAQ's endpoints exist from the start and outlive every configuration, so that
@@ -187,7 +188,8 @@ std::uint64_t LoopNode::start_run(const RunSpec& spec) {
       std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch()).count());
   plan.run_id = std::max(run_id_ + 1, now_us);
   auto engine = std::make_unique<RunEngine>(plan, *daq_, *ring_, &samples_, &theta_,
-                                            [this, id = plan.run_id] { return estimator_ready(id); });  // throws on a bad setting
+                                            [this, id = plan.run_id] { return estimator_ready(id); },
+                                            &lines_);  // throws on a bad setting
   run_id_ = plan.run_id;
   run_spec_msg_ = dds::to_msg(spec);
   run_clock_ = plan.clock;

@@ -24,10 +24,25 @@ int late_bin(std::int64_t late_ns) noexcept {
   return 7;
 }
 
-CoreConfig core_config(const RunPlan& p) {
-  return sim::core_config(sim::from_config(p.cfg, p.spec),
-                          p.clock == Clock::kRealtime ? ApplyPolicy::kOnArrival : ApplyPolicy::kAtValidFrom);
+ApplyPolicy policy_of(const RunPlan& p) {
+  return p.clock == Clock::kRealtime ? ApplyPolicy::kOnArrival : ApplyPolicy::kAtValidFrom;
 }
+
+CoreConfig core_config(const RunPlan& p) { return sim::core_config(sim::from_config(p.cfg, p.spec), policy_of(p)); }
+
+// A raster run's scan: sim::scan_config of the run (what `mrac scan` runs), on the stage's twin
+// in this process. Throws std::invalid_argument naming what cannot be.
+std::unique_ptr<sim::ScanConfig> scan_of(const RunPlan& p) {
+  if (!p.spec.raster()) return nullptr;
+  if (p.cfg.loop.daq != config::LoopSettings::Daq::kTwin)
+    throw std::invalid_argument("experiment.reference = raster needs loop.daq = twin (the two-axis stage's twin in mrac-loop): "
+                                "mrac-plant (daq: dds) serves one axis");
+  if (p.spec.frames == 0)
+    throw std::invalid_argument("experiment.frames = 0 (a continuous raster) is not run through the services yet: give the frames");
+  return std::make_unique<sim::ScanConfig>(sim::scan_config(sim::from_config(p.cfg, p.spec)));
+}
+
+const char* axis_name(int a) { return a == 0 ? "x" : a == 1 ? "y" : "z"; }
 }  // namespace
 
 RunLive RunOutcome::as_live() const {
@@ -49,15 +64,22 @@ RunLive RunOutcome::as_live() const {
 }
 
 RunEngine::RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* samples, ThetaReader* theta,
-                     std::function<bool()> estimator_matched)
+                     std::function<bool()> estimator_matched, LineWriter* lines)
     : plan_(plan),
       daq_(daq),
       samples_(samples),
       theta_(theta),
       estimator_matched_(std::move(estimator_matched)),
-      run_(core_config(plan), initial_estimate(plan.spec), plan.cfg.loop.guard, plan.cfg.estimator.spec.fs),
+      scan_(scan_of(plan)),
+      traj_(scan_ ? std::make_unique<scan::Trajectory>(scan_->trajectory) : nullptr),
+      scan_plan_(scan_ ? std::make_unique<sim::ScanPlan>(sim::plan_scan(*scan_, *traj_, policy_of(plan))) : nullptr),
+      stage_(scan_plan_ ? std::make_unique<StageDaq>(scan_plan_->stage) : nullptr),
+      run_(scan_plan_ ? scan_plan_->cores[0] : core_config(plan),
+           initial_estimate(scan_plan_ ? scan_plan_->runs[0].experiment : plan.spec),
+           scan_plan_ ? scan_plan_->runs[0].guard : plan.cfg.loop.guard, plan.cfg.estimator.spec.fs),
+      lines_(lines),
       ring_(ring),
-      n_(plan.spec.samples(plan.cfg.estimator.spec.fs)),
+      n_(scan_plan_ ? scan_plan_->samples : plan.spec.samples(plan.cfg.estimator.spec.fs)),
       map_every_(static_cast<std::uint64_t>(plan.cfg.estimator.map_every)),
       delay_(static_cast<std::uint64_t>(plan.cfg.theta_delay)),
       lockstep_(plan.clock == Clock::kLockstep),
@@ -65,6 +87,12 @@ RunEngine::RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* sa
       metrics_(plan.spec.unlimited() ? UINT64_MAX
                                      : n_ - std::min<std::uint64_t>(n_, static_cast<std::uint64_t>(plan.cfg.estimator.spec.fs)),
                static_cast<std::uint64_t>(plan.cfg.estimator.spec.fs) / TrackingMetrics::kBuckets) {
+  if (scan_plan_) {
+    axes_ = static_cast<int>(scan_plan_->cores.size());
+    for (int a = 1; a < axes_; ++a)
+      more_.push_back(std::make_unique<RunCore>(scan_plan_->cores[a], initial_estimate(scan_plan_->runs[a].experiment),
+                                                scan_plan_->runs[a].guard, plan.cfg.estimator.spec.fs));
+  }
   LoopSample s;
   while (ring_.pop(s)) {
   }
@@ -83,26 +111,57 @@ void RunEngine::start() {
   rt_ = std::thread([this] { rt_thread(); });
 }
 
-void RunEngine::wait_for_due_theta(std::uint64_t k) noexcept {
+void RunEngine::wait_for_due_theta(RunCore& core, std::uint64_t k) noexcept {
   // Lockstep: theta_c number q is due at valid_from = q N - 1 + D; wait for it (bounded).
-  const std::uint64_t next = run_.core().theta_sequence() + 1;
+  // Each axis's core waits for its own (a raster's estimator maps every axis on one schedule).
+  const std::uint64_t next = core.core().theta_sequence() + 1;
   if (!lockstep_ || !estimator_alive_.load(std::memory_order_relaxed) || k < next * map_every_ - 1 + delay_ ||
-      run_.core().theta_pending())
+      core.core().theta_pending())
     return;
   const std::int64_t give_up =
       rt::PeriodicClock::now_ns() + std::int64_t{plan_.cfg.loop.estimator_timeout_ms} * 1000000;
   // Lockstep only (not the hard-real-time mode): yield the CPU to the estimator.
-  while (!run_.core().theta_pending() && rt::PeriodicClock::now_ns() < give_up && !stop_.load(std::memory_order_relaxed))
+  while (!core.core().theta_pending() && rt::PeriodicClock::now_ns() < give_up && !stop_.load(std::memory_order_relaxed))
     std::this_thread::sleep_for(std::chrono::microseconds(20));
-  if (!run_.core().theta_pending() && !stop_.load(std::memory_order_relaxed)) {
+  if (!core.core().theta_pending() && !stop_.load(std::memory_order_relaxed)) {
     estimator_alive_.store(false);
     estimator_losses_.fetch_add(1);
   }
 }
 
+RunEngine::Step RunEngine::tick_stage(std::uint64_t k) noexcept {
+  // Every axis on the stage's channels, in order (channel 0's read is the sample instant), as
+  // sim::scan: an axis's fault ends the tick there (the axes after it are not ticked).
+  LoopSample s[twin::kMaxStageAxes];
+  Step r = Step::kOk;
+  int ticked = 0;
+  for (int a = 0; a < axes_ && r == Step::kOk; ++a, ++ticked) {
+    RunCore& c = core(a);
+    r = c.tick(stage_->channel(a), k, s[a], [this, k, &c] { wait_for_due_theta(c, k); });
+    s[a].axis = static_cast<std::uint32_t>(a);
+    if (r != Step::kOk) fault_axis_.store(a, std::memory_order_relaxed);
+  }
+  if (r != Step::kOk && r != Step::kGuard) return r;
+  s[0].height = stage_->height();
+  if (r == Step::kOk) {
+    if ((s[0].flags & kFlagThetaApplied) && !estimator_alive_.load(std::memory_order_relaxed)) estimator_alive_.store(true);
+    theta_seq_.store(s[0].theta_seq, std::memory_order_relaxed);
+  }
+  for (int a = 0; a < ticked; ++a) {
+    if (ring_.push(s[a])) continue;
+    bool pushed = false;
+    while (r == Step::kOk && freerun_ && !(pushed = ring_.push(s[a])) && !stop_.load(std::memory_order_relaxed))
+      std::this_thread::yield();
+    if (!pushed) drops_.fetch_add(1, std::memory_order_relaxed);
+  }
+  k_.store(k + 1, std::memory_order_release);
+  return r;
+}
+
 RunEngine::Step RunEngine::tick(Daq& daq, std::uint64_t k) noexcept {
+  if (stage_) return tick_stage(k);
   LoopSample s;
-  const Step r = run_.tick(daq, k, s, [this, k] { wait_for_due_theta(k); });
+  const Step r = run_.tick(daq, k, s, [this, k] { wait_for_due_theta(run_, k); });
   if (r != Step::kOk && r != Step::kGuard) return r;
   if (r == Step::kOk) {
     if ((s.flags & kFlagThetaApplied) && !estimator_alive_.load(std::memory_order_relaxed)) estimator_alive_.store(true);
@@ -149,7 +208,9 @@ void RunEngine::rt_thread() {
     if (!estimator_matched_)
       for (int i = 0; i < 20 && !stop_.load(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
   }
-  const DaqResult started = daq_.start(plan_.run_id, sim::twin_params(sim::from_config(plan_.cfg, plan_.spec)), stop_);
+  // A raster run's stage is its own (made for the run, fresh); else the configuration's DAQ.
+  const DaqResult started =
+      stage_ ? DaqResult::kOk : daq_.start(plan_.run_id, sim::twin_params(sim::from_config(plan_.cfg, plan_.spec)), stop_);
   if (started != DaqResult::kOk) {
     end = started == DaqResult::kCancelled ? Step::kCancelled
           : started == DaqResult::kTimeout ? Step::kDaqTimeout : Step::kDaqError;
@@ -175,17 +236,70 @@ void RunEngine::rt_thread() {
       }
     }
   }
-  daq_.safe(plan_.cfg.loop.safe_u);
+  if (stage_) stage_->safe(plan_.cfg.loop.safe_u);
+  else daq_.safe(plan_.cfg.loop.safe_u);
   step_result_.store(static_cast<int>(end));
   rt_done_.store(true, std::memory_order_release);
   if (threads_left_.fetch_sub(1) == 1) finished_.store(true);
 }
 
+namespace {
+// A completed line of the imager as its message (the frame's figures when it completed one).
+void to_msg(std::uint64_t run_id, const scan::ScanImager& im, int pixels, msg::ScanLine& m) {
+  const scan::Line& l = im.line();
+  m.run_id(run_id);
+  m.line(l.m.line);
+  m.frame(l.m.frame);
+  m.row(l.m.row);
+  m.pixels(static_cast<std::uint32_t>(pixels));
+  for (int p = 0; p < pixels; ++p) {
+    m.trace_cmd()[p] = l.trace_cmd[p];
+    m.retrace_cmd()[p] = l.retrace_cmd[p];
+    m.trace_meas()[p] = l.trace_meas[p];
+    m.retrace_meas()[p] = l.retrace_meas[p];
+  }
+  m.linear_samples(l.m.linear_samples);
+  m.rms_err_um(l.m.rms_err_um);
+  m.max_err_um(l.m.max_err_um);
+  m.rms_err_pct(l.m.rms_err_pct);
+  m.max_err_pct(l.m.max_err_pct);
+  m.settle_s(l.m.settle_s);
+  m.settled(l.m.settled);
+  m.frame_complete(im.frame_complete());
+  const scan::FrameMetrics f = im.frame_complete() ? im.frame().m : scan::FrameMetrics{};
+  m.frame_rms_err_um(f.rms_err_um);
+  m.frame_max_err_um(f.max_err_um);
+  m.frame_rms_err_pct(f.rms_err_pct);
+  m.frame_max_err_pct(f.max_err_pct);
+  m.frame_settle_mean_s(f.settle_mean_s);
+  m.frame_settle_max_s(f.settle_max_s);
+  m.frame_unsettled(f.unsettled);
+  m.frame_mismatch_px(f.mismatch_px);
+  m.frame_mismatch_measured_px(f.mismatch_measured_px);
+  m.frame_usable_fraction(f.usable_fraction);
+}
+}  // namespace
+
 void RunEngine::publisher_thread() {
-  msg::SampleBlock b;
-  b.run_id(plan_.run_id);
-  b.count(0);
-  std::uint64_t seq = 0;
+  // One block per axis (a run of one axis: axis 0 only), filled as the samples come.
+  std::vector<msg::SampleBlock> blocks(static_cast<std::size_t>(axes_));
+  std::vector<std::uint64_t> seqs(static_cast<std::size_t>(axes_), 0);
+  for (int a = 0; a < axes_; ++a) {
+    blocks[a].run_id(plan_.run_id);
+    blocks[a].count(0);
+    blocks[a].axis(static_cast<std::uint32_t>(a));
+  }
+  // A raster's images, as sim::scan makes them (the imager of its plan's timing).
+  std::unique_ptr<scan::ScanImager> imager;
+  int fast = 0, slow = 1;
+  if (scan_plan_ && traj_->spec().raster) {
+    imager = std::make_unique<scan::ScanImager>(*traj_, 0.0, scan_plan_->timing);
+    fast = traj_->spec().raster->fast_axis;
+    slow = traj_->spec().raster->slow_axis;
+  }
+  auto line = std::make_unique<msg::ScanLine>();
+  std::array<LoopSample, twin::kMaxStageAxes> tick{};  // the samples of one k, by axis
+  int have = 0;
   auto give_up_since = std::chrono::steady_clock::now();
   auto give_up = [&] {
     // Back-pressure: keep trying while a reader lags (its lease bounds a dead one); an
@@ -194,13 +308,28 @@ void RunEngine::publisher_thread() {
     return aborted_.load() || waited > std::chrono::seconds(10) ||
            (hurry_.load() && waited > std::chrono::milliseconds(200));
   };
-  auto flush = [&] {
+  auto flush = [&](int a) {
+    msg::SampleBlock& b = blocks[a];
     if (b.count() == 0) return;
-    b.block_seq(seq++);
+    b.block_seq(seqs[a]++);
     give_up_since = std::chrono::steady_clock::now();
     if (samples_->write_blocking(b, give_up)) blocks_.fetch_add(1, std::memory_order_relaxed);
     else blocks_dropped_.fetch_add(1, std::memory_order_relaxed);
     b.count(0);
+  };
+  auto image = [&](std::uint64_t k) {
+    scan::ScanSample ss;
+    ss.k = k;
+    ss.r_fast = tick[fast].r;
+    ss.y_fast = tick[fast].y;
+    ss.ym_fast = tick[fast].ym;
+    ss.r_slow = tick[slow].r;
+    ss.y_slow = tick[slow].y;
+    ss.height = tick[0].height;
+    if (!imager->add(ss) || !lines_) return;
+    to_msg(plan_.run_id, *imager, traj_->spec().raster->pixels, *line);
+    give_up_since = std::chrono::steady_clock::now();
+    if (!lines_->write_blocking(*line, give_up)) lines_dropped_.fetch_add(1, std::memory_order_relaxed);
   };
   auto last_snapshot = std::chrono::steady_clock::now();
   LoopSample s;
@@ -209,6 +338,8 @@ void RunEngine::publisher_thread() {
     bool any = false;
     while (ring_.pop(s)) {
       any = true;
+      const int a = static_cast<int>(s.axis);
+      msg::SampleBlock& b = blocks[a];
       if (b.count() == 0) b.first_k(s.k);
       const std::uint32_t i = b.count();
       b.r()[i] = s.r;
@@ -218,11 +349,19 @@ void RunEngine::publisher_thread() {
       b.flags()[i] = s.flags;
       b.theta_sequence(s.theta_seq);
       b.count(i + 1);
-      {
+      if (a == 0) {
         std::lock_guard<std::mutex> lock(metrics_mutex_);
         metrics_.add(s.k, s.r, s.ym, s.y);
       }
-      if (b.count() == msg::kBlockSamples) flush();
+      if (b.count() == msg::kBlockSamples) flush(a);
+      if (imager) {
+        // The axes of one k come in order; a tick cut short by a fault images nothing.
+        if (a == 0) have = 0;
+        if (a == have && (a == 0 || s.k == tick[0].k)) {
+          tick[a] = s;
+          if (++have == axes_) image(s.k);
+        }
+      }
     }
     const auto now = std::chrono::steady_clock::now();
     if (now - last_snapshot > std::chrono::milliseconds(50)) {
@@ -233,11 +372,13 @@ void RunEngine::publisher_thread() {
     if (done && !any) break;
     if (!any) std::this_thread::sleep_for(std::chrono::microseconds(500));
   }
-  flush();
+  for (int a = 0; a < axes_; ++a) flush(a);
   // Let reliable readers fetch the last blocks before the run is declared over.
-  if (!aborted_.load())
-    samples_->get()->wait_for_acknowledgments(hurry_.load() ? eprosima::fastrtps::Duration_t(0, 200000000)
-                                                            : eprosima::fastrtps::Duration_t(5, 0));
+  if (!aborted_.load()) {
+    const auto wait = hurry_.load() ? eprosima::fastrtps::Duration_t(0, 200000000) : eprosima::fastrtps::Duration_t(5, 0);
+    samples_->get()->wait_for_acknowledgments(wait);
+    if (lines_) lines_->get()->wait_for_acknowledgments(wait);
+  }
   {
     std::lock_guard<std::mutex> lock(metrics_mutex_);
     sliding_snapshot_ = metrics_.sliding();
@@ -248,8 +389,15 @@ void RunEngine::publisher_thread() {
 void RunEngine::theta_thread() {
   // valid_from = k_estimator + D with k_estimator <= k: one mapping slot of slack.
   const std::uint64_t horizon = delay_ + map_every_ + 1;
-  ThetaGate gate(plan_.cfg.estimator.spec, plan_.run_id, initial_estimate(plan_.spec), horizon,
-                 plan_.cfg.loop.max_theta_jump);
+  // A gate per axis: its design, its initial estimate (a raster's axes: their own runs').
+  std::vector<std::unique_ptr<ThetaGate>> gates;
+  for (int a = 0; a < axes_; ++a) {
+    const sim::SimConfig* r = scan_plan_ ? &scan_plan_->runs[a] : nullptr;
+    gates.push_back(std::make_unique<ThetaGate>(r ? r->estimator.spec : plan_.cfg.estimator.spec, plan_.run_id,
+                                                initial_estimate(r ? r->experiment : plan_.spec), horizon,
+                                                plan_.cfg.loop.max_theta_jump));
+  }
+  ThetaGate& gate = *gates[0];
   msg::ControllerParams m;
   eprosima::fastdds::dds::SampleInfo info;
   std::uint64_t losses_logged = 0;
@@ -258,8 +406,14 @@ void RunEngine::theta_thread() {
   const std::uint64_t timeout_ns = static_cast<std::uint64_t>(plan_.cfg.loop.estimator_timeout_ms) * 1000000u;
   last_theta_ns_.store(static_cast<std::uint64_t>(rt::PeriodicClock::now_ns()));
   // Each slot of the message in order (the slots of one block, in sequence order).
-  const auto admit = [&](const ThetaProposal& p, const std::string& writer) {
+  const auto admit = [&](const ThetaProposal& p, const std::string& writer, int axis) {
     ThetaUpdate u;
+    if (axis >= axes_) {  // an axis this run does not have
+      refusals_.fetch_add(1);
+      spdlog::warn("mrac-loop: run {}: theta_c {} for axis {} refused: the run has {} axis(es)", plan_.run_id, p.seq, axis, axes_);
+      return;
+    }
+    ThetaGate& gate = *gates[axis];
     const ThetaVerdict v = gate.admit(p, writer, k_.load(std::memory_order_acquire), u);
     if (v == ThetaVerdict::kOtherRun || v == ThetaVerdict::kStale) return;  // not this run's: ignored
     if (v == ThetaVerdict::kForeign) {
@@ -283,12 +437,12 @@ void RunEngine::theta_thread() {
     }
     last_theta_ns_.store(static_cast<std::uint64_t>(rt::PeriodicClock::now_ns()));
     if (!lockstep_ && !estimator_alive_.exchange(true)) spdlog::info("mrac-loop: theta_c again: estimator back");
-    while (!run_.offer(u) && !rt_done_.load()) std::this_thread::sleep_for(std::chrono::microseconds(100));
+    while (!core(axis).offer(u) && !rt_done_.load()) std::this_thread::sleep_for(std::chrono::microseconds(100));
   };
   while (!rt_done_.load()) {
     if (theta_->take(m, info, std::chrono::microseconds(5000))) {
       const std::string writer = dds::writer_id(info);
-      for (std::size_t i = 0; i < dds::slot_count(m); ++i) admit(dds::from_msg(m, i), writer);
+      for (std::size_t i = 0; i < dds::slot_count(m); ++i) admit(dds::from_msg(m, i), writer, static_cast<int>(m.axis()));
     }
     // Outside lockstep the estimator is lost when no theta_c came for estimator_timeout_ms
     // (in lockstep the RT thread decides, when one is due).
@@ -301,7 +455,7 @@ void RunEngine::theta_thread() {
       spdlog::warn("mrac-loop: run {}: no theta_c for {} ms: estimator {} lost ({} so far), running on the last good "
                    "one; the next estimator to deliver one is bound",
                    plan_.run_id, plan_.cfg.loop.estimator_timeout_ms, gate.bound(), l);
-      gate.unbind();
+      for (auto& g : gates) g->unbind();
     }
   }
   if (threads_left_.fetch_sub(1) == 1) finished_.store(true);
@@ -364,7 +518,9 @@ RunOutcome RunEngine::finish() {
   } else if (step == Step::kGuard || step == Step::kDiverged) {
     o.end = msg::RUN_END_FAULT;
     o.fault = step == Step::kGuard ? msg::FAULT_GUARD : msg::FAULT_DIVERGED;
-    o.reason = run_.describe(step, k);
+    // A raster's fault names its axis (every axis went to its safe output), as sim::scan does.
+    const int a = fault_axis_.load();
+    o.reason = (axes_ > 1 ? std::string("axis ") + axis_name(a) + ": " : std::string()) + core(a).describe(step, k);
   } else if (stop_.load() && (n_ == 0 || o.samples < n_)) {
     o.end = msg::RUN_END_STOPPED;
     o.reason = "stopped at sample " + std::to_string(o.samples);
@@ -386,6 +542,8 @@ RunOutcome RunEngine::finish() {
   o.estimator_losses = estimator_losses_.load();
   o.blocks_published = blocks_.load();
   o.blocks_dropped = blocks_dropped_.load();
+  if (const std::uint64_t l = lines_dropped_.load(); l > 0)
+    o.reason += "; " + std::to_string(l) + " scan line(s) not delivered (no reader took them in time)";
   {
     std::lock_guard<std::mutex> lock(metrics_mutex_);
     // Drain what no publisher thread took (tests without DDS).

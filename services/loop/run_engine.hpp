@@ -34,14 +34,18 @@
 #include <mutex>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "config/service_config.hpp"
 #include "daq.hpp"
 #include "dds/dds.hpp"
 #include "idl/nanomracPubSubTypes.h"
 #include "loop/run_core.hpp"
+#include "loop/stage_daq.hpp"
 #include "loop/theta_gate.hpp"
 #include "loop/tracking.hpp"
+#include "scan/image.hpp"
+#include "sim/scan.hpp"
 #include "rt/missed_guard.hpp"
 #include "rt/rt_bootstrap.hpp"
 #include "rt/spsc_ring.hpp"
@@ -84,10 +88,19 @@ struct RunOutcome {
   [[nodiscard]] RunLive as_live() const;
 };
 
+// A raster run (RunSpec::raster(), docs/scanning.md): the two-axis stage's twin in-process
+// (loop/stage_daq.hpp, so `loop.daq: twin`), each axis its run core on the scan's trajectory
+// (sim::plan_scan: the offline scan's own derivation), all ticked in one RT tick on one sample
+// clock; a fault or a guard trip on any axis ends the run for every axis, naming it. Every
+// axis's samples go out in SampleBlocks of their axis; theta_c goes to the axis its message
+// names, through a gate of that axis's; the publisher thread images the fast and slow axes'
+// samples and the height channel (scan/image.hpp) and publishes each completed line
+// (ScanLine). The run's summary and live tracking figures are the fast axis's.
 class RunEngine {
  public:
   using SampleWriter = dds::Writer<msg::SampleBlock>;
   using ThetaReader = dds::Reader<msg::ControllerParams>;
+  using LineWriter = dds::Writer<msg::ScanLine>;
   static constexpr std::size_t kRing = std::size_t{1} << 17;  // 3.3 s at 40 kHz, 8 MB
   using Ring = rt::SpscRing<LoopSample, kRing>;
 
@@ -98,8 +111,9 @@ class RunEngine {
   /// `estimator_matched` (optional): whether an estimator is ready for this run — it reads
   /// `samples` and writes to `theta`, and is active for the run (LoopNode::estimator_ready);
   /// a lockstep run waits for it before its first sample, else for one reader and one writer.
+  /// `lines` (optional): a raster run's completed lines.
   RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* samples, ThetaReader* theta,
-            std::function<bool()> estimator_matched = {});
+            std::function<bool()> estimator_matched = {}, LineWriter* lines = nullptr);
   ~RunEngine();
   RunEngine(const RunEngine&) = delete;
   RunEngine& operator=(const RunEngine&) = delete;
@@ -139,19 +153,33 @@ class RunEngine {
   /// Non-RT side: a gated theta_c for the core (what the theta_c thread does).
   bool offer_theta(const ThetaUpdate& t) noexcept { return run_.offer(t); }
   [[nodiscard]] std::uint64_t theta_sequence() const noexcept { return run_.core().theta_sequence(); }
+  /// The run's axes (1, or a raster's 2).
+  [[nodiscard]] int axes() const noexcept { return axes_; }
 
  private:
   void rt_thread();
   void publisher_thread();
   void theta_thread();
-  void wait_for_due_theta(std::uint64_t k) noexcept;
+  void wait_for_due_theta(RunCore& core, std::uint64_t k) noexcept;
+  [[nodiscard]] Step tick_stage(std::uint64_t k) noexcept;
+  [[nodiscard]] RunCore& core(int a) noexcept { return a == 0 ? run_ : *more_[a - 1]; }
+  [[nodiscard]] const RunCore& core(int a) const noexcept { return a == 0 ? run_ : *more_[a - 1]; }
 
   RunPlan plan_;
   Daq& daq_;
   SampleWriter* samples_;
   ThetaReader* theta_;
   std::function<bool()> estimator_matched_;
-  RunCore run_;
+  // A raster run's scan (null: a run of one axis), in the order they are made.
+  std::unique_ptr<sim::ScanConfig> scan_;
+  std::unique_ptr<scan::Trajectory> traj_;
+  std::unique_ptr<sim::ScanPlan> scan_plan_;
+  std::unique_ptr<StageDaq> stage_;
+  RunCore run_;                                // axis 0's
+  std::vector<std::unique_ptr<RunCore>> more_;  // axes 1 ..
+  int axes_ = 1;
+  std::atomic<int> fault_axis_{0};
+  LineWriter* lines_;
   Ring& ring_;
   std::uint64_t n_;               // samples to run (0: until stopped)
   std::uint64_t map_every_, delay_;
@@ -162,6 +190,7 @@ class RunEngine {
   std::atomic<int> threads_left_{0};
   std::atomic<std::uint64_t> k_{0}, theta_seq_{0}, refusals_{0}, drops_{0}, overruns_{0};
   std::atomic<std::uint64_t> blocks_{0}, blocks_dropped_{0}, estimator_losses_{0}, last_theta_ns_{0}, foreign_{0};
+  std::atomic<std::uint64_t> lines_dropped_{0};  // a raster's lines no reader took in time
   std::atomic<bool> estimator_alive_{true};
   std::array<std::atomic<std::uint64_t>, 8> late_hist_{};
   std::atomic<double> missed_fraction_{0.0};  // the window's, when the missed guard tripped

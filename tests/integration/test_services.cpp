@@ -9,12 +9,14 @@
 #include <cmath>
 #include <csignal>
 #include <cstring>
+#include <map>
 #include <thread>
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
 #include "sim/experiment.hpp"
+#include "sim/scan.hpp"
 #include "support/stage.hpp"
 
 namespace msg = nanomrac::msg;
@@ -404,6 +406,111 @@ TEST(Services, ALockstepRunStartsOnTheLiveEstimatorNotOnOneThatJustDied) {
   d.restart("estimator");
   expect_equals_offline(s, r.run_id(), cfg, spec, /*estimates=*/false);
   EXPECT_EQ(s.log("mrac-estimator").find("joined run"), std::string::npos) << s.log("mrac-estimator");
+  stop_all(d);
+}
+
+// A raster scan of the two-axis stage through the services in lockstep (mrac-loop ticking both
+// axes on the stage's twin, mrac-estimator serving both axes) equals the offline scan of the
+// same configuration (sim::scan of sim::scan_config: what `mrac scan` runs) bit for bit: every
+// ADC sample of both axes, every line's pixels and figures, and the frame's figures.
+namespace {
+bool same(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
+}  // namespace
+
+TEST(Scanning, ARasterThroughTheServicesInLockstepEqualsTheOfflineScan) {
+  nt::Stage s(23, nt::Stage::kOpen);
+  nd::Reader<msg::ScanLine> lines(s.participant(), nd::topics::kScanLine);
+  auto d = start_all(s, /*plant=*/false);
+  auto cfg = lockstep_config(false);
+  cfg.loop.harmonics = 8;  // the fast axis's feedforward (the slow axis has none)
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.reference = nl::ReferenceKind::kRaster;
+  spec.lines = 8;
+  spec.pixels = 64;
+  spec.frames = 1;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted()) << text(r);
+  const auto sum = s.summary(r.run_id(), 180s);
+  ASSERT_TRUE(sum.has_value()) << "no summary";
+  ASSERT_EQ(nanomrac::dds::to_string(sum->end()), "completed") << sum->reason().to_string();
+  // Offline: the same configuration's scan.
+  const nanomrac::sim::ScanConfig sc = nanomrac::sim::scan_config(nanomrac::sim::from_config(cfg, spec));
+  std::vector<std::array<double, 2>> off_y;
+  const nanomrac::sim::ScanResult off = nanomrac::sim::scan(sc, {}, [&](std::uint64_t, const nl::LoopSample* x) {
+    off_y.push_back({x[0].y, x[1].y});
+  });
+  ASSERT_FALSE(off.diverged) << off.diverged_what;
+  ASSERT_EQ(sum->samples(), off.samples);
+  const nt::RunData rd = s.data(r.run_id(), sum->blocks_published(), 30s);
+  EXPECT_EQ(rd.block_gaps, 0u);
+  ASSERT_EQ(rd.y.size(), off.samples) << "axis x: samples lost";
+  ASSERT_EQ(rd.y_more[0].size(), off.samples) << "axis y: samples lost";
+  std::uint64_t differ[2] = {0, 0};
+  for (std::uint64_t k = 0; k < off.samples; ++k) {
+    differ[0] += !same(rd.y.at(k), off_y[k][0]);
+    differ[1] += !same(rd.y_more[0].at(k), off_y[k][1]);
+  }
+  EXPECT_EQ(differ[0], 0u) << "axis x's ADC samples that differ from the offline scan";
+  EXPECT_EQ(differ[1], 0u) << "axis y's ADC samples that differ from the offline scan";
+  EXPECT_FALSE(rd.theta.empty());
+  EXPECT_FALSE(rd.theta_more[0].empty()) << "no estimate of axis y";
+  // Every line, as the loop imaged it, is the offline scan's line; the frame's figures too.
+  ASSERT_EQ(off.frames.size(), 1u);
+  const nanomrac::scan::Frame& f = off.frames[0];
+  std::map<std::uint32_t, msg::ScanLine> got;
+  msg::ScanLine m;
+  ASSERT_TRUE(nt::eventually("every line at the test's reader", 30s, [&] {
+    while (lines.take(m))
+      if (m.run_id() == r.run_id()) got[m.line()] = m;
+    return got.size() >= off.lines.size();
+  }, [&] { return std::to_string(got.size()) + " of " + std::to_string(off.lines.size()) + " lines"; }));
+  ASSERT_EQ(got.size(), off.lines.size());
+  std::uint64_t pixels_differ = 0, metrics_differ = 0;
+  for (const auto& [n, l] : got) {
+    const nanomrac::scan::LineMetrics& o = off.lines[n];
+    metrics_differ += l.row() != o.row || l.frame() != o.frame || l.linear_samples() != o.linear_samples ||
+                      !same(l.rms_err_um(), o.rms_err_um) || !same(l.max_err_um(), o.max_err_um) ||
+                      !same(l.settle_s(), o.settle_s) || l.settled() != o.settled;
+    ASSERT_EQ(l.pixels(), 64u);
+    for (int p = 0; p < 64; ++p)
+      pixels_differ += !same(l.trace_cmd()[p], f.trace_cmd.at(o.row, p)) + !same(l.retrace_cmd()[p], f.retrace_cmd.at(o.row, p)) +
+                       !same(l.trace_meas()[p], f.trace_meas.at(o.row, p)) + !same(l.retrace_meas()[p], f.retrace_meas.at(o.row, p));
+  }
+  EXPECT_EQ(metrics_differ, 0u) << "lines whose figures differ from the offline scan";
+  EXPECT_EQ(pixels_differ, 0u) << "pixels that differ from the offline scan";
+  const msg::ScanLine& last = got.rbegin()->second;
+  ASSERT_TRUE(last.frame_complete());
+  EXPECT_TRUE(same(last.frame_rms_err_um(), f.m.rms_err_um));
+  EXPECT_TRUE(same(last.frame_mismatch_px(), f.m.mismatch_px));
+  EXPECT_TRUE(same(last.frame_mismatch_measured_px(), f.m.mismatch_measured_px));
+  EXPECT_EQ(last.frame_unsettled(), f.m.unsettled);
+  std::printf("raster run %llu: %llu samples of 2 axes and %zu lines equal to the offline scan; frame RMS error %.4f um, "
+              "mismatch %.3f px\n", static_cast<unsigned long long>(r.run_id()), static_cast<unsigned long long>(off.samples),
+              got.size(), f.m.rms_err_um, f.m.mismatch_px);
+  stop_all(d);
+}
+
+// A raster is refused with the reason where the services cannot run it yet: on mrac-plant
+// (daq: dds, one axis), and continuous (frames 0).
+TEST(Scanning, WhatTheServicesCannotScanIsRefusedWithTheReason) {
+  nt::Stage s(29, nt::Stage::kOpen);
+  auto d = start_all(s, /*plant=*/true);
+  auto cfg = lockstep_config(true);
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.reference = nl::ReferenceKind::kRaster;
+  spec.lines = 4;
+  spec.pixels = 32;
+  auto r = s.start_run(spec);
+  EXPECT_FALSE(r.accepted());
+  EXPECT_NE(text(r).find("raster needs loop.daq = twin"), std::string::npos) << text(r);
+  cfg.loop.daq = ncfg::LoopSettings::Daq::kTwin;
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  spec.fr_hz = 200;  // at turnaround 0.1: the loop cannot follow it
+  r = s.start_run(spec);
+  EXPECT_FALSE(r.accepted());
+  EXPECT_NE(text(r).find("the loop cannot follow it"), std::string::npos) << text(r);
   stop_all(d);
 }
 

@@ -36,9 +36,13 @@
 namespace nanomrac::testing {
 
 struct RunData {
-  std::map<std::uint64_t, double> y;                    // k -> ADC sample
-  std::map<std::uint64_t, std::array<double, 3>> theta;  // k -> estimate
-  std::uint64_t blocks = 0, block_gaps = 0, next_block = 0, estimate_gaps = 0;
+  std::map<std::uint64_t, double> y;                    // k -> ADC sample (axis x)
+  std::map<std::uint64_t, std::array<double, 3>> theta;  // k -> estimate (axis x)
+  std::uint64_t blocks = 0, block_gaps = 0, estimate_gaps = 0;  // blocks: every axis's
+  std::array<std::uint64_t, 3> next_block{};            // per axis (each has its own sequence)
+  // A raster's other axes (SampleBlock.axis, ControllerParams.axis 1, 2): k -> y, estimate.
+  std::array<std::map<std::uint64_t, double>, 2> y_more;
+  std::array<std::map<std::uint64_t, std::array<double, 3>>, 2> theta_more;
 };
 
 class CpuLoad {
@@ -197,10 +201,12 @@ class Stage {
         any = true;
         std::lock_guard<std::mutex> lock(m_);
         RunData& d = runs_[b.run_id()];
-        if (b.block_seq() != d.next_block) ++d.block_gaps;
-        d.next_block = b.block_seq() + 1;
+        const std::uint32_t a = std::min<std::uint32_t>(b.axis(), 2);
+        if (b.block_seq() != d.next_block[a]) ++d.block_gaps;
+        d.next_block[a] = b.block_seq() + 1;
         ++d.blocks;
-        for (std::uint32_t j = 0; j < b.count(); ++j) d.y[b.first_k() + j] = b.y()[j];
+        auto& y = a == 0 ? d.y : d.y_more[a - 1];
+        for (std::uint32_t j = 0; j < b.count(); ++j) y[b.first_k() + j] = b.y()[j];
       }
       while (est.take(e, info)) {
         any = true;
@@ -209,9 +215,11 @@ class Stage {
         if (dds::participant_of(dds::writer_id(info)) == part_.id()) continue;
         std::lock_guard<std::mutex> lock(m_);
         RunData& d = runs_[e.run_id()];
+        const std::uint32_t a = std::min<std::uint32_t>(e.axis(), 2);
+        auto& theta = a == 0 ? d.theta : d.theta_more[a - 1];
         for (std::size_t i = 0; i < dds::slot_count(e); ++i) {
           const msg::ThetaSlot& x = e.slots()[i];
-          d.theta[x.k()] = {x.b0(), x.a1(), x.a0()};
+          theta[x.k()] = {x.b0(), x.a1(), x.a0()};
         }
         d.estimate_gaps = e.gaps();
       }

@@ -35,7 +35,7 @@ namespace {
 using AllTypes = std::tuple<msg::SampleBlock, msg::ThetaSlot, msg::ControllerParams, msg::LoopStatus, msg::NodeStatus,
                             msg::DaqCommand, msg::DaqSample, msg::PlantTruth, msg::DesignSettings,
                             msg::EstimatorSettings, msg::TwinSettings, msg::GuardSettings, msg::LoopSettings, msg::Configuration, msg::PlantParameters,
-                            msg::RunSpec, msg::RunInfo, msg::RunSummary, msg::Command, msg::CommandReply,
+                            msg::RunSpec, msg::RunInfo, msg::RunSummary, msg::ScanLine, msg::Command, msg::CommandReply,
                             msg::AuditEntry, msg::RecorderStatus>;
 
 std::string read_text(const std::string& path) {
@@ -469,14 +469,14 @@ TEST(DdsJson, ControllerParamsJson) {
   const auto rows = parse_csv(out.str());
   const auto cols = nd::csv_columns("nanomrac::msg::ControllerParams");
   ASSERT_EQ(rows.size(), 2u);
-  ASSERT_EQ(cols.size(), 2u + 1u + (3u + 6u + 6u + 6u) + 4u);
+  ASSERT_EQ(cols.size(), 2u + 1u + (3u + 6u + 6u + 6u) + 5u);  // ... refusals, gaps, adapting, publish_ns, axis
   ASSERT_EQ(rows[0].size(), cols.size());
   ASSERT_EQ(rows[1].size(), cols.size());
   std::map<std::string, std::string> row1;
   for (std::size_t i = 0; i < cols.size(); ++i) row1[cols[i]] = rows[1][i];
   EXPECT_EQ(cols[2], "run_id");
   EXPECT_EQ(cols[3], "sequence_number");
-  EXPECT_EQ(cols.back(), "publish_ns");
+  EXPECT_EQ(cols.back(), "axis");
   EXPECT_EQ(row1.at("log_time_ns"), "11");
   EXPECT_EQ(row1.at("run_id"), "3");
   EXPECT_EQ(row1.at("k"), "679");
@@ -484,7 +484,7 @@ TEST(DdsJson, ControllerParamsJson) {
   EXPECT_EQ(row1.at("theta2[0]"), "-1");
   EXPECT_EQ(row1.at("normalised_error"), "0.003");
   EXPECT_EQ(row1.at("adapting"), "true");
-  EXPECT_EQ(rows[0][cols.size() - 4], "2");  // refusals, on every row
+  EXPECT_EQ(rows[0][cols.size() - 5], "2");  // refusals, on every row
   EXPECT_EQ(rows[0][5], "0");                // slot 0's k
 }
 

@@ -211,6 +211,7 @@ TEST(Enums, WireNamesAreTheDomainTexts) {
   expect_wire_names<nanomrac::loop::Clock>("CLOCK_MODE_", NANOMRAC_IDL_NAMES(ClockMode), v1::ClockMode_descriptor());
   expect_wire_names<nanomrac::config::LoopSettings::Daq>("DAQ_", NANOMRAC_IDL_NAMES(Daq), v1::Daq_descriptor());
   expect_wire_names<nanomrac::loop::ReferenceKind>("REFERENCE_", NANOMRAC_IDL_NAMES(Reference), v1::Reference_descriptor());
+  expect_wire_names<nanomrac::scan::SlowMode>("SLOW_MODE_", NANOMRAC_IDL_NAMES(SlowMode), v1::SlowMode_descriptor());
 }
 #undef NANOMRAC_IDL_NAMES
 #undef NANOMRAC_NAME
