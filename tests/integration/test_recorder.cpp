@@ -355,7 +355,8 @@ TEST(Recorder, DiskFullStopsOnlyThatFileAndTheLoopRunsOn) {
   EXPECT_NE(bad.out.find("/proc/nanomrac-recordings"), std::string::npos) << bad.out;
 }
 
-// A disk that is really full (a 256 KiB tmpfs, mounted by this test as root): the first
+// A disk that is really full (a 512 KiB tmpfs, mounted by this test as root; a file's header
+// alone, a schema per type each with the whole IDL, is about 270 KB): the first
 // run's file stops at the full disk, the next run's file cannot even be opened; the
 // recorder's counts add up all along (received = written + lost: nothing it took is
 // neither), the files it made are not world-readable, and each run still completes.
@@ -363,7 +364,7 @@ TEST(Recorder, AFullDiskCountsAddUpAndTheNextRunCompletes) {
   nt::Stage s(47);
   const std::string dir = s.dir() + "tiny";
   fs::create_directories(dir);
-  if (std::system(("mount -t tmpfs -o size=256k nanomrac-test " + dir + " 2>/dev/null").c_str()) != 0)
+  if (std::system(("mount -t tmpfs -o size=512k nanomrac-test " + dir + " 2>/dev/null").c_str()) != 0)
     GTEST_SKIP() << "cannot mount a tmpfs here (needs root / CAP_SYS_ADMIN): the full disk is not tested";
   struct Unmount {
     std::string d;
@@ -371,7 +372,7 @@ TEST(Recorder, AFullDiskCountsAddUpAndTheNextRunCompletes) {
   } unmount{dir};
   // Chunks of 16 KiB, written as each fills: the first ones reach the disk before it is full
   // whatever the machine's pace (with 1 MiB chunks written every 100 ms, a loaded run once
-  // had more than the disk's 256 KiB in its first write, and nothing was written at all).
+  // had more than the disk's size in its first write, and nothing was written at all).
   Stack k = start_stack(s, dir, {"--flush-ms", "100", "--chunk-kib", "16", "--no-sync"});
   const auto cfg = lockstep();
   ASSERT_TRUE(s.configure(cfg).accepted());
