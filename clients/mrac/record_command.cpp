@@ -1,4 +1,6 @@
 #include "record_command.hpp"
+#include "scan_command.hpp"
+#include "sim/scan.hpp"
 
 #include <cmath>
 #include <algorithm>
@@ -449,8 +451,35 @@ int run_report(ReportCommand& c, std::ostream& out, std::ostream& err) {
     if (!c.plot.empty())
       write_figures(c.plot, rp.trace,
                     {st.spec.name, st.spec.amplitude_um, st.spec.fr_hz, rp.change, rp.tc, rp.truth_before, rp.truth_after});
-    if (c.json) out << report_json(c, rec, st, rp).dump(2) << "\n";
-    else print_report(c, rec, st, rp, out);
+    json j = report_json(c, rec, st, rp);
+    // A raster's frames, from its recorded lines (the loop's imager's), on its trajectory.
+    if (st.spec.raster()) {
+      const sim::ScanConfig sc = sim::scan_config(st.sim);
+      const scan::Trajectory traj(sc.trajectory);
+      const double pitch = sc.stage.surface ? sc.stage.surface->pitch_um : 0.0;
+      json frames = json::array();
+      for (const scan::Frame& f : frames_of(rec, st.spec.pixels, st.spec.lines)) {
+        frames.push_back(frame_json(f.m, f.trace_meas, traj, pitch));
+        frames.back()["lines"] = f.lines.size();
+        if (!c.plot.empty()) write_frame_pngs(c.plot, f, traj);
+      }
+      j["scan"] = {{"lines", rec.lines.size()}, {"lines_per_frame", st.spec.lines}, {"pixels", st.spec.pixels},
+                   {"line_rate_hz", st.spec.fr_hz}, {"range_um", 2.0 * st.spec.amplitude_um}, {"frames", frames}};
+    }
+    if (c.json) {
+      out << j.dump(2) << "\n";
+    } else {
+      print_report(c, rec, st, rp, out);
+      if (j.contains("scan")) {
+        out << "  scan: " << j["scan"]["lines"] << " lines recorded of " << st.spec.lines << " x " << st.spec.frames
+            << " (" << st.spec.pixels << " pixels at " << st.spec.fr_hz << " Hz)\n";
+        for (const auto& f : j["scan"]["frames"])
+          out << "  frame " << f["frame"] << ": fast-axis RMS error " << f["rms_err_um"] << " um (" << f["rms_err_pct"]
+              << " %), trace/retrace mismatch " << f["mismatch_px"] << " px (measured " << f["mismatch_measured_px"]
+              << " px), pitch " << f["pitch_um"] << " um, " << f["unsettled"] << " unsettled lines\n";
+        if (!c.plot.empty()) out << "  images: " << c.plot << "-frameN-{trace,retrace}-{cmd,meas}.png\n";
+      }
+    }
     return 0;
   });
 }

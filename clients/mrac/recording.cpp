@@ -1,5 +1,7 @@
 #include "recording.hpp"
 
+#include <limits>
+
 #include <algorithm>
 #include <map>
 #include <stdexcept>
@@ -50,7 +52,7 @@ RecordedRun load_run(const std::string& path, std::uint64_t run_id) {
   };
   const std::uint16_t c_samples = id_of(dds::topics::kSamples), c_theta = id_of(dds::topics::kThetaC), c_truth = id_of(dds::topics::kPlantTruth),
                       c_run = id_of(dds::topics::kRun), c_sum = id_of(dds::topics::kRunSummary),
-                      c_cmd = id_of(dds::topics::kCommand);
+                      c_cmd = id_of(dds::topics::kCommand), c_line = id_of(dds::topics::kScanLine);
   if (c_samples == 0) throw std::invalid_argument(path + ": no channel " + dds::topics::kSamples.name);
   out.run_id = run_id ? run_id : busiest_run(rd, c_samples);
   std::map<std::uint64_t, msg::SampleBlock> blocks;  // by first_k: in order, duplicates once
@@ -58,12 +60,16 @@ RecordedRun load_run(const std::string& path, std::uint64_t run_id) {
   rd.for_each_message([&](const mcap::MessageView& m) {
     if (m.channel_id == c_samples) {
       msg::SampleBlock b;
-      if (dds::decode(m.data, m.size, b) && b.run_id() == out.run_id && blocks.emplace(b.first_k(), b).second)
+      // Axis x's (a raster's other axes are their own sequences; what reads a run here is axis x's).
+      if (dds::decode(m.data, m.size, b) && b.run_id() == out.run_id && b.axis() == 0 && blocks.emplace(b.first_k(), b).second)
         ++out.blocks;
     } else if (m.channel_id == c_theta) {
       msg::ControllerParams t;
-      if (dds::decode(m.data, m.size, t) && t.run_id() == out.run_id)
+      if (dds::decode(m.data, m.size, t) && t.run_id() == out.run_id && t.axis() == 0)
         for (std::size_t i = 0; i < dds::slot_count(t); ++i) out.slots.push_back(t.slots()[i]);
+    } else if (c_line != 0 && m.channel_id == c_line) {
+      msg::ScanLine l;
+      if (dds::decode(m.data, m.size, l) && l.run_id() == out.run_id) out.lines.emplace(l.line(), l);
     } else if (m.channel_id == c_truth) {
       msg::PlantTruth t;
       if (dds::decode(m.data, m.size, t) && t.run_id() == out.run_id) out.truth.push_back(t);
@@ -117,6 +123,58 @@ RecordedRun load_run(const std::string& path, std::uint64_t run_id) {
   out.slots.erase(std::unique(out.slots.begin(), out.slots.end(),
                               [](const auto& a, const auto& b) { return a.sequence_number() == b.sequence_number(); }),
                   out.slots.end());
+  return out;
+}
+
+std::vector<scan::Frame> frames_of(const RecordedRun& rec, int pixels, int lines) {
+  std::map<std::uint32_t, scan::Frame> frames;
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  for (const auto& [n, l] : rec.lines) {
+    auto [it, fresh] = frames.try_emplace(l.frame());
+    scan::Frame& f = it->second;
+    if (fresh) {
+      for (scan::Image* im : {&f.trace_cmd, &f.retrace_cmd, &f.trace_meas, &f.retrace_meas}) {
+        im->pixels = pixels;
+        im->lines = lines;
+        im->v.assign(static_cast<std::size_t>(pixels) * lines, nan);
+      }
+      f.m.frame = l.frame();
+    }
+    if (static_cast<int>(l.row()) >= lines || static_cast<int>(l.pixels()) != pixels) continue;
+    for (int p = 0; p < pixels; ++p) {
+      f.trace_cmd.at(l.row(), p) = l.trace_cmd()[p];
+      f.retrace_cmd.at(l.row(), p) = l.retrace_cmd()[p];
+      f.trace_meas.at(l.row(), p) = l.trace_meas()[p];
+      f.retrace_meas.at(l.row(), p) = l.retrace_meas()[p];
+    }
+    scan::LineMetrics m;
+    m.line = l.line();
+    m.frame = l.frame();
+    m.row = l.row();
+    m.linear_samples = l.linear_samples();
+    m.rms_err_um = l.rms_err_um();
+    m.max_err_um = l.max_err_um();
+    m.rms_err_pct = l.rms_err_pct();
+    m.max_err_pct = l.max_err_pct();
+    m.settle_s = l.settle_s();
+    m.settled = l.settled();
+    f.lines.push_back(m);
+    if (l.frame_complete()) {
+      scan::FrameMetrics& fm = f.m;
+      fm.rms_err_um = l.frame_rms_err_um();
+      fm.max_err_um = l.frame_max_err_um();
+      fm.rms_err_pct = l.frame_rms_err_pct();
+      fm.max_err_pct = l.frame_max_err_pct();
+      fm.settle_mean_s = l.frame_settle_mean_s();
+      fm.settle_max_s = l.frame_settle_max_s();
+      fm.unsettled = l.frame_unsettled();
+      fm.mismatch_px = l.frame_mismatch_px();
+      fm.mismatch_measured_px = l.frame_mismatch_measured_px();
+      fm.usable_fraction = l.frame_usable_fraction();
+    }
+  }
+  std::vector<scan::Frame> out;
+  for (auto& [n, f] : frames) out.push_back(std::move(f));
   return out;
 }
 

@@ -4,12 +4,14 @@
 // slots (estimates and the theta_c mapped from them), the plant's truth, the estimator commands and the
 // summary — decoded with the generated types. For `mrac report` and `mrac replay`.
 #include <cstdint>
+#include <map>
 #include <optional>
 #include <string>
 #include <vector>
 
 #include "idl/nanomrac.h"
 #include "mcap/mcap.hpp"
+#include "scan/image.hpp"
 
 namespace nanomrac::cli {
 
@@ -33,11 +35,17 @@ struct RecordedRun {
   std::vector<msg::ThetaSlot> slots;
   std::vector<msg::PlantTruth> truth;
   std::vector<msg::Command> estimator_commands;  // freeze / resume / reset during the run
+  std::map<std::uint32_t, msg::ScanLine> lines;    // a raster's lines (nanomrac/scan/line) by number, each once
   mcap::Scan scan;
 };
 
 /// Reads the run `run_id` of `path` (0: the run with the most samples). Throws
 /// std::invalid_argument naming the file when it holds no samples of that run.
 RecordedRun load_run(const std::string& path, std::uint64_t run_id = 0);
+
+/// A raster's frames, made of its recorded lines (each row where its line put it; a row no
+/// line reached stays empty, NaN); the figures of each frame its completing line carried
+/// (none: the frame did not complete in the file).
+std::vector<scan::Frame> frames_of(const RecordedRun& rec, int pixels, int lines);
 
 }  // namespace nanomrac::cli

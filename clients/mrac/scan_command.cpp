@@ -63,7 +63,9 @@ namespace {
 
 json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
-void write_png(const std::string& file, const scan::Image& im, const scan::Trajectory& t, const std::string& title) {
+}  // namespace
+
+static void write_scan_png(const std::string& file, const scan::Image& im, const scan::Trajectory& t, const std::string& title) {
   TempFile data("scan");
   {
     std::ofstream f(data.path());
@@ -89,7 +91,23 @@ void write_png(const std::string& file, const scan::Image& im, const scan::Traje
               "):3 with image notitle\n");
 }
 
-}  // namespace
+
+nlohmann::json frame_json(const scan::FrameMetrics& m, const scan::Image& trace_meas, const scan::Trajectory& t, double pitch_um) {
+  const scan::PitchResult p = scan::grating_pitch(trace_meas, t.linear_start_um(), t.pixel_um());
+  return {{"frame", m.frame}, {"rms_err_um", num(m.rms_err_um)}, {"rms_err_pct", num(m.rms_err_pct)},
+          {"max_err_um", num(m.max_err_um)}, {"max_err_pct", num(m.max_err_pct)}, {"mismatch_px", num(m.mismatch_px)},
+          {"mismatch_measured_px", num(m.mismatch_measured_px)}, {"settle_mean_ms", num(1e3 * m.settle_mean_s)},
+          {"settle_max_ms", num(1e3 * m.settle_max_s)}, {"unsettled", m.unsettled}, {"usable_fraction", m.usable_fraction},
+          {"pitch_um", num(p.pitch_um)}, {"pitch_error_pct", num(100.0 * (p.pitch_um - pitch_um) / pitch_um)}};
+}
+
+void write_frame_pngs(const std::string& prefix, const scan::Frame& f, const scan::Trajectory& t) {
+  const std::string stem = prefix + "-frame" + std::to_string(f.m.frame);
+  write_scan_png(stem + "-trace-cmd.png", f.trace_cmd, t, "trace, by commanded position");
+  write_scan_png(stem + "-retrace-cmd.png", f.retrace_cmd, t, "retrace, by commanded position");
+  write_scan_png(stem + "-trace-meas.png", f.trace_meas, t, "trace, by measured position");
+  write_scan_png(stem + "-retrace-meas.png", f.retrace_meas, t, "retrace, by measured position");
+}
 
 int run_scan(ScanCommand& c, std::ostream& out, std::ostream& err) {
   return guarded("mrac scan", err, [&]() -> int {
@@ -157,21 +175,8 @@ int run_scan(ScanCommand& c, std::ostream& out, std::ostream& err) {
              {"usable_fraction", traj->usable_fraction()}, {"grating_pitch_um", c.pitch}}}};
     j["frames"] = json::array();
     for (const scan::Frame& f : res.frames) {
-      const scan::PitchResult p = scan::grating_pitch(f.trace_meas, traj->linear_start_um(), traj->pixel_um());
-      j["frames"].push_back({{"frame", f.m.frame}, {"rms_err_um", num(f.m.rms_err_um)}, {"rms_err_pct", num(f.m.rms_err_pct)},
-                             {"max_err_um", num(f.m.max_err_um)}, {"max_err_pct", num(f.m.max_err_pct)},
-                             {"mismatch_px", num(f.m.mismatch_px)}, {"mismatch_measured_px", num(f.m.mismatch_measured_px)},
-                             {"settle_mean_ms", num(1e3 * f.m.settle_mean_s)},
-                             {"settle_max_ms", num(1e3 * f.m.settle_max_s)}, {"unsettled", f.m.unsettled},
-                             {"usable_fraction", f.m.usable_fraction}, {"pitch_um", num(p.pitch_um)},
-                             {"pitch_error_pct", num(100.0 * (p.pitch_um - c.pitch) / c.pitch)}});
-      if (!c.png.empty()) {
-        const std::string stem = c.png + "-frame" + std::to_string(f.m.frame);
-        write_png(stem + "-trace-cmd.png", f.trace_cmd, *traj, "trace, by commanded position");
-        write_png(stem + "-retrace-cmd.png", f.retrace_cmd, *traj, "retrace, by commanded position");
-        write_png(stem + "-trace-meas.png", f.trace_meas, *traj, "trace, by measured position");
-        write_png(stem + "-retrace-meas.png", f.retrace_meas, *traj, "retrace, by measured position");
-      }
+      j["frames"].push_back(frame_json(f.m, f.trace_meas, *traj, c.pitch));
+      if (!c.png.empty()) write_frame_pngs(c.png, f, *traj);
     }
     j["axes"] = json::array();
     for (std::size_t a = 0; a < res.axes.size(); ++a) {

@@ -10,6 +10,9 @@
 #include <string>
 
 #include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include "scan/image.hpp"
 
 namespace nanomrac::cli {
 
@@ -45,6 +48,12 @@ struct MoveCommand {
 };
 
 void add_move_command(CLI::App& app, MoveCommand& c);
+
+/// A frame's figures as `mrac scan --json` and `mrac report` give them (the grating's pitch
+/// measured on its trace by measured position, against `pitch_um`).
+nlohmann::json frame_json(const scan::FrameMetrics& m, const scan::Image& trace_meas, const scan::Trajectory& t, double pitch_um);
+/// PREFIX-frameN-{trace,retrace}-{cmd,meas}.png of a frame (gnuplot; throws std::runtime_error).
+void write_frame_pngs(const std::string& prefix, const scan::Frame& f, const scan::Trajectory& t);
 int run_move(MoveCommand& c, std::ostream& out, std::ostream& err);
 
 }  // namespace nanomrac::cli

@@ -220,6 +220,9 @@ void StageLink::on_summary(const msg::RunSummary& s) {
 }
 
 void StageLink::on_block(const msg::SampleBlock& b) {
+  // The streams are of axis x (a raster's other axes have block sequences of their own and are
+  // in the recording); SampleBatch carries no axis yet.
+  if (b.axis() != 0) return;
   auto p = std::make_shared<const msg::SampleBlock>(b);
   std::lock_guard lk(fan_mu_);
   if (b.run_id() > history_run_) {
@@ -238,7 +241,7 @@ void StageLink::on_block(const msg::SampleBlock& b) {
 
 void StageLink::on_theta(const msg::ControllerParams& t) {
   const std::size_t n = dds::slot_count(t);
-  if (n == 0) return;
+  if (n == 0 || t.axis() != 0) return;  // axis x's, as the samples (on_block)
   {
     std::lock_guard lk(mu_);
     runs_[t.run_id()].last_estimate = t.slots()[n - 1];

@@ -7,6 +7,7 @@
 #include <sys/stat.h>
 
 #include <chrono>
+#include <cmath>
 #include <csignal>
 #include <cstdio>
 #include <cstring>
@@ -20,7 +21,9 @@
 #include "dds/json.hpp"
 #include "mcap/mcap.hpp"
 #include "recording.hpp"
+#include "scan/analysis.hpp"
 #include "sim/experiment.hpp"
+#include "sim/scan.hpp"
 #include "support/run_command.hpp"
 #include "support/stage.hpp"
 
@@ -259,6 +262,55 @@ TEST(Recorder, LockstepRunUnderLoadIsRecordedCompletelyAndEqualsTheOfflineRun) {
   const auto plain = nt::run_command(NANOMRAC_BIN_DIR "/mrac report " + file + " 2>&1");
   ASSERT_EQ(plain.code, 0) << plain.out;
   EXPECT_EQ(plain.out.find("another idl"), std::string::npos) << plain.out;
+  stop_stack(k);
+}
+
+// A raster scan's recording: its lines (nanomrac/scan/line) are in the file, and `mrac report`
+// gives the frame the offline scan of the same configuration gives, bit for bit in its figures
+// (and the grating's pitch from its image), with the frame's images as PNGs.
+TEST(Recorder, AScanRecordingReportsTheOfflineScansFrame) {
+  nt::Stage s(30);
+  const std::string dir = s.dir() + "rec";
+  Stack k = start_stack(s, dir);
+  const auto cfg = lockstep();  // the stage's twin in mrac-loop
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.reference = nl::ReferenceKind::kRaster;
+  spec.lines = 6;
+  spec.pixels = 48;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted()) << r.reason().to_string();
+  const auto sum = s.summary(r.run_id(), 180s);
+  ASSERT_TRUE(sum.has_value());
+  ASSERT_EQ(nanomrac::dds::to_string(sum->end()), "completed") << sum->reason().to_string();
+  const std::string file = run_file(dir, r.run_id(), true, 30s);
+  ASSERT_FALSE(file.empty()) << "no recording of run " << r.run_id() << "\n" << s.log("mrac-recorder");
+  const auto rec = nanomrac::cli::load_run(file, r.run_id());
+  EXPECT_EQ(rec.lines.size(), 6u) << "the scan's lines in the file";
+  const nanomrac::sim::ScanConfig sc = nanomrac::sim::scan_config(nanomrac::sim::from_config(cfg, spec));
+  const nanomrac::sim::ScanResult off = nanomrac::sim::scan(sc);
+  ASSERT_EQ(off.frames.size(), 1u);
+  const auto& fm = off.frames[0].m;
+  const auto rep = nt::run_command(NANOMRAC_BIN_DIR "/mrac report " + file + " --json --plot " + s.dir() + "scan");
+  ASSERT_EQ(rep.code, 0) << rep.out;
+  const auto rj = nlohmann::json::parse(rep.out);
+  ASSERT_EQ(rj["scan"]["frames"].size(), 1u) << rep.out;
+  const auto& f = rj["scan"]["frames"][0];
+  EXPECT_EQ(f["lines"].get<int>(), 6);
+  EXPECT_EQ(f["rms_err_um"].get<double>(), fm.rms_err_um);
+  EXPECT_EQ(f["max_err_um"].get<double>(), fm.max_err_um);
+  EXPECT_EQ(f["mismatch_px"].get<double>(), fm.mismatch_px);
+  EXPECT_EQ(f["mismatch_measured_px"].get<double>(), fm.mismatch_measured_px);
+  EXPECT_EQ(f["unsettled"].get<unsigned>(), fm.unsettled);
+  const nanomrac::scan::Trajectory t(sc.trajectory);
+  const double pitch = nanomrac::scan::grating_pitch(off.frames[0].trace_meas, t.linear_start_um(), t.pixel_um()).pitch_um;
+  if (std::isfinite(pitch)) EXPECT_EQ(f["pitch_um"].get<double>(), pitch);
+  else EXPECT_TRUE(f["pitch_um"].is_null());
+  for (const char* im : {"trace-cmd", "retrace-cmd", "trace-meas", "retrace-meas"})
+    EXPECT_TRUE(fs::exists(s.dir() + "scan-frame0-" + im + ".png")) << im;
+  const auto plain = nt::run_command(NANOMRAC_BIN_DIR "/mrac report " + file + " 2>&1");
+  ASSERT_EQ(plain.code, 0) << plain.out;
+  EXPECT_NE(plain.out.find("scan: 6 lines recorded of 6 x 1 (48 pixels at 50 Hz)"), std::string::npos) << plain.out;
   stop_stack(k);
 }
 
