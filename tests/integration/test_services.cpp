@@ -491,6 +491,37 @@ TEST(Scanning, ARasterThroughTheServicesInLockstepEqualsTheOfflineScan) {
   stop_all(d);
 }
 
+// One axis's guard trips: the scan ends in fault for every axis, naming the axis, at the
+// sample the offline scan of the same configuration names (sim::scan: "axis A: loop: ...").
+TEST(Scanning, OneAxisGuardEndsTheScanForEveryAxisAndNamesIt) {
+  nt::Stage s(31, nt::Stage::kOpen);
+  auto d = start_all(s, /*plant=*/false);
+  auto cfg = lockstep_config(false);
+  cfg.loop.guard.max_error_um = 0.02;  // tighter than either axis tracks a 6 um raster
+  cfg.loop.guard.max_error_ms = 1.0;
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.reference = nl::ReferenceKind::kRaster;
+  spec.lines = 8;
+  spec.pixels = 32;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted()) << text(r);
+  const auto sum = s.summary(r.run_id(), 180s);
+  ASSERT_TRUE(sum.has_value());
+  EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "fault");
+  const nanomrac::sim::ScanResult off =
+      nanomrac::sim::scan(nanomrac::sim::scan_config(nanomrac::sim::from_config(cfg, spec)));
+  ASSERT_TRUE(off.diverged);
+  std::string want = off.diverged_what;  // "axis x: loop: guard: ..."
+  want.erase(want.find("loop: "), 6);
+  EXPECT_EQ(sum->reason().to_string().substr(0, want.size()), want) << "offline: " << off.diverged_what;
+  EXPECT_EQ(sum->reason().to_string().rfind("axis ", 0), 0u) << sum->reason().to_string();
+  const auto st = s.wait_status([](const msg::LoopStatus& x) { return x.state() == msg::STATE_FAULT; }, 10s);
+  ASSERT_TRUE(st.has_value());
+  EXPECT_EQ(st->fault(), msg::FAULT_GUARD);
+  stop_all(d);
+}
+
 // A raster is refused with the reason where the services cannot run it yet: on mrac-plant
 // (daq: dds, one axis), and continuous (frames 0).
 TEST(Scanning, WhatTheServicesCannotScanIsRefusedWithTheReason) {
