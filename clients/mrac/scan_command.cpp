@@ -32,8 +32,9 @@ void add_scan_command(CLI::App& app, ScanCommand& c) {
   s->add_option("--frames", c.frames, "frames (up, down, ...)")->capture_default_str();
   s->add_option("--turnaround", c.turnaround, "fraction of each half-line spent turning, [0, 0.5]")->capture_default_str();
   s->add_option("--slow", c.slow, "staircase | ramp")->capture_default_str();
-  s->add_option("--harmonics", c.harmonics, "the fast axis's harmonic feedforward: odd harmonics (0: off)")->capture_default_str();
-  s->add_option("--harmonic-rate", c.harmonic_rate, "its adaptation rate (1/s)")->capture_default_str();
+  s->add_option("--harmonics", c.harmonics,
+                "the fast axis's harmonic feedforward: odd harmonics (0: off; default: the configuration's loop.harmonics, 0)");
+  s->add_option("--harmonic-rate", c.harmonic_rate, "its adaptation rate (1/s; default: the configuration's loop.harmonic_rate, 20)");
   s->add_option("--pitch", c.pitch, "the grating's pitch (um)")->capture_default_str();
   s->add_option("--step", c.step_nm, "the grating's step height (nm)")->capture_default_str();
   s->add_flag("--no-coupling", c.no_coupling, "the axes uncoupled");
@@ -138,8 +139,8 @@ int run_scan(ScanCommand& c, std::ostream& out, std::ostream& err) {
       cfg.stage.surface->pitch_um = c.pitch;
       cfg.stage.surface->step_um = 1e-3 * c.step_nm;
       twin::validate(*cfg.stage.surface);
-      cfg.axes[0].harmonics = c.harmonics;
-      cfg.axes[0].harmonic_rate = c.harmonic_rate;
+      if (c.harmonics >= 0) cfg.axes[0].harmonics = c.harmonics;
+      if (c.harmonic_rate >= 0.0) cfg.axes[0].harmonic_rate = c.harmonic_rate;
       cfg.delay_compensation = !c.no_delay_compensation;
       sim::validate(cfg);
     } catch (const std::invalid_argument& e) {
@@ -170,7 +171,7 @@ int run_scan(ScanCommand& c, std::ostream& out, std::ostream& err) {
     json j{{"scan",
             {{"line_rate_hz", c.line_rate}, {"range_um", c.range}, {"slow_range_um", c.slow_range}, {"lines", c.lines},
              {"pixels", c.pixels}, {"frames", c.frames}, {"turnaround", c.turnaround}, {"slow", c.slow},
-             {"harmonics", c.harmonics}, {"delay_compensation", cfg.delay_compensation}, {"samples", res.samples},
+             {"harmonics", cfg.axes[0].harmonics}, {"delay_compensation", cfg.delay_compensation}, {"samples", res.samples},
              {"trajectory_samples", traj->length()}, {"imager_lag", res.samples - traj->length()}, {"scan_s", scan_s}, {"wall_s", wall},
              {"usable_fraction", traj->usable_fraction()}, {"grating_pitch_um", c.pitch}}}};
     j["frames"] = json::array();

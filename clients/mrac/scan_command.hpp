@@ -21,8 +21,8 @@ struct ScanCommand {
   double line_rate = 50.0, range = 6.0, slow_range = 6.0, turnaround = 0.1;
   int lines = 256, pixels = 256, frames = 1;
   std::string slow = "staircase";
-  int harmonics = 0;
-  double harmonic_rate = 20.0;
+  int harmonics = -1;          // -1: the configuration's loop.harmonics
+  double harmonic_rate = -1.0;  // -1: the configuration's loop.harmonic_rate
   double pitch = 1.0, step_nm = 20.0;
   bool no_coupling = false, no_delay_compensation = false, json = false, no_progress = false;
   std::string png;  // PREFIX: PREFIX-frameN-{trace,retrace}-{cmd,meas}.png

@@ -39,10 +39,10 @@ struct ServiceLimits {
   std::size_t design_waiting = 3;                  // queued behind them; more: RESOURCE_EXHAUSTED
 };
 
-// The three long-lived streams on gRPC's callback API (stream_pump.hpp: no thread each), the
+// The four long-lived streams on gRPC's callback API (stream_pump.hpp: no thread each), the
 // rest synchronous.
-using LabBase = v1::Lab::WithCallbackMethod_WatchStatus<
-    v1::Lab::WithCallbackMethod_StreamSamples<v1::Lab::WithCallbackMethod_StreamEstimates<v1::Lab::Service>>>;
+using LabBase = v1::Lab::WithCallbackMethod_WatchStatus<v1::Lab::WithCallbackMethod_StreamSamples<
+    v1::Lab::WithCallbackMethod_StreamEstimates<v1::Lab::WithCallbackMethod_StreamScanLines<v1::Lab::Service>>>>;
 
 class LabService final : public LabBase {
  public:
@@ -78,6 +78,9 @@ class LabService final : public LabBase {
                                                            const v1::StreamSamplesRequest*) override;
   grpc::ServerWriteReactor<v1::EstimateEvent>* StreamEstimates(grpc::CallbackServerContext*,
                                                                const v1::StreamEstimatesRequest*) override;
+  grpc::Status GetScan(grpc::ServerContext*, const v1::GetScanRequest*, v1::Scan*) override;
+  grpc::ServerWriteReactor<v1::ScanLine>* StreamScanLines(grpc::CallbackServerContext*,
+                                                          const v1::StreamScanLinesRequest*) override;
   grpc::Status StartRecording(grpc::ServerContext*, const v1::StartRecordingRequest*, v1::Recording*) override;
   grpc::Status StopRecording(grpc::ServerContext*, const v1::StopRecordingRequest*,
                              v1::StopRecordingResponse*) override;

@@ -14,6 +14,7 @@
 #include "dds/convert.hpp"
 #include "lab/convert.hpp"
 #include "lab_service_internal.hpp"
+#include "sim/scan.hpp"
 
 namespace nanomrac::gateway {
 
@@ -468,6 +469,167 @@ grpc::ServerWriteReactor<v1::EstimateEvent>* LabService::StreamEstimates(grpc::C
   auto stream = std::make_shared<EstimateStream>(link_, std::move(sub), stopping_);
   return pumped<v1::EstimateEvent>(
       [stream](v1::EstimateEvent& out, Status& end) { return stream->next(out, end); });
+}
+
+// ---------------------------------------------------------------- scans
+
+namespace {
+void to_proto(const msg::ScanLine& l, v1::ScanLine* out) {
+  out->set_run_id(l.run_id());
+  out->set_line(l.line());
+  out->set_frame(l.frame());
+  out->set_row(l.row());
+  const std::uint32_t n = std::min<std::uint32_t>(l.pixels(), msg::kMaxLinePixels);
+  out->mutable_trace_cmd()->Add(l.trace_cmd().begin(), l.trace_cmd().begin() + n);
+  out->mutable_retrace_cmd()->Add(l.retrace_cmd().begin(), l.retrace_cmd().begin() + n);
+  out->mutable_trace_meas()->Add(l.trace_meas().begin(), l.trace_meas().begin() + n);
+  out->mutable_retrace_meas()->Add(l.retrace_meas().begin(), l.retrace_meas().begin() + n);
+  out->set_linear_samples(l.linear_samples());
+  out->set_rms_err_um(l.rms_err_um());
+  out->set_max_err_um(l.max_err_um());
+  out->set_rms_err_pct(l.rms_err_pct());
+  out->set_max_err_pct(l.max_err_pct());
+  out->set_settle_s(l.settle_s());
+  out->set_settled(l.settled());
+  if (l.frame_complete()) {
+    v1::ScanFrame* f = out->mutable_frame_done();
+    f->set_frame(l.frame());
+    f->set_rms_err_um(l.frame_rms_err_um());
+    f->set_max_err_um(l.frame_max_err_um());
+    f->set_rms_err_pct(l.frame_rms_err_pct());
+    f->set_max_err_pct(l.frame_max_err_pct());
+    f->set_settle_mean_s(l.frame_settle_mean_s());
+    f->set_settle_max_s(l.frame_settle_max_s());
+    f->set_unsettled(l.frame_unsettled());
+    f->set_mismatch_px(l.frame_mismatch_px());
+    f->set_mismatch_measured_px(l.frame_mismatch_measured_px());
+    f->set_usable_fraction(l.frame_usable_fraction());
+  }
+}
+}  // namespace
+
+Status LabService::GetScan(grpc::ServerContext* ctx, const v1::GetScanRequest* req, v1::Scan* resp) {
+  Caller c;
+  if (Status st = authenticate(ctx, Role::kViewer, c); !st.ok()) return st;
+  std::uint64_t id = 0;
+  try {
+    id = lab::parse_run_name(req->run(), "run");
+  } catch (const std::invalid_argument& e) {
+    return invalid(e.what());
+  }
+  std::optional<RunRecord> rec = id == 0 ? link_.snapshot().run : link_.run(id);
+  if (!rec) return {StatusCode::NOT_FOUND, (id ? lab::run_name(id) : std::string("runs/current")) + ": no such run known to this gateway"};
+  id = rec->info.run_id();
+  const loop::RunSpec spec = dds::from_msg(rec->info.spec());
+  if (!spec.raster())
+    return precondition(lab::run_name(id) + " is not a scan (experiment.reference = " + loop::to_string(spec.reference) +
+                        "; a scan is a run with reference raster)");
+  if (req->has_frame() && spec.frames > 0 && req->frame() >= static_cast<std::uint32_t>(spec.frames))
+    return invalid("frame = " + std::to_string(req->frame()) + " is out of range [0, " + std::to_string(spec.frames - 1) + "]");
+  const auto lines = link_.scan_lines(id, 0, std::nullopt);
+  resp->set_run_id(id);
+  resp->set_active(rec->info.active() && !rec->summary);
+  resp->set_lines_done(static_cast<std::uint32_t>(lines.size()));
+  resp->set_lines_total(static_cast<std::uint32_t>(spec.lines * spec.frames));
+  resp->set_lines_per_frame(static_cast<std::uint32_t>(spec.lines));
+  resp->set_pixels(static_cast<std::uint32_t>(spec.pixels));
+  resp->set_frames(static_cast<std::uint32_t>(spec.frames));
+  resp->set_line_rate_hz(spec.fr_hz);
+  resp->set_range_um(2.0 * spec.amplitude_um);
+  resp->set_slow_range_um(spec.slow_range_um);
+  const double left = resp->lines_total() > resp->lines_done() ? resp->lines_total() - resp->lines_done() : 0;
+  resp->set_time_left_s(resp->active() ? left / spec.fr_hz : 0.0);
+  if (rec->summary) {
+    resp->set_end(dds::to_string(rec->summary->end()));
+    resp->set_reason(rec->summary->reason().to_string());
+  }
+  // The images' axes: the scan's own trajectory (what the loop scanned).
+  try {
+    const sim::ScanConfig sc = sim::scan_config(sim::from_config(dds::from_msg(rec->info.config()), spec));
+    const scan::Trajectory t(sc.trajectory);
+    for (int p = 0; p < spec.pixels; ++p) resp->add_x_um(t.pixel_x_um(p));
+    for (int n = 0; n < spec.lines; ++n) resp->add_y_um(t.row_y_um(n));
+  } catch (const std::invalid_argument& e) {
+    return {StatusCode::INTERNAL, lab::run_name(id) + ": its scan cannot be rebuilt here: " + e.what()};
+  }
+  for (const auto& l : lines) {
+    if (l->frame_complete()) {
+      v1::ScanLine tmp;
+      to_proto(*l, &tmp);
+      *resp->add_frames_done() = tmp.frame_done();
+    }
+    if (req->lines() && l->line() >= req->from_line() && (!req->has_frame() || l->frame() == req->frame()))
+      to_proto(*l, resp->add_lines());
+  }
+  return Status::OK;
+}
+
+namespace {
+// A scan's lines as they come (the gateway keeps the newest raster run's): each once, in
+// order; ends when the run's summary is there and every line it kept was sent.
+class LineStream {
+ public:
+  LineStream(StageLink& link, std::uint64_t run, std::uint32_t from, const std::atomic<bool>& stopping)
+      : link_(link), run_(run), next_(from), stopping_(stopping) {}
+  Step next(v1::ScanLine& out, Status& end) {
+    if (stopping_.load()) {
+      end = unavailable("the gateway is shutting down");
+      return Step::kEnd;
+    }
+    if (ready_.empty()) {
+      ready_ = link_.scan_lines(run_, next_, std::nullopt);
+      std::reverse(ready_.begin(), ready_.end());
+    }
+    if (!ready_.empty()) {
+      const auto l = ready_.back();
+      ready_.pop_back();
+      out.Clear();
+      to_proto(*l, &out);
+      next_ = l->line() + 1;
+      return Step::kWrite;
+    }
+    const auto rec = link_.run(run_);
+    if (rec && rec->summary) {
+      // Lines still on their way when the summary came are taken in a last look.
+      if (!last_look_) {
+        last_look_ = true;
+        return Step::kNone;
+      }
+      end = Status::OK;
+      return Step::kEnd;
+    }
+    return Step::kNone;
+  }
+
+ private:
+  StageLink& link_;
+  std::uint64_t run_;
+  std::uint32_t next_;
+  const std::atomic<bool>& stopping_;
+  std::vector<std::shared_ptr<const msg::ScanLine>> ready_;
+  bool last_look_ = false;
+};
+}  // namespace
+
+grpc::ServerWriteReactor<v1::ScanLine>* LabService::StreamScanLines(grpc::CallbackServerContext* ctx,
+                                                                    const v1::StreamScanLinesRequest* req) {
+  using Refused = RefusedWriter<v1::ScanLine>;
+  Caller c;
+  if (Status st = authenticate(ctx, Role::kViewer, c); !st.ok()) return new Refused(st);
+  std::uint64_t id = 0;
+  try {
+    id = lab::parse_run_name(req->run(), "run");
+  } catch (const std::invalid_argument& e) {
+    return new Refused(invalid(e.what()));
+  }
+  std::optional<RunRecord> rec = id == 0 ? link_.snapshot().run : link_.run(id);
+  if (!rec) return new Refused({StatusCode::NOT_FOUND, (id ? lab::run_name(id) : std::string("runs/current")) + ": no such run known to this gateway"});
+  id = rec->info.run_id();
+  const loop::RunSpec spec = dds::from_msg(rec->info.spec());
+  if (!spec.raster())
+    return new Refused(precondition(lab::run_name(id) + " is not a scan (experiment.reference = " + loop::to_string(spec.reference) + ")"));
+  auto stream = std::make_shared<LineStream>(link_, id, req->from_line(), stopping_);
+  return pumped<v1::ScanLine>([stream](v1::ScanLine& out, Status& end) { return stream->next(out, end); });
 }
 
 }  // namespace nanomrac::gateway

@@ -51,6 +51,7 @@ StageLink::StageLink(dds::Participant& p, const std::string& issuer, bool own_po
       run_info_(p, dds::topics::kRun),
       summary_(p, dds::topics::kRunSummary),
       recorder_status_(p, dds::topics::kRecorderStatus),
+      scan_line_(p, dds::topics::kScanLine),
       audit_(p, dds::topics::kAudit),
       commands_(p, issuer),
       urgent_(p, issuer + "/urgent") {
@@ -87,7 +88,30 @@ void StageLink::wait_change(std::uint64_t seen, std::chrono::milliseconds timeou
   changed_.wait_for(lk, timeout, [&] { return version_.load() != seen || stop_.load(); });
 }
 
+std::vector<std::shared_ptr<const msg::ScanLine>> StageLink::scan_lines(std::uint64_t run, std::uint32_t from,
+                                                                        std::optional<std::uint32_t> frame, bool* known) const {
+  std::vector<std::shared_ptr<const msg::ScanLine>> out;
+  std::lock_guard lk(mu_);
+  if (known) *known = run != 0 && run == scan_run_;
+  if (run == 0 || run != scan_run_) return out;
+  for (auto it = scan_lines_.lower_bound(from); it != scan_lines_.end(); ++it)
+    if (!frame || it->second->frame() == *frame) out.push_back(it->second);
+  return out;
+}
+
 void StageLink::poll_once() {
+  // A raster's lines: kept for GetScan and StreamScanLines (the newest raster run's).
+  while (scan_line_.take(*scan_line_in_)) {
+    auto l = std::make_shared<const msg::ScanLine>(*scan_line_in_);
+    std::lock_guard lk(mu_);
+    if (l->run_id() < scan_run_) continue;
+    if (l->run_id() > scan_run_) {
+      scan_run_ = l->run_id();
+      scan_lines_.clear();
+    }
+    scan_lines_[l->line()] = l;
+    if (scan_lines_.size() > kScanLinesKept) scan_lines_.erase(scan_lines_.begin());
+  }
   msg::LoopStatus ls;
   msg::NodeStatus ns;
   msg::Configuration cfg;

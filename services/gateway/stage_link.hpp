@@ -217,6 +217,15 @@ class StageLink {
   void unsubscribe(const std::shared_ptr<EstimateSubscription>& s);
   [[nodiscard]] std::size_t subscribers() const;
 
+  /// A raster run's lines (nanomrac/scan/line) as they came, of the newest raster run only (a
+  /// newer run's first line drops the older run's), at most kScanLinesKept.
+  static constexpr std::size_t kScanLinesKept = 16384;
+  /// The lines of `run` from line number `from` on (of frame `frame` only, if given), in order;
+  /// `known`: whether this gateway holds lines of that run at all.
+  [[nodiscard]] std::vector<std::shared_ptr<const msg::ScanLine>> scan_lines(std::uint64_t run, std::uint32_t from,
+                                                                              std::optional<std::uint32_t> frame,
+                                                                              bool* known = nullptr) const;
+
  private:
   class SampleListener;
   class ThetaListener;
@@ -240,6 +249,8 @@ class StageLink {
   dds::Reader<msg::RunInfo> run_info_;
   dds::Reader<msg::RunSummary> summary_;
   dds::Reader<msg::RecorderStatus> recorder_status_;
+  dds::Reader<msg::ScanLine> scan_line_;  // polled in poll_once (a line every 5 ms at most)
+  std::unique_ptr<msg::ScanLine> scan_line_in_ = std::make_unique<msg::ScanLine>();
   dds::Writer<msg::AuditEntry> audit_;
   std::mutex audit_mu_;
   std::mutex cmd_mu_;
@@ -260,6 +271,8 @@ class StageLink {
   std::uint64_t current_run_ = 0;   // the run of the newest RunInfo
   bool current_active_ = false;
   std::optional<RecorderEntry> recorder_;
+  std::uint64_t scan_run_ = 0;  // the run of scan_lines_
+  std::map<std::uint32_t, std::shared_ptr<const msg::ScanLine>> scan_lines_;
 
   mutable std::mutex fan_mu_;  // subscribers and history
   std::vector<std::shared_ptr<SampleSubscription>> sample_subs_;

@@ -594,6 +594,59 @@ class Faults(StackCase):
                  seen=lambda: [(n.node, round(n.age_s, 2)) for n in lab.status().nodes])
 
 
+class Scans(StackCase):
+    """A raster scan of the two-axis stage through the gateway: started, its lines streamed as
+    they complete, its progress and frames got, and in Python lab.scan() its frames as arrays
+    with their axes in um; the figures equal `mrac scan` of the same configuration."""
+    recorder = False
+
+    def test_a_scan_through_the_gateway_equals_mrac_scan(self):
+        lab = self.stack.lab("op1")
+        viewer = self.stack.lab("viewer")
+        streamed = []
+        with lab.lease(ttl_s=30):
+            s = lab.scan(line_rate_hz=50, range_um=6, lines=8, pixels=64, frames=1, progress=streamed.append)
+        self.assertEqual(s["end"], "completed", s["reason"])
+        self.assertEqual([l.line for l in streamed], list(range(8)), "every line streamed once, in order")
+        f = s["frames"][0]
+        self.assertEqual(f["trace_meas"].shape, (8, 64))
+        self.assertEqual(len(s["x_um"]), 64)
+        self.assertEqual(len(s["y_um"]), 8)
+        import numpy as np
+        self.assertTrue(np.all(np.diff(s["x_um"]) > 0) and np.all(np.diff(s["y_um"]) > 0))
+        self.assertLess(float(np.mean(np.isnan(f["trace_meas"]))), 0.1)
+        off = json.loads(subprocess.run(
+            [os.path.join(BIN, "mrac"), "scan", "--config", self.stack.config, "--lines", "8", "--pixels", "64",
+             "--json", "--no-progress"], env=self.stack.env, capture_output=True, text=True, check=True,
+            timeout=300).stdout)
+        o = off["frames"][0]
+        for k in ("rms_err_um", "max_err_um", "mismatch_px", "mismatch_measured_px", "usable_fraction"):
+            self.assertEqual(f["figures"][k], o[k], k)
+        self.assertEqual(f["figures"]["unsettled"], o["unsettled"])
+        # Progress and a frame's lines, as a viewer.
+        sc = viewer.get_scan(s["run"], lines=True, frame=0)
+        self.assertEqual((sc.lines_done, sc.lines_total, sc.time_left_s, sc.active), (8, 8, 0.0, False))
+        self.assertEqual(len(sc.lines), 8)
+        self.assertEqual(len(sc.frames_done), 1)
+        code, details = code_of(lambda: viewer.get_scan(s["run"], frame=3))
+        self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT)
+        self.assertIn("frame = 3 is out of range [0, 0]", details)
+        # A run that is not a scan has no scan; a viewer cannot start one.
+        with lab.lease(ttl_s=30):
+            run = lab.start_run("stationary-1", duration_s=0.05)
+            lab.wait(run, stall_s=60)
+        code, details = code_of(lambda: viewer.get_scan(run))
+        self.assertEqual(code, grpc.StatusCode.FAILED_PRECONDITION)
+        self.assertIn("is not a scan", details)
+        code, _ = code_of(lambda: viewer.start_scan(lines=4, pixels=32))
+        self.assertEqual(code, grpc.StatusCode.PERMISSION_DENIED)
+        # A bad raster is refused naming the key, before anything starts.
+        with lab.lease(ttl_s=30):
+            code, details = code_of(lambda: lab.start_scan(lines=4, pixels=5000))
+        self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT)
+        self.assertIn("pixels = 5000 is out of range [2, 1024]", details)
+
+
 class Streams(StackCase):
     # Measures stream loss next to two busy processes on two cores; a recorder's CPU on top
     # made the fast client's share unpredictable here (its own tests: test_recorder.cpp).

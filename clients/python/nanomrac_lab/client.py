@@ -66,7 +66,8 @@ def _numpy():
 
 
 _RUN_FIELDS = {"reference", "amplitude_um", "fr_hz", "duration_s", "payload_at_start", "change_time_s",
-               "no_payload_change", "adapt", "initial_estimate_scale", "initial_estimate", "clock"}
+               "no_payload_change", "adapt", "initial_estimate_scale", "initial_estimate", "clock",
+               "lines", "pixels", "frames", "turnaround", "slow_range_um", "slow"}
 
 
 class Lab:
@@ -195,6 +196,8 @@ class Lab:
                 spec.clock = pb.ClockMode.Value("CLOCK_MODE_" + v.upper())
             elif k == "reference" and isinstance(v, str):
                 spec.reference = pb.Reference.Value("REFERENCE_" + v.upper())
+            elif k == "slow" and isinstance(v, str):
+                spec.slow = pb.SlowMode.Value("SLOW_MODE_" + v.upper())
             else:
                 setattr(spec, k, v)
         return self._mutate("StartRun", pb.StartRunRequest(spec=spec), request_id)
@@ -282,6 +285,71 @@ class Lab:
             out[c] = np.concatenate(v) if v else np.zeros(0)
         out["gaps"], out["summary"] = gaps, summary
         return out
+
+    # ---------------------------------------------------------------- scans
+    def start_scan(self, line_rate_hz=50.0, range_um=6.0, lines=256, pixels=256, frames=1, turnaround=0.1,
+                   slow_range_um=None, slow="staircase", preset="stationary-1", request_id=None, **fields):
+        """Starts a raster scan of the two-axis stage: a run with reference raster (x fast at
+        line_rate_hz over range_um peak to peak, y slow over slow_range_um, default range_um),
+        other run fields as start_run's. Returns the Run."""
+        return self.start_run(preset, request_id=request_id, reference="raster", fr_hz=line_rate_hz,
+                              amplitude_um=0.5 * range_um, lines=lines, pixels=pixels, frames=frames,
+                              turnaround=turnaround, slow_range_um=range_um if slow_range_um is None else slow_range_um,
+                              slow=slow, **fields)
+
+    def get_scan(self, run=None, lines=False, from_line=0, frame=None):
+        """A scan's progress (lines_done of lines_total, time_left_s), its completed frames'
+        figures and, with lines=True, its lines (pixels of each row)."""
+        req = pb.GetScanRequest(run=self._run_name(run) or "runs/current", lines=lines, from_line=from_line)
+        if frame is not None:
+            req.frame = frame
+        return self._call("GetScan", req)
+
+    def stream_scan_lines(self, run=None, from_line=0):
+        """The scan's lines as they complete (ScanLine messages), until the run ends."""
+        req = pb.StreamScanLinesRequest(run=self._run_name(run) or "runs/current", from_line=from_line)
+        try:
+            for line in self.stub.StreamScanLines(req, metadata=self._md):
+                yield line
+        except grpc.RpcError as e:
+            raise LabError(e.code(), e.details(), "StreamScanLines") from None
+
+    def scan(self, line_rate_hz=50.0, range_um=6.0, lines=256, pixels=256, frames=1, timeout=None, progress=None,
+             **fields):
+        """Runs a raster scan and returns it when it ends:
+        {"run": Run, "x_um": pixel centres, "y_um": row centres, "frames": [{"frame": n,
+        "trace_cmd", "retrace_cmd", "trace_meas", "retrace_meas": (lines x pixels) arrays of
+        height in um (NaN: empty), "figures": dict of the frame's figures}], "lines": [dict of
+        each line's figures]}. progress(line) is called with each ScanLine as it completes.
+
+        >>> s = lab.scan(line_rate_hz=50, range_um=6, lines=64, pixels=128)   # doctest: +SKIP
+        >>> s["frames"][0]["trace_meas"].shape                                 # doctest: +SKIP
+        (64, 128)
+        """
+        np = _numpy()
+        run = self.start_scan(line_rate_hz=line_rate_hz, range_um=range_um, lines=lines, pixels=pixels, frames=frames,
+                              **fields)
+        if progress:
+            for line in self.stream_scan_lines(run):
+                progress(line)
+        done = self.wait(run, timeout=timeout)
+        sc = self.get_scan(run, lines=True)
+        images = {}
+        for f in range(sc.frames):
+            images[f] = {k: np.full((sc.lines_per_frame, sc.pixels), np.nan)
+                         for k in ("trace_cmd", "retrace_cmd", "trace_meas", "retrace_meas")}
+        per_line = []
+        for line in sc.lines:
+            img = images[line.frame]
+            for k in img:
+                img[k][line.row, :] = np.asarray(getattr(line, k), dtype=float)
+            per_line.append({"line": line.line, "frame": line.frame, "row": line.row, "rms_err_um": line.rms_err_um,
+                             "max_err_um": line.max_err_um, "rms_err_pct": line.rms_err_pct,
+                             "settle_s": line.settle_s, "settled": line.settled})
+        figures = {f.frame: {fd.name: getattr(f, fd.name) for fd in f.DESCRIPTOR.fields} for f in sc.frames_done}
+        frames_out = [dict(frame=f, figures=figures.get(f), **images[f]) for f in sorted(images)]
+        return {"run": done, "x_um": np.asarray(sc.x_um), "y_um": np.asarray(sc.y_um), "frames": frames_out,
+                "lines": per_line, "end": sc.end, "reason": sc.reason}
 
     def stream_estimates(self, run=None, max_queue=0):
         req = pb.StreamEstimatesRequest(run=self._run_name(run), max_queue=max_queue)
