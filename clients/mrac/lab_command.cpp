@@ -314,6 +314,57 @@ int cmd_run_start(Ctx& x) {
   return run_exit(done);
 }
 
+// `mrac lab scan`: a raster of the two-axis stage (a run with reference raster), each line
+// as it completes on stderr (a progress line), then the scan's frames' figures.
+int cmd_scan(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  v1::StartRunRequest req;
+  v1::RunSpec& s = *req.mutable_spec();
+  s.set_preset("stationary-1");
+  s.set_reference(v1::REFERENCE_RASTER);
+  s.set_fr_hz(c.line_rate);
+  s.set_amplitude_um(0.5 * c.range);
+  s.set_slow_range_um(c.slow_range < 0 ? c.range : c.slow_range);
+  s.set_lines(c.lines);
+  s.set_pixels(c.pixels);
+  s.set_frames(c.frames);
+  s.set_turnaround(c.turnaround);
+  if (c.slow == "staircase") s.set_slow(v1::SLOW_MODE_STAIRCASE);
+  else if (c.slow == "ramp") s.set_slow(v1::SLOW_MODE_RAMP);
+  else throw Failure{2, "--slow = '" + c.slow + "' is unknown (allowed: staircase, ramp)"};
+  req.set_request_id(c.request_id.empty() ? request_id() : c.request_id);
+  const auto r = cl.call<v1::StartRunRequest, v1::Run>("StartRun", &v1::Lab::Stub::StartRun, req);
+  err << "started " << r.name() << ": a " << c.lines << " x " << c.pixels << " scan at " << c.line_rate << " Hz\n";
+  v1::StreamScanLinesRequest sreq;
+  sreq.set_run(r.name());
+  grpc::ClientContext ctx;
+  cl.prepare(ctx, 0);
+  auto reader = cl.stub().StreamScanLines(&ctx, sreq);
+  v1::ScanLine l;
+  const std::uint64_t total = static_cast<std::uint64_t>(c.lines) * c.frames;
+  std::uint64_t n = 0;
+  while (reader->Read(&l)) {
+    ++n;
+    err << "  line " << n << " of " << total << " (frame " << l.frame() << ", row " << l.row() << "): RMS error "
+        << l.rms_err_um() << " um (" << l.rms_err_pct() << " %)\n";
+  }
+  if (const grpc::Status st = reader->Finish(); !st.ok())
+    throw Failure{1, "StreamScanLines: " + st.error_message()};
+  const auto done = wait_run(cl, c, r.name(), err);
+  v1::GetScanRequest greq;
+  greq.set_run(r.name());
+  const auto sc = cl.call<v1::GetScanRequest, v1::Scan>("GetScan", &v1::Lab::Stub::GetScan, greq);
+  x.json_or(sc, [&] {
+    out << r.name() << ": " << sc.lines_done() << " of " << sc.lines_total() << " lines, " << sc.end()
+        << (sc.reason().empty() ? "" : " (" + sc.reason() + ")") << "\n";
+    for (const auto& f : sc.frames_done())
+      out << "  frame " << f.frame() << ": fast-axis RMS error " << f.rms_err_um() << " um (" << f.rms_err_pct()
+          << " % of the range), max " << f.max_err_um() << " um; trace/retrace mismatch " << f.mismatch_px()
+          << " px (measured positions " << f.mismatch_measured_px() << " px); " << f.unsettled() << " unsettled lines\n";
+  });
+  return run_exit(done);
+}
+
 int cmd_run_stop(Ctx& x) {
   auto [cl, c, out, err] = x.parts();
   v1::StopRunRequest req;
@@ -496,6 +547,7 @@ int dispatch(LabCommand& c, std::ostream& out, std::ostream& err) {
       {c.config_apply, cmd_config_apply},
       {c.design, cmd_design},
       {c.run_start, cmd_run_start},
+      {c.scan, cmd_scan},
       {c.run_stop, cmd_run_stop},
       {c.run_wait, cmd_run_wait},
       {c.run_show, cmd_run_show},
@@ -579,6 +631,17 @@ void add_lab_command(CLI::App& app, LabCommand& c) {
   c.run_start->add_flag("--wait", c.wait_end, "wait for the run's end and print its summary");
   c.run_start->add_option("--wait-timeout", c.wait_s, "give up waiting after this many seconds (0: never)");
   c.run_stop = c.run->add_subcommand("stop", "stop the active run");
+  c.scan = l->add_subcommand("scan", "a raster scan of the two-axis stage (operator, with the lease): lines as they complete, "
+                                     "then the frames' figures (the stage runs loop.daq: twin)");
+  c.scan->add_option("--line-rate", c.line_rate, "fast-axis lines per second (Hz)")->capture_default_str();
+  c.scan->add_option("--range", c.range, "fast-axis range, peak to peak (um)")->capture_default_str();
+  c.scan->add_option("--slow-range", c.slow_range, "slow-axis range (um; default: --range)");
+  c.scan->add_option("--lines", c.lines, "lines per frame")->capture_default_str();
+  c.scan->add_option("--pixels", c.pixels, "pixels per line")->capture_default_str();
+  c.scan->add_option("--frames", c.frames, "frames")->capture_default_str();
+  c.scan->add_option("--turnaround", c.turnaround, "fraction of each half-line spent turning")->capture_default_str();
+  c.scan->add_option("--slow", c.slow, "staircase | ramp")->capture_default_str();
+  c.scan->add_option("--wait-timeout", c.wait_s, "give up waiting after this many seconds (0: never)");
   c.run_stop->add_option("RUN", c.run_name, "runs/{id} (default: the active run)");
   c.run_wait = c.run->add_subcommand("wait", "wait for a run's end, with progress; print its summary");
   c.run_wait->add_option("RUN", c.run_name, "runs/{id} (default: the current run)");

@@ -38,13 +38,17 @@ struct LabCommand {
            *lease_release = nullptr, *lease_break = nullptr, *lease_show = nullptr, *abort = nullptr,
            *clear_fault = nullptr, *payload = nullptr, *freeze = nullptr, *resume = nullptr, *reset = nullptr,
            *record = nullptr, *record_start = nullptr, *record_stop = nullptr, *record_list = nullptr,
-           *record_status = nullptr, *record_download = nullptr;
+           *record_status = nullptr, *record_download = nullptr, *scan = nullptr;
   std::string file, run_name, csv, preset, clock, on_off, lease_id, reason, request_id, label, recording, output;
   double wait_s = 0.0, duration = -1, change_time = -1, amplitude = -1, fr = -1, ttl = 30;
   bool no_change = false, frozen = false, wait_end = false, payload_at_start = false;
   unsigned decimate = 1, period_ms = 500, count = 0, bode = 0;
   unsigned long long at_k = 0;
   double b0 = 0, a1 = 0, a0 = 0, fc = 0, fm = 0, fl = 0, fs = 0;
+  // mrac lab scan
+  double line_rate = 50.0, range = 6.0, slow_range = -1.0, turnaround = 0.1;
+  unsigned lines = 256, pixels = 256, frames = 1;
+  std::string slow = "staircase";
 };
 
 void add_lab_command(CLI::App& app, LabCommand& c);

@@ -646,6 +646,24 @@ class Scans(StackCase):
         self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT)
         self.assertIn("pixels = 5000 is out of range [2, 1024]", details)
 
+    def test_mrac_lab_scan_prints_each_line_and_the_frame(self):
+        st = self.stack
+        lease = st.mrac("lease", "acquire", "--ttl", "60", who="op2")
+        self.assertEqual(lease.returncode, 0, lease.stderr)
+        try:
+            r = st.mrac("--json", "scan", "--lines", "6", "--pixels", "32", who="op2")
+            self.assertEqual(r.returncode, 0, r.stderr)
+            sc = json.loads(r.stdout)
+            self.assertEqual((sc["lines_done"], sc["lines_total"], sc["end"]), (6, 6, "completed"))
+            self.assertEqual(len(sc["frames_done"]), 1)
+            self.assertEqual(r.stderr.count("  line "), 6, r.stderr)
+            self.assertIn("line 6 of 6 (frame 0, row 5)", r.stderr)
+            r = st.mrac("scan", "--lines", "4", "--pixels", "32", "--slow", "zigzag", who="op2")
+            self.assertEqual(r.returncode, 2, r.stderr)
+            self.assertIn("--slow = 'zigzag' is unknown (allowed: staircase, ramp)", r.stderr)
+        finally:
+            st.mrac("lease", "release", lease.stdout.strip(), who="op2")
+
 
 class Streams(StackCase):
     # Measures stream loss next to two busy processes on two cores; a recorder's CPU on top
