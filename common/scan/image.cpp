@@ -47,11 +47,16 @@ double mismatch_px(const Image& a, const Image& b) {
       ca[p] = m[p] ? a.at(r, p) - sa / n : 0.0;
       cb[p] = m[p] ? b.at(r, p) - sb / n : 0.0;
     }
-    for (int l = -max_lag; l <= max_lag; ++l) {
-      Sums& q = acc[l + max_lag];
-      for (int p = std::max(0, -l); p < std::min(P, P - l); ++p) {
-        if (!m[p] || !m[p + l]) continue;
-        const double x = ca[p], y = cb[p + l];
+    // Pixel by pixel, each lag's sums in turn: no lag's sum waits on the last addition (the
+    // additions into each lag's sums come in the same order as lag by lag: rows, then p).
+    for (int p = 0; p < P; ++p) {
+      if (!m[p]) continue;
+      const double x = ca[p];
+      const int lo = std::max(-max_lag, -p), hi = std::min(max_lag, P - 1 - p);
+      for (int l = lo; l <= hi; ++l) {
+        if (!m[p + l]) continue;
+        const double y = cb[p + l];
+        Sums& q = acc[l + max_lag];
         q.n += 1, q.x += x, q.y += y, q.xx += x * x, q.yy += y * y, q.xy += x * y;
       }
     }
@@ -92,10 +97,8 @@ ScanImager::ScanImager(const Trajectory& t, double settle_band_um, const ImagerT
   if (!t.spec().raster) throw std::invalid_argument("scan images need a raster trajectory");
   validate(timing);
   if (timing.command_delay != 0.0 || timing.sensor_delay != 0.0) {
-    // Ahead of sample j: command_delay, sensor_delay and their sum; behind it: a negative one.
-    const double ahead = std::max({0.0, timing.command_delay, timing.sensor_delay, timing.command_delay + timing.sensor_delay});
     const double behind = -std::min({0.0, timing.command_delay, timing.sensor_delay, timing.command_delay + timing.sensor_delay});
-    lag_ = static_cast<std::uint64_t>(std::ceil(ahead)) + 1;
+    lag_ = lag_of(timing);
     std::size_t m = 1;
     while (m < lag_ + static_cast<std::size_t>(std::ceil(behind)) + 3) m <<= 1;
     ring_.assign(m, ScanSample{});
@@ -160,6 +163,14 @@ void ScanImager::start_line(std::uint64_t n) {
   first_k_ = t_.lead_in() + n * L_;
   last_out_k_ = first_k_;
   any_out_ = false;
+}
+
+std::uint64_t ScanImager::lag_of(const ImagerTiming& timing) {
+  validate(timing);
+  if (timing.command_delay == 0.0 && timing.sensor_delay == 0.0) return 0;
+  // Ahead of sample j: command_delay, sensor_delay and their sum.
+  const double ahead = std::max({0.0, timing.command_delay, timing.sensor_delay, timing.command_delay + timing.sensor_delay});
+  return static_cast<std::uint64_t>(std::ceil(ahead)) + 1;
 }
 
 double ScanImager::at(double t, double ScanSample::*field) const noexcept {

@@ -132,6 +132,8 @@ class ScanImager {
   /// complete lag() samples after its last sample, so a scan runs lag() samples past the
   /// trajectory's end (the stage holds there).
   [[nodiscard]] std::uint64_t lag() const noexcept { return lag_; }
+  /// lag() of an imager with this timing (throws as validate).
+  [[nodiscard]] static std::uint64_t lag_of(const ImagerTiming& timing);
 
   /// Feeds sample s (in order; a missing sample leaves the pixels that needed it out). Returns true when s completed a line (line() holds it); then
   /// frame_complete() says whether it also completed a frame (frame() holds it). A sample of

@@ -178,7 +178,7 @@ ScanPlan plan_scan(const ScanConfig& cfg, const scan::Trajectory& traj, loop::Ap
   std::uint64_t lag = 0;
   if (cfg.trajectory.raster) {
     if (cfg.delay_compensation) p.timing = imager_timing(cfg.axes[cfg.trajectory.raster->fast_axis].estimator.spec);
-    lag = scan::ScanImager(traj, 0.0, p.timing).lag();
+    lag = scan::ScanImager::lag_of(p.timing);
   }
   // The imager works lag() samples behind: the stage holds at the trajectory's end for them.
   p.samples = n + lag + static_cast<std::uint64_t>(std::llround(cfg.hold_after_s * cfg.trajectory.fs));

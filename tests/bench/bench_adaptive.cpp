@@ -189,3 +189,23 @@ static void BM_LoopTickPerAxes(benchmark::State& state) {
   state.SetLabel(std::to_string(axes) + (axes == 1 ? " axis" : " axes"));
 }
 BENCHMARK(BM_LoopTickPerAxes)->Arg(1)->Arg(2)->Arg(3)->Iterations(kTicks);
+
+// The frame offline: 256 x 256 at 50 Hz over 6 um on the two-axis twin (sim::scan:
+// both axes' loops, estimators, the twin, the images and their figures). The counter is its
+// wall time over its scan time (the bound: below 1/20 = 0.05).
+static void BM_TwoAxisFrame(benchmark::State& state) {
+  nanomrac::scan::RasterSpec r;
+  r.lines = 256;
+  r.pixels = 256;
+  r.turnaround = 0.1;
+  const nanomrac::sim::ScanConfig c = nanomrac::sim::two_axis_scan(nanomrac::sim::SimConfig{}, r);
+  double scan_s = 0.0;
+  for (auto _ : state) {
+    const auto res = nanomrac::sim::scan(c);
+    scan_s += static_cast<double>(res.samples) / c.trajectory.fs;
+  }
+  state.counters["wall_over_scan_time"] =
+      benchmark::Counter(scan_s, benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+  state.SetLabel("256 x 256 at 50 Hz, 2 axes");
+}
+BENCHMARK(BM_TwoAxisFrame)->Unit(benchmark::kMillisecond)->Iterations(3);
