@@ -48,7 +48,7 @@ void validate(const RunSpec& s, bool allow_unlimited) {
     };
     in("lines", s.lines, 1, 4096);
     in("pixels", s.pixels, 2, kMaxLinePixels);
-    in("frames", s.frames, allow_unlimited ? 0 : 1, 1000);
+    in("frames", s.frames, 0, 1000);  // 0 (continuous): the services' (sim::validate refuses it offline)
     in("turnaround", s.turnaround, 0.0, 0.5);
     in("slow_range_um", s.slow_range_um, 0.0, 200.0, " um");
   }

@@ -397,4 +397,23 @@ void Trajectory::at(std::uint64_t k, Point& p, Events& e) const noexcept {
   e.pixel = pixel_at_[e.retrace ? line_ - o.i : o.i];
 }
 
+LineEvents Trajectory::line_events(std::uint64_t n) const {
+  if (!s_.raster) throw std::invalid_argument("line_events: the trajectory has no raster");
+  const std::uint64_t total = static_cast<std::uint64_t>(s_.raster->frames) * static_cast<std::uint64_t>(s_.raster->lines);
+  if (total > 0 && n >= total)
+    throw std::invalid_argument("line_events: line " + std::to_string(n) + " is after the scan's " + std::to_string(total));
+  LineEvents ev;
+  ev.first_k = lead_ + n * line_;
+  ev.trace_k.assign(static_cast<std::size_t>(s_.raster->pixels), 0);
+  ev.retrace_k.assign(static_cast<std::size_t>(s_.raster->pixels), 0);
+  Point p;
+  Events e;
+  for (std::uint64_t k = ev.first_k; k < ev.first_k + line_; ++k) {
+    at(k, p, e);
+    if (k == ev.first_k) ev.frame = e.frame, ev.row = e.row;
+    if (e.pixel >= 0) (e.retrace ? ev.retrace_k : ev.trace_k)[static_cast<std::size_t>(e.pixel)] = k;
+  }
+  return ev;
+}
+
 }  // namespace nanomrac::scan

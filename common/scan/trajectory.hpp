@@ -162,6 +162,14 @@ struct Point {
   std::array<double, kMaxAxes> r{};  // reference of each axis (um)
 };
 
+/// A raster line's events (a trigger output's, Trajectory::at's for each of its samples): its
+/// first sample and each pixel centre's sample, trace and retrace apart (pixel order).
+struct LineEvents {
+  std::uint64_t first_k = 0;
+  std::uint32_t frame = 0, row = 0;
+  std::vector<std::uint64_t> trace_k, retrace_k;
+};
+
 class Trajectory {
  public:
   /// Checks and prepares `s` (allocates; throws std::invalid_argument naming the bad value).
@@ -170,6 +178,9 @@ class Trajectory {
   /// The reference and events of sample k. RT-safe: no allocation, lock or throw.
   void at(std::uint64_t k, Point& p, Events& e) const noexcept;
 
+  /// Line n's events (a raster's; allocates: not for the RT thread). Throws
+  /// std::invalid_argument without a raster or for a line after the scan.
+  [[nodiscard]] LineEvents line_events(std::uint64_t n) const;
   /// Axis a's reference at sample k: at()'s value, computed for that axis alone. RT-safe.
   [[nodiscard]] double reference(std::uint64_t k, int a) const noexcept;
   /// Samples of the common lead-in: every waveform starts at this sample.

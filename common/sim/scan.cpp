@@ -24,7 +24,7 @@ const char* axis_name(int a) { return a == 0 ? "x" : a == 1 ? "y" : "z"; }
 
 }  // namespace
 
-void validate(const ScanConfig& c) {
+void validate(const ScanConfig& c, bool continuous) {
   const int n = static_cast<int>(c.axes.size());
   if (n < 1 || n > scan::kMaxAxes)
     throw std::invalid_argument("scan: " + std::to_string(n) + " axes, out of range [1, " + std::to_string(scan::kMaxAxes) + "]");
@@ -34,7 +34,7 @@ void validate(const ScanConfig& c) {
   if (!c.trajectory.raster) {
     if (scan::Trajectory(c.trajectory).length() == 0)
       throw std::invalid_argument("scan: the trajectory is continuous (a sine or table of 0 cycles/repeats): an offline run needs an end");
-  } else if (c.trajectory.raster->frames < 1)
+  } else if (c.trajectory.raster->frames < (continuous ? 0 : 1))
     throw std::invalid_argument("scan: raster.frames = " + std::to_string(c.trajectory.raster->frames) +
                                 ": an offline scan needs a number of frames (0, continuous, has no end)");
   if (!(c.hold_after_s >= 0.0 && c.hold_after_s <= 60.0))
@@ -151,8 +151,8 @@ ScanConfig axis_move(const SimConfig& x, int axis, double distance, const scan::
   return c;
 }
 
-ScanPlan plan_scan(const ScanConfig& cfg, const scan::Trajectory& traj, loop::ApplyPolicy policy) {
-  validate(cfg);
+ScanPlan plan_scan(const ScanConfig& cfg, const scan::Trajectory& traj, loop::ApplyPolicy policy, bool continuous) {
+  validate(cfg, continuous);
   ScanPlan p;
   const int n_axes = static_cast<int>(cfg.axes.size());
   const std::uint64_t n = traj.length();
@@ -181,7 +181,7 @@ ScanPlan plan_scan(const ScanConfig& cfg, const scan::Trajectory& traj, loop::Ap
     lag = scan::ScanImager::lag_of(p.timing);
   }
   // The imager works lag() samples behind: the stage holds at the trajectory's end for them.
-  p.samples = n + lag + static_cast<std::uint64_t>(std::llround(cfg.hold_after_s * cfg.trajectory.fs));
+  p.samples = n == 0 ? 0 : n + lag + static_cast<std::uint64_t>(std::llround(cfg.hold_after_s * cfg.trajectory.fs));
   return p;
 }
 

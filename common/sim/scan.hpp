@@ -38,8 +38,9 @@ struct ScanConfig {
 /// sample as it integrates Wm) less Wa's (y = y_m on the linear part), the sensor behind the
 /// true position by Wa's; in samples at the design's fs (the paper's: 24.1 and 8.2).
 scan::ImagerTiming imager_timing(const control::DesignSpec& spec);
-/// Throws std::invalid_argument naming the bad value.
-void validate(const ScanConfig& c);
+/// Throws std::invalid_argument naming the bad value. continuous: a raster of frames 0 (until
+/// stopped) is taken (the services'; an offline scan needs an end).
+void validate(const ScanConfig& c, bool continuous = false);
 
 /// The scan of a run whose experiment is a raster (loop::RunSpec: reference raster, its line
 /// rate fr_hz, fast range 2 amplitude_um, lines, pixels, frames, turnaround, slow range and
@@ -83,7 +84,9 @@ struct ScanPlan {
   std::uint64_t samples = 0;
 };
 /// Validates `c` (throws std::invalid_argument naming the value); `t` is Trajectory(c.trajectory).
-ScanPlan plan_scan(const ScanConfig& c, const scan::Trajectory& t, loop::ApplyPolicy policy = loop::ApplyPolicy::kAtValidFrom);
+/// continuous: as validate's (samples is then 0: until stopped).
+ScanPlan plan_scan(const ScanConfig& c, const scan::Trajectory& t, loop::ApplyPolicy policy = loop::ApplyPolicy::kAtValidFrom,
+                   bool continuous = false);
 
 struct AxisSummary {
   loop::TrackingStats tracking;  // the whole scan, e = y - y_m

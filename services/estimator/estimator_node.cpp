@@ -31,7 +31,7 @@ void EstimatorNode::begin_run(const msg::RunInfo& info) {
     // sim::AxisRun makes it.
     const sim::ScanConfig sc = sim::scan_config(s);
     const scan::Trajectory t(sc.trajectory);
-    const sim::ScanPlan plan = sim::plan_scan(sc, t);
+    const sim::ScanPlan plan = sim::plan_scan(sc, t, loop::ApplyPolicy::kAtValidFrom, /*continuous=*/true);
     for (std::size_t a = 0; a < plan.runs.size(); ++a) {
       const sim::SimConfig& r = plan.runs[a];
       auto e = std::make_unique<estimation::RunEstimator>(sim::estimator_config(r), loop::initial_estimate(r.experiment),

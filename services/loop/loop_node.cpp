@@ -28,6 +28,7 @@ LoopNode::LoopNode(const config::ServiceConfig& boot, dds::Participant& part)
       summary_out_(part, dds::topics::kRunSummary),
       samples_(part, dds::topics::kSamples, &sample_readers_),
       lines_(part, dds::topics::kScanLine),
+      events_(part, dds::topics::kScanEvent),
       theta_(part, dds::topics::kThetaC, theta_writers_),
       node_status_(part, dds::topics::kNodeStatus),
       // The DDS DAQ's endpoints exist from the start and outlive every configuration, so that
@@ -189,7 +190,7 @@ std::uint64_t LoopNode::start_run(const RunSpec& spec) {
   plan.run_id = std::max(run_id_ + 1, now_us);
   auto engine = std::make_unique<RunEngine>(plan, *daq_, *ring_, &samples_, &theta_,
                                             [this, id = plan.run_id] { return estimator_ready(id); },
-                                            &lines_);  // throws on a bad setting
+                                            &lines_, &events_);  // throws on a bad setting
   run_id_ = plan.run_id;
   run_spec_msg_ = dds::to_msg(spec);
   run_clock_ = plan.clock;

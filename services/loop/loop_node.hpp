@@ -88,6 +88,7 @@ class LoopNode : public services::ManagedNode {
   dds::MatchedPeers sample_readers_, theta_writers_;
   RunEngine::SampleWriter samples_;
   RunEngine::LineWriter lines_;  // a raster run's completed lines
+  RunEngine::EventWriter events_;  // and its line events
   RunEngine::ThetaReader theta_;
   [[nodiscard]] bool estimator_matched() const { return dds::MatchedPeers::common(sample_readers_, theta_writers_); }
   // What a lockstep run starts on (run_engine.cpp): an estimator that reads our samples and

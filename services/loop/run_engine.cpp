@@ -37,8 +37,6 @@ std::unique_ptr<sim::ScanConfig> scan_of(const RunPlan& p) {
   if (p.cfg.loop.daq != config::LoopSettings::Daq::kTwin)
     throw std::invalid_argument("experiment.reference = raster needs loop.daq = twin (the two-axis stage's twin in mrac-loop): "
                                 "mrac-plant (daq: dds) serves one axis");
-  if (p.spec.frames == 0)
-    throw std::invalid_argument("experiment.frames = 0 (a continuous raster) is not run through the services yet: give the frames");
   return std::make_unique<sim::ScanConfig>(sim::scan_config(sim::from_config(p.cfg, p.spec)));
 }
 
@@ -64,7 +62,7 @@ RunLive RunOutcome::as_live() const {
 }
 
 RunEngine::RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* samples, ThetaReader* theta,
-                     std::function<bool()> estimator_matched, LineWriter* lines)
+                     std::function<bool()> estimator_matched, LineWriter* lines, EventWriter* events)
     : plan_(plan),
       daq_(daq),
       samples_(samples),
@@ -72,12 +70,14 @@ RunEngine::RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* sa
       estimator_matched_(std::move(estimator_matched)),
       scan_(scan_of(plan)),
       traj_(scan_ ? std::make_unique<scan::Trajectory>(scan_->trajectory) : nullptr),
-      scan_plan_(scan_ ? std::make_unique<sim::ScanPlan>(sim::plan_scan(*scan_, *traj_, policy_of(plan))) : nullptr),
+      scan_plan_(scan_ ? std::make_unique<sim::ScanPlan>(sim::plan_scan(*scan_, *traj_, policy_of(plan), /*continuous=*/true))
+                       : nullptr),
       stage_(scan_plan_ ? std::make_unique<StageDaq>(scan_plan_->stage) : nullptr),
       run_(scan_plan_ ? scan_plan_->cores[0] : core_config(plan),
            initial_estimate(scan_plan_ ? scan_plan_->runs[0].experiment : plan.spec),
            scan_plan_ ? scan_plan_->runs[0].guard : plan.cfg.loop.guard, plan.cfg.estimator.spec.fs),
       lines_(lines),
+      events_(events),
       ring_(ring),
       n_(scan_plan_ ? scan_plan_->samples : plan.spec.samples(plan.cfg.estimator.spec.fs)),
       map_every_(static_cast<std::uint64_t>(plan.cfg.estimator.map_every)),
@@ -298,6 +298,7 @@ void RunEngine::publisher_thread() {
     slow = traj_->spec().raster->slow_axis;
   }
   auto line = std::make_unique<msg::ScanLine>();
+  auto event = std::make_unique<msg::ScanEvent>();
   std::array<LoopSample, twin::kMaxStageAxes> tick{};  // the samples of one k, by axis
   int have = 0;
   auto give_up_since = std::chrono::steady_clock::now();
@@ -307,6 +308,27 @@ void RunEngine::publisher_thread() {
     const auto waited = std::chrono::steady_clock::now() - give_up_since;
     return aborted_.load() || waited > std::chrono::seconds(10) ||
            (hurry_.load() && waited > std::chrono::milliseconds(200));
+  };
+  // The trigger output: each line's events as its first sample comes (Trajectory::line_events).
+  std::uint64_t next_event_line = 0;
+  auto trigger = [&](std::uint64_t k) {
+    const scan::RasterSpec& r = *traj_->spec().raster;
+    const std::uint64_t total = static_cast<std::uint64_t>(r.frames) * static_cast<std::uint64_t>(r.lines);
+    if (!events_ || k < traj_->lead_in() || (total > 0 && next_event_line >= total)) return;  // total 0: continuous
+    const std::uint64_t n = (k - traj_->lead_in()) / traj_->samples_per_line();
+    if (n < next_event_line) return;
+    const scan::LineEvents ev = traj_->line_events(n);
+    next_event_line = n + 1;
+    event->run_id(plan_.run_id);
+    event->line(static_cast<std::uint32_t>(n));
+    event->frame(ev.frame);
+    event->row(ev.row);
+    event->first_k(ev.first_k);
+    event->pixels(static_cast<std::uint32_t>(ev.trace_k.size()));
+    std::copy(ev.trace_k.begin(), ev.trace_k.end(), event->trace_k().begin());
+    std::copy(ev.retrace_k.begin(), ev.retrace_k.end(), event->retrace_k().begin());
+    give_up_since = std::chrono::steady_clock::now();
+    if (!events_->write_blocking(*event, give_up)) lines_dropped_.fetch_add(1, std::memory_order_relaxed);
   };
   auto flush = [&](int a) {
     msg::SampleBlock& b = blocks[a];
@@ -356,7 +378,10 @@ void RunEngine::publisher_thread() {
       if (b.count() == msg::kBlockSamples) flush(a);
       if (imager) {
         // The axes of one k come in order; a tick cut short by a fault images nothing.
-        if (a == 0) have = 0;
+        if (a == 0) {
+          have = 0;
+          trigger(s.k);
+        }
         if (a == have && (a == 0 || s.k == tick[0].k)) {
           tick[a] = s;
           if (++have == axes_) image(s.k);
@@ -378,6 +403,7 @@ void RunEngine::publisher_thread() {
     const auto wait = hurry_.load() ? eprosima::fastrtps::Duration_t(0, 200000000) : eprosima::fastrtps::Duration_t(5, 0);
     samples_->get()->wait_for_acknowledgments(wait);
     if (lines_) lines_->get()->wait_for_acknowledgments(wait);
+    if (events_) events_->get()->wait_for_acknowledgments(wait);
   }
   {
     std::lock_guard<std::mutex> lock(metrics_mutex_);
@@ -543,7 +569,7 @@ RunOutcome RunEngine::finish() {
   o.blocks_published = blocks_.load();
   o.blocks_dropped = blocks_dropped_.load();
   if (const std::uint64_t l = lines_dropped_.load(); l > 0)
-    o.reason += "; " + std::to_string(l) + " scan line(s) not delivered (no reader took them in time)";
+    o.reason += "; " + std::to_string(l) + " scan line(s) or line event(s) not delivered (no reader took them in time)";
   {
     std::lock_guard<std::mutex> lock(metrics_mutex_);
     // Drain what no publisher thread took (tests without DDS).

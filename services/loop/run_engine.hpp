@@ -95,12 +95,14 @@ struct RunOutcome {
 // axis's samples go out in SampleBlocks of their axis; theta_c goes to the axis its message
 // names, through a gate of that axis's; the publisher thread images the fast and slow axes'
 // samples and the height channel (scan/image.hpp) and publishes each completed line
-// (ScanLine). The run's summary and live tracking figures are the fast axis's.
+// (ScanLine), and each line's events as the line begins (ScanEvent: its first sample and its
+// pixel centres', a trigger output). The run's summary and live tracking figures are the fast axis's.
 class RunEngine {
  public:
   using SampleWriter = dds::Writer<msg::SampleBlock>;
   using ThetaReader = dds::Reader<msg::ControllerParams>;
   using LineWriter = dds::Writer<msg::ScanLine>;
+  using EventWriter = dds::Writer<msg::ScanEvent>;
   static constexpr std::size_t kRing = std::size_t{1} << 17;  // 3.3 s at 40 kHz, 8 MB
   using Ring = rt::SpscRing<LoopSample, kRing>;
 
@@ -111,9 +113,9 @@ class RunEngine {
   /// `estimator_matched` (optional): whether an estimator is ready for this run — it reads
   /// `samples` and writes to `theta`, and is active for the run (LoopNode::estimator_ready);
   /// a lockstep run waits for it before its first sample, else for one reader and one writer.
-  /// `lines` (optional): a raster run's completed lines.
+  /// `lines`, `events` (optional): a raster run's completed lines and its line events.
   RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* samples, ThetaReader* theta,
-            std::function<bool()> estimator_matched = {}, LineWriter* lines = nullptr);
+            std::function<bool()> estimator_matched = {}, LineWriter* lines = nullptr, EventWriter* events = nullptr);
   ~RunEngine();
   RunEngine(const RunEngine&) = delete;
   RunEngine& operator=(const RunEngine&) = delete;
@@ -180,6 +182,7 @@ class RunEngine {
   int axes_ = 1;
   std::atomic<int> fault_axis_{0};
   LineWriter* lines_;
+  EventWriter* events_;
   Ring& ring_;
   std::uint64_t n_;               // samples to run (0: until stopped)
   std::uint64_t map_every_, delay_;

@@ -420,6 +420,7 @@ bool same(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
 TEST(Scanning, ARasterThroughTheServicesInLockstepEqualsTheOfflineScan) {
   nt::Stage s(23, nt::Stage::kOpen);
   nd::Reader<msg::ScanLine> lines(s.participant(), nd::topics::kScanLine);
+  nd::Reader<msg::ScanEvent> events(s.participant(), nd::topics::kScanEvent);
   auto d = start_all(s, /*plant=*/false);
   auto cfg = lockstep_config(false);
   cfg.loop.harmonics = 8;  // the fast axis's feedforward (the slow axis has none)
@@ -436,9 +437,10 @@ TEST(Scanning, ARasterThroughTheServicesInLockstepEqualsTheOfflineScan) {
   ASSERT_EQ(nanomrac::dds::to_string(sum->end()), "completed") << sum->reason().to_string();
   // Offline: the same configuration's scan.
   const nanomrac::sim::ScanConfig sc = nanomrac::sim::scan_config(nanomrac::sim::from_config(cfg, spec));
-  std::vector<std::array<double, 2>> off_y;
+  std::vector<std::array<double, 2>> off_y, off_r;
   const nanomrac::sim::ScanResult off = nanomrac::sim::scan(sc, {}, [&](std::uint64_t, const nl::LoopSample* x) {
     off_y.push_back({x[0].y, x[1].y});
+    off_r.push_back({x[0].r, x[1].r});
   });
   ASSERT_FALSE(off.diverged) << off.diverged_what;
   ASSERT_EQ(sum->samples(), off.samples);
@@ -479,6 +481,33 @@ TEST(Scanning, ARasterThroughTheServicesInLockstepEqualsTheOfflineScan) {
   }
   EXPECT_EQ(metrics_differ, 0u) << "lines whose figures differ from the offline scan";
   EXPECT_EQ(pixels_differ, 0u) << "pixels that differ from the offline scan";
+  // The trigger output: each line's first sample and pixel centres, as the trajectory has them;
+  // the slow axis (its reference, in the samples equal to the offline scan's) steps on each
+  // line's first sample and nowhere else, and every axis leaves the lead-in on line 0's.
+  const nanomrac::scan::Trajectory traj(sc.trajectory);
+  std::map<std::uint32_t, msg::ScanEvent> ev;
+  msg::ScanEvent e;
+  ASSERT_TRUE(nt::eventually("every line's events at the test's reader", 30s, [&] {
+    while (events.take(e))
+      if (e.run_id() == r.run_id()) ev[e.line()] = e;
+    return ev.size() >= 8;
+  }, [&] { return std::to_string(ev.size()) + " of 8 line events"; }));
+  std::vector<std::uint64_t> steps, firsts;
+  for (std::uint64_t k = traj.lead_in() + 1; k < traj.length(); ++k)
+    if (off_r[k][1] != off_r[k - 1][1]) steps.push_back(k);
+  for (const auto& [n, x] : ev) {
+    const nanomrac::scan::LineEvents want = traj.line_events(n);
+    EXPECT_EQ(x.first_k(), want.first_k) << "line " << n;
+    EXPECT_EQ(x.pixels(), 64u);
+    for (int p = 0; p < 64; ++p) {
+      EXPECT_EQ(x.trace_k()[p], want.trace_k[p]) << "line " << n << " pixel " << p;
+      EXPECT_EQ(x.retrace_k()[p], want.retrace_k[p]) << "line " << n << " pixel " << p;
+    }
+    if (n > 0) firsts.push_back(x.first_k());
+  }
+  EXPECT_EQ(steps, firsts) << "the slow axis steps on each line's first sample and nowhere else";
+  EXPECT_EQ(ev.at(0).first_k(), traj.lead_in());
+  EXPECT_NE(off_r[traj.lead_in() - 1][0], off_r[traj.lead_in()][0]);
   const msg::ScanLine& last = got.rbegin()->second;
   ASSERT_TRUE(last.frame_complete());
   EXPECT_TRUE(same(last.frame_rms_err_um(), f.m.rms_err_um));
@@ -522,8 +551,48 @@ TEST(Scanning, OneAxisGuardEndsTheScanForEveryAxisAndNamesIt) {
   stop_all(d);
 }
 
-// A raster is refused with the reason where the services cannot run it yet: on mrac-plant
-// (daq: dds, one axis), and continuous (frames 0).
+// A continuous raster (frames 0) runs until stopped: frame after frame, alternately up and
+// down, each line once and in order, each frame's figures with its last line.
+TEST(Scanning, AContinuousRasterRunsUntilStopped) {
+  nt::Stage s(32, nt::Stage::kOpen);
+  nd::Reader<msg::ScanLine> lines(s.participant(), nd::topics::kScanLine);
+  auto d = start_all(s, /*plant=*/false);
+  auto cfg = lockstep_config(false);
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.reference = nl::ReferenceKind::kRaster;
+  spec.lines = 4;
+  spec.pixels = 32;
+  spec.frames = 0;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted()) << text(r);
+  std::map<std::uint32_t, msg::ScanLine> got;
+  msg::ScanLine m;
+  ASSERT_TRUE(nt::eventually("nine lines", 60s, [&] {
+    while (lines.take(m))
+      if (m.run_id() == r.run_id()) got[m.line()] = m;
+    return got.size() >= 9;
+  }, [&] { return std::to_string(got.size()) + " lines"; }));
+  ASSERT_TRUE(s.simple(msg::CMD_STOP_RUN).accepted());
+  const auto sum = s.summary(r.run_id(), 60s);
+  ASSERT_TRUE(sum.has_value());
+  EXPECT_EQ(nanomrac::dds::to_string(sum->end()), "stopped") << sum->reason().to_string();
+  while (lines.take(m))
+    if (m.run_id() == r.run_id()) got[m.line()] = m;
+  std::uint32_t expect = 0, completed = 0;
+  for (const auto& [n, l] : got) {
+    EXPECT_EQ(n, expect++) << "lines each once, in order";
+    EXPECT_EQ(l.frame(), n / 4);
+    EXPECT_EQ(l.row(), l.frame() % 2 == 0 ? n % 4 : 3 - n % 4) << "frames alternate up and down";
+    completed += l.frame_complete();
+    EXPECT_EQ(l.frame_complete(), n % 4 == 3);
+  }
+  EXPECT_GE(completed, 2u);
+  stop_all(d);
+}
+
+// A raster is refused with the reason where the services cannot run it: on mrac-plant
+// (daq: dds, one axis), and at a line rate the loop cannot follow.
 TEST(Scanning, WhatTheServicesCannotScanIsRefusedWithTheReason) {
   nt::Stage s(29, nt::Stage::kOpen);
   auto d = start_all(s, /*plant=*/true);

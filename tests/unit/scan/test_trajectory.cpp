@@ -262,6 +262,19 @@ TEST(Raster, EachPixelCentreIsAnEventOnTraceAndRetrace) {
       EXPECT_EQ(retrace[q], 255 - q);
     }
   }
+  // A line's events at once (what the loop publishes as the line begins): its first sample and
+  // each pixel centre's, from the pixel's sample offset (trace i, retrace L - i).
+  for (std::uint64_t line = 0; line < 2; ++line) {
+    const LineEvents ev = t.line_events(line);
+    EXPECT_EQ(ev.first_k, k0 + line * L);
+    EXPECT_EQ(ev.row, line);
+    ASSERT_EQ(ev.trace_k.size(), 256u);
+    for (int q = 0; q < 256; ++q) {
+      EXPECT_EQ(ev.trace_k[q], ev.first_k + t.pixel_samples()[q]) << q;
+      EXPECT_EQ(ev.retrace_k[q], ev.first_k + L - t.pixel_samples()[q]) << q;
+    }
+  }
+  EXPECT_THROW((void)t.line_events(2), std::invalid_argument);  // after the scan
   // The pixels tile the linear part: the first's left edge and the last's right edge are the
   // linear part's ends.
   const double w = t.pixel_x_um(1) - t.pixel_x_um(0);
