@@ -1,6 +1,7 @@
 #include "control/harmonic_feedforward.hpp"
 
 #include <cmath>
+#include <cstdio>
 #include <numbers>
 #include <stdexcept>
 #include <string>
@@ -25,6 +26,19 @@ HarmonicFeedforward::HarmonicFeedforward(double fr, int harmonics, double rate, 
     const double f = order * fr;
     if (!(f < 0.5 / h)) throw std::invalid_argument("harmonic " + std::to_string(order) + " is above Nyquist");
     const double w = 2.0 * std::numbers::pi * f;
+    const double wm = std::abs(Wm(std::complex<double>(0.0, w)));
+    if (!(wm >= kMinWm)) {
+      // Its phasor would have to be over 1/kMinWm times the disturbance it cancels, and that far
+      // beyond the reference model's band the loop is no longer Wm (the stage's modes the design
+      // does not model): the adaptation goes astray (200 Hz with 8 harmonics diverged in 28 ms).
+      char b[320];
+      std::snprintf(b, sizeof b,
+                    "harmonic feedforward: harmonic %d (%.0f Hz) is where the reference model passes |Wm| = %.2g, "
+                    "below %.2g: it cannot be cancelled through the loop; %d harmonic(s) from harmonic %d at %.6g Hz "
+                    "(loop.harmonics), or a lower line rate",
+                    order, f, wm, kMinWm, k, first, fr);
+      throw std::invalid_argument(b);
+    }
     rot_[k] = std::polar(1.0, w * h);
     p_[k] = 1.0;
     inv_wm_[k] = 1.0 / Wm(std::complex<double>(0.0, w));

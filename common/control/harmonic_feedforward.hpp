@@ -22,10 +22,14 @@ namespace nanomrac::control {
 class HarmonicFeedforward {
  public:
   static constexpr int kMaxHarmonics = 16;
+  /// The least |Wm(j w_k)| a harmonic may have (refused below it, naming it): where the
+  /// reference model passes under 1 %, a phasor would need over 100 times the disturbance.
+  static constexpr double kMinWm = 0.01;
 
   /// fr: fundamental (Hz); harmonics: number of odd harmonics, from `first` (1: the
   /// fundamental, 3: leave it to the MRC and the estimator) on; rate: mu (1/s); Wm: the
-  /// reference model; h: sample period (s). Throws on bad values.
+  /// reference model; h: sample period (s). Throws on bad values, and on a harmonic where
+  /// |Wm| < kMinWm.
   HarmonicFeedforward(double fr_hz, int harmonics, double rate, const TransferFunction& Wm, double h,
                       int first = 1);
 

@@ -53,3 +53,26 @@ TEST(HarmonicFeedforward, StepAllocatesNothingAndRejectsBadValues) {
   EXPECT_THROW(nc::HarmonicFeedforward(50.0, 8, 20.0, wm, 2.5e-5, 2), std::invalid_argument);
   EXPECT_THROW(nc::HarmonicFeedforward(5000.0, 8, 20.0, wm, 2.5e-5), std::invalid_argument);  // 75 kHz > Nyquist
 }
+
+// A harmonic where the reference model passes under 1 % is refused, naming it and how many
+// harmonics the line rate allows: Wm is the 7th-order Butterworth at 900 Hz, |Wm(f)| =
+// 1 / sqrt(1 + (f / 900)^14): 0.028 at 1500 Hz (100 Hz x 15: taken), 0.0078 at 1800 Hz (200 Hz
+// x 9: refused, 4 harmonics allowed).
+TEST(HarmonicFeedforward, AHarmonicBeyondTheReferenceModelsBandIsRefused) {
+  const nc::TransferFunction wm = nc::reference_model(nc::DesignSpec::paper()).Wm();
+  const double h = 1.0 / 40000.0;
+  auto butterworth = [](double f) { return 1.0 / std::sqrt(1.0 + std::pow(f / 900.0, 14)); };
+  EXPECT_NEAR(std::abs(wm.at_hz(1500.0)), butterworth(1500.0), 1e-9);
+  EXPECT_GT(butterworth(1500.0), nc::HarmonicFeedforward::kMinWm);
+  EXPECT_LT(butterworth(1800.0), nc::HarmonicFeedforward::kMinWm);
+  EXPECT_NO_THROW(nc::HarmonicFeedforward(100.0, 8, 20.0, wm, h));
+  EXPECT_NO_THROW(nc::HarmonicFeedforward(200.0, 4, 20.0, wm, h));
+  try {
+    nc::HarmonicFeedforward(200.0, 8, 20.0, wm, h);
+    ADD_FAILURE() << "200 Hz with 8 harmonics was taken";
+  } catch (const std::invalid_argument& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("harmonic 9 (1800 Hz)"), std::string::npos) << m;
+    EXPECT_NE(m.find("4 harmonic(s) from harmonic 1 at 200 Hz"), std::string::npos) << m;
+  }
+}
