@@ -69,6 +69,39 @@ TEST(LoopRt, TickAllocatesNothingAndAppliesThetaAtValidFrom) {
   EXPECT_TRUE(in_order);
 }
 
+// A raster run's tick (both axes on the stage's twin, each its core on the trajectory): no
+// heap allocation per sample, both axes' samples handed over in order, axis by axis, the
+// height on axis x's.
+TEST(LoopRt, ARasterTickOfBothAxesAllocatesNothing) {
+  nl::RunPlan plan = twin_freerun_plan();
+  plan.spec.reference = nl::ReferenceKind::kRaster;
+  plan.spec.lines = 8;
+  plan.spec.pixels = 64;
+  nl::TwinDaq unused;
+  auto ring = std::make_unique<nl::RunEngine::Ring>();
+  nl::RunEngine engine(plan, unused, *ring, nullptr, nullptr);
+  ASSERT_EQ(engine.axes(), 2);
+  for (std::uint64_t k = 0; k < 100; ++k) ASSERT_EQ(engine.tick(unused, k), nl::RunEngine::Step::kOk);
+  std::size_t allocs = 0;
+  {
+    nanomrac::testing::ScopedAllocCount count;
+    for (std::uint64_t k = 100; k < 6100; ++k) ASSERT_EQ(engine.tick(unused, k), nl::RunEngine::Step::kOk);
+    allocs = count.count();
+  }
+  EXPECT_EQ(allocs, 0u) << "heap allocations on the RT path of a raster";
+  nl::LoopSample s{};
+  std::uint64_t n = 0;
+  bool in_order = true, heights = false;
+  while (engine.pop_sample(s)) {
+    in_order = in_order && s.k == n / 2 && s.axis == n % 2;
+    heights = heights || (s.axis == 0 && s.height != 0.0);
+    ++n;
+  }
+  EXPECT_EQ(n, 2u * 6100u);
+  EXPECT_TRUE(in_order);
+  EXPECT_TRUE(heights) << "the height channel on axis x's samples";
+}
+
 TEST(LoopRt, TheInProcessTwinTakesAPayloadCommandAtItsSampleWithoutAllocating) {
   std::atomic<bool> cancel{false};
   nanomrac::twin::TwinParams tp;
