@@ -225,15 +225,7 @@ ScanResult scan(const ScanConfig& cfg, const std::function<void(const scan::Line
     if (on_sample) on_sample(k, s);
     res.samples = k + 1;
     if (!imager) continue;
-    scan::ScanSample ss;
-    ss.k = k;
-    ss.r_fast = s[fast].r;
-    ss.y_fast = s[fast].y;
-    ss.ym_fast = s[fast].ym;
-    ss.r_slow = s[slow].r;
-    ss.y_slow = s[slow].y;
-    ss.height = stage.height();
-    if (imager->add(ss)) {
+    if (imager->add(scan_sample(k, s[fast], s[slow], stage.height()))) {
       res.lines.push_back(imager->line().m);
       if (on_line) on_line(imager->line().m);
       if (imager->frame_complete()) res.frames.push_back(imager->frame());

@@ -88,6 +88,21 @@ struct ScanPlan {
 ScanPlan plan_scan(const ScanConfig& c, const scan::Trajectory& t, loop::ApplyPolicy policy = loop::ApplyPolicy::kAtValidFrom,
                    bool continuous = false);
 
+/// The imager's sample of one tick: the fast and slow axes' loop samples and the height
+/// channel (sim::scan and mrac-loop's publisher image the same way).
+inline scan::ScanSample scan_sample(std::uint64_t k, const loop::LoopSample& fast, const loop::LoopSample& slow,
+                                    double height) noexcept {
+  scan::ScanSample ss;
+  ss.k = k;
+  ss.r_fast = fast.r;
+  ss.y_fast = fast.y;
+  ss.ym_fast = fast.ym;
+  ss.r_slow = slow.r;
+  ss.y_slow = slow.y;
+  ss.height = height;
+  return ss;
+}
+
 struct AxisSummary {
   loop::TrackingStats tracking;  // the whole scan, e = y - y_m
   control::PlantParameters final_estimate;

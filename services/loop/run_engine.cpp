@@ -340,15 +340,7 @@ void RunEngine::publisher_thread() {
     b.count(0);
   };
   auto image = [&](std::uint64_t k) {
-    scan::ScanSample ss;
-    ss.k = k;
-    ss.r_fast = tick[fast].r;
-    ss.y_fast = tick[fast].y;
-    ss.ym_fast = tick[fast].ym;
-    ss.r_slow = tick[slow].r;
-    ss.y_slow = tick[slow].y;
-    ss.height = tick[0].height;
-    if (!imager->add(ss) || !lines_) return;
+    if (!imager->add(sim::scan_sample(k, tick[fast], tick[slow], tick[0].height)) || !lines_) return;
     to_msg(plan_.run_id, *imager, traj_->spec().raster->pixels, *line);
     give_up_since = std::chrono::steady_clock::now();
     if (!lines_->write_blocking(*line, give_up)) lines_dropped_.fetch_add(1, std::memory_order_relaxed);
