@@ -20,10 +20,27 @@ namespace nanomrac::cli {
 
 using json = nlohmann::json;
 
+namespace {
+
+constexpr const char* kConfigHelp = "the services' YAML: axis x's design, estimator and twin (default: the paper's)";
+
+// Axis x's run of a services' YAML (its experiment section the run), or the paper's.
+sim::SimConfig axis_x_of(const std::string& path) {
+  if (path.empty()) return sim::SimConfig{};
+  try {
+    const config::ServiceConfig sc = config::load_service_config(path);
+    return sim::from_config(sc, sc.run);
+  } catch (const std::invalid_argument& e) {
+    throw InputError(e.what());
+  }
+}
+
+}  // namespace
+
 void add_scan_command(CLI::App& app, ScanCommand& c) {
   auto* s = app.add_subcommand("scan", "a raster scan offline on the twin of a two-axis stage: images and their figures of merit");
   c.sub = s;
-  s->add_option("--config", c.config, "the services' YAML: axis x's design, estimator and twin (default: the paper's)");
+  s->add_option("--config", c.config, kConfigHelp);
   s->add_option("--line-rate", c.line_rate, "fast-axis lines per second (Hz; fs / rate an even number of samples)")->capture_default_str();
   s->add_option("--range", c.range, "fast-axis range, peak to peak (um)")->capture_default_str();
   s->add_option("--slow-range", c.slow_range, "slow-axis range (um)")->capture_default_str();
@@ -48,7 +65,7 @@ void add_scan_command(CLI::App& app, ScanCommand& c) {
 void add_move_command(CLI::App& app, MoveCommand& c) {
   auto* s = app.add_subcommand("move", "a point-to-point move of one axis offline on the two-axis twin, and its settling time");
   c.sub = s;
-  s->add_option("--config", c.config, "the services' YAML: axis x's design, estimator and twin (default: the paper's)");
+  s->add_option("--config", c.config, kConfigHelp);
   s->add_option("--distance", c.distance, "the move (um, from 0)")->capture_default_str();
   s->add_option("--axis", c.axis, "x | y")->capture_default_str();
   s->add_option("--velocity", c.velocity, "the profile's |velocity| bound (um/s)")->capture_default_str();
@@ -112,15 +129,7 @@ void write_frame_pngs(const std::string& prefix, const scan::Frame& f, const sca
 
 int run_scan(ScanCommand& c, std::ostream& out, std::ostream& err) {
   return guarded("mrac scan", err, [&]() -> int {
-    sim::SimConfig x;
-    if (!c.config.empty()) {
-      try {
-        const config::ServiceConfig sc = config::load_service_config(c.config);
-        x = sim::from_config(sc, sc.run);
-      } catch (const std::invalid_argument& e) {
-        throw InputError(e.what());
-      }
-    }
+    sim::SimConfig x = axis_x_of(c.config);
     // The run a raster is (loop::RunSpec), scanned as mrac-loop scans it (sim::scan_config).
     loop::RunSpec& r = x.experiment;
     r.reference = loop::ReferenceKind::kRaster;
@@ -208,15 +217,7 @@ int run_scan(ScanCommand& c, std::ostream& out, std::ostream& err) {
 
 int run_move(MoveCommand& c, std::ostream& out, std::ostream& err) {
   return guarded("mrac move", err, [&]() -> int {
-    sim::SimConfig x;
-    if (!c.config.empty()) {
-      try {
-        const config::ServiceConfig sc = config::load_service_config(c.config);
-        x = sim::from_config(sc, sc.run);
-      } catch (const std::invalid_argument& e) {
-        throw InputError(e.what());
-      }
-    }
+    sim::SimConfig x = axis_x_of(c.config);
     if (c.axis != "x" && c.axis != "y") throw InputError("--axis = '" + c.axis + "': one of x, y");
     if (!(std::isfinite(c.distance) && c.distance != 0.0)) throw InputError("--distance = " + std::to_string(c.distance) + ": a move needs a distance (um, not 0)");
     if (!(c.band_pct > 0.0 && c.band_pct <= 50.0)) throw InputError("--band = " + std::to_string(c.band_pct) + " %: out of range (0, 50]");

@@ -123,6 +123,9 @@ class LabService final : public LabBase {
   grpc::Status node_command(grpc::ServerContext* ctx, const char* method, bool need_lease, msg::Command cmd,
                             bool in_process_twin, const std::string& request_id, v1::CommandResult* resp,
                             bool urgent = false);
+  // The scan a request names (runs/{id} or runs/current): its record and spec, or why not
+  // (INVALID_ARGUMENT, NOT_FOUND, FAILED_PRECONDITION for a run that is not a raster).
+  grpc::Status scan_run(const std::string& run_field, RunRecord& rec, loop::RunSpec& spec) const;
   // A live stream's subscription: run "" (the active, else the next), runs/current or runs/{id}.
   template <typename Sub>
   grpc::Status open_stream(const std::string& run_field, std::size_t capacity, std::shared_ptr<Sub>& sub);

@@ -474,6 +474,9 @@ grpc::ServerWriteReactor<v1::EstimateEvent>* LabService::StreamEstimates(grpc::C
 // ---------------------------------------------------------------- scans
 
 namespace {
+// A frame's figures, from the line that completed it.
+void to_proto_frame(const msg::ScanLine& l, v1::ScanFrame* f);
+
 void to_proto(const msg::ScanLine& l, v1::ScanLine* out) {
   out->set_run_id(l.run_id());
   out->set_line(l.line());
@@ -491,44 +494,53 @@ void to_proto(const msg::ScanLine& l, v1::ScanLine* out) {
   out->set_max_err_pct(l.max_err_pct());
   out->set_settle_s(l.settle_s());
   out->set_settled(l.settled());
-  if (l.frame_complete()) {
-    v1::ScanFrame* f = out->mutable_frame_done();
-    f->set_frame(l.frame());
-    f->set_rms_err_um(l.frame_rms_err_um());
-    f->set_max_err_um(l.frame_max_err_um());
-    f->set_rms_err_pct(l.frame_rms_err_pct());
-    f->set_max_err_pct(l.frame_max_err_pct());
-    f->set_settle_mean_s(l.frame_settle_mean_s());
-    f->set_settle_max_s(l.frame_settle_max_s());
-    f->set_unsettled(l.frame_unsettled());
-    f->set_mismatch_px(l.frame_mismatch_px());
-    f->set_mismatch_measured_px(l.frame_mismatch_measured_px());
-    f->set_usable_fraction(l.frame_usable_fraction());
-  }
+  if (l.frame_complete()) to_proto_frame(l, out->mutable_frame_done());
+}
+
+void to_proto_frame(const msg::ScanLine& l, v1::ScanFrame* f) {
+  f->set_frame(l.frame());
+  f->set_rms_err_um(l.frame_rms_err_um());
+  f->set_max_err_um(l.frame_max_err_um());
+  f->set_rms_err_pct(l.frame_rms_err_pct());
+  f->set_max_err_pct(l.frame_max_err_pct());
+  f->set_settle_mean_s(l.frame_settle_mean_s());
+  f->set_settle_max_s(l.frame_settle_max_s());
+  f->set_unsettled(l.frame_unsettled());
+  f->set_mismatch_px(l.frame_mismatch_px());
+  f->set_mismatch_measured_px(l.frame_mismatch_measured_px());
+  f->set_usable_fraction(l.frame_usable_fraction());
 }
 }  // namespace
+
+Status LabService::scan_run(const std::string& run_field, RunRecord& rec, loop::RunSpec& spec) const {
+  std::uint64_t id = 0;
+  try {
+    id = lab::parse_run_name(run_field, "run");
+  } catch (const std::invalid_argument& e) {
+    return invalid(e.what());
+  }
+  std::optional<RunRecord> r = id == 0 ? link_.snapshot().run : link_.run(id);
+  if (!r) return {StatusCode::NOT_FOUND, (id ? lab::run_name(id) : std::string("runs/current")) + ": no such run known to this gateway"};
+  rec = std::move(*r);
+  spec = dds::from_msg(rec.info.spec());
+  if (!spec.raster())
+    return precondition(lab::run_name(rec.info.run_id()) + " is not a scan (experiment.reference = " +
+                        loop::to_string(spec.reference) + "; a scan is a run with reference raster)");
+  return Status::OK;
+}
 
 Status LabService::GetScan(grpc::ServerContext* ctx, const v1::GetScanRequest* req, v1::Scan* resp) {
   Caller c;
   if (Status st = authenticate(ctx, Role::kViewer, c); !st.ok()) return st;
-  std::uint64_t id = 0;
-  try {
-    id = lab::parse_run_name(req->run(), "run");
-  } catch (const std::invalid_argument& e) {
-    return invalid(e.what());
-  }
-  std::optional<RunRecord> rec = id == 0 ? link_.snapshot().run : link_.run(id);
-  if (!rec) return {StatusCode::NOT_FOUND, (id ? lab::run_name(id) : std::string("runs/current")) + ": no such run known to this gateway"};
-  id = rec->info.run_id();
-  const loop::RunSpec spec = dds::from_msg(rec->info.spec());
-  if (!spec.raster())
-    return precondition(lab::run_name(id) + " is not a scan (experiment.reference = " + loop::to_string(spec.reference) +
-                        "; a scan is a run with reference raster)");
+  RunRecord rec;
+  loop::RunSpec spec;
+  if (Status st = scan_run(req->run(), rec, spec); !st.ok()) return st;
+  const std::uint64_t id = rec.info.run_id();
   if (req->has_frame() && spec.frames > 0 && req->frame() >= static_cast<std::uint32_t>(spec.frames))
     return invalid("frame = " + std::to_string(req->frame()) + " is out of range [0, " + std::to_string(spec.frames - 1) + "]");
   const auto lines = link_.scan_lines(id, 0, std::nullopt);
   resp->set_run_id(id);
-  resp->set_active(rec->info.active() && !rec->summary);
+  resp->set_active(rec.info.active() && !rec.summary);
   resp->set_lines_done(static_cast<std::uint32_t>(lines.size()));
   resp->set_lines_total(static_cast<std::uint32_t>(spec.lines * spec.frames));
   resp->set_lines_per_frame(static_cast<std::uint32_t>(spec.lines));
@@ -539,13 +551,13 @@ Status LabService::GetScan(grpc::ServerContext* ctx, const v1::GetScanRequest* r
   resp->set_slow_range_um(spec.slow_range_um);
   const double left = resp->lines_total() > resp->lines_done() ? resp->lines_total() - resp->lines_done() : 0;
   resp->set_time_left_s(resp->active() ? left / spec.fr_hz : 0.0);
-  if (rec->summary) {
-    resp->set_end(dds::to_string(rec->summary->end()));
-    resp->set_reason(rec->summary->reason().to_string());
+  if (rec.summary) {
+    resp->set_end(dds::to_string(rec.summary->end()));
+    resp->set_reason(rec.summary->reason().to_string());
   }
   // The images' axes: the scan's own trajectory (what the loop scanned).
   try {
-    const sim::ScanConfig sc = sim::scan_config(sim::from_config(dds::from_msg(rec->info.config()), spec));
+    const sim::ScanConfig sc = sim::scan_config(sim::from_config(dds::from_msg(rec.info.config()), spec));
     const scan::Trajectory t(sc.trajectory);
     for (int p = 0; p < spec.pixels; ++p) resp->add_x_um(t.pixel_x_um(p));
     for (int n = 0; n < spec.lines; ++n) resp->add_y_um(t.row_y_um(n));
@@ -553,11 +565,7 @@ Status LabService::GetScan(grpc::ServerContext* ctx, const v1::GetScanRequest* r
     return {StatusCode::INTERNAL, lab::run_name(id) + ": its scan cannot be rebuilt here: " + e.what()};
   }
   for (const auto& l : lines) {
-    if (l->frame_complete()) {
-      v1::ScanLine tmp;
-      to_proto(*l, &tmp);
-      *resp->add_frames_done() = tmp.frame_done();
-    }
+    if (l->frame_complete()) to_proto_frame(*l, resp->add_frames_done());
     if (req->lines() && l->line() >= req->from_line() && (!req->has_frame() || l->frame() == req->frame()))
       to_proto(*l, resp->add_lines());
   }
@@ -616,19 +624,10 @@ grpc::ServerWriteReactor<v1::ScanLine>* LabService::StreamScanLines(grpc::Callba
   using Refused = RefusedWriter<v1::ScanLine>;
   Caller c;
   if (Status st = authenticate(ctx, Role::kViewer, c); !st.ok()) return new Refused(st);
-  std::uint64_t id = 0;
-  try {
-    id = lab::parse_run_name(req->run(), "run");
-  } catch (const std::invalid_argument& e) {
-    return new Refused(invalid(e.what()));
-  }
-  std::optional<RunRecord> rec = id == 0 ? link_.snapshot().run : link_.run(id);
-  if (!rec) return new Refused({StatusCode::NOT_FOUND, (id ? lab::run_name(id) : std::string("runs/current")) + ": no such run known to this gateway"});
-  id = rec->info.run_id();
-  const loop::RunSpec spec = dds::from_msg(rec->info.spec());
-  if (!spec.raster())
-    return new Refused(precondition(lab::run_name(id) + " is not a scan (experiment.reference = " + loop::to_string(spec.reference) + ")"));
-  auto stream = std::make_shared<LineStream>(link_, id, req->from_line(), stopping_);
+  RunRecord rec;
+  loop::RunSpec spec;
+  if (Status st = scan_run(req->run(), rec, spec); !st.ok()) return new Refused(st);
+  auto stream = std::make_shared<LineStream>(link_, rec.info.run_id(), req->from_line(), stopping_);
   return pumped<v1::ScanLine>([stream](v1::ScanLine& out, Status& end) { return stream->next(out, end); });
 }
 
