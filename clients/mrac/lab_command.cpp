@@ -656,6 +656,10 @@ void add_lab_command(CLI::App& app, LabCommand& c) {
   c.estimates = l->add_subcommand("estimates", "stream a run's estimates to CSV (until its end)");
   c.estimates->add_option("RUN", c.run_name, "runs/{id} or runs/current");
   c.estimates->add_option("--csv", c.csv, "output file")->required();
+  for (CLI::App* s : {c.samples, c.estimates})
+    s->add_option("--axis", c.axis, "the stage's axis: x, or y (a raster's slow axis)")
+        ->capture_default_str()
+        ->check(CLI::IsMember({"x", "y", "z"}));
   c.lease = l->add_subcommand("lease", "the operator lease: one client controls the stage at a time");
   c.lease->require_subcommand(1);
   c.lease->fallthrough();

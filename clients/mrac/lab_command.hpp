@@ -49,6 +49,7 @@ struct LabCommand {
   double line_rate = 50.0, range = 6.0, slow_range = -1.0, turnaround = 0.1;
   unsigned lines = 256, pixels = 256, frames = 1;
   std::string slow = "staircase";
+  std::string axis = "x";  // samples, estimates: the stage's axis (x, or a raster's slow axis y)
 };
 
 void add_lab_command(CLI::App& app, LabCommand& c);

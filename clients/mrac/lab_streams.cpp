@@ -30,6 +30,9 @@ double run_fs(Client& cl, std::uint64_t run_id) {
   return r.fs();
 }
 
+// x, y, z: 0, 1, 2 (the option's check keeps the rest out).
+std::uint32_t axis_number(const std::string& a) { return a == "y" ? 1 : a == "z" ? 2 : 0; }
+
 int samples_csv(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err) {
   if (c.csv.empty()) throw Failure{2, "samples: --csv FILE is required"};
   std::ofstream f(c.csv);
@@ -37,6 +40,7 @@ int samples_csv(Client& cl, const LabCommand& c, std::ostream& out, std::ostream
   v1::StreamSamplesRequest req;
   req.set_run(c.run_name);
   req.set_decimate(c.decimate);
+  req.set_axis(axis_number(c.axis));
   grpc::ClientContext ctx;
   cl.prepare(ctx, 0);
   auto reader = cl.stub().StreamSamples(&ctx, req);
@@ -76,6 +80,7 @@ int estimates_csv(Client& cl, const LabCommand& c, std::ostream& out) {
   if (!f) throw Failure{2, "--csv " + c.csv + ": cannot open the file for writing"};
   v1::StreamEstimatesRequest req;
   req.set_run(c.run_name);
+  req.set_axis(axis_number(c.axis));
   grpc::ClientContext ctx;
   cl.prepare(ctx, 0);
   auto reader = cl.stub().StreamEstimates(&ctx, req);

@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <cmath>
 #include <fstream>
+#include <iomanip>
 #include <memory>
 #include <ostream>
 
@@ -22,13 +23,15 @@ using json = nlohmann::json;
 
 namespace {
 
-constexpr const char* kConfigHelp = "the services' YAML: axis x's design, estimator and twin (default: the paper's)";
+constexpr const char* kConfigHelp =
+    "the services' YAML: axis x's design, estimator and twin, and the stage section (axis y, coupling, sample; default: the paper's)";
 
 // Axis x's run of a services' YAML (its experiment section the run), or the paper's.
 sim::SimConfig axis_x_of(const std::string& path) {
   if (path.empty()) return sim::SimConfig{};
   try {
     const config::ServiceConfig sc = config::load_service_config(path);
+    config::validate(sc);  // as mrac-loop checks it on configure (the stage section's ranges too)
     return sim::from_config(sc, sc.run);
   } catch (const std::invalid_argument& e) {
     throw InputError(e.what());
@@ -52,11 +55,12 @@ void add_scan_command(CLI::App& app, ScanCommand& c) {
   s->add_option("--harmonics", c.harmonics,
                 "the fast axis's harmonic feedforward: odd harmonics (0: off; default: the configuration's loop.harmonics, 0)");
   s->add_option("--harmonic-rate", c.harmonic_rate, "its adaptation rate (1/s; default: the configuration's loop.harmonic_rate, 20)");
-  s->add_option("--pitch", c.pitch, "the grating's pitch (um)")->capture_default_str();
-  s->add_option("--step", c.step_nm, "the grating's step height (nm)")->capture_default_str();
-  s->add_flag("--no-coupling", c.no_coupling, "the axes uncoupled");
+  s->add_option("--pitch", c.pitch, "the grating's pitch (um; default: the configuration's stage.surface.pitch_um, 1)");
+  s->add_option("--step", c.step_nm, "the grating's step height (nm; default: the configuration's stage.surface.step_um, 20 nm)");
+  s->add_flag("--no-coupling", c.no_coupling, "the axes uncoupled (the configuration's stage.coupling set to 0)");
   s->add_flag("--no-delay-compensation", c.no_delay_compensation,
               "image every sample at its own r and y (without the design's command and sensor delays)");
+  s->add_option("--csv", c.csv, "FILE: every sample of every axis (k,t_s,axis,r_um,y_m_um,y_um,u_v; axis 0 x, 1 y)");
   s->add_option("--png", c.png, "PREFIX: each frame's images, PREFIX-frameN-{trace,retrace}-{cmd,meas}.png");
   s->add_flag("--json", c.json, "the figures as JSON");
   s->add_flag("--no-progress", c.no_progress, "no progress bar");
@@ -145,8 +149,8 @@ int run_scan(ScanCommand& c, std::ostream& out, std::ostream& err) {
       r.slow = scan::parse_slow_mode(c.slow);
       cfg = sim::scan_config(x);
       if (c.no_coupling) cfg.stage.coupling = {};
-      cfg.stage.surface->pitch_um = c.pitch;
-      cfg.stage.surface->step_um = 1e-3 * c.step_nm;
+      if (c.pitch >= 0.0) cfg.stage.surface->pitch_um = c.pitch;
+      if (c.step_nm >= 0.0) cfg.stage.surface->step_um = 1e-3 * c.step_nm;
       twin::validate(*cfg.stage.surface);
       if (c.harmonics >= 0) cfg.axes[0].harmonics = c.harmonics;
       if (c.harmonic_rate >= 0.0) cfg.axes[0].harmonic_rate = c.harmonic_rate;
@@ -166,11 +170,24 @@ int run_scan(ScanCommand& c, std::ostream& out, std::ostream& err) {
     if (!c.no_progress) bar = std::make_unique<ProgressBar>("mrac scan");
     std::size_t done = 0;
     const auto t0 = std::chrono::steady_clock::now();
+    std::ofstream csv;
+    if (!c.csv.empty()) {
+      csv.open(c.csv);
+      if (!csv) throw InputError("--csv " + c.csv + ": cannot open the file for writing");
+      csv << "k,t_s,axis,r_um,y_m_um,y_um,u_v\n" << std::setprecision(17);
+    }
+    const int n_axes = static_cast<int>(cfg.axes.size());
+    const double fs = cfg.trajectory.fs;
     sim::ScanResult res;
     try {
-      res = sim::scan(cfg, [&](const scan::LineMetrics&) {
-        if (bar) bar->update(++done, total);
-      });
+      res = sim::scan(
+          cfg, [&](const scan::LineMetrics&) { if (bar) bar->update(++done, total); },
+          [&](std::uint64_t k, const loop::LoopSample* s) {
+            if (!csv.is_open()) return;
+            for (int a = 0; a < n_axes; ++a)
+              csv << k << ',' << static_cast<double>(k) / fs << ',' << a << ',' << s[a].r << ',' << s[a].ym << ','
+                  << s[a].y << ',' << s[a].u << '\n';
+          });
     } catch (const std::invalid_argument& e) {
       throw InputError(e.what());
     }
@@ -182,10 +199,10 @@ int run_scan(ScanCommand& c, std::ostream& out, std::ostream& err) {
              {"pixels", c.pixels}, {"frames", c.frames}, {"turnaround", c.turnaround}, {"slow", c.slow},
              {"harmonics", cfg.axes[0].harmonics}, {"delay_compensation", cfg.delay_compensation}, {"samples", res.samples},
              {"trajectory_samples", traj->length()}, {"imager_lag", res.samples - traj->length()}, {"scan_s", scan_s}, {"wall_s", wall},
-             {"usable_fraction", traj->usable_fraction()}, {"grating_pitch_um", c.pitch}}}};
+             {"usable_fraction", traj->usable_fraction()}, {"grating_pitch_um", cfg.stage.surface->pitch_um}}}};
     j["frames"] = json::array();
     for (const scan::Frame& f : res.frames) {
-      j["frames"].push_back(frame_json(f.m, f.trace_meas, *traj, c.pitch));
+      j["frames"].push_back(frame_json(f.m, f.trace_meas, *traj, cfg.stage.surface->pitch_um));
       if (!c.png.empty()) write_frame_pngs(c.png, f, *traj);
     }
     j["axes"] = json::array();

@@ -23,7 +23,8 @@ struct ScanCommand {
   std::string slow = "staircase";
   int harmonics = -1;          // -1: the configuration's loop.harmonics
   double harmonic_rate = -1.0;  // -1: the configuration's loop.harmonic_rate
-  double pitch = 1.0, step_nm = 20.0;
+  double pitch = -1.0, step_nm = -1.0;  // < 0: the configuration's stage.surface
+  std::string csv;                       // every sample of every axis
   bool no_coupling = false, no_delay_compensation = false, json = false, no_progress = false;
   std::string png;  // PREFIX: PREFIX-frameN-{trace,retrace}-{cmd,meas}.png
   CLI::App* sub = nullptr;

@@ -54,6 +54,12 @@ struct Enumerators<scan::SlowMode> {
   static constexpr E kAll[] = {E::kStaircase, E::kRamp};
 };
 
+template <>
+struct Enumerators<twin::SurfaceParams::Kind> {
+  using E = twin::SurfaceParams::Kind;
+  static constexpr E kAll[] = {E::kFlat, E::kLines, E::kGrid};
+};
+
 template <class E>
 concept ConfigEnum = std::is_enum_v<E> && requires { Enumerators<E>::kAll; };
 

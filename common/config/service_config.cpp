@@ -157,8 +157,8 @@ void load_experiment(const YAML::Node& given, ServiceConfig& c) {
 
 void load(const YAML::Node& root, const std::string& where, ServiceConfig& c) {
   if (root.IsNull()) return;
-  check_keys(root, where, {"dds", "experiment", "design", "estimator", "twin", "loop"});
-  for (const char* section : {"dds", "design", "estimator", "twin", "loop"})
+  check_keys(root, where, {"dds", "experiment", "design", "estimator", "twin", "stage", "loop"});
+  for (const char* section : {"dds", "design", "estimator", "twin", "stage", "loop"})
     if (auto n = root[section]) read_section(n, section, c);
   if (auto n = root["experiment"]) load_experiment(n, c);
   check_dds(c.dds);
@@ -240,6 +240,13 @@ void validate(const ServiceConfig& c) {
 #define NANOMRAC_FIELD(sec, key, ref, unit, range, doc) check(#sec "." #key, unit, range, field_value(ref));
 #define NANOMRAC_FIELD_IN(sec, sub, key, ref, unit, range, doc) check(#sec "." #sub "." #key, unit, range, field_value(ref));
 #include "config/fields.def"
+  try {
+    if (!c.stage.surface) throw std::invalid_argument("stage.surface is missing");
+    twin::validate(c.stage);
+  } catch (const std::invalid_argument& e) {  // the stage's messages name surface.*: say its section
+    const std::string m = e.what();
+    throw std::invalid_argument(m.rfind("surface.", 0) == 0 ? "stage." + m : m);
+  }
   if (c.dds.domain != -1 && (c.dds.domain < 0 || c.dds.domain > 232))
     throw std::invalid_argument("dds.domain = " + std::to_string(c.dds.domain) + " is out of range [0, 232] (or -1)");
   loop::validate(c.loop.guard);
@@ -361,7 +368,7 @@ std::string to_yaml(const ServiceConfig& c, const loop::RunSpec& run) {
 #define NANOMRAC_RUN(key, ref, unit, range, doc) \
   if (std::string(#key) != "preset") y += line("  ", #key, field_value(ref));
 #include "config/run_fields.def"
-  for (const char* section : {"design", "estimator", "twin", "loop"}) write_section(y, section, c);
+  for (const char* section : {"design", "estimator", "twin", "stage", "loop"}) write_section(y, section, c);
   return y;
 }
 

@@ -24,6 +24,7 @@
 #include "loop/guard.hpp"
 #include "loop/run_spec.hpp"
 #include "rt/rt_bootstrap.hpp"
+#include "twin/stage.hpp"
 #include "twin/twin.hpp"
 
 namespace nanomrac::config {
@@ -65,6 +66,9 @@ struct ServiceConfig {
   estimation::EstimatorConfig estimator;  // design (Table II), pre-filter, law, map_every
   int theta_delay = 400;                  // D: valid_from = k + D (10 ms; lockstep needs >= 400)
   twin::TwinParams twin;
+  // The scanning stage beyond axis x (the stage section): axis y's plant, the coupling and the
+  // sample (axis[0] is unused: axis x is `twin` with Table I; surface always engaged).
+  twin::StageParams stage = twin::two_axis_stage();
   LoopSettings loop;
   loop::RunSpec run;                      // the YAML's experiment: the run a one-shot start uses
 };

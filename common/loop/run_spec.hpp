@@ -48,6 +48,8 @@ struct RunSpec {
 
   [[nodiscard]] bool raster() const noexcept { return reference == ReferenceKind::kRaster; }
   [[nodiscard]] bool unlimited() const noexcept { return raster() ? frames == 0 : duration_s == 0.0; }
+  /// The stage's axes the run drives: x, and a raster's slow axis y.
+  [[nodiscard]] int axes() const noexcept { return raster() ? 2 : 1; }
   /// Samples in the run at fs (0 when unlimited; a raster's are its scan's: sim::scan_config).
   [[nodiscard]] std::uint64_t samples(double fs) const noexcept;
 };

@@ -68,6 +68,7 @@ SimConfig from_config(const config::ServiceConfig& c, const loop::RunSpec& run) 
   s.harmonic_first = c.loop.harmonic_first;
   s.max_theta_jump = c.loop.max_theta_jump;
   s.guard = c.loop.guard;
+  s.stage = c.stage;
   return s;
 }
 

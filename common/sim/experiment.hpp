@@ -42,6 +42,7 @@ struct SimConfig {
   int harmonic_first = 1;               // lowest odd harmonic corrected (3 leaves the fundamental to the MRC)
   double max_theta_jump = 0.5;          // the loop's theta_c gate (loop.max_theta_jump)
   loop::GuardLimits guard;              // the loop's safety guard: a trip ends the run (diverged)
+  twin::StageParams stage = twin::two_axis_stage();  // a scan's stage beyond axis x (the stage section)
 };
 /// Throws std::invalid_argument naming the bad value.
 void validate(const SimConfig& c);

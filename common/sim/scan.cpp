@@ -117,11 +117,11 @@ ScanConfig scan_config(const SimConfig& x) {
 
 ScanConfig two_axis_scan(const SimConfig& x, const scan::RasterSpec& r) {
   ScanConfig c;
-  c.stage = twin::two_axis_stage();
+  c.stage = x.stage;
   c.axes = {x, x};
   SimConfig& y = c.axes[1];
   y.twin.before = c.stage.axis[1].before;
-  y.twin.after = c.stage.axis[1].after;
+  y.twin.after = c.stage.axis[1].before;  // a scan changes no payload (y's plant is the stage section's)
   y.twin.seed = c.stage.axis[1].seed;
   y.experiment.initial_estimate = c.stage.axis[1].before;  // its design on its own model
   y.harmonics = 0;  // the harmonic feedforward is the fast axis's (periodic at the line rate)

@@ -48,10 +48,10 @@ void validate(const ScanConfig& c, bool continuous = false);
 /// Throws std::invalid_argument for a run that is not a raster.
 ScanConfig scan_config(const SimConfig& x);
 
-/// The documented two-axis scan (docs/scanning.md): x the run of `x` (the paper's stage), y
-/// the slower axis of twin::two_axis_stage() with its design on its own model (its Table I
-/// as the initial estimate, no harmonic feedforward), the stage's coupling and grating, and
-/// raster `r` on axes 0, 1.
+/// The two-axis scan (docs/scanning.md): x the run of `x` (the paper's stage), y the axis of
+/// x.stage (the configuration's stage section; default twin::two_axis_stage(), a slower axis)
+/// with its design on its own model (its Table I form as the initial estimate, no harmonic
+/// feedforward), x.stage's coupling and sample, and raster `r` on axes 0, 1.
 ScanConfig two_axis_scan(const SimConfig& x, const scan::RasterSpec& r);
 
 /// A point-to-point move of `axis` of the same two-axis stage (two_axis_scan's axes, coupling

@@ -128,7 +128,7 @@ class LabService final : public LabBase {
   grpc::Status scan_run(const std::string& run_field, RunRecord& rec, loop::RunSpec& spec) const;
   // A live stream's subscription: run "" (the active, else the next), runs/current or runs/{id}.
   template <typename Sub>
-  grpc::Status open_stream(const std::string& run_field, std::size_t capacity, std::shared_ptr<Sub>& sub);
+  grpc::Status open_stream(const std::string& run_field, std::size_t capacity, std::uint32_t axis, std::shared_ptr<Sub>& sub);
   // A stream fed by `produce` on the stream pump (stream_pump.hpp): the reactor to return.
   template <typename Msg, typename Producer>
   grpc::ServerWriteReactor<Msg>* pumped(Producer produce) {

@@ -93,6 +93,7 @@ inline void fill_summary(const msg::RunSummary& s, const std::optional<msg::Thet
   o->set_compute_max_us(s.compute_max_us());
   o->set_theta_latency_p50_us(s.theta_latency_p50_us());
   o->set_theta_latency_p99_us(s.theta_latency_p99_us());
+  o->set_axes(s.axes() > 0 ? s.axes() : 1);
   if (est) {
     o->mutable_final_estimate()->set_b0(est->b0());
     o->mutable_final_estimate()->set_a1(est->a1());

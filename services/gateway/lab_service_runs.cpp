@@ -213,16 +213,29 @@ Status LabService::ListRuns(grpc::ServerContext* ctx, const v1::ListRunsRequest*
 // ---------------------------------------------------------------- live data
 
 template <typename Sub>
-Status LabService::open_stream(const std::string& run_field, std::size_t capacity, std::shared_ptr<Sub>& sub) {
+Status LabService::open_stream(const std::string& run_field, std::size_t capacity, std::uint32_t axis,
+                               std::shared_ptr<Sub>& sub) {
   std::uint64_t run = 0;
   try {
     run = lab::parse_run_name(run_field, "run");
   } catch (const std::invalid_argument& e) {
     return invalid(e.what());
   }
+  if (axis >= StageLink::kMaxAxes)
+    return invalid("axis = " + std::to_string(axis) + " is out of range [0, " + std::to_string(StageLink::kMaxAxes - 1) +
+                   "] (0 x, 1 y, 2 z)");
   if (run_field == "runs/current")  // the active or the last run ("": the active, else the next)
     if (const auto cur = link_.snapshot().run) run = cur->info.run_id();
-  switch (link_.subscribe(run, capacity, sub)) {
+  // A run known to have fewer axes is refused (the next run's axes are not known yet: a stream of
+  // an axis it lacks ends with its end, empty).
+  if (run != 0)
+    if (const auto rec = link_.run(run); rec && rec->info.spec().reference() != msg::REFERENCE_UNSPECIFIED) {
+      const int axes = dds::from_msg(rec->info.spec()).axes();
+      if (static_cast<int>(axis) >= axes)
+        return invalid("axis = " + std::to_string(axis) + ": " + lab::run_name(run) + " drives " + std::to_string(axes) +
+                       (axes == 1 ? " axis (0, x)" : " axes (0 x, 1 y)"));
+    }
+  switch (link_.subscribe(run, capacity, axis, sub)) {
     case StageLink::Open::kEnded:
       return precondition(lab::run_name(run) + " has ended and is no longer in the gateway's history (the last " +
                           std::to_string(StageLink::kHistoryBlocks / 200) + " s of the latest run): live streams only");
@@ -266,6 +279,7 @@ class SampleStream {
         if (e->gap.any()) put_gap(e->gap);
         if (up.any()) put_gap(up);
         batch_.set_run_id(b.run_id());
+        batch_.set_axis(b.axis());
         const bool was_empty = batch_.r_size() == 0;
         if (was_empty) batch_.set_block_seq(b.block_seq());
         for (std::uint32_t i = 0; i < b.count(); ++i) {
@@ -348,6 +362,7 @@ class SampleStream {
       put_gap(tail);
     }
     batch_.set_run_id(sub_->run_id());
+    batch_.set_axis(sub_->axis());
     batch_.set_end_of_run(true);
     if (auto rec = link_.run(sub_->run_id()); rec && rec->summary)
       fill_summary(*rec->summary, rec->last_estimate, batch_.mutable_summary());
@@ -392,6 +407,7 @@ class EstimateStream {
       const EstimateItem& it = *e->item;
       const msg::ThetaSlot& x = it.s();
       ev.set_run_id(it.m->run_id());
+      ev.set_axis(it.m->axis());
       if (!it.theta) {
         auto* o = ev.mutable_estimate();
         o->set_k(x.k());
@@ -423,6 +439,7 @@ class EstimateStream {
       return Step::kNone;
     ev.set_seq(seq_++);
     ev.set_run_id(sub_->run_id());
+    ev.set_axis(sub_->axis());
     ev.set_end_of_run(true);
     if (trailing.any()) {
       ev.mutable_gap()->set_items(trailing.items);
@@ -450,7 +467,7 @@ grpc::ServerWriteReactor<v1::SampleBatch>* LabService::StreamSamples(grpc::Callb
   if (cap > 65536)
     return new Refused(invalid("max_queue = " + std::to_string(cap) + " is out of range [1, 65536] (0: 4096)"));
   std::shared_ptr<SampleSubscription> sub;
-  if (Status st = open_stream(req->run(), cap, sub); !st.ok()) return new Refused(st);
+  if (Status st = open_stream(req->run(), cap, req->axis(), sub); !st.ok()) return new Refused(st);
   auto stream = std::make_shared<SampleStream>(link_, std::move(sub), dec, stopping_);
   return pumped<v1::SampleBatch>(
       [stream](v1::SampleBatch& out, Status& end) { return stream->next(out, end); });
@@ -465,7 +482,7 @@ grpc::ServerWriteReactor<v1::EstimateEvent>* LabService::StreamEstimates(grpc::C
   if (cap > 1000000)
     return new Refused(invalid("max_queue = " + std::to_string(cap) + " is out of range [1, 1000000] (0: 50000)"));
   std::shared_ptr<EstimateSubscription> sub;
-  if (Status st = open_stream(req->run(), cap, sub); !st.ok()) return new Refused(st);
+  if (Status st = open_stream(req->run(), cap, req->axis(), sub); !st.ok()) return new Refused(st);
   auto stream = std::make_shared<EstimateStream>(link_, std::move(sub), stopping_);
   return pumped<v1::EstimateEvent>(
       [stream](v1::EstimateEvent& out, Status& end) { return stream->next(out, end); });

@@ -233,40 +233,42 @@ void StageLink::on_summary(const msg::RunSummary& s) {
     }
   }
   std::lock_guard lk(fan_mu_);
+  // Each axis's blocks (a summary without the axes': a loop of before, or one made here: all x's).
+  std::array<std::uint64_t, kMaxAxes> blocks{};
+  for (std::uint32_t a = 0; a < kMaxAxes; ++a) blocks[a] = s.axes() > 0 ? s.axis_blocks()[a] : a == 0 ? s.blocks_published() : 0;
   if (s.run_id() == history_run_) {
     history_ended_ = true;
-    history_ended_blocks_ = s.blocks_published();
+    history_ended_blocks_ = blocks;
   }
   for (auto& sub : sample_subs_)
-    if (sub->run_id() == s.run_id()) sub->finish(s.blocks_published());
+    if (sub->run_id() == s.run_id()) sub->finish(blocks[sub->axis()]);
   for (auto& sub : estimate_subs_)
     if (sub->run_id() == s.run_id()) sub->finish(0);
 }
 
 void StageLink::on_block(const msg::SampleBlock& b) {
-  // The streams are of axis x (a raster's other axes have block sequences of their own and are
-  // in the recording); SampleBatch carries no axis yet.
-  if (b.axis() != 0) return;
+  if (b.axis() >= kMaxAxes) return;  // no such axis: nobody can ask for it
   auto p = std::make_shared<const msg::SampleBlock>(b);
   std::lock_guard lk(fan_mu_);
   if (b.run_id() > history_run_) {
     history_run_ = b.run_id();
-    block_history_.clear();
-    estimate_history_.clear();
+    for (auto& h : block_history_) h.clear();
+    for (auto& h : estimate_history_) h.clear();
     history_ended_ = false;
   }
   if (b.run_id() == history_run_) {
-    block_history_.push_back(p);
-    if (block_history_.size() > kHistoryBlocks) block_history_.pop_front();
+    auto& h = block_history_[b.axis()];
+    h.push_back(p);
+    if (h.size() > kHistoryBlocks) h.pop_front();
   }
   for (auto& s : sample_subs_)
-    if (s->accepts(b.run_id())) s->push(p, b.count(), b.first_k());
+    if (s->axis() == b.axis() && s->accepts(b.run_id())) s->push(p, b.count(), b.first_k());
 }
 
 void StageLink::on_theta(const msg::ControllerParams& t) {
   const std::size_t n = dds::slot_count(t);
-  if (n == 0 || t.axis() != 0) return;  // axis x's, as the samples (on_block)
-  {
+  if (n == 0 || t.axis() >= kMaxAxes) return;
+  if (t.axis() == 0) {  // a run's estimate (its summary's final one) is axis x's
     std::lock_guard lk(mu_);
     runs_[t.run_id()].last_estimate = t.slots()[n - 1];
   }
@@ -282,11 +284,12 @@ void StageLink::on_theta(const msg::ControllerParams& t) {
   std::lock_guard lk(fan_mu_);
   if (t.run_id() == history_run_)
     for (const auto& p : items) {
-      estimate_history_.push_back(p);
-      if (estimate_history_.size() > kHistoryEstimates) estimate_history_.pop_front();
+      auto& h = estimate_history_[t.axis()];
+      h.push_back(p);
+      if (h.size() > kHistoryEstimates) h.pop_front();
     }
   for (auto& s : estimate_subs_)
-    if (s->accepts(t.run_id()))
+    if (s->axis() == t.axis() && s->accepts(t.run_id()))
       for (const auto& p : items) s->push(p, 1, first_k_of(*p));
 }
 
@@ -297,7 +300,8 @@ std::uint64_t samples_of(const EstimateItem&) { return 1; }
 }  // namespace
 
 template <typename Sub, typename Hist>
-StageLink::Open StageLink::subscribe_impl(std::uint64_t run, std::size_t capacity, std::shared_ptr<Sub>& out,
+StageLink::Open StageLink::subscribe_impl(std::uint64_t run, std::size_t capacity, std::uint32_t axis,
+                                          std::shared_ptr<Sub>& out,
                                           std::vector<std::shared_ptr<Sub>>& subs, const Hist& history) {
   std::uint64_t current;
   bool active;
@@ -321,22 +325,23 @@ StageLink::Open StageLink::subscribe_impl(std::uint64_t run, std::size_t capacit
   } else {
     return Open::kUnknown;
   }
-  out = std::make_shared<Sub>(bind, std::max(current, history_run_), capacity);
+  out = std::make_shared<Sub>(bind, std::max(current, history_run_), capacity, axis);
   if (bind != 0 && bind == history_run_) {
-    for (const auto& h : history) out->push(h, samples_of(*h), first_k_of(*h));
-    if (history_ended_) out->finish(history_ended_blocks_);
+    for (const auto& h : history[axis]) out->push(h, samples_of(*h), first_k_of(*h));
+    if (history_ended_) out->finish(history_ended_blocks_[axis]);
   }
   subs.push_back(out);
   return Open::kOk;
 }
 
-StageLink::Open StageLink::subscribe(std::uint64_t run, std::size_t capacity, std::shared_ptr<SampleSubscription>& out) {
-  return subscribe_impl(run, capacity, out, sample_subs_, block_history_);
+StageLink::Open StageLink::subscribe(std::uint64_t run, std::size_t capacity, std::uint32_t axis,
+                                     std::shared_ptr<SampleSubscription>& out) {
+  return subscribe_impl(run, capacity, axis, out, sample_subs_, block_history_);
 }
 
-StageLink::Open StageLink::subscribe(std::uint64_t run, std::size_t capacity,
+StageLink::Open StageLink::subscribe(std::uint64_t run, std::size_t capacity, std::uint32_t axis,
                                      std::shared_ptr<EstimateSubscription>& out) {
-  return subscribe_impl(run, capacity, out, estimate_subs_, estimate_history_);
+  return subscribe_impl(run, capacity, axis, out, estimate_subs_, estimate_history_);
 }
 
 void StageLink::unsubscribe(const std::shared_ptr<SampleSubscription>& s) {

@@ -12,6 +12,7 @@
 // after the start of a run (or just after its end) still gets it from k = 0.
 // No gRPC here (services/gateway/lab_service.hpp is the gRPC side).
 
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
@@ -23,6 +24,8 @@
 #include <optional>
 #include <string>
 #include <thread>
+#include <tuple>
+#include <type_traits>
 #include <variant>
 #include <vector>
 
@@ -59,8 +62,10 @@ class Subscription {
     std::shared_ptr<const T> item;
     Gap gap;  // what was lost just before this item
   };
-  Subscription(std::uint64_t run_id, std::uint64_t after_run, std::size_t capacity)
-      : run_id_(run_id), after_run_(after_run), capacity_(capacity) {}
+  Subscription(std::uint64_t run_id, std::uint64_t after_run, std::size_t capacity, std::uint32_t axis)
+      : run_id_(run_id), after_run_(after_run), capacity_(capacity), axis_(axis) {}
+  /// The stage's axis whose items this subscription takes (0: x).
+  [[nodiscard]] std::uint32_t axis() const noexcept { return axis_; }
 
   /// Producer: never blocks beyond the queue's short critical section.
   void push(std::shared_ptr<const T> item, std::uint64_t samples, std::uint64_t first_k) {
@@ -124,6 +129,7 @@ class Subscription {
   std::uint64_t run_id_;
   std::uint64_t after_run_;
   std::size_t capacity_;
+  const std::uint32_t axis_;
   Gap dropped_;
   std::atomic<std::uint64_t> dropped_total_{0};
   bool finished_ = false;
@@ -164,8 +170,10 @@ struct StageSnapshot {
 
 class StageLink {
  public:
-  static constexpr std::size_t kHistoryBlocks = 2400;      // 12 s at 40 kHz
-  static constexpr std::size_t kHistoryEstimates = 40000;  // 20 s of estimates and theta_c
+  static constexpr std::size_t kHistoryBlocks = 2400;      // 12 s at 40 kHz (of each axis)
+  static constexpr std::size_t kHistoryEstimates = 40000;  // 20 s of estimates and theta_c (of each axis)
+  /// The stage's axes a stream can name (RunSummary.axis_blocks: one count per axis).
+  static constexpr std::uint32_t kMaxAxes = std::tuple_size_v<std::remove_cvref_t<decltype(msg::RunSummary{}.axis_blocks())>>;
   static constexpr std::size_t kRunsKept = 256;
   /// A run is lost when its loop sends no status for this long (or 10 status periods).
   static constexpr double kLoopLostS = 6.0;
@@ -211,8 +219,9 @@ class StageLink {
 
   enum class Open { kOk, kEnded, kUnknown };
   /// run 0: the active run, else the next. A run that just ended is served from history.
-  Open subscribe(std::uint64_t run, std::size_t capacity, std::shared_ptr<SampleSubscription>& out);
-  Open subscribe(std::uint64_t run, std::size_t capacity, std::shared_ptr<EstimateSubscription>& out);
+  /// axis: the stage's axis (< kMaxAxes; 0: x) whose samples or estimates the stream takes.
+  Open subscribe(std::uint64_t run, std::size_t capacity, std::uint32_t axis, std::shared_ptr<SampleSubscription>& out);
+  Open subscribe(std::uint64_t run, std::size_t capacity, std::uint32_t axis, std::shared_ptr<EstimateSubscription>& out);
   void unsubscribe(const std::shared_ptr<SampleSubscription>& s);
   void unsubscribe(const std::shared_ptr<EstimateSubscription>& s);
   [[nodiscard]] std::size_t subscribers() const;
@@ -236,7 +245,7 @@ class StageLink {
   /// Ends the active run as "lost" (a summary made here: the loop will never send one).
   void lose_current(const std::string& why);
   template <typename Sub, typename Hist>
-  Open subscribe_impl(std::uint64_t run, std::size_t capacity, std::shared_ptr<Sub>& out,
+  Open subscribe_impl(std::uint64_t run, std::size_t capacity, std::uint32_t axis, std::shared_ptr<Sub>& out,
                       std::vector<std::shared_ptr<Sub>>& subs, const Hist& history);
   void bump();
 
@@ -278,9 +287,10 @@ class StageLink {
   std::vector<std::shared_ptr<SampleSubscription>> sample_subs_;
   std::vector<std::shared_ptr<EstimateSubscription>> estimate_subs_;
   std::uint64_t history_run_ = 0;
-  std::deque<std::shared_ptr<const msg::SampleBlock>> block_history_;
-  std::deque<std::shared_ptr<const EstimateItem>> estimate_history_;
-  std::uint64_t history_ended_blocks_ = 0;  // blocks_published of the history's run once ended
+  // By axis (each axis's blocks have a sequence of their own).
+  std::array<std::deque<std::shared_ptr<const msg::SampleBlock>>, kMaxAxes> block_history_;
+  std::array<std::deque<std::shared_ptr<const EstimateItem>>, kMaxAxes> estimate_history_;
+  std::array<std::uint64_t, kMaxAxes> history_ended_blocks_{};  // blocks_published by axis once ended
   bool history_ended_ = false;
 
   std::atomic<bool> stop_{false};

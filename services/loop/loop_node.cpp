@@ -232,6 +232,8 @@ void LoopNode::end_run() {
   s.theta_latency_p50_us(o.theta_latency_p50_us);
   s.theta_latency_p99_us(o.theta_latency_p99_us);
   for (int i = 0; i < 8; ++i) s.late_hist()[i] = o.late_hist[i];
+  s.axes(static_cast<std::uint32_t>(o.axes));
+  for (int a = 0; a < twin::kMaxStageAxes; ++a) s.axis_blocks()[a] = o.axis_blocks[a];
   summary_out_.write(s);
   publish_run(false);
   spdlog::info("mrac-loop: run {} {}: {} samples, RMSE ({}) {:.4f} um ({:.2f} %), theta_c {} in force, {} refused, "

@@ -335,8 +335,10 @@ void RunEngine::publisher_thread() {
     if (b.count() == 0) return;
     b.block_seq(seqs[a]++);
     give_up_since = std::chrono::steady_clock::now();
-    if (samples_->write_blocking(b, give_up)) blocks_.fetch_add(1, std::memory_order_relaxed);
-    else blocks_dropped_.fetch_add(1, std::memory_order_relaxed);
+    if (samples_->write_blocking(b, give_up)) {
+      blocks_.fetch_add(1, std::memory_order_relaxed);
+      axis_blocks_[a].fetch_add(1, std::memory_order_relaxed);
+    } else blocks_dropped_.fetch_add(1, std::memory_order_relaxed);
     b.count(0);
   };
   auto image = [&](std::uint64_t k) {
@@ -559,6 +561,8 @@ RunOutcome RunEngine::finish() {
   o.ring_drops = drops_.load();
   o.estimator_losses = estimator_losses_.load();
   o.blocks_published = blocks_.load();
+  o.axes = axes_;
+  for (int a = 0; a < twin::kMaxStageAxes; ++a) o.axis_blocks[a] = axis_blocks_[a].load();
   o.blocks_dropped = blocks_dropped_.load();
   if (const std::uint64_t l = lines_dropped_.load(); l > 0)
     o.reason += "; " + std::to_string(l) + " scan line(s) or line event(s) not delivered (no reader took them in time)";

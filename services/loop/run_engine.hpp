@@ -77,6 +77,8 @@ struct RunOutcome {
   std::uint64_t samples = 0, overruns = 0, saturations = 0, theta_applied = 0, theta_sequence = 0;
   std::uint64_t theta_refusals = 0, ring_drops = 0, estimator_losses = 0, blocks_published = 0, blocks_dropped = 0;
   std::uint64_t theta_foreign = 0;  // of the refusals: from a writer other than the bound estimator
+  int axes = 1;                                       // the run's axes
+  std::array<std::uint64_t, twin::kMaxStageAxes> axis_blocks{};  // blocks_published by axis
   TrackingStats tracking;        // the final window (last second) of a completed run, else the whole run
   std::string window;
   double compute_p50_us = 0.0, compute_p99_us = 0.0, compute_max_us = 0.0;
@@ -192,6 +194,7 @@ class RunEngine {
   std::atomic<bool> stop_{false}, aborted_{false}, hurry_{false}, rt_done_{false}, finished_{false}, rt_ready_{false};
   std::atomic<int> threads_left_{0};
   std::atomic<std::uint64_t> k_{0}, theta_seq_{0}, refusals_{0}, drops_{0}, overruns_{0};
+  std::array<std::atomic<std::uint64_t>, twin::kMaxStageAxes> axis_blocks_{};  // blocks_ by axis
   std::atomic<std::uint64_t> blocks_{0}, blocks_dropped_{0}, estimator_losses_{0}, last_theta_ns_{0}, foreign_{0};
   std::atomic<std::uint64_t> lines_dropped_{0};  // a raster's lines no reader took in time
   std::atomic<bool> estimator_alive_{true};

@@ -70,6 +70,65 @@ TEST(MracScanCli, WhatCannotBeScannedIsNamed) {
   EXPECT_NE(r.out.find("raster.slow = 'zigzag' is unknown"), std::string::npos) << r.out;
 }
 
+// The configuration's stage section is the scan's stage: its grating's pitch is the one the
+// image measures, its coupling moves axis y, and --pitch still overrides it; --csv holds every
+// sample of both axes; a bad stage value is refused naming its key and range.
+TEST(MracScanCli, TheStageSectionIsTheScansStage) {
+  const std::string dir = testing::TempDir() + "mrac_scan_stage_" + std::to_string(::getpid());
+  ::mkdir(dir.c_str(), 0755);
+  const auto write = [&](const std::string& name, const std::string& text) {
+    std::ofstream(dir + "/" + name) << text;
+    return dir + "/" + name;
+  };
+  const std::string two = write("two.yaml", "stage:\n  surface:\n    pitch_um: 2\n  coupling:\n    x_to_y: 0\n    y_to_x: 0\n");
+  const std::string csv = dir + "/samples.csv";
+  auto r = mrac_scan("--lines 24 --pixels 128 --json --config " + two + " --csv " + csv, false);
+  ASSERT_EQ(r.code, 0) << r.out;
+  auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["scan"]["grating_pitch_um"].get<double>(), 2.0);
+  EXPECT_NEAR(j["frames"][0]["pitch_um"].get<double>(), 2.0, 0.04);
+  const double settle_uncoupled = j["frames"][0]["settle_mean_ms"].get<double>();
+  // The CSV: a header and both axes of every sample, axis y's reference its staircase.
+  std::ifstream in(csv);
+  std::string line;
+  std::getline(in, line);
+  EXPECT_EQ(line, "k,t_s,axis,r_um,y_m_um,y_um,u_v");
+  std::size_t rows = 0, y_rows = 0;
+  while (std::getline(in, line)) {
+    ++rows;
+    unsigned long long k = 0;
+    double t = 0;
+    int axis = -1;
+    ASSERT_EQ(std::sscanf(line.c_str(), "%llu,%lf,%d", &k, &t, &axis), 3) << line;
+    ASSERT_EQ(k, (rows - 1) / 2) << line;
+    ASSERT_EQ(axis, static_cast<int>((rows - 1) % 2)) << line;
+    y_rows += axis == 1;
+  }
+  EXPECT_EQ(rows, 2 * j["scan"]["samples"].get<std::size_t>());
+  EXPECT_EQ(y_rows, j["scan"]["samples"].get<std::size_t>());
+  // The default stage's coupling (1 % x -> y) disturbs axis y: its steps settle later, or never.
+  r = mrac_scan("--lines 24 --pixels 128 --json --pitch 2", false);
+  ASSERT_EQ(r.code, 0) << r.out;
+  j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["scan"]["grating_pitch_um"].get<double>(), 2.0);
+  EXPECT_TRUE(j["frames"][0]["unsettled"].get<int>() > 0 || j["frames"][0]["settle_mean_ms"].get<double>() > settle_uncoupled)
+      << r.out;
+  // --pitch overrides the configuration's.
+  r = mrac_scan("--lines 24 --pixels 128 --json --pitch 1 --config " + two, false);
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_EQ(nlohmann::json::parse(r.out)["scan"]["grating_pitch_um"].get<double>(), 1.0);
+  for (const auto& [yaml, want] :
+       {std::pair{"stage:\n  coupling:\n    x_to_y: 0.3\n", "stage.coupling.x_to_y = 0.3 um/um is out of range [-0.2, 0.2]"},
+        std::pair{"stage:\n  surface:\n    duty: 1.5\n", "stage.surface.duty = 1.5 is out of range (0, 1)"},
+        std::pair{"stage:\n  surface:\n    kind: dots\n", "stage.surface.kind = 'dots' is unknown (allowed: flat, lines, grid)"},
+        std::pair{"stage:\n  y:\n    b0: -1\n", "stage.y.b0 = -1 is out of range (0, 1e+12]"},
+        std::pair{"stage:\n  z:\n    b0: 1\n", "stage.z"}}) {
+    r = mrac_scan("--lines 8 --pixels 32 --config " + write("bad.yaml", yaml));
+    EXPECT_EQ(r.code, 2) << yaml << r.out;
+    EXPECT_NE(r.out.find(want), std::string::npos) << want << "\n" << r.out;
+  }
+}
+
 // `mrac move`: a step's settling as JSON (the stage's, the reference model's, the profile's),
 // the text line, and bad moves named.
 TEST(MracMoveCli, AStepsSettlingAsJsonAndBadMovesNamed) {

@@ -615,14 +615,40 @@ class Scans(StackCase):
         import numpy as np
         self.assertTrue(np.all(np.diff(s["x_um"]) > 0) and np.all(np.diff(s["y_um"]) > 0))
         self.assertLess(float(np.mean(np.isnan(f["trace_meas"]))), 0.1)
+        csv_path = os.path.join(self.stack.dir, "offline-scan.csv")
         off = json.loads(subprocess.run(
             [os.path.join(BIN, "mrac"), "scan", "--config", self.stack.config, "--lines", "8", "--pixels", "64",
-             "--json", "--no-progress"], env=self.stack.env, capture_output=True, text=True, check=True,
-            timeout=300).stdout)
+             "--json", "--no-progress", "--csv", csv_path], env=self.stack.env, capture_output=True, text=True,
+            check=True, timeout=300).stdout)
         o = off["frames"][0]
         for k in ("rms_err_um", "max_err_um", "mismatch_px", "mismatch_measured_px", "usable_fraction"):
             self.assertEqual(f["figures"][k], o[k], k)
         self.assertEqual(f["figures"]["unsettled"], o["unsettled"])
+        # Each axis's samples through the gateway are the offline scan's, value for value (the
+        # slow axis y's too: its staircase, its own loop's output), and each axis has estimates.
+        rows = np.loadtxt(csv_path, delimiter=",", skiprows=1)
+        for axis, n in (("x", 0), ("y", 1)):
+            got = viewer.samples(s["run"], axis=axis)
+            want = rows[rows[:, 2] == n]
+            self.assertEqual(got["gaps"], [], axis)
+            self.assertEqual(got["summary"].axes, 2)
+            self.assertEqual(len(got["k"]), len(want), axis)
+            self.assertTrue(np.array_equal(got["k"], want[:, 0].astype(np.uint64)), axis)
+            for col, c in (("r", 3), ("y_m", 4), ("y", 5), ("u", 6)):
+                self.assertTrue(np.array_equal(got[col], want[:, c]), "axis %s: %s" % (axis, col))
+            est = viewer.estimates(s["run"], axis=axis)
+            self.assertGreater(len(est["k"]), 0, axis)
+        # Axis y's reference rests on the 8 rows' centres (6 um / 8 apart, from -3 + 0.375 um).
+        r_y = viewer.samples(s["run"], axis="y")["r"]
+        for row in range(8):
+            self.assertTrue(np.any(np.abs(r_y - (-2.625 + 0.75 * row)) < 1e-12), "row %d" % row)
+        with self.assertRaises(ValueError):
+            viewer.samples(s["run"], axis=3)  # refused by the client, naming the range
+        pb = Lab.__init__.__globals__["pb"]
+        req = pb.StreamSamplesRequest(run=viewer._run_name(s["run"]), axis=5)
+        code, details = code_of(lambda: next(iter(viewer.stub.StreamSamples(req, metadata=viewer._md))))
+        self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT)
+        self.assertIn("axis = 5 is out of range [0, 2] (0 x, 1 y, 2 z)", details)
         # Progress and a frame's lines, as a viewer.
         sc = viewer.get_scan(s["run"], lines=True, frame=0)
         self.assertEqual((sc.lines_done, sc.lines_total, sc.time_left_s, sc.active), (8, 8, 0.0, False))
@@ -638,6 +664,9 @@ class Scans(StackCase):
         code, details = code_of(lambda: viewer.get_scan(run))
         self.assertEqual(code, grpc.StatusCode.FAILED_PRECONDITION)
         self.assertIn("is not a scan", details)
+        code, details = code_of(lambda: viewer.samples(run, axis="y"))
+        self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT)
+        self.assertIn("axis = 1: runs/%d drives 1 axis (0, x)" % run.run_id, details)
         code, _ = code_of(lambda: viewer.start_scan(lines=4, pixels=32))
         self.assertEqual(code, grpc.StatusCode.PERMISSION_DENIED)
         # A bad raster is refused naming the key, before anything starts.

@@ -424,6 +424,11 @@ TEST(Scanning, ARasterThroughTheServicesInLockstepEqualsTheOfflineScan) {
   auto d = start_all(s, /*plant=*/false);
   auto cfg = lockstep_config(false);
   cfg.loop.harmonics = 8;  // the fast axis's feedforward (the slow axis has none)
+  // A stage section of its own (not the default's): it travels to mrac-loop with the
+  // configuration, or the services' samples would not be the offline scan's.
+  cfg.stage.axis[1].before.b0 *= 1.2;
+  cfg.stage.coupling[1][0] = 0.02;
+  cfg.stage.surface->pitch_um = 0.75;
   ASSERT_TRUE(s.configure(cfg).accepted());
   nl::RunSpec spec = nl::preset("stationary-1");
   spec.reference = nl::ReferenceKind::kRaster;
@@ -444,6 +449,10 @@ TEST(Scanning, ARasterThroughTheServicesInLockstepEqualsTheOfflineScan) {
   });
   ASSERT_FALSE(off.diverged) << off.diverged_what;
   ASSERT_EQ(sum->samples(), off.samples);
+  EXPECT_EQ(sum->axes(), 2u);
+  EXPECT_EQ(sum->axis_blocks()[0] + sum->axis_blocks()[1], sum->blocks_published());
+  EXPECT_EQ(sum->axis_blocks()[0], sum->axis_blocks()[1]);
+  EXPECT_EQ(sum->axis_blocks()[2], 0u);
   const nt::RunData rd = s.data(r.run_id(), sum->blocks_published(), 30s);
   EXPECT_EQ(rd.block_gaps, 0u);
   ASSERT_EQ(rd.y.size(), off.samples) << "axis x: samples lost";

@@ -1,6 +1,7 @@
 #pragma once
 // Test helper over common/config/fields.def: every key of the table moved off its default
-// to another valid value (ints + 1, doubles + 0.5, booleans flipped, an enum to its next
+// to another valid value (ints + 1, doubles x 1.5 + 0.001 — within every range of a fraction,
+// a coupling or a duty that + 0.5 would leave —, booleans flipped, an enum to its next
 // enumerator, each of three numbers + 0.5, the local texts to valid others), for the
 // round-trip tests of each mapping layer (YAML, DDS, proto).
 #include <cstddef>
@@ -15,7 +16,7 @@
 namespace nanomrac::test {
 
 inline int bumped(int v) { return v + 1; }
-inline double bumped(double v) { return v + 0.5; }
+inline double bumped(double v) { return v * 1.5 + 0.001; }
 inline bool bumped(bool v) { return !v; }
 inline std::uint64_t bumped(std::uint64_t v) { return v + 1; }
 inline config::Triple bumped(const config::Triple& v) { return v + config::Triple(0.5, 0.5, 0.5); }

@@ -145,6 +145,18 @@ class Lab:
             return "runs/%d" % run
         return str(run)
 
+    @staticmethod
+    def _axis(axis):
+        """An axis as the wire numbers it: 0/'x', 1/'y' (a raster's slow axis), 2/'z'."""
+        names = {"x": 0, "y": 1, "z": 2}
+        if isinstance(axis, str):
+            if axis not in names:
+                raise ValueError("axis = %r is unknown (allowed: x, y, z)" % axis)
+            return names[axis]
+        if isinstance(axis, bool) or not isinstance(axis, int) or not 0 <= axis <= 2:
+            raise ValueError("axis = %r is out of range [0, 2] (0 x, 1 y, 2 z)" % (axis,))
+        return axis
+
     # ---------------------------------------------------------------- status, health
     def status(self):
         return self._call("GetStatus", pb.GetStatusRequest())
@@ -256,21 +268,23 @@ class Lab:
             time.sleep(poll_s)
 
     # ---------------------------------------------------------------- live data
-    def stream_samples(self, run=None, decimate=1, max_queue=0):
-        """The raw stream: SampleBatch messages until the run ends."""
-        req = pb.StreamSamplesRequest(run=self._run_name(run), decimate=decimate, max_queue=max_queue)
+    def stream_samples(self, run=None, decimate=1, max_queue=0, axis="x"):
+        """The raw stream: SampleBatch messages until the run ends (of `axis`: x, or y of a raster)."""
+        req = pb.StreamSamplesRequest(run=self._run_name(run), decimate=decimate, max_queue=max_queue,
+                                      axis=self._axis(axis))
         try:
             for b in self.stub.StreamSamples(req, metadata=self._md):
                 yield b
         except grpc.RpcError as e:
             raise LabError(e.code(), e.details(), "StreamSamples") from None
 
-    def samples(self, run=None, decimate=1):
-        """All samples of a run as numpy arrays k, r, y_m, y, u (um, V), plus 'gaps' (a list of
-        Gap messages) and 'summary'. Blocks until the run ends."""
+    def samples(self, run=None, decimate=1, axis="x"):
+        """All samples of a run's axis (x, or y: a raster's slow axis) as numpy arrays k, r, y_m,
+        y, u (um, V), plus 'gaps' (a list of Gap messages) and 'summary'. Blocks until the run
+        ends. Example: ``lab.samples("runs/3", axis="y")["r"]`` is a scan's staircase."""
         np = _numpy()
         ks, cols, gaps, summary = [], {c: [] for c in ("r", "y_m", "y", "u")}, [], None
-        for b in self.stream_samples(run, decimate):
+        for b in self.stream_samples(run, decimate, axis=axis):
             if b.HasField("gap"):
                 gaps.append(b.gap)
             if len(b.r):
@@ -351,20 +365,21 @@ class Lab:
         return {"run": done, "x_um": np.asarray(sc.x_um), "y_um": np.asarray(sc.y_um), "frames": frames_out,
                 "lines": per_line, "end": sc.end, "reason": sc.reason}
 
-    def stream_estimates(self, run=None, max_queue=0):
-        req = pb.StreamEstimatesRequest(run=self._run_name(run), max_queue=max_queue)
+    def stream_estimates(self, run=None, max_queue=0, axis="x"):
+        """The raw stream: EstimateEvent messages until the run ends (each axis has its estimator)."""
+        req = pb.StreamEstimatesRequest(run=self._run_name(run), max_queue=max_queue, axis=self._axis(axis))
         try:
             for e in self.stub.StreamEstimates(req, metadata=self._md):
                 yield e
         except grpc.RpcError as e:
             raise LabError(e.code(), e.details(), "StreamEstimates") from None
 
-    def estimates(self, run=None):
-        """The estimates of a run as numpy arrays k, b0, a1, a0, normalised_error, and the theta_c
-        updates as theta_valid_from, theta_sequence; 'gaps'. Blocks until the run ends."""
+    def estimates(self, run=None, axis="x"):
+        """The estimates of a run's axis as numpy arrays k, b0, a1, a0, normalised_error, and the
+        theta_c updates as theta_valid_from, theta_sequence; 'gaps'. Blocks until the run ends."""
         np = _numpy()
         k, b0, a1, a0, ne, tv, ts, gaps = [], [], [], [], [], [], [], []
-        for e in self.stream_estimates(run):
+        for e in self.stream_estimates(run, axis=axis):
             if e.HasField("gap"):
                 gaps.append(e.gap)
             if e.HasField("estimate"):

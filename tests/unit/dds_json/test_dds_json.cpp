@@ -34,7 +34,8 @@ namespace {
 
 using AllTypes = std::tuple<msg::SampleBlock, msg::ThetaSlot, msg::ControllerParams, msg::LoopStatus, msg::NodeStatus,
                             msg::DaqCommand, msg::DaqSample, msg::PlantTruth, msg::DesignSettings,
-                            msg::EstimatorSettings, msg::TwinSettings, msg::GuardSettings, msg::LoopSettings, msg::Configuration, msg::PlantParameters,
+                            msg::EstimatorSettings, msg::TwinSettings, msg::GuardSettings, msg::LoopSettings, msg::StageAxisSettings, msg::CouplingSettings, msg::SurfaceSettings,
+                            msg::StageSettings, msg::Configuration, msg::PlantParameters,
                             msg::RunSpec, msg::RunInfo, msg::RunSummary, msg::ScanLine, msg::ScanEvent, msg::Command, msg::CommandReply,
                             msg::AuditEntry, msg::RecorderStatus>;
 

@@ -115,7 +115,7 @@ TEST(Lease, AcquiringAgainExtendsTheSameLease) {
 }
 
 TEST(Subscription, BoundedQueueReportsTheGapOnTheNextItem) {
-  gw::Subscription<int> s(7, 0, 3);
+  gw::Subscription<int> s(7, 0, 3, 0);
   for (int i = 0; i < 10; ++i) s.push(std::make_shared<const int>(i), 200, 200u * i);
   EXPECT_EQ(s.dropped_total(), 7u);
   for (int i = 0; i < 3; ++i) {
@@ -136,7 +136,7 @@ TEST(Subscription, BoundedQueueReportsTheGapOnTheNextItem) {
 }
 
 TEST(Subscription, UnboundTakesTheNextRun) {
-  gw::Subscription<int> s(0, 41, 8);
+  gw::Subscription<int> s(0, 41, 8, 0);
   EXPECT_FALSE(s.accepts(41));  // the run before the subscription
   EXPECT_TRUE(s.accepts(42));
   EXPECT_FALSE(s.accepts(43));  // bound now
@@ -212,6 +212,8 @@ TEST(Enums, WireNamesAreTheDomainTexts) {
   expect_wire_names<nanomrac::config::LoopSettings::Daq>("DAQ_", NANOMRAC_IDL_NAMES(Daq), v1::Daq_descriptor());
   expect_wire_names<nanomrac::loop::ReferenceKind>("REFERENCE_", NANOMRAC_IDL_NAMES(Reference), v1::Reference_descriptor());
   expect_wire_names<nanomrac::scan::SlowMode>("SLOW_MODE_", NANOMRAC_IDL_NAMES(SlowMode), v1::SlowMode_descriptor());
+  expect_wire_names<nanomrac::twin::SurfaceParams::Kind>("SURFACE_KIND_", NANOMRAC_IDL_NAMES(SurfaceKind),
+                                                         v1::SurfaceKind_descriptor());
 }
 #undef NANOMRAC_IDL_NAMES
 #undef NANOMRAC_NAME
