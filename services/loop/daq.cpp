@@ -6,7 +6,9 @@
 namespace nanomrac::loop {
 
 DdsDaq::DdsDaq(dds::Participant& p, std::chrono::milliseconds timeout)
-    : cmd_(p, dds::topics::kDaqCommand), smp_(p, dds::topics::kDaqSample, this), timeout_(timeout) {}
+    : cmd_(p, dds::topics::kDaqCommand), smp_(p, dds::topics::kDaqSample, this), timeout_(timeout) {
+  for (int a = 0; a < twin::kMaxStageAxes; ++a) ch_[a] = Channel(this, a);
+}
 
 DdsDaq::~DdsDaq() { smp_.get()->set_listener(nullptr); }
 
@@ -22,13 +24,27 @@ void DdsDaq::on_data_available(eprosima::fastdds::dds::DataReader*) {
       foreign_.fetch_add(1, std::memory_order_relaxed);
       continue;
     }
-    ready_y_.store(in_.y(), std::memory_order_relaxed);
+    ready_y_[0].store(in_.y(), std::memory_order_relaxed);
+    for (int a = 1; a < twin::kMaxStageAxes; ++a) ready_y_[a].store(in_.y_more()[a - 1], std::memory_order_relaxed);
+    ready_height_.store(in_.height(), std::memory_order_relaxed);
     ready_k_.store(in_.k(), std::memory_order_release);
   }
 }
 
 DaqResult DdsDaq::start(std::uint64_t run_id, const twin::TwinParams& p, const std::atomic<bool>& cancel) {
-  twin_ = p;
+  axes_ = 1;
+  twin_[0] = p;
+  return begin(run_id, cancel);
+}
+
+DaqResult DdsDaq::start_stage(std::uint64_t run_id, const twin::StageParams& p, const std::atomic<bool>& cancel) {
+  axes_ = p.axes;
+  for (int a = 0; a < p.axes; ++a) twin_[a] = p.axis[a];
+  return begin(run_id, cancel);
+}
+
+DaqResult DdsDaq::begin(std::uint64_t run_id, const std::atomic<bool>& cancel) {
+  held_ = {};
   cancel_ = &cancel;
   ready_k_.store(UINT64_MAX);
   plant_.clear();
@@ -47,6 +63,7 @@ DaqResult DdsDaq::start(std::uint64_t run_id, const twin::TwinParams& p, const s
   out_.run_id(run_id);
   out_.k(0);
   out_.u(0.0);
+  out_.u_more({});
   out_.start(true);
   k_ = 0;
   try {
@@ -66,7 +83,8 @@ DaqResult DdsDaq::await(std::uint64_t k, std::chrono::milliseconds timeout) noex
     auto resend = start + std::chrono::microseconds(kResendUs);
     for (auto now = start; now < end; now = std::chrono::steady_clock::now()) {
       if (ready_k_.load(std::memory_order_acquire) == k) {
-        y_ = ready_y_.load(std::memory_order_relaxed);
+        for (int a = 0; a < axes_; ++a) fetched_y_[a] = ready_y_[a].load(std::memory_order_relaxed);
+        fetched_height_ = ready_height_.load(std::memory_order_relaxed);
         return DaqResult::kOk;
       }
       if (cancel_ && cancel_->load(std::memory_order_relaxed)) return DaqResult::kCancelled;
@@ -87,15 +105,21 @@ DaqResult DdsDaq::await(std::uint64_t k, std::chrono::milliseconds timeout) noex
   }
 }
 
-DaqResult DdsDaq::read(double& y) noexcept {
-  y = y_;
+DaqResult DdsDaq::read_axis(int a, double& y) noexcept {
+  if (a == 0) {  // the sample instant: every channel's of it
+    y_ = fetched_y_;
+    height_ = fetched_height_;
+  }
+  y = y_[a];
   return DaqResult::kOk;
 }
 
-DaqResult DdsDaq::write(double u) noexcept {
-  held_ = twin::dac_held(twin_, u);
+DaqResult DdsDaq::write_axis(int a, double u) noexcept {
+  held_[a] = twin::dac_held(twin_[a], u);
+  if (a == 0) out_.u(u);
+  else out_.u_more()[a - 1] = u;
+  if (a != axes_ - 1) return DaqResult::kOk;  // every axis's DAC goes out at once, after the last
   out_.k(k_);
-  out_.u(u);
   out_.start(false);
   try {
     if (!cmd_.write(out_)) return DaqResult::kError;
@@ -107,8 +131,10 @@ DaqResult DdsDaq::write(double u) noexcept {
 }
 
 void DdsDaq::safe(double u) noexcept {
+  // Every channel to the safe output.
   out_.k(k_);
   out_.u(u);
+  for (double& v : out_.u_more()) v = u;
   out_.start(false);
   try {
     (void)cmd_.write(out_);

@@ -31,12 +31,9 @@ ApplyPolicy policy_of(const RunPlan& p) {
 CoreConfig core_config(const RunPlan& p) { return sim::core_config(sim::from_config(p.cfg, p.spec), policy_of(p)); }
 
 // A raster run's scan: sim::scan_config of the run (what `mrac scan` runs), on the stage's twin
-// in this process. Throws std::invalid_argument naming what cannot be.
+// in this process or mrac-plant's. Throws std::invalid_argument naming what cannot be.
 std::unique_ptr<sim::ScanConfig> scan_of(const RunPlan& p) {
   if (!p.spec.raster()) return nullptr;
-  if (p.cfg.loop.daq != config::LoopSettings::Daq::kTwin)
-    throw std::invalid_argument("experiment.reference = raster needs loop.daq = twin (the two-axis stage's twin in mrac-loop): "
-                                "mrac-plant (daq: dds) serves one axis");
   return std::make_unique<sim::ScanConfig>(sim::scan_config(sim::from_config(p.cfg, p.spec)));
 }
 
@@ -72,7 +69,9 @@ RunEngine::RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* sa
       traj_(scan_ ? std::make_unique<scan::Trajectory>(scan_->trajectory) : nullptr),
       scan_plan_(scan_ ? std::make_unique<sim::ScanPlan>(sim::plan_scan(*scan_, *traj_, policy_of(plan), /*continuous=*/true))
                        : nullptr),
-      stage_(scan_plan_ ? std::make_unique<StageDaq>(scan_plan_->stage) : nullptr),
+      stage_(scan_plan_ && plan.cfg.loop.daq == config::LoopSettings::Daq::kTwin ? std::make_unique<StageDaq>(scan_plan_->stage)
+                                                                                : nullptr),
+      dds_stage_(scan_plan_ && !stage_ ? dynamic_cast<DdsDaq*>(&daq) : nullptr),
       run_(scan_plan_ ? scan_plan_->cores[0] : core_config(plan),
            initial_estimate(scan_plan_ ? scan_plan_->runs[0].experiment : plan.spec),
            scan_plan_ ? scan_plan_->runs[0].guard : plan.cfg.loop.guard, plan.cfg.estimator.spec.fs),
@@ -87,6 +86,9 @@ RunEngine::RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* sa
       metrics_(plan.spec.unlimited() ? UINT64_MAX
                                      : n_ - std::min<std::uint64_t>(n_, static_cast<std::uint64_t>(plan.cfg.estimator.spec.fs)),
                static_cast<std::uint64_t>(plan.cfg.estimator.spec.fs) / TrackingMetrics::kBuckets) {
+  if (scan_plan_ && !stage_ && !dds_stage_)
+    throw std::invalid_argument("experiment.reference = raster: loop.daq = dds needs mrac-plant's DAQ (a card of the stage's "
+                                "channels); this loop's DAQ has one channel");
   if (scan_plan_) {
     axes_ = static_cast<int>(scan_plan_->cores.size());
     for (int a = 1; a < axes_; ++a)
@@ -129,7 +131,8 @@ void RunEngine::wait_for_due_theta(RunCore& core, std::uint64_t k) noexcept {
   }
 }
 
-RunEngine::Step RunEngine::tick_stage(std::uint64_t k) noexcept {
+template <class Card>
+RunEngine::Step RunEngine::tick_stage(Card& card, std::uint64_t k) noexcept {
   // Every axis on the stage's channels, in order (channel 0's read is the sample instant), as
   // sim::scan: an axis's fault ends the tick there (the axes after it are not ticked).
   LoopSample s[twin::kMaxStageAxes];
@@ -137,12 +140,12 @@ RunEngine::Step RunEngine::tick_stage(std::uint64_t k) noexcept {
   int ticked = 0;
   for (int a = 0; a < axes_ && r == Step::kOk; ++a, ++ticked) {
     RunCore& c = core(a);
-    r = c.tick(stage_->channel(a), k, s[a], [this, k, &c] { wait_for_due_theta(c, k); });
+    r = c.tick(card.channel(a), k, s[a], [this, k, &c] { wait_for_due_theta(c, k); });
     s[a].axis = static_cast<std::uint32_t>(a);
     if (r != Step::kOk) fault_axis_.store(a, std::memory_order_relaxed);
   }
   if (r != Step::kOk && r != Step::kGuard) return r;
-  s[0].height = stage_->height();
+  s[0].height = card.height();
   if (r == Step::kOk) {
     if ((s[0].flags & kFlagThetaApplied) && !estimator_alive_.load(std::memory_order_relaxed)) estimator_alive_.store(true);
     theta_seq_.store(s[0].theta_seq, std::memory_order_relaxed);
@@ -159,7 +162,8 @@ RunEngine::Step RunEngine::tick_stage(std::uint64_t k) noexcept {
 }
 
 RunEngine::Step RunEngine::tick(Daq& daq, std::uint64_t k) noexcept {
-  if (stage_) return tick_stage(k);
+  if (stage_) return tick_stage(*stage_, k);
+  if (dds_stage_) return tick_stage(*dds_stage_, k);
   LoopSample s;
   const Step r = run_.tick(daq, k, s, [this, k] { wait_for_due_theta(run_, k); });
   if (r != Step::kOk && r != Step::kGuard) return r;
@@ -208,9 +212,11 @@ void RunEngine::rt_thread() {
     if (!estimator_matched_)
       for (int i = 0; i < 20 && !stop_.load(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
   }
-  // A raster run's stage is its own (made for the run, fresh); else the configuration's DAQ.
-  const DaqResult started =
-      stage_ ? DaqResult::kOk : daq_.start(plan_.run_id, sim::twin_params(sim::from_config(plan_.cfg, plan_.spec)), stop_);
+  // A raster run's stage in-process is its own (made for the run, fresh); mrac-plant makes the
+  // run's stage for its start; else the configuration's DAQ and the run's twin.
+  const DaqResult started = stage_       ? DaqResult::kOk
+                            : dds_stage_ ? dds_stage_->start_stage(plan_.run_id, scan_plan_->stage, stop_)
+                                         : daq_.start(plan_.run_id, sim::twin_params(sim::from_config(plan_.cfg, plan_.spec)), stop_);
   if (started != DaqResult::kOk) {
     end = started == DaqResult::kCancelled ? Step::kCancelled
           : started == DaqResult::kTimeout ? Step::kDaqTimeout : Step::kDaqError;

@@ -165,7 +165,9 @@ class RunEngine {
   void publisher_thread();
   void theta_thread();
   void wait_for_due_theta(RunCore& core, std::uint64_t k) noexcept;
-  [[nodiscard]] Step tick_stage(std::uint64_t k) noexcept;
+  /// A raster's tick on a card of several channels (StageDaq in-process, or DdsDaq's channels).
+  template <class Card>
+  [[nodiscard]] Step tick_stage(Card& card, std::uint64_t k) noexcept;
   [[nodiscard]] RunCore& core(int a) noexcept { return a == 0 ? run_ : *more_[a - 1]; }
   [[nodiscard]] const RunCore& core(int a) const noexcept { return a == 0 ? run_ : *more_[a - 1]; }
 
@@ -178,7 +180,8 @@ class RunEngine {
   std::unique_ptr<sim::ScanConfig> scan_;
   std::unique_ptr<scan::Trajectory> traj_;
   std::unique_ptr<sim::ScanPlan> scan_plan_;
-  std::unique_ptr<StageDaq> stage_;
+  std::unique_ptr<StageDaq> stage_;  // a raster on the stage's twin in-process (loop.daq: twin)
+  DdsDaq* dds_stage_ = nullptr;      // a raster on mrac-plant's channels (loop.daq: dds): daq_
   RunCore run_;                                // axis 0's
   std::vector<std::unique_ptr<RunCore>> more_;  // axes 1 ..
   int axes_ = 1;

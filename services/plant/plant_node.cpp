@@ -6,7 +6,9 @@
 
 #include "config/service_config.hpp"
 #include "dds/convert.hpp"
+#include "scan/trajectory.hpp"
 #include "sim/experiment.hpp"
+#include "sim/scan.hpp"
 
 namespace nanomrac::services {
 
@@ -50,8 +52,22 @@ void PlantNode::start(const msg::DaqCommand& cmd) {
     return;
   }
   const config::ServiceConfig cfg = dds::from_msg(announced_->config());
-  const twin::TwinParams tp = sim::twin_params(sim::from_config(cfg, dds::from_msg(announced_->spec())));
-  twin_ = std::make_unique<twin::DigitalTwin>(tp);
+  const loop::RunSpec spec = dds::from_msg(announced_->spec());
+  const sim::SimConfig sc = sim::from_config(cfg, spec);
+  const twin::TwinParams tp = sim::twin_params(sc);
+  twin::StageParams stage;
+  if (spec.raster()) {
+    // The stage mrac-loop scans (sim::plan_scan of the run's scan: each axis's twin, the
+    // coupling, the sample).
+    const sim::ScanConfig scan = sim::scan_config(sc);
+    const scan::Trajectory traj(scan.trajectory);
+    stage = sim::plan_scan(scan, traj, loop::ApplyPolicy::kAtValidFrom, /*continuous=*/true).stage;
+  } else {
+    stage.axes = 1;
+    stage.axis[0] = tp;
+    stage.surface.reset();
+  }
+  twin_ = std::make_unique<twin::StageTwin>(stage);
   orphaned_ = false;
   run_id_ = cmd.run_id();
   config_id_ = announced_->config().config_id();
@@ -66,11 +82,20 @@ void PlantNode::start(const msg::DaqCommand& cmd) {
   msg::DaqSample out;
   out.run_id(run_id_);
   out.k(0);
-  out.y(twin_->read_adc());
+  sample_into(out);
   daq_out_.write(out);
   last_out_ = out;
   set_state(msg::STATE_ACTIVE, "run " + std::to_string(run_id_) + ": " +
-                                   (tp.mode == twin::TwinParams::Mode::kIdeal ? "ideal" : "full") + " twin");
+                                   (tp.mode == twin::TwinParams::Mode::kIdeal ? "ideal" : "full") + " twin" +
+                                   (stage.axes > 1 ? " of " + std::to_string(stage.axes) + " axes" : ""));
+}
+
+void PlantNode::sample_into(msg::DaqSample& out) {
+  std::array<double, twin::kMaxStageAxes> y{};
+  twin_->read_adc(y.data());
+  out.y(y[0]);
+  for (int a = 1; a < twin::kMaxStageAxes; ++a) out.y_more()[a - 1] = y[a];
+  out.height(twin_->read_height());
 }
 
 msg::CommandReply PlantNode::execute(const msg::Command& c) {
@@ -87,7 +112,7 @@ msg::CommandReply PlantNode::execute(const msg::Command& c) {
     r.reason(std::string("set payload refused: no run in progress (state ") + dds::to_string(state_) + ")");
   } else {
     payload_on_ = c.payload();
-    payload_at_ = std::max(c.at_k(), twin_->sample());
+    payload_at_ = std::max(c.at_k(), x().sample());
     r.accepted(true);
     r.reason(std::string("payload ") + (payload_on_ ? "on" : "off") + " at sample " + std::to_string(payload_at_));
   }
@@ -114,7 +139,7 @@ void PlantNode::serve(const msg::DaqCommand& cmd, const std::string& writer) {
   if (twin_ && orphaned_) {
     if (writer == owner_ && cmd.run_id() == run_id_ && !cmd.start()) {
       orphaned_ = false;
-      spdlog::info("mrac-plant: run {}: its loop {} is back: resuming at sample {}", run_id_, owner_, twin_->sample());
+      spdlog::info("mrac-plant: run {}: its loop {} is back: resuming at sample {}", run_id_, owner_, x().sample());
       set_state(msg::STATE_ACTIVE, "run " + std::to_string(run_id_) + " resumed: its loop is back");
     } else if (cmd.start() && cmd.run_id() != run_id_) {
       spdlog::warn("mrac-plant: run {} left unfinished after {} samples: run {} started (its loop {} was gone)", run_id_,
@@ -141,7 +166,7 @@ void PlantNode::serve(const msg::DaqCommand& cmd, const std::string& writer) {
   }
   if (cmd.start()) {
     if (twin_ && cmd.run_id() == run_id_) {
-      if (twin_->sample() == 0) daq_out_.write(last_out_);  // a repeated start: answer again
+      if (x().sample() == 0) daq_out_.write(last_out_);  // a repeated start: answer again
       return;
     }
     owner_ = writer;
@@ -152,33 +177,34 @@ void PlantNode::serve(const msg::DaqCommand& cmd, const std::string& writer) {
     spdlog::warn("mrac-plant: DAC command of run {} for sample {}, no such run here: ignored", cmd.run_id(), cmd.k());
     return;
   }
-  if (cmd.k() + 1 == twin_->sample()) {
+  if (cmd.k() + 1 == x().sample()) {
     daq_out_.write(last_out_);  // repeated (its answer was lost): the same answer again
     ++repeats_;
     return;
   }
-  if (cmd.k() != twin_->sample()) {
-    spdlog::warn("mrac-plant: DAC command for sample {}, expected {}: ignored", cmd.k(), twin_->sample());
+  if (cmd.k() != x().sample()) {
+    spdlog::warn("mrac-plant: DAC command for sample {}, expected {}: ignored", cmd.k(), x().sample());
     return;
   }
-  if (twin_->sample() == payload_at_) twin_->set_payload(payload_on_);
-  twin_->write_dac(cmd.u());
+  if (x().sample() == payload_at_) x().set_payload(payload_on_);
+  const std::array<double, twin::kMaxStageAxes> u{cmd.u(), cmd.u_more()[0], cmd.u_more()[1]};
+  twin_->write_dac(u.data());  // every axis one sample on (the axes beyond the run's: not read)
   msg::DaqSample out;
   out.run_id(run_id_);
-  out.k(twin_->sample());
-  out.y(twin_->read_adc());
+  out.k(x().sample());
+  sample_into(out);
   daq_out_.write(out);
   last_out_ = out;
   if (++served_ % 400 == 0) {
     msg::PlantTruth t;
     t.run_id(run_id_);
-    t.k(twin_->sample());
-    t.position(twin_->true_position());
-    t.amplifier_v(twin_->amplifier_voltage());
-    t.payload(twin_->payload());
-    t.b0(twin_->stage().b0);
-    t.a1(twin_->stage().a1);
-    t.a0(twin_->stage().a0);
+    t.k(x().sample());
+    t.position(x().true_position());
+    t.amplifier_v(x().amplifier_voltage());
+    t.payload(x().payload());
+    t.b0(x().stage().b0);
+    t.a1(x().stage().a1);
+    t.a0(x().stage().a0);
     truth_.write(t);
   }
 }
@@ -198,7 +224,7 @@ void PlantNode::spin_once(std::chrono::milliseconds max_wait) {
     if (no_loop && state_ == msg::STATE_ACTIVE && twin_) {
       spdlog::warn("mrac-plant: run {}: its loop {} is gone after {} samples: the run is kept, to resume at sample {} if "
                    "its loop comes back",
-                   run_id_, owner_, served_, twin_->sample());
+                   run_id_, owner_, served_, x().sample());
       orphaned_ = true;
       set_state(msg::STATE_INACTIVE, "run " + std::to_string(run_id_) + ": its loop is gone (kept, to resume if it comes back)");
     }

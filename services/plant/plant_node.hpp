@@ -13,6 +13,10 @@
 // a newer run whose start comes from another writer (a restarted loop); the plant then
 // leaves the dead loop's run. The true state is published on
 // nanomrac/plant/truth (every 400 samples) for validation.
+// A raster run is served on the stage's twin (twin::StageTwin of the run's sim::plan_scan, as
+// mrac-loop's in-process card and sim::scan): a command carries every axis's DAC, the answer
+// every axis's ADC and the height channel of one instant. A run of one axis is a stage of one
+// (the one-axis twin, bit for bit).
 
 #include <atomic>
 #include <chrono>
@@ -25,7 +29,7 @@
 #include "dds/dds.hpp"
 #include "idl/nanomracPubSubTypes.h"
 #include "follower_node.hpp"
-#include "twin/twin.hpp"
+#include "twin/stage.hpp"
 
 namespace nanomrac::services {
 
@@ -58,7 +62,10 @@ class PlantNode : private FollowerNode, private eprosima::fastdds::dds::DataRead
   std::set<std::string> foreign_logged_;
   msg::DaqSample last_out_;
   std::optional<msg::RunInfo> announced_;  // the last run announced by the loop
-  std::unique_ptr<twin::DigitalTwin> twin_;
+  std::unique_ptr<twin::StageTwin> twin_;  // the run's stage (axis 0: a run of one axis's twin)
+  [[nodiscard]] twin::DigitalTwin& x() noexcept { return twin_->axis(0); }
+  /// The instant after write_dac (or the start): every ADC and the height into the answer.
+  void sample_into(msg::DaqSample& out);
   // The run's loop went out of reach (no reader of our DAQ commands: its lease ended, a link
   // cut longer than it): the run and its twin are kept — the loop resends the command it
   // waits for when it is back, and the run resumes at that sample — until another run starts

@@ -415,14 +415,15 @@ TEST(Services, ALockstepRunStartsOnTheLiveEstimatorNotOnOneThatJustDied) {
 // ADC sample of both axes, every line's pixels and figures, and the frame's figures.
 namespace {
 bool same(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
-}  // namespace
 
-TEST(Scanning, ARasterThroughTheServicesInLockstepEqualsTheOfflineScan) {
-  nt::Stage s(23, nt::Stage::kOpen);
+// plant: the stage's twin in mrac-plant (loop.daq: dds: every axis's DAC in one command, every
+// ADC and the height in one answer); else in mrac-loop (loop.daq: twin).
+void expect_raster_equals_offline(int domain_offset, bool plant) {
+  nt::Stage s(domain_offset, nt::Stage::kOpen);
   nd::Reader<msg::ScanLine> lines(s.participant(), nd::topics::kScanLine);
   nd::Reader<msg::ScanEvent> events(s.participant(), nd::topics::kScanEvent);
-  auto d = start_all(s, /*plant=*/false);
-  auto cfg = lockstep_config(false);
+  auto d = start_all(s, plant);
+  auto cfg = lockstep_config(plant);
   cfg.loop.harmonics = 8;  // the fast axis's feedforward (the slow axis has none)
   // A stage section of its own (not the default's): it travels to mrac-loop with the
   // configuration, or the services' samples would not be the offline scan's.
@@ -523,11 +524,17 @@ TEST(Scanning, ARasterThroughTheServicesInLockstepEqualsTheOfflineScan) {
   EXPECT_TRUE(same(last.frame_mismatch_px(), f.m.mismatch_px));
   EXPECT_TRUE(same(last.frame_mismatch_measured_px(), f.m.mismatch_measured_px));
   EXPECT_EQ(last.frame_unsettled(), f.m.unsettled);
-  std::printf("raster run %llu: %llu samples of 2 axes and %zu lines equal to the offline scan; frame RMS error %.4f um, "
-              "mismatch %.3f px\n", static_cast<unsigned long long>(r.run_id()), static_cast<unsigned long long>(off.samples),
-              got.size(), f.m.rms_err_um, f.m.mismatch_px);
+  std::printf("raster run %llu (%s): %llu samples of 2 axes and %zu lines equal to the offline scan; frame RMS error "
+              "%.4f um, mismatch %.3f px\n", static_cast<unsigned long long>(r.run_id()), plant ? "mrac-plant" : "in-process twin",
+              static_cast<unsigned long long>(off.samples), got.size(), f.m.rms_err_um, f.m.mismatch_px);
   stop_all(d);
 }
+}  // namespace
+
+TEST(Scanning, ARasterThroughTheServicesInLockstepEqualsTheOfflineScan) { expect_raster_equals_offline(23, false); }
+
+// The same through mrac-plant: the stage's twin served over DDS as a card of two channels.
+TEST(Scanning, ARasterThroughThePlantServiceEqualsTheOfflineScan) { expect_raster_equals_offline(33, true); }
 
 // One axis's guard trips: the scan ends in fault for every axis, naming the axis, at the
 // sample the offline scan of the same configuration names (sim::scan: "axis A: loop: ...").
@@ -611,13 +618,8 @@ TEST(Scanning, WhatTheServicesCannotScanIsRefusedWithTheReason) {
   spec.reference = nl::ReferenceKind::kRaster;
   spec.lines = 4;
   spec.pixels = 32;
-  auto r = s.start_run(spec);
-  EXPECT_FALSE(r.accepted());
-  EXPECT_NE(text(r).find("raster needs loop.daq = twin"), std::string::npos) << text(r);
-  cfg.loop.daq = ncfg::LoopSettings::Daq::kTwin;
-  ASSERT_TRUE(s.configure(cfg).accepted());
   spec.fr_hz = 200;  // at turnaround 0.1: the loop cannot follow it
-  r = s.start_run(spec);
+  auto r = s.start_run(spec);
   EXPECT_FALSE(r.accepted());
   EXPECT_NE(text(r).find("the loop cannot follow it"), std::string::npos) << text(r);
   stop_all(d);

@@ -329,7 +329,7 @@ TEST(DdsJson, TypeNamesAreEveryStructOfTheIdlInOrder) {
   std::vector<std::string> listed;
   std::apply([&](auto... v) { (listed.push_back(nd::idl_type_name<decltype(v)>()), ...); }, AllTypes{});
   EXPECT_EQ(listed, want);
-  EXPECT_EQ(nd::max_wire_size("nanomrac::msg::DaqSample"), 4u + 8 + 8 + 8);
+  EXPECT_EQ(nd::max_wire_size("nanomrac::msg::DaqSample"), 4u + 8 + 8 + 8 + 2 * 8 + 8);  // + a scan's y, z and height
   EXPECT_GT(nd::max_wire_size("nanomrac::msg::SampleBlock"), 200u * 36);
 }
 

@@ -185,7 +185,7 @@ TEST(Config, EveryRunKeyTravelsThroughYamlAndDds) {
   {                                                                                                  \
     const auto v = NANOMRAC_TEST_RUN_VALUE(run, ref);                                                \
     EXPECT_FALSE(v == NANOMRAC_TEST_RUN_VALUE(defaults, ref)) << #key;                               \
-    if (std::string(#key) != "preset") EXPECT_TRUE(NANOMRAC_TEST_RUN_VALUE(from_yaml, ref) == v) << #key << "\n" << y; \
+    if (std::string(#key) != "preset") { EXPECT_TRUE(NANOMRAC_TEST_RUN_VALUE(from_yaml, ref) == v) << #key << "\n" << y; } \
     EXPECT_TRUE(NANOMRAC_TEST_RUN_VALUE(from_dds, ref) == v) << #key;                                \
   }
 #include "config/run_fields.def"
