@@ -86,6 +86,12 @@ void print_run(std::ostream& out, const v1::Run& r) {
     const auto& s = r.summary();
     out << "  " << s.samples() << " samples; RMSE over the " << s.window() << " " << s.rmse_um() << " um ("
         << 100 * s.rmse_rel() << " %), max " << s.max_err_um() << " um\n";
+    if (s.has_move()) {
+      const auto ms = [](double v) { return std::isfinite(v) ? std::to_string(v) + " ms" : std::string("never (within the hold)"); };
+      out << "  move: settles to +-" << r.spec().settle_band_pct() << " % in " << ms(s.move().stage_ms())
+          << " (the reference model in " << ms(s.move().reference_model_ms()) << ", the profile in "
+          << ms(s.move().reference_ms()) << ")\n";
+    }
     if (s.has_final_estimate())
       out << "  final estimate b0 " << s.final_estimate().b0() << ", a1 " << s.final_estimate().a1() << ", a0 "
           << s.final_estimate().a0() << "\n";
@@ -365,6 +371,32 @@ int cmd_scan(Ctx& x) {
   return run_exit(done);
 }
 
+// `mrac lab move`: a point-to-point move of one axis of the two-axis stage (a run with
+// reference move), then its summary with the settling (the stage's, the reference model's, the
+// profile's), as `mrac move` gives them offline.
+int cmd_move(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  v1::StartRunRequest req;
+  v1::RunSpec& s = *req.mutable_spec();
+  s.set_preset("stationary-1");
+  s.set_reference(v1::REFERENCE_MOVE);
+  s.set_move_axis(c.axis == "y" ? v1::STAGE_AXIS_Y : v1::STAGE_AXIS_X);
+  s.set_distance_um(c.distance);
+  s.set_step(c.step);
+  if (c.velocity > 0) s.set_velocity_um_s(c.velocity);
+  if (c.acceleration > 0) s.set_acceleration_um_s2(c.acceleration);
+  if (c.jerk > 0) s.set_jerk_um_s3(c.jerk);
+  if (c.hold_ms > 0) s.set_hold_s(1e-3 * c.hold_ms);
+  if (c.band_pct > 0) s.set_settle_band_pct(c.band_pct);
+  req.set_request_id(c.request_id.empty() ? request_id() : c.request_id);
+  const auto r = cl.call<v1::StartRunRequest, v1::Run>("StartRun", &v1::Lab::Stub::StartRun, req);
+  err << "started " << r.name() << ": a move of axis " << c.axis << " by " << c.distance << " um"
+      << (c.step ? " (a step)" : "") << "\n";
+  const auto done = wait_run(cl, c, r.name(), err);
+  x.json_or(done, [&] { print_run(out, done); });
+  return run_exit(done);
+}
+
 int cmd_run_stop(Ctx& x) {
   auto [cl, c, out, err] = x.parts();
   v1::StopRunRequest req;
@@ -548,6 +580,7 @@ int dispatch(LabCommand& c, std::ostream& out, std::ostream& err) {
       {c.design, cmd_design},
       {c.run_start, cmd_run_start},
       {c.scan, cmd_scan},
+      {c.move, cmd_move},
       {c.run_stop, cmd_run_stop},
       {c.run_wait, cmd_run_wait},
       {c.run_show, cmd_run_show},
@@ -642,6 +675,17 @@ void add_lab_command(CLI::App& app, LabCommand& c) {
   c.scan->add_option("--turnaround", c.turnaround, "fraction of each half-line spent turning")->capture_default_str();
   c.scan->add_option("--slow", c.slow, "staircase | ramp")->capture_default_str();
   c.scan->add_option("--wait-timeout", c.wait_s, "give up waiting after this many seconds (0: never)");
+  c.move = l->add_subcommand("move", "a point-to-point move of one axis of the two-axis stage (operator, with the lease): "
+                                     "its settling to +-1 % beside the reference model's");
+  c.move->add_option("--axis", c.axis, "x | y")->capture_default_str()->check(CLI::IsMember({"x", "y"}));
+  c.move->add_option("--distance", c.distance, "um, from 0")->capture_default_str();
+  c.move->add_flag("--step", c.step, "a step (the profile over within a sample)");
+  c.move->add_option("--velocity", c.velocity, "the jerk-limited profile's velocity bound (um/s; default: the run's, 1000)");
+  c.move->add_option("--acceleration", c.acceleration, "its acceleration bound (um/s^2; default 1e6)");
+  c.move->add_option("--jerk", c.jerk, "its jerk bound (um/s^3; default 1e9)");
+  c.move->add_option("--hold", c.hold_ms, "held after the profile (ms; default 30)");
+  c.move->add_option("--band", c.band_pct, "the settling band (% of the distance; default 1)");
+  c.move->add_option("--wait-timeout", c.wait_s, "give up waiting after this many seconds (0: never)");
   c.run_stop->add_option("RUN", c.run_name, "runs/{id} (default: the active run)");
   c.run_wait = c.run->add_subcommand("wait", "wait for a run's end, with progress; print its summary");
   c.run_wait->add_option("RUN", c.run_name, "runs/{id} (default: the current run)");

@@ -38,7 +38,7 @@ struct LabCommand {
            *lease_release = nullptr, *lease_break = nullptr, *lease_show = nullptr, *abort = nullptr,
            *clear_fault = nullptr, *payload = nullptr, *freeze = nullptr, *resume = nullptr, *reset = nullptr,
            *record = nullptr, *record_start = nullptr, *record_stop = nullptr, *record_list = nullptr,
-           *record_status = nullptr, *record_download = nullptr, *scan = nullptr;
+           *record_status = nullptr, *record_download = nullptr, *scan = nullptr, *move = nullptr;
   std::string file, run_name, csv, preset, clock, on_off, lease_id, reason, request_id, label, recording, output;
   double wait_s = 0.0, duration = -1, change_time = -1, amplitude = -1, fr = -1, ttl = 30;
   bool no_change = false, frozen = false, wait_end = false, payload_at_start = false;
@@ -49,7 +49,10 @@ struct LabCommand {
   double line_rate = 50.0, range = 6.0, slow_range = -1.0, turnaround = 0.1;
   unsigned lines = 256, pixels = 256, frames = 1;
   std::string slow = "staircase";
-  std::string axis = "x";  // samples, estimates: the stage's axis (x, or a raster's slow axis y)
+  std::string axis = "x";  // samples, estimates, move: the stage's axis (x, or y)
+  // mrac lab move (<= 0: the run's default)
+  double distance = 1.0, velocity = -1, acceleration = -1, jerk = -1, hold_ms = -1, band_pct = -1;
+  bool step = false;
 };
 
 void add_lab_command(CLI::App& app, LabCommand& c);

@@ -46,7 +46,12 @@ struct Enumerators<LoopSettings::Daq> {
 template <>
 struct Enumerators<loop::ReferenceKind> {
   using E = loop::ReferenceKind;
-  static constexpr E kAll[] = {E::kTriangle, E::kSine, E::kRaster};
+  static constexpr E kAll[] = {E::kTriangle, E::kSine, E::kRaster, E::kMove};
+};
+template <>
+struct Enumerators<loop::StageAxis> {
+  using E = loop::StageAxis;
+  static constexpr E kAll[] = {E::kX, E::kY};
 };
 template <>
 struct Enumerators<scan::SlowMode> {

@@ -8,18 +8,27 @@
 namespace nanomrac::loop {
 
 const char* to_string(ReferenceKind k) noexcept {
-  return k == ReferenceKind::kSine ? "sine" : k == ReferenceKind::kRaster ? "raster" : "triangle";
+  switch (k) {
+    case ReferenceKind::kSine: return "sine";
+    case ReferenceKind::kRaster: return "raster";
+    case ReferenceKind::kMove: return "move";
+    case ReferenceKind::kTriangle: break;
+  }
+  return "triangle";
 }
+
+const char* to_string(StageAxis a) noexcept { return a == StageAxis::kY ? "y" : "x"; }
 
 ReferenceKind parse_reference_kind(const std::string& s) {
   if (s == "triangle") return ReferenceKind::kTriangle;
   if (s == "sine") return ReferenceKind::kSine;
   if (s == "raster") return ReferenceKind::kRaster;
-  throw std::invalid_argument("reference = '" + s + "' is unknown (allowed: triangle, sine, raster)");
+  if (s == "move") return ReferenceKind::kMove;
+  throw std::invalid_argument("reference = '" + s + "' is unknown (allowed: triangle, sine, raster, move)");
 }
 
 std::uint64_t RunSpec::samples(double fs) const noexcept {
-  return unlimited() || raster() ? 0 : static_cast<std::uint64_t>(std::llround(duration_s * fs));
+  return unlimited() || staged() ? 0 : static_cast<std::uint64_t>(std::llround(duration_s * fs));
 }
 
 RunSpec preset(const std::string& name) {
@@ -52,7 +61,25 @@ void validate(const RunSpec& s, bool allow_unlimited) {
     in("turnaround", s.turnaround, 0.0, 0.5);
     in("slow_range_um", s.slow_range_um, 0.0, 200.0, " um");
   }
-  const bool unlimited_ok = s.raster() || (allow_unlimited && s.duration_s == 0.0);
+  if (s.move()) {
+    // The move's own checks (its travel, its profile's bounds) are the trajectory's and
+    // sim::validate's; these are the keys' ranges.
+    auto in = [](const char* key, double v, double lo, double hi, const char* unit, bool open_lo) {
+      if (!((open_lo ? v > lo : v >= lo) && v <= hi))
+        throw std::invalid_argument(std::string("experiment.") + key + " = " + control::format_number(v) + unit +
+                                    " is out of range " + (open_lo ? "(" : "[") + control::format_number(lo) + ", " +
+                                    control::format_number(hi) + "]");
+    };
+    if (!(std::isfinite(s.distance_um) && s.distance_um != 0.0 && std::abs(s.distance_um) <= 100.0))
+      throw std::invalid_argument("experiment.distance_um = " + control::format_number(s.distance_um) +
+                                  " um is out of range [-100, 100] without 0 (a move needs a distance)");
+    in("velocity_um_s", s.velocity_um_s, 0.0, 1e7, " um/s", true);
+    in("acceleration_um_s2", s.acceleration_um_s2, 0.0, 1e12, " um/s^2", true);
+    in("jerk_um_s3", s.jerk_um_s3, 0.0, 1e18, " um/s^3", true);
+    in("hold_s", s.hold_s, 0.001, 10.0, " s", false);
+    in("settle_band_pct", s.settle_band_pct, 0.0, 50.0, " %", true);
+  }
+  const bool unlimited_ok = s.staged() || (allow_unlimited && s.duration_s == 0.0);
   if (!unlimited_ok && (!(s.duration_s > 0.0) || !std::isfinite(s.duration_s) || s.duration_s > 86400.0))
     throw std::invalid_argument("experiment.duration_s = " + control::format_number(s.duration_s) + " s is out of range " +
                                 (allow_unlimited ? "(0, 86400], or 0 for until stopped" : "(0, 86400]"));

@@ -17,12 +17,15 @@
 
 namespace nanomrac::loop {
 
-enum class ReferenceKind { kTriangle, kSine, kRaster };
+enum class ReferenceKind { kTriangle, kSine, kRaster, kMove };
+/// An axis of the two-axis stage, by name (a move's).
+enum class StageAxis { kX, kY };
+const char* to_string(StageAxis a) noexcept;
 /// How the loop is clocked: realtime (absolute-deadline timer), lockstep (paced by the DAQ,
 /// theta_c applied exactly at valid_from), freerun (as fast as possible).
 enum class Clock { kRealtime, kLockstep, kFreerun };
 const char* to_string(ReferenceKind k) noexcept;
-/// triangle | sine | raster; throws std::invalid_argument naming the allowed values.
+/// triangle | sine | raster | move; throws std::invalid_argument naming the allowed values.
 ReferenceKind parse_reference_kind(const std::string& s);
 
 struct RunSpec {
@@ -45,12 +48,27 @@ struct RunSpec {
   double turnaround = 0.1;              // fraction of each half-line spent turning
   double slow_range_um = 6.0;
   scan::SlowMode slow = scan::SlowMode::kStaircase;
+  // A point-to-point move of one axis of the two-axis stage (reference move; sim::axis_move,
+  // docs/scanning.md): from 0 by distance_um under the jerk-limited profile's bounds (or a step),
+  // the other axis holding at 0, then hold_s held; the summary gives its settling to
+  // +-settle_band_pct % of the distance. Its length is the move's (duration_s unused).
+  StageAxis move_axis = StageAxis::kX;
+  double distance_um = 1.0;
+  double velocity_um_s = 1000.0;        // the profile's bounds (scan::MoveLimits)
+  double acceleration_um_s2 = 1.0e6;
+  double jerk_um_s3 = 1.0e9;
+  bool step = false;                    // a step: the profile over within a sample (the bounds unused)
+  double hold_s = 0.03;
+  double settle_band_pct = 1.0;
 
   [[nodiscard]] bool raster() const noexcept { return reference == ReferenceKind::kRaster; }
-  [[nodiscard]] bool unlimited() const noexcept { return raster() ? frames == 0 : duration_s == 0.0; }
-  /// The stage's axes the run drives: x, and a raster's slow axis y.
-  [[nodiscard]] int axes() const noexcept { return raster() ? 2 : 1; }
-  /// Samples in the run at fs (0 when unlimited; a raster's are its scan's: sim::scan_config).
+  [[nodiscard]] bool move() const noexcept { return reference == ReferenceKind::kMove; }
+  /// A run of the two-axis stage on a trajectory (sim::scan_config): a raster or a move.
+  [[nodiscard]] bool staged() const noexcept { return raster() || move(); }
+  [[nodiscard]] bool unlimited() const noexcept { return raster() ? frames == 0 : move() ? false : duration_s == 0.0; }
+  /// The stage's axes the run drives: x, and the two-axis stage's y (a raster, a move).
+  [[nodiscard]] int axes() const noexcept { return staged() ? 2 : 1; }
+  /// Samples in the run at fs (0 when unlimited; a raster's or a move's are its scan's: sim::scan_config).
   [[nodiscard]] std::uint64_t samples(double fs) const noexcept;
 };
 

@@ -77,13 +77,9 @@ PitchResult grating_pitch(const Image& im, double x0, double w) {
 }
 
 double settle_time_s(const std::vector<double>& x, std::size_t from, double target, double band, double fs) {
-  if (from >= x.size()) return std::numeric_limits<double>::quiet_NaN();
-  std::size_t last_out = from;
-  bool out = false;
-  for (std::size_t k = from; k < x.size(); ++k)
-    if (!(std::abs(x[k] - target) <= band)) last_out = k, out = true;
-  if (out && last_out + 1 == x.size()) return std::numeric_limits<double>::quiet_NaN();
-  return out ? static_cast<double>(last_out + 1 - from) / fs : 0.0;
+  Settling s(from, target, band);
+  for (std::size_t k = 0; k < x.size(); ++k) s.add(k, x[k]);
+  return s.time_s(fs);
 }
 
 }  // namespace nanomrac::scan

@@ -17,7 +17,7 @@ namespace nanomrac::sim {
 void validate(const SimConfig& c) {
   loop::validate(c.experiment);
   estimation::validate(c.estimator);
-  if (!c.experiment.raster() && c.experiment.samples(c.estimator.spec.fs) < 1)
+  if (!c.experiment.staged() && c.experiment.samples(c.estimator.spec.fs) < 1)
     throw std::invalid_argument("experiment.duration = " + control::format_number(c.experiment.duration_s) +
                                 " s is shorter than one sample (1/fs = " + control::format_number(1.0 / c.estimator.spec.fs) +
                                 " s)");
@@ -164,8 +164,9 @@ struct RunStatistics {
 
 SimResult run(const SimConfig& cfg, const std::function<void(double)>& progress) {
   validate(cfg);
-  if (cfg.experiment.raster())
-    throw std::invalid_argument("experiment.reference = raster is a scan of the two-axis stage: sim::scan (mrac scan), not a run of one axis");
+  if (cfg.experiment.staged())
+    throw std::invalid_argument(std::string("experiment.reference = ") + loop::to_string(cfg.experiment.reference) +
+                                " is a run of the two-axis stage: sim::scan (mrac scan, mrac move), not a run of one axis");
   const loop::RunSpec& e = cfg.experiment;
   const twin::TwinParams tp = twin_params(cfg);
   // The run's driver is the loop service's (loop/run_core.hpp) over the in-process twin,

@@ -101,8 +101,12 @@ double reference_model_error_pct(const scan::Trajectory& t, int fast_axis, const
 
 ScanConfig scan_config(const SimConfig& x) {
   const loop::RunSpec& s = x.experiment;
+  if (s.move())
+    return axis_move(x, s.move_axis == loop::StageAxis::kY ? 1 : 0, s.distance_um,
+                     s.step ? kStepLimits : scan::MoveLimits{s.velocity_um_s, s.acceleration_um_s2, s.jerk_um_s3}, s.hold_s);
   if (!s.raster())
-    throw std::invalid_argument(std::string("experiment.reference = ") + loop::to_string(s.reference) + ": not a raster scan");
+    throw std::invalid_argument(std::string("experiment.reference = ") + loop::to_string(s.reference) +
+                                ": not a run of the two-axis stage (raster, move)");
   scan::RasterSpec r;
   r.line_rate_hz = s.fr_hz;
   r.fast_range_um = 2.0 * s.amplitude_um;

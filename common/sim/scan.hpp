@@ -44,8 +44,9 @@ void validate(const ScanConfig& c, bool continuous = false);
 
 /// The scan of a run whose experiment is a raster (loop::RunSpec: reference raster, its line
 /// rate fr_hz, fast range 2 amplitude_um, lines, pixels, frames, turnaround, slow range and
-/// mode): two_axis_scan of `x` and that raster — what `mrac scan` and mrac-loop both run.
-/// Throws std::invalid_argument for a run that is not a raster.
+/// mode): two_axis_scan of `x` and that raster — what `mrac scan` and mrac-loop both run; or a
+/// move (reference move: axis_move of its axis, distance, bounds or step, and hold) — what
+/// `mrac move` and mrac-loop run. Throws std::invalid_argument for any other run.
 ScanConfig scan_config(const SimConfig& x);
 
 /// The two-axis scan (docs/scanning.md): x the run of `x` (the paper's stage), y the axis of

@@ -26,7 +26,7 @@ void EstimatorNode::begin_run(const msg::RunInfo& info) {
   const sim::SimConfig s = sim::from_config(cfg, spec);
   ecfg_ = sim::estimator_config(s);
   more_.clear();
-  if (spec.raster()) {
+  if (spec.staged()) {
     // Each axis's run as the offline scan derives it (sim::plan_scan): its estimator as
     // sim::AxisRun makes it.
     const sim::ScanConfig sc = sim::scan_config(s);

@@ -94,6 +94,11 @@ inline void fill_summary(const msg::RunSummary& s, const std::optional<msg::Thet
   o->set_theta_latency_p50_us(s.theta_latency_p50_us());
   o->set_theta_latency_p99_us(s.theta_latency_p99_us());
   o->set_axes(s.axes() > 0 ? s.axes() : 1);
+  if (s.move()) {
+    o->mutable_move()->set_stage_ms(s.settle_ms());
+    o->mutable_move()->set_reference_model_ms(s.settle_reference_model_ms());
+    o->mutable_move()->set_reference_ms(s.settle_reference_ms());
+  }
   if (est) {
     o->mutable_final_estimate()->set_b0(est->b0());
     o->mutable_final_estimate()->set_a1(est->a1());

@@ -233,6 +233,10 @@ void LoopNode::end_run() {
   s.theta_latency_p99_us(o.theta_latency_p99_us);
   for (int i = 0; i < 8; ++i) s.late_hist()[i] = o.late_hist[i];
   s.axes(static_cast<std::uint32_t>(o.axes));
+  s.move(o.move);
+  s.settle_ms(o.settle_ms);
+  s.settle_reference_model_ms(o.settle_ym_ms);
+  s.settle_reference_ms(o.settle_r_ms);
   for (int a = 0; a < twin::kMaxStageAxes; ++a) s.axis_blocks()[a] = o.axis_blocks[a];
   summary_out_.write(s);
   publish_run(false);

@@ -33,7 +33,7 @@ CoreConfig core_config(const RunPlan& p) { return sim::core_config(sim::from_con
 // A raster run's scan: sim::scan_config of the run (what `mrac scan` runs), on the stage's twin
 // in this process or mrac-plant's. Throws std::invalid_argument naming what cannot be.
 std::unique_ptr<sim::ScanConfig> scan_of(const RunPlan& p) {
-  if (!p.spec.raster()) return nullptr;
+  if (!p.spec.staged()) return nullptr;
   return std::make_unique<sim::ScanConfig>(sim::scan_config(sim::from_config(p.cfg, p.spec)));
 }
 
@@ -89,6 +89,13 @@ RunEngine::RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* sa
   if (scan_plan_ && !stage_ && !dds_stage_)
     throw std::invalid_argument("experiment.reference = raster: loop.daq = dds needs mrac-plant's DAQ (a card of the stage's "
                                 "channels); this loop's DAQ has one channel");
+  if (plan.spec.move()) {
+    // Its settling as `mrac move` measures it (scan::settle_time_s): from the profile's start.
+    const double band = 1e-2 * plan.spec.settle_band_pct * std::abs(plan.spec.distance_um);
+    const std::uint64_t from = traj_->lead_in();
+    settle_ = MoveSettling{plan.spec.move_axis == StageAxis::kY ? 1 : 0, scan::Settling(from, plan.spec.distance_um, band),
+                           scan::Settling(from, plan.spec.distance_um, band), scan::Settling(from, plan.spec.distance_um, band)};
+  }
   if (scan_plan_) {
     axes_ = static_cast<int>(scan_plan_->cores.size());
     for (int a = 1; a < axes_; ++a)
@@ -97,6 +104,15 @@ RunEngine::RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* sa
   }
   LoopSample s;
   while (ring_.pop(s)) {
+  }
+}
+
+void RunEngine::account(const LoopSample& s) {
+  if (s.axis == 0) metrics_.add(s.k, s.r, s.ym, s.y);
+  if (settle_ && static_cast<int>(s.axis) == settle_->axis) {
+    settle_->y.add(s.k, s.y);
+    settle_->ym.add(s.k, s.ym);
+    settle_->r.add(s.k, s.r);
   }
 }
 
@@ -371,9 +387,9 @@ void RunEngine::publisher_thread() {
       b.flags()[i] = s.flags;
       b.theta_sequence(s.theta_seq);
       b.count(i + 1);
-      if (a == 0) {
+      if (a == 0 || settle_) {
         std::lock_guard<std::mutex> lock(metrics_mutex_);
-        metrics_.add(s.k, s.r, s.ym, s.y);
+        account(s);
       }
       if (b.count() == msg::kBlockSamples) flush(a);
       if (imager) {
@@ -577,10 +593,17 @@ RunOutcome RunEngine::finish() {
     // Drain what no publisher thread took (tests without DDS).
     LoopSample s;
     if (!samples_)
-      while (ring_.pop(s)) metrics_.add(s.k, s.r, s.ym, s.y);
+      while (ring_.pop(s)) account(s);
     const bool complete = o.end == msg::RUN_END_COMPLETED && metrics_.final_window().samples > 0;
     o.tracking = complete ? metrics_.final_window() : metrics_.whole_run();
     o.window = complete ? "last second" : "whole run";
+    if (settle_) {
+      const double fs = plan_.cfg.estimator.spec.fs;
+      o.move = true;
+      o.settle_ms = 1e3 * settle_->y.time_s(fs);
+      o.settle_ym_ms = 1e3 * settle_->ym.time_s(fs);
+      o.settle_r_ms = 1e3 * settle_->r.time_s(fs);
+    }
   }
   o.compute_p50_us = run_.compute_percentile_us(0.5);
   o.compute_p99_us = run_.compute_percentile_us(0.99);

@@ -44,6 +44,7 @@
 #include "loop/stage_daq.hpp"
 #include "loop/theta_gate.hpp"
 #include "loop/tracking.hpp"
+#include "scan/analysis.hpp"
 #include "scan/image.hpp"
 #include "sim/scan.hpp"
 #include "rt/missed_guard.hpp"
@@ -78,6 +79,8 @@ struct RunOutcome {
   std::uint64_t theta_refusals = 0, ring_drops = 0, estimator_losses = 0, blocks_published = 0, blocks_dropped = 0;
   std::uint64_t theta_foreign = 0;  // of the refusals: from a writer other than the bound estimator
   int axes = 1;                                       // the run's axes
+  bool move = false;                                  // a move: its settling (ms; NaN: not within the hold)
+  double settle_ms = 0.0, settle_ym_ms = 0.0, settle_r_ms = 0.0;
   std::array<std::uint64_t, twin::kMaxStageAxes> axis_blocks{};  // blocks_published by axis
   TrackingStats tracking;        // the final window (last second) of a completed run, else the whole run
   std::string window;
@@ -208,7 +211,14 @@ class RunEngine {
   std::vector<std::string> rt_warnings_;                        // written by the RT thread before its loop
 
   mutable std::mutex metrics_mutex_;  // publisher thread <-> status (never the RT thread)
+  /// Under metrics_mutex_: a sample into axis x's tracking figures and a move's settling.
+  void account(const LoopSample& s);
   TrackingMetrics metrics_;
+  struct MoveSettling {  // a move's, of its axis: the stage's y, y_m and r (scan::Settling)
+    int axis;
+    scan::Settling y, ym, r;
+  };
+  std::optional<MoveSettling> settle_;
   TrackingStats sliding_snapshot_;
 };
 

@@ -56,7 +56,7 @@ void PlantNode::start(const msg::DaqCommand& cmd) {
   const sim::SimConfig sc = sim::from_config(cfg, spec);
   const twin::TwinParams tp = sim::twin_params(sc);
   twin::StageParams stage;
-  if (spec.raster()) {
+  if (spec.staged()) {
     // The stage mrac-loop scans (sim::plan_scan of the run's scan: each axis's twin, the
     // coupling, the sample).
     const sim::ScanConfig scan = sim::scan_config(sc);

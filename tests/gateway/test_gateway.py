@@ -675,6 +675,37 @@ class Scans(StackCase):
         self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT)
         self.assertIn("pixels = 5000 is out of range [2, 1024]", details)
 
+    def test_a_move_through_the_gateway_equals_mrac_move(self):
+        # A step of axis y and a jerk-limited move of x through the services: the settling the
+        # loop measures equals `mrac move`'s offline, and y's streamed samples reach the target.
+        lab = self.stack.lab("op1")
+        import numpy as np
+        for axis, extra, flags in (("y", dict(step=True), ["--step"]), ("x", dict(velocity_um_s=2000.0), ["--velocity", "2000"])):
+            with lab.lease(ttl_s=30):
+                m = lab.move(axis, 1.0, **extra)
+            self.assertEqual(m["run"].summary.end, Lab.__init__.__globals__["pb"].RUN_END_COMPLETED, m["run"].summary.reason)
+            self.assertEqual(m["run"].summary.axes, 2)
+            off = json.loads(subprocess.run(
+                [os.path.join(BIN, "mrac"), "move", "--config", self.stack.config, "--axis", axis, "--distance", "1",
+                 "--json"] + flags, env=self.stack.env, capture_output=True, text=True, check=True, timeout=120).stdout)
+            for k in ("stage", "reference_model", "reference"):
+                self.assertEqual(m["settle_ms"][k], off["settle_ms"][k], "%s: %s" % (axis, k))
+            self.assertEqual(len(m["samples"]["k"]), off["move"]["samples"])
+            self.assertLess(abs(m["samples"]["y"][-1] - 1.0), 0.01, axis)
+            self.assertTrue(np.isfinite(m["settle_ms"]["stage"]) and m["settle_ms"]["stage"] > 0)
+        r = self.stack.mrac("move", "--axis", "y", "--distance", "0.5", "--step", who="op2")
+        self.assertNotEqual(r.returncode, 0)  # no lease
+        lease = self.stack.mrac("lease", "acquire", "--ttl", "60", who="op2")
+        try:
+            r = self.stack.mrac("move", "--axis", "y", "--distance", "0.5", "--step", who="op2")
+            self.assertEqual(r.returncode, 0, r.stderr)
+            self.assertIn("move: settles to +-1 % in ", r.stdout)
+            r = self.stack.mrac("move", "--axis", "y", "--distance", "500", who="op2")
+            self.assertEqual(r.returncode, 2, r.stdout + r.stderr)
+            self.assertIn("spec.distance_um = 500 um is out of range [-100, 100]", r.stdout + r.stderr)
+        finally:
+            self.stack.mrac("lease", "release", lease.stdout.strip(), who="op2")
+
     def test_mrac_lab_scan_prints_each_line_and_the_frame(self):
         st = self.stack
         lease = st.mrac("lease", "acquire", "--ttl", "60", who="op2")

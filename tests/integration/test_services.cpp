@@ -15,6 +15,7 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include "scan/analysis.hpp"
 #include "sim/experiment.hpp"
 #include "sim/scan.hpp"
 #include "support/stage.hpp"
@@ -622,6 +623,58 @@ TEST(Scanning, WhatTheServicesCannotScanIsRefusedWithTheReason) {
   auto r = s.start_run(spec);
   EXPECT_FALSE(r.accepted());
   EXPECT_NE(text(r).find("the loop cannot follow it"), std::string::npos) << text(r);
+  stop_all(d);
+}
+
+// A move through the services (reference move: a step of axis y over mrac-plant's stage) equals
+// the offline move of the same configuration (sim::scan of sim::scan_config, what `mrac move`
+// runs) bit for bit, both axes, and the summary's settling is scan::settle_time_s of the offline
+// samples: the stage's, the reference model's and the profile's.
+TEST(Scanning, AMoveThroughTheServicesEqualsTheOfflineMove) {
+  nt::Stage s(34, nt::Stage::kOpen);
+  auto d = start_all(s, /*plant=*/true);
+  const auto cfg = lockstep_config(true);
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.reference = nl::ReferenceKind::kMove;
+  spec.move_axis = nl::StageAxis::kY;
+  spec.distance_um = 1.0;
+  spec.step = true;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted()) << text(r);
+  const auto sum = s.summary(r.run_id(), 120s);
+  ASSERT_TRUE(sum.has_value()) << "no summary";
+  ASSERT_EQ(nanomrac::dds::to_string(sum->end()), "completed") << sum->reason().to_string();
+  const nanomrac::sim::ScanConfig sc = nanomrac::sim::scan_config(nanomrac::sim::from_config(cfg, spec));
+  std::vector<std::array<double, 2>> off_y;
+  std::vector<double> r_y, ym_y, y_y;
+  const nanomrac::sim::ScanResult off = nanomrac::sim::scan(sc, {}, [&](std::uint64_t, const nl::LoopSample* x) {
+    off_y.push_back({x[0].y, x[1].y});
+    r_y.push_back(x[1].r);
+    ym_y.push_back(x[1].ym);
+    y_y.push_back(x[1].y);
+  });
+  ASSERT_FALSE(off.diverged) << off.diverged_what;
+  ASSERT_EQ(sum->samples(), off.samples);
+  EXPECT_EQ(sum->axes(), 2u);
+  const nt::RunData rd = s.data(r.run_id(), sum->blocks_published(), 30s);
+  ASSERT_EQ(rd.y.size(), off.samples);
+  ASSERT_EQ(rd.y_more[0].size(), off.samples);
+  std::uint64_t differ = 0;
+  for (std::uint64_t k = 0; k < off.samples; ++k) differ += !same(rd.y.at(k), off_y[k][0]) + !same(rd.y_more[0].at(k), off_y[k][1]);
+  EXPECT_EQ(differ, 0u) << "ADC samples that differ from the offline move";
+  const nanomrac::scan::Trajectory traj(sc.trajectory);
+  const auto settle_ms = [&](const std::vector<double>& v) {
+    return 1e3 * nanomrac::scan::settle_time_s(v, traj.lead_in(), 1.0, 0.01, cfg.estimator.spec.fs);
+  };
+  ASSERT_TRUE(sum->move());
+  EXPECT_TRUE(same(sum->settle_ms(), settle_ms(y_y)));
+  EXPECT_TRUE(same(sum->settle_reference_model_ms(), settle_ms(ym_y)));
+  EXPECT_TRUE(same(sum->settle_reference_ms(), settle_ms(r_y)));
+  EXPECT_GT(sum->settle_ms(), 1.0);  // a step of the slower axis: milliseconds, not a sample
+  EXPECT_LE(sum->settle_reference_ms(), 0.05);  // a step's profile is there within a sample
+  std::printf("move of axis y by 1 um (a step) through the services: settles to +-1 %% in %.3f ms (y_m %.3f ms)\n",
+              sum->settle_ms(), sum->settle_reference_model_ms());
   stop_all(d);
 }
 

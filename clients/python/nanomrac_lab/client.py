@@ -67,7 +67,9 @@ def _numpy():
 
 _RUN_FIELDS = {"reference", "amplitude_um", "fr_hz", "duration_s", "payload_at_start", "change_time_s",
                "no_payload_change", "adapt", "initial_estimate_scale", "initial_estimate", "clock",
-               "lines", "pixels", "frames", "turnaround", "slow_range_um", "slow"}
+               "lines", "pixels", "frames", "turnaround", "slow_range_um", "slow",
+               "move_axis", "distance_um", "velocity_um_s", "acceleration_um_s2", "jerk_um_s3", "step", "hold_s",
+               "settle_band_pct"}
 
 
 class Lab:
@@ -210,6 +212,8 @@ class Lab:
                 spec.reference = pb.Reference.Value("REFERENCE_" + v.upper())
             elif k == "slow" and isinstance(v, str):
                 spec.slow = pb.SlowMode.Value("SLOW_MODE_" + v.upper())
+            elif k == "move_axis":
+                spec.move_axis = self._axis(v) + 1  # STAGE_AXIS_X = 1, _Y = 2
             else:
                 setattr(spec, k, v)
         return self._mutate("StartRun", pb.StartRunRequest(spec=spec), request_id)
@@ -364,6 +368,28 @@ class Lab:
         frames_out = [dict(frame=f, figures=figures.get(f), **images[f]) for f in sorted(images)]
         return {"run": done, "x_um": np.asarray(sc.x_um), "y_um": np.asarray(sc.y_um), "frames": frames_out,
                 "lines": per_line, "end": sc.end, "reason": sc.reason}
+
+    # ---------------------------------------------------------------- moves
+    def move(self, axis="x", distance_um=1.0, step=False, velocity_um_s=None, acceleration_um_s2=None,
+             jerk_um_s3=None, hold_s=None, settle_band_pct=None, timeout=None, preset="stationary-1", **fields):
+        """Moves one axis of the two-axis stage from 0 by distance_um (a jerk-limited profile
+        under the bounds given, or a step), the other axis holding at 0, and returns when the
+        run ends: {"run": Run, "settle_ms": {"stage", "reference_model", "reference"} (NaN: not
+        within the hold), "samples": lab.samples(run, axis=axis) of the moved axis}.
+
+        >>> m = lab.move("y", 1.0, step=True)      # doctest: +SKIP
+        >>> m["settle_ms"]["stage"]                 # doctest: +SKIP
+        4.05
+        """
+        given = dict(velocity_um_s=velocity_um_s, acceleration_um_s2=acceleration_um_s2, jerk_um_s3=jerk_um_s3,
+                     hold_s=hold_s, settle_band_pct=settle_band_pct)
+        fields.update({k: v for k, v in given.items() if v is not None})
+        run = self.start_run(preset, reference="move", move_axis=axis, distance_um=distance_um, step=step, **fields)
+        samples = self.samples(run, axis=axis)
+        done = self.wait(run, timeout=timeout)
+        m = done.summary.move
+        return {"run": done, "samples": samples,
+                "settle_ms": {"stage": m.stage_ms, "reference_model": m.reference_model_ms, "reference": m.reference_ms}}
 
     def stream_estimates(self, run=None, max_queue=0, axis="x"):
         """The raw stream: EstimateEvent messages until the run ends (each axis has its estimator)."""

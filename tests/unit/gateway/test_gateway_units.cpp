@@ -212,6 +212,7 @@ TEST(Enums, WireNamesAreTheDomainTexts) {
   expect_wire_names<nanomrac::config::LoopSettings::Daq>("DAQ_", NANOMRAC_IDL_NAMES(Daq), v1::Daq_descriptor());
   expect_wire_names<nanomrac::loop::ReferenceKind>("REFERENCE_", NANOMRAC_IDL_NAMES(Reference), v1::Reference_descriptor());
   expect_wire_names<nanomrac::scan::SlowMode>("SLOW_MODE_", NANOMRAC_IDL_NAMES(SlowMode), v1::SlowMode_descriptor());
+  expect_wire_names<nanomrac::loop::StageAxis>("STAGE_AXIS_", NANOMRAC_IDL_NAMES(StageAxis), v1::StageAxis_descriptor());
   expect_wire_names<nanomrac::twin::SurfaceParams::Kind>("SURFACE_KIND_", NANOMRAC_IDL_NAMES(SurfaceKind),
                                                          v1::SurfaceKind_descriptor());
 }
