@@ -25,6 +25,8 @@ int main(int argc, char** argv) {
   nanomrac::cli::add_scan_command(app, scan);
   nanomrac::cli::MoveCommand move;
   nanomrac::cli::add_move_command(app, move);
+  nanomrac::cli::WaveCommand wave;
+  nanomrac::cli::add_wave_command(app, wave);
   nanomrac::cli::CtlCommand ctl;
   nanomrac::cli::add_ctl_command(app, ctl);
   nanomrac::cli::LabCommand lab;
@@ -59,6 +61,7 @@ int main(int argc, char** argv) {
   if (sim.sub->parsed()) return nanomrac::cli::run_sim(sim, std::cout, std::cerr);
   if (scan.sub->parsed()) return nanomrac::cli::run_scan(scan, std::cout, std::cerr);
   if (move.sub->parsed()) return nanomrac::cli::run_move(move, std::cout, std::cerr);
+  if (wave.sub->parsed()) return nanomrac::cli::run_wave(wave, std::cout, std::cerr);
   if (ctl.sub->parsed()) return nanomrac::cli::run_ctl(ctl, std::cout, std::cerr);
   if (lab.sub->parsed()) return nanomrac::cli::run_lab(lab, std::cout, std::cerr);
   if (record.sub->parsed()) return nanomrac::cli::run_record(record, std::cout, std::cerr);

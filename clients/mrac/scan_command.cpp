@@ -81,11 +81,165 @@ void add_move_command(CLI::App& app, MoveCommand& c) {
   s->add_flag("--json", c.json, "the figures as JSON");
 }
 
+void add_wave_command(CLI::App& app, WaveCommand& c) {
+  auto* s = app.add_subcommand("wave", "waveforms offline on the two-axis twin (a table or a sine per axis, one start): "
+                                       "each axis's tracking");
+  c.sub = s;
+  s->add_option("--config", c.config, kConfigHelp);
+  s->add_option("--x-table", c.x_table, "FILE: axis x's table (um, one point per line; '#' comments)");
+  s->add_option("--y-table", c.y_table, "FILE: axis y's table");
+  s->add_option("--x-sine", c.x_sine, "AMPLITUDE,FREQUENCY[,OFFSET]: axis x's sine (um, Hz, um)");
+  s->add_option("--y-sine", c.y_sine, "AMPLITUDE,FREQUENCY[,OFFSET]: axis y's sine");
+  s->add_option("--divider", c.divider, "samples per table point")->capture_default_str()->check(CLI::Range(1u, 1000000u));
+  s->add_option("--repeats", c.repeats, "times each table is played")->capture_default_str()->check(CLI::Range(1u, 1000000u));
+  s->add_flag("--interpolate", c.interpolate, "a table's points joined linearly (else each held)");
+  s->add_option("--cycles", c.cycles, "a sine's cycles")->capture_default_str()->check(CLI::Range(1u, 1000000u));
+  s->add_option("--hold", c.hold_ms, "time held after the last waveform's end (ms)")->capture_default_str();
+  s->add_option("--csv", c.csv, "FILE: every sample of every axis (k,t_s,axis,r_um,y_m_um,y_um,u_v)");
+  s->add_flag("--json", c.json, "the figures as JSON");
+}
+
 namespace {
 
 json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
+// A table file: one point (um) per line, blank lines and '#' comments skipped; a bad line is
+// named with its number. The trajectory checks the count against kMaxTablePoints.
+std::vector<double> read_table(const std::string& path, const char* flag) {
+  std::ifstream in(path);
+  if (!in) throw InputError(std::string(flag) + " " + path + ": cannot open the file");
+  std::vector<double> v;
+  std::string line;
+  for (std::size_t n = 1; std::getline(in, line); ++n) {
+    const std::size_t b = line.find_first_not_of(" \t\r");
+    if (b == std::string::npos || line[b] == '#') continue;
+    std::size_t used = 0;
+    double x = 0.0;
+    try {
+      x = std::stod(line.substr(b), &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    const std::size_t rest = used == 0 ? 0 : line.find_first_not_of(" \t\r", b + used);
+    if (used == 0 || rest != std::string::npos || !std::isfinite(x))
+      throw InputError(std::string(flag) + " " + path + ": line " + std::to_string(n) + " '" + line +
+                       "' is not a point in um (one finite number per line)");
+    v.push_back(x);
+  }
+  if (v.empty()) throw InputError(std::string(flag) + " " + path + ": no points");
+  return v;
+}
+
+// AMPLITUDE,FREQUENCY[,OFFSET].
+scan::SineSpec parse_sine(const std::string& text, const char* flag, unsigned cycles) {
+  std::vector<double> p;
+  std::size_t at = 0;
+  while (at <= text.size()) {
+    const std::size_t comma = text.find(',', at);
+    const std::string part = text.substr(at, comma == std::string::npos ? std::string::npos : comma - at);
+    std::size_t used = 0;
+    double x = 0.0;
+    try {
+      x = std::stod(part, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    if (used == 0 || used != part.size() || !std::isfinite(x))
+      throw InputError(std::string(flag) + " = '" + text + "': AMPLITUDE,FREQUENCY[,OFFSET] (um, Hz, um)");
+    p.push_back(x);
+    if (comma == std::string::npos) break;
+    at = comma + 1;
+  }
+  if (p.size() < 2 || p.size() > 3) throw InputError(std::string(flag) + " = '" + text + "': AMPLITUDE,FREQUENCY[,OFFSET] (um, Hz, um)");
+  scan::SineSpec s;
+  s.amplitude_um = p[0];
+  s.frequency_hz = p[1];
+  s.offset_um = p.size() == 3 ? p[2] : 0.0;
+  s.cycles = cycles;
+  return s;
+}
+
 }  // namespace
+
+int run_wave(WaveCommand& c, std::ostream& out, std::ostream& err) {
+  return guarded("mrac wave", err, [&]() -> int {
+    const sim::SimConfig x = axis_x_of(c.config);
+    std::array<scan::AxisWave, 2> w{};
+    const std::array<const std::string*, 2> table{&c.x_table, &c.y_table}, sine{&c.x_sine, &c.y_sine};
+    const char* table_flag[] = {"--x-table", "--y-table"};
+    const char* sine_flag[] = {"--x-sine", "--y-sine"};
+    for (int a = 0; a < 2; ++a) {
+      if (!table[a]->empty() && !sine[a]->empty())
+        throw InputError(std::string(table_flag[a]) + " and " + sine_flag[a] + ": one waveform per axis");
+      if (!table[a]->empty()) {
+        w[a].kind = scan::WaveKind::kTable;
+        w[a].table.points_um = read_table(*table[a], table_flag[a]);
+        w[a].table.divider = c.divider;
+        w[a].table.repeats = c.repeats;
+        w[a].table.interpolate = c.interpolate;
+      } else if (!sine[a]->empty()) {
+        w[a].kind = scan::WaveKind::kSine;
+        w[a].sine = parse_sine(*sine[a], sine_flag[a], c.cycles);
+      }
+    }
+    if (w[0].kind == scan::WaveKind::kHold && w[1].kind == scan::WaveKind::kHold)
+      throw InputError("no waveform: give --x-table, --y-table, --x-sine or --y-sine");
+    if (!(c.hold_ms >= 0.0 && c.hold_ms <= 10000.0)) throw InputError("--hold = " + std::to_string(c.hold_ms) + " ms: out of range [0, 10000]");
+    sim::ScanConfig cfg;
+    try {
+      cfg = sim::axis_waves(x, w, 1e-3 * c.hold_ms);
+    } catch (const std::invalid_argument& e) {
+      throw InputError(e.what());
+    }
+    std::ofstream csv;
+    if (!c.csv.empty()) {
+      csv.open(c.csv);
+      if (!csv) throw InputError("--csv " + c.csv + ": cannot open the file for writing");
+      csv << "k,t_s,axis,r_um,y_m_um,y_um,u_v\n" << std::setprecision(17);
+    }
+    const double fs = cfg.trajectory.fs;
+    const scan::Trajectory traj(cfg.trajectory);
+    sim::ScanResult res;
+    try {
+      res = sim::scan(cfg, {}, [&](std::uint64_t k, const loop::LoopSample* s) {
+        if (!csv.is_open()) return;
+        for (int a = 0; a < 2; ++a)
+          csv << k << ',' << static_cast<double>(k) / fs << ',' << a << ',' << s[a].r << ',' << s[a].ym << ',' << s[a].y
+              << ',' << s[a].u << '\n';
+      });
+    } catch (const std::invalid_argument& e) {
+      throw InputError(e.what());
+    }
+    const char* kinds[] = {"hold", "move", "sine", "table"};
+    json j{{"wave", {{"samples", res.samples}, {"trajectory_samples", traj.length()}, {"lead_in", traj.lead_in()}, {"fs", fs}}},
+           {"axes", json::array()}};
+    for (int a = 0; a < 2; ++a) {
+      const sim::AxisSummary& s = res.axes.at(static_cast<std::size_t>(a));
+      json ax{{"axis", a == 0 ? "x" : "y"},
+              {"waveform", kinds[static_cast<int>(w[a].kind)]},
+              {"rmse_um", num(s.tracking.rmse_um)},
+              {"max_err_um", num(s.tracking.max_err_um)},
+              {"final_estimate", {{"b0", s.final_estimate.b0}, {"a1", s.final_estimate.a1}, {"a0", s.final_estimate.a0}}},
+              {"theta_applied", s.theta_applied}};
+      if (w[a].kind == scan::WaveKind::kTable) ax["points"] = w[a].table.points_um.size();
+      j["axes"].push_back(ax);
+    }
+    if (res.diverged) {
+      j["fault"] = {{"what", res.diverged_what}, {"at_s", res.diverged_at_s}};
+      err << "mrac wave: fault: " << res.diverged_what << " at t = " << res.diverged_at_s << " s\n";
+    }
+    if (c.json) {
+      out << j.dump(2) << "\n";
+    } else {
+      out << "wave: " << res.samples << " samples (" << static_cast<double>(res.samples) / fs << " s), every axis from sample "
+          << traj.lead_in() << "\n";
+      for (const auto& ax : j["axes"])
+        out << "  axis " << ax["axis"].get<std::string>() << " (" << ax["waveform"].get<std::string>()
+            << "): tracking |y - y_m| RMS " << ax["rmse_um"] << " um, max " << ax["max_err_um"] << " um\n";
+    }
+    return res.diverged ? 3 : 0;
+  });
+}
 
 static void write_scan_png(const std::string& file, const scan::Image& im, const scan::Trajectory& t, const std::string& title) {
   TempFile data("scan");

@@ -50,6 +50,24 @@ struct MoveCommand {
 
 void add_move_command(CLI::App& app, MoveCommand& c);
 
+// `mrac wave`: waveforms offline on the two-axis twin, one per axis, started on the same
+// sample (the trajectory's synchronised start): an uploaded table (a file of points in um, one
+// per line; up to 262 144 per axis, one point every --divider samples, held or interpolated,
+// --repeats times) or a sine (AMPLITUDE,FREQUENCY[,OFFSET]: um, Hz, um, --cycles cycles); an
+// axis given neither holds at 0. Prints each axis's tracking (y - y_m) and final estimate (text
+// or --json), every sample with --csv.
+struct WaveCommand {
+  std::string config;
+  std::string x_table, y_table, x_sine, y_sine, csv;
+  unsigned divider = 1, repeats = 1, cycles = 10;
+  bool interpolate = false, json = false;
+  double hold_ms = 10.0;
+  CLI::App* sub = nullptr;
+};
+
+void add_wave_command(CLI::App& app, WaveCommand& c);
+int run_wave(WaveCommand& c, std::ostream& out, std::ostream& err);
+
 /// A frame's figures as `mrac scan --json` and `mrac report` give them (the grating's pitch
 /// measured on its trace by measured position, against `pitch_um`).
 nlohmann::json frame_json(const scan::FrameMetrics& m, const scan::Image& trace_meas, const scan::Trajectory& t, double pitch_um);

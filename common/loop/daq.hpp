@@ -41,6 +41,25 @@ class Daq {
   virtual bool set_payload(bool /*on*/, std::uint64_t /*at_k*/) noexcept { return false; }
 };
 
+/// Channel a of a converter card of several channels (a stage's axes, sampled at one instant):
+/// the DAQ RunCore::tick takes for axis a. The card (loop::StageDaq in-process, DdsDaq over
+/// mrac-plant) provides read_axis(a, y) — channel 0's read is the sample instant for every
+/// channel —, write_axis(a, u), held_axis(a) and saturated_axis(a); all RT-safe.
+template <class Card>
+class CardChannel {
+ public:
+  CardChannel() = default;
+  CardChannel(Card* c, int a) noexcept : c_(c), a_(a) {}
+  DaqResult read(double& y) noexcept { return c_->read_axis(a_, y); }
+  DaqResult write(double u) noexcept { return c_->write_axis(a_, u); }
+  [[nodiscard]] double held() const noexcept { return c_->held_axis(a_); }
+  [[nodiscard]] bool saturated() const noexcept { return c_->saturated_axis(a_); }
+
+ private:
+  Card* c_ = nullptr;
+  int a_ = 0;
+};
+
 class TwinDaq final : public Daq {
  public:
   DaqResult start(std::uint64_t run_id, const twin::TwinParams& p, const std::atomic<bool>& cancel) override;

@@ -23,32 +23,23 @@ class StageDaq {
   StageDaq(const StageDaq&) = delete;
   StageDaq& operator=(const StageDaq&) = delete;
 
-  class Channel {
-   public:
-    Channel() = default;
-    DaqResult read(double& y) noexcept {
-      if (a_ == 0) {
-        d_->stage_.read_adc(d_->adc_.data());
-        d_->height_ = d_->stage_.read_height();
-      }
-      y = d_->adc_[a_];
-      return DaqResult::kOk;
-    }
-    DaqResult write(double u) noexcept {
-      d_->stage_.write_axis(a_, u);
-      return DaqResult::kOk;
-    }
-    [[nodiscard]] double held() const noexcept { return d_->stage_.axis(a_).dac_value(); }
-    [[nodiscard]] bool saturated() const noexcept { return d_->stage_.axis(a_).saturated(); }
-
-   private:
-    friend class StageDaq;
-    Channel(StageDaq* d, int a) : d_(d), a_(a) {}
-    StageDaq* d_ = nullptr;
-    int a_ = 0;
-  };
-
+  using Channel = CardChannel<StageDaq>;
   [[nodiscard]] Channel& channel(int a) noexcept { return ch_[a]; }
+  // The card's channels (CardChannel): channel 0's read is the sample instant.
+  DaqResult read_axis(int a, double& y) noexcept {
+    if (a == 0) {
+      stage_.read_adc(adc_.data());
+      height_ = stage_.read_height();
+    }
+    y = adc_[a];
+    return DaqResult::kOk;
+  }
+  DaqResult write_axis(int a, double u) noexcept {
+    stage_.write_axis(a, u);
+    return DaqResult::kOk;
+  }
+  [[nodiscard]] double held_axis(int a) const noexcept { return stage_.axis(a).dac_value(); }
+  [[nodiscard]] bool saturated_axis(int a) const noexcept { return stage_.axis(a).saturated(); }
   /// The height channel at the last sample instant (um).
   [[nodiscard]] double height() const noexcept { return height_; }
   [[nodiscard]] const twin::StageTwin& stage() const noexcept { return stage_; }

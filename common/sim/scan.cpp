@@ -142,17 +142,33 @@ ScanConfig two_axis_scan(const SimConfig& x, const scan::RasterSpec& r) {
   return c;
 }
 
-ScanConfig axis_move(const SimConfig& x, int axis, double distance, const scan::MoveLimits& limits, double hold_s) {
-  if (axis < 0 || axis > 1) throw std::invalid_argument("move: axis " + std::to_string(axis) + ", out of range [0, 1] (x, y)");
+ScanConfig axis_waves(const SimConfig& x, const std::array<scan::AxisWave, 2>& waves, double hold_s) {
   ScanConfig c = two_axis_scan(x, scan::RasterSpec{});
   c.trajectory.raster.reset();
-  scan::AxisWave& w = c.trajectory.waves[axis];
-  w.kind = scan::WaveKind::kMove;
-  w.hold_um = distance;
-  w.limits = limits;
+  for (int a = 0; a < 2; ++a) {
+    const scan::AxisWave& w = waves[a];
+    c.trajectory.waves[a] = w;
+    // The pre-filter's W2 (eq. 11) on the waveform's fundamental where W2 can sit there (a
+    // sine's frequency; a repeated table's period: above W2's half width, within fr_hz's range),
+    // else at the default line rate's (50 Hz).
+    double f = 0.0;
+    if (w.kind == scan::WaveKind::kSine) f = w.sine.frequency_hz;
+    if (w.kind == scan::WaveKind::kTable && !w.table.points_um.empty())
+      f = c.trajectory.fs / (static_cast<double>(w.table.divider) * static_cast<double>(w.table.points_um.size()));
+    if (f > x.estimator.prefilter.w2_half_width_hz && f <= 1000.0) c.axes[a].experiment.fr_hz = f;
+  }
   c.hold_after_s = hold_s;
   validate(c);
   return c;
+}
+
+ScanConfig axis_move(const SimConfig& x, int axis, double distance, const scan::MoveLimits& limits, double hold_s) {
+  if (axis < 0 || axis > 1) throw std::invalid_argument("move: axis " + std::to_string(axis) + ", out of range [0, 1] (x, y)");
+  std::array<scan::AxisWave, 2> w{};
+  w[axis].kind = scan::WaveKind::kMove;
+  w[axis].hold_um = distance;
+  w[axis].limits = limits;
+  return axis_waves(x, w, hold_s);
 }
 
 ScanPlan plan_scan(const ScanConfig& cfg, const scan::Trajectory& traj, loop::ApplyPolicy policy, bool continuous) {

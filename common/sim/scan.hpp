@@ -9,6 +9,7 @@
 //   for every axis (the services: every DAC to its safe output), naming the axis.
 // The images and their figures of merit are scan/image.hpp's, from the fast and slow axes'
 // samples and the height channel. Pure: no I/O.
+#include <array>
 #include <cstdint>
 #include <functional>
 #include <string>
@@ -54,6 +55,11 @@ ScanConfig scan_config(const SimConfig& x);
 /// with its design on its own model (its Table I form as the initial estimate, no harmonic
 /// feedforward), x.stage's coupling and sample, and raster `r` on axes 0, 1.
 ScanConfig two_axis_scan(const SimConfig& x, const scan::RasterSpec& r);
+
+/// The same two-axis stage (two_axis_scan's axes, coupling and surface) on a waveform per axis
+/// (x, y: scan::AxisWave: hold, move, sine or table; each axis's pre-filter W2 on its sine's
+/// frequency or its repeated table's period), then `hold_s` held after the last one ends.
+ScanConfig axis_waves(const SimConfig& x, const std::array<scan::AxisWave, 2>& waves, double hold_s);
 
 /// A point-to-point move of `axis` of the same two-axis stage (two_axis_scan's axes, coupling
 /// and surface), from 0 by `distance` um under `limits` (scan::Move; kStepLimits: a step, the

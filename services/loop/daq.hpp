@@ -40,24 +40,15 @@ class DdsDaq final : public Daq, private eprosima::fastdds::dds::DataReaderListe
   DaqResult read(double& y) noexcept override { return read_axis(0, y); }
   DaqResult write(double u) noexcept override { return write_axis(0, u); }
 
-  /// Axis a of a stage run, as loop::StageDaq::Channel (RunCore::tick's DAQ): read is the ADC of
+  /// Axis a of a stage run (loop::CardChannel, as loop::StageDaq's): channel 0's read latches
   /// the instant the last write (or the start) fetched; the last axis's write sends every DAC
   /// and waits for the next instant. RT contract as read/write.
-  class Channel {
-   public:
-    Channel() = default;
-    DaqResult read(double& y) noexcept { return d_->read_axis(a_, y); }
-    DaqResult write(double u) noexcept { return d_->write_axis(a_, u); }
-    [[nodiscard]] double held() const noexcept { return d_->held_[a_]; }
-    [[nodiscard]] bool saturated() const noexcept { return false; }  // the plant's twin's, not known here
-
-   private:
-    friend class DdsDaq;
-    Channel(DdsDaq* d, int a) : d_(d), a_(a) {}
-    DdsDaq* d_ = nullptr;
-    int a_ = 0;
-  };
+  using Channel = CardChannel<DdsDaq>;
   [[nodiscard]] Channel& channel(int a) noexcept { return ch_[a]; }
+  DaqResult read_axis(int a, double& y) noexcept;
+  DaqResult write_axis(int a, double u) noexcept;
+  [[nodiscard]] double held_axis(int a) const noexcept { return held_[a]; }
+  [[nodiscard]] bool saturated_axis(int /*a*/) const noexcept { return false; }  // the plant's twin's, not known here
   /// The height channel of the instant channel 0 read (um).
   [[nodiscard]] double height() const noexcept { return height_; }
   void safe(double u) noexcept override;
@@ -74,8 +65,6 @@ class DdsDaq final : public Daq, private eprosima::fastdds::dds::DataReaderListe
 
  private:
   DaqResult begin(std::uint64_t run_id, const std::atomic<bool>& cancel);
-  DaqResult read_axis(int a, double& y) noexcept;
-  DaqResult write_axis(int a, double u) noexcept;
   DaqResult await(std::uint64_t k, std::chrono::milliseconds timeout) noexcept;
   // ADC samples are taken on the DDS receive thread as they arrive and handed over in
   // two atomics (the awaiting thread polls them: no thread wake-up per sample).

@@ -18,6 +18,11 @@ nanomrac::testing::CommandResult mrac_scan(const std::string& args, bool merge_s
                                         (merge_stderr ? " 2>&1" : " 2>/dev/null"));
 }
 
+// Any mrac subcommand, stderr with stdout.
+nanomrac::testing::CommandResult mrac_scan_like(const std::string& args) {
+  return nanomrac::testing::run_command(std::string(MRAC_BIN) + " " + args + " 2>&1");
+}
+
 TEST(MracScanCli, AFrameAsJsonWithItsFiguresAndImages) {
   const std::string base = testing::TempDir() + "mrac_scan_" + std::to_string(::getpid());
   const auto r = mrac_scan("--lines 24 --pixels 128 --json --png " + base, false);
@@ -125,6 +130,68 @@ TEST(MracScanCli, TheStageSectionIsTheScansStage) {
         std::pair{"stage:\n  z:\n    b0: 1\n", "stage.z"}}) {
     r = mrac_scan("--lines 8 --pixels 32 --config " + write("bad.yaml", yaml));
     EXPECT_EQ(r.code, 2) << yaml << r.out;
+    EXPECT_NE(r.out.find(want), std::string::npos) << want << "\n" << r.out;
+  }
+}
+
+// `mrac wave`: a table on x (held points, a divider, repeats) and a sine on y, started on the same
+// sample; the CSV's references are the table's points and the sine's, exactly; a table over
+// 262 144 points and bad lines are refused naming them.
+TEST(MracWaveCli, ATableAndASineFromOneStart) {
+  const std::string dir = testing::TempDir() + "mrac_wave_" + std::to_string(::getpid());
+  ::mkdir(dir.c_str(), 0755);
+  const std::string table = dir + "/x.txt", csv = dir + "/w.csv";
+  std::ofstream(table) << "# a staircase\n0\n0.5\n1.0\n\n0.25\n";
+  auto r = mrac_scan_like("wave --x-table " + table + " --divider 4 --repeats 2 --y-sine 0.5,100 --cycles 3 --json --csv " + csv);
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["axes"][0]["waveform"], "table");
+  EXPECT_EQ(j["axes"][0]["points"], 4);
+  EXPECT_EQ(j["axes"][1]["waveform"], "sine");
+  const std::uint64_t k0 = j["wave"]["lead_in"].get<std::uint64_t>();
+  std::ifstream in(csv);
+  std::string line;
+  std::getline(in, line);
+  ASSERT_EQ(line, "k,t_s,axis,r_um,y_m_um,y_um,u_v");
+  const double pts[] = {0.0, 0.5, 1.0, 0.25};
+  std::size_t table_checked = 0, sine_samples = 0;
+  double sine_max = 0.0;
+  while (std::getline(in, line)) {
+    unsigned long long k = 0;
+    double t = 0, ref = 0;
+    int axis = -1;
+    ASSERT_EQ(std::sscanf(line.c_str(), "%llu,%lf,%d,%lf", &k, &t, &axis, &ref), 4) << line;
+    if (k < k0) continue;
+    const std::uint64_t i = k - k0;
+    if (axis == 0) {
+      // 4 points x 4 samples, twice; then the last point held.
+      EXPECT_EQ(ref, i < 32 ? pts[(i / 4) % 4] : 0.25) << "k " << k;
+      ++table_checked;
+    } else if (i < 3 * 400) {  // 3 cycles of 100 Hz at 40 kHz
+      sine_max = std::max(sine_max, std::abs(ref));
+      ++sine_samples;
+      if (i == 100) {
+        EXPECT_NEAR(ref, 0.5, 1e-12);  // a quarter period: the crest
+      }
+    }
+  }
+  EXPECT_EQ(table_checked, j["wave"]["samples"].get<std::size_t>() - k0);
+  EXPECT_EQ(sine_samples, 1200u);
+  EXPECT_NEAR(sine_max, 0.5, 1e-9);
+  EXPECT_TRUE(j["axes"][1]["rmse_um"].is_number());
+  // Over the limit, a bad line, both waveforms on one axis, none at all.
+  {
+    std::ofstream big(dir + "/big.txt");
+    for (int i = 0; i < 262145; ++i) big << "0\n";
+  }
+  for (const auto& [args, want] :
+       {std::pair{std::string("wave --x-table ") + dir + "/big.txt", std::string("table: 262145 points, out of range [1, 262144]")},
+        std::pair{std::string("wave --x-table ") + csv, std::string("line 1 'k,t_s,axis,r_um,y_m_um,y_um,u_v' is not a point in um")},
+        std::pair{std::string("wave --x-table ") + table + " --x-sine 1,50", std::string("--x-table and --x-sine: one waveform per axis")},
+        std::pair{std::string("wave --y-sine 1"), std::string("--y-sine = '1': AMPLITUDE,FREQUENCY[,OFFSET]")},
+        std::pair{std::string("wave"), std::string("no waveform")}}) {
+    r = mrac_scan_like(args);
+    EXPECT_EQ(r.code, 2) << args << "\n" << r.out;
     EXPECT_NE(r.out.find(want), std::string::npos) << want << "\n" << r.out;
   }
 }
