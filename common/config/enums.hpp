@@ -46,7 +46,7 @@ struct Enumerators<LoopSettings::Daq> {
 template <>
 struct Enumerators<loop::ReferenceKind> {
   using E = loop::ReferenceKind;
-  static constexpr E kAll[] = {E::kTriangle, E::kSine, E::kRaster, E::kMove};
+  static constexpr E kAll[] = {E::kTriangle, E::kSine, E::kRaster, E::kMove, E::kTable};
 };
 template <>
 struct Enumerators<loop::StageAxis> {

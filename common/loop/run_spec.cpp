@@ -12,6 +12,7 @@ const char* to_string(ReferenceKind k) noexcept {
     case ReferenceKind::kSine: return "sine";
     case ReferenceKind::kRaster: return "raster";
     case ReferenceKind::kMove: return "move";
+    case ReferenceKind::kTable: return "table";
     case ReferenceKind::kTriangle: break;
   }
   return "triangle";
@@ -24,7 +25,8 @@ ReferenceKind parse_reference_kind(const std::string& s) {
   if (s == "sine") return ReferenceKind::kSine;
   if (s == "raster") return ReferenceKind::kRaster;
   if (s == "move") return ReferenceKind::kMove;
-  throw std::invalid_argument("reference = '" + s + "' is unknown (allowed: triangle, sine, raster, move)");
+  if (s == "table") return ReferenceKind::kTable;
+  throw std::invalid_argument("reference = '" + s + "' is unknown (allowed: triangle, sine, raster, move, table)");
 }
 
 std::uint64_t RunSpec::samples(double fs) const noexcept {
@@ -78,6 +80,18 @@ void validate(const RunSpec& s, bool allow_unlimited) {
     in("jerk_um_s3", s.jerk_um_s3, 0.0, 1e18, " um/s^3", true);
     in("hold_s", s.hold_s, 0.001, 10.0, " s", false);
     in("settle_band_pct", s.settle_band_pct, 0.0, 50.0, " %", true);
+  }
+  if (s.table()) {
+    if (s.table_x == 0 && s.table_y == 0)
+      throw std::invalid_argument("experiment.table_x and table_y are both 0: a table run needs a waveform on an axis");
+    if (s.table_divider < 1 || s.table_divider > 1000000)
+      throw std::invalid_argument("experiment.table_divider = " + std::to_string(s.table_divider) +
+                                  " is out of range [1, 1000000] (samples per point)");
+    if (s.table_repeats < 0 || s.table_repeats > 1000000)
+      throw std::invalid_argument("experiment.table_repeats = " + std::to_string(s.table_repeats) +
+                                  " is out of range [0, 1000000] (0: until stopped)");
+    if (!(s.hold_s >= 0.001 && s.hold_s <= 10.0))
+      throw std::invalid_argument("experiment.hold_s = " + control::format_number(s.hold_s) + " s is out of range [0.001, 10]");
   }
   const bool unlimited_ok = s.staged() || (allow_unlimited && s.duration_s == 0.0);
   if (!unlimited_ok && (!(s.duration_s > 0.0) || !std::isfinite(s.duration_s) || s.duration_s > 86400.0))

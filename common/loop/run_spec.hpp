@@ -17,7 +17,7 @@
 
 namespace nanomrac::loop {
 
-enum class ReferenceKind { kTriangle, kSine, kRaster, kMove };
+enum class ReferenceKind { kTriangle, kSine, kRaster, kMove, kTable };
 /// An axis of the two-axis stage, by name (a move's).
 enum class StageAxis { kX, kY };
 const char* to_string(StageAxis a) noexcept;
@@ -25,7 +25,7 @@ const char* to_string(StageAxis a) noexcept;
 /// theta_c applied exactly at valid_from), freerun (as fast as possible).
 enum class Clock { kRealtime, kLockstep, kFreerun };
 const char* to_string(ReferenceKind k) noexcept;
-/// triangle | sine | raster | move; throws std::invalid_argument naming the allowed values.
+/// triangle | sine | raster | move | table; throws std::invalid_argument naming the allowed values.
 ReferenceKind parse_reference_kind(const std::string& s);
 
 struct RunSpec {
@@ -58,14 +58,25 @@ struct RunSpec {
   double acceleration_um_s2 = 1.0e6;
   double jerk_um_s3 = 1.0e9;
   bool step = false;                    // a step: the profile over within a sample (the bounds unused)
-  double hold_s = 0.03;
+  double hold_s = 0.03;                 // a move's (and a table run's) hold after its end
   double settle_band_pct = 1.0;
+  // Uploaded waveform tables on the two-axis stage (reference table; sim::axis_waves): each
+  // axis's table by its id (scan::table_id of its points: the gateway's UploadWaveform; 0: the
+  // axis holds at 0), one point every table_divider samples, played table_repeats times (0:
+  // until stopped, services only), held or interpolated, then hold_s held.
+  std::uint64_t table_x = 0, table_y = 0;
+  int table_divider = 1;
+  int table_repeats = 1;
+  bool table_interpolate = false;
 
   [[nodiscard]] bool raster() const noexcept { return reference == ReferenceKind::kRaster; }
   [[nodiscard]] bool move() const noexcept { return reference == ReferenceKind::kMove; }
   /// A run of the two-axis stage on a trajectory (sim::scan_config): a raster or a move.
-  [[nodiscard]] bool staged() const noexcept { return raster() || move(); }
-  [[nodiscard]] bool unlimited() const noexcept { return raster() ? frames == 0 : move() ? false : duration_s == 0.0; }
+  [[nodiscard]] bool table() const noexcept { return reference == ReferenceKind::kTable; }
+  [[nodiscard]] bool staged() const noexcept { return raster() || move() || table(); }
+  [[nodiscard]] bool unlimited() const noexcept {
+    return raster() ? frames == 0 : move() ? false : table() ? table_repeats == 0 : duration_s == 0.0;
+  }
   /// The stage's axes the run drives: x, and the two-axis stage's y (a raster, a move).
   [[nodiscard]] int axes() const noexcept { return staged() ? 2 : 1; }
   /// Samples in the run at fs (0 when unlimited; a raster's or a move's are its scan's: sim::scan_config).

@@ -2,10 +2,21 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <sstream>
 #include <stdexcept>
 
 namespace nanomrac::scan {
+
+std::uint64_t table_id(const std::vector<double>& points_um) noexcept {
+  std::uint64_t h = 14695981039346656037ull;  // FNV-1a 64: offset basis, prime 2^40 + 2^8 + 0xb3
+  for (const double v : points_um) {
+    unsigned char b[sizeof v];
+    std::memcpy(b, &v, sizeof v);
+    for (const unsigned char c : b) h = (h ^ c) * 1099511628211ull;
+  }
+  return h == 0 ? 1 : h;
+}
 
 namespace {
 

@@ -113,6 +113,9 @@ struct SineSpec {
   std::uint64_t cycles = 0;  // 0: continuous
 };
 
+/// A table's name by its content: FNV-1a 64 of its points' bytes (never 0, which names no table).
+std::uint64_t table_id(const std::vector<double>& points_um) noexcept;
+
 struct TableSpec {
   std::vector<double> points_um;  // 1 .. kMaxTablePoints
   std::uint32_t divider = 1;      // samples per point (>= 1)

@@ -13,6 +13,8 @@
 
 #include <cstdint>
 #include <functional>
+#include <map>
+#include <memory>
 #include <limits>
 #include <optional>
 #include <string>
@@ -30,6 +32,9 @@
 namespace nanomrac::sim {
 
 
+/// Uploaded waveform tables by id (scan::table_id): what a table run's axes name.
+using WaveformTables = std::map<std::uint64_t, std::shared_ptr<const std::vector<double>>>;
+
 struct SimConfig {
   loop::RunSpec experiment;  // reference, duration, payload schedule, adaptation, initial estimate
   twin::TwinParams twin;  // mode, noise, hysteresis...; before/after/change set from the experiment
@@ -43,6 +48,7 @@ struct SimConfig {
   double max_theta_jump = 0.5;          // the loop's theta_c gate (loop.max_theta_jump)
   loop::GuardLimits guard;              // the loop's safety guard: a trip ends the run (diverged)
   twin::StageParams stage = twin::two_axis_stage();  // a scan's stage beyond axis x (the stage section)
+  WaveformTables tables;                // a table run's waveforms (the services' WaveformStore; mrac wave's files)
 };
 /// Throws std::invalid_argument naming the bad value.
 void validate(const SimConfig& c);

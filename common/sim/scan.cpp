@@ -32,7 +32,7 @@ void validate(const ScanConfig& c, bool continuous) {
     throw std::invalid_argument("scan: the trajectory has " + std::to_string(c.trajectory.axes) + " axes, the stage " +
                                 std::to_string(n));
   if (!c.trajectory.raster) {
-    if (scan::Trajectory(c.trajectory).length() == 0)
+    if (!continuous && scan::Trajectory(c.trajectory).length() == 0)
       throw std::invalid_argument("scan: the trajectory is continuous (a sine or table of 0 cycles/repeats): an offline run needs an end");
   } else if (c.trajectory.raster->frames < (continuous ? 0 : 1))
     throw std::invalid_argument("scan: raster.frames = " + std::to_string(c.trajectory.raster->frames) +
@@ -104,9 +104,26 @@ ScanConfig scan_config(const SimConfig& x) {
   if (s.move())
     return axis_move(x, s.move_axis == loop::StageAxis::kY ? 1 : 0, s.distance_um,
                      s.step ? kStepLimits : scan::MoveLimits{s.velocity_um_s, s.acceleration_um_s2, s.jerk_um_s3}, s.hold_s);
+  if (s.table()) {
+    std::array<scan::AxisWave, 2> w{};
+    const std::uint64_t ids[2] = {s.table_x, s.table_y};
+    for (int a = 0; a < 2; ++a) {
+      if (ids[a] == 0) continue;
+      const auto it = x.tables.find(ids[a]);
+      if (it == x.tables.end() || !it->second)
+        throw std::invalid_argument(std::string("experiment.table_") + (a == 0 ? "x" : "y") + " = " + std::to_string(ids[a]) +
+                                    ": no waveform of that id has been uploaded (UploadWaveform)");
+      w[a].kind = scan::WaveKind::kTable;
+      w[a].table.points_um = *it->second;
+      w[a].table.divider = static_cast<std::uint32_t>(s.table_divider);
+      w[a].table.repeats = static_cast<std::uint32_t>(s.table_repeats);
+      w[a].table.interpolate = s.table_interpolate;
+    }
+    return axis_waves(x, w, s.hold_s);
+  }
   if (!s.raster())
     throw std::invalid_argument(std::string("experiment.reference = ") + loop::to_string(s.reference) +
-                                ": not a run of the two-axis stage (raster, move)");
+                                ": not a run of the two-axis stage (raster, move, table)");
   scan::RasterSpec r;
   r.line_rate_hz = s.fr_hz;
   r.fast_range_um = 2.0 * s.amplitude_um;
@@ -158,7 +175,7 @@ ScanConfig axis_waves(const SimConfig& x, const std::array<scan::AxisWave, 2>& w
     if (f > x.estimator.prefilter.w2_half_width_hz && f <= 1000.0) c.axes[a].experiment.fr_hz = f;
   }
   c.hold_after_s = hold_s;
-  validate(c);
+  validate(c, /*continuous=*/true);  // sim::scan refuses a continuous one (offline needs an end)
   return c;
 }
 

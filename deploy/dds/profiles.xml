@@ -227,6 +227,29 @@
       <qos><reliability><kind>BEST_EFFORT</kind></reliability><durability><kind>VOLATILE</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
     </data_reader>
 
+    <!-- Waveform tables (up to 262 144 points: a 2 MB message, sent in fragments): reliable
+         and transient-local, so that a service started after the upload still gets the tables
+         a run names; the last 8 kept. Memory on demand (DYNAMIC), not 8 x 2 MB
+         preallocated per endpoint; asynchronous publication, so that a message of many
+         fragments goes out through the flow of Fast DDS's own thread, not the writer's call. -->
+    <data_writer profile_name="waveform_writer">
+      <topic><historyQos><kind>KEEP_LAST</kind><depth>8</depth></historyQos></topic>
+      <qos>
+        <reliability><kind>RELIABLE</kind><max_blocking_time><sec>5</sec><nanosec>0</nanosec></max_blocking_time></reliability>
+        <durability><kind>TRANSIENT_LOCAL</kind></durability>
+        <publishMode><kind>ASYNCHRONOUS</kind></publishMode>
+        <data_sharing><kind>OFF</kind></data_sharing>
+      </qos>
+      <times><heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod><nackResponseDelay><sec>0</sec><nanosec>0</nanosec></nackResponseDelay></times>
+      <historyMemoryPolicy>DYNAMIC</historyMemoryPolicy>
+    </data_writer>
+    <data_reader profile_name="waveform_reader">
+      <topic><historyQos><kind>KEEP_LAST</kind><depth>8</depth></historyQos></topic>
+      <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
+      <times><heartbeatResponseDelay><sec>0</sec><nanosec>0</nanosec></heartbeatResponseDelay></times>
+      <historyMemoryPolicy>DYNAMIC</historyMemoryPolicy>
+    </data_reader>
+
     <!-- The recorder's readers of state topics: reliable and transient-local like their
          writers (a recorder started late still gets the configuration and the run in
          force), with a deeper history than the writers' depth 1, so that states arriving

@@ -13,6 +13,7 @@
 #include "dds/dds.hpp"
 #include "idl/nanomracPubSubTypes.h"
 #include "managed_node.hpp"
+#include "waveform_store.hpp"
 
 namespace nanomrac::services {
 
@@ -24,7 +25,8 @@ class FollowerNode : public ManagedNode {
         run_in_(part, dds::topics::kRun),
         commands_(part, dds::topics::kCommand),
         replies_(part, dds::topics::kCommandReply),
-        status_(part, dds::topics::kNodeStatus) {}
+        status_(part, dds::topics::kNodeStatus),
+        waveforms_(part) {}
   ~FollowerNode() override = default;
 
   /// The counters this node reports: samples or DAC commands this run, and gaps.
@@ -67,6 +69,7 @@ class FollowerNode : public ManagedNode {
   dds::Reader<msg::Command> commands_;
   dds::Writer<msg::CommandReply> replies_;
   dds::Writer<msg::NodeStatus> status_;
+  WaveformStore waveforms_;  // the uploaded tables a table run names
 };
 
 }  // namespace nanomrac::services

@@ -23,7 +23,8 @@ EstimatorNode::EstimatorNode(dds::Participant& part, const std::atomic<bool>& st
 void EstimatorNode::begin_run(const msg::RunInfo& info) {
   const config::ServiceConfig cfg = dds::from_msg(info.config());
   const loop::RunSpec spec = dds::from_msg(info.spec());
-  const sim::SimConfig s = sim::from_config(cfg, spec);
+  sim::SimConfig s = sim::from_config(cfg, spec);
+  if (spec.table()) s.tables = waveforms_.tables();
   ecfg_ = sim::estimator_config(s);
   more_.clear();
   if (spec.staged()) {

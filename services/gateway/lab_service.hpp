@@ -67,6 +67,7 @@ class LabService final : public LabBase {
   grpc::Status Abort(grpc::ServerContext*, const v1::AbortRequest*, v1::CommandResult*) override;
   grpc::Status ClearFault(grpc::ServerContext*, const v1::ClearFaultRequest*, v1::CommandResult*) override;
   grpc::Status SetPayload(grpc::ServerContext*, const v1::SetPayloadRequest*, v1::CommandResult*) override;
+  grpc::Status UploadWaveform(grpc::ServerContext*, const v1::UploadWaveformRequest*, v1::Waveform*) override;
   grpc::Status FreezeAdaptation(grpc::ServerContext*, const v1::FreezeAdaptationRequest*,
                                 v1::CommandResult*) override;
   grpc::Status ResumeAdaptation(grpc::ServerContext*, const v1::ResumeAdaptationRequest*,

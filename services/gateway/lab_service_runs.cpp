@@ -82,6 +82,34 @@ Status LabService::StartRun(grpc::ServerContext* ctx, const v1::StartRunRequest*
   });
 }
 
+Status LabService::UploadWaveform(grpc::ServerContext* ctx, const v1::UploadWaveformRequest* req, v1::Waveform* resp) {
+  return mutate(ctx, "UploadWaveform", Role::kOperator, true, req->request_id(), resp, [&](const Caller&, Outcome& o) {
+    const auto n = static_cast<std::size_t>(req->points_um_size());
+    if (n < 1 || n > scan::kMaxTablePoints)
+      return invalid("points_um: " + std::to_string(n) + " points, out of range [1, " + std::to_string(scan::kMaxTablePoints) + "]");
+    std::vector<double> points(req->points_um().begin(), req->points_um().end());
+    for (std::size_t i = 0; i < n; ++i)
+      if (!std::isfinite(points[i]))
+        return invalid("points_um[" + std::to_string(i) + "] = " + control::format_number(points[i]) + " is not a finite number");
+    const std::uint64_t id = scan::table_id(points);
+    auto m = std::make_unique<msg::Waveform>();  // 2 MB: not on a stack
+    m->id(id);
+    m->points(static_cast<std::uint32_t>(n));
+    std::copy(points.begin(), points.end(), m->points_um().begin());
+    // Answered once the services have it: a table run started next finds it everywhere.
+    if (!link_.publish_waveform(*m, remaining(ctx, std::chrono::milliseconds(10000))))
+      return unavailable("waveforms/" + std::to_string(id) + ": not acknowledged by every service in time (is the stage up?)");
+    const auto [lo, hi] = std::minmax_element(points.begin(), points.end());
+    resp->set_name("waveforms/" + std::to_string(id));
+    resp->set_id(id);
+    resp->set_points(static_cast<std::uint32_t>(n));
+    resp->set_min_um(*lo);
+    resp->set_max_um(*hi);
+    o.detail = "uploaded " + resp->name() + " (" + std::to_string(n) + " points)";
+    return Status::OK;
+  });
+}
+
 Status LabService::StopRun(grpc::ServerContext* ctx, const v1::StopRunRequest* req, v1::Run* resp) {
   return mutate(ctx, "StopRun", Role::kOperator, true, req->request_id(), resp, [&](const Caller&, Outcome& o) {
     std::uint64_t id = 0;

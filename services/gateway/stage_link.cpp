@@ -53,6 +53,7 @@ StageLink::StageLink(dds::Participant& p, const std::string& issuer, bool own_po
       recorder_status_(p, dds::topics::kRecorderStatus),
       scan_line_(p, dds::topics::kScanLine),
       audit_(p, dds::topics::kAudit),
+      waveform_(p, dds::topics::kWaveform),
       commands_(p, issuer),
       urgent_(p, issuer + "/urgent") {
   samples_ = std::make_unique<dds::Reader<msg::SampleBlock>>(p, dds::topics::kSamples,
@@ -430,6 +431,15 @@ std::optional<msg::CommandReply> StageLink::call(const msg::Command& c, const st
 void StageLink::audit(const msg::AuditEntry& e) {
   std::lock_guard lk(audit_mu_);
   audit_.write(e);
+}
+
+bool StageLink::publish_waveform(const msg::Waveform& w, std::chrono::milliseconds timeout) {
+  std::lock_guard lk(waveform_mu_);
+  if (!waveform_.write(w)) return false;
+  const auto ms = timeout.count();
+  return waveform_.get()->wait_for_acknowledgments(
+             eprosima::fastrtps::Duration_t(static_cast<std::int32_t>(ms / 1000), static_cast<std::uint32_t>((ms % 1000) * 1000000))) ==
+         eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK;
 }
 
 }  // namespace nanomrac::gateway

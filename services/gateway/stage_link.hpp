@@ -209,6 +209,9 @@ class StageLink {
   std::optional<msg::CommandReply> call(const msg::Command& c, const std::string& responder,
                                         std::chrono::milliseconds timeout, bool urgent = false);
   void audit(const msg::AuditEntry& e);
+  /// Publishes a waveform table (nanomrac/waveform) and waits until every matched reader has
+  /// acknowledged it, at most `timeout`; false: not acknowledged by all in time.
+  bool publish_waveform(const msg::Waveform& w, std::chrono::milliseconds timeout);
   /// A run the loop has just accepted, known before its RunInfo arrives (so that a GetRun
   /// right after StartRun finds it); ignored when the RunInfo is there already.
   void note_started(const msg::RunInfo& r);
@@ -262,6 +265,8 @@ class StageLink {
   std::unique_ptr<msg::ScanLine> scan_line_in_ = std::make_unique<msg::ScanLine>();
   dds::Writer<msg::AuditEntry> audit_;
   std::mutex audit_mu_;
+  dds::Writer<msg::Waveform> waveform_;
+  std::mutex waveform_mu_;
   std::mutex cmd_mu_;
   dds::CommandClient commands_;
   std::mutex urgent_mu_;

@@ -31,6 +31,7 @@ LoopNode::LoopNode(const config::ServiceConfig& boot, dds::Participant& part)
       events_(part, dds::topics::kScanEvent),
       theta_(part, dds::topics::kThetaC, theta_writers_),
       node_status_(part, dds::topics::kNodeStatus),
+      waveforms_(part),
       // The DDS DAQ's endpoints exist from the start and outlive every configuration, so that
       // the plant discovers them with the rest of this participant: endpoints made at the
       // first `configure` had to be discovered before that run's start (5 s), which a secured
@@ -184,6 +185,7 @@ std::uint64_t LoopNode::start_run(const RunSpec& spec) {
   RunPlan plan;
   plan.cfg = cfg_;
   plan.spec = spec;
+  if (spec.table()) plan.tables = waveforms_.tables();
   plan.clock = spec.clock.value_or(cfg_.loop.clock);
   const auto now_us = static_cast<std::uint64_t>(
       std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch()).count());

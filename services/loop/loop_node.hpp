@@ -28,6 +28,7 @@
 
 #include "config/service_config.hpp"
 #include "daq.hpp"
+#include "waveform_store.hpp"
 #include "dds/dds.hpp"
 #include "idl/nanomracPubSubTypes.h"
 #include "managed_node.hpp"
@@ -100,6 +101,7 @@ class LoopNode : public services::ManagedNode {
   // before its first sample only.
   [[nodiscard]] bool estimator_ready(std::uint64_t run);
   dds::Reader<msg::NodeStatus> node_status_;
+  services::WaveformStore waveforms_;  // the uploaded tables a table run names
   std::map<std::string, std::pair<msg::NodeState, std::uint64_t>> estimators_;  // participant -> state, run
   std::unique_ptr<DdsDaq> dds_daq_;    // for the node's life (the constructor says why)
   std::unique_ptr<TwinDaq> twin_daq_;  // the configuration's in-process twin (daq: twin)

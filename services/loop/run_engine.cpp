@@ -34,7 +34,9 @@ CoreConfig core_config(const RunPlan& p) { return sim::core_config(sim::from_con
 // in this process or mrac-plant's. Throws std::invalid_argument naming what cannot be.
 std::unique_ptr<sim::ScanConfig> scan_of(const RunPlan& p) {
   if (!p.spec.staged()) return nullptr;
-  return std::make_unique<sim::ScanConfig>(sim::scan_config(sim::from_config(p.cfg, p.spec)));
+  sim::SimConfig x = sim::from_config(p.cfg, p.spec);
+  x.tables = p.tables;
+  return std::make_unique<sim::ScanConfig>(sim::scan_config(x));
 }
 
 const char* axis_name(int a) { return a == 0 ? "x" : a == 1 ? "y" : "z"; }

@@ -58,6 +58,7 @@ struct RunPlan {
   config::ServiceConfig cfg;     // the configuration in force
   RunSpec spec;
   config::LoopSettings::Clock clock = config::LoopSettings::Clock::kLockstep;
+  sim::WaveformTables tables;    // a table run's waveforms (the node's WaveformStore)
 };
 
 /// Counters of a run in progress, for the periodic status.

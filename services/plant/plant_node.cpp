@@ -53,7 +53,8 @@ void PlantNode::start(const msg::DaqCommand& cmd) {
   }
   const config::ServiceConfig cfg = dds::from_msg(announced_->config());
   const loop::RunSpec spec = dds::from_msg(announced_->spec());
-  const sim::SimConfig sc = sim::from_config(cfg, spec);
+  sim::SimConfig sc = sim::from_config(cfg, spec);
+  if (spec.table()) sc.tables = waveforms_.tables();
   const twin::TwinParams tp = sim::twin_params(sc);
   twin::StageParams stage;
   if (spec.staged()) {

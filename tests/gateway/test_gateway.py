@@ -706,6 +706,50 @@ class Scans(StackCase):
         finally:
             self.stack.mrac("lease", "release", lease.stdout.strip(), who="op2")
 
+    def test_uploaded_tables_through_the_gateway_equal_mrac_wave(self):
+        # Tables uploaded through the gateway and played on both axes equal `mrac wave` of the
+        # same points offline, sample for sample; bad uploads are refused with the reason.
+        import numpy as np
+        lab = self.stack.lab("op1")
+        viewer = self.stack.lab("viewer")
+        tx = [0.6 * np.sin(2 * np.pi * i / 100) for i in range(100)]
+        ty = [-0.5 + 0.125 * i for i in range(9)]
+        with lab.lease(ttl_s=60):
+            wx = lab.upload_waveform(tx)
+            self.assertEqual((wx.points, wx.name), (100, "waveforms/%d" % wx.id))
+            self.assertEqual(lab.upload_waveform(tx).id, wx.id, "the same points, the same id")
+            t = lab.play_tables(x=wx, y=ty, divider=20, repeats=3, interpolate=True)
+            pb = Lab.__init__.__globals__["pb"]
+            self.assertEqual(t["run"].summary.end, pb.RUN_END_COMPLETED, t["run"].summary.reason)
+            code, details = code_of(lambda: lab.upload_waveform([0.0] * 262145))
+            self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT)
+            self.assertIn("points_um: 262145 points, out of range [1, 262144]", details)
+            code, details = code_of(lambda: lab.upload_waveform([0.0, float("nan")]))
+            self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT)
+            self.assertIn("points_um[1] = nan is not a finite number", details)
+            code, details = code_of(lambda: lab.play_tables(x=987654321))
+            self.assertIn("table_x = 987654321: no waveform of that id has been uploaded", details)
+        code, _ = code_of(lambda: viewer.upload_waveform([0.0, 1.0]))
+        self.assertEqual(code, grpc.StatusCode.PERMISSION_DENIED)
+        files = []
+        for name, pts in (("x", tx), ("y", ty)):
+            path = os.path.join(self.stack.dir, "table-%s.txt" % name)
+            with open(path, "w") as f:
+                f.write("".join("%r\n" % v for v in pts))
+            files.append(path)
+        csv_path = os.path.join(self.stack.dir, "offline-wave.csv")
+        subprocess.run([os.path.join(BIN, "mrac"), "wave", "--config", self.stack.config, "--x-table", files[0],
+                        "--y-table", files[1], "--divider", "20", "--repeats", "3", "--interpolate", "--hold", "30",
+                        "--csv", csv_path], env=self.stack.env, capture_output=True, text=True, check=True, timeout=120)
+        rows = np.loadtxt(csv_path, delimiter=",", skiprows=1)
+        for axis, n in (("x", 0), ("y", 1)):
+            want = rows[rows[:, 2] == n]
+            got = t[axis]
+            self.assertEqual(got["gaps"], [], axis)
+            self.assertEqual(len(got["k"]), len(want), axis)
+            for col, c in (("r", 3), ("y_m", 4), ("y", 5), ("u", 6)):
+                self.assertTrue(np.array_equal(got[col], want[:, c]), "axis %s: %s" % (axis, col))
+
     def test_mrac_lab_scan_prints_each_line_and_the_frame(self):
         st = self.stack
         lease = st.mrac("lease", "acquire", "--ttl", "60", who="op2")

@@ -678,6 +678,73 @@ TEST(Scanning, AMoveThroughTheServicesEqualsTheOfflineMove) {
   stop_all(d);
 }
 
+// Uploaded waveform tables through the services: a table on each axis (interpolated),
+// published on nanomrac/waveform as the gateway's UploadWaveform does, played over mrac-plant's
+// stage; every sample of both axes equals the offline run of the same tables (sim::scan of
+// sim::scan_config, what mrac wave runs). A run naming a table nobody uploaded is refused
+// naming it.
+TEST(Scanning, UploadedTablesThroughTheServicesEqualTheOfflineRun) {
+  nt::Stage s(35, nt::Stage::kOpen);
+  nd::Writer<msg::Waveform> upload(s.participant(), nd::topics::kWaveform);
+  auto d = start_all(s, /*plant=*/true);
+  const auto cfg = lockstep_config(true);
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  std::vector<double> tx, ty;
+  for (int i = 0; i < 200; ++i) tx.push_back(0.8 * std::sin(2.0 * M_PI * i / 200.0));
+  for (int i = 0; i < 8; ++i) ty.push_back(-1.0 + 0.25 * i);
+  nanomrac::sim::WaveformTables tables;
+  for (const auto* t : {&tx, &ty}) {
+    auto m = std::make_unique<msg::Waveform>();
+    m->id(nanomrac::scan::table_id(*t));
+    m->points(static_cast<std::uint32_t>(t->size()));
+    std::copy(t->begin(), t->end(), m->points_um().begin());
+    ASSERT_TRUE(nt::eventually("the waveform reader of every service matched", 20s, [&] { return upload.matched() >= 3; },
+                               [&] { return std::to_string(upload.matched()) + " of 3 readers"; }));
+    ASSERT_TRUE(upload.write(*m));
+    ASSERT_EQ(upload.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(10, 0)),
+              eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK);
+    tables[m->id()] = std::make_shared<const std::vector<double>>(*t);
+  }
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.reference = nl::ReferenceKind::kTable;
+  spec.table_x = nanomrac::scan::table_id(tx);
+  spec.table_y = nanomrac::scan::table_id(ty);
+  spec.table_divider = 10;
+  spec.table_repeats = 2;
+  spec.table_interpolate = true;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted()) << text(r);
+  const auto sum = s.summary(r.run_id(), 120s);
+  ASSERT_TRUE(sum.has_value()) << "no summary";
+  ASSERT_EQ(nanomrac::dds::to_string(sum->end()), "completed") << sum->reason().to_string();
+  nanomrac::sim::SimConfig x = nanomrac::sim::from_config(cfg, spec);
+  x.tables = tables;
+  const nanomrac::sim::ScanConfig sc = nanomrac::sim::scan_config(x);
+  std::vector<std::array<double, 2>> off_y, off_r;
+  const nanomrac::sim::ScanResult off = nanomrac::sim::scan(sc, {}, [&](std::uint64_t, const nl::LoopSample* v) {
+    off_y.push_back({v[0].y, v[1].y});
+    off_r.push_back({v[0].r, v[1].r});
+  });
+  ASSERT_FALSE(off.diverged) << off.diverged_what;
+  ASSERT_EQ(sum->samples(), off.samples);
+  const nanomrac::scan::Trajectory traj(sc.trajectory);
+  EXPECT_EQ(off.samples, traj.lead_in() + 2u * 200u * 10u + 1200u) << "two plays of 200 points x 10 samples, then the hold";
+  EXPECT_EQ(off_r[traj.lead_in() + 5 * 10][1], ty[5]) << "axis y's table: its point 5 at its first sample";
+  const nt::RunData rd = s.data(r.run_id(), sum->blocks_published(), 30s);
+  ASSERT_EQ(rd.y.size(), off.samples);
+  ASSERT_EQ(rd.y_more[0].size(), off.samples);
+  std::uint64_t differ = 0;
+  for (std::uint64_t k = 0; k < off.samples; ++k) differ += !same(rd.y.at(k), off_y[k][0]) + !same(rd.y_more[0].at(k), off_y[k][1]);
+  EXPECT_EQ(differ, 0u) << "ADC samples that differ from the offline run of the same tables";
+  // A table nobody uploaded.
+  spec.table_y = 12345;
+  const auto bad = s.start_run(spec);
+  EXPECT_FALSE(bad.accepted());
+  EXPECT_NE(text(bad).find("experiment.table_y = 12345: no waveform of that id has been uploaded"), std::string::npos)
+      << text(bad);
+  stop_all(d);
+}
+
 // With N = 10 a block of 200 samples has 20 mapping slots, more than a message holds (8):
 // the estimator sends them in three messages (8, 8, 4), in order; the loop applies every
 // slot at its valid_from and the run equals the offline run.

@@ -69,7 +69,7 @@ _RUN_FIELDS = {"reference", "amplitude_um", "fr_hz", "duration_s", "payload_at_s
                "no_payload_change", "adapt", "initial_estimate_scale", "initial_estimate", "clock",
                "lines", "pixels", "frames", "turnaround", "slow_range_um", "slow",
                "move_axis", "distance_um", "velocity_um_s", "acceleration_um_s2", "jerk_um_s3", "step", "hold_s",
-               "settle_band_pct"}
+               "settle_band_pct", "table_x", "table_y", "table_divider", "table_repeats", "table_interpolate"}
 
 
 class Lab:
@@ -368,6 +368,44 @@ class Lab:
         frames_out = [dict(frame=f, figures=figures.get(f), **images[f]) for f in sorted(images)]
         return {"run": done, "x_um": np.asarray(sc.x_um), "y_um": np.asarray(sc.y_um), "frames": frames_out,
                 "lines": per_line, "end": sc.end, "reason": sc.reason}
+
+    # ---------------------------------------------------------------- waveform tables
+    def upload_waveform(self, points_um, request_id=None):
+        """Uploads a waveform table (1 to 262 144 points, um) to the stage's services; returns the
+        Waveform (its id names it in a table run; the same points, the same id).
+
+        >>> w = lab.upload_waveform([0.0, 0.5, 1.0, 0.5])   # doctest: +SKIP
+        >>> w.points                                        # doctest: +SKIP
+        4
+        """
+        pts = [float(v) for v in points_um]
+        return self._mutate("UploadWaveform", pb.UploadWaveformRequest(points_um=pts), request_id)
+
+    def play_tables(self, x=None, y=None, divider=1, repeats=1, interpolate=False, hold_s=None, timeout=None,
+                    preset="stationary-1", **fields):
+        """Plays waveform tables on the two-axis stage (a run of reference table) and returns when it
+        ends: {"run": Run, "x": samples of axis x, "y": of axis y} (lab.samples of each). x, y: a
+        Waveform, its id, or a sequence of points (uploaded first); None: the axis holds at 0.
+
+        >>> t = lab.play_tables(x=[0.0, 0.5, 1.0, 0.5], divider=400, repeats=5)   # doctest: +SKIP
+        >>> t["x"]["r"].max()                                                   # doctest: +SKIP
+        1.0
+        """
+        def table_id(t):
+            if t is None:
+                return 0
+            if hasattr(t, "id"):
+                return t.id
+            if isinstance(t, int):
+                return t
+            return self.upload_waveform(t).id
+        if hold_s is not None:
+            fields["hold_s"] = hold_s
+        run = self.start_run(preset, reference="table", table_x=table_id(x), table_y=table_id(y),
+                             table_divider=divider, table_repeats=repeats, table_interpolate=interpolate, **fields)
+        out = {"x": self.samples(run, axis="x"), "y": self.samples(run, axis="y")}
+        out["run"] = self.wait(run, timeout=timeout)
+        return out
 
     # ---------------------------------------------------------------- moves
     def move(self, axis="x", distance_um=1.0, step=False, velocity_um_s=None, acceleration_um_s2=None,
