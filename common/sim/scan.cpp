@@ -32,7 +32,8 @@ void validate(const ScanConfig& c, bool continuous) {
     throw std::invalid_argument("scan: the trajectory has " + std::to_string(c.trajectory.axes) + " axes, the stage " +
                                 std::to_string(n));
   if (!c.trajectory.raster) {
-    if (!continuous && scan::Trajectory(c.trajectory).length() == 0)
+    // The trajectory's own checks (travel, bounds, a table's size) run here either way.
+    if (scan::Trajectory(c.trajectory).length() == 0 && !continuous)
       throw std::invalid_argument("scan: the trajectory is continuous (a sine or table of 0 cycles/repeats): an offline run needs an end");
   } else if (c.trajectory.raster->frames < (continuous ? 0 : 1))
     throw std::invalid_argument("scan: raster.frames = " + std::to_string(c.trajectory.raster->frames) +

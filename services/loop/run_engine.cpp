@@ -89,8 +89,9 @@ RunEngine::RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* sa
                                      : n_ - std::min<std::uint64_t>(n_, static_cast<std::uint64_t>(plan.cfg.estimator.spec.fs)),
                static_cast<std::uint64_t>(plan.cfg.estimator.spec.fs) / TrackingMetrics::kBuckets) {
   if (scan_plan_ && !stage_ && !dds_stage_)
-    throw std::invalid_argument("experiment.reference = raster: loop.daq = dds needs mrac-plant's DAQ (a card of the stage's "
-                                "channels); this loop's DAQ has one channel");
+    throw std::invalid_argument(std::string("experiment.reference = ") + to_string(plan.spec.reference) +
+                                ": loop.daq = dds needs mrac-plant's DAQ (a card of the stage's channels); this loop's DAQ "
+                                "has one channel");
   if (plan.spec.move()) {
     // Its settling as `mrac move` measures it (scan::settle_time_s): from the profile's start.
     const double band = 1e-2 * plan.spec.settle_band_pct * std::abs(plan.spec.distance_um);

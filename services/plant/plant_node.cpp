@@ -57,18 +57,27 @@ void PlantNode::start(const msg::DaqCommand& cmd) {
   if (spec.table()) sc.tables = waveforms_.tables();
   const twin::TwinParams tp = sim::twin_params(sc);
   twin::StageParams stage;
-  if (spec.staged()) {
-    // The stage mrac-loop scans (sim::plan_scan of the run's scan: each axis's twin, the
-    // coupling, the sample).
-    const sim::ScanConfig scan = sim::scan_config(sc);
-    const scan::Trajectory traj(scan.trajectory);
-    stage = sim::plan_scan(scan, traj, loop::ApplyPolicy::kAtValidFrom, /*continuous=*/true).stage;
-  } else {
-    stage.axes = 1;
-    stage.axis[0] = tp;
-    stage.surface.reset();
+  try {
+    if (spec.staged()) {
+      // The stage mrac-loop scans (sim::plan_scan of the run's scan: each axis's twin, the
+      // coupling, the sample).
+      const sim::ScanConfig scan = sim::scan_config(sc);
+      const scan::Trajectory traj(scan.trajectory);
+      stage = sim::plan_scan(scan, traj, loop::ApplyPolicy::kAtValidFrom, /*continuous=*/true).stage;
+    } else {
+      stage.axes = 1;
+      stage.axis[0] = tp;
+      stage.surface.reset();
+    }
+    twin_ = std::make_unique<twin::StageTwin>(stage);
+  } catch (const std::invalid_argument& e) {
+    // The loop accepted the run, so this plant lacks what it has (a table it never got): no
+    // answer, and the loop's DAQ timeout ends the run; the reason is here and in our status.
+    spdlog::error("mrac-plant: run {} not served: {}", cmd.run_id(), e.what());
+    twin_.reset();
+    set_state(msg::STATE_INACTIVE, "run " + std::to_string(cmd.run_id()) + " not served: " + e.what());
+    return;
   }
-  twin_ = std::make_unique<twin::StageTwin>(stage);
   orphaned_ = false;
   run_id_ = cmd.run_id();
   config_id_ = announced_->config().config_id();
