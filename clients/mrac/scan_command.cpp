@@ -103,6 +103,26 @@ namespace {
 
 json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
+// Each axis's figures of an offline run of the stage (mrac scan, mrac wave).
+json axes_json(const sim::ScanResult& res) {
+  json axes = json::array();
+  for (std::size_t a = 0; a < res.axes.size(); ++a) {
+    const sim::AxisSummary& s = res.axes[a];
+    axes.push_back({{"axis", a == 0 ? "x" : a == 1 ? "y" : "z"}, {"rmse_um", num(s.tracking.rmse_um)},
+                    {"max_err_um", num(s.tracking.max_err_um)}, {"theta_applied", s.theta_applied}, {"refusals", s.refusals},
+                    {"final_estimate", {{"b0", s.final_estimate.b0}, {"a1", s.final_estimate.a1}, {"a0", s.final_estimate.a0}}}});
+  }
+  return axes;
+}
+
+// A fault of the run (the axis named in its text), into the JSON and on err; the exit code.
+int fault_of(const sim::ScanResult& res, const char* command, json& j, std::ostream& err) {
+  if (!res.diverged) return 0;
+  j["fault"] = {{"what", res.diverged_what}, {"at_s", res.diverged_at_s}};
+  err << command << ": fault: " << res.diverged_what << " at t = " << res.diverged_at_s << " s\n";
+  return 3;
+}
+
 // A table file: one point (um) per line, blank lines and '#' comments skipped; a bad line is
 // named with its number. The trajectory checks the count against kMaxTablePoints.
 std::vector<double> read_table(const std::string& path, const char* flag) {
@@ -213,21 +233,13 @@ int run_wave(WaveCommand& c, std::ostream& out, std::ostream& err) {
     const char* kinds[] = {"hold", "move", "sine", "table"};
     json j{{"wave", {{"samples", res.samples}, {"trajectory_samples", traj.length()}, {"lead_in", traj.lead_in()}, {"fs", fs}}},
            {"axes", json::array()}};
+    j["axes"] = axes_json(res);
     for (int a = 0; a < 2; ++a) {
-      const sim::AxisSummary& s = res.axes.at(static_cast<std::size_t>(a));
-      json ax{{"axis", a == 0 ? "x" : "y"},
-              {"waveform", kinds[static_cast<int>(w[a].kind)]},
-              {"rmse_um", num(s.tracking.rmse_um)},
-              {"max_err_um", num(s.tracking.max_err_um)},
-              {"final_estimate", {{"b0", s.final_estimate.b0}, {"a1", s.final_estimate.a1}, {"a0", s.final_estimate.a0}}},
-              {"theta_applied", s.theta_applied}};
+      json& ax = j["axes"].at(static_cast<std::size_t>(a));
+      ax["waveform"] = kinds[static_cast<int>(w[a].kind)];
       if (w[a].kind == scan::WaveKind::kTable) ax["points"] = w[a].table.points_um.size();
-      j["axes"].push_back(ax);
     }
-    if (res.diverged) {
-      j["fault"] = {{"what", res.diverged_what}, {"at_s", res.diverged_at_s}};
-      err << "mrac wave: fault: " << res.diverged_what << " at t = " << res.diverged_at_s << " s\n";
-    }
+    const int code = fault_of(res, "mrac wave", j, err);
     if (c.json) {
       out << j.dump(2) << "\n";
     } else {
@@ -237,7 +249,7 @@ int run_wave(WaveCommand& c, std::ostream& out, std::ostream& err) {
         out << "  axis " << ax["axis"].get<std::string>() << " (" << ax["waveform"].get<std::string>()
             << "): tracking |y - y_m| RMS " << ax["rmse_um"] << " um, max " << ax["max_err_um"] << " um\n";
     }
-    return res.diverged ? 3 : 0;
+    return code;
   });
 }
 
@@ -359,17 +371,8 @@ int run_scan(ScanCommand& c, std::ostream& out, std::ostream& err) {
       j["frames"].push_back(frame_json(f.m, f.trace_meas, *traj, cfg.stage.surface->pitch_um));
       if (!c.png.empty()) write_frame_pngs(c.png, f, *traj);
     }
-    j["axes"] = json::array();
-    for (std::size_t a = 0; a < res.axes.size(); ++a) {
-      const sim::AxisSummary& s = res.axes[a];
-      j["axes"].push_back({{"axis", a == 0 ? "x" : "y"}, {"rmse_um", s.tracking.rmse_um}, {"max_err_um", s.tracking.max_err_um},
-                           {"theta_applied", s.theta_applied}, {"refusals", s.refusals},
-                           {"final_estimate", {{"b0", s.final_estimate.b0}, {"a1", s.final_estimate.a1}, {"a0", s.final_estimate.a0}}}});
-    }
-    if (res.diverged) {
-      j["fault"] = {{"what", res.diverged_what}, {"at_s", res.diverged_at_s}};
-      err << "mrac scan: fault: " << res.diverged_what << " at t = " << res.diverged_at_s << " s\n";
-    }
+    j["axes"] = axes_json(res);
+    const int code = fault_of(res, "mrac scan", j, err);
     if (c.json) {
       out << j.dump(2) << "\n";
     } else {
@@ -382,7 +385,7 @@ int run_scan(ScanCommand& c, std::ostream& out, std::ostream& err) {
             << f["unsettled"] << " unsettled); pitch " << f["pitch_um"] << " um (" << f["pitch_error_pct"]
             << " %); usable " << f["usable_fraction"] << "\n";
     }
-    return res.diverged ? 3 : 0;
+    return code;
   });
 }
 
@@ -432,10 +435,7 @@ int run_move(MoveCommand& c, std::ostream& out, std::ostream& err) {
              {"stage", num(1e3 * scan::settle_time_s(y, k0, c.distance, band, fs))}}},
            {"overshoot_um", std::max(0.0, overshoot)},
            {"other_axis_max_um", coupled}};
-    if (res.diverged) {
-      j["fault"] = {{"what", res.diverged_what}, {"at_s", res.diverged_at_s}};
-      err << "mrac move: fault: " << res.diverged_what << " at t = " << res.diverged_at_s << " s\n";
-    }
+    const int code = fault_of(res, "mrac move", j, err);
     if (c.json) {
       out << j.dump(2) << "\n";
     } else {
@@ -451,7 +451,7 @@ int run_move(MoveCommand& c, std::ostream& out, std::ostream& err) {
           << " ms, the profile in " << f(st["reference"]) << " ms); overshoot " << f(1e3 * j["overshoot_um"].get<double>())
           << " nm; the other axis moved up to " << f(1e3 * j["other_axis_max_um"].get<double>()) << " nm\n";
     }
-    return res.diverged ? 3 : 0;
+    return code;
   });
 }
 

@@ -17,15 +17,19 @@ std::string text_of(bool v) { return v ? "true" : "false"; }
 std::string text_of(int v) { return std::to_string(v); }
 std::string text_of(std::uint64_t v) { return std::to_string(v); }
 std::string text_of(const std::string& v) { return v.empty() ? "\"\"" : v; }
-std::string text_of(const Triple& v) {
-  return "[" + text_of(v[0]) + ", " + text_of(v[1]) + ", " + text_of(v[2]) + "]";
+// "[a, b, c]", appended in place (GCC 12's -Wrestrict misfires on "literal" + std::string&&).
+std::string bracketed(double a, double b, double c) {
+  std::string s = "[";
+  s.append(text_of(a)).append(", ").append(text_of(b)).append(", ").append(text_of(c)).append("]");
+  return s;
 }
+std::string text_of(const Triple& v) { return bracketed(v[0], v[1], v[2]); }
 template <ConfigEnum E>
 std::string text_of(E e) {
   return text(e);
 }
 std::string text_of(const std::optional<control::PlantParameters>& p) {
-  return p ? "[" + text_of(p->b0) + ", " + text_of(p->a1) + ", " + text_of(p->a0) + "]" : "(from the scale)";
+  return p ? bracketed(p->b0, p->a1, p->a0) : "(from the scale)";
 }
 template <ConfigEnum E>
 std::string text_of(const std::optional<E>& e) {

@@ -230,14 +230,15 @@
     <!-- Waveform tables (up to 262 144 points: a 2 MB message, sent in fragments): reliable
          and transient-local, so that a service started after the upload still gets the tables
          a run names; the last 8 kept. Memory on demand (DYNAMIC), not 8 x 2 MB
-         preallocated per endpoint; asynchronous publication, so that a message of many
-         fragments goes out through the flow of Fast DDS's own thread, not the writer's call. -->
+         preallocated per endpoint. Synchronous publication (Fast DDS 2.9 fragments it in the
+         writer's call; tested with the full 2 MB message): an asynchronous writer would add
+         a thread of its own to the gateway, the only writer, for a rare upload. -->
     <data_writer profile_name="waveform_writer">
       <topic><historyQos><kind>KEEP_LAST</kind><depth>8</depth></historyQos></topic>
       <qos>
         <reliability><kind>RELIABLE</kind><max_blocking_time><sec>5</sec><nanosec>0</nanosec></max_blocking_time></reliability>
         <durability><kind>TRANSIENT_LOCAL</kind></durability>
-        <publishMode><kind>ASYNCHRONOUS</kind></publishMode>
+        <publishMode><kind>SYNCHRONOUS</kind></publishMode>
         <data_sharing><kind>OFF</kind></data_sharing>
       </qos>
       <times><heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod><nackResponseDelay><sec>0</sec><nanosec>0</nanosec></nackResponseDelay></times>
