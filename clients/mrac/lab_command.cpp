@@ -22,6 +22,8 @@
 #include "lab/convert.hpp"
 #include "nanomrac/lab/v1/lab.grpc.pb.h"
 #include "lab_client.hpp"
+#include "design_config.hpp"
+#include "scan_command.hpp"
 #include "terminal.hpp"
 
 namespace nanomrac::cli {
@@ -397,6 +399,49 @@ int cmd_move(Ctx& x) {
   return run_exit(done);
 }
 
+// `mrac lab wave`: each axis's table from a file (as `mrac wave` reads it), uploaded
+// (UploadWaveform: its id on stderr), then played (a run with reference table) and its summary.
+int cmd_wave(Ctx& x) {
+  auto [cl, c, out, err] = x.parts();
+  if (c.x_table.empty() && c.y_table.empty()) throw Failure{2, "wave: give --x-table, --y-table or both"};
+  std::uint64_t ids[2] = {0, 0};
+  const std::string* files[2] = {&c.x_table, &c.y_table};
+  const char* flags[2] = {"--x-table", "--y-table"};
+  for (int a = 0; a < 2; ++a) {
+    if (files[a]->empty()) continue;
+    std::vector<double> points;
+    try {
+      points = read_table_file(*files[a], flags[a]);
+    } catch (const InputError& e) {
+      throw Failure{2, e.what()};
+    }
+    v1::UploadWaveformRequest up;
+    up.set_request_id(request_id());
+    for (double v : points) up.add_points_um(v);
+    const auto w = cl.call<v1::UploadWaveformRequest, v1::Waveform>("UploadWaveform", &v1::Lab::Stub::UploadWaveform, up);
+    err << "uploaded " << w.name() << " for axis " << (a == 0 ? "x" : "y") << ": " << w.points() << " points, " << w.min_um()
+        << " .. " << w.max_um() << " um\n";
+    ids[a] = w.id();
+  }
+  v1::StartRunRequest req;
+  v1::RunSpec& s = *req.mutable_spec();
+  s.set_preset("stationary-1");
+  s.set_reference(v1::REFERENCE_TABLE);
+  s.set_table_x(ids[0]);
+  s.set_table_y(ids[1]);
+  s.set_table_divider(c.table_divider);
+  s.set_table_repeats(c.table_repeats);
+  s.set_table_interpolate(c.interpolate);
+  if (c.hold_ms > 0) s.set_hold_s(1e-3 * c.hold_ms);
+  req.set_request_id(c.request_id.empty() ? request_id() : c.request_id);
+  const auto r = cl.call<v1::StartRunRequest, v1::Run>("StartRun", &v1::Lab::Stub::StartRun, req);
+  err << "started " << r.name() << ": the tables, " << c.table_repeats << " time(s), a point every " << c.table_divider
+      << " samples\n";
+  const auto done = wait_run(cl, c, r.name(), err);
+  x.json_or(done, [&] { print_run(out, done); });
+  return run_exit(done);
+}
+
 int cmd_run_stop(Ctx& x) {
   auto [cl, c, out, err] = x.parts();
   v1::StopRunRequest req;
@@ -581,6 +626,7 @@ int dispatch(LabCommand& c, std::ostream& out, std::ostream& err) {
       {c.run_start, cmd_run_start},
       {c.scan, cmd_scan},
       {c.move, cmd_move},
+      {c.wave, cmd_wave},
       {c.run_stop, cmd_run_stop},
       {c.run_wait, cmd_run_wait},
       {c.run_show, cmd_run_show},
@@ -686,6 +732,17 @@ void add_lab_command(CLI::App& app, LabCommand& c) {
   c.move->add_option("--hold", c.hold_ms, "held after the profile (ms; default 30)");
   c.move->add_option("--band", c.band_pct, "the settling band (% of the distance; default 1)");
   c.move->add_option("--wait-timeout", c.wait_s, "give up waiting after this many seconds (0: never)");
+  c.wave = l->add_subcommand("wave", "waveform tables played on the two-axis stage (operator, with the lease): each axis's "
+                                     "table from a file, uploaded, then run");
+  c.wave->add_option("--x-table", c.x_table, "FILE: axis x's table (um, one point per line; '#' comments)");
+  c.wave->add_option("--y-table", c.y_table, "FILE: axis y's table");
+  c.wave->add_option("--divider", c.table_divider, "samples per point")->capture_default_str()->check(CLI::Range(1u, 1000000u));
+  c.wave->add_option("--repeats", c.table_repeats, "times each table is played (0: until stopped)")
+      ->capture_default_str()
+      ->check(CLI::Range(0u, 1000000u));
+  c.wave->add_flag("--interpolate", c.interpolate, "points joined linearly (else each held)");
+  c.wave->add_option("--hold", c.hold_ms, "held after the tables (ms; default 30)");
+  c.wave->add_option("--wait-timeout", c.wait_s, "give up waiting after this many seconds (0: never)");
   c.run_stop->add_option("RUN", c.run_name, "runs/{id} (default: the active run)");
   c.run_wait = c.run->add_subcommand("wait", "wait for a run's end, with progress; print its summary");
   c.run_wait->add_option("RUN", c.run_name, "runs/{id} (default: the current run)");

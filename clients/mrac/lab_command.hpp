@@ -38,7 +38,7 @@ struct LabCommand {
            *lease_release = nullptr, *lease_break = nullptr, *lease_show = nullptr, *abort = nullptr,
            *clear_fault = nullptr, *payload = nullptr, *freeze = nullptr, *resume = nullptr, *reset = nullptr,
            *record = nullptr, *record_start = nullptr, *record_stop = nullptr, *record_list = nullptr,
-           *record_status = nullptr, *record_download = nullptr, *scan = nullptr, *move = nullptr;
+           *record_status = nullptr, *record_download = nullptr, *scan = nullptr, *move = nullptr, *wave = nullptr;
   std::string file, run_name, csv, preset, clock, on_off, lease_id, reason, request_id, label, recording, output;
   double wait_s = 0.0, duration = -1, change_time = -1, amplitude = -1, fr = -1, ttl = 30;
   bool no_change = false, frozen = false, wait_end = false, payload_at_start = false;
@@ -53,6 +53,10 @@ struct LabCommand {
   // mrac lab move (<= 0: the run's default)
   double distance = 1.0, velocity = -1, acceleration = -1, jerk = -1, hold_ms = -1, band_pct = -1;
   bool step = false;
+  // mrac lab wave
+  std::string x_table, y_table;
+  unsigned table_divider = 1, table_repeats = 1;
+  bool interpolate = false;
 };
 
 void add_lab_command(CLI::App& app, LabCommand& c);

@@ -123,33 +123,6 @@ int fault_of(const sim::ScanResult& res, const char* command, json& j, std::ostr
   return 3;
 }
 
-// A table file: one point (um) per line, blank lines and '#' comments skipped; a bad line is
-// named with its number. The trajectory checks the count against kMaxTablePoints.
-std::vector<double> read_table(const std::string& path, const char* flag) {
-  std::ifstream in(path);
-  if (!in) throw InputError(std::string(flag) + " " + path + ": cannot open the file");
-  std::vector<double> v;
-  std::string line;
-  for (std::size_t n = 1; std::getline(in, line); ++n) {
-    const std::size_t b = line.find_first_not_of(" \t\r");
-    if (b == std::string::npos || line[b] == '#') continue;
-    std::size_t used = 0;
-    double x = 0.0;
-    try {
-      x = std::stod(line.substr(b), &used);
-    } catch (const std::exception&) {
-      used = 0;
-    }
-    const std::size_t rest = used == 0 ? 0 : line.find_first_not_of(" \t\r", b + used);
-    if (used == 0 || rest != std::string::npos || !std::isfinite(x))
-      throw InputError(std::string(flag) + " " + path + ": line " + std::to_string(n) + " '" + line +
-                       "' is not a point in um (one finite number per line)");
-    v.push_back(x);
-  }
-  if (v.empty()) throw InputError(std::string(flag) + " " + path + ": no points");
-  return v;
-}
-
 // AMPLITUDE,FREQUENCY[,OFFSET].
 scan::SineSpec parse_sine(const std::string& text, const char* flag, unsigned cycles) {
   std::vector<double> p;
@@ -181,6 +154,33 @@ scan::SineSpec parse_sine(const std::string& text, const char* flag, unsigned cy
 
 }  // namespace
 
+// A table file: one point (um) per line, blank lines and '#' comments skipped; a bad line is
+// named with its number. The trajectory checks the count against kMaxTablePoints.
+std::vector<double> read_table_file(const std::string& path, const char* flag) {
+  std::ifstream in(path);
+  if (!in) throw InputError(std::string(flag) + " " + path + ": cannot open the file");
+  std::vector<double> v;
+  std::string line;
+  for (std::size_t n = 1; std::getline(in, line); ++n) {
+    const std::size_t b = line.find_first_not_of(" \t\r");
+    if (b == std::string::npos || line[b] == '#') continue;
+    std::size_t used = 0;
+    double x = 0.0;
+    try {
+      x = std::stod(line.substr(b), &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    const std::size_t rest = used == 0 ? 0 : line.find_first_not_of(" \t\r", b + used);
+    if (used == 0 || rest != std::string::npos || !std::isfinite(x))
+      throw InputError(std::string(flag) + " " + path + ": line " + std::to_string(n) + " '" + line +
+                       "' is not a point in um (one finite number per line)");
+    v.push_back(x);
+  }
+  if (v.empty()) throw InputError(std::string(flag) + " " + path + ": no points");
+  return v;
+}
+
 int run_wave(WaveCommand& c, std::ostream& out, std::ostream& err) {
   return guarded("mrac wave", err, [&]() -> int {
     const sim::SimConfig x = axis_x_of(c.config);
@@ -193,7 +193,7 @@ int run_wave(WaveCommand& c, std::ostream& out, std::ostream& err) {
         throw InputError(std::string(table_flag[a]) + " and " + sine_flag[a] + ": one waveform per axis");
       if (!table[a]->empty()) {
         w[a].kind = scan::WaveKind::kTable;
-        w[a].table.points_um = read_table(*table[a], table_flag[a]);
+        w[a].table.points_um = read_table_file(*table[a], table_flag[a]);
         w[a].table.divider = c.divider;
         w[a].table.repeats = c.repeats;
         w[a].table.interpolate = c.interpolate;

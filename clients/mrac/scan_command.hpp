@@ -1,13 +1,15 @@
 #pragma once
 // `mrac scan`: a raster scan offline on the twin of a two-axis stage (common/sim/scan.hpp):
-// x the configuration's axis (the paper's stage by default), y the slower axis of
-// twin::two_axis_stage(), their coupling and a calibration grating under the probe. Prints
+// x the configuration's axis (the paper's stage by default), y, their coupling and the sample
+// under the probe from its stage section (default twin::two_axis_stage(): a slower y, 1 % and
+// 0.5 % coupling, a 1 um grating). Prints
 // each frame's figures of merit (text, or JSON with --json), the grating pitch measured from
 // the image, and with --png the frames as images. Progress per line on a terminal.
 // Exit codes: 0 ok, 2 bad input (the message names the value), 3 a fault (the axis and what),
 // 1 other failures.
 #include <iosfwd>
 #include <string>
+#include <vector>
 
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
@@ -66,6 +68,9 @@ struct WaveCommand {
 };
 
 void add_wave_command(CLI::App& app, WaveCommand& c);
+/// A waveform table file (um, one point per line; blank lines and '#' comments skipped): its
+/// points (mrac wave, mrac lab wave). Throws InputError naming the file and the bad line.
+std::vector<double> read_table_file(const std::string& path, const char* flag);
 int run_wave(WaveCommand& c, std::ostream& out, std::ostream& err);
 
 /// A frame's figures as `mrac scan --json` and `mrac report` give them (the grating's pitch

@@ -749,6 +749,21 @@ class Scans(StackCase):
             self.assertEqual(len(got["k"]), len(want), axis)
             for col, c in (("r", 3), ("y_m", 4), ("y", 5), ("u", 6)):
                 self.assertTrue(np.array_equal(got[col], want[:, c]), "axis %s: %s" % (axis, col))
+        # The same files through `mrac lab wave`: uploaded (the same ids), played, completed.
+        st = self.stack
+        lease = st.mrac("lease", "acquire", "--ttl", "60", who="op2")
+        self.assertEqual(lease.returncode, 0, lease.stderr)
+        try:
+            r = st.mrac("wave", "--x-table", files[0], "--y-table", files[1], "--divider", "20", "--repeats", "3",
+                        "--interpolate", who="op2")
+            self.assertEqual(r.returncode, 0, r.stderr)
+            self.assertIn("uploaded waveforms/%d for axis x: 100 points" % wx.id, r.stderr)
+            self.assertIn("completed", r.stdout)
+            r = st.mrac("wave", "--x-table", csv_path, who="op2")
+            self.assertEqual(r.returncode, 2, r.stdout + r.stderr)
+            self.assertIn("line 1 'k,t_s,axis,r_um,y_m_um,y_um,u_v' is not a point in um", r.stderr)
+        finally:
+            st.mrac("lease", "release", lease.stdout.strip(), who="op2")
 
     def test_mrac_lab_scan_prints_each_line_and_the_frame(self):
         st = self.stack
