@@ -295,6 +295,9 @@ void add_report_command(CLI::App& app, ReportCommand& c) {
   c.sub->add_option("file", c.file, "the .mcap file")->required();
   c.sub->add_option("--run", c.run, "the run id (default: the run with the most samples)");
   c.sub->add_option("--plot", c.plot, "write PREFIX_estimates.png (Fig. 10) and PREFIX_response.png (Fig. 11)");
+  c.sub->add_option("--axis", c.axis, "the stage's axis: x, or y of a raster, move or table run")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"x", "y"}));
   c.sub->add_flag("--json", c.json, "one JSON object");
 }
 
@@ -326,7 +329,8 @@ Report report_of(const RecordedRun& rec, const RunSettings& st) {
   loop::TrackingMetrics last(k_end > fs_k ? k_end - fs_k : 0);
   loop::TrackingMetrics before(k_change > fs_k ? k_change - fs_k : 0);
   sim::Trace& tr = rp.trace;
-  control::PlantParameters p = loop::initial_estimate(st.spec);
+  // Axis y's initial estimate is its own plant's (sim::two_axis_scan: its design on its model).
+  control::PlantParameters p = rec.axis == 0 ? loop::initial_estimate(st.spec) : st.cfg.stage.axis[rec.axis].before;
   std::size_t ei = 0;
   control::PlantParameters mean{0, 0, 0};
   std::uint64_t nmean = 0;
@@ -355,9 +359,15 @@ Report report_of(const RecordedRun& rec, const RunSettings& st) {
   rp.before = before.final_window();
   rp.final_estimate = p;
   rp.mean = mean;
-  // Truth: the twin's own values where the plant recorded them, else Table I.
+  // Truth: the twin's own values where the plant recorded them, else Table I; another axis's,
+  // its plant of the configuration's stage section (the plant records axis x's only).
   const twin::TwinParams tp = sim::twin_params(st.sim);
   rp.truth_before = tp.before, rp.truth_after = tp.after;
+  if (rec.axis != 0) {
+    rp.truth_before = rp.truth_after = st.cfg.stage.axis[rec.axis].before;
+    rp.truth_definition = "axis y's plant of the configuration's stage section (stage.y), without the hysteresis gain";
+    return rp;
+  }
   for (const auto& t : rec.truth) {
     const control::PlantParameters v{t.b0(), t.a1(), t.a0()};
     if (t.k() < k_change) rp.truth_before = v;
@@ -381,6 +391,7 @@ json report_json(const ReportCommand& c, const RecordedRun& rec, const RunSettin
   auto pj = [](const control::PlantParameters& q) { return json{{"b0", q.b0}, {"a1", q.a1}, {"a0", q.a0}}; };
   json j{{"file", c.file},
          {"run_id", rec.run_id},
+         {"axis", c.axis},
          {"experiment", st.spec.name},
          {"clock", dds::to_string(rec.info->clock())},
          {"samples", rp.n},
@@ -393,7 +404,7 @@ json report_json(const ReportCommand& c, const RecordedRun& rec, const RunSettin
          {"estimate_mean_last_second", pj(rp.mean)},
          {"truth_before", pj(rp.truth_before)},
          {"truth_after", rp.change ? pj(rp.truth_after) : json(nullptr)},
-         {"truth_source", rp.measured_truth ? "nanomrac/plant/truth" : "Table I"},
+         {"truth_source", rp.measured_truth ? "nanomrac/plant/truth" : rec.axis != 0 ? "stage section" : "Table I"},
          {"truth_definition", rp.truth_definition},
          {"estimates", rec.slots.size()},
          {"theta_c", rec.slots.size()}};
@@ -409,7 +420,8 @@ void print_report(const ReportCommand& c, const RecordedRun& rec, const RunSetti
                   std::ostream& out) {
   out << std::setprecision(4);
   out << "mrac report " << c.file << ": run " << rec.run_id << " (" << st.spec.name << ", " << dds::to_string(rec.info->clock())
-      << "), " << rp.n << " samples = " << static_cast<double>(rp.n) / st.fs << " s"
+      << (rec.axis ? ", axis " + c.axis : std::string()) << "), " << rp.n << " samples = " << static_cast<double>(rp.n) / st.fs
+      << " s"
       << (rec.sample_gaps ? " (stopped at a gap in the samples)" : "") << "\n";
   out << "  tracking, e = y - y_m          RMSE (um)   RMSE (%)   max (um)   max (%)\n";
   auto row = [&](const char* name, const loop::TrackingStats& s) {
@@ -441,11 +453,14 @@ int run_report(ReportCommand& c, std::ostream& out, std::ostream& err) {
     RecordedRun rec;
     RunSettings st;
     try {
-      rec = load_run(c.file, c.run);
+      rec = load_run(c.file, c.run, c.axis == "y" ? 1 : c.axis == "z" ? 2 : 0);
       st = settings_of(rec, c.file);
     } catch (const std::invalid_argument& e) {
       throw InputError(e.what());
     }
+    if (rec.axis >= static_cast<std::uint32_t>(st.spec.axes()))
+      throw InputError("--axis = " + c.axis + ": run " + std::to_string(rec.run_id) + " drives " + std::to_string(st.spec.axes()) +
+                       (st.spec.axes() == 1 ? " axis (x)" : " axes (x, y)"));
     if (!rec.other_idl.empty()) err << "mrac report: warning: " << rec.other_idl << "\n";
     const Report rp = report_of(rec, st);
     if (!c.plot.empty())

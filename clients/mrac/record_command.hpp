@@ -30,6 +30,7 @@ int run_record(RecordCommand& c, std::ostream& out, std::ostream& err);
 struct ReportCommand {
   CLI::App* sub = nullptr;
   std::string file, plot;
+  std::string axis = "x";  // the stage's axis reported (x, or y of a raster, move or table run)
   unsigned long long run = 0;
   bool json = false;
 };

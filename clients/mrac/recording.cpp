@@ -39,9 +39,10 @@ std::string other_idl(const mcap::Scan& s, const std::string& path) {
          "omgidl schema (Foxglove), decodes them as they were";
 }
 
-RecordedRun load_run(const std::string& path, std::uint64_t run_id) {
+RecordedRun load_run(const std::string& path, std::uint64_t run_id, std::uint32_t axis) {
   mcap::Reader rd(path);
   RecordedRun out;
+  out.axis = axis;
   out.scan = rd.scan();
   out.other_idl = other_idl(out.scan, path);
   std::map<std::string, std::uint16_t> ch;
@@ -60,12 +61,12 @@ RecordedRun load_run(const std::string& path, std::uint64_t run_id) {
   rd.for_each_message([&](const mcap::MessageView& m) {
     if (m.channel_id == c_samples) {
       msg::SampleBlock b;
-      // Axis x's (a raster's other axes are their own sequences; what reads a run here is axis x's).
-      if (dds::decode(m.data, m.size, b) && b.run_id() == out.run_id && b.axis() == 0 && blocks.emplace(b.first_k(), b).second)
+      // The axis asked for (each axis's blocks are a sequence of their own).
+      if (dds::decode(m.data, m.size, b) && b.run_id() == out.run_id && b.axis() == axis && blocks.emplace(b.first_k(), b).second)
         ++out.blocks;
     } else if (m.channel_id == c_theta) {
       msg::ControllerParams t;
-      if (dds::decode(m.data, m.size, t) && t.run_id() == out.run_id && t.axis() == 0)
+      if (dds::decode(m.data, m.size, t) && t.run_id() == out.run_id && t.axis() == axis)
         for (std::size_t i = 0; i < dds::slot_count(t); ++i) out.slots.push_back(t.slots()[i]);
     } else if (c_line != 0 && m.channel_id == c_line) {
       msg::ScanLine l;
@@ -95,7 +96,9 @@ RecordedRun load_run(const std::string& path, std::uint64_t run_id) {
     return true;
   });
   if (blocks.empty())
-    throw std::invalid_argument(path + ": no samples of run " + std::to_string(out.run_id) + " in the recording");
+    throw std::invalid_argument(path + ": no samples of run " + std::to_string(out.run_id) +
+                                (axis == 0 ? std::string() : std::string(" on axis ") + (axis == 1 ? "y" : "z")) +
+                                " in the recording");
   out.first_k = blocks.begin()->first;
   std::uint64_t next = out.first_k;
   for (const auto& [k0, b] : blocks) {

@@ -23,6 +23,7 @@ std::string other_idl(const mcap::Scan& s, const std::string& path);
 
 struct RecordedRun {
   std::uint64_t run_id = 0;
+  std::uint32_t axis = 0;                  // the stage's axis whose samples and estimates these are
   std::string other_idl;                   // other_idl() of the file
   std::optional<msg::RunInfo> info;        // the announcement (active) of the run
   std::optional<msg::RunSummary> summary;
@@ -39,9 +40,10 @@ struct RecordedRun {
   mcap::Scan scan;
 };
 
-/// Reads the run `run_id` of `path` (0: the run with the most samples). Throws
-/// std::invalid_argument naming the file when it holds no samples of that run.
-RecordedRun load_run(const std::string& path, std::uint64_t run_id = 0);
+/// Reads the run `run_id` of `path` (0: the run with the most samples), the samples and
+/// estimates of the stage's `axis` (0 x; 1 y of a run of the two-axis stage). Throws
+/// std::invalid_argument naming the file when it holds no samples of that run and axis.
+RecordedRun load_run(const std::string& path, std::uint64_t run_id = 0, std::uint32_t axis = 0);
 
 /// A raster's frames, made of its recorded lines (each row where its line put it; a row no
 /// line reached stays empty, NaN); the figures of each frame its completing line carried

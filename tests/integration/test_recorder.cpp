@@ -311,6 +311,21 @@ TEST(Recorder, AScanRecordingReportsTheOfflineScansFrame) {
   const auto plain = nt::run_command(NANOMRAC_BIN_DIR "/mrac report " + file + " 2>&1");
   ASSERT_EQ(plain.code, 0) << plain.out;
   EXPECT_NE(plain.out.find("scan: 6 lines recorded of 6 x 1 (48 pixels at 50 Hz)"), std::string::npos) << plain.out;
+  // Axis y's report: its own samples (as many as the offline scan's) and tracking, whose
+  // whole run (under a second) is the offline scan's axis y; its truth is the stage section's.
+  const auto ry = nt::run_command(NANOMRAC_BIN_DIR "/mrac report " + file + " --axis y --json");
+  ASSERT_EQ(ry.code, 0) << ry.out;
+  const auto jy = nlohmann::json::parse(ry.out);
+  EXPECT_EQ(jy["axis"], "y");
+  EXPECT_EQ(jy["samples"].get<std::uint64_t>(), off.samples);
+  ASSERT_EQ(off.axes.size(), 2u);
+  const double want = off.axes[1].tracking.rmse_um, got = jy["tracking_last_second"]["rmse_um"].get<double>();
+  EXPECT_NEAR(got, want, 1e-12 * want) << "axis y's RMS tracking error, recorded against offline";
+  EXPECT_NE(got, rj["tracking_last_second"]["rmse_um"].get<double>()) << "axis y's figures are not axis x's";
+  EXPECT_EQ(jy["truth_source"], "stage section");
+  EXPECT_EQ(jy["truth_before"]["b0"].get<double>(), cfg.stage.axis[1].before.b0);
+  const auto rz = nt::run_command(NANOMRAC_BIN_DIR "/mrac report " + file + " --axis z 2>&1");
+  EXPECT_EQ(rz.code, 2) << rz.out;
   stop_stack(k);
 }
 
