@@ -9,6 +9,7 @@ add_library(mrac_cli_lib STATIC
   sim_command.cpp
   ctl_command.cpp
   lab_command.cpp
+  lab_stage.cpp
   lab_streams.cpp
   estimator_flags.cpp
   figures.cpp

@@ -1,6 +1,6 @@
 #pragma once
 // What `mrac lab`'s files share (lab_command.cpp: the views and the dispatch table;
-// lab_streams.cpp: the streams, watch and download): the gateway client (TLS, bearer token,
+// lab_stage.cpp: the two-axis stage's runs; lab_streams.cpp: the streams, watch and download): the gateway client (TLS, bearer token,
 // deadlines), the exit-code mapping and small helpers. Internal to mrac.
 #include <chrono>
 #include <cerrno>
@@ -156,6 +156,18 @@ inline v1::ConfigSource source_of(const std::string& path) {
   s.set_yaml(read_file("config", path));
   return s;
 }
+
+// lab_command.cpp: a run's view, its exit code (3: fault, aborted, lost), its wait (with
+// progress; --wait-timeout), and its start (StartRun with --request-id or a fresh one).
+void print_run(std::ostream& out, const v1::Run& r);
+int run_exit(const v1::Run& r);
+v1::Run wait_run(Client& cl, const LabCommand& c, const std::string& name, std::ostream& err);
+v1::Run start_run(Client& cl, const LabCommand& c, const v1::RunSpec& spec);
+
+// lab_stage.cpp: scan, move, wave
+int stage_scan(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err);
+int stage_move(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err);
+int stage_wave(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err);
 
 // lab_streams.cpp
 double run_fs(Client& cl, std::uint64_t run_id);

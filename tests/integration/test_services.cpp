@@ -416,6 +416,16 @@ TEST(Services, ALockstepRunStartsOnTheLiveEstimatorNotOnOneThatJustDied) {
 // ADC sample of both axes, every line's pixels and figures, and the frame's figures.
 namespace {
 bool same(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
+// The ADC samples of axis x and of axis y in which a run through the services differs (bit for
+// bit) from the offline run's `off_y` (each k's x, y); both axes hold off_y.size() samples.
+std::array<std::uint64_t, 2> differing(const nt::RunData& rd, const std::vector<std::array<double, 2>>& off_y) {
+  std::array<std::uint64_t, 2> d{};
+  for (std::uint64_t k = 0; k < off_y.size(); ++k) {
+    d[0] += !same(rd.y.at(k), off_y[k][0]);
+    d[1] += !same(rd.y_more[0].at(k), off_y[k][1]);
+  }
+  return d;
+}
 
 // plant: the stage's twin in mrac-plant (loop.daq: dds: every axis's DAC in one command, every
 // ADC and the height in one answer); else in mrac-loop (loop.daq: twin).
@@ -459,11 +469,7 @@ void expect_raster_equals_offline(int domain_offset, bool plant) {
   EXPECT_EQ(rd.block_gaps, 0u);
   ASSERT_EQ(rd.y.size(), off.samples) << "axis x: samples lost";
   ASSERT_EQ(rd.y_more[0].size(), off.samples) << "axis y: samples lost";
-  std::uint64_t differ[2] = {0, 0};
-  for (std::uint64_t k = 0; k < off.samples; ++k) {
-    differ[0] += !same(rd.y.at(k), off_y[k][0]);
-    differ[1] += !same(rd.y_more[0].at(k), off_y[k][1]);
-  }
+  const auto differ = differing(rd, off_y);
   EXPECT_EQ(differ[0], 0u) << "axis x's ADC samples that differ from the offline scan";
   EXPECT_EQ(differ[1], 0u) << "axis y's ADC samples that differ from the offline scan";
   EXPECT_FALSE(rd.theta.empty());
@@ -660,9 +666,8 @@ TEST(Scanning, AMoveThroughTheServicesEqualsTheOfflineMove) {
   const nt::RunData rd = s.data(r.run_id(), sum->blocks_published(), 30s);
   ASSERT_EQ(rd.y.size(), off.samples);
   ASSERT_EQ(rd.y_more[0].size(), off.samples);
-  std::uint64_t differ = 0;
-  for (std::uint64_t k = 0; k < off.samples; ++k) differ += !same(rd.y.at(k), off_y[k][0]) + !same(rd.y_more[0].at(k), off_y[k][1]);
-  EXPECT_EQ(differ, 0u) << "ADC samples that differ from the offline move";
+  const auto differ = differing(rd, off_y);
+  EXPECT_EQ(differ[0] + differ[1], 0u) << "ADC samples that differ from the offline move";
   const nanomrac::scan::Trajectory traj(sc.trajectory);
   const auto settle_ms = [&](const std::vector<double>& v) {
     return 1e3 * nanomrac::scan::settle_time_s(v, traj.lead_in(), 1.0, 0.01, cfg.estimator.spec.fs);
@@ -733,9 +738,8 @@ TEST(Scanning, UploadedTablesThroughTheServicesEqualTheOfflineRun) {
   const nt::RunData rd = s.data(r.run_id(), sum->blocks_published(), 30s);
   ASSERT_EQ(rd.y.size(), off.samples);
   ASSERT_EQ(rd.y_more[0].size(), off.samples);
-  std::uint64_t differ = 0;
-  for (std::uint64_t k = 0; k < off.samples; ++k) differ += !same(rd.y.at(k), off_y[k][0]) + !same(rd.y_more[0].at(k), off_y[k][1]);
-  EXPECT_EQ(differ, 0u) << "ADC samples that differ from the offline run of the same tables";
+  const auto differ = differing(rd, off_y);
+  EXPECT_EQ(differ[0] + differ[1], 0u) << "ADC samples that differ from the offline run of the same tables";
   // A table nobody uploaded.
   spec.table_y = 12345;
   const auto bad = s.start_run(spec);
