@@ -613,9 +613,9 @@ void add_lab_command(CLI::App& app, LabCommand& c) {
   c.scan->add_option("--turnaround", c.turnaround, "fraction of each half-line spent turning")->capture_default_str();
   c.scan->add_option("--slow", c.slow, "staircase | ramp")->capture_default_str();
   c.scan->add_option("--wait-timeout", c.wait_s, "give up waiting after this many seconds (0: never)");
-  c.move = l->add_subcommand("move", "a point-to-point move of one axis of the two-axis stage (operator, with the lease): "
+  c.move = l->add_subcommand("move", "a point-to-point move of one axis of the stage (operator, with the lease): "
                                      "its settling to +-1 % beside the reference model's");
-  c.move->add_option("--axis", c.axis, "x | y")->capture_default_str()->check(CLI::IsMember({"x", "y"}));
+  c.move->add_option("--axis", c.axis, "x | y | z (z: a stage of 3 axes)")->capture_default_str()->check(CLI::IsMember({"x", "y", "z"}));
   c.move->add_option("--distance", c.distance, "um, from 0")->capture_default_str();
   c.move->add_flag("--step", c.step, "a step (the profile over within a sample)");
   c.move->add_option("--velocity", c.velocity, "the jerk-limited profile's velocity bound (um/s; default: the run's, 1000)");
@@ -624,10 +624,11 @@ void add_lab_command(CLI::App& app, LabCommand& c) {
   c.move->add_option("--hold", c.hold_ms, "held after the profile (ms; default 30)");
   c.move->add_option("--band", c.band_pct, "the settling band (% of the distance; default 1)");
   c.move->add_option("--wait-timeout", c.wait_s, "give up waiting after this many seconds (0: never)");
-  c.wave = l->add_subcommand("wave", "waveform tables played on the two-axis stage (operator, with the lease): each axis's "
+  c.wave = l->add_subcommand("wave", "waveform tables played on the stage (operator, with the lease): each axis's "
                                      "table from a file, uploaded, then run");
   c.wave->add_option("--x-table", c.x_table, "FILE: axis x's table (um, one point per line; '#' comments)");
   c.wave->add_option("--y-table", c.y_table, "FILE: axis y's table");
+  c.wave->add_option("--z-table", c.z_table, "FILE: axis z's table (a stage of 3 axes)");
   c.wave->add_option("--divider", c.table_divider, "samples per point")->capture_default_str()->check(CLI::Range(1u, 1000000u));
   c.wave->add_option("--repeats", c.table_repeats, "times each table is played (0: until stopped)")
       ->capture_default_str()
@@ -650,7 +651,7 @@ void add_lab_command(CLI::App& app, LabCommand& c) {
   c.estimates->add_option("RUN", c.run_name, "runs/{id} or runs/current");
   c.estimates->add_option("--csv", c.csv, "output file")->required();
   for (CLI::App* s : {c.samples, c.estimates})
-    s->add_option("--axis", c.axis, "the stage's axis: x, or y (a raster's slow axis)")
+    s->add_option("--axis", c.axis, "the stage's axis: x, y (a raster's slow axis) or z (a stage of 3 axes)")
         ->capture_default_str()
         ->check(CLI::IsMember({"x", "y", "z"}));
   c.lease = l->add_subcommand("lease", "the operator lease: one client controls the stage at a time");

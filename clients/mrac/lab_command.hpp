@@ -49,12 +49,12 @@ struct LabCommand {
   double line_rate = 50.0, range = 6.0, slow_range = -1.0, turnaround = 0.1;
   unsigned lines = 256, pixels = 256, frames = 1;
   std::string slow = "staircase";
-  std::string axis = "x";  // samples, estimates, move: the stage's axis (x, or y)
+  std::string axis = "x";  // samples, estimates, move: the stage's axis (x, y, or z)
   // mrac lab move (<= 0: the run's default)
   double distance = 1.0, velocity = -1, acceleration = -1, jerk = -1, hold_ms = -1, band_pct = -1;
   bool step = false;
   // mrac lab wave
-  std::string x_table, y_table;
+  std::string x_table, y_table, z_table;
   unsigned table_divider = 1, table_repeats = 1;
   bool interpolate = false;
 };

@@ -74,7 +74,7 @@ int stage_move(Client& cl, const LabCommand& c, std::ostream& out, std::ostream&
   v1::RunSpec s;
   s.set_preset("stationary-1");
   s.set_reference(v1::REFERENCE_MOVE);
-  s.set_move_axis(c.axis == "y" ? v1::STAGE_AXIS_Y : v1::STAGE_AXIS_X);
+  s.set_move_axis(c.axis == "z" ? v1::STAGE_AXIS_Z : c.axis == "y" ? v1::STAGE_AXIS_Y : v1::STAGE_AXIS_X);
   s.set_distance_um(c.distance);
   s.set_step(c.step);
   if (c.velocity > 0) s.set_velocity_um_s(c.velocity);
@@ -93,11 +93,12 @@ int stage_move(Client& cl, const LabCommand& c, std::ostream& out, std::ostream&
 // `mrac lab wave`: each axis's table from a file (as `mrac wave` reads it), uploaded
 // (UploadWaveform: its id on stderr), then played (a run with reference table) and its summary.
 int stage_wave(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err) {
-  if (c.x_table.empty() && c.y_table.empty()) throw Failure{2, "wave: give --x-table, --y-table or both"};
-  std::uint64_t ids[2] = {0, 0};
-  const std::string* files[2] = {&c.x_table, &c.y_table};
-  const char* flags[2] = {"--x-table", "--y-table"};
-  for (int a = 0; a < 2; ++a) {
+  if (c.x_table.empty() && c.y_table.empty() && c.z_table.empty())
+    throw Failure{2, "wave: give --x-table, --y-table, --z-table, or several"};
+  std::uint64_t ids[3] = {0, 0, 0};
+  const std::string* files[3] = {&c.x_table, &c.y_table, &c.z_table};
+  const char* flags[3] = {"--x-table", "--y-table", "--z-table"};
+  for (int a = 0; a < 3; ++a) {
     if (files[a]->empty()) continue;
     std::vector<double> points;
     try {
@@ -109,7 +110,7 @@ int stage_wave(Client& cl, const LabCommand& c, std::ostream& out, std::ostream&
     up.set_request_id(request_id());
     for (double v : points) up.add_points_um(v);
     const auto w = cl.call<v1::UploadWaveformRequest, v1::Waveform>("UploadWaveform", &v1::Lab::Stub::UploadWaveform, up);
-    err << "uploaded " << w.name() << " for axis " << (a == 0 ? "x" : "y") << ": " << w.points() << " points, " << w.min_um()
+    err << "uploaded " << w.name() << " for axis " << (a == 0 ? "x" : a == 1 ? "y" : "z") << ": " << w.points() << " points, " << w.min_um()
         << " .. " << w.max_um() << " um\n";
     ids[a] = w.id();
   }
@@ -118,6 +119,7 @@ int stage_wave(Client& cl, const LabCommand& c, std::ostream& out, std::ostream&
   s.set_reference(v1::REFERENCE_TABLE);
   s.set_table_x(ids[0]);
   s.set_table_y(ids[1]);
+  if (ids[2] != 0) s.set_table_z(ids[2]);
   s.set_table_divider(c.table_divider);
   s.set_table_repeats(c.table_repeats);
   s.set_table_interpolate(c.interpolate);

@@ -295,9 +295,9 @@ void add_report_command(CLI::App& app, ReportCommand& c) {
   c.sub->add_option("file", c.file, "the .mcap file")->required();
   c.sub->add_option("--run", c.run, "the run id (default: the run with the most samples)");
   c.sub->add_option("--plot", c.plot, "write PREFIX_estimates.png (Fig. 10) and PREFIX_response.png (Fig. 11)");
-  c.sub->add_option("--axis", c.axis, "the stage's axis: x, or y of a raster, move or table run")
+  c.sub->add_option("--axis", c.axis, "the stage's axis: x, or y (z on a stage of 3 axes) of a raster, move or table run")
       ->capture_default_str()
-      ->check(CLI::IsMember({"x", "y"}));
+      ->check(CLI::IsMember({"x", "y", "z"}));
   c.sub->add_flag("--json", c.json, "one JSON object");
 }
 
@@ -329,7 +329,7 @@ Report report_of(const RecordedRun& rec, const RunSettings& st) {
   loop::TrackingMetrics last(k_end > fs_k ? k_end - fs_k : 0);
   loop::TrackingMetrics before(k_change > fs_k ? k_change - fs_k : 0);
   sim::Trace& tr = rp.trace;
-  // Axis y's initial estimate is its own plant's (sim::two_axis_scan: its design on its model).
+  // Axis y's (z's) initial estimate is its own plant's (sim::stage_scan: its design on its model).
   control::PlantParameters p = rec.axis == 0 ? loop::initial_estimate(st.spec) : st.cfg.stage.axis[rec.axis].before;
   std::size_t ei = 0;
   control::PlantParameters mean{0, 0, 0};
@@ -458,9 +458,10 @@ int run_report(ReportCommand& c, std::ostream& out, std::ostream& err) {
     } catch (const std::invalid_argument& e) {
       throw InputError(e.what());
     }
-    if (rec.axis >= static_cast<std::uint32_t>(st.spec.axes()))
-      throw InputError("--axis = " + c.axis + ": run " + std::to_string(rec.run_id) + " drives " + std::to_string(st.spec.axes()) +
-                       (st.spec.axes() == 1 ? " axis (x)" : " axes (x, y)"));
+    const int axes = st.spec.axes(st.cfg.stage.axes);
+    if (rec.axis >= static_cast<std::uint32_t>(axes))
+      throw InputError("--axis = " + c.axis + ": run " + std::to_string(rec.run_id) + " drives " + std::to_string(axes) +
+                       (axes == 1 ? " axis (x)" : axes == 2 ? " axes (x, y)" : " axes (x, y, z)"));
     if (!rec.other_idl.empty()) err << "mrac report: warning: " << rec.other_idl << "\n";
     const Report rp = report_of(rec, st);
     if (!c.plot.empty())

@@ -67,11 +67,11 @@ void add_scan_command(CLI::App& app, ScanCommand& c) {
 }
 
 void add_move_command(CLI::App& app, MoveCommand& c) {
-  auto* s = app.add_subcommand("move", "a point-to-point move of one axis offline on the two-axis twin, and its settling time");
+  auto* s = app.add_subcommand("move", "a point-to-point move of one axis offline on the stage's twin, and its settling time");
   c.sub = s;
   s->add_option("--config", c.config, kConfigHelp);
   s->add_option("--distance", c.distance, "the move (um, from 0)")->capture_default_str();
-  s->add_option("--axis", c.axis, "x | y")->capture_default_str();
+  s->add_option("--axis", c.axis, "x | y | z (z: a stage of 3 axes, the configuration's stage.axes)")->capture_default_str();
   s->add_option("--velocity", c.velocity, "the profile's |velocity| bound (um/s)")->capture_default_str();
   s->add_option("--acceleration", c.acceleration, "its |acceleration| bound (um/s^2)")->capture_default_str();
   s->add_option("--jerk", c.jerk, "its |jerk| bound (um/s^3)")->capture_default_str();
@@ -82,7 +82,7 @@ void add_move_command(CLI::App& app, MoveCommand& c) {
 }
 
 void add_wave_command(CLI::App& app, WaveCommand& c) {
-  auto* s = app.add_subcommand("wave", "waveforms offline on the two-axis twin (a table or a sine per axis, one start): "
+  auto* s = app.add_subcommand("wave", "waveforms offline on the stage's twin (a table or a sine per axis, one start): "
                                        "each axis's tracking");
   c.sub = s;
   s->add_option("--config", c.config, kConfigHelp);
@@ -90,6 +90,8 @@ void add_wave_command(CLI::App& app, WaveCommand& c) {
   s->add_option("--y-table", c.y_table, "FILE: axis y's table");
   s->add_option("--x-sine", c.x_sine, "AMPLITUDE,FREQUENCY[,OFFSET]: axis x's sine (um, Hz, um)");
   s->add_option("--y-sine", c.y_sine, "AMPLITUDE,FREQUENCY[,OFFSET]: axis y's sine");
+  s->add_option("--z-table", c.z_table, "FILE: axis z's table (a stage of 3 axes: the configuration's stage.axes)");
+  s->add_option("--z-sine", c.z_sine, "AMPLITUDE,FREQUENCY[,OFFSET]: axis z's sine (a stage of 3 axes)");
   s->add_option("--divider", c.divider, "samples per table point")->capture_default_str()->check(CLI::Range(1u, 1000000u));
   s->add_option("--repeats", c.repeats, "times each table is played")->capture_default_str()->check(CLI::Range(1u, 1000000u));
   s->add_flag("--interpolate", c.interpolate, "a table's points joined linearly (else each held)");
@@ -184,11 +186,16 @@ std::vector<double> read_table_file(const std::string& path, const char* flag) {
 int run_wave(WaveCommand& c, std::ostream& out, std::ostream& err) {
   return guarded("mrac wave", err, [&]() -> int {
     const sim::SimConfig x = axis_x_of(c.config);
-    std::array<scan::AxisWave, 2> w{};
-    const std::array<const std::string*, 2> table{&c.x_table, &c.y_table}, sine{&c.x_sine, &c.y_sine};
-    const char* table_flag[] = {"--x-table", "--y-table"};
-    const char* sine_flag[] = {"--x-sine", "--y-sine"};
-    for (int a = 0; a < 2; ++a) {
+    std::array<scan::AxisWave, scan::kMaxAxes> w{};
+    const std::array<const std::string*, scan::kMaxAxes> table{&c.x_table, &c.y_table, &c.z_table},
+        sine{&c.x_sine, &c.y_sine, &c.z_sine};
+    const char* table_flag[] = {"--x-table", "--y-table", "--z-table"};
+    const char* sine_flag[] = {"--x-sine", "--y-sine", "--z-sine"};
+    for (int a = 0; a < scan::kMaxAxes; ++a) {
+      if (a >= x.stage.axes && !(table[a]->empty() && sine[a]->empty()))
+        throw InputError(std::string(table[a]->empty() ? sine_flag[a] : table_flag[a]) + ": the stage has " +
+                         std::to_string(x.stage.axes) + " axes (stage.axes = " + std::to_string(x.stage.axes) +
+                         " in the configuration), no axis z");
       if (!table[a]->empty() && !sine[a]->empty())
         throw InputError(std::string(table_flag[a]) + " and " + sine_flag[a] + ": one waveform per axis");
       if (!table[a]->empty()) {
@@ -202,8 +209,8 @@ int run_wave(WaveCommand& c, std::ostream& out, std::ostream& err) {
         w[a].sine = parse_sine(*sine[a], sine_flag[a], c.cycles);
       }
     }
-    if (w[0].kind == scan::WaveKind::kHold && w[1].kind == scan::WaveKind::kHold)
-      throw InputError("no waveform: give --x-table, --y-table, --x-sine or --y-sine");
+    if (w[0].kind == scan::WaveKind::kHold && w[1].kind == scan::WaveKind::kHold && w[2].kind == scan::WaveKind::kHold)
+      throw InputError("no waveform: give --x-table, --y-table, --z-table, --x-sine, --y-sine or --z-sine");
     if (!(c.hold_ms >= 0.0 && c.hold_ms <= 10000.0)) throw InputError("--hold = " + std::to_string(c.hold_ms) + " ms: out of range [0, 10000]");
     sim::ScanConfig cfg;
     try {
@@ -218,12 +225,13 @@ int run_wave(WaveCommand& c, std::ostream& out, std::ostream& err) {
       csv << "k,t_s,axis,r_um,y_m_um,y_um,u_v\n" << std::setprecision(17);
     }
     const double fs = cfg.trajectory.fs;
+    const int n_axes = static_cast<int>(cfg.axes.size());
     const scan::Trajectory traj(cfg.trajectory);
     sim::ScanResult res;
     try {
       res = sim::scan(cfg, {}, [&](std::uint64_t k, const loop::LoopSample* s) {
         if (!csv.is_open()) return;
-        for (int a = 0; a < 2; ++a)
+        for (int a = 0; a < n_axes; ++a)
           csv << k << ',' << static_cast<double>(k) / fs << ',' << a << ',' << s[a].r << ',' << s[a].ym << ',' << s[a].y
               << ',' << s[a].u << '\n';
       });
@@ -234,7 +242,7 @@ int run_wave(WaveCommand& c, std::ostream& out, std::ostream& err) {
     json j{{"wave", {{"samples", res.samples}, {"trajectory_samples", traj.length()}, {"lead_in", traj.lead_in()}, {"fs", fs}}},
            {"axes", json::array()}};
     j["axes"] = axes_json(res);
-    for (int a = 0; a < 2; ++a) {
+    for (int a = 0; a < n_axes; ++a) {
       json& ax = j["axes"].at(static_cast<std::size_t>(a));
       ax["waveform"] = kinds[static_cast<int>(w[a].kind)];
       if (w[a].kind == scan::WaveKind::kTable) ax["points"] = w[a].table.points_um.size();
@@ -392,11 +400,14 @@ int run_scan(ScanCommand& c, std::ostream& out, std::ostream& err) {
 int run_move(MoveCommand& c, std::ostream& out, std::ostream& err) {
   return guarded("mrac move", err, [&]() -> int {
     sim::SimConfig x = axis_x_of(c.config);
-    if (c.axis != "x" && c.axis != "y") throw InputError("--axis = '" + c.axis + "': one of x, y");
+    if (c.axis != "x" && c.axis != "y" && c.axis != "z") throw InputError("--axis = '" + c.axis + "': one of x, y, z");
+    if (c.axis == "z" && x.stage.axes < 3)
+      throw InputError("--axis = z: the stage has " + std::to_string(x.stage.axes) + " axes (stage.axes = " +
+                       std::to_string(x.stage.axes) + " in the configuration)");
     if (!(std::isfinite(c.distance) && c.distance != 0.0)) throw InputError("--distance = " + std::to_string(c.distance) + ": a move needs a distance (um, not 0)");
     if (!(c.band_pct > 0.0 && c.band_pct <= 50.0)) throw InputError("--band = " + std::to_string(c.band_pct) + " %: out of range (0, 50]");
     if (!(c.hold_ms >= 1.0 && c.hold_ms <= 10000.0)) throw InputError("--hold = " + std::to_string(c.hold_ms) + " ms: out of range [1, 10000]");
-    const int ax = c.axis == "x" ? 0 : 1;
+    const int ax = c.axis == "x" ? 0 : c.axis == "y" ? 1 : 2;
     sim::ScanConfig cfg;
     scan::Move profile;
     try {
@@ -407,14 +418,18 @@ int run_move(MoveCommand& c, std::ostream& out, std::ostream& err) {
       throw InputError(e.what());
     }
     const scan::Trajectory traj(cfg.trajectory);
-    std::vector<double> r, ym, y, other;
+    const int n_axes = static_cast<int>(cfg.axes.size());
+    std::vector<double> r, ym, y, other;  // other: the largest |y| of the axes that hold
     sim::ScanResult res;
     try {
       res = sim::scan(cfg, {}, [&](std::uint64_t, const loop::LoopSample* s) {
         r.push_back(s[ax].r);
         ym.push_back(s[ax].ym);
         y.push_back(s[ax].y);
-        other.push_back(s[1 - ax].y);
+        double o = 0.0;
+        for (int a = 0; a < n_axes; ++a)
+          if (a != ax) o = std::max(o, std::abs(s[a].y));
+        other.push_back(o);
       });
     } catch (const std::invalid_argument& e) {
       throw InputError(e.what());
@@ -449,7 +464,7 @@ int run_move(MoveCommand& c, std::ostream& out, std::ostream& err) {
       out << "move of axis " << c.axis << " by " << c.distance << " um (" << (c.step ? "a step" : "jerk-limited") << "): settles to +-"
           << c.band_pct << " % in " << f(st["stage"]) << " ms (the reference model in " << f(st["reference_model"])
           << " ms, the profile in " << f(st["reference"]) << " ms); overshoot " << f(1e3 * j["overshoot_um"].get<double>())
-          << " nm; the other axis moved up to " << f(1e3 * j["other_axis_max_um"].get<double>()) << " nm\n";
+          << " nm; the other axes moved up to " << f(1e3 * j["other_axis_max_um"].get<double>()) << " nm\n";
     }
     return code;
   });

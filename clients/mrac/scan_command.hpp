@@ -60,7 +60,7 @@ void add_move_command(CLI::App& app, MoveCommand& c);
 // or --json), every sample with --csv.
 struct WaveCommand {
   std::string config;
-  std::string x_table, y_table, x_sine, y_sine, csv;
+  std::string x_table, y_table, z_table, x_sine, y_sine, z_sine, csv;
   unsigned divider = 1, repeats = 1, cycles = 10;
   bool interpolate = false, json = false;
   double hold_ms = 10.0;

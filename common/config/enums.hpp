@@ -51,7 +51,7 @@ struct Enumerators<loop::ReferenceKind> {
 template <>
 struct Enumerators<loop::StageAxis> {
   using E = loop::StageAxis;
-  static constexpr E kAll[] = {E::kX, E::kY};
+  static constexpr E kAll[] = {E::kX, E::kY, E::kZ};
 };
 template <>
 struct Enumerators<scan::SlowMode> {

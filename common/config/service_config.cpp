@@ -282,6 +282,7 @@ void check_realtime_daq(const ServiceConfig& c, loop::Clock clock, const std::st
 
 void validate_run(const ServiceConfig& c, const loop::RunSpec& run) {
   loop::validate(run, true);
+  loop::validate_axes(run, c.stage.axes);
   check_realtime_daq(c, run.clock.value_or(c.loop.clock), "the run's clock");
   if (run.clock == LoopSettings::Clock::kLockstep && c.theta_delay < 2 * 200)
     throw std::invalid_argument("clock = lockstep needs estimator.theta_delay >= 400 (configured: " +

@@ -18,7 +18,7 @@ const char* to_string(ReferenceKind k) noexcept {
   return "triangle";
 }
 
-const char* to_string(StageAxis a) noexcept { return a == StageAxis::kY ? "y" : "x"; }
+const char* to_string(StageAxis a) noexcept { return a == StageAxis::kZ ? "z" : a == StageAxis::kY ? "y" : "x"; }
 
 ReferenceKind parse_reference_kind(const std::string& s) {
   if (s == "triangle") return ReferenceKind::kTriangle;
@@ -82,8 +82,8 @@ void validate(const RunSpec& s, bool allow_unlimited) {
     in("settle_band_pct", s.settle_band_pct, 0.0, 50.0, " %", true);
   }
   if (s.table()) {
-    if (s.table_x == 0 && s.table_y == 0)
-      throw std::invalid_argument("experiment.table_x and table_y are both 0: a table run needs a waveform on an axis");
+    if (s.table_x == 0 && s.table_y == 0 && s.table_z == 0)
+      throw std::invalid_argument("experiment.table_x, table_y and table_z are all 0: a table run needs a waveform on an axis");
     if (s.table_divider < 1 || s.table_divider > 1000000)
       throw std::invalid_argument("experiment.table_divider = " + std::to_string(s.table_divider) +
                                   " is out of range [1, 1000000] (samples per point)");
@@ -125,6 +125,15 @@ void validate_change_time(const RunSpec& s) {
                                 " s is out of range [0, " + control::format_number(s.duration_s) +
                                 "): at or after the end of the run (experiment.duration_s = " +
                                 control::format_number(s.duration_s) + " s), so the payload would never change");
+}
+
+void validate_axes(const RunSpec& s, int stage_axes) {
+  const auto lacks = [&](const std::string& what) {
+    throw std::invalid_argument("experiment." + what + ": the stage has " + std::to_string(stage_axes) + " axes (stage.axes = " +
+                                std::to_string(stage_axes) + ")");
+  };
+  if (s.move() && static_cast<int>(s.move_axis) >= stage_axes) lacks(std::string("move_axis = ") + to_string(s.move_axis));
+  if (s.table() && s.table_z != 0 && stage_axes < 3) lacks("table_z = " + std::to_string(s.table_z));
 }
 
 control::PlantParameters initial_estimate(const RunSpec& s) {

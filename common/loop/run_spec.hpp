@@ -19,7 +19,7 @@ namespace nanomrac::loop {
 
 enum class ReferenceKind { kTriangle, kSine, kRaster, kMove, kTable };
 /// An axis of the two-axis stage, by name (a move's).
-enum class StageAxis { kX, kY };
+enum class StageAxis { kX, kY, kZ };
 const char* to_string(StageAxis a) noexcept;
 /// How the loop is clocked: realtime (absolute-deadline timer), lockstep (paced by the DAQ,
 /// theta_c applied exactly at valid_from), freerun (as fast as possible).
@@ -64,7 +64,7 @@ struct RunSpec {
   // axis's table by its id (scan::table_id of its points: the gateway's UploadWaveform; 0: the
   // axis holds at 0), one point every table_divider samples, played table_repeats times (0:
   // until stopped, services only), held or interpolated, then hold_s held.
-  std::uint64_t table_x = 0, table_y = 0;
+  std::uint64_t table_x = 0, table_y = 0, table_z = 0;  // table_z: a stage of 3 axes only
   int table_divider = 1;
   int table_repeats = 1;
   bool table_interpolate = false;
@@ -77,8 +77,9 @@ struct RunSpec {
   [[nodiscard]] bool unlimited() const noexcept {
     return raster() ? frames == 0 : move() ? false : table() ? table_repeats == 0 : duration_s == 0.0;
   }
-  /// The stage's axes the run drives: x, and the two-axis stage's y (a raster, a move).
-  [[nodiscard]] int axes() const noexcept { return staged() ? 2 : 1; }
+  /// The stage's axes the run drives: a staged run (a raster, a move, a table run) every axis of
+  /// the stage (the configuration's stage.axes, 2 or 3), any other run axis x alone.
+  [[nodiscard]] int axes(int stage_axes) const noexcept { return staged() ? stage_axes : 1; }
   /// Samples in the run at fs (0 when unlimited; a raster's or a move's are its scan's: sim::scan_config).
   [[nodiscard]] std::uint64_t samples(double fs) const noexcept;
 };
@@ -105,6 +106,11 @@ control::PlantParameters initial_estimate(const RunSpec& s);
 
 /// Triangle wave of amplitude a (um), zero mean, starting at 0 rising.
 double triangle(double t, double amplitude, double f) noexcept;
+/// A staged run's axes against the stage's (stage.axes: 2 or 3): a move of an axis the stage
+/// lacks, or a table on one, is refused naming the key and the stage's axes. Throws
+/// std::invalid_argument.
+void validate_axes(const RunSpec& s, int stage_axes);
+
 /// The run's reference r(t) (um). RT-safe.
 double reference(const RunSpec& s, double t) noexcept;
 

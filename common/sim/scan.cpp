@@ -102,17 +102,19 @@ double reference_model_error_pct(const scan::Trajectory& t, int fast_axis, const
 
 ScanConfig scan_config(const SimConfig& x) {
   const loop::RunSpec& s = x.experiment;
-  if (s.move())
-    return axis_move(x, s.move_axis == loop::StageAxis::kY ? 1 : 0, s.distance_um,
+  loop::validate_axes(s, x.stage.axes);
+  if (s.move()) {
+    return axis_move(x, static_cast<int>(s.move_axis), s.distance_um,
                      s.step ? kStepLimits : scan::MoveLimits{s.velocity_um_s, s.acceleration_um_s2, s.jerk_um_s3}, s.hold_s);
+  }
   if (s.table()) {
-    std::array<scan::AxisWave, 2> w{};
-    const std::uint64_t ids[2] = {s.table_x, s.table_y};
-    for (int a = 0; a < 2; ++a) {
+    std::array<scan::AxisWave, scan::kMaxAxes> w{};
+    const std::uint64_t ids[scan::kMaxAxes] = {s.table_x, s.table_y, s.table_z};
+    for (int a = 0; a < scan::kMaxAxes; ++a) {
       if (ids[a] == 0) continue;
       const auto it = x.tables.find(ids[a]);
       if (it == x.tables.end() || !it->second)
-        throw std::invalid_argument(std::string("experiment.table_") + (a == 0 ? "x" : "y") + " = " + std::to_string(ids[a]) +
+        throw std::invalid_argument(std::string("experiment.table_") + axis_name(a) + " = " + std::to_string(ids[a]) +
                                     ": no waveform of that id has been uploaded (UploadWaveform)");
       w[a].kind = scan::WaveKind::kTable;
       w[a].table.points_um = *it->second;
@@ -124,7 +126,7 @@ ScanConfig scan_config(const SimConfig& x) {
   }
   if (!s.raster())
     throw std::invalid_argument(std::string("experiment.reference = ") + loop::to_string(s.reference) +
-                                ": not a run of the two-axis stage (raster, move, table)");
+                                ": not a run of the stage (raster, move, table)");
   scan::RasterSpec r;
   r.line_rate_hz = s.fr_hz;
   r.fast_range_um = 2.0 * s.amplitude_um;
@@ -134,37 +136,49 @@ ScanConfig scan_config(const SimConfig& x) {
   r.frames = s.frames;
   r.turnaround = s.turnaround;
   r.slow = s.slow;
-  return two_axis_scan(x, r);
+  return stage_scan(x, r);
 }
 
-ScanConfig two_axis_scan(const SimConfig& x, const scan::RasterSpec& r) {
+ScanConfig stage_scan(const SimConfig& x, const scan::RasterSpec& r) {
+  const int n = x.stage.axes;
+  if (n < 2 || n > scan::kMaxAxes)
+    throw std::invalid_argument("stage.axes = " + std::to_string(n) + " is out of range [2, " + std::to_string(scan::kMaxAxes) + "]");
   ScanConfig c;
   c.stage = x.stage;
-  c.axes = {x, x};
-  SimConfig& y = c.axes[1];
-  y.twin.before = c.stage.axis[1].before;
-  y.twin.after = c.stage.axis[1].before;  // a scan changes no payload (y's plant is the stage section's)
-  y.twin.seed = c.stage.axis[1].seed;
-  y.experiment.initial_estimate = c.stage.axis[1].before;  // its design on its own model
-  y.harmonics = 0;  // the harmonic feedforward is the fast axis's (periodic at the line rate)
+  c.axes.assign(static_cast<std::size_t>(n), x);
+  for (int a = 1; a < n; ++a) {  // y and z: the stage section's plants, each its design on its own model
+    SimConfig& o = c.axes[a];
+    o.twin.before = c.stage.axis[a].before;
+    o.twin.after = c.stage.axis[a].before;  // a scan changes no payload (the axis's plant is the stage section's)
+    o.twin.seed = c.stage.axis[a].seed;
+    o.experiment.initial_estimate = c.stage.axis[a].before;
+    o.harmonics = 0;  // the harmonic feedforward is the fast axis's (periodic at the line rate)
+  }
   for (SimConfig& a : c.axes) {
     a.experiment.payload_at_start = false;
     a.experiment.change_time_s = std::numeric_limits<double>::infinity();
     a.experiment.fr_hz = r.line_rate_hz;  // the pre-filter's W2 and the feedforward on the line rate
   }
   c.trajectory.fs = x.estimator.spec.fs;
-  c.trajectory.axes = 2;
-  c.trajectory.raster = r;
-  for (int a = 0; a < 2; ++a)
+  c.trajectory.axes = n;
+  c.trajectory.raster = r;  // on axes 0, 1; z (a stage of 3 axes) holds at 0
+  for (int a = 0; a < n; ++a)
     c.trajectory.travel[a] = scan::Travel{-c.axes[a].guard.max_position_um, c.axes[a].guard.max_position_um};
   return c;
 }
 
-ScanConfig axis_waves(const SimConfig& x, const std::array<scan::AxisWave, 2>& waves, double hold_s) {
-  ScanConfig c = two_axis_scan(x, scan::RasterSpec{});
+ScanConfig axis_waves(const SimConfig& x, const std::array<scan::AxisWave, scan::kMaxAxes>& waves, double hold_s) {
+  ScanConfig c = stage_scan(x, scan::RasterSpec{});
   c.trajectory.raster.reset();
-  for (int a = 0; a < 2; ++a) {
+  const int n = c.trajectory.axes;
+  for (int a = 0; a < scan::kMaxAxes; ++a) {
     const scan::AxisWave& w = waves[a];
+    if (a >= n) {
+      if (w.kind != scan::WaveKind::kHold || w.hold_um != 0.0)
+        throw std::invalid_argument(std::string("axis ") + axis_name(a) + ": a waveform on a stage of " + std::to_string(n) +
+                                    " axes (stage.axes = " + std::to_string(n) + ")");
+      continue;
+    }
     c.trajectory.waves[a] = w;
     // The pre-filter's W2 (eq. 11) on the waveform's fundamental where W2 can sit there (a
     // sine's frequency; a repeated table's period: above W2's half width, within fr_hz's range),
@@ -181,8 +195,10 @@ ScanConfig axis_waves(const SimConfig& x, const std::array<scan::AxisWave, 2>& w
 }
 
 ScanConfig axis_move(const SimConfig& x, int axis, double distance, const scan::MoveLimits& limits, double hold_s) {
-  if (axis < 0 || axis > 1) throw std::invalid_argument("move: axis " + std::to_string(axis) + ", out of range [0, 1] (x, y)");
-  std::array<scan::AxisWave, 2> w{};
+  if (axis < 0 || axis >= x.stage.axes)
+    throw std::invalid_argument("move: axis " + std::to_string(axis) + ", out of range [0, " + std::to_string(x.stage.axes - 1) +
+                                "] (" + (x.stage.axes == 3 ? "x, y, z" : "x, y") + ")");
+  std::array<scan::AxisWave, scan::kMaxAxes> w{};
   w[axis].kind = scan::WaveKind::kMove;
   w[axis].hold_um = distance;
   w[axis].limits = limits;

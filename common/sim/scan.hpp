@@ -45,25 +45,29 @@ void validate(const ScanConfig& c, bool continuous = false);
 
 /// The scan of a run whose experiment is a raster (loop::RunSpec: reference raster, its line
 /// rate fr_hz, fast range 2 amplitude_um, lines, pixels, frames, turnaround, slow range and
-/// mode): two_axis_scan of `x` and that raster — what `mrac scan` and mrac-loop both run; or a
-/// move (reference move: axis_move of its axis, distance, bounds or step, and hold) — what
-/// `mrac move` and mrac-loop run. Throws std::invalid_argument for any other run.
+/// mode): stage_scan of `x` and that raster — what `mrac scan` and mrac-loop both run; a move
+/// (reference move: axis_move of its axis, distance, bounds or step, and hold) — what `mrac move`
+/// and mrac-loop run; or a table run (axis_waves of x.tables' points by table_x, _y, _z). Throws
+/// std::invalid_argument for any other run, and for an axis the stage lacks (x.stage.axes).
 ScanConfig scan_config(const SimConfig& x);
 
-/// The two-axis scan (docs/scanning.md): x the run of `x` (the paper's stage), y the axis of
-/// x.stage (the configuration's stage section; default twin::two_axis_stage(), a slower axis)
-/// with its design on its own model (its Table I form as the initial estimate, no harmonic
-/// feedforward), x.stage's coupling and sample, and raster `r` on axes 0, 1.
-ScanConfig two_axis_scan(const SimConfig& x, const scan::RasterSpec& r);
+/// The scan of the stage (docs/scanning.md) of x.stage.axes axes (the configuration's
+/// stage.axes, 2 or 3): x the run of `x` (the paper's stage), y and z the axes of x.stage (the
+/// configuration's stage section; default twin::two_axis_stage(): y a slower axis, z the paper's
+/// plant), each with its design on its own model (its Table I form as the initial estimate, no
+/// harmonic feedforward), x.stage's coupling and sample, and raster `r` on axes 0, 1 (z holding
+/// at 0). Throws std::invalid_argument for stage.axes outside [2, 3].
+ScanConfig stage_scan(const SimConfig& x, const scan::RasterSpec& r);
 
-/// The same two-axis stage (two_axis_scan's axes, coupling and surface) on a waveform per axis
-/// (x, y: scan::AxisWave: hold, move, sine or table; each axis's pre-filter W2 on its sine's
-/// frequency or its repeated table's period), then `hold_s` held after the last one ends.
-ScanConfig axis_waves(const SimConfig& x, const std::array<scan::AxisWave, 2>& waves, double hold_s);
+/// The same stage (stage_scan's axes, coupling and surface) on a waveform per axis (x, y, z:
+/// scan::AxisWave: hold, move, sine or table; each axis's pre-filter W2 on its sine's frequency
+/// or its repeated table's period), then `hold_s` held after the last one ends. A waveform on an
+/// axis the stage lacks (z on a stage of 2) is refused.
+ScanConfig axis_waves(const SimConfig& x, const std::array<scan::AxisWave, scan::kMaxAxes>& waves, double hold_s);
 
-/// A point-to-point move of `axis` of the same two-axis stage (two_axis_scan's axes, coupling
-/// and surface), from 0 by `distance` um under `limits` (scan::Move; kStepLimits: a step, the
-/// profile over within a sample), the other axis holding at 0, then `hold_s` held.
+/// A point-to-point move of `axis` of the same stage (stage_scan's axes, coupling and surface),
+/// from 0 by `distance` um under `limits` (scan::Move; kStepLimits: a step, the profile over
+/// within a sample), the other axes holding at 0, then `hold_s` held.
 ScanConfig axis_move(const SimConfig& x, int axis, double distance, const scan::MoveLimits& limits, double hold_s);
 inline constexpr scan::MoveLimits kStepLimits{1e12, 1e18, 1e24};
 

@@ -39,6 +39,8 @@ StageParams two_axis_stage() {
     q->a0 /= 4.0;
   }
   p.axis[1].seed = 2;  // its own sensor noise
+  p.axis[2] = TwinParams{};  // z (stage.axes 3): the paper's plant, its own noise, uncoupled
+  p.axis[2].seed = 3;
   p.coupling[1][0] = 0.01;
   p.coupling[0][1] = 0.005;
   SurfaceParams s;

@@ -19,7 +19,9 @@
 // two_axis_stage(): the documented default (docs/scanning.md): x the paper's stage (Table I),
 // y a slower one (half the resonance frequency, the same DC gain and damping ratio: b0/4,
 // a1/2, a0/4), coupling 1 % x -> y and 0.5 % y -> x, and a 1 um grating of 20 nm steps on a
-// slightly tilted sample. RT contract: read_adc(), write_dac() and read_height() never
+// slightly tilted sample; a third axis z, when a stage of 3 axes is asked for (axes = 3: the
+// configuration's stage.axes), the paper's plant (Table I) with its own noise (seed 3) and no
+// coupling until one is given. RT contract: read_adc(), write_dac() and read_height() never
 // allocate or throw.
 #include <array>
 #include <memory>

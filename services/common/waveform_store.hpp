@@ -1,7 +1,7 @@
 #pragma once
 // The uploaded waveform tables a service knows (nanomrac/waveform, TRANSIENT_LOCAL: the
 // gateway's UploadWaveform publishes each once, and a service started later still gets the
-// last 8), by id — what a table run's axes name (loop::RunSpec::table_x, table_y). mrac-loop,
+// last 8), by id — what a table run's axes name (loop::RunSpec::table_x, table_y, table_z). mrac-loop,
 // mrac-estimator and mrac-plant each keep one and hand it to sim::scan_config (through
 // SimConfig::tables) when a run starts, so that the three build the same trajectory.
 // A message whose id is not its points' id (scan::table_id), or whose point count is out of

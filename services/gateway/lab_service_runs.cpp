@@ -75,6 +75,9 @@ Status LabService::StartRun(grpc::ServerContext* ctx, const v1::StartRunRequest*
     info.active(true);
     info.spec(cmd.spec());
     info.clock(dds::to_msg(spec.clock ? *spec.clock : cfg ? cfg->loop.clock : config::LoopSettings::Clock::kLockstep));
+    // The configuration the run starts on, when it is the one the gateway knows (its stage's
+    // axes name what the run's streams may ask for); else its id alone, until the loop's RunInfo.
+    if (snap.config && snap.config->config_id() == result.config_id()) info.config(*snap.config);
     info.config().config_id(result.config_id());
     link_.note_started(info);
     o.detail = "started " + resp->name() + " (" + spec.name + ")";
@@ -254,14 +257,16 @@ Status LabService::open_stream(const std::string& run_field, std::size_t capacit
                    "] (0 x, 1 y, 2 z)");
   if (run_field == "runs/current")  // the active or the last run ("": the active, else the next)
     if (const auto cur = link_.snapshot().run) run = cur->info.run_id();
-  // A run known to have fewer axes is refused (the next run's axes are not known yet: a stream of
+  // A run known to have fewer axes is refused (the next run's axes, or a run's whose configuration
+  // the gateway has not seen, are not known yet: a stream of
   // an axis it lacks ends with its end, empty).
   if (run != 0)
-    if (const auto rec = link_.run(run); rec && rec->info.spec().reference() != msg::REFERENCE_UNSPECIFIED) {
-      const int axes = dds::from_msg(rec->info.spec()).axes();
+    if (const auto rec = link_.run(run);
+        rec && rec->info.spec().reference() != msg::REFERENCE_UNSPECIFIED && rec->info.config().stage().axes() != 0) {
+      const int axes = dds::from_msg(rec->info.spec()).axes(static_cast<int>(rec->info.config().stage().axes()));
       if (static_cast<int>(axis) >= axes)
         return invalid("axis = " + std::to_string(axis) + ": " + lab::run_name(run) + " drives " + std::to_string(axes) +
-                       (axes == 1 ? " axis (0, x)" : " axes (0 x, 1 y)"));
+                       (axes == 1 ? " axis (0, x)" : axes == 2 ? " axes (0 x, 1 y)" : " axes (0 x, 1 y, 2 z)"));
     }
   switch (link_.subscribe(run, capacity, axis, sub)) {
     case StageLink::Open::kEnded:

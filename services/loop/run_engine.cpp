@@ -96,7 +96,7 @@ RunEngine::RunEngine(const RunPlan& plan, Daq& daq, Ring& ring, SampleWriter* sa
     // Its settling as `mrac move` measures it (scan::settle_time_s): from the profile's start.
     const double band = 1e-2 * plan.spec.settle_band_pct * std::abs(plan.spec.distance_um);
     const std::uint64_t from = traj_->lead_in();
-    settle_ = MoveSettling{plan.spec.move_axis == StageAxis::kY ? 1 : 0, scan::Settling(from, plan.spec.distance_um, band),
+    settle_ = MoveSettling{static_cast<int>(plan.spec.move_axis), scan::Settling(from, plan.spec.distance_um, band),
                            scan::Settling(from, plan.spec.distance_um, band), scan::Settling(from, plan.spec.distance_um, band)};
   }
   if (scan_plan_) {

@@ -94,14 +94,9 @@ static void BM_SamplesPerAxes(benchmark::State& state) {
     c.record_every = 1000;
     for (auto _ : state) samples += nanomrac::sim::run(c).samples;
   } else {
-    nanomrac::sim::ScanConfig c = nanomrac::sim::two_axis_scan(nanomrac::sim::SimConfig{}, r);
-    if (axes == 3) {
-      c.axes.push_back(c.axes[0]);
-      c.trajectory.axes = 3;
-      c.trajectory.travel[2] = c.trajectory.travel[0];
-      c.trajectory.waves[2].kind = nanomrac::scan::WaveKind::kHold;
-      c.stage.axis[2] = nanomrac::twin::TwinParams{};
-    }
+    nanomrac::sim::SimConfig x;
+    x.stage.axes = axes;  // the configuration's stage.axes: z the stage section's third axis
+    const nanomrac::sim::ScanConfig c = nanomrac::sim::stage_scan(x, r);
     for (auto _ : state) samples += nanomrac::sim::scan(c).samples;
   }
   state.counters["ns_per_sample"] =
@@ -140,13 +135,9 @@ nanomrac::sim::ScanConfig three_axis_raster() {
   nanomrac::scan::RasterSpec r;
   r.lines = 256;
   r.turnaround = 0.1;
-  nanomrac::sim::ScanConfig c = nanomrac::sim::two_axis_scan(nanomrac::sim::SimConfig{}, r);
-  c.axes.push_back(c.axes[0]);
-  c.trajectory.axes = 3;
-  c.trajectory.travel[2] = c.trajectory.travel[0];
-  c.trajectory.waves[2].kind = nanomrac::scan::WaveKind::kHold;
-  c.stage.axis[2] = nanomrac::twin::TwinParams{};
-  return c;
+  nanomrac::sim::SimConfig x;
+  x.stage.axes = 3;  // the configuration's stage.axes
+  return nanomrac::sim::stage_scan(x, r);
 }
 }  // namespace
 
@@ -198,7 +189,7 @@ static void BM_TwoAxisFrame(benchmark::State& state) {
   r.lines = 256;
   r.pixels = 256;
   r.turnaround = 0.1;
-  const nanomrac::sim::ScanConfig c = nanomrac::sim::two_axis_scan(nanomrac::sim::SimConfig{}, r);
+  const nanomrac::sim::ScanConfig c = nanomrac::sim::stage_scan(nanomrac::sim::SimConfig{}, r);
   double scan_s = 0.0;
   for (auto _ : state) {
     const auto res = nanomrac::sim::scan(c);

@@ -127,7 +127,8 @@ TEST(MracScanCli, TheStageSectionIsTheScansStage) {
         std::pair{"stage:\n  surface:\n    duty: 1.5\n", "stage.surface.duty = 1.5 is out of range (0, 1)"},
         std::pair{"stage:\n  surface:\n    kind: dots\n", "stage.surface.kind = 'dots' is unknown (allowed: flat, lines, grid)"},
         std::pair{"stage:\n  y:\n    b0: -1\n", "stage.y.b0 = -1 is out of range (0, 1e+12]"},
-        std::pair{"stage:\n  z:\n    b0: 1\n", "stage.z"}}) {
+        std::pair{"stage:\n  axes: 4\n", "stage.axes = 4 is out of range [2, 3]"},
+        std::pair{"stage:\n  w:\n    b0: 1\n", "stage.w"}}) {
     r = mrac_scan("--lines 8 --pixels 32 --config " + write("bad.yaml", yaml));
     EXPECT_EQ(r.code, 2) << yaml << r.out;
     EXPECT_NE(r.out.find(want), std::string::npos) << want << "\n" << r.out;
@@ -210,7 +211,8 @@ TEST(MracMoveCli, AStepsSettlingAsJsonAndBadMovesNamed) {
   r = nanomrac::testing::run_command(std::string(MRAC_BIN) + " move --axis y --distance 0.5 2>&1");
   ASSERT_EQ(r.code, 0) << r.out;
   EXPECT_NE(r.out.find("move of axis y by 0.5 um (jerk-limited): settles to +-1 % in "), std::string::npos) << r.out;
-  for (const auto& [args, want] : {std::pair{"--axis z", "--axis = 'z': one of x, y"}, std::pair{"--distance 0", "--distance = 0"},
+  for (const auto& [args, want] : {std::pair{"--axis w", "--axis = 'w': one of x, y, z"},
+                                   std::pair{"--axis z", "--axis = z: the stage has 2 axes (stage.axes = 2 in the configuration)"}, std::pair{"--distance 0", "--distance = 0"},
                                    std::pair{"--distance 80", "beyond axis x's travel [-50, 50] um"},
                                    std::pair{"--jerk -1", "limits.j_um_s3 = -1 must be > 0"}, std::pair{"--band 0", "--band = 0"}}) {
     r = nanomrac::testing::run_command(std::string(MRAC_BIN) + " move " + args + " 2>&1");

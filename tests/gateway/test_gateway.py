@@ -765,6 +765,74 @@ class Scans(StackCase):
         finally:
             st.mrac("lease", "release", lease.stdout.strip(), who="op2")
 
+    def test_a_third_axis_through_the_gateway_equals_mrac_move_and_wave(self):
+        # A stage of three axes applied through the gateway (stage.axes 3, z coupled to x): a
+        # step of z equals `mrac move --axis z` of the same configuration offline; a table on z
+        # (Python and `mrac lab wave --z-table`) equals `mrac wave --z-table`, every axis's
+        # samples; the summary and the streams name three axes. Restored to two axes after.
+        import numpy as np
+        st = self.stack
+        lab = self.admin  # a configuration is the admin's
+        viewer = st.lab("viewer")
+        three = st.path("three.yaml")
+        with open(st.config) as f, open(three, "w") as g:
+            g.write(f.read() + "stage: {axes: 3, coupling: {x_to_z: 0.02, z_to_y: 0.01}}\n")
+        pb = Lab.__init__.__globals__["pb"]
+        tz = [0.1 * i for i in range(7)]
+        try:
+            with lab.lease(ttl_s=60):
+                lab.apply(three)
+                m = lab.move("z", 1.0, step=True)
+                self.assertEqual(m["run"].summary.end, pb.RUN_END_COMPLETED, m["run"].summary.reason)
+                self.assertEqual(m["run"].summary.axes, 3)
+                t = lab.play_tables(x=[0.5, -0.5], z=tz, divider=40, repeats=2)
+                self.assertEqual(t["run"].summary.end, pb.RUN_END_COMPLETED, t["run"].summary.reason)
+            off = json.loads(subprocess.run(
+                [os.path.join(BIN, "mrac"), "move", "--config", three, "--axis", "z", "--step", "--json"],
+                env=st.env, capture_output=True, text=True, check=True, timeout=120).stdout)
+            for k in ("stage", "reference_model", "reference"):
+                self.assertEqual(m["settle_ms"][k], off["settle_ms"][k], "z: %s" % k)
+            self.assertEqual(len(m["samples"]["k"]), off["move"]["samples"])
+            self.assertLess(abs(m["samples"]["y"][-1] - 1.0), 0.01)
+            files = []
+            for name, pts in (("x", [0.5, -0.5]), ("z", tz)):
+                path = st.path("table3-%s.txt" % name)
+                with open(path, "w") as f:
+                    f.write("".join("%r\n" % v for v in pts))
+                files.append(path)
+            csv_path = st.path("offline-wave3.csv")
+            subprocess.run([os.path.join(BIN, "mrac"), "wave", "--config", three, "--x-table", files[0], "--z-table",
+                            files[1], "--divider", "40", "--repeats", "2", "--hold", "30", "--csv", csv_path],
+                           env=st.env, capture_output=True, text=True, check=True, timeout=120)
+            rows = np.loadtxt(csv_path, delimiter=",", skiprows=1)
+            got_y = viewer.samples(t["run"], axis="y")
+            for axis, n, got in (("x", 0, t["x"]), ("y", 1, got_y), ("z", 2, t["z"])):
+                want = rows[rows[:, 2] == n]
+                self.assertEqual(got["gaps"], [], axis)
+                self.assertEqual(got["summary"].axes, 3, axis)
+                self.assertEqual(len(got["k"]), len(want), axis)
+                for col, c in (("r", 3), ("y_m", 4), ("y", 5), ("u", 6)):
+                    self.assertTrue(np.array_equal(got[col], want[:, c]), "axis %s: %s" % (axis, col))
+            self.assertGreater(float(np.max(np.abs(got_y["y"]))), 0.004, "z's coupled motion on y")
+            self.assertGreater(len(viewer.estimates(t["run"], axis="z")["k"]), 0)
+            lease = st.mrac("lease", "acquire", "--ttl", "60", who="op2")
+            self.assertEqual(lease.returncode, 0, lease.stderr)
+            try:
+                r = st.mrac("wave", "--z-table", files[1], "--divider", "40", who="op2")
+                self.assertEqual(r.returncode, 0, r.stderr)
+                self.assertIn("for axis z: 7 points", r.stderr)
+                self.assertIn("completed", r.stdout)
+            finally:
+                st.mrac("lease", "release", lease.stdout.strip(), who="op2")
+        finally:
+            with lab.lease(ttl_s=30):
+                lab.apply(st.config)
+        # Two axes again: z is refused by name, before anything starts.
+        with lab.lease(ttl_s=30):
+            code, details = code_of(lambda: lab.move("z", 1.0, step=True))
+        self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT)
+        self.assertIn("move_axis = z: the stage has 2 axes (stage.axes = 2)", details)
+
     def test_mrac_lab_scan_prints_each_line_and_the_frame(self):
         st = self.stack
         lease = st.mrac("lease", "acquire", "--ttl", "60", who="op2")

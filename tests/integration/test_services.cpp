@@ -418,11 +418,12 @@ namespace {
 bool same(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
 // The ADC samples of axis x and of axis y in which a run through the services differs (bit for
 // bit) from the offline run's `off_y` (each k's x, y); both axes hold off_y.size() samples.
-std::array<std::uint64_t, 2> differing(const nt::RunData& rd, const std::vector<std::array<double, 2>>& off_y) {
-  std::array<std::uint64_t, 2> d{};
+template <std::size_t N>
+std::array<std::uint64_t, N> differing(const nt::RunData& rd, const std::vector<std::array<double, N>>& off_y) {
+  std::array<std::uint64_t, N> d{};
   for (std::uint64_t k = 0; k < off_y.size(); ++k) {
     d[0] += !same(rd.y.at(k), off_y[k][0]);
-    d[1] += !same(rd.y_more[0].at(k), off_y[k][1]);
+    for (std::size_t a = 1; a < N; ++a) d[a] += !same(rd.y_more[a - 1].at(k), off_y[k][a]);
   }
   return d;
 }
@@ -746,6 +747,114 @@ TEST(Scanning, UploadedTablesThroughTheServicesEqualTheOfflineRun) {
   EXPECT_FALSE(bad.accepted());
   EXPECT_NE(text(bad).find("experiment.table_y = 12345: no waveform of that id has been uploaded"), std::string::npos)
       << text(bad);
+  stop_all(d);
+}
+
+// A stage of three axes (stage.axes 3: z the stage section's third axis, coupled to x and to
+// y) through the services over mrac-plant: a table run with tables on x and z (y holding) equals
+// the offline run bit for bit on every axis, and the summary and the estimates name three axes.
+// Then a step of z under a tight guard: the run ends in fault naming axis z, at the offline
+// run's sample. On a stage of two axes, z is refused by name (a move, a table).
+TEST(Scanning, AThreeAxisStageThroughTheServicesEqualsTheOfflineRun) {
+  nt::Stage s(36, nt::Stage::kOpen);
+  nd::Writer<msg::Waveform> upload(s.participant(), nd::topics::kWaveform);
+  auto d = start_all(s, /*plant=*/true);
+  auto cfg = lockstep_config(true);
+  cfg.stage.axes = 3;
+  cfg.stage.coupling[2][0] = 0.02;   // x -> z
+  cfg.stage.coupling[1][2] = 0.01;   // z -> y
+  cfg.stage.axis[2].before.b0 *= 1.1;  // z its own plant, not x's
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  std::vector<double> tx, tz;
+  for (int i = 0; i < 160; ++i) tx.push_back(0.6 * std::sin(2.0 * M_PI * i / 160.0));
+  for (int i = 0; i < 6; ++i) tz.push_back(0.2 * i);
+  nanomrac::sim::WaveformTables tables;
+  for (const auto* t : {&tx, &tz}) {
+    auto m = std::make_unique<msg::Waveform>();
+    m->id(nanomrac::scan::table_id(*t));
+    m->points(static_cast<std::uint32_t>(t->size()));
+    std::copy(t->begin(), t->end(), m->points_um().begin());
+    ASSERT_TRUE(nt::eventually("the waveform reader of every service matched", 20s, [&] { return upload.matched() >= 3; },
+                               [&] { return std::to_string(upload.matched()) + " of 3 readers"; }));
+    ASSERT_TRUE(upload.write(*m));
+    ASSERT_EQ(upload.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(10, 0)),
+              eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK);
+    tables[m->id()] = std::make_shared<const std::vector<double>>(*t);
+  }
+  nl::RunSpec spec = nl::preset("stationary-1");
+  spec.reference = nl::ReferenceKind::kTable;
+  spec.table_x = nanomrac::scan::table_id(tx);
+  spec.table_z = nanomrac::scan::table_id(tz);
+  spec.table_divider = 20;
+  spec.table_repeats = 2;
+  const auto r = s.start_run(spec);
+  ASSERT_TRUE(r.accepted()) << text(r);
+  const auto sum = s.summary(r.run_id(), 120s);
+  ASSERT_TRUE(sum.has_value()) << "no summary";
+  ASSERT_EQ(nanomrac::dds::to_string(sum->end()), "completed") << sum->reason().to_string();
+  EXPECT_EQ(sum->axes(), 3u);
+  nanomrac::sim::SimConfig x = nanomrac::sim::from_config(cfg, spec);
+  x.tables = tables;
+  const nanomrac::sim::ScanConfig sc = nanomrac::sim::scan_config(x);
+  ASSERT_EQ(sc.axes.size(), 3u);
+  std::vector<std::array<double, 3>> off_y, off_r;
+  const nanomrac::sim::ScanResult off = nanomrac::sim::scan(sc, {}, [&](std::uint64_t, const nl::LoopSample* v) {
+    off_y.push_back({v[0].y, v[1].y, v[2].y});
+    off_r.push_back({v[0].r, v[1].r, v[2].r});
+  });
+  ASSERT_FALSE(off.diverged) << off.diverged_what;
+  ASSERT_EQ(sum->samples(), off.samples);
+  const nanomrac::scan::Trajectory traj(sc.trajectory);
+  EXPECT_EQ(off_r[traj.lead_in() + 4 * 20][2], tz[4]) << "axis z's table: its point 4 at its first sample";
+  EXPECT_EQ(off_r[traj.lead_in() + 4 * 20][1], 0.0) << "axis y holds at 0";
+  double y_max = 0.0;  // y moves only as z and x drive it (the coupling)
+  for (const auto& v : off_y) y_max = std::max(y_max, std::abs(v[1]));
+  EXPECT_GT(y_max, 0.004) << "z's and x's coupled motion on y";
+  const nt::RunData rd = s.data(r.run_id(), sum->blocks_published(), 30s);
+  ASSERT_EQ(rd.y.size(), off.samples);
+  ASSERT_EQ(rd.y_more[0].size(), off.samples) << "axis y: samples lost";
+  ASSERT_EQ(rd.y_more[1].size(), off.samples) << "axis z: samples lost";
+  const auto differ = differing(rd, off_y);
+  EXPECT_EQ(differ[0], 0u) << "axis x's ADC samples that differ from the offline run";
+  EXPECT_EQ(differ[1], 0u) << "axis y's";
+  EXPECT_EQ(differ[2], 0u) << "axis z's";
+  EXPECT_FALSE(rd.theta_more[1].empty()) << "no estimate of axis z";
+  // z's guard: a step of z with the error bound tighter than its transient.
+  auto tight = cfg;
+  tight.loop.guard.max_error_um = 0.02;
+  tight.loop.guard.max_error_ms = 0.5;
+  ASSERT_TRUE(s.configure(tight).accepted());
+  nl::RunSpec step = nl::preset("stationary-1");
+  step.reference = nl::ReferenceKind::kMove;
+  step.move_axis = nl::StageAxis::kZ;
+  step.distance_um = 1.0;
+  step.step = true;
+  const auto rf = s.start_run(step);
+  ASSERT_TRUE(rf.accepted()) << text(rf);
+  const auto fs = s.summary(rf.run_id(), 120s);
+  ASSERT_TRUE(fs.has_value());
+  EXPECT_EQ(nanomrac::dds::to_string(fs->end()), "fault");
+  const nanomrac::sim::ScanResult offf = nanomrac::sim::scan(nanomrac::sim::scan_config(nanomrac::sim::from_config(tight, step)));
+  ASSERT_TRUE(offf.diverged);
+  std::string want = offf.diverged_what;  // "axis z: loop: guard: ..."
+  EXPECT_EQ(want.rfind("axis z: loop: guard", 0), 0u) << want;
+  want.erase(want.find("loop: "), 6);
+  EXPECT_EQ(fs->reason().to_string().substr(0, want.size()), want) << "offline: " << offf.diverged_what;
+  ASSERT_TRUE(s.wait_status([](const msg::LoopStatus& v) { return v.state() == msg::STATE_FAULT; }, 10s).has_value());
+  ASSERT_TRUE(s.simple(msg::CMD_CLEAR_FAULT).accepted());
+  // A stage of two axes has no z.
+  auto two = cfg;
+  two.stage.axes = 2;
+  ASSERT_TRUE(s.configure(two).accepted());
+  const auto no_move = s.start_run(step);
+  EXPECT_FALSE(no_move.accepted());
+  EXPECT_NE(text(no_move).find("experiment.move_axis = z: the stage has 2 axes (stage.axes = 2)"), std::string::npos)
+      << text(no_move);
+  const auto no_table = s.start_run(spec);
+  EXPECT_FALSE(no_table.accepted());
+  EXPECT_NE(text(no_table).find("experiment.table_z = " + std::to_string(spec.table_z) + ": the stage has 2 axes"),
+            std::string::npos)
+      << text(no_table);
   stop_all(d);
 }
 

@@ -69,7 +69,7 @@ _RUN_FIELDS = {"reference", "amplitude_um", "fr_hz", "duration_s", "payload_at_s
                "no_payload_change", "adapt", "initial_estimate_scale", "initial_estimate", "clock",
                "lines", "pixels", "frames", "turnaround", "slow_range_um", "slow",
                "move_axis", "distance_um", "velocity_um_s", "acceleration_um_s2", "jerk_um_s3", "step", "hold_s",
-               "settle_band_pct", "table_x", "table_y", "table_divider", "table_repeats", "table_interpolate"}
+               "settle_band_pct", "table_x", "table_y", "table_z", "table_divider", "table_repeats", "table_interpolate"}
 
 
 class Lab:
@@ -213,7 +213,7 @@ class Lab:
             elif k == "slow" and isinstance(v, str):
                 spec.slow = pb.SlowMode.Value("SLOW_MODE_" + v.upper())
             elif k == "move_axis":
-                spec.move_axis = self._axis(v) + 1  # STAGE_AXIS_X = 1, _Y = 2
+                spec.move_axis = self._axis(v) + 1  # STAGE_AXIS_X = 1, _Y = 2, _Z = 3
             else:
                 setattr(spec, k, v)
         return self._mutate("StartRun", pb.StartRunRequest(spec=spec), request_id)
@@ -382,9 +382,10 @@ class Lab:
         return self._mutate("UploadWaveform", pb.UploadWaveformRequest(points_um=pts), request_id)
 
     def play_tables(self, x=None, y=None, divider=1, repeats=1, interpolate=False, hold_s=None, timeout=None,
-                    preset="stationary-1", **fields):
-        """Plays waveform tables on the two-axis stage (a run of reference table) and returns when it
-        ends: {"run": Run, "x": samples of axis x, "y": of axis y} (lab.samples of each). x, y: a
+                    preset="stationary-1", z=None, **fields):
+        """Plays waveform tables on the stage (a run of reference table) and returns when it ends:
+        {"run": Run, "x": samples of axis x, "y": of axis y} (lab.samples of each), and "z" when a
+        table is given for z (a stage of 3 axes: the configuration's stage.axes). x, y, z: a
         Waveform, its id, or a sequence of points (uploaded first); None: the axis holds at 0.
 
         >>> t = lab.play_tables(x=[0.0, 0.5, 1.0, 0.5], divider=400, repeats=5)   # doctest: +SKIP
@@ -401,17 +402,21 @@ class Lab:
             return self.upload_waveform(t).id
         if hold_s is not None:
             fields["hold_s"] = hold_s
+        if z is not None:
+            fields["table_z"] = table_id(z)
         run = self.start_run(preset, reference="table", table_x=table_id(x), table_y=table_id(y),
                              table_divider=divider, table_repeats=repeats, table_interpolate=interpolate, **fields)
         out = {"x": self.samples(run, axis="x"), "y": self.samples(run, axis="y")}
+        if z is not None:
+            out["z"] = self.samples(run, axis="z")
         out["run"] = self.wait(run, timeout=timeout)
         return out
 
     # ---------------------------------------------------------------- moves
     def move(self, axis="x", distance_um=1.0, step=False, velocity_um_s=None, acceleration_um_s2=None,
              jerk_um_s3=None, hold_s=None, settle_band_pct=None, timeout=None, preset="stationary-1", **fields):
-        """Moves one axis of the two-axis stage from 0 by distance_um (a jerk-limited profile
-        under the bounds given, or a step), the other axis holding at 0, and returns when the
+        """Moves one axis of the stage (x, y, or z on a stage of 3 axes) from 0 by distance_um (a
+        jerk-limited profile under the bounds given, or a step), the others holding at 0, and returns when the
         run ends: {"run": Run, "settle_ms": {"stage", "reference_model", "reference"} (NaN: not
         within the hold), "samples": lab.samples(run, axis=axis) of the moved axis}.
 

@@ -6,6 +6,9 @@
 
 #include <cmath>
 #include <cstdio>
+#include <functional>
+#include <stdexcept>
+#include <string>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -26,7 +29,7 @@ scan::RasterSpec raster(int lines, int pixels) {
 }
 
 TEST(Scan, EveryAxisStartsOnTheSameSampleAndTheSlowAxisStepsOnLineStarts) {
-  const ScanConfig c = two_axis_scan(SimConfig{}, raster(6, 64));
+  const ScanConfig c = stage_scan(SimConfig{}, raster(6, 64));
   const scan::Trajectory t(c.trajectory);
   const std::uint64_t k0 = t.lead_in(), L = t.samples_per_line();
   std::vector<double> rx, ry;
@@ -57,7 +60,7 @@ TEST(Scan, EveryAxisStartsOnTheSameSampleAndTheSlowAxisStepsOnLineStarts) {
 // 48 lines of 256 pixels at 50 Hz over 6 um on the 1 um grating: the pitch measured from the
 // image placed at the measured positions within 1 % of the grating's; the figures of merit said.
 TEST(Scan, TheGratingsPitchIsInTheImage) {
-  const ScanConfig c = two_axis_scan(SimConfig{}, raster(48, 256));
+  const ScanConfig c = stage_scan(SimConfig{}, raster(48, 256));
   const ScanResult res = scan(c);
   ASSERT_FALSE(res.diverged) << res.diverged_what;
   ASSERT_EQ(res.frames.size(), 1u);
@@ -82,7 +85,7 @@ TEST(Scan, TheGratingsPitchIsInTheImage) {
 // sensor's) — without them the same scan's images lie ~11 px apart (modulo the grating's
 // 45 px period).
 TEST(Scan, WithTheFeedforwardAndTheDesignsDelaysTraceAndRetraceCoincide) {
-  ScanConfig c = two_axis_scan(SimConfig{}, raster(256, 256));
+  ScanConfig c = stage_scan(SimConfig{}, raster(256, 256));
   c.axes[0].harmonics = 8;
   const scan::Trajectory t(c.trajectory);
   const ScanResult res = scan(c);
@@ -178,6 +181,62 @@ TEST(Scan, AStepSettlesAsTheReferenceModelAndTheStageFollows) {
   }
 }
 
+// A stage of three axes (stage.axes 3): a step of z is z's move, on z's own plant with its design
+// on its own model, while x and y hold; on a stage of two axes, z is refused by name (a move, a
+// table, a waveform).
+TEST(Scan, AThirdAxisMovesOnItsOwnPlantAndATwoAxisStageHasNone) {
+  SimConfig x;
+  x.stage.axes = 3;
+  x.stage.axis[2].before.b0 *= 1.2;
+  const ScanConfig c = axis_move(x, 2, 1.0, kStepLimits, 0.03);
+  ASSERT_EQ(c.axes.size(), 3u);
+  EXPECT_EQ(c.trajectory.axes, 3);
+  EXPECT_EQ(c.axes[2].twin.before.b0, x.stage.axis[2].before.b0);
+  EXPECT_EQ(c.axes[2].experiment.initial_estimate->b0, x.stage.axis[2].before.b0);
+  std::vector<std::array<double, 3>> r, y;
+  const ScanResult res = scan(c, {}, [&](std::uint64_t, const loop::LoopSample* s) {
+    r.push_back({s[0].r, s[1].r, s[2].r});
+    y.push_back({s[0].y, s[1].y, s[2].y});
+  });
+  ASSERT_FALSE(res.diverged) << res.diverged_what;
+  ASSERT_EQ(res.axes.size(), 3u);
+  const std::size_t k0 = scan::Trajectory(c.trajectory).lead_in();
+  EXPECT_EQ(r[k0 + 1][2], 1.0);
+  EXPECT_EQ(r.back()[0], 0.0);
+  EXPECT_EQ(r.back()[1], 0.0);
+  EXPECT_NEAR(y.back()[2], 1.0, 0.01);
+  EXPECT_LT(std::abs(y.back()[0]), 0.01);
+  // The same step offline through the run's keys (scan_config): the same samples.
+  x.experiment.reference = loop::ReferenceKind::kMove;
+  x.experiment.move_axis = loop::StageAxis::kZ;
+  x.experiment.step = true;
+  x.experiment.distance_um = 1.0;
+  std::vector<double> z2;
+  scan(scan_config(x), {}, [&](std::uint64_t, const loop::LoopSample* s) { z2.push_back(s[2].y); });
+  ASSERT_EQ(z2.size(), y.size());
+  for (std::size_t k = 0; k < y.size(); ++k) ASSERT_EQ(z2[k], y[k][2]) << k;
+  // Two axes: no z.
+  x.stage.axes = 2;
+  const auto refused = [](const std::function<void()>& f) {
+    try {
+      f();
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("(accepted)");
+  };
+  EXPECT_EQ(refused([&] { (void)scan_config(x); }), "experiment.move_axis = z: the stage has 2 axes (stage.axes = 2)");
+  x.experiment.reference = loop::ReferenceKind::kTable;
+  x.experiment.table_z = 42;
+  EXPECT_EQ(refused([&] { (void)scan_config(x); }), "experiment.table_z = 42: the stage has 2 axes (stage.axes = 2)");
+  std::array<scan::AxisWave, scan::kMaxAxes> w{};
+  w[2].kind = scan::WaveKind::kMove;
+  w[2].hold_um = 1.0;
+  EXPECT_EQ(refused([&] { (void)axis_waves(x, w, 0.01); }).rfind("axis z: a waveform on a stage of 2 axes", 0), 0u);
+  x.stage.axes = 4;
+  EXPECT_EQ(refused([&] { (void)stage_scan(x, scan::RasterSpec{}); }), "stage.axes = 4 is out of range [2, 3]");
+}
+
 // A line rate the loop cannot follow is refused at configure time: the reference model alone
 // (which the MRC makes y follow) draws the raster's linear part further off than 1 % of the
 // range. Its figure falls with the line rate and with a wider turnaround; on a pure ramp (no
@@ -189,7 +248,7 @@ TEST(Scan, ALineRateTheLoopCannotFollowIsRefusedWithTheReason) {
     scan::RasterSpec r = raster(4, 32);
     r.line_rate_hz = rate;
     r.turnaround = phi;
-    ScanConfig c = two_axis_scan(SimConfig{}, r);
+    ScanConfig c = stage_scan(SimConfig{}, r);
     return reference_model_error_pct(scan::Trajectory(c.trajectory), 0, spec);
   };
   const double e5 = err(5, 0.1), e50 = err(50, 0.1), e100 = err(100, 0.1), e200 = err(200, 0.1), e200w = err(200, 0.3);
@@ -203,7 +262,7 @@ TEST(Scan, ALineRateTheLoopCannotFollowIsRefusedWithTheReason) {
   scan::RasterSpec r = raster(4, 32);
   r.line_rate_hz = 200;
   try {
-    validate(two_axis_scan(SimConfig{}, r));
+    validate(stage_scan(SimConfig{}, r));
     ADD_FAILURE() << "200 Hz taken";
   } catch (const std::invalid_argument& e) {
     const std::string m = e.what();
@@ -211,17 +270,17 @@ TEST(Scan, ALineRateTheLoopCannotFollowIsRefusedWithTheReason) {
     EXPECT_NE(m.find("beyond 1 %"), std::string::npos) << m;
   }
   r.turnaround = 0.3;
-  EXPECT_NO_THROW(validate(two_axis_scan(SimConfig{}, r)));
+  EXPECT_NO_THROW(validate(stage_scan(SimConfig{}, r)));
 }
 
 TEST(Scan, AFaultOnOneAxisStopsEveryAxisAndNamesIt) {
-  ScanConfig c = two_axis_scan(SimConfig{}, raster(8, 64));
+  ScanConfig c = stage_scan(SimConfig{}, raster(8, 64));
   c.axes[1].guard.max_position_um = 2.0;  // the slow axis's rows reach 2.6 um
   const ScanResult res = scan(c);
   ASSERT_TRUE(res.diverged);
   EXPECT_EQ(res.diverged_what.rfind("axis y: loop: guard: position", 0), 0u) << res.diverged_what;
   EXPECT_LT(res.samples, scan::Trajectory(c.trajectory).length());
-  ScanConfig endless = two_axis_scan(SimConfig{}, raster(8, 64));
+  ScanConfig endless = stage_scan(SimConfig{}, raster(8, 64));
   endless.trajectory.raster->frames = 0;
   EXPECT_THROW(scan(endless), std::invalid_argument);
 }

@@ -54,6 +54,37 @@ TEST(Stage, TheFastAxisMovesTheSlowOneByItsCoupling) {
   EXPECT_NEAR(y[0], x_alone, 1e-9 * std::abs(x));
 }
 
+// A stage of three axes (the configuration's stage.axes 3), ideal twins at rest under constant
+// voltages on x and z: y reads c_yx x + c_yz z, z reads its own displacement and c_zx x; z's
+// default plant is the paper's (Table I), with its own noise seed.
+TEST(Stage, AThirdAxisIsCoupledByItsOwnCoefficients) {
+  StageParams p = two_axis_stage();
+  EXPECT_EQ(p.axes, 2);
+  EXPECT_EQ(p.axis[2].before.b0, TwinParams{}.before.b0);
+  EXPECT_NE(p.axis[2].seed, p.axis[0].seed);
+  EXPECT_NE(p.axis[2].seed, p.axis[1].seed);
+  p.axes = 3;
+  p.surface.reset();
+  p.coupling[2][0] = 0.03;   // x -> z
+  p.coupling[1][2] = -0.02;  // z -> y
+  for (int a = 0; a < 3; ++a) p.axis[a].mode = TwinParams::Mode::kIdeal;
+  StageTwin st(p);
+  EXPECT_EQ(st.axes(), 3);
+  const double u[3] = {20.0, 0.0, 10.0};
+  double y[3];
+  for (int k = 0; k < 40000; ++k) {
+    st.read_adc(y);
+    st.write_dac(u);
+  }
+  st.read_adc(y);
+  const double x = st.axis(0).true_position(), z = st.axis(2).true_position();
+  EXPECT_NEAR(z, 10.0 * p.axis[2].before.b0 / p.axis[2].before.a0, 1e-9);  // z's own DC gain
+  EXPECT_NEAR(y[1], 0.01 * x - 0.02 * z, 1e-9 * std::abs(x));
+  EXPECT_NEAR(y[2], z + 0.03 * x, 1e-9 * std::abs(z));
+  EXPECT_NEAR(st.probe_position(2), z + 0.03 * x, 1e-9 * std::abs(z));
+  EXPECT_NEAR(y[0], x + 0.005 * st.axis(1).true_position(), 1e-9 * std::abs(x));
+}
+
 TEST(Stage, TheHeightChannelReadsTheSurfaceWhereTheProbeIs) {
   StageParams p = two_axis_stage();
   SurfaceParams s = *p.surface;
