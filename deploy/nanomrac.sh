@@ -28,7 +28,7 @@ TEST_JOBS="${TEST_JOBS:-4}"
 # python3-grpcio/protobuf/numpy/matplotlib for the Python lab client and its tests, and
 # libzstd/liblz4 for the recordings' chunk compression (MCAP), and fastdds-tools (the
 # discovery server) with iproute2 and nftables for the multi-host test across network
-# namespaces.
+# namespaces, and websocketpp with standalone asio for the gateway's web panel (HTTPS and WebSockets).
 PACKAGES=(
   build-essential cmake ninja-build ccache pkg-config
   libeigen3-dev libspdlog-dev libfmt-dev
@@ -40,11 +40,13 @@ PACKAGES=(
   openssl libssl-dev python3-grpcio python3-protobuf python3-numpy python3-matplotlib
   libzstd-dev liblz4-dev
   fastdds-tools iproute2 nftables
+  libwebsocketpp-dev libasio-dev
 )
 # The test suite's own (`test` only, not the images' builds): Node.js and npm (Debian's,
 # unless an npm is there already: a Node.js distribution's own) for the pinned JavaScript
-# packages of the tests (tests/support/mcap_reader: a standard MCAP reader).
-TEST_PACKAGES=(nodejs)
+# packages of the tests (tests/support/mcap_reader: a standard MCAP reader; web_panel:
+# puppeteer-core), and Debian's Chromium, the browser the web panel's test opens it in.
+TEST_PACKAGES=(nodejs chromium)
 command -v npm >/dev/null || TEST_PACKAGES+=(npm)
 # The container deployment (deploy/compose.sh, the compose test): Debian's Docker engine,
 # docker-compose 1.29 and debootstrap for the local base image (no Docker Hub needed).

@@ -21,9 +21,24 @@ target_link_libraries(mrac-loop PRIVATE mrac_loop_lib)
 find_package(OpenSSL REQUIRED)
 add_library(mrac_gateway_lib STATIC gateway/auth.cpp gateway/lease.cpp gateway/stage_link.cpp gateway/lab_service.cpp gateway/lab_service_config.cpp gateway/lab_service_runs.cpp
             gateway/lab_service_recordings.cpp
-            gateway/recordings.cpp gateway/heavy_work.cpp gateway/stream_pump.cpp)
+            gateway/recordings.cpp gateway/heavy_work.cpp gateway/stream_pump.cpp
+            gateway/web_panel.cpp gateway/web_server.cpp ${CMAKE_CURRENT_BINARY_DIR}/web_assets.cpp)
 target_include_directories(mrac_gateway_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/gateway)
 target_link_libraries(mrac_gateway_lib PUBLIC nanomrac_service_common nanomrac::lab nanomrac::mcap OpenSSL::Crypto)
+# The web panel (gateway/web_panel.hpp): HTTPS and WebSockets on Debian's websocketpp and
+# standalone asio (header-only; websocketpp 0.8 is C++17 code: web_server.cpp alone is built
+# as C++17), its page, script and style embedded at build time (nothing from the internet).
+find_path(WEBSOCKETPP_INCLUDE_DIR websocketpp/server.hpp REQUIRED)
+find_path(ASIO_INCLUDE_DIR asio.hpp REQUIRED)
+set_source_files_properties(gateway/web_server.cpp PROPERTIES COMPILE_OPTIONS "-std=c++17")
+file(GLOB web_files CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/gateway/web/*)
+add_custom_command(OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/web_assets.cpp
+                   COMMAND ${CMAKE_COMMAND} -DOUT=${CMAKE_CURRENT_BINARY_DIR}/web_assets.cpp -DNAMESPACE=nanomrac::gateway::web
+                           -DBASE=${CMAKE_CURRENT_SOURCE_DIR}/gateway/web -P ${PROJECT_SOURCE_DIR}/cmake/embed_files.cmake
+                   DEPENDS ${web_files} ${PROJECT_SOURCE_DIR}/cmake/embed_files.cmake
+                   COMMENT "Embedding the web panel's files" VERBATIM)
+target_include_directories(mrac_gateway_lib PRIVATE ${WEBSOCKETPP_INCLUDE_DIR} ${ASIO_INCLUDE_DIR})
+target_link_libraries(mrac_gateway_lib PRIVATE OpenSSL::SSL)
 add_executable(mrac-gateway gateway/main.cpp)
 target_link_libraries(mrac-gateway PRIVATE mrac_gateway_lib gRPC::grpc++_reflection)
 

@@ -203,6 +203,14 @@ foreach(case EndToEnd Security BadInput Faults Streams Recordings Abuse Scans)
     ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY};NANOMRAC_SOURCE_DIR=${PROJECT_SOURCE_DIR};NANOMRAC_PYTHON_STUBS=${CMAKE_BINARY_DIR}/python;NANOMRAC_TEST_PKI=${NANOMRAC_TEST_PKI}")
 endforeach()
 
+# The web panel (services/gateway/web_panel.hpp): Debian's Chromium, headless, driven by the
+# pinned puppeteer-core (tests/support/web_panel; installed by deploy/nanomrac.sh test).
+add_test(NAME Gateway.WebPanel
+         COMMAND ${NANOMRAC_CHECKED} /usr/bin/python3 -m unittest -v test_web.WebPanel
+         WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/gateway)
+set_tests_properties(Gateway.WebPanel PROPERTIES ${NANOMRAC_CHECKED_PROPERTIES} COST 100 TIMEOUT 1200
+  ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY};NANOMRAC_SOURCE_DIR=${PROJECT_SOURCE_DIR};NANOMRAC_PYTHON_STUBS=${CMAKE_BINARY_DIR}/python;NANOMRAC_TEST_PKI=${NANOMRAC_TEST_PKI};NANOMRAC_NPM_DIR=${CMAKE_BINARY_DIR}/npm")
+
 # The Python client's own logic against a fake gateway (no stack): cheap, every run.
 add_test(NAME PythonClient.Units COMMAND /usr/bin/python3 -m unittest -v test_client_units
          WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/gateway)

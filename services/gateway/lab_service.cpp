@@ -52,6 +52,10 @@ Status LabService::authenticate(grpc::ServerContextBase* ctx, Role need, Caller&
                                 const std::string& request_id) const {
   Status st = check_token(ctx, need, out);
   if (st.ok()) return st;
+  return refused(out, st, method, request_id);
+}
+
+Status LabService::refused(Caller& out, Status st, const char* method, const std::string& request_id) const {
   // Every refused call is audited (the log line always; the DDS audit topic, whose history
   // keeps the last 256 entries, only for the first few failures of a client host in the
   // window and for a lockout, so that unauthenticated calls cannot flush it).
@@ -71,18 +75,27 @@ Status LabService::authenticate(grpc::ServerContextBase* ctx, Role need, Caller&
 }
 
 Status LabService::check_token(grpc::ServerContextBase* ctx, Role need, Caller& out) const {
-  out.peer = ctx->peer().substr(0, 64);
+  const auto& md = ctx->client_metadata();
+  std::string peer = ctx->peer();
+  // The web panel's in-process calls name the browser's address (never a remote caller's claim).
+  if (peer.rfind("inproc", 0) == 0)
+    if (const auto w = md.find(kWebPeerKey); w != md.end()) peer = "web:" + std::string(w->second.data(), w->second.size());
+  const auto it = md.find("authorization");
+  return check_header(peer, md.count("authorization"),
+                      it == md.end() ? std::string_view() : std::string_view(it->second.data(), it->second.size()), need,
+                      out);
+}
+
+Status LabService::check_header(const std::string& peer, std::size_t headers, std::string_view header, Role need,
+                                Caller& out) const {
+  out.peer = peer.substr(0, 64);
   if (const double s = guard_.locked_for(peer_host(out.peer)); s > 0) {
     out.locked_out = true;
     return {StatusCode::UNAUTHENTICATED, "locked out for " + std::to_string(static_cast<int>(s) + 1) +
                                              " s more: too many failed authentications from " + peer_host(out.peer)};
   }
-  const auto& md = ctx->client_metadata();
-  const auto it = md.find("authorization");
-  if (it == md.end())
-    return {StatusCode::UNAUTHENTICATED, "no token: send 'authorization: Bearer <token>' metadata"};
-  if (md.count("authorization") != 1) return {StatusCode::UNAUTHENTICATED, "more than one authorization header"};
-  const std::string_view header(it->second.data(), it->second.size());
+  if (headers == 0) return {StatusCode::UNAUTHENTICATED, "no token: send 'authorization: Bearer <token>' metadata"};
+  if (headers != 1) return {StatusCode::UNAUTHENTICATED, "more than one authorization header"};
   const std::string_view token = bearer_token(header);
   if (token.empty()) return {StatusCode::UNAUTHENTICATED, "the authorization header is not 'Bearer <token>'"};
   const auto who = tokens_.find(token);
@@ -92,6 +105,16 @@ Status LabService::check_token(grpc::ServerContextBase* ctx, Role need, Caller& 
     return {StatusCode::PERMISSION_DENIED, "'" + who->name + "' has the role " + to_string(who->role) +
                                                "; this call needs " + to_string(need)};
   return Status::OK;
+}
+
+Status LabService::web_login(std::string_view token, const std::string& peer, Identity& who) const {
+  Caller c;
+  const std::string header = "Bearer " + std::string(token);
+  Status st = check_header(peer, 1, header, Role::kViewer, c);
+  if (!st.ok()) return refused(c, st, "WebLogin", "");
+  who = c.who;
+  audit(c, "WebLogin", "", st, Outcome{"a web panel session"}, false);
+  return st;
 }
 
 void LabService::audit(const Caller& c, const char* method, const std::string& request_id, const Status& st,

@@ -98,6 +98,14 @@ class LabService final : public LabBase {
   grpc::Status BreakLease(grpc::ServerContext*, const v1::BreakLeaseRequest*, v1::Lease*) override;
   grpc::Status GetLease(grpc::ServerContext*, const v1::GetLeaseRequest*, v1::Lease*) override;
 
+  /// The web panel's login (web_panel.hpp): `token` checked as a call's bearer token is, by
+  /// the same token store, counted against `peer`'s host on failure (the same lockout) and
+  /// audited as method "WebLogin". OK: `who` is the token's identity (any role).
+  grpc::Status web_login(std::string_view token, const std::string& peer, Identity& who) const;
+  /// The metadata key the web panel names its browser's address with, on its in-process calls
+  /// (taken as the caller's peer only from an in-process caller: audit and lockout by host).
+  static constexpr const char* kWebPeerKey = "x-nanomrac-web-peer";
+
  private:
   struct Caller {
     Identity who;
@@ -115,6 +123,11 @@ class LabService final : public LabBase {
   grpc::Status authenticate(grpc::ServerContextBase* ctx, Role need, Caller& out, const char* method = "read",
                             const std::string& request_id = "") const;
   grpc::Status check_token(grpc::ServerContextBase* ctx, Role need, Caller& out) const;
+  /// check_token's rules on a peer and the authorization header(s) it sent.
+  grpc::Status check_header(const std::string& peer, std::size_t headers, std::string_view authorization, Role need,
+                            Caller& out) const;
+  /// authenticate's audit and lockout of a refusal `st`.
+  grpc::Status refused(Caller& out, grpc::Status st, const char* method, const std::string& request_id) const;
   template <typename Resp, typename Body>
   grpc::Status mutate(grpc::ServerContext* ctx, const char* method, Role need, bool need_lease,
                       const std::string& request_id, Resp* resp, Body&& body, bool urgent = false);

@@ -22,6 +22,7 @@
 #include "lab_service.hpp"
 #include "managed_node.hpp"
 #include "service_main.hpp"
+#include "web_panel.hpp"
 
 namespace {
 
@@ -75,6 +76,7 @@ std::shared_ptr<grpc::ServerCredentials> credentials(bool insecure, const std::s
 /// bad token file or TLS setting exits 2 naming the flag, as a bad key does).
 struct Options {
   std::string listen = "127.0.0.1:50051", cert, key, client_ca, tokens_path, port_file, recordings;
+  std::string web_listen, web_port_file;  // the web panel (web_panel.hpp): off unless given
   bool insecure = false;
   int max_message = 4 * 1024 * 1024;
   int lockout_s = 60, window_s = 60;
@@ -105,6 +107,9 @@ struct Options {
     app.add_option("--auth-lockout-s", lockout_s, "how long a locked-out host is refused (s), a valid token too")
         ->capture_default_str()
         ->check(CLI::Range(1, 86400));
+    app.add_option("--web-listen", web_listen,
+                   "address:port of the web panel (HTTPS with --tls-cert/--tls-key; port 0: any free one); none: no panel");
+    app.add_option("--web-port-file", web_port_file, "write the web panel's port to this file once serving");
     app.add_option("--recordings", recordings,
                    "mrac-recorder's directory (shared with it): ListRecordings, GetRecording, DownloadRecording");
   }
@@ -112,6 +117,13 @@ struct Options {
     tokens = nanomrac::gateway::TokenStore::load(tokens_path);
     token_count = tokens.size();
     creds = credentials(insecure, listen, cert, key, client_ca);
+    if (!web_listen.empty() && (cert.empty() || key.empty()))
+      throw std::invalid_argument("--web-listen " + web_listen +
+                                  ": the web panel is served over HTTPS only: it needs --tls-cert and --tls-key");
+    if (!web_listen.empty()) {
+      read_file("--tls-cert", cert);
+      read_file("--tls-key", key);
+    }
     limits.auth.window = std::chrono::seconds(window_s);
     limits.auth.lockout = std::chrono::seconds(lockout_s);
   }
@@ -151,6 +163,19 @@ class GatewayNode : public nanomrac::services::ManagedNode {
     }
     spdlog::info("mrac-gateway: domain {}, serving nanomrac.lab.v1 on {} (port {}, {}), {} tokens", part.domain(),
                  o.listen, port, o.insecure ? "plaintext" : o.client_ca.empty() ? "TLS" : "mutual TLS", o.token_count);
+    if (!o.web_listen.empty()) {
+      nanomrac::gateway::WebOptions w;
+      w.listen = o.web_listen;
+      w.cert = o.cert;
+      w.key = o.key;
+      grpc::ChannelArguments args;
+      args.SetMaxReceiveMessageSize(16 * 1024 * 1024);
+      web_ = std::make_unique<nanomrac::gateway::WebPanel>(link_, service_, server_->InProcessChannel(args), w);
+      if (!o.web_port_file.empty()) {
+        std::ofstream(o.web_port_file + ".tmp") << web_->port() << "\n";
+        std::rename((o.web_port_file + ".tmp").c_str(), o.web_port_file.c_str());
+      }
+    }
     health_ = server_->GetHealthCheckService();
     health_->SetServingStatus(false);
     said_why_ = std::chrono::steady_clock::now();
@@ -181,6 +206,7 @@ class GatewayNode : public nanomrac::services::ManagedNode {
   void shutdown() {
     set_state(nanomrac::msg::STATE_FINALIZED, "shutting down");
     service_.stop();
+    web_.reset();  // its live connections end; its in-process calls before the server's shutdown
     health_->Shutdown();
     server_->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(2));
     server_->Wait();
@@ -203,6 +229,7 @@ class GatewayNode : public nanomrac::services::ManagedNode {
   nanomrac::gateway::StageLink link_;
   nanomrac::gateway::LabService service_;
   std::unique_ptr<grpc::Server> server_;
+  std::unique_ptr<nanomrac::gateway::WebPanel> web_;
   grpc::HealthCheckServiceInterface* health_ = nullptr;
   bool serving_ = false;
   std::chrono::steady_clock::time_point said_why_;

@@ -1,0 +1,383 @@
+'use strict';
+// The stage's web panel (services/gateway/web_panel.hpp, docs/web.md). Live data from
+// /ws/live: each 5 ms block of the axis shown as its min/max envelope [k0, n, r_lo, r_hi, y_lo,
+// y_hi, ym_lo, ym_hi, e_lo, e_hi], the estimates [k, b0, a1, a0], and the stage's status. The
+// plots merge envelopes into pixel columns (every sample inside its column's band). Controls
+// are the gRPC API's calls (POST /api/v1/{Method}); the gateway decides what a role may do:
+// a viewer sees no controls, and a call the page makes anyway is refused by the server, its
+// reason shown. window.nanomracPanel lets a test read what the page holds and what it drew.
+
+const FS_DEFAULT = 40000;
+const KEEP_S = 600;                       // envelopes kept: 10 minutes
+const P = {
+  env: [], est: [], run: 0, axis: 0, status: null, me: null, lease: null, lost: 0,
+  fs: FS_DEFAULT, windowS: 10, draws: 0, drawTimes: [], plotted: [], plant: null, messages: [],
+  scan: {run: 0, lines: [], pixels: 0, rows: 0},
+};
+
+function $(id) { return document.getElementById(id); }
+function say(text, isError = true) {
+  const m = $('message');
+  m.textContent = text;
+  m.className = isError ? 'error' : '';
+  P.messages.push(text);
+}
+function requestId() {
+  return (crypto.randomUUID ? crypto.randomUUID() : String(Date.now()) + Math.random()).slice(0, 64);
+}
+
+// A unary call of nanomrac.lab.v1.Lab through the gateway (JSON in and out).
+async function api(method, body = {}) {
+  const r = await fetch('/api/v1/' + method, {
+    method: 'POST',
+    headers: {'Content-Type': 'application/json', 'X-Requested-With': 'nanomrac'},
+    body: JSON.stringify(body),
+  });
+  const j = await r.json().catch(() => ({}));
+  if (!r.ok) {
+    const e = new Error(method + ': ' + (j.code || r.status) + ': ' + (j.message || r.statusText));
+    e.code = j.code;
+    throw e;
+  }
+  return j;
+}
+async function control(method, body) {
+  try {
+    const j = await api(method, body);
+    say(method + ': done', false);
+    return j;
+  } catch (e) {
+    say(e.message);
+    return null;
+  }
+}
+
+// ---------------------------------------------------------------- live data
+function connect() {
+  const ws = new WebSocket('wss://' + location.host + '/ws/live');
+  ws.onopen = () => ws.send(JSON.stringify({axis: P.axis}));
+  ws.onmessage = (ev) => {
+    const m = JSON.parse(ev.data);
+    if (m.t === 'run') {
+      P.run = m.run;
+      P.env = [];
+      P.est = [];
+    } else if (m.t === 'data') {
+      if (m.run !== P.run || m.axis !== P.axis) return;
+      for (const e of m.env) P.env.push(e);
+      for (const e of m.est) P.est.push(e);
+      if (m.gap) P.lost += m.gap.samples;
+      const keep = KEEP_S * P.fs / 200;
+      if (P.env.length > 1.1 * keep) P.env.splice(0, P.env.length - keep);
+      if (P.est.length > 1.1 * keep) P.est.splice(0, P.est.length - keep);
+    } else if (m.t === 'status') {
+      P.status = m.status;
+      showStatus(m.status);
+    } else if (m.t === 'error') {
+      say(m.code + ': ' + m.message);
+    }
+  };
+  ws.onclose = () => setTimeout(connect, 1000);
+  P.ws = ws;
+}
+
+function showStatus(s) {
+  const state = (s.state || '').replace('STATE_', '').toLowerCase();
+  const b = $('state');
+  b.textContent = state + (s.fault && s.fault !== 'FAULT_NONE' ? ' (' + s.fault.replace('FAULT_', '').toLowerCase() + ')' : '');
+  b.className = 'badge ' + state;
+  $('reason').textContent = s.reason || '';
+  $('run').textContent = s.run ? s.run + (s.run_active ? ' (active)' : '') : '—';
+  $('time').textContent = Number(s.run_time_s).toFixed(2) + ' s';
+  $('rmse').textContent = (1000 * s.rmse_um).toFixed(2) + ' nm';
+  $('maxerr').textContent = (1000 * s.max_err_um).toFixed(2) + ' nm';
+  const c = s.counters || {};
+  $('applied').textContent = c.theta_sequence || 0;
+  $('refused').textContent = c.theta_refusals || 0;
+  const late = (c.late_histogram || []).map(Number);
+  $('late').textContent = late.length ? late.slice(1).reduce((a, b) => a + b, 0) + ' of ' +
+      late.reduce((a, b) => a + b, 0) + ' (>= 1 us late); overruns ' + (c.overruns || 0) : '—';
+  $('estimator').textContent = s.estimator_alive ? 'alive' : 'not heard';
+  const l = s.lease || {};
+  $('lease').textContent = l.held ? l.holder + ' (' + Math.round(l.expires_in_s) + ' s)' : 'free';
+  $('lost').textContent = P.lost;
+}
+
+// ---------------------------------------------------------------- plots
+// The envelopes of the window merged into columns of the canvas: [{k0, k1, lo[4], hi[4]}].
+function columns(width) {
+  const env = P.env;
+  if (!env.length) return [];
+  const last = env[env.length - 1];
+  const kEnd = last[0] + last[1];
+  const span = P.windowS * P.fs;
+  const kStart = kEnd - span;
+  const cols = [];
+  let cur = null;
+  for (let i = env.length - 1; i >= 0; --i) {
+    const e = env[i];
+    if (e[0] + e[1] <= kStart) break;
+    const c = Math.floor((e[0] - kStart) / span * width);
+    if (!cur || cur.c !== c) {
+      if (cur) cols.push(cur);
+      cur = {c, k0: e[0], k1: e[0] + e[1], lo: [e[2], e[4], e[6], e[8]], hi: [e[3], e[5], e[7], e[9]]};
+    } else {
+      cur.k0 = e[0];
+      for (let ch = 0; ch < 4; ++ch) {
+        cur.lo[ch] = Math.min(cur.lo[ch], e[2 + 2 * ch]);
+        cur.hi[ch] = Math.max(cur.hi[ch], e[3 + 2 * ch]);
+      }
+    }
+  }
+  if (cur) cols.push(cur);
+  cols.reverse();
+  return cols.map((c) => ({...c, kStart, span}));
+}
+
+function range(cols, chans) {
+  let lo = Infinity, hi = -Infinity;
+  for (const c of cols) for (const ch of chans) { lo = Math.min(lo, c.lo[ch]); hi = Math.max(hi, c.hi[ch]); }
+  if (!isFinite(lo)) return [-1, 1];
+  if (hi - lo < 1e-9) { lo -= 1e-3; hi += 1e-3; }
+  const pad = 0.05 * (hi - lo);
+  return [lo - pad, hi + pad];
+}
+
+function axes(g, w, h, lo, hi, label) {
+  g.clearRect(0, 0, w, h);
+  g.strokeStyle = '#ddd';
+  g.fillStyle = '#777';
+  g.font = '11px sans-serif';
+  for (let i = 0; i <= 4; ++i) {
+    const y = h - (i / 4) * h;
+    g.beginPath(); g.moveTo(0, y); g.lineTo(w, y); g.stroke();
+    g.fillText((lo + (i / 4) * (hi - lo)).toPrecision(3) + (label || ''), 2, Math.max(10, y - 2));
+  }
+}
+
+function drawBands(canvas, cols, chans, colours) {
+  const g = canvas.getContext('2d');
+  const w = canvas.width, h = canvas.height;
+  const [lo, hi] = range(cols, chans);
+  axes(g, w, h, lo, hi, ' um');
+  const ys = (v) => h - (v - lo) / (hi - lo) * h;
+  chans.forEach((ch, i) => {
+    g.fillStyle = colours[i];
+    for (const c of cols) {
+      const x0 = (c.k0 - c.kStart) / c.span * w, x1 = (c.k1 - c.kStart) / c.span * w;
+      const top = ys(c.hi[ch]), bottom = ys(c.lo[ch]);
+      g.fillRect(x0, top, Math.max(1, x1 - x0), Math.max(1, bottom - top));
+    }
+  });
+}
+
+function drawEstimates(canvas) {
+  const g = canvas.getContext('2d');
+  const w = canvas.width, h = canvas.height;
+  g.clearRect(0, 0, w, h);
+  if (!P.est.length || !P.plant) return;
+  const kEnd = P.est[P.est.length - 1][0];
+  const span = Math.max(P.windowS, 1) * P.fs;
+  const names = ['b0', 'a1', 'a0'], colours = ['#c33', '#36c', '#393'];
+  const ref = P.plant.before;
+  // Each estimate over the stage's value without the payload (1 = that value).
+  let lo = Infinity, hi = -Infinity;
+  const pts = P.est.filter((e) => e[0] > kEnd - span);
+  for (const e of pts) for (let i = 0; i < 3; ++i) { const v = e[1 + i] / ref[names[i]]; lo = Math.min(lo, v); hi = Math.max(hi, v); }
+  for (const p of [P.plant.before, P.plant.after])
+    for (const n of names) { const v = p[n] / ref[n]; lo = Math.min(lo, v); hi = Math.max(hi, v); }
+  const pad = 0.05 * (hi - lo || 1);
+  lo -= pad; hi += pad;
+  axes(g, w, h, lo, hi, '');
+  const ys = (v) => h - (v - lo) / (hi - lo) * h;
+  const xs = (k) => (k - (kEnd - span)) / span * w;
+  names.forEach((n, i) => {
+    g.strokeStyle = colours[i];
+    g.setLineDash([4, 4]);
+    for (const p of [P.plant.before, P.plant.after]) {
+      g.beginPath(); g.moveTo(0, ys(p[n] / ref[n])); g.lineTo(w, ys(p[n] / ref[n])); g.stroke();
+    }
+    g.setLineDash([]);
+    g.beginPath();
+    pts.forEach((e, j) => { const x = xs(e[0]), y = ys(e[1 + i] / ref[n]); if (j) g.lineTo(x, y); else g.moveTo(x, y); });
+    g.stroke();
+    g.fillStyle = colours[i];
+    g.fillText(n, w - 40, 14 + 13 * i);
+  });
+}
+
+function drawScan() {
+  const sc = P.scan;
+  if (!sc.lines.length) return;
+  for (const [id, key] of [['scan-trace', 'trace_meas'], ['scan-retrace', 'retrace_meas']]) {
+    const canvas = $(id);
+    const g = canvas.getContext('2d');
+    const px = sc.lines[0][key].length, rows = sc.rows;
+    if (canvas.width !== px || canvas.height !== rows) { canvas.width = px; canvas.height = rows; }
+    let lo = Infinity, hi = -Infinity;
+    for (const l of sc.lines) for (const v of l[key]) if (typeof v === 'number') { lo = Math.min(lo, v); hi = Math.max(hi, v); }
+    const img = g.createImageData(px, rows);
+    for (const l of sc.lines) {
+      const r = rows - 1 - l.row;
+      l[key].forEach((v, i) => {
+        const q = typeof v === 'number' && hi > lo ? Math.round(255 * (v - lo) / (hi - lo)) : 0;
+        const o = 4 * (r * px + i);
+        img.data[o] = q; img.data[o + 1] = Math.round(0.8 * q); img.data[o + 2] = 60; img.data[o + 3] = 255;
+      });
+    }
+    g.putImageData(img, 0, 0);
+  }
+}
+
+function frame(now) {
+  const track = $('plot-track'), error = $('plot-error');
+  const cols = columns(track.width);
+  P.plotted = cols;
+  drawBands(track, cols, [0, 2, 1], ['#aaa', '#36c', '#c33']);
+  drawBands(error, cols, [3], ['#c33']);
+  drawEstimates($('plot-est'));
+  drawScan();
+  P.draws += 1;
+  P.drawTimes.push(now);
+  while (P.drawTimes.length && now - P.drawTimes[0] > 1000) P.drawTimes.shift();
+  $('fps').textContent = P.drawTimes.length + ' frames/s';
+  requestAnimationFrame(frame);
+}
+
+// ---------------------------------------------------------------- lists, scans, controls
+async function refreshLists() {
+  try {
+    const runs = await api('ListRuns', {page_size: 20});
+    $('run-list').replaceChildren(...(runs.runs || []).map((r) => {
+      const tr = document.createElement('tr');
+      const s = r.summary || {};
+      for (const v of [r.name, (r.spec || {}).preset || '', r.active ? 'active' : (s.end || '').replace('RUN_END_', '').toLowerCase(),
+        s.samples || '', s.rmse_um !== undefined && !r.active ? Number(s.rmse_um).toPrecision(4) : '', s.reason || '']) {
+        const td = document.createElement('td');
+        td.textContent = v;
+        tr.append(td);
+      }
+      return tr;
+    }));
+    const recs = await api('ListRecordings', {page_size: 20}).catch(() => ({recordings: []}));
+    $('recording-list').replaceChildren(...(recs.recordings || []).map((r) => {
+      const tr = document.createElement('tr');
+      const a = document.createElement('a');
+      a.href = '/api/recordings/' + encodeURIComponent(r.file_name);
+      a.textContent = r.file_name;
+      a.download = r.file_name;
+      const cells = [a, String(r.size_bytes), r.complete ? 'yes' : (r.recording ? 'recording' : 'no')];
+      for (const v of cells) { const td = document.createElement('td'); td.append(v); tr.append(td); }
+      return tr;
+    }));
+  } catch (e) {
+    say(e.message);
+  }
+}
+
+async function refreshScan() {
+  const s = P.status;
+  if (!s || !s.run) return;
+  try {
+    const run = await api('GetRun', {name: s.run});
+    if (((run.spec || {}).reference || '') !== 'REFERENCE_RASTER') { $('scan-figure').hidden = true; return; }
+    $('scan-figure').hidden = false;
+    if (P.scan.run !== run.run_id) P.scan = {run: run.run_id, lines: [], rows: (run.spec || {}).lines || 1};
+    const sc = await api('GetScan', {run: s.run, lines: true, from_line: P.scan.lines.length});
+    for (const l of sc.lines || []) P.scan.lines.push(l);
+    const rows = Number((run.spec || {}).lines || 1);
+    P.scan.rows = rows;
+    P.scan.lines = P.scan.lines.filter((l) => Number(l.frame || 0) === Number((P.scan.lines.at(-1) || {}).frame || 0));
+    $('scan-caption').textContent = 'scan ' + s.run + ': line ' + (sc.lines_done || 0) + ' of ' + (sc.lines_total || 0) +
+        ', trace and retrace by measured position';
+  } catch (e) {
+    // not a scan, or gone: nothing to draw
+  }
+}
+
+async function plantOf(axis) {
+  const r = await fetch('/api/plant?axis=' + axis, {headers: {'X-Requested-With': 'nanomrac'}});
+  if (r.ok) P.plant = await r.json();
+}
+
+function leaseLoop() {
+  setInterval(async () => {
+    if (!P.lease) return;
+    try {
+      await api('RenewLease', {lease_id: P.lease, ttl_s: 30});
+    } catch (e) {
+      P.lease = null;
+      say('the lease was lost: ' + e.message);
+    }
+  }, 10000);
+}
+
+function wireControls() {
+  $('lease-take').onclick = async () => {
+    const l = await control('AcquireLease', {ttl_s: 30});
+    if (l) P.lease = l.lease_id;
+  };
+  $('lease-release').onclick = async () => {
+    if (P.lease) await control('ReleaseLease', {lease_id: P.lease});
+    P.lease = null;
+  };
+  $('start').onclick = () => control('StartRun', {request_id: requestId(),
+    spec: {preset: $('preset').value, duration_s: Number($('duration').value)}});
+  $('stop').onclick = () => control('StopRun', {request_id: requestId()});
+  $('abort').onclick = () => control('Abort', {request_id: requestId()});
+  $('payload-on').onclick = () => control('SetPayload', {request_id: requestId(), payload: true});
+  $('payload-off').onclick = () => control('SetPayload', {request_id: requestId(), payload: false});
+  $('scan').onclick = () => control('StartRun', {request_id: requestId(), spec: {preset: 'stationary-1',
+    reference: 'REFERENCE_RASTER', lines: Number($('scan-lines').value), pixels: Number($('scan-pixels').value),
+    fr_hz: Number($('scan-rate').value), frames: 1}});
+  window.addEventListener('pagehide', () => {
+    if (P.lease) navigator.sendBeacon && fetch('/api/v1/ReleaseLease', {method: 'POST', keepalive: true,
+      headers: {'Content-Type': 'application/json', 'X-Requested-With': 'nanomrac'}, body: JSON.stringify({lease_id: P.lease})});
+  });
+}
+
+async function main() {
+  const r = await fetch('/api/me');
+  if (!r.ok) { location.href = '/login'; return; }
+  P.me = await r.json();
+  $('me').textContent = P.me.name + ' (' + P.me.role + ')';
+  $('controls').hidden = P.me.role === 'viewer';
+  $('logout').onclick = async () => {
+    await fetch('/api/logout', {method: 'POST', headers: {'X-Requested-With': 'nanomrac'}});
+    location.href = '/login';
+  };
+  $('window').onchange = () => { P.windowS = Number($('window').value); };
+  P.windowS = Number($('window').value);
+  $('axis').onchange = () => {
+    P.axis = Number($('axis').value);
+    P.env = []; P.est = []; P.run = 0;
+    if (P.ws && P.ws.readyState === 1) P.ws.send(JSON.stringify({axis: P.axis}));
+    plantOf(P.axis);
+  };
+  try {
+    const cfg = await api('GetConfig', {});
+    if (cfg.design && cfg.design.fs) P.fs = Number(cfg.design.fs);
+  } catch (e) { /* the loop unconfigured: the default rate */ }
+  await plantOf(0);
+  wireControls();
+  leaseLoop();
+  connect();
+  refreshLists();
+  setInterval(refreshLists, 3000);
+  setInterval(refreshScan, 500);
+  requestAnimationFrame(frame);
+}
+
+window.nanomracPanel = {
+  envelopes: () => P.env.slice(),
+  estimates: () => P.est.slice(),
+  plotted: () => P.plotted.map((c) => ({k0: c.k0, k1: c.k1, lo: c.lo.slice(), hi: c.hi.slice()})),
+  status: () => P.status,
+  run: () => P.run,
+  framesPerSecond: () => P.drawTimes.length,
+  draws: () => P.draws,
+  messages: () => P.messages.slice(),
+  call: api,
+  control,
+};
+main();

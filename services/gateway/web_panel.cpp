@@ -1,0 +1,588 @@
+#include "web_panel.hpp"
+
+#include <openssl/rand.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <future>
+#include <map>
+#include <mutex>
+#include <set>
+#include <stdexcept>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <google/protobuf/util/json_util.h>
+#include <grpcpp/generic/generic_stub.h>
+#include <grpcpp/grpcpp.h>
+#include <spdlog/spdlog.h>
+
+#include "dds/convert.hpp"
+#include "envelope.hpp"
+#include "lab_service.hpp"
+#include "stage_link.hpp"
+#include "twin/twin.hpp"
+#include "web_assets.hpp"
+#include "web_server.hpp"
+
+namespace nanomrac::gateway {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+constexpr const char* kCookie = "nanomrac_session";
+constexpr std::size_t kMaxBody = 1 << 20;
+constexpr std::size_t kMaxSessions = 1024;
+
+std::string num(double v) {
+  if (!std::isfinite(v)) return "null";
+  char b[32];
+  std::snprintf(b, sizeof b, "%.17g", v);
+  return b;
+}
+
+std::string json_string(std::string_view s) {
+  std::string o = "\"";
+  for (const char ch : s) {
+    const auto c = static_cast<unsigned char>(ch);
+    if (c == '"' || c == '\\') {
+      o += '\\';
+      o += ch;
+    } else if (c < 0x20) {
+      char b[8];
+      std::snprintf(b, sizeof b, "\\u%04x", c);
+      o += b;
+    } else {
+      o += ch;
+    }
+  }
+  return o + "\"";
+}
+
+std::string random_id() {
+  unsigned char b[24];
+  if (RAND_bytes(b, sizeof b) != 1) throw std::runtime_error("web panel: no random bytes for a session id (OpenSSL)");
+  static const char* hex = "0123456789abcdef";
+  std::string s;
+  for (unsigned char c : b) {
+    s += hex[c >> 4];
+    s += hex[c & 15];
+  }
+  return s;
+}
+
+int http_status_of(grpc::StatusCode c) {
+  switch (c) {
+    case grpc::StatusCode::OK: return 200;
+    case grpc::StatusCode::INVALID_ARGUMENT:
+    case grpc::StatusCode::OUT_OF_RANGE: return 400;
+    case grpc::StatusCode::UNAUTHENTICATED: return 401;
+    case grpc::StatusCode::PERMISSION_DENIED: return 403;
+    case grpc::StatusCode::NOT_FOUND: return 404;
+    case grpc::StatusCode::ALREADY_EXISTS:
+    case grpc::StatusCode::ABORTED:
+    case grpc::StatusCode::FAILED_PRECONDITION: return 409;
+    case grpc::StatusCode::RESOURCE_EXHAUSTED: return 429;
+    case grpc::StatusCode::UNIMPLEMENTED: return 501;
+    case grpc::StatusCode::UNAVAILABLE: return 503;
+    case grpc::StatusCode::DEADLINE_EXCEEDED: return 504;
+    default: return 500;
+  }
+}
+
+const char* code_text(grpc::StatusCode c) {
+  switch (c) {
+    case grpc::StatusCode::OK: return "OK";
+    case grpc::StatusCode::CANCELLED: return "CANCELLED";
+    case grpc::StatusCode::INVALID_ARGUMENT: return "INVALID_ARGUMENT";
+    case grpc::StatusCode::DEADLINE_EXCEEDED: return "DEADLINE_EXCEEDED";
+    case grpc::StatusCode::NOT_FOUND: return "NOT_FOUND";
+    case grpc::StatusCode::ALREADY_EXISTS: return "ALREADY_EXISTS";
+    case grpc::StatusCode::PERMISSION_DENIED: return "PERMISSION_DENIED";
+    case grpc::StatusCode::RESOURCE_EXHAUSTED: return "RESOURCE_EXHAUSTED";
+    case grpc::StatusCode::FAILED_PRECONDITION: return "FAILED_PRECONDITION";
+    case grpc::StatusCode::ABORTED: return "ABORTED";
+    case grpc::StatusCode::OUT_OF_RANGE: return "OUT_OF_RANGE";
+    case grpc::StatusCode::UNIMPLEMENTED: return "UNIMPLEMENTED";
+    case grpc::StatusCode::UNAVAILABLE: return "UNAVAILABLE";
+    case grpc::StatusCode::UNAUTHENTICATED: return "UNAUTHENTICATED";
+    default: return "INTERNAL";
+  }
+}
+
+// Every response: no caching of anything authenticated, no framing, no sniffing, scripts and
+// styles from this host only.
+void secure(HttpResponse& r) {
+  r.headers.emplace_back("Cache-Control", "no-store");
+  r.headers.emplace_back("X-Content-Type-Options", "nosniff");
+  r.headers.emplace_back("X-Frame-Options", "DENY");
+  r.headers.emplace_back("Referrer-Policy", "no-referrer");
+  r.headers.emplace_back("Strict-Transport-Security", "max-age=31536000");
+  r.headers.emplace_back("Content-Security-Policy",
+                         "default-src 'self'; connect-src 'self'; img-src 'self' data: blob:; frame-ancestors 'none'; "
+                         "base-uri 'none'; form-action 'self'");
+}
+
+HttpResponse reply(int status, const char* mime, std::string body) {
+  HttpResponse r;
+  r.status = status;
+  r.content_type = mime;
+  r.body = std::move(body);
+  return r;
+}
+
+HttpResponse error_reply(int status, const std::string& code, const std::string& message) {
+  return reply(status, "application/json", "{\"code\":" + json_string(code) + ",\"message\":" + json_string(message) + "}");
+}
+
+std::string cookie_value(const std::string& cookies, const std::string& name) {
+  std::size_t at = 0;
+  while (at < cookies.size()) {
+    while (at < cookies.size() && (cookies[at] == ' ' || cookies[at] == ';')) ++at;
+    const std::size_t end = cookies.find(';', at);
+    const std::string part = cookies.substr(at, end == std::string::npos ? std::string::npos : end - at);
+    if (part.rfind(name + "=", 0) == 0) return part.substr(name.size() + 1);
+    if (end == std::string::npos) break;
+    at = end + 1;
+  }
+  return "";
+}
+
+}  // namespace
+
+struct WebPanel::Impl {
+  struct Session {
+    std::string token;
+    Identity who;
+    Clock::time_point expires;
+  };
+  struct Live {
+    HttpsServer::Id id = 0;
+    Session session;
+    std::string peer;
+    std::atomic<bool> stop{false};
+    std::atomic<std::uint32_t> axis{0};
+    std::thread sender;
+  };
+
+  Impl(StageLink& l, LabService& s, std::shared_ptr<grpc::Channel> api, WebOptions o)
+      : link(l), service(s), channel(std::move(api)), stub(channel), typed(nanomrac::lab::v1::Lab::NewStub(channel)),
+        opt(std::move(o)) {}
+
+  StageLink& link;
+  LabService& service;
+  std::shared_ptr<grpc::Channel> channel;
+  grpc::GenericStub stub;
+  std::unique_ptr<nanomrac::lab::v1::Lab::Stub> typed;
+  WebOptions opt;
+  std::unique_ptr<HttpsServer> server;
+  std::atomic<HttpsServer*> serving{nullptr};  // set once the server exists, cleared before it goes
+
+  std::mutex mu;
+  std::map<std::string, Session> sessions;
+  std::mutex live_mu;
+  std::map<HttpsServer::Id, std::unique_ptr<Live>> live;
+
+  // ---------------------------------------------------------------- sessions
+  std::optional<Session> session_of(const HttpRequest& r) {
+    const std::string id = cookie_value(r.header("cookie"), kCookie);
+    if (!id.empty()) {
+      std::lock_guard lk(mu);
+      const auto it = sessions.find(id);
+      if (it != sessions.end()) {
+        if (Clock::now() < it->second.expires) {
+          it->second.expires = Clock::now() + std::chrono::hours(opt.session_hours);  // sliding
+          return it->second;
+        }
+        sessions.erase(it);
+      }
+    }
+    // A programmatic client: its bearer token, checked by the gateway's rules.
+    const std::string auth = r.header("authorization");
+    if (!auth.empty()) {
+      const std::string_view token = bearer_token(auth);
+      Identity who;
+      if (!token.empty() && service.web_login(token, r.peer, who).ok()) return Session{std::string(token), who, Clock::now()};
+    }
+    return std::nullopt;
+  }
+
+  HttpResponse login(const HttpRequest& r) {
+    // {"token": "..."}: the one field, a JSON string without escapes (tokens are printable ASCII).
+    const std::string& body = r.body;
+    const std::size_t key = body.find("\"token\"");
+    const std::size_t colon = key == std::string::npos ? key : body.find(':', key);
+    const std::size_t q1 = colon == std::string::npos ? colon : body.find('"', colon);
+    const std::size_t q2 = q1 == std::string::npos ? q1 : body.find('"', q1 + 1);
+    if (q2 == std::string::npos) return error_reply(400, "INVALID_ARGUMENT", "the body is not {\"token\": \"...\"}");
+    const std::string token = body.substr(q1 + 1, q2 - q1 - 1);
+    Identity who;
+    const grpc::Status st = service.web_login(token, r.peer, who);
+    if (!st.ok()) return error_reply(http_status_of(st.error_code()), code_text(st.error_code()), st.error_message());
+    const std::string id = random_id();
+    {
+      std::lock_guard lk(mu);
+      const auto now = Clock::now();
+      for (auto it = sessions.begin(); it != sessions.end();) it = it->second.expires < now ? sessions.erase(it) : std::next(it);
+      if (sessions.size() >= kMaxSessions) return error_reply(429, "RESOURCE_EXHAUSTED", "too many web sessions open");
+      sessions[id] = Session{token, who, now + std::chrono::hours(opt.session_hours)};
+    }
+    HttpResponse resp = reply(200, "application/json",
+                              "{\"name\":" + json_string(who.name) + ",\"role\":" + json_string(to_string(who.role)) + "}");
+    resp.headers.emplace_back("Set-Cookie", std::string(kCookie) + "=" + id + "; Path=/; Secure; HttpOnly; SameSite=Strict; Max-Age=" +
+                                                std::to_string(opt.session_hours * 3600));
+    return resp;
+  }
+
+  HttpResponse logout(const HttpRequest& r) {
+    {
+      std::lock_guard lk(mu);
+      sessions.erase(cookie_value(r.header("cookie"), kCookie));
+    }
+    HttpResponse resp = reply(200, "application/json", "{}");
+    resp.headers.emplace_back("Set-Cookie", std::string(kCookie) + "=; Path=/; Secure; HttpOnly; SameSite=Strict; Max-Age=0");
+    return resp;
+  }
+
+  // ---------------------------------------------------------------- the API, in-process
+  /// A unary call of the Lab service by name, its request and reply as protobuf JSON.
+  grpc::Status unary(const Session& s, const std::string& peer, const std::string& method, const std::string& json_in,
+                     std::string& json_out) {
+    const google::protobuf::ServiceDescriptor* svc =
+        google::protobuf::DescriptorPool::generated_pool()->FindServiceByName(nanomrac::lab::v1::Lab::service_full_name());
+    if (!svc) return {grpc::StatusCode::INTERNAL, "the Lab service's descriptor is missing"};
+    const google::protobuf::MethodDescriptor* m = svc->FindMethodByName(method);
+    if (!m || m->client_streaming() || m->server_streaming())
+      return {grpc::StatusCode::NOT_FOUND, "no unary method " + method + " in " + svc->full_name()};
+    auto* factory = google::protobuf::MessageFactory::generated_factory();
+    std::unique_ptr<google::protobuf::Message> req(factory->GetPrototype(m->input_type())->New());
+    std::unique_ptr<google::protobuf::Message> resp(factory->GetPrototype(m->output_type())->New());
+    if (!json_in.empty()) {
+      const auto st = google::protobuf::util::JsonStringToMessage(json_in, req.get());
+      if (!st.ok())
+        return {grpc::StatusCode::INVALID_ARGUMENT,
+                "the body is not a " + m->input_type()->full_name() + " in JSON: " + std::string(st.message())};
+    }
+    std::string wire;
+    req->SerializeToString(&wire);
+    grpc::Slice slice(wire);
+    grpc::ByteBuffer in(&slice, 1), out;
+    grpc::ClientContext ctx;
+    ctx.AddMetadata("authorization", "Bearer " + s.token);
+    ctx.AddMetadata(LabService::kWebPeerKey, peer);
+    ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
+    std::promise<grpc::Status> done;
+    stub.UnaryCall(&ctx, "/" + svc->full_name() + "/" + method, grpc::StubOptions(), &in, &out,
+                   [&](grpc::Status st) { done.set_value(std::move(st)); });
+    grpc::Status st = done.get_future().get();
+    if (!st.ok()) return st;
+    std::vector<grpc::Slice> slices;
+    if (!out.Dump(&slices).ok()) return {grpc::StatusCode::INTERNAL, "the reply could not be read"};
+    std::string bytes;
+    for (const auto& sl : slices) bytes.append(reinterpret_cast<const char*>(sl.begin()), sl.size());
+    if (!resp->ParseFromString(bytes)) return {grpc::StatusCode::INTERNAL, "the reply could not be parsed"};
+    google::protobuf::util::JsonPrintOptions po;
+    po.always_print_primitive_fields = true;
+    po.preserve_proto_field_names = true;
+    json_out.clear();
+    const auto js = google::protobuf::util::MessageToJsonString(*resp, &json_out, po);
+    if (!js.ok()) return {grpc::StatusCode::INTERNAL, "the reply could not be written as JSON"};
+    return grpc::Status::OK;
+  }
+
+  HttpResponse api(const HttpRequest& r, const Session& s, const std::string& method) {
+    std::string out;
+    const grpc::Status st = unary(s, r.peer, method, r.body, out);
+    if (!st.ok()) return error_reply(http_status_of(st.error_code()), code_text(st.error_code()), st.error_message());
+    return reply(200, "application/json", std::move(out));
+  }
+
+  // A recording's bytes (DownloadRecording in-process: its name and access rules), whole: at
+  // most kMaxDownload bytes through the panel (mrac lab record download has no bound).
+  static constexpr std::uint64_t kMaxDownload = 1ull << 30;
+  HttpResponse download(const HttpRequest& r, const Session& s, const std::string& file) {
+    nanomrac::lab::v1::DownloadRecordingRequest req;
+    req.set_name("recordings/" + file);
+    grpc::ClientContext ctx;
+    ctx.AddMetadata("authorization", "Bearer " + s.token);
+    ctx.AddMetadata(LabService::kWebPeerKey, r.peer);
+    auto reader = typed->DownloadRecording(&ctx, req);
+    nanomrac::lab::v1::RecordingChunk chunk;
+    HttpResponse resp = reply(200, "application/octet-stream", "");
+    while (reader->Read(&chunk)) {
+      if (chunk.total_size() > kMaxDownload) {
+        ctx.TryCancel();
+        reader->Finish();
+        return error_reply(413, "RESOURCE_EXHAUSTED",
+                           file + " is " + std::to_string(chunk.total_size()) + " bytes: over the panel's 1 GiB; use mrac lab record download");
+      }
+      resp.body += chunk.data();
+    }
+    const grpc::Status st = reader->Finish();
+    if (!st.ok()) return error_reply(http_status_of(st.error_code()), code_text(st.error_code()), st.error_message());
+    resp.headers.emplace_back("Content-Disposition", "attachment; filename=\"" + file + "\"");
+    return resp;
+  }
+
+  // The stage's values an axis's estimates are drawn against: axis x the twin's (Table I,
+  // without and with the payload), y and z the configuration's stage section (no payload).
+  HttpResponse plant(const HttpRequest& r) {
+    const int axis = r.query.rfind("axis=", 0) == 0 ? std::atoi(r.query.c_str() + 5) : 0;
+    if (axis < 0 || axis >= static_cast<int>(StageLink::kMaxAxes))
+      return error_reply(400, "INVALID_ARGUMENT", "axis = " + std::to_string(axis) + " is out of range [0, 2]");
+    const twin::TwinParams x;
+    control::PlantParameters before = x.before, after = x.after;
+    if (axis > 0) {
+      const auto snap = link.snapshot();
+      const config::ServiceConfig cfg = snap.config ? dds::from_msg(*snap.config) : config::ServiceConfig{};
+      before = after = cfg.stage.axis[axis].before;
+    }
+    const auto p = [](const control::PlantParameters& v) {
+      return "{\"b0\":" + num(v.b0) + ",\"a1\":" + num(v.a1) + ",\"a0\":" + num(v.a0) + "}";
+    };
+    return reply(200, "application/json",
+                 "{\"axis\":" + std::to_string(axis) + ",\"before\":" + p(before) + ",\"after\":" + p(after) + "}");
+  }
+
+  // ---------------------------------------------------------------- pages
+  HttpResponse asset(const std::string& path) {
+    for (std::size_t i = 0; i < web::kAssetCount; ++i)
+      if (path == web::kAssets[i].path)
+        return reply(200, web::kAssets[i].mime, std::string(reinterpret_cast<const char*>(web::kAssets[i].data), web::kAssets[i].size));
+    return error_reply(404, "NOT_FOUND", "no such page: " + path);
+  }
+
+  HttpResponse route(const HttpRequest& r) {
+    const std::string& uri = r.path;
+    // The login page and what it loads: the only things served without a session.
+    if (r.method == "GET" && (uri == "/login" || uri == "/login.html")) return asset("/login.html");
+    if (r.method == "GET" && (uri == "/assets/login.js" || uri == "/assets/panel.css")) return asset(uri);
+    // A POST needs a header a cross-site form or script cannot send.
+    if (r.method == "POST" && r.header("x-requested-with") != "nanomrac")
+      return error_reply(403, "PERMISSION_DENIED", "a POST needs the header 'X-Requested-With: nanomrac'");
+    if (uri == "/api/login") {
+      if (r.method != "POST") return error_reply(405, "INVALID_ARGUMENT", "POST {\"token\": ...}");
+      return login(r);
+    }
+    const auto s = session_of(r);
+    if (!s) {
+      if (r.method == "GET" && (uri == "/" || uri == "/index.html")) {
+        HttpResponse resp = reply(302, "text/plain", "");
+        resp.headers.emplace_back("Location", "/login");
+        return resp;
+      }
+      return error_reply(401, "UNAUTHENTICATED", "no session: log in at /login (or send 'Authorization: Bearer <token>')");
+    }
+    if (uri == "/api/logout" && r.method == "POST") return logout(r);
+    if (uri == "/api/me")
+      return reply(200, "application/json",
+                   "{\"name\":" + json_string(s->who.name) + ",\"role\":" + json_string(to_string(s->who.role)) + "}");
+    if (uri == "/api/plant") return plant(r);
+    if (uri.rfind("/api/v1/", 0) == 0) {
+      if (r.method != "POST") return error_reply(405, "INVALID_ARGUMENT", "POST a request's JSON");
+      return api(r, *s, uri.substr(8));
+    }
+    if (uri.rfind("/api/recordings/", 0) == 0 && r.method == "GET") return download(r, *s, uri.substr(16));
+    if (r.method == "GET" && (uri == "/" || uri == "/index.html")) return asset("/index.html");
+    if (r.method == "GET" && uri.rfind("/assets/", 0) == 0) return asset(uri);
+    return error_reply(404, "NOT_FOUND", "no such page: " + uri);
+  }
+
+  HttpResponse http(const HttpRequest& r) {
+    HttpResponse resp = route(r);
+    secure(resp);
+    return resp;
+  }
+
+  // ---------------------------------------------------------------- live data
+  bool ws_open(HttpsServer::Id id, const HttpRequest& r) {
+    if (r.path != "/ws/live" || !serving.load()) return false;
+    // A page of this host only (no cross-site WebSocket), with a session.
+    const std::string origin = r.header("origin"), host = r.header("host");
+    if (!origin.empty() && origin != "https://" + host) {
+      spdlog::warn("mrac-gateway: web: a WebSocket from origin {} refused (host {})", origin, host);
+      return false;
+    }
+    const auto s = session_of(r);
+    if (!s) return false;
+    std::lock_guard lk(live_mu);
+    if (static_cast<int>(live.size()) >= opt.max_clients) {
+      spdlog::warn("mrac-gateway: web: a live connection refused: {} open (the most)", opt.max_clients);
+      return false;
+    }
+    auto l = std::make_unique<Live>();
+    l->id = id;
+    l->session = *s;
+    l->peer = r.peer;
+    Live* raw = l.get();
+    live[id] = std::move(l);
+    raw->sender = std::thread([this, raw] { send_live(*raw); });
+    return true;
+  }
+
+  void ws_message(HttpsServer::Id id, const std::string& m) {
+    std::lock_guard lk(live_mu);
+    const auto it = live.find(id);
+    if (it == live.end()) return;
+    // {"axis": N}: the axis whose data the page shows.
+    const std::size_t at = m.find("\"axis\"");
+    if (at == std::string::npos) return;
+    const std::size_t colon = m.find(':', at);
+    if (colon == std::string::npos) return;
+    const long a = std::strtol(m.c_str() + colon + 1, nullptr, 10);
+    if (a >= 0 && a < static_cast<long>(StageLink::kMaxAxes)) it->second->axis.store(static_cast<std::uint32_t>(a));
+  }
+
+  void ws_close(HttpsServer::Id id) {
+    std::unique_ptr<Live> l;
+    {
+      std::lock_guard lk(live_mu);
+      const auto it = live.find(id);
+      if (it == live.end()) return;
+      l = std::move(it->second);
+      live.erase(it);
+    }
+    l->stop.store(true);
+    if (l->sender.joinable()) l->sender.join();
+  }
+
+  // One browser's live data, on a thread of its own: the blocks of the axis it shows as
+  // envelopes, its estimates, and the stage's status, every 50 ms at most. What the browser
+  // does not take in time is dropped here (its subscription's bounded queue, or a frame beyond
+  // the connection's backlog) and counted; nothing waits for it.
+  void send_live(Live& l) {
+    std::shared_ptr<SampleSubscription> samples;
+    std::shared_ptr<EstimateSubscription> estimates;
+    std::uint32_t axis = 0;
+    std::uint64_t run = 0, frames_dropped = 0;
+    auto next_status = Clock::now();
+    HttpsServer* srv = serving.load();
+    const auto send = [&](const std::string& f) {
+      if (!srv->send(l.id, f)) ++frames_dropped;
+    };
+    const auto drop = [&] {
+      if (samples) link.unsubscribe(samples);
+      if (estimates) link.unsubscribe(estimates);
+      samples.reset();
+      estimates.reset();
+    };
+    while (!l.stop.load()) {
+      Gap trailing;
+      if (!samples || axis != l.axis.load() || samples->done(trailing)) {
+        drop();
+        axis = l.axis.load();
+        link.subscribe(0, opt.queue_blocks, axis, samples);
+        link.subscribe(0, 20 * opt.queue_blocks, axis, estimates);
+      }
+      std::string env, est;
+      Gap lost;
+      std::uint64_t blocks = 0;
+      if (samples) {
+        auto e = samples->pop(std::chrono::milliseconds(50));
+        while (e) {
+          const msg::SampleBlock& b = *e->item;
+          if (e->gap.any()) {
+            lost.items += e->gap.items;
+            lost.samples += e->gap.samples;
+          }
+          if (b.run_id() != run) {  // a new run: the page starts over
+            run = b.run_id();
+            env.clear();
+            est.clear();
+            send("{\"t\":\"run\",\"run\":" + std::to_string(run) + ",\"axis\":" + std::to_string(axis) + "}");
+          }
+          const Envelope v = envelope_of(b.first_k(), b.count(), b.r().data(), b.y().data(), b.y_m().data());
+          if (v.count > 0) {
+            if (!env.empty()) env += ',';
+            env += '[' + std::to_string(v.first_k) + ',' + std::to_string(v.count);
+            for (int ch = 0; ch < Envelope::kChannels; ++ch) env += ',' + num(v.lo[ch]) + ',' + num(v.hi[ch]);
+            env += ']';
+          }
+          if (++blocks >= 400) break;  // at most 2 s of blocks per frame
+          e = samples->pop(std::chrono::milliseconds(0));
+        }
+      } else {
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+      }
+      if (estimates)
+        for (auto e = estimates->pop(std::chrono::milliseconds(0)); e; e = estimates->pop(std::chrono::milliseconds(0))) {
+          const EstimateItem& it = *e->item;
+          if (it.theta || it.m->run_id() != run) continue;
+          const msg::ThetaSlot& s = it.s();
+          if (!est.empty()) est += ',';
+          est += '[' + std::to_string(s.k()) + ',' + num(s.b0()) + ',' + num(s.a1()) + ',' + num(s.a0()) + ']';
+        }
+      if (!env.empty() || !est.empty() || lost.any()) {
+        std::string f = "{\"t\":\"data\",\"run\":" + std::to_string(run) + ",\"axis\":" + std::to_string(axis) + ",\"env\":[" +
+                        env + "],\"est\":[" + est + "]";
+        if (lost.any())
+          f += ",\"gap\":{\"blocks\":" + std::to_string(lost.items) + ",\"samples\":" + std::to_string(lost.samples) + "}";
+        f += ",\"dropped_blocks\":" + std::to_string(samples ? samples->dropped_total() : 0) +
+             ",\"dropped_frames\":" + std::to_string(frames_dropped) + "}";
+        send(f);
+      }
+      if (Clock::now() >= next_status) {
+        next_status = Clock::now() + std::chrono::milliseconds(200);
+        std::string js;
+        const grpc::Status st = unary(l.session, l.peer, "GetStatus", "", js);
+        send(st.ok() ? "{\"t\":\"status\",\"status\":" + js + "}"
+                     : "{\"t\":\"error\",\"code\":" + json_string(code_text(st.error_code())) +
+                           ",\"message\":" + json_string(st.error_message()) + "}");
+      }
+    }
+    drop();
+  }
+};
+
+WebPanel::WebPanel(StageLink& link, LabService& service, std::shared_ptr<grpc::Channel> api, WebOptions o)
+    : impl_(std::make_unique<Impl>(link, service, std::move(api), std::move(o))) {
+  Impl& m = *impl_;
+  if (m.opt.cert.empty() || m.opt.key.empty())
+    throw std::runtime_error("--web-listen " + m.opt.listen + ": the panel is served over HTTPS only: it needs --tls-cert and --tls-key");
+  const std::size_t colon = m.opt.listen.rfind(':');
+  if (colon == std::string::npos) throw std::runtime_error("--web-listen " + m.opt.listen + ": not address:port");
+  HttpsServer::Options so;
+  so.address = m.opt.listen.substr(0, colon);
+  if (so.address.size() > 2 && so.address.front() == '[') so.address = so.address.substr(1, so.address.size() - 2);
+  so.port = std::atoi(m.opt.listen.c_str() + colon + 1);
+  so.cert = m.opt.cert;
+  so.key = m.opt.key;
+  so.max_body = kMaxBody;
+  HttpsServer::Handlers h;
+  h.http = [&m](const HttpRequest& r) { return m.http(r); };
+  h.ws_open = [&m](HttpsServer::Id id, const HttpRequest& r) { return m.ws_open(id, r); };
+  h.ws_message = [&m](HttpsServer::Id id, const std::string& t) { m.ws_message(id, t); };
+  h.ws_close = [&m](HttpsServer::Id id) { m.ws_close(id); };
+  try {
+    m.server = std::make_unique<HttpsServer>(so, h);
+  } catch (const std::exception& e) {
+    throw std::runtime_error("--web-listen " + m.opt.listen + ": " + e.what());
+  }
+  m.serving.store(m.server.get());
+  spdlog::info("mrac-gateway: the web panel on https://{} (port {})", m.opt.listen, m.server->port());
+}
+
+WebPanel::~WebPanel() {
+  if (!impl_) return;
+  Impl& m = *impl_;
+  // Every live connection's sender stopped first (they write through the server), then the server.
+  m.serving.store(nullptr);
+  std::map<HttpsServer::Id, std::unique_ptr<Impl::Live>> live;
+  {
+    std::lock_guard lk(m.live_mu);
+    live.swap(m.live);
+  }
+  for (auto& [id, l] : live) l->stop.store(true);
+  for (auto& [id, l] : live)
+    if (l->sender.joinable()) l->sender.join();
+  m.server.reset();
+}
+
+int WebPanel::port() const { return impl_->server->port(); }
+
+}  // namespace nanomrac::gateway

@@ -1,0 +1,234 @@
+"""mrac-gateway's web panel (services/gateway/web_panel.hpp, docs/web.md) on a real stack: a
+browser that is not ours (Debian's Chromium, headless, puppeteer-core from the pinned packages:
+tests/support/web_panel) opens it as a viewer during a run and as an operator; HTTPS requests
+check the panel's security. Run by ctest as Gateway.WebPanel."""
+import http.client
+import json
+import os
+import socket
+import ssl
+import subprocess
+import sys
+import threading
+import time
+import unittest
+
+from stack import Stack, wait_for
+from test_gateway import StackCase, code_of, pb  # noqa: F401
+
+NPM = os.environ.get("NANOMRAC_NPM_DIR", "")
+CHECK = os.path.join(os.environ.get("NANOMRAC_SOURCE_DIR", ""), "tests", "support", "web_panel", "panel_check.cjs")
+
+
+class WebPanel(StackCase):
+    recorder = True
+
+    @classmethod
+    def setUpClass(cls):
+        cls.stack = Stack()
+        port_file = cls.stack.path("web-port")
+        try:
+            cls.stack.up(recorder=cls.recorder,
+                         gateway_args=("--web-listen", "127.0.0.1:0", "--web-port-file", port_file))
+            wait_for("the web panel's port file", lambda: os.path.exists(port_file), 30)
+            with open(port_file) as f:
+                cls.web_port = int(f.read())
+        except BaseException:
+            cls.stack.close()
+            raise
+        cls.admin = cls.stack.lab("admin")
+        cls.url = "https://127.0.0.1:%d" % cls.web_port
+
+    # ---------------------------------------------------------------- helpers
+    def https(self, method, path, body=None, headers=None, cookie=None):
+        ctx = ssl.create_default_context(cafile=self.stack.path("pki", "ca.pem"))
+        c = http.client.HTTPSConnection("127.0.0.1", self.web_port, context=ctx, timeout=30)
+        h = dict(headers or {})
+        if cookie:
+            h["Cookie"] = cookie
+        if body is not None and not isinstance(body, (bytes, str)):
+            body = json.dumps(body)
+            h.setdefault("Content-Type", "application/json")
+        c.request(method, path, body=body, headers=h)
+        r = c.getresponse()
+        data = r.read()
+        c.close()
+        return r.status, dict(r.getheaders()), data
+
+    def login(self, who):
+        st, h, data = self.https("POST", "/api/login", {"token": self.stack.token(who)},
+                                 headers={"X-Requested-With": "nanomrac"})
+        self.assertEqual(st, 200, data)
+        cookie = h["Set-Cookie"]
+        for attr in ("HttpOnly", "Secure", "SameSite=Strict"):
+            self.assertIn(attr, cookie)
+        self.assertNotIn(self.stack.token(who), cookie, "the session id is not the token")
+        return cookie.split(";")[0]
+
+    def call(self, cookie, method, body):
+        st, _, data = self.https("POST", "/api/v1/" + method, body, headers={"X-Requested-With": "nanomrac"},
+                                 cookie=cookie)
+        return st, json.loads(data or b"{}")
+
+    def browser(self, *args):
+        self.assertTrue(os.path.isdir(os.path.join(NPM, "web_panel", "node_modules", "puppeteer-core")),
+                        "puppeteer-core is not installed in %s (deploy/nanomrac.sh test installs it)" % NPM)
+        out = self.stack.path("browser-%s-%d.json" % (args[0], time.monotonic_ns()))
+        env = dict(os.environ, NODE_PATH=os.path.join(NPM, "web_panel", "node_modules"))
+        p = subprocess.run(["node", CHECK, args[0], self.url, self.stack.token(args[1]), out] + list(args[2:]),
+                           env=env, capture_output=True, text=True, timeout=240)
+        self.assertTrue(os.path.exists(out), "the browser wrote nothing: %s %s" % (p.stdout[-2000:], p.stderr[-2000:]))
+        with open(out) as f:
+            r = json.load(f)
+        self.assertNotIn("error", r, r.get("error", "") + "\n" + p.stderr[-2000:])
+        return r
+
+    # ---------------------------------------------------------------- tests
+    def test_a_viewer_sees_the_run_and_an_operator_starts_one(self):
+        lab = self.stack.lab("op1")
+        with lab.lease(ttl_s=120):
+            run = lab.start_run("payload-step", duration_s=120.0)
+        # Every sample of the run, streamed from its start while the browser looks at it.
+        got = {}
+        reader = threading.Thread(target=lambda: got.update(self.admin.samples(run)), daemon=True)
+        reader.start()
+        shot = os.path.join(self.stack.dir, "panel-viewer.png")
+        try:
+            v = self.browser("viewer", "viewer", shot)
+        finally:
+            with lab.lease(ttl_s=30):
+                try:
+                    lab.stop_run(run)
+                except Exception:  # noqa: BLE001 (it may have ended)
+                    pass
+        self.assertEqual(v["redirected_to"], "/login", "no session: the login page first")
+        self.assertEqual(v["me"], "viewer (viewer)")
+        self.assertFalse(v["controls_shown"], "a viewer's page has no controls")
+        self.assertEqual(v["run"], run.run_id)
+        self.assertGreater(v["envelopes"][-1][0], v["first_last_k"], "the plotted data advanced")
+        self.assertGreater(len(v["plotted"]), 100)
+        self.assertGreater(len(v["estimates"]), 0)
+        self.assertGreater(os.path.getsize(shot), 10000)
+        # What the page plotted equals the run's samples at the same k: each drawn column is the
+        # min and the max of r, y, y_m and e over its samples.
+        lab.wait(run, stall_s=120)
+        reader.join(60)
+        self.assertIn("k", got, "the run's samples were not streamed")
+        self.assertEqual(got["gaps"], [])
+        import numpy as np
+        k = got["k"].astype(np.int64)
+        index = {int(kk): i for i, kk in enumerate(k)}
+        chans = [got["r"], got["y"], got["y_m"], got["y"] - got["y_m"]]
+        checked = 0
+        for col in v["plotted"]:
+            if col["k0"] not in index or col["k1"] - 1 not in index:
+                continue
+            i0, i1 = index[col["k0"]], index[col["k1"] - 1] + 1
+            for ch in range(4):
+                self.assertEqual(col["lo"][ch], float(np.min(chans[ch][i0:i1])), (col["k0"], ch))
+                self.assertEqual(col["hi"][ch], float(np.max(chans[ch][i0:i1])), (col["k0"], ch))
+            checked += 1
+        self.assertGreater(checked, 100, "columns compared with the run's samples")
+        sys.stderr.write("[test] the viewer's panel: %d columns drawn, %d equal to the run's samples (min and max of "
+                         "r, y, y_m, e), %d frames/s, %d estimates\n" % (len(v["plotted"]), checked, v["fps"],
+                                                                         len(v["estimates"])))
+        # The viewer's control, made by the page anyway, refused by the server, its reason shown.
+        self.assertIn("PERMISSION_DENIED", v["refusal"])
+        self.assertIn("'viewer' has the role viewer; this call needs operator", v["refusal"])
+        self.assertGreaterEqual(v["fps"], 20, "the panel redraws at >= 20 frames per second")
+        # An operator starts a run from the page: it happens.
+        before = {r.run_id for r in self.admin.list_runs()}
+        o = self.browser("operator", "op1", os.path.join(self.stack.dir, "panel-operator.png"), "stationary-1", "0.5")
+        self.assertTrue(o["controls_shown"])
+        self.assertIn("StartRun: done", o["message"])
+        self.assertNotIn(o["run"], before)
+        done = self.admin.wait(pb.Run(run_id=o["run"], name="runs/%d" % o["run"]), stall_s=120)
+        self.assertEqual(done.summary.end, pb.RUN_END_COMPLETED, done.summary.reason)
+        self.assertEqual(done.spec.preset, "stationary-1")
+
+    def test_no_page_without_tls_and_a_session(self):
+        st, h, _ = self.https("GET", "/")
+        self.assertEqual(st, 302)
+        self.assertEqual(h["Location"], "/login")
+        st, _, data = self.https("GET", "/login")
+        self.assertEqual(st, 200)
+        self.assertIn(b"<form id=\"login\"", data)
+        for path in ("/api/me", "/assets/panel.js", "/api/recordings/x.mcap"):
+            st, _, data = self.https("GET", path)
+            self.assertEqual(st, 401, path)
+            self.assertIn(b"no session", data)
+        # A wrong token: refused, and never echoed.
+        st, _, data = self.https("POST", "/api/login", {"token": "not-a-token-1234"},
+                                 headers={"X-Requested-With": "nanomrac"})
+        self.assertEqual(st, 401)
+        self.assertIn(b"unknown token", data)
+        self.assertNotIn(b"not-a-token-1234", data)
+        # Plaintext HTTP on the panel's port: no page.
+        s = socket.create_connection(("127.0.0.1", self.web_port), timeout=10)
+        s.sendall(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
+        s.settimeout(10)
+        try:
+            reply = s.recv(4096)
+        except (ConnectionResetError, socket.timeout):
+            reply = b""
+        s.close()
+        self.assertNotIn(b"<form", reply)
+        self.assertFalse(reply.startswith(b"HTTP/1.1 200"), reply[:200])
+        # A session: the same rules as the gRPC API (role, lease, every field checked).
+        viewer = self.login("viewer")
+        st, j = self.call(viewer, "StartRun", {"request_id": "w1", "spec": {"preset": "stationary-1"}})
+        self.assertEqual((st, j["code"]), (403, "PERMISSION_DENIED"))
+        st, _, data = self.https("POST", "/api/v1/GetStatus", {}, cookie=viewer)
+        self.assertEqual(st, 403, "a POST without X-Requested-With (a cross-site form) is refused")
+        self.assertIn(b"X-Requested-With", data)
+        st, j = self.call(viewer, "GetStatus", {})
+        self.assertEqual(st, 200)
+        self.assertIn("state", j)
+        st, j = self.call(viewer, "NoSuchMethod", {})
+        self.assertEqual(st, 404)
+        st, j = self.call(viewer, "GetStatus", {"bogus_field": 1})
+        self.assertEqual((st, j["code"]), (400, "INVALID_ARGUMENT"))
+        operator = self.login("op1")
+        st, j = self.call(operator, "StartRun", {"request_id": "w2", "spec": {"preset": "stationary-1"}})
+        self.assertEqual(st, 409, j)  # no lease: as the gRPC API says it
+        self.assertIn("lease", j["message"])
+        st, lease = self.call(operator, "AcquireLease", {"ttl_s": 30})
+        self.assertEqual(st, 200, lease)
+        try:
+            st, j = self.call(operator, "StartRun", {"request_id": "w3", "spec": {"preset": "stationary-1",
+                                                                                 "reference": "REFERENCE_RASTER",
+                                                                                 "pixels": 5000}})
+            self.assertEqual((st, j["code"]), (400, "INVALID_ARGUMENT"))
+            self.assertIn("pixels = 5000 is out of range [2, 1024]", j["message"])
+        finally:
+            self.call(operator, "ReleaseLease", {"lease_id": lease["lease_id"]})
+        # A WebSocket from another site's page is refused (its Origin), one of this host's taken.
+        for origin, want in (("https://evil.example", False), ("https://127.0.0.1:%d" % self.web_port, True)):
+            self.assertEqual(self.websocket_accepted(viewer, origin), want, origin)
+        # Logged out: the session is gone.
+        st, _, _ = self.https("POST", "/api/logout", b"", headers={"X-Requested-With": "nanomrac"}, cookie=viewer)
+        self.assertEqual(st, 200)
+        st, _, _ = self.https("GET", "/api/me", cookie=viewer)
+        self.assertEqual(st, 401)
+        # No token in the gateway's log, whatever was done above.
+        log = self.stack.log("gateway", tail=10 ** 7)
+        for who in ("viewer", "op1", "admin"):
+            self.assertNotIn(self.stack.token(who), log)
+
+    def websocket_accepted(self, cookie, origin):
+        ctx = ssl.create_default_context(cafile=self.stack.path("pki", "ca.pem"))
+        raw = socket.create_connection(("127.0.0.1", self.web_port), timeout=10)
+        s = ctx.wrap_socket(raw, server_hostname="127.0.0.1")
+        s.sendall(("GET /ws/live HTTP/1.1\r\nHost: 127.0.0.1:%d\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                   "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\nOrigin: %s\r\n"
+                   "Cookie: %s\r\n\r\n" % (self.web_port, origin, cookie)).encode())
+        try:
+            reply = s.recv(4096)
+        except (ConnectionResetError, socket.timeout, ssl.SSLError):
+            reply = b""
+        s.close()
+        return reply.startswith(b"HTTP/1.1 101")
+
+
+if __name__ == "__main__":
+    unittest.main()

@@ -1,0 +1,90 @@
+'use strict';
+// Opens mrac-gateway's web panel in Debian's Chromium (headless, driven by puppeteer-core from
+// the pinned packages here) as a user would: the login page, a token typed in, the panel.
+//   node panel_check.cjs viewer   URL TOKEN OUT.json [SCREENSHOT.png]
+//     waits for the plotted data of the active run to advance, then writes what the page holds
+//     and what it drew ({run, plotted: [{k0, k1, lo[4], hi[4]}], envelopes, fps, draws}), and
+//     what a control the page makes anyway gets from the server (the reason it shows).
+//   node panel_check.cjs operator URL TOKEN OUT.json [SCREENSHOT.png] PRESET DURATION_S
+//     takes the lease and starts a run from the page's controls; writes the page's messages.
+// The test (tests/gateway/test_web.py) judges what this wrote against the run's own samples.
+const fs = require('fs');
+const puppeteer = require('puppeteer-core');
+
+const [mode, url, token, out, shot, preset, duration] = process.argv.slice(2);
+
+async function until(page, what, fn, arg, timeoutMs = 60000) {
+  try {
+    await page.waitForFunction(fn, {timeout: timeoutMs, polling: 100}, arg);
+  } catch (e) {
+    throw new Error('the page: not ' + what + ' within ' + timeoutMs / 1000 + ' s (' + e.message + ')');
+  }
+}
+
+(async () => {
+  const browser = await puppeteer.launch({
+    executablePath: process.env.NANOMRAC_CHROMIUM || '/usr/bin/chromium',
+    headless: true,
+    // The test stack's own CA signs the gateway's certificate: trusted here as the user's
+    // browser would be told to trust it (TLS is still the only way in).
+    acceptInsecureCerts: true,
+    args: ['--no-sandbox', '--disable-gpu', '--disable-dev-shm-usage', '--window-size=1280,1400'],
+  });
+  const result = {mode};
+  try {
+    const page = await browser.newPage();
+    await page.setViewport({width: 1280, height: 1400});
+    page.on('pageerror', (e) => { (result.page_errors = result.page_errors || []).push(String(e)); });
+    await page.goto(url + '/', {waitUntil: 'domcontentloaded'});
+    result.redirected_to = new URL(page.url()).pathname;  // no session yet: the login page
+    await page.type('#token', token);
+    await Promise.all([page.waitForNavigation({waitUntil: 'domcontentloaded'}), page.click('#go')]);
+    await until(page, 'logged in', () => window.nanomracPanel && document.getElementById('me').textContent !== '');
+    result.me = await page.$eval('#me', (e) => e.textContent);
+    result.controls_shown = await page.$eval('#controls', (e) => !e.hidden);
+    if (mode === 'viewer') {
+      await until(page, 'showing a run', () => window.nanomracPanel.run() > 0 && window.nanomracPanel.envelopes().length > 0);
+      const first = await page.evaluate(() => {
+        const e = window.nanomracPanel.envelopes();
+        return {run: window.nanomracPanel.run(), last_k: e[e.length - 1][0]};
+      });
+      await until(page, 'advancing', (k) => {
+        const e = window.nanomracPanel.envelopes();
+        return e.length && e[e.length - 1][0] > k + 4000;
+      }, first.last_k);
+      await new Promise((r) => setTimeout(r, 1500));  // a second and a half of drawing
+      Object.assign(result, await page.evaluate(() => ({
+        run: window.nanomracPanel.run(),
+        plotted: window.nanomracPanel.plotted(),
+        envelopes: window.nanomracPanel.envelopes(),
+        estimates: window.nanomracPanel.estimates(),
+        fps: window.nanomracPanel.framesPerSecond(),
+        draws: window.nanomracPanel.draws(),
+        status: window.nanomracPanel.status(),
+      })));
+      result.first_last_k = first.last_k;
+      if (shot) await page.screenshot({path: shot, fullPage: true});
+      // A control the viewer's page does not offer, made anyway: the server's answer, as shown.
+      await page.evaluate(() => window.nanomracPanel.control('StopRun', {request_id: 'viewer-tries'}));
+      result.refusal = await page.$eval('#message', (e) => e.textContent);
+    } else {
+      await page.click('#lease-take');
+      await until(page, 'holding the lease', () => document.getElementById('message').textContent.startsWith('AcquireLease: done'));
+      await page.select('#preset', preset);
+      await page.$eval('#duration', (e, v) => { e.value = v; }, duration);
+      await page.click('#start');
+      await until(page, 'started', () => /StartRun: /.test(document.getElementById('message').textContent));
+      result.message = await page.$eval('#message', (e) => e.textContent);
+      await until(page, 'showing the run', () => window.nanomracPanel.run() > 0 && window.nanomracPanel.envelopes().length > 0);
+      result.run = await page.evaluate(() => window.nanomracPanel.run());
+      if (shot) await page.screenshot({path: shot, fullPage: true});
+      await page.click('#lease-release');
+    }
+    result.messages = await page.evaluate(() => window.nanomracPanel.messages());
+  } catch (e) {
+    result.error = String(e && e.stack || e);
+  } finally {
+    await browser.close();
+    fs.writeFileSync(out, JSON.stringify(result));
+  }
+})();
