@@ -9,10 +9,11 @@
 #
 # out/lab/env sets NANOMRAC_SERVER, NANOMRAC_CA, NANOMRAC_TOKEN_FILE (admin),
 # NANOMRAC_OPERATOR_TOKEN_FILE, NANOMRAC_VIEWER_TOKEN_FILE, NANOMRAC_DOMAIN,
-# NANOMRAC_RECORDINGS (the recordings' directory) and PYTHONPATH
+# NANOMRAC_RECORDINGS (the recordings' directory), NANOMRAC_WEB_URL (the web panel: HTTPS,
+# the same certificate and tokens; docs/web.md) and PYTHONPATH
 # (the Python client and its stubs): `. out/lab/env; build/bin/mrac lab status`.
 # Environment: BUILD_DIR (build), LAB_DIR (out/lab), NANOMRAC_LAB_PORT (50051; 0: any free
-# port), NANOMRAC_DOMAIN (default: one leased from the machine's registry, held by the stack's keeper), LAB_CONFIG (deploy/configs/payload_step.yaml),
+# port), NANOMRAC_LAB_WEB_PORT (the web panel's, 8443; 0: any free port), NANOMRAC_DOMAIN (default: one leased from the machine's registry, held by the stack's keeper), LAB_CONFIG (deploy/configs/payload_step.yaml),
 # LAB_RT_CPU (unset: none; N: the loop's RT thread alone on CPU N, the rest of the stack on the others).
 # The DDS domain is closed (docs/security.md): DDS Security with the PKI in LAB_DIR/dds-pki,
 # made on first use and kept (its CA keys readable by root only), each service with its own
@@ -27,6 +28,7 @@ PYGEN="${BUILD_DIR:-$ROOT/build}/python"
 LAB="${LAB_DIR:-$ROOT/out/lab}"
 CONFIG="${LAB_CONFIG:-$ROOT/deploy/configs/payload_step.yaml}"
 PORT="${NANOMRAC_LAB_PORT:-50051}"
+WEB_PORT="${NANOMRAC_LAB_WEB_PORT:-8443}"
 export NANOMRAC_DDS_PROFILES="${NANOMRAC_DDS_PROFILES:-$ROOT/deploy/dds/profiles.xml}"
 
 log() { printf '[lab] %s\n' "$*" >&2; }
@@ -62,7 +64,7 @@ up() {
   "$ROOT/deploy/make_certs.sh" "$LAB/pki" localhost 127.0.0.1 2>/dev/null
   rm -rf "$LAB/tokens"  # fresh tokens every time
   "$ROOT/deploy/make_tokens.sh" "$LAB/tokens" admin:admin operator:operator viewer:viewer
-  rm -f "$LAB/port"
+  rm -f "$LAB/port" "$LAB/web-port"
   if ((SECURE)); then
     "$ROOT/deploy/make_dds_pki.sh" "$LAB/dds-pki" 2>/dev/null
   else
@@ -74,10 +76,13 @@ up() {
   "$BIN/mrac" stack up --dir "$LAB" --services plant,estimator,loop,recorder,gateway --config "$CONFIG" --configure \
     --listen "127.0.0.1:$PORT" --tls-cert "$LAB/pki/server.pem" --tls-key "$LAB/pki/server.key" \
     --tokens "$LAB/tokens/tokens" --recordings "$LAB/recordings" ${NANOMRAC_DOMAIN:+--domain "$NANOMRAC_DOMAIN"} \
+    --arg gateway:--web-listen --arg "gateway:127.0.0.1:$WEB_PORT" --arg gateway:--web-port-file --arg "gateway:$LAB/web-port" \
     $( ((SECURE)) && echo "--dds-pki $LAB/dds-pki") ${LAB_RT_CPU:+--rt-cpu "$LAB_RT_CPU"} --timeout 60 9>&- 2>"$LAB/logs/up.log" ||
     { log "the stack did not come up:"; cat "$LAB/logs/up.log" >&2; exit 1; }
   trap 'down' ERR
   NANOMRAC_DOMAIN=$(sed -n 's/^domain=//p' "$LAB/stack")
+  for _ in $(seq 100); do [[ -s $LAB/web-port ]] && break; sleep 0.1; done
+  [[ -s $LAB/web-port ]] || { log "the gateway wrote no web panel port ($LAB/web-port)"; false; }
   # The stack's env (mrac stack wrote the domain, the DDS profiles and the shell's identity),
   # and the gateway's.
   cat >>"$LAB/env" <<ENV
@@ -87,6 +92,7 @@ export NANOMRAC_TOKEN_FILE=$LAB/tokens/admin.token
 export NANOMRAC_OPERATOR_TOKEN_FILE=$LAB/tokens/operator.token
 export NANOMRAC_VIEWER_TOKEN_FILE=$LAB/tokens/viewer.token
 export NANOMRAC_RECORDINGS=$LAB/recordings
+export NANOMRAC_WEB_URL=https://127.0.0.1:$(cat "$LAB/web-port")/
 export PYTHONPATH=$ROOT/clients/python:$PYGEN\${PYTHONPATH:+:\$PYTHONPATH}
 ENV
   # shellcheck disable=SC1091

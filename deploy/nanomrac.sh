@@ -107,6 +107,23 @@ npm_packages() {
   done
 }
 
+# The web panel in Debian's Chromium (tests/support/web_panel/panel_check.cjs, puppeteer-core
+# from the pinned packages): MODE (shot | scan-shot) FILE.png K — logged in as the viewer, it
+# says so in $OUT_DIR/lab/panel.ready, then waits for the run's data past sample K (the scan's
+# frame to have K lines) and keeps the screenshot.
+panel_shot() {
+  local mode=$1 png=$2 k=$3
+  rm -f "$OUT_DIR/lab/panel.ready"
+  (. "$OUT_DIR/lab/env" && NODE_PATH="$BUILD_DIR/npm/web_panel/node_modules" node "$ROOT/tests/support/web_panel/panel_check.cjs" \
+     "$mode" "${NANOMRAC_WEB_URL%/}" "$(cat "$NANOMRAC_VIEWER_TOKEN_FILE")" "${png%.png}.json" "$png" "$k" "$OUT_DIR/lab/panel.ready")
+  /usr/bin/python3 -c 'import json,sys; r=json.load(open(sys.argv[1])); sys.exit("the panel: " + r["error"] if "error" in r else 0)' "${png%.png}.json"
+}
+panel_ready() {
+  for _ in $(seq 600); do [[ -f $OUT_DIR/lab/panel.ready ]] && return 0; sleep 0.1; done
+  log "the web panel did not open within 60 s"
+  return 1
+}
+
 main_job() {
   mkdir -p "$OUT_DIR"
   local mrac="$BUILD_DIR/bin/mrac"
@@ -125,10 +142,16 @@ main_job() {
   log "the same experiment through the services: mrac-plant + mrac-estimator + mrac-loop (lockstep, DDS), recorded by mrac-recorder (MCAP), reported from the recording"
   OUT_DIR="$OUT_DIR/services" BUILD_DIR="$BUILD_DIR" "$ROOT/deploy/launch.sh" "$ROOT/deploy/configs/payload_step.yaml"
   log "the same experiment remotely: deploy/lab.sh up, the Python client through mrac-gateway (TLS, token, lease), Fig. 10 from the streamed estimates"
-  LAB_DIR="$OUT_DIR/lab" NANOMRAC_LAB_PORT=0 BUILD_DIR="$BUILD_DIR" "$ROOT/deploy/lab.sh" up
+  LAB_DIR="$OUT_DIR/lab" NANOMRAC_LAB_PORT=0 NANOMRAC_LAB_WEB_PORT=0 BUILD_DIR="$BUILD_DIR" "$ROOT/deploy/lab.sh" up
   local rc=0
-  (. "$OUT_DIR/lab/env" && /usr/bin/python3 "$ROOT/clients/python/examples/payload_step.py" \
-     --out "$OUT_DIR/lab/fig10_remote.png") || rc=$?
+  # The web panel during the run (Debian's Chromium, headless): a viewer's page, its screenshot
+  # once the payload has changed (5 s, k = 200000) and the estimates moved.
+  panel_shot shot "$OUT_DIR/lab/panel_payload_step.png" 240000 &
+  local shot_pid=$!
+  panel_ready || rc=$?
+  ((rc == 0)) && { (. "$OUT_DIR/lab/env" && /usr/bin/python3 "$ROOT/clients/python/examples/payload_step.py" \
+     --out "$OUT_DIR/lab/fig10_remote.png") || rc=$?; }
+  wait "$shot_pid" || { log "no screenshot of the panel during the payload-change run ($OUT_DIR/lab/panel_payload_step.json)"; rc=1; }
   if ((rc == 0)); then
     log "the lab's recordings, listed and fetched through the gateway (mrac lab record list / download)"
     # The run's recording (the newest) is complete once the recorder has closed it (its
@@ -144,6 +167,16 @@ main_job() {
        "$BUILD_DIR/bin/mrac" lab record download "$name" -o "$OUT_DIR/lab/remote_run.mcap" &&
        "$BUILD_DIR/bin/mrac" report "$OUT_DIR/lab/remote_run.mcap" --plot "$OUT_DIR/lab/remote_run") || rc=$?
   fi
+  if ((rc == 0)); then
+    log "a raster scan through the gateway (mrac lab scan), the panel drawing its frame"
+    panel_shot scan-shot "$OUT_DIR/lab/panel_scan.png" 32 &
+    shot_pid=$!
+    panel_ready || rc=$?
+    ((rc == 0)) && { (. "$OUT_DIR/lab/env" && lease=$("$BUILD_DIR/bin/mrac" lab lease acquire --ttl 120) &&
+       "$BUILD_DIR/bin/mrac" lab scan --lines 32 --pixels 128 --json >"$OUT_DIR/lab/scan.json" &&
+       "$BUILD_DIR/bin/mrac" lab lease release "$lease") || rc=$?; }
+    wait "$shot_pid" || { log "no screenshot of the panel during the scan ($OUT_DIR/lab/panel_scan.json)"; rc=1; }
+  fi
   LAB_DIR="$OUT_DIR/lab" "$ROOT/deploy/lab.sh" down
   ((rc == 0)) || { log "the remote run failed (logs in $OUT_DIR/lab/logs)"; return "$rc"; }
   log "outputs: $(cd "$OUT_DIR" && ls | tr '\n' ' ')"
@@ -155,7 +188,7 @@ test_job() {
 }
 
 case "${1:-}" in
-  main) install_missing; build; main_job ;;
+  main) install_missing test; build; npm_packages; main_job ;;
   test) install_missing test; build; npm_packages; test_job ;;
   build) install_missing; build ;;
   compose) install_missing; build; BUILD_DIR="$BUILD_DIR" "$ROOT/deploy/compose.sh" demo ;;

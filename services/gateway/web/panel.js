@@ -374,6 +374,7 @@ window.nanomracPanel = {
   plotted: () => P.plotted.map((c) => ({k0: c.k0, k1: c.k1, lo: c.lo.slice(), hi: c.hi.slice()})),
   status: () => P.status,
   run: () => P.run,
+  scanLines: () => P.scan.lines.length,
   framesPerSecond: () => P.drawTimes.length,
   draws: () => P.draws,
   messages: () => P.messages.slice(),

@@ -7,11 +7,17 @@
 //     what a control the page makes anyway gets from the server (the reason it shows).
 //   node panel_check.cjs operator URL TOKEN OUT.json [SCREENSHOT.png] PRESET DURATION_S
 //     takes the lease and starts a run from the page's controls; writes the page's messages.
+//   node panel_check.cjs shot URL TOKEN OUT.json SCREENSHOT.png K READY_FILE
+//     logged in, writes READY_FILE, waits for the next run's plotted data to pass sample K,
+//     and keeps a screenshot (the main job's: a payload-change run).
+//   node panel_check.cjs scan-shot URL TOKEN OUT.json SCREENSHOT.png LINES READY_FILE
+//     the same for a scan: once the page's frame has LINES lines.
 // The test (tests/gateway/test_web.py) judges what this wrote against the run's own samples.
 const fs = require('fs');
 const puppeteer = require('puppeteer-core');
 
 const [mode, url, token, out, shot, preset, duration] = process.argv.slice(2);
+const [, , , , , kMin, readyFile] = process.argv.slice(2);
 
 async function until(page, what, fn, arg, timeoutMs = 60000) {
   try {
@@ -42,7 +48,20 @@ async function until(page, what, fn, arg, timeoutMs = 60000) {
     await until(page, 'logged in', () => window.nanomracPanel && document.getElementById('me').textContent !== '');
     result.me = await page.$eval('#me', (e) => e.textContent);
     result.controls_shown = await page.$eval('#controls', (e) => !e.hidden);
-    if (mode === 'viewer') {
+    if (mode === 'shot' || mode === 'scan-shot') {
+      fs.writeFileSync(readyFile, 'ready\n');
+      if (mode === 'shot') {
+        await until(page, 'past sample ' + kMin, (k) => {
+          const e = window.nanomracPanel.envelopes();
+          return e.length && e[e.length - 1][0] >= k;
+        }, Number(kMin), 180000);
+      } else {
+        await until(page, 'drawing ' + kMin + ' lines of a scan', (n) => window.nanomracPanel.scanLines() >= n, Number(kMin), 180000);
+      }
+      await new Promise((r) => setTimeout(r, 1000));
+      await page.screenshot({path: shot, fullPage: true});
+      result.run = await page.evaluate(() => window.nanomracPanel.run());
+    } else if (mode === 'viewer') {
       await until(page, 'showing a run', () => window.nanomracPanel.run() > 0 && window.nanomracPanel.envelopes().length > 0);
       const first = await page.evaluate(() => {
         const e = window.nanomracPanel.envelopes();
