@@ -14,6 +14,7 @@
 #include <grpcpp/support/status_code_enum.h>
 
 #include "auth.hpp"
+#include "envelope.hpp"
 #include "lab/convert.hpp"
 #include "lease.hpp"
 #include "mcap/mcap.hpp"
@@ -25,6 +26,35 @@
 namespace gw = nanomrac::gateway;
 namespace lab = nanomrac::lab;
 using std::chrono::milliseconds;
+
+// The web panel's envelope (envelope.hpp): each channel's least and greatest sample, e = y - y_m
+// included; merging two is the envelope of their samples together (a pixel column's band holds
+// every sample of its span).
+TEST(Envelope, EachChannelsExtremesAndTheirMerge) {
+  const double r[5] = {0.0, 1.0, 2.0, 1.0, 0.0}, y[5] = {0.1, 0.9, 2.5, 1.1, -0.2}, ym[5] = {0.0, 1.0, 2.0, 1.5, 0.0};
+  const nanomrac::gateway::Envelope a = nanomrac::gateway::envelope_of(1000, 3, r, y, ym);
+  EXPECT_EQ(a.first_k, 1000u);
+  EXPECT_EQ(a.count, 3u);
+  EXPECT_EQ(a.lo[0], 0.0);
+  EXPECT_EQ(a.hi[0], 2.0);
+  EXPECT_EQ(a.lo[1], 0.1);
+  EXPECT_EQ(a.hi[1], 2.5);
+  EXPECT_EQ(a.lo[3], 0.9 - 1.0);  // e at k = 1001
+  EXPECT_EQ(a.hi[3], 2.5 - 2.0);
+  nanomrac::gateway::Envelope b = nanomrac::gateway::envelope_of(1003, 2, r + 3, y + 3, ym + 3);
+  nanomrac::gateway::Envelope all = a;
+  all.merge(b);
+  const nanomrac::gateway::Envelope whole = nanomrac::gateway::envelope_of(1000, 5, r, y, ym);
+  EXPECT_EQ(all.first_k, whole.first_k);
+  EXPECT_EQ(all.count, whole.count);
+  EXPECT_EQ(all.lo, whole.lo);
+  EXPECT_EQ(all.hi, whole.hi);
+  EXPECT_EQ(all.lo[3], 1.1 - 1.5);
+  nanomrac::gateway::Envelope empty;
+  empty.merge(b);
+  EXPECT_EQ(empty.first_k, 1003u);
+  EXPECT_EQ(nanomrac::gateway::envelope_of(7, 0, r, y, ym).count, 0u);
+}
 
 TEST(Auth, Sha256OfKnownVectors) {
   // FIPS 180-2 examples.
