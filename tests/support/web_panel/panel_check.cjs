@@ -12,6 +12,9 @@
 //     and keeps a screenshot (the main job's: a payload-change run).
 //   node panel_check.cjs scan-shot URL TOKEN OUT.json SCREENSHOT.png LINES READY_FILE
 //     the same for a scan: once the page's frame has LINES lines.
+//   node panel_check.cjs hold URL TOKEN OUT.json - N SECONDS
+//     N panels open at once (tabs of one browser) for SECONDS; each one's frame rate and what
+//     it lost (tests/bench/web_panel_bench.sh).
 // The test (tests/gateway/test_web.py) judges what this wrote against the run's own samples.
 const fs = require('fs');
 const puppeteer = require('puppeteer-core');
@@ -34,11 +37,15 @@ async function until(page, what, fn, arg, timeoutMs = 60000) {
     // The test stack's own CA signs the gateway's certificate: trusted here as the user's
     // browser would be told to trust it (TLS is still the only way in).
     acceptInsecureCerts: true,
-    args: ['--no-sandbox', '--disable-gpu', '--disable-dev-shm-usage', '--window-size=1280,1400'],
+    // Every tab draws as a front one does (no throttling of background tabs: hold's panels).
+    args: ['--no-sandbox', '--disable-gpu', '--disable-dev-shm-usage', '--window-size=1280,1400',
+           '--disable-background-timer-throttling', '--disable-renderer-backgrounding',
+           '--disable-backgrounding-occluded-windows'],
   });
   const result = {mode};
   try {
     const page = await browser.newPage();
+    page.setDefaultNavigationTimeout(120000);
     await page.setViewport({width: 1280, height: 1400});
     page.on('pageerror', (e) => { (result.page_errors = result.page_errors || []).push(String(e)); });
     await page.goto(url + '/', {waitUntil: 'domcontentloaded'});
@@ -48,7 +55,24 @@ async function until(page, what, fn, arg, timeoutMs = 60000) {
     await until(page, 'logged in', () => window.nanomracPanel && document.getElementById('me').textContent !== '');
     result.me = await page.$eval('#me', (e) => e.textContent);
     result.controls_shown = await page.$eval('#controls', (e) => !e.hidden);
-    if (mode === 'shot' || mode === 'scan-shot') {
+    if (mode === 'hold') {
+      const n = Number(kMin), seconds = Number(readyFile);
+      const pages = [page];
+      for (let i = 1; i < n; ++i) {
+        const p = await browser.newPage();
+        p.setDefaultNavigationTimeout(120000);
+        await p.setViewport({width: 1280, height: 1400});
+        await p.goto(url + '/', {waitUntil: 'domcontentloaded'});
+        pages.push(p);
+      }
+      for (const p of pages) await until(p, 'showing a run', () => window.nanomracPanel.envelopes().length > 0);
+      fs.writeFileSync(out + '.ready', 'ready\n');
+      await new Promise((r) => setTimeout(r, 1000 * seconds));
+      result.pages = [];
+      for (const p of pages)
+        result.pages.push(await p.evaluate(() => ({fps: window.nanomracPanel.framesPerSecond(),
+          lost: Number(document.getElementById('lost').textContent)})));
+    } else if (mode === 'shot' || mode === 'scan-shot') {
       fs.writeFileSync(readyFile, 'ready\n');
       if (mode === 'shot') {
         await until(page, 'past sample ' + kMin, (k) => {
