@@ -10,7 +10,8 @@
 # out/lab/env sets NANOMRAC_SERVER, NANOMRAC_CA, NANOMRAC_TOKEN_FILE (admin),
 # NANOMRAC_OPERATOR_TOKEN_FILE, NANOMRAC_VIEWER_TOKEN_FILE, NANOMRAC_DOMAIN,
 # NANOMRAC_RECORDINGS (the recordings' directory), NANOMRAC_WEB_URL (the web panel: HTTPS,
-# the same certificate and tokens; docs/web.md) and PYTHONPATH
+# the same certificate and tokens; docs/web.md), NANOMRAC_FOXGLOVE_URL (its Foxglove
+# WebSocket) and PYTHONPATH
 # (the Python client and its stubs): `. out/lab/env; build/bin/mrac lab status`.
 # Environment: BUILD_DIR (build), LAB_DIR (out/lab), NANOMRAC_LAB_PORT (50051; 0: any free
 # port), NANOMRAC_LAB_WEB_PORT (the web panel's, 8443; 0: any free port), NANOMRAC_DOMAIN (default: one leased from the machine's registry, held by the stack's keeper), LAB_CONFIG (deploy/configs/payload_step.yaml),
@@ -77,6 +78,7 @@ up() {
     --listen "127.0.0.1:$PORT" --tls-cert "$LAB/pki/server.pem" --tls-key "$LAB/pki/server.key" \
     --tokens "$LAB/tokens/tokens" --recordings "$LAB/recordings" ${NANOMRAC_DOMAIN:+--domain "$NANOMRAC_DOMAIN"} \
     --arg gateway:--web-listen --arg "gateway:127.0.0.1:$WEB_PORT" --arg gateway:--web-port-file --arg "gateway:$LAB/web-port" \
+    --arg gateway:--foxglove \
     $( ((SECURE)) && echo "--dds-pki $LAB/dds-pki") ${LAB_RT_CPU:+--rt-cpu "$LAB_RT_CPU"} --timeout 60 9>&- 2>"$LAB/logs/up.log" ||
     { log "the stack did not come up:"; cat "$LAB/logs/up.log" >&2; exit 1; }
   trap 'down' ERR
@@ -93,6 +95,7 @@ export NANOMRAC_OPERATOR_TOKEN_FILE=$LAB/tokens/operator.token
 export NANOMRAC_VIEWER_TOKEN_FILE=$LAB/tokens/viewer.token
 export NANOMRAC_RECORDINGS=$LAB/recordings
 export NANOMRAC_WEB_URL=https://127.0.0.1:$(cat "$LAB/web-port")/
+export NANOMRAC_FOXGLOVE_URL=wss://127.0.0.1:$(cat "$LAB/web-port")/foxglove
 export PYTHONPATH=$ROOT/clients/python:$PYGEN\${PYTHONPATH:+:\$PYTHONPATH}
 ENV
   # shellcheck disable=SC1091

@@ -22,7 +22,7 @@ find_package(OpenSSL REQUIRED)
 add_library(mrac_gateway_lib STATIC gateway/auth.cpp gateway/lease.cpp gateway/stage_link.cpp gateway/lab_service.cpp gateway/lab_service_config.cpp gateway/lab_service_runs.cpp
             gateway/lab_service_recordings.cpp
             gateway/recordings.cpp gateway/heavy_work.cpp gateway/stream_pump.cpp
-            gateway/web_panel.cpp gateway/web_server.cpp ${CMAKE_CURRENT_BINARY_DIR}/web_assets.cpp)
+            gateway/web_panel.cpp gateway/web_server.cpp gateway/foxglove.cpp ${CMAKE_CURRENT_BINARY_DIR}/web_assets.cpp)
 target_include_directories(mrac_gateway_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/gateway)
 target_link_libraries(mrac_gateway_lib PUBLIC nanomrac_service_common nanomrac::lab nanomrac::mcap OpenSSL::Crypto)
 # The web panel (gateway/web_panel.hpp): HTTPS and WebSockets on Debian's websocketpp and
@@ -49,3 +49,5 @@ target_link_libraries(mrac_recorder_lib PUBLIC nanomrac_service_common nanomrac:
 target_compile_definitions(mrac_recorder_lib PRIVATE NANOMRAC_VERSION="${PROJECT_VERSION}")
 add_executable(mrac-recorder recorder/main.cpp)
 target_link_libraries(mrac-recorder PRIVATE mrac_recorder_lib)
+# The gateway's Foxglove bridge reads every topic with the recorder's intake (raw bytes).
+target_link_libraries(mrac_gateway_lib PRIVATE mrac_recorder_lib)

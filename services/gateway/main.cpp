@@ -77,6 +77,8 @@ std::shared_ptr<grpc::ServerCredentials> credentials(bool insecure, const std::s
 struct Options {
   std::string listen = "127.0.0.1:50051", cert, key, client_ca, tokens_path, port_file, recordings;
   std::string web_listen, web_port_file;  // the web panel (web_panel.hpp): off unless given
+  bool foxglove = false;                  // its Foxglove WebSocket (foxglove.hpp)
+  std::string participant_profile;        // the daemon's (the Foxglove bridge's participant too)
   bool insecure = false;
   int max_message = 4 * 1024 * 1024;
   int lockout_s = 60, window_s = 60;
@@ -110,6 +112,9 @@ struct Options {
     app.add_option("--web-listen", web_listen,
                    "address:port of the web panel (HTTPS with --tls-cert/--tls-key; port 0: any free one); none: no panel");
     app.add_option("--web-port-file", web_port_file, "write the web panel's port to this file once serving");
+    app.add_flag("--foxglove", foxglove,
+                 "a Foxglove WebSocket (foxglove.websocket.v1) at /foxglove of the web panel's port: every topic, the "
+                 "recordings' CDR bytes and OMG IDL schema");
     app.add_option("--recordings", recordings,
                    "mrac-recorder's directory (shared with it): ListRecordings, GetRecording, DownloadRecording");
   }
@@ -117,6 +122,8 @@ struct Options {
     tokens = nanomrac::gateway::TokenStore::load(tokens_path);
     token_count = tokens.size();
     creds = credentials(insecure, listen, cert, key, client_ca);
+    if (foxglove && web_listen.empty())
+      throw std::invalid_argument("--foxglove is served on the web panel's port: it needs --web-listen");
     if (!web_listen.empty() && (cert.empty() || key.empty()))
       throw std::invalid_argument("--web-listen " + web_listen +
                                   ": the web panel is served over HTTPS only: it needs --tls-cert and --tls-key");
@@ -168,6 +175,9 @@ class GatewayNode : public nanomrac::services::ManagedNode {
       w.listen = o.web_listen;
       w.cert = o.cert;
       w.key = o.key;
+      w.foxglove = o.foxglove;
+      w.domain = part.domain();
+      w.participant_profile = o.participant_profile;
       grpc::ChannelArguments args;
       args.SetMaxReceiveMessageSize(16 * 1024 * 1024);
       web_ = std::make_unique<nanomrac::gateway::WebPanel>(link_, service_, server_->InProcessChannel(args), w);
@@ -246,7 +256,8 @@ int main(int argc, char** argv) {
                      [&](CLI::App& app) { o.add(app); },
                      [&](const config::ServiceConfig&) { o.check(); }};
   d.health_file = false;  // gRPC health (grpc.health.v1) is the gateway's
-  return services::daemon_main(argc, argv, d, [&](nanomrac::dds::Participant& part, const config::ServiceConfig&) {
+  return services::daemon_main(argc, argv, d, [&](nanomrac::dds::Participant& part, const config::ServiceConfig& cfg) {
+    o.participant_profile = cfg.dds.participant_profile();
     return std::make_unique<GatewayNode>(part, o);
   });
 }

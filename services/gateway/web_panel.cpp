@@ -24,6 +24,7 @@
 
 #include "dds/convert.hpp"
 #include "envelope.hpp"
+#include "foxglove.hpp"
 #include "lab_service.hpp"
 #include "stage_link.hpp"
 #include "twin/twin.hpp"
@@ -182,6 +183,10 @@ struct WebPanel::Impl {
   WebOptions opt;
   std::unique_ptr<HttpsServer> server;
   std::atomic<HttpsServer*> serving{nullptr};  // set once the server exists, cleared before it goes
+  std::unique_ptr<FoxgloveBridge> bridge;
+  std::atomic<FoxgloveBridge*> fox{nullptr};  // as serving
+  std::mutex fox_mu;
+  std::set<HttpsServer::Id> fox_ids;
 
   std::mutex mu;
   std::map<std::string, Session> sessions;
@@ -400,7 +405,27 @@ struct WebPanel::Impl {
   }
 
   // ---------------------------------------------------------------- live data
-  bool ws_open(HttpsServer::Id id, const HttpRequest& r) {
+  // A Foxglove client: a session or a bearer token (any role), the protocol offered. No Origin
+  // check: Foxglove's own pages are another site, and a cross-site page gets no session
+  // (the cookie is SameSite=Strict) and cannot set an Authorization header.
+  bool fox_open(HttpsServer::Id id, const HttpRequest& r, std::string& subprotocol) {
+    if (!fox.load() || !session_of(r)) return false;
+    if (r.header("sec-websocket-protocol").find(FoxgloveBridge::kSubprotocol) == std::string::npos) return false;
+    subprotocol = FoxgloveBridge::kSubprotocol;
+    std::lock_guard lk(fox_mu);
+    fox_ids.insert(id);
+    return true;
+  }
+  bool is_fox(HttpsServer::Id id) {
+    std::lock_guard lk(fox_mu);
+    return fox_ids.count(id) != 0;
+  }
+  void ws_ready(HttpsServer::Id id) {
+    if (FoxgloveBridge* b = fox.load(); b && is_fox(id)) b->open(id);
+  }
+
+  bool ws_open(HttpsServer::Id id, const HttpRequest& r, std::string& subprotocol) {
+    if (r.path == "/foxglove") return fox_open(id, r, subprotocol);
     if (r.path != "/ws/live" || !serving.load()) return false;
     // A page of this host only (no cross-site WebSocket), with a session.
     const std::string origin = r.header("origin"), host = r.header("host");
@@ -426,6 +451,10 @@ struct WebPanel::Impl {
   }
 
   void ws_message(HttpsServer::Id id, const std::string& m) {
+    if (is_fox(id)) {
+      if (FoxgloveBridge* b = fox.load()) b->message(id, m);
+      return;
+    }
     std::lock_guard lk(live_mu);
     const auto it = live.find(id);
     if (it == live.end()) return;
@@ -439,6 +468,12 @@ struct WebPanel::Impl {
   }
 
   void ws_close(HttpsServer::Id id) {
+    if (is_fox(id)) {
+      if (FoxgloveBridge* b = fox.load()) b->close(id);
+      std::lock_guard lk(fox_mu);
+      fox_ids.erase(id);
+      return;
+    }
     std::unique_ptr<Live> l;
     {
       std::lock_guard lk(live_mu);
@@ -555,13 +590,18 @@ WebPanel::WebPanel(StageLink& link, LabService& service, std::shared_ptr<grpc::C
   so.max_body = kMaxBody;
   HttpsServer::Handlers h;
   h.http = [&m](const HttpRequest& r) { return m.http(r); };
-  h.ws_open = [&m](HttpsServer::Id id, const HttpRequest& r) { return m.ws_open(id, r); };
+  h.ws_open = [&m](HttpsServer::Id id, const HttpRequest& r, std::string& sub) { return m.ws_open(id, r, sub); };
+  h.ws_ready = [&m](HttpsServer::Id id) { m.ws_ready(id); };
   h.ws_message = [&m](HttpsServer::Id id, const std::string& t) { m.ws_message(id, t); };
   h.ws_close = [&m](HttpsServer::Id id) { m.ws_close(id); };
   try {
     m.server = std::make_unique<HttpsServer>(so, h);
   } catch (const std::exception& e) {
     throw std::runtime_error("--web-listen " + m.opt.listen + ": " + e.what());
+  }
+  if (m.opt.foxglove) {
+    m.bridge = std::make_unique<FoxgloveBridge>(m.opt.domain, m.opt.participant_profile, *m.server);
+    m.fox.store(m.bridge.get());
   }
   m.serving.store(m.server.get());
   spdlog::info("mrac-gateway: the web panel on https://{} (port {})", m.opt.listen, m.server->port());
@@ -580,6 +620,8 @@ WebPanel::~WebPanel() {
   for (auto& [id, l] : live) l->stop.store(true);
   for (auto& [id, l] : live)
     if (l->sender.joinable()) l->sender.join();
+  m.fox.store(nullptr);
+  m.bridge.reset();
   m.server.reset();
 }
 

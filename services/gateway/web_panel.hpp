@@ -39,6 +39,10 @@ struct WebOptions {
   int max_clients = 32;      // live connections at once; more are refused (503)
   std::size_t queue_blocks = 2000;  // a live client's queue (10 s of one axis's blocks)
   int session_hours = 8;
+  // The Foxglove WebSocket at /foxglove (foxglove.hpp): on its own DDS participant.
+  bool foxglove = false;
+  int domain = 0;
+  std::string participant_profile;
 };
 
 class WebPanel {

@@ -78,6 +78,7 @@ struct HttpsServer::Impl {
     }
   }
 
+  bool send(Id id, const std::string& data, bool binary);
   Id forget(Hdl hdl) {
     std::lock_guard lk(wm);
     const auto it = ids.find(hdl);
@@ -142,10 +143,31 @@ HttpsServer::HttpsServer(Options o, Handlers h) : impl_(std::make_unique<Impl>()
       m.ids[hdl] = id;
       m.conns[id] = hdl;
     }
-    if (m.h.ws_open(id, r)) return true;
+    std::string sub;
+    if (m.h.ws_open(id, r, sub)) {
+      if (!sub.empty()) {
+        asio::error_code sec;
+        con->select_subprotocol(sub, sec);
+        if (sec) {
+          m.forget(hdl);
+          m.h.ws_close(id);
+          return false;
+        }
+      }
+      return true;
+    }
     m.forget(hdl);
     con->set_status(websocketpp::http::status_code::forbidden);
     return false;
+  });
+  m.srv.set_open_handler([&m](Hdl hdl) {
+    Id id = 0;
+    {
+      std::lock_guard lk(m.wm);
+      const auto it = m.ids.find(hdl);
+      if (it != m.ids.end()) id = it->second;
+    }
+    if (id != 0 && m.h.ws_ready) m.h.ws_ready(id);
   });
   m.srv.set_message_handler([&m](Hdl hdl, Server::message_ptr msg) {
     Id id = 0;
@@ -204,8 +226,11 @@ HttpsServer::~HttpsServer() {
 
 int HttpsServer::port() const { return impl_->bound; }
 
-bool HttpsServer::send(Id id, const std::string& text) {
-  Impl& m = *impl_;
+bool HttpsServer::send(Id id, const std::string& text) { return impl_->send(id, text, false); }
+bool HttpsServer::send_binary(Id id, const std::string& bytes) { return impl_->send(id, bytes, true); }
+
+bool HttpsServer::Impl::send(Id id, const std::string& text, bool binary) {
+  Impl& m = *this;
   Hdl hdl;
   {
     std::lock_guard lk(m.wm);
@@ -221,7 +246,7 @@ bool HttpsServer::send(Id id, const std::string& text) {
     ++m.drops[id];
     return false;
   }
-  m.srv.send(hdl, text, websocketpp::frame::opcode::text, ec);
+  m.srv.send(hdl, text, binary ? websocketpp::frame::opcode::binary : websocketpp::frame::opcode::text, ec);
   return !ec;
 }
 

@@ -38,8 +38,11 @@ class HttpsServer {
   using Id = std::uint64_t;  // a WebSocket connection
   struct Handlers {
     std::function<HttpResponse(const HttpRequest&)> http;
-    /// The upgrade request of a WebSocket: true accepts it (the connection is then `id`).
-    std::function<bool(Id id, const HttpRequest&)> ws_open;
+    /// The upgrade request of a WebSocket: true accepts it (the connection is then `id`), with
+    /// `subprotocol` (one the client offered, in Sec-WebSocket-Protocol) if set.
+    std::function<bool(Id id, const HttpRequest&, std::string& subprotocol)> ws_open;
+    /// The connection is open (after the handshake): send() may be called from now on.
+    std::function<void(Id id)> ws_ready;
     std::function<void(Id id, const std::string& text)> ws_message;
     std::function<void(Id id)> ws_close;  // once per accepted connection, after which send(id) is false
   };
@@ -60,6 +63,8 @@ class HttpsServer {
   /// A text frame to WebSocket `id`; false when it is closed or the frame was dropped (its
   /// backlog over max_buffered: counted in dropped()).
   bool send(Id id, const std::string& text);
+  /// A binary frame (the same rules).
+  bool send_binary(Id id, const std::string& bytes);
   [[nodiscard]] std::uint64_t dropped(Id id) const;
 
   struct Impl;

@@ -82,7 +82,7 @@ struct Intake::Reader {
   fdds::DataReader* reader = nullptr;
 };
 
-Intake::Intake(dds::Participant& part, bool include_daq, std::size_t queue_bytes)
+Intake::Intake(dds::Participant& part, bool include_daq, std::size_t queue_bytes, bool writers)
     : part_(part), queue_bytes_(queue_bytes) {
   std::map<std::string, std::uint16_t> schema_ids;
   for (const dds::topics::Topic* t : kTopics) {
@@ -100,7 +100,7 @@ Intake::Intake(dds::Participant& part, bool include_daq, std::size_t queue_bytes
   sequence_.assign(topics_.size() + 1, 0);
   std::vector<fdds::Topic*> dds_topics;
   for (const auto& t : topics_)
-    dds_topics.push_back(t.read || t.topic == &dds::topics::kCommandReply || t.topic == &dds::topics::kRecorderStatus
+    dds_topics.push_back(t.read || (writers && (t.topic == &dds::topics::kCommandReply || t.topic == &dds::topics::kRecorderStatus))
                              ? part_.topic(t.topic->name, fdds::TypeSupport(new RawType(t.type, dds::max_wire_size(t.type))))
                              : nullptr);
   auto writer = [&](const dds::topics::Topic& t) {
@@ -108,8 +108,10 @@ Intake::Intake(dds::Participant& part, bool include_daq, std::size_t queue_bytes
     if (!w) throw std::runtime_error(std::string("DDS: cannot create the recorder's writer on '") + t.name + "'");
     return w;
   };
-  reply_writer_ = writer(dds::topics::kCommandReply);
-  status_writer_ = writer(dds::topics::kRecorderStatus);
+  if (writers) {
+    reply_writer_ = writer(dds::topics::kCommandReply);
+    status_writer_ = writer(dds::topics::kRecorderStatus);
+  }
   // Readers last: a listener may fire at once.
   for (const auto& t : topics_) {
     if (!t.read) continue;

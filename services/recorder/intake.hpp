@@ -55,8 +55,9 @@ struct RecordedTopic {
 class Intake {
  public:
   /// One reader per topic (the DAQ topics only with include_daq); throws naming a topic
-  /// whose reader or writer cannot be made.
-  Intake(dds::Participant& part, bool include_daq, std::size_t queue_bytes);
+  /// whose reader or writer cannot be made. writers: the recorder's reply and status writers
+  /// (false: readers only — the gateway's Foxglove bridge, which publishes nothing).
+  Intake(dds::Participant& part, bool include_daq, std::size_t queue_bytes, bool writers = true);
   ~Intake();
   Intake(const Intake&) = delete;
   Intake& operator=(const Intake&) = delete;

@@ -17,7 +17,8 @@ from stack import Stack, wait_for
 from test_gateway import StackCase, code_of, pb  # noqa: F401
 
 NPM = os.environ.get("NANOMRAC_NPM_DIR", "")
-CHECK = os.path.join(os.environ.get("NANOMRAC_SOURCE_DIR", ""), "tests", "support", "web_panel", "panel_check.cjs")
+SUPPORT = os.path.join(os.environ.get("NANOMRAC_SOURCE_DIR", ""), "tests", "support")
+CHECK = os.path.join(SUPPORT, "web_panel", "panel_check.cjs")
 
 
 class WebPanel(StackCase):
@@ -29,7 +30,7 @@ class WebPanel(StackCase):
         port_file = cls.stack.path("web-port")
         try:
             cls.stack.up(recorder=cls.recorder,
-                         gateway_args=("--web-listen", "127.0.0.1:0", "--web-port-file", port_file))
+                         gateway_args=("--web-listen", "127.0.0.1:0", "--web-port-file", port_file, "--foxglove"))
             wait_for("the web panel's port file", lambda: os.path.exists(port_file), 30)
             with open(port_file) as f:
                 cls.web_port = int(f.read())
@@ -217,6 +218,78 @@ class WebPanel(StackCase):
         log = self.stack.log("gateway", tail=10 ** 7)
         for who in ("viewer", "op1", "admin"):
             self.assertNotIn(self.stack.token(who), log)
+
+    def test_a_foxglove_client_decodes_the_run_as_its_recording(self):
+        # Foxglove's own client (@foxglove/ws-protocol) subscribes to the samples, the estimates
+        # and the summaries during a run and decodes them with the schemas the gateway
+        # advertises; what it decodes equals the run's recording as Foxglove's MCAP reader reads
+        # it (tests/support/mcap_reader), sample for sample.
+        for pkg in ("foxglove_client", "mcap_reader"):
+            self.assertTrue(os.path.isdir(os.path.join(NPM, pkg, "node_modules")),
+                            "%s is not installed in %s (deploy/nanomrac.sh test installs it)" % (pkg, NPM))
+        out, ready = self.stack.path("foxglove.json"), self.stack.path("foxglove.ready")
+        env = dict(os.environ, NODE_PATH=os.path.join(NPM, "foxglove_client", "node_modules"))
+        log_path = self.stack.path("foxglove.log")
+        with open(log_path, "w") as log:
+            client = subprocess.Popen(["node", os.path.join(SUPPORT, "foxglove_client", "client.cjs"),
+                                       "wss://127.0.0.1:%d/foxglove" % self.web_port, self.stack.path("pki", "ca.pem"),
+                                       self.stack.token("viewer"), out, ready, "240"],
+                                      env=env, stdout=log, stderr=log)
+        try:
+            wait_for("the Foxglove client subscribed", lambda: os.path.exists(ready) or client.poll() is not None, 60)
+            with open(log_path) as log:
+                self.assertIsNone(client.poll(), log.read())
+            lab = self.stack.lab("op1")
+            with lab.lease(ttl_s=120):
+                run = lab.start_run("payload-step", duration_s=1.0, change_time_s=0.5)
+            done = lab.wait(run, stall_s=120)
+            self.assertEqual(done.summary.end, pb.RUN_END_COMPLETED, done.summary.reason)
+            client.wait(timeout=240)
+        finally:
+            if client.poll() is None:
+                client.kill()
+                client.wait()
+        with open(out) as f:
+            r = json.load(f)
+        self.assertNotIn("error", r, r.get("error"))
+        channels = {c["topic"]: c for c in r["channels"]}
+        for c in r["channels"]:
+            self.assertEqual((c["encoding"], c["schemaEncoding"]), ("cdr", "omgidl"), c["topic"])
+        self.assertEqual(channels["nanomrac/samples"]["schemaName"], "nanomrac::msg::SampleBlock")
+        self.assertNotIn("nanomrac/daq/sample", channels, "the DAQ's own link is not advertised")
+        self.assertEqual(r["run"], run.run_id)
+        self.assertEqual(r["summary"]["run"], run.run_id)
+        self.assertGreater(len(r["estimates"]), 0)
+        # The run's recording, once the recorder has closed it.
+        def recording():
+            for rec in self.admin.recordings():
+                if rec.run_id == run.run_id and rec.complete:
+                    return rec
+            return None
+        wait_for("the run's recording complete", lambda: recording() is not None, 60)
+        path = os.path.join(self.stack.recordings, recording().file_name)
+        read = subprocess.run(["node", os.path.join(SUPPORT, "mcap_reader", "read.cjs"), path], capture_output=True,
+                              text=True, timeout=120,
+                              env=dict(os.environ, NODE_PATH=os.path.join(NPM, "mcap_reader", "node_modules")))
+        self.assertEqual(read.returncode, 0, read.stderr)
+        standard = json.loads(read.stdout)
+        self.assertEqual(standard["channels"]["nanomrac/samples"]["schema"], channels["nanomrac/samples"]["schemaName"])
+        self.assertEqual(len(r["samples"]), done.summary.samples)
+        self.assertEqual(r["samples"], standard["samples"], "the live samples, decoded, are the recording's")
+        # The layout shipped for Foxglove (deploy/foxglove/nanomrac_layout.json) plots what is there.
+        with open(os.path.join(os.environ["NANOMRAC_SOURCE_DIR"], "deploy", "foxglove", "nanomrac_layout.json")) as f:
+            layout = json.load(f)
+        for panel, cfg in layout["configById"].items():
+            for p in cfg.get("paths", []):
+                topic = p["value"].split("{")[0].split(".")[0]
+                self.assertIn(topic[1:], channels, "%s: %s" % (panel, p["value"]))
+                fields = p["value"].split(".")[1:]
+                if topic == "/nanomrac/samples":
+                    self.assertIn(fields[0].split("[")[0], r["fields"]["nanomrac/samples"], p["value"])
+                if topic == "/nanomrac/theta_c":
+                    self.assertIn(fields[1], r["fields"]["nanomrac/theta_c.slots"], p["value"])
+        sys.stderr.write("[test] Foxglove's client decoded %d samples and %d estimates of %s, equal to its recording's\n"
+                         % (len(r["samples"]), len(r["estimates"]), run.name))
 
     def websocket_accepted(self, cookie, origin):
         ctx = ssl.create_default_context(cafile=self.stack.path("pki", "ca.pem"))

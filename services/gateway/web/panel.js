@@ -12,7 +12,7 @@ const KEEP_S = 600;                       // envelopes kept: 10 minutes
 const P = {
   env: [], est: [], run: 0, axis: 0, status: null, me: null, lease: null, lost: 0,
   fs: FS_DEFAULT, windowS: 10, draws: 0, drawTimes: [], plotted: [], plant: null, messages: [],
-  scan: {run: 0, lines: [], pixels: 0, rows: 0},
+  scan: {run: 0, lines: [], next: 0, rows: 0},
 };
 
 function $(id) { return document.getElementById(id); }
@@ -180,9 +180,14 @@ function drawEstimates(canvas) {
   const span = Math.max(P.windowS, 1) * P.fs;
   const names = ['b0', 'a1', 'a0'], colours = ['#c33', '#36c', '#393'];
   const ref = P.plant.before;
-  // Each estimate over the stage's value without the payload (1 = that value).
+  // Each estimate over the stage's value without the payload (1 = that value); the window's
+  // estimates from a binary search, at most two per pixel column drawn.
   let lo = Infinity, hi = -Infinity;
-  const pts = P.est.filter((e) => e[0] > kEnd - span);
+  let a = 0, b = P.est.length;
+  while (a < b) { const m = (a + b) >> 1; if (P.est[m][0] > kEnd - span) b = m; else a = m + 1; }
+  const all = P.est.slice(a);
+  const step = Math.max(1, Math.floor(all.length / (2 * w)));
+  const pts = step === 1 ? all : all.filter((e, i) => i % step === 0 || i === all.length - 1);
   for (const e of pts) for (let i = 0; i < 3; ++i) { const v = e[1 + i] / ref[names[i]]; lo = Math.min(lo, v); hi = Math.max(hi, v); }
   for (const p of [P.plant.before, P.plant.after])
     for (const n of names) { const v = p[n] / ref[n]; lo = Math.min(lo, v); hi = Math.max(hi, v); }
@@ -279,12 +284,22 @@ async function refreshScan() {
   const s = P.status;
   if (!s || !s.run) return;
   try {
-    const run = await api('GetRun', {name: s.run});
+    // A run's reference does not change: asked once per run.
+    if (P.scanOf !== s.run) {
+      P.runInfo = await api('GetRun', {name: s.run});
+      P.scanOf = s.run;
+    }
+    const run = P.runInfo;
     if (((run.spec || {}).reference || '') !== 'REFERENCE_RASTER') { $('scan-figure').hidden = true; return; }
+    if (P.scan.run === run.run_id && P.scan.next >= Number(run.spec.lines || 0) * Math.max(1, Number(run.spec.frames || 1)) &&
+        !s.run_active) return;
     $('scan-figure').hidden = false;
-    if (P.scan.run !== run.run_id) P.scan = {run: run.run_id, lines: [], rows: (run.spec || {}).lines || 1};
-    const sc = await api('GetScan', {run: s.run, lines: true, from_line: P.scan.lines.length});
-    for (const l of sc.lines || []) P.scan.lines.push(l);
+    if (P.scan.run !== run.run_id) P.scan = {run: run.run_id, lines: [], next: 0, rows: (run.spec || {}).lines || 1};
+    const sc = await api('GetScan', {run: s.run, lines: true, from_line: P.scan.next});
+    for (const l of sc.lines || []) {
+      P.scan.lines.push(l);
+      P.scan.next = Math.max(P.scan.next, Number(l.line || 0) + 1);
+    }
     const rows = Number((run.spec || {}).lines || 1);
     P.scan.rows = rows;
     P.scan.lines = P.scan.lines.filter((l) => Number(l.frame || 0) === Number((P.scan.lines.at(-1) || {}).frame || 0));
