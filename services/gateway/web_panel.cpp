@@ -281,10 +281,21 @@ struct WebPanel::Impl {
     ctx.AddMetadata("authorization", "Bearer " + s.token);
     ctx.AddMetadata(LabService::kWebPeerKey, peer);
     ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
-    std::promise<grpc::Status> done;
-    stub.UnaryCall(&ctx, "/" + svc->full_name() + "/" + method, grpc::StubOptions(), &in, &out,
-                   [&](grpc::Status st) { done.set_value(std::move(st)); });
-    grpc::Status st = done.get_future().get();
+    // The asynchronous API on a queue of this call's own, waited on here (the callback API's
+    // completions stalled under ten pages' calls at once: every worker waiting, none completed).
+    grpc::CompletionQueue cq;
+    std::unique_ptr<grpc::GenericClientAsyncResponseReader> call =
+        stub.PrepareUnaryCall(&ctx, "/" + svc->full_name() + "/" + method, in, &cq);
+    call->StartCall();
+    grpc::Status st;
+    call->Finish(&out, &st, reinterpret_cast<void*>(1));
+    void* tag = nullptr;
+    bool ok = false;
+    const bool got = cq.Next(&tag, &ok);
+    cq.Shutdown();
+    for (void* t; cq.Next(&t, &ok);) {
+    }
+    if (!got) return {grpc::StatusCode::INTERNAL, "the in-process call did not complete"};
     if (!st.ok()) return st;
     std::vector<grpc::Slice> slices;
     if (!out.Dump(&slices).ok()) return {grpc::StatusCode::INTERNAL, "the reply could not be read"};
@@ -409,7 +420,21 @@ struct WebPanel::Impl {
   // check: Foxglove's own pages are another site, and a cross-site page gets no session
   // (the cookie is SameSite=Strict) and cannot set an Authorization header.
   bool fox_open(HttpsServer::Id id, const HttpRequest& r, std::string& subprotocol) {
-    if (!fox.load() || !session_of(r)) return false;
+    if (!opt.foxglove || !serving.load() || !session_of(r)) return false;
+    {
+      // The bridge starts with its first client (its participant and readers cost the gateway
+      // CPU from then on; a secured participant's handshakes take a second or more).
+      std::lock_guard lk(fox_mu);
+      if (!bridge) {
+        try {
+          bridge = std::make_unique<FoxgloveBridge>(opt.domain, opt.participant_profile, *server);
+        } catch (const std::exception& e) {
+          spdlog::error("mrac-gateway: the Foxglove bridge cannot start: {}", e.what());
+          return false;
+        }
+        fox.store(bridge.get());
+      }
+    }
     if (r.header("sec-websocket-protocol").find(FoxgloveBridge::kSubprotocol) == std::string::npos) return false;
     subprotocol = FoxgloveBridge::kSubprotocol;
     std::lock_guard lk(fox_mu);
@@ -599,10 +624,6 @@ WebPanel::WebPanel(StageLink& link, LabService& service, std::shared_ptr<grpc::C
   } catch (const std::exception& e) {
     throw std::runtime_error("--web-listen " + m.opt.listen + ": " + e.what());
   }
-  if (m.opt.foxglove) {
-    m.bridge = std::make_unique<FoxgloveBridge>(m.opt.domain, m.opt.participant_profile, *m.server);
-    m.fox.store(m.bridge.get());
-  }
   m.serving.store(m.server.get());
   spdlog::info("mrac-gateway: the web panel on https://{} (port {})", m.opt.listen, m.server->port());
 }
@@ -620,7 +641,11 @@ WebPanel::~WebPanel() {
   for (auto& [id, l] : live) l->stop.store(true);
   for (auto& [id, l] : live)
     if (l->sender.joinable()) l->sender.join();
-  m.fox.store(nullptr);
+  m.serving.store(nullptr);
+  {
+    std::lock_guard lk(m.fox_mu);
+    m.fox.store(nullptr);
+  }
   m.bridge.reset();
   m.server.reset();
 }

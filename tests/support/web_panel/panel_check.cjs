@@ -37,10 +37,9 @@ async function until(page, what, fn, arg, timeoutMs = 60000) {
     // The test stack's own CA signs the gateway's certificate: trusted here as the user's
     // browser would be told to trust it (TLS is still the only way in).
     acceptInsecureCerts: true,
-    // Every tab draws as a front one does (no throttling of background tabs: hold's panels).
-    args: ['--no-sandbox', '--disable-gpu', '--disable-dev-shm-usage', '--window-size=1280,1400',
-           '--disable-background-timer-throttling', '--disable-renderer-backgrounding',
-           '--disable-backgrounding-occluded-windows'],
+    // hold: N tabs as a user has them, one in front (Chromium throttles the others' drawing
+    // and timers; their live data and calls still come).
+    args: ['--no-sandbox', '--disable-gpu', '--disable-dev-shm-usage', '--window-size=1280,1400'],
   });
   const result = {mode};
   try {
