@@ -114,8 +114,8 @@ npm_packages() {
 panel_shot() {
   local mode=$1 png=$2 k=$3
   rm -f "$OUT_DIR/lab/panel.ready"
-  (. "$OUT_DIR/lab/env" && NODE_PATH="$BUILD_DIR/npm/web_panel/node_modules" node "$ROOT/tests/support/web_panel/panel_check.cjs" \
-     "$mode" "${NANOMRAC_WEB_URL%/}" "$(cat "$NANOMRAC_VIEWER_TOKEN_FILE")" "${png%.png}.json" "$png" "$k" "$OUT_DIR/lab/panel.ready")
+  (. "$OUT_DIR/lab/env" && NANOMRAC_WEB_TOKEN="$(cat "$NANOMRAC_VIEWER_TOKEN_FILE")" NODE_PATH="$BUILD_DIR/npm/web_panel/node_modules" \
+     node "$ROOT/tests/support/web_panel/panel_check.cjs" "$mode" "${NANOMRAC_WEB_URL%/}" - "${png%.png}.json" "$png" "$k" "$OUT_DIR/lab/panel.ready")
   /usr/bin/python3 -c 'import json,sys; r=json.load(open(sys.argv[1])); sys.exit("the panel: " + r["error"] if "error" in r else 0)' "${png%.png}.json"
 }
 panel_ready() {

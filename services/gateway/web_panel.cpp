@@ -421,23 +421,21 @@ struct WebPanel::Impl {
   // (the cookie is SameSite=Strict) and cannot set an Authorization header.
   bool fox_open(HttpsServer::Id id, const HttpRequest& r, std::string& subprotocol) {
     if (!opt.foxglove || !serving.load() || !session_of(r)) return false;
-    {
-      // The bridge starts with its first client (its participant and readers cost the gateway
-      // CPU from then on; a secured participant's handshakes take a second or more).
-      std::lock_guard lk(fox_mu);
-      if (!bridge) {
-        try {
-          bridge = std::make_unique<FoxgloveBridge>(opt.domain, opt.participant_profile, *server);
-        } catch (const std::exception& e) {
-          spdlog::error("mrac-gateway: the Foxglove bridge cannot start: {}", e.what());
-          return false;
-        }
-        fox.store(bridge.get());
-      }
-    }
     if (r.header("sec-websocket-protocol").find(FoxgloveBridge::kSubprotocol) == std::string::npos) return false;
-    subprotocol = FoxgloveBridge::kSubprotocol;
+    // The bridge runs while it has clients (its participant and readers cost the gateway CPU;
+    // a secured participant's handshakes take a second or more, and a client that gets no
+    // data may come again to a new participant).
     std::lock_guard lk(fox_mu);
+    if (!bridge) {
+      try {
+        bridge = std::make_unique<FoxgloveBridge>(opt.domain, opt.participant_profile, *server);
+      } catch (const std::exception& e) {
+        spdlog::error("mrac-gateway: the Foxglove bridge cannot start: {}", e.what());
+        return false;
+      }
+      fox.store(bridge.get());
+    }
+    subprotocol = FoxgloveBridge::kSubprotocol;
     fox_ids.insert(id);
     return true;
   }
@@ -446,7 +444,8 @@ struct WebPanel::Impl {
     return fox_ids.count(id) != 0;
   }
   void ws_ready(HttpsServer::Id id) {
-    if (FoxgloveBridge* b = fox.load(); b && is_fox(id)) b->open(id);
+    std::lock_guard lk(fox_mu);
+    if (bridge && fox_ids.count(id)) bridge->open(id);
   }
 
   bool ws_open(HttpsServer::Id id, const HttpRequest& r, std::string& subprotocol) {
@@ -476,9 +475,12 @@ struct WebPanel::Impl {
   }
 
   void ws_message(HttpsServer::Id id, const std::string& m) {
-    if (is_fox(id)) {
-      if (FoxgloveBridge* b = fox.load()) b->message(id, m);
-      return;
+    {
+      std::lock_guard lk(fox_mu);
+      if (fox_ids.count(id)) {
+        if (bridge) bridge->message(id, m);
+        return;
+      }
     }
     std::lock_guard lk(live_mu);
     const auto it = live.find(id);
@@ -493,11 +495,17 @@ struct WebPanel::Impl {
   }
 
   void ws_close(HttpsServer::Id id) {
-    if (is_fox(id)) {
-      if (FoxgloveBridge* b = fox.load()) b->close(id);
+    {
       std::lock_guard lk(fox_mu);
-      fox_ids.erase(id);
-      return;
+      if (fox_ids.count(id)) {
+        if (bridge) bridge->close(id);
+        fox_ids.erase(id);
+        if (fox_ids.empty() && bridge) {  // the last client: the bridge stops (its participant goes)
+          fox.store(nullptr);
+          bridge.reset();
+        }
+        return;
+      }
     }
     std::unique_ptr<Live> l;
     {

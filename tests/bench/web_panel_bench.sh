@@ -38,8 +38,8 @@ print('%-16s gateway %.1f %% of a core; the loop: %d of %d periods >= 50 us late
     "$c0" "$c1" "$hz" "$SECS" "$l1a" "$l0a" "$l1b" "$l0b" "$1"
 }
 measure "no panel"
-NODE_PATH="$BUILD/npm/web_panel/node_modules" node "$ROOT/tests/support/web_panel/panel_check.cjs" hold "${NANOMRAC_WEB_URL%/}" \
-  "$(cat "$NANOMRAC_VIEWER_TOKEN_FILE")" "$LAB/hold.json" - "$N" $((SECS + 5)) &
+NANOMRAC_WEB_TOKEN="$(cat "$NANOMRAC_VIEWER_TOKEN_FILE")" NODE_PATH="$BUILD/npm/web_panel/node_modules" \
+  node "$ROOT/tests/support/web_panel/panel_check.cjs" hold "${NANOMRAC_WEB_URL%/}" - "$LAB/hold.json" - "$N" $((SECS + 5)) &
 holder=$!
 for _ in $(seq 600); do [[ -f $LAB/hold.json.ready ]] && break; sleep 0.1; done
 measure "$N panels"

@@ -75,8 +75,9 @@ class WebPanel(StackCase):
         self.assertTrue(os.path.isdir(os.path.join(NPM, "web_panel", "node_modules", "puppeteer-core")),
                         "puppeteer-core is not installed in %s (deploy/nanomrac.sh test installs it)" % NPM)
         out = self.stack.path("browser-%s-%d.json" % (args[0], time.monotonic_ns()))
-        env = dict(os.environ, NODE_PATH=os.path.join(NPM, "web_panel", "node_modules"))
-        p = subprocess.run(["node", CHECK, args[0], self.url, self.stack.token(args[1]), out] + list(args[2:]),
+        env = dict(os.environ, NODE_PATH=os.path.join(NPM, "web_panel", "node_modules"),
+                   NANOMRAC_WEB_TOKEN=self.stack.token(args[1]))
+        p = subprocess.run(["node", CHECK, args[0], self.url, "-", out] + list(args[2:]),
                            env=env, capture_output=True, text=True, timeout=240)
         self.assertTrue(os.path.exists(out), "the browser wrote nothing: %s %s" % (p.stdout[-2000:], p.stderr[-2000:]))
         with open(out) as f:
@@ -228,15 +229,30 @@ class WebPanel(StackCase):
             self.assertTrue(os.path.isdir(os.path.join(NPM, pkg, "node_modules")),
                             "%s is not installed in %s (deploy/nanomrac.sh test installs it)" % (pkg, NPM))
         out, ready = self.stack.path("foxglove.json"), self.stack.path("foxglove.ready")
-        env = dict(os.environ, NODE_PATH=os.path.join(NPM, "foxglove_client", "node_modules"))
+        env = dict(os.environ, NODE_PATH=os.path.join(NPM, "foxglove_client", "node_modules"),
+                   NANOMRAC_WEB_TOKEN=self.stack.token("viewer"))
         log_path = self.stack.path("foxglove.log")
-        with open(log_path, "w") as log:
-            client = subprocess.Popen(["node", os.path.join(SUPPORT, "foxglove_client", "client.cjs"),
-                                       "wss://127.0.0.1:%d/foxglove" % self.web_port, self.stack.path("pki", "ca.pem"),
-                                       self.stack.token("viewer"), out, ready, "240"],
-                                      env=env, stdout=log, stderr=log)
+        # Ready once the loop's status came through the bridge (its participant's discovery and,
+        # secured, its handshakes done). Fast DDS 2.9 can leave a secured pair that never
+        # authenticates (docs/security.md): a client not ready within 60 s leaves (the bridge's
+        # participant goes with its last client) and comes again, to a new participant, twice.
+        for attempt in range(3):
+            with open(log_path, "w") as log:
+                client = subprocess.Popen(["node", os.path.join(SUPPORT, "foxglove_client", "client.cjs"),
+                                           "wss://127.0.0.1:%d/foxglove" % self.web_port, self.stack.path("pki", "ca.pem"),
+                                           "-", out, ready, "240"],
+                                          env=env, stdout=log, stderr=log)
+            try:
+                wait_for("the Foxglove client hearing the loop", lambda: os.path.exists(ready) or client.poll() is not None, 60)
+                break
+            except AssertionError:
+                client.kill()
+                client.wait()
+                if attempt == 2:
+                    raise
+                sys.stderr.write("[test] the Foxglove client heard no loop within 60 s: connecting again\n")
+                time.sleep(2)
         try:
-            wait_for("the Foxglove client subscribed", lambda: os.path.exists(ready) or client.poll() is not None, 60)
             with open(log_path) as log:
                 self.assertIsNone(client.poll(), log.read())
             lab = self.stack.lab("op1")

@@ -4,8 +4,8 @@
 // decoding each message with the schema the server advertised for its channel — what
 // Foxglove does with a live connection.
 //   node client.cjs URL CA.pem TOKEN OUT.json READY_FILE [SECONDS]
-// Subscribes to nanomrac/samples, nanomrac/theta_c and nanomrac/run/summary; writes READY_FILE
-// once subscribed; ends SECONDS (default 120) later or 1 s after the summary of the first run
+// Subscribes to nanomrac/samples, nanomrac/theta_c, nanomrac/run/summary and loop/status; writes
+// READY_FILE once a loop status came (the bridge hears the loop); ends SECONDS (default 120) later or 1 s after the summary of the first run
 // it saw samples of. OUT: the advertised channels, and that run's samples as
 // [k, y, u] (y and u as the 16 hex digits of their little-endian IEEE 754 bytes, as
 // tests/support/mcap_reader/read.cjs prints them) and its estimates [k, b0, a1, a0].
@@ -15,8 +15,10 @@ const { FoxgloveClient } = require('@foxglove/ws-protocol');
 const { parseIDL } = require('@foxglove/omgidl-parser');
 const { MessageReader } = require('@foxglove/omgidl-serialization');
 
-const [url, caPath, token, out, readyFile, secondsArg] = process.argv.slice(2);
-const WANTED = ['nanomrac/samples', 'nanomrac/theta_c', 'nanomrac/run/summary'];
+const [url, caPath, tokenArg, out, readyFile, secondsArg] = process.argv.slice(2);
+// TOKEN '-': from NANOMRAC_WEB_TOKEN (not on a command line others can read).
+const token = tokenArg === '-' ? process.env.NANOMRAC_WEB_TOKEN || '' : tokenArg;
+const WANTED = ['nanomrac/samples', 'nanomrac/theta_c', 'nanomrac/run/summary', 'nanomrac/loop/status'];
 
 function bits(x) {
   const v = new DataView(new ArrayBuffer(8));
@@ -52,7 +54,6 @@ client.on('advertise', (channels) => {
     const reader = new MessageReader(ch.schemaName, parseIDL(ch.schema));
     subs.set(client.subscribe(ch.id), { topic: ch.topic, reader });
   }
-  fs.writeFileSync(readyFile, 'ready\n');
 });
 client.on('message', ({ subscriptionId, data }) => {
   const s = subs.get(subscriptionId);
@@ -64,6 +65,10 @@ client.on('message', ({ subscriptionId, data }) => {
     if (m.slots && m.slots.length) result.fields[s.topic + '.slots'] = Object.keys(m.slots[0]);
   }
   const run = Number(m.run_id);
+  if (s.topic === 'nanomrac/loop/status') {  // the bridge hears the loop: ready for a run
+    if (!fs.existsSync(readyFile)) fs.writeFileSync(readyFile, 'ready\n');
+    return;
+  }
   if (s.topic === 'nanomrac/samples') {
     if (!result.run) result.run = run;
     if (run !== result.run || Number(m.axis) !== 0) return;

@@ -19,7 +19,9 @@
 const fs = require('fs');
 const puppeteer = require('puppeteer-core');
 
-const [mode, url, token, out, shot, preset, duration] = process.argv.slice(2);
+const [mode, url, tokenArg, out, shot, preset, duration] = process.argv.slice(2);
+// TOKEN '-': from NANOMRAC_WEB_TOKEN (not on a command line others can read).
+const token = tokenArg === '-' ? process.env.NANOMRAC_WEB_TOKEN || '' : tokenArg;
 const [, , , , , kMin, readyFile] = process.argv.slice(2);
 
 async function until(page, what, fn, arg, timeoutMs = 60000) {
