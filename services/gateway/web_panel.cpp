@@ -444,6 +444,14 @@ struct WebPanel::Impl {
     return fox_ids.count(id) != 0;
   }
   void ws_ready(HttpsServer::Id id) {
+    {
+      std::lock_guard lk(live_mu);
+      if (const auto it = live.find(id); it != live.end()) {
+        Live* raw = it->second.get();
+        if (!raw->sender.joinable()) raw->sender = std::thread([this, raw] { send_live(*raw); });
+        return;
+      }
+    }
     std::lock_guard lk(fox_mu);
     if (bridge && fox_ids.count(id)) bridge->open(id);
   }
@@ -468,10 +476,8 @@ struct WebPanel::Impl {
     l->id = id;
     l->session = *s;
     l->peer = r.peer;
-    Live* raw = l.get();
     live[id] = std::move(l);
-    raw->sender = std::thread([this, raw] { send_live(*raw); });
-    return true;
+    return true;  // its sender starts once the connection is open (ws_ready)
   }
 
   void ws_message(HttpsServer::Id id, const std::string& m) {

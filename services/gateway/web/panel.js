@@ -63,6 +63,7 @@ function connect() {
       P.env = [];
       P.est = [];
     } else if (m.t === 'data') {
+      if (!P.run && m.axis === P.axis) P.run = m.run;  // its run's first frame missed: this one's
       if (m.run !== P.run || m.axis !== P.axis) return;
       for (const e of m.env) P.env.push(e);
       for (const e of m.est) P.est.push(e);
