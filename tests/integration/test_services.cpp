@@ -428,6 +428,25 @@ std::array<std::uint64_t, N> differing(const nt::RunData& rd, const std::vector<
   return d;
 }
 
+// Publishes each table on nanomrac/waveform as the gateway's UploadWaveform does (once every
+// service's reader matched, acknowledged by all), and keeps it in `tables` by its id (the
+// offline run's SimConfig::tables).
+void upload_tables(nd::Writer<msg::Waveform>& upload, std::initializer_list<const std::vector<double>*> points,
+                   nanomrac::sim::WaveformTables& tables) {
+  for (const auto* t : points) {
+    auto m = std::make_unique<msg::Waveform>();
+    m->id(nanomrac::scan::table_id(*t));
+    m->points(static_cast<std::uint32_t>(t->size()));
+    std::copy(t->begin(), t->end(), m->points_um().begin());
+    ASSERT_TRUE(nt::eventually("the waveform reader of every service matched", 20s, [&] { return upload.matched() >= 3; },
+                               [&] { return std::to_string(upload.matched()) + " of 3 readers"; }));
+    ASSERT_TRUE(upload.write(*m));
+    ASSERT_EQ(upload.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(10, 0)),
+              eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK);
+    tables[m->id()] = std::make_shared<const std::vector<double>>(*t);
+  }
+}
+
 // plant: the stage's twin in mrac-plant (loop.daq: dds: every axis's DAC in one command, every
 // ADC and the height in one answer); else in mrac-loop (loop.daq: twin).
 void expect_raster_equals_offline(int domain_offset, bool plant) {
@@ -699,18 +718,8 @@ TEST(Scanning, UploadedTablesThroughTheServicesEqualTheOfflineRun) {
   for (int i = 0; i < 200; ++i) tx.push_back(0.8 * std::sin(2.0 * M_PI * i / 200.0));
   for (int i = 0; i < 8; ++i) ty.push_back(-1.0 + 0.25 * i);
   nanomrac::sim::WaveformTables tables;
-  for (const auto* t : {&tx, &ty}) {
-    auto m = std::make_unique<msg::Waveform>();
-    m->id(nanomrac::scan::table_id(*t));
-    m->points(static_cast<std::uint32_t>(t->size()));
-    std::copy(t->begin(), t->end(), m->points_um().begin());
-    ASSERT_TRUE(nt::eventually("the waveform reader of every service matched", 20s, [&] { return upload.matched() >= 3; },
-                               [&] { return std::to_string(upload.matched()) + " of 3 readers"; }));
-    ASSERT_TRUE(upload.write(*m));
-    ASSERT_EQ(upload.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(10, 0)),
-              eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK);
-    tables[m->id()] = std::make_shared<const std::vector<double>>(*t);
-  }
+  upload_tables(upload, {&tx, &ty}, tables);
+  if (HasFatalFailure()) return;
   nl::RunSpec spec = nl::preset("stationary-1");
   spec.reference = nl::ReferenceKind::kTable;
   spec.table_x = nanomrac::scan::table_id(tx);
@@ -769,18 +778,8 @@ TEST(Scanning, AThreeAxisStageThroughTheServicesEqualsTheOfflineRun) {
   for (int i = 0; i < 160; ++i) tx.push_back(0.6 * std::sin(2.0 * M_PI * i / 160.0));
   for (int i = 0; i < 6; ++i) tz.push_back(0.2 * i);
   nanomrac::sim::WaveformTables tables;
-  for (const auto* t : {&tx, &tz}) {
-    auto m = std::make_unique<msg::Waveform>();
-    m->id(nanomrac::scan::table_id(*t));
-    m->points(static_cast<std::uint32_t>(t->size()));
-    std::copy(t->begin(), t->end(), m->points_um().begin());
-    ASSERT_TRUE(nt::eventually("the waveform reader of every service matched", 20s, [&] { return upload.matched() >= 3; },
-                               [&] { return std::to_string(upload.matched()) + " of 3 readers"; }));
-    ASSERT_TRUE(upload.write(*m));
-    ASSERT_EQ(upload.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(10, 0)),
-              eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK);
-    tables[m->id()] = std::make_shared<const std::vector<double>>(*t);
-  }
+  upload_tables(upload, {&tx, &tz}, tables);
+  if (HasFatalFailure()) return;
   nl::RunSpec spec = nl::preset("stationary-1");
   spec.reference = nl::ReferenceKind::kTable;
   spec.table_x = nanomrac::scan::table_id(tx);
