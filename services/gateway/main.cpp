@@ -127,10 +127,6 @@ struct Options {
     if (!web_listen.empty() && (cert.empty() || key.empty()))
       throw std::invalid_argument("--web-listen " + web_listen +
                                   ": the web panel is served over HTTPS only: it needs --tls-cert and --tls-key");
-    if (!web_listen.empty()) {
-      read_file("--tls-cert", cert);
-      read_file("--tls-key", key);
-    }
     limits.auth.window = std::chrono::seconds(window_s);
     limits.auth.lockout = std::chrono::seconds(lockout_s);
   }

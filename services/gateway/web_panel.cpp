@@ -1,14 +1,11 @@
 #include "web_panel.hpp"
 
-#include <openssl/rand.h>
-
 #include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
-#include <future>
 #include <map>
 #include <mutex>
 #include <set>
@@ -18,11 +15,13 @@
 #include <vector>
 
 #include <google/protobuf/util/json_util.h>
+#include <nlohmann/json.hpp>
 #include <grpcpp/generic/generic_stub.h>
 #include <grpcpp/grpcpp.h>
 #include <spdlog/spdlog.h>
 
 #include "dds/convert.hpp"
+#include "lab/convert.hpp"
 #include "envelope.hpp"
 #include "foxglove.hpp"
 #include "lab_service.hpp"
@@ -47,35 +46,7 @@ std::string num(double v) {
   return b;
 }
 
-std::string json_string(std::string_view s) {
-  std::string o = "\"";
-  for (const char ch : s) {
-    const auto c = static_cast<unsigned char>(ch);
-    if (c == '"' || c == '\\') {
-      o += '\\';
-      o += ch;
-    } else if (c < 0x20) {
-      char b[8];
-      std::snprintf(b, sizeof b, "\\u%04x", c);
-      o += b;
-    } else {
-      o += ch;
-    }
-  }
-  return o + "\"";
-}
-
-std::string random_id() {
-  unsigned char b[24];
-  if (RAND_bytes(b, sizeof b) != 1) throw std::runtime_error("web panel: no random bytes for a session id (OpenSSL)");
-  static const char* hex = "0123456789abcdef";
-  std::string s;
-  for (unsigned char c : b) {
-    s += hex[c >> 4];
-    s += hex[c & 15];
-  }
-  return s;
-}
+std::string json_string(std::string_view s) { return nlohmann::json(std::string(s)).dump(); }
 
 int http_status_of(grpc::StatusCode c) {
   switch (c) {
@@ -96,25 +67,6 @@ int http_status_of(grpc::StatusCode c) {
   }
 }
 
-const char* code_text(grpc::StatusCode c) {
-  switch (c) {
-    case grpc::StatusCode::OK: return "OK";
-    case grpc::StatusCode::CANCELLED: return "CANCELLED";
-    case grpc::StatusCode::INVALID_ARGUMENT: return "INVALID_ARGUMENT";
-    case grpc::StatusCode::DEADLINE_EXCEEDED: return "DEADLINE_EXCEEDED";
-    case grpc::StatusCode::NOT_FOUND: return "NOT_FOUND";
-    case grpc::StatusCode::ALREADY_EXISTS: return "ALREADY_EXISTS";
-    case grpc::StatusCode::PERMISSION_DENIED: return "PERMISSION_DENIED";
-    case grpc::StatusCode::RESOURCE_EXHAUSTED: return "RESOURCE_EXHAUSTED";
-    case grpc::StatusCode::FAILED_PRECONDITION: return "FAILED_PRECONDITION";
-    case grpc::StatusCode::ABORTED: return "ABORTED";
-    case grpc::StatusCode::OUT_OF_RANGE: return "OUT_OF_RANGE";
-    case grpc::StatusCode::UNIMPLEMENTED: return "UNIMPLEMENTED";
-    case grpc::StatusCode::UNAVAILABLE: return "UNAVAILABLE";
-    case grpc::StatusCode::UNAUTHENTICATED: return "UNAUTHENTICATED";
-    default: return "INTERNAL";
-  }
-}
 
 // Every response: no caching of anything authenticated, no framing, no sniffing, scripts and
 // styles from this host only.
@@ -184,7 +136,6 @@ struct WebPanel::Impl {
   std::unique_ptr<HttpsServer> server;
   std::atomic<HttpsServer*> serving{nullptr};  // set once the server exists, cleared before it goes
   std::unique_ptr<FoxgloveBridge> bridge;
-  std::atomic<FoxgloveBridge*> fox{nullptr};  // as serving
   std::mutex fox_mu;
   std::set<HttpsServer::Id> fox_ids;
 
@@ -218,18 +169,17 @@ struct WebPanel::Impl {
   }
 
   HttpResponse login(const HttpRequest& r) {
-    // {"token": "..."}: the one field, a JSON string without escapes (tokens are printable ASCII).
-    const std::string& body = r.body;
-    const std::size_t key = body.find("\"token\"");
-    const std::size_t colon = key == std::string::npos ? key : body.find(':', key);
-    const std::size_t q1 = colon == std::string::npos ? colon : body.find('"', colon);
-    const std::size_t q2 = q1 == std::string::npos ? q1 : body.find('"', q1 + 1);
-    if (q2 == std::string::npos) return error_reply(400, "INVALID_ARGUMENT", "the body is not {\"token\": \"...\"}");
-    const std::string token = body.substr(q1 + 1, q2 - q1 - 1);
+    std::string token;
+    try {
+      const nlohmann::json j = nlohmann::json::parse(r.body);
+      token = j.at("token").get<std::string>();
+    } catch (const std::exception&) {
+      return error_reply(400, "INVALID_ARGUMENT", "the body is not {\"token\": \"...\"}");
+    }
     Identity who;
     const grpc::Status st = service.web_login(token, r.peer, who);
-    if (!st.ok()) return error_reply(http_status_of(st.error_code()), code_text(st.error_code()), st.error_message());
-    const std::string id = random_id();
+    if (!st.ok()) return error_reply(http_status_of(st.error_code()), lab::status_code_name(static_cast<int>(st.error_code())), st.error_message());
+    const std::string id = lab::random_hex_id();  // 128 bits from /dev/urandom, as a lease id
     {
       std::lock_guard lk(mu);
       const auto now = Clock::now();
@@ -314,7 +264,7 @@ struct WebPanel::Impl {
   HttpResponse api(const HttpRequest& r, const Session& s, const std::string& method) {
     std::string out;
     const grpc::Status st = unary(s, r.peer, method, r.body, out);
-    if (!st.ok()) return error_reply(http_status_of(st.error_code()), code_text(st.error_code()), st.error_message());
+    if (!st.ok()) return error_reply(http_status_of(st.error_code()), lab::status_code_name(static_cast<int>(st.error_code())), st.error_message());
     return reply(200, "application/json", std::move(out));
   }
 
@@ -340,7 +290,7 @@ struct WebPanel::Impl {
       resp.body += chunk.data();
     }
     const grpc::Status st = reader->Finish();
-    if (!st.ok()) return error_reply(http_status_of(st.error_code()), code_text(st.error_code()), st.error_message());
+    if (!st.ok()) return error_reply(http_status_of(st.error_code()), lab::status_code_name(static_cast<int>(st.error_code())), st.error_message());
     resp.headers.emplace_back("Content-Disposition", "attachment; filename=\"" + file + "\"");
     return resp;
   }
@@ -433,15 +383,10 @@ struct WebPanel::Impl {
         spdlog::error("mrac-gateway: the Foxglove bridge cannot start: {}", e.what());
         return false;
       }
-      fox.store(bridge.get());
     }
     subprotocol = FoxgloveBridge::kSubprotocol;
     fox_ids.insert(id);
     return true;
-  }
-  bool is_fox(HttpsServer::Id id) {
-    std::lock_guard lk(fox_mu);
-    return fox_ids.count(id) != 0;
   }
   void ws_ready(HttpsServer::Id id) {
     {
@@ -492,12 +437,14 @@ struct WebPanel::Impl {
     const auto it = live.find(id);
     if (it == live.end()) return;
     // {"axis": N}: the axis whose data the page shows.
-    const std::size_t at = m.find("\"axis\"");
-    if (at == std::string::npos) return;
-    const std::size_t colon = m.find(':', at);
-    if (colon == std::string::npos) return;
-    const long a = std::strtol(m.c_str() + colon + 1, nullptr, 10);
-    if (a >= 0 && a < static_cast<long>(StageLink::kMaxAxes)) it->second->axis.store(static_cast<std::uint32_t>(a));
+    nlohmann::json j;
+    try {
+      j = nlohmann::json::parse(m);
+    } catch (const std::exception&) {
+      return;
+    }
+    if (j.contains("axis") && j["axis"].is_number_unsigned() && j["axis"].get<std::uint64_t>() < StageLink::kMaxAxes)
+      it->second->axis.store(j["axis"].get<std::uint32_t>());
   }
 
   void ws_close(HttpsServer::Id id) {
@@ -507,8 +454,8 @@ struct WebPanel::Impl {
         if (bridge) bridge->close(id);
         fox_ids.erase(id);
         if (fox_ids.empty() && bridge) {  // the last client: the bridge stops (its participant goes)
-          fox.store(nullptr);
           bridge.reset();
+          spdlog::info("mrac-gateway: the Foxglove bridge stopped: its last client left");
         }
         return;
       }
@@ -605,7 +552,7 @@ struct WebPanel::Impl {
         std::string js;
         const grpc::Status st = unary(l.session, l.peer, "GetStatus", "", js);
         send(st.ok() ? "{\"t\":\"status\",\"status\":" + js + "}"
-                     : "{\"t\":\"error\",\"code\":" + json_string(code_text(st.error_code())) +
+                     : "{\"t\":\"error\",\"code\":" + json_string(lab::status_code_name(static_cast<int>(st.error_code()))) +
                            ",\"message\":" + json_string(st.error_message()) + "}");
       }
     }
@@ -655,12 +602,10 @@ WebPanel::~WebPanel() {
   for (auto& [id, l] : live) l->stop.store(true);
   for (auto& [id, l] : live)
     if (l->sender.joinable()) l->sender.join();
-  m.serving.store(nullptr);
   {
     std::lock_guard lk(m.fox_mu);
-    m.fox.store(nullptr);
+    m.bridge.reset();
   }
-  m.bridge.reset();
   m.server.reset();
 }
 

@@ -36,7 +36,6 @@ struct HttpsServer::Impl {
   mutable std::mutex wm;
   std::map<Hdl, Id, std::owner_less<Hdl>> ids;
   std::map<Id, Hdl> conns;
-  std::map<Id, std::uint64_t> drops;
   std::atomic<Id> next{1};
 
   HttpRequest request_of(const Server::connection_ptr& con) {
@@ -86,7 +85,6 @@ struct HttpsServer::Impl {
     const Id id = it->second;
     ids.erase(it);
     conns.erase(id);
-    drops.erase(id);
     return id;
   }
 };
@@ -230,7 +228,7 @@ bool HttpsServer::send(Id id, const std::string& text) { return impl_->send(id, 
 bool HttpsServer::send_binary(Id id, const std::string& bytes) { return impl_->send(id, bytes, true); }
 
 bool HttpsServer::Impl::send(Id id, const std::string& text, bool binary) {
-  Impl& m = *this;
+  Impl& m = *this;  // as the constructor's handlers name it
   Hdl hdl;
   {
     std::lock_guard lk(m.wm);
@@ -241,19 +239,10 @@ bool HttpsServer::Impl::send(Id id, const std::string& text, bool binary) {
   asio::error_code ec;
   Server::connection_ptr con = m.srv.get_con_from_hdl(hdl, ec);
   if (ec || !con || con->get_state() != websocketpp::session::state::open) return false;
-  if (con->get_buffered_amount() > m.opt.max_buffered) {
-    std::lock_guard lk(m.wm);
-    ++m.drops[id];
-    return false;
-  }
+  if (con->get_buffered_amount() > m.opt.max_buffered) return false;
   m.srv.send(hdl, text, binary ? websocketpp::frame::opcode::binary : websocketpp::frame::opcode::text, ec);
   return !ec;
 }
 
-std::uint64_t HttpsServer::dropped(Id id) const {
-  std::lock_guard lk(impl_->wm);
-  const auto it = impl_->drops.find(id);
-  return it == impl_->drops.end() ? 0 : it->second;
-}
 
 }  // namespace nanomrac::gateway

@@ -60,12 +60,11 @@ class HttpsServer {
   HttpsServer(const HttpsServer&) = delete;
   HttpsServer& operator=(const HttpsServer&) = delete;
   [[nodiscard]] int port() const;
-  /// A text frame to WebSocket `id`; false when it is closed or the frame was dropped (its
-  /// backlog over max_buffered: counted in dropped()).
+  /// A text frame to WebSocket `id`; false when it is not open or the frame was dropped (its
+  /// backlog over max_buffered): the caller counts what it lost.
   bool send(Id id, const std::string& text);
   /// A binary frame (the same rules).
   bool send_binary(Id id, const std::string& bytes);
-  [[nodiscard]] std::uint64_t dropped(Id id) const;
 
   struct Impl;
 

@@ -25,7 +25,9 @@ cpu() { awk '{print $14 + $15}' "/proc/$GATEWAY_PID/stat"; }  # utime + stime, c
 late() { "$BIN/mrac" lab status --json | /usr/bin/python3 -c 'import json,sys; s=json.load(sys.stdin); h=[int(x) for x in s["counters"]["late_histogram"]]; print(sum(h[6:]), sum(h))'; }  # >= 50 us late, of all
 lease=$("$BIN/mrac" lab lease acquire --ttl 600)
 "$BIN/mrac" lab run start --preset stationary-1 --duration 0 >/dev/null
-sleep 2
+running() { "$BIN/mrac" lab status --json | /usr/bin/python3 -c 'import json,sys; s=json.load(sys.stdin); sys.exit(0 if s.get("run_active") and int(s["counters"]["k"]) > 40000 else 1)'; }
+for _ in $(seq 300); do running && break; sleep 0.1; done  # the run a second in, 30 s the bound
+running || { echo "the run did not start within 30 s" >&2; exit 1; }
 measure() {  # label: CPU % of one core and late periods over SECS
   local c0 c1 l0 l1 hz
   hz=$(getconf CLK_TCK)

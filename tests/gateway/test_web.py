@@ -242,6 +242,7 @@ class WebPanel(StackCase):
                                            "wss://127.0.0.1:%d/foxglove" % self.web_port, self.stack.path("pki", "ca.pem"),
                                            "-", out, ready, "240"],
                                           env=env, stdout=log, stderr=log)
+            stopped = self.stack.log("gateway").count("the Foxglove bridge stopped")
             try:
                 wait_for("the Foxglove client hearing the loop", lambda: os.path.exists(ready) or client.poll() is not None, 60)
                 break
@@ -251,7 +252,9 @@ class WebPanel(StackCase):
                 if attempt == 2:
                     raise
                 sys.stderr.write("[test] the Foxglove client heard no loop within 60 s: connecting again\n")
-                time.sleep(2)
+                # Its bridge gone with it (its last client), so that the next one gets a new participant.
+                wait_for("the gateway's Foxglove bridge stopping", lambda: self.stack.log("gateway").count(
+                    "the Foxglove bridge stopped") > stopped, 30)
         try:
             with open(log_path) as log:
                 self.assertIsNone(client.poll(), log.read())
