@@ -19,7 +19,7 @@ class StageLink::SampleListener final : public fdds::DataReaderListener {
   void on_data_available(fdds::DataReader* r) override {
     fdds::SampleInfo info;
     while (r->take_next_sample(&b_, &info) == ReturnCode_t::RETCODE_OK)
-      if (info.valid_data) l_.on_block(b_);
+      if (info.valid_data) l_.on_block(b_, info.source_timestamp.to_ns());
   }
 
  private:
@@ -34,7 +34,7 @@ class StageLink::ThetaListener final : public fdds::DataReaderListener {
     msg::ControllerParams t;
     fdds::SampleInfo info;
     while (r->take_next_sample(&t, &info) == ReturnCode_t::RETCODE_OK)
-      if (info.valid_data) l_.on_theta(t);
+      if (info.valid_data) l_.on_theta(t, info.source_timestamp.to_ns());
   }
 
  private:
@@ -247,7 +247,7 @@ void StageLink::on_summary(const msg::RunSummary& s) {
     if (sub->run_id() == s.run_id()) sub->finish(0);
 }
 
-void StageLink::on_block(const msg::SampleBlock& b) {
+void StageLink::on_block(const msg::SampleBlock& b, std::int64_t source_unix_ns) {
   if (b.axis() >= kMaxAxes) return;  // no such axis: nobody can ask for it
   auto p = std::make_shared<const msg::SampleBlock>(b);
   std::lock_guard lk(fan_mu_);
@@ -263,10 +263,10 @@ void StageLink::on_block(const msg::SampleBlock& b) {
     if (h.size() > kHistoryBlocks) h.pop_front();
   }
   for (auto& s : sample_subs_)
-    if (s->axis() == b.axis() && s->accepts(b.run_id())) s->push(p, b.count(), b.first_k());
+    if (s->axis() == b.axis() && s->accepts(b.run_id())) s->push(p, b.count(), b.first_k(), source_unix_ns);
 }
 
-void StageLink::on_theta(const msg::ControllerParams& t) {
+void StageLink::on_theta(const msg::ControllerParams& t, std::int64_t source_unix_ns) {
   const std::size_t n = dds::slot_count(t);
   if (n == 0 || t.axis() >= kMaxAxes) return;
   if (t.axis() == 0) {  // a run's estimate (its summary's final one) is axis x's
@@ -291,7 +291,7 @@ void StageLink::on_theta(const msg::ControllerParams& t) {
     }
   for (auto& s : estimate_subs_)
     if (s->axis() == t.axis() && s->accepts(t.run_id()))
-      for (const auto& p : items) s->push(p, 1, first_k_of(*p));
+      for (const auto& p : items) s->push(p, 1, first_k_of(*p), source_unix_ns);
 }
 
 namespace {

@@ -61,6 +61,10 @@ class Subscription {
   struct Entry {
     std::shared_ptr<const T> item;
     Gap gap;  // what was lost just before this item
+    /// The writer's clock when the item was published (DDS's source timestamp: the system
+    /// clock, ns since the Unix epoch); 0 for an item from the history (the web panel's
+    /// latency figure counts only items that came live).
+    std::int64_t source_unix_ns = 0;
   };
   Subscription(std::uint64_t run_id, std::uint64_t after_run, std::size_t capacity, std::uint32_t axis)
       : run_id_(run_id), after_run_(after_run), capacity_(capacity), axis_(axis) {}
@@ -68,7 +72,7 @@ class Subscription {
   [[nodiscard]] std::uint32_t axis() const noexcept { return axis_; }
 
   /// Producer: never blocks beyond the queue's short critical section.
-  void push(std::shared_ptr<const T> item, std::uint64_t samples, std::uint64_t first_k) {
+  void push(std::shared_ptr<const T> item, std::uint64_t samples, std::uint64_t first_k, std::int64_t source_unix_ns = 0) {
     std::lock_guard lk(mu_);
     if (q_.size() >= capacity_) {
       if (!dropped_.any()) dropped_.from_k = first_k;
@@ -78,7 +82,7 @@ class Subscription {
       ++dropped_total_;
       return;
     }
-    q_.push_back({std::move(item), dropped_});
+    q_.push_back({std::move(item), dropped_, source_unix_ns});
     dropped_ = {};
     cv_.notify_one();
   }
@@ -241,8 +245,8 @@ class StageLink {
  private:
   class SampleListener;
   class ThetaListener;
-  void on_block(const msg::SampleBlock& b);
-  void on_theta(const msg::ControllerParams& t);
+  void on_block(const msg::SampleBlock& b, std::int64_t source_unix_ns);
+  void on_theta(const msg::ControllerParams& t, std::int64_t source_unix_ns);
   void on_run_info(const msg::RunInfo& r);
   void on_summary(const msg::RunSummary& s);
   /// Ends the active run as "lost" (a summary made here: the loop will never send one).

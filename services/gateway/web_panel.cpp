@@ -120,6 +120,7 @@ struct WebPanel::Impl {
     std::string peer;
     std::atomic<bool> stop{false};
     std::atomic<std::uint32_t> axis{0};
+    std::atomic<std::uint32_t> bin{0};  // samples per fine envelope (0: none, the blocks' only)
     std::thread sender;
   };
 
@@ -138,11 +139,18 @@ struct WebPanel::Impl {
   std::unique_ptr<FoxgloveBridge> bridge;
   std::mutex fox_mu;
   std::set<HttpsServer::Id> fox_ids;
+  // Foxglove's apps cannot send a header or this site's cookie: a session asks for a ticket,
+  // which opens one /foxglove connection within kTicketTtl (once: taken when used).
+  static constexpr std::chrono::seconds kTicketTtl{60};
+  static constexpr std::size_t kMaxTickets = 64;
+  std::map<std::string, Session> tickets;  // under mu; Session::expires is the ticket's
 
   std::mutex mu;
   std::map<std::string, Session> sessions;
   std::mutex live_mu;
   std::map<HttpsServer::Id, std::unique_ptr<Live>> live;
+  std::mutex status_mu;
+  std::map<std::string, std::pair<Clock::time_point, std::string>> status_cache;  // by name
 
   // ---------------------------------------------------------------- sessions
   std::optional<Session> session_of(const HttpRequest& r) {
@@ -202,6 +210,40 @@ struct WebPanel::Impl {
     HttpResponse resp = reply(200, "application/json", "{}");
     resp.headers.emplace_back("Set-Cookie", std::string(kCookie) + "=; Path=/; Secure; HttpOnly; SameSite=Strict; Max-Age=0");
     return resp;
+  }
+
+  // A ticket for Foxglove's own apps: the URL to open (wss://HOST/foxglove?ticket=...) holds no
+  // token, only a random id that opens one connection, as this session, within kTicketTtl.
+  HttpResponse ticket(const HttpRequest& r, const Session& s) {
+    if (!opt.foxglove) return error_reply(404, "NOT_FOUND", "the Foxglove endpoint is off: mrac-gateway --foxglove serves it");
+    const std::string id = lab::random_hex_id();
+    {
+      std::lock_guard lk(mu);
+      const auto now = Clock::now();
+      for (auto it = tickets.begin(); it != tickets.end();) it = it->second.expires < now ? tickets.erase(it) : std::next(it);
+      if (tickets.size() >= kMaxTickets) return error_reply(429, "RESOURCE_EXHAUSTED", "too many Foxglove tickets unused: wait a minute");
+      Session t = s;
+      t.expires = now + kTicketTtl;
+      tickets[id] = t;
+    }
+    return reply(200, "application/json",
+                 "{\"ticket\":" + json_string(id) + ",\"url\":" + json_string("wss://" + r.header("host") + "/foxglove?ticket=" + id) +
+                     ",\"expires_in_s\":" + std::to_string(kTicketTtl.count()) + "}");
+  }
+  /// The ticket in `query` (ticket=...), taken: the session it was issued to, if still valid.
+  std::optional<Session> take_ticket(const std::string& query) {
+    const std::string key = "ticket=";
+    const std::size_t at = query.find(key);
+    if (at == std::string::npos || (at > 0 && query[at - 1] != '&')) return std::nullopt;
+    const std::string id = query.substr(at + key.size(), query.find('&', at) == std::string::npos ? std::string::npos
+                                                                                                     : query.find('&', at) - at - key.size());
+    std::lock_guard lk(mu);
+    const auto it = tickets.find(id);
+    if (it == tickets.end()) return std::nullopt;
+    Session s = it->second;
+    tickets.erase(it);  // once
+    if (Clock::now() >= s.expires) return std::nullopt;
+    return s;
   }
 
   // ---------------------------------------------------------------- the API, in-process
@@ -349,6 +391,10 @@ struct WebPanel::Impl {
       return reply(200, "application/json",
                    "{\"name\":" + json_string(s->who.name) + ",\"role\":" + json_string(to_string(s->who.role)) + "}");
     if (uri == "/api/plant") return plant(r);
+    if (uri == "/api/foxglove-ticket") {
+      if (r.method != "POST") return error_reply(405, "INVALID_ARGUMENT", "POST to get a ticket");
+      return ticket(r, *s);
+    }
     if (uri.rfind("/api/v1/", 0) == 0) {
       if (r.method != "POST") return error_reply(405, "INVALID_ARGUMENT", "POST a request's JSON");
       return api(r, *s, uri.substr(8));
@@ -366,12 +412,17 @@ struct WebPanel::Impl {
   }
 
   // ---------------------------------------------------------------- live data
-  // A Foxglove client: a session or a bearer token (any role), the protocol offered. No Origin
-  // check: Foxglove's own pages are another site, and a cross-site page gets no session
-  // (the cookie is SameSite=Strict) and cannot set an Authorization header.
+  // A Foxglove client: a session, a bearer token or a ticket (any role), the protocol offered.
+  // No Origin check: Foxglove's own pages are another site, and a cross-site page gets no
+  // session (the cookie is SameSite=Strict), cannot set an Authorization header, and has no
+  // ticket unless the user pasted one (a ticket opens one connection, within a minute).
   bool fox_open(HttpsServer::Id id, const HttpRequest& r, std::string& subprotocol) {
-    if (!opt.foxglove || !serving.load() || !session_of(r)) return false;
+    if (!opt.foxglove || !serving.load()) return false;
     if (r.header("sec-websocket-protocol").find(FoxgloveBridge::kSubprotocol) == std::string::npos) return false;
+    if (!session_of(r) && !take_ticket(r.query)) {
+      spdlog::warn("mrac-gateway: web: a Foxglove connection from {} refused: no session, bearer token or valid ticket", r.peer);
+      return false;
+    }
     // The bridge runs while it has clients (its participant and readers cost the gateway CPU;
     // a secured participant's handshakes take a second or more, and a client that gets no
     // data may come again to a new participant).
@@ -436,15 +487,32 @@ struct WebPanel::Impl {
     std::lock_guard lk(live_mu);
     const auto it = live.find(id);
     if (it == live.end()) return;
-    // {"axis": N}: the axis whose data the page shows.
+    // {"axis": N, "bin": B}: the axis whose data the page shows, and its fine envelopes'
+    // samples (a divisor of the block's 200, 0 or 200: none). A bad value: an error frame
+    // naming it, and nothing changed.
     nlohmann::json j;
     try {
       j = nlohmann::json::parse(m);
     } catch (const std::exception&) {
+      if (HttpsServer* srv = serving.load()) srv->send(id, R"({"t":"error","code":"INVALID_ARGUMENT","message":"a live message is JSON: {\"axis\": N, \"bin\": B}"})");
       return;
     }
-    if (j.contains("axis") && j["axis"].is_number_unsigned() && j["axis"].get<std::uint64_t>() < StageLink::kMaxAxes)
+    const auto refuse = [&](const std::string& what) {
+      if (HttpsServer* srv = serving.load()) srv->send(id, "{\"t\":\"error\",\"code\":\"INVALID_ARGUMENT\",\"message\":" + json_string(what) + "}");
+    };
+    if (j.contains("axis")) {
+      if (!j["axis"].is_number_unsigned() || j["axis"].get<std::uint64_t>() >= StageLink::kMaxAxes)
+        return refuse("axis = " + j["axis"].dump() + " is out of range [0, " + std::to_string(StageLink::kMaxAxes - 1) + "]");
       it->second->axis.store(j["axis"].get<std::uint32_t>());
+    }
+    if (j.contains("bin")) {
+      constexpr std::uint64_t block = std::tuple_size_v<std::remove_cvref_t<decltype(msg::SampleBlock{}.r())>>;
+      const bool ok = j["bin"].is_number_unsigned() && j["bin"].get<std::uint64_t>() <= block &&
+                      (j["bin"].get<std::uint64_t>() == 0 || block % j["bin"].get<std::uint64_t>() == 0);
+      if (!ok) return refuse("bin = " + j["bin"].dump() + ": not 0 or a divisor of a block's " + std::to_string(block) + " samples");
+      const auto b = j["bin"].get<std::uint32_t>();
+      it->second->bin.store(b == block ? 0 : b);
+    }
   }
 
   void ws_close(HttpsServer::Id id) {
@@ -472,10 +540,51 @@ struct WebPanel::Impl {
     if (l->sender.joinable()) l->sender.join();
   }
 
-  // One browser's live data, on a thread of its own: the blocks of the axis it shows as
-  // envelopes, its estimates, and the stage's status, every 50 ms at most. What the browser
-  // does not take in time is dropped here (its subscription's bounded queue, or a frame beyond
-  // the connection's backlog) and counted; nothing waits for it.
+  // The stage's status as `who` sees it (GetStatus, in-process): asked at most once per
+  // kStatusEvery for every page of the same name (ten viewers' pages cost one call, not ten).
+  std::string status_frame(const Live& l) {
+    {
+      std::lock_guard lk(status_mu);
+      const auto it = status_cache.find(l.session.who.name);
+      if (it != status_cache.end() && Clock::now() - it->second.first < kStatusEvery - std::chrono::milliseconds(20))
+        return it->second.second;
+    }
+    std::string js;
+    const grpc::Status st = unary(l.session, l.peer, "GetStatus", "", js);
+    if (!st.ok())  // never cached: the next page of that name asks again
+      return "{\"t\":\"error\",\"code\":" + json_string(lab::status_code_name(static_cast<int>(st.error_code()))) +
+             ",\"message\":" + json_string(st.error_message()) + "}";
+    std::string f = "{\"t\":\"status\",\"status\":" + js + "}";
+    std::lock_guard lk(status_mu);
+    if (status_cache.size() > 256) status_cache.clear();
+    status_cache[l.session.who.name] = {Clock::now(), f};
+    return f;
+  }
+
+  // One browser's live data, on a thread of its own, every kTick (40 frames a second): the
+  // blocks of the axis it shows that came since the last frame, each as its envelope (200
+  // samples) and, when the page asked for a finer bin (a short window), as envelopes of `bin`
+  // samples too; its estimates; five times a second the stage's status. One binary frame of
+  // little-endian doubles (exact, as the samples are; layout in docs/web.md):
+  //   [kind 1, run, axis, bin, n_env, n_fine, n_est, gap_blocks, gap_samples, dropped_blocks,
+  //    dropped_frames, oldest_ms, newest_ms, est_oldest_ms, sent_ms, block_samples]
+  //   then n_env x [k0, n, r_lo, r_hi, y_lo, y_hi, ym_lo, ym_hi, e_lo, e_hi], n_fine x the
+  //   same, n_est x [k, b0, a1, a0]
+  // oldest/newest_ms: the loop's publication (DDS's source timestamp, ms since the Unix epoch)
+  // of the oldest and newest block in the frame, est_oldest_ms the estimator's of the oldest
+  // estimate (0: none or from the history), sent_ms the gateway's clock at sending: the page
+  // measures each sample's latency to its plot from them. What the browser does not take in
+  // time is dropped here (its subscription's bounded queue, or a frame beyond the
+  // connection's backlog) and counted; nothing waits for it.
+  static constexpr std::chrono::milliseconds kTick{25};
+  static constexpr std::chrono::milliseconds kStatusEvery{200};
+  static constexpr int kHeader = 16;
+  static constexpr int kEnvDoubles = 2 + 2 * Envelope::kChannels;
+
+  static double unix_ms_now() {
+    return std::chrono::duration<double, std::milli>(std::chrono::system_clock::now().time_since_epoch()).count();
+  }
+
   void send_live(Live& l) {
     std::shared_ptr<SampleSubscription> samples;
     std::shared_ptr<EstimateSubscription> estimates;
@@ -483,16 +592,21 @@ struct WebPanel::Impl {
     std::uint64_t run = 0, frames_dropped = 0;
     auto next_status = Clock::now();
     HttpsServer* srv = serving.load();
-    const auto send = [&](const std::string& f) {
-      if (!srv->send(l.id, f)) ++frames_dropped;
-    };
     const auto drop = [&] {
       if (samples) link.unsubscribe(samples);
       if (estimates) link.unsubscribe(estimates);
       samples.reset();
       estimates.reset();
     };
+    std::vector<double> env, fine, est;
+    std::string bytes;
+    auto next = Clock::now();
     while (!l.stop.load()) {
+      next += kTick;
+      const auto now = Clock::now();
+      if (next < now) next = now;  // behind (a busy machine): the next frame at once, no burst
+      std::this_thread::sleep_until(next);
+      if (l.stop.load()) break;
       Gap trailing;
       if (!samples || axis != l.axis.load() || samples->done(trailing)) {
         drop();
@@ -500,60 +614,85 @@ struct WebPanel::Impl {
         link.subscribe(0, opt.queue_blocks, axis, samples);
         link.subscribe(0, 20 * opt.queue_blocks, axis, estimates);
       }
-      std::string env, est;
+      const std::uint32_t bin = l.bin.load();
+      env.clear();
+      fine.clear();
+      est.clear();
       Gap lost;
-      std::uint64_t blocks = 0;
+      double oldest_ms = 0, newest_ms = 0, est_oldest_ms = 0;
+      std::uint32_t block_samples = 0;
+      const auto put = [](std::vector<double>& out, const Envelope& v) {
+        out.push_back(static_cast<double>(v.first_k));
+        out.push_back(v.count);
+        for (int ch = 0; ch < Envelope::kChannels; ++ch) {
+          out.push_back(v.lo[ch]);
+          out.push_back(v.hi[ch]);
+        }
+      };
+      const auto send_data = [&] {
+        if (env.empty() && est.empty() && !lost.any()) return;
+        const double head[kHeader] = {1.0, static_cast<double>(run), static_cast<double>(axis), static_cast<double>(bin),
+                                      static_cast<double>(env.size() / kEnvDoubles), static_cast<double>(fine.size() / kEnvDoubles),
+                                      static_cast<double>(est.size() / 4), static_cast<double>(lost.items),
+                                      static_cast<double>(lost.samples),
+                                      static_cast<double>(samples ? samples->dropped_total() : 0),
+                                      static_cast<double>(frames_dropped), oldest_ms, newest_ms, est_oldest_ms, unix_ms_now(),
+                                      static_cast<double>(block_samples)};
+        bytes.clear();
+        bytes.append(reinterpret_cast<const char*>(head), sizeof head);
+        for (const auto* v : {&env, &fine, &est}) bytes.append(reinterpret_cast<const char*>(v->data()), v->size() * sizeof(double));
+        if (!srv->send_binary(l.id, bytes)) ++frames_dropped;
+        env.clear();
+        fine.clear();
+        est.clear();
+        lost = {};
+        oldest_ms = newest_ms = est_oldest_ms = 0;
+      };
       if (samples) {
-        auto e = samples->pop(std::chrono::milliseconds(50));
-        while (e) {
+        std::uint64_t blocks = 0;
+        for (auto e = samples->pop(std::chrono::milliseconds(0)); e; e = samples->pop(std::chrono::milliseconds(0))) {
           const msg::SampleBlock& b = *e->item;
+          if (b.run_id() != run) {  // a new run: what came before it goes first, then the page starts over
+            send_data();
+            run = b.run_id();
+            srv->send(l.id, "{\"t\":\"run\",\"run\":" + std::to_string(run) + ",\"axis\":" + std::to_string(axis) + "}");
+          }
           if (e->gap.any()) {
             lost.items += e->gap.items;
             lost.samples += e->gap.samples;
           }
-          if (b.run_id() != run) {  // a new run: the page starts over
-            run = b.run_id();
-            env.clear();
-            est.clear();
-            send("{\"t\":\"run\",\"run\":" + std::to_string(run) + ",\"axis\":" + std::to_string(axis) + "}");
-          }
           const Envelope v = envelope_of(b.first_k(), b.count(), b.r().data(), b.y().data(), b.y_m().data());
-          if (v.count > 0) {
-            if (!env.empty()) env += ',';
-            env += '[' + std::to_string(v.first_k) + ',' + std::to_string(v.count);
-            for (int ch = 0; ch < Envelope::kChannels; ++ch) env += ',' + num(v.lo[ch]) + ',' + num(v.hi[ch]);
-            env += ']';
+          if (v.count == 0) continue;
+          put(env, v);
+          if (bin != 0 && bin < b.count())
+            for (std::uint32_t i = 0; i < b.count(); i += bin) {
+              const std::uint32_t n = std::min<std::uint32_t>(bin, b.count() - i);
+              put(fine, envelope_of(b.first_k() + i, n, b.r().data() + i, b.y().data() + i, b.y_m().data() + i));
+            }
+          if (e->source_unix_ns > 0) {
+            const double ms = static_cast<double>(e->source_unix_ns) * 1e-6;
+            if (oldest_ms == 0) oldest_ms = ms;
+            newest_ms = ms;
+            block_samples = std::max(block_samples, b.count());
           }
-          if (++blocks >= 400) break;  // at most 2 s of blocks per frame
-          e = samples->pop(std::chrono::milliseconds(0));
+          if (++blocks >= 400) {  // at most 2 s of blocks per frame (a page catching up)
+            send_data();
+            blocks = 0;
+          }
         }
-      } else {
-        std::this_thread::sleep_for(std::chrono::milliseconds(50));
       }
       if (estimates)
         for (auto e = estimates->pop(std::chrono::milliseconds(0)); e; e = estimates->pop(std::chrono::milliseconds(0))) {
           const EstimateItem& it = *e->item;
           if (it.theta || it.m->run_id() != run) continue;
           const msg::ThetaSlot& s = it.s();
-          if (!est.empty()) est += ',';
-          est += '[' + std::to_string(s.k()) + ',' + num(s.b0()) + ',' + num(s.a1()) + ',' + num(s.a0()) + ']';
+          est.insert(est.end(), {static_cast<double>(s.k()), s.b0(), s.a1(), s.a0()});
+          if (e->source_unix_ns > 0 && est_oldest_ms == 0) est_oldest_ms = static_cast<double>(e->source_unix_ns) * 1e-6;
         }
-      if (!env.empty() || !est.empty() || lost.any()) {
-        std::string f = "{\"t\":\"data\",\"run\":" + std::to_string(run) + ",\"axis\":" + std::to_string(axis) + ",\"env\":[" +
-                        env + "],\"est\":[" + est + "]";
-        if (lost.any())
-          f += ",\"gap\":{\"blocks\":" + std::to_string(lost.items) + ",\"samples\":" + std::to_string(lost.samples) + "}";
-        f += ",\"dropped_blocks\":" + std::to_string(samples ? samples->dropped_total() : 0) +
-             ",\"dropped_frames\":" + std::to_string(frames_dropped) + "}";
-        send(f);
-      }
+      send_data();
       if (Clock::now() >= next_status) {
-        next_status = Clock::now() + std::chrono::milliseconds(200);
-        std::string js;
-        const grpc::Status st = unary(l.session, l.peer, "GetStatus", "", js);
-        send(st.ok() ? "{\"t\":\"status\",\"status\":" + js + "}"
-                     : "{\"t\":\"error\",\"code\":" + json_string(lab::status_code_name(static_cast<int>(st.error_code()))) +
-                           ",\"message\":" + json_string(st.error_message()) + "}");
+        next_status = Clock::now() + kStatusEvery;
+        srv->send(l.id, status_frame(l));
       }
     }
     drop();

@@ -1,22 +1,31 @@
 #!/usr/bin/env bash
 # The web panel's cost (docs/web.md, docs/benchmarks.md): a lab stack whose loop runs the
 # in-process twin in real time, a run until stopped, then the gateway's CPU (its service
-# process, /proc) and the loop's late periods over SECONDS with no panel open, and over SECONDS
-# with N panels open in headless Chromium (tests/support/web_panel/panel_check.cjs hold), side
-# by side in the same run. Each panel's frame rate and its lost samples too.
-#   tests/bench/web_panel_bench.sh [SECONDS] [N]      (default 20 s, 10 panels)
+# process, /proc) and the loop's late periods over SECONDS with no client, and over SECONDS
+# with N panels open in headless Chromium (tests/support/web_panel/panel_check.cjs hold) and F
+# Foxglove clients (tests/support/foxglove_client, subscribed to the samples, theta_c, the run
+# summary and the loop's status), side by side in the same run. Then each panel's frame rate,
+# its samples' latency to the plot (p50/p99/max: from the loop's publication of a block, plus
+# the block's length for its first sample, to the frame that drew it), and what it lost.
+#   tests/bench/web_panel_bench.sh [SECONDS] [N] [F]     (default 20 s, 10 panels, 2 Foxglove)
+# NANOMRAC_BENCH_RT_PRIORITY: the loop's SCHED_FIFO priority (loop.rt.priority; default 80, as
+# a lab runs it as root; 0: none). The browsers and clients run at nice 10, as on a laptop
+# beside the stage they would not share its cores at all.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 BUILD="${BUILD_DIR:-$ROOT/build}"
 BIN="$BUILD/bin"
 SECS="${1:-20}"
 N="${2:-10}"
+F="${3:-2}"
+PRIO="${NANOMRAC_BENCH_RT_PRIORITY:-80}"
 LAB="$(mktemp -d "${TMPDIR:-/tmp}/nanomrac-webbench.XXXXXX")"
 cat >"$LAB/realtime.yaml" <<YAML
 experiment: {name: stationary-1}
-loop: {clock: realtime, daq: twin}
+loop: {clock: realtime, daq: twin, rt: {priority: $PRIO}}
 YAML
-trap 'LAB_DIR=$LAB "$ROOT/deploy/lab.sh" down; rm -rf "$LAB"' EXIT
+clients=()
+trap 'for p in "${clients[@]}"; do kill "$p" 2>/dev/null || true; done; LAB_DIR=$LAB "$ROOT/deploy/lab.sh" down; rm -rf "$LAB"' EXIT
 LAB_DIR="$LAB" NANOMRAC_LAB_PORT=0 NANOMRAC_LAB_WEB_PORT=0 LAB_CONFIG="$LAB/realtime.yaml" "$ROOT/deploy/lab.sh" up
 # shellcheck disable=SC1091
 . "$LAB/env"
@@ -29,23 +38,52 @@ running() { "$BIN/mrac" lab status --json | /usr/bin/python3 -c 'import json,sys
 for _ in $(seq 300); do running && break; sleep 0.1; done  # the run a second in, 30 s the bound
 running || { echo "the run did not start within 30 s" >&2; exit 1; }
 measure() {  # label: CPU % of one core and late periods over SECS
-  local c0 c1 l0 l1 hz
+  local c0 c1 hz
   hz=$(getconf CLK_TCK)
   read -r l0a l0b < <(late); c0=$(cpu)
   sleep "$SECS"
   c1=$(cpu); read -r l1a l1b < <(late)
   /usr/bin/python3 -c "import sys; c=(int(sys.argv[2])-int(sys.argv[1]))/float(sys.argv[3])/float(sys.argv[4])*100; \
 late=int(sys.argv[5])-int(sys.argv[6]); total=int(sys.argv[7])-int(sys.argv[8]); \
-print('%-16s gateway %.1f %% of a core; the loop: %d of %d periods >= 50 us late (%.3f %%)' % (sys.argv[9], c, late, total, 100.0*late/max(total,1)))" \
+print('%-28s gateway %.1f %% of a core; the loop: %d of %d periods >= 50 us late (%.3f %%)' % (sys.argv[9], c, late, total, 100.0*late/max(total,1)))" \
     "$c0" "$c1" "$hz" "$SECS" "$l1a" "$l0a" "$l1b" "$l0b" "$1"
 }
-measure "no panel"
-NANOMRAC_WEB_TOKEN="$(cat "$NANOMRAC_VIEWER_TOKEN_FILE")" NODE_PATH="$BUILD/npm/web_panel/node_modules" \
-  node "$ROOT/tests/support/web_panel/panel_check.cjs" hold "${NANOMRAC_WEB_URL%/}" - "$LAB/hold.json" - "$N" $((SECS + 5)) &
-holder=$!
-for _ in $(seq 600); do [[ -f $LAB/hold.json.ready ]] && break; sleep 0.1; done
-measure "$N panels"
-wait "$holder" || true
-/usr/bin/python3 -c 'import json,sys; r=json.load(open(sys.argv[1])); print("panels:", r.get("error") or ", ".join("%d frames/s, %d samples lost" % (p["fps"], p["lost"]) for p in r["pages"]))' "$LAB/hold.json"
+measure "no client"
+for i in $(seq "$F"); do
+  NANOMRAC_WEB_TOKEN="$(cat "$NANOMRAC_VIEWER_TOKEN_FILE")" NANOMRAC_FOXGLOVE_COUNT=1 \
+    NODE_PATH="$BUILD/npm/foxglove_client/node_modules" nice -n 10 \
+    node "$ROOT/tests/support/foxglove_client/client.cjs" "$NANOMRAC_FOXGLOVE_URL" "$NANOMRAC_CA" - "$LAB/fox$i.json" \
+    "$LAB/fox$i.ready" $((3 * SECS + 180)) &
+  clients+=($!)
+done
+if ((N > 0)); then
+  NANOMRAC_WEB_TOKEN="$(cat "$NANOMRAC_VIEWER_TOKEN_FILE")" NODE_PATH="$BUILD/npm/web_panel/node_modules" nice -n 10 \
+    node "$ROOT/tests/support/web_panel/panel_check.cjs" hold "${NANOMRAC_WEB_URL%/}" - "$LAB/hold.json" - "$N" $((SECS + 5)) &
+  holder=$!
+  clients+=("$holder")
+fi
+ready() {
+  for i in $(seq "$F"); do [[ -f $LAB/fox$i.ready ]] || return 1; done
+  ((N == 0)) || [[ -f $LAB/hold.json.ready ]] || [[ -f $LAB/hold.json ]]
+}
+for _ in $(seq 1800); do ready && break; sleep 0.1; done
+ready || echo "warning: not every client was ready within 180 s" >&2
+measure "$N panels, $F Foxglove clients"
+if ((N > 0)); then wait "$holder" || true; fi
+/usr/bin/python3 - "$LAB/hold.json" "$F" "$LAB" <<'PY'
+import json, os, sys
+path, f, lab = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+if os.path.exists(path):
+    r = json.load(open(path))
+    if r.get("error"):
+        print("panels: error:", r["error"].splitlines()[0])
+    for i, p in enumerate(r.get("pages", [])):
+        l = p["latency"]
+        fmt = lambda v: "-" if v is None else "%.0f" % v
+        print("panel %2d (%s): %3d frames/s, %5d samples lost; latency to the plot p50 %s, p99 %s, max %s ms (%d frames); "
+              "estimates p99 %s ms" % (i + 1, p["visible"], p["fps"], p["lost"], fmt(l["p50"]), fmt(l["p99"]), fmt(l["max"]),
+                                        l["n"], fmt(l["est_p99"])))
+PY
+for p in "${clients[@]}"; do kill "$p" 2>/dev/null || true; done
 "$BIN/mrac" lab run stop >/dev/null || true
 "$BIN/mrac" lab lease release "$lease" >/dev/null || true

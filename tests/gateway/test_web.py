@@ -121,19 +121,32 @@ class WebPanel(StackCase):
         k = got["k"].astype(np.int64)
         index = {int(kk): i for i, kk in enumerate(k)}
         chans = [got["r"], got["y"], got["y_m"], got["y"] - got["y_m"]]
-        checked = 0
-        for col in v["plotted"]:
-            if col["k0"] not in index or col["k1"] - 1 not in index:
-                continue
-            i0, i1 = index[col["k0"]], index[col["k1"] - 1] + 1
-            for ch in range(4):
-                self.assertEqual(col["lo"][ch], float(np.min(chans[ch][i0:i1])), (col["k0"], ch))
-                self.assertEqual(col["hi"][ch], float(np.max(chans[ch][i0:i1])), (col["k0"], ch))
-            checked += 1
+        def compare(columns):
+            checked = 0
+            for col in columns:
+                if col["k0"] not in index or col["k1"] - 1 not in index:
+                    continue
+                i0, i1 = index[col["k0"]], index[col["k1"] - 1] + 1
+                for ch in range(4):
+                    self.assertEqual(col["lo"][ch], float(np.min(chans[ch][i0:i1])), (col["k0"], ch))
+                    self.assertEqual(col["hi"][ch], float(np.max(chans[ch][i0:i1])), (col["k0"], ch))
+                checked += 1
+            return checked
+        checked = compare(v["plotted"])
         self.assertGreater(checked, 100, "columns compared with the run's samples")
+        # A 1 s window: the server's finer envelopes (a divisor of a block's 200 samples no wider
+        # than a column), every column still the exact extremes of its samples.
+        widths = [c["k1"] - c["k0"] for c in v["plotted_fine"]]
+        self.assertGreater(v["bin"], 0)
+        self.assertLess(v["bin"], 200)
+        self.assertEqual(200 % v["bin"], 0)
+        self.assertLessEqual(max(widths), 2 * v["bin"], "a 1 s window's columns are not finer than a block")
+        checked_fine = compare(v["plotted_fine"])
+        self.assertGreater(checked_fine, 100, "fine columns compared with the run's samples")
         sys.stderr.write("[test] the viewer's panel: %d columns drawn, %d equal to the run's samples (min and max of "
-                         "r, y, y_m, e), %d frames/s, %d estimates\n" % (len(v["plotted"]), checked, v["fps"],
-                                                                         len(v["estimates"])))
+                         "r, y, y_m, e), %d frames/s, %d estimates; a 1 s window: bins of %d samples, %d columns "
+                         "equal; latency to the plot %s\n" % (len(v["plotted"]), checked, v["fps"], len(v["estimates"]),
+                                                               v["bin"], checked_fine, v["latency"]))
         # The viewer's control, made by the page anyway, refused by the server, its reason shown.
         self.assertIn("PERMISSION_DENIED", v["refusal"])
         self.assertIn("'viewer' has the role viewer; this call needs operator", v["refusal"])
@@ -210,6 +223,10 @@ class WebPanel(StackCase):
         # A WebSocket from another site's page is refused (its Origin), one of this host's taken.
         for origin, want in (("https://evil.example", False), ("https://127.0.0.1:%d" % self.web_port, True)):
             self.assertEqual(self.websocket_accepted(viewer, origin), want, origin)
+        # A live message with a bad value: an error frame that names it.
+        for message, want in (({"bin": 7}, "bin = 7: not 0 or a divisor of a block's 200 samples"),
+                              ({"axis": 5}, "axis = 5 is out of range [0, 2]")):
+            self.assertIn(want, self.live_error(viewer, message), message)
         # Logged out: the session is gone.
         st, _, _ = self.https("POST", "/api/logout", b"", headers={"X-Requested-With": "nanomrac"}, cookie=viewer)
         self.assertEqual(st, 200)
@@ -232,32 +249,43 @@ class WebPanel(StackCase):
         env = dict(os.environ, NODE_PATH=os.path.join(NPM, "foxglove_client", "node_modules"),
                    NANOMRAC_WEB_TOKEN=self.stack.token("viewer"))
         log_path = self.stack.path("foxglove.log")
-        # Ready once the loop's status came through the bridge (its participant's discovery and,
+        # Ready once the loop's and the estimator's status came through the bridge (its participant's discovery and,
         # secured, its handshakes done). Fast DDS 2.9 can leave a secured pair that never
         # authenticates (docs/security.md): a client not ready within 60 s leaves (the bridge's
         # participant goes with its last client) and comes again, to a new participant, twice.
+        # Foxglove's own apps send no header: the client connects as they do, to the URL of a
+        # ticket the panel's session asked for (no token in it; it opens one connection).
+        viewer = self.login("viewer")
         for attempt in range(3):
+            st, _, data = self.https("POST", "/api/foxglove-ticket", b"", headers={"X-Requested-With": "nanomrac"},
+                                     cookie=viewer)
+            self.assertEqual(st, 200, data)
+            ticket = json.loads(data)
+            self.assertEqual(ticket["url"], "wss://127.0.0.1:%d/foxglove?ticket=%s" % (self.web_port, ticket["ticket"]))
+            self.assertNotIn(self.stack.token("viewer"), ticket["url"])
             with open(log_path, "w") as log:
                 client = subprocess.Popen(["node", os.path.join(SUPPORT, "foxglove_client", "client.cjs"),
-                                           "wss://127.0.0.1:%d/foxglove" % self.web_port, self.stack.path("pki", "ca.pem"),
-                                           "-", out, ready, "240"],
+                                           ticket["url"], self.stack.path("pki", "ca.pem"), "", out, ready, "240"],
                                           env=env, stdout=log, stderr=log)
             stopped = self.stack.log("gateway").count("the Foxglove bridge stopped")
             try:
-                wait_for("the Foxglove client hearing the loop", lambda: os.path.exists(ready) or client.poll() is not None, 60)
+                wait_for("the Foxglove client hearing the loop and the estimator", lambda: os.path.exists(ready) or client.poll() is not None, 60)
                 break
             except AssertionError:
                 client.kill()
                 client.wait()
                 if attempt == 2:
                     raise
-                sys.stderr.write("[test] the Foxglove client heard no loop within 60 s: connecting again\n")
+                sys.stderr.write("[test] the Foxglove client heard no loop or estimator within 60 s: connecting again\n")
                 # Its bridge gone with it (its last client), so that the next one gets a new participant.
                 wait_for("the gateway's Foxglove bridge stopping", lambda: self.stack.log("gateway").count(
                     "the Foxglove bridge stopped") > stopped, 30)
         try:
             with open(log_path) as log:
                 self.assertIsNone(client.poll(), log.read())
+            # The ticket opened that one connection: used again, or made up, or none: refused.
+            for query in ("?ticket=" + ticket["ticket"], "?ticket=" + "0" * 32, ""):
+                self.assertFalse(self.websocket_accepted(None, None, "/foxglove" + query, "foxglove.websocket.v1"), query)
             lab = self.stack.lab("op1")
             with lab.lease(ttl_s=120):
                 run = lab.start_run("payload-step", duration_s=1.0, change_time_s=0.5)
@@ -278,7 +306,7 @@ class WebPanel(StackCase):
         self.assertNotIn("nanomrac/daq/sample", channels, "the DAQ's own link is not advertised")
         self.assertEqual(r["run"], run.run_id)
         self.assertEqual(r["summary"]["run"], run.run_id)
-        self.assertGreater(len(r["estimates"]), 0)
+        self.assertGreater(len(r["estimates"]), 0, {k: v for k, v in r.items() if k not in ("samples", "channels")})
         # The run's recording, once the recorder has closed it.
         def recording():
             for rec in self.admin.recordings():
@@ -310,13 +338,56 @@ class WebPanel(StackCase):
         sys.stderr.write("[test] Foxglove's client decoded %d samples and %d estimates of %s, equal to its recording's\n"
                          % (len(r["samples"]), len(r["estimates"]), run.name))
 
-    def websocket_accepted(self, cookie, origin):
+    def live_error(self, cookie, message):
+        """Sends `message` on /ws/live and returns the first error frame's text (RFC 6455 by hand)."""
+        ctx = ssl.create_default_context(cafile=self.stack.path("pki", "ca.pem"))
+        raw = socket.create_connection(("127.0.0.1", self.web_port), timeout=30)
+        s = ctx.wrap_socket(raw, server_hostname="127.0.0.1")
+        try:
+            s.sendall(("GET /ws/live HTTP/1.1\r\nHost: 127.0.0.1:%d\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                       "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n"
+                       "Origin: https://127.0.0.1:%d\r\nCookie: %s\r\n\r\n" % (self.web_port, self.web_port, cookie)).encode())
+            buf = b""
+            while b"\r\n\r\n" not in buf:
+                buf += s.recv(4096)
+            head, buf = buf.split(b"\r\n\r\n", 1)
+            self.assertTrue(head.startswith(b"HTTP/1.1 101"), head)
+            payload = json.dumps(message).encode()
+            mask = os.urandom(4)
+            s.sendall(bytes([0x81, 0x80 | len(payload)]) + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(payload)))
+
+            def take(n):
+                nonlocal buf
+                while len(buf) < n:
+                    chunk = s.recv(65536)
+                    self.assertTrue(chunk, "the connection closed")
+                    buf += chunk
+                out, buf = buf[:n], buf[n:]
+                return out
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline:
+                b0, b1 = take(2)
+                n = b1 & 0x7F
+                if n == 126:
+                    n = int.from_bytes(take(2), "big")
+                elif n == 127:
+                    n = int.from_bytes(take(8), "big")
+                data = take(n)
+                if b0 & 0x0F == 1 and b'"t":"error"' in data:
+                    return data.decode()
+            self.fail("no error frame for %r within 30 s" % (message,))
+        finally:
+            s.close()
+
+    def websocket_accepted(self, cookie, origin, path="/ws/live", protocol=None):
         ctx = ssl.create_default_context(cafile=self.stack.path("pki", "ca.pem"))
         raw = socket.create_connection(("127.0.0.1", self.web_port), timeout=10)
         s = ctx.wrap_socket(raw, server_hostname="127.0.0.1")
-        s.sendall(("GET /ws/live HTTP/1.1\r\nHost: 127.0.0.1:%d\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
-                   "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\nOrigin: %s\r\n"
-                   "Cookie: %s\r\n\r\n" % (self.web_port, origin, cookie)).encode())
+        extra = "".join("%s: %s\r\n" % (k, v) for k, v in (("Origin", origin), ("Cookie", cookie),
+                                                             ("Sec-WebSocket-Protocol", protocol)) if v)
+        s.sendall(("GET %s HTTP/1.1\r\nHost: 127.0.0.1:%d\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                   "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n%s\r\n"
+                   % (path, self.web_port, extra)).encode())
         try:
             reply = s.recv(4096)
         except (ConnectionResetError, socket.timeout, ssl.SSLError):

@@ -1,16 +1,22 @@
 'use strict';
 // The stage's web panel (services/gateway/web_panel.hpp, docs/web.md). Live data from
-// /ws/live: each 5 ms block of the axis shown as its min/max envelope [k0, n, r_lo, r_hi, y_lo,
-// y_hi, ym_lo, ym_hi, e_lo, e_hi], the estimates [k, b0, a1, a0], and the stage's status. The
-// plots merge envelopes into pixel columns (every sample inside its column's band). Controls
+// /ws/live, 40 binary frames a second: each 5 ms block of the axis shown as its min/max
+// envelope [k0, n, r_lo, r_hi, y_lo, y_hi, ym_lo, ym_hi, e_lo, e_hi], and as envelopes of
+// `bin` samples when a short window asks for finer detail, the estimates [k, b0, a1, a0]; and
+// the stage's status as JSON. The plots merge envelopes into pixel columns (every sample inside
+// its column's band), the finest that cover each part of the window. Controls
 // are the gRPC API's calls (POST /api/v1/{Method}); the gateway decides what a role may do:
 // a viewer sees no controls, and a call the page makes anyway is refused by the server, its
 // reason shown. window.nanomracPanel lets a test read what the page holds and what it drew.
 
 const FS_DEFAULT = 40000;
 const KEEP_S = 600;                       // envelopes kept: 10 minutes
+const KEEP_FINE_S = 12;                   // fine envelopes kept: the longest window that uses them, and some
+const BLOCK = 200;                        // samples per block (one envelope of P.env)
+const HEADER = 16, ENV = 10;              // a data frame's header and an envelope, in doubles
 const P = {
-  env: [], est: [], run: 0, axis: 0, status: null, me: null, lease: null, lost: 0,
+  env: [], fine: [], est: [], run: 0, axis: 0, bin: 0, status: null, me: null, lease: null, lost: 0,
+  dirty: true, arrivals: [], latency: [], estLatency: [],
   fs: FS_DEFAULT, windowS: 10, draws: 0, drawTimes: [], plotted: [], plant: null, messages: [],
   scan: {run: 0, lines: [], next: 0, rows: 0},
 };
@@ -53,24 +59,63 @@ async function control(method, body) {
 }
 
 // ---------------------------------------------------------------- live data
+// The fine envelopes' samples for the window shown: the largest divisor of a block's samples
+// no wider than one pixel column (0: the blocks' envelopes are fine enough).
+function binFor(windowS, width) {
+  const perColumn = windowS * P.fs / Math.max(1, width);
+  if (perColumn >= BLOCK) return 0;
+  let best = 1;
+  for (let d = 1; d <= BLOCK; ++d) if (BLOCK % d === 0 && d <= perColumn) best = d;
+  return best;
+}
+function tellServer() {
+  const bin = binFor(P.windowS, $('plot-track').width);
+  if (P.ws && P.ws.readyState === 1) P.ws.send(JSON.stringify({axis: P.axis, bin}));
+  P.bin = bin;
+}
+
+function takeData(buf) {
+  const d = new Float64Array(buf);
+  if (d[0] !== 1 || d.length < HEADER) return;
+  const run = d[1], axis = d[2], nEnv = d[4], nFine = d[5], nEst = d[6];
+  if (!P.run && axis === P.axis) P.run = run;  // its run's first frame missed: this one's
+  if (run !== P.run || axis !== P.axis) return;
+  let o = HEADER;
+  for (let i = 0; i < nEnv; ++i, o += ENV) P.env.push(Array.from(d.subarray(o, o + ENV)));
+  for (let i = 0; i < nFine; ++i, o += ENV) P.fine.push(Array.from(d.subarray(o, o + ENV)));
+  for (let i = 0; i < nEst; ++i, o += 4) P.est.push(Array.from(d.subarray(o, o + 4)));
+  P.lost += d[8];
+  P.droppedBlocks = d[9];
+  P.droppedFrames = d[10];
+  // For the latency to the plot: the loop's publication of the frame's oldest block (its first
+  // sample was taken d[15] - 1 sample periods before it) and the estimator's of its oldest
+  // estimate, measured when the frame is drawn.
+  if (d[11] > 0 || d[13] > 0) P.arrivals.push({block: d[11], first: (d[15] - 1) / P.fs * 1000, est: d[13]});
+  const keep = KEEP_S * P.fs / BLOCK;
+  if (P.env.length > 1.1 * keep) P.env.splice(0, P.env.length - keep);
+  if (P.est.length > 1.1 * keep) P.est.splice(0, P.est.length - keep);
+  if (P.fine.length && P.env.length) {
+    const kMin = P.env[P.env.length - 1][0] - KEEP_FINE_S * P.fs;
+    let a = 0;
+    while (a < P.fine.length && P.fine[a][0] < kMin) ++a;
+    if (a > 1000) P.fine.splice(0, a);
+  }
+  P.dirty = true;
+}
+
 function connect() {
   const ws = new WebSocket('wss://' + location.host + '/ws/live');
-  ws.onopen = () => ws.send(JSON.stringify({axis: P.axis}));
+  ws.binaryType = 'arraybuffer';
+  ws.onopen = () => tellServer();
   ws.onmessage = (ev) => {
+    if (typeof ev.data !== 'string') { takeData(ev.data); return; }
     const m = JSON.parse(ev.data);
     if (m.t === 'run') {
       P.run = m.run;
       P.env = [];
+      P.fine = [];
       P.est = [];
-    } else if (m.t === 'data') {
-      if (!P.run && m.axis === P.axis) P.run = m.run;  // its run's first frame missed: this one's
-      if (m.run !== P.run || m.axis !== P.axis) return;
-      for (const e of m.env) P.env.push(e);
-      for (const e of m.est) P.est.push(e);
-      if (m.gap) P.lost += m.gap.samples;
-      const keep = KEEP_S * P.fs / 200;
-      if (P.env.length > 1.1 * keep) P.env.splice(0, P.env.length - keep);
-      if (P.est.length > 1.1 * keep) P.est.splice(0, P.est.length - keep);
+      P.dirty = true;
     } else if (m.t === 'status') {
       P.status = m.status;
       showStatus(m.status);
@@ -105,7 +150,8 @@ function showStatus(s) {
 }
 
 // ---------------------------------------------------------------- plots
-// The envelopes of the window merged into columns of the canvas: [{k0, k1, lo[4], hi[4]}].
+// The envelopes of the window merged into columns of the canvas: [{k0, k1, lo[4], hi[4]}]; the
+// fine envelopes where they reach, the blocks' before them.
 function columns(width) {
   const env = P.env;
   if (!env.length) return [];
@@ -115,9 +161,7 @@ function columns(width) {
   const kStart = kEnd - span;
   const cols = [];
   let cur = null;
-  for (let i = env.length - 1; i >= 0; --i) {
-    const e = env[i];
-    if (e[0] + e[1] <= kStart) break;
+  const fold = (e) => {
     const c = Math.floor((e[0] - kStart) / span * width);
     if (!cur || cur.c !== c) {
       if (cur) cols.push(cur);
@@ -129,10 +173,34 @@ function columns(width) {
         cur.hi[ch] = Math.max(cur.hi[ch], e[3 + 2 * ch]);
       }
     }
+  };
+  // The fine ones: only if they end where the blocks do (none lost at the end).
+  let before = kEnd;
+  const fine = P.fine;
+  if (P.bin && fine.length && fine[fine.length - 1][0] + fine[fine.length - 1][1] === kEnd) {
+    for (let i = fine.length - 1; i >= 0; --i) {
+      const e = fine[i];
+      if (e[0] + e[1] <= kStart) { before = kStart; break; }
+      if (e[0] + e[1] > before) continue;  // out of order (a bin change): never twice
+      fold(e);
+      before = e[0];
+    }
+  }
+  for (let i = env.length - 1; i >= 0; --i) {
+    const e = env[i];
+    if (e[0] + e[1] <= kStart) break;
+    if (e[0] + e[1] > before) continue;
+    fold(e);
   }
   if (cur) cols.push(cur);
   cols.reverse();
   return cols.map((c) => ({...c, kStart, span}));
+}
+
+function percentile(v, p) {
+  if (!v.length) return null;
+  const s = v.slice().sort((a, b) => a - b);
+  return s[Math.min(s.length - 1, Math.floor(p * s.length))];
 }
 
 function range(cols, chans) {
@@ -162,13 +230,15 @@ function drawBands(canvas, cols, chans, colours) {
   const [lo, hi] = range(cols, chans);
   axes(g, w, h, lo, hi, ' um');
   const ys = (v) => h - (v - lo) / (hi - lo) * h;
-  chans.forEach((ch, i) => {
+  chans.forEach((ch, i) => {  // one path per channel: a rectangle per column, filled once
     g.fillStyle = colours[i];
+    g.beginPath();
     for (const c of cols) {
       const x0 = (c.k0 - c.kStart) / c.span * w, x1 = (c.k1 - c.kStart) / c.span * w;
       const top = ys(c.hi[ch]), bottom = ys(c.lo[ch]);
-      g.fillRect(x0, top, Math.max(1, x1 - x0), Math.max(1, bottom - top));
+      g.rect(x0, top, Math.max(1, x1 - x0), Math.max(1, bottom - top));
     }
+    g.fill();
   });
 }
 
@@ -235,7 +305,12 @@ function drawScan() {
   }
 }
 
+// Drawn when something changed (a frame of data, the window, the axis): at the data's rate,
+// 40 frames a second during a run.
 function frame(now) {
+  requestAnimationFrame(frame);
+  if (!P.dirty) return;
+  P.dirty = false;
   const track = $('plot-track'), error = $('plot-error');
   const cols = columns(track.width);
   P.plotted = cols;
@@ -243,11 +318,22 @@ function frame(now) {
   drawBands(error, cols, [3], ['#c33']);
   drawEstimates($('plot-est'));
   drawScan();
+  // Each frame's oldest sample, from its acquisition to its plot (this machine's clock and
+  // the gateway's are the same clock when the page runs on the gateway's host; elsewhere
+  // they differ by the clocks' offset).
+  const wall = performance.timeOrigin + now;
+  for (const a of P.arrivals) {
+    if (a.block > 0) P.latency.push(wall - a.block + a.first);
+    if (a.est > 0) P.estLatency.push(wall - a.est);
+  }
+  P.arrivals = [];
+  if (P.latency.length > 4000) P.latency.splice(0, P.latency.length - 4000);
+  if (P.estLatency.length > 4000) P.estLatency.splice(0, P.estLatency.length - 4000);
   P.draws += 1;
   P.drawTimes.push(now);
   while (P.drawTimes.length && now - P.drawTimes[0] > 1000) P.drawTimes.shift();
-  $('fps').textContent = P.drawTimes.length + ' frames/s';
-  requestAnimationFrame(frame);
+  const p99 = percentile(P.latency, 0.99);
+  $('fps').textContent = P.drawTimes.length + ' frames/s' + (p99 === null ? '' : ', latency p99 ' + p99.toFixed(0) + ' ms');
 }
 
 // ---------------------------------------------------------------- lists, scans, controls
@@ -362,12 +448,18 @@ async function main() {
     await fetch('/api/logout', {method: 'POST', headers: {'X-Requested-With': 'nanomrac'}});
     location.href = '/login';
   };
-  $('window').onchange = () => { P.windowS = Number($('window').value); };
+  $('foxglove-ticket').onclick = async () => {
+    const r = await fetch('/api/foxglove-ticket', {method: 'POST', headers: {'X-Requested-With': 'nanomrac'}});
+    const j = await r.json().catch(() => ({}));
+    if (!r.ok) { say('Foxglove: ' + (j.code || r.status) + ': ' + (j.message || r.statusText)); return; }
+    $('foxglove-url').textContent = j.url + '  (once, within ' + j.expires_in_s + ' s)';
+  };
+  $('window').onchange = () => { P.windowS = Number($('window').value); tellServer(); P.dirty = true; };
   P.windowS = Number($('window').value);
   $('axis').onchange = () => {
     P.axis = Number($('axis').value);
-    P.env = []; P.est = []; P.run = 0;
-    if (P.ws && P.ws.readyState === 1) P.ws.send(JSON.stringify({axis: P.axis}));
+    P.env = []; P.fine = []; P.est = []; P.run = 0; P.dirty = true;
+    tellServer();
     plantOf(P.axis);
   };
   try {
@@ -386,6 +478,14 @@ async function main() {
 
 window.nanomracPanel = {
   envelopes: () => P.env.slice(),
+  fine: () => P.fine.slice(),
+  bin: () => P.bin,
+  setWindow: (s) => { $('window').value = String(s); $('window').onchange(); },
+  // ms from a sample's acquisition (its block's publication by the loop) to its plot, and from
+  // an estimate's publication by the estimator: {n, p50, p99, max}
+  latency: () => ({n: P.latency.length, p50: percentile(P.latency, 0.5), p99: percentile(P.latency, 0.99),
+    max: P.latency.length ? Math.max(...P.latency) : null, est_p99: percentile(P.estLatency, 0.99)}),
+  dropped: () => ({blocks: P.droppedBlocks || 0, frames: P.droppedFrames || 0}),
   estimates: () => P.est.slice(),
   plotted: () => P.plotted.map((c) => ({k0: c.k0, k1: c.k1, lo: c.lo.slice(), hi: c.hi.slice()})),
   status: () => P.status,

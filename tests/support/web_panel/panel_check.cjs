@@ -71,8 +71,9 @@ async function until(page, what, fn, arg, timeoutMs = 60000) {
       await new Promise((r) => setTimeout(r, 1000 * seconds));
       result.pages = [];
       for (const p of pages)
-        result.pages.push(await p.evaluate(() => ({fps: window.nanomracPanel.framesPerSecond(),
-          lost: Number(document.getElementById('lost').textContent)})));
+        result.pages.push(await p.evaluate(() => ({fps: window.nanomracPanel.framesPerSecond(), draws: window.nanomracPanel.draws(),
+          lost: Number(document.getElementById('lost').textContent), latency: window.nanomracPanel.latency(),
+          dropped: window.nanomracPanel.dropped(), visible: document.visibilityState})));
     } else if (mode === 'shot' || mode === 'scan-shot') {
       fs.writeFileSync(readyFile, 'ready\n');
       if (mode === 'shot') {
@@ -108,6 +109,19 @@ async function until(page, what, fn, arg, timeoutMs = 60000) {
       })));
       result.first_last_k = first.last_k;
       if (shot) await page.screenshot({path: shot, fullPage: true});
+      // A 1 s window: finer envelopes than the blocks' (the server's bins of the page's width),
+      // drawn once they cover the window.
+      await page.evaluate(() => window.nanomracPanel.setWindow(1));
+      await until(page, 'drawing a 1 s window from fine envelopes', () => {
+        const c = window.nanomracPanel.plotted();
+        const f = window.nanomracPanel.fine();
+        return window.nanomracPanel.bin() > 0 && f.length && c.length > 500 && c[0].k0 >= f[0][0];
+      });
+      Object.assign(result, await page.evaluate(() => ({
+        bin: window.nanomracPanel.bin(),
+        plotted_fine: window.nanomracPanel.plotted(),
+        latency: window.nanomracPanel.latency(),
+      })));
       // A control the viewer's page does not offer, made anyway: the server's answer, as shown.
       await page.evaluate(() => window.nanomracPanel.control('StopRun', {request_id: 'viewer-tries'}));
       result.refusal = await page.$eval('#message', (e) => e.textContent);
