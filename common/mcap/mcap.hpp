@@ -236,8 +236,10 @@ class Reader {
  public:
   /// Reads the file (a copy: safe against a writer truncating it meanwhile) and scans it;
   /// throws Error only when the file cannot be opened or does
-  /// not start with the MCAP magic and a Header record.
-  explicit Reader(const std::string& path);
+  /// not start with the MCAP magic and a Header record. `max_bytes`: its first bytes only,
+  /// scanned as a file truncated there (a recording still being written: its header,
+  /// channels and first metadata without reading it whole).
+  explicit Reader(const std::string& path, std::uint64_t max_bytes = UINT64_MAX);
   ~Reader();
   Reader(const Reader&) = delete;
   Reader& operator=(const Reader&) = delete;

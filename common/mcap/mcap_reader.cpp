@@ -55,7 +55,7 @@ struct Reader::Impl {
   Impl& operator=(const Impl&) = delete;
   ~Impl() = default;
 
-  void open(const std::string& p) {
+  void open(const std::string& p, std::uint64_t max_bytes) {
     path = p;
     const int fd = ::open(p.c_str(), O_RDONLY | O_CLOEXEC);
     if (fd < 0) throw Error(p + ": " + errno_text(errno));
@@ -67,11 +67,12 @@ struct Reader::Impl {
     }
     // Read, not mapped: a file another process truncates while it is read (the recorder
     // abandoning a file on a full disk) would raise SIGBUS in a mapping; a copy cannot.
-    if (S_ISREG(st.st_mode) && st.st_size > 0) owned.reserve(static_cast<std::size_t>(st.st_size));
+    if (S_ISREG(st.st_mode) && st.st_size > 0)
+      owned.reserve(static_cast<std::size_t>(std::min<std::uint64_t>(static_cast<std::uint64_t>(st.st_size), max_bytes)));
     std::vector<u8> chunk(1 << 20);
     u8* buf = chunk.data();
-    for (;;) {
-      const ssize_t r = ::read(fd, buf, chunk.size());
+    while (owned.size() < max_bytes) {
+      const ssize_t r = ::read(fd, buf, static_cast<std::size_t>(std::min<std::uint64_t>(chunk.size(), max_bytes - owned.size())));
       if (r < 0) {
         if (errno == EINTR) continue;
         const int e = errno;
@@ -403,8 +404,8 @@ struct Reader::Impl {
   }
 };
 
-Reader::Reader(const std::string& path) : impl_(std::make_unique<Impl>()) {
-  impl_->open(path);
+Reader::Reader(const std::string& path, std::uint64_t max_bytes) : impl_(std::make_unique<Impl>()) {
+  impl_->open(path, max_bytes);
   impl_->run();
 }
 

@@ -28,7 +28,6 @@ using namespace internal;  // NOLINT: the gateway's own helpers
 
 namespace {
 
-constexpr std::chrono::seconds kWrittenRecently{5};  // no summary and modified since: being written
 constexpr std::chrono::seconds kRecorderFresh{3};    // a recorder status this young names the open file
 const char* const kNoDirectory =
     "the gateway has no --recordings directory (start it with --recordings DIR, the directory mrac-recorder "
@@ -73,7 +72,7 @@ void LabService::fill_recording(const RecordingInfo& r, const std::string& curre
   out->set_size_bytes(r.file.size);
   out->set_complete(r.complete);
   const bool recent = unix_ns_now() - r.file.mtime_ns <
-                      std::chrono::duration_cast<std::chrono::nanoseconds>(kWrittenRecently).count();
+                      std::chrono::duration_cast<std::chrono::nanoseconds>(RecordingStore::kWriting).count();  // no summary, modified since: being written
   // A file with its summary is closed, whatever an older recorder status still says.
   out->set_recording(!r.complete && ((!current.empty() && current == r.file.file_name) || recent));
   out->set_run_id(r.run_id);

@@ -1,5 +1,7 @@
 #include "recordings.hpp"
 
+#include <fstream>
+
 #include <sys/stat.h>
 
 #include <algorithm>
@@ -154,23 +156,50 @@ std::size_t RecordingStore::cached() const {
   return cache_.size();
 }
 
+std::uint64_t RecordingStore::scans() const {
+  std::lock_guard lk(mu_);
+  return scans_;
+}
+
+namespace {
+std::int64_t unix_now_ns() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+// The file's last 8 bytes are MCAP's magic: the writer has closed it (footer written).
+bool ends_closed(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in.seekg(-static_cast<std::streamoff>(mcap::kMagic.size()), std::ios::end)) return false;
+  char tail[8] = {};
+  in.read(tail, sizeof tail);
+  return in.gcount() == static_cast<std::streamsize>(sizeof tail) && std::string_view(tail, sizeof tail) == mcap::kMagic;
+}
+}  // namespace
+
 RecordingInfo RecordingStore::describe(const RecordingFile& f) {
+  // Being written: not closed, and modified within kWriting. Read whole only once it is not.
+  const bool writing = std::chrono::nanoseconds(unix_now_ns() - f.mtime_ns) < kWriting && !ends_closed(path_of(f.file_name));
   {
     std::lock_guard lk(mu_);
-    if (auto it = cache_.find(f.file_name);
-        it != cache_.end() && it->second.file.size == f.size && it->second.file.mtime_ns == f.mtime_ns)
-      return it->second;
+    if (auto it = cache_.find(f.file_name); it != cache_.end()) {
+      const RecordingInfo& c = it->second.info;
+      if (c.file.size == f.size && c.file.mtime_ns == f.mtime_ns) return c;
+      if (writing && it->second.head_only) {
+        RecordingInfo r = c;  // what its head said, with the size and time it has now
+        r.file = f;
+        return r;
+      }
+    }
   }
   // Read without the lock: a large file takes a while, other calls need not wait for it.
   RecordingInfo r;
   r.file = f;
   r.rmse_um = std::numeric_limits<double>::quiet_NaN();
   try {
-    const mcap::Reader reader(path_of(f.file_name));
+    const mcap::Reader reader(path_of(f.file_name), writing ? kHeadBytes : UINT64_MAX);
     const mcap::Scan& s = reader.scan();
     r.complete = s.has_summary;
-    r.message_count = s.statistics.message_count;
-    if (s.statistics.message_count > 0) {
+    r.message_count = writing ? 0 : s.statistics.message_count;
+    if (!writing && s.statistics.message_count > 0) {
       r.start_ns = static_cast<std::int64_t>(s.statistics.message_start_time);
       r.end_ns = static_cast<std::int64_t>(s.statistics.message_end_time);
     }
@@ -190,7 +219,7 @@ RecordingInfo RecordingStore::describe(const RecordingFile& f) {
         if (!v.empty()) r.rmse_um = std::strtod(v.c_str(), nullptr);
       }
     }
-    if (!s.problems.empty()) r.problem = strip_directories(s.problems.front());
+    if (!s.problems.empty() && !writing) r.problem = strip_directories(s.problems.front());  // (its head ends mid-record)
   } catch (const std::exception& e) {
     r.problem = strip_directories(e.what());
   }
@@ -201,8 +230,9 @@ RecordingInfo RecordingStore::describe(const RecordingFile& f) {
   if (r.complete)
     if (auto now = stat_file(dir_, f.file_name)) r.file = std::move(*now);
   std::lock_guard lk(mu_);
+  if (!writing) ++scans_;
   if (cache_.size() >= kCacheEntries && cache_.count(f.file_name) == 0) cache_.erase(cache_.begin());
-  cache_[f.file_name] = r;
+  cache_[f.file_name] = Cached{r, writing};
   return r;
 }
 

@@ -7,6 +7,7 @@
 // anything that is not *.mcap). No gRPC here (lab_service.cpp maps it onto the API).
 
 #include <cstdint>
+#include <chrono>
 #include <map>
 #include <mutex>
 #include <optional>
@@ -61,16 +62,30 @@ class RecordingStore {
   [[nodiscard]] std::vector<RecordingFile> list();
   /// One file (nullopt: not there, or not a regular file).
   [[nodiscard]] std::optional<RecordingFile> stat(const std::string& file_name) const;
-  /// Reads the file's records (once per name, size and mtime). Never throws: a file that
+  /// Reads the file's records (once per name, size and mtime). A recording still being
+  /// written (not closed — the file does not end with MCAP's closing magic — and modified
+  /// within kWriting) is not read whole: its first kHeadBytes only, once, for its metadata
+  /// (mode, label, run, start), and its message count and times stay 0 until it is closed or
+  /// idle (reading a growing file whole at every listing cost the gateway a third of a core
+  /// with a few web panels open during a long run, and its memory). Never throws: a file that
   /// cannot be read says why in `problem`.
   [[nodiscard]] RecordingInfo describe(const RecordingFile& f);
+  static constexpr std::chrono::seconds kWriting{5};
+  static constexpr std::uint64_t kHeadBytes = 1 << 20;
   [[nodiscard]] std::string path_of(const std::string& file_name) const;
   [[nodiscard]] std::size_t cached() const;
+  /// Files read whole so far (describe's).
+  [[nodiscard]] std::uint64_t scans() const;
 
  private:
+  struct Cached {
+    RecordingInfo info;
+    bool head_only = false;  // read while being written
+  };
   std::string dir_;
   mutable std::mutex mu_;
-  std::map<std::string, RecordingInfo> cache_;  // by file name; valid while size and mtime match
+  std::map<std::string, Cached> cache_;  // by file name; valid while size and mtime match
+  std::uint64_t scans_ = 0;
 };
 
 }  // namespace nanomrac::gateway

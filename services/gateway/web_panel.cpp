@@ -611,8 +611,10 @@ struct WebPanel::Impl {
       if (!samples || axis != l.axis.load() || samples->done(trailing)) {
         drop();
         axis = l.axis.load();
-        link.subscribe(0, opt.queue_blocks, axis, samples);
-        link.subscribe(0, 20 * opt.queue_blocks, axis, estimates);
+        // Room for the run's history (a page opened mid-run gets its last 12 s at once) and
+        // then queue_blocks more.
+        link.subscribe(0, StageLink::kHistoryBlocks + opt.queue_blocks, axis, samples);
+        link.subscribe(0, StageLink::kHistoryEstimates + 20 * opt.queue_blocks, axis, estimates);
       }
       const std::uint32_t bin = l.bin.load();
       env.clear();

@@ -470,9 +470,13 @@ async function main() {
   wireControls();
   leaseLoop();
   connect();
+  // The lists and a scan's lines are asked for only while the page is seen (a tab in the
+  // background costs the gateway its live frames, nothing more); at once when it is again.
+  const seen = () => document.visibilityState === 'visible';
   refreshLists();
-  setInterval(refreshLists, 3000);
-  setInterval(refreshScan, 500);
+  setInterval(() => { if (seen()) refreshLists(); }, 3000);
+  setInterval(() => { if (seen()) refreshScan(); }, 500);
+  document.addEventListener('visibilitychange', () => { if (seen()) { refreshLists(); refreshScan(); P.dirty = true; } });
   requestAnimationFrame(frame);
 }
 

@@ -60,11 +60,13 @@ async function until(page, what, fn, arg, timeoutMs = 60000) {
       const n = Number(kMin), seconds = Number(readyFile);
       const pages = [page];
       for (let i = 1; i < n; ++i) {
+        const t0 = Date.now();
         const p = await browser.newPage();
         p.setDefaultNavigationTimeout(120000);
         await p.setViewport({width: 1280, height: 1400});
         await p.goto(url + '/', {waitUntil: 'domcontentloaded'});
         pages.push(p);
+        process.stderr.write('panel ' + (i + 1) + ' of ' + n + ' open in ' + (Date.now() - t0) + ' ms\n');
       }
       for (const p of pages) await until(p, 'showing a run', () => window.nanomracPanel.envelopes().length > 0);
       fs.writeFileSync(out + '.ready', 'ready\n');

@@ -404,6 +404,8 @@ TEST(Recordings, ListDescribeAndCache) {
     nanomrac::mcap::WriterOptions o;
     o.sync = false;
     open = std::make_unique<nanomrac::mcap::Writer>((dir / "bench-20250101T000001Z.mcap").string(), o);
+    open->add_schema({1, "S", "omgidl", "struct S {};"});
+    open->add_channel({1, 1, "nanomrac/samples", "cdr", {}});
     open->write_metadata({"recording", {{"mode", "manual"}, {"label", "bench"}, {"run_id", "0"}}});
     open->flush();
   }
@@ -449,11 +451,30 @@ TEST(Recordings, ListDescribeAndCache) {
   // Cached by (name, size, mtime): the same answer without reading, a new one after a change.
   const auto again = store.describe(files[2]);
   EXPECT_EQ(again.message_count, 2u);
+  // A recording still being written (modified within kWriting, not closed) is never read
+  // whole: its head's metadata with the size it has now; once closed (MCAP's magic at its
+  // end), read whole at once.
+  const std::uint64_t scans = store.scans();
+  EXPECT_EQ(manual.message_count, 0u);
+  const std::uint8_t more[3] = {4, 5, 6};
+  open->write(nanomrac::mcap::MessageView{1, 1, 7000, 7000, more, 3});
+  open->flush();
+  const auto grown = store.stat("bench-20250101T000001Z.mcap");
+  ASSERT_TRUE(grown);
+  ASSERT_GT(grown->size, files[1].size);
+  const auto growing = store.describe(*grown);
+  EXPECT_EQ(store.scans(), scans) << "a recording being written was read whole";
+  EXPECT_EQ(growing.file.size, grown->size);
+  EXPECT_FALSE(growing.complete);
+  EXPECT_EQ(growing.label, "bench");
   open->close();
   const auto closed = store.stat("bench-20250101T000001Z.mcap");
   ASSERT_TRUE(closed);
   EXPECT_NE(closed->size, files[1].size);
-  EXPECT_TRUE(store.describe(*closed).complete);
+  const auto now_closed = store.describe(*closed);
+  EXPECT_TRUE(now_closed.complete);
+  EXPECT_EQ(now_closed.message_count, 1u);
+  EXPECT_EQ(store.scans(), scans + 1);
   EXPECT_FALSE(store.stat("link.mcap"));
   EXPECT_FALSE(store.stat("missing.mcap"));
   fs::remove(dir / "junk.mcap");
