@@ -121,6 +121,7 @@ struct WebPanel::Impl {
     std::atomic<bool> stop{false};
     std::atomic<std::uint32_t> axis{0};
     std::atomic<std::uint32_t> bin{0};  // samples per fine envelope (0: none, the blocks' only)
+    std::atomic<bool> paused{false};    // the page is not seen (a tab in the background): nothing sent
     std::thread sender;
   };
 
@@ -487,9 +488,10 @@ struct WebPanel::Impl {
     std::lock_guard lk(live_mu);
     const auto it = live.find(id);
     if (it == live.end()) return;
-    // {"axis": N, "bin": B}: the axis whose data the page shows, and its fine envelopes'
-    // samples (a divisor of the block's 200, 0 or 200: none). A bad value: an error frame
-    // naming it, and nothing changed.
+    // {"axis": N, "bin": B, "live": L}: the axis whose data the page shows, its fine
+    // envelopes' samples (a divisor of the block's 200, 0 or 200: none), and whether it is seen
+    // (false: nothing is sent until true, then the run's last 12 s again). A bad value: an
+    // error frame naming it, and nothing changed.
     nlohmann::json j;
     try {
       j = nlohmann::json::parse(m);
@@ -504,6 +506,10 @@ struct WebPanel::Impl {
       if (!j["axis"].is_number_unsigned() || j["axis"].get<std::uint64_t>() >= StageLink::kMaxAxes)
         return refuse("axis = " + j["axis"].dump() + " is out of range [0, " + std::to_string(StageLink::kMaxAxes - 1) + "]");
       it->second->axis.store(j["axis"].get<std::uint32_t>());
+    }
+    if (j.contains("live")) {
+      if (!j["live"].is_boolean()) return refuse("live = " + j["live"].dump() + ": not true or false");
+      it->second->paused.store(!j["live"].get<bool>());
     }
     if (j.contains("bin")) {
       constexpr std::uint64_t block = std::tuple_size_v<std::remove_cvref_t<decltype(msg::SampleBlock{}.r())>>;
@@ -607,6 +613,11 @@ struct WebPanel::Impl {
       if (next < now) next = now;  // behind (a busy machine): the next frame at once, no burst
       std::this_thread::sleep_until(next);
       if (l.stop.load()) break;
+      if (l.paused.load()) {  // nothing for a page not seen; the run's history again when it is
+        drop();
+        run = 0;
+        continue;
+      }
       Gap trailing;
       if (!samples || axis != l.axis.load() || samples->done(trailing)) {
         drop();

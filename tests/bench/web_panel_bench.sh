@@ -2,15 +2,19 @@
 # The web panel's cost (docs/web.md, docs/benchmarks.md): a lab stack whose loop runs the
 # in-process twin in real time, a run until stopped, then the gateway's CPU (its service
 # process, /proc) and the loop's late periods over SECONDS with no client, and over SECONDS
-# with N panels open in headless Chromium (tests/support/web_panel/panel_check.cjs hold) and F
-# Foxglove clients (tests/support/foxglove_client, subscribed to the samples, theta_c, the run
-# summary and the loop's status), side by side in the same run. Then each panel's frame rate,
-# its samples' latency to the plot (p50/p99/max: from the loop's publication of a block, plus
-# the block's length for its first sample, to the frame that drew it), and what it lost.
+# with N panels' traffic (tests/support/web_panel/live_clients.cjs: each logs in, takes
+# /ws/live and polls the lists as the page does), one real panel in headless Chromium
+# (tests/support/web_panel/panel_check.cjs hold) and F Foxglove clients
+# (tests/support/foxglove_client: the samples, theta_c, the run summary, the loop's and the
+# nodes' status), side by side in the same run. Then the panel's frame rate and its samples'
+# latency to the plot (p50/p99/max: from the loop's publication of a frame's oldest block,
+# plus the block's length for its first sample, to the frame's drawing), the clients' latency
+# to their arrival, and what each lost.
 #   tests/bench/web_panel_bench.sh [SECONDS] [N] [F]     (default 20 s, 10 panels, 2 Foxglove)
 # NANOMRAC_BENCH_RT_PRIORITY: the loop's SCHED_FIFO priority (loop.rt.priority; default 80, as
-# a lab runs it as root; 0: none). The browsers and clients run at nice 10, as on a laptop
-# beside the stage they would not share its cores at all.
+# a lab runs it as root; 0: none). The clients run at nice 10 (on a lab's laptops they would
+# not share the stage's cores at all). Ten Chromium windows do not fit on two cores beside the
+# loop (each draws in software here): the nine other panels are the protocol clients.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 BUILD="${BUILD_DIR:-$ROOT/build}"
@@ -56,9 +60,16 @@ for i in $(seq "$F"); do
     "$LAB/fox$i.ready" $((3 * SECS + 180)) &
   clients+=($!)
 done
+if ((N > 1)); then
+  NANOMRAC_WEB_TOKEN="$(cat "$NANOMRAC_VIEWER_TOKEN_FILE")" NODE_PATH="$BUILD/npm/foxglove_client/node_modules" nice -n 10 \
+    node "$ROOT/tests/support/web_panel/live_clients.cjs" "${NANOMRAC_WEB_URL%/}" "$NANOMRAC_CA" $((N - 1)) $((SECS + 60)) \
+    "$LAB/live.json" &
+  live=$!
+  clients+=("$live")
+fi
 if ((N > 0)); then
   NANOMRAC_WEB_TOKEN="$(cat "$NANOMRAC_VIEWER_TOKEN_FILE")" NODE_PATH="$BUILD/npm/web_panel/node_modules" nice -n 10 \
-    node "$ROOT/tests/support/web_panel/panel_check.cjs" hold "${NANOMRAC_WEB_URL%/}" - "$LAB/hold.json" - "$N" $((SECS + 5)) &
+    node "$ROOT/tests/support/web_panel/panel_check.cjs" hold "${NANOMRAC_WEB_URL%/}" - "$LAB/hold.json" - 1 $((SECS + 5)) &
   holder=$!
   clients+=("$holder")
 fi
@@ -66,23 +77,38 @@ ready() {
   for i in $(seq "$F"); do [[ -f $LAB/fox$i.ready ]] || return 1; done
   ((N == 0)) || [[ -f $LAB/hold.json.ready ]] || [[ -f $LAB/hold.json ]]
 }
+sleep 3  # the clients' logins and first frames
 for _ in $(seq 1800); do ready && break; sleep 0.1; done
 ready || echo "warning: not every client was ready within 180 s" >&2
 measure "$N panels, $F Foxglove clients"
 if ((N > 0)); then wait "$holder" || true; fi
-/usr/bin/python3 - "$LAB/hold.json" "$F" "$LAB" <<'PY'
+if ((N > 1)); then wait "$live" || true; fi
+/usr/bin/python3 - "$LAB" "$F" <<'PY'
 import json, os, sys
-path, f, lab = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+lab, f = sys.argv[1], int(sys.argv[2])
+fmt = lambda v: "-" if v is None else "%.0f" % v
+path = os.path.join(lab, "hold.json")
 if os.path.exists(path):
     r = json.load(open(path))
     if r.get("error"):
-        print("panels: error:", r["error"].splitlines()[0])
-    for i, p in enumerate(r.get("pages", [])):
+        print("panel: error:", r["error"].splitlines()[0])
+    for p in r.get("pages", []):
         l = p["latency"]
-        fmt = lambda v: "-" if v is None else "%.0f" % v
-        print("panel %2d (%s): %3d frames/s, %5d samples lost; latency to the plot p50 %s, p99 %s, max %s ms (%d frames); "
-              "estimates p99 %s ms" % (i + 1, p["visible"], p["fps"], p["lost"], fmt(l["p50"]), fmt(l["p99"]), fmt(l["max"]),
-                                        l["n"], fmt(l["est_p99"])))
+        print("the Chromium panel (%s): %d frames/s, %d samples lost; latency to the plot p50 %s, p99 %s, max %s ms (%d frames); "
+              "estimates p99 %s ms" % (p["visible"], p["fps"], p["lost"], fmt(l["p50"]), fmt(l["p99"]), fmt(l["max"]), l["n"],
+                                       fmt(l["est_p99"])))
+path = os.path.join(lab, "live.json")
+if os.path.exists(path):
+    r = json.load(open(path))
+    if r.get("error"):
+        print("clients: error:", r["error"].splitlines()[0])
+    for i, c in enumerate(r.get("clients", [])):
+        print("panel client %d: %.1f frames/s, %.0f kB/s, %d samples lost, %d list calls (%d failed); latency to arrival "
+              "p50 %s, p99 %s, max %s ms" % (i + 2, c["frames_per_s"], c["kbytes_per_s"], c["lost"], c["calls"], c["failed"],
+                                             fmt(c["p50"]), fmt(c["p99"]), fmt(c["max"])))
+for i in range(1, f + 1):
+    path = os.path.join(lab, "fox%d.json" % i)
+    print("Foxglove client %d: %s" % (i, "ready, heard the loop and the estimator" if os.path.exists(path[:-5] + ".ready") else "not ready"))
 PY
 for p in "${clients[@]}"; do kill "$p" 2>/dev/null || true; done
 "$BIN/mrac" lab run stop >/dev/null || true

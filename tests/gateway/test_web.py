@@ -225,7 +225,8 @@ class WebPanel(StackCase):
             self.assertEqual(self.websocket_accepted(viewer, origin), want, origin)
         # A live message with a bad value: an error frame that names it.
         for message, want in (({"bin": 7}, "bin = 7: not 0 or a divisor of a block's 200 samples"),
-                              ({"axis": 5}, "axis = 5 is out of range [0, 2]")):
+                              ({"axis": 5}, "axis = 5 is out of range [0, 2]"),
+                              ({"live": "yes"}, "live = \"yes\": not true or false")):
             self.assertIn(want, self.live_error(viewer, message), message)
         # Logged out: the session is gone.
         st, _, _ = self.https("POST", "/api/logout", b"", headers={"X-Requested-With": "nanomrac"}, cookie=viewer)

@@ -22,6 +22,11 @@ const P = {
 };
 
 function $(id) { return document.getElementById(id); }
+// Text set only when it changes (a change repaints its part of the page).
+function setText(id, v) { const e = $(id); if (e.textContent !== v) e.textContent = v; }
+// The plots' contexts: low-latency (drawn to the screen without waiting for the page's own
+// compositing: less work per frame, a frame sooner), opaque.
+function context(canvas) { return canvas.getContext('2d', {desynchronized: true, alpha: false}); }
 function say(text, isError = true) {
   const m = $('message');
   m.textContent = text;
@@ -68,18 +73,21 @@ function binFor(windowS, width) {
   for (let d = 1; d <= BLOCK; ++d) if (BLOCK % d === 0 && d <= perColumn) best = d;
   return best;
 }
+// A page in the background gets nothing (Chromium runs a hidden tab's handlers late: its
+// frames queued, seconds behind); seen again, it gets the run's last 12 s at once.
 function tellServer() {
   const bin = binFor(P.windowS, $('plot-track').width);
-  if (P.ws && P.ws.readyState === 1) P.ws.send(JSON.stringify({axis: P.axis, bin}));
+  if (P.ws && P.ws.readyState === 1) P.ws.send(JSON.stringify({axis: P.axis, bin, live: document.visibilityState === 'visible'}));
   P.bin = bin;
 }
 
+// Takes a data frame in; returns when the gateway sent it (ms since the Unix epoch).
 function takeData(buf) {
   const d = new Float64Array(buf);
-  if (d[0] !== 1 || d.length < HEADER) return;
+  if (d[0] !== 1 || d.length < HEADER) return 0;
   const run = d[1], axis = d[2], nEnv = d[4], nFine = d[5], nEst = d[6];
   if (!P.run && axis === P.axis) P.run = run;  // its run's first frame missed: this one's
-  if (run !== P.run || axis !== P.axis) return;
+  if (run !== P.run || axis !== P.axis) return d[14];
   let o = HEADER;
   for (let i = 0; i < nEnv; ++i, o += ENV) P.env.push(Array.from(d.subarray(o, o + ENV)));
   for (let i = 0; i < nFine; ++i, o += ENV) P.fine.push(Array.from(d.subarray(o, o + ENV)));
@@ -101,6 +109,7 @@ function takeData(buf) {
     if (a > 1000) P.fine.splice(0, a);
   }
   P.dirty = true;
+  return d[14];
 }
 
 function connect() {
@@ -108,7 +117,13 @@ function connect() {
   ws.binaryType = 'arraybuffer';
   ws.onopen = () => tellServer();
   ws.onmessage = (ev) => {
-    if (typeof ev.data !== 'string') { takeData(ev.data); return; }
+    if (typeof ev.data !== 'string') {
+      // Drawn at once when the frame is fresh; a page behind (frames sent more than 40 ms ago
+      // still coming in) only takes them in, drawing on the next animation frame: it catches
+      // up instead of drawing every frame late.
+      if (Date.now() - takeData(ev.data) < 40) render(performance.now());
+      return;
+    }
     const m = JSON.parse(ev.data);
     if (m.t === 'run') {
       P.run = m.run;
@@ -132,21 +147,21 @@ function showStatus(s) {
   const b = $('state');
   b.textContent = state + (s.fault && s.fault !== 'FAULT_NONE' ? ' (' + s.fault.replace('FAULT_', '').toLowerCase() + ')' : '');
   b.className = 'badge ' + state;
-  $('reason').textContent = s.reason || '';
-  $('run').textContent = s.run ? s.run + (s.run_active ? ' (active)' : '') : '—';
-  $('time').textContent = Number(s.run_time_s).toFixed(2) + ' s';
-  $('rmse').textContent = (1000 * s.rmse_um).toFixed(2) + ' nm';
-  $('maxerr').textContent = (1000 * s.max_err_um).toFixed(2) + ' nm';
+  setText('reason', String(s.reason || ''));
+  setText('run', String(s.run ? s.run + (s.run_active ? ' (active)' : '') : '—'));
+  setText('time', String(Number(s.run_time_s).toFixed(2) + ' s'));
+  setText('rmse', String((1000 * s.rmse_um).toFixed(2) + ' nm'));
+  setText('maxerr', String((1000 * s.max_err_um).toFixed(2) + ' nm'));
   const c = s.counters || {};
-  $('applied').textContent = c.theta_sequence || 0;
-  $('refused').textContent = c.theta_refusals || 0;
+  setText('applied', String(c.theta_sequence || 0));
+  setText('refused', String(c.theta_refusals || 0));
   const late = (c.late_histogram || []).map(Number);
   $('late').textContent = late.length ? late.slice(1).reduce((a, b) => a + b, 0) + ' of ' +
       late.reduce((a, b) => a + b, 0) + ' (>= 1 us late); overruns ' + (c.overruns || 0) : '—';
-  $('estimator').textContent = s.estimator_alive ? 'alive' : 'not heard';
+  setText('estimator', String(s.estimator_alive ? 'alive' : 'not heard'));
   const l = s.lease || {};
-  $('lease').textContent = l.held ? l.holder + ' (' + Math.round(l.expires_in_s) + ' s)' : 'free';
-  $('lost').textContent = P.lost;
+  setText('lease', String(l.held ? l.holder + ' (' + Math.round(l.expires_in_s) + ' s)' : 'free'));
+  setText('lost', String(P.lost));
 }
 
 // ---------------------------------------------------------------- plots
@@ -213,7 +228,7 @@ function range(cols, chans) {
 }
 
 function axes(g, w, h, lo, hi, label) {
-  g.clearRect(0, 0, w, h);
+  g.fillStyle = '#fff'; g.fillRect(0, 0, w, h);  // (opaque: no clearRect)
   g.strokeStyle = '#ddd';
   g.fillStyle = '#777';
   g.font = '11px sans-serif';
@@ -225,27 +240,27 @@ function axes(g, w, h, lo, hi, label) {
 }
 
 function drawBands(canvas, cols, chans, colours) {
-  const g = canvas.getContext('2d');
+  const g = context(canvas);
   const w = canvas.width, h = canvas.height;
   const [lo, hi] = range(cols, chans);
   axes(g, w, h, lo, hi, ' um');
   const ys = (v) => h - (v - lo) / (hi - lo) * h;
-  chans.forEach((ch, i) => {  // one path per channel: a rectangle per column, filled once
+  // A rectangle per column on whole pixels (fillRect's fast path; one path of thousands of
+  // rectangles, or spans written into an image, rasterised several times slower in software).
+  chans.forEach((ch, i) => {
     g.fillStyle = colours[i];
-    g.beginPath();
     for (const c of cols) {
-      const x0 = (c.k0 - c.kStart) / c.span * w, x1 = (c.k1 - c.kStart) / c.span * w;
-      const top = ys(c.hi[ch]), bottom = ys(c.lo[ch]);
-      g.rect(x0, top, Math.max(1, x1 - x0), Math.max(1, bottom - top));
+      const x0 = Math.floor((c.k0 - c.kStart) / c.span * w), x1 = Math.ceil((c.k1 - c.kStart) / c.span * w);
+      const top = Math.floor(ys(c.hi[ch])), bottom = Math.ceil(ys(c.lo[ch]));
+      g.fillRect(x0, top, Math.max(1, x1 - x0), Math.max(1, bottom - top));
     }
-    g.fill();
   });
 }
 
 function drawEstimates(canvas) {
-  const g = canvas.getContext('2d');
+  const g = context(canvas);
   const w = canvas.width, h = canvas.height;
-  g.clearRect(0, 0, w, h);
+  g.fillStyle = '#fff'; g.fillRect(0, 0, w, h);  // (opaque: no clearRect)
   if (!P.est.length || !P.plant) return;
   const kEnd = P.est[P.est.length - 1][0];
   const span = Math.max(P.windowS, 1) * P.fs;
@@ -287,7 +302,7 @@ function drawScan() {
   if (!sc.lines.length) return;
   for (const [id, key] of [['scan-trace', 'trace_meas'], ['scan-retrace', 'retrace_meas']]) {
     const canvas = $(id);
-    const g = canvas.getContext('2d');
+    const g = context(canvas);
     const px = sc.lines[0][key].length, rows = sc.rows;
     if (canvas.width !== px || canvas.height !== rows) { canvas.width = px; canvas.height = rows; }
     let lo = Infinity, hi = -Infinity;
@@ -305,10 +320,14 @@ function drawScan() {
   }
 }
 
-// Drawn when something changed (a frame of data, the window, the axis): at the data's rate,
-// 40 frames a second during a run.
+// Drawn when something changed: at once when a frame of data comes (its latency to the plot
+// is not also the wait for the next animation frame), else on the next animation frame (the
+// window, the axis, the page seen again): at the data's rate, 40 frames a second in a run.
 function frame(now) {
   requestAnimationFrame(frame);
+  render(now);
+}
+function render(now) {
   if (!P.dirty) return;
   P.dirty = false;
   const track = $('plot-track'), error = $('plot-error');
@@ -321,7 +340,9 @@ function frame(now) {
   // Each frame's oldest sample, from its acquisition to its plot (this machine's clock and
   // the gateway's are the same clock when the page runs on the gateway's host; elsewhere
   // they differ by the clocks' offset).
-  const wall = performance.timeOrigin + now;
+  // The wall clock (Date.now(): the gateway's system clock's; performance.timeOrigin + now
+  // drifted from it by up to seconds here, a monotonic clock's origin).
+  const wall = Date.now();
   for (const a of P.arrivals) {
     if (a.block > 0) P.latency.push(wall - a.block + a.first);
     if (a.est > 0) P.estLatency.push(wall - a.est);
@@ -333,7 +354,7 @@ function frame(now) {
   P.drawTimes.push(now);
   while (P.drawTimes.length && now - P.drawTimes[0] > 1000) P.drawTimes.shift();
   const p99 = percentile(P.latency, 0.99);
-  $('fps').textContent = P.drawTimes.length + ' frames/s' + (p99 === null ? '' : ', latency p99 ' + p99.toFixed(0) + ' ms');
+  setText('fps', String(P.drawTimes.length + ' frames/s' + (p99 === null ? '' : ', latency p99 ' + p99.toFixed(0) + ' ms')));
 }
 
 // ---------------------------------------------------------------- lists, scans, controls
@@ -442,7 +463,7 @@ async function main() {
   const r = await fetch('/api/me');
   if (!r.ok) { location.href = '/login'; return; }
   P.me = await r.json();
-  $('me').textContent = P.me.name + ' (' + P.me.role + ')';
+  setText('me', String(P.me.name + ' (' + P.me.role + ')'));
   $('controls').hidden = P.me.role === 'viewer';
   $('logout').onclick = async () => {
     await fetch('/api/logout', {method: 'POST', headers: {'X-Requested-With': 'nanomrac'}});
@@ -476,7 +497,10 @@ async function main() {
   refreshLists();
   setInterval(() => { if (seen()) refreshLists(); }, 3000);
   setInterval(() => { if (seen()) refreshScan(); }, 500);
-  document.addEventListener('visibilitychange', () => { if (seen()) { refreshLists(); refreshScan(); P.dirty = true; } });
+  document.addEventListener('visibilitychange', () => {
+    tellServer();
+    if (seen()) { refreshLists(); refreshScan(); P.dirty = true; }
+  });
   requestAnimationFrame(frame);
 }
 
@@ -489,6 +513,7 @@ window.nanomracPanel = {
   // an estimate's publication by the estimator: {n, p50, p99, max}
   latency: () => ({n: P.latency.length, p50: percentile(P.latency, 0.5), p99: percentile(P.latency, 0.99),
     max: P.latency.length ? Math.max(...P.latency) : null, est_p99: percentile(P.estLatency, 0.99)}),
+  resetLatency: () => { P.latency = []; P.estLatency = []; },
   dropped: () => ({blocks: P.droppedBlocks || 0, frames: P.droppedFrames || 0}),
   estimates: () => P.est.slice(),
   plotted: () => P.plotted.map((c) => ({k0: c.k0, k1: c.k1, lo: c.lo.slice(), hi: c.hi.slice()})),

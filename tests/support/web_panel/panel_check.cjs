@@ -13,8 +13,9 @@
 //   node panel_check.cjs scan-shot URL TOKEN OUT.json SCREENSHOT.png LINES READY_FILE
 //     the same for a scan: once the page's frame has LINES lines.
 //   node panel_check.cjs hold URL TOKEN OUT.json - N SECONDS
-//     N panels open at once (tabs of one browser) for SECONDS; each one's frame rate and what
-//     it lost (tests/bench/web_panel_bench.sh).
+//     N panels open at once (each in a browser context of its own: a window, seen) for
+//     SECONDS; each one's frame rate, latency to the plot and what it lost
+//     (tests/bench/web_panel_bench.sh).
 // The test (tests/gateway/test_web.py) judges what this wrote against the run's own samples.
 const fs = require('fs');
 const puppeteer = require('puppeteer-core');
@@ -24,11 +25,19 @@ const [mode, url, tokenArg, out, shot, preset, duration] = process.argv.slice(2)
 const token = tokenArg === '-' ? process.env.NANOMRAC_WEB_TOKEN || '' : tokenArg;
 const [, , , , , kMin, readyFile] = process.argv.slice(2);
 
+// Polled from here (page.evaluate every 100 ms): puppeteer's waitForFunction never saw a
+// condition come true in any page once a browser had several browser contexts (hold).
 async function until(page, what, fn, arg, timeoutMs = 60000) {
-  try {
-    await page.waitForFunction(fn, {timeout: timeoutMs, polling: 100}, arg);
-  } catch (e) {
-    throw new Error('the page: not ' + what + ' within ' + timeoutMs / 1000 + ' s (' + e.message + ')');
+  const end = Date.now() + timeoutMs;
+  let last = null;
+  for (;;) {
+    try {
+      if (await page.evaluate(fn, arg)) return;
+    } catch (e) {
+      last = e;  // a navigation under way: asked again
+    }
+    if (Date.now() > end) throw new Error('the page: not ' + what + ' within ' + timeoutMs / 1000 + ' s' + (last ? ' (' + last.message + ')' : ''));
+    await new Promise((r) => setTimeout(r, 100));
   }
 }
 
@@ -39,8 +48,6 @@ async function until(page, what, fn, arg, timeoutMs = 60000) {
     // The test stack's own CA signs the gateway's certificate: trusted here as the user's
     // browser would be told to trust it (TLS is still the only way in).
     acceptInsecureCerts: true,
-    // hold: N tabs as a user has them, one in front (Chromium throttles the others' drawing
-    // and timers; their live data and calls still come).
     args: ['--no-sandbox', '--disable-gpu', '--disable-dev-shm-usage', '--window-size=1280,1400'],
   });
   const result = {mode};
@@ -59,16 +66,30 @@ async function until(page, what, fn, arg, timeoutMs = 60000) {
     if (mode === 'hold') {
       const n = Number(kMin), seconds = Number(readyFile);
       const pages = [page];
+      // Each panel a user's own: a browser context (its own window, seen, its own session), as
+      // ten laptops would have it. Tabs of one window would be hidden, and a hidden page gets
+      // no live data (the page pauses it).
       for (let i = 1; i < n; ++i) {
         const t0 = Date.now();
-        const p = await browser.newPage();
+        const ctx = await browser.createBrowserContext();
+        const p = await ctx.newPage();
         p.setDefaultNavigationTimeout(120000);
         await p.setViewport({width: 1280, height: 1400});
         await p.goto(url + '/', {waitUntil: 'domcontentloaded'});
+        await p.type('#token', token);
+        await Promise.all([p.waitForNavigation({waitUntil: 'domcontentloaded'}), p.click('#go')]);
         pages.push(p);
         process.stderr.write('panel ' + (i + 1) + ' of ' + n + ' open in ' + (Date.now() - t0) + ' ms\n');
       }
-      for (const p of pages) await until(p, 'showing a run', () => window.nanomracPanel.envelopes().length > 0);
+      for (const [i, p] of pages.entries())
+        await until(p, 'showing a run (panel ' + (i + 1) + ' of ' + n + ')', () => window.nanomracPanel.envelopes().length > 0)
+          .catch(async (e) => {
+            const s = await p.evaluate(() => ({run: window.nanomracPanel.run(), messages: window.nanomracPanel.messages(), env: P.env.length, axis: P.axis, bin: P.bin, ws: P.ws && P.ws.readyState, lost: P.lost, dirty: P.dirty, arrivals: P.arrivals.length, draws: P.draws,
+              visible: document.visibilityState, status: !!window.nanomracPanel.status()})).catch((x) => String(x));
+            throw new Error(e.message + ': ' + JSON.stringify(s));
+          });
+      // The figures of the time held, all pages open (not of each page's opening).
+      for (const p of pages) await p.evaluate(() => window.nanomracPanel.resetLatency());
       fs.writeFileSync(out + '.ready', 'ready\n');
       await new Promise((r) => setTimeout(r, 1000 * seconds));
       result.pages = [];
