@@ -340,7 +340,7 @@ class WebPanel(StackCase):
                          % (len(r["samples"]), len(r["estimates"]), run.name))
 
     def live_error(self, cookie, message):
-        """Sends `message` on /ws/live and returns the first error frame's text (RFC 6455 by hand)."""
+        """Sends `message` on /ws/live and returns the first error frame's message (RFC 6455 by hand)."""
         ctx = ssl.create_default_context(cafile=self.stack.path("pki", "ca.pem"))
         raw = socket.create_connection(("127.0.0.1", self.web_port), timeout=30)
         s = ctx.wrap_socket(raw, server_hostname="127.0.0.1")
@@ -375,7 +375,7 @@ class WebPanel(StackCase):
                     n = int.from_bytes(take(8), "big")
                 data = take(n)
                 if b0 & 0x0F == 1 and b'"t":"error"' in data:
-                    return data.decode()
+                    return json.loads(data.decode())["message"]
             self.fail("no error frame for %r within 30 s" % (message,))
         finally:
             s.close()
