@@ -496,29 +496,34 @@ struct WebPanel::Impl {
     try {
       j = nlohmann::json::parse(m);
     } catch (const std::exception&) {
-      if (HttpsServer* srv = serving.load()) srv->send(id, R"({"t":"error","code":"INVALID_ARGUMENT","message":"a live message is JSON: {\"axis\": N, \"bin\": B}"})");
+      if (HttpsServer* srv = serving.load()) srv->send(id, R"({"t":"error","code":"INVALID_ARGUMENT","message":"a live message is JSON: {\"axis\": N, \"bin\": B, \"live\": true|false}"})");
       return;
     }
     const auto refuse = [&](const std::string& what) {
       if (HttpsServer* srv = serving.load()) srv->send(id, "{\"t\":\"error\",\"code\":\"INVALID_ARGUMENT\",\"message\":" + json_string(what) + "}");
     };
+    Live& l = *it->second;
+    std::uint32_t axis = l.axis.load(), bin = l.bin.load();
+    bool paused = l.paused.load();
     if (j.contains("axis")) {
       if (!j["axis"].is_number_unsigned() || j["axis"].get<std::uint64_t>() >= StageLink::kMaxAxes)
         return refuse("axis = " + j["axis"].dump() + " is out of range [0, " + std::to_string(StageLink::kMaxAxes - 1) + "]");
-      it->second->axis.store(j["axis"].get<std::uint32_t>());
+      axis = j["axis"].get<std::uint32_t>();
     }
     if (j.contains("live")) {
       if (!j["live"].is_boolean()) return refuse("live = " + j["live"].dump() + ": not true or false");
-      it->second->paused.store(!j["live"].get<bool>());
+      paused = !j["live"].get<bool>();
     }
     if (j.contains("bin")) {
       constexpr std::uint64_t block = std::tuple_size_v<std::remove_cvref_t<decltype(msg::SampleBlock{}.r())>>;
       const bool ok = j["bin"].is_number_unsigned() && j["bin"].get<std::uint64_t>() <= block &&
                       (j["bin"].get<std::uint64_t>() == 0 || block % j["bin"].get<std::uint64_t>() == 0);
       if (!ok) return refuse("bin = " + j["bin"].dump() + ": not 0 or a divisor of a block's " + std::to_string(block) + " samples");
-      const auto b = j["bin"].get<std::uint32_t>();
-      it->second->bin.store(b == block ? 0 : b);
+      bin = j["bin"].get<std::uint32_t>() == block ? 0 : j["bin"].get<std::uint32_t>();
     }
+    l.axis.store(axis);  // every value checked: all of them, or (above) none
+    l.bin.store(bin);
+    l.paused.store(paused);
   }
 
   void ws_close(HttpsServer::Id id) {

@@ -172,10 +172,27 @@ class Stack:
             return self.start("loop")
         return self._start_until("loop", [], lambda t: self.wait_healthy("SERVING", timeout=t))
 
-    def start_gateway(self, extra=(), port=None):
-        """The gateway again; on `port` (default: the one it had), with `extra` arguments."""
-        self.start("gateway", extra, listen="127.0.0.1:%d" % (port if port is not None else (self.port or 0)))
-        return self._read_port()
+    def start_gateway(self, extra=(), port=None, wait=False):
+        """The gateway again; on `port` (default: the one it had), with `extra` arguments; with
+        `wait`, until it serves: secured, one not serving within 30 s is started again, twice
+        at most (Fast DDS 2.9's secured pair that never authenticates: a fresh suite beside two
+        busy loops saw a restarted gateway's participant discover the loop's and never
+        authenticate it, as _start_until's services)."""
+        listen = "127.0.0.1:%d" % (port if port is not None else (self.port or 0))
+        starts = 3 if wait and self.secured else 1
+        for n in range(starts):
+            self.start("gateway", extra, listen=listen)
+            p = self._read_port()
+            if not wait:
+                return p
+            try:
+                self.wait_healthy(timeout=30 if n + 1 < starts else 60)
+                return p
+            except AssertionError as e:
+                if n + 1 == starts:
+                    raise
+                sys.stderr.write("[test] %s\n[test] starting the gateway again\n" % str(e)[:400])
+                self.kill("gateway")
 
     @property
     def server(self):

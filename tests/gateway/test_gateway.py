@@ -551,8 +551,7 @@ class Faults(StackCase):
                                                            lab.status().counters.k))
         port = st.port
         st.kill("gateway")  # SIGKILL, and reaped
-        st.start_gateway(port=port)
-        st.wait_healthy()
+        st.start_gateway(port=port, wait=True)
         lab2 = st.lab("viewer")
         cur = lab2.get_run("runs/current")
         self.assertEqual(cur.run_id, run.run_id)
