@@ -80,7 +80,9 @@ ready() {
 sleep 3  # the clients' logins and first frames
 for _ in $(seq 1800); do ready && break; sleep 0.1; done
 ready || echo "warning: not every client was ready within 180 s" >&2
+if ((N > 1)); then kill -HUP "$live"; fi  # the clients' figures: of the measured window
 measure "$N panels, $F Foxglove clients"
+if ((N > 1)); then kill -USR2 "$live"; fi
 if ((N > 0)); then wait "$holder" || true; fi
 if ((N > 1)); then wait "$live" || true; fi
 /usr/bin/python3 - "$LAB" "$F" <<'PY'

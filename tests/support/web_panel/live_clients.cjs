@@ -7,6 +7,8 @@
 // reads each data frame's header (services/gateway/web_panel.cpp): the latency from the loop's
 // publication of its oldest block (plus the block's length) to its arrival here.
 //   node live_clients.cjs URL CA.pem N SECONDS OUT.json     (the token from NANOMRAC_WEB_TOKEN)
+// SIGHUP starts the figures over (the bench's measured window begins), SIGUSR2 writes OUT and
+// ends; else OUT after SECONDS.
 const fs = require('fs');
 const https = require('https');
 const WebSocket = require('ws');
@@ -31,11 +33,13 @@ function post(path, body, cookie) {
   });
 }
 
+const all = [];
 async function client(i, seconds) {
   const login = await post('/api/login', {token});
   if (login.status !== 200) throw new Error('login: HTTP ' + login.status + ' ' + login.text);
   const cookie = String(login.headers['set-cookie']).split(';')[0];
-  const stats = {frames: 0, bytes: 0, latency: [], lost: 0, calls: 0, failed: 0};
+  const stats = {frames: 0, bytes: 0, latency: [], lost: 0, calls: 0, failed: 0, since: Date.now()};
+  all.push(stats);
   const ws = new WebSocket('wss://' + base.host + '/ws/live', {ca, headers: {Cookie: cookie, Origin: 'https://' + base.host}});
   ws.binaryType = 'arraybuffer';
   ws.on('open', () => ws.send(JSON.stringify({axis: 0, bin: 0, live: true})));
@@ -60,20 +64,30 @@ async function client(i, seconds) {
   return stats;
 }
 
-(async () => {
-  const n = Number(nArg), seconds = Number(secondsArg);
+function write() {
   const result = {clients: []};
-  try {
-    const all = await Promise.all(Array.from({length: n}, (_, i) => client(i, seconds)));
-    for (const s of all) {
-      const v = s.latency.sort((a, b) => a - b);
-      const pct = (p) => (v.length ? v[Math.min(v.length - 1, Math.floor(p * v.length))] : null);
-      result.clients.push({frames_per_s: s.frames / seconds, kbytes_per_s: s.bytes / seconds / 1000, lost: s.lost,
-        calls: s.calls, failed: s.failed, why: s.why, p50: pct(0.5), p99: pct(0.99), max: v.length ? v[v.length - 1] : null});
-    }
-  } catch (e) {
-    result.error = String(e && e.stack || e);
+  for (const s of all) {
+    const v = s.latency.slice().sort((a, b) => a - b);
+    const pct = (p) => (v.length ? v[Math.min(v.length - 1, Math.floor(p * v.length))] : null);
+    const secs = (Date.now() - s.since) / 1000;
+    result.clients.push({frames_per_s: s.frames / secs, kbytes_per_s: s.bytes / secs / 1000, lost: s.lost,
+      calls: s.calls, failed: s.failed, why: s.why, p50: pct(0.5), p99: pct(0.99), max: v.length ? v[v.length - 1] : null});
   }
+  if (failure) result.error = failure;
   fs.writeFileSync(out, JSON.stringify(result));
   process.exit(0);
+}
+let failure = null;
+process.on('SIGHUP', () => {
+  for (const s of all) Object.assign(s, {frames: 0, bytes: 0, latency: [], lost: 0, calls: 0, failed: 0, since: Date.now()});
+});
+process.on('SIGUSR2', write);
+(async () => {
+  const n = Number(nArg), seconds = Number(secondsArg);
+  try {
+    await Promise.all(Array.from({length: n}, (_, i) => client(i, seconds)));
+  } catch (e) {
+    failure = String(e && e.stack || e);
+  }
+  write();
 })();
