@@ -143,7 +143,7 @@ function connect() {
 }
 
 function showStatus(s) {
-  const state = (s.state || '').replace('STATE_', '').toLowerCase();
+  const state = (s.state || '').replace(/^(NODE_)?(STATE_)?/, '').toLowerCase();  // NODE_ACTIVE: active
   const b = $('state');
   b.textContent = state + (s.fault && s.fault !== 'FAULT_NONE' ? ' (' + s.fault.replace('FAULT_', '').toLowerCase() + ')' : '');
   b.className = 'badge ' + state;
