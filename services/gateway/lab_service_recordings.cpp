@@ -38,11 +38,6 @@ std::string base_name(const std::string& p) {
   return slash == std::string::npos ? p : p.substr(slash + 1);
 }
 
-std::int64_t unix_ns_now() {
-  return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch())
-      .count();
-}
-
 // The recorder's reason without its own "refused: " (the status says that) and directories.
 std::string recorder_reason(const msg::CommandReply& r) {
   std::string s = strip_directories(r.reason().to_string());
@@ -71,8 +66,7 @@ void LabService::fill_recording(const RecordingInfo& r, const std::string& curre
   out->set_file_name(r.file.file_name);
   out->set_size_bytes(r.file.size);
   out->set_complete(r.complete);
-  const bool recent = unix_ns_now() - r.file.mtime_ns <
-                      std::chrono::duration_cast<std::chrono::nanoseconds>(RecordingStore::kWriting).count();  // no summary, modified since: being written
+  const bool recent = RecordingStore::written_recently(r.file);  // with no summary: being written
   // A file with its summary is closed, whatever an older recorder status still says.
   out->set_recording(!r.complete && ((!current.empty() && current == r.file.file_name) || recent));
   out->set_run_id(r.run_id);

@@ -161,10 +161,12 @@ std::uint64_t RecordingStore::scans() const {
   return scans_;
 }
 
-namespace {
-std::int64_t unix_now_ns() {
-  return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
+bool RecordingStore::written_recently(const RecordingFile& f) {
+  const auto now = std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch());
+  return now.count() - f.mtime_ns < std::chrono::duration_cast<std::chrono::nanoseconds>(kWriting).count();
 }
+
+namespace {
 // The file's last 8 bytes are MCAP's magic: the writer has closed it (footer written).
 bool ends_closed(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
@@ -176,18 +178,20 @@ bool ends_closed(const std::string& path) {
 }  // namespace
 
 RecordingInfo RecordingStore::describe(const RecordingFile& f) {
-  // Being written: not closed, and modified within kWriting. Read whole only once it is not.
-  const bool writing = std::chrono::nanoseconds(unix_now_ns() - f.mtime_ns) < kWriting && !ends_closed(path_of(f.file_name));
   {
     std::lock_guard lk(mu_);
-    if (auto it = cache_.find(f.file_name); it != cache_.end()) {
-      const RecordingInfo& c = it->second.info;
-      if (c.file.size == f.size && c.file.mtime_ns == f.mtime_ns) return c;
-      if (writing && it->second.head_only) {
-        RecordingInfo r = c;  // what its head said, with the size and time it has now
-        r.file = f;
-        return r;
-      }
+    if (auto it = cache_.find(f.file_name); it != cache_.end())
+      if (it->second.info.file.size == f.size && it->second.info.file.mtime_ns == f.mtime_ns) return it->second.info;
+  }
+  // Being written: modified within kWriting and not closed (its tail read only then). Read
+  // whole only once it is not.
+  const bool writing = written_recently(f) && !ends_closed(path_of(f.file_name));
+  if (writing) {
+    std::lock_guard lk(mu_);
+    if (auto it = cache_.find(f.file_name); it != cache_.end() && it->second.head_only) {
+      RecordingInfo r = it->second.info;  // what its head said, with the size and time it has now
+      r.file = f;
+      return r;
     }
   }
   // Read without the lock: a large file takes a while, other calls need not wait for it.

@@ -71,6 +71,8 @@ class RecordingStore {
   /// cannot be read says why in `problem`.
   [[nodiscard]] RecordingInfo describe(const RecordingFile& f);
   static constexpr std::chrono::seconds kWriting{5};
+  /// Modified within kWriting (with no summary yet: being written).
+  [[nodiscard]] static bool written_recently(const RecordingFile& f);
   static constexpr std::uint64_t kHeadBytes = 1 << 20;
   [[nodiscard]] std::string path_of(const std::string& file_name) const;
   [[nodiscard]] std::size_t cached() const;

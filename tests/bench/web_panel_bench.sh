@@ -75,9 +75,9 @@ if ((N > 0)); then
 fi
 ready() {
   for i in $(seq "$F"); do [[ -f $LAB/fox$i.ready ]] || return 1; done
-  ((N == 0)) || [[ -f $LAB/hold.json.ready ]] || [[ -f $LAB/hold.json ]]
+  ((N == 0)) || [[ -f $LAB/hold.json.ready ]] || [[ -f $LAB/hold.json ]] || return 1
+  ((N <= 1)) || [[ -f $LAB/live.json.ready ]] || [[ -f $LAB/live.json ]]  # every client's first frame
 }
-sleep 3  # the clients' logins and first frames
 for _ in $(seq 1800); do ready && break; sleep 0.1; done
 ready || echo "warning: not every client was ready within 180 s" >&2
 if ((N > 1)); then kill -HUP "$live"; fi  # the clients' figures: of the measured window

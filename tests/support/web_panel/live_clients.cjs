@@ -7,7 +7,7 @@
 // reads each data frame's header (services/gateway/web_panel.cpp): the latency from the loop's
 // publication of its oldest block (plus the block's length) to its arrival here.
 //   node live_clients.cjs URL CA.pem N SECONDS OUT.json     (the token from NANOMRAC_WEB_TOKEN)
-// SIGHUP starts the figures over (the bench's measured window begins), SIGUSR2 writes OUT and
+// OUT.ready is written once every client has had a data frame. SIGHUP starts the figures over (the bench's measured window begins), SIGUSR2 writes OUT and
 // ends; else OUT after SECONDS.
 const fs = require('fs');
 const https = require('https');
@@ -34,6 +34,7 @@ function post(path, body, cookie) {
 }
 
 const all = [];
+let framing = 0;  // clients that have had a data frame: OUT.ready once all have
 async function client(i, seconds) {
   const login = await post('/api/login', {token});
   if (login.status !== 200) throw new Error('login: HTTP ' + login.status + ' ' + login.text);
@@ -46,6 +47,7 @@ async function client(i, seconds) {
   ws.on('message', (data, isBinary) => {
     if (!isBinary) return;
     const d = new Float64Array(data);
+    if (!stats.frames && ++framing === Number(nArg)) fs.writeFileSync(out + '.ready', 'ready\n');
     stats.frames++;
     stats.bytes += data.byteLength;
     stats.lost += d[8];

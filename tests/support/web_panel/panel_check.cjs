@@ -41,6 +41,12 @@ async function until(page, what, fn, arg, timeoutMs = 60000) {
   }
 }
 
+// Until the page has drawn `n` more frames than now.
+async function drawnMore(page, n) {
+  const d0 = await page.evaluate(() => window.nanomracPanel.draws());
+  await until(page, 'drawing ' + n + ' more frames', (d) => window.nanomracPanel.draws() >= d, d0 + n);
+}
+
 (async () => {
   const browser = await puppeteer.launch({
     executablePath: process.env.NANOMRAC_CHROMIUM || '/usr/bin/chromium',
@@ -107,7 +113,7 @@ async function until(page, what, fn, arg, timeoutMs = 60000) {
       } else {
         await until(page, 'drawing ' + kMin + ' lines of a scan', (n) => window.nanomracPanel.scanLines() >= n, Number(kMin), 180000);
       }
-      await new Promise((r) => setTimeout(r, 1000));
+      await drawnMore(page, 10);  // what it holds drawn, then the screenshot
       await page.screenshot({path: shot, fullPage: true});
       result.run = await page.evaluate(() => window.nanomracPanel.run());
     } else if (mode === 'viewer') {
@@ -120,7 +126,7 @@ async function until(page, what, fn, arg, timeoutMs = 60000) {
         const e = window.nanomracPanel.envelopes();
         return e.length && e[e.length - 1][0] > k + 4000;
       }, first.last_k);
-      await new Promise((r) => setTimeout(r, 1500));  // a second and a half of drawing
+      await drawnMore(page, 30);  // thirty more frames drawn (the fps figure has a second of them)
       Object.assign(result, await page.evaluate(() => ({
         run: window.nanomracPanel.run(),
         plotted: window.nanomracPanel.plotted(),
