@@ -407,6 +407,7 @@ async function refreshScan() {
     for (const l of sc.lines || []) {
       P.scan.lines.push(l);
       P.scan.next = Math.max(P.scan.next, Number(l.line || 0) + 1);
+      P.dirty = true;  // drawn on the next animation frame (a finished scan gets no data frames)
     }
     const rows = Number((run.spec || {}).lines || 1);
     P.scan.rows = rows;
@@ -522,6 +523,7 @@ window.nanomracPanel = {
   scanLines: () => P.scan.lines.length,
   framesPerSecond: () => P.drawTimes.length,
   draws: () => P.draws,
+  pending: () => P.dirty,  // something not drawn yet
   messages: () => P.messages.slice(),
   call: api,
   control,

@@ -113,7 +113,7 @@ async function drawnMore(page, n) {
       } else {
         await until(page, 'drawing ' + kMin + ' lines of a scan', (n) => window.nanomracPanel.scanLines() >= n, Number(kMin), 180000);
       }
-      await drawnMore(page, 10);  // what it holds drawn, then the screenshot
+      await until(page, 'drawing what it holds', () => !window.nanomracPanel.pending());  // then the screenshot
       await page.screenshot({path: shot, fullPage: true});
       result.run = await page.evaluate(() => window.nanomracPanel.run());
     } else if (mode === 'viewer') {
