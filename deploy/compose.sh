@@ -18,7 +18,9 @@
 # (198.19.200.0/24), NANOMRAC_COMPOSE_DISCOVERY (multicast: DDS Security on, the default;
 # server: a discovery server at NANOMRAC_DISCOVERY_IP, .10 of the subnet, and no DDS
 # Security — Fast DDS 2.9 cannot authenticate through one), NANOMRAC_DEMO_CONFIG
-# (deploy/configs/payload_step.yaml), DOCKER (Debian's /usr/bin/docker if present).
+# (deploy/configs/payload_step.yaml), NANOMRAC_COMPOSE_OVERRIDE (below),
+# NANOMRAC_COMPOSE_UP_TIMEOUT (180 s for every container to be healthy; after half of it, a
+# service running unhealthy is restarted), DOCKER (Debian's /usr/bin/docker if present).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 BUILD="${BUILD_DIR:-$ROOT/build}"
@@ -47,6 +49,13 @@ case "$DISCOVERY" in
     SERVICES=6 ;;
   *) echo "compose.sh: NANOMRAC_COMPOSE_DISCOVERY '$DISCOVERY' (allowed: multicast, server)" >&2; exit 2 ;;
 esac
+# NANOMRAC_COMPOSE_OVERRIDE: one more compose file for up, after the others (a site's own
+# settings; the compose test's tests/deploy/gateway_unhealthy_once.yml).
+if [[ -n ${NANOMRAC_COMPOSE_OVERRIDE:-} ]]; then
+  [[ -f $NANOMRAC_COMPOSE_OVERRIDE ]] || { echo "compose.sh: NANOMRAC_COMPOSE_OVERRIDE '$NANOMRAC_COMPOSE_OVERRIDE': no such file" >&2; exit 2; }
+  COMPOSE+=(-f "$NANOMRAC_COMPOSE_OVERRIDE")
+  FILES+=(--compose "$NANOMRAC_COMPOSE_OVERRIDE")
+fi
 # dockerd, when this script starts one: its bridge and address pools in the benchmark
 # range (never docker's private-range defaults), no iptables rules of its own (the stack
 # needs no NAT: it talks to nothing outside, and the gateway is published by docker-proxy),
@@ -177,7 +186,7 @@ up() {
   # waits for the health checks depends_on names: plant, loop; discovery), then until every
   # container is healthy by its own health check; not in 180 s: what it saw, and down again.
   local t_up=$SECONDS
-  "$BIN/mrac" stack up --dir "$STATE/stack" "${FILES[@]}" --project "$COMPOSE_PROJECT_NAME" --timeout 180 ||
+  "$BIN/mrac" stack up --dir "$STATE/stack" "${FILES[@]}" --project "$COMPOSE_PROJECT_NAME" --timeout "${NANOMRAC_COMPOSE_UP_TIMEOUT:-180}" ||
     die "the stack did not become healthy (above; docker-compose's output in $STATE/stack/logs/up.log)"
   write_env
   # Ready for a run: the gateway sees the estimator's and the plant's status (discovery and,

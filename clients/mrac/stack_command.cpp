@@ -236,7 +236,29 @@ int compose_up(StackCommand& c, std::ostream& err) {
         << "; not awaited: mrac stack wait --dir " << s.dir << ")\n";
     return 0;
   }
-  if (const std::string seen = stack::compose_wait(s.dir, c.timeout_s); !seen.empty()) {
+  // As for a secured stack of processes (above): not up within half the timeout, the services
+  // that run but are not healthy — one side of a pair of participants that never started
+  // talking (Fast DDS 2.9, docs/security.md), while the others are — are restarted, at most
+  // twice, the last wait with the whole timeout. (CI once saw a compose gateway never hear the
+  // loop for 180 s, every other service healthy.)
+  std::string seen = stack::compose_wait(s.dir, c.timeout_s / 2);
+  for (int again = 1; !seen.empty() && again <= 2; ++again) {
+    std::vector<std::string> sides;
+    bool others_ready = true;
+    for (const auto& sv : stack::compose_services(s.dir)) {
+      if (sv.ready()) continue;
+      if (sv.state == "running") sides.push_back(sv.name);
+      else others_ready = false;  // not running at all: no pair to renew, its log says why
+    }
+    if (sides.empty() || !others_ready) break;
+    std::string names;
+    for (const auto& n : sides) names += (names.empty() ? "" : ", ") + n;
+    err << "mrac stack: " << seen << "\nmrac stack: not up within " << c.timeout_s / 2 << " s: restarting " << names
+        << " (" << again << " of 2)\n";
+    for (const auto& n : sides) stack::compose_restart(s.dir, n);
+    seen = stack::compose_wait(s.dir, again == 2 ? c.timeout_s : c.timeout_s / 2);
+  }
+  if (!seen.empty()) {
     err << "mrac stack: " << seen << "\nmrac stack: not up: stopping it again\n" << stack::compose_down(s.dir, false);
     return 5;
   }

@@ -255,6 +255,15 @@ int compose_start(const std::string& dir, const std::string& name, double timeou
   }
 }
 
+void compose_restart(const std::string& dir, const std::string& name) {
+  {
+    auto all = compose_services(dir);
+    if (service(all, dir, name).container.empty()) throw std::invalid_argument(name + " has no container (mrac stack up again)");
+  }
+  const Result r = compose(dir, {"restart", name});
+  if (r.code != 0) throw std::runtime_error("docker-compose restart " + name + ": exit " + std::to_string(r.code) + ": " + tail(r.out, 800));
+}
+
 std::string compose_down(const std::string& dir, bool volumes) {
   if (!is_compose(dir)) throw std::runtime_error("no compose stack in " + dir);
   const std::string project = stack_value(dir, "project");

@@ -8,8 +8,9 @@
 // report of what was seen), `status` (each service's container, its main process's host pid,
 // its state, health, restarts and last exit code, as JSON), `kill` (a signal to that pid:
 // a crash as the service would have one, after which Docker's restart policy applies),
-// `start` (docker-compose start), `down` (docker-compose down, then nothing of the project
-// may be left: containers, and with `volumes` its volumes).
+// `start` (docker-compose start), `restart` (docker-compose restart: `up` restarts a service
+// that runs unhealthy past half its timeout, twice at most), `down` (docker-compose down,
+// then nothing of the project may be left: containers, and with `volumes` its volumes).
 //
 // What preparing a deployment needs — the image, certificates, tokens, the DDS PKI, a
 // dockerd — is deploy/compose.sh's; it calls this for the rest.
@@ -64,6 +65,11 @@ int compose_signal(const std::string& dir, const std::string& name, int sig, dou
 
 /// docker-compose start `name` (its container must exist and not run); its new pid.
 int compose_start(const std::string& dir, const std::string& name, double timeout_s);
+
+/// docker-compose restart `name` (stop: SIGTERM, SIGKILL after 10 s; then start): a new
+/// process, so a new DDS participant with new handshakes. Throws std::invalid_argument (no
+/// such service, no container) or std::runtime_error (docker-compose failed).
+void compose_restart(const std::string& dir, const std::string& name);
 
 /// docker-compose down (--volumes too with `volumes`); the report ("stopped=N\nleft=...\n",
 /// left: what of the project remains — nothing, or the failure).

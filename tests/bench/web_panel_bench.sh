@@ -13,7 +13,9 @@
 #   tests/bench/web_panel_bench.sh [SECONDS] [N] [F]     (default 20 s, 10 panels, 2 Foxglove)
 # NANOMRAC_BENCH_RT_PRIORITY: the loop's SCHED_FIFO priority (loop.rt.priority; default 80, as
 # a lab runs it as root; 0: none). The clients run at nice 10 (on a lab's laptops they would
-# not share the stage's cores at all). Ten Chromium windows do not fit on two cores beside the
+# not share the stage's cores at all). NANOMRAC_BENCH_RT_CPU=N: the loop's RT thread alone on
+# CPU N (LAB_RT_CPU, docs/deploy.md), the rest of the stack and every client (the browser too)
+# under taskset on the other CPUs, as a lab host runs it. Ten Chromium windows do not fit on two cores beside the
 # loop (each draws in software here): the nine other panels are the protocol clients.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
@@ -23,6 +25,13 @@ SECS="${1:-20}"
 N="${2:-10}"
 F="${3:-2}"
 PRIO="${NANOMRAC_BENCH_RT_PRIORITY:-80}"
+RT_CPU="${NANOMRAC_BENCH_RT_CPU:-}"
+PIN=()  # the clients' CPUs: all but the loop's
+if [[ -n $RT_CPU ]]; then
+  others=$(/usr/bin/python3 -c 'import os,sys; c=sorted(os.sched_getaffinity(0)-{int(sys.argv[1])}); print(",".join(map(str,c)))' "$RT_CPU")
+  [[ -n $others ]] || { echo "NANOMRAC_BENCH_RT_CPU=$RT_CPU: no other CPU left for the clients" >&2; exit 2; }
+  PIN=(taskset -c "$others")
+fi
 LAB="$(mktemp -d "${TMPDIR:-/tmp}/nanomrac-webbench.XXXXXX")"
 cat >"$LAB/realtime.yaml" <<YAML
 experiment: {name: stationary-1}
@@ -30,7 +39,7 @@ loop: {clock: realtime, daq: twin, rt: {priority: $PRIO}}
 YAML
 clients=()
 trap 'for p in "${clients[@]}"; do kill "$p" 2>/dev/null || true; done; LAB_DIR=$LAB "$ROOT/deploy/lab.sh" down; rm -rf "$LAB"' EXIT
-LAB_DIR="$LAB" NANOMRAC_LAB_PORT=0 NANOMRAC_LAB_WEB_PORT=0 LAB_CONFIG="$LAB/realtime.yaml" "$ROOT/deploy/lab.sh" up
+LAB_DIR="$LAB" NANOMRAC_LAB_PORT=0 NANOMRAC_LAB_WEB_PORT=0 LAB_CONFIG="$LAB/realtime.yaml" LAB_RT_CPU="$RT_CPU" "$ROOT/deploy/lab.sh" up
 # shellcheck disable=SC1091
 . "$LAB/env"
 GATEWAY_PID="$(pgrep -P "$(tail -n 1 "$LAB/pids")")"
@@ -55,20 +64,20 @@ print('%-28s gateway %.1f %% of a core; the loop: %d of %d periods >= 50 us late
 measure "no client"
 for i in $(seq "$F"); do
   NANOMRAC_WEB_TOKEN="$(cat "$NANOMRAC_VIEWER_TOKEN_FILE")" NANOMRAC_FOXGLOVE_COUNT=1 \
-    NODE_PATH="$BUILD/npm/foxglove_client/node_modules" nice -n 10 \
+    NODE_PATH="$BUILD/npm/foxglove_client/node_modules" "${PIN[@]}" nice -n 10 \
     node "$ROOT/tests/support/foxglove_client/client.cjs" "$NANOMRAC_FOXGLOVE_URL" "$NANOMRAC_CA" - "$LAB/fox$i.json" \
     "$LAB/fox$i.ready" $((3 * SECS + 180)) &
   clients+=($!)
 done
 if ((N > 1)); then
-  NANOMRAC_WEB_TOKEN="$(cat "$NANOMRAC_VIEWER_TOKEN_FILE")" NODE_PATH="$BUILD/npm/foxglove_client/node_modules" nice -n 10 \
+  NANOMRAC_WEB_TOKEN="$(cat "$NANOMRAC_VIEWER_TOKEN_FILE")" NODE_PATH="$BUILD/npm/foxglove_client/node_modules" "${PIN[@]}" nice -n 10 \
     node "$ROOT/tests/support/web_panel/live_clients.cjs" "${NANOMRAC_WEB_URL%/}" "$NANOMRAC_CA" $((N - 1)) $((SECS + 60)) \
     "$LAB/live.json" &
   live=$!
   clients+=("$live")
 fi
 if ((N > 0)); then
-  NANOMRAC_WEB_TOKEN="$(cat "$NANOMRAC_VIEWER_TOKEN_FILE")" NODE_PATH="$BUILD/npm/web_panel/node_modules" nice -n 10 \
+  NANOMRAC_WEB_TOKEN="$(cat "$NANOMRAC_VIEWER_TOKEN_FILE")" NODE_PATH="$BUILD/npm/web_panel/node_modules" "${PIN[@]}" nice -n 10 \
     node "$ROOT/tests/support/web_panel/panel_check.cjs" hold "${NANOMRAC_WEB_URL%/}" - "$LAB/hold.json" - 1 $((SECS + 5)) &
   holder=$!
   clients+=("$holder")

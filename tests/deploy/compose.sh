@@ -120,8 +120,17 @@ n=$("$DOCKER" ps -aq --filter "label=com.docker.compose.project=$COMPOSE_PROJECT
 "$BIN/mrac" stack status --dir "$NANOMRAC_COMPOSE_DIR/stack" >/dev/null 2>&1 &&
   { log "FAIL: mrac stack status says the stack runs after down"; exit 1; }
 log "down: $(tr '\n' ' ' <"$NANOMRAC_COMPOSE_DIR/stack/down")"
-NANOMRAC_COMPOSE_DISCOVERY=server "$C" up || { log "FAIL: the stack with the discovery server did not come up"; exit 1; }
-log "with the discovery server: 6 services healthy $(cat "$NANOMRAC_COMPOSE_DIR/up_seconds") s after docker-compose up"
+# Up again, with a gateway that stays unhealthy in its container's first start (as one whose
+# secured pair with the loop never started talking): `mrac stack up` restarts it once half its
+# timeout has passed, and the stack comes up.
+NANOMRAC_COMPOSE_DISCOVERY=server NANOMRAC_COMPOSE_OVERRIDE="$ROOT/tests/deploy/gateway_unhealthy_once.yml" \
+  NANOMRAC_COMPOSE_UP_TIMEOUT=60 "$C" up 2>"$NANOMRAC_COMPOSE_DIR/ds-up.log" ||
+  { cat "$NANOMRAC_COMPOSE_DIR/ds-up.log" >&2; log "FAIL: the stack with the discovery server did not come up"; exit 1; }
+grep -q "not up within 30 s: restarting gateway (1 of 2)" "$NANOMRAC_COMPOSE_DIR/ds-up.log" ||
+  { cat "$NANOMRAC_COMPOSE_DIR/ds-up.log" >&2; log "FAIL: mrac stack up did not restart the unhealthy gateway (its output above)"; exit 1; }
+grep -q "restarting gateway (2 of 2)" "$NANOMRAC_COMPOSE_DIR/ds-up.log" &&
+  { cat "$NANOMRAC_COMPOSE_DIR/ds-up.log" >&2; log "FAIL: the gateway was restarted twice (healthy after its first restart)"; exit 1; }
+log "with the discovery server: the gateway unhealthy at first, restarted by mrac stack up; 6 services healthy $(cat "$NANOMRAC_COMPOSE_DIR/up_seconds") s after docker-compose up"
 cat >"$NANOMRAC_COMPOSE_DIR/ds.yaml" <<YAML
 experiment: {name: payload-step, duration: 1, change_time: 0.5}
 loop: {clock: lockstep, daq: dds, daq_timeout_ms: 10000}
