@@ -237,3 +237,7 @@ set_tests_properties(Deploy.NetworkFaults PROPERTIES ${NANOMRAC_CHECKED_PROPERTI
 add_test(NAME Deploy.Compose COMMAND ${NANOMRAC_CHECKED} --docker ${PROJECT_SOURCE_DIR}/tests/deploy/compose.sh)
 set_tests_properties(Deploy.Compose PROPERTIES ${NANOMRAC_CHECKED_PROPERTIES} RUN_SERIAL TRUE COST 150 ENVIRONMENT "NANOMRAC_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
                      TIMEOUT 1200 SKIP_RETURN_CODE 77)
+
+add_executable(nanomrac_ident_tests unit/ident/test_ident.cpp)
+target_link_libraries(nanomrac_ident_tests PRIVATE nanomrac::sim nanomrac::ident GTest::gtest_main)
+gtest_discover_tests(nanomrac_ident_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
