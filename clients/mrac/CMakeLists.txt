@@ -7,6 +7,7 @@ add_library(mrac_cli_lib STATIC
   design_command.cpp
   design_config.cpp
   sim_command.cpp
+  ident_command.cpp
   ctl_command.cpp
   lab_command.cpp
   lab_stage.cpp

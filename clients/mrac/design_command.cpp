@@ -203,6 +203,8 @@ void add_design_command(CLI::App& app, DesignCommand& cmd) {
               "also cover the payload change in delta_m (a Table I stage: the other case; any other: the Table I "
               "change scaled to it)");
   d->add_option("--config", cmd.config, "YAML file with plant/design/uncertainty sections (flags override it)");
+  d->add_option("--from", cmd.from, "mrac ident's result (its plant.yaml or ident.json): the fitted plant and its fc")
+      ->excludes(d->get_option("--config"));
   d->add_flag("--json", cmd.json, "print one JSON object");
   d->add_option("--bode", cmd.bode_csv, "write T, S, Wm frequency responses to this CSV file");
   d->add_option("--plot", cmd.plot_png, "write a Fig. 7 style plot of T and S to this PNG file (gnuplot)");
@@ -217,6 +219,7 @@ int run_design(DesignCommand& cmd, std::ostream& out, std::ostream& err) {
   return guarded("mrac design", err, [&]() -> int {
     DesignInputs& in = cmd.in;
     if (!cmd.config.empty()) load_design_yaml(cmd.config, in);
+    if (!cmd.from.empty()) load_ident_result(cmd.from, in);
     auto given = [&](const char* name) { return cmd.sub->count(name) > 0; };
     if (given("--b0")) in.plant.b0 = cmd.b0;
     if (given("--a1")) in.plant.a1 = cmd.a1;

@@ -16,6 +16,7 @@ namespace nanomrac::cli {
 struct DesignCommand {
   DesignInputs in;
   std::string config;
+  std::string from;  // mrac ident's plant.yaml or ident.json
   bool json = false;
   std::string bode_csv;
   std::string plot_png;

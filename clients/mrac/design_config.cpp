@@ -1,6 +1,9 @@
 #include "design_config.hpp"
 
+#include <fstream>
 #include <set>
+
+#include <nlohmann/json.hpp>
 
 #include <yaml-cpp/yaml.h>
 
@@ -58,6 +61,32 @@ void load_design_yaml(const std::string& path, DesignInputs& in) {
     read(u, "uncertainty", "gain_decrease", in.gain_decrease);
     read(u, "uncertainty", "payload_change", in.payload_change);
   }
+}
+
+void load_ident_result(const std::string& path, DesignInputs& in) {
+  const bool json_file = path.size() >= 5 && path.compare(path.size() - 5, 5, ".json") == 0;
+  if (!json_file) {
+    load_design_yaml(path, in);  // plant.yaml is mrac design's own layout
+    return;
+  }
+  std::ifstream f(path);
+  if (!f) throw InputError("--from " + path + ": cannot open the file");
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(f);
+  } catch (const nlohmann::json::exception& e) {
+    throw InputError("--from " + path + ": not JSON (" + std::string(e.what()) + ")");
+  }
+  auto value = [&](const char* key) {
+    const auto& fit = j.contains("fit") ? j["fit"] : nlohmann::json();
+    if (!fit.is_object() || !fit.contains(key) || !fit[key].is_object() || !fit[key].contains("value") || !fit[key]["value"].is_number())
+      throw InputError("--from " + path + ": no fit." + key + ".value (not a result of mrac ident --out)");
+    return fit[key]["value"].get<double>();
+  };
+  in.plant.b0 = value("b0");
+  in.plant.a1 = value("a1");
+  in.plant.a0 = value("a0");
+  if (j["fit"].contains("fc_used_hz") && j["fit"]["fc_used_hz"].is_number()) in.fc_hz = j["fit"]["fc_used_hz"].get<double>();
 }
 
 void validate(const DesignInputs& in) {

@@ -46,6 +46,11 @@ int guarded(const char* name, std::ostream& err, F&& body) {
 /// unknown key, non-numeric value).
 void load_design_yaml(const std::string& path, DesignInputs& in);
 
+/// Overlays what `mrac ident` fitted on `in`: its plant.yaml (the layout above) or its
+/// ident.json (fit.b0/a1/a0 values, fit.fc_used_hz, excitation's fs). Throws InputError
+/// (unreadable, not an ident result, a missing value).
+void load_ident_result(const std::string& path, DesignInputs& in);
+
 /// Validates everything (plant, spec, uncertainty); throws InputError.
 void validate(const DesignInputs& in);
 

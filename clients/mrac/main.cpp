@@ -1,4 +1,4 @@
-// mrac — nanomrac's command-line tool: `mrac design --help`, `mrac sim --help`, `mrac ctl --help`, `mrac lab --help`, `mrac record --help`, `mrac report --help`, `mrac replay --help`, `mrac health --help`, `mrac stack --help`, `mrac config keys`.
+// mrac — nanomrac's command-line tool: `mrac design --help`, `mrac sim --help`, `mrac ident --help`, `mrac ctl --help`, `mrac lab --help`, `mrac record --help`, `mrac report --help`, `mrac replay --help`, `mrac health --help`, `mrac stack --help`, `mrac config keys`.
 #include <iostream>
 
 #include <CLI/CLI.hpp>
@@ -8,6 +8,7 @@
 #include "ctl_command.hpp"
 #include "design_command.hpp"
 #include "health_command.hpp"
+#include "ident_command.hpp"
 #include "lab_command.hpp"
 #include "record_command.hpp"
 #include "scan_command.hpp"
@@ -21,6 +22,8 @@ int main(int argc, char** argv) {
   nanomrac::cli::add_design_command(app, design);
   nanomrac::cli::SimCommand sim;
   nanomrac::cli::add_sim_command(app, sim);
+  nanomrac::cli::IdentCommand ident;
+  nanomrac::cli::add_ident_command(app, ident);
   nanomrac::cli::ScanCommand scan;
   nanomrac::cli::add_scan_command(app, scan);
   nanomrac::cli::MoveCommand move;
@@ -59,6 +62,7 @@ int main(int argc, char** argv) {
   }
   if (design.sub->parsed()) return nanomrac::cli::run_design(design, std::cout, std::cerr);
   if (sim.sub->parsed()) return nanomrac::cli::run_sim(sim, std::cout, std::cerr);
+  if (ident.sub->parsed()) return nanomrac::cli::run_ident(ident, std::cout, std::cerr);
   if (scan.sub->parsed()) return nanomrac::cli::run_scan(scan, std::cout, std::cerr);
   if (move.sub->parsed()) return nanomrac::cli::run_move(move, std::cout, std::cerr);
   if (wave.sub->parsed()) return nanomrac::cli::run_wave(wave, std::cout, std::cerr);

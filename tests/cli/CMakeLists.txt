@@ -1,6 +1,6 @@
 # Runs the real `mrac` binary (and the services' binaries for input validation) and checks
 # their output and exit codes.
-add_executable(nanomrac_cli_tests test_mrac_design.cpp test_mrac_sim.cpp test_mrac_scan.cpp test_validation.cpp)
+add_executable(nanomrac_cli_tests test_mrac_design.cpp test_mrac_sim.cpp test_mrac_scan.cpp test_mrac_ident.cpp test_validation.cpp)
 target_link_libraries(nanomrac_cli_tests PRIVATE nlohmann_json::nlohmann_json GTest::gtest_main)
 target_include_directories(nanomrac_cli_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 target_compile_definitions(nanomrac_cli_tests PRIVATE MRAC_BIN="$<TARGET_FILE:mrac>"
