@@ -45,8 +45,9 @@ PACKAGES=(
 # The test suite's own (`test` only, not the images' builds): Node.js and npm (Debian's,
 # unless an npm is there already: a Node.js distribution's own) for the pinned JavaScript
 # packages of the tests (tests/support/mcap_reader: a standard MCAP reader; web_panel:
-# puppeteer-core), and Debian's Chromium, the browser the web panel's test opens it in.
-TEST_PACKAGES=(nodejs chromium)
+# puppeteer-core), Debian's Chromium, the browser the web panel's test opens it in, and zsh,
+# which the CLI's completion test loads `mrac completion zsh` in.
+TEST_PACKAGES=(nodejs chromium zsh)
 command -v npm >/dev/null || TEST_PACKAGES+=(npm)
 # The container deployment (deploy/compose.sh, the compose test): Debian's Docker engine,
 # docker-compose 1.29 and debootstrap for the local base image (no Docker Hub needed).

@@ -8,6 +8,7 @@ add_library(mrac_cli_lib STATIC
   design_config.cpp
   sim_command.cpp
   ident_command.cpp
+  cli_help.cpp
   ctl_command.cpp
   lab_command.cpp
   lab_stage.cpp

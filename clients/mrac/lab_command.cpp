@@ -122,9 +122,16 @@ v1::Run wait_run(Client& cl, const LabCommand& c, const std::string& name, std::
     if (r.has_summary()) return r;
     req.set_name(r.name());
     const auto s = cl.call<v1::GetStatusRequest, v1::StageStatus>("GetStatus", &v1::Lab::Stub::GetStatus, {});
-    if (r.spec().duration_s() > 0)
+    char rmse[64] = "";
+    if (s.run_active() && std::isfinite(s.rmse_um()) && s.rmse_um() > 0)
+      std::snprintf(rmse, sizeof rmse, "RMSE %.3g nm", 1e3 * s.rmse_um());
+    if (!s.loop_reachable())
+      bar.waiting("no loop reachable (its status is " + std::to_string(s.loop_status_age_s()) + " s old)");
+    else if (!s.run_active() && s.run() != r.name())
+      bar.waiting(r.name() + " has not started: " + (s.run().empty() ? std::string("no run is active") : s.run() + " runs"));
+    else if (r.spec().duration_s() > 0)
       bar.update(static_cast<std::size_t>(std::min(s.run_time_s(), r.spec().duration_s()) * 1000),
-                 static_cast<std::size_t>(r.spec().duration_s() * 1000));
+                 static_cast<std::size_t>(r.spec().duration_s() * 1000), rmse);
     if (c.wait_s > 0 && std::chrono::steady_clock::now() - t0 > std::chrono::duration<double>(c.wait_s))
       throw Failure{5, r.name() + " did not end within " + std::to_string(c.wait_s) + " s"};
     (void)err;

@@ -1,8 +1,10 @@
 // mrac — nanomrac's command-line tool: `mrac design --help`, `mrac sim --help`, `mrac ident --help`, `mrac ctl --help`, `mrac lab --help`, `mrac record --help`, `mrac report --help`, `mrac replay --help`, `mrac health --help`, `mrac stack --help`, `mrac config keys`.
 #include <iostream>
+#include <sstream>
 
 #include <CLI/CLI.hpp>
 
+#include "cli_help.hpp"
 #include "config/cli_args.hpp"
 #include "config_command.hpp"
 #include "ctl_command.hpp"
@@ -16,7 +18,7 @@
 #include "stack_command.hpp"
 
 int main(int argc, char** argv) {
-  CLI::App app{"mrac — adaptive control of a piezo nanopositioner (nanomrac)"};
+  CLI::App app{"mrac — adaptive control of a piezo nanopositioner (nanomrac)", "mrac"};
   app.require_subcommand(1);
   nanomrac::cli::DesignCommand design;
   nanomrac::cli::add_design_command(app, design);
@@ -46,6 +48,9 @@ int main(int argc, char** argv) {
   nanomrac::cli::add_stack_command(app, stack);
   nanomrac::cli::ConfigCommand config;
   nanomrac::cli::add_config_command(app, config);
+  std::string shell;
+  CLI::App* completion = app.add_subcommand("completion", "print a shell completion script (bash or zsh) made from these commands");
+  completion->add_option("shell", shell, "bash | zsh")->required()->check(CLI::IsMember({"bash", "zsh"}));
   if (const std::string m = nanomrac::config::empty_value_message(argc, argv); !m.empty()) {
     std::cerr << "mrac: error: " << m << "\n";
     return 2;
@@ -57,8 +62,19 @@ int main(int argc, char** argv) {
   } catch (const CLI::CallForAllHelp& e) {
     return app.exit(e);
   } catch (const CLI::ParseError& e) {
+    // A word the CLI does not know, near one it does: said instead of CLI11's generic reason.
+    if (const std::string hint = nanomrac::cli::suggestions(app); !hint.empty()) {
+      std::istringstream lines(hint);
+      for (std::string l; std::getline(lines, l);) std::cerr << "mrac: error: " << l << "\n";
+      std::cerr << "Run with --help for more information.\n";
+      return 2;
+    }
     app.exit(e);  // prints the reason and usage
     return 2;
+  }
+  if (completion->parsed()) {
+    std::cout << nanomrac::cli::completion_script(app, shell);
+    return 0;
   }
   if (design.sub->parsed()) return nanomrac::cli::run_design(design, std::cout, std::cerr);
   if (sim.sub->parsed()) return nanomrac::cli::run_sim(sim, std::cout, std::cerr);

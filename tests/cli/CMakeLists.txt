@@ -13,7 +13,7 @@ gtest_discover_tests(nanomrac_cli_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 
 
 # The parts of mrac that need a stack, tested on messages and files built in the test
 # (mrac lab's views and exit codes, mrac report on a recording written here).
-add_executable(nanomrac_cli_unit_tests test_mrac_units.cpp)
+add_executable(nanomrac_cli_unit_tests test_mrac_units.cpp test_mrac_help.cpp)
 target_link_libraries(nanomrac_cli_unit_tests PRIVATE mrac_cli_lib GTest::gtest_main)
 target_include_directories(nanomrac_cli_unit_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 target_compile_definitions(nanomrac_cli_unit_tests PRIVATE MRAC_BIN="$<TARGET_FILE:mrac>")
