@@ -643,19 +643,19 @@ void add_lab_command(CLI::App& app, LabCommand& c) {
   c.wave->add_flag("--interpolate", c.interpolate, "points joined linearly (else each held)");
   c.wave->add_option("--hold", c.hold_ms, "held after the tables (ms; default 30)");
   c.wave->add_option("--wait-timeout", c.wait_s, "give up waiting after this many seconds (0: never)");
-  c.run_stop->add_option("RUN", c.run_name, "runs/{id} (default: the active run)");
+  c.run_stop->add_option("RUN", c.run_name, "runs/{id} or a bare id (default: the active run)");
   c.run_wait = c.run->add_subcommand("wait", "wait for a run's end, with progress; print its summary");
-  c.run_wait->add_option("RUN", c.run_name, "runs/{id} (default: the current run)");
+  c.run_wait->add_option("RUN", c.run_name, "runs/{id}, a bare id or runs/latest (default: the latest run)");
   c.run_wait->add_option("--wait-timeout", c.wait_s, "give up after this many seconds (0: never)");
   c.run_show = c.run->add_subcommand("show", "a run and its summary");
-  c.run_show->add_option("RUN", c.run_name, "runs/{id} (default: the current run)");
+  c.run_show->add_option("RUN", c.run_name, "runs/{id}, a bare id or runs/latest (default: the latest run)");
   c.run_list = c.run->add_subcommand("list", "the runs the gateway knows, newest first");
   c.samples = l->add_subcommand("samples", "stream a run's samples to CSV (until its end)");
-  c.samples->add_option("RUN", c.run_name, "runs/{id} or runs/current (default: the active run, else the next)");
+  c.samples->add_option("RUN", c.run_name, "runs/{id}, a bare id or runs/latest (default: the active run, else the next)");
   c.samples->add_option("--csv", c.csv, "output file")->required();
   c.samples->add_option("--decimate", c.decimate, "every n-th sample")->capture_default_str()->check(CLI::Range(1, 40000));
   c.estimates = l->add_subcommand("estimates", "stream a run's estimates to CSV (until its end)");
-  c.estimates->add_option("RUN", c.run_name, "runs/{id} or runs/current");
+  c.estimates->add_option("RUN", c.run_name, "runs/{id}, a bare id or runs/latest");
   c.estimates->add_option("--csv", c.csv, "output file")->required();
   for (CLI::App* s : {c.samples, c.estimates})
     s->add_option("--axis", c.axis, "the stage's axis: x, y (a raster's slow axis) or z (a stage of 3 axes)")

@@ -277,15 +277,20 @@ v1::DesignReport to_proto(const design::DesignQuery& q, const design::DesignAnal
   return r;
 }
 
+bool names_latest_run(const std::string& name) { return name == "runs/current" || name == "runs/latest"; }
+
 std::uint64_t parse_run_name(const std::string& name, const std::string& field) {
-  if (name.empty() || name == "runs/current") return 0;
+  if (name.empty() || names_latest_run(name)) return 0;
   const std::string prefix = "runs/";
   const auto bad = [&] {
-    return std::invalid_argument(field + " = '" + name + "' is not a run name (expected runs/{run_id} or runs/current)");
+    return std::invalid_argument(field + " = '" + name +
+                                 "' is not a run name (expected runs/{run_id}, a bare run id, runs/latest or runs/current)");
   };
-  if (name.rfind(prefix, 0) != 0 || name.size() == prefix.size() || name.size() > prefix.size() + 20) throw bad();
+  // A bare id (what listings print) names the same run as runs/{id}.
+  const std::size_t from = name.rfind(prefix, 0) == 0 ? prefix.size() : 0;
+  if (name.size() == from || name.size() > from + 20) throw bad();
   std::uint64_t id = 0;
-  for (std::size_t i = prefix.size(); i < name.size(); ++i) {
+  for (std::size_t i = from; i < name.size(); ++i) {
     if (name[i] < '0' || name[i] > '9') throw bad();
     const std::uint64_t d = static_cast<std::uint64_t>(name[i] - '0');
     if (id > (UINT64_MAX - d) / 10) throw bad();

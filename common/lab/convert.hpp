@@ -42,8 +42,11 @@ v1::ClockMode to_proto(config::LoopSettings::Clock c);
 v1::DesignReport to_proto(const design::DesignQuery& q, const design::DesignAnalysis& a, int bode_points = 0,
                           double bode_min_hz = 0.1, double bode_max_hz = 0.0);
 
-/// runs/{id} -> id; "runs/current" and "" -> 0. Throws naming `field`.
+/// runs/{id} or a bare id -> id; "runs/latest", "runs/current" (the active run, else the last)
+/// and "" -> 0. Throws naming `field` and the forms it takes.
 std::uint64_t parse_run_name(const std::string& name, const std::string& field);
+/// "runs/latest" or its older name "runs/current": the active run, else the last.
+bool names_latest_run(const std::string& name);
 std::string run_name(std::uint64_t run_id);
 
 /// 32 random hex digits (/dev/urandom): request ids, lease ids.

@@ -255,7 +255,7 @@ Status LabService::open_stream(const std::string& run_field, std::size_t capacit
   if (axis >= StageLink::kMaxAxes)
     return invalid("axis = " + std::to_string(axis) + " is out of range [0, " + std::to_string(StageLink::kMaxAxes - 1) +
                    "] (0 x, 1 y, 2 z)");
-  if (run_field == "runs/current")  // the active or the last run ("": the active, else the next)
+  if (lab::names_latest_run(run_field))  // the active or the last run ("": the active, else the next)
     if (const auto cur = link_.snapshot().run) run = cur->info.run_id();
   // A run known to have fewer axes is refused (the next run's axes, or a run's whose configuration
   // the gateway has not seen, are not known yet: a stream of

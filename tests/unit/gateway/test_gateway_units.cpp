@@ -315,7 +315,11 @@ TEST(LabConvert, RunNames) {
   EXPECT_EQ(lab::parse_run_name("runs/17", "name"), 17u);
   EXPECT_EQ(lab::parse_run_name("", "name"), 0u);
   EXPECT_EQ(lab::parse_run_name("runs/current", "name"), 0u);
-  for (const char* bad : {"runs/", "runs/0", "runs/x1", "run/1", "runs/99999999999999999999999"})
+  EXPECT_EQ(lab::parse_run_name("runs/latest", "name"), 0u);
+  EXPECT_TRUE(lab::names_latest_run("runs/latest"));
+  EXPECT_FALSE(lab::names_latest_run(""));  // "" is the active run, else the next: not the last
+  EXPECT_EQ(lab::parse_run_name("1798149022074035", "name"), 1798149022074035u) << "a bare id, as listings print it";
+  for (const char* bad : {"runs/", "runs/0", "runs/x1", "run/1", "runs/99999999999999999999999", "0", "latest", "-3"})
     EXPECT_THROW(lab::parse_run_name(bad, "name"), std::invalid_argument) << bad;
 }
 
