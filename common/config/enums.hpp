@@ -46,7 +46,12 @@ struct Enumerators<LoopSettings::Daq> {
 template <>
 struct Enumerators<loop::ReferenceKind> {
   using E = loop::ReferenceKind;
-  static constexpr E kAll[] = {E::kTriangle, E::kSine, E::kRaster, E::kMove, E::kTable};
+  static constexpr E kAll[] = {E::kTriangle, E::kSine, E::kRaster, E::kMove, E::kTable, E::kExcitation};
+};
+template <>
+struct Enumerators<ident::ExcitationKind> {
+  using E = ident::ExcitationKind;
+  static constexpr E kAll[] = {E::kNoise, E::kChirp, E::kPrbs, E::kMultisine, E::kSine};
 };
 template <>
 struct Enumerators<loop::StageAxis> {

@@ -97,37 +97,93 @@ ExcitationKind parse_excitation_kind(const std::string& s) {
   bad("excitation '" + s + "': one of noise, chirp, prbs, multisine, sine");
 }
 
-void validate(const ExcitationSpec& s) {
-  if (!std::isfinite(s.fs) || s.fs <= 0.0 || s.fs > 1e6) bad("fs = " + format_number(s.fs) + " Hz is out of range (0, 1e6]");
+void validate(const ExcitationSpec& s, const std::string& prefix) {
+  const std::string& p = prefix;
+  if (!std::isfinite(s.fs) || s.fs <= 0.0 || s.fs > 1e6) bad(p + "fs = " + format_number(s.fs) + " Hz is out of range (0, 1e6]");
   if (!std::isfinite(s.amplitude) || s.amplitude <= 0.0 || s.amplitude > 1000.0)
-    bad("amplitude = " + format_number(s.amplitude) + " is out of range (0, 1000]");
+    bad(p + "excitation_amplitude = " + format_number(s.amplitude) + " is out of range (0, 1000]");
   if (!std::isfinite(s.offset) || std::abs(s.offset) > 1000.0)
-    bad("offset = " + format_number(s.offset) + " is out of range [-1000, 1000]");
-  if (!std::isfinite(s.f_lo_hz) || s.f_lo_hz <= 0.0)
-    bad("f_lo = " + format_number(s.f_lo_hz) + " Hz: must be > 0");
+    bad(p + "excitation_offset = " + format_number(s.offset) + " is out of range [-1000, 1000]");
+  if (!std::isfinite(s.f_lo_hz) || s.f_lo_hz <= 0.0) bad(p + "f_lo_hz = " + format_number(s.f_lo_hz) + " Hz: must be > 0");
   if (!std::isfinite(s.f_hi_hz) || s.f_hi_hz <= s.f_lo_hz || s.f_hi_hz >= s.fs / 2.0)
-    bad("f_hi = " + format_number(s.f_hi_hz) + " Hz is out of range (f_lo = " + format_number(s.f_lo_hz) +
+    bad(p + "f_hi_hz = " + format_number(s.f_hi_hz) + " Hz is out of range (f_lo_hz = " + format_number(s.f_lo_hz) +
         ", fs/2 = " + format_number(s.fs / 2.0) + ")");
   if (s.kind != ExcitationKind::kSine) {
-    if (s.period < 64 || s.period > (1 << 20)) bad("period = " + std::to_string(s.period) + " samples is out of range [64, 1048576]");
+    if (s.period < 64 || s.period > (1 << 20))
+      bad(p + "excitation_period = " + std::to_string(s.period) + " samples is out of range [64, 1048576]");
     if (s.f_lo_hz < s.fs / s.period)
-      bad("f_lo = " + format_number(s.f_lo_hz) + " Hz is below the resolution fs / period = " +
+      bad(p + "f_lo_hz = " + format_number(s.f_lo_hz) + " Hz is below the resolution fs / excitation_period = " +
           format_number(s.fs / s.period) + " Hz (a longer period)");
     const int min_periods = s.kind == ExcitationKind::kNoise ? 2 : 1;
     if (s.periods < min_periods || s.periods > 1000)
-      bad("periods = " + std::to_string(s.periods) + " is out of range [" + std::to_string(min_periods) + ", 1000]");
+      bad(p + "excitation_periods = " + std::to_string(s.periods) + " is out of range [" + std::to_string(min_periods) + ", 1000]");
     if (s.settle_periods < 0 || s.settle_periods > 100)
-      bad("settle_periods = " + std::to_string(s.settle_periods) + " is out of range [0, 100]");
+      bad(p + "excitation_settle_periods = " + std::to_string(s.settle_periods) + " is out of range [0, 100]");
   }
   if (s.kind == ExcitationKind::kMultisine || s.kind == ExcitationKind::kSine)
-    if (s.lines < 1 || s.lines > 10000) bad("lines = " + std::to_string(s.lines) + " is out of range [1, 10000]");
+    if (s.lines < 1 || s.lines > 10000) bad(p + "excitation_lines = " + std::to_string(s.lines) + " is out of range [1, 10000]");
   if (s.kind == ExcitationKind::kSine) {
-    if (s.cycles < 2 || s.cycles > 10000) bad("cycles = " + std::to_string(s.cycles) + " is out of range [2, 10000]");
+    if (s.cycles < 2 || s.cycles > 10000) bad(p + "excitation_cycles = " + std::to_string(s.cycles) + " is out of range [2, 10000]");
     if (!std::isfinite(s.settle_s) || s.settle_s < 0.0 || s.settle_s > 60.0)
-      bad("settle = " + format_number(s.settle_s) + " s is out of range [0, 60]");
+      bad(p + "excitation_settle_s = " + format_number(s.settle_s) + " s is out of range [0, 60]");
   }
-  if (s.kind == ExcitationKind::kPrbs && std::lround(s.fs / (2.5 * s.f_hi_hz)) < 1)
-    bad("f_hi = " + format_number(s.f_hi_hz) + " Hz: a PRBS chip would be shorter than a sample (at most fs / 2.5)");
+  if (s.kind == ExcitationKind::kPrbs) {
+    const long chip = std::lround(s.fs / (2.5 * s.f_hi_hz));
+    if (chip < 1) bad(p + "f_hi_hz = " + format_number(s.f_hi_hz) + " Hz: a PRBS chip would be shorter than a sample (at most fs / 2.5)");
+    if (3 * chip > s.period)
+      bad(p + "excitation_period = " + std::to_string(s.period) + " samples holds no PRBS of 3 chips of " + std::to_string(chip) + " samples");
+  }
+}
+
+namespace {
+
+/// A PRBS's chip (samples) and register bits for `s`.
+std::pair<int, int> prbs_layout(const ExcitationSpec& s) {
+  const int chip = static_cast<int>(std::lround(s.fs / (2.5 * s.f_hi_hz)));
+  int bits = 2;
+  while (bits < 20 && ((1 << (bits + 1)) - 1) * chip <= s.period) ++bits;
+  return {chip, bits};
+}
+
+/// A stepped sine's steps (their frequencies moved to whole samples for `cycles` cycles).
+std::vector<SineStep> sine_steps(const ExcitationSpec& s) {
+  std::vector<SineStep> steps;
+  std::uint64_t k = 0;
+  for (int i = 0; i < s.lines; ++i) {
+    const double f0 = s.lines == 1 ? s.f_lo_hz : s.f_lo_hz * std::pow(s.f_hi_hz / s.f_lo_hz, static_cast<double>(i) / (s.lines - 1));
+    const auto m = static_cast<std::uint64_t>(std::max<long>(1, std::lround(s.cycles * s.fs / f0)));
+    SineStep st;
+    st.f_hz = s.cycles * s.fs / static_cast<double>(m);
+    if (!steps.empty() && std::abs(st.f_hz - steps.back().f_hz) < 1e-9) continue;
+    st.start = k;
+    st.settle = static_cast<std::uint64_t>(std::ceil(std::max(s.settle_s, 3.0 / st.f_hz) * s.fs));
+    st.samples = m;
+    k += st.settle + st.samples;
+    steps.push_back(st);
+  }
+  return steps;
+}
+
+}  // namespace
+
+std::uint64_t excitation_length(const ExcitationSpec& s) {
+  validate(s);
+  const auto settle = static_cast<std::uint64_t>(s.settle_periods), periods = static_cast<std::uint64_t>(s.periods);
+  const auto period = static_cast<std::uint64_t>(s.period);
+  switch (s.kind) {
+    case ExcitationKind::kNoise: return settle * period + (periods + 1) * (period / 2);
+    case ExcitationKind::kChirp:
+    case ExcitationKind::kMultisine: return (settle + periods) * period;
+    case ExcitationKind::kPrbs: {
+      const auto [chip, bits] = prbs_layout(s);
+      return (settle + periods) * static_cast<std::uint64_t>(((1 << bits) - 1) * chip);
+    }
+    case ExcitationKind::kSine: {
+      const auto st = sine_steps(s);
+      return st.empty() ? 0 : st.back().start + st.back().settle + st.back().samples;
+    }
+  }
+  return 0;
 }
 
 Excitation make_excitation(const ExcitationSpec& s) {
@@ -173,11 +229,8 @@ Excitation make_excitation(const ExcitationSpec& s) {
     }
     case ExcitationKind::kPrbs: {
       // A maximal-length LFSR of n bits (2^n - 1 chips), n the largest with (2^n - 1) chip <= period.
-      x.chip = static_cast<int>(std::lround(s.fs / (2.5 * s.f_hi_hz)));
-      if (3 * x.chip > s.period)
-        bad("period = " + std::to_string(s.period) + " samples holds no PRBS of 3 chips of " + std::to_string(x.chip) + " samples");
-      int bits = 2;
-      while (bits < 20 && ((1 << (bits + 1)) - 1) * x.chip <= s.period) ++bits;
+      const auto [chip, bits] = prbs_layout(s);
+      x.chip = chip;
       const int chips = (1 << bits) - 1;
       const std::uint32_t taps = maximal_taps(bits);
       x.period = chips * x.chip;
@@ -216,24 +269,14 @@ Excitation make_excitation(const ExcitationSpec& s) {
       break;
     }
     case ExcitationKind::kSine: {
+      x.steps = sine_steps(s);
       double phase = 0.0;
-      std::uint64_t k = 0;
-      for (int i = 0; i < s.lines; ++i) {
-        const double f0 = s.lines == 1 ? s.f_lo_hz : s.f_lo_hz * std::pow(s.f_hi_hz / s.f_lo_hz, static_cast<double>(i) / (s.lines - 1));
-        const auto m = static_cast<std::uint64_t>(std::max<long>(1, std::lround(s.cycles * s.fs / f0)));
-        SineStep st;
-        st.f_hz = s.cycles * s.fs / static_cast<double>(m);
-        if (!x.steps.empty() && std::abs(st.f_hz - x.steps.back().f_hz) < 1e-9) continue;
-        st.start = k;
-        st.settle = static_cast<std::uint64_t>(std::ceil(std::max(s.settle_s, 3.0 / st.f_hz) * s.fs));
-        st.samples = m;
+      for (const SineStep& st : x.steps) {
         const double w = 2.0 * kPi * st.f_hz / s.fs;
         for (std::uint64_t j = 0; j < st.settle + st.samples; ++j) {
           e.push_back(std::sin(phase));
           phase = std::fmod(phase + w, 2.0 * kPi);
         }
-        k += st.settle + st.samples;
-        x.steps.push_back(st);
       }
       break;
     }
@@ -241,6 +284,7 @@ Excitation make_excitation(const ExcitationSpec& s) {
   if (s.kind == ExcitationKind::kNoise) scale_to_peak(e);
   x.x.resize(e.size());
   for (std::size_t k = 0; k < e.size(); ++k) x.x[k] = s.offset + s.amplitude * e[k];
+  if (x.x.size() != excitation_length(s)) throw std::logic_error("excitation_length disagrees with the excitation made");
   return x;
 }
 

@@ -36,22 +36,29 @@ const char* to_string(ExcitationKind k) noexcept;
 /// noise | chirp | prbs | multisine | sine; throws std::invalid_argument naming the allowed values.
 ExcitationKind parse_excitation_kind(const std::string& s);
 
+/// The defaults are `mrac ident`'s (docs/ident.md): a multisine of 2 V (open loop: below the
+/// twin's first play operator) on 60 lines in 20-2000 Hz, 16 periods of 8192 samples.
 struct ExcitationSpec {
-  ExcitationKind kind = ExcitationKind::kNoise;
-  double amplitude = 1.0;  // the peak of e (x = offset + amplitude e)
+  ExcitationKind kind = ExcitationKind::kMultisine;
+  double amplitude = 2.0;  // the peak of e (x = offset + amplitude e)
   double offset = 0.0;
-  double f_lo_hz = 10.0, f_hi_hz = 2000.0;
+  double f_lo_hz = 20.0, f_hi_hz = 2000.0;
   double fs = 40000.0;
-  int period = 16384;      // samples of a period (chirp, prbs: its nearest 2^n - 1 chips, multisine) or of a Welch segment
-  int periods = 8;         // measured periods (noise: Welch segments, 50 % overlap)
+  int period = 8192;       // samples of a period (chirp, prbs: its nearest 2^n - 1 chips, multisine) or of a Welch segment
+  int periods = 16;        // measured periods (noise: Welch segments, 50 % overlap)
   int settle_periods = 1;  // periods (segments) played before the measured ones
   int lines = 60;          // multisine lines, stepped-sine frequencies
-  int cycles = 8;          // stepped sine: measured cycles per frequency
-  double settle_s = 0.05;  // stepped sine: settling per frequency (and >= 3 cycles)
+  int cycles = 40;         // stepped sine: measured cycles per frequency
+  double settle_s = 0.1;   // stepped sine: settling per frequency (and >= 3 cycles)
   std::uint64_t seed = 1;  // noise
 };
-/// Throws std::invalid_argument naming the bad value and its range.
-void validate(const ExcitationSpec& s);
+/// Throws std::invalid_argument naming the bad value by its key (the run's YAML key:
+/// excitation_amplitude, f_lo_hz, ...; `prefix` before it, e.g. "experiment.") and its range.
+void validate(const ExcitationSpec& s, const std::string& prefix = "");
+
+/// The samples of the excitation of `s` (what make_excitation gives, without computing it).
+/// Throws as validate().
+std::uint64_t excitation_length(const ExcitationSpec& s);
 
 /// One frequency of a stepped sine: its samples [start, start + settle) settle, the next
 /// `samples` (a whole number of cycles) are measured.

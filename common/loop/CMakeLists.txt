@@ -4,4 +4,4 @@
 # lock-free queue only.
 add_library(nanomrac_loop STATIC run_spec.cpp tracking.cpp closed_loop.cpp theta_gate.cpp guard.cpp daq.cpp run_core.cpp)
 add_library(nanomrac::loop ALIAS nanomrac_loop)
-target_link_libraries(nanomrac_loop PUBLIC nanomrac::control nanomrac::rt nanomrac::twin nanomrac::scan)
+target_link_libraries(nanomrac_loop PUBLIC nanomrac::control nanomrac::rt nanomrac::twin nanomrac::scan nanomrac::ident)

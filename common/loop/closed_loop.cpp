@@ -54,6 +54,8 @@ ClosedLoop::ClosedLoop(const CoreConfig& c, const control::PlantParameters& thet
   if (c.harmonics > 0)
     hff_.emplace(c.run.fr_hz, c.harmonics, c.harmonic_rate, control::reference_model(c.spec).Wm(), h_,
                  c.harmonic_first);
+  if (c.excitation && c.excitation->empty()) throw std::invalid_argument("an identification run's excitation has no sample");
+  if (c.open_loop && !c.excitation) throw std::invalid_argument("an open-loop core needs the run's excitation");
 }
 
 TickResult ClosedLoop::tick(std::uint64_t k, double y, LoopSample& out) noexcept {
@@ -73,7 +75,15 @@ TickResult ClosedLoop::tick(std::uint64_t k, double y, LoopSample& out) noexcept
     thetas_.drop();
   }
   out.theta_seq = seq_;
-  const double r = cfg_.trajectory ? cfg_.trajectory->reference(k, cfg_.axis) : reference(cfg_.run, static_cast<double>(k) * h_);
+  if (const std::vector<double>* x = cfg_.excitation.get(); x && cfg_.open_loop) {
+    out.r = (*x)[std::min<std::size_t>(k, x->size() - 1)];
+    out.ym = y;
+    out.u = out.r;
+    return std::isfinite(y) ? TickResult::kOk : TickResult::kNonFiniteInput;
+  }
+  const double r = cfg_.excitation ? (*cfg_.excitation)[std::min<std::size_t>(k, cfg_.excitation->size() - 1)]
+                   : cfg_.trajectory ? cfg_.trajectory->reference(k, cfg_.axis)
+                                     : reference(cfg_.run, static_cast<double>(k) * h_);
   out.r = r;
   out.ym = cm_.dot(xm_);
   if (!std::isfinite(y)) {

@@ -27,6 +27,7 @@
 #include <limits>
 #include <memory>
 #include <optional>
+#include <vector>
 
 #include <Eigen/Core>
 
@@ -54,6 +55,12 @@ struct CoreConfig {
   /// reference (RunSpec); nullptr: the run's. Not owned: it outlives the core.
   const scan::Trajectory* trajectory = nullptr;
   int axis = 0;
+  /// An identification run (RunSpec::identification(), ident/excitation.hpp): its samples x_k
+  /// from k = 0 (the last one held after them). Open loop: u_k = x_k (V, the law not run; y_m = y,
+  /// so the guard's tracking bound never trips and its position and saturation bounds apply);
+  /// closed loop: r_k = x_k (um). nullptr: none.
+  std::shared_ptr<const std::vector<double>> excitation;
+  bool open_loop = false;
   /// DAC limits on u_dac (V, symmetric); nullopt: none. With anti_windup the integrator
   /// stops at them (conditional integration), else it winds up as in the paper's law.
   std::optional<double> output_limit_v;

@@ -13,6 +13,7 @@ const char* to_string(ReferenceKind k) noexcept {
     case ReferenceKind::kRaster: return "raster";
     case ReferenceKind::kMove: return "move";
     case ReferenceKind::kTable: return "table";
+    case ReferenceKind::kExcitation: return "excitation";
     case ReferenceKind::kTriangle: break;
   }
   return "triangle";
@@ -26,10 +27,20 @@ ReferenceKind parse_reference_kind(const std::string& s) {
   if (s == "raster") return ReferenceKind::kRaster;
   if (s == "move") return ReferenceKind::kMove;
   if (s == "table") return ReferenceKind::kTable;
-  throw std::invalid_argument("reference = '" + s + "' is unknown (allowed: triangle, sine, raster, move, table)");
+  if (s == "excitation") return ReferenceKind::kExcitation;
+  throw std::invalid_argument("reference = '" + s + "' is unknown (allowed: triangle, sine, raster, move, table, excitation)");
 }
 
 std::uint64_t RunSpec::samples(double fs) const noexcept {
+  if (identification()) {
+    ident::ExcitationSpec x = excitation;
+    x.fs = fs;
+    try {
+      return ident::excitation_length(x);
+    } catch (const std::invalid_argument&) {
+      return 0;  // validate() names what is wrong
+    }
+  }
   return unlimited() || staged() ? 0 : static_cast<std::uint64_t>(std::llround(duration_s * fs));
 }
 
@@ -93,7 +104,18 @@ void validate(const RunSpec& s, bool allow_unlimited) {
     if (!(s.hold_s >= 0.001 && s.hold_s <= 10.0))
       throw std::invalid_argument("experiment.hold_s = " + control::format_number(s.hold_s) + " s is out of range [0.001, 10]");
   }
-  const bool unlimited_ok = s.staged() || (allow_unlimited && s.duration_s == 0.0);
+  if (s.identification()) {
+    try {
+      ident::validate(s.excitation);
+    } catch (const std::invalid_argument& e) {
+      throw std::invalid_argument(std::string("experiment.") + e.what());
+    }
+    if (!s.open_loop && std::abs(s.excitation.offset) + s.excitation.amplitude > 100.0)
+      throw std::invalid_argument("experiment.excitation_amplitude + |excitation_offset| = " +
+                                  control::format_number(std::abs(s.excitation.offset) + s.excitation.amplitude) +
+                                  " um: a closed-loop excitation is a reference, within [-100, 100] um");
+  }
+  const bool unlimited_ok = s.staged() || s.identification() || (allow_unlimited && s.duration_s == 0.0);
   if (!unlimited_ok && (!(s.duration_s > 0.0) || !std::isfinite(s.duration_s) || s.duration_s > 86400.0))
     throw std::invalid_argument("experiment.duration_s = " + control::format_number(s.duration_s) + " s is out of range " +
                                 (allow_unlimited ? "(0, 86400], or 0 for until stopped" : "(0, 86400]"));

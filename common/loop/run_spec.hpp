@@ -13,11 +13,12 @@
 #include <string>
 
 #include "control/plant_model.hpp"
+#include "ident/excitation.hpp"
 #include "scan/trajectory.hpp"
 
 namespace nanomrac::loop {
 
-enum class ReferenceKind { kTriangle, kSine, kRaster, kMove, kTable };
+enum class ReferenceKind { kTriangle, kSine, kRaster, kMove, kTable, kExcitation };
 /// An axis of the two-axis stage, by name (a move's).
 enum class StageAxis { kX, kY, kZ };
 const char* to_string(StageAxis a) noexcept;
@@ -25,7 +26,7 @@ const char* to_string(StageAxis a) noexcept;
 /// theta_c applied exactly at valid_from), freerun (as fast as possible).
 enum class Clock { kRealtime, kLockstep, kFreerun };
 const char* to_string(ReferenceKind k) noexcept;
-/// triangle | sine | raster | move | table; throws std::invalid_argument naming the allowed values.
+/// triangle | sine | raster | move | table | excitation; throws std::invalid_argument naming the allowed values.
 ReferenceKind parse_reference_kind(const std::string& s);
 
 struct RunSpec {
@@ -68,19 +69,27 @@ struct RunSpec {
   int table_divider = 1;
   int table_repeats = 1;
   bool table_interpolate = false;
+  // An identification run (reference excitation; ident/excitation.hpp, docs/ident.md): the
+  // excitation from k = 0, in open loop the DAC's u itself (V, within the guard's position and
+  // saturation bounds), else the reference r (um) of the loop; its length is the excitation's
+  // (duration_s unused); the twin's payload does not change in it (payload_at_start chooses).
+  ident::ExcitationSpec excitation{ident::ExcitationKind::kMultisine, 2.0, 0.0, 20.0, 2000.0, 40000.0, 8192, 16, 1, 60, 40, 0.1, 1};
+  bool open_loop = true;
 
   [[nodiscard]] bool raster() const noexcept { return reference == ReferenceKind::kRaster; }
   [[nodiscard]] bool move() const noexcept { return reference == ReferenceKind::kMove; }
   /// A run of the two-axis stage on a trajectory (sim::scan_config): a raster or a move.
   [[nodiscard]] bool table() const noexcept { return reference == ReferenceKind::kTable; }
   [[nodiscard]] bool staged() const noexcept { return raster() || move() || table(); }
+  [[nodiscard]] bool identification() const noexcept { return reference == ReferenceKind::kExcitation; }
   [[nodiscard]] bool unlimited() const noexcept {
-    return raster() ? frames == 0 : move() ? false : table() ? table_repeats == 0 : duration_s == 0.0;
+    return raster() ? frames == 0 : move() || identification() ? false : table() ? table_repeats == 0 : duration_s == 0.0;
   }
   /// The stage's axes the run drives: a staged run (a raster, a move, a table run) every axis of
   /// the stage (the configuration's stage.axes, 2 or 3), any other run axis x alone.
   [[nodiscard]] int axes(int stage_axes) const noexcept { return staged() ? stage_axes : 1; }
-  /// Samples in the run at fs (0 when unlimited; a raster's or a move's are its scan's: sim::scan_config).
+  /// Samples in the run at fs (0 when unlimited; a raster's or a move's are its scan's: sim::scan_config;
+  /// an identification run's its excitation's at fs).
   [[nodiscard]] std::uint64_t samples(double fs) const noexcept;
 };
 

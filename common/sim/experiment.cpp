@@ -79,7 +79,8 @@ twin::TwinParams twin_params(const SimConfig& cfg) {
   tp.fc_hz = cfg.estimator.spec.omega_c / (2.0 * M_PI);
   tp.before = e.payload_at_start ? control::table1::kWithPayload : control::table1::kWithoutPayload;
   tp.after = control::table1::kWithPayload;
-  tp.change_time_s = (!e.payload_at_start && (e.unlimited() || e.change_time_s < e.duration_s))
+  // (An identification run measures one configuration: its payload does not change.)
+  tp.change_time_s = (!e.payload_at_start && !e.identification() && (e.unlimited() || e.change_time_s < e.duration_s))
                          ? e.change_time_s
                          : std::numeric_limits<double>::infinity();
   return tp;
@@ -98,6 +99,12 @@ loop::CoreConfig core_config(const SimConfig& cfg, loop::ApplyPolicy policy) {
   c.harmonic_rate = cfg.harmonic_rate;
   c.harmonic_first = cfg.harmonic_first;
   c.policy = policy;
+  if (cfg.experiment.identification()) {
+    ident::ExcitationSpec x = cfg.experiment.excitation;
+    x.fs = cfg.estimator.spec.fs;
+    c.excitation = std::make_shared<const std::vector<double>>(ident::make_excitation(x).x);
+    c.open_loop = cfg.experiment.open_loop;
+  }
   return c;
 }
 

@@ -1,9 +1,10 @@
 #pragma once
-// Identification runs on the in-process twin (issue 24): an excitation (ident/excitation.hpp)
-// played one 40 kHz sample at a time, as the loop's DAQ loop runs it,
-//   open loop    y_k = ADC;  guard;  u_k = x_k -> DAC                 (the DAC driven directly)
-//   closed loop  y_k = ADC;  u_k = ClosedLoop::tick(k, y_k) -> DAC;  guard   (x the reference r,
-//                the loop's own core and MRC law, theta_c fixed at the run's initial estimate)
+// Identification runs on the in-process twin (issue 24): a run whose reference is an excitation
+// (ident/excitation.hpp; RunSpec::identification()), run by the loop's own core one 40 kHz
+// sample at a time (loop/closed_loop.hpp),
+//   open loop    y_k = ADC;  u_k = x_k -> DAC;  guard                 (the DAC driven directly)
+//   closed loop  y_k = ADC;  u_k = MRC law(r_k = x_k, y_k) -> DAC;  guard   (theta_c fixed at the
+//                run's initial estimate)
 // The safety guard (loop/guard.hpp) applies to both: its position and saturation bounds in open
 // loop (there is no y_m to track), all three in closed loop; a trip ends the run (the DAC then
 // holds 0, as the loop's safe output) and the result says what and when.
@@ -41,9 +42,15 @@ struct IdentResult {
   ident::FitResult fit;
 };
 
-/// Throws std::invalid_argument naming the bad value (the excitation's, the twin's, a
-/// closed-loop excitation longer than a waveform table) or std::runtime_error (the guard
-/// tripped: what and when; a fit that failed).
+/// The run of an identification: the configuration's run with reference excitation, `excitation`,
+/// open or closed loop, the payload on or off for all of it, and no adaptation (theta_c fixed at
+/// the initial estimate). What the gateway starts through the services too.
+loop::RunSpec identification_run(const IdentConfig& c);
+
+/// Runs identification_run(c) with sim::run — the loop service's own driver, so that the same
+/// run through the services gives the same samples — and measures and fits its response.
+/// Throws std::invalid_argument naming the bad value (the excitation's, the twin's) or
+/// std::runtime_error (the guard tripped: what and when; the ADC clipped; a fit that failed).
 IdentResult identify(const IdentConfig& c, const std::function<void(double)>& progress = {});
 
 /// The twin's linear response from the DAC's u to the ADC's y at f (um/V), the DAC's hold

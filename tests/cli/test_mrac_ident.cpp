@@ -77,13 +77,13 @@ TEST(MracIdentCli, BadValuesAreNamed) {
     const char* says;
   } cases[] = {
       {"--excitation pink", "excitation 'pink'"},
-      {"--f-hi 30000", "f_hi = 30000 Hz"},
+      {"--f-hi 30000", "f_hi_hz = 30000 Hz"},
       {"--amplitude -1", "--amplitude = -1"},
-      {"--periods 0", "periods = 0"},
+      {"--periods 0", "excitation_periods = 0"},
       {"--sweep 1", "at least two amplitudes"},
       {"--sweep 10,1", "must ascend"},
       {"--modes 9", "--modes = 9"},
-      {"--offset 600", "the DAC saturated"},
+      {"--offset 600", "DAC saturated for"},
   };
   for (const auto& c : cases) {
     const IdentRun r = mrac(std::string("ident --no-progress ") + c.args);

@@ -17,6 +17,7 @@
 
 #include "scan/analysis.hpp"
 #include "sim/experiment.hpp"
+#include "sim/ident.hpp"
 #include "sim/scan.hpp"
 #include "support/stage.hpp"
 
@@ -77,6 +78,24 @@ void expect_equals_offline(nt::Stage& s, std::uint64_t run_id, const ncfg::Servi
   EXPECT_EQ(sum->rmse_um(), off.tracking.rmse_um);
   std::printf("run %llu (%s): %zu samples, %zu estimates equal to the offline run; RMSE %.4f um\n",
               static_cast<unsigned long long>(run_id), spec.name.c_str(), d.y.size(), d.theta.size(), sum->rmse_um());
+}
+
+void ident_check(const nanomrac::sim::IdentConfig& ic, const std::vector<double>& u, const std::vector<double>& y, bool open) {
+  const nanomrac::sim::IdentResult off = nanomrac::sim::identify(ic);
+  ASSERT_EQ(u.size(), off.u.size());
+  EXPECT_TRUE(u == off.u) << "the DAC's values differ from the offline identification";
+  const auto fr = nanomrac::ident::estimate_response(off.excitation, u, y);
+  nanomrac::ident::FitOptions fo;
+  fo.fc_hz = ic.sim.estimator.spec.omega_c / (2.0 * M_PI);
+  const auto fit = nanomrac::ident::fit_response(fr, fo);
+  const auto& t = off.truth;
+  std::printf("identification through the services (%s loop): b0 %+.3f %%, a0 %+.3f %%, f0 %+.4f %% of Table I\n",
+              open ? "open" : "closed", 100 * (fit.b0.value / t.b0 - 1), 100 * (fit.a0.value / t.a0 - 1),
+              100 * (fit.f0_hz.value / t.f0_hz() - 1));
+  EXPECT_NEAR(fit.b0.value / t.b0, 1.0, 0.02);
+  EXPECT_NEAR(fit.a0.value / t.a0, 1.0, 0.02);
+  EXPECT_NEAR(fit.f0_hz.value / t.f0_hz(), 1.0, 0.005);
+  EXPECT_EQ(fit.b0.value, off.fit.b0.value) << "the same samples, the same fit";
 }
 
 }  // namespace
@@ -700,6 +719,39 @@ TEST(Scanning, AMoveThroughTheServicesEqualsTheOfflineMove) {
   EXPECT_LE(sum->settle_reference_ms(), 0.05);  // a step's profile is there within a sample
   std::printf("move of axis y by 1 um (a step) through the services: settles to +-1 %% in %.3f ms (y_m %.3f ms)\n",
               sum->settle_ms(), sum->settle_reference_model_ms());
+  stop_all(d);
+}
+
+// An identification run through the services (docs/ident.md): the excitation played by
+// mrac-loop open loop (the DAC driven directly) and closed loop (the excitation as the
+// reference), every sample and estimate equal to the offline run (sim::identify's own run),
+// and the response measured from the services' samples recovers the twin's Table I.
+TEST(Identification, OpenAndClosedLoopRunsThroughTheServicesEqualTheOfflineRunsAndFindTableI) {
+  nt::Stage s(49);
+  auto d = start_all(s);
+  auto cfg = lockstep_config();
+  cfg.loop.daq_timeout_ms = 10000;
+  ASSERT_TRUE(s.configure(cfg).accepted());
+  for (const bool open : {true, false}) {
+    nanomrac::sim::IdentConfig ic;
+    ic.sim = nanomrac::sim::from_config(cfg, cfg.run);
+    ic.closed_loop = !open;
+    ic.excitation.period = 4096;
+    ic.excitation.periods = 4;
+    ic.excitation.lines = 40;
+    ic.excitation.amplitude = open ? 2.0 : 0.2;
+    const nl::RunSpec spec = nanomrac::sim::identification_run(ic);
+    const auto r = s.start_run(spec);
+    ASSERT_TRUE(r.accepted()) << text(r);
+    expect_equals_offline(s, r.run_id(), cfg, spec);
+    const auto sum = s.summary(r.run_id(), 10s);
+    ASSERT_TRUE(sum.has_value());
+    const nt::RunData rd = s.data(r.run_id(), sum->blocks_published(), 30s);
+    std::vector<double> u, y;
+    for (const auto& [k, v] : rd.u) u.push_back(v);
+    for (const auto& [k, v] : rd.y) y.push_back(v);
+    ident_check(ic, u, y, open);
+  }
   stop_all(d);
 }
 

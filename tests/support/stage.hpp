@@ -37,6 +37,7 @@ namespace nanomrac::testing {
 
 struct RunData {
   std::map<std::uint64_t, double> y;                    // k -> ADC sample (axis x)
+  std::map<std::uint64_t, double> u;                    // k -> the DAC's value (axis x)
   std::map<std::uint64_t, std::array<double, 3>> theta;  // k -> estimate (axis x)
   std::uint64_t blocks = 0, block_gaps = 0, estimate_gaps = 0;  // blocks: every axis's
   std::array<std::uint64_t, 3> next_block{};            // per axis (each has its own sequence)
@@ -207,6 +208,8 @@ class Stage {
         ++d.blocks;
         auto& y = a == 0 ? d.y : d.y_more[a - 1];
         for (std::uint32_t j = 0; j < b.count(); ++j) y[b.first_k() + j] = b.y()[j];
+        if (a == 0)
+          for (std::uint32_t j = 0; j < b.count(); ++j) d.u[b.first_k() + j] = b.u()[j];
       }
       while (est.take(e, info)) {
         any = true;

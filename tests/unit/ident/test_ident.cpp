@@ -86,7 +86,7 @@ TEST(Excitation, BadValuesAreNamed) {
     ni::make_excitation(s);
     FAIL();
   } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find("f_hi = 30000 Hz"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("f_hi_hz = 30000 Hz"), std::string::npos) << e.what();
   }
   EXPECT_THROW(ni::parse_excitation_kind("pink"), std::invalid_argument);
   s = spec(ni::ExcitationKind::kSine);
@@ -248,7 +248,7 @@ TEST(Twin, TheGuardEndsAnOpenLoopRunThatLeavesItsBounds) {
     ns::identify(c);
     FAIL() << "no trip";
   } catch (const std::runtime_error& e) {
-    EXPECT_NE(std::string(e.what()).find("the DAC saturated for 100"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("guard: DAC saturated for 100"), std::string::npos) << e.what();
   }
   c.excitation.offset = 100.0;  // V: about 10.6 um
   c.sim.guard.max_position_um = 5.0;
@@ -256,7 +256,7 @@ TEST(Twin, TheGuardEndsAnOpenLoopRunThatLeavesItsBounds) {
     ns::identify(c);
     FAIL() << "no trip";
   } catch (const std::runtime_error& e) {
-    EXPECT_NE(std::string(e.what()).find("the position |y| = 5."), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("guard: position |y| = 5."), std::string::npos) << e.what();
   }
 }
 
