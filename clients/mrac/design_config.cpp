@@ -77,16 +77,17 @@ void load_ident_result(const std::string& path, DesignInputs& in) {
   } catch (const nlohmann::json::exception& e) {
     throw InputError("--from " + path + ": not JSON (" + std::string(e.what()) + ")");
   }
+  // mrac ident's (the fit under "fit") or mrac lab ident's (the gateway's Identification: at the top).
+  const nlohmann::json fit = j.is_object() && j.contains("fit") ? j["fit"] : j;
   auto value = [&](const char* key) {
-    const auto& fit = j.contains("fit") ? j["fit"] : nlohmann::json();
     if (!fit.is_object() || !fit.contains(key) || !fit[key].is_object() || !fit[key].contains("value") || !fit[key]["value"].is_number())
-      throw InputError("--from " + path + ": no fit." + key + ".value (not a result of mrac ident --out)");
+      throw InputError("--from " + path + ": no " + key + ".value (not a result of mrac ident --out or mrac lab ident --out)");
     return fit[key]["value"].get<double>();
   };
   in.plant.b0 = value("b0");
   in.plant.a1 = value("a1");
   in.plant.a0 = value("a0");
-  if (j["fit"].contains("fc_used_hz") && j["fit"]["fc_used_hz"].is_number()) in.fc_hz = j["fit"]["fc_used_hz"].get<double>();
+  if (fit.contains("fc_used_hz") && fit["fc_used_hz"].is_number()) in.fc_hz = fit["fc_used_hz"].get<double>();
 }
 
 void validate(const DesignInputs& in) {

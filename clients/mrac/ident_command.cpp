@@ -52,22 +52,6 @@ std::vector<double> parse_amplitudes(const std::string& s) {
   return a;
 }
 
-/// Unwrapped phase (deg) along ascending frequency.
-std::vector<double> unwrapped_deg(const std::vector<std::complex<double>>& h) {
-  std::vector<double> p;
-  double last = 0.0, turns = 0.0;
-  for (std::size_t i = 0; i < h.size(); ++i) {
-    const double a = std::arg(h[i]) * 180.0 / kPi;
-    if (i > 0) {
-      if (a + turns - last > 180.0) turns -= 360.0;
-      if (a + turns - last < -180.0) turns += 360.0;
-    }
-    last = a + turns;
-    p.push_back(last);
-  }
-  return p;
-}
-
 double db(std::complex<double> h) { return 20.0 * std::log10(std::abs(h)); }
 
 sim::IdentConfig ident_config(IdentCommand& c) {
@@ -192,19 +176,11 @@ void write_files(const std::string& dir, const sim::IdentConfig& c, const sim::I
     if (!f) throw std::runtime_error("--out " + dir + ": write failed (ident.json)");
   }
   {
-    // mrac design's own YAML (design_config.hpp): `mrac design --from DIR/plant.yaml`.
-    std::ofstream f(dir + "/plant.yaml");
-    const auto& fit = r.fit;
-    f << std::setprecision(8) << "# mrac ident: " << ident::to_string(r.excitation.spec.kind) << " at " << r.excitation.spec.amplitude
-      << (c.closed_loop ? " um, closed loop" : " V, open loop") << ", " << fit.lines << " lines in ["
-      << r.excitation.spec.f_lo_hz << ", " << r.excitation.spec.f_hi_hz << "] Hz\n"
-      << "# b0 = " << fit.b0.value << " +- " << fit.b0.sigma << ", a1 = " << fit.a1.value << " +- " << fit.a1.sigma
-      << ", a0 = " << fit.a0.value << " +- " << fit.a0.sigma << " (one sigma)\n"
-      << "# f0 = " << fit.f0_hz.value << " Hz, zeta = " << fit.zeta.value << ", b0/a0 = " << fit.dc_gain.value << " um/V\n"
-      << "plant: {b0: " << fit.b0.value << ", a1: " << fit.a1.value << ", a0: " << fit.a0.value << "}\n"
-      << "design: {fc: " << fit.model.fc_hz << ", fs: " << fit.model.fs << "}"
-      << (fit.fc_hz ? "  # fc fitted" : "  # fc as configured (not fitted)") << "\n";
-    if (!f) throw std::runtime_error("--out " + dir + ": write failed (plant.yaml)");
+    std::ostringstream what;
+    what << ident::to_string(r.excitation.spec.kind) << " at " << r.excitation.spec.amplitude
+         << (c.closed_loop ? " um, closed loop" : " V, open loop") << ", " << r.fit.lines << " lines in ["
+         << r.excitation.spec.f_lo_hz << ", " << r.excitation.spec.f_hi_hz << "] Hz";
+    write_plant_yaml(dir + "/plant.yaml", r.fit, what.str());
   }
   // The fit and the twin's model on a fine grid over the measured band (the lines may be few).
   const std::string model_csv = dir + "/model.csv";
@@ -293,6 +269,34 @@ int run_sweep(IdentCommand& c, const sim::IdentConfig& ic, std::ostream& out) {
 }
 
 }  // namespace
+
+std::vector<double> unwrapped_deg(const std::vector<std::complex<double>>& h) {
+  std::vector<double> p;
+  double last = 0.0, turns = 0.0;
+  for (std::size_t i = 0; i < h.size(); ++i) {
+    const double a = std::arg(h[i]) * 180.0 / kPi;
+    if (i > 0) {
+      if (a + turns - last > 180.0) turns -= 360.0;
+      if (a + turns - last < -180.0) turns += 360.0;
+    }
+    last = a + turns;
+    p.push_back(last);
+  }
+  return p;
+}
+
+void write_plant_yaml(const std::string& path, const ident::FitResult& fit, const std::string& what) {
+  std::ofstream f(path);
+  f << std::setprecision(8) << "# mrac ident: " << what << "\n"
+    << "# b0 = " << fit.b0.value << " +- " << fit.b0.sigma << ", a1 = " << fit.a1.value << " +- " << fit.a1.sigma
+    << ", a0 = " << fit.a0.value << " +- " << fit.a0.sigma << " (one sigma)\n"
+    << "# f0 = " << fit.f0_hz.value << " Hz, zeta = " << fit.zeta.value << ", b0/a0 = " << fit.dc_gain.value << " um/V\n"
+    << "plant: {b0: " << fit.b0.value << ", a1: " << fit.a1.value << ", a0: " << fit.a0.value << "}\n"
+    << "design: {fc: " << fit.model.fc_hz << ", fs: " << fit.model.fs << "}"
+    << (fit.fc_hz ? "  # fc fitted" : "  # fc as configured (not fitted)") << "\n";
+  f.close();
+  if (!f) throw std::runtime_error(path + ": write failed");
+}
 
 void add_ident_command(CLI::App& app, IdentCommand& c) {
   CLI::App* s = app.add_subcommand("ident", "measure the stage's frequency response on the digital twin and fit the model (1)");

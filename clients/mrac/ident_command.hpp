@@ -13,6 +13,8 @@
 
 #include <CLI/CLI.hpp>
 
+#include "ident/fit.hpp"
+
 namespace nanomrac::cli {
 
 struct IdentCommand {
@@ -40,6 +42,12 @@ struct IdentCommand {
 };
 
 void add_ident_command(CLI::App& app, IdentCommand& cmd);
+
+/// plant.yaml: mrac design's own layout (design_config.hpp) of the fit, with `what` (the
+/// measurement) and the uncertainties as comments: `mrac design --from PATH`.
+void write_plant_yaml(const std::string& path, const ident::FitResult& fit, const std::string& what);
+/// Unwrapped phase (deg) along ascending frequency.
+std::vector<double> unwrapped_deg(const std::vector<std::complex<double>>& h);
 int run_ident(IdentCommand& cmd, std::ostream& out, std::ostream& err);
 
 }  // namespace nanomrac::cli

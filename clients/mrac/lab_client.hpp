@@ -168,6 +168,7 @@ v1::Run start_run(Client& cl, const LabCommand& c, const v1::RunSpec& spec);
 int stage_scan(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err);
 int stage_move(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err);
 int stage_wave(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err);
+int stage_ident(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err);
 
 // lab_streams.cpp
 double run_fs(Client& cl, std::uint64_t run_id);

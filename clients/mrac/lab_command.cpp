@@ -129,7 +129,15 @@ v1::Run wait_run(Client& cl, const LabCommand& c, const std::string& name, std::
       bar.waiting("no loop reachable (its status is " + std::to_string(s.loop_status_age_s()) + " s old)");
     else if (!s.run_active() && s.run() != r.name())
       bar.waiting(r.name() + " has not started: " + (s.run().empty() ? std::string("no run is active") : s.run() + " runs"));
-    else if (r.spec().duration_s() > 0)
+    else if (r.spec().reference() == v1::REFERENCE_EXCITATION && s.counters().k() > 0 && s.run_time_s() > 0) {
+      // An identification run lasts its excitation (duration_s unused): samples at the run's rate.
+      try {
+        const double fs = static_cast<double>(s.counters().k()) / s.run_time_s();
+        const std::uint64_t n = lab::from_proto(r.spec(), "spec").samples(std::round(fs));
+        if (n > 0) bar.update(static_cast<std::size_t>(std::min<std::uint64_t>(s.counters().k(), n)), static_cast<std::size_t>(n), rmse);
+      } catch (const std::invalid_argument&) {
+      }
+    } else if (r.spec().duration_s() > 0)
       bar.update(static_cast<std::size_t>(std::min(s.run_time_s(), r.spec().duration_s()) * 1000),
                  static_cast<std::size_t>(r.spec().duration_s() * 1000), rmse);
     if (c.wait_s > 0 && std::chrono::steady_clock::now() - t0 > std::chrono::duration<double>(c.wait_s))
@@ -339,6 +347,7 @@ int cmd_run_start(Ctx& x) {
 
 int cmd_scan(Ctx& x) { return stage_scan(x.cl, x.c, x.out, x.err); }
 int cmd_move(Ctx& x) { return stage_move(x.cl, x.c, x.out, x.err); }
+int cmd_ident(Ctx& x) { return stage_ident(x.cl, x.c, x.out, x.err); }
 int cmd_wave(Ctx& x) { return stage_wave(x.cl, x.c, x.out, x.err); }
 
 int cmd_run_stop(Ctx& x) {
@@ -526,6 +535,7 @@ int dispatch(LabCommand& c, std::ostream& out, std::ostream& err) {
       {c.scan, cmd_scan},
       {c.move, cmd_move},
       {c.wave, cmd_wave},
+      {c.ident, cmd_ident},
       {c.run_stop, cmd_run_stop},
       {c.run_wait, cmd_run_wait},
       {c.run_show, cmd_run_show},
@@ -631,6 +641,25 @@ void add_lab_command(CLI::App& app, LabCommand& c) {
   c.move->add_option("--hold", c.hold_ms, "held after the profile (ms; default 30)");
   c.move->add_option("--band", c.band_pct, "the settling band (% of the distance; default 1)");
   c.move->add_option("--wait-timeout", c.wait_s, "give up waiting after this many seconds (0: never)");
+  c.ident = l->add_subcommand("ident", "measure the stage's frequency response through the services (operator, with the lease): "
+                                       "an identification run, then its response and the fit of eq. (1) (docs/ident.md)");
+  c.ident->add_option("--excitation", c.excitation, "noise | chirp | prbs | multisine | sine (stepped)")->capture_default_str();
+  c.ident->add_option("--amplitude", c.exc_amplitude, "the peak: V of the DAC (open loop; default 2) or um of the reference (closed loop; default 0.2)");
+  c.ident->add_option("--offset", c.exc_offset, "the offset (V or um)")->capture_default_str();
+  c.ident->add_option("--f-lo", c.f_lo, "the band's lower edge (Hz)")->capture_default_str();
+  c.ident->add_option("--f-hi", c.f_hi, "the band's upper edge (Hz)")->capture_default_str();
+  c.ident->add_option("--period", c.exc_period, "samples per period or Welch segment")->capture_default_str();
+  c.ident->add_option("--periods", c.exc_periods, "measured periods (noise: segments)")->capture_default_str();
+  c.ident->add_option("--settle-periods", c.exc_settle_periods, "periods before the measured ones")->capture_default_str();
+  c.ident->add_option("--lines", c.exc_lines, "multisine lines; stepped-sine frequencies")->capture_default_str();
+  c.ident->add_option("--cycles", c.exc_cycles, "stepped sine: cycles per frequency")->capture_default_str();
+  c.ident->add_option("--settle", c.exc_settle, "stepped sine: settling per frequency (s)")->capture_default_str();
+  c.ident->add_flag("--closed-loop", c.closed_loop, "the excitation as the loop's reference (theta_c fixed)");
+  c.ident->add_flag("--payload", c.payload_at_start, "the twin's stage with the payload");
+  c.ident->add_option("--modes", c.modes, "higher modes tried in the fit")->capture_default_str();
+  c.ident->add_flag("--fit-fc", c.fit_fc, "fit the filters' cut-off too");
+  c.ident->add_option("--out", c.ident_out, "write response.csv, ident.json and plant.yaml (mrac design --from) here");
+  c.ident->add_option("--wait-timeout", c.wait_s, "give up waiting after this many seconds (0: never)");
   c.wave = l->add_subcommand("wave", "waveform tables played on the stage (operator, with the lease): each axis's "
                                      "table from a file, uploaded, then run");
   c.wave->add_option("--x-table", c.x_table, "FILE: axis x's table (um, one point per line; '#' comments)");

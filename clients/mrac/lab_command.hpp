@@ -38,7 +38,8 @@ struct LabCommand {
            *lease_release = nullptr, *lease_break = nullptr, *lease_show = nullptr, *abort = nullptr,
            *clear_fault = nullptr, *payload = nullptr, *freeze = nullptr, *resume = nullptr, *reset = nullptr,
            *record = nullptr, *record_start = nullptr, *record_stop = nullptr, *record_list = nullptr,
-           *record_status = nullptr, *record_download = nullptr, *scan = nullptr, *move = nullptr, *wave = nullptr;
+           *record_status = nullptr, *record_download = nullptr, *scan = nullptr, *move = nullptr, *wave = nullptr,
+           *ident = nullptr;
   std::string file, run_name, csv, preset, clock, on_off, lease_id, reason, request_id, label, recording, output;
   double wait_s = 0.0, duration = -1, change_time = -1, amplitude = -1, fr = -1, ttl = 30;
   bool no_change = false, frozen = false, wait_end = false, payload_at_start = false;
@@ -57,6 +58,11 @@ struct LabCommand {
   std::string x_table, y_table, z_table;
   unsigned table_divider = 1, table_repeats = 1;
   bool interpolate = false;
+  // mrac lab ident (docs/ident.md; the defaults are mrac ident's)
+  std::string excitation = "multisine", ident_out;
+  double exc_amplitude = 0.0, exc_offset = 0.0, f_lo = 20.0, f_hi = 2000.0, exc_settle = 0.1;
+  unsigned exc_period = 8192, exc_periods = 16, exc_settle_periods = 1, exc_lines = 60, exc_cycles = 40, modes = 2;
+  bool closed_loop = false, fit_fc = false;
 };
 
 void add_lab_command(CLI::App& app, LabCommand& c);

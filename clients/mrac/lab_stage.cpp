@@ -5,7 +5,17 @@
 #include <string>
 #include <vector>
 
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <iomanip>
+
+#include <google/protobuf/util/json_util.h>
+
+#include "config/enums.hpp"
 #include "design_config.hpp"
+#include "ident/excitation.hpp"
+#include "ident_command.hpp"
 #include "lab_client.hpp"
 #include "scan_command.hpp"
 
@@ -130,6 +140,123 @@ int stage_wave(Client& cl, const LabCommand& c, std::ostream& out, std::ostream&
   const auto done = wait_run(cl, c, r.name(), err);
   print_or_json(c, out, done);
   return run_exit(done);
+}
+
+namespace {
+ident::Estimate est(const v1::Uncertain& u) { return {u.value(), u.sigma()}; }
+
+/// The gateway's identification as mrac ident writes its own: response.csv, ident.json, plant.yaml.
+void write_identification(const std::string& dir, const v1::Identification& id) {
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (ec) throw Failure{2, "--out " + dir + ": " + ec.message()};
+  ident::FitResult f;
+  f.b0 = est(id.b0()), f.a1 = est(id.a1()), f.a0 = est(id.a0());
+  f.f0_hz = est(id.f0_hz()), f.zeta = est(id.zeta()), f.dc_gain = est(id.dc_gain_um_per_v());
+  if (id.has_fc_hz()) f.fc_hz = est(id.fc_hz());
+  f.lines = static_cast<int>(id.lines());
+  f.model.stage = {id.b0().value(), id.a1().value(), id.a0().value()};
+  for (const auto& m : id.modes()) f.model.modes.push_back({m.f_hz().value(), m.zeta().value(), m.gain_um_per_v().value()});
+  f.model.fc_hz = id.fc_used_hz();
+  f.model.fs = id.fs_hz();
+  std::vector<std::complex<double>> h, model;
+  for (int j = 0; j < id.f_hz_size(); ++j) {
+    h.emplace_back(id.re(j), id.im(j));
+    model.push_back(ident::model_response(f.model, id.f_hz(j)));
+  }
+  const auto pm = unwrapped_deg(h), pf = unwrapped_deg(model);
+  {
+    std::ofstream o(dir + "/response.csv");
+    o << "f_hz,mag_db,phase_deg,coherence,re_um_per_v,im_um_per_v,fit_mag_db,fit_phase_deg\n" << std::setprecision(10);
+    for (int j = 0; j < id.f_hz_size(); ++j)
+      o << id.f_hz(j) << ',' << 20.0 * std::log10(std::abs(h[j])) << ',' << pm[j] << ',' << id.coherence(j) << ',' << id.re(j) << ','
+        << id.im(j) << ',' << 20.0 * std::log10(std::abs(model[j])) << ',' << pf[j] << '\n';
+    o.close();
+    if (!o) throw Failure{1, "--out " + dir + ": write failed (response.csv)"};
+  }
+  {
+    std::string j;
+    google::protobuf::util::JsonPrintOptions opt;
+    opt.add_whitespace = true;
+    opt.preserve_proto_field_names = true;
+    (void)google::protobuf::util::MessageToJsonString(id, &j, opt);
+    std::ofstream o(dir + "/ident.json");
+    o << j;
+    o.close();
+    if (!o) throw Failure{1, "--out " + dir + ": write failed (ident.json)"};
+  }
+  write_plant_yaml(dir + "/plant.yaml", f, id.run() + " through the gateway, " + std::to_string(id.lines()) + " lines");
+}
+}  // namespace
+
+// `mrac lab ident`: an identification run (reference EXCITATION) started, waited for, and its
+// response and fit from the gateway (GetIdentification), printed and, with --out, written.
+int stage_ident(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err) {
+  ident::ExcitationKind kind;
+  try {
+    kind = ident::parse_excitation_kind(c.excitation);
+  } catch (const std::invalid_argument& e) {
+    throw Failure{2, e.what()};
+  }
+  v1::RunSpec s;
+  s.set_preset("stationary-1");
+  s.set_reference(v1::REFERENCE_EXCITATION);
+  s.set_excitation(static_cast<v1::ExcitationKind>(config::wire_number(kind)));
+  s.set_open_loop(!c.closed_loop);
+  s.set_excitation_amplitude(c.exc_amplitude > 0.0 ? c.exc_amplitude : c.closed_loop ? 0.2 : 2.0);
+  s.set_excitation_offset(c.exc_offset);
+  s.set_f_lo_hz(c.f_lo);
+  s.set_f_hi_hz(c.f_hi);
+  s.set_excitation_period(c.exc_period);
+  s.set_excitation_periods(c.exc_periods);
+  s.set_excitation_settle_periods(c.exc_settle_periods);
+  s.set_excitation_lines(c.exc_lines);
+  s.set_excitation_cycles(c.exc_cycles);
+  s.set_excitation_settle_s(c.exc_settle);
+  s.set_payload_at_start(c.payload_at_start);
+  s.set_no_payload_change(true);
+  s.set_adapt(false);
+  const auto r = start_run(cl, c, s);
+  err << "started " << r.name() << ": " << c.excitation << ", " << s.excitation_amplitude()
+      << (c.closed_loop ? " um reference (closed loop)" : " V at the DAC (open loop)") << " in [" << c.f_lo << ", " << c.f_hi << "] Hz\n";
+  const auto done = wait_run(cl, c, r.name(), err);
+  if (run_exit(done) != 0) {
+    print_or_json(c, out, done);
+    return run_exit(done);
+  }
+  v1::GetIdentificationRequest q;
+  q.set_run(done.name());
+  q.set_modes(c.modes);
+  q.set_fit_fc(c.fit_fc);
+  const auto id = cl.call<v1::GetIdentificationRequest, v1::Identification>("GetIdentification", &v1::Lab::Stub::GetIdentification, q);
+  if (!c.ident_out.empty()) write_identification(c.ident_out, id);
+  if (c.json) {
+    std::string j;
+    google::protobuf::util::JsonPrintOptions o;
+    o.add_whitespace = true;
+    o.preserve_proto_field_names = true;
+    (void)google::protobuf::util::MessageToJsonString(id, &j, o);
+    out << j;
+    return 0;
+  }
+  auto row = [&](const char* name, const v1::Uncertain& e) {
+    out << "  " << std::left << std::setw(8) << name << std::right << std::setw(13) << e.value() << " +- " << e.sigma() << "\n";
+  };
+  out << std::setprecision(6) << id.run() << ": " << id.f_hz_size() << " lines from " << id.samples() << " samples; the fit of eq. (1) ("
+      << id.lines() << " lines, rms " << id.rms_db() << " dB, " << id.rms_deg() << " deg):\n";
+  row("b0", id.b0());
+  row("a1", id.a1());
+  row("a0", id.a0());
+  row("f0 Hz", id.f0_hz());
+  row("zeta", id.zeta());
+  row("b0/a0", id.dc_gain_um_per_v());
+  if (id.has_fc_hz()) row("fc Hz", id.fc_hz());
+  for (const auto& m : id.modes())
+    out << "  mode    " << m.f_hz().value() << " Hz +- " << m.f_hz().sigma() << ", zeta " << m.zeta().value() << ", gain "
+        << m.gain_um_per_v().value() << " um/V\n";
+  if (!c.ident_out.empty())
+    out << "  wrote " << c.ident_out << "/{response.csv,ident.json,plant.yaml}; mrac design --from " << c.ident_out << "/plant.yaml\n";
+  return 0;
 }
 
 }  // namespace nanomrac::cli::labcli

@@ -80,6 +80,7 @@ class LabService final : public LabBase {
   grpc::ServerWriteReactor<v1::EstimateEvent>* StreamEstimates(grpc::CallbackServerContext*,
                                                                const v1::StreamEstimatesRequest*) override;
   grpc::Status GetScan(grpc::ServerContext*, const v1::GetScanRequest*, v1::Scan*) override;
+  grpc::Status GetIdentification(grpc::ServerContext*, const v1::GetIdentificationRequest*, v1::Identification*) override;
   grpc::ServerWriteReactor<v1::ScanLine>* StreamScanLines(grpc::CallbackServerContext*,
                                                           const v1::StreamScanLinesRequest*) override;
   grpc::Status StartRecording(grpc::ServerContext*, const v1::StartRecordingRequest*, v1::Recording*) override;

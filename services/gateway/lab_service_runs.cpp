@@ -14,6 +14,8 @@
 #include "dds/convert.hpp"
 #include "lab/convert.hpp"
 #include "lab_service_internal.hpp"
+#include "config/enums.hpp"
+#include "ident/fit.hpp"
 #include "sim/scan.hpp"
 
 namespace nanomrac::gateway {
@@ -679,6 +681,103 @@ grpc::ServerWriteReactor<v1::ScanLine>* LabService::StreamScanLines(grpc::Callba
   if (Status st = scan_run(req->run(), rec, spec); !st.ok()) return new Refused(st);
   auto stream = std::make_shared<LineStream>(link_, rec.info.run_id(), req->from_line(), stopping_);
   return pumped<v1::ScanLine>([stream](v1::ScanLine& out, Status& end) { return stream->next(out, end); });
+}
+
+namespace {
+void to_proto(const ident::Estimate& e, v1::Uncertain* p) {
+  p->set_value(e.value);
+  p->set_sigma(e.sigma);
+}
+}  // namespace
+
+Status LabService::GetIdentification(grpc::ServerContext* ctx, const v1::GetIdentificationRequest* req,
+                                     v1::Identification* resp) {
+  Caller c;
+  if (Status st = authenticate(ctx, Role::kViewer, c); !st.ok()) return st;
+  std::uint64_t id = 0;
+  try {
+    id = lab::parse_run_name(req->run(), "run");
+  } catch (const std::invalid_argument& e) {
+    return invalid(e.what());
+  }
+  if (req->has_modes() && req->modes() > 4) return invalid("modes = " + std::to_string(req->modes()) + " is out of range [0, 4]");
+  if (!(req->fit_lo_hz() >= 0.0) || !(req->fit_hi_hz() >= 0.0) || (req->fit_hi_hz() > 0.0 && req->fit_hi_hz() <= req->fit_lo_hz()))
+    return invalid("fit_lo_hz, fit_hi_hz = " + control::format_number(req->fit_lo_hz()) + ", " +
+                   control::format_number(req->fit_hi_hz()) + " Hz: need 0 <= lo < hi (0: all the lines)");
+  std::optional<RunRecord> rec = id == 0 ? link_.snapshot().run : link_.run(id);
+  if (!rec) return {StatusCode::NOT_FOUND, (id ? lab::run_name(id) : std::string("runs/latest")) + ": no such run known to this gateway"};
+  id = rec->info.run_id();
+  const loop::RunSpec spec = dds::from_msg(rec->info.spec());
+  if (!spec.identification())
+    return precondition(lab::run_name(id) + " is not an identification run (its reference is " + loop::to_string(spec.reference) +
+                        "; start one with reference EXCITATION)");
+  if (!rec->summary) return precondition(lab::run_name(id) + " is still running: its response comes once it has completed");
+  if (rec->summary->end() != msg::RUN_END_COMPLETED)
+    return precondition(lab::run_name(id) + " ended " + dds::to_string(rec->summary->end()) + " (" +
+                        rec->summary->reason().to_string() + "): an identification needs the whole excitation");
+  const auto data = link_.ident_samples(id);
+  if (!data) return precondition(lab::run_name(id) + ": its samples are no longer here (the gateway keeps the newest identification run's)");
+  const config::ServiceConfig cfg = dds::from_msg(rec->info.config());
+  ident::ExcitationSpec xs = spec.excitation;
+  xs.fs = cfg.estimator.spec.fs;
+  const std::uint64_t n = ident::excitation_length(xs);
+  if (data->overflow || data->u.size() < n)
+    return precondition(lab::run_name(id) + ": " + std::to_string(std::min<std::uint64_t>(data->u.size(), n)) + " of its " +
+                        std::to_string(n) + " samples reached the gateway in order from k = 0 (" + std::to_string(data->samples) +
+                        " in all)" + (data->overflow ? "; longer than the gateway keeps" : ""));
+  ident::FitOptions fo;
+  fo.fc_hz = cfg.estimator.spec.omega_c / (2.0 * M_PI);
+  fo.fs = cfg.estimator.spec.fs;
+  fo.fit_fc = req->fit_fc();
+  fo.max_modes = req->has_modes() ? static_cast<int>(req->modes()) : 2;
+  fo.f_lo_hz = req->fit_lo_hz();
+  fo.f_hi_hz = req->fit_hi_hz() > 0.0 ? req->fit_hi_hz() : 1e300;
+  // The response and the fit on the heavy workers (below the loop's priority), as design queries.
+  std::string failed;
+  auto done = heavy_.submit([&] {
+    const ident::Excitation x = ident::make_excitation(xs);
+    const ident::FrequencyResponse fr = ident::estimate_response(x, data->u, data->y);
+    const ident::FitResult f = ident::fit_response(fr, fo);
+    resp->set_run(lab::run_name(id));
+    resp->set_excitation(static_cast<v1::ExcitationKind>(config::wire_number(spec.excitation.kind)));
+    resp->set_open_loop(spec.open_loop);
+    resp->set_payload(spec.payload_at_start);
+    resp->set_samples(n);
+    for (std::size_t j = 0; j < fr.f_hz.size(); ++j) {
+      resp->add_f_hz(fr.f_hz[j]);
+      resp->add_re(fr.h[j].real());
+      resp->add_im(fr.h[j].imag());
+      resp->add_coherence(fr.coherence[j]);
+    }
+    resp->set_averages(static_cast<std::uint32_t>(fr.averages));
+    to_proto(f.b0, resp->mutable_b0());
+    to_proto(f.a1, resp->mutable_a1());
+    to_proto(f.a0, resp->mutable_a0());
+    to_proto(f.f0_hz, resp->mutable_f0_hz());
+    to_proto(f.zeta, resp->mutable_zeta());
+    to_proto(f.dc_gain, resp->mutable_dc_gain_um_per_v());
+    if (f.fc_hz) to_proto(*f.fc_hz, resp->mutable_fc_hz());
+    resp->set_fc_used_hz(f.model.fc_hz);
+    resp->set_fs_hz(f.model.fs);
+    for (const auto& m : f.modes) {
+      auto* p = resp->add_modes();
+      to_proto(m.f_hz, p->mutable_f_hz());
+      to_proto(m.zeta, p->mutable_zeta());
+      to_proto(m.gain_um_per_v, p->mutable_gain_um_per_v());
+    }
+    resp->set_lines(static_cast<std::uint32_t>(f.lines));
+    resp->set_rms_db(f.rms_db);
+    resp->set_rms_deg(f.rms_deg);
+    resp->set_max_db(f.max_db);
+    resp->set_max_deg(f.max_deg);
+  });
+  if (!done) return busy();
+  try {
+    done->get();
+  } catch (const std::invalid_argument& e) {
+    return precondition(lab::run_name(id) + ": " + e.what());
+  }
+  return Status::OK;
 }
 
 }  // namespace nanomrac::gateway

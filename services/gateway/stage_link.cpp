@@ -247,10 +247,58 @@ void StageLink::on_summary(const msg::RunSummary& s) {
     if (sub->run_id() == s.run_id()) sub->finish(0);
 }
 
+void StageLink::add_ident(const msg::SampleBlock& b) {
+  if (b.run_id() != ident_run_) {
+    // A new identification run: its blocks that came before its RunInfo are in the history.
+    ident_run_ = b.run_id();
+    ident_u_.clear(), ident_y_.clear(), ident_have_.clear();
+    ident_samples_ = 0;
+    ident_overflow_ = false;
+    if (history_run_ == b.run_id())
+      for (const auto& h : block_history_[0])
+        if (h.get() != &b) add_ident(*h);
+  }
+  for (std::uint32_t j = 0; j < b.count(); ++j) {
+    const std::uint64_t k = b.first_k() + j;
+    if (k >= kIdentMaxSamples) {
+      ident_overflow_ = true;
+      return;
+    }
+    if (k >= ident_u_.size()) {
+      const std::size_t n = std::max<std::size_t>(static_cast<std::size_t>(k) + 1, 2 * ident_u_.size());
+      ident_u_.resize(n), ident_y_.resize(n), ident_have_.resize(n, false);
+    }
+    if (!ident_have_[k]) ++ident_samples_;
+    ident_have_[k] = true;
+    ident_u_[k] = b.u()[j];
+    ident_y_[k] = b.y()[j];
+  }
+}
+
+std::optional<StageLink::IdentSamples> StageLink::ident_samples(std::uint64_t run) const {
+  std::lock_guard lk(fan_mu_);
+  if (run == 0 || run != ident_run_) return std::nullopt;
+  IdentSamples s;
+  std::uint64_t n = 0;
+  while (n < ident_have_.size() && ident_have_[n]) ++n;  // the contiguous samples from k = 0
+  s.u.assign(ident_u_.begin(), ident_u_.begin() + static_cast<long>(n));
+  s.y.assign(ident_y_.begin(), ident_y_.begin() + static_cast<long>(n));
+  s.samples = ident_samples_;
+  s.overflow = ident_overflow_;
+  return s;
+}
+
 void StageLink::on_block(const msg::SampleBlock& b, std::int64_t source_unix_ns) {
   if (b.axis() >= kMaxAxes) return;  // no such axis: nobody can ask for it
   auto p = std::make_shared<const msg::SampleBlock>(b);
+  bool ident = false;
+  if (b.axis() == 0) {
+    std::lock_guard lk(mu_);
+    const auto it = runs_.find(b.run_id());
+    ident = it != runs_.end() && it->second.info.spec().reference() == msg::REFERENCE_EXCITATION;
+  }
   std::lock_guard lk(fan_mu_);
+  if (ident) add_ident(b);
   if (b.run_id() > history_run_) {
     history_run_ = b.run_id();
     for (auto& h : block_history_) h.clear();

@@ -238,6 +238,16 @@ class StageLink {
   static constexpr std::size_t kScanLinesKept = 16384;
   /// The lines of `run` from line number `from` on (of frame `frame` only, if given), in order;
   /// `known`: whether this gateway holds lines of that run at all.
+  /// The newest identification run's samples (axis x; RunSpec reference excitation): u and y
+  /// by k from 0, `have` the samples that arrived. nullopt: not that run. At most
+  /// kIdentMaxSamples (105 s); beyond, `overflow`.
+  struct IdentSamples {
+    std::vector<double> u, y;
+    std::uint64_t samples = 0;  // distinct samples that arrived
+    bool overflow = false;
+  };
+  static constexpr std::uint64_t kIdentMaxSamples = std::uint64_t{1} << 22;
+  [[nodiscard]] std::optional<IdentSamples> ident_samples(std::uint64_t run) const;
   [[nodiscard]] std::vector<std::shared_ptr<const msg::ScanLine>> scan_lines(std::uint64_t run, std::uint32_t from,
                                                                               std::optional<std::uint32_t> frame,
                                                                               bool* known = nullptr) const;
@@ -289,6 +299,12 @@ class StageLink {
   std::uint64_t current_run_ = 0;   // the run of the newest RunInfo
   bool current_active_ = false;
   std::optional<RecorderEntry> recorder_;
+  std::uint64_t ident_run_ = 0;  // the newest identification run: axis x's u and y by k
+  std::vector<double> ident_u_, ident_y_;
+  std::vector<bool> ident_have_;
+  std::uint64_t ident_samples_ = 0;  // distinct samples held
+  bool ident_overflow_ = false;
+  void add_ident(const msg::SampleBlock& b);  // fan_mu_ held
   std::uint64_t scan_run_ = 0;  // the run of scan_lines_
   std::map<std::uint32_t, std::shared_ptr<const msg::ScanLine>> scan_lines_;
 

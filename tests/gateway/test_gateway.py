@@ -593,6 +593,72 @@ class Faults(StackCase):
                  seen=lambda: [(n.node, round(n.age_s, 2)) for n in lab.status().nodes])
 
 
+class Identification(StackCase):
+    """Measuring the stage through the gateway (docs/ident.md): an identification run started
+    from Python and from mrac lab, its response and fit from GetIdentification, Table I of the
+    stack's twin found; the run's samples equal the offline `mrac ident`'s fit; what cannot be
+    identified is refused with the reason."""
+    recorder = False
+    TABLE1 = (2.33e6, 131.0, 21.9e6)  # the twin's stage without the payload
+
+    def test_python_identifies_the_twin_and_the_fit_is_the_offline_one(self):
+        lab = self.stack.lab("op1")
+        viewer = self.stack.lab("viewer")
+        with lab.lease(ttl_s=60):
+            m = lab.identify("multisine", amplitude=2.0, period=4096, periods=6, lines=40)
+        b0, a1, a0 = self.TABLE1
+        f0 = (a0 ** 0.5) / (2 * 3.141592653589793)
+        sys.stderr.write("[test] %r\n" % (m,))
+        self.assertLess(abs(m.b0.value / b0 - 1), 0.02)
+        self.assertLess(abs(m.a0.value / a0 - 1), 0.02)
+        self.assertLess(abs(m.f0_hz.value / f0 - 1), 0.005)
+        self.assertGreater(m.b0.sigma, 0)
+        self.assertEqual(m.excitation, "multisine")
+        self.assertTrue(m.open_loop)
+        self.assertEqual(len(m.f_hz), len(m.h))
+        self.assertGreater(len(m.f_hz), 30)
+        self.assertEqual(m.samples, 7 * 4096)
+        # The same samples give the same fit offline: mrac ident of the stack's configuration.
+        off = json.loads(subprocess.run(
+            [os.path.join(BIN, "mrac"), "ident", "--config", self.stack.config, "--period", "4096", "--periods", "6",
+             "--lines", "40", "--json", "--no-progress"], env=self.stack.env, capture_output=True, text=True,
+            check=True, timeout=300).stdout)
+        self.assertEqual(off["fit"]["b0"]["value"], m.b0.value)
+        self.assertEqual(off["fit"]["f0_hz"]["value"], m.f0_hz.value)
+        again = viewer.get_identification(m.run)  # a viewer may read it
+        self.assertEqual(again.b0, m.b0)
+        # Not an identification run, or one still running: refused with the reason.
+        with lab.lease(ttl_s=60):
+            run = lab.start_run("stationary-1", duration_s=0.2)
+            lab.wait(run, timeout=600)
+        code, details = code_of(lambda: viewer.get_identification(run))
+        self.assertEqual(code, grpc.StatusCode.FAILED_PRECONDITION)
+        self.assertIn("is not an identification run (its reference is triangle", details)
+        code, details = code_of(lambda: viewer.identify())
+        self.assertEqual(code, grpc.StatusCode.PERMISSION_DENIED, details)
+        code, details = code_of(lambda: viewer.get_identification("runs/x"))
+        self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT)
+
+    def test_mrac_lab_ident_writes_a_plant_that_mrac_design_takes(self):
+        out = os.path.join(self.stack.dir, "ident-out")
+        r = self.stack.mrac("lease", "acquire", "--ttl", "300", who="op2")
+        self.assertEqual(r.returncode, 0, r.stderr)
+        lease = r.stdout.strip().split()[0]
+        r = self.stack.mrac("ident", "--excitation", "prbs", "--periods", "4", "--out", out, who="op2")
+        self.assertEqual(r.returncode, 0, r.stdout + r.stderr)
+        self.assertIn("the fit of eq. (1)", r.stdout)
+        for f in ("response.csv", "ident.json", "plant.yaml"):
+            self.assertTrue(os.path.exists(os.path.join(out, f)), f)
+        d = subprocess.run([os.path.join(BIN, "mrac"), "design", "--json", "--from", os.path.join(out, "plant.yaml")],
+                           env=self.stack.env, capture_output=True, text=True, timeout=120)
+        self.assertEqual(d.returncode, 0, d.stderr)
+        self.assertLess(abs(json.loads(d.stdout)["plant"]["b0"] / self.TABLE1[0] - 1), 0.02)
+        r = self.stack.mrac("ident", "--excitation", "pink", who="op2")
+        self.assertEqual(r.returncode, 2)
+        self.assertIn("excitation 'pink'", r.stderr)
+        self.stack.mrac("lease", "release", lease, who="op2")
+
+
 class Scans(StackCase):
     """A raster scan of the two-axis stage through the gateway: started, its lines streamed as
     they complete, its progress and frames got, and in Python lab.scan() its frames as arrays

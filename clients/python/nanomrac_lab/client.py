@@ -1,4 +1,5 @@
 """The Lab client (see the package docstring)."""
+import collections
 import json
 import os
 import sys
@@ -69,7 +70,63 @@ _RUN_FIELDS = {"reference", "amplitude_um", "fr_hz", "duration_s", "payload_at_s
                "no_payload_change", "adapt", "initial_estimate_scale", "initial_estimate", "clock",
                "lines", "pixels", "frames", "turnaround", "slow_range_um", "slow",
                "move_axis", "distance_um", "velocity_um_s", "acceleration_um_s2", "jerk_um_s3", "step", "hold_s",
-               "settle_band_pct", "table_x", "table_y", "table_z", "table_divider", "table_repeats", "table_interpolate"}
+               "settle_band_pct", "table_x", "table_y", "table_z", "table_divider", "table_repeats", "table_interpolate",
+               "excitation", "open_loop", "excitation_amplitude", "excitation_offset", "f_lo_hz", "f_hi_hz",
+               "excitation_period", "excitation_periods", "excitation_settle_periods", "excitation_lines",
+               "excitation_cycles", "excitation_settle_s", "excitation_seed"}
+
+
+Estimate = collections.namedtuple("Estimate", "value sigma")
+Estimate.__doc__ = "A fitted value and its uncertainty (one standard deviation)."
+Mode = collections.namedtuple("Mode", "f_hz zeta gain_um_per_v")
+Mode.__doc__ = "A higher vibration mode the fit found (each an Estimate)."
+
+
+class Identification:
+    """The stage's measured frequency response and the fit of eq. (1) (docs/ident.md).
+
+    f_hz, h (complex um/V), coherence: numpy arrays, a line per frequency; magnitude_db and
+    phase_deg (unwrapped) from h. b0, a1, a0, f0_hz, zeta, dc_gain_um_per_v: Estimate(value,
+    sigma); fc_hz: an Estimate when fitted, else None (fc_used_hz the one the fit assumed);
+    modes: [Mode]; run, excitation ("multisine", ...), open_loop, samples; plant: (b0, a1, a0).
+    frame(): a pandas DataFrame of the lines when pandas is installed.
+    """
+
+    def __init__(self, msg):
+        np = _numpy()
+        self.message = msg
+        self.run = msg.run
+        self.excitation = pb.ExcitationKind.Name(msg.excitation)[len("EXCITATION_KIND_"):].lower()
+        self.open_loop = msg.open_loop
+        self.samples = msg.samples
+        self.f_hz = np.array(msg.f_hz)
+        self.h = np.array(msg.re) + 1j * np.array(msg.im)
+        self.coherence = np.array(msg.coherence)
+        self.magnitude_db = 20 * np.log10(np.abs(self.h)) if len(self.h) else np.array([])
+        self.phase_deg = np.degrees(np.unwrap(np.angle(self.h))) if len(self.h) else np.array([])
+        e = lambda u: Estimate(u.value, u.sigma)
+        self.b0, self.a1, self.a0 = e(msg.b0), e(msg.a1), e(msg.a0)
+        self.f0_hz, self.zeta, self.dc_gain_um_per_v = e(msg.f0_hz), e(msg.zeta), e(msg.dc_gain_um_per_v)
+        self.fc_hz = e(msg.fc_hz) if msg.HasField("fc_hz") else None
+        self.fc_used_hz = msg.fc_used_hz
+        self.modes = [Mode(e(m.f_hz), e(m.zeta), e(m.gain_um_per_v)) for m in msg.modes]
+        self.rms_db, self.rms_deg = msg.rms_db, msg.rms_deg
+
+    @property
+    def plant(self):
+        """(b0, a1, a0): the fitted stage, as lab.design() and mrac design take it."""
+        return (self.b0.value, self.a1.value, self.a0.value)
+
+    def frame(self):
+        """The lines as a pandas DataFrame (f_hz, magnitude_db, phase_deg, coherence, h)."""
+        import pandas
+        return pandas.DataFrame({"f_hz": self.f_hz, "magnitude_db": self.magnitude_db, "phase_deg": self.phase_deg,
+                                 "coherence": self.coherence, "h": self.h})
+
+    def __repr__(self):
+        return ("Identification(%s: %s, %d lines; b0=%.6g+-%.2g, a1=%.6g+-%.2g, a0=%.6g+-%.2g, f0=%.2f Hz)"
+                % (self.run, self.excitation, len(self.f_hz), self.b0.value, self.b0.sigma, self.a1.value, self.a1.sigma,
+                   self.a0.value, self.a0.sigma, self.f0_hz.value))
 
 
 class Lab:
@@ -210,6 +267,8 @@ class Lab:
                 spec.clock = pb.ClockMode.Value("CLOCK_MODE_" + v.upper())
             elif k == "reference" and isinstance(v, str):
                 spec.reference = pb.Reference.Value("REFERENCE_" + v.upper())
+            elif k == "excitation" and isinstance(v, str):
+                spec.excitation = pb.ExcitationKind.Value("EXCITATION_KIND_" + v.upper())
             elif k == "slow" and isinstance(v, str):
                 spec.slow = pb.SlowMode.Value("SLOW_MODE_" + v.upper())
             elif k == "move_axis":
@@ -433,6 +492,38 @@ class Lab:
         m = done.summary.move
         return {"run": done, "samples": samples,
                 "settle_ms": {"stage": m.stage_ms, "reference_model": m.reference_model_ms, "reference": m.reference_ms}}
+
+    def get_identification(self, run=None, modes=2, fit_fc=False, fit_lo_hz=0.0, fit_hi_hz=0.0):
+        """The response and fit of a completed identification run (runs/latest by default)."""
+        req = pb.GetIdentificationRequest(run=self._run_name(run) or "runs/latest", modes=modes, fit_fc=fit_fc,
+                                          fit_lo_hz=fit_lo_hz, fit_hi_hz=fit_hi_hz)
+        return Identification(self._call("GetIdentification", req))
+
+    def identify(self, excitation="multisine", amplitude=None, closed_loop=False, payload=False, f_lo_hz=20.0,
+                 f_hi_hz=2000.0, period=8192, periods=16, settle_periods=1, lines=60, cycles=40, settle_s=0.1,
+                 modes=2, fit_fc=False, timeout=None, progress=None, **fields):
+        """Measures the stage (operator, with the lease): an identification run — the excitation
+        in open loop at the DAC (amplitude in V, default 2) or closed loop as the reference (um,
+        default 0.2) — then its response and the fit of eq. (1). Returns an Identification.
+
+        >>> with lab.lease():                                   # doctest: +SKIP
+        ...     m = lab.identify("multisine", amplitude=2.0)
+        >>> m.f0_hz.value, m.b0                                 # doctest: +SKIP
+        (744.8, Estimate(value=2331310.1, sigma=579.5))
+        >>> lab.design(*m.plant)                                # doctest: +SKIP
+        """
+        if amplitude is None:
+            amplitude = 0.2 if closed_loop else 2.0
+        run = self.start_run("stationary-1", reference="excitation", excitation=excitation, open_loop=not closed_loop,
+                             excitation_amplitude=amplitude, f_lo_hz=f_lo_hz, f_hi_hz=f_hi_hz, excitation_period=period,
+                             excitation_periods=periods, excitation_settle_periods=settle_periods,
+                             excitation_lines=lines, excitation_cycles=cycles, excitation_settle_s=settle_s,
+                             payload_at_start=payload, no_payload_change=True, adapt=False, **fields)
+        done = self.wait(run, timeout=timeout, progress=progress)
+        if done.summary.end != pb.RUN_END_COMPLETED:
+            raise LabError(grpc.StatusCode.ABORTED, "%s ended %s: %s" % (done.name, pb.RunEnd.Name(done.summary.end),
+                                                                        done.summary.reason), "identify")
+        return self.get_identification(done, modes=modes, fit_fc=fit_fc)
 
     def stream_estimates(self, run=None, max_queue=0, axis="x"):
         """The raw stream: EstimateEvent messages until the run ends (each axis has its estimator)."""
