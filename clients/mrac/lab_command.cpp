@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <ctime>
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
@@ -117,7 +118,24 @@ v1::Run wait_run(Client& cl, const LabCommand& c, const std::string& name, std::
   ProgressBar bar("run");
   v1::GetRunRequest req;
   req.set_name(name.empty() ? "runs/current" : name);
+  auto lease_checked = t0;
   for (;;) {
+    // The lease this command's token holds is renewed while it waits (every 2 s, when it has
+    // less than 10 s left): a run that outlasts the lease's ttl is not left without its holder.
+    if (std::chrono::steady_clock::now() - lease_checked > std::chrono::seconds(2)) {
+      lease_checked = std::chrono::steady_clock::now();
+      try {
+        const auto l = cl.call<v1::GetLeaseRequest, v1::Lease>("GetLease", &v1::Lab::Stub::GetLease, {});
+        if (l.held() && !l.lease_id().empty() && l.expires_in_s() < 10.0) {
+          v1::RenewLeaseRequest rn;
+          rn.set_lease_id(l.lease_id());
+          rn.set_ttl_s(30.0);
+          (void)cl.call<v1::RenewLeaseRequest, v1::Lease>("RenewLease", &v1::Lab::Stub::RenewLease, rn);
+        }
+      } catch (const std::exception&) {
+        // (A lease that cannot be renewed is the run's concern, not the wait's: it goes on.)
+      }
+    }
     const auto r = cl.call<v1::GetRunRequest, v1::Run>("GetRun", &v1::Lab::Stub::GetRun, req);
     if (r.has_summary()) return r;
     req.set_name(r.name());
@@ -420,8 +438,15 @@ int cmd_lease(Ctx& x) {
     l = cl.call<v1::GetLeaseRequest, v1::Lease>("GetLease", &v1::Lab::Stub::GetLease, {});
   }
   x.json_or(l, [&] {
-    if (c.lease_acquire->parsed() || c.lease_renew->parsed())
+    if (c.lease_acquire->parsed() || c.lease_renew->parsed()) {
       out << l.lease_id() << "\n";  // the handle for renew and release
+      // Where it is acquired, when it expires (stderr: stdout stays the handle alone, for scripts).
+      const std::time_t until = std::time(nullptr) + static_cast<std::time_t>(std::lround(l.expires_in_s()));
+      char hhmmss[16];
+      std::strftime(hhmmss, sizeof hhmmss, "%H:%M:%S", std::localtime(&until));
+      err << "mrac lab: the lease is held by " << l.holder() << " until " << hhmmss << " (in " << std::lround(l.expires_in_s())
+          << " s); mrac lab lease renew " << l.lease_id() << " extends it, and a command that waits for a run renews it\n";
+    }
     else if (c.lease_break->parsed())
       out << (l.held() ? "broke the lease of " + l.holder() : std::string("no lease was held")) << "\n";
     else

@@ -57,7 +57,7 @@ TEST(Validation, EveryBadInputIsNamedWithItsRangeAndExitsTwo) {
        "loop.guard.max_eror_um: unknown key"},
       {"--config " + yaml("run.yaml", "experiment: {duration: -1}\n") + " --run", "mrac-loop", 2, "experiment.duration_s = -1 s"},
       {"--config " + yaml("ref.yaml", "experiment: {reference: square}\n"), "mrac-estimator", 2,
-       "reference = 'square' is unknown (allowed: triangle, sine, raster, move, table)"},
+       "reference = 'square' is unknown (allowed: triangle, sine, raster, move, table, excitation)"},
       // A payload change asked for at or after the run's end: refused by the services' YAML
       // as by mrac sim (one check, loop::validate_change_time).
       {"--config " + yaml("late.yaml", "experiment: {duration: 10, change_time: 20}\n") + " --run", "mrac-loop", 2,

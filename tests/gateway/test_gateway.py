@@ -601,6 +601,9 @@ class Identification(StackCase):
     recorder = False
     TABLE1 = (2.33e6, 131.0, 21.9e6)  # the twin's stage without the payload
 
+    def tearDown(self):
+        self.release_all()  # a failed check leaves no lease for the next test
+
     def test_python_identifies_the_twin_and_the_fit_is_the_offline_one(self):
         lab = self.stack.lab("op1")
         viewer = self.stack.lab("viewer")
@@ -644,6 +647,8 @@ class Identification(StackCase):
         r = self.stack.mrac("lease", "acquire", "--ttl", "300", who="op2")
         self.assertEqual(r.returncode, 0, r.stderr)
         lease = r.stdout.strip().split()[0]
+        self.assertIn("the lease is held by op2 until ", r.stderr)
+        self.assertIn("(in 300 s)", r.stderr)
         r = self.stack.mrac("ident", "--excitation", "prbs", "--periods", "4", "--out", out, who="op2")
         self.assertEqual(r.returncode, 0, r.stdout + r.stderr)
         self.assertIn("the fit of eq. (1)", r.stdout)
