@@ -227,8 +227,13 @@ FitResult fit_response(const FrequencyResponse& r, const FitOptions& o) {
     qn[3 + 3 * l.modes] = std::log(fi), qn[4 + 3 * l.modes] = std::log(0.02), qn[5 + 3 * l.modes] = k / ln.k_scale;
     if (l.fc) qn[ln.size() - 1] = s.q[l.size() - 1];
     const Solution sn = solve(d, ln, qn, o);
-    const double sigma_lnf = std::sqrt(std::max(0.0, sn.cov(3 + 3 * l.modes, 3 + 3 * l.modes)));
-    if (!(sn.cost < 0.7 * s.cost) || !(sigma_lnf < 0.2)) break;
+    const int a = 3 + 3 * l.modes;
+    const double sigma_lnf = std::sqrt(std::max(0.0, sn.cov(a, a)));
+    const double zeta_i = std::exp(sn.q[a + 1]), k_i = sn.q[a + 2], sigma_k = std::sqrt(std::max(0.0, sn.cov(a + 2, a + 2)));
+    // A mode is kept when it explains the data (30 % less error), its frequency is known within
+    // 20 % and its gain within 50 %, and it is a mode (damped: zeta >= 1e-3, not a spike fitted
+    // on one noisy line).
+    if (!(sn.cost < 0.7 * s.cost) || !(sigma_lnf < 0.2) || !(zeta_i >= 1e-3) || !(sigma_k < 0.5 * std::abs(k_i))) break;
     s = sn, l = ln;
   }
   FitResult out;

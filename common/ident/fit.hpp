@@ -17,8 +17,8 @@
 // when asked, ln fc. Started from the data: f0 at the largest |H|, zeta from the half-power
 // width, the static gain from the lowest lines. Higher modes are tried one at a time where the
 // first fit leaves the largest error above 1.3 f0 (or just above the band when the error rises
-// towards its end) and kept when they lower the weighted error by at least 30 % and their
-// frequency is known within 20 %. The uncertainty: the covariance s^2 (J^T J)^-1 of the
+// towards its end) and kept when they lower the weighted error by at least 30 %, their
+// frequency is known within 20 % and their gain within 50 %, and they are damped (zeta >= 1e-3). The uncertainty: the covariance s^2 (J^T J)^-1 of the
 // parameters, s^2 the weighted error per degree of freedom (so it holds the model's mismatch as
 // well as the noise), one standard deviation, carried to f0, zeta and b0/a0 to first order.
 // Configure time; throws std::invalid_argument (too few lines, a fit that does not converge to a
