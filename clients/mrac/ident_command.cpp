@@ -221,7 +221,7 @@ int run_sweep(IdentCommand& c, const sim::IdentConfig& ic, std::ostream& out) {
   const auto amplitudes = parse_amplitudes(c.sweep);
   std::vector<sim::GainPoint> points;
   try {
-    points = sim::gain_sweep(ic, amplitudes, c.sweep_frequency, c.sweep_cycles);
+    points = sim::gain_sweep(ic, amplitudes, c.sweep_frequency, c.sweep_cycles, c.sweep_settle);
   } catch (const std::invalid_argument& e) {
     throw InputError(e.what());
   }
@@ -324,6 +324,7 @@ void add_ident_command(CLI::App& app, IdentCommand& c) {
   s->add_option("--sweep", c.sweep, "Fig. 4: the gain at --sweep-frequency against these amplitudes (V, ascending, comma-separated)");
   s->add_option("--sweep-frequency", c.sweep_frequency, "the sweep's sine (Hz)")->capture_default_str();
   s->add_option("--sweep-cycles", c.sweep_cycles, "the sweep's measured cycles per amplitude")->capture_default_str();
+  s->add_option("--sweep-settle", c.sweep_settle, "the sweep's settling before them (s: the creep)")->capture_default_str();
   s->add_option("--out", c.out, "write response.csv, ident.json, plant.yaml (mrac design --from) and response.png here");
   s->add_flag("--json", c.json, "print one JSON object");
   s->add_flag("--no-progress", c.no_progress, "no progress bar");

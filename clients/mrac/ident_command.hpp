@@ -35,6 +35,7 @@ struct IdentCommand {
   std::string sweep;                  // amplitudes (V), comma-separated: Fig. 4
   double sweep_frequency = 10.0;
   int sweep_cycles = 10;
+  double sweep_settle = 1.0;
   std::string out;  // a directory
   bool json = false;
   bool no_progress = false;

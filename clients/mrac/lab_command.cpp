@@ -684,6 +684,11 @@ void add_lab_command(CLI::App& app, LabCommand& c) {
   c.ident->add_option("--modes", c.modes, "higher modes tried in the fit")->capture_default_str();
   c.ident->add_flag("--fit-fc", c.fit_fc, "fit the filters' cut-off too");
   c.ident->add_option("--out", c.ident_out, "write response.csv, ident.json and plant.yaml (mrac design --from) here");
+  c.ident->add_option("--sweep", c.sweep, "Fig. 4: the gain at --sweep-frequency against these amplitudes (V, ascending, "
+                                         "comma-separated), a run each");
+  c.ident->add_option("--sweep-frequency", c.sweep_frequency, "the sweep's sine (Hz)")->capture_default_str();
+  c.ident->add_option("--sweep-cycles", c.sweep_cycles, "the sweep's measured cycles per amplitude")->capture_default_str();
+  c.ident->add_option("--sweep-settle", c.sweep_settle, "the sweep's settling before them (s: the creep)")->capture_default_str();
   c.ident->add_option("--wait-timeout", c.wait_s, "give up waiting after this many seconds (0: never)");
   c.wave = l->add_subcommand("wave", "waveform tables played on the stage (operator, with the lease): each axis's "
                                      "table from a file, uploaded, then run");

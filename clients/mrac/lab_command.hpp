@@ -63,6 +63,10 @@ struct LabCommand {
   double exc_amplitude = 0.0, exc_offset = 0.0, f_lo = 20.0, f_hi = 2000.0, exc_settle = 0.1;
   unsigned exc_period = 8192, exc_periods = 16, exc_settle_periods = 1, exc_lines = 60, exc_cycles = 40, modes = 2;
   bool closed_loop = false, fit_fc = false;
+  std::string sweep;  // amplitudes (V): Fig. 4 through the services
+  double sweep_frequency = 10.0;
+  unsigned sweep_cycles = 10;
+  double sweep_settle = 1.0;
 };
 
 void add_lab_command(CLI::App& app, LabCommand& c);

@@ -2,6 +2,7 @@
 // they complete, a point-to-point move with its settling, uploaded waveform tables — each
 // started through StartRun like every run, then waited for and summarised.
 #include <ostream>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -191,13 +192,10 @@ void write_identification(const std::string& dir, const v1::Identification& id) 
 
 // `mrac lab ident`: an identification run (reference EXCITATION) started, waited for, and its
 // response and fit from the gateway (GetIdentification), printed and, with --out, written.
-int stage_ident(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err) {
-  ident::ExcitationKind kind;
-  try {
-    kind = ident::parse_excitation_kind(c.excitation);
-  } catch (const std::invalid_argument& e) {
-    throw Failure{2, e.what()};
-  }
+namespace {
+/// The run of an identification as mrac ident's (sim::identification_run): reference excitation,
+/// no payload change, no adaptation.
+v1::RunSpec ident_spec(const LabCommand& c, ident::ExcitationKind kind) {
   v1::RunSpec s;
   s.set_preset("stationary-1");
   s.set_reference(v1::REFERENCE_EXCITATION);
@@ -216,6 +214,79 @@ int stage_ident(Client& cl, const LabCommand& c, std::ostream& out, std::ostream
   s.set_payload_at_start(c.payload_at_start);
   s.set_no_payload_change(true);
   s.set_adapt(false);
+  return s;
+}
+
+/// Fig. 4 through the services: a stepped sine of one frequency at each amplitude, a run each,
+/// the gain |Y/U| from the gateway's response (as mrac ident --sweep offline).
+int stage_sweep(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err) {
+  std::vector<double> amplitudes;
+  std::stringstream in(c.sweep);
+  for (std::string item; std::getline(in, item, ',');) {
+    char* end = nullptr;
+    const double v = std::strtod(item.c_str(), &end);
+    if (item.empty() || end != item.c_str() + item.size() || !std::isfinite(v) || v <= 0.0 || v > 200.0 ||
+        (!amplitudes.empty() && v <= amplitudes.back()))
+      throw Failure{2, "--sweep: '" + item + "' is not an amplitude in (0, 200] V above the one before it"};
+    amplitudes.push_back(v);
+  }
+  if (amplitudes.size() < 2) throw Failure{2, "--sweep '" + c.sweep + "': at least two amplitudes, ascending (V)"};
+  LabCommand one = c;
+  one.closed_loop = false;
+  one.f_lo = c.sweep_frequency;
+  one.f_hi = c.sweep_frequency * (1.0 + 1e-9);
+  one.exc_lines = 1;
+  one.exc_cycles = c.sweep_cycles;
+  one.exc_settle = c.sweep_settle;
+  std::vector<std::pair<double, v1::Identification>> got;
+  for (double a : amplitudes) {
+    one.exc_amplitude = a;
+    const auto r = start_run(cl, one, ident_spec(one, ident::ExcitationKind::kSine));
+    err << "started " << r.name() << ": " << c.sweep_frequency << " Hz sine of " << a << " V\n";
+    const auto done = wait_run(cl, one, r.name(), err);
+    if (run_exit(done) != 0) {
+      print_or_json(c, out, done);
+      return run_exit(done);
+    }
+    v1::GetIdentificationRequest q;
+    q.set_run(done.name());
+    q.set_response_only(true);
+    got.emplace_back(a, cl.call<v1::GetIdentificationRequest, v1::Identification>("GetIdentification",
+                                                                                  &v1::Lab::Stub::GetIdentification, q));
+    if (got.back().second.f_hz_size() != 1) throw Failure{1, done.name() + ": its response has no line at " + std::to_string(c.sweep_frequency) + " Hz"};
+  }
+  const double g0 = std::hypot(got.front().second.re(0), got.front().second.im(0));
+  if (c.json) {
+    out << "{\"frequency_hz\": " << c.sweep_frequency << ", \"points\": [";
+    for (std::size_t i = 0; i < got.size(); ++i) {
+      const double g = std::hypot(got[i].second.re(0), got[i].second.im(0));
+      out << (i ? ", " : "") << std::setprecision(17) << "{\"run\": \"" << got[i].second.run() << "\", \"amplitude_v\": " << got[i].first
+          << ", \"gain_um_per_v\": " << g << ", \"relative_change\": " << g / g0 - 1.0 << ", \"coherence\": " << got[i].second.coherence(0) << "}";
+    }
+    out << "]}\n";
+    return 0;
+  }
+  out << "the gain at " << c.sweep_frequency << " Hz against the amplitude (open loop, through the services)\n"
+      << "  amplitude (V)   gain (um/V)   change   coherence   run\n";
+  for (const auto& [a, id] : got) {
+    const double g = std::hypot(id.re(0), id.im(0));
+    out << "  " << std::setw(13) << a << std::setw(14) << std::setprecision(6) << g << std::setw(8) << std::fixed << std::setprecision(3)
+        << 100 * (g / g0 - 1.0) << " %" << std::setw(11) << std::setprecision(5) << id.coherence(0) << std::defaultfloat << "   "
+        << id.run() << "\n";
+  }
+  return 0;
+}
+}  // namespace
+
+int stage_ident(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err) {
+  if (!c.sweep.empty()) return stage_sweep(cl, c, out, err);
+  ident::ExcitationKind kind;
+  try {
+    kind = ident::parse_excitation_kind(c.excitation);
+  } catch (const std::invalid_argument& e) {
+    throw Failure{2, e.what()};
+  }
+  const v1::RunSpec s = ident_spec(c, kind);
   const auto r = start_run(cl, c, s);
   err << "started " << r.name() << ": " << c.excitation << ", " << s.excitation_amplitude()
       << (c.closed_loop ? " um reference (closed loop)" : " V at the DAC (open loop)") << " in [" << c.f_lo << ", " << c.f_hi << "] Hz\n";

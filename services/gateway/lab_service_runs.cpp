@@ -737,7 +737,6 @@ Status LabService::GetIdentification(grpc::ServerContext* ctx, const v1::GetIden
   auto done = heavy_.submit([&] {
     const ident::Excitation x = ident::make_excitation(xs);
     const ident::FrequencyResponse fr = ident::estimate_response(x, data->u, data->y);
-    const ident::FitResult f = ident::fit_response(fr, fo);
     resp->set_run(lab::run_name(id));
     resp->set_excitation(static_cast<v1::ExcitationKind>(config::wire_number(spec.excitation.kind)));
     resp->set_open_loop(spec.open_loop);
@@ -750,6 +749,10 @@ Status LabService::GetIdentification(grpc::ServerContext* ctx, const v1::GetIden
       resp->add_coherence(fr.coherence[j]);
     }
     resp->set_averages(static_cast<std::uint32_t>(fr.averages));
+    resp->set_fs_hz(fo.fs);
+    if (req->response_only()) return;
+    const ident::FitResult f = ident::fit_response(fr, fo);
+    resp->set_fitted(true);
     to_proto(f.b0, resp->mutable_b0());
     to_proto(f.a1, resp->mutable_a1());
     to_proto(f.a0, resp->mutable_a0());
@@ -758,7 +761,6 @@ Status LabService::GetIdentification(grpc::ServerContext* ctx, const v1::GetIden
     to_proto(f.dc_gain, resp->mutable_dc_gain_um_per_v());
     if (f.fc_hz) to_proto(*f.fc_hz, resp->mutable_fc_hz());
     resp->set_fc_used_hz(f.model.fc_hz);
-    resp->set_fs_hz(f.model.fs);
     for (const auto& m : f.modes) {
       auto* p = resp->add_modes();
       to_proto(m.f_hz, p->mutable_f_hz());

@@ -642,6 +642,22 @@ class Identification(StackCase):
         code, details = code_of(lambda: viewer.get_identification("runs/x"))
         self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT)
 
+    def test_the_gain_sweep_through_the_gateway_is_the_offline_one(self):
+        lab = self.stack.lab("op1")
+        with lab.lease(ttl_s=60):
+            pts = lab.gain_sweep([0.3, 3, 30], cycles=4, settle_s=0.3)
+        sys.stderr.write("[test] Fig. 4 through the gateway: %s\n" % ", ".join(
+            "%g V %+.2f %%" % (p.amplitude_v, 100 * p.relative_change) for p in pts))
+        self.assertEqual(pts[0].relative_change, 0.0)
+        self.assertGreater(pts[2].relative_change, pts[1].relative_change)
+        self.assertGreater(pts[2].relative_change, 0.2)  # the twin's play operators at 30 V: +27.5 %
+        # The same runs offline (mrac ident --sweep of the stack's configuration): equal gains.
+        off = json.loads(subprocess.run(
+            [os.path.join(BIN, "mrac"), "ident", "--config", self.stack.config, "--sweep", "0.3,3,30", "--sweep-cycles", "4",
+             "--sweep-settle", "0.3", "--json"], env=self.stack.env, capture_output=True, text=True, check=True,
+            timeout=300).stdout)
+        self.assertEqual([p["gain_um_per_v"] for p in off["points"]], [p.gain_um_per_v for p in pts])
+
     def test_mrac_lab_ident_writes_a_plant_that_mrac_design_takes(self):
         out = os.path.join(self.stack.dir, "ident-out")
         r = self.stack.mrac("lease", "acquire", "--ttl", "300", who="op2")
@@ -658,6 +674,9 @@ class Identification(StackCase):
                            env=self.stack.env, capture_output=True, text=True, timeout=120)
         self.assertEqual(d.returncode, 0, d.stderr)
         self.assertLess(abs(json.loads(d.stdout)["plant"]["b0"] / self.TABLE1[0] - 1), 0.02)
+        r = self.stack.mrac("ident", "--sweep", "0.3,3", "--sweep-cycles", "4", "--sweep-settle", "0.3", who="op2")
+        self.assertEqual(r.returncode, 0, r.stdout + r.stderr)
+        self.assertIn("the gain at 10 Hz against the amplitude", r.stdout)
         r = self.stack.mrac("ident", "--excitation", "pink", who="op2")
         self.assertEqual(r.returncode, 2)
         self.assertIn("excitation 'pink'", r.stderr)

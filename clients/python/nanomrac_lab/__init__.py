@@ -14,6 +14,6 @@
 Debian's python3-grpcio, python3-protobuf and python3-numpy; the message classes are
 generated at build time (build/python, or $NANOMRAC_PYTHON_STUBS). docs/gateway.md.
 """
-from .client import Estimate, Identification, Lab, LabError, Mode, load_stubs
+from .client import Estimate, GainPoint, Identification, Lab, LabError, Mode, load_stubs
 
-__all__ = ["Estimate", "Identification", "Lab", "LabError", "Mode", "load_stubs"]
+__all__ = ["Estimate", "GainPoint", "Identification", "Lab", "LabError", "Mode", "load_stubs"]

@@ -79,6 +79,8 @@ _RUN_FIELDS = {"reference", "amplitude_um", "fr_hz", "duration_s", "payload_at_s
 Estimate = collections.namedtuple("Estimate", "value sigma")
 Estimate.__doc__ = "A fitted value and its uncertainty (one standard deviation)."
 Mode = collections.namedtuple("Mode", "f_hz zeta gain_um_per_v")
+GainPoint = collections.namedtuple("GainPoint", "amplitude_v gain_um_per_v relative_change coherence run")
+GainPoint.__doc__ = "A point of Fig. 4's sweep: the gain at the sweep's frequency at one amplitude (V)."
 Mode.__doc__ = "A higher vibration mode the fit found (each an Estimate)."
 
 
@@ -524,6 +526,33 @@ class Lab:
             raise LabError(grpc.StatusCode.ABORTED, "%s ended %s: %s" % (done.name, pb.RunEnd.Name(done.summary.end),
                                                                         done.summary.reason), "identify")
         return self.get_identification(done, modes=modes, fit_fc=fit_fc)
+
+    def gain_sweep(self, amplitudes_v, f_hz=10.0, cycles=10, settle_s=1.0, timeout=None):
+        """Fig. 4 (operator, with the lease): an open-loop sine of f_hz at each amplitude (V at the
+        DAC, ascending), a run each, and the gain |Y/U| there; a list of GainPoint, the change
+        against the first amplitude.
+
+        >>> with lab.lease():                                   # doctest: +SKIP
+        ...     pts = lab.gain_sweep([0.1, 1, 10])
+        >>> [round(p.relative_change, 3) for p in pts]          # doctest: +SKIP
+        [0.0, 0.007, 0.101]
+        """
+        amplitudes_v = [float(a) for a in amplitudes_v]
+        if len(amplitudes_v) < 2 or any(b <= a for a, b in zip(amplitudes_v, amplitudes_v[1:])) or amplitudes_v[0] <= 0:
+            raise ValueError("gain_sweep: at least two amplitudes > 0, ascending (V): %r" % (amplitudes_v,))
+        got = []
+        for a in amplitudes_v:
+            run = self.start_run("stationary-1", reference="excitation", excitation="sine", open_loop=True,
+                                 excitation_amplitude=a, f_lo_hz=f_hz, f_hi_hz=f_hz * (1.0 + 1e-9), excitation_lines=1,
+                                 excitation_cycles=cycles, excitation_settle_s=settle_s, no_payload_change=True, adapt=False)
+            done = self.wait(run, timeout=timeout)
+            if done.summary.end != pb.RUN_END_COMPLETED:
+                raise LabError(grpc.StatusCode.ABORTED, "%s ended %s: %s" % (done.name, pb.RunEnd.Name(done.summary.end),
+                                                                            done.summary.reason), "gain_sweep")
+            m = self._call("GetIdentification", pb.GetIdentificationRequest(run=done.name, response_only=True))
+            got.append((a, abs(complex(m.re[0], m.im[0])), m.coherence[0], done.name))
+        g0 = got[0][1]
+        return [GainPoint(a, g, g / g0 - 1.0, c, r) for a, g, c, r in got]
 
     def stream_estimates(self, run=None, max_queue=0, axis="x"):
         """The raw stream: EstimateEvent messages until the run ends (each axis has its estimator)."""
