@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include <cctype>
 #include <cerrno>
 #include <chrono>
 #include <cmath>
@@ -83,8 +84,18 @@ namespace labcli {
 
 void print_run(std::ostream& out, const v1::Run& r) {
   out << std::setprecision(6);
-  out << r.name() << ": " << (r.active() ? "active" : end_name(r.summary().end())) << ", preset " << r.spec().preset()
-      << ", duration " << r.spec().duration_s() << " s, config " << r.config_id() << "\n";
+  out << r.name() << ": " << (r.active() ? "active" : end_name(r.summary().end()));
+  if (r.spec().reference() == v1::REFERENCE_EXCITATION) {
+    // An identification run: its excitation, not a preset's duration it does not use.
+    std::string kind = v1::ExcitationKind_Name(r.spec().excitation());
+    kind = kind.rfind("EXCITATION_KIND_", 0) == 0 ? kind.substr(16) : kind;
+    for (char& ch : kind) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+    out << ", identification: " << (kind == "unspecified" ? "multisine" : kind) << " of " << r.spec().excitation_amplitude()
+        << (r.spec().open_loop() ? " V at the DAC (open loop)" : " um reference (closed loop)") << " in [" << r.spec().f_lo_hz() << ", "
+        << r.spec().f_hi_hz() << "] Hz, config " << r.config_id() << " (mrac lab ident, GetIdentification)\n";
+  } else {
+    out << ", preset " << r.spec().preset() << ", duration " << r.spec().duration_s() << " s, config " << r.config_id() << "\n";
+  }
   if (r.has_summary()) {
     const auto& s = r.summary();
     out << "  " << s.samples() << " samples; RMSE over the " << s.window() << " " << s.rmse_um() << " um ("

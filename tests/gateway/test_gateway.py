@@ -670,6 +670,8 @@ class Identification(StackCase):
         self.assertIn("the fit of eq. (1)", r.stdout)
         for f in ("response.csv", "ident.json", "plant.yaml"):
             self.assertTrue(os.path.exists(os.path.join(out, f)), f)
+        r = self.stack.mrac("run", "show", who="viewer")
+        self.assertIn(": completed, identification: prbs of 2 V at the DAC (open loop) in [20, 2000] Hz", r.stdout)
         d = subprocess.run([os.path.join(BIN, "mrac"), "design", "--json", "--from", os.path.join(out, "plant.yaml")],
                            env=self.stack.env, capture_output=True, text=True, timeout=120)
         self.assertEqual(d.returncode, 0, d.stderr)
