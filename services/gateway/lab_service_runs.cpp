@@ -778,6 +778,8 @@ Status LabService::GetIdentification(grpc::ServerContext* ctx, const v1::GetIden
     done->get();
   } catch (const std::invalid_argument& e) {
     return precondition(lab::run_name(id) + ": " + e.what());
+  } catch (const std::exception& e) {
+    return {StatusCode::INTERNAL, lab::run_name(id) + ": its identification failed: " + e.what()};
   }
   return Status::OK;
 }
