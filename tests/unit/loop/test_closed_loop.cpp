@@ -2,6 +2,8 @@
 // the theta_c gate's verdicts, tracking metrics against closed forms, run specs.
 #include <cmath>
 #include <limits>
+#include <memory>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -23,6 +25,46 @@ nl::ThetaUpdate update_for(const nc::PlantParameters& p, std::uint64_t seq, std:
   return {seq, valid_from, 0, nc::to_scaled(t, m.omega_n())};
 }
 }  // namespace
+
+// An identification run's core (ident/excitation.hpp): open loop the DAC's u is the excitation
+// itself and y_m = y (the guard's tracking bound never trips), closed loop the excitation is
+// the reference; both without allocating, the last sample held after the excitation's end.
+TEST(ClosedLoop, AnExcitationPlaysOpenOrClosedLoopWithoutAllocating) {
+  const auto x = std::make_shared<const std::vector<double>>(std::vector<double>{0.5, -0.25, 1.0, 0.125});
+  for (const bool open : {true, false}) {
+    nl::CoreConfig c;
+    c.run = nl::preset("stationary-1");
+    c.run.reference = nl::ReferenceKind::kExcitation;
+    c.excitation = x;
+    c.open_loop = open;
+    nl::ClosedLoop core(c, nc::table1::kWithoutPayload);
+    nl::LoopSample s;
+    std::size_t allocs = 0;
+    std::vector<double> r(6), u(6), ym(6);
+    {
+      nanomrac::testing::ScopedAllocCount count;
+      for (std::uint64_t k = 0; k < 6; ++k) {
+        if (core.tick(k, 0.01 * static_cast<double>(k), s) != nl::TickResult::kOk) break;
+        r[k] = s.r, u[k] = s.u, ym[k] = s.ym;
+      }
+      allocs = count.count();
+    }
+    EXPECT_EQ(allocs, 0u) << "heap allocations in ClosedLoop::tick (open loop " << open << ")";
+    for (std::uint64_t k = 0; k < 6; ++k) EXPECT_EQ(r[k], (*x)[std::min<std::size_t>(k, 3)]) << k;
+    if (open) {
+      for (std::uint64_t k = 0; k < 6; ++k) {
+        EXPECT_EQ(u[k], r[k]) << "open loop: u is the excitation";
+        EXPECT_EQ(ym[k], 0.01 * static_cast<double>(k)) << "open loop: y_m = y";
+      }
+    } else {
+      EXPECT_NE(u[1], r[1]) << "closed loop: u is the law's";
+    }
+  }
+  nl::CoreConfig bad;
+  bad.run = nl::preset("stationary-1");
+  bad.open_loop = true;
+  EXPECT_THROW(nl::ClosedLoop(bad, nc::table1::kWithoutPayload), std::invalid_argument);
+}
 
 TEST(ClosedLoop, AppliesThetaAtValidFromWithoutAllocating) {
   nl::CoreConfig c;
