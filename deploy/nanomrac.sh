@@ -46,8 +46,9 @@ PACKAGES=(
 # unless an npm is there already: a Node.js distribution's own) for the pinned JavaScript
 # packages of the tests (tests/support/mcap_reader: a standard MCAP reader; web_panel:
 # puppeteer-core), Debian's Chromium, the browser the web panel's test opens it in, and zsh,
-# which the CLI's completion test loads `mrac completion zsh` in.
-TEST_PACKAGES=(nodejs chromium zsh)
+# which the CLI's completion test loads `mrac completion zsh` in, and pandas, the Python client's
+# DataFrames (optional for a user: the arrays need only numpy).
+TEST_PACKAGES=(nodejs chromium zsh python3-pandas)
 command -v npm >/dev/null || TEST_PACKAGES+=(npm)
 # The container deployment (deploy/compose.sh, the compose test): Debian's Docker engine,
 # docker-compose 1.29 and debootstrap for the local base image (no Docker Hub needed).

@@ -630,6 +630,24 @@ class Identification(StackCase):
         self.assertEqual(off["fit"]["f0_hz"]["value"], m.f0_hz.value)
         again = viewer.get_identification(m.run)  # a viewer may read it
         self.assertEqual(again.b0, m.b0)
+        # Samples and estimates with their time axis in seconds and their units.
+        s = viewer.samples(m.run)
+        self.assertEqual(s["fs_hz"], 40000.0)
+        self.assertEqual(len(s["t_s"]), m.samples)
+        self.assertEqual(s["t_s"][-1], (m.samples - 1) / 40000.0)
+        self.assertEqual((s["units"]["t_s"], s["units"]["y"], s["units"]["u"]), ("s", "um", "V"))
+        est = viewer.estimates(m.run)
+        self.assertGreater(len(est["t_s"]), 0)
+        self.assertEqual(est["units"]["b0"], "um/(s^2 V)")
+        try:
+            import pandas  # noqa: F401
+        except ImportError:
+            pandas = None
+        if pandas is not None:
+            f = viewer.samples(m.run, as_frame=True)
+            self.assertEqual(list(f.columns), ["k", "r_um", "y_m_um", "y_um", "u_V"])
+            self.assertEqual(f.index.name, "t_s")
+            self.assertEqual(list(m.frame().columns), ["f_hz", "magnitude_db", "phase_deg", "coherence", "h"])
         # Not an identification run, or one still running: refused with the reason.
         with lab.lease(ttl_s=60):
             run = lab.start_run("stationary-1", duration_s=0.2)

@@ -343,13 +343,38 @@ class Lab:
         except grpc.RpcError as e:
             raise LabError(e.code(), e.details(), "StreamSamples") from None
 
-    def samples(self, run=None, decimate=1, axis="x"):
-        """All samples of a run's axis (x, or y: a raster's slow axis) as numpy arrays k, r, y_m,
-        y, u (um, V), plus 'gaps' (a list of Gap messages) and 'summary'. Blocks until the run
-        ends. Example: ``lab.samples("runs/3", axis="y")["r"]`` is a scan's staircase."""
+    SAMPLE_UNITS = {"k": "", "t_s": "s", "r": "um", "y_m": "um", "y": "um", "u": "V"}
+    ESTIMATE_UNITS = {"k": "", "t_s": "s", "b0": "um/(s^2 V)", "a1": "1/s", "a0": "1/s^2", "normalised_error": ""}
+
+    def _time_axis(self, out, run_id):
+        """t_s = k / fs of the run (Run.fs), fs_hz, and the columns' units."""
         np = _numpy()
-        ks, cols, gaps, summary = [], {c: [] for c in ("r", "y_m", "y", "u")}, [], None
+        fs = self.get_run(run_id).fs if run_id else 0.0
+        out["fs_hz"] = fs
+        out["t_s"] = out["k"].astype(float) / fs if fs > 0 else np.full(len(out["k"]), np.nan)
+
+    @staticmethod
+    def _frame(out, units):
+        """A pandas DataFrame indexed by t_s, its columns named with their units (r_um, u_V, ...)."""
+        import pandas
+        cols = {(c + "_" + u.replace("/", "_per_").replace("^", "").replace("(", "").replace(")", "").replace(" ", "_")
+                 if u else c): out[c] for c, u in units.items() if c != "t_s"}
+        return pandas.DataFrame(cols, index=pandas.Index(out["t_s"], name="t_s"))
+
+    def samples(self, run=None, decimate=1, axis="x", as_frame=False):
+        """All samples of a run's axis (x, or y: a raster's slow axis) as numpy arrays k, t_s (s:
+        k / the run's fs), r, y_m, y (um), u (V), plus 'fs_hz', 'units' (each column's),
+        'gaps' (a list of Gap messages) and 'summary'. Blocks until the run ends. as_frame=True:
+        a pandas DataFrame indexed by t_s instead (columns r_um, y_m_um, y_um, u_V, k).
+
+        >>> s = lab.samples("runs/3", axis="y")     # doctest: +SKIP
+        >>> s["t_s"][-1], s["units"]["y"]            # doctest: +SKIP
+        (1.0, 'um')
+        """
+        np = _numpy()
+        ks, cols, gaps, summary, run_id = [], {c: [] for c in ("r", "y_m", "y", "u")}, [], None, 0
         for b in self.stream_samples(run, decimate, axis=axis):
+            run_id = run_id or b.run_id
             if b.HasField("gap"):
                 gaps.append(b.gap)
             if len(b.r):
@@ -362,8 +387,10 @@ class Lab:
         out = {"k": np.concatenate(ks) if ks else np.zeros(0, dtype=np.uint64)}
         for c, v in cols.items():
             out[c] = np.concatenate(v) if v else np.zeros(0)
+        self._time_axis(out, run_id)
+        out["units"] = dict(self.SAMPLE_UNITS)
         out["gaps"], out["summary"] = gaps, summary
-        return out
+        return self._frame(out, self.SAMPLE_UNITS) if as_frame else out
 
     # ---------------------------------------------------------------- scans
     def start_scan(self, line_rate_hz=50.0, range_um=6.0, lines=256, pixels=256, frames=1, turnaround=0.1,
@@ -563,12 +590,19 @@ class Lab:
         except grpc.RpcError as e:
             raise LabError(e.code(), e.details(), "StreamEstimates") from None
 
-    def estimates(self, run=None, axis="x"):
-        """The estimates of a run's axis as numpy arrays k, b0, a1, a0, normalised_error, and the
-        theta_c updates as theta_valid_from, theta_sequence; 'gaps'. Blocks until the run ends."""
+    def estimates(self, run=None, axis="x", as_frame=False):
+        """The estimates of a run's axis as numpy arrays k, t_s (s), b0, a1, a0, normalised_error,
+        and the theta_c updates as theta_valid_from, theta_sequence; 'fs_hz', 'units', 'gaps'.
+        Blocks until the run ends. as_frame=True: a pandas DataFrame of the estimates indexed by t_s.
+
+        >>> e = lab.estimates("runs/3")              # doctest: +SKIP
+        >>> e["b0"][-1], e["units"]["b0"]             # doctest: +SKIP
+        (2330000.0, 'um/(s^2 V)')
+        """
         np = _numpy()
-        k, b0, a1, a0, ne, tv, ts, gaps = [], [], [], [], [], [], [], []
+        k, b0, a1, a0, ne, tv, ts, gaps, run_id = [], [], [], [], [], [], [], [], 0
         for e in self.stream_estimates(run, axis=axis):
+            run_id = run_id or e.run_id
             if e.HasField("gap"):
                 gaps.append(e.gap)
             if e.HasField("estimate"):
@@ -578,9 +612,11 @@ class Lab:
                 tv.append(e.theta.valid_from), ts.append(e.theta.sequence)
             if e.end_of_run:
                 break
-        return {"k": np.array(k, dtype=np.uint64), "b0": np.array(b0), "a1": np.array(a1), "a0": np.array(a0),
-                "normalised_error": np.array(ne), "theta_valid_from": np.array(tv, dtype=np.uint64),
-                "theta_sequence": np.array(ts, dtype=np.uint64), "gaps": gaps}
+        out = {"k": np.array(k, dtype=np.uint64), "b0": np.array(b0), "a1": np.array(a1), "a0": np.array(a0),
+               "normalised_error": np.array(ne), "theta_valid_from": np.array(tv, dtype=np.uint64),
+               "theta_sequence": np.array(ts, dtype=np.uint64), "gaps": gaps, "units": dict(self.ESTIMATE_UNITS)}
+        self._time_axis(out, run_id)
+        return self._frame(out, self.ESTIMATE_UNITS) if as_frame else out
 
     # ---------------------------------------------------------------- recordings
     @staticmethod
