@@ -349,7 +349,10 @@ class Lab:
     def _time_axis(self, out, run_id):
         """t_s = k / fs of the run (Run.fs), fs_hz, and the columns' units."""
         np = _numpy()
-        fs = self.get_run(run_id).fs if run_id else 0.0
+        try:
+            fs = self.get_run(run_id).fs if run_id else 0.0
+        except LabError:  # a run the gateway no longer keeps: the samples without a time axis
+            fs = 0.0
         out["fs_hz"] = fs
         out["t_s"] = out["k"].astype(float) / fs if fs > 0 else np.full(len(out["k"]), np.nan)
 
