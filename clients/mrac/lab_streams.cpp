@@ -46,11 +46,22 @@ int samples_csv(Client& cl, const LabCommand& c, std::ostream& out, std::ostream
   auto reader = cl.stub().StreamSamples(&ctx, req);
   f << "k,t_s,r_um,y_m_um,y_um,u_v\n" << std::setprecision(17);
   v1::SampleBatch b;
-  std::uint64_t n = 0, gaps = 0, lost = 0;
+  std::uint64_t n = 0, gaps = 0, lost = 0, total = 0;  // total: the run's samples (0: until stopped, or unknown)
   double fs = 0;  // the run's, from its first batch
   bool ended = false;
+  ProgressBar bar("samples");
   while (reader->Read(&b)) {
-    if (fs == 0 && b.run_id() != 0) fs = run_fs(cl, b.run_id());
+    if (fs == 0 && b.run_id() != 0) {
+      fs = run_fs(cl, b.run_id());
+      v1::GetRunRequest rq;
+      rq.set_name(lab::run_name(b.run_id()));
+      try {
+        const auto r = cl.call<v1::GetRunRequest, v1::Run>("GetRun", &v1::Lab::Stub::GetRun, rq);
+        total = lab::from_proto(r.spec(), "spec").samples(fs);
+      } catch (const std::exception&) {
+        total = 0;  // no progress, the samples all the same
+      }
+    }
     if (b.has_gap()) {
       ++gaps;
       lost += b.gap().samples();
@@ -63,6 +74,9 @@ int samples_csv(Client& cl, const LabCommand& c, std::ostream& out, std::ostream
         << '\n';
       ++n;
     }
+    if (total > 0 && b.r_size() > 0)
+      bar.update(static_cast<std::size_t>(std::min<std::uint64_t>(b.first_k() + static_cast<std::uint64_t>(b.r_size()) * b.stride(), total)),
+                 static_cast<std::size_t>(total));
     if (b.end_of_run()) {
       ended = true;
       break;
