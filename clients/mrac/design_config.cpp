@@ -1,6 +1,9 @@
 #include "design_config.hpp"
 
+#include <cerrno>
+#include <cstdlib>
 #include <fstream>
+#include <limits>
 #include <set>
 
 #include <nlohmann/json.hpp>
@@ -88,6 +91,16 @@ void load_ident_result(const std::string& path, DesignInputs& in) {
   in.plant.a1 = value("a1");
   in.plant.a0 = value("a0");
   if (fit.contains("fc_used_hz") && fit["fc_used_hz"].is_number()) in.fc_hz = fit["fc_used_hz"].get<double>();
+}
+
+std::uint64_t parse_u64(const std::string& flag, const std::string& s) {
+  const std::string range = " is not an integer in [0, " + std::to_string(std::numeric_limits<std::uint64_t>::max()) + "]";
+  if (s.empty() || s.size() > 20 || s.find_first_not_of("0123456789") != std::string::npos)
+    throw InputError(flag + " = '" + s.substr(0, 40) + "'" + range);
+  errno = 0;
+  const unsigned long long v = std::strtoull(s.c_str(), nullptr, 10);
+  if (errno == ERANGE) throw InputError(flag + " = '" + s + "'" + range);
+  return v;
 }
 
 void validate(const DesignInputs& in) {

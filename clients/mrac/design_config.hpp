@@ -51,6 +51,10 @@ void load_design_yaml(const std::string& path, DesignInputs& in);
 /// (unreadable, not an ident result, a missing value).
 void load_ident_result(const std::string& path, DesignInputs& in);
 
+/// A flag's value as any std::uint64_t (a seed): digits only, so that "-1" is refused rather
+/// than wrapped to 2^64 - 1. Throws InputError naming the flag and the range.
+std::uint64_t parse_u64(const std::string& flag, const std::string& value);
+
 /// Validates everything (plant, spec, uncertainty); throws InputError.
 void validate(const DesignInputs& in);
 

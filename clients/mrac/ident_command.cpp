@@ -27,30 +27,6 @@ constexpr double kPi = 3.14159265358979323846;
 
 json est(const ident::Estimate& e) { return {{"value", e.value}, {"sigma", e.sigma}}; }
 
-std::uint64_t parse_u64(const std::string& flag, const std::string& s) {
-  const std::string range = " is not an integer in [0, " + std::to_string(std::numeric_limits<std::uint64_t>::max()) + "]";
-  if (s.empty() || s.size() > 20 || s.find_first_not_of("0123456789") != std::string::npos)
-    throw InputError(flag + " = '" + s.substr(0, 40) + "'" + range);
-  errno = 0;
-  const unsigned long long v = std::strtoull(s.c_str(), nullptr, 10);
-  if (errno == ERANGE) throw InputError(flag + " = '" + s + "'" + range);
-  return v;
-}
-
-std::vector<double> parse_amplitudes(const std::string& s) {
-  std::vector<double> a;
-  std::stringstream in(s);
-  std::string item;
-  while (std::getline(in, item, ',')) {
-    char* end = nullptr;
-    const double v = std::strtod(item.c_str(), &end);
-    if (item.empty() || end != item.c_str() + item.size() || !std::isfinite(v) || v <= 0.0 || v > 200.0)
-      throw InputError("--sweep: '" + item + "' is not an amplitude in (0, 200] V");
-    a.push_back(v);
-  }
-  if (a.size() < 2) throw InputError("--sweep '" + s + "': at least two amplitudes, ascending (V), e.g. 0.1,1,10,100");
-  return a;
-}
 
 double db(std::complex<double> h) { return 20.0 * std::log10(std::abs(h)); }
 
@@ -218,7 +194,7 @@ void write_files(const std::string& dir, const sim::IdentConfig& c, const sim::I
 }
 
 int run_sweep(IdentCommand& c, const sim::IdentConfig& ic, std::ostream& out) {
-  const auto amplitudes = parse_amplitudes(c.sweep);
+  const auto amplitudes = parse_sweep_amplitudes(c.sweep);
   std::vector<sim::GainPoint> points;
   try {
     points = sim::gain_sweep(ic, amplitudes, c.sweep_frequency, c.sweep_cycles, c.sweep_settle);
@@ -269,6 +245,21 @@ int run_sweep(IdentCommand& c, const sim::IdentConfig& ic, std::ostream& out) {
 }
 
 }  // namespace
+
+std::vector<double> parse_sweep_amplitudes(const std::string& s) {
+  std::vector<double> a;
+  std::stringstream in(s);
+  std::string item;
+  while (std::getline(in, item, ',')) {
+    char* end = nullptr;
+    const double v = std::strtod(item.c_str(), &end);
+    if (item.empty() || end != item.c_str() + item.size() || !std::isfinite(v) || v <= 0.0 || v > 200.0)
+      throw InputError("--sweep: '" + item + "' is not an amplitude in (0, 200] V");
+    a.push_back(v);
+  }
+  if (a.size() < 2) throw InputError("--sweep '" + s + "': at least two amplitudes, ascending (V), e.g. 0.1,1,10,100");
+  return a;
+}
 
 std::vector<double> unwrapped_deg(const std::vector<std::complex<double>>& h) {
   std::vector<double> p;

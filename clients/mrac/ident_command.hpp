@@ -47,6 +47,9 @@ void add_ident_command(CLI::App& app, IdentCommand& cmd);
 /// plant.yaml: mrac design's own layout (design_config.hpp) of the fit, with `what` (the
 /// measurement) and the uncertainties as comments: `mrac design --from PATH`.
 void write_plant_yaml(const std::string& path, const ident::FitResult& fit, const std::string& what);
+/// --sweep's amplitudes (V, comma-separated, each in (0, 200], at least two); throws InputError
+/// naming the bad one. (Their order is sim::gain_sweep's to check.)
+std::vector<double> parse_sweep_amplitudes(const std::string& list);
 /// Unwrapped phase (deg) along ascending frequency.
 std::vector<double> unwrapped_deg(const std::vector<std::complex<double>>& h);
 int run_ident(IdentCommand& cmd, std::ostream& out, std::ostream& err);

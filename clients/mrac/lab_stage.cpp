@@ -2,7 +2,6 @@
 // they complete, a point-to-point move with its settling, uploaded waveform tables — each
 // started through StartRun like every run, then waited for and summarised.
 #include <ostream>
-#include <sstream>
 #include <string>
 #include <vector>
 
@@ -19,6 +18,7 @@
 #include "ident_command.hpp"
 #include "lab_client.hpp"
 #include "scan_command.hpp"
+#include "sim/ident.hpp"
 
 namespace nanomrac::cli::labcli {
 
@@ -193,57 +193,48 @@ void write_identification(const std::string& dir, const v1::Identification& id) 
 // `mrac lab ident`: an identification run (reference EXCITATION) started, waited for, and its
 // response and fit from the gateway (GetIdentification), printed and, with --out, written.
 namespace {
-/// The run of an identification as mrac ident's (sim::identification_run): reference excitation,
-/// no payload change, no adaptation.
-v1::RunSpec ident_spec(const LabCommand& c, ident::ExcitationKind kind) {
-  v1::RunSpec s;
-  s.set_preset("stationary-1");
-  s.set_reference(v1::REFERENCE_EXCITATION);
-  s.set_excitation(static_cast<v1::ExcitationKind>(config::wire_number(kind)));
-  s.set_open_loop(!c.closed_loop);
-  s.set_excitation_amplitude(c.exc_amplitude > 0.0 ? c.exc_amplitude : c.closed_loop ? 0.2 : 2.0);
-  s.set_excitation_offset(c.exc_offset);
-  s.set_f_lo_hz(c.f_lo);
-  s.set_f_hi_hz(c.f_hi);
-  s.set_excitation_period(c.exc_period);
-  s.set_excitation_periods(c.exc_periods);
-  s.set_excitation_settle_periods(c.exc_settle_periods);
-  s.set_excitation_lines(c.exc_lines);
-  s.set_excitation_cycles(c.exc_cycles);
-  s.set_excitation_settle_s(c.exc_settle);
-  s.set_payload_at_start(c.payload_at_start);
-  s.set_no_payload_change(true);
-  s.set_adapt(false);
-  return s;
+/// The run of an identification: mrac ident's own (sim::identification_run) of these flags, on the
+/// wire as lab::to_proto writes every run key; the gateway's configuration does the rest.
+sim::IdentConfig ident_config(const LabCommand& c, ident::ExcitationKind kind) {
+  sim::IdentConfig ic;
+  ic.sim.experiment = loop::preset("stationary-1");
+  ident::ExcitationSpec& x = ic.excitation;
+  x.kind = kind;
+  x.amplitude = c.exc_amplitude > 0.0 ? c.exc_amplitude : c.closed_loop ? 0.2 : 2.0;
+  x.offset = c.exc_offset;
+  x.f_lo_hz = c.f_lo;
+  x.f_hi_hz = c.f_hi;
+  x.period = static_cast<int>(c.exc_period);
+  x.periods = static_cast<int>(c.exc_periods);
+  x.settle_periods = static_cast<int>(c.exc_settle_periods);
+  x.lines = static_cast<int>(c.exc_lines);
+  x.cycles = static_cast<int>(c.exc_cycles);
+  x.settle_s = c.exc_settle;
+  ic.closed_loop = c.closed_loop;
+  ic.payload = c.payload_at_start;
+  return ic;
 }
 
 /// Fig. 4 through the services: a stepped sine of one frequency at each amplitude, a run each,
 /// the gain |Y/U| from the gateway's response (as mrac ident --sweep offline).
 int stage_sweep(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err) {
   std::vector<double> amplitudes;
-  std::stringstream in(c.sweep);
-  for (std::string item; std::getline(in, item, ',');) {
-    char* end = nullptr;
-    const double v = std::strtod(item.c_str(), &end);
-    if (item.empty() || end != item.c_str() + item.size() || !std::isfinite(v) || v <= 0.0 || v > 200.0 ||
-        (!amplitudes.empty() && v <= amplitudes.back()))
-      throw Failure{2, "--sweep: '" + item + "' is not an amplitude in (0, 200] V above the one before it"};
-    amplitudes.push_back(v);
+  try {
+    amplitudes = parse_sweep_amplitudes(c.sweep);
+  } catch (const InputError& e) {
+    throw Failure{2, e.what()};
   }
-  if (amplitudes.size() < 2) throw Failure{2, "--sweep '" + c.sweep + "': at least two amplitudes, ascending (V)"};
-  LabCommand one = c;
-  one.closed_loop = false;
-  one.f_lo = c.sweep_frequency;
-  one.f_hi = c.sweep_frequency * (1.0 + 1e-9);
-  one.exc_lines = 1;
-  one.exc_cycles = c.sweep_cycles;
-  one.exc_settle = c.sweep_settle;
+  for (std::size_t i = 1; i < amplitudes.size(); ++i)
+    if (!(amplitudes[i] > amplitudes[i - 1]))
+      throw Failure{2, "sweep amplitude " + control::format_number(amplitudes[i]) + " V: the amplitudes must ascend"};
+  sim::IdentConfig ic = ident_config(c, ident::ExcitationKind::kSine);
+  ic.closed_loop = false;
   std::vector<std::pair<double, v1::Identification>> got;
   for (double a : amplitudes) {
-    one.exc_amplitude = a;
-    const auto r = start_run(cl, one, ident_spec(one, ident::ExcitationKind::kSine));
+    ic.excitation = sim::sweep_excitation(ic.excitation, a, c.sweep_frequency, static_cast<int>(c.sweep_cycles), c.sweep_settle);
+    const auto r = start_run(cl, c, lab::to_proto(sim::identification_run(ic)));
     err << "started " << r.name() << ": " << c.sweep_frequency << " Hz sine of " << a << " V\n";
-    const auto done = wait_run(cl, one, r.name(), err);
+    const auto done = wait_run(cl, c, r.name(), err);
     if (run_exit(done) != 0) {
       print_or_json(c, out, done);
       return run_exit(done);
@@ -286,7 +277,7 @@ int stage_ident(Client& cl, const LabCommand& c, std::ostream& out, std::ostream
   } catch (const std::invalid_argument& e) {
     throw Failure{2, e.what()};
   }
-  const v1::RunSpec s = ident_spec(c, kind);
+  const v1::RunSpec s = lab::to_proto(sim::identification_run(ident_config(c, kind)));
   const auto r = start_run(cl, c, s);
   err << "started " << r.name() << ": " << c.excitation << ", " << s.excitation_amplitude()
       << (c.closed_loop ? " um reference (closed loop)" : " V at the DAC (open loop)") << " in [" << c.f_lo << ", " << c.f_hi << "] Hz\n";

@@ -32,18 +32,6 @@ json params_json(const control::PlantParameters& p) {
 json opt(const std::optional<double>& v) { return v ? json(*v) : json(nullptr); }
 json times_json(const sim::ParamTimes& t) { return {{"b0", opt(t.b0)}, {"a1", opt(t.a1)}, {"a0", opt(t.a0)}}; }
 
-// The twin's seed: any std::uint64_t. Digits only, so that "-1" is refused rather than
-// wrapped to 2^64 - 1.
-std::uint64_t parse_seed(const std::string& s) {
-  const std::string range = " is not an integer in [0, " + std::to_string(std::numeric_limits<std::uint64_t>::max()) + "]";
-  if (s.empty() || s.size() > 20 || s.find_first_not_of("0123456789") != std::string::npos)
-    throw std::invalid_argument("--seed = '" + s.substr(0, 40) + "'" + range);
-  errno = 0;
-  const unsigned long long v = std::strtoull(s.c_str(), nullptr, 10);
-  if (errno == ERANGE) throw std::invalid_argument("--seed = '" + s + "'" + range);
-  return v;
-}
-
 void write_csv(const std::string& path, const sim::Trace& tr) {
   std::ofstream f(path);
   if (!f) throw InputError("--csv " + path + ": cannot open the file for writing");
@@ -105,7 +93,7 @@ sim::SimConfig sim_config_of(SimCommand& c) {
     }
     if (c.sub->count("--duration")) cfg.experiment.duration_s = c.duration;
     if (c.sub->count("--amplitude")) cfg.experiment.amplitude_um = c.amplitude;
-    if (given("--seed")) cfg.twin.seed = parse_seed(c.seed);
+    if (given("--seed")) cfg.twin.seed = parse_u64("--seed", c.seed);
     if (given("--anti-windup")) cfg.anti_windup = c.anti_windup;
     if (given("--harmonics")) cfg.harmonics = c.harmonics;
     if (given("--harmonic-rate")) cfg.harmonic_rate = c.harmonic_rate;

@@ -50,7 +50,7 @@ std::complex<double> twin_linear_response(const twin::TwinParams& t, bool payloa
 
 loop::RunSpec identification_run(const IdentConfig& c) {
   loop::RunSpec e = c.sim.experiment;
-  e.name = "custom";
+  e.name = "stationary-1";  // no payload change: the run's base, and a preset lab.proto's wire names
   e.reference = loop::ReferenceKind::kExcitation;
   e.excitation = c.excitation;
   e.open_loop = !c.closed_loop;
@@ -78,13 +78,9 @@ IdentResult measure(const IdentConfig& c, const std::function<void(double)>& pro
   const SimResult run = sim::run(s, [&](double f) {
     if (progress) progress(0.95 * f);
   });
-  if (run.diverged && run.diverged_what.rfind("loop: ", 0) == 0) {
-    r.tripped = true;
-    r.trip = run.diverged_what.substr(6);
-    r.trip_at_s = run.diverged_at_s;
-    throw std::runtime_error(what + " ended at " + format_number(r.trip_at_s) + " s: " + r.trip +
+  if (run.diverged && run.diverged_what.rfind("loop: ", 0) == 0)
+    throw std::runtime_error(what + " ended at " + format_number(run.diverged_at_s) + " s: " + run.diverged_what.substr(6) +
                              " (a smaller amplitude or offset)");
-  }
   r.u = run.trace.u;
   r.y = run.trace.y;
   check_clipping(r.y, tp, what);
@@ -105,6 +101,19 @@ IdentResult identify(const IdentConfig& c, const std::function<void(double)>& pr
   return r;
 }
 
+ident::ExcitationSpec sweep_excitation(const ident::ExcitationSpec& base, double amplitude_v, double f_hz, int cycles,
+                                       double settle_s) {
+  ident::ExcitationSpec xs = base;
+  xs.kind = ident::ExcitationKind::kSine;
+  xs.amplitude = amplitude_v;
+  xs.f_lo_hz = f_hz;
+  xs.f_hi_hz = f_hz * (1.0 + 1e-9);  // one frequency: the band's edges a hair apart
+  xs.lines = 1;
+  xs.cycles = cycles;
+  xs.settle_s = settle_s;
+  return xs;
+}
+
 std::vector<GainPoint> gain_sweep(const IdentConfig& c, const std::vector<double>& amplitudes_v, double f_hz, int cycles,
                                   double settle_s) {
   if (amplitudes_v.empty()) throw std::invalid_argument("the sweep has no amplitude");
@@ -115,14 +124,7 @@ std::vector<GainPoint> gain_sweep(const IdentConfig& c, const std::vector<double
     // Each amplitude a run of its own (the twin's hysteresis from rest), as a new measurement.
     IdentConfig one = c;
     one.closed_loop = false;
-    ident::ExcitationSpec& xs = one.excitation;
-    xs.kind = ident::ExcitationKind::kSine;
-    xs.amplitude = a;
-    xs.f_lo_hz = f_hz;
-    xs.f_hi_hz = f_hz * (1.0 + 1e-9);
-    xs.lines = 1;
-    xs.cycles = cycles;
-    xs.settle_s = settle_s;
+    one.excitation = sweep_excitation(c.excitation, a, f_hz, cycles, settle_s);
     const IdentResult r = measure(one, {}, "the sweep's run at " + format_number(a) + " V");
     if (r.response.h.empty()) throw std::runtime_error("the sweep's run at " + format_number(a) + " V measured no line");
     GainPoint p;

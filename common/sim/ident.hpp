@@ -34,9 +34,6 @@ struct IdentConfig {
 struct IdentResult {
   ident::Excitation excitation;
   std::vector<double> u, y;        // per sample: what the DAC was given (V), the ADC (um)
-  bool tripped = false;            // the guard ended the run
-  std::string trip;                // what tripped it and its value
-  double trip_at_s = 0.0;
   control::PlantParameters truth;  // the twin's stage (Table I)
   ident::FrequencyResponse response;
   ident::FitResult fit;
@@ -58,6 +55,11 @@ IdentResult identify(const IdentConfig& c, const std::function<void(double)>& pr
 /// filters; its creep, a linear part of the hysteresis, too): what a measurement at an
 /// amplitude below the first play operator's threshold should give.
 std::complex<double> twin_linear_response(const twin::TwinParams& t, bool payload, double f_hz);
+
+/// Fig. 4's excitation at one amplitude: `base` (its offset, its seed) as a stepped sine of the
+/// one frequency f_hz, `cycles` measured after settle_s, at amplitude_v (V of the DAC).
+ident::ExcitationSpec sweep_excitation(const ident::ExcitationSpec& base, double amplitude_v, double f_hz, int cycles,
+                                       double settle_s);
 
 struct GainPoint {
   double amplitude_v = 0.0;  // of u (the amplifier's output)
