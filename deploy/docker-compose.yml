@@ -86,11 +86,12 @@ services:
     <<: *service
     command: ["mrac-gateway", "--listen", "0.0.0.0:50051", "--tls-cert", "/etc/nanomrac/pki/server.pem",
               "--tls-key", "/etc/nanomrac/pki/server.key", "--tokens", "/etc/nanomrac/tokens/tokens",
-              "--recordings", "/var/lib/nanomrac/recordings"]
+              "--recordings", "/var/lib/nanomrac/recordings", "--state-dir", "/var/lib/nanomrac/gateway"]
     ports: ["127.0.0.1:${NANOMRAC_GATEWAY_PORT:-50051}:50051"]
     environment: {<<: *env, NANOMRAC_DDS_SECURITY: "/etc/nanomrac/dds-pki:gateway"}
     volumes:
       - "recordings:/var/lib/nanomrac/recordings:ro"
+      - "gateway-book:/var/lib/nanomrac/gateway"   # the run book: presets, run notes (docs/runs.md)
       - "${NANOMRAC_SECRETS:-../out/compose}/dds/gateway:/etc/nanomrac/dds-pki:ro"
       - "${NANOMRAC_SECRETS:-../out/compose}/pki:/etc/nanomrac/pki:ro"
       - "${NANOMRAC_SECRETS:-../out/compose}/tokens:/etc/nanomrac/tokens:ro"
@@ -112,3 +113,4 @@ networks:
 
 volumes:
   recordings:
+  gateway-book:

@@ -19,7 +19,7 @@ target_link_libraries(mrac-loop PRIVATE mrac_loop_lib)
 
 # mrac-gateway: the gRPC lab API. gRPC headers stay in this folder (and mrac lab).
 find_package(OpenSSL REQUIRED)
-add_library(mrac_gateway_lib STATIC gateway/auth.cpp gateway/lease.cpp gateway/stage_link.cpp gateway/lab_service.cpp gateway/lab_service_config.cpp gateway/lab_service_runs.cpp
+add_library(mrac_gateway_lib STATIC gateway/auth.cpp gateway/lease.cpp gateway/stage_link.cpp gateway/lab_service.cpp gateway/lab_service_config.cpp gateway/lab_service_runs.cpp gateway/lab_service_book.cpp gateway/run_book.cpp
             gateway/lab_service_recordings.cpp
             gateway/recordings.cpp gateway/heavy_work.cpp gateway/stream_pump.cpp
             gateway/web_panel.cpp gateway/web_server.cpp gateway/foxglove.cpp ${CMAKE_CURRENT_BINARY_DIR}/web_assets.cpp)

@@ -217,7 +217,7 @@ add_test(NAME PythonClient.Units COMMAND /usr/bin/python3 -m unittest -v test_cl
 set_tests_properties(PythonClient.Units PROPERTIES TIMEOUT 60
   ENVIRONMENT "NANOMRAC_SOURCE_DIR=${PROJECT_SOURCE_DIR};NANOMRAC_PYTHON_STUBS=${CMAKE_BINARY_DIR}/python")
 
-add_executable(nanomrac_gateway_unit_tests unit/gateway/test_gateway_units.cpp)
+add_executable(nanomrac_gateway_unit_tests unit/gateway/test_gateway_units.cpp unit/gateway/test_run_book.cpp)
 target_link_libraries(nanomrac_gateway_unit_tests PRIVATE mrac_gateway_lib GTest::gtest_main)
 target_include_directories(nanomrac_gateway_unit_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 gtest_discover_tests(nanomrac_gateway_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)

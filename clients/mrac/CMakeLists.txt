@@ -13,6 +13,7 @@ add_library(mrac_cli_lib STATIC
   lab_command.cpp
   lab_stage.cpp
   lab_streams.cpp
+  lab_book.cpp
   estimator_flags.cpp
   figures.cpp
   recording.cpp

@@ -53,7 +53,9 @@ inline int exit_code(grpc::StatusCode c) {
     case grpc::StatusCode::FAILED_PRECONDITION:
     case grpc::StatusCode::PERMISSION_DENIED:
     case grpc::StatusCode::UNAUTHENTICATED:
-    case grpc::StatusCode::NOT_FOUND: return 4;
+    case grpc::StatusCode::NOT_FOUND:
+    case grpc::StatusCode::ALREADY_EXISTS:
+    case grpc::StatusCode::ABORTED: return 4;
     case grpc::StatusCode::UNAVAILABLE:
     case grpc::StatusCode::DEADLINE_EXCEEDED: return 5;
     default: return 1;
@@ -162,13 +164,39 @@ inline v1::ConfigSource source_of(const std::string& path) {
 void print_run(std::ostream& out, const v1::Run& r);
 int run_exit(const v1::Run& r);
 v1::Run wait_run(Client& cl, const LabCommand& c, const std::string& name, std::ostream& err);
+/// With the gateway preset (--preset not a built-in one) and the notes' flags of `c`.
 v1::Run start_run(Client& cl, const LabCommand& c, const v1::RunSpec& spec);
+/// The spec of --config FILE, a built-in --preset and the flags of add_spec_flags given on `sub`.
+v1::RunSpec spec_of(const LabCommand& c, CLI::App* sub);
+void add_spec_flags(CLI::App* sub, LabCommand& c);
 
 // lab_stage.cpp: scan, move, wave
 int stage_scan(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err);
 int stage_move(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err);
 int stage_wave(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err);
 int stage_ident(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err);
+
+// lab_book.cpp: the run book (docs/runs.md) — experiment presets, run notes, the run list
+// and its filters.
+/// payload-step | stationary-1 | stationary-2 | stationary-3 (RunSpec.preset).
+bool builtin_preset(const std::string& name);
+/// NAME or presets/NAME -> presets/NAME.
+std::string preset_ref(const std::string& name);
+/// The run's notes from --sample, --operator, --notes, --tag.
+v1::RunNotes notes_of(const LabCommand& c);
+/// The notes' flags of a command that starts runs.
+void add_notes_flags(CLI::App* sub, LabCommand& c);
+/// `preset create|update|show|list|delete`, `run notes`, `run list` (filters); the flags.
+void add_book_commands(CLI::App* lab, CLI::App* run, LabCommand& c);
+/// The command of those parsed, run (-1: none of them parsed).
+int book_command(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err);
+/// --since/--until: UTC "2026-12-25", "2026-12-25T10:30[:00]" (or with a space), or an age
+/// ("90s", "30m", "2h", "7d": that long before `now_ms`); unix ms. Throws Failure{2} naming the flag.
+std::int64_t parse_when(const std::string& text, const std::string& flag, std::int64_t now_ms);
+/// A run's times, preset and notes (run show).
+void print_notes(std::ostream& out, const v1::Run& r);
+/// A run in one line (run list).
+void print_run_line(std::ostream& out, const v1::Run& r);
 
 // lab_streams.cpp
 double run_fs(Client& cl, std::uint64_t run_id);

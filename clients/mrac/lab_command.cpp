@@ -96,6 +96,7 @@ void print_run(std::ostream& out, const v1::Run& r) {
   } else {
     out << ", preset " << r.spec().preset() << ", duration " << r.spec().duration_s() << " s, config " << r.config_id() << "\n";
   }
+  print_notes(out, r);
   if (r.has_summary()) {
     const auto& s = r.summary();
     out << "  " << s.samples() << " samples; RMSE over the " << s.window() << " " << s.rmse_um() << " um ("
@@ -176,17 +177,6 @@ v1::Run wait_run(Client& cl, const LabCommand& c, const std::string& name, std::
   }
 }
 
-v1::Run start_run(Client& cl, const LabCommand& c, const v1::RunSpec& spec) {
-  v1::StartRunRequest req;
-  *req.mutable_spec() = spec;
-  req.set_request_id(c.request_id.empty() ? request_id() : c.request_id);
-  return cl.call<v1::StartRunRequest, v1::Run>("StartRun", &v1::Lab::Stub::StartRun, req);
-}
-
-}  // namespace labcli
-
-namespace {
-
 v1::RunSpec spec_of(const LabCommand& c, CLI::App* sub) {
   v1::RunSpec s;
   if (!c.file.empty()) {
@@ -199,7 +189,7 @@ v1::RunSpec spec_of(const LabCommand& c, CLI::App* sub) {
     s = lab::to_proto(cfg.run);
   }
   auto given = [&](const char* f) { return sub->count(f) > 0; };
-  if (given("--preset")) {
+  if (given("--preset") && builtin_preset(c.preset)) {  // else a gateway preset (start_run)
     s = v1::RunSpec{};
     s.set_preset(c.preset);
   }
@@ -224,6 +214,33 @@ v1::RunSpec spec_of(const LabCommand& c, CLI::App* sub) {
   }
   return s;
 }
+
+void add_spec_flags(CLI::App* sub, LabCommand& c) {
+  sub->add_option("--config", c.file, "take the spec from this YAML's experiment section");
+  sub->add_option("--duration", c.duration, "seconds (0: until stopped)");
+  sub->add_option("--change-time", c.change_time, "payload change at this time (s)");
+  sub->add_flag("--no-change", c.no_change, "the payload never changes");
+  sub->add_option("--amplitude", c.amplitude, "reference amplitude (um)");
+  sub->add_option("--fr", c.fr, "reference frequency (Hz)");
+  sub->add_flag("--frozen", c.frozen, "adaptation frozen");
+  sub->add_flag("--payload-at-start", c.payload_at_start, "payload on from the start");
+  sub->add_option("--clock", c.clock, "realtime | lockstep | freerun (default: the configured one)");
+}
+
+v1::Run start_run(Client& cl, const LabCommand& c, const v1::RunSpec& spec) {
+  v1::StartRunRequest req;
+  *req.mutable_spec() = spec;
+  // A gateway's experiment preset (run start --preset NAME that is not a built-in one): the
+  // spec's flags given over it.
+  if (!c.preset.empty() && !builtin_preset(c.preset)) req.set_preset(preset_ref(c.preset));
+  *req.mutable_notes() = notes_of(c);
+  req.set_request_id(c.request_id.empty() ? request_id() : c.request_id);
+  return cl.call<v1::StartRunRequest, v1::Run>("StartRun", &v1::Lab::Stub::StartRun, req);
+}
+
+}  // namespace labcli
+
+namespace {
 
 template <typename Req>
 int simple_command(Client& cl, const LabCommand& c, std::ostream& out, const char* what,
@@ -405,16 +422,6 @@ int cmd_run_show(Ctx& x) {
   return 0;
 }
 
-int cmd_run_list(Ctx& x) {
-  auto [cl, c, out, err] = x.parts();
-  const auto r = cl.call<v1::ListRunsRequest, v1::ListRunsResponse>("ListRuns", &v1::Lab::Stub::ListRuns, {});
-  x.json_or(r, [&] {
-    for (const auto& x : r.runs()) print_run(out, x);
-    if (r.runs().empty()) out << "no runs known to the gateway\n";
-  });
-  return 0;
-}
-
 int cmd_samples(Ctx& x) {
   auto [cl, c, out, err] = x.parts();
   return samples_csv(cl, c, out, err);
@@ -575,7 +582,6 @@ int dispatch(LabCommand& c, std::ostream& out, std::ostream& err) {
       {c.run_stop, cmd_run_stop},
       {c.run_wait, cmd_run_wait},
       {c.run_show, cmd_run_show},
-      {c.run_list, cmd_run_list},
       {c.samples, cmd_samples},
       {c.estimates, cmd_estimates},
       {c.lease_acquire, cmd_lease},
@@ -597,6 +603,7 @@ int dispatch(LabCommand& c, std::ostream& out, std::ostream& err) {
   };
   for (const auto& [sub, run] : table)
     if (sub->parsed()) return run(x);
+  if (const int rc = book_command(cl, c, out, err); rc >= 0) return rc;
   err << "mrac lab: a subcommand is needed (mrac lab --help)\n";
   return 2;
 }
@@ -642,16 +649,11 @@ void add_lab_command(CLI::App& app, LabCommand& c) {
   c.run->require_subcommand(1);
   c.run->fallthrough();
   c.run_start = c.run->add_subcommand("start", "start a run (operator, with the lease)");
-  c.run_start->add_option("--config", c.file, "take the spec from this YAML's experiment section");
-  c.run_start->add_option("--preset", c.preset, "payload-step | stationary-1 | stationary-2 | stationary-3");
-  c.run_start->add_option("--duration", c.duration, "seconds (0: until stopped)");
-  c.run_start->add_option("--change-time", c.change_time, "payload change at this time (s)");
-  c.run_start->add_flag("--no-change", c.no_change, "the payload never changes");
-  c.run_start->add_option("--amplitude", c.amplitude, "reference amplitude (um)");
-  c.run_start->add_option("--fr", c.fr, "reference frequency (Hz)");
-  c.run_start->add_flag("--frozen", c.frozen, "adaptation frozen");
-  c.run_start->add_flag("--payload-at-start", c.payload_at_start, "payload on from the start");
-  c.run_start->add_option("--clock", c.clock, "realtime | lockstep | freerun (default: the configured one)");
+  c.run_start->add_option("--preset", c.preset,
+                          "payload-step | stationary-1 | stationary-2 | stationary-3, or an experiment preset kept on "
+                          "the gateway (mrac lab preset list): the other flags given over it");
+  add_spec_flags(c.run_start, c);
+  add_notes_flags(c.run_start, c);
   c.run_start->add_flag("--wait", c.wait_end, "wait for the run's end and print its summary");
   c.run_start->add_option("--wait-timeout", c.wait_s, "give up waiting after this many seconds (0: never)");
   c.run_stop = c.run->add_subcommand("stop", "stop the active run");
@@ -719,7 +721,9 @@ void add_lab_command(CLI::App& app, LabCommand& c) {
   c.run_wait->add_option("--wait-timeout", c.wait_s, "give up after this many seconds (0: never)");
   c.run_show = c.run->add_subcommand("show", "a run and its summary");
   c.run_show->add_option("RUN", c.run_name, "runs/{id}, a bare id or runs/latest (default: the latest run)");
-  c.run_list = c.run->add_subcommand("list", "the runs the gateway knows, newest first");
+  c.run_list = c.run->add_subcommand("list", "the runs the gateway knows (its run book's too), newest first, filtered");
+  add_book_commands(l, c.run, c);
+  for (CLI::App* s : {c.scan, c.move, c.ident, c.wave}) add_notes_flags(s, c);
   c.samples = l->add_subcommand("samples", "stream a run's samples to CSV (until its end)");
   c.samples->add_option("RUN", c.run_name, "runs/{id}, a bare id or runs/latest (default: the active run, else the next)");
   c.samples->add_option("--csv", c.csv, "output file")->required();

@@ -12,6 +12,7 @@
 // (apply accepts it), and not 3, nothing ran.
 #include <ostream>
 #include <string>
+#include <vector>
 
 #include <CLI/CLI.hpp>
 
@@ -67,6 +68,13 @@ struct LabCommand {
   double sweep_frequency = 10.0;
   unsigned sweep_cycles = 10;
   double sweep_settle = 1.0;
+  // the run book (lab_book.cpp; docs/runs.md): a run's notes, presets, the run list's filters
+  CLI::App *run_notes = nullptr, *preset_cmd = nullptr, *preset_create = nullptr, *preset_update = nullptr,
+           *preset_show = nullptr, *preset_list = nullptr, *preset_delete = nullptr;
+  std::string sample, operator_name, notes, description, since, until, outcome, kind, text, preset_name;
+  std::vector<std::string> tags, untags;
+  bool clear_tags = false, replace = false;
+  unsigned version = 0, expected_version = 0, limit = 0;
 };
 
 void add_lab_command(CLI::App& app, LabCommand& c);

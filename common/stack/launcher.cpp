@@ -66,7 +66,7 @@ std::vector<std::string> service_args(const StackSpec& s, const std::string& nam
   if (name == "recorder") a.insert(a.end(), {"--dir", s.recordings.empty() ? s.dir + "/recordings" : s.recordings});
   if (name == "gateway") {
     a.insert(a.end(), {"--listen", s.listen, "--port-file", s.dir + "/port", "--tls-cert", s.tls_cert, "--tls-key",
-                       s.tls_key, "--tokens", s.tokens});
+                       s.tls_key, "--tokens", s.tokens, "--state-dir", s.dir + "/gateway-book"});
     if (!s.recordings.empty()) a.insert(a.end(), {"--recordings", s.recordings});
   }
   extra();

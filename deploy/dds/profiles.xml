@@ -175,7 +175,8 @@
       <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>
       <times><heartbeatResponseDelay><sec>0</sec><nanosec>0</nanosec></heartbeatResponseDelay></times>
     </data_reader>
-    <!-- Run summaries: the last 16 kept, so a client that asks after the end still gets it. -->
+    <!-- Run summaries and run notes (the gateway's, nanomrac/run/notes): the last 16 kept, so a
+         client (a recorder) that asks after the end still gets them. -->
     <data_writer profile_name="summary_writer">
       <topic><historyQos><kind>KEEP_LAST</kind><depth>16</depth></historyQos></topic>
       <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>TRANSIENT_LOCAL</kind></durability><data_sharing><kind>OFF</kind></data_sharing></qos>

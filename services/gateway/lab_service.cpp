@@ -33,17 +33,27 @@ msg::Role to_msg(Role r) noexcept {
 }
 }  // namespace
 
-LabService::LabService(StageLink& link, TokenStore tokens, ServiceLimits limits, std::string recordings_dir)
+LabService::LabService(StageLink& link, TokenStore tokens, ServiceLimits limits, std::string recordings_dir,
+                       std::string state_dir)
     : link_(link),
       tokens_(std::move(tokens)),
       guard_(limits.auth),
       limits_(limits),
       recordings_(std::move(recordings_dir)),
+      book_(std::move(state_dir)),
       heavy_(limits.design_workers, limits.design_waiting) {
   spdlog::info("mrac-gateway: design queries on {} thread(s) at {}, at most {} waiting", heavy_.workers(),
                heavy_.priority(), heavy_.max_waiting());
+  if (!book_.persistent())
+    spdlog::warn("mrac-gateway: no --state-dir: presets and run notes are kept in memory only (lost at exit)");
   // A link without a poller of its own is polled here, on the streams' thread.
   if (!link_.own_poller()) pump_.every(StageLink::kPollEvery, [this] { link_.poll_once(); });
+  book_sync_ = std::thread([this] { sync_book(); });
+}
+
+LabService::~LabService() {
+  book_stop_.store(true);
+  if (book_sync_.joinable()) book_sync_.join();
 }
 
 // ---------------------------------------------------------------- common

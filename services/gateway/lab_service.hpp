@@ -13,6 +13,7 @@
 #include <map>
 #include <mutex>
 #include <string>
+#include <thread>
 
 #include <grpcpp/grpcpp.h>
 
@@ -22,6 +23,7 @@
 #include "lease.hpp"
 #include "nanomrac/lab/v1/lab.grpc.pb.h"
 #include "recordings.hpp"
+#include "run_book.hpp"
 #include "stage_link.hpp"
 #include "stream_pump.hpp"
 
@@ -48,7 +50,12 @@ class LabService final : public LabBase {
  public:
   /// recordings_dir: the recorder's directory (--recordings; "" = none: the recording
   /// queries are then FAILED_PRECONDITION, Start/StopRecording still work).
-  LabService(StageLink& link, TokenStore tokens, ServiceLimits limits = {}, std::string recordings_dir = "");
+  /// state_dir: the run book's directory (--state-dir; run_book.hpp), "" = kept in memory only.
+  LabService(StageLink& link, TokenStore tokens, ServiceLimits limits = {}, std::string recordings_dir = "",
+             std::string state_dir = "");
+  ~LabService() override;
+  LabService(const LabService&) = delete;
+  LabService& operator=(const LabService&) = delete;
   /// Ends every stream (shutdown).
   void stop() { stopping_.store(true); }
 
@@ -75,6 +82,12 @@ class LabService final : public LabBase {
   grpc::Status ResetEstimator(grpc::ServerContext*, const v1::ResetEstimatorRequest*, v1::CommandResult*) override;
   grpc::Status GetRun(grpc::ServerContext*, const v1::GetRunRequest*, v1::Run*) override;
   grpc::Status ListRuns(grpc::ServerContext*, const v1::ListRunsRequest*, v1::ListRunsResponse*) override;
+  grpc::Status UpdateRunNotes(grpc::ServerContext*, const v1::UpdateRunNotesRequest*, v1::Run*) override;
+  grpc::Status CreatePreset(grpc::ServerContext*, const v1::CreatePresetRequest*, v1::Preset*) override;
+  grpc::Status UpdatePreset(grpc::ServerContext*, const v1::UpdatePresetRequest*, v1::Preset*) override;
+  grpc::Status GetPreset(grpc::ServerContext*, const v1::GetPresetRequest*, v1::Preset*) override;
+  grpc::Status ListPresets(grpc::ServerContext*, const v1::ListPresetsRequest*, v1::ListPresetsResponse*) override;
+  grpc::Status DeletePreset(grpc::ServerContext*, const v1::DeletePresetRequest*, v1::DeletePresetResponse*) override;
   grpc::ServerWriteReactor<v1::SampleBatch>* StreamSamples(grpc::CallbackServerContext*,
                                                            const v1::StreamSamplesRequest*) override;
   grpc::ServerWriteReactor<v1::EstimateEvent>* StreamEstimates(grpc::CallbackServerContext*,
@@ -153,7 +166,16 @@ class LabService final : public LabBase {
     return r;
   }
   void fill_status(v1::StageStatus* s, const std::string& who);
+  /// A run as the link has it, with the run book's fields (notes, preset, times).
   void fill_run(const RunRecord& r, v1::Run* out) const;
+  /// The run named (runs/{id}, runs/current, runs/latest) from the link, else the run book
+  /// (a run the book says is active that the link does not know ended unseen: lost).
+  grpc::Status find_run(const std::string& name, v1::Run* out) const;
+  /// Keeps the link's runs in the run book as they start and end (a thread of its own: the
+  /// book's files are never written on the streams' thread).
+  void sync_book();
+  /// The run's notes on nanomrac/run/notes (the recorder's copy).
+  void publish_notes(const v1::Run& r) const;
   // A recorder command (CMD_RECORD_START / _STOP): its reply, or the status to answer.
   grpc::Status recorder_command(grpc::ServerContext* ctx, msg::Command c, msg::CommandReply& reply, Outcome& o);
   // `current`: the file the recorder says it is writing ("" none).
@@ -173,6 +195,7 @@ class LabService final : public LabBase {
   ServiceLimits limits_;
   LeaseManager lease_;
   RecordingStore recordings_;
+  RunBook book_;
   std::atomic<bool> stopping_{false};
   HeavyWork heavy_;  // design queries (declared after what they read)
   grpc::Status busy() const;
@@ -187,7 +210,9 @@ class LabService final : public LabBase {
   };
   std::map<std::string, Cached> done_;
   std::list<std::string> done_order_;
-  StreamPump pump_;  // last: its streams use the members above, and it goes first
+  StreamPump pump_;  // its streams use the members above, and it goes first
+  std::atomic<bool> book_stop_{false};
+  std::thread book_sync_;  // sync_book (last: it uses everything above)
 };
 
 }  // namespace nanomrac::gateway

@@ -24,6 +24,19 @@ inline Status invalid(const std::string& m) { return {StatusCode::INVALID_ARGUME
 inline Status precondition(const std::string& m) { return {StatusCode::FAILED_PRECONDITION, m}; }
 inline Status unavailable(const std::string& m) { return {StatusCode::UNAVAILABLE, m}; }
 
+// A run-book error as a status.
+inline Status book_status(const BookError& e) {
+  switch (e.kind) {
+    case BookError::Kind::kInvalid: return {StatusCode::INVALID_ARGUMENT, e.what()};
+    case BookError::Kind::kNotFound: return {StatusCode::NOT_FOUND, e.what()};
+    case BookError::Kind::kExists: return {StatusCode::ALREADY_EXISTS, e.what()};
+    case BookError::Kind::kConflict: return {StatusCode::ABORTED, e.what()};
+    case BookError::Kind::kFull: return {StatusCode::RESOURCE_EXHAUSTED, e.what()};
+    case BookError::Kind::kStorage: return {StatusCode::INTERNAL, e.what()};
+  }
+  return {StatusCode::INTERNAL, e.what()};
+}
+
 // Every double finite, every enum known (lab::check_fields), as a status.
 inline Status check_request(const google::protobuf::Message& m) {
   try {

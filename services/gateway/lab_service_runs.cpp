@@ -40,14 +40,36 @@ void LabService::fill_run(const RunRecord& r, v1::Run* out) const {
   } catch (const std::exception&) {
   }
   if (r.summary) fill_summary(*r.summary, r.last_estimate, out->mutable_summary());
+  book_.decorate(*out);
 }
 
 Status LabService::StartRun(grpc::ServerContext* ctx, const v1::StartRunRequest* req, v1::Run* resp) {
-  return mutate(ctx, "StartRun", Role::kOperator, true, req->request_id(), resp, [&](const Caller&, Outcome& o) {
+  return mutate(ctx, "StartRun", Role::kOperator, true, req->request_id(), resp, [&](const Caller& caller, Outcome& o) {
     if (Status st = check_request(*req); !st.ok()) return st;
+    // From a preset: its spec with the request's set fields over it; its sample and tags the
+    // run's unless the request gives its own (tags: both).
+    v1::RunSpec given = req->spec();
+    v1::RunNotes notes = req->notes();
+    v1::Preset preset;
+    if (!req->preset().empty()) {
+      try {
+        preset = book_.preset(req->preset());
+      } catch (const BookError& e) {
+        return book_status(e);
+      }
+      given = preset.spec();
+      given.MergeFrom(req->spec());
+      if (notes.sample().empty()) notes.set_sample(preset.notes().sample());
+      for (const auto& t : preset.notes().tags()) notes.add_tags(t);
+    }
+    try {
+      notes = checked_notes(notes, "notes");
+    } catch (const BookError& e) {
+      return book_status(e);
+    }
     loop::RunSpec spec;
     try {
-      spec = lab::from_proto(req->spec(), "spec");
+      spec = lab::from_proto(given, "spec");
     } catch (const std::invalid_argument& e) {
       return invalid(e.what());
     }
@@ -58,7 +80,8 @@ Status LabService::StartRun(grpc::ServerContext* ctx, const v1::StartRunRequest*
       try {
         config::validate_run(*cfg, spec);
       } catch (const std::invalid_argument& e) {
-        return invalid(std::string("spec: ") + e.what());
+        return invalid(std::string("spec: ") + e.what() +
+                       (preset.version() ? " (from " + preset.name() + " version " + std::to_string(preset.version()) + ")" : ""));
       }
     }
     msg::Command cmd = link_.make(msg::CMD_START_RUN);
@@ -66,12 +89,22 @@ Status LabService::StartRun(grpc::ServerContext* ctx, const v1::StartRunRequest*
     v1::CommandResult result;
     Status st = command(ctx, cmd, false, &result, o);
     if (!st.ok()) return st;
+    // The run's context, before anything else reads the run (the recorder gets it on DDS).
+    try {
+      publish_notes(book_.note_start(result.run_id(), preset.name(), preset.version(), notes, caller.who.name,
+                                     std::chrono::duration_cast<std::chrono::milliseconds>(
+                                         std::chrono::system_clock::now().time_since_epoch()).count()));
+    } catch (const BookError& e) {
+      spdlog::error("mrac-gateway: {} started, its notes not kept: {}", lab::run_name(result.run_id()), e.what());
+      o.detail = std::string("notes not kept: ") + e.what() + "; ";
+    }
     resp->set_name(lab::run_name(result.run_id()));
     resp->set_run_id(result.run_id());
     resp->set_active(true);
     *resp->mutable_spec() = lab::to_proto(spec);
     resp->set_clock(lab::to_proto(spec.clock ? *spec.clock : cfg ? cfg->loop.clock : config::LoopSettings::Clock::kLockstep));
     resp->set_config_id(result.config_id());
+    book_.decorate(*resp);
     msg::RunInfo info;
     info.run_id(result.run_id());
     info.active(true);
@@ -82,7 +115,7 @@ Status LabService::StartRun(grpc::ServerContext* ctx, const v1::StartRunRequest*
     if (snap.config && snap.config->config_id() == result.config_id()) info.config(*snap.config);
     info.config().config_id(result.config_id());
     link_.note_started(info);
-    o.detail = "started " + resp->name() + " (" + spec.name + ")";
+    o.detail += "started " + resp->name() + " (" + spec.name + (preset.version() ? ", " + preset.name() + " version " + std::to_string(preset.version()) : std::string()) + ")";
     return Status::OK;
   });
 }
@@ -195,52 +228,6 @@ Status LabService::ResetEstimator(grpc::ServerContext* ctx, const v1::ResetEstim
                                   v1::CommandResult* resp) {
   return node_command(ctx, "ResetEstimator", true, link_.make(msg::CMD_RESET_ESTIMATOR), false, req->request_id(),
                       resp);
-}
-
-Status LabService::GetRun(grpc::ServerContext* ctx, const v1::GetRunRequest* req, v1::Run* resp) {
-  Caller c;
-  if (Status st = authenticate(ctx, Role::kViewer, c); !st.ok()) return st;
-  std::uint64_t id = 0;
-  try {
-    id = lab::parse_run_name(req->name(), "name");
-  } catch (const std::invalid_argument& e) {
-    return invalid(e.what());
-  }
-  std::optional<RunRecord> rec;
-  if (id == 0) rec = link_.snapshot().run;
-  else rec = link_.run(id);
-  if (!rec) return {StatusCode::NOT_FOUND, (id ? lab::run_name(id) : std::string("runs/current")) +
-                                               ": no such run known to this gateway (it keeps the last " +
-                                               std::to_string(StageLink::kRunsKept) + ")"};
-  fill_run(*rec, resp);
-  return Status::OK;
-}
-
-Status LabService::ListRuns(grpc::ServerContext* ctx, const v1::ListRunsRequest* req, v1::ListRunsResponse* resp) {
-  Caller c;
-  if (Status st = authenticate(ctx, Role::kViewer, c); !st.ok()) return st;
-  if (req->page_size() > 1000)
-    return invalid("page_size = " + std::to_string(req->page_size()) + " is out of range [0, 1000] (0: 100)");
-  const std::size_t size = req->page_size() == 0 ? 100 : req->page_size();
-  std::uint64_t below = UINT64_MAX;
-  if (!req->page_token().empty()) {
-    try {
-      std::size_t pos = 0;
-      below = std::stoull(req->page_token(), &pos);
-      if (pos != req->page_token().size()) throw std::invalid_argument("trailing");
-    } catch (const std::exception&) {
-      return invalid("page_token = '" + req->page_token().substr(0, 40) + "' is not a token this gateway gave");
-    }
-  }
-  for (const auto& r : link_.runs()) {
-    if (r.info.run_id() >= below || r.info.run_id() == 0) continue;
-    if (static_cast<std::size_t>(resp->runs_size()) == size) {
-      resp->set_next_page_token(std::to_string(resp->runs(resp->runs_size() - 1).run_id()));
-      break;
-    }
-    fill_run(r, resp->add_runs());
-  }
-  return Status::OK;
 }
 
 // ---------------------------------------------------------------- live data

@@ -4,6 +4,7 @@
 // loopback address. Bearer tokens with roles from a hashed token file (auth.hpp).
 // --recordings: the directory mrac-recorder writes (shared), for the recording calls. Serves
 // grpc.health.v1 (SERVING only while the loop is reachable) and server reflection.
+// --state-dir: the run book (presets, run notes, the runs seen; run_book.hpp), kept across restarts.
 // A daemon as the others are (services/common/service_main.hpp: daemon_main), its node the
 // gRPC server over the stage's mirror. docs/gateway.md.
 #include <arpa/inet.h>
@@ -75,7 +76,7 @@ std::shared_ptr<grpc::ServerCredentials> credentials(bool insecure, const std::s
 /// The gateway's flags, and what check() made of them before the participant exists (a
 /// bad token file or TLS setting exits 2 naming the flag, as a bad key does).
 struct Options {
-  std::string listen = "127.0.0.1:50051", cert, key, client_ca, tokens_path, port_file, recordings;
+  std::string listen = "127.0.0.1:50051", cert, key, client_ca, tokens_path, port_file, recordings, state_dir;
   std::string web_listen, web_port_file;  // the web panel (web_panel.hpp): off unless given
   bool foxglove = false;                  // its Foxglove WebSocket (foxglove.hpp)
   std::string participant_profile;        // the daemon's (the Foxglove bridge's participant too)
@@ -117,6 +118,9 @@ struct Options {
                  "recordings' CDR bytes and OMG IDL schema");
     app.add_option("--recordings", recordings,
                    "mrac-recorder's directory (shared with it): ListRecordings, GetRecording, DownloadRecording");
+    app.add_option("--state-dir", state_dir,
+                   "the run book's directory: experiment presets, run notes and the runs seen, kept across restarts "
+                   "(none: in memory only)");
   }
   void check() {
     tokens = nanomrac::gateway::TokenStore::load(tokens_path);
@@ -145,7 +149,7 @@ class GatewayNode : public nanomrac::services::ManagedNode {
         status_(part, nanomrac::dds::topics::kNodeStatus),
         // Polled by the service's stream pump (one thread for the streams and the status poll).
         link_(part, "mrac-gateway/" + std::to_string(::getpid()), /*own_poller=*/false),
-        service_(link_, std::move(o.tokens), o.limits, o.recordings) {
+        service_(link_, std::move(o.tokens), o.limits, o.recordings, o.state_dir) {
     if (!o.recordings.empty() && !std::filesystem::is_directory(o.recordings))
       spdlog::warn("mrac-gateway: --recordings {} is not a directory (yet): no recordings listed until the recorder "
                    "creates it",

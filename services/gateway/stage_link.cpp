@@ -54,6 +54,7 @@ StageLink::StageLink(dds::Participant& p, const std::string& issuer, bool own_po
       scan_line_(p, dds::topics::kScanLine),
       audit_(p, dds::topics::kAudit),
       waveform_(p, dds::topics::kWaveform),
+      notes_(p, dds::topics::kRunNotes),
       commands_(p, issuer),
       urgent_(p, issuer + "/urgent") {
   samples_ = std::make_unique<dds::Reader<msg::SampleBlock>>(p, dds::topics::kSamples,
@@ -479,6 +480,11 @@ std::optional<msg::CommandReply> StageLink::call(const msg::Command& c, const st
 void StageLink::audit(const msg::AuditEntry& e) {
   std::lock_guard lk(audit_mu_);
   audit_.write(e);
+}
+
+void StageLink::publish_notes(const msg::RunNotes& n) {
+  std::lock_guard lk(audit_mu_);
+  notes_.write(n);
 }
 
 bool StageLink::publish_waveform(const msg::Waveform& w, std::chrono::milliseconds timeout) {

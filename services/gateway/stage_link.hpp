@@ -213,6 +213,8 @@ class StageLink {
   std::optional<msg::CommandReply> call(const msg::Command& c, const std::string& responder,
                                         std::chrono::milliseconds timeout, bool urgent = false);
   void audit(const msg::AuditEntry& e);
+  /// A run's notes (nanomrac/run/notes: the recorder keeps each run's newest revision).
+  void publish_notes(const msg::RunNotes& n);
   /// Publishes a waveform table (nanomrac/waveform) and waits until every matched reader has
   /// acknowledged it, at most `timeout`; false: not acknowledged by all in time.
   bool publish_waveform(const msg::Waveform& w, std::chrono::milliseconds timeout);
@@ -280,6 +282,7 @@ class StageLink {
   dds::Writer<msg::AuditEntry> audit_;
   std::mutex audit_mu_;
   dds::Writer<msg::Waveform> waveform_;
+  dds::Writer<msg::RunNotes> notes_;  // under audit_mu_
   std::mutex waveform_mu_;
   std::mutex cmd_mu_;
   dds::CommandClient commands_;

@@ -119,6 +119,7 @@ Recorder::Recorder(dds::Participant& part, RecorderOptions options)
   ch_command_ = intake_.channel(dds::topics::kCommand);
   ch_run_ = intake_.channel(dds::topics::kRun);
   ch_summary_ = intake_.channel(dds::topics::kRunSummary);
+  ch_notes_ = intake_.channel(dds::topics::kRunNotes);
   ch_samples_ = intake_.channel(dds::topics::kSamples);
   latest_state_.resize(intake_.topics().size() + 1);
   spdlog::info("mrac-recorder: recording into {} ({}, chunks of {} KiB flushed every {} ms{}{}), {} per run", opt_.directory,
@@ -190,6 +191,13 @@ void Recorder::handle(Item& it) {
           s->give_up_at = *s->close_at + kBacklogWait;
           s->blocks_expected = sum.blocks_published();
         }
+    }
+  } else if (it.channel == ch_notes_) {
+    msg::RunNotes n;
+    if (dds::decode(it.bytes.data(), it.bytes.size(), n) && n.run_id() != 0) {
+      auto& kept = notes_[n.run_id()];
+      if (n.revision() >= kept.revision()) kept = n;  // a late old revision never replaces a newer one
+      while (notes_.size() > kNotesKept) notes_.erase(notes_.begin());
     }
   } else if (it.channel == ch_command_) {
     msg::Command c;
@@ -375,6 +383,8 @@ void Recorder::close(Sink& s, const char* why) {
   if (!s.w || s.failed) return;
   try {
     if (!s.manual && last_summary_ && last_summary_->run_id() == s.run_id) s.w->write_summary(*last_summary_);
+    if (!s.manual)
+      if (const auto n = notes_.find(s.run_id); n != notes_.end()) s.w->write_notes(n->second);
     s.w->close();
   } catch (const std::exception& e) {
     fail(s, e.what());

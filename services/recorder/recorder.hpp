@@ -35,6 +35,7 @@
 #include <deque>
 #include <memory>
 #include <mutex>
+#include <map>
 #include <optional>
 #include <string>
 #include <vector>
@@ -105,13 +106,17 @@ class Recorder : public ManagedNode {
 
   RecorderOptions opt_;
   Intake intake_;
-  std::uint16_t ch_command_ = 0, ch_run_ = 0, ch_summary_ = 0, ch_samples_ = 0;
+  std::uint16_t ch_command_ = 0, ch_run_ = 0, ch_summary_ = 0, ch_samples_ = 0, ch_notes_ = 0;
 
   std::vector<std::unique_ptr<Sink>> sinks_;
   std::vector<std::optional<Item>> latest_state_;     // per channel: the newest message of a state topic
   std::deque<Item> control_ring_;                    // the last commands, replies, audit entries
   std::optional<msg::RunInfo> run_info_;             // the newest announcement
   std::optional<msg::RunSummary> last_summary_;
+  // The newest revision of each run's notes (nanomrac/run/notes), of the last kNotesKept runs:
+  // a run's file gets its run's as metadata "notes" when it closes.
+  static constexpr std::size_t kNotesKept = 64;
+  std::map<std::uint64_t, msg::RunNotes> notes_;
   std::uint64_t last_closed_run_ = 0;  // (run_id_: the newest run seen)
   // Every message handled is counted once: idle_ (no file wanted it), written_ (in at least
   // one file), write_lost_ (a file wanted it and has not got it: an I/O error, a file that

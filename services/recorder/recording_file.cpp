@@ -136,6 +136,20 @@ void RecordingFile::write_summary(const msg::RunSummary& m) {
                        {"ring_drops", std::to_string(m.ring_drops())}}});
 }
 
+void RecordingFile::write_notes(const msg::RunNotes& n) {
+  w_->write_metadata({"notes",
+                      {{"run_id", std::to_string(n.run_id())},
+                       {"revision", std::to_string(n.revision())},
+                       {"preset", n.preset().to_string()},
+                       {"preset_version", std::to_string(n.preset_version())},
+                       {"sample", n.sample().to_string()},
+                       {"operator", n.operator_name().to_string()},
+                       {"notes", n.notes().to_string()},
+                       {"tags", n.tags().to_string()},
+                       {"edited_by", n.edited_by().to_string()},
+                       {"edited_utc", utc_stamp(n.edited_unix_ns(), false)}}});
+}
+
 std::uint64_t RecordingFile::abandon() {
   w_->abandon();
   try {

@@ -48,6 +48,8 @@ class RecordingFile {
   void write_run(const msg::RunInfo& r);
   /// Metadata "summary" (the RunSummary).
   void write_summary(const msg::RunSummary& m);
+  /// The run's notes as the lab wrote them (the gateway's nanomrac/run/notes): metadata "notes".
+  void write_notes(const msg::RunNotes& n);
   void flush_if_due(std::chrono::steady_clock::time_point now) { w_->flush_if_due(now); }
   void close() { w_->close(); }
   /// After an I/O error: abandons the file; the messages still readable in it.

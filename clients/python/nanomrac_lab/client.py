@@ -66,6 +66,7 @@ def _numpy():
     return numpy
 
 
+_BUILTIN_PRESETS = {"payload-step", "stationary-1", "stationary-2", "stationary-3"}
 _RUN_FIELDS = {"reference", "amplitude_um", "fr_hz", "duration_s", "payload_at_start", "change_time_s",
                "no_payload_change", "adapt", "initial_estimate_scale", "initial_estimate", "clock",
                "lines", "pixels", "frames", "turnaround", "slow_range_um", "slow",
@@ -256,12 +257,13 @@ class Lab:
         return self._call("AnalyzeDesign", req, timeout=max(self.timeout, 60))
 
     # ---------------------------------------------------------------- runs
-    def start_run(self, preset="payload-step", request_id=None, **fields):
-        """Starts a run of a preset with fields overridden (duration_s=4, change_time_s=2, ...)."""
+    @staticmethod
+    def _spec(preset, fields, what):
+        """A RunSpec of a built-in preset (or none) with fields set; the fields' names checked."""
         unknown = set(fields) - _RUN_FIELDS
         if unknown:
-            raise TypeError("start_run: unknown fields %s (allowed: %s)" % (sorted(unknown), sorted(_RUN_FIELDS)))
-        spec = pb.RunSpec(preset=preset)
+            raise TypeError("%s: unknown fields %s (allowed: %s)" % (what, sorted(unknown), sorted(_RUN_FIELDS)))
+        spec = pb.RunSpec(preset=preset or "")
         for k, v in fields.items():
             if k == "initial_estimate":
                 spec.initial_estimate.CopyFrom(pb.PlantParameters(b0=v[0], a1=v[1], a0=v[2]))
@@ -274,10 +276,40 @@ class Lab:
             elif k == "slow" and isinstance(v, str):
                 spec.slow = pb.SlowMode.Value("SLOW_MODE_" + v.upper())
             elif k == "move_axis":
-                spec.move_axis = self._axis(v) + 1  # STAGE_AXIS_X = 1, _Y = 2, _Z = 3
+                spec.move_axis = Lab._axis(v) + 1  # STAGE_AXIS_X = 1, _Y = 2, _Z = 3
             else:
                 setattr(spec, k, v)
-        return self._mutate("StartRun", pb.StartRunRequest(spec=spec), request_id)
+        return spec
+
+    @staticmethod
+    def _notes(sample=None, operator=None, notes=None, tags=None):
+        return pb.RunNotes(sample=sample or "", operator=operator or "", notes=notes or "",
+                           tags=[tags] if isinstance(tags, str) else list(tags or ()))
+
+    def start_run(self, preset="payload-step", request_id=None, sample=None, operator=None, notes=None, tags=None,
+                  **fields):
+        """Starts a run: a preset with fields overridden (duration_s=4, change_time_s=2, ...).
+
+        ``preset`` is a built-in one (payload-step, stationary-1, stationary-2, stationary-3) or
+        an experiment preset kept on the gateway (its name, or ``presets/NAME``: see
+        create_preset); the run records that preset's name and version. ``sample``,
+        ``operator`` (default: your token's name), ``notes`` and ``tags`` are the run's notes
+        (editable later with set_run_notes, searched by list_runs).
+
+        >>> with lab.lease():
+        ...     run = lab.start_run("payload-step", duration_s=1.0, change_time_s=0.5,
+        ...                         sample="P-611 #3", tags=["demo"])
+        ...     done = lab.wait(run)
+        >>> done.summary.end == pb.RUN_END_COMPLETED, done.notes.sample
+        (True, 'P-611 #3')
+        """
+        req = pb.StartRunRequest(notes=self._notes(sample, operator, notes, tags))
+        if preset in _BUILTIN_PRESETS or preset is None:
+            req.spec.CopyFrom(self._spec(preset, fields, "start_run"))
+        else:
+            req.preset = self._preset_name(preset)
+            req.spec.CopyFrom(self._spec("", fields, "start_run"))
+        return self._mutate("StartRun", req, request_id)
 
     def stop_run(self, run=None, request_id=None):
         return self._mutate("StopRun", pb.StopRunRequest(name=self._run_name(run)), request_id)
@@ -303,8 +335,163 @@ class Lab:
     def get_run(self, run=None):
         return self._call("GetRun", pb.GetRunRequest(name=self._run_name(run) or "runs/current"))
 
-    def list_runs(self, page_size=100):
-        return list(self._call("ListRuns", pb.ListRunsRequest(page_size=page_size)).runs)
+    @staticmethod
+    def _unix_ms(when, what):
+        """A time as unix milliseconds: a datetime (naive: UTC), a date, ISO text, or unix seconds."""
+        import datetime as dt
+        if when is None:
+            return 0
+        if isinstance(when, str):
+            try:
+                when = dt.datetime.fromisoformat(when)
+            except ValueError:
+                raise ValueError("%s = %r is not an ISO date or time (2026-12-25, 2026-12-25T10:30)" % (what, when)) from None
+        if isinstance(when, dt.datetime):
+            if when.tzinfo is None:
+                when = when.replace(tzinfo=dt.timezone.utc)
+            return int(when.timestamp() * 1000)
+        if isinstance(when, dt.date):
+            return int(dt.datetime(when.year, when.month, when.day, tzinfo=dt.timezone.utc).timestamp() * 1000)
+        if isinstance(when, (int, float)) and not isinstance(when, bool):
+            return int(when * 1000)
+        raise TypeError("%s: a datetime, a date, ISO text or unix seconds, not %r" % (what, when))
+
+    def list_runs(self, page_size=100, since=None, until=None, preset=None, tags=(), sample=None, operator=None,
+                  outcome=None, reference=None, text=None, limit=None):
+        """The runs the gateway knows (its run book's too), newest first, filtered.
+
+        ``since``/``until``: when they started (a datetime, a date, ISO text or unix seconds);
+        ``preset``: started from that gateway preset; ``tags``: carrying all of these;
+        ``sample``: its sample contains this (case-insensitive); ``operator``; ``outcome``:
+        one or several of "completed", "stopped", "fault", "aborted", "lost", "active";
+        ``reference``: "triangle", "sine", "raster", "move", "table", "excitation";
+        ``text``: in its notes, sample or tags. Every page is fetched, up to ``limit`` runs.
+
+        >>> [r.name for r in lab.list_runs(tags=["demo"], outcome="completed", limit=5)]  # doctest: +ELLIPSIS
+        ['runs/...']
+        """
+        req = pb.ListRunsRequest(page_size=page_size, since_unix_ms=self._unix_ms(since, "since"),
+                                 until_unix_ms=self._unix_ms(until, "until"),
+                                 tags=[tags] if isinstance(tags, str) else list(tags),
+                                 sample=sample or "", operator=operator or "", text=text or "")
+        if preset:
+            req.preset = self._preset_name(preset)
+        for o in ([outcome] if isinstance(outcome, str) else list(outcome or ())):
+            o = o.lower()
+            if o == "active":
+                req.outcome.append(pb.RUN_END_UNSPECIFIED)
+            elif o in ("completed", "stopped", "fault", "aborted", "lost"):
+                req.outcome.append(pb.RunEnd.Value("RUN_END_" + o.upper()))
+            else:
+                raise ValueError("outcome = %r is unknown (allowed: completed, stopped, fault, aborted, lost, active)" % o)
+        if reference:
+            req.reference = pb.Reference.Value("REFERENCE_" + reference.upper())
+        out = []
+        while True:
+            page = self._call("ListRuns", req)
+            out.extend(page.runs)
+            if limit is not None and len(out) >= limit:
+                return out[:limit]
+            if not page.next_page_token:
+                return out
+            req.page_token = page.next_page_token
+
+    def set_run_notes(self, run=None, sample=None, operator=None, notes=None, tags=None, add_tags=(), remove_tags=(),
+                      request_id=None):
+        """Edits a run's notes (operator role, no lease): the fields given replace the run's;
+        ``add_tags``/``remove_tags`` change its tags. A new revision, kept by the gateway
+        (across restarts) and published to the recorder. Returns the run.
+
+        >>> lab.set_run_notes(run, notes="drift after 10 min", add_tags=["drift"]).notes.tags
+        ['demo', 'drift']
+        """
+        given = {"sample": sample, "operator": operator, "notes": notes, "tags": tags}
+        mask = [k for k, v in given.items() if v is not None]
+        if not mask and not add_tags and not remove_tags:
+            raise ValueError("set_run_notes: nothing to set (sample, operator, notes, tags, add_tags, remove_tags)")
+        req = pb.UpdateRunNotesRequest(name=self._run_name(run) or "runs/latest",
+                                       notes=self._notes(sample, operator, notes, tags), update_mask=mask,
+                                       add_tags=[add_tags] if isinstance(add_tags, str) else list(add_tags),
+                                       remove_tags=[remove_tags] if isinstance(remove_tags, str) else list(remove_tags))
+        return self._mutate("UpdateRunNotes", req, request_id)
+
+    # ---------------------------------------------------------------- experiment presets
+    @staticmethod
+    def _preset_name(name):
+        if hasattr(name, "name"):
+            return name.name
+        return name if str(name).startswith("presets/") else "presets/" + str(name)
+
+    def create_preset(self, name, description="", base="payload-step", sample=None, tags=(), request_id=None,
+                      **fields):
+        """Keeps an experiment preset on the gateway (operator role): ``base`` (a built-in
+        preset) with ``fields`` set, as start_run takes them; ``sample`` and ``tags`` are
+        given to every run started from it. Version 1; update_preset makes the next.
+
+        >>> p = lab.create_preset("tri-50hz", "Fig. 10 at 50 Hz", fr_hz=50.0, duration_s=2.0,
+        ...                       tags=["fig10"])
+        >>> p.name, p.version
+        ('presets/tri-50hz', 1)
+        """
+        if str(name).startswith("presets/"):
+            name = name[len("presets/"):]
+        preset = pb.Preset(description=description, spec=self._spec(base, fields, "create_preset"),
+                           notes=self._notes(sample=sample, tags=tags))
+        return self._mutate("CreatePreset", pb.CreatePresetRequest(preset_id=name, preset=preset), request_id)
+
+    def update_preset(self, name, description=None, sample=None, tags=None, replace=False, expected_version=0,
+                      request_id=None, **fields):
+        """The preset's next version: its latest with ``fields`` set over its spec (or, with
+        ``replace=True``, a spec of these fields alone), ``description``, ``sample`` and ``tags``
+        replaced where given. ``expected_version``: refused (LabError ABORTED) unless it is the
+        latest (someone else's update in between).
+
+        >>> lab.update_preset("tri-50hz", amplitude_um=3.0).version
+        2
+        """
+        latest = self.get_preset(name)
+        spec = self._spec("", fields, "update_preset")
+        if not replace:
+            merged = pb.RunSpec()
+            merged.CopyFrom(latest.spec)
+            merged.MergeFrom(spec)
+            spec = merged
+        notes = pb.RunNotes()
+        notes.CopyFrom(latest.notes)
+        if sample is not None:
+            notes.sample = sample
+        if tags is not None:
+            del notes.tags[:]
+            notes.tags.extend([tags] if isinstance(tags, str) else tags)
+        preset = pb.Preset(name=latest.name, description=latest.description if description is None else description,
+                           spec=spec, notes=notes)
+        return self._mutate("UpdatePreset", pb.UpdatePresetRequest(preset=preset, expected_version=expected_version),
+                            request_id)
+
+    def get_preset(self, name, version=0):
+        """A preset (version 0: its latest).
+
+        >>> lab.get_preset("tri-50hz", version=1).spec.fr_hz
+        50.0
+        """
+        return self._call("GetPreset", pb.GetPresetRequest(name=self._preset_name(name), version=version))
+
+    def list_presets(self):
+        """The gateway's presets by name, each its latest version.
+
+        >>> [p.name for p in lab.list_presets()]  # doctest: +ELLIPSIS
+        [...'presets/tri-50hz'...]
+        """
+        return list(self._call("ListPresets", pb.ListPresetsRequest()).presets)
+
+    def delete_preset(self, name, request_id=None):
+        """Deletes every version of a preset (operator role); the runs started from it keep its
+        name, version and spec. Returns the number of versions deleted.
+
+        >>> lab.delete_preset("tri-50hz")
+        2
+        """
+        return self._mutate("DeletePreset", pb.DeletePresetRequest(name=self._preset_name(name)), request_id).versions
 
     def wait(self, run=None, timeout=None, progress=None, poll_s=0.2, stall_s=None):
         """Waits until the run has its summary; progress(run_status) is called while it runs.
