@@ -703,6 +703,168 @@ class Identification(StackCase):
         self.stack.mrac("lease", "release", lease, who="op2")
 
 
+class RunBook(StackCase):
+    """Experiments and their context (docs/runs.md): presets kept on the gateway (roles,
+    checks, versions), runs started from them recording the preset and its version, run notes
+    set at the start and edited, the run list searched by every filter, the notes in the run's
+    recording, and all of it still there after the gateway is killed and started again —
+    through Python and through mrac lab."""
+
+    def tearDown(self):
+        self.release_all()
+
+    def test_presets_runs_from_them_their_notes_and_the_search(self):
+        st = self.stack
+        op, op2, viewer = st.lab("op1"), st.lab("op2"), st.lab("viewer")
+        code, why = code_of(lambda: viewer.create_preset("tri-short", fr_hz=50.0))
+        self.assertEqual(code, grpc.StatusCode.PERMISSION_DENIED, why)
+        code, why = code_of(lambda: op.create_preset("Tri", fr_hz=50.0))
+        self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT, why)
+        self.assertIn("preset_id = 'Tri'", why)
+        code, why = code_of(lambda: op.create_preset("fast", fr_hz=5000.0))
+        self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT, why)
+        self.assertIn("fr_hz", why)
+        self.assertIn("5000", why)
+        p = op.create_preset("tri-short", "a short Fig. 10", duration_s=1.0, change_time_s=0.5, sample="P-611 #3",
+                             tags=["fig10"])
+        self.assertEqual((p.name, p.version, p.updated_by), ("presets/tri-short", 1, "op1"))
+        code, why = code_of(lambda: op2.create_preset("tri-short", fr_hz=10.0))
+        self.assertEqual(code, grpc.StatusCode.ALREADY_EXISTS, why)
+        p2 = op2.update_preset("tri-short", amplitude_um=3.0)
+        self.assertEqual((p2.version, p2.updated_by), (2, "op2"))
+        self.assertEqual((p2.spec.amplitude_um, p2.spec.duration_s), (3.0, 1.0))  # over the latest
+        code, why = code_of(lambda: op.update_preset("tri-short", fr_hz=10.0, expected_version=1))
+        self.assertEqual(code, grpc.StatusCode.ABORTED, why)
+        self.assertIn("its latest version is 2 (updated by op2)", why)
+        self.assertFalse(viewer.get_preset("tri-short", version=1).spec.HasField("amplitude_um"))
+        self.assertEqual([x.name for x in viewer.list_presets()], ["presets/tri-short"])
+
+        with op.lease(ttl_s=60):
+            run = op.start_run("tri-short", notes="first light", tags=["demo"])
+            done = op.wait(run, stall_s=60)
+            run2 = op.start_run("payload-step", duration_s=0.5, no_payload_change=True, sample="HOPG #2",
+                                operator="Alice", tags="drift")
+            done2 = op.wait(run2, stall_s=60)
+        self.assertEqual(done.summary.end, pb.RUN_END_COMPLETED)
+        self.assertEqual((done.preset, done.preset_version), ("presets/tri-short", 2))
+        self.assertEqual((done.spec.amplitude_um, done.spec.duration_s), (3.0, 1.0))
+        self.assertEqual(done.notes.sample, "P-611 #3")  # the preset's
+        self.assertEqual(list(done.notes.tags), ["demo", "fig10"])  # its own and the preset's
+        self.assertEqual((done.notes.operator, done.notes.notes, done.notes_revision), ("op1", "first light", 1))
+        self.assertEqual(done.started_unix_ms, run.run_id // 1000)
+        self.assertGreaterEqual(done.ended_unix_ms, done.started_unix_ms)
+        self.assertEqual((done2.preset, done2.notes.operator, list(done2.notes.tags)), ("", "Alice", ["drift"]))
+        self.assertEqual(viewer.get_preset("tri-short").runs, 1)
+
+        e = op2.set_run_notes(run, notes="first light; creep seen", add_tags=["creep"])
+        self.assertEqual((e.notes_revision, e.notes_edited_by), (2, "op2"))
+        self.assertEqual(list(e.notes.tags), ["creep", "demo", "fig10"])
+        self.assertEqual(e.notes.sample, "P-611 #3")  # not given: kept
+        code, why = code_of(lambda: viewer.set_run_notes(run, notes="mine"))
+        self.assertEqual(code, grpc.StatusCode.PERMISSION_DENIED, why)
+        code, why = code_of(lambda: op.set_run_notes(run, add_tags=["no spaces"]))
+        self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT, why)
+        self.assertIn("add_tags[0] = 'no spaces'", why)
+
+        def ids(**kw):
+            return [r.run_id for r in viewer.list_runs(**kw)]
+        self.assertEqual(ids(preset="tri-short"), [run.run_id])
+        self.assertEqual(ids(tags=["demo", "creep"]), [run.run_id])
+        self.assertEqual(ids(sample="hopg"), [run2.run_id])
+        self.assertEqual(ids(operator="alice"), [run2.run_id])
+        self.assertEqual(ids(text="CREEP SEEN"), [run.run_id])
+        self.assertEqual(ids(outcome="completed")[:2], [run2.run_id, run.run_id])
+        self.assertEqual(ids(outcome=["fault", "active"]), [])
+        self.assertEqual(ids(reference="raster"), [])
+        self.assertEqual(ids(since=done2.started_unix_ms / 1000.0), [run2.run_id])
+        before = ids(until=done2.started_unix_ms / 1000.0)
+        self.assertIn(run.run_id, before)
+        self.assertNotIn(run2.run_id, before)
+        self.assertEqual(ids(page_size=1, outcome="completed", limit=2), [run2.run_id, run.run_id])  # pages, filtered
+        code, why = code_of(lambda: viewer.list_runs(tags=["a b"]))
+        self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT, why)
+        self.assertIn("tags[0] = 'a b'", why)
+
+        # The recording of run2 (not edited since) has its notes as metadata.
+        def closed():
+            return next((r for r in viewer.recordings() if r.run_id == run2.run_id and r.complete), None)
+        rec = wait_for("run %d's recording closed" % run2.run_id, closed, 30,
+                       seen=lambda: st.log("recorder", tail=2000))
+        info = subprocess.run([os.path.join(BIN, "mrac"), "record", "info", os.path.join(st.recordings, rec.file_name),
+                               "--json"], capture_output=True, text=True, timeout=60)
+        self.assertEqual(info.returncode, 0, info.stderr)
+        notes = next(m["entries"] for m in json.loads(info.stdout)["metadata"] if m["name"] == "notes")
+        self.assertEqual((notes["run_id"], notes["sample"], notes["operator"], notes["tags"], notes["revision"]),
+                         (str(run2.run_id), "HOPG #2", "Alice", "drift", "1"))
+
+        # Killed and started again: the book is the gateway's disk, not its memory.
+        st.kill("gateway")
+        st.start_gateway(wait=True)
+        viewer = st.lab("viewer")
+        again = viewer.get_run(run)
+        self.assertEqual((again.notes_revision, list(again.notes.tags), again.preset_version), (2, ["creep", "demo", "fig10"], 2))
+        self.assertEqual(again.summary.end, pb.RUN_END_COMPLETED)
+        self.assertEqual(viewer.get_preset("tri-short").version, 2)
+        self.assertEqual(ids(tags="creep"), [run.run_id])
+        self.assertEqual(op.delete_preset("tri-short"), 2)
+        code, why = code_of(lambda: viewer.get_preset("tri-short"))
+        self.assertEqual(code, grpc.StatusCode.NOT_FOUND, why)
+        self.assertEqual(viewer.get_run(run).preset, "presets/tri-short")  # the run keeps its record
+
+    def test_mrac_lab_presets_notes_and_the_run_list(self):
+        st = self.stack
+        r = st.mrac("preset", "create", "cli-tri", "--preset", "payload-step", "--duration", "0.5", "--no-change",
+                    "--description", "the CLI's", "--tag", "cli", who="op1")
+        self.assertEqual(r.returncode, 0, r.stderr)
+        self.assertIn("presets/cli-tri version 1, updated by op1", r.stdout)
+        r = st.mrac("preset", "create", "payload-step", "--duration", "1", who="op1")
+        self.assertEqual(r.returncode, 2, r.stderr)
+        self.assertIn("a built-in preset's name", r.stderr)
+        r = st.mrac("preset", "update", "cli-tri", "--amplitude", "2", who="op1")
+        self.assertEqual(r.returncode, 0, r.stderr)
+        self.assertIn("presets/cli-tri version 2", r.stdout)
+        r = st.mrac("preset", "update", "cli-tri", "--fr", "2", "--expected-version", "1", who="op2")
+        self.assertEqual(r.returncode, 4, r.stderr)
+        self.assertIn("ABORTED", r.stderr)
+        r = st.mrac("preset", "show", "cli-tri", "--version", "1", "--json", who="viewer")
+        self.assertEqual(r.returncode, 0, r.stderr)
+        self.assertNotIn("amplitude_um", json.loads(r.stdout)["spec"])
+        r = st.mrac("preset", "list", who="viewer")
+        self.assertRegex(r.stdout, r"presets/cli-tri +v2 ")
+        lease = st.mrac("lease", "acquire", "--ttl", "60", who="op1")
+        self.assertEqual(lease.returncode, 0, lease.stderr)
+        try:
+            r = st.mrac("--json", "run", "start", "--preset", "cli-tri", "--sample", "mica", "--tag", "x1",
+                        "--notes", "from the CLI", "--wait", who="op1")
+            self.assertEqual(r.returncode, 0, r.stderr)
+        finally:
+            st.mrac("lease", "release", lease.stdout.strip(), who="op1")
+        run = json.loads(r.stdout)
+        self.assertEqual((run["preset"], run["preset_version"]), ("presets/cli-tri", 2))
+        self.assertEqual((run["notes"]["sample"], run["notes"]["tags"]), ("mica", ["cli", "x1"]))
+        self.assertEqual(run["spec"]["amplitude_um"], 2.0)
+        r = st.mrac("run", "notes", run["name"], "--notes", "ok", "--untag", "x1", who="op2")
+        self.assertEqual(r.returncode, 0, r.stderr)
+        self.assertIn("notes revision 2 by op2", r.stdout)
+        self.assertIn("notes: ok", r.stdout)
+        r = st.mrac("run", "list", "--tag", "cli", "--since", "30m", "--outcome", "completed,stopped", who="viewer")
+        self.assertEqual(r.returncode, 0, r.stderr)
+        lines = r.stdout.strip().split("\n")
+        self.assertEqual(len(lines), 1, r.stdout)
+        self.assertTrue(lines[0].startswith(run["name"]), lines[0])
+        for part in ("completed", "presets/cli-tri v2", "sample 'mica'", "[cli]", "by op1"):
+            self.assertIn(part, lines[0])
+        r = st.mrac("run", "list", "--sample", "no such sample", who="viewer")
+        self.assertIn("no runs known to the gateway match", r.stdout)
+        r = st.mrac("run", "list", "--since", "yesterday", who="viewer")
+        self.assertEqual(r.returncode, 2, r.stderr)
+        self.assertIn("--since 'yesterday' is not a time", r.stderr)
+        r = st.mrac("run", "show", run["name"], who="viewer")
+        self.assertIn("from presets/cli-tri version 2", r.stdout)
+        r = st.mrac("preset", "delete", "cli-tri", who="op1")
+        self.assertIn("deleted presets/cli-tri (2 versions)", r.stdout)
+
+
 class Scans(StackCase):
     """A raster scan of the two-axis stage through the gateway: started, its lines streamed as
     they complete, its progress and frames got, and in Python lab.scan() its frames as arrays
