@@ -195,7 +195,7 @@ endif()
 # Python client and `mrac lab` (Debian's python3-grpcio; tests/gateway/stack.py); the
 # recorder's files through the gateway in Recordings; wrong tokens, late retries and a killed
 # loop in Abuse.
-foreach(case EndToEnd Security BadInput Faults Streams Recordings Abuse Scans Identification RunBook)
+foreach(case EndToEnd Security BadInput Faults Streams Recordings Abuse Scans Identification RunBook Docs)
   add_test(NAME Gateway.${case}
            COMMAND ${NANOMRAC_CHECKED} /usr/bin/python3 -m unittest -v test_gateway.${case}
            WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/gateway)

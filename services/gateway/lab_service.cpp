@@ -48,12 +48,7 @@ LabService::LabService(StageLink& link, TokenStore tokens, ServiceLimits limits,
     spdlog::warn("mrac-gateway: no --state-dir: presets and run notes are kept in memory only (lost at exit)");
   // A link without a poller of its own is polled here, on the streams' thread.
   if (!link_.own_poller()) pump_.every(StageLink::kPollEvery, [this] { link_.poll_once(); });
-  book_sync_ = std::thread([this] { sync_book(); });
-}
-
-LabService::~LabService() {
-  book_stop_.store(true);
-  if (book_sync_.joinable()) book_sync_.join();
+  pump_.every(kBookSync, [this] { sync_book(); });
 }
 
 // ---------------------------------------------------------------- common

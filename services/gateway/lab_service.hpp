@@ -13,7 +13,6 @@
 #include <map>
 #include <mutex>
 #include <string>
-#include <thread>
 
 #include <grpcpp/grpcpp.h>
 
@@ -53,9 +52,6 @@ class LabService final : public LabBase {
   /// state_dir: the run book's directory (--state-dir; run_book.hpp), "" = kept in memory only.
   LabService(StageLink& link, TokenStore tokens, ServiceLimits limits = {}, std::string recordings_dir = "",
              std::string state_dir = "");
-  ~LabService() override;
-  LabService(const LabService&) = delete;
-  LabService& operator=(const LabService&) = delete;
   /// Ends every stream (shutdown).
   void stop() { stopping_.store(true); }
 
@@ -171,9 +167,14 @@ class LabService final : public LabBase {
   /// The run named (runs/{id}, runs/current, runs/latest) from the link, else the run book
   /// (a run the book says is active that the link does not know ended unseen: lost).
   grpc::Status find_run(const std::string& name, v1::Run* out) const;
-  /// Keeps the link's runs in the run book as they start and end (a thread of its own: the
-  /// book's files are never written on the streams' thread).
+  /// Keeps the link's runs in the run book as they start and end: on the stream pump every
+  /// kBookSync, a pass only when the link changed, and then two small files per run at most
+  /// (written without fsync: the run's end is also in its recording and on DDS; what a user
+  /// writes — presets, notes — is synced on its call's thread). No thread of its own.
   void sync_book();
+  static constexpr std::chrono::milliseconds kBookSync{200};
+  std::uint64_t book_seen_ = 0;              // the link's version of the last pass (pump thread)
+  std::map<std::uint64_t, int> book_synced_; // run -> 1 active, 2 ended: what the book has
   /// The run's notes on nanomrac/run/notes (the recorder's copy).
   void publish_notes(const v1::Run& r) const;
   // A recorder command (CMD_RECORD_START / _STOP): its reply, or the status to answer.
@@ -210,9 +211,7 @@ class LabService final : public LabBase {
   };
   std::map<std::string, Cached> done_;
   std::list<std::string> done_order_;
-  StreamPump pump_;  // its streams use the members above, and it goes first
-  std::atomic<bool> book_stop_{false};
-  std::thread book_sync_;  // sync_book (last: it uses everything above)
+  StreamPump pump_;  // last: its streams use the members above, and it goes first
 };
 
 }  // namespace nanomrac::gateway

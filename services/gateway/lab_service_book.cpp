@@ -36,33 +36,27 @@ v1::Run unseen_end(v1::Run r) {
 }  // namespace
 
 void LabService::sync_book() {
-  std::map<std::uint64_t, int> synced;  // run -> 1 active, 2 ended: what the book has of it
-  std::uint64_t version = 0;
-  bool warned = false;
-  while (!book_stop_.load()) {
-    link_.wait_change(version, std::chrono::milliseconds(500));
-    if (book_stop_.load()) break;
-    version = link_.version();
-    std::map<std::uint64_t, int> now;
-    for (const RunRecord& r : link_.runs()) {
-      const std::uint64_t id = r.info.run_id() != 0 ? r.info.run_id() : (r.summary ? r.summary->run_id() : 0);
-      if (id == 0) continue;
-      const int state = r.summary ? 2 : 1;
-      now[id] = state;
-      if (auto it = synced.find(id); it != synced.end() && it->second == state) continue;
-      v1::Run live;
-      fill_run(r, &live);
-      try {
-        book_.sync(live, now_ms());
-        warned = false;
-      } catch (const BookError& e) {
-        now[id] = 0;  // tried again at the next change
-        if (!warned) spdlog::error("mrac-gateway: {}", e.what());
-        warned = true;
-      }
+  const std::uint64_t version = link_.version();
+  if (version == book_seen_) return;
+  book_seen_ = version;
+  std::map<std::uint64_t, int> now;
+  for (const RunRecord& r : link_.runs()) {
+    const std::uint64_t id = r.info.run_id() != 0 ? r.info.run_id() : (r.summary ? r.summary->run_id() : 0);
+    if (id == 0) continue;
+    const int state = r.summary ? 2 : 1;
+    now[id] = state;
+    if (auto it = book_synced_.find(id); it != book_synced_.end() && it->second == state) continue;
+    v1::Run live;
+    fill_run(r, &live);
+    try {
+      book_.sync(live, now_ms(), /*durable=*/false);
+    } catch (const BookError& e) {
+      now[id] = 0;                // tried again at the next pass
+      book_seen_ = version - 1;  // (which comes at once)
+      spdlog::error("mrac-gateway: {}", e.what());
     }
-    synced = std::move(now);
   }
+  book_synced_ = std::move(now);
 }
 
 void LabService::publish_notes(const v1::Run& r) const {

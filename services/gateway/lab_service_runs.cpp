@@ -55,7 +55,10 @@ Status LabService::StartRun(grpc::ServerContext* ctx, const v1::StartRunRequest*
       try {
         preset = book_.preset(req->preset());
       } catch (const BookError& e) {
-        return book_status(e);
+        if (e.kind != BookError::Kind::kNotFound) return book_status(e);
+        return Status(StatusCode::NOT_FOUND, std::string("preset = '") + req->preset() + "': " + e.what() +
+                                           "; the built-in presets (spec.preset): payload-step, stationary-1, "
+                                           "stationary-2, stationary-3");
       }
       given = preset.spec();
       given.MergeFrom(req->spec());

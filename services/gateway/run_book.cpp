@@ -243,7 +243,7 @@ void RunBook::load() {
                skipped ? " (" + std::to_string(skipped) + " files skipped: see above)" : "");
 }
 
-void RunBook::write(const std::string& rel, const google::protobuf::Message& m) const {
+void RunBook::write(const std::string& rel, const google::protobuf::Message& m, bool durable) const {
   if (dir_.empty()) return;
   const fs::path path = fs::path(dir_) / rel;
   const fs::path tmp = path.parent_path() / ("." + path.filename().string() + ".tmp");
@@ -259,7 +259,7 @@ void RunBook::write(const std::string& rel, const google::protobuf::Message& m) 
     ok = n > 0;
     if (ok) done += static_cast<std::size_t>(n);
   }
-  const int err = ok ? (::fsync(fd) == 0 ? 0 : errno) : errno;
+  const int err = ok ? (!durable || ::fsync(fd) == 0 ? 0 : errno) : errno;
   if (fd >= 0) ::close(fd);
   if (!ok || err != 0 || std::rename(tmp.c_str(), path.c_str()) != 0) {
     const std::string why = std::strerror(err != 0 ? err : errno);
@@ -414,7 +414,7 @@ v1::Run RunBook::note_start(std::uint64_t run_id, const std::string& preset, std
   return r;
 }
 
-bool RunBook::sync(const v1::Run& live, std::int64_t now_ms) {
+bool RunBook::sync(const v1::Run& live, std::int64_t now_ms, bool durable) {
   if (live.run_id() == 0) return false;
   std::lock_guard lk(mu_);
   const auto it = runs_.find(live.run_id());
@@ -447,7 +447,7 @@ bool RunBook::sync(const v1::Run& live, std::int64_t now_ms) {
                                                        : static_cast<std::int64_t>(live.run_id() / 1000));
   next.set_ended_unix_ms(mine.ended_unix_ms() != 0 ? mine.ended_unix_ms()
                                                    : (!live.active() && live.has_summary() ? now_ms : 0));
-  write("runs/" + std::to_string(live.run_id()) + ".json", next);
+  write("runs/" + std::to_string(live.run_id()) + ".json", next, durable);
   runs_[live.run_id()] = std::move(next);
   return true;
 }

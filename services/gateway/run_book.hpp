@@ -91,7 +91,8 @@ class RunBook {
   /// The loop's side of a run (spec, clock, summary, ...), as the gateway sees it now: kept
   /// when it differs from what the book has (the book's own fields untouched; the end time
   /// set when its summary first appears). Returns whether anything was written.
-  bool sync(const v1::Run& live, std::int64_t now_ms);
+  /// durable: each file fsynced before it replaces the old one.
+  bool sync(const v1::Run& live, std::int64_t now_ms, bool durable = true);
   /// A new revision of a run's notes (UpdateRunNotesRequest's mask, add and remove).
   /// kNotFound for a run the book does not have.
   v1::Run update_notes(std::uint64_t run_id, const v1::UpdateRunNotesRequest& req, const std::string& who,
@@ -107,7 +108,7 @@ class RunBook {
   void visit(std::uint64_t below, const std::function<bool(const v1::Run&)>& f) const;
 
  private:
-  void write(const std::string& rel, const google::protobuf::Message& m) const;  // kStorage
+  void write(const std::string& rel, const google::protobuf::Message& m, bool durable = true) const;  // kStorage
   void load();
   [[nodiscard]] std::uint32_t runs_of(const std::string& preset) const;  // mu_ held
   std::string dir_;

@@ -487,7 +487,10 @@ class BadInput(StackCase):
                     code, why = code_of(lambda: self.admin.start_run("payload-step", **fields))
                     self.assertEqual(code, grpc.StatusCode.INVALID_ARGUMENT, why)
                     self.assertIn(field, why)
+            # Neither a built-in preset nor one kept on the gateway (docs/runs.md): both named.
             code, why = code_of(lambda: self.admin.start_run("fig-99", duration_s=1))
+            self.assertEqual(code, grpc.StatusCode.NOT_FOUND, why)
+            self.assertIn("presets/fig-99", why)
             self.assertIn("spec.preset", why)
             for bad in ("runs/abc", "run/1", "runs/", "runs/0"):
                 self.assertEqual(code_of(lambda: self.admin.get_run(bad))[0], grpc.StatusCode.INVALID_ARGUMENT)
@@ -863,6 +866,37 @@ class RunBook(StackCase):
         self.assertIn("from presets/cli-tri version 2", r.stdout)
         r = st.mrac("preset", "delete", "cli-tri", who="op1")
         self.assertIn("deleted presets/cli-tri (2 versions)", r.stdout)
+
+
+class Docs(StackCase):
+    """The Python client's documented examples, run as tests: every docstring example of
+    nanomrac_lab against this stack, in the order of the source, in one namespace (lab: the
+    admin's Lab; pb, os, tmp), as a session of the lab's would go — and every public call of
+    Lab has one, none skipped."""
+
+    def test_the_documented_examples_run(self):
+        import doctest
+        import inspect
+        import io
+        import nanomrac_lab
+        import nanomrac_lab.client as client
+        tests = [t for t in doctest.DocTestFinder(exclude_empty=True).find(client) if t.examples]
+        tests.sort(key=lambda t: t.lineno or 0)
+        self.assertGreater(len(tests), 40)
+        globs = {"lab": self.stack.lab("admin"), "pb": pb, "os": os, "tmp": self.stack.path(), "LabError": LabError}
+        runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+        report = io.StringIO()
+        for t in tests:
+            t.globs = globs  # one session: what an example defines, the next ones use
+            runner.run(t, out=report.write, clear_globs=False)
+        result = runner.summarize(verbose=False)
+        self.assertEqual(result.failed, 0, report.getvalue()[-8000:])
+        self.assertGreater(result.attempted, 100)
+        undocumented = [n for n, f in vars(client.Lab).items()
+                        if callable(f) and not n.startswith("_") and ">>>" not in (f.__doc__ or "")]
+        self.assertEqual(undocumented, [])
+        self.assertNotIn("doctest: +SKIP", inspect.getsource(client))
+        self.assertIs(nanomrac_lab.Lab, client.Lab)
 
 
 class Scans(StackCase):

@@ -381,11 +381,13 @@ TEST(Recorder, KilledMidRunLeavesAReadablePrefixThatRecoverMakesWhole) {
 
 // A full disk (here: a file size limit, RLIMIT_FSIZE, as `ulimit -f` sets it): the recorder
 // reports the error on its status, stops that file at its last complete record (readable),
-// and lives on; the loop's run completes with nothing lost at its other readers.
+// and lives on; the loop's run completes with nothing lost at its other readers. The limit
+// leaves room for the file's header (a schema per IDL type, each the IDL's whole text: 385 kB
+// with 18 topics) and a few chunks, not for the run.
 TEST(Recorder, DiskFullStopsOnlyThatFileAndTheLoopRunsOn) {
   nt::Stage s(43);
   const std::string dir = s.dir() + "rec";
-  Stack k = start_stack(s, dir, {"--flush-ms", "100"}, "/usr/bin/prlimit --fsize=400000 --");
+  Stack k = start_stack(s, dir, {"--flush-ms", "100"}, "/usr/bin/prlimit --fsize=600000 --");
   const auto cfg = lockstep();
   nl::RunSpec spec = nl::preset("payload-step");
   spec.duration_s = 1.5;
@@ -407,7 +409,7 @@ TEST(Recorder, DiskFullStopsOnlyThatFileAndTheLoopRunsOn) {
   EXPECT_TRUE(k.rec->running()) << "the recorder must survive a full disk";
   const std::string file = run_file(dir, r.run_id(), false, 5s);
   ASSERT_FALSE(file.empty());
-  EXPECT_LE(fs::file_size(file), 400000u);
+  EXPECT_LE(fs::file_size(file), 600000u);
   mcap::Reader rd(file);
   EXPECT_FALSE(rd.scan().has_summary);
   EXPECT_GT(rd.scan().statistics.message_count, 0u);

@@ -12,8 +12,12 @@
     lab.download_recording(rec, rec.file_name)
 
 Debian's python3-grpcio, python3-protobuf and python3-numpy; the message classes are
-generated at build time (build/python, or $NANOMRAC_PYTHON_STUBS). docs/gateway.md.
+generated at build time (build/python, or $NANOMRAC_PYTHON_STUBS). docs/gateway.md. Every
+call of Lab has an example in its docstring; the examples run as a test against a stack
+(Gateway.Docs), in the order of the source.
 """
-from .client import Estimate, GainPoint, Identification, Lab, LabError, Mode, load_stubs
+from .client import (Applied, Design, Estimate, EstimateRow, GainPoint, Identification, Lab, LabError, Mode, Peak,
+                     Plant, Robustness, SampleChunk, Validation, load_stubs)
 
-__all__ = ["Estimate", "GainPoint", "Identification", "Lab", "LabError", "Mode", "load_stubs"]
+__all__ = ["Applied", "Design", "Estimate", "EstimateRow", "GainPoint", "Identification", "Lab", "LabError", "Mode",
+           "Peak", "Plant", "Robustness", "SampleChunk", "Validation", "load_stubs"]

@@ -33,7 +33,16 @@ pb, pb_grpc, health_pb2, health_pb2_grpc = load_stubs()
 
 
 class LabError(Exception):
-    """A call refused by the gateway: .code (grpc.StatusCode) and .details (the reason)."""
+    """A refused or failed call: .code (a grpc.StatusCode), .details (the reason, naming the
+    bad value and its range), .method.
+
+    >>> try:
+    ...     with lab.lease():
+    ...         lab.start_run("payload-step", fr_hz=5000.0)
+    ... except LabError as e:
+    ...     print(e.code.name, "fr_hz" in e.details)
+    INVALID_ARGUMENT True
+    """
 
     def __init__(self, code, details, method=""):
         super().__init__("%s: %s: %s" % (method, code.name, details))
@@ -132,6 +141,87 @@ class Identification:
                    self.a0.value, self.a0.sigma, self.f0_hz.value))
 
 
+Peak = collections.namedtuple("Peak", "value f_hz")
+Peak.__doc__ = "A peak of |S| or |T|: its value and where (Hz)."
+Robustness = collections.namedtuple("Robustness", "margin margin_hz satisfied")
+Robustness.__doc__ = ("The robustness test eq. (10): margin = ||F Wm delta_m||inf, where (Hz), and whether it is"
+                      " satisfied (margin < 1).")
+Plant = collections.namedtuple("Plant", "b0 a1 a0")
+Plant.__doc__ = "The plant of eq. (1): b0 (um/(s^2 V)), a1 (1/s), a0 (1/s^2)."
+
+
+class _Wrapped:
+    """A message with named, typed views: what the class does not define is the message's."""
+
+    def __init__(self, msg):
+        self.message = msg
+
+    def __getattr__(self, name):
+        if name == "message":
+            raise AttributeError(name)
+        return getattr(self.message, name)
+
+
+class Design(_Wrapped):
+    """The MRC design analysis (lab.design, lab.validate(...).design, lab.apply(...).design):
+    plant (Plant), fc, fm, fl, fs (Hz), stable, poles (numpy complex array, rad/s: the closed
+    loop's), robustness and robustness_with_payload_change (Robustness(margin, margin_hz,
+    satisfied): eq. (10)), satisfied (eq. (10) holds), s_peak, t_peak (Peak), s_bandwidth_hz,
+    t_bandwidth_hz (None: no -3 dB crossing), theta (theta1, theta2, theta3, c0), bode (the
+    points asked for); .message the DesignReport.
+    """
+
+    def __init__(self, msg):
+        super().__init__(msg)
+        np = _numpy()
+        self.plant = Plant(msg.plant.b0, msg.plant.a1, msg.plant.a0)
+        self.fc, self.fm, self.fl, self.fs = msg.design.fc, msg.design.fm, msg.design.fl, msg.design.fs
+        self.poles = np.array(msg.closed_loop_poles_re) + 1j * np.array(msg.closed_loop_poles_im)
+        r, rp = msg.robustness, msg.robustness_with_payload_change
+        self.robustness = Robustness(r.margin, r.margin_hz, r.satisfied)
+        self.robustness_with_payload_change = Robustness(rp.margin, rp.margin_hz, rp.satisfied)
+        self.satisfied = r.satisfied
+        self.s_peak, self.t_peak = Peak(msg.s_peak.value, msg.s_peak.f_hz), Peak(msg.t_peak.value, msg.t_peak.f_hz)
+        self.s_bandwidth_hz = msg.s_bandwidth_hz if msg.HasField("s_bandwidth_hz") else None
+        self.t_bandwidth_hz = msg.t_bandwidth_hz if msg.HasField("t_bandwidth_hz") else None
+
+    def __repr__(self):
+        return ("Design(fc=%g, fm=%g, fl=%g Hz; stable %s, eq. (10) %s: margin %.3f at %.0f Hz; %d poles)"
+                % (self.fc, self.fm, self.fl, self.stable, "satisfied" if self.satisfied else "NOT satisfied",
+                   self.robustness.margin, self.robustness.margin_hz, len(self.poles)))
+
+
+class Validation(_Wrapped):
+    """lab.validate's answer: effective (the Configuration the loop would run, every field
+    filled in), experiment (the YAML's experiment section as a RunSpec, None when it had
+    none), design (Design) and satisfied (eq. (10) holds for it); .message the response."""
+
+    def __init__(self, msg):
+        super().__init__(msg)
+        self.design = Design(msg.design)
+        self.satisfied = self.design.satisfied
+        self.experiment = msg.experiment if msg.HasField("experiment") else None
+
+
+class Applied(_Wrapped):
+    """lab.apply's answer: applied (the Configuration in force, with its config_id),
+    config_id, result (the loop's CommandResult) and design (Design); .message the response."""
+
+    def __init__(self, msg):
+        super().__init__(msg)
+        self.design = Design(msg.design)
+        self.config_id = msg.applied.config_id
+
+
+class SampleChunk(collections.namedtuple("SampleChunk", "run_id k t_s r y_m y u gap end_of_run summary")):
+    """A batch of lab.iter_samples: numpy arrays k, t_s (s), r, y_m, y (um), u (V); gap (a Gap
+    message, or None), end_of_run and summary (the RunSummary, with end_of_run)."""
+
+
+EstimateRow = collections.namedtuple("EstimateRow", "run_id k t_s b0 a1 a0 normalised_error adapting")
+EstimateRow.__doc__ = "An estimate of lab.iter_estimates: theta_hat at sample k (t_s s) and its normalised error."
+
+
 class Lab:
     """A connection to mrac-gateway.
 
@@ -221,10 +311,22 @@ class Lab:
 
     # ---------------------------------------------------------------- status, health
     def status(self):
+        """The stage's StageStatus: state, run, tracking, estimate, counters, nodes, lease.
+
+        >>> s = lab.status()
+        >>> s.loop_reachable, s.state == pb.NODE_STATE_INACTIVE
+        (True, True)
+        """
         return self._call("GetStatus", pb.GetStatusRequest())
 
     def watch(self, period_ms=500):
-        """Yields StageStatus messages until the iterator is closed."""
+        """Yields StageStatus messages every period_ms and at once on a change, until closed.
+
+        >>> w = lab.watch(period_ms=100)
+        >>> next(w).loop_reachable
+        True
+        >>> w.close()
+        """
         try:
             for s in self.stub.WatchStatus(pb.WatchStatusRequest(period_ms=period_ms), metadata=self._md):
                 yield s
@@ -233,28 +335,70 @@ class Lab:
                 raise LabError(e.code(), e.details(), "WatchStatus") from None
 
     def health(self, service=""):
-        """'SERVING' or 'NOT_SERVING' (grpc.health.v1; no token needed)."""
+        """'SERVING' or 'NOT_SERVING' (grpc.health.v1; no token needed).
+
+        >>> lab.health()
+        'SERVING'
+        """
         r = self.health_stub.Check(health_pb2.HealthCheckRequest(service=service), timeout=self.timeout)
         return health_pb2.HealthCheckResponse.ServingStatus.Name(r.status)
 
     # ---------------------------------------------------------------- configuration, design
     def config(self):
+        """The Configuration in force (every field; its config_id).
+
+        >>> c = lab.config()
+        >>> c.design.fs, c.config_id > 0
+        (40000.0, True)
+        """
         return self._call("GetConfig", pb.GetConfigRequest())
 
     def validate(self, config):
-        return self._call("ValidateConfig", pb.ValidateConfigRequest(source=self._source(config)))
+        """Checks a configuration (a dict, YAML text, a YAML file's path or a Configuration) and
+        analyses its design, applying nothing: a Validation (effective, experiment, design,
+        satisfied). A bad value is a LabError INVALID_ARGUMENT naming it.
+
+        >>> v = lab.validate({"design": {"fc": 1100, "fm": 900}})
+        >>> v.satisfied, v.design.stable, v.effective.design.fc
+        (True, True, 1100.0)
+        >>> v.design.poles.dtype, bool(all(v.design.poles.real < 0))
+        (dtype('complex128'), True)
+        >>> lab.validate({"design": {"fc": -1}})
+        Traceback (most recent call last):
+        ...
+        nanomrac_lab.client.LabError: ValidateConfig: INVALID_ARGUMENT: ...design.fc...
+        """
+        return Validation(self._call("ValidateConfig", pb.ValidateConfigRequest(source=self._source(config))))
 
     def apply(self, config, request_id=None):
-        return self._mutate("ApplyConfig", pb.ApplyConfigRequest(source=self._source(config)), request_id)
+        """Validates and applies a configuration (admin, with the lease): an Applied (applied,
+        config_id, result, design).
+
+        >>> with lab.lease():
+        ...     a = lab.apply(lab.config())    # the one in force, again
+        >>> a.result.accepted, a.config_id > 0, a.design.satisfied
+        (True, True, True)
+        """
+        return Applied(self._mutate("ApplyConfig", pb.ApplyConfigRequest(source=self._source(config)), request_id))
 
     def design(self, b0=None, a1=None, a0=None, fc=None, fm=None, fl=None, fs=None, bode_points=0, **kw):
+        """The MRC design analysis of a plant (default: Table I with the payload) and tuning
+        (default: Table II), as `mrac design`: a Design (poles as complex numbers, eq. (10)'s
+        satisfied flag, S and T peaks and bandwidths, theta_c, bode_points of T, S and Wm).
+
+        >>> d = lab.design(fc=1100, fm=900)
+        >>> d.satisfied, d.stable, d.robustness.margin < 1
+        (True, True, True)
+        >>> d.plant
+        Plant(b0=1970000.0, a1=127.0, a0=18100000.0)
+        """
         req = pb.AnalyzeDesignRequest(bode_points=bode_points, **kw)
         if b0 is not None or a1 is not None or a0 is not None:
             req.plant.CopyFrom(pb.PlantParameters(b0=b0 or 1.97e6, a1=a1 or 127.0, a0=a0 or 18.1e6))
         for k, v in (("fc", fc), ("fm", fm), ("fl", fl), ("fs", fs)):
             if v is not None:
                 setattr(req.design, k, v)
-        return self._call("AnalyzeDesign", req, timeout=max(self.timeout, 60))
+        return Design(self._call("AnalyzeDesign", req, timeout=max(self.timeout, 60)))
 
     # ---------------------------------------------------------------- runs
     @staticmethod
@@ -312,27 +456,77 @@ class Lab:
         return self._mutate("StartRun", req, request_id)
 
     def stop_run(self, run=None, request_id=None):
+        """Stops the active run (or `run`, which must be it): the Run, with its summary when it
+        arrived within 2 s (lab.wait for it otherwise).
+
+        >>> with lab.lease():
+        ...     r = lab.start_run("payload-step", duration_s=0)   # until stopped
+        ...     _ = lab.stop_run(r)
+        >>> lab.wait(r).summary.end == pb.RUN_END_STOPPED
+        True
+        """
         return self._mutate("StopRun", pb.StopRunRequest(name=self._run_name(run)), request_id)
 
     def abort(self, request_id=None):
+        """The emergency stop: the DAC to safe_u now, an active run ends in fault (any operator,
+        no lease needed). A CommandResult.
+
+        >>> lab.abort().responder
+        'mrac-loop'
+        """
         return self._mutate("Abort", pb.AbortRequest(), request_id)
 
     def clear_fault(self, request_id=None):
+        """Fault -> inactive (operator, with the lease): a CommandResult.
+
+        >>> with lab.lease():
+        ...     lab.clear_fault().state == pb.NODE_STATE_INACTIVE
+        True
+        """
         return self._mutate("ClearFault", pb.ClearFaultRequest(), request_id)
 
     def set_payload(self, on, at_k=0, request_id=None):
+        """The twin's payload on or off, now or at sample at_k of the run (operator, with the lease).
+
+        >>> with lab.lease():
+        ...     lab.set_payload(False).accepted
+        True
+        """
         return self._mutate("SetPayload", pb.SetPayloadRequest(payload=on, at_k=at_k), request_id)
 
     def freeze(self, request_id=None):
+        """Freezes the adaptation: theta_c stays where it is (operator, with the lease).
+
+        >>> with lab.lease():
+        ...     lab.freeze().responder
+        'mrac-estimator'
+        """
         return self._mutate("FreezeAdaptation", pb.FreezeAdaptationRequest(), request_id)
 
     def resume(self, request_id=None):
+        """Resumes the adaptation (operator, with the lease).
+
+        >>> with lab.lease():
+        ...     lab.resume().responder
+        'mrac-estimator'
+        """
         return self._mutate("ResumeAdaptation", pb.ResumeAdaptationRequest(), request_id)
 
     def reset_estimator(self, request_id=None):
+        """The estimator back to the run's initial estimate (operator, with the lease).
+
+        >>> with lab.lease():
+        ...     lab.reset_estimator().responder
+        'mrac-estimator'
+        """
         return self._mutate("ResetEstimator", pb.ResetEstimatorRequest(), request_id)
 
     def get_run(self, run=None):
+        """A run: runs/{id}, its id, a Run, "runs/latest" (default: the active or the last one).
+
+        >>> lab.get_run(done.run_id).summary.end == pb.RUN_END_COMPLETED
+        True
+        """
         return self._call("GetRun", pb.GetRunRequest(name=self._run_name(run) or "runs/current"))
 
     @staticmethod
@@ -367,8 +561,8 @@ class Lab:
         ``reference``: "triangle", "sine", "raster", "move", "table", "excitation";
         ``text``: in its notes, sample or tags. Every page is fetched, up to ``limit`` runs.
 
-        >>> [r.name for r in lab.list_runs(tags=["demo"], outcome="completed", limit=5)]  # doctest: +ELLIPSIS
-        ['runs/...']
+        >>> [r.run_id for r in lab.list_runs(tags=["demo"], outcome="completed", limit=5)] == [done.run_id]
+        True
         """
         req = pb.ListRunsRequest(page_size=page_size, since_unix_ms=self._unix_ms(since, "since"),
                                  until_unix_ms=self._unix_ms(until, "until"),
@@ -402,7 +596,7 @@ class Lab:
         ``add_tags``/``remove_tags`` change its tags. A new revision, kept by the gateway
         (across restarts) and published to the recorder. Returns the run.
 
-        >>> lab.set_run_notes(run, notes="drift after 10 min", add_tags=["drift"]).notes.tags
+        >>> list(lab.set_run_notes(done, notes="drift after 10 min", add_tags=["drift"]).notes.tags)
         ['demo', 'drift']
         """
         given = {"sample": sample, "operator": operator, "notes": notes, "tags": tags}
@@ -479,8 +673,8 @@ class Lab:
     def list_presets(self):
         """The gateway's presets by name, each its latest version.
 
-        >>> [p.name for p in lab.list_presets()]  # doctest: +ELLIPSIS
-        [...'presets/tri-50hz'...]
+        >>> [p.name for p in lab.list_presets()]
+        ['presets/tri-50hz']
         """
         return list(self._call("ListPresets", pb.ListPresetsRequest()).presets)
 
@@ -488,8 +682,9 @@ class Lab:
         """Deletes every version of a preset (operator role); the runs started from it keep its
         name, version and spec. Returns the number of versions deleted.
 
-        >>> lab.delete_preset("tri-50hz")
-        2
+        >>> _ = lab.create_preset("scratch", fr_hz=20.0)
+        >>> lab.delete_preset("scratch")
+        1
         """
         return self._mutate("DeletePreset", pb.DeletePresetRequest(name=self._preset_name(name)), request_id).versions
 
@@ -497,7 +692,14 @@ class Lab:
         """Waits until the run has its summary; progress(run_status) is called while it runs.
         timeout: seconds of wall time in all; stall_s: seconds without the run's time advancing
         (a stuck run, however slowly a busy machine runs a healthy one). TimeoutError for
-        either."""
+        either.
+
+        >>> with lab.lease():
+        ...     run = lab.start_run("tri-50hz")      # a gateway preset: its version recorded
+        ...     done = lab.wait(run, stall_s=60)
+        >>> done.preset, done.preset_version, done.summary.samples
+        ('presets/tri-50hz', 2, 80000)
+        """
         name = self._run_name(run) or "runs/current"
         end = None if timeout is None else time.monotonic() + timeout
         last, stalled_at = None, None if stall_s is None else time.monotonic() + stall_s
@@ -521,7 +723,14 @@ class Lab:
 
     # ---------------------------------------------------------------- live data
     def stream_samples(self, run=None, decimate=1, max_queue=0, axis="x"):
-        """The raw stream: SampleBatch messages until the run ends (of `axis`: x, or y of a raster)."""
+        """The raw stream: SampleBatch messages until the run ends (of `axis`: x, or y of a raster).
+
+        >>> with lab.lease():
+        ...     run = lab.start_run("payload-step", duration_s=0.2, no_payload_change=True)
+        >>> batches = list(lab.stream_samples(run, decimate=40))
+        >>> batches[-1].end_of_run, sum(len(b.r) for b in batches)
+        (True, 200)
+        """
         req = pb.StreamSamplesRequest(run=self._run_name(run), decimate=decimate, max_queue=max_queue,
                                       axis=self._axis(axis))
         try:
@@ -551,15 +760,49 @@ class Lab:
                  if u else c): out[c] for c, u in units.items() if c != "t_s"}
         return pandas.DataFrame(cols, index=pandas.Index(out["t_s"], name="t_s"))
 
+    def iter_samples(self, run=None, decimate=1, axis="x", max_queue=0):
+        """The samples of a run's axis as they arrive: SampleChunk namedtuples of numpy arrays
+        (k, t_s, r, y_m, y, u), each batch's gap, and end_of_run with the summary last.
+
+        >>> with lab.lease():
+        ...     run = lab.start_run("payload-step", duration_s=0.2, no_payload_change=True)
+        >>> n = 0
+        >>> for chunk in lab.iter_samples(run, decimate=40):
+        ...     n += len(chunk.k)
+        ...     last = chunk
+        >>> n, last.end_of_run, bool(abs(last.t_s[-1] - 0.199) < 1e-9)
+        (200, True, True)
+        """
+        np = _numpy()
+        fs = None
+        for b in self.stream_samples(run, decimate, max_queue=max_queue, axis=axis):
+            if fs is None:
+                try:
+                    fs = self.get_run(b.run_id).fs
+                except LabError:
+                    fs = 0.0
+            k = np.arange(len(b.r), dtype=np.uint64) * b.stride + b.first_k
+            t = k.astype(float) / fs if fs else np.full(len(k), np.nan)
+            yield SampleChunk(b.run_id, k, t, np.asarray(b.r, dtype=float), np.asarray(b.y_m, dtype=float),
+                              np.asarray(b.y, dtype=float), np.asarray(b.u, dtype=float),
+                              b.gap if b.HasField("gap") else None, b.end_of_run,
+                              b.summary if b.end_of_run else None)
+            if b.end_of_run:
+                return
+
     def samples(self, run=None, decimate=1, axis="x", as_frame=False):
         """All samples of a run's axis (x, or y: a raster's slow axis) as numpy arrays k, t_s (s:
         k / the run's fs), r, y_m, y (um), u (V), plus 'fs_hz', 'units' (each column's),
         'gaps' (a list of Gap messages) and 'summary'. Blocks until the run ends. as_frame=True:
         a pandas DataFrame indexed by t_s instead (columns r_um, y_m_um, y_um, u_V, k).
 
-        >>> s = lab.samples("runs/3", axis="y")     # doctest: +SKIP
-        >>> s["t_s"][-1], s["units"]["y"]            # doctest: +SKIP
-        (1.0, 'um')
+        >>> with lab.lease():
+        ...     run = lab.start_run("payload-step", duration_s=0.2, no_payload_change=True)
+        >>> s = lab.samples(run, decimate=40)
+        >>> len(s["k"]), s["units"]["y"], s["fs_hz"], s["summary"].end == pb.RUN_END_COMPLETED
+        (200, 'um', 40000.0, True)
+        >>> lab.samples(run, decimate=40, as_frame=True).columns.tolist()
+        ['k', 'r_um', 'y_m_um', 'y_um', 'u_V']
         """
         np = _numpy()
         ks, cols, gaps, summary, run_id = [], {c: [] for c in ("r", "y_m", "y", "u")}, [], None, 0
@@ -587,7 +830,14 @@ class Lab:
                    slow_range_um=None, slow="staircase", preset="stationary-1", request_id=None, **fields):
         """Starts a raster scan of the two-axis stage: a run with reference raster (x fast at
         line_rate_hz over range_um peak to peak, y slow over slow_range_um, default range_um),
-        other run fields as start_run's. Returns the Run."""
+        other run fields as start_run's. Returns the Run.
+
+        >>> with lab.lease():
+        ...     scan = lab.start_scan(line_rate_hz=100, range_um=2, lines=4, pixels=16)
+        ...     lines = [line.line for line in lab.stream_scan_lines(scan)]
+        >>> lines
+        [0, 1, 2, 3]
+        """
         return self.start_run(preset, request_id=request_id, reference="raster", fr_hz=line_rate_hz,
                               amplitude_um=0.5 * range_um, lines=lines, pixels=pixels, frames=frames,
                               turnaround=turnaround, slow_range_um=range_um if slow_range_um is None else slow_range_um,
@@ -595,14 +845,24 @@ class Lab:
 
     def get_scan(self, run=None, lines=False, from_line=0, frame=None):
         """A scan's progress (lines_done of lines_total, time_left_s), its completed frames'
-        figures and, with lines=True, its lines (pixels of each row)."""
+        figures and, with lines=True, its lines (pixels of each row).
+
+        >>> g = lab.get_scan(scan)
+        >>> g.lines_done, g.lines_total, g.end
+        (4, 4, 'completed')
+        """
         req = pb.GetScanRequest(run=self._run_name(run) or "runs/current", lines=lines, from_line=from_line)
         if frame is not None:
             req.frame = frame
         return self._call("GetScan", req)
 
     def stream_scan_lines(self, run=None, from_line=0):
-        """The scan's lines as they complete (ScanLine messages), until the run ends."""
+        """The scan's lines as they complete (ScanLine messages), until the run ends (from the
+        first kept, when it is already over).
+
+        >>> [(line.row, len(line.trace_meas)) for line in lab.stream_scan_lines(scan)][:2]
+        [(0, 16), (1, 16)]
+        """
         req = pb.StreamScanLinesRequest(run=self._run_name(run) or "runs/current", from_line=from_line)
         try:
             for line in self.stub.StreamScanLines(req, metadata=self._md):
@@ -618,9 +878,10 @@ class Lab:
         height in um (NaN: empty), "figures": dict of the frame's figures}], "lines": [dict of
         each line's figures]}. progress(line) is called with each ScanLine as it completes.
 
-        >>> s = lab.scan(line_rate_hz=50, range_um=6, lines=64, pixels=128)   # doctest: +SKIP
-        >>> s["frames"][0]["trace_meas"].shape                                 # doctest: +SKIP
-        (64, 128)
+        >>> with lab.lease():
+        ...     s = lab.scan(line_rate_hz=100, range_um=2, lines=8, pixels=32)
+        >>> s["frames"][0]["trace_meas"].shape, s["end"], len(s["lines"])
+        ((8, 32), 'completed', 8)
         """
         np = _numpy()
         run = self.start_scan(line_rate_hz=line_rate_hz, range_um=range_um, lines=lines, pixels=pixels, frames=frames,
@@ -652,9 +913,10 @@ class Lab:
         """Uploads a waveform table (1 to 262 144 points, um) to the stage's services; returns the
         Waveform (its id names it in a table run; the same points, the same id).
 
-        >>> w = lab.upload_waveform([0.0, 0.5, 1.0, 0.5])   # doctest: +SKIP
-        >>> w.points                                        # doctest: +SKIP
-        4
+        >>> with lab.lease():
+        ...     w = lab.upload_waveform([0.0, 0.5, 1.0, 0.5])
+        >>> w.points, w.max_um, w.name == "waveforms/%d" % w.id
+        (4, 1.0, True)
         """
         pts = [float(v) for v in points_um]
         return self._mutate("UploadWaveform", pb.UploadWaveformRequest(points_um=pts), request_id)
@@ -666,9 +928,10 @@ class Lab:
         table is given for z (a stage of 3 axes: the configuration's stage.axes). x, y, z: a
         Waveform, its id, or a sequence of points (uploaded first); None: the axis holds at 0.
 
-        >>> t = lab.play_tables(x=[0.0, 0.5, 1.0, 0.5], divider=400, repeats=5)   # doctest: +SKIP
-        >>> t["x"]["r"].max()                                                   # doctest: +SKIP
-        1.0
+        >>> with lab.lease():
+        ...     t = lab.play_tables(x=w, divider=400, repeats=5)
+        >>> float(t["x"]["r"].max()), float(abs(t["y"]["r"]).max()), t["run"].summary.end == pb.RUN_END_COMPLETED
+        (1.0, 0.0, True)
         """
         def table_id(t):
             if t is None:
@@ -698,9 +961,10 @@ class Lab:
         run ends: {"run": Run, "settle_ms": {"stage", "reference_model", "reference"} (NaN: not
         within the hold), "samples": lab.samples(run, axis=axis) of the moved axis}.
 
-        >>> m = lab.move("y", 1.0, step=True)      # doctest: +SKIP
-        >>> m["settle_ms"]["stage"]                 # doctest: +SKIP
-        4.05
+        >>> with lab.lease():
+        ...     m = lab.move("y", 1.0, step=True)
+        >>> m["run"].summary.end == pb.RUN_END_COMPLETED, 0 < m["settle_ms"]["stage"] < 30
+        (True, True)
         """
         given = dict(velocity_um_s=velocity_um_s, acceleration_um_s2=acceleration_um_s2, jerk_um_s3=jerk_um_s3,
                      hold_s=hold_s, settle_band_pct=settle_band_pct)
@@ -712,12 +976,6 @@ class Lab:
         return {"run": done, "samples": samples,
                 "settle_ms": {"stage": m.stage_ms, "reference_model": m.reference_model_ms, "reference": m.reference_ms}}
 
-    def get_identification(self, run=None, modes=2, fit_fc=False, fit_lo_hz=0.0, fit_hi_hz=0.0):
-        """The response and fit of a completed identification run (runs/latest by default)."""
-        req = pb.GetIdentificationRequest(run=self._run_name(run) or "runs/latest", modes=modes, fit_fc=fit_fc,
-                                          fit_lo_hz=fit_lo_hz, fit_hi_hz=fit_hi_hz)
-        return Identification(self._call("GetIdentification", req))
-
     def identify(self, excitation="multisine", amplitude=None, closed_loop=False, payload=False, f_lo_hz=20.0,
                  f_hi_hz=2000.0, period=8192, periods=16, settle_periods=1, lines=60, cycles=40, settle_s=0.1,
                  modes=2, fit_fc=False, timeout=None, progress=None, **fields):
@@ -725,11 +983,12 @@ class Lab:
         in open loop at the DAC (amplitude in V, default 2) or closed loop as the reference (um,
         default 0.2) — then its response and the fit of eq. (1). Returns an Identification.
 
-        >>> with lab.lease():                                   # doctest: +SKIP
-        ...     m = lab.identify("multisine", amplitude=2.0)
-        >>> m.f0_hz.value, m.b0                                 # doctest: +SKIP
-        (744.8, Estimate(value=2331310.1, sigma=579.5))
-        >>> lab.design(*m.plant)                                # doctest: +SKIP
+        >>> with lab.lease():
+        ...     m = lab.identify("multisine", amplitude=2.0, periods=4)
+        >>> [bool(abs(x / t - 1) < 0.02) for x, t in zip(m.plant, (2.33e6, 131.0, 21.9e6))]  # Table I
+        [True, True, True]
+        >>> lab.design(*m.plant, fc=1100, fm=900).satisfied
+        True
         """
         if amplitude is None:
             amplitude = 0.2 if closed_loop else 2.0
@@ -749,10 +1008,10 @@ class Lab:
         DAC, ascending), a run each, and the gain |Y/U| there; a list of GainPoint, the change
         against the first amplitude.
 
-        >>> with lab.lease():                                   # doctest: +SKIP
-        ...     pts = lab.gain_sweep([0.1, 1, 10])
-        >>> [round(p.relative_change, 3) for p in pts]          # doctest: +SKIP
-        [0.0, 0.007, 0.101]
+        >>> with lab.lease():
+        ...     pts = lab.gain_sweep([0.1, 10.0], cycles=4, settle_s=0.2)
+        >>> len(pts), pts[0].relative_change, bool(pts[1].relative_change > 0.05)   # hysteresis: Fig. 4
+        (2, 0.0, True)
         """
         amplitudes_v = [float(a) for a in amplitudes_v]
         if len(amplitudes_v) < 2 or any(b <= a for a, b in zip(amplitudes_v, amplitudes_v[1:])) or amplitudes_v[0] <= 0:
@@ -771,8 +1030,27 @@ class Lab:
         g0 = got[0][1]
         return [GainPoint(a, g, g / g0 - 1.0, c, r) for a, g, c, r in got]
 
+    def get_identification(self, run=None, modes=2, fit_fc=False, fit_lo_hz=0.0, fit_hi_hz=0.0):
+        """The response and fit of a completed identification run (runs/latest by default): an
+        Identification, here fitted again with other choices.
+
+        >>> again = lab.get_identification(m.run, modes=0)
+        >>> again.run == m.run, bool(abs(again.b0.value / m.b0.value - 1) < 0.01)
+        (True, True)
+        """
+        req = pb.GetIdentificationRequest(run=self._run_name(run) or "runs/latest", modes=modes, fit_fc=fit_fc,
+                                          fit_lo_hz=fit_lo_hz, fit_hi_hz=fit_hi_hz)
+        return Identification(self._call("GetIdentification", req))
+
     def stream_estimates(self, run=None, max_queue=0, axis="x"):
-        """The raw stream: EstimateEvent messages until the run ends (each axis has its estimator)."""
+        """The raw stream: EstimateEvent messages until the run ends (each axis has its estimator).
+
+        >>> with lab.lease():
+        ...     run = lab.start_run("payload-step", duration_s=0.2, no_payload_change=True)
+        >>> events = list(lab.stream_estimates(run))
+        >>> events[-1].end_of_run, any(e.HasField("estimate") for e in events)
+        (True, True)
+        """
         req = pb.StreamEstimatesRequest(run=self._run_name(run), max_queue=max_queue, axis=self._axis(axis))
         try:
             for e in self.stub.StreamEstimates(req, metadata=self._md):
@@ -780,14 +1058,40 @@ class Lab:
         except grpc.RpcError as e:
             raise LabError(e.code(), e.details(), "StreamEstimates") from None
 
+    def iter_estimates(self, run=None, axis="x", max_queue=0):
+        """The estimates of a run's axis as they are published: EstimateRow namedtuples (k, t_s,
+        b0, a1, a0, normalised_error, adapting), until the run ends.
+
+        >>> with lab.lease():
+        ...     run = lab.start_run("payload-step", duration_s=0.2, no_payload_change=True)
+        >>> rows = list(lab.iter_estimates(run))
+        >>> bool(rows[-1].b0 > 0), bool(rows[-1].t_s == rows[-1].k / 40000.0)
+        (True, True)
+        """
+        fs = None
+        for e in self.stream_estimates(run, max_queue=max_queue, axis=axis):
+            if e.HasField("estimate"):
+                if fs is None:
+                    try:
+                        fs = self.get_run(e.run_id).fs
+                    except LabError:
+                        fs = 0.0
+                x = e.estimate
+                yield EstimateRow(e.run_id, x.k, x.k / fs if fs else float("nan"), x.b0, x.a1, x.a0,
+                                  x.normalised_error, x.adapting)
+            if e.end_of_run:
+                return
+
     def estimates(self, run=None, axis="x", as_frame=False):
         """The estimates of a run's axis as numpy arrays k, t_s (s), b0, a1, a0, normalised_error,
         and the theta_c updates as theta_valid_from, theta_sequence; 'fs_hz', 'units', 'gaps'.
         Blocks until the run ends. as_frame=True: a pandas DataFrame of the estimates indexed by t_s.
 
-        >>> e = lab.estimates("runs/3")              # doctest: +SKIP
-        >>> e["b0"][-1], e["units"]["b0"]             # doctest: +SKIP
-        (2330000.0, 'um/(s^2 V)')
+        >>> with lab.lease():
+        ...     run = lab.start_run("payload-step", duration_s=0.2, no_payload_change=True)
+        >>> e = lab.estimates(run)
+        >>> e["units"]["b0"], bool(e["b0"][-1] > 0), e["fs_hz"]
+        ('um/(s^2 V)', True, 40000.0)
         """
         np = _numpy()
         k, b0, a1, a0, ne, tv, ts, gaps, run_id = [], [], [], [], [], [], [], [], 0
@@ -815,15 +1119,30 @@ class Lab:
         return name if name.startswith("recordings/") else "recordings/" + name
 
     def start_recording(self, label="", request_id=None):
-        """Starts a manual recording (mrac-recorder; operator, with the lease): a Recording."""
+        """Starts a manual recording (mrac-recorder; operator, with the lease): a Recording.
+
+        >>> with lab.lease():
+        ...     rec = lab.start_recording("docs")
+        >>> rec.label, rec.mode, rec.recording
+        ('docs', 'manual', True)
+        """
         return self._mutate("StartRecording", pb.StartRecordingRequest(label=label), request_id)
 
     def stop_recording(self, label="", request_id=None):
-        """Stops the manual recording of `label` ("": every one): StopRecordingResponse (reason, names)."""
+        """Stops the manual recording of `label` ("": every one): StopRecordingResponse (reason, names).
+
+        >>> with lab.lease():
+        ...     list(lab.stop_recording("docs").names) == [rec.name]
+        True
+        """
         return self._mutate("StopRecording", pb.StopRecordingRequest(label=label), request_id)
 
     def recordings(self, page_size=1000):
-        """Every recording of the gateway's --recordings directory, newest first (Recording messages)."""
+        """Every recording of the gateway's --recordings directory, newest first (Recording messages).
+
+        >>> rec.name in [r.name for r in lab.recordings()]
+        True
+        """
         out, token = [], ""
         while True:
             r = self._call("ListRecordings", pb.ListRecordingsRequest(page_size=page_size, page_token=token),
@@ -834,13 +1153,29 @@ class Lab:
                 return out
 
     def get_recording(self, name):
+        """A recording by name (recordings/{file}, the file name, or a Recording).
+
+        >>> r = lab.get_recording(rec.file_name)
+        >>> r.name == rec.name, r.complete, r.size_bytes > 0
+        (True, True, True)
+        """
         return self._call("GetRecording", pb.GetRecordingRequest(name=self._recording_name(name)))
 
     def recorder_status(self):
+        """mrac-recorder's latest status (what it writes, counts, errors).
+
+        >>> lab.recorder_status().lost
+        0
+        """
         return self._call("GetRecorderStatus", pb.GetRecorderStatusRequest())
 
     def stream_recording(self, name, offset=0):
-        """The raw download: RecordingChunk messages from `offset` to the end."""
+        """The raw download: RecordingChunk messages from `offset` to the end.
+
+        >>> chunks = list(lab.stream_recording(rec, offset=0))
+        >>> chunks[-1].last, sum(len(c.data) for c in chunks) == lab.get_recording(rec).size_bytes
+        (True, True)
+        """
         req = pb.DownloadRecordingRequest(name=self._recording_name(name), offset=offset)
         try:
             for c in self.stub.DownloadRecording(req, metadata=self._md):
@@ -851,7 +1186,12 @@ class Lab:
     def download_recording(self, name, path=None, resume=False):
         """Downloads a recording to `path` (default: its file name here) through `path`.part,
         renamed once complete (size checked); resume=True continues a `path`.part left by an
-        interrupted download. Returns the bytes written by this call."""
+        interrupted download. Returns the bytes written by this call.
+
+        >>> path = os.path.join(tmp, "docs.mcap")
+        >>> lab.download_recording(rec, path) == os.path.getsize(path) == lab.get_recording(rec).size_bytes
+        True
+        """
         name = self._recording_name(name)
         path = path or name[len("recordings/"):]
         part = path + ".part"
@@ -878,25 +1218,58 @@ class Lab:
 
     # ---------------------------------------------------------------- lease
     def acquire_lease(self, ttl_s=30.0):
+        """The operator lease for ttl_s seconds (operator): a Lease; one held by another is a
+        LabError FAILED_PRECONDITION naming the holder. (with lab.lease() renews it for you.)
+
+        >>> l = lab.acquire_lease(ttl_s=30)
+        >>> l.held, l.holder
+        (True, 'admin')
+        """
         return self._call("AcquireLease", pb.AcquireLeaseRequest(ttl_s=ttl_s))
 
     def renew_lease(self, lease_id, ttl_s=30.0):
+        """Extends the lease this identity holds.
+
+        >>> lab.renew_lease(l.lease_id, ttl_s=60).expires_in_s > 30
+        True
+        """
         return self._call("RenewLease", pb.RenewLeaseRequest(lease_id=lease_id, ttl_s=ttl_s))
 
     def release_lease(self, lease_id):
+        """Frees the lease this identity holds.
+
+        >>> lab.release_lease(l.lease_id).held
+        False
+        """
         return self._call("ReleaseLease", pb.ReleaseLeaseRequest(lease_id=lease_id))
 
     def break_lease(self, reason=""):
+        """Breaks whoever holds the lease (admin; audited with the reason).
+
+        >>> lab.break_lease("the documentation's example").held
+        False
+        """
         return self._call("BreakLease", pb.BreakLeaseRequest(reason=reason))
 
     def get_lease(self):
-        """Who holds the operator lease (its lease_id only when it is this identity)."""
+        """Who holds the operator lease (its lease_id only when it is this identity).
+
+        >>> lab.get_lease().held
+        False
+        """
         return self._call("GetLease", pb.GetLeaseRequest())
 
     def lease(self, ttl_s=30.0):
         """Context manager: holds the operator lease, renewing it every ttl/3 while inside.
         On exit it releases the lease only if it acquired it: one this identity already held
-        (e.g. from `mrac lab lease acquire` with the same token) is kept."""
+        (e.g. from `mrac lab lease acquire` with the same token) is kept.
+
+        >>> with lab.lease(ttl_s=10) as held:
+        ...     held.holder, lab.get_lease().held
+        ('admin', True)
+        >>> lab.get_lease().held
+        False
+        """
         return _LeaseContext(self, ttl_s)
 
 

@@ -36,7 +36,7 @@ using AllTypes = std::tuple<msg::SampleBlock, msg::ThetaSlot, msg::ControllerPar
                             msg::DaqCommand, msg::DaqSample, msg::PlantTruth, msg::DesignSettings,
                             msg::EstimatorSettings, msg::TwinSettings, msg::GuardSettings, msg::LoopSettings, msg::StageAxisSettings, msg::CouplingSettings, msg::SurfaceSettings,
                             msg::StageSettings, msg::Configuration, msg::PlantParameters,
-                            msg::RunSpec, msg::Waveform, msg::RunInfo, msg::RunSummary, msg::ScanLine, msg::ScanEvent, msg::Command, msg::CommandReply,
+                            msg::RunSpec, msg::Waveform, msg::RunInfo, msg::RunNotes, msg::RunSummary, msg::ScanLine, msg::ScanEvent, msg::Command, msg::CommandReply,
                             msg::AuditEntry, msg::RecorderStatus>;
 
 std::string read_text(const std::string& path) {
