@@ -871,7 +871,7 @@ class RunBook(StackCase):
 class Docs(StackCase):
     """The Python client's documented examples, run as tests: every docstring example of
     nanomrac_lab against this stack, in the order of the source, in one namespace (lab: the
-    admin's Lab; pb, os, tmp), as a session of the lab's would go — and every public call of
+    admin's Lab; pb, os, time, tmp; SERVER, CA, VIEWER_TOKEN to connect), as a session of the lab's would go — and every public call of
     Lab has one, none skipped."""
 
     def test_the_documented_examples_run(self):
@@ -883,8 +883,10 @@ class Docs(StackCase):
         tests = [t for t in doctest.DocTestFinder(exclude_empty=True).find(client) if t.examples]
         tests.sort(key=lambda t: t.lineno or 0)
         self.assertGreater(len(tests), 40)
-        globs = {"lab": self.stack.lab("admin"), "pb": pb, "os": os, "tmp": self.stack.path(), "LabError": LabError}
-        runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+        globs = {"lab": self.stack.lab("admin"), "pb": pb, "os": os, "time": time, "tmp": self.stack.path(),
+                 "LabError": LabError, "Lab": Lab, "SERVER": self.stack.server, "CA": self.stack.path("pki", "ca.pem"),
+                 "VIEWER_TOKEN": self.stack.path("tokens", "viewer.token")}
+        runner = doctest.DocTestRunner(verbose=False, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
         report = io.StringIO()
         for t in tests:
             t.globs = globs  # one session: what an example defines, the next ones use

@@ -255,6 +255,16 @@ class Lab:
         self.pb = pb
 
     def close(self):
+        """Closes the channel (a with block does it on exit).
+
+        >>> with Lab(SERVER, token_file=VIEWER_TOKEN, ca=CA) as viewer:   # a viewer's token
+        ...     viewer.status().loop_reachable
+        True
+        >>> viewer = Lab(SERVER, token_file=VIEWER_TOKEN, ca=CA)
+        >>> viewer.health()
+        'SERVING'
+        >>> viewer.close()
+        """
         self._channel.close()
 
     def __enter__(self):
@@ -471,8 +481,12 @@ class Lab:
         """The emergency stop: the DAC to safe_u now, an active run ends in fault (any operator,
         no lease needed). A CommandResult.
 
+        >>> with lab.lease():
+        ...     r = lab.start_run("payload-step", duration_s=0)   # until stopped
         >>> lab.abort().responder
         'mrac-loop'
+        >>> pb.RunEnd.Name(lab.wait(r).summary.end), pb.NodeState.Name(lab.status().state)
+        ('RUN_END_ABORTED', 'NODE_STATE_FAULT')
         """
         return self._mutate("Abort", pb.AbortRequest(), request_id)
 
@@ -489,7 +503,10 @@ class Lab:
         """The twin's payload on or off, now or at sample at_k of the run (operator, with the lease).
 
         >>> with lab.lease():
-        ...     lab.set_payload(False).accepted
+        ...     r = lab.start_run("payload-step", duration_s=0, no_payload_change=True)  # until stopped
+        ...     while lab.status().counters.k == 0:   # under way
+        ...         time.sleep(0.05)
+        ...     lab.set_payload(True).accepted
         True
         """
         return self._mutate("SetPayload", pb.SetPayloadRequest(payload=on, at_k=at_k), request_id)
@@ -517,7 +534,9 @@ class Lab:
 
         >>> with lab.lease():
         ...     lab.reset_estimator().responder
+        ...     lab.wait(lab.stop_run(r)).summary.end == pb.RUN_END_STOPPED
         'mrac-estimator'
+        True
         """
         return self._mutate("ResetEstimator", pb.ResetEstimatorRequest(), request_id)
 
@@ -623,7 +642,7 @@ class Lab:
         given to every run started from it. Version 1; update_preset makes the next.
 
         >>> p = lab.create_preset("tri-50hz", "Fig. 10 at 50 Hz", fr_hz=50.0, duration_s=2.0,
-        ...                       tags=["fig10"])
+        ...                       change_time_s=1.0, tags=["fig10"])
         >>> p.name, p.version
         ('presets/tri-50hz', 1)
         """
@@ -766,12 +785,11 @@ class Lab:
 
         >>> with lab.lease():
         ...     run = lab.start_run("payload-step", duration_s=0.2, no_payload_change=True)
-        >>> n = 0
-        >>> for chunk in lab.iter_samples(run, decimate=40):
-        ...     n += len(chunk.k)
-        ...     last = chunk
-        >>> n, last.end_of_run, bool(abs(last.t_s[-1] - 0.199) < 1e-9)
-        (200, True, True)
+        >>> chunks = []
+        >>> for chunk in lab.iter_samples(run, decimate=40):   # as they come, while the run goes on
+        ...     chunks.append(chunk)
+        >>> sum(len(c.k) for c in chunks), chunks[-1].end_of_run, max(float(c.t_s.max()) for c in chunks if len(c.k))
+        (200, True, 0.199)
         """
         np = _numpy()
         fs = None
@@ -1003,6 +1021,18 @@ class Lab:
                                                                         done.summary.reason), "identify")
         return self.get_identification(done, modes=modes, fit_fc=fit_fc)
 
+    def get_identification(self, run=None, modes=2, fit_fc=False, fit_lo_hz=0.0, fit_hi_hz=0.0):
+        """The response and fit of a completed identification run (runs/latest by default): an
+        Identification, here fitted again with other choices.
+
+        >>> again = lab.get_identification(m.run, modes=0)
+        >>> again.run == m.run, bool(abs(again.b0.value / m.b0.value - 1) < 0.01)
+        (True, True)
+        """
+        req = pb.GetIdentificationRequest(run=self._run_name(run) or "runs/latest", modes=modes, fit_fc=fit_fc,
+                                          fit_lo_hz=fit_lo_hz, fit_hi_hz=fit_hi_hz)
+        return Identification(self._call("GetIdentification", req))
+
     def gain_sweep(self, amplitudes_v, f_hz=10.0, cycles=10, settle_s=1.0, timeout=None):
         """Fig. 4 (operator, with the lease): an open-loop sine of f_hz at each amplitude (V at the
         DAC, ascending), a run each, and the gain |Y/U| there; a list of GainPoint, the change
@@ -1029,18 +1059,6 @@ class Lab:
             got.append((a, abs(complex(m.re[0], m.im[0])), m.coherence[0], done.name))
         g0 = got[0][1]
         return [GainPoint(a, g, g / g0 - 1.0, c, r) for a, g, c, r in got]
-
-    def get_identification(self, run=None, modes=2, fit_fc=False, fit_lo_hz=0.0, fit_hi_hz=0.0):
-        """The response and fit of a completed identification run (runs/latest by default): an
-        Identification, here fitted again with other choices.
-
-        >>> again = lab.get_identification(m.run, modes=0)
-        >>> again.run == m.run, bool(abs(again.b0.value / m.b0.value - 1) < 0.01)
-        (True, True)
-        """
-        req = pb.GetIdentificationRequest(run=self._run_name(run) or "runs/latest", modes=modes, fit_fc=fit_fc,
-                                          fit_lo_hz=fit_lo_hz, fit_hi_hz=fit_hi_hz)
-        return Identification(self._call("GetIdentification", req))
 
     def stream_estimates(self, run=None, max_queue=0, axis="x"):
         """The raw stream: EstimateEvent messages until the run ends (each axis has its estimator).
