@@ -5,7 +5,11 @@
 #include <string>
 #include <vector>
 
+#include <unistd.h>
+
 #include <cmath>
+#include <cstdio>
+#include <iostream>
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
@@ -19,6 +23,7 @@
 #include "lab_client.hpp"
 #include "scan_command.hpp"
 #include "sim/ident.hpp"
+#include "terminal.hpp"
 
 namespace nanomrac::cli::labcli {
 
@@ -55,10 +60,20 @@ int stage_scan(Client& cl, const LabCommand& c, std::ostream& out, std::ostream&
   v1::ScanLine l;
   const std::uint64_t total = static_cast<std::uint64_t>(c.lines) * c.frames;
   std::uint64_t n = 0;
+  // On a terminal, one progress line (lines done, time left, the last line's RMS error); in a
+  // pipe, a line per scan line (a log of the scan's course).
+  const bool tty = &err == &std::cerr && ::isatty(STDERR_FILENO) != 0;
+  ProgressBar bar("scan");
   while (reader->Read(&l)) {
     ++n;
-    err << "  line " << n << " of " << total << " (frame " << l.frame() << ", row " << l.row() << "): RMS error "
-        << l.rms_err_um() << " um (" << l.rms_err_pct() << " %)\n";
+    if (tty) {
+      char e[64];
+      std::snprintf(e, sizeof e, "line RMS %.3g nm", 1e3 * l.rms_err_um());
+      bar.update(static_cast<std::size_t>(n), static_cast<std::size_t>(total), e);
+    } else {
+      err << "  line " << n << " of " << total << " (frame " << l.frame() << ", row " << l.row() << "): RMS error "
+          << l.rms_err_um() << " um (" << l.rms_err_pct() << " %)\n";
+    }
   }
   if (const grpc::Status st = reader->Finish(); !st.ok())
     throw Failure{1, "StreamScanLines: " + st.error_message()};

@@ -30,6 +30,18 @@ double run_fs(Client& cl, std::uint64_t run_id) {
   return r.fs();
 }
 
+// The samples run `run_id` has at `fs` (0: until stopped, or not known): a stream's progress.
+std::uint64_t run_samples(Client& cl, std::uint64_t run_id, double fs) {
+  v1::GetRunRequest rq;
+  rq.set_name(lab::run_name(run_id));
+  try {
+    const auto r = cl.call<v1::GetRunRequest, v1::Run>("GetRun", &v1::Lab::Stub::GetRun, rq);
+    return lab::from_proto(r.spec(), "spec").samples(fs);
+  } catch (const std::exception&) {
+    return 0;  // no progress, the data all the same
+  }
+}
+
 // x, y, z: 0, 1, 2 (the option's check keeps the rest out).
 std::uint32_t axis_number(const std::string& a) { return a == "y" ? 1 : a == "z" ? 2 : 0; }
 
@@ -53,14 +65,7 @@ int samples_csv(Client& cl, const LabCommand& c, std::ostream& out, std::ostream
   while (reader->Read(&b)) {
     if (fs == 0 && b.run_id() != 0) {
       fs = run_fs(cl, b.run_id());
-      v1::GetRunRequest rq;
-      rq.set_name(lab::run_name(b.run_id()));
-      try {
-        const auto r = cl.call<v1::GetRunRequest, v1::Run>("GetRun", &v1::Lab::Stub::GetRun, rq);
-        total = lab::from_proto(r.spec(), "spec").samples(fs);
-      } catch (const std::exception&) {
-        total = 0;  // no progress, the samples all the same
-      }
+      total = run_samples(cl, b.run_id(), fs);
     }
     if (b.has_gap()) {
       ++gaps;
@@ -100,17 +105,26 @@ int estimates_csv(Client& cl, const LabCommand& c, std::ostream& out) {
   auto reader = cl.stub().StreamEstimates(&ctx, req);
   f << "k,t_s,b0,a1,a0,normalised_error\n" << std::setprecision(17);
   v1::EstimateEvent e;
-  std::uint64_t n = 0, gaps = 0;
+  std::uint64_t n = 0, gaps = 0, total = 0;  // total: the run's samples (0: until stopped, or unknown)
   double fs = 0;  // the run's, from its first event
   bool ended = false;
+  ProgressBar bar("estimates");
   while (reader->Read(&e)) {
-    if (fs == 0 && e.run_id() != 0) fs = run_fs(cl, e.run_id());
+    if (fs == 0 && e.run_id() != 0) {
+      fs = run_fs(cl, e.run_id());
+      total = run_samples(cl, e.run_id(), fs);
+    }
     if (e.has_gap()) ++gaps;
     if (e.has_estimate()) {
       const auto& x = e.estimate();
       f << x.k() << ',' << static_cast<double>(x.k()) / fs << ',' << x.b0() << ',' << x.a1() << ',' << x.a0() << ','
         << x.normalised_error() << '\n';
       ++n;
+      if (total > 0) {
+        char b0[48];
+        std::snprintf(b0, sizeof b0, "b0 %.4g", x.b0());
+        bar.update(static_cast<std::size_t>(std::min<std::uint64_t>(x.k(), total)), static_cast<std::size_t>(total), b0);
+      }
     }
     if (e.end_of_run()) {
       ended = true;

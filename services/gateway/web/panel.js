@@ -358,14 +358,30 @@ function render(now) {
 }
 
 // ---------------------------------------------------------------- lists, scans, controls
+// What a run was: an identification by its excitation (its preset's duration is not used), a
+// run from a gateway preset by that preset and version, else its built-in preset and kind.
+function experimentOf(r) {
+  const sp = r.spec || {};
+  const kind = (sp.reference || 'REFERENCE_TRIANGLE').replace('REFERENCE_', '').toLowerCase();
+  if (kind === 'excitation') {
+    const ex = (sp.excitation || 'EXCITATION_KIND_MULTISINE').replace('EXCITATION_KIND_', '').toLowerCase();
+    return 'identification: ' + (ex === 'unspecified' ? 'multisine' : ex) + ' ' + (sp.excitation_amplitude || '') +
+      (sp.open_loop === false ? ' um, closed loop' : ' V, open loop') + ', ' + (sp.f_lo_hz || '') + '-' + (sp.f_hi_hz || '') + ' Hz';
+  }
+  const base = r.preset ? r.preset + ' v' + r.preset_version : (sp.preset || '');
+  return base + (kind === 'triangle' ? '' : ' (' + kind + ')') + (sp.duration_s ? ', ' + sp.duration_s + ' s' : '');
+}
+
 async function refreshLists() {
   try {
     const runs = await api('ListRuns', {page_size: 20});
     $('run-list').replaceChildren(...(runs.runs || []).map((r) => {
       const tr = document.createElement('tr');
       const s = r.summary || {};
-      for (const v of [r.name, (r.spec || {}).preset || '', r.active ? 'active' : (s.end || '').replace('RUN_END_', '').toLowerCase(),
-        s.samples || '', s.rmse_um !== undefined && !r.active ? Number(s.rmse_um).toPrecision(4) : '', s.reason || '']) {
+      const n = r.notes || {};
+      for (const v of [r.name, experimentOf(r), r.active ? 'active' : (s.end || '').replace('RUN_END_', '').toLowerCase(),
+        s.samples || '', s.rmse_um !== undefined && !r.active ? Number(s.rmse_um).toPrecision(4) : '',
+        n.sample || '', (n.tags || []).join(', '), s.reason || '']) {
         const td = document.createElement('td');
         td.textContent = v;
         tr.append(td);
