@@ -262,6 +262,13 @@ void print_recording(std::ostream& out, const v1::Recording& r) {
   out << ", " << r.message_count() << " messages";
   if (!r.end().empty()) out << ", " << r.end();
   if (!std::isnan(r.rmse_um())) out << ", rmse " << r.rmse_um() << " um";
+  if (!r.preset().empty()) out << ", " << r.preset();
+  if (!r.sample().empty()) out << ", sample '" << r.sample() << "'";
+  if (r.tags_size() > 0) {
+    std::string t;
+    for (const auto& x : r.tags()) t += (t.empty() ? "" : ",") + x;
+    out << " [" << t << "]";
+  }
   if (!r.problem().empty()) out << " (" << r.problem() << ")";
   out << "\n";
 }

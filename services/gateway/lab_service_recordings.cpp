@@ -9,6 +9,7 @@
 #include <cerrno>
 #include <cmath>
 #include <cstring>
+#include <sstream>
 #include <thread>
 
 #include <spdlog/spdlog.h>
@@ -80,6 +81,13 @@ void LabService::fill_recording(const RecordingInfo& r, const std::string& curre
   out->set_started_utc(r.started_utc);
   out->set_modified_unix_ns(r.file.mtime_ns);
   out->set_problem(r.problem);
+  out->set_sample(r.sample);
+  out->set_operator_(r.operator_name);
+  std::stringstream tags(r.tags);
+  for (std::string t; std::getline(tags, t, ',');)
+    if (!t.empty()) out->add_tags(t);
+  out->set_preset(r.preset);
+  out->set_notes_revision(r.notes_revision);
 }
 
 Status LabService::recorder_command(grpc::ServerContext* ctx, msg::Command c, msg::CommandReply& reply, Outcome& o) {

@@ -217,6 +217,12 @@ RecordingInfo RecordingStore::describe(const RecordingFile& f) {
         r.label = get(m, "label");
         r.started_utc = get(m, "started_utc");
         r.run_id = std::strtoull(get(m, "run_id").c_str(), nullptr, 10);
+      } else if (m.name == "notes") {
+        r.sample = get(m, "sample");
+        r.operator_name = get(m, "operator");
+        r.tags = get(m, "tags");
+        r.preset = get(m, "preset");
+        r.notes_revision = static_cast<std::uint32_t>(std::strtoul(get(m, "revision").c_str(), nullptr, 10));
       } else if (m.name == "summary") {
         r.end = get(m, "end");
         const std::string v = get(m, "rmse_um");

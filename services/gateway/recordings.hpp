@@ -42,6 +42,9 @@ struct RecordingInfo {
   std::uint64_t run_id = 0;
   std::string mode, label, started_utc, end;
   double rmse_um = 0.0;  // NaN when the file has no summary metadata
+  // Its run's notes as the file keeps them (metadata "notes": the revision at its close).
+  std::string sample, operator_name, tags, preset;
+  std::uint32_t notes_revision = 0;
   std::uint64_t message_count = 0;
   std::int64_t start_ns = 0, end_ns = 0;
   std::string problem;  // "" none

@@ -799,6 +799,11 @@ class RunBook(StackCase):
         notes = next(m["entries"] for m in json.loads(info.stdout)["metadata"] if m["name"] == "notes")
         self.assertEqual((notes["run_id"], notes["sample"], notes["operator"], notes["tags"], notes["revision"]),
                          (str(run2.run_id), "HOPG #2", "Alice", "drift", "1"))
+        # ... and the gateway's listing of recordings reads them from the file.
+        self.assertEqual((rec.sample, rec.operator, list(rec.tags), rec.notes_revision), ("HOPG #2", "Alice", ["drift"], 1))
+        r = st.mrac("record", "list", who="viewer")
+        self.assertIn(rec.name + ": ", r.stdout)
+        self.assertIn("sample 'HOPG #2' [drift]", r.stdout)
 
         # Killed and started again: the book is the gateway's disk, not its memory.
         st.kill("gateway")
