@@ -570,7 +570,7 @@ class Lab:
         raise TypeError("%s: a datetime, a date, ISO text or unix seconds, not %r" % (what, when))
 
     def list_runs(self, page_size=100, since=None, until=None, preset=None, tags=(), sample=None, operator=None,
-                  outcome=None, reference=None, text=None, limit=None):
+                  outcome=None, reference=None, text=None, limit=100):
         """The runs the gateway knows (its run book's too), newest first, filtered.
 
         ``since``/``until``: when they started (a datetime, a date, ISO text or unix seconds);
@@ -578,7 +578,8 @@ class Lab:
         ``sample``: its sample contains this (case-insensitive); ``operator``; ``outcome``:
         one or several of "completed", "stopped", "fault", "aborted", "lost", "active";
         ``reference``: "triangle", "sine", "raster", "move", "table", "excitation";
-        ``text``: in its notes, sample or tags. Every page is fetched, up to ``limit`` runs.
+        ``text``: in its notes, sample or tags. Pages are fetched up to ``limit`` runs (None:
+        every run the gateway's run book matches).
 
         >>> [r.run_id for r in lab.list_runs(tags=["demo"], outcome="completed", limit=5)] == [done.run_id]
         True
