@@ -41,6 +41,7 @@ void LabService::fill_run(const RunRecord& r, v1::Run* out) const {
   }
   if (r.summary) fill_summary(*r.summary, r.last_estimate, out->mutable_summary());
   book_.decorate(*out);
+  if (out->ended_unix_ms() == 0) out->set_ended_unix_ms(r.ended_unix_ms);  // not in the book yet
 }
 
 Status LabService::StartRun(grpc::ServerContext* ctx, const v1::StartRunRequest* req, v1::Run* resp) {

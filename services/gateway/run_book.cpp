@@ -416,6 +416,7 @@ v1::Run RunBook::note_start(std::uint64_t run_id, const std::string& preset, std
 
 bool RunBook::sync(const v1::Run& live, std::int64_t now_ms, bool durable) {
   if (live.run_id() == 0) return false;
+  const std::int64_t live_end = live.ended_unix_ms();
   std::lock_guard lk(mu_);
   const auto it = runs_.find(live.run_id());
   v1::Run next = it != runs_.end() ? it->second : v1::Run{};
@@ -445,8 +446,10 @@ bool RunBook::sync(const v1::Run& live, std::int64_t now_ms, bool durable) {
   next.set_notes_edited_by(mine.notes_edited_by());
   next.set_started_unix_ms(mine.started_unix_ms() != 0 ? mine.started_unix_ms()
                                                        : static_cast<std::int64_t>(live.run_id() / 1000));
-  next.set_ended_unix_ms(mine.ended_unix_ms() != 0 ? mine.ended_unix_ms()
-                                                   : (!live.active() && live.has_summary() ? now_ms : 0));
+  next.set_ended_unix_ms(mine.ended_unix_ms() != 0   ? mine.ended_unix_ms()
+                         : live_end != 0               ? live_end
+                         : !live.active() && live.has_summary() ? now_ms
+                                                                : 0);
   write("runs/" + std::to_string(live.run_id()) + ".json", next, durable);
   runs_[live.run_id()] = std::move(next);
   return true;

@@ -90,7 +90,8 @@ class RunBook {
                      const v1::RunNotes& notes, const std::string& who, std::int64_t now_ms);
   /// The loop's side of a run (spec, clock, summary, ...), as the gateway sees it now: kept
   /// when it differs from what the book has (the book's own fields untouched; the end time
-  /// set when its summary first appears). Returns whether anything was written.
+  /// kept from the first sync that has one: live.ended_unix_ms, else `now_ms` when its summary
+  /// first appears). Returns whether anything was written.
   /// durable: each file fsynced before it replaces the old one.
   bool sync(const v1::Run& live, std::int64_t now_ms, bool durable = true);
   /// A new revision of a run's notes (UpdateRunNotesRequest's mask, add and remove).

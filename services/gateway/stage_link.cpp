@@ -167,8 +167,9 @@ void StageLink::poll_once() {
       on_run_info(ri);
       changed = true;
     }
-    while (summary_.take(rs)) {
-      on_summary(rs);
+    for (eprosima::fastdds::dds::SampleInfo si; summary_.take(rs, si);) {
+      // The run's end: when the loop published its summary (its source timestamp).
+      on_summary(rs, si.source_timestamp.to_ns() / 1000000);
       changed = true;
     }
     while (recorder_status_.take(rec)) {
@@ -189,7 +190,8 @@ void StageLink::lose_current(const std::string& why) {
   s.end(msg::RUN_END_LOST);
   s.reason(("run lost: " + why).substr(0, 255));
   spdlog::warn("mrac-gateway: run {} {}", s.run_id(), s.reason().to_string());
-  on_summary(s);
+  on_summary(s, std::chrono::duration_cast<std::chrono::milliseconds>(
+                    std::chrono::system_clock::now().time_since_epoch()).count());
   bump();
 }
 
@@ -222,11 +224,12 @@ void StageLink::note_started(const msg::RunInfo& r) {
   bump();
 }
 
-void StageLink::on_summary(const msg::RunSummary& s) {
+void StageLink::on_summary(const msg::RunSummary& s, std::int64_t ended_unix_ms) {
   {
     std::lock_guard lk(mu_);
     auto& rec = runs_[s.run_id()];
     rec.summary = s;
+    if (rec.ended_unix_ms == 0) rec.ended_unix_ms = ended_unix_ms;
     if (rec.info.run_id() == 0) rec.info.run_id(s.run_id());
     if (s.run_id() == current_run_) current_active_ = false;
     if (s.run_id() > current_run_) {

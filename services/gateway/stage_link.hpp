@@ -148,6 +148,7 @@ struct RunRecord {
   msg::RunInfo info;
   std::optional<msg::RunSummary> summary;
   std::optional<msg::ThetaSlot> last_estimate;  // the newest slot: b0, a1, a0
+  std::int64_t ended_unix_ms = 0;  // its summary's source timestamp (the loop's clock; a lost run's: the gateway's)
 };
 
 struct NodeEntry {
@@ -260,7 +261,7 @@ class StageLink {
   void on_block(const msg::SampleBlock& b, std::int64_t source_unix_ns);
   void on_theta(const msg::ControllerParams& t, std::int64_t source_unix_ns);
   void on_run_info(const msg::RunInfo& r);
-  void on_summary(const msg::RunSummary& s);
+  void on_summary(const msg::RunSummary& s, std::int64_t ended_unix_ms);
   /// Ends the active run as "lost" (a summary made here: the loop will never send one).
   void lose_current(const std::string& why);
   template <typename Sub, typename Hist>

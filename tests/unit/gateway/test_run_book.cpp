@@ -219,11 +219,16 @@ TEST(RunBook, ARunsNotesHaveRevisionsAndTheLoopsSideIsKeptBesideThem) {
     // A run the book did not start (another client's) is kept from the loop's side alone.
     EXPECT_TRUE(b.sync(live(id + 5, false, v1::RUN_END_FAULT), 10000));
     EXPECT_EQ(b.run(id + 5)->notes_revision(), 0u);
+    // The end as the link stamped it (the summary's publication) wins over the sync's time.
+    v1::Run ended = live(id + 6, false, v1::RUN_END_COMPLETED);
+    ended.set_ended_unix_ms(6500);
+    EXPECT_TRUE(b.sync(ended, 12000));
+    EXPECT_EQ(b.run(id + 6)->ended_unix_ms(), 6500);
   }
   // Written through: a restarted gateway has it all, and a broken file is skipped, not fatal.
   std::ofstream(d.path / "runs" / "17.json") << "{ not json";
   gw::RunBook again(d.path.string());
-  ASSERT_EQ(again.run_count(), 2u);
+  ASSERT_EQ(again.run_count(), 3u);
   const auto r = again.run(id);
   ASSERT_TRUE(r);
   EXPECT_EQ(r->notes_revision(), 3u);
@@ -234,7 +239,7 @@ TEST(RunBook, ARunsNotesHaveRevisionsAndTheLoopsSideIsKeptBesideThem) {
     order.push_back(x.run_id());
     return true;
   });
-  EXPECT_EQ(order, (std::vector<std::uint64_t>{id + 5, id}));  // newest first
+  EXPECT_EQ(order, (std::vector<std::uint64_t>{id + 6, id + 5, id}));  // newest first
   order.clear();
   again.visit(id + 5, [&](const v1::Run& x) {
     order.push_back(x.run_id());
