@@ -143,8 +143,9 @@ int preset_command(Client& cl, const LabCommand& c, std::ostream& out) {
     if (c.json) out << json_of(r) << "\n";
     else {
       for (const auto& p : r.presets())
-        out << std::left << std::setw(32) << p.name() << " v" << std::setw(4) << p.version() << " " << std::setw(5)
-            << p.runs() << " runs  " << p.description().substr(0, p.description().find('\n')) << "\n";
+        out << std::left << std::setw(32) << p.name() << " v" << std::setw(4) << p.version() << std::right << std::setw(5)
+            << p.runs() << (p.runs() == 1 ? " run   " : " runs  ") << std::left
+            << p.description().substr(0, p.description().find('\n')) << "\n" << std::right;
       if (r.presets().empty()) out << "no presets kept on the gateway (mrac lab preset create NAME ...)\n";
     }
     return 0;

@@ -369,7 +369,13 @@ function experimentOf(r) {
       (sp.open_loop === false ? ' um, closed loop' : ' V, open loop') + ', ' + (sp.f_lo_hz || '') + '-' + (sp.f_hi_hz || '') + ' Hz';
   }
   const base = r.preset ? r.preset + ' v' + r.preset_version : (sp.preset || '');
-  return base + (kind === 'triangle' ? '' : ' (' + kind + ')') + (sp.duration_s ? ', ' + sp.duration_s + ' s' : '');
+  // Each kind by what sets its length (a raster's lines, a move's profile, a table's points),
+  // the triangle and the sine by their duration.
+  if (kind === 'raster') return base + ': raster ' + (sp.lines || '') + ' x ' + (sp.pixels || '') + ' at ' + (sp.fr_hz || '') + ' Hz';
+  if (kind === 'move') return base + ': move ' + (sp.move_axis || 'STAGE_AXIS_X').replace('STAGE_AXIS_', '').toLowerCase() +
+    ' ' + (sp.distance_um || '') + ' um' + (sp.step ? ' (step)' : '');
+  if (kind === 'table') return base + ': tables';
+  return base + (kind === 'sine' ? ' (sine)' : '') + (sp.duration_s ? ', ' + sp.duration_s + ' s' : ', until stopped');
 }
 
 async function refreshLists() {
