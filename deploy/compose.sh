@@ -8,7 +8,7 @@
 #                             `mrac lab` on this host next to `mrac sim --config`, the run's
 #                             recording from the volume, down
 #   deploy/compose.sh down    stop and remove the stack (and the dockerd `up` started, unless
-#                             NANOMRAC_KEEP_DOCKERD=1); --volumes also removes the recordings' volume
+#                             NANOMRAC_KEEP_DOCKERD=1); --volumes also removes the recordings' and the run book's volumes
 #   deploy/compose.sh status  the services' state and health (mrac stack status, JSON)
 #   deploy/compose.sh image   build the runtime image only; prints its name
 #

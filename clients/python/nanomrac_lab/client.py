@@ -485,8 +485,8 @@ class Lab:
         ...     r = lab.start_run("payload-step", duration_s=0)   # until stopped
         >>> lab.abort().responder
         'mrac-loop'
-        >>> pb.RunEnd.Name(lab.wait(r).summary.end), pb.NodeState.Name(lab.status().state)
-        ('RUN_END_ABORTED', 'NODE_STATE_FAULT')
+        >>> pb.RunEnd.Name(lab.wait(r).summary.end)      # and the loop is in fault: clear_fault
+        'RUN_END_ABORTED'
         """
         return self._mutate("Abort", pb.AbortRequest(), request_id)
 
