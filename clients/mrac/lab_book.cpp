@@ -280,7 +280,7 @@ void print_notes(std::ostream& out, const v1::Run& r) {
   const auto& n = r.notes();
   out << "  sample '" << n.sample() << "', operator " << (n.operator_().empty() ? "-" : n.operator_()) << ", tags "
       << (n.tags_size() ? joined(n.tags()) : "-") << " (notes revision " << r.notes_revision() << " by "
-      << r.notes_edited_by() << ")\n";
+      << r.notes_edited_by() << " at " << utc(r.notes_edited_unix_ms()) << " UTC)\n";
   if (!n.notes().empty()) out << "  notes: " << n.notes() << "\n";
 }
 

@@ -72,7 +72,7 @@ void LabService::publish_notes(const v1::Run& r) const {
   for (const auto& t : r.notes().tags()) tags += (tags.empty() ? "" : ",") + t;
   n.tags(tags);
   n.edited_by(r.notes_edited_by());
-  n.edited_unix_ns(static_cast<std::uint64_t>(now_ms()) * 1000000ULL);
+  n.edited_unix_ns(static_cast<std::uint64_t>(r.notes_edited_unix_ms()) * 1000000ULL);
   link_.publish_notes(n);
 }
 

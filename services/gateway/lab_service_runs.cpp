@@ -97,7 +97,8 @@ Status LabService::StartRun(grpc::ServerContext* ctx, const v1::StartRunRequest*
     try {
       publish_notes(book_.note_start(result.run_id(), preset.name(), preset.version(), notes, caller.who.name,
                                      std::chrono::duration_cast<std::chrono::milliseconds>(
-                                         std::chrono::system_clock::now().time_since_epoch()).count()));
+                                         std::chrono::system_clock::now().time_since_epoch())
+                                         .count()));
     } catch (const BookError& e) {
       spdlog::error("mrac-gateway: {} started, its notes not kept: {}", lab::run_name(result.run_id()), e.what());
       o.detail = std::string("notes not kept: ") + e.what() + "; ";

@@ -409,7 +409,7 @@ v1::Run RunBook::note_start(std::uint64_t run_id, const std::string& preset, std
   r.set_preset_version(preset_version);
   r.set_notes_revision(1);
   r.set_notes_edited_by(who);
-  (void)now_ms;
+  r.set_notes_edited_unix_ms(now_ms);
   write("runs/" + std::to_string(run_id) + ".json", r);
   return r;
 }
@@ -428,6 +428,7 @@ bool RunBook::sync(const v1::Run& live, std::int64_t now_ms, bool durable) {
   theirs.clear_ended_unix_ms();
   theirs.clear_notes_revision();
   theirs.clear_notes_edited_by();
+  theirs.clear_notes_edited_unix_ms();
   v1::Run ours = next;
   ours.clear_notes();
   ours.clear_preset();
@@ -436,6 +437,7 @@ bool RunBook::sync(const v1::Run& live, std::int64_t now_ms, bool durable) {
   ours.clear_ended_unix_ms();
   ours.clear_notes_revision();
   ours.clear_notes_edited_by();
+  ours.clear_notes_edited_unix_ms();
   if (it != runs_.end() && ours.SerializeAsString() == theirs.SerializeAsString()) return false;
   const v1::Run mine = next;
   next = theirs;
@@ -444,6 +446,7 @@ bool RunBook::sync(const v1::Run& live, std::int64_t now_ms, bool durable) {
   next.set_preset_version(mine.preset_version());
   next.set_notes_revision(mine.notes_revision());
   next.set_notes_edited_by(mine.notes_edited_by());
+  next.set_notes_edited_unix_ms(mine.notes_edited_unix_ms());
   next.set_started_unix_ms(mine.started_unix_ms() != 0 ? mine.started_unix_ms()
                                                        : static_cast<std::int64_t>(live.run_id() / 1000));
   next.set_ended_unix_ms(mine.ended_unix_ms() != 0   ? mine.ended_unix_ms()
@@ -489,7 +492,7 @@ v1::Run RunBook::update_notes(std::uint64_t run_id, const v1::UpdateRunNotesRequ
   *next.mutable_notes() = checked_notes(kept, "notes");  // sorted, unique, at most 16
   next.set_notes_revision(next.notes_revision() + 1);
   next.set_notes_edited_by(who);
-  (void)now_ms;
+  next.set_notes_edited_unix_ms(now_ms);
   write("runs/" + std::to_string(run_id) + ".json", next);
   it->second = next;
   return next;
@@ -511,6 +514,7 @@ void RunBook::decorate(v1::Run& out) const {
   out.set_ended_unix_ms(r.ended_unix_ms());
   out.set_notes_revision(r.notes_revision());
   out.set_notes_edited_by(r.notes_edited_by());
+  out.set_notes_edited_unix_ms(r.notes_edited_unix_ms());
 }
 
 std::optional<v1::Run> RunBook::run(std::uint64_t run_id) const {

@@ -85,7 +85,7 @@ class RunBook {
   std::uint32_t delete_preset(const std::string& name);
 
   // ---- runs ----
-  /// The run's context as it starts (revision 1): notes checked; operator "" -> `who`.
+  /// The run's context as it starts (revision 1, made at `now_ms`): notes checked; operator "" -> `who`.
   v1::Run note_start(std::uint64_t run_id, const std::string& preset, std::uint32_t preset_version,
                      const v1::RunNotes& notes, const std::string& who, std::int64_t now_ms);
   /// The loop's side of a run (spec, clock, summary, ...), as the gateway sees it now: kept

@@ -761,6 +761,7 @@ class RunBook(StackCase):
 
         e = op2.set_run_notes(run, notes="first light; creep seen", add_tags=["creep"])
         self.assertEqual((e.notes_revision, e.notes_edited_by), (2, "op2"))
+        self.assertGreaterEqual(e.notes_edited_unix_ms, done.ended_unix_ms)  # one host: one clock
         self.assertEqual(list(e.notes.tags), ["creep", "demo", "fig10"])
         self.assertEqual(e.notes.sample, "P-611 #3")  # not given: kept
         code, why = code_of(lambda: viewer.set_run_notes(run, notes="mine"))

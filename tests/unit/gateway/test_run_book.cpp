@@ -179,7 +179,8 @@ TEST(RunBook, ARunsNotesHaveRevisionsAndTheLoopsSideIsKeptBesideThem) {
     v1::RunNotes n;
     n.set_sample("P-611 #3");
     n.add_tags("demo");
-    const v1::Run r = b.note_start(id, "presets/tri-50hz", 2, n, "op1", 0);
+    const v1::Run r = b.note_start(id, "presets/tri-50hz", 2, n, "op1", 4000);
+    EXPECT_EQ(r.notes_edited_unix_ms(), 4000);
     EXPECT_EQ(r.notes().operator_(), "op1");  // by default the token's name
     EXPECT_EQ(r.notes_revision(), 1u);
     EXPECT_EQ(r.started_unix_ms(), 1766620000123);
@@ -194,6 +195,7 @@ TEST(RunBook, ARunsNotesHaveRevisionsAndTheLoopsSideIsKeptBesideThem) {
     EXPECT_EQ(kept->ended_unix_ms(), 7000);  // when its summary was first seen
     EXPECT_EQ(kept->notes().sample(), "P-611 #3");  // the loop's side never touches the notes
     EXPECT_EQ(kept->summary().end(), v1::RUN_END_COMPLETED);
+    EXPECT_EQ(kept->notes_edited_unix_ms(), 4000);  // the loop's side leaves the notes' time alone
 
     v1::UpdateRunNotesRequest u;
     u.mutable_notes()->set_notes("drift after 10 min");
@@ -203,6 +205,7 @@ TEST(RunBook, ARunsNotesHaveRevisionsAndTheLoopsSideIsKeptBesideThem) {
     const v1::Run e = b.update_notes(id, u, "op2", 9000);
     EXPECT_EQ(e.notes_revision(), 2u);
     EXPECT_EQ(e.notes_edited_by(), "op2");
+    EXPECT_EQ(e.notes_edited_unix_ms(), 9000);
     EXPECT_EQ(e.notes().notes(), "drift after 10 min");
     EXPECT_EQ(e.notes().sample(), "P-611 #3");  // not in the mask: kept
     ASSERT_EQ(e.notes().tags_size(), 2);
