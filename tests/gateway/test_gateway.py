@@ -877,8 +877,9 @@ class RunBook(StackCase):
 class Docs(StackCase):
     """The Python client's documented examples, run as tests: every docstring example of
     nanomrac_lab against this stack, in the order of the source, in one namespace (lab: the
-    admin's Lab; pb, os, time, tmp; SERVER, CA, VIEWER_TOKEN to connect), as a session of the lab's would go — and every public call of
-    Lab has one, none skipped."""
+    admin's Lab; pb, os, time, tmp; SERVER, CA, VIEWER_TOKEN to connect), module after module
+    (errors, client, the stage's, the recordings', the lease's), as a session of the lab's would
+    go — and every public call of Lab has one, none skipped."""
 
     def test_the_documented_examples_run(self):
         import doctest
@@ -886,8 +887,16 @@ class Docs(StackCase):
         import io
         import nanomrac_lab
         import nanomrac_lab.client as client
-        tests = [t for t in doctest.DocTestFinder(exclude_empty=True).find(client) if t.examples]
-        tests.sort(key=lambda t: t.lineno or 0)
+        import nanomrac_lab._lease as lease_calls
+        import nanomrac_lab._recordings as recording_calls
+        import nanomrac_lab._stage as stage_calls
+        import nanomrac_lab.errors as errors
+        # The package's modules in the session's order, each in the order of its source.
+        modules = [errors, client, stage_calls, recording_calls, lease_calls]
+        finder = doctest.DocTestFinder(exclude_empty=True)
+        tests = []
+        for m in modules:
+            tests += sorted((t for t in finder.find(m) if t.examples), key=lambda t: t.lineno or 0)
         self.assertGreater(len(tests), 40)
         globs = {"lab": self.stack.lab("admin"), "pb": pb, "os": os, "time": time, "tmp": self.stack.path(),
                  "LabError": LabError, "Lab": Lab, "SERVER": self.stack.server, "CA": self.stack.path("pki", "ca.pem"),
@@ -900,10 +909,12 @@ class Docs(StackCase):
         result = runner.summarize(verbose=False)
         self.assertEqual(result.failed, 0, report.getvalue()[-8000:])
         self.assertGreater(result.attempted, 100)
-        undocumented = [n for n, f in vars(client.Lab).items()
-                        if callable(f) and not n.startswith("_") and ">>>" not in (f.__doc__ or "")]
+        undocumented = [n for n in dir(client.Lab)  # its own calls and its mixins'
+                        if not n.startswith("_") and callable(getattr(client.Lab, n))
+                        and ">>>" not in (getattr(client.Lab, n).__doc__ or "")]
         self.assertEqual(undocumented, [])
-        self.assertNotIn("doctest: +SKIP", inspect.getsource(client))
+        for m in modules:
+            self.assertNotIn("doctest: +SKIP", inspect.getsource(m))
         self.assertIs(nanomrac_lab.Lab, client.Lab)
 
 
