@@ -90,8 +90,7 @@ v1::Preset preset_of(const LabCommand& c, CLI::App* sub) {
   v1::Preset p;
   *p.mutable_spec() = spec_of(c, sub);
   p.set_description(c.description);
-  p.mutable_notes()->set_sample(c.sample);
-  for (const auto& t : c.tags) p.mutable_notes()->add_tags(t);
+  *p.mutable_notes() = notes_of(c);  // (preset create/update have no --operator or --notes)
   return p;
 }
 

@@ -199,7 +199,13 @@ void print_notes(std::ostream& out, const v1::Run& r);
 void print_run_line(std::ostream& out, const v1::Run& r);
 
 // lab_streams.cpp
-double run_fs(Client& cl, std::uint64_t run_id);
+/// A run's sampling rate (Run.fs; Failure 5 when the gateway has none) and its samples at that
+/// rate (0: until stopped, or not known): a stream's time axis and progress, one GetRun.
+struct RunTiming {
+  double fs;
+  std::uint64_t samples;
+};
+RunTiming run_timing(Client& cl, std::uint64_t run_id);
 int samples_csv(Client& cl, const LabCommand& c, std::ostream& out, std::ostream& err);
 int estimates_csv(Client& cl, const LabCommand& c, std::ostream& out);
 int watch(Client& cl, const LabCommand& c, std::ostream& out);

@@ -22,24 +22,18 @@ void finish_stream(const char* what, grpc::ClientContext& ctx, Reader& reader, b
 
 // The sampling rate of run `run_id` as the gateway reports it (its configuration's design.fs):
 // the CSVs' t = k / fs, whatever rate the lab runs at.
-double run_fs(Client& cl, std::uint64_t run_id) {
+RunTiming run_timing(Client& cl, std::uint64_t run_id) {
   v1::GetRunRequest req;
   req.set_name(lab::run_name(run_id));
   const auto r = cl.call<v1::GetRunRequest, v1::Run>("GetRun", &v1::Lab::Stub::GetRun, req);
   if (!(r.fs() > 0)) throw Failure{5, r.name() + ": the gateway did not report the run's sampling rate (Run.fs)"};
-  return r.fs();
-}
-
-// The samples run `run_id` has at `fs` (0: until stopped, or not known): a stream's progress.
-std::uint64_t run_samples(Client& cl, std::uint64_t run_id, double fs) {
-  v1::GetRunRequest rq;
-  rq.set_name(lab::run_name(run_id));
+  RunTiming t{r.fs(), 0};
   try {
-    const auto r = cl.call<v1::GetRunRequest, v1::Run>("GetRun", &v1::Lab::Stub::GetRun, rq);
-    return lab::from_proto(r.spec(), "spec").samples(fs);
+    t.samples = lab::from_proto(r.spec(), "spec").samples(t.fs);
   } catch (const std::exception&) {
-    return 0;  // no progress, the data all the same
+    t.samples = 0;  // no progress, the data all the same
   }
+  return t;
 }
 
 // x, y, z: 0, 1, 2 (the option's check keeps the rest out).
@@ -64,8 +58,9 @@ int samples_csv(Client& cl, const LabCommand& c, std::ostream& out, std::ostream
   ProgressBar bar("samples");
   while (reader->Read(&b)) {
     if (fs == 0 && b.run_id() != 0) {
-      fs = run_fs(cl, b.run_id());
-      total = run_samples(cl, b.run_id(), fs);
+      const RunTiming t = run_timing(cl, b.run_id());
+      fs = t.fs;
+      total = t.samples;
     }
     if (b.has_gap()) {
       ++gaps;
@@ -111,8 +106,9 @@ int estimates_csv(Client& cl, const LabCommand& c, std::ostream& out) {
   ProgressBar bar("estimates");
   while (reader->Read(&e)) {
     if (fs == 0 && e.run_id() != 0) {
-      fs = run_fs(cl, e.run_id());
-      total = run_samples(cl, e.run_id(), fs);
+      const RunTiming t = run_timing(cl, e.run_id());
+      fs = t.fs;
+      total = t.samples;
     }
     if (e.has_gap()) ++gaps;
     if (e.has_estimate()) {

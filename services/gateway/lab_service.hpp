@@ -164,6 +164,10 @@ class LabService final : public LabBase {
   void fill_status(v1::StageStatus* s, const std::string& who);
   /// A run as the link has it, with the run book's fields (notes, preset, times).
   void fill_run(const RunRecord& r, v1::Run* out) const;
+  /// The same with the book's copy `kept` in hand (nullptr: none), inside a RunBook::visit.
+  static void fill_run(const RunRecord& r, const v1::Run* kept, v1::Run* out);
+  /// The link's side alone (spec, clock, configuration, summary).
+  static void fill_link(const RunRecord& r, v1::Run* out);
   /// The run named (runs/{id}, runs/current, runs/latest) from the link, else the run book
   /// (a run the book says is active that the link does not know ended unseen: lost).
   grpc::Status find_run(const std::string& name, v1::Run* out) const;

@@ -38,7 +38,7 @@ v1::Run unseen_end(v1::Run r) {
 void LabService::sync_book() {
   const std::uint64_t version = link_.version();
   if (version == book_seen_) return;
-  book_seen_ = version;
+  bool all_written = true;
   std::map<std::uint64_t, int> now;
   for (const RunRecord& r : link_.runs()) {
     const std::uint64_t id = r.info.run_id() != 0 ? r.info.run_id() : (r.summary ? r.summary->run_id() : 0);
@@ -51,12 +51,13 @@ void LabService::sync_book() {
     try {
       book_.sync(live, now_ms(), /*durable=*/false);
     } catch (const BookError& e) {
-      now[id] = 0;                // tried again at the next pass
-      book_seen_ = version - 1;  // (which comes at once)
+      now[id] = 0;  // tried again at the next pass, which comes at once
+      all_written = false;
       spdlog::error("mrac-gateway: {}", e.what());
     }
   }
   book_synced_ = std::move(now);
+  if (all_written) book_seen_ = version;
 }
 
 void LabService::publish_notes(const v1::Run& r) const {
@@ -136,12 +137,12 @@ Status LabService::ListRuns(grpc::ServerContext* ctx, const v1::ListRunsRequest*
   } catch (const BookError& e) {
     return book_status(e);
   }
-  // The link's runs (the live view) over the book's copies, newest first.
-  std::map<std::uint64_t, v1::Run, std::greater<>> live;
-  for (const auto& r : link_.runs()) {
-    if (r.info.run_id() == 0 || r.info.run_id() >= below) continue;
-    fill_run(r, &live[r.info.run_id()]);
-  }
+  // The link's runs (the live view) over the book's copies, newest first; each converted only
+  // when the listing reaches it (a page of 20 converts about 20, not the link's 256).
+  const std::vector<RunRecord> records = link_.runs();
+  std::map<std::uint64_t, const RunRecord*, std::greater<>> live;
+  for (const auto& r : records)
+    if (r.info.run_id() != 0 && r.info.run_id() < below) live[r.info.run_id()] = &r;
   bool full = false;
   const auto emit = [&](const v1::Run& r) {
     if (full || !filter.matches(r)) return;
@@ -152,14 +153,20 @@ Status LabService::ListRuns(grpc::ServerContext* ctx, const v1::ListRunsRequest*
     }
     *resp->add_runs() = r;
   };
+  const auto emit_live = [&](const RunRecord& r, const v1::Run* kept) {
+    v1::Run x;
+    fill_run(r, kept, &x);  // (the book is locked here: its copy is `kept`)
+    emit(x);
+  };
   auto li = live.begin();
   book_.visit(below, [&](const v1::Run& kept) {
-    for (; li != live.end() && li->first > kept.run_id() && !full; ++li) emit(li->second);
-    if (li != live.end() && li->first == kept.run_id()) emit((li++)->second);
+    for (; li != live.end() && li->first > kept.run_id() && !full; ++li) emit_live(*li->second, nullptr);
+    if (full) return false;
+    if (li != live.end() && li->first == kept.run_id()) emit_live(*(li++)->second, &kept);
     else emit(unseen_end(kept));
     return !full;
   });
-  for (; li != live.end() && !full; ++li) emit(li->second);
+  for (; li != live.end() && !full; ++li) emit_live(*li->second, nullptr);
   return Status::OK;
 }
 

@@ -28,6 +28,18 @@ using namespace internal;  // NOLINT: the gateway's own helpers
 // ---------------------------------------------------------------- runs
 
 void LabService::fill_run(const RunRecord& r, v1::Run* out) const {
+  fill_link(r, out);
+  book_.decorate(*out);
+  if (out->ended_unix_ms() == 0) out->set_ended_unix_ms(r.ended_unix_ms);  // not in the book yet
+}
+
+void LabService::fill_run(const RunRecord& r, const v1::Run* kept, v1::Run* out) {
+  fill_link(r, out);
+  RunBook::decorate_with(kept, *out);
+  if (out->ended_unix_ms() == 0) out->set_ended_unix_ms(r.ended_unix_ms);  // not in the book yet
+}
+
+void LabService::fill_link(const RunRecord& r, v1::Run* out) {
   const std::uint64_t id = r.info.run_id() != 0 ? r.info.run_id() : (r.summary ? r.summary->run_id() : 0);
   out->set_name(lab::run_name(id));
   out->set_run_id(id);
@@ -40,8 +52,6 @@ void LabService::fill_run(const RunRecord& r, v1::Run* out) const {
   } catch (const std::exception&) {
   }
   if (r.summary) fill_summary(*r.summary, r.last_estimate, out->mutable_summary());
-  book_.decorate(*out);
-  if (out->ended_unix_ms() == 0) out->set_ended_unix_ms(r.ended_unix_ms);  // not in the book yet
 }
 
 Status LabService::StartRun(grpc::ServerContext* ctx, const v1::StartRunRequest* req, v1::Run* resp) {

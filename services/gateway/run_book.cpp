@@ -501,12 +501,16 @@ v1::Run RunBook::update_notes(std::uint64_t run_id, const v1::UpdateRunNotesRequ
 void RunBook::decorate(v1::Run& out) const {
   std::lock_guard lk(mu_);
   const auto it = runs_.find(out.run_id());
+  decorate_with(it == runs_.end() ? nullptr : &it->second, out);
+}
+
+void RunBook::decorate_with(const v1::Run* kept, v1::Run& out) {
   const std::int64_t started = static_cast<std::int64_t>(out.run_id() / 1000);
-  if (it == runs_.end()) {
+  if (kept == nullptr) {
     out.set_started_unix_ms(started);
     return;
   }
-  const v1::Run& r = it->second;
+  const v1::Run& r = *kept;
   *out.mutable_notes() = r.notes();
   out.set_preset(r.preset());
   out.set_preset_version(r.preset_version());
@@ -522,14 +526,6 @@ std::optional<v1::Run> RunBook::run(std::uint64_t run_id) const {
   const auto it = runs_.find(run_id);
   if (it == runs_.end()) return std::nullopt;
   return it->second;
-}
-
-std::vector<v1::Run> RunBook::runs() const {
-  std::lock_guard lk(mu_);
-  std::vector<v1::Run> out;
-  out.reserve(runs_.size());
-  for (auto it = runs_.rbegin(); it != runs_.rend(); ++it) out.push_back(it->second);
-  return out;
 }
 
 void RunBook::visit(std::uint64_t below, const std::function<bool(const v1::Run&)>& f) const {

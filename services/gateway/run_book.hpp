@@ -100,9 +100,10 @@ class RunBook {
                        std::int64_t now_ms);
   /// The book's fields of the run (notes, preset, times) set on `out` (a run it has).
   void decorate(v1::Run& out) const;
+  /// The same from the book's copy `kept` (nullptr: a run the book does not have), without the
+  /// book's lock: for a visit's callback.
+  static void decorate_with(const v1::Run* kept, v1::Run& out);
   [[nodiscard]] std::optional<v1::Run> run(std::uint64_t run_id) const;
-  /// Newest first.
-  [[nodiscard]] std::vector<v1::Run> runs() const;
   [[nodiscard]] std::size_t run_count() const;
   /// Calls `f` on each run with an id below `below`, newest first, while it returns true (the
   /// book locked: `f` must not call the book).
