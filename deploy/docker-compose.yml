@@ -88,6 +88,9 @@ services:
               "--tls-key", "/etc/nanomrac/pki/server.key", "--tokens", "/etc/nanomrac/tokens/tokens",
               "--recordings", "/var/lib/nanomrac/recordings", "--state-dir", "/var/lib/nanomrac/gateway"]
     ports: ["127.0.0.1:${NANOMRAC_GATEWAY_PORT:-50051}:50051"]
+    # Its DDS receive threads hand the live data to the clients' queues at SCHED_FIFO 10
+    # (--listener-priority; under RT group scheduling nice -10 instead): SYS_NICE alone.
+    cap_add: [SYS_NICE]
     environment: {<<: *env, NANOMRAC_DDS_SECURITY: "/etc/nanomrac/dds-pki:gateway"}
     volumes:
       - "recordings:/var/lib/nanomrac/recordings:ro"

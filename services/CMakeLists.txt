@@ -24,7 +24,7 @@ add_library(mrac_gateway_lib STATIC gateway/auth.cpp gateway/lease.cpp gateway/s
             gateway/recordings.cpp gateway/heavy_work.cpp gateway/stream_pump.cpp
             gateway/web_panel.cpp gateway/web_server.cpp gateway/foxglove.cpp ${CMAKE_CURRENT_BINARY_DIR}/web_assets.cpp)
 target_include_directories(mrac_gateway_lib PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/gateway)
-target_link_libraries(mrac_gateway_lib PUBLIC nanomrac_service_common nanomrac::lab nanomrac::mcap OpenSSL::Crypto)
+target_link_libraries(mrac_gateway_lib PUBLIC nanomrac_service_common nanomrac::rt nanomrac::lab nanomrac::mcap OpenSSL::Crypto)
 # The web panel (gateway/web_panel.hpp): HTTPS and WebSockets on Debian's websocketpp and
 # standalone asio (header-only; websocketpp 0.8 is C++17 code: web_server.cpp alone is built
 # as C++17), its page, script and style embedded at build time (nothing from the internet).

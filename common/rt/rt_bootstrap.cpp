@@ -7,6 +7,9 @@
 #include <stdexcept>
 #include <sys/mman.h>
 #include <sys/prctl.h>
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
 #include <time.h>
 
 namespace nanomrac::rt {
@@ -36,6 +39,42 @@ RtReport apply(const RtOptions& o) {
   if (prctl(PR_SET_TIMERSLACK, o.timer_slack_ns, 0, 0, 0) == 0) r.slack_set = true;
   else r.warnings.push_back(why("PR_SET_TIMERSLACK"));
   return r;
+}
+
+namespace {
+// setpriority with PRIO_PROCESS and a thread id sets that thread's nice alone (Linux).
+id_t this_thread_id() { return static_cast<id_t>(syscall(SYS_gettid)); }
+}  // namespace
+
+std::string thread_nice(int nice) {
+  if (nice < -20 || nice > 19)
+    throw std::invalid_argument("nice = " + std::to_string(nice) + " is out of range [-20, 19]");
+  const id_t tid = this_thread_id();
+  if (setpriority(PRIO_PROCESS, tid, nice) == 0) return "nice " + std::to_string(nice);
+  const int e = errno;
+  errno = 0;
+  const int now = getpriority(PRIO_PROCESS, tid);
+  return "nice " + std::to_string(errno == 0 ? now : 0) + " (not " + std::to_string(nice) + ": " + std::strerror(e) + ")";
+}
+
+std::string raise_thread(int priority, int fallback_nice) {
+  if (priority < 1 || priority > 99)
+    throw std::invalid_argument("SCHED_FIFO priority = " + std::to_string(priority) + " is out of range [1, 99]");
+  sched_param p{};
+  p.sched_priority = priority;
+  const int rc = pthread_setschedparam(pthread_self(), SCHED_FIFO, &p);
+  const std::string fifo = "SCHED_FIFO " + std::to_string(priority);
+  if (rc == 0) return fifo;
+  return thread_nice(fallback_nice) + " (not " + fifo + ": " + std::strerror(rc) + ")";
+}
+
+std::string lower_thread() {
+  sched_param p{};
+  p.sched_priority = 0;
+  if (pthread_setschedparam(pthread_self(), SCHED_IDLE, &p) == 0) return "SCHED_IDLE";
+  const int e = errno;
+  if (setpriority(PRIO_PROCESS, this_thread_id(), 19) == 0) return "nice 19";
+  return std::string("not lowered (") + std::strerror(e) + ")";
 }
 
 std::int64_t PeriodicClock::now_ns() noexcept {

@@ -7,6 +7,9 @@
 // are skipped (the next deadline is the first one still in the future) and counted as
 // overruns; the loop never tries to catch up with a burst of ticks.
 //
+// And the two CFS priorities a service's other threads take (thread_nice, lower_thread):
+// Linux's nice is a thread's own, so one thread of a process can go ahead of the others.
+//
 // configure time: apply() (may fail: the report says what was granted, with reasons).
 // RT-safe: PeriodicClock::wait() (clock_nanosleep + a bounded spin; no allocation).
 
@@ -35,6 +38,23 @@ struct RtReport {
 
 /// Applies the options to the calling thread (and the process, for mlockall).
 RtReport apply(const RtOptions& o);
+
+/// The calling thread's nice value, in [-20, 19] (std::invalid_argument naming it otherwise).
+/// Below the thread's present value needs CAP_SYS_NICE (root) or RLIMIT_NICE. Returns what
+/// the thread has afterwards: "nice -10", or "nice 0 (not -10: Permission denied)".
+std::string thread_nice(int nice);
+
+/// The calling thread ahead of the time-shared ones: SCHED_FIFO at `priority` (1..99; it
+/// preempts every SCHED_OTHER thread, whatever session or cgroup shares it has, and yields
+/// to higher FIFO threads such as the loop's), else nice `fallback_nice`, else as it is.
+/// For threads whose work per wake-up is short and bounded. Returns what was granted
+/// ("SCHED_FIFO 10", "nice -10 (not SCHED_FIFO 10: Operation not permitted)").
+std::string raise_thread(int priority, int fallback_nice);
+
+/// The calling thread to the lowest CPU priority Linux has: SCHED_IDLE (it runs only on CPU
+/// time nothing else wants; any user may lower its own thread), else nice 19. Returns which,
+/// or why neither.
+std::string lower_thread();
 
 class PeriodicClock {
  public:

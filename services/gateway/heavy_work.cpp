@@ -1,31 +1,12 @@
 #include "heavy_work.hpp"
 
-#include <pthread.h>
-#include <sched.h>
-#include <sys/resource.h>
-#include <sys/syscall.h>
-#include <unistd.h>
-
-#include <cerrno>
-#include <cstring>
+#include "rt/rt_bootstrap.hpp"
 
 namespace nanomrac::gateway {
 
-namespace {
-// The calling thread to SCHED_IDLE (any user may lower its own priority), else nice 19.
-std::string lower_priority() {
-  sched_param p{};
-  p.sched_priority = 0;
-  if (pthread_setschedparam(pthread_self(), SCHED_IDLE, &p) == 0) return "SCHED_IDLE";
-  const int e = errno;
-  if (setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), 19) == 0) return "nice 19";
-  return std::string("not lowered (") + std::strerror(e) + ")";
-}
-}  // namespace
-
 HeavyWork::HeavyWork(std::size_t workers, std::size_t max_waiting) : workers_(workers), max_waiting_(max_waiting) {
   // What the workers will get, found now on a short-lived thread (said in the gateway's log).
-  std::thread([this] { priority_ = lower_priority(); }).join();
+  std::thread([this] { priority_ = rt::lower_thread(); }).join();
 }
 
 HeavyWork::~HeavyWork() {
@@ -47,7 +28,7 @@ std::optional<std::future<void>> HeavyWork::submit(std::function<void()> job) {
     if (threads_.empty())
       for (std::size_t i = 0; i < workers_; ++i)
         threads_.emplace_back([this] {
-          (void)lower_priority();
+          (void)rt::lower_thread();
           run();
         });
   }

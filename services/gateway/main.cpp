@@ -83,6 +83,7 @@ struct Options {
   bool insecure = false;
   int max_message = 4 * 1024 * 1024;
   int lockout_s = 60, window_s = 60;
+  int listener_priority = 10;  // the live data's hand-off (StageLink): ahead of the time-shared threads
   nanomrac::gateway::ServiceLimits limits;
   std::shared_ptr<grpc::ServerCredentials> creds;
   nanomrac::gateway::TokenStore tokens;
@@ -118,6 +119,12 @@ struct Options {
                  "recordings' CDR bytes and OMG IDL schema");
     app.add_option("--recordings", recordings,
                    "mrac-recorder's directory (shared with it): ListRecordings, GetRecording, DownloadRecording");
+    app.add_option("--listener-priority", listener_priority,
+                   "SCHED_FIFO priority of the DDS threads that hand the live samples and estimates to the clients' "
+                   "queues, below the loop's (loop.rt.priority); refused (not root, no CAP_SYS_NICE): nice -10 if "
+                   "granted; 0: left as they are")
+        ->capture_default_str()
+        ->check(CLI::Range(0, 98));
     app.add_option("--state-dir", state_dir,
                    "the run book's directory: experiment presets, run notes and the runs seen, kept across restarts "
                    "(none: in memory only)");
@@ -148,7 +155,7 @@ class GatewayNode : public nanomrac::services::ManagedNode {
       : ManagedNode("mrac-gateway", nanomrac::msg::STATE_INACTIVE, "starting", std::chrono::seconds(1)),
         status_(part, nanomrac::dds::topics::kNodeStatus),
         // Polled by the service's stream pump (one thread for the streams and the status poll).
-        link_(part, "mrac-gateway/" + std::to_string(::getpid()), /*own_poller=*/false),
+        link_(part, "mrac-gateway/" + std::to_string(::getpid()), /*own_poller=*/false, o.listener_priority),
         service_(link_, std::move(o.tokens), o.limits, o.recordings, o.state_dir) {
     if (!o.recordings.empty() && !std::filesystem::is_directory(o.recordings))
       spdlog::warn("mrac-gateway: --recordings {} is not a directory (yet): no recordings listed until the recorder "

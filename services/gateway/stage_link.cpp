@@ -1,6 +1,7 @@
 #include "stage_link.hpp"
 
 #include "dds/convert.hpp"
+#include "rt/rt_bootstrap.hpp"
 
 #include <algorithm>
 
@@ -17,6 +18,7 @@ class StageLink::SampleListener final : public fdds::DataReaderListener {
  public:
   explicit SampleListener(StageLink& l) : l_(l) {}
   void on_data_available(fdds::DataReader* r) override {
+    l_.prefer_listener_thread();
     fdds::SampleInfo info;
     while (r->take_next_sample(&b_, &info) == ReturnCode_t::RETCODE_OK)
       if (info.valid_data) l_.on_block(b_, info.source_timestamp.to_ns());
@@ -31,6 +33,7 @@ class StageLink::ThetaListener final : public fdds::DataReaderListener {
  public:
   explicit ThetaListener(StageLink& l) : l_(l) {}
   void on_data_available(fdds::DataReader* r) override {
+    l_.prefer_listener_thread();
     msg::ControllerParams t;
     fdds::SampleInfo info;
     while (r->take_next_sample(&t, &info) == ReturnCode_t::RETCODE_OK)
@@ -41,8 +44,9 @@ class StageLink::ThetaListener final : public fdds::DataReaderListener {
   StageLink& l_;
 };
 
-StageLink::StageLink(dds::Participant& p, const std::string& issuer, bool own_poller)
-    : part_(p),
+StageLink::StageLink(dds::Participant& p, const std::string& issuer, bool own_poller, int listener_priority)
+    : listener_priority_(listener_priority),
+      part_(p),
       sample_listener_(std::make_unique<SampleListener>(*this)),
       theta_listener_(std::make_unique<ThetaListener>(*this)),
       loop_status_(p, dds::topics::kLoopStatus),
@@ -290,6 +294,19 @@ std::optional<StageLink::IdentSamples> StageLink::ident_samples(std::uint64_t ru
   s.samples = ident_samples_;
   s.overflow = ident_overflow_;
   return s;
+}
+
+void StageLink::prefer_listener_thread() {
+  thread_local const StageLink* done = nullptr;
+  if (listener_priority_ == 0 || done == this) return;
+  done = this;
+  const std::string got = rt::raise_thread(listener_priority_, -10);
+  if (got.find("(not") == std::string::npos)
+    spdlog::info("mrac-gateway: a DDS receive thread (the live data's hand-off to the clients) at {}", got);
+  else
+    spdlog::warn("mrac-gateway: a DDS receive thread (the live data's hand-off to the clients) at {}: a busy host "
+                 "delays the clients' live data (root or CAP_SYS_NICE grants it; --listener-priority 0 leaves it)",
+                 got);
 }
 
 void StageLink::on_block(const msg::SampleBlock& b, std::int64_t source_unix_ns) {

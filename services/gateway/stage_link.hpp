@@ -185,7 +185,12 @@ class StageLink {
 
   /// own_poller: a thread of its own polls the status topics every kPollEvery; false: the
   /// owner calls poll_once() that often (the gateway: on its stream pump, one thread fewer).
-  StageLink(dds::Participant& p, const std::string& issuer, bool own_poller = true);
+  /// listener_priority: each DDS receive thread that calls this link's listeners takes
+  /// SCHED_FIFO at this priority at its first call, else nice -10 (rt::raise_thread; 0: left
+  /// as it is). Those threads only hand the samples and estimates over to the clients'
+  /// bounded queues, a few microseconds a block: ahead of the time-shared threads, a busy
+  /// host delays a client's frames, not the data's arrival (docs/web.md, "Performance").
+  StageLink(dds::Participant& p, const std::string& issuer, bool own_poller = true, int listener_priority = 0);
   ~StageLink();
   static constexpr std::chrono::milliseconds kPollEvery{10};
   /// One pass over the status topics (loop, nodes, configuration, runs, recorder).
@@ -258,6 +263,9 @@ class StageLink {
  private:
   class SampleListener;
   class ThetaListener;
+  /// The calling receive thread raised to listener_priority_, once (said in the log).
+  void prefer_listener_thread();
+  int listener_priority_ = 0;
   void on_block(const msg::SampleBlock& b, std::int64_t source_unix_ns);
   void on_theta(const msg::ControllerParams& t, std::int64_t source_unix_ns);
   void on_run_info(const msg::RunInfo& r);

@@ -1293,6 +1293,41 @@ class Streams(StackCase):
             self.assertEqual((n, ended), (100, True), "stream %d" % i)
 
 
+    def test_the_live_datas_hand_off_runs_ahead_of_the_time_shared_threads(self):
+        # The DDS receive threads that hand the samples and estimates to the clients' queues
+        # (StageLink's listeners) take SCHED_FIFO 10 (--listener-priority) at their first
+        # block: a busy host then delays a client's frames, not the data's arrival at the
+        # gateway (docs/web.md, "Performance"). Every other thread stays time-shared.
+        st = self.stack
+        pid = self.gateway_pid()
+        lab = st.lab("op1")
+        with lab.lease():
+            lab.wait(lab.start_run("payload-step", duration_s=0.5, change_time_s=0.25), stall_s=60)
+
+        def threads():
+            got = {}
+            for tid in os.listdir("/proc/%d/task" % pid):
+                try:
+                    with open("/proc/%d/task/%s/stat" % (pid, tid)) as f:
+                        fields = f.read().rsplit(")", 1)[1].split()
+                except OSError:
+                    continue  # a thread that ended
+                got[int(tid)] = (int(fields[38]), int(fields[37]))  # (policy, rt_priority): stat's 41st and 40th
+            return got
+        fifo = {t: p for t, p in threads().items() if p[0] == 1}  # SCHED_FIFO
+        with open(os.path.join(st.stack_dir, "logs", "gateway.log"), errors="replace") as f:
+            log = f.read()
+        said = "a DDS receive thread (the live data's hand-off to the clients) at "
+        if os.geteuid() != 0:  # refused: said, with why, and nothing is FIFO
+            self.assertIn("(not SCHED_FIFO 10: ", log)
+            self.assertEqual(fifo, {})
+            return
+        self.assertTrue(fifo, "no SCHED_FIFO thread in mrac-gateway after a run: %s" % threads())
+        self.assertEqual(set(fifo.values()), {(1, 10)})
+        self.assertLessEqual(len(fifo), 2, "only the receive threads: %s" % fifo)
+        self.assertIn(said + "SCHED_FIFO 10", log)
+
+
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 

@@ -7,6 +7,15 @@
 #include <pthread.h>
 #include <sched.h>
 #include <sys/prctl.h>
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <functional>
+#include <stdexcept>
+#include <string>
+#include <utility>
 
 #include "rt/missed_guard.hpp"
 #include "rt/rt_bootstrap.hpp"
@@ -199,4 +208,59 @@ TEST(RtBootstrap, ReportsWhatWasGranted) {
     EXPECT_LE(prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0), 1);  // the kernel reports 0 for RT threads
   });
   t.join();
+}
+
+// A service's other threads: one raised ahead of the time-shared ones (the gateway's DDS
+// receive threads), one lowered below everything (its design workers); each says what it got,
+// and the thread has that, as the kernel reports it.
+TEST(ThreadPriority, RaiseReportsWhatTheThreadHas) {
+  std::thread t([] {
+    const std::string got = nr::raise_thread(7, -5);
+    int policy = 0;
+    sched_param sp{};
+    ASSERT_EQ(pthread_getschedparam(pthread_self(), &policy, &sp), 0);
+    if (got == "SCHED_FIFO 7") {  // root (CI) or CAP_SYS_NICE
+      EXPECT_EQ(policy, SCHED_FIFO);
+      EXPECT_EQ(sp.sched_priority, 7);
+    } else {  // refused: the fallback's nice, and why not FIFO
+      EXPECT_NE(policy, SCHED_FIFO);
+      EXPECT_NE(got.find("(not SCHED_FIFO 7: "), std::string::npos) << got;
+      errno = 0;
+      const int nice = getpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)));
+      EXPECT_EQ(got.rfind("nice " + std::to_string(nice), 0), 0u) << got;
+    }
+  });
+  t.join();
+}
+
+TEST(ThreadPriority, NiceIsTheCallingThreadsOnly) {
+  const id_t main_tid = static_cast<id_t>(syscall(SYS_gettid));
+  errno = 0;
+  const int before = getpriority(PRIO_PROCESS, main_tid);
+  std::thread t([] {
+    EXPECT_EQ(nr::thread_nice(5), "nice 5");  // raising one's nice needs no privilege
+    EXPECT_EQ(getpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid))), 5);
+    EXPECT_EQ(nr::lower_thread(), "SCHED_IDLE");  // any thread may lower itself
+    int policy = 0;
+    sched_param sp{};
+    ASSERT_EQ(pthread_getschedparam(pthread_self(), &policy, &sp), 0);
+    EXPECT_EQ(policy, SCHED_IDLE);
+  });
+  t.join();
+  EXPECT_EQ(getpriority(PRIO_PROCESS, main_tid), before);  // the other threads keep theirs
+}
+
+TEST(ThreadPriority, RefusesValuesOutOfRangeNamingThem) {
+  for (const auto& [call, text] : std::vector<std::pair<std::function<void()>, std::string>>{
+           {[] { (void)nr::thread_nice(20); }, "nice = 20 is out of range [-20, 19]"},
+           {[] { (void)nr::thread_nice(-21); }, "nice = -21 is out of range [-20, 19]"},
+           {[] { (void)nr::raise_thread(0, -10); }, "SCHED_FIFO priority = 0 is out of range [1, 99]"},
+           {[] { (void)nr::raise_thread(100, -10); }, "SCHED_FIFO priority = 100 is out of range [1, 99]"}}) {
+    try {
+      call();
+      ADD_FAILURE() << "accepted: " << text;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_EQ(std::string(e.what()), text);
+    }
+  }
 }
