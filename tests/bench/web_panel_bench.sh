@@ -8,7 +8,9 @@
 # (tests/support/foxglove_client: the samples, theta_c, the run summary, the loop's and the
 # nodes' status), side by side in the same run. Then the panel's frame rate and its samples'
 # latency to the plot (p50/p99/max: from the loop's publication of a frame's oldest block,
-# plus the block's length for its first sample, to the frame's drawing), the clients' latency
+# plus the block's length for its first sample, to the frame's drawing) and its three parts (in
+# the gateway: to the frame's sending; on the way: to the page's message handler; in the page:
+# to the drawing), the clients' latency
 # to their arrival, and what each lost.
 #   tests/bench/web_panel_bench.sh [SECONDS] [N] [F]     (default 20 s, 10 panels, 2 Foxglove)
 # NANOMRAC_BENCH_RT_PRIORITY: the loop's SCHED_FIFO priority (loop.rt.priority; default 80, as
@@ -32,13 +34,41 @@ if [[ -n $RT_CPU ]]; then
   [[ -n $others ]] || { echo "NANOMRAC_BENCH_RT_CPU=$RT_CPU: no other CPU left for the clients" >&2; exit 2; }
   PIN=(taskset -c "$others")
 fi
+# The clients stand for browsers on other machines, at nice 10: each in a session of its own
+# whose autogroup is nice 10 too (with the kernel's autogroup scheduling, on in Debian, CPU is
+# shared between sessions first, and a nice inside the bench's session would not lower them
+# against the stack's session). Chromium starts its processes in sessions of their own and
+# raises its browser process to nice -8 when it can: it runs as it sets itself.
+# NANOMRAC_BENCH_CLIENT_CGROUP=1: all of the clients, Chromium too, in one cgroup at the
+# weight of a single nice-10 process instead (cgroup v1's cpu controller, cpu.shares 110).
+# NANOMRAC_BENCH_PERF=FILE: `perf record` of the gateway over the clients' window.
+CGROUP=""
+if [[ ${NANOMRAC_BENCH_CLIENT_CGROUP:-0} == 1 ]]; then
+  [[ -w /sys/fs/cgroup/cpu/cgroup.procs ]] || { echo "NANOMRAC_BENCH_CLIENT_CGROUP=1: no writable cgroup v1 cpu controller" >&2; exit 2; }
+  CGROUP=/sys/fs/cgroup/cpu/nanomrac-webbench.$$
+  mkdir "$CGROUP" && echo 110 >"$CGROUP/cpu.shares"
+  export CGROUP
+  LOW=(sh -c 'echo $$ >"$CGROUP/cgroup.procs" && exec nice -n 10 "$@"' sh)
+else
+  LOW=(setsid sh -c 'echo 10 >/proc/self/autogroup && exec nice -n 10 "$@"' sh)
+fi
+if [[ -n $CGROUP ]]; then echo "the clients: a cgroup at cpu.shares 110 ($CGROUP)"; else echo "the clients: sessions at autogroup nice 10"; fi
 LAB="$(mktemp -d "${TMPDIR:-/tmp}/nanomrac-webbench.XXXXXX")"
 cat >"$LAB/realtime.yaml" <<YAML
 experiment: {name: stationary-1}
 loop: {clock: realtime, daq: twin, rt: {priority: $PRIO}}
 YAML
 clients=()
-trap 'for p in "${clients[@]}"; do kill "$p" 2>/dev/null || true; done; LAB_DIR=$LAB "$ROOT/deploy/lab.sh" down; rm -rf "$LAB"' EXIT
+drop_cgroup() {  # once its processes are gone (Chromium's last ones end after node)
+  [[ -n $CGROUP && -d $CGROUP ]] || return 0
+  for _ in $(seq 50); do
+    xargs -r kill -9 <"$CGROUP/cgroup.procs" 2>/dev/null || true
+    rmdir "$CGROUP" 2>/dev/null && return 0
+    sleep 0.1
+  done
+  echo "warning: $CGROUP not removed" >&2
+}
+trap 'for p in "${clients[@]}"; do kill "$p" 2>/dev/null || true; done; LAB_DIR=$LAB "$ROOT/deploy/lab.sh" down; rm -rf "$LAB"; drop_cgroup' EXIT
 LAB_DIR="$LAB" NANOMRAC_LAB_PORT=0 NANOMRAC_LAB_WEB_PORT=0 LAB_CONFIG="$LAB/realtime.yaml" LAB_RT_CPU="$RT_CPU" "$ROOT/deploy/lab.sh" up
 # shellcheck disable=SC1091
 . "$LAB/env"
@@ -64,20 +94,20 @@ print('%-28s gateway %.1f %% of a core; the loop: %d of %d periods >= 50 us late
 measure "no client"
 for i in $(seq "$F"); do
   NANOMRAC_WEB_TOKEN="$(cat "$NANOMRAC_VIEWER_TOKEN_FILE")" NANOMRAC_FOXGLOVE_COUNT=1 \
-    NODE_PATH="$BUILD/npm/foxglove_client/node_modules" "${PIN[@]}" nice -n 10 \
+    NODE_PATH="$BUILD/npm/foxglove_client/node_modules" "${PIN[@]}" "${LOW[@]}" \
     node "$ROOT/tests/support/foxglove_client/client.cjs" "$NANOMRAC_FOXGLOVE_URL" "$NANOMRAC_CA" - "$LAB/fox$i.json" \
     "$LAB/fox$i.ready" $((3 * SECS + 180)) &
   clients+=($!)
 done
 if ((N > 1)); then
-  NANOMRAC_WEB_TOKEN="$(cat "$NANOMRAC_VIEWER_TOKEN_FILE")" NODE_PATH="$BUILD/npm/foxglove_client/node_modules" "${PIN[@]}" nice -n 10 \
+  NANOMRAC_WEB_TOKEN="$(cat "$NANOMRAC_VIEWER_TOKEN_FILE")" NODE_PATH="$BUILD/npm/foxglove_client/node_modules" "${PIN[@]}" "${LOW[@]}" \
     node "$ROOT/tests/support/web_panel/live_clients.cjs" "${NANOMRAC_WEB_URL%/}" "$NANOMRAC_CA" $((N - 1)) $((SECS + 60)) \
     "$LAB/live.json" &
   live=$!
   clients+=("$live")
 fi
 if ((N > 0)); then
-  NANOMRAC_WEB_TOKEN="$(cat "$NANOMRAC_VIEWER_TOKEN_FILE")" NODE_PATH="$BUILD/npm/web_panel/node_modules" "${PIN[@]}" nice -n 10 \
+  NANOMRAC_WEB_TOKEN="$(cat "$NANOMRAC_VIEWER_TOKEN_FILE")" NODE_PATH="$BUILD/npm/web_panel/node_modules" "${PIN[@]}" "${LOW[@]}" \
     node "$ROOT/tests/support/web_panel/panel_check.cjs" hold "${NANOMRAC_WEB_URL%/}" - "$LAB/hold.json" - 1 $((SECS + 5)) &
   holder=$!
   clients+=("$holder")
@@ -88,8 +118,11 @@ ready() {
   ((N <= 1)) || [[ -f $LAB/live.json.ready ]] || [[ -f $LAB/live.json ]]  # every client's first frame
 }
 for _ in $(seq 1800); do ready && break; sleep 0.1; done
-ready || echo "warning: not every client was ready within 180 s" >&2
+ready || echo "warning: not every client was ready within 180 s: $(cd "$LAB" && ls ./*.ready 2>/dev/null | tr '\n' ' ')" >&2
 if ((N > 1)); then kill -HUP "$live"; fi  # the clients' figures: of the measured window
+if [[ -n ${NANOMRAC_BENCH_PERF:-} ]]; then  # where the gateway's CPU goes over the clients' window
+  perf record -e cpu-clock -F 499 -g -p "$GATEWAY_PID" -o "$NANOMRAC_BENCH_PERF" -- sleep "$SECS" >/dev/null 2>&1 &
+fi
 measure "$N panels, $F Foxglove clients"
 if ((N > 1)); then kill -USR2 "$live"; fi
 if ((N > 0)); then wait "$holder" || true; fi
@@ -108,6 +141,9 @@ if os.path.exists(path):
         print("the Chromium panel (%s): %d frames/s, %d samples lost; latency to the plot p50 %s, p99 %s, max %s ms (%d frames); "
               "estimates p99 %s ms" % (p["visible"], p["fps"], p["lost"], fmt(l["p50"]), fmt(l["p99"]), fmt(l["max"]), l["n"],
                                        fmt(l["est_p99"])))
+        if l.get("parts"):
+            print("  its parts, p50 / p99 ms: in the gateway (to the frame's sending) %s / %s, on the way (to the page's handler) %s / %s, "
+                  "in the page (to the drawing) %s / %s" % tuple(fmt(v) for part in l["parts"] for v in part))
 path = os.path.join(lab, "live.json")
 if os.path.exists(path):
     r = json.load(open(path))

@@ -16,7 +16,7 @@ const BLOCK = 200;                        // samples per block (one envelope of 
 const HEADER = 16, ENV = 10;              // a data frame's header and an envelope, in doubles
 const P = {
   env: [], fine: [], est: [], run: 0, axis: 0, bin: 0, status: null, me: null, lease: null, lost: 0,
-  dirty: true, arrivals: [], latency: [], estLatency: [],
+  dirty: true, arrivals: [], latency: [], parts: [], estLatency: [],
   fs: FS_DEFAULT, windowS: 10, draws: 0, drawTimes: [], plotted: [], plant: null, messages: [],
   scan: {run: 0, lines: [], next: 0, rows: 0},
 };
@@ -98,7 +98,8 @@ function takeData(buf) {
   // For the latency to the plot: the loop's publication of the frame's oldest block (its first
   // sample was taken d[15] - 1 sample periods before it) and the estimator's of its oldest
   // estimate, measured when the frame is drawn.
-  if (d[11] > 0 || d[13] > 0) P.arrivals.push({block: d[11], first: (d[15] - 1) / P.fs * 1000, est: d[13]});
+  if (d[11] > 0 || d[13] > 0)
+    P.arrivals.push({block: d[11], first: (d[15] - 1) / P.fs * 1000, est: d[13], sent: d[14], at: Date.now()});
   const keep = KEEP_S * P.fs / BLOCK;
   if (P.env.length > 1.1 * keep) P.env.splice(0, P.env.length - keep);
   if (P.est.length > 1.1 * keep) P.est.splice(0, P.est.length - keep);
@@ -344,11 +345,17 @@ function render(now) {
   // drifted from it by up to seconds here, a monotonic clock's origin).
   const wall = Date.now();
   for (const a of P.arrivals) {
-    if (a.block > 0) P.latency.push(wall - a.block + a.first);
+    if (a.block > 0) {
+      P.latency.push(wall - a.block + a.first);
+      // Its parts: in the gateway (to the frame's sending), on the way (to the page's message
+      // handler), in the page (to the drawing).
+      P.parts.push([a.sent - a.block + a.first, a.at - a.sent, wall - a.at]);
+    }
     if (a.est > 0) P.estLatency.push(wall - a.est);
   }
   P.arrivals = [];
   if (P.latency.length > 4000) P.latency.splice(0, P.latency.length - 4000);
+  if (P.parts.length > 4000) P.parts.splice(0, P.parts.length - 4000);
   if (P.estLatency.length > 4000) P.estLatency.splice(0, P.estLatency.length - 4000);
   P.draws += 1;
   P.drawTimes.push(now);
@@ -535,8 +542,10 @@ window.nanomracPanel = {
   // ms from a sample's acquisition (its block's publication by the loop) to its plot, and from
   // an estimate's publication by the estimator: {n, p50, p99, max}
   latency: () => ({n: P.latency.length, p50: percentile(P.latency, 0.5), p99: percentile(P.latency, 0.99),
-    max: P.latency.length ? Math.max(...P.latency) : null, est_p99: percentile(P.estLatency, 0.99)}),
-  resetLatency: () => { P.latency = []; P.estLatency = []; },
+    max: P.latency.length ? Math.max(...P.latency) : null, est_p99: percentile(P.estLatency, 0.99),
+    // p50 and p99 of each part: in the gateway, on the way, in the page
+    parts: [0, 1, 2].map((i) => [0.5, 0.99].map((q) => percentile(P.parts.map((x) => x[i]), q)))}),
+  resetLatency: () => { P.latency = []; P.parts = []; P.estLatency = []; },
   dropped: () => ({blocks: P.droppedBlocks || 0, frames: P.droppedFrames || 0}),
   estimates: () => P.est.slice(),
   plotted: () => P.plotted.map((c) => ({k0: c.k0, k1: c.k1, lo: c.lo.slice(), hi: c.hi.slice()})),
