@@ -7,7 +7,7 @@
 // are skipped (the next deadline is the first one still in the future) and counted as
 // overruns; the loop never tries to catch up with a burst of ticks.
 //
-// And the two CFS priorities a service's other threads take (thread_nice, lower_thread):
+// And the priorities a service's other threads take (raise_thread, thread_nice, lower_thread):
 // Linux's nice is a thread's own, so one thread of a process can go ahead of the others.
 //
 // configure time: apply() (may fail: the report says what was granted, with reasons).
