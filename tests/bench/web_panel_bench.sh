@@ -11,7 +11,8 @@
 # plus the block's length for its first sample, to the frame's drawing) and its three parts (in
 # the gateway: to the frame's sending; on the way: to the page's message handler; in the page:
 # to the drawing), the clients' latency
-# to their arrival, and what each lost.
+# to their arrival, and what each lost; then SECONDS with no client again (the machine's own
+# drift between two windows of one run).
 #   tests/bench/web_panel_bench.sh [SECONDS] [N] [F]     (default 20 s, 10 panels, 2 Foxglove)
 # NANOMRAC_BENCH_RT_PRIORITY: the loop's SCHED_FIFO priority (loop.rt.priority; default 80, as
 # a lab runs it as root; 0: none). The clients run at nice 10 (on a lab's laptops they would
@@ -158,5 +159,10 @@ for i in range(1, f + 1):
     print("Foxglove client %d: %s" % (i, "ready, heard the loop and the estimator" if os.path.exists(path[:-5] + ".ready") else "not ready"))
 PY
 for p in "${clients[@]}"; do kill "$p" 2>/dev/null || true; done
+# The same window with no client once more, after them: how much the machine alone moves the
+# figures between two windows of one run (the late periods' noise, beside their change).
+for p in "${clients[@]}"; do wait "$p" 2>/dev/null || true; done
+sleep 3  # their connections closed, the Foxglove bridge gone with its last client
+measure "no client again"
 "$BIN/mrac" lab run stop >/dev/null || true
 "$BIN/mrac" lab lease release "$lease" >/dev/null || true
