@@ -301,7 +301,7 @@ void StageLink::prefer_listener_thread() {
   if (listener_priority_ == 0 || done == this) return;
   done = this;
   const std::string got = rt::raise_thread(listener_priority_, -10);
-  if (got.find("(not") == std::string::npos)
+  if (got == "SCHED_FIFO " + std::to_string(listener_priority_))  // what was asked (else a fallback, and why)
     spdlog::info("mrac-gateway: a DDS receive thread (the live data's hand-off to the clients) at {}", got);
   else
     spdlog::warn("mrac-gateway: a DDS receive thread (the live data's hand-off to the clients) at {}: a busy host "

@@ -60,14 +60,15 @@ experiment: {name: stationary-1}
 loop: {clock: realtime, daq: twin, rt: {priority: $PRIO}}
 YAML
 clients=()
-drop_cgroup() {  # once its processes are gone (Chromium's last ones end after node)
+drop_cgroup() {  # once its processes have exited (Chromium's last ones end after node): 5 s the bound
   [[ -n $CGROUP && -d $CGROUP ]] || return 0
-  for _ in $(seq 50); do
-    xargs -r kill -9 <"$CGROUP/cgroup.procs" 2>/dev/null || true
-    rmdir "$CGROUP" 2>/dev/null && return 0
-    sleep 0.1
-  done
-  echo "warning: $CGROUP not removed" >&2
+  local procs
+  procs=$(cat "$CGROUP/cgroup.procs")
+  if [[ -n $procs ]]; then
+    kill -9 $procs 2>/dev/null || true
+    timeout 5 sh -c 'for p in "$@"; do tail --pid="$p" -f /dev/null; done' sh $procs || true
+  fi
+  rmdir "$CGROUP" 2>/dev/null || echo "warning: $CGROUP not removed: $(tr '\n' ' ' <"$CGROUP/cgroup.procs")" >&2
 }
 trap 'for p in "${clients[@]}"; do kill "$p" 2>/dev/null || true; done; LAB_DIR=$LAB "$ROOT/deploy/lab.sh" down; rm -rf "$LAB"; drop_cgroup' EXIT
 LAB_DIR="$LAB" NANOMRAC_LAB_PORT=0 NANOMRAC_LAB_WEB_PORT=0 LAB_CONFIG="$LAB/realtime.yaml" LAB_RT_CPU="$RT_CPU" "$ROOT/deploy/lab.sh" up
@@ -162,7 +163,13 @@ for p in "${clients[@]}"; do kill "$p" 2>/dev/null || true; done
 # The same window with no client once more, after them: how much the machine alone moves the
 # figures between two windows of one run (the late periods' noise, beside their change).
 for p in "${clients[@]}"; do wait "$p" 2>/dev/null || true; done
-sleep 3  # their connections closed, the Foxglove bridge gone with its last client
+WEB_PORT=$(cat "$LAB/web-port")
+gone() {  # no connection left on the web port, and the Foxglove bridge stopped with its last client
+  [[ -z $(ss -Htn state established "( sport = :$WEB_PORT )") ]] &&
+    { ((F == 0)) || grep -q "the Foxglove bridge stopped" "$LAB/logs/gateway.log"; }
+}
+for _ in $(seq 300); do gone && break; sleep 0.1; done  # the condition, polled; 30 s the bound
+gone || echo "warning: the clients' connections or the Foxglove bridge still open after 30 s" >&2
 measure "no client again"
 "$BIN/mrac" lab run stop >/dev/null || true
 "$BIN/mrac" lab lease release "$lease" >/dev/null || true
